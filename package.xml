@@ -1,0 +1,39 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>jackknife_ros</name>
+  <version>0.1.0</version>
+  <description>
+    Jackknife warning for tractor-semitrailers: an Extended Kalman Filter hitch-angle observer with a
+    hitch phase-plane warning, and the simulator that tests it (nonlinear truck plant, pneumatic air
+    brakes, tractor 4s/4m and trailer 2s/2m ABS over a J1939-like CAN bus), MCAP recording and replay.
+  </description>
+  <maintainer email="maintainers@jackknife-ros.invalid">jackknife_ros maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-msgpack</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- cantools and mcap have no rosdep key on every platform: `pip install -r requirements.txt`. -->
+
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-sympy</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+  <!-- rosbags, mcap-ros2-support and filterpy (test-only readers and baselines) come from pip. -->
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
