@@ -1,0 +1,94 @@
+"""The ``jackknife`` command: one subcommand per tool, each with ``--help`` and ``--json``.
+
+Every subcommand module defines ``register(subparsers)``, which adds its parser and sets
+``func(args) -> dict``. ``main`` prints the returned mapping as one JSON object with ``--json``,
+or as readable text otherwise, so that results can be scripted.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+#: Subcommand modules, in the order ``--help`` lists them.
+COMMAND_MODULES = (
+    'jackknife_ros.cli.model_cmds',
+)
+
+
+class CommandError(Exception):
+    """A user-facing failure: printed as one line (or a JSON ``error``), exit status 2."""
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if np.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def _print_text(result: dict[str, Any], indent: int = 0) -> None:
+    pad = '  ' * indent
+    for k, v in result.items():
+        if isinstance(v, dict):
+            print(f'{pad}{k}:')
+            _print_text(v, indent + 1)
+        elif isinstance(v, float):
+            print(f'{pad}{k}: {v:.6g}')
+        elif isinstance(v, list) and len(v) > 12:
+            print(f'{pad}{k}: [{len(v)} values]')
+        else:
+            print(f'{pad}{k}: {v}')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='jackknife',
+        description='Tractor-semitrailer jackknife warning: models, simulation, observer and studies.')
+    sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def add_json_flag(p: argparse.ArgumentParser) -> None:
+    """The common ``--json`` option."""
+    p.add_argument('--json', action='store_true', help='print the result as one JSON object')
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        result = args.func(args)
+    except CommandError as exc:
+        if getattr(args, 'json', False):
+            print(json.dumps({'error': str(exc)}))
+        else:
+            print(f'jackknife {args.command}: error: {exc}', file=sys.stderr)
+        return 2
+    if result is None:
+        return 0
+    if getattr(args, 'json', False):
+        print(json.dumps(_jsonable(result)))
+    else:
+        _print_text(_jsonable(result))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
