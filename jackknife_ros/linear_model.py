@@ -169,7 +169,8 @@ def kinematic_hitch_angle(p: VehicleParams, delta: float) -> float:
     centre lies on its axis at R1 = b_t / tan|δ|; the kingpin, ``e = b_t − c`` ahead of it, moves
     at β_k = atan(e/R1) to the tractor heading; the trailer axle, ``f_t`` behind the kingpin, moves
     along the trailer, so the trailer heading trails the kingpin velocity by θ = asin(f_t/R_k).
-    γ = β_k − θ: negative in a left turn (spec §0). Exact for any steer angle.
+    γ = β_k − θ: negative in a left turn (spec §0). Exact for any steer angle with a steady state;
+    raises ValueError when the kingpin's turn radius is shorter than the trailer (no steady state).
     """
     if delta == 0.0:
         return 0.0
@@ -179,5 +180,8 @@ def kinematic_hitch_angle(p: VehicleParams, delta: float) -> float:
     R1 = bt / np.tan(abs(delta))
     Rk = np.hypot(R1, e)
     beta_k = np.arctan2(e, R1)
-    theta = np.arcsin(min(1.0, f_t / Rk))
+    if f_t >= Rk:
+        raise ValueError(f'no steady state: at {np.degrees(delta):.1f}° steer the kingpin turns on '
+                         f'{Rk:.2f} m, inside the trailer length {f_t:.2f} m')
+    theta = np.arcsin(f_t / Rk)
     return float(np.sign(delta) * (beta_k - theta))

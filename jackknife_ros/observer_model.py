@@ -22,8 +22,8 @@ from numpy.typing import ArrayLike
 
 from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.params import VehicleParams
-from jackknife_ros.tire import (AXLE_TIRE_COEFFS, DEG_PER_RAD, MU_REF, N_PER_LB, shape_parameters,
-                                slip_derating)
+from jackknife_ros.tire import (AXLE_TIRE_COEFFS, DEG_PER_RAD, DERATE_C1, DERATE_C2, DERATE_C3,
+                                FIT_LOAD_MAX_LB, FIT_LOAD_MIN_LB, LB_PER_N, MU_REF, N_PER_LB)
 
 _DEG = DEG_PER_RAD
 
@@ -59,6 +59,7 @@ class ObserverModel:
         p = params
         self._geom = (p.a, p.l2, p.l3, p.h + p.f1, p.h + p.f2, p.f1, p.f2)
         self._tires = tuple(params.tires.tires_per_axle)
+        self._fits = tuple(tuple(tuple(float(v) for v in row) for row in c) for c in AXLE_TIRE_COEFFS)
         self._P_rows = tuple(tuple(float(v) for v in row) for row in self._P)
         self._w_t = tuple(float(v) for v in self._w)
 
@@ -68,29 +69,38 @@ class ObserverModel:
 
         ``loads``: per-axle loads, shape (5,), or per-side loads, shape (5, 2) (left, right), N.
         ``kappa``: per-axle longitudinal slip (select-low of the axle's wheels), ``mu``: per-axle
-        friction; both broadcast to (5,).
+        friction; scalars or length-5 sequences. Written in scalar Python because the observer
+        calls it every step; :func:`jackknife_ros.tire.shape_parameters` is the reference it is
+        tested against.
         """
-        loads = np.asarray(loads, dtype=float)
-        n = np.asarray(self._tires, dtype=float)
-        kap = np.broadcast_to(np.asarray(kappa, dtype=float), (5,))
-        mu_a = np.broadcast_to(np.asarray(mu, dtype=float), (5,))
-        if loads.shape == (5,):
-            axle_idx = np.arange(5)
-            per_tire = loads / n
-            count = n
-        elif loads.shape == (5, 2):
-            axle_idx = np.repeat(np.arange(5), 2)
-            per_tire = (loads / (0.5 * n[:, None])).ravel()
-            count = np.repeat(0.5 * n, 2)
+        la = np.asarray(loads, dtype=float)
+        if la.shape == (5,):
+            groups = [(i, float(la[i]), self._tires[i]) for i in range(5)]
+        elif la.shape == (5, 2):
+            groups = [(i, float(la[i, s]), 0.5 * self._tires[i]) for i in range(5) for s in (0, 1)]
         else:
-            raise ValueError(f'loads must have shape (5,) or (5, 2), got {loads.shape}')
-        coeffs = np.stack([AXLE_TIRE_COEFFS[i] for i in axle_idx])
-        s = shape_parameters(np.maximum(per_tire, 0.0), coeffs)
-        amp = (count * s.scale * s.D * N_PER_LB * slip_derating(kap[axle_idx])
-               * (mu_a[axle_idx] / MU_REF))
-        return TireGroupCoeffs(axle=tuple(int(i) for i in axle_idx),
-                               A=tuple(float(v) for v in amp), B=tuple(float(v) for v in s.B * _DEG),
-                               C=tuple(float(v) for v in s.C), E=tuple(float(v) for v in s.E))
+            raise ValueError(f'loads must have shape (5,) or (5, 2), got {la.shape}')
+        kap = _per_axle(kappa)
+        mus = _per_axle(mu)
+        axle, A, B, C, E = [], [], [], [], []
+        lo, hi = FIT_LOAD_MIN_LB, FIT_LOAD_MAX_LB
+        for i, load, n in groups:
+            per_tire_lb = max(load, 0.0) / n * LB_PER_N
+            lb = min(max(per_tire_lb, lo), hi)
+            fz = -lb
+            c0, c1, c2, c3 = self._fits[i]
+            D = c0[0] + fz * (c1[0] + fz * (c2[0] + fz * c3[0]))
+            St = c0[3] + fz * (c1[3] + fz * (c2[3] + fz * c3[3]))
+            Bd = c0[4] + fz * (c1[4] + fz * (c2[4] + fz * c3[4]))
+            Ee = c0[5] + fz * (c1[5] + fz * (c2[5] + fz * c3[5]))
+            k = -abs(kap[i])
+            derate = DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * max(k, -1.0))
+            axle.append(i)
+            A.append(n * (per_tire_lb / lb) * D * N_PER_LB * derate * mus[i] / MU_REF)
+            B.append(Bd * _DEG)
+            C.append(St / (Bd * D))
+            E.append(Ee)
+        return TireGroupCoeffs(axle=tuple(axle), A=tuple(A), B=tuple(B), C=tuple(C), E=tuple(E))
 
     # ----------------------------------------------------------------------------------------------
     def slip_angles(self, x: Sequence[float], delta: float, u: float) -> tuple[float, ...]:
@@ -167,6 +177,17 @@ class ObserverModel:
     def lateral_acceleration(self, xdot: Sequence[float], x: Sequence[float], u: float) -> float:
         """Tractor CG lateral acceleration ``Ay = v̇ + u r`` (m/s²)."""
         return xdot[0] + u * x[1]
+
+
+def _per_axle(value: ArrayLike) -> tuple[float, ...]:
+    if isinstance(value, (int, float)):
+        return (float(value),) * 5
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        return (float(arr),) * 5
+    if arr.shape != (5,):
+        raise ValueError(f'expected a scalar or 5 per-axle values, got shape {arr.shape}')
+    return tuple(float(v) for v in arr)
 
 
 def observer_dynamics(model: ObserverModel, x: ArrayLike, delta: float, u: float, kappa: ArrayLike,
