@@ -1,0 +1,127 @@
+# Air brake system and ABS parameters (spec models.md sections 4-6; Dunn 2003 Ch. 2-3).
+# Units are the ones in each key's name (psi, mph, ft_lb, s, ...); the loader converts to SI.
+# Every value says where it comes from; "assumption" marks what the source does not give.
+# Select a configuration by name: `load_brake_config('air_drum')` or `jackknife stop --brakes air_drum`.
+
+pressure:
+  pushout_psi: 7.0          # Ppo, push-out pressure (spec 4; Dunn 2003 eq. 2.4)
+  linear_limit_psi: 20.0    # P0, end of the low-pressure straight line (spec 4; eq. 2.5)
+  reservoir_psi: 110.0      # Pres, chamber pressure saturation (spec 4, "about 110 psi")
+  fit_speed_range_mph: [20.0, 60.0]   # application speed clamped to the fitted range (spec 4)
+
+# Torque fits Tb[ft lb] = C2 Pc^2 + C1 Pc + C0, Ci = ci2 V^2 + ci1 V + ci0 (Pc psi, V mph).
+# Rows: C2, C1, C0; columns: V^2, V, 1 (Dunn 2003 Tables 2.4-2.7, read as spec 4 states).
+brake_fits:
+  steer_drum:               # 15 x 4 in drum, 20 in^2 chamber (Table 2.4)
+    - [0.000331, -0.0259, 0.4262]
+    - [-0.0433, 2.4617, 53.66]
+    - [0.6582, -31.738, -201.3]
+  drive_drum:               # 16.5 x 7 in drum, 30 in^2 chamber (Table 2.5)
+    - [-0.000620, 0.0455, -0.7757]
+    - [0.0311, -2.9823, 207.33]
+    - [-0.3425, 38.555, -1286.1]
+  trailer_drum:             # 16.5 x 7 in drum, 30 in^2 chamber (Table 2.6)
+    - [-0.00023, 0.0191, -0.7024]
+    - [0.0186, -2.431, 204.02]
+    - [0.1065, 7.205, -1087.7]
+  disc:                     # 430 mm air disc (Table 2.7)
+    - [-0.00099, 0.0814, -1.7314]
+    - [0.0986, -8.4106, 324.4]
+    - [-0.6748, 69.392, -2533.7]
+
+treadle:                    # control line at the treadle valve, tau dP/dt = Pref - P (spec 5; Dunn 2003 3.5)
+  tau_rising_s: 0.110
+  tau_falling_s: 0.060
+
+chambers:                   # tau dPc/dt = Pcmd - Pc; tau from the chamber's state (spec 5, Table 3.2)
+  steer:                    # 20 in^2
+    tau_filling_s: 0.030    # while Pc <= push-out and rising
+    tau_rising_s: 0.214
+    tau_falling_s: 0.146
+  drive:                    # 30 in^2
+    tau_filling_s: 0.053
+    tau_rising_s: 0.264
+    tau_falling_s: 0.155
+  trailer:                  # 30 in^2
+    tau_filling_s: 0.053
+    tau_rising_s: 0.212
+    tau_falling_s: 0.200
+
+configurations:
+  air_drum:
+    description: tractor air-drum brakes with pneumatic control; trailer air-drum
+    tractor_control: pneumatic       # treadle lag and transport delays on the tractor (spec 5)
+    brakes: {steer: steer_drum, drive: drive_drum, trailer: trailer_drum}
+    # Chamber dynamics by axle position. Table 3.2 gives them per chamber size (steer 20 in^2,
+    # drive and trailer 30 in^2).
+    chambers: {steer: steer, drive: drive, trailer: trailer}
+    hysteresis_ft_lb: {tractor: 416.7, trailer: 416.7}     # play width, Table 3.1
+    transport_delay_s: {steer: 0.020, drive: 0.060, trailer: 0.300}   # treadle -> modulator, Table 3.1
+  ecbs_disc:
+    description: tractor ECBS (electronic control) with air disc brakes; trailer air-drum, pneumatic
+    tractor_control: ecbs            # no treadle lag and no delay on the tractor; trailer stays pneumatic
+    brakes: {steer: disc, drive: disc, trailer: trailer_drum}   # Dunn 2003 fits the 430 mm disc to all tractor axles
+    # assumption: the disc-braked tractor keeps the chamber sizes and dynamics of Table 3.2
+    chambers: {steer: steer, drive: drive, trailer: trailer}
+    hysteresis_ft_lb: {tractor: 83.3, trailer: 416.7}      # Table 3.1
+    transport_delay_s: {steer: 0.0, drive: 0.0, trailer: 0.300}       # Table 3.1
+
+# ABS controllers (spec 6; Dunn 2003 3.8, 3.11, Table 3.3). Slip thresholds are |kappa| fractions.
+abs:
+  tractor:                  # 4s/4m: sensed L1 R1 L2 R2; modulators L1, R1, L2+L3, R2+R3
+    source_address: 0x0B    # can.md
+    control_period_s: 0.010           # assumption (typical ABS ECU loop)
+    computation_lag_periods: 1        # spec 6: one control period of computation lag
+    hold_slip: {steer: 0.05, drive: 0.04}     # spec 6 (drive axle more conservative)
+    dump_slip: {steer: 0.10, drive: 0.065}    # spec 6
+    slow_threshold_factor: 2.0        # assumption: "slow ABS" raises both thresholds by this factor
+    accel_k1: 2.0                     # eq. 3.11, K1 (dimensionless); assumption, tuned conservative
+    accel_k2_rad_s2: 25.0             # eq. 3.11, K2; assumption, tuned conservative
+    reapply_build_s: 0.020            # build-hold-build re-application, period about 60 ms (spec 6);
+    reapply_hold_s: 0.040             #   the split between build and hold is an assumption
+    cycle_exit_s: 0.8                 # assumption: ABS cycle ends after this long without a dump
+    min_speed_kph: 7.0                # assumption: ABS cut-out speed (below it the driver's pressure passes)
+    reference:                        # reference speed: max of wheels, deceleration-limited ramp (spec 6)
+      decel_min_g: 0.25               # assumption: ramp-limit bounds
+      decel_max_g: 1.2
+      decel_gain: 1.3                 # ramp limit = gain * estimated decel + offset, within the bounds
+      decel_offset_g: 0.15
+      decel_filter_s: 0.08            # first-order filter on the reference deceleration estimate
+    sensor:                           # plausibility checks on the sensed wheel speeds (assumption)
+      max_speed_kph: 200.0            # above: erratic (FMI 2)
+      max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
+    sensor_spn: [789, 790, 791, 792]  # J1939 wheel sensor ABS axle 1 L/R, axle 2 L/R (can.md)
+    modulator_spn: [795, 796, 797, 798]   # J1939 ABS control valve axle 1 L/R, axle 2 L/R
+  trailer:                  # 2s/2m: sensed L4 R4; modulators L4+L5, R4+R5
+    source_address: 0xC8
+    control_period_s: 0.020           # assumption (spec: 10-20 ms)
+    computation_lag_periods: 1
+    hold_slip: {trailer: 0.10}        # spec 6: trailer operates at -10 % to -20 %
+    dump_slip: {trailer: 0.20}
+    slow_threshold_factor: 2.0
+    accel_k1: 2.0
+    accel_k2_rad_s2: 25.0
+    reapply_build_s: 0.020
+    reapply_hold_s: 0.040
+    cycle_exit_s: 0.8
+    min_speed_kph: 7.0
+    reference:
+      decel_min_g: 0.25
+      decel_max_g: 1.2
+      decel_gain: 1.3
+      decel_offset_g: 0.15
+      decel_filter_s: 0.08
+    sensor:
+      max_speed_kph: 200.0
+      max_rate_g: 200.0
+    # The trailer ECU numbers axles from its own front axle (axle 4 of the rig is its axle 1).
+    sensor_spn: [789, 790]
+    modulator_spn: [795, 796]
+
+# Longitudinal tire force coefficient mu_x(kappa) used by `jackknife stop` (and the plant):
+# Magic-Formula shape sin(C atan(B k - E (B k - atan B k))), normalised to peak 1, its B, C, E
+# solved from the three targets below (assumption: typical truck tire; see sim_nodes/longitudinal_tire.py).
+longitudinal_tire:
+  peak_slip: 0.16           # |kappa| at the peak (spec: near 15-20 %)
+  sliding_ratio: 0.75       # mu_x at kappa = -1 (locked) / peak
+  slip_stiffness: 20.0      # d mu_x / d kappa at 0 (normalised longitudinal stiffness)

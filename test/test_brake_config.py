@@ -1,0 +1,111 @@
+"""Brake configuration file: both configurations load with the spec's values; bad files fail clearly."""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+
+from jackknife_ros.params import ConfigError
+from jackknife_ros.yamlio import read_yaml
+from sim_nodes.brake_system import (brake_configuration_names, load_brake_config,
+                                    parse_brake_config)
+from sim_nodes.brake_torque import NM_PER_FTLB, PA_PER_PSI
+
+from conftest import CONFIG
+
+RAW = read_yaml(CONFIG / 'brakes.yaml')
+
+
+def test_both_configurations_available():
+    assert {'air_drum', 'ecbs_disc'} <= set(brake_configuration_names())
+
+
+def test_air_drum_values():
+    c = load_brake_config('air_drum')
+    assert c.tractor_control == 'pneumatic'
+    assert [c.fits[p].name for p in ('steer', 'drive', 'trailer')] == ['steer_drum', 'drive_drum',
+                                                                       'trailer_drum']
+    assert c.transport_delay == {'steer': 0.020, 'drive': 0.060, 'trailer': 0.300}
+    assert c.hysteresis_width['tractor'] == pytest.approx(416.7 * NM_PER_FTLB)
+    assert c.limits.pushout == pytest.approx(7 * PA_PER_PSI)
+    assert c.limits.reservoir == pytest.approx(110 * PA_PER_PSI)
+    assert (c.treadle_tau_rising, c.treadle_tau_falling) == (0.110, 0.060)
+    assert c.abs_tractor.hold_slip == {'steer': 0.05, 'drive': 0.04}
+    assert c.abs_tractor.dump_slip == {'steer': 0.10, 'drive': 0.065}
+    assert c.abs_trailer.hold_slip == {'trailer': 0.10}
+    assert c.abs_tractor.source_address == 0x0B and c.abs_trailer.source_address == 0xC8
+    assert c.abs_tractor.sensor_spn == (789, 790, 791, 792)
+    assert c.abs_tractor.modulator_spn == (795, 796, 797, 798)
+
+
+def test_ecbs_disc_values():
+    c = load_brake_config('ecbs_disc')
+    assert c.tractor_control == 'ecbs'
+    assert c.fits['steer'].name == 'disc' and c.fits['drive'].name == 'disc'
+    assert c.fits['trailer'].name == 'trailer_drum'
+    assert c.transport_delay == {'steer': 0.0, 'drive': 0.0, 'trailer': 0.300}
+    assert c.hysteresis_width['tractor'] == pytest.approx(83.3 * NM_PER_FTLB)
+    assert c.hysteresis_width['trailer'] == pytest.approx(416.7 * NM_PER_FTLB)
+    widths = c.hub_hysteresis()
+    assert widths.shape == (10,) and np.all(widths[6:] == widths[6]) and widths[0] < widths[6]
+
+
+def test_load_from_path(tmp_path):
+    data = copy.deepcopy(RAW)
+    data['configurations'] = {'only': data['configurations']['air_drum']}
+    f = tmp_path / 'mine.yaml'
+    f.write_text(yaml.safe_dump(data))
+    assert load_brake_config(f).name == 'only'
+    f2 = tmp_path / 'both.yaml'
+    f2.write_text(yaml.safe_dump(RAW))
+    assert load_brake_config(f2, 'ecbs_disc').name == 'ecbs_disc'
+    with pytest.raises(ConfigError, match='choose one configuration'):
+        load_brake_config(f2)
+
+
+def mutate(path: list, value):
+    data = copy.deepcopy(RAW)
+    d = data
+    for k in path[:-1]:
+        d = d[k]
+    if value is KeyError:
+        del d[path[-1]]
+    else:
+        d[path[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize('path,value,match', [
+    (['pressure', 'pushout_psi'], 30.0, 'pushout < linear_limit'),
+    (['pressure', 'reservoir_psi'], 'lots', 'must be a number'),
+    (['brake_fits', 'disc'], [[1, 2, 3], [4, 5, 6]], '3 rows'),
+    (['chambers', 'steer', 'tau_rising_s'], -0.2, 'positive'),
+    (['chambers', 'drive', 'tau_falling_s'], KeyError, 'missing required key'),
+    (['configurations', 'air_drum', 'brakes', 'steer'], 'magic_drum', 'unknown brake'),
+    (['configurations', 'air_drum', 'tractor_control'], 'hydraulic', "'pneumatic' or 'ecbs'"),
+    (['configurations', 'air_drum', 'transport_delay_s', 'drive'], -0.06, 'non-negative'),
+    (['configurations', 'air_drum', 'hystersis_ft_lb'], 3, 'unknown key'),
+    (['abs', 'tractor', 'hold_slip', 'steer'], 0.2, 'must be below dump_slip'),
+    (['abs', 'trailer', 'dump_slip', 'trailer'], 1.5, 'slip fraction'),
+    (['abs', 'tractor', 'sensor_spn'], [789, 790], 'list of 4 SPNs'),
+    (['abs', 'tractor', 'computation_lag_periods'], 1.5, 'non-negative integer'),
+    (['abs', 'trailer', 'reference', 'decel_min_g'], 2.0, 'must not exceed'),
+])
+def test_invalid_config_names_key_and_problem(path, value, match):
+    with pytest.raises(ConfigError, match=match) as exc:
+        parse_brake_config(mutate(path, value), 'brakes.yaml', 'air_drum')
+    assert str(exc.value).startswith('brakes.yaml: ')
+
+
+def test_unknown_configuration_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match='no configuration'):
+        load_brake_config('drum_magic')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('pressure: [1, 2\n')
+    with pytest.raises(ConfigError, match='bad.yaml') as exc:
+        load_brake_config(bad, 'air_drum')
+    assert 'line' in str(exc.value)
+    with pytest.raises(ConfigError, match='no such file'):
+        load_brake_config(tmp_path / 'missing.yaml')
