@@ -1,0 +1,317 @@
+"""CAN transports for the simulator nodes (spec ``can.md`` "Transports"), on python-can 4.6.
+
+:func:`open_bus` makes a python-can bus; :class:`CanEndpoint` is what a node holds: one bus, one
+``can.Notifier`` (python-can ≥ 4.6 allows only one per bus), an own-source-address filter, a bounded
+thread-safe receive queue (or a callback), a ``send`` that counts transient bus errors instead of
+raising, optional raw logging, and ``close``.
+
+Interfaces:
+
+``virtual``
+    In-process only; ordered and reliable. A full receive queue blocks the sender, so every bus gets
+    a bounded ``rx_queue_size`` and every send a timeout (``send_timeout``); a timed-out send is
+    counted, not raised. ``channel`` is any name shared by the endpoints of one simulated bus.
+
+``udp_multicast``
+    Across processes on one host (needs ``msgpack``). Default group is the IPv6 group of can.md,
+    ``ff15:7079:7468:6f6e:6465:6d6f:6d63:6173``; if IPv6 multicast cannot be set up, the default
+    falls back to python-can's IPv4 group ``239.74.163.2`` (logged). A sender receives its own
+    frames (python-can cannot switch that off), so the endpoint drops frames whose J1939 source
+    address is one of its own. There is no delivery guarantee under bursts, and the receiver
+    stamps frames with its own wall clock: carry simulation time in the payload or by counter
+    where it matters. Simulations that must not hear each other need different ``port`` values.
+
+``socketcan``
+    The real-Linux choice, e.g. a virtual CAN device::
+
+        sudo modprobe vcan
+        sudo ip link add dev vcan0 type vcan
+        sudo ip link set vcan0 up
+        # then: CanEndpoint('socketcan', 'vcan0', own_addresses={0xFC})
+
+    and ``candump -l vcan0`` to watch it. Not available on the project's build machines; opening
+    it there raises :class:`CanBusError` with this hint.
+
+Logging writes every frame this endpoint sends and every frame it accepts, through python-can's
+writers chosen by suffix: candump ``.log``, ``.blf``, ``.asc``, ``.csv``.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+import can
+
+log = logging.getLogger(__name__)
+
+INTERFACES = ('virtual', 'udp_multicast', 'socketcan')
+DEFAULT_VIRTUAL_CHANNEL = 'jackknife'
+DEFAULT_UDP_GROUP = 'ff15:7079:7468:6f6e:6465:6d6f:6d63:6173'   # can.md default (IPv6)
+FALLBACK_UDP_GROUP_IPV4 = '239.74.163.2'                        # python-can's IPv4 default
+DEFAULT_UDP_PORT = 43113
+DEFAULT_SOCKETCAN_CHANNEL = 'vcan0'
+LOG_SUFFIXES = ('.log', '.blf', '.asc', '.csv')
+
+_VCAN_HINT = ('SocketCAN needs Linux with the device up, e.g. `sudo modprobe vcan; sudo ip link add '
+              'dev vcan0 type vcan; sudo ip link set vcan0 up`; use interface "virtual" (one process) '
+              'or "udp_multicast" (several processes) where that is not possible')
+
+
+class CanBusError(RuntimeError):
+    """A bus cannot be opened; the message names the interface, the channel and the cause."""
+
+
+def open_bus(interface: str, channel: str | None = None, *, receive_own_messages: bool = False,
+             rx_queue_size: int = 1000, port: int = DEFAULT_UDP_PORT, hop_limit: int = 1,
+             **kwargs: Any) -> can.BusABC:
+    """Open a python-can bus.
+
+    :param interface: ``'virtual'``, ``'udp_multicast'`` or ``'socketcan'``.
+    :param channel: virtual bus name, multicast group, or SocketCAN device; ``None`` = default
+        (``'jackknife'``, the can.md IPv6 group with IPv4 fallback, ``'vcan0'``).
+    :param receive_own_messages: deliver this bus's own frames back to it (virtual, socketcan).
+        ``udp_multicast`` always does, whatever this says; filter by source address.
+    :param rx_queue_size: bound of the virtual bus's receive queue (frames).
+    :param port, hop_limit: udp_multicast only.
+    :param kwargs: passed to ``can.Bus`` (e.g. ``preserve_timestamps`` for virtual).
+    :raises ValueError: unknown interface. :raises CanBusError: the bus cannot be opened.
+    """
+    if interface == 'virtual':
+        if rx_queue_size < 1:
+            raise ValueError('rx_queue_size must be >= 1: an unbounded virtual queue can grow without '
+                             'limit and a full one blocks its senders')
+        ch = channel or DEFAULT_VIRTUAL_CHANNEL
+        return _bus(interface, ch, receive_own_messages=receive_own_messages,
+                    rx_queue_size=rx_queue_size, **kwargs)
+    if interface == 'udp_multicast':
+        group = channel or DEFAULT_UDP_GROUP
+        try:
+            bus = _bus(interface, group, port=port, hop_limit=hop_limit, **kwargs)
+        except CanBusError as exc:
+            if channel is not None:
+                raise
+            log.warning('IPv6 multicast group %s unusable (%s); falling back to IPv4 group %s',
+                        DEFAULT_UDP_GROUP, exc.__cause__ or exc, FALLBACK_UDP_GROUP_IPV4)
+            group = FALLBACK_UDP_GROUP_IPV4
+            bus = _bus(interface, group, port=port, hop_limit=hop_limit, **kwargs)
+        # python-can leaves this 'unknown'; say which group the fallback chose
+        bus.channel_info = f'udp_multicast [{group}]:{port}'
+        return bus
+    if interface == 'socketcan':
+        try:
+            return _bus(interface, channel or DEFAULT_SOCKETCAN_CHANNEL,
+                        receive_own_messages=receive_own_messages, **kwargs)
+        except CanBusError as exc:
+            raise CanBusError(f'{exc}. {_VCAN_HINT}') from exc.__cause__
+    raise ValueError(f'unknown CAN interface {interface!r} (use one of {", ".join(INTERFACES)})')
+
+
+def _bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except (can.CanError, OSError, ImportError) as exc:
+        raise CanBusError(f'cannot open CAN interface {interface!r} channel {channel!r}: '
+                          f'{type(exc).__name__}: {exc}') from exc
+
+
+def source_address(msg: can.Message) -> int | None:
+    """J1939 source address of a frame (None for 11-bit frames)."""
+    return msg.arbitration_id & 0xFF if msg.is_extended_id else None
+
+
+@dataclass
+class EndpointStats:
+    """Transport counters of one endpoint (reset never; read them, e.g. for diagnostics)."""
+
+    sent: int = 0
+    received: int = 0
+    own_dropped: int = 0
+    queue_overflow: int = 0
+    send_errors: Counter[str] = field(default_factory=Counter)
+    receive_errors: Counter[str] = field(default_factory=Counter)
+    callback_errors: int = 0
+    log_errors: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {'sent': self.sent, 'received': self.received, 'own_dropped': self.own_dropped,
+                'queue_overflow': self.queue_overflow, 'send_errors': dict(self.send_errors),
+                'receive_errors': dict(self.receive_errors), 'callback_errors': self.callback_errors,
+                'log_errors': self.log_errors}
+
+
+class _Listener(can.Listener):
+    """Runs in the notifier's thread; hands frames to the endpoint and keeps the thread alive."""
+
+    def __init__(self, endpoint: CanEndpoint) -> None:
+        self._endpoint = endpoint
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._endpoint._on_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._endpoint.stats.receive_errors[type(exc).__name__] += 1
+        log.debug('CAN receive error: %s', exc)
+        # A bus that fails on every recv would otherwise spin the reader thread.
+        time.sleep(0.01)
+
+    def stop(self) -> None:
+        pass
+
+
+class CanEndpoint:
+    """A node's connection to the bus.
+
+    :param interface, channel: see :func:`open_bus` (ignored when ``bus`` is given).
+    :param own_addresses: J1939 source addresses this node sends as; frames from them are dropped
+        on receipt (``stats.own_dropped``): on udp_multicast a sender hears itself.
+    :param on_message: if given, called in the notifier thread with every accepted frame, and
+        nothing is queued. Keep it short; an exception in it is counted, not propagated.
+    :param queue_size: receive queue bound; when full the *oldest* frame goes
+        (``stats.queue_overflow``): a controller wants the newest data.
+    :param send_timeout: per-frame send timeout, s (a full virtual queue, a busy socket).
+    :param log_path: candump ``.log``, ``.blf``, ``.asc`` or ``.csv`` file to record traffic to.
+    :param bus: an already opened bus to own instead of opening one.
+    :param bus_kwargs: passed to :func:`open_bus` (``port``, ``rx_queue_size``, ...).
+
+    Thread safety: ``send``, ``receive`` and ``drain`` may be called from any thread.
+    """
+
+    def __init__(self, interface: str = 'virtual', channel: str | None = None, *,
+                 own_addresses: Iterable[int] = (),
+                 on_message: Callable[[can.Message], None] | None = None,
+                 queue_size: int = 1000, send_timeout: float = 0.01,
+                 log_path: str | Path | None = None, bus: can.BusABC | None = None,
+                 **bus_kwargs: Any) -> None:
+        if queue_size < 1:
+            raise ValueError('queue_size must be >= 1')
+        self.own_addresses = frozenset(int(a) for a in own_addresses)
+        for a in self.own_addresses:
+            if not 0 <= a <= 0xFD:
+                raise ValueError(f'{a:#x} is not a J1939 node source address (0x00-0xFD)')
+        self.stats = EndpointStats()
+        self.send_timeout = float(send_timeout)
+        self._on_message = on_message
+        self._queue: deque[can.Message] = deque(maxlen=queue_size)
+        self._ready = threading.Condition()
+        self._log_lock = threading.Lock()
+        self._send_lock = threading.Lock()
+        self._writer: can.Listener | None = None
+        self._closed = False
+        if log_path is not None:
+            suffix = Path(log_path).suffix.lower()
+            if suffix not in LOG_SUFFIXES:
+                raise ValueError(f'{log_path}: log format must be one of {", ".join(LOG_SUFFIXES)}')
+            self._writer = can.Logger(str(log_path))
+        try:
+            self.bus = bus if bus is not None else open_bus(interface, channel, **bus_kwargs)
+        except BaseException:
+            if self._writer is not None:
+                self._writer.stop()
+            raise
+        self.notifier = can.Notifier(self.bus, [_Listener(self)], timeout=0.1)
+
+    # -- receive -----------------------------------------------------------------------------
+    def _on_frame(self, msg: can.Message) -> None:
+        if msg.is_extended_id and (msg.arbitration_id & 0xFF) in self.own_addresses:
+            self.stats.own_dropped += 1
+            return
+        self.stats.received += 1
+        self._log(msg)
+        if self._on_message is not None:
+            try:
+                self._on_message(msg)
+            except Exception:  # a node's bug must not kill the bus reader
+                self.stats.callback_errors += 1
+                log.exception('CAN on_message callback failed')
+            return
+        with self._ready:
+            if len(self._queue) == self._queue.maxlen:
+                self.stats.queue_overflow += 1
+            self._queue.append(msg)
+            self._ready.notify()
+
+    def receive(self, timeout: float | None = 0.0) -> can.Message | None:
+        """Oldest queued frame, waiting up to ``timeout`` s (None = forever); None if none came."""
+        with self._ready:
+            if not self._queue and timeout != 0.0:
+                self._ready.wait_for(lambda: bool(self._queue) or self._closed, timeout)
+            return self._queue.popleft() if self._queue else None
+
+    def drain(self, max_messages: int | None = None) -> list[can.Message]:
+        """All queued frames (or the oldest ``max_messages``), without waiting."""
+        with self._ready:
+            n = len(self._queue) if max_messages is None else min(max_messages, len(self._queue))
+            return [self._queue.popleft() for _ in range(n)]
+
+    # -- send --------------------------------------------------------------------------------
+    def send(self, msgs: can.Message | Iterable[can.Message]) -> int:
+        """Send one frame or several in order; returns how many went out.
+
+        Never raises on a bus error (a full virtual queue, a socket error, a closed endpoint):
+        each failure is counted in ``stats.send_errors`` by exception type.
+        """
+        batch = [msgs] if isinstance(msgs, can.Message) else list(msgs)
+        n = 0
+        with self._send_lock:
+            for msg in batch:
+                if self._closed:
+                    self.stats.send_errors['closed'] += 1
+                    continue
+                try:
+                    self.bus.send(msg, timeout=self.send_timeout)
+                except (can.CanError, OSError) as exc:
+                    self.stats.send_errors[type(exc).__name__] += 1
+                    continue
+                n += 1
+                self.stats.sent += 1
+                if self._writer is not None:
+                    stamped = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+                                          is_extended_id=msg.is_extended_id, dlc=msg.dlc,
+                                          data=msg.data, is_rx=False, channel=msg.channel)
+                    self._log(stamped)
+        return n
+
+    def _log(self, msg: can.Message) -> None:
+        if self._writer is None:
+            return
+        with self._log_lock:
+            if self._writer is None:
+                return
+            try:
+                self._writer.on_message_received(msg)
+            except Exception:  # a full disk must not stop the node
+                self.stats.log_errors += 1
+
+    # -- lifetime ----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the notifier, shut the bus down and close the log file. Idempotent."""
+        if self._closed:
+            return
+        with self._send_lock:
+            self._closed = True
+        self.notifier.stop(timeout=2.0)
+        try:
+            self.bus.shutdown()
+        except (can.CanError, OSError) as exc:
+            log.warning('CAN bus shutdown failed: %s', exc)
+        with self._log_lock:
+            if self._writer is not None:
+                self._writer.stop()
+                self._writer = None
+        with self._ready:
+            self._ready.notify_all()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> CanEndpoint:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
