@@ -1,0 +1,48 @@
+"""Decode CDR message bytes into Python objects without rclpy (mcap_ros2's dynamic decoder).
+
+The objects have the message's field names as attributes (``msg.header.stamp.sec``); arrays come
+back as lists (``uint8[]`` as ``bytes``). Decoders are built from a ``ros2msg`` schema text, the
+bag's own (:meth:`BagReader.decode`) or the installed ``.msg`` files (:func:`decode`).
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+from jackknife_ros.bag.definitions import ENCODING_MSG, full_text
+from jackknife_ros.bag.errors import DecodeError
+
+
+@functools.lru_cache(maxsize=256)
+def _decoder(msg_type: str, schema_text: str) -> Callable[[bytes], Any]:
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    schema = Schema(id=1, name=msg_type, encoding=ENCODING_MSG, data=schema_text.encode())
+    try:
+        decoder = DecoderFactory().decoder_for('cdr', schema)
+    except Exception as exc:  # noqa: BLE001 - the parser raises several unrelated types
+        raise DecodeError(f'cannot parse the message definition of {msg_type}: {exc}') from None
+    if decoder is None:
+        raise DecodeError(f'no CDR decoder for {msg_type}')
+    return decoder
+
+
+def decode(msg_type: str, data: bytes, *, schema_text: str | None = None,
+           schema_encoding: str = ENCODING_MSG) -> Any:
+    """Decode ``data`` (CDR bytes) as ``msg_type`` (``'sensor_msgs/msg/Imu'``).
+
+    ``schema_text`` is the rosbag2 ``ros2msg`` definition (as stored in a bag); by default it is
+    built from the installed ``.msg`` files. Raises :class:`DecodeError` when the bytes do not
+    decode (truncated, wrong type) and for IDL-only definitions, which mcap_ros2 cannot parse.
+    """
+    if schema_text is None:
+        schema_encoding, schema_text = full_text(msg_type)
+    if schema_encoding != ENCODING_MSG:
+        raise DecodeError(f'{msg_type}: schema encoding {schema_encoding!r} cannot be decoded '
+                          f'(only {ENCODING_MSG!r})')
+    decoder = _decoder(msg_type, schema_text)
+    try:
+        return decoder(bytes(data))
+    except Exception as exc:  # noqa: BLE001 - struct.error, IndexError, UnicodeDecodeError, …
+        raise DecodeError(f'{len(data)} bytes do not decode as {msg_type}: '
+                          f'{type(exc).__name__}: {exc}') from None
