@@ -82,11 +82,11 @@ abs:
     cycle_exit_s: 0.8                 # assumption: ABS cycle ends after this long without a dump
     min_speed_kph: 7.0                # assumption: ABS cut-out speed (below it the driver's pressure passes)
     reference:                        # reference speed: max of wheels, deceleration-limited ramp (spec 6)
-      decel_min_g: 0.25               # assumption: ramp-limit bounds
+      decel_min_g: 0.2                # assumption: ramp-limit bounds
       decel_max_g: 1.2
-      decel_gain: 1.3                 # ramp limit = gain * estimated decel + offset, within the bounds
-      decel_offset_g: 0.15
-      decel_filter_s: 0.08            # first-order filter on the reference deceleration estimate
+      decel_gain: 1.2                 # ramp limit = gain * estimated decel + offset, within the bounds
+      decel_offset_g: 0.1
+      decel_window_s: 0.4             # decel estimate = mean slope of the reference over this window
     sensor:                           # plausibility checks on the sensed wheel speeds (assumption)
       max_speed_kph: 200.0            # above: erratic (FMI 2)
       max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
@@ -106,11 +106,11 @@ abs:
     cycle_exit_s: 0.8
     min_speed_kph: 7.0
     reference:
-      decel_min_g: 0.25
+      decel_min_g: 0.2
       decel_max_g: 1.2
-      decel_gain: 1.3
-      decel_offset_g: 0.15
-      decel_filter_s: 0.08
+      decel_gain: 1.2
+      decel_offset_g: 0.1
+      decel_window_s: 0.4
     sensor:
       max_speed_kph: 200.0
       max_rate_g: 200.0

@@ -16,9 +16,9 @@ Per control tick (period ``T``):
    the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
 2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
    wheel, but falling no faster than a deceleration limit ``a_lim = clip(gain·â + offset, a_min,
-   a_max)``. ``â`` (the vehicle deceleration estimate) is a first-order filtered ``−dVref/dt``,
-   updated only on ticks where a wheel, not the ramp, set ``Vref`` (otherwise a dip of every
-   wheel would feed back into a steeper ramp).
+   a_max)``. ``â``, the vehicle deceleration estimate, is the mean slope of ``Vref`` over a
+   window (``decel_window``, longer than an ABS cycle, so that the wheels' dips, the ramps across
+   them and the recoveries average out).
 3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
    ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
 4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
@@ -112,7 +112,7 @@ class AbsParams:
     ref_decel_max: float
     ref_decel_gain: float
     ref_decel_offset: float
-    ref_decel_filter: float
+    ref_decel_window: float
     sensor_max_speed: float
     sensor_max_rate: float
     sensor_spn: tuple[int, ...]
@@ -198,7 +198,7 @@ class AbsController:
         self._period = T
         self._build_ticks = max(1, round(params.reapply_build / T))
         self._hold_ticks = max(0, round(params.reapply_hold / T))
-        self._a_filter = -math.expm1(-T / params.ref_decel_filter) if params.ref_decel_filter > 0 else 1.0
+        self._window_ticks = max(1, round(params.ref_decel_window / T))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -211,6 +211,7 @@ class AbsController:
         self.wheel_decel = np.full(n, math.nan)
         self.reference_speed = math.nan
         self.reference_decel = 0.0
+        self._vref_history: deque[float] = deque(maxlen=self._window_ticks + 1)
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -334,13 +335,13 @@ class AbsController:
         else:
             a_lim = min(max(p.ref_decel_gain * max(self.reference_decel, 0.0) + p.ref_decel_offset,
                             p.ref_decel_min), p.ref_decel_max)
-            ramp = vref - a_lim * T
-            if v_wheel >= ramp:
-                # A wheel sets the reference: learn the vehicle deceleration from it.
-                self.reference_decel += self._a_filter * ((vref - v_wheel) / T - self.reference_decel)
-                vref = v_wheel
-            else:
-                vref = ramp
+            vref = max(v_wheel, vref - a_lim * T)
+        hist = self._vref_history
+        hist.append(vref)
+        if len(hist) > 1:
+            # Mean slope over the window: long enough to span an ABS cycle, so the dips of the
+            # wheels and the ramp between them average out.
+            self.reference_decel = (hist[0] - vref) / ((len(hist) - 1) * T)
         self.reference_speed = vref
         slip = self.slip
         for i in range(n):

@@ -86,7 +86,7 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
                 'sensor', 'sensor_spn', 'modulator_spn'}
     _check_keys(src, f'{key}.', d, required, required)
     ref = _mapping(src, f'{key}.reference', d['reference'])
-    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_gain', 'decel_offset_g', 'decel_filter_s'}
+    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_gain', 'decel_offset_g', 'decel_window_s'}
     _check_keys(src, f'{key}.reference.', ref, ref_keys, ref_keys)
     sen = _mapping(src, f'{key}.sensor', d['sensor'])
     _check_keys(src, f'{key}.sensor.', sen, {'max_speed_kph', 'max_rate_g'}, {'max_speed_kph', 'max_rate_g'})
@@ -141,8 +141,7 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
         ref_decel_gain=_pos(src, f'{key}.reference.decel_gain', ref['decel_gain'], allow_zero=True),
         ref_decel_offset=_pos(src, f'{key}.reference.decel_offset_g', ref['decel_offset_g'],
                               allow_zero=True) * g,
-        ref_decel_filter=_pos(src, f'{key}.reference.decel_filter_s', ref['decel_filter_s'],
-                              allow_zero=True),
+        ref_decel_window=_pos(src, f'{key}.reference.decel_window_s', ref['decel_window_s']),
         sensor_max_speed=_pos(src, f'{key}.sensor.max_speed_kph', sen['max_speed_kph']) / 3.6,
         sensor_max_rate=_pos(src, f'{key}.sensor.max_rate_g', sen['max_rate_g']) * g,
         sensor_spn=spns('sensor_spn', len(topology.sensed_hubs)),
