@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jackknife_ros.jit import njit
 from jackknife_ros.params import GRAVITY, VehicleParams
 
 
@@ -35,6 +36,71 @@ class TireLoads:
         return self.side.sum(axis=1)
 
 
+def load_geometry(p: VehicleParams) -> np.ndarray:
+    """Pack what the load-transfer kernels need into a float array (numba-friendly).
+
+    Order: m1, m2, a, c, d, tractor wheelbase, trailer wheelbase, CG heights (tractor, trailer),
+    kingpin height, steer track, dual track, g.
+    """
+    hs = p.heights
+    return np.array([p.m1, p.m2, p.a, p.c, p.d, p.tractor_wheelbase, p.trailer_wheelbase,
+                     hs.cg_tractor, hs.cg_trailer, hs.kingpin, p.tires.track_steer, p.tires.track_dual,
+                     GRAVITY])
+
+
+@njit
+def pitch_kernel(geo: np.ndarray, ax1: float, ax2: float,
+                 kingpin_fx: float) -> tuple[float, float, float, float]:
+    """(steer axle, drive tandem, trailer tandem) loads and the kingpin load, N — scalar code.
+
+    Trailer: moments about the kingpin (its brake forces act ``hk`` below it). Tractor: moments
+    about the steer-axle contact point.
+    """
+    m1, m2, a, c, d, bt, ft, h1, h2, hk, g = (geo[0], geo[1], geo[2], geo[3], geo[4], geo[5],
+                                              geo[6], geo[7], geo[8], geo[9], geo[12])
+    w_trailer = (m2 * g * d + m2 * ax2 * h2 - hk * kingpin_fx) / ft
+    kz = m2 * g - w_trailer
+    w_drive = (m1 * g * a + kz * c + m1 * ax1 * h1 + kingpin_fx * hk) / bt
+    w_steer = m1 * g + kz - w_drive
+    return w_steer, w_drive, w_trailer, kz
+
+
+@njit
+def hub_loads_kernel(geo: np.ndarray, ax1: float, ay1: float, ax2: float, ay2: float,
+                     kingpin_fx: float, out: np.ndarray) -> float:
+    """Fill ``out`` (10,) with side loads in hub order L1 R1 … L5 R5; return the kingpin load.
+
+    Scalar code so that the plant can compile it with numba; :func:`tire_loads` is the readable
+    entry point. A lifted side (load ≤ 0) is set to zero and its axle's load moves to the other side.
+    """
+    w_steer, w_drive, w_trailer, kz = pitch_kernel(geo, ax1, ax2, kingpin_fx)
+    c, bt, h1, h2, t1, t2, g = geo[3], geo[5], geo[7], geo[8], geo[10], geo[11], geo[12]
+    # The tractor axles carry the kingpin load in its static split; that part rolls with the
+    # trailer's CG height (plate fifth wheel).
+    kp_front = kz * (bt - c) / bt
+    kp_drive = 0.5 * (kz - kp_front)
+    for axle in range(5):
+        if axle == 0:
+            total, kp, track = w_steer, kp_front, t1
+        elif axle < 3:
+            total, kp, track = 0.5 * w_drive, kp_drive, t2
+        else:
+            total, kp, track = 0.5 * w_trailer, 0.0, t2
+        if axle < 3:
+            dw = ((total - kp) * ay1 * h1 + kp * ay2 * h2) / (g * track)
+        else:
+            dw = total * ay2 * h2 / (g * track)
+        left = 0.5 * total - dw
+        right = 0.5 * total + dw
+        if left <= 0.0:
+            left, right = 0.0, total
+        elif right <= 0.0:
+            left, right = total, 0.0
+        out[2 * axle] = left
+        out[2 * axle + 1] = right
+    return kz
+
+
 def axle_loads_pitch(p: VehicleParams, ax1: float, ax2: float | None = None,
                      kingpin_fx: float = 0.0) -> tuple[np.ndarray, float]:
     """Axle loads (5,) and kingpin vertical load after longitudinal transfer, N.
@@ -44,18 +110,8 @@ def axle_loads_pitch(p: VehicleParams, ax1: float, ax2: float | None = None,
     trailer at the kingpin (N, positive forward). The observer does not know it and leaves it 0,
     which is exact when each unit's brakes decelerate its own mass.
     """
-    g = GRAVITY
-    if ax2 is None:
-        ax2 = ax1
-    hs = p.heights
-    ft = p.trailer_wheelbase
-    bt = p.tractor_wheelbase
-    # Trailer, moments about the kingpin: the brake forces act hk below it.
-    w_trailer = (p.m2 * g * p.d + p.m2 * ax2 * hs.cg_trailer - hs.kingpin * kingpin_fx) / ft
-    kz = p.m2 * g - w_trailer
-    # Tractor, moments about the steer-axle contact point.
-    w_drive = (p.m1 * g * p.a + kz * p.c + p.m1 * ax1 * hs.cg_tractor + kingpin_fx * hs.kingpin) / bt
-    w_steer = p.m1 * g + kz - w_drive
+    w_steer, w_drive, w_trailer, kz = pitch_kernel(load_geometry(p), ax1, ax1 if ax2 is None else ax2,
+                                                   kingpin_fx)
     loads = np.array([w_steer, 0.5 * w_drive, 0.5 * w_drive, 0.5 * w_trailer, 0.5 * w_trailer])
     return loads, float(kz)
 
@@ -63,28 +119,9 @@ def axle_loads_pitch(p: VehicleParams, ax1: float, ax2: float | None = None,
 def tire_loads(p: VehicleParams, ax1: float, ay1: float, ax2: float | None = None,
                ay2: float | None = None, kingpin_fx: float = 0.0) -> TireLoads:
     """Left/right loads per axle after longitudinal and lateral transfer (ISO: ``ay > 0`` leftward
-    acceleration, which loads the right-hand tires)."""
-    g = GRAVITY
-    if ay2 is None:
-        ay2 = ay1
-    axle, kz = axle_loads_pitch(p, ax1, ax2, kingpin_fx)
-    hs = p.heights
-    tracks = np.array([p.tires.track_steer] + [p.tires.track_dual] * 4)
-    # Share of each tractor axle that is the kingpin load (static split of the kingpin load).
-    bt = p.tractor_wheelbase
-    kp_front = kz * (bt - p.c) / bt
-    kp_drive = 0.5 * (kz - kp_front)
-    kp_share = np.array([kp_front, kp_drive, kp_drive, 0.0, 0.0])
-    own = axle - kp_share
-    h_own = np.array([hs.cg_tractor] * 3 + [hs.cg_trailer] * 2)
-    ay_own = np.array([ay1] * 3 + [ay2] * 2)
-    dW = (own * ay_own * h_own + kp_share * ay2 * hs.cg_trailer) / (g * tracks)
-    left = 0.5 * axle - dW
-    right = 0.5 * axle + dW
-    side = np.stack([left, right], axis=1)
-    lifted = side <= 0.0
-    if lifted.any():
-        # A lifted side carries nothing; its share moves to the other side of the axle.
-        side = np.where(lifted, 0.0, side)
-        side = np.where(lifted[:, ::-1], axle[:, None], side)
-    return TireLoads(side=side, lifted=lifted, kingpin=kz)
+    acceleration, which loads the right-hand tires). ``ax2``/``ay2`` default to the tractor's."""
+    out = np.empty(10)
+    kz = hub_loads_kernel(load_geometry(p), ax1, ay1, ax1 if ax2 is None else ax2,
+                          ay1 if ay2 is None else ay2, kingpin_fx, out)
+    side = out.reshape(5, 2)
+    return TireLoads(side=side, lifted=side <= 0.0, kingpin=kz)

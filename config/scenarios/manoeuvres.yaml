@@ -1,0 +1,24 @@
+# Manoeuvres without braking (spec section 9) and the false-alarm case.
+scenarios:
+  - name: dlc-curve
+    description: double lane change inside the 152.4 m curve at 68 km/h, mu 0.55, no braking
+    vehicle: half_gvw
+    road:
+      segments: [{length: 40.0}, {length: 400.0, radius: 152.4}]
+      mu: 0.55
+      lane_change: {start: 100.0, length: 60.0, amplitude: 1.4}   # 1.4 m half-sine out and back
+    speed_kph: 68.0
+    speed_mode: hold
+    steering: {mode: lane}
+    duration: 10.0
+  - name: yard-turn
+    description: walking-speed U-turn on a 14 m radius, large but controlled articulation
+    vehicle: half_gvw
+    road:
+      segments: [{length: 15.0}, {length: 44.0, radius: 14.0}, {length: 40.0}]
+      mu: 0.9
+      lane_width: 6.0
+    speed_kph: 5.0
+    speed_mode: hold
+    steering: {mode: lane}
+    duration: 60.0

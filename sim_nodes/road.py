@@ -1,0 +1,171 @@
+"""The road: lane centreline geometry and surface friction (spec ``models.md`` §7, §9).
+
+A :class:`LanePath` is a densely sampled centreline (x, y, heading, curvature against arc length s)
+built from straight and constant-radius segments, optionally with a lateral offset profile (a lane
+change). :class:`FrictionField` gives μ along the road: a mean per scenario plus a seeded, smooth
+variation defined over **road distance** (not time, so it stays well defined as the truck slows),
+and optionally a different mean on the left and right wheel tracks (split-μ).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A centreline piece: ``length`` in m; ``radius`` in m (0 = straight; > 0 turns left)."""
+
+    length: float
+    radius: float = 0.0
+
+
+class LanePath:
+    """Lane centreline sampled every ``ds`` metres, starting at the origin heading along +x."""
+
+    def __init__(self, segments: Sequence[Segment], ds: float = 0.2,
+                 offset: 'LateralOffset | None' = None) -> None:
+        if not segments:
+            raise ValueError('a path needs at least one segment')
+        s_list, k_list = [0.0], []
+        for seg in segments:
+            if not seg.length > 0:
+                raise ValueError(f'segment length must be positive, got {seg.length}')
+            n = max(1, int(math.ceil(seg.length / ds)))
+            kappa = 0.0 if seg.radius == 0 else 1.0 / seg.radius
+            for _ in range(n):
+                s_list.append(s_list[-1] + seg.length / n)
+                k_list.append(kappa)
+        s = np.array(s_list)
+        kap = np.array(k_list + [k_list[-1]])
+        step = np.diff(s)
+        heading = np.concatenate([[0.0], np.cumsum(kap[:-1] * step)])
+        # Exact integration of a piecewise-constant curvature (arcs and lines).
+        x = np.zeros_like(s)
+        y = np.zeros_like(s)
+        for i in range(len(step)):
+            h0, k, L = heading[i], kap[i], step[i]
+            if abs(k) < 1e-12:
+                x[i + 1] = x[i] + L * math.cos(h0)
+                y[i + 1] = y[i] + L * math.sin(h0)
+            else:
+                x[i + 1] = x[i] + (math.sin(h0 + k * L) - math.sin(h0)) / k
+                y[i + 1] = y[i] - (math.cos(h0 + k * L) - math.cos(h0)) / k
+        if offset is not None:
+            e = offset.offset(s)
+            de = np.gradient(e, s)
+            nx, ny = -np.sin(heading), np.cos(heading)
+            x = x + e * nx
+            y = y + e * ny
+            heading = heading + np.arctan(de)
+            dx, dy = np.gradient(x, s), np.gradient(y, s)
+            ddx, ddy = np.gradient(dx, s), np.gradient(dy, s)
+            kap = (dx * ddy - dy * ddx) / np.maximum((dx * dx + dy * dy) ** 1.5, 1e-12)
+        self.s, self.x, self.y, self.heading, self.curvature = s, x, y, heading, kap
+        self.length = float(s[-1])
+        self._hint = 0
+
+    def point(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, heading, curvature) at arc length ``s`` (clamped to the path), interpolated."""
+        s = min(max(s, 0.0), self.length)
+        i = min(int(np.searchsorted(self.s, s)) - 1, len(self.s) - 2)
+        i = max(i, 0)
+        w = (s - self.s[i]) / (self.s[i + 1] - self.s[i])
+        return (float(self.x[i] + w * (self.x[i + 1] - self.x[i])),
+                float(self.y[i] + w * (self.y[i + 1] - self.y[i])),
+                float(self.heading[i] + w * (self.heading[i + 1] - self.heading[i])),
+                float(self.curvature[i]))
+
+    def project(self, x: float, y: float) -> tuple[float, float]:
+        """Arc length of the closest centreline point and the signed lateral offset (left +), m.
+
+        Searches near the previous answer first (the vehicle moves along the path), then globally.
+        """
+        n = len(self.s)
+        lo = max(0, self._hint - 50)
+        hi = min(n, self._hint + 400)
+        d2 = (self.x[lo:hi] - x) ** 2 + (self.y[lo:hi] - y) ** 2
+        j = int(np.argmin(d2)) + lo
+        if j in (lo, hi - 1) and 0 < j < n - 1:
+            d2 = (self.x - x) ** 2 + (self.y - y) ** 2
+            j = int(np.argmin(d2))
+        self._hint = j
+        # Refine on the neighbouring segment.
+        best_s, best_e, best_d = float(self.s[j]), 0.0, float('inf')
+        for k in (j - 1, j):
+            if k < 0 or k >= n - 1:
+                continue
+            ax, ay = self.x[k], self.y[k]
+            bx, by = self.x[k + 1], self.y[k + 1]
+            vx, vy = bx - ax, by - ay
+            L2 = vx * vx + vy * vy
+            t = min(max(((x - ax) * vx + (y - ay) * vy) / L2, 0.0), 1.0)
+            px, py = ax + t * vx, ay + t * vy
+            dist = (x - px) ** 2 + (y - py) ** 2
+            if dist < best_d:
+                L = math.sqrt(L2)
+                best_d = dist
+                best_s = float(self.s[k] + t * (self.s[k + 1] - self.s[k]))
+                best_e = float((vx * (y - ay) - vy * (x - ax)) / L)
+        return best_s, best_e
+
+
+@dataclass(frozen=True)
+class LateralOffset:
+    """A lane-change path deviation: ``e(s) = amplitude·sin(π (s − start)/length)``, one half sine
+    out and back (positive amplitude = towards the left of the lane), zero outside the window."""
+
+    start: float
+    length: float
+    amplitude: float
+
+    def offset(self, s: np.ndarray) -> np.ndarray:
+        phase = (np.asarray(s, dtype=float) - self.start) / self.length
+        inside = (phase >= 0) & (phase <= 1)
+        return np.where(inside, self.amplitude * np.sin(np.pi * np.clip(phase, 0, 1)), 0.0)
+
+
+class FrictionField:
+    """Surface friction along the road, per wheel track.
+
+    ``mu(s) = mean·(1 + variation(s))`` with ``variation`` a seeded band-limited random profile over
+    distance: Gaussian noise on a ``grid`` (m) filtered by a moving average of ``correlation`` m,
+    scaled to a standard deviation of ``relative_std``. ``split`` gives the right track's mean
+    (``None``: same as the left, i.e. uniform surface).
+    """
+
+    def __init__(self, mean: float, *, relative_std: float = 0.03, correlation: float = 5.0,
+                 length: float = 2000.0, seed: int = 0, split_right_mean: float | None = None,
+                 grid: float = 0.5, start: float = -100.0) -> None:
+        if not 0.0 < mean <= 1.5:
+            raise ValueError(f'mean friction must be in (0, 1.5], got {mean}')
+        self.mean_left = float(mean)
+        self.mean_right = float(mean if split_right_mean is None else split_right_mean)
+        self.grid = grid
+        self.start = start
+        n = int(math.ceil((length - start) / grid)) + 1
+        rng = np.random.default_rng(seed)
+        width = max(1, int(round(correlation / grid)))
+        kernel = np.ones(width) / width
+        profiles = []
+        for _ in range(2):
+            raw = rng.standard_normal(n + width)
+            smooth = np.convolve(raw, kernel, mode='valid')[:n]
+            std = smooth.std()
+            profiles.append(relative_std * smooth / std if std > 0 and relative_std > 0 else 0 * smooth)
+        self._var_left, self._var_right = profiles
+        self._n = n
+
+    def mu(self, s: np.ndarray, side: np.ndarray) -> np.ndarray:
+        """μ at road distances ``s`` (m) on tracks ``side`` (0 left, 1 right); never below 0.05."""
+        idx = (np.asarray(s, dtype=float) - self.start) / self.grid
+        i0 = np.clip(np.floor(idx).astype(int), 0, self._n - 2)
+        w = np.clip(idx - i0, 0.0, 1.0)
+        left = self._var_left[i0] * (1 - w) + self._var_left[i0 + 1] * w
+        right = self._var_right[i0] * (1 - w) + self._var_right[i0 + 1] * w
+        side = np.asarray(side)
+        out = np.where(side == 0, self.mean_left * (1 + left), self.mean_right * (1 + right))
+        return np.maximum(out, 0.05)

@@ -1,0 +1,273 @@
+"""Run a scenario in-process: plant, air brakes and ABS, driver, road and sensors, no ROS.
+
+:func:`simulate` is what ``jackknife sim``, the studies and the tests call. The brake system and
+ABS are stepped directly every plant step; the driver and the sensors run at the driver period
+(100 Hz). The result holds the 100 Hz time series, the sensor frames the observer would receive,
+the events (first steering input, brake application, end of run) and a JSON-able summary.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from jackknife_ros.linear_model import steady_state_gains
+from jackknife_ros.params import VehicleParams, load_vehicle
+from jackknife_ros.sensor_frame import SensorFrame
+from sim_nodes.brake_system import BrakeSystem, load_brake_config
+from sim_nodes.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
+from sim_nodes.plant import TruckPlant
+from sim_nodes.plant_config import PlantConfig, load_plant_config
+from sim_nodes.road import FrictionField, LanePath, LateralOffset, Segment
+from sim_nodes.scenarios import Scenario
+from sim_nodes.sensors import SensorFaults, SensorSuite, sensor_config_from_dict
+
+#: Outcome thresholds (Dunn 2003 Ch. 4 labels, spec §8).
+NEAR_JACKKNIFE_DEG = 15.0
+JACKKNIFE_DEG = 60.0
+#: Tractor heading off the lane direction by more than this for YAW_OUT_TIME is a yaw-out.
+YAW_OUT_DEG = 30.0
+YAW_OUT_TIME = 0.5
+#: Half the rig's overall width, m: a wheel leaves the lane when the axle centre is further out
+#: than lane_width/2 minus this.
+RIG_HALF_WIDTH = 1.3
+
+SERIES = ('X', 'Y', 'yaw', 'hitch_angle', 'hitch_rate', 'speed', 'lateral_velocity', 'yaw_rate',
+          'lateral_accel', 'longitudinal_accel', 'trailer_lateral_accel', 'handwheel', 'steer', 'treadle',
+          'lane_offset', 'trailer_lane_offset', 'path_s', 'heading_error', 'kingpin_load')
+HUB_SERIES = ('chamber_pressure', 'brake_torque', 'omega', 'slip', 'slip_angle', 'mu', 'tire_load',
+              'tire_fx', 'tire_fy')
+
+
+@dataclass
+class SimResult:
+    """A finished run: 100 Hz series (``series[name]``, hub series shaped (n, 10)), sensor frames,
+    events and the summary dictionary."""
+
+    scenario: Scenario
+    seed: int
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    frames: list[SensorFrame]
+    events: dict[str, Any]
+    vehicle: VehicleParams
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def build_path(sc: Scenario) -> LanePath:
+    segs = [Segment(length, radius) for length, radius in sc.road.segments]
+    lc = sc.road.lane_change
+    offset = LateralOffset(*lc) if lc is not None else None
+    return LanePath(segs, offset=offset)
+
+
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+_PEAK_AY_CACHE: dict[tuple, float] = {}
+
+
+def _peak_lateral_accel_time(sc: Scenario, seed: int, fraction: float) -> float:
+    """Phase II timing: when the same run without brakes first reaches ``fraction`` of its peak
+    |lateral acceleration|. Cached per process: brake type and ABS do not matter without braking,
+    so every tractor-off variant of a load/μ pair shares one unbraked run."""
+    key = (sc.vehicle, sc.road, sc.speed, sc.speed_mode, sc.steering, sc.duration, repr(sc.sensors),
+           seed, fraction)
+    if key in _PEAK_AY_CACHE:
+        return _PEAK_AY_CACHE[key]
+    free = simulate(replace(sc, braking=None, name=sc.name + '/unbraked'), seed=seed, record_frames=False)
+    ay = np.abs(free.series['lateral_accel'])
+    # 0.2 s moving average so that a single noisy sample cannot set the trigger.
+    k = 20
+    smooth = np.convolve(ay, np.ones(k) / k, mode='same')
+    peak = float(smooth.max())
+    idx = int(np.argmax(smooth >= fraction * peak))
+    _PEAK_AY_CACHE[key] = float(free.t[idx])
+    return _PEAK_AY_CACHE[key]
+
+
+def _steer_per_curvature(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """What the driver knows of the rig: steady road-wheel steer per unit path curvature, from the
+    linear 5-axle model (u / yaw-rate gain), on a speed grid."""
+    speeds = np.array([0.5, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
+    return speeds, np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+
+
+def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
+             vehicle: VehicleParams | None = None, record_frames: bool = True) -> SimResult:
+    """Run one scenario; deterministic for a given scenario and seed."""
+    cfg = plant_cfg or load_plant_config()
+    p = vehicle or load_vehicle(sc.vehicle)
+    path = build_path(sc)
+    friction = FrictionField(sc.road.mu, relative_std=sc.road.mu_variation,
+                             correlation=sc.road.mu_correlation, seed=seed,
+                             split_right_mean=sc.road.split_mu_right, length=path.length + 200.0)
+    plant = TruckPlant(p, cfg, path, friction, sc.speed)
+    brakes = BrakeSystem(load_brake_config(sc.brakes), p, sc.tractor_abs, sc.trailer_abs, cfg.dt)
+    steer_profile = None
+    if sc.steering.mode == 'open_loop':
+        st = sc.steering
+        steer_profile = SteerProfile(st.kind, st.amplitude, st.start, st.frequency, st.ramp_rate)
+    treadle = None
+    brake_at = None
+    if sc.braking is not None:
+        treadle = TreadleProfile(sc.braking.treadle, sc.braking.ramp_time)
+        if sc.braking.trigger == 'time':
+            brake_at = sc.braking.value
+        elif sc.braking.trigger == 'peak_lateral_accel':
+            brake_at = _peak_lateral_accel_time(sc, seed, sc.braking.value)
+    dcfg = DriverConfig(steering_ratio=p.steering_ratio, handwheel_limit_deg=p.handwheel_limit_deg)
+    driver = Driver(dcfg, path, wheelbase=p.tractor_wheelbase, rear_axle_behind_cg=p.tractor_wheelbase - p.a,
+                    target_speed=sc.speed, speed_mode=sc.speed_mode, steer_profile=steer_profile,
+                    treadle=treadle, steer_per_curvature=_steer_per_curvature(p))
+    sensors = SensorSuite(sensor_config_from_dict(sc.sensors, sc.source), cfg.driver_period, seed + 1000,
+                          p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
+    lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
+
+    n_sub = int(round(cfg.driver_period / cfg.dt))
+    n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
+    R = p.tires.rolling_radius
+    rec = {k: np.full(n_out + 1, np.nan) for k in SERIES}
+    hub = {k: np.full((n_out + 1, 10), np.nan) for k in HUB_SERIES}
+    frames: list[SensorFrame] = []
+    drive = np.zeros(10)
+    ws_abs = np.empty(10)
+    events: dict[str, Any] = {'first_steer_time': None, 'brake_time': None, 'end_reason': 'time',
+                              'contact': False, 'yaw_out_time': None, 'lifted_wheel_time': None}
+    yaw_out_since = None
+    k_last = n_out
+    brake_dist_start = None
+    travelled = 0.0
+    for k in range(n_out + 1):
+        t = k * cfg.driver_period
+        # Brake trigger, evaluated on the driver's clock.
+        if treadle is not None and treadle.applied_at is None:
+            if brake_at is not None and t >= brake_at - 1e-9:
+                treadle.apply_at(t)
+            elif sc.braking.trigger == 'after_steer' and driver.first_steer_time is not None and \
+                    t >= driver.first_steer_time + sc.braking.value - 1e-9:
+                treadle.apply_at(t)
+            if treadle.applied_at is not None:
+                events['brake_time'] = t
+                brake_dist_start = travelled
+        steer, drive_per_hub, treadle_pa = driver.update(t, cfg.driver_period, plant.X, plant.Y, plant.yaw,
+                                                          plant.speed)
+        drive[2:6] = drive_per_hub
+        plant.update_friction(driver.path_s + p.a)
+        s_tr, e_tr = path.project(*plant.trailer_axle_position())
+        heading_error = _wrap(plant.yaw - path.point(driver.path_s)[2])
+        # Record (state at the start of this driver period).
+        rec['X'][k], rec['Y'][k], rec['yaw'][k] = plant.X, plant.Y, plant.yaw
+        rec['hitch_angle'][k], rec['hitch_rate'][k] = plant.hitch_angle, plant.hitch_rate
+        rec['speed'][k], rec['lateral_velocity'][k] = plant.speed, float(plant.y[5])
+        rec['yaw_rate'][k] = plant.yaw_rate
+        rec['lateral_accel'][k], rec['longitudinal_accel'][k] = plant.lateral_accel, plant.longitudinal_accel
+        rec['trailer_lateral_accel'][k] = float(plant.aux[3])
+        rec['handwheel'][k], rec['steer'][k], rec['treadle'][k] = driver.handwheel, steer, treadle_pa
+        rec['lane_offset'][k], rec['trailer_lane_offset'][k] = driver.lane_offset, e_tr
+        rec['path_s'][k], rec['heading_error'][k] = driver.path_s, heading_error
+        rec['kingpin_load'][k] = plant.kingpin_load
+        hub['chamber_pressure'][k] = brakes.chamber_pressure
+        hub['brake_torque'][k] = brakes.torque
+        hub['omega'][k] = plant.omega
+        hub['slip'][k] = plant.aux[26:36]
+        hub['slip_angle'][k] = plant.aux[36:46]
+        hub['mu'][k] = plant.mu
+        hub['tire_load'][k] = plant.load
+        hub['tire_fx'][k] = plant.aux[6:16]
+        hub['tire_fy'][k] = plant.aux[16:26]
+        if record_frames:
+            frames.append(sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
+                                         driver.handwheel, plant.omega * R))
+        if events['lifted_wheel_time'] is None and plant.lifted_wheels().any():
+            events['lifted_wheel_time'] = t
+        # End conditions.
+        if abs(plant.hitch_angle) >= plant.contact_angle:
+            events['end_reason'], events['contact'] = 'contact', True
+            k_last = k
+            break
+        if abs(heading_error) > math.radians(YAW_OUT_DEG):
+            yaw_out_since = t if yaw_out_since is None else yaw_out_since
+            if t - yaw_out_since >= YAW_OUT_TIME and events['yaw_out_time'] is None:
+                events['yaw_out_time'] = yaw_out_since
+        else:
+            yaw_out_since = None
+        if events['brake_time'] is not None and plant.speed < cfg.min_speed:
+            events['end_reason'] = 'stopped'
+            k_last = k
+            break
+        if abs(driver.lane_offset) > 25.0:
+            events['end_reason'] = 'left_road'
+            k_last = k
+            break
+        if k == n_out:
+            break
+        # Inner loop: brakes and plant at the integration step.
+        for _ in range(n_sub):
+            np.copyto(ws_abs, plant.omega)
+            for h_i, t_lost in lost_hubs:
+                if plant.t >= t_lost:
+                    ws_abs[h_i] = np.nan
+            torque = brakes.step(treadle_pa, ws_abs, plant.omega)
+            plant.step(steer, torque, drive)
+        travelled += plant.speed * cfg.driver_period
+    n = k_last + 1
+    series = {k: v[:n] for k, v in rec.items()}
+    series.update({k: v[:n] for k, v in hub.items()})
+    events['first_steer_time'] = driver.first_steer_time
+    events['end_time'] = k_last * cfg.driver_period
+    events['contact_angle_deg'] = math.degrees(plant.contact_angle)
+    events['stopping_distance_m'] = (travelled - brake_dist_start) if (
+        events['end_reason'] == 'stopped' and brake_dist_start is not None) else None
+    events['faults'] = [f.__dict__ if hasattr(f, '__dict__') else str(f) for f in brakes.faults]
+    res = SimResult(scenario=sc, seed=seed, t=np.arange(n) * cfg.driver_period, series=series,
+                    frames=frames[:n], events=events, vehicle=p)
+    res.summary = summarise(res)
+    return res
+
+
+def summarise(res: SimResult) -> dict[str, Any]:
+    """The numbers ``jackknife sim --json`` prints."""
+    s, ev, sc = res.series, res.events, res.scenario
+    gamma = np.degrees(s['hitch_angle'])
+    max_abs_hitch = float(np.nanmax(np.abs(gamma)))
+    max_yaw = float(np.nanmax(np.abs(np.degrees(s['yaw_rate']))))
+    if max_abs_hitch > JACKKNIFE_DEG or ev['contact'] or ev['yaw_out_time'] is not None:
+        outcome = 'jackknife'
+    elif max_abs_hitch > NEAR_JACKKNIFE_DEG:
+        outcome = 'near_jackknife'
+    else:
+        outcome = 'stable'
+    # Which unit lost control: the tractor rotating into the trailer makes γ more negative in a
+    # left turn (tractor jackknife); the trailer swinging out makes it positive (trailer swing).
+    turn_sign = 1.0 if any(r > 0 for _, r in sc.road.segments) else -1.0
+    g_turn = gamma * turn_sign
+    limit = sc.road.lane_width / 2 - RIG_HALF_WIDTH
+    max_off = float(np.nanmax(np.abs(s['lane_offset'])))
+    max_off_tr = float(np.nanmax(np.abs(s['trailer_lane_offset'])))
+    instability = 'none'
+    if outcome != 'stable':
+        instability = 'tractor_jackknife' if -np.nanmin(g_turn) >= np.nanmax(g_turn) else 'trailer_swing'
+    elif max_off > limit and np.nanmax(s['lane_offset'] * -turn_sign) > limit:
+        instability = 'plough_out'
+    return {
+        'scenario': sc.name, 'seed': res.seed, 'vehicle': res.vehicle.name, 'brakes': sc.brakes,
+        'tractor_abs': sc.tractor_abs, 'trailer_abs': sc.trailer_abs, 'mu': sc.road.mu,
+        'entry_speed_kph': sc.speed * 3.6,
+        'max_yaw_rate_deg_s': max_yaw,
+        'max_abs_hitch_deg': max_abs_hitch,
+        'outcome': outcome,
+        'instability': instability,
+        'lane_excursion': bool(max_off > limit or max_off_tr > limit),
+        'max_lane_offset_m': max(max_off, max_off_tr),
+        'stopping_distance_m': ev['stopping_distance_m'],
+        'duration_s': float(res.t[-1]),
+        'end_reason': ev['end_reason'],
+        'brake_time_s': ev['brake_time'],
+        'first_steer_time_s': ev['first_steer_time'],
+        'final_speed_kph': float(s['speed'][-1] * 3.6),
+        'lifted_wheel_time_s': ev['lifted_wheel_time'],
+    }
