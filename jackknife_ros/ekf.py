@@ -1,0 +1,1345 @@
+"""Hitch-angle observer: extended Kalman filter on the nonlinear 4-state model (spec ``models.md`` §3, §8).
+
+One class, :class:`HitchObserver`, is what the live ROS node, bag replay and the studies call:
+``step(frame: SensorFrame) -> ObserverOutput`` once per sensor sample (100 Hz nominal, ``dt`` from
+the frame times). It never raises on bad input; everything it could not use is in the output's
+``status`` flags and ``mode``.
+
+Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
+------------------------------------------------------------------------------
+* States ``x = [v, r, q, γ]`` (tractor lateral velocity, yaw rate, hitch rate, hitch angle).
+* Prediction: fixed-step RK4 of :class:`~jackknife_ros.observer_model.ObserverModel` (sub-stepped so
+  that no step exceeds ``max_step``), covariance ``P ← Φ P Φᵀ + Q_c h`` with the second-order
+  transition ``Φ = I + J h + (J h)²/2`` from the analytic Jacobian ``J`` at the predicted state.
+* Inputs: road-wheel steer = hand-wheel angle / steering ratio; forward speed = the fastest tractor
+  axle's mean wheel speed, rate-limited around the integrated longitudinal acceleration (so a locked
+  or spinning axle does not drag it); per-axle longitudinal slip from the wheel speeds, corrected for
+  the turn, select-low per axle (spec §2); the trailer axles' slips from the trailer wheel speeds when
+  the trailer ABS publishes them, else free rolling (flagged).
+* Tire loads: quasi-static pitch and roll transfer from the low-passed measured accelerations
+  (:func:`jackknife_ros.load_transfer.tire_loads`) instead of the source's hand-tuned scale factors.
+* Measurements: tractor yaw rate and lateral acceleration ``Ay = v̇ + u r``, processed one at a
+  time (their cross-correlation in the source's R is 1 %, dropped), each gated on its normalised
+  innovation squared (NIS) and applied with the Joseph form, evaluated as the rank-one product
+  ``(I − k hᵀ) P (I − k hᵀ)ᵀ + k R kᵀ`` and symmetrised; P is checked positive definite (LDLᵀ) every
+  step and repaired (flagged) if rounding ever breaks that.
+* Below ``kinematic_speed_enter`` the dynamic model is not valid (its slip angles divide by ``u``):
+  the hitch angle then follows the no-slip kinematic hitch model driven by the measured yaw rate, and
+  the mode says ``kinematic``. Above ``kinematic_speed_exit`` the EKF resumes from that state.
+* Divergence: non-finite state or covariance, a sustained high NIS, or a run of consecutive gate
+  rejections re-initialise the filter with a diagnostic.
+
+The model's hot path is written out in scalar Python here (``_Kernel``): with four states numpy's
+per-call overhead is larger than the arithmetic. ``test_ekf_model.py`` checks it against
+:class:`~jackknife_ros.observer_model.ObserverModel` to rounding.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
+from jackknife_ros.load_transfer import tire_loads
+from jackknife_ros.observer_model import ObserverModel
+from jackknife_ros.params import ConfigError, VehicleParams
+from jackknife_ros.paths import resolve_config
+from jackknife_ros.sensor_frame import SensorFrame
+from jackknife_ros.tire import DERATE_C1, DERATE_C2, DERATE_C3, MU_REF
+from jackknife_ros.warning import JackknifeWarning, WarningConfig, WarningLevel, warning_config_from_mapping
+from jackknife_ros.yamlio import YamlError, read_yaml
+
+_atan = math.atan
+_sin = math.sin
+_cos = math.cos
+_exp = math.exp
+_isfinite = math.isfinite
+_nan = math.nan
+_inf = math.inf
+_RAD = math.pi / 180.0
+
+STATE_NAMES = ('v', 'r', 'q', 'gamma')
+
+
+# ==================================================================================================
+# Status
+# ==================================================================================================
+class ObserverStatus(enum.IntFlag):
+    """Per-step status bits of :class:`ObserverOutput` (several may be set at once)."""
+
+    NONE = 0
+    NOT_INITIALISED = enum.auto()         # no valid forward speed seen yet: no estimate
+    TIME_INVALID = enum.auto()            # frame time non-finite or not advancing: frame ignored
+    TIME_GAP = enum.auto()                # gap longer than max_gap: filter re-initialised
+    YAW_RATE_MISSING = enum.auto()        # nan / inf / absent
+    YAW_RATE_STALE = enum.auto()          # older than max_age, or stamped in the future
+    YAW_RATE_OUT_OF_RANGE = enum.auto()
+    YAW_RATE_REJECTED = enum.auto()       # failed the NIS gate (outlier)
+    LATERAL_ACCEL_MISSING = enum.auto()
+    LATERAL_ACCEL_STALE = enum.auto()
+    LATERAL_ACCEL_OUT_OF_RANGE = enum.auto()
+    LATERAL_ACCEL_REJECTED = enum.auto()
+    LONGITUDINAL_ACCEL_INVALID = enum.auto()  # loads / speed use the last good value
+    STEER_HELD = enum.auto()              # steer invalid or stale: last good value held
+    STEER_LOST = enum.auto()              # no valid steer for longer than steer_hold_time
+    SPEED_DEAD_RECKONING = enum.auto()    # no usable wheel speed: speed integrated from ax (or held)
+    SPEED_LOST = enum.auto()              # dead reckoning for longer than speed_hold_time
+    WHEEL_SPEED_PARTIAL = enum.auto()     # some expected hub speeds invalid
+    TRAILER_SLIP_UNKNOWN = enum.auto()    # no trailer wheel speeds: trailer axles assumed free rolling
+    PREDICT_ONLY = enum.auto()            # no measurement used this step
+    LOW_SPEED_KINEMATIC = enum.auto()     # kinematic hitch model (below the dynamic model's speed)
+    STANDSTILL = enum.auto()
+    GYRO_BIAS_LEARNING = enum.auto()      # at standstill, gyro bias being learned
+    REINITIALISED = enum.auto()           # see ObserverOutput.diagnostic
+    DIVERGENCE = enum.auto()              # divergence detected this step (then re-initialised)
+    COVARIANCE_REPAIRED = enum.auto()     # P was not positive definite and was repaired
+    COVARIANCE_CAPPED = enum.auto()       # a standard deviation reached its configured maximum
+    WARNING_DISARMED = enum.auto()        # below the warning's arming speed
+    INTERNAL_ERROR = enum.auto()          # an unexpected exception was caught (see diagnostic)
+
+
+def status_names(status: int) -> tuple[str, ...]:
+    """Names of the bits set in ``status``."""
+    return tuple(m.name for m in ObserverStatus if m.value and status & m.value)
+
+
+_MEAS_FLAGS = {
+    'yaw_rate': (ObserverStatus.YAW_RATE_MISSING, ObserverStatus.YAW_RATE_STALE,
+                 ObserverStatus.YAW_RATE_OUT_OF_RANGE),
+    'lateral_accel': (ObserverStatus.LATERAL_ACCEL_MISSING, ObserverStatus.LATERAL_ACCEL_STALE,
+                      ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE),
+}
+
+
+# ==================================================================================================
+# Configuration
+# ==================================================================================================
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Observer tuning (SI units). ``config/observer.yaml`` documents every value and its origin."""
+
+    vehicle: str = 'half_gvw'
+    friction: float = 0.55
+    # model
+    max_step: float = 0.01
+    load_transfer: bool = True
+    accel_filter_time_constant: float = 0.1
+    load_refresh_accel_step: float = 0.05
+    # EKF
+    initial_state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    initial_std: tuple[float, float, float, float] = (0.3, 0.03, 0.03, 0.05)
+    process_noise_density: tuple[float, float, float, float] = (0.02, 1e-3, 2e-3, 1e-6)
+    yaw_rate_std: float = 0.006
+    lateral_accel_std: float = 0.15
+    pseudo_measurements: bool = False
+    pseudo_hitch_rate_std: float = 0.7115
+    pseudo_hitch_angle_std: float = 0.7115
+    gate_nis: float = 10.83
+    max_std: tuple[float, float, float, float] = (3.0, 0.5, 0.5, 0.35)
+    # inputs
+    max_age: float = 0.05
+    future_tolerance: float = 0.005
+    yaw_rate_limit: float = 3.0
+    lateral_accel_limit: float = 15.0
+    longitudinal_accel_limit: float = 15.0
+    wheel_speed_limit: float = 60.0
+    handwheel_limit_margin: float = 1.1
+    steer_hold_time: float = 0.5
+    speed_hold_time: float = 1.0
+    speed_accel_margin: float = 1.5
+    max_speed_rise: float = 3.0
+    max_speed_fall: float = 10.0
+    slip_min_speed: float = 1.0
+    use_trailer_wheel_speeds: bool = True
+    # time
+    max_gap: float = 0.5
+    # kinematic mode
+    kinematic_speed_enter: float = 2.5
+    kinematic_speed_exit: float = 3.5
+    standstill_speed: float = 0.3
+    kinematic_hitch_noise_density: float = 1e-5
+    kinematic_initial_hitch_angle_std: float = 0.35
+    # gyro bias learning at standstill
+    gyro_bias_learning: bool = True
+    gyro_bias_standstill_time: float = 1.0
+    gyro_bias_time_constant: float = 3.0
+    gyro_bias_limit: float = 0.05
+    # divergence
+    nis_time_constant: float = 1.0
+    nis_divergence_level: float = 8.0
+    nis_divergence_time: float = 1.0
+    max_consecutive_rejections: int = 30
+    divergence_grace_time: float = 1.0
+    # prediction for the warning
+    prediction_step: float = 0.05
+    slip_prediction_time_constant: float = 0.15
+    warning: WarningConfig = field(default_factory=WarningConfig)
+    source: str = '<defaults>'
+
+    def validate(self) -> None:
+        src = self.source
+        for f in fields(self):
+            name = f.name
+            v = getattr(self, name)
+            if name in ('vehicle', 'source', 'warning') or isinstance(v, bool):
+                continue
+            vals = v if isinstance(v, tuple) else (v,)
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                    raise ConfigError(src, name, f'must be finite numbers, got {v!r}')
+            if name == 'initial_state':
+                continue
+            if any(x < 0 for x in vals):
+                raise ConfigError(src, name, f'must be non-negative, got {v!r}')
+        positive = ('max_step', 'yaw_rate_std', 'lateral_accel_std', 'gate_nis', 'max_age',
+                    'wheel_speed_limit', 'yaw_rate_limit', 'lateral_accel_limit', 'max_gap',
+                    'kinematic_speed_enter', 'prediction_step', 'nis_time_constant', 'friction',
+                    'pseudo_hitch_rate_std', 'pseudo_hitch_angle_std', 'gyro_bias_time_constant',
+                    'handwheel_limit_margin', 'max_consecutive_rejections')
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ConfigError(src, name, f'must be positive, got {getattr(self, name)!r}')
+        for name in ('initial_std', 'max_std'):
+            if any(x <= 0 for x in getattr(self, name)):
+                raise ConfigError(src, name, 'every standard deviation must be positive')
+        if any(m < s for m, s in zip(self.max_std, self.initial_std)):
+            raise ConfigError(src, 'max_std', 'must be ≥ initial_std for every state')
+        if self.kinematic_speed_exit <= self.kinematic_speed_enter:
+            raise ConfigError(src, 'kinematic_speed_exit', 'must exceed kinematic_speed_enter (hysteresis)')
+        if self.standstill_speed >= self.kinematic_speed_enter:
+            raise ConfigError(src, 'standstill_speed', 'must be below kinematic_speed_enter')
+        if self.max_step > self.max_gap:
+            raise ConfigError(src, 'max_step', 'must not exceed max_gap')
+        self.warning.validate(src)
+
+
+# YAML layout: section -> {yaml key: (field name, kind)}. Kinds: num, int, bool, vec4, str.
+_YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
+    '': {'vehicle': ('vehicle', 'str'), 'friction_mu': ('friction', 'num')},
+    'model': {'max_step': ('max_step', 'num'), 'load_transfer': ('load_transfer', 'bool'),
+              'accel_filter_time_constant': ('accel_filter_time_constant', 'num'),
+              'load_refresh_accel_step': ('load_refresh_accel_step', 'num')},
+    'ekf': {'initial_state': ('initial_state', 'vec4'), 'initial_std': ('initial_std', 'vec4'),
+            'process_noise_density': ('process_noise_density', 'vec4'),
+            'yaw_rate_std': ('yaw_rate_std', 'num'), 'lateral_accel_std': ('lateral_accel_std', 'num'),
+            'pseudo_measurements': ('pseudo_measurements', 'bool'),
+            'pseudo_hitch_rate_std': ('pseudo_hitch_rate_std', 'num'),
+            'pseudo_hitch_angle_std': ('pseudo_hitch_angle_std', 'num'),
+            'gate_nis': ('gate_nis', 'num'), 'max_std': ('max_std', 'vec4')},
+    'inputs': {k: (k, 'bool' if k == 'use_trailer_wheel_speeds' else 'num') for k in (
+        'max_age', 'future_tolerance', 'yaw_rate_limit', 'lateral_accel_limit',
+        'longitudinal_accel_limit', 'wheel_speed_limit', 'handwheel_limit_margin', 'steer_hold_time',
+        'speed_hold_time', 'speed_accel_margin', 'max_speed_rise', 'max_speed_fall', 'slip_min_speed',
+        'use_trailer_wheel_speeds')},
+    'time': {'max_gap': ('max_gap', 'num')},
+    'kinematic': {'speed_enter': ('kinematic_speed_enter', 'num'),
+                  'speed_exit': ('kinematic_speed_exit', 'num'),
+                  'standstill_speed': ('standstill_speed', 'num'),
+                  'hitch_angle_noise_density': ('kinematic_hitch_noise_density', 'num'),
+                  'initial_hitch_angle_std': ('kinematic_initial_hitch_angle_std', 'num')},
+    'gyro_bias': {'learn_at_standstill': ('gyro_bias_learning', 'bool'),
+                  'standstill_time': ('gyro_bias_standstill_time', 'num'),
+                  'time_constant': ('gyro_bias_time_constant', 'num'),
+                  'limit': ('gyro_bias_limit', 'num')},
+    'divergence': {'nis_time_constant': ('nis_time_constant', 'num'),
+                   'nis_level': ('nis_divergence_level', 'num'),
+                   'nis_time': ('nis_divergence_time', 'num'),
+                   'max_consecutive_rejections': ('max_consecutive_rejections', 'int'),
+                   'grace_time': ('divergence_grace_time', 'num')},
+    'prediction': {'step': ('prediction_step', 'num'),
+                   'slip_time_constant': ('slip_prediction_time_constant', 'num')},
+}
+
+
+def _yaml_value(src: str, key: str, kind: str, v: Any) -> Any:
+    if kind == 'bool':
+        if not isinstance(v, bool):
+            raise ConfigError(src, key, f'must be true or false, got {v!r}')
+        return v
+    if kind == 'str':
+        if not isinstance(v, str) or not v:
+            raise ConfigError(src, key, f'must be a non-empty string, got {v!r}')
+        return v
+    if kind == 'int':
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(src, key, f'must be an integer, got {v!r}')
+        return v
+    if kind == 'vec4':
+        if not isinstance(v, (list, tuple)) or len(v) != 4:
+            raise ConfigError(src, key, f'must be a list of 4 numbers [v, r, q, gamma], got {v!r}')
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
+                raise ConfigError(src, f'{key}[{i}]', f'must be a finite number, got {x!r}')
+            out.append(float(x))
+        return tuple(out)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise ConfigError(src, key, f'must be a finite number, got {v!r}')
+    return float(v)
+
+
+def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>') -> ObserverConfig:
+    """Build and validate an :class:`ObserverConfig` from a mapping laid out like ``observer.yaml``."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, '<root>', 'must be a mapping of sections')
+    kw: dict[str, Any] = {}
+    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'description'}
+    for top, v in data.items():
+        if top in _YAML_LAYOUT['']:
+            name, kind = _YAML_LAYOUT[''][top]
+            kw[name] = _yaml_value(source, top, kind, v)
+        elif top == 'description':
+            continue
+        elif top == 'warning':
+            kw['warning'] = warning_config_from_mapping(v, source)
+        elif top in _YAML_LAYOUT:
+            if not isinstance(v, Mapping):
+                raise ConfigError(source, top, f'must be a mapping, got {type(v).__name__}')
+            layout = _YAML_LAYOUT[top]
+            for k, val in v.items():
+                if k not in layout:
+                    raise ConfigError(source, f'{top}.{k}',
+                                      f'unknown key (allowed: {", ".join(sorted(layout))})')
+                name, kind = layout[k]
+                kw[name] = _yaml_value(source, f'{top}.{k}', kind, val)
+        else:
+            allowed = sorted(sections | set(_YAML_LAYOUT['']))
+            raise ConfigError(source, str(top), f'unknown key (allowed: {", ".join(allowed)})')
+    cfg = ObserverConfig(source=source, **kw)
+    cfg.validate()
+    return cfg
+
+
+def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:
+    """Load ``config/observer.yaml`` (or a given file); errors name the file, key and problem."""
+    p = resolve_config(path)
+    src = str(p)
+    try:
+        data = read_yaml(p)
+    except YamlError as exc:
+        raise ConfigError(src, '<file>', str(exc).split(': ', 1)[-1]) from None
+    return observer_config_from_mapping(data if data is not None else {}, src)
+
+
+# ==================================================================================================
+# Model kernel (scalar, fused)
+# ==================================================================================================
+class _Kernel:
+    """Scalar evaluation of the :class:`ObserverModel` right-hand side for ten tire groups (one per
+    side of each axle), with the tire coefficients passed as a flat tuple
+    ``(A, B, B(1−E), C, E) × 10`` in the order axle 1 L, axle 1 R, …, axle 5 R."""
+
+    __slots__ = ('geom', 'P', 'w')
+
+    def __init__(self, params: VehicleParams) -> None:
+        L = AxleLayout.five_axle(params)
+        Minv = np.linalg.inv(mass_matrix(L)[:3, :3])
+        Pm = Minv @ force_lever_matrix(L)
+        wv = Minv @ centripetal_column(L)[:3]
+        p = params
+        self.geom = (p.a, p.l2, p.l3, p.h + p.f1, p.h + p.f2, p.f1, p.f2)
+        self.P = tuple(float(v) for v in Pm.ravel())   # 3×5 row-major
+        self.w = tuple(float(v) for v in wv)
+
+    def forces(self, v: float, r: float, q: float, g: float, delta: float, u: float,
+               G: tuple) -> tuple[float, float, float, float, float]:
+        a, l2, l3, H4, H5, f1, f2 = self.geom
+        iu = 1.0 / u
+        al0 = delta - (v + a * r) * iu
+        al1 = (l2 * r - v) * iu
+        al2 = (l3 * r - v) * iu
+        al3 = g - (v - H4 * r - f1 * q) * iu
+        al4 = g - (v - H5 * r - f2 * q) * iu
+        (A0, B0, D0, C0, E0, A1, B1, D1, C1, E1, A2, B2, D2, C2, E2, A3, B3, D3, C3, E3,
+         A4, B4, D4, C4, E4, A5, B5, D5, C5, E5, A6, B6, D6, C6, E6, A7, B7, D7, C7, E7,
+         A8, B8, D8, C8, E8, A9, B9, D9, C9, E9) = G
+        atan, sin = _atan, _sin
+        return (-(A0 * sin(C0 * atan(D0 * al0 + E0 * atan(B0 * al0)))
+                  + A1 * sin(C1 * atan(D1 * al0 + E1 * atan(B1 * al0)))),
+                -(A2 * sin(C2 * atan(D2 * al1 + E2 * atan(B2 * al1)))
+                  + A3 * sin(C3 * atan(D3 * al1 + E3 * atan(B3 * al1)))),
+                -(A4 * sin(C4 * atan(D4 * al2 + E4 * atan(B4 * al2)))
+                  + A5 * sin(C5 * atan(D5 * al2 + E5 * atan(B5 * al2)))),
+                -(A6 * sin(C6 * atan(D6 * al3 + E6 * atan(B6 * al3)))
+                  + A7 * sin(C7 * atan(D7 * al3 + E7 * atan(B7 * al3)))),
+                -(A8 * sin(C8 * atan(D8 * al4 + E8 * atan(B8 * al4)))
+                  + A9 * sin(C9 * atan(D9 * al4 + E9 * atan(B9 * al4)))))
+
+    def f(self, v: float, r: float, q: float, g: float, delta: float, u: float,
+          G: tuple) -> tuple[float, float, float, float]:
+        """``ẋ`` as a 4-tuple."""
+        F0, F1, F2, F3, F4 = self.forces(v, r, q, g, delta, u, G)
+        p00, p01, p02, p03, p04, p10, p11, p12, p13, p14, p20, p21, p22, p23, p24 = self.P
+        w0, w1, w2 = self.w
+        ur = u * r
+        return (p00 * F0 + p01 * F1 + p02 * F2 + p03 * F3 + p04 * F4 - w0 * ur,
+                p10 * F0 + p11 * F1 + p12 * F2 + p13 * F3 + p14 * F4 - w1 * ur,
+                p20 * F0 + p21 * F1 + p22 * F2 + p23 * F3 + p24 * F4 - w2 * ur,
+                q)
+
+    def f_jac(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple):
+        """``(ẋ[0:3], J[0:3] flat (12), F (5), dF/dα (5))``; row 3 of J is ``[0, 0, 1, 0]``."""
+        a, l2, l3, H4, H5, f1, f2 = self.geom
+        iu = 1.0 / u
+        al = (delta - (v + a * r) * iu, (l2 * r - v) * iu, (l3 * r - v) * iu,
+              g - (v - H4 * r - f1 * q) * iu, g - (v - H5 * r - f2 * q) * iu)
+        F = [0.0, 0.0, 0.0, 0.0, 0.0]
+        dF = [0.0, 0.0, 0.0, 0.0, 0.0]
+        atan, sin, cos = _atan, _sin, _cos
+        for k in range(10):
+            A, B, D, C, E = G[5 * k:5 * k + 5]
+            i = k >> 1
+            x = al[i]
+            ba = B * x
+            z = D * x + E * atan(ba)
+            phi = C * atan(z)
+            F[i] -= A * sin(phi)
+            dF[i] -= A * C * cos(phi) * (D + E * B / (1.0 + ba * ba)) / (1.0 + z * z)
+        F0, F1, F2, F3, F4 = F
+        d0, d1, d2, d3, d4 = dF
+        P = self.P
+        w = self.w
+        ur = u * r
+        xd = []
+        J = []
+        for k in range(3):
+            p0, p1, p2, p3, p4 = P[5 * k:5 * k + 5]
+            xd.append(p0 * F0 + p1 * F1 + p2 * F2 + p3 * F3 + p4 * F4 - w[k] * ur)
+            g0, g1, g2, g3, g4 = p0 * d0, p1 * d1, p2 * d2, p3 * d3, p4 * d4
+            J.append(-(g0 + g1 + g2 + g3 + g4) * iu)
+            J.append((-a * g0 + l2 * g1 + l3 * g2 + H4 * g3 + H5 * g4) * iu - w[k] * u)
+            J.append((f1 * g3 + f2 * g4) * iu)
+            J.append(g3 + g4)
+        return xd, J, F, dF
+
+    def rk4(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple,
+            h: float) -> tuple[float, float, float, float]:
+        f = self.f
+        k1 = f(v, r, q, g, delta, u, G)
+        hh = 0.5 * h
+        k2 = f(v + hh * k1[0], r + hh * k1[1], q + hh * k1[2], g + hh * k1[3], delta, u, G)
+        k3 = f(v + hh * k2[0], r + hh * k2[1], q + hh * k2[2], g + hh * k2[3], delta, u, G)
+        k4 = f(v + h * k3[0], r + h * k3[1], q + h * k3[2], g + h * k3[3], delta, u, G)
+        h6 = h / 6.0
+        return (v + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
+                r + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
+                q + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
+                g + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]))
+
+
+def slip_derating_scalar(kappa: float) -> float:
+    """Eq. 5.89 for one slip ratio (same as :func:`jackknife_ros.tire.slip_derating`)."""
+    k = -abs(kappa)
+    if k < -1.0:
+        k = -1.0
+    return DERATE_C1 + DERATE_C2 * _exp(DERATE_C3 * k)
+
+
+class TireCoefficientCache:
+    """Shape coefficients of the ten tire groups at the current loads, refreshed only when the
+    filtered accelerations that set the loads have moved by more than ``accel_step`` (m/s²); the
+    amplitudes then scale with the per-axle slip derating and the friction ratio every call.
+
+    A 0.05 m/s² change in lateral acceleration moves about 0.3 % of an axle's load from one side to
+    the other, so the refresh threshold changes the forces by far less than the load model's own
+    uncertainty, and saves the numpy evaluation of the Magic-Formula cubics on most steps.
+    """
+
+    def __init__(self, params: VehicleParams, accel_step: float, load_transfer: bool) -> None:
+        self.params = params
+        self.model = ObserverModel(params)
+        self.accel_step = accel_step
+        self.load_transfer = load_transfer
+        self._ax = _nan
+        self._ay = _nan
+        self._base: tuple = ()
+        self.side_loads = np.zeros((5, 2))
+        self.refreshes = 0
+
+    def _refresh(self, ax: float, ay: float) -> None:
+        if self.load_transfer:
+            side = tire_loads(self.params, ax, ay).side
+        else:
+            side = np.repeat(np.asarray(self.params.static_axle_loads, dtype=float)[:, None] * 0.5, 2, axis=1)
+        c = self.model.prepare(side, 0.0, MU_REF)
+        base = []
+        for A, B, C, E in zip(c.A, c.B, c.C, c.E):
+            base.append((A, B, B * (1.0 - E), C, E))
+        self._base = tuple(base)
+        self.side_loads = side
+        self._ax, self._ay = ax, ay
+        self.refreshes += 1
+
+    def coefficients(self, ax: float, ay: float, kappa: Sequence[float], mu: float) -> tuple:
+        """Flat coefficient tuple for :class:`_Kernel` at filtered accelerations ``ax, ay`` (m/s²),
+        per-axle slips ``kappa`` (5) and friction ``mu``."""
+        if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
+            self._refresh(ax, ay)
+        ratio = mu / MU_REF
+        s = [slip_derating_scalar(k) * ratio for k in kappa]
+        out = []
+        for j, (A, B, D, C, E) in enumerate(self._base):
+            out += (A * s[j >> 1], B, D, C, E)
+        return tuple(out)
+
+
+# ==================================================================================================
+# Input conditioning (shared with the baselines)
+# ==================================================================================================
+@dataclass
+class ConditionedInputs:
+    """What one frame gives the estimators after validation (SI; ``nan`` = not usable)."""
+
+    t: float = _nan
+    dt: float = _nan
+    steer: float = 0.0                 # road-wheel steer, rad (held if invalid)
+    speed: float = _nan                # tractor forward speed, m/s
+    kappa: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    yaw_rate: float = _nan             # bias-corrected gyro, rad/s, nan if not usable
+    lateral_accel: float = _nan        # m/s², nan if not usable
+    longitudinal_accel: float = _nan   # m/s², nan if not usable
+    ax_filtered: float = 0.0
+    ay_filtered: float = 0.0
+    new_yaw_rate: bool = False         # a fresh sample (not the one used last step)
+    new_lateral_accel: bool = False
+    status: int = 0
+
+
+_STEER_FLAGS = ObserverStatus.STEER_HELD | ObserverStatus.STEER_LOST
+
+
+class InputConditioner:
+    """Validates a :class:`SensorFrame` and derives steer, speed, slips and filtered accelerations.
+
+    Also learns the gyro bias at standstill (all wheel speeds ~0 for ``gyro_bias_standstill_time``).
+    """
+
+    def __init__(self, params: VehicleParams, config: ObserverConfig) -> None:
+        self.params = params
+        self.config = config
+        tr = params.tires
+        self._y = (0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
+                   0.5 * tr.track_dual, 0.5 * tr.track_dual)
+        self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
+        self.reset()
+
+    def reset(self) -> None:
+        self.t = _nan
+        self.speed = _nan
+        self.steer = 0.0
+        self.steer_time = _nan
+        self.speed_time = _nan
+        self.ax_f = 0.0
+        self.ay_f = 0.0
+        self.ax_last = _nan
+        self.gyro_bias = 0.0
+        self.standstill_since = _nan
+        self._last_stamp = {'yaw_rate': _nan, 'lateral_accel': _nan}
+
+    # ----------------------------------------------------------------------------------------------
+    def _fresh(self, stamp: Any, t: float) -> bool:
+        try:
+            s = float(stamp)
+        except (TypeError, ValueError):
+            return False
+        if not _isfinite(s):
+            return True   # no stamp given: the value is taken as of the frame time
+        c = self.config
+        return t - c.max_age <= s <= t + c.future_tolerance
+
+    def _measurement(self, name: str, value: Any, stamp: Any, limit: float, t: float,
+                     out: ConditionedInputs) -> float:
+        missing, stale, out_of_range = _MEAS_FLAGS[name]
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            x = _nan
+        if not _isfinite(x):
+            out.status |= missing
+            return _nan
+        if not self._fresh(stamp, t):
+            out.status |= stale
+            return _nan
+        if abs(x) > limit:
+            out.status |= out_of_range
+            return _nan
+        return x
+
+    def process(self, frame: Any, t: float, dt: float, state_r: float, state_q: float,
+                state_gamma: float) -> ConditionedInputs:
+        """Condition one frame taken at time ``t`` (already validated), ``dt`` after the previous
+        one (nan on the first). ``state_*`` are the current estimates (used for the turn correction
+        of the wheel slips and as fallbacks)."""
+        c = self.config
+        p = self.params
+        out = ConditionedInputs(t=t, dt=dt)
+        g = getattr
+        imu_stamp = g(frame, 'imu_stamp', _nan)
+
+        # --- IMU ----------------------------------------------------------------------------------
+        r = self._measurement('yaw_rate', g(frame, 'yaw_rate', _nan), imu_stamp, c.yaw_rate_limit, t, out)
+        ay = self._measurement('lateral_accel', g(frame, 'lateral_accel', _nan), imu_stamp,
+                               c.lateral_accel_limit, t, out)
+        try:
+            ax = float(g(frame, 'longitudinal_accel', _nan))
+        except (TypeError, ValueError):
+            ax = _nan
+        if not (_isfinite(ax) and abs(ax) <= c.longitudinal_accel_limit and self._fresh(imu_stamp, t)):
+            ax = _nan
+            out.status |= ObserverStatus.LONGITUDINAL_ACCEL_INVALID
+        try:
+            stamp = float(imu_stamp)
+        except (TypeError, ValueError):
+            stamp = _nan
+        for name, val in (('yaw_rate', r), ('lateral_accel', ay)):
+            new = _isfinite(val) and not (_isfinite(stamp) and stamp == self._last_stamp[name])
+            if new:
+                self._last_stamp[name] = stamp
+            setattr(out, 'new_' + name, new)
+
+        # --- steer ---------------------------------------------------------------------------------
+        try:
+            hw = float(g(frame, 'handwheel_angle', _nan))
+        except (TypeError, ValueError):
+            hw = _nan
+        if _isfinite(hw) and abs(hw) <= self._hw_limit and self._fresh(g(frame, 'steering_stamp', _nan), t):
+            self.steer = hw / p.steering_ratio
+            self.steer_time = t
+        else:
+            out.status |= ObserverStatus.STEER_HELD
+            if not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
+                out.status |= ObserverStatus.STEER_LOST
+        out.steer = self.steer
+
+        # --- wheel speeds -> speed, slips ----------------------------------------------------------
+        ws = g(frame, 'wheel_speed', None)
+        try:
+            w = [float(x) for x in ws] if ws is not None else []
+        except (TypeError, ValueError):
+            w = []
+        if len(w) != 10:
+            w = [_nan] * 10
+        if not self._fresh(g(frame, 'wheel_speed_stamp', _nan), t):
+            w = [_nan] * 10
+        lim = c.wheel_speed_limit
+        w = [x if (_isfinite(x) and 0.0 <= x <= lim) else _nan for x in w]
+        r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
+        # Axle speeds of the tractor: the mean of both sides is the axle's forward speed in a turn;
+        # one side alone is corrected by the yaw rate.
+        cand = _nan
+        n_ok = 0
+        for i in range(3):
+            wl, wr = w[2 * i], w[2 * i + 1]
+            y = self._y[i]
+            if _isfinite(wl) and _isfinite(wr):
+                s = 0.5 * (wl + wr)
+            elif _isfinite(wl):
+                s = wl + y * r_turn
+            elif _isfinite(wr):
+                s = wr - y * r_turn
+            else:
+                continue
+            n_ok += 1
+            if not s <= cand:     # also true while cand is nan
+                cand = s
+        u_prev = self.speed
+        if _isfinite(dt) and _isfinite(u_prev):
+            if _isfinite(ax):
+                lo = u_prev + (ax - c.speed_accel_margin) * dt
+                hi = u_prev + min(ax + c.speed_accel_margin, c.max_speed_rise) * dt
+                dr = u_prev + ax * dt
+            else:
+                lo = u_prev - c.max_speed_fall * dt
+                hi = u_prev + c.max_speed_rise * dt
+                dr = u_prev
+            if _isfinite(cand):
+                # Wheels slower than the accelerometer allows: they are slipping, dead-reckon instead.
+                u = dr if cand < lo else (hi if cand > hi else cand)
+                self.speed_time = t
+            else:
+                u = dr
+                out.status |= ObserverStatus.SPEED_DEAD_RECKONING
+                if not (_isfinite(self.speed_time) and t - self.speed_time <= c.speed_hold_time):
+                    out.status |= ObserverStatus.SPEED_LOST
+        elif _isfinite(cand):
+            u = cand
+            self.speed_time = t
+        else:
+            u = u_prev
+            out.status |= ObserverStatus.SPEED_DEAD_RECKONING | ObserverStatus.SPEED_LOST
+        if _isfinite(u) and u < 0.0:
+            u = 0.0
+        self.speed = u
+        out.speed = u
+
+        # Slips, select-low per axle (spec §2).
+        kap = [_nan] * 5
+        if _isfinite(u) and u >= c.slip_min_speed:
+            cg = _cos(state_gamma) if _isfinite(state_gamma) else 1.0
+            r2 = r_turn + (state_q if _isfinite(state_q) else 0.0)
+            for i in range(5):
+                if i >= 3 and not c.use_trailer_wheel_speeds:
+                    continue
+                y = self._y[i]
+                if i < 3:
+                    vl, vr = u - y * r_turn, u + y * r_turn
+                else:
+                    ut = u * cg
+                    vl, vr = ut - y * r2, ut + y * r2
+                ks = []
+                if _isfinite(w[2 * i]) and vl > 0.5:
+                    ks.append((w[2 * i] - vl) / vl)
+                if _isfinite(w[2 * i + 1]) and vr > 0.5:
+                    ks.append((w[2 * i + 1] - vr) / vr)
+                if ks:
+                    k = min(ks)
+                    kap[i] = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)
+        # Axles of a tandem share their ABS modulator: one sensed axle stands for both.
+        for a_, b_ in ((1, 2), (2, 1), (3, 4), (4, 3)):
+            if not _isfinite(kap[a_]) and _isfinite(kap[b_]):
+                kap[a_] = kap[b_]
+        if _isfinite(u) and u >= c.slip_min_speed:
+            if not (_isfinite(kap[3]) and _isfinite(kap[4])):
+                out.status |= ObserverStatus.TRAILER_SLIP_UNKNOWN
+            if n_ok < 3 and not (_isfinite(kap[0]) and _isfinite(kap[1])):
+                out.status |= ObserverStatus.WHEEL_SPEED_PARTIAL
+        out.kappa = tuple(k if _isfinite(k) else 0.0 for k in kap)
+
+        # --- filtered accelerations for the loads, standstill and gyro bias -----------------------
+        if _isfinite(dt) and dt > 0:
+            a = dt / (c.accel_filter_time_constant + dt)
+        else:
+            a = 1.0
+        if _isfinite(ax):
+            self.ax_f += a * (ax - self.ax_f)
+        if _isfinite(ay):
+            self.ay_f += a * (ay - self.ay_f)
+        out.ax_filtered = self.ax_f
+        out.ay_filtered = self.ay_f
+        out.longitudinal_accel = ax
+        out.lateral_accel = ay
+
+        valid_w = [x for x in w if _isfinite(x)]
+        still = bool(valid_w) and max(valid_w) < 0.05
+        if still:
+            if not _isfinite(self.standstill_since):
+                self.standstill_since = t
+            out.status |= ObserverStatus.STANDSTILL
+            if (c.gyro_bias_learning and _isfinite(r) and _isfinite(dt)
+                    and t - self.standstill_since >= c.gyro_bias_standstill_time):
+                b = self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias)
+                self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
+                out.status |= ObserverStatus.GYRO_BIAS_LEARNING
+        else:
+            self.standstill_since = _nan
+        out.yaw_rate = r - self.gyro_bias if _isfinite(r) else _nan
+        self.t = t
+        return out
+
+
+# ==================================================================================================
+# Output
+# ==================================================================================================
+@dataclass(slots=True)
+class ObserverOutput:
+    """One observer step. Angles rad, rates rad/s, forces N (ISO), ``nan`` where not available."""
+
+    t: float
+    hitch_angle: float
+    hitch_rate: float
+    hitch_angle_std: float
+    hitch_rate_std: float
+    lateral_velocity: float
+    yaw_rate_est: float
+    hitch_accel: float
+    speed: float
+    steer: float
+    tire_forces: tuple[float, float, float, float, float]
+    nis: float                      # Σ normalised innovations² of the measurements tried (nan if none)
+    nis_dof: int                    # how many measurements that sum covers
+    status: int                     # ObserverStatus bits
+    mode: str                       # 'dynamic' | 'predict_only' | 'kinematic' | 'uninitialised'
+    warning: WarningLevel
+    time_to_limit: float            # predicted time to leave the safe box, s (inf: not diverging)
+    diagnostic: str = ''
+
+    @property
+    def status_names(self) -> tuple[str, ...]:
+        return status_names(self.status)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain, JSON-able mapping (non-finite floats become ``None``)."""
+        def fl(x: float) -> float | None:
+            return float(x) if _isfinite(x) else None
+        return {'t': fl(self.t), 'hitch_angle': fl(self.hitch_angle), 'hitch_rate': fl(self.hitch_rate),
+                'hitch_angle_std': fl(self.hitch_angle_std), 'hitch_rate_std': fl(self.hitch_rate_std),
+                'lateral_velocity': fl(self.lateral_velocity), 'yaw_rate_est': fl(self.yaw_rate_est),
+                'hitch_accel': fl(self.hitch_accel), 'speed': fl(self.speed), 'steer': fl(self.steer),
+                'tire_forces': [fl(f) for f in self.tire_forces], 'nis': fl(self.nis),
+                'nis_dof': self.nis_dof, 'status': int(self.status), 'status_names': list(self.status_names),
+                'mode': self.mode, 'warning': self.warning.name, 'time_to_limit': fl(self.time_to_limit),
+                'diagnostic': self.diagnostic}
+
+
+_NAN5 = (_nan,) * 5
+
+
+# ==================================================================================================
+# Observer
+# ==================================================================================================
+class HitchObserver:
+    """Hitch-angle EKF plus jackknife warning for one vehicle.
+
+    Parameters
+    ----------
+    vehicle : the vehicle the observer assumes (it may differ from the real one).
+    config : tuning; :func:`load_observer_config` reads ``config/observer.yaml``.
+    """
+
+    def __init__(self, vehicle: VehicleParams, config: ObserverConfig | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = config or ObserverConfig()
+        self.config.validate()
+        c = self.config
+        self.kernel = _Kernel(vehicle)
+        self.tires = TireCoefficientCache(vehicle, c.load_refresh_accel_step, c.load_transfer)
+        self.inputs = InputConditioner(vehicle, c)
+        self.warning = JackknifeWarning(c.warning)
+        self.friction = c.friction
+        p = vehicle
+        self._bt = p.tractor_wheelbase
+        self._e = p.tractor_wheelbase - p.c          # kingpin lead over the drive tandem centre
+        self._ft = p.trailer_wheelbase
+        self._v_lever = p.tractor_wheelbase - p.a    # CG ahead of the tandem centre
+        self._qc = tuple(c.process_noise_density)
+        self._p0 = tuple(s * s for s in c.initial_std)
+        self._pmax = tuple(s * s for s in c.max_std)
+        self.reset()
+
+    # ----------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget everything: back to the state before the first frame."""
+        self.inputs.reset()
+        self.warning.reset()
+        self.x = tuple(self.config.initial_state)
+        self.P = self._diag(self._p0)
+        self.t = _nan
+        self.mode = 'uninitialised'
+        self.initialised = False
+        self.kinematic = False
+        self.reinit_count = 0
+        self.last_reinit_reason = ''
+        self._nis_avg = 0.0
+        self._nis_high_since = _nan
+        self._consecutive_rejections = 0
+        self._grace_until = _nan
+        self._kappa_f = (0.0,) * 5
+        self._last_output: ObserverOutput | None = None
+
+    def set_friction(self, mu: float) -> None:
+        """Set the surface friction the model assumes (e.g. from a friction estimate). Ignores
+        non-finite or non-positive values."""
+        try:
+            m = float(mu)
+        except (TypeError, ValueError):
+            return
+        if _isfinite(m) and m > 0:
+            self.friction = m
+
+    @staticmethod
+    def _diag(d: Sequence[float]) -> tuple:
+        return (d[0], 0.0, 0.0, 0.0, d[1], 0.0, 0.0, d[2], 0.0, d[3])
+
+    # ----------------------------------------------------------------------------------------------
+    def step(self, frame: SensorFrame) -> ObserverOutput:
+        """Process one frame; never raises (an unexpected internal error is reported, the filter
+        re-initialised, and the output flagged ``INTERNAL_ERROR``)."""
+        try:
+            return self._step(frame)
+        except Exception as exc:  # noqa: BLE001 - an on-vehicle component must keep running
+            msg = f'internal error: {type(exc).__name__}: {exc}'
+            try:
+                t = float(getattr(frame, 't', _nan))
+            except (TypeError, ValueError):
+                t = _nan
+            self._reinitialise(msg)
+            out = self._make_output(t, ObserverStatus.INTERNAL_ERROR | ObserverStatus.REINITIALISED,
+                                    _nan, 0, _NAN5, _nan, _nan, 0.0, msg)
+            return out
+
+    def _step(self, frame: Any) -> ObserverOutput:
+        c = self.config
+        status = 0
+        diag = ''
+        try:
+            t = float(getattr(frame, 't'))
+        except (AttributeError, TypeError, ValueError):
+            t = _nan
+        if not _isfinite(t) or (_isfinite(self.t) and t <= self.t):
+            return self._repeat_output(t, ObserverStatus.TIME_INVALID,
+                                       'frame time not finite or not advancing: frame ignored')
+        dt = t - self.t if _isfinite(self.t) else _nan
+        if _isfinite(dt) and dt > c.max_gap:
+            diag = f'time gap of {dt:.3f} s (> max_gap {c.max_gap:g} s): re-initialised'
+            self._reinitialise(diag)
+            status |= ObserverStatus.TIME_GAP | ObserverStatus.REINITIALISED
+            dt = _nan
+        x = self.x
+        inp = self.inputs.process(frame, t, dt, x[1], x[2], x[3])
+        status |= inp.status
+        self.t = t
+        u = inp.speed
+        if not _isfinite(u):
+            self.mode = 'uninitialised'
+            return self._make_output(t, status | ObserverStatus.NOT_INITIALISED, _nan, 0, _NAN5, u,
+                                     inp.steer, 0.0, diag)
+        if not self.initialised:
+            self.initialised = True
+            dt = _nan
+            self.kinematic = u < c.kinematic_speed_exit
+            self.x = tuple(c.initial_state)
+            p0 = list(self._p0)
+            if self.kinematic:
+                # Powered up slowly: the articulation can be anything the yard left it at.
+                p0[3] = c.kinematic_initial_hitch_angle_std ** 2
+            self.P = self._diag(p0)
+        if status & ObserverStatus.TIME_GAP:
+            # Restart from what this frame says (yaw rate, speed) rather than the stale state.
+            self._reinitialise(diag, inp, count=False)
+
+        # --- mode selection with hysteresis ------------------------------------------------------
+        if self.kinematic and u > c.kinematic_speed_exit:
+            self._leave_kinematic(inp)
+        elif not self.kinematic and u < c.kinematic_speed_enter:
+            self.kinematic = True
+
+        # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it).
+        if _isfinite(dt):
+            a = dt / (c.slip_prediction_time_constant + dt)
+            self._kappa_f = tuple(kf + a * (k - kf) for kf, k in zip(self._kappa_f, inp.kappa))
+        else:
+            self._kappa_f = inp.kappa
+
+        if self.kinematic:
+            status |= ObserverStatus.LOW_SPEED_KINEMATIC
+            forces, hitch_accel = self._kinematic_step(inp, dt)
+            self.mode = 'kinematic'
+            nis, dof = _nan, 0
+        else:
+            G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
+            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt, G)
+            status |= st
+            if why:
+                diag = f'divergence: {why}: re-initialised'
+                status |= ObserverStatus.REINITIALISED | ObserverStatus.DIVERGENCE
+        return self._make_output(t, status, nis, dof, forces, u, inp.steer, hitch_accel, diag, inp)
+
+    # ----------------------------------------------------------------------------------------------
+    def _ekf_step(self, inp: ConditionedInputs, dt: float, G: tuple):
+        c = self.config
+        K = self.kernel
+        u = inp.speed
+        delta = inp.steer
+        status = 0
+        v, r, q, g = self.x
+        P = self.P
+        qc = self._qc
+        if _isfinite(dt) and dt > 0:
+            n = max(1, math.ceil(dt / c.max_step - 1e-9))
+            h = dt / n
+            for _ in range(n):
+                v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
+                xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
+                P = _propagate(P, J, h, qc)
+        else:
+            xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
+        x = (v, r, q, g)
+        # Measurement model at the prediction: yaw rate, Ay = v̇ + u r (H from the Jacobian).
+        nis_sum = 0.0
+        dof = 0
+        used = 0
+        rejected = 0
+        x0 = x
+        if inp.new_yaw_rate:
+            z = inp.yaw_rate
+            H = (0.0, 1.0, 0.0, 0.0)
+            pred = r + 0.0  # h(x) at the prediction, shifted below by earlier updates (none yet)
+            x, P, nis, ok = _scalar_update(x, P, H, z - pred, c.yaw_rate_std ** 2, c.gate_nis)
+            nis_sum += nis
+            dof += 1
+            if ok:
+                used += 1
+            else:
+                rejected += 1
+                status |= ObserverStatus.YAW_RATE_REJECTED
+        if inp.new_lateral_accel:
+            H = (J[0], J[1] + u, J[2], J[3])
+            pred = xd[0] + u * r + sum(Hi * (xi - x0i) for Hi, xi, x0i in zip(H, x, x0))
+            x, P, nis, ok = _scalar_update(x, P, H, inp.lateral_accel - pred, c.lateral_accel_std ** 2,
+                                           c.gate_nis)
+            nis_sum += nis
+            dof += 1
+            if ok:
+                used += 1
+            else:
+                rejected += 1
+                status |= ObserverStatus.LATERAL_ACCEL_REJECTED
+        if c.pseudo_measurements and dof:
+            # Source (Dunn 2003 §6): zero pseudo-measurements of q and γ with a large variance.
+            for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):
+                H = tuple(1.0 if i == idx else 0.0 for i in range(4))
+                x, P, _, _ = _scalar_update(x, P, H, -x[idx], std * std, _inf)
+        if used == 0:
+            status |= ObserverStatus.PREDICT_ONLY
+            self.mode = 'predict_only'
+        else:
+            self.mode = 'dynamic'
+
+        # Covariance health: symmetric by construction; positive definite checked (LDLᵀ).
+        if not _ldl_positive(P):
+            P = _repair(P, self._p0)
+            status |= ObserverStatus.COVARIANCE_REPAIRED
+        P, capped = _cap(P, self._pmax)
+        if capped:
+            status |= ObserverStatus.COVARIANCE_CAPPED
+        self.x = x
+        self.P = P
+
+        # Divergence monitors.
+        diverged = ''
+        if not all(_isfinite(xi) for xi in x) or not all(_isfinite(pi) for pi in P):
+            diverged = 'non-finite state or covariance'
+        in_grace = _isfinite(self._grace_until) and inp.t < self._grace_until
+        if dof:
+            a = (dt / (c.nis_time_constant + dt)) if _isfinite(dt) and dt > 0 else 1.0
+            self._nis_avg += a * (nis_sum / dof - self._nis_avg)
+            if used:
+                self._consecutive_rejections = 0
+            elif rejected:
+                self._consecutive_rejections += 1
+        if not in_grace and not diverged:
+            if self._nis_avg > c.nis_divergence_level:
+                if not _isfinite(self._nis_high_since):
+                    self._nis_high_since = inp.t
+                elif inp.t - self._nis_high_since >= c.nis_divergence_time:
+                    diverged = (f'sustained NIS: mean {self._nis_avg:.1f} per measurement for '
+                                f'{inp.t - self._nis_high_since:.2f} s')
+            else:
+                self._nis_high_since = _nan
+            if self._consecutive_rejections >= c.max_consecutive_rejections:
+                diverged = f'{self._consecutive_rejections} consecutive measurement steps rejected by the gate'
+        if diverged:
+            self._reinitialise(diverged, inp)
+            x = self.x
+            xd, J, F, dF = K.f_jac(*x, delta, u, G)
+            return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
+
+        # Outputs at the posterior, first order about the prediction.
+        dx = [xi - x0i for xi, x0i in zip(x, x0)]
+        hitch_accel = xd[2] + J[8] * dx[0] + J[9] * dx[1] + J[10] * dx[2] + J[11] * dx[3]
+        a_, l2, l3, H4, H5, f1, f2 = K.geom
+        iu = 1.0 / u
+        dal = (-(dx[0] + a_ * dx[1]) * iu, (l2 * dx[1] - dx[0]) * iu, (l3 * dx[1] - dx[0]) * iu,
+               dx[3] - (dx[0] - H4 * dx[1] - f1 * dx[2]) * iu, dx[3] - (dx[0] - H5 * dx[1] - f2 * dx[2]) * iu)
+        forces = tuple(Fi + dFi * da for Fi, dFi, da in zip(F, dF, dal))
+        return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
+
+    # ----------------------------------------------------------------------------------------------
+    def _kinematic_rates(self, g: float, r: float, u: float) -> tuple[float, float, float]:
+        """Hitch rate of the no-slip rig and its partial derivatives by γ and r."""
+        e, ft = self._e, self._ft
+        cg, sg = _cos(g), _sin(g)
+        q = (-u * sg + e * r * cg) / ft - r
+        return q, (-u * cg - e * r * sg) / ft, e * cg / ft - 1.0
+
+    def _kinematic_step(self, inp: ConditionedInputs, dt: float):
+        c = self.config
+        u = inp.speed
+        r = inp.yaw_rate
+        r_var = c.yaw_rate_std ** 2
+        if not _isfinite(r):
+            # No gyro: the no-slip tractor turns at u·tan(δ)/wheelbase.
+            r = u * math.tan(inp.steer) / self._bt
+            r_var = (0.1 * r) ** 2 + r_var
+        if u < c.standstill_speed:
+            r = 0.0   # a rolling-without-slip rig cannot yaw without moving
+        g = self.x[3]
+        pgg = self.P[9]
+        if _isfinite(dt) and dt > 0:
+            q1, a1, b1 = self._kinematic_rates(g, r, u)
+            # RK2 (midpoint) is plenty for this slow, stable scalar equation.
+            gm = g + 0.5 * dt * q1
+            qm, am, bm = self._kinematic_rates(gm, r, u)
+            g = g + dt * qm
+            phi = _exp(am * dt)
+            pgg = phi * phi * pgg + (c.kinematic_hitch_noise_density + bm * bm * r_var * dt) * dt
+        g = max(-math.pi, min(math.pi, g))
+        q, dq_dg, dq_dr = self._kinematic_rates(g, r, u)
+        pgg = min(pgg, self._pmax[3])
+        v = self._v_lever * r
+        self.x = (v, r, q, g)
+        pqq = dq_dg * dq_dg * pgg + dq_dr * dq_dr * r_var
+        self.P = (self._v_lever ** 2 * r_var, 0.0, 0.0, 0.0, r_var, 0.0, 0.0, pqq + 1e-12,
+                  dq_dg * pgg, pgg)
+        # ∂q/∂γ·q: the hitch acceleration of the kinematic model with r and u held.
+        return _NAN5, dq_dg * q
+
+    def _leave_kinematic(self, inp: ConditionedInputs) -> None:
+        v, r, q, g = self.x
+        p0 = self._p0
+        self.x = (v, r if _isfinite(r) else 0.0, q, g)
+        self.P = (p0[0], 0.0, 0.0, 0.0, p0[1], 0.0, 0.0, p0[2], 0.0, self.P[9])
+        self.kinematic = False
+
+    def _reinitialise(self, reason: str, inp: ConditionedInputs | None = None, count: bool = True) -> None:
+        """Restart the filter from what the measurements say, with the initial covariance."""
+        c = self.config
+        r = inp.yaw_rate if inp is not None and _isfinite(inp.yaw_rate) else 0.0
+        u = inp.speed if inp is not None and _isfinite(inp.speed) else _nan
+        if _isfinite(u) and u > 0.1:
+            # Steady no-slip articulation for this yaw rate and speed (small angles).
+            g = max(-0.5, min(0.5, -(self._ft - self._e) * r / u))
+        else:
+            g = self.x[3] if _isfinite(self.x[3]) else 0.0
+        self.x = (self._v_lever * r, r, 0.0, g)
+        self.P = self._diag(self._p0)
+        self._nis_avg = 0.0
+        self._nis_high_since = _nan
+        self._consecutive_rejections = 0
+        self._grace_until = (inp.t + c.divergence_grace_time) if inp is not None else _nan
+        if count:
+            self.reinit_count += 1
+            self.last_reinit_reason = reason
+
+    # ----------------------------------------------------------------------------------------------
+    def _predict_time_to_limit(self, horizon: float, G: tuple, delta: float, u: float, ax: float) -> float:
+        """Integrate the model forward from the estimate with steer held, speed following the
+        measured longitudinal acceleration and the low-passed slips; time to leave the box."""
+        wc = self.config.warning
+        gl, ql = wc.hitch_angle_limit, wc.hitch_rate_limit
+        K = self.kernel
+        v, r, q, g = self.x
+        if abs(g) > gl or abs(q) > ql:
+            return 0.0
+        h = self.config.prediction_step
+        t = 0.0
+        umin = self.config.kinematic_speed_enter
+        while t < horizon - 1e-9:
+            v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
+            t += h
+            if not (_isfinite(g) and _isfinite(q)):
+                return _inf
+            if abs(g) > gl or abs(q) > ql:
+                return t
+            u = max(umin, u + ax * h)
+        return _inf
+
+    def _make_output(self, t: float, status: int, nis: float, dof: int, forces: tuple, u: float,
+                     steer: float, hitch_accel: float, diag: str,
+                     inp: ConditionedInputs | None = None) -> ObserverOutput:
+        wc = self.config.warning
+        if self.initialised and not (status & ObserverStatus.NOT_INITIALISED):
+            v, r, q, g = self.x
+            P = self.P
+            gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
+            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & ObserverStatus.INTERNAL_ERROR)
+            predictor = None
+            if inp is not None and not self.kinematic and wc.prediction == 'model':
+                kf = self._kappa_f
+                mu = self.friction
+                ax = inp.ax_filtered
+
+                def predictor(horizon: float, _inp=inp, _kf=kf, _mu=mu, _ax=ax, _u=u) -> float:
+                    G = self.tires.coefficients(_inp.ax_filtered, _inp.ay_filtered, _kf, _mu)
+                    return self._predict_time_to_limit(horizon, G, _inp.steer, _u, min(_ax, 0.0))
+            level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
+            if not self.warning.armed:
+                status |= ObserverStatus.WARNING_DISARMED
+            ttl = self.warning.time_to_limit
+        else:
+            v = r = q = g = gstd = qstd = _nan
+            level = self.warning.level
+            ttl = _inf
+        out = ObserverOutput(t=t, hitch_angle=g, hitch_rate=q, hitch_angle_std=gstd, hitch_rate_std=qstd,
+                             lateral_velocity=v, yaw_rate_est=r, hitch_accel=hitch_accel, speed=u,
+                             steer=steer, tire_forces=forces, nis=nis, nis_dof=dof, status=int(status),
+                             mode=self.mode, warning=level, time_to_limit=ttl, diagnostic=diag)
+        self._last_output = out
+        return out
+
+    def _repeat_output(self, t: float, status: int, diag: str) -> ObserverOutput:
+        last = self._last_output
+        if last is None:
+            return ObserverOutput(t=t, hitch_angle=_nan, hitch_rate=_nan, hitch_angle_std=_nan,
+                                  hitch_rate_std=_nan, lateral_velocity=_nan, yaw_rate_est=_nan,
+                                  hitch_accel=_nan, speed=_nan, steer=_nan, tire_forces=_NAN5, nis=_nan,
+                                  nis_dof=0, status=int(status | ObserverStatus.NOT_INITIALISED),
+                                  mode='uninitialised', warning=self.warning.level, time_to_limit=_inf,
+                                  diagnostic=diag)
+        return replace(last, t=t, status=int(status | (last.status & ObserverStatus.NOT_INITIALISED)),
+                       nis=_nan, nis_dof=0, diagnostic=diag)
+
+    # ----------------------------------------------------------------------------------------------
+    @property
+    def covariance(self) -> np.ndarray:
+        """Current 4×4 covariance of ``[v, r, q, γ]``."""
+        return _full(self.P)
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array(self.x, dtype=float)
+
+
+# ==================================================================================================
+# Scalar 4×4 algebra on the upper triangle (p00 p01 p02 p03 p11 p12 p13 p22 p23 p33)
+# ==================================================================================================
+def _full(P: Sequence[float]) -> np.ndarray:
+    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
+    return np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
+
+
+def _propagate(P: tuple, J: Sequence[float], h: float, qc: Sequence[float]) -> tuple:
+    """``Φ P Φᵀ + Q_c h`` with ``Φ = I + A + A²/2``, ``A = J h``; rows 0–2 of ``J`` given (12),
+    row 3 is ``[0, 0, 1, 0]``."""
+    a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23 = [j * h for j in J]
+    # A² (row 3 of A is [0, 0, h, 0]).
+    s00 = a00 * a00 + a01 * a10 + a02 * a20
+    s01 = a00 * a01 + a01 * a11 + a02 * a21
+    s02 = a00 * a02 + a01 * a12 + a02 * a22 + a03 * h
+    s03 = a00 * a03 + a01 * a13 + a02 * a23
+    s10 = a10 * a00 + a11 * a10 + a12 * a20
+    s11 = a10 * a01 + a11 * a11 + a12 * a21
+    s12 = a10 * a02 + a11 * a12 + a12 * a22 + a13 * h
+    s13 = a10 * a03 + a11 * a13 + a12 * a23
+    s20 = a20 * a00 + a21 * a10 + a22 * a20
+    s21 = a20 * a01 + a21 * a11 + a22 * a21
+    s22 = a20 * a02 + a21 * a12 + a22 * a22 + a23 * h
+    s23 = a20 * a03 + a21 * a13 + a22 * a23
+    f00, f01, f02, f03 = 1.0 + a00 + 0.5 * s00, a01 + 0.5 * s01, a02 + 0.5 * s02, a03 + 0.5 * s03
+    f10, f11, f12, f13 = a10 + 0.5 * s10, 1.0 + a11 + 0.5 * s11, a12 + 0.5 * s12, a13 + 0.5 * s13
+    f20, f21, f22, f23 = a20 + 0.5 * s20, a21 + 0.5 * s21, 1.0 + a22 + 0.5 * s22, a23 + 0.5 * s23
+    hh = 0.5 * h
+    f30, f31, f32, f33 = hh * a20, hh * a21, h + hh * a22, 1.0 + hh * a23
+    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
+    # M = Φ P
+    m00 = f00 * p00 + f01 * p01 + f02 * p02 + f03 * p03
+    m01 = f00 * p01 + f01 * p11 + f02 * p12 + f03 * p13
+    m02 = f00 * p02 + f01 * p12 + f02 * p22 + f03 * p23
+    m03 = f00 * p03 + f01 * p13 + f02 * p23 + f03 * p33
+    m10 = f10 * p00 + f11 * p01 + f12 * p02 + f13 * p03
+    m11 = f10 * p01 + f11 * p11 + f12 * p12 + f13 * p13
+    m12 = f10 * p02 + f11 * p12 + f12 * p22 + f13 * p23
+    m13 = f10 * p03 + f11 * p13 + f12 * p23 + f13 * p33
+    m20 = f20 * p00 + f21 * p01 + f22 * p02 + f23 * p03
+    m21 = f20 * p01 + f21 * p11 + f22 * p12 + f23 * p13
+    m22 = f20 * p02 + f21 * p12 + f22 * p22 + f23 * p23
+    m23 = f20 * p03 + f21 * p13 + f22 * p23 + f23 * p33
+    m30 = f30 * p00 + f31 * p01 + f32 * p02 + f33 * p03
+    m31 = f30 * p01 + f31 * p11 + f32 * p12 + f33 * p13
+    m32 = f30 * p02 + f31 * p12 + f32 * p22 + f33 * p23
+    m33 = f30 * p03 + f31 * p13 + f32 * p23 + f33 * p33
+    q0, q1, q2, q3 = qc
+    return (m00 * f00 + m01 * f01 + m02 * f02 + m03 * f03 + q0 * h,
+            m00 * f10 + m01 * f11 + m02 * f12 + m03 * f13,
+            m00 * f20 + m01 * f21 + m02 * f22 + m03 * f23,
+            m00 * f30 + m01 * f31 + m02 * f32 + m03 * f33,
+            m10 * f10 + m11 * f11 + m12 * f12 + m13 * f13 + q1 * h,
+            m10 * f20 + m11 * f21 + m12 * f22 + m13 * f23,
+            m10 * f30 + m11 * f31 + m12 * f32 + m13 * f33,
+            m20 * f20 + m21 * f21 + m22 * f22 + m23 * f23 + q2 * h,
+            m20 * f30 + m21 * f31 + m22 * f32 + m23 * f33,
+            m30 * f30 + m31 * f31 + m32 * f32 + m33 * f33 + q3 * h)
+
+
+def _scalar_update(x: tuple, P: tuple, H: Sequence[float], innovation: float, R: float,
+                   gate: float) -> tuple[tuple, tuple, float, bool]:
+    """One scalar measurement, Joseph form ``(I − k hᵀ) P (I − k hᵀ)ᵀ + k R kᵀ``.
+
+    Returns ``(x, P, nis, accepted)``; a measurement whose NIS exceeds ``gate`` leaves x and P as
+    they were.
+    """
+    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
+    h0, h1, h2, h3 = H
+    b0 = p00 * h0 + p01 * h1 + p02 * h2 + p03 * h3
+    b1 = p01 * h0 + p11 * h1 + p12 * h2 + p13 * h3
+    b2 = p02 * h0 + p12 * h1 + p22 * h2 + p23 * h3
+    b3 = p03 * h0 + p13 * h1 + p23 * h2 + p33 * h3
+    S = h0 * b0 + h1 * b1 + h2 * b2 + h3 * b3 + R
+    if not (S > 0.0 and _isfinite(innovation)):
+        return x, P, _nan, False
+    nis = innovation * innovation / S
+    if nis > gate:
+        return x, P, nis, False
+    k0, k1, k2, k3 = b0 / S, b1 / S, b2 / S, b3 / S
+    # T = (I − k hᵀ) P = P − k bᵀ (full 4×4), c = T h, P' = T − c kᵀ + R k kᵀ.
+    t00, t01, t02, t03 = p00 - k0 * b0, p01 - k0 * b1, p02 - k0 * b2, p03 - k0 * b3
+    t10, t11, t12, t13 = p01 - k1 * b0, p11 - k1 * b1, p12 - k1 * b2, p13 - k1 * b3
+    t20, t21, t22, t23 = p02 - k2 * b0, p12 - k2 * b1, p22 - k2 * b2, p23 - k2 * b3
+    t30, t31, t32, t33 = p03 - k3 * b0, p13 - k3 * b1, p23 - k3 * b2, p33 - k3 * b3
+    c0 = t00 * h0 + t01 * h1 + t02 * h2 + t03 * h3
+    c1 = t10 * h0 + t11 * h1 + t12 * h2 + t13 * h3
+    c2 = t20 * h0 + t21 * h1 + t22 * h2 + t23 * h3
+    c3 = t30 * h0 + t31 * h1 + t32 * h2 + t33 * h3
+    Rk0, Rk1, Rk2, Rk3 = R * k0, R * k1, R * k2, R * k3
+    # Symmetrise: average the (i, j) and (j, i) entries of T − c kᵀ.
+    newP = (t00 - c0 * k0 + Rk0 * k0,
+            0.5 * (t01 - c0 * k1 + t10 - c1 * k0) + Rk0 * k1,
+            0.5 * (t02 - c0 * k2 + t20 - c2 * k0) + Rk0 * k2,
+            0.5 * (t03 - c0 * k3 + t30 - c3 * k0) + Rk0 * k3,
+            t11 - c1 * k1 + Rk1 * k1,
+            0.5 * (t12 - c1 * k2 + t21 - c2 * k1) + Rk1 * k2,
+            0.5 * (t13 - c1 * k3 + t31 - c3 * k1) + Rk1 * k3,
+            t22 - c2 * k2 + Rk2 * k2,
+            0.5 * (t23 - c2 * k3 + t32 - c3 * k2) + Rk2 * k3,
+            t33 - c3 * k3 + Rk3 * k3)
+    x0, x1, x2, x3 = x
+    return (x0 + k0 * innovation, x1 + k1 * innovation, x2 + k2 * innovation, x3 + k3 * innovation), newP, nis, True
+
+
+def _ldl_positive(P: tuple) -> bool:
+    """True if the symmetric P is positive definite (LDLᵀ pivots all positive and finite)."""
+    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
+    d0 = p00
+    if not d0 > 0.0:
+        return False
+    l10, l20, l30 = p01 / d0, p02 / d0, p03 / d0
+    d1 = p11 - l10 * p01
+    if not d1 > 1e-15 * p11:
+        return False
+    e21 = p12 - l20 * p01
+    e31 = p13 - l30 * p01
+    l21, l31 = e21 / d1, e31 / d1
+    d2 = p22 - l20 * p02 - l21 * e21
+    if not d2 > 1e-15 * p22:
+        return False
+    e32 = p23 - l30 * p02 - l31 * e21
+    l32 = e32 / d2
+    d3 = p33 - l30 * p03 - l31 * e31 - l32 * e32
+    return d3 > 1e-15 * p33 and _isfinite(d3)
+
+
+def _repair(P: tuple, floor: Sequence[float]) -> tuple:
+    """Nearest-ish positive definite matrix: clip the eigenvalues of the symmetric part at a small
+    fraction of the initial variances; reset to the initial covariance if P is not finite."""
+    M = _full(P)
+    if not np.all(np.isfinite(M)):
+        return HitchObserver._diag(floor)
+    w, V = np.linalg.eigh(0.5 * (M + M.T))
+    eps = 1e-9 * min(floor)
+    w = np.maximum(w, eps)
+    R = (V * w) @ V.T
+    return (R[0, 0], R[0, 1], R[0, 2], R[0, 3], R[1, 1], R[1, 2], R[1, 3], R[2, 2], R[2, 3], R[3, 3])
+
+
+def _cap(P: tuple, pmax: Sequence[float]) -> tuple[tuple, bool]:
+    """Scale rows and columns so that no variance exceeds its maximum (keeps P positive definite)."""
+    d = (P[0], P[4], P[7], P[9])
+    if all(di <= mi for di, mi in zip(d, pmax)):
+        return P, False
+    s = [math.sqrt(mi / di) if di > mi else 1.0 for di, mi in zip(d, pmax)]
+    idx = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
+    return tuple(p * s[i] * s[j] for p, (i, j) in zip(P, idx)), True
