@@ -310,8 +310,18 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
             allowed = sorted(sections | set(_YAML_LAYOUT['']))
             raise ConfigError(source, str(top), f'unknown key (allowed: {", ".join(allowed)})')
     cfg = ObserverConfig(source=source, **kw)
-    cfg.validate()
+    try:
+        cfg.validate()
+    except ConfigError as exc:
+        # validate() speaks in field names; the user edits YAML keys.
+        raise ConfigError(source, _YAML_KEY_OF_FIELD.get(exc.key, exc.key), exc.problem) from None
     return cfg
+
+
+#: ObserverConfig field name -> its dotted key in observer.yaml (for error messages).
+_YAML_KEY_OF_FIELD: dict[str, str] = {
+    name: (f'{sec}.{key}' if sec else key)
+    for sec, layout in _YAML_LAYOUT.items() for key, (name, _kind) in layout.items()}
 
 
 def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:

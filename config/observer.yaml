@@ -1,0 +1,176 @@
+# Hitch-angle observer (EKF) and jackknife warning: tuning for jackknife_ros.ekf.HitchObserver.
+#
+# Read by jackknife_ros.ekf.load_observer_config('observer'). Every key is optional (a missing key
+# takes the default in ObserverConfig / WarningConfig, which equals the value below); an unknown
+# key, a wrong type or an inconsistent value is a ConfigError naming this file and the key.
+# Units are SI (m, s, rad, m/s, m/s²) unless the key name says otherwise (_deg, _deg_s).
+#
+# Source: Dunn 2003 Ch. 6 (spec models.md §8). The source's tuning, as it printed it, for the
+# measurement vector (Ay, r, q, γ) and a 100 Hz discrete filter:
+#   R  = [[2.5e-3, 1.2656e-4, 0, 0], [1.2656e-4, 5.0625e-2, 2.5629e-2, 0],
+#         [0, 2.5629e-2, 5.0625e-1, 0], [0, 0, 0, 5.0625e-1]]
+#   Q  = diag(2.5e-9, 5.0625e-8, 5.0625e-8, 5.0625e-8)      (per 10 ms step)
+#   P0 = R, x0 = 0; zero pseudo-measurements of q and γ.
+# i.e. σ_Ay = 0.05, σ_r = 0.225 (deg/s), pseudo σ_q = σ_γ = 0.7115, Q std 5e-5 / 2.25e-4 per step.
+# Where a value below differs, the comment on it says why. The numbers quoted as evidence are from
+# the synthetic runs of jackknife_ros.evaluation.scenario_library (see test/test_ekf.py).
+description: >-
+  Hitch-angle EKF on the nonlinear 4-state observer model (Dunn 2003 Ch. 6) with phase-plane
+  jackknife warning; source tuning as the starting point, changes explained per key.
+
+# The vehicle the observer assumes (config/vehicle_<name>.yaml). The source ran the observer with
+# the half-GVW parameters; the CLI and the studies override it per run (wrong-payload sensitivity).
+vehicle: half_gvw
+# Surface friction the tire model assumes when nothing better is known (source: the test surface,
+# 0.55 for its high-μ runs). The node may update it at run time (HitchObserver.set_friction).
+friction_mu: 0.55
+
+model:
+  # RK4 sub-step limit. Source: fixed 10 ms RK4 (Appendix D); same value, sub-stepped only when a
+  # frame gap is longer than this.
+  max_step: 0.01
+  # Per-axle loads from measured ax/ay (quasi-static load transfer) instead of the source's
+  # hand-tuned scale factors 1.0–1.8 (spec §2 "going beyond the source").
+  load_transfer: true
+  # Low-pass (first order) on the accelerations that set the loads, s. Not in the source (it had
+  # no load model); 0.1 s removes the 10 Hz sensor noise without delaying the load transfer of a
+  # brake application (chamber rise ≈ 0.3 s) noticeably.
+  accel_filter_time_constant: 0.1
+  # Tire shape coefficients are re-evaluated only when the filtered ax or ay moved this much, m/s²
+  # (≈ 0.3 % of an axle's load; far below the load model's own error). Speed only, not accuracy.
+  load_refresh_accel_step: 0.05
+
+ekf:
+  # x0: source x0 = 0 (unchanged).
+  initial_state: [0.0, 0.0, 0.0, 0.0]
+  # Initial standard deviations of [v m/s, r rad/s, q rad/s, γ rad]. Source P0 = R (a measurement-
+  # space matrix, with the r entry in deg/s); here in state units: 0.3 m/s side slip, 0.03 rad/s
+  # yaw rate (1.7°/s), 0.03 rad/s hitch rate and 0.05 rad (2.9°) hitch angle cover a start on a
+  # curve, without the source's 0.71 rad (41°) on γ, which made the first second's estimate
+  # meaningless for the warning.
+  initial_std: [0.3, 0.03, 0.03, 0.05]
+  # Continuous process-noise densities (variance per second) of [v, r, q, γ]. Source Q per 10 ms
+  # step ≈ densities (2.5e-7, 5.1e-6, 5.1e-6, 5.1e-6): with those the filter trusts its model
+  # almost completely, which is right only if the model is the plant. Here the observer must stay
+  # within 0.5° with the payload 30 % wrong, μ wrong and a plant with tire relaxation lengths the
+  # model lacks, so v, r and q get densities that let the measurements correct the model's
+  # accelerations; γ's own density stays tiny (γ̇ = q is exact kinematics).
+  process_noise_density: [0.02, 1.0e-3, 2.0e-3, 1.0e-6]
+  # Yaw-rate measurement σ, rad/s. Source σ_r = 0.225 deg/s (0.0039 rad/s); raised to 0.006 rad/s
+  # (0.34°/s) to cover a MEMS gyro's noise after the 10 Hz low-pass plus its residual bias.
+  yaw_rate_std: 0.006
+  # Lateral-acceleration σ, m/s². Source 0.05; raised to 0.15 because Ay is predicted from the tire
+  # model, whose error under wrong payload or μ is larger than the accelerometer noise (and the
+  # accelerometer also sees roll and road crown, which the planar model does not).
+  lateral_accel_std: 0.15
+  # Source: zero pseudo-measurements of q and γ. Dropped (false): they pull the estimate toward
+  # zero articulation, i.e. toward "no jackknife", exactly when it matters; with load transfer and
+  # the analytic Jacobian the filter is observable without them. Kept as an option for comparison.
+  pseudo_measurements: false
+  # Pseudo-measurement σ (source: sqrt(5.0625e-1) = 0.7115), used only if pseudo_measurements.
+  pseudo_hitch_rate_std: 0.7115
+  pseudo_hitch_angle_std: 0.7115
+  # NIS gate per scalar measurement (χ² with 1 dof, p = 0.001). Not in the source (no gating).
+  gate_nis: 10.83
+  # Standard deviation caps of [v, r, q, γ]; hitting one is flagged (COVARIANCE_CAPPED). Not in the
+  # source; they keep a long predict-only stretch from producing a meaningless P.
+  max_std: [3.0, 0.5, 0.5, 0.35]
+
+inputs:
+  # A measurement older than this (s) is stale: predict-only for it. Two 100 Hz periods + margin.
+  max_age: 0.05
+  # Stamps up to this far in the future of the frame time are accepted (clock jitter), s.
+  future_tolerance: 0.005
+  # Physical range checks: outside = out of range, not used (flagged).
+  yaw_rate_limit: 3.0              # rad/s (172°/s)
+  lateral_accel_limit: 15.0        # m/s² (1.5 g: a truck rolls over well below)
+  longitudinal_accel_limit: 15.0   # m/s²
+  wheel_speed_limit: 60.0          # m/s (216 km/h)
+  # Hand-wheel angles beyond this factor × the vehicle's hand-wheel limit are invalid.
+  handwheel_limit_margin: 1.1
+  # Last good steer is held this long (s) before STEER_LOST is flagged.
+  steer_hold_time: 0.5
+  # Speed dead-reckoned from ax this long (s) before SPEED_LOST is flagged.
+  speed_hold_time: 1.0
+  # Wheel speeds must agree with the integrated ax within this margin (m/s²), else the axle is
+  # slipping (locked or spinning) and the speed is dead-reckoned. Source: speed from the wheels.
+  speed_accel_margin: 1.5
+  max_speed_rise: 3.0              # m/s² bound on the speed estimate's rise
+  max_speed_fall: 10.0             # m/s² bound on its fall without ax
+  # Below this speed (m/s) the slip ratio is not computed (division by speed).
+  slip_min_speed: 1.0
+  # Use trailer wheel speeds for the trailer axles' slip when the trailer ABS publishes them
+  # (beyond the source, which had tractor wheel speeds only).
+  use_trailer_wheel_speeds: true
+
+time:
+  # A gap between frames longer than this (s) re-initialises the filter.
+  max_gap: 0.5
+
+kinematic:
+  # Below speed_enter (m/s) the dynamic model (slip angles divide by u) is replaced by the no-slip
+  # kinematic hitch model; above speed_exit the EKF resumes. Not in the source (it ran at speed).
+  speed_enter: 2.5
+  speed_exit: 3.5
+  standstill_speed: 0.3
+  # Process noise of γ in kinematic mode (rad²/s) and the γ σ assumed when powered up slowly.
+  hitch_angle_noise_density: 1.0e-5
+  initial_hitch_angle_std: 0.35
+
+gyro_bias:
+  # Learn the gyro bias while standing still (all wheel speeds ≈ 0 for standstill_time, s) with a
+  # first-order filter of time_constant (s), limited to ±limit (rad/s). Not in the source.
+  learn_at_standstill: true
+  standstill_time: 1.0
+  time_constant: 3.0
+  limit: 0.05
+
+divergence:
+  # Re-initialise when the NIS per measurement, low-passed with nis_time_constant (s), stays above
+  # nis_level for nis_time (s), or after max_consecutive_rejections gated steps; not within
+  # grace_time (s) of a (re-)initialisation. Not in the source.
+  nis_time_constant: 1.0
+  nis_level: 8.0
+  nis_time: 1.0
+  max_consecutive_rejections: 30
+  grace_time: 1.0
+
+prediction:
+  # The warning's time-to-limit prediction integrates the model in steps of this (s) ...
+  step: 0.05
+  # ... with the wheel slips low-passed with this time constant (s), so that ABS cycles do not
+  # dominate it.
+  slip_time_constant: 0.15
+
+warning:
+  # Safe box on the hitch phase plane. Source: ±8°, ±8°/s ("arbitrary"); unchanged.
+  hitch_angle_limit_deg: 8.0
+  hitch_rate_limit_deg_s: 8.0
+  # WARNING: outside the box for warning_confirm_time (s, 1.5 frames: one noisy sample is not
+  # enough); held at least warning_min_hold (s); released after warning_release_time (s) inside
+  # the box scaled by release_fraction (hysteresis). latch_warning holds it until reset/standstill.
+  warning_confirm_time: 0.015
+  warning_min_hold: 2.0
+  warning_release_time: 1.0
+  release_fraction: 0.75
+  latch_warning: false
+  # CAUTION: diverging (γ·q > 0, |q| ≥ min_outward_rate, q·q̇ > 0) and predicted time to leave
+  # the box ≤ caution_time_to_limit (s), for caution_confirm_time (s); kept while the time to
+  # limit stays ≤ caution_release_time_to_limit (s, hysteresis); held at least caution_min_hold;
+  # released after caution_release_time (s) of the keep condition being false. The source's early
+  # detection ("change of inflection") made precise; it gave > 0.5 s before the limits.
+  caution_time_to_limit: 1.5
+  caution_release_time_to_limit: 2.5
+  caution_confirm_time: 0.05
+  caution_min_hold: 1.0
+  caution_release_time: 0.5
+  min_outward_rate_deg_s: 1.0
+  # 'model': the EKF integrates its own model forward (steer, speed trend and filtered slips held);
+  # 'trend': constant-hitch-acceleration extrapolation (what the baselines use).
+  prediction: model
+  prediction_horizon: 2.5
+  # False-alarm suppression: disarmed below disarm_speed, re-armed above arm_speed (m/s). A
+  # jackknife developing entirely below 18 km/h is therefore not warned (see warning.py).
+  arm_speed: 5.0
+  disarm_speed: 4.0
+  standstill_speed: 0.5
