@@ -1,0 +1,481 @@
+"""Offline replay of a recorded bag through the hitch observer (no ROS graph, no rclpy).
+
+A bag recorded from the sensor topics (``/vehicle/imu``, ``/vehicle/steering``,
+``/vehicle/wheel_speeds``; optionally ``/truth/hitch``) is turned back into the observer's input,
+:class:`~jackknife_ros.sensor_frame.SensorFrame`, and :func:`replay_observer` runs
+:class:`~jackknife_ros.ekf.HitchObserver` over it. CDR decoding goes through
+:mod:`jackknife_ros.bag` (mcap_ros2's pure-Python decoder with the schema stored in the bag), so
+this works on a machine without ROS.
+
+How frames are formed (the same rule a live observer node applies on receipt):
+
+* one frame per IMU message; its values are the latest steering and wheel-speed messages that came
+  before it, each with its own header stamp (so a stale steering value stays visibly stale);
+* order: by header stamp (``time_source='header'``, default) or by the recorder's receive time
+  (``'log'``); on a tie steering and wheel speeds come before the IMU, so a sensor set published
+  for one instant forms one frame whatever order the publisher sent it in;
+* frame time ``t``: the IMU header stamp (``'header'``), or the IMU message's receive time
+  (``'log'``, which reproduces a node that timestamps frames with its own clock);
+* a message that does not decode, or whose layout is not the expected one (missing joint name,
+  arrays of the wrong length, invalid stamp), is counted in :attr:`SensorBag.problems`; a
+  steering or wheel-speed message without a usable value sets that signal to ``nan`` (the sensor
+  spoke but said nothing usable) rather than keeping the previous value.
+
+The message layouts are in :data:`LAYOUT` — the one table to change if the topic conventions move.
+:func:`write_sensor_bag` is the inverse (frames → bag, via mcap_ros2's encoder), used for tests and
+for bags made from the offline simulations.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
+from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
+
+_NS = 1_000_000_000
+_nan = math.nan
+
+
+class ReplayError(BagError):
+    """The bag cannot be replayed through the observer (no IMU topic, wrong types, bad option)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# Message layouts: the only place that knows which field of which message means what.
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MessageLayout:
+    """Topic names, types and field meanings of the observer's input and truth messages (SI units:
+    rad, rad/s, m/s, m/s²)."""
+
+    imu_topic: str = '/vehicle/imu'
+    steering_topic: str = '/vehicle/steering'
+    wheel_speeds_topic: str = '/vehicle/wheel_speeds'
+    truth_hitch_topic: str = '/truth/hitch'
+    imu_type: str = 'sensor_msgs/msg/Imu'
+    joint_state_type: str = 'sensor_msgs/msg/JointState'
+    #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes: x forward, y left,
+    #: z up).
+    imu_fields: tuple[tuple[str, str], ...] = (
+        ('yaw_rate', 'angular_velocity.z'),
+        ('lateral_accel', 'linear_acceleration.y'),
+        ('longitudinal_accel', 'linear_acceleration.x'),
+    )
+    #: JointState joint of the hand-wheel angle (``position``, rad, left positive).
+    steering_joint: str = 'handwheel'
+    #: JointState joints of the hub speeds, in :data:`HUB_NAMES` order; the value is ``velocity``
+    #: in m/s (hub linear speed ω·r_w, the SensorFrame unit).
+    wheel_joints: tuple[str, ...] = HUB_NAMES
+    #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
+    hitch_joint: str = 'hitch'
+
+
+LAYOUT = MessageLayout()
+
+
+# ------------------------------------------------------------------------------------------------
+# Reading
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class TruthTrack:
+    """True hitch angle (rad) and rate (rad/s) at times ``t`` (s), in time order."""
+
+    t: np.ndarray
+    hitch_angle: np.ndarray
+    hitch_rate: np.ndarray
+
+
+@dataclass
+class SensorBag:
+    """What :func:`read_sensor_bag` found in a bag."""
+
+    path: Path
+    frames: list[SensorFrame]
+    truth: TruthTrack | None
+    recovery: RecoveryReport
+    time_source: str
+    #: messages read per topic (decoded or not)
+    counts: dict[str, int] = field(default_factory=dict)
+    #: problem description → number of messages it affected
+    problems: Counter = field(default_factory=Counter)
+
+
+def _stamp_s(header: Any) -> float:
+    """Header stamp in s; raises ValueError for an impossible stamp."""
+    sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
+    if not 0 <= nsec < _NS:
+        raise ValueError(f'stamp nanosec {nsec} outside 0..1e9-1')
+    return sec + nsec / _NS
+
+
+def _field(msg: Any, path: str) -> float:
+    for part in path.split('.'):
+        msg = getattr(msg, part)
+    return float(msg)
+
+
+def _joint_values(msg: Any, joints: Sequence[str], array: str) -> tuple[list[float], str]:
+    """Values of ``joints`` in ``msg.<array>`` (nan where absent) and a problem text ('' if none).
+
+    A JointState without names is accepted when its array has exactly one value per joint, in
+    ``joints`` order (a publisher that leaves ``name`` empty).
+    """
+    names = list(msg.name)
+    values = [float(v) for v in getattr(msg, array)]
+    if not names:
+        if len(values) == len(joints):
+            return values, ''
+        return [_nan] * len(joints), (f'JointState without names and {len(values)} {array} values '
+                                      f'(expected {len(joints)})')
+    if len(values) != len(names):
+        return [_nan] * len(joints), (f'JointState with {len(names)} names but {len(values)} '
+                                      f'{array} values')
+    index = {n: i for i, n in enumerate(names)}
+    out = [values[index[j]] if j in index else _nan for j in joints]
+    missing = [j for j in joints if j not in index]
+    if len(missing) == len(joints):
+        return out, f'JointState has none of the joints {list(joints)} (names {names})'
+    return out, ''
+
+
+def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
+    info = reader.topics.get(topic)
+    if info is None:
+        return False
+    if info.msg_type.replace('/msg/', '/') != expected.replace('/msg/', '/'):
+        raise ReplayError(f'{reader.path}: topic {topic} has type {info.msg_type}, '
+                          f'expected {expected}')
+    return True
+
+
+def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'header',
+                    layout: MessageLayout = LAYOUT) -> SensorBag:
+    """Read a bag's sensor topics into observer frames and its ``/truth/hitch`` into a track.
+
+    Args:
+        bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
+            it can be (see :attr:`SensorBag.recovery`).
+        time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times).
+        layout: topic names and field meanings.
+
+    Raises :class:`ReplayError` when the bag has no IMU topic or a topic has an unexpected type,
+    and :class:`~jackknife_ros.bag.BagError` when the file is not readable at all.
+    """
+    if time_source not in ('header', 'log'):
+        raise ReplayError(f"time_source must be 'header' or 'log', got {time_source!r}")
+    problems: Counter = Counter()
+    counts: Counter = Counter()
+    with BagReader(bag_path) as reader:
+        if not _check_type(reader, layout.imu_topic, layout.imu_type):
+            raise ReplayError(f'{reader.path}: no {layout.imu_topic} topic; the bag has '
+                              f'{sorted(reader.topics)}')
+        wanted = [layout.imu_topic]
+        for topic in (layout.steering_topic, layout.wheel_speeds_topic, layout.truth_hitch_topic):
+            if _check_type(reader, topic, layout.joint_state_type):
+                wanted.append(topic)
+        # (sort key time, tie priority, file order, topic, decoded values, stamp, receive time)
+        events: list[tuple[float, int, int, str, Any, float, float]] = []
+        for seq, m in enumerate(reader.messages(wanted)):
+            counts[m.topic] += 1
+            log_s = m.log_time_ns / _NS
+            try:
+                msg = reader.decode(m)
+                stamp = _stamp_s(msg.header)
+            except DecodeError:
+                problems[f'{m.topic}: message does not decode'] += 1
+                continue
+            except (AttributeError, TypeError, ValueError) as exc:
+                problems[f'{m.topic}: bad header ({exc})'] += 1
+                continue
+            try:
+                if m.topic == layout.imu_topic:
+                    value: Any = tuple(_field(msg, path) for _, path in layout.imu_fields)
+                    priority = 1
+                else:
+                    priority = 0
+                    if m.topic == layout.steering_topic:
+                        vals, why = _joint_values(msg, (layout.steering_joint,), 'position')
+                        value = vals[0]
+                    elif m.topic == layout.wheel_speeds_topic:
+                        vals, why = _joint_values(msg, layout.wheel_joints, 'velocity')
+                        value = np.array(vals, dtype=float)
+                    else:
+                        a, why_a = _joint_values(msg, (layout.hitch_joint,), 'position')
+                        r, why_r = _joint_values(msg, (layout.hitch_joint,), 'velocity')
+                        value, why = (a[0], r[0]), why_a or why_r
+                    if why:
+                        problems[f'{m.topic}: {why}'] += 1
+            except (AttributeError, TypeError, ValueError) as exc:
+                problems[f'{m.topic}: unexpected layout ({exc})'] += 1
+                continue
+            key = stamp if time_source == 'header' else log_s
+            events.append((key, priority, seq, m.topic, value, stamp, log_s))
+        recovery = reader.recovery
+        path = reader.path
+
+    events.sort(key=lambda e: (e[0], e[1], e[2]))
+    frames: list[SensorFrame] = []
+    truth_rows: list[tuple[float, float, float]] = []
+    steer, steer_stamp = _nan, _nan
+    wheels, wheels_stamp = np.full(len(HUB_NAMES), _nan), _nan
+    for key, _, _, topic, value, stamp, _log in events:
+        if topic == layout.imu_topic:
+            fr = SensorFrame(t=key, imu_stamp=stamp, handwheel_angle=steer,
+                             steering_stamp=steer_stamp, wheel_speed=wheels.copy(),
+                             wheel_speed_stamp=wheels_stamp)
+            for (attr, _), v in zip(layout.imu_fields, value):
+                setattr(fr, attr, v)
+            frames.append(fr)
+        elif topic == layout.steering_topic:
+            steer, steer_stamp = value, stamp
+        elif topic == layout.wheel_speeds_topic:
+            wheels, wheels_stamp = value, stamp
+        else:
+            truth_rows.append((key, value[0], value[1]))
+    truth = None
+    if truth_rows:
+        arr = np.array(truth_rows, dtype=float)
+        truth = TruthTrack(t=arr[:, 0], hitch_angle=arr[:, 1], hitch_rate=arr[:, 2])
+    return SensorBag(path=path, frames=frames, truth=truth, recovery=recovery,
+                     time_source=time_source, counts=dict(counts), problems=problems)
+
+
+# ------------------------------------------------------------------------------------------------
+# Writing (frames → bag), without rclpy
+# ------------------------------------------------------------------------------------------------
+def _encoder(msg_type: str):
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from jackknife_ros.bag import message_definition
+    encoding, text = message_definition(msg_type)
+    if encoding != 'ros2msg':
+        raise ReplayError(f'{msg_type}: only .msg definitions can be encoded here')
+    return serialize_dynamic(msg_type, text)[msg_type]
+
+
+def _time_ns(name: str, seconds: float) -> int:
+    if not math.isfinite(seconds) or seconds < 0 or seconds >= 2**31:
+        raise ReplayError(f'{name} = {seconds!r} s cannot be a ROS stamp (finite, 0 ≤ t < 2**31 s)')
+    return int(round(seconds * _NS))
+
+
+def _header(stamp_ns: int, frame_id: str) -> dict[str, Any]:
+    return {'stamp': {'sec': stamp_ns // _NS, 'nanosec': stamp_ns % _NS}, 'frame_id': frame_id}
+
+
+def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame],
+                     truth: TruthTrack | None = None, *, layout: MessageLayout = LAYOUT,
+                     overwrite: bool = False, **writer_options: Any) -> Path:
+    """Write frames (and optionally the true hitch track) as the sensor topics of a bag.
+
+    Each frame becomes one steering, one wheel-speed and one IMU message (in that order), stamped
+    with the frame's ``steering_stamp``, ``wheel_speed_stamp`` and ``imu_stamp`` and logged at the
+    frame time ``t``; the truth is logged at its own times. Every stamp must be finite and ≥ 0
+    (a ROS ``Time`` cannot say "missing"). Times are rounded to whole ns. QoS recorded: what
+    ``qos_profile_sensor_data`` offers (best effort, volatile). ``writer_options`` go to
+    :class:`~jackknife_ros.bag.BagWriter` (``chunk_size``, ``compression``, …). Returns the path.
+    """
+    imu_enc = _encoder(layout.imu_type)
+    js_enc = _encoder(layout.joint_state_type)
+    sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
+    out = Path(path)
+    cov_unknown = [-1.0] + [0.0] * 8    # REP 145: orientation not provided
+    with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
+        for topic, msg_type in ((layout.steering_topic, layout.joint_state_type),
+                                (layout.wheel_speeds_topic, layout.joint_state_type),
+                                (layout.imu_topic, layout.imu_type)):
+            bag.add_topic(topic, msg_type, sensor_qos)
+        if truth is not None:
+            bag.add_topic(layout.truth_hitch_topic, layout.joint_state_type,
+                          OfferedQos(reliability='reliable', durability='volatile'))
+        rows: list[tuple[int, int, str, bytes]] = []
+        for i, fr in enumerate(frames):
+            log = _time_ns(f'frame {i} t', fr.t)
+            s_ns = _time_ns(f'frame {i} steering_stamp', fr.steering_stamp)
+            w_ns = _time_ns(f'frame {i} wheel_speed_stamp', fr.wheel_speed_stamp)
+            i_ns = _time_ns(f'frame {i} imu_stamp', fr.imu_stamp)
+            ws = np.asarray(fr.wheel_speed, dtype=float)
+            if ws.shape != (len(layout.wheel_joints),):
+                raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected '
+                                  f'({len(layout.wheel_joints)},)')
+            n = len(layout.wheel_joints)
+            rows.append((log, 0, layout.steering_topic, js_enc({
+                'header': _header(s_ns, 'steering'), 'name': [layout.steering_joint],
+                'position': [float(fr.handwheel_angle)], 'velocity': [_nan], 'effort': [_nan]})))
+            rows.append((log, 1, layout.wheel_speeds_topic, js_enc({
+                'header': _header(w_ns, 'base_link'), 'name': list(layout.wheel_joints),
+                'position': [_nan] * n, 'velocity': [float(v) for v in ws],
+                'effort': [_nan] * n})))
+            imu: dict[str, Any] = {
+                'header': _header(i_ns, 'imu_link'),
+                'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
+                'orientation_covariance': cov_unknown,
+                'angular_velocity': {'x': 0.0, 'y': 0.0, 'z': 0.0},
+                'angular_velocity_covariance': [0.0] * 9,
+                'linear_acceleration': {'x': 0.0, 'y': 0.0, 'z': 0.0},
+                'linear_acceleration_covariance': [0.0] * 9}
+            for attr, dotted in layout.imu_fields:
+                group, axis = dotted.split('.')
+                imu[group][axis] = float(getattr(fr, attr))
+            rows.append((log, 2, layout.imu_topic, imu_enc(imu)))
+        if truth is not None:
+            for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
+                ns = _time_ns('truth t', float(t))
+                rows.append((ns, -1, layout.truth_hitch_topic, js_enc({
+                    'header': _header(ns, 'hitch'), 'name': [layout.hitch_joint],
+                    'position': [float(a)], 'velocity': [float(r)], 'effort': [_nan]})))
+        rows.sort(key=lambda r: (r[0], r[1]))
+        for log, _, topic, data in rows:
+            bag.write(topic, data, log)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Observer over a bag
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class ReplayResult:
+    """The observer's output over a bag, one entry per frame (angles rad, rates rad/s)."""
+
+    bag: SensorBag
+    t: np.ndarray
+    hitch_angle: np.ndarray
+    hitch_rate: np.ndarray
+    hitch_angle_std: np.ndarray
+    warning: np.ndarray            # WarningLevel values (0 OK, 1 CAUTION, 2 WARNING)
+    modes: Counter
+    status_counts: Counter
+    diagnostics: list[tuple[float, str]]
+    true_hitch_angle: np.ndarray | None   # truth at the frame times (nan outside its span)
+
+    def hitch_angle_rms_error_deg(self) -> float | None:
+        """RMS of estimate − truth where both exist, degrees; ``None`` without truth or overlap."""
+        if self.true_hitch_angle is None:
+            return None
+        e = self.hitch_angle - self.true_hitch_angle
+        e = e[np.isfinite(e)]
+        return float(np.degrees(np.sqrt(np.mean(e * e)))) if e.size else None
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able summary (what ``jackknife replay --json`` prints)."""
+        def first(level: int) -> float | None:
+            idx = np.flatnonzero(self.warning >= level)
+            return float(self.t[idx[0]]) if idx.size else None
+
+        rep = self.bag.recovery
+        finite = np.isfinite(self.hitch_angle)
+        out: dict[str, Any] = {
+            'bag': str(self.bag.path),
+            'time_source': self.bag.time_source,
+            'frames': int(self.t.size),
+            'duration_s': float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0,
+            'messages': dict(self.bag.counts),
+            'message_problems': dict(self.bag.problems),
+            'recovery': recovery_dict(rep),
+            'first_caution_t': first(1),
+            'first_warning_t': first(2),
+            'max_warning': int(self.warning.max()) if self.warning.size else 0,
+            'max_abs_hitch_angle_deg': (float(np.degrees(np.max(np.abs(self.hitch_angle[finite]))))
+                                        if finite.any() else None),
+            'estimate_available_fraction': float(finite.mean()) if finite.size else 0.0,
+            'mode_counts': dict(self.modes),
+            'status_counts': dict(self.status_counts),
+            'diagnostics': len(self.diagnostics),
+            'truth': self.true_hitch_angle is not None,
+            'hitch_angle_rms_error_deg': self.hitch_angle_rms_error_deg(),
+        }
+        if self.true_hitch_angle is not None:
+            tg = self.true_hitch_angle
+            ok = np.isfinite(tg)
+            out['true_max_abs_hitch_angle_deg'] = (float(np.degrees(np.max(np.abs(tg[ok]))))
+                                                   if ok.any() else None)
+            e = np.abs(self.hitch_angle - tg)
+            e = e[np.isfinite(e)]
+            out['hitch_angle_max_error_deg'] = float(np.degrees(e.max())) if e.size else None
+        return out
+
+
+def recovery_dict(rep: RecoveryReport) -> dict[str, Any]:
+    """A :class:`RecoveryReport` as a JSON-able mapping."""
+    return {'complete': rep.complete, 'summary_found': rep.summary_found,
+            'truncated': rep.truncated, 'messages_recovered': rep.messages_recovered,
+            'messages_lost': rep.messages_lost, 'chunks_read': rep.chunks_read,
+            'chunks_skipped': rep.chunks_skipped, 'bytes_skipped': rep.bytes_skipped,
+            'problems': list(rep.problems)}
+
+
+def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
+                    observer_config: Any = None, *, time_source: str = 'header',
+                    layout: MessageLayout = LAYOUT) -> ReplayResult:
+    """Run :class:`~jackknife_ros.ekf.HitchObserver` over a bag's sensor topics.
+
+    Args:
+        bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
+        vehicle: :class:`~jackknife_ros.params.VehicleParams`, or a vehicle YAML path / config name.
+        observer_config: :class:`~jackknife_ros.ekf.ObserverConfig`, a YAML path / config name, or
+            ``None`` for ``config/observer.yaml``.
+        time_source: see :func:`read_sensor_bag`.
+
+    With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
+    its time span) into :attr:`ReplayResult.true_hitch_angle`.
+    """
+    from jackknife_ros.ekf import HitchObserver, ObserverConfig, load_observer_config, status_names
+    from jackknife_ros.params import VehicleParams, load_vehicle
+
+    if not isinstance(vehicle, VehicleParams):
+        vehicle = load_vehicle(vehicle)
+    if observer_config is None:
+        observer_config = load_observer_config()
+    elif not isinstance(observer_config, ObserverConfig):
+        observer_config = load_observer_config(observer_config)
+    bag = read_sensor_bag(bag_path, time_source=time_source, layout=layout)
+    obs = HitchObserver(vehicle, observer_config)
+    n = len(bag.frames)
+    t = np.array([f.t for f in bag.frames], dtype=float)
+    g, q, gs = np.full(n, _nan), np.full(n, _nan), np.full(n, _nan)
+    lv = np.zeros(n, dtype=int)
+    modes: Counter = Counter()
+    flags: Counter = Counter()
+    diags: list[tuple[float, str]] = []
+    for i, fr in enumerate(bag.frames):
+        o = obs.step(fr)
+        g[i], q[i], gs[i], lv[i] = o.hitch_angle, o.hitch_rate, o.hitch_angle_std, int(o.warning)
+        modes[o.mode] += 1
+        flags.update(status_names(o.status))
+        if o.diagnostic:
+            diags.append((fr.t, o.diagnostic))
+    true_g = None
+    if bag.truth is not None and bag.truth.t.size:
+        order = np.argsort(bag.truth.t, kind='stable')
+        true_g = np.interp(t, bag.truth.t[order], bag.truth.hitch_angle[order],
+                           left=_nan, right=_nan)
+    return ReplayResult(bag=bag, t=t, hitch_angle=g, hitch_rate=q, hitch_angle_std=gs, warning=lv,
+                        modes=modes, status_counts=flags, diagnostics=diags,
+                        true_hitch_angle=true_g)
+
+
+def frames_equal(a: SensorFrame, b: SensorFrame, time_tol: float = 0.0) -> bool:
+    """Field-by-field equality (``nan`` equals ``nan``); times may differ by ``time_tol`` s."""
+    def same(x: float, y: float, tol: float) -> bool:
+        return x == y or (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+
+    for name in ('t', 'imu_stamp', 'steering_stamp', 'wheel_speed_stamp'):
+        if not same(getattr(a, name), getattr(b, name), time_tol):
+            return False
+    for name in ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle'):
+        if not same(getattr(a, name), getattr(b, name), 0.0):
+            return False
+    wa, wb = np.asarray(a.wheel_speed, dtype=float), np.asarray(b.wheel_speed, dtype=float)
+    return wa.shape == wb.shape and bool(np.all((wa == wb) | (np.isnan(wa) & np.isnan(wb))))
+
+
+__all__ = ['LAYOUT', 'MessageLayout', 'ReplayError', 'ReplayResult', 'SensorBag', 'TruthTrack',
+           'frames_equal', 'read_sensor_bag', 'recovery_dict', 'replay_observer',
+           'write_sensor_bag']

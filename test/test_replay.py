@@ -1,0 +1,306 @@
+"""Offline replay (no ROS): SensorFrames → bag → SensorFrames, the observer over a bag, damaged
+bags, malformed messages, and the ``jackknife bag info`` / ``jackknife replay`` commands."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos
+from jackknife_ros.cli import main as cli_main
+from jackknife_ros.ekf import HitchObserver, load_observer_config
+from jackknife_ros.evaluation import SensorNoise, make_frames, scenario_library, simulate_truth
+from jackknife_ros.replay import (LAYOUT, ReplayError, TruthTrack, _encoder, frames_equal,
+                                  read_sensor_bag, replay_observer, write_sensor_bag)
+from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
+
+T0 = 5.0   # s; keeps stale stamps (t - 0.2 s) positive, as a ROS Time must be
+
+
+def _shift(frames, dt):
+    for f in frames:
+        f.t += dt
+        f.imu_stamp += dt
+        f.steering_stamp += dt
+        f.wheel_speed_stamp += dt
+    return frames
+
+
+@pytest.fixture(scope='module')
+def run(half_gvw_module):
+    return simulate_truth(scenario_library(half_gvw_module)['locked_drive_jackknife_mu03'],
+                          half_gvw_module)
+
+
+@pytest.fixture(scope='module')
+def half_gvw_module():
+    from jackknife_ros.params import load_vehicle
+    return load_vehicle('half_gvw')
+
+
+@pytest.fixture(scope='module')
+def clean_frames(run):
+    return _shift(make_frames(run, SensorNoise(seed=3)), T0)
+
+
+@pytest.fixture(scope='module')
+def faulty_frames(run):
+    noise = SensorNoise(seed=4, nan_prob=0.05, stale_prob=0.05, dropout_prob=0.05,
+                        outlier_prob=0.02)
+    return _shift(make_frames(run, noise), T0)
+
+
+@pytest.fixture(scope='module')
+def truth(run):
+    return TruthTrack(run.t[::5] + T0, run.gamma[::5], run.q[::5])
+
+
+@pytest.fixture(scope='module')
+def bag(clean_frames, truth, tmp_path_factory):
+    # Small chunks, so that a cut file has whole chunks before the cut as well as a cut one.
+    return write_sensor_bag(tmp_path_factory.mktemp('replay') / 'run.mcap', clean_frames, truth,
+                            chunk_size=16 * 1024)
+
+
+def _assert_same_frames(got, want, tol=1e-9):
+    assert len(got) == len(want)
+    for i, (a, b) in enumerate(zip(got, want)):
+        assert frames_equal(a, b, tol), (i, a, b)
+
+
+def test_round_trip_header_time_reproduces_every_frame(bag, clean_frames, truth):
+    sb = read_sensor_bag(bag)
+    assert sb.recovery.complete and not sb.problems
+    assert sb.counts == {LAYOUT.imu_topic: len(clean_frames), LAYOUT.steering_topic: len(clean_frames),
+                         LAYOUT.wheel_speeds_topic: len(clean_frames),
+                         LAYOUT.truth_hitch_topic: truth.t.size}
+    _assert_same_frames(sb.frames, clean_frames)
+    # Values are float64 in the messages: bit-exact, not merely close.
+    assert sb.frames[100].yaw_rate == clean_frames[100].yaw_rate
+    np.testing.assert_allclose(sb.truth.t, truth.t, atol=1e-9, rtol=0)
+    np.testing.assert_array_equal(sb.truth.hitch_angle, truth.hitch_angle)
+    np.testing.assert_array_equal(sb.truth.hitch_rate, truth.hitch_rate)
+
+
+def test_round_trip_log_time_keeps_nan_inf_and_stale_stamps(faulty_frames, tmp_path):
+    assert any(f.imu_stamp < f.t - 0.1 for f in faulty_frames)          # the faults are there
+    assert any(math.isinf(f.yaw_rate) or math.isinf(f.handwheel_angle) for f in faulty_frames)
+    assert any(math.isnan(f.lateral_accel) for f in faulty_frames)
+    p = write_sensor_bag(tmp_path / 'faulty.mcap', faulty_frames)
+    sb = read_sensor_bag(p, time_source='log')
+    assert sb.truth is None
+    _assert_same_frames(sb.frames, faulty_frames)
+    # Header time uses the IMU stamp as the frame time: a stale IMU sample gets its own (older)
+    # time, which the observer then refuses as not advancing.
+    hb = read_sensor_bag(p, time_source='header')
+    stale = [i for i, f in enumerate(faulty_frames) if f.imu_stamp < f.t - 0.1]
+    assert all(math.isclose(hb.frames[j].t, hb.frames[j].imu_stamp) for j in range(len(hb.frames)))
+    assert {round(hb.frames[j].t, 6) for j in range(len(hb.frames))} >= \
+        {round(faulty_frames[i].imu_stamp, 6) for i in stale}
+
+
+def test_encoder_output_is_what_mcap_ros2_and_rosbags_decode(bag, clean_frames):
+    from mcap_ros2.reader import read_ros2_messages
+    imu = [m for m in read_ros2_messages(str(bag), topics=[LAYOUT.imu_topic])]
+    assert len(imu) == len(clean_frames)
+    f = clean_frames[321]
+    m = imu[321].ros_msg
+    assert (m.angular_velocity.z, m.linear_acceleration.y, m.linear_acceleration.x) == \
+        (f.yaw_rate, f.lateral_accel, f.longitudinal_accel)
+    assert m.orientation_covariance[0] == -1.0     # orientation marked unknown (REP 145)
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as r:
+        conns = [c for c in r.connections if c.topic == LAYOUT.wheel_speeds_topic]
+        msgs = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
+    assert list(msgs[321].name) == list(HUB_NAMES)
+    np.testing.assert_array_equal(np.asarray(msgs[321].velocity), clean_frames[321].wheel_speed)
+
+
+def test_replay_observer_equals_running_the_observer_on_the_frames(bag, clean_frames, truth,
+                                                                   half_gvw_module):
+    cfg = load_observer_config()
+    res = replay_observer(bag, half_gvw_module, cfg)
+    obs = HitchObserver(half_gvw_module, cfg)
+    direct = [obs.step(f) for f in clean_frames]
+    # Same inputs; the frame times went through whole ns, so dt differs in the last bits only.
+    np.testing.assert_allclose(res.hitch_angle, [o.hitch_angle for o in direct], rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_array_equal(res.warning, [int(o.warning) for o in direct])
+    # RMS error against the recorded truth equals the one computed from the simulation directly.
+    tg = np.interp([f.t for f in clean_frames], truth.t, truth.hitch_angle)
+    e = np.array([o.hitch_angle for o in direct]) - tg
+    e = e[np.isfinite(e)]
+    s = res.summary()
+    assert s['hitch_angle_rms_error_deg'] == pytest.approx(np.degrees(np.sqrt(np.mean(e * e))),
+                                                           rel=1e-9)
+    assert s['truth'] and s['frames'] == len(clean_frames)
+    assert s['true_max_abs_hitch_angle_deg'] > 8.0        # the scenario does jackknife
+    first = np.flatnonzero(res.warning >= 2)
+    assert s['first_warning_t'] == (float(res.t[first[0]]) if first.size else None)
+    json.dumps(s)
+
+
+def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clean_frames,
+                                                                           tmp_path):
+    """Order on the wire must not matter for header time: ties put steering/wheels first."""
+    frames = clean_frames[:50]
+    p = tmp_path / 'imu_first.mcap'
+    imu_enc, js_enc = _encoder(LAYOUT.imu_type), _encoder(LAYOUT.joint_state_type)
+    with BagWriter(p) as w:
+        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
+        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
+        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
+        for f in frames:
+            ns = int(round(f.t * 1e9))
+            hdr = {'stamp': {'sec': ns // 10**9, 'nanosec': ns % 10**9}, 'frame_id': ''}
+            w.write(LAYOUT.imu_topic, imu_enc({
+                'header': hdr, 'angular_velocity': {'z': f.yaw_rate},
+                'linear_acceleration': {'x': f.longitudinal_accel, 'y': f.lateral_accel}}), ns)
+            w.write(LAYOUT.steering_topic, js_enc({'header': hdr, 'name': ['handwheel'],
+                                                   'position': [f.handwheel_angle]}), ns + 1000)
+            w.write(LAYOUT.wheel_speeds_topic, js_enc({
+                'header': hdr, 'name': list(HUB_NAMES),
+                'velocity': [float(v) for v in f.wheel_speed]}), ns + 2000)
+    got = read_sensor_bag(p).frames
+    assert [g.handwheel_angle for g in got] == [f.handwheel_angle for f in frames]
+    np.testing.assert_array_equal(got[7].wheel_speed, frames[7].wheel_speed)
+    # By receive time the IMU came first, so each frame has the previous instant's steering.
+    lg = read_sensor_bag(p, time_source='log').frames
+    assert math.isnan(lg[0].handwheel_angle)
+    assert [g.handwheel_angle for g in lg[1:]] == [f.handwheel_angle for f in frames[:-1]]
+
+
+def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
+    p = tmp_path / name
+    imu_enc, js_enc = _encoder(LAYOUT.imu_type), _encoder(LAYOUT.joint_state_type)
+    with BagWriter(p) as w:
+        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
+        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
+        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
+        for k in range(n):
+            ns = 10**9 + k * 10**7
+            hdr = {'stamp': {'sec': ns // 10**9, 'nanosec': ns % 10**9}, 'frame_id': ''}
+            if steering is not None:
+                w.write(LAYOUT.steering_topic, js_enc({'header': hdr, **steering}), ns)
+            if wheels is not None:
+                w.write(LAYOUT.wheel_speeds_topic, js_enc({'header': hdr, **wheels}), ns)
+            w.write(LAYOUT.imu_topic, imu_raw if (imu_raw is not None and k == 2) else imu_enc(
+                {'header': hdr, 'angular_velocity': {'z': 0.1}}), ns)
+    return p
+
+
+def test_malformed_messages_become_nan_and_are_counted(tmp_path):
+    p = _bag_with(tmp_path, 'bad.mcap', steering={'name': ['steer'], 'position': [0.3]},
+                  wheels={'name': ['L1', 'R1'], 'velocity': [10.0]},
+                  imu_raw=b'\x00\x01\x00\x00\x07')
+    sb = read_sensor_bag(p)
+    assert len(sb.frames) == 4                 # the undecodable IMU message forms no frame
+    assert all(math.isnan(f.handwheel_angle) and f.steering_stamp >= 1.0 for f in sb.frames)
+    assert all(np.isnan(f.wheel_speed).all() for f in sb.frames)
+    assert all(f.yaw_rate == 0.1 for f in sb.frames)
+    assert sb.problems[f'{LAYOUT.imu_topic}: message does not decode'] == 1
+    assert sum(v for k, v in sb.problems.items() if k.startswith(LAYOUT.steering_topic)) == 5
+    assert sum(v for k, v in sb.problems.items() if k.startswith(LAYOUT.wheel_speeds_topic)) == 5
+
+
+def test_joint_state_without_names_is_read_positionally_when_lengths_match(tmp_path):
+    speeds = [float(i) for i in range(10)]
+    p = _bag_with(tmp_path, 'noname.mcap', steering={'position': [0.25]},
+                  wheels={'velocity': speeds})
+    sb = read_sensor_bag(p)
+    assert not sb.problems
+    assert sb.frames[-1].handwheel_angle == 0.25
+    np.testing.assert_array_equal(sb.frames[-1].wheel_speed, speeds)
+    # Named, partial wheel set: named hubs filled, the rest nan, no complaint.
+    p2 = _bag_with(tmp_path, 'partial.mcap', wheels={'name': ['R2', 'L1'], 'velocity': [3.0, 4.0]})
+    ws = read_sensor_bag(p2).frames[-1].wheel_speed
+    assert ws[HUB_NAMES.index('R2')] == 3.0 and ws[HUB_NAMES.index('L1')] == 4.0
+    assert np.isnan(ws).sum() == 8
+
+
+def test_bag_without_imu_or_with_a_wrong_type_is_a_clear_error(tmp_path):
+    p = tmp_path / 'noimu.mcap'
+    with BagWriter(p) as w:
+        w.add_topic('/other', 'sensor_msgs/msg/JointState', OfferedQos())
+    with pytest.raises(ReplayError, match='no /vehicle/imu'):
+        read_sensor_bag(p)
+    p2 = tmp_path / 'wrongtype.mcap'
+    with BagWriter(p2) as w:
+        w.add_topic(LAYOUT.imu_topic, 'sensor_msgs/msg/JointState', OfferedQos())
+    with pytest.raises(ReplayError, match='has type sensor_msgs/msg/JointState'):
+        read_sensor_bag(p2)
+    with pytest.raises(ReplayError, match='time_source'):
+        read_sensor_bag(p2, time_source='wall')
+
+
+def test_write_refuses_stamps_a_ros_time_cannot_hold(tmp_path):
+    f = SensorFrame(t=1.0, imu_stamp=math.nan, steering_stamp=1.0, wheel_speed_stamp=1.0)
+    with pytest.raises(ReplayError, match='imu_stamp'):
+        write_sensor_bag(tmp_path / 'x.mcap', [f])
+
+
+@pytest.mark.parametrize('fraction', [0.999, 0.9, 0.63, 0.37, 0.1, 0.01])
+def test_truncated_bag_replays_a_prefix_and_says_so(bag, clean_frames, tmp_path, fraction,
+                                                    half_gvw_module):
+    size = bag.stat().st_size
+    cut = tmp_path / 'cut.mcap'
+    with open(bag, 'rb') as src, open(cut, 'wb') as dst:
+        dst.write(src.read(int(size * fraction)))
+    try:
+        sb = read_sensor_bag(cut)
+    except BagError as exc:                   # only acceptable when nothing at all is left
+        assert fraction <= 0.01, exc
+        return
+    assert not sb.recovery.complete
+    k = len(sb.frames)
+    assert sb.recovery.chunks_read >= 1 or sb.recovery.truncated
+    if fraction < 0.99:                       # (0.999 cuts the summary only: every message is left)
+        assert k < len(clean_frames)
+    assert k > 0.8 * fraction * len(clean_frames)
+    # What was recovered is exactly the start of the run: each instant's IMU message is written
+    # after its steering and wheel speeds, so a surviving IMU message has its inputs too.
+    _assert_same_frames(sb.frames, clean_frames[:k])
+    res = replay_observer(cut, half_gvw_module)
+    s = res.summary()
+    assert s['recovery']['complete'] is False and s['frames'] == k
+
+
+def test_cli_bag_info_and_replay_json(bag, clean_frames, capsys, tmp_path):
+    assert cli_main(['bag', 'info', str(bag), '--json']) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info['topics'][LAYOUT.imu_topic]['message_count'] == len(clean_frames)
+    assert info['topics'][LAYOUT.imu_topic]['offered_qos_profiles'][0]['reliability'] == \
+        'best_effort'
+    assert info['recovery']['complete'] is True
+    assert info['duration_s'] == pytest.approx(clean_frames[-1].t - clean_frames[0].t, abs=1e-6)
+    with BagReader(bag) as r:
+        assert info['message_count'] == r.message_count
+
+    assert cli_main(['replay', str(bag), '--vehicle-model', 'half_gvw', '--json']) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep['vehicle'] == 'half_gvw' and rep['frames'] == len(clean_frames)
+    direct = replay_observer(bag, 'half_gvw').summary()
+    assert rep['hitch_angle_rms_error_deg'] == pytest.approx(direct['hitch_angle_rms_error_deg'],
+                                                             rel=1e-12)
+    assert rep['first_warning_t'] == direct['first_warning_t']
+
+    junk = tmp_path / 'junk.mcap'
+    junk.write_bytes(b'not an mcap file at all')
+    assert cli_main(['bag', 'info', str(junk), '--json']) == 2
+    assert 'MCAP' in json.loads(capsys.readouterr().out)['error']
+    assert cli_main(['replay', str(junk), '--json']) == 2
+    assert 'error' in json.loads(capsys.readouterr().out)
+    assert cli_main(['replay', str(bag), '--vehicle-model', str(tmp_path / 'nope.yaml'),
+                     '--json']) == 2
+    capsys.readouterr()
+
+
+def test_cli_replay_reads_a_bag_directory(bag, tmp_path, capsys):
+    d = tmp_path / 'bagdir'
+    d.mkdir()
+    shutil.copy(bag, d / 'bagdir_0.mcap')
+    assert cli_main(['bag', 'info', str(d), '--json']) == 0
+    assert json.loads(capsys.readouterr().out)['path'].endswith('bagdir_0.mcap')
