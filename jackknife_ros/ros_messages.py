@@ -1,0 +1,370 @@
+"""The one place that says how jackknife_ros talks ROS: topic names, QoS profiles, message layouts.
+
+Every node (observer, J1939 bridge, plant, bag replay) converts through the functions here, so a
+layout is defined once. Everything inside is SI; message stamps are ROS time (simulation time under
+``use_sim_time``) and carry the time a value was *measured*.
+
+Topics and layouts
+------------------
+``/vehicle/imu`` — ``sensor_msgs/Imu``, :data:`SENSOR_QOS`, frame ``base_link`` (tractor body, ISO:
+    x forward, y left, z up)
+    * ``angular_velocity.z`` = yaw rate, rad/s, counter-clockwise positive; ``angular_velocity.x/y``
+      are ``nan`` (not measured).
+    * ``linear_acceleration.x`` = longitudinal, ``.y`` = lateral acceleration, m/s² (forward, left
+      positive); ``.z`` is ``nan`` (not measured).
+    * orientation not provided: quaternion identity and ``orientation_covariance[0] = -1``
+      (REP 145 "no estimate"); the other covariances are all zero ("unknown").
+``/vehicle/steering`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS`
+    one joint ``handwheel``: ``position`` = steering-wheel angle, rad, left positive; ``velocity``
+    and ``effort`` = ``nan`` (not measured).
+``/vehicle/wheel_speeds`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS`
+    ten joints named by :data:`~jackknife_ros.sensor_frame.HUB_NAMES` (``L1 R1 … L5 R5``, axle 1
+    steer, 2–3 drive tandem, 4–5 trailer). ``velocity`` = hub *linear* speed ω·r_w in **m/s** (what
+    an ABS reports, and what the observer uses; no rolling radius needed downstream — note this
+    differs from the rad/s a revolute JointState usually carries). ``nan`` = no sensor on that hub,
+    or its signal is lost / not available. ``position`` and ``effort`` are ``nan`` (not measured).
+    A reader maps by name, so a publisher may send a subset of the hubs.
+``/jackknife/hitch`` — ``sensor_msgs/JointState``, :data:`HITCH_QOS`
+    two joints, each with ``position`` = value, ``velocity`` = its time derivative, ``effort`` =
+    the 1-σ standard deviation of ``position``:
+
+    * ``hitch``: position = hitch angle γ (rad), velocity = hitch rate q (rad/s),
+      effort = σ(γ) (rad);
+    * ``hitch_rate``: position = hitch rate q (rad/s), velocity = hitch acceleration q̇ (rad/s²),
+      effort = σ(q) (rad/s).
+
+    Hitch angle γ = ψ_trailer − ψ_tractor (models.md; negative in a steady left turn).
+    ``nan`` everywhere while the observer has no estimate.
+``/jackknife/warning`` — ``diagnostic_msgs/DiagnosticArray``, :data:`WARNING_QOS` (reliable,
+    transient local: a late subscriber gets the current state), one status per observer step named
+    :data:`WARNING_STATUS_NAME`:
+
+    * ``level``: ``OK`` (warning OK), ``WARN`` (CAUTION), ``ERROR`` (WARNING), ``STALE`` (no
+      estimate: observer uninitialised or sensor inputs stale, and no CAUTION/WARNING active).
+    * key/values (SI, numbers as text, ``nan``/``inf`` spelled out): ``warning`` (OK / CAUTION /
+      WARNING), ``time_to_limit_s`` (predicted lead time until the hitch state leaves the safe box;
+      ``inf`` when not diverging), ``mode`` (dynamic / predict_only / kinematic / uninitialised),
+      ``status`` (ObserverStatus bits as an int), ``status_names``, ``hitch_angle_rad``,
+      ``hitch_rate_rad_s``, ``hitch_angle_std_rad``, ``hitch_rate_std_rad_s``,
+      ``hitch_accel_rad_s2``, ``speed_m_s``, ``steer_rad``, ``nis``, ``nis_dof``, ``stale_inputs``,
+      ``diagnostic``, ``t_s``.
+``/diagnostics`` — ``diagnostic_msgs/DiagnosticArray``, :data:`DIAGNOSTICS_QOS`: node health
+    (input staleness / non-finite values in the observer, CAN frame problems in the bridge).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Header
+
+from jackknife_ros.ekf import ObserverOutput
+from jackknife_ros.sensor_assembly import (ImuSample, Level, MessageError, SteeringSample,
+                                           WheelSpeedSample, assemble_frame, format_value,
+                                           split_frame)
+from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
+from jackknife_ros.warning import WarningLevel
+
+__all__ = [
+    'IMU_TOPIC', 'STEERING_TOPIC', 'WHEEL_SPEEDS_TOPIC', 'HITCH_TOPIC', 'WARNING_TOPIC',
+    'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
+    'TRACTOR_FRAME', 'HANDWHEEL_JOINT', 'HITCH_JOINTS', 'WARNING_STATUS_NAME', 'MessageError',
+    'to_time_msg', 'from_time_msg', 'imu_message', 'parse_imu', 'steering_message',
+    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages',
+    'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
+    'parse_warning', 'WarningReport', 'diagnostic_status', 'diagnostic_array', 'level_of',
+]
+
+# --------------------------------------------------------------------------------------------------
+# Names and QoS
+
+IMU_TOPIC = '/vehicle/imu'
+STEERING_TOPIC = '/vehicle/steering'
+WHEEL_SPEEDS_TOPIC = '/vehicle/wheel_speeds'
+HITCH_TOPIC = '/jackknife/hitch'
+WARNING_TOPIC = '/jackknife/warning'
+DIAGNOSTICS_TOPIC = '/diagnostics'
+
+#: Tractor body frame (REP 105 ``base_link``; ISO axes x forward, y left, z up).
+TRACTOR_FRAME = 'base_link'
+HANDWHEEL_JOINT = 'handwheel'
+HITCH_JOINTS = ('hitch', 'hitch_rate')
+WARNING_STATUS_NAME = 'ekf_observer: jackknife warning'
+
+#: Sensor streams: best effort, volatile, keep last 5 (a late sample is worth less than the next).
+SENSOR_QOS: QoSProfile = qos_profile_sensor_data
+#: The estimate stream: reliable (so recorders and plots get every step; a reliable publisher also
+#: serves best-effort subscribers), volatile, keep last 10.
+HITCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+#: The warning: reliable + transient local ("latched"). Depth 10 rather than 1 so a subscriber
+#: that reads in bursts does not lose a level change; a late joiner gets the last 10 steps, the
+#: newest last.
+WARNING_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: ``/diagnostics`` as ROS tools expect it: reliable, volatile.
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+_nan = math.nan
+_isfinite = math.isfinite
+_NS = 1_000_000_000
+
+# DiagnosticStatus.level is a byte: map the plain levels onto the message constants.
+_LEVEL_BYTES = {Level.OK: DiagnosticStatus.OK, Level.WARN: DiagnosticStatus.WARN,
+                Level.ERROR: DiagnosticStatus.ERROR, Level.STALE: DiagnosticStatus.STALE}
+
+
+# --------------------------------------------------------------------------------------------------
+# Time
+
+def to_time_msg(t: float) -> Time:
+    """Seconds (ROS time) → ``builtin_interfaces/Time``. :raises ValueError: non-finite ``t``."""
+    t = float(t)
+    if not _isfinite(t):
+        raise ValueError(f'cannot stamp a message with time {t!r}')
+    sec, nsec = divmod(round(t * _NS), _NS)
+    return Time(sec=int(sec), nanosec=int(nsec))
+
+
+def from_time_msg(stamp: Any) -> float:
+    """``builtin_interfaces/Time`` (or anything with ``sec``/``nanosec``) → seconds."""
+    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+
+
+def _header(t: float, frame_id: str = TRACTOR_FRAME) -> Header:
+    return Header(stamp=to_time_msg(t), frame_id=frame_id)
+
+
+def _floats(values: Iterable[Any]) -> list[float]:
+    return [float(v) for v in values]
+
+
+# --------------------------------------------------------------------------------------------------
+# Sensor messages
+
+def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME) -> Imu:
+    """``/vehicle/imu`` from an :class:`ImuSample` (layout: module docstring)."""
+    m = Imu(header=_header(sample.stamp, frame_id))
+    m.orientation.w = 1.0
+    m.orientation_covariance[0] = -1.0
+    m.angular_velocity.x = _nan
+    m.angular_velocity.y = _nan
+    m.angular_velocity.z = float(sample.yaw_rate)
+    m.linear_acceleration.x = float(sample.longitudinal_accel)
+    m.linear_acceleration.y = float(sample.lateral_accel)
+    m.linear_acceleration.z = _nan
+    return m
+
+
+def parse_imu(msg: Imu) -> ImuSample:
+    """``/vehicle/imu`` → :class:`ImuSample` (non-finite values pass through as ``nan``/``inf``;
+    the observer and :class:`~jackknife_ros.sensor_assembly.InputMonitor` judge them)."""
+    return ImuSample(from_time_msg(msg.header.stamp), float(msg.angular_velocity.z),
+                     float(msg.linear_acceleration.y), float(msg.linear_acceleration.x))
+
+
+def steering_message(sample: SteeringSample, frame_id: str = TRACTOR_FRAME) -> JointState:
+    """``/vehicle/steering`` from a :class:`SteeringSample`."""
+    return JointState(header=_header(sample.stamp, frame_id), name=[HANDWHEEL_JOINT],
+                      position=[float(sample.handwheel_angle)], velocity=[_nan], effort=[_nan])
+
+
+def _joint_index(msg: JointState, what: str) -> dict[str, int]:
+    names = list(msg.name)
+    if len(set(names)) != len(names):
+        raise MessageError(f'{what}: duplicate joint names {names}')
+    return {n: i for i, n in enumerate(names)}
+
+
+def parse_steering(msg: JointState) -> SteeringSample:
+    """``/vehicle/steering`` → :class:`SteeringSample`. :raises MessageError: no ``handwheel`` joint
+    or a ``position`` array that does not match ``name``."""
+    idx = _joint_index(msg, 'steering')
+    if HANDWHEEL_JOINT not in idx:
+        raise MessageError(f'steering: no {HANDWHEEL_JOINT!r} joint in {list(msg.name)}')
+    if len(msg.position) != len(msg.name):
+        raise MessageError(f'steering: {len(msg.name)} names but {len(msg.position)} positions')
+    return SteeringSample(from_time_msg(msg.header.stamp), float(msg.position[idx[HANDWHEEL_JOINT]]))
+
+
+def wheel_speeds_message(sample: WheelSpeedSample, frame_id: str = TRACTOR_FRAME) -> JointState:
+    """``/vehicle/wheel_speeds`` from a :class:`WheelSpeedSample` (all ten hubs, m/s)."""
+    n = len(HUB_NAMES)
+    return JointState(header=_header(sample.stamp, frame_id), name=list(HUB_NAMES),
+                      position=[_nan] * n, velocity=_floats(sample.wheel_speed), effort=[_nan] * n)
+
+
+def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
+    """``/vehicle/wheel_speeds`` → :class:`WheelSpeedSample`, by joint name; hubs not in the message
+    are ``nan``. :raises MessageError: unknown or duplicate names, or ``velocity`` not matching
+    ``name``."""
+    idx = _joint_index(msg, 'wheel speeds')
+    unknown = [n for n in idx if n not in HUB_NAMES]
+    if unknown:
+        raise MessageError(f'wheel speeds: unknown hub names {unknown} (expected {" ".join(HUB_NAMES)})')
+    if len(msg.velocity) != len(msg.name):
+        raise MessageError(f'wheel speeds: {len(msg.name)} names but {len(msg.velocity)} velocities')
+    v = msg.velocity
+    speeds = tuple(float(v[idx[h]]) if h in idx else _nan for h in HUB_NAMES)
+    return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
+
+
+def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME) -> tuple[Imu, JointState, JointState]:
+    """The three sensor messages of a :class:`SensorFrame`: (imu, steering, wheel speeds).
+
+    Each message is stamped with its group's measurement stamp (the frame time if that is ``nan``).
+    """
+    imu, steering, wheels = split_frame(frame)
+    return (imu_message(imu, frame_id), steering_message(steering, frame_id),
+            wheel_speeds_message(wheels, frame_id))
+
+
+def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,
+                      wheels: JointState | None) -> SensorFrame:
+    """A :class:`SensorFrame` at time ``t`` from the newest message of each sensor topic (or None).
+
+    The stamps of the messages become the frame's per-group stamps, so the observer sees stale data
+    as stale. :raises MessageError: a message that cannot be interpreted.
+    """
+    return assemble_frame(t, parse_imu(imu) if imu is not None else None,
+                          parse_steering(steering) if steering is not None else None,
+                          parse_wheel_speeds(wheels) if wheels is not None else None)
+
+
+# --------------------------------------------------------------------------------------------------
+# Observer output
+
+@dataclass(frozen=True, slots=True)
+class HitchEstimate:
+    """What ``/jackknife/hitch`` carries, in SI."""
+
+    t: float
+    hitch_angle: float
+    hitch_rate: float
+    hitch_angle_std: float
+    hitch_rate_std: float
+    hitch_accel: float
+
+
+def hitch_message(out: ObserverOutput, frame_id: str = TRACTOR_FRAME) -> JointState:
+    """``/jackknife/hitch`` from an observer output (layout: module docstring)."""
+    return JointState(header=_header(out.t, frame_id), name=list(HITCH_JOINTS),
+                      position=[float(out.hitch_angle), float(out.hitch_rate)],
+                      velocity=[float(out.hitch_rate), float(out.hitch_accel)],
+                      effort=[float(out.hitch_angle_std), float(out.hitch_rate_std)])
+
+
+def parse_hitch(msg: JointState) -> HitchEstimate:
+    """``/jackknife/hitch`` → :class:`HitchEstimate`. :raises MessageError: not that layout."""
+    idx = _joint_index(msg, 'hitch')
+    if any(j not in idx for j in HITCH_JOINTS):
+        raise MessageError(f'hitch: joints {list(HITCH_JOINTS)} expected, got {list(msg.name)}')
+    n = len(msg.name)
+    if not len(msg.position) == len(msg.velocity) == len(msg.effort) == n:
+        raise MessageError('hitch: position, velocity and effort must match name')
+    h, r = idx['hitch'], idx['hitch_rate']
+    return HitchEstimate(from_time_msg(msg.header.stamp), float(msg.position[h]),
+                         float(msg.velocity[h]), float(msg.effort[h]), float(msg.effort[r]),
+                         float(msg.velocity[r]))
+
+
+_WARNING_TEXT = {WarningLevel.OK: 'OK',
+                 WarningLevel.CAUTION: 'CAUTION: hitch state diverging towards the limit',
+                 WarningLevel.WARNING: 'WARNING: hitch state outside the safe box (jackknife)'}
+
+
+def warning_level(out: ObserverOutput, stale_inputs: Sequence[str] = ()) -> Level:
+    """Diagnostic level of the warning status: the warning's own level when CAUTION or WARNING, else
+    STALE while there is no usable estimate (uninitialised, or inputs stale), else OK."""
+    w = WarningLevel(out.warning)
+    if w == WarningLevel.WARNING:
+        return Level.ERROR
+    if w == WarningLevel.CAUTION:
+        return Level.WARN
+    if out.mode == 'uninitialised' or stale_inputs:
+        return Level.STALE
+    return Level.OK
+
+
+def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
+                    hardware_id: str = '') -> DiagnosticArray:
+    """``/jackknife/warning`` for one observer step (layout: module docstring)."""
+    level = warning_level(out, stale_inputs)
+    w = WarningLevel(out.warning)
+    text = _WARNING_TEXT[w]
+    if w == WarningLevel.CAUTION and _isfinite(out.time_to_limit):
+        text += f' ({out.time_to_limit:.2f} s to limit)'
+    if level == Level.STALE:
+        why = f'inputs stale ({", ".join(stale_inputs)})' if stale_inputs else f'observer {out.mode}'
+        text = f'no hitch estimate: {why}'
+    values = {
+        'warning': w.name, 'time_to_limit_s': out.time_to_limit, 'mode': out.mode,
+        'status': int(out.status), 'status_names': ','.join(out.status_names),
+        'hitch_angle_rad': out.hitch_angle, 'hitch_rate_rad_s': out.hitch_rate,
+        'hitch_angle_std_rad': out.hitch_angle_std, 'hitch_rate_std_rad_s': out.hitch_rate_std,
+        'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
+        'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
+        'diagnostic': out.diagnostic, 't_s': out.t}
+    st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
+    t = out.t if _isfinite(out.t) else 0.0
+    return diagnostic_array(t, [st])
+
+
+@dataclass(frozen=True, slots=True)
+class WarningReport:
+    """``/jackknife/warning`` read back: the warning level, lead time and observer state (SI)."""
+
+    t: float
+    warning: WarningLevel
+    level: Level
+    time_to_limit: float
+    mode: str
+    status: int
+    values: Mapping[str, str]
+
+
+def parse_warning(msg: DiagnosticArray) -> WarningReport:
+    """``/jackknife/warning`` → :class:`WarningReport`. :raises MessageError: no warning status or
+    a malformed one."""
+    for st in msg.status:
+        if st.name != WARNING_STATUS_NAME:
+            continue
+        kv = {k.key: k.value for k in st.values}
+        try:
+            return WarningReport(from_time_msg(msg.header.stamp), WarningLevel[kv['warning']],
+                                 level_of(st), float(kv['time_to_limit_s']), kv['mode'],
+                                 int(kv['status']), kv)
+        except (KeyError, ValueError) as exc:
+            raise MessageError(f'warning status malformed: {exc!r}') from None
+    raise MessageError(f'no {WARNING_STATUS_NAME!r} status in the array')
+
+
+# --------------------------------------------------------------------------------------------------
+# Diagnostics
+
+def diagnostic_status(name: str, level: Level | int, message: str,
+                      values: Mapping[str, Any] = {}, hardware_id: str = '') -> DiagnosticStatus:
+    """A ``DiagnosticStatus``; values are formatted with
+    :func:`~jackknife_ros.sensor_assembly.format_value` (SI numbers as text)."""
+    return DiagnosticStatus(level=_LEVEL_BYTES[Level(int(level))], name=name, message=message,
+                            hardware_id=hardware_id,
+                            values=[KeyValue(key=str(k), value=format_value(v)) for k, v in values.items()])
+
+
+def diagnostic_array(t: float, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
+    return DiagnosticArray(header=_header(t, ''), status=list(statuses))
+
+
+def level_of(status: DiagnosticStatus) -> Level:
+    """The level of a ``DiagnosticStatus`` as :class:`Level` (the field is a one-byte ``bytes``)."""
+    raw = status.level
+    return Level(raw[0] if isinstance(raw, (bytes, bytearray)) else int(raw))
