@@ -75,18 +75,26 @@ abs:
     hold_slip: {steer: 0.05, drive: 0.04}     # spec 6 (drive axle more conservative)
     dump_slip: {steer: 0.10, drive: 0.065}    # spec 6
     slow_threshold_factor: 2.0        # assumption: "slow ABS" raises both thresholds by this factor
-    accel_k1: 2.0                     # eq. 3.11, K1 (dimensionless); assumption, tuned conservative
-    accel_k2_rad_s2: 25.0             # eq. 3.11, K2; assumption, tuned conservative
-    reapply_build_s: 0.020            # build-hold-build re-application, period about 60 ms (spec 6);
-    reapply_hold_s: 0.040             #   the split between build and hold is an assumption
+    accel_k1: 1.0                     # eq. 3.11, K1 (dimensionless); assumption: alpha_high when the wheel
+    accel_k2_rad_s2: 15.0             #   decelerates 15 rad/s^2 (7.6 m/s^2 at the rim) faster than the vehicle.
+                                      #   Tuned on the straight stops (was 2 / 25: the incipient lock was caught late)
+    reapply_build_s: 0.010            # build-hold-build re-application, period about 60 ms (spec 6); the
+    reapply_hold_s: 0.050             #   split is an assumption: one 10 ms build pulse (~3 psi) then hold, so that
+                                      #   each step adds well under the torque margin between peak and sliding
     cycle_exit_s: 0.8                 # assumption: ABS cycle ends after this long without a dump
     min_speed_kph: 7.0                # assumption: ABS cut-out speed (below it the driver's pressure passes)
     reference:                        # reference speed: max of wheels, deceleration-limited ramp (spec 6)
       decel_min_g: 0.2                # assumption: ramp-limit bounds
       decel_max_g: 1.2
-      decel_gain: 1.2                 # ramp limit = gain * estimated decel + offset, within the bounds
-      decel_offset_g: 0.1
+      decel_gain: 1.0                 # ramp limit = gain * estimated decel + offset, within the bounds. Must not
+                                      #   exceed 1: at 1.2 a dip of every sensed wheel fed back into an ever steeper
+                                      #   ramp (reference 10-18 % below the true speed, trailer slip -35..-75 %)
+      decel_offset_g: 0.1             # margin inside an ABS cycle (assumption, tuned on the straight stops)
+      decel_offset_idle_g: 0.3        # margin while no channel is in an ABS cycle: the wheels roll with little
+                                      #   slip and are followed while the deceleration builds up (assumption)
       decel_window_s: 0.4             # decel estimate = mean slope of the reference over this window
+      resync_dump_s: 0.25             # every channel dumping this long and the wheel not spinning up: it rolls
+                                      #   freely, take it as the reference (assumption)
     sensor:                           # plausibility checks on the sensed wheel speeds (assumption)
       max_speed_kph: 200.0            # above: erratic (FMI 2)
       max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
@@ -94,23 +102,27 @@ abs:
     modulator_spn: [795, 796, 797, 798]   # J1939 ABS control valve axle 1 L/R, axle 2 L/R
   trailer:                  # 2s/2m: sensed L4 R4; modulators L4+L5, R4+R5
     source_address: 0xC8
-    control_period_s: 0.020           # assumption (spec: 10-20 ms)
+    control_period_s: 0.010           # assumption (typical ECU loop; 20 ms gave 20 ms build pulses, too coarse)
     computation_lag_periods: 1
     hold_slip: {trailer: 0.10}        # spec 6: trailer operates at -10 % to -20 %
     dump_slip: {trailer: 0.20}
     slow_threshold_factor: 2.0
-    accel_k1: 2.0
-    accel_k2_rad_s2: 25.0
-    reapply_build_s: 0.020
-    reapply_hold_s: 0.040
+    accel_k1: 1.0
+    accel_k2_rad_s2: 15.0
+    reapply_build_s: 0.010            # assumption: the trailer holds longer between pulses (80 ms period):
+    reapply_hold_s: 0.070             #   its chamber dumps slowly (tau 200 ms) behind 416.7 ft lb of play, so an
+                                      #   overshoot past the peak costs a deep dip; 60 ms gave 0.3 s trailer locks
+                                      #   on mu 0.2
     cycle_exit_s: 0.8
     min_speed_kph: 7.0
     reference:
       decel_min_g: 0.2
       decel_max_g: 1.2
-      decel_gain: 1.2
+      decel_gain: 1.0
       decel_offset_g: 0.1
+      decel_offset_idle_g: 0.3
       decel_window_s: 0.4
+      resync_dump_s: 0.25
     sensor:
       max_speed_kph: 200.0
       max_rate_g: 200.0

@@ -16,9 +16,17 @@ Per control tick (period ``T``):
    the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
 2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
    wheel, but falling no faster than a deceleration limit ``a_lim = clip(gain·â + offset, a_min,
-   a_max)``. ``â``, the vehicle deceleration estimate, is the mean slope of ``Vref`` over a
-   window (``decel_window``, longer than an ABS cycle, so that the wheels' dips, the ramps across
-   them and the recoveries average out).
+   a_max)``, with a wide ``offset_idle`` while no channel of the ECU is in an ABS cycle (the
+   wheels then roll with little slip and are simply followed while the deceleration builds up)
+   and a narrow ``offset`` inside ABS cycles.
+   ``â``, the vehicle deceleration estimate, is the mean slope of ``Vref`` over ``decel_window``
+   (longer than a wheel dip). The ramp's gain on ``â`` must not exceed 1: at 1.2 (the first
+   tuning) a dip of both trailer wheels together steepened the ramp, which steepened ``â``, which
+   ran the reference away below the true speed and the trailer into 35–75 % slip. **Free-roll resync**: once every
+   live channel has commanded DUMP for ``resync_dump`` and the fastest wheel is no longer spinning
+   up, that wheel's brake is off and it rolls at the vehicle's speed, so it sets ``Vref`` even below
+   the ramp; otherwise a ramp slower than the vehicle (pressure rising faster than the estimate
+   follows) would keep every wheel "slipping" and the brakes released for good.
 3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
    ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
 4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
@@ -113,6 +121,8 @@ class AbsParams:
     ref_decel_gain: float
     ref_decel_offset: float
     ref_decel_window: float
+    ref_resync_dump: float
+    ref_decel_offset_idle: float
     sensor_max_speed: float
     sensor_max_rate: float
     sensor_spn: tuple[int, ...]
@@ -212,6 +222,8 @@ class AbsController:
         self.reference_speed = math.nan
         self.reference_decel = 0.0
         self._vref_history: deque[float] = deque(maxlen=self._window_ticks + 1)
+        self._v_wheel_prev = math.nan
+        self._dump_ticks = 0        # consecutive ticks with every live channel dumping
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -333,14 +345,30 @@ class AbsController:
         if vref != vref:
             vref = v_wheel
         else:
-            a_lim = min(max(p.ref_decel_gain * max(self.reference_decel, 0.0) + p.ref_decel_offset,
+            # Outside ABS cycles the wheels roll with little slip and may simply be followed
+            # (a wide margin); inside, the margin is small so that the ramp stays close to the
+            # vehicle while every sensed wheel dips.
+            offset = p.ref_decel_offset if self.abs_active.any() else p.ref_decel_offset_idle
+            a_lim = min(max(p.ref_decel_gain * max(self.reference_decel, 0.0) + offset,
                             p.ref_decel_min), p.ref_decel_max)
-            vref = max(v_wheel, vref - a_lim * T)
+            ramp = vref - a_lim * T
+            a_wheel = (self._v_wheel_prev - v_wheel) / T
+            if v_wheel >= ramp:
+                vref = v_wheel
+            elif (self._dump_ticks * T >= p.ref_resync_dump and 0.0 <= a_wheel <= p.ref_decel_max):
+                # Every channel has been exhausting for a while and the fastest wheel is no longer
+                # spinning up: its brake is off, so it rolls freely at the vehicle's speed. Without
+                # this a ramp slower than the vehicle (the brakes coming on faster than the
+                # deceleration estimate follows) keeps every wheel "slipping" and the brakes off.
+                vref = v_wheel
+            else:
+                vref = ramp
+        self._v_wheel_prev = v_wheel
         hist = self._vref_history
         hist.append(vref)
         if len(hist) > 1:
-            # Mean slope over the window: long enough to span an ABS cycle, so the dips of the
-            # wheels and the ramp between them average out.
+            # Mean slope over the window (longer than a wheel dip), gain 1 in the ramp limit: a
+            # gain above 1 let a dip of every sensed wheel steepen the ramp without bound.
             self.reference_decel = (hist[0] - vref) / ((len(hist) - 1) * T)
         self.reference_speed = vref
         slip = self.slip
@@ -354,6 +382,7 @@ class AbsController:
         above_cutout = vref == vref and vref > p.min_speed
         alpha_threshold = p.accel_k1 * max(self.reference_decel, 0.0) / self.radius + p.accel_k2
         out = []
+        live = dumping = 0
         for j, ch in enumerate(self._channels):
             i = j  # channel j is controlled from sensed wheel j
             if self._wheels[i].failed:
@@ -391,4 +420,7 @@ class AbsController:
             ch.last_raw = raw
             self.abs_active[j] = ch.in_cycle
             out.append(cmd)
+            live += 1
+            dumping += cmd in (DUMP, FAULT)
+        self._dump_ticks = self._dump_ticks + 1 if live and dumping == live else 0
         return tuple(out)

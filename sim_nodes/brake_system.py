@@ -86,7 +86,8 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
                 'sensor', 'sensor_spn', 'modulator_spn'}
     _check_keys(src, f'{key}.', d, required, required)
     ref = _mapping(src, f'{key}.reference', d['reference'])
-    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_gain', 'decel_offset_g', 'decel_window_s'}
+    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_gain', 'decel_offset_g', 'decel_window_s',
+                'resync_dump_s', 'decel_offset_idle_g'}
     _check_keys(src, f'{key}.reference.', ref, ref_keys, ref_keys)
     sen = _mapping(src, f'{key}.sensor', d['sensor'])
     _check_keys(src, f'{key}.sensor.', sen, {'max_speed_kph', 'max_rate_g'}, {'max_speed_kph', 'max_rate_g'})
@@ -142,6 +143,9 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
         ref_decel_offset=_pos(src, f'{key}.reference.decel_offset_g', ref['decel_offset_g'],
                               allow_zero=True) * g,
         ref_decel_window=_pos(src, f'{key}.reference.decel_window_s', ref['decel_window_s']),
+        ref_resync_dump=_pos(src, f'{key}.reference.resync_dump_s', ref['resync_dump_s']),
+        ref_decel_offset_idle=_pos(src, f'{key}.reference.decel_offset_idle_g', ref['decel_offset_idle_g'],
+                                   allow_zero=True) * g,
         sensor_max_speed=_pos(src, f'{key}.sensor.max_speed_kph', sen['max_speed_kph']) / 3.6,
         sensor_max_rate=_pos(src, f'{key}.sensor.max_rate_g', sen['max_rate_g']) * g,
         sensor_spn=spns('sensor_spn', len(topology.sensed_hubs)),
