@@ -126,9 +126,10 @@ gyro_bias:
   limit: 0.05
 
 divergence:
-  # Re-initialise when the NIS per measurement, low-passed with nis_time_constant (s), stays above
-  # nis_level for nis_time (s), or after max_consecutive_rejections gated steps; not within
-  # grace_time (s) of a (re-)initialisation. Not in the source.
+  # Re-initialise when the NIS per measurement (each rejected one counted as gate_nis), low-passed
+  # with nis_time_constant (s), stays above nis_level for nis_time (s), or after
+  # max_consecutive_rejections consecutive steps each with a measurement rejected by the gate; not
+  # within grace_time (s) of a (re-)initialisation. Not in the source.
   nis_time_constant: 1.0
   nis_level: 8.0
   nis_time: 1.0

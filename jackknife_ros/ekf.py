@@ -970,6 +970,7 @@ class HitchObserver:
         x = (v, r, q, g)
         # Measurement model at the prediction: yaw rate, Ay = v̇ + u r (H from the Jacobian).
         nis_sum = 0.0
+        nis_clipped = 0.0
         dof = 0
         used = 0
         rejected = 0
@@ -980,6 +981,7 @@ class HitchObserver:
             pred = r + 0.0  # h(x) at the prediction, shifted below by earlier updates (none yet)
             x, P, nis, ok = _scalar_update(x, P, H, z - pred, c.yaw_rate_std ** 2, c.gate_nis)
             nis_sum += nis
+            nis_clipped += min(nis, c.gate_nis) if _isfinite(nis) else c.gate_nis
             dof += 1
             if ok:
                 used += 1
@@ -992,6 +994,7 @@ class HitchObserver:
             x, P, nis, ok = _scalar_update(x, P, H, inp.lateral_accel - pred, c.lateral_accel_std ** 2,
                                            c.gate_nis)
             nis_sum += nis
+            nis_clipped += min(nis, c.gate_nis) if _isfinite(nis) else c.gate_nis
             dof += 1
             if ok:
                 used += 1
@@ -1026,11 +1029,16 @@ class HitchObserver:
         in_grace = _isfinite(self._grace_until) and inp.t < self._grace_until
         if dof:
             a = (dt / (c.nis_time_constant + dt)) if _isfinite(dt) and dt > 0 else 1.0
-            self._nis_avg += a * (nis_sum / dof - self._nis_avg)
-            if used:
-                self._consecutive_rejections = 0
-            elif rejected:
+            # Rejected measurements count at most the gate value: a sustained run of rejections
+            # still drives the mean past the divergence level (gate > level), a single 50σ outlier
+            # does not.
+            self._nis_avg += a * (nis_clipped / dof - self._nis_avg)
+            # A run of steps each with a gated measurement: sporadic outliers never make one, a
+            # failed sensor or a diverged filter does (even while the other measurement passes).
+            if rejected:
                 self._consecutive_rejections += 1
+            else:
+                self._consecutive_rejections = 0
         if not in_grace and not diverged:
             if self._nis_avg > c.nis_divergence_level:
                 if not _isfinite(self._nis_high_since):
@@ -1041,7 +1049,8 @@ class HitchObserver:
             else:
                 self._nis_high_since = _nan
             if self._consecutive_rejections >= c.max_consecutive_rejections:
-                diverged = f'{self._consecutive_rejections} consecutive measurement steps rejected by the gate'
+                diverged = (f'{self._consecutive_rejections} consecutive steps with a measurement rejected '
+                            f'by the gate')
         if diverged:
             self._reinitialise(diverged, inp)
             x = self.x

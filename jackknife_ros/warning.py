@@ -94,12 +94,16 @@ class WarningConfig:
 
     def validate(self, source: str = '<WarningConfig>', prefix: str = 'warning.') -> None:
         """Raise :class:`ConfigError` on an inconsistent setting."""
+        # Report the YAML key (degrees) for the fields the file gives in degrees.
+        yaml_key = {v: k for k, v in _DEG_KEYS.items()}
         for f in fields(self):
             v = getattr(self, f.name)
             if f.name in ('latch_warning', 'prediction'):
                 continue
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ConfigError(source, prefix + f.name, f'must be a finite non-negative number, got {v!r}')
+                shown = math.degrees(v) if f.name in yaml_key and isinstance(v, (int, float)) else v
+                raise ConfigError(source, prefix + yaml_key.get(f.name, f.name),
+                                  f'must be a finite non-negative number, got {shown!r}')
         if self.hitch_angle_limit <= 0 or self.hitch_rate_limit <= 0:
             raise ConfigError(source, prefix + 'hitch_angle_limit_deg', 'box limits must be positive')
         if not 0 < self.release_fraction <= 1:

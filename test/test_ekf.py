@@ -1,0 +1,448 @@
+"""Hitch-angle EKF (jackknife_ros.ekf.HitchObserver): accuracy on synthetic truth, robustness to bad
+input, gating, covariance health, low-speed mode, divergence handling, model-error sensitivity and
+the configuration file.
+
+Truth comes from :mod:`jackknife_ros.evaluation` (the nonlinear observer model integrated at 1 ms,
+or exact no-slip kinematics for the yard turn, sampled at 100 Hz with 10 Hz low-passed noise). The
+end-to-end numbers against the truck plant are in the evaluation, not here.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+from dataclasses import replace
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from jackknife_ros import evaluation as ev
+from jackknife_ros.ekf import (HitchObserver, ObserverConfig, ObserverStatus, load_observer_config,
+                               observer_config_from_mapping)
+from jackknife_ros.params import ConfigError, load_vehicle
+from jackknife_ros.paths import config_dir
+from jackknife_ros.sensor_frame import SensorFrame
+from jackknife_ros.warning import WarningLevel
+
+DEG = math.pi / 180.0
+S = ObserverStatus
+
+
+@lru_cache(maxsize=None)
+def vehicle(name: str = 'half_gvw'):
+    return load_vehicle(name)
+
+
+@lru_cache(maxsize=None)
+def truth(name: str, truth_vehicle: str = 'half_gvw', payload: float = 1.0) -> ev.TruthRun:
+    p = vehicle(truth_vehicle)
+    if payload != 1.0:
+        p = ev.scale_trailer_payload(p, payload)
+    return ev.simulate_truth(ev.scenario_library(vehicle(truth_vehicle))[name], p)
+
+
+def frames(name: str, noise: ev.SensorNoise = ev.SensorNoise(), **kw) -> list[SensorFrame]:
+    return ev.make_frames(truth(name, **kw), noise)
+
+
+def run(fr, cfg: ObserverConfig | None = None, p=None, mu: float | None = None):
+    obs = HitchObserver(p or vehicle(), cfg or load_observer_config())
+    if mu is not None:
+        obs.set_friction(mu)
+    return obs, [obs.step(f) for f in fr]
+
+
+def errors_deg(outs, tr: ev.TruthRun, t_from: float = 0.0) -> np.ndarray:
+    t = np.array([o.t for o in outs])
+    g = np.array([o.hitch_angle for o in outs])
+    e = np.degrees(g - np.interp(t, tr.t, tr.gamma))
+    return e[t >= t_from]
+
+
+# ==================================================================================================
+# configuration
+# ==================================================================================================
+def test_config_file_is_the_documented_defaults():
+    cfg = load_observer_config('observer')
+    assert cfg.source.endswith('observer.yaml')
+    assert replace(cfg, source='<defaults>') == ObserverConfig()
+
+
+def test_every_field_is_settable_from_yaml():
+    """No tuning value is code-only: the file names every ObserverConfig field."""
+    from jackknife_ros.ekf import _YAML_KEY_OF_FIELD
+    from dataclasses import fields
+    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'source'}
+    assert not missing
+    text = (config_dir() / 'observer.yaml').read_text()
+    for key in _YAML_KEY_OF_FIELD.values():
+        assert f'{key.split(".")[-1]}:' in text, key
+
+
+@pytest.mark.parametrize('text, key, problem', [
+    ('ekf:\n  gate_nis: [1\n', '<file>', 'not valid YAML'),
+    ('ekf:\n  bogus: 1\n', 'ekf.bogus', 'unknown key'),
+    ('nonsense: 1\n', 'nonsense', 'unknown key'),
+    ('ekf:\n  yaw_rate_std: fast\n', 'ekf.yaw_rate_std', 'finite number'),
+    ('ekf:\n  yaw_rate_std: .nan\n', 'ekf.yaw_rate_std', 'finite number'),
+    ('ekf:\n  yaw_rate_std: 0\n', 'ekf.yaw_rate_std', 'positive'),
+    ('ekf:\n  initial_std: [1, 2, 3]\n', 'ekf.initial_std', '4 numbers'),
+    ('ekf:\n  pseudo_measurements: 1\n', 'ekf.pseudo_measurements', 'true or false'),
+    ('kinematic:\n  speed_enter: 4.0\n  speed_exit: 3.0\n', 'kinematic.speed_exit', 'hysteresis'),
+    ('divergence:\n  max_consecutive_rejections: 2.5\n', 'divergence.max_consecutive_rejections', 'integer'),
+    ('warning:\n  hitch_angle_limit_deg: -8\n', 'warning.hitch_angle_limit_deg', 'non-negative'),
+    ('warning:\n  arm_speed: 3.0\n  disarm_speed: 4.0\n', 'warning.arm_speed', 'hysteresis'),
+    ('warning:\n  prediction: crystal_ball\n', 'warning.prediction', "'model' or 'trend'"),
+    ('warning: 3\n', 'warning', 'mapping'),
+    ('- 1\n- 2\n', '<root>', 'mapping'),
+])
+def test_bad_config_names_file_key_and_problem(tmp_path, text, key, problem):
+    f = tmp_path / 'obs.yaml'
+    f.write_text(text)
+    with pytest.raises(ConfigError) as ei:
+        load_observer_config(f)
+    e = ei.value
+    assert e.source == str(f) and e.key == key and problem in e.problem
+    assert str(f) in str(e) and key in str(e)
+
+
+def test_truncated_and_missing_files(tmp_path):
+    good = (config_dir() / 'observer.yaml').read_text()
+    f = tmp_path / 'cut.yaml'
+    f.write_text(good[: good.index('max_std:') + 12])   # cut inside a flow list
+    with pytest.raises(ConfigError) as ei:
+        load_observer_config(f)
+    assert ei.value.key == '<file>'
+    with pytest.raises(ConfigError) as ei:
+        load_observer_config(tmp_path / 'nope.yaml')
+    assert 'cannot read' in ei.value.problem
+    # An empty file is a valid "all defaults" file.
+    (tmp_path / 'empty.yaml').write_text('')
+    assert replace(load_observer_config(tmp_path / 'empty.yaml'), source='<defaults>') == ObserverConfig()
+
+
+def test_partial_config_overrides_only_what_it_names():
+    cfg = observer_config_from_mapping({'ekf': {'gate_nis': 6.63}, 'warning': {'hitch_angle_limit_deg': 6}})
+    assert cfg.gate_nis == 6.63 and cfg.warning.hitch_angle_limit == pytest.approx(6 * DEG)
+    assert cfg.yaw_rate_std == ObserverConfig().yaw_rate_std
+
+
+# ==================================================================================================
+# accuracy on synthetic truth
+# ==================================================================================================
+#: (scenario, RMS bound °, max bound °) — measured 0.01–0.07° RMS, 0.06–0.14° max (seeded noise).
+LINEAR_RUNS = [('sine_2deg_60kph', 0.1, 0.3), ('step_1deg_60kph', 0.1, 0.3), ('step_2deg_60kph', 0.1, 0.3),
+               ('step_3deg_60kph', 0.15, 0.4), ('steady_curve_70kph', 0.1, 0.4),
+               ('brake_in_turn_abs_mu055', 0.1, 0.3)]
+
+
+@pytest.mark.parametrize('name, rms_max, abs_max', LINEAR_RUNS)
+def test_hitch_angle_error_on_stable_runs(name, rms_max, abs_max):
+    tr = truth(name)
+    obs, outs = run(frames(name))
+    e = errors_deg(outs, tr)
+    assert np.all(np.isfinite(e))
+    assert np.sqrt(np.mean(e ** 2)) < rms_max
+    assert np.max(np.abs(e)) < abs_max
+    assert all(o.mode == 'dynamic' for o in outs) and obs.reinit_count == 0
+    # The reported σ is honest: at least ~90 % of the errors within 3σ.
+    std = np.degrees([o.hitch_angle_std for o in outs])
+    assert np.mean(np.abs(e) <= 3 * std) > 0.9
+    assert all(o.warning == WarningLevel.OK for o in outs)
+
+
+def test_converges_from_a_wrong_initial_state():
+    name = 'steady_curve_70kph'
+    tr = truth(name)
+    fr = frames(name)[300:]          # join in the middle of the curve (γ ≈ −4.6°, r ≈ 0.13 rad/s)
+    cfg = replace(load_observer_config(), initial_state=(0.0, 0.0, 0.0, 3 * DEG))
+    _, outs = run(fr, cfg)
+    e = errors_deg(outs, tr)
+    assert abs(e[0]) > 5.0                       # starts 7–8° off
+    # γ is seen only through the trailer's tire forces, so the error decays with the trailer's
+    # (lightly damped) yaw mode: measured < 1° after 1.5 s, < 0.3° after 5 s.
+    assert np.max(np.abs(errors_deg(outs, tr, t_from=fr[0].t + 1.5))) < 1.2
+    assert np.max(np.abs(errors_deg(outs, tr, t_from=fr[0].t + 5.0))) < 0.3
+
+
+@pytest.mark.parametrize('name', ['locked_drive_jackknife_mu03', 'locked_drive_jackknife_mu055'])
+def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
+    tr = truth(name)
+    _, outs = run(frames(name))
+    t = np.array([o.t for o in outs])
+    tg = np.interp(t, tr.t, tr.gamma)
+    e = np.degrees(np.array([o.hitch_angle for o in outs]) - tg)
+    small = np.abs(tg) < 10 * DEG
+    assert np.sqrt(np.mean(e[small] ** 2)) < 0.5           # measured 0.19° / 0.08°
+    out_box = (np.abs(tr.gamma) > 8 * DEG) | (np.abs(tr.q) > 8 * DEG)
+    t_exit = tr.t[np.argmax(out_box)]
+    lv = np.array([int(o.warning) for o in outs])
+    t_caution = t[np.argmax(lv >= 1)]
+    assert lv.max() == WarningLevel.WARNING
+    assert t_exit - t_caution >= 0.3                        # measured 0.39 s / 0.31 s
+
+
+# ==================================================================================================
+# bad input: predict-only with a status, never an exception
+# ==================================================================================================
+def _clean(name='steady_curve_70kph'):
+    return [copy.copy(f) for f in frames(name)]
+
+
+@pytest.mark.parametrize('field, value, flag', [
+    ('yaw_rate', math.nan, S.YAW_RATE_MISSING),
+    ('yaw_rate', math.inf, S.YAW_RATE_MISSING),
+    ('yaw_rate', 'garbage', S.YAW_RATE_MISSING),
+    ('yaw_rate', None, S.YAW_RATE_MISSING),
+    ('yaw_rate', 5.0, S.YAW_RATE_OUT_OF_RANGE),
+    ('lateral_accel', -math.inf, S.LATERAL_ACCEL_MISSING),
+    ('lateral_accel', 40.0, S.LATERAL_ACCEL_OUT_OF_RANGE),
+])
+def test_invalid_measurement_is_skipped_and_flagged(field, value, flag):
+    fr = _clean()
+    bad = range(500, 520)
+    for i in bad:
+        setattr(fr[i], field, value)
+    _, outs = run(fr)
+    _, ref = run(_clean())
+    for i in bad:
+        assert outs[i].status & flag, (i, outs[i].status_names)
+        assert outs[i].nis_dof == 1           # the other measurement still used
+    # 0.2 s on one measurement only: the estimate barely moves away from the clean run's.
+    assert max(abs(outs[i].hitch_angle - ref[i].hitch_angle) for i in bad) < 0.1 * DEG
+
+
+def test_whole_imu_missing_or_stale_is_predict_only():
+    fr = _clean()
+    for i in range(400, 430):
+        fr[i].yaw_rate = fr[i].lateral_accel = math.nan
+    for i in range(600, 630):
+        fr[i].imu_stamp = fr[i].t - 0.2       # older than max_age (0.05 s)
+    for i in range(700, 710):
+        fr[i].imu_stamp = fr[i].t + 0.1       # from the future
+    tr = truth('steady_curve_70kph')
+    _, outs = run(fr)
+    for i in list(range(400, 430)) + list(range(600, 630)) + list(range(700, 710)):
+        assert outs[i].mode == 'predict_only' and outs[i].status & S.PREDICT_ONLY
+        assert math.isnan(outs[i].nis) and outs[i].nis_dof == 0
+    for i in range(600, 630):
+        assert outs[i].status & S.YAW_RATE_STALE and outs[i].status & S.LATERAL_ACCEL_STALE
+    # Prediction alone keeps the estimate on the truth (same model) and σ grows while predicting.
+    assert np.max(np.abs(errors_deg(outs, tr))) < 0.3
+    assert outs[429].hitch_angle_std > outs[399].hitch_angle_std
+    assert outs[440].mode == 'dynamic'
+
+
+def test_garbage_frames_never_raise():
+    fr = _clean()
+    junk = [None, object(), 'frame', SensorFrame(t=math.nan), SensorFrame(t=fr[10].t)]   # last: repeated time
+    weird = copy.copy(fr[20])
+    weird.wheel_speed = np.array([1.0, 2.0])          # wrong length
+    weird2 = copy.copy(fr[21])
+    weird2.wheel_speed = 'fast'
+    weird3 = copy.copy(fr[22])
+    weird3.handwheel_angle = math.nan
+    weird3.steering_stamp = 'yesterday'
+    obs = HitchObserver(vehicle(), load_observer_config())
+    outs = [obs.step(f) for f in fr[:11]]
+    for j in junk:
+        o = obs.step(j)
+        assert o.status & S.TIME_INVALID and 'ignored' in o.diagnostic
+        json.dumps(o.as_dict(), allow_nan=False)
+    for f in fr[11:20] + [weird, weird2, weird3] + fr[23:200]:
+        o = obs.step(f)
+        outs.append(o)
+        json.dumps(o.as_dict(), allow_nan=False)
+    assert outs[-1].mode == 'dynamic' and math.isfinite(outs[-1].hitch_angle)
+    flagged = outs[11 + 9:11 + 12]
+    assert flagged[0].status & S.SPEED_DEAD_RECKONING        # no wheel speeds: speed from ax
+    assert flagged[1].status & S.SPEED_DEAD_RECKONING
+    assert flagged[2].status & S.STEER_HELD and not flagged[2].status & S.STEER_LOST
+
+
+def test_steer_and_speed_loss_escalate():
+    fr = _clean()
+    for f in fr[300:450]:
+        f.handwheel_angle = math.nan
+        f.wheel_speed = np.full(10, np.nan)
+    _, outs = run(fr)
+    assert outs[320].status & S.STEER_HELD and not outs[320].status & S.STEER_LOST
+    assert outs[320].status & S.SPEED_DEAD_RECKONING and not outs[320].status & S.SPEED_LOST
+    assert outs[449].status & S.STEER_LOST and outs[449].status & S.SPEED_LOST
+    assert not outs[460].status & (S.STEER_HELD | S.SPEED_DEAD_RECKONING)
+    assert abs(outs[449].speed - 70 / 3.6) < 0.2          # dead-reckoned from ax for 1.5 s
+    assert all(math.isfinite(o.hitch_angle) for o in outs)
+
+
+def test_no_speed_ever_is_uninitialised_not_a_guess():
+    fr = _clean()[:50]
+    for f in fr:
+        f.wheel_speed = np.full(10, np.nan)
+    _, outs = run(fr)
+    assert all(o.mode == 'uninitialised' and o.status & S.NOT_INITIALISED for o in outs)
+    assert all(math.isnan(o.hitch_angle) for o in outs)
+
+
+def test_time_gap_reinitialises_with_diagnostic():
+    fr = _clean()
+    fr = fr[:300] + fr[400:]          # 1 s of frames lost
+    tr = truth('steady_curve_70kph')
+    obs, outs = run(fr)
+    o = outs[300]
+    assert o.status & S.TIME_GAP and o.status & S.REINITIALISED and 'gap' in o.diagnostic
+    assert np.max(np.abs(errors_deg(outs[300:], tr, t_from=fr[300].t + 1.5))) < 0.3
+
+
+# ==================================================================================================
+# NIS gating and covariance health
+# ==================================================================================================
+def test_nis_gate_rejects_an_injected_outlier_and_reports_it():
+    fr = _clean()
+    _, ref = run(_clean())
+    fr[500].yaw_rate += 0.3             # 17°/s spike, 50 σ
+    _, outs = run(fr)
+    o = outs[500]
+    assert o.status & S.YAW_RATE_REJECTED and o.nis > load_observer_config().gate_nis
+    assert not ref[500].status & S.YAW_RATE_REJECTED
+    assert abs(o.hitch_angle - ref[500].hitch_angle) < 1e-3 * DEG
+    assert abs(o.yaw_rate_est - ref[500].yaw_rate_est) < 0.01
+    # Without the gate the same spike drags the estimate (so the test can tell the difference).
+    _, ungated = run(fr, replace(load_observer_config(), gate_nis=1e9))
+    assert abs(ungated[500].yaw_rate_est - ref[500].yaw_rate_est) > 0.05
+
+
+def test_random_outliers_are_rejected_not_followed():
+    tr = truth('sine_2deg_60kph')
+    noise = ev.SensorNoise(outlier_prob=0.02, outlier_size=0.3, seed=7)
+    _, outs = run(ev.make_frames(tr, noise))
+    rejected = sum(bool(o.status & S.YAW_RATE_REJECTED) for o in outs)
+    assert 10 <= rejected <= 40                               # ~2 % of 1200 frames
+    # Rejected outliers count at most the gate value in the divergence monitor: no false re-init.
+    assert not any(o.status & S.REINITIALISED for o in outs)
+    assert np.sqrt(np.mean(errors_deg(outs, tr) ** 2)) < 0.1
+
+
+def test_covariance_stays_symmetric_positive_definite_under_faults():
+    tr = truth('brake_in_turn_abs_mu055')
+    noise = ev.SensorNoise(dropout_prob=0.05, nan_prob=0.05, stale_prob=0.05, outlier_prob=0.01, seed=3)
+    obs = HitchObserver(vehicle(), load_observer_config())
+    worst = math.inf
+    for f in ev.make_frames(tr, noise):
+        o = obs.step(f)
+        P = obs.covariance
+        assert np.array_equal(P, P.T)
+        worst = min(worst, np.linalg.eigvalsh(P).min())
+        assert not o.status & S.INTERNAL_ERROR
+        assert math.isfinite(o.hitch_angle)
+    assert worst > 0.0
+
+
+def test_long_predict_only_stretch_stays_bounded_and_capped():
+    fr = _clean()
+    for f in fr[200:]:
+        f.yaw_rate = f.lateral_accel = math.nan
+    obs, outs = run(fr)
+    # The model is stable, so prediction alone settles at a finite σ (no blow-up) ...
+    stds = np.array([o.hitch_angle_std for o in outs[200:]])
+    assert np.all(np.isfinite(stds)) and stds[-1] > stds[0] and stds[-1] < 0.35
+    # ... and with tight caps the caps hold and P stays positive definite.
+    cfg = replace(load_observer_config(), initial_std=(0.1, 0.01, 0.01, 0.01), max_std=(0.12, 0.012, 0.02, 0.012))
+    obs, outs = run(fr, cfg)
+    assert outs[-1].status & S.COVARIANCE_CAPPED
+    assert np.all(np.diag(obs.covariance) <= np.array(cfg.max_std) ** 2 * (1 + 1e-9))
+    assert np.linalg.eigvalsh(obs.covariance).min() > 0
+
+
+# ==================================================================================================
+# low speed and divergence
+# ==================================================================================================
+def test_yard_turn_runs_the_kinematic_model():
+    tr = truth('yard_turn')
+    _, outs = run(frames('yard_turn'))
+    assert all(o.mode == 'kinematic' and o.status & S.LOW_SPEED_KINEMATIC for o in outs)
+    assert np.max(np.abs(np.degrees(tr.gamma))) > 60        # large, controlled articulation
+    e = errors_deg(outs, tr)
+    assert np.max(np.abs(e)) < 1.5                          # measured 0.8° at 70°
+    assert all(o.warning == WarningLevel.OK and o.status & S.WARNING_DISARMED for o in outs)
+
+
+def test_mode_switch_has_hysteresis():
+    """Accelerate through the switch speeds with noise on the wheel speeds: one switch, no chatter."""
+    p = vehicle()
+    scn = ev.SyntheticScenario('accel', 6.0, 1.5, steer=lambda t: 0.0, accel=lambda t: 0.6)
+    fr = ev.make_frames(ev.simulate_truth(scn, p), ev.SensorNoise(wheel_speed_std=0.3, seed=2))
+    _, outs = run(fr)
+    modes = [o.mode for o in outs]
+    switches = sum(a != b for a, b in zip(modes, modes[1:]) if 'predict_only' not in (a, b))
+    assert modes[0] == 'kinematic' and modes[-1] == 'dynamic' and switches == 1
+    first_dyn = next(o for o in outs if o.mode == 'dynamic')
+    assert first_dyn.speed > load_observer_config().kinematic_speed_exit
+
+
+def test_sustained_inconsistency_reinitialises_with_diagnostic():
+    """A gyro that jumps by 0.1 rad/s (a failed sensor): every sample fails the gate, the filter
+    declares divergence, re-initialises from the measurements and says why."""
+    fr = _clean()
+    for f in fr[300:]:
+        f.yaw_rate += 0.1
+    obs, outs = run(fr)
+    div = [o for o in outs if o.status & S.DIVERGENCE]
+    assert div, 'no divergence detected'
+    assert div[0].status & S.REINITIALISED and 'divergence' in div[0].diagnostic
+    assert obs.reinit_count >= 1 and obs.last_reinit_reason
+    assert div[0].t < fr[300].t + 1.5
+    assert all(math.isfinite(o.hitch_angle) for o in outs)
+
+
+def test_internal_error_is_caught_and_reported(monkeypatch):
+    obs = HitchObserver(vehicle(), load_observer_config())
+    fr = _clean()
+    for f in fr[:100]:
+        obs.step(f)
+
+    def boom(*a, **k):
+        raise ZeroDivisionError('injected')
+    monkeypatch.setattr(obs, '_ekf_step', boom)
+    o = obs.step(fr[100])
+    assert o.status & S.INTERNAL_ERROR and 'injected' in o.diagnostic
+    monkeypatch.undo()
+    assert obs.step(fr[101]).mode in ('dynamic', 'predict_only')
+
+
+# ==================================================================================================
+# model error: payload and friction
+# ==================================================================================================
+@pytest.mark.parametrize('truth_vehicle, payload, rms_max, abs_max', [
+    ('half_gvw', 0.7, 0.5, 1.0), ('half_gvw', 1.3, 0.5, 1.0), ('empty', 1.0, 1.0, 2.0)])
+def test_wrong_payload_still_bounded(truth_vehicle, payload, rms_max, abs_max):
+    """The observer assumes half GVW; the truth carries 30 % less or more trailer mass (target:
+    ≤ 0.5° RMS), or no payload at all (60 % less trailer mass: bounded, not within target)."""
+    for name in ('steady_curve_70kph', 'brake_in_turn_abs_mu055'):
+        tr = truth(name, truth_vehicle, payload)
+        _, outs = run(ev.make_frames(tr, ev.SensorNoise()))
+        e = errors_deg(outs, tr)
+        assert np.sqrt(np.mean(e ** 2)) < rms_max and np.max(np.abs(e)) < abs_max, (name, payload)
+
+
+@pytest.mark.parametrize('mu_assumed, rms_max', [(0.3, 1.2), (0.45, 0.5), (0.7, 0.5), (0.9, 0.5)])
+def test_wrong_friction_still_bounded(mu_assumed, rms_max):
+    """True μ 0.55. Assuming μ far too low (0.3) costs most: the model then saturates the tires
+    at the braking slips, which the measurements only partly correct (measured 0.89° RMS)."""
+    tr = truth('brake_in_turn_abs_mu055')
+    _, outs = run(ev.make_frames(tr, ev.SensorNoise()), mu=mu_assumed)
+    e = errors_deg(outs, tr)
+    assert np.sqrt(np.mean(e ** 2)) < rms_max and np.max(np.abs(e)) < 3 * rms_max
+
+
+def test_outputs_are_json_and_complete():
+    _, outs = run(_clean()[:800])
+    d = outs[-1].as_dict()
+    json.dumps(d, allow_nan=False)
+    for k in ('hitch_angle', 'hitch_rate', 'hitch_angle_std', 'hitch_rate_std', 'lateral_velocity',
+              'tire_forces', 'nis', 'status_names', 'mode', 'warning', 'time_to_limit'):
+        assert k in d
+    assert len(d['tire_forces']) == 5 and all(isinstance(x, float) for x in d['tire_forces'])
+    # Tire forces in a steady left turn: all axles push left (ISO y), total ≈ (m1 + m2)·Ay.
+    p = vehicle()
+    assert sum(d['tire_forces']) == pytest.approx((p.m1 + p.m2) * truth('steady_curve_70kph').ay[7990], rel=0.05)
