@@ -18,6 +18,7 @@ import numpy as np
 COMMAND_MODULES = (
     'jackknife_ros.cli.model_cmds',
     'jackknife_ros.cli.bag_cmds',
+    'jackknife_ros.cli.study_cmds',
 )
 
 
