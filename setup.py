@@ -6,7 +6,10 @@ from setuptools import find_packages, setup
 PACKAGE = 'jackknife_ros'
 
 # Node executables, installed to lib/jackknife_ros so that `ros2 run jackknife_ros <exe>` finds them.
-NODE_ENTRY_POINTS: list[str] = []
+NODE_ENTRY_POINTS: list[str] = [
+    'mcap_recorder = jackknife_ros.mcap_recorder_node:main',
+    'bag_player = jackknife_ros.bag_player_node:main',
+]
 
 setup(
     name=PACKAGE,
