@@ -949,25 +949,39 @@ class HitchObserver:
         return self._make_output(t, status, nis, dof, forces, u, inp.steer, hitch_accel, diag, inp)
 
     # ----------------------------------------------------------------------------------------------
-    def _ekf_step(self, inp: ConditionedInputs, dt: float, G: tuple):
-        c = self.config
+    def _predict(self, dt: float, delta: float, u: float, G: tuple):
+        """Propagate ``(x, P)`` over ``dt`` (RK4 sub-steps, second-order transition for P).
+
+        Returns ``(x, P, xd, J, F, dF)`` with ``xd`` = rows 0–2 of ``ẋ`` and ``J`` rows 0–2 of the
+        Jacobian (flat, 12) at the predicted state, ``F`` the axle forces and ``dF`` their slopes
+        ``∂F/∂α``. The linear-model baseline overrides this and :meth:`_model_eval`.
+        """
         K = self.kernel
-        u = inp.speed
-        delta = inp.steer
-        status = 0
         v, r, q, g = self.x
         P = self.P
-        qc = self._qc
         if _isfinite(dt) and dt > 0:
-            n = max(1, math.ceil(dt / c.max_step - 1e-9))
+            n = max(1, math.ceil(dt / self.config.max_step - 1e-9))
             h = dt / n
+            qc = self._qc
             for _ in range(n):
                 v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
                 xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
                 P = _propagate(P, J, h, qc)
         else:
             xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
-        x = (v, r, q, g)
+        return (v, r, q, g), P, xd, J, F, dF
+
+    def _model_eval(self, x: tuple, delta: float, u: float, G: tuple):
+        """``(xd, J, F, dF)`` of the model at ``x`` (see :meth:`_predict`)."""
+        return self.kernel.f_jac(*x, delta, u, G)
+
+    def _ekf_step(self, inp: ConditionedInputs, dt: float, G: tuple):
+        c = self.config
+        u = inp.speed
+        delta = inp.steer
+        status = 0
+        x, P, xd, J, F, dF = self._predict(dt, delta, u, G)
+        r = x[1]
         # Measurement model at the prediction: yaw rate, Ay = v̇ + u r (H from the Jacobian).
         nis_sum = 0.0
         nis_clipped = 0.0
@@ -1054,13 +1068,13 @@ class HitchObserver:
         if diverged:
             self._reinitialise(diverged, inp)
             x = self.x
-            xd, J, F, dF = K.f_jac(*x, delta, u, G)
+            xd, J, F, dF = self._model_eval(x, delta, u, G)
             return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
 
         # Outputs at the posterior, first order about the prediction.
         dx = [xi - x0i for xi, x0i in zip(x, x0)]
         hitch_accel = xd[2] + J[8] * dx[0] + J[9] * dx[1] + J[10] * dx[2] + J[11] * dx[3]
-        a_, l2, l3, H4, H5, f1, f2 = K.geom
+        a_, l2, l3, H4, H5, f1, f2 = self.kernel.geom
         iu = 1.0 / u
         dal = (-(dx[0] + a_ * dx[1]) * iu, (l2 * dx[1] - dx[0]) * iu, (l3 * dx[1] - dx[0]) * iu,
                dx[3] - (dx[0] - H4 * dx[1] - f1 * dx[2]) * iu, dx[3] - (dx[0] - H5 * dx[1] - f2 * dx[2]) * iu)

@@ -46,6 +46,24 @@ def box_exit_time(t: np.ndarray, gamma: np.ndarray, rate: np.ndarray, gamma_limi
     return _first_time(np.asarray(t), out)
 
 
+def alert_episodes(t: np.ndarray, levels: np.ndarray) -> list[dict[str, Any]]:
+    """Maximal intervals with level ≥ CAUTION: ``[{'start', 'end', 'max_level'}]`` (times in s;
+    ``end`` is the last sample still alerting)."""
+    on = np.asarray(levels) >= 1
+    out: list[dict[str, Any]] = []
+    i, n = 0, on.size
+    while i < n:
+        if on[i]:
+            j = i
+            while j + 1 < n and on[j + 1]:
+                j += 1
+            out.append({'start': float(t[i]), 'end': float(t[j]), 'max_level': int(np.max(levels[i:j + 1]))})
+            i = j + 1
+        else:
+            i += 1
+    return out
+
+
 def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.ndarray,
              true_g: np.ndarray, true_q: np.ndarray, exit_t: float | None, stable: bool,
              small_angle: float) -> dict[str, Any]:
@@ -64,8 +82,22 @@ def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.nda
 
     caution_t = _first_time(t, levels >= 1)
     warning_t = _first_time(t, levels >= 2)
-    lead = (exit_t - caution_t) if (exit_t is not None and caution_t is not None) else None
+    episodes = alert_episodes(t, levels)
+    # The alert that counts for the lead time is the episode active at the true box exit (an
+    # earlier episode that was released again is a false alarm, not early detection); with none
+    # active, the first episode after the exit (negative lead: late).
+    counted = None
+    if exit_t is not None:
+        for ep in episodes:
+            if ep['start'] <= exit_t <= ep['end'] or ep['start'] > exit_t:
+                counted = ep
+                break
+    lead = (exit_t - counted['start']) if counted is not None else None
     warn_lead = (exit_t - warning_t) if (exit_t is not None and warning_t is not None) else None
+    if stable or exit_t is None:
+        false_eps = episodes
+    else:
+        false_eps = [ep for ep in episodes if ep['end'] < exit_t]
     return {
         'hitch_angle_rms_error_deg': rms(err),
         'hitch_angle_max_error_deg': mx(err),
@@ -75,12 +107,27 @@ def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.nda
         'estimate_available_fraction': float(np.mean(ok)) if ok.size else 0.0,
         'first_caution_t': caution_t,
         'first_warning_t': warning_t,
+        'alert_start_t': counted['start'] if counted is not None else None,
         'lead_time_s': lead,
         'warning_lead_time_s': warn_lead,
         'caution_before_warning': (caution_t is not None and (warning_t is None or caution_t <= warning_t)),
-        'false_alarm': bool(stable and (caution_t is not None or warning_t is not None)),
+        'false_alarm': bool(false_eps),
+        'false_alarm_count': len(false_eps),
+        'false_alarm_times': [ep['start'] for ep in false_eps],
         'caution_fraction': float(np.mean(levels >= 1)) if levels.size else 0.0,
     }
+
+
+def _check_truth(tt: np.ndarray, *series: Any) -> None:
+    """Raise ValueError unless the truth is a usable time series (np.interp would silently
+    misread a non-increasing time base)."""
+    if tt.ndim != 1 or tt.size < 2:
+        raise ValueError(f'truth time base needs at least 2 samples, got shape {tt.shape}')
+    if not (np.all(np.isfinite(tt)) and np.all(np.diff(tt) > 0)):
+        raise ValueError('truth time base must be finite and strictly increasing')
+    for name, s in zip(('hitch angle', 'hitch rate', 'speed'), series):
+        if s is not None and np.shape(s) != tt.shape:
+            raise ValueError(f'truth {name} has shape {np.shape(s)}, the time base {tt.shape}')
 
 
 def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], truth_hitch_angle: Sequence[float],
@@ -116,6 +163,7 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     wc = config.warning
     t_frames = np.array([float(getattr(f, 't', math.nan)) for f in frames], dtype=float)
     tt = np.asarray(truth_t, dtype=float)
+    _check_truth(tt, truth_hitch_angle, truth_hitch_rate, truth_speed)
     tg = np.interp(t_frames, tt, np.asarray(truth_hitch_angle, dtype=float), left=np.nan, right=np.nan)
     tq = np.interp(t_frames, tt, np.asarray(truth_hitch_rate, dtype=float), left=np.nan, right=np.nan)
     ts = (np.interp(t_frames, tt, np.asarray(truth_speed, dtype=float)) if truth_speed is not None else None)
@@ -186,6 +234,48 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
             'lead_time': better('lead_time_s', True),
         }
     return result
+
+
+def _json_safe(obj: Any) -> Any:
+    """Plain Python types only; non-finite floats become ``None`` (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def observer_block(frames: Sequence[SensorFrame], t: Sequence[float], hitch_angle: Sequence[float],
+                   hitch_rate: Sequence[float], vehicle: VehicleParams, config: Any = None, *,
+                   truth_speed: Sequence[float] | None = None, stable: bool | None = None,
+                   friction: float | None = None) -> dict[str, Any]:
+    """The ``observer`` block of ``jackknife sim --json``: :func:`evaluate_observer` on one run,
+    as strict-JSON-able plain types (``None`` for anything not defined, e.g. no box exit).
+
+    ``t`` (s), ``hitch_angle`` (rad), ``hitch_rate`` (rad/s): the run's true hitch state (the
+    plant's ``SimResult.t``, ``series['hitch_angle']``, ``series['hitch_rate']``). ``vehicle``: the
+    vehicle the observer assumes; ``config``: :class:`~jackknife_ros.ekf.ObserverConfig` (default
+    ``config/observer.yaml``). Pass ``truth_speed`` (m/s, e.g. ``series['speed']``) so that a box
+    exit while the warning is disarmed (below ``arm_speed``) is not counted as one.
+    """
+    from jackknife_ros.ekf import load_observer_config
+
+    cfg = config if config is not None else load_observer_config()
+    res = evaluate_observer(frames, t, hitch_angle, hitch_rate, vehicle, cfg, truth_speed=truth_speed,
+                            stable=stable, friction=friction)
+    res['observer_vehicle'] = vehicle.name
+    res['observer_config'] = cfg.source
+    res['observer_friction'] = friction if friction is not None else cfg.friction
+    return _json_safe(res)
 
 
 # ==================================================================================================
