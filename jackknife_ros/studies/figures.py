@@ -206,7 +206,8 @@ def annotated_phase_planes(runs: Sequence[tuple[str, Mapping[str, Any], Mapping[
                      'mec': c, 'color': c}
             _mark_time(ax, tr, t_mark, 'hitch_angle', 'hitch_rate', style, f'{est} {level.upper()}')
         ax.set_title(label, fontsize=8)
-        ax.legend(fontsize=6, loc='best')
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=6, loc='best')
         ax.tick_params(labelsize=7)
     for k in range(n, rows * cols):
         axes[k // cols][k % cols].set_visible(False)

@@ -108,6 +108,7 @@ def build_scenario(name: str, overrides: Iterable[tuple[str, Any]] = (), directo
     rejects (the message names the key).
     """
     from sim_nodes.scenarios import scenario_from_dict
+    from sim_nodes.sensors import sensor_config_from_dict
 
     raw = _raw_scenarios(str(directory or config_dir() / 'scenarios'))
     if name not in raw:
@@ -125,9 +126,13 @@ def build_scenario(name: str, overrides: Iterable[tuple[str, Any]] = (), directo
         _set_dotted(d, k, v)
     where = src if not ov else f'{src} (with overrides {", ".join(k for k, _ in ov)})'
     try:
-        return scenario_from_dict(d, where)
+        sc = scenario_from_dict(d, where)
+        # Sensor settings are otherwise only checked when a simulation builds its sensors: check
+        # them here so that a bad override fails when the task list is made, not in a worker.
+        sensor_config_from_dict(sc.sensors, where)
     except ConfigError as exc:
         raise StudyError(str(exc)) from None
+    return sc
 
 
 def select(names: Sequence[str], only: str | None) -> list[str]:
