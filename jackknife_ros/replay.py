@@ -7,19 +7,25 @@ A bag recorded from the sensor topics (``/vehicle/imu``, ``/vehicle/steering``,
 :mod:`jackknife_ros.bag` (mcap_ros2's pure-Python decoder with the schema stored in the bag), so
 this works on a machine without ROS.
 
-How frames are formed (the same rule a live observer node applies on receipt):
+How frames are formed — the rules of the ``ekf_observer`` node with ``trigger: imu``
+(:mod:`jackknife_ros.ekf_observer_node`), so that replay reproduces what the node computed live:
 
-* one frame per IMU message; its values are the latest steering and wheel-speed messages that came
-  before it, each with its own header stamp (so a stale steering value stays visibly stale);
-* order: by header stamp (``time_source='header'``, default) or by the recorder's receive time
-  (``'log'``); on a tie steering and wheel speeds come before the IMU, so a sensor set published
-  for one instant forms one frame whatever order the publisher sent it in;
-* frame time ``t``: the IMU header stamp (``'header'``), or the IMU message's receive time
-  (``'log'``, which reproduces a node that timestamps frames with its own clock);
-* a message that does not decode, or whose layout is not the expected one (missing joint name,
-  arrays of the wrong length, invalid stamp), is counted in :attr:`SensorBag.problems`; a
-  steering or wheel-speed message without a usable value sets that signal to ``nan`` (the sensor
-  spoke but said nothing usable) rather than keeping the previous value.
+* one frame per IMU message, assembled with
+  :func:`jackknife_ros.sensor_assembly.assemble_frame` from the newest steering and wheel-speed
+  samples before it, each with its own header stamp (a stale value stays visibly stale; a signal
+  never received is ``nan`` with a ``nan`` stamp);
+* frame time ``t``: the IMU header stamp (``time_source='header'``, default, = the node's
+  ``trigger: imu``), or the IMU message's receive time in the bag (``'log'``, close to a node that
+  steps on its own clock);
+* order (``order``): by the time just chosen (``'time'``, default; on a tie steering and wheel
+  speeds come before the IMU, so a sensor set published for one instant forms one frame whatever
+  order it was sent in), or exactly as received (``'receive'``, the bag's log-time order: what the
+  live node saw);
+* messages are interpreted as :mod:`jackknife_ros.ros_messages` does (same joint names, same
+  checks); one that does not decode or does not fit the layout (no ``handwheel`` joint, unknown or
+  duplicate hub names, arrays not matching ``name``, invalid stamp) is counted in
+  :attr:`SensorBag.problems` and, like the live node's rejected messages, does not replace the
+  newest sample of its group.
 
 The message layouts are in :data:`LAYOUT` — the one table to change if the topic conventions move.
 :func:`write_sensor_bag` is the inverse (frames → bag, via mcap_ros2's encoder), used for tests and
@@ -37,6 +43,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
+from jackknife_ros.sensor_assembly import (MessageError, SteeringSample, WheelSpeedSample,
+                                           assemble_frame)
 from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
 
 _NS = 1_000_000_000
@@ -101,6 +109,7 @@ class SensorBag:
     truth: TruthTrack | None
     recovery: RecoveryReport
     time_source: str
+    order: str = 'time'
     #: messages read per topic (decoded or not)
     counts: dict[str, int] = field(default_factory=dict)
     #: problem description → number of messages it affected
@@ -121,28 +130,43 @@ def _field(msg: Any, path: str) -> float:
     return float(msg)
 
 
-def _joint_values(msg: Any, joints: Sequence[str], array: str) -> tuple[list[float], str]:
-    """Values of ``joints`` in ``msg.<array>`` (nan where absent) and a problem text ('' if none).
+def _joints(msg: Any, what: str, arrays: Sequence[str]) -> tuple[dict[str, int], list[list[float]]]:
+    """Joint name → index and the named arrays of a JointState; MessageError unless every array
+    matches ``name`` (the checks of :mod:`jackknife_ros.ros_messages`)."""
+    names = [str(n) for n in msg.name]
+    if len(set(names)) != len(names):
+        raise MessageError(f'{what}: duplicate joint names {names}')
+    values = []
+    for a in arrays:
+        v = [float(x) for x in getattr(msg, a)]
+        if len(v) != len(names):
+            raise MessageError(f'{what}: {len(names)} names but {len(v)} {a} values')
+        values.append(v)
+    return {n: i for i, n in enumerate(names)}, values
 
-    A JointState without names is accepted when its array has exactly one value per joint, in
-    ``joints`` order (a publisher that leaves ``name`` empty).
-    """
-    names = list(msg.name)
-    values = [float(v) for v in getattr(msg, array)]
-    if not names:
-        if len(values) == len(joints):
-            return values, ''
-        return [_nan] * len(joints), (f'JointState without names and {len(values)} {array} values '
-                                      f'(expected {len(joints)})')
-    if len(values) != len(names):
-        return [_nan] * len(joints), (f'JointState with {len(names)} names but {len(values)} '
-                                      f'{array} values')
-    index = {n: i for i, n in enumerate(names)}
-    out = [values[index[j]] if j in index else _nan for j in joints]
-    missing = [j for j in joints if j not in index]
-    if len(missing) == len(joints):
-        return out, f'JointState has none of the joints {list(joints)} (names {names})'
-    return out, ''
+
+def _parse_steering(msg: Any, layout: MessageLayout) -> float:
+    idx, (pos,) = _joints(msg, 'steering', ('position',))
+    if layout.steering_joint not in idx:
+        raise MessageError(f'steering: no {layout.steering_joint!r} joint in {list(idx)}')
+    return pos[idx[layout.steering_joint]]
+
+
+def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
+    idx, (vel,) = _joints(msg, 'wheel speeds', ('velocity',))
+    unknown = [n for n in idx if n not in layout.wheel_joints]
+    if unknown:
+        raise MessageError(f'wheel speeds: unknown hub names {unknown} '
+                           f'(expected {" ".join(layout.wheel_joints)})')
+    return tuple(vel[idx[h]] if h in idx else _nan for h in layout.wheel_joints)
+
+
+def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
+    idx, (pos, vel) = _joints(msg, 'hitch', ('position', 'velocity'))
+    if layout.hitch_joint not in idx:
+        raise MessageError(f'hitch: no {layout.hitch_joint!r} joint in {list(idx)}')
+    i = idx[layout.hitch_joint]
+    return pos[i], vel[i]
 
 
 def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
@@ -156,95 +180,86 @@ def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
 
 
 def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'header',
-                    layout: MessageLayout = LAYOUT) -> SensorBag:
+                    order: str = 'time', layout: MessageLayout = LAYOUT) -> SensorBag:
     """Read a bag's sensor topics into observer frames and its ``/truth/hitch`` into a track.
 
     Args:
         bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
             it can be (see :attr:`SensorBag.recovery`).
-        time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times).
+        time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times), for the
+            frame times and the truth times.
+        order: ``'time'`` (by those times, sensor inputs before the IMU on a tie) or ``'receive'``
+            (the bag's order).
         layout: topic names and field meanings.
 
-    Raises :class:`ReplayError` when the bag has no IMU topic or a topic has an unexpected type,
-    and :class:`~jackknife_ros.bag.BagError` when the file is not readable at all.
+    Raises :class:`ReplayError` when the bag has no IMU topic, a topic has an unexpected type or an
+    option is invalid, and :class:`~jackknife_ros.bag.BagError` when the file is not readable.
     """
     if time_source not in ('header', 'log'):
         raise ReplayError(f"time_source must be 'header' or 'log', got {time_source!r}")
+    if order not in ('time', 'receive'):
+        raise ReplayError(f"order must be 'time' or 'receive', got {order!r}")
     problems: Counter = Counter()
     counts: Counter = Counter()
+    parsers = {layout.steering_topic: _parse_steering, layout.wheel_speeds_topic: _parse_wheels,
+               layout.truth_hitch_topic: _parse_hitch}
     with BagReader(bag_path) as reader:
         if not _check_type(reader, layout.imu_topic, layout.imu_type):
             raise ReplayError(f'{reader.path}: no {layout.imu_topic} topic; the bag has '
                               f'{sorted(reader.topics)}')
-        wanted = [layout.imu_topic]
-        for topic in (layout.steering_topic, layout.wheel_speeds_topic, layout.truth_hitch_topic):
-            if _check_type(reader, topic, layout.joint_state_type):
-                wanted.append(topic)
-        # (sort key time, tie priority, file order, topic, decoded values, stamp, receive time)
-        events: list[tuple[float, int, int, str, Any, float, float]] = []
+        wanted = [layout.imu_topic] + [t for t in parsers
+                                       if _check_type(reader, t, layout.joint_state_type)]
+        # (time, tie priority, bag order, topic, parsed value, header stamp)
+        events: list[tuple[float, int, int, str, Any, float]] = []
         for seq, m in enumerate(reader.messages(wanted)):
             counts[m.topic] += 1
-            log_s = m.log_time_ns / _NS
             try:
                 msg = reader.decode(m)
                 stamp = _stamp_s(msg.header)
+                if m.topic == layout.imu_topic:
+                    value: Any = tuple(_field(msg, path) for _, path in layout.imu_fields)
+                else:
+                    value = parsers[m.topic](msg, layout)
             except DecodeError:
                 problems[f'{m.topic}: message does not decode'] += 1
                 continue
-            except (AttributeError, TypeError, ValueError) as exc:
-                problems[f'{m.topic}: bad header ({exc})'] += 1
+            except MessageError as exc:
+                problems[f'{m.topic}: {exc}'] += 1
                 continue
-            try:
-                if m.topic == layout.imu_topic:
-                    value: Any = tuple(_field(msg, path) for _, path in layout.imu_fields)
-                    priority = 1
-                else:
-                    priority = 0
-                    if m.topic == layout.steering_topic:
-                        vals, why = _joint_values(msg, (layout.steering_joint,), 'position')
-                        value = vals[0]
-                    elif m.topic == layout.wheel_speeds_topic:
-                        vals, why = _joint_values(msg, layout.wheel_joints, 'velocity')
-                        value = np.array(vals, dtype=float)
-                    else:
-                        a, why_a = _joint_values(msg, (layout.hitch_joint,), 'position')
-                        r, why_r = _joint_values(msg, (layout.hitch_joint,), 'velocity')
-                        value, why = (a[0], r[0]), why_a or why_r
-                    if why:
-                        problems[f'{m.topic}: {why}'] += 1
             except (AttributeError, TypeError, ValueError) as exc:
-                problems[f'{m.topic}: unexpected layout ({exc})'] += 1
+                problems[f'{m.topic}: unexpected layout ({type(exc).__name__}: {exc})'] += 1
                 continue
-            key = stamp if time_source == 'header' else log_s
-            events.append((key, priority, seq, m.topic, value, stamp, log_s))
+            t = stamp if time_source == 'header' else m.log_time_ns / _NS
+            events.append((t, 1 if m.topic == layout.imu_topic else 0, seq, m.topic, value, stamp))
         recovery = reader.recovery
         path = reader.path
 
-    events.sort(key=lambda e: (e[0], e[1], e[2]))
+    if order == 'time':
+        events.sort(key=lambda e: (e[0], e[1], e[2]))
     frames: list[SensorFrame] = []
     truth_rows: list[tuple[float, float, float]] = []
-    steer, steer_stamp = _nan, _nan
-    wheels, wheels_stamp = np.full(len(HUB_NAMES), _nan), _nan
-    for key, _, _, topic, value, stamp, _log in events:
+    steering: SteeringSample | None = None
+    wheels: WheelSpeedSample | None = None
+    for t, _, _, topic, value, stamp in events:
         if topic == layout.imu_topic:
-            fr = SensorFrame(t=key, imu_stamp=stamp, handwheel_angle=steer,
-                             steering_stamp=steer_stamp, wheel_speed=wheels.copy(),
-                             wheel_speed_stamp=wheels_stamp)
+            fr = assemble_frame(t, None, steering, wheels)
+            fr.imu_stamp = stamp
             for (attr, _), v in zip(layout.imu_fields, value):
                 setattr(fr, attr, v)
             frames.append(fr)
         elif topic == layout.steering_topic:
-            steer, steer_stamp = value, stamp
+            steering = SteeringSample(stamp, value)
         elif topic == layout.wheel_speeds_topic:
-            wheels, wheels_stamp = value, stamp
+            wheels = WheelSpeedSample(stamp, value)
         else:
-            truth_rows.append((key, value[0], value[1]))
+            truth_rows.append((t, value[0], value[1]))
     truth = None
     if truth_rows:
         arr = np.array(truth_rows, dtype=float)
         truth = TruthTrack(t=arr[:, 0], hitch_angle=arr[:, 1], hitch_rate=arr[:, 2])
     return SensorBag(path=path, frames=frames, truth=truth, recovery=recovery,
-                     time_source=time_source, counts=dict(counts), problems=problems)
+                     time_source=time_source, order=order, counts=dict(counts),
+                     problems=problems)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -374,6 +389,7 @@ class ReplayResult:
         out: dict[str, Any] = {
             'bag': str(self.bag.path),
             'time_source': self.bag.time_source,
+            'order': self.bag.order,
             'frames': int(self.t.size),
             'duration_s': float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0,
             'messages': dict(self.bag.counts),
@@ -413,7 +429,7 @@ def recovery_dict(rep: RecoveryReport) -> dict[str, Any]:
 
 def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
                     observer_config: Any = None, *, time_source: str = 'header',
-                    layout: MessageLayout = LAYOUT) -> ReplayResult:
+                    order: str = 'time', layout: MessageLayout = LAYOUT) -> ReplayResult:
     """Run :class:`~jackknife_ros.ekf.HitchObserver` over a bag's sensor topics.
 
     Args:
@@ -421,7 +437,7 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
         vehicle: :class:`~jackknife_ros.params.VehicleParams`, or a vehicle YAML path / config name.
         observer_config: :class:`~jackknife_ros.ekf.ObserverConfig`, a YAML path / config name, or
             ``None`` for ``config/observer.yaml``.
-        time_source: see :func:`read_sensor_bag`.
+        time_source, order: see :func:`read_sensor_bag`.
 
     With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
     its time span) into :attr:`ReplayResult.true_hitch_angle`.
@@ -435,7 +451,7 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
         observer_config = load_observer_config()
     elif not isinstance(observer_config, ObserverConfig):
         observer_config = load_observer_config(observer_config)
-    bag = read_sensor_bag(bag_path, time_source=time_source, layout=layout)
+    bag = read_sensor_bag(bag_path, time_source=time_source, order=order, layout=layout)
     obs = HitchObserver(vehicle, observer_config)
     n = len(bag.frames)
     t = np.array([f.t for f in bag.frames], dtype=float)

@@ -171,6 +171,10 @@ def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clea
     lg = read_sensor_bag(p, time_source='log').frames
     assert math.isnan(lg[0].handwheel_angle)
     assert [g.handwheel_angle for g in lg[1:]] == [f.handwheel_angle for f in frames[:-1]]
+    # Header time in the order received: what an IMU-triggered node saw live.
+    rc = read_sensor_bag(p, order='receive').frames
+    assert [g.t for g in rc] == [g.t for g in got]
+    assert [g.handwheel_angle for g in rc[1:]] == [f.handwheel_angle for f in frames[:-1]]
 
 
 def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
@@ -192,33 +196,89 @@ def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
     return p
 
 
-def test_malformed_messages_become_nan_and_are_counted(tmp_path):
+def test_malformed_messages_are_counted_and_do_not_replace_the_newest_sample(tmp_path):
     p = _bag_with(tmp_path, 'bad.mcap', steering={'name': ['steer'], 'position': [0.3]},
                   wheels={'name': ['L1', 'R1'], 'velocity': [10.0]},
                   imu_raw=b'\x00\x01\x00\x00\x07')
     sb = read_sensor_bag(p)
     assert len(sb.frames) == 4                 # the undecodable IMU message forms no frame
-    assert all(math.isnan(f.handwheel_angle) and f.steering_stamp >= 1.0 for f in sb.frames)
-    assert all(np.isnan(f.wheel_speed).all() for f in sb.frames)
+    # Never a usable steering / wheel message: nan values with nan stamps ("never received").
+    assert all(math.isnan(f.handwheel_angle) and math.isnan(f.steering_stamp) for f in sb.frames)
+    assert all(np.isnan(f.wheel_speed).all() and math.isnan(f.wheel_speed_stamp)
+               for f in sb.frames)
     assert all(f.yaw_rate == 0.1 for f in sb.frames)
     assert sb.problems[f'{LAYOUT.imu_topic}: message does not decode'] == 1
-    assert sum(v for k, v in sb.problems.items() if k.startswith(LAYOUT.steering_topic)) == 5
-    assert sum(v for k, v in sb.problems.items() if k.startswith(LAYOUT.wheel_speeds_topic)) == 5
+    assert sb.problems[f"{LAYOUT.steering_topic}: steering: no 'handwheel' joint in ['steer']"] == 5
+    assert sb.problems[f'{LAYOUT.wheel_speeds_topic}: wheel speeds: 2 names but 1 velocity '
+                       f'values'] == 5
 
 
-def test_joint_state_without_names_is_read_positionally_when_lengths_match(tmp_path):
-    speeds = [float(i) for i in range(10)]
+def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frames, tmp_path):
+    frames = clean_frames[:6]
+    p = write_sensor_bag(tmp_path / 'ok.mcap', frames)
+    js_enc = _encoder(LAYOUT.joint_state_type)
+    with BagReader(p) as r:
+        msgs = list(r.messages())
+    q = tmp_path / 'one_bad.mcap'
+    with BagWriter(q) as w:
+        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
+        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
+        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
+        for m in msgs:
+            data = m.data
+            if m.topic == LAYOUT.wheel_speeds_topic and m.log_time_ns == msgs[-1].log_time_ns:
+                data = js_enc({'name': ['L1', 'L1'], 'velocity': [1.0, 2.0]})   # duplicate
+            w.write(m.topic, data, m.log_time_ns)
+    sb = read_sensor_bag(q)
+    assert sum(sb.problems.values()) == 1
+    _assert_same_frames(sb.frames[:5], frames[:5])
+    last = sb.frames[5]
+    np.testing.assert_array_equal(last.wheel_speed, frames[4].wheel_speed)
+    assert last.wheel_speed_stamp == pytest.approx(frames[4].wheel_speed_stamp, abs=1e-9)
+    assert last.handwheel_angle == frames[5].handwheel_angle
+
+
+def test_joint_state_layout_rules_match_ros_messages(tmp_path):
+    # Without names the arrays do not match ``name``: rejected, as the live node rejects them.
     p = _bag_with(tmp_path, 'noname.mcap', steering={'position': [0.25]},
-                  wheels={'velocity': speeds})
+                  wheels={'velocity': [float(i) for i in range(10)]})
     sb = read_sensor_bag(p)
-    assert not sb.problems
-    assert sb.frames[-1].handwheel_angle == 0.25
-    np.testing.assert_array_equal(sb.frames[-1].wheel_speed, speeds)
+    assert sum(sb.problems.values()) == 10
+    assert math.isnan(sb.frames[-1].handwheel_angle)
     # Named, partial wheel set: named hubs filled, the rest nan, no complaint.
     p2 = _bag_with(tmp_path, 'partial.mcap', wheels={'name': ['R2', 'L1'], 'velocity': [3.0, 4.0]})
-    ws = read_sensor_bag(p2).frames[-1].wheel_speed
+    sb2 = read_sensor_bag(p2)
+    assert not sb2.problems
+    ws = sb2.frames[-1].wheel_speed
     assert ws[HUB_NAMES.index('R2')] == 3.0 and ws[HUB_NAMES.index('L1')] == 4.0
     assert np.isnan(ws).sum() == 8
+    # Unknown hub names reject the whole message.
+    p3 = _bag_with(tmp_path, 'unknown.mcap', wheels={'name': ['L1', 'X9'], 'velocity': [3.0, 4.0]})
+    sb3 = read_sensor_bag(p3)
+    assert sum(v for k, v in sb3.problems.items() if 'unknown hub names' in k) == 5
+
+
+def test_layout_agrees_with_ros_messages():
+    """The pure-Python layout table and the ROS-side conversions describe the same messages."""
+    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    assert (LAYOUT.imu_topic, LAYOUT.steering_topic, LAYOUT.wheel_speeds_topic) == \
+        (rm.IMU_TOPIC, rm.STEERING_TOPIC, rm.WHEEL_SPEEDS_TOPIC)
+    assert LAYOUT.steering_joint == rm.HANDWHEEL_JOINT
+    assert LAYOUT.hitch_joint == rm.HITCH_JOINTS[0]
+    from rclpy.serialization import serialize_message
+    from jackknife_ros.bag import decode
+    f = SensorFrame(t=3.0, yaw_rate=0.1, lateral_accel=-0.5, longitudinal_accel=-2.0,
+                    imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,
+                    wheel_speed=np.arange(10.0) + 0.5, wheel_speed_stamp=2.97)
+    imu, steering, wheels = rm.frame_messages(f)
+    # Bytes made by rclpy from ros_messages, read by this module's parsers (no rclpy there).
+    from jackknife_ros.replay import _field, _parse_steering, _parse_wheels
+    d_imu = decode(LAYOUT.imu_type, serialize_message(imu))
+    assert tuple(_field(d_imu, path) for _, path in LAYOUT.imu_fields) == (0.1, -0.5, -2.0)
+    assert _parse_steering(decode(LAYOUT.joint_state_type, serialize_message(steering)),
+                           LAYOUT) == 0.7
+    assert _parse_wheels(decode(LAYOUT.joint_state_type, serialize_message(wheels)),
+                         LAYOUT) == tuple(np.arange(10.0) + 0.5)
 
 
 def test_bag_without_imu_or_with_a_wrong_type_is_a_clear_error(tmp_path):
@@ -234,6 +294,8 @@ def test_bag_without_imu_or_with_a_wrong_type_is_a_clear_error(tmp_path):
         read_sensor_bag(p2)
     with pytest.raises(ReplayError, match='time_source'):
         read_sensor_bag(p2, time_source='wall')
+    with pytest.raises(ReplayError, match='order'):
+        read_sensor_bag(p2, order='random')
 
 
 def test_write_refuses_stamps_a_ros_time_cannot_hold(tmp_path):

@@ -45,14 +45,15 @@ def bag_info(path: str) -> dict[str, Any]:
 
 
 def replay_report(path: str, vehicle: str, observer_config: str | None,
-                  time_source: str) -> dict[str, Any]:
+                  time_source: str, order: str = 'time') -> dict[str, Any]:
     """The observer over a bag: warnings, modes, and hitch-angle error against ``/truth/hitch``."""
     from jackknife_ros.bag import BagError
     from jackknife_ros.params import ConfigError, load_vehicle
     from jackknife_ros.replay import replay_observer
     try:
         params = load_vehicle(vehicle)
-        result = replay_observer(path, params, observer_config, time_source=time_source)
+        result = replay_observer(path, params, observer_config, time_source=time_source,
+                                 order=order)
     except (BagError, ConfigError) as exc:
         raise CommandError(str(exc)) from None
     if not result.t.size:
@@ -84,6 +85,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='observer tuning YAML (default config/observer.yaml)')
     r.add_argument('--time-source', choices=('header', 'log'), default='header',
                    help='frame times from message stamps (header) or recorder receive times (log)')
+    r.add_argument('--order', choices=('time', 'receive'), default='time',
+                   help='sort messages by that time (time) or keep the order received (receive)')
     add_json_flag(r)
     r.set_defaults(func=lambda a: replay_report(a.path, a.vehicle_model, a.observer_config,
-                                                a.time_source))
+                                                a.time_source, a.order))
