@@ -17,6 +17,7 @@ import numpy as np
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES = (
     'jackknife_ros.cli.model_cmds',
+    'jackknife_ros.cli.brake_cmds',
     'jackknife_ros.cli.bag_cmds',
     'jackknife_ros.cli.study_cmds',
 )
