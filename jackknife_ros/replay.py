@@ -83,6 +83,8 @@ class MessageLayout:
     wheel_joints: tuple[str, ...] = HUB_NAMES
     #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
     hitch_joint: str = 'hitch'
+    #: frame_id of the sensor messages written (tractor body, REP 105 ``base_link``).
+    frame_id: str = 'base_link'
 
 
 LAYOUT = MessageLayout()
@@ -322,19 +324,20 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
                                   f'({len(layout.wheel_joints)},)')
             n = len(layout.wheel_joints)
             rows.append((log, 0, layout.steering_topic, js_enc({
-                'header': _header(s_ns, 'steering'), 'name': [layout.steering_joint],
+                'header': _header(s_ns, layout.frame_id), 'name': [layout.steering_joint],
                 'position': [float(fr.handwheel_angle)], 'velocity': [_nan], 'effort': [_nan]})))
             rows.append((log, 1, layout.wheel_speeds_topic, js_enc({
-                'header': _header(w_ns, 'base_link'), 'name': list(layout.wheel_joints),
+                'header': _header(w_ns, layout.frame_id), 'name': list(layout.wheel_joints),
                 'position': [_nan] * n, 'velocity': [float(v) for v in ws],
                 'effort': [_nan] * n})))
+            # As ros_messages.imu_message: unmeasured axes nan, orientation "not provided".
             imu: dict[str, Any] = {
-                'header': _header(i_ns, 'imu_link'),
+                'header': _header(i_ns, layout.frame_id),
                 'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
                 'orientation_covariance': cov_unknown,
-                'angular_velocity': {'x': 0.0, 'y': 0.0, 'z': 0.0},
+                'angular_velocity': {'x': _nan, 'y': _nan, 'z': _nan},
                 'angular_velocity_covariance': [0.0] * 9,
-                'linear_acceleration': {'x': 0.0, 'y': 0.0, 'z': 0.0},
+                'linear_acceleration': {'x': _nan, 'y': _nan, 'z': _nan},
                 'linear_acceleration_covariance': [0.0] * 9}
             for attr, dotted in layout.imu_fields:
                 group, axis = dotted.split('.')

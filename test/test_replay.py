@@ -281,6 +281,28 @@ def test_layout_agrees_with_ros_messages():
                          LAYOUT) == tuple(np.arange(10.0) + 0.5)
 
 
+def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_path):
+    """write_sensor_bag (mcap_ros2 encoder, no rclpy) makes the CDR that rclpy makes of
+    ros_messages.frame_messages, so a synthetic bag looks like a recorded one. (Byte for byte except
+    alignment padding, whose content Fast CDR leaves unspecified.)"""
+    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    from rclpy.serialization import serialize_message
+    f = SensorFrame(t=3.0, yaw_rate=0.1, lateral_accel=-0.5, longitudinal_accel=math.nan,
+                    imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,
+                    wheel_speed=np.r_[np.arange(4.0), [math.nan] * 6], wheel_speed_stamp=2.97)
+    p = write_sensor_bag(tmp_path / 'one.mcap', [f])
+    with BagReader(p) as r:
+        got = {m.topic: m.data for m in r.messages()}
+    from jackknife_ros.bag import decode
+    for topic, msg in zip((LAYOUT.imu_topic, LAYOUT.steering_topic, LAYOUT.wheel_speeds_topic),
+                          rm.frame_messages(f)):
+        ref = serialize_message(msg)
+        assert len(got[topic]) == len(ref), topic
+        msg_type = LAYOUT.imu_type if topic == LAYOUT.imu_topic else LAYOUT.joint_state_type
+        # repr spells nan as nan, so equal reprs mean equal fields, nan included.
+        assert repr(decode(msg_type, got[topic])) == repr(decode(msg_type, ref)), topic
+
+
 def test_bag_without_imu_or_with_a_wrong_type_is_a_clear_error(tmp_path):
     p = tmp_path / 'noimu.mcap'
     with BagWriter(p) as w:
