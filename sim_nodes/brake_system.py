@@ -313,11 +313,17 @@ class BrakeActuation:
         self.torque_bank = BrakeTorqueBank(config.hub_coefficients(), config.hub_hysteresis(),
                                            config.limits, speed_scale=rolling_radius)
         self.hub_mode = np.full(N_HUBS, int(ModulatorMode.BUILD), dtype=np.int8)
+        #: Skip the pneumatics and torque while nothing has been applied since reset (exact: with
+        #: zero demand every pressure and torque stays exactly 0; the application-speed latch is
+        #: refreshed on the first real step, long before the chamber passes push-out).
+        self.skip_idle = True
+        self._pristine = True
 
     def reset(self) -> None:
         self.pneumatics.reset()
         self.torque_bank.reset()
         self.hub_mode.fill(int(ModulatorMode.BUILD))
+        self._pristine = True
 
     @property
     def chamber_pressure(self) -> np.ndarray:
@@ -337,6 +343,10 @@ class BrakeActuation:
         """
         if not math.isfinite(treadle_demand):
             raise ValueError(f'treadle demand must be finite, got {treadle_demand!r}')
+        if self._pristine:
+            if treadle_demand <= 0.0 and self.skip_idle:
+                return self.torque_bank.torque          # all zeros
+            self._pristine = False
         if channel_modes is None or channel_modes.min() == ModulatorMode.BUILD:
             hub_mode = None
             self.hub_mode.fill(int(ModulatorMode.BUILD))
