@@ -135,6 +135,10 @@ divergence:
   nis_time: 1.0
   max_consecutive_rejections: 30
   grace_time: 1.0
+  # A hitch-angle estimate beyond this (rad; 90°, where the trailer meets the cab) is a diverged
+  # filter, not a state: re-initialise (not in the source). Seen with every wheel locked (ABS off),
+  # where the derated tires leave γ almost unobservable and the estimate drifts.
+  max_hitch_angle: 1.5707963267948966
 
 prediction:
   # The warning's time-to-limit prediction integrates the model in steps of this (s) ...

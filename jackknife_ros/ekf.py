@@ -173,6 +173,7 @@ class ObserverConfig:
     nis_divergence_level: float = 8.0
     nis_divergence_time: float = 1.0
     max_consecutive_rejections: int = 30
+    max_hitch_angle: float = 0.5 * math.pi
     divergence_grace_time: float = 1.0
     # prediction for the warning
     prediction_step: float = 0.05
@@ -199,7 +200,7 @@ class ObserverConfig:
                     'wheel_speed_limit', 'yaw_rate_limit', 'lateral_accel_limit', 'max_gap',
                     'kinematic_speed_enter', 'prediction_step', 'nis_time_constant', 'friction',
                     'pseudo_hitch_rate_std', 'pseudo_hitch_angle_std', 'gyro_bias_time_constant',
-                    'handwheel_limit_margin', 'max_consecutive_rejections')
+                    'handwheel_limit_margin', 'max_consecutive_rejections', 'max_hitch_angle')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(src, name, f'must be positive, got {getattr(self, name)!r}')
@@ -249,6 +250,7 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
                    'nis_level': ('nis_divergence_level', 'num'),
                    'nis_time': ('nis_divergence_time', 'num'),
                    'max_consecutive_rejections': ('max_consecutive_rejections', 'int'),
+                   'max_hitch_angle': ('max_hitch_angle', 'num'),
                    'grace_time': ('divergence_grace_time', 'num')},
     'prediction': {'step': ('prediction_step', 'num'),
                    'slip_time_constant': ('slip_prediction_time_constant', 'num')},
@@ -734,7 +736,10 @@ class InputConditioner:
         out.lateral_accel = ay
 
         valid_w = [x for x in w if _isfinite(x)]
-        still = bool(valid_w) and max(valid_w) < 0.05
+        # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
+        # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
+        # would then learn the real yaw rate).
+        still = bool(valid_w) and max(valid_w) < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
         if still:
             if not _isfinite(self.standstill_since):
                 self.standstill_since = t
@@ -1040,6 +1045,10 @@ class HitchObserver:
         diverged = ''
         if not all(_isfinite(xi) for xi in x) or not all(_isfinite(pi) for pi in P):
             diverged = 'non-finite state or covariance'
+        elif abs(x[3]) > c.max_hitch_angle:
+            # Beyond the cab contact no real rig goes: the model has lost the hitch angle (e.g. all
+            # wheels locked, where γ hardly affects the measurements).
+            diverged = f'hitch angle estimate {math.degrees(x[3]):.0f}° beyond the physical limit'
         in_grace = _isfinite(self._grace_until) and inp.t < self._grace_until
         if dof:
             a = (dt / (c.nis_time_constant + dt)) if _isfinite(dt) and dt > 0 else 1.0

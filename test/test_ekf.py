@@ -446,3 +446,37 @@ def test_outputs_are_json_and_complete():
     # Tire forces in a steady left turn: all axles push left (ISO y), total ≈ (m1 + m2)·Ay.
     p = vehicle()
     assert sum(d['tire_forces']) == pytest.approx((p.m1 + p.m2) * truth('steady_curve_70kph').ay[7990], rel=0.05)
+
+
+def test_locked_wheels_while_moving_are_not_standstill():
+    """All wheels locked on a sliding rig: wheel speeds read ~0, but the dead-reckoned speed does
+    not, so the gyro bias must not learn the real yaw rate."""
+    fr = _clean()
+    for f in fr[300:600]:
+        f.wheel_speed = np.where(np.isfinite(f.wheel_speed), 0.0, np.nan)
+        f.longitudinal_accel = -2.0
+    obs, outs = run(fr)
+    assert not any(o.status & (S.STANDSTILL | S.GYRO_BIAS_LEARNING) for o in outs[300:600])
+    assert obs.inputs.gyro_bias == 0.0
+    assert outs[599].speed == pytest.approx(70 / 3.6 - 2.0 * 3.0, abs=0.3)
+
+
+def test_gyro_bias_is_learned_at_a_real_standstill():
+    p = vehicle()
+    scn = ev.SyntheticScenario('parked', 8.0, 0.0, steer=lambda t: 0.0, min_speed=0.0, kinematic=True)
+    tr = ev.simulate_truth(scn, p)
+    fr = ev.make_frames(tr, ev.SensorNoise(yaw_rate_bias=0.01, wheel_speed_std=0.005, seed=5))
+    obs, outs = run(fr)
+    assert outs[-1].status & S.STANDSTILL and outs[-1].status & S.GYRO_BIAS_LEARNING
+    assert obs.inputs.gyro_bias == pytest.approx(0.01, abs=0.003)
+
+
+def test_hitch_estimate_beyond_the_physical_limit_reinitialises():
+    fr = _clean()
+    obs = HitchObserver(vehicle(), load_observer_config())
+    for f in fr[:300]:
+        obs.step(f)
+    obs.x = obs.x[:3] + (2.0,)           # 115°: a lost filter
+    o = obs.step(fr[300])
+    assert o.status & S.DIVERGENCE and 'physical limit' in o.diagnostic
+    assert abs(o.hitch_angle) < 0.5

@@ -1,0 +1,88 @@
+"""``jackknife evaluate``: plant, synthetic and bag runs, user errors as one-line errors."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from jackknife_ros.cli import main
+
+
+def _run_json(capsys, argv):
+    rc = main(argv + ['--json'])
+    out = capsys.readouterr().out
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    assert len(lines) == 1, out
+    return rc, json.loads(lines[0])
+
+
+def test_synthetic_run(capsys):
+    rc, out = _run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])
+    assert rc == 0
+    assert out['run']['source'] == 'synthetic' and not out['run']['designed_stable']
+    ekf = out['observer']['estimators']['ekf']
+    assert ekf['lead_time_s'] > 0.25 and not ekf['false_alarm']
+    assert out['observer']['true_box_exit_t'] == pytest.approx(3.59, abs=0.02)
+
+
+def test_wrong_assumptions_change_the_result(capsys):
+    base = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055'])[1]
+    wrong_mu = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055', '--mu', '0.3'])[1]
+    wrong_load = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055',
+                                    '--vehicle-model', 'empty'])[1]
+    e0 = base['observer']['estimators']['ekf']['hitch_angle_rms_error_deg']
+    assert wrong_mu['observer']['observer_friction'] == 0.3
+    assert wrong_load['observer']['observer_vehicle'] == 'empty'
+    assert wrong_mu['observer']['estimators']['ekf']['hitch_angle_rms_error_deg'] > 3 * e0
+    assert wrong_load['observer']['estimators']['ekf']['hitch_angle_rms_error_deg'] > 3 * e0
+
+
+def test_plant_scenario(capsys):
+    rc, out = _run_json(capsys, ['evaluate', '--scenario', 'step-1deg', '--seed', '1'])
+    assert rc == 0
+    assert out['run']['source'] == 'plant' and out['run']['seed'] == 1
+    assert 'outcome' in out['run']['plant_summary']
+    assert set(out['observer']['estimators']) == {'ekf', 'kinematic', 'linear_kf'}
+
+
+def test_bag_run(tmp_path, capsys):
+    from jackknife_ros import evaluation as ev
+    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.replay import TruthTrack, write_sensor_bag
+    p = load_vehicle('half_gvw')
+    tr = ev.simulate_truth(ev.scenario_library(p)['locked_drive_jackknife_mu055'], p)
+    frames = ev.make_frames(tr)
+    k = slice(None, None, 10)
+    bag = write_sensor_bag(tmp_path / 'run.mcap', frames, TruthTrack(tr.t[k], tr.gamma[k], tr.q[k]))
+    rc, out = _run_json(capsys, ['evaluate', '--bag', str(bag)])
+    assert rc == 0 and out['run']['source'] == 'bag'
+    direct = _run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])[1]
+    a, b = out['observer']['estimators']['ekf'], direct['observer']['estimators']['ekf']
+    # Same frames through a bag: the same answer (truth resampled at 100 Hz, so errors agree closely).
+    assert a['first_caution_t'] == pytest.approx(b['first_caution_t'], abs=0.011)
+    assert a['hitch_angle_rms_error_small_deg'] == pytest.approx(b['hitch_angle_rms_error_small_deg'], abs=0.02)
+    # Without a truth track: a clear error.
+    nobag = write_sensor_bag(tmp_path / 'notruth.mcap', frames[:100])
+    rc, out = _run_json(capsys, ['evaluate', '--bag', str(nobag)])
+    assert rc == 2 and 'truth' in out['error']
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['evaluate', '--scenario', 'no-such-run'], 'no scenario'),
+    (['evaluate', '--synthetic', 'nope'], 'no synthetic run'),
+    (['evaluate', '--synthetic', 'step_1deg_60kph', '--vehicle-model', '/nonexistent.yaml'], 'nonexistent'),
+    (['evaluate', '--synthetic', 'step_1deg_60kph', '--mu', '-1'], '--mu'),
+    (['evaluate', '--synthetic', 'step_1deg_60kph', '--config', '/nonexistent.yaml'], 'cannot read'),
+    (['evaluate', '--bag', '/nonexistent.mcap'], 'nonexistent'),
+])
+def test_user_errors(capsys, argv, words):
+    rc, out = _run_json(capsys, argv)
+    assert rc == 2 and words in out['error']
+
+
+def test_text_output(capsys):
+    assert main(['evaluate', '--synthetic', 'step_1deg_60kph']) == 0
+    text = capsys.readouterr().out
+    assert 'lead_time_s' in text and 'hitch_angle_rms_error_deg' in text
+    assert np.isfinite(float(next(ln for ln in text.splitlines() if 'true_max_abs' in ln).split(':')[1]))
