@@ -299,12 +299,14 @@ def test_detection_aggregates():
     assert fa == {'stable_runs': 3, 'false_alarms': 1, 'rate': pytest.approx(1 / 3)}
     roc = {p['threshold_s']: p for p in det.roc_points(rows)}
     assert roc[1.0]['detected'] == 2 and roc[1.0]['positives'] == 4 and roc[1.0]['false_alarms'] == 1
+    assert roc[1.0]['median_lead_s'] == pytest.approx(0.2)      # leads 1.0, -0.5, 0.2
     # The longer threshold alarms earlier (one more detection) and on every stable run.
     assert roc[2.0]['detected'] == 3 and roc[2.0]['false_alarm_rate'] == pytest.approx(1.0)
     s = det.summarise(rows, [])
     assert s['jackknife_runs'] == 3 and s['box_exit_runs'] == 4 and s['stable_runs'] == 3
     text = ' '.join(det.headline(s))
     assert 'early alarm on 1/3 jackknife runs' in text and 'false alarms on 1/3 stable runs' in text
+    assert 'median lead 0.25 s' in text
 
 
 def _ekf_only_block(frames, t, hitch_angle, hitch_rate, vehicle, config=None, estimators=None):
@@ -422,3 +424,16 @@ def test_full_matrix(tmp_path):
     body = [l for l in tables.splitlines() if l.startswith('| empty') or l.startswith('| half GVW')]
     assert len(body) == 16 and not any('—' in l or 'error' in l for l in body)
     assert len([p for p in info['files'] if 'grid-' in p]) == 8
+
+
+def test_headline_compares_estimators_from_the_numbers():
+    def rows(ekf, kin, lin):
+        return [{'run_id': f'r{i}', 'group': 'manoeuvre', 'outcome': 'stable', 'true_box_exit_t': None,
+                 'stable': True, 'ekf_rms_deg': ekf, 'kinematic_rms_deg': kin, 'linear_kf_rms_deg': lin}
+                for i in range(3)]
+    t = ' '.join(det.headline(det.summarise(rows(0.5, 1.0, 2.0), [])))
+    assert "the EKF's is lower than both baselines'" in t and 'EKF 0.50°' in t
+    t = ' '.join(det.headline(det.summarise(rows(1.5, 1.0, 2.0), [])))
+    assert "lower than the linear-KF baseline's only" in t
+    t = ' '.join(det.headline(det.summarise(rows(3.0, 1.0, 2.0), [])))
+    assert "not lower than either baseline's" in t

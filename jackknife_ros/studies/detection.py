@@ -200,7 +200,8 @@ def run_detection_task(task: Task) -> TaskOutput:
     cfg = replace(cfg0, friction=float(p['observer_mu']))
     p_obs = truth if p.get('informed', True) else nominal
     g, q = res.series['hitch_angle'], res.series['hitch_rate']
-    block = obs.observer_block(res.frames, res.t, g, q, p_obs, config=cfg)
+    u = res.series['speed']
+    block = obs.observer_block(res.frames, res.t, g, q, p_obs, config=cfg, truth_speed=u)
     row: dict[str, Any] = {
         'run_id': task.run_id, 'group': p.get('group'), 'scenario': sc.name, 'seed': task.seed,
         'informed': bool(p.get('informed', True)), 'payload_factor': payload, 'mu': sc.road.mu,
@@ -217,7 +218,7 @@ def run_detection_task(task: Task) -> TaskOutput:
             ct = block['estimators']['ekf']['first_caution_t']
         else:
             b = obs.observer_block(res.frames, res.t, g, q, p_obs, config=_with_threshold(cfg, thr),
-                                   estimators=('ekf',))
+                                   estimators=('ekf',), truth_speed=u)
             ct = b['estimators']['ekf']['first_caution_t']
         row[f'roc_ekf_alarm_t_{thr:g}s'] = ct
     sl = slice(None, None, TRACE_STEP)
@@ -233,13 +234,13 @@ def _run_sensitivity(task: Task) -> TaskOutput:
     t0 = time.perf_counter()
     sc, nominal, truth, res = _simulate(task, 1.0)
     cfg0 = replace(obs.default_config(), friction=sc.road.mu)
-    g, q = res.series['hitch_angle'], res.series['hitch_rate']
+    g, q, u = res.series['hitch_angle'], res.series['hitch_rate'], res.series['speed']
     variants: list[tuple[str, float, Any, Any]] = [('reference', 1.0, truth, cfg0)]
     variants += [('payload', f, scale_trailer_payload(truth, f), cfg0) for f in PAYLOAD_FACTORS]
     variants += [('mu', m, truth, replace(cfg0, friction=m)) for m in ASSUMED_MU]
     rows = []
     for kind, value, p_obs, cfg in variants:
-        block = obs.observer_block(res.frames, res.t, g, q, p_obs, config=cfg)
+        block = obs.observer_block(res.frames, res.t, g, q, p_obs, config=cfg, truth_speed=u)
         row = {'run_id': f'{task.run_id}-{kind}-{value:g}', 'scenario': sc.name, 'seed': task.seed,
                'assumption': kind, 'assumed': value, 'true_mu': sc.road.mu,
                'observer_mu': cfg.friction, 'observer_payload_factor': value if kind == 'payload' else 1.0,
@@ -304,9 +305,11 @@ def roc_points(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     for k in thr_keys:
         det = sum(1 for r in pos if r.get(k) is not None and r[k] <= r['true_box_exit_t'] + 1e-9)
         fa = sum(1 for r in neg if r.get(k) is not None)
+        leads = [r['true_box_exit_t'] - r[k] for r in pos if r.get(k) is not None]
         pts.append({'threshold_s': float(k[len('roc_ekf_alarm_t_'):-1]), 'positives': len(pos), 'detected': det,
                     'detection_rate': det / len(pos) if pos else None, 'stable_runs': len(neg),
-                    'false_alarms': fa, 'false_alarm_rate': fa / len(neg) if neg else None})
+                    'false_alarms': fa, 'false_alarm_rate': fa / len(neg) if neg else None,
+                    'median_lead_s': _pct(leads, 50)})
     return pts
 
 
@@ -393,11 +396,14 @@ def headline(s: Mapping[str, Any]) -> list[str]:
         med = {o: s['estimators'][o]['hitch_error']['median_rms_deg'] for o in ests}
         if all(med[o] is not None for o in ests):
             better = [EST_LABEL.get(o, o) for o in others if med['ekf'] < med[o]]
-            worse = [EST_LABEL.get(o, o) for o in others if med['ekf'] >= med[o]]
-            txt = 'The EKF has a lower median hitch-angle error than ' + (', '.join(better) if better else 'neither baseline')
-            if worse:
-                txt += f'; not lower than {", ".join(worse)}'
-            lines.append(txt + '.')
+            vals = ', '.join(f'{EST_LABEL.get(o, o)} {med[o]:.2f}°' for o in ests)
+            if len(better) == len(others):
+                verdict = 'lower than both baselines\''
+            elif better:
+                verdict = f'lower than the {", ".join(better)}\'s only'
+            else:
+                verdict = 'not lower than either baseline\'s'
+            lines.append(f'Median hitch-angle RMS error: the EKF\'s is {verdict} ({vals}).')
     return lines
 
 
@@ -498,8 +504,9 @@ def render_markdown(rows: Sequence[Mapping[str, Any]], sens_rows: Sequence[Mappi
     if summary['roc']:
         lines += ['', '## Warning threshold sweep (EKF, CAUTION time-to-limit)', '']
         body = [[f'{p["threshold_s"]:g}', _frac(p['detected'], p['positives']), num(p['detection_rate'], 3),
-                 _frac(p['false_alarms'], p['stable_runs']), num(p['false_alarm_rate'], 3)] for p in summary['roc']]
-        lines.append(md_table(['threshold (s)', 'detected / box-exit runs', 'detection rate',
+                 num(p['median_lead_s'], 2), _frac(p['false_alarms'], p['stable_runs']), num(p['false_alarm_rate'], 3)]
+                for p in summary['roc']]
+        lines.append(md_table(['threshold (s)', 'detected / box-exit runs', 'detection rate', 'median lead (s)',
                                'false alarms / stable runs', 'false-alarm rate'], body))
     if summary['failed']:
         lines += ['', f'**{len(summary["failed"])} run(s) failed**: ' + ', '.join(summary['failed'])]

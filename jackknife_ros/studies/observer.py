@@ -58,10 +58,13 @@ def check_block(block: Any, where: str = 'observer_block') -> dict[str, Any]:
 
 
 def observer_block(frames: Sequence[Any], t: Any, hitch_angle: Any, hitch_rate: Any, vehicle: Any,
-                   config: Any = None, estimators: Sequence[str] | None = None) -> dict[str, Any]:
+                   config: Any = None, estimators: Sequence[str] | None = None,
+                   truth_speed: Any = None) -> dict[str, Any]:
     """Run the observer evaluation on one run.
 
-    ``estimators`` (e.g. ``('ekf',)``) restricts the estimators run when the evaluation supports it
+    ``truth_speed`` (m/s on ``t``) is passed on when the evaluation accepts it, so that a box exit
+    while the warning is disarmed (walking-speed yard turn) does not count as one. ``estimators``
+    (e.g. ``('ekf',)``) restricts the estimators run when the evaluation supports it
     (``evaluate_observer(estimators=…)``), which the warning-threshold sweep uses to save time; by
     default every estimator of ``observer_block`` runs.
     """
@@ -69,12 +72,18 @@ def observer_block(frames: Sequence[Any], t: Any, hitch_angle: Any, hitch_rate: 
     if not ok:
         raise StudyError(why)
     ev = _evaluation()
-    if estimators is not None and hasattr(ev, 'evaluate_observer') and \
-            'estimators' in inspect.signature(ev.evaluate_observer).parameters:
-        block = ev.evaluate_observer(frames, t, hitch_angle, hitch_rate, vehicle, config=config,
-                                     estimators=tuple(estimators))
-        return check_block(block, 'evaluate_observer')
-    return check_block(ev.observer_block(frames, t, hitch_angle, hitch_rate, vehicle, config=config))
+    if estimators is not None and hasattr(ev, 'evaluate_observer'):
+        params = inspect.signature(ev.evaluate_observer).parameters
+        if 'estimators' in params:
+            kw: dict[str, Any] = {'config': config, 'estimators': tuple(estimators)}
+            if truth_speed is not None and 'truth_speed' in params:
+                kw['truth_speed'] = truth_speed
+            return check_block(ev.evaluate_observer(frames, t, hitch_angle, hitch_rate, vehicle, **kw),
+                               'evaluate_observer')
+    kw = {'config': config}
+    if truth_speed is not None and 'truth_speed' in inspect.signature(ev.observer_block).parameters:
+        kw['truth_speed'] = truth_speed
+    return check_block(ev.observer_block(frames, t, hitch_angle, hitch_rate, vehicle, **kw))
 
 
 def default_config() -> Any:
