@@ -162,10 +162,10 @@ def test_brake_in_turn_subset_outputs(bit_subset):
         assert 0 < float(r['max_yaw_rate_deg_s']) < 90 and float(r['max_trailer_yaw_rate_deg_s']) > 0
         assert float(r['brake_time_s']) < SHORT
     files = set(info['files'])
-    assert {'results.csv', 'results.md', 'run_info.json', 'figures/grid-half-mu030-full.png'} <= files
+    assert {'results.csv', 'results.md', 'results_run.json', 'figures/grid-half-mu030-full.png'} <= files
     for n in SUBSET.split(','):
         assert (out / 'figures' / 'runs' / f'{n}.png').stat().st_size > 10_000
-    timing = json.loads((out / 'run_info.json').read_text())
+    timing = json.loads((out / 'results_run.json').read_text())
     assert timing['wall_s'] > 0 and timing['jobs'] == 2
 
 

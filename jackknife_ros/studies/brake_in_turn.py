@@ -10,7 +10,7 @@ Outputs in ``out``: ``results.csv`` (one row per run), ``results.md`` (findings 
 numbers, one table per phase laid out load × μ × treadle against brakes × ABS, cells = peak tractor
 yaw rate and outcome, then every run), ``figures/runs/<run>.png`` (hitch phase plane and time traces
 per run), ``figures/grid-<load>-<mu>-<treadle>.png`` (phase-plane grids like the source's Figs.
-4.7/4.8) and ``run_info.json`` (wall time and real-time factor; kept out of the tables so that the
+4.7/4.8) and ``results_run.json`` (wall time and real-time factor; kept out of the tables so that the
 same seed gives byte-identical tables).
 
 Sign conventions (``sim_nodes/plant_dynamics.py``): the hitch angle γ is trailer heading minus
@@ -442,9 +442,9 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, only: str | None = None, 
         'per_worker_real_time_factor': sim_s / task_wall if task_wall > 0 else None,
         'outcomes': {k: sum(r['outcome'] == k for r in ok) for k in SEVERITY},
         'findings': findings(rows)['text'],
-        'files': ['results.csv', 'results.md', 'run_info.json'] + fig_paths,
+        'files': ['results.csv', 'results.md', 'results_run.json'] + fig_paths,
         'out': str(out),
     }
-    (out / 'run_info.json').write_text(json.dumps({k: v for k, v in info.items() if k != 'findings'}, indent=1,
+    (out / 'results_run.json').write_text(json.dumps({k: v for k, v in info.items() if k != 'findings'}, indent=1,
                                                   sort_keys=True) + '\n', encoding='utf-8')
     return info

@@ -25,7 +25,7 @@ alarm no later than the exit, false-alarm rate = stable runs with any alarm.
 
 Outputs: ``detection.csv`` (one row per fixed/MC run), ``detection_sensitivity.csv``,
 ``detection_roc.csv``, ``detection.md`` and ``figures/`` (lead-time histogram, ROC-like curve,
-annotated phase planes); ``run_info.json`` holds the timing.
+annotated phase planes); ``detection_run.json`` holds the timing.
 """
 from __future__ import annotations
 
@@ -596,9 +596,9 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, runs: int = DEFAULT_RUNS,
             'wall_s': wall, 'run_wall_s': t_run, 'simulated_s': sim_s,
             'real_time_factor': sim_s / t_run if t_run > 0 else None,
             'files': ['detection.csv', 'detection_sensitivity.csv', 'detection_roc.csv', 'detection.md',
-                      'run_info.json'] + fig_paths,
+                      'detection_run.json'] + fig_paths,
             'out': str(out)}
-    (out / 'run_info.json').write_text(json.dumps(info, indent=1, sort_keys=True) + '\n', encoding='utf-8')
+    (out / 'detection_run.json').write_text(json.dumps(info, indent=1, sort_keys=True) + '\n', encoding='utf-8')
     info['summary'] = {k: v for k, v in summary.items() if k != 'sensitivity'}
     info['headline'] = headline(summary)
     return info
