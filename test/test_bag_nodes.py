@@ -357,3 +357,48 @@ def test_player_process_exits_with_a_clear_error_on_an_unreadable_bag(ros_contex
         env=_env(ros_context), capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1
     assert 'nothing recoverable' in proc.stderr + proc.stdout
+
+
+def test_sensor_topics_recorded_live_replay_into_the_same_frames(ros_context, tmp_path,
+                                                                  half_gvw):
+    """Frames published with ros_messages' layouts and QoS, recorded by the node, come back from
+    the bag through replay.py (no rclpy there) as the same frames, and the observer runs on them."""
+    import numpy as np
+    from sensor_msgs.msg import Imu, JointState
+    import jackknife_ros.ros_messages as rm
+    from jackknife_ros.evaluation import make_frames, scenario_library, simulate_truth
+    from jackknife_ros.replay import frames_equal, read_sensor_bag, replay_observer
+    run = simulate_truth(scenario_library(half_gvw)['step_2deg_60kph'], half_gvw)
+    frames = make_frames(run)[:150]
+    ex = SingleThreadedExecutor(context=ros_context)
+    src = Node('plant_like', context=ros_context)
+    pubs = [src.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS),
+            src.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS),
+            src.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)]
+    rec = McapRecorder(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'live')),
+        Parameter('discovery_period', value=0.05)])
+    ex.add_node(src)
+    ex.add_node(rec)
+    try:
+        assert _spin_until(ex, lambda: len(rec.counts) == 3 and all(
+            p.get_subscription_count() for p in pubs))
+        _spin_until(ex, lambda: False, 0.3)
+        for f in frames:
+            imu, steering, wheels = rm.frame_messages(f)
+            # Steering and wheels first, as a plant publishing one instant's sensor set would.
+            pubs[1].publish(steering)
+            pubs[2].publish(wheels)
+            pubs[0].publish(imu)
+            _spin_until(ex, lambda: False, 0.002)
+        assert _spin_until(ex, lambda: sum(rec.counts.values()) == 3 * len(frames), 5.0), \
+            rec.counts
+    finally:
+        rec.destroy_node()
+        src.destroy_node()
+        ex.shutdown()
+    sb = read_sensor_bag(rec.path)
+    assert not sb.problems and len(sb.frames) == len(frames)
+    assert all(frames_equal(a, b, 1e-9) for a, b in zip(sb.frames, frames))
+    res = replay_observer(rec.path, half_gvw)
+    assert np.isfinite(res.hitch_angle[-50:]).all()
