@@ -1170,10 +1170,17 @@ class HitchObserver:
         h = self.config.prediction_step
         t = 0.0
         umin = self.config.kinematic_speed_enter
+        q_slow = wc.min_outward_rate
         while t < horizon - 1e-9:
+            q_old = q
             v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
             t += h
             if not (_isfinite(g) and _isfinite(q)):
+                return _inf
+            # Settling: the hitch rate has decayed below the divergence threshold and is still
+            # decaying, so the predicted trajectory has stopped moving out (a stable response to
+            # the steering). Stopping here saves most of the prediction's cost in normal driving.
+            if abs(q) < q_slow and q * (q - q_old) < 0.0:
                 return _inf
             if abs(g) > gl or abs(q) > ql:
                 return t
