@@ -4,7 +4,6 @@ Fast tests run 1–3 scenarios cut short with ``max_duration``; the full matrix 
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 
