@@ -9,6 +9,12 @@ aero_drag_coeff: 3.6     # kg/m = 0.5 * 1.2 kg/m^3 * Cd 0.6 * A 10 m^2 (van trai
 long_B: 8.2
 long_C: 1.65
 long_E: 0.0
+# How the lateral curve changes with road friction: Fy(alpha; mu) = (mu/mu_ref) F(alpha (mu_ref/mu)^p).
+# p = 1 is the Magic Formula's friction factor (peak force scales with mu, cornering stiffness is kept,
+# the peak moves to smaller slip angles: Pacejka, Tyre and Vehicle Dynamics, 3rd ed., §4.3.2);
+# p = 0 is the source's eq. 5.90, which the observer uses. The plant deliberately differs from the
+# observer here: on snow-ice the observer's model is then wrong about cornering stiffness by ~3x.
+friction_slip_exponent: 1.0
 dt: 0.001                # s, RK4 step
 driver_period: 0.01      # s, driver and sensor sampling (100 Hz)
 # Body outline, for detecting when a jackknife would make tractor and trailer touch.

@@ -22,7 +22,7 @@ from sim_nodes.road import LanePath
 
 @dataclass
 class DriverConfig:
-    preview_time: float = 1.0            # s
+    preview_time: float = 1.5            # s
     min_preview: float = 8.0             # m
     lag: float = 0.1                     # s, neuromuscular first-order lag
     handwheel_rate_limit_deg_s: float = 720.0
@@ -32,12 +32,13 @@ class DriverConfig:
     speed_ki: float = 800.0              # N·m per m
     max_drive_torque: float = 6000.0     # N·m per drive hub
     #: The driver knows the steer a curve needs (including the rig's understeer) and never
-    #: steers more than the equivalent of this curvature (1/m; at least ``curvature_margin_rel``
-    #: of the lane curvature) away from it: a driver who has run wide on ice steers back gently
-    #: instead of winding on full lock, so the preview controller recovers without throwing the
-    #: rig into an oscillation when grip returns.
-    curvature_margin: float = 0.006
-    curvature_margin_rel: float = 0.5
+    #: steers for more than ``lateral_accel_margin`` (m/s²) of lateral acceleration, or
+    #: ``curvature_margin_rel`` of the lane curvature, away from it: a driver who has run wide on
+    #: ice steers back gently instead of winding on full lock, so the preview controller recovers
+    #: without throwing the rig into an oscillation when grip returns. Expressed as an
+    #: acceleration it vanishes at walking speed, where the hand wheel must go to the lock.
+    lateral_accel_margin: float = 3.0
+    curvature_margin_rel: float = 2.0
 
 
 @dataclass
@@ -115,30 +116,49 @@ class Driver:
             steer_per_curvature = (np.array([0.0, 100.0]), np.array([wheelbase, wheelbase]))
         self._spc = steer_per_curvature
 
-    def update(self, t: float, dt: float, X: float, Y: float, psi: float, u: float) -> tuple[float, float, float]:
-        """Return (road-wheel steer rad, drive torque per drive hub N·m, treadle demand Pa)."""
+    def update(self, t: float, dt: float, X: float, Y: float, psi: float, u: float,
+               v: float = 0.0, r: float = 0.0) -> tuple[float, float, float]:
+        """Return (road-wheel steer rad, drive torque per drive hub N·m, treadle demand Pa).
+
+        ``u, v`` are the tractor's longitudinal and lateral velocity at its CG (m/s) and ``r`` its
+        yaw rate (rad/s): the driver steers by where the rear axle is going, not where it points.
+        """
         c = self.cfg
         self.path_s, self.lane_offset = self.path.project(X, Y)
         if self.steer_profile is not None:
             target_hw = c.steering_ratio * self.steer_profile(t)
         else:
-            # Pure pursuit from the rear axle to the lane point one preview distance ahead.
+            # Preview with a predicted path (MacAdam-style single-point preview): from the rear
+            # axle, moving along its course (velocity direction, not heading: in a hard turn the rear
+            # tires slip outward by a degree or two, which over the preview is a curvature error of
+            # the order of the lane's own) on the arc it is turning now (yaw rate / speed), predict
+            # where it will be one preview distance ahead, and ask for the extra curvature that
+            # closes the lateral gap to the lane there. Because the prediction already contains the
+            # current rotation, the loop is damped: a rig that is already turning enough is not
+            # steered further.
+            uu = max(u, 0.5)
             xr = X - self.rear_offset * math.cos(psi)
             yr = Y - self.rear_offset * math.sin(psi)
+            course = psi + math.atan2(v - self.rear_offset * r, uu)
+            kv = r / uu
+            look = max(c.min_preview, uu * c.preview_time)
+            if abs(kv * look) < 1e-6:
+                fx, fy, fh = xr + look * math.cos(course), yr + look * math.sin(course), course
+            else:
+                fh = course + kv * look
+                fx = xr + (math.sin(fh) - math.sin(course)) / kv
+                fy = yr - (math.cos(fh) - math.cos(course)) / kv
             s_rear = self.path_s - self.rear_offset  # along the lane, close enough for preview
-            look = max(c.min_preview, u * c.preview_time)
             px, py, _, _ = self.path.point(s_rear + look)
-            dx, dy = px - xr, py - yr
-            eta = math.atan2(dy, dx) - psi
-            eta = math.atan2(math.sin(eta), math.cos(eta))
-            ld = math.hypot(dx, dy)
-            curvature = 2.0 * math.sin(eta) / max(ld, 1e-3)
+            gap = -(px - fx) * math.sin(fh) + (py - fy) * math.cos(fh)
+            curvature = kv + 2.0 * gap / (look * look)
             lane_k = self.path.point(self.path_s + 0.5 * look)[3]
-            margin = max(c.curvature_margin, c.curvature_margin_rel * abs(lane_k))
+            margin = max(c.lateral_accel_margin / (uu * uu), c.curvature_margin_rel * abs(lane_k))
+            # Steady-state steer per unit curvature of this rig at this speed (understeer included).
             gain = float(np.interp(u, *self._spc))
             feedforward = gain * lane_k
-            delta = self.wheelbase * curvature + (gain - self.wheelbase) * lane_k
-            delta = min(max(delta, feedforward - self.wheelbase * margin), feedforward + self.wheelbase * margin)
+            delta = gain * curvature
+            delta = min(max(delta, feedforward - gain * margin), feedforward + gain * margin)
             target_hw = c.steering_ratio * math.atan(delta)
         # Neuromuscular lag, then rate and angle limits of the hand wheel.
         self._intent += (target_hw - self._intent) * min(1.0, dt / c.lag)

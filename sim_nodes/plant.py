@@ -75,7 +75,8 @@ class TruckPlant:
                                       relaxation_lat=cfg.relaxation_lat,
                                       rolling_resistance=cfg.rolling_resistance,
                                       aero_drag_coeff=cfg.aero_drag_coeff, long_B=cfg.long_B,
-                                      long_C=cfg.long_C, long_E=cfg.long_E)
+                                      long_C=cfg.long_C, long_E=cfg.long_E,
+                                      friction_slip_exponent=cfg.friction_slip_exponent)
         self.geo = pd.make_geometry(vehicle)
         self.fits = pd.tire_fit_table()
         self.y = pd.initial_state(speed, rolling_radius=vehicle.tires.rolling_radius)

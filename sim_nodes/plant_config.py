@@ -24,6 +24,7 @@ class PlantConfig:
     long_B: float = 8.2                # longitudinal curve: stiffness factor
     long_C: float = 1.65               # longitudinal curve: shape factor
     long_E: float = 0.0                # longitudinal curve: curvature factor
+    friction_slip_exponent: float = 1.0  # -, lateral curve vs road friction (pack_parameters)
     dt: float = 1e-3                   # s, integration step (RK4)
     driver_period: float = 0.01        # s, driver and sensor update period
     cab_back_ahead_of_kingpin: float = 1.9   # m
@@ -58,7 +59,7 @@ def plant_config_from_dict(data: Mapping[str, Any] | None, src: str = '<dict>') 
             raise ConfigError(src, k, f'unknown key (allowed: {", ".join(sorted(allowed))})')
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ConfigError(src, k, f'must be a number, got {v!r}')
-        if k != 'long_E' and not v > 0:
+        if k not in ('long_E', 'friction_slip_exponent') and not v > 0:
             raise ConfigError(src, k, f'must be positive, got {v}')
         kw[k] = float(v)
     cfg = PlantConfig(**kw)

@@ -53,6 +53,7 @@ N_STATE = IALPHA + N_HUBS
 # Parameter array indices (see :func:`pack_parameters`).
 P_M1, P_M2, P_J1, P_J2, P_H, P_D, P_R, P_SIGK, P_SIGA, P_FRR, P_AERO, P_MUREF = range(12)
 P_LX_B, P_LX_C, P_LX_E = 12, 13, 14    # longitudinal curve shape
+P_MUSLIP = 15     # friction-similarity exponent of the lateral curve (see pack_parameters)
 P_HUBX = 16       # 10 × hub x: tractor hubs ahead of the tractor CG; trailer hubs f behind the kingpin
 P_HUBY = 26       # 10 × hub y (left positive)
 P_HUBJ = 36       # 10 × hub spin inertia
@@ -74,10 +75,15 @@ N_SHAPE = 4
 
 def pack_parameters(p: VehicleParams, *, relaxation_long: float, relaxation_lat: float,
                     rolling_resistance: float, aero_drag_coeff: float, long_B: float, long_C: float,
-                    long_E: float) -> np.ndarray:
+                    long_E: float, friction_slip_exponent: float = 1.0) -> np.ndarray:
     """Float parameter array for the compiled derivative.
 
     ``aero_drag_coeff`` is ½ρ·Cd·A (kg/m); ``long_*`` the longitudinal curve (:func:`longitudinal_mu`).
+    ``friction_slip_exponent`` p sets how the lateral curve changes with road friction:
+    ``Fy(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)``. p = 0 is the source's scaling (spec §2, eq. 5.90: the
+    whole curve, cornering stiffness included, shrinks with μ, which the observer assumes); p = 1 is
+    the Magic Formula's own friction scaling λμ (peak force ∝ μ, cornering stiffness kept, the peak
+    moves to smaller slip angles), closer to measured tires on wet and icy roads.
     """
     prm = np.zeros(N_PARAM)
     prm[P_M1], prm[P_M2], prm[P_J1], prm[P_J2] = p.m1, p.m2, p.J1, p.J2
@@ -86,6 +92,7 @@ def pack_parameters(p: VehicleParams, *, relaxation_long: float, relaxation_lat:
     prm[P_SIGK], prm[P_SIGA] = relaxation_long, relaxation_lat
     prm[P_FRR], prm[P_AERO], prm[P_MUREF] = rolling_resistance, aero_drag_coeff, MU_REF
     prm[P_LX_B], prm[P_LX_C], prm[P_LX_E] = long_B, long_C, long_E
+    prm[P_MUSLIP] = friction_slip_exponent
     x_axle = (p.a, -p.l2, -p.l3, p.f1, p.f2)
     half_track = (0.5 * p.tires.track_steer,) + (0.5 * p.tires.track_dual,) * 4
     for i in range(N_HUBS):
@@ -218,6 +225,8 @@ def derivatives(y: np.ndarray, delta: float, brake_torque: np.ndarray, drive_tor
             kap_eq = sig / (1.0 + sig) if kc < 0.0 else min(sig, 1.0)
             X = mu[i] * fz * longitudinal_mu(kap_eq, prm[P_LX_B], prm[P_LX_C], prm[P_LX_E])
             a_deg = math.atan(sig) * 57.29577951308232
+            if prm[P_MUSLIP] != 0.0:
+                a_deg *= (prm[P_MUREF] / mu[i]) ** prm[P_MUSLIP]
             ba = shape[i, 1] * a_deg
             E = shape[i, 3]
             Y = -(mu[i] / prm[P_MUREF]) * shape[i, 0] * N_PER_LB * math.sin(

@@ -17,10 +17,15 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Segment:
-    """A centreline piece: ``length`` in m; ``radius`` in m (0 = straight; > 0 turns left)."""
+    """A centreline piece: ``length`` in m; ``radius`` in m (0 = straight; > 0 turns left).
+
+    ``spiral``: a clothoid transition whose curvature changes linearly along the segment from the
+    previous segment's curvature to ``1/radius`` (0 for a straight), as highway curves are built so
+    that the steering a driver needs grows smoothly instead of in a step."""
 
     length: float
     radius: float = 0.0
+    spiral: bool = False
 
 
 class LanePath:
@@ -31,14 +36,17 @@ class LanePath:
         if not segments:
             raise ValueError('a path needs at least one segment')
         s_list, k_list = [0.0], []
+        k_prev = 0.0
         for seg in segments:
             if not seg.length > 0:
                 raise ValueError(f'segment length must be positive, got {seg.length}')
             n = max(1, int(math.ceil(seg.length / ds)))
             kappa = 0.0 if seg.radius == 0 else 1.0 / seg.radius
-            for _ in range(n):
+            for j in range(n):
                 s_list.append(s_list[-1] + seg.length / n)
-                k_list.append(kappa)
+                # Midpoint curvature of each sub-step: a clothoid to within O(ds²).
+                k_list.append(k_prev + (kappa - k_prev) * (j + 0.5) / n if seg.spiral else kappa)
+            k_prev = kappa
         s = np.array(s_list)
         kap = np.array(k_list + [k_list[-1]])
         step = np.diff(s)
@@ -115,8 +123,13 @@ class LanePath:
 
 @dataclass(frozen=True)
 class LateralOffset:
-    """A lane-change path deviation: ``e(s) = amplitude·sin(π (s − start)/length)``, one half sine
-    out and back (positive amplitude = towards the left of the lane), zero outside the window."""
+    """A lane-change path deviation, out and back: ``e(s) = amplitude·sin²(π (s − start)/length)``
+    inside the window, zero outside (positive amplitude = towards the left of the lane).
+
+    The spec's "1.4 m half-sine deviation" taken literally, ``A·sin(π s'/L)``, has a slope kink at
+    both ends, i.e. a curvature impulse no driver could follow; the squared sine has the same peak
+    and length with continuous slope and curvature, so the test measures the rig, not the kink.
+    """
 
     start: float
     length: float
@@ -125,7 +138,7 @@ class LateralOffset:
     def offset(self, s: np.ndarray) -> np.ndarray:
         phase = (np.asarray(s, dtype=float) - self.start) / self.length
         inside = (phase >= 0) & (phase <= 1)
-        return np.where(inside, self.amplitude * np.sin(np.pi * np.clip(phase, 0, 1)), 0.0)
+        return np.where(inside, self.amplitude * np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0.0)
 
 
 class FrictionField:

@@ -21,11 +21,15 @@ from jackknife_ros.yamlio import YamlError, read_yaml
 PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')
 TRIGGERS = ('time', 'after_steer', 'peak_lateral_accel')
+#: Driver settings a scenario may override.
+DRIVER_KEYS = ('handwheel_limit_deg', 'handwheel_rate_limit_deg_s', 'preview_time', 'min_preview', 'lag')
 
 
 @dataclass(frozen=True)
 class RoadSpec:
-    segments: tuple[tuple[float, float], ...]        # (length m, radius m; 0 = straight)
+    #: (length m, radius m; 0 = straight, spiral): a spiral segment is a clothoid whose curvature
+    #: runs linearly from the previous segment's to 1/radius (a highway curve's transition).
+    segments: tuple[tuple[float, float, bool], ...]
     lane_width: float = 3.66
     mu: float = 0.9
     mu_variation: float = 0.03                       # relative standard deviation
@@ -71,6 +75,9 @@ class Scenario:
     wheel_lost_from: Mapping[int, float] = field(default_factory=dict)
     source: str = '<memory>'
     tags: tuple[str, ...] = ()
+    #: Driver overrides (keys of :class:`sim_nodes.driver.DriverConfig`, e.g. a yard turn needs
+    #: more than the ±240° emergency hand-wheel limit of the highway tests).
+    driver: Mapping[str, float] = field(default_factory=dict)
 
 
 def _set_dotted(d: dict, key: str, value: Any) -> None:
@@ -107,7 +114,8 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
         raise ConfigError(src, 'name', 'every scenario needs a non-empty string name')
     w = name
     _check(src, w, d, {'name', 'description', 'vehicle', 'brakes', 'abs', 'road', 'speed_kph',
-                       'speed_mode', 'steering', 'braking', 'duration', 'sensors', 'faults', 'tags'},
+                       'speed_mode', 'steering', 'braking', 'duration', 'sensors', 'faults', 'tags',
+                       'driver'},
            {'road', 'speed_kph', 'duration'})
     road = _check(src, f'{w}.road', d['road'], {'segments', 'lane_width', 'mu', 'mu_variation',
                                                 'mu_correlation', 'split_mu_right', 'lane_change'},
@@ -118,15 +126,18 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
     segments = []
     curve_start, s_acc = None, 0.0
     for i, sg in enumerate(segs):
-        sg = _check(src, f'{w}.road.segments[{i}]', sg, {'length', 'radius'}, {'length'})
+        sg = _check(src, f'{w}.road.segments[{i}]', sg, {'length', 'radius', 'spiral'}, {'length'})
         length = _num(src, f'{w}.road.segments[{i}].length', sg['length'])
         radius = _num(src, f'{w}.road.segments[{i}].radius', sg.get('radius', 0.0), positive=False)
         if radius != 0 and abs(radius) < 5:
             raise ConfigError(src, f'{w}.road.segments[{i}].radius', f'|radius| must be ≥ 5 m, got {radius}')
         if radius != 0 and curve_start is None:
             curve_start = s_acc
+        spiral = sg.get('spiral', False)
+        if not isinstance(spiral, bool):
+            raise ConfigError(src, f'{w}.road.segments[{i}].spiral', f'must be true or false, got {spiral!r}')
         s_acc += length
-        segments.append((length, radius))
+        segments.append((length, radius, spiral))
     lc = None
     if road.get('lane_change') is not None:
         l = _check(src, f'{w}.road.lane_change', road['lane_change'], {'start', 'length', 'amplitude'},
@@ -187,6 +198,8 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
     speed_mode = d.get('speed_mode', 'hold')
     if speed_mode not in ('hold', 'coast'):
         raise ConfigError(src, f'{w}.speed_mode', f"must be 'hold' or 'coast', got {speed_mode!r}")
+    drv = _check(src, f'{w}.driver', d.get('driver') or {}, set(DRIVER_KEYS))
+    driver = {k: _num(src, f'{w}.driver.{k}', v) for k, v in drv.items()}
     faults = _check(src, f'{w}.faults', d.get('faults', {}), {'wheel_lost'})
     lost = {}
     for hub, t in (faults.get('wheel_lost') or {}).items():
@@ -210,7 +223,7 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
         tractor_abs=modes[0], trailer_abs=modes[1], road=road_spec,
         speed=_num(src, f'{w}.speed_kph', d['speed_kph']) / 3.6, speed_mode=speed_mode,
         steering=steering, braking=braking, duration=_num(src, f'{w}.duration', d['duration']),
-        sensors=dict(sensors), wheel_lost_from=lost, source=src, tags=tuple(tags))
+        sensors=dict(sensors), wheel_lost_from=lost, source=src, tags=tuple(tags), driver=driver)
 
 
 def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:

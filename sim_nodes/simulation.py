@@ -36,7 +36,8 @@ RIG_HALF_WIDTH = 1.3
 
 SERIES = ('X', 'Y', 'yaw', 'hitch_angle', 'hitch_rate', 'speed', 'lateral_velocity', 'yaw_rate',
           'lateral_accel', 'longitudinal_accel', 'trailer_lateral_accel', 'handwheel', 'steer', 'treadle',
-          'lane_offset', 'trailer_lane_offset', 'path_s', 'heading_error', 'kingpin_load')
+          'lane_offset', 'trailer_lane_offset', 'path_s', 'heading_error', 'kingpin_load',
+          'kinematic_hitch_angle')
 HUB_SERIES = ('chamber_pressure', 'brake_torque', 'omega', 'slip', 'slip_angle', 'mu', 'tire_load',
               'tire_fx', 'tire_fy')
 
@@ -57,7 +58,7 @@ class SimResult:
 
 
 def build_path(sc: Scenario) -> LanePath:
-    segs = [Segment(length, radius) for length, radius in sc.road.segments]
+    segs = [Segment(length, radius, spiral) for length, radius, spiral in sc.road.segments]
     lc = sc.road.lane_change
     offset = LateralOffset(*lc) if lc is not None else None
     return LanePath(segs, offset=offset)
@@ -75,7 +76,7 @@ def _peak_lateral_accel_time(sc: Scenario, seed: int, fraction: float) -> float:
     |lateral acceleration|. Cached per process: brake type and ABS do not matter without braking,
     so every tractor-off variant of a load/μ pair shares one unbraked run."""
     key = (sc.vehicle, sc.road, sc.speed, sc.speed_mode, sc.steering, sc.duration, repr(sc.sensors),
-           seed, fraction)
+           repr(sorted(sc.driver.items())), seed, fraction)
     if key in _PEAK_AY_CACHE:
         return _PEAK_AY_CACHE[key]
     free = simulate(replace(sc, braking=None, name=sc.name + '/unbraked'), seed=seed, record_frames=False)
@@ -94,6 +95,40 @@ def _steer_per_curvature(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     linear 5-axle model (u / yaw-rate gain), on a speed grid."""
     speeds = np.array([0.5, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
     return speeds, np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+
+
+class LaneHitchReference:
+    """The articulation of an ideal, slip-free rig whose tractor rear axle follows the lane
+    centreline exactly: the kinematic hitch model integrated over distance along the lane.
+
+    With e the kingpin's lead over the tractor's rear axle (tandem centre), f_t the kingpin-to-
+    trailer-axle distance and κ(s) the lane curvature under the rear axle,
+    ``dγ/ds = (e·κ·cos γ − sin γ)/f_t − κ``. This is what the driver is asking of the rig, including
+    the lag of the trailer in and out of a tight turn; the real articulation's distance from it is
+    the part that is instability rather than geometry.
+    """
+
+    def __init__(self, p: VehicleParams, path: LanePath, rear_offset: float, step: float = 0.25) -> None:
+        self.e = p.tractor_wheelbase - p.c
+        self.ft = p.trailer_wheelbase
+        self.path = path
+        self.rear_offset = rear_offset
+        self.step = step
+        self.s = None
+        self.gamma = 0.0
+
+    def advance(self, s_cg: float) -> float:
+        """Move to the tractor CG's lane position ``s_cg`` (m, never backwards) and return γ (rad)."""
+        if self.s is None:
+            self.s = s_cg
+            return self.gamma
+        while self.s < s_cg - 1e-9:
+            h = min(self.step, s_cg - self.s)
+            k = self.path.point(self.s + 0.5 * h - self.rear_offset)[3]
+            g = self.gamma
+            self.gamma = g + h * ((self.e * k * math.cos(g) - math.sin(g)) / self.ft - k)
+            self.s += h
+        return self.gamma
 
 
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
@@ -119,7 +154,8 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
             brake_at = sc.braking.value
         elif sc.braking.trigger == 'peak_lateral_accel':
             brake_at = _peak_lateral_accel_time(sc, seed, sc.braking.value)
-    dcfg = DriverConfig(steering_ratio=p.steering_ratio, handwheel_limit_deg=p.handwheel_limit_deg)
+    dcfg = DriverConfig(**{'steering_ratio': p.steering_ratio, 'handwheel_limit_deg': p.handwheel_limit_deg,
+                           **sc.driver})
     driver = Driver(dcfg, path, wheelbase=p.tractor_wheelbase, rear_axle_behind_cg=p.tractor_wheelbase - p.a,
                     target_speed=sc.speed, speed_mode=sc.speed_mode, steer_profile=steer_profile,
                     treadle=treadle, steer_per_curvature=_steer_per_curvature(p))
@@ -127,6 +163,8 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
                           p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
     lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
 
+    closed_loop = sc.steering.mode != 'open_loop'
+    lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
     n_sub = int(round(cfg.driver_period / cfg.dt))
     n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
     R = p.tires.rolling_radius
@@ -154,7 +192,7 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
                 events['brake_time'] = t
                 brake_dist_start = travelled
         steer, drive_per_hub, treadle_pa = driver.update(t, cfg.driver_period, plant.X, plant.Y, plant.yaw,
-                                                          plant.speed)
+                                                          plant.speed, float(plant.y[5]), plant.yaw_rate)
         drive[2:6] = drive_per_hub
         plant.update_friction(driver.path_s + p.a)
         s_tr, e_tr = path.project(*plant.trailer_axle_position())
@@ -170,6 +208,7 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
         rec['lane_offset'][k], rec['trailer_lane_offset'][k] = driver.lane_offset, e_tr
         rec['path_s'][k], rec['heading_error'][k] = driver.path_s, heading_error
         rec['kingpin_load'][k] = plant.kingpin_load
+        rec['kinematic_hitch_angle'][k] = lane_hitch.advance(driver.path_s)
         hub['chamber_pressure'][k] = brakes.chamber_pressure
         hub['brake_torque'][k] = brakes.torque
         hub['omega'][k] = plant.omega
@@ -189,7 +228,9 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
             events['end_reason'], events['contact'] = 'contact', True
             k_last = k
             break
-        if abs(heading_error) > math.radians(YAW_OUT_DEG):
+        # Lane-relative checks only mean something when the driver follows the lane; an open-loop
+        # steering test drives wherever its steer takes it.
+        if closed_loop and abs(heading_error) > math.radians(YAW_OUT_DEG):
             yaw_out_since = t if yaw_out_since is None else yaw_out_since
             if t - yaw_out_since >= YAW_OUT_TIME and events['yaw_out_time'] is None:
                 events['yaw_out_time'] = yaw_out_since
@@ -199,7 +240,7 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
             events['end_reason'] = 'stopped'
             k_last = k
             break
-        if abs(driver.lane_offset) > 25.0:
+        if closed_loop and abs(driver.lane_offset) > 25.0:
             events['end_reason'] = 'left_road'
             k_last = k
             break
@@ -235,19 +276,28 @@ def summarise(res: SimResult) -> dict[str, Any]:
     gamma = np.degrees(s['hitch_angle'])
     max_abs_hitch = float(np.nanmax(np.abs(gamma)))
     max_yaw = float(np.nanmax(np.abs(np.degrees(s['yaw_rate']))))
-    if max_abs_hitch > JACKKNIFE_DEG or ev['contact'] or ev['yaw_out_time'] is not None:
+    # Articulation beyond what the lane itself asks for: on the 152.4 m curve the slip-free hitch
+    # angle is about -4°, so this is close to |γ|; in a 14 m yard turn it is -45°, which is no sign
+    # of instability. Open-loop tests have no lane: there it is |γ| itself.
+    if sc.steering.mode == 'open_loop':
+        excess = gamma
+    else:
+        excess = gamma - np.degrees(s['kinematic_hitch_angle'])
+    max_excess = float(np.nanmax(np.abs(excess)))
+    if max_excess > JACKKNIFE_DEG or ev['contact'] or ev['yaw_out_time'] is not None:
         outcome = 'jackknife'
-    elif max_abs_hitch > NEAR_JACKKNIFE_DEG:
+    elif max_excess > NEAR_JACKKNIFE_DEG:
         outcome = 'near_jackknife'
     else:
         outcome = 'stable'
     # Which unit lost control: the tractor rotating into the trailer makes γ more negative in a
     # left turn (tractor jackknife); the trailer swinging out makes it positive (trailer swing).
-    turn_sign = 1.0 if any(r > 0 for _, r in sc.road.segments) else -1.0
+    turn_sign = 1.0 if any(seg[1] > 0 for seg in sc.road.segments) else -1.0
     g_turn = gamma * turn_sign
     limit = sc.road.lane_width / 2 - RIG_HALF_WIDTH
-    max_off = float(np.nanmax(np.abs(s['lane_offset'])))
-    max_off_tr = float(np.nanmax(np.abs(s['trailer_lane_offset'])))
+    closed_loop = sc.steering.mode != 'open_loop'
+    max_off = float(np.nanmax(np.abs(s['lane_offset']))) if closed_loop else 0.0
+    max_off_tr = float(np.nanmax(np.abs(s['trailer_lane_offset']))) if closed_loop else 0.0
     instability = 'none'
     if outcome != 'stable':
         instability = 'tractor_jackknife' if -np.nanmin(g_turn) >= np.nanmax(g_turn) else 'trailer_swing'
@@ -259,10 +309,11 @@ def summarise(res: SimResult) -> dict[str, Any]:
         'entry_speed_kph': sc.speed * 3.6,
         'max_yaw_rate_deg_s': max_yaw,
         'max_abs_hitch_deg': max_abs_hitch,
+        'max_excess_hitch_deg': max_excess,
         'outcome': outcome,
         'instability': instability,
         'lane_excursion': bool(max_off > limit or max_off_tr > limit),
-        'max_lane_offset_m': max(max_off, max_off_tr),
+        'max_lane_offset_m': max(max_off, max_off_tr) if closed_loop else None,
         'stopping_distance_m': ev['stopping_distance_m'],
         'duration_s': float(res.t[-1]),
         'end_reason': ev['end_reason'],

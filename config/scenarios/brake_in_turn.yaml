@@ -9,7 +9,7 @@ matrices:
     base:
       description: brake in a 152.4 m curve
       road:
-        segments: [{length: 40.0}, {length: 500.0, radius: 152.4}]
+        segments: [{length: 40.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 500.0, radius: 152.4}]
         lane_width: 3.66
         mu_variation: 0.03
       speed_mode: coast

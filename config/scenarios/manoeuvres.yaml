@@ -4,9 +4,9 @@ scenarios:
     description: double lane change inside the 152.4 m curve at 68 km/h, mu 0.55, no braking
     vehicle: half_gvw
     road:
-      segments: [{length: 40.0}, {length: 400.0, radius: 152.4}]
+      segments: [{length: 40.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 400.0, radius: 152.4}]
       mu: 0.55
-      lane_change: {start: 100.0, length: 60.0, amplitude: 1.4}   # 1.4 m half-sine out and back
+      lane_change: {start: 130.0, length: 60.0, amplitude: 1.4}   # 1.4 m out and back (road.LateralOffset)
     speed_kph: 68.0
     speed_mode: hold
     steering: {mode: lane}
@@ -19,6 +19,9 @@ scenarios:
       mu: 0.9
       lane_width: 6.0
     speed_kph: 5.0
+    # A 14 m turn needs ~570 deg of hand wheel (road-wheel steer ~ wheelbase/R times the 25:1
+    # ratio); the +-240 deg of the highway tests is an emergency-steering limit, not the lock.
+    driver: {handwheel_limit_deg: 900.0, handwheel_rate_limit_deg_s: 360.0}
     speed_mode: hold
     steering: {mode: lane}
     duration: 60.0
