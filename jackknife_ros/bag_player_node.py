@@ -38,6 +38,7 @@ survived) is reported (level ERROR), nothing is played, and ``main`` exits with 
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from typing import Any
@@ -119,6 +120,10 @@ class BagPlayer(Node):
         self._stop = threading.Event()
         self._last_clock_ns = -1
         self._report_recovery(initial=True)
+        self.get_logger().info(
+            f'playing {self.reader.path}: {len(self.topics)} topics, rate {rate:g}, '
+            f'from {offset:g} s{", looping" if self.loop else ""}'
+            f'{", publishing /clock" if self._clock_pub is not None else ""}')
         self._thread = threading.Thread(target=self._run, name='bag_player', daemon=True)
         self._thread.start()
 
@@ -255,6 +260,11 @@ def main(args: list[str] | None = None) -> int:
         pass
     finally:
         empty = node.empty
+        text = f'published {node.published} messages in {node.passes} pass(es)'
+        if rclpy.ok():
+            node.get_logger().info(text)
+        else:
+            print(f'[INFO] [{node.get_name()}]: {text}', file=sys.stderr, flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 1 if empty else 0

@@ -29,6 +29,7 @@ bag (last chunk, summary, footer, ``metadata.yaml``): every message received is 
 from __future__ import annotations
 
 import importlib
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -189,7 +190,12 @@ class McapRecorder(Node):
         if self.writer.closed:
             return
         self.writer.close()
-        self.get_logger().info(f'bag closed: {self.writer.message_count} messages in {self.path}')
+        text = f'bag closed: {self.writer.message_count} messages in {self.path}'
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:
+            # After SIGINT the context is gone and the node logger's /rosout publisher with it.
+            print(f'[INFO] [{self.get_name()}]: {text}', file=sys.stderr, flush=True)
 
     def destroy_node(self) -> None:
         try:
