@@ -26,8 +26,14 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
 * Below ``kinematic_speed_enter`` the dynamic model is not valid (its slip angles divide by ``u``):
   the hitch angle then follows the no-slip kinematic hitch model driven by the measured yaw rate, and
   the mode says ``kinematic``. Above ``kinematic_speed_exit`` the EKF resumes from that state.
-* Divergence: non-finite state or covariance, a sustained high NIS, or a run of consecutive gate
-  rejections re-initialise the filter with a diagnostic.
+* Divergence: non-finite state or covariance, a hitch-angle estimate beyond the physical limit
+  (``max_hitch_angle``, 90°), a sustained high NIS (rejected measurements counted at the gate
+  value, so sporadic outliers do not add up), or a run of consecutive steps each with a gated
+  measurement re-initialise the filter with a diagnostic.
+* Known limit: with every wheel locked (ABS off) the tires' lateral forces are derated to ~18 %, so
+  γ barely affects yaw rate and ``Ay``: the estimate then follows the model and its σ grows (the
+  warning freezes once σ_γ exceeds half the box); with a wrong payload or μ as well, it can drift
+  far from the truth until the 90° check re-initialises it.
 
 The model's hot path is written out in scalar Python here (``_Kernel``): with four states numpy's
 per-call overhead is larger than the arithmetic. ``test_ekf_model.py`` checks it against
