@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -131,73 +131,113 @@ class LaneHitchReference:
         return self.gamma
 
 
-def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
-             vehicle: VehicleParams | None = None, record_frames: bool = True) -> SimResult:
-    """Run one scenario; deterministic for a given scenario and seed."""
-    cfg = plant_cfg or load_plant_config()
-    p = vehicle or load_vehicle(sc.vehicle)
-    path = build_path(sc)
-    friction = FrictionField(sc.road.mu, relative_std=sc.road.mu_variation,
-                             correlation=sc.road.mu_correlation, seed=seed,
-                             split_right_mean=sc.road.split_mu_right, length=path.length + 200.0)
-    plant = TruckPlant(p, cfg, path, friction, sc.speed)
-    brakes = BrakeSystem(load_brake_config(sc.brakes), p, sc.tractor_abs, sc.trailer_abs, cfg.dt)
-    steer_profile = None
-    if sc.steering.mode == 'open_loop':
-        st = sc.steering
-        steer_profile = SteerProfile(st.kind, st.amplitude, st.start, st.frequency, st.ramp_rate)
-    treadle = None
-    brake_at = None
-    if sc.braking is not None:
-        treadle = TreadleProfile(sc.braking.treadle, sc.braking.ramp_time)
-        if sc.braking.trigger == 'time':
-            brake_at = sc.braking.value
-        elif sc.braking.trigger == 'peak_lateral_accel':
-            brake_at = _peak_lateral_accel_time(sc, seed, sc.braking.value)
-    dcfg = DriverConfig(**{'steering_ratio': p.steering_ratio, 'handwheel_limit_deg': p.handwheel_limit_deg,
-                           **sc.driver})
-    driver = Driver(dcfg, path, wheelbase=p.tractor_wheelbase, rear_axle_behind_cg=p.tractor_wheelbase - p.a,
-                    target_speed=sc.speed, speed_mode=sc.speed_mode, steer_profile=steer_profile,
-                    treadle=treadle, steer_per_curvature=_steer_per_curvature(p))
-    sensors = SensorSuite(sensor_config_from_dict(sc.sensors, sc.source), cfg.driver_period, seed + 1000,
-                          p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
-    lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
+@dataclass
+class PeriodCommand:
+    """What the driver and the scenario ask for during one driver period (held over its steps)."""
 
-    closed_loop = sc.steering.mode != 'open_loop'
-    lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
-    n_sub = int(round(cfg.driver_period / cfg.dt))
-    n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
-    R = p.tires.rolling_radius
-    rec = {k: np.full(n_out + 1, np.nan) for k in SERIES}
-    hub = {k: np.full((n_out + 1, 10), np.nan) for k in HUB_SERIES}
-    frames: list[SensorFrame] = []
-    drive = np.zeros(10)
-    ws_abs = np.empty(10)
-    events: dict[str, Any] = {'first_steer_time': None, 'brake_time': None, 'end_reason': 'time',
-                              'contact': False, 'yaw_out_time': None, 'lifted_wheel_time': None}
-    yaw_out_since = None
-    k_last = n_out
-    brake_dist_start = None
-    travelled = 0.0
-    for k in range(n_out + 1):
+    t: float                 # s, start of the period
+    steer: float             # rad, road-wheel steer of axle 1
+    treadle: float           # Pa, driver's brake demand at the treadle
+    drive: np.ndarray        # (10,) N·m drive torque per hub
+
+
+class ScenarioRun:
+    """One scenario, stepped from outside: everything but the brake system.
+
+    The in-process :func:`simulate` and the ROS ``truck_plant`` node drive the same object, so a
+    run over CAN differs from an in-process one only in how brake torque arrives. Per driver period
+    (``driver_period``, 100 Hz):
+
+    1. :meth:`begin_period` applies the brake trigger, runs the driver, records the state and samples
+       the sensors; it returns the :class:`PeriodCommand`, or ``None`` once the run has ended;
+    2. ``substeps`` times: :meth:`abs_wheel_speeds` is what the ABS wheel-speed sensors read
+       (NaN for a lost signal), :meth:`step` advances the plant one integration step with the brake
+       torque the brake system produced;
+    3. :meth:`end_period`.
+
+    :meth:`finish` returns the :class:`SimResult`.
+    """
+
+    def __init__(self, sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
+                 vehicle: VehicleParams | None = None, record_frames: bool = True) -> None:
+        cfg = plant_cfg or load_plant_config()
+        p = vehicle or load_vehicle(sc.vehicle)
+        self.scenario, self.seed, self.cfg, self.vehicle = sc, seed, cfg, p
+        self.record_frames = record_frames
+        self.path = path = build_path(sc)
+        friction = FrictionField(sc.road.mu, relative_std=sc.road.mu_variation,
+                                 correlation=sc.road.mu_correlation, seed=seed,
+                                 split_right_mean=sc.road.split_mu_right, length=path.length + 200.0)
+        self.plant = TruckPlant(p, cfg, path, friction, sc.speed)
+        steer_profile = None
+        if sc.steering.mode == 'open_loop':
+            st = sc.steering
+            steer_profile = SteerProfile(st.kind, st.amplitude, st.start, st.frequency, st.ramp_rate)
+        self.treadle = None
+        self.brake_at = None
+        if sc.braking is not None:
+            self.treadle = TreadleProfile(sc.braking.treadle, sc.braking.ramp_time)
+            if sc.braking.trigger == 'time':
+                self.brake_at = sc.braking.value
+            elif sc.braking.trigger == 'peak_lateral_accel':
+                self.brake_at = _peak_lateral_accel_time(sc, seed, sc.braking.value)
+        dcfg = DriverConfig(**{'steering_ratio': p.steering_ratio, 'handwheel_limit_deg': p.handwheel_limit_deg,
+                               **sc.driver})
+        self.driver = Driver(dcfg, path, wheelbase=p.tractor_wheelbase,
+                             rear_axle_behind_cg=p.tractor_wheelbase - p.a, target_speed=sc.speed,
+                             speed_mode=sc.speed_mode, steer_profile=steer_profile, treadle=self.treadle,
+                             steer_per_curvature=_steer_per_curvature(p))
+        self.sensors = SensorSuite(sensor_config_from_dict(sc.sensors, sc.source), cfg.driver_period, seed + 1000,
+                                   p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
+        self._lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
+        self.closed_loop = sc.steering.mode != 'open_loop'
+        self.lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
+        self.substeps = int(round(cfg.driver_period / cfg.dt))
+        self.n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
+        self.rec = {k: np.full(self.n_out + 1, np.nan) for k in SERIES}
+        self.hub = {k: np.full((self.n_out + 1, 10), np.nan) for k in HUB_SERIES}
+        self.frames: list[SensorFrame] = []
+        self.events: dict[str, Any] = {'first_steer_time': None, 'brake_time': None, 'end_reason': 'time',
+                                       'contact': False, 'yaw_out_time': None, 'lifted_wheel_time': None}
+        self._yaw_out_since: float | None = None
+        self.k = -1
+        self.k_last = self.n_out
+        self.finished = False
+        self._brake_dist_start: float | None = None
+        self._travelled = 0.0
+        self._drive = np.zeros(10)
+        self._ws_abs = np.empty(10)
+        #: The latest sensor frame (what the observer would receive this period).
+        self.frame: SensorFrame | None = None
+        self.command: PeriodCommand | None = None
+
+    # ----------------------------------------------------------------------------------------------
+    def begin_period(self, brake_state: Any = None) -> PeriodCommand | None:
+        """Start the next driver period. ``brake_state`` (optional) has ``chamber_pressure`` and
+        ``torque`` arrays (10,) to record; ``None`` records NaN (e.g. no brake answer yet)."""
+        if self.finished:
+            return None
+        self.k += 1
+        k, sc, cfg, plant, driver, ev = self.k, self.scenario, self.cfg, self.plant, self.driver, self.events
+        p, treadle = self.vehicle, self.treadle
         t = k * cfg.driver_period
         # Brake trigger, evaluated on the driver's clock.
         if treadle is not None and treadle.applied_at is None:
-            if brake_at is not None and t >= brake_at - 1e-9:
+            if self.brake_at is not None and t >= self.brake_at - 1e-9:
                 treadle.apply_at(t)
             elif sc.braking.trigger == 'after_steer' and driver.first_steer_time is not None and \
                     t >= driver.first_steer_time + sc.braking.value - 1e-9:
                 treadle.apply_at(t)
             if treadle.applied_at is not None:
-                events['brake_time'] = t
-                brake_dist_start = travelled
+                ev['brake_time'] = t
+                self._brake_dist_start = self._travelled
         steer, drive_per_hub, treadle_pa = driver.update(t, cfg.driver_period, plant.X, plant.Y, plant.yaw,
                                                           plant.speed, float(plant.y[5]), plant.yaw_rate)
-        drive[2:6] = drive_per_hub
+        self._drive[2:6] = drive_per_hub
         plant.update_friction(driver.path_s + p.a)
-        s_tr, e_tr = path.project(*plant.trailer_axle_position())
-        heading_error = _wrap(plant.yaw - path.point(driver.path_s)[2])
-        # Record (state at the start of this driver period).
+        s_tr, e_tr = self.path.project(*plant.trailer_axle_position())
+        heading_error = _wrap(plant.yaw - self.path.point(driver.path_s)[2])
+        rec, hub = self.rec, self.hub
         rec['X'][k], rec['Y'][k], rec['yaw'][k] = plant.X, plant.Y, plant.yaw
         rec['hitch_angle'][k], rec['hitch_rate'][k] = plant.hitch_angle, plant.hitch_rate
         rec['speed'][k], rec['lateral_velocity'][k] = plant.speed, float(plant.y[5])
@@ -208,9 +248,10 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
         rec['lane_offset'][k], rec['trailer_lane_offset'][k] = driver.lane_offset, e_tr
         rec['path_s'][k], rec['heading_error'][k] = driver.path_s, heading_error
         rec['kingpin_load'][k] = plant.kingpin_load
-        rec['kinematic_hitch_angle'][k] = lane_hitch.advance(driver.path_s)
-        hub['chamber_pressure'][k] = brakes.chamber_pressure
-        hub['brake_torque'][k] = brakes.torque
+        rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(driver.path_s)
+        if brake_state is not None:
+            hub['chamber_pressure'][k] = brake_state.chamber_pressure
+            hub['brake_torque'][k] = brake_state.torque
         hub['omega'][k] = plant.omega
         hub['slip'][k] = plant.aux[26:36]
         hub['slip_angle'][k] = plant.aux[36:46]
@@ -218,56 +259,101 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
         hub['tire_load'][k] = plant.load
         hub['tire_fx'][k] = plant.aux[6:16]
         hub['tire_fy'][k] = plant.aux[16:26]
-        if record_frames:
-            frames.append(sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
-                                         driver.handwheel, plant.omega * R))
-        if events['lifted_wheel_time'] is None and plant.lifted_wheels().any():
-            events['lifted_wheel_time'] = t
+        self.frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
+                                         driver.handwheel, plant.omega * p.tires.rolling_radius)
+        if self.record_frames:
+            self.frames.append(self.frame)
+        if ev['lifted_wheel_time'] is None and plant.lifted_wheels().any():
+            ev['lifted_wheel_time'] = t
         # End conditions.
         if abs(plant.hitch_angle) >= plant.contact_angle:
-            events['end_reason'], events['contact'] = 'contact', True
-            k_last = k
-            break
+            ev['end_reason'], ev['contact'] = 'contact', True
+            return self._end(k)
         # Lane-relative checks only mean something when the driver follows the lane; an open-loop
         # steering test drives wherever its steer takes it.
-        if closed_loop and abs(heading_error) > math.radians(YAW_OUT_DEG):
-            yaw_out_since = t if yaw_out_since is None else yaw_out_since
-            if t - yaw_out_since >= YAW_OUT_TIME and events['yaw_out_time'] is None:
-                events['yaw_out_time'] = yaw_out_since
+        # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
+        # plough-out (the rig going straight on), which the lane-excursion check reports instead.
+        lane_k = self.path.point(driver.path_s)[3]
+        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
+        if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
+            self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
+            if t - self._yaw_out_since >= YAW_OUT_TIME and ev['yaw_out_time'] is None:
+                ev['yaw_out_time'] = self._yaw_out_since
         else:
-            yaw_out_since = None
-        if events['brake_time'] is not None and plant.speed < cfg.min_speed:
-            events['end_reason'] = 'stopped'
-            k_last = k
+            self._yaw_out_since = None
+        if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
+            ev['end_reason'] = 'stopped'
+            return self._end(k)
+        if self.closed_loop and abs(driver.lane_offset) > 25.0:
+            ev['end_reason'] = 'left_road'
+            return self._end(k)
+        if k == self.n_out:
+            return self._end(k)
+        self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
+        return self.command
+
+    def _end(self, k: int) -> None:
+        self.k_last = k
+        self.finished = True
+        self.command = None
+        return None
+
+    def abs_wheel_speeds(self) -> np.ndarray:
+        """(10,) hub spin rates the ABS sensors report now, rad/s; NaN where the signal is lost."""
+        plant = self.plant
+        np.copyto(self._ws_abs, plant.omega)
+        for h_i, t_lost in self._lost_hubs:
+            if plant.t >= t_lost:
+                self._ws_abs[h_i] = np.nan
+        return self._ws_abs
+
+    def step(self, brake_torque: np.ndarray) -> None:
+        """One integration step with this brake torque per hub (N·m, ≥ 0)."""
+        c = self.command
+        self.plant.step(c.steer, brake_torque, c.drive)
+
+    def end_period(self) -> None:
+        self._travelled += self.plant.speed * self.cfg.driver_period
+
+    # ----------------------------------------------------------------------------------------------
+    def finish(self, faults: Sequence[Any] = ()) -> SimResult:
+        """The result so far (the run need not have ended: a node that is stopped early reports what
+        it ran)."""
+        k_last = self.k_last if self.finished else max(self.k, 0)
+        n = k_last + 1
+        ev, cfg = dict(self.events), self.cfg
+        series = {k: v[:n] for k, v in self.rec.items()}
+        series.update({k: v[:n] for k, v in self.hub.items()})
+        if not self.finished:
+            ev['end_reason'] = 'interrupted'
+        ev['first_steer_time'] = self.driver.first_steer_time
+        ev['end_time'] = k_last * cfg.driver_period
+        ev['contact_angle_deg'] = math.degrees(self.plant.contact_angle)
+        ev['stopping_distance_m'] = (self._travelled - self._brake_dist_start) if (
+            ev['end_reason'] == 'stopped' and self._brake_dist_start is not None) else None
+        ev['faults'] = [f.__dict__ if hasattr(f, '__dict__') else str(f) for f in faults]
+        res = SimResult(scenario=self.scenario, seed=self.seed, t=np.arange(n) * cfg.driver_period, series=series,
+                        frames=self.frames[:n], events=ev, vehicle=self.vehicle)
+        res.summary = summarise(res)
+        return res
+
+
+def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
+             vehicle: VehicleParams | None = None, record_frames: bool = True) -> SimResult:
+    """Run one scenario in-process, the brake system stepped directly; deterministic for a given
+    scenario and seed."""
+    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
+    brakes = BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+    plant = run.plant
+    while True:
+        cmd = run.begin_period(brakes)
+        if cmd is None:
             break
-        if closed_loop and abs(driver.lane_offset) > 25.0:
-            events['end_reason'] = 'left_road'
-            k_last = k
-            break
-        if k == n_out:
-            break
-        # Inner loop: brakes and plant at the integration step.
-        for _ in range(n_sub):
-            np.copyto(ws_abs, plant.omega)
-            for h_i, t_lost in lost_hubs:
-                if plant.t >= t_lost:
-                    ws_abs[h_i] = np.nan
-            torque = brakes.step(treadle_pa, ws_abs, plant.omega)
-            plant.step(steer, torque, drive)
-        travelled += plant.speed * cfg.driver_period
-    n = k_last + 1
-    series = {k: v[:n] for k, v in rec.items()}
-    series.update({k: v[:n] for k, v in hub.items()})
-    events['first_steer_time'] = driver.first_steer_time
-    events['end_time'] = k_last * cfg.driver_period
-    events['contact_angle_deg'] = math.degrees(plant.contact_angle)
-    events['stopping_distance_m'] = (travelled - brake_dist_start) if (
-        events['end_reason'] == 'stopped' and brake_dist_start is not None) else None
-    events['faults'] = [f.__dict__ if hasattr(f, '__dict__') else str(f) for f in brakes.faults]
-    res = SimResult(scenario=sc, seed=seed, t=np.arange(n) * cfg.driver_period, series=series,
-                    frames=frames[:n], events=events, vehicle=p)
-    res.summary = summarise(res)
-    return res
+        for _ in range(run.substeps):
+            torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
+            run.step(torque)
+        run.end_period()
+    return run.finish(brakes.faults)
 
 
 def summarise(res: SimResult) -> dict[str, Any]:
