@@ -221,7 +221,7 @@ def derivatives(y: np.ndarray, delta: float, brake_torque: np.ndarray, drive_tor
         fz = load_n[i]
         fx = 0.0
         fy = 0.0
-        if sig > 1e-12 and fz > 0.0:
+        if sig > 1e-12 and fz > 0.0 and mu[i] > 1e-9:
             kap_eq = sig / (1.0 + sig) if kc < 0.0 else min(sig, 1.0)
             X = mu[i] * fz * longitudinal_mu(kap_eq, prm[P_LX_B], prm[P_LX_C], prm[P_LX_E])
             a_deg = math.atan(sig) * 57.29577951308232

@@ -117,14 +117,18 @@ class LaneHitchReference:
         self.s = None
         self.gamma = 0.0
 
-    def advance(self, s_cg: float) -> float:
-        """Move to the tractor CG's lane position ``s_cg`` (m, never backwards) and return γ (rad)."""
+    def advance(self, s_cg: float, curvature: float | None = None) -> float:
+        """Move to the tractor CG's lane position ``s_cg`` (m, never backwards) and return γ (rad).
+
+        ``curvature`` (1/m) replaces the lane's over this advance: an open-loop steering test has no
+        lane to follow, its rear axle's path curvature is the slip-free tan(δ)/wheelbase.
+        """
         if self.s is None:
             self.s = s_cg
             return self.gamma
         while self.s < s_cg - 1e-9:
             h = min(self.step, s_cg - self.s)
-            k = self.path.point(self.s + 0.5 * h - self.rear_offset)[3]
+            k = curvature if curvature is not None else self.path.point(self.s + 0.5 * h - self.rear_offset)[3]
             g = self.gamma
             self.gamma = g + h * ((self.e * k * math.cos(g) - math.sin(g)) / self.ft - k)
             self.s += h
@@ -207,6 +211,7 @@ class ScenarioRun:
         self._travelled = 0.0
         self._drive = np.zeros(10)
         self._ws_abs = np.empty(10)
+        self._last_steer = 0.0
         #: The latest sensor frame (what the observer would receive this period).
         self.frame: SensorFrame | None = None
         self.command: PeriodCommand | None = None
@@ -248,7 +253,12 @@ class ScenarioRun:
         rec['lane_offset'][k], rec['trailer_lane_offset'][k] = driver.lane_offset, e_tr
         rec['path_s'][k], rec['heading_error'][k] = driver.path_s, heading_error
         rec['kingpin_load'][k] = plant.kingpin_load
-        rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(driver.path_s)
+        if self.closed_loop:
+            rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(driver.path_s)
+        else:
+            rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(
+                self._travelled, math.tan(self._last_steer) / p.tractor_wheelbase)
+        self._last_steer = steer
         if brake_state is not None:
             hub['chamber_pressure'][k] = brake_state.chamber_pressure
             hub['brake_torque'][k] = brake_state.torque
@@ -362,13 +372,10 @@ def summarise(res: SimResult) -> dict[str, Any]:
     gamma = np.degrees(s['hitch_angle'])
     max_abs_hitch = float(np.nanmax(np.abs(gamma)))
     max_yaw = float(np.nanmax(np.abs(np.degrees(s['yaw_rate']))))
-    # Articulation beyond what the lane itself asks for: on the 152.4 m curve the slip-free hitch
-    # angle is about -4°, so this is close to |γ|; in a 14 m yard turn it is -45°, which is no sign
-    # of instability. Open-loop tests have no lane: there it is |γ| itself.
-    if sc.steering.mode == 'open_loop':
-        excess = gamma
-    else:
-        excess = gamma - np.degrees(s['kinematic_hitch_angle'])
+    # Articulation beyond what the lane (or, open loop, the steer) itself asks for: on the 152.4 m
+    # curve the slip-free hitch angle is about -4°, so this is close to |γ|; in a 14 m yard turn it
+    # is -45°, which is no sign of instability.
+    excess = gamma - np.degrees(s['kinematic_hitch_angle'])
     max_excess = float(np.nanmax(np.abs(excess)))
     if max_excess > JACKKNIFE_DEG or ev['contact'] or ev['yaw_out_time'] is not None:
         outcome = 'jackknife'

@@ -17,6 +17,7 @@ import numpy as np
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES = (
     'jackknife_ros.cli.model_cmds',
+    'jackknife_ros.cli.sim_cmds',
     'jackknife_ros.cli.brake_cmds',
     'jackknife_ros.cli.bag_cmds',
     'jackknife_ros.cli.study_cmds',
@@ -89,6 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     if getattr(args, 'json', False):
         print(json.dumps(_jsonable(result)))
+    elif getattr(args, 'text', None) is not None:
+        # A subcommand may render its own table for people; --json stays the scripting interface.
+        print(args.text(result))
     else:
         _print_text(_jsonable(result))
     return 0
