@@ -1,0 +1,293 @@
+"""ekf_observer node in one process: synthetic sensor messages in, hitch estimate and warning out.
+
+Each test gets a fresh rclpy Context on its own domain id (``ros_context``) and spins a
+SingleThreadedExecutor by hand. The sensor streams come from the observer's synthetic truth
+(:mod:`jackknife_ros.evaluation`), published as the plant would; where the test needs determinism
+it publishes ``/clock`` itself and waits for the node to take each message before the next.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from typing import Callable
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from jackknife_ros import ros_messages as rm
+from jackknife_ros.ekf import HitchObserver, ObserverStatus, load_observer_config
+from jackknife_ros.ekf_observer_node import EkfObserverNode, main
+from jackknife_ros.evaluation import box_exit_time, make_frames, scenario_library, simulate_truth
+from jackknife_ros.node_util import NodeConfigError
+from jackknife_ros.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
+from jackknife_ros.warning import WarningLevel
+
+NAN = math.nan
+
+
+class Harness:
+    """Test-side node: publishes sensors and /clock, records what the observer publishes."""
+
+    def __init__(self, ctx, observer: EkfObserverNode) -> None:
+        self.node = Node('observer_test_harness', context=ctx)
+        self.observer = observer
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(observer)
+        self.executor.add_node(self.node)
+        n = self.node
+        self.imu = n.create_publisher(rm.Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
+        self.steer = n.create_publisher(rm.JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
+        self.wheels = n.create_publisher(rm.JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.clock = n.create_publisher(Clock, '/clock',
+                                        QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self.hitch: list = []
+        self.warning: list = []
+        self.diagnostics: list = []
+        n.create_subscription(rm.JointState, rm.HITCH_TOPIC, self.hitch.append, rm.HITCH_QOS)
+        n.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, self.warning.append, rm.WARNING_QOS)
+        n.create_subscription(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, self.diagnostics.append,
+                              rm.DIAGNOSTICS_QOS)
+        self.wait(lambda: all(p.get_subscription_count() > 0 for p in (self.imu, self.steer, self.wheels)),
+                  5.0, 'discovery')
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait(self, cond: Callable[[], bool], timeout: float, what: str = '') -> None:
+        end = time.monotonic() + timeout
+        while not cond():
+            if time.monotonic() > end:
+                raise AssertionError(f'timed out waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def deliver(self, pub, msg, cond: Callable[[], bool], what: str) -> None:
+        """Publish (best effort) and spin until the observer has it; re-send if a sample was lost."""
+        for _ in range(10):
+            pub.publish(msg)
+            end = time.monotonic() + 0.3
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=0.002)
+                if cond():
+                    return
+        raise AssertionError(f'observer never received {what}')
+
+    def set_clock(self, t: float) -> None:
+        self.clock.publish(Clock(clock=rm.to_time_msg(t)))
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.observer.destroy_node()
+
+
+def _stamp_is(sample, t: float) -> bool:
+    return sample is not None and abs(sample.stamp - t) < 5e-10
+
+
+def _observer(ctx, **params) -> EkfObserverNode:
+    return EkfObserverNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+
+
+def _diag(msgs: list, name: str):
+    """Newest status called ``name`` in the recorded /diagnostics arrays."""
+    for arr in reversed(msgs):
+        for st in arr.status:
+            if st.name == name:
+                return st
+    return None
+
+
+def _kv(st) -> dict[str, str]:
+    return {k.key: k.value for k in st.values}
+
+
+# --------------------------------------------------------------------------------------------------
+def test_imu_triggered_node_reproduces_the_core_and_warns_on_a_jackknife(ros_context, half_gvw):
+    """Step per IMU message: the node's outputs equal HitchObserver on the same frames, and the
+    published warning goes CAUTION before the true hitch state leaves the box, then WARNING."""
+    scn = scenario_library(half_gvw)['locked_drive_jackknife_mu03']
+    run = simulate_truth(scn, half_gvw)
+    frames = make_frames(run)
+    cfg = load_observer_config('observer')
+    offline = HitchObserver(half_gvw, cfg)
+    node = _observer(ros_context, trigger='imu', use_sim_time=True, vehicle='half_gvw',
+                     observer_config='observer')
+    h = Harness(ros_context, node)
+    try:
+        h.set_clock(0.0)
+        expected = []
+        for k, f in enumerate(frames):
+            imu, steer, wheels = rm.frame_messages(f)
+            h.deliver(h.steer, steer, lambda: _stamp_is(node.monitor.steering, f.t), 'steering')
+            h.deliver(h.wheels, wheels, lambda: _stamp_is(node.monitor.wheels, f.t), 'wheel speeds')
+            h.deliver(h.imu, imu, lambda: node.steps == k + 1, 'imu')
+            h.set_clock(f.t)
+            expected.append(offline.step(rm.messages_to_frame(rm.from_time_msg(imu.header.stamp),
+                                                              imu, steer, wheels)))
+            got = node.last_output
+            assert got.t == expected[-1].t
+            assert _same(got.hitch_angle, expected[-1].hitch_angle), (k, got, expected[-1])
+            assert got.warning == expected[-1].warning and got.status == expected[-1].status
+        h.wait(lambda: len(h.warning) >= len(frames) and len(h.hitch) >= len(frames), 5.0, 'outputs')
+    finally:
+        h.close()
+
+    assert node.counts['callback_error'] == 0
+    hitch = [rm.parse_hitch(m) for m in h.hitch]
+    assert [x.t for x in hitch] == pytest.approx([f.t for f in frames], abs=1e-9)
+    # the published estimate is the core's, to the last bit
+    np.testing.assert_array_equal(np.array([x.hitch_angle for x in hitch]),
+                                  np.array([o.hitch_angle for o in expected]))
+    reports = [rm.parse_warning(m) for m in h.warning]
+    wc = cfg.warning
+    exit_t = box_exit_time(run.t, run.gamma, run.q, wc.hitch_angle_limit, wc.hitch_rate_limit)
+    first = {lvl: next((r.t for r in reports if r.warning == lvl), None)
+             for lvl in (WarningLevel.CAUTION, WarningLevel.WARNING)}
+    assert exit_t is not None and first[WarningLevel.CAUTION] is not None
+    assert first[WarningLevel.CAUTION] < exit_t, (first, exit_t)
+    assert first[WarningLevel.WARNING] is not None
+    # the diagnostic level follows the warning level on the wire
+    assert {r.level for r in reports if r.warning == WarningLevel.WARNING} == {Level.ERROR}
+    assert {r.level for r in reports if r.warning == WarningLevel.CAUTION} == {Level.WARN}
+    # a lead-time estimate is published while cautioning
+    assert all(math.isfinite(r.time_to_limit) for r in reports if r.warning == WarningLevel.CAUTION)
+    # hitch angle tracks the truth before the lock-up
+    g_true = np.interp([x.t for x in hitch], run.t, run.gamma)
+    pre = np.array([x.t for x in hitch]) < 3.0
+    err = np.array([x.hitch_angle for x in hitch])[pre] - g_true[pre]
+    assert np.degrees(np.sqrt(np.mean(err ** 2))) < 1.0
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def test_timer_node_in_sim_time_on_a_stable_curve_raises_no_warning(ros_context, half_gvw):
+    """Fixed-rate stepping driven by /clock: steps happen at simulation times, the estimate tracks
+    the truth, no CAUTION/WARNING, and a late subscriber still gets the latched warning state."""
+    scn = replace(scenario_library(half_gvw)['steady_curve_70kph'], duration=5.0)
+    run = simulate_truth(scn, half_gvw)
+    frames = make_frames(run)
+    node = _observer(ros_context, trigger='timer', rate=100.0, use_sim_time=True)
+    h = Harness(ros_context, node)
+    try:
+        h.set_clock(0.0)
+        h.spin(0.05)
+        for f in frames:
+            imu, steer, wheels = rm.frame_messages(f)
+            before = node.steps
+            h.deliver(h.steer, steer, lambda: _stamp_is(node.monitor.steering, f.t), 'steering')
+            h.deliver(h.wheels, wheels, lambda: _stamp_is(node.monitor.wheels, f.t), 'wheel speeds')
+            h.deliver(h.imu, imu, lambda: _stamp_is(node.monitor.imu, f.t), 'imu')
+            if f.t > 0:
+                h.deliver(h.clock, Clock(clock=rm.to_time_msg(f.t)), lambda: node.steps > before,
+                          'a timer step')
+        h.wait(lambda: len(h.hitch) >= node.steps, 5.0, 'hitch messages')
+        late = []
+        h.node.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, late.append, rm.WARNING_QOS)
+        h.wait(lambda: len(late) >= rm.WARNING_QOS.depth, 5.0, 'latched warnings')
+        h.spin(0.1)
+    finally:
+        h.close()
+
+    assert node.steps >= len(frames) - 2
+    hitch = [rm.parse_hitch(m) for m in h.hitch]
+    t = np.array([x.t for x in hitch])
+    # stamped in simulation time, at the timer's 10 ms grid
+    assert t.max() <= frames[-1].t + 1e-9 and np.allclose(np.diff(t), 0.01, atol=1e-6)
+    g = np.array([x.hitch_angle for x in hitch])
+    g_true = np.interp(t, run.t, run.gamma)
+    settled = t > 2.5
+    assert np.degrees(np.max(np.abs(g[settled] - g_true[settled]))) < 1.0
+    assert abs(np.degrees(g_true[-1])) > 2.0   # a real curve, not a straight line
+    reports = [rm.parse_warning(m) for m in h.warning]
+    assert {r.warning for r in reports} == {WarningLevel.OK}
+    assert reports[-1].level == Level.OK and reports[-1].mode == 'dynamic'
+    # transient local: the late subscriber got the newest statuses, the current one last
+    assert len(late) == rm.WARNING_QOS.depth
+    assert rm.parse_warning(late[-1]).t == pytest.approx(reports[-1].t)
+
+
+def test_nan_malformed_and_stale_inputs_give_diagnostics_not_a_crash(ros_context):
+    """Wall-clock timer mode: a NaN yaw rate, a malformed wheel-speed message and an IMU that stops
+    are reported on /diagnostics (and the warning goes STALE) while the node keeps stepping."""
+    node = _observer(ros_context, trigger='timer', rate=50.0, stale_timeout=0.1,
+                     diagnostics_period=0.2)
+    h = Harness(ros_context, node)
+    ws = [NAN] * 10
+    ws[:4] = [15.0] * 4
+
+    def publish(yaw_rate: float, imu: bool = True, wheels=None) -> None:
+        now = node.get_clock().now().nanoseconds * 1e-9
+        if imu:
+            h.imu.publish(rm.imu_message(ImuSample(now, yaw_rate, 0.0, 0.0)))
+        h.steer.publish(rm.steering_message(SteeringSample(now, 0.0)))
+        h.wheels.publish(wheels if wheels is not None else
+                         rm.wheel_speeds_message(WheelSpeedSample(now, tuple(ws))))
+        h.spin(0.02)
+
+    imu_name = 'ekf_observer: imu input'
+    try:
+        for _ in range(25):
+            publish(0.0)
+        assert rm.level_of(_diag(h.diagnostics, imu_name)) == Level.OK
+        assert node.last_output.mode == 'dynamic'
+        steps_before = node.steps
+
+        for _ in range(15):
+            publish(NAN)
+        st = _diag(h.diagnostics, imu_name)
+        assert rm.level_of(st) == Level.WARN and 'yaw_rate' in st.message
+        assert node.last_output.status & ObserverStatus.YAW_RATE_MISSING
+        assert math.isfinite(node.last_output.hitch_angle)   # predicted on, not poisoned
+
+        bad = rm.JointState(name=['L1', 'X9'], position=[0.0, 0.0], velocity=[1.0, 2.0],
+                            effort=[0.0, 0.0])
+        publish(0.0, wheels=bad)
+        h.wait(lambda: int(_kv(_diag(h.diagnostics, 'ekf_observer: wheel_speeds input'))['rejected']) >= 1,
+               2.0, 'malformed wheel speeds reported')
+        st = _diag(h.diagnostics, 'ekf_observer: wheel_speeds input')
+        assert 'X9' in _kv(st)['last_error']
+
+        for _ in range(15):
+            publish(0.0, imu=False)   # the IMU stops
+        st = _diag(h.diagnostics, imu_name)
+        assert rm.level_of(st) == Level.STALE and 'stale' in st.message
+        rep = rm.parse_warning(h.warning[-1])
+        assert rep.level == Level.STALE and 'imu' in rep.values['stale_inputs']
+        assert node.last_output.status & ObserverStatus.YAW_RATE_STALE
+        assert node.steps > steps_before + 20
+    finally:
+        h.close()
+    assert node.counts['callback_error'] == 0
+
+
+def test_bad_parameters_are_refused_with_the_parameter_name(ros_context):
+    with pytest.raises(NodeConfigError, match='rate'):
+        _observer(ros_context, rate=-5.0)
+    with pytest.raises(NodeConfigError, match='trigger'):
+        _observer(ros_context, trigger='sometimes')
+
+
+def test_main_exits_with_an_error_code_on_a_missing_config(capsys):
+    import threading
+
+    import rclpy
+    # Safety net: should main() ever start spinning, shut it down so the test fails instead of hanging.
+    guard = threading.Timer(10.0, rclpy.try_shutdown)
+    guard.start()
+    try:
+        # argv as a console script gets it (program name first)
+        code = main(['ekf_observer', '--ros-args', '-p', 'observer_config:=no_such_tuning'])
+    finally:
+        guard.cancel()
+    assert code == 1
+    assert 'no_such_tuning' in capsys.readouterr().err
