@@ -28,5 +28,10 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
+# Regenerates docs/results.md, docs/detection.md and their figures (a few minutes on 2 cores).
+study: $(STAMP)
+	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
+	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --runs 200
+
 clean:
 	rm -rf build install log .pytest_cache
