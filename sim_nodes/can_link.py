@@ -45,7 +45,7 @@ import can
 import numpy as np
 
 from jackknife_ros.j1939 import (BRAKE_SYSTEM_HUBS, N_HUBS, SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS,
-                                 AbsControllerMode, AppliedBrakes, BrakeDemand, DiagnosticLamps, Dtc,
+                                 AbsControllerMode, AppliedBrakes, BrakeDemand, DiagnosticLamps, Dm1, Dtc,
                                  J1939Database, J1939Decoder, J1939Encoder, ModulatorCommand,
                                  ModulatorMode, WheelSpeeds, load_database, xbr_checksum)
 from sim_nodes.pneumatics import ModulatorMode as ValveMode
@@ -57,6 +57,7 @@ APPLIED_FRAMES = ('AppliedBrake_Axle1', 'AppliedBrake_Axle2', 'AppliedBrake_Axle
                   'AppliedBrake_Axle4', 'AppliedBrake_Axle5')
 MODULATOR_FRAMES = ('ModulatorCmd_Tractor', 'ModulatorCmd_Trailer')
 ANSWER_FRAMES = APPLIED_FRAMES + MODULATOR_FRAMES
+_PLANT_CONSUMES = frozenset(ANSWER_FRAMES + ('DM1', 'DM1_Trailer'))
 #: Brake node source addresses (own-frame filter on udp_multicast).
 BRAKE_SOURCES = (SA_TRACTOR_ABS, SA_TRAILER_ABS)
 #: Channels of each ECU within the six of :class:`~sim_nodes.brake_system.BrakeSystem`.
@@ -114,6 +115,8 @@ class PlantLink:
         self.chamber_pressure = np.zeros(N_HUBS)
         self.modes: list[ModulatorMode] = [ModulatorMode.NOT_AVAILABLE] * 6
         self.abs_active = np.zeros(6, dtype=bool)
+        #: Newest DM1 of each brake ECU (source address → active faults), as broadcast.
+        self.dm1: dict[int, Dm1] = {}
         #: Counter of the period whose frames were sent last (None before the first).
         self.counter: int | None = None
         self.periods = 0
@@ -159,7 +162,13 @@ class PlantLink:
 
     # -- in
     def on_frame(self, msg: can.Message, now: float) -> None:
-        """Take one received frame (any frame on the bus; others are ignored or counted)."""
+        """Take one received frame. Frames of the DBC the plant does not consume (the brake
+        controller's EBC1, HRW, ... broadcasts) are skipped undecoded, so their by-design
+        "not available" fields are not counted as the plant's problems; unknown ids are counted."""
+        lay = self.decoder.database.lookup(msg.arbitration_id) if msg.is_extended_id else None
+        if lay is not None and lay.name not in _PLANT_CONSUMES:
+            self.counts['ignored_frames'] += 1
+            return
         d = self.decoder.decode(msg, now)
         if d is None:
             return
@@ -183,6 +192,8 @@ class PlantLink:
                 self._answered.add(v.source)
             else:
                 self.counts['answer_other_period'] += 1
+        elif isinstance(v, Dm1):
+            self.dm1[v.source] = v
 
     @property
     def answered(self) -> bool:
@@ -428,3 +439,27 @@ def drain_into(link: PlantLink | BrakeLink, msgs: Iterable[can.Message], now: fl
         if r:
             out += r
     return out
+
+
+def simulate_over_can(sc, seed: int = 0, plant_cfg=None, vehicle=None, record_frames: bool = False):
+    """:func:`sim_nodes.simulation.simulate` with the brakes behind the CAN link: every period the
+    plant's frames are encoded, decoded by the brake end, answered, and the answer decoded by the
+    plant end — exactly what the ``truck_plant``/``brake_controller`` nodes do in lockstep over a
+    reliable bus, without the bus. Returns ``(SimResult, PlantLink, BrakeLink)``."""
+    from sim_nodes.brake_system import BrakeSystem, load_brake_config
+    from sim_nodes.simulation import ScenarioRun
+
+    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
+    brakes = BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs,
+                         run.cfg.dt)
+    r = run.vehicle.tires.rolling_radius
+    plant, brake = PlantLink(r), BrakeLink(brakes, r, run.substeps)
+    answered = False
+    while (cmd := run.begin_period(plant if answered else None)) is not None:
+        frames = plant.period_frames(cmd.t, run.abs_wheel_speeds(), cmd.treadle)
+        drain_into(plant, drain_into(brake, frames, brakes.time), cmd.t)
+        answered = answered or plant.answered
+        for _ in range(run.substeps):
+            run.step(plant.torque)
+        run.end_period()
+    return run.finish(brakes.faults), plant, brake

@@ -1,0 +1,140 @@
+"""The simulator's node graph in one process, without a launch system (tests, demo).
+
+:func:`run_graph` builds ``truck_plant`` and ``brake_controller`` (and optionally ``ekf_observer``
+and ``mcap_recorder``) in one rclpy Context on one :class:`~rclpy.executors.SingleThreadedExecutor`,
+joined by a private python-can ``virtual`` bus, runs the scenario in lockstep to its end and returns
+the plant's :class:`~sim_nodes.simulation.SimResult` summary plus what the observer published on
+``/jackknife/warning``.
+
+The brake node is configured from the scenario (brakes, ABS modes, vehicle), so the graph runs the
+same rig as :func:`sim_nodes.simulation.simulate`. The observer steps on every IMU message with the
+message stamp as frame time (``trigger: imu``) under ``use_sim_time``, so its output is tied to
+simulation time, not to how fast the graph runs.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from jackknife_ros import ros_messages as rm
+from sim_nodes.brake_controller_node import BrakeControllerNode
+from sim_nodes.scenarios import get_scenario
+from sim_nodes.truck_plant_node import DEFAULT_SCENARIO, TruckPlantNode
+
+
+@dataclass(frozen=True)
+class WarningSample:
+    """One ``/jackknife/warning`` message: simulation time (s), level name, lead-time estimate (s)."""
+
+    t: float
+    warning: str          # OK / CAUTION / WARNING
+    level: str            # diagnostic level name (OK, WARN, ERROR, STALE)
+    time_to_limit: float
+
+
+@dataclass
+class GraphResult:
+    """What a graph run produced."""
+
+    summary: dict[str, Any]
+    warnings: list[WarningSample] = field(default_factory=list)
+    brake_link: dict[str, Any] = field(default_factory=dict)
+    observer_steps: int = 0
+    wall_time: float = 0.0
+    bag: Path | None = None
+
+    def first(self, warning: str) -> float | None:
+        """Simulation time of the first warning of this level (``'CAUTION'``/``'WARNING'``), or None."""
+        return next((w.t for w in self.warnings if w.warning == warning), None)
+
+
+def _params(d: Mapping[str, Any]) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in d.items()]
+
+
+def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool = False,
+              record_to: str | Path | None = None, duration: float = 0.0,
+              plant_params: Mapping[str, Any] | None = None,
+              brake_params: Mapping[str, Any] | None = None,
+              observer_params: Mapping[str, Any] | None = None,
+              context: Context | None = None, domain_id: int | None = None,
+              timeout: float = 300.0) -> GraphResult:
+    """Run ``scenario`` through the node graph in lockstep and return its outcome.
+
+    :param observer: add ``ekf_observer`` (vehicle = the scenario's) and collect its warnings.
+    :param record_to: add ``mcap_recorder`` writing this bag directory (must not exist).
+    :param duration: s, 0 = the scenario's.
+    :param context: an initialised rclpy Context to use (left initialised); ``None`` = a private
+        one on ``domain_id``, shut down on return.
+    :param timeout: wall s; the run is stopped (end_reason ``interrupted``) if it takes longer.
+    """
+    sc = get_scenario(scenario)
+    own = context is None
+    ctx = context or Context()
+    if own:
+        rclpy.init(context=ctx, domain_id=domain_id)
+    channel = f'graph-{uuid.uuid4().hex}'
+    nodes: list[Node] = []
+    executor = SingleThreadedExecutor(context=ctx)
+    t0 = time.monotonic()
+    try:
+        bp = {'brakes': sc.brakes, 'tractor_abs': sc.tractor_abs, 'trailer_abs': sc.trailer_abs,
+              'vehicle': sc.vehicle, 'can_interface': 'virtual', 'can_channel': channel,
+              **(brake_params or {})}
+        brake = BrakeControllerNode(context=ctx, parameter_overrides=_params(bp))
+        nodes.append(brake)
+        pp = {'scenario': scenario, 'seed': seed, 'timing_mode': 'lockstep', 'can_interface': 'virtual',
+              'can_channel': channel, 'duration': float(duration), **(plant_params or {})}
+        warnings: list[WarningSample] = []
+        obs = None
+        if observer:
+            from jackknife_ros.ekf_observer_node import EkfObserverNode
+            op = {'vehicle': sc.vehicle, 'trigger': 'imu', 'use_sim_time': True, **(observer_params or {})}
+            obs = EkfObserverNode(context=ctx, parameter_overrides=_params(op))
+            nodes.append(obs)
+            listener = Node('graph_warning_listener', context=ctx)
+            nodes.append(listener)
+
+            def on_warning(msg: Any) -> None:
+                rep = rm.parse_warning(msg)
+                warnings.append(WarningSample(rep.t, rep.warning.name, rep.level.name, rep.time_to_limit))
+            listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS)
+        if record_to is not None:
+            from jackknife_ros.mcap_recorder_node import McapRecorder
+            rec = McapRecorder(context=ctx, parameter_overrides=_params({'output': str(record_to)}))
+            nodes.append(rec)
+        # Subscribers first so the plant's first messages find them; the plant waits start_delay.
+        plant = TruckPlantNode(context=ctx, parameter_overrides=_params(pp))
+        nodes.append(plant)
+        for n in nodes:
+            executor.add_node(n)
+        while not plant.done and time.monotonic() - t0 < timeout:
+            executor.spin_once(timeout_sec=0.1)
+        if not plant.done:
+            plant.get_logger().error(f'graph run timed out after {timeout:g} s')
+            plant.result = plant.run.finish()
+        # Let the last messages reach the observer / recorder.
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+        result = plant.result
+        return GraphResult(summary=result.summary, warnings=warnings,
+                           brake_link=brake.link.summary(), observer_steps=obs.steps if obs else 0,
+                           wall_time=time.monotonic() - t0,
+                           bag=Path(record_to) if record_to is not None else None)
+    finally:
+        for n in reversed(nodes):
+            executor.remove_node(n)
+            n.destroy_node()
+        executor.shutdown()
+        if own and ctx.ok():
+            rclpy.shutdown(context=ctx)
