@@ -16,8 +16,10 @@ and frame and reported on ``/diagnostics``; they never reach a topic as a number
 available" becomes ``nan``) and never stop the node. Expected frames that miss three cycles are
 reported as timed out.
 
-Threading: python-can's notifier thread only queues the frame and triggers a guard condition;
-decoding and publishing run in the executor's thread.
+Threading: frames are decoded and published in python-can's notifier thread as they arrive
+(lowest latency, and it works under any executor — rclpy's EventsExecutor has no guard conditions
+to hand work over with). A lock keeps the diagnostics timer, which runs in the executor, from
+reading the decoder's counters mid-update.
 
 Parameters
 ----------
@@ -31,14 +33,12 @@ Parameters
 ``use_ebc2`` (true)                  fill wheel speeds from EBC2 where HRW is missing or stale.
 ``ccvs1_fallback`` (true)            with no fresh wheel speed, CCVS1 speed stands for L1/R1.
 ``diagnostics_period`` (1.0 s)       period of ``/diagnostics`` (wall clock).
-``queue_size`` (1000)                frames buffered between the CAN thread and the executor;
-                                     the oldest is dropped (and counted) when full.
 """
 from __future__ import annotations
 
 import sys
 import threading
-from collections import Counter, deque
+from collections import Counter
 from typing import Any, Sequence
 
 import can
@@ -72,9 +72,6 @@ class J1939BridgeNode(Node):
         ccvs1 = declare(self, 'ccvs1_fallback', True, 'CCVS1 speed for L1/R1 when no wheel speed')
         diag_period = positive('diagnostics_period', declare(
             self, 'diagnostics_period', 1.0, '/diagnostics period, s (wall clock)'))
-        queue_size = declare(self, 'queue_size', 1000, 'frames buffered between CAN thread and executor')
-        if not isinstance(queue_size, int) or queue_size < 1:
-            raise NodeConfigError(f"parameter 'queue_size' must be a positive integer, got {queue_size!r}")
         if not isinstance(port, int) or not 0 < port < 65536:
             raise NodeConfigError(f"parameter 'can_port' must be a UDP port number, got {port!r}")
 
@@ -90,10 +87,7 @@ class J1939BridgeNode(Node):
         self.wheel_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
-        self._pending: deque[can.Message] = deque()
-        self._queue_size = queue_size
         self._lock = threading.Lock()
-        self._wake = self.create_guard_condition(self._drain)
         bus_kwargs: dict[str, Any] = {'port': port} if self.interface == 'udp_multicast' else {}
         self.endpoint = CanEndpoint(self.interface, channel or None, on_message=self._on_frame,
                                     log_path=log_path or None, **bus_kwargs)
@@ -102,24 +96,12 @@ class J1939BridgeNode(Node):
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'reading J1939 from {self.interface} {self.channel_info}')
 
-    # -- CAN thread --------------------------------------------------------------------------
-    def _on_frame(self, msg: can.Message) -> None:
-        with self._lock:
-            if len(self._pending) >= self._queue_size:
-                self._pending.popleft()
-                self.counts['queue_overflow'] += 1
-            self._pending.append(msg)
-        self._wake.trigger()
-
-    # -- executor thread ---------------------------------------------------------------------
+    # -- CAN notifier thread -------------------------------------------------------------------
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _drain(self) -> None:
+    def _on_frame(self, msg: can.Message) -> None:
         with self._lock:
-            batch = list(self._pending)
-            self._pending.clear()
-        for msg in batch:
             try:
                 self.handle_frame(msg)
             except Exception as exc:  # noqa: BLE001 - one bad frame must not stop the bridge
@@ -155,8 +137,9 @@ class J1939BridgeNode(Node):
 
     def publish_diagnostics(self) -> None:
         now = self._now()
-        self.diag_pub.publish(rm.diagnostic_array(now, [self._bus_status(now), self._wheel_status(now),
-                                                        self._brake_status(now)]))
+        with self._lock:
+            statuses = [self._bus_status(now), self._wheel_status(now), self._brake_status(now)]
+        self.diag_pub.publish(rm.diagnostic_array(now, statuses))
 
     def _bus_status(self, now: float) -> rm.DiagnosticStatus:
         h = self.decoder.health
@@ -168,7 +151,7 @@ class J1939BridgeNode(Node):
         values: dict[str, Any] = {
             'interface': self.interface, 'channel': self.channel_info,
             'frames_received': ep.received, 'frames_decoded': sum(h.decoded.values()),
-            'stale_frames': ' '.join(stale), 'queue_overflow': self.counts['queue_overflow'] + ep.queue_overflow,
+            'stale_frames': ' '.join(stale), 'queue_overflow': ep.queue_overflow,
             'receive_errors': sum(ep.receive_errors.values()),
             'handler_errors': self.counts['handler_error']}
         for name, n in sorted(h.decoded.items()):

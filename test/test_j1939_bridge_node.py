@@ -255,3 +255,59 @@ def test_ccvs1_is_only_a_fallback():
     assert a.wheel_sample(0.02).wheel_speed[0] == 11.0
     b = J1939SensorAssembler(ccvs1_fallback=False)
     assert b.update(_dec(Ccvs1(12.0)), 0.0) == []
+
+
+def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
+    """The observer runs unchanged on J1939 data: bridge + ekf_observer on rclpy's EventsExecutor
+    (which has no guard conditions: the bridge publishes from the CAN thread). A steady left turn on
+    the bus gives a finite, steady hitch estimate of the sign a left turn has (γ < 0)."""
+    from rclpy.experimental import EventsExecutor
+
+    from jackknife_ros.ekf_observer_node import EkfObserverNode
+
+    channel = f'bridge-events-{uuid.uuid4().hex[:8]}'
+    bridge = J1939BridgeNode(context=ros_context, parameter_overrides=[
+        Parameter('can_channel', value=channel)])
+    observer = EkfObserverNode(context=ros_context, parameter_overrides=[Parameter('rate', value=100.0)])
+    listener = Node('events_listener', context=ros_context)
+    hitch: list = []
+    listener.create_subscription(rm.JointState, rm.HITCH_TOPIC, hitch.append, rm.HITCH_QOS)
+    ex = EventsExecutor(context=ros_context)
+    for n in (bridge, observer, listener):
+        ex.add_node(n)
+    bus = can.Bus(interface='virtual', channel=channel)
+    enc = J1939Encoder()
+    p = observer.vehicle
+    u = 15.0
+    r = 0.12                                     # rad/s, left turn (radius 125 m)
+    hw = p.steering_ratio * p.tractor_wheelbase * r / u
+    ys, yd = 0.5 * p.tires.track_steer, 0.5 * p.tires.track_dual
+    try:
+        end = time.monotonic() + 3.0
+        k = 0
+        while time.monotonic() < end:
+            bus.send(enc.encode_vdc2(hw, r, u * r, 0.0)[0])
+            if k % 2 == 0:
+                bus.send(enc.encode_hrw(SA_TRACTOR_ABS, u - ys * r, u + ys * r, u - yd * r, u + yd * r)[0])
+            k += 1
+            t1 = time.monotonic() + 0.01
+            while time.monotonic() < t1:
+                ex.spin_once(timeout_sec=0.002)
+    finally:
+        bus.shutdown()
+        ex.shutdown()
+        listener.destroy_node()
+        observer.destroy_node()
+        bridge.destroy_node()
+    assert observer.steps > 100 and bridge.counts['imu_published'] > 100
+    est = [rm.parse_hitch(m) for m in hitch]
+    last = est[-20:]
+    assert all(math.isfinite(x.hitch_angle) for x in last)
+    assert observer.last_output.mode == 'dynamic'
+    # steady left turn: trailer swings right relative to the tractor, γ < 0, and holds still
+    assert all(x.hitch_angle < -0.01 for x in last)
+    # near the no-slip steady state γ = r (e − f) / u (slip angles change it by some per cent)
+    e, f = p.tractor_wheelbase - p.c, p.trailer_wheelbase
+    assert last[-1].hitch_angle == pytest.approx(r * (e - f) / u, rel=0.3)
+    assert max(x.hitch_angle for x in last) - min(x.hitch_angle for x in last) < 0.01
+    assert observer.counts['callback_error'] == 0 and bridge.counts['handler_error'] == 0
