@@ -132,7 +132,10 @@ class TruckPlantNode(Node):
         if not (isinstance(port, int) and 0 < port < 65536):
             raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
 
-        sc = get_scenario(str(name))
+        try:
+            sc = get_scenario(str(name))
+        except KeyError as exc:   # an unknown name: a parameter error, not a crash
+            raise NodeConfigError(f'parameter \'scenario\': {exc.args[0]}') from None
         if duration > 0:
             sc = replace(sc, duration=float(duration))
         self.scenario = sc

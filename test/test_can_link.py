@@ -16,17 +16,21 @@ from jackknife_ros.j1939 import (BAD_CHECKSUM, SA_PLANT, SA_TRACTOR_ABS, SA_TRAI
                                  WRONG_DLC, AbsStatus, Dm1, Ebc1, Ebc3, Hrw, J1939Decoder, ModulatorMode)
 from sim_nodes.brake_system import BrakeSystem, load_brake_config
 from sim_nodes.can_link import (ANSWER_FRAMES, APPLIED_FRAMES, MODULATOR_FRAMES, BrakeLink,
-                                BrakeReporter, PlantLink, drain_into, frame_counter)
+                                BrakeReporter, PlantLink, drain_into, frame_counter,
+                                simulate_over_can)
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, simulate
 
-# Measured over all 60 scenarios of config/scenarios (seed 0; see the helper's report): the outcome
-# label agrees in every case; max |hitch| and max |yaw rate| differ by at most the tolerances below
-# for the stable/ABS cases these tests run. With ABS cycling, holding the wheel speeds for a 10 ms
-# period and applying the period-mean torque shifts the dump/build pulses by a few ms, which moves
-# the peaks by a few tenths of a degree.
-HITCH_TOL_DEG = 1.0
-YAW_TOL_DEG_S = 0.5
+# CAN lockstep vs simulate(), measured (seed 0, this code): without ABS cycling (both ECUs off) the
+# two agree to 0.003° hitch / 0.001 °/s yaw; with ABS cycling the brake sees the wheel speeds of the
+# period start (1/256 km/h) and the plant applies the period-mean torque, which shifts dump/build
+# pulses by a few ms: 'bit-half-mu055-abson-drum-full' 7.62 vs 7.16° max |hitch|, 8.20 vs 7.81 °/s
+# max |yaw rate|, 70.3 m stop both. That is inside the scenario's own seed-to-seed spread under
+# simulate() (seeds 0-2: 7.6-9.5°, 8.2-9.3 °/s), so the tolerances are per case.
+TOLERANCES = {  # scenario: (hitch °, yaw rate °/s)
+    'bit-half-mu055-abson-drum-full': (1.5, 1.0),
+    'bit-half-mu055-absoff-drum-full': (0.05, 0.05),
+}
 
 
 def _brakes(run: ScenarioRun) -> BrakeSystem:
@@ -73,15 +77,20 @@ def _run_over_virtual_bus(name: str):
     return run.finish(brakes.faults), plant, brake
 
 
-@pytest.mark.parametrize('name', ['bit-half-mu055-abson-drum-full', 'bit-half-mu055-absoff-drum-full'])
+@pytest.mark.parametrize('name', sorted(TOLERANCES))
 def test_lockstep_over_virtual_bus_reproduces_simulate(name):
     ref = simulate(get_scenario(name), record_frames=False).summary
     res, plant, brake = _run_over_virtual_bus(name)
     s = res.summary
+    hitch_tol, yaw_tol = TOLERANCES[name]
     assert s['outcome'] == ref['outcome']
     assert s['end_reason'] == ref['end_reason']
-    assert abs(s['max_abs_hitch_deg'] - ref['max_abs_hitch_deg']) < HITCH_TOL_DEG
-    assert abs(s['max_yaw_rate_deg_s'] - ref['max_yaw_rate_deg_s']) < YAW_TOL_DEG_S
+    assert abs(s['max_abs_hitch_deg'] - ref['max_abs_hitch_deg']) < hitch_tol
+    assert abs(s['max_yaw_rate_deg_s'] - ref['max_yaw_rate_deg_s']) < yaw_tol
+    # The real bus changes nothing against the bus-less loop: same frames, same numbers.
+    direct = simulate_over_can(get_scenario(name))[0].summary
+    for key in ('max_abs_hitch_deg', 'max_yaw_rate_deg_s', 'stopping_distance_m', 'duration_s'):
+        assert s[key] == direct[key], key
     # Every period answered completely; nothing rejected on either side.
     n = plant.periods
     assert plant.counts['complete'] == n - 1            # the last period is closed by the next one

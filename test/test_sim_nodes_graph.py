@@ -172,3 +172,95 @@ def test_udp_multicast_cross_process_realtime_holds_and_reports(ros_context, bra
     assert plant2.result.summary['can']['stale_periods'] > 10
     final = [st for d in diag2 for st in d.status if st.name == 'truck_plant: brake link'][-1]
     assert rm.level_of(final) in (rm.Level.STALE, rm.Level.WARN)
+
+
+def test_node_topics_have_the_documented_layouts(ros_context):
+    """/clock, /truth/hitch, /visualization/rig, /brakes/state and /diagnostics from a short run."""
+    import uuid
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from sim_nodes.brake_controller_node import BrakeControllerNode
+    from sim_nodes.truck_plant_node import TruckPlantNode
+
+    ch = f'topics-{uuid.uuid4().hex}'
+    P = lambda d: [Parameter(k, value=v) for k, v in d.items()]          # noqa: E731
+    brake = BrakeControllerNode(context=ros_context, parameter_overrides=P(
+        {'can_channel': ch, 'diagnostics_period': 0.2}))
+    listener = Node('topic_listener', context=ros_context)
+    got: dict[str, list] = {k: [] for k in ('clock', 'truth', 'rig', 'brakes', 'diag')}
+    listener.create_subscription(Clock, '/clock', got['clock'].append, 100)
+    listener.create_subscription(JointState, '/truth/hitch', got['truth'].append, rm.HITCH_QOS)
+    listener.create_subscription(MarkerArray, '/visualization/rig', got['rig'].append, 10)
+    listener.create_subscription(JointState, '/brakes/state', got['brakes'].append, rm.HITCH_QOS)
+    listener.create_subscription(rm.DiagnosticArray, '/diagnostics', got['diag'].append, rm.DIAGNOSTICS_QOS)
+    plant = TruckPlantNode(context=ros_context, parameter_overrides=P(
+        {'can_channel': ch, 'duration': 3.5, 'diagnostics_period': 0.2}))
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (brake, listener, plant):
+        ex.add_node(n)
+    try:
+        end = time.monotonic() + 30
+        while not plant.done and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        stop = time.monotonic() + 0.5
+        while time.monotonic() < stop:
+            ex.spin_once(timeout_sec=0.02)
+    finally:
+        for n in (plant, listener, brake):
+            ex.remove_node(n)
+            n.destroy_node()
+        ex.shutdown()
+    assert plant.done
+    clocks = [c.clock.sec + c.clock.nanosec * 1e-9 for c in got['clock']]
+    assert len(clocks) > 300 and clocks == sorted(clocks)
+    assert clocks[-1] == pytest.approx(3.49)   # the period at 3.5 s ends the run, it is not stepped
+    truth = got['truth'][-1]
+    assert list(truth.name) == ['hitch'] and len(truth.position) == len(truth.velocity) == len(truth.effort) == 1
+    k = round((truth.header.stamp.sec + truth.header.stamp.nanosec * 1e-9) / 0.01)
+    assert truth.position[0] == plant.run.rec['hitch_angle'][k]
+    assert truth.velocity[0] == plant.run.rec['hitch_rate'][k] and math.isnan(truth.effort[0])
+    rig = got['rig'][-1].markers
+    assert [m.ns for m in rig] == ['rig/tractor', 'rig/trailer', 'rig/path']
+    assert [m.type for m in rig] == [Marker.CUBE, Marker.CUBE, Marker.LINE_STRIP]
+    assert all(m.header.frame_id == 'map' for m in rig)
+    assert rig[1].scale.x == pytest.approx(plant.run.cfg.trailer_length)
+    assert len(rig[2].points) == len(got['rig'])      # one path point per rig message (10 Hz)
+    # The tractor box leads the trailer box along the heading (driving +x on a straight entry).
+    assert rig[0].pose.position.x > rig[1].pose.position.x
+    st = got['brakes'][-1]
+    assert list(st.name) == ['L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5']
+    assert len(st.position) == len(st.velocity) == len(st.effort) == 10
+    assert max(st.position) > 1.0e5 and max(st.effort) > 1000.0     # braking since t = 2.87 s
+    assert math.isnan(st.velocity[4]) and math.isfinite(st.velocity[0])   # L3 has no sensor
+    names = {s.name for d in got['diag'] for s in d.status}
+    assert {'truck_plant: brake link', 'truck_plant: CAN', 'brake_controller: tractor ABS',
+            'brake_controller: trailer ABS', 'brake_controller: CAN link'} <= names
+    final = [s for d in got['diag'] for s in d.status if s.name == 'truck_plant: brake link'][-1]
+    assert rm.level_of(final) == rm.Level.OK
+    assert {k.key: k.value for k in final.values}['finished'] == 'true'
+
+
+def test_bad_parameters_are_clear_errors(ros_context):
+    from rclpy.parameter import Parameter
+
+    from jackknife_ros.node_util import NodeConfigError
+    from jackknife_ros.params import ConfigError
+    from sim_nodes.brake_controller_node import BrakeControllerNode
+    from sim_nodes.truck_plant_node import TruckPlantNode
+
+    with pytest.raises(NodeConfigError, match='timing_mode'):
+        TruckPlantNode(context=ros_context, parameter_overrides=[Parameter('timing_mode', value='fast')])
+    with pytest.raises(NodeConfigError, match='can_interface'):
+        TruckPlantNode(context=ros_context, parameter_overrides=[Parameter('can_interface', value='pcan')])
+    with pytest.raises(NodeConfigError, match="scenario.*no scenario named 'no-such'"):
+        TruckPlantNode(context=ros_context, parameter_overrides=[Parameter('scenario', value='no-such')])
+    with pytest.raises(NodeConfigError, match='tractor_abs'):
+        BrakeControllerNode(context=ros_context, parameter_overrides=[Parameter('tractor_abs', value='maybe')])
+    with pytest.raises(ConfigError):
+        BrakeControllerNode(context=ros_context, parameter_overrides=[Parameter('brakes', value='no_brakes')])
