@@ -78,7 +78,8 @@ __all__ = [
     'to_time_msg', 'from_time_msg', 'imu_message', 'parse_imu', 'steering_message',
     'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
-    'parse_warning', 'WarningReport', 'diagnostic_status', 'diagnostic_array', 'level_of',
+    'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
+    'level_of', 'Level', 'HUB_NAMES',
 ]
 
 # --------------------------------------------------------------------------------------------------
