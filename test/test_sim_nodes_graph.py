@@ -4,14 +4,12 @@ fed through the sensor topics), and across processes over ``udp_multicast`` (the
 installed console script) in lockstep and realtime."""
 from __future__ import annotations
 
-import json
 import math
 import os
 import random
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
