@@ -86,15 +86,13 @@ abs:
     reference:                        # reference speed: max of wheels, deceleration-limited ramp (spec 6)
       decel_min_g: 0.2                # assumption: ramp-limit bounds
       decel_max_g: 1.2
-      decel_gain: 1.0                 # ramp limit = gain * estimated decel + offset, within the bounds. Must not
-                                      #   exceed 1: at 1.2 a dip of every sensed wheel fed back into an ever steeper
-                                      #   ramp (reference 10-18 % below the true speed, trailer slip -35..-75 %)
       decel_offset_g: 0.1             # margin inside an ABS cycle (assumption, tuned on the straight stops)
       decel_offset_idle_g: 0.3        # margin while no channel is in an ABS cycle: the wheels roll with little
                                       #   slip and are followed while the deceleration builds up (assumption)
       decel_window_s: 0.4             # decel estimate = mean slope of the reference over this window
-      resync_dump_s: 0.25             # every channel dumping this long and the wheel not spinning up: it rolls
-                                      #   freely, take it as the reference (assumption)
+      adapt_after_s: 0.2              # fastest wheel below the ramp, its channel dumping this long, not spinning up:
+      adapt_jerk_g_per_s: 2.0         #   the decel estimate climbs at this rate (assumption)
+      adapt_on_wheel_slope: true      # also when the fastest wheel slows faster than the ramp (plausibly)
     sensor:                           # plausibility checks on the sensed wheel speeds (assumption)
       max_speed_kph: 200.0            # above: erratic (FMI 2)
       max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
@@ -118,11 +116,12 @@ abs:
     reference:
       decel_min_g: 0.2
       decel_max_g: 1.2
-      decel_gain: 1.0
-      decel_offset_g: 0.1
-      decel_offset_idle_g: 0.3
+      decel_offset_g: 0.15
+      decel_offset_idle_g: 0.5
       decel_window_s: 0.4
-      resync_dump_s: 0.25
+      adapt_after_s: 0.2
+      adapt_jerk_g_per_s: 2.0
+      adapt_on_wheel_slope: false     # one sensed axle: both wheels creeping into slip together look the same
     sensor:
       max_speed_kph: 200.0
       max_rate_g: 200.0

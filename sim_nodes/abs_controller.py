@@ -118,10 +118,11 @@ class AbsParams:
     min_speed: float
     ref_decel_min: float
     ref_decel_max: float
-    ref_decel_gain: float
     ref_decel_offset: float
     ref_decel_window: float
-    ref_resync_dump: float
+    ref_adapt_after: float
+    ref_adapt_jerk: float
+    ref_adapt_wheel_slope: bool
     ref_decel_offset_idle: float
     sensor_max_speed: float
     sensor_max_rate: float
@@ -172,6 +173,7 @@ class _Channel:
     failed: bool = False        # latched safe state (sensor or modulator fault)
     dumps: int = 0              # number of dump onsets (for cycling statistics)
     last_raw: int = BUILD
+    dump_ticks: int = 0         # consecutive ticks commanding DUMP/FAULT
 
 
 @dataclass
@@ -209,6 +211,9 @@ class AbsController:
         self._build_ticks = max(1, round(params.reapply_build / T))
         self._hold_ticks = max(0, round(params.reapply_hold / T))
         self._window_ticks = max(1, round(params.ref_decel_window / T))
+        # Shortest span of sync points that gives a slope: shorter ones are dominated by the
+        # wheel-speed noise and the wheels' own oscillation.
+        self._min_span = max(2 * T, 0.05)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -221,9 +226,9 @@ class AbsController:
         self.wheel_decel = np.full(n, math.nan)
         self.reference_speed = math.nan
         self.reference_decel = 0.0
-        self._vref_history: deque[float] = deque(maxlen=self._window_ticks + 1)
+        self._sync_points: deque[tuple[float, float]] = deque(maxlen=self._window_ticks + 2)
+        self._nosync_ticks = 0      # consecutive ticks with the reference on the ramp
         self._v_wheel_prev = math.nan
-        self._dump_ticks = 0        # consecutive ticks with every live channel dumping
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -336,40 +341,74 @@ class AbsController:
         n = self.n_sensed
         omega = [self._check_sensor(i, float(wheel_speed[i]), time) for i in range(n)]
         speeds = [o * r for o in omega if o == o]
+        i_max = max((i for i in range(n) if omega[i] == omega[i]), key=lambda i: omega[i], default=-1)
         if not speeds:
             self.reference_speed = math.nan
             self.slip[:] = math.nan
             return self._channel_commands(time)
         v_wheel = max(speeds)
         vref = self.reference_speed
+        hist = self._sync_points
+        synced = True
         if vref != vref:
             vref = v_wheel
+            hist.append((time, v_wheel))
         else:
-            # Outside ABS cycles the wheels roll with little slip and may simply be followed
-            # (a wide margin); inside, the margin is small so that the ramp stays close to the
-            # vehicle while every sensed wheel dips.
+            # Ramp slope: the vehicle deceleration measured at sync points plus a margin. Outside
+            # ABS cycles the wheels roll with little slip and are followed (wide margin); inside,
+            # the margin is small so that the ramp stays close to the vehicle while every sensed
+            # wheel dips together.
             offset = p.ref_decel_offset if self.abs_active.any() else p.ref_decel_offset_idle
-            a_lim = min(max(p.ref_decel_gain * max(self.reference_decel, 0.0) + offset,
-                            p.ref_decel_min), p.ref_decel_max)
+            a_lim = min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max)
             ramp = vref - a_lim * T
-            a_wheel = (self._v_wheel_prev - v_wheel) / T
             if v_wheel >= ramp:
-                vref = v_wheel
-            elif (self._dump_ticks * T >= p.ref_resync_dump and 0.0 <= a_wheel <= p.ref_decel_max):
-                # Every channel has been exhausting for a while and the fastest wheel is no longer
-                # spinning up: its brake is off, so it rolls freely at the vehicle's speed. Without
-                # this a ramp slower than the vehicle (the brakes coming on faster than the
-                # deceleration estimate follows) keeps every wheel "slipping" and the brakes off.
+                # A wheel at or above the ramp sets the reference (sync). While it climbs back to
+                # the vehicle after a dip only the top of the climb samples the vehicle speed:
+                # the first touch lies on the ramp, and keeping it would let the ramp's own slope
+                # feed the deceleration estimate (the runaway of the first design, where both
+                # trailer wheels dipping together dragged the reference to the cut-out speed).
+                if self._nosync_ticks == 0 and v_wheel > vref and hist:
+                    hist[-1] = (time, v_wheel)
+                else:
+                    hist.append((time, v_wheel))
                 vref = v_wheel
             else:
                 vref = ramp
+                synced = False
+        if synced:
+            self._nosync_ticks = 0
+            # Vehicle deceleration from the sync points only (never from the ramp): the slope
+            # from the oldest point inside the window to the newest, keeping at least two points
+            # so that one sample per ABS cycle still gives a slope.
+            while len(hist) > 2 and hist[-1][0] - hist[0][0] > p.ref_decel_window:
+                hist.popleft()
+            (t0, v0), (t1, v1) = hist[0], hist[-1]
+            if t1 - t0 >= self._min_span:
+                self.reference_decel = min(max((v0 - v1) / (t1 - t0), 0.0), p.ref_decel_max)
+        else:
+            self._nosync_ticks += 1
+            # The reference is on the ramp, above every wheel. Two signs that the vehicle slows
+            # faster than the estimate (the brakes came on faster than it followed, or the other
+            # unit brakes this one) rather than every wheel slipping:
+            # * the fastest wheel's channel has been exhausting for ``ref_adapt_after`` and the
+            #   wheel slows at a vehicle's rate, not spinning up: its brake is off, so it rolls at
+            #   the vehicle's speed (a wheel still braked slows far faster, a locked one not at
+            #   all; nothing is learnt from a held channel, where steady slip looks the same);
+            # * (``ref_adapt_wheel_slope``) the fastest wheel slows faster than the ramp but no
+            #   faster than a vehicle can: at its small working slip every wheel stays below the
+            #   ramp. Only where two axles are sensed (tractor): on the trailer's one sensed axle
+            #   both wheels creep into slip together under HOLD or re-application, which looks
+            #   the same, and climbing on it ran the reference away again (gating it on the
+            #   estimated slip being below hold did not help: a reference already too low
+            #   passes that gate).
+            # The estimate then climbs at a bounded rate, up to the plausible maximum, until a
+            # wheel reaches the ramp again; the next sync replaces it with the measured slope.
+            a_wheel = (self._v_wheel_prev - v_wheel) / T
+            plausible = 0.0 < a_wheel <= p.ref_decel_max
+            if plausible and (self._channels[i_max].dump_ticks * T >= p.ref_adapt_after
+                              or (p.ref_adapt_wheel_slope and a_wheel > a_lim)):
+                self.reference_decel = min(self.reference_decel + p.ref_adapt_jerk * T, p.ref_decel_max)
         self._v_wheel_prev = v_wheel
-        hist = self._vref_history
-        hist.append(vref)
-        if len(hist) > 1:
-            # Mean slope over the window (longer than a wheel dip), gain 1 in the ramp limit: a
-            # gain above 1 let a dip of every sensed wheel steepen the ramp without bound.
-            self.reference_decel = (hist[0] - vref) / ((len(hist) - 1) * T)
         self.reference_speed = vref
         slip = self.slip
         for i in range(n):
@@ -382,14 +421,13 @@ class AbsController:
         above_cutout = vref == vref and vref > p.min_speed
         alpha_threshold = p.accel_k1 * max(self.reference_decel, 0.0) / self.radius + p.accel_k2
         out = []
-        live = dumping = 0
         for j, ch in enumerate(self._channels):
             i = j  # channel j is controlled from sensed wheel j
             if self._wheels[i].failed:
                 ch.failed = True
             if ch.failed or not above_cutout:
                 ch.in_cycle = ch.dumped = False
-                ch.step_count = 0
+                ch.step_count = ch.dump_ticks = 0
                 ch.last_raw = BUILD
                 self.abs_active[j] = False
                 out.append(BUILD)
@@ -418,9 +456,7 @@ class AbsController:
             else:
                 cmd = BUILD
             ch.last_raw = raw
+            ch.dump_ticks = ch.dump_ticks + 1 if cmd in (DUMP, FAULT) else 0
             self.abs_active[j] = ch.in_cycle
             out.append(cmd)
-            live += 1
-            dumping += cmd in (DUMP, FAULT)
-        self._dump_ticks = self._dump_ticks + 1 if live and dumping == live else 0
         return tuple(out)

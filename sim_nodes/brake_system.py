@@ -77,6 +77,12 @@ def _pos(src: str, key: str, v: Any, allow_zero: bool = False) -> float:
     return _number(src, key, v, allow_zero=allow_zero)
 
 
+def _flag(src: str, key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(src, key, f'must be true or false, got {v!r}')
+    return v
+
+
 def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams:
     d = _mapping(src, key, data)
     positions = sorted(set(topology.channel_position))
@@ -86,8 +92,8 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
                 'sensor', 'sensor_spn', 'modulator_spn'}
     _check_keys(src, f'{key}.', d, required, required)
     ref = _mapping(src, f'{key}.reference', d['reference'])
-    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_gain', 'decel_offset_g', 'decel_window_s',
-                'resync_dump_s', 'decel_offset_idle_g'}
+    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_offset_g', 'decel_window_s',
+                'adapt_after_s', 'adapt_jerk_g_per_s', 'adapt_on_wheel_slope', 'decel_offset_idle_g'}
     _check_keys(src, f'{key}.reference.', ref, ref_keys, ref_keys)
     sen = _mapping(src, f'{key}.sensor', d['sensor'])
     _check_keys(src, f'{key}.sensor.', sen, {'max_speed_kph', 'max_rate_g'}, {'max_speed_kph', 'max_rate_g'})
@@ -139,11 +145,12 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
         cycle_exit=_pos(src, f'{key}.cycle_exit_s', d['cycle_exit_s']),
         min_speed=_pos(src, f'{key}.min_speed_kph', d['min_speed_kph'], allow_zero=True) / 3.6,
         ref_decel_min=dmin, ref_decel_max=dmax,
-        ref_decel_gain=_pos(src, f'{key}.reference.decel_gain', ref['decel_gain'], allow_zero=True),
         ref_decel_offset=_pos(src, f'{key}.reference.decel_offset_g', ref['decel_offset_g'],
                               allow_zero=True) * g,
         ref_decel_window=_pos(src, f'{key}.reference.decel_window_s', ref['decel_window_s']),
-        ref_resync_dump=_pos(src, f'{key}.reference.resync_dump_s', ref['resync_dump_s']),
+        ref_adapt_after=_pos(src, f'{key}.reference.adapt_after_s', ref['adapt_after_s']),
+        ref_adapt_jerk=_pos(src, f'{key}.reference.adapt_jerk_g_per_s', ref['adapt_jerk_g_per_s']) * g,
+        ref_adapt_wheel_slope=_flag(src, f'{key}.reference.adapt_on_wheel_slope', ref['adapt_on_wheel_slope']),
         ref_decel_offset_idle=_pos(src, f'{key}.reference.decel_offset_idle_g', ref['decel_offset_idle_g'],
                                    allow_zero=True) * g,
         sensor_max_speed=_pos(src, f'{key}.sensor.max_speed_kph', sen['max_speed_kph']) / 3.6,

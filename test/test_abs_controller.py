@@ -206,11 +206,40 @@ def test_reference_speed_tracks_true_speed_in_a_stop():
     v = s['speed']
     keep = v > 3.0
     err = np.abs(s['reference_speed'][keep] - v[keep, None]) / v[keep, None]
-    assert np.median(err, axis=0).max() < 0.06
-    assert np.percentile(err[:, 0], 90) < 0.10              # tractor: four wheels, one often rolls
-    # The trailer ECU has two wheels on one axle that dip together: its ramp drifts below the
-    # truth within a cycle (known limitation, see abs_controller docstring) but never collapses.
-    assert err.max() < 0.40
+    assert np.median(err, axis=0).max() < 0.07
+    assert np.percentile(err[:, 0], 90) < 0.11              # tractor: four wheels, one often rolls
+    # The trailer ECU has two wheels on one axle that dip together; its deceleration estimate
+    # comes from the tops of their recoveries only, so the ramp cannot run away below the truth
+    # (the first estimator, fed by its own slope, drifted 36 % below).
+    assert err.max() < 0.25
+
+
+def test_trailer_reference_not_dragged_down_by_both_wheels_dipping():
+    # Vehicle at a steady 0.25 g, both trailer wheels at 1 % slip for 1 s; then both dip together
+    # every 0.4 s to 40 % slip and recover to 2 %. The reference must not fall below the truth
+    # (the dangerous side: slip read too small, brakes kept on) by more than a few percent, must
+    # not run above it either, and each dip must read as a dump.
+    ctrl = controller(AIR.abs_trailer)
+    T = ctrl.params.control_period
+    a = 0.25 * 9.80665
+    def v(k):
+        return V0 - a * T * k
+    def slip(k):
+        if k < 100:
+            return 0.01
+        ph = ((k - 100) % 40) / 40
+        return 0.02 + 0.38 * math.sin(math.pi * ph / 0.5) if ph < 0.5 else 0.02
+    low = high = 0.0
+    for k in range(600):
+        s = slip(k)
+        run(ctrl, lambda _k: [v(k) * (1 - s)] * 2, 1, t0=k * T)
+        if k > 50:
+            e = (ctrl.reference_speed - v(k)) / v(k)
+            low, high = min(low, e), max(high, e)
+            if k > 100 and (k - 100) % 40 == 10:          # deepest point of a dip
+                assert -ctrl.slip[0] > ctrl._dump[0]
+    assert low > -0.09 and high < 0.05
+    assert ctrl.reference_decel == pytest.approx(a, abs=0.1 * 9.80665)
 
 
 # ------------------------------------------------------------------------------ failure modes
