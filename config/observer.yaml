@@ -146,6 +146,19 @@ prediction:
   # ... with the wheel slips low-passed with this time constant (s), so that ABS cycles do not
   # dominate it.
   slip_time_constant: 0.15
+  # Slip trend (not in the source): a wheel on its way to lock is predicted locked before it is.
+  # The slips are also low-passed with slip_trend_time_constant (s) and differentiated (same
+  # filter); an axle whose slip falls faster than slip_trend_min_rate (1/s) has its slip
+  # extrapolated along that trend for up to slip_trend_horizon (s) of the prediction (clipped at
+  # -1, lock), the tires re-derated every prediction step. Evidence (plant brake-in-turn matrix,
+  # seeds 0-3): on the non-ABS jackknife runs the median CAUTION lead grew 0.28 -> 0.33-0.38 s and
+  # the shortest 0.11 -> 0.17 s (with min_outward_accel below). min_rate 0.5/s keeps the slow
+  # slip drift of ABS-modulated wheels (< 0.3/s) out: with min_rate 0 the half-GVW μ 0.55 ABS-on
+  # runs, whose truth stays inside the box, raised CAUTION on seeds 1 and 2. Locking wheels fall
+  # at 1-4/s. slip_trend_horizon 0 restores the held-slip prediction.
+  slip_trend_time_constant: 0.05
+  slip_trend_horizon: 0.3
+  slip_trend_min_rate: 0.5
 
 warning:
   # Safe box on the hitch phase plane. Source: ±8°, ±8°/s ("arbitrary"); unchanged.
@@ -170,6 +183,13 @@ warning:
   caution_min_hold: 1.0
   caution_release_time: 0.5
   min_outward_rate_deg_s: 1.0
+  # Also diverging when the hitch acceleration points outward (γ·q̇ > 0) by at least this much
+  # (deg/s², 0 disables), whatever the sign of q. Not in the source. A Phase II jackknife starts
+  # from the curve's steady articulation with q ≈ 0 (or still returning): its q̇ is outward
+  # 0.05-0.1 s before q passes min_outward_rate (plant runs: shortest lead 0.11 -> 0.14 s alone).
+  # Stable steering responses also have outward q̇ briefly; the predicted time to limit rejects
+  # them (no new alarm on the linear-range, dlc-curve, yard-turn or ABS-on runs, seeds 0-3).
+  min_outward_accel_deg_s2: 5.0
   # 'model': the EKF integrates its own model forward (steer, speed trend and filtered slips held);
   # 'trend': constant-hitch-acceleration extrapolation (what the baselines use).
   prediction: model

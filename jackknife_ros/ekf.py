@@ -184,6 +184,9 @@ class ObserverConfig:
     # prediction for the warning
     prediction_step: float = 0.05
     slip_prediction_time_constant: float = 0.15
+    slip_trend_time_constant: float = 0.05
+    slip_trend_horizon: float = 0.3
+    slip_trend_min_rate: float = 0.5
     warning: WarningConfig = field(default_factory=WarningConfig)
     source: str = '<defaults>'
 
@@ -259,7 +262,10 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
                    'max_hitch_angle': ('max_hitch_angle', 'num'),
                    'grace_time': ('divergence_grace_time', 'num')},
     'prediction': {'step': ('prediction_step', 'num'),
-                   'slip_time_constant': ('slip_prediction_time_constant', 'num')},
+                   'slip_time_constant': ('slip_prediction_time_constant', 'num'),
+                   'slip_trend_time_constant': ('slip_trend_time_constant', 'num'),
+                   'slip_trend_horizon': ('slip_trend_horizon', 'num'),
+                   'slip_trend_min_rate': ('slip_trend_min_rate', 'num')},
 }
 
 
@@ -859,6 +865,8 @@ class HitchObserver:
         self._consecutive_rejections = 0
         self._grace_until = _nan
         self._kappa_f = (0.0,) * 5
+        self._kappa_rate = (0.0,) * 5
+        self._kappa_fast = (0.0,) * 5
         self._last_output: ObserverOutput | None = None
 
     def set_friction(self, mu: float) -> None:
@@ -941,9 +949,17 @@ class HitchObserver:
         # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it).
         if _isfinite(dt):
             a = dt / (c.slip_prediction_time_constant + dt)
-            self._kappa_f = tuple(kf + a * (k - kf) for kf, k in zip(self._kappa_f, inp.kappa))
+            old = self._kappa_f
+            self._kappa_f = tuple(kf + a * (k - kf) for kf, k in zip(old, inp.kappa))
+            if c.slip_trend_horizon > 0.0:
+                b = dt / (c.slip_trend_time_constant + dt)
+                old = self._kappa_fast
+                self._kappa_fast = tuple(kf + b * (k - kf) for kf, k in zip(old, inp.kappa))
+                self._kappa_rate = tuple(kr + b * ((kn - ko) / dt - kr)
+                                         for kr, kn, ko in zip(self._kappa_rate, self._kappa_fast, old))
         else:
-            self._kappa_f = inp.kappa
+            self._kappa_f = self._kappa_fast = inp.kappa
+            self._kappa_rate = (0.0,) * 5
 
         if self.kinematic:
             status |= ObserverStatus.LOW_SPEED_KINEMATIC
@@ -1164,21 +1180,41 @@ class HitchObserver:
             self.last_reinit_reason = reason
 
     # ----------------------------------------------------------------------------------------------
-    def _predict_time_to_limit(self, horizon: float, G: tuple, delta: float, u: float, ax: float) -> float:
+    def _predict_time_to_limit(self, horizon: float, G: tuple, delta: float, u: float, ax: float,
+                               slip_trend: tuple | None = None) -> float:
         """Integrate the model forward from the estimate with steer held, speed following the
-        measured longitudinal acceleration and the low-passed slips; time to leave the box."""
-        wc = self.config.warning
+        measured longitudinal acceleration and the low-passed slips; time to leave the box.
+
+        ``slip_trend = (ax_f, ay_f, kappa, kappa_rate, mu)``: the slips are extrapolated along their
+        (braking) trend, ``κ(τ) = clip(κ + κ̇·min(τ, slip_trend_horizon), −1, 0)``, and the tire
+        coefficients re-derated every prediction step, so that a wheel on its way to lock is predicted
+        locked before it is.
+        """
+        c = self.config
+        wc = c.warning
         gl, ql = wc.hitch_angle_limit, wc.hitch_rate_limit
         K = self.kernel
         v, r, q, g = self.x
         if abs(g) > gl or abs(q) > ql:
             return 0.0
-        h = self.config.prediction_step
+        h = c.prediction_step
         t = 0.0
-        umin = self.config.kinematic_speed_enter
+        umin = c.kinematic_speed_enter
         q_slow = wc.min_outward_rate
+        t_settle = 0.0
+        if slip_trend is not None:
+            axf, ayf, kap, krate, mu = slip_trend
+            t_settle = c.slip_trend_horizon
+            kmin = c.slip_trend_min_rate
         while t < horizon - 1e-9:
             q_old = q
+            if slip_trend is not None and t < t_settle + 1e-9:
+                tau = t + 0.5 * h
+                kp = []
+                for k, kr in zip(kap, krate):
+                    x = k + kr * tau if kr < -kmin else k
+                    kp.append(-1.0 if x < -1.0 else x)
+                G = self.tires.coefficients(axf, ayf, kp, mu)
             v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
             t += h
             if not (_isfinite(g) and _isfinite(q)):
@@ -1186,7 +1222,8 @@ class HitchObserver:
             # Settling: the hitch rate has decayed below the divergence threshold and is still
             # decaying, so the predicted trajectory has stopped moving out (a stable response to
             # the steering). Stopping here saves most of the prediction's cost in normal driving.
-            if abs(q) < q_slow and q * (q - q_old) < 0.0:
+            # Not while the slips are still being extrapolated (a locking axle can turn it round).
+            if t >= t_settle and abs(q) < q_slow and q * (q - q_old) < 0.0:
                 return _inf
             if abs(g) > gl or abs(q) > ql:
                 return t
@@ -1208,9 +1245,15 @@ class HitchObserver:
                 mu = self.friction
                 ax = inp.ax_filtered
 
+                kr = self._kappa_rate
+                kfast = self._kappa_fast
+                trend = (self.config.slip_trend_horizon > 0.0
+                         and min(kr) < -self.config.slip_trend_min_rate)
+
                 def predictor(horizon: float, _inp=inp, _kf=kf, _mu=mu, _ax=ax, _u=u) -> float:
                     G = self.tires.coefficients(_inp.ax_filtered, _inp.ay_filtered, _kf, _mu)
-                    return self._predict_time_to_limit(horizon, G, _inp.steer, _u, min(_ax, 0.0))
+                    st = (_inp.ax_filtered, _inp.ay_filtered, kfast, kr, _mu) if trend else None
+                    return self._predict_time_to_limit(horizon, G, _inp.steer, _u, min(_ax, 0.0), st)
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
             if not self.warning.armed:
                 status |= ObserverStatus.WARNING_DISARMED

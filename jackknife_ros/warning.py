@@ -13,9 +13,15 @@ Definitions
     The trajectory moves away from the origin, ``γ·q > 0`` with ``|q| ≥ min_outward_rate``, and is
     still accelerating away, ``q·q̇ > 0``. A stable response to steering also starts like this, but
     bends back (``q̇`` changes sign) before it gets far; a jackknife does not.
+    Also diverging: the hitch *acceleration* points outward, ``γ·q̇ > 0`` with
+    ``|q̇| ≥ min_outward_accel`` (0 disables this branch), whatever the sign of ``q``. A jackknife
+    that starts from the steady articulation of a curve (``q ≈ 0`` or still returning, typical of
+    Phase II braking at peak lateral acceleration) is outward in ``q̇`` 0.05–0.1 s before ``q``
+    crosses ``min_outward_rate``; the time-to-limit test then decides, as for the rate branch.
 *time to limit* τ_L
     When the estimator can predict its own state (the EKF integrates its nonlinear model forward
-    with the current steer, speed trend and filtered wheel slips held), τ_L is the predicted time
+    with the current steer and speed trend, the filtered wheel slips held or, for a wheel whose slip
+    is falling fast, extrapolated toward lock), τ_L is the predicted time
     until that trajectory leaves the box. Without a predictor (``prediction: trend``) it is the time
     until the constant-hitch-acceleration extrapolation ``γ + qτ + q̇τ²/2``, ``q + q̇τ`` leaves it.
     Only evaluated while diverging, so the (costly) model prediction runs only then.
@@ -86,6 +92,7 @@ class WarningConfig:
     caution_min_hold: float = 1.0
     caution_release_time: float = 0.5
     min_outward_rate: float = 1.0 * _RAD
+    min_outward_accel: float = 5.0 * _RAD
     prediction: str = 'model'                     # 'model' (estimator's predictor) or 'trend'
     prediction_horizon: float = 2.5
     arm_speed: float = 5.0
@@ -124,7 +131,7 @@ class WarningConfig:
 
 #: YAML keys given in degrees, and the field each fills.
 _DEG_KEYS = {'hitch_angle_limit_deg': 'hitch_angle_limit', 'hitch_rate_limit_deg_s': 'hitch_rate_limit',
-             'min_outward_rate_deg_s': 'min_outward_rate'}
+             'min_outward_rate_deg_s': 'min_outward_rate', 'min_outward_accel_deg_s2': 'min_outward_accel'}
 
 
 def warning_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>',
@@ -253,7 +260,8 @@ class JackknifeWarning:
             return self.level
 
         self.outside = abs(g) > c.hitch_angle_limit or abs(q) > c.hitch_rate_limit
-        self.diverging = (g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
+        self.diverging = ((g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
+                          or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel))
         if self.diverging:
             if predictor is not None and c.prediction == 'model':
                 self.time_to_limit = predictor(c.prediction_horizon)

@@ -480,3 +480,25 @@ def test_hitch_estimate_beyond_the_physical_limit_reinitialises():
     o = obs.step(fr[300])
     assert o.status & S.DIVERGENCE and 'physical limit' in o.diagnostic
     assert abs(o.hitch_angle) < 0.5
+
+
+def test_slip_trend_predicts_a_locking_drive_axle_before_it_locks():
+    # Mid-curve state of the observer; the drive tandem's slip is still small (−0.05) but falling
+    # at 3/s (a wheel on its way to lock). Held slips predict the rig stays inside the box; the
+    # trend extrapolation predicts the box exit within the horizon. An ABS-like slow drift below
+    # slip_trend_min_rate is not extrapolated.
+    cfg = load_observer_config()
+    obs, outs = run(frames('steady_curve_70kph'), cfg)
+    assert obs.mode == 'dynamic'
+    kap = (0.0, -0.05, -0.05, 0.0, 0.0)
+    o = outs[-1]
+    G = obs.tires.coefficients(0.0, o.speed * o.yaw_rate_est, kap, obs.friction)
+    ay = o.speed * o.yaw_rate_est
+    held = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0)
+    locking = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0,
+                                         (0.0, ay, kap, (0.0, -3.0, -3.0, 0.0, 0.0), obs.friction))
+    assert held == math.inf
+    assert 0.0 < locking < 2.5
+    drift = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0,
+                                       (0.0, ay, kap, (0.0, -0.3, -0.3, 0.0, 0.0), obs.friction))
+    assert drift == math.inf

@@ -287,3 +287,28 @@ def test_config_from_mapping_and_errors():
         with pytest.raises(ConfigError) as ei:
             warning_config_from_mapping(bad, 'f.yaml')
         assert ei.value.key == key and ei.value.source == 'f.yaml'
+
+
+def test_outward_hitch_acceleration_counts_as_diverging_even_with_the_rate_still_inward():
+    # A Phase II jackknife starts from the curve's steady articulation: γ = −5°, q still slightly
+    # positive (returning), q̇ strongly outward (negative). The acceleration branch calls that
+    # diverging; the rate branch alone does not (γ·q < 0).
+    g, q, qd = -5.0 * DEG, 0.2 * DEG, -20.0 * DEG
+    w = JackknifeWarning(WarningConfig())
+    w.update(0.0, g, q, qd, 20.0)
+    assert w.diverging and math.isfinite(w.time_to_limit)
+    off = JackknifeWarning(WarningConfig(min_outward_accel=0.0))
+    off.update(0.0, g, q, qd, 20.0)
+    assert not off.diverging and off.time_to_limit == math.inf
+    # Acceleration back toward the origin, or below the threshold, is not divergence.
+    for qd2 in (+20.0 * DEG, -4.0 * DEG):
+        w2 = JackknifeWarning(WarningConfig())
+        w2.update(0.0, g, q, qd2, 20.0)
+        assert not w2.diverging
+
+
+def test_min_outward_accel_is_read_in_degrees():
+    cfg = warning_config_from_mapping({'min_outward_accel_deg_s2': 10.0})
+    assert cfg.min_outward_accel == pytest.approx(10.0 * DEG)
+    with pytest.raises(ConfigError, match='min_outward_accel_deg_s2'):
+        warning_config_from_mapping({'min_outward_accel_deg_s2': -1.0})
