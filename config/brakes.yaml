@@ -89,7 +89,9 @@ abs:
       decel_offset_g: 0.1             # margin inside an ABS cycle (assumption, tuned on the straight stops)
       decel_offset_idle_g: 0.3        # margin while no channel is in an ABS cycle: the wheels roll with little
                                       #   slip and are followed while the deceleration builds up (assumption)
-      decel_window_s: 0.4             # decel estimate = mean slope of the reference over this window
+      decel_window_s: 0.4             # decel estimate = slope of the sync points (a wheel at the ramp; the top of a
+                                      #   recovery) over this window, never the ramp's own slope: that fed back and
+                                      #   dragged the trailer reference to the cut-out (brake-in-turn mu 0.3, 80 deg)
       adapt_after_s: 0.2              # fastest wheel below the ramp, its channel dumping this long, not spinning up:
       adapt_jerk_g_per_s: 2.0         #   the decel estimate climbs at this rate (assumption)
       adapt_on_wheel_slope: true      # also when the fastest wheel slows faster than the ramp (plausibly)
@@ -116,8 +118,8 @@ abs:
     reference:
       decel_min_g: 0.2
       decel_max_g: 1.2
-      decel_offset_g: 0.15
-      decel_offset_idle_g: 0.5
+      decel_offset_g: 0.15            # assumption, tuned on the straight stops: the trailer's wheels never reach a
+      decel_offset_idle_g: 0.5        #   ramp that lags the onset (no wheel-slope climb here), so wider margins
       decel_window_s: 0.4
       adapt_after_s: 0.2
       adapt_jerk_g_per_s: 2.0

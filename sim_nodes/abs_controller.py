@@ -15,18 +15,19 @@ Per control tick (period ``T``):
    the reference-speed estimate. The fault record is *active* while the condition is present on
    the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
 2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
-   wheel, but falling no faster than a deceleration limit ``a_lim = clip(gain·â + offset, a_min,
-   a_max)``, with a wide ``offset_idle`` while no channel of the ECU is in an ABS cycle (the
-   wheels then roll with little slip and are simply followed while the deceleration builds up)
-   and a narrow ``offset`` inside ABS cycles.
-   ``â``, the vehicle deceleration estimate, is the mean slope of ``Vref`` over ``decel_window``
-   (longer than a wheel dip). The ramp's gain on ``â`` must not exceed 1: at 1.2 (the first
-   tuning) a dip of both trailer wheels together steepened the ramp, which steepened ``â``, which
-   ran the reference away below the true speed and the trailer into 35–75 % slip. **Free-roll resync**: once every
-   live channel has commanded DUMP for ``resync_dump`` and the fastest wheel is no longer spinning
-   up, that wheel's brake is off and it rolls at the vehicle's speed, so it sets ``Vref`` even below
-   the ramp; otherwise a ramp slower than the vehicle (pressure rising faster than the estimate
-   follows) would keep every wheel "slipping" and the brakes released for good.
+   wheel, but falling no faster than ``a_lim = clip(â + offset, a_min, a_max)``, with a wide
+   ``offset_idle`` while no channel of the ECU is in an ABS cycle and a narrow ``offset`` inside.
+   ``â``, the vehicle deceleration estimate, is the slope of the **sync points** over
+   ``decel_window`` (at least the last two): ticks where a wheel reached the ramp, and of a wheel
+   climbing back after a dip only the top of the climb. It is never fed by the ramp's own slope:
+   the first design (``â`` = slope of ``Vref``, gain 1) let both trailer wheels dipping together
+   steepen the ramp, which steepened ``â``, until the reference reached the cut-out speed at
+   13 m/s and the trailer locked (brake-in-turn μ 0.30: 80° hitch angle). While the reference is
+   on the ramp, ``â`` climbs at ``adapt_jerk`` (up to ``a_max``) only on evidence that the
+   vehicle slows faster than the estimate: the fastest wheel's channel has dumped for
+   ``adapt_after`` and that wheel slows at a plausible rate (its brake is off, it rolls at the
+   vehicle's speed), or, where ``adapt_wheel_slope`` (tractor: two sensed axles), the fastest
+   wheel slows faster than the ramp but plausibly. The next sync replaces the climbed value.
 3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
    ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
 4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
