@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     'jackknife_ros.cli.bag_cmds',
     'jackknife_ros.cli.study_cmds',
     'jackknife_ros.cli.observer_cmds',
+    'jackknife_ros.cli.demo_cmds',
 )
 
 
