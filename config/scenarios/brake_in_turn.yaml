@@ -15,7 +15,7 @@ matrices:
       speed_mode: coast
       steering: {mode: lane}
       braking: {treadle_psi: 100, ramp_s: 0.3, trigger: after_steer, value: 1.0}
-      duration: 14.0
+      duration: 20.0
     axes:
       load:
         empty: {vehicle: empty}
