@@ -34,6 +34,8 @@ from sim_nodes.brake_torque import (MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeT
 from sim_nodes.pneumatics import (HUB_POSITION, N_HUBS, POSITIONS, AirBrakePneumatics,
                                   ChamberParams, ModulatorMode)
 
+_BUILD = int(ModulatorMode.BUILD)  # plain int: enum comparisons are slow in the per-step path
+
 GRAVITY = 9.80665
 CONFIG_FILE = 'brakes.yaml'
 #: Modulator channel of each hub: tractor channels 0..3, trailer channels 4..5.
@@ -354,9 +356,9 @@ class BrakeActuation:
             if treadle_demand <= 0.0 and self.skip_idle:
                 return self.torque_bank.torque          # all zeros
             self._pristine = False
-        if channel_modes is None or channel_modes.min() == ModulatorMode.BUILD:
+        if channel_modes is None or channel_modes.min() == _BUILD:
             hub_mode = None
-            self.hub_mode.fill(int(ModulatorMode.BUILD))
+            self.hub_mode.fill(_BUILD)
         else:
             hub_mode = self.hub_mode
             np.take(channel_modes, HUB_CHANNEL, out=hub_mode)

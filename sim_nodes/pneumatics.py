@@ -36,6 +36,10 @@ class ModulatorMode(IntEnum):
     FAULT = -2   # inconsistent controller inputs: exhaust, as DUMP
 
 
+# Plain ints for the per-step code: comparing arrays against enum members goes through the enum
+# machinery every call.
+_BUILD, _HOLD = int(ModulatorMode.BUILD), int(ModulatorMode.HOLD)
+
 def first_order_factor(dt: float, tau: float) -> float:
     """Fraction of the gap a first-order lag closes in ``dt`` with the input held: ``1 − e^(−dt/τ)``."""
     if tau < 0 or not math.isfinite(tau):
@@ -124,7 +128,7 @@ def modulator_target(mode: np.ndarray, demand: np.ndarray, chamber: np.ndarray) 
     demand)``, DUMP/FAULT → 0.
     """
     return np.where(mode > 0, demand,
-                    np.where(mode == ModulatorMode.HOLD, np.minimum(chamber, demand), 0.0))
+                    np.where(mode == _HOLD, np.minimum(chamber, demand), 0.0))
 
 
 class ChamberBank:

@@ -9,6 +9,7 @@ and optionally a different mean on the left and right wheel tracks (split-μ).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -74,18 +75,22 @@ class LanePath:
             kap = (dx * ddy - dy * ddx) / np.maximum((dx * dx + dy * dy) ** 1.5, 1e-12)
         self.s, self.x, self.y, self.heading, self.curvature = s, x, y, heading, kap
         self.length = float(s[-1])
+        # Plain lists for the scalar lookups the driver and plant make every period (numpy's
+        # per-call overhead is larger than the work).
+        self._sl, self._xl, self._yl = s.tolist(), x.tolist(), y.tolist()
+        self._hl, self._kl = heading.tolist(), kap.tolist()
         self._hint = 0
 
     def point(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, heading, curvature) at arc length ``s`` (clamped to the path), interpolated."""
-        s = min(max(s, 0.0), self.length)
-        i = min(int(np.searchsorted(self.s, s)) - 1, len(self.s) - 2)
+        s = min(max(float(s), 0.0), self.length)
+        sl = self._sl
+        i = min(bisect_left(sl, s) - 1, len(sl) - 2)
         i = max(i, 0)
-        w = (s - self.s[i]) / (self.s[i + 1] - self.s[i])
-        return (float(self.x[i] + w * (self.x[i + 1] - self.x[i])),
-                float(self.y[i] + w * (self.y[i + 1] - self.y[i])),
-                float(self.heading[i] + w * (self.heading[i + 1] - self.heading[i])),
-                float(self.curvature[i]))
+        w = (s - sl[i]) / (sl[i + 1] - sl[i])
+        x, y, h = self._xl, self._yl, self._hl
+        return (x[i] + w * (x[i + 1] - x[i]), y[i] + w * (y[i + 1] - y[i]),
+                h[i] + w * (h[i + 1] - h[i]), self._kl[i])
 
     def project(self, x: float, y: float) -> tuple[float, float]:
         """Arc length of the closest centreline point and the signed lateral offset (left +), m.

@@ -99,6 +99,28 @@ class _Channel:
         self.delay = int(round(spec.latency / dt))
         self.buffer: deque[np.ndarray] = deque()
 
+    def sample_scalar(self, truth: float) -> float:
+        """:meth:`sample` for a one-wide channel in plain floats (same random draws, same result:
+        numpy's small-array overhead was most of a simulated period's sensor cost)."""
+        s = self.spec
+        if s.noise_std > 0:
+            w = self.rng.standard_normal() * self.gain
+            st = self.a * float(self.state[0]) + (1 - self.a) * w
+            self.state[0] = st
+            value = truth + s.bias + st
+        else:
+            value = truth + s.bias
+        if s.quantum > 0:
+            value = float(np.round(value / s.quantum)) * s.quantum
+        if s.dropout_prob > 0 and self.rng.random() < s.dropout_prob:
+            value = math.nan
+        if self.delay == 0:
+            return value
+        self.buffer.append(value)
+        if len(self.buffer) > self.delay:
+            return self.buffer.popleft()
+        return math.nan  # nothing has arrived yet
+
     def sample(self, truth: np.ndarray) -> np.ndarray:
         s = self.spec
         if s.noise_std > 0:
@@ -153,11 +175,11 @@ class SensorSuite:
         lat = self.cfg
         return SensorFrame(
             t=t,
-            yaw_rate=float(self._yaw.sample(np.array([yaw_rate]))[0]),
-            lateral_accel=float(self._ay.sample(np.array([ay]))[0]),
-            longitudinal_accel=float(self._ax.sample(np.array([ax]))[0]),
+            yaw_rate=self._yaw.sample_scalar(yaw_rate),
+            lateral_accel=self._ay.sample_scalar(ay),
+            longitudinal_accel=self._ax.sample_scalar(ax),
             imu_stamp=t - lat.yaw_rate.latency,
-            handwheel_angle=float(self._hw.sample(np.array([handwheel]))[0]),
+            handwheel_angle=self._hw.sample_scalar(handwheel),
             steering_stamp=t - lat.handwheel.latency,
             wheel_speed=ws,
             wheel_speed_stamp=t - lat.wheel_speed.latency,
