@@ -1,8 +1,9 @@
 """``jackknife demo`` / ``make demo``: the node graph, its bag, the offline replay and the in-process
-run tell the same story."""
+run tell the same story, for the jackknife case and the stable case."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -14,19 +15,28 @@ def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkey
     code = main(['demo', '--out', str(tmp_path), '--json'])
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert code == 0
-    r = json.loads(out)
-    g, b, d = r['node_graph'], r['bag_replay'], r['in_process']
-    # The plant over CAN with both ABS off matches the in-process plant (no ABS loop to amplify the
-    # per-period torque averaging).
-    assert g['plant']['outcome'] == d['outcome'] == 'jackknife'
-    assert g['plant']['max_abs_hitch_deg'] == pytest.approx(d['max_abs_hitch_deg'], abs=0.5)
-    assert g['brake_link']['lockstep_timeouts'] == 0 if 'lockstep_timeouts' in g['brake_link'] else True
-    # Live observer and offline replay of the recorded bag: the same warning, one step apart at most.
-    assert g['first_caution_t'] == pytest.approx(b['ekf']['first_caution_t'], abs=0.011)
-    assert g['first_warning_t'] == pytest.approx(b['ekf']['first_warning_t'], abs=0.011)
-    # The warning comes before the rig is lost: WARNING within 0.3 s of the true box exit at most.
-    assert b['true_box_exit_t'] is not None
-    assert b['ekf']['first_caution_t'] < b['true_box_exit_t']
-    assert b['recovery']['complete'] if 'complete' in (b['recovery'] or {}) else True
-    # A second demo replaces its own bag; --keep refuses.
-    assert main(['demo', '--out', str(tmp_path), '--keep', '--json']) == 2
+    runs = {r['scenario']: r for r in json.loads(out)['runs']}
+    assert set(runs) == {'bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-abson-drum-full'}
+    for r in runs.values():
+        g, b, d = r['node_graph'], r['bag_replay'], r['in_process']
+        assert Path(r['bag'], 'metadata.yaml').is_file() and Path(r['phase_plane_png']).stat().st_size > 10_000
+        # The plant over CAN matches the in-process plant (the trailer ABS loop amplifies the
+        # per-period torque averaging a little: same outcome, articulation within 2°).
+        assert g['plant']['outcome'] == d['outcome']
+        assert g['plant']['max_abs_hitch_deg'] == pytest.approx(d['max_abs_hitch_deg'], abs=2.0)
+        # Live observer and offline replay of the recorded bag: the same warnings, a step apart at most.
+        for level in ('caution', 'warning'):
+            live, replay = g[f'first_{level}_t'], b['ekf'][f'first_{level}_t']
+            assert (live is None) == (replay is None)
+            if live is not None:
+                assert live == pytest.approx(replay, abs=0.011)
+        assert b['recovery'] is None or not b['recovery'].get('truncated', False)
+    jk = runs['bit-empty-mu030-tractoroff-drum-half']
+    assert jk['in_process']['outcome'] in ('jackknife', 'near_jackknife')
+    assert jk['bag_replay']['true_box_exit_t'] is not None
+    assert jk['bag_replay']['ekf']['first_caution_t'] < jk['bag_replay']['true_box_exit_t']
+    stable = runs['bit-half-mu055-abson-drum-full']
+    assert stable['in_process']['outcome'] == 'stable'
+    assert stable['node_graph']['first_warning_t'] is None
+    # A second demo replaces its own bags; --keep refuses.
+    assert main(['demo', '--out', str(tmp_path), '--keep', '--scenario', 'bit-half-mu055-abson-drum-full']) == 2

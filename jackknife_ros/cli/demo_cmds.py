@@ -7,8 +7,10 @@
    (hitch-angle error, CAUTION/WARNING times, lead time before the true box exit).
 3. The same scenario in-process (brakes stepped directly, no ROS, no CAN) for comparison.
 
-The default scenario is a jackknife: half-GVW rig braking hard in the 152.4 m curve on a wet road
-with both ABS controllers off — the case the warning exists for.
+By default it runs two scenarios: a jackknife (empty trailer braking in the 152.4 m curve on snow-ice
+with the tractor ABS failed, Phase II timing) — the case the warning exists for — and a stable
+brake-in-turn with both ABS working, where it must stay quiet. Each run leaves its bag and an
+annotated hitch phase-plane PNG under ``--out``.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from typing import Any
 
 from jackknife_ros.cli import CommandError, add_json_flag
 
-DEFAULT_SCENARIO = 'bit-half-mu055-absoff-drum-full'
+DEFAULT_SCENARIOS = ('bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-abson-drum-full')
 
 
 def _estimator(block: dict[str, Any], name: str = 'ekf') -> dict[str, Any]:
@@ -29,14 +31,19 @@ def _estimator(block: dict[str, Any], name: str = 'ekf') -> dict[str, Any]:
     return {k: e.get(k) for k in keys}
 
 
-def run_demo(scenario: str = DEFAULT_SCENARIO, seed: int = 0, out: str = 'demo_output',
+def run_demo(scenarios: tuple[str, ...] | list[str] = DEFAULT_SCENARIOS, seed: int = 0, out: str = 'demo_output',
              keep: bool = False) -> dict[str, Any]:
+    """Every scenario through the node graph, its bag replayed offline, and the in-process run."""
+    return {'runs': [_demo_one(name, seed, Path(out), keep) for name in scenarios], 'out': str(out)}
+
+
+def _demo_one(scenario: str, seed: int, out: Path, keep: bool) -> dict[str, Any]:
     from jackknife_ros.cli.observer_cmds import evaluate
     from jackknife_ros.cli.sim_cmds import _scenario, run_sim
     from sim_nodes.graph import run_graph
 
     sc = _scenario(scenario)
-    bag = Path(out) / f'{scenario}-seed{seed}'
+    bag = out / f'{scenario}-seed{seed}'
     if bag.exists():
         if keep:
             raise CommandError(f'{bag} exists (drop --keep to replace it)')
@@ -50,13 +57,14 @@ def run_demo(scenario: str = DEFAULT_SCENARIO, seed: int = 0, out: str = 'demo_o
         raise CommandError(f'the node graph did not finish {scenario!r} (see the log above)')
     offline = evaluate(bag=str(bag), vehicle_model=sc.vehicle)
     direct = run_sim(scenario, seed, observer=False)
-
     obs = offline['observer']
+    png = _phase_plane_png(bag, obs, out / f'{scenario}-seed{seed}-phase-plane.png', scenario)
+
     keys = ('outcome', 'instability', 'max_abs_hitch_deg', 'max_yaw_rate_deg_s', 'stopping_distance_m',
             'end_reason', 'duration_s')
     return {
         'scenario': scenario, 'description': sc.description, 'seed': seed,
-        'bag': str(bag),
+        'bag': str(bag), 'phase_plane_png': str(png),
         'node_graph': {
             'plant': {k: live.summary.get(k) for k in keys},
             'first_caution_t': live.first('CAUTION'), 'first_warning_t': live.first('WARNING'),
@@ -68,42 +76,56 @@ def run_demo(scenario: str = DEFAULT_SCENARIO, seed: int = 0, out: str = 'demo_o
             'ekf': _estimator(obs, 'ekf'),
             'kinematic_baseline': _estimator(obs, 'kinematic'),
             'linear_kf_baseline': _estimator(obs, 'linear_kf'),
-            'recovery': offline.get('recovery'),
+            'recovery': offline['run'].get('recovery'),
         },
         'in_process': {k: direct.get(k) for k in keys},
-        'open_in_foxglove': f'open {bag}/*.mcap in Foxglove (3D panel: /visualization/rig in frame map; '
-                            f'plots: /jackknife/hitch, /truth/hitch; /jackknife/warning for the level)',
     }
 
 
-def _text(r: dict[str, Any]) -> str:
+def _phase_plane_png(bag: Path, obs: dict[str, Any], path: Path, title: str) -> Path:
+    """The true hitch phase plane from the bag's /truth/hitch, with the true box exit and each
+    estimator's first CAUTION and WARNING marked."""
+    from jackknife_ros.replay import read_sensor_bag
+    from jackknife_ros.studies.figures import annotated_phase_planes
+
+    truth = read_sensor_bag(bag).truth
+    tr = {'t': truth.t, 'hitch_angle': truth.hitch_angle, 'hitch_rate': truth.hitch_rate}
+    marks: dict[str, float | None] = {'exit': obs.get('true_box_exit_t')}
+    for est, e in obs['estimators'].items():
+        marks[f'{est}_caution'] = e.get('first_caution_t')
+        marks[f'{est}_warning'] = e.get('first_warning_t')
+    return annotated_phase_planes([(title, tr, marks)], path, 'hitch phase plane (truth) with the warnings')
+
+
+def _text(result: dict[str, Any]) -> str:
     def t(x: Any) -> str:
         return '—' if x is None else f'{x:.2f} s'
-    g, b, d = r['node_graph'], r['bag_replay'], r['in_process']
-    ekf = b['ekf']
-    lines = [
-        f"jackknife demo: {r['scenario']} (seed {r['seed']})",
-        f"  {r['description']}",
-        '',
-        'node graph (truck_plant + brake_controller over virtual CAN, ekf_observer, mcap_recorder; lockstep):',
-        f"  outcome {g['plant']['outcome']} ({g['plant']['instability']}), max |hitch| "
-        f"{g['plant']['max_abs_hitch_deg']:.1f}°, max yaw rate {g['plant']['max_yaw_rate_deg_s']:.1f}°/s, "
-        f"end {g['plant']['end_reason']} at {g['plant']['duration_s']:.2f} s",
-        f"  live observer: first CAUTION {t(g['first_caution_t'])}, first WARNING {t(g['first_warning_t'])} "
-        f"({g['observer_steps']} steps, {g['wall_time_s']:.1f} s wall)",
-        '',
-        f"bag replay through the same observer ({r['bag']}):",
-        f"  true hitch state leaves the ±8°, ±8°/s box at {t(b['true_box_exit_t'])}",
-    ]
-    for name, e in (('EKF', ekf), ('kinematic baseline', b['kinematic_baseline']),
-                    ('linear KF baseline', b['linear_kf_baseline'])):
-        lead = e['lead_time_s']
-        lines.append(f"  {name:20s} CAUTION {t(e['first_caution_t'])}, WARNING {t(e['first_warning_t'])}, "
-                     f"lead {'—' if lead is None else f'{lead:+.2f} s'}, hitch RMS error "
-                     f"{e['hitch_angle_rms_error_small_deg'] or float('nan'):.2f}° while |γ| < 10°")
-    lines += ['', f"in-process run (no ROS, no CAN): outcome {d['outcome']}, max |hitch| "
+    lines: list[str] = []
+    for r in result['runs']:
+        g, b, d = r['node_graph'], r['bag_replay'], r['in_process']
+        lines += [
+            f"== {r['scenario']} (seed {r['seed']}): {r['description']}",
+            'node graph (truck_plant + brake_controller over virtual CAN, ekf_observer, mcap_recorder; lockstep):',
+            f"  outcome {g['plant']['outcome']} ({g['plant']['instability']}), max |hitch| "
+            f"{g['plant']['max_abs_hitch_deg']:.1f}°, max yaw rate {g['plant']['max_yaw_rate_deg_s']:.1f}°/s, "
+            f"end {g['plant']['end_reason']} at {g['plant']['duration_s']:.2f} s",
+            f"  live observer: first CAUTION {t(g['first_caution_t'])}, first WARNING {t(g['first_warning_t'])} "
+            f"({g['observer_steps']} steps, {g['wall_time_s']:.1f} s wall)",
+            'bag replayed offline through the same observer:',
+            f"  true hitch state leaves the ±8°, ±8°/s box at {t(b['true_box_exit_t'])}",
+        ]
+        for name, e in (('EKF', b['ekf']), ('kinematic baseline', b['kinematic_baseline']),
+                        ('linear KF baseline', b['linear_kf_baseline'])):
+            lead = e['lead_time_s']
+            err = e['hitch_angle_rms_error_small_deg']
+            lines.append(f"  {name:20s} CAUTION {t(e['first_caution_t'])}, WARNING {t(e['first_warning_t'])}, "
+                         f"lead {'—' if lead is None else f'{lead:+.2f} s'}, false alarm {e['false_alarm']}, "
+                         f"hitch RMS error {'—' if err is None else f'{err:.2f}°'} while |γ| < 10°")
+        lines += [f"in-process run (no ROS, no CAN): outcome {d['outcome']}, max |hitch| "
                   f"{d['max_abs_hitch_deg']:.1f}°, max yaw rate {d['max_yaw_rate_deg_s']:.1f}°/s",
-              '', r['open_in_foxglove']]
+                  f"bag: {r['bag']}", f"phase plane: {r['phase_plane_png']}", '']
+    lines.append('Open a bag\'s .mcap in Foxglove: 3D panel /visualization/rig (frame map); plot /jackknife/hitch '
+                 'against /truth/hitch; /jackknife/warning carries the level.')
     return '\n'.join(lines)
 
 
@@ -111,9 +133,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('demo', help='the node graph on one scenario, recorded to MCAP and replayed offline',
                        description=__doc__.split('\n\n')[0] + ' Runs the node graph in lockstep, records a '
                        'bag, replays it through the observer and compares with the in-process run.')
-    p.add_argument('--scenario', default=DEFAULT_SCENARIO, help=f'(default {DEFAULT_SCENARIO})')
+    p.add_argument('--scenario', action='append', metavar='NAME',
+                   help=f'scenario to run (repeatable; default {" and ".join(DEFAULT_SCENARIOS)})')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--out', default='demo_output', help='directory for the bag (default demo_output/)')
     p.add_argument('--keep', action='store_true', help='refuse to replace an existing demo bag')
     add_json_flag(p)
-    p.set_defaults(func=lambda a: run_demo(a.scenario, a.seed, a.out, a.keep), text=_text)
+    p.set_defaults(func=lambda a: run_demo(a.scenario or DEFAULT_SCENARIOS, a.seed, a.out, a.keep), text=_text)
