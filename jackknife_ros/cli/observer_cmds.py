@@ -98,7 +98,7 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
     from jackknife_ros.evaluation import observer_block
 
     if sum(x is not None for x in (scenario, synthetic, bag)) != 1:
-        raise CommandError('give exactly one of --scenario, --synthetic, --bag')
+        raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
     if mu is not None and not (np.isfinite(mu) and mu > 0):
         raise CommandError(f'--mu must be a positive number, got {mu}')
     cfg = _config(config)
@@ -131,7 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     'run and report hitch-angle RMS/max errors (overall and while |γ| < 10°), first '
                     'CAUTION and WARNING, the true box exit, lead time (box exit − CAUTION) and false '
                     'alarms. The observer may assume a different vehicle or friction than the run.')
-    src = p.add_mutually_exclusive_group(required=True)
+    p.add_argument('bag_path', nargs='?', metavar='BAG', help='recorded bag (directory or .mcap); same as --bag')
+    src = p.add_mutually_exclusive_group()
     src.add_argument('--scenario', metavar='NAME', help='plant scenario (`jackknife scenarios` lists them)')
     src.add_argument('--synthetic', metavar='NAME',
                      help='synthetic truth run of the observer model (jackknife_ros.evaluation library)')
@@ -145,5 +146,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--truth-vehicle', default='half_gvw',
                    help='vehicle of a --synthetic run (default half_gvw)')
     add_json_flag(p)
-    p.set_defaults(func=lambda a: evaluate(a.scenario, a.synthetic, a.bag, a.seed, a.vehicle_model, a.mu,
-                                           a.config, a.truth_vehicle))
+    p.set_defaults(func=lambda a: evaluate(a.scenario, a.synthetic, _one_bag(a.bag, a.bag_path), a.seed,
+                                           a.vehicle_model, a.mu, a.config, a.truth_vehicle))
+
+
+def _one_bag(option: str | None, positional: str | None) -> str | None:
+    if option is not None and positional is not None and option != positional:
+        raise CommandError('give the bag once (BAG or --bag)')
+    return option if option is not None else positional
