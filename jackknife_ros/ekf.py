@@ -49,6 +49,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from jackknife_ros import ekf_core as core
 from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.load_transfer import tire_loads
 from jackknife_ros.observer_model import ObserverModel
@@ -353,9 +354,9 @@ def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:
 # Model kernel (scalar, fused)
 # ==================================================================================================
 class _Kernel:
-    """Scalar evaluation of the :class:`ObserverModel` right-hand side for ten tire groups (one per
-    side of each axle), with the tire coefficients passed as a flat tuple
-    ``(A, B, B(1−E), C, E) × 10`` in the order axle 1 L, axle 1 R, …, axle 5 R."""
+    """The vehicle constants of :class:`ObserverModel` in the flat layout of
+    :mod:`jackknife_ros.ekf_core`, with method wrappers over its functions. Tire coefficients are a
+    flat tuple ``(A, B, B(1−E), C, E) × 10`` in the order axle 1 L, axle 1 R, …, axle 5 R."""
 
     __slots__ = ('geom', 'P', 'w')
 
@@ -365,102 +366,30 @@ class _Kernel:
         Pm = Minv @ force_lever_matrix(L)
         wv = Minv @ centripetal_column(L)[:3]
         p = params
-        self.geom = (p.a, p.l2, p.l3, p.h + p.f1, p.h + p.f2, p.f1, p.f2)
+        self.geom = tuple(float(v) for v in (p.a, p.l2, p.l3, p.h + p.f1, p.h + p.f2, p.f1, p.f2))
         self.P = tuple(float(v) for v in Pm.ravel())   # 3×5 row-major
         self.w = tuple(float(v) for v in wv)
 
     def forces(self, v: float, r: float, q: float, g: float, delta: float, u: float,
                G: tuple) -> tuple[float, float, float, float, float]:
-        a, l2, l3, H4, H5, f1, f2 = self.geom
-        iu = 1.0 / u
-        al0 = delta - (v + a * r) * iu
-        al1 = (l2 * r - v) * iu
-        al2 = (l3 * r - v) * iu
-        al3 = g - (v - H4 * r - f1 * q) * iu
-        al4 = g - (v - H5 * r - f2 * q) * iu
-        (A0, B0, D0, C0, E0, A1, B1, D1, C1, E1, A2, B2, D2, C2, E2, A3, B3, D3, C3, E3,
-         A4, B4, D4, C4, E4, A5, B5, D5, C5, E5, A6, B6, D6, C6, E6, A7, B7, D7, C7, E7,
-         A8, B8, D8, C8, E8, A9, B9, D9, C9, E9) = G
-        atan, sin = _atan, _sin
-        return (-(A0 * sin(C0 * atan(D0 * al0 + E0 * atan(B0 * al0)))
-                  + A1 * sin(C1 * atan(D1 * al0 + E1 * atan(B1 * al0)))),
-                -(A2 * sin(C2 * atan(D2 * al1 + E2 * atan(B2 * al1)))
-                  + A3 * sin(C3 * atan(D3 * al1 + E3 * atan(B3 * al1)))),
-                -(A4 * sin(C4 * atan(D4 * al2 + E4 * atan(B4 * al2)))
-                  + A5 * sin(C5 * atan(D5 * al2 + E5 * atan(B5 * al2)))),
-                -(A6 * sin(C6 * atan(D6 * al3 + E6 * atan(B6 * al3)))
-                  + A7 * sin(C7 * atan(D7 * al3 + E7 * atan(B7 * al3)))),
-                -(A8 * sin(C8 * atan(D8 * al4 + E8 * atan(B8 * al4)))
-                  + A9 * sin(C9 * atan(D9 * al4 + E9 * atan(B9 * al4)))))
+        """Axle lateral forces (N)."""
+        return core.model_forces(v, r, q, g, delta, u, G, self.geom)
 
     def f(self, v: float, r: float, q: float, g: float, delta: float, u: float,
           G: tuple) -> tuple[float, float, float, float]:
         """``ẋ`` as a 4-tuple."""
-        F0, F1, F2, F3, F4 = self.forces(v, r, q, g, delta, u, G)
-        p00, p01, p02, p03, p04, p10, p11, p12, p13, p14, p20, p21, p22, p23, p24 = self.P
-        w0, w1, w2 = self.w
-        ur = u * r
-        return (p00 * F0 + p01 * F1 + p02 * F2 + p03 * F3 + p04 * F4 - w0 * ur,
-                p10 * F0 + p11 * F1 + p12 * F2 + p13 * F3 + p14 * F4 - w1 * ur,
-                p20 * F0 + p21 * F1 + p22 * F2 + p23 * F3 + p24 * F4 - w2 * ur,
-                q)
+        return core.model_f(v, r, q, g, delta, u, G, self.geom, self.P, self.w)
 
     def f_jac(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple):
         """``(ẋ[0:3], J[0:3] flat (12), F (5), dF/dα (5))``; row 3 of J is ``[0, 0, 1, 0]``."""
-        a, l2, l3, H4, H5, f1, f2 = self.geom
-        iu = 1.0 / u
-        al = (delta - (v + a * r) * iu, (l2 * r - v) * iu, (l3 * r - v) * iu,
-              g - (v - H4 * r - f1 * q) * iu, g - (v - H5 * r - f2 * q) * iu)
-        F = [0.0, 0.0, 0.0, 0.0, 0.0]
-        dF = [0.0, 0.0, 0.0, 0.0, 0.0]
-        atan, sin, cos = _atan, _sin, _cos
-        for k in range(10):
-            A, B, D, C, E = G[5 * k:5 * k + 5]
-            i = k >> 1
-            x = al[i]
-            ba = B * x
-            z = D * x + E * atan(ba)
-            phi = C * atan(z)
-            F[i] -= A * sin(phi)
-            dF[i] -= A * C * cos(phi) * (D + E * B / (1.0 + ba * ba)) / (1.0 + z * z)
-        F0, F1, F2, F3, F4 = F
-        d0, d1, d2, d3, d4 = dF
-        P = self.P
-        w = self.w
-        ur = u * r
-        xd = []
-        J = []
-        for k in range(3):
-            p0, p1, p2, p3, p4 = P[5 * k:5 * k + 5]
-            xd.append(p0 * F0 + p1 * F1 + p2 * F2 + p3 * F3 + p4 * F4 - w[k] * ur)
-            g0, g1, g2, g3, g4 = p0 * d0, p1 * d1, p2 * d2, p3 * d3, p4 * d4
-            J.append(-(g0 + g1 + g2 + g3 + g4) * iu)
-            J.append((-a * g0 + l2 * g1 + l3 * g2 + H4 * g3 + H5 * g4) * iu - w[k] * u)
-            J.append((f1 * g3 + f2 * g4) * iu)
-            J.append(g3 + g4)
-        return xd, J, F, dF
+        return core.model_f_jac(v, r, q, g, delta, u, G, self.geom, self.P, self.w)
 
     def rk4(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple,
             h: float) -> tuple[float, float, float, float]:
-        f = self.f
-        k1 = f(v, r, q, g, delta, u, G)
-        hh = 0.5 * h
-        k2 = f(v + hh * k1[0], r + hh * k1[1], q + hh * k1[2], g + hh * k1[3], delta, u, G)
-        k3 = f(v + hh * k2[0], r + hh * k2[1], q + hh * k2[2], g + hh * k2[3], delta, u, G)
-        k4 = f(v + h * k3[0], r + h * k3[1], q + h * k3[2], g + h * k3[3], delta, u, G)
-        h6 = h / 6.0
-        return (v + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
-                r + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
-                q + h6 * (k1[2] + 2.0 * (k2[2] + k3[2]) + k4[2]),
-                g + h6 * (k1[3] + 2.0 * (k2[3] + k3[3]) + k4[3]))
+        return core.model_rk4(v, r, q, g, delta, u, G, self.geom, self.P, self.w, h)
 
 
-def slip_derating_scalar(kappa: float) -> float:
-    """Eq. 5.89 for one slip ratio (same as :func:`jackknife_ros.tire.slip_derating`)."""
-    k = -abs(kappa)
-    if k < -1.0:
-        k = -1.0
-    return DERATE_C1 + DERATE_C2 * _exp(DERATE_C3 * k)
+slip_derating_scalar = core.slip_derating
 
 
 class TireCoefficientCache:
@@ -481,6 +410,7 @@ class TireCoefficientCache:
         self._ax = _nan
         self._ay = _nan
         self._base: tuple = ()
+        self._base_vec: Any = ()
         self.side_loads = np.zeros((5, 2))
         self.refreshes = 0
 
@@ -490,10 +420,11 @@ class TireCoefficientCache:
         else:
             side = np.repeat(np.asarray(self.params.static_axle_loads, dtype=float)[:, None] * 0.5, 2, axis=1)
         c = self.model.prepare(side, 0.0, MU_REF)
-        base = []
+        base: list[float] = []
         for A, B, C, E in zip(c.A, c.B, c.C, c.E):
-            base.append((A, B, B * (1.0 - E), C, E))
+            base += (float(A), float(B), float(B * (1.0 - E)), float(C), float(E))
         self._base = tuple(base)
+        self._base_vec = core.as_kernel_vector(base)
         self.side_loads = side
         self._ax, self._ay = ax, ay
         self.refreshes += 1
@@ -503,12 +434,16 @@ class TireCoefficientCache:
         per-axle slips ``kappa`` (5) and friction ``mu``."""
         if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
             self._refresh(ax, ay)
-        ratio = mu / MU_REF
-        s = [slip_derating_scalar(k) * ratio for k in kappa]
-        out = []
-        for j, (A, B, D, C, E) in enumerate(self._base):
-            out += (A * s[j >> 1], B, D, C, E)
-        return tuple(out)
+        k0, k1, k2, k3, k4 = kappa
+        return core.compose_coefficients(self._base, float(k0), float(k1), float(k2), float(k3),
+                                         float(k4), mu / MU_REF)
+
+    def base(self, ax: float, ay: float) -> tuple:
+        """Load-dependent coefficients (50) at the reference friction, no slip derating, in the
+        kernels' container (:func:`jackknife_ros.ekf_core.as_kernel_vector`)."""
+        if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
+            self._refresh(ax, ay)
+        return self._base_vec
 
 
 # ==================================================================================================
@@ -813,6 +748,12 @@ class ObserverOutput:
 
 
 _NAN5 = (_nan,) * 5
+_ZERO5 = (0.0,) * 5
+_YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
+_PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
+_COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
+_COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
+_LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
 
 
 # ==================================================================================================
@@ -842,7 +783,16 @@ class HitchObserver:
         self._e = p.tractor_wheelbase - p.c          # kingpin lead over the drive tandem centre
         self._ft = p.trailer_wheelbase
         self._v_lever = p.tractor_wheelbase - p.a    # CG ahead of the tandem centre
-        self._qc = tuple(c.process_noise_density)
+        self._qc = tuple(float(v) for v in c.process_noise_density)
+        self._R_r = float(c.yaw_rate_std) ** 2
+        self._R_ay = float(c.lateral_accel_std) ** 2
+        K = self.kernel
+        self._consts = core.as_kernel_vector(core.pack_constants(K.geom, K.P, K.w, self._qc, c.max_step,
+                                                                 self._R_r, self._R_ay, c.gate_nis))
+        # One compiled call per step, unless a subclass brings its own model (the linear baseline)
+        # or the source's pseudo-measurements are on (applied after the update, in Python).
+        self._fused = (type(self)._predict is HitchObserver._predict
+                       and type(self)._model_eval is HitchObserver._model_eval and not c.pseudo_measurements)
         self._p0 = tuple(s * s for s in c.initial_std)
         self._pmax = tuple(s * s for s in c.max_std)
         self.reset()
@@ -967,8 +917,7 @@ class HitchObserver:
             self.mode = 'kinematic'
             nis, dof = _nan, 0
         else:
-            G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
-            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt, G)
+            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt)
             status |= st
             if why:
                 diag = f'divergence: {why}: re-initialised'
@@ -984,88 +933,89 @@ class HitchObserver:
         ``∂F/∂α``. The linear-model baseline overrides this and :meth:`_model_eval`.
         """
         K = self.kernel
-        v, r, q, g = self.x
-        P = self.P
-        if _isfinite(dt) and dt > 0:
-            n = max(1, math.ceil(dt / self.config.max_step - 1e-9))
-            h = dt / n
-            qc = self._qc
-            for _ in range(n):
-                v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
-                xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
-                P = _propagate(P, J, h, qc)
-        else:
-            xd, J, F, dF = K.f_jac(v, r, q, g, delta, u, G)
-        return (v, r, q, g), P, xd, J, F, dF
+        return core.ekf_predict(self.x, self.P, dt, self.config.max_step, delta, u, G, K.geom, K.P, K.w,
+                                self._qc)
 
     def _model_eval(self, x: tuple, delta: float, u: float, G: tuple):
         """``(xd, J, F, dF)`` of the model at ``x`` (see :meth:`_predict`)."""
         return self.kernel.f_jac(*x, delta, u, G)
 
-    def _ekf_step(self, inp: ConditionedInputs, dt: float, G: tuple):
+    def _ekf_step(self, inp: ConditionedInputs, dt: float):
         c = self.config
         u = inp.speed
         delta = inp.steer
         status = 0
-        x, P, xd, J, F, dF = self._predict(dt, delta, u, G)
-        r = x[1]
-        # Measurement model at the prediction: yaw rate, Ay = v̇ + u r (H from the Jacobian).
+        use_r, use_ay = inp.new_yaw_rate, inp.new_lateral_accel
+        G = None
+        if self._fused:
+            k0, k1, k2, k3, k4 = inp.kappa
+            x, P, nis_r, ok_r, nis_ay, ok_ay, pd, hitch_accel, forces = core.ekf_step(
+                self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
+                self.friction / MU_REF, dt, delta, u, self._consts, use_r, inp.yaw_rate, use_ay,
+                inp.lateral_accel)
+        else:
+            G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
+            x0, P, xd, J, F, dF = self._predict(dt, delta, u, G)
+            xd, J = tuple(xd), tuple(J)
+            # Measurements: yaw rate, then Ay = v̇ + u r (H from the Jacobian), each gated.
+            x, P, nis_r, ok_r, nis_ay, ok_ay = core.ekf_update(
+                x0, P, xd, J, u, use_r, inp.yaw_rate, self._R_r, use_ay, inp.lateral_accel, self._R_ay,
+                c.gate_nis)
         nis_sum = 0.0
         nis_clipped = 0.0
         dof = 0
         used = 0
         rejected = 0
-        x0 = x
-        if inp.new_yaw_rate:
-            z = inp.yaw_rate
-            H = (0.0, 1.0, 0.0, 0.0)
-            pred = r + 0.0  # h(x) at the prediction, shifted below by earlier updates (none yet)
-            x, P, nis, ok = _scalar_update(x, P, H, z - pred, c.yaw_rate_std ** 2, c.gate_nis)
-            nis_sum += nis
-            nis_clipped += min(nis, c.gate_nis) if _isfinite(nis) else c.gate_nis
+        gate = c.gate_nis
+        if use_r:
+            nis_sum += nis_r
+            nis_clipped += min(nis_r, gate) if _isfinite(nis_r) else gate
             dof += 1
-            if ok:
+            if ok_r:
                 used += 1
             else:
                 rejected += 1
-                status |= ObserverStatus.YAW_RATE_REJECTED
-        if inp.new_lateral_accel:
-            H = (J[0], J[1] + u, J[2], J[3])
-            pred = xd[0] + u * r + sum(Hi * (xi - x0i) for Hi, xi, x0i in zip(H, x, x0))
-            x, P, nis, ok = _scalar_update(x, P, H, inp.lateral_accel - pred, c.lateral_accel_std ** 2,
-                                           c.gate_nis)
-            nis_sum += nis
-            nis_clipped += min(nis, c.gate_nis) if _isfinite(nis) else c.gate_nis
+                status |= _YAW_RATE_REJECTED
+        if use_ay:
+            nis_sum += nis_ay
+            nis_clipped += min(nis_ay, gate) if _isfinite(nis_ay) else gate
             dof += 1
-            if ok:
+            if ok_ay:
                 used += 1
             else:
                 rejected += 1
-                status |= ObserverStatus.LATERAL_ACCEL_REJECTED
+                status |= _LATERAL_ACCEL_REJECTED
         if c.pseudo_measurements and dof:
             # Source (Dunn 2003 §6): zero pseudo-measurements of q and γ with a large variance.
             for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):
                 H = tuple(1.0 if i == idx else 0.0 for i in range(4))
                 x, P, _, _ = _scalar_update(x, P, H, -x[idx], std * std, _inf)
+        if not self._fused:
+            pd = _ldl_positive(P)
+            # Outputs at the posterior, first order about the prediction.
+            hitch_accel, forces = core.posterior_outputs(x, x0, xd, J, tuple(F), tuple(dF), u, self.kernel.geom)
         if used == 0:
-            status |= ObserverStatus.PREDICT_ONLY
+            status |= _PREDICT_ONLY
             self.mode = 'predict_only'
         else:
             self.mode = 'dynamic'
 
         # Covariance health: symmetric by construction; positive definite checked (LDLᵀ).
-        if not _ldl_positive(P):
+        if not pd:
             P = _repair(P, self._p0)
-            status |= ObserverStatus.COVARIANCE_REPAIRED
+            status |= _COVARIANCE_REPAIRED
         P, capped = _cap(P, self._pmax)
         if capped:
-            status |= ObserverStatus.COVARIANCE_CAPPED
+            status |= _COVARIANCE_CAPPED
         self.x = x
         self.P = P
 
         # Divergence monitors.
         diverged = ''
-        if not all(_isfinite(xi) for xi in x) or not all(_isfinite(pi) for pi in P):
+        if not (_isfinite(x[0]) and _isfinite(x[1]) and _isfinite(x[2]) and _isfinite(x[3])
+                # A nan or inf anywhere in P makes its sum non-finite (finite entries large enough to
+                # overflow the sum are a blown-up covariance too).
+                and _isfinite(sum(P))):
             diverged = 'non-finite state or covariance'
         elif abs(x[3]) > c.max_hitch_angle:
             # Beyond the cab contact no real rig goes: the model has lost the hitch angle (e.g. all
@@ -1099,17 +1049,10 @@ class HitchObserver:
         if diverged:
             self._reinitialise(diverged, inp)
             x = self.x
+            if G is None:
+                G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             xd, J, F, dF = self._model_eval(x, delta, u, G)
             return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
-
-        # Outputs at the posterior, first order about the prediction.
-        dx = [xi - x0i for xi, x0i in zip(x, x0)]
-        hitch_accel = xd[2] + J[8] * dx[0] + J[9] * dx[1] + J[10] * dx[2] + J[11] * dx[3]
-        a_, l2, l3, H4, H5, f1, f2 = self.kernel.geom
-        iu = 1.0 / u
-        dal = (-(dx[0] + a_ * dx[1]) * iu, (l2 * dx[1] - dx[0]) * iu, (l3 * dx[1] - dx[0]) * iu,
-               dx[3] - (dx[0] - H4 * dx[1] - f1 * dx[2]) * iu, dx[3] - (dx[0] - H5 * dx[1] - f2 * dx[2]) * iu)
-        forces = tuple(Fi + dFi * da for Fi, dFi, da in zip(F, dF, dal))
         return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
 
     # ----------------------------------------------------------------------------------------------
@@ -1180,55 +1123,26 @@ class HitchObserver:
             self.last_reinit_reason = reason
 
     # ----------------------------------------------------------------------------------------------
-    def _predict_time_to_limit(self, horizon: float, G: tuple, delta: float, u: float, ax: float,
-                               slip_trend: tuple | None = None) -> float:
-        """Integrate the model forward from the estimate with steer held, speed following the
-        measured longitudinal acceleration and the low-passed slips; time to leave the box.
+    def _predict_time_to_limit(self, horizon: float, delta: float, u: float, ax: float, ax_f: float,
+                               ay_f: float, kappa: Sequence[float], mu: float,
+                               kappa_rate: Sequence[float] | None = None) -> float:
+        """Integrate the model forward from the estimate with steer ``delta`` held, speed ``u``
+        following ``ax`` (m/s²) and the tires at the loads of the filtered accelerations ``ax_f``,
+        ``ay_f`` with slips ``kappa``; time (s) to leave the box, ``inf`` if not within ``horizon``.
 
-        ``slip_trend = (ax_f, ay_f, kappa, kappa_rate, mu)``: the slips are extrapolated along their
-        (braking) trend, ``κ(τ) = clip(κ + κ̇·min(τ, slip_trend_horizon), −1, 0)``, and the tire
-        coefficients re-derated every prediction step, so that a wheel on its way to lock is predicted
-        locked before it is.
+        With ``kappa_rate`` (1/s) the slips falling faster than ``slip_trend_min_rate`` are
+        extrapolated along their trend, ``κ(τ) = max(κ + κ̇·τ, −1)`` for the first
+        ``slip_trend_horizon`` s, and the tires re-derated every prediction step, so that a wheel on
+        its way to lock is predicted locked before it is.
         """
         c = self.config
         wc = c.warning
-        gl, ql = wc.hitch_angle_limit, wc.hitch_rate_limit
-        K = self.kernel
-        v, r, q, g = self.x
-        if abs(g) > gl or abs(q) > ql:
-            return 0.0
-        h = c.prediction_step
-        t = 0.0
-        umin = c.kinematic_speed_enter
-        q_slow = wc.min_outward_rate
-        t_settle = 0.0
-        if slip_trend is not None:
-            axf, ayf, kap, krate, mu = slip_trend
-            t_settle = c.slip_trend_horizon
-            kmin = c.slip_trend_min_rate
-        while t < horizon - 1e-9:
-            q_old = q
-            if slip_trend is not None and t < t_settle + 1e-9:
-                tau = t + 0.5 * h
-                kp = []
-                for k, kr in zip(kap, krate):
-                    x = k + kr * tau if kr < -kmin else k
-                    kp.append(-1.0 if x < -1.0 else x)
-                G = self.tires.coefficients(axf, ayf, kp, mu)
-            v, r, q, g = K.rk4(v, r, q, g, delta, u, G, h)
-            t += h
-            if not (_isfinite(g) and _isfinite(q)):
-                return _inf
-            # Settling: the hitch rate has decayed below the divergence threshold and is still
-            # decaying, so the predicted trajectory has stopped moving out (a stable response to
-            # the steering). Stopping here saves most of the prediction's cost in normal driving.
-            # Not while the slips are still being extrapolated (a locking axle can turn it round).
-            if t >= t_settle and abs(q) < q_slow and q * (q - q_old) < 0.0:
-                return _inf
-            if abs(g) > gl or abs(q) > ql:
-                return t
-            u = max(umin, u + ax * h)
-        return _inf
+        use = kappa_rate is not None
+        return core.predict_time_to_limit(
+            self.x, self.tires.base(ax_f, ay_f), tuple(kappa), mu / MU_REF, self._consts, delta, u, ax,
+            wc.hitch_angle_limit, wc.hitch_rate_limit, c.prediction_step, horizon, c.kinematic_speed_enter,
+            wc.min_outward_rate, use, tuple(kappa_rate) if use else _ZERO5, c.slip_trend_horizon,
+            c.slip_trend_min_rate)
 
     def _make_output(self, t: float, status: int, nis: float, dof: int, forces: tuple, u: float,
                      steer: float, hitch_accel: float, diag: str,
@@ -1241,19 +1155,14 @@ class HitchObserver:
             valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & ObserverStatus.INTERNAL_ERROR)
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
-                kf = self._kappa_f
-                mu = self.friction
-                ax = inp.ax_filtered
-
+                cfg = self.config
                 kr = self._kappa_rate
-                kfast = self._kappa_fast
-                trend = (self.config.slip_trend_horizon > 0.0
-                         and min(kr) < -self.config.slip_trend_min_rate)
+                trend = kr if (cfg.slip_trend_horizon > 0.0 and min(kr) < -cfg.slip_trend_min_rate) else None
 
-                def predictor(horizon: float, _inp=inp, _kf=kf, _mu=mu, _ax=ax, _u=u) -> float:
-                    G = self.tires.coefficients(_inp.ax_filtered, _inp.ay_filtered, _kf, _mu)
-                    st = (_inp.ax_filtered, _inp.ay_filtered, kfast, kr, _mu) if trend else None
-                    return self._predict_time_to_limit(horizon, G, _inp.steer, _u, min(_ax, 0.0), st)
+                def predictor(horizon: float, _inp=inp, _kf=self._kappa_f, _mu=self.friction, _u=u,
+                              _kr=trend) -> float:
+                    return self._predict_time_to_limit(horizon, _inp.steer, _u, min(_inp.ax_filtered, 0.0),
+                                                       _inp.ax_filtered, _inp.ay_filtered, _kf, _mu, _kr)
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
             if not self.warning.armed:
                 status |= ObserverStatus.WARNING_DISARMED
@@ -1300,124 +1209,11 @@ def _full(P: Sequence[float]) -> np.ndarray:
     return np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
 
 
-def _propagate(P: tuple, J: Sequence[float], h: float, qc: Sequence[float]) -> tuple:
-    """``Φ P Φᵀ + Q_c h`` with ``Φ = I + A + A²/2``, ``A = J h``; rows 0–2 of ``J`` given (12),
-    row 3 is ``[0, 0, 1, 0]``."""
-    a00, a01, a02, a03, a10, a11, a12, a13, a20, a21, a22, a23 = [j * h for j in J]
-    # A² (row 3 of A is [0, 0, h, 0]).
-    s00 = a00 * a00 + a01 * a10 + a02 * a20
-    s01 = a00 * a01 + a01 * a11 + a02 * a21
-    s02 = a00 * a02 + a01 * a12 + a02 * a22 + a03 * h
-    s03 = a00 * a03 + a01 * a13 + a02 * a23
-    s10 = a10 * a00 + a11 * a10 + a12 * a20
-    s11 = a10 * a01 + a11 * a11 + a12 * a21
-    s12 = a10 * a02 + a11 * a12 + a12 * a22 + a13 * h
-    s13 = a10 * a03 + a11 * a13 + a12 * a23
-    s20 = a20 * a00 + a21 * a10 + a22 * a20
-    s21 = a20 * a01 + a21 * a11 + a22 * a21
-    s22 = a20 * a02 + a21 * a12 + a22 * a22 + a23 * h
-    s23 = a20 * a03 + a21 * a13 + a22 * a23
-    f00, f01, f02, f03 = 1.0 + a00 + 0.5 * s00, a01 + 0.5 * s01, a02 + 0.5 * s02, a03 + 0.5 * s03
-    f10, f11, f12, f13 = a10 + 0.5 * s10, 1.0 + a11 + 0.5 * s11, a12 + 0.5 * s12, a13 + 0.5 * s13
-    f20, f21, f22, f23 = a20 + 0.5 * s20, a21 + 0.5 * s21, 1.0 + a22 + 0.5 * s22, a23 + 0.5 * s23
-    hh = 0.5 * h
-    f30, f31, f32, f33 = hh * a20, hh * a21, h + hh * a22, 1.0 + hh * a23
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
-    # M = Φ P
-    m00 = f00 * p00 + f01 * p01 + f02 * p02 + f03 * p03
-    m01 = f00 * p01 + f01 * p11 + f02 * p12 + f03 * p13
-    m02 = f00 * p02 + f01 * p12 + f02 * p22 + f03 * p23
-    m03 = f00 * p03 + f01 * p13 + f02 * p23 + f03 * p33
-    m10 = f10 * p00 + f11 * p01 + f12 * p02 + f13 * p03
-    m11 = f10 * p01 + f11 * p11 + f12 * p12 + f13 * p13
-    m12 = f10 * p02 + f11 * p12 + f12 * p22 + f13 * p23
-    m13 = f10 * p03 + f11 * p13 + f12 * p23 + f13 * p33
-    m20 = f20 * p00 + f21 * p01 + f22 * p02 + f23 * p03
-    m21 = f20 * p01 + f21 * p11 + f22 * p12 + f23 * p13
-    m22 = f20 * p02 + f21 * p12 + f22 * p22 + f23 * p23
-    m23 = f20 * p03 + f21 * p13 + f22 * p23 + f23 * p33
-    m30 = f30 * p00 + f31 * p01 + f32 * p02 + f33 * p03
-    m31 = f30 * p01 + f31 * p11 + f32 * p12 + f33 * p13
-    m32 = f30 * p02 + f31 * p12 + f32 * p22 + f33 * p23
-    m33 = f30 * p03 + f31 * p13 + f32 * p23 + f33 * p33
-    q0, q1, q2, q3 = qc
-    return (m00 * f00 + m01 * f01 + m02 * f02 + m03 * f03 + q0 * h,
-            m00 * f10 + m01 * f11 + m02 * f12 + m03 * f13,
-            m00 * f20 + m01 * f21 + m02 * f22 + m03 * f23,
-            m00 * f30 + m01 * f31 + m02 * f32 + m03 * f33,
-            m10 * f10 + m11 * f11 + m12 * f12 + m13 * f13 + q1 * h,
-            m10 * f20 + m11 * f21 + m12 * f22 + m13 * f23,
-            m10 * f30 + m11 * f31 + m12 * f32 + m13 * f33,
-            m20 * f20 + m21 * f21 + m22 * f22 + m23 * f23 + q2 * h,
-            m20 * f30 + m21 * f31 + m22 * f32 + m23 * f33,
-            m30 * f30 + m31 * f31 + m32 * f32 + m33 * f33 + q3 * h)
-
-
-def _scalar_update(x: tuple, P: tuple, H: Sequence[float], innovation: float, R: float,
-                   gate: float) -> tuple[tuple, tuple, float, bool]:
-    """One scalar measurement, Joseph form ``(I − k hᵀ) P (I − k hᵀ)ᵀ + k R kᵀ``.
-
-    Returns ``(x, P, nis, accepted)``; a measurement whose NIS exceeds ``gate`` leaves x and P as
-    they were.
-    """
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
-    h0, h1, h2, h3 = H
-    b0 = p00 * h0 + p01 * h1 + p02 * h2 + p03 * h3
-    b1 = p01 * h0 + p11 * h1 + p12 * h2 + p13 * h3
-    b2 = p02 * h0 + p12 * h1 + p22 * h2 + p23 * h3
-    b3 = p03 * h0 + p13 * h1 + p23 * h2 + p33 * h3
-    S = h0 * b0 + h1 * b1 + h2 * b2 + h3 * b3 + R
-    if not (S > 0.0 and _isfinite(innovation)):
-        return x, P, _nan, False
-    nis = innovation * innovation / S
-    if nis > gate:
-        return x, P, nis, False
-    k0, k1, k2, k3 = b0 / S, b1 / S, b2 / S, b3 / S
-    # T = (I − k hᵀ) P = P − k bᵀ (full 4×4), c = T h, P' = T − c kᵀ + R k kᵀ.
-    t00, t01, t02, t03 = p00 - k0 * b0, p01 - k0 * b1, p02 - k0 * b2, p03 - k0 * b3
-    t10, t11, t12, t13 = p01 - k1 * b0, p11 - k1 * b1, p12 - k1 * b2, p13 - k1 * b3
-    t20, t21, t22, t23 = p02 - k2 * b0, p12 - k2 * b1, p22 - k2 * b2, p23 - k2 * b3
-    t30, t31, t32, t33 = p03 - k3 * b0, p13 - k3 * b1, p23 - k3 * b2, p33 - k3 * b3
-    c0 = t00 * h0 + t01 * h1 + t02 * h2 + t03 * h3
-    c1 = t10 * h0 + t11 * h1 + t12 * h2 + t13 * h3
-    c2 = t20 * h0 + t21 * h1 + t22 * h2 + t23 * h3
-    c3 = t30 * h0 + t31 * h1 + t32 * h2 + t33 * h3
-    Rk0, Rk1, Rk2, Rk3 = R * k0, R * k1, R * k2, R * k3
-    # Symmetrise: average the (i, j) and (j, i) entries of T − c kᵀ.
-    newP = (t00 - c0 * k0 + Rk0 * k0,
-            0.5 * (t01 - c0 * k1 + t10 - c1 * k0) + Rk0 * k1,
-            0.5 * (t02 - c0 * k2 + t20 - c2 * k0) + Rk0 * k2,
-            0.5 * (t03 - c0 * k3 + t30 - c3 * k0) + Rk0 * k3,
-            t11 - c1 * k1 + Rk1 * k1,
-            0.5 * (t12 - c1 * k2 + t21 - c2 * k1) + Rk1 * k2,
-            0.5 * (t13 - c1 * k3 + t31 - c3 * k1) + Rk1 * k3,
-            t22 - c2 * k2 + Rk2 * k2,
-            0.5 * (t23 - c2 * k3 + t32 - c3 * k2) + Rk2 * k3,
-            t33 - c3 * k3 + Rk3 * k3)
-    x0, x1, x2, x3 = x
-    return (x0 + k0 * innovation, x1 + k1 * innovation, x2 + k2 * innovation, x3 + k3 * innovation), newP, nis, True
-
-
-def _ldl_positive(P: tuple) -> bool:
-    """True if the symmetric P is positive definite (LDLᵀ pivots all positive and finite)."""
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
-    d0 = p00
-    if not d0 > 0.0:
-        return False
-    l10, l20, l30 = p01 / d0, p02 / d0, p03 / d0
-    d1 = p11 - l10 * p01
-    if not d1 > 1e-15 * p11:
-        return False
-    e21 = p12 - l20 * p01
-    e31 = p13 - l30 * p01
-    l21, l31 = e21 / d1, e31 / d1
-    d2 = p22 - l20 * p02 - l21 * e21
-    if not d2 > 1e-15 * p22:
-        return False
-    e32 = p23 - l30 * p02 - l31 * e21
-    l32 = e32 / d2
-    d3 = p33 - l30 * p03 - l31 * e31 - l32 * e32
-    return d3 > 1e-15 * p33 and _isfinite(d3)
+# The numeric kernels live in jackknife_ros.ekf_core (numba-compiled when available); these names
+# are kept for the baselines and the tests.
+_propagate = core.propagate
+_scalar_update = core.scalar_update
+_ldl_positive = core.ldl_positive
 
 
 def _repair(P: tuple, floor: Sequence[float]) -> tuple:
@@ -1436,7 +1232,7 @@ def _repair(P: tuple, floor: Sequence[float]) -> tuple:
 def _cap(P: tuple, pmax: Sequence[float]) -> tuple[tuple, bool]:
     """Scale rows and columns so that no variance exceeds its maximum (keeps P positive definite)."""
     d = (P[0], P[4], P[7], P[9])
-    if all(di <= mi for di, mi in zip(d, pmax)):
+    if d[0] <= pmax[0] and d[1] <= pmax[1] and d[2] <= pmax[2] and d[3] <= pmax[3]:
         return P, False
     s = [math.sqrt(mi / di) if di > mi else 1.0 for di, mi in zip(d, pmax)]
     idx = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))

@@ -492,13 +492,11 @@ def test_slip_trend_predicts_a_locking_drive_axle_before_it_locks():
     assert obs.mode == 'dynamic'
     kap = (0.0, -0.05, -0.05, 0.0, 0.0)
     o = outs[-1]
-    G = obs.tires.coefficients(0.0, o.speed * o.yaw_rate_est, kap, obs.friction)
     ay = o.speed * o.yaw_rate_est
-    held = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0)
-    locking = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0,
-                                         (0.0, ay, kap, (0.0, -3.0, -3.0, 0.0, 0.0), obs.friction))
+    args = (2.5, o.steer, o.speed, -2.0, 0.0, ay, kap, obs.friction)
+    held = obs._predict_time_to_limit(*args)
+    locking = obs._predict_time_to_limit(*args, (0.0, -3.0, -3.0, 0.0, 0.0))
     assert held == math.inf
     assert 0.0 < locking < 2.5
-    drift = obs._predict_time_to_limit(2.5, G, o.steer, o.speed, -2.0,
-                                       (0.0, ay, kap, (0.0, -0.3, -0.3, 0.0, 0.0), obs.friction))
+    drift = obs._predict_time_to_limit(*args, (0.0, -0.3, -0.3, 0.0, 0.0))
     assert drift == math.inf
