@@ -23,13 +23,22 @@ moves when pushed by an edge, so on a slow pressure cycle the falling branch lie
 rising one. The plain play element would leave ``w/2`` of torque on a released brake; here the
 upper edge is ``Ts + min(w/2, Ts)``, which pins ``Ta`` to zero when ``Ts`` returns to zero and
 changes nothing once ``Ts ≥ w/2`` (**decision**: a released brake carries no torque).
+
+:meth:`BrakeTorqueBank.step` runs :func:`torque_bank_step`, a scalar loop over preallocated arrays
+compiled with numba where available (:mod:`jackknife_ros.jit`; without numba the same function
+runs as Python): on ten hubs the numpy version's per-call overhead and temporaries cost several
+times the arithmetic. It computes exactly what the array functions below describe.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
+
+from jackknife_ros.jit import njit
 
 PA_PER_PSI = 6894.757293168361
 NM_PER_FTLB = 1.3558179483314004
@@ -133,6 +142,72 @@ def play(previous: ArrayLike, static: ArrayLike, half_width: ArrayLike) -> np.nd
     return np.minimum(np.maximum(np.asarray(previous, dtype=float), lower), upper)
 
 
+@njit
+def _maximum(a: float, b: float) -> float:
+    # np.maximum's rule: a NaN in either argument propagates.
+    return a if (a >= b or a != a) else b
+
+
+@njit
+def _minimum(a: float, b: float) -> float:
+    return a if (a <= b or a != a) else b
+
+
+@njit
+def torque_bank_step(pressure: np.ndarray, wheel_speed: np.ndarray, speed_scale: float,
+                     first: bool, k: np.ndarray, coef: np.ndarray, half: np.ndarray,
+                     application_speed: np.ndarray, static: np.ndarray, torque: np.ndarray,
+                     pushout: float, linear_limit: float, reservoir: float, speed_min: float,
+                     speed_max: float) -> int:
+    """One step of :class:`BrakeTorqueBank`, in place; returns 0, or 1 (and changes nothing) when
+    a hub that takes its application speed has a non-finite speed.
+
+    ``pressure`` (N,) Pa; ``wheel_speed`` (N,) hub speeds, times ``speed_scale`` m/s; ``first``:
+    the first step after a reset (every hub takes its speed). ``k``: (N, 3, 3) SI fits; ``coef``:
+    (N, 4) ``C2, C1, C0`` at the latched speed and the low-pressure slope ``Tb(P0)/P0``, kept in
+    step with ``application_speed`` (m/s). ``half``: (N,) half play widths, N·m. ``static``,
+    ``torque``: static and applied torque, N·m.
+    """
+    n = pressure.shape[0]
+    all_below = True
+    for i in range(n):
+        below = _minimum(pressure[i], reservoir) <= pushout
+        if not below:
+            all_below = False
+        if (below or first) and not math.isfinite(abs(wheel_speed[i]) * speed_scale):
+            return 1
+    for i in range(n):
+        if _minimum(pressure[i], reservoir) <= pushout or first:
+            # Application-speed latch: clamp to the fitted range, refresh the coefficients.
+            v = min(max(abs(wheel_speed[i]) * speed_scale, speed_min), speed_max)
+            application_speed[i] = v
+            c2 = k[i, 0, 0] * (v * v) + k[i, 0, 1] * v + k[i, 0, 2]
+            c1 = k[i, 1, 0] * (v * v) + k[i, 1, 1] * v + k[i, 1, 2]
+            c0 = k[i, 2, 0] * (v * v) + k[i, 2, 1] * v + k[i, 2, 2]
+            coef[i, 0] = c2
+            coef[i, 1] = c1
+            coef[i, 2] = c0
+            coef[i, 3] = ((c2 * linear_limit + c1) * linear_limit + c0) / linear_limit
+    if all_below:
+        # Every brake released: no torque, and the play element collapses to zero.
+        for i in range(n):
+            static[i] = 0.0
+            torque[i] = 0.0
+        return 0
+    for i in range(n):
+        p = _minimum(pressure[i], reservoir)
+        if p <= pushout:
+            ts = 0.0
+        elif p > linear_limit:
+            ts = _maximum((coef[i, 0] * p + coef[i, 1]) * p + coef[i, 2], 0.0)
+        else:
+            ts = _maximum(coef[i, 3] * p, 0.0)
+        static[i] = ts
+        h = half[i]
+        torque[i] = _minimum(_maximum(torque[i], ts - h), ts + _minimum(h, ts))
+    return 0
+
+
 class BrakeTorqueBank:
     """Applied torque of N brakes with the application-speed latch and hysteresis, stepped in time.
 
@@ -155,9 +230,7 @@ class BrakeTorqueBank:
         self.limits = limits
         self.speed_scale = float(speed_scale)
         self._half = 0.5 * w.copy()
-        self._p0 = limits.linear_limit
-        self._ppo = limits.pushout
-        self._pres = limits.reservoir
+        self._coef = np.zeros((n, 4))
         self.reset()
 
     def reset(self) -> None:
@@ -165,19 +238,13 @@ class BrakeTorqueBank:
         self.application_speed = np.full(self.n, self.limits.speed_min)
         self.static_torque = np.zeros(self.n)
         self.torque = np.zeros(self.n)
-        self._update_coefficients()
+        c = pressure_coefficients(self._k, self.application_speed)
+        p0 = self.limits.linear_limit
+        self._coef[:, :3] = c
+        # Slope of the low-pressure line, Tb(P0)/P0.
+        self._coef[:, 3] = ((c[:, 0] * p0 + c[:, 1]) * p0 + c[:, 2]) / p0
         # The first step takes every hub's speed, whatever its pressure (no earlier application).
         self._fresh = True
-        self._stale = False
-
-    def _update_coefficients(self) -> None:
-        c = pressure_coefficients(self._k, self.application_speed)
-        self._c2 = c[:, 0].copy()
-        self._c1 = c[:, 1].copy()
-        self._c0 = c[:, 2].copy()
-        p0 = self._p0
-        # Slope of the low-pressure line, Tb(P0)/P0.
-        self._k_line = ((self._c2 * p0 + self._c1) * p0 + self._c0) / p0
 
     def step(self, chamber_pressure: np.ndarray, wheel_speed: np.ndarray) -> np.ndarray:
         """Advance one step: applied torque magnitude (N,) in N·m, ≥ 0.
@@ -185,36 +252,18 @@ class BrakeTorqueBank:
         ``chamber_pressure`` (N,) Pa; ``wheel_speed`` (N,) hub speed (times ``speed_scale``: m/s),
         used only for the latch (hubs at or below push-out take the current, clamped speed; a
         non-finite speed there is an error). The returned array is the bank's own state; copy it
-        to keep it.
+        to keep it (:attr:`static_torque` too).
         """
-        p = np.minimum(chamber_pressure, self._pres)
-        below = p <= self._ppo
-        if self._fresh:
-            self._fresh = False
-            below_or_first = np.ones(self.n, dtype=bool)
-        else:
-            below_or_first = below
-        if below_or_first.any():
-            v = np.abs(wheel_speed) * self.speed_scale
-            if not np.isfinite(v[below_or_first]).all():
-                raise ValueError(f'hub speed must be finite where the brake is applied, got {wheel_speed}')
-            np.clip(v, self.limits.speed_min, self.limits.speed_max, out=v)
-            np.copyto(self.application_speed, v, where=below_or_first)
-            self._stale = True
-            if below.all():
-                # Every brake released: no torque, and the play element collapses to zero.
-                self.static_torque.fill(0.0)
-                self.torque.fill(0.0)
-                return self.torque
-        if self._stale:
-            self._update_coefficients()
-            self._stale = False
-        quad = (self._c2 * p + self._c1) * p + self._c0
-        ts = np.where(p > self._p0, quad, self._k_line * p)
-        ts[below] = 0.0
-        np.maximum(ts, 0.0, out=ts)
-        self.static_torque = ts
-        h = self._half
-        np.maximum(self.torque, ts - h, out=self.torque)
-        np.minimum(self.torque, ts + np.minimum(h, ts), out=self.torque)
+        p = np.asarray(chamber_pressure, dtype=float)
+        v = np.asarray(wheel_speed, dtype=float)
+        if p.shape != (self.n,) or v.shape != (self.n,):
+            raise ValueError(f'need ({self.n},) pressures and speeds, got {p.shape} and {v.shape}')
+        first = self._fresh
+        self._fresh = False
+        lim = self.limits
+        if torque_bank_step(p, v, self.speed_scale, first, self._k, self._coef, self._half,
+                            self.application_speed, self.static_torque, self.torque,
+                            lim.pushout, lim.linear_limit, lim.reservoir, lim.speed_min,
+                            lim.speed_max):
+            raise ValueError(f'hub speed must be finite where the brake is applied, got {wheel_speed}')
         return self.torque

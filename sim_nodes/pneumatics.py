@@ -16,6 +16,11 @@ hold), so a step response matches the continuous solution at every sample; the s
 filling to the rising time constant at push-out is placed at the exact crossing time inside the
 step. Delays are exact to the step size (a delay that is not a whole number of steps is rounded
 to the nearest step; :attr:`DelayLine.delay_steps` reports what is used).
+
+The per-step arithmetic (:func:`chamber_step`, :func:`pneumatics_step`) is written as scalar loops
+over preallocated arrays and compiled with numba where available (:mod:`jackknife_ros.jit`): on
+ten hubs, numpy's per-call overhead and temporaries cost several times the arithmetic. Without
+numba the very same functions run as plain Python (slower, same results).
 """
 from __future__ import annotations
 
@@ -25,6 +30,8 @@ from enum import IntEnum
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from jackknife_ros.jit import njit
 
 
 class ModulatorMode(IntEnum):
@@ -131,6 +138,83 @@ def modulator_target(mode: np.ndarray, demand: np.ndarray, chamber: np.ndarray) 
                     np.where(mode == _HOLD, np.minimum(chamber, demand), 0.0))
 
 
+@njit
+def chamber_update(p: float, target: float, a_fill: float, a_rise: float, a_fall: float,
+                   tau_fill: float, tau_rise: float, pushout: float, dt: float) -> float:
+    """Chamber pressure (Pa) one step after ``p`` with command ``target`` (Pa) held over ``dt`` (s).
+
+    ``a_*``: the factors ``1 − e^(−dt/τ)`` of the filling, rising and falling time constants;
+    ``tau_fill``, ``tau_rise``: s, for the push-out crossing.
+    """
+    if target > p:
+        if p <= pushout:
+            new = p + a_fill * (target - p)
+            if new > pushout:
+                # Switch from τ_filling to τ_rising at the exact push-out crossing inside the step.
+                t_cross = tau_fill * math.log((target - p) / (target - pushout))
+                new = target - (target - pushout) * math.exp(-(dt - t_cross) / tau_rise)
+            return new
+        return p + a_rise * (target - p)
+    # Falling or steady (a NaN command also lands here, as with array comparisons).
+    return p + a_fall * (target - p)
+
+
+@njit
+def chamber_step(target: np.ndarray, pc: np.ndarray, a_fill: np.ndarray, a_rise: np.ndarray,
+                 a_fall: np.ndarray, tau_fill: np.ndarray, tau_rise: np.ndarray, pushout: float,
+                 dt: float) -> None:
+    """One step of N chambers in place: ``pc`` (Pa) towards ``target`` (Pa); see :func:`chamber_update`."""
+    for i in range(pc.shape[0]):
+        pc[i] = chamber_update(pc[i], target[i], a_fill[i], a_rise[i], a_fall[i], tau_fill[i],
+                               tau_rise[i], pushout, dt)
+
+
+@njit
+def pneumatics_step(reference: float, treadle_pressure: float, treadle_a_rise: float,
+                    treadle_a_fall: float, ring: np.ndarray, head: np.ndarray, hub_line: np.ndarray,
+                    hub_delay: np.ndarray, supply: np.ndarray, hub_mode: np.ndarray, pc: np.ndarray,
+                    a_fill: np.ndarray, a_rise: np.ndarray, a_fall: np.ndarray,
+                    tau_fill: np.ndarray, tau_rise: np.ndarray, pushout: float, dt: float) -> float:
+    """One step of the transport delays, modulators and chambers, in place; returns the treadle
+    (control-line) pressure at the end of the step, Pa.
+
+    ``reference``: the driver's reference pressure (already clipped), Pa; ``treadle_pressure``:
+    the control pressure at the start of the step. ``ring``: (2, n) delay buffer of the control
+    line (row 0) and of the reference (row 1, electronic tractor control), the newest sample at
+    ``head[0]``; hub ``h`` reads row ``hub_line[h]``, ``hub_delay[h]`` (< n) steps back, into
+    ``supply[h]``. ``hub_mode``: per-hub :class:`ModulatorMode` values (BUILD → the supply,
+    HOLD → ``min(chamber, supply)``, DUMP/FAULT → 0, as :func:`modulator_target`). ``pc``: the
+    chamber pressures; the rest as in :func:`chamber_update`.
+    """
+    n = ring.shape[1]
+    k = head[0] + 1
+    if k == n:
+        k = 0
+    head[0] = k
+    # Newest samples: the control pressure at the start of this step (zero-order hold over the
+    # step) and the reference itself.
+    ring[0, k] = treadle_pressure
+    ring[1, k] = reference
+    for h in range(pc.shape[0]):
+        j = k - hub_delay[h]
+        if j < 0:
+            j += n
+        d = ring[hub_line[h], j]
+        supply[h] = d
+        m = hub_mode[h]
+        if m > 0:
+            tgt = d
+        elif m == 0:
+            c = pc[h]
+            tgt = c if (c <= d or c != c) else d      # np.minimum: a NaN propagates
+        else:
+            tgt = 0.0
+        pc[h] = chamber_update(pc[h], tgt, a_fill[h], a_rise[h], a_fall[h], tau_fill[h],
+                               tau_rise[h], pushout, dt)
+    a = treadle_a_rise if reference > treadle_pressure else treadle_a_fall
+    return treadle_pressure + a * (reference - treadle_pressure)
+
+
 class ChamberBank:
     """N brake chambers, each a first-order lag whose time constant depends on its state."""
 
@@ -138,8 +222,8 @@ class ChamberBank:
         self.n = len(params)
         self.dt = dt
         self.pushout = float(pushout)
-        self._tau_fill = np.array([c.tau_filling for c in params])
-        self._tau_rise = np.array([c.tau_rising for c in params])
+        self._tau_fill = np.array([c.tau_filling for c in params], dtype=float)
+        self._tau_rise = np.array([c.tau_rising for c in params], dtype=float)
         self._a_fill = -np.expm1(-dt / self._tau_fill)
         self._a_rise = -np.expm1(-dt / self._tau_rise)
         self._a_fall = -np.expm1(-dt / np.array([c.tau_falling for c in params]))
@@ -148,22 +232,17 @@ class ChamberBank:
     def reset(self) -> None:
         self.pressure = np.zeros(self.n)
 
-    def step(self, target: np.ndarray) -> np.ndarray:
-        """Advance one step with command ``target`` (N,) Pa held; returns the chamber pressure (state)."""
-        pc = self.pressure
-        rising = target > pc
-        filling = rising & (pc <= self.pushout)
-        alpha = np.where(rising, np.where(filling, self._a_fill, self._a_rise), self._a_fall)
-        new = pc + alpha * (target - pc)
-        crossed = filling & (new > self.pushout)
-        if crossed.any():
-            # Switch from τ_filling to τ_rising at the exact push-out crossing inside the step.
-            i = np.flatnonzero(crossed)
-            tgt, p_old = target[i], pc[i]
-            t_cross = self._tau_fill[i] * np.log((tgt - p_old) / (tgt - self.pushout))
-            new[i] = tgt - (tgt - self.pushout) * np.exp(-(self.dt - t_cross) / self._tau_rise[i])
-        self.pressure = new
-        return new
+    def step(self, target: ArrayLike) -> np.ndarray:
+        """Advance one step with command ``target`` (N,) Pa held; returns the chamber pressure.
+
+        The returned array is the bank's state, updated in place every step: copy it to keep it.
+        """
+        t = np.asarray(target, dtype=float)
+        if t.shape != (self.n,):
+            raise ValueError(f'target must have shape ({self.n},), got {t.shape}')
+        chamber_step(t, self.pressure, self._a_fill, self._a_rise, self._a_fall, self._tau_fill,
+                     self._tau_rise, self.pushout, self.dt)
+        return self.pressure
 
 
 #: Axle position of each hub L1 R1 L2 R2 L3 R3 L4 R4 L5 R5 (spec §0).
@@ -196,28 +275,30 @@ class AirBrakePneumatics:
         self.reservoir = float(reservoir)
         self.treadle = TreadleValve(treadle_tau_rising, treadle_tau_falling, dt)
         self.chambers = ChamberBank([chambers[p] for p in HUB_POSITION], pushout, dt)
-        if tractor_control == 'pneumatic':
-            self._line = DelayLine([delays['steer'], delays['drive'], delays['trailer']], dt)
-            self._ecbs_line = None
-        else:
-            self._line = DelayLine([delays['trailer']], dt)
-            self._ecbs_line = DelayLine([delays['steer'], delays['drive']], dt)
+        # Delay rounding as DelayLine does it. Both delayed signals share one ring buffer: row 0
+        # the control line at the treadle valve, row 1 the reference (electronic tractor
+        # control); each hub reads its row at its position's delay.
+        steps = DelayLine([delays[p] for p in POSITIONS], dt).delay_steps
+        self._delay_steps = dict(zip(POSITIONS, steps))
+        ecbs_hub = tractor_control == 'ecbs'
+        self._hub_line = np.array([1 if ecbs_hub and p != 'trailer' else 0 for p in HUB_POSITION],
+                                  dtype=np.int64)
+        self._hub_delay = np.array([self._delay_steps[p] for p in HUB_POSITION], dtype=np.int64)
+        self._ring = np.zeros((2, max(steps) + 1))
+        self._head = np.zeros(1, dtype=np.int64)
+        self._all_build = np.full(N_HUBS, _BUILD, dtype=np.int8)
         self.modulator_supply = np.zeros(N_HUBS)
         self.reset()
 
     @property
     def delay_steps(self) -> dict[str, int]:
         """Transport delay per position actually applied, in steps."""
-        if self._ecbs_line is None:
-            return dict(zip(POSITIONS, self._line.delay_steps))
-        return {'steer': self._ecbs_line.delay_steps[0], 'drive': self._ecbs_line.delay_steps[1],
-                'trailer': self._line.delay_steps[0]}
+        return dict(self._delay_steps)
 
     def reset(self) -> None:
         self.treadle.reset()
-        self._line.reset()
-        if self._ecbs_line is not None:
-            self._ecbs_line.reset()
+        self._ring.fill(0.0)         # before anything was pushed every delayed value is 0
+        self._head[0] = 0
         self.chambers.reset()
         self.modulator_supply.fill(0.0)
         self.reference = 0.0
@@ -240,22 +321,12 @@ class AirBrakePneumatics:
         """
         ref = min(max(reference, 0.0), self.reservoir)
         self.reference = ref
-        # Each modulator sees the control pressure of `delay` steps ago; the newest sample is the
-        # control pressure at the start of this step (zero-order hold over the step).
-        self._line.push(self.treadle.pressure)
-        supply = self.modulator_supply
-        if self._ecbs_line is None:
-            s, d, t = self._line.read()
-        else:
-            self._ecbs_line.push(ref)
-            s, d = self._ecbs_line.read()
-            t = self._line.read()[0]
-        supply[0:2] = s
-        supply[2:6] = d
-        supply[6:10] = t
-        self.treadle.step(ref)
-        if hub_mode is None:
-            target = supply
-        else:
-            target = modulator_target(hub_mode, supply, self.chambers.pressure)
-        return self.chambers.step(target)
+        tv, ch = self.treadle, self.chambers
+        # Each modulator sees the control pressure (or, electronic, the reference) of `delay`
+        # steps ago; see pneumatics_step.
+        tv.pressure = pneumatics_step(
+            ref, tv.pressure, tv._a_rise, tv._a_fall, self._ring, self._head, self._hub_line,
+            self._hub_delay, self.modulator_supply, self._all_build if hub_mode is None else hub_mode,
+            ch.pressure, ch._a_fill, ch._a_rise, ch._a_fall, ch._tau_fill, ch._tau_rise,
+            ch.pushout, self.dt)
+        return ch.pressure
