@@ -24,6 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from jackknife_ros.jit import njit
 from jackknife_ros.params import ConfigError, VehicleParams, _check_keys, _mapping, _number
 from jackknife_ros.paths import config_dir
 from jackknife_ros.yamlio import YamlError, read_yaml
@@ -45,6 +46,15 @@ N_CHANNELS = 6
 #: Sensed wheels, tractor then trailer (indices into the ten hubs).
 SENSED_HUBS = TRACTOR_4S4M.sensed_hubs + TRAILER_2S2M.sensed_hubs
 _UNIT_OF_POSITION = {'steer': 'tractor', 'drive': 'tractor', 'trailer': 'trailer'}
+
+
+@njit
+def hub_modes_from_channels(channel_modes: np.ndarray, hub_channel: np.ndarray,
+                            hub_mode: np.ndarray) -> None:
+    """``hub_mode[h] = channel_modes[hub_channel[h]]`` in place (one call costs less than numpy's
+    ``take`` on ten elements)."""
+    for h in range(hub_mode.shape[0]):
+        hub_mode[h] = channel_modes[hub_channel[h]]
 
 
 # ---------------------------------------------------------------------------------------- config
@@ -356,12 +366,15 @@ class BrakeActuation:
             if treadle_demand <= 0.0 and self.skip_idle:
                 return self.torque_bank.torque          # all zeros
             self._pristine = False
-        if channel_modes is None or channel_modes.min() == _BUILD:
+        if channel_modes is None:
             hub_mode = None
             self.hub_mode.fill(_BUILD)
         else:
+            if channel_modes.shape != (N_CHANNELS,):
+                raise ValueError(f'channel_modes must have shape ({N_CHANNELS},), got {channel_modes.shape}')
+            # Every channel BUILD gives the same chamber command as no modes (the supply).
             hub_mode = self.hub_mode
-            np.take(channel_modes, HUB_CHANNEL, out=hub_mode)
+            hub_modes_from_channels(channel_modes, HUB_CHANNEL, hub_mode)
         pc = self.pneumatics.step(treadle_demand, hub_mode)
         return self.torque_bank.step(pc, hub_speed_true)
 
