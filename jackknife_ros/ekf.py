@@ -114,12 +114,23 @@ def status_names(status: int) -> tuple[str, ...]:
     return tuple(m.name for m in ObserverStatus if m.value and status & m.value)
 
 
-_MEAS_FLAGS = {
-    'yaw_rate': (ObserverStatus.YAW_RATE_MISSING, ObserverStatus.YAW_RATE_STALE,
-                 ObserverStatus.YAW_RATE_OUT_OF_RANGE),
-    'lateral_accel': (ObserverStatus.LATERAL_ACCEL_MISSING, ObserverStatus.LATERAL_ACCEL_STALE,
-                      ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE),
-}
+# Plain ints of the status bits set on every step (IntFlag arithmetic costs ~0.5 µs per operation).
+_YAW_RATE_MISSING = int(ObserverStatus.YAW_RATE_MISSING)
+_YAW_RATE_STALE = int(ObserverStatus.YAW_RATE_STALE)
+_YAW_RATE_OUT_OF_RANGE = int(ObserverStatus.YAW_RATE_OUT_OF_RANGE)
+_LATERAL_ACCEL_MISSING = int(ObserverStatus.LATERAL_ACCEL_MISSING)
+_LATERAL_ACCEL_STALE = int(ObserverStatus.LATERAL_ACCEL_STALE)
+_LATERAL_ACCEL_OUT_OF_RANGE = int(ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
+_LONGITUDINAL_ACCEL_INVALID = int(ObserverStatus.LONGITUDINAL_ACCEL_INVALID)
+_STEER_HELD = int(ObserverStatus.STEER_HELD)
+_STEER_LOST = int(ObserverStatus.STEER_LOST)
+_SPEED_DEAD_RECKONING = int(ObserverStatus.SPEED_DEAD_RECKONING)
+_SPEED_LOST = int(ObserverStatus.SPEED_LOST)
+_WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
+_TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
+_STANDSTILL = int(ObserverStatus.STANDSTILL)
+_GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
+_NAN10 = (math.nan,) * 10
 
 
 # ==================================================================================================
@@ -481,9 +492,10 @@ class InputConditioner:
         self.params = params
         self.config = config
         tr = params.tires
-        self._y = (0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
-                   0.5 * tr.track_dual, 0.5 * tr.track_dual)
+        self._y = tuple(float(v) for v in (0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
+                                           0.5 * tr.track_dual, 0.5 * tr.track_dual))
         self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
+        self._steering_ratio = params.steering_ratio
         self.reset()
 
     def reset(self) -> None:
@@ -497,7 +509,7 @@ class InputConditioner:
         self.ax_last = _nan
         self.gyro_bias = 0.0
         self.standstill_since = _nan
-        self._last_stamp = {'yaw_rate': _nan, 'lateral_accel': _nan}
+        self._last_stamp = [_nan, _nan]    # imu stamps of the yaw rate and Ay samples used last
 
     # ----------------------------------------------------------------------------------------------
     def _fresh(self, stamp: Any, t: float) -> bool:
@@ -510,23 +522,15 @@ class InputConditioner:
         c = self.config
         return t - c.max_age <= s <= t + c.future_tolerance
 
-    def _measurement(self, name: str, value: Any, stamp: Any, limit: float, t: float,
-                     out: ConditionedInputs) -> float:
-        missing, stale, out_of_range = _MEAS_FLAGS[name]
+    @staticmethod
+    def _number(value: Any) -> float:
+        """``value`` as a float, nan if it is not a number."""
+        if value.__class__ is float:
+            return value
         try:
-            x = float(value)
+            return float(value)
         except (TypeError, ValueError):
-            x = _nan
-        if not _isfinite(x):
-            out.status |= missing
             return _nan
-        if not self._fresh(stamp, t):
-            out.status |= stale
-            return _nan
-        if abs(x) > limit:
-            out.status |= out_of_range
-            return _nan
-        return x
 
     def process(self, frame: Any, t: float, dt: float, state_r: float, state_q: float,
                 state_gamma: float) -> ConditionedInputs:
@@ -534,139 +538,90 @@ class InputConditioner:
         one (nan on the first). ``state_*`` are the current estimates (used for the turn correction
         of the wheel slips and as fallbacks)."""
         c = self.config
-        p = self.params
-        out = ConditionedInputs(t=t, dt=dt)
         g = getattr
-        imu_stamp = g(frame, 'imu_stamp', _nan)
+        num = self._number
+        status = 0
 
-        # --- IMU ----------------------------------------------------------------------------------
-        r = self._measurement('yaw_rate', g(frame, 'yaw_rate', _nan), imu_stamp, c.yaw_rate_limit, t, out)
-        ay = self._measurement('lateral_accel', g(frame, 'lateral_accel', _nan), imu_stamp,
-                               c.lateral_accel_limit, t, out)
-        try:
-            ax = float(g(frame, 'longitudinal_accel', _nan))
-        except (TypeError, ValueError):
+        # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ---------------------
+        imu_stamp = g(frame, 'imu_stamp', _nan)
+        imu_fresh = self._fresh(imu_stamp, t)
+        stamp = num(imu_stamp)
+        r = num(g(frame, 'yaw_rate', _nan))
+        if not _isfinite(r):
+            status |= _YAW_RATE_MISSING
+            r = _nan
+        elif not imu_fresh:
+            status |= _YAW_RATE_STALE
+            r = _nan
+        elif abs(r) > c.yaw_rate_limit:
+            status |= _YAW_RATE_OUT_OF_RANGE
+            r = _nan
+        ay = num(g(frame, 'lateral_accel', _nan))
+        if not _isfinite(ay):
+            status |= _LATERAL_ACCEL_MISSING
+            ay = _nan
+        elif not imu_fresh:
+            status |= _LATERAL_ACCEL_STALE
+            ay = _nan
+        elif abs(ay) > c.lateral_accel_limit:
+            status |= _LATERAL_ACCEL_OUT_OF_RANGE
+            ay = _nan
+        ax = num(g(frame, 'longitudinal_accel', _nan))
+        if not (_isfinite(ax) and abs(ax) <= c.longitudinal_accel_limit and imu_fresh):
             ax = _nan
-        if not (_isfinite(ax) and abs(ax) <= c.longitudinal_accel_limit and self._fresh(imu_stamp, t)):
-            ax = _nan
-            out.status |= ObserverStatus.LONGITUDINAL_ACCEL_INVALID
-        try:
-            stamp = float(imu_stamp)
-        except (TypeError, ValueError):
-            stamp = _nan
-        for name, val in (('yaw_rate', r), ('lateral_accel', ay)):
-            new = _isfinite(val) and not (_isfinite(stamp) and stamp == self._last_stamp[name])
-            if new:
-                self._last_stamp[name] = stamp
-            setattr(out, 'new_' + name, new)
+            status |= _LONGITUDINAL_ACCEL_INVALID
+        # A sample is new unless it carries the stamp of the one used last step.
+        stamped = _isfinite(stamp)
+        last = self._last_stamp
+        new_r = _isfinite(r) and not (stamped and stamp == last[0])
+        if new_r:
+            last[0] = stamp
+        new_ay = _isfinite(ay) and not (stamped and stamp == last[1])
+        if new_ay:
+            last[1] = stamp
 
         # --- steer ---------------------------------------------------------------------------------
-        try:
-            hw = float(g(frame, 'handwheel_angle', _nan))
-        except (TypeError, ValueError):
-            hw = _nan
+        hw = num(g(frame, 'handwheel_angle', _nan))
         if _isfinite(hw) and abs(hw) <= self._hw_limit and self._fresh(g(frame, 'steering_stamp', _nan), t):
-            self.steer = hw / p.steering_ratio
+            self.steer = hw / self._steering_ratio
             self.steer_time = t
         else:
-            out.status |= ObserverStatus.STEER_HELD
+            status |= _STEER_HELD
             if not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
-                out.status |= ObserverStatus.STEER_LOST
-        out.steer = self.steer
+                status |= _STEER_LOST
 
         # --- wheel speeds -> speed, slips ----------------------------------------------------------
         ws = g(frame, 'wheel_speed', None)
-        try:
-            w = [float(x) for x in ws] if ws is not None else []
-        except (TypeError, ValueError):
-            w = []
-        if len(w) != 10:
-            w = [_nan] * 10
-        if not self._fresh(g(frame, 'wheel_speed_stamp', _nan), t):
-            w = [_nan] * 10
-        lim = c.wheel_speed_limit
-        w = [x if (_isfinite(x) and 0.0 <= x <= lim) else _nan for x in w]
+        w = _NAN10
+        if ws is not None and self._fresh(g(frame, 'wheel_speed_stamp', _nan), t):
+            try:
+                wl = [float(x) for x in ws]
+            except (TypeError, ValueError):
+                wl = []
+            if len(wl) == 10:
+                lim = c.wheel_speed_limit
+                w = tuple(x if 0.0 <= x <= lim else _nan for x in wl)   # nan/inf fail the range test
         r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
-        # Axle speeds of the tractor: the mean of both sides is the axle's forward speed in a turn;
-        # one side alone is corrected by the yaw rate.
-        cand = _nan
-        n_ok = 0
-        for i in range(3):
-            wl, wr = w[2 * i], w[2 * i + 1]
-            y = self._y[i]
-            if _isfinite(wl) and _isfinite(wr):
-                s = 0.5 * (wl + wr)
-            elif _isfinite(wl):
-                s = wl + y * r_turn
-            elif _isfinite(wr):
-                s = wr - y * r_turn
-            else:
-                continue
-            n_ok += 1
-            if not s <= cand:     # also true while cand is nan
-                cand = s
-        u_prev = self.speed
-        if _isfinite(dt) and _isfinite(u_prev):
-            if _isfinite(ax):
-                lo = u_prev + (ax - c.speed_accel_margin) * dt
-                hi = u_prev + min(ax + c.speed_accel_margin, c.max_speed_rise) * dt
-                dr = u_prev + ax * dt
-            else:
-                lo = u_prev - c.max_speed_fall * dt
-                hi = u_prev + c.max_speed_rise * dt
-                dr = u_prev
-            if _isfinite(cand):
-                # Wheels slower than the accelerometer allows: they are slipping, dead-reckon instead.
-                u = dr if cand < lo else (hi if cand > hi else cand)
-                self.speed_time = t
-            else:
-                u = dr
-                out.status |= ObserverStatus.SPEED_DEAD_RECKONING
-                if not (_isfinite(self.speed_time) and t - self.speed_time <= c.speed_hold_time):
-                    out.status |= ObserverStatus.SPEED_LOST
-        elif _isfinite(cand):
-            u = cand
+        u, source, kap, n_ok = core.condition_wheels(
+            w, r_turn, self.speed, dt, ax, state_q, state_gamma, self._y, c.speed_accel_margin,
+            c.max_speed_rise, c.max_speed_fall, c.slip_min_speed, c.use_trailer_wheel_speeds)
+        if source == 0:
             self.speed_time = t
+        elif source == 1:
+            status |= _SPEED_DEAD_RECKONING
+            if not (_isfinite(self.speed_time) and t - self.speed_time <= c.speed_hold_time):
+                status |= _SPEED_LOST
         else:
-            u = u_prev
-            out.status |= ObserverStatus.SPEED_DEAD_RECKONING | ObserverStatus.SPEED_LOST
-        if _isfinite(u) and u < 0.0:
-            u = 0.0
+            status |= _SPEED_DEAD_RECKONING | _SPEED_LOST
         self.speed = u
-        out.speed = u
-
-        # Slips, select-low per axle (spec §2).
-        kap = [_nan] * 5
+        k0, k1, k2, k3, k4 = kap
         if _isfinite(u) and u >= c.slip_min_speed:
-            cg = _cos(state_gamma) if _isfinite(state_gamma) else 1.0
-            r2 = r_turn + (state_q if _isfinite(state_q) else 0.0)
-            for i in range(5):
-                if i >= 3 and not c.use_trailer_wheel_speeds:
-                    continue
-                y = self._y[i]
-                if i < 3:
-                    vl, vr = u - y * r_turn, u + y * r_turn
-                else:
-                    ut = u * cg
-                    vl, vr = ut - y * r2, ut + y * r2
-                ks = []
-                if _isfinite(w[2 * i]) and vl > 0.5:
-                    ks.append((w[2 * i] - vl) / vl)
-                if _isfinite(w[2 * i + 1]) and vr > 0.5:
-                    ks.append((w[2 * i + 1] - vr) / vr)
-                if ks:
-                    k = min(ks)
-                    kap[i] = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)
-        # Axles of a tandem share their ABS modulator: one sensed axle stands for both.
-        for a_, b_ in ((1, 2), (2, 1), (3, 4), (4, 3)):
-            if not _isfinite(kap[a_]) and _isfinite(kap[b_]):
-                kap[a_] = kap[b_]
-        if _isfinite(u) and u >= c.slip_min_speed:
-            if not (_isfinite(kap[3]) and _isfinite(kap[4])):
-                out.status |= ObserverStatus.TRAILER_SLIP_UNKNOWN
-            if n_ok < 3 and not (_isfinite(kap[0]) and _isfinite(kap[1])):
-                out.status |= ObserverStatus.WHEEL_SPEED_PARTIAL
-        out.kappa = tuple(k if _isfinite(k) else 0.0 for k in kap)
+            if not (_isfinite(k3) and _isfinite(k4)):
+                status |= _TRAILER_SLIP_UNKNOWN
+            if n_ok < 3 and not (_isfinite(k0) and _isfinite(k1)):
+                status |= _WHEEL_SPEED_PARTIAL
+        kappa = (k0 if _isfinite(k0) else 0.0, k1 if _isfinite(k1) else 0.0, k2 if _isfinite(k2) else 0.0,
+                 k3 if _isfinite(k3) else 0.0, k4 if _isfinite(k4) else 0.0)
 
         # --- filtered accelerations for the loads, standstill and gyro bias -----------------------
         if _isfinite(dt) and dt > 0:
@@ -677,30 +632,26 @@ class InputConditioner:
             self.ax_f += a * (ax - self.ax_f)
         if _isfinite(ay):
             self.ay_f += a * (ay - self.ay_f)
-        out.ax_filtered = self.ax_f
-        out.ay_filtered = self.ay_f
-        out.longitudinal_accel = ax
-        out.lateral_accel = ay
 
-        valid_w = [x for x in w if _isfinite(x)]
         # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
         # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
-        # would then learn the real yaw rate).
+        # would then learn the real yaw rate). (max() skips nan only when nan is not first.)
+        valid_w = [x for x in w if x == x]
         still = bool(valid_w) and max(valid_w) < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
         if still:
             if not _isfinite(self.standstill_since):
                 self.standstill_since = t
-            out.status |= ObserverStatus.STANDSTILL
+            status |= _STANDSTILL
             if (c.gyro_bias_learning and _isfinite(r) and _isfinite(dt)
                     and t - self.standstill_since >= c.gyro_bias_standstill_time):
                 b = self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias)
                 self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
-                out.status |= ObserverStatus.GYRO_BIAS_LEARNING
+                status |= _GYRO_BIAS_LEARNING
         else:
             self.standstill_since = _nan
-        out.yaw_rate = r - self.gyro_bias if _isfinite(r) else _nan
         self.t = t
-        return out
+        return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
+                                 ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status)
 
 
 # ==================================================================================================
@@ -751,6 +702,13 @@ _NAN5 = (_nan,) * 5
 _ZERO5 = (0.0,) * 5
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
+_LOW_SPEED_KINEMATIC = int(ObserverStatus.LOW_SPEED_KINEMATIC)
+_TIME_GAP = int(ObserverStatus.TIME_GAP)
+_REINITIALISED = int(ObserverStatus.REINITIALISED)
+_DIVERGENCE = int(ObserverStatus.DIVERGENCE)
+_NOT_INITIALISED = int(ObserverStatus.NOT_INITIALISED)
+_INTERNAL_ERROR = int(ObserverStatus.INTERNAL_ERROR)
+_WARNING_DISARMED = int(ObserverStatus.WARNING_DISARMED)
 _COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
 _COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
@@ -817,6 +775,7 @@ class HitchObserver:
         self._kappa_f = (0.0,) * 5
         self._kappa_rate = (0.0,) * 5
         self._kappa_fast = (0.0,) * 5
+        self._predictor_args: tuple = ()
         self._last_output: ObserverOutput | None = None
 
     def set_friction(self, mu: float) -> None:
@@ -886,7 +845,7 @@ class HitchObserver:
                 # Powered up slowly: the articulation can be anything the yard left it at.
                 p0[3] = c.kinematic_initial_hitch_angle_std ** 2
             self.P = self._diag(p0)
-        if status & ObserverStatus.TIME_GAP:
+        if status & _TIME_GAP:
             # Restart from what this frame says (yaw rate, speed) rather than the stale state.
             self._reinitialise(diag, inp, count=False)
 
@@ -896,23 +855,18 @@ class HitchObserver:
         elif not self.kinematic and u < c.kinematic_speed_enter:
             self.kinematic = True
 
-        # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it).
+        # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it), and
+        # the faster-filtered slips and their rate for its slip trend.
         if _isfinite(dt):
-            a = dt / (c.slip_prediction_time_constant + dt)
-            old = self._kappa_f
-            self._kappa_f = tuple(kf + a * (k - kf) for kf, k in zip(old, inp.kappa))
-            if c.slip_trend_horizon > 0.0:
-                b = dt / (c.slip_trend_time_constant + dt)
-                old = self._kappa_fast
-                self._kappa_fast = tuple(kf + b * (k - kf) for kf, k in zip(old, inp.kappa))
-                self._kappa_rate = tuple(kr + b * ((kn - ko) / dt - kr)
-                                         for kr, kn, ko in zip(self._kappa_rate, self._kappa_fast, old))
+            self._kappa_f, self._kappa_fast, self._kappa_rate = core.filter_slips(
+                self._kappa_f, self._kappa_fast, self._kappa_rate, inp.kappa, dt,
+                c.slip_prediction_time_constant, c.slip_trend_time_constant, c.slip_trend_horizon > 0.0)
         else:
             self._kappa_f = self._kappa_fast = inp.kappa
-            self._kappa_rate = (0.0,) * 5
+            self._kappa_rate = _ZERO5
 
         if self.kinematic:
-            status |= ObserverStatus.LOW_SPEED_KINEMATIC
+            status |= _LOW_SPEED_KINEMATIC
             forces, hitch_accel = self._kinematic_step(inp, dt)
             self.mode = 'kinematic'
             nis, dof = _nan, 0
@@ -921,7 +875,7 @@ class HitchObserver:
             status |= st
             if why:
                 diag = f'divergence: {why}: re-initialised'
-                status |= ObserverStatus.REINITIALISED | ObserverStatus.DIVERGENCE
+                status |= _REINITIALISED | _DIVERGENCE
         return self._make_output(t, status, nis, dof, forces, u, inp.steer, hitch_accel, diag, inp)
 
     # ----------------------------------------------------------------------------------------------
@@ -1144,37 +1098,40 @@ class HitchObserver:
             wc.min_outward_rate, use, tuple(kappa_rate) if use else _ZERO5, c.slip_trend_horizon,
             c.slip_trend_min_rate)
 
+    def _warning_predictor(self, horizon: float) -> float:
+        """The warning's time-to-limit prediction for the step being output (see
+        :meth:`_predict_time_to_limit`): current steer, speed, braking deceleration, loads and
+        filtered slips, with the slip trend when a slip is falling faster than its threshold."""
+        inp, u, kf, kr, mu = self._predictor_args
+        c = self.config
+        trend = kr if (c.slip_trend_horizon > 0.0 and min(kr) < -c.slip_trend_min_rate) else None
+        return self._predict_time_to_limit(horizon, inp.steer, u, min(inp.ax_filtered, 0.0), inp.ax_filtered,
+                                           inp.ay_filtered, kf, mu, trend)
+
     def _make_output(self, t: float, status: int, nis: float, dof: int, forces: tuple, u: float,
                      steer: float, hitch_accel: float, diag: str,
                      inp: ConditionedInputs | None = None) -> ObserverOutput:
         wc = self.config.warning
-        if self.initialised and not (status & ObserverStatus.NOT_INITIALISED):
+        if self.initialised and not (status & _NOT_INITIALISED):
             v, r, q, g = self.x
             P = self.P
             gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
-            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & ObserverStatus.INTERNAL_ERROR)
+            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & _INTERNAL_ERROR)
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
-                cfg = self.config
-                kr = self._kappa_rate
-                trend = kr if (cfg.slip_trend_horizon > 0.0 and min(kr) < -cfg.slip_trend_min_rate) else None
-
-                def predictor(horizon: float, _inp=inp, _kf=self._kappa_f, _mu=self.friction, _u=u,
-                              _kr=trend) -> float:
-                    return self._predict_time_to_limit(horizon, _inp.steer, _u, min(_inp.ax_filtered, 0.0),
-                                                       _inp.ax_filtered, _inp.ay_filtered, _kf, _mu, _kr)
+                # Called by the warning only while the trajectory diverges.
+                self._predictor_args = (inp, u, self._kappa_f, self._kappa_rate, self.friction)
+                predictor = self._warning_predictor
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
             if not self.warning.armed:
-                status |= ObserverStatus.WARNING_DISARMED
+                status |= _WARNING_DISARMED
             ttl = self.warning.time_to_limit
         else:
             v = r = q = g = gstd = qstd = _nan
             level = self.warning.level
             ttl = _inf
-        out = ObserverOutput(t=t, hitch_angle=g, hitch_rate=q, hitch_angle_std=gstd, hitch_rate_std=qstd,
-                             lateral_velocity=v, yaw_rate_est=r, hitch_accel=hitch_accel, speed=u,
-                             steer=steer, tire_forces=forces, nis=nis, nis_dof=dof, status=int(status),
-                             mode=self.mode, warning=level, time_to_limit=ttl, diagnostic=diag)
+        out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
+                             self.mode, level, ttl, diag)
         self._last_output = out
         return out
 

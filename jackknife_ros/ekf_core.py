@@ -487,3 +487,119 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, consts, delt
             return t
         u = max(umin, u + ax * h)
     return math.inf
+
+
+@njit
+def _axle_slip(wl: float, wr: float, vl: float, vr: float) -> float:
+    """Select-low slip of one axle from its wheel speeds and the wheels' ground speeds (nan: none)."""
+    k = math.nan
+    if math.isfinite(wl) and vl > 0.5:
+        k = (wl - vl) / vl
+    if math.isfinite(wr) and vr > 0.5:
+        kr = (wr - vr) / vr
+        if not kr >= k:      # also true while k is nan
+            k = kr
+    if math.isfinite(k):
+        k = -1.0 if k < -1.0 else (1.0 if k > 1.0 else k)
+    return k
+
+
+@njit
+def condition_wheels(w: tuple, r_turn: float, u_prev: float, dt: float, ax: float, state_q: float,
+                     state_gamma: float, ys: tuple, margin: float, max_rise: float, max_fall: float,
+                     slip_min_speed: float, use_trailer: bool) -> tuple:
+    """Forward speed and per-axle slips from the ten hub speeds ``w`` (m/s, nan = not usable).
+
+    The speed is the fastest tractor axle (both sides' mean, or one side corrected by the yaw rate
+    ``r_turn``), kept within what the accelerometer ``ax`` allows since ``u_prev`` (dead reckoning
+    when the wheels are slower: slipping); slips are select-low per axle (spec §2), the trailer's
+    corrected for the hitch angle and rate, one sensed axle of a tandem standing for both.
+
+    Returns ``(u, source, kappa (5, nan = unknown), n_tractor_axles_ok)`` with ``source`` 0: from the
+    wheels, 1: dead-reckoned from the previous speed, 2: no previous speed and no wheels (u_prev).
+    """
+    cand = math.nan
+    n_ok = 0
+    for i in range(3):
+        wl = w[2 * i]
+        wr = w[2 * i + 1]
+        y = ys[i]
+        if math.isfinite(wl) and math.isfinite(wr):
+            s = 0.5 * (wl + wr)
+        elif math.isfinite(wl):
+            s = wl + y * r_turn
+        elif math.isfinite(wr):
+            s = wr - y * r_turn
+        else:
+            continue
+        n_ok += 1
+        if not s <= cand:     # also true while cand is nan
+            cand = s
+    if math.isfinite(dt) and math.isfinite(u_prev):
+        if math.isfinite(ax):
+            lo = u_prev + (ax - margin) * dt
+            hi = u_prev + min(ax + margin, max_rise) * dt
+            dr = u_prev + ax * dt
+        else:
+            lo = u_prev - max_fall * dt
+            hi = u_prev + max_rise * dt
+            dr = u_prev
+        if math.isfinite(cand):
+            # Wheels slower than the accelerometer allows: they are slipping, dead-reckon instead.
+            u = dr if cand < lo else (hi if cand > hi else cand)
+            source = 0
+        else:
+            u = dr
+            source = 1
+    elif math.isfinite(cand):
+        u = cand
+        source = 0
+    else:
+        u = u_prev
+        source = 2
+    if math.isfinite(u) and u < 0.0:
+        u = 0.0
+    k0 = k1 = k2 = k3 = k4 = math.nan
+    if math.isfinite(u) and u >= slip_min_speed:
+        k0 = _axle_slip(w[0], w[1], u - ys[0] * r_turn, u + ys[0] * r_turn)
+        k1 = _axle_slip(w[2], w[3], u - ys[1] * r_turn, u + ys[1] * r_turn)
+        k2 = _axle_slip(w[4], w[5], u - ys[2] * r_turn, u + ys[2] * r_turn)
+        if use_trailer:
+            cg = math.cos(state_gamma) if math.isfinite(state_gamma) else 1.0
+            r2 = r_turn + (state_q if math.isfinite(state_q) else 0.0)
+            ut = u * cg
+            k3 = _axle_slip(w[6], w[7], ut - ys[3] * r2, ut + ys[3] * r2)
+            k4 = _axle_slip(w[8], w[9], ut - ys[4] * r2, ut + ys[4] * r2)
+    # Axles of a tandem share their ABS modulator: one sensed axle stands for both.
+    if not math.isfinite(k1):
+        k1 = k2
+    if not math.isfinite(k2):
+        k2 = k1
+    if not math.isfinite(k3):
+        k3 = k4
+    if not math.isfinite(k4):
+        k4 = k3
+    return u, source, (k0, k1, k2, k3, k4), n_ok
+
+
+@njit
+def filter_slips(kf: tuple, kfast: tuple, krate: tuple, kappa: tuple, dt: float, tau: float,
+                 tau_trend: float, trend: bool) -> tuple:
+    """First-order low-pass (time constant ``tau``, s) of the five axle slips for the warning's
+    prediction; with ``trend`` also the faster one (``tau_trend``) and the low-passed (same filter)
+    rate of that, 1/s. Returns ``(kf, kfast, krate)``."""
+    a = dt / (tau + dt)
+    kf = (kf[0] + a * (kappa[0] - kf[0]), kf[1] + a * (kappa[1] - kf[1]), kf[2] + a * (kappa[2] - kf[2]),
+          kf[3] + a * (kappa[3] - kf[3]), kf[4] + a * (kappa[4] - kf[4]))
+    if trend:
+        b = dt / (tau_trend + dt)
+        old = kfast
+        kfast = (old[0] + b * (kappa[0] - old[0]), old[1] + b * (kappa[1] - old[1]),
+                 old[2] + b * (kappa[2] - old[2]), old[3] + b * (kappa[3] - old[3]),
+                 old[4] + b * (kappa[4] - old[4]))
+        krate = (krate[0] + b * ((kfast[0] - old[0]) / dt - krate[0]),
+                 krate[1] + b * ((kfast[1] - old[1]) / dt - krate[1]),
+                 krate[2] + b * ((kfast[2] - old[2]) / dt - krate[2]),
+                 krate[3] + b * ((kfast[3] - old[3]) / dt - krate[3]),
+                 krate[4] + b * ((kfast[4] - old[4]) / dt - krate[4]))
+    return kf, kfast, krate
