@@ -66,12 +66,15 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
               plant_params: Mapping[str, Any] | None = None,
               brake_params: Mapping[str, Any] | None = None,
               observer_params: Mapping[str, Any] | None = None,
+              recorder_params: Mapping[str, Any] | None = None,
               context: Context | None = None, domain_id: int | None = None,
               timeout: float = 300.0) -> GraphResult:
     """Run ``scenario`` through the node graph in lockstep and return its outcome.
 
     :param observer: add ``ekf_observer`` (vehicle = the scenario's) and collect its warnings.
     :param record_to: add ``mcap_recorder`` writing this bag directory (must not exist).
+    :param recorder_params: extra ``mcap_recorder`` parameters (e.g. ``use_sim_time: True`` to log
+        in simulation time, so that ``bag_player``'s ``/clock`` replays simulation time).
     :param duration: s, 0 = the scenario's.
     :param context: an initialised rclpy Context to use (left initialised); ``None`` = a private
         one on ``domain_id``, shut down on return.
@@ -110,7 +113,8 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
             listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS)
         if record_to is not None:
             from jackknife_ros.mcap_recorder_node import McapRecorder
-            rec = McapRecorder(context=ctx, parameter_overrides=_params({'output': str(record_to)}))
+            rec = McapRecorder(context=ctx, parameter_overrides=_params(
+                {'output': str(record_to), **(recorder_params or {})}))
             nodes.append(rec)
         # Subscribers first so the plant's first messages find them; the plant waits start_delay.
         plant = TruckPlantNode(context=ctx, parameter_overrides=_params(pp))
