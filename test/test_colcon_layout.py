@@ -91,3 +91,94 @@ def test_setup_cfg_puts_scripts_in_lib_pkg():
     cfg.read(REPO / 'setup.cfg')
     assert cfg['develop']['script_dir'] == '$base/lib/jackknife_ros'
     assert cfg['install']['install_scripts'] == '$base/lib/jackknife_ros'
+
+
+# --------------------------------------------------------------------------------------------------
+# Every installed node executable starts, runs, and exits 0 on SIGINT.
+# --------------------------------------------------------------------------------------------------
+NODE_EXECUTABLES = ('truck_plant', 'brake_controller', 'ekf_observer', 'j1939_bridge',
+                    'mcap_recorder', 'bag_player')
+
+
+def _install_env(colcon_install: Path, domain: int) -> dict[str, str]:
+    prefix = colcon_install / 'jackknife_ros'
+    site = next(prefix.glob('lib/python3*/site-packages'))
+    return dict(os.environ, PYTHONPATH=str(site), AMENT_PREFIX_PATH=str(prefix),
+                ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def _small_bag(path: Path) -> Path:
+    """Two seconds of steady straight driving at 15 m/s as sensor topics (100 Hz)."""
+    import numpy as np
+
+    from jackknife_ros.replay import write_sensor_bag
+    from jackknife_ros.sensor_frame import SensorFrame
+    frames = [SensorFrame(t=k * 0.01, yaw_rate=0.0, lateral_accel=0.0, longitudinal_accel=0.0,
+                          imu_stamp=k * 0.01, handwheel_angle=0.0, steering_stamp=k * 0.01,
+                          wheel_speed=np.full(10, 15.0), wheel_speed_stamp=k * 0.01)
+              for k in range(200)]
+    return write_sensor_bag(path, frames)
+
+
+def _node_args(exe: str, tmp: Path) -> list[str]:
+    """``--ros-args`` each node needs to run on its own (no partner process, no real bus)."""
+    channel = f'layout-{exe}-{os.getpid()}'
+    return {
+        # realtime: free-running without a brake node (lockstep would wait for its answers)
+        'truck_plant': ['-p', 'timing_mode:=realtime', '-p', f'can_channel:={channel}'],
+        'brake_controller': ['-p', f'can_channel:={channel}'],
+        'ekf_observer': ['-p', 'trigger:=imu', '-p', 'vehicle:=half_gvw'],
+        'j1939_bridge': ['-p', f'can_channel:={channel}'],
+        'mcap_recorder': ['-p', f'output:={tmp / "rec"}'],
+        'bag_player': ['-p', f'bag:={_small_bag(tmp / "small.mcap")}', '-p', 'loop:=true'],
+    }[exe]
+
+
+@pytest.mark.slow
+def test_installed_python_is_the_install_trees(colcon_install, tmp_path):
+    """The node tests below run the installed code, not the editable install of the checkout."""
+    res = subprocess.run([sys.executable, '-c', 'import jackknife_ros, sim_nodes; '
+                          'print(jackknife_ros.__file__); print(sim_nodes.__file__)'],
+                         env=_install_env(colcon_install, 0), capture_output=True, text=True,
+                         cwd=tmp_path, check=True)
+    for line in res.stdout.split():
+        assert Path(line).is_relative_to(colcon_install), line
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('exe', NODE_EXECUTABLES)
+def test_installed_node_starts_and_exits_cleanly_on_sigint(colcon_install, ros_context, tmp_path, exe):
+    import signal
+    import time
+
+    from rclpy.node import Node
+
+    path = colcon_install / 'jackknife_ros' / 'lib' / 'jackknife_ros' / exe
+    env = _install_env(colcon_install, ros_context.get_domain_id())
+    proc = subprocess.Popen([str(path), '--ros-args', *_node_args(exe, tmp_path)], env=env, cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = Node('layout_probe', context=ros_context)
+    try:
+        # Running = the node is in the ROS graph (rclpy is up, so SIGINT is rclpy's to handle).
+        end = time.monotonic() + 30.0
+        while exe not in probe.get_node_names() and proc.poll() is None and time.monotonic() < end:
+            time.sleep(0.1)
+        assert proc.poll() is None, f'{exe} exited early ({proc.returncode}): {proc.communicate()[0][-3000:]}'
+        assert exe in probe.get_node_names(), f'{exe} never joined the graph'
+        time.sleep(2.0)
+        assert proc.poll() is None, f'{exe} died while running: {proc.communicate()[0][-3000:]}'
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=15)
+    finally:
+        probe.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out[-3000:]
+    assert 'Traceback' not in out, out[-3000:]
+    if exe == 'mcap_recorder':
+        # closed on the signal: a complete bag with rosbag2's metadata
+        from jackknife_ros.bag import BagReader
+        assert (tmp_path / 'rec' / 'metadata.yaml').is_file()
+        with BagReader(tmp_path / 'rec') as reader:
+            assert reader.recovery.complete
