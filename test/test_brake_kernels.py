@@ -25,7 +25,7 @@ from jackknife_ros.params import load_vehicle
 from jackknife_ros.paths import config_dir
 from sim_nodes.brake_system import BrakeActuation, BrakeSystem, load_brake_config
 from sim_nodes.brake_torque import PA_PER_PSI, BrakeTorqueBank
-from sim_nodes.pneumatics import ChamberBank, ModulatorMode
+from sim_nodes.pneumatics import HUB_POSITION, ChamberBank, ModulatorMode
 from sim_nodes.straight_stop import simulate_stop
 
 V = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
@@ -112,7 +112,6 @@ def test_non_finite_latch_speed_is_an_error_and_changes_nothing():
 def test_chamber_bank_matches_reference(name):
     cfg = load_brake_config(name)
     rng = np.random.default_rng(5)
-    from sim_nodes.pneumatics import HUB_POSITION
     bank = ChamberBank([cfg.chambers[p] for p in HUB_POSITION], cfg.limits.pushout, 1e-3)
     args = (bank._a_fill, bank._a_rise, bank._a_fall, bank._tau_fill, bank._tau_rise, bank.pushout, bank.dt)
     pc_ref = np.zeros(10)
