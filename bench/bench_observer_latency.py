@@ -170,8 +170,13 @@ class Harness:
         self.stats.receive(st.sec * _NS + st.nanosec, now)
 
 
-def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain: int) -> dict:
-    """One phase (``baseline`` / ``in_process`` / ``cross_process``); returns stats and CPU."""
+def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain: int,
+              observer_params: dict[str, str] | None = None) -> dict:
+    """One phase (``baseline`` / ``in_process`` / ``cross_process``); returns stats and CPU.
+
+    ``observer_params``: extra observer parameters (name → value as text, YAML-typed as on the
+    command line), e.g. ``{'rate': '10.0'}`` for a slower stale-input watchdog timer.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -189,14 +194,18 @@ def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain:
         obs = None
         if mode == 'in_process':
             from jackknife_ros.ekf_observer_node import EkfObserverNode
+            import yaml
+            extra = [Parameter(k, value=yaml.safe_load(v)) for k, v in (observer_params or {}).items()]
             obs = EkfObserverNode(context=ctx, parameter_overrides=[
-                Parameter('trigger', value='imu'), Parameter('vehicle', value=veh.name)])
+                Parameter('trigger', value='imu'), Parameter('vehicle', value=veh.name), *extra])
             nodes.insert(0, obs)
         elif mode == 'cross_process':
             env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                        ROS_AUTOMATIC_DISCOVERY_RANGE=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST'))
             proc = subprocess.Popen([str(OBSERVER_EXE), '--ros-args', '-p', 'trigger:=imu',
-                                     '-p', f'vehicle:={veh.name}'], env=env,
+                                     '-p', f'vehicle:={veh.name}',
+                                     *[a for k, v in (observer_params or {}).items()
+                                       for a in ('-p', f'{k}:={v}')]], env=env,
                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         for n in nodes:
             ex.add_node(n)
@@ -272,7 +281,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--baseline-duration', type=float, default=None,
                     help='counted s of the DDS-hop baseline; default min(duration, 30)')
     ap.add_argument('--warmup', type=float, default=2.0, help='s not counted at the start of a phase')
+    ap.add_argument('--observer-param', action='append', default=[], metavar='NAME:=VALUE',
+                    help='extra ekf_observer parameter for both observer phases (repeatable)')
     args = ap.parse_args(argv)
+    extra: dict[str, str] = {}
+    for item in args.observer_param:
+        name, sep, value = item.partition(':=')
+        if not sep or not name:
+            ap.error(f'--observer-param wants NAME:=VALUE, got {item!r}')
+        extra[name] = value
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     # Fast DDS also allows 215..232 on Linux; the tests use 1..100.
     domain = 215 + os.getpid() % 18
@@ -280,13 +297,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{len(frames)} frames looped at {RATE:g} Hz; {args.duration:g} s per phase '
           f'(+{args.warmup:g} s warm-up); ROS_PYTHON_CHECK_FIELDS='
           f'{os.environ.get("ROS_PYTHON_CHECK_FIELDS", "unset")} (field checks cost CPU; unset in '
-          f'production)', flush=True)
+          f'production); observer parameters: trigger=imu {extra or ""}', flush=True)
     core = core_step(veh, frames)
     base_d = args.baseline_duration if args.baseline_duration is not None else min(args.duration, 30.0)
     phases = [run_phase(frames, veh, mode='baseline', duration=base_d, warmup=args.warmup, domain=domain)]
     for mode in ('in_process', 'cross_process'):
         phases.append(run_phase(frames, veh, mode=mode, duration=args.duration, warmup=args.warmup,
-                                domain=domain))
+                                domain=domain, observer_params=extra))
         print(f'  {mode} done', flush=True)
     names = {'baseline': 'DDS hop imu->sub, in-process (baseline)',
              'in_process': 'imu->warning, in-process',
