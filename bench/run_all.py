@@ -6,13 +6,15 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+#: Arguments for a `make bench` pass (the latency benchmark's own default is the issue's 10 minutes).
+ARGS = {'bench_observer_latency.py': ['--duration', '60']}
 
 
 def main() -> int:
     failed = []
     for script in sorted(HERE.glob('bench_*.py')):
         print(f'\n=== {script.name} ===', flush=True)
-        if subprocess.run([sys.executable, str(script)], cwd=HERE.parent).returncode != 0:
+        if subprocess.run([sys.executable, str(script), *ARGS.get(script.name, [])], cwd=HERE.parent).returncode != 0:
             failed.append(script.name)
     if failed:
         print(f'\nfailed: {", ".join(failed)}', file=sys.stderr)
