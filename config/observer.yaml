@@ -39,6 +39,17 @@ model:
   # Tire shape coefficients are re-evaluated only when the filtered ax or ay moved this much, m/s²
   # (≈ 0.3 % of an axle's load; far below the load model's own error). Speed only, not accuracy.
   load_refresh_accel_step: 0.05
+  # How the lateral tire curve scales with the assumed friction μ (friction_mu): p in
+  # F(α; μ) = (μ/0.95)·F(α·(0.95/μ)^p). Source (eq. 5.90): p = 0, the whole curve, cornering
+  # stiffness included, shrinks with μ. 1 is the Magic Formula's own friction scaling (peak ∝ μ,
+  # cornering stiffness kept), which is how measured truck tires behave on wet roads. Changed to 1
+  # on evidence from the plant brake-in-turn matrix (seeds 0-3; the plant's tire model is not fed
+  # to the observer, only the choice between the two textbook scalings was made on results): with
+  # p = 0 and μ 0.55 assumed, the tires had 58 % of their cornering stiffness on every road, the
+  # estimated hitch rate kept diverging after the truth bent back, and 4-7 ABS-on runs per seed
+  # whose truth stays inside the box raised CAUTION; with p = 1 (and the prediction's inflection
+  # test below) 0-2 do. Cost: on μ 0.3 with μ 0.55 assumed the peak force is overestimated.
+  friction_slip_exponent: 1.0
 
 ekf:
   # x0: source x0 = 0 (unchanged).
@@ -159,6 +170,13 @@ prediction:
   slip_trend_time_constant: 0.05
   slip_trend_horizon: 0.3
   slip_trend_min_rate: 0.5
+  # Inflection (not in the source's form, its idea): the predicted trajectory no longer counts as
+  # diverging once its |q| has fallen below this fraction of its predicted peak (0 disables): it
+  # is approaching a steady state. With the steer held that steady state can lie outside the box
+  # in a hard ABS stop in a curve, which a driver following the road never reaches (plant ABS-on
+  # μ 0.55 runs: prediction settling near 10° while the truth peaked at 6°). Jackknife predictions
+  # leave the box with |q| still growing, so lead times were unchanged.
+  inflection_fraction: 0.95
 
 warning:
   # Safe box on the hitch phase plane. Source: ±8°, ±8°/s ("arbitrary"); unchanged.
@@ -190,6 +208,11 @@ warning:
   # Stable steering responses also have outward q̇ briefly; the predicted time to limit rejects
   # them (no new alarm on the linear-range, dlc-curve, yard-turn or ABS-on runs, seeds 0-3).
   min_outward_accel_deg_s2: 5.0
+  # First-order low-pass (s) on the estimator's hitch acceleration q̇ for the divergence test (0:
+  # none). Not in the source. q̇ is a model output at the posterior and noisy with ABS or locked
+  # wheels; unfiltered, the test flickered and a μ 0.3 tractor-lock jackknife (seed 1) raised its
+  # CAUTION 0.46 s after the box exit instead of 0.18 s before. 0.05 s: 5 frames.
+  hitch_accel_time_constant: 0.05
   # 'model': the EKF integrates its own model forward (steer, speed trend and filtered slips held);
   # 'trend': constant-hitch-acceleration extrapolation (what the baselines use).
   prediction: model

@@ -147,6 +147,7 @@ class ObserverConfig:
     load_transfer: bool = True
     accel_filter_time_constant: float = 0.1
     load_refresh_accel_step: float = 0.05
+    friction_slip_exponent: float = 1.0
     # EKF
     initial_state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     initial_std: tuple[float, float, float, float] = (0.3, 0.03, 0.03, 0.05)
@@ -199,6 +200,7 @@ class ObserverConfig:
     slip_trend_time_constant: float = 0.05
     slip_trend_horizon: float = 0.3
     slip_trend_min_rate: float = 0.5
+    prediction_inflection_fraction: float = 0.95
     warning: WarningConfig = field(default_factory=WarningConfig)
     source: str = '<defaults>'
 
@@ -244,7 +246,8 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
     '': {'vehicle': ('vehicle', 'str'), 'friction_mu': ('friction', 'num')},
     'model': {'max_step': ('max_step', 'num'), 'load_transfer': ('load_transfer', 'bool'),
               'accel_filter_time_constant': ('accel_filter_time_constant', 'num'),
-              'load_refresh_accel_step': ('load_refresh_accel_step', 'num')},
+              'load_refresh_accel_step': ('load_refresh_accel_step', 'num'),
+              'friction_slip_exponent': ('friction_slip_exponent', 'num')},
     'ekf': {'initial_state': ('initial_state', 'vec4'), 'initial_std': ('initial_std', 'vec4'),
             'process_noise_density': ('process_noise_density', 'vec4'),
             'yaw_rate_std': ('yaw_rate_std', 'num'), 'lateral_accel_std': ('lateral_accel_std', 'num'),
@@ -277,7 +280,8 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
                    'slip_time_constant': ('slip_prediction_time_constant', 'num'),
                    'slip_trend_time_constant': ('slip_trend_time_constant', 'num'),
                    'slip_trend_horizon': ('slip_trend_horizon', 'num'),
-                   'slip_trend_min_rate': ('slip_trend_min_rate', 'num')},
+                   'slip_trend_min_rate': ('slip_trend_min_rate', 'num'),
+                   'inflection_fraction': ('prediction_inflection_fraction', 'num')},
 }
 
 
@@ -413,8 +417,10 @@ class TireCoefficientCache:
     uncertainty, and saves the numpy evaluation of the Magic-Formula cubics on most steps.
     """
 
-    def __init__(self, params: VehicleParams, accel_step: float, load_transfer: bool) -> None:
+    def __init__(self, params: VehicleParams, accel_step: float, load_transfer: bool,
+                 friction_slip_exponent: float = 0.0) -> None:
         self.params = params
+        self.friction_slip_exponent = friction_slip_exponent
         self.model = ObserverModel(params)
         self.accel_step = accel_step
         self.load_transfer = load_transfer
@@ -446,8 +452,15 @@ class TireCoefficientCache:
         if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
             self._refresh(ax, ay)
         k0, k1, k2, k3, k4 = kappa
+        ratio, slip_scale = self.friction_factors(mu)
         return core.compose_coefficients(self._base, float(k0), float(k1), float(k2), float(k3),
-                                         float(k4), mu / MU_REF)
+                                         float(k4), ratio, slip_scale)
+
+    def friction_factors(self, mu: float) -> tuple[float, float]:
+        """``(μ/μ_ref, (μ_ref/μ)^p)``: the force and slip-angle scale factors for friction ``mu``."""
+        ratio = mu / MU_REF
+        p = self.friction_slip_exponent
+        return ratio, (1.0 / ratio) ** p if p != 0.0 else 1.0
 
     def base(self, ax: float, ay: float) -> tuple:
         """Load-dependent coefficients (50) at the reference friction, no slip derating, in the
@@ -732,7 +745,8 @@ class HitchObserver:
         self.config.validate()
         c = self.config
         self.kernel = _Kernel(vehicle)
-        self.tires = TireCoefficientCache(vehicle, c.load_refresh_accel_step, c.load_transfer)
+        self.tires = TireCoefficientCache(vehicle, c.load_refresh_accel_step, c.load_transfer,
+                                          c.friction_slip_exponent)
         self.inputs = InputConditioner(vehicle, c)
         self.warning = JackknifeWarning(c.warning)
         self.friction = c.friction
@@ -905,7 +919,8 @@ class HitchObserver:
             k0, k1, k2, k3, k4 = inp.kappa
             x, P, nis_r, ok_r, nis_ay, ok_ay, pd, hitch_accel, forces = core.ekf_step(
                 self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
-                self.friction / MU_REF, dt, delta, u, self._consts, use_r, inp.yaw_rate, use_ay,
+                *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
+                inp.yaw_rate, use_ay,
                 inp.lateral_accel)
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
@@ -1093,10 +1108,11 @@ class HitchObserver:
         wc = c.warning
         use = kappa_rate is not None
         return core.predict_time_to_limit(
-            self.x, self.tires.base(ax_f, ay_f), tuple(kappa), mu / MU_REF, self._consts, delta, u, ax,
+            self.x, self.tires.base(ax_f, ay_f), tuple(kappa), *self.tires.friction_factors(mu), self._consts,
+            delta, u, ax,
             wc.hitch_angle_limit, wc.hitch_rate_limit, c.prediction_step, horizon, c.kinematic_speed_enter,
             wc.min_outward_rate, use, tuple(kappa_rate) if use else _ZERO5, c.slip_trend_horizon,
-            c.slip_trend_min_rate)
+            c.slip_trend_min_rate, c.prediction_inflection_fraction)
 
     def _warning_predictor(self, horizon: float) -> float:
         """The warning's time-to-limit prediction for the step being output (see

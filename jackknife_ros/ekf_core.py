@@ -53,20 +53,24 @@ def slip_derating(kappa: float) -> float:
 
 @njit
 def compose_coefficients(base: tuple, k0: float, k1: float, k2: float, k3: float, k4: float,
-                         ratio: float) -> tuple:
+                         ratio: float, slip_scale: float) -> tuple:
     """Coefficient tuple ``G`` from the load-dependent ``base`` (50, at the reference friction):
-    each axle's amplitudes scaled by its slip derating (slips ``k0…k4``) and the friction ratio."""
+    each axle's amplitudes scaled by its slip derating (slips ``k0…k4``) and the friction ratio
+    ``μ/μ_ref``; the slip-angle coefficients ``B`` and ``B(1−E)`` by ``slip_scale``
+    (``(μ_ref/μ)^p``, see ``friction_slip_exponent`` in ``observer.yaml``: 1 keeps the cornering
+    stiffness as μ changes, i.e. ``F(α; μ) = (μ/μ_ref)·F(α·μ_ref/μ)``)."""
     s0 = slip_derating(k0) * ratio
     s1 = slip_derating(k1) * ratio
     s2 = slip_derating(k2) * ratio
     s3 = slip_derating(k3) * ratio
     s4 = slip_derating(k4) * ratio
     b = base
-    return (b[0] * s0, b[1], b[2], b[3], b[4], b[5] * s0, b[6], b[7], b[8], b[9],
-            b[10] * s1, b[11], b[12], b[13], b[14], b[15] * s1, b[16], b[17], b[18], b[19],
-            b[20] * s2, b[21], b[22], b[23], b[24], b[25] * s2, b[26], b[27], b[28], b[29],
-            b[30] * s3, b[31], b[32], b[33], b[34], b[35] * s3, b[36], b[37], b[38], b[39],
-            b[40] * s4, b[41], b[42], b[43], b[44], b[45] * s4, b[46], b[47], b[48], b[49])
+    m = slip_scale
+    return (b[0] * s0, b[1] * m, b[2] * m, b[3], b[4], b[5] * s0, b[6] * m, b[7] * m, b[8], b[9],
+            b[10] * s1, b[11] * m, b[12] * m, b[13], b[14], b[15] * s1, b[16] * m, b[17] * m, b[18], b[19],
+            b[20] * s2, b[21] * m, b[22] * m, b[23], b[24], b[25] * s2, b[26] * m, b[27] * m, b[28], b[29],
+            b[30] * s3, b[31] * m, b[32] * m, b[33], b[34], b[35] * s3, b[36] * m, b[37] * m, b[38], b[39],
+            b[40] * s4, b[41] * m, b[42] * m, b[43], b[44], b[45] * s4, b[46] * m, b[47] * m, b[48], b[49])
 
 
 @njit
@@ -422,7 +426,8 @@ def _base_tuple(b) -> tuple:
 
 @njit
 def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: float, k4: float,
-             ratio: float, dt: float, delta: float, u: float, consts, use_r: bool, z_r: float,
+             ratio: float, slip_scale: float, dt: float, delta: float, u: float, consts, use_r: bool,
+             z_r: float,
              use_ay: bool, z_ay: float) -> tuple:
     """One EKF step fused: tire coefficients from the load-dependent ``base`` (50) and the slips
     ``k0…k4``, :func:`ekf_predict`, :func:`ekf_update`, the LDLᵀ check and
@@ -432,7 +437,7 @@ def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: floa
     ``(x, P, nis_r, ok_r, nis_ay, ok_ay, positive_definite, hitch_accel, forces)``.
     """
     geom, Pm, w, qc, max_step, R_r, R_ay, gate = _unpack_constants(consts)
-    G = compose_coefficients(_base_tuple(base), k0, k1, k2, k3, k4, ratio)
+    G = compose_coefficients(_base_tuple(base), k0, k1, k2, k3, k4, ratio, slip_scale)
     x0, P, xd, J, F, dF = ekf_predict(x, P, dt, max_step, delta, u, G, geom, Pm, w, qc)
     x, P, nis_r, ok_r, nis_ay, ok_ay = ekf_update(x0, P, xd, J, u, use_r, z_r, R_r, use_ay, z_ay, R_ay, gate)
     pd = ldl_positive(P)
@@ -441,10 +446,11 @@ def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: floa
 
 
 @njit
-def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, consts, delta: float, u: float,
+def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, slip_scale: float, consts,
+                          delta: float, u: float,
                           ax: float, gl: float, ql: float, h: float, horizon: float, umin: float,
                           q_slow: float, use_trend: bool, krate: tuple, t_trend: float,
-                          kmin: float) -> float:
+                          kmin: float, inflection: float) -> float:
     """Time (s) until the model, integrated forward from ``x`` in steps ``h`` with steer held and the
     speed following ``ax`` (not below ``umin``), leaves the box ``|γ| ≤ gl``, ``|q| ≤ ql``; ``inf``
     if not within ``horizon`` or once the predicted hitch rate has settled below ``q_slow``.
@@ -453,15 +459,21 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, consts, delt
     falling faster than ``kmin`` (1/s, rate ``krate``) are extrapolated along their trend for the
     first ``t_trend`` s (clipped at −1, lock) and the coefficients re-composed every step; the
     settling test waits until that stretch is over.
+
+    With ``inflection`` > 0 the prediction also ends (``inf``) once the predicted ``|q|`` has fallen
+    below ``inflection`` × its predicted peak: the trajectory has inflected, it approaches a steady
+    state instead of diverging (the held steer may put that steady state outside the box; a driver
+    who follows the road does not hold it).
     """
     geom, Pm, w, qc, max_step, R_r, R_ay, gate = _unpack_constants(consts)
     b = _base_tuple(base)
-    G = compose_coefficients(b, kap[0], kap[1], kap[2], kap[3], kap[4], ratio)
+    G = compose_coefficients(b, kap[0], kap[1], kap[2], kap[3], kap[4], ratio, slip_scale)
     v, r, q, g = x
     if abs(g) > gl or abs(q) > ql:
         return 0.0
     t = 0.0
     t_settle = t_trend if use_trend else 0.0
+    q_peak = abs(q)
     while t < horizon - 1e-9:
         q_old = q
         if use_trend and t < t_settle + 1e-9:
@@ -472,7 +484,7 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, consts, delt
             k3 = kap[3] + krate[3] * tau if krate[3] < -kmin else kap[3]
             k4 = kap[4] + krate[4] * tau if krate[4] < -kmin else kap[4]
             G = compose_coefficients(b, max(k0, -1.0), max(k1, -1.0), max(k2, -1.0), max(k3, -1.0),
-                                     max(k4, -1.0), ratio)
+                                     max(k4, -1.0), ratio, slip_scale)
         v, r, q, g = model_rk4(v, r, q, g, delta, u, G, geom, Pm, w, h)
         t += h
         if not (math.isfinite(g) and math.isfinite(q)):
@@ -485,6 +497,11 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, consts, delt
             return math.inf
         if abs(g) > gl or abs(q) > ql:
             return t
+        aq = abs(q)
+        if aq > q_peak:
+            q_peak = aq
+        elif t >= t_settle and aq < inflection * q_peak:
+            return math.inf
         u = max(umin, u + ax * h)
     return math.inf
 

@@ -24,6 +24,7 @@ from jackknife_ros.load_transfer import tire_loads
 from jackknife_ros.observer_model import ObserverModel
 from jackknife_ros.params import VehicleParams, remove_payload, PointMass
 from jackknife_ros.sensor_frame import SensorFrame
+from jackknife_ros.tire import MU_REF
 
 _RAD = math.pi / 180.0
 
@@ -333,8 +334,19 @@ class TruthRun:
     vehicle: VehicleParams
 
 
-def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1e-3) -> TruthRun:
-    """Integrate the scenario with fixed-step RK4 (inputs held over each step)."""
+def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1e-3,
+                   friction_slip_exponent: float | None = None) -> TruthRun:
+    """Integrate the scenario with fixed-step RK4 (inputs held over each step).
+
+    ``friction_slip_exponent`` p: how the lateral curve scales with the scenario's μ,
+    ``F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)`` (0: the source's eq. 5.90); ``None`` takes the
+    observer's default (:class:`~jackknife_ros.ekf.ObserverConfig`), so that the synthetic truth is the
+    observer's own model.
+    """
+    if friction_slip_exponent is None:
+        from jackknife_ros.ekf import ObserverConfig
+        friction_slip_exponent = ObserverConfig().friction_slip_exponent
+    slip_scale = (MU_REF / scn.mu) ** friction_slip_exponent
     n = int(round(scn.duration / dt)) + 1
     t = np.arange(n) * dt
     X = np.zeros((n, 4))
@@ -369,6 +381,8 @@ def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1
             x = np.array([lev * r, r, 0.0, g + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
         else:
             c = model.prepare(tire_loads(p, ax, ay_prev).side, kap, scn.mu)
+            if slip_scale != 1.0:
+                c = replace(c, B=tuple(b * slip_scale for b in c.B))
             xt = tuple(x)
 
             def f(xx: Sequence[float]) -> np.ndarray:

@@ -18,6 +18,7 @@ Definitions
     that starts from the steady articulation of a curve (``q ≈ 0`` or still returning, typical of
     Phase II braking at peak lateral acceleration) is outward in ``q̇`` 0.05–0.1 s before ``q``
     crosses ``min_outward_rate``; the time-to-limit test then decides, as for the rate branch.
+    ``q̇`` is low-passed with ``hitch_accel_time_constant`` for this test (estimators' q̇ is noisy).
 *time to limit* τ_L
     When the estimator can predict its own state (the EKF integrates its nonlinear model forward
     with the current steer and speed trend, the filtered wheel slips held or, for a wheel whose slip
@@ -25,6 +26,9 @@ Definitions
     until that trajectory leaves the box. Without a predictor (``prediction: trend``) it is the time
     until the constant-hitch-acceleration extrapolation ``γ + qτ + q̇τ²/2``, ``q + q̇τ`` leaves it.
     Only evaluated while diverging, so the (costly) model prediction runs only then.
+    A predicted trajectory whose ``|q|`` has inflected (fallen below ``prediction.inflection_fraction``
+    of its predicted peak) before leaving the box is approaching a steady state, not diverging:
+    τ_L = ∞ (the held steer is the prediction's assumption, not the driver's).
 
 Levels and rules
 ----------------
@@ -93,6 +97,7 @@ class WarningConfig:
     caution_release_time: float = 0.5
     min_outward_rate: float = 1.0 * _RAD
     min_outward_accel: float = 5.0 * _RAD
+    hitch_accel_time_constant: float = 0.05
     prediction: str = 'model'                     # 'model' (estimator's predictor) or 'trend'
     prediction_horizon: float = 2.5
     arm_speed: float = 5.0
@@ -225,6 +230,7 @@ class JackknifeWarning:
         self._caution_start = math.nan
         self._caution_false_since = math.nan
         self._last_t = math.nan
+        self._qd_f = math.nan            # low-passed hitch acceleration (divergence test)
 
     # ----------------------------------------------------------------------------------------------
     def update(self, t: float, hitch_angle: float, hitch_rate: float, hitch_accel: float, speed: float,
@@ -239,12 +245,22 @@ class JackknifeWarning:
         c = self.config
         if not (math.isfinite(t) and (math.isnan(self._last_t) or t >= self._last_t)):
             return self.level
+        prev_t = self._last_t
         self._last_t = t
         g, q, qd = hitch_angle, hitch_rate, hitch_accel
         if not (math.isfinite(g) and math.isfinite(q)):
             valid = False
         if not math.isfinite(qd):
             qd = 0.0
+        tau = c.hitch_accel_time_constant
+        if tau > 0.0:
+            # The estimators' q̇ is noisy (a model output at the posterior): filtered, the
+            # divergence test does not flicker on and off through the confirmation time.
+            if math.isnan(self._qd_f) or not math.isfinite(dt_prev := t - prev_t):
+                self._qd_f = qd
+            else:
+                self._qd_f += dt_prev / (tau + dt_prev) * (qd - self._qd_f)
+            qd = self._qd_f
 
         if math.isfinite(speed):
             if speed >= c.arm_speed:

@@ -500,3 +500,35 @@ def test_slip_trend_predicts_a_locking_drive_axle_before_it_locks():
     assert 0.0 < locking < 2.5
     drift = obs._predict_time_to_limit(*args, (0.0, -0.3, -0.3, 0.0, 0.0))
     assert drift == math.inf
+
+
+def test_prediction_inflection_rejects_a_settling_trajectory_outside_the_box():
+    # Mid-curve, the steer doubled and held: the model's hitch angle moves to a new steady state
+    # beyond the 8° box, its |q| peaking on the way (a stable, inflected response). With the
+    # inflection test that is no predicted box exit; without it (fraction 0) it is.
+    cfg = load_observer_config()
+    obs, outs = run(frames('steady_curve_70kph'), cfg)
+    o = outs[-1]
+    args = (2.5, 2.0 * o.steer, o.speed, 0.0, 0.0, o.speed * o.yaw_rate_est, (0.0,) * 5, obs.friction)
+    assert cfg.prediction_inflection_fraction > 0
+    assert obs._predict_time_to_limit(*args) == math.inf
+    obs.config = replace(cfg, prediction_inflection_fraction=0.0)
+    assert 0.5 < obs._predict_time_to_limit(*args) < 2.5
+
+
+@pytest.mark.parametrize('p, stiffness_ratio', [(1.0, 1.0), (0.0, 0.3 / 0.55)])
+def test_friction_slip_exponent_sets_how_the_tire_curve_scales_with_mu(p, stiffness_ratio):
+    # F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p): the peak force scales with μ either way; the cornering
+    # stiffness (small-α slope) is kept with p = 1 and scales with μ with p = 0 (eq. 5.90).
+    from jackknife_ros.ekf import TireCoefficientCache, _Kernel
+    p_ = vehicle()
+    cache = TireCoefficientCache(p_, 0.05, True, friction_slip_exponent=p)
+    K = _Kernel(p_)
+    u = 20.0
+
+    def steer_axle_force(delta: float, mu: float) -> float:
+        return K.forces(0.0, 0.0, 0.0, 0.0, delta, u, cache.coefficients(0.0, 0.0, (0.0,) * 5, mu))[0]
+    small = 1e-4
+    assert steer_axle_force(small, 0.3) / steer_axle_force(small, 0.55) == pytest.approx(stiffness_ratio, rel=1e-3)
+    peak = {mu: max(abs(steer_axle_force(a * DEG, mu)) for a in range(1, 40)) for mu in (0.3, 0.55)}
+    assert peak[0.3] / peak[0.55] == pytest.approx(0.3 / 0.55, rel=0.02)

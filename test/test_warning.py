@@ -312,3 +312,18 @@ def test_min_outward_accel_is_read_in_degrees():
     assert cfg.min_outward_accel == pytest.approx(10.0 * DEG)
     with pytest.raises(ConfigError, match='min_outward_accel_deg_s2'):
         warning_config_from_mapping({'min_outward_accel_deg_s2': -1.0})
+
+
+def test_hitch_accel_filter_keeps_a_noisy_outward_acceleration_diverging():
+    # γ = −5°, q still slightly inward, q̇ outward on average (−9°/s²) but alternating −20 / +2:
+    # filtered (default 0.05 s) the acceleration branch holds through the confirmation and CAUTION
+    # is raised; unfiltered it flickers every frame and never confirms.
+    n = 60
+    t = np.arange(n) * DT
+    g = np.full(n, -5.0 * DEG)
+    q = np.full(n, 0.2 * DEG)
+    qd = np.where(np.arange(n) % 2 == 0, -20.0, 2.0) * DEG
+    on = JackknifeWarning(WarningConfig(prediction='trend', caution_time_to_limit=2.5))
+    assert first(drive(on, t, g, q, qd), CAUTION, t) is not None
+    off = JackknifeWarning(WarningConfig(prediction='trend', caution_time_to_limit=2.5, hitch_accel_time_constant=0.0))
+    assert first(drive(off, t, g, q, qd), CAUTION, t) is None
