@@ -18,6 +18,8 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   the trailer ABS publishes them, else free rolling (flagged).
 * Tire loads: quasi-static pitch and roll transfer from the low-passed measured accelerations
   (:func:`jackknife_ros.load_transfer.tire_loads`) instead of the source's hand-tuned scale factors.
+  Friction scales the lateral curve as ``F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)``
+  (``friction_slip_exponent`` p; 1 = Magic-Formula scaling, 0 = the source's eq. 5.90).
 * Measurements: tractor yaw rate and lateral acceleration ``Ay = v̇ + u r``, processed one at a
   time (their cross-correlation in the source's R is 1 %, dropped), each gated on its normalised
   innovation squared (NIS) and applied with the Joseph form, evaluated as the rank-one product
@@ -35,8 +37,11 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   warning freezes once σ_γ exceeds half the box); with a wrong payload or μ as well, it can drift
   far from the truth until the 90° check re-initialises it.
 
-The model's hot path is written out in scalar Python here (``_Kernel``): with four states numpy's
-per-call overhead is larger than the arithmetic. ``test_ekf_model.py`` checks it against
+The numeric hot path (model, Jacobian, covariance propagation, Joseph updates, wheel-speed
+conditioning, the warning's forward prediction) is in :mod:`jackknife_ros.ekf_core` as flat scalar
+functions compiled with numba when available (``JACKKNIFE_NO_NUMBA=1`` runs the same functions
+interpreted, with identical outputs; ``test_ekf_core.py``); one compiled call does a whole
+predict-and-update step. ``test_ekf_model.py`` checks the kernels against
 :class:`~jackknife_ros.observer_model.ObserverModel` to rounding.
 """
 from __future__ import annotations
