@@ -135,7 +135,8 @@ _WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
 _TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
 _STANDSTILL = int(ObserverStatus.STANDSTILL)
 _GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
-_NAN10 = (math.nan,) * 10
+_NAN10_KERNEL = core.as_kernel_vector((math.nan,) * 10)
+_F64 = np.dtype(np.float64)
 
 
 # ==================================================================================================
@@ -610,19 +611,23 @@ class InputConditioner:
 
         # --- wheel speeds -> speed, slips ----------------------------------------------------------
         ws = g(frame, 'wheel_speed', None)
-        w = _NAN10
+        w = _NAN10_KERNEL
         if ws is not None and self._fresh(g(frame, 'wheel_speed_stamp', _nan), t):
-            try:
-                wl = [float(x) for x in ws]
-            except (TypeError, ValueError):
-                wl = []
-            if len(wl) == 10:
-                lim = c.wheel_speed_limit
-                w = tuple(x if 0.0 <= x <= lim else _nan for x in wl)   # nan/inf fail the range test
+            if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
+                # The SensorFrame layout: handed to the compiled kernel as is.
+                w = ws if core.HAVE_NUMBA else tuple(ws.tolist())
+            else:
+                try:
+                    wl = [float(x) for x in ws]
+                except (TypeError, ValueError):
+                    wl = []
+                if len(wl) == 10:
+                    w = np.array(wl) if core.HAVE_NUMBA else tuple(wl)
         r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
-        u, source, kap, n_ok = core.condition_wheels(
-            w, r_turn, self.speed, dt, ax, state_q, state_gamma, self._y, c.speed_accel_margin,
-            c.max_speed_rise, c.max_speed_fall, c.slip_min_speed, c.use_trailer_wheel_speeds)
+        u, source, kap, n_ok, w_max = core.condition_wheels(
+            w, c.wheel_speed_limit, r_turn, self.speed, dt, ax, state_q, state_gamma, self._y,
+            c.speed_accel_margin, c.max_speed_rise, c.max_speed_fall, c.slip_min_speed,
+            c.use_trailer_wheel_speeds)
         if source == 0:
             self.speed_time = t
         elif source == 1:
@@ -653,9 +658,8 @@ class InputConditioner:
 
         # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
         # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
-        # would then learn the real yaw rate). (max() skips nan only when nan is not first.)
-        valid_w = [x for x in w if x == x]
-        still = bool(valid_w) and max(valid_w) < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
+        # would then learn the real yaw rate). A nan w_max (no usable wheel) is not standstill.
+        still = w_max < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
         if still:
             if not _isfinite(self.standstill_since):
                 self.standstill_since = t

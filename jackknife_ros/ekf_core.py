@@ -522,19 +522,34 @@ def _axle_slip(wl: float, wr: float, vl: float, vr: float) -> float:
 
 
 @njit
-def condition_wheels(w: tuple, r_turn: float, u_prev: float, dt: float, ax: float, state_q: float,
-                     state_gamma: float, ys: tuple, margin: float, max_rise: float, max_fall: float,
-                     slip_min_speed: float, use_trailer: bool) -> tuple:
-    """Forward speed and per-axle slips from the ten hub speeds ``w`` (m/s, nan = not usable).
+def condition_wheels(w_raw, limit: float, r_turn: float, u_prev: float, dt: float, ax: float,
+                     state_q: float, state_gamma: float, ys: tuple, margin: float, max_rise: float,
+                     max_fall: float, slip_min_speed: float, use_trailer: bool) -> tuple:
+    """Forward speed and per-axle slips from the ten hub speeds ``w_raw`` (m/s; a tuple or float
+    array; values outside ``[0, limit]`` or not finite are not used).
 
     The speed is the fastest tractor axle (both sides' mean, or one side corrected by the yaw rate
     ``r_turn``), kept within what the accelerometer ``ax`` allows since ``u_prev`` (dead reckoning
     when the wheels are slower: slipping); slips are select-low per axle (spec §2), the trailer's
     corrected for the hitch angle and rate, one sensed axle of a tandem standing for both.
 
-    Returns ``(u, source, kappa (5, nan = unknown), n_tractor_axles_ok)`` with ``source`` 0: from the
-    wheels, 1: dead-reckoned from the previous speed, 2: no previous speed and no wheels (u_prev).
+    Returns ``(u, source, kappa (5, nan = unknown), n_tractor_axles_ok, w_max)`` with ``source`` 0:
+    from the wheels, 1: dead-reckoned from the previous speed, 2: no previous speed and no wheels
+    (u_prev); ``w_max`` the fastest usable hub speed (nan if none).
     """
+    w0, w1, w2, w3, w4, w5, w6, w7, w8, w9 = (w_raw[0], w_raw[1], w_raw[2], w_raw[3], w_raw[4], w_raw[5],
+                                              w_raw[6], w_raw[7], w_raw[8], w_raw[9])
+    # nan and inf fail the range test.
+    w = (w0 if 0.0 <= w0 <= limit else math.nan, w1 if 0.0 <= w1 <= limit else math.nan,
+         w2 if 0.0 <= w2 <= limit else math.nan, w3 if 0.0 <= w3 <= limit else math.nan,
+         w4 if 0.0 <= w4 <= limit else math.nan, w5 if 0.0 <= w5 <= limit else math.nan,
+         w6 if 0.0 <= w6 <= limit else math.nan, w7 if 0.0 <= w7 <= limit else math.nan,
+         w8 if 0.0 <= w8 <= limit else math.nan, w9 if 0.0 <= w9 <= limit else math.nan)
+    w_max = math.nan
+    for i in range(10):
+        if not w[i] <= w_max:      # also true while w_max is nan; false for a nan w[i] ...
+            if w[i] == w[i]:       # ... except against a nan w_max
+                w_max = w[i]
     cand = math.nan
     n_ok = 0
     for i in range(3):
@@ -596,7 +611,7 @@ def condition_wheels(w: tuple, r_turn: float, u_prev: float, dt: float, ax: floa
         k3 = k4
     if not math.isfinite(k4):
         k4 = k3
-    return u, source, (k0, k1, k2, k3, k4), n_ok
+    return u, source, (k0, k1, k2, k3, k4), n_ok, w_max
 
 
 @njit
