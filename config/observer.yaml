@@ -175,8 +175,11 @@ prediction:
   # is approaching a steady state. With the steer held that steady state can lie outside the box
   # in a hard ABS stop in a curve, which a driver following the road never reaches (plant ABS-on
   # μ 0.55 runs: prediction settling near 10° while the truth peaked at 6°). Jackknife predictions
-  # leave the box with |q| still growing, so lead times were unchanged.
-  inflection_fraction: 0.95
+  # leave the box with |q| still growing, so their lead times were unchanged. Chosen on seed 0:
+  # 0.85 and 0.95 both silence the ABS-on runs that stay inside the box; 0.85 keeps more CAUTION
+  # lead on the ABS-on μ 0.3 runs whose truth does leave it (8-18°). Seeds 1-3: 4 ABS-on
+  # inside-the-box runs alert with 0.85, 3 with 0.95, 16 with 0 and friction_slip_exponent 0.
+  inflection_fraction: 0.85
 
 warning:
   # Safe box on the hitch phase plane. Source: ±8°, ±8°/s ("arbitrary"); unchanged.

@@ -206,7 +206,7 @@ class ObserverConfig:
     slip_trend_time_constant: float = 0.05
     slip_trend_horizon: float = 0.3
     slip_trend_min_rate: float = 0.5
-    prediction_inflection_fraction: float = 0.95
+    prediction_inflection_fraction: float = 0.85
     warning: WarningConfig = field(default_factory=WarningConfig)
     source: str = '<defaults>'
 
