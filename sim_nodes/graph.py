@@ -95,8 +95,11 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
               **(brake_params or {})}
         brake = BrakeControllerNode(context=ctx, parameter_overrides=_params(bp))
         nodes.append(brake)
+        # In one process on one executor a brake answer can only be late because the machine is busy:
+        # wait for it (a timeout would hold the last torque and make the run depend on the load).
         pp = {'scenario': scenario, 'seed': seed, 'timing_mode': 'lockstep', 'can_interface': 'virtual',
-              'can_channel': channel, 'duration': float(duration), **(plant_params or {})}
+              'can_channel': channel, 'duration': float(duration), 'lockstep_timeout': 30.0,
+              **(plant_params or {})}
         warnings: list[WarningSample] = []
         obs = None
         if observer:
