@@ -181,6 +181,31 @@ prediction:
   # inside-the-box runs alert with 0.85, 3 with 0.95, 16 with 0 and friction_slip_exponent 0.
   inflection_fraction: 0.85
 
+observability:
+  # Low-observability regime (not in the source; issue #5). With every wheel locked (ABS off) the
+  # derated tires leave γ almost unobservable from yaw rate and Ay: the NIS stays small while the
+  # estimate follows the model's hitch acceleration, and on the detection study (seed 0) it ran to
+  # 50-90° on runs whose truth stayed within ±8° and raised a CAUTION/WARNING on that drift (7 of
+  # the 20 false alarms; every one after all axles locked, whereas every jackknife run's first
+  # alarm came while the drive axle slip was still ≈ -0.1, before the lock). So: while the
+  # low-passed slip magnitude (prediction.slip_time_constant) of EVERY axle is ≥ lock_slip_enter
+  # (until one falls below lock_slip_exit) the hitch-rate estimate decays to zero with
+  # hitch_rate_time_constant (s; "articulation held", a dead-reckoned model instead of the
+  # unobservable dynamic one), γ's variance grows with hitch_angle_noise_density (rad²/s; σ_γ
+  # reaches the 4° validity limit in ≈ 3 s), the output is flagged LOW_OBSERVABILITY and marked
+  # invalid, so the warning freezes (warning.py) instead of alarming or clearing on it. An axle
+  # whose slip is not measured (trailer without wheel speeds) never counts as locked. The same
+  # hold (without the extra variance) applies whenever σ_γ already exceeds half the box (estimate
+  # invalid anyway, e.g. ABS cycling below 9 m/s on μ 0.3), so that an unobserved estimate cannot
+  # integrate itself to 60°. Seed 0: false alarms 20 -> 13 of 60 stable runs, p95 hitch-angle
+  # RMS error while |γ| < 10° 26.1° -> 8.0°, jackknife early alarms 54/54 with unchanged lead.
+  # enabled: false restores the previous behaviour.
+  enabled: true
+  lock_slip_enter: 0.4
+  lock_slip_exit: 0.25
+  hitch_rate_time_constant: 0.1
+  hitch_angle_noise_density: 1.5e-3
+
 warning:
   # Safe box on the hitch phase plane. Source: ±8°, ±8°/s ("arbitrary"); unchanged.
   hitch_angle_limit_deg: 8.0

@@ -32,10 +32,15 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   (``max_hitch_angle``, 90°), a sustained high NIS (rejected measurements counted at the gate
   value, so sporadic outliers do not add up), or a run of consecutive steps each with a gated
   measurement re-initialise the filter with a diagnostic.
-* Known limit: with every wheel locked (ABS off) the tires' lateral forces are derated to ~18 %, so
-  γ barely affects yaw rate and ``Ay``: the estimate then follows the model and its σ grows (the
-  warning freezes once σ_γ exceeds half the box); with a wrong payload or μ as well, it can drift
-  far from the truth until the 90° check re-initialises it.
+* Low observability: with every wheel locked (ABS off) the tires' lateral forces are derated to
+  ~18 %, so γ barely affects yaw rate and ``Ay`` and the NIS cannot reveal a drift: left alone the
+  estimate followed the model (with a wrong payload or μ, to 50-90° on runs that stayed within 8°)
+  and the warning fired on it. While the low-passed slip of every axle is locked (``observability``
+  in ``observer.yaml``, hysteresis) the hitch rate is damped to zero ("articulation held"), γ's
+  variance grows, the output carries ``LOW_OBSERVABILITY`` and is marked invalid, so the warning
+  freezes. The same hold (no extra variance) applies whenever σ_γ already exceeds half the box.
+  Known limit: a jackknife that starts only after every axle has locked is not warned (in the
+  detection study every jackknife alarm came before the lock, with the drive slip ≈ −0.1).
 
 The numeric hot path (model, Jacobian, covariance propagation, Joseph updates, wheel-speed
 conditioning, the warning's forward prediction) is in :mod:`jackknife_ros.ekf_core` as flat scalar
@@ -112,6 +117,9 @@ class ObserverStatus(enum.IntFlag):
     COVARIANCE_CAPPED = enum.auto()       # a standard deviation reached its configured maximum
     WARNING_DISARMED = enum.auto()        # below the warning's arming speed
     INTERNAL_ERROR = enum.auto()          # an unexpected exception was caught (see diagnostic)
+    # Appended after INTERNAL_ERROR so that the values of the older bits do not change.
+    LOW_OBSERVABILITY = enum.auto()       # every measured axle locked/sliding: γ nearly unobservable,
+    #                                       hitch rate damped, estimate invalid (warning frozen)
 
 
 def status_names(status: int) -> tuple[str, ...]:
@@ -135,6 +143,7 @@ _WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
 _TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
 _STANDSTILL = int(ObserverStatus.STANDSTILL)
 _GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
+_LOW_OBSERVABILITY = int(ObserverStatus.LOW_OBSERVABILITY)
 _NAN10_KERNEL = core.as_kernel_vector((math.nan,) * 10)
 _F64 = np.dtype(np.float64)
 
@@ -207,6 +216,12 @@ class ObserverConfig:
     slip_trend_horizon: float = 0.3
     slip_trend_min_rate: float = 0.5
     prediction_inflection_fraction: float = 0.85
+    # low-observability regime (every measured axle locked)
+    low_observability: bool = True
+    lock_slip_enter: float = 0.4
+    lock_slip_exit: float = 0.25
+    low_observability_hitch_rate_time_constant: float = 0.1
+    low_observability_hitch_angle_noise_density: float = 1.5e-3
     warning: WarningConfig = field(default_factory=WarningConfig)
     source: str = '<defaults>'
 
@@ -240,6 +255,11 @@ class ObserverConfig:
             raise ConfigError(src, 'max_std', 'must be ≥ initial_std for every state')
         if self.kinematic_speed_exit <= self.kinematic_speed_enter:
             raise ConfigError(src, 'kinematic_speed_exit', 'must exceed kinematic_speed_enter (hysteresis)')
+        if not 0.0 < self.lock_slip_exit < self.lock_slip_enter <= 1.0:
+            raise ConfigError(src, 'lock_slip_exit', 'must satisfy 0 < lock_slip_exit < lock_slip_enter ≤ 1 '
+                              '(slip magnitudes, hysteresis)')
+        if not self.low_observability_hitch_rate_time_constant > 0:
+            raise ConfigError(src, 'low_observability_hitch_rate_time_constant', 'must be positive')
         if self.standstill_speed >= self.kinematic_speed_enter:
             raise ConfigError(src, 'standstill_speed', 'must be below kinematic_speed_enter')
         if self.max_step > self.max_gap:
@@ -288,6 +308,11 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
                    'slip_trend_horizon': ('slip_trend_horizon', 'num'),
                    'slip_trend_min_rate': ('slip_trend_min_rate', 'num'),
                    'inflection_fraction': ('prediction_inflection_fraction', 'num')},
+    'observability': {'enabled': ('low_observability', 'bool'),
+                      'lock_slip_enter': ('lock_slip_enter', 'num'),
+                      'lock_slip_exit': ('lock_slip_exit', 'num'),
+                      'hitch_rate_time_constant': ('low_observability_hitch_rate_time_constant', 'num'),
+                      'hitch_angle_noise_density': ('low_observability_hitch_angle_noise_density', 'num')},
 }
 
 
@@ -776,6 +801,10 @@ class HitchObserver:
                        and type(self)._model_eval is HitchObserver._model_eval and not c.pseudo_measurements)
         self._p0 = tuple(s * s for s in c.initial_std)
         self._pmax = tuple(s * s for s in c.max_std)
+        # The low-observability regime is a property of this tire model (derated locked tires); a
+        # subclass with its own model (the linear baseline) keeps its plain behaviour.
+        self._low_obs_capable = c.low_observability and type(self)._predict is HitchObserver._predict
+        self._invalid_hitch_var = (0.5 * c.warning.hitch_angle_limit) ** 2
         self.reset()
 
     # ----------------------------------------------------------------------------------------------
@@ -798,6 +827,7 @@ class HitchObserver:
         self._kappa_f = (0.0,) * 5
         self._kappa_rate = (0.0,) * 5
         self._kappa_fast = (0.0,) * 5
+        self.low_observability = False
         self._predictor_args: tuple = ()
         self._last_output: ObserverOutput | None = None
 
@@ -893,12 +923,22 @@ class HitchObserver:
             forces, hitch_accel = self._kinematic_step(inp, dt)
             self.mode = 'kinematic'
             nis, dof = _nan, 0
+            self.low_observability = False
         else:
             nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt)
             status |= st
             if why:
                 diag = f'divergence: {why}: re-initialised'
                 status |= _REINITIALISED | _DIVERGENCE
+            if self._low_obs_capable:
+                if self._low_observability_regime():
+                    status |= _LOW_OBSERVABILITY
+                    hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
+                elif self.P[9] > self._invalid_hitch_var:
+                    # The estimate is already flagged invalid (σ_γ beyond half the box, e.g. ABS
+                    # cycling at low speed): hold the articulation instead of letting the
+                    # unobserved model integrate it away.
+                    hitch_accel = self._damp_hitch_rate(dt, hitch_accel, False)
         return self._make_output(t, status, nis, dof, forces, u, inp.steer, hitch_accel, diag, inp)
 
     # ----------------------------------------------------------------------------------------------
@@ -1034,6 +1074,45 @@ class HitchObserver:
         return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
 
     # ----------------------------------------------------------------------------------------------
+    def _low_observability_regime(self) -> bool:
+        """True while every axle's low-passed slip magnitude is at least ``lock_slip_enter`` (until one
+        falls below ``lock_slip_exit``): all wheels locked, the rig sliding or ploughing.
+
+        Why: a locked tire's lateral force is derated to a small fraction and no longer follows the
+        slip angle the way the model's does, so γ hardly affects the measured yaw rate and ``Ay``;
+        the estimate then follows the model's (wrong) hitch acceleration and drifts while the NIS
+        stays small (no innovation tells). An axle whose slip is unknown (trailer without wheel
+        speeds: assumed free rolling, 0) never counts as locked, so the regime needs measured
+        evidence on every axle. No plant truth: only the conditioned wheel-speed slips.
+        """
+        c = self.config
+        k = self._kappa_f
+        m = min(abs(k[0]), abs(k[1]), abs(k[2]), abs(k[3]), abs(k[4]))
+        if self.low_observability:
+            self.low_observability = m >= c.lock_slip_exit
+        else:
+            self.low_observability = m >= c.lock_slip_enter
+        return self.low_observability
+
+    def _damp_hitch_rate(self, dt: float, hitch_accel: float, grow: bool) -> float:
+        """In the low-observability regime: decay the hitch-rate estimate toward zero with
+        ``low_observability_hitch_rate_time_constant`` (a dead-reckoned "articulation held" model
+        instead of the unobservable dynamic one), so that γ cannot run away on the model's hitch
+        acceleration; its variance grows with ``low_observability_hitch_angle_noise_density``
+        (rad²/s), which is honest about what is not known. Returns the hitch acceleration of the damped model (rad/s²)."""
+        if not (_isfinite(dt) and dt > 0):
+            return hitch_accel
+        v, r, q, g = self.x
+        s = _exp(-dt / self.config.low_observability_hitch_rate_time_constant)
+        self.x = (v, r, q * s, g)
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
+        # γ's variance grows as a random walk: after a few seconds σ_γ exceeds half the box and the
+        # estimate stays flagged invalid after the regime ends until measurements have pulled it in.
+        if grow:
+            p33 = min(p33 + self.config.low_observability_hitch_angle_noise_density * dt, self._pmax[3])
+        self.P = (p00, p01, p02 * s, p03, p11, p12 * s, p13, p22 * s * s, p23 * s, p33)
+        return -q * (1.0 - s) / dt
+
     def _kinematic_rates(self, g: float, r: float, u: float) -> tuple[float, float, float]:
         """Hitch rate of the no-slip rig and its partial derivatives by γ and r."""
         e, ft = self._e, self._ft
@@ -1141,7 +1220,9 @@ class HitchObserver:
             v, r, q, g = self.x
             P = self.P
             gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
-            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & _INTERNAL_ERROR)
+            # Low observability (every axle locked): the estimate rests on a held articulation, not
+            # on evidence; the warning freezes rather than alarm (or clear) on it.
+            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY))
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
                 # Called by the warning only while the trajectory diverges.
