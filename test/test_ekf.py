@@ -532,3 +532,72 @@ def test_friction_slip_exponent_sets_how_the_tire_curve_scales_with_mu(p, stiffn
     assert steer_axle_force(small, 0.3) / steer_axle_force(small, 0.55) == pytest.approx(stiffness_ratio, rel=1e-3)
     peak = {mu: max(abs(steer_axle_force(a * DEG, mu)) for a in range(1, 40)) for mu in (0.3, 0.55)}
     assert peak[0.3] / peak[0.55] == pytest.approx(0.3 / 0.55, rel=0.02)
+
+
+# ==================================================================================================
+# low-observability regime (every axle locked)
+# ==================================================================================================
+def _all_locked_frames(lock_at: float = 3.0):
+    """A steady curve at 60 km/h, then every axle (trailer included) locks at ``lock_at``: the truth
+    is the observer's own model, so only the regime logic is under test."""
+    p = vehicle()
+    scn = ev.SyntheticScenario(
+        'all_locked', 7.0, 60 / 3.6, steer=lambda t: 0.02 * min(1.0, t / 1.0),
+        accel=lambda t: -2.0 if t >= lock_at else 0.0,
+        kappa=lambda t: (-1.0,) * 5 if t >= lock_at else (0.0,) * 5, mu=0.55, stable=True)
+    tr = ev.simulate_truth(scn, p)
+    return tr, ev.make_frames(tr, ev.SensorNoise(seed=3))
+
+
+def test_all_axles_locked_is_flagged_and_freezes_the_warning():
+    tr, fr = _all_locked_frames()
+    obs, outs = run(fr)
+    t = np.array([o.t for o in outs])
+    low = np.array([bool(o.status & S.LOW_OBSERVABILITY) for o in outs])
+    assert not low[t < 3.0].any()
+    # Entered once the low-passed slips (0.15 s) pass lock_slip_enter, and held to the end.
+    assert low[(t > 3.5) & (t < 6.5) & np.array([o.mode == 'dynamic' for o in outs])].all()
+    i0 = int(np.argmax(low))
+    assert 3.0 < t[i0] < 3.5
+    lv = {int(o.warning) for o in outs[i0:] if o.mode == 'dynamic'}
+    assert lv == {int(outs[i0].warning)}, 'warning level must be frozen while unobservable'
+    # The hitch rate decays (time constant 0.1 s) and the articulation is held, σ_γ grows.
+    late = [o for o in outs if 4.0 < o.t < 6.0 and o.mode == 'dynamic']
+    assert max(abs(o.hitch_rate) for o in late) < math.radians(1.0)
+    assert max(abs(o.hitch_angle - outs[i0].hitch_angle) for o in late) < math.radians(2.0)
+    assert late[-1].hitch_angle_std > outs[i0].hitch_angle_std
+
+
+def test_low_observability_off_restores_the_plain_filter():
+    tr, fr = _all_locked_frames()
+    cfg = replace(load_observer_config(), low_observability=False)
+    _, outs = run(fr, cfg)
+    assert not any(o.status & S.LOW_OBSERVABILITY for o in outs)
+
+
+def test_unmeasured_trailer_slip_never_counts_as_locked():
+    tr, fr = _all_locked_frames()
+    for f in fr:
+        f.wheel_speed = np.where(np.arange(10) >= 6, np.nan, f.wheel_speed)
+    _, outs = run(fr)
+    assert any(o.status & S.TRAILER_SLIP_UNKNOWN for o in outs)
+    assert not any(o.status & S.LOW_OBSERVABILITY for o in outs)
+
+
+@pytest.mark.parametrize('name', ['brake_in_turn_abs_mu055', 'locked_drive_jackknife_mu03'])
+def test_abs_cycling_or_a_locked_drive_axle_alone_is_not_low_observability(name):
+    """ABS slip cycles, or the drive axle locking while the trailer rolls (the tractor jackknife
+    the warning exists for), leave γ observable: no flag, the warning stays live."""
+    _, outs = run(frames(name))
+    assert not any(o.status & S.LOW_OBSERVABILITY for o in outs)
+
+
+@pytest.mark.parametrize('text', ['observability:\n  lock_slip_enter: 0.3\n  lock_slip_exit: 0.3\n',
+                                  'observability:\n  lock_slip_enter: 1.5\n',
+                                  'observability:\n  hitch_rate_time_constant: 0\n'])
+def test_low_observability_config_is_checked(text):
+    import yaml
+    from jackknife_ros.ekf import observer_config_from_mapping
+    with pytest.raises(ConfigError) as ei:
+        observer_config_from_mapping(yaml.safe_load(text), 'x.yaml')
+    assert 'observability.' in str(ei.value)
