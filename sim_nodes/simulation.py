@@ -394,7 +394,9 @@ def summarise(res: SimResult) -> dict[str, Any]:
     instability = 'none'
     if outcome != 'stable':
         instability = 'tractor_jackknife' if -np.nanmin(g_turn) >= np.nanmax(g_turn) else 'trailer_swing'
-    elif max_off > limit and np.nanmax(s['lane_offset'] * -turn_sign) > limit:
+    elif np.nanmax(s['lane_offset'] * -turn_sign) > sc.road.lane_width / 2:
+        # Plough-out: the tractor fails to follow the curve and its centre leaves the lane on the
+        # outside. Wheels merely crossing the edge line (a lane-keeping error) are `lane_excursion`.
         instability = 'plough_out'
     return {
         'scenario': sc.name, 'seed': res.seed, 'vehicle': res.vehicle.name, 'brakes': sc.brakes,
