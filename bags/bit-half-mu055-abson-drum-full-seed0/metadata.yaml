@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 5797965439
+    nanoseconds: 6074660933
   starting_time:
-    nanoseconds_since_epoch: 1797364887579427199
+    nanoseconds_since_epoch: 1797365719538803890
   message_count: 7808
   topics_with_message_count:
     - topic_metadata:
@@ -249,9 +249,9 @@ rosbag2_bagfile_information:
   files:
     - path: bit-half-mu055-abson-drum-full-seed0_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797364887579427199
+        nanoseconds_since_epoch: 1797365719538803890
       duration:
-        nanoseconds: 5797965439
+        nanoseconds: 6074660933
       message_count: 7808
   custom_data: ~
   ros_distro: jazzy
