@@ -237,11 +237,19 @@ def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:
     out = []
     for combo in itertools.product(*[list(axes[a].items()) for a in names]):
         d = copy.deepcopy(dict(m['base']))
-        labels = {}
+        labels, texts = {}, {}
         for axis, (label, sets) in zip(names, combo):
             labels[axis] = label
-            for k, v in (sets or {}).items():
+            sets = dict(sets or {})
+            # `text`: how this axis value reads in the matrix's description template.
+            texts[axis] = str(sets.pop('text', label))
+            for k, v in sets.items():
                 _set_dotted(d, k, v)
+        if m.get('description'):
+            try:
+                d['description'] = str(m['description']).format(**texts)
+            except KeyError as exc:
+                raise ConfigError(src, 'matrix.description', f'names an unknown axis {exc}') from None
         for i, ov in enumerate(m.get('overrides', []) or []):
             ov = _check(src, f'matrix.overrides[{i}]', ov, {'when', 'set'}, {'when', 'set'})
             if all(labels.get(a) == v for a, v in ov['when'].items()):

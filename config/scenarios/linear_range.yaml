@@ -1,6 +1,7 @@
 # Linear-range steering checks at 60 km/h on a dry road (spec section 9); open-loop road-wheel steer.
 matrices:
   - template: step-{amp}deg
+    description: '{amp} deg road-wheel steer step at 60 km/h, brakes off, dry road'
     base:
       vehicle: half_gvw
       road: {segments: [{length: 600.0}], mu: 0.9, lane_width: 50.0}

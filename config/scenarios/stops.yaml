@@ -1,6 +1,7 @@
 # Straight-line stops from 60 km/h on a dry road (mu 0.9), full treadle at t = 1 s, air-drum brakes.
 matrices:
   - template: stop60-{load}-{abs}
+    description: 'straight-line full-treadle stop from 60 km/h on a dry road, {load}, {abs}'
     base:
       road: {segments: [{length: 600.0}], mu: 0.9, lane_width: 3.66}
       speed_kph: 60.0
@@ -10,8 +11,8 @@ matrices:
       duration: 12.0
     axes:
       load:
-        empty: {vehicle: empty}
-        half: {vehicle: half_gvw}
+        empty: {vehicle: empty, text: empty trailer}
+        half: {vehicle: half_gvw, text: half-GVW trailer}
       abs:
-        abson: {abs: {tractor: 'on', trailer: 'on'}}
-        absoff: {abs: {tractor: 'off', trailer: 'off'}}
+        abson: {abs: {tractor: 'on', trailer: 'on'}, text: both ABS on}
+        absoff: {abs: {tractor: 'off', trailer: 'off'}, text: both ABS off}
