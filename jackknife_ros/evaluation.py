@@ -20,6 +20,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
+from jackknife_ros.jsonable import jsonable
 from jackknife_ros.load_transfer import tire_loads
 from jackknife_ros.observer_model import ObserverModel
 from jackknife_ros.params import VehicleParams, remove_payload, PointMass
@@ -237,24 +238,6 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     return result
 
 
-def _json_safe(obj: Any) -> Any:
-    """Plain Python types only; non-finite floats become ``None`` (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
-
-
 def observer_block(frames: Sequence[SensorFrame], t: Sequence[float], hitch_angle: Sequence[float],
                    hitch_rate: Sequence[float], vehicle: VehicleParams, config: Any = None, *,
                    truth_speed: Sequence[float] | None = None, stable: bool | None = None,
@@ -276,7 +259,7 @@ def observer_block(frames: Sequence[SensorFrame], t: Sequence[float], hitch_angl
     res['observer_vehicle'] = vehicle.name
     res['observer_config'] = cfg.source
     res['observer_friction'] = friction if friction is not None else cfg.friction
-    return _json_safe(res)
+    return jsonable(res)
 
 
 # ==================================================================================================

@@ -12,7 +12,7 @@ import json
 import sys
 from typing import Any, Sequence
 
-import numpy as np
+from jackknife_ros.jsonable import jsonable
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES = (
@@ -28,23 +28,6 @@ COMMAND_MODULES = (
 
 class CommandError(Exception):
     """A user-facing failure: printed as one line (or a JSON ``error``), exit status 2."""
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if np.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def _print_text(result: dict[str, Any], indent: int = 0) -> None:
@@ -90,12 +73,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if result is None:
         return 0
     if getattr(args, 'json', False):
-        print(json.dumps(_jsonable(result)))
+        print(json.dumps(jsonable(result)))
     elif getattr(args, 'text', None) is not None:
         # A subcommand may render its own table for people; --json stays the scripting interface.
         print(args.text(result))
     else:
-        _print_text(_jsonable(result))
+        _print_text(jsonable(result))
     return 0
 
 
