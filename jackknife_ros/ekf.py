@@ -63,12 +63,11 @@ from jackknife_ros import ekf_core as core
 from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.load_transfer import tire_loads
 from jackknife_ros.observer_model import ObserverModel
-from jackknife_ros.params import ConfigError, VehicleParams
+from jackknife_ros.params import ConfigError, VehicleParams, read_config_yaml
 from jackknife_ros.paths import resolve_config
 from jackknife_ros.sensor_frame import SensorFrame
 from jackknife_ros.tire import DERATE_C1, DERATE_C2, DERATE_C3, MU_REF
 from jackknife_ros.warning import JackknifeWarning, WarningConfig, WarningLevel, warning_config_from_mapping
-from jackknife_ros.yamlio import YamlError, read_yaml
 
 _atan = math.atan
 _sin = math.sin
@@ -388,12 +387,8 @@ _YAML_KEY_OF_FIELD: dict[str, str] = {
 def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:
     """Load ``config/observer.yaml`` (or a given file); errors name the file, key and problem."""
     p = resolve_config(path)
-    src = str(p)
-    try:
-        data = read_yaml(p)
-    except YamlError as exc:
-        raise ConfigError(src, '<file>', str(exc).split(': ', 1)[-1]) from None
-    return observer_config_from_mapping(data if data is not None else {}, src)
+    data = read_config_yaml(p)
+    return observer_config_from_mapping(data if data is not None else {}, str(p))
 
 
 # ==================================================================================================

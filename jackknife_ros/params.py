@@ -358,14 +358,20 @@ def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) ->
     return remove_payload(base, payload, name=name, cg_trailer_height=cg_h, source=src)
 
 
+def read_config_yaml(path: str | Path) -> Any:
+    """Parsed YAML of a configuration file; a read or parse failure is a :class:`ConfigError`
+    naming the file (every config loader of the project reads through here)."""
+    try:
+        return read_yaml(path)
+    except YamlError as exc:
+        raise ConfigError(str(path), '<file>', str(exc).split(': ', 1)[-1]) from None
+
+
 def _load(path: Path, depth: int = 0) -> VehicleParams:
     src = str(path)
     if depth > 4:
         raise ConfigError(src, 'derive_from', 'derivation chain too deep (a cycle?)')
-    try:
-        data = read_yaml(path)
-    except YamlError as exc:
-        raise ConfigError(src, '<file>', str(exc).split(': ', 1)[1]) from None
+    data = read_config_yaml(path)
     if not isinstance(data, Mapping):
         raise ConfigError(src, '<root>', 'must be a mapping of parameter names to values')
     if 'derive_from' in data:

@@ -25,9 +25,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from jackknife_ros.jit import njit
-from jackknife_ros.params import ConfigError, VehicleParams, _check_keys, _mapping, _number
+from jackknife_ros.params import ConfigError, VehicleParams, _check_keys, _mapping, _number, read_config_yaml
 from jackknife_ros.paths import config_dir
-from jackknife_ros.yamlio import YamlError, read_yaml
 from sim_nodes.abs_controller import (ABS_MODES, TRACTOR_4S4M, TRAILER_2S2M, AbsController,
                                       AbsParams, FaultRecord)
 from sim_nodes.brake_torque import (MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank,
@@ -271,10 +270,7 @@ def parse_brake_config(data: Any, src: str, configuration: str) -> BrakeConfig:
 
 def read_brakes_file(path: str | Path) -> Any:
     """Parsed YAML of a brakes file; a read or parse failure is a :class:`ConfigError`."""
-    try:
-        return read_yaml(path)
-    except YamlError as exc:
-        raise ConfigError(str(path), '<file>', str(exc).split(': ', 1)[1]) from None
+    return read_config_yaml(path)
 
 
 def load_brake_config(name_or_path: str | Path, configuration: str | None = None) -> BrakeConfig:

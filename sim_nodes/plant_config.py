@@ -5,9 +5,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
-from jackknife_ros.params import ConfigError
+from jackknife_ros.params import ConfigError, read_config_yaml
 from jackknife_ros.paths import resolve_config
-from jackknife_ros.yamlio import YamlError, read_yaml
 
 
 @dataclass(frozen=True)
@@ -39,12 +38,7 @@ class PlantConfig:
 def load_plant_config(path: str | Path = 'plant') -> PlantConfig:
     """Load ``config/plant.yaml`` (or a given file); unknown keys and bad values are errors."""
     p = resolve_config(path)
-    src = str(p)
-    try:
-        data = read_yaml(p)
-    except YamlError as exc:
-        raise ConfigError(src, '<file>', str(exc).split(': ', 1)[1]) from None
-    return plant_config_from_dict(data, src)
+    return plant_config_from_dict(read_config_yaml(p), str(p))
 
 
 def plant_config_from_dict(data: Mapping[str, Any] | None, src: str = '<dict>') -> PlantConfig:

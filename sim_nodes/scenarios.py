@@ -14,9 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from jackknife_ros.params import ConfigError
+from jackknife_ros.params import ConfigError, _check_keys, read_config_yaml
 from jackknife_ros.paths import config_dir
-from jackknife_ros.yamlio import YamlError, read_yaml
 
 PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')
@@ -98,12 +97,7 @@ def _num(src: str, where: str, v: Any, positive: bool = True, allow_zero: bool =
 def _check(src: str, where: str, d: Any, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
     if not isinstance(d, Mapping):
         raise ConfigError(src, where, 'must be a mapping')
-    for k in d:
-        if k not in allowed:
-            raise ConfigError(src, f'{where}.{k}', f'unknown key (allowed: {", ".join(sorted(allowed))})')
-    for k in sorted(required):
-        if k not in d:
-            raise ConfigError(src, f'{where}.{k}', 'missing required key')
+    _check_keys(src, f'{where}.', d, allowed, required)
     return d
 
 
@@ -266,11 +260,7 @@ def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:
 
 def load_scenario_file(path: Path) -> list[Scenario]:
     src = str(path)
-    try:
-        data = read_yaml(path)
-    except YamlError as exc:
-        raise ConfigError(src, '<file>', str(exc).split(': ', 1)[1]) from None
-    data = _check(src, '<root>', data or {}, {'scenarios', 'matrices'})
+    data = _check(src, '<root>', read_config_yaml(path) or {}, {'scenarios', 'matrices'})
     raw: list[dict] = list(data.get('scenarios', []) or [])
     for m in data.get('matrices', []) or []:
         raw.extend(expand_matrix(m, src))
