@@ -241,7 +241,8 @@ class ScenarioRun:
         self._drive[2:6] = drive_per_hub
         plant.update_friction(driver.path_s + p.a)
         s_tr, e_tr = self.path.project(*plant.trailer_axle_position())
-        heading_error = _wrap(plant.yaw - self.path.point(driver.path_s)[2])
+        _, _, lane_heading, lane_k = self.path.point(driver.path_s)
+        heading_error = _wrap(plant.yaw - lane_heading)
         rec, hub = self.rec, self.hub
         rec['X'][k], rec['Y'][k], rec['yaw'][k] = plant.X, plant.Y, plant.yaw
         rec['hitch_angle'][k], rec['hitch_rate'][k] = plant.hitch_angle, plant.hitch_rate
@@ -283,7 +284,6 @@ class ScenarioRun:
         # steering test drives wherever its steer takes it.
         # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
         # plough-out (the rig going straight on), which the lane-excursion check reports instead.
-        lane_k = self.path.point(driver.path_s)[3]
         into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
         if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
             self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
