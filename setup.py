@@ -7,12 +7,12 @@ PACKAGE = 'jackknife_ros'
 
 # Node executables, installed to lib/jackknife_ros so that `ros2 run jackknife_ros <exe>` finds them.
 NODE_ENTRY_POINTS: list[str] = [
-    'ekf_observer = jackknife_ros.ekf_observer_node:main',
-    'j1939_bridge = jackknife_ros.j1939_bridge_node:main',
-    'mcap_recorder = jackknife_ros.mcap_recorder_node:main',
-    'bag_player = jackknife_ros.bag_player_node:main',
-    'truck_plant = sim_nodes.truck_plant_node:main',
-    'brake_controller = sim_nodes.brake_controller_node:main',
+    'ekf_observer = jackknife_ros.nodes.ekf_observer:main',
+    'j1939_bridge = jackknife_ros.nodes.j1939_bridge:main',
+    'mcap_recorder = jackknife_ros.nodes.mcap_recorder:main',
+    'bag_player = jackknife_ros.nodes.bag_player:main',
+    'truck_plant = sim_nodes.nodes.truck_plant:main',
+    'brake_controller = sim_nodes.nodes.brake_controller:main',
 ]
 
 setup(

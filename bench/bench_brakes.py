@@ -5,7 +5,7 @@ Cases, all measured in this run (ratios against the numpy reference's braking st
 * ``numpy reference`` — the per-step code as it was before the compiled kernels
   (test/_brake_reference.py: numpy on (10,) arrays), same ABS ECUs; the baseline.
 * ``compiled`` — :class:`BrakeSystem` as it is: the actuation's per-step arithmetic in the
-  numba kernels of sim_nodes/brake_torque.py and sim_nodes/pneumatics.py.
+  numba kernels of sim_nodes/brakes/torque.py and sim_nodes/brakes/pneumatics.py.
 * ``idle`` with and without the idle skip (before the first application, most of a scenario).
 * ``braking stop replay`` — a recorded wet-road ABS stop replayed step by step (wheel speeds of
   a real ABS stop): the steps that dominate a braked run. Its median is a step between ABS
@@ -33,11 +33,11 @@ sys.path.insert(0, str(HERE.parent / 'test'))
 
 from _timing import print_table, time_call  # noqa: E402
 
-from jackknife_ros.params import load_vehicle  # noqa: E402
-from jackknife_ros.paths import config_dir  # noqa: E402
-from sim_nodes.brake_system import BrakeSystem, load_brake_config  # noqa: E402
-from sim_nodes.brake_torque import PA_PER_PSI  # noqa: E402
-from sim_nodes.straight_stop import simulate_stop  # noqa: E402
+from jackknife_ros.common.paths import config_dir  # noqa: E402
+from jackknife_ros.vehicle.params import load_vehicle  # noqa: E402
+from sim_nodes.brakes.straight_stop import simulate_stop  # noqa: E402
+from sim_nodes.brakes.system import BrakeSystem, load_brake_config  # noqa: E402
+from sim_nodes.brakes.torque import PA_PER_PSI  # noqa: E402
 
 BASELINE = 'numpy reference, braking stop replay'
 

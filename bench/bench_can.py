@@ -16,8 +16,13 @@ import statistics
 import time
 from typing import Callable
 
-from jackknife_ros.j1939 import (
-    SA_TRACTOR_ABS, SA_TRAILER_ABS, J1939Decoder, J1939Encoder, ModulatorMode, load_database,
+from jackknife_ros.can.j1939 import (
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    J1939Decoder,
+    J1939Encoder,
+    ModulatorMode,
+    load_database,
 )
 
 PERIOD = 0.010  # s

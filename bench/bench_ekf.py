@@ -6,7 +6,7 @@ Cases, all measured in this run on the same recorded frames (synthetic truth, 10
   (the prediction runs while the trajectory diverges), median and p99;
 * the two baselines (kinematic observer, linear KF), same machinery;
 * **baseline** (issue 5): filterpy's ``ExtendedKalmanFilter`` on the same nonlinear model
-  (:class:`~jackknife_ros.observer_model.ObserverModel`, RK4, loads from load transfer) with
+  (:class:`~jackknife_ros.vehicle.observer_model.ObserverModel`, RK4, loads from load transfer) with
   forward-difference Jacobians of the dynamics and of the measurement function, no input
   validation, no gating, no warning — i.e. less work than the observer step;
 * a plain numpy EKF step with the analytic Jacobian (same model), to separate the cost of numpy
@@ -18,7 +18,6 @@ never asserted.
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -27,12 +26,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table, time_call  # noqa: E402
 
-from jackknife_ros import evaluation as ev  # noqa: E402
-from jackknife_ros.baselines import KinematicHitchObserver, LinearHitchKF  # noqa: E402
-from jackknife_ros.ekf import HitchObserver, load_observer_config  # noqa: E402
-from jackknife_ros.load_transfer import tire_loads  # noqa: E402
-from jackknife_ros.observer_model import ObserverModel  # noqa: E402
-from jackknife_ros.params import load_vehicle  # noqa: E402
+from jackknife_ros.evaluation import scoring as ev  # noqa: E402
+from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF  # noqa: E402
+from jackknife_ros.observer.ekf import HitchObserver, load_observer_config  # noqa: E402
+from jackknife_ros.vehicle.load_transfer import tire_loads  # noqa: E402
+from jackknife_ros.vehicle.observer_model import ObserverModel  # noqa: E402
+from jackknife_ros.vehicle.params import load_vehicle  # noqa: E402
 
 
 def stepper(est, frames):

@@ -52,8 +52,8 @@ _CLK_TCK = os.sysconf('SC_CLK_TCK')
 # ------------------------------------------------------------------------------------- inputs --
 def sensor_frames():
     """Periodic 100 Hz sensor frames of the sine manoeuvre (frame times relative to the loop)."""
-    from jackknife_ros import evaluation as ev
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.evaluation import scoring as ev
+    from jackknife_ros.vehicle.params import load_vehicle
     veh = load_vehicle('half_gvw')
     run = ev.simulate_truth(ev.scenario_library(veh)['sine_2deg_60kph'], veh)
     frames = [f for f in ev.make_frames(run) if 4.0 <= f.t < 12.0 - 1e-9]
@@ -193,8 +193,9 @@ def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain:
         nodes.append(h.node)
         obs = None
         if mode == 'in_process':
-            from jackknife_ros.ekf_observer_node import EkfObserverNode
             import yaml
+
+            from jackknife_ros.nodes.ekf_observer import EkfObserverNode
             extra = [Parameter(k, value=yaml.safe_load(v)) for k, v in (observer_params or {}).items()]
             obs = EkfObserverNode(context=ctx, parameter_overrides=[
                 Parameter('trigger', value='imu'), Parameter('vehicle', value=veh.name), *extra])
@@ -263,7 +264,7 @@ def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain:
 
 def core_step(veh, frames) -> dict[str, float]:
     """``HitchObserver.step`` alone on the same frames (µs)."""
-    from jackknife_ros.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
     obs = HitchObserver(veh, load_observer_config('observer'))
     state = {'k': 0}
 

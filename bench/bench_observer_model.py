@@ -1,7 +1,7 @@
 """Benchmark: one evaluation of the observer model f and of f + Jacobian.
 
 Baseline, measured in the same run: a straightforward numpy implementation of the same model
-(vectorised tire forces from jackknife_ros.tire, matrix solve) with a forward-difference Jacobian.
+(vectorised tire forces from jackknife_ros.vehicle.tire, matrix solve) with a forward-difference Jacobian.
 Target (issue 2): f + Jacobian ≤ 10 µs median for what the observer calls at 100 Hz.
 """
 from __future__ import annotations
@@ -15,11 +15,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table, time_call  # noqa: E402
 
-from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix  # noqa: E402
-from jackknife_ros.load_transfer import tire_loads  # noqa: E402
-from jackknife_ros.observer_model import ObserverModel  # noqa: E402
-from jackknife_ros.params import load_vehicle  # noqa: E402
-from jackknife_ros.tire import axle_lateral_force  # noqa: E402
+from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix  # noqa: E402
+from jackknife_ros.vehicle.load_transfer import tire_loads  # noqa: E402
+from jackknife_ros.vehicle.observer_model import ObserverModel  # noqa: E402
+from jackknife_ros.vehicle.params import load_vehicle  # noqa: E402
+from jackknife_ros.vehicle.tire import axle_lateral_force  # noqa: E402
 
 
 def numpy_baseline(p):

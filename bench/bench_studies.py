@@ -4,7 +4,7 @@ Baseline, measured in the same run: a few matrix scenarios simulated serially in
 (per-run wall time and real-time factor of one core). Then the whole brake-in-turn matrix through
 ``run_study`` with ``--jobs`` workers, figures included, and its speed-up over the serial estimate
 (48 × baseline per-run time). Optionally the detection study with ``--detection-runs`` Monte-Carlo
-runs (needs ``jackknife_ros.evaluation.observer_block``).
+runs (needs ``jackknife_ros.evaluation.scoring.observer_block``).
 
     .venv/bin/python bench/bench_studies.py [--jobs 2] [--out /tmp/bench-studies] [--detection-runs 0]
 

@@ -133,7 +133,7 @@ abs:
 
 # Longitudinal tire force coefficient mu_x(kappa) used by `jackknife stop` (and the plant):
 # Magic-Formula shape sin(C atan(B k - E (B k - atan B k))), normalised to peak 1, its B, C, E
-# solved from the three targets below (assumption: typical truck tire; see sim_nodes/longitudinal_tire.py).
+# solved from the three targets below (assumption: typical truck tire; see sim_nodes/plant/longitudinal_tire.py).
 longitudinal_tire:
   peak_slip: 0.16           # |kappa| at the peak (spec: near 15-20 %)
   sliding_ratio: 0.75       # mu_x at kappa = -1 (locked) / peak

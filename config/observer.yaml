@@ -13,7 +13,7 @@
 #   P0 = R, x0 = 0; zero pseudo-measurements of q and γ.
 # i.e. σ_Ay = 0.05, σ_r = 0.225 (deg/s), pseudo σ_q = σ_γ = 0.7115, Q std 5e-5 / 2.25e-4 per step.
 # Where a value below differs, the comment on it says why. The numbers quoted as evidence are from
-# the synthetic runs of jackknife_ros.evaluation.scenario_library (see test/test_ekf.py).
+# the synthetic runs of jackknife_ros.evaluation.scoring.scenario_library (see test/test_ekf.py).
 description: >-
   Hitch-angle EKF on the nonlinear 4-state observer model (Dunn 2003 Ch. 6) with phase-plane
   jackknife warning; source tuning as the starting point, changes explained per key.

@@ -18,7 +18,7 @@ Topics and layouts
     one joint ``handwheel``: ``position`` = steering-wheel angle, rad, left positive; ``velocity``
     and ``effort`` = ``nan`` (not measured).
 ``/vehicle/wheel_speeds`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS`
-    ten joints named by :data:`~jackknife_ros.sensor_frame.HUB_NAMES` (``L1 R1 … L5 R5``, axle 1
+    ten joints named by :data:`~jackknife_ros.observer.sensor_frame.HUB_NAMES` (``L1 R1 … L5 R5``, axle 1
     steer, 2–3 drive tandem, 4–5 trailer). ``velocity`` = hub *linear* speed ω·r_w in **m/s** (what
     an ABS reports, and what the observer uses; no rolling radius needed downstream — note this
     differs from the rad/s a revolute JointState usually carries). ``nan`` = no sensor on that hub,
@@ -59,17 +59,23 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
-from jackknife_ros.ekf import ObserverOutput
-from jackknife_ros.sensor_assembly import (ImuSample, Level, MessageError, SteeringSample,
-                                           WheelSpeedSample, assemble_frame, format_value,
-                                           split_frame)
-from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
-from jackknife_ros.warning import WarningLevel
+from jackknife_ros.observer.ekf import ObserverOutput
+from jackknife_ros.observer.sensor_assembly import (
+    ImuSample,
+    Level,
+    MessageError,
+    SteeringSample,
+    WheelSpeedSample,
+    assemble_frame,
+    format_value,
+    split_frame,
+)
+from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
+from jackknife_ros.observer.warning import WarningLevel
 
 __all__ = [
     'IMU_TOPIC', 'STEERING_TOPIC', 'WHEEL_SPEEDS_TOPIC', 'HITCH_TOPIC', 'WARNING_TOPIC',
@@ -168,7 +174,7 @@ def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME) -> Imu:
 
 def parse_imu(msg: Imu) -> ImuSample:
     """``/vehicle/imu`` → :class:`ImuSample` (non-finite values pass through as ``nan``/``inf``;
-    the observer and :class:`~jackknife_ros.sensor_assembly.InputMonitor` judge them)."""
+    the observer and :class:`~jackknife_ros.observer.sensor_assembly.InputMonitor` judge them)."""
     return ImuSample(from_time_msg(msg.header.stamp), float(msg.angular_velocity.z),
                      float(msg.linear_acceleration.y), float(msg.linear_acceleration.x))
 
@@ -355,7 +361,7 @@ def parse_warning(msg: DiagnosticArray) -> WarningReport:
 def diagnostic_status(name: str, level: Level | int, message: str,
                       values: Mapping[str, Any] = {}, hardware_id: str = '') -> DiagnosticStatus:
     """A ``DiagnosticStatus``; values are formatted with
-    :func:`~jackknife_ros.sensor_assembly.format_value` (SI numbers as text)."""
+    :func:`~jackknife_ros.observer.sensor_assembly.format_value` (SI numbers as text)."""
     return DiagnosticStatus(level=_LEVEL_BYTES[Level(int(level))], name=name, message=message,
                             hardware_id=hardware_id,
                             values=[KeyValue(key=str(k), value=format_value(v)) for k, v in values.items()])

@@ -22,7 +22,7 @@ Two ends of one 10 ms control period:
     :class:`BrakeReporter` makes the standard groups a real brake controller broadcasts (EBC1,
     HRW, EBC3, DM1, per-channel ABS status) on the brake system's clock.
 
-Bad input never raises and never becomes a number: the :class:`~jackknife_ros.j1939.J1939Decoder`
+Bad input never raises and never becomes a number: the :class:`~jackknife_ros.can.j1939.J1939Decoder`
 counts what it rejects (``health``), a value the bus marks "not available"/"error" is replaced by
 the last valid one (counted in ``held``) or, for wheel speeds whose frame has timed out (three
 missed cycles), by NaN, which the ABS treats as a lost sensor. Timeouts are reported by
@@ -44,11 +44,28 @@ from typing import Iterable, Sequence
 import can
 import numpy as np
 
-from jackknife_ros.j1939 import (BRAKE_SYSTEM_HUBS, N_HUBS, SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS,
-                                 AbsControllerMode, AppliedBrakes, BrakeDemand, DiagnosticLamps, Dm1, Dtc,
-                                 J1939Database, J1939Decoder, J1939Encoder, ModulatorCommand,
-                                 ModulatorMode, WheelSpeeds, load_database, xbr_checksum)
-from sim_nodes.pneumatics import ModulatorMode as ValveMode
+from jackknife_ros.can.j1939 import (
+    BRAKE_SYSTEM_HUBS,
+    N_HUBS,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    AbsControllerMode,
+    AppliedBrakes,
+    BrakeDemand,
+    DiagnosticLamps,
+    Dm1,
+    Dtc,
+    J1939Database,
+    J1939Decoder,
+    J1939Encoder,
+    ModulatorCommand,
+    ModulatorMode,
+    WheelSpeeds,
+    load_database,
+    xbr_checksum,
+)
+from sim_nodes.brakes.pneumatics import ModulatorMode as ValveMode
 
 #: Frames the plant sends every period (wheel speeds first, the demand, which triggers, last).
 PLANT_FRAMES = ('WheelSpeed1', 'WheelSpeed2', 'WheelSpeed3', 'BrakeDemand')
@@ -60,7 +77,7 @@ ANSWER_FRAMES = APPLIED_FRAMES + MODULATOR_FRAMES
 _PLANT_CONSUMES = frozenset(ANSWER_FRAMES + ('DM1', 'DM1_Trailer'))
 #: Brake node source addresses (own-frame filter on udp_multicast).
 BRAKE_SOURCES = (SA_TRACTOR_ABS, SA_TRAILER_ABS)
-#: Channels of each ECU within the six of :class:`~sim_nodes.brake_system.BrakeSystem`.
+#: Channels of each ECU within the six of :class:`~sim_nodes.brakes.system.BrakeSystem`.
 _CHANNEL_SLICE = {SA_TRACTOR_ABS: slice(0, 4), SA_TRAILER_ABS: slice(4, 6)}
 #: Sensor-valve command → bus modulator mode.
 _BUS_MODE = {int(ValveMode.BUILD): ModulatorMode.BUILD, int(ValveMode.HOLD): ModulatorMode.HOLD,
@@ -225,7 +242,7 @@ class BrakePeriod:
 class BrakeLink:
     """The brake controller's end: plant frames in, brake system stepped per demand, answer out.
 
-    :param brakes: a :class:`~sim_nodes.brake_system.BrakeSystem` (its ``dt`` is the step).
+    :param brakes: a :class:`~sim_nodes.brakes.system.BrakeSystem` (its ``dt`` is the step).
     :param rolling_radius: m, wheel-speed frames (m/s) → hub spin (rad/s).
     :param substeps: brake steps per period (10 × 1 ms).
 
@@ -446,7 +463,7 @@ def simulate_over_can(sc, seed: int = 0, plant_cfg=None, vehicle=None, record_fr
     plant's frames are encoded, decoded by the brake end, answered, and the answer decoded by the
     plant end — exactly what the ``truck_plant``/``brake_controller`` nodes do in lockstep over a
     reliable bus, without the bus. Returns ``(SimResult, PlantLink, BrakeLink)``."""
-    from sim_nodes.brake_system import BrakeSystem, load_brake_config
+    from sim_nodes.brakes.system import BrakeSystem, load_brake_config
     from sim_nodes.simulation import ScenarioRun
 
     run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)

@@ -26,9 +26,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
-from sim_nodes.brake_controller_node import BrakeControllerNode
+from sim_nodes.nodes.brake_controller import BrakeControllerNode
+from sim_nodes.nodes.truck_plant import DEFAULT_SCENARIO, TruckPlantNode
 from sim_nodes.scenarios import get_scenario
-from sim_nodes.truck_plant_node import DEFAULT_SCENARIO, TruckPlantNode
 
 
 @dataclass(frozen=True)
@@ -103,7 +103,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         warnings: list[WarningSample] = []
         obs = None
         if observer:
-            from jackknife_ros.ekf_observer_node import EkfObserverNode
+            from jackknife_ros.nodes.ekf_observer import EkfObserverNode
             op = {'vehicle': sc.vehicle, 'trigger': 'imu', 'use_sim_time': True, **(observer_params or {})}
             obs = EkfObserverNode(context=ctx, parameter_overrides=_params(op))
             nodes.append(obs)
@@ -115,7 +115,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
                 warnings.append(WarningSample(rep.t, rep.warning.name, rep.level.name, rep.time_to_limit))
             listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS)
         if record_to is not None:
-            from jackknife_ros.mcap_recorder_node import McapRecorder
+            from jackknife_ros.nodes.mcap_recorder import McapRecorder
             rec = McapRecorder(context=ctx, parameter_overrides=_params(
                 {'output': str(record_to), **(recorder_params or {})}))
             nodes.append(rec)

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from jackknife_ros.params import ConfigError, _check_keys, read_config_yaml
-from jackknife_ros.paths import config_dir
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import ConfigError, _check_keys, read_config_yaml
 
 PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')
@@ -74,7 +74,7 @@ class Scenario:
     wheel_lost_from: Mapping[int, float] = field(default_factory=dict)
     source: str = '<memory>'
     tags: tuple[str, ...] = ()
-    #: Driver overrides (keys of :class:`sim_nodes.driver.DriverConfig`, e.g. a yard turn needs
+    #: Driver overrides (keys of :class:`sim_nodes.world.driver.DriverConfig`, e.g. a yard turn needs
     #: more than the ±240° emergency hand-wheel limit of the highway tests).
     driver: Mapping[str, float] = field(default_factory=dict)
 

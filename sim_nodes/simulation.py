@@ -13,16 +13,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from jackknife_ros.linear_model import steady_state_gains
-from jackknife_ros.params import VehicleParams, load_vehicle
-from jackknife_ros.sensor_frame import SensorFrame
-from sim_nodes.brake_system import BrakeSystem, load_brake_config
-from sim_nodes.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
-from sim_nodes.plant import TruckPlant
-from sim_nodes.plant_config import PlantConfig, load_plant_config
-from sim_nodes.road import FrictionField, LanePath, LateralOffset, Segment
+from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.vehicle.linear_model import steady_state_gains
+from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
+from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.plant.config import PlantConfig, load_plant_config
+from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.scenarios import Scenario
-from sim_nodes.sensors import SensorFaults, SensorSuite, sensor_config_from_dict
+from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
+from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
+from sim_nodes.world.sensors import SensorFaults, SensorSuite, sensor_config_from_dict
 
 #: Outcome thresholds (Dunn 2003 Ch. 4 labels, spec §8).
 NEAR_JACKKNIFE_DEG = 15.0

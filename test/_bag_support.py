@@ -23,8 +23,8 @@ class Written:
 
 
 def _header(stamp_ns: int, frame: str):
-    from std_msgs.msg import Header
     from builtin_interfaces.msg import Time
+    from std_msgs.msg import Header
     return Header(stamp=Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9), frame_id=frame)
 
 

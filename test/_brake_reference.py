@@ -13,9 +13,9 @@ import math
 
 import numpy as np
 
-from sim_nodes.brake_system import HUB_CHANNEL, BrakeActuation, BrakeConfig, BrakeSystem
-from sim_nodes.brake_torque import BrakeTorqueBank, pressure_coefficients
-from sim_nodes.pneumatics import AirBrakePneumatics, DelayLine, ModulatorMode, modulator_target
+from sim_nodes.brakes.pneumatics import AirBrakePneumatics, DelayLine, ModulatorMode, modulator_target
+from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeConfig, BrakeSystem
+from sim_nodes.brakes.torque import BrakeTorqueBank, pressure_coefficients
 
 _BUILD = int(ModulatorMode.BUILD)
 

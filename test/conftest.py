@@ -40,11 +40,11 @@ def ros_context():
 
 @pytest.fixture
 def half_gvw():
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.vehicle.params import load_vehicle
     return load_vehicle(CONFIG / 'vehicle_half_gvw.yaml')
 
 
 @pytest.fixture
 def empty_vehicle():
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.vehicle.params import load_vehicle
     return load_vehicle(CONFIG / 'vehicle_empty.yaml')

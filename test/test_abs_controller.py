@@ -9,14 +9,23 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.j1939 import DiagnosticLamps, Dtc, J1939Decoder, J1939Encoder
-from jackknife_ros.params import load_vehicle
-from jackknife_ros.paths import config_dir
-from sim_nodes.abs_controller import (BUILD, DUMP, FAULT, FMI_ABNORMAL_RATE, FMI_ERRATIC,
-                                      FMI_OPEN_CIRCUIT, HOLD, AbsController, truth_table_command)
-from sim_nodes.brake_system import BrakeActuation, BrakeSystem, load_brake_config
-from sim_nodes.brake_torque import PA_PER_PSI
-from sim_nodes.pneumatics import ModulatorMode
+from jackknife_ros.can.j1939 import DiagnosticLamps, Dtc, J1939Decoder, J1939Encoder
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.abs_controller import (
+    BUILD,
+    DUMP,
+    FAULT,
+    FMI_ABNORMAL_RATE,
+    FMI_ERRATIC,
+    FMI_OPEN_CIRCUIT,
+    HOLD,
+    AbsController,
+    truth_table_command,
+)
+from sim_nodes.brakes.pneumatics import ModulatorMode
+from sim_nodes.brakes.system import BrakeActuation, BrakeSystem, load_brake_config
+from sim_nodes.brakes.torque import PA_PER_PSI
 
 AIR = load_brake_config('air_drum')
 ECBS = load_brake_config('ecbs_disc')
@@ -200,7 +209,7 @@ def test_each_ecu_sees_only_its_own_sensed_wheels():
 def test_reference_speed_tracks_true_speed_in_a_stop():
     # In a full stop (ABS cycling) each ECU's estimate stays within a few percent of the truth,
     # although it never sees the vehicle speed.
-    from sim_nodes.straight_stop import simulate_stop
+    from sim_nodes.brakes.straight_stop import simulate_stop
     r = simulate_stop(VEHICLE, AIR, 'on', 'on', mu=0.4, speed=30 * 0.44704, record=True)
     s = r.series
     v = s['speed']

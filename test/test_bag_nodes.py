@@ -11,8 +11,8 @@ import time
 from pathlib import Path
 
 import pytest
-
 from _bag_support import plain, plain_like
+
 from jackknife_ros.bag import BagReader, BagUnreadableError, type_hash
 
 pytest.importorskip('rclpy')
@@ -20,12 +20,11 @@ pytest.importorskip('rclpy')
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy,  # noqa: E402
-                       qos_profile_sensor_data)
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 
-from jackknife_ros.bag_player_node import BagPlayer  # noqa: E402
-from jackknife_ros.mcap_recorder_node import McapRecorder  # noqa: E402
+from jackknife_ros.nodes.bag_player import BagPlayer  # noqa: E402
+from jackknife_ros.nodes.mcap_recorder import McapRecorder  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -72,8 +71,8 @@ def _spin_until(executor, cond, timeout=10.0):
 def recorded(ros_context, tmp_path):
     """Record /vehicle/imu (sensor QoS), /vehicle/steering (sensor QoS), /jackknife/warning
     (latched) and /brakes/state (appears after the recorder started) from one publisher node."""
-    from sensor_msgs.msg import Imu, JointState
     from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu, JointState
     ex = SingleThreadedExecutor(context=ros_context)
     src = Node('source', context=ros_context)
     pubs = {'/vehicle/imu': src.create_publisher(Imu, '/vehicle/imu', qos_profile_sensor_data),
@@ -160,7 +159,8 @@ class _Sink:
     def __init__(self, node, topics):
         from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
-        from jackknife_ros.mcap_recorder_node import message_class
+
+        from jackknife_ros.nodes.mcap_recorder import message_class
         self.got = {t: [] for t in topics}
         self.clock = []
         self.diag = []
@@ -307,7 +307,7 @@ def test_recorder_process_closes_a_valid_bag_on_signal(ros_context, tmp_path, si
     from std_msgs.msg import String
     out = tmp_path / 'sigbag'
     proc = subprocess.Popen(
-        [sys.executable, '-m', 'jackknife_ros.mcap_recorder_node', '--ros-args',
+        [sys.executable, '-m', 'jackknife_ros.nodes.mcap_recorder', '--ros-args',
          '-p', f'output:={out}', '-p', "topics:=['/chatter']", '-p', 'flush_interval:=0.2',
          '-p', 'discovery_period:=0.05'],
         env=_env(ros_context), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -353,7 +353,7 @@ def test_player_process_exits_with_a_clear_error_on_an_unreadable_bag(ros_contex
     junk = tmp_path / 'junk.mcap'
     junk.write_bytes(b'\x89MCAP0\r\n' + b'\x00' * 7)
     proc = subprocess.run(
-        [sys.executable, '-m', 'jackknife_ros.bag_player_node', '--ros-args', '-p', f'bag:={junk}'],
+        [sys.executable, '-m', 'jackknife_ros.nodes.bag_player', '--ros-args', '-p', f'bag:={junk}'],
         env=_env(ros_context), capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1
     assert 'nothing recoverable' in proc.stderr + proc.stdout
@@ -365,9 +365,10 @@ def test_sensor_topics_recorded_live_replay_into_the_same_frames(ros_context, tm
     the bag through replay.py (no rclpy there) as the same frames, and the observer runs on them."""
     import numpy as np
     from sensor_msgs.msg import Imu, JointState
+
     import jackknife_ros.ros_messages as rm
-    from jackknife_ros.evaluation import make_frames, scenario_library, simulate_truth
-    from jackknife_ros.replay import frames_equal, read_sensor_bag, replay_observer
+    from jackknife_ros.bag.replay import frames_equal, read_sensor_bag, replay_observer
+    from jackknife_ros.evaluation.scoring import make_frames, scenario_library, simulate_truth
     run = simulate_truth(scenario_library(half_gvw)['step_2deg_60kph'], half_gvw)
     frames = make_frames(run)[:150]
     ex = SingleThreadedExecutor(context=ros_context)

@@ -6,7 +6,7 @@ import time
 import pytest
 import yaml
 
-from jackknife_ros.bag import BagWriteError, INFINITE_NS, OfferedQos, type_hash
+from jackknife_ros.bag import INFINITE_NS, BagWriteError, OfferedQos, type_hash
 from jackknife_ros.bag.qos import qos_yaml
 
 INF = '''    sec: 9223372036

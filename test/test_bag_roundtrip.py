@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _bag_support import SOURCES, plain, plain_like, sample_stream, write_bag
+
 from jackknife_ros.bag import BagReader, decode, message_definition, type_hash
 from jackknife_ros.bag.qos import OfferedQos, qos_yaml
 

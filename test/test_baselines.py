@@ -1,4 +1,4 @@
-"""The two baselines (jackknife_ros.baselines): the kinematic hitch observer and the linear Kalman
+"""The two baselines (jackknife_ros.observer.baselines): the kinematic hitch observer and the linear Kalman
 filter on the 5-axle linear model. Each is checked on the truth its own model describes exactly (so
 a wrong implementation fails), then against the EKF on the nonlinear truth."""
 from __future__ import annotations
@@ -10,13 +10,13 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from jackknife_ros import evaluation as ev
-from jackknife_ros.baselines import KinematicHitchObserver, LinearHitchKF
-from jackknife_ros.ekf import HitchObserver, ObserverStatus, load_observer_config
-from jackknife_ros.linear_model import kinematic_hitch_angle, state_space
-from jackknife_ros.params import load_vehicle
-from jackknife_ros.sensor_frame import SensorFrame
-from jackknife_ros.warning import WarningLevel
+from jackknife_ros.evaluation import scoring as ev
+from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF
+from jackknife_ros.observer.ekf import HitchObserver, ObserverStatus, load_observer_config
+from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.warning import WarningLevel
+from jackknife_ros.vehicle.linear_model import kinematic_hitch_angle, state_space
+from jackknife_ros.vehicle.params import load_vehicle
 
 DEG = math.pi / 180.0
 S = ObserverStatus

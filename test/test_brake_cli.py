@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from jackknife_ros.cli import main
-from sim_nodes.brake_torque import PA_PER_PSI
 
 
 def run_json(capsys, args: list[str]) -> tuple[int, dict]:

@@ -6,14 +6,12 @@ import copy
 import numpy as np
 import pytest
 import yaml
-
-from jackknife_ros.params import ConfigError
-from jackknife_ros.yamlio import read_yaml
-from sim_nodes.brake_system import (brake_configuration_names, load_brake_config,
-                                    parse_brake_config)
-from sim_nodes.brake_torque import NM_PER_FTLB, PA_PER_PSI
-
 from conftest import CONFIG
+
+from jackknife_ros.common.yamlio import read_yaml
+from jackknife_ros.vehicle.params import ConfigError
+from sim_nodes.brakes.system import brake_configuration_names, load_brake_config, parse_brake_config
+from sim_nodes.brakes.torque import NM_PER_FTLB, PA_PER_PSI
 
 RAW = read_yaml(CONFIG / 'brakes.yaml')
 

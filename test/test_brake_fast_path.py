@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jackknife_ros.params import load_vehicle
-from jackknife_ros.paths import config_dir
-from sim_nodes.brake_system import BrakeSystem, load_brake_config
-from sim_nodes.brake_torque import PA_PER_PSI
-from sim_nodes.straight_stop import simulate_stop
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.straight_stop import simulate_stop
+from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.torque import PA_PER_PSI
 
 V = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
 

@@ -1,7 +1,7 @@
 """The brake actuation's compiled per-step kernels give the numpy reference's results.
 
 The reference (test/_brake_reference.py) is the per-step code as it was before the kernels; the
-kernels (sim_nodes/brake_torque.py ``torque_bank_step``, sim_nodes/pneumatics.py
+kernels (sim_nodes/brakes/torque.py ``torque_bank_step``, sim_nodes/brakes/pneumatics.py
 ``pneumatics_step``/``chamber_step``) run compiled with numba, or as the same Python functions
 with JACKKNIFE_NO_NUMBA=1. Torque arithmetic is identical operation for operation (compared
 exactly); the chamber's push-out crossing uses libm's exp/log where numpy has its own SIMD
@@ -18,15 +18,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _brake_reference import (
+    ReferenceActuation,
+    ReferenceTorqueBank,
+    reference_brake_system,
+    reference_chamber_step,
+)
 
-from _brake_reference import (ReferenceActuation, ReferenceTorqueBank, reference_brake_system,
-                              reference_chamber_step)
-from jackknife_ros.params import load_vehicle
-from jackknife_ros.paths import config_dir
-from sim_nodes.brake_system import BrakeActuation, BrakeSystem, load_brake_config
-from sim_nodes.brake_torque import PA_PER_PSI, BrakeTorqueBank
-from sim_nodes.pneumatics import HUB_POSITION, ChamberBank, ModulatorMode
-from sim_nodes.straight_stop import simulate_stop
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.pneumatics import HUB_POSITION, ChamberBank, ModulatorMode
+from sim_nodes.brakes.straight_stop import simulate_stop
+from sim_nodes.brakes.system import BrakeActuation, BrakeSystem, load_brake_config
+from sim_nodes.brakes.torque import PA_PER_PSI, BrakeTorqueBank
 
 V = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
 R = V.tires.rolling_radius
@@ -215,12 +219,12 @@ def test_scenario_runs_match_reference(scenario, monkeypatch):
 _PATHS = r'''
 import json, sys
 import numpy as np
-from jackknife_ros.jit import HAVE_NUMBA
-from jackknife_ros.params import load_vehicle
-from jackknife_ros.paths import config_dir
-from sim_nodes.brake_system import load_brake_config
-from sim_nodes.brake_torque import torque_bank_step
-from sim_nodes.straight_stop import simulate_stop
+from jackknife_ros.common.jit import HAVE_NUMBA
+from jackknife_ros.vehicle.params import load_vehicle
+from jackknife_ros.common.paths import config_dir
+from sim_nodes.brakes.system import load_brake_config
+from sim_nodes.brakes.torque import torque_bank_step
+from sim_nodes.brakes.straight_stop import simulate_stop
 v = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
 out = {'numba': HAVE_NUMBA, 'compiled': hasattr(torque_bank_step, 'py_func')}
 for name in ('air_drum', 'ecbs_disc'):
@@ -234,7 +238,7 @@ json.dump(out, sys.stdout)
 @pytest.mark.slow
 def test_compiled_and_pure_python_kernels_agree():
     """numba is optional: with JACKKNIFE_NO_NUMBA=1 the same kernels run as Python, same results."""
-    from jackknife_ros.jit import HAVE_NUMBA
+    from jackknife_ros.common.jit import HAVE_NUMBA
     if not HAVE_NUMBA:
         pytest.skip('numba not installed: only the pure-Python path exists')
     out = {}

@@ -6,10 +6,17 @@ import math
 import numpy as np
 import pytest
 
-from sim_nodes.brake_system import BrakeActuation, load_brake_config
-from sim_nodes.brake_torque import PA_PER_PSI
-from sim_nodes.pneumatics import (HUB_POSITION, ChamberBank, ChamberParams, DelayLine,
-                                  ModulatorMode, TreadleValve, first_order_factor)
+from sim_nodes.brakes.pneumatics import (
+    HUB_POSITION,
+    ChamberBank,
+    ChamberParams,
+    DelayLine,
+    ModulatorMode,
+    TreadleValve,
+    first_order_factor,
+)
+from sim_nodes.brakes.system import BrakeActuation, load_brake_config
+from sim_nodes.brakes.torque import PA_PER_PSI
 
 DT = 1e-3
 PSI = PA_PER_PSI

@@ -3,12 +3,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from jackknife_ros.yamlio import read_yaml
-from sim_nodes.brake_torque import (MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank,
-                                    BrakeTorqueFit, PressureLimits, play, static_brake_torque)
-
 from conftest import CONFIG
+
+from jackknife_ros.common.yamlio import read_yaml
+from sim_nodes.brakes.torque import (
+    MPS_PER_MPH,
+    NM_PER_FTLB,
+    PA_PER_PSI,
+    BrakeTorqueBank,
+    BrakeTorqueFit,
+    PressureLimits,
+    play,
+    static_brake_torque,
+)
 
 _DATA = read_yaml(CONFIG / 'brakes.yaml')
 FITS = {name: BrakeTorqueFit(name, np.array(k)) for name, k in _DATA['brake_fits'].items()}

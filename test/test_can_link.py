@@ -11,13 +11,31 @@ import can
 import numpy as np
 import pytest
 
-from jackknife_ros.canbus import CanEndpoint
-from jackknife_ros.j1939 import (BAD_CHECKSUM, SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS, UNKNOWN_ID,
-                                 WRONG_DLC, AbsStatus, Dm1, Ebc1, Ebc3, Hrw, J1939Decoder)
-from sim_nodes.brake_system import BrakeSystem, load_brake_config
-from sim_nodes.can_link import (ANSWER_FRAMES, BrakeLink,
-                                BrakeReporter, PlantLink, drain_into, frame_counter,
-                                simulate_over_can)
+from jackknife_ros.can.j1939 import (
+    BAD_CHECKSUM,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    UNKNOWN_ID,
+    WRONG_DLC,
+    AbsStatus,
+    Dm1,
+    Ebc1,
+    Ebc3,
+    Hrw,
+    J1939Decoder,
+)
+from jackknife_ros.can.transport import CanEndpoint
+from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.can_link import (
+    ANSWER_FRAMES,
+    BrakeLink,
+    BrakeReporter,
+    PlantLink,
+    drain_into,
+    frame_counter,
+    simulate_over_can,
+)
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, simulate
 

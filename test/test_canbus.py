@@ -14,15 +14,22 @@ from pathlib import Path
 
 import can
 import pytest
-
-from jackknife_ros import canbus
-from jackknife_ros.canbus import CanBusError, CanEndpoint, open_bus
-from jackknife_ros.j1939 import (
-    SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS, SA_VDC, BrakeDemand, J1939Decoder, J1939Encoder,
-    ModulatorCommand, ModulatorMode, WheelSpeeds,
-)
-
 from conftest import REPO
+
+from jackknife_ros.can import transport as canbus
+from jackknife_ros.can.j1939 import (
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    SA_VDC,
+    BrakeDemand,
+    J1939Decoder,
+    J1939Encoder,
+    ModulatorCommand,
+    ModulatorMode,
+    WheelSpeeds,
+)
+from jackknife_ros.can.transport import CanBusError, CanEndpoint, open_bus
 
 
 def _channel() -> str:
@@ -222,8 +229,8 @@ def test_udp_multicast_in_one_process_drops_own_frames():
 
 CHILD = r'''
 import json, sys, time
-from jackknife_ros.canbus import CanEndpoint
-from jackknife_ros.j1939 import (SA_TRACTOR_ABS, BrakeDemand, J1939Decoder, J1939Encoder,
+from jackknife_ros.can.transport import CanEndpoint
+from jackknife_ros.can.j1939 import (SA_TRACTOR_ABS, BrakeDemand, J1939Decoder, J1939Encoder,
                                  ModulatorMode)
 enc, dec = J1939Encoder(), J1939Decoder()
 demands, after, sources = 0, 0, set()

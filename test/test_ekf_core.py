@@ -1,4 +1,4 @@
-"""The EKF's numeric core (jackknife_ros.ekf_core) compiled by numba and run as plain Python
+"""The EKF's numeric core (jackknife_ros.observer.kernels) compiled by numba and run as plain Python
 (``JACKKNIFE_NO_NUMBA=1``) gives the same observer outputs on a recorded run.
 
 The interpreted run happens in a subprocess (the switch is read at import). The run is a synthetic
@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jackknife_ros import ekf_core
-from jackknife_ros.jit import HAVE_NUMBA
+from jackknife_ros.common.jit import HAVE_NUMBA
+from jackknife_ros.observer import kernels as ekf_core
 
 ROOT = Path(__file__).resolve().parent.parent
 
 _SCRIPT = r'''
 import json, math, sys
-from jackknife_ros import evaluation as ev
-from jackknife_ros.ekf import HitchObserver, load_observer_config
-from jackknife_ros.jit import HAVE_NUMBA
-from jackknife_ros.params import load_vehicle
+from jackknife_ros.evaluation import scoring as ev
+from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+from jackknife_ros.common.jit import HAVE_NUMBA
+from jackknife_ros.vehicle.params import load_vehicle
 p = load_vehicle('half_gvw')
 tr = ev.simulate_truth(ev.scenario_library(p)['locked_drive_jackknife_mu055'], p)
 frames = ev.make_frames(tr, ev.SensorNoise(seed=3))
@@ -74,8 +74,8 @@ def test_compiled_and_interpreted_core_give_the_same_outputs():
 def test_kernels_accept_both_containers():
     # The constants and tire bases go to the kernels as arrays (numba) or tuples (Python); both
     # containers give the same step.
-    from jackknife_ros.ekf import HitchObserver, load_observer_config
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.vehicle.params import load_vehicle
     obs = HitchObserver(load_vehicle('half_gvw'), load_observer_config())
     base = obs.tires._refresh(0.0, 1.0) or obs.tires._base
     consts = tuple(float(v) for v in obs._consts)

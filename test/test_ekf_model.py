@@ -1,6 +1,6 @@
 """The EKF's fused scalar kernel and 4×4 algebra against the reference implementations.
 
-``jackknife_ros.ekf._Kernel`` re-implements :class:`~jackknife_ros.observer_model.ObserverModel`
+``jackknife_ros.observer.ekf._Kernel`` re-implements :class:`~jackknife_ros.vehicle.observer_model.ObserverModel`
 (right-hand side and analytic Jacobian) in flat scalar code, and ``TireCoefficientCache`` re-uses
 tire shape coefficients across steps; the covariance propagation, the Joseph update and the
 positive-definiteness check work on the packed upper triangle. Each is checked here against the
@@ -13,11 +13,20 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.ekf import (TireCoefficientCache, _Kernel, _cap, _full, _ldl_positive, _propagate,
-                               _repair, _scalar_update, slip_derating_scalar)
-from jackknife_ros.load_transfer import tire_loads
-from jackknife_ros.observer_model import ObserverModel
-from jackknife_ros.tire import slip_derating
+from jackknife_ros.observer.ekf import (
+    TireCoefficientCache,
+    _cap,
+    _full,
+    _Kernel,
+    _ldl_positive,
+    _propagate,
+    _repair,
+    _scalar_update,
+    slip_derating_scalar,
+)
+from jackknife_ros.vehicle.load_transfer import tire_loads
+from jackknife_ros.vehicle.observer_model import ObserverModel
+from jackknife_ros.vehicle.tire import slip_derating
 
 
 def _cases(rng: np.random.Generator, n: int = 40):

@@ -2,7 +2,7 @@
 
 Each test gets a fresh rclpy Context on its own domain id (``ros_context``) and spins a
 SingleThreadedExecutor by hand. The sensor streams come from the observer's synthetic truth
-(:mod:`jackknife_ros.evaluation`), published as the plant would; where the test needs determinism
+(:mod:`jackknife_ros.evaluation.scoring`), published as the plant would; where the test needs determinism
 it publishes ``/clock`` itself and waits for the node to take each message before the next.
 """
 from __future__ import annotations
@@ -21,12 +21,12 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.ekf import HitchObserver, ObserverStatus, load_observer_config
-from jackknife_ros.ekf_observer_node import EkfObserverNode, main
-from jackknife_ros.evaluation import box_exit_time, make_frames, scenario_library, simulate_truth
-from jackknife_ros.node_util import NodeConfigError
-from jackknife_ros.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
-from jackknife_ros.warning import WarningLevel
+from jackknife_ros.evaluation.scoring import box_exit_time, make_frames, scenario_library, simulate_truth
+from jackknife_ros.nodes.ekf_observer import EkfObserverNode, main
+from jackknife_ros.nodes.plumbing import NodeConfigError
+from jackknife_ros.observer.ekf import HitchObserver, ObserverStatus, load_observer_config
+from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
+from jackknife_ros.observer.warning import WarningLevel
 
 NAN = math.nan
 

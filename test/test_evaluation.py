@@ -1,4 +1,4 @@
-"""Offline evaluation (jackknife_ros.evaluation): the scoring rules, the JSON block for
+"""Offline evaluation (jackknife_ros.evaluation.scoring): the scoring rules, the JSON block for
 ``jackknife sim``, the synthetic truth and sensor-frame generator, and one plant run end to end."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from jackknife_ros import evaluation as ev
-from jackknife_ros.ekf import load_observer_config
-from jackknife_ros.params import check_static_balance, load_vehicle
+from jackknife_ros.evaluation import scoring as ev
+from jackknife_ros.observer.ekf import load_observer_config
+from jackknife_ros.vehicle.params import check_static_balance, load_vehicle
 
 DEG = math.pi / 180.0
 

@@ -10,7 +10,7 @@ SingleThreadedExecutor, judged against the plant's own truth.
   within one control period.
 
 Truth comes from the recorded bag's ``/truth/hitch`` (the plant of the very run the observer saw),
-read with :func:`jackknife_ros.replay.read_sensor_bag`.
+read with :func:`jackknife_ros.bag.replay.read_sensor_bag`.
 """
 from __future__ import annotations
 
@@ -19,15 +19,14 @@ import time
 
 import numpy as np
 import pytest
+from conftest import _domain_ids
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.ekf import load_observer_config
-from jackknife_ros.evaluation import box_exit_time
-from jackknife_ros.replay import read_sensor_bag
+from jackknife_ros.bag.replay import read_sensor_bag
+from jackknife_ros.evaluation.scoring import box_exit_time
+from jackknife_ros.observer.ekf import load_observer_config
 from sim_nodes.graph import GraphResult, run_graph
 from sim_nodes.scenarios import get_scenario
-
-from conftest import _domain_ids
 
 JACKKNIFE = ('bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-absoff-drum-full')
 STABLE = 'bit-half-mu055-abson-drum-full'
@@ -122,8 +121,8 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from jackknife_ros.bag_player_node import BagPlayer
-    from jackknife_ros.ekf_observer_node import EkfObserverNode
+    from jackknife_ros.nodes.bag_player import BagPlayer
+    from jackknife_ros.nodes.ekf_observer import EkfObserverNode
 
     scenario = JACKKNIFE[0]
     live = graph_run(scenario)

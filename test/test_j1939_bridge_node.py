@@ -19,11 +19,21 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.j1939 import (KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, Decoded, Ccvs1, Ebc2, Hrw,
-                                 J1939Encoder, Vdc2, pack_id)
-from jackknife_ros.j1939_bridge_node import J1939BridgeNode, main
-from jackknife_ros.j1939_sensors import EBC2_RELATIVE_LIMIT, J1939SensorAssembler
-from jackknife_ros.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
+from jackknife_ros.can.j1939 import (
+    KMH,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    Ccvs1,
+    Decoded,
+    Ebc2,
+    Hrw,
+    J1939Encoder,
+    Vdc2,
+    pack_id,
+)
+from jackknife_ros.can.sensors import EBC2_RELATIVE_LIMIT, J1939SensorAssembler
+from jackknife_ros.nodes.j1939_bridge import J1939BridgeNode, main
+from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
 
 NAN = math.nan
 # Resolutions on the bus (can.md): yaw 1/8192 rad/s, lateral 1/2048 m/s², longitudinal 0.1 m/s²,
@@ -263,7 +273,7 @@ def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
     the bus gives a finite, steady hitch estimate of the sign a left turn has (γ < 0)."""
     from rclpy.experimental import EventsExecutor
 
-    from jackknife_ros.ekf_observer_node import EkfObserverNode
+    from jackknife_ros.nodes.ekf_observer import EkfObserverNode
 
     channel = f'bridge-events-{uuid.uuid4().hex[:8]}'
     bridge = J1939BridgeNode(context=ros_context, parameter_overrides=[

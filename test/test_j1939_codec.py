@@ -8,17 +8,38 @@ import random
 import can
 import cantools
 import pytest
-
-from jackknife_ros import j1939
-from jackknife_ros.j1939 import (
-    KMH, SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS, SA_VDC, AbsControllerMode, AbsStatus,
-    AppliedBrakes, BrakeDemand, Ccvs1, DiagnosticLamps, Dm1, Dtc, Ebc1, Ebc2, Ebc3, Hrw,
-    J1939Decoder, J1939Encoder, ModulatorCommand, ModulatorMode, Vdc2, WheelSpeeds, pack_id,
-    unpack_id, xbr_checksum,
-)
-from jackknife_ros.params import ConfigError
-
 from conftest import CONFIG
+
+from jackknife_ros.can import j1939
+from jackknife_ros.can.j1939 import (
+    KMH,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    SA_VDC,
+    AbsControllerMode,
+    AbsStatus,
+    AppliedBrakes,
+    BrakeDemand,
+    Ccvs1,
+    DiagnosticLamps,
+    Dm1,
+    Dtc,
+    Ebc1,
+    Ebc2,
+    Ebc3,
+    Hrw,
+    J1939Decoder,
+    J1939Encoder,
+    ModulatorCommand,
+    ModulatorMode,
+    Vdc2,
+    WheelSpeeds,
+    pack_id,
+    unpack_id,
+    xbr_checksum,
+)
+from jackknife_ros.vehicle.params import ConfigError
 
 DBC = CONFIG / 'j1939.dbc'
 

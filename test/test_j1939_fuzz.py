@@ -10,8 +10,8 @@ import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jackknife_ros import j1939
-from jackknife_ros.j1939 import KMH, J1939Decoder, J1939Encoder
+from jackknife_ros.can import j1939
+from jackknife_ros.can.j1939 import KMH, J1939Decoder, J1939Encoder
 
 DB = j1939.load_database()
 KNOWN_IDS = [DB.layout(n).frame_id for n in DB.frame_names]

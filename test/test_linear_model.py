@@ -6,8 +6,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from jackknife_ros.linear_model import (AxleLayout, kinematic_hitch_angle, kinematic_hitch_gain,
-                                        linear_matrices, state_space, steady_state_gains)
+from jackknife_ros.vehicle.linear_model import (
+    AxleLayout,
+    kinematic_hitch_angle,
+    kinematic_hitch_gain,
+    linear_matrices,
+    state_space,
+    steady_state_gains,
+)
 
 U60 = 60 / 3.6
 

@@ -22,11 +22,12 @@ import functools
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sympy.physics.vector import ReferenceFrame
 
-from jackknife_ros.load_transfer import axle_loads_pitch, tire_loads
-from jackknife_ros.params import GRAVITY, VehicleParams, load_vehicle
+from jackknife_ros.vehicle.load_transfer import axle_loads_pitch, tire_loads
+from jackknife_ros.vehicle.params import GRAVITY, VehicleParams, load_vehicle
 
 VEHICLES = {name: load_vehicle(name) for name in ('half_gvw', 'empty')}
 

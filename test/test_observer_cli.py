@@ -47,9 +47,9 @@ def test_plant_scenario(capsys):
 
 
 def test_bag_run(tmp_path, capsys):
-    from jackknife_ros import evaluation as ev
-    from jackknife_ros.params import load_vehicle
-    from jackknife_ros.replay import TruthTrack, write_sensor_bag
+    from jackknife_ros.bag.replay import TruthTrack, write_sensor_bag
+    from jackknife_ros.evaluation import scoring as ev
+    from jackknife_ros.vehicle.params import load_vehicle
     p = load_vehicle('half_gvw')
     tr = ev.simulate_truth(ev.scenario_library(p)['locked_drive_jackknife_mu055'], p)
     frames = ev.make_frames(tr)

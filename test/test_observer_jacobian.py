@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from jackknife_ros.linear_model import state_space
-from jackknife_ros.observer_model import ObserverModel
-from jackknife_ros.params import VehicleParams, load_vehicle
-from jackknife_ros.tire import AXLE_TIRE_COEFFS, axle_cornering_stiffness, tire_cornering_stiffness
+from jackknife_ros.vehicle.linear_model import state_space
+from jackknife_ros.vehicle.observer_model import ObserverModel
+from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
+from jackknife_ros.vehicle.tire import AXLE_TIRE_COEFFS, axle_cornering_stiffness, tire_cornering_stiffness
 
 LB_PER_N = 1.0 / 4.4482216152605
 MU_REF = 0.95

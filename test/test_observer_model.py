@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jackknife_ros.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
-from jackknife_ros.load_transfer import tire_loads
-from jackknife_ros.observer_model import ObserverModel, observer_dynamics, observer_jacobian
-from jackknife_ros.tire import AXLE_TIRE_COEFFS, axle_lateral_force, tire_lateral_force
+from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
+from jackknife_ros.vehicle.load_transfer import tire_loads
+from jackknife_ros.vehicle.observer_model import ObserverModel, observer_dynamics, observer_jacobian
+from jackknife_ros.vehicle.tire import AXLE_TIRE_COEFFS, axle_lateral_force, tire_lateral_force
 
 RNG = np.random.default_rng(7)
 

@@ -7,9 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jackknife_ros.params import (GRAVITY, ConfigError, check_static_balance, load_vehicle,
-                                  static_loads_from_statics)
-from jackknife_ros.tire import axle_cornering_stiffness
+from jackknife_ros.vehicle.params import (
+    GRAVITY,
+    ConfigError,
+    check_static_balance,
+    load_vehicle,
+    static_loads_from_statics,
+)
+from jackknife_ros.vehicle.tire import axle_cornering_stiffness
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 BLOCKS = [(1928.0, 2.0)] * 2 + [(1928.0, 11.0)] * 3

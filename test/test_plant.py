@@ -15,14 +15,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from jackknife_ros.linear_model import kinematic_hitch_angle, steady_state_gains
-from jackknife_ros.params import load_vehicle
-from sim_nodes import plant_dynamics as pd
-from sim_nodes.plant import TruckPlant
-from sim_nodes.plant_config import load_plant_config
-from sim_nodes.road import FrictionField, LanePath, Segment
+from jackknife_ros.vehicle.linear_model import kinematic_hitch_angle, steady_state_gains
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.plant import dynamics as pd
+from sim_nodes.plant.config import load_plant_config
+from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.scenarios import get_scenario, scenario_from_dict
 from sim_nodes.simulation import ScenarioRun, simulate
+from sim_nodes.world.road import FrictionField, LanePath, Segment
 
 G = 9.80665
 
@@ -198,7 +198,8 @@ json.dump({k: r.series[k].tolist() for k in ('yaw_rate', 'hitch_angle', 'speed')
 def test_compiled_and_pure_python_plants_agree() -> None:
     """numba is optional: the plain-Python derivative must give the same run (to rounding)."""
     import json
-    from jackknife_ros.jit import HAVE_NUMBA
+
+    from jackknife_ros.common.jit import HAVE_NUMBA
     if not HAVE_NUMBA:
         pytest.skip('numba not installed: only the pure-Python path exists')
     out = {}

@@ -4,9 +4,14 @@ from __future__ import annotations
 import pytest
 
 from jackknife_ros.bag import INFINITE_NS, OfferedQos
+from jackknife_ros.bag.playback import (
+    PlaybackError,
+    PlaybackTiming,
+    parse_offered_qos,
+    playback_qos,
+    recording_qos,
+)
 from jackknife_ros.bag.qos import qos_yaml
-from jackknife_ros.playback import (PlaybackError, PlaybackTiming, parse_offered_qos,
-                                    playback_qos, recording_qos)
 
 SENSOR = OfferedQos(reliability='best_effort', durability='volatile')
 LATCHED = OfferedQos(history='keep_last', depth=1, reliability='reliable',

@@ -10,12 +10,20 @@ import numpy as np
 import pytest
 
 from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos
+from jackknife_ros.bag.replay import (
+    LAYOUT,
+    ReplayError,
+    TruthTrack,
+    _encoder,
+    frames_equal,
+    read_sensor_bag,
+    replay_observer,
+    write_sensor_bag,
+)
 from jackknife_ros.cli import main as cli_main
-from jackknife_ros.ekf import HitchObserver, load_observer_config
-from jackknife_ros.evaluation import SensorNoise, make_frames, scenario_library, simulate_truth
-from jackknife_ros.replay import (LAYOUT, ReplayError, TruthTrack, _encoder, frames_equal,
-                                  read_sensor_bag, replay_observer, write_sensor_bag)
-from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
+from jackknife_ros.evaluation.scoring import SensorNoise, make_frames, scenario_library, simulate_truth
+from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 
 T0 = 5.0   # s; keeps stale stamps (t - 0.2 s) positive, as a ROS Time must be
 
@@ -37,7 +45,7 @@ def run(half_gvw_module):
 
 @pytest.fixture(scope='module')
 def half_gvw_module():
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.vehicle.params import load_vehicle
     return load_vehicle('half_gvw')
 
 
@@ -266,13 +274,14 @@ def test_layout_agrees_with_ros_messages():
     assert LAYOUT.steering_joint == rm.HANDWHEEL_JOINT
     assert LAYOUT.hitch_joint == rm.HITCH_JOINTS[0]
     from rclpy.serialization import serialize_message
+
     from jackknife_ros.bag import decode
     f = SensorFrame(t=3.0, yaw_rate=0.1, lateral_accel=-0.5, longitudinal_accel=-2.0,
                     imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,
                     wheel_speed=np.arange(10.0) + 0.5, wheel_speed_stamp=2.97)
     imu, steering, wheels = rm.frame_messages(f)
     # Bytes made by rclpy from ros_messages, read by this module's parsers (no rclpy there).
-    from jackknife_ros.replay import _field, _parse_steering, _parse_wheels
+    from jackknife_ros.bag.replay import _field, _parse_steering, _parse_wheels
     d_imu = decode(LAYOUT.imu_type, serialize_message(imu))
     assert tuple(_field(d_imu, path) for _, path in LAYOUT.imu_fields) == (0.1, -0.5, -2.0)
     assert _parse_steering(decode(LAYOUT.joint_state_type, serialize_message(steering)),

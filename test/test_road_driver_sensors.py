@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.params import ConfigError
-from sim_nodes.road import FrictionField, LanePath, LateralOffset, Segment
+from jackknife_ros.vehicle.params import ConfigError
 from sim_nodes.scenarios import get_scenario, load_scenarios, scenario_from_dict
-from sim_nodes.sensors import ChannelSpec, SensorConfig, SensorSuite, sensor_config_from_dict
 from sim_nodes.simulation import simulate
+from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
+from sim_nodes.world.sensors import ChannelSpec, SensorConfig, SensorSuite, sensor_config_from_dict
 
 
 def test_a_constant_radius_segment_is_a_circle() -> None:

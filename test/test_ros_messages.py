@@ -11,12 +11,19 @@ import numpy as np
 import pytest
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.ekf import HitchObserver, ObserverConfig, ObserverOutput, ObserverStatus
-from jackknife_ros.sensor_assembly import (ImuSample, InputMonitor, Level, MessageError,
-                                           SteeringSample, WheelSpeedSample, assemble_frame,
-                                           split_frame)
-from jackknife_ros.sensor_frame import HUB_NAMES, SensorFrame
-from jackknife_ros.warning import WarningLevel
+from jackknife_ros.observer.ekf import HitchObserver, ObserverConfig, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.sensor_assembly import (
+    ImuSample,
+    InputMonitor,
+    Level,
+    MessageError,
+    SteeringSample,
+    WheelSpeedSample,
+    assemble_frame,
+    split_frame,
+)
+from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
+from jackknife_ros.observer.warning import WarningLevel
 
 NAN = math.nan
 

@@ -12,14 +12,13 @@ import subprocess
 import time
 
 import pytest
+from conftest import REPO
 
 from jackknife_ros import ros_messages as rm
 from sim_nodes.can_link import simulate_over_can
 from sim_nodes.graph import run_graph
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import simulate
-
-from conftest import REPO
 
 SCENARIO = 'bit-half-mu055-abson-drum-full'
 BRAKE_EXE = REPO / '.venv' / 'bin' / 'brake_controller'
@@ -62,7 +61,7 @@ def _spin_plant(ctx, params: dict, timeout: float):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from sim_nodes.truck_plant_node import TruckPlantNode
+    from sim_nodes.nodes.truck_plant import TruckPlantNode
 
     plant = TruckPlantNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
     ex = SingleThreadedExecutor(context=ctx)
@@ -183,8 +182,8 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     from sensor_msgs.msg import JointState
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from sim_nodes.brake_controller_node import BrakeControllerNode
-    from sim_nodes.truck_plant_node import TruckPlantNode
+    from sim_nodes.nodes.brake_controller import BrakeControllerNode
+    from sim_nodes.nodes.truck_plant import TruckPlantNode
 
     ch = f'topics-{uuid.uuid4().hex}'
     P = lambda d: [Parameter(k, value=v) for k, v in d.items()]          # noqa: E731
@@ -247,10 +246,10 @@ def test_node_topics_have_the_documented_layouts(ros_context):
 def test_bad_parameters_are_clear_errors(ros_context):
     from rclpy.parameter import Parameter
 
-    from jackknife_ros.node_util import NodeConfigError
-    from jackknife_ros.params import ConfigError
-    from sim_nodes.brake_controller_node import BrakeControllerNode
-    from sim_nodes.truck_plant_node import TruckPlantNode
+    from jackknife_ros.nodes.plumbing import NodeConfigError
+    from jackknife_ros.vehicle.params import ConfigError
+    from sim_nodes.nodes.brake_controller import BrakeControllerNode
+    from sim_nodes.nodes.truck_plant import TruckPlantNode
 
     with pytest.raises(NodeConfigError, match='timing_mode'):
         TruckPlantNode(context=ros_context, parameter_overrides=[Parameter('timing_mode', value='fast')])

@@ -1,4 +1,4 @@
-"""Straight-line stop of the whole rig (sim_nodes/straight_stop.py) and the longitudinal tire curve."""
+"""Straight-line stop of the whole rig (sim_nodes/brakes/straight_stop.py) and the longitudinal tire curve."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,14 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.params import GRAVITY, load_vehicle
-from jackknife_ros.paths import config_dir
-from sim_nodes.brake_system import load_brake_config
-from sim_nodes.brake_torque import NM_PER_FTLB
-from sim_nodes.longitudinal_tire import (DEFAULT_CURVE, LongitudinalCurve, load_longitudinal_curve,
-                                         longitudinal_force_coefficient,
-                                         longitudinal_force_coefficient_derivative)
-from sim_nodes.straight_stop import simulate_stop
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
+from sim_nodes.brakes.straight_stop import simulate_stop
+from sim_nodes.brakes.system import load_brake_config
+from sim_nodes.brakes.torque import NM_PER_FTLB
+from sim_nodes.plant.longitudinal_tire import (
+    DEFAULT_CURVE,
+    LongitudinalCurve,
+    load_longitudinal_curve,
+    longitudinal_force_coefficient,
+    longitudinal_force_coefficient_derivative,
+)
 
 HALF = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
 AIR = load_brake_config('air_drum')

@@ -311,8 +311,8 @@ def test_detection_aggregates():
 def _ekf_only_block(frames, t, hitch_angle, hitch_rate, vehicle, config=None, estimators=None):
     """Stand-in for evaluation.observer_block while it is being written: the real EKF and warning,
     scored with the evaluation module's own metric function."""
-    from jackknife_ros import evaluation as ev
-    from jackknife_ros.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.evaluation import scoring as ev
+    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
     config = config or load_observer_config()
     wc = config.warning
     tf = np.array([f.t for f in frames])
@@ -333,7 +333,7 @@ def observer_block_available(monkeypatch):
     """The real observer_block when it exists, else the EKF-only stand-in."""
     ok, _ = obs.available()
     if not ok:
-        from jackknife_ros import evaluation as ev
+        from jackknife_ros.evaluation import scoring as ev
         if not hasattr(ev, '_metrics'):
             pytest.skip('neither observer_block nor evaluation._metrics available')
         monkeypatch.setattr(ev, 'observer_block', _ekf_only_block, raising=False)
@@ -371,7 +371,7 @@ def test_detection_study_small(observer_block_available, tmp_path):
 
 
 def test_detection_needs_observer_block(monkeypatch, tmp_path):
-    from jackknife_ros import evaluation as ev
+    from jackknife_ros.evaluation import scoring as ev
     monkeypatch.delattr(ev, 'observer_block', raising=False)
     with pytest.raises(StudyError, match='observer_block'):
         det.run_study(tmp_path, runs=0, only='step-1deg', progress=False)

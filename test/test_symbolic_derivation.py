@@ -2,7 +2,7 @@
 
 The equations of motion are derived here from first principles with Kane's method
 (``sympy.physics.mechanics``) and compared, number for number, with the hand-written matrices of
-:func:`jackknife_ros.linear_model.linear_matrices`:
+:func:`jackknife_ros.vehicle.linear_model.linear_matrices`:
 
 * inertial frame N; tractor body A (yaw ψ1), CG P1 moving with ``u·A.x + v·A.y`` (u constant, so the
   forward direction carries no equation); kingpin K at ``h`` behind P1; trailer body B at hitch angle
@@ -25,8 +25,8 @@ import pytest
 import sympy as sp
 import sympy.physics.mechanics as me
 
-from jackknife_ros.linear_model import AxleLayout, linear_matrices, state_space
-from jackknife_ros.params import VehicleParams, load_vehicle
+from jackknife_ros.vehicle.linear_model import AxleLayout, linear_matrices, state_space
+from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
 
 SPEEDS = (5.0, 60.0 / 3.6, 25.0, 110.0 / 3.6)
 RTOL = 1e-12

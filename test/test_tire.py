@@ -4,9 +4,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jackknife_ros.tire import (DRIVE_TIRE_COEFFS, N_PER_LB, STEER_TIRE_COEFFS, axle_cornering_stiffness,
-                                axle_lateral_force, peak_slip_angle_deg, shape_parameters, slip_derating,
-                                tire_cornering_stiffness, tire_lateral_force)
+from jackknife_ros.vehicle.tire import (
+    DRIVE_TIRE_COEFFS,
+    N_PER_LB,
+    STEER_TIRE_COEFFS,
+    axle_cornering_stiffness,
+    axle_lateral_force,
+    peak_slip_angle_deg,
+    shape_parameters,
+    slip_derating,
+    tire_cornering_stiffness,
+    tire_lateral_force,
+)
 
 LB = N_PER_LB
 

@@ -1,4 +1,4 @@
-"""Phase-plane jackknife warning (jackknife_ros.warning): levels, hysteresis, latching and release,
+"""Phase-plane jackknife warning (jackknife_ros.observer.warning): levels, hysteresis, latching and release,
 low-speed disarming, freezing on invalid estimates, and the time-to-limit extrapolation.
 
 The warning is driven here with prescribed (γ, q, q̇) trajectories so each rule is tested on its
@@ -12,9 +12,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from jackknife_ros.params import ConfigError
-from jackknife_ros.warning import (JackknifeWarning, WarningConfig, WarningLevel, trend_time_to_limit,
-                                   warning_config_from_mapping)
+from jackknife_ros.observer.warning import (
+    JackknifeWarning,
+    WarningConfig,
+    WarningLevel,
+    trend_time_to_limit,
+    warning_config_from_mapping,
+)
+from jackknife_ros.vehicle.params import ConfigError
 
 DEG = math.pi / 180.0
 OK, CAUTION, WARNING = WarningLevel.OK, WarningLevel.CAUTION, WarningLevel.WARNING

@@ -674,7 +674,7 @@ def _resolve(path: Path) -> Path:
     files: list[Path] = []
     meta = path / 'metadata.yaml'
     if meta.is_file():
-        from jackknife_ros.yamlio import YamlError, read_yaml
+        from jackknife_ros.common.yamlio import YamlError, read_yaml
         try:
             doc = read_yaml(meta)
             rel = doc['rosbag2_bagfile_information']['relative_file_paths']

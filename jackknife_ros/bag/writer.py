@@ -40,7 +40,8 @@ from typing import Any, Callable, Iterable, Iterator
 
 from jackknife_ros import __version__
 from jackknife_ros.bag import mcap_format as fmt
-from jackknife_ros.bag.definitions import full_text, split_type_name, type_hash as lookup_hash
+from jackknife_ros.bag.definitions import full_text, split_type_name
+from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
 from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump

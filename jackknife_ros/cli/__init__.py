@@ -12,7 +12,7 @@ import json
 import sys
 from typing import Any, Sequence
 
-from jackknife_ros.jsonable import jsonable
+from jackknife_ros.common.jsonable import jsonable
 
 #: Subcommand modules, in the order ``--help`` lists them.
 COMMAND_MODULES = (

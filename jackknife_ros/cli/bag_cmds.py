@@ -1,7 +1,7 @@
 """``jackknife bag info`` and ``jackknife replay``: look into a recorded bag, run the observer on it.
 
 Neither needs ROS: the bag is read with :mod:`jackknife_ros.bag` and replayed with
-:mod:`jackknife_ros.replay`.
+:mod:`jackknife_ros.bag.replay`.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def bag_info(path: str) -> dict[str, Any]:
     import yaml
 
     from jackknife_ros.bag import BagError, BagReader
-    from jackknife_ros.replay import recovery_dict
+    from jackknife_ros.bag.replay import recovery_dict
     try:
         with BagReader(path) as r:
             topics: dict[str, Any] = {}
@@ -48,8 +48,8 @@ def replay_report(path: str, vehicle: str, observer_config: str | None,
                   time_source: str, order: str = 'time') -> dict[str, Any]:
     """The observer over a bag: warnings, modes, and hitch-angle error against ``/truth/hitch``."""
     from jackknife_ros.bag import BagError
-    from jackknife_ros.params import ConfigError, load_vehicle
-    from jackknife_ros.replay import replay_observer
+    from jackknife_ros.bag.replay import replay_observer
+    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
     try:
         params = load_vehicle(vehicle)
         result = replay_observer(path, params, observer_config, time_source=time_source,

@@ -4,7 +4,7 @@
   pressure at t = 0 (released at ``--release-at``), the chamber's first-order response (Table 3.2),
   the torque fit with its application-speed latch and hysteresis, and a drum of a given inertia
   slowing under that torque.
-* ``stop`` — a straight-line stop of the whole rig (:func:`sim_nodes.straight_stop.simulate_stop`).
+* ``stop`` — a straight-line stop of the whole rig (:func:`sim_nodes.brakes.straight_stop.simulate_stop`).
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.params import GRAVITY, ConfigError, load_vehicle
+from jackknife_ros.vehicle.params import GRAVITY, ConfigError, load_vehicle
 
 #: Brake name -> (fit in brakes.yaml, chamber in brakes.yaml, default play width ft·lb, axle index).
 #: The disc is the ECBS tractor brake: drive chamber, Table 3.1 ECBS width.
@@ -48,12 +48,10 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
                inertia: float | None = None, dt: float = 1e-3, series: bool = False,
                plot: str | None = None) -> dict[str, Any]:
     """Run the dynamometer experiment; returns the JSON-able report (US units, as the source)."""
-    from sim_nodes.brake_system import read_brakes_file
-    from sim_nodes.brake_torque import (MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank,
-                                        BrakeTorqueFit)
-    from sim_nodes.pneumatics import ChamberBank, ChamberParams
-    from sim_nodes.brake_system import load_brake_config
-    from jackknife_ros.paths import config_dir
+    from jackknife_ros.common.paths import config_dir
+    from sim_nodes.brakes.pneumatics import ChamberBank, ChamberParams
+    from sim_nodes.brakes.system import load_brake_config, read_brakes_file
+    from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank, BrakeTorqueFit
 
     if brake not in DYNO_BRAKES:
         raise CommandError(f'unknown brake {brake!r} (choose from {", ".join(DYNO_BRAKES)})')
@@ -145,9 +143,9 @@ def _dyno_plot(path: str, t, cmd, pc, tq, v, brake: str) -> str:
 
 def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: float,
                 series: bool = False) -> dict[str, Any]:
-    """Straight-line stop of the rig; see :func:`sim_nodes.straight_stop.simulate_stop`."""
-    from sim_nodes.brake_system import load_brake_config
-    from sim_nodes.straight_stop import simulate_stop
+    """Straight-line stop of the rig; see :func:`sim_nodes.brakes.straight_stop.simulate_stop`."""
+    from sim_nodes.brakes.straight_stop import simulate_stop
+    from sim_nodes.brakes.system import load_brake_config
 
     _positive('--mu', mu)
     _positive('--speed-kph', speed_kph)

@@ -7,10 +7,17 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.linear_model import kinematic_hitch_gain, steady_state_gains
-from jackknife_ros.params import ConfigError, load_vehicle
-from jackknife_ros.tire import (DRIVE_TIRE_COEFFS, LB_PER_N, N_PER_LB, STEER_TIRE_COEFFS,
-                                peak_slip_angle_deg, shape_parameters, tire_lateral_force)
+from jackknife_ros.vehicle.linear_model import kinematic_hitch_gain, steady_state_gains
+from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+from jackknife_ros.vehicle.tire import (
+    DRIVE_TIRE_COEFFS,
+    LB_PER_N,
+    N_PER_LB,
+    STEER_TIRE_COEFFS,
+    peak_slip_angle_deg,
+    shape_parameters,
+    tire_lateral_force,
+)
 
 
 def load_vehicle_or_fail(path: str):

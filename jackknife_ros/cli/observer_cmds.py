@@ -1,8 +1,8 @@
 """``jackknife evaluate``: the hitch observer and its two baselines scored on one run.
 
 The run is a plant simulation (``--scenario``, :func:`sim_nodes.simulation.simulate`), a synthetic
-truth run of the observer's own model (``--synthetic``, :mod:`jackknife_ros.evaluation`), or a
-recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.replay.read_sensor_bag`).
+truth run of the observer's own model (``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a
+recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
 The observer may assume another vehicle (``--vehicle-model``) or friction (``--mu``) than the run's,
 which is how the wrong-payload and wrong-μ sensitivity questions are answered.
 """
@@ -17,7 +17,7 @@ from jackknife_ros.cli import CommandError, add_json_flag
 
 
 def _vehicle(ref: str):
-    from jackknife_ros.params import ConfigError, load_vehicle
+    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
     try:
         return load_vehicle(ref)
     except ConfigError as exc:
@@ -25,8 +25,8 @@ def _vehicle(ref: str):
 
 
 def _config(ref: str):
-    from jackknife_ros.ekf import load_observer_config
-    from jackknife_ros.params import ConfigError
+    from jackknife_ros.observer.ekf import load_observer_config
+    from jackknife_ros.vehicle.params import ConfigError
     try:
         return load_observer_config(ref)
     except ConfigError as exc:
@@ -39,7 +39,7 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
         from sim_nodes.simulation import simulate
     except ImportError as exc:   # pragma: no cover - sim_nodes ships with the package
         raise CommandError(f'the plant simulator is not available: {exc}') from None
-    from jackknife_ros.params import ConfigError
+    from jackknife_ros.vehicle.params import ConfigError
     try:
         sc = get_scenario(name)
     except KeyError as exc:
@@ -59,7 +59,7 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
 
 
 def _synthetic_run(name: str, truth_vehicle: str, seed: int) -> tuple[dict[str, Any], Any]:
-    from jackknife_ros import evaluation as ev
+    from jackknife_ros.evaluation import scoring as ev
     p = _vehicle(truth_vehicle)
     lib = ev.scenario_library(p)
     if name not in lib:
@@ -74,7 +74,7 @@ def _synthetic_run(name: str, truth_vehicle: str, seed: int) -> tuple[dict[str, 
 
 def _bag_run(path: str) -> tuple[dict[str, Any], Any]:
     from jackknife_ros.bag import BagError
-    from jackknife_ros.replay import read_sensor_bag, recovery_dict
+    from jackknife_ros.bag.replay import read_sensor_bag, recovery_dict
     try:
         bag = read_sensor_bag(path)
     except (BagError, OSError) as exc:
@@ -95,7 +95,7 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
              seed: int = 0, vehicle_model: str | None = None, mu: float | None = None,
              config: str = 'observer', truth_vehicle: str = 'half_gvw') -> dict[str, Any]:
     """Score the EKF and both baselines on one run; see the module docstring."""
-    from jackknife_ros.evaluation import observer_block
+    from jackknife_ros.evaluation.scoring import observer_block
 
     if sum(x is not None for x in (scenario, synthetic, bag)) != 1:
         raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
@@ -135,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument('--scenario', metavar='NAME', help='plant scenario (`jackknife scenarios` lists them)')
     src.add_argument('--synthetic', metavar='NAME',
-                     help='synthetic truth run of the observer model (jackknife_ros.evaluation library)')
+                     help='synthetic truth run of the observer model (jackknife_ros.evaluation.scoring library)')
     src.add_argument('--bag', metavar='PATH', help='recorded bag with sensor topics and /truth/hitch')
     p.add_argument('--seed', type=int, default=0, help='plant / sensor-noise seed (default 0)')
     p.add_argument('--vehicle-model', metavar='half_gvw|empty|PATH', default=None,

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.params import ConfigError
+from jackknife_ros.vehicle.params import ConfigError
 
 #: Series ``--series`` prints (SI units, 100 Hz).
 PRINTED_SERIES = ('hitch_angle', 'hitch_rate', 'yaw_rate', 'lateral_accel', 'speed', 'handwheel', 'treadle',
@@ -74,7 +74,7 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
     out['events'] = ev
     out['brake_faults'] = res.events.get('faults', [])
     if observer:
-        from jackknife_ros.evaluation import observer_block
+        from jackknife_ros.evaluation.scoring import observer_block
         s = res.series
         out['observer'] = observer_block(res.frames, res.t, s['hitch_angle'], s['hitch_rate'], res.vehicle,
                                          truth_speed=s['speed'], friction=sc.road.mu)
@@ -172,7 +172,7 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
         if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise CommandError(f'{name} must be a positive number, got {v}')
     try:
-        from jackknife_ros.params import load_vehicle
+        from jackknife_ros.vehicle.params import load_vehicle
         load_vehicle(vehicle)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None

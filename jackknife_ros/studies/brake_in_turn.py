@@ -13,7 +13,7 @@ per run), ``figures/grid-<load>-<mu>-<treadle>.png`` (phase-plane grids like the
 4.7/4.8) and ``results_run.json`` (wall time and real-time factor; kept out of the tables so that the
 same seed gives byte-identical tables).
 
-Sign conventions (``sim_nodes/plant_dynamics.py``): the hitch angle γ is trailer heading minus
+Sign conventions (``sim_nodes/plant/dynamics.py``): the hitch angle γ is trailer heading minus
 tractor heading (ψ₂ = ψ₁ + γ), so the trailer yaw rate is r₂ = r₁ + dγ/dt. Side slip of a unit is
 atan(lateral / forward velocity of its CG in its own frame).
 """
@@ -30,8 +30,16 @@ import numpy as np
 
 from jackknife_ros.studies.executors import run_tasks
 from jackknife_ros.studies.tables import md_table, num, write_csv
-from jackknife_ros.studies.tasks import (StudyError, Task, TaskOutput, build_scenario, check_max_duration,
-                                         duration_override, scenario_names, select)
+from jackknife_ros.studies.tasks import (
+    StudyError,
+    Task,
+    TaskOutput,
+    build_scenario,
+    check_max_duration,
+    duration_override,
+    scenario_names,
+    select,
+)
 
 PREFIX = 'bit-'
 SEVERITY = {'stable': 0, 'near_jackknife': 1, 'jackknife': 2}
@@ -391,6 +399,7 @@ def draw_figures(rows: Sequence[Mapping[str, Any]], traces: Sequence[Mapping[str
     paths: list[str] = []
     if jobs > 1 and len(jobs_run) + len(jobs_grid) > 1:
         import concurrent.futures as cf
+
         from jackknife_ros.studies.executors import mp_context
         with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=mp_context()) as pool:
             paths += list(pool.map(_draw_grid, jobs_grid))

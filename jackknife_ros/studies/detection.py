@@ -43,8 +43,16 @@ from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.brake_in_turn import matrix_names
 from jackknife_ros.studies.executors import run_tasks
 from jackknife_ros.studies.tables import md_table, num, write_csv
-from jackknife_ros.studies.tasks import (StudyError, Task, TaskOutput, build_scenario, check_max_duration,
-                                         duration_override, scenario_names, select)
+from jackknife_ros.studies.tasks import (
+    StudyError,
+    Task,
+    TaskOutput,
+    build_scenario,
+    check_max_duration,
+    duration_override,
+    scenario_names,
+    select,
+)
 
 DEG = 180.0 / math.pi
 MANOEUVRES = ('dlc-curve',)
@@ -55,7 +63,7 @@ DEFAULT_RUNS = 200
 THRESHOLDS = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5)
 PAYLOAD_FACTORS = (0.5, 0.75, 1.25, 1.5)
 ASSUMED_MU = (0.30, 0.45, 0.55, 0.70, 0.90)
-#: Sensor defaults of sim_nodes.sensors.SensorConfig that the Monte Carlo noise scale multiplies.
+#: Sensor defaults of sim_nodes.world.sensors.SensorConfig that the Monte Carlo noise scale multiplies.
 NOISE_DEFAULTS = {'yaw_rate': math.radians(0.2), 'lateral_accel': 0.05, 'handwheel': math.radians(0.3)}
 TRACE_STEP = 2
 EST_FIELDS = {'hitch_angle_rms_error_deg': 'rms_deg', 'hitch_angle_max_error_deg': 'max_err_deg',
@@ -175,8 +183,8 @@ def _with_threshold(cfg: Any, thr: float) -> Any:
 
 
 def _simulate(task: Task, payload: float):
-    from jackknife_ros.evaluation import scale_trailer_payload
-    from jackknife_ros.params import load_vehicle
+    from jackknife_ros.evaluation.scoring import scale_trailer_payload
+    from jackknife_ros.vehicle.params import load_vehicle
     from sim_nodes.simulation import simulate
 
     sc = build_scenario(task.scenario, task.overrides)
@@ -229,7 +237,7 @@ def run_detection_task(task: Task) -> TaskOutput:
 
 
 def _run_sensitivity(task: Task) -> TaskOutput:
-    from jackknife_ros.evaluation import scale_trailer_payload
+    from jackknife_ros.evaluation.scoring import scale_trailer_payload
 
     t0 = time.perf_counter()
     sc, nominal, truth, res = _simulate(task, 1.0)

@@ -1,6 +1,6 @@
-"""The studies' one door to the observer evaluation (:mod:`jackknife_ros.evaluation`).
+"""The studies' one door to the observer evaluation (:mod:`jackknife_ros.evaluation.scoring`).
 
-:func:`observer_block` calls ``jackknife_ros.evaluation.observer_block(frames, t, hitch_angle,
+:func:`observer_block` calls ``jackknife_ros.evaluation.scoring.observer_block(frames, t, hitch_angle,
 hitch_rate, vehicle, config=None)`` and checks that its answer has the layout the detection study
 reads (``true_box_exit_t``, ``stable`` and one ``estimators`` block per estimator with
 ``first_caution_t``, ``lead_time_s`` … as documented in ``evaluate_observer``). Anything missing is
@@ -22,9 +22,9 @@ RUN_KEYS = ('true_box_exit_t', 'stable', 'estimators')
 
 def _evaluation():
     try:
-        from jackknife_ros import evaluation
+        from jackknife_ros.evaluation import scoring as evaluation
     except ImportError as exc:
-        raise StudyError(f'the observer evaluation (jackknife_ros.evaluation) cannot be imported: {exc}') from None
+        raise StudyError(f'the observer evaluation (jackknife_ros.evaluation.scoring) cannot be imported: {exc}') from None
     return evaluation
 
 
@@ -35,7 +35,7 @@ def available() -> tuple[bool, str]:
     except StudyError as exc:
         return False, str(exc)
     if not hasattr(ev, 'observer_block'):
-        return False, ('jackknife_ros.evaluation has no observer_block(frames, t, hitch_angle, hitch_rate, '
+        return False, ('jackknife_ros.evaluation.scoring has no observer_block(frames, t, hitch_angle, hitch_rate, '
                        'vehicle, config=None) yet: the detection study needs it (observer evaluation issue)')
     return True, ''
 
@@ -87,9 +87,9 @@ def observer_block(frames: Sequence[Any], t: Any, hitch_angle: Any, hitch_rate: 
 
 
 def default_config() -> Any:
-    """``config/observer.yaml`` as an :class:`~jackknife_ros.ekf.ObserverConfig`."""
-    from jackknife_ros.ekf import load_observer_config
-    from jackknife_ros.params import ConfigError
+    """``config/observer.yaml`` as an :class:`~jackknife_ros.observer.ekf.ObserverConfig`."""
+    from jackknife_ros.observer.ekf import load_observer_config
+    from jackknife_ros.vehicle.params import ConfigError
     try:
         return load_observer_config()
     except (ConfigError, OSError) as exc:

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from jackknife_ros.params import ConfigError
-from jackknife_ros.paths import config_dir
-from jackknife_ros.yamlio import YamlError, read_yaml
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.common.yamlio import YamlError, read_yaml
+from jackknife_ros.vehicle.params import ConfigError
 
 
 class StudyError(Exception):
@@ -108,7 +108,7 @@ def build_scenario(name: str, overrides: Iterable[tuple[str, Any]] = (), directo
     rejects (the message names the key).
     """
     from sim_nodes.scenarios import scenario_from_dict
-    from sim_nodes.sensors import sensor_config_from_dict
+    from sim_nodes.world.sensors import sensor_config_from_dict
 
     raw = _raw_scenarios(str(directory or config_dir() / 'scenarios'))
     if name not in raw:

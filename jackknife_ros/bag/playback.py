@@ -1,0 +1,150 @@
+"""What ``bag_player`` and ``mcap_recorder`` decide without ROS: QoS adaptation and playback timing.
+
+QoS (as rosbag2 does it, Jazzy ``rosbag2_transport::Rosbag2QoS``):
+
+* recording: subscribe reliable only if every publisher offers reliable (a reliable subscription
+  does not match a best-effort publisher), transient-local only if every publisher offers it;
+* playback: offer what the recorded publishers offered when they agree; when they differ, the
+  least demanding of them (best effort if any was, volatile if any was), so that every subscriber
+  that matched one of the originals matches the player. Discovery does not carry history or depth,
+  so a recorded ``unknown`` history becomes keep-last with the player's default depth.
+
+Timing: a message logged at ``L`` (ns) is due ``(L − S − start_offset) / rate`` seconds after
+playback started, ``S`` being the bag's first log time; the bag clock (``/clock``) at wall time
+``w`` after the start is ``S + start_offset + w · rate``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from jackknife_ros.bag import INFINITE_NS, BagError, OfferedQos
+
+_NS = 1_000_000_000
+
+
+class PlaybackError(BagError):
+    """Invalid playback option (rate, start offset, topic selection)."""
+
+
+def parse_offered_qos(text: str) -> list[OfferedQos]:
+    """The ``offered_qos_profiles`` YAML of a rosbag2 channel → profiles.
+
+    Raises :class:`PlaybackError` for YAML that is not a list of rosbag2 profiles (a damaged or
+    foreign bag); an empty text is an empty list (QoS unknown).
+    """
+    import yaml
+    if not text or not text.strip():
+        return []
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise PlaybackError(f'offered_qos_profiles is not YAML: {exc}') from None
+    if doc is None:
+        return []
+    if not isinstance(doc, list):
+        raise PlaybackError(f'offered_qos_profiles is a {type(doc).__name__}, not a list')
+
+    def dur(d: Any, name: str) -> int:
+        if d is None:
+            return INFINITE_NS
+        if not isinstance(d, dict) or not {'sec', 'nsec'} <= set(d):
+            raise PlaybackError(f'offered_qos_profiles: {name} {d!r} is not {{sec, nsec}}')
+        ns = int(d['sec']) * _NS + int(d['nsec'])
+        return min(ns, INFINITE_NS)
+
+    out = []
+    for i, p in enumerate(doc):
+        if not isinstance(p, dict):
+            raise PlaybackError(f'offered_qos_profiles[{i}] is not a mapping')
+        try:
+            out.append(OfferedQos(
+                history=p.get('history', 'unknown'), depth=int(p.get('depth', 0)),
+                reliability=p.get('reliability', 'reliable'),
+                durability=p.get('durability', 'volatile'),
+                deadline_ns=dur(p.get('deadline'), 'deadline'),
+                lifespan_ns=dur(p.get('lifespan'), 'lifespan'),
+                liveliness=p.get('liveliness', 'automatic'),
+                liveliness_lease_duration_ns=dur(p.get('liveliness_lease_duration'),
+                                                 'liveliness_lease_duration'),
+                avoid_ros_namespace_conventions=bool(p.get('avoid_ros_namespace_conventions',
+                                                           False))))
+        except (BagError, TypeError, ValueError) as exc:
+            raise PlaybackError(f'offered_qos_profiles[{i}]: {exc}') from None
+    return out
+
+
+@dataclass(frozen=True)
+class QosChoice:
+    """A QoS to create an endpoint with (policy names as in :class:`OfferedQos`; ns durations,
+    :data:`INFINITE_NS` = not set)."""
+
+    reliability: str
+    durability: str
+    depth: int
+    deadline_ns: int = INFINITE_NS
+    lifespan_ns: int = INFINITE_NS
+    liveliness: str = 'automatic'
+    liveliness_lease_duration_ns: int = INFINITE_NS
+
+
+def _known(values: Sequence[str], bad: tuple[str, ...] = ('unknown', 'system_default',
+                                                          'best_available')) -> list[str]:
+    return [v for v in values if v not in bad]
+
+
+def playback_qos(offers: Sequence[OfferedQos], default_depth: int = 10) -> QosChoice:
+    """The QoS the player offers for a topic recorded with ``offers``."""
+    if default_depth < 1:
+        raise PlaybackError(f'default QoS depth must be ≥ 1, got {default_depth}')
+    rel = _known([o.reliability for o in offers])
+    dur = _known([o.durability for o in offers])
+    reliability = 'best_effort' if 'best_effort' in rel else 'reliable'
+    durability = 'volatile' if (not dur or 'volatile' in dur) else 'transient_local'
+    depths = [o.depth for o in offers if o.history == 'keep_last' and o.depth > 0]
+    depth = max(depths) if depths else default_depth
+    if offers and all(o == offers[0] for o in offers):
+        o = offers[0]
+        live = o.liveliness if o.liveliness in ('automatic', 'manual_by_topic') else 'automatic'
+        return QosChoice(reliability, durability, depth, o.deadline_ns, o.lifespan_ns, live,
+                         o.liveliness_lease_duration_ns)
+    return QosChoice(reliability, durability, depth)
+
+
+def recording_qos(offers: Sequence[OfferedQos], depth: int) -> QosChoice:
+    """The QoS a recorder subscribes with so that it matches every publisher in ``offers``."""
+    rel = [o.reliability for o in offers]
+    dur = [o.durability for o in offers]
+    reliable = bool(rel) and all(r == 'reliable' for r in rel)
+    latched = bool(dur) and all(d == 'transient_local' for d in dur)
+    return QosChoice('reliable' if reliable else 'best_effort',
+                     'transient_local' if latched else 'volatile', depth)
+
+
+@dataclass(frozen=True)
+class PlaybackTiming:
+    """Maps bag log times (ns) to playback seconds and back, for one pass through the bag."""
+
+    bag_start_ns: int
+    start_offset_s: float = 0.0
+    rate: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise PlaybackError(f'rate must be a positive number, got {self.rate!r}')
+        if not (math.isfinite(self.start_offset_s) and self.start_offset_s >= 0):
+            raise PlaybackError(f'start_offset must be ≥ 0 s, got {self.start_offset_s!r}')
+
+    @property
+    def first_ns(self) -> int:
+        """First log time played, ns."""
+        return self.bag_start_ns + int(round(self.start_offset_s * _NS))
+
+    def due_s(self, log_time_ns: int) -> float:
+        """Seconds after the playback start at which a message logged at ``log_time_ns`` is due."""
+        return (log_time_ns - self.first_ns) / _NS / self.rate
+
+    def bag_time_ns(self, elapsed_s: float) -> int:
+        """Bag clock, ns, ``elapsed_s`` wall seconds after the playback start."""
+        return self.first_ns + int(round(elapsed_s * self.rate * _NS))

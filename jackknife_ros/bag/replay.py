@@ -1,0 +1,504 @@
+"""Offline replay of a recorded bag through the hitch observer (no ROS graph, no rclpy).
+
+A bag recorded from the sensor topics (``/vehicle/imu``, ``/vehicle/steering``,
+``/vehicle/wheel_speeds``; optionally ``/truth/hitch``) is turned back into the observer's input,
+:class:`~jackknife_ros.observer.sensor_frame.SensorFrame`, and :func:`replay_observer` runs
+:class:`~jackknife_ros.observer.ekf.HitchObserver` over it. CDR decoding goes through
+:mod:`jackknife_ros.bag` (mcap_ros2's pure-Python decoder with the schema stored in the bag), so
+this works on a machine without ROS.
+
+How frames are formed — the rules of the ``ekf_observer`` node with ``trigger: imu``
+(:mod:`jackknife_ros.nodes.ekf_observer`), so that replay reproduces what the node computed live:
+
+* one frame per IMU message, assembled with
+  :func:`jackknife_ros.observer.sensor_assembly.assemble_frame` from the newest steering and wheel-speed
+  samples before it, each with its own header stamp (a stale value stays visibly stale; a signal
+  never received is ``nan`` with a ``nan`` stamp);
+* frame time ``t``: the IMU header stamp (``time_source='header'``, default, = the node's
+  ``trigger: imu``), or the IMU message's receive time in the bag (``'log'``, close to a node that
+  steps on its own clock);
+* order (``order``): by the time just chosen (``'time'``, default; on a tie steering and wheel
+  speeds come before the IMU, so a sensor set published for one instant forms one frame whatever
+  order it was sent in), or exactly as received (``'receive'``, the bag's log-time order: what the
+  live node saw);
+* messages are interpreted as :mod:`jackknife_ros.ros_messages` does (same joint names, same
+  checks); one that does not decode or does not fit the layout (no ``handwheel`` joint, unknown or
+  duplicate hub names, arrays not matching ``name``, invalid stamp) is counted in
+  :attr:`SensorBag.problems` and, like the live node's rejected messages, does not replace the
+  newest sample of its group.
+
+The message layouts are in :data:`LAYOUT` — the one table to change if the topic conventions move.
+:func:`write_sensor_bag` is the inverse (frames → bag, via mcap_ros2's encoder), used for tests and
+for bags made from the offline simulations.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
+from jackknife_ros.observer.sensor_assembly import (
+    MessageError,
+    SteeringSample,
+    WheelSpeedSample,
+    assemble_frame,
+)
+from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
+
+_NS = 1_000_000_000
+_nan = math.nan
+
+
+class ReplayError(BagError):
+    """The bag cannot be replayed through the observer (no IMU topic, wrong types, bad option)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# Message layouts: the only place that knows which field of which message means what.
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MessageLayout:
+    """Topic names, types and field meanings of the observer's input and truth messages (SI units:
+    rad, rad/s, m/s, m/s²)."""
+
+    imu_topic: str = '/vehicle/imu'
+    steering_topic: str = '/vehicle/steering'
+    wheel_speeds_topic: str = '/vehicle/wheel_speeds'
+    truth_hitch_topic: str = '/truth/hitch'
+    imu_type: str = 'sensor_msgs/msg/Imu'
+    joint_state_type: str = 'sensor_msgs/msg/JointState'
+    #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes: x forward, y left,
+    #: z up).
+    imu_fields: tuple[tuple[str, str], ...] = (
+        ('yaw_rate', 'angular_velocity.z'),
+        ('lateral_accel', 'linear_acceleration.y'),
+        ('longitudinal_accel', 'linear_acceleration.x'),
+    )
+    #: JointState joint of the hand-wheel angle (``position``, rad, left positive).
+    steering_joint: str = 'handwheel'
+    #: JointState joints of the hub speeds, in :data:`HUB_NAMES` order; the value is ``velocity``
+    #: in m/s (hub linear speed ω·r_w, the SensorFrame unit).
+    wheel_joints: tuple[str, ...] = HUB_NAMES
+    #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
+    hitch_joint: str = 'hitch'
+    #: frame_id of the sensor messages written (tractor body, REP 105 ``base_link``).
+    frame_id: str = 'base_link'
+
+
+LAYOUT = MessageLayout()
+
+
+# ------------------------------------------------------------------------------------------------
+# Reading
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class TruthTrack:
+    """True hitch angle (rad) and rate (rad/s) at times ``t`` (s), in time order."""
+
+    t: np.ndarray
+    hitch_angle: np.ndarray
+    hitch_rate: np.ndarray
+
+
+@dataclass
+class SensorBag:
+    """What :func:`read_sensor_bag` found in a bag."""
+
+    path: Path
+    frames: list[SensorFrame]
+    truth: TruthTrack | None
+    recovery: RecoveryReport
+    time_source: str
+    order: str = 'time'
+    #: messages read per topic (decoded or not)
+    counts: dict[str, int] = field(default_factory=dict)
+    #: problem description → number of messages it affected
+    problems: Counter = field(default_factory=Counter)
+
+
+def _stamp_s(header: Any) -> float:
+    """Header stamp in s; raises ValueError for an impossible stamp."""
+    sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
+    if not 0 <= nsec < _NS:
+        raise ValueError(f'stamp nanosec {nsec} outside 0..1e9-1')
+    return sec + nsec / _NS
+
+
+def _field(msg: Any, path: str) -> float:
+    for part in path.split('.'):
+        msg = getattr(msg, part)
+    return float(msg)
+
+
+def _joints(msg: Any, what: str, arrays: Sequence[str]) -> tuple[dict[str, int], list[list[float]]]:
+    """Joint name → index and the named arrays of a JointState; MessageError unless every array
+    matches ``name`` (the checks of :mod:`jackknife_ros.ros_messages`)."""
+    names = [str(n) for n in msg.name]
+    if len(set(names)) != len(names):
+        raise MessageError(f'{what}: duplicate joint names {names}')
+    values = []
+    for a in arrays:
+        v = [float(x) for x in getattr(msg, a)]
+        if len(v) != len(names):
+            raise MessageError(f'{what}: {len(names)} names but {len(v)} {a} values')
+        values.append(v)
+    return {n: i for i, n in enumerate(names)}, values
+
+
+def _parse_steering(msg: Any, layout: MessageLayout) -> float:
+    idx, (pos,) = _joints(msg, 'steering', ('position',))
+    if layout.steering_joint not in idx:
+        raise MessageError(f'steering: no {layout.steering_joint!r} joint in {list(idx)}')
+    return pos[idx[layout.steering_joint]]
+
+
+def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
+    idx, (vel,) = _joints(msg, 'wheel speeds', ('velocity',))
+    unknown = [n for n in idx if n not in layout.wheel_joints]
+    if unknown:
+        raise MessageError(f'wheel speeds: unknown hub names {unknown} '
+                           f'(expected {" ".join(layout.wheel_joints)})')
+    return tuple(vel[idx[h]] if h in idx else _nan for h in layout.wheel_joints)
+
+
+def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
+    idx, (pos, vel) = _joints(msg, 'hitch', ('position', 'velocity'))
+    if layout.hitch_joint not in idx:
+        raise MessageError(f'hitch: no {layout.hitch_joint!r} joint in {list(idx)}')
+    i = idx[layout.hitch_joint]
+    return pos[i], vel[i]
+
+
+def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
+    info = reader.topics.get(topic)
+    if info is None:
+        return False
+    if info.msg_type.replace('/msg/', '/') != expected.replace('/msg/', '/'):
+        raise ReplayError(f'{reader.path}: topic {topic} has type {info.msg_type}, '
+                          f'expected {expected}')
+    return True
+
+
+def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'header',
+                    order: str = 'time', layout: MessageLayout = LAYOUT) -> SensorBag:
+    """Read a bag's sensor topics into observer frames and its ``/truth/hitch`` into a track.
+
+    Args:
+        bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
+            it can be (see :attr:`SensorBag.recovery`).
+        time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times), for the
+            frame times and the truth times.
+        order: ``'time'`` (by those times, sensor inputs before the IMU on a tie) or ``'receive'``
+            (the bag's order).
+        layout: topic names and field meanings.
+
+    Raises :class:`ReplayError` when the bag has no IMU topic, a topic has an unexpected type or an
+    option is invalid, and :class:`~jackknife_ros.bag.BagError` when the file is not readable.
+    """
+    if time_source not in ('header', 'log'):
+        raise ReplayError(f"time_source must be 'header' or 'log', got {time_source!r}")
+    if order not in ('time', 'receive'):
+        raise ReplayError(f"order must be 'time' or 'receive', got {order!r}")
+    problems: Counter = Counter()
+    counts: Counter = Counter()
+    parsers = {layout.steering_topic: _parse_steering, layout.wheel_speeds_topic: _parse_wheels,
+               layout.truth_hitch_topic: _parse_hitch}
+    with BagReader(bag_path) as reader:
+        if not _check_type(reader, layout.imu_topic, layout.imu_type):
+            raise ReplayError(f'{reader.path}: no {layout.imu_topic} topic; the bag has '
+                              f'{sorted(reader.topics)}')
+        wanted = [layout.imu_topic] + [t for t in parsers
+                                       if _check_type(reader, t, layout.joint_state_type)]
+        # (time, tie priority, bag order, topic, parsed value, header stamp)
+        events: list[tuple[float, int, int, str, Any, float]] = []
+        for seq, m in enumerate(reader.messages(wanted)):
+            counts[m.topic] += 1
+            try:
+                msg = reader.decode(m)
+                stamp = _stamp_s(msg.header)
+                if m.topic == layout.imu_topic:
+                    value: Any = tuple(_field(msg, path) for _, path in layout.imu_fields)
+                else:
+                    value = parsers[m.topic](msg, layout)
+            except DecodeError:
+                problems[f'{m.topic}: message does not decode'] += 1
+                continue
+            except MessageError as exc:
+                problems[f'{m.topic}: {exc}'] += 1
+                continue
+            except (AttributeError, TypeError, ValueError) as exc:
+                problems[f'{m.topic}: unexpected layout ({type(exc).__name__}: {exc})'] += 1
+                continue
+            t = stamp if time_source == 'header' else m.log_time_ns / _NS
+            events.append((t, 1 if m.topic == layout.imu_topic else 0, seq, m.topic, value, stamp))
+        recovery = reader.recovery
+        path = reader.path
+
+    if order == 'time':
+        events.sort(key=lambda e: (e[0], e[1], e[2]))
+    frames: list[SensorFrame] = []
+    truth_rows: list[tuple[float, float, float]] = []
+    steering: SteeringSample | None = None
+    wheels: WheelSpeedSample | None = None
+    for t, _, _, topic, value, stamp in events:
+        if topic == layout.imu_topic:
+            fr = assemble_frame(t, None, steering, wheels)
+            fr.imu_stamp = stamp
+            for (attr, _), v in zip(layout.imu_fields, value):
+                setattr(fr, attr, v)
+            frames.append(fr)
+        elif topic == layout.steering_topic:
+            steering = SteeringSample(stamp, value)
+        elif topic == layout.wheel_speeds_topic:
+            wheels = WheelSpeedSample(stamp, value)
+        else:
+            truth_rows.append((t, value[0], value[1]))
+    truth = None
+    if truth_rows:
+        arr = np.array(truth_rows, dtype=float)
+        truth = TruthTrack(t=arr[:, 0], hitch_angle=arr[:, 1], hitch_rate=arr[:, 2])
+    return SensorBag(path=path, frames=frames, truth=truth, recovery=recovery,
+                     time_source=time_source, order=order, counts=dict(counts),
+                     problems=problems)
+
+
+# ------------------------------------------------------------------------------------------------
+# Writing (frames → bag), without rclpy
+# ------------------------------------------------------------------------------------------------
+def _encoder(msg_type: str):
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from jackknife_ros.bag import message_definition
+    encoding, text = message_definition(msg_type)
+    if encoding != 'ros2msg':
+        raise ReplayError(f'{msg_type}: only .msg definitions can be encoded here')
+    return serialize_dynamic(msg_type, text)[msg_type]
+
+
+def _time_ns(name: str, seconds: float) -> int:
+    if not math.isfinite(seconds) or seconds < 0 or seconds >= 2**31:
+        raise ReplayError(f'{name} = {seconds!r} s cannot be a ROS stamp (finite, 0 ≤ t < 2**31 s)')
+    return int(round(seconds * _NS))
+
+
+def _header(stamp_ns: int, frame_id: str) -> dict[str, Any]:
+    return {'stamp': {'sec': stamp_ns // _NS, 'nanosec': stamp_ns % _NS}, 'frame_id': frame_id}
+
+
+def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame],
+                     truth: TruthTrack | None = None, *, layout: MessageLayout = LAYOUT,
+                     overwrite: bool = False, **writer_options: Any) -> Path:
+    """Write frames (and optionally the true hitch track) as the sensor topics of a bag.
+
+    Each frame becomes one steering, one wheel-speed and one IMU message (in that order), stamped
+    with the frame's ``steering_stamp``, ``wheel_speed_stamp`` and ``imu_stamp`` and logged at the
+    frame time ``t``; the truth is logged at its own times. Every stamp must be finite and ≥ 0
+    (a ROS ``Time`` cannot say "missing"). Times are rounded to whole ns. QoS recorded: what
+    ``qos_profile_sensor_data`` offers (best effort, volatile). ``writer_options`` go to
+    :class:`~jackknife_ros.bag.BagWriter` (``chunk_size``, ``compression``, …). Returns the path.
+    """
+    imu_enc = _encoder(layout.imu_type)
+    js_enc = _encoder(layout.joint_state_type)
+    sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
+    out = Path(path)
+    cov_unknown = [-1.0] + [0.0] * 8    # REP 145: orientation not provided
+    with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
+        for topic, msg_type in ((layout.steering_topic, layout.joint_state_type),
+                                (layout.wheel_speeds_topic, layout.joint_state_type),
+                                (layout.imu_topic, layout.imu_type)):
+            bag.add_topic(topic, msg_type, sensor_qos)
+        if truth is not None:
+            bag.add_topic(layout.truth_hitch_topic, layout.joint_state_type,
+                          OfferedQos(reliability='reliable', durability='volatile'))
+        rows: list[tuple[int, int, str, bytes]] = []
+        for i, fr in enumerate(frames):
+            log = _time_ns(f'frame {i} t', fr.t)
+            s_ns = _time_ns(f'frame {i} steering_stamp', fr.steering_stamp)
+            w_ns = _time_ns(f'frame {i} wheel_speed_stamp', fr.wheel_speed_stamp)
+            i_ns = _time_ns(f'frame {i} imu_stamp', fr.imu_stamp)
+            ws = np.asarray(fr.wheel_speed, dtype=float)
+            if ws.shape != (len(layout.wheel_joints),):
+                raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected '
+                                  f'({len(layout.wheel_joints)},)')
+            n = len(layout.wheel_joints)
+            rows.append((log, 0, layout.steering_topic, js_enc({
+                'header': _header(s_ns, layout.frame_id), 'name': [layout.steering_joint],
+                'position': [float(fr.handwheel_angle)], 'velocity': [_nan], 'effort': [_nan]})))
+            rows.append((log, 1, layout.wheel_speeds_topic, js_enc({
+                'header': _header(w_ns, layout.frame_id), 'name': list(layout.wheel_joints),
+                'position': [_nan] * n, 'velocity': [float(v) for v in ws],
+                'effort': [_nan] * n})))
+            # As ros_messages.imu_message: unmeasured axes nan, orientation "not provided".
+            imu: dict[str, Any] = {
+                'header': _header(i_ns, layout.frame_id),
+                'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
+                'orientation_covariance': cov_unknown,
+                'angular_velocity': {'x': _nan, 'y': _nan, 'z': _nan},
+                'angular_velocity_covariance': [0.0] * 9,
+                'linear_acceleration': {'x': _nan, 'y': _nan, 'z': _nan},
+                'linear_acceleration_covariance': [0.0] * 9}
+            for attr, dotted in layout.imu_fields:
+                group, axis = dotted.split('.')
+                imu[group][axis] = float(getattr(fr, attr))
+            rows.append((log, 2, layout.imu_topic, imu_enc(imu)))
+        if truth is not None:
+            for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
+                ns = _time_ns('truth t', float(t))
+                rows.append((ns, -1, layout.truth_hitch_topic, js_enc({
+                    'header': _header(ns, 'hitch'), 'name': [layout.hitch_joint],
+                    'position': [float(a)], 'velocity': [float(r)], 'effort': [_nan]})))
+        rows.sort(key=lambda r: (r[0], r[1]))
+        for log, _, topic, data in rows:
+            bag.write(topic, data, log)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Observer over a bag
+# ------------------------------------------------------------------------------------------------
+@dataclass
+class ReplayResult:
+    """The observer's output over a bag, one entry per frame (angles rad, rates rad/s)."""
+
+    bag: SensorBag
+    t: np.ndarray
+    hitch_angle: np.ndarray
+    hitch_rate: np.ndarray
+    hitch_angle_std: np.ndarray
+    warning: np.ndarray            # WarningLevel values (0 OK, 1 CAUTION, 2 WARNING)
+    modes: Counter
+    status_counts: Counter
+    diagnostics: list[tuple[float, str]]
+    true_hitch_angle: np.ndarray | None   # truth at the frame times (nan outside its span)
+
+    def hitch_angle_rms_error_deg(self) -> float | None:
+        """RMS of estimate − truth where both exist, degrees; ``None`` without truth or overlap."""
+        if self.true_hitch_angle is None:
+            return None
+        e = self.hitch_angle - self.true_hitch_angle
+        e = e[np.isfinite(e)]
+        return float(np.degrees(np.sqrt(np.mean(e * e)))) if e.size else None
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-able summary (what ``jackknife replay --json`` prints)."""
+        def first(level: int) -> float | None:
+            idx = np.flatnonzero(self.warning >= level)
+            return float(self.t[idx[0]]) if idx.size else None
+
+        rep = self.bag.recovery
+        finite = np.isfinite(self.hitch_angle)
+        out: dict[str, Any] = {
+            'bag': str(self.bag.path),
+            'time_source': self.bag.time_source,
+            'order': self.bag.order,
+            'frames': int(self.t.size),
+            'duration_s': float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0,
+            'messages': dict(self.bag.counts),
+            'message_problems': dict(self.bag.problems),
+            'recovery': recovery_dict(rep),
+            'first_caution_t': first(1),
+            'first_warning_t': first(2),
+            'max_warning': int(self.warning.max()) if self.warning.size else 0,
+            'max_abs_hitch_angle_deg': (float(np.degrees(np.max(np.abs(self.hitch_angle[finite]))))
+                                        if finite.any() else None),
+            'estimate_available_fraction': float(finite.mean()) if finite.size else 0.0,
+            'mode_counts': dict(self.modes),
+            'status_counts': dict(self.status_counts),
+            'diagnostics': len(self.diagnostics),
+            'truth': self.true_hitch_angle is not None,
+            'hitch_angle_rms_error_deg': self.hitch_angle_rms_error_deg(),
+        }
+        if self.true_hitch_angle is not None:
+            tg = self.true_hitch_angle
+            ok = np.isfinite(tg)
+            out['true_max_abs_hitch_angle_deg'] = (float(np.degrees(np.max(np.abs(tg[ok]))))
+                                                   if ok.any() else None)
+            e = np.abs(self.hitch_angle - tg)
+            e = e[np.isfinite(e)]
+            out['hitch_angle_max_error_deg'] = float(np.degrees(e.max())) if e.size else None
+        return out
+
+
+def recovery_dict(rep: RecoveryReport) -> dict[str, Any]:
+    """A :class:`RecoveryReport` as a JSON-able mapping."""
+    return {'complete': rep.complete, 'summary_found': rep.summary_found,
+            'truncated': rep.truncated, 'messages_recovered': rep.messages_recovered,
+            'messages_lost': rep.messages_lost, 'chunks_read': rep.chunks_read,
+            'chunks_skipped': rep.chunks_skipped, 'bytes_skipped': rep.bytes_skipped,
+            'problems': list(rep.problems)}
+
+
+def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
+                    observer_config: Any = None, *, time_source: str = 'header',
+                    order: str = 'time', layout: MessageLayout = LAYOUT) -> ReplayResult:
+    """Run :class:`~jackknife_ros.observer.ekf.HitchObserver` over a bag's sensor topics.
+
+    Args:
+        bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
+        vehicle: :class:`~jackknife_ros.vehicle.params.VehicleParams`, or a vehicle YAML path / config name.
+        observer_config: :class:`~jackknife_ros.observer.ekf.ObserverConfig`, a YAML path / config name, or
+            ``None`` for ``config/observer.yaml``.
+        time_source, order: see :func:`read_sensor_bag`.
+
+    With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
+    its time span) into :attr:`ReplayResult.true_hitch_angle`.
+    """
+    from jackknife_ros.observer.ekf import HitchObserver, ObserverConfig, load_observer_config, status_names
+    from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
+
+    if not isinstance(vehicle, VehicleParams):
+        vehicle = load_vehicle(vehicle)
+    if observer_config is None:
+        observer_config = load_observer_config()
+    elif not isinstance(observer_config, ObserverConfig):
+        observer_config = load_observer_config(observer_config)
+    bag = read_sensor_bag(bag_path, time_source=time_source, order=order, layout=layout)
+    obs = HitchObserver(vehicle, observer_config)
+    n = len(bag.frames)
+    t = np.array([f.t for f in bag.frames], dtype=float)
+    g, q, gs = np.full(n, _nan), np.full(n, _nan), np.full(n, _nan)
+    lv = np.zeros(n, dtype=int)
+    modes: Counter = Counter()
+    flags: Counter = Counter()
+    diags: list[tuple[float, str]] = []
+    for i, fr in enumerate(bag.frames):
+        o = obs.step(fr)
+        g[i], q[i], gs[i], lv[i] = o.hitch_angle, o.hitch_rate, o.hitch_angle_std, int(o.warning)
+        modes[o.mode] += 1
+        flags.update(status_names(o.status))
+        if o.diagnostic:
+            diags.append((fr.t, o.diagnostic))
+    true_g = None
+    if bag.truth is not None and bag.truth.t.size:
+        order = np.argsort(bag.truth.t, kind='stable')
+        true_g = np.interp(t, bag.truth.t[order], bag.truth.hitch_angle[order],
+                           left=_nan, right=_nan)
+    return ReplayResult(bag=bag, t=t, hitch_angle=g, hitch_rate=q, hitch_angle_std=gs, warning=lv,
+                        modes=modes, status_counts=flags, diagnostics=diags,
+                        true_hitch_angle=true_g)
+
+
+def frames_equal(a: SensorFrame, b: SensorFrame, time_tol: float = 0.0) -> bool:
+    """Field-by-field equality (``nan`` equals ``nan``); times may differ by ``time_tol`` s."""
+    def same(x: float, y: float, tol: float) -> bool:
+        return x == y or (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+
+    for name in ('t', 'imu_stamp', 'steering_stamp', 'wheel_speed_stamp'):
+        if not same(getattr(a, name), getattr(b, name), time_tol):
+            return False
+    for name in ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle'):
+        if not same(getattr(a, name), getattr(b, name), 0.0):
+            return False
+    wa, wb = np.asarray(a.wheel_speed, dtype=float), np.asarray(b.wheel_speed, dtype=float)
+    return wa.shape == wb.shape and bool(np.all((wa == wb) | (np.isnan(wa) & np.isnan(wb))))
+
+
+__all__ = ['LAYOUT', 'MessageLayout', 'ReplayError', 'ReplayResult', 'SensorBag', 'TruthTrack',
+           'frames_equal', 'read_sensor_bag', 'recovery_dict', 'replay_observer',
+           'write_sensor_bag']

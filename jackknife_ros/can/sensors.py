@@ -1,0 +1,167 @@
+"""Observer sensor samples from decoded J1939 groups (the J1939 bridge's core; no ROS import).
+
+What a real truck's bus gives the observer (spec ``can.md``):
+
+* **VDC2** (sensor cluster, 10 ms): steering-wheel angle, yaw rate, lateral and longitudinal
+  acceleration → one :class:`ImuSample` and one :class:`SteeringSample` per frame.
+* **HRW** (tractor ABS, 20 ms): absolute speeds of the front axle (L1, R1) and the first drive axle
+  (L2, R2); **HRW from the trailer ABS** (20 ms): its sensed axle (L4, R4) in the front slots.
+* **EBC2** (tractor ABS, 100 ms): front axle speed and relative speeds of front, rear 1 and rear 2
+  wheels → L1 R1 L2 R2 L3 R3. The relative speeds saturate at ±7.8125 km/h; a saturated value
+  (a locking or spinning wheel) is *not* a measurement and is dropped (``nan``).
+* **CCVS1** (100 ms): wheel-based vehicle speed. Used only when no wheel speed at all is fresh
+  (``ccvs1_fallback``): then it stands for the front axle (L1 = R1 = vehicle speed), flagged in
+  :attr:`J1939SensorAssembler.wheel_source`.
+* **EBC1** and **DM1**: brake-system state and faults, kept for diagnostics.
+
+Per hub the newest *fresh* value wins in the order HRW, EBC2, CCVS1; a group is fresh for
+``MISSED_CYCLES_FOR_TIMEOUT`` (3) nominal periods after its last valid frame. J1939 "not available"
+and "error" values arrive as ``None`` from :class:`~jackknife_ros.can.j1939.J1939Decoder` and become
+``nan`` here, never a number. A wheel-speed sample is stamped with the time of the frame that
+triggered it; values from the other groups in it are at most their freshness window older.
+
+Times are the caller's (the bridge uses its node clock), seconds; speeds m/s.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from jackknife_ros.can.j1939 import (
+    KMH,
+    MISSED_CYCLES_FOR_TIMEOUT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    Ccvs1,
+    Decoded,
+    Dm1,
+    Ebc1,
+    Ebc2,
+    Hrw,
+    J1939Database,
+    Vdc2,
+    load_database,
+)
+from jackknife_ros.observer.sensor_assembly import ImuSample, SteeringSample, WheelSpeedSample
+from jackknife_ros.observer.sensor_frame import HUB_NAMES
+
+N_HUBS = len(HUB_NAMES)
+#: EBC2 relative-speed range (±7.8125 km/h), m/s: values at either end are saturated.
+EBC2_RELATIVE_LIMIT = 7.8125 * KMH
+#: EBC2 relative-speed slots → hub index (front L/R, rear axle 1 L/R, rear axle 2 L/R).
+_EBC2_HUBS = (0, 1, 2, 3, 4, 5)
+#: Frames the observer needs (monitored for timeouts by the bridge).
+SENSOR_FRAMES = ('VDC2', 'HRW', 'HRW_Trailer', 'EBC2', 'CCVS1', 'EBC1')
+_nan = math.nan
+
+
+def _f(x: float | None) -> float:
+    """J1939 value → float; ``None`` (not available / error) → ``nan``."""
+    return _nan if x is None else float(x)
+
+
+@dataclass
+class _HubValue:
+    value: float = _nan
+    time: float = _nan
+
+
+class J1939SensorAssembler:
+    """Keeps the newest valid J1939 sensor values and turns them into observer samples.
+
+    :param database: the DBC (for the nominal periods); default the project's.
+    :param use_ebc2: fill hubs from EBC2 where HRW is missing or stale.
+    :param ccvs1_fallback: with no fresh wheel speed, use CCVS1 vehicle speed for L1/R1.
+    """
+
+    def __init__(self, database: J1939Database | None = None, *, use_ebc2: bool = True,
+                 ccvs1_fallback: bool = True) -> None:
+        db = database or load_database()
+        self.use_ebc2 = bool(use_ebc2)
+        self.ccvs1_fallback = bool(ccvs1_fallback)
+        self._window = {name: MISSED_CYCLES_FOR_TIMEOUT * (db.period(name) or math.inf)
+                        for name in ('HRW', 'HRW_Trailer', 'EBC2', 'CCVS1', 'EBC1', 'VDC2')}
+        self._hrw = [_HubValue() for _ in range(N_HUBS)]
+        self._hrw_window = [self._window['HRW_Trailer'] if h in (6, 7) else self._window['HRW']
+                            for h in range(N_HUBS)]
+        self._ebc2 = [_HubValue() for _ in range(N_HUBS)]
+        self._ccvs1 = _HubValue()
+        #: Where each hub's value in the last wheel sample came from: 'HRW', 'EBC2', 'CCVS1', ''.
+        self.wheel_source: list[str] = [''] * N_HUBS
+        #: EBC2 relative speeds dropped because they sat at the range limit.
+        self.ebc2_saturated = 0
+        self.ebc1: Ebc1 | None = None
+        self.ebc1_time = _nan
+        self.dm1: dict[int, Dm1] = {}
+        self.last_vdc2_time = _nan
+
+    # ----------------------------------------------------------------------------------------
+    def update(self, d: Decoded, now: float) -> list[ImuSample | SteeringSample | WheelSpeedSample]:
+        """Take one decoded frame received at ``now`` (s); return the samples it produces."""
+        v: Any = d.value
+        if isinstance(v, Vdc2):
+            self.last_vdc2_time = now
+            return [ImuSample(now, _f(v.yaw_rate), _f(v.lateral_acceleration),
+                              _f(v.longitudinal_acceleration)),
+                    SteeringSample(now, _f(v.steering_wheel_angle))]
+        if isinstance(v, Hrw):
+            if v.source == SA_TRACTOR_ABS:
+                vals = {0: v.front_left, 1: v.front_right, 2: v.rear_left, 3: v.rear_right}
+            elif v.source == SA_TRAILER_ABS:
+                vals = {6: v.front_left, 7: v.front_right}
+            else:
+                return []
+            for hub, x in vals.items():
+                self._hrw[hub] = _HubValue(_f(x), now)
+            return [self.wheel_sample(now)]
+        if isinstance(v, Ebc2):
+            front = _f(v.front_axle_speed)
+            for hub, rel in zip(_EBC2_HUBS, v.relative_speed):
+                r = _f(rel)
+                if math.isfinite(r) and abs(r) >= EBC2_RELATIVE_LIMIT - 1e-9:
+                    self.ebc2_saturated += 1
+                    r = _nan
+                self._ebc2[hub] = _HubValue(front + r, now)
+            if not self.use_ebc2:
+                return []
+            return [self.wheel_sample(now)]
+        if isinstance(v, Ccvs1):
+            self._ccvs1 = _HubValue(_f(v.wheel_based_vehicle_speed), now)
+            if self.ccvs1_fallback and not self._any_wheel_fresh(now):
+                return [self.wheel_sample(now)]
+            return []
+        if isinstance(v, Ebc1):
+            self.ebc1, self.ebc1_time = v, now
+        elif isinstance(v, Dm1):
+            self.dm1[v.source] = v
+        return []
+
+    def _fresh(self, hv: _HubValue, window: float, now: float) -> bool:
+        return math.isfinite(hv.value) and now - hv.time <= window
+
+    def _any_wheel_fresh(self, now: float) -> bool:
+        return any(self._fresh(self._hrw[h], self._hrw_window[h], now) for h in range(N_HUBS)) or (
+            self.use_ebc2 and any(self._fresh(e, self._window['EBC2'], now) for e in self._ebc2))
+
+    def wheel_sample(self, now: float) -> WheelSpeedSample:
+        """The merged wheel speeds at ``now``: HRW, else EBC2, else (all empty) CCVS1; else ``nan``."""
+        out = [_nan] * N_HUBS
+        src = [''] * N_HUBS
+        for h in range(N_HUBS):
+            if self._fresh(self._hrw[h], self._hrw_window[h], now):
+                out[h], src[h] = self._hrw[h].value, 'HRW'
+            elif self.use_ebc2 and self._fresh(self._ebc2[h], self._window['EBC2'], now):
+                out[h], src[h] = self._ebc2[h].value, 'EBC2'
+        if not any(src) and self.ccvs1_fallback and self._fresh(self._ccvs1, self._window['CCVS1'], now):
+            out[0] = out[1] = self._ccvs1.value
+            src[0] = src[1] = 'CCVS1'
+        self.wheel_source = src
+        return WheelSpeedSample(now, tuple(out))
+
+    def ccvs1_speed(self, now: float) -> float:
+        """CCVS1 vehicle speed if fresh, else ``nan`` (m/s)."""
+        return self._ccvs1.value if self._fresh(self._ccvs1, self._window['CCVS1'], now) else _nan
+
+    def ebc1_fresh(self, now: float) -> bool:
+        return self.ebc1 is not None and now - self.ebc1_time <= self._window['EBC1']

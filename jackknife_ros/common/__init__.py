@@ -1,0 +1,1 @@
+"""Plumbing every layer uses: config paths, YAML reading, strict JSON, optional numba."""

@@ -1,0 +1,225 @@
+"""``mcap_recorder``: record topics to a rosbag2-compatible MCAP bag (like ``ros2 bag record -s mcap``).
+
+Parameters
+----------
+output : str
+    Bag directory to create (``<output>/<name>_0.mcap`` plus rosbag2's ``metadata.yaml``). Default
+    ``rosbag2_<YYYY_MM_DD-HH_MM_SS>`` in the working directory. An existing non-empty directory is
+    an error (as in rosbag2), so a run never overwrites another.
+topics : string[]
+    Topics to record; default the jackknife topics (:data:`DEFAULT_TOPICS`).
+all_topics : bool
+    Record every topic that has a publisher (except this node's own), ignoring ``topics``.
+discovery_period : float
+    s between graph polls for topics that appeared (rosbag2's ``--topic-polling-interval``).
+qos_depth : int
+    Queue depth of the subscriptions; deep so that a slow write never drops a message.
+chunk_size, compression, flush_interval :
+    Passed to :class:`~jackknife_ros.bag.BagWriter` (bytes, ``zstd``/``lz4``/``none``, s).
+
+Each topic is subscribed ``raw=True`` once it has a publisher, with its type from the graph and a
+QoS that matches every publisher (:func:`jackknife_ros.bag.playback.recording_qos`); the publishers'
+offered QoS and type hash go into the bag. A message is logged at the node's clock (simulation time
+under ``use_sim_time``) when its callback runs; its publish time is the DDS source timestamp.
+
+Shutdown: on SIGINT/SIGTERM rclpy shuts the context down, ``spin`` returns, and ``main`` closes the
+bag (last chunk, summary, footer, ``metadata.yaml``): every message received is in a valid file.
+``destroy_node`` closes it too, for in-process use.
+"""
+from __future__ import annotations
+
+import importlib
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+
+from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
+from jackknife_ros.bag.playback import QosChoice, recording_qos
+
+#: The topics of the jackknife graph (issue 6).
+DEFAULT_TOPICS = ('/vehicle/imu', '/vehicle/steering', '/vehicle/wheel_speeds', '/jackknife/hitch',
+                  '/jackknife/warning', '/truth/hitch', '/brakes/state', '/clock',
+                  '/visualization/rig', '/diagnostics')
+
+_RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
+_DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,
+               'transient_local': DurabilityPolicy.TRANSIENT_LOCAL}
+_LIVELINESS = {'automatic': LivelinessPolicy.AUTOMATIC,
+               'manual_by_topic': LivelinessPolicy.MANUAL_BY_TOPIC}
+
+
+def to_rclpy_qos(choice: QosChoice) -> QoSProfile:
+    """A :class:`~jackknife_ros.bag.playback.QosChoice` as an rclpy profile (keep-last)."""
+    def dur(ns: int) -> Duration:
+        # 0 = "not set" for rmw; infinite as an explicit value is what rmw prints as unset anyway.
+        return Duration(nanoseconds=0 if ns >= INFINITE_NS else ns)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=choice.depth,
+                      reliability=_RELIABILITY[choice.reliability],
+                      durability=_DURABILITY[choice.durability],
+                      deadline=dur(choice.deadline_ns), lifespan=dur(choice.lifespan_ns),
+                      liveliness=_LIVELINESS[choice.liveliness],
+                      liveliness_lease_duration=dur(choice.liveliness_lease_duration_ns))
+
+
+def message_class(msg_type: str) -> Any:
+    """``'sensor_msgs/msg/Imu'`` → the generated Python class (ImportError/AttributeError if absent)."""
+    pkg, ns, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+
+
+class McapRecorder(Node):
+    """Records the configured topics into one MCAP bag (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('mcap_recorder', **kwargs)
+        stamp = time.strftime('%Y_%m_%d-%H_%M_%S')
+        output = self.declare_parameter('output', f'rosbag2_{stamp}').value
+        self.wanted = tuple(self.declare_parameter('topics', list(DEFAULT_TOPICS)).value)
+        self.all_topics = bool(self.declare_parameter('all_topics', False).value)
+        period = float(self.declare_parameter('discovery_period', 0.1).value)
+        self.qos_depth = int(self.declare_parameter('qos_depth', 1000).value)
+        chunk_size = int(self.declare_parameter('chunk_size', 256 * 1024).value)
+        compression = str(self.declare_parameter('compression', 'zstd').value)
+        flush = float(self.declare_parameter('flush_interval', 1.0).value)
+        if not output:
+            raise ValueError('parameter output (bag directory) must not be empty')
+        if not period > 0:
+            raise ValueError(f'discovery_period must be > 0 s, got {period}')
+        if self.qos_depth < 1:
+            raise ValueError(f'qos_depth must be ≥ 1, got {self.qos_depth}')
+        bag_dir = Path(output)
+        if bag_dir.exists() and (not bag_dir.is_dir() or any(bag_dir.iterdir())):
+            raise ValueError(f'output {bag_dir} already exists (and is not an empty directory)')
+        bag_dir.mkdir(parents=True, exist_ok=True)
+        self.bag_dir = bag_dir
+        self.writer = BagWriter(bag_dir / f'{bag_dir.name}_0.mcap', chunk_size=chunk_size,
+                                compression=None if compression in ('', 'none') else compression,
+                                flush_interval_s=flush, metadata_yaml=True)
+        self.path = self.writer.path
+        #: topic → messages written
+        self.counts: dict[str, int] = {}
+        self.write_errors = 0
+        self._subs: dict[str, Any] = {}
+        self._failed: set[str] = set()
+        self._poll = self.create_timer(period, self._discover)
+        self._flush_timer = self.create_timer(flush, self._flush)
+        self.get_logger().info(
+            f'recording to {self.path}: '
+            f'{"all topics" if self.all_topics else ", ".join(self.wanted)}')
+        self._discover()
+
+    # ----------------------------------------------------------------------------- discovery --
+    def _discover(self) -> None:
+        if self.writer.closed:
+            return
+        own = {'/rosout', '/parameter_events'}
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subs or name in self._failed:
+                continue
+            if not (name in self.wanted or (self.all_topics and name not in own)):
+                continue
+            pubs = [p for p in self.get_publishers_info_by_topic(name)
+                    if p.node_name != self.get_name() or p.node_namespace != self.get_namespace()]
+            if not pubs:
+                continue    # no publisher yet: its offered QoS is not known, look again later
+            self._subscribe(name, types, pubs)
+
+    def _subscribe(self, name: str, types: list[str], pubs: list[Any]) -> None:
+        msg_type = pubs[0].topic_type
+        if len(set(types)) > 1:
+            self.get_logger().warning(f'{name} is published with several types {types}; '
+                                      f'recording {msg_type}')
+        pubs = [p for p in pubs if p.topic_type == msg_type]
+        try:
+            cls = message_class(msg_type)
+            offers = [OfferedQos.from_profile(p.qos_profile) for p in pubs]
+            self.writer.add_topic(name, msg_type, offers, type_hash=str(pubs[0].topic_type_hash))
+        except (ImportError, AttributeError, ValueError, BagError) as exc:
+            self._failed.add(name)
+            self.get_logger().error(f'cannot record {name} ({msg_type}): {exc}')
+            return
+        qos = to_rclpy_qos(recording_qos(offers, self.qos_depth))
+        self.counts[name] = 0
+
+        def on_message(data: bytes, info: Any, _topic: str = name) -> None:
+            self._write(_topic, data, info)
+        self._subs[name] = self.create_subscription(cls, name, on_message, qos, raw=True)
+        self.get_logger().info(f'recording {name} [{msg_type}] '
+                               f'({qos.reliability.name.lower()}, {qos.durability.name.lower()}, '
+                               f'{len(pubs)} publisher(s))')
+
+    # ------------------------------------------------------------------------------- writing --
+    def _write(self, topic: str, data: bytes, info: Any) -> None:
+        log = self.get_clock().now().nanoseconds
+        pub = None
+        try:
+            src = int(info['source_timestamp'])
+            pub = src if src > 0 else None
+        except (KeyError, TypeError, ValueError):
+            pass
+        try:
+            self.writer.write(topic, data, log, pub)
+        except BagError as exc:
+            self.write_errors += 1
+            if self.write_errors == 1 or self.write_errors % 1000 == 0:
+                self.get_logger().error(f'{topic}: message not recorded ({exc}); '
+                                        f'{self.write_errors} so far')
+            return
+        self.counts[topic] += 1
+
+    def _flush(self) -> None:
+        # The writer flushes by age only when a message arrives; a quiet graph must not leave the
+        # last second of messages in memory, where a crash would lose it.
+        if not self.writer.closed:
+            try:
+                self.writer.flush()
+            except BagError as exc:
+                self.get_logger().error(f'flush failed: {exc}')
+
+    # ------------------------------------------------------------------------------ shutdown --
+    def close(self) -> None:
+        """Finish the bag (idempotent). Messages arriving afterwards are not recorded."""
+        if self.writer.closed:
+            return
+        self.writer.close()
+        text = f'bag closed: {self.writer.message_count} messages in {self.path}'
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:
+            # After SIGINT the context is gone and the node logger's /rosout publisher with it.
+            print(f'[INFO] [{self.get_name()}]: {text}', file=sys.stderr, flush=True)
+
+    def destroy_node(self) -> None:
+        try:
+            self.close()
+        finally:
+            super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = McapRecorder()
+    except (ValueError, BagError) as exc:
+        rclpy.logging.get_logger('mcap_recorder').error(str(exc))
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

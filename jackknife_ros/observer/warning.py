@@ -1,0 +1,359 @@
+"""Jackknife warning on the hitch phase plane (γ, q) (spec ``models.md`` §8, Dunn 2003 Ch. 6).
+
+The source draws a "loss-of-control" box on the hitch phase plane (|γ| ≤ 8°, |q| ≤ 8°/s, called
+arbitrary there) and looks for the trajectory's change of inflection, i.e. its divergence from the
+origin, as the early sign. This module turns that into three levels with explicit rules, for any
+hitch-angle estimator (the EKF and both baselines go through the same logic).
+
+Definitions
+-----------
+*box*
+    ``|γ| ≤ hitch_angle_limit`` and ``|q| ≤ hitch_rate_limit``.
+*diverging* ("no inflection yet")
+    The trajectory moves away from the origin, ``γ·q > 0`` with ``|q| ≥ min_outward_rate``, and is
+    still accelerating away, ``q·q̇ > 0``. A stable response to steering also starts like this, but
+    bends back (``q̇`` changes sign) before it gets far; a jackknife does not.
+    Also diverging: the hitch *acceleration* points outward, ``γ·q̇ > 0`` with
+    ``|q̇| ≥ min_outward_accel`` (0 disables this branch), whatever the sign of ``q``. A jackknife
+    that starts from the steady articulation of a curve (``q ≈ 0`` or still returning, typical of
+    Phase II braking at peak lateral acceleration) is outward in ``q̇`` 0.05–0.1 s before ``q``
+    crosses ``min_outward_rate``; the time-to-limit test then decides, as for the rate branch.
+    ``q̇`` is low-passed with ``hitch_accel_time_constant`` for this test (estimators' q̇ is noisy).
+*time to limit* τ_L
+    When the estimator can predict its own state (the EKF integrates its nonlinear model forward
+    with the current steer and speed trend, the filtered wheel slips held or, for a wheel whose slip
+    is falling fast, extrapolated toward lock), τ_L is the predicted time
+    until that trajectory leaves the box. Without a predictor (``prediction: trend``) it is the time
+    until the constant-hitch-acceleration extrapolation ``γ + qτ + q̇τ²/2``, ``q + q̇τ`` leaves it.
+    Only evaluated while diverging, so the (costly) model prediction runs only then.
+    A predicted trajectory whose ``|q|`` has inflected (fallen below ``prediction.inflection_fraction``
+    of its predicted peak) before leaving the box is approaching a steady state, not diverging:
+    τ_L = ∞ (the held steer is the prediction's assumption, not the driver's).
+
+Levels and rules
+----------------
+``WARNING``  the estimated state is outside the box for ``warning_confirm_time``. It is held for at
+    least ``warning_min_hold`` and released only after the state has been inside the *release box*
+    (the box scaled by ``release_fraction``) for ``warning_release_time``; the level then falls to
+    CAUTION if the CAUTION condition holds, else to OK. With ``latch_warning`` it is held until
+    :meth:`JackknifeWarning.reset` or standstill.
+``CAUTION``  armed, diverging and ``τ_L ≤ caution_time_to_limit`` for ``caution_confirm_time``.
+    Held for at least ``caution_min_hold``; released after the condition "diverging and
+    ``τ_L ≤ caution_release_time_to_limit``" (a longer horizon: hysteresis) has been false for
+    ``caution_release_time``.
+``OK``       otherwise.
+
+Arming (false-alarm suppression): below ``disarm_speed`` no new CAUTION or WARNING is raised and a
+CAUTION is dropped; above ``arm_speed`` the warning is armed again. An active WARNING is not cleared
+by slowing down, only by its release rule or by standstill (``speed < standstill_speed``).
+While the estimate is flagged invalid (``valid=False``) the level is frozen: it neither escalates
+nor releases on data the estimator itself does not trust.
+
+What the suppression costs: a jackknife that develops entirely below ``arm_speed`` (default
+5 m/s = 18 km/h) is not warned. At those speeds the observer runs its kinematic (no-slip) model,
+which cannot represent a tire-force-limited divergence anyway, so a warning there would rest on
+nothing; large articulation in a walking-speed yard turn is the normal, controlled case. The
+hysteresis band and the confirmation times delay a CAUTION by ``caution_confirm_time`` and a
+WARNING by ``warning_confirm_time`` after the condition first holds.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Callable, Mapping
+
+from jackknife_ros.vehicle.params import ConfigError
+
+_RAD = math.pi / 180.0
+
+
+class WarningLevel(enum.IntEnum):
+    """Jackknife warning level, ordered by severity."""
+
+    OK = 0
+    CAUTION = 1
+    WARNING = 2
+
+
+@dataclass(frozen=True)
+class WarningConfig:
+    """Phase-plane warning tuning. Angles in rad, rates in rad/s, times in s, speeds in m/s.
+
+    The YAML file gives the box in degrees (see :func:`warning_config_from_mapping`).
+    """
+
+    hitch_angle_limit: float = 8.0 * _RAD         # source: ±8°
+    hitch_rate_limit: float = 8.0 * _RAD          # source: ±8°/s
+    release_fraction: float = 0.75
+    warning_confirm_time: float = 0.015
+    warning_min_hold: float = 2.0
+    warning_release_time: float = 1.0
+    latch_warning: bool = False
+    caution_time_to_limit: float = 1.5
+    caution_release_time_to_limit: float = 2.5
+    caution_confirm_time: float = 0.05
+    caution_min_hold: float = 1.0
+    caution_release_time: float = 0.5
+    min_outward_rate: float = 1.0 * _RAD
+    min_outward_accel: float = 5.0 * _RAD
+    hitch_accel_time_constant: float = 0.05
+    prediction: str = 'model'                     # 'model' (estimator's predictor) or 'trend'
+    prediction_horizon: float = 2.5
+    arm_speed: float = 5.0
+    disarm_speed: float = 4.0
+    standstill_speed: float = 0.5
+
+    def validate(self, source: str = '<WarningConfig>', prefix: str = 'warning.') -> None:
+        """Raise :class:`ConfigError` on an inconsistent setting."""
+        # Report the YAML key (degrees) for the fields the file gives in degrees.
+        yaml_key = {v: k for k, v in _DEG_KEYS.items()}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in ('latch_warning', 'prediction'):
+                continue
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                shown = math.degrees(v) if f.name in yaml_key and isinstance(v, (int, float)) else v
+                raise ConfigError(source, prefix + yaml_key.get(f.name, f.name),
+                                  f'must be a finite non-negative number, got {shown!r}')
+        if self.hitch_angle_limit <= 0 or self.hitch_rate_limit <= 0:
+            raise ConfigError(source, prefix + 'hitch_angle_limit_deg', 'box limits must be positive')
+        if not 0 < self.release_fraction <= 1:
+            raise ConfigError(source, prefix + 'release_fraction', f'must be in (0, 1], got {self.release_fraction}')
+        if self.caution_release_time_to_limit < self.caution_time_to_limit:
+            raise ConfigError(source, prefix + 'caution_release_time_to_limit',
+                              'must be ≥ caution_time_to_limit (hysteresis)')
+        if self.prediction_horizon < self.caution_release_time_to_limit:
+            raise ConfigError(source, prefix + 'prediction_horizon',
+                              'must be ≥ caution_release_time_to_limit')
+        if self.arm_speed < self.disarm_speed:
+            raise ConfigError(source, prefix + 'arm_speed', 'must be ≥ disarm_speed (hysteresis)')
+        if self.prediction not in ('model', 'trend'):
+            raise ConfigError(source, prefix + 'prediction', f"must be 'model' or 'trend', got {self.prediction!r}")
+        if not isinstance(self.latch_warning, bool):
+            raise ConfigError(source, prefix + 'latch_warning', 'must be true or false')
+
+
+#: YAML keys given in degrees, and the field each fills.
+_DEG_KEYS = {'hitch_angle_limit_deg': 'hitch_angle_limit', 'hitch_rate_limit_deg_s': 'hitch_rate_limit',
+             'min_outward_rate_deg_s': 'min_outward_rate', 'min_outward_accel_deg_s2': 'min_outward_accel'}
+
+
+def warning_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>',
+                                prefix: str = 'warning.') -> WarningConfig:
+    """Build a :class:`WarningConfig` from the ``warning:`` section of ``observer.yaml``."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(source, prefix.rstrip('.'), f'must be a mapping, got {type(data).__name__}')
+    names = {f.name for f in fields(WarningConfig)} - set(_DEG_KEYS.values())
+    allowed = names | set(_DEG_KEYS)
+    kw: dict[str, Any] = {}
+    for k, v in data.items():
+        if k not in allowed:
+            raise ConfigError(source, prefix + str(k), f'unknown key (allowed: {", ".join(sorted(allowed))})')
+        if k in ('latch_warning',):
+            if not isinstance(v, bool):
+                raise ConfigError(source, prefix + k, f'must be true or false, got {v!r}')
+            kw[k] = v
+        elif k == 'prediction':
+            if v not in ('model', 'trend'):
+                raise ConfigError(source, prefix + k, f"must be 'model' or 'trend', got {v!r}")
+            kw[k] = v
+        else:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+                raise ConfigError(source, prefix + k, f'must be a finite number, got {v!r}')
+            if k in _DEG_KEYS:
+                kw[_DEG_KEYS[k]] = float(v) * _RAD
+            else:
+                kw[k] = float(v)
+    cfg = WarningConfig(**kw)
+    cfg.validate(source, prefix)
+    return cfg
+
+
+def trend_time_to_limit(gamma: float, rate: float, accel: float, gamma_limit: float, rate_limit: float,
+                        horizon: float) -> float:
+    """Time (s) until ``γ + qτ + q̇τ²/2`` or ``q + q̇τ`` leaves the box, ``inf`` if not within ``horizon``.
+
+    Zero if the state is already outside.
+    """
+    if abs(gamma) > gamma_limit or abs(rate) > rate_limit:
+        return 0.0
+    best = math.inf
+    # Hitch rate: linear in τ.
+    if accel != 0.0:
+        for lim in (rate_limit, -rate_limit):
+            tau = (lim - rate) / accel
+            if 0.0 <= tau < best:
+                best = tau
+    # Hitch angle: quadratic ½ a τ² + q τ + (γ ∓ L) = 0, smallest non-negative root.
+    for lim in (gamma_limit, -gamma_limit):
+        c = gamma - lim
+        if accel == 0.0:
+            if rate != 0.0:
+                tau = -c / rate
+                if 0.0 <= tau < best:
+                    best = tau
+            continue
+        disc = rate * rate - 2.0 * accel * c
+        if disc < 0.0:
+            continue
+        sq = math.sqrt(disc)
+        for tau in ((-rate - sq) / accel, (-rate + sq) / accel):
+            if 0.0 <= tau < best:
+                best = tau
+    return best if best <= horizon else math.inf
+
+
+class JackknifeWarning:
+    """Three-level jackknife warning on the hitch phase plane; see the module docstring for the rules.
+
+    Call :meth:`update` once per estimator step with the estimate and the forward speed.
+    """
+
+    def __init__(self, config: WarningConfig | None = None) -> None:
+        self.config = config or WarningConfig()
+        self.config.validate()
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to OK, armed state unknown (armed once the speed exceeds ``arm_speed``)."""
+        self.level = WarningLevel.OK
+        self.armed = False
+        self.diverging = False
+        self.outside = False
+        self.time_to_limit = math.inf
+        self.reason = ''
+        self._warn_since = math.nan      # first time the box condition held (confirmation)
+        self._warn_start = math.nan      # time WARNING was raised
+        self._inside_since = math.nan    # first time inside the release box while in WARNING
+        self._caution_cond_since = math.nan
+        self._caution_start = math.nan
+        self._caution_false_since = math.nan
+        self._last_t = math.nan
+        self._qd_f = math.nan            # low-passed hitch acceleration (divergence test)
+
+    # ----------------------------------------------------------------------------------------------
+    def update(self, t: float, hitch_angle: float, hitch_rate: float, hitch_accel: float, speed: float,
+               valid: bool = True, predictor: Callable[[float], float] | None = None) -> WarningLevel:
+        """Advance the warning to time ``t`` (s) and return the level.
+
+        ``hitch_angle`` (rad), ``hitch_rate`` (rad/s), ``hitch_accel`` (rad/s², the estimator's q̇),
+        ``speed`` (m/s). ``predictor(horizon)`` returns the estimator's predicted time to leave the
+        box (s, ``inf`` if it stays inside within ``horizon``); ``None`` means extrapolate the trend.
+        Non-finite inputs count as ``valid=False``.
+        """
+        c = self.config
+        if not (math.isfinite(t) and (math.isnan(self._last_t) or t >= self._last_t)):
+            return self.level
+        prev_t = self._last_t
+        self._last_t = t
+        g, q, qd = hitch_angle, hitch_rate, hitch_accel
+        if not (math.isfinite(g) and math.isfinite(q)):
+            valid = False
+        if not math.isfinite(qd):
+            qd = 0.0
+        tau = c.hitch_accel_time_constant
+        if tau > 0.0:
+            # The estimators' q̇ is noisy (a model output at the posterior): filtered, the
+            # divergence test does not flicker on and off through the confirmation time.
+            if math.isnan(self._qd_f) or not math.isfinite(dt_prev := t - prev_t):
+                self._qd_f = qd
+            else:
+                self._qd_f += dt_prev / (tau + dt_prev) * (qd - self._qd_f)
+            qd = self._qd_f
+
+        if math.isfinite(speed):
+            if speed >= c.arm_speed:
+                self.armed = True
+            elif speed < c.disarm_speed:
+                self.armed = False
+            standstill = speed < c.standstill_speed
+        else:
+            standstill = False
+
+        if not valid:
+            self.reason = 'estimate invalid: level frozen'
+            return self.level
+
+        self.outside = abs(g) > c.hitch_angle_limit or abs(q) > c.hitch_rate_limit
+        self.diverging = ((g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
+                          or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel))
+        if self.diverging:
+            if predictor is not None and c.prediction == 'model':
+                self.time_to_limit = predictor(c.prediction_horizon)
+            else:
+                self.time_to_limit = trend_time_to_limit(g, q, qd, c.hitch_angle_limit, c.hitch_rate_limit,
+                                                         c.prediction_horizon)
+        else:
+            self.time_to_limit = 0.0 if self.outside else math.inf
+
+        # --- CAUTION condition with enter / release hysteresis --------------------------------------
+        caution_enter = self.armed and self.diverging and self.time_to_limit <= c.caution_time_to_limit
+        caution_keep = self.armed and self.diverging and self.time_to_limit <= c.caution_release_time_to_limit
+        if caution_enter:
+            if math.isnan(self._caution_cond_since):
+                self._caution_cond_since = t
+        else:
+            self._caution_cond_since = math.nan
+        caution_confirmed = caution_enter and t - self._caution_cond_since >= c.caution_confirm_time - 1e-9
+
+        # --- WARNING -------------------------------------------------------------------------------
+        if self.level == WarningLevel.WARNING:
+            if standstill:
+                self._set(WarningLevel.OK, t, 'standstill')
+                return self.level
+            if c.latch_warning:
+                self.reason = 'warning latched'
+                return self.level
+            rel = c.release_fraction
+            inside_rel = abs(g) <= rel * c.hitch_angle_limit and abs(q) <= rel * c.hitch_rate_limit
+            if inside_rel:
+                if math.isnan(self._inside_since):
+                    self._inside_since = t
+            else:
+                self._inside_since = math.nan
+            if (t - self._warn_start >= c.warning_min_hold and inside_rel
+                    and t - self._inside_since >= c.warning_release_time - 1e-9):
+                if caution_keep:
+                    self._set(WarningLevel.CAUTION, t, 'warning released, still diverging')
+                else:
+                    self._set(WarningLevel.OK, t, 'warning released: back inside the box')
+            return self.level
+
+        if self.outside and self.armed:
+            if math.isnan(self._warn_since):
+                self._warn_since = t
+            if t - self._warn_since >= c.warning_confirm_time - 1e-9:
+                self._set(WarningLevel.WARNING, t, 'hitch state outside the safe box')
+                return self.level
+        else:
+            self._warn_since = math.nan
+
+        # --- CAUTION -------------------------------------------------------------------------------
+        if self.level == WarningLevel.CAUTION:
+            if not self.armed:
+                self._set(WarningLevel.OK, t, 'disarmed (low speed)')
+                return self.level
+            if caution_keep:
+                self._caution_false_since = math.nan
+            elif math.isnan(self._caution_false_since):
+                self._caution_false_since = t
+            if (not caution_keep and t - self._caution_start >= c.caution_min_hold
+                    and t - self._caution_false_since >= c.caution_release_time - 1e-9):
+                self._set(WarningLevel.OK, t, 'caution released: trajectory no longer diverging')
+            return self.level
+
+        if caution_confirmed:
+            self._set(WarningLevel.CAUTION, t, f'diverging, time to limit {self.time_to_limit:.2f} s')
+        return self.level
+
+    def _set(self, level: WarningLevel, t: float, reason: str) -> None:
+        self.level = level
+        self.reason = reason
+        if level == WarningLevel.WARNING:
+            self._warn_start = t
+            self._inside_since = math.nan
+        elif level == WarningLevel.CAUTION:
+            self._caution_start = t
+            self._caution_false_since = math.nan
+        self._warn_since = math.nan

@@ -1,0 +1,463 @@
+"""ABS controllers: tractor 4s/4m and trailer 2s/2m (spec ``models.md`` §6; Dunn 2003 §3.8, 3.11, Table 3.3).
+
+Each :class:`AbsController` is an autonomous ECU. It sees only the wheel speeds of its own sensed
+wheels, sampled at its own control period, and outputs one :class:`ModulatorMode` per modulator
+channel. It knows nothing of the true vehicle speed: it estimates a reference speed and the
+vehicle deceleration from its wheels, then runs the truth table of spec §6 on each channel.
+
+Per control tick (period ``T``):
+
+1. **Sensor check** per sensed wheel (J1939 SPN per wheel, ECU-local axle numbering):
+   NaN (signal lost / "not available") → FMI 5 (open circuit); infinite or above the plausible
+   speed → FMI 2 (data erratic); a change between samples faster than the plausible wheel
+   acceleration → FMI 10 (abnormal rate of change). A faulted wheel's channel goes to the safe
+   state for the rest of the run (no modulation: BUILD, the driver's pressure passes) and leaves
+   the reference-speed estimate. The fault record is *active* while the condition is present on
+   the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
+2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
+   wheel, but falling no faster than ``a_lim = clip(â + offset, a_min, a_max)``, with a wide
+   ``offset_idle`` while no channel of the ECU is in an ABS cycle and a narrow ``offset`` inside.
+   ``â``, the vehicle deceleration estimate, is the slope of the **sync points** over
+   ``decel_window`` (at least the last two): ticks where a wheel reached the ramp, and of a wheel
+   climbing back after a dip only the top of the climb. It is never fed by the ramp's own slope:
+   the first design (``â`` = slope of ``Vref``, gain 1) let both trailer wheels dipping together
+   steepen the ramp, which steepened ``â``, until the reference reached the cut-out speed at
+   13 m/s and the trailer locked (brake-in-turn μ 0.30: 80° hitch angle). While the reference is
+   on the ramp, ``â`` climbs at ``adapt_jerk`` (up to ``a_max``) only on evidence that the
+   vehicle slows faster than the estimate: the fastest wheel's channel has dumped for
+   ``adapt_after`` and that wheel slows at a plausible rate (its brake is off, it rolls at the
+   vehicle's speed), or, where ``adapt_wheel_slope`` (tractor: two sensed axles), the fastest
+   wheel slows faster than the ramp but plausibly. The next sync replaces the climbed value.
+3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
+   ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
+4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
+   ``slip_high = |κ| > dump``, ``slip_optimum = hold < |κ| ≤ dump``,
+   ``alpha_high = α > K1·â/r + K2`` (eq. 3.11): 000 → BUILD, 001 → DUMP, 010 → HOLD, 011 → DUMP,
+   100 → DUMP, 101 → DUMP, 110/111 → FAULT (exhausts, like DUMP).
+5. **Re-application**: once a channel has dumped in the present ABS cycle, a BUILD from the table
+   becomes build–hold–build steps (``reapply_build`` then ``reapply_hold``, ≈ 60 ms period).
+   The cycle ends ``cycle_exit`` after the last HOLD/DUMP/FAULT from the table, or below the
+   cut-out speed, where the driver's pressure passes.
+6. **Computation lag**: the command computed at a tick is output ``computation_lag_periods``
+   ticks later; between ticks the output is held.
+
+Failure modes: ``'on'``; ``'slow'`` (partial failure: hold and dump thresholds multiplied by
+``slow_threshold_factor``); ``'off'`` (no ECU: every channel BUILD, nothing monitored).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_nodes.brakes.pneumatics import ModulatorMode
+
+BUILD, HOLD, DUMP, FAULT = (int(ModulatorMode.BUILD), int(ModulatorMode.HOLD),
+                            int(ModulatorMode.DUMP), int(ModulatorMode.FAULT))
+
+#: Truth table of spec §6, indexed by 4·slip_high + 2·slip_optimum + alpha_high.
+TRUTH_TABLE = (BUILD, DUMP, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
+
+#: J1939 failure mode identifiers used by the sensor checks.
+FMI_ERRATIC = 2
+FMI_OPEN_CIRCUIT = 5
+FMI_ABNORMAL_RATE = 10
+FMI_TEXT = {FMI_ERRATIC: 'data erratic, intermittent or incorrect',
+            FMI_OPEN_CIRCUIT: 'current below normal or open circuit (signal lost / not available)',
+            FMI_ABNORMAL_RATE: 'abnormal rate of change'}
+
+ABS_MODES = ('on', 'slow', 'off')
+
+
+def truth_table_command(slip_high: bool, slip_optimum: bool, alpha_high: bool) -> int:
+    """Modulator command from the three truth-table inputs (spec §6)."""
+    return TRUTH_TABLE[4 * bool(slip_high) + 2 * bool(slip_optimum) + bool(alpha_high)]
+
+
+@dataclass(frozen=True)
+class AbsTopology:
+    """Which hubs an ECU senses and which hubs each of its modulator channels drives.
+
+    Channel ``i`` is controlled from sensed wheel ``i`` (true for 4s/4m and 2s/2m).
+    Hub indices follow spec §0: 0..9 = L1 R1 L2 R2 L3 R3 L4 R4 L5 R5.
+    """
+
+    sensed_hubs: tuple[int, ...]
+    channel_hubs: tuple[tuple[int, ...], ...]
+    channel_names: tuple[str, ...]
+    channel_position: tuple[str, ...]   # 'steer' | 'drive' | 'trailer' (threshold set)
+
+
+TRACTOR_4S4M = AbsTopology(sensed_hubs=(0, 1, 2, 3), channel_hubs=((0,), (1,), (2, 4), (3, 5)),
+                           channel_names=('L1', 'R1', 'L2+L3', 'R2+R3'),
+                           channel_position=('steer', 'steer', 'drive', 'drive'))
+TRAILER_2S2M = AbsTopology(sensed_hubs=(6, 7), channel_hubs=((6, 8), (7, 9)),
+                           channel_names=('L4+L5', 'R4+R5'),
+                           channel_position=('trailer', 'trailer'))
+WHEEL_NAMES = ('L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5')
+
+
+@dataclass(frozen=True)
+class AbsParams:
+    """Tuning of one ABS ECU (SI: s, m/s, m/s², rad/s²; slips as |κ| fractions)."""
+
+    name: str
+    topology: AbsTopology
+    source_address: int
+    control_period: float
+    computation_lag_periods: int
+    hold_slip: dict[str, float]
+    dump_slip: dict[str, float]
+    slow_threshold_factor: float
+    accel_k1: float
+    accel_k2: float
+    reapply_build: float
+    reapply_hold: float
+    cycle_exit: float
+    min_speed: float
+    ref_decel_min: float
+    ref_decel_max: float
+    ref_decel_offset: float
+    ref_decel_window: float
+    ref_adapt_after: float
+    ref_adapt_jerk: float
+    ref_adapt_wheel_slope: bool
+    ref_decel_offset_idle: float
+    sensor_max_speed: float
+    sensor_max_rate: float
+    sensor_spn: tuple[int, ...]
+    modulator_spn: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        n = len(self.topology.sensed_hubs)
+        if len(self.sensor_spn) != n or len(self.modulator_spn) != len(self.topology.channel_hubs):
+            raise ValueError(f'{self.name}: need one SPN per sensed wheel and per modulator')
+        for pos in set(self.topology.channel_position):
+            if pos not in self.hold_slip or pos not in self.dump_slip:
+                raise ValueError(f'{self.name}: hold_slip and dump_slip need an entry for {pos!r}')
+            if not 0 < self.hold_slip[pos] < self.dump_slip[pos] < 1:
+                raise ValueError(f'{self.name}: need 0 < hold_slip < dump_slip < 1 for {pos!r}')
+        if self.control_period <= 0 or self.computation_lag_periods < 0:
+            raise ValueError(f'{self.name}: control period must be positive and the lag ≥ 0')
+        if not 0 < self.ref_decel_min <= self.ref_decel_max:
+            raise ValueError(f'{self.name}: need 0 < ref_decel_min ≤ ref_decel_max')
+
+
+@dataclass
+class FaultRecord:
+    """One diagnostic trouble code, as a DM1 frame carries it (SPN, FMI, occurrence count)."""
+
+    spn: int
+    fmi: int
+    description: str
+    source_address: int
+    occurrence_count: int = 0
+    active: bool = False
+    first_time: float = math.nan
+    last_time: float = math.nan
+
+    def to_dict(self) -> dict:
+        return {'spn': self.spn, 'fmi': self.fmi, 'occurrence_count': self.occurrence_count,
+                'active': self.active, 'description': self.description,
+                'source_address': self.source_address, 'first_time': self.first_time,
+                'last_time': self.last_time}
+
+
+@dataclass
+class _Channel:
+    in_cycle: bool = False      # inside an ABS cycle
+    dumped: bool = False        # a dump happened in this cycle: re-apply in steps
+    last_modulating: float = -math.inf
+    step_count: int = 0
+    failed: bool = False        # latched safe state (sensor or modulator fault)
+    dumps: int = 0              # number of dump onsets (for cycling statistics)
+    last_raw: int = BUILD
+    dump_ticks: int = 0         # consecutive ticks commanding DUMP/FAULT
+
+
+@dataclass
+class _Wheel:
+    prev_speed: float = math.nan     # last valid angular speed, rad/s
+    failed: bool = False
+
+
+class AbsController:
+    """One ABS ECU: sensed wheel speeds in, per-channel modulator commands out.
+
+    ``params``: :class:`AbsParams`; ``rolling_radius``: m, to turn wheel speeds (rad/s) into
+    surface speeds; ``mode``: ``'on' | 'slow' | 'off'``.
+
+    Call :meth:`update` every simulation step (or whenever new wheel speeds arrive); it computes
+    only at its own control ticks and holds its output in between.
+    """
+
+    def __init__(self, params: AbsParams, rolling_radius: float, mode: str = 'on') -> None:
+        if mode not in ABS_MODES:
+            raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
+        if not rolling_radius > 0:
+            raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+        self.params = params
+        self.mode = mode
+        self.radius = float(rolling_radius)
+        topo = params.topology
+        self.n_sensed = len(topo.sensed_hubs)
+        self.n_channels = len(topo.channel_hubs)
+        factor = params.slow_threshold_factor if mode == 'slow' else 1.0
+        self._hold = [params.hold_slip[p] * factor for p in topo.channel_position]
+        self._dump = [params.dump_slip[p] * factor for p in topo.channel_position]
+        T = params.control_period
+        self._period = T
+        self._build_ticks = max(1, round(params.reapply_build / T))
+        self._hold_ticks = max(0, round(params.reapply_hold / T))
+        self._window_ticks = max(1, round(params.ref_decel_window / T))
+        # Shortest span of sync points that gives a slope: shorter ones are dominated by the
+        # wheel-speed noise and the wheels' own oscillation.
+        self._min_span = max(2 * T, 0.05)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Power-on state: no reference speed yet, every channel building, faults cleared."""
+        n, m = self.n_sensed, self.n_channels
+        self.commands = np.full(m, BUILD, dtype=np.int8)
+        self.abs_active = np.zeros(m, dtype=bool)
+        self.slip = np.full(n, math.nan)
+        self.wheel_decel = np.full(n, math.nan)
+        self.reference_speed = math.nan
+        self.reference_decel = 0.0
+        self._sync_points: deque[tuple[float, float]] = deque(maxlen=self._window_ticks + 2)
+        self._nosync_ticks = 0      # consecutive ticks with the reference on the ramp
+        self._v_wheel_prev = math.nan
+        self.ticks = 0
+        self._next_tick = 0.0
+        self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
+        self._channels = [_Channel() for _ in range(m)]
+        self._wheels = [_Wheel() for _ in range(n)]
+        self._faults: dict[tuple[int, int], FaultRecord] = {}
+
+    @property
+    def faults(self) -> list[FaultRecord]:
+        """Every fault seen since reset (active and previously active)."""
+        return list(self._faults.values())
+
+    @property
+    def active_faults(self) -> list[FaultRecord]:
+        return [f for f in self._faults.values() if f.active]
+
+    @property
+    def channel_failed(self) -> np.ndarray:
+        """Channels in the safe state (no modulation, driver pressure passes)."""
+        return np.array([c.failed for c in self._channels])
+
+    @property
+    def dump_counts(self) -> np.ndarray:
+        """Number of dump onsets per channel since reset."""
+        return np.array([c.dumps for c in self._channels])
+
+    # ------------------------------------------------------------------ faults
+    def _set_condition(self, spn: int, fmi: int, present: bool, time: float, what: str) -> None:
+        key = (spn, fmi)
+        rec = self._faults.get(key)
+        if present:
+            if rec is None:
+                rec = FaultRecord(spn=spn, fmi=fmi, source_address=self.params.source_address,
+                                  description=f'{self.params.name} ABS: {what}: {FMI_TEXT.get(fmi, "")}',
+                                  first_time=time)
+                self._faults[key] = rec
+            if not rec.active:
+                rec.occurrence_count = min(rec.occurrence_count + 1, 126)
+            rec.active = True
+            rec.last_time = time
+        elif rec is not None:
+            rec.active = False
+
+    def inject_modulator_fault(self, channel: int, time: float = math.nan,
+                               fmi: int = FMI_OPEN_CIRCUIT, active: bool = True) -> None:
+        """Record a modulator (solenoid) fault on ``channel`` and put it in the safe state.
+
+        A de-energised ABS modulator passes the control pressure, so the safe state is BUILD.
+        """
+        name = self.params.topology.channel_names[channel]
+        self._set_condition(self.params.modulator_spn[channel], fmi, active, time,
+                            f'modulator {name}')
+        if active:
+            self._channels[channel].failed = True
+
+    def _check_sensor(self, i: int, omega: float, time: float) -> float:
+        """Plausibility checks and wheel deceleration; returns the speed magnitude (rad/s), or NaN
+        if the wheel's sensor has failed."""
+        p = self.params
+        w = self._wheels[i]
+        spn = p.sensor_spn[i]
+        lost = omega != omega
+        s = math.nan if lost else abs(omega)
+        erratic = (not lost) and (math.isinf(s) or s * self.radius > p.sensor_max_speed)
+        has_prev = w.prev_speed == w.prev_speed
+        rate = (not lost and not erratic and has_prev
+                and abs(s - w.prev_speed) * self.radius > p.sensor_max_rate * self._period)
+        for fmi, present in ((FMI_OPEN_CIRCUIT, lost), (FMI_ERRATIC, erratic), (FMI_ABNORMAL_RATE, rate)):
+            if present or (spn, fmi) in self._faults:
+                self._set_condition(spn, fmi, present, time,
+                                    'wheel speed sensor ' + WHEEL_NAMES[p.topology.sensed_hubs[i]])
+        if lost or erratic or rate:
+            w.failed = True
+        if w.failed:
+            self.wheel_decel[i] = math.nan
+            return math.nan
+        self.wheel_decel[i] = (w.prev_speed - s) / self._period if has_prev else math.nan
+        w.prev_speed = s
+        return s
+
+    # ------------------------------------------------------------------ control
+    def update(self, time: float, wheel_speed) -> np.ndarray:
+        """Present the latest sensed wheel speeds (rad/s, sensed wheels in topology order; NaN =
+        signal lost) at simulation ``time`` (s). Returns the per-channel commands now in force
+        (the controller's own array: copy it to keep it).
+
+        Computes only when a control tick is due (ticks at 0, T, 2T, …); the command computed at a
+        tick is output ``computation_lag_periods`` ticks later.
+        """
+        if time + 1e-9 < self._next_tick:
+            return self.commands
+        self._next_tick += self._period
+        if self._next_tick <= time:
+            # Called late (a coarse external clock): resume on the next period boundary.
+            self._next_tick = (math.floor(time / self._period) + 1) * self._period
+        self.ticks += 1
+        if self.mode == 'off':
+            return self.commands
+        new = self._compute(time, wheel_speed)
+        if self._pending:
+            self._pending.append(new)
+            new = self._pending.popleft()
+        self.commands[:] = new
+        return self.commands
+
+    def _compute(self, time: float, wheel_speed) -> tuple[int, ...]:
+        p = self.params
+        T = self._period
+        r = self.radius
+        n = self.n_sensed
+        omega = [self._check_sensor(i, float(wheel_speed[i]), time) for i in range(n)]
+        speeds = [o * r for o in omega if o == o]
+        i_max = max((i for i in range(n) if omega[i] == omega[i]), key=lambda i: omega[i], default=-1)
+        if not speeds:
+            self.reference_speed = math.nan
+            self.slip[:] = math.nan
+            return self._channel_commands(time)
+        v_wheel = max(speeds)
+        vref = self.reference_speed
+        hist = self._sync_points
+        synced = True
+        if vref != vref:
+            vref = v_wheel
+            hist.append((time, v_wheel))
+        else:
+            # Ramp slope: the vehicle deceleration measured at sync points plus a margin. Outside
+            # ABS cycles the wheels roll with little slip and are followed (wide margin); inside,
+            # the margin is small so that the ramp stays close to the vehicle while every sensed
+            # wheel dips together.
+            offset = p.ref_decel_offset if self.abs_active.any() else p.ref_decel_offset_idle
+            a_lim = min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max)
+            ramp = vref - a_lim * T
+            if v_wheel >= ramp:
+                # A wheel at or above the ramp sets the reference (sync). While it climbs back to
+                # the vehicle after a dip only the top of the climb samples the vehicle speed:
+                # the first touch lies on the ramp, and keeping it would let the ramp's own slope
+                # feed the deceleration estimate (the runaway of the first design, where both
+                # trailer wheels dipping together dragged the reference to the cut-out speed).
+                if self._nosync_ticks == 0 and v_wheel > vref and hist:
+                    hist[-1] = (time, v_wheel)
+                else:
+                    hist.append((time, v_wheel))
+                vref = v_wheel
+            else:
+                vref = ramp
+                synced = False
+        if synced:
+            self._nosync_ticks = 0
+            # Vehicle deceleration from the sync points only (never from the ramp): the slope
+            # from the oldest point inside the window to the newest, keeping at least two points
+            # so that one sample per ABS cycle still gives a slope.
+            while len(hist) > 2 and hist[-1][0] - hist[0][0] > p.ref_decel_window:
+                hist.popleft()
+            (t0, v0), (t1, v1) = hist[0], hist[-1]
+            if t1 - t0 >= self._min_span:
+                self.reference_decel = min(max((v0 - v1) / (t1 - t0), 0.0), p.ref_decel_max)
+        else:
+            self._nosync_ticks += 1
+            # The reference is on the ramp, above every wheel. Two signs that the vehicle slows
+            # faster than the estimate (the brakes came on faster than it followed, or the other
+            # unit brakes this one) rather than every wheel slipping:
+            # * the fastest wheel's channel has been exhausting for ``ref_adapt_after`` and the
+            #   wheel slows at a vehicle's rate, not spinning up: its brake is off, so it rolls at
+            #   the vehicle's speed (a wheel still braked slows far faster, a locked one not at
+            #   all; nothing is learnt from a held channel, where steady slip looks the same);
+            # * (``ref_adapt_wheel_slope``) the fastest wheel slows faster than the ramp but no
+            #   faster than a vehicle can: at its small working slip every wheel stays below the
+            #   ramp. Only where two axles are sensed (tractor): on the trailer's one sensed axle
+            #   both wheels creep into slip together under HOLD or re-application, which looks
+            #   the same, and climbing on it ran the reference away again (gating it on the
+            #   estimated slip being below hold did not help: a reference already too low
+            #   passes that gate).
+            # The estimate then climbs at a bounded rate, up to the plausible maximum, until a
+            # wheel reaches the ramp again; the next sync replaces it with the measured slope.
+            a_wheel = (self._v_wheel_prev - v_wheel) / T
+            plausible = 0.0 < a_wheel <= p.ref_decel_max
+            if plausible and (self._channels[i_max].dump_ticks * T >= p.ref_adapt_after
+                              or (p.ref_adapt_wheel_slope and a_wheel > a_lim)):
+                self.reference_decel = min(self.reference_decel + p.ref_adapt_jerk * T, p.ref_decel_max)
+        self._v_wheel_prev = v_wheel
+        self.reference_speed = vref
+        slip = self.slip
+        for i in range(n):
+            slip[i] = (omega[i] * r - vref) / vref if vref > 0 else 0.0   # NaN for a failed wheel
+        return self._channel_commands(time)
+
+    def _channel_commands(self, time: float) -> tuple[int, ...]:
+        p = self.params
+        vref = self.reference_speed
+        above_cutout = vref == vref and vref > p.min_speed
+        alpha_threshold = p.accel_k1 * max(self.reference_decel, 0.0) / self.radius + p.accel_k2
+        out = []
+        for j, ch in enumerate(self._channels):
+            i = j  # channel j is controlled from sensed wheel j
+            if self._wheels[i].failed:
+                ch.failed = True
+            if ch.failed or not above_cutout:
+                ch.in_cycle = ch.dumped = False
+                ch.step_count = ch.dump_ticks = 0
+                ch.last_raw = BUILD
+                self.abs_active[j] = False
+                out.append(BUILD)
+                continue
+            s = -self.slip[i]
+            a = self.wheel_decel[i]
+            alpha_high = a == a and a > alpha_threshold
+            raw = truth_table_command(s > self._dump[j], self._hold[j] < s <= self._dump[j], alpha_high)
+            if raw != BUILD:
+                if raw != HOLD:
+                    if ch.last_raw not in (DUMP, FAULT):
+                        ch.dumps += 1
+                    ch.dumped = True
+                    ch.step_count = 0
+                ch.in_cycle = True
+                ch.last_modulating = time
+                cmd = raw
+            elif ch.in_cycle and time - ch.last_modulating > p.cycle_exit:
+                ch.in_cycle = ch.dumped = False
+                cmd = BUILD
+            elif ch.dumped:
+                # Build-hold-build re-application after the first cycle.
+                phase = ch.step_count % (self._build_ticks + self._hold_ticks)
+                ch.step_count += 1
+                cmd = BUILD if phase < self._build_ticks else HOLD
+            else:
+                cmd = BUILD
+            ch.last_raw = raw
+            ch.dump_ticks = ch.dump_ticks + 1 if cmd in (DUMP, FAULT) else 0
+            self.abs_active[j] = ch.in_cycle
+            out.append(cmd)
+        return tuple(out)

@@ -1,0 +1,213 @@
+"""``brake_controller`` node: the rig's air brakes and both ABS ECUs on the CAN bus.
+
+A shell around :class:`sim_nodes.brakes.system.BrakeSystem` and the brake end of
+:mod:`sim_nodes.can_link`: each brake-demand frame from the plant (0xFC) advances the brake system
+one 10 ms period (ten 1 ms steps, inputs held) and is answered with the applied-brake frames and
+the two modulator-command frames carrying the demand's counter. The node also broadcasts what a
+real brake controller would, on the brake system's clock: EBC1 (100 ms), HRW from both ECUs
+(20 ms), the per-channel ABS status frames (20 ms), EBC3 (100 ms) and DM1 from both ECUs (1 s).
+
+Publishes
+    ``/brakes/state`` ``sensor_msgs/JointState``, once per period, stamped with the brake system's
+    time (s since its start; equal to simulation time while no demand is lost). Ten joints
+    ``L1 R1 … L5 R5`` (hub order of the plant):
+
+    * ``position`` = brake chamber pressure, **Pa** (gauge), at the end of the period;
+    * ``velocity`` = ABS slip estimate of the hub's sensed wheel (κ, dimensionless, negative when
+      braking; ``nan`` for hubs without a sensor — L3 R3 L5 R5 — or before the ECU has a
+      reference speed);
+    * ``effort`` = applied brake torque, **N·m** (magnitude, period mean: what the plant applies).
+    ``/diagnostics`` every ``diagnostics_period`` (wall s) and when an ECU's ABS activity or
+    faults change: one status per ECU (mode on/slow/off, channels in an ABS cycle, modulator modes,
+    failed channels, active faults as SPN/FMI) and one for the CAN link (frames decoded, problems
+    by reason, stale plant frames, seconds since the last brake demand).
+
+Parameters: ``brakes`` (``air_drum`` | ``ecbs_disc`` or a brakes YAML), ``tractor_abs`` and
+``trailer_abs`` (``on`` | ``slow`` | ``off``), ``vehicle`` (name or YAML), ``can_interface``,
+``can_channel`` (empty = default), ``can_port`` (udp_multicast), ``diagnostics_period``,
+``demand_timeout`` (wall s without a brake demand before the link is reported stale).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections import deque
+from typing import Any, Sequence
+
+import can
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Header
+
+from jackknife_ros import ros_messages as rm
+from jackknife_ros.can.j1939 import HUBS
+from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
+from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
+from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.abs_controller import ABS_MODES
+from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem, load_brake_config
+from sim_nodes.can_link import BRAKE_SOURCES, BrakeLink, BrakeReporter
+
+NODE_NAME = 'brake_controller'
+BRAKE_STATE_TOPIC = '/brakes/state'
+PERIOD = 0.01      # s, control period the plant's demands arrive at
+SUBSTEPS = 10      # brake steps of 1 ms per period
+_MODE_NAMES = {1: 'build', 0: 'hold', -1: 'dump', -2: 'fault'}
+
+
+class BrakeControllerNode(Node):
+    """The brake node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
+
+    :raises ConfigError, NodeConfigError, CanBusError: bad parameters or no bus.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        brakes = declare(self, 'brakes', 'air_drum', 'brake configuration (air_drum | ecbs_disc) or YAML')
+        self.tractor_abs = choice('tractor_abs', declare(self, 'tractor_abs', 'on', 'on | slow | off'),
+                                  ABS_MODES)
+        self.trailer_abs = choice('trailer_abs', declare(self, 'trailer_abs', 'on', 'on | slow | off'),
+                                  ABS_MODES)
+        vehicle = declare(self, 'vehicle', 'half_gvw', 'vehicle name in config/ or YAML path')
+        interface = choice('can_interface', declare(self, 'can_interface', 'virtual',
+                                                    'virtual | udp_multicast | socketcan'), INTERFACES)
+        channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
+                                                   'empty = default')
+        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
+        diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
+                                                             '/diagnostics period, wall s'))
+        self.demand_timeout = positive('demand_timeout', declare(
+            self, 'demand_timeout', 3 * PERIOD, 'wall s without a brake demand before it is stale'))
+        if not (isinstance(port, int) and 0 < port < 65536):
+            raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
+
+        self.vehicle = load_vehicle(vehicle)
+        self.config = load_brake_config(brakes)
+        self.brakes = BrakeSystem(self.config, self.vehicle, self.tractor_abs, self.trailer_abs,
+                                  PERIOD / SUBSTEPS)
+        r = self.vehicle.tires.rolling_radius
+        self.link = BrakeLink(self.brakes, r, SUBSTEPS)
+        self.reporter = BrakeReporter(self.brakes, self.link, self.tractor_abs, self.trailer_abs)
+
+        self.state_pub = self.create_publisher(JointState, BRAKE_STATE_TOPIC, rm.HITCH_QOS)
+        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
+        self._rx: deque[can.Message] = deque()
+        self._wake = self.create_guard_condition(self._on_frames)
+        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
+        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=BRAKE_SOURCES,
+                                    on_message=self._on_can, **bus_kwargs)
+        self.interface = interface
+        self._last_demand_wall = math.nan
+        self._signature: tuple = ()
+        self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'{self.config.name} brakes on {self.vehicle.name}, tractor ABS {self.tractor_abs}, trailer '
+            f'ABS {self.trailer_abs}; CAN {interface} {self.endpoint.bus.channel_info}')
+
+    # -- CAN ---------------------------------------------------------------------------------
+    def _on_can(self, msg: can.Message) -> None:
+        self._rx.append(msg)
+        self._wake.trigger()
+
+    def _on_frames(self) -> None:
+        while self._rx:
+            msg = self._rx.popleft()
+            answer = self.link.on_frame(msg, self.brakes.time)
+            if not answer:
+                continue
+            self._last_demand_wall = time.monotonic()
+            # The reporter runs on the period's start time, so its groups start at t = 0.
+            self.endpoint.send(answer + self.reporter.due(self.brakes.time - PERIOD))
+            self.state_pub.publish(self.state_message())
+            sig = self._ecu_signature()
+            if sig != self._signature:
+                self._signature = sig
+                self.publish_diagnostics()
+
+    # -- outputs -----------------------------------------------------------------------------
+    def state_message(self) -> JointState:
+        """``/brakes/state`` for the last period (layout: module docstring)."""
+        b = self.brakes
+        slip = [math.nan] * len(HUBS)
+        for i, h in enumerate(SENSED_HUBS):
+            slip[h] = float(b.slip[i])
+        return JointState(header=Header(stamp=rm.to_time_msg(b.time), frame_id=''), name=list(HUBS),
+                          position=[float(x) for x in b.chamber_pressure], velocity=slip,
+                          effort=[float(x) for x in self.link.mean_torque])
+
+    def _ecu_signature(self) -> tuple:
+        b = self.brakes
+        return (tuple(bool(a) for a in b.abs_active), tuple(bool(f) for f in b.channel_failed),
+                tuple((f.spn, f.fmi, f.active) for f in b.faults))
+
+    def _ecu_status(self, which: str, ecu: Any, channels: slice, mode: str) -> rm.DiagnosticStatus:
+        b = self.brakes
+        names = CHANNEL_NAMES[channels]
+        active = [n for n, a in zip(names, b.abs_active[channels]) if a]
+        failed = [n for n, f in zip(names, b.channel_failed[channels]) if f]
+        faults = [f for f in ecu.faults if f.active]
+        values = {'mode': mode, 'abs_active': ','.join(active),
+                  'modulator_modes': ' '.join(f'{n}:{_MODE_NAMES.get(int(m), "?")}'
+                                              for n, m in zip(names, b.modulator_mode[channels])),
+                  'failed_channels': ','.join(failed),
+                  'faults': ' '.join(f'SPN{f.spn}/FMI{f.fmi}' for f in faults),
+                  'reference_speed_m_s': ecu.reference_speed, 'source_address': ecu.params.source_address}
+        if failed or faults:
+            level = Level.ERROR if failed else Level.WARN
+            text = f'faults: {values["faults"] or "-"}; failed channels: {values["failed_channels"] or "-"}'
+        elif mode == 'off':
+            level, text = Level.WARN, 'ABS off (brakes without anti-lock)'
+        elif active:
+            level, text = Level.OK, f'ABS cycling on {values["abs_active"]}'
+        else:
+            level, text = Level.OK, f'ABS {mode}, standing by'
+        return rm.diagnostic_status(f'{NODE_NAME}: {which} ABS', level, text, values)
+
+    def publish_diagnostics(self) -> None:
+        b = self.brakes
+        statuses = [self._ecu_status('tractor', b.tractor_abs, slice(0, 4), self.tractor_abs),
+                    self._ecu_status('trailer', b.trailer_abs, slice(4, 6), self.trailer_abs)]
+        summary = self.link.summary()
+        since = time.monotonic() - self._last_demand_wall
+        stale = self.link.stale(b.time)
+        problems = sum(summary['problems'].values())
+        if not math.isfinite(since):
+            level, text = Level.STALE, 'no brake demand received yet'
+        elif since > self.demand_timeout:
+            level, text = Level.STALE, f'no brake demand for {since:.2f} s'
+        elif stale:
+            level, text = Level.WARN, f'plant frames stale: {", ".join(stale)}'
+        elif problems:
+            level, text = Level.WARN, f'{problems} frame problems'
+        else:
+            level, text = Level.OK, 'plant frames valid'
+        st = self.endpoint.stats
+        values = {'t_s': b.time, 'periods': self.link.counts['periods'],
+                  's_since_demand': since, 'stale': ','.join(stale),
+                  **{f'problem_{k}': v for k, v in sorted(summary['problems'].items())},
+                  **{f'timeouts_{k}': v for k, v in sorted(summary['timeouts'].items())},
+                  **{f'held_{k}': v for k, v in sorted(summary['counts'].items()) if k != 'periods'},
+                  'sent': st.sent, 'received': st.received, 'send_errors': sum(st.send_errors.values()),
+                  'interface': f'{self.interface} {self.endpoint.bus.channel_info}'}
+        statuses.append(rm.diagnostic_status(f'{NODE_NAME}: CAN link', level, text, values))
+        self.diag_pub.publish(rm.diagnostic_array(b.time, statuses))
+
+    def close(self) -> None:
+        self.endpoint.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Console entry point (``ros2 run jackknife_ros brake_controller --ros-args ...``)."""
+    return run(BrakeControllerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""Longitudinal tire force coefficient versus slip ratio: a normalised Magic-Formula shape.
+
+``μx(κ) = sin(C·atan(B·κ − E·(B·κ − atan(B·κ))))`` (Pacejka's longitudinal shape with D = 1), so
+``Fx = μ·Fz·μx(κ)``: the curve peaks at exactly 1 at ``|κ| = peak_slip``, falls toward the locked-
+wheel (sliding) value ``μx(−1) = −sliding_ratio``, and is odd (``κ < 0`` braking gives ``μx < 0``,
+a force opposing forward motion). B, C, E are solved from three targets (**assumption**, typical
+of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``):
+
+* ``peak_slip`` = 0.16 (spec: near 15–20 %),
+* ``sliding_ratio`` = 0.75 (locked wheel / peak, typical wet-road truck tire),
+* ``slip_stiffness`` = 20 (``dμx/dκ`` at 0, i.e. ``Cx = 20·μ·Fz`` per unit slip).
+
+Solution: B = 12.04, C = 1.661, E = 0.648. Values: μx(5 %) = 0.75, μx(10 %) = 0.96,
+μx(20 %) = 0.99, μx(50 %) = 0.87, μx(100 %) = 0.75.
+Scaling the whole curve by μ also scales the slip stiffness with μ (the spec's form); the plant
+adds combined slip on top of this pure function.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+@dataclass(frozen=True)
+class LongitudinalCurve:
+    """Magic-Formula shape parameters (dimensionless) and the targets they were solved from."""
+
+    B: float
+    C: float
+    E: float
+    peak_slip: float
+    sliding_ratio: float
+    slip_stiffness: float
+
+    @classmethod
+    def from_targets(cls, peak_slip: float = 0.16, sliding_ratio: float = 0.75,
+                     slip_stiffness: float = 20.0) -> 'LongitudinalCurve':
+        """Solve B, C, E so that the peak (= 1) lies at ``peak_slip``, ``μx(1) = sliding_ratio`` and
+        ``μx'(0) = slip_stiffness``. Raises ``ValueError`` for targets no well-shaped curve meets."""
+        from scipy.optimize import fsolve
+
+        if not (0.0 < peak_slip < 1.0 and 0.0 < sliding_ratio < 1.0 and slip_stiffness > 0):
+            raise ValueError(f'need 0 < peak_slip < 1, 0 < sliding_ratio < 1, slip_stiffness > 0; got '
+                             f'{peak_slip}, {sliding_ratio}, {slip_stiffness}')
+
+        def residual(x):
+            B, C, E = x
+            xp = B * peak_slip
+            return [C * math.atan(xp - E * (xp - math.atan(xp))) - math.pi / 2,
+                    math.sin(C * math.atan(B - E * (B - math.atan(B)))) - sliding_ratio,
+                    B * C - slip_stiffness]
+
+        guess = [slip_stiffness / 1.6, 1.6, 0.0]
+        sol, info, ok, _ = fsolve(residual, guess, full_output=True, xtol=1e-13)
+        B, C, E = (float(v) for v in sol)
+        curve = cls(B, C, E, peak_slip, sliding_ratio, slip_stiffness)
+        if ok != 1 or max(abs(r) for r in residual(sol)) > 1e-9 or not (B > 0 and 1 < C < 2 and E < 1):
+            raise ValueError(f'no well-shaped curve for peak_slip={peak_slip}, sliding_ratio='
+                             f'{sliding_ratio}, slip_stiffness={slip_stiffness}')
+        k = np.linspace(0.0, 1.0, 2001)
+        y = longitudinal_force_coefficient(k, curve)
+        rising, falling = y[k <= peak_slip], y[k >= peak_slip]
+        if np.any(np.diff(rising) < 0) or np.any(np.diff(falling) > 1e-12):
+            raise ValueError(f'targets give a curve with more than one peak on 0..1: {curve}')
+        return curve
+
+
+def longitudinal_force_coefficient(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
+    """Normalised longitudinal force coefficient ``μx(κ)`` (peak ±1 at ``±peak_slip``); ``κ`` is the
+    slip ratio ``(r·ω − Vx)/Vx`` (−1 locked). Scalar in, float out; array in, array out."""
+    c = curve or DEFAULT_CURVE
+    x = c.B * np.asarray(kappa, dtype=float)
+    y = np.sin(c.C * np.arctan(x - c.E * (x - np.arctan(x))))
+    return float(y) if np.ndim(y) == 0 else y
+
+
+def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
+    """``dμx/dκ``; positive below the peak slip, negative beyond it."""
+    c = curve or DEFAULT_CURVE
+    x = c.B * np.asarray(kappa, dtype=float)
+    xe = x - c.E * (x - np.arctan(x))
+    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
+    d = np.cos(c.C * np.arctan(xe)) * c.C / (1.0 + xe * xe) * dxe
+    return float(d) if np.ndim(d) == 0 else d
+
+
+def load_longitudinal_curve(path: str | Path | None = None) -> LongitudinalCurve:
+    """The curve of the ``longitudinal_tire`` section of a brakes file (default: the package's)."""
+    from jackknife_ros.common.paths import config_dir
+    from jackknife_ros.vehicle.params import ConfigError, _check_keys, _mapping, _number
+    from sim_nodes.brakes.system import read_brakes_file
+
+    src = str(path if path is not None else config_dir() / 'brakes.yaml')
+    data = _mapping(src, '<root>', read_brakes_file(src))
+    if 'longitudinal_tire' not in data:
+        raise ConfigError(src, 'longitudinal_tire', 'missing section')
+    sec = _mapping(src, 'longitudinal_tire', data['longitudinal_tire'])
+    keys = {'peak_slip', 'sliding_ratio', 'slip_stiffness'}
+    _check_keys(src, 'longitudinal_tire.', sec, keys, keys)
+    vals = {k: _number(src, f'longitudinal_tire.{k}', sec[k]) for k in keys}
+    try:
+        return LongitudinalCurve.from_targets(**vals)
+    except ValueError as exc:
+        raise ConfigError(src, 'longitudinal_tire', str(exc)) from None
+
+
+def _default_curve() -> LongitudinalCurve:
+    # Solved once at import from the documented targets (a few ms).
+    return LongitudinalCurve.from_targets(0.16, 0.75, 20.0)
+
+
+DEFAULT_CURVE = _default_curve()

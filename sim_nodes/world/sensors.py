@@ -1,0 +1,186 @@
+"""Sensor models of the simulated truck: what the observer and the ABS actually get.
+
+Each channel adds, in order: a constant bias, band-limited noise (white noise through a first-order
+low-pass, ``lowpass_hz`` = 10 Hz by default as in the source's tests, scaled so that the noise has
+the configured standard deviation), quantisation, a latency (whole samples) and random dropouts
+(``nan``). All randomness comes from one seeded generator, so a run is reproducible.
+
+Ground truth (hitch angle and rate) is recorded separately and never fed to the observer.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
+
+import numpy as np
+
+from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.vehicle.params import ConfigError
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """Error model of one sensor channel (SI units of the channel)."""
+
+    noise_std: float = 0.0
+    bias: float = 0.0
+    quantum: float = 0.0          # resolution; 0 = continuous
+    latency: float = 0.0          # s
+    dropout_prob: float = 0.0     # probability that one sample is lost
+    lowpass_hz: float = 10.0      # noise bandwidth; 0 = white
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Defaults: a MEMS yaw-rate gyro and accelerometer, a steering-angle sensor, ABS wheel-speed
+    sensors (J1939 resolutions: 1/1024 rad steering, 1/256 km/h wheel speed)."""
+
+    yaw_rate: ChannelSpec = ChannelSpec(noise_std=math.radians(0.2), quantum=1 / 8192)
+    lateral_accel: ChannelSpec = ChannelSpec(noise_std=0.05, quantum=1 / 2048)
+    longitudinal_accel: ChannelSpec = ChannelSpec(noise_std=0.05, quantum=0.01)
+    handwheel: ChannelSpec = ChannelSpec(noise_std=math.radians(0.3), quantum=1 / 1024)
+    wheel_speed: ChannelSpec = ChannelSpec(noise_std=0.02, quantum=1 / 256 / 3.6, lowpass_hz=0.0)
+    #: Hubs with a wheel-speed sensor published to the observer (ABS-sensed wheels by default;
+    #: the trailer's L4/R4 arrive when the trailer ABS publishes them).
+    wheel_sensors: tuple[int, ...] = (0, 1, 2, 3, 6, 7)
+
+
+_CHANNELS = ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel', 'wheel_speed')
+
+
+def sensor_config_from_dict(data: Mapping[str, Any] | None, src: str = '<scenario>') -> SensorConfig:
+    """Build a :class:`SensorConfig` from a mapping of channel name to ChannelSpec fields."""
+    cfg = SensorConfig()
+    if not data:
+        return cfg
+    if not isinstance(data, Mapping):
+        raise ConfigError(src, 'sensors', 'must be a mapping')
+    allowed = {f.name for f in fields(ChannelSpec)}
+    kw: dict[str, Any] = {}
+    for name, spec in data.items():
+        if name == 'wheel_sensors':
+            if not isinstance(spec, list) or not all(isinstance(i, int) and 0 <= i < 10 for i in spec):
+                raise ConfigError(src, 'sensors.wheel_sensors', 'must be a list of hub indices 0..9')
+            kw[name] = tuple(spec)
+            continue
+        if name not in _CHANNELS:
+            raise ConfigError(src, f'sensors.{name}', f'unknown channel (allowed: {", ".join(_CHANNELS)})')
+        if not isinstance(spec, Mapping):
+            raise ConfigError(src, f'sensors.{name}', 'must be a mapping')
+        ch = {}
+        for k, v in spec.items():
+            if k not in allowed:
+                raise ConfigError(src, f'sensors.{name}.{k}', f'unknown key (allowed: {", ".join(sorted(allowed))})')
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(src, f'sensors.{name}.{k}', f'must be a finite number, got {v!r}')
+            if k != 'bias' and v < 0:
+                raise ConfigError(src, f'sensors.{name}.{k}', f'must be non-negative, got {v}')
+            ch[k] = float(v)
+        kw[name] = replace(getattr(cfg, name), **ch)
+    return replace(cfg, **kw)
+
+
+class _Channel:
+    def __init__(self, spec: ChannelSpec, dt: float, width: int, rng: np.random.Generator) -> None:
+        self.spec = spec
+        self.rng = rng
+        self.width = width
+        if spec.lowpass_hz > 0:
+            self.a = math.exp(-2 * math.pi * spec.lowpass_hz * dt)
+            self.gain = spec.noise_std * math.sqrt((1 + self.a) / (1 - self.a))
+        else:
+            self.a = 0.0
+            self.gain = spec.noise_std
+        self.state = np.zeros(width)
+        if spec.noise_std > 0 and spec.lowpass_hz > 0:
+            self.state = rng.standard_normal(width) * spec.noise_std
+        self.delay = int(round(spec.latency / dt))
+        self.buffer: deque[np.ndarray] = deque()
+
+    def sample_scalar(self, truth: float) -> float:
+        """:meth:`sample` for a one-wide channel in plain floats (same random draws, same result:
+        numpy's small-array overhead was most of a simulated period's sensor cost)."""
+        s = self.spec
+        if s.noise_std > 0:
+            w = self.rng.standard_normal() * self.gain
+            st = self.a * float(self.state[0]) + (1 - self.a) * w
+            self.state[0] = st
+            value = truth + s.bias + st
+        else:
+            value = truth + s.bias
+        if s.quantum > 0:
+            value = float(np.round(value / s.quantum)) * s.quantum
+        if s.dropout_prob > 0 and self.rng.random() < s.dropout_prob:
+            value = math.nan
+        if self.delay == 0:
+            return value
+        self.buffer.append(value)
+        if len(self.buffer) > self.delay:
+            return self.buffer.popleft()
+        return math.nan  # nothing has arrived yet
+
+    def sample(self, truth: np.ndarray) -> np.ndarray:
+        s = self.spec
+        if s.noise_std > 0:
+            w = self.rng.standard_normal(self.width) * self.gain
+            self.state = self.a * self.state + (1 - self.a) * w
+            value = truth + s.bias + self.state
+        else:
+            value = truth + s.bias
+        if s.quantum > 0:
+            value = np.round(value / s.quantum) * s.quantum
+        if s.dropout_prob > 0:
+            lost = self.rng.random(self.width) < s.dropout_prob
+            value = np.where(lost, np.nan, value)
+        self.buffer.append(value)
+        if len(self.buffer) > self.delay:
+            return self.buffer.popleft()
+        return np.full(self.width, np.nan)  # nothing has arrived yet
+
+
+@dataclass
+class SensorFaults:
+    """Scheduled faults: hub index → time from which its wheel-speed signal is lost (nan)."""
+
+    wheel_lost_from: dict[int, float] = field(default_factory=dict)
+
+
+class SensorSuite:
+    """Samples the plant every ``dt`` and returns the observer's :class:`SensorFrame`."""
+
+    def __init__(self, cfg: SensorConfig, dt: float, seed: int, steering_ratio: float,
+                 faults: SensorFaults | None = None) -> None:
+        self.cfg = cfg
+        self.dt = dt
+        rng = np.random.default_rng(seed)
+        self._yaw = _Channel(cfg.yaw_rate, dt, 1, rng)
+        self._ay = _Channel(cfg.lateral_accel, dt, 1, rng)
+        self._ax = _Channel(cfg.longitudinal_accel, dt, 1, rng)
+        self._hw = _Channel(cfg.handwheel, dt, 1, rng)
+        self._ws = _Channel(cfg.wheel_speed, dt, 10, rng)
+        self._mask = np.full(10, np.nan)
+        self._mask[list(cfg.wheel_sensors)] = 1.0
+        self.faults = faults or SensorFaults()
+        self.steering_ratio = steering_ratio
+
+    def sample(self, t: float, yaw_rate: float, ay: float, ax: float, handwheel: float,
+               hub_speed: np.ndarray) -> SensorFrame:
+        """One frame from the true signals (hub_speed: ω·r_w per hub, m/s)."""
+        ws = self._ws.sample(np.asarray(hub_speed, dtype=float)) * self._mask
+        for hub, t_lost in self.faults.wheel_lost_from.items():
+            if t >= t_lost:
+                ws[hub] = np.nan
+        lat = self.cfg
+        return SensorFrame(
+            t=t,
+            yaw_rate=self._yaw.sample_scalar(yaw_rate),
+            lateral_accel=self._ay.sample_scalar(ay),
+            longitudinal_accel=self._ax.sample_scalar(ax),
+            imu_stamp=t - lat.yaw_rate.latency,
+            handwheel_angle=self._hw.sample_scalar(handwheel),
+            steering_stamp=t - lat.handwheel.latency,
+            wheel_speed=ws,
+            wheel_speed_stamp=t - lat.wheel_speed.latency,
+        )
