@@ -28,7 +28,8 @@ from _timing import print_table, time_call  # noqa: E402
 
 from jackknife_ros.evaluation import scoring as ev  # noqa: E402
 from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF  # noqa: E402
-from jackknife_ros.observer.ekf import HitchObserver, load_observer_config  # noqa: E402
+from jackknife_ros.observer.config import load_observer_config  # noqa: E402
+from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.vehicle.load_transfer import tire_loads  # noqa: E402
 from jackknife_ros.vehicle.observer_model import ObserverModel  # noqa: E402
 from jackknife_ros.vehicle.params import load_vehicle  # noqa: E402

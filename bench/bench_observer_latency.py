@@ -264,7 +264,8 @@ def run_phase(frames, veh, *, mode: str, duration: float, warmup: float, domain:
 
 def core_step(veh, frames) -> dict[str, float]:
     """``HitchObserver.step`` alone on the same frames (µs)."""
-    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver
     obs = HitchObserver(veh, load_observer_config('observer'))
     state = {'k': 0}
 

@@ -63,7 +63,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
-from jackknife_ros.observer.ekf import ObserverOutput
+from jackknife_ros.observer.output import ObserverOutput
 from jackknife_ros.observer.sensor_assembly import (
     ImuSample,
     Level,

@@ -12,7 +12,9 @@ import pytest
 
 from jackknife_ros.evaluation import scoring as ev
 from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF
-from jackknife_ros.observer.ekf import HitchObserver, ObserverStatus, load_observer_config
+from jackknife_ros.observer.config import load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.vehicle.linear_model import kinematic_hitch_angle, state_space

@@ -19,13 +19,9 @@ import pytest
 
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.evaluation import scoring as ev
-from jackknife_ros.observer.ekf import (
-    HitchObserver,
-    ObserverConfig,
-    ObserverStatus,
-    load_observer_config,
-    observer_config_from_mapping,
-)
+from jackknife_ros.observer.config import ObserverConfig, load_observer_config, observer_config_from_mapping
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.vehicle.params import ConfigError, load_vehicle
@@ -78,7 +74,7 @@ def test_every_field_is_settable_from_yaml():
     """No tuning value is code-only: the file names every ObserverConfig field."""
     from dataclasses import fields
 
-    from jackknife_ros.observer.ekf import _YAML_KEY_OF_FIELD
+    from jackknife_ros.observer.config import _YAML_KEY_OF_FIELD
     missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'source'}
     assert not missing
     text = (config_dir() / 'observer.yaml').read_text()
@@ -526,7 +522,7 @@ def test_prediction_inflection_rejects_a_settling_trajectory_outside_the_box():
 def test_friction_slip_exponent_sets_how_the_tire_curve_scales_with_mu(p, stiffness_ratio):
     # F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p): the peak force scales with μ either way; the cornering
     # stiffness (small-α slope) is kept with p = 1 and scales with μ with p = 0 (eq. 5.90).
-    from jackknife_ros.observer.ekf import TireCoefficientCache, _Kernel
+    from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
     p_ = vehicle()
     cache = TireCoefficientCache(p_, 0.05, True, friction_slip_exponent=p)
     K = _Kernel(p_)
@@ -604,7 +600,7 @@ def test_abs_cycling_or_a_locked_drive_axle_alone_is_not_low_observability(name)
 def test_low_observability_config_is_checked(text):
     import yaml
 
-    from jackknife_ros.observer.ekf import observer_config_from_mapping
+    from jackknife_ros.observer.config import observer_config_from_mapping
     with pytest.raises(ConfigError) as ei:
         observer_config_from_mapping(yaml.safe_load(text), 'x.yaml')
     assert 'observability.' in str(ei.value)

@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 _SCRIPT = r'''
 import json, math, sys
 from jackknife_ros.evaluation import scoring as ev
-from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.config import load_observer_config
 from jackknife_ros.common.jit import HAVE_NUMBA
 from jackknife_ros.vehicle.params import load_vehicle
 p = load_vehicle('half_gvw')
@@ -74,7 +75,8 @@ def test_compiled_and_interpreted_core_give_the_same_outputs():
 def test_kernels_accept_both_containers():
     # The constants and tire bases go to the kernels as arrays (numba) or tuples (Python); both
     # containers give the same step.
-    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver
     from jackknife_ros.vehicle.params import load_vehicle
     obs = HitchObserver(load_vehicle('half_gvw'), load_observer_config())
     base = obs.tires._refresh(0.0, 1.0) or obs.tires._base

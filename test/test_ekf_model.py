@@ -1,6 +1,6 @@
 """The EKF's fused scalar kernel and 4×4 algebra against the reference implementations.
 
-``jackknife_ros.observer.ekf._Kernel`` re-implements :class:`~jackknife_ros.vehicle.observer_model.ObserverModel`
+``jackknife_ros.observer.model_kernel._Kernel`` re-implements :class:`~jackknife_ros.vehicle.observer_model.ObserverModel`
 (right-hand side and analytic Jacobian) in flat scalar code, and ``TireCoefficientCache`` re-uses
 tire shape coefficients across steps; the covariance propagation, the Joseph update and the
 positive-definiteness check work on the packed upper triangle. Each is checked here against the
@@ -13,17 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.observer.ekf import (
-    TireCoefficientCache,
-    _cap,
-    _full,
-    _Kernel,
-    _ldl_positive,
-    _propagate,
-    _repair,
-    _scalar_update,
-    slip_derating_scalar,
-)
+from jackknife_ros.observer.ekf import _cap, _full, _repair
+from jackknife_ros.observer.kernels import ldl_positive, propagate, scalar_update
+from jackknife_ros.observer.kernels import slip_derating as slip_derating_scalar
+from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.vehicle.load_transfer import tire_loads
 from jackknife_ros.vehicle.observer_model import ObserverModel
 from jackknife_ros.vehicle.tire import slip_derating
@@ -144,7 +137,7 @@ def test_propagate_matches_dense_second_order_transition():
         A = J * h
         Phi = np.eye(4) + A + A @ A / 2
         ref = Phi @ P @ Phi.T + np.diag(qc) * h
-        got = _full(_propagate(_packed(P), J3.ravel(), h, qc))
+        got = _full(propagate(_packed(P), J3.ravel(), h, qc))
         assert np.allclose(got, ref, rtol=1e-12, atol=1e-15)
 
 
@@ -160,16 +153,16 @@ def test_scalar_update_is_joseph_form_and_gates():
         k = P @ H / S
         IKH = np.eye(4) - np.outer(k, H)
         ref_P = IKH @ P @ IKH.T + R * np.outer(k, k)
-        xn, Pn, nis, ok = _scalar_update(x, _packed(P), tuple(H), innov, R, gate=10.0)
+        xn, Pn, nis, ok = scalar_update(x, _packed(P), tuple(H), innov, R, gate=10.0)
         assert ok and nis == pytest.approx(0.25)
         assert np.allclose(_full(Pn), ref_P, rtol=1e-10, atol=1e-14)
         assert np.allclose(xn, np.array(x) + k * innov, rtol=1e-12)
         # An innovation beyond the gate leaves x and P untouched and reports its NIS.
-        xr, Pr, nis_r, ok_r = _scalar_update(x, _packed(P), tuple(H), 5 * math.sqrt(S), R, gate=10.0)
+        xr, Pr, nis_r, ok_r = scalar_update(x, _packed(P), tuple(H), 5 * math.sqrt(S), R, gate=10.0)
         assert not ok_r and nis_r == pytest.approx(25.0) and xr == x and Pr == _packed(P)
     # Non-finite innovation: rejected, no nan leaks into the state.
     P = _packed(_random_spd(rng))
-    xr, Pr, nis, ok = _scalar_update((0.0,) * 4, P, (0, 1, 0, 0), math.nan, 1e-4, 10.0)
+    xr, Pr, nis, ok = scalar_update((0.0,) * 4, P, (0, 1, 0, 0), math.nan, 1e-4, 10.0)
     assert not ok and xr == (0.0,) * 4 and Pr == P
 
 
@@ -177,16 +170,16 @@ def test_positive_definite_check_repair_and_cap():
     rng = np.random.default_rng(4)
     for _ in range(20):
         P = _random_spd(rng)
-        assert _ldl_positive(_packed(P))
+        assert ldl_positive(_packed(P))
         w, V = np.linalg.eigh(P)
         w[rng.integers(4)] = -abs(w).max() * 0.1
         bad = (V * w) @ V.T
-        assert not _ldl_positive(_packed(bad))
+        assert not ldl_positive(_packed(bad))
         fixed = _full(_repair(_packed(bad), (0.09, 9e-4, 9e-4, 2.5e-3)))
         assert np.allclose(fixed, fixed.T) and np.linalg.eigvalsh(fixed).min() > 0
         capped, flag = _cap(_packed(P * 1e4), (1.0, 1.0, 1.0, 1.0))
         C = _full(capped)
         assert flag and np.diag(C).max() <= 1.0 + 1e-12 and np.linalg.eigvalsh(C).min() > 0
-    assert not _ldl_positive((math.nan,) + (0.0,) * 9)
+    assert not ldl_positive((math.nan,) + (0.0,) * 9)
     reset = _full(_repair((math.inf,) * 10, (0.09, 9e-4, 9e-4, 2.5e-3)))
     assert np.allclose(reset, np.diag([0.09, 9e-4, 9e-4, 2.5e-3]))

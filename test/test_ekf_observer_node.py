@@ -24,7 +24,9 @@ from jackknife_ros import ros_messages as rm
 from jackknife_ros.evaluation.scoring import box_exit_time, make_frames, scenario_library, simulate_truth
 from jackknife_ros.nodes.ekf_observer import EkfObserverNode, main
 from jackknife_ros.nodes.plumbing import NodeConfigError
-from jackknife_ros.observer.ekf import HitchObserver, ObserverStatus, load_observer_config
+from jackknife_ros.observer.config import load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
 from jackknife_ros.observer.warning import WarningLevel
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jackknife_ros.evaluation import scoring as ev
-from jackknife_ros.observer.ekf import load_observer_config
+from jackknife_ros.observer.config import load_observer_config
 from jackknife_ros.vehicle.params import check_static_balance, load_vehicle
 
 DEG = math.pi / 180.0

@@ -24,7 +24,7 @@ from conftest import _domain_ids
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.bag.replay import read_sensor_bag
 from jackknife_ros.evaluation.scoring import box_exit_time
-from jackknife_ros.observer.ekf import load_observer_config
+from jackknife_ros.observer.config import load_observer_config
 from sim_nodes.graph import GraphResult, run_graph
 from sim_nodes.scenarios import get_scenario
 

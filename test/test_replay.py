@@ -22,7 +22,8 @@ from jackknife_ros.bag.replay import (
 )
 from jackknife_ros.cli import main as cli_main
 from jackknife_ros.evaluation.scoring import SensorNoise, make_frames, scenario_library, simulate_truth
-from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+from jackknife_ros.observer.config import load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 
 T0 = 5.0   # s; keeps stale stamps (t - 0.2 s) positive, as a ROS Time must be

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.observer.ekf import HitchObserver, ObserverConfig, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_assembly import (
     ImuSample,
     InputMonitor,

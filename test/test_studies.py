@@ -312,7 +312,8 @@ def _ekf_only_block(frames, t, hitch_angle, hitch_rate, vehicle, config=None, es
     """Stand-in for evaluation.observer_block while it is being written: the real EKF and warning,
     scored with the evaluation module's own metric function."""
     from jackknife_ros.evaluation import scoring as ev
-    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver
     config = config or load_observer_config()
     wc = config.warning
     tf = np.array([f.t for f in frames])

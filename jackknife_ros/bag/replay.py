@@ -442,14 +442,16 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
     Args:
         bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
         vehicle: :class:`~jackknife_ros.vehicle.params.VehicleParams`, or a vehicle YAML path / config name.
-        observer_config: :class:`~jackknife_ros.observer.ekf.ObserverConfig`, a YAML path / config name, or
+        observer_config: :class:`~jackknife_ros.observer.config.ObserverConfig`, a YAML path / config name, or
             ``None`` for ``config/observer.yaml``.
         time_source, order: see :func:`read_sensor_bag`.
 
     With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
     its time span) into :attr:`ReplayResult.true_hitch_angle`.
     """
-    from jackknife_ros.observer.ekf import HitchObserver, ObserverConfig, load_observer_config, status_names
+    from jackknife_ros.observer.config import ObserverConfig, load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver
+    from jackknife_ros.observer.output import status_names
     from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
 
     if not isinstance(vehicle, VehicleParams):

@@ -25,7 +25,7 @@ def _vehicle(ref: str):
 
 
 def _config(ref: str):
-    from jackknife_ros.observer.ekf import load_observer_config
+    from jackknife_ros.observer.config import load_observer_config
     from jackknife_ros.vehicle.params import ConfigError
     try:
         return load_observer_config(ref)

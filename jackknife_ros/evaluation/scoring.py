@@ -145,7 +145,7 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     truth_t, truth_hitch_angle, truth_hitch_rate : the true hitch angle (rad) and rate (rad/s) of the
         same run on any time base covering the frames; interpolated at the frame times.
     vehicle : the vehicle the observer assumes.
-    config : :class:`~jackknife_ros.observer.ekf.ObserverConfig` (default: ``config/observer.yaml``).
+    config : :class:`~jackknife_ros.observer.config.ObserverConfig` (default: ``config/observer.yaml``).
     truth_speed : optional true forward speed (m/s) on ``truth_t``; the true box exit then counts only
         while the speed is above the warning's arming speed (the suppression's own definition).
     stable : declare the run stable (``True``: any CAUTION/WARNING is a false alarm) or not; ``None``
@@ -158,7 +158,9 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     CAUTION), ``false_alarm``, and counts of the status flags the estimator raised.
     """
     from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF
-    from jackknife_ros.observer.ekf import HitchObserver, load_observer_config, status_names
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.observer.ekf import HitchObserver
+    from jackknife_ros.observer.output import status_names
 
     if config is None:
         config = load_observer_config()
@@ -247,11 +249,11 @@ def observer_block(frames: Sequence[SensorFrame], t: Sequence[float], hitch_angl
 
     ``t`` (s), ``hitch_angle`` (rad), ``hitch_rate`` (rad/s): the run's true hitch state (the
     plant's ``SimResult.t``, ``series['hitch_angle']``, ``series['hitch_rate']``). ``vehicle``: the
-    vehicle the observer assumes; ``config``: :class:`~jackknife_ros.observer.ekf.ObserverConfig` (default
+    vehicle the observer assumes; ``config``: :class:`~jackknife_ros.observer.config.ObserverConfig` (default
     ``config/observer.yaml``). Pass ``truth_speed`` (m/s, e.g. ``series['speed']``) so that a box
     exit while the warning is disarmed (below ``arm_speed``) is not counted as one.
     """
-    from jackknife_ros.observer.ekf import load_observer_config
+    from jackknife_ros.observer.config import load_observer_config
 
     cfg = config if config is not None else load_observer_config()
     res = evaluate_observer(frames, t, hitch_angle, hitch_rate, vehicle, cfg, truth_speed=truth_speed,
@@ -323,11 +325,11 @@ def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1
 
     ``friction_slip_exponent`` p: how the lateral curve scales with the scenario's μ,
     ``F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)`` (0: the source's eq. 5.90); ``None`` takes the
-    observer's default (:class:`~jackknife_ros.observer.ekf.ObserverConfig`), so that the synthetic truth is the
+    observer's default (:class:`~jackknife_ros.observer.config.ObserverConfig`), so that the synthetic truth is the
     observer's own model.
     """
     if friction_slip_exponent is None:
-        from jackknife_ros.observer.ekf import ObserverConfig
+        from jackknife_ros.observer.config import ObserverConfig
         friction_slip_exponent = ObserverConfig().friction_slip_exponent
     slip_scale = (MU_REF / scn.mu) ** friction_slip_exponent
     n = int(round(scn.duration / dt)) + 1

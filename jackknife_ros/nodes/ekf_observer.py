@@ -48,13 +48,9 @@ from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.nodes.plumbing import choice, declare, positive, run
-from jackknife_ros.observer.ekf import (
-    HitchObserver,
-    ObserverConfig,
-    ObserverOutput,
-    ObserverStatus,
-    load_observer_config,
-)
+from jackknife_ros.observer.config import ObserverConfig, load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_assembly import InputMonitor, Level, MessageError
 from jackknife_ros.vehicle.params import load_vehicle
 

@@ -29,13 +29,10 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from jackknife_ros.observer.ekf import (
-    HitchObserver,
-    ObserverConfig,
-    ObserverOutput,
-    ObserverStatus,
-    load_observer_config,
-)
+from jackknife_ros.observer import kernels
+from jackknife_ros.observer.config import ObserverConfig, load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
 from jackknife_ros.vehicle.linear_model import state_space
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -112,7 +109,6 @@ class LinearHitchKF(HitchObserver):
         return list(xd[:3]), list(A), F, list(self._C)
 
     def _predict(self, dt: float, delta: float, u: float, G: tuple):
-        from jackknife_ros.observer.ekf import _propagate
         A, B = self._matrices(u)
         x = self.x
         P = self.P
@@ -128,6 +124,6 @@ class LinearHitchKF(HitchObserver):
                 k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), delta, A, B)
                 x = tuple(xi + h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
                           for xi, a1, a2, a3, a4 in zip(x, k1, k2, k3, k4))
-                P = _propagate(P, A, h, self._qc)
+                P = kernels.propagate(P, A, h, self._qc)
         xd, J, F, dF = self._model_eval(x, delta, u, G)
         return x, P, xd, J, F, dF

@@ -1,0 +1,119 @@
+"""The observer model in the flat layout of :mod:`jackknife_ros.observer.kernels`: vehicle
+constants, and tire coefficients at the current loads, slips and friction."""
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from jackknife_ros.observer import kernels as core
+from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
+from jackknife_ros.vehicle.load_transfer import tire_loads
+from jackknife_ros.vehicle.observer_model import ObserverModel
+from jackknife_ros.vehicle.params import VehicleParams
+from jackknife_ros.vehicle.tire import MU_REF
+
+_nan = math.nan
+
+
+class _Kernel:
+    """The vehicle constants of :class:`ObserverModel` in the flat layout of
+    :mod:`jackknife_ros.observer.kernels`, with method wrappers over its functions. Tire coefficients are a
+    flat tuple ``(A, B, B(1−E), C, E) × 10`` in the order axle 1 L, axle 1 R, …, axle 5 R."""
+
+    __slots__ = ('geom', 'P', 'w')
+
+    def __init__(self, params: VehicleParams) -> None:
+        L = AxleLayout.five_axle(params)
+        Minv = np.linalg.inv(mass_matrix(L)[:3, :3])
+        Pm = Minv @ force_lever_matrix(L)
+        wv = Minv @ centripetal_column(L)[:3]
+        p = params
+        self.geom = tuple(float(v) for v in (p.a, p.l2, p.l3, p.h + p.f1, p.h + p.f2, p.f1, p.f2))
+        self.P = tuple(float(v) for v in Pm.ravel())   # 3×5 row-major
+        self.w = tuple(float(v) for v in wv)
+
+    def forces(self, v: float, r: float, q: float, g: float, delta: float, u: float,
+               G: tuple) -> tuple[float, float, float, float, float]:
+        """Axle lateral forces (N)."""
+        return core.model_forces(v, r, q, g, delta, u, G, self.geom)
+
+    def f(self, v: float, r: float, q: float, g: float, delta: float, u: float,
+          G: tuple) -> tuple[float, float, float, float]:
+        """``ẋ`` as a 4-tuple."""
+        return core.model_f(v, r, q, g, delta, u, G, self.geom, self.P, self.w)
+
+    def f_jac(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple):
+        """``(ẋ[0:3], J[0:3] flat (12), F (5), dF/dα (5))``; row 3 of J is ``[0, 0, 1, 0]``."""
+        return core.model_f_jac(v, r, q, g, delta, u, G, self.geom, self.P, self.w)
+
+    def rk4(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple,
+            h: float) -> tuple[float, float, float, float]:
+        return core.model_rk4(v, r, q, g, delta, u, G, self.geom, self.P, self.w, h)
+
+
+slip_derating_scalar = core.slip_derating
+
+
+class TireCoefficientCache:
+    """Shape coefficients of the ten tire groups at the current loads, refreshed only when the
+    filtered accelerations that set the loads have moved by more than ``accel_step`` (m/s²); the
+    amplitudes then scale with the per-axle slip derating and the friction ratio every call.
+
+    A 0.05 m/s² change in lateral acceleration moves about 0.3 % of an axle's load from one side to
+    the other, so the refresh threshold changes the forces by far less than the load model's own
+    uncertainty, and saves the numpy evaluation of the Magic-Formula cubics on most steps.
+    """
+
+    def __init__(self, params: VehicleParams, accel_step: float, load_transfer: bool,
+                 friction_slip_exponent: float = 0.0) -> None:
+        self.params = params
+        self.friction_slip_exponent = friction_slip_exponent
+        self.model = ObserverModel(params)
+        self.accel_step = accel_step
+        self.load_transfer = load_transfer
+        self._ax = _nan
+        self._ay = _nan
+        self._base: tuple = ()
+        self._base_vec: Any = ()
+        self.side_loads = np.zeros((5, 2))
+        self.refreshes = 0
+
+    def _refresh(self, ax: float, ay: float) -> None:
+        if self.load_transfer:
+            side = tire_loads(self.params, ax, ay).side
+        else:
+            side = np.repeat(np.asarray(self.params.static_axle_loads, dtype=float)[:, None] * 0.5, 2, axis=1)
+        c = self.model.prepare(side, 0.0, MU_REF)
+        base: list[float] = []
+        for A, B, C, E in zip(c.A, c.B, c.C, c.E):
+            base += (float(A), float(B), float(B * (1.0 - E)), float(C), float(E))
+        self._base = tuple(base)
+        self._base_vec = core.as_kernel_vector(base)
+        self.side_loads = side
+        self._ax, self._ay = ax, ay
+        self.refreshes += 1
+
+    def coefficients(self, ax: float, ay: float, kappa: Sequence[float], mu: float) -> tuple:
+        """Flat coefficient tuple for :class:`_Kernel` at filtered accelerations ``ax, ay`` (m/s²),
+        per-axle slips ``kappa`` (5) and friction ``mu``."""
+        if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
+            self._refresh(ax, ay)
+        k0, k1, k2, k3, k4 = kappa
+        ratio, slip_scale = self.friction_factors(mu)
+        return core.compose_coefficients(self._base, float(k0), float(k1), float(k2), float(k3),
+                                         float(k4), ratio, slip_scale)
+
+    def friction_factors(self, mu: float) -> tuple[float, float]:
+        """``(μ/μ_ref, (μ_ref/μ)^p)``: the force and slip-angle scale factors for friction ``mu``."""
+        ratio = mu / MU_REF
+        p = self.friction_slip_exponent
+        return ratio, (1.0 / ratio) ** p if p != 0.0 else 1.0
+
+    def base(self, ax: float, ay: float) -> tuple:
+        """Load-dependent coefficients (50) at the reference friction, no slip derating, in the
+        kernels' container (:func:`jackknife_ros.observer.kernels.as_kernel_vector`)."""
+        if not (abs(ax - self._ax) <= self.accel_step and abs(ay - self._ay) <= self.accel_step):
+            self._refresh(ax, ay)
+        return self._base_vec

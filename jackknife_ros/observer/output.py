@@ -1,0 +1,96 @@
+"""What one observer step returns: the estimate, its status bits and the warning."""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from jackknife_ros.observer.warning import (
+    WarningLevel,
+)
+
+_isfinite = math.isfinite
+
+
+class ObserverStatus(enum.IntFlag):
+    """Per-step status bits of :class:`ObserverOutput` (several may be set at once)."""
+
+    NONE = 0
+    NOT_INITIALISED = enum.auto()         # no valid forward speed seen yet: no estimate
+    TIME_INVALID = enum.auto()            # frame time non-finite or not advancing: frame ignored
+    TIME_GAP = enum.auto()                # gap longer than max_gap: filter re-initialised
+    YAW_RATE_MISSING = enum.auto()        # nan / inf / absent
+    YAW_RATE_STALE = enum.auto()          # older than max_age, or stamped in the future
+    YAW_RATE_OUT_OF_RANGE = enum.auto()
+    YAW_RATE_REJECTED = enum.auto()       # failed the NIS gate (outlier)
+    LATERAL_ACCEL_MISSING = enum.auto()
+    LATERAL_ACCEL_STALE = enum.auto()
+    LATERAL_ACCEL_OUT_OF_RANGE = enum.auto()
+    LATERAL_ACCEL_REJECTED = enum.auto()
+    LONGITUDINAL_ACCEL_INVALID = enum.auto()  # loads / speed use the last good value
+    STEER_HELD = enum.auto()              # steer invalid or stale: last good value held
+    STEER_LOST = enum.auto()              # no valid steer for longer than steer_hold_time
+    SPEED_DEAD_RECKONING = enum.auto()    # no usable wheel speed: speed integrated from ax (or held)
+    SPEED_LOST = enum.auto()              # dead reckoning for longer than speed_hold_time
+    WHEEL_SPEED_PARTIAL = enum.auto()     # some expected hub speeds invalid
+    TRAILER_SLIP_UNKNOWN = enum.auto()    # no trailer wheel speeds: trailer axles assumed free rolling
+    PREDICT_ONLY = enum.auto()            # no measurement used this step
+    LOW_SPEED_KINEMATIC = enum.auto()     # kinematic hitch model (below the dynamic model's speed)
+    STANDSTILL = enum.auto()
+    GYRO_BIAS_LEARNING = enum.auto()      # at standstill, gyro bias being learned
+    REINITIALISED = enum.auto()           # see ObserverOutput.diagnostic
+    DIVERGENCE = enum.auto()              # divergence detected this step (then re-initialised)
+    COVARIANCE_REPAIRED = enum.auto()     # P was not positive definite and was repaired
+    COVARIANCE_CAPPED = enum.auto()       # a standard deviation reached its configured maximum
+    WARNING_DISARMED = enum.auto()        # below the warning's arming speed
+    INTERNAL_ERROR = enum.auto()          # an unexpected exception was caught (see diagnostic)
+    # Appended after INTERNAL_ERROR so that the values of the older bits do not change.
+    LOW_OBSERVABILITY = enum.auto()       # every measured axle locked/sliding: γ nearly unobservable,
+    #                                       hitch rate damped, estimate invalid (warning frozen)
+
+
+def status_names(status: int) -> tuple[str, ...]:
+    """Names of the bits set in ``status``."""
+    return tuple(m.name for m in ObserverStatus if m.value and status & m.value)
+
+
+@dataclass(slots=True)
+class ObserverOutput:
+    """One observer step. Angles rad, rates rad/s, forces N (ISO), ``nan`` where not available."""
+
+    t: float
+    hitch_angle: float
+    hitch_rate: float
+    hitch_angle_std: float
+    hitch_rate_std: float
+    lateral_velocity: float
+    yaw_rate_est: float
+    hitch_accel: float
+    speed: float
+    steer: float
+    tire_forces: tuple[float, float, float, float, float]
+    nis: float                      # Σ normalised innovations² of the measurements tried (nan if none)
+    nis_dof: int                    # how many measurements that sum covers
+    status: int                     # ObserverStatus bits
+    mode: str                       # 'dynamic' | 'predict_only' | 'kinematic' | 'uninitialised'
+    warning: WarningLevel
+    time_to_limit: float            # predicted time to leave the safe box, s (inf: not diverging)
+    diagnostic: str = ''
+
+    @property
+    def status_names(self) -> tuple[str, ...]:
+        return status_names(self.status)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain, JSON-able mapping (non-finite floats become ``None``)."""
+        def fl(x: float) -> float | None:
+            return float(x) if _isfinite(x) else None
+        return {'t': fl(self.t), 'hitch_angle': fl(self.hitch_angle), 'hitch_rate': fl(self.hitch_rate),
+                'hitch_angle_std': fl(self.hitch_angle_std), 'hitch_rate_std': fl(self.hitch_rate_std),
+                'lateral_velocity': fl(self.lateral_velocity), 'yaw_rate_est': fl(self.yaw_rate_est),
+                'hitch_accel': fl(self.hitch_accel), 'speed': fl(self.speed), 'steer': fl(self.steer),
+                'tire_forces': [fl(f) for f in self.tire_forces], 'nis': fl(self.nis),
+                'nis_dof': self.nis_dof, 'status': int(self.status), 'status_names': list(self.status_names),
+                'mode': self.mode, 'warning': self.warning.name, 'time_to_limit': fl(self.time_to_limit),
+                'diagnostic': self.diagnostic}
