@@ -101,18 +101,37 @@ inputs:
   handwheel_limit_margin: 1.1
   # Last good steer is held this long (s) before STEER_LOST is flagged.
   steer_hold_time: 0.5
-  # Speed dead-reckoned from ax this long (s) before SPEED_LOST is flagged.
-  speed_hold_time: 1.0
-  # Wheel speeds must agree with the integrated ax within this margin (m/s²), else the axle is
-  # slipping (locked or spinning) and the speed is dead-reckoned. Source: speed from the wheels.
-  speed_accel_margin: 1.5
-  max_speed_rise: 3.0              # m/s² bound on the speed estimate's rise
-  max_speed_fall: 10.0             # m/s² bound on its fall without ax
   # Below this speed (m/s) the slip ratio is not computed (division by speed).
   slip_min_speed: 1.0
   # Use trailer wheel speeds for the trailer axles' slip when the trailer ABS publishes them
   # (beyond the source, which had tractor wheel speeds only).
   use_trailer_wheel_speeds: true
+
+speed:
+  # Forward speed: a two-state Kalman filter on speed and accelerometer bias (not in the source,
+  # which took the speed as known). Its measurement is the consensus of the axles whose speeds agree
+  # within consensus_tolerance (m/s) + consensus_tolerance_rel × speed, free-rolling axles (steer,
+  # trailer) preferred: one spinning, slipping or faulty axle cannot drag it, and agreeing wheels
+  # always re-anchor it (the old estimate, clamped to what ax allowed, latched above the truth after
+  # a wheel spin or on the accelerometer's v·r term in a curve). Under braking (a_x below
+  # −braking_decel, m/s²) every wheel may slip together: the fastest is used as a lower bound only,
+  # the speed is dead-reckoned from a_x in between.
+  consensus_tolerance: 0.3
+  consensus_tolerance_rel: 0.015
+  braking_decel: 0.8
+  # Wheel-speed measurement noise (m/s; ABS tone-wheel jitter plus the 1/256 km/h resolution).
+  wheel_speed_std: 0.05
+  # Accelerometer white noise (m/s²/√Hz), bias random walk (m/s³/√Hz), initial bias σ and clamp
+  # (m/s²); without a usable a_x its last low-passed value is held, uncertain by fall_noise (m/s²).
+  accel_noise_density: 0.05
+  accel_bias_walk: 0.002
+  accel_bias_initial_std: 0.1
+  accel_bias_limit: 0.5
+  fall_noise: 2.0
+  # A wheel measurement further than gate σ from the prediction is not used (disagreeing wheels).
+  gate: 4.0
+  # σ of the speed estimate above which SPEED_LOST is flagged (m/s): 2.5 σ = 0.5 m/s.
+  std_limit: 0.2
 
 time:
   # A gap between frames longer than this (s) re-initialises the filter.
@@ -146,6 +165,10 @@ divergence:
   nis_time: 1.0
   max_consecutive_rejections: 30
   grace_time: 1.0
+  # No usable yaw rate or lateral acceleration for this long (s): the model runs on the steer
+  # alone, the estimate is flagged ESTIMATE_UNSUPPORTED, the articulation held and the warning
+  # disarmed with that reason (issue #14). Also when braking with every tractor wheel speed lost.
+  max_predict_only_time: 0.5
   # A hitch-angle estimate beyond this (rad; 90°, where the trailer meets the cab) is a diverged
   # filter, not a state: re-initialise (not in the source). Seen with every wheel locked (ABS off),
   # where the derated tires leave γ almost unobservable and the estimate drifts.
@@ -250,3 +273,78 @@ warning:
   arm_speed: 5.0
   disarm_speed: 4.0
   standstill_speed: 0.5
+
+sensor_checks:
+  # Sensor fault detection and isolation (not in the source; issue #14; jackknife_ros/observer/
+  # faults.py). Signal checks first, per channel and with no model; then cross-checks between the
+  # redundant sensors. A faulted channel is not used (a faulted hand wheel is replaced by the steer
+  # the yaw rate implies) until it has agreed with its witnesses for readmit_time. enabled: false
+  # turns both layers off (range checks stay).
+  enabled: true
+  # Jump test: a change larger than max_rate × (time since the last trusted sample, ≤ 50 ms) +
+  # jump_margin is no physical signal. Rates are above what the rig does, jackknifes included
+  # (plant runs, per 10 ms frame with sensor noise: wheel treads ≤ 3.0 m/s when a wheel locks, yaw
+  # rate ≤ 0.011 rad/s, a_y ≤ 0.23 m/s², a_x ≤ 0.28 m/s², hand wheel ≤ 0.14 rad) and below what a
+  # broken sensor, a wrong sign or a stuck-at fault does in one frame. Margins are several times
+  # each channel's noise.
+  yaw_rate_max_rate: 5.0              # rad/s²
+  yaw_rate_jump_margin: 0.03          # rad/s
+  lateral_accel_max_rate: 40.0        # m/s³
+  lateral_accel_jump_margin: 0.5      # m/s²
+  longitudinal_accel_max_rate: 40.0   # m/s³
+  longitudinal_accel_jump_margin: 0.5 # m/s²
+  handwheel_max_rate: 30.0            # rad/s (≈ 1700°/s: beyond any driver)
+  handwheel_jump_margin: 0.05         # rad
+  wheel_speed_max_rate: 600.0         # m/s² at the tread
+  wheel_speed_jump_margin: 0.5        # m/s
+  # One-sample spikes: the previous sample stood out from both neighbours by more than this.
+  yaw_rate_spike: 0.03
+  lateral_accel_spike: 0.6
+  longitudinal_accel_spike: 0.6
+  handwheel_spike: 0.06
+  wheel_speed_spike: 1.0
+  # Stuck: bit-identical readings for this long (s; 0 = off). Every channel of a real MEMS IMU and
+  # of an ABS tone wheel carries noise above its J1939 resolution, so a frozen value is a fault. A
+  # steering-angle sensor may read constant while the hands are still: on a vehicle whose sensor
+  # does, set handwheel_stuck_time to 0 (a wrong frozen value is still caught by the cross-check).
+  yaw_rate_stuck_time: 0.3
+  lateral_accel_stuck_time: 0.3
+  longitudinal_accel_stuck_time: 0.3
+  handwheel_stuck_time: 0.4
+  wheel_speed_stuck_time: 0.3
+  wheel_speed_stuck_floor: 1.0        # m/s: a wheel at rest reads a constant 0
+  # This many jumps/spikes/stuck onsets within erratic_window (s) make a channel erratic.
+  erratic_events: 3
+  erratic_window: 0.5
+  # Cross-checks (analytic redundancy), above min_speed (m/s), residuals low-passed with
+  # cross_check_time_constant (s). Each fails after its *_time (s) beyond its tolerance.
+  readmit_time: 0.3
+  min_speed: 3.0
+  # hub speed vs the rig's (speed estimate ± half track × yaw rate): m/s + rel × speed
+  hub_tolerance: 0.6
+  hub_tolerance_rel: 0.04
+  hub_time: 0.15
+  # gyro vs the yaw rate of the unbraked steer axle's wheel-speed difference: rad/s + rel × |r|
+  # (plant runs, clean sensors: residual ≤ 0.012 rad/s)
+  yaw_rate_tolerance: 0.03
+  yaw_rate_tolerance_rel: 0.1
+  yaw_rate_time: 0.2
+  # lateral accelerometer vs u·r (steady-state kinematics; not while an axle slides, when the
+  # rig's v̇ is large): m/s² + rel × |u·r| (plant runs, clean: residual ≤ 0.6 m/s² in a 4° steer step)
+  lateral_accel_tolerance: 0.8
+  lateral_accel_tolerance_rel: 0.2
+  lateral_accel_time: 0.2
+  # longitudinal accelerometer vs the wheels' consensus speed derivative (not braking): m/s²
+  longitudinal_accel_tolerance: 0.6
+  longitudinal_accel_time: 0.2
+  # hand wheel vs the yaw rate its steady-state gain predicts (lagged by yaw_lag_time_constant, s),
+  # only below handwheel_max_lateral_accel (m/s²) and not braking: near the friction limit the
+  # tires saturate, and a plough-out is physics, not a sensor fault.
+  handwheel_tolerance: 0.04
+  handwheel_tolerance_rel: 0.35
+  handwheel_time: 0.4
+  handwheel_max_lateral_accel: 2.0
+  # An axle slipping beyond this (|κ|) may let the rig slide: no a_y = u·r check then.
+  sliding_slip: 0.3
+  cross_check_time_constant: 0.15
+  yaw_lag_time_constant: 0.35

@@ -291,13 +291,14 @@ _WARNING_TEXT = {WarningLevel.OK: 'OK',
 
 def warning_level(out: ObserverOutput, stale_inputs: Sequence[str] = ()) -> Level:
     """Diagnostic level of the warning status: the warning's own level when CAUTION or WARNING, else
-    STALE while there is no usable estimate (uninitialised, or inputs stale), else OK."""
+    STALE while there is no usable estimate (uninitialised, inputs stale, or the warning disarmed
+    by a missing, invalid or unsupported estimate), else OK."""
     w = WarningLevel(out.warning)
     if w == WarningLevel.WARNING:
         return Level.ERROR
     if w == WarningLevel.CAUTION:
         return Level.WARN
-    if out.mode == 'uninitialised' or stale_inputs:
+    if out.mode == 'uninitialised' or stale_inputs or not out.can_warn:
         return Level.STALE
     return Level.OK
 
@@ -311,8 +312,12 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
     if w == WarningLevel.CAUTION and _isfinite(out.time_to_limit):
         text += f' ({out.time_to_limit:.2f} s to limit)'
     if level == Level.STALE:
-        why = f'inputs stale ({", ".join(stale_inputs)})' if stale_inputs else f'observer {out.mode}'
-        text = f'no hitch estimate: {why}'
+        if stale_inputs:
+            text = f'no hitch estimate: inputs stale ({", ".join(stale_inputs)})'
+        elif out.mode == 'uninitialised':
+            text = f'no hitch estimate: observer {out.mode}'
+        else:
+            text = f'warning disarmed: {out.disarm_reason}'
     values = {
         'warning': w.name, 'time_to_limit_s': out.time_to_limit, 'mode': out.mode,
         'status': int(out.status), 'status_names': ','.join(out.status_names),
@@ -320,7 +325,8 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
         'hitch_angle_std_rad': out.hitch_angle_std, 'hitch_rate_std_rad_s': out.hitch_rate_std,
         'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
         'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
-        'diagnostic': out.diagnostic, 't_s': out.t}
+        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason,
+        'sensor_faults': '; '.join(f.text for f in out.sensor_faults), 't_s': out.t}
     st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
     t = out.t if _isfinite(out.t) else 0.0
     return diagnostic_array(t, [st])

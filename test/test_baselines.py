@@ -35,14 +35,17 @@ def nonlinear_truth(name: str) -> ev.TruthRun:
 
 
 def linear_truth(u: float = 60 / 3.6, steer_deg: float = 1.0, T: float = 8.0, dt: float = 1e-3) -> ev.TruthRun:
-    """The 5-axle linear model itself, integrated exactly (matrix exponential), step steer at 1 s."""
+    """The 5-axle linear model itself, integrated exactly (matrix exponential), step steer at 1 s
+    (applied at 500°/s of hand wheel, an ISO 7401 step-steer rate: an instant step is a jump no
+    steering sensor reads, and the observer flags it)."""
     from scipy.linalg import expm
     A, B = state_space(p(), u, 5)
     Phi = expm(A * dt)
     Gam = np.linalg.solve(A, (Phi - np.eye(4)) @ B)
     n = int(round(T / dt)) + 1
     t = np.arange(n) * dt
-    d = np.where(t >= 1.0, steer_deg * DEG, 0.0)
+    rise = steer_deg * p().steering_ratio / 500.0
+    d = steer_deg * DEG * np.clip((t - 1.0) / rise, 0.0, 1.0)
     X = np.zeros((n, 4))
     for i in range(n - 1):
         X[i + 1] = Phi @ X[i] + Gam * d[i]

@@ -75,8 +75,13 @@ def test_every_field_is_settable_from_yaml():
     from dataclasses import fields
 
     from jackknife_ros.observer.config import _YAML_KEY_OF_FIELD
-    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'source'}
+    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'sensor_checks',
+                                                                                   'source'}
     assert not missing
+    from jackknife_ros.common.yamlio import read_yaml
+    from jackknife_ros.observer.faults import SensorCheckConfig
+    section = read_yaml(config_dir() / 'observer.yaml')['sensor_checks']
+    assert set(section) == {f.name for f in fields(SensorCheckConfig)}
     text = (config_dir() / 'observer.yaml').read_text()
     for key in _YAML_KEY_OF_FIELD.values():
         assert f'{key.split(".")[-1]}:' in text, key
@@ -269,12 +274,29 @@ def test_steer_and_speed_loss_escalate():
         f.handwheel_angle = math.nan
         f.wheel_speed = np.full(10, np.nan)
     _, outs = run(fr)
-    assert outs[320].status & S.STEER_HELD and not outs[320].status & S.STEER_LOST
-    assert outs[320].status & S.SPEED_DEAD_RECKONING and not outs[320].status & S.SPEED_LOST
-    assert outs[449].status & S.STEER_LOST and outs[449].status & S.SPEED_LOST
-    assert not outs[460].status & (S.STEER_HELD | S.SPEED_DEAD_RECKONING)
+    # The hand wheel is replaced by the steer the yaw rate implies; the speed is dead-reckoned from
+    # a_x with the bias learned beforehand, and SPEED_LOST waits for its σ to pass the limit.
+    for o in outs[301:450]:
+        assert o.status & S.STEER_HELD and o.status & S.STEER_FROM_YAW_RATE and not o.status & S.STEER_LOST
+        assert o.status & S.SPEED_DEAD_RECKONING and o.status & S.WHEEL_SPEED_FAULT
+        assert {f.channel for f in o.sensor_faults} >= {'wheel_L1', 'wheel_R1', 'wheel_L2', 'wheel_R2'}
+    assert not outs[449].status & S.SPEED_LOST
     assert abs(outs[449].speed - 70 / 3.6) < 0.2          # dead-reckoned from ax for 1.5 s
+    assert abs(outs[449].steer - outs[299].steer) < 0.1 * abs(outs[299].steer)
+    assert not outs[460].status & (S.STEER_HELD | S.SPEED_DEAD_RECKONING | S.WHEEL_SPEED_FAULT)
     assert all(math.isfinite(o.hitch_angle) for o in outs)
+
+
+def test_speed_lost_when_dead_reckoning_grows_too_uncertain():
+    """Neither wheels nor accelerometer: the speed's σ grows with the unknown deceleration and
+    passes the limit within a second; the flag clears once the wheels are back."""
+    fr = _clean()
+    for f in fr[300:450]:
+        f.longitudinal_accel = math.nan
+        f.wheel_speed = np.full(10, np.nan)
+    _, outs = run(fr)
+    lost = [bool(o.status & S.SPEED_LOST) for o in outs]
+    assert not any(lost[:300]) and lost[440] and not any(lost[470:])
 
 
 def test_no_speed_ever_is_uninitialised_not_a_guess():
@@ -302,24 +324,40 @@ def test_time_gap_reinitialises_with_diagnostic():
 def test_nis_gate_rejects_an_injected_outlier_and_reports_it():
     fr = _clean()
     _, ref = run(_clean())
-    fr[500].yaw_rate += 0.3             # 17°/s spike, 50 σ
+    fr[500].yaw_rate += 0.06            # 3.4°/s spike, 10 σ: below the signal checks' jump test
     _, outs = run(fr)
     o = outs[500]
+    assert not o.status & S.YAW_RATE_FAULT
     assert o.status & S.YAW_RATE_REJECTED and o.nis > load_observer_config().gate_nis
     assert not ref[500].status & S.YAW_RATE_REJECTED
     assert abs(o.hitch_angle - ref[500].hitch_angle) < 1e-3 * DEG
     assert abs(o.yaw_rate_est - ref[500].yaw_rate_est) < 0.01
     # Without the gate the same spike drags the estimate (so the test can tell the difference).
     _, ungated = run(fr, replace(load_observer_config(), gate_nis=1e9))
-    assert abs(ungated[500].yaw_rate_est - ref[500].yaw_rate_est) > 0.05
+    assert abs(ungated[500].yaw_rate_est - ref[500].yaw_rate_est) > 0.01
+
+
+def test_a_spike_no_gyro_can_make_never_reaches_the_filter():
+    fr = _clean()
+    _, ref = run(_clean())
+    fr[500].yaw_rate += 0.3             # 17°/s in one 10 ms frame
+    _, outs = run(fr)
+    o = outs[500]
+    assert o.status & S.YAW_RATE_FAULT and not o.status & S.YAW_RATE_REJECTED
+    assert [f.channel for f in o.sensor_faults] == ['yaw_rate'] and o.sensor_faults[0].fmi == 10
+    assert abs(o.hitch_angle - ref[500].hitch_angle) < 1e-3 * DEG
+    assert not outs[501].status & S.YAW_RATE_FAULT      # back the next frame
 
 
 def test_random_outliers_are_rejected_not_followed():
     tr = truth('sine_2deg_60kph')
     noise = ev.SensorNoise(outlier_prob=0.02, outlier_size=0.3, seed=7)
     _, outs = run(ev.make_frames(tr, noise))
-    rejected = sum(bool(o.status & S.YAW_RATE_REJECTED) for o in outs)
-    assert 10 <= rejected <= 40                               # ~2 % of 1200 frames
+    # 17°/s outliers (~2 % of 1200 frames): stopped by the signal checks (a step no gyro makes)
+    # before the NIS gate; where two or three come close together the gyro is briefly declared
+    # erratic (not used for 0.5 s), which costs some clean frames too.
+    rejected = sum(bool(o.status & (S.YAW_RATE_REJECTED | S.YAW_RATE_FAULT)) for o in outs)
+    assert 10 <= rejected <= 0.15 * len(outs)
     # Rejected outliers count at most the gate value in the divergence monitor: no false re-init.
     assert not any(o.status & S.REINITIALISED for o in outs)
     assert np.sqrt(np.mean(errors_deg(outs, tr) ** 2)) < 0.1
@@ -382,13 +420,27 @@ def test_mode_switch_has_hysteresis():
     assert first_dyn.speed > load_observer_config().kinematic_speed_exit
 
 
+def test_a_gyro_that_jumps_is_isolated_not_followed():
+    """A gyro that jumps by 0.1 rad/s (a failed sensor) is flagged in the frame it jumps and kept out
+    (it disagrees with the steer axle's wheel speeds): the estimate goes on from Ay alone."""
+    fr = _clean()
+    _, ref = run(_clean())
+    for f in fr[300:]:
+        f.yaw_rate += 0.1
+    obs, outs = run(fr)
+    assert all(o.status & S.YAW_RATE_FAULT for o in outs[300:])
+    assert not any(o.status & S.DIVERGENCE for o in outs) and obs.reinit_count == 0
+    assert max(abs(a.hitch_angle - b.hitch_angle) for a, b in zip(outs, ref)) < 0.3 * DEG
+
+
 def test_sustained_inconsistency_reinitialises_with_diagnostic():
-    """A gyro that jumps by 0.1 rad/s (a failed sensor): every sample fails the gate, the filter
+    """Without the sensor checks, the same failed gyro fails the NIS gate on every sample: the filter
     declares divergence, re-initialises from the measurements and says why."""
     fr = _clean()
     for f in fr[300:]:
         f.yaw_rate += 0.1
-    obs, outs = run(fr)
+    cfg = replace(load_observer_config(), sensor_checks=replace(load_observer_config().sensor_checks, enabled=False))
+    obs, outs = run(fr, cfg)
     div = [o for o in outs if o.status & S.DIVERGENCE]
     assert div, 'no divergence detected'
     assert div[0].status & S.REINITIALISED and 'divergence' in div[0].diagnostic
@@ -454,13 +506,15 @@ def test_locked_wheels_while_moving_are_not_standstill():
     """All wheels locked on a sliding rig: wheel speeds read ~0, but the dead-reckoned speed does
     not, so the gyro bias must not learn the real yaw rate."""
     fr = _clean()
-    for f in fr[300:600]:
+    rng = np.random.default_rng(1)
+    for k, f in enumerate(fr[300:600]):
         f.wheel_speed = np.where(np.isfinite(f.wheel_speed), 0.0, np.nan)
-        f.longitudinal_accel = -2.0
+        # A real accelerometer is noisy, and the rig's deceleration builds up over 0.2 s.
+        f.longitudinal_accel = -2.0 * min(1.0, k / 20) + 0.05 * rng.standard_normal()
     obs, outs = run(fr)
     assert not any(o.status & (S.STANDSTILL | S.GYRO_BIAS_LEARNING) for o in outs[300:600])
     assert obs.inputs.gyro_bias == 0.0
-    assert outs[599].speed == pytest.approx(70 / 3.6 - 2.0 * 3.0, abs=0.3)
+    assert outs[599].speed == pytest.approx(70 / 3.6 - 2.0 * 2.9, abs=0.3)
 
 
 def test_gyro_bias_is_learned_at_a_real_standstill():
@@ -546,7 +600,9 @@ def _all_locked_frames(lock_at: float = 3.0):
     scn = ev.SyntheticScenario(
         'all_locked', 7.0, 60 / 3.6, steer=lambda t: 0.02 * min(1.0, t / 1.0),
         accel=lambda t: -2.0 if t >= lock_at else 0.0,
-        kappa=lambda t: (-1.0,) * 5 if t >= lock_at else (0.0,) * 5, mu=0.55, stable=True)
+        # Wheels lock over 0.1 s (a braked wheel's spin-down), not in one frame.
+        kappa=lambda t: (-min(1.0, (t - lock_at) / 0.1),) * 5 if t >= lock_at else (0.0,) * 5, mu=0.55,
+        stable=True)
     tr = ev.simulate_truth(scn, p)
     return tr, ev.make_frames(tr, ev.SensorNoise(seed=3))
 

@@ -224,14 +224,17 @@ def test_nan_malformed_and_stale_inputs_give_diagnostics_not_a_crash(ros_context
     node = _observer(ros_context, trigger='timer', rate=50.0, stale_timeout=0.1,
                      diagnostics_period=0.2)
     h = Harness(ros_context, node)
-    ws = [NAN] * 10
-    ws[:4] = [15.0] * 4
+    rng = np.random.default_rng(2)
+    # Real sensors carry noise: a bit-identical value for 0.3 s is a stuck sensor to the observer.
+    noise = lambda s: float(s * rng.standard_normal())         # noqa: E731
 
     def publish(yaw_rate: float, imu: bool = True, wheels=None) -> None:
         now = node.get_clock().now().nanoseconds * 1e-9
         if imu:
-            h.imu.publish(rm.imu_message(ImuSample(now, yaw_rate, 0.0, 0.0)))
-        h.steer.publish(rm.steering_message(SteeringSample(now, 0.0)))
+            h.imu.publish(rm.imu_message(ImuSample(now, yaw_rate + noise(0.003), noise(0.05), noise(0.05))))
+        h.steer.publish(rm.steering_message(SteeringSample(now, noise(0.005))))
+        ws = [NAN] * 10
+        ws[:4] = [15.0 + noise(0.02) for _ in range(4)]
         h.wheels.publish(wheels if wheels is not None else
                          rm.wheel_speeds_message(WheelSpeedSample(now, tuple(ws))))
         h.spin(0.02)
@@ -267,6 +270,19 @@ def test_nan_malformed_and_stale_inputs_give_diagnostics_not_a_crash(ros_context
         assert rep.level == Level.STALE and 'imu' in rep.values['stale_inputs']
         assert node.last_output.status & ObserverStatus.YAW_RATE_STALE
         assert node.steps > steps_before + 20
+
+        # A gyro stuck at a constant: flagged with its SPN/FMI on /diagnostics, not used.
+        for _ in range(40):
+            now = node.get_clock().now().nanoseconds * 1e-9
+            h.imu.publish(rm.imu_message(ImuSample(now, 0.2, noise(0.05), noise(0.05))))
+            h.steer.publish(rm.steering_message(SteeringSample(now, noise(0.005))))
+            h.wheels.publish(rm.wheel_speeds_message(WheelSpeedSample(
+                now, tuple([15.0 + noise(0.02) for _ in range(4)] + [NAN] * 6))))
+            h.spin(0.02)
+        h.wait(lambda: 'yaw_rate' in _kv(_diag(h.diagnostics, 'ekf_observer: sensor faults')), 2.0,
+               'sensor fault reported')
+        st = _diag(h.diagnostics, 'ekf_observer: sensor faults')
+        assert 'SPN 1808' in _kv(st)['yaw_rate']
     finally:
         h.close()
     assert node.counts['callback_error'] == 0

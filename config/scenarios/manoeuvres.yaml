@@ -25,3 +25,25 @@ scenarios:
     speed_mode: hold
     steering: {mode: lane}
     duration: 60.0
+  # Steady runs for the observer's sensor-fault tests (test/test_observer_faults.py): a straight
+  # cruise and a steady curve, no braking.
+  - name: cruise-straight
+    description: straight road at 72 km/h held, dry, no steering or braking (sensor-fault base run)
+    vehicle: half_gvw
+    road:
+      segments: [{length: 1000.0}]
+      mu: 0.9
+    speed_kph: 72.0
+    speed_mode: hold
+    steering: {mode: lane}
+    duration: 30.0
+  - name: curve-steady
+    description: steady 152.4 m left curve at 70 km/h held, mu 0.55, no braking (sensor-fault base run)
+    vehicle: half_gvw
+    road:
+      segments: [{length: 20.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 700.0, radius: 152.4}]
+      mu: 0.55
+    speed_kph: 70.0
+    speed_mode: hold
+    steering: {mode: lane}
+    duration: 30.0

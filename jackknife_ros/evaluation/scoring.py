@@ -233,8 +233,11 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
             if a is None or any(b is None for b in bs) or not bs:
                 return None
             return all((a > b) if larger else (a < b) for b in bs)
+        # Accuracy is compared where the warning is decided (|γ| < 10°): past the box, through a
+        # spin to 60-90°, no estimator's error says anything about the warning, and a body-frame
+        # accelerometer saturating there decides who "wins".
         result['ekf_beats_baselines'] = {
-            'hitch_angle_rms_error': better('hitch_angle_rms_error_deg', False),
+            'hitch_angle_rms_error': better('hitch_angle_rms_error_small_deg', False),
             'lead_time': better('lead_time_s', True),
         }
     return result
@@ -444,7 +447,8 @@ def make_frames(run: TruthRun, noise: SensorNoise = SensorNoise(), rate: float =
         if rng.random() < noise.outlier_prob:
             r += noise.outlier_size * (1 if rng.random() < 0.5 else -1)
         ay = run.ay[i] + noise.lateral_accel_bias + noise.lateral_accel_std * nz['ay'][i]
-        ax = run.ax[i] + noise.longitudinal_accel_std * nz['ax'][i]
+        # The accelerometer reads the body-frame acceleration u̇ − v·r, not u̇.
+        ax = run.ax[i] - run.v[i] * run.r[i] + noise.longitudinal_accel_std * nz['ax'][i]
         hw = (run.steer[i] * p.steering_ratio + noise.handwheel_bias + noise.handwheel_std * nz['hw'][i])
         u, rr, qq, gg, vv = run.u[i], run.r[i], run.q[i], run.gamma[i], run.v[i]
         ws = np.full(10, np.nan)

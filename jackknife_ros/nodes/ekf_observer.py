@@ -97,6 +97,7 @@ class EkfObserverNode(Node):
         self.steps = 0
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
         self._seen_status = 0                   # ObserverStatus bits since the last /diagnostics
+        self._seen_faults: dict[str, Any] = {}  # channel -> newest FaultRecord since then
         self._errors_reported = 0
         self._t_last = math.nan
         self._levels: dict[str, Level] = {}
@@ -165,6 +166,8 @@ class EkfObserverNode(Node):
         out = self.observer.step(self.monitor.frame(t))
         self.steps += 1
         self._seen_status |= int(out.status)
+        for f in out.sensor_faults:
+            self._seen_faults[f.channel] = f
         self.last_output = out
         stale = self.monitor.stale_inputs(t)
         self.hitch_pub.publish(rm.hitch_message(out))
@@ -181,7 +184,24 @@ class EkfObserverNode(Node):
         statuses = [rm.diagnostic_status(f'{NODE_NAME}: {r.name} input', r.level, r.message, r.values)
                     for r in self.monitor.reports(now)]
         statuses.append(self._observer_status())
+        statuses.append(self._sensor_fault_status())
         self.diag_pub.publish(rm.diagnostic_array(now, statuses))
+
+    def _sensor_fault_status(self) -> rm.DiagnosticStatus:
+        """The input channels the observer flagged since the last report (SPN/FMI), one key each;
+        WARN while any is faulty now, OK once they have all cleared."""
+        seen = self._seen_faults
+        self._seen_faults = {}
+        now = {f.channel for f in self.last_output.sensor_faults} if self.last_output is not None else set()
+        values = {ch: f'{f.text} since {f.since:.2f} s' + ('' if ch in now else ' (cleared)')
+                  for ch, f in sorted(seen.items())}
+        if now:
+            level, text = Level.WARN, f'faulty, not used: {", ".join(sorted(now))}'
+        elif seen:
+            level, text = Level.OK, f'cleared since the last report: {", ".join(sorted(seen))}'
+        else:
+            level, text = Level.OK, 'no sensor fault'
+        return rm.diagnostic_status(f'{NODE_NAME}: sensor faults', level, text, values)
 
     def _observer_status(self) -> rm.DiagnosticStatus:
         out = self.last_output

@@ -8,9 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
+from jackknife_ros.observer.faults import SensorMonitor
+from jackknife_ros.observer.input_kernels import condition_step, steer_gain
 from jackknife_ros.observer.output import ObserverStatus
+from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
 _isfinite = math.isfinite
@@ -32,7 +35,13 @@ _WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
 _TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
 _STANDSTILL = int(ObserverStatus.STANDSTILL)
 _GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
-_NAN10_KERNEL = core.as_kernel_vector((math.nan,) * 10)
+_YAW_RATE_FAULT = int(ObserverStatus.YAW_RATE_FAULT)
+_LATERAL_ACCEL_FAULT = int(ObserverStatus.LATERAL_ACCEL_FAULT)
+_HANDWHEEL_FAULT = int(ObserverStatus.HANDWHEEL_FAULT)
+_WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
+_STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
+_SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
+_HUB_BITS = ((1 << 10) - 1) << HUB0
 _F64 = np.dtype(np.float64)
 
 
@@ -60,7 +69,10 @@ class ConditionedInputs:
 class InputConditioner:
     """Validates a :class:`SensorFrame` and derives steer, speed, slips and filtered accelerations.
 
-    Also learns the gyro bias at standstill (all wheel speeds ~0 for ``gyro_bias_standstill_time``).
+    Every channel goes through the :class:`~jackknife_ros.observer.faults.SensorMonitor` first: what
+    it flags is not used (a faulted hand wheel is replaced by the steer the yaw rate implies). The
+    forward speed comes from :func:`~jackknife_ros.observer.input_kernels.estimate_speed`. Also
+    learns the gyro bias at standstill (all wheel speeds ~0 for ``gyro_bias_standstill_time``).
     """
 
     def __init__(self, params: VehicleParams, config: ObserverConfig) -> None:
@@ -71,11 +83,25 @@ class InputConditioner:
                                            0.5 * tr.track_dual, 0.5 * tr.track_dual))
         self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
         self._steering_ratio = params.steering_ratio
+        c = config
+        self.monitor = SensorMonitor(c.sensor_checks, c.yaw_rate_limit, c.lateral_accel_limit,
+                                     c.longitudinal_accel_limit, self._hw_limit, c.wheel_speed_limit)
+        self._speed_params = np.array((c.speed_consensus_tolerance, c.speed_consensus_tolerance_rel, c.braking_decel,
+                              c.wheel_speed_std, c.accel_noise_density, c.accel_bias_walk, c.speed_fall_noise,
+                              c.speed_gate, c.accel_bias_limit, c.slip_min_speed,
+                              1.0 if c.use_trailer_wheel_speeds else 0.0, c.accel_bias_initial_std,
+                                      c.speed_std_limit), dtype=np.float64)
+        self._speed_state = np.zeros(7)
+        # Steady-state yaw-rate gain r/δ (1/s) of the linear 5-axle model over speed: the hand wheel's
+        # cross-check and, with the hand wheel faulted, the steer the yaw rate implies.
+        self._gain = np.array([steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 47)])
+        self._track_steer = float(tr.track_steer)
         self.reset()
 
     def reset(self) -> None:
         self.t = _nan
-        self.speed = _nan
+        self.speed_source = 3
+        self._speed_state[:] = (_nan, _nan, 0.0, 0.0, 0.0, 0.0, _nan)
         self.steer = 0.0
         self.steer_time = _nan
         self.speed_time = _nan
@@ -85,6 +111,7 @@ class InputConditioner:
         self.gyro_bias = 0.0
         self.standstill_since = _nan
         self._last_stamp = [_nan, _nan]    # imu stamps of the yaw rate and Ay samples used last
+        self.monitor.reset()
 
     # ----------------------------------------------------------------------------------------------
     def _fresh(self, stamp: Any, t: float) -> bool:
@@ -107,11 +134,49 @@ class InputConditioner:
         except (TypeError, ValueError):
             return _nan
 
-    def process(self, frame: Any, t: float, dt: float, state_r: float, state_q: float,
-                state_gamma: float) -> ConditionedInputs:
+    @property
+    def speed(self) -> float:
+        """The forward-speed estimate, m/s (nan before the first)."""
+        return float(self._speed_state[0])
+
+    @property
+    def speed_std(self) -> float:
+        """Its standard deviation, m/s."""
+        return math.sqrt(max(float(self._speed_state[1]), 0.0))
+
+    @property
+    def accel_bias(self) -> float:
+        """The longitudinal accelerometer's estimated bias, m/s²."""
+        return float(self._speed_state[4])
+
+    def steer_gain(self, u: float) -> float:
+        """Steady-state yaw-rate gain r/δ (1/s) at forward speed ``u`` (m/s); nan below 2 m/s."""
+        return steer_gain(self._gain, u)
+
+    def _wheels(self, frame: Any, t: float) -> None:
+        """The frame's ten hub speeds into the monitor's channels 4–13 (nan where absent, stale or
+        malformed)."""
+        ws = getattr(frame, 'wheel_speed', None)
+        w = self.monitor.values[HUB0:]
+        w[:] = _nan
+        if ws is not None and self._fresh(getattr(frame, 'wheel_speed_stamp', _nan), t):
+            if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
+                w[:] = ws
+            else:
+                try:
+                    wl = [float(x) for x in ws]
+                except (TypeError, ValueError):
+                    wl = []
+                if len(wl) == 10:
+                    w[:] = wl
+
+    def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
+                state_gamma: float, normal_state: bool = True) -> ConditionedInputs:
         """Condition one frame taken at time ``t`` (already validated), ``dt`` after the previous
-        one (nan on the first). ``state_*`` are the current estimates (used for the turn correction
-        of the wheel slips and as fallbacks)."""
+        one (nan on the first). ``state_*`` are the current estimates (lateral velocity, yaw rate,
+        hitch rate and angle: the turn correction of the wheel slips, the accelerometer's v·r term
+        and fallbacks); ``normal_state`` whether those estimates are trustworthy and inside the
+        rig's normal envelope (the cross-checks' kinematics hold only there)."""
         c = self.config
         g = getattr
         num = self._number
@@ -128,9 +193,6 @@ class InputConditioner:
         elif not imu_fresh:
             status |= _YAW_RATE_STALE
             r = _nan
-        elif abs(r) > c.yaw_rate_limit:
-            status |= _YAW_RATE_OUT_OF_RANGE
-            r = _nan
         ay = num(g(frame, 'lateral_accel', _nan))
         if not _isfinite(ay):
             status |= _LATERAL_ACCEL_MISSING
@@ -138,11 +200,40 @@ class InputConditioner:
         elif not imu_fresh:
             status |= _LATERAL_ACCEL_STALE
             ay = _nan
-        elif abs(ay) > c.lateral_accel_limit:
-            status |= _LATERAL_ACCEL_OUT_OF_RANGE
-            ay = _nan
         ax = num(g(frame, 'longitudinal_accel', _nan))
-        if not (_isfinite(ax) and abs(ax) <= c.longitudinal_accel_limit and imu_fresh):
+        if not (_isfinite(ax) and imu_fresh):
+            ax = _nan
+        hw = num(g(frame, 'handwheel_angle', _nan))
+        if not self._fresh(g(frame, 'steering_stamp', _nan), t):
+            hw = _nan
+        mon = self.monitor
+        v = mon.values
+        v[0] = r
+        v[1] = ay
+        v[2] = ax
+        v[3] = hw
+        self._wheels(frame, t)
+
+        # --- signal checks, speed and slips, cross-checks: one compiled call ------------------------
+        faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
+            v, t, dt, mon.state, mon.cfg, float(c.sensor_checks.erratic_events), c.sensor_checks.erratic_window,
+            mon.codes, mon.usable, mon.aux, mon.cross_params, self._speed_state, self._speed_params, state_v, state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
+            self._steering_ratio)
+        ok = mon.usable
+        codes = mon.codes
+        if faulty:
+            if _isfinite(r) and not ok[0]:
+                status |= _YAW_RATE_OUT_OF_RANGE if codes[0] == OUT_OF_RANGE else _YAW_RATE_FAULT
+            if _isfinite(ay) and not ok[1]:
+                status |= _LATERAL_ACCEL_OUT_OF_RANGE if codes[1] == OUT_OF_RANGE else _LATERAL_ACCEL_FAULT
+            if faulty & _HUB_BITS:
+                status |= _WHEEL_SPEED_FAULT
+        if not ok[0]:
+            r = _nan
+        r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
+        if not ok[1]:
+            ay = _nan
+        if not ok[2]:
             ax = _nan
             status |= _LONGITUDINAL_ACCEL_INVALID
         # A sample is new unless it carries the stamp of the one used last step.
@@ -154,50 +245,46 @@ class InputConditioner:
         new_ay = _isfinite(ay) and not (stamped and stamp == last[1])
         if new_ay:
             last[1] = stamp
+        sp = self._speed_state
+        u = float(sp[0])
+        p_uu = float(sp[1])
+        self.speed_source = source
+        if source <= 1:
+            self.speed_time = t
+        else:
+            status |= _SPEED_DEAD_RECKONING
+        if not (_isfinite(u) and p_uu <= c.speed_std_limit * c.speed_std_limit):
+            status |= _SPEED_LOST
 
-        # --- steer ---------------------------------------------------------------------------------
-        hw = num(g(frame, 'handwheel_angle', _nan))
-        if _isfinite(hw) and abs(hw) <= self._hw_limit and self._fresh(g(frame, 'steering_stamp', _nan), t):
+        # --- steer: the hand wheel, or the steer the yaw rate implies ------------------------------
+        if ok[3]:
             self.steer = hw / self._steering_ratio
             self.steer_time = t
         else:
             status |= _STEER_HELD
-            if not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
+            if _isfinite(hw) or codes[3] != MISSING:
+                status |= _HANDWHEEL_FAULT
+            r_known = r if _isfinite(r) else _nan
+            if _isfinite(r_known) and _isfinite(gain) and gain > 0.05:
+                self.steer = r_known / gain
+                status |= _STEER_FROM_YAW_RATE
+            elif not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
                 status |= _STEER_LOST
 
-        # --- wheel speeds -> speed, slips ----------------------------------------------------------
-        ws = g(frame, 'wheel_speed', None)
-        w = _NAN10_KERNEL
-        if ws is not None and self._fresh(g(frame, 'wheel_speed_stamp', _nan), t):
-            if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
-                # The SensorFrame layout: handed to the compiled kernel as is.
-                w = ws if core.HAVE_NUMBA else tuple(ws.tolist())
-            else:
-                try:
-                    wl = [float(x) for x in ws]
-                except (TypeError, ValueError):
-                    wl = []
-                if len(wl) == 10:
-                    w = np.array(wl) if core.HAVE_NUMBA else tuple(wl)
-        r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
-        u, source, kap, n_ok, w_max = core.condition_wheels(
-            w, c.wheel_speed_limit, r_turn, self.speed, dt, ax, state_q, state_gamma, self._y,
-            c.speed_accel_margin, c.max_speed_rise, c.max_speed_fall, c.slip_min_speed,
-            c.use_trailer_wheel_speeds)
-        if source == 0:
-            self.speed_time = t
-        elif source == 1:
-            status |= _SPEED_DEAD_RECKONING
-            if not (_isfinite(self.speed_time) and t - self.speed_time <= c.speed_hold_time):
-                status |= _SPEED_LOST
-        else:
-            status |= _SPEED_DEAD_RECKONING | _SPEED_LOST
-        self.speed = u
         k0, k1, k2, k3, k4 = kap
+        if braking and _isfinite(u) and u >= c.slip_min_speed:
+            if not (_isfinite(k0) or _isfinite(k1) or _isfinite(k2)):
+                status |= _SLIP_UNKNOWN
+            # A braked tractor axle whose wheels are lost is not free rolling: the other tractor
+            # axle's slip (same treadle, same kind of ABS control) is the better guess.
+            elif not _isfinite(k1):
+                k1 = k2 = k0
+            elif not _isfinite(k0):
+                k0 = k1
         if _isfinite(u) and u >= c.slip_min_speed:
             if not (_isfinite(k3) and _isfinite(k4)):
                 status |= _TRAILER_SLIP_UNKNOWN
-            if n_ok < 3 and not (_isfinite(k0) and _isfinite(k1)):
+            if n_ok < 2 and not (_isfinite(k0) and _isfinite(k1)):
                 status |= _WHEEL_SPEED_PARTIAL
         kappa = (k0 if _isfinite(k0) else 0.0, k1 if _isfinite(k1) else 0.0, k2 if _isfinite(k2) else 0.0,
                  k3 if _isfinite(k3) else 0.0, k4 if _isfinite(k4) else 0.0)
@@ -211,6 +298,9 @@ class InputConditioner:
             self.ax_f += a * (ax - self.ax_f)
         if _isfinite(ay):
             self.ay_f += a * (ay - self.ay_f)
+        elif _isfinite(u) and _isfinite(r_turn):
+            # No usable lateral accelerometer: the loads follow the steady-state u·r instead.
+            self.ay_f += a * (u * r_turn - self.ay_f)
 
         # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
         # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from jackknife_ros.common.paths import resolve_config
+from jackknife_ros.observer.faults import SensorCheckConfig, sensor_check_config_from_mapping
 from jackknife_ros.observer.warning import (
     WarningConfig,
     warning_config_from_mapping,
@@ -46,11 +47,19 @@ class ObserverConfig:
     wheel_speed_limit: float = 60.0
     handwheel_limit_margin: float = 1.1
     steer_hold_time: float = 0.5
-    speed_hold_time: float = 1.0
-    speed_accel_margin: float = 1.5
-    max_speed_rise: float = 3.0
-    max_speed_fall: float = 10.0
     slip_min_speed: float = 1.0
+    # forward-speed estimator
+    speed_consensus_tolerance: float = 0.3
+    speed_consensus_tolerance_rel: float = 0.015
+    braking_decel: float = 0.8
+    wheel_speed_std: float = 0.05
+    accel_noise_density: float = 0.05
+    accel_bias_walk: float = 0.002
+    accel_bias_initial_std: float = 0.1
+    accel_bias_limit: float = 0.5
+    speed_fall_noise: float = 2.0
+    speed_gate: float = 4.0
+    speed_std_limit: float = 0.2
     use_trailer_wheel_speeds: bool = True
     # time
     max_gap: float = 0.5
@@ -72,6 +81,7 @@ class ObserverConfig:
     max_consecutive_rejections: int = 30
     max_hitch_angle: float = 0.5 * math.pi
     divergence_grace_time: float = 1.0
+    max_predict_only_time: float = 0.5
     # prediction for the warning
     prediction_step: float = 0.05
     slip_prediction_time_constant: float = 0.15
@@ -86,6 +96,7 @@ class ObserverConfig:
     low_observability_hitch_rate_time_constant: float = 0.1
     low_observability_hitch_angle_noise_density: float = 1.5e-3
     warning: WarningConfig = field(default_factory=WarningConfig)
+    sensor_checks: SensorCheckConfig = field(default_factory=SensorCheckConfig)
     source: str = '<defaults>'
 
     def validate(self) -> None:
@@ -93,7 +104,7 @@ class ObserverConfig:
         for f in fields(self):
             name = f.name
             v = getattr(self, name)
-            if name in ('vehicle', 'source', 'warning') or isinstance(v, bool):
+            if name in ('vehicle', 'source', 'warning', 'sensor_checks') or isinstance(v, bool):
                 continue
             vals = v if isinstance(v, tuple) else (v,)
             for x in vals:
@@ -107,7 +118,10 @@ class ObserverConfig:
                     'wheel_speed_limit', 'yaw_rate_limit', 'lateral_accel_limit', 'max_gap',
                     'kinematic_speed_enter', 'prediction_step', 'nis_time_constant', 'friction',
                     'pseudo_hitch_rate_std', 'pseudo_hitch_angle_std', 'gyro_bias_time_constant',
-                    'handwheel_limit_margin', 'max_consecutive_rejections', 'max_hitch_angle')
+                    'handwheel_limit_margin', 'max_consecutive_rejections', 'max_hitch_angle',
+                    'speed_consensus_tolerance', 'braking_decel', 'wheel_speed_std', 'accel_noise_density',
+                    'accel_bias_initial_std', 'accel_bias_limit', 'speed_fall_noise', 'speed_gate',
+                    'speed_std_limit')
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(src, name, f'must be positive, got {getattr(self, name)!r}')
@@ -128,6 +142,7 @@ class ObserverConfig:
         if self.max_step > self.max_gap:
             raise ConfigError(src, 'max_step', 'must not exceed max_gap')
         self.warning.validate(src)
+        self.sensor_checks.validate(src)
 
 
 # YAML layout: section -> {yaml key: (field name, kind)}. Kinds: num, int, bool, vec4, str.
@@ -147,8 +162,15 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
     'inputs': {k: (k, 'bool' if k == 'use_trailer_wheel_speeds' else 'num') for k in (
         'max_age', 'future_tolerance', 'yaw_rate_limit', 'lateral_accel_limit',
         'longitudinal_accel_limit', 'wheel_speed_limit', 'handwheel_limit_margin', 'steer_hold_time',
-        'speed_hold_time', 'speed_accel_margin', 'max_speed_rise', 'max_speed_fall', 'slip_min_speed',
-        'use_trailer_wheel_speeds')},
+        'slip_min_speed', 'use_trailer_wheel_speeds')},
+    'speed': {'consensus_tolerance': ('speed_consensus_tolerance', 'num'),
+              'consensus_tolerance_rel': ('speed_consensus_tolerance_rel', 'num'),
+              'braking_decel': ('braking_decel', 'num'), 'wheel_speed_std': ('wheel_speed_std', 'num'),
+              'accel_noise_density': ('accel_noise_density', 'num'),
+              'accel_bias_walk': ('accel_bias_walk', 'num'),
+              'accel_bias_initial_std': ('accel_bias_initial_std', 'num'),
+              'accel_bias_limit': ('accel_bias_limit', 'num'), 'fall_noise': ('speed_fall_noise', 'num'),
+              'gate': ('speed_gate', 'num'), 'std_limit': ('speed_std_limit', 'num')},
     'time': {'max_gap': ('max_gap', 'num')},
     'kinematic': {'speed_enter': ('kinematic_speed_enter', 'num'),
                   'speed_exit': ('kinematic_speed_exit', 'num'),
@@ -164,7 +186,8 @@ _YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
                    'nis_time': ('nis_divergence_time', 'num'),
                    'max_consecutive_rejections': ('max_consecutive_rejections', 'int'),
                    'max_hitch_angle': ('max_hitch_angle', 'num'),
-                   'grace_time': ('divergence_grace_time', 'num')},
+                   'grace_time': ('divergence_grace_time', 'num'),
+                   'max_predict_only_time': ('max_predict_only_time', 'num')},
     'prediction': {'step': ('prediction_step', 'num'),
                    'slip_time_constant': ('slip_prediction_time_constant', 'num'),
                    'slip_trend_time_constant': ('slip_trend_time_constant', 'num'),
@@ -211,7 +234,7 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
     if not isinstance(data, Mapping):
         raise ConfigError(source, '<root>', 'must be a mapping of sections')
     kw: dict[str, Any] = {}
-    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'description'}
+    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'sensor_checks', 'description'}
     for top, v in data.items():
         if top in _YAML_LAYOUT['']:
             name, kind = _YAML_LAYOUT[''][top]
@@ -220,6 +243,8 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
             continue
         elif top == 'warning':
             kw['warning'] = warning_config_from_mapping(v, source)
+        elif top == 'sensor_checks':
+            kw['sensor_checks'] = sensor_check_config_from_mapping(v, source)
         elif top in _YAML_LAYOUT:
             if not isinstance(v, Mapping):
                 raise ConfigError(source, top, f'must be a mapping, got {type(v).__name__}')

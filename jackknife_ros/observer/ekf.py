@@ -60,8 +60,10 @@ import numpy as np
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditioner
 from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.faults import FaultRecord
+from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
-from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import (
     JackknifeWarning,
@@ -91,6 +93,11 @@ _COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
 _COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
 _LOW_OBSERVABILITY = int(ObserverStatus.LOW_OBSERVABILITY)
+_ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
+_SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
+_FAULT_BITS = int(ObserverStatus.YAW_RATE_FAULT | ObserverStatus.LATERAL_ACCEL_FAULT | ObserverStatus.HANDWHEEL_FAULT
+                  | ObserverStatus.WHEEL_SPEED_FAULT | ObserverStatus.LONGITUDINAL_ACCEL_INVALID
+                  | ObserverStatus.YAW_RATE_OUT_OF_RANGE | ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
 
 
 class HitchObserver:
@@ -157,6 +164,8 @@ class HitchObserver:
         self._kappa_rate = (0.0,) * 5
         self._kappa_fast = (0.0,) * 5
         self.low_observability = False
+        self._predict_only_since = _nan
+        self._unsupported_reason_text = ''
         self._predictor_args: tuple = ()
         self._last_output: ObserverOutput | None = None
 
@@ -209,7 +218,7 @@ class HitchObserver:
             status |= ObserverStatus.TIME_GAP | ObserverStatus.REINITIALISED
             dt = _nan
         x = self.x
-        inp = self.inputs.process(frame, t, dt, x[1], x[2], x[3])
+        inp = self.inputs.process(frame, t, dt, x[0], x[1], x[2], x[3], self._normal_state())
         status |= inp.status
         self.t = t
         u = inp.speed
@@ -240,7 +249,7 @@ class HitchObserver:
         # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it), and
         # the faster-filtered slips and their rate for its slip trend.
         if _isfinite(dt):
-            self._kappa_f, self._kappa_fast, self._kappa_rate = core.filter_slips(
+            self._kappa_f, self._kappa_fast, self._kappa_rate = filter_slips(
                 self._kappa_f, self._kappa_fast, self._kappa_rate, inp.kappa, dt,
                 c.slip_prediction_time_constant, c.slip_trend_time_constant, c.slip_trend_horizon > 0.0)
         else:
@@ -259,11 +268,21 @@ class HitchObserver:
             if why:
                 diag = f'divergence: {why}: re-initialised'
                 status |= _REINITIALISED | _DIVERGENCE
-            if self._low_obs_capable:
-                if self._low_observability_regime():
-                    status |= _LOW_OBSERVABILITY
-                    hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
-                elif self.P[9] > self._invalid_hitch_var:
+            if status & _PREDICT_ONLY:
+                if not _isfinite(self._predict_only_since):
+                    self._predict_only_since = t
+            else:
+                self._predict_only_since = _nan
+            unsupported = self._unsupported_reason(inp, t)
+            if self._low_obs_capable and self._low_observability_regime():
+                status |= _LOW_OBSERVABILITY
+                hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
+            elif unsupported:
+                status |= _ESTIMATE_UNSUPPORTED
+                self._unsupported_reason_text = unsupported
+                hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
+            elif self._low_obs_capable:
+                if self.P[9] > self._invalid_hitch_var:
                     # The estimate is already flagged invalid (σ_γ beyond half the box, e.g. ABS
                     # cycling at low speed): hold the articulation instead of letting the
                     # unobserved model integrate it away.
@@ -401,6 +420,29 @@ class HitchObserver:
             xd, J, F, dF = self._model_eval(x, delta, u, G)
             return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
         return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
+
+    def _normal_state(self) -> bool:
+        """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
+        side slip below ~3°): where the sensor cross-checks' kinematics hold."""
+        if not self.initialised or self.kinematic or self.P[9] > self._invalid_hitch_var:
+            return False
+        v, r, q, g = self.x
+        wc = self.config.warning
+        u = self.inputs.speed
+        return (abs(g) <= wc.hitch_angle_limit and abs(q) <= wc.hitch_rate_limit
+                and _isfinite(u) and abs(v) <= 0.05 * u + 0.3)
+
+    def _unsupported_reason(self, inp: ConditionedInputs, t: float) -> str:
+        """Why the model is running without the evidence it needs (empty if it is not): the tire
+        slips unknown while braking (no usable tractor wheel speed), or no usable yaw rate and
+        lateral acceleration for longer than ``max_predict_only_time``. The articulation is then
+        held and flagged like the low-observability regime, rather than integrated on guesses."""
+        if inp.status & _SLIP_UNKNOWN:
+            return 'tire slips unknown while braking (no usable tractor wheel speed)'
+        since = self._predict_only_since
+        if _isfinite(since) and t - since >= self.config.max_predict_only_time:
+            return 'no usable yaw rate or lateral acceleration'
+        return ''
 
     # ----------------------------------------------------------------------------------------------
     def _low_observability_regime(self) -> bool:
@@ -549,24 +591,41 @@ class HitchObserver:
             v, r, q, g = self.x
             P = self.P
             gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
-            # Low observability (every axle locked): the estimate rests on a held articulation, not
-            # on evidence; the warning freezes rather than alarm (or clear) on it.
-            valid = (gstd <= 0.5 * wc.hitch_angle_limit and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY))
+            # Low observability (every axle locked) or an unsupported model: the estimate rests on a
+            # held articulation, not on evidence; the warning freezes rather than alarm (or clear).
+            valid = (gstd <= 0.5 * wc.hitch_angle_limit
+                     and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY | _ESTIMATE_UNSUPPORTED))
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
                 # Called by the warning only while the trajectory diverges.
                 self._predictor_args = (inp, u, self._kappa_f, self._kappa_rate, self.friction)
                 predictor = self._warning_predictor
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
-            if not self.warning.armed:
-                status |= _WARNING_DISARMED
             ttl = self.warning.time_to_limit
+            if not self.warning.armed:
+                disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
+            elif not valid:
+                if status & _LOW_OBSERVABILITY:
+                    disarm = 'every axle locked: articulation barely observable, held'
+                elif status & _ESTIMATE_UNSUPPORTED:
+                    disarm = f'{self._unsupported_reason_text}: articulation held'
+                elif status & _INTERNAL_ERROR:
+                    disarm = 'internal error'
+                else:
+                    disarm = (f'hitch-angle estimate too uncertain (σ {math.degrees(gstd):.1f}° > '
+                              f'{math.degrees(0.5 * wc.hitch_angle_limit):.1f}°)')
+            else:
+                disarm = ''
         else:
             v = r = q = g = gstd = qstd = _nan
             level = self.warning.level
             ttl = _inf
+            disarm = 'no estimate yet (no usable forward speed)'
+        if disarm:
+            status |= _WARNING_DISARMED
+        faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag)
+                             self.mode, level, ttl, diag, disarm, faults)
         self._last_output = out
         return out
 
@@ -581,6 +640,10 @@ class HitchObserver:
                                   diagnostic=diag)
         return replace(last, t=t, status=int(status | (last.status & ObserverStatus.NOT_INITIALISED)),
                        nis=_nan, nis_dof=0, diagnostic=diag)
+
+    def sensor_faults(self) -> tuple[FaultRecord, ...]:
+        """The input channels flagged faulty at the last step (SPN/FMI records)."""
+        return self.inputs.monitor.faults()
 
     # ----------------------------------------------------------------------------------------------
     @property

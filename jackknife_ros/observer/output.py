@@ -11,6 +11,8 @@ from jackknife_ros.observer.warning import (
 )
 
 _isfinite = math.isfinite
+#: Start of ObserverOutput.disarm_reason when the rig is merely slow (the one benign reason).
+LOW_SPEED_REASON = 'speed below the arming speed'
 
 
 class ObserverStatus(enum.IntFlag):
@@ -31,8 +33,8 @@ class ObserverStatus(enum.IntFlag):
     LONGITUDINAL_ACCEL_INVALID = enum.auto()  # loads / speed use the last good value
     STEER_HELD = enum.auto()              # steer invalid or stale: last good value held
     STEER_LOST = enum.auto()              # no valid steer for longer than steer_hold_time
-    SPEED_DEAD_RECKONING = enum.auto()    # no usable wheel speed: speed integrated from ax (or held)
-    SPEED_LOST = enum.auto()              # dead reckoning for longer than speed_hold_time
+    SPEED_DEAD_RECKONING = enum.auto()    # the wheels do not anchor the speed: integrated from ax (or held)
+    SPEED_LOST = enum.auto()              # speed σ above speed.std_limit (or no speed at all)
     WHEEL_SPEED_PARTIAL = enum.auto()     # some expected hub speeds invalid
     TRAILER_SLIP_UNKNOWN = enum.auto()    # no trailer wheel speeds: trailer axles assumed free rolling
     PREDICT_ONLY = enum.auto()            # no measurement used this step
@@ -43,11 +45,21 @@ class ObserverStatus(enum.IntFlag):
     DIVERGENCE = enum.auto()              # divergence detected this step (then re-initialised)
     COVARIANCE_REPAIRED = enum.auto()     # P was not positive definite and was repaired
     COVARIANCE_CAPPED = enum.auto()       # a standard deviation reached its configured maximum
-    WARNING_DISARMED = enum.auto()        # below the warning's arming speed
+    WARNING_DISARMED = enum.auto()        # the warning cannot fire: ObserverOutput.disarm_reason says why
     INTERNAL_ERROR = enum.auto()          # an unexpected exception was caught (see diagnostic)
     # Appended after INTERNAL_ERROR so that the values of the older bits do not change.
     LOW_OBSERVABILITY = enum.auto()       # every measured axle locked/sliding: γ nearly unobservable,
     #                                       hitch rate damped, estimate invalid (warning frozen)
+    # Sensor faults (observer/faults.py): the channel is flagged and not used; details per channel
+    # in ObserverOutput.sensor_faults.
+    YAW_RATE_FAULT = enum.auto()
+    LATERAL_ACCEL_FAULT = enum.auto()
+    HANDWHEEL_FAULT = enum.auto()
+    WHEEL_SPEED_FAULT = enum.auto()
+    STEER_FROM_YAW_RATE = enum.auto()     # hand wheel unusable: steer from the yaw rate's steady-state gain
+    SLIP_UNKNOWN = enum.auto()            # braking with no usable tractor wheel speed: tire slips unknown
+    ESTIMATE_UNSUPPORTED = enum.auto()    # the model lacks evidence (see disarm_reason): articulation
+    #                                       held, estimate invalid (warning frozen)
 
 
 def status_names(status: int) -> tuple[str, ...]:
@@ -77,10 +89,18 @@ class ObserverOutput:
     warning: WarningLevel
     time_to_limit: float            # predicted time to leave the safe box, s (inf: not diverging)
     diagnostic: str = ''
+    disarm_reason: str = ''         # why the warning cannot fire ('' when it can)
+    sensor_faults: tuple = ()       # FaultRecord of every input channel flagged faulty
 
     @property
     def status_names(self) -> tuple[str, ...]:
         return status_names(self.status)
+
+    @property
+    def can_warn(self) -> bool:
+        """Whether the warning is able to fire now, or would at speed (``False``: disarmed because
+        the estimate is missing, invalid or unsupported — ``disarm_reason`` says which)."""
+        return not self.disarm_reason or self.disarm_reason.startswith(LOW_SPEED_REASON)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain, JSON-able mapping (non-finite floats become ``None``)."""
@@ -93,4 +113,5 @@ class ObserverOutput:
                 'tire_forces': [fl(f) for f in self.tire_forces], 'nis': fl(self.nis),
                 'nis_dof': self.nis_dof, 'status': int(self.status), 'status_names': list(self.status_names),
                 'mode': self.mode, 'warning': self.warning.name, 'time_to_limit': fl(self.time_to_limit),
-                'diagnostic': self.diagnostic}
+                'diagnostic': self.diagnostic, 'disarm_reason': self.disarm_reason,
+                'sensor_faults': [f.text for f in self.sensor_faults]}

@@ -1,0 +1,372 @@
+"""Compiled sensor-fault kernels of the observer (numba when available; ``JACKKNIFE_NO_NUMBA=1``
+runs the same functions interpreted, with the same results): per-channel signal checks and the
+cross-checks between redundant sensors. :mod:`jackknife_ros.observer.faults` explains the checks
+and holds their configuration.
+
+Channels, in the order of every per-channel array here: 0 yaw rate, 1 lateral acceleration,
+2 longitudinal acceleration, 3 hand-wheel angle, 4–13 the hub speeds L1 R1 … L5 R5.
+
+Signal checks (:func:`check_signals`) look at one channel at a time, with no model: out of range,
+a step no physical signal can make in the time since the last trusted sample (``JUMP``), a
+bit-identical value for longer than the channel's noise allows (``STUCK``), one-sample excursions
+(``SPIKE``) and a burst of them (``ERRATIC``). A jump or a stuck value makes the channel unusable
+until the cross-checks (:func:`cross_check`) re-admit it (consistent with the redundant sensors)
+or, for a jump, until the value is back where the signal was before it; an erratic channel is
+unusable until it has been quiet for a while.
+"""
+from __future__ import annotations
+
+import math
+
+from jackknife_ros.common.jit import njit
+
+N_CHANNELS = 14
+#: Index of the first hub in the per-channel arrays.
+HUB0 = 4
+
+# Fault codes of one channel (``check_signals`` / ``cross_check``).
+OK = 0
+MISSING = 1          # nan, stale or absent this frame (not latched)
+OUT_OF_RANGE = 2     # outside the physical range (not latched)
+JUMP = 3             # a step faster than the signal can change: latched
+STUCK = 4            # bit-identical for longer than its noise allows: latched while it lasts
+SPIKE = 5            # one-sample excursion (already over); flagged for the event hold time
+ERRATIC = 6          # repeated jumps / spikes: latched until quiet
+INCONSISTENT = 7     # disagrees with the redundant sensors (set by the cross-checks): latched
+LOST = 8             # a channel that had data reads nan / not available (not latched)
+
+# Per-channel state columns of check_signals.
+S_RAW = 0         # previous finite, in-range raw value
+S_RAW2 = 1        # the one before it
+S_SAME_SINCE = 2  # time from which the raw value has been bit-identical (nan: changing)
+S_REF = 3         # last trusted value
+S_REF_T = 4       # its time
+S_CODE = 5        # latched fault code
+S_EVENT_T = 6     # time of the last fault event (jump, spike, stuck onset)
+S_EVENTS = 7      # events within the erratic window (decays)
+S_CODE_T = 8      # time the latched code was set
+S_RAW_T = 9       # time of S_RAW
+S_BAD_SINCE = 10  # cross-check failing since (nan: passing or not applicable)
+S_GOOD_SINCE = 11  # cross-check passing since
+S_RES = 12        # low-passed cross-check residual
+N_STATE = 13
+#: Columns of the cross-checks' scalar state (``aux``).
+A_T, A_R_SS, A_CS_PREV, A_DU = 0, 1, 2, 3
+N_AUX = 4
+
+
+#: Columns of the per-channel configuration of :func:`check_signals`.
+C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN = 0, 1, 2, 3, 4, 5, 6
+N_CFG = 7
+
+
+@njit
+def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_window: float, codes,
+                  usable) -> None:
+    """One frame of per-channel signal checks; updates ``state`` (14 × N_STATE) in place and writes
+    each channel's code and usability into ``codes`` (int) and ``usable`` (bool) (14 each).
+
+    ``values``: raw values (nan = not available this frame); ``cfg`` (14 × N_CFG) per channel: the
+    physical range ``lo``/``hi``; ``rate``, the fastest the true signal can change (unit/s), and
+    ``margin``, its noise allowance (unit), for the jump test; ``spike``, the excursion that flags a
+    one-sample spike; ``stuck_time`` (s, 0 = off) and ``stuck_min`` (|value| below which a constant
+    reading is plausible, e.g. a wheel at rest). ``erratic_events`` events within ``erratic_window`` (s) make the channel erratic.
+    """
+    for c in range(values.shape[0]):
+        x = values[c]
+        lo = cfg[c, C_LO]
+        hi = cfg[c, C_HI]
+        code = state[c, S_CODE]
+        if not math.isfinite(x):
+            # A sensor that never sent anything (a hub without one) is absent, not lost.
+            codes[c] = int(code) if code >= JUMP else (LOST if math.isfinite(state[c, S_RAW]) else MISSING)
+            usable[c] = False
+            continue
+        if x < lo or x > hi:
+            codes[c] = int(code) if code >= JUMP else OUT_OF_RANGE
+            usable[c] = False
+            continue
+        raw = state[c, S_RAW]
+        raw2 = state[c, S_RAW2]
+        frame_dt = t - state[c, S_RAW_T]
+        if not (frame_dt > 0.0 and frame_dt < 0.05):
+            frame_dt = 0.05
+        # --- stuck: bit-identical raw values while the signal is large enough to carry noise ---
+        stuck = False
+        stuck_time = cfg[c, C_STUCK_TIME]
+        if x == raw and abs(x) >= cfg[c, C_STUCK_MIN] and stuck_time > 0.0:
+            if not math.isfinite(state[c, S_SAME_SINCE]):
+                state[c, S_SAME_SINCE] = t
+            # The first equal pair is one sample period in: count from the sample before.
+            stuck = t - state[c, S_SAME_SINCE] >= stuck_time
+        elif x != raw:
+            state[c, S_SAME_SINCE] = math.nan
+        # --- jump against the last trusted value ----------------------------------------------
+        ref = state[c, S_REF]
+        gap = t - state[c, S_REF_T]
+        if not gap > 0.0:
+            gap = 0.0
+        # A long gap must not license any value: the allowance stops growing after 50 ms (a step
+        # after a drop-out is judged against what the signal could have done meanwhile, capped).
+        if gap > 0.05:
+            gap = 0.05
+        rate = cfg[c, C_RATE]
+        margin = cfg[c, C_MARGIN]
+        spike = cfg[c, C_SPIKE]
+        jump = math.isfinite(ref) and abs(x - ref) > rate * gap + margin
+        # --- spike: the previous sample stood out against both neighbours ---------------------
+        spiked = (math.isfinite(raw) and math.isfinite(raw2) and abs(raw - raw2) > spike
+                  and abs(x - raw) > spike and (raw - raw2) * (x - raw) < 0.0)
+        state[c, S_RAW2] = raw
+        state[c, S_RAW] = x
+        state[c, S_RAW_T] = t
+        if code == OK:
+            if jump or stuck or spiked:
+                # A leaky count of events, decaying with the erratic window: sporadic outliers never
+                # add up, a burst does.
+                last_t = state[c, S_EVENT_T]
+                decay = math.exp(-(t - last_t) / erratic_window) if math.isfinite(last_t) else 0.0
+                state[c, S_EVENTS] = state[c, S_EVENTS] * decay + 1.0
+                state[c, S_EVENT_T] = t
+                if state[c, S_EVENTS] >= erratic_events:
+                    code = ERRATIC
+                elif jump:
+                    code = JUMP
+                elif stuck:
+                    code = STUCK
+                if code != OK:
+                    state[c, S_CODE] = code
+                    state[c, S_CODE_T] = t
+            if code == OK:
+                state[c, S_REF] = x
+                state[c, S_REF_T] = t
+                codes[c] = SPIKE if spiked else OK
+                usable[c] = True
+                continue
+            codes[c] = int(code)
+            usable[c] = False
+            continue
+        # --- a latched fault ------------------------------------------------------------------
+        if code == JUMP:
+            # Back within one sample's reach of where the signal was before the step: the excursion
+            # is over. (After a long fault the true signal has moved on: the cross-checks re-admit.)
+            if math.isfinite(ref) and abs(x - ref) <= rate * frame_dt + margin:
+                code = OK
+        elif code == STUCK:
+            if not stuck:
+                code = OK
+        elif code == ERRATIC:
+            if jump or spiked:
+                state[c, S_EVENT_T] = t
+            elif t - state[c, S_EVENT_T] >= erratic_window:
+                code = OK
+                state[c, S_EVENTS] = 0.0
+        # INCONSISTENT is cleared by the cross-checks only.
+        if code == OK:
+            state[c, S_CODE] = OK
+            state[c, S_REF] = x
+            state[c, S_REF_T] = t
+            codes[c] = OK
+            usable[c] = True
+        else:
+            state[c, S_CODE] = code
+            codes[c] = int(code)
+            usable[c] = False
+
+
+@njit
+def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, passing: bool,
+           fail_time: float, readmit_time: float) -> None:
+    """Latch INCONSISTENT after ``fail_time`` of failing; re-admit a channel latched INCONSISTENT or
+    JUMP after ``readmit_time`` of passing (counted from the fault, not from before it)."""
+    if not applies:
+        state[ch, S_BAD_SINCE] = math.nan
+        state[ch, S_GOOD_SINCE] = math.nan
+        return
+    code = state[ch, S_CODE]
+    if passing:
+        state[ch, S_BAD_SINCE] = math.nan
+        if not math.isfinite(state[ch, S_GOOD_SINCE]):
+            state[ch, S_GOOD_SINCE] = t
+        since = state[ch, S_GOOD_SINCE]
+        if math.isfinite(state[ch, S_CODE_T]) and state[ch, S_CODE_T] > since:
+            since = state[ch, S_CODE_T]
+        if (code == INCONSISTENT or code == JUMP) and t - since >= readmit_time - 1e-9:
+            state[ch, S_CODE] = OK
+            x = values[ch]
+            state[ch, S_REF] = x
+            state[ch, S_REF_T] = t
+            if math.isfinite(x) and cfg[ch, C_LO] <= x <= cfg[ch, C_HI]:
+                codes[ch] = OK
+                usable[ch] = True
+    else:
+        state[ch, S_GOOD_SINCE] = math.nan
+        if not math.isfinite(state[ch, S_BAD_SINCE]):
+            state[ch, S_BAD_SINCE] = t
+        if code == OK and t - state[ch, S_BAD_SINCE] >= fail_time - 1e-9:
+            state[ch, S_CODE] = INCONSISTENT
+            state[ch, S_CODE_T] = t
+            state[ch, S_EVENT_T] = t
+            codes[ch] = INCONSISTENT
+            usable[ch] = False
+
+
+@njit
+def _lowpass(state, ch: int, x: float, a: float) -> float:
+    r = state[ch, S_RES]
+    r = x if not math.isfinite(r) else r + a * (x - r)
+    state[ch, S_RES] = r
+    return r
+
+
+@njit
+def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, speed_trusted: bool,
+                braking: bool, consensus: int, consensus_speed: float, kappa: tuple, r_state: float,
+                q_state: float, gamma_state: float, normal_state: bool, steer_gain: float,
+                steering_ratio: float, ys: tuple, track_steer: float, p) -> None:
+    """Analytic-redundancy checks of one frame, after its speed estimate ``u`` (m/s; trusted when
+    the wheels anchor it). ``braking``: the rig decelerates (wheels may slip); ``consensus`` axles
+    agreed on ``consensus_speed`` (m/s); ``kappa`` the axle slips (nan where unknown);
+    ``steer_gain`` the steady-state yaw-rate gain r/δ (1/s) at this speed; the state estimates
+    (``r_state``, ``q_state``, ``gamma_state``) fill in what a faulted channel cannot, and
+    ``normal_state`` says they are trustworthy and inside the rig's normal envelope (else no check
+    applies); ``ys`` the
+    half tracks of the five axles (m). ``p``: array of the thresholds of
+    :class:`~jackknife_ros.observer.faults.SensorCheckConfig` in the order of
+    :meth:`~jackknife_ros.observer.faults.SensorCheckConfig.cross_check_params`.
+
+    Updates ``state``, ``aux``, ``codes`` and ``usable`` in place.
+    """
+    readmit = p[0]
+    min_speed = p[1]
+    hub_tol_abs = p[2]
+    hub_tol_rel = p[3]
+    hub_time = p[4]
+    yaw_tol = p[5]
+    yaw_tol_rel = p[6]
+    yaw_time = p[7]
+    ay_tol = p[8]
+    ay_tol_rel = p[9]
+    ay_time = p[10]
+    ax_tol = p[11]
+    ax_time = p[12]
+    hw_tol = p[13]
+    hw_tol_rel = p[14]
+    hw_time = p[15]
+    hw_max_ay = p[16]
+    sliding_slip = p[17]
+    tau = p[18]
+    yaw_lag = p[19]
+    if p[20] < 0.5:     # sensor checks disabled
+        return
+    dt = t - aux[A_T] if math.isfinite(aux[A_T]) else math.nan
+    aux[A_T] = t
+    have_dt = math.isfinite(dt) and dt > 0.0
+    a = dt / (tau + dt) if have_dt else 1.0
+    # Only in the rig's normal envelope: the checks' kinematics (no sideslip, steady state) do not
+    # hold in a jackknife, and a sensor must never be dropped for what the rig really does.
+    if not (normal_state and speed_trusted and math.isfinite(u) and u >= min_speed):
+        for ch in range(values.shape[0]):
+            _judge(state, values, cfg, codes, usable, ch, t, False, False, 0.0, readmit)
+        aux[A_CS_PREV] = consensus_speed
+        return
+    v = values
+    ok = usable
+    # Yaw rates: the gyro's, and what the free-rolling steer axle's wheel speeds say. (Not the drive
+    # axle: with drive torque and tandem scrub its side-to-side difference was 10-90 % short of
+    # track × r in the plant's curves; the steer axle's stayed within 0.012 rad/s.)
+    r_gyro = v[0] if ok[0] else math.nan
+    r_wheels = math.nan
+    if not braking and ok[HUB0] and ok[HUB0 + 1]:
+        r_wheels = (v[HUB0 + 1] - v[HUB0]) / track_steer
+    r_ref = r_gyro if math.isfinite(r_gyro) else (r_wheels if math.isfinite(r_wheels) else r_state)
+    if not math.isfinite(r_ref):
+        r_ref = 0.0
+    q = q_state if math.isfinite(q_state) else 0.0
+    cg = math.cos(gamma_state) if math.isfinite(gamma_state) else 1.0
+    # --- hubs against the rig ------------------------------------------------------------------
+    tol = hub_tol_abs + hub_tol_rel * u
+    for hub in range(10):
+        ch = HUB0 + hub
+        x = v[ch]
+        axle = hub // 2
+        applies = math.isfinite(x) and cfg[ch, C_LO] <= x <= cfg[ch, C_HI] and (consensus >= 2 or ok[ch])
+        passing = False
+        if applies:
+            side = -1.0 if hub % 2 == 0 else 1.0
+            if axle < 3:
+                expect = u + side * ys[axle] * r_ref
+            else:
+                expect = u * cg + side * ys[axle] * (r_ref + q)
+            d = x - expect
+            if braking:
+                # A braked wheel may be anywhere below the rig's speed; above it only a fault.
+                passing = d <= tol if ok[ch] else abs(d) <= tol
+            else:
+                passing = abs(d) <= tol
+        _judge(state, values, cfg, codes, usable, ch, t, applies, passing, hub_time, readmit)
+    # --- gyro against the wheels ---------------------------------------------------------------
+    x = v[0]
+    applies = math.isfinite(x) and cfg[0, C_LO] <= x <= cfg[0, C_HI] and math.isfinite(r_wheels)
+    passing = False
+    if applies:
+        e = _lowpass(state, 0, x - r_wheels, a)
+        passing = abs(e) <= yaw_tol + yaw_tol_rel * abs(r_wheels)
+    _judge(state, values, cfg, codes, usable, 0, t, applies, passing, yaw_time, readmit)
+    # --- lateral accelerometer against u·r, not while a wheel slides (a sliding rig's v̇ is large)
+    r_for_ay = r_wheels if math.isfinite(r_wheels) else r_gyro
+    sliding = False
+    for k in kappa:
+        if math.isfinite(k) and k < -sliding_slip:
+            sliding = True
+    x = v[1]
+    applies = math.isfinite(x) and cfg[1, C_LO] <= x <= cfg[1, C_HI] and math.isfinite(r_for_ay) and not sliding
+    passing = False
+    if applies:
+        ur = u * r_for_ay
+        e = _lowpass(state, 1, x - ur, a)
+        passing = abs(e) <= ay_tol + ay_tol_rel * abs(ur)
+    _judge(state, values, cfg, codes, usable, 1, t, applies, passing, ay_time, readmit)
+    # --- longitudinal accelerometer against the wheels' consensus speed --------------------------
+    cs = consensus_speed
+    prev = aux[A_CS_PREV]
+    aux[A_CS_PREV] = cs
+    du = (cs - prev) / dt if math.isfinite(prev) and math.isfinite(cs) and have_dt else math.nan
+    if math.isfinite(du):
+        aux[A_DU] += a * (du - aux[A_DU])
+    x = v[2]
+    applies = math.isfinite(x) and cfg[2, C_LO] <= x <= cfg[2, C_HI] and not braking and math.isfinite(du)
+    passing = False
+    if applies:
+        e = _lowpass(state, 2, x - aux[A_DU], a)
+        passing = abs(e) <= ax_tol
+    _judge(state, values, cfg, codes, usable, 2, t, applies, passing, ax_time, readmit)
+    # --- hand wheel against the yaw rate its steady-state gain predicts --------------------------
+    x = v[3]
+    ay = v[1] if ok[1] else u * r_ref
+    r_meas = r_gyro if math.isfinite(r_gyro) else r_wheels
+    applies = (math.isfinite(x) and cfg[3, C_LO] <= x <= cfg[3, C_HI] and math.isfinite(r_meas) and math.isfinite(steer_gain)
+               and not braking and abs(ay) <= hw_max_ay)
+    passing = False
+    if applies:
+        r_ss = steer_gain * x / steering_ratio
+        b = dt / (yaw_lag + dt) if have_dt else 1.0
+        rf = aux[A_R_SS]
+        rf = r_ss if not math.isfinite(rf) else rf + b * (r_ss - rf)
+        aux[A_R_SS] = rf
+        e = _lowpass(state, 3, r_meas - rf, a)
+        passing = abs(e) <= hw_tol + hw_tol_rel * abs(r_meas)
+    else:
+        aux[A_R_SS] = math.nan
+    _judge(state, values, cfg, codes, usable, 3, t, applies, passing, hw_time, readmit)
+
+
+@njit
+def fault_mask(codes) -> int:
+    """Bit ``c`` set for every channel whose code says it is faulty (not merely absent)."""
+    m = 0
+    for c in range(codes.shape[0]):
+        k = codes[c]
+        if k == OUT_OF_RANGE or k == LOST or k >= JUMP:
+            m |= 1 << c
+    return m

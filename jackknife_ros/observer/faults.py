@@ -1,0 +1,235 @@
+"""Sensor fault detection and isolation for the observer's inputs (no ROS import).
+
+Every frame, :class:`SensorMonitor` decides for each of the fourteen input channels — yaw rate,
+lateral and longitudinal acceleration, hand-wheel angle and the ten hub speeds — whether the
+estimators may use it, and says why not. Two layers:
+
+1. **Signal checks** (compiled, :func:`jackknife_ros.observer.fault_kernels.check_signals`): range,
+   steps no physical signal can make (``JUMP``), bit-identical values where the sensor carries noise
+   (``STUCK``), one-sample spikes and bursts of them (``ERRATIC``). They catch every abrupt fault in
+   the frame it appears, before the value reaches the filter.
+2. **Cross-checks** (analytic redundancy, compiled, :func:`jackknife_ros.observer.fault_kernels.cross_check`): each hub against the
+   rig's speed and yaw rate (the speed estimator's wheel consensus does not need the hub being
+   judged); the gyro against the yaw rate of the unbraked steer axle's wheel-speed difference; the lateral
+   accelerometer against ``u·r`` (steady state, low-passed); the longitudinal accelerometer against
+   the wheels' deceleration; the hand-wheel against the yaw rate its steady-state gain predicts,
+   only where the tires are far from their limit (a plough-out is physics, not a sensor fault).
+   They catch biases, wrong signs and values stuck away from the truth, and they are what re-admits
+   a channel after a latched fault: a channel comes back only after agreeing with its witnesses for
+   ``readmit_time``.
+
+What a faulted channel costs is decided by the estimators: a faulted gyro or accelerometer is a
+missing measurement, a faulted hub is a hub without a sensor, a faulted hand-wheel is replaced by
+the steer the yaw rate implies. Faults are reported with J1939-style SPN/FMI codes
+(:func:`fault_records`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+import numpy as np
+
+from jackknife_ros.observer import fault_kernels as fk
+from jackknife_ros.observer.sensor_frame import HUB_NAMES
+from jackknife_ros.vehicle.params import ConfigError
+
+CHANNEL_NAMES = ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle') + tuple(
+    f'wheel_{h}' for h in HUB_NAMES)
+YAW, AY, AX, HW = 0, 1, 2, 3
+CODE_NAMES = {fk.OK: 'ok', fk.MISSING: 'missing', fk.OUT_OF_RANGE: 'out of range', fk.JUMP: 'jump',
+              fk.STUCK: 'stuck', fk.SPIKE: 'spike', fk.ERRATIC: 'erratic', fk.INCONSISTENT: 'inconsistent',
+              fk.LOST: 'signal lost'}
+#: J1939 SPNs of the channels (SAE J1939-71): VDC2 steering wheel angle 1807, yaw rate 1808, lateral
+#: 1809 and longitudinal acceleration 1810; ABS wheel-speed sensors 789–794 (axles 1–3, left/right).
+#: The trailer's hubs are numbered by the trailer ECU (ISO 11992) and have no tractor-side SPN.
+CHANNEL_SPN = (1808, 1809, 1810, 1807, 789, 790, 791, 792, 793, 794, None, None, None, None)
+#: Failure mode identifiers (J1939-73): 2 data erratic or incorrect, 9 abnormal update rate,
+#: 10 abnormal rate of change, 13 out of calibration, 0/1 above/below the normal range.
+CODE_FMI = {fk.LOST: 9, fk.JUMP: 10, fk.SPIKE: 10, fk.ERRATIC: 2, fk.STUCK: 2, fk.INCONSISTENT: 13}
+#: Codes that mean "this channel is faulty" (not merely absent: a hub without a sensor is MISSING).
+FAULT_CODES = frozenset((fk.OUT_OF_RANGE, fk.JUMP, fk.STUCK, fk.SPIKE, fk.ERRATIC, fk.INCONSISTENT, fk.LOST))
+
+
+@dataclass(frozen=True)
+class SensorCheckConfig:
+    """Thresholds of the signal checks and cross-checks (SI). ``config/observer.yaml`` section
+    ``sensor_checks`` documents each value and why it has the size it has."""
+
+    enabled: bool = True
+    # the fastest the true signal changes (per s) and the noise allowance of the jump test
+    yaw_rate_max_rate: float = 5.0           # rad/s²
+    yaw_rate_jump_margin: float = 0.03       # rad/s
+    lateral_accel_max_rate: float = 40.0     # m/s³
+    lateral_accel_jump_margin: float = 0.5   # m/s²
+    longitudinal_accel_max_rate: float = 40.0
+    longitudinal_accel_jump_margin: float = 0.5
+    handwheel_max_rate: float = 30.0         # rad/s (1700°/s: beyond any driver)
+    handwheel_jump_margin: float = 0.05      # rad
+    wheel_speed_max_rate: float = 600.0      # m/s² at the tread
+    wheel_speed_jump_margin: float = 0.5     # m/s
+    # one-sample spikes (excursion from both neighbours)
+    yaw_rate_spike: float = 0.03
+    lateral_accel_spike: float = 0.6
+    longitudinal_accel_spike: float = 0.6
+    handwheel_spike: float = 0.06
+    wheel_speed_spike: float = 1.0
+    # stuck: bit-identical for this long (s, 0 = off) while |value| ≥ the floor
+    yaw_rate_stuck_time: float = 0.3
+    lateral_accel_stuck_time: float = 0.3
+    longitudinal_accel_stuck_time: float = 0.3
+    handwheel_stuck_time: float = 0.4
+    wheel_speed_stuck_time: float = 0.3
+    wheel_speed_stuck_floor: float = 1.0     # m/s: a wheel at rest reads a constant 0
+    # erratic: this many events within the window (s)
+    erratic_events: int = 3
+    erratic_window: float = 0.5
+    # cross-checks
+    readmit_time: float = 0.3                # s of agreement before a faulted channel is used again
+    min_speed: float = 3.0                   # m/s: below it no cross-check (slips, u·r meaningless)
+    hub_tolerance: float = 0.6               # m/s, plus hub_tolerance_rel × speed
+    hub_tolerance_rel: float = 0.04
+    hub_time: float = 0.15                   # s
+    yaw_rate_tolerance: float = 0.03         # rad/s, plus yaw_rate_tolerance_rel × |r|
+    yaw_rate_tolerance_rel: float = 0.1
+    yaw_rate_time: float = 0.2
+    lateral_accel_tolerance: float = 0.8     # m/s², plus lateral_accel_tolerance_rel × |a_y|
+    lateral_accel_tolerance_rel: float = 0.2
+    lateral_accel_time: float = 0.2
+    longitudinal_accel_tolerance: float = 0.6  # m/s²
+    longitudinal_accel_time: float = 0.2
+    handwheel_tolerance: float = 0.04        # rad/s of yaw rate, plus handwheel_tolerance_rel × |r|
+    handwheel_tolerance_rel: float = 0.35
+    handwheel_time: float = 0.4
+    handwheel_max_lateral_accel: float = 2.0  # m/s²: above it the tires may saturate
+    sliding_slip: float = 0.3                # axle slip beyond which the rig may slide (no u·r check)
+    cross_check_time_constant: float = 0.15  # s, low-pass of the cross-check residuals
+    yaw_lag_time_constant: float = 0.35      # s, the yaw rate's lag behind the steer
+
+    def cross_check_params(self) -> tuple[float, ...]:
+        """The cross-check thresholds in the order of :func:`fault_kernels.cross_check
+        <jackknife_ros.observer.fault_kernels.cross_check>`."""
+        return tuple(float(x) for x in (
+            self.readmit_time, self.min_speed, self.hub_tolerance, self.hub_tolerance_rel, self.hub_time,
+            self.yaw_rate_tolerance, self.yaw_rate_tolerance_rel, self.yaw_rate_time, self.lateral_accel_tolerance,
+            self.lateral_accel_tolerance_rel, self.lateral_accel_time, self.longitudinal_accel_tolerance,
+            self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
+            self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
+            self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0))
+
+    def validate(self, src: str = '<config>') -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == 'enabled':
+                if not isinstance(v, bool):
+                    raise ConfigError(src, f'sensor_checks.{f.name}', f'must be true or false, got {v!r}')
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(src, f'sensor_checks.{f.name}', f'must be a finite number ≥ 0, got {v!r}')
+        for name in ('readmit_time', 'cross_check_time_constant', 'yaw_lag_time_constant', 'erratic_window'):
+            if not getattr(self, name) > 0:
+                raise ConfigError(src, f'sensor_checks.{name}', 'must be positive')
+        if self.erratic_events < 2:
+            raise ConfigError(src, 'sensor_checks.erratic_events', 'must be at least 2')
+
+
+def sensor_check_config_from_mapping(data: Any, src: str) -> SensorCheckConfig:
+    """Parse the ``sensor_checks`` section of ``observer.yaml``."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(src, 'sensor_checks', f'must be a mapping, got {type(data).__name__}')
+    known = {f.name: f for f in fields(SensorCheckConfig)}
+    kw: dict[str, Any] = {}
+    for k, v in data.items():
+        if k not in known:
+            raise ConfigError(src, f'sensor_checks.{k}', f'unknown key (allowed: {", ".join(sorted(known))})')
+        kw[k] = v
+    cfg = SensorCheckConfig(**kw)
+    cfg.validate(src)
+    return cfg
+
+
+@dataclass(frozen=True)
+class FaultRecord:
+    """One active sensor fault, as the observer reports it."""
+
+    channel: str
+    code: int
+    spn: int | None
+    fmi: int
+    since: float
+
+    @property
+    def text(self) -> str:
+        spn = f'SPN {self.spn} ' if self.spn is not None else ''
+        return f'{self.channel}: {CODE_NAMES[self.code]} ({spn}FMI {self.fmi})'
+
+
+class SensorMonitor:
+    """Per-channel usability of the observer's inputs, frame by frame (module docstring): the
+    state, configuration and verdicts of the compiled checks, which
+    :func:`~jackknife_ros.observer.input_kernels.condition_step` runs on :attr:`values` (the frame's
+    raw values, written by the conditioner); :attr:`usable` (14 bools) says what the estimators may
+    use and :attr:`codes` (14 ints) why not.
+    """
+
+    def __init__(self, config: SensorCheckConfig, yaw_rate_limit: float,
+                 lateral_accel_limit: float, longitudinal_accel_limit: float, handwheel_limit: float,
+                 wheel_speed_limit: float) -> None:
+        self.config = c = config
+        n = fk.N_CHANNELS
+        lo = np.array([-yaw_rate_limit, -lateral_accel_limit, -longitudinal_accel_limit, -handwheel_limit]
+                     + [-0.5] * 10)
+        hi = np.array([yaw_rate_limit, lateral_accel_limit, longitudinal_accel_limit, handwheel_limit]
+                     + [wheel_speed_limit] * 10)
+        rate = np.array([c.yaw_rate_max_rate, c.lateral_accel_max_rate, c.longitudinal_accel_max_rate,
+                               c.handwheel_max_rate] + [c.wheel_speed_max_rate] * 10)
+        margin = np.array([c.yaw_rate_jump_margin, c.lateral_accel_jump_margin,
+                                 c.longitudinal_accel_jump_margin, c.handwheel_jump_margin]
+                     + [c.wheel_speed_jump_margin] * 10)
+        spike = np.array([c.yaw_rate_spike, c.lateral_accel_spike, c.longitudinal_accel_spike,
+                                c.handwheel_spike] + [c.wheel_speed_spike] * 10)
+        stuck_time = np.array([c.yaw_rate_stuck_time, c.lateral_accel_stuck_time,
+                                     c.longitudinal_accel_stuck_time, c.handwheel_stuck_time]
+                     + [c.wheel_speed_stuck_time] * 10)
+        stuck_min = np.array([0.0, 0.0, 0.0, 0.0] + [c.wheel_speed_stuck_floor] * 10)
+        if not c.enabled:
+            rate[:] = math.inf
+            spike[:] = math.inf
+            stuck_time[:] = 0.0
+        #: Per-channel configuration of the signal checks (14 × N_CFG, columns fk.C_*).
+        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min))
+        self._hi = hi
+        #: Cross-check thresholds (fault_kernels.cross_check) and their scalar state.
+        self.cross_params = np.array(c.cross_check_params())
+        self.aux = np.full(fk.N_AUX, math.nan)
+        self.state = np.full((n, fk.N_STATE), math.nan)
+        self.values = np.full(n, math.nan)
+        self.codes = np.zeros(n, dtype=np.int64)
+        self.usable = np.zeros(n, dtype=np.bool_)
+        self.reset()
+
+    def reset(self) -> None:
+        self.state[:] = math.nan
+        self.state[:, fk.S_CODE] = fk.OK
+        self.state[:, fk.S_EVENTS] = 0.0
+        self.codes[:] = fk.MISSING
+        self.usable[:] = False
+        self.aux[:] = math.nan
+        self.aux[fk.A_DU] = 0.0
+
+    # ----------------------------------------------------------------------------------------------
+    def faults(self) -> tuple[FaultRecord, ...]:
+        """The channels flagged faulty now (codes in :data:`FAULT_CODES`), as reportable records."""
+        out = []
+        for ch in range(fk.N_CHANNELS):
+            code = int(self.codes[ch])
+            if code in FAULT_CODES:
+                fmi = CODE_FMI.get(code, 2)
+                if code == fk.OUT_OF_RANGE:
+                    fmi = 0 if self.values[ch] > self._hi[ch] else 1
+                # Latched faults date from when they were set; a lost or out-of-range signal from the
+                # last sample that was fine.
+                since = self.state[ch, fk.S_CODE_T] if code >= fk.JUMP and code != fk.LOST else self.state[ch, fk.S_RAW_T]
+                out.append(FaultRecord(CHANNEL_NAMES[ch], code, CHANNEL_SPN[ch], fmi, float(since)))
+        return tuple(out)

@@ -1,0 +1,211 @@
+"""The observer under single-sensor faults (issue #14): every fault class on every channel on a
+straight, a curve and a braking plant run; and the attacks the issue measured, one by one.
+
+Targets: no false WARNING; every fault that changes the data flagged within 0.5 s; the estimate
+back to the fault-free run's within 2 s of the fault clearing; no speed error above 0.5 m/s without
+SPEED_LOST. Two known limits, on the braking run only, are asserted as such (not hidden): with the
+longitudinal accelerometer or every wheel speed faulted during an ABS stop nothing measures the
+rig's speed (every wheel slips), so the dead-reckoned speed — and with it the hitch estimate — can
+stay off until the stop ends.
+"""
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from jackknife_ros.evaluation.fault_injection import FAULT_KINDS, InjectedFault, inject_faults
+from jackknife_ros.evaluation.fault_suite import SUITE_CHANNELS, run_observer, run_suite, suite_faults
+from jackknife_ros.observer.config import load_observer_config
+from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.output import ObserverStatus as S
+from jackknife_ros.observer.warning import WarningLevel
+from sim_nodes.scenarios import get_scenario
+from sim_nodes.simulation import simulate
+
+DEG = math.pi / 180.0
+#: Base runs and when their fault starts and how long it lasts (s).
+BASES = {'cruise-straight': (10.0, 5.0), 'curve-steady': (10.0, 5.0),
+         'bit-half-mu055-abson-drum-full': (3.5, 1.5)}
+
+
+@lru_cache(maxsize=None)
+def base(name: str):
+    r = simulate(get_scenario(name))
+    return r.frames, r.series['hitch_angle'], r.series['speed'], r.vehicle
+
+
+def observer_factory(vehicle):
+    cfg = load_observer_config()
+    return lambda: HitchObserver(vehicle, cfg)
+
+
+def _known_braking_limit(score, name: str) -> bool:
+    ch = score.fault.channel
+    return name.startswith('bit-') and (ch == 'longitudinal_accel' or ch == 'wheels:all')
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('name', list(BASES))
+def test_every_single_sensor_fault_class(name):
+    frames, hitch, speed, vehicle = base(name)
+    start, duration = BASES[name]
+    faults = suite_faults(start, duration)
+    assert len(faults) == len(SUITE_CHANNELS) * len(FAULT_KINDS)
+    scores = run_suite(observer_factory(vehicle), frames, hitch, speed, faults)
+    false_warnings = [s.label for s in scores if s.false_warning]
+    late = [(s.label, s.flag_delay) for s in scores if not s.no_effect and not s.flag_delay <= 0.5]
+    not_back = [(s.label, round(s.recovery_error_deg, 2)) for s in scores
+                if not s.recovered and not _known_braking_limit(s, name)]
+    speed_err = [(s.label, round(s.unflagged_speed_error, 2)) for s in scores
+                 if s.unflagged_speed_error > 0.5 and not _known_braking_limit(s, name)]
+    assert not false_warnings
+    assert not late
+    assert not not_back
+    assert not speed_err
+    # Faults without an effect on the data can only be those that leave a value where it was (stuck
+    # on a steady run, zero or the wrong sign of a signal that is zero); a frozen value is flagged
+    # all the same, since real sensors carry noise.
+    assert {s.fault.kind for s in scores if s.no_effect} <= {'stuck', 'zero', 'wrong_sign'}
+    assert all(s.flag_delay <= 0.5 for s in scores if s.fault.kind == 'stuck')
+    # The known limit is a limit of the speed, never a false alarm and never unflagged for long.
+    for s in scores:
+        if _known_braking_limit(s, name):
+            assert not s.false_warning and s.flag_delay <= 0.5
+
+
+# --------------------------------------------------------------------------------------------------
+# The issue's attacks, one by one
+# --------------------------------------------------------------------------------------------------
+def _run(frames, vehicle):
+    return run_observer(observer_factory(vehicle), frames)[0]
+
+
+def test_clean_curve_speed_does_not_drift():
+    """The old estimator ratcheted up on noisy wheels and the accelerometer's v·r term: 1.3 m/s off
+    after 30 s on the steady curve, unflagged."""
+    frames, hitch, speed, vehicle = base('curve-steady')
+    outs = _run(frames, vehicle)
+    err = np.abs(np.array([o.speed for o in outs]) - speed[:len(outs)])
+    assert err.max() < 0.15
+    assert not any(o.status & (S.SPEED_LOST | S.SPEED_DEAD_RECKONING) for o in outs)
+
+
+@pytest.mark.parametrize('accel_bias', [0.0, 0.05])
+def test_drive_wheel_spin_does_not_latch_the_speed(accel_bias):
+    """1 s of drive-wheel spin (+2 m/s on the drive tandem), wheels otherwise true: the speed comes
+    back to the wheels (it used to stay 1.5 m/s high for the rest of the run, 4.5 m/s with a
+    0.05 m/s² accelerometer bias), and while the axles disagree nothing is taken from the spinning
+    one."""
+    frames, hitch, speed, vehicle = base('cruise-straight')
+    faulty = inject_faults(frames, [InjectedFault('wheels:drive', 'bias', 10.0, 1.0, 2.0),
+                                    InjectedFault('longitudinal_accel', 'bias', 0.0, 1e9, accel_bias)])
+    outs = _run(faulty, vehicle)
+    u = np.array([o.speed for o in outs])
+    t = np.array([o.t for o in outs])
+    err = np.abs(u - speed[:len(u)])
+    assert err[t >= 11.5].max() < 0.1
+    lost = np.array([bool(o.status & S.SPEED_LOST) for o in outs])
+    assert err[~lost].max() < 0.5
+
+
+def test_wheel_speed_spikes_ten_times_a_second_are_flagged_and_harmless():
+    """A one-frame spike on one hub ten times a second for the whole run (it used to leave 27.4 m/s
+    for 19.45 and a hitch angle of +29° for −4.15°, frozen at OK behind σ)."""
+    frames, hitch, speed, vehicle = base('curve-steady')
+    faulty = inject_faults(frames, [InjectedFault('wheel:R1', 'spike', 2.0, 1e9, 8.0, period=0.1)])
+    outs = _run(faulty, vehicle)
+    t = np.array([o.t for o in outs])
+    late = t > 5.0
+    assert np.abs(np.array([o.speed for o in outs]) - speed[:len(outs)])[late].max() < 0.15
+    g = np.array([o.hitch_angle for o in outs])
+    assert np.degrees(np.abs(g - hitch[:len(g)]))[late].max() < 1.0
+    assert all(o.warning == WarningLevel.OK for o in outs)
+    assert sum(bool(o.status & S.WHEEL_SPEED_FAULT) for o in outs if o.t > 2.0) >= 0.1 * (len(outs) - 200)
+
+
+def test_trailer_wheel_speeds_at_zero_for_5_s_leave_no_warning():
+    """Both trailer wheel speeds reading 0 for 5 s on the steady curve drove the estimate to +16.7°
+    (true −4.15°) and left WARNING 23.7 s into clean data."""
+    frames, hitch, speed, vehicle = base('curve-steady')
+    faulty = inject_faults(frames, [InjectedFault('axle:4', 'zero', 10.0, 5.0)])
+    outs = _run(faulty, vehicle)
+    clean = _run(frames, vehicle)
+    assert all(o.warning == WarningLevel.OK for o in outs)
+    assert all(o.status & S.WHEEL_SPEED_FAULT for o in outs if 10.0 <= o.t < 15.0)
+    assert all({'wheel_L4', 'wheel_R4'} <= {f.channel for f in o.sensor_faults} for o in outs if 10.0 <= o.t < 15.0)
+    g = np.array([o.hitch_angle for o in outs])
+    gc = np.array([o.hitch_angle for o in clean])
+    t = np.array([o.t for o in outs])
+    assert np.degrees(np.abs(g - gc)).max() < 0.5
+    assert not any(o.status & S.WHEEL_SPEED_FAULT for o in outs if o.t > 15.5)
+    assert t[-1] > 29.0
+
+
+def test_a_handwheel_stuck_at_3_rad_is_replaced_by_the_yaw_rate():
+    """Hand-wheel angle stuck at 3 rad (172°) on the curve: it kept WARNING 15.3 s after the fault."""
+    frames, hitch, speed, vehicle = base('curve-steady')
+    faulty = inject_faults(frames, [InjectedFault('handwheel_angle', 'stuck', 10.0, 5.0, 3.0)])
+    outs = _run(faulty, vehicle)
+    assert all(o.warning == WarningLevel.OK for o in outs)
+    during = [o for o in outs if 10.0 <= o.t < 15.0]
+    assert all(o.status & S.HANDWHEEL_FAULT and o.status & S.STEER_FROM_YAW_RATE for o in during)
+    g = np.array([o.hitch_angle for o in outs])
+    assert np.degrees(np.abs(g - hitch[:len(g)])).max() < 1.0
+    rec = [f for f in during[0].sensor_faults if f.channel == 'handwheel_angle'][0]
+    assert rec.spn == 1807 and rec.fmi == 10     # a step no driver makes: abnormal rate of change
+
+
+def test_a_yaw_rate_stuck_at_half_a_radian_on_a_straight_road():
+    """It gave WARNING within 0.31 s while every measurement was being rejected."""
+    frames, hitch, speed, vehicle = base('cruise-straight')
+    faulty = inject_faults(frames, [InjectedFault('yaw_rate', 'stuck', 10.0, 5.0, 0.5)])
+    outs = _run(faulty, vehicle)
+    assert all(o.warning == WarningLevel.OK for o in outs)
+    assert all(o.status & S.YAW_RATE_FAULT for o in outs if 10.0 <= o.t < 15.0)
+    assert not any(o.status & S.DIVERGENCE for o in outs)
+    g = np.array([o.hitch_angle for o in outs])
+    assert np.degrees(np.abs(g - hitch[:len(g)])).max() < 0.5
+
+
+def test_no_yaw_rate_and_no_lateral_acceleration_disarm_the_warning_with_a_reason():
+    frames, hitch, speed, vehicle = base('curve-steady')
+    faulty = inject_faults(frames, [InjectedFault('yaw_rate', 'dropout', 10.0, 3.0),
+                                    InjectedFault('lateral_accel', 'dropout', 10.0, 3.0)])
+    outs = _run(faulty, vehicle)
+    late = [o for o in outs if 10.6 <= o.t < 13.0]
+    assert all(o.status & S.WARNING_DISARMED and o.status & S.ESTIMATE_UNSUPPORTED for o in late)
+    assert all('no usable yaw rate or lateral acceleration' in o.disarm_reason for o in late)
+    assert not any(o.status & S.WARNING_DISARMED for o in outs if 14.0 < o.t)
+    d = late[0].as_dict()
+    json.dumps(d, allow_nan=False)
+    assert d['disarm_reason'] and 'WARNING_DISARMED' in d['status_names']
+
+
+def test_every_tractor_wheel_lost_while_braking_holds_the_articulation():
+    """Braking with no tractor wheel speed: the tire slips are unknown, so the estimate is held
+    (flagged, warning frozen) instead of running on free-rolling tires (it used to reach −45°)."""
+    frames, hitch, speed, vehicle = base('bit-half-mu055-abson-drum-full')
+    faulty = inject_faults(frames, [InjectedFault('wheels:all', 'zero', 3.5, 1.5)])
+    outs = _run(faulty, vehicle)
+    during = [o for o in outs if 3.6 <= o.t < 5.0]
+    assert all(o.status & S.SLIP_UNKNOWN and o.status & S.WARNING_DISARMED for o in during)
+    assert 'tire slips unknown' in during[-1].disarm_reason
+    g = np.array([o.hitch_angle for o in outs])
+    assert np.degrees(np.abs(g - hitch[:len(g)])).max() < 3.0
+    assert all(o.warning != WarningLevel.WARNING for o in outs)
+
+
+def test_uncertain_estimate_says_the_warning_cannot_fire():
+    """σ_γ beyond the validity limit used to freeze the warning at OK silently."""
+    frames, hitch, speed, vehicle = base('curve-steady')
+    cfg = load_observer_config()
+    obs = HitchObserver(vehicle, cfg)
+    for f in frames[:300]:
+        obs.step(f)
+    obs.P = obs.P[:9] + ((cfg.warning.hitch_angle_limit) ** 2,)     # σ_γ = the whole box
+    o = obs.step(frames[300])
+    assert o.status & S.WARNING_DISARMED and 'too uncertain' in o.disarm_reason
