@@ -16,14 +16,11 @@ import statistics
 import time
 from typing import Callable
 
-from jackknife_ros.can.j1939 import (
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    J1939Decoder,
-    J1939Encoder,
-    ModulatorMode,
-    load_database,
-)
+from jackknife_ros.can.database import load_database
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import ModulatorMode
+from jackknife_ros.can.ids import SA_TRACTOR_ABS, SA_TRAILER_ABS
 
 PERIOD = 0.010  # s
 

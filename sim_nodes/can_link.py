@@ -22,7 +22,7 @@ Two ends of one 10 ms control period:
     :class:`BrakeReporter` makes the standard groups a real brake controller broadcasts (EBC1,
     HRW, EBC3, DM1, per-channel ABS status) on the brake system's clock.
 
-Bad input never raises and never becomes a number: the :class:`~jackknife_ros.can.j1939.J1939Decoder`
+Bad input never raises and never becomes a number: the :class:`~jackknife_ros.can.decoder.J1939Decoder`
 counts what it rejects (``health``), a value the bus marks "not available"/"error" is replaced by
 the last valid one (counted in ``held``) or, for wheel speeds whose frame has timed out (three
 missed cycles), by NaN, which the ABS treats as a lost sensor. Timeouts are reported by
@@ -44,25 +44,26 @@ from typing import Iterable, Sequence
 import can
 import numpy as np
 
-from jackknife_ros.can.j1939 import (
-    BRAKE_SYSTEM_HUBS,
-    N_HUBS,
-    SA_PLANT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
+from jackknife_ros.can.database import J1939Database, load_database
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import (
     AbsControllerMode,
     AppliedBrakes,
     BrakeDemand,
     DiagnosticLamps,
     Dm1,
     Dtc,
-    J1939Database,
-    J1939Decoder,
-    J1939Encoder,
     ModulatorCommand,
     ModulatorMode,
     WheelSpeeds,
-    load_database,
+)
+from jackknife_ros.can.ids import (
+    BRAKE_SYSTEM_HUBS,
+    N_HUBS,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
     xbr_checksum,
 )
 from sim_nodes.brakes.pneumatics import ModulatorMode as ValveMode

@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.can.j1939 import DiagnosticLamps, Dtc, J1939Decoder, J1939Encoder
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import DiagnosticLamps, Dtc
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import (

@@ -11,20 +11,10 @@ import can
 import numpy as np
 import pytest
 
-from jackknife_ros.can.j1939 import (
-    BAD_CHECKSUM,
-    SA_PLANT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    UNKNOWN_ID,
-    WRONG_DLC,
-    AbsStatus,
-    Dm1,
-    Ebc1,
-    Ebc3,
-    Hrw,
-    J1939Decoder,
-)
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.groups import AbsStatus, Dm1, Ebc1, Ebc3, Hrw
+from jackknife_ros.can.health import BAD_CHECKSUM, UNKNOWN_ID, WRONG_DLC
+from jackknife_ros.can.ids import SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS
 from jackknife_ros.can.transport import CanEndpoint
 from sim_nodes.brakes.system import BrakeSystem, load_brake_config
 from sim_nodes.can_link import (

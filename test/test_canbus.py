@@ -17,18 +17,10 @@ import pytest
 from conftest import REPO
 
 from jackknife_ros.can import transport as canbus
-from jackknife_ros.can.j1939 import (
-    SA_PLANT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    SA_VDC,
-    BrakeDemand,
-    J1939Decoder,
-    J1939Encoder,
-    ModulatorCommand,
-    ModulatorMode,
-    WheelSpeeds,
-)
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import BrakeDemand, ModulatorCommand, ModulatorMode, WheelSpeeds
+from jackknife_ros.can.ids import SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS, SA_VDC
 from jackknife_ros.can.transport import CanBusError, CanEndpoint, open_bus
 
 
@@ -230,8 +222,10 @@ def test_udp_multicast_in_one_process_drops_own_frames():
 CHILD = r'''
 import json, sys, time
 from jackknife_ros.can.transport import CanEndpoint
-from jackknife_ros.can.j1939 import (SA_TRACTOR_ABS, BrakeDemand, J1939Decoder, J1939Encoder,
-                                 ModulatorMode)
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import BrakeDemand, ModulatorMode
+from jackknife_ros.can.ids import SA_TRACTOR_ABS
 enc, dec = J1939Encoder(), J1939Decoder()
 demands, after, sources = 0, 0, set()
 with CanEndpoint('udp_multicast', port=int(sys.argv[1]), own_addresses={SA_TRACTOR_ABS}) as ep:

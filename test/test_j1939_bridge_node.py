@@ -19,18 +19,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.j1939 import (
-    KMH,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    Ccvs1,
-    Decoded,
-    Ebc2,
-    Hrw,
-    J1939Encoder,
-    Vdc2,
-    pack_id,
-)
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import Ccvs1, Decoded, Ebc2, Hrw, Vdc2
+from jackknife_ros.can.ids import KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, pack_id
 from jackknife_ros.can.sensors import EBC2_RELATIVE_LIMIT, J1939SensorAssembler
 from jackknife_ros.nodes.j1939_bridge import J1939BridgeNode, main
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample

@@ -10,13 +10,10 @@ import cantools
 import pytest
 from conftest import CONFIG
 
-from jackknife_ros.can import j1939
-from jackknife_ros.can.j1939 import (
-    KMH,
-    SA_PLANT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    SA_VDC,
+from jackknife_ros.can.database import J1939Database, frames_from
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import (
     AbsControllerMode,
     AbsStatus,
     AppliedBrakes,
@@ -29,12 +26,18 @@ from jackknife_ros.can.j1939 import (
     Ebc2,
     Ebc3,
     Hrw,
-    J1939Decoder,
-    J1939Encoder,
     ModulatorCommand,
     ModulatorMode,
     Vdc2,
     WheelSpeeds,
+)
+from jackknife_ros.can.ids import (
+    KMH,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    SA_VDC,
+    J1939Id,
     pack_id,
     unpack_id,
     xbr_checksum,
@@ -133,13 +136,13 @@ def test_bad_dbc_is_a_config_error_naming_file_and_key(tmp_path):
     bad = tmp_path / 'bad.dbc'
     bad.write_text(text)
     with pytest.raises(ConfigError, match=r'bad\.dbc: WheelSpeed1\.WheelSpeedL1: maximum'):
-        j1939.J1939Database(bad)
+        J1939Database(bad)
     unit = tmp_path / 'unit.dbc'
     unit.write_text(DBC.read_text().replace('"N.m" Plant', '"ft.lb" Plant', 1))
     with pytest.raises(ConfigError, match=r"BrakeTorqueL1: unit 'ft.lb'"):
-        j1939.J1939Database(unit)
+        J1939Database(unit)
     with pytest.raises(ConfigError, match='not found'):
-        j1939.J1939Database(tmp_path / 'missing.dbc')
+        J1939Database(tmp_path / 'missing.dbc')
 
 
 # --- identifiers and checksum --------------------------------------------------------------------
@@ -147,10 +150,10 @@ def test_bad_dbc_is_a_config_error_naming_file_and_key(tmp_path):
 def test_id_pack_unpack():
     assert pack_id(6, 0xF001, SA_TRACTOR_ABS) == 0x18F0010B
     assert pack_id(3, 0xEF00, SA_TRAILER_ABS, destination=SA_PLANT) == 0x0CEFFCC8
-    assert unpack_id(0x0CEFFCC8) == j1939.J1939Id(3, 0xEF00, 0xC8, 0xFC)
-    assert unpack_id(0x18FECA0B) == j1939.J1939Id(6, 0xFECA, 0x0B, None)
+    assert unpack_id(0x0CEFFCC8) == J1939Id(3, 0xEF00, 0xC8, 0xFC)
+    assert unpack_id(0x18FECA0B) == J1939Id(6, 0xFECA, 0x0B, None)
     for prio, pgn, sa, da in [(7, 0xEC00, 0x0B, 0xFF), (2, 0xFE6E, 0xC8, None), (0, 0x1FF00, 1, None)]:
-        assert unpack_id(pack_id(prio, pgn, sa, da)) == j1939.J1939Id(prio, pgn, sa, da)
+        assert unpack_id(pack_id(prio, pgn, sa, da)) == J1939Id(prio, pgn, sa, da)
     with pytest.raises(ValueError, match='PDU1'):
         pack_id(3, 0xEF00, 0x0B)
     with pytest.raises(ValueError, match='PDU2'):
@@ -456,7 +459,7 @@ def test_bam_errors_are_counted(enc, dec):
 # --- health and timeouts ---------------------------------------------------------------------------
 
 def test_timeout_after_three_missed_periods(enc, dec):
-    names = j1939.frames_from(SA_PLANT)
+    names = frames_from(SA_PLANT)
     assert set(names) == {'WheelSpeed1', 'WheelSpeed2', 'WheelSpeed3', 'BrakeDemand'}
     dec.health.expect(names, now=0.0)
     assert dec.health.stale(0.029) == ()
@@ -494,7 +497,7 @@ def test_expect_needs_a_period(dec):
 
 
 def test_slow_standard_frames_use_their_own_period(enc, dec):
-    dec.health.expect(j1939.frames_from(SA_VDC) + ('EBC1', 'DM1'), now=0.0)
+    dec.health.expect(frames_from(SA_VDC) + ('EBC1', 'DM1'), now=0.0)
     dec.decode(enc.encode_vdc2(0, 0, 0, 0)[0], 0.0)
     dec.decode(enc.encode_ebc1(abs_active=False, brake_pedal_position=0, abs_fully_operational=True,
                                amber_warning=False, trailer_abs_active=False)[0], 0.0)

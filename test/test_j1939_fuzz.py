@@ -10,13 +10,16 @@ import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jackknife_ros.can import j1939
-from jackknife_ros.can.j1939 import KMH, J1939Decoder, J1939Encoder
+from jackknife_ros.can.database import MEASURED, load_database
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import Decoded
+from jackknife_ros.can.ids import KMH, PGN_TP_CM, PGN_TP_DT, SA_TRACTOR_ABS, SA_TRAILER_ABS, pack_id
 
-DB = j1939.load_database()
+DB = load_database()
 KNOWN_IDS = [DB.layout(n).frame_id for n in DB.frame_names]
-TP_IDS = [j1939.pack_id(7, pgn, sa, 0xFF) for pgn in (j1939.PGN_TP_CM, j1939.PGN_TP_DT)
-          for sa in (j1939.SA_TRACTOR_ABS, j1939.SA_TRAILER_ABS, 0x00)]
+TP_IDS = [pack_id(7, pgn, sa, 0xFF) for pgn in (PGN_TP_CM, PGN_TP_DT)
+          for sa in (SA_TRACTOR_ABS, SA_TRAILER_ABS, 0x00)]
 FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 ids = st.one_of(st.sampled_from(KNOWN_IDS + TP_IDS),
@@ -41,16 +44,16 @@ def _numbers(obj):
 
 def _si_ranges(name: str) -> tuple[float, float]:
     lay = DB.layout(name)
-    lo = min((s.raw_min * s.scale + s.offset) * s.si for s in lay.signals if s.kind == 'measured')
-    hi = max((s.raw_max * s.scale + s.offset) * s.si for s in lay.signals if s.kind == 'measured')
+    lo = min((s.raw_min * s.scale + s.offset) * s.si for s in lay.signals if s.kind == MEASURED)
+    hi = max((s.raw_max * s.scale + s.offset) * s.si for s in lay.signals if s.kind == MEASURED)
     return lo, hi
 
 
 RANGES = {n: _si_ranges(n) for n in DB.frame_names
-          if any(s.kind == 'measured' for s in DB.layout(n).signals)}
+          if any(s.kind == MEASURED for s in DB.layout(n).signals)}
 
 
-def _check(d: j1939.Decoded | None) -> None:
+def _check(d: Decoded | None) -> None:
     if d is None:
         return
     values = list(_numbers(d.value))

@@ -16,7 +16,7 @@ What a real truck's bus gives the observer (spec ``can.md``):
 
 Per hub the newest *fresh* value wins in the order HRW, EBC2, CCVS1; a group is fresh for
 ``MISSED_CYCLES_FOR_TIMEOUT`` (3) nominal periods after its last valid frame. J1939 "not available"
-and "error" values arrive as ``None`` from :class:`~jackknife_ros.can.j1939.J1939Decoder` and become
+and "error" values arrive as ``None`` from :class:`~jackknife_ros.can.decoder.J1939Decoder` and become
 ``nan`` here, never a number. A wheel-speed sample is stamped with the time of the frame that
 triggered it; values from the other groups in it are at most their freshness window older.
 
@@ -28,21 +28,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from jackknife_ros.can.j1939 import (
-    KMH,
-    MISSED_CYCLES_FOR_TIMEOUT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    Ccvs1,
-    Decoded,
-    Dm1,
-    Ebc1,
-    Ebc2,
-    Hrw,
-    J1939Database,
-    Vdc2,
-    load_database,
-)
+from jackknife_ros.can.database import J1939Database, load_database
+from jackknife_ros.can.groups import Ccvs1, Decoded, Dm1, Ebc1, Ebc2, Hrw, Vdc2
+from jackknife_ros.can.ids import KMH, MISSED_CYCLES_FOR_TIMEOUT, SA_TRACTOR_ABS, SA_TRAILER_ABS
 from jackknife_ros.observer.sensor_assembly import ImuSample, SteeringSample, WheelSpeedSample
 from jackknife_ros.observer.sensor_frame import HUB_NAMES
 

@@ -4,7 +4,7 @@ Reads VDC2 (steering-wheel angle, yaw rate, accelerations), HRW and EBC2 (wheel 
 (vehicle speed, fallback only) and EBC1/DM1 (brake-system state, for diagnostics) and publishes
 ``/vehicle/imu``, ``/vehicle/steering`` and ``/vehicle/wheel_speeds`` exactly as the simulated
 plant does (:mod:`jackknife_ros.ros_messages`), so ``ekf_observer`` runs unchanged on a real truck.
-Decoding is :class:`jackknife_ros.can.j1939.J1939Decoder`; merging into samples is
+Decoding is :class:`jackknife_ros.can.decoder.J1939Decoder`; merging into samples is
 :class:`jackknife_ros.can.sensors.J1939SensorAssembler`; this file only moves data.
 
 Messages are stamped with the node clock at reception (simulation time under ``use_sim_time``):
@@ -47,7 +47,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.j1939 import J1939Database, J1939Decoder, load_database
+from jackknife_ros.can.database import J1939Database, load_database
+from jackknife_ros.can.decoder import J1939Decoder
 from jackknife_ros.can.sensors import SENSOR_FRAMES, J1939SensorAssembler
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run

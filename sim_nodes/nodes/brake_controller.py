@@ -42,7 +42,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.j1939 import HUBS
+from jackknife_ros.can.ids import HUBS
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import Level
