@@ -13,7 +13,7 @@ import pytest
 
 from jackknife_ros.can.decoder import J1939Decoder
 from jackknife_ros.can.groups import AbsStatus, Dm1, Ebc1, Ebc3, Hrw
-from jackknife_ros.can.health import BAD_CHECKSUM, UNKNOWN_ID, WRONG_DLC
+from jackknife_ros.can.health import BAD_CHECKSUM, WRONG_DLC
 from jackknife_ros.can.ids import SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS
 from jackknife_ros.can.transport import CanEndpoint
 from sim_nodes.brakes.system import BrakeSystem, load_brake_config
@@ -223,7 +223,7 @@ def test_malformed_answer_frames_are_counted_and_those_hubs_held(link_pair):
     drain_into(plant, [junk] + answer, 0.2)
     assert plant.answered                  # the modulator commands made it
     assert plant.decoder.health.problems_by_frame['AppliedBrake_Axle1'][WRONG_DLC] == 1
-    assert plant.decoder.health.problems[UNKNOWN_ID] == 1
+    assert plant.decoder.health.unknown.total == 1
     np.testing.assert_array_equal(plant.torque[:2], held[:2])       # axle 1 held
     np.testing.assert_allclose(plant.torque[2:], brake.mean_torque[2:], atol=0.26)
     plant.period_frames(0.21, omega, 4e5)  # closes the period: counted as incomplete

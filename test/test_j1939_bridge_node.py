@@ -144,42 +144,57 @@ def test_malformed_frames_are_counted_and_never_become_numbers(harness):
     h = harness
     good = _vdc2(h)[0]
     short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:7]), is_extended_id=True)
-    unknown = can.Message(arbitration_id=pack_id(6, 0xFEE6, 0xEE), data=bytes(8), is_extended_id=True)
-    eleven_bit = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
-    remote = can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=8,
-                         is_extended_id=True)
-    bd = h.enc.encode_brake_demand(300e3, True)[0]
-    bad_sum = bytearray(bd.data)
-    bad_sum[7] ^= 0x50                           # corrupt the checksum nibble
-    bad_checksum = can.Message(arbitration_id=bd.arbitration_id, data=bytes(bad_sum), is_extended_id=True)
+    reserved = bytearray(good.data)
+    reserved[3:5] = (0xFB00).to_bytes(2, 'little')             # yaw rate in the reserved range
+    reserved_yaw = can.Message(arbitration_id=good.arbitration_id, data=bytes(reserved), is_extended_id=True)
     not_available = h.enc.encode_vdc2(0.5, None, 1.0, 0.0)    # yaw rate "not available" (0xFFFF)
     error_value = h.enc.encode_vdc2(0.5, 0.05, NAN, 0.0)      # lateral accel "error" (0xFExx)
-    h.send([short, unknown, eleven_bit, remote, bad_checksum])
+    h.send([short, reserved_yaw])
     h.send(not_available + error_value)
     h.send(_vdc2(h, yaw=0.2))                                  # and the bus goes on
-    h.wait(lambda: len(h.imu) >= 3, 5.0, 'imu messages')
-    h.wait(lambda: int(h.bus_values().get('decoded.VDC2', 0)) >= 3, 3.0, 'diagnostics')
+    h.wait(lambda: len(h.imu) >= 4, 5.0, 'imu messages')
+    h.wait(lambda: int(h.bus_values().get('decoded.VDC2', 0)) >= 4, 3.0, 'diagnostics')
 
-    na, err, ok = (rm.parse_imu(m) for m in h.imu[-3:])
+    res, na, err, ok = (rm.parse_imu(m) for m in h.imu[-4:])
+    assert math.isnan(res.yaw_rate) and math.isfinite(res.lateral_accel)
     assert math.isnan(na.yaw_rate) and na.lateral_accel == pytest.approx(1.0, abs=AY_RES)
     assert math.isnan(err.lateral_accel) and err.yaw_rate == pytest.approx(0.05, abs=YAW_RES)
     assert ok.yaw_rate == pytest.approx(0.2, abs=YAW_RES) and math.isfinite(ok.lateral_accel)
-    assert len(h.imu) == 3                       # the rejected frames published nothing
+    assert len(h.imu) == 4                       # the short frame published nothing
 
     v = h.bus_values()
-    assert v['problems.wrong_dlc'] == '1'
-    assert v['problems.unknown_id'] == '1'
-    assert v['problems.not_extended_id'] == '1'
-    assert v['problems.remote_or_error_frame'] == '1'
-    assert v['problems.bad_checksum'] == '1'
+    assert v['problems.wrong_dlc'] == '1' and v['problems.reserved_value'] == '1'
     assert v['problems.not_available'] == '1' and v['problems.error_value'] == '1'
-    assert 'wrong_dlc' in v['problems_by_frame.VDC2'] and 'bad_checksum' in v['problems_by_frame.BrakeDemand']
-    # the first report after they arrived named them, at WARN or worse (ERROR once VDC2 stopped)
+    assert 'wrong_dlc=1' in v['problems_by_frame.VDC2']
+    # the first report after they arrived named the faults (not the legal "not available"), at WARN
+    # or worse (ERROR once VDC2 stopped)
     reports = [st for arr in h.diagnostics for st in arr.status
                if st.name == 'j1939_bridge: CAN bus' and 'frame problem' in st.message]
     assert reports and all(rm.level_of(st) >= Level.WARN for st in reports)
-    assert 'bad_checksum=1' in reports[0].message or 'bad_checksum=1' in reports[-1].message
+    assert 'wrong_dlc=1' in reports[0].message and 'not_available' not in reports[0].message
     assert h.bridge.counts['handler_error'] == 0
+
+
+def test_traffic_the_bridge_does_not_read_is_tallied_not_a_problem(harness):
+    h = harness
+    good = _vdc2(h)[0]
+    foreign = [can.Message(arbitration_id=pack_id(6, 0xFEE6, 0xEE), data=bytes(8), is_extended_id=True),
+               can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),
+               can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=8,
+                           is_extended_id=True),
+               h.enc.encode_brake_demand(300e3, True)[0]]          # plant I/O: not the bridge's
+    for _ in range(5):
+        h.send(_vdc2(h))
+        h.send(foreign)
+        h.spin(0.005)
+    h.wait(lambda: int(h.bus_values().get('frames_not_read', 0)) >= 20, 3.0, 'diagnostics')
+    v = h.bus_values()
+    assert v['frames_not_read'] == '20' and not any(k.startswith('problems') for k in v)
+    assert '0x18FEE6EE PGN 0xFEE6 from 0xEE = 5' in v['not_read_most_frequent']
+    assert 'BrakeDemand from 0xFC = 5' in v['not_read_most_frequent']
+    reports = [st for arr in h.diagnostics for st in arr.status if st.name == 'j1939_bridge: CAN bus'
+               and int({k.key: k.value for k in st.values}['frames_not_read']) > 0]
+    assert reports and not any('problem' in st.message for st in reports)
 
 
 def test_vdc2_timeout_is_reported_as_an_error(harness):
@@ -216,8 +231,11 @@ def test_bad_interface_and_unavailable_socketcan_exit_with_error(capsys):
 # --------------------------------------------------------------------------------------------------
 # the message-free assembler
 
-def _dec(value) -> Decoded:
-    return Decoded('x', 0, 0, 0.0, value)
+_NAMES = {Ebc2: 'EBC2', Hrw: 'HRW', Vdc2: 'VDC2', Ccvs1: 'CCVS1'}
+
+
+def _dec(value, source: int = SA_TRACTOR_ABS) -> Decoded:
+    return Decoded(_NAMES[type(value)], source, 0, 0.0, value)
 
 
 def test_assembler_priorities_and_freshness():

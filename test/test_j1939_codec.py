@@ -388,7 +388,7 @@ def test_checksum_covers_the_identifier(enc, dec):
 
 # --- malformed frames ----------------------------------------------------------------------------
 
-def test_wrong_dlc_unknown_and_standard_ids_are_counted_not_raised(enc, dec):
+def test_wrong_dlc_is_a_problem_and_traffic_not_read_is_only_tallied(enc, dec):
     m = enc.encode_wheel_speeds([10.0] * 10)[0]
     assert dec.decode_frame(m.arbitration_id, bytes(m.data[:7]), 0.0) is None
     assert dec.decode_frame(m.arbitration_id, bytes(m.data) + b'\x00', 0.0) is None
@@ -396,9 +396,11 @@ def test_wrong_dlc_unknown_and_standard_ids_are_counted_not_raised(enc, dec):
     assert dec.decode(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False), 0) is None
     assert dec.decode(can.Message(arbitration_id=m.arbitration_id, is_remote_frame=True, dlc=8), 0) is None
     assert dec.decode(can.Message(is_error_frame=True), 0.0) is None
-    assert dec.health.problems == {'wrong_dlc': 2, 'unknown_id': 1, 'not_extended_id': 1,
-                                   'remote_or_error_frame': 2}
-    assert dec.health.problems_by_frame['0x18FEE6EE'] == {'unknown_id': 1}
+    assert dec.health.problems == {'wrong_dlc': 2, 'error_frame': 1}
+    assert dec.health.problems_by_frame == {'WheelSpeed1': {'wrong_dlc': 2}, 'bus': {'error_frame': 1}}
+    assert dec.health.unknown.total == 3
+    assert {k for k, _, _ in dec.health.unknown.top(5)} == {
+        '0x18FEE6EE', '0x123', f'0x{m.arbitration_id:08X} RTR'}
     assert not dec.health.decoded
 
 
@@ -445,12 +447,14 @@ def test_bam_errors_are_counted(enc, dec):
     assert [dec.decode(m, 0.0) for m in (msgs[0], msgs[1], msgs[3])] == [None] * 3
     # too slow: more than 750 ms between packets
     assert [dec.decode(m, t) for m, t in zip(msgs, (1.0, 1.1, 2.0, 2.1))] == [None] * 4
-    # data with no announcement; connection mode (RTS) which is not supported
+    # data with no announcement
     assert dec.decode(msgs[2], 3.0) is None
+    assert dec.health.problems['transport_error'] == 4
+    # connection mode (RTS, addressed to another node) is other nodes' business: not read
     rts = can.Message(arbitration_id=pack_id(7, 0xEC00, SA_TRAILER_ABS, 0xFC),
                       data=bytes([16, 18, 0, 3, 0xFF, 0xCA, 0xFE, 0]))
     assert dec.decode(rts, 3.0) is None
-    assert dec.health.problems['transport_error'] == 5
+    assert dec.health.problems['transport_error'] == 4 and dec.health.unknown.total == 1
     # the decoder is not left in a bad state
     out = [dec.decode(m, 4.0) for m in msgs]
     assert out[-1].value.faults == tuple(faults)

@@ -68,7 +68,8 @@ def _check(d: Decoded | None) -> None:
 def test_arbitrary_frames_never_raise(arbitration_id, data, now):
     dec = J1939Decoder()
     _check(dec.decode_frame(arbitration_id, data, now))
-    total = sum(dec.health.decoded.values()) + sum(dec.health.problems.values())
+    h = dec.health
+    total = sum(h.decoded.values()) + sum(h.problems.values()) + h.unknown.total
     assert total >= 1 or arbitration_id in TP_IDS  # every frame is accounted for (TP may wait)
 
 

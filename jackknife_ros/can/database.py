@@ -106,7 +106,9 @@ class J1939Database:
         for m in self.db.messages:
             layout = self._make_layout(src, m)
             self._layouts[m.name] = layout
-            self._by_key[layout.frame_id & 0x03FFFFFF] = layout
+            twin = self._by_key.setdefault(layout.frame_id & 0x03FFFFFF, layout)
+            if twin is not layout:
+                raise ConfigError(src, m.name, f'same PGN, destination and source as {twin.name}')
         needed = (list(WHEEL_SPEED_FRAMES) + list(APPLIED_FRAMES) + list(MODULATOR_COMMAND_FRAMES.values())
                   + list(ABS_STATUS_FRAMES.values()) + list(HRW_FRAMES.values())
                   + list(DM1_FRAMES.values()) + list(SINGLE_FRAMES))
@@ -121,8 +123,6 @@ class J1939Database:
             if (lay.message.get_signal_by_name(c.name).start, c.length) != (56, 4) or \
                     (lay.message.get_signal_by_name(k.name).start, k.length) != (60, 4):
                 raise ConfigError(src, name, 'counter must be byte 8 bits 1-4, checksum bits 5-8')
-        #: DM1 layout by source address (for TP.BAM reassembly, which carries no frame id).
-        self.dm1_layout: dict[int, FrameLayout] = {sa: self._layouts[n] for sa, n in DM1_FRAMES.items()}
 
     @staticmethod
     def _make_layout(src: str, m: Any) -> FrameLayout:
@@ -165,7 +165,12 @@ class J1939Database:
             raise ValueError(f'no frame {name!r} in {self.path}') from None
 
     def lookup(self, arbitration_id: int) -> FrameLayout | None:
+        """The DBC frame with exactly this identifier (priority ignored), if any."""
         return self._by_key.get(arbitration_id & 0x03FFFFFF)
+
+    def group_names(self, pgn: int) -> tuple[str, ...]:
+        """Names of the DBC frames of parameter group ``pgn`` (any sender or destination)."""
+        return tuple(n for n, lay in self._layouts.items() if lay.pgn == pgn)
 
     @property
     def frame_names(self) -> tuple[str, ...]:

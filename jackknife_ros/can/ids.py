@@ -18,6 +18,8 @@ SA_TRAILER_ABS = 0xC8   #: trailer #1 brakes, 2s/2m ABS
 SA_VDC = 0x3E           #: vehicle dynamics sensor cluster
 SA_PLANT = 0xFC         #: simulated plant I/O ("reserved for experimental use")
 ADDRESS_GLOBAL = 0xFF
+ADDRESS_NULL = 0xFE     #: "cannot claim an address"; never a sender of parameter groups
+ADDRESS_MAX = 0xFD      #: highest address a sender of parameter groups can have
 
 #: Brake positions front to rear (models.md §0); hub indices in this module index this tuple.
 HUBS = ('L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5')
@@ -84,6 +86,14 @@ def unpack_id(arbitration_id: int) -> J1939Id:
     pgn = cantools.j1939.pgn_pack(f.reserved, f.data_page, f.pdu_format,
                                   0 if pdu1 else f.pdu_specific)
     return J1939Id(f.priority, pgn, f.source_address, f.pdu_specific if pdu1 else None)
+
+
+def group_key(arbitration_id: int) -> int:
+    """The identifier without priority and source address: PGN (and destination, PDU1) bits.
+
+    A J1939 receiver matches a parameter group by this and the sender by configuration.
+    """
+    return arbitration_id & 0x03FFFF00
 
 
 def xbr_checksum(data: bytes, counter: int, arbitration_id: int) -> int:

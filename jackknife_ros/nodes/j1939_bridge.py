@@ -10,11 +10,18 @@ Decoding is :class:`jackknife_ros.can.decoder.J1939Decoder`; merging into sample
 Messages are stamped with the node clock at reception (simulation time under ``use_sim_time``):
 J1939 frames carry no time of their own.
 
-Malformed frames — wrong length, unknown identifier, 11-bit or remote frames, bad checksum or
-counter on the control frames, "not available" / "error" signal values — are counted by reason
-and frame and reported on ``/diagnostics``; they never reach a topic as a number ("not
-available" becomes ``nan``) and never stop the node. Expected frames that miss three cycles are
-reported as timed out.
+Groups are matched by PGN, never by priority, and read from configurable source addresses
+(``*_sources`` below, most preferred first: a frame from a less preferred sender is used only while
+no more preferred one is fresh). Traffic the bridge does not read — other ECUs, groups from a
+sender not configured, 11-bit frames, other transport sessions — is counted in one bounded tally
+(total plus the most frequent identifiers, with the group and sender named where the DBC knows
+the PGN, to help configure the sources) and never changes the level.
+
+Malformed frames of the groups it reads — wrong length, bad checksum or counter, "error" or
+reserved signal values — are counted by reason and frame (a table bounded by the DBC) and raise
+the level to WARN for one report; "not available" values are legal and only counted. None reaches
+a topic as a number ("not available" becomes ``nan``), and none stops the node. Expected frames
+that miss three cycles are reported as timed out.
 
 Threading: frames are decoded and published in python-can's notifier thread as they arrive
 (lowest latency, and it works under any executor — rclpy's EventsExecutor has no guard conditions
@@ -33,6 +40,15 @@ Parameters
 ``use_ebc2`` (true)                  fill wheel speeds from EBC2 where HRW is missing or stale.
 ``ccvs1_fallback`` (true)            with no fresh wheel speed, CCVS1 speed stands for L1/R1.
 ``diagnostics_period`` (1.0 s)       period of ``/diagnostics`` (wall clock).
+``vdc2_sources`` ([0x3E, 0x0B])      senders of VDC2: sensor cluster, brake controller (ESC).
+``hrw_sources`` ([0x0B])             senders of the tractor's HRW (axles 1 and 2).
+``trailer_hrw_sources`` ([0xC8])     senders of the trailer ABS's HRW (axle 4).
+``ebc2_sources`` ([0x0B])            senders of EBC2.
+``ccvs1_sources`` ([0x0B, 0x00, 0x17, 0x31])  senders of CCVS1: brakes, engine, instrument
+                                     cluster, cab controller.
+``ebc1_sources`` ([0x0B, 0x31])      senders of EBC1: brakes, cab controller.
+``dm1_sources`` ([0x0B])             senders of the tractor brake system's DM1.
+``trailer_dm1_sources`` ([0xC8])     senders of the trailer brake system's DM1.
 """
 from __future__ import annotations
 
@@ -49,12 +65,20 @@ from sensor_msgs.msg import Imu, JointState
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.database import J1939Database, load_database
 from jackknife_ros.can.decoder import J1939Decoder
-from jackknife_ros.can.sensors import SENSOR_FRAMES, J1939SensorAssembler
+from jackknife_ros.can.health import INFORMATIONAL_REASONS
+from jackknife_ros.can.ids import unpack_id
+from jackknife_ros.can.sensors import DEFAULT_SOURCES, SENSOR_FRAMES, J1939SensorAssembler, bridge_sources
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
 
 NODE_NAME = 'j1939_bridge'
+#: Source-address parameter per frame the bridge reads.
+SOURCE_PARAMETERS = {'vdc2_sources': 'VDC2', 'hrw_sources': 'HRW', 'trailer_hrw_sources': 'HRW_Trailer',
+                     'ebc2_sources': 'EBC2', 'ccvs1_sources': 'CCVS1', 'ebc1_sources': 'EBC1',
+                     'dm1_sources': 'DM1', 'trailer_dm1_sources': 'DM1_Trailer'}
+#: How many of the most frequent unread identifiers the diagnostics name.
+UNKNOWN_REPORTED = 5
 
 
 class J1939BridgeNode(Node):
@@ -76,12 +100,19 @@ class J1939BridgeNode(Node):
         if not isinstance(port, int) or not 0 < port < 65536:
             raise NodeConfigError(f"parameter 'can_port' must be a UDP port number, got {port!r}")
 
+        sources = {frame: self._sources_parameter(name) for name, frame in SOURCE_PARAMETERS.items()}
+
         self.database: J1939Database = J1939Database(dbc) if dbc else load_database()
-        self.decoder = J1939Decoder(self.database)
-        self.assembler = J1939SensorAssembler(self.database, use_ebc2=use_ebc2, ccvs1_fallback=ccvs1)
+        try:
+            bound = bridge_sources(self.database, sources)
+            self.decoder = J1939Decoder(self.database, bound)
+        except ValueError as exc:
+            raise NodeConfigError(f'source addresses: {exc}') from None
+        self.assembler = J1939SensorAssembler(self.database, sources=bound, use_ebc2=use_ebc2,
+                                              ccvs1_fallback=ccvs1)
         self.decoder.health.expect(SENSOR_FRAMES, now=self._now())
         self.counts: Counter[str] = Counter()       # published messages, dropped frames, errors
-        self._reported_problems: Counter[str] = Counter()
+        self._reported_faults: Counter[str] = Counter()
 
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steer_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
@@ -96,6 +127,12 @@ class J1939BridgeNode(Node):
         self.diag_timer = self.create_timer(diag_period, self._guarded_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'reading J1939 from {self.interface} {self.channel_info}')
+
+    def _sources_parameter(self, name: str) -> tuple[int, ...]:
+        frame = SOURCE_PARAMETERS[name]
+        value = declare(self, name, list(DEFAULT_SOURCES[frame]),
+                        f'J1939 source addresses {frame} is read from, most preferred first (0-253)')
+        return tuple(value)
 
     # -- CAN notifier thread -------------------------------------------------------------------
     def _now(self) -> float:
@@ -145,19 +182,20 @@ class J1939BridgeNode(Node):
     def _bus_status(self, now: float) -> rm.DiagnosticStatus:
         h = self.decoder.health
         stale = h.stale(now)
-        problems = Counter(h.problems)
-        new = problems - self._reported_problems
-        self._reported_problems = problems
+        faults = Counter({r: n for r, n in h.problems.items() if r not in INFORMATIONAL_REASONS})
+        new = faults - self._reported_faults
+        self._reported_faults = faults
         ep = self.endpoint.stats
         values: dict[str, Any] = {
             'interface': self.interface, 'channel': self.channel_info,
             'frames_received': ep.received, 'frames_decoded': sum(h.decoded.values()),
+            'frames_not_read': h.unknown.total, 'not_read_most_frequent': self._not_read_top(),
             'stale_frames': ' '.join(stale), 'queue_overflow': ep.queue_overflow,
             'receive_errors': sum(ep.receive_errors.values()),
             'handler_errors': self.counts['handler_error']}
         for name, n in sorted(h.decoded.items()):
             values[f'decoded.{name}'] = n
-        for reason, n in sorted(problems.items()):
+        for reason, n in sorted(h.problems.items()):
             values[f'problems.{reason}'] = n
         for frame, c in sorted(h.problems_by_frame.items()):
             values[f'problems_by_frame.{frame}'] = ', '.join(f'{r}={k}' for r, k in sorted(c.items()))
@@ -165,6 +203,7 @@ class J1939BridgeNode(Node):
             values[f'timeouts.{name}'] = n
         for k in ('imu_published', 'steering_published', 'wheel_speeds_published'):
             values[k] = self.counts[k]
+        values['deferred_lower_preference'] = self.assembler.deferred
         # Every finding goes into the message; the level is the worst of them.
         level, parts = Level.OK, []
         if self.endpoint.closed:
@@ -188,11 +227,25 @@ class J1939BridgeNode(Node):
         return rm.diagnostic_status(f'{NODE_NAME}: CAN bus', level, text, values,
                                     hardware_id=self.channel_info)
 
+    def _not_read_top(self) -> str:
+        """The most frequent identifiers not read, each with its group and sender if the DBC knows
+        the PGN (a group from a sender not configured), e.g. ``0x18FEF100 CCVS1 from 0x00 = 512``."""
+        out = []
+        for key, n, over in self.decoder.health.unknown.top(UNKNOWN_REPORTED):
+            label = key
+            if len(key) == 10:   # a plain 29-bit identifier
+                ident = unpack_id(int(key, 16))
+                names = '/'.join(self.database.group_names(ident.pgn)) or f'PGN 0x{ident.pgn:04X}'
+                label = f'{key} {names} from 0x{ident.source:02X}'
+            out.append(f'{label} = {"≤" if over else ""}{n}')
+        return '; '.join(out)
+
     def _wheel_status(self, now: float) -> rm.DiagnosticStatus:
         a = self.assembler
         src = a.wheel_source
         values = {f'source.{hub}': s or 'none' for hub, s in zip(rm.HUB_NAMES, src)}
-        values.update({'ebc2_saturated': a.ebc2_saturated, 'ccvs1_speed_m_s': a.ccvs1_speed(now)})
+        values.update({'ebc2_saturated': a.ebc2_saturated, 'ebc2_out_of_range': a.ebc2_out_of_range,
+                       'ccvs1_speed_m_s': a.ccvs1_speed(now)})
         if not any(src):
             level, text = Level.ERROR, 'no wheel speed'
         elif 'CCVS1' in src:
