@@ -21,7 +21,7 @@ from rclpy.parameter import Parameter
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.encoder import J1939Encoder
 from jackknife_ros.can.groups import Ccvs1, Decoded, Ebc2, Hrw, Vdc2
-from jackknife_ros.can.ids import KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, pack_id
+from jackknife_ros.can.ids import KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, group_key, pack_id
 from jackknife_ros.can.sensors import EBC2_RELATIVE_LIMIT, J1939SensorAssembler
 from jackknife_ros.nodes.j1939_bridge import J1939BridgeNode, main
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
@@ -228,6 +228,33 @@ def test_bad_interface_and_unavailable_socketcan_exit_with_error(capsys):
     assert 'vcan_missing_42' in capsys.readouterr().err
 
 
+def test_bad_source_addresses_exit_with_one_clear_line(capsys):
+    assert main(['j1939_bridge', '--ros-args', '-p', 'vdc2_sources:=[62, 254]']) == 1
+    err = capsys.readouterr().err
+    assert 'VDC2' in err and '0-253' in err and 'Traceback' not in err
+    assert main(['j1939_bridge', '--ros-args', '-p', 'hrw_sources:=[200]']) == 1
+    assert 'both HRW and HRW_Trailer' in capsys.readouterr().err
+
+
+def test_a_group_is_read_from_the_configured_sender_at_any_priority(ros_context):
+    h = Harness(ros_context, vdc2_sources=[0x27], ccvs1_sources=[0x31])
+    try:
+        vdc2 = _vdc2(h, yaw=0.3)[0]
+        ccvs1 = h.enc.encode_ccvs1(17.0)[0]
+        moved = [can.Message(arbitration_id=(2 << 26) | group_key(vdc2.arbitration_id) | 0x27,
+                             data=vdc2.data, is_extended_id=True),
+                 can.Message(arbitration_id=(7 << 26) | group_key(ccvs1.arbitration_id) | 0x31,
+                             data=ccvs1.data, is_extended_id=True)]
+        h.send([vdc2] + moved)            # VDC2 from the cluster 0x3E is no longer read
+        h.wait(lambda: len(h.imu) >= 1 and len(h.wheels) >= 1, 5.0, 'topics')
+        h.spin(0.05)
+    finally:
+        h.close()
+    assert len(h.imu) == 1 and rm.parse_imu(h.imu[0]).yaw_rate == pytest.approx(0.3, abs=YAW_RES)
+    assert rm.parse_wheel_speeds(h.wheels[-1]).wheel_speed[0] == pytest.approx(17.0, abs=HRW_RES)
+    assert h.bridge.decoder.health.unknown.total == 1
+
+
 # --------------------------------------------------------------------------------------------------
 # the message-free assembler
 
@@ -302,9 +329,14 @@ def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
     hw = p.steering_ratio * p.tractor_wheelbase * r / u
     ys, yd = 0.5 * p.tires.track_steer, 0.5 * p.tires.track_dual
     try:
-        end = time.monotonic() + 3.0
+        # At least 3 s of traffic, longer if a loaded machine slows the observer's timer down.
+        start = time.monotonic()
         k = 0
-        while time.monotonic() < end:
+        def running() -> bool:
+            elapsed = time.monotonic() - start
+            return elapsed < 3.0 or (observer.steps <= 200 and elapsed < 30.0)
+
+        while running():
             bus.send(enc.encode_vdc2(hw, r, u * r, 0.0)[0])
             if k % 2 == 0:
                 bus.send(enc.encode_hrw(SA_TRACTOR_ABS, u - ys * r, u + ys * r, u - yd * r, u + yd * r)[0])
