@@ -59,6 +59,7 @@ EXPECTED_FRAMES = {
     'AppliedBrake_Axle3': (0xFF32, 3, 0x0B, 10), 'AppliedBrake_Axle4': (0xFF33, 3, 0xC8, 10),
     'AppliedBrake_Axle5': (0xFF34, 3, 0xC8, 10),
     'AbsStatus_Tractor': (0xFF40, 6, 0x0B, 20), 'AbsStatus_Trailer': (0xFF40, 6, 0xC8, 20),
+    'XBR': (0x0400, 3, 0xFD, 20), 'AxleGroupIntervention': (0xEF00, 3, 0xFD, 20),
 }
 
 # Half a least significant bit in SI, the round-trip tolerance.

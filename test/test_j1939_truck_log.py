@@ -101,7 +101,8 @@ _CYCLIC = [
     ('18FEF131', 0.1, _ccvs1(SPEED - 0.05)),                          # CCVS1, cab controller
     ('18FE4F0B', 0.1, bytes([0xFC, 0xFF, 0x00, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF])),   # VDC1
     ('18F00503', 0.1, bytes([0x87]) + _u16(1.0, 0.001) + bytes([0x87, 0x52, 0x52, 0xFF, 0xFF])),  # ETC2
-    ('18FEF200', 0.1, _u16(12.5, 0.05) + _u16(3.2, 1 / 512) + _u16(2.1, 1 / 512) + bytes([0x30, 0xFF])),  # LFE
+    ('18FEF200', 0.1, _u16(12.5, 0.05) + _u16(3.2, 1 / 512) + _u16(2.1, 1 / 512)
+     + bytes([0x30, 0xFF])),                                          # LFE
     ('18FE4121', 0.1, bytes([0x55, 0x05, 0xF0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF])),   # lighting, body
     ('18E0FF31', 0.1, bytes([0xFF, 0x80, 0xFF, 0x3F, 0xFF, 0xFF, 0xFF, 0xFF])),   # CM1, cab
     ('18FEEE00', 1.0, bytes([0x78, 0x6E]) + _u16(95, 0.03125, -273) + _u16(85, 0.03125, -273)

@@ -6,6 +6,8 @@
 * :mod:`~jackknife_ros.can.encoder` / :mod:`~jackknife_ros.can.decoder`: frames from and to
   domain values, with the XBR-style counter and checksum on control frames and DM1 over TP.BAM.
 * :mod:`~jackknife_ros.can.health`: per-consumer statistics and timeouts on caller time.
+* :mod:`~jackknife_ros.can.intervention` / :mod:`~jackknife_ros.can.intervention_receiver`: the
+  stability controller's XBR and axle-group frames, and the brake controller's strict view of them.
 * :mod:`~jackknife_ros.can.transport`: python-can transports.
 * :mod:`~jackknife_ros.can.sensors`: observer sensor samples assembled from decoded groups.
 """

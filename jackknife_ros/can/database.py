@@ -20,6 +20,7 @@ from jackknife_ros.can.groups import (
     APPLIED_FRAMES,
     DM1_FRAMES,
     HRW_FRAMES,
+    INTERVENTION_FRAMES,
     MODULATOR_COMMAND_FRAMES,
     SINGLE_FRAMES,
     WHEEL_SPEED_FRAMES,
@@ -109,13 +110,14 @@ class J1939Database:
             twin = self._by_key.setdefault(layout.frame_id & 0x03FFFFFF, layout)
             if twin is not layout:
                 raise ConfigError(src, m.name, f'same PGN, destination and source as {twin.name}')
-        needed = (list(WHEEL_SPEED_FRAMES) + list(APPLIED_FRAMES) + list(MODULATOR_COMMAND_FRAMES.values())
+        control = list(MODULATOR_COMMAND_FRAMES.values()) + ['BrakeDemand'] + list(INTERVENTION_FRAMES)
+        needed = (list(WHEEL_SPEED_FRAMES) + list(APPLIED_FRAMES) + control
                   + list(ABS_STATUS_FRAMES.values()) + list(HRW_FRAMES.values())
                   + list(DM1_FRAMES.values()) + list(SINGLE_FRAMES))
         for name in needed:
             if name not in self._layouts:
                 raise ConfigError(src, name, 'message missing from the DBC')
-        for name in list(MODULATOR_COMMAND_FRAMES.values()) + ['BrakeDemand']:
+        for name in control:
             lay = self._layouts[name]
             c, k = lay.by_name.get(lay.counter or ''), lay.by_name.get(lay.checksum or '')
             if c is None or k is None:

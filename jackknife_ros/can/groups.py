@@ -26,6 +26,10 @@ HRW_FRAMES = {SA_TRACTOR_ABS: 'HRW', SA_TRAILER_ABS: 'HRW_Trailer'}
 DM1_FRAMES = {SA_TRACTOR_ABS: 'DM1', SA_TRAILER_ABS: 'DM1_Trailer'}
 DM1_NAMES = frozenset(DM1_FRAMES.values())
 SINGLE_FRAMES = ('BrakeDemand', 'EBC1', 'EBC2', 'EBC3', 'VDC2', 'CCVS1')
+#: The stability controller's frames (:mod:`jackknife_ros.can.intervention`), with counter and checksum.
+XBR_FRAME = 'XBR'
+AXLE_GROUP_FRAME = 'AxleGroupIntervention'
+INTERVENTION_FRAMES = (XBR_FRAME, AXLE_GROUP_FRAME)
 EBC2_WHEELS = ('FrontLeft', 'FrontRight', 'Rear1Left', 'Rear1Right', 'Rear2Left', 'Rear2Right')
 EBC3_WHEELS = EBC2_WHEELS + ('Rear3Left', 'Rear3Right')
 DM1_LAMPS = ('ProtectLampStatus', 'AmberWarningLampStatus', 'RedStopLampStatus',

@@ -17,6 +17,10 @@ SA_TRACTOR_ABS = 0x0B   #: tractor brake system controller, 4s/4m ABS
 SA_TRAILER_ABS = 0xC8   #: trailer #1 brakes, 2s/2m ABS
 SA_VDC = 0x3E           #: vehicle dynamics sensor cluster
 SA_PLANT = 0xFC         #: simulated plant I/O ("reserved for experimental use")
+#: Stability controller (jackknife mitigation). J1939 has no preferred address for such a function
+#: and reserves 253 for OEM use: the project is this function's OEM, and like the plant's 0xFC the
+#: address impersonates no real ECU.
+SA_STABILITY = 0xFD
 ADDRESS_GLOBAL = 0xFF
 ADDRESS_NULL = 0xFE     #: "cannot claim an address"; never a sender of parameter groups
 ADDRESS_MAX = 0xFD      #: highest address a sender of parameter groups can have
