@@ -1,5 +1,5 @@
 """mcap_recorder and bag_player in a launch-free graph: record from live publishers, read the bag
-with three readers, play it back into the graph (same bytes, recorded QoS, /clock, rate, offset,
+with three readers (ours, mcap with mcap_ros2's decoder, rosbags), play it back into the graph (same bytes, recorded QoS, /clock, rate, offset,
 topic filter, loop), damaged bags, and the recorder as a process stopped by SIGINT/SIGTERM."""
 from __future__ import annotations
 
@@ -137,10 +137,13 @@ def test_recorder_writes_every_message_with_type_qos_and_hash(recorded):
 
 def test_recorded_bag_is_read_by_mcap_ros2_and_rosbags(recorded):
     path, sent = recorded
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
     got = {}
-    for m in read_ros2_messages(str(path)):
-        got.setdefault(m.channel.topic, []).append(m.ros_msg)
+    with open(path, 'rb') as f:
+        for _, channel, _, ros_msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got.setdefault(channel.topic, []).append(ros_msg)
     for topic, msgs in sent.items():
         assert [plain_like(w, g) for w, g in zip(msgs, got[topic])] == [plain(w) for w in msgs]
     from rosbags.highlevel import AnyReader

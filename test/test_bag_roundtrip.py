@@ -1,5 +1,5 @@
 """Round trip of real ROS 2 messages (serialized by rclpy) through BagWriter, read back by three
-independent readers: jackknife_ros.bag.BagReader, mcap_ros2 and rosbags. Every field of every
+independent readers: jackknife_ros.bag.BagReader, mcap with mcap_ros2's decoder, and rosbags. Every field of every
 message must come back as it was, with its topic, type and times."""
 from __future__ import annotations
 
@@ -54,17 +54,19 @@ def test_own_reader_topics_match_what_was_declared(bag, stream):
                                                                      depth=10)])
 
 
-def test_mcap_ros2_reader_decodes_every_field_and_time(bag, stream):
-    from mcap_ros2.reader import read_ros2_messages
-    got = list(read_ros2_messages(str(bag)))
+def test_mcap_ros2_decoder_decodes_every_field_and_time(bag, stream):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(bag, 'rb') as f:
+        got = list(make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
     assert len(got) == len(stream)
-    # mcap_ros2 reads in log-time order too; ties keep file order.
-    for m, w in zip(got, stream):
-        assert m.channel.topic == w.topic
-        assert m.schema.name == w.msg_type
-        assert m.log_time_ns == w.log_time_ns
-        assert m.publish_time_ns == w.publish_time_ns
-        assert plain_like(w.msg, m.ros_msg) == plain(w.msg), w.topic
+    # mcap reads in log-time order too; ties keep file order.
+    for (schema, channel, message, ros_msg), w in zip(got, stream):
+        assert channel.topic == w.topic
+        assert schema.name == w.msg_type
+        assert message.log_time == w.log_time_ns
+        assert message.publish_time == w.publish_time_ns
+        assert plain_like(w.msg, ros_msg) == plain(w.msg), w.topic
 
 
 def test_mcap_library_validates_crcs_and_sees_rosbag2_channel_metadata(bag, stream):

@@ -14,8 +14,9 @@ from jackknife_ros.bag.replay import (
     LAYOUT,
     ReplayError,
     TruthTrack,
-    _encoder,
     frames_equal,
+    imu_cdr,
+    joint_state_cdr,
     read_sensor_bag,
     replay_observer,
     write_sensor_bag,
@@ -112,11 +113,14 @@ def test_round_trip_log_time_keeps_nan_inf_and_stale_stamps(faulty_frames, tmp_p
 
 
 def test_encoder_output_is_what_mcap_ros2_and_rosbags_decode(bag, clean_frames):
-    from mcap_ros2.reader import read_ros2_messages
-    imu = [m for m in read_ros2_messages(str(bag), topics=[LAYOUT.imu_topic])]
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    with open(bag, 'rb') as fh:
+        imu = [m.decoded_message for m in make_reader(
+            fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(LAYOUT.imu_topic)]
     assert len(imu) == len(clean_frames)
     f = clean_frames[321]
-    m = imu[321].ros_msg
+    m = imu[321]
     assert (m.angular_velocity.z, m.linear_acceleration.y, m.linear_acceleration.x) == \
         (f.yaw_rate, f.lateral_accel, f.longitudinal_accel)
     assert m.orientation_covariance[0] == -1.0     # orientation marked unknown (REP 145)
@@ -157,22 +161,19 @@ def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clea
     """Order on the wire must not matter for header time: ties put steering/wheels first."""
     frames = clean_frames[:50]
     p = tmp_path / 'imu_first.mcap'
-    imu_enc, js_enc = _encoder(LAYOUT.imu_type), _encoder(LAYOUT.joint_state_type)
     with BagWriter(p) as w:
         w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
         w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
         w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
         for f in frames:
             ns = int(round(f.t * 1e9))
-            hdr = {'stamp': {'sec': ns // 10**9, 'nanosec': ns % 10**9}, 'frame_id': ''}
-            w.write(LAYOUT.imu_topic, imu_enc({
-                'header': hdr, 'angular_velocity': {'z': f.yaw_rate},
-                'linear_acceleration': {'x': f.longitudinal_accel, 'y': f.lateral_accel}}), ns)
-            w.write(LAYOUT.steering_topic, js_enc({'header': hdr, 'name': ['handwheel'],
-                                                   'position': [f.handwheel_angle]}), ns + 1000)
-            w.write(LAYOUT.wheel_speeds_topic, js_enc({
-                'header': hdr, 'name': list(HUB_NAMES),
-                'velocity': [float(v) for v in f.wheel_speed]}), ns + 2000)
+            w.write(LAYOUT.imu_topic, imu_cdr(ns, {
+                'angular_velocity.z': f.yaw_rate, 'linear_acceleration.x': f.longitudinal_accel,
+                'linear_acceleration.y': f.lateral_accel}), ns)
+            w.write(LAYOUT.steering_topic, joint_state_cdr(ns, ['handwheel'], [f.handwheel_angle]),
+                    ns + 1000)
+            w.write(LAYOUT.wheel_speeds_topic, joint_state_cdr(ns, HUB_NAMES, (),
+                                                               f.wheel_speed), ns + 2000)
     got = read_sensor_bag(p).frames
     assert [g.handwheel_angle for g in got] == [f.handwheel_angle for f in frames]
     np.testing.assert_array_equal(got[7].wheel_speed, frames[7].wheel_speed)
@@ -188,20 +189,18 @@ def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clea
 
 def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
     p = tmp_path / name
-    imu_enc, js_enc = _encoder(LAYOUT.imu_type), _encoder(LAYOUT.joint_state_type)
     with BagWriter(p) as w:
         w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
         w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
         w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
         for k in range(n):
             ns = 10**9 + k * 10**7
-            hdr = {'stamp': {'sec': ns // 10**9, 'nanosec': ns % 10**9}, 'frame_id': ''}
             if steering is not None:
-                w.write(LAYOUT.steering_topic, js_enc({'header': hdr, **steering}), ns)
+                w.write(LAYOUT.steering_topic, joint_state_cdr(ns, **steering), ns)
             if wheels is not None:
-                w.write(LAYOUT.wheel_speeds_topic, js_enc({'header': hdr, **wheels}), ns)
-            w.write(LAYOUT.imu_topic, imu_raw if (imu_raw is not None and k == 2) else imu_enc(
-                {'header': hdr, 'angular_velocity': {'z': 0.1}}), ns)
+                w.write(LAYOUT.wheel_speeds_topic, joint_state_cdr(ns, **wheels), ns)
+            w.write(LAYOUT.imu_topic, imu_raw if (imu_raw is not None and k == 2) else imu_cdr(
+                ns, {'angular_velocity.z': 0.1}), ns)
     return p
 
 
@@ -225,7 +224,6 @@ def test_malformed_messages_are_counted_and_do_not_replace_the_newest_sample(tmp
 def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frames, tmp_path):
     frames = clean_frames[:6]
     p = write_sensor_bag(tmp_path / 'ok.mcap', frames)
-    js_enc = _encoder(LAYOUT.joint_state_type)
     with BagReader(p) as r:
         msgs = list(r.messages())
     q = tmp_path / 'one_bad.mcap'
@@ -236,7 +234,7 @@ def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frame
         for m in msgs:
             data = m.data
             if m.topic == LAYOUT.wheel_speeds_topic and m.log_time_ns == msgs[-1].log_time_ns:
-                data = js_enc({'name': ['L1', 'L1'], 'velocity': [1.0, 2.0]})   # duplicate
+                data = joint_state_cdr(0, ['L1', 'L1'], velocity=[1.0, 2.0])   # duplicate
             w.write(m.topic, data, m.log_time_ns)
     sb = read_sensor_bag(q)
     assert sum(sb.problems.values()) == 1
@@ -249,8 +247,8 @@ def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frame
 
 def test_joint_state_layout_rules_match_ros_messages(tmp_path):
     # Without names the arrays do not match ``name``: rejected, as the live node rejects them.
-    p = _bag_with(tmp_path, 'noname.mcap', steering={'position': [0.25]},
-                  wheels={'velocity': [float(i) for i in range(10)]})
+    p = _bag_with(tmp_path, 'noname.mcap', steering={'name': [], 'position': [0.25]},
+                  wheels={'name': [], 'velocity': [float(i) for i in range(10)]})
     sb = read_sensor_bag(p)
     assert sum(sb.problems.values()) == 10
     assert math.isnan(sb.frames[-1].handwheel_angle)
@@ -267,13 +265,9 @@ def test_joint_state_layout_rules_match_ros_messages(tmp_path):
     assert sum(v for k, v in sb3.problems.items() if 'unknown hub names' in k) == 5
 
 
-def test_layout_agrees_with_ros_messages():
-    """The pure-Python layout table and the ROS-side conversions describe the same messages."""
+def test_layout_reads_what_ros_messages_writes():
+    """The pure-Python field table reads the messages the ROS-side conversions build."""
     rm = pytest.importorskip('jackknife_ros.ros_messages')
-    assert (LAYOUT.imu_topic, LAYOUT.steering_topic, LAYOUT.wheel_speeds_topic) == \
-        (rm.IMU_TOPIC, rm.STEERING_TOPIC, rm.WHEEL_SPEEDS_TOPIC)
-    assert LAYOUT.steering_joint == rm.HANDWHEEL_JOINT
-    assert LAYOUT.hitch_joint == rm.HITCH_JOINTS[0]
     from rclpy.serialization import serialize_message
 
     from jackknife_ros.bag import decode
@@ -292,7 +286,7 @@ def test_layout_agrees_with_ros_messages():
 
 
 def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_path):
-    """write_sensor_bag (mcap_ros2 encoder, no rclpy) makes the CDR that rclpy makes of
+    """write_sensor_bag (rosbags' serializer, no rclpy) makes the CDR that rclpy makes of
     ros_messages.frame_messages, so a synthetic bag looks like a recorded one. (Byte for byte except
     alignment padding, whose content Fast CDR leaves unspecified.)"""
     rm = pytest.importorskip('jackknife_ros.ros_messages')

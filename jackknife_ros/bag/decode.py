@@ -1,12 +1,16 @@
-"""Decode CDR message bytes into Python objects without rclpy (mcap_ros2's dynamic decoder).
+"""Decode CDR message bytes into Python objects without rclpy (``mcap_ros2.decoder``).
 
 The objects have the message's field names as attributes (``msg.header.stamp.sec``); arrays come
 back as lists (``uint8[]`` as ``bytes``). Decoders are built from a ``ros2msg`` schema text, the
-bag's own (:meth:`BagReader.decode`) or the installed ``.msg`` files (:func:`decode`).
+bag's own (:meth:`BagReader.decode`) or the installed ``.msg`` files (:func:`decode`), once per
+definition: a definition that does not parse (a damaged bag) is one :class:`DecodeError`, raised
+for every message of its type without parsing it again.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 from typing import Any, Callable
 
 from jackknife_ros.bag.definitions import ENCODING_MSG, full_text
@@ -14,16 +18,27 @@ from jackknife_ros.bag.errors import DecodeError
 
 
 @functools.lru_cache(maxsize=256)
-def _decoder(msg_type: str, schema_text: str) -> Callable[[bytes], Any]:
+def _decoder(msg_type: str, schema_text: str) -> Callable[[bytes], Any] | DecodeError:
     from mcap.records import Schema
     from mcap_ros2.decoder import DecoderFactory
     schema = Schema(id=1, name=msg_type, encoding=ENCODING_MSG, data=schema_text.encode())
-    try:
-        decoder = DecoderFactory().decoder_for('cdr', schema)
-    except Exception as exc:  # noqa: BLE001 - the parser raises several unrelated types
-        raise DecodeError(f'cannot parse the message definition of {msg_type}: {exc}') from None
-    if decoder is None:
-        raise DecodeError(f'no CDR decoder for {msg_type}')
+    # The parser mcap_ros2 vendors prints every bad line to stderr before raising; the error
+    # raised says the same, once.
+    with contextlib.redirect_stderr(io.StringIO()):
+        try:
+            decoder = DecoderFactory().decoder_for('cdr', schema)
+        except Exception as exc:  # noqa: BLE001 - the parser raises several unrelated types
+            return DecodeError(f'the message definition of {msg_type} does not parse '
+                               f'(damaged?): {exc}')
+    return decoder if decoder is not None else DecodeError(f'no CDR decoder for {msg_type}')
+
+
+def decoder_for(msg_type: str, schema_text: str) -> Callable[[bytes], Any]:
+    """The decoder of ``msg_type`` from its ``ros2msg`` text; :class:`DecodeError` if the text
+    does not parse."""
+    decoder = _decoder(msg_type, schema_text)
+    if isinstance(decoder, DecodeError):
+        raise decoder
     return decoder
 
 
@@ -33,14 +48,15 @@ def decode(msg_type: str, data: bytes, *, schema_text: str | None = None,
 
     ``schema_text`` is the rosbag2 ``ros2msg`` definition (as stored in a bag); by default it is
     built from the installed ``.msg`` files. Raises :class:`DecodeError` when the bytes do not
-    decode (truncated, wrong type) and for IDL-only definitions, which mcap_ros2 cannot parse.
+    decode (truncated, wrong type), when the definition does not parse, and for IDL-only
+    definitions, which mcap_ros2 cannot parse.
     """
     if schema_text is None:
         schema_encoding, schema_text = full_text(msg_type)
     if schema_encoding != ENCODING_MSG:
         raise DecodeError(f'{msg_type}: schema encoding {schema_encoding!r} cannot be decoded '
                           f'(only {ENCODING_MSG!r})')
-    decoder = _decoder(msg_type, schema_text)
+    decoder = decoder_for(msg_type, schema_text)
     try:
         return decoder(bytes(data))
     except Exception as exc:  # noqa: BLE001 - struct.error, IndexError, UnicodeDecodeError, …

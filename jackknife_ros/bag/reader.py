@@ -1,12 +1,15 @@
-"""MCAP bag reader for rosbag2 files, tolerant of truncated and damaged files.
+"""MCAP bag reader for rosbag2 files, on top of ``mcap.reader``, tolerant of damaged files.
 
-A complete file is read through its summary (chunk indexes, statistics): opening costs one read of
-the summary, and iterating decompresses only the chunks that overlap the requested time range and
-topics. A file without a usable summary (recorder killed, copy cut short, summary damaged) is
-scanned record by record instead: every chunk is checked (decompression, CRC when the writer stored
-one, every record inside within bounds) and kept or skipped as a whole, damaged bytes are skipped by
-searching forward for the next valid chunk, and a chunk cut by the end of the file yields the
-complete messages it still holds. :attr:`BagReader.recovery` says what was found and what was lost.
+A file whose footer and summary are intact (CRC-checked) is read through the summary that
+``mcap.reader`` parses: opening reads the summary only, and iterating decompresses just the chunks
+that overlap the requested time range and topics. Each chunk is checked (decompression, CRC) as it
+is read; a damaged one is skipped, and its time span and message count (from the indexes) go into
+:attr:`BagReader.recovery`. :meth:`BagReader.verify` checks every chunk up front, so that a file is
+called complete only when all of it reads back.
+
+A file without a usable summary (recorder killed, copy cut short, bytes damaged or appended) is
+scanned by :mod:`jackknife_ros.bag.salvage`: every intact chunk is kept, damaged bytes are skipped
+up to the next intact chunk, and a chunk cut by the end of the file gives up its complete messages.
 A file with nothing recoverable raises :class:`~jackknife_ros.bag.errors.BagUnreadableError`.
 
 Messages come in log-time order (ties in file order), as
@@ -15,18 +18,28 @@ Messages come in log-time order (ties in file order), as
 from __future__ import annotations
 
 import heapq
+import io
 import mmap
 import os
+import struct
 import warnings
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, NamedTuple
 
-from jackknife_ros.bag import mcap_format as fmt
+from mcap.data_stream import ReadDataStream
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, MessageIndex, Schema
+from mcap.writer import MCAP0_MAGIC
+
+from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
-from jackknife_ros.bag.mcap_format import Malformed
+from jackknife_ros.bag.salvage import Damaged, Segment
 
 _NO_END = 2**64
+_FOOTER = struct.Struct('<BQQQI')     # opcode, length, summary start, summary offset start, crc
+_FOOTER_AT = len(MCAP0_MAGIC) + _FOOTER.size
 
 
 class BagMessage(NamedTuple):
@@ -56,42 +69,62 @@ class TopicInfo:
 class RecoveryReport:
     """How much of the file could be read.
 
-    ``complete`` is true when the file had a valid summary and no damaged data was met. For a file
-    read through its summary, chunks are checked as they are read: a damaged one found while
-    iterating is skipped and added here (and ``complete`` becomes false).
+    ``complete``: the file had a valid summary and no damaged data was met. Through a summary,
+    chunks are checked as they are read (all of them by :meth:`BagReader.verify`, then
+    ``verified``); a damaged one is skipped and added here, and ``complete`` becomes false.
+    ``lost_ranges``: log-time intervals ``(after_ns, before_ns)`` in which messages may be missing
+    (``None``: open end, e.g. the unknown rest of a cut recording).
     """
 
     complete: bool = True
     summary_found: bool = False
+    verified: bool = False           # every chunk was decompressed and CRC-checked
     truncated: bool = False          # the file ends inside a record
     messages_recovered: int = 0      # messages that can be read
     chunks_read: int = 0             # intact chunks (scan), or chunks in the index (summary)
     chunks_skipped: int = 0          # damaged chunks left out
     bytes_skipped: int = 0           # bytes of the file not read as intact records
     messages_lost: int | None = 0    # known lost messages (None: some loss of unknown size)
+    lost_ranges: list[tuple[int | None, int | None]] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
 
+    @property
+    def partial(self) -> bool:
+        """Data may be missing: the file is damaged, cut or was never closed."""
+        return not self.complete
+
+    @property
+    def status(self) -> str:
+        """``complete`` (intact and verified), ``unverified`` (intact summary, chunks not all
+        checked) or ``partial`` (damaged, cut or never closed: data may be missing)."""
+        if not self.complete:
+            return 'partial'
+        return 'complete' if self.verified else 'unverified'
+
+    def lost_ranges_s(self, origin_ns: int | None) -> list[list[float | None]]:
+        """:attr:`lost_ranges` as ``[after_s, before_s]``, seconds after ``origin_ns`` (the bag's
+        first log time); ``None`` for an open end."""
+        def sec(ns: int | None) -> float | None:
+            return None if ns is None or origin_ns is None else (ns - origin_ns) / 1e9
+        return [[sec(a), sec(b)] for a, b in self.lost_ranges]
+
+    def as_dict(self, origin_ns: int | None = None) -> dict[str, Any]:
+        """The report as a JSON-able mapping (lost ranges in s after ``origin_ns``)."""
+        return {'status': self.status, 'complete': self.complete,
+                'summary_found': self.summary_found, 'verified': self.verified,
+                'truncated': self.truncated, 'messages_recovered': self.messages_recovered,
+                'messages_lost': self.messages_lost, 'chunks_read': self.chunks_read,
+                'chunks_skipped': self.chunks_skipped, 'bytes_skipped': self.bytes_skipped,
+                'lost_time_ranges_s': self.lost_ranges_s(origin_ns),
+                'problems': list(self.problems)}
+
     def __str__(self) -> str:
-        state = 'complete' if self.complete else 'INCOMPLETE'
         lost = '?' if self.messages_lost is None else self.messages_lost
-        text = (f'{state}: {self.messages_recovered} messages readable, {lost} known lost, '
+        text = (f'{self.status}: {self.messages_recovered} messages readable, {lost} known lost, '
                 f'{self.chunks_skipped} chunks and {self.bytes_skipped} bytes skipped'
                 f'{", file truncated" if self.truncated else ""}'
                 f'{"" if self.summary_found else ", no summary (scanned)"}')
         return text + ''.join(f'\n  - {p}' for p in self.problems)
-
-
-@dataclass
-class _Segment:
-    """A run of messages to read: a chunk record, a cut final chunk, or loose message records."""
-
-    kind: str          # 'chunk' | 'partial' | 'loose'
-    offset: int        # file offset of the first record
-    end: int           # file offset just past the last record (partial: end of file)
-    start_ns: int
-    end_ns: int
-    channels: frozenset[int] | None = None   # channel ids inside, None if unknown
-    count: int | None = None
 
 
 class BagReader:
@@ -116,11 +149,11 @@ class BagReader:
         self._buf: Any = None
         try:
             self._size = os.fstat(self._file.fileno()).st_size
-            if self._size < len(fmt.MAGIC):
+            if self._size < len(MCAP0_MAGIC):
                 raise BagUnreadableError(f'{self.path}: {self._size} bytes, not an MCAP file'
                                          f'{" (empty)" if self._size == 0 else ""}')
             self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
-            if self._buf[:len(fmt.MAGIC)] != fmt.MAGIC:
+            if self._buf[:len(MCAP0_MAGIC)] != MCAP0_MAGIC:
                 raise BagUnreadableError(f'{self.path}: does not start with the MCAP magic')
             self._open()
         except BaseException:
@@ -160,6 +193,18 @@ class BagReader:
     def __iter__(self) -> Iterator[BagMessage]:
         return self.messages()
 
+    def verify(self) -> RecoveryReport:
+        """Decompress and CRC-check every chunk not checked yet; damaged ones are skipped from
+        then on and reported. Returns :attr:`recovery` (``verified`` set)."""
+        for seg in self._segments:
+            if not seg.verified and seg.offset not in self._bad:
+                try:
+                    self._records(seg)
+                except Damaged as exc:
+                    self._mark_bad(seg, str(exc))
+        self.recovery.verified = True
+        return self.recovery
+
     def decode(self, message: BagMessage) -> Any:
         """Decode a message's CDR bytes with the schema stored in this bag (attribute access)."""
         from jackknife_ros.bag.decode import decode
@@ -184,323 +229,135 @@ class BagReader:
     # ------------------------------------------------------------------------------- opening --
 
     def _open(self) -> None:
-        self.profile = ''
-        self.library = ''
+        self.profile = self.library = ''
         self.metadata: dict[str, dict[str, str]] = {}
         self.recovery = RecoveryReport()
-        self._schemas: dict[int, fmt.Schema] = {}
-        self._channels: dict[int, fmt.Channel] = {}
-        self._segments: list[_Segment] = []
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._segments: list[Segment] = []
         self._bad: set[int] = set()
         self._counts: dict[int, int] = {}
         self._index_offsets: dict[int, dict[int, int]] = {}
-        self._data_start = len(fmt.MAGIC)
+        self._stats_times: tuple[int, int] | None = None
+        lib = SeekingReader(self._file)
         try:
-            op, b0, b1 = fmt.record_at(self._buf, self._data_start, self._size)
-            if op != fmt.OP_HEADER:
-                raise Malformed(f'first record has opcode 0x{op:02x}, not a header')
-            self.profile, self.library = fmt.parse_header(self._buf, b0, b1)
-            self._data_start = b1
-        except Malformed as exc:
-            self.recovery.problems.append(f'header unreadable ({exc})')
-        summary_problem = self._read_summary()
-        if summary_problem is None:
+            header = lib.get_header()
+            self.profile, self.library = header.profile, header.library
+        except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
+            self.recovery.problems.append(f'header unreadable ({type(exc).__name__}: {exc})')
+        summary_start, problem = self._read_summary(lib)
+        if problem is None:
             self.recovery.summary_found = True
+            if not self._segments and self.recovery.messages_recovered:
+                self._adopt_scan(salvage.scan(self._buf, len(MCAP0_MAGIC), summary_start))
+                self._count_recovered()
         else:
             self.recovery.complete = False
-            self.recovery.problems.insert(0, summary_problem)
-            self._scan()
+            self.recovery.problems.insert(0, problem)
+            self._adopt_scan(salvage.scan(self._buf, len(MCAP0_MAGIC), self._size))
+            self._channels_from_damaged_summary(summary_start)
+            self._count_recovered()
             if not self._channels and not self._segments:
                 raise BagUnreadableError(f'{self.path}: nothing recoverable: {self.recovery}')
         self._make_topics()
 
-    def _read_summary(self) -> str | None:
-        """Load the summary; a description of what is wrong with it, or None when usable."""
+    def _read_summary(self, lib: SeekingReader) -> tuple[int, str | None]:
+        """Load the summary through the library after checking the footer and the summary CRC;
+        ``(summary start or 0, what is wrong with it or None)``."""
         buf, size = self._buf, self._size
-        footer_pos = size - len(fmt.MAGIC) - fmt.FOOTER_LEN
-        if footer_pos < self._data_start or buf[size - len(fmt.MAGIC):] != fmt.MAGIC:
-            return 'no footer (file not closed, or cut short)'
+        at = size - _FOOTER_AT
+        if at < len(MCAP0_MAGIC) or buf[size - len(MCAP0_MAGIC):] != MCAP0_MAGIC:
+            return 0, 'no footer at the end of the file (not closed, cut short, or bytes appended)'
+        op, length, start, _, crc = _FOOTER.unpack_from(buf, at)
+        if op != 0x02 or length != 20:
+            return 0, 'no footer record before the end magic'
+        if start == 0:
+            return 0, 'the file has no summary section'
+        if not len(MCAP0_MAGIC) < start <= at:
+            return 0, f'footer points to a summary at {start}, outside the file'
+        if crc and zlib.crc32(buf[start:at + _FOOTER.size - 4]) != crc:
+            return start, 'summary CRC mismatch (summary damaged)'
         try:
-            op, b0, b1 = fmt.record_at(buf, footer_pos, size - len(fmt.MAGIC))
-            if op != fmt.OP_FOOTER:
-                raise Malformed('no footer record before the end magic')
-            summary_start, _, crc = fmt.parse_footer(buf, b0, b1)
-            if summary_start == 0:
-                return 'the file has no summary section'
-            if not self._data_start <= summary_start <= footer_pos:
-                raise Malformed(f'summary start {summary_start} outside the file')
-            if crc:
-                import zlib
-                if zlib.crc32(buf[summary_start:footer_pos + 9 + 16]) != crc:
-                    raise Malformed('summary CRC mismatch')
-            schemas: dict[int, fmt.Schema] = {}
-            channels: dict[int, fmt.Channel] = {}
-            stats = None
-            segments: list[_Segment] = []
-            meta_index: list[tuple[int, int, str]] = []
-            pos = summary_start
-            while pos < footer_pos:
-                op, b0, b1 = fmt.record_at(buf, pos, footer_pos)
-                if op == fmt.OP_SCHEMA:
-                    s = fmt.parse_schema(buf, b0, b1)
-                    schemas[s.id] = s
-                elif op == fmt.OP_CHANNEL:
-                    c = fmt.parse_channel(buf, b0, b1)
-                    channels[c.id] = c
-                elif op == fmt.OP_STATISTICS:
-                    stats = fmt.parse_statistics(buf, b0, b1)
-                elif op == fmt.OP_CHUNK_INDEX:
-                    ci = fmt.parse_chunk_index(buf, b0, b1)
-                    if not (self._data_start <= ci.chunk_offset
-                            and ci.chunk_offset + ci.chunk_length <= summary_start):
-                        raise Malformed(f'chunk index points outside the data section '
-                                        f'({ci.chunk_offset}+{ci.chunk_length})')
-                    segments.append(_Segment('chunk', ci.chunk_offset,
-                                             ci.chunk_offset + ci.chunk_length, ci.start, ci.end,
-                                             frozenset(ci.index_offsets) or None))
-                    self._index_offsets[ci.chunk_offset] = ci.index_offsets
-                elif op == fmt.OP_METADATA_INDEX:
-                    meta_index.append(fmt.parse_metadata_index(buf, b0, b1))
-                pos = b1
-            if stats is None:
-                return 'summary has no statistics record'
-            if stats.message_count and not segments:
-                return 'summary has no chunk index (unchunked file)'
-        except Malformed as exc:
-            return f'summary unreadable ({exc})'
-        self._schemas, self._channels, self._segments = schemas, channels, segments
-        self._counts = dict(stats.channel_counts)
+            summary = lib.get_summary()
+        except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
+            return start, f'summary unreadable ({type(exc).__name__}: {exc})'
+        stats = summary.statistics if summary is not None else None
+        if stats is None:
+            return start, 'summary has no statistics record'
+        for ci in summary.chunk_indexes:
+            if not len(MCAP0_MAGIC) < ci.chunk_start_offset <= \
+                    ci.chunk_start_offset + ci.chunk_length <= start:
+                return start, f'chunk index points outside the data section ({ci.chunk_start_offset})'
+        self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
+        self._segments = [Segment('chunk', ci.chunk_start_offset,
+                                  ci.chunk_start_offset + ci.chunk_length, ci.message_start_time,
+                                  ci.message_end_time, frozenset(ci.message_index_offsets) or None)
+                          for ci in summary.chunk_indexes]
+        self._index_offsets = {ci.chunk_start_offset: ci.message_index_offsets
+                               for ci in summary.chunk_indexes}
+        self._counts = dict(stats.channel_message_counts)
         self.recovery.messages_recovered = stats.message_count
-        self.recovery.chunks_read = len(segments)
-        self._stats_times = (stats.start, stats.end) if stats.message_count else None
-        for offset, length, name in meta_index:
-            try:
-                op, b0, b1 = fmt.record_at(buf, offset, min(offset + length, size))
-                if op != fmt.OP_METADATA:
-                    raise Malformed(f'opcode 0x{op:02x}')
-                key, values = fmt.parse_metadata(buf, b0, b1)
-                self.metadata[key] = values
-            except Malformed as exc:
-                self.recovery.problems.append(f'metadata record {name!r} at {offset} '
-                                              f'unreadable ({exc})')
-        return None
-
-    def _scan(self) -> None:
-        """Read the data section record by record, keeping every intact message."""
-        buf, size, rep = self._buf, self._size, self.recovery
-        self._stats_times = None
-        loose: _Segment | None = None
-        pos = self._data_start
-        if rep.problems and rep.problems[-1].startswith('header unreadable'):
-            pos = self._resync(pos)
-        while pos < size:
-            try:
-                op, b0, b1 = fmt.record_at(buf, pos, size)
-            except Malformed as exc:
-                if not self._salvage_tail(pos):
-                    pos = self._skip_damage(pos, str(exc))
-                    continue
-                break
-            if op == fmt.OP_MESSAGE and b1 - b0 >= fmt.MESSAGE_FIXED.size:
-                cid, _, log, _ = fmt.MESSAGE_FIXED.unpack_from(buf, b0)
-                if self._attribute({cid: 1}, f'message at {pos}'):
-                    if loose is None:
-                        loose = _Segment('loose', pos, b1, log, log, set(), 0)
-                        self._segments.append(loose)
-                    loose.end, loose.count = b1, (loose.count or 0) + 1
-                    loose.start_ns, loose.end_ns = min(loose.start_ns, log), max(loose.end_ns, log)
-                    loose.channels.add(cid)  # type: ignore[union-attr]
-                pos = b1
-                continue
-            loose = None
-            if op in (fmt.OP_DATA_END, fmt.OP_FOOTER):
-                break
-            try:
-                if op == fmt.OP_CHUNK:
-                    self._scan_chunk(pos, b0, b1)
-                elif op == fmt.OP_SCHEMA:
-                    self._add_schema(fmt.parse_schema(buf, b0, b1))
-                elif op == fmt.OP_CHANNEL:
-                    self._add_channel(fmt.parse_channel(buf, b0, b1))
-                elif op == fmt.OP_METADATA:
-                    key, values = fmt.parse_metadata(buf, b0, b1)
-                    self.metadata[key] = values
-                elif op == fmt.OP_MESSAGE or (op not in fmt.KNOWN_OPCODES and op < 0x80):
-                    raise Malformed(f'opcode 0x{op:02x} record of {b1 - b0} bytes')
-            except Malformed as exc:
-                if op == fmt.OP_CHUNK and self._next_record_plausible(b1):
-                    # Intact framing, damaged content: lose this chunk only.
-                    rep.chunks_skipped += 1
-                    rep.bytes_skipped += b1 - pos
-                    rep.messages_lost = None
-                    rep.problems.append(f'chunk at {pos}: {exc}; skipped')
-                    pos = b1
-                else:
-                    pos = self._skip_damage(pos, str(exc))
-                continue
-            pos = b1
-        for seg in self._segments:
-            seg.channels = frozenset(seg.channels or ())
-        rep.messages_recovered = sum(s.count or 0 for s in self._segments)
-        rep.chunks_read = sum(1 for s in self._segments if s.kind == 'chunk')
-
-    def _attribute(self, counts: dict[int, int], where: str) -> bool:
-        """Add per-channel message counts; messages on unknown channels count as lost.
-        True if any message was attributed."""
-        rep = self.recovery
-        any_known = False
-        for cid, n in counts.items():
-            if cid in self._channels:
-                self._counts[cid] = self._counts.get(cid, 0) + n
-                any_known = True
-            else:
-                if rep.messages_lost is not None:
-                    rep.messages_lost += n
-                rep.problems.append(f'{where}: {n} messages on channel {cid}, whose channel '
-                                    f'record is missing; left out')
-        return any_known
-
-    def _scan_chunk(self, pos: int, b0: int, b1: int) -> None:
-        chunk = fmt.parse_chunk(self._buf, b0, b1)
-        self._add_chunk_segment('chunk', pos, b1, fmt.decompress(chunk, self._buf), partial=False)
-
-    def _add_chunk_segment(self, kind: str, pos: int, end: int, data: bytes,
-                           partial: bool) -> int:
-        """Register a chunk's schemas/channels and add its messages as a segment; returns the
-        number of messages attributed."""
-        counts: dict[int, int] = {}
-        t0, t1 = _NO_END, 0
-        for cid, log in self._chunk_messages(data, partial):
-            if cid in self._channels:
-                t0, t1 = min(t0, log), max(t1, log)
-            counts[cid] = counts.get(cid, 0) + 1
-        if not self._attribute(counts, f'chunk at {pos}'):
-            return 0
-        n = sum(v for k, v in counts.items() if k in self._channels)
-        self._segments.append(_Segment(kind, pos, end, t0, t1,
-                                       {k for k in counts if k in self._channels}, n))
-        return n
-
-    def _chunk_messages(self, data: bytes, partial: bool) -> list[tuple[int, int]]:
-        """(channel id, log time) of each message in decompressed chunk records; registers the
-        schemas and channels found there. Damage raises :class:`Malformed`, or with ``partial``
-        (a chunk cut by the end of the file) ends the list there."""
-        msgs: list[tuple[int, int]] = []
-        pos, n = 0, len(data)
-        fixed = fmt.MESSAGE_FIXED.unpack_from
-        while pos < n:
-            try:
-                op, b0, b1 = fmt.record_at(data, pos, n)
-                if op == fmt.OP_MESSAGE:
-                    if b1 - b0 < fmt.MESSAGE_FIXED.size:
-                        raise Malformed(f'message record of {b1 - b0} bytes')
-                    cid, _, log, _ = fixed(data, b0)
-                    msgs.append((cid, log))
-                elif op == fmt.OP_SCHEMA:
-                    self._add_schema(fmt.parse_schema(data, b0, b1))
-                elif op == fmt.OP_CHANNEL:
-                    self._add_channel(fmt.parse_channel(data, b0, b1))
-                elif op not in fmt.KNOWN_OPCODES and op < 0x80:
-                    raise Malformed(f'opcode 0x{op:02x} inside a chunk')
-            except Malformed:
-                if partial:
-                    break
-                raise
-            pos = b1
-        return msgs
-
-    def _add_schema(self, s: fmt.Schema) -> None:
-        self._schemas.setdefault(s.id, s)
-
-    def _add_channel(self, c: fmt.Channel) -> None:
-        self._channels.setdefault(c.id, c)
-
-    def _next_record_plausible(self, pos: int) -> bool:
-        """Whether a well-framed MCAP record (or the end of the file) starts at ``pos``."""
-        if pos == self._size:
-            return True
+        self.recovery.chunks_read = len(self._segments)
+        if stats.message_count:
+            self._stats_times = (stats.message_start_time, stats.message_end_time)
         try:
-            op, _, _ = fmt.record_at(self._buf, pos, self._size)
-        except Malformed:
-            return False
-        return op in fmt.KNOWN_OPCODES and op != fmt.OP_HEADER
+            self.metadata = {m.name: m.metadata for m in lib.iter_metadata()}
+        except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
+            self.recovery.problems.append(f'metadata unreadable ({type(exc).__name__}: {exc})')
+        return start, None
 
-    def _skip_damage(self, pos: int, why: str) -> int:
-        """Skip damaged bytes at ``pos`` up to the next intact record (or the end)."""
-        nxt = self._resync(pos + 1)
+    def _adopt_scan(self, found: salvage.Scan) -> None:
+        """Take what a scan found; reading messages then goes through its segments."""
         rep = self.recovery
-        rep.bytes_skipped += nxt - pos
-        rep.messages_lost = None
-        where = 'the end of the file' if nxt >= self._size else str(nxt)
-        rep.problems.append(f'damaged data at {pos} ({why}); skipped to {where}')
-        if nxt >= self._size:
-            rep.truncated = True
-        return nxt
+        self._segments = found.segments
+        for sid, s in found.schemas.items():
+            self._schemas.setdefault(sid, s)
+        for cid, c in found.channels.items():
+            self._channels.setdefault(cid, c)
+        self.metadata = {**found.metadata, **self.metadata}
+        rep.problems += found.problems
+        if found.unchecked_chunks:
+            rep.problems.append(f'{found.unchecked_chunks} chunks carry no CRC: damage inside '
+                                f'them cannot always be detected')
+        rep.truncated |= found.truncated
+        rep.bytes_skipped += found.bytes_skipped
+        rep.chunks_read = sum(s.kind == 'chunk' for s in found.segments)
+        rep.chunks_skipped += len(found.damage_at) + sum(s.kind == 'cut' for s in found.segments)
+        rep.verified = True
+        damaged = bool(found.damage_at) or found.truncated or not found.reached_end
+        if damaged:
+            rep.complete = False
+            rep.messages_lost = None
+            rep.lost_ranges += _gaps(found)
+        self._counts = found.counts
 
-    def _resync(self, start: int) -> int:
-        """Offset of the next intact chunk, schema or channel record at or after ``start``, or
-        the file size when there is none."""
-        buf, size = self._buf, self._size
-        pos = start
-        while pos < size:
-            found = [p for p in (buf.find(bytes((op,)), pos) for op in
-                                 (fmt.OP_CHUNK, fmt.OP_SCHEMA, fmt.OP_CHANNEL)) if p >= 0]
-            if not found:
-                return size
-            pos = min(found)
-            if self._intact_at(pos):
-                return pos
-            pos += 1
-        return size
+    def _count_recovered(self) -> None:
+        """Messages readable after a scan: those on channels whose records were found."""
+        rep = self.recovery
+        lost = sorted(set(self._counts) - set(self._channels))
+        if lost:
+            rep.problems.append(f'messages on channels {lost}, whose channel records are lost, '
+                                f'left out')
+            rep.complete = False
+            rep.messages_lost = None
+        rep.messages_recovered = sum(n for cid, n in self._counts.items() if cid in self._channels)
 
-    def _intact_at(self, pos: int) -> bool:
-        """Whether an intact record starts at ``pos`` (chunks are decompressed and checked)."""
-        buf = self._buf
-        try:
-            op, b0, b1 = fmt.record_at(buf, pos, self._size)
-            if op == fmt.OP_CHUNK:
-                chunk = fmt.parse_chunk(buf, b0, b1)
-                if chunk.compression not in fmt.COMPRESSIONS or chunk.start > chunk.end:
-                    return False
-                data = fmt.decompress(chunk, buf)
-                saved = dict(self._schemas), dict(self._channels)
-                try:
-                    self._chunk_messages(data, partial=False)
-                finally:
-                    self._schemas, self._channels = saved
-                return True
-            if op == fmt.OP_SCHEMA:
-                fmt.parse_schema(buf, b0, b1)
-                return self._next_record_plausible(b1)
-            if op == fmt.OP_CHANNEL:
-                fmt.parse_channel(buf, b0, b1)
-                return self._next_record_plausible(b1)
-        except Malformed:
-            return False
-        return False
-
-    def _salvage_tail(self, pos: int) -> bool:
-        """A record cut by the end of the file: if it is a chunk, keep its complete messages.
-        True when ``pos`` is the last (cut) record and has been accounted for."""
-        buf, size, rep = self._buf, self._size, self.recovery
-        kept = None
-        if pos + 9 <= size:
-            op, length = fmt.RECORD_PREFIX.unpack_from(buf, pos)
-            if op != fmt.OP_CHUNK:
-                return False
-            try:
-                chunk = _cut_chunk_header(buf, pos + 9, size, pos + 9 + length)
-                data = fmt.decompress(chunk, buf, partial=True)
-            except Malformed:
-                return False
-            kept = self._add_chunk_segment('partial', pos, size, data, partial=True)
-            rep.chunks_skipped += 1
-        rep.truncated = True
-        rep.bytes_skipped += size - pos
-        rep.messages_lost = None
-        rep.problems.append(f'file ends inside a record at {pos}' + (
-            '' if kept is None else f' (a chunk; {kept} complete messages kept)'))
-        return True
+    def _channels_from_damaged_summary(self, start: int) -> None:
+        """A damaged summary still holds channel and schema records; use those that parse, for
+        channels whose own records (inside chunks) were lost with a damaged chunk."""
+        missing = set(self._counts) - set(self._channels)
+        if not missing or not start:
+            return
+        found = salvage.scan(self._buf, start, self._size - _FOOTER_AT)
+        used = sorted(cid for cid in missing if cid in found.channels)
+        for cid in used:
+            self._channels[cid] = found.channels[cid]
+            sid = found.channels[cid].schema_id
+            if sid in found.schemas:
+                self._schemas.setdefault(sid, found.schemas[sid])
+        if used:
+            self.recovery.problems.append(f'channels {used} taken from the damaged summary '
+                                          f'(their own records were in a damaged chunk)')
 
     def _make_topics(self) -> None:
         topics: dict[str, TopicInfo] = {}
@@ -522,73 +379,41 @@ class BagReader:
                 schema_encoding=schema.encoding if schema else '',
                 schema_text=schema.data.decode('utf-8', 'replace') if schema else '')
         self.topics = topics
+        self._topic_of = {cid: c.topic for cid, c in self._channels.items()}
         self._type_of = {cid: topics[c.topic].msg_type for cid, c in self._channels.items()}
         self.message_count = self.recovery.messages_recovered
+        spans = [(s.start_ns, s.end_ns) for s in self._segments if s.count != 0]
         if self._stats_times is not None:
             self.start_time_ns, self.end_time_ns = self._stats_times
-        elif self._segments:
-            self.start_time_ns = min(s.start_ns for s in self._segments)
-            self.end_time_ns = max(s.end_ns for s in self._segments)
+        elif spans:
+            self.start_time_ns = min(a for a, _ in spans)
+            self.end_time_ns = max(b for _, b in spans)
         else:
             self.start_time_ns = self.end_time_ns = None
 
     # ----------------------------------------------------------------------------- iteration --
 
-    def _load(self, seg: _Segment, want: frozenset[int] | None, t0: int,
+    def _records(self, seg: Segment) -> list[Any]:
+        records = salvage.segment_records(self._buf, seg)
+        seg.verified = seg.kind == 'chunk'
+        return records
+
+    def _load(self, seg: Segment, want: frozenset[int] | None, t0: int,
               t1: int) -> list[tuple[int, int, int, bytes]]:
-        """(log time, offset, channel id, data) of the wanted messages of one segment, sorted."""
-        buf = self._buf
-        partial = seg.kind == 'partial'
-        if seg.kind == 'loose':
-            data, pos, end = buf, seg.offset, seg.end
-        else:
-            op, length = fmt.RECORD_PREFIX.unpack_from(buf, seg.offset)
-            if op != fmt.OP_CHUNK:
-                raise Malformed(f'record at {seg.offset} is not a chunk (opcode 0x{op:02x})')
-            if partial:
-                chunk = _cut_chunk_header(buf, seg.offset + 9, self._size,
-                                          seg.offset + 9 + length)
-            else:
-                _, b0, b1 = fmt.record_at(buf, seg.offset, self._size)
-                chunk = fmt.parse_chunk(buf, b0, b1)
-            data = fmt.decompress(chunk, buf, partial=partial)
-            pos, end = 0, len(data)
-        out: list[tuple[int, int, int, bytes]] = []
+        """(log time, index, channel id, data) of the wanted messages of one segment, sorted."""
+        out = []
         channels = self._channels
-        fixed = fmt.MESSAGE_FIXED.unpack_from
-        prefix = fmt.RECORD_PREFIX.unpack_from
-        while pos < end:
-            if pos + 9 > end:
-                if partial:
-                    break
-                raise Malformed(f'record prefix cut at {pos}')
-            op, length = prefix(data, pos)
-            body = pos + 9
-            nxt = body + length
-            if nxt > end:
-                if partial:
-                    break
-                raise Malformed(f'record at {pos} runs past its chunk')
-            if op == fmt.OP_MESSAGE:
-                if length < 22:
-                    raise Malformed(f'message record of {length} bytes')
-                cid, _, log, _ = fixed(data, body)
-                # A message on a channel never defined was reported as lost when scanning.
-                if cid in channels and (want is None or cid in want) and t0 <= log < t1:
-                    out.append((log, pos, cid, data[body + 22:nxt]))
-            elif op == fmt.OP_SCHEMA:
-                self._add_schema(fmt.parse_schema(data, body, nxt))
-            elif op == fmt.OP_CHANNEL:
-                self._add_channel(fmt.parse_channel(data, body, nxt))
-            pos = nxt
-        out.sort(key=_log_and_offset)
+        for i, r in enumerate(self._records(seg)):
+            # A message on a channel never defined was reported as lost when opening.
+            if isinstance(r, Message) and r.channel_id in channels and \
+                    (want is None or r.channel_id in want) and t0 <= r.log_time < t1:
+                out.append((r.log_time, i, r.channel_id, r.data))
+        out.sort(key=lambda m: (m[0], m[1]))
         return out
 
-    def _merge(self, segments: list[_Segment], want: frozenset[int] | None, t0: int,
+    def _merge(self, segments: list[Segment], want: frozenset[int] | None, t0: int,
                t1: int) -> Iterator[BagMessage]:
         segments = sorted(segments, key=lambda s: (s.start_ns, s.offset))
-        topic_of = {cid: c.topic for cid, c in self._channels.items()}
-        type_of = self._type_of
         heap: list[tuple[int, int, int, list[tuple[int, int, int, bytes]]]] = []
         i = 0
         while True:
@@ -599,12 +424,14 @@ class BagReader:
                     continue
                 try:
                     msgs = self._load(seg, want, t0, t1)
-                except Malformed as exc:
+                except Damaged as exc:
                     self._mark_bad(seg, str(exc))
                     continue
                 if msgs:
                     heapq.heappush(heap, (msgs[0][0], seg.offset, 0, msgs))
             if not heap:
+                self.recovery.verified |= all(s.verified or s.offset in self._bad
+                                              for s in self._segments)
                 return
             log, rank, j, msgs = heap[0]
             _, _, cid, data = msgs[j]
@@ -612,18 +439,16 @@ class BagReader:
                 heapq.heapreplace(heap, (msgs[j + 1][0], rank, j + 1, msgs))
             else:
                 heapq.heappop(heap)
-            topic = topic_of.get(cid)
-            if topic is None:
-                topic = topic_of[cid] = self._channels[cid].topic
-            yield BagMessage(topic, type_of.get(cid, ''), data, log)
+            yield BagMessage(self._topic_of[cid], self._type_of[cid], data, log)
 
-    def _mark_bad(self, seg: _Segment, why: str) -> None:
+    def _mark_bad(self, seg: Segment, why: str) -> None:
         """A chunk listed in the summary turned out damaged: skip it and say so."""
         self._bad.add(seg.offset)
         rep = self.recovery
         rep.complete = False
         rep.chunks_skipped += 1
         rep.bytes_skipped += seg.end - seg.offset
+        rep.lost_ranges.append((seg.start_ns, seg.end_ns))
         lost = self._indexed_count(seg)
         if lost is None:
             rep.messages_lost = None
@@ -636,7 +461,7 @@ class BagReader:
         warnings.warn(f'{self.path}: damaged chunk at {seg.offset} skipped ({why})',
                       RuntimeWarning, stacklevel=3)
 
-    def _indexed_count(self, seg: _Segment) -> int | None:
+    def _indexed_count(self, seg: Segment) -> int | None:
         """Messages in a chunk according to its message index records, if they are readable."""
         offsets = self._index_offsets.get(seg.offset)
         if not offsets:
@@ -644,27 +469,32 @@ class BagReader:
         total = 0
         try:
             for offset in offsets.values():
-                op, b0, b1 = fmt.record_at(self._buf, offset, self._size)
-                if op != fmt.OP_MESSAGE_INDEX:
+                op, length = struct.unpack_from('<BQ', self._buf, offset)
+                if op != 0x07 or offset + 9 + length > self._size:
                     return None
-                total += len(fmt.parse_message_index(self._buf, b0, b1)[1])
-        except Malformed:
+                body = io.BytesIO(self._buf[offset + 9:offset + 9 + length])
+                total += len(MessageIndex.read(ReadDataStream(body)).records)
+        except Exception:  # noqa: BLE001 - a damaged index: the count is unknown
             return None
         return total
 
 
-def _log_and_offset(m: tuple[int, int, int, bytes]) -> tuple[int, int]:
-    return m[0], m[1]
-
-
-def _cut_chunk_header(buf: Any, b0: int, size: int, declared_end: int) -> fmt.ChunkHeader:
-    """Header of a chunk record that runs past the end of the file; its data is cut at ``size``."""
-    head = fmt.parse_chunk_head(buf, b0, size)
-    if head.data_start + head.data_len != declared_end or head.compression not in \
-            fmt.COMPRESSIONS or head.start > head.end:
-        raise Malformed('header of the cut chunk is inconsistent')
-    head.data_len = size - head.data_start
-    return head
+def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:
+    """Log-time intervals between the intact segments on either side of each damage (and after
+    the last one when the data section's end was not reached)."""
+    kept = sorted((s for s in found.segments if s.count), key=lambda s: s.offset)
+    gaps: list[tuple[int | None, int | None]] = []
+    for pos in found.damage_at:
+        before = [s.end_ns for s in kept if s.end <= pos]
+        after = [s.start_ns for s in kept if s.offset > pos]
+        gap = (max(before) if before else None, min(after) if after else None)
+        if gap not in gaps:
+            gaps.append(gap)
+    if not found.reached_end:
+        tail = (max(s.end_ns for s in kept) if kept else None, None)
+        if tail not in gaps:
+            gaps.append(tail)
+    return gaps
 
 
 def _resolve(path: Path) -> Path:

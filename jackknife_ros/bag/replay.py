@@ -27,12 +27,16 @@ How frames are formed — the rules of the ``ekf_observer`` node with ``trigger:
   :attr:`SensorBag.problems` and, like the live node's rejected messages, does not replace the
   newest sample of its group.
 
-The message layouts are in :data:`LAYOUT` — the one table to change if the topic conventions move.
-:func:`write_sensor_bag` is the inverse (frames → bag, via mcap_ros2's encoder), used for tests and
-for bags made from the offline simulations.
+The message layouts are in :data:`LAYOUT` (names from :mod:`jackknife_ros.topics`).
+:func:`write_sensor_bag` is the inverse (frames → bag, CDR by ``rosbags``' serializer from the same
+``.msg`` definitions the bag stores), used for tests and for bags made from the offline simulations.
+
+A damaged bag replays what could be read; :meth:`ReplayResult.summary` then says ``partial`` and
+names the log-time ranges in which data was lost.
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections import Counter
@@ -42,7 +46,9 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from jackknife_ros import topics
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
+from jackknife_ros.bag.decode import decoder_for
 from jackknife_ros.observer.sensor_assembly import (
     MessageError,
     SteeringSample,
@@ -67,10 +73,10 @@ class MessageLayout:
     """Topic names, types and field meanings of the observer's input and truth messages (SI units:
     rad, rad/s, m/s, m/s²)."""
 
-    imu_topic: str = '/vehicle/imu'
-    steering_topic: str = '/vehicle/steering'
-    wheel_speeds_topic: str = '/vehicle/wheel_speeds'
-    truth_hitch_topic: str = '/truth/hitch'
+    imu_topic: str = topics.IMU_TOPIC
+    steering_topic: str = topics.STEERING_TOPIC
+    wheel_speeds_topic: str = topics.WHEEL_SPEEDS_TOPIC
+    truth_hitch_topic: str = topics.TRUTH_HITCH_TOPIC
     imu_type: str = 'sensor_msgs/msg/Imu'
     joint_state_type: str = 'sensor_msgs/msg/JointState'
     #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes: x forward, y left,
@@ -81,14 +87,14 @@ class MessageLayout:
         ('longitudinal_accel', 'linear_acceleration.x'),
     )
     #: JointState joint of the hand-wheel angle (``position``, rad, left positive).
-    steering_joint: str = 'handwheel'
+    steering_joint: str = topics.HANDWHEEL_JOINT
     #: JointState joints of the hub speeds, in :data:`HUB_NAMES` order; the value is ``velocity``
     #: in m/s (hub linear speed ω·r_w, the SensorFrame unit).
     wheel_joints: tuple[str, ...] = HUB_NAMES
     #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
-    hitch_joint: str = 'hitch'
+    hitch_joint: str = topics.HITCH_JOINTS[0]
     #: frame_id of the sensor messages written (tractor body, REP 105 ``base_link``).
-    frame_id: str = 'base_link'
+    frame_id: str = topics.TRACTOR_FRAME
 
 
 LAYOUT = MessageLayout()
@@ -116,6 +122,8 @@ class SensorBag:
     recovery: RecoveryReport
     time_source: str
     order: str = 'time'
+    #: first log time of the bag, ns (the origin of the lost time ranges); None when empty
+    start_time_ns: int | None = None
     #: messages read per topic (decoded or not)
     counts: dict[str, int] = field(default_factory=dict)
     #: problem description → number of messages it affected
@@ -176,12 +184,18 @@ def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
 
 
 def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
+    """Whether the bag has ``topic``; ReplayError if it has another type or a definition that
+    does not parse (a damaged bag: said once, not once per message)."""
     info = reader.topics.get(topic)
     if info is None:
         return False
     if info.msg_type.replace('/msg/', '/') != expected.replace('/msg/', '/'):
         raise ReplayError(f'{reader.path}: topic {topic} has type {info.msg_type}, '
                           f'expected {expected}')
+    try:
+        decoder_for(info.msg_type, info.schema_text)
+    except DecodeError as exc:
+        raise ReplayError(f'{reader.path}: topic {topic}: {exc}') from None
     return True
 
 
@@ -239,6 +253,7 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
             events.append((t, 1 if m.topic == layout.imu_topic else 0, seq, m.topic, value, stamp))
         recovery = reader.recovery
         path = reader.path
+        start_ns = reader.start_time_ns
 
     if order == 'time':
         events.sort(key=lambda e: (e[0], e[1], e[2]))
@@ -264,31 +279,70 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         arr = np.array(truth_rows, dtype=float)
         truth = TruthTrack(t=arr[:, 0], hitch_angle=arr[:, 1], hitch_rate=arr[:, 2])
     return SensorBag(path=path, frames=frames, truth=truth, recovery=recovery,
-                     time_source=time_source, order=order, counts=dict(counts),
-                     problems=problems)
+                     time_source=time_source, order=order, start_time_ns=start_ns,
+                     counts=dict(counts), problems=problems)
 
 
 # ------------------------------------------------------------------------------------------------
 # Writing (frames → bag), without rclpy
 # ------------------------------------------------------------------------------------------------
-def _encoder(msg_type: str):
-    from mcap_ros2._dynamic import serialize_dynamic
+@functools.lru_cache(maxsize=None)
+def _typestore(msg_type: str) -> Any:
+    """A ``rosbags`` type store holding ``msg_type`` as defined by the installed ``.msg`` text,
+    the same text the bag stores as its schema."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     from jackknife_ros.bag import message_definition
     encoding, text = message_definition(msg_type)
     if encoding != 'ros2msg':
         raise ReplayError(f'{msg_type}: only .msg definitions can be encoded here')
-    return serialize_dynamic(msg_type, text)[msg_type]
+    store = get_typestore(Stores.EMPTY)
+    store.register(get_types_from_msg(text, msg_type))
+    return store
+
+
+def _header(store: Any, stamp_ns: int, frame_id: str) -> Any:
+    t = store.types
+    return t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](
+        sec=stamp_ns // _NS, nanosec=stamp_ns % _NS), frame_id=frame_id)
+
+
+def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TRACTOR_FRAME,
+            layout: MessageLayout = LAYOUT) -> bytes:
+    """CDR bytes of an IMU message laid out as ``ros_messages.imu_message`` lays it out:
+    ``measured`` maps dotted fields (``'angular_velocity.z'``) to values; every other axis is
+    ``nan`` (not measured) and the orientation is "not provided" (REP 145)."""
+    store = _typestore(layout.imu_type)
+    t = store.types
+    axes = {g: {a: measured.get(f'{g}.{a}', _nan) for a in 'xyz'}
+            for g in ('angular_velocity', 'linear_acceleration')}
+    msg = t[layout.imu_type](
+        header=_header(store, stamp_ns, frame_id),
+        orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
+        orientation_covariance=np.array([-1.0] + [0.0] * 8),
+        angular_velocity=t['geometry_msgs/msg/Vector3'](**axes['angular_velocity']),
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=t['geometry_msgs/msg/Vector3'](**axes['linear_acceleration']),
+        linear_acceleration_covariance=np.zeros(9))
+    return store.serialize_cdr(msg, layout.imu_type)
+
+
+def joint_state_cdr(stamp_ns: int, name: Sequence[str], position: Sequence[float] = (),
+                    velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                    frame_id: str = topics.TRACTOR_FRAME, layout: MessageLayout = LAYOUT) -> bytes:
+    """CDR bytes of a JointState (arrays as given, even when they do not match ``name``)."""
+    store = _typestore(layout.joint_state_type)
+    msg = store.types[layout.joint_state_type](
+        header=_header(store, stamp_ns, frame_id), name=[str(n) for n in name],
+        position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
+        effort=np.asarray(effort, dtype=float))
+    return store.serialize_cdr(msg, layout.joint_state_type)
 
 
 def _time_ns(name: str, seconds: float) -> int:
     if not math.isfinite(seconds) or seconds < 0 or seconds >= 2**31:
         raise ReplayError(f'{name} = {seconds!r} s cannot be a ROS stamp (finite, 0 ≤ t < 2**31 s)')
     return int(round(seconds * _NS))
-
-
-def _header(stamp_ns: int, frame_id: str) -> dict[str, Any]:
-    return {'stamp': {'sec': stamp_ns // _NS, 'nanosec': stamp_ns % _NS}, 'frame_id': frame_id}
 
 
 def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame],
@@ -303,11 +357,9 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
     ``qos_profile_sensor_data`` offers (best effort, volatile). ``writer_options`` go to
     :class:`~jackknife_ros.bag.BagWriter` (``chunk_size``, ``compression``, …). Returns the path.
     """
-    imu_enc = _encoder(layout.imu_type)
-    js_enc = _encoder(layout.joint_state_type)
     sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
     out = Path(path)
-    cov_unknown = [-1.0] + [0.0] * 8    # REP 145: orientation not provided
+    n = len(layout.wheel_joints)
     with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
         for topic, msg_type in ((layout.steering_topic, layout.joint_state_type),
                                 (layout.wheel_speeds_topic, layout.joint_state_type),
@@ -323,36 +375,21 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
             w_ns = _time_ns(f'frame {i} wheel_speed_stamp', fr.wheel_speed_stamp)
             i_ns = _time_ns(f'frame {i} imu_stamp', fr.imu_stamp)
             ws = np.asarray(fr.wheel_speed, dtype=float)
-            if ws.shape != (len(layout.wheel_joints),):
-                raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected '
-                                  f'({len(layout.wheel_joints)},)')
-            n = len(layout.wheel_joints)
-            rows.append((log, 0, layout.steering_topic, js_enc({
-                'header': _header(s_ns, layout.frame_id), 'name': [layout.steering_joint],
-                'position': [float(fr.handwheel_angle)], 'velocity': [_nan], 'effort': [_nan]})))
-            rows.append((log, 1, layout.wheel_speeds_topic, js_enc({
-                'header': _header(w_ns, layout.frame_id), 'name': list(layout.wheel_joints),
-                'position': [_nan] * n, 'velocity': [float(v) for v in ws],
-                'effort': [_nan] * n})))
-            # As ros_messages.imu_message: unmeasured axes nan, orientation "not provided".
-            imu: dict[str, Any] = {
-                'header': _header(i_ns, layout.frame_id),
-                'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
-                'orientation_covariance': cov_unknown,
-                'angular_velocity': {'x': _nan, 'y': _nan, 'z': _nan},
-                'angular_velocity_covariance': [0.0] * 9,
-                'linear_acceleration': {'x': _nan, 'y': _nan, 'z': _nan},
-                'linear_acceleration_covariance': [0.0] * 9}
-            for attr, dotted in layout.imu_fields:
-                group, axis = dotted.split('.')
-                imu[group][axis] = float(getattr(fr, attr))
-            rows.append((log, 2, layout.imu_topic, imu_enc(imu)))
+            if ws.shape != (n,):
+                raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected ({n},)')
+            rows.append((log, 0, layout.steering_topic, joint_state_cdr(
+                s_ns, [layout.steering_joint], [fr.handwheel_angle], [_nan], [_nan],
+                layout.frame_id, layout)))
+            rows.append((log, 1, layout.wheel_speeds_topic, joint_state_cdr(
+                w_ns, layout.wheel_joints, [_nan] * n, ws, [_nan] * n, layout.frame_id, layout)))
+            measured = {dotted: float(getattr(fr, attr)) for attr, dotted in layout.imu_fields}
+            rows.append((log, 2, layout.imu_topic, imu_cdr(i_ns, measured, layout.frame_id,
+                                                           layout)))
         if truth is not None:
             for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
                 ns = _time_ns('truth t', float(t))
-                rows.append((ns, -1, layout.truth_hitch_topic, js_enc({
-                    'header': _header(ns, 'hitch'), 'name': [layout.hitch_joint],
-                    'position': [float(a)], 'velocity': [float(r)], 'effort': [_nan]})))
+                rows.append((ns, -1, layout.truth_hitch_topic, joint_state_cdr(
+                    ns, [layout.hitch_joint], [a], [r], [_nan], 'hitch', layout)))
         rows.sort(key=lambda r: (r[0], r[1]))
         for log, _, topic, data in rows:
             bag.write(topic, data, log)
@@ -401,7 +438,9 @@ class ReplayResult:
             'duration_s': float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0,
             'messages': dict(self.bag.counts),
             'message_problems': dict(self.bag.problems),
-            'recovery': recovery_dict(rep),
+            'partial': rep.partial,
+            'lost_time_ranges_s': rep.lost_ranges_s(self.bag.start_time_ns),
+            'recovery': rep.as_dict(self.bag.start_time_ns),
             'first_caution_t': first(1),
             'first_warning_t': first(2),
             'max_warning': int(self.warning.max()) if self.warning.size else 0,
@@ -423,15 +462,6 @@ class ReplayResult:
             e = e[np.isfinite(e)]
             out['hitch_angle_max_error_deg'] = float(np.degrees(e.max())) if e.size else None
         return out
-
-
-def recovery_dict(rep: RecoveryReport) -> dict[str, Any]:
-    """A :class:`RecoveryReport` as a JSON-able mapping."""
-    return {'complete': rep.complete, 'summary_found': rep.summary_found,
-            'truncated': rep.truncated, 'messages_recovered': rep.messages_recovered,
-            'messages_lost': rep.messages_lost, 'chunks_read': rep.chunks_read,
-            'chunks_skipped': rep.chunks_skipped, 'bytes_skipped': rep.bytes_skipped,
-            'problems': list(rep.problems)}
 
 
 def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
@@ -502,5 +532,5 @@ def frames_equal(a: SensorFrame, b: SensorFrame, time_tol: float = 0.0) -> bool:
 
 
 __all__ = ['LAYOUT', 'MessageLayout', 'ReplayError', 'ReplayResult', 'SensorBag', 'TruthTrack',
-           'frames_equal', 'read_sensor_bag', 'recovery_dict', 'replay_observer',
+           'frames_equal', 'imu_cdr', 'joint_state_cdr', 'read_sensor_bag', 'replay_observer',
            'write_sensor_bag']

@@ -1,56 +1,58 @@
-"""rosbag2-compatible MCAP writer.
+"""rosbag2-compatible MCAP writer on top of ``mcap.writer.Writer``.
 
 The file is what ``ros2 bag record -s mcap`` (Jazzy) writes: profile ``ros2``; one schema per type
 (encoding ``ros2msg``, the ``.msg`` text with its dependencies as rosbag2 concatenates them); one
 channel per topic (message encoding ``cdr``, metadata ``offered_qos_profiles`` and
-``topic_type_hash``); chunked messages with message indexes; at close a ``rosbag2`` metadata record
-(``serialized_metadata``: the bag metadata YAML), then the summary (schemas, channels, statistics,
-chunk and metadata indexes, summary offsets) and the footer. Deliberate differences from rosbag2's
-defaults: chunks are zstd-compressed and carry a CRC (rosbag2: none and none), so that a reader can
-tell a damaged chunk from a good one; the header's library string names this module.
+``topic_type_hash``); chunks with message indexes; at close a ``rosbag2`` metadata record
+(``serialized_metadata``: the bag metadata YAML), then the summary and the footer. The ``mcap``
+library writes the records, indexes, statistics and summary; this module adds what rosbag2 adds and
+decides where chunks end. Deliberate differences from rosbag2's defaults: chunks are
+zstd-compressed and carry a CRC (rosbag2: none and none), so that a reader can tell a damaged chunk
+from a good one, and they are short, so that damage costs little.
 
 Each message's sequence field is a per-topic counter from 1, so a gap shows a lost message.
 
-Crash behaviour: schemas and channels are written outside chunks as soon as a topic is added, and
-each chunk is written with its message indexes as soon as it is full (``chunk_size`` bytes) or
-``flush_interval_s`` old, straight to the OS (no user-space buffer). So:
+Chunk boundaries, the two guarantees of this writer:
 
-* ``close()`` (also on SIGINT/SIGTERM through :meth:`BagWriter.close_on_signals`): a complete file.
-* ``kill -9`` or a crash: the file has no summary; :class:`~jackknife_ros.bag.reader.BagReader`
-  recovers every chunk written so far, losing at most the open chunk (≤ ``chunk_size`` bytes of
-  messages, ≤ ``flush_interval_s`` of wall time). A kill in the middle of writing a chunk leaves a
-  cut record at the end, which the reader reports and skips.
-* Power loss: only data the OS had flushed survives; ``close()`` fsyncs, chunks are not fsynced.
+* **Damage**: a chunk never spans more than ``chunk_duration_s`` of log time (and never holds more
+  than ``chunk_size`` bytes), so one damaged byte costs at most that much of the recording.
+* **Crash**: a chunk is also written once it is ``flush_interval_s`` old (wall time, checked on each
+  write; call :meth:`BagWriter.flush` from a timer if messages may stop coming), straight to the OS
+  (no user-space buffer). ``kill -9`` leaves a file without summary from which
+  :class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, losing at most the open
+  chunk; a kill inside a chunk write leaves a cut record whose complete messages are kept.
+  ``close()`` (also on SIGINT/SIGTERM through :meth:`BagWriter.close_on_signals`) leaves a
+  complete file and fsyncs it; chunks are not fsynced, so power loss keeps what the OS had flushed.
 """
 from __future__ import annotations
 
 import os
 import signal
-import struct
 import sys
 import threading
 import time
-import zlib
-from array import array
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any, Callable, Iterable, Iterator
 
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
 from jackknife_ros import __version__
-from jackknife_ros.bag import mcap_format as fmt
-from jackknife_ros.bag.definitions import full_text, split_type_name
+from jackknife_ros.bag.definitions import ENCODING_MSG, full_text, split_type_name
 from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
 from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump
 
 PROFILE = 'ros2'
-LIBRARY = f'jackknife_ros.bag {__version__}'
+LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
 MESSAGE_ENCODING = 'cdr'
 _U64_MAX = 2**64 - 1
-_LITTLE = sys.byteorder == 'little'
+_NS = 1_000_000_000
+_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                None: CompressionType.NONE}
 
 
 @dataclass
@@ -63,17 +65,26 @@ class _Topic:
     count: int = 0
 
 
-@dataclass
-class _Chunk:
-    """The chunk being filled: its records and per-channel (log time, offset) message index."""
+class _FdStream:
+    """The byte sink handed to ``mcap.writer.Writer``: every write goes straight to the OS, so
+    what the library has written survives a crash of this process."""
 
-    records: bytearray = field(default_factory=bytearray)
-    index: dict[int, array] = field(default_factory=dict)
-    start: int = _U64_MAX
-    end: int = 0
-    count: int = 0
-    opened_at: float = 0.0
-    unordered: bool = False
+    def __init__(self, fd: int) -> None:
+        self.fd, self.pos = fd, 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            view = view[n:]
+            self.pos += n
+        return len(data)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        """Nothing is buffered here (``mcap`` calls it after each explicit flush)."""
 
 
 def _check_time(name: str, value: Any) -> int:
@@ -91,11 +102,11 @@ class BagWriter:
 
     Args:
         path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
-        chunk_size: uncompressed bytes of messages per chunk; a chunk is written when it is full.
-            Small chunks bound what a crash loses; 256 KiB costs nothing measurable in size.
+        chunk_size: uncompressed bytes of messages per chunk at most.
+        chunk_duration_s: log-time span of a chunk at most, s: what one damaged byte can cost.
         compression: ``'zstd'``, ``'lz4'`` or ``None``.
-        flush_interval_s: a chunk is also written once it is this old (wall time, checked on each
-            write; call :meth:`flush` from a timer if messages may stop coming). ``None``: never.
+        flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
+            crash loses; ``None``: never.
         metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
             the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
         ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
@@ -104,29 +115,30 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 256 * 1024,
-                 compression: str | None = 'zstd', flush_interval_s: float | None = 1.0,
-                 overwrite: bool = False, metadata_yaml: bool = False,
-                 ros_distro: str | None = None) -> None:
+                 chunk_duration_s: float = 0.25, compression: str | None = 'zstd',
+                 flush_interval_s: float | None = 1.0, overwrite: bool = False,
+                 metadata_yaml: bool = False, ros_distro: str | None = None) -> None:
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise BagWriteError(f'chunk_size must be a positive integer of bytes, got {chunk_size!r}')
-        if compression not in (None, 'zstd', 'lz4'):
+        if not (isinstance(chunk_duration_s, (int, float)) and chunk_duration_s > 0):
+            raise BagWriteError(f'chunk_duration_s must be > 0 s, got {chunk_duration_s!r}')
+        if compression not in _COMPRESSION:
             raise BagWriteError(f"compression must be 'zstd', 'lz4' or None, got {compression!r}")
         if flush_interval_s is not None and not (flush_interval_s > 0):
             raise BagWriteError(f'flush_interval_s must be > 0 s or None, got {flush_interval_s!r}')
         self.path = Path(path)
-        self.chunk_size = chunk_size
-        self.compression = compression or ''
         self.flush_interval_s = flush_interval_s
         self.metadata_yaml = metadata_yaml
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
-        self._compress = self._compressor(self.compression)
-
+        self._chunk_span_ns = int(chunk_duration_s * _NS)
         flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
-            self._fd: int | None = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
+            fd = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
         except OSError as exc:
             raise BagWriteError(f'{self.path}: cannot create: {exc.strerror or exc}') from None
-        self._pos = 0
+        self._stream: _FdStream | None = _FdStream(fd)
+        self._mcap = Writer(self._stream, chunk_size=chunk_size,
+                            compression=_COMPRESSION[compression])
         self._lock = threading.Lock()
         self._owner: int | None = None
         self._closed = False
@@ -134,17 +146,14 @@ class BagWriter:
         #: Messages passed to write() after a signal closed the bag (not recorded).
         self.dropped_after_close = 0
         self._schemas: dict[str, int] = {}
-        self._schema_records: list[bytes] = []
-        self._channel_records: list[bytes] = []
         self._topics: dict[str, _Topic] = {}
-        self._chunk = _Chunk()
-        self._chunk_indexes: list[bytes] = []
-        self._metadata_indexes: list[bytes] = []
         self._message_count = 0
         self._start = _U64_MAX
         self._end = 0
+        # The open chunk: first/last log time and wall time of its first message (None: empty).
+        self._chunk: tuple[int, int, float] | None = None
         try:
-            self._out(fmt.MAGIC + fmt.header_record(PROFILE, LIBRARY))
+            self._library_call(self._mcap.start, PROFILE, LIBRARY)
         except BagError:
             self._abandon()
             raise
@@ -173,10 +182,7 @@ class BagWriter:
         split_type_name(msg_type)
         profiles = as_profiles(qos)
         hash_text = lookup_hash(msg_type) if type_hash is None else str(type_hash)
-        if definition is None:
-            encoding, text = full_text(msg_type)
-        else:
-            encoding, text = definition
+        encoding, text = full_text(msg_type) if definition is None else definition
         with self._locked():
             self._check_open()
             known = self._topics.get(name)
@@ -185,22 +191,16 @@ class BagWriter:
                     raise BagWriteError(f'topic {name} already added with type {known.msg_type}, '
                                         f'not {msg_type}')
                 return
-            schema_id = self._schemas.get(msg_type)
-            records = b''
-            if schema_id is None:
-                schema_id = len(self._schemas) + 1
-                rec = fmt.schema_record(schema_id, msg_type, encoding, text.encode('utf-8'))
-                records += rec
-                self._schema_records.append(rec)
-            channel_id = len(self._topics) + 1
-            if channel_id > 0xFFFF:
+            if len(self._topics) >= 0xFFFF:
                 raise BagWriteError('an MCAP file holds at most 65535 topics')
-            chan = fmt.channel_record(channel_id, schema_id, name, MESSAGE_ENCODING,
-                                      {'offered_qos_profiles': qos_yaml(profiles),
-                                       'topic_type_hash': hash_text})
-            self._out(records + chan)
-            self._schemas[msg_type] = schema_id
-            self._channel_records.append(chan)
+            schema_id = self._schemas.get(msg_type)
+            if schema_id is None:
+                schema_id = self._library_call(self._mcap.register_schema, msg_type,
+                                               encoding or ENCODING_MSG, text.encode('utf-8'))
+                self._schemas[msg_type] = schema_id
+            channel_id = self._library_call(
+                self._mcap.register_channel, name, MESSAGE_ENCODING, schema_id,
+                {'offered_qos_profiles': qos_yaml(profiles), 'topic_type_hash': hash_text})
             self._topics[name] = _Topic(name, msg_type, channel_id, profiles, hash_text)
 
     def write(self, topic: str, serialized_cdr: bytes | bytearray | memoryview,
@@ -220,48 +220,37 @@ class BagWriter:
             return
         log = _check_time('log_time_ns', log_time_ns)
         pub = log if publish_time_ns is None else _check_time('publish_time_ns', publish_time_ns)
-        if not isinstance(serialized_cdr, (bytes, bytearray)):
-            if not isinstance(serialized_cdr, memoryview):
-                raise BagWriteError(
-                    f'serialized_cdr must be bytes, got {type(serialized_cdr).__name__}')
+        if isinstance(serialized_cdr, memoryview):
             serialized_cdr = serialized_cdr.tobytes()
-        lock = self._lock
-        lock.acquire()
-        try:
-            self._owner = threading.get_ident()
+        elif not isinstance(serialized_cdr, (bytes, bytearray)):
+            raise BagWriteError(f'serialized_cdr must be bytes, got {type(serialized_cdr).__name__}')
+        with self._locked():
             self._check_open()
             t = self._topics.get(topic)
             if t is None:
                 raise BagWriteError(f'topic {topic!r} was not added (add_topic first); known: '
                                     f'{sorted(self._topics)}')
+            now = time.monotonic()
+            if self._chunk is not None:
+                first, last, opened = self._chunk
+                if (max(last, log) - min(first, log) > self._chunk_span_ns
+                        or (self.flush_interval_s is not None
+                            and now - opened >= self.flush_interval_s)):
+                    self._write_chunk()
             t.count += 1
-            c = self._chunk
-            if c.count == 0:
-                c.opened_at = time.monotonic()
-            offset = len(c.records)
-            c.records += fmt.MESSAGE_PREFIX.pack(fmt.OP_MESSAGE, 22 + len(serialized_cdr),
-                                                 t.channel_id, t.count & 0xFFFFFFFF, log, pub)
-            c.records += serialized_cdr
-            idx = c.index.get(t.channel_id)
-            if idx is None:
-                idx = c.index[t.channel_id] = array('Q')
-            elif idx[-2] > log:
-                c.unordered = True
-            idx.append(log)
-            idx.append(offset)
-            c.count += 1
-            c.start = min(c.start, log)
-            c.end = max(c.end, log)
+            before = self._stream.pos  # type: ignore[union-attr]
+            self._library_call(self._mcap.add_message, t.channel_id, log, bytes(serialized_cdr),
+                               pub, t.count & 0xFFFFFFFF)
+            if self._stream.pos != before:  # type: ignore[union-attr]
+                self._chunk = None      # the library wrote the chunk: it reached chunk_size
+            elif self._chunk is None:
+                self._chunk = (log, log, now)
+            else:
+                first, last, opened = self._chunk
+                self._chunk = (min(first, log), max(last, log), opened)
             self._message_count += 1
             self._start = min(self._start, log)
             self._end = max(self._end, log)
-            if len(c.records) >= self.chunk_size or (
-                    self.flush_interval_s is not None
-                    and time.monotonic() - c.opened_at >= self.flush_interval_s):
-                self._write_chunk()
-        finally:
-            self._owner = None
-            lock.release()
 
     def flush(self) -> None:
         """Write the open chunk now (if it holds messages), so that a crash cannot lose it."""
@@ -325,56 +314,17 @@ class BagWriter:
         if self._closed:
             raise BagWriteError(f'{self.path}: writer is closed')
 
-    @staticmethod
-    def _compressor(name: str) -> Callable[[bytes], bytes]:
-        if name == 'zstd':
-            import zstandard
-            return zstandard.ZstdCompressor(level=3).compress
-        if name == 'lz4':
-            import lz4.frame
-            return lz4.frame.compress
-        return bytes
-
-    def _out(self, data: bytes) -> None:
-        if self._fd is None:
-            raise BagWriteError(f'{self.path}: file is closed')
-        view = memoryview(data)
+    def _library_call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Call into ``mcap.writer.Writer``, whose only failure here is the file write."""
         try:
-            while view:
-                n = os.write(self._fd, view)
-                view = view[n:]
-                self._pos += n
+            return fn(*args)
         except OSError as exc:
             raise BagWriteError(f'{self.path}: write failed: {exc.strerror or exc}') from None
 
     def _write_chunk(self) -> None:
-        c = self._chunk
-        if c.count == 0:
-            return
-        records = bytes(c.records)
-        compressed = self._compress(records)
-        chunk = fmt.chunk_record(c.start, c.end, records, self.compression, compressed)
-        chunk_offset = self._pos
-        index_start = chunk_offset + len(chunk)
-        offsets: dict[int, int] = {}
-        parts = [chunk]
-        pos = index_start
-        for channel_id, entries in c.index.items():
-            if c.unordered:
-                pairs = sorted(zip(entries[0::2], entries[1::2]))
-                entries = array('Q', [v for pair in pairs for v in pair])
-            if not _LITTLE:
-                entries = array('Q', entries)
-                entries.byteswap()
-            rec = fmt.message_index_record(channel_id, entries.tobytes())
-            offsets[channel_id] = pos
-            pos += len(rec)
-            parts.append(rec)
-        self._out(b''.join(parts))
-        self._chunk_indexes.append(fmt.chunk_index_record(
-            c.start, c.end, chunk_offset, len(chunk), offsets, pos - index_start,
-            self.compression, len(compressed), len(records)))
-        self._chunk = _Chunk()
+        if self._chunk is not None:
+            self._library_call(self._mcap.flush)
+            self._chunk = None
 
     def _close_locked(self) -> None:
         if self._closed:
@@ -383,12 +333,10 @@ class BagWriter:
         try:
             self._write_chunk()
             meta = self._bag_metadata()
-            rec = fmt.metadata_record('rosbag2', {'serialized_metadata': dump(meta)})
-            self._metadata_indexes.append(fmt.metadata_index_record(self._pos, len(rec), 'rosbag2'))
-            self._out(rec)
-            self._out(fmt.data_end_record(0))
-            self._out(self._summary())
-            os.fsync(self._fd)  # type: ignore[arg-type]
+            self._library_call(self._mcap.add_metadata, 'rosbag2',
+                               {'serialized_metadata': dump(meta)})
+            self._library_call(self._mcap.finish)
+            os.fsync(self._stream.fd)  # type: ignore[union-attr]
             if self.metadata_yaml:
                 self._write_metadata_yaml(meta)
         except OSError as exc:
@@ -398,37 +346,12 @@ class BagWriter:
 
     def _abandon(self) -> None:
         self._closed = True
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
+        if self._stream is not None:
+            fd, self._stream = self._stream.fd, None
             try:
                 os.close(fd)
             except OSError:
                 pass
-
-    def _summary(self) -> bytes:
-        summary_start = self._pos
-        groups: list[tuple[int, bytes]] = [
-            (fmt.OP_SCHEMA, b''.join(self._schema_records)),
-            (fmt.OP_CHANNEL, b''.join(self._channel_records)),
-            (fmt.OP_STATISTICS, fmt.statistics_record(
-                self._message_count, len(self._schema_records), len(self._channel_records),
-                len(self._metadata_indexes), len(self._chunk_indexes),
-                self._start if self._message_count else 0, self._end,
-                {t.channel_id: t.count for t in self._topics.values() if t.count})),
-            (fmt.OP_CHUNK_INDEX, b''.join(self._chunk_indexes)),
-            (fmt.OP_METADATA_INDEX, b''.join(self._metadata_indexes)),
-        ]
-        body = bytearray()
-        offsets = bytearray()
-        for opcode, data in groups:
-            if data:
-                offsets += fmt.summary_offset_record(opcode, summary_start + len(body), len(data))
-                body += data
-        offset_start = summary_start + len(body)
-        body += offsets
-        footer_prefix = struct.pack('<BQQQ', fmt.OP_FOOTER, 20, summary_start, offset_start)
-        crc = zlib.crc32(footer_prefix, zlib.crc32(body))
-        return bytes(body) + fmt.footer_record(summary_start, offset_start, crc) + fmt.MAGIC
 
     def _bag_metadata(self) -> dict[str, Any]:
         return bag_metadata(

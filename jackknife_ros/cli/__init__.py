@@ -2,7 +2,9 @@
 
 Every subcommand module defines ``register(subparsers)``, which adds its parser and sets
 ``func(args) -> dict``. ``main`` prints the returned mapping as one JSON object with ``--json``,
-or as readable text otherwise, so that results can be scripted.
+or as readable text otherwise, so that results can be scripted. Exit status: 0; 2 for a
+:class:`CommandError`; 3 when the result says ``partial: true`` (it was computed from a damaged or
+cut bag: data was lost, and the result names what).
 """
 from __future__ import annotations
 
@@ -24,6 +26,10 @@ COMMAND_MODULES = (
     'jackknife_ros.cli.observer_cmds',
     'jackknife_ros.cli.demo_cmds',
 )
+
+
+#: Exit status of a result computed from partial data (``partial: true`` in it).
+EXIT_PARTIAL = 3
 
 
 class CommandError(Exception):
@@ -79,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(args.text(result))
     else:
         _print_text(jsonable(result))
-    return 0
+    return EXIT_PARTIAL if result.get('partial') is True else 0
 
 
 if __name__ == '__main__':

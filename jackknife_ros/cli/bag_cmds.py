@@ -1,7 +1,8 @@
 """``jackknife bag info`` and ``jackknife replay``: look into a recorded bag, run the observer on it.
 
 Neither needs ROS: the bag is read with :mod:`jackknife_ros.bag` and replayed with
-:mod:`jackknife_ros.bag.replay`.
+:mod:`jackknife_ros.bag.replay`. Both say ``partial: true`` (exit status 3) when the bag is
+damaged, cut or was never closed, and name the log-time ranges in which data was lost.
 """
 from __future__ import annotations
 
@@ -11,14 +12,19 @@ from typing import Any
 from jackknife_ros.cli import CommandError, add_json_flag
 
 
-def bag_info(path: str) -> dict[str, Any]:
-    """Topics, message counts, time span and the recovery report of a bag (file or directory)."""
+def bag_info(path: str, quick: bool = False) -> dict[str, Any]:
+    """Topics, message counts, time span and the recovery report of a bag (file or directory).
+
+    Every chunk is decompressed and CRC-checked first, unless ``quick`` (then an intact summary
+    gives status ``unverified``, never ``complete``).
+    """
     import yaml
 
     from jackknife_ros.bag import BagError, BagReader
-    from jackknife_ros.bag.replay import recovery_dict
     try:
         with BagReader(path) as r:
+            if not quick:
+                r.verify()
             topics: dict[str, Any] = {}
             for name in sorted(r.topics):
                 info = r.topics[name]
@@ -31,13 +37,16 @@ def bag_info(path: str) -> dict[str, Any]:
                                 'serialization_format': info.serialization_format,
                                 'type_hash': info.type_hash, 'offered_qos_profiles': qos}
             start, end = r.start_time_ns, r.end_time_ns
+            rep = r.recovery
             result: dict[str, Any] = {
-                'path': str(r.path), 'profile': r.profile, 'library': r.library,
+                'path': str(r.path), 'status': rep.status, 'partial': rep.partial,
+                'lost_time_ranges_s': rep.lost_ranges_s(start),
+                'profile': r.profile, 'library': r.library,
                 'message_count': r.message_count,
                 'start_time_ns': start, 'end_time_ns': end,
                 'duration_s': (end - start) / 1e9 if start is not None and end is not None else 0.0,
                 'topics': topics,
-                'recovery': recovery_dict(r.recovery),
+                'recovery': rep.as_dict(start),
             }
     except BagError as exc:
         raise CommandError(str(exc)) from None
@@ -68,11 +77,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Recorded rosbag2-compatible MCAP bags (no ROS needed).')
     bsub = b.add_subparsers(dest='bag_command', metavar='BAG_COMMAND', required=True)
     i = bsub.add_parser('info', help='topics, counts, duration and recovery report of a bag',
-                        description='Topics, message counts, time span and, for a truncated or '
-                                    'damaged bag, what could be recovered.')
+                        description='Topics, message counts, time span and status: complete '
+                                    '(every chunk decompressed and CRC-checked) or partial (what '
+                                    'could be recovered, and the time ranges lost; exit status '
+                                    '3).')
     i.add_argument('path', help='.mcap file or rosbag2 bag directory')
+    i.add_argument('--quick', action='store_true',
+                   help='trust an intact summary without checking the chunks (status unverified)')
     add_json_flag(i)
-    i.set_defaults(func=lambda a: bag_info(a.path))
+    i.set_defaults(func=lambda a: bag_info(a.path, a.quick))
 
     r = sub.add_parser('replay', help='run the hitch observer offline over a recorded bag',
                        description='Rebuild the observer input from /vehicle/imu, /vehicle/steering '

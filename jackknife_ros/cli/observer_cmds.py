@@ -74,7 +74,7 @@ def _synthetic_run(name: str, truth_vehicle: str, seed: int) -> tuple[dict[str, 
 
 def _bag_run(path: str) -> tuple[dict[str, Any], Any]:
     from jackknife_ros.bag import BagError
-    from jackknife_ros.bag.replay import read_sensor_bag, recovery_dict
+    from jackknife_ros.bag.replay import read_sensor_bag
     try:
         bag = read_sensor_bag(path)
     except (BagError, OSError) as exc:
@@ -85,8 +85,10 @@ def _bag_run(path: str) -> tuple[dict[str, Any], Any]:
     # Truth in time order, one sample per time (a recorder may duplicate or reorder messages).
     t, idx = np.unique(np.asarray(bag.truth.t, dtype=float), return_index=True)
     ok = np.isfinite(t)
-    run = {'source': 'bag', 'bag': str(bag.path), 'recovery': recovery_dict(bag.recovery),
-           'message_problems': dict(bag.problems)}
+    rep = bag.recovery
+    run = {'source': 'bag', 'bag': str(bag.path), 'partial': rep.partial,
+           'lost_time_ranges_s': rep.lost_ranges_s(bag.start_time_ns),
+           'recovery': rep.as_dict(bag.start_time_ns), 'message_problems': dict(bag.problems)}
     return run, (bag.frames, t[ok], np.asarray(bag.truth.hitch_angle)[idx][ok],
                  np.asarray(bag.truth.hitch_rate)[idx][ok], None, None)
 
@@ -121,7 +123,10 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
         block = observer_block(frames, t, g, q, observer_vehicle, cfg, truth_speed=speed, friction=mu)
     except ValueError as exc:
         raise CommandError(f'cannot score this run: {exc}') from None
-    return {'run': run, 'observer': block}
+    out = {'run': run, 'observer': block}
+    if 'partial' in run:          # a bag run: data lost from the bag → exit status 3
+        out['partial'] = run['partial']
+    return out
 
 
 def register(sub: argparse._SubParsersAction) -> None:
