@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 8332108095
+    nanoseconds: 32255097573
   starting_time:
-    nanoseconds_since_epoch: 1797365708698235482
-  message_count: 11875
+    nanoseconds_since_epoch: 1797501968718173187
+  message_count: 11948
   topics_with_message_count:
     - topic_metadata:
         name: /brakes/state
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 32
+      message_count: 105
     - topic_metadata:
         name: /jackknife/hitch
         type: sensor_msgs/msg/JointState
@@ -249,9 +249,9 @@ rosbag2_bagfile_information:
   files:
     - path: bit-empty-mu030-tractoroff-drum-half-seed0_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797365708698235482
+        nanoseconds_since_epoch: 1797501968718173187
       duration:
-        nanoseconds: 8332108095
-      message_count: 11875
+        nanoseconds: 32255097573
+      message_count: 11948
   custom_data: ~
   ros_distro: jazzy

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 6074660933
+    nanoseconds: 18804035492
   starting_time:
-    nanoseconds_since_epoch: 1797365719538803890
-  message_count: 7808
+    nanoseconds_since_epoch: 1797502008821073237
+  message_count: 7847
   topics_with_message_count:
     - topic_metadata:
         name: /brakes/state
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 32
+      message_count: 71
     - topic_metadata:
         name: /jackknife/hitch
         type: sensor_msgs/msg/JointState
@@ -249,9 +249,9 @@ rosbag2_bagfile_information:
   files:
     - path: bit-half-mu055-abson-drum-full-seed0_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797365719538803890
+        nanoseconds_since_epoch: 1797502008821073237
       duration:
-        nanoseconds: 6074660933
-      message_count: 7808
+        nanoseconds: 18804035492
+      message_count: 7847
   custom_data: ~
   ros_distro: jazzy

@@ -4,7 +4,6 @@ Write (a recorder node passes the CDR bytes of a ``raw=True`` subscription)::
 
     from jackknife_ros.bag import BagWriter, OfferedQos
     with BagWriter('run1.mcap') as bag:
-        bag.close_on_signals()                      # SIGINT/SIGTERM → valid, closed file
         bag.add_topic('/imu', 'sensor_msgs/msg/Imu', OfferedQos())
         bag.write('/imu', cdr_bytes, log_time_ns)
 
@@ -12,7 +11,7 @@ Read (a player node, the offline evaluator)::
 
     from jackknife_ros.bag import BagReader
     with BagReader('run1.mcap') as bag:
-        print(bag.topics, bag.message_count, bag.recovery)
+        print(bag.topics, bag.message_count, bag.verify())   # verify: check every byte
         for msg in bag.messages(['/imu'], start_ns=t0):   # (topic, msg_type, data, log_time_ns)
             imu = bag.decode(msg)                        # attribute access, no rclpy
 

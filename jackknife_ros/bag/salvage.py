@@ -15,7 +15,7 @@ from typing import Any
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
 
 _PREFIX = struct.Struct('<BQ')              # opcode, record length
@@ -53,31 +53,28 @@ class Scan:
     segments: list[Segment] = field(default_factory=list)
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     counts: dict[int, int] = field(default_factory=dict)   # messages kept per channel id
     problems: list[str] = field(default_factory=list)
     damage_at: list[int] = field(default_factory=list)   # file offsets where data was skipped
     bytes_skipped: int = 0
     truncated: bool = False      # the file ends inside a record
     reached_end: bool = False    # the data section's end (DataEnd or footer) was read
-    unchecked_chunks: int = 0    # chunks written without a CRC
 
 
 def _chunk_head(buf: Any, pos: int, size: int) -> tuple[int, int, int, int] | None:
     """``(start_ns, end_ns, data_start, declared_end)`` if a plausible chunk header starts at
-    ``pos``, else None. O(1): the resynchronisation tries this at every candidate byte."""
+    ``pos``, else None. O(1), cheapest tests first: resynchronisation tries every candidate byte."""
     if pos + 9 + _CHUNK_FIXED.size > size or buf[pos] != Opcode.CHUNK:
         return None
     length = _PREFIX.unpack_from(buf, pos)[1]
     t0, t1, usize, _, name_len = _CHUNK_FIXED.unpack_from(buf, pos + 9)
-    name_at = pos + 9 + _CHUNK_FIXED.size
     name = _COMPRESSIONS.get(name_len)
-    if name is None or t0 > t1 or usize > _MAX_CHUNK_SIZE or name_at + name_len + 8 > size:
+    if length > 2 * _MAX_CHUNK_SIZE or name is None or t0 > t1 or usize > _MAX_CHUNK_SIZE:
         return None
-    if bytes(buf[name_at:name_at + name_len]) != name:
-        return None
+    name_at = pos + 9 + _CHUNK_FIXED.size
     data_start = name_at + name_len + 8
-    if _RECORDS_LEN.unpack_from(buf, name_at + name_len)[0] != pos + 9 + length - data_start:
+    if data_start > size or bytes(buf[name_at:name_at + name_len]) != name or \
+            _RECORDS_LEN.unpack_from(buf, data_start - 8)[0] != pos + 9 + length - data_start:
         return None
     return t0, t1, data_start, pos + 9 + length
 
@@ -89,16 +86,16 @@ def _records(data: bytes) -> list[Any]:
                                uncompressed_size=len(data)))
 
 
-def chunk_records(buf: Any, pos: int, end: int) -> tuple[list[Any], bool]:
-    """Records of the intact chunk record at ``buf[pos:end]`` and whether a CRC vouched for them;
-    :class:`Damaged` if it does not decompress, fails its CRC or does not parse."""
+def chunk_records(buf: Any, pos: int, end: int) -> list[Any]:
+    """Records of the intact chunk record at ``buf[pos:end]``; :class:`Damaged` if it does not
+    decompress, fails its CRC (when the writer stored one) or does not parse."""
     try:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(buf[pos + 9:end])))
         if len(chunk.data) + 9 + _CHUNK_FIXED.size + len(chunk.compression) + 8 != end - pos:
             raise Damaged('chunk length fields disagree')
         if chunk.uncompressed_size > _MAX_CHUNK_SIZE:
             raise Damaged(f'chunk claims {chunk.uncompressed_size} uncompressed bytes')
-        return breakup_chunk(chunk, validate_crc=True), chunk.uncompressed_crc != 0
+        return breakup_chunk(chunk, validate_crc=True)
     except Damaged:
         raise
     except Exception as exc:  # noqa: BLE001 - the codecs and parsers raise many unrelated types
@@ -140,7 +137,7 @@ def cut_chunk_records(buf: Any, pos: int, size: int) -> list[Any]:
 def segment_records(buf: Any, seg: Segment) -> list[Any]:
     """Records of one segment (decoded anew each time; chunks are verified again)."""
     if seg.kind == 'chunk':
-        return chunk_records(buf, seg.offset, seg.end)[0]
+        return chunk_records(buf, seg.offset, seg.end)
     if seg.kind == 'cut':
         return cut_chunk_records(buf, seg.offset, seg.end)
     return _records(bytes(buf[seg.offset:seg.end]))
@@ -215,16 +212,10 @@ class _Scanner:
         buf, out = self.buf, self.out
         if op == Opcode.CHUNK:
             self.floor = max(self.floor, pos + 1)
-            records, checked = chunk_records(buf, pos, end)
-            out.unchecked_chunks += not checked
-            self.keep('chunk', pos, end, records, checked)
+            self.keep('chunk', pos, end, chunk_records(buf, pos, end), True)
             self.floor = end
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
             self.keep('loose', pos, end, _records(bytes(buf[pos:end])), False)
-        elif op == Opcode.METADATA:
-            m = Metadata.read(ReadDataStream(io.BytesIO(buf[pos + 9:end])))
-            out.metadata[m.name] = m.metadata
-            self.read_bytes += end - pos
         elif op in _KNOWN:
             self.read_bytes += end - pos
         else:
