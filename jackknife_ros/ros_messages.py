@@ -1,7 +1,8 @@
 """The one place that says how jackknife_ros talks ROS: topic names, QoS profiles, message layouts.
 
-Every node (observer, J1939 bridge, plant, bag replay) converts through the functions here, so a
-layout is defined once. Everything inside is SI; message stamps are ROS time (simulation time under
+Every node (observer, J1939 bridge, plant) converts through the functions here, so a layout is
+defined once. The topic, joint and frame names are defined in :mod:`jackknife_ros.topics`, which
+needs no rclpy, so that the offline bag replay reads the same names. Everything inside is SI; message stamps are ROS time (simulation time under
 ``use_sim_time``) and carry the time a value was *measured*.
 
 Topics and layouts
@@ -76,6 +77,17 @@ from jackknife_ros.observer.sensor_assembly import (
 )
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
+from jackknife_ros.topics import (
+    DIAGNOSTICS_TOPIC,
+    HANDWHEEL_JOINT,
+    HITCH_JOINTS,
+    HITCH_TOPIC,
+    IMU_TOPIC,
+    STEERING_TOPIC,
+    TRACTOR_FRAME,
+    WARNING_TOPIC,
+    WHEEL_SPEEDS_TOPIC,
+)
 
 __all__ = [
     'IMU_TOPIC', 'STEERING_TOPIC', 'WHEEL_SPEEDS_TOPIC', 'HITCH_TOPIC', 'WARNING_TOPIC',
@@ -91,17 +103,6 @@ __all__ = [
 # --------------------------------------------------------------------------------------------------
 # Names and QoS
 
-IMU_TOPIC = '/vehicle/imu'
-STEERING_TOPIC = '/vehicle/steering'
-WHEEL_SPEEDS_TOPIC = '/vehicle/wheel_speeds'
-HITCH_TOPIC = '/jackknife/hitch'
-WARNING_TOPIC = '/jackknife/warning'
-DIAGNOSTICS_TOPIC = '/diagnostics'
-
-#: Tractor body frame (REP 105 ``base_link``; ISO axes x forward, y left, z up).
-TRACTOR_FRAME = 'base_link'
-HANDWHEEL_JOINT = 'handwheel'
-HITCH_JOINTS = ('hitch', 'hitch_rate')
 WARNING_STATUS_NAME = 'ekf_observer: jackknife warning'
 
 #: Sensor streams: best effort, volatile, keep last 5 (a late sample is worth less than the next).

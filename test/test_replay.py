@@ -9,7 +9,7 @@ import shutil
 import numpy as np
 import pytest
 
-from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos
+from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos, message_definition
 from jackknife_ros.bag.replay import (
     LAYOUT,
     ReplayError,
@@ -353,7 +353,11 @@ def test_truncated_bag_replays_a_prefix_and_says_so(bag, clean_frames, tmp_path,
     _assert_same_frames(sb.frames, clean_frames[:k])
     res = replay_observer(cut, half_gvw_module)
     s = res.summary()
-    assert s['recovery']['complete'] is False and s['frames'] == k
+    assert s['recovery']['complete'] is False and s['frames'] == k and s['partial'] is True
+    if fraction < 0.99:                       # the rest of the recording, from the cut on, is lost
+        after, before = s['lost_time_ranges_s'][-1]
+        assert before is None and after == pytest.approx(sb.frames[-1].t - clean_frames[0].t,
+                                                         abs=0.05)
 
 
 def test_cli_bag_info_and_replay_json(bag, clean_frames, capsys, tmp_path):
@@ -392,3 +396,23 @@ def test_cli_replay_reads_a_bag_directory(bag, tmp_path, capsys):
     shutil.copy(bag, d / 'bagdir_0.mcap')
     assert cli_main(['bag', 'info', str(d), '--json']) == 0
     assert json.loads(capsys.readouterr().out)['path'].endswith('bagdir_0.mcap')
+
+
+def test_a_damaged_message_definition_is_one_clean_error(clean_frames, tmp_path, capsys):
+    """Every IMU message of a bag whose stored Imu definition does not parse: one line, exit 2,
+    not the parser's complaint once per message."""
+    p = tmp_path / 'baddef.mcap'
+    enc, text = message_definition(LAYOUT.imu_type)
+    with BagWriter(p) as w:
+        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos(),
+                    definition=(enc, text.replace('float64[9] orientation_covariance',
+                                                  'flo@t64[9] orientation_covariance')))
+        for f in clean_frames[:200]:
+            ns = int(round(f.t * 1e9))
+            w.write(LAYOUT.imu_topic, imu_cdr(ns, {'angular_velocity.z': f.yaw_rate}), ns)
+    with pytest.raises(ReplayError, match='definition of sensor_msgs/msg/Imu does not parse'):
+        read_sensor_bag(p)
+    capsys.readouterr()
+    assert cli_main(['replay', str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and 'does not parse' in err[0] and str(p) in err[0], err

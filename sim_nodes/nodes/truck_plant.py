@@ -60,6 +60,7 @@ from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.topics import TRUTH_HITCH_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
 from sim_nodes.scenarios import get_scenario
@@ -68,7 +69,6 @@ from sim_nodes.simulation import ScenarioRun, SimResult
 NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
 TIMING_MODES = ('lockstep', 'realtime')
-TRUTH_HITCH_TOPIC = '/truth/hitch'
 CLOCK_TOPIC = '/clock'
 RIG_TOPIC = '/visualization/rig'
 MAP_FRAME = 'map'
