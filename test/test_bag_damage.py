@@ -182,3 +182,17 @@ def test_a_long_damaged_run_is_skipped_up_to_the_next_intact_chunk(tmp_path):
     got, reader = _read_all(path)
     assert got == sum((m for _, _, m in CHUNKS), Counter())
     assert reader.recovery.partial and reader.recovery.bytes_skipped >= 512 * 1024
+
+
+def test_channels_defined_in_a_damaged_chunk_come_from_the_damaged_summary(tmp_path):
+    """The first chunk holds the channel records of the topics recorded from the start; with it
+    and the summary both damaged, the other chunks' messages are still attributed to their
+    topics (the summary's channel records parse, though its CRC fails)."""
+    data = bytearray(ORIGINAL)
+    data[_chunk_data_byte(0)] ^= 0x40
+    data[SIZE - 8 - 29 - 1] ^= 0x01          # last byte of the summary, before the footer
+    path = tmp_path / 'first_chunk_and_summary.mcap'
+    path.write_bytes(bytes(data))
+    got, reader = _read_all(path)
+    assert got == sum((m for _, _, m in CHUNKS[1:]), Counter())
+    assert any('taken from the damaged summary' in p for p in reader.recovery.problems)

@@ -33,6 +33,7 @@ from mcap.writer import MCAP0_MAGIC
 
 from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
+from jackknife_ros.bag.rosbag2_yaml import bag_file
 from jackknife_ros.bag.salvage import Damaged, Segment
 
 _NO_END = 2**64
@@ -136,7 +137,7 @@ class BagReader:
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = _resolve(Path(path))
+        self.path = bag_file(Path(path))
         try:
             self._file = open(self.path, 'rb')  # noqa: SIM115 - closed in close()
         except OSError as exc:
@@ -254,6 +255,7 @@ class BagReader:
             rep.complete = False
             rep.problems.insert(0, problem)
             self._adopt(salvage.scan(self._buf, _MAGIC, self._size))
+            self._orphans_from_summary()
             if not self._channels and not self._segments:
                 raise BagUnreadableError(f'{self.path}: nothing recoverable: {rep}')
         self._make_topics()
@@ -309,11 +311,25 @@ class BagReader:
             rep.complete = False
             rep.messages_lost = None
             rep.lost_ranges += _gaps(found)
-        orphans = sorted(set(self._counts) - set(self._channels))
-        if orphans:
-            rep.problems.append(f'messages on channels {orphans}, whose channel records are '
-                                f'lost, left out')
-            rep.complete, rep.messages_lost = False, None
+        rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
+
+    def _orphans_from_summary(self) -> None:
+        """Messages whose channel record was in a damaged chunk: take the channel (and schema)
+        from the summary even though its CRC failed, and say so; left out if it is not there."""
+        rep = self.recovery
+        orphans = set(self._counts) - set(self._channels)
+        if orphans and self._summary_start:
+            found = salvage.scan(self._buf, self._summary_start, self._size - _MAGIC - _FOOTER.size)
+            for cid in sorted(orphans & set(found.channels)):
+                self._channels[cid] = found.channels[cid]
+                sid = found.channels[cid].schema_id
+                if sid in found.schemas:
+                    self._schemas.setdefault(sid, found.schemas[sid])
+                rep.problems.append(f'channel {cid} ({found.channels[cid].topic}) taken from the '
+                                    f'damaged summary: its own record was in a damaged chunk')
+        if orphans - set(self._channels):
+            rep.problems.append(f'messages on channels {sorted(orphans - set(self._channels))}, '
+                                f'whose channel records are lost, left out')
         rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
 
     def _make_topics(self) -> None:
@@ -428,24 +444,3 @@ def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:
         if gap not in gaps:
             gaps.append(gap)
     return gaps
-
-
-def _resolve(path: Path) -> Path:
-    """A rosbag2 bag directory → its single ``.mcap`` file; a file → itself."""
-    if not path.is_dir():
-        return path
-    files: list[Path] = []
-    meta = path / 'metadata.yaml'
-    if meta.is_file():
-        from jackknife_ros.common.yamlio import YamlError, read_yaml
-        try:
-            doc = read_yaml(meta)
-            files = [path / str(r) for r in doc['rosbag2_bagfile_information']['relative_file_paths']]
-        except (YamlError, KeyError, TypeError) as exc:
-            raise BagUnreadableError(f'{meta}: not rosbag2 metadata ({exc})') from None
-    else:
-        files = sorted(path.glob('*.mcap'))
-    if len(files) != 1:
-        raise BagError(f'{path}: a bag directory with {len(files)} files '
-                       f'({", ".join(f.name for f in files) or "none"}); open one .mcap file')
-    return files[0]

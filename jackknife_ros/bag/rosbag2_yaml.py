@@ -1,4 +1,5 @@
-"""YAML in the layout rosbag2 writes (yaml-cpp block style), and rosbag2's bag metadata.
+"""YAML in the layout rosbag2 writes (yaml-cpp block style), rosbag2's bag metadata, and the
+``.mcap`` file of a rosbag2 bag directory.
 
 rosbag2 serialises its metadata with yaml-cpp: block maps and sequences, a sequence under a key
 indented by two, ``""`` for the empty string, ``~`` for null, ``[]`` for an empty sequence. Readers
@@ -8,9 +9,12 @@ written here diffable against one written by ``ros2 bag record``.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import yaml
+
+from jackknife_ros.bag.errors import BagError, BagUnreadableError
 
 #: rosbag2 metadata format version of Jazzy (offered QoS as a list, policies as names).
 METADATA_VERSION = 9
@@ -113,3 +117,24 @@ def bag_metadata(*, file_name: str, start_ns: int, end_ns: int, message_count: i
         'custom_data': None,
         'ros_distro': ros_distro,
     }
+
+
+def bag_file(path: Path) -> Path:
+    """A rosbag2 bag directory → its single ``.mcap`` file; a file → itself."""
+    if not path.is_dir():
+        return path
+    files: list[Path] = []
+    meta = path / 'metadata.yaml'
+    if meta.is_file():
+        from jackknife_ros.common.yamlio import YamlError, read_yaml
+        try:
+            doc = read_yaml(meta)
+            files = [path / str(r) for r in doc['rosbag2_bagfile_information']['relative_file_paths']]
+        except (YamlError, KeyError, TypeError) as exc:
+            raise BagUnreadableError(f'{meta}: not rosbag2 metadata ({exc})') from None
+    else:
+        files = sorted(path.glob('*.mcap'))
+    if len(files) != 1:
+        raise BagError(f'{path}: a bag directory with {len(files)} files '
+                       f'({", ".join(f.name for f in files) or "none"}); open one .mcap file')
+    return files[0]

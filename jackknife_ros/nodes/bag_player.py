@@ -171,6 +171,7 @@ class BagPlayer(Node):
                   'messages_lost': '?' if rep.messages_lost is None else str(rep.messages_lost),
                   'chunks_skipped': str(rep.chunks_skipped),
                   'bytes_skipped': str(rep.bytes_skipped),
+                  'lost_time_ranges_s': str(rep.lost_ranges_s(self.reader.start_time_ns)),
                   'messages_published': str(self.published), 'passes': str(self.passes)}
         for i, p in enumerate(rep.problems):
             values[f'problem_{i}'] = p
