@@ -305,8 +305,10 @@ def _env(ros_context):
     return env
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_recorder_process_closes_a_valid_bag_on_signal(ros_context, tmp_path, sig):
+    """SIGINT/SIGTERM: a complete bag. SIGKILL (no chance to close): a bag without summary that
+    still gives back every message the recorder had flushed."""
     from std_msgs.msg import String
     out = tmp_path / 'sigbag'
     proc = subprocess.Popen(
@@ -343,13 +345,14 @@ def test_recorder_process_closes_a_valid_bag_on_signal(ros_context, tmp_path, si
             proc.communicate()
         node.destroy_node()
         ex.shutdown()
-    assert proc.returncode == 0, output
-    assert 'bag closed: 150 messages' in output
+    killed = sig == signal.SIGKILL
+    assert proc.returncode == (-signal.SIGKILL if killed else 0), output
+    assert killed or 'bag closed: 150 messages' in output
     with BagReader(out) as r:
-        assert r.recovery.complete and r.recovery.summary_found
+        assert r.recovery.complete == r.recovery.summary_found == (not killed)
         assert [deserialize_message(m.data, String).data for m in r.messages()] == \
             [f'message {k}' for k in range(n)]
-    assert (out / 'metadata.yaml').is_file()
+    assert (out / 'metadata.yaml').is_file() != killed
 
 
 def test_player_process_exits_with_a_clear_error_on_an_unreadable_bag(ros_context, tmp_path):
