@@ -26,12 +26,13 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-msgpack</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- cantools and mcap have no rosdep key on every platform: `pip install -r requirements.txt`. -->
+  <!-- cantools, mcap, mcap-ros2-support (bag decoding) and rosbags (bag encoding without rclpy)
+       have no rosdep key on every platform: `pip install -r requirements.txt`. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- rosbags, mcap-ros2-support and filterpy (test-only readers and baselines) come from pip. -->
+  <!-- filterpy (a test-only baseline) comes from pip. -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -1,6 +1,7 @@
 """mcap_recorder and bag_player in a launch-free graph: record from live publishers, read the bag
-with three readers (ours, mcap with mcap_ros2's decoder, rosbags), play it back into the graph (same bytes, recorded QoS, /clock, rate, offset,
-topic filter, loop), damaged bags, and the recorder as a process stopped by SIGINT/SIGTERM."""
+with three readers (ours, mcap with mcap_ros2's decoder, rosbags), play it back into the graph
+(same bytes, recorded QoS, /clock, rate, offset, topic filter, loop), damaged bags, and the
+recorder as a process stopped by SIGINT/SIGTERM or killed."""
 from __future__ import annotations
 
 import os

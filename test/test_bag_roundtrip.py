@@ -1,6 +1,6 @@
 """Round trip of real ROS 2 messages (serialized by rclpy) through BagWriter, read back by three
-independent readers: jackknife_ros.bag.BagReader, mcap with mcap_ros2's decoder, and rosbags. Every field of every
-message must come back as it was, with its topic, type and times."""
+independent readers: jackknife_ros.bag.BagReader, mcap with mcap_ros2's decoder, and rosbags.
+Every field of every message must come back as it was, with its topic, type and times."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -197,7 +197,7 @@ class BagReader:
         if rep.summary_found and not rep.verified:
             at = self._summary_start - _DATA_END.size
             op, length, crc = _DATA_END.unpack_from(self._buf, at) if at > _MAGIC else (0, 0, 0)
-            if (op, length) != (0x0F, 4) or (crc and zlib.crc32(self._buf[:at]) != crc):
+            if (op, length) != (0x0F, 4) or (crc and _crc32(self._buf, 0, at) != crc):
                 rep.complete = False
                 rep.problems.append('data section CRC mismatch: damage outside the chunks'
                                     if not self._bad else 'data section CRC mismatch')
@@ -269,20 +269,21 @@ class BagReader:
         op, length, start, _, crc = _FOOTER.unpack_from(buf, at)
         if (op, length) != (0x02, 20) or not _MAGIC < start <= at:
             return 0, 'no footer record before the end magic, or no summary'
-        if crc and zlib.crc32(buf[start:at + _FOOTER.size - 4]) != crc:
+        if crc and _crc32(buf, start, at + _FOOTER.size - 4) != crc:
             return start, 'summary CRC mismatch (summary damaged)'
         try:
             summary = lib.get_summary()
-            stats = summary.statistics          # type: ignore[union-attr]
+            stats = summary.statistics if summary is not None else None
             if stats is None:
                 raise ValueError('no statistics record')
         except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
             return start, f'summary unreadable ({type(exc).__name__}: {exc})'
-        chunks = summary.chunk_indexes             # type: ignore[union-attr]
-        for ci in chunks:
-            if not _MAGIC < ci.chunk_start_offset <= ci.chunk_start_offset + ci.chunk_length <= start:
-                return start, f'chunk index points outside the data section ({ci.chunk_start_offset})'
-        self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)  # type: ignore[union-attr]
+        assert summary is not None
+        chunks = summary.chunk_indexes
+        for c in chunks:
+            if not _MAGIC < c.chunk_start_offset <= c.chunk_start_offset + c.chunk_length <= start:
+                return start, f'chunk index points outside the data section ({c.chunk_start_offset})'
+        self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
         self._segments = [Segment('chunk', c.chunk_start_offset,
                                   c.chunk_start_offset + c.chunk_length, c.message_start_time,
                                   c.message_end_time, frozenset(c.message_index_offsets) or None)
@@ -429,6 +430,14 @@ class BagReader:
                 return None
             total += n // 16
         return total if self._index.get(seg.offset) else None
+
+
+def _crc32(buf: Any, start: int, end: int, step: int = 1 << 24) -> int:
+    """CRC-32 of ``buf[start:end]``, a slice at a time (a bag may be larger than memory)."""
+    crc = 0
+    for pos in range(start, end, step):
+        crc = zlib.crc32(buf[pos:min(end, pos + step)], crc)
+    return crc
 
 
 def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:

@@ -49,6 +49,7 @@ import numpy as np
 from jackknife_ros import topics
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
 from jackknife_ros.bag.decode import decoder_for
+from jackknife_ros.bag.definitions import ENCODING_MSG
 from jackknife_ros.observer.sensor_assembly import (
     MessageError,
     SteeringSample,
@@ -193,7 +194,8 @@ def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
         raise ReplayError(f'{reader.path}: topic {topic} has type {info.msg_type}, '
                           f'expected {expected}')
     try:
-        decoder_for(info.msg_type, info.schema_text)
+        if info.schema_encoding == ENCODING_MSG:
+            decoder_for(info.msg_type, info.schema_text)
     except DecodeError as exc:
         raise ReplayError(f'{reader.path}: topic {topic}: {exc}') from None
     return True
@@ -294,7 +296,7 @@ def _typestore(msg_type: str) -> Any:
 
     from jackknife_ros.bag import message_definition
     encoding, text = message_definition(msg_type)
-    if encoding != 'ros2msg':
+    if encoding != ENCODING_MSG:
         raise ReplayError(f'{msg_type}: only .msg definitions can be encoded here')
     store = get_typestore(Stores.EMPTY)
     store.register(get_types_from_msg(text, msg_type))
