@@ -1,12 +1,15 @@
-"""MCAP bag reader for rosbag2 files, tolerant of truncated and damaged files.
+"""MCAP bag reader for rosbag2 files, on top of ``mcap.reader``, tolerant of damaged files.
 
-A complete file is read through its summary (chunk indexes, statistics): opening costs one read of
-the summary, and iterating decompresses only the chunks that overlap the requested time range and
-topics. A file without a usable summary (recorder killed, copy cut short, summary damaged) is
-scanned record by record instead: every chunk is checked (decompression, CRC when the writer stored
-one, every record inside within bounds) and kept or skipped as a whole, damaged bytes are skipped by
-searching forward for the next valid chunk, and a chunk cut by the end of the file yields the
-complete messages it still holds. :attr:`BagReader.recovery` says what was found and what was lost.
+A file whose footer and summary are intact (CRC-checked) is read through the summary that
+``mcap.reader`` parses: opening reads the summary only, and iterating decompresses just the chunks
+that overlap the requested time range and topics. Each chunk is checked (decompression, CRC) as it
+is read; a damaged one is skipped, and its time span and message count go into
+:attr:`BagReader.recovery`. :meth:`BagReader.verify` checks every chunk and the data section's CRC
+up front, so that a file is called complete only when every byte of it reads back.
+
+A file without a usable summary (recorder killed, copy cut short, bytes damaged or appended) is
+scanned by :mod:`jackknife_ros.bag.salvage`: every intact chunk is kept, damaged bytes are skipped
+up to the next intact chunk, and a chunk cut by the end of the file gives up its complete messages.
 A file with nothing recoverable raises :class:`~jackknife_ros.bag.errors.BagUnreadableError`.
 
 Messages come in log-time order (ties in file order), as
@@ -17,16 +20,27 @@ from __future__ import annotations
 import heapq
 import mmap
 import os
+import struct
 import warnings
-from dataclasses import dataclass, field
+import zlib
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Iterator, NamedTuple
 
-from jackknife_ros.bag import mcap_format as fmt
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Message, Schema
+from mcap.writer import MCAP0_MAGIC
+
+from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
-from jackknife_ros.bag.mcap_format import Malformed
+from jackknife_ros.bag.rosbag2_yaml import bag_file
+from jackknife_ros.bag.salvage import Damaged, Segment
 
 _NO_END = 2**64
+_MAGIC = len(MCAP0_MAGIC)
+_FOOTER = struct.Struct('<BQQQI')      # opcode, length, summary start, summary offsets, CRC
+_DATA_END = struct.Struct('<BQI')      # opcode, length, data section CRC
+_INDEX_PREFIX = struct.Struct('<BQHI')  # message index: opcode, length, channel, entries length
 
 
 class BagMessage(NamedTuple):
@@ -56,42 +70,58 @@ class TopicInfo:
 class RecoveryReport:
     """How much of the file could be read.
 
-    ``complete`` is true when the file had a valid summary and no damaged data was met. For a file
-    read through its summary, chunks are checked as they are read: a damaged one found while
-    iterating is skipped and added here (and ``complete`` becomes false).
+    ``complete``: the file had a valid summary and no damage was met (chunks are checked as they
+    are read; :meth:`BagReader.verify` checks all of them and the data-section CRC, and sets
+    ``verified``). ``lost_ranges``: log-time intervals
+    ``(after_ns, before_ns)`` in which messages may be missing (``None``: an open end, e.g. the
+    unknown rest of a cut recording). ``unchecked``: what the file gives no means to check (then
+    the status stays ``unverified``).
     """
 
     complete: bool = True
     summary_found: bool = False
+    verified: bool = False
     truncated: bool = False          # the file ends inside a record
     messages_recovered: int = 0      # messages that can be read
     chunks_read: int = 0             # intact chunks (scan), or chunks in the index (summary)
     chunks_skipped: int = 0          # damaged chunks left out
     bytes_skipped: int = 0           # bytes of the file not read as intact records
     messages_lost: int | None = 0    # known lost messages (None: some loss of unknown size)
+    lost_ranges: list[tuple[int | None, int | None]] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+    unchecked: list[str] = field(default_factory=list)
+
+    @property
+    def partial(self) -> bool:
+        """Data may be missing: the file is damaged, cut or was never closed."""
+        return not self.complete
+
+    @property
+    def status(self) -> str:
+        """``complete`` (every byte checked), ``unverified`` (no damage met, but not all checked)
+        or ``partial`` (damaged, cut or never closed: data may be missing)."""
+        if self.partial:
+            return 'partial'
+        return 'complete' if self.verified and not self.unchecked else 'unverified'
+
+    def lost_ranges_s(self, origin_ns: int | None) -> list[list[float | None]]:
+        """:attr:`lost_ranges` in s after ``origin_ns`` (the bag's first log time)."""
+        def sec(ns: int | None) -> float | None:
+            return None if ns is None or origin_ns is None else (ns - origin_ns) / 1e9
+        return [[sec(a), sec(b)] for a, b in self.lost_ranges]
+
+    def as_dict(self, origin_ns: int | None = None) -> dict[str, Any]:
+        """JSON-able, with the status and the lost ranges in s after ``origin_ns``."""
+        return {'status': self.status, **asdict(self),
+                'lost_time_ranges_s': self.lost_ranges_s(origin_ns)}
 
     def __str__(self) -> str:
-        state = 'complete' if self.complete else 'INCOMPLETE'
         lost = '?' if self.messages_lost is None else self.messages_lost
-        text = (f'{state}: {self.messages_recovered} messages readable, {lost} known lost, '
+        text = (f'{self.status}: {self.messages_recovered} messages readable, {lost} known lost, '
                 f'{self.chunks_skipped} chunks and {self.bytes_skipped} bytes skipped'
                 f'{", file truncated" if self.truncated else ""}'
                 f'{"" if self.summary_found else ", no summary (scanned)"}')
         return text + ''.join(f'\n  - {p}' for p in self.problems)
-
-
-@dataclass
-class _Segment:
-    """A run of messages to read: a chunk record, a cut final chunk, or loose message records."""
-
-    kind: str          # 'chunk' | 'partial' | 'loose'
-    offset: int        # file offset of the first record
-    end: int           # file offset just past the last record (partial: end of file)
-    start_ns: int
-    end_ns: int
-    channels: frozenset[int] | None = None   # channel ids inside, None if unknown
-    count: int | None = None
 
 
 class BagReader:
@@ -103,12 +133,11 @@ class BagReader:
         topics: topic name → :class:`TopicInfo`.
         message_count: messages in the file (readable ones, for a recovered file).
         start_time_ns, end_time_ns: first and last log time, ns (``None`` when empty).
-        metadata: MCAP metadata records, name → key/value map (rosbag2 writes ``rosbag2``).
         recovery: :class:`RecoveryReport`.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
-        self.path = _resolve(Path(path))
+        self.path = bag_file(Path(path))
         try:
             self._file = open(self.path, 'rb')  # noqa: SIM115 - closed in close()
         except OSError as exc:
@@ -116,18 +145,16 @@ class BagReader:
         self._buf: Any = None
         try:
             self._size = os.fstat(self._file.fileno()).st_size
-            if self._size < len(fmt.MAGIC):
+            if self._size < _MAGIC:
                 raise BagUnreadableError(f'{self.path}: {self._size} bytes, not an MCAP file'
                                          f'{" (empty)" if self._size == 0 else ""}')
             self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
-            if self._buf[:len(fmt.MAGIC)] != fmt.MAGIC:
+            if self._buf[:_MAGIC] != MCAP0_MAGIC:
                 raise BagUnreadableError(f'{self.path}: does not start with the MCAP magic')
             self._open()
         except BaseException:
             self.close()
             raise
-
-    # ------------------------------------------------------------------------------ public --
 
     def messages(self, topics: str | Iterable[str] | None = None, start_ns: int | None = None,
                  end_ns: int | None = None) -> Iterator[BagMessage]:
@@ -140,11 +167,9 @@ class BagReader:
         """
         if self._buf is None:
             raise BagError(f'{self.path}: reader is closed')
-        if isinstance(topics, str):
-            topics = [topics]
         want: frozenset[int] | None = None
         if topics is not None:
-            names = set(topics)
+            names = {topics} if isinstance(topics, str) else set(topics)
             unknown = names - set(self.topics)
             if unknown:
                 raise BagError(f'{self.path}: no topic {sorted(unknown)}; the bag has '
@@ -152,13 +177,35 @@ class BagReader:
             want = frozenset(c.id for c in self._channels.values() if c.topic in names)
         t0 = 0 if start_ns is None else int(start_ns)
         t1 = _NO_END if end_ns is None else int(end_ns)
-        selected = [s for s in self._segments
-                    if s.offset not in self._bad and s.end_ns >= t0 and s.start_ns < t1
+        selected = [s for s in self._segments if s.end_ns >= t0 and s.start_ns < t1
                     and (want is None or s.channels is None or not s.channels.isdisjoint(want))]
         return self._merge(selected, want, t0, t1)
 
     def __iter__(self) -> Iterator[BagMessage]:
         return self.messages()
+
+    def verify(self) -> RecoveryReport:
+        """Check every chunk not checked yet (damaged ones are skipped from then on) and, for a
+        file with a summary, the data-section CRC; returns :attr:`recovery`."""
+        rep = self.recovery
+        for seg in self._segments:
+            if not seg.verified and seg.offset not in self._bad:
+                try:
+                    self._records(seg)
+                except Damaged as exc:
+                    self._mark_bad(seg, str(exc))
+        if rep.summary_found and not rep.verified:
+            at = self._summary_start - _DATA_END.size
+            op, length, crc = _DATA_END.unpack_from(self._buf, at) if at > _MAGIC else (0, 0, 0)
+            if (op, length) != (0x0F, 4) or (crc and _crc32(self._buf, 0, at) != crc):
+                rep.complete = False
+                rep.problems.append('data section CRC mismatch: damage outside the chunks'
+                                    if not self._bad else 'data section CRC mismatch')
+            elif not crc:
+                rep.unchecked.append('the file has no data-section CRC: bytes outside the chunks '
+                                     'were not checked')
+        rep.verified = True
+        return rep
 
     def decode(self, message: BagMessage) -> Any:
         """Decode a message's CDR bytes with the schema stored in this bag (attribute access)."""
@@ -184,331 +231,115 @@ class BagReader:
     # ------------------------------------------------------------------------------- opening --
 
     def _open(self) -> None:
-        self.profile = ''
-        self.library = ''
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.recovery = RecoveryReport()
-        self._schemas: dict[int, fmt.Schema] = {}
-        self._channels: dict[int, fmt.Channel] = {}
-        self._segments: list[_Segment] = []
+        self.profile = self.library = ''
+        rep = self.recovery = RecoveryReport()
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._segments: list[Segment] = []
         self._bad: set[int] = set()
         self._counts: dict[int, int] = {}
-        self._index_offsets: dict[int, dict[int, int]] = {}
-        self._data_start = len(fmt.MAGIC)
+        self._index: dict[int, dict[int, int]] = {}
+        self._times: tuple[int, int] | None = None
+        lib = SeekingReader(self._file)
         try:
-            op, b0, b1 = fmt.record_at(self._buf, self._data_start, self._size)
-            if op != fmt.OP_HEADER:
-                raise Malformed(f'first record has opcode 0x{op:02x}, not a header')
-            self.profile, self.library = fmt.parse_header(self._buf, b0, b1)
-            self._data_start = b1
-        except Malformed as exc:
-            self.recovery.problems.append(f'header unreadable ({exc})')
-        summary_problem = self._read_summary()
-        if summary_problem is None:
-            self.recovery.summary_found = True
+            header = lib.get_header()
+            self.profile, self.library = header.profile, header.library
+        except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
+            rep.problems.append(f'header unreadable ({type(exc).__name__}: {exc})')
+        self._summary_start, problem = self._read_summary(lib)
+        if problem is None:
+            rep.summary_found = True
+            if not self._segments and rep.messages_recovered:     # an unchunked file
+                self._adopt(salvage.scan(self._buf, _MAGIC, self._summary_start))
         else:
-            self.recovery.complete = False
-            self.recovery.problems.insert(0, summary_problem)
-            self._scan()
+            rep.complete = False
+            rep.problems.insert(0, problem)
+            self._adopt(salvage.scan(self._buf, _MAGIC, self._size))
+            self._orphans_from_summary()
             if not self._channels and not self._segments:
-                raise BagUnreadableError(f'{self.path}: nothing recoverable: {self.recovery}')
+                raise BagUnreadableError(f'{self.path}: nothing recoverable: {rep}')
         self._make_topics()
 
-    def _read_summary(self) -> str | None:
-        """Load the summary; a description of what is wrong with it, or None when usable."""
-        buf, size = self._buf, self._size
-        footer_pos = size - len(fmt.MAGIC) - fmt.FOOTER_LEN
-        if footer_pos < self._data_start or buf[size - len(fmt.MAGIC):] != fmt.MAGIC:
-            return 'no footer (file not closed, or cut short)'
+    def _read_summary(self, lib: SeekingReader) -> tuple[int, str | None]:
+        """Load the summary through the library once the footer and the summary CRC check out;
+        ``(summary start or 0, what is wrong or None)``."""
+        buf, at = self._buf, self._size - _MAGIC - _FOOTER.size
+        if at < _MAGIC or buf[self._size - _MAGIC:] != MCAP0_MAGIC:
+            return 0, 'no footer at the end of the file (not closed, cut short, or bytes appended)'
+        op, length, start, _, crc = _FOOTER.unpack_from(buf, at)
+        if (op, length) != (0x02, 20) or not _MAGIC < start <= at:
+            return 0, 'no footer record before the end magic, or no summary'
+        if crc and _crc32(buf, start, at + _FOOTER.size - 4) != crc:
+            return start, 'summary CRC mismatch (summary damaged)'
         try:
-            op, b0, b1 = fmt.record_at(buf, footer_pos, size - len(fmt.MAGIC))
-            if op != fmt.OP_FOOTER:
-                raise Malformed('no footer record before the end magic')
-            summary_start, _, crc = fmt.parse_footer(buf, b0, b1)
-            if summary_start == 0:
-                return 'the file has no summary section'
-            if not self._data_start <= summary_start <= footer_pos:
-                raise Malformed(f'summary start {summary_start} outside the file')
-            if crc:
-                import zlib
-                if zlib.crc32(buf[summary_start:footer_pos + 9 + 16]) != crc:
-                    raise Malformed('summary CRC mismatch')
-            schemas: dict[int, fmt.Schema] = {}
-            channels: dict[int, fmt.Channel] = {}
-            stats = None
-            segments: list[_Segment] = []
-            meta_index: list[tuple[int, int, str]] = []
-            pos = summary_start
-            while pos < footer_pos:
-                op, b0, b1 = fmt.record_at(buf, pos, footer_pos)
-                if op == fmt.OP_SCHEMA:
-                    s = fmt.parse_schema(buf, b0, b1)
-                    schemas[s.id] = s
-                elif op == fmt.OP_CHANNEL:
-                    c = fmt.parse_channel(buf, b0, b1)
-                    channels[c.id] = c
-                elif op == fmt.OP_STATISTICS:
-                    stats = fmt.parse_statistics(buf, b0, b1)
-                elif op == fmt.OP_CHUNK_INDEX:
-                    ci = fmt.parse_chunk_index(buf, b0, b1)
-                    if not (self._data_start <= ci.chunk_offset
-                            and ci.chunk_offset + ci.chunk_length <= summary_start):
-                        raise Malformed(f'chunk index points outside the data section '
-                                        f'({ci.chunk_offset}+{ci.chunk_length})')
-                    segments.append(_Segment('chunk', ci.chunk_offset,
-                                             ci.chunk_offset + ci.chunk_length, ci.start, ci.end,
-                                             frozenset(ci.index_offsets) or None))
-                    self._index_offsets[ci.chunk_offset] = ci.index_offsets
-                elif op == fmt.OP_METADATA_INDEX:
-                    meta_index.append(fmt.parse_metadata_index(buf, b0, b1))
-                pos = b1
+            summary = lib.get_summary()
+            stats = summary.statistics if summary is not None else None
             if stats is None:
-                return 'summary has no statistics record'
-            if stats.message_count and not segments:
-                return 'summary has no chunk index (unchunked file)'
-        except Malformed as exc:
-            return f'summary unreadable ({exc})'
-        self._schemas, self._channels, self._segments = schemas, channels, segments
-        self._counts = dict(stats.channel_counts)
+                raise ValueError('no statistics record')
+        except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
+            return start, f'summary unreadable ({type(exc).__name__}: {exc})'
+        assert summary is not None
+        chunks = summary.chunk_indexes
+        for c in chunks:
+            if not _MAGIC < c.chunk_start_offset <= c.chunk_start_offset + c.chunk_length <= start:
+                return start, f'chunk index points outside the data section ({c.chunk_start_offset})'
+        self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
+        self._segments = [Segment('chunk', c.chunk_start_offset,
+                                  c.chunk_start_offset + c.chunk_length, c.message_start_time,
+                                  c.message_end_time, frozenset(c.message_index_offsets) or None)
+                          for c in chunks]
+        self._index = {c.chunk_start_offset: c.message_index_offsets for c in chunks}
+        self._counts = dict(stats.channel_message_counts)
         self.recovery.messages_recovered = stats.message_count
-        self.recovery.chunks_read = len(segments)
-        self._stats_times = (stats.start, stats.end) if stats.message_count else None
-        for offset, length, name in meta_index:
-            try:
-                op, b0, b1 = fmt.record_at(buf, offset, min(offset + length, size))
-                if op != fmt.OP_METADATA:
-                    raise Malformed(f'opcode 0x{op:02x}')
-                key, values = fmt.parse_metadata(buf, b0, b1)
-                self.metadata[key] = values
-            except Malformed as exc:
-                self.recovery.problems.append(f'metadata record {name!r} at {offset} '
-                                              f'unreadable ({exc})')
-        return None
+        self.recovery.chunks_read = len(chunks)
+        if stats.message_count:
+            self._times = (stats.message_start_time, stats.message_end_time)
+        return start, None
 
-    def _scan(self) -> None:
-        """Read the data section record by record, keeping every intact message."""
-        buf, size, rep = self._buf, self._size, self.recovery
-        self._stats_times = None
-        loose: _Segment | None = None
-        pos = self._data_start
-        if rep.problems and rep.problems[-1].startswith('header unreadable'):
-            pos = self._resync(pos)
-        while pos < size:
-            try:
-                op, b0, b1 = fmt.record_at(buf, pos, size)
-            except Malformed as exc:
-                if not self._salvage_tail(pos):
-                    pos = self._skip_damage(pos, str(exc))
-                    continue
-                break
-            if op == fmt.OP_MESSAGE and b1 - b0 >= fmt.MESSAGE_FIXED.size:
-                cid, _, log, _ = fmt.MESSAGE_FIXED.unpack_from(buf, b0)
-                if self._attribute({cid: 1}, f'message at {pos}'):
-                    if loose is None:
-                        loose = _Segment('loose', pos, b1, log, log, set(), 0)
-                        self._segments.append(loose)
-                    loose.end, loose.count = b1, (loose.count or 0) + 1
-                    loose.start_ns, loose.end_ns = min(loose.start_ns, log), max(loose.end_ns, log)
-                    loose.channels.add(cid)  # type: ignore[union-attr]
-                pos = b1
-                continue
-            loose = None
-            if op in (fmt.OP_DATA_END, fmt.OP_FOOTER):
-                break
-            try:
-                if op == fmt.OP_CHUNK:
-                    self._scan_chunk(pos, b0, b1)
-                elif op == fmt.OP_SCHEMA:
-                    self._add_schema(fmt.parse_schema(buf, b0, b1))
-                elif op == fmt.OP_CHANNEL:
-                    self._add_channel(fmt.parse_channel(buf, b0, b1))
-                elif op == fmt.OP_METADATA:
-                    key, values = fmt.parse_metadata(buf, b0, b1)
-                    self.metadata[key] = values
-                elif op == fmt.OP_MESSAGE or (op not in fmt.KNOWN_OPCODES and op < 0x80):
-                    raise Malformed(f'opcode 0x{op:02x} record of {b1 - b0} bytes')
-            except Malformed as exc:
-                if op == fmt.OP_CHUNK and self._next_record_plausible(b1):
-                    # Intact framing, damaged content: lose this chunk only.
-                    rep.chunks_skipped += 1
-                    rep.bytes_skipped += b1 - pos
-                    rep.messages_lost = None
-                    rep.problems.append(f'chunk at {pos}: {exc}; skipped')
-                    pos = b1
-                else:
-                    pos = self._skip_damage(pos, str(exc))
-                continue
-            pos = b1
-        for seg in self._segments:
-            seg.channels = frozenset(seg.channels or ())
-        rep.messages_recovered = sum(s.count or 0 for s in self._segments)
-        rep.chunks_read = sum(1 for s in self._segments if s.kind == 'chunk')
-
-    def _attribute(self, counts: dict[int, int], where: str) -> bool:
-        """Add per-channel message counts; messages on unknown channels count as lost.
-        True if any message was attributed."""
+    def _adopt(self, found: salvage.Scan) -> None:
+        """Read messages through what a scan found, and report what it lost."""
         rep = self.recovery
-        any_known = False
-        for cid, n in counts.items():
-            if cid in self._channels:
-                self._counts[cid] = self._counts.get(cid, 0) + n
-                any_known = True
-            else:
-                if rep.messages_lost is not None:
-                    rep.messages_lost += n
-                rep.problems.append(f'{where}: {n} messages on channel {cid}, whose channel '
-                                    f'record is missing; left out')
-        return any_known
+        self._segments = found.segments
+        self._schemas = {**found.schemas, **self._schemas}
+        self._channels = {**found.channels, **self._channels}
+        self._counts = found.counts
+        rep.problems += found.problems
+        rep.truncated |= found.truncated
+        rep.bytes_skipped += found.bytes_skipped
+        rep.chunks_read = sum(s.kind == 'chunk' for s in found.segments)
+        rep.chunks_skipped += len(found.damage_at) + sum(s.kind == 'cut' for s in found.segments)
+        if found.damage_at or found.truncated or not found.reached_end:
+            rep.complete = False
+            rep.messages_lost = None
+            rep.lost_ranges += _gaps(found)
+        rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
 
-    def _scan_chunk(self, pos: int, b0: int, b1: int) -> None:
-        chunk = fmt.parse_chunk(self._buf, b0, b1)
-        self._add_chunk_segment('chunk', pos, b1, fmt.decompress(chunk, self._buf), partial=False)
-
-    def _add_chunk_segment(self, kind: str, pos: int, end: int, data: bytes,
-                           partial: bool) -> int:
-        """Register a chunk's schemas/channels and add its messages as a segment; returns the
-        number of messages attributed."""
-        counts: dict[int, int] = {}
-        t0, t1 = _NO_END, 0
-        for cid, log in self._chunk_messages(data, partial):
-            if cid in self._channels:
-                t0, t1 = min(t0, log), max(t1, log)
-            counts[cid] = counts.get(cid, 0) + 1
-        if not self._attribute(counts, f'chunk at {pos}'):
-            return 0
-        n = sum(v for k, v in counts.items() if k in self._channels)
-        self._segments.append(_Segment(kind, pos, end, t0, t1,
-                                       {k for k in counts if k in self._channels}, n))
-        return n
-
-    def _chunk_messages(self, data: bytes, partial: bool) -> list[tuple[int, int]]:
-        """(channel id, log time) of each message in decompressed chunk records; registers the
-        schemas and channels found there. Damage raises :class:`Malformed`, or with ``partial``
-        (a chunk cut by the end of the file) ends the list there."""
-        msgs: list[tuple[int, int]] = []
-        pos, n = 0, len(data)
-        fixed = fmt.MESSAGE_FIXED.unpack_from
-        while pos < n:
-            try:
-                op, b0, b1 = fmt.record_at(data, pos, n)
-                if op == fmt.OP_MESSAGE:
-                    if b1 - b0 < fmt.MESSAGE_FIXED.size:
-                        raise Malformed(f'message record of {b1 - b0} bytes')
-                    cid, _, log, _ = fixed(data, b0)
-                    msgs.append((cid, log))
-                elif op == fmt.OP_SCHEMA:
-                    self._add_schema(fmt.parse_schema(data, b0, b1))
-                elif op == fmt.OP_CHANNEL:
-                    self._add_channel(fmt.parse_channel(data, b0, b1))
-                elif op not in fmt.KNOWN_OPCODES and op < 0x80:
-                    raise Malformed(f'opcode 0x{op:02x} inside a chunk')
-            except Malformed:
-                if partial:
-                    break
-                raise
-            pos = b1
-        return msgs
-
-    def _add_schema(self, s: fmt.Schema) -> None:
-        self._schemas.setdefault(s.id, s)
-
-    def _add_channel(self, c: fmt.Channel) -> None:
-        self._channels.setdefault(c.id, c)
-
-    def _next_record_plausible(self, pos: int) -> bool:
-        """Whether a well-framed MCAP record (or the end of the file) starts at ``pos``."""
-        if pos == self._size:
-            return True
-        try:
-            op, _, _ = fmt.record_at(self._buf, pos, self._size)
-        except Malformed:
-            return False
-        return op in fmt.KNOWN_OPCODES and op != fmt.OP_HEADER
-
-    def _skip_damage(self, pos: int, why: str) -> int:
-        """Skip damaged bytes at ``pos`` up to the next intact record (or the end)."""
-        nxt = self._resync(pos + 1)
+    def _orphans_from_summary(self) -> None:
+        """Messages whose channel record was in a damaged chunk: take the channel (and schema)
+        from the summary even though its CRC failed, and say so; left out if it is not there."""
         rep = self.recovery
-        rep.bytes_skipped += nxt - pos
-        rep.messages_lost = None
-        where = 'the end of the file' if nxt >= self._size else str(nxt)
-        rep.problems.append(f'damaged data at {pos} ({why}); skipped to {where}')
-        if nxt >= self._size:
-            rep.truncated = True
-        return nxt
-
-    def _resync(self, start: int) -> int:
-        """Offset of the next intact chunk, schema or channel record at or after ``start``, or
-        the file size when there is none."""
-        buf, size = self._buf, self._size
-        pos = start
-        while pos < size:
-            found = [p for p in (buf.find(bytes((op,)), pos) for op in
-                                 (fmt.OP_CHUNK, fmt.OP_SCHEMA, fmt.OP_CHANNEL)) if p >= 0]
-            if not found:
-                return size
-            pos = min(found)
-            if self._intact_at(pos):
-                return pos
-            pos += 1
-        return size
-
-    def _intact_at(self, pos: int) -> bool:
-        """Whether an intact record starts at ``pos`` (chunks are decompressed and checked)."""
-        buf = self._buf
-        try:
-            op, b0, b1 = fmt.record_at(buf, pos, self._size)
-            if op == fmt.OP_CHUNK:
-                chunk = fmt.parse_chunk(buf, b0, b1)
-                if chunk.compression not in fmt.COMPRESSIONS or chunk.start > chunk.end:
-                    return False
-                data = fmt.decompress(chunk, buf)
-                saved = dict(self._schemas), dict(self._channels)
-                try:
-                    self._chunk_messages(data, partial=False)
-                finally:
-                    self._schemas, self._channels = saved
-                return True
-            if op == fmt.OP_SCHEMA:
-                fmt.parse_schema(buf, b0, b1)
-                return self._next_record_plausible(b1)
-            if op == fmt.OP_CHANNEL:
-                fmt.parse_channel(buf, b0, b1)
-                return self._next_record_plausible(b1)
-        except Malformed:
-            return False
-        return False
-
-    def _salvage_tail(self, pos: int) -> bool:
-        """A record cut by the end of the file: if it is a chunk, keep its complete messages.
-        True when ``pos`` is the last (cut) record and has been accounted for."""
-        buf, size, rep = self._buf, self._size, self.recovery
-        kept = None
-        if pos + 9 <= size:
-            op, length = fmt.RECORD_PREFIX.unpack_from(buf, pos)
-            if op != fmt.OP_CHUNK:
-                return False
-            try:
-                chunk = _cut_chunk_header(buf, pos + 9, size, pos + 9 + length)
-                data = fmt.decompress(chunk, buf, partial=True)
-            except Malformed:
-                return False
-            kept = self._add_chunk_segment('partial', pos, size, data, partial=True)
-            rep.chunks_skipped += 1
-        rep.truncated = True
-        rep.bytes_skipped += size - pos
-        rep.messages_lost = None
-        rep.problems.append(f'file ends inside a record at {pos}' + (
-            '' if kept is None else f' (a chunk; {kept} complete messages kept)'))
-        return True
+        orphans = set(self._counts) - set(self._channels)
+        if orphans and self._summary_start:
+            found = salvage.scan(self._buf, self._summary_start, self._size - _MAGIC - _FOOTER.size)
+            for cid in sorted(orphans & set(found.channels)):
+                self._channels[cid] = found.channels[cid]
+                sid = found.channels[cid].schema_id
+                if sid in found.schemas:
+                    self._schemas.setdefault(sid, found.schemas[sid])
+                rep.problems.append(f'channel {cid} ({found.channels[cid].topic}) taken from the '
+                                    f'damaged summary: its own record was in a damaged chunk')
+        if orphans - set(self._channels):
+            rep.problems.append(f'messages on channels {sorted(orphans - set(self._channels))}, '
+                                f'whose channel records are lost, left out')
+        rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
 
     def _make_topics(self) -> None:
         topics: dict[str, TopicInfo] = {}
         for cid, c in sorted(self._channels.items()):
             schema = self._schemas.get(c.schema_id)
             count = self._counts.get(cid, 0)
-            prev = topics.get(c.topic)
-            if prev is not None:
+            if c.topic in topics:
+                prev = topics[c.topic]
                 topics[c.topic] = TopicInfo(**{**prev.__dict__,
                                                'message_count': prev.message_count + count})
                 continue
@@ -522,74 +353,26 @@ class BagReader:
                 schema_encoding=schema.encoding if schema else '',
                 schema_text=schema.data.decode('utf-8', 'replace') if schema else '')
         self.topics = topics
+        self._topic_of = {cid: c.topic for cid, c in self._channels.items()}
         self._type_of = {cid: topics[c.topic].msg_type for cid, c in self._channels.items()}
         self.message_count = self.recovery.messages_recovered
-        if self._stats_times is not None:
-            self.start_time_ns, self.end_time_ns = self._stats_times
-        elif self._segments:
-            self.start_time_ns = min(s.start_ns for s in self._segments)
-            self.end_time_ns = max(s.end_ns for s in self._segments)
-        else:
-            self.start_time_ns = self.end_time_ns = None
+        spans = [(s.start_ns, s.end_ns) for s in self._segments if s.count != 0]
+        self.start_time_ns, self.end_time_ns = self._times or (
+            (min(a for a, _ in spans), max(b for _, b in spans)) if spans else (None, None))
 
     # ----------------------------------------------------------------------------- iteration --
 
-    def _load(self, seg: _Segment, want: frozenset[int] | None, t0: int,
-              t1: int) -> list[tuple[int, int, int, bytes]]:
-        """(log time, offset, channel id, data) of the wanted messages of one segment, sorted."""
-        buf = self._buf
-        partial = seg.kind == 'partial'
-        if seg.kind == 'loose':
-            data, pos, end = buf, seg.offset, seg.end
-        else:
-            op, length = fmt.RECORD_PREFIX.unpack_from(buf, seg.offset)
-            if op != fmt.OP_CHUNK:
-                raise Malformed(f'record at {seg.offset} is not a chunk (opcode 0x{op:02x})')
-            if partial:
-                chunk = _cut_chunk_header(buf, seg.offset + 9, self._size,
-                                          seg.offset + 9 + length)
-            else:
-                _, b0, b1 = fmt.record_at(buf, seg.offset, self._size)
-                chunk = fmt.parse_chunk(buf, b0, b1)
-            data = fmt.decompress(chunk, buf, partial=partial)
-            pos, end = 0, len(data)
-        out: list[tuple[int, int, int, bytes]] = []
-        channels = self._channels
-        fixed = fmt.MESSAGE_FIXED.unpack_from
-        prefix = fmt.RECORD_PREFIX.unpack_from
-        while pos < end:
-            if pos + 9 > end:
-                if partial:
-                    break
-                raise Malformed(f'record prefix cut at {pos}')
-            op, length = prefix(data, pos)
-            body = pos + 9
-            nxt = body + length
-            if nxt > end:
-                if partial:
-                    break
-                raise Malformed(f'record at {pos} runs past its chunk')
-            if op == fmt.OP_MESSAGE:
-                if length < 22:
-                    raise Malformed(f'message record of {length} bytes')
-                cid, _, log, _ = fixed(data, body)
-                # A message on a channel never defined was reported as lost when scanning.
-                if cid in channels and (want is None or cid in want) and t0 <= log < t1:
-                    out.append((log, pos, cid, data[body + 22:nxt]))
-            elif op == fmt.OP_SCHEMA:
-                self._add_schema(fmt.parse_schema(data, body, nxt))
-            elif op == fmt.OP_CHANNEL:
-                self._add_channel(fmt.parse_channel(data, body, nxt))
-            pos = nxt
-        out.sort(key=_log_and_offset)
-        return out
+    def _records(self, seg: Segment) -> list[Any]:
+        records = salvage.segment_records(self._buf, seg)
+        seg.verified = True
+        return records
 
-    def _merge(self, segments: list[_Segment], want: frozenset[int] | None, t0: int,
+    def _merge(self, segments: list[Segment], want: frozenset[int] | None, t0: int,
                t1: int) -> Iterator[BagMessage]:
+        """Merge the segments' messages by log time, decompressing each segment only when its
+        first message is due (so memory holds a few chunks, not the file)."""
         segments = sorted(segments, key=lambda s: (s.start_ns, s.offset))
-        topic_of = {cid: c.topic for cid, c in self._channels.items()}
-        type_of = self._type_of
-        heap: list[tuple[int, int, int, list[tuple[int, int, int, bytes]]]] = []
+        heap: list[tuple[int, int, int, list[Message]]] = []
         i = 0
         while True:
             while i < len(segments) and (not heap or segments[i].start_ns <= heap[0][0]):
@@ -598,92 +381,75 @@ class BagReader:
                 if seg.offset in self._bad:
                     continue
                 try:
-                    msgs = self._load(seg, want, t0, t1)
-                except Malformed as exc:
+                    msgs = [r for r in self._records(seg) if isinstance(r, Message)
+                            and r.channel_id in self._topic_of and t0 <= r.log_time < t1
+                            and (want is None or r.channel_id in want)]
+                except Damaged as exc:
                     self._mark_bad(seg, str(exc))
                     continue
+                msgs.sort(key=lambda m: m.log_time)      # stable: ties keep file order
                 if msgs:
-                    heapq.heappush(heap, (msgs[0][0], seg.offset, 0, msgs))
+                    heapq.heappush(heap, (msgs[0].log_time, seg.offset, 0, msgs))
             if not heap:
                 return
             log, rank, j, msgs = heap[0]
-            _, _, cid, data = msgs[j]
             if j + 1 < len(msgs):
-                heapq.heapreplace(heap, (msgs[j + 1][0], rank, j + 1, msgs))
+                heapq.heapreplace(heap, (msgs[j + 1].log_time, rank, j + 1, msgs))
             else:
                 heapq.heappop(heap)
-            topic = topic_of.get(cid)
-            if topic is None:
-                topic = topic_of[cid] = self._channels[cid].topic
-            yield BagMessage(topic, type_of.get(cid, ''), data, log)
+            cid = msgs[j].channel_id
+            yield BagMessage(self._topic_of[cid], self._type_of[cid], msgs[j].data, log)
 
-    def _mark_bad(self, seg: _Segment, why: str) -> None:
+    def _mark_bad(self, seg: Segment, why: str) -> None:
         """A chunk listed in the summary turned out damaged: skip it and say so."""
         self._bad.add(seg.offset)
         rep = self.recovery
         rep.complete = False
         rep.chunks_skipped += 1
         rep.bytes_skipped += seg.end - seg.offset
+        rep.lost_ranges.append((seg.start_ns, seg.end_ns))
         lost = self._indexed_count(seg)
         if lost is None:
             rep.messages_lost = None
         else:
             rep.messages_recovered -= lost
-            if rep.messages_lost is not None:
-                rep.messages_lost += lost
+            rep.messages_lost = None if rep.messages_lost is None else rep.messages_lost + lost
         rep.problems.append(f'chunk at {seg.offset}: {why}; skipped '
                             f'({"unknown number of" if lost is None else lost} messages)')
         warnings.warn(f'{self.path}: damaged chunk at {seg.offset} skipped ({why})',
                       RuntimeWarning, stacklevel=3)
 
-    def _indexed_count(self, seg: _Segment) -> int | None:
-        """Messages in a chunk according to its message index records, if they are readable."""
-        offsets = self._index_offsets.get(seg.offset)
-        if not offsets:
-            return None
+    def _indexed_count(self, seg: Segment) -> int | None:
+        """Messages in a chunk according to the lengths of its message index records."""
         total = 0
-        try:
-            for offset in offsets.values():
-                op, b0, b1 = fmt.record_at(self._buf, offset, self._size)
-                if op != fmt.OP_MESSAGE_INDEX:
-                    return None
-                total += len(fmt.parse_message_index(self._buf, b0, b1)[1])
-        except Malformed:
-            return None
-        return total
+        for cid, offset in self._index.get(seg.offset, {}).items():
+            if offset + _INDEX_PREFIX.size > self._size:
+                return None
+            op, length, channel, n = _INDEX_PREFIX.unpack_from(self._buf, offset)
+            if (op, channel, length) != (0x07, cid, 6 + n) or n % 16:
+                return None
+            total += n // 16
+        return total if self._index.get(seg.offset) else None
 
 
-def _log_and_offset(m: tuple[int, int, int, bytes]) -> tuple[int, int]:
-    return m[0], m[1]
+def _crc32(buf: Any, start: int, end: int, step: int = 1 << 24) -> int:
+    """CRC-32 of ``buf[start:end]``, a slice at a time (a bag may be larger than memory)."""
+    crc = 0
+    for pos in range(start, end, step):
+        crc = zlib.crc32(buf[pos:min(end, pos + step)], crc)
+    return crc
 
 
-def _cut_chunk_header(buf: Any, b0: int, size: int, declared_end: int) -> fmt.ChunkHeader:
-    """Header of a chunk record that runs past the end of the file; its data is cut at ``size``."""
-    head = fmt.parse_chunk_head(buf, b0, size)
-    if head.data_start + head.data_len != declared_end or head.compression not in \
-            fmt.COMPRESSIONS or head.start > head.end:
-        raise Malformed('header of the cut chunk is inconsistent')
-    head.data_len = size - head.data_start
-    return head
-
-
-def _resolve(path: Path) -> Path:
-    """A rosbag2 bag directory → its single ``.mcap`` file; a file → itself."""
-    if not path.is_dir():
-        return path
-    files: list[Path] = []
-    meta = path / 'metadata.yaml'
-    if meta.is_file():
-        from jackknife_ros.common.yamlio import YamlError, read_yaml
-        try:
-            doc = read_yaml(meta)
-            rel = doc['rosbag2_bagfile_information']['relative_file_paths']
-            files = [path / str(r) for r in rel]
-        except (YamlError, KeyError, TypeError) as exc:
-            raise BagUnreadableError(f'{meta}: not rosbag2 metadata ({exc})') from None
-    else:
-        files = sorted(path.glob('*.mcap'))
-    if len(files) != 1:
-        raise BagError(f'{path}: a bag directory with {len(files)} files '
-                       f'({", ".join(f.name for f in files) or "none"}); open one .mcap file')
-    return files[0]
+def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:
+    """Log-time intervals between the intact segments on either side of each damage (and after
+    the last one when the data section's end was not reached)."""
+    kept = sorted((s for s in found.segments if s.count), key=lambda s: s.offset)
+    gaps: list[tuple[int | None, int | None]] = []
+    for pos in found.damage_at + ([] if found.reached_end else [found.segments[-1].end
+                                                                if found.segments else 0]):
+        before = [s.end_ns for s in kept if s.end <= pos]
+        after = [s.start_ns for s in kept if s.offset > pos]
+        gap = (max(before) if before else None, min(after) if after else None)
+        if gap not in gaps:
+            gaps.append(gap)
+    return gaps
