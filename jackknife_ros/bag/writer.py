@@ -1,56 +1,50 @@
-"""rosbag2-compatible MCAP writer.
+"""rosbag2-compatible MCAP writer on top of ``mcap.writer.Writer``.
 
 The file is what ``ros2 bag record -s mcap`` (Jazzy) writes: profile ``ros2``; one schema per type
 (encoding ``ros2msg``, the ``.msg`` text with its dependencies as rosbag2 concatenates them); one
 channel per topic (message encoding ``cdr``, metadata ``offered_qos_profiles`` and
-``topic_type_hash``); chunked messages with message indexes; at close a ``rosbag2`` metadata record
-(``serialized_metadata``: the bag metadata YAML), then the summary (schemas, channels, statistics,
-chunk and metadata indexes, summary offsets) and the footer. Deliberate differences from rosbag2's
-defaults: chunks are zstd-compressed and carry a CRC (rosbag2: none and none), so that a reader can
-tell a damaged chunk from a good one; the header's library string names this module.
+``topic_type_hash``); chunks with message indexes; at close a ``rosbag2`` metadata record
+(``serialized_metadata``: the bag metadata YAML), the summary and the footer. The ``mcap`` library
+writes the records, indexes, statistics and summary; this module adds what rosbag2 adds and decides
+where chunks end. Each message's sequence number counts its topic's messages from 1.
 
-Each message's sequence field is a per-topic counter from 1, so a gap shows a lost message.
+Deliberate differences from rosbag2's defaults, so that damage is detected and costs little:
 
-Crash behaviour: schemas and channels are written outside chunks as soon as a topic is added, and
-each chunk is written with its message indexes as soon as it is full (``chunk_size`` bytes) or
-``flush_interval_s`` old, straight to the OS (no user-space buffer). So:
+* chunks are zstd-compressed and carry a CRC, and ``DataEnd`` carries the CRC of every byte before
+  the summary (rosbag2: none of these);
+* a chunk spans at most ``chunk_duration_s`` of log time (0.25 s): what one damaged byte costs.
 
-* ``close()`` (also on SIGINT/SIGTERM through :meth:`BagWriter.close_on_signals`): a complete file.
-* ``kill -9`` or a crash: the file has no summary; :class:`~jackknife_ros.bag.reader.BagReader`
-  recovers every chunk written so far, losing at most the open chunk (≤ ``chunk_size`` bytes of
-  messages, ≤ ``flush_interval_s`` of wall time). A kill in the middle of writing a chunk leaves a
-  cut record at the end, which the reader reports and skips.
-* Power loss: only data the OS had flushed survives; ``close()`` fsyncs, chunks are not fsynced.
+Crash behaviour: a chunk is also written once it is ``flush_interval_s`` old (wall time, checked on
+each write; call :meth:`BagWriter.flush` from a timer if messages may stop), straight to the OS (no
+user-space buffer). ``kill -9`` leaves a file without summary from which
+:class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
+messages of a chunk cut in mid-write. ``close()`` finishes the file and fsyncs it; chunks are not
+fsynced, so power loss keeps what the OS had written out.
 """
 from __future__ import annotations
 
 import os
-import signal
-import struct
-import sys
 import threading
 import time
-import zlib
-from array import array
-from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from types import FrameType
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable
+
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from jackknife_ros import __version__
-from jackknife_ros.bag import mcap_format as fmt
-from jackknife_ros.bag.definitions import full_text, split_type_name
+from jackknife_ros.bag.definitions import ENCODING_MSG, full_text, split_type_name
 from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
 from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump
 
 PROFILE = 'ros2'
-LIBRARY = f'jackknife_ros.bag {__version__}'
+LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
 MESSAGE_ENCODING = 'cdr'
 _U64_MAX = 2**64 - 1
-_LITTLE = sys.byteorder == 'little'
+_COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                None: CompressionType.NONE}
 
 
 @dataclass
@@ -63,17 +57,26 @@ class _Topic:
     count: int = 0
 
 
-@dataclass
-class _Chunk:
-    """The chunk being filled: its records and per-channel (log time, offset) message index."""
+class _FdStream:
+    """The sink handed to ``mcap.writer.Writer``: each write goes straight to the OS, so what the
+    library has written survives a crash of this process."""
 
-    records: bytearray = field(default_factory=bytearray)
-    index: dict[int, array] = field(default_factory=dict)
-    start: int = _U64_MAX
-    end: int = 0
-    count: int = 0
-    opened_at: float = 0.0
-    unordered: bool = False
+    def __init__(self, fd: int) -> None:
+        self.fd, self.pos = fd, 0
+
+    def write(self, data: bytes) -> int:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            view = view[n:]
+            self.pos += n
+        return len(data)
+
+    def tell(self) -> int:
+        return self.pos
+
+    def flush(self) -> None:
+        """Nothing is buffered here."""
 
 
 def _check_time(name: str, value: Any) -> int:
@@ -91,11 +94,11 @@ class BagWriter:
 
     Args:
         path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
-        chunk_size: uncompressed bytes of messages per chunk; a chunk is written when it is full.
-            Small chunks bound what a crash loses; 256 KiB costs nothing measurable in size.
+        chunk_size: uncompressed bytes per chunk at most.
+        chunk_duration_s: log-time span of a chunk at most, s.
         compression: ``'zstd'``, ``'lz4'`` or ``None``.
-        flush_interval_s: a chunk is also written once it is this old (wall time, checked on each
-            write; call :meth:`flush` from a timer if messages may stop coming). ``None``: never.
+        flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
+            crash loses; ``None``: never.
         metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
             the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
         ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
@@ -104,52 +107,43 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 256 * 1024,
-                 compression: str | None = 'zstd', flush_interval_s: float | None = 1.0,
-                 overwrite: bool = False, metadata_yaml: bool = False,
-                 ros_distro: str | None = None) -> None:
+                 chunk_duration_s: float = 0.25, compression: str | None = 'zstd',
+                 flush_interval_s: float | None = 1.0, overwrite: bool = False,
+                 metadata_yaml: bool = False, ros_distro: str | None = None) -> None:
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise BagWriteError(f'chunk_size must be a positive integer of bytes, got {chunk_size!r}')
-        if compression not in (None, 'zstd', 'lz4'):
+        if not (isinstance(chunk_duration_s, (int, float)) and chunk_duration_s > 0):
+            raise BagWriteError(f'chunk_duration_s must be > 0 s, got {chunk_duration_s!r}')
+        if compression not in _COMPRESSION:
             raise BagWriteError(f"compression must be 'zstd', 'lz4' or None, got {compression!r}")
         if flush_interval_s is not None and not (flush_interval_s > 0):
             raise BagWriteError(f'flush_interval_s must be > 0 s or None, got {flush_interval_s!r}')
         self.path = Path(path)
-        self.chunk_size = chunk_size
-        self.compression = compression or ''
         self.flush_interval_s = flush_interval_s
         self.metadata_yaml = metadata_yaml
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
-        self._compress = self._compressor(self.compression)
-
+        self._chunk_span_ns = int(chunk_duration_s * 1e9)
         flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
-            self._fd: int | None = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
+            fd = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
         except OSError as exc:
             raise BagWriteError(f'{self.path}: cannot create: {exc.strerror or exc}') from None
-        self._pos = 0
+        self._stream: _FdStream | None = _FdStream(fd)
+        self._mcap = Writer(self._stream, chunk_size=chunk_size,
+                            compression=_COMPRESSION[compression], enable_data_crcs=True)
         self._lock = threading.Lock()
-        self._owner: int | None = None
         self._closed = False
-        self._closed_by_signal = False
-        #: Messages passed to write() after a signal closed the bag (not recorded).
-        self.dropped_after_close = 0
         self._schemas: dict[str, int] = {}
-        self._schema_records: list[bytes] = []
-        self._channel_records: list[bytes] = []
         self._topics: dict[str, _Topic] = {}
-        self._chunk = _Chunk()
-        self._chunk_indexes: list[bytes] = []
-        self._metadata_indexes: list[bytes] = []
-        self._message_count = 0
-        self._start = _U64_MAX
-        self._end = 0
+        self._times: list[int] = []      # first and last log time written
+        self.message_count = 0
+        # The open chunk: its earliest and latest log time and the wall time it was opened.
+        self._chunk: tuple[int, int, float] | None = None
         try:
-            self._out(fmt.MAGIC + fmt.header_record(PROFILE, LIBRARY))
+            self._call(self._mcap.start, PROFILE, LIBRARY)
         except BagError:
             self._abandon()
             raise
-
-    # ------------------------------------------------------------------------------ public --
 
     def add_topic(self, name: str, msg_type: str, qos: Any, *, type_hash: str | None = None,
                   definition: tuple[str, str] | None = None) -> None:
@@ -173,11 +167,8 @@ class BagWriter:
         split_type_name(msg_type)
         profiles = as_profiles(qos)
         hash_text = lookup_hash(msg_type) if type_hash is None else str(type_hash)
-        if definition is None:
-            encoding, text = full_text(msg_type)
-        else:
-            encoding, text = definition
-        with self._locked():
+        encoding, text = full_text(msg_type) if definition is None else definition
+        with self._lock:
             self._check_open()
             known = self._topics.get(name)
             if known is not None:
@@ -185,22 +176,15 @@ class BagWriter:
                     raise BagWriteError(f'topic {name} already added with type {known.msg_type}, '
                                         f'not {msg_type}')
                 return
-            schema_id = self._schemas.get(msg_type)
-            records = b''
-            if schema_id is None:
-                schema_id = len(self._schemas) + 1
-                rec = fmt.schema_record(schema_id, msg_type, encoding, text.encode('utf-8'))
-                records += rec
-                self._schema_records.append(rec)
-            channel_id = len(self._topics) + 1
-            if channel_id > 0xFFFF:
+            if len(self._topics) >= 0xFFFF:
                 raise BagWriteError('an MCAP file holds at most 65535 topics')
-            chan = fmt.channel_record(channel_id, schema_id, name, MESSAGE_ENCODING,
-                                      {'offered_qos_profiles': qos_yaml(profiles),
-                                       'topic_type_hash': hash_text})
-            self._out(records + chan)
-            self._schemas[msg_type] = schema_id
-            self._channel_records.append(chan)
+            if msg_type not in self._schemas:
+                self._schemas[msg_type] = self._call(self._mcap.register_schema, msg_type,
+                                                     encoding or ENCODING_MSG, text.encode())
+            channel_id = self._call(self._mcap.register_channel, name, MESSAGE_ENCODING,
+                                    self._schemas[msg_type],
+                                    {'offered_qos_profiles': qos_yaml(profiles),
+                                     'topic_type_hash': hash_text})
             self._topics[name] = _Topic(name, msg_type, channel_id, profiles, hash_text)
 
     def write(self, topic: str, serialized_cdr: bytes | bytearray | memoryview,
@@ -215,94 +199,72 @@ class BagWriter:
                 ``recv_timestamp``); readers order messages by it.
             publish_time_ns: send time, ns; default ``log_time_ns``.
         """
-        if self._closed_by_signal:
-            self.dropped_after_close += 1
-            return
         log = _check_time('log_time_ns', log_time_ns)
         pub = log if publish_time_ns is None else _check_time('publish_time_ns', publish_time_ns)
-        if not isinstance(serialized_cdr, (bytes, bytearray)):
-            if not isinstance(serialized_cdr, memoryview):
-                raise BagWriteError(
-                    f'serialized_cdr must be bytes, got {type(serialized_cdr).__name__}')
-            serialized_cdr = serialized_cdr.tobytes()
-        lock = self._lock
-        lock.acquire()
-        try:
-            self._owner = threading.get_ident()
+        if not isinstance(serialized_cdr, (bytes, bytearray, memoryview)):
+            raise BagWriteError(f'serialized_cdr must be bytes, got {type(serialized_cdr).__name__}')
+        with self._lock:
             self._check_open()
             t = self._topics.get(topic)
             if t is None:
                 raise BagWriteError(f'topic {topic!r} was not added (add_topic first); known: '
                                     f'{sorted(self._topics)}')
+            now = time.monotonic()
+            if self._chunk is not None:
+                first, last, opened = self._chunk
+                if max(last, log) - min(first, log) > self._chunk_span_ns or (
+                        self.flush_interval_s is not None and now - opened >= self.flush_interval_s):
+                    self._write_chunk()
             t.count += 1
-            c = self._chunk
-            if c.count == 0:
-                c.opened_at = time.monotonic()
-            offset = len(c.records)
-            c.records += fmt.MESSAGE_PREFIX.pack(fmt.OP_MESSAGE, 22 + len(serialized_cdr),
-                                                 t.channel_id, t.count & 0xFFFFFFFF, log, pub)
-            c.records += serialized_cdr
-            idx = c.index.get(t.channel_id)
-            if idx is None:
-                idx = c.index[t.channel_id] = array('Q')
-            elif idx[-2] > log:
-                c.unordered = True
-            idx.append(log)
-            idx.append(offset)
-            c.count += 1
-            c.start = min(c.start, log)
-            c.end = max(c.end, log)
-            self._message_count += 1
-            self._start = min(self._start, log)
-            self._end = max(self._end, log)
-            if len(c.records) >= self.chunk_size or (
-                    self.flush_interval_s is not None
-                    and time.monotonic() - c.opened_at >= self.flush_interval_s):
-                self._write_chunk()
-        finally:
-            self._owner = None
-            lock.release()
+            before = self._stream.pos  # type: ignore[union-attr]
+            self._call(self._mcap.add_message, t.channel_id, log, bytes(serialized_cdr), pub,
+                       t.count & 0xFFFFFFFF)
+            if self._stream.pos != before:  # type: ignore[union-attr]
+                self._chunk = None       # the library wrote the chunk: it reached chunk_size
+            else:
+                first, last, opened = self._chunk or (log, log, now)
+                self._chunk = (min(first, log), max(last, log), opened)
+            self.message_count += 1
+            self._times = [min(self._times[0], log), max(self._times[1], log)] \
+                if self._times else [log, log]
 
     def flush(self) -> None:
         """Write the open chunk now (if it holds messages), so that a crash cannot lose it."""
-        with self._locked():
+        with self._lock:
             self._check_open()
             self._write_chunk()
 
     def close(self) -> None:
         """Finish the file (last chunk, metadata, summary, footer), fsync and close. Idempotent."""
-        if self._owner == threading.get_ident():
-            raise BagWriteError('close() called from inside write() on the same thread')
-        with self._locked():
-            self._close_locked()
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._write_chunk()
+                meta = self._bag_metadata()
+                self._call(self._mcap.add_metadata, 'rosbag2', {'serialized_metadata': dump(meta)})
+                self._call(self._mcap.finish)
+                os.fsync(self._stream.fd)  # type: ignore[union-attr]
+                if self.metadata_yaml:
+                    target = self.path.parent / 'metadata.yaml'
+                    tmp = target.with_name('.metadata.yaml.tmp')
+                    tmp.write_text(dump({'rosbag2_bagfile_information': meta}) + '\n',
+                                   encoding='utf-8')
+                    os.replace(tmp, target)
+            except OSError as exc:
+                raise BagWriteError(f'{self.path}: cannot finish: {exc.strerror or exc}') from None
+            finally:
+                self._abandon()
 
     @property
     def closed(self) -> bool:
         return self._closed
 
     @property
-    def message_count(self) -> int:
-        """Messages written so far."""
-        return self._message_count
-
-    @property
     def topics(self) -> dict[str, str]:
         """Topic name → message type, for the topics added so far."""
         return {n: t.msg_type for n, t in self._topics.items()}
-
-    def close_on_signals(self, signals: Iterable[int] = (signal.SIGINT, signal.SIGTERM)) -> None:
-        """Close the bag when one of ``signals`` arrives, then let the signal take its course.
-
-        Installs a handler (main thread only, as Python requires) that finishes the file and then
-        calls the handler that was installed before (e.g. rclpy's, or Python's SIGINT →
-        ``KeyboardInterrupt``), or, if that was the default action, re-raises the signal with the
-        default action so the process ends with the usual status. A signal that interrupts
-        :meth:`write` on the main thread is handled right after that write completes, so no
-        message is half-written. Call it after ``rclpy.init()`` so that rclpy's handler is chained.
-        """
-        for signum in signals:
-            previous = signal.getsignal(signum)
-            signal.signal(signum, self._make_handler(previous))
 
     def __enter__(self) -> BagWriter:
         return self
@@ -310,179 +272,37 @@ class BagWriter:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # ---------------------------------------------------------------------------- internals --
-
-    @contextmanager
-    def _locked(self) -> Iterator[None]:
-        with self._lock:
-            self._owner = threading.get_ident()
-            try:
-                yield
-            finally:
-                self._owner = None
-
     def _check_open(self) -> None:
         if self._closed:
             raise BagWriteError(f'{self.path}: writer is closed')
 
-    @staticmethod
-    def _compressor(name: str) -> Callable[[bytes], bytes]:
-        if name == 'zstd':
-            import zstandard
-            return zstandard.ZstdCompressor(level=3).compress
-        if name == 'lz4':
-            import lz4.frame
-            return lz4.frame.compress
-        return bytes
-
-    def _out(self, data: bytes) -> None:
-        if self._fd is None:
-            raise BagWriteError(f'{self.path}: file is closed')
-        view = memoryview(data)
+    def _call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Call into ``mcap.writer.Writer``, whose only failure here is the file write."""
         try:
-            while view:
-                n = os.write(self._fd, view)
-                view = view[n:]
-                self._pos += n
+            return fn(*args)
         except OSError as exc:
             raise BagWriteError(f'{self.path}: write failed: {exc.strerror or exc}') from None
 
     def _write_chunk(self) -> None:
-        c = self._chunk
-        if c.count == 0:
-            return
-        records = bytes(c.records)
-        compressed = self._compress(records)
-        chunk = fmt.chunk_record(c.start, c.end, records, self.compression, compressed)
-        chunk_offset = self._pos
-        index_start = chunk_offset + len(chunk)
-        offsets: dict[int, int] = {}
-        parts = [chunk]
-        pos = index_start
-        for channel_id, entries in c.index.items():
-            if c.unordered:
-                pairs = sorted(zip(entries[0::2], entries[1::2]))
-                entries = array('Q', [v for pair in pairs for v in pair])
-            if not _LITTLE:
-                entries = array('Q', entries)
-                entries.byteswap()
-            rec = fmt.message_index_record(channel_id, entries.tobytes())
-            offsets[channel_id] = pos
-            pos += len(rec)
-            parts.append(rec)
-        self._out(b''.join(parts))
-        self._chunk_indexes.append(fmt.chunk_index_record(
-            c.start, c.end, chunk_offset, len(chunk), offsets, pos - index_start,
-            self.compression, len(compressed), len(records)))
-        self._chunk = _Chunk()
-
-    def _close_locked(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self._write_chunk()
-            meta = self._bag_metadata()
-            rec = fmt.metadata_record('rosbag2', {'serialized_metadata': dump(meta)})
-            self._metadata_indexes.append(fmt.metadata_index_record(self._pos, len(rec), 'rosbag2'))
-            self._out(rec)
-            self._out(fmt.data_end_record(0))
-            self._out(self._summary())
-            os.fsync(self._fd)  # type: ignore[arg-type]
-            if self.metadata_yaml:
-                self._write_metadata_yaml(meta)
-        except OSError as exc:
-            raise BagWriteError(f'{self.path}: cannot finish: {exc.strerror or exc}') from None
-        finally:
-            self._abandon()
+        if self._chunk is not None:
+            self._call(self._mcap.flush)
+            self._chunk = None
 
     def _abandon(self) -> None:
         self._closed = True
-        if self._fd is not None:
-            fd, self._fd = self._fd, None
+        if self._stream is not None:
+            fd, self._stream = self._stream.fd, None
             try:
                 os.close(fd)
             except OSError:
                 pass
 
-    def _summary(self) -> bytes:
-        summary_start = self._pos
-        groups: list[tuple[int, bytes]] = [
-            (fmt.OP_SCHEMA, b''.join(self._schema_records)),
-            (fmt.OP_CHANNEL, b''.join(self._channel_records)),
-            (fmt.OP_STATISTICS, fmt.statistics_record(
-                self._message_count, len(self._schema_records), len(self._channel_records),
-                len(self._metadata_indexes), len(self._chunk_indexes),
-                self._start if self._message_count else 0, self._end,
-                {t.channel_id: t.count for t in self._topics.values() if t.count})),
-            (fmt.OP_CHUNK_INDEX, b''.join(self._chunk_indexes)),
-            (fmt.OP_METADATA_INDEX, b''.join(self._metadata_indexes)),
-        ]
-        body = bytearray()
-        offsets = bytearray()
-        for opcode, data in groups:
-            if data:
-                offsets += fmt.summary_offset_record(opcode, summary_start + len(body), len(data))
-                body += data
-        offset_start = summary_start + len(body)
-        body += offsets
-        footer_prefix = struct.pack('<BQQQ', fmt.OP_FOOTER, 20, summary_start, offset_start)
-        crc = zlib.crc32(footer_prefix, zlib.crc32(body))
-        return bytes(body) + fmt.footer_record(summary_start, offset_start, crc) + fmt.MAGIC
-
     def _bag_metadata(self) -> dict[str, Any]:
+        start, end = self._times or (0, 0)
         return bag_metadata(
-            file_name=self.path.name,
-            start_ns=self._start if self._message_count else 0,
-            end_ns=self._end if self._message_count else 0,
-            message_count=self._message_count,
+            file_name=self.path.name, start_ns=start, end_ns=end,
+            message_count=self.message_count, ros_distro=self.ros_distro,
             topics=[{'name': t.name, 'type': t.msg_type, 'serialization_format': MESSAGE_ENCODING,
                      'offered_qos_profiles': [p.as_dict() for p in t.profiles],
                      'type_description_hash': t.type_hash, 'message_count': t.count}
-                    for t in self._topics.values()],
-            ros_distro=self.ros_distro)
-
-    def _write_metadata_yaml(self, meta: dict[str, Any]) -> None:
-        target = self.path.parent / 'metadata.yaml'
-        tmp = target.with_name('.metadata.yaml.tmp')
-        tmp.write_text(dump({'rosbag2_bagfile_information': meta}) + '\n', encoding='utf-8')
-        os.replace(tmp, target)
-
-    def _make_handler(self, previous: Any) -> Callable[[int, FrameType | None], None]:
-        def handler(sig: int, frame: FrameType | None) -> None:
-            # Restore first: a second signal gets the previous behaviour (e.g. a second Ctrl-C).
-            signal.signal(sig, previous if previous is not None else signal.SIG_DFL)
-            self._closed_by_signal = True
-            if self._lock.acquire(blocking=False):
-                try:
-                    self._owner = threading.get_ident()
-                    self._close_locked()
-                except BagError as exc:
-                    print(f'jackknife_ros.bag: {exc}', file=sys.stderr)
-                finally:
-                    self._owner = None
-                    self._lock.release()
-                _chain(sig, frame, previous)
-                return
-            # The lock is held, possibly by this (main) thread interrupted inside write(): close
-            # from a helper thread once that write is done, then re-deliver the signal.
-            def close_then_resignal() -> None:
-                try:
-                    self.close()
-                except BagError as exc:
-                    print(f'jackknife_ros.bag: {exc}', file=sys.stderr)
-                finally:
-                    if previous != signal.SIG_IGN:
-                        os.kill(os.getpid(), sig)
-            threading.Thread(target=close_then_resignal, name='bag-close-on-signal',
-                             daemon=False).start()
-        return handler
-
-
-def _chain(signum: int, frame: FrameType | None, previous: Any) -> None:
-    """Hand the signal on to what was installed before our handler (already re-installed)."""
-    if callable(previous):
-        previous(signum, frame)
-    elif previous != signal.SIG_IGN:
-        # SIG_DFL, or a handler installed outside Python (None): default action, e.g. terminate.
-        os.kill(os.getpid(), signum)
+                    for t in self._topics.values()])
