@@ -13,6 +13,7 @@ import uuid
 from typing import Callable
 
 import can
+import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -328,6 +329,10 @@ def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
     r = 0.12                                     # rad/s, left turn (radius 125 m)
     hw = p.steering_ratio * p.tractor_wheelbase * r / u
     ys, yd = 0.5 * p.tires.track_steer, 0.5 * p.tires.track_dual
+    # A real sensor cluster's signals carry noise above the J1939 resolution; bit-identical values
+    # for 0.3 s are a stuck sensor to the observer.
+    rng = np.random.default_rng(4)
+    nz = lambda s: float(s * rng.standard_normal())           # noqa: E731
     try:
         # At least 3 s of traffic, longer if a loaded machine slows the observer's timer down.
         start = time.monotonic()
@@ -337,9 +342,10 @@ def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
             return elapsed < 3.0 or (observer.steps <= 200 and elapsed < 30.0)
 
         while running():
-            bus.send(enc.encode_vdc2(hw, r, u * r, 0.0)[0])
+            bus.send(enc.encode_vdc2(hw + nz(0.005), r + nz(0.003), u * r + nz(0.05), nz(0.05))[0])
             if k % 2 == 0:
-                bus.send(enc.encode_hrw(SA_TRACTOR_ABS, u - ys * r, u + ys * r, u - yd * r, u + yd * r)[0])
+                bus.send(enc.encode_hrw(SA_TRACTOR_ABS, u - ys * r + nz(0.02), u + ys * r + nz(0.02),
+                                        u - yd * r + nz(0.02), u + yd * r + nz(0.02))[0])
             k += 1
             t1 = time.monotonic() + 0.01
             while time.monotonic() < t1:
