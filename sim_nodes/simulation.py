@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 
@@ -348,22 +348,49 @@ class ScenarioRun:
         return res
 
 
+class Intervention(Protocol):
+    """Something acting on a run from outside the driver, once per driver period (e.g. the
+    stability controller, :class:`jackknife_ros.mitigation.in_process.StabilityIntervention`).
+
+    ``start`` is called once before the first period; ``period`` after each
+    :meth:`ScenarioRun.begin_period`, before the period's steps (it may change ``run.command`` or
+    talk to the brake system); ``report`` gives the JSON-able account stored in the result's
+    ``summary['intervention']``.
+    """
+
+    name: str
+
+    def start(self, run: ScenarioRun, brakes: BrakeSystem) -> None: ...
+
+    def period(self, run: ScenarioRun, brakes: BrakeSystem) -> None: ...
+
+    def report(self) -> dict[str, Any]: ...
+
+
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
-             vehicle: VehicleParams | None = None, record_frames: bool = True) -> SimResult:
+             vehicle: VehicleParams | None = None, record_frames: bool = True,
+             intervention: Intervention | None = None) -> SimResult:
     """Run one scenario in-process, the brake system stepped directly; deterministic for a given
-    scenario and seed."""
+    scenario and seed (and intervention)."""
     run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
     brakes = BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
     plant = run.plant
+    if intervention is not None:
+        intervention.start(run, brakes)
     while True:
         cmd = run.begin_period(brakes)
         if cmd is None:
             break
+        if intervention is not None:
+            intervention.period(run, brakes)
         for _ in range(run.substeps):
             torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
             run.step(torque)
         run.end_period()
-    return run.finish(brakes.faults)
+    res = run.finish(brakes.faults)
+    if intervention is not None:
+        res.summary['intervention'] = intervention.report()
+    return res
 
 
 def summarise(res: SimResult) -> dict[str, Any]:

@@ -8,6 +8,10 @@ Spec ``models.md`` §5 (Dunn 2003 §3.5–3.6, 3.9, Tables 3.1–3.2). All press
   (it may still follow a *falling* control pressure down: the chamber is never above the
   driver's demand), DUMP and FAULT exhaust it. A modulator never raises pressure above the
   delayed demand.
+* Stability intervention (:mod:`sim_nodes.brakes.arbitration`): a pressure limit per tractor hub
+  at its modulator (electrically commanded, no transport delay) and one on the trailer control
+  line at the tractor's trailer control valve (it travels the trailer delay like the driver's
+  demand). Both bound the modulator's target from above only, so ABS HOLD and DUMP still act.
 * Chamber: ``τ·Ṗc = Pcmd − Pc`` with ``τ`` from the chamber's state: filling (rising while
   ``Pc ≤ Ppo``), rising, falling (Table 3.2).
 
@@ -174,15 +178,19 @@ def pneumatics_step(reference: float, treadle_pressure: float, treadle_a_rise: f
                     treadle_a_fall: float, ring: np.ndarray, head: np.ndarray, hub_line: np.ndarray,
                     hub_delay: np.ndarray, supply: np.ndarray, hub_mode: np.ndarray, pc: np.ndarray,
                     a_fill: np.ndarray, a_rise: np.ndarray, a_fall: np.ndarray,
-                    tau_fill: np.ndarray, tau_rise: np.ndarray, pushout: float, dt: float) -> float:
+                    tau_fill: np.ndarray, tau_rise: np.ndarray, pushout: float, dt: float,
+                    hub_cap: np.ndarray, trailer_line_cap: float) -> float:
     """One step of the transport delays, modulators and chambers, in place; returns the treadle
     (control-line) pressure at the end of the step, Pa.
 
     ``reference``: the driver's reference pressure (already clipped), Pa; ``treadle_pressure``:
-    the control pressure at the start of the step. ``ring``: (2, n) delay buffer of the control
-    line (row 0) and of the reference (row 1, electronic tractor control), the newest sample at
-    ``head[0]``; hub ``h`` reads row ``hub_line[h]``, ``hub_delay[h]`` (< n) steps back, into
-    ``supply[h]``. ``hub_mode``: per-hub :class:`ModulatorMode` values (BUILD → the supply,
+    the control pressure at the start of the step. ``ring``: (3, n) delay buffer of the control
+    line (row 0), of the reference (row 1, electronic tractor control) and of the trailer control
+    line (row 2: the control line limited to ``trailer_line_cap`` at the tractor's trailer control
+    valve), the newest sample at ``head[0]``; hub ``h`` reads row ``hub_line[h]``, ``hub_delay[h]``
+    (< n) steps back, into ``supply[h]``. ``hub_cap``: per-hub pressure limit of a stability
+    intervention at the modulator, Pa (``inf``: none); it bounds BUILD and HOLD targets, so the
+    ABS's HOLD and DUMP still act below it. ``hub_mode``: per-hub :class:`ModulatorMode` values (BUILD → the supply,
     HOLD → ``min(chamber, supply)``, DUMP/FAULT → 0, as :func:`modulator_target`). ``pc``: the
     chamber pressures; the rest as in :func:`chamber_update`.
     """
@@ -195,6 +203,7 @@ def pneumatics_step(reference: float, treadle_pressure: float, treadle_a_rise: f
     # step) and the reference itself.
     ring[0, k] = treadle_pressure
     ring[1, k] = reference
+    ring[2, k] = treadle_pressure if treadle_pressure <= trailer_line_cap else trailer_line_cap
     for h in range(pc.shape[0]):
         j = k - hub_delay[h]
         if j < 0:
@@ -209,6 +218,8 @@ def pneumatics_step(reference: float, treadle_pressure: float, treadle_a_rise: f
             tgt = c if (c <= d or c != c) else d      # np.minimum: a NaN propagates
         else:
             tgt = 0.0
+        if tgt > hub_cap[h]:
+            tgt = hub_cap[h]
         pc[h] = chamber_update(pc[h], tgt, a_fill[h], a_rise[h], a_fall[h], tau_fill[h],
                                tau_rise[h], pushout, dt)
     a = treadle_a_rise if reference > treadle_pressure else treadle_a_fall
@@ -275,19 +286,26 @@ class AirBrakePneumatics:
         self.reservoir = float(reservoir)
         self.treadle = TreadleValve(treadle_tau_rising, treadle_tau_falling, dt)
         self.chambers = ChamberBank([chambers[p] for p in HUB_POSITION], pushout, dt)
-        # Delay rounding as DelayLine does it. Both delayed signals share one ring buffer: row 0
+        # Delay rounding as DelayLine does it. The delayed signals share one ring buffer: row 0
         # the control line at the treadle valve, row 1 the reference (electronic tractor
-        # control); each hub reads its row at its position's delay.
+        # control), row 2 the trailer control line (the control line through the tractor's
+        # trailer control valve, which a stability intervention may limit); each hub reads its
+        # row at its position's delay.
         steps = DelayLine([delays[p] for p in POSITIONS], dt).delay_steps
         self._delay_steps = dict(zip(POSITIONS, steps))
         ecbs_hub = tractor_control == 'ecbs'
-        self._hub_line = np.array([1 if ecbs_hub and p != 'trailer' else 0 for p in HUB_POSITION],
+        self._hub_line = np.array([2 if p == 'trailer' else (1 if ecbs_hub else 0) for p in HUB_POSITION],
                                   dtype=np.int64)
         self._hub_delay = np.array([self._delay_steps[p] for p in HUB_POSITION], dtype=np.int64)
-        self._ring = np.zeros((2, max(steps) + 1))
+        self._ring = np.zeros((3, max(steps) + 1))
         self._head = np.zeros(1, dtype=np.int64)
         self._all_build = np.full(N_HUBS, _BUILD, dtype=np.int8)
         self.modulator_supply = np.zeros(N_HUBS)
+        #: Stability-intervention limits (Pa, ``inf`` = none), set by the brake arbitration: per
+        #: hub at the tractor's modulators, and on the trailer control line at the tractor (it
+        #: reaches the trailer's modulators with the trailer transport delay).
+        self.hub_cap = np.full(N_HUBS, math.inf)
+        self.trailer_line_cap = math.inf
         self.reset()
 
     @property
@@ -301,6 +319,8 @@ class AirBrakePneumatics:
         self._head[0] = 0
         self.chambers.reset()
         self.modulator_supply.fill(0.0)
+        self.hub_cap.fill(math.inf)
+        self.trailer_line_cap = math.inf
         self.reference = 0.0
 
     @property
@@ -328,5 +348,5 @@ class AirBrakePneumatics:
             ref, tv.pressure, tv._a_rise, tv._a_fall, self._ring, self._head, self._hub_line,
             self._hub_delay, self.modulator_supply, self._all_build if hub_mode is None else hub_mode,
             ch.pressure, ch._a_fill, ch._a_rise, ch._a_fall, ch._tau_fill, ch._tau_rise,
-            ch.pushout, self.dt)
+            ch.pushout, self.dt, self.hub_cap, self.trailer_line_cap)
         return ch.pressure

@@ -34,6 +34,7 @@ from jackknife_ros.vehicle.params import (
     _number,
     read_config_yaml,
 )
+from jackknife_ros.can.intervention_receiver import InterventionReceiver
 from sim_nodes.brakes.abs_controller import (
     ABS_MODES,
     TRACTOR_4S4M,
@@ -42,6 +43,7 @@ from sim_nodes.brakes.abs_controller import (
     AbsParams,
     FaultRecord,
 )
+from sim_nodes.brakes.arbitration import BrakeArbitration, make_arbitration
 from sim_nodes.brakes.pneumatics import (
     HUB_POSITION,
     N_HUBS,
@@ -421,12 +423,23 @@ class BrakeSystem:
         self.tractor_abs = AbsController(config.abs_tractor, r, tractor_abs)
         self.trailer_abs = AbsController(config.abs_trailer, r, trailer_abs)
         self.modulator_mode = np.full(N_CHANNELS, int(ModulatorMode.BUILD), dtype=np.int8)
+        #: Stability-intervention arbitration (:mod:`sim_nodes.brakes.arbitration`): ``None`` (the
+        #: default) brakes on the driver's demand alone; set by :meth:`accept_interventions`.
+        self.arbitration: BrakeArbitration | None = None
         self.reset()
+
+    def accept_interventions(self, receiver: InterventionReceiver | None = None) -> BrakeArbitration:
+        """Make this brake system the receiver of stability-intervention frames: returns its
+        :class:`~sim_nodes.brakes.arbitration.BrakeArbitration` (frames go to its ``receive``)."""
+        self.arbitration = make_arbitration(self.config, self.vehicle, receiver)
+        return self.arbitration
 
     def reset(self) -> None:
         self.actuation.reset()
         self.tractor_abs.reset()
         self.trailer_abs.reset()
+        if self.arbitration is not None:
+            self.arbitration.reset()
         self.modulator_mode.fill(int(ModulatorMode.BUILD))
         self.steps = 0
         self._ticks = (-1, -1)
@@ -496,7 +509,9 @@ class BrakeSystem:
         as the ABS sensors report them, rad/s (NaN = signal lost / not available); each ECU reads
         only its own sensed wheels. ``hub_speed_true``: (10,) true hub spin, rad/s, for the torque
         fit's application speed. ``modulator_override``: (6,) modulator commands that replace the
-        ECUs' outputs (the ECUs are then not stepped), e.g. commands received over CAN.
+        ECUs' outputs (the ECUs are then not stepped), e.g. commands received over CAN. With
+        :attr:`arbitration` set, a valid stability request limits axle groups below the ABS and a
+        valid XBR may raise the demand (see :mod:`sim_nodes.brakes.arbitration`).
 
         The returned array is the system's own state: copy it to keep it.
         """
@@ -515,6 +530,10 @@ class BrakeSystem:
             if m.shape != (N_CHANNELS,):
                 raise ValueError(f'modulator_override must have shape ({N_CHANNELS},), got {m.shape}')
             self.modulator_mode[:] = m
-        torque = self.actuation.step(treadle_demand, self.modulator_mode, hub_speed_true)
+        demand = treadle_demand
+        if self.arbitration is not None:
+            demand = self.arbitration.step(self.steps * self.dt, treadle_demand, hub_speed_true,
+                                           self.actuation.pneumatics)
+        torque = self.actuation.step(demand, self.modulator_mode, hub_speed_true)
         self.steps += 1
         return torque

@@ -1,0 +1,187 @@
+"""The stability strategy: which instability is developing, and what each axle group's brakes do
+about it. No ROS.
+
+Physics (Dunn 2003 Ch. 1 and 4; spec ``models.md`` §2: a sliding tire keeps little lateral force)
+-----------------------------------------------------------------------------------------------
+* **Tractor jackknife** — the drive tandem locks or slides: the tractor's rear loses its lateral
+  force, the trailer pushes on the kingpin and the tractor yaws into the trailer (the articulation
+  runs away on the *inside* of the turn, γ more negative in a left turn). Countermeasure: release
+  the drive tandem so its wheels spin up and carry lateral force again; keep the steer axle braking
+  (deceleration, and the front stays steerable) and the trailer braking (a braked trailer pulls
+  back on the kingpin: it stretches the rig instead of pushing it).
+* **Trailer swing** — the trailer axles lock: the trailer loses lateral force and swings out of the
+  turn (γ runs away on the *outside*). Countermeasure: limit the trailer's braking.
+* **Plough-out** — the steer axle locks: the tractor cannot turn and goes straight on.
+  Countermeasure: limit the steer axle's braking.
+
+Each axle group has one :class:`GroupChannel`: a *lock* of the group's worst wheel that lasts
+(``lock_time`` beyond ``lock_slip``; a working ABS never lets a wheel stay there) releases the
+group; once its wheels have spun up it is re-applied as a *limit*, a fraction of the driver's
+demand that rises while the wheels roll and drops when they lock again, so the group keeps
+braking near what the road carries; at the full driver's demand without a lock for
+``limit_exit_time`` it is freed. When the hitch state diverges with a cause, that cause's group is
+released on much weaker slip evidence (``arm_slip``) and held released until the hitch state is
+back inside the safe region. The cause comes from the observer's warning when it carries one,
+otherwise from the hitch state's trend against the articulation the steer asks for.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from jackknife_ros.can.intervention import AxleGroup, AxleGroupCommand, AxleGroupMode
+from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
+
+
+class Instability(str, enum.Enum):
+    """What is developing (the names are the warning's ``cause`` values)."""
+
+    NONE = 'none'
+    TRACTOR_JACKKNIFE = 'tractor_jackknife'
+    TRAILER_SWING = 'trailer_swing'
+    PLOUGH_OUT = 'plough_out'
+
+
+#: The axle group whose brakes each instability is answered on.
+COUNTERMEASURE_GROUP = {Instability.TRACTOR_JACKKNIFE: AxleGroup.DRIVE,
+                        Instability.TRAILER_SWING: AxleGroup.TRAILER,
+                        Instability.PLOUGH_OUT: AxleGroup.STEER}
+
+
+def parse_cause(text: str | None) -> Instability | None:
+    """The warning's ``cause`` value as :class:`Instability`; ``None`` when absent or unknown."""
+    if not text:
+        return None
+    try:
+        return Instability(text.strip())
+    except ValueError:
+        return None
+
+
+def hitch_trend(hitch_angle: float, hitch_rate: float, steady_hitch_angle: float, turn_sign: float,
+                cfg: StabilityConfig) -> Instability:
+    """Instability read from the hitch state: the articulation beyond what the steer asks for
+    (``hitch_angle − steady_hitch_angle``, rad) and still moving away (``hitch_rate``, rad/s), both
+    on the inside of the turn (tractor jackknife) or the outside (trailer swing). ``turn_sign``:
+    +1 left, −1 right, 0 straight (no side can be told: NONE)."""
+    if turn_sign == 0.0 or not (math.isfinite(hitch_angle) and math.isfinite(hitch_rate)):
+        return Instability.NONE
+    excess = turn_sign * (hitch_angle - steady_hitch_angle)
+    rate = turn_sign * hitch_rate
+    if excess < -cfg.divergence_angle and rate < -cfg.divergence_rate:
+        return Instability.TRACTOR_JACKKNIFE
+    if excess > cfg.divergence_angle and rate > cfg.divergence_rate:
+        return Instability.TRAILER_SWING
+    return Instability.NONE
+
+
+def hitch_safe(hitch_angle: float, hitch_rate: float, steady_hitch_angle: float, cfg: StabilityConfig) -> bool:
+    """The hitch state is inside the safe region: near the articulation the steer asks for and
+    not moving (an unknown state is not safe)."""
+    if not (math.isfinite(hitch_angle) and math.isfinite(hitch_rate)):
+        return False
+    return abs(hitch_angle - steady_hitch_angle) < cfg.safe_angle and abs(hitch_rate) < cfg.safe_rate
+
+
+@dataclass(slots=True)
+class GroupChannel:
+    """One axle group's part of the intervention (see the module docstring).
+
+    The limit is kept as a pressure (Pa): ``limit_margin`` × the group's application pressure when
+    its worst wheel broke away (slip beyond the arm threshold); it grows by ``limit_rise_rate`` per
+    second while the wheels roll (slip within ``recovered_slip``) and falls by ``limit_fall_rate``
+    per second while the worst wheel slips beyond ``target_slip`` (past the tire's peak, where
+    braking costs lateral force); it is sent as a fraction of the driver's demand. Without the
+    group's pressure (not reported) the limit starts at ``limit_initial`` × the driver's demand.
+    """
+
+    group: AxleGroup
+    cfg: StabilityConfig
+    mode: AxleGroupMode = AxleGroupMode.NONE
+    limit: float = math.inf
+    locks: int = 0
+    _breakaway: float = math.nan
+    _lock_t: float = 0.0
+    _arm_t: float = 0.0
+    _rec_t: float = 0.0
+    _free_t: float = 0.0
+    fraction: float = 1.0
+
+    def reset(self) -> None:
+        self.mode, self.limit, self.locks, self.fraction = AxleGroupMode.NONE, math.inf, 0, 1.0
+        self._breakaway = math.nan
+        self._lock_t = self._arm_t = self._rec_t = self._free_t = 0.0
+
+    @property
+    def tuning(self) -> GroupTuning:
+        return self.cfg.group(self.group)
+
+    def step(self, dt: float, slip: float, pressure: float, demand: float, braking: bool, urgent: bool,
+             may_free: bool, may_act: bool = True) -> None:
+        """Advance ``dt`` (s) with the group's worst-wheel ``slip`` (negative braking, nan unknown),
+        its application ``pressure`` and the driver's ``demand`` (Pa, nan unknown).
+
+        ``urgent``: the hitch diverges with this group's cause (released on arm evidence and kept
+        released while it lasts); ``may_free``: the group may return to the driver's demand (False
+        for the cause's group until the hitch state is back in the safe region); ``may_act``: False
+        holds the group on the driver's demand (its memory kept), e.g. the steer axle while the
+        drive tandem slides.
+        """
+        c, g = self.cfg, self.tuning
+        known = math.isfinite(slip)
+        armed = known and slip < -g.arm_slip
+        if armed and self._arm_t == 0.0:
+            self._breakaway = pressure
+        self._lock_t = self._lock_t + dt if known and slip < -g.lock_slip else 0.0
+        self._arm_t = self._arm_t + dt if armed else 0.0
+        self._rec_t = self._rec_t + dt if known and slip > -c.recovered_slip else 0.0
+        locked = self._lock_t >= c.lock_time - 1e-9 or (urgent and self._arm_t >= c.arm_time - 1e-9)
+        if self.mode == AxleGroupMode.NONE:
+            if braking and locked and may_act:
+                self._release(demand)
+        elif self.mode == AxleGroupMode.RELEASE:
+            if self._rec_t >= c.recovered_time - 1e-9 and not urgent:
+                self.mode = AxleGroupMode.LIMIT
+                self._free_t = 0.0
+        elif locked:
+            self._release(demand)
+        elif known and slip < -g.target_slip:
+            # Beyond the target the tire trades lateral force for braking: ease the limit.
+            self.limit *= 1.0 - g.limit_fall_rate * dt
+            self._free_t = 0.0
+        elif self._rec_t > 0.0 and not urgent:
+            self.limit *= 1.0 + g.limit_rise_rate * dt
+            free = not (math.isfinite(demand) and self.limit < demand)
+            self._free_t = self._free_t + dt if free else 0.0
+            if self._free_t >= c.limit_exit_time - 1e-9 and may_free:
+                self.mode, self.limit = AxleGroupMode.NONE, math.inf
+        self.fraction = self._fraction(demand, may_act)
+
+    def _release(self, demand: float) -> None:
+        c = self.cfg
+        self.mode = AxleGroupMode.RELEASE
+        p = self._breakaway
+        if math.isfinite(p) and p > 0.0:
+            self.limit = self.tuning.limit_margin * p
+        elif math.isfinite(demand) and demand > 0.0:
+            self.limit = c.limit_initial * demand
+        self.locks += 1
+        self._rec_t = 0.0
+
+    def _fraction(self, demand: float, may_act: bool) -> float:
+        if self.mode == AxleGroupMode.NONE or not may_act:
+            return 1.0
+        if self.mode == AxleGroupMode.RELEASE:
+            return 0.0
+        if not (math.isfinite(demand) and demand > 0.0):
+            return 1.0
+        return min(1.0, self.limit / demand)
+
+    def command(self) -> AxleGroupCommand:
+        """The frame's command for this group (a held group asks for nothing)."""
+        if self.mode == AxleGroupMode.NONE or self.fraction >= 1.0:
+            return AxleGroupCommand(AxleGroupMode.NONE)
+        if self.mode == AxleGroupMode.RELEASE or self.fraction <= 0.0:
+            return AxleGroupCommand(AxleGroupMode.RELEASE)
+        return AxleGroupCommand(AxleGroupMode.LIMIT, self.fraction)
