@@ -14,6 +14,8 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install --quiet --upgrade pip==25.3
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	@# numba compiles at first use; fill its on-disk cache now rather than inside a first run
+	$(VENV)/bin/jackknife warmup
 	@touch $@
 
 demo: $(STAMP)

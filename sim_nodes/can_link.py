@@ -137,9 +137,13 @@ class PlantLink:
         #: Counter of the period whose frames were sent last (None before the first).
         self.counter: int | None = None
         self.periods = 0
-        #: Periods whose answer was complete / had hubs missing or n/a / never came.
+        #: Periods whose answer was complete / had hubs missing or n/a / had not come when the
+        #: next period began (``unanswered``) / came complete during the next period (``late``);
+        #: modulator commands not for the current period (``answer_other_period``).
         self.counts: Counter[str] = Counter()
         self._answered: set[int] = set()
+        self._previous: int | None = None
+        self._late: set[int] = set()
         self._applied_seen: set[str] = set()
         self._monitoring = False
 
@@ -159,6 +163,8 @@ class PlantLink:
             raise ValueError(f'treadle pressure must be finite, got {treadle_pressure!r}')
         frames = self.encoder.encode_wheel_speeds(surface)
         frames += self.encoder.encode_brake_demand(max(tp, 0.0), tp > BRAKE_SWITCH_PA)
+        self._previous = self.counter if not self.answered else None
+        self._late.clear()
         self.counter = frame_counter(frames[-1])
         self.periods += 1
         self._answered.clear()
@@ -205,10 +211,15 @@ class PlantLink:
             sl = _CHANNEL_SLICE[v.source]
             self.modes[sl] = list(v.modes)
             self.abs_active[sl] = [bool(a) for a in v.abs_active]
-            if self.counter is not None and frame_counter(msg) == self.counter:
+            c = frame_counter(msg)
+            if self.counter is not None and c == self.counter:
                 self._answered.add(v.source)
             else:
                 self.counts['answer_other_period'] += 1
+                if c == self._previous:
+                    self._late.add(v.source)
+                    if len(self._late) == len(MODULATOR_FRAMES):
+                        self.counts['late'] += 1
         elif isinstance(v, Dm1):
             self.dm1[v.source] = v
 

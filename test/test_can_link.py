@@ -173,6 +173,23 @@ def test_answer_carries_the_demand_counter_through_wraparound(link_pair):
     assert np.all(plant.torque[:6] > 1000.0) and np.all(plant.torque > 0.0)
 
 
+def test_an_answer_after_the_next_period_began_is_counted_late_not_taken_as_in_time(link_pair):
+    plant, brake, brakes, r = link_pair
+    omega = np.full(10, 20.0 / r)
+    _period(plant, brake, 0.0, omega, 4e5)
+    late = drain_into(brake, plant.period_frames(0.01, omega, 4e5), 0.01)   # answered ...
+    plant.period_frames(0.02, omega, 4e5)                                    # ... after the deadline
+    drain_into(plant, late, 0.02)
+    assert not plant.answered
+    drain_into(plant, drain_into(brake, plant.period_frames(0.03, omega, 4e5), 0.03), 0.03)
+    assert plant.answered
+    # Period 0 in time; period 1's answer came during period 2 (late); period 2 never answered.
+    assert plant.counts['complete'] == 1 and plant.counts['unanswered'] == 2
+    assert plant.counts['late'] == 1 and plant.counts['answer_other_period'] == 2
+    # The late answer's values are still the newest the plant has, so it applies them.
+    np.testing.assert_allclose(plant.torque, brake.mean_torque, atol=0.26)
+
+
 def test_lost_wheel_signal_goes_out_not_available_and_the_abs_sees_it_lost(link_pair):
     plant, brake, brakes, r = link_pair
     omega = np.full(10, 20.0 / r)

@@ -199,14 +199,13 @@ def test_udp_default_group_is_ipv6_with_ipv4_fallback(monkeypatch):
         assert canbus.DEFAULT_UDP_GROUP in bus.channel_info
     finally:
         bus.shutdown()
-    real_bus = can.Bus
+    class NoIpv6(canbus.BatchingUdpMulticastBus):
+        def __init__(self, *args, channel=None, **kwargs):
+            if ':' in str(channel):
+                raise can.CanInitializationError('could not connect to a multicast IP network')
+            super().__init__(*args, channel=channel, **kwargs)
 
-    def no_ipv6(*args, channel=None, **kwargs):
-        if ':' in str(channel):
-            raise can.CanInitializationError('could not connect to a multicast IP network')
-        return real_bus(*args, channel=channel, **kwargs)
-
-    monkeypatch.setattr(canbus.can, 'Bus', no_ipv6)
+    monkeypatch.setattr(canbus, 'BatchingUdpMulticastBus', NoIpv6)
     bus = open_bus('udp_multicast', port=port)
     try:
         assert canbus.FALLBACK_UDP_GROUP_IPV4 in bus.channel_info
@@ -225,6 +224,65 @@ def test_udp_multicast_in_one_process_drops_own_frames():
         assert _wait_for(lambda: trailer.stats.received == 5 and plant.stats.own_dropped == 5)
         assert plant.stats.received == 0 and plant.drain() == []
         assert {m.arbitration_id & 0xFF for m in trailer.drain()} == {SA_PLANT}
+
+
+def _frames(n: int, sa: int = SA_PLANT) -> list[can.Message]:
+    return [can.Message(arbitration_id=0x18FF0000 | sa, data=bytes([i % 256, i // 256, 0, 0, 0, 0, 0, i % 7]),
+                        is_extended_id=True) for i in range(n)]
+
+
+def test_udp_multicast_sends_a_batch_in_one_datagram_and_reads_both_forms():
+    port = _port()
+    with CanEndpoint('udp_multicast', port=port, own_addresses={SA_PLANT}) as tx, \
+            CanEndpoint('udp_multicast', port=port, own_addresses={SA_TRACTOR_ABS}) as rx:
+        packed = tx.bus.datagrams(_frames(9))
+        assert [n for _, n in packed] == [9]
+        # Larger batches split at python-can's receive buffer, in order, nothing lost.
+        big = tx.bus.datagrams(_frames(60))
+        assert len(big) > 1 and sum(n for _, n in big) == 60
+        assert all(len(data) <= canbus.BatchingUdpMulticastBus.MAX_DATAGRAM for data, _ in big)
+        assert tx.send(_frames(60)) == 60
+        # A stock python-can sender (one frame per datagram) is read as well.
+        stock = can.Bus(interface='udp_multicast', channel=canbus.DEFAULT_UDP_GROUP, port=port)
+        try:
+            stock.send(_frames(1)[0])
+        finally:
+            stock.shutdown()
+        assert _wait_for(lambda: rx.stats.received == 61)
+        got = rx.drain()
+        assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _frames(60) + _frames(1)]
+        assert tx.stats.own_dropped == 61 and tx.stats.sent == 60
+
+
+def test_udp_multicast_without_batching_stock_python_can_reads_every_frame():
+    port = _port()
+    stock = can.Bus(interface='udp_multicast', channel=canbus.DEFAULT_UDP_GROUP, port=port)
+    try:
+        with CanEndpoint('udp_multicast', port=port, own_addresses={SA_PLANT}, batch=False) as tx:
+            assert tx.send(_frames(5)) == 5
+            got = [stock.recv(timeout=2.0) for _ in range(5)]
+    finally:
+        stock.shutdown()
+    assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _frames(5)]
+
+
+def test_polled_virtual_endpoint_takes_frames_in_its_owners_thread():
+    ch = _channel()
+    wakes, got = [], []
+    with CanEndpoint('virtual', ch, on_message=lambda m: got.append((m, threading.get_ident())),
+                     wake=lambda: wakes.append(threading.get_ident())) as polled, \
+            CanEndpoint('virtual', ch, own_addresses={SA_TRACTOR_ABS}) as threaded:
+        assert polled.notifier is None
+        polled.send(_frames(3))                       # its own send does not wake it
+        assert wakes == [] and _wait_for(lambda: threaded.stats.received == 3)
+        threaded.send(_frames(4, SA_TRACTOR_ABS))
+        assert wakes == [threading.get_ident()] and got == []    # woken, nothing taken yet
+        assert polled.poll() == 4
+        assert [bytes(m.data) for m, _ in got] == [bytes(m.data) for m in _frames(4, SA_TRACTOR_ABS)]
+        assert {tid for _, tid in got} == {threading.get_ident()}
+        assert polled.poll() == 0
+    with pytest.raises(ValueError, match='virtual'):
+        CanEndpoint('udp_multicast', port=_port(), wake=lambda: None)
 
 
 CHILD = r'''

@@ -9,7 +9,9 @@ import os
 import random
 import signal
 import subprocess
+import threading
 import time
+from typing import Callable
 
 import pytest
 from conftest import REPO
@@ -57,8 +59,11 @@ def _port() -> int:
     return random.Random(os.getpid() ^ time.monotonic_ns()).randrange(49000, 54000)
 
 
-def _spin_plant(ctx, params: dict, timeout: float):
+def _spin_plant(ctx, params: dict, timeout: float, at_sim_time: tuple[float, Callable[[], None]] | None = None):
+    """Run a TruckPlantNode to its end with a /diagnostics listener; ``at_sim_time = (t, fn)``
+    calls ``fn`` once the plant has reached simulation time ``t``."""
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
     from rclpy.parameter import Parameter
 
     from sim_nodes.nodes.truck_plant import TruckPlantNode
@@ -67,7 +72,6 @@ def _spin_plant(ctx, params: dict, timeout: float):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(plant)
     diag: list = []
-    from rclpy.node import Node
     listener = Node('diag_listener', context=ctx)
     listener.create_subscription(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, diag.append, rm.DIAGNOSTICS_QOS)
     ex.add_node(listener)
@@ -75,6 +79,9 @@ def _spin_plant(ctx, params: dict, timeout: float):
     try:
         while not plant.done and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.05)
+            if at_sim_time is not None and plant.run.k * plant.period >= at_sim_time[0]:
+                at_sim_time[1]()
+                at_sim_time = None
         for _ in range(10):
             ex.spin_once(timeout_sec=0.02)
         return plant, diag
@@ -86,32 +93,51 @@ def _spin_plant(ctx, params: dict, timeout: float):
         ex.shutdown()
 
 
+class _Process:
+    """A node process whose merged stdout/stderr is read by a thread (``lines``)."""
+
+    def __init__(self, args: list[str], env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def wait_for(self, text: str, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while not any(text in line for line in self.lines):
+            assert self.proc.poll() is None, ''.join(self.lines)
+            assert time.monotonic() < end, f'{text!r} not logged within {timeout:g} s: {"".join(self.lines)}'
+            time.sleep(0.05)
+
+    def stop(self) -> str:
+        """SIGINT, wait; the output."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(timeout=5)
+        return ''.join(self.lines)
+
+
 @pytest.fixture
 def brake_process():
-    """Start the installed ``brake_controller`` on udp_multicast; yields its port."""
+    """Start the installed ``brake_controller`` on udp_multicast; yields its port and process."""
     assert BRAKE_EXE.exists(), 'console script missing: pip install -e the package'
     port = _port()
     env = {**os.environ, 'ROS_DOMAIN_ID': str(100 + port % 100), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    proc = subprocess.Popen([str(BRAKE_EXE), '--ros-args', '-p', 'can_interface:=udp_multicast',
-                             '-p', f'can_port:={port}', '-p', 'brakes:=air_drum', '-p', 'vehicle:=half_gvw'],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = _Process([str(BRAKE_EXE), '--ros-args', '-p', 'can_interface:=udp_multicast',
+                     '-p', f'can_port:={port}', '-p', 'brakes:=air_drum', '-p', 'vehicle:=half_gvw'], env)
     try:
         yield port, proc
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-
-def _check_stopped_cleanly(proc) -> str:
-    proc.send_signal(signal.SIGINT)
-    out, _ = proc.communicate(timeout=10)
-    assert proc.returncode == 0, out
-    return out
+        proc.stop()
 
 
 def test_udp_multicast_cross_process_lockstep_completes(ros_context, brake_process):
@@ -125,8 +151,11 @@ def test_udp_multicast_cross_process_lockstep_completes(ros_context, brake_proce
     assert s['brake_time_s'] is not None
     can = s['can']
     periods = can['brake_link']['periods']
-    # The process started slower than the plant: the first period may have been sent again.
-    assert can['brake_link']['answers'].get('complete', 0) >= periods - 1 - can['lockstep_timeouts'] - 5
+    answers = can['brake_link']['answers']
+    # The process started slower than the plant: the first period was sent again until it
+    # answered (each resend closes a period unanswered); after that every period was answered.
+    assert answers.get('complete', 0) + answers.get('applied_missing', 0) + answers.get('unanswered', 0) == periods - 1
+    assert answers.get('unanswered', 0) == can['resent_start'] + can['lockstep_timeouts']
     assert can['lockstep_timeouts'] <= 2
     # Braking arrived over UDP: chamber pressures recorded from the answers after the application.
     res = plant.result
@@ -136,39 +165,62 @@ def test_udp_multicast_cross_process_lockstep_completes(ros_context, brake_proce
     ref, _, _ = simulate_over_can(get_scenario(SCENARIO))
     i = int(round(3.5 / 0.01))
     assert res.series['speed'][i] == pytest.approx(ref.series['speed'][i], abs=0.3)
-    out = _check_stopped_cleanly(proc)
-    assert 'brake_controller' in out or out == ''
+    out = proc.stop()
+    assert proc.proc.returncode == 0, out
+
+
+#: Realtime answered-in-time fraction the test asks for. On a clean 2-core machine, also with a
+#: CPU hog on one core, it is >= 99 % (``bench/bench_graph.py``); a quarter still holds when both
+#: cores are saturated by other work, where every wake-up of a process waits milliseconds.
+REALTIME_ANSWERED_FLOOR = 0.25
 
 
 def test_udp_multicast_cross_process_realtime_holds_and_reports(ros_context, brake_process):
+    """The brake node up first (it logs once its kernels are loaded and the bus is open), a
+    realtime run during which the brake node is stopped: periods paced by the wall clock,
+    answers used, every period accounted for (in time / deadline miss), late answers and misses
+    on /diagnostics; after the stop the last torque is held and the data reported stale."""
     port, proc = brake_process
-    time.sleep(1.5)     # let the brake process come up; realtime does not wait for it
+    proc.wait_for('brakes on half_gvw', timeout=60.0)
+    stop_at = 3.3                    # s of simulation, braking since 2.87 s
     t0 = time.monotonic()
     plant, diag = _spin_plant(ros_context, {
         'scenario': SCENARIO, 'timing_mode': 'realtime', 'can_interface': 'udp_multicast',
-        'can_port': port, 'duration': 3.5, 'start_delay': 0.1, 'diagnostics_period': 0.5}, timeout=30.0)
+        'can_port': port, 'duration': 4.0, 'start_delay': 0.1, 'diagnostics_period': 0.25},
+        timeout=30.0, at_sim_time=(stop_at, proc.stop))
     wall = time.monotonic() - t0
     assert plant.done
     s = plant.result.summary
-    assert s['duration_s'] == pytest.approx(3.5)
-    assert wall > 3.0              # realtime: paced by the wall clock, not as fast as possible
+    assert s['duration_s'] == pytest.approx(4.0)
+    assert wall > 3.5                # realtime: paced by the wall clock, not as fast as possible
     can = s['can']
-    assert can['brake_link']['answers'].get('complete', 0) > 0.8 * can['brake_link']['periods']
+    link = can['brake_link']
+    answers = link['answers']
+    # Every closed period was answered in time or missed its deadline (the last one is not closed).
+    closed = answers.get('complete', 0) + answers.get('applied_missing', 0) + answers.get('unanswered', 0)
+    assert closed == link['periods'] - 1
+    misses = can['deadline_misses'] + can['before_first_answer']
+    assert answers.get('unanswered', 0) <= misses <= answers.get('unanswered', 0) + 1
+    assert can['before_first_answer'] <= 2           # the brake node was up before the plant
+    assert answers.get('late', 0) <= can['deadline_misses']
+    stop_k = int(round(stop_at / 0.01))
+    assert answers.get('complete', 0) >= REALTIME_ANSWERED_FLOOR * stop_k
+    # The answers were used: chamber pressure recorded from them after the application ...
     res = plant.result
-    k = int(round((s['brake_time_s'] + 0.5) / 0.01))
+    k = int(round((s['brake_time_s'] + 0.3) / 0.01))
     assert res.series['chamber_pressure'][k, 0] > 5.0e4
-    link = [st for d in diag for st in d.status if st.name == 'truck_plant: brake link']
-    assert link, 'no brake-link diagnostics'
-    assert all(rm.level_of(st) in (rm.Level.OK, rm.Level.WARN, rm.Level.STALE) for st in link)
-    # Stop the brake node: the plant (a fresh run) holds the last torque and reports stale data.
-    _check_stopped_cleanly(proc)
-    plant2, diag2 = _spin_plant(ros_context, {
-        'scenario': SCENARIO, 'timing_mode': 'realtime', 'can_interface': 'udp_multicast',
-        'can_port': port, 'duration': 0.5, 'start_delay': 0.05, 'diagnostics_period': 0.1}, timeout=10.0)
-    assert plant2.done
-    assert plant2.result.summary['can']['stale_periods'] > 10
-    final = [st for d in diag2 for st in d.status if st.name == 'truck_plant: brake link'][-1]
-    assert rm.level_of(final) in (rm.Level.STALE, rm.Level.WARN)
+    # ... and after the brake node stopped, the last torque was held and the data went stale.
+    held = res.series['brake_torque'][stop_k + 20:]
+    assert held[0].max() > 0.0 and (held == held[0]).all()
+    assert can['stale_periods'] > 10
+    statuses = [st for d in diag for st in d.status if st.name == 'truck_plant: brake link']
+    assert statuses, 'no brake-link diagnostics'
+    values = [{kv.key: kv.value for kv in st.values} for st in statuses]
+    assert any(rm.level_of(st) == rm.Level.WARN and 'stale' in st.message for st in statuses)
+    final = values[-1]
+    assert final['finished'] == 'true' and int(final['deadline_misses']) == can['deadline_misses']
+    assert float(final['answer_latency_p50_ms']) > 0.0 and final['budget_ms']
+    assert 'brake_controller' in proc.stop()
 
 
 def test_node_topics_have_the_documented_layouts(ros_context):

@@ -11,6 +11,10 @@ Interfaces:
     In-process only; ordered and reliable. A full receive queue blocks the sender, so every bus gets
     a bounded ``rx_queue_size`` and every send a timeout (``send_timeout``); a timed-out send is
     counted, not raised. ``channel`` is any name shared by the endpoints of one simulated bus.
+    An endpoint opened with ``wake`` has no receive thread: a send by another endpoint of the
+    channel calls its ``wake()``, and its owner takes the frames with :meth:`CanEndpoint.poll`
+    in its own thread (nodes sharing one executor then hand frames over without thread switches
+    and without waiting for the GIL).
 
 ``udp_multicast``
     Across processes on one host (needs ``msgpack``). Default group is the IPv6 group of can.md,
@@ -40,12 +44,16 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import weakref
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 import can
+import msgpack
+from can.interfaces.udp_multicast import UdpMulticastBus
+from can.interfaces.virtual import VirtualBus
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +68,11 @@ LOG_SUFFIXES = ('.log', '.blf', '.asc', '.csv')
 _VCAN_HINT = ('SocketCAN needs Linux with the device up, e.g. `sudo modprobe vcan; sudo ip link add '
               'dev vcan0 type vcan; sudo ip link set vcan0 up`; use interface "virtual" (one process) '
               'or "udp_multicast" (several processes) where that is not possible')
+
+
+#: Polled virtual endpoints of this process by channel (a send wakes the others).
+_POLLED: dict[str, weakref.WeakSet[CanEndpoint]] = {}
+_POLLED_LOCK = threading.Lock()
 
 
 class CanBusError(RuntimeError):
@@ -113,10 +126,74 @@ def open_bus(interface: str, channel: str | None = None, *, receive_own_messages
 
 def _bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
     try:
+        if interface == 'udp_multicast':
+            return BatchingUdpMulticastBus(channel=channel, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ImportError) as exc:
         raise CanBusError(f'cannot open CAN interface {interface!r} channel {channel!r}: '
                           f'{type(exc).__name__}: {exc}') from exc
+
+
+def _frame_map(msg: can.Message) -> dict[str, Any]:
+    """The map python-can's udp_multicast puts in a datagram for one frame (its ``pack_message``)."""
+    return {'timestamp': msg.timestamp, 'arbitration_id': msg.arbitration_id,
+            'is_extended_id': msg.is_extended_id, 'is_remote_frame': msg.is_remote_frame,
+            'is_error_frame': msg.is_error_frame, 'channel': msg.channel, 'dlc': msg.dlc,
+            'data': msg.data, 'is_fd': msg.is_fd, 'bitrate_switch': msg.bitrate_switch,
+            'error_state_indicator': msg.error_state_indicator}
+
+
+class BatchingUdpMulticastBus(UdpMulticastBus):
+    """python-can's ``udp_multicast`` bus that also sends and receives several frames per datagram.
+
+    A batch datagram is a msgpack array of the maps python-can packs for single frames; a receiver
+    hands its frames out one by one, each with the datagram's receive timestamp. Single-frame
+    datagrams (python-can's format) are sent for one frame and read as python-can reads them.
+    """
+
+    #: Datagram payload limit, bytes: python-can's receiver reads at most 4096 bytes per datagram.
+    MAX_DATAGRAM = 4096
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._backlog: deque[can.Message] = deque()
+
+    def datagrams(self, msgs: list[can.Message]) -> list[tuple[bytes, int]]:
+        """``msgs`` packed, in order, into as few datagrams as the size limit allows:
+        ``(payload, number of frames)`` each."""
+        packed = [msgpack.packb(_frame_map(m), use_bin_type=True) for m in msgs]
+        out: list[tuple[bytes, int]] = []
+        start, size = 0, 3                          # 3 bytes: the largest array header used here
+        for i, p in enumerate(packed + [b'']):
+            if i == len(packed) or (i > start and size + len(p) > self.MAX_DATAGRAM):
+                chunk = packed[start:i]
+                head = b'' if len(chunk) == 1 else msgpack.Packer().pack_array_header(len(chunk))
+                out.append((head + b''.join(chunk), len(chunk)))
+                start, size = i, 3
+            size += len(p)
+        return out
+
+    def send_datagram(self, data: bytes, timeout: float | None = None) -> None:
+        """Send one payload from :meth:`datagrams`. :raises can.CanError: as :meth:`send`."""
+        self._multicast.send(data, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._backlog:
+            return self._backlog.popleft(), False
+        result = self._multicast.recv(timeout)
+        if not result:
+            return None, False
+        data, _, timestamp = result
+        try:
+            obj = msgpack.unpackb(data, raw=False)
+            maps = obj if isinstance(obj, list) else [obj]
+            msgs = [can.Message(check=True, **{**m, 'timestamp': timestamp}) for m in maps]
+        except Exception as exc:
+            raise can.CanOperationError('could not unpack received datagram') from exc
+        if not msgs:
+            return None, False
+        self._backlog.extend(msgs[1:])
+        return msgs[0], False
 
 
 def source_address(msg: can.Message) -> int | None:
@@ -169,11 +246,16 @@ class CanEndpoint:
     :param interface, channel: see :func:`open_bus` (ignored when ``bus`` is given).
     :param own_addresses: J1939 source addresses this node sends as; frames from them are dropped
         on receipt (``stats.own_dropped``): on udp_multicast a sender hears itself.
-    :param on_message: if given, called in the notifier thread with every accepted frame, and
-        nothing is queued. Keep it short; an exception in it is counted, not propagated.
+    :param on_message: if given, called in the notifier thread (or in :meth:`poll`) with every
+        accepted frame, and nothing is queued. An exception in it is counted, not propagated.
+    :param wake: ``virtual`` only: no notifier thread; ``wake()`` is called (in the sender's
+        thread; it must only signal, e.g. trigger a guard condition) when another endpoint of
+        this process sends on the channel, and :meth:`poll` takes the frames.
     :param queue_size: receive queue bound; when full the *oldest* frame goes
         (``stats.queue_overflow``): a controller wants the newest data.
     :param send_timeout: per-frame send timeout, s (a full virtual queue, a busy socket).
+    :param batch: send the frames of one :meth:`send` call together where the bus can
+        (udp_multicast: one datagram); ``False`` = one datagram per frame, python-can's format.
     :param log_path: candump ``.log``, ``.blf``, ``.asc`` or ``.csv`` file to record traffic to.
     :param bus: an already opened bus to own instead of opening one.
     :param bus_kwargs: passed to :func:`open_bus` (``port``, ``rx_queue_size``, ...).
@@ -184,7 +266,8 @@ class CanEndpoint:
     def __init__(self, interface: str = 'virtual', channel: str | None = None, *,
                  own_addresses: Iterable[int] = (),
                  on_message: Callable[[can.Message], None] | None = None,
-                 queue_size: int = 1000, send_timeout: float = 0.01,
+                 wake: Callable[[], None] | None = None,
+                 queue_size: int = 1000, send_timeout: float = 0.01, batch: bool = True,
                  log_path: str | Path | None = None, bus: can.BusABC | None = None,
                  **bus_kwargs: Any) -> None:
         if queue_size < 1:
@@ -213,15 +296,28 @@ class CanEndpoint:
             if self._writer is not None:
                 self._writer.stop()
             raise
-        self.notifier = can.Notifier(self.bus, [_Listener(self)], timeout=0.1)
+        self._batched = batch and isinstance(self.bus, BatchingUdpMulticastBus)
+        self._virtual = isinstance(self.bus, VirtualBus)
+        self._channel = str(self.bus.channel_info)
+        self.notifier: can.Notifier | None = None
+        self._wake = wake
+        if wake is None:
+            self.notifier = can.Notifier(self.bus, [_Listener(self)], timeout=0.1)
+        elif not self._virtual:
+            self.bus.shutdown()
+            raise ValueError('wake (a polled endpoint) needs the virtual interface: other buses are '
+                             'read by a receive thread')
+        else:
+            with _POLLED_LOCK:
+                _POLLED.setdefault(self._channel, weakref.WeakSet()).add(self)
 
     # -- receive -----------------------------------------------------------------------------
     def _on_frame(self, msg: can.Message) -> None:
         if msg.is_extended_id and (msg.arbitration_id & 0xFF) in self.own_addresses:
             self.stats.own_dropped += 1
             return
+        self._log(msg)              # before the count: whoever sees the count finds the frame logged
         self.stats.received += 1
-        self._log(msg)
         if self._on_message is not None:
             try:
                 self._on_message(msg)
@@ -234,6 +330,22 @@ class CanEndpoint:
                 self.stats.queue_overflow += 1
             self._queue.append(msg)
             self._ready.notify()
+
+    def poll(self) -> int:
+        """Take every frame waiting on the bus (filtered and handed on as by the receive thread);
+        returns how many were read. For an endpoint opened with ``wake``."""
+        n = 0
+        while not self._closed:
+            try:
+                msg = self.bus.recv(timeout=0.0)
+            except (can.CanError, OSError) as exc:
+                self.stats.receive_errors[type(exc).__name__] += 1
+                break
+            if msg is None:
+                break
+            n += 1
+            self._on_frame(msg)
+        return n
 
     def receive(self, timeout: float | None = 0.0) -> can.Message | None:
         """Oldest queued frame, waiting up to ``timeout`` s (None = forever); None if none came."""
@@ -253,28 +365,46 @@ class CanEndpoint:
         """Send one frame or several in order; returns how many went out.
 
         Never raises on a bus error (a full virtual queue, a socket error, a closed endpoint):
-        each failure is counted in ``stats.send_errors`` by exception type.
+        each frame that did not go out is counted in ``stats.send_errors`` by exception type.
         """
         batch = [msgs] if isinstance(msgs, can.Message) else list(msgs)
-        n = 0
+        sent: list[can.Message] = []
         with self._send_lock:
-            for msg in batch:
-                if self._closed:
-                    self.stats.send_errors['closed'] += 1
-                    continue
-                try:
-                    self.bus.send(msg, timeout=self.send_timeout)
-                except (can.CanError, OSError) as exc:
-                    self.stats.send_errors[type(exc).__name__] += 1
-                    continue
-                n += 1
-                self.stats.sent += 1
-                if self._writer is not None:
-                    stamped = can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
+            if self._closed:
+                self.stats.send_errors['closed'] += len(batch)
+                return 0
+            if self._batched and len(batch) > 1:
+                start = 0
+                for data, n in self.bus.datagrams(batch):
+                    try:
+                        self.bus.send_datagram(data, timeout=self.send_timeout)
+                        sent += batch[start:start + n]
+                    except (can.CanError, OSError) as exc:
+                        self.stats.send_errors[type(exc).__name__] += n
+                    start += n
+            else:
+                for msg in batch:
+                    try:
+                        self.bus.send(msg, timeout=self.send_timeout)
+                    except (can.CanError, OSError) as exc:
+                        self.stats.send_errors[type(exc).__name__] += 1
+                        continue
+                    sent.append(msg)
+            self.stats.sent += len(sent)
+            if self._writer is not None:
+                for msg in sent:
+                    self._log(can.Message(timestamp=time.time(), arbitration_id=msg.arbitration_id,
                                           is_extended_id=msg.is_extended_id, dlc=msg.dlc,
-                                          data=msg.data, is_rx=False, channel=msg.channel)
-                    self._log(stamped)
-        return n
+                                          data=msg.data, is_rx=False, channel=msg.channel))
+        if sent and self._virtual:
+            self._wake_peers()
+        return len(sent)
+
+    def _wake_peers(self) -> None:
+        with _POLLED_LOCK:
+            peers = [p for p in _POLLED.get(self._channel, ()) if p is not self]
+        for p in peers:
+            p._wake()
 
     def _log(self, msg: can.Message) -> None:
         if self._writer is None:
@@ -294,7 +424,14 @@ class CanEndpoint:
             return
         with self._send_lock:
             self._closed = True
-        self.notifier.stop(timeout=2.0)
+        if self.notifier is not None:
+            self.notifier.stop(timeout=2.0)
+        with _POLLED_LOCK:
+            peers = _POLLED.get(self._channel)
+            if peers is not None:
+                peers.discard(self)
+                if not peers:
+                    del _POLLED[self._channel]
         try:
             self.bus.shutdown()
         except (can.CanError, OSError) as exc:

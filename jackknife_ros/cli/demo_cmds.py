@@ -129,6 +129,27 @@ def _text(result: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
+def warmup() -> dict[str, Any]:
+    """Load or compile every numba kernel a scenario, the nodes or the observer use, so that the
+    on-disk cache is filled (``make venv`` runs this) and no run pays for compilation."""
+    import time
+
+    from jackknife_ros.nodes.ekf_observer import warm_observer
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.vehicle.params import load_vehicle
+    from sim_nodes.brakes.system import load_brake_config
+    from sim_nodes.warmup import warm_brakes, warm_plant
+
+    t0 = time.perf_counter()
+    vehicle = load_vehicle('half_gvw')
+    for brakes in ('air_drum', 'ecbs_disc'):
+        for abs_mode in ('on', 'slow', 'off'):
+            warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
+    warm_plant()
+    warm_observer(vehicle, load_observer_config('observer'))
+    return {'warmed': ['brakes', 'plant', 'observer'], 'seconds': time.perf_counter() - t0}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('demo', help='the node graph on one scenario, recorded to MCAP and replayed offline',
                        description=__doc__.split('\n\n')[0] + ' Runs the node graph in lockstep, records a '
@@ -140,3 +161,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--keep', action='store_true', help='refuse to replace an existing demo bag')
     add_json_flag(p)
     p.set_defaults(func=lambda a: run_demo(a.scenario or DEFAULT_SCENARIOS, a.seed, a.out, a.keep), text=_text)
+    w = sub.add_parser('warmup', help='compile the numba kernels into their on-disk cache (make venv runs it)',
+                       description=warmup.__doc__.split('\n\n')[0])
+    add_json_flag(w)
+    w.set_defaults(func=lambda a: warmup())

@@ -30,6 +30,9 @@ Parameters
     Period of ``/diagnostics`` (wall clock, so it keeps coming when simulation time stops); a
     change of an input's level is published at once.
 
+The observer's compiled kernels are loaded (or compiled) while the node is built
+(:func:`warm_observer`), so its first sensor message is not stuck behind seconds of numba start-up.
+
 Never crashes on bad messages: a message that cannot be interpreted is counted and reported on
 ``/diagnostics``; non-finite values go to the observer, which flags them; an unexpected exception
 in a callback is counted and logged. When the clock jumps back by more than ``max_gap`` (a bag
@@ -58,6 +61,20 @@ NODE_NAME = 'ekf_observer'
 TRIGGERS = ('timer', 'imu')
 
 
+def warm_observer(vehicle: Any, config: ObserverConfig) -> None:
+    """A throwaway :class:`HitchObserver` through 0.5 s of a steady left turn at 20 m/s, so that
+    every compiled kernel of a step (predict, update, warning) is loaded in this process."""
+    import numpy as np
+
+    from jackknife_ros.observer.sensor_frame import SensorFrame
+    obs = HitchObserver(vehicle, config)
+    for k in range(50):
+        t = 0.01 * k
+        obs.step(SensorFrame(t=t, yaw_rate=0.1, lateral_accel=2.0, longitudinal_accel=-0.5, imu_stamp=t,
+                             handwheel_angle=1.0, steering_stamp=t, wheel_speed=np.full(10, 20.0),
+                             wheel_speed_stamp=t))
+
+
 class EkfObserverNode(Node):
     """The observer node. ``kwargs`` go to :class:`rclpy.node.Node` (``context``,
     ``parameter_overrides``, ...). :raises ConfigError, NodeConfigError: bad parameters."""
@@ -78,6 +95,7 @@ class EkfObserverNode(Node):
 
         self.config: ObserverConfig = load_observer_config(cfg_name) if cfg_name else ObserverConfig()
         self.vehicle = load_vehicle(vehicle or self.config.vehicle)
+        warm_observer(self.vehicle, self.config)
         self.observer = HitchObserver(self.vehicle, self.config)
         self.monitor = InputMonitor(stale_timeout, self.config.future_tolerance)
 

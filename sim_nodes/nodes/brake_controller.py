@@ -22,17 +22,26 @@ Publishes
     failed channels, active faults as SPN/FMI) and one for the CAN link (frames decoded, problems
     by reason, stale plant frames, seconds since the last brake demand).
 
+A demand is answered where its frame is taken, under the node's lock: demand in, brake steps,
+answer out (one datagram on udp_multicast), ``/brakes/state`` published. On ``udp_multicast`` and
+``socketcan`` that is the endpoint's receive thread — no hand-over to the executor, whose thread
+only serves the diagnostics timer; on ``virtual`` the endpoint has no thread and the executor takes
+the frames when a peer's send wakes it (one process, one thread). The compiled brake kernels are loaded
+(or compiled) while the node is built, before the bus is opened, so the first demand is answered at
+full speed; the first ``/diagnostics`` message says the node is up.
+
 Parameters: ``brakes`` (``air_drum`` | ``ecbs_disc`` or a brakes YAML), ``tractor_abs`` and
 ``trailer_abs`` (``on`` | ``slow`` | ``off``), ``vehicle`` (name or YAML), ``can_interface``,
-``can_channel`` (empty = default), ``can_port`` (udp_multicast), ``diagnostics_period``,
-``demand_timeout`` (wall s without a brake demand before the link is reported stale).
+``can_channel`` (empty = default), ``can_port`` (udp_multicast), ``can_batch`` (udp_multicast: an
+answer in one datagram), ``diagnostics_period``, ``demand_timeout`` (wall s without a brake demand
+before the link is reported stale).
 """
 from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
-from collections import deque
 from typing import Any, Sequence
 
 import can
@@ -43,13 +52,15 @@ from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.j1939 import HUBS
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
+from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
 from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem, load_brake_config
 from sim_nodes.can_link import BRAKE_SOURCES, BrakeLink, BrakeReporter
+from sim_nodes.nodes.bus import open_endpoint
+from sim_nodes.warmup import warm_brakes
 
 NODE_NAME = 'brake_controller'
 BRAKE_STATE_TOPIC = '/brakes/state'
@@ -77,6 +88,7 @@ class BrakeControllerNode(Node):
         channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
                                                    'empty = default')
         port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
+        batch = bool(declare(self, 'can_batch', True, 'udp_multicast: send an answer in one datagram'))
         diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
                                                              '/diagnostics period, wall s'))
         self.demand_timeout = positive('demand_timeout', declare(
@@ -88,20 +100,20 @@ class BrakeControllerNode(Node):
         self.config = load_brake_config(brakes)
         self.brakes = BrakeSystem(self.config, self.vehicle, self.tractor_abs, self.trailer_abs,
                                   PERIOD / SUBSTEPS)
+        warm_brakes(self.config, self.vehicle, self.tractor_abs, self.trailer_abs, PERIOD / SUBSTEPS)
         r = self.vehicle.tires.rolling_radius
         self.link = BrakeLink(self.brakes, r, SUBSTEPS)
         self.reporter = BrakeReporter(self.brakes, self.link, self.tractor_abs, self.trailer_abs)
 
         self.state_pub = self.create_publisher(JointState, BRAKE_STATE_TOPIC, rm.HITCH_QOS)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
-        self._rx: deque[can.Message] = deque()
-        self._wake = self.create_guard_condition(self._on_frames)
-        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=BRAKE_SOURCES,
-                                    on_message=self._on_can, **bus_kwargs)
-        self.interface = interface
+        # The link, the brake system and the reporter are shared by the receive thread and the
+        # diagnostics timer.
+        self._lock = threading.RLock()
         self._last_demand_wall = math.nan
         self._signature: tuple = ()
+        self.endpoint = open_endpoint(self, interface, channel, port, BRAKE_SOURCES, self._on_can, batch)
+        self.interface = interface
         self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
@@ -110,15 +122,13 @@ class BrakeControllerNode(Node):
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:
-        self._rx.append(msg)
-        self._wake.trigger()
-
-    def _on_frames(self) -> None:
-        while self._rx:
-            msg = self._rx.popleft()
+        """Receive thread or executor: a brake demand runs the period and is answered at once."""
+        if not self.context.ok():
+            return              # shutting down: nothing to publish to
+        with self._lock:
             answer = self.link.on_frame(msg, self.brakes.time)
             if not answer:
-                continue
+                return
             self._last_demand_wall = time.monotonic()
             # The reporter runs on the period's start time, so its groups start at t = 0.
             self.endpoint.send(answer + self.reporter.due(self.brakes.time - PERIOD))
@@ -168,6 +178,10 @@ class BrakeControllerNode(Node):
         return rm.diagnostic_status(f'{NODE_NAME}: {which} ABS', level, text, values)
 
     def publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self) -> None:
         b = self.brakes
         statuses = [self._ecu_status('tractor', b.tractor_abs, slice(0, 4), self.tractor_abs),
                     self._ecu_status('trailer', b.trailer_abs, slice(4, 6), self.trailer_abs)]

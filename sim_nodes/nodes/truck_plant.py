@@ -12,8 +12,20 @@ Timing modes (``timing_mode``)
     a lost frame on ``udp_multicast`` — the period runs with the last torque held and the miss is
     counted and reported; before the first answer ever, the period's frames are sent again
     (the brake node may not be up yet).
-    ``realtime``: a wall-clock timer runs one period per ``driver_period``; the newest brake answer
-    is used, held when none came; answers older than three periods are reported stale.
+    ``realtime``: one period per ``driver_period`` on a fixed wall-clock grid, with the budget of
+    :mod:`sim_nodes.realtime` (frames out within 2 ms of the slot start, the brake answer due by
+    the next slot). A period is integrated as soon as its answer is complete; one whose answer is
+    incomplete at the next slot is a *deadline miss* and runs with the last torque held; an
+    answer arriving after that is a *late answer*. Periods before the first answer ever are
+    counted apart (``before_first_answer``); after it, a period whose answer frames are older than
+    three periods is *stale*. Ticks more than a period late skip slots (``overruns``).
+
+Threads: on ``udp_multicast``/``socketcan`` the endpoint's receive thread decodes the frames and,
+once a period's answer is complete, integrates it (and in lockstep begins the next period), under
+the node's lock; the executor only runs the timers. On ``virtual`` (one process, e.g. with the
+brake node and the observer on one executor) the endpoint has no thread: a peer's send triggers a
+guard condition and the executor takes the frames, so the nodes hand over without thread switches
+and the other nodes' callbacks keep pace with the plant.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
     ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS);
@@ -32,7 +44,8 @@ the result's events.
 
 Parameters: ``scenario``, ``seed``, ``timing_mode``, ``can_interface``, ``can_channel`` (virtual bus
 name, multicast group or SocketCAN device; empty = default), ``can_port`` (udp_multicast),
-``vehicle`` (empty = the scenario's), ``duration`` (s, 0 = the scenario's), ``lockstep_timeout``,
+``can_batch`` (udp_multicast: a period's frames in one datagram), ``vehicle`` (empty = the
+scenario's), ``duration`` (s, 0 = the scenario's), ``lockstep_timeout``,
 ``start_delay`` (wall s before the first period), ``rig_period``, ``diagnostics_period``,
 ``exit_on_finish`` (shut the context down when the scenario has ended; for ``ros2 run``).
 """
@@ -41,6 +54,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import replace
@@ -57,13 +71,16 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
+from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
+from sim_nodes.nodes.bus import open_endpoint
+from sim_nodes.realtime import BUDGET, PeriodClock, Window
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, SimResult
+from sim_nodes.warmup import warm_plant
 
 NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
@@ -114,6 +131,7 @@ class TruckPlantNode(Node):
         channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
                                                    'empty = default')
         port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
+        batch = bool(declare(self, 'can_batch', True, 'udp_multicast: send a period\'s frames in one datagram'))
         vehicle = declare(self, 'vehicle', '', 'vehicle name or YAML path; empty = the scenario\'s')
         duration = declare(self, 'duration', 0.0, 'run length, s; 0 = the scenario\'s')
         self.lockstep_timeout = positive('lockstep_timeout', declare(
@@ -143,6 +161,7 @@ class TruckPlantNode(Node):
                                record_frames=False)
         self.period = self.run.cfg.driver_period
         self.link = PlantLink(self.run.vehicle.tires.rolling_radius)
+        warm_plant(sc.name)
 
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
@@ -152,21 +171,26 @@ class TruckPlantNode(Node):
         self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
-        self._rx: deque[can.Message] = deque()
-        self._wake = self.create_guard_condition(self._on_frames)
-        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=plant_addresses(),
-                                    on_message=self._on_can, **bus_kwargs)
-        self.interface = interface
-
+        # The link and the run are shared by the CAN receive thread and the executor.
+        self._lock = threading.RLock()
         self.result: SimResult | None = None
         self.done = False
         self.pending = False              # a period has begun and waits for its integration
-        self.counts = {'lockstep_timeouts': 0, 'resent_start': 0, 'stale_periods': 0}
+        self.counts = {'lockstep_timeouts': 0, 'resent_start': 0, 'deadline_misses': 0,
+                       'before_first_answer': 0, 'stale_periods': 0, 'overruns': 0}
+        self._reported_misses = 0
+        self.clock = PeriodClock(self.period)
+        #: Wall s from a period's frames out to its complete answer; from the slot start to the
+        #: frames out (realtime).
+        self.answer_latency = Window()
+        self.frames_out = Window()
         self._sent_at = math.inf
         self._next_rig = 0.0
         self._path: deque[Point] = deque(maxlen=MAX_PATH_POINTS)
         self._answered_once = False
+        self._started: tuple[float, float] | None = None      # wall s, process CPU s at the first period
+        self.endpoint = open_endpoint(self, interface, channel, port, plant_addresses(), self._on_can, batch)
+        self.interface = interface
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.timing_mode == 'realtime':
             self._tick = self.create_timer(self.period, self._on_realtime_tick, clock=wall)
@@ -182,42 +206,55 @@ class TruckPlantNode(Node):
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:
-        """Notifier thread: hand the frame to the executor."""
-        self._rx.append(msg)
-        self._wake.trigger()
-
-    def _on_frames(self) -> None:
-        now = self._sim_time()
-        while self._rx:
-            msg = self._rx.popleft()
-            self.link.on_frame(msg, now)
-        if self.link.answered:
+        """Take a frame (receive thread or executor, see the module docstring); once the period's
+        answer is in, integrate the period, and in lockstep begin the next one."""
+        if not self.context.ok():
+            return              # shutting down: nothing to publish to
+        with self._lock:
+            self.link.on_frame(msg, self._sim_time())
+            if not (self.pending and self.link.answered):
+                return
             self._answered_once = True
-        if self.timing_mode == 'lockstep' and self.pending and self.link.answered:
+            self.answer_latency.add(time.monotonic() - self._sent_at)
             self._integrate()
-            self._begin()
+            if self.timing_mode == 'lockstep':
+                self._begin()
 
     # -- the period --------------------------------------------------------------------------
     def _sim_time(self) -> float:
         return max(self.run.k, 0) * self.period
 
     def _on_start(self) -> None:
-        self._start_timer.cancel()
-        if self.timing_mode == 'realtime':
-            self._tick.reset()
-        self._begin()
+        with self._lock:
+            self._start_timer.cancel()
+            self._started = (time.monotonic(), time.process_time())
+            if self.timing_mode == 'realtime':
+                self._tick.reset()
+                self.clock.start(time.monotonic())
+            self._begin()
 
     def _begin(self) -> None:
-        """Start the next period: driver, sensors, publish, CAN frames out."""
+        """Start the next period: driver and sensors, the CAN frames out (first: the brake node
+        works on them while this process publishes), then the ROS topics."""
         run = self.run
         cmd = run.begin_period(self.link if self._answered_once else None)
         if cmd is None:
             self._finish()
             return
         t = cmd.t
+        frames = self.link.period_frames(t, run.abs_wheel_speeds(), cmd.treadle)
+        self.pending = True
+        self._sent_at = time.monotonic()
+        self.endpoint.send(frames)
+        if self.timing_mode == 'realtime':
+            self.frames_out.add(self._sent_at - self.clock.slot_start())
         self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
-        for pub, msg in zip((self.imu_pub, self.steering_pub, self.wheels_pub), rm.frame_messages(run.frame)):
-            pub.publish(msg)
+        imu, steering, wheels = rm.frame_messages(run.frame)
+        # The IMU last: an observer stepping on it (trigger imu) then has this period's steering
+        # and wheel speeds, as it does in bag replay.
+        self.steering_pub.publish(steering)
+        self.wheels_pub.publish(wheels)
+        self.imu_pub.publish(imu)
         p = run.plant
         self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
                                           name=['hitch'], position=[p.hitch_angle],
@@ -225,9 +262,6 @@ class TruckPlantNode(Node):
         if t + 1e-9 >= self._next_rig:
             self._next_rig = t + self.rig_period
             self.rig_pub.publish(self._markers(t))
-        self.endpoint.send(self.link.period_frames(t, run.abs_wheel_speeds(), cmd.treadle))
-        self._sent_at = time.monotonic()
-        self.pending = True
 
     def _integrate(self) -> None:
         """Run the period's plant steps with the brake torque in hand."""
@@ -239,29 +273,37 @@ class TruckPlantNode(Node):
         self.pending = False
 
     def _on_lockstep_watchdog(self) -> None:
-        if not self.pending or time.monotonic() - self._sent_at < self.lockstep_timeout:
-            return
-        if not self._answered_once:
-            # Nobody answered yet: the brake node may still be starting. Send the period again.
-            self.counts['resent_start'] += 1
-            cmd = self.run.command
-            self.endpoint.send(self.link.period_frames(cmd.t, self.run.abs_wheel_speeds(), cmd.treadle))
-            self._sent_at = time.monotonic()
-            return
-        self.counts['lockstep_timeouts'] += 1
-        self.get_logger().warn(f'no brake answer for period {self.run.k} within {self.lockstep_timeout:g} s: '
-                               'last torque held', throttle_duration_sec=1.0)
-        self._integrate()
-        self._begin()
+        with self._lock:
+            if not self.pending or time.monotonic() - self._sent_at < self.lockstep_timeout:
+                return
+            if not self._answered_once:
+                # Nobody answered yet: the brake node may still be starting. Send the period again.
+                self.counts['resent_start'] += 1
+                cmd = self.run.command
+                self._sent_at = time.monotonic()
+                self.endpoint.send(self.link.period_frames(cmd.t, self.run.abs_wheel_speeds(), cmd.treadle))
+                return
+            self.counts['lockstep_timeouts'] += 1
+            self.get_logger().warn(f'no brake answer for period {self.run.k} within {self.lockstep_timeout:g} s: '
+                                   'last torque held', throttle_duration_sec=1.0)
+            self._integrate()
+            self._begin()
 
     def _on_realtime_tick(self) -> None:
-        if self.done:
-            return
-        if self.pending:
-            if self.link.stale(self._sim_time()):
-                self.counts['stale_periods'] += 1
-            self._integrate()
-        self._begin()
+        with self._lock:
+            if self.done:
+                return
+            self.clock.tick(time.monotonic())
+            self.counts['overruns'] = self.clock.overruns
+            if self.pending:                     # the answer missed its deadline
+                if not self._answered_once:
+                    self.counts['before_first_answer'] += 1
+                else:
+                    self.counts['deadline_misses'] += 1
+                    if self.link.stale(self._sim_time()):
+                        self.counts['stale_periods'] += 1
+                self._integrate()
+            self._begin()
 
     def _finish(self) -> None:
         if self.done:
@@ -273,6 +315,12 @@ class TruckPlantNode(Node):
                   for sa, d in sorted(self.link.dm1.items()) for f in d.faults]
         self.result = self.run.finish(faults)
         self.result.summary['can'] = {'brake_link': self.link.summary(), **self.counts}
+        if self.timing_mode == 'realtime':
+            self.result.summary['can']['realtime'] = self._realtime_values()
+        if self._started is not None:
+            wall, cpu = time.monotonic() - self._started[0], time.process_time() - self._started[1]
+            self.result.summary['timing'] = {'wall_time_s': wall, 'process_cpu_s': cpu,
+                                             'real_time_factor': self.result.summary['duration_s'] / wall}
         self.get_logger().info('scenario finished: ' + json.dumps(self.result.summary, default=str))
         self.publish_diagnostics()
         if self.exit_on_finish:
@@ -303,14 +351,30 @@ class TruckPlantNode(Node):
         out.append(path)
         return MarkerArray(markers=out)
 
+    def _realtime_values(self) -> dict[str, Any]:
+        """Schedule figures: answer latency and slot lateness (ms), the budget."""
+        return {**self.answer_latency.summary('answer_latency'), **self.frames_out.summary('frames_out'),
+                **self.clock.lateness.summary('slot_lateness'),
+                'budget_ms': f'frames {BUDGET.plant_frames * 1e3:g} / answer {BUDGET.brake_answer * 1e3:g} / '
+                             f'deadline {BUDGET.deadline * 1e3:g}'}
+
     def publish_diagnostics(self) -> None:
+        with self._lock:
+            self.diag_pub.publish(rm.diagnostic_array(self._sim_time(), self._statuses()))
+
+    def _statuses(self) -> list[rm.DiagnosticStatus]:
         t = self._sim_time()
         link = self.link
-        stale = link.stale(t) if not self.done else ()
+        realtime = self.timing_mode == 'realtime'
+        stale = link.stale(t) if not self.done and self._answered_once else ()
         summary = link.summary()
         problems = sum(summary['problems'].values())
-        if stale and self.timing_mode == 'realtime':
+        new_misses = self.counts['deadline_misses'] - self._reported_misses
+        self._reported_misses = self.counts['deadline_misses']
+        if stale and realtime:
             level, text = Level.WARN, f'brake data stale ({", ".join(stale)}): last torque held'
+        elif new_misses:
+            level, text = Level.WARN, f'{new_misses} brake answers missed their deadline since the last report'
         elif self.counts['lockstep_timeouts']:
             level, text = Level.WARN, f'{self.counts["lockstep_timeouts"]} periods without a brake answer'
         elif not self._answered_once:
@@ -321,6 +385,7 @@ class TruckPlantNode(Node):
             level, text = Level.OK, 'brake answers complete'
         values = {'t_s': t, 'periods': link.periods, 'timing_mode': self.timing_mode, 'stale': ','.join(stale),
                   **{f'answers_{k}': v for k, v in sorted(link.counts.items())}, **self.counts,
+                  **(self._realtime_values() if realtime else {}),
                   **{f'problem_{k}': v for k, v in sorted(summary['problems'].items())},
                   **{f'timeouts_{k}': v for k, v in sorted(summary['timeouts'].items())},
                   'finished': self.done}
@@ -332,7 +397,7 @@ class TruckPlantNode(Node):
             {'sent': st.sent, 'received': st.received, 'own_dropped': st.own_dropped,
              'queue_overflow': st.queue_overflow, 'send_errors': sum(st.send_errors.values()),
              'receive_errors': sum(st.receive_errors.values())}))
-        self.diag_pub.publish(rm.diagnostic_array(t, statuses))
+        return statuses
 
     def close(self) -> None:
         self.endpoint.close()

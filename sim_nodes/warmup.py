@@ -1,0 +1,48 @@
+"""Load (or compile) the simulator's numba kernels before a run needs them.
+
+numba compiles a kernel on its first call and caches it on disk; even from the cache, the first
+call in a process costs about a second (numba's own start-up plus loading). A node that does that
+inside its first control period misses a hundred realtime deadlines, and a first scenario run
+pays tens of seconds of compilation. So the nodes call these functions while they are built, and
+``jackknife warmup`` (run by ``make venv``) fills the cache at install.
+
+Each function runs a throwaway copy of the real object through the code paths a run takes
+(braking with the ABS cycling; a plant period), so every kernel those paths reach is loaded.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from jackknife_ros.vehicle.params import VehicleParams
+from sim_nodes.brakes.system import BrakeConfig, BrakeSystem
+
+#: Treadle pressure of the warm-up stop, Pa (a full application).
+_TREADLE = 6.9e5
+
+
+def warm_brakes(config: BrakeConfig, vehicle: VehicleParams, tractor_abs: str = 'on',
+                trailer_abs: str = 'on', dt: float = 1e-3) -> None:
+    """A throwaway :class:`BrakeSystem` through a full application on wheels that lock (ABS
+    cycling where it is on): 0.4 s of steps of ``dt``."""
+    brakes = BrakeSystem(config, vehicle, tractor_abs, trailer_abs, dt)
+    v = 20.0 / vehicle.tires.rolling_radius                  # rad/s at 20 m/s
+    true = np.full(10, v)
+    for i in range(int(round(0.4 / dt))):
+        sensed = true * max(0.0, 1.0 - 4.0 * i * dt)          # wheels decelerating into a lock
+        brakes.step(_TREADLE, sensed, true)
+
+
+def warm_plant(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
+    """A throwaway :class:`~sim_nodes.simulation.ScenarioRun` of the scenario, one braked period."""
+    from sim_nodes.scenarios import get_scenario
+    from sim_nodes.simulation import ScenarioRun
+
+    run = ScenarioRun(replace(get_scenario(scenario_name), duration=0.05), record_frames=True)
+    torque = np.full(10, 1000.0)
+    while run.begin_period() is not None:
+        for _ in range(run.substeps):
+            run.step(torque)
+        run.end_period()
+    run.finish()
