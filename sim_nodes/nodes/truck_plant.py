@@ -74,6 +74,7 @@ from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
 from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.topics import TRUTH_HITCH_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
 from sim_nodes.nodes.bus import open_endpoint
@@ -85,7 +86,6 @@ from sim_nodes.warmup import warm_plant
 NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
 TIMING_MODES = ('lockstep', 'realtime')
-TRUTH_HITCH_TOPIC = '/truth/hitch'
 CLOCK_TOPIC = '/clock'
 RIG_TOPIC = '/visualization/rig'
 MAP_FRAME = 'map'
