@@ -16,6 +16,11 @@ Phases (each printed with the baseline measured in the same run):
 * **one DDS hop** (baseline for the latencies): IMU publish → receive in one process, 100 Hz
   (``bench_observer_latency.run_phase('baseline')``).
 
+``--executors`` also publishes bursts of three messages (back to back, at 500 Hz and at 100 Hz)
+from a timer to a subscriber node in one process and counts what arrives under rclpy's
+``SingleThreadedExecutor`` and ``EventsExecutor``: the latter loses messages whenever more than
+one waits on a subscription, which is why the nodes do not use it.
+
 ``--hog`` runs the realtime phase a second time with a busy loop pinned to CPU 1
 (``os.sched_setaffinity``): the issue's "2-core machine with a CPU hog on one core". ``--json`` prints one object. Timings depend
 on the machine and its load (printed); no test reads them.
@@ -113,14 +118,17 @@ def lockstep_in_process(name: str, domain: int) -> dict[str, Any]:
         rm.parse_warning = parse
     lat = [arrived[k] - published[k] for k in arrived if k in published]
     sim = res.summary['duration_s']
-    return {'rtf': sim / res.wall_time, 'wall_s': res.wall_time, 'sim_s': sim,
+    # From the plant's first period to its end (node start-up and kernel loading not counted).
+    return {'rtf': res.summary['timing']['real_time_factor'], 'wall_s': res.wall_time, 'sim_s': sim,
             'latency_p50_ms': _q(lat, 0.5) * 1e3, 'latency_p99_ms': _q(lat, 0.99) * 1e3,
             'cpu_percent': 100 * (c1.user + c1.system - c0.user - c0.system) / res.wall_time}
 
 
 # ---------------------------------------------------------------------------- cross-process --
 def _start(exe: str, params: dict[str, Any], env: dict[str, str]) -> subprocess.Popen:
-    args = [str(BIN / exe), '--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+    # Strings quoted: ``-p x:=on`` is YAML for the boolean true.
+    args = [str(BIN / exe), '--ros-args'] + [a for k, v in params.items() for a in (
+        '-p', f"{k}:='{v}'" if isinstance(v, str) else f'{k}:={str(v).lower() if isinstance(v, bool) else v}')]
     return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -139,10 +147,10 @@ def cross_process(name: str, mode: str, duration: float, domain: int) -> dict[st
     """truck_plant, brake_controller, ekf_observer as processes over udp_multicast."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
     from jackknife_ros import ros_messages as rm
-    from jackknife_ros.nodes.plumbing import make_executor
     from sim_nodes.scenarios import get_scenario
 
     sc = get_scenario(name)
@@ -152,7 +160,7 @@ def cross_process(name: str, mode: str, duration: float, domain: int) -> dict[st
     can = {'can_interface': 'udp_multicast', 'can_port': port}
     brake = _start('brake_controller', {**can, 'brakes': sc.brakes, 'tractor_abs': sc.tractor_abs,
                                         'trailer_abs': sc.trailer_abs, 'vehicle': sc.vehicle}, env)
-    observer = _start('ekf_observer', {'vehicle': sc.vehicle, 'trigger': 'imu', 'use_sim_time': 'true'}, env)
+    observer = _start('ekf_observer', {'vehicle': sc.vehicle, 'trigger': 'imu', 'use_sim_time': True}, env)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = Node('graph_bench', context=ctx)
@@ -165,7 +173,7 @@ def cross_process(name: str, mode: str, duration: float, domain: int) -> dict[st
                              rm.SENSOR_QOS)
     node.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC,
                              lambda m: warn_at.setdefault(stamp(m), time.monotonic()), rm.WARNING_QOS)
-    ex = make_executor(node)
+    ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     plant = None
     try:
@@ -173,9 +181,10 @@ def cross_process(name: str, mode: str, duration: float, domain: int) -> dict[st
         end = time.monotonic() + 120
         while node.count_publishers(rm.WARNING_TOPIC) == 0 or node.count_publishers(rm.DIAGNOSTICS_TOPIC) < 2:
             if time.monotonic() > end or brake.poll() is not None or observer.poll() is not None:
-                raise RuntimeError('brake or observer process did not come up')
+                raise RuntimeError('brake or observer process did not come up: ' + ' | '.join(
+                    _stop(p)[-1500:] for p in (brake, observer)))
             ex.spin_once(timeout_sec=0.1)
-        params = {**can, 'scenario': name, 'timing_mode': mode, 'exit_on_finish': 'true', 'start_delay': 1.0}
+        params = {**can, 'scenario': name, 'timing_mode': mode, 'exit_on_finish': True, 'start_delay': 1.0}
         if mode == 'realtime':
             params['duration'] = duration
         plant = _start('truck_plant', params, env)
@@ -227,6 +236,55 @@ def realtime_figures(can: dict[str, Any]) -> dict[str, Any]:
             'answer_latency_p99_ms': rt.get('answer_latency_p99_ms')}
 
 
+def executor_delivery(events: bool, period: float, n: int, domain: int) -> dict[str, Any]:
+    """Bursts of one Imu + two JointState from a timer every ``period`` s (0 = back to back) to a
+    subscriber node; how many of the ``n`` per topic arrive."""
+    import rclpy
+    from rclpy.clock import Clock, ClockType
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+
+    from jackknife_ros import ros_messages as rm
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    src, dst = Node('burst_src', context=ctx), Node('burst_dst', context=ctx)
+    topics = (('/bench/a', rm.Imu), ('/bench/b', rm.JointState), ('/bench/c', rm.JointState))
+    pubs = [src.create_publisher(ty, t, rm.SENSOR_QOS) for t, ty in topics]
+    got = {t: 0 for t, _ in topics}
+    for t, ty in topics:
+        dst.create_subscription(ty, t, lambda _m, t=t: got.__setitem__(t, got[t] + 1), rm.SENSOR_QOS)
+    sent = [0]
+
+    def burst() -> None:
+        timer.cancel()
+        for p in pubs:
+            p.publish(p.msg_type())
+        sent[0] += 1
+        if sent[0] < n:
+            timer.reset()
+    timer = src.create_timer(period, burst, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    timer.cancel()
+    ex = EventsExecutor(context=ctx) if events else SingleThreadedExecutor(context=ctx)
+    try:
+        ex.add_node(dst)
+        ex.add_node(src)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and not all(p.get_subscription_count() for p in pubs):
+            ex.spin_once(timeout_sec=0.05)
+        timer.reset()
+        end = time.monotonic() + n * period + 5.0
+        while time.monotonic() < end and (sent[0] < n or min(got.values()) < n):
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        ex.shutdown()
+        src.destroy_node()
+        dst.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return {'sent': sent[0], 'delivered_min': min(got.values())}
+
+
 def dds_hop(domain: int) -> dict[str, float]:
     from bench_observer_latency import run_phase, sensor_frames
     veh, frames = sensor_frames()
@@ -240,10 +298,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--duration', type=float, default=10.0, help='realtime run, simulated s (default 10)')
     ap.add_argument('--scenarios', nargs='+', default=list(SCENARIOS), help='lockstep scenarios (the demo\'s)')
     ap.add_argument('--hog', action='store_true', help='realtime again with a busy loop pinned to CPU 1')
+    ap.add_argument('--executors', action='store_true', help='burst delivery, SingleThreaded vs Events executor')
     ap.add_argument('--json', action='store_true', help='print one JSON object')
     args = ap.parse_args(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    domain = 215 + os.getpid() % 18
+    domain = random.Random(os.getpid() ^ time.monotonic_ns()).randrange(215, 233)
     load0 = os.getloadavg()[0]
     sim = {n: simulator_rtf(n) for n in args.scenarios}
     inproc = {n: lockstep_in_process(n, domain) for n in args.scenarios}
@@ -280,6 +339,10 @@ def main(argv: list[str] | None = None) -> int:
         'realtime_cpu_percent': cross_rt['cpu_percent'],
         'lockstep_cross_process_cpu_percent': {n: r['cpu_percent'] for n, r in cross_lock.items()},
     }
+    if args.executors:
+        out['executor_delivery'] = {
+            f'{"events" if ev else "single_threaded"}_{label}': executor_delivery(ev, period, 300, domain)
+            for ev in (False, True) for label, period in (('back_to_back', 0.0), ('500hz', 0.002), ('100hz', 0.01))}
     if hogged is not None:
         out.update({f'realtime_hog_{k}': v for k, v in realtime_figures(hogged['summary_can']).items()})
         out['realtime_hog_cpu_percent'] = hogged['cpu_percent']
@@ -302,11 +365,13 @@ def main(argv: list[str] | None = None) -> int:
         for k, v in realtime_figures(hogged['summary_can']).items():
             print(f'  {k:24s} {v:.3f}' if isinstance(v, float) else f'  {k:24s} {v}')
         print(f"  CPU % of a core          {hogged['cpu_percent']}")
-    print(f"\nsensor -> warning in one process: p50 {out['sensor_to_warning_in_process_p50_ms']:.2f} ms, "
+    print(f"\nsensor -> warning in one process, lockstep (paced by the graph): p50 {out['sensor_to_warning_in_process_p50_ms']:.2f} ms, "
           f"p99 {out['sensor_to_warning_in_process_p99_ms']:.2f} ms")
     print(f"IMU -> warning seen from a third process: p50 {out['imu_to_warning_cross_process_p50_ms']:.2f} ms, "
           f"p99 {out['imu_to_warning_cross_process_p99_ms']:.2f} ms")
     print(f"one DDS hop (baseline): p50 {hop['p50_ms']:.2f} ms, p99 {hop['p99_ms']:.2f} ms")
+    for k, v in out.get('executor_delivery', {}).items():
+        print(f"bursts of 3 topics, {k}: {v['delivered_min']} of {v['sent']} delivered per topic")
     return 0
 
 

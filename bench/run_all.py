@@ -7,7 +7,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 #: Arguments for a `make bench` pass (the latency benchmark's own default is the issue's 10 minutes).
-ARGS = {'bench_observer_latency.py': ['--duration', '60'], 'bench_graph.py': ['--hog']}
+ARGS = {'bench_observer_latency.py': ['--duration', '60'], 'bench_graph.py': ['--hog', '--executors']}
 
 
 def main() -> int:

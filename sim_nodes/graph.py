@@ -2,7 +2,8 @@
 
 :func:`run_graph` builds ``truck_plant`` and ``brake_controller`` (and optionally ``ekf_observer``
 and ``mcap_recorder``) in one rclpy Context on one :class:`~rclpy.executors.SingleThreadedExecutor`,
-joined by a private python-can ``virtual`` bus, runs the scenario in lockstep to its end and returns
+joined by a private python-can ``virtual`` bus without receive threads (a send wakes the receiving
+node through the executor; the brake node answers within the plant's send), runs the scenario in lockstep to its end and returns
 the plant's :class:`~sim_nodes.simulation.SimResult` summary plus what the observer published on
 ``/jackknife/warning``.
 
@@ -87,7 +88,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         rclpy.init(context=ctx, domain_id=domain_id)
     channel = f'graph-{uuid.uuid4().hex}'
     nodes: list[Node] = []
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = None
     t0 = time.monotonic()
     try:
         bp = {'brakes': sc.brakes, 'tractor_abs': sc.tractor_abs, 'trailer_abs': sc.trailer_abs,
@@ -122,6 +123,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         # Subscribers first so the plant's first messages find them; the plant waits start_delay.
         plant = TruckPlantNode(context=ctx, parameter_overrides=_params(pp))
         nodes.append(plant)
+        executor = SingleThreadedExecutor(context=ctx)
         for n in nodes:
             executor.add_node(n)
         while not plant.done and time.monotonic() - t0 < timeout:
@@ -140,8 +142,10 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
                            bag=Path(record_to) if record_to is not None else None)
     finally:
         for n in reversed(nodes):
-            executor.remove_node(n)
+            if executor is not None:
+                executor.remove_node(n)
             n.destroy_node()
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         if own and ctx.ok():
             rclpy.shutdown(context=ctx)

@@ -6,12 +6,14 @@ import json
 from pathlib import Path
 
 import pytest
+from conftest import _domain_ids
 
 from jackknife_ros.cli import main
 
 
 def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkeypatch) -> None:
-    monkeypatch.setenv('ROS_DOMAIN_ID', '77')
+    # A domain of its own: a fixed one is shared with every other run of this test on the host.
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(next(_domain_ids) % 100 + 1))
     code = main(['demo', '--out', str(tmp_path), '--json'])
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert code == 0

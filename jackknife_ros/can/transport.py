@@ -248,9 +248,10 @@ class CanEndpoint:
         on receipt (``stats.own_dropped``): on udp_multicast a sender hears itself.
     :param on_message: if given, called in the notifier thread (or in :meth:`poll`) with every
         accepted frame, and nothing is queued. An exception in it is counted, not propagated.
-    :param wake: ``virtual`` only: no notifier thread; ``wake()`` is called (in the sender's
-        thread; it must only signal, e.g. trigger a guard condition) when another endpoint of
-        this process sends on the channel, and :meth:`poll` takes the frames.
+    :param wake: ``virtual`` only: no notifier thread; ``wake()`` is called in the sender's
+        thread, after its frames are on the bus, when another endpoint of this process sends on
+        the channel, and :meth:`poll` takes the frames (from ``wake`` itself, or later, e.g. from
+        an executor that ``wake`` signalled).
     :param queue_size: receive queue bound; when full the *oldest* frame goes
         (``stats.queue_overflow``): a controller wants the newest data.
     :param send_timeout: per-frame send timeout, s (a full virtual queue, a busy socket).
@@ -301,6 +302,7 @@ class CanEndpoint:
         self._channel = str(self.bus.channel_info)
         self.notifier: can.Notifier | None = None
         self._wake = wake
+        self._due = 0               # frames sent to this polled endpoint and not yet polled
         if wake is None:
             self.notifier = can.Notifier(self.bus, [_Listener(self)], timeout=0.1)
         elif not self._virtual:
@@ -332,10 +334,14 @@ class CanEndpoint:
             self._ready.notify()
 
     def poll(self) -> int:
-        """Take every frame waiting on the bus (filtered and handed on as by the receive thread);
-        returns how many were read. For an endpoint opened with ``wake``."""
+        """Take the frames other endpoints of this process had sent to this one when the call
+        began (filtered and handed on as by the receive thread); returns how many were read.
+        Frames sent meanwhile — e.g. answers to what ``on_message`` sent — wait for the next
+        call, so one poll is one round of the exchange. For an endpoint opened with ``wake``."""
+        with self._ready:
+            due, self._due = self._due, 0
         n = 0
-        while not self._closed:
+        while n < due and not self._closed:
             try:
                 msg = self.bus.recv(timeout=0.0)
             except (can.CanError, OSError) as exc:
@@ -397,13 +403,15 @@ class CanEndpoint:
                                           is_extended_id=msg.is_extended_id, dlc=msg.dlc,
                                           data=msg.data, is_rx=False, channel=msg.channel))
         if sent and self._virtual:
-            self._wake_peers()
+            self._wake_peers(len(sent))
         return len(sent)
 
-    def _wake_peers(self) -> None:
+    def _wake_peers(self, n: int) -> None:
         with _POLLED_LOCK:
             peers = [p for p in _POLLED.get(self._channel, ()) if p is not self]
         for p in peers:
+            with p._ready:
+                p._due += n
             p._wake()
 
     def _log(self, msg: can.Message) -> None:

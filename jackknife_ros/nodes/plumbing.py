@@ -10,8 +10,7 @@ from typing import Any, Callable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
-from rclpy.experimental import EventsExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from jackknife_ros.can.transport import CanBusError
@@ -45,30 +44,21 @@ def choice(name: str, value: Any, allowed: Sequence[str]) -> str:
     return str(value)
 
 
-def make_executor(node: Node) -> Executor:
-    """The executor ``run`` spins ``node`` on: rclpy's ``EventsExecutor`` (its C++ event queue takes
-    a fraction of the CPU of the single-threaded executor's per-wait Python bookkeeping), unless
-    the node uses guard conditions, which the ``EventsExecutor`` of these wheels rejects
-    (``RuntimeError: Guard conditions not supported``)."""
-    if any(True for _ in node.guards):
-        return SingleThreadedExecutor(context=node.context)
-    return EventsExecutor(context=node.context)
-
-
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Initialise rclpy, build the node, spin it (:func:`make_executor`) until SIGINT/SIGTERM or
-    shutdown, clean up. Returns the process exit code (1 on a configuration error)."""
+    """Initialise rclpy, build the node, spin it on a single-threaded executor until SIGINT/SIGTERM
+    or shutdown, clean up. Returns the process exit code (1 on a configuration error).
+
+    Not rclpy's ``EventsExecutor``: in these wheels it rejects guard conditions and, worse, loses
+    messages whenever more than one is waiting on a subscription when it serves it (a burst, a
+    stall): ``bench/bench_graph.py --executors`` shows it."""
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
     code = 0
     try:
         node = factory()
-        executor = make_executor(node)
+        executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
-        # Not executor.spin(): the EventsExecutor's does not always return when SIGINT shuts the
-        # context down while callbacks are busy; a bounded wait rechecks the context.
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, NodeConfigError, CanBusError, FileNotFoundError) as exc:

@@ -25,8 +25,8 @@ Publishes
 A demand is answered where its frame is taken, under the node's lock: demand in, brake steps,
 answer out (one datagram on udp_multicast), ``/brakes/state`` published. On ``udp_multicast`` and
 ``socketcan`` that is the endpoint's receive thread — no hand-over to the executor, whose thread
-only serves the diagnostics timer; on ``virtual`` the endpoint has no thread and the executor takes
-the frames when a peer's send wakes it (one process, one thread). The compiled brake kernels are loaded
+only serves the diagnostics timer; on ``virtual`` (one process) the endpoint has no thread and the
+demand is answered within the plant's send. The compiled brake kernels are loaded
 (or compiled) while the node is built, before the bus is opened, so the first demand is answered at
 full speed; the first ``/diagnostics`` message says the node is up.
 
@@ -112,7 +112,8 @@ class BrakeControllerNode(Node):
         self._lock = threading.RLock()
         self._last_demand_wall = math.nan
         self._signature: tuple = ()
-        self.endpoint = open_endpoint(self, interface, channel, port, BRAKE_SOURCES, self._on_can, batch)
+        self.endpoint = open_endpoint(self, interface, channel, port, BRAKE_SOURCES, self._on_can, batch,
+                                      answer_in_sender=True)
         self.interface = interface
         self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
