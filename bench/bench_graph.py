@@ -22,8 +22,8 @@ from a timer to a subscriber node in one process and counts what arrives under r
 one waits on a subscription, which is why the nodes do not use it.
 
 ``--hog`` runs the realtime phase a second time with a busy loop pinned to CPU 1
-(``os.sched_setaffinity``): the issue's "2-core machine with a CPU hog on one core". ``--json`` prints one object. Timings depend
-on the machine and its load (printed); no test reads them.
+(``os.sched_setaffinity``): the issue's "2-core machine with a CPU hog on one core". ``--json``
+prints one object. Timings depend on the machine and its load (printed); no test reads them.
 
     .venv/bin/python bench/bench_graph.py [--duration 10] [--hog] [--json]
 """

@@ -240,10 +240,10 @@ def test_udp_multicast_sends_a_batch_in_one_datagram_and_reads_both_forms():
             stock.send(_frames(1)[0])
         finally:
             stock.shutdown()
-        assert _wait_for(lambda: rx.stats.received == 61)
+        assert _wait_for(lambda: rx.stats.received == 61 and tx.stats.own_dropped == 61)
         got = rx.drain()
         assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _frames(60) + _frames(1)]
-        assert tx.stats.own_dropped == 61 and tx.stats.sent == 60
+        assert tx.stats.received == 0 and tx.stats.sent == 60
 
 
 def test_udp_multicast_without_batching_stock_python_can_reads_every_frame():

@@ -165,8 +165,7 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
     assert obs.counts['clock_reset'] == 0 and obs.counts['out_of_order'] == 0
     assert obs.counts['callback_error'] == 0
     # Sensor topics are best effort, keep last 5: on a loaded 2-core host a 50 ms executor stall
-    # loses samples (measured 1094-1396 of 1451 steps with both cores saturated by other work, before and after the
-    # speed work).
+    # loses samples (1094-1396 of 1451 steps measured with both cores saturated by other work).
     assert obs.steps >= 0.7 * bag_frames, (obs.steps, bag_frames)
     first = {lvl: next((r.t for r in got if r.warning.name == lvl), None) for lvl in ('CAUTION', 'WARNING')}
     assert first['CAUTION'] == pytest.approx(live.first('CAUTION'), abs=PERIOD + 1e-3), first

@@ -131,7 +131,8 @@ class TruckPlantNode(Node):
         channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
                                                    'empty = default')
         port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
-        batch = bool(declare(self, 'can_batch', True, 'udp_multicast: send a period\'s frames in one datagram'))
+        batch = bool(declare(self, 'can_batch', True,
+                             'udp_multicast: send a period\'s frames in one datagram'))
         vehicle = declare(self, 'vehicle', '', 'vehicle name or YAML path; empty = the scenario\'s')
         duration = declare(self, 'duration', 0.0, 'run length, s; 0 = the scenario\'s')
         self.lockstep_timeout = positive('lockstep_timeout', declare(
@@ -276,6 +277,11 @@ class TruckPlantNode(Node):
         with self._lock:
             if not self.pending or time.monotonic() - self._sent_at < self.lockstep_timeout:
                 return
+            if self.endpoint.notifier is None:
+                # A polled endpoint: an answer may be waiting behind a stalled executor.
+                self.endpoint.poll()
+                if not self.pending:
+                    return
             if not self._answered_once:
                 # Nobody answered yet: the brake node may still be starting. Send the period again.
                 self.counts['resent_start'] += 1
@@ -374,7 +380,8 @@ class TruckPlantNode(Node):
         if stale and realtime:
             level, text = Level.WARN, f'brake data stale ({", ".join(stale)}): last torque held'
         elif new_misses:
-            level, text = Level.WARN, f'{new_misses} brake answers missed their deadline since the last report'
+            level = Level.WARN
+            text = f'{new_misses} brake answers missed their deadline since the last report'
         elif self.counts['lockstep_timeouts']:
             level, text = Level.WARN, f'{self.counts["lockstep_timeouts"]} periods without a brake answer'
         elif not self._answered_once:
