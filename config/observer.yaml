@@ -348,3 +348,35 @@ sensor_checks:
   sliding_slip: 0.3
   cross_check_time_constant: 0.15
   yaw_lag_time_constant: 0.35
+
+brake_risk:
+  # The brake-risk prediction (not in the source; issue #10; jackknife_ros/observer/brake_risk.py).
+  # With the brake demand and the ABS states on the bus (EBC1, DM1), an axle whose ABS has failed
+  # is predicted to lock once its brake torque would exceed μ·F_z·r_w; the model is integrated
+  # forward with that lock and CAUTION is raised when the box exit is predicted within the
+  # warning's caution_time_to_limit (cause: drive → tractor jackknife, trailer → trailer swing,
+  # steer → plough-out). Axles with a working ABS get no predicted lock.
+  enabled: true
+  demand_threshold: 0.05          # pedal fraction from which the prediction runs
+  # The demand the prediction holds is the pedal's, plus its low-passed rate times this (s): a
+  # driver pressing the pedal keeps pressing for a moment (the full and half treadle ramps take
+  # 0.3 and 0.5 s).
+  demand_lookahead: 0.2
+  # Brake torque per axle at full demand (N·m): steer, drive, trailer; Dunn 2003 air-drum fits at
+  # 40 mph and 100 psi (7 065, 14 008, 9 961 ft·lb per brake, two brakes per axle), linear above
+  # push-out. An assumption about the brakes fitted: set them for the vehicle.
+  axle_torque_full: [19.2e3, 38.0e3, 27.0e3]
+  pushout_fraction: 0.064         # push-out / reservoir pressure (7 / 110 psi, Dunn 2003 §2)
+  valve_delay: 0.06               # s, treadle valve to the drive modulators (Table 3.1)
+  chamber_time_constant: 0.26     # s, drive chamber rising (Table 3.2)
+  # A wheel whose brake wins reaches its slip peak (then locks) in ω·J/(T − μ F_z r) s (its spin
+  # stopped by the excess torque), at least lock_ramp_min; spin inertia per axle (kg·m², both hubs:
+  # 11 per single steer hub, 22 per dual hub, spec §1.3). The loads are taken at the braked
+  # deceleration load_decel × μ g (load transfer onto the steer axle).
+  lock_ramp_min: 0.05
+  axle_spin_inertia: [22.0, 44.0, 44.0]
+  load_decel: 0.5
+  capacity_margin: 1.0            # × μ·F_z·r_w before a lock is predicted
+  period: 0.05                    # s between predictions
+  horizon: 1.5                    # s
+  max_age: 0.3                    # s: an older brake status is not used (EBC1 every 0.1 s)

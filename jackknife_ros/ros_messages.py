@@ -25,6 +25,11 @@ Topics and layouts
     differs from the rad/s a revolute JointState usually carries). ``nan`` = no sensor on that hub,
     or its signal is lost / not available. ``position`` and ``effort`` are ``nan`` (not measured).
     A reader maps by name, so a publisher may send a subset of the hubs.
+``/vehicle/brake_status`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS` (optional input)
+    joints ``brake_pedal`` (``position`` = driver's brake demand, pedal/treadle fraction 0–1, EBC1
+    SPN 521), ``tractor_abs`` and ``trailer_abs`` (``position`` = ABS state: 0 not fully
+    operational — off or failed, 1 ready, 2 active; EBC1 SPN 1243/563/1836); ``velocity`` and
+    ``effort`` ``nan``; ``nan`` position = unknown.
 ``/jackknife/hitch`` — ``sensor_msgs/JointState``, :data:`HITCH_QOS`
     two joints, each with ``position`` = value, ``velocity`` = its time derivative, ``effort`` =
     the 1-σ standard deviation of ``position``:
@@ -66,6 +71,7 @@ from std_msgs.msg import Header
 
 from jackknife_ros.observer.output import ObserverOutput
 from jackknife_ros.observer.sensor_assembly import (
+    BrakeStatusSample,
     ImuSample,
     Level,
     MessageError,
@@ -78,6 +84,8 @@ from jackknife_ros.observer.sensor_assembly import (
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.topics import (
+    BRAKE_STATUS_JOINTS,
+    BRAKE_STATUS_TOPIC,
     DIAGNOSTICS_TOPIC,
     HANDWHEEL_JOINT,
     HITCH_JOINTS,
@@ -97,7 +105,7 @@ __all__ = [
     'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
     'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
-    'level_of', 'Level', 'HUB_NAMES',
+    'level_of', 'Level', 'HUB_NAMES', 'BRAKE_STATUS_TOPIC', 'brake_status_message', 'parse_brake_status',
 ]
 
 # --------------------------------------------------------------------------------------------------
@@ -226,6 +234,28 @@ def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
     return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
 
 
+def brake_status_message(sample: BrakeStatusSample, frame_id: str = TRACTOR_FRAME) -> JointState:
+    """``/vehicle/brake_status`` from a :class:`BrakeStatusSample`."""
+    n = len(BRAKE_STATUS_JOINTS)
+    return JointState(header=_header(sample.stamp, frame_id), name=list(BRAKE_STATUS_JOINTS),
+                      position=[float(sample.brake_demand), float(sample.tractor_abs), float(sample.trailer_abs)],
+                      velocity=[_nan] * n, effort=[_nan] * n)
+
+
+def parse_brake_status(msg: JointState) -> BrakeStatusSample:
+    """``/vehicle/brake_status`` → :class:`BrakeStatusSample`, by joint name (missing joints are
+    unknown). :raises MessageError: unknown or duplicate names, or ``position`` not matching
+    ``name``."""
+    idx = _joint_index(msg, 'brake status')
+    unknown = [n for n in idx if n not in BRAKE_STATUS_JOINTS]
+    if unknown:
+        raise MessageError(f'brake status: unknown joints {unknown} (expected {" ".join(BRAKE_STATUS_JOINTS)})')
+    if len(msg.position) != len(msg.name):
+        raise MessageError(f'brake status: {len(msg.name)} names but {len(msg.position)} positions')
+    v = [float(msg.position[idx[j]]) if j in idx else _nan for j in BRAKE_STATUS_JOINTS]
+    return BrakeStatusSample(from_time_msg(msg.header.stamp), *v)
+
+
 def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME) -> tuple[Imu, JointState, JointState]:
     """The three sensor messages of a :class:`SensorFrame`: (imu, steering, wheel speeds).
 
@@ -237,7 +267,7 @@ def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME) -> tuple[I
 
 
 def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,
-                      wheels: JointState | None) -> SensorFrame:
+                      wheels: JointState | None, brake_status: JointState | None = None) -> SensorFrame:
     """A :class:`SensorFrame` at time ``t`` from the newest message of each sensor topic (or None).
 
     The stamps of the messages become the frame's per-group stamps, so the observer sees stale data
@@ -245,7 +275,8 @@ def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,
     """
     return assemble_frame(t, parse_imu(imu) if imu is not None else None,
                           parse_steering(steering) if steering is not None else None,
-                          parse_wheel_speeds(wheels) if wheels is not None else None)
+                          parse_wheel_speeds(wheels) if wheels is not None else None,
+                          parse_brake_status(brake_status) if brake_status is not None else None)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -326,7 +357,7 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
         'hitch_angle_std_rad': out.hitch_angle_std, 'hitch_rate_std_rad_s': out.hitch_rate_std,
         'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
         'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
-        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason,
+        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason, 'cause': out.cause,
         'sensor_faults': '; '.join(f.text for f in out.sensor_faults), 't_s': out.t}
     st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
     t = out.t if _isfinite(out.t) else 0.0

@@ -9,6 +9,7 @@ from __future__ import annotations
 IMU_TOPIC = '/vehicle/imu'
 STEERING_TOPIC = '/vehicle/steering'
 WHEEL_SPEEDS_TOPIC = '/vehicle/wheel_speeds'
+BRAKE_STATUS_TOPIC = '/vehicle/brake_status'
 HITCH_TOPIC = '/jackknife/hitch'
 WARNING_TOPIC = '/jackknife/warning'
 DIAGNOSTICS_TOPIC = '/diagnostics'
@@ -18,4 +19,6 @@ TRUTH_HITCH_TOPIC = '/truth/hitch'
 #: Tractor body frame (REP 105 ``base_link``; ISO axes x forward, y left, z up).
 TRACTOR_FRAME = 'base_link'
 HANDWHEEL_JOINT = 'handwheel'
+#: Joints of ``/vehicle/brake_status``: pedal fraction, tractor and trailer ABS state.
+BRAKE_STATUS_JOINTS = ('brake_pedal', 'tractor_abs', 'trailer_abs')
 HITCH_JOINTS = ('hitch', 'hitch_rate')

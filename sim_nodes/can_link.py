@@ -54,6 +54,7 @@ from jackknife_ros.can.groups import (
     DiagnosticLamps,
     Dm1,
     Dtc,
+    Ebc1,
     ModulatorCommand,
     ModulatorMode,
     WheelSpeeds,
@@ -75,7 +76,7 @@ APPLIED_FRAMES = ('AppliedBrake_Axle1', 'AppliedBrake_Axle2', 'AppliedBrake_Axle
                   'AppliedBrake_Axle4', 'AppliedBrake_Axle5')
 MODULATOR_FRAMES = ('ModulatorCmd_Tractor', 'ModulatorCmd_Trailer')
 ANSWER_FRAMES = APPLIED_FRAMES + MODULATOR_FRAMES
-_PLANT_CONSUMES = frozenset(ANSWER_FRAMES + ('DM1', 'DM1_Trailer'))
+_PLANT_CONSUMES = frozenset(ANSWER_FRAMES + ('DM1', 'DM1_Trailer', 'EBC1'))
 #: Brake node source addresses (own-frame filter on udp_multicast).
 BRAKE_SOURCES = (SA_TRACTOR_ABS, SA_TRAILER_ABS)
 #: Channels of each ECU within the six of :class:`~sim_nodes.brakes.system.BrakeSystem`.
@@ -135,6 +136,8 @@ class PlantLink:
         self.abs_active = np.zeros(6, dtype=bool)
         #: Newest DM1 of each brake ECU (source address → active faults), as broadcast.
         self.dm1: dict[int, Dm1] = {}
+        #: Newest EBC1 of the tractor brake controller (None before the first).
+        self.ebc1: Ebc1 | None = None
         #: Counter of the period whose frames were sent last (None before the first).
         self.counter: int | None = None
         self.periods = 0
@@ -212,6 +215,16 @@ class PlantLink:
                 self.counts['answer_other_period'] += 1
         elif isinstance(v, Dm1):
             self.dm1[v.source] = v
+        elif isinstance(v, Ebc1):
+            self.ebc1 = v
+
+    def abs_operational(self) -> tuple[bool, bool]:
+        """(tractor, trailer) ABS fully operational, as far as the bus says: the tractor's from
+        EBC1 (SPN 1243; assumed until the first EBC1), the trailer's from its DM1 (no active fault)."""
+        tractor = self.ebc1 is None or self.ebc1.abs_fully_operational is not False
+        dm = self.dm1.get(SA_TRAILER_ABS)
+        trailer = dm is None or not dm.faults
+        return tractor, trailer
 
     @property
     def answered(self) -> bool:

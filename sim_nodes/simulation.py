@@ -13,7 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED, ABS_READY, SensorFrame
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
 from sim_nodes.brakes.system import BrakeSystem, load_brake_config
@@ -133,6 +133,38 @@ class LaneHitchReference:
             self.gamma = g + h * ((self.e * k * math.cos(g) - math.sin(g)) / self.ft - k)
             self.s += h
         return self.gamma
+
+
+#: Reservoir pressure (Pa, 110 psi) a brake demand is a fraction of when the brake state does not
+#: say (EBC1's pedal position, as the brake controller reports it).
+DEFAULT_RESERVOIR_PA = 110.0 * 6894.757
+
+
+def _abs_state(mode: str | None, failed: Any, active: Any) -> float:
+    if mode == 'off' or (failed is not None and bool(np.any(failed))):
+        return ABS_FAILED
+    return ABS_ACTIVE if bool(np.any(active)) else ABS_READY
+
+
+def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
+    """What the brake ECUs tell the observer (EBC1 and the trailer ABS): the driver's demand as a
+    fraction of the reservoir pressure and each ECU's ABS state, from the in-process
+    :class:`~sim_nodes.brakes.system.BrakeSystem` (modes known) or the plant's CAN link (ABS
+    activity from the modulator commands, tractor ABS health from EBC1, faults from DM1); ``None``
+    before there is any brake state."""
+    if brake_state is None:
+        return None
+    cfg = getattr(brake_state, 'config', None)
+    reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
+    demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
+    active = np.asarray(brake_state.abs_active, dtype=bool)
+    if hasattr(brake_state, 'tractor_abs'):
+        failed = np.asarray(brake_state.channel_failed, dtype=bool)
+        return (demand, _abs_state(brake_state.tractor_abs.mode, failed[0:4], active[0:4]),
+                _abs_state(brake_state.trailer_abs.mode, failed[4:6], active[4:6]))
+    tractor_ok, trailer_ok = brake_state.abs_operational()
+    return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
+            _abs_state(None if trailer_ok else 'off', None, active[4:6]))
 
 
 @dataclass
@@ -271,7 +303,8 @@ class ScenarioRun:
         hub['tire_fx'][k] = plant.aux[6:16]
         hub['tire_fy'][k] = plant.aux[16:26]
         self.frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
-                                         driver.handwheel, plant.omega * p.tires.rolling_radius)
+                                         driver.handwheel, plant.omega * p.tires.rolling_radius,
+                                         brake_status(treadle_pa, brake_state))
         if self.record_frames:
             self.frames.append(self.frame)
         if ev['lifted_wheel_time'] is None and plant.lifted_wheels().any():

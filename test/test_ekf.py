@@ -75,13 +75,15 @@ def test_every_field_is_settable_from_yaml():
     from dataclasses import fields
 
     from jackknife_ros.observer.config import _YAML_KEY_OF_FIELD
-    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'sensor_checks',
-                                                                                   'source'}
+    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {
+        'warning', 'sensor_checks', 'brake_risk', 'source'}
     assert not missing
     from jackknife_ros.common.yamlio import read_yaml
     from jackknife_ros.observer.faults import SensorCheckConfig
-    section = read_yaml(config_dir() / 'observer.yaml')['sensor_checks']
-    assert set(section) == {f.name for f in fields(SensorCheckConfig)}
+    from jackknife_ros.observer.brake_risk import BrakeRiskConfig
+    data = read_yaml(config_dir() / 'observer.yaml')
+    assert set(data['sensor_checks']) == {f.name for f in fields(SensorCheckConfig)}
+    assert set(data['brake_risk']) == {f.name for f in fields(BrakeRiskConfig)}
     text = (config_dir() / 'observer.yaml').read_text()
     for key in _YAML_KEY_OF_FIELD.values():
         assert f'{key.split(".")[-1]}:' in text, key

@@ -215,8 +215,10 @@ def test_wheel_speed_sample_needs_ten_hubs():
 
 def test_input_monitor_levels():
     mon = InputMonitor(stale_timeout=0.1)
-    assert {r.name: r.level for r in mon.reports(0.0)} == dict.fromkeys(
-        ('imu', 'steering', 'wheel_speeds'), Level.STALE)
+    # The brake status is optional: missing, it is not stale (the observer runs without it).
+    assert {r.name: r.level for r in mon.reports(0.0)} == {
+        **dict.fromkeys(('imu', 'steering', 'wheel_speeds'), Level.STALE), 'brake_status': Level.OK}
+    assert mon.stale_inputs(0.0) == ('imu', 'steering', 'wheel_speeds')
     ws = [NAN] * 10
     ws[0] = ws[1] = 10.0
     mon.accept(ImuSample(1.0, 0.1, 0.2, 0.3))
@@ -253,3 +255,20 @@ def test_input_monitor_rejects_bad_timeouts():
     for bad in (0.0, -1.0, NAN):
         with pytest.raises(ValueError):
             InputMonitor(bad)
+
+
+def test_brake_status_round_trip_and_frame():
+    from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, frame_brake_status
+    from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
+    s = BrakeStatusSample(2.5, 0.42, ABS_FAILED, ABS_ACTIVE)
+    msg = rm.brake_status_message(s)
+    assert list(msg.name) == ['brake_pedal', 'tractor_abs', 'trailer_abs']
+    assert len(msg.velocity) == len(msg.effort) == 3
+    assert rm.parse_brake_status(msg) == s
+    f = rm.messages_to_frame(2.6, None, None, None, msg)
+    assert (f.brake_demand, f.tractor_abs, f.trailer_abs, f.brake_stamp) == (0.42, ABS_FAILED, ABS_ACTIVE, 2.5)
+    assert frame_brake_status(f) == s
+    assert frame_brake_status(rm.messages_to_frame(2.6, None, None, None)) is None
+    bad = rm.JointState(name=['brake_pedal', 'horn'], position=[0.1, 1.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
+    with pytest.raises(rm.MessageError, match='horn'):
+        rm.parse_brake_status(bad)

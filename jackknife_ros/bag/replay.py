@@ -51,6 +51,7 @@ from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, Offer
 from jackknife_ros.bag.decode import decoder_for
 from jackknife_ros.bag.definitions import ENCODING_MSG
 from jackknife_ros.observer.sensor_assembly import (
+    BrakeStatusSample,
     MessageError,
     SteeringSample,
     WheelSpeedSample,
@@ -78,6 +79,7 @@ class MessageLayout:
     steering_topic: str = topics.STEERING_TOPIC
     wheel_speeds_topic: str = topics.WHEEL_SPEEDS_TOPIC
     truth_hitch_topic: str = topics.TRUTH_HITCH_TOPIC
+    brake_status_topic: str = topics.BRAKE_STATUS_TOPIC
     imu_type: str = 'sensor_msgs/msg/Imu'
     joint_state_type: str = 'sensor_msgs/msg/JointState'
     #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes: x forward, y left,
@@ -92,6 +94,8 @@ class MessageLayout:
     #: JointState joints of the hub speeds, in :data:`HUB_NAMES` order; the value is ``velocity``
     #: in m/s (hub linear speed ω·r_w, the SensorFrame unit).
     wheel_joints: tuple[str, ...] = HUB_NAMES
+    #: JointState joints of the brake status (``position``: pedal fraction, ABS states).
+    brake_status_joints: tuple[str, ...] = topics.BRAKE_STATUS_JOINTS
     #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
     hitch_joint: str = topics.HITCH_JOINTS[0]
     #: frame_id of the sensor messages written (tractor body, REP 105 ``base_link``).
@@ -176,6 +180,15 @@ def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
     return tuple(vel[idx[h]] if h in idx else _nan for h in layout.wheel_joints)
 
 
+def _parse_brake_status(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
+    idx, (pos,) = _joints(msg, 'brake status', ('position',))
+    unknown = [n for n in idx if n not in layout.brake_status_joints]
+    if unknown:
+        raise MessageError(f'brake status: unknown joints {unknown} '
+                           f'(expected {" ".join(layout.brake_status_joints)})')
+    return tuple(pos[idx[j]] if j in idx else _nan for j in layout.brake_status_joints)
+
+
 def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
     idx, (pos, vel) = _joints(msg, 'hitch', ('position', 'velocity'))
     if layout.hitch_joint not in idx:
@@ -224,7 +237,7 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
     problems: Counter = Counter()
     counts: Counter = Counter()
     parsers = {layout.steering_topic: _parse_steering, layout.wheel_speeds_topic: _parse_wheels,
-               layout.truth_hitch_topic: _parse_hitch}
+               layout.brake_status_topic: _parse_brake_status, layout.truth_hitch_topic: _parse_hitch}
     with BagReader(bag_path) as reader:
         if not _check_type(reader, layout.imu_topic, layout.imu_type):
             raise ReplayError(f'{reader.path}: no {layout.imu_topic} topic; the bag has '
@@ -263,9 +276,10 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
     truth_rows: list[tuple[float, float, float]] = []
     steering: SteeringSample | None = None
     wheels: WheelSpeedSample | None = None
+    brakes: BrakeStatusSample | None = None
     for t, _, _, topic, value, stamp in events:
         if topic == layout.imu_topic:
-            fr = assemble_frame(t, None, steering, wheels)
+            fr = assemble_frame(t, None, steering, wheels, brakes)
             fr.imu_stamp = stamp
             for (attr, _), v in zip(layout.imu_fields, value):
                 setattr(fr, attr, v)
@@ -274,6 +288,8 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
             steering = SteeringSample(stamp, value)
         elif topic == layout.wheel_speeds_topic:
             wheels = WheelSpeedSample(stamp, value)
+        elif topic == layout.brake_status_topic:
+            brakes = BrakeStatusSample(stamp, *value)
         else:
             truth_rows.append((t, value[0], value[1]))
     truth = None

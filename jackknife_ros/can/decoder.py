@@ -54,9 +54,9 @@ from jackknife_ros.can.groups import (
 )
 from jackknife_ros.can.health import (
     BAD_CHECKSUM,
+    BUS,
     COUNTER_REPEAT,
     COUNTER_SKIP,
-    BUS,
     ERROR_FRAME,
     NOT_AVAILABLE,
     TRANSPORT_ERROR,
@@ -78,6 +78,7 @@ from jackknife_ros.can.ids import (
     group_key,
     xbr_checksum,
 )
+
 
 def _id_key(arbitration_id: int, is_extended_id: bool = True) -> str:
     """Identifier as tallied: ``0x18FEF100`` (29 bit) or ``0x123`` (11 bit)."""

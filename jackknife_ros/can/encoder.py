@@ -51,6 +51,7 @@ from jackknife_ros.can.ids import (
     xbr_checksum,
 )
 
+
 def _na_raw(sig: SignalLayout) -> int:
     return (1 << sig.length) - 1
 

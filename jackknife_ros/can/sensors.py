@@ -39,8 +39,13 @@ from jackknife_ros.can.database import J1939Database, load_database
 from jackknife_ros.can.decoder import readable_frames
 from jackknife_ros.can.groups import Ccvs1, Decoded, Dm1, Ebc1, Ebc2, Hrw, Vdc2
 from jackknife_ros.can.ids import KMH, MISSED_CYCLES_FOR_TIMEOUT, SA_TRACTOR_ABS, SA_TRAILER_ABS, SA_VDC
-from jackknife_ros.observer.sensor_assembly import ImuSample, SteeringSample, WheelSpeedSample
-from jackknife_ros.observer.sensor_frame import HUB_NAMES
+from jackknife_ros.observer.sensor_assembly import (
+    BrakeStatusSample,
+    ImuSample,
+    SteeringSample,
+    WheelSpeedSample,
+)
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED, ABS_READY, HUB_NAMES
 
 N_HUBS = len(HUB_NAMES)
 #: EBC2 relative-speed range (±7.8125 km/h), m/s: values at either end are saturated.
@@ -144,7 +149,7 @@ class J1939SensorAssembler:
         self.last_vdc2_time = _nan
 
     # ----------------------------------------------------------------------------------------
-    def update(self, d: Decoded, now: float) -> list[ImuSample | SteeringSample | WheelSpeedSample]:
+    def update(self, d: Decoded, now: float) -> list[ImuSample | SteeringSample | WheelSpeedSample | BrakeStatusSample]:
         """Take one decoded frame received at ``now`` (s); return the samples it produces."""
         v: Any = d.value
         if isinstance(v, Dm1):
@@ -173,7 +178,29 @@ class J1939SensorAssembler:
             return []
         if isinstance(v, Ebc1):
             self.ebc1, self.ebc1_time = v, now
+            return [self.brake_sample(now)]
         return []
+
+    def brake_sample(self, now: float) -> BrakeStatusSample:
+        """The brake demand and ABS states of the newest EBC1 (SPN 521, 1243, 563, 1836); the
+        trailer ABS counts as failed while its ECU reports a fault in DM1."""
+        e = self.ebc1
+        if e is None:
+            return BrakeStatusSample(now)
+        if e.abs_fully_operational is False:
+            tractor = ABS_FAILED
+        elif e.abs_active:
+            tractor = ABS_ACTIVE
+        else:
+            tractor = ABS_READY if e.abs_fully_operational else _nan
+        dm = self.dm1.get(SA_TRAILER_ABS)
+        if dm is not None and dm.faults:
+            trailer = ABS_FAILED
+        elif e.trailer_abs_active is None:
+            trailer = _nan
+        else:
+            trailer = ABS_ACTIVE if e.trailer_abs_active else ABS_READY
+        return BrakeStatusSample(now, _f(e.brake_pedal_position), tractor, trailer)
 
     def _preferred(self, name: str, source: int, now: float) -> bool:
         """Record a frame of ``name`` from ``source``; True unless a sender listed before it sent

@@ -24,8 +24,13 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from jackknife_ros.evaluation.fault_injection import (FAULT_KINDS, SCALAR_CHANNELS, InjectedFault, channel_hubs,
-                                                      inject_faults)
+from jackknife_ros.evaluation.fault_injection import (
+    FAULT_KINDS,
+    SCALAR_CHANNELS,
+    InjectedFault,
+    channel_hubs,
+    inject_faults,
+)
 from jackknife_ros.observer.faults import CHANNEL_NAMES
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame

@@ -4,7 +4,8 @@ A thin shell around :class:`jackknife_ros.observer.ekf.HitchObserver`: it keeps 
 sensor topic, assembles a :class:`~jackknife_ros.observer.sensor_frame.SensorFrame` on every step and
 publishes the observer's output. Layouts and QoS: :mod:`jackknife_ros.ros_messages`.
 
-Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS).
+Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` and, optional, ``/vehicle/brake_status``
+(sensor-data QoS).
 Publishes ``/jackknife/hitch`` (JointState), ``/jackknife/warning`` (DiagnosticArray, latched) and
 ``/diagnostics`` (input and observer health).
 
@@ -89,6 +90,8 @@ class EkfObserverNode(Node):
                                  rm.SENSOR_QOS)
         self.create_subscription(JointState, rm.WHEEL_SPEEDS_TOPIC, self._guard(self._on_wheels),
                                  rm.SENSOR_QOS)
+        self.create_subscription(JointState, rm.BRAKE_STATUS_TOPIC, self._guard(self._on_brake_status),
+                                 rm.SENSOR_QOS)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
         self.diag_timer = self.create_timer(diag_period, self._guard(self.publish_diagnostics),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -135,6 +138,12 @@ class EkfObserverNode(Node):
             self.monitor.accept(rm.parse_wheel_speeds(msg))
         except MessageError as exc:
             self.monitor.reject('wheel_speeds', str(exc))
+
+    def _on_brake_status(self, msg: JointState) -> None:
+        try:
+            self.monitor.accept(rm.parse_brake_status(msg))
+        except MessageError as exc:
+            self.monitor.reject('brake_status', str(exc))
 
     def _on_timer(self) -> None:
         now = self._now()

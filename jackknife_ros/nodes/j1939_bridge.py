@@ -70,7 +70,13 @@ from jackknife_ros.can.ids import unpack_id
 from jackknife_ros.can.sensors import DEFAULT_SOURCES, SENSOR_FRAMES, J1939SensorAssembler, bridge_sources
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
-from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
+from jackknife_ros.observer.sensor_assembly import (
+    BrakeStatusSample,
+    ImuSample,
+    Level,
+    SteeringSample,
+    WheelSpeedSample,
+)
 
 NODE_NAME = 'j1939_bridge'
 #: Source-address parameter per frame the bridge reads.
@@ -117,6 +123,7 @@ class J1939BridgeNode(Node):
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steer_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
         self.wheel_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
         self._lock = threading.Lock()
@@ -163,6 +170,9 @@ class J1939BridgeNode(Node):
             elif isinstance(sample, WheelSpeedSample):
                 self.wheel_pub.publish(rm.wheel_speeds_message(sample))
                 self.counts['wheel_speeds_published'] += 1
+            elif isinstance(sample, BrakeStatusSample):
+                self.brake_pub.publish(rm.brake_status_message(sample))
+                self.counts['brake_status_published'] += 1
 
     # -- diagnostics ---------------------------------------------------------------------------
     def _guarded_diagnostics(self) -> None:

@@ -62,6 +62,9 @@ class ConditionedInputs:
     new_yaw_rate: bool = False         # a fresh sample (not the one used last step)
     new_lateral_accel: bool = False
     status: int = 0
+    brake_demand: float = _nan         # pedal fraction 0–1, nan unknown or stale
+    tractor_abs: float = _nan          # ABS states (sensor_frame.ABS_*), nan unknown or stale
+    trailer_abs: float = _nan
 
 
 
@@ -318,5 +321,14 @@ class InputConditioner:
         else:
             self.standstill_since = _nan
         self.t = t
+        demand = tractor_abs = trailer_abs = _nan
+        bs = num(g(frame, 'brake_stamp', _nan))
+        if _isfinite(bs) and t - c.brake_risk.max_age <= bs <= t + c.future_tolerance:
+            demand = num(g(frame, 'brake_demand', _nan))
+            if not 0.0 <= demand <= 1.0:
+                demand = _nan
+            tractor_abs = num(g(frame, 'tractor_abs', _nan))
+            trailer_abs = num(g(frame, 'trailer_abs', _nan))
         return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
-                                 ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status)
+                                 ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
+                                 trailer_abs)

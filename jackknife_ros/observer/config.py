@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from jackknife_ros.common.paths import resolve_config
+from jackknife_ros.observer.brake_risk import BrakeRiskConfig, brake_risk_config_from_mapping
 from jackknife_ros.observer.faults import SensorCheckConfig, sensor_check_config_from_mapping
 from jackknife_ros.observer.warning import (
     WarningConfig,
@@ -97,6 +98,7 @@ class ObserverConfig:
     low_observability_hitch_angle_noise_density: float = 1.5e-3
     warning: WarningConfig = field(default_factory=WarningConfig)
     sensor_checks: SensorCheckConfig = field(default_factory=SensorCheckConfig)
+    brake_risk: BrakeRiskConfig = field(default_factory=BrakeRiskConfig)
     source: str = '<defaults>'
 
     def validate(self) -> None:
@@ -104,7 +106,7 @@ class ObserverConfig:
         for f in fields(self):
             name = f.name
             v = getattr(self, name)
-            if name in ('vehicle', 'source', 'warning', 'sensor_checks') or isinstance(v, bool):
+            if name in ('vehicle', 'source', 'warning', 'sensor_checks', 'brake_risk') or isinstance(v, bool):
                 continue
             vals = v if isinstance(v, tuple) else (v,)
             for x in vals:
@@ -143,6 +145,7 @@ class ObserverConfig:
             raise ConfigError(src, 'max_step', 'must not exceed max_gap')
         self.warning.validate(src)
         self.sensor_checks.validate(src)
+        self.brake_risk.validate(src)
 
 
 # YAML layout: section -> {yaml key: (field name, kind)}. Kinds: num, int, bool, vec4, str.
@@ -234,7 +237,7 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
     if not isinstance(data, Mapping):
         raise ConfigError(source, '<root>', 'must be a mapping of sections')
     kw: dict[str, Any] = {}
-    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'sensor_checks', 'description'}
+    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'sensor_checks', 'brake_risk', 'description'}
     for top, v in data.items():
         if top in _YAML_LAYOUT['']:
             name, kind = _YAML_LAYOUT[''][top]
@@ -245,6 +248,8 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
             kw['warning'] = warning_config_from_mapping(v, source)
         elif top == 'sensor_checks':
             kw['sensor_checks'] = sensor_check_config_from_mapping(v, source)
+        elif top == 'brake_risk':
+            kw['brake_risk'] = brake_risk_config_from_mapping(v, source)
         elif top in _YAML_LAYOUT:
             if not isinstance(v, Mapping):
                 raise ConfigError(source, top, f'must be a mapping, got {type(v).__name__}')

@@ -58,6 +58,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from jackknife_ros.observer import kernels as core
+from jackknife_ros.observer.brake_risk import BrakeRisk
 from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditioner
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import FaultRecord
@@ -65,9 +66,7 @@ from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
-from jackknife_ros.observer.warning import (
-    JackknifeWarning,
-)
+from jackknife_ros.observer.warning import JackknifeWarning, WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
 
 _sin = math.sin
@@ -119,6 +118,7 @@ class HitchObserver:
                                           c.friction_slip_exponent)
         self.inputs = InputConditioner(vehicle, c)
         self.warning = JackknifeWarning(c.warning)
+        self.brake_risk = BrakeRisk(c.brake_risk, vehicle)
         self.friction = c.friction
         p = vehicle
         self._bt = p.tractor_wheelbase
@@ -148,6 +148,7 @@ class HitchObserver:
         """Forget everything: back to the state before the first frame."""
         self.inputs.reset()
         self.warning.reset()
+        self.brake_risk.reset()
         self.x = tuple(self.config.initial_state)
         self.P = self._diag(self._p0)
         self.t = _nan
@@ -421,6 +422,20 @@ class HitchObserver:
             return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
         return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
 
+    def _slip_cause(self) -> str:
+        """The instability the measured slips point at while the trajectory diverges: the tandem
+        whose filtered slip is lower (by 0.05) than the other's and below −0.1 — drive: tractor
+        jackknife, trailer: trailer swing; the steer axle alone: plough-out; '' otherwise."""
+        k = self._kappa_f
+        drive, trailer, steer = min(k[1], k[2]), min(k[3], k[4]), k[0]
+        if drive < -0.1 and drive < trailer - 0.05:
+            return 'tractor_jackknife'
+        if trailer < -0.1 and trailer < drive - 0.05:
+            return 'trailer_swing'
+        if steer < -0.1 and steer < min(drive, trailer) - 0.05:
+            return 'plough_out'
+        return ''
+
     def _normal_state(self) -> bool:
         """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
         side slip below ~3°): where the sensor cross-checks' kinematics hold."""
@@ -600,8 +615,17 @@ class HitchObserver:
                 # Called by the warning only while the trajectory diverges.
                 self._predictor_args = (inp, u, self._kappa_f, self._kappa_rate, self.friction)
                 predictor = self._warning_predictor
-            level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor)
+            risk, cause = math.inf, ''
+            if inp is not None and not self.kinematic and valid:
+                tires = self.tires
+                risk, cause = self.brake_risk.update(
+                    t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, self.x,
+                    tires.base(inp.ax_filtered, inp.ay_filtered), self._kappa_f, self.friction,
+                    tires.friction_factors(self.friction), self._consts, inp.steer, u, min(inp.ax_filtered, 0.0),
+                    inp.ay_filtered, (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
+            level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
             ttl = self.warning.time_to_limit
+            cause = self.warning.cause or (self._slip_cause() if level != WarningLevel.OK else '')
             if not self.warning.armed:
                 disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
             elif not valid:
@@ -621,11 +645,12 @@ class HitchObserver:
             level = self.warning.level
             ttl = _inf
             disarm = 'no estimate yet (no usable forward speed)'
+            cause = ''
         if disarm:
             status |= _WARNING_DISARMED
         faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm, faults)
+                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause)
         self._last_output = out
         return out
 

@@ -505,3 +505,58 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, slip_scale: 
             return math.inf
         u = max(umin, u + ax * h)
     return math.inf
+
+
+@njit
+def _ramped(k: float, target: float, t_lock: float, tau: float, ramp: float) -> float:
+    """An axle slip ``k`` on its way to ``target`` over ``ramp`` s from ``t_lock`` (never rising)."""
+    if not (math.isfinite(t_lock) and tau > t_lock):
+        return k
+    f = (tau - t_lock) / ramp
+    if f > 1.0:
+        f = 1.0
+    kt = k + f * (target - k)
+    return kt if kt < k else k
+
+
+@njit
+def predict_brake_risk(x: tuple, base, kap: tuple, kap_target: tuple, t_lock: tuple, ramp: tuple,
+                       ratio: float, slip_scale: float, consts, delta: float, u: float, ax: float, gl: float,
+                       ql: float, h: float, horizon: float, umin: float) -> float:
+    """Time (s) until the model leaves the box ``|γ| ≤ gl``, ``|q| ≤ ql`` when each axle's slip goes
+    from ``kap[i]`` to ``kap_target[i]`` (−1: locked; an ABS's working slip) over ``ramp[i]`` s
+    from ``t_lock[i]`` s on (``inf``: it does not); ``inf`` if not within ``horizon``.
+
+    The brakes' verdict before they act: which axle the demand locks (its brake torque beyond what
+    the tire can carry), when (the pneumatic lag), and what the rig does then, steer held and the
+    speed following ``ax`` (not below ``umin``). Past the last lock the trajectory may settle: once
+    the predicted hitch rate decays below a twentieth of the rate limit the prediction ends (``inf``).
+    """
+    geom, Pm, w, qc, max_step, R_r, R_ay, gate = _unpack_constants(consts)
+    b = _base_tuple(base)
+    v, r, q, g = x
+    if abs(g) > gl or abs(q) > ql:
+        return 0.0
+    t_done = 0.0
+    for i in range(5):
+        if math.isfinite(t_lock[i]) and t_lock[i] + ramp[i] > t_done:
+            t_done = t_lock[i] + ramp[i]
+    t = 0.0
+    while t < horizon - 1e-9:
+        tau = t + 0.5 * h
+        G = compose_coefficients(b, _ramped(kap[0], kap_target[0], t_lock[0], tau, ramp[0]),
+                                 _ramped(kap[1], kap_target[1], t_lock[1], tau, ramp[1]),
+                                 _ramped(kap[2], kap_target[2], t_lock[2], tau, ramp[2]),
+                                 _ramped(kap[3], kap_target[3], t_lock[3], tau, ramp[3]),
+                                 _ramped(kap[4], kap_target[4], t_lock[4], tau, ramp[4]), ratio, slip_scale)
+        q_old = q
+        v, r, q, g = model_rk4(v, r, q, g, delta, u, G, geom, Pm, w, h)
+        t += h
+        if not (math.isfinite(g) and math.isfinite(q)):
+            return math.inf
+        if abs(g) > gl or abs(q) > ql:
+            return t
+        if t >= t_done and abs(q) < 0.05 * ql and q * (q - q_old) < 0.0:
+            return math.inf
+        u = max(umin, u + ax * h)
+    return math.inf

@@ -90,6 +90,7 @@ class ObserverOutput:
     time_to_limit: float            # predicted time to leave the safe box, s (inf: not diverging)
     diagnostic: str = ''
     disarm_reason: str = ''         # why the warning cannot fire ('' when it can)
+    cause: str = ''                 # predicted instability: tractor_jackknife | trailer_swing | plough_out | ''
     sensor_faults: tuple = ()       # FaultRecord of every input channel flagged faulty
 
     @property
@@ -113,5 +114,5 @@ class ObserverOutput:
                 'tire_forces': [fl(f) for f in self.tire_forces], 'nis': fl(self.nis),
                 'nis_dof': self.nis_dof, 'status': int(self.status), 'status_names': list(self.status_names),
                 'mode': self.mode, 'warning': self.warning.name, 'time_to_limit': fl(self.time_to_limit),
-                'diagnostic': self.diagnostic, 'disarm_reason': self.disarm_reason,
+                'diagnostic': self.diagnostic, 'disarm_reason': self.disarm_reason, 'cause': self.cause,
                 'sensor_faults': [f.text for f in self.sensor_faults]}

@@ -1,7 +1,9 @@
 """Observer inputs from separately arriving sensor samples, and their health (no ROS import).
 
 The observer node receives the IMU, the hand-wheel angle and the wheel speeds as three independent
-message streams (``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``), the J1939
+message streams (``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``), and, when the
+vehicle has them on its bus, the brake demand and the ABS states (``/vehicle/brake_status``,
+optional: without it the observer runs as before, without the brake-risk prediction); the J1939
 bridge as several CAN frames. Both keep the newest sample of each group with the time it was
 *measured* and assemble a :class:`~jackknife_ros.observer.sensor_frame.SensorFrame` when the observer steps;
 the observer core then judges freshness from the stamps (``max_age``), so stale data is never
@@ -27,7 +29,9 @@ import numpy as np
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 
 N_HUBS = len(HUB_NAMES)
-INPUT_NAMES = ('imu', 'steering', 'wheel_speeds')
+INPUT_NAMES = ('imu', 'steering', 'wheel_speeds', 'brake_status')
+#: Inputs without which there is no estimate (``brake_status`` only adds evidence).
+REQUIRED_INPUTS = ('imu', 'steering', 'wheel_speeds')
 _nan = math.nan
 _isfinite = math.isfinite
 
@@ -87,8 +91,22 @@ class WheelSpeedSample:
         return tuple(h for h, w in zip(HUB_NAMES, self.wheel_speed) if _isfinite(w))
 
 
+@dataclass(frozen=True, slots=True)
+class BrakeStatusSample:
+    """Brake demand (pedal fraction 0–1) and the two ABS ECUs' states (``ABS_FAILED`` /
+    ``ABS_READY`` / ``ABS_ACTIVE`` of :mod:`~jackknife_ros.observer.sensor_frame`, nan unknown)."""
+
+    stamp: float
+    brake_demand: float = _nan
+    tractor_abs: float = _nan
+    trailer_abs: float = _nan
+
+    def non_finite(self) -> tuple[str, ...]:
+        return tuple(n for n in ('brake_demand', 'tractor_abs', 'trailer_abs') if not _isfinite(getattr(self, n)))
+
+
 def assemble_frame(t: float, imu: ImuSample | None, steering: SteeringSample | None,
-                   wheels: WheelSpeedSample | None) -> SensorFrame:
+                   wheels: WheelSpeedSample | None, brakes: BrakeStatusSample | None = None) -> SensorFrame:
     """The observer's input at time ``t`` from the newest sample of each group.
 
     A group never received gives ``nan`` values *and* a ``nan`` stamp; the observer reports those
@@ -107,7 +125,21 @@ def assemble_frame(t: float, imu: ImuSample | None, steering: SteeringSample | N
     if wheels is not None:
         f.wheel_speed = np.array(wheels.wheel_speed, dtype=float)
         f.wheel_speed_stamp = float(wheels.stamp)
+    if brakes is not None:
+        f.brake_demand = float(brakes.brake_demand)
+        f.tractor_abs = float(brakes.tractor_abs)
+        f.trailer_abs = float(brakes.trailer_abs)
+        f.brake_stamp = float(brakes.stamp)
     return f
+
+
+def frame_brake_status(frame: SensorFrame) -> BrakeStatusSample | None:
+    """The brake-status sample of a frame, ``None`` if the frame carries none (all nan)."""
+    vals = (float(frame.brake_demand), float(frame.tractor_abs), float(frame.trailer_abs))
+    if not any(_isfinite(v) for v in vals):
+        return None
+    stamp = float(frame.brake_stamp)
+    return BrakeStatusSample(stamp if _isfinite(stamp) else float(frame.t), *vals)
 
 
 def split_frame(frame: SensorFrame) -> tuple[ImuSample, SteeringSample, WheelSpeedSample]:
@@ -184,7 +216,11 @@ class InputMonitor:
     def wheels(self) -> WheelSpeedSample | None:
         return self._latest['wheel_speeds']
 
-    def accept(self, sample: ImuSample | SteeringSample | WheelSpeedSample) -> None:
+    @property
+    def brakes(self) -> BrakeStatusSample | None:
+        return self._latest['brake_status']
+
+    def accept(self, sample: ImuSample | SteeringSample | WheelSpeedSample | BrakeStatusSample) -> None:
         """Record a new sample as the newest of its group."""
         name = _group(sample)
         st = self._state[name]
@@ -207,12 +243,12 @@ class InputMonitor:
 
     def frame(self, t: float) -> SensorFrame:
         """:func:`assemble_frame` from the newest samples."""
-        return assemble_frame(t, self.imu, self.steering, self.wheels)
+        return assemble_frame(t, self.imu, self.steering, self.wheels, self.brakes)
 
     def stale_inputs(self, now: float) -> tuple[str, ...]:
-        """Groups never received or older than ``stale_timeout`` at ``now``."""
+        """Required groups never received or older than ``stale_timeout`` at ``now``."""
         out = []
-        for name in INPUT_NAMES:
+        for name in REQUIRED_INPUTS:
             s = self._latest[name]
             if s is None or not now - float(s.stamp) <= self.stale_timeout:
                 out.append(name)
@@ -238,6 +274,8 @@ class InputMonitor:
         if st.last_error:
             values['last_error'] = st.last_error
         if s is None:
+            if name not in REQUIRED_INPUTS:
+                return InputReport(name, Level.OK, 'not received (optional: no brake-risk prediction)', values)
             return InputReport(name, Level.STALE, 'no data received', values)
         age = now - float(s.stamp)
         values['age_s'] = _fmt(age)
@@ -277,6 +315,8 @@ def _group(sample: Any) -> str:
         return 'steering'
     if isinstance(sample, WheelSpeedSample):
         return 'wheel_speeds'
+    if isinstance(sample, BrakeStatusSample):
+        return 'brake_status'
     raise TypeError(f'not a sensor sample: {type(sample).__name__}')
 
 

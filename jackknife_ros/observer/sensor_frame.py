@@ -13,6 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+#: ABS states of :attr:`SensorFrame.tractor_abs` / ``trailer_abs``.
+ABS_FAILED, ABS_READY, ABS_ACTIVE = 0.0, 1.0, 2.0
+
 #: Hub order used by every wheel-speed array (spec §0).
 HUB_NAMES = ('L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5')
 
@@ -36,6 +39,12 @@ class SensorFrame:
     wheel_speed : hub linear speeds ω·r_w, m/s, shape (10,), hub order :data:`HUB_NAMES`;
         ``nan`` where a hub has no sensor or its signal is lost / not available.
     wheel_speed_stamp : time of the wheel-speed measurement, s.
+    brake_demand : the driver's brake demand, pedal (treadle) position as a fraction 0–1 (EBC1
+        brake pedal position, SPN 521).
+    tractor_abs, trailer_abs : each ABS ECU's state, :data:`ABS_FAILED` (not fully operational:
+        off or a failed channel; EBC1 SPN 1243 / DM1), :data:`ABS_READY` or :data:`ABS_ACTIVE`
+        (controlling a wheel now; SPN 563 / SPN 1836); ``nan`` unknown.
+    brake_stamp : time of the brake-status sample, s.
     """
 
     t: float
@@ -47,3 +56,7 @@ class SensorFrame:
     steering_stamp: float = float('nan')
     wheel_speed: np.ndarray = field(default_factory=_nan10)
     wheel_speed_stamp: float = float('nan')
+    brake_demand: float = float('nan')
+    tractor_abs: float = float('nan')
+    trailer_abs: float = float('nan')
+    brake_stamp: float = float('nan')

@@ -222,6 +222,8 @@ class JackknifeWarning:
         self.diverging = False
         self.outside = False
         self.time_to_limit = math.inf
+        self.risk_time = math.inf
+        self.cause = ''
         self.reason = ''
         self._warn_since = math.nan      # first time the box condition held (confirmation)
         self._warn_start = math.nan      # time WARNING was raised
@@ -234,12 +236,16 @@ class JackknifeWarning:
 
     # ----------------------------------------------------------------------------------------------
     def update(self, t: float, hitch_angle: float, hitch_rate: float, hitch_accel: float, speed: float,
-               valid: bool = True, predictor: Callable[[float], float] | None = None) -> WarningLevel:
+               valid: bool = True, predictor: Callable[[float], float] | None = None,
+               risk_time: float = math.inf, risk_cause: str = '') -> WarningLevel:
         """Advance the warning to time ``t`` (s) and return the level.
 
         ``hitch_angle`` (rad), ``hitch_rate`` (rad/s), ``hitch_accel`` (rad/s², the estimator's q̇),
         ``speed`` (m/s). ``predictor(horizon)`` returns the estimator's predicted time to leave the
         box (s, ``inf`` if it stays inside within ``horizon``); ``None`` means extrapolate the trend.
+        ``risk_time`` (s) is the brake-risk prediction's time to leave the box (the demand about to
+        lock an axle whose ABS has failed; :mod:`jackknife_ros.observer.brake_risk`) and
+        ``risk_cause`` its cause: it raises and keeps CAUTION like a diverging trajectory does.
         Non-finite inputs count as ``valid=False``.
         """
         c = self.config
@@ -286,10 +292,17 @@ class JackknifeWarning:
                                                          c.prediction_horizon)
         else:
             self.time_to_limit = 0.0 if self.outside else math.inf
+        risk = risk_time if risk_time == risk_time else math.inf     # nan: no risk known
+        self.risk_time = risk
+        ttl_div = self.time_to_limit if self.diverging else math.inf
+        if risk < self.time_to_limit:
+            self.time_to_limit = risk
+        self.cause = risk_cause if risk <= c.caution_release_time_to_limit else ''
 
         # --- CAUTION condition with enter / release hysteresis --------------------------------------
-        caution_enter = self.armed and self.diverging and self.time_to_limit <= c.caution_time_to_limit
-        caution_keep = self.armed and self.diverging and self.time_to_limit <= c.caution_release_time_to_limit
+        caution_enter = self.armed and (ttl_div <= c.caution_time_to_limit or risk <= c.caution_time_to_limit)
+        caution_keep = self.armed and (ttl_div <= c.caution_release_time_to_limit
+                                       or risk <= c.caution_release_time_to_limit)
         if caution_enter:
             if math.isnan(self._caution_cond_since):
                 self._caution_cond_since = t
@@ -344,7 +357,9 @@ class JackknifeWarning:
             return self.level
 
         if caution_confirmed:
-            self._set(WarningLevel.CAUTION, t, f'diverging, time to limit {self.time_to_limit:.2f} s')
+            why = (f'brake risk ({self.cause.replace("_", " ")})' if risk <= c.caution_time_to_limit
+                   else 'diverging')
+            self._set(WarningLevel.CAUTION, t, f'{why}, time to limit {self.time_to_limit:.2f} s')
         return self.level
 
     def _set(self, level: WarningLevel, t: float, reason: str) -> None:

@@ -16,7 +16,7 @@ Timing modes (``timing_mode``)
     is used, held when none came; answers older than three periods are reported stale.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
-    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS);
+    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``, ``/vehicle/brake_status`` (sensor-data QoS);
     ``/truth/hitch`` ``sensor_msgs/JointState``: one joint ``hitch``, position = true hitch angle γ
     (rad, ψ_trailer − ψ_tractor), velocity = hitch rate (rad/s), effort = nan;
     ``/clock`` ``rosgraph_msgs/Clock`` at the start of every period (for ``use_sim_time`` nodes);
@@ -59,7 +59,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
-from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
 from jackknife_ros.topics import TRUTH_HITCH_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
@@ -147,6 +147,7 @@ class TruckPlantNode(Node):
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
         self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_status_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
         self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
         self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
@@ -218,6 +219,9 @@ class TruckPlantNode(Node):
         self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
         for pub, msg in zip((self.imu_pub, self.steering_pub, self.wheels_pub), rm.frame_messages(run.frame)):
             pub.publish(msg)
+        brakes = frame_brake_status(run.frame)
+        if brakes is not None:
+            self.brake_status_pub.publish(rm.brake_status_message(brakes))
         p = run.plant
         self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
                                           name=['hitch'], position=[p.hitch_angle],

@@ -166,13 +166,19 @@ class SensorSuite:
         self.steering_ratio = steering_ratio
 
     def sample(self, t: float, yaw_rate: float, ay: float, ax: float, handwheel: float,
-               hub_speed: np.ndarray) -> SensorFrame:
-        """One frame from the true signals (hub_speed: ω·r_w per hub, m/s)."""
+               hub_speed: np.ndarray, brake_status: tuple[float, float, float] | None = None) -> SensorFrame:
+        """One frame from the true signals (hub_speed: ω·r_w per hub, m/s). ``brake_status``:
+        (pedal fraction, tractor ABS state, trailer ABS state) as the brake ECUs broadcast them
+        (digital bus values: no noise model; the pedal at EBC1's 0.4 % resolution)."""
         ws = self._ws.sample(np.asarray(hub_speed, dtype=float)) * self._mask
         for hub, t_lost in self.faults.wheel_lost_from.items():
             if t >= t_lost:
                 ws[hub] = np.nan
         lat = self.cfg
+        demand = tractor = trailer = math.nan
+        if brake_status is not None:
+            demand, tractor, trailer = brake_status
+            demand = round(demand / 0.004) * 0.004 if math.isfinite(demand) else math.nan
         return SensorFrame(
             t=t,
             yaw_rate=self._yaw.sample_scalar(yaw_rate),
@@ -183,4 +189,6 @@ class SensorSuite:
             steering_stamp=t - lat.handwheel.latency,
             wheel_speed=ws,
             wheel_speed_stamp=t - lat.wheel_speed.latency,
+            brake_demand=demand, tractor_abs=tractor, trailer_abs=trailer,
+            brake_stamp=t if brake_status is not None else math.nan,
         )

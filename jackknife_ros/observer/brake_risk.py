@@ -1,0 +1,204 @@
+"""The warning's brake-risk prediction: which axle the driver's brake demand is about to lock, and
+what the rig does then (no ROS import).
+
+The hitch phase plane sees a jackknife only once the articulation moves; on the brake-in-turn runs
+that was less than 0.3 s before the box exit, while the point after which releasing the brakes no
+longer saves the rig came 0.2–0.9 s after the brakes were applied (issue #10). The bus says more,
+earlier: the brake demand (EBC1 pedal position) and whether each ABS works (EBC1, DM1). A wheel
+whose ABS has failed locks once its brake torque exceeds what its tire can carry,
+
+    T_axle(c) > μ · F_z,axle · r_w,
+
+where ``c`` is the chamber pressure as a fraction of the reservoir's, following the demand with the
+chamber's first-order lag after the valve delay (Dunn 2003 §3.5–3.6; the torque is the source's
+fit at mid speed, linear above push-out). :class:`BrakeRisk` finds, for each axle on a failed ABS,
+whether and when the current demand locks it, integrates the observer's model forward with those
+axles' slips going to −1 at those times, and returns the time until the hitch state leaves the
+safe box and the cause: a locked drive tandem is a tractor jackknife, a locked trailer tandem a
+trailer swing, a locked steer axle a plough-out.
+
+Axles whose ABS works (or whose ABS state is not on the bus) get no predicted lock: their ABS
+keeps the slip near the peak, and what slip they do build up is in the measured slips and their
+trend, which the divergence prediction already uses. So the prediction adds evidence only where
+the bus says the brakes will overpower the tires.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Mapping
+
+from jackknife_ros.observer import kernels as core
+from jackknife_ros.observer.sensor_frame import ABS_FAILED
+from jackknife_ros.vehicle.load_transfer import tire_loads
+from jackknife_ros.vehicle.params import ConfigError, VehicleParams
+
+G = 9.80665
+
+#: Axle group of each axle (0 steer, 1 drive tandem, 2 trailer tandem) and which ABS ECU controls it.
+AXLE_GROUP = (0, 1, 1, 2, 2)
+CAUSES = ('plough_out', 'tractor_jackknife', 'trailer_swing')
+
+
+@dataclass(frozen=True)
+class BrakeRiskConfig:
+    """Brake-risk prediction settings (SI; ``config/observer.yaml`` section ``brake_risk``)."""
+
+    enabled: bool = True
+    demand_threshold: float = 0.05                  # pedal fraction from which the prediction runs
+    demand_lookahead: float = 0.2                   # s the pedal is assumed to keep rising at its rate
+    axle_torque_full: tuple[float, float, float] = (19.2e3, 38.0e3, 27.0e3)   # N·m per axle at full demand
+    pushout_fraction: float = 0.064                 # push-out pressure / reservoir (7 / 110 psi)
+    valve_delay: float = 0.06                       # s, treadle valve to the modulators (drive axles)
+    chamber_time_constant: float = 0.26             # s, chamber filling after push-out
+    lock_ramp_min: float = 0.05                     # s, the fastest a braked wheel spins down to lock
+    axle_spin_inertia: tuple[float, float, float] = (22.0, 44.0, 44.0)    # kg·m² per axle (both hubs)
+    load_decel: float = 0.5                         # the deceleration (× μ g) the loads are taken at
+    capacity_margin: float = 1.0                    # × μ·F_z·r_w before a lock is predicted
+    period: float = 0.05                            # s between predictions
+    horizon: float = 1.5                            # s
+    max_age: float = 0.3                            # s: an older brake status is not used
+
+    def validate(self, src: str = '<config>') -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name == 'enabled':
+                if not isinstance(v, bool):
+                    raise ConfigError(src, 'brake_risk.enabled', f'must be true or false, got {v!r}')
+                continue
+            vals = v if isinstance(v, tuple) else (v,)
+            if f.name in ('axle_torque_full', 'axle_spin_inertia') and len(vals) != 3:
+                raise ConfigError(src, f'brake_risk.{f.name}', 'needs 3 values: steer, drive, trailer axle')
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
+                    raise ConfigError(src, f'brake_risk.{f.name}', f'must be finite numbers ≥ 0, got {v!r}')
+        for name in ('chamber_time_constant', 'lock_ramp_min', 'period', 'horizon', 'capacity_margin'):
+            if not getattr(self, name) > 0:
+                raise ConfigError(src, f'brake_risk.{name}', 'must be positive')
+        if not 0 <= self.pushout_fraction < 1:
+            raise ConfigError(src, 'brake_risk.pushout_fraction', 'must be in [0, 1)')
+
+
+def brake_risk_config_from_mapping(data: Any, src: str) -> BrakeRiskConfig:
+    """Parse the ``brake_risk`` section of ``observer.yaml``."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(src, 'brake_risk', f'must be a mapping, got {type(data).__name__}')
+    known = {f.name for f in fields(BrakeRiskConfig)}
+    kw: dict[str, Any] = {}
+    for k, v in data.items():
+        if k not in known:
+            raise ConfigError(src, f'brake_risk.{k}', f'unknown key (allowed: {", ".join(sorted(known))})')
+        kw[k] = tuple(v) if isinstance(v, list) else v
+    cfg = BrakeRiskConfig(**kw)
+    cfg.validate(src)
+    return cfg
+
+
+def axle_torque(chamber: float, torque_full: float, cfg: BrakeRiskConfig) -> float:
+    """Brake torque of an axle (N·m) at chamber pressure ``chamber`` (fraction of the reservoir's):
+    zero to push-out, then linear to ``torque_full`` at full demand."""
+    p0 = cfg.pushout_fraction
+    return torque_full * max(0.0, chamber - p0) / (1.0 - p0)
+
+
+def lock_time(demand: float, since_apply: float, torque_full: float, capacity: float,
+              cfg: BrakeRiskConfig) -> float:
+    """Time from now (s) until an axle's brake torque exceeds ``capacity`` (N·m) under a brake
+    demand held at ``demand`` (fraction) applied ``since_apply`` s ago; ``inf`` if it never does."""
+    p0 = cfg.pushout_fraction
+    need = p0 + (1.0 - p0) * capacity / torque_full if torque_full > 0 else math.inf
+    if not need < demand:
+        return math.inf
+    s = -cfg.chamber_time_constant * math.log(1.0 - need / demand)
+    return max(0.0, s + cfg.valve_delay - since_apply)
+
+
+class BrakeRisk:
+    """The brake-risk prediction of one observer (module docstring)."""
+
+    def __init__(self, config: BrakeRiskConfig, params: VehicleParams) -> None:
+        self.config = config
+        self.params = params
+        self.radius = float(params.tires.rolling_radius)
+        self.reset()
+
+    def reset(self) -> None:
+        self.applied_at = math.nan
+        self.time_to_limit = math.inf
+        self.cause = ''
+        self.locking = ()
+        self._last_eval = math.nan
+        self._ttl_at_eval = math.inf
+        self._demand = math.nan
+        self._demand_t = math.nan
+        self._demand_rate = 0.0
+
+    def update(self, t: float, demand: float, tractor_abs: float, trailer_abs: float, x: tuple, base: Any,
+               kappa: tuple, friction: float, friction_factors: tuple, consts: Any, steer: float, u: float,
+               ax: float, ay: float, box: tuple, umin: float) -> tuple[float, str]:
+        """Advance to time ``t`` with the brake status (``demand`` fraction, ABS states; nan
+        unknown) and the filter's state; returns ``(time to leave the box, s, or inf; cause)``.
+
+        Runs the model prediction at most every ``period`` s; in between the last result counts
+        down. ``ax``, ``ay`` are the filtered accelerations (m/s²); the axle loads that carry the
+        brake torque are taken at the braked deceleration ``load_decel × μ g``; ``box`` is
+        ``(hitch angle limit, hitch rate limit)``.
+        """
+        c = self.config
+        # The pedal's rate, low-passed over 0.05 s: a driver pressing on keeps pressing.
+        if math.isfinite(demand) and math.isfinite(self._demand) and t > self._demand_t:
+            dt = t - self._demand_t
+            rate = (demand - self._demand) / dt
+            self._demand_rate += dt / (0.05 + dt) * (rate - self._demand_rate)
+        elif not math.isfinite(demand):
+            self._demand_rate = 0.0
+        self._demand, self._demand_t = demand, t
+        if not (c.enabled and math.isfinite(demand) and demand >= c.demand_threshold):
+            if not (math.isfinite(demand) and demand >= 0.5 * c.demand_threshold):
+                self.applied_at = math.nan
+            self.time_to_limit = self._ttl_at_eval = math.inf
+            self.cause, self.locking, self._last_eval = '', (), math.nan
+            return self.time_to_limit, self.cause
+        if not math.isfinite(self.applied_at):
+            self.applied_at = t
+        if math.isfinite(self._last_eval) and t - self._last_eval < c.period - 1e-9:
+            # Between predictions the last one counts down.
+            self.time_to_limit = max(0.0, self._ttl_at_eval - (t - self._last_eval)) \
+                if math.isfinite(self._ttl_at_eval) else math.inf
+            return self.time_to_limit, self.cause
+        self._last_eval = t
+        since = t - self.applied_at
+        demand = min(1.0, demand + max(0.0, self._demand_rate) * c.demand_lookahead)
+        failed = (tractor_abs == ABS_FAILED, trailer_abs == ABS_FAILED)
+        t_lock = [math.inf] * 5
+        ramp = [c.lock_ramp_min] * 5
+        loads = None
+        for i in range(5):
+            grp = AXLE_GROUP[i]
+            if not failed[0 if grp < 2 else 1]:
+                continue
+            if loads is None:
+                loads = tire_loads(self.params, min(ax, -c.load_decel * friction * G), ay).side
+            cap = c.capacity_margin * friction * float(loads[i][0] + loads[i][1]) * self.radius
+            t_lock[i] = lock_time(demand, since, c.axle_torque_full[grp], cap, c)
+            excess = axle_torque(demand, c.axle_torque_full[grp], c) - cap
+            if excess > 0.0:
+                # The wheel reaches its slip peak (then locks: past it the friction falls) in the
+                # time its excess brake torque takes to stop its spin.
+                ramp[i] = max(c.lock_ramp_min, (u / self.radius) * c.axle_spin_inertia[grp] / excess)
+        first = min(t_lock)
+        if not math.isfinite(first):
+            self.time_to_limit = self._ttl_at_eval = math.inf
+            self.cause, self.locking = '', ()
+            return self.time_to_limit, self.cause
+        ratio, slip_scale = friction_factors
+        self.time_to_limit = core.predict_brake_risk(
+            x, base, tuple(kappa), (-1.0,) * 5, tuple(t_lock), tuple(ramp), ratio, slip_scale, consts,
+            steer, u, ax, box[0], box[1], 0.05, c.horizon, umin)
+        # The cause is the group that locks first; the drive tandem before the trailer before the
+        # steer axle when they lock together (the order of their effect on the articulation).
+        order = sorted(range(5), key=lambda i: (t_lock[i] + ramp[i], (1, 2, 0)[AXLE_GROUP[i]]))
+        self.cause = CAUSES[AXLE_GROUP[order[0]]] if math.isfinite(self.time_to_limit) else ''
+        self.locking = tuple(i for i in range(5) if math.isfinite(t_lock[i]))
+        self._ttl_at_eval = self.time_to_limit
+        return self.time_to_limit, self.cause
