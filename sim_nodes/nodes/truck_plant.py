@@ -28,7 +28,7 @@ guard condition and the executor takes the frames, so the nodes hand over withou
 and the other nodes' callbacks keep pace with the plant.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
-    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS);
+    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``, ``/vehicle/brake_status`` (sensor-data QoS);
     ``/truth/hitch`` ``sensor_msgs/JointState``: one joint ``hitch``, position = true hitch angle γ
     (rad, ψ_trailer − ψ_tractor), velocity = hitch rate (rad/s), effort = nan;
     ``/clock`` ``rosgraph_msgs/Clock`` at the start of every period (for ``use_sim_time`` nodes);
@@ -73,7 +73,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES
 from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
-from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
 from jackknife_ros.topics import TRUTH_HITCH_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
@@ -167,6 +167,7 @@ class TruckPlantNode(Node):
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
         self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_status_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
         self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
         self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
@@ -251,10 +252,13 @@ class TruckPlantNode(Node):
             self.frames_out.add(self._sent_at - self.clock.slot_start())
         self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
         imu, steering, wheels = rm.frame_messages(run.frame)
-        # The IMU last: an observer stepping on it (trigger imu) then has this period's steering
-        # and wheel speeds, as it does in bag replay.
+        # The IMU last: an observer stepping on it (trigger imu) then has this period's steering,
+        # wheel speeds and brake status, as it does in bag replay.
         self.steering_pub.publish(steering)
         self.wheels_pub.publish(wheels)
+        brakes = frame_brake_status(run.frame)
+        if brakes is not None:
+            self.brake_status_pub.publish(rm.brake_status_message(brakes))
         self.imu_pub.publish(imu)
         p = run.plant
         self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
