@@ -1,9 +1,11 @@
-# Hitch-angle observer (EKF) and jackknife warning: tuning for jackknife_ros.ekf.HitchObserver.
+# Hitch-angle observer (EKF) and jackknife warning: tuning for jackknife_ros.observer.ekf.HitchObserver.
 #
-# Read by jackknife_ros.ekf.load_observer_config('observer'). Every key is optional (a missing key
-# takes the default in ObserverConfig / WarningConfig, which equals the value below); an unknown
-# key, a wrong type or an inconsistent value is a ConfigError naming this file and the key.
-# Units are SI (m, s, rad, m/s, m/s²) unless the key name says otherwise (_deg, _deg_s).
+# Read by jackknife_ros.observer.config.load_observer_config("observer"). Every key is optional: a
+# missing key takes the default declared in ObserverConfig / WarningConfig (with its unit, bounds
+# and meaning; the README's parameter table lists them), which equals the value below (a test
+# checks it). An unknown or repeated key, a wrong type, a value out of bounds or an inconsistent
+# pair is a ConfigError naming this file and the key. Units are SI (m, s, rad, m/s, m/s²) unless
+# the key name says otherwise (_deg, _deg_s).
 #
 # Source: Dunn 2003 Ch. 6 (spec models.md §8). The source's tuning, as it printed it, for the
 # measurement vector (Ay, r, q, γ) and a 100 Hz discrete filter:

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from jackknife_ros.common.config import ConfigError, read_config_yaml
 from jackknife_ros.common.paths import config_dir
-from jackknife_ros.vehicle.params import ConfigError, _check_keys, read_config_yaml
+from jackknife_ros.vehicle.params import _check_keys
 
 PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')

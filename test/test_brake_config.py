@@ -8,8 +8,8 @@ import pytest
 import yaml
 from conftest import CONFIG
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.yamlio import read_yaml
-from jackknife_ros.vehicle.params import ConfigError
 from sim_nodes.brakes.system import brake_configuration_names, load_brake_config, parse_brake_config
 from sim_nodes.brakes.torque import NM_PER_FTLB, PA_PER_PSI
 

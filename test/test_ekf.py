@@ -17,14 +17,15 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.evaluation import scoring as ev
-from jackknife_ros.observer.config import ObserverConfig, load_observer_config, observer_config_from_mapping
+from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
-from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+from jackknife_ros.vehicle.params import load_vehicle
 
 DEG = math.pi / 180.0
 S = ObserverStatus
@@ -70,32 +71,22 @@ def test_config_file_is_the_documented_defaults():
     assert replace(cfg, source='<defaults>') == ObserverConfig()
 
 
-def test_every_field_is_settable_from_yaml():
-    """No tuning value is code-only: the file names every ObserverConfig field."""
-    from dataclasses import fields
-
-    from jackknife_ros.observer.config import _YAML_KEY_OF_FIELD
-    missing = {f.name for f in fields(ObserverConfig)} - set(_YAML_KEY_OF_FIELD) - {'warning', 'source'}
-    assert not missing
-    text = (config_dir() / 'observer.yaml').read_text()
-    for key in _YAML_KEY_OF_FIELD.values():
-        assert f'{key.split(".")[-1]}:' in text, key
-
-
 @pytest.mark.parametrize('text, key, problem', [
     ('ekf:\n  gate_nis: [1\n', '<file>', 'not valid YAML'),
     ('ekf:\n  bogus: 1\n', 'ekf.bogus', 'unknown key'),
     ('nonsense: 1\n', 'nonsense', 'unknown key'),
-    ('ekf:\n  yaw_rate_std: fast\n', 'ekf.yaw_rate_std', 'finite number'),
-    ('ekf:\n  yaw_rate_std: .nan\n', 'ekf.yaw_rate_std', 'finite number'),
-    ('ekf:\n  yaw_rate_std: 0\n', 'ekf.yaw_rate_std', 'positive'),
-    ('ekf:\n  initial_std: [1, 2, 3]\n', 'ekf.initial_std', '4 numbers'),
+    ('ekf:\n  yaw_rate_std: fast\n', 'ekf.yaw_rate_std', "a number > 0 (rad/s), got 'fast'"),
+    ('ekf:\n  yaw_rate_std: .nan\n', 'ekf.yaw_rate_std', 'finite'),
+    ('ekf:\n  yaw_rate_std: 0\n', 'ekf.yaw_rate_std', '> 0'),
+    ('ekf:\n  yaw_rate_std: 1\n  yaw_rate_std: 2\n', '<file>', "duplicate key 'yaw_rate_std'"),
+    ('ekf:\n  initial_std: [1, 2, 3]\n', 'ekf.initial_std', 'list of 4 numbers'),
+    ('ekf:\n  initial_std: [1, 2, 3, -4]\n', 'ekf.initial_std', '[3] must be a number > 0'),
     ('ekf:\n  pseudo_measurements: 1\n', 'ekf.pseudo_measurements', 'true or false'),
     ('kinematic:\n  speed_enter: 4.0\n  speed_exit: 3.0\n', 'kinematic.speed_exit', 'hysteresis'),
     ('divergence:\n  max_consecutive_rejections: 2.5\n', 'divergence.max_consecutive_rejections', 'integer'),
-    ('warning:\n  hitch_angle_limit_deg: -8\n', 'warning.hitch_angle_limit_deg', 'non-negative'),
+    ('warning:\n  hitch_angle_limit_deg: -8\n', 'warning.hitch_angle_limit_deg', 'in (0, 90] (deg), got -8'),
     ('warning:\n  arm_speed: 3.0\n  disarm_speed: 4.0\n', 'warning.arm_speed', 'hysteresis'),
-    ('warning:\n  prediction: crystal_ball\n', 'warning.prediction', "'model' or 'trend'"),
+    ('warning:\n  prediction: crystal_ball\n', 'warning.prediction', 'one of model, trend'),
     ('warning: 3\n', 'warning', 'mapping'),
     ('- 1\n- 2\n', '<root>', 'mapping'),
 ])
@@ -125,7 +116,7 @@ def test_truncated_and_missing_files(tmp_path):
 
 
 def test_partial_config_overrides_only_what_it_names():
-    cfg = observer_config_from_mapping({'ekf': {'gate_nis': 6.63}, 'warning': {'hitch_angle_limit_deg': 6}})
+    cfg = ObserverConfig.from_mapping({'ekf': {'gate_nis': 6.63}, 'warning': {'hitch_angle_limit_deg': 6}})
     assert cfg.gate_nis == 6.63 and cfg.warning.hitch_angle_limit == pytest.approx(6 * DEG)
     assert cfg.yaw_rate_std == ObserverConfig().yaw_rate_std
 
@@ -600,7 +591,6 @@ def test_abs_cycling_or_a_locked_drive_axle_alone_is_not_low_observability(name)
 def test_low_observability_config_is_checked(text):
     import yaml
 
-    from jackknife_ros.observer.config import observer_config_from_mapping
     with pytest.raises(ConfigError) as ei:
-        observer_config_from_mapping(yaml.safe_load(text), 'x.yaml')
+        ObserverConfig.from_mapping(yaml.safe_load(text), 'x.yaml')
     assert 'observability.' in str(ei.value)

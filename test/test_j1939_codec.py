@@ -39,7 +39,7 @@ from jackknife_ros.can.j1939 import (
     unpack_id,
     xbr_checksum,
 )
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import ConfigError
 
 DBC = CONFIG / 'j1939.dbc'
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.vehicle.params import (
     GRAVITY,
-    ConfigError,
     check_static_balance,
     load_vehicle,
     static_loads_from_statics,

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import ConfigError
 from sim_nodes.scenarios import get_scenario, load_scenarios, scenario_from_dict
 from sim_nodes.simulation import simulate
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment

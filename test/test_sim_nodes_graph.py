@@ -247,7 +247,7 @@ def test_bad_parameters_are_clear_errors(ros_context):
     from rclpy.parameter import Parameter
 
     from jackknife_ros.nodes.plumbing import NodeConfigError
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     from sim_nodes.nodes.brake_controller import BrakeControllerNode
     from sim_nodes.nodes.truck_plant import TruckPlantNode
 

@@ -12,14 +12,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.observer.warning import (
     JackknifeWarning,
     WarningConfig,
     WarningLevel,
     trend_time_to_limit,
-    warning_config_from_mapping,
 )
-from jackknife_ros.vehicle.params import ConfigError
 
 DEG = math.pi / 180.0
 OK, CAUTION, WARNING = WarningLevel.OK, WarningLevel.CAUTION, WarningLevel.WARNING
@@ -282,15 +281,15 @@ def test_trend_time_to_limit():
 
 
 def test_config_from_mapping_and_errors():
-    c = warning_config_from_mapping({'hitch_angle_limit_deg': 6, 'hitch_rate_limit_deg_s': 10,
-                                     'latch_warning': True, 'prediction': 'trend'})
+    c = WarningConfig.from_mapping({'hitch_angle_limit_deg': 6, 'hitch_rate_limit_deg_s': 10,
+                                     'latch_warning': True, 'prediction': 'trend'}, prefix='warning.')
     assert c.hitch_angle_limit == pytest.approx(6 * DEG) and c.hitch_rate_limit == pytest.approx(10 * DEG)
     for bad, key in [({'nope': 1}, 'warning.nope'), ({'latch_warning': 'yes'}, 'warning.latch_warning'),
                      ({'release_fraction': 1.5}, 'warning.release_fraction'),
                      ({'caution_time_to_limit': 3.0}, 'warning.caution_release_time_to_limit'),
                      ({'hitch_rate_limit_deg_s': math.inf}, 'warning.hitch_rate_limit_deg_s')]:
         with pytest.raises(ConfigError) as ei:
-            warning_config_from_mapping(bad, 'f.yaml')
+            WarningConfig.from_mapping(bad, 'f.yaml', prefix='warning.')
         assert ei.value.key == key and ei.value.source == 'f.yaml'
 
 
@@ -313,10 +312,10 @@ def test_outward_hitch_acceleration_counts_as_diverging_even_with_the_rate_still
 
 
 def test_min_outward_accel_is_read_in_degrees():
-    cfg = warning_config_from_mapping({'min_outward_accel_deg_s2': 10.0})
+    cfg = WarningConfig.from_mapping({'min_outward_accel_deg_s2': 10.0}, prefix='warning.')
     assert cfg.min_outward_accel == pytest.approx(10.0 * DEG)
     with pytest.raises(ConfigError, match='min_outward_accel_deg_s2'):
-        warning_config_from_mapping({'min_outward_accel_deg_s2': -1.0})
+        WarningConfig.from_mapping({'min_outward_accel_deg_s2': -1.0}, prefix='warning.')
 
 
 def test_hitch_accel_filter_keeps_a_noisy_outward_acceleration_diverging():

@@ -46,8 +46,8 @@ import cantools
 import cantools.j1939
 from cantools.database.errors import DecodeError
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.paths import config_dir
-from jackknife_ros.vehicle.params import ConfigError
 
 # --------------------------------------------------------------------------------------------------
 # Addresses, hubs, channels (spec can.md "Source addresses", models.md §0 and §6)

@@ -49,7 +49,8 @@ def replay_report(path: str, vehicle: str, observer_config: str | None,
     """The observer over a bag: warnings, modes, and hitch-angle error against ``/truth/hitch``."""
     from jackknife_ros.bag import BagError
     from jackknife_ros.bag.replay import replay_observer
-    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+    from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.vehicle.params import load_vehicle
     try:
         params = load_vehicle(vehicle)
         result = replay_observer(path, params, observer_config, time_source=time_source,

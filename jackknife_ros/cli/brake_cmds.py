@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.vehicle.params import GRAVITY, ConfigError, load_vehicle
+from jackknife_ros.common.config import ConfigError
+from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
 
 #: Brake name -> (fit in brakes.yaml, chamber in brakes.yaml, default play width ft·lb, axle index).
 #: The disc is the ECBS tractor brake: drive chamber, Table 3.1 ECBS width.

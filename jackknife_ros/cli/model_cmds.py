@@ -7,8 +7,9 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.vehicle.linear_model import kinematic_hitch_gain, steady_state_gains
-from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+from jackknife_ros.vehicle.params import load_vehicle
 from jackknife_ros.vehicle.tire import (
     DRIVE_TIRE_COEFFS,
     LB_PER_N,

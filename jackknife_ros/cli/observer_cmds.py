@@ -17,7 +17,8 @@ from jackknife_ros.cli import CommandError, add_json_flag
 
 
 def _vehicle(ref: str):
-    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+    from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.vehicle.params import load_vehicle
     try:
         return load_vehicle(ref)
     except ConfigError as exc:
@@ -26,7 +27,7 @@ def _vehicle(ref: str):
 
 def _config(ref: str):
     from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     try:
         return load_observer_config(ref)
     except ConfigError as exc:
@@ -39,7 +40,7 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
         from sim_nodes.simulation import simulate
     except ImportError as exc:   # pragma: no cover - sim_nodes ships with the package
         raise CommandError(f'the plant simulator is not available: {exc}') from None
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     try:
         sc = get_scenario(name)
     except KeyError as exc:

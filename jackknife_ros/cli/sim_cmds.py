@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import ConfigError
 
 #: Series ``--series`` prints (SI units, 100 Hz).
 PRINTED_SERIES = ('hitch_angle', 'hitch_rate', 'yaw_rate', 'lateral_accel', 'speed', 'handwheel', 'treadle',

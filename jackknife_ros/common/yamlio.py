@@ -1,4 +1,5 @@
-"""YAML reading shared by every config loader: YAML 1.2 numbers and errors that name the file."""
+"""YAML reading shared by every config loader: YAML 1.2 numbers, no duplicate keys, errors that
+name the file."""
 from __future__ import annotations
 
 import re
@@ -26,6 +27,28 @@ _Loader.add_implicit_resolver(
     list('-+0123456789.'))
 
 
+def _mapping_without_duplicates(loader: _Loader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    # PyYAML keeps the last of two equal keys silently; in a config that hides a typo or a
+    # half-finished edit, so a repeated key is an error naming its line.
+    seen: dict[Any, int] = {}
+    for key_node, _value in node.value:
+        if key_node.tag == 'tag:yaml.org,2002:merge':
+            continue            # `<<: *anchor` entries may be overridden by the keys beside them
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            first = seen.get(key)
+        except TypeError:
+            continue            # unhashable key: construct_mapping reports it
+        if first is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None, f'duplicate key {key!r} (first at line {first + 1})', key_node.start_mark)
+        seen[key] = key_node.start_mark.line
+    return loader.construct_mapping(node, deep=deep)
+
+
+_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
+
+
 class YamlError(ValueError):
     """A YAML file cannot be read or parsed; the message names the file and the line."""
 
@@ -45,7 +68,9 @@ def read_yaml(path: str | Path) -> Any:
     """Read and parse a YAML file."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding='utf-8')
     except OSError as exc:
         raise YamlError(f'{p}: cannot read: {exc.strerror or exc}') from None
+    except UnicodeDecodeError as exc:
+        raise YamlError(f'{p}: not UTF-8 text (byte {exc.start}: {exc.object[exc.start:exc.start + 1]!r})') from None
     return parse_yaml(text, str(p))

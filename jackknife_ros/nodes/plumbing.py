@@ -14,7 +14,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from jackknife_ros.can.transport import CanBusError
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import ConfigError
 
 
 class NodeConfigError(ValueError):

@@ -2,254 +2,163 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Iterator
 
+from jackknife_ros.common.config import Config, read_config_yaml, section, setting
 from jackknife_ros.common.paths import resolve_config
-from jackknife_ros.observer.warning import (
-    WarningConfig,
-    warning_config_from_mapping,
-)
-from jackknife_ros.vehicle.params import ConfigError, read_config_yaml
+from jackknife_ros.observer.warning import WarningConfig
 
 
 @dataclass(frozen=True)
-class ObserverConfig:
-    """Observer tuning (SI units). ``config/observer.yaml`` documents every value and its origin."""
+class ObserverConfig(Config):
+    """Observer tuning (SI units). ``config/observer.yaml`` gives every value and its origin."""
 
-    vehicle: str = 'half_gvw'
-    friction: float = 0.55
+    vehicle: str = setting('half_gvw', '', 'vehicle the observer assumes (config/vehicle_<name>.yaml or a '
+                           'path)', allow_empty=False)
+    friction: float = setting(0.55, '', 'surface friction the tire model assumes', key='friction_mu',
+                              gt=0, le=1.5)
     # model
-    max_step: float = 0.01
-    load_transfer: bool = True
-    accel_filter_time_constant: float = 0.1
-    load_refresh_accel_step: float = 0.05
-    friction_slip_exponent: float = 1.0
+    max_step: float = setting(0.01, 's', 'RK4 sub-step limit', key='model.max_step', gt=0)
+    load_transfer: bool = setting(True, '', 'axle loads from measured ax/ay (quasi-static load transfer)',
+                                  key='model.load_transfer')
+    accel_filter_time_constant: float = setting(0.1, 's', 'low-pass of the accelerations that set the loads',
+                                                key='model.accel_filter_time_constant', ge=0)
+    load_refresh_accel_step: float = setting(0.05, 'm/s²', 'tire shapes re-evaluated when filtered ax or ay '
+                                             'moved this much', key='model.load_refresh_accel_step', ge=0)
+    friction_slip_exponent: float = setting(1.0, '', 'p in F(α; μ) = (μ/0.95)·F(α·(0.95/μ)^p) (source: 0)',
+                                            key='model.friction_slip_exponent', ge=0, le=2)
     # EKF
-    initial_state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-    initial_std: tuple[float, float, float, float] = (0.3, 0.03, 0.03, 0.05)
-    process_noise_density: tuple[float, float, float, float] = (0.02, 1e-3, 2e-3, 1e-6)
-    yaw_rate_std: float = 0.006
-    lateral_accel_std: float = 0.15
-    pseudo_measurements: bool = False
-    pseudo_hitch_rate_std: float = 0.7115
-    pseudo_hitch_angle_std: float = 0.7115
-    gate_nis: float = 10.83
-    max_std: tuple[float, float, float, float] = (3.0, 0.5, 0.5, 0.35)
+    initial_state: tuple[float, ...] = setting((0.0, 0.0, 0.0, 0.0), 'm/s, rad/s, rad/s, rad',
+                                               'x0 = [v, r, q, γ]', key='ekf.initial_state')
+    initial_std: tuple[float, ...] = setting((0.3, 0.03, 0.03, 0.05), 'm/s, rad/s, rad/s, rad',
+                                             'initial standard deviations of [v, r, q, γ]',
+                                             key='ekf.initial_std', gt=0)
+    process_noise_density: tuple[float, ...] = setting(
+        (0.02, 1e-3, 2e-3, 1e-6), '(unit)²/s', 'continuous process-noise densities of [v, r, q, γ]',
+        key='ekf.process_noise_density', ge=0)
+    yaw_rate_std: float = setting(0.006, 'rad/s', 'yaw-rate measurement σ', key='ekf.yaw_rate_std', gt=0)
+    lateral_accel_std: float = setting(0.15, 'm/s²', 'lateral-acceleration measurement σ',
+                                       key='ekf.lateral_accel_std', gt=0)
+    pseudo_measurements: bool = setting(False, '', "the source's zero pseudo-measurements of q and γ",
+                                        key='ekf.pseudo_measurements')
+    pseudo_hitch_rate_std: float = setting(0.7115, 'rad/s', 'pseudo-measurement σ of q',
+                                           key='ekf.pseudo_hitch_rate_std', gt=0)
+    pseudo_hitch_angle_std: float = setting(0.7115, 'rad', 'pseudo-measurement σ of γ',
+                                            key='ekf.pseudo_hitch_angle_std', gt=0)
+    gate_nis: float = setting(10.83, '', 'NIS gate per scalar measurement (χ², 1 dof)', key='ekf.gate_nis',
+                              gt=0)
+    max_std: tuple[float, ...] = setting((3.0, 0.5, 0.5, 0.35), 'm/s, rad/s, rad/s, rad',
+                                         'standard deviation caps of [v, r, q, γ] (COVARIANCE_CAPPED)',
+                                         key='ekf.max_std', gt=0)
     # inputs
-    max_age: float = 0.05
-    future_tolerance: float = 0.005
-    yaw_rate_limit: float = 3.0
-    lateral_accel_limit: float = 15.0
-    longitudinal_accel_limit: float = 15.0
-    wheel_speed_limit: float = 60.0
-    handwheel_limit_margin: float = 1.1
-    steer_hold_time: float = 0.5
-    speed_hold_time: float = 1.0
-    speed_accel_margin: float = 1.5
-    max_speed_rise: float = 3.0
-    max_speed_fall: float = 10.0
-    slip_min_speed: float = 1.0
-    use_trailer_wheel_speeds: bool = True
+    max_age: float = setting(0.05, 's', 'a measurement older than this is stale', key='inputs.max_age', gt=0)
+    future_tolerance: float = setting(0.005, 's', 'stamps this far in the future are accepted',
+                                      key='inputs.future_tolerance', ge=0)
+    yaw_rate_limit: float = setting(3.0, 'rad/s', 'yaw rates beyond this are out of range',
+                                    key='inputs.yaw_rate_limit', gt=0)
+    lateral_accel_limit: float = setting(15.0, 'm/s²', 'lateral accelerations beyond this are out of range',
+                                         key='inputs.lateral_accel_limit', gt=0)
+    longitudinal_accel_limit: float = setting(15.0, 'm/s²', 'longitudinal accelerations beyond this are '
+                                              'out of range', key='inputs.longitudinal_accel_limit', gt=0)
+    wheel_speed_limit: float = setting(60.0, 'm/s', 'wheel speeds beyond this are out of range',
+                                       key='inputs.wheel_speed_limit', gt=0)
+    handwheel_limit_margin: float = setting(1.1, '', "hand-wheel angles beyond this × the vehicle's limit "
+                                            'are invalid', key='inputs.handwheel_limit_margin', gt=0)
+    steer_hold_time: float = setting(0.5, 's', 'last good steer held this long before STEER_LOST',
+                                     key='inputs.steer_hold_time', ge=0)
+    speed_hold_time: float = setting(1.0, 's', 'speed dead-reckoned from ax this long before SPEED_LOST',
+                                     key='inputs.speed_hold_time', ge=0)
+    speed_accel_margin: float = setting(1.5, 'm/s²', 'wheel speeds must follow the integrated ax within '
+                                        'this, else the axle slips', key='inputs.speed_accel_margin', ge=0)
+    max_speed_rise: float = setting(3.0, 'm/s²', 'bound on the speed estimate\'s rise',
+                                    key='inputs.max_speed_rise', ge=0)
+    max_speed_fall: float = setting(10.0, 'm/s²', 'bound on its fall without ax', key='inputs.max_speed_fall',
+                                    ge=0)
+    slip_min_speed: float = setting(1.0, 'm/s', 'no slip ratio below this speed', key='inputs.slip_min_speed',
+                                    ge=0)
+    use_trailer_wheel_speeds: bool = setting(True, '', "trailer axles' slip from trailer wheel speeds when "
+                                             'published', key='inputs.use_trailer_wheel_speeds')
     # time
-    max_gap: float = 0.5
+    max_gap: float = setting(0.5, 's', 'a gap between frames longer than this re-initialises the filter',
+                             key='time.max_gap', gt=0)
     # kinematic mode
-    kinematic_speed_enter: float = 2.5
-    kinematic_speed_exit: float = 3.5
-    standstill_speed: float = 0.3
-    kinematic_hitch_noise_density: float = 1e-5
-    kinematic_initial_hitch_angle_std: float = 0.35
+    kinematic_speed_enter: float = setting(2.5, 'm/s', 'below this the no-slip kinematic model runs',
+                                           key='kinematic.speed_enter', gt=0)
+    kinematic_speed_exit: float = setting(3.5, 'm/s', 'above this the EKF resumes', key='kinematic.speed_exit',
+                                          gt=0)
+    standstill_speed: float = setting(0.3, 'm/s', 'standing still below this', key='kinematic.standstill_speed',
+                                      ge=0)
+    kinematic_hitch_noise_density: float = setting(1e-5, 'rad²/s', 'process noise of γ in kinematic mode',
+                                                   key='kinematic.hitch_angle_noise_density', ge=0)
+    kinematic_initial_hitch_angle_std: float = setting(0.35, 'rad', 'γ σ assumed when powered up slowly',
+                                                       key='kinematic.initial_hitch_angle_std', ge=0)
     # gyro bias learning at standstill
-    gyro_bias_learning: bool = True
-    gyro_bias_standstill_time: float = 1.0
-    gyro_bias_time_constant: float = 3.0
-    gyro_bias_limit: float = 0.05
+    gyro_bias_learning: bool = setting(True, '', 'learn the gyro bias while standing still',
+                                       key='gyro_bias.learn_at_standstill')
+    gyro_bias_standstill_time: float = setting(1.0, 's', 'standing still this long before learning',
+                                               key='gyro_bias.standstill_time', ge=0)
+    gyro_bias_time_constant: float = setting(3.0, 's', 'first-order filter of the bias',
+                                             key='gyro_bias.time_constant', gt=0)
+    gyro_bias_limit: float = setting(0.05, 'rad/s', 'learnt bias limited to ± this', key='gyro_bias.limit',
+                                     ge=0)
     # divergence
-    nis_time_constant: float = 1.0
-    nis_divergence_level: float = 8.0
-    nis_divergence_time: float = 1.0
-    max_consecutive_rejections: int = 30
-    max_hitch_angle: float = 0.5 * math.pi
-    divergence_grace_time: float = 1.0
+    nis_time_constant: float = setting(1.0, 's', 'low-pass of the NIS per measurement',
+                                       key='divergence.nis_time_constant', gt=0)
+    nis_divergence_level: float = setting(8.0, '', 're-initialise when the low-passed NIS stays above this',
+                                          key='divergence.nis_level', ge=0)
+    nis_divergence_time: float = setting(1.0, 's', '… for this long', key='divergence.nis_time', ge=0)
+    max_consecutive_rejections: int = setting(30, '', 're-initialise after this many steps in a row with a '
+                                              'gated measurement', key='divergence.max_consecutive_rejections',
+                                              ge=1)
+    divergence_grace_time: float = setting(1.0, 's', 'no divergence test this soon after a (re-)'
+                                           'initialisation', key='divergence.grace_time', ge=0)
+    max_hitch_angle: float = setting(0.5 * math.pi, 'rad', 'a hitch-angle estimate beyond this is a diverged '
+                                     'filter', key='divergence.max_hitch_angle', gt=0, le=math.pi)
     # prediction for the warning
-    prediction_step: float = 0.05
-    slip_prediction_time_constant: float = 0.15
-    slip_trend_time_constant: float = 0.05
-    slip_trend_horizon: float = 0.3
-    slip_trend_min_rate: float = 0.5
-    prediction_inflection_fraction: float = 0.85
+    prediction_step: float = setting(0.05, 's', "step of the warning's time-to-limit prediction",
+                                     key='prediction.step', gt=0)
+    slip_prediction_time_constant: float = setting(0.15, 's', 'low-pass of the wheel slips the prediction '
+                                                   'holds', key='prediction.slip_time_constant', ge=0)
+    slip_trend_time_constant: float = setting(0.05, 's', 'low-pass of the slips for their trend',
+                                              key='prediction.slip_trend_time_constant', ge=0)
+    slip_trend_horizon: float = setting(0.3, 's', 'a falling slip is extrapolated this far (0: held slip)',
+                                        key='prediction.slip_trend_horizon', ge=0)
+    slip_trend_min_rate: float = setting(0.5, '1/s', 'slip falling faster than this counts as locking',
+                                         key='prediction.slip_trend_min_rate', ge=0)
+    prediction_inflection_fraction: float = setting(0.85, '', 'prediction stops diverging once |q| falls '
+                                                    'below this × its peak (0 disables)',
+                                                    key='prediction.inflection_fraction', ge=0, le=1)
     # low-observability regime (every measured axle locked)
-    low_observability: bool = True
-    lock_slip_enter: float = 0.4
-    lock_slip_exit: float = 0.25
-    low_observability_hitch_rate_time_constant: float = 0.1
-    low_observability_hitch_angle_noise_density: float = 1.5e-3
-    warning: WarningConfig = field(default_factory=WarningConfig)
+    low_observability: bool = setting(True, '', 'hold the articulation while every measured axle is locked',
+                                      key='observability.enabled')
+    lock_slip_enter: float = setting(0.4, '', 'every axle\'s |slip| at least this: locked',
+                                     key='observability.lock_slip_enter', gt=0, le=1)
+    lock_slip_exit: float = setting(0.25, '', 'one axle\'s |slip| below this: no longer locked',
+                                    key='observability.lock_slip_exit', gt=0, le=1)
+    low_observability_hitch_rate_time_constant: float = setting(
+        0.1, 's', 'hitch-rate estimate decays with this while locked',
+        key='observability.hitch_rate_time_constant', gt=0)
+    low_observability_hitch_angle_noise_density: float = setting(
+        1.5e-3, 'rad²/s', 'γ variance growth while locked', key='observability.hitch_angle_noise_density', ge=0)
+    warning: WarningConfig = section(WarningConfig, 'warning', 'phase-plane jackknife warning')
     source: str = '<defaults>'
 
-    def validate(self) -> None:
-        src = self.source
-        for f in fields(self):
-            name = f.name
-            v = getattr(self, name)
-            if name in ('vehicle', 'source', 'warning') or isinstance(v, bool):
-                continue
-            vals = v if isinstance(v, tuple) else (v,)
-            for x in vals:
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                    raise ConfigError(src, name, f'must be finite numbers, got {v!r}')
-            if name == 'initial_state':
-                continue
-            if any(x < 0 for x in vals):
-                raise ConfigError(src, name, f'must be non-negative, got {v!r}')
-        positive = ('max_step', 'yaw_rate_std', 'lateral_accel_std', 'gate_nis', 'max_age',
-                    'wheel_speed_limit', 'yaw_rate_limit', 'lateral_accel_limit', 'max_gap',
-                    'kinematic_speed_enter', 'prediction_step', 'nis_time_constant', 'friction',
-                    'pseudo_hitch_rate_std', 'pseudo_hitch_angle_std', 'gyro_bias_time_constant',
-                    'handwheel_limit_margin', 'max_consecutive_rejections', 'max_hitch_angle')
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ConfigError(src, name, f'must be positive, got {getattr(self, name)!r}')
-        for name in ('initial_std', 'max_std'):
-            if any(x <= 0 for x in getattr(self, name)):
-                raise ConfigError(src, name, 'every standard deviation must be positive')
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
         if any(m < s for m, s in zip(self.max_std, self.initial_std)):
-            raise ConfigError(src, 'max_std', 'must be ≥ initial_std for every state')
+            yield 'ekf.max_std', 'must be ≥ ekf.initial_std for every state'
         if self.kinematic_speed_exit <= self.kinematic_speed_enter:
-            raise ConfigError(src, 'kinematic_speed_exit', 'must exceed kinematic_speed_enter (hysteresis)')
-        if not 0.0 < self.lock_slip_exit < self.lock_slip_enter <= 1.0:
-            raise ConfigError(src, 'lock_slip_exit', 'must satisfy 0 < lock_slip_exit < lock_slip_enter ≤ 1 '
-                              '(slip magnitudes, hysteresis)')
-        if not self.low_observability_hitch_rate_time_constant > 0:
-            raise ConfigError(src, 'low_observability_hitch_rate_time_constant', 'must be positive')
+            yield 'kinematic.speed_exit', 'must exceed kinematic.speed_enter (hysteresis)'
         if self.standstill_speed >= self.kinematic_speed_enter:
-            raise ConfigError(src, 'standstill_speed', 'must be below kinematic_speed_enter')
+            yield 'kinematic.standstill_speed', 'must be below kinematic.speed_enter'
+        if not self.lock_slip_exit < self.lock_slip_enter:
+            yield 'observability.lock_slip_exit', 'must be below observability.lock_slip_enter (hysteresis)'
         if self.max_step > self.max_gap:
-            raise ConfigError(src, 'max_step', 'must not exceed max_gap')
-        self.warning.validate(src)
-
-
-# YAML layout: section -> {yaml key: (field name, kind)}. Kinds: num, int, bool, vec4, str.
-_YAML_LAYOUT: dict[str, dict[str, tuple[str, str]]] = {
-    '': {'vehicle': ('vehicle', 'str'), 'friction_mu': ('friction', 'num')},
-    'model': {'max_step': ('max_step', 'num'), 'load_transfer': ('load_transfer', 'bool'),
-              'accel_filter_time_constant': ('accel_filter_time_constant', 'num'),
-              'load_refresh_accel_step': ('load_refresh_accel_step', 'num'),
-              'friction_slip_exponent': ('friction_slip_exponent', 'num')},
-    'ekf': {'initial_state': ('initial_state', 'vec4'), 'initial_std': ('initial_std', 'vec4'),
-            'process_noise_density': ('process_noise_density', 'vec4'),
-            'yaw_rate_std': ('yaw_rate_std', 'num'), 'lateral_accel_std': ('lateral_accel_std', 'num'),
-            'pseudo_measurements': ('pseudo_measurements', 'bool'),
-            'pseudo_hitch_rate_std': ('pseudo_hitch_rate_std', 'num'),
-            'pseudo_hitch_angle_std': ('pseudo_hitch_angle_std', 'num'),
-            'gate_nis': ('gate_nis', 'num'), 'max_std': ('max_std', 'vec4')},
-    'inputs': {k: (k, 'bool' if k == 'use_trailer_wheel_speeds' else 'num') for k in (
-        'max_age', 'future_tolerance', 'yaw_rate_limit', 'lateral_accel_limit',
-        'longitudinal_accel_limit', 'wheel_speed_limit', 'handwheel_limit_margin', 'steer_hold_time',
-        'speed_hold_time', 'speed_accel_margin', 'max_speed_rise', 'max_speed_fall', 'slip_min_speed',
-        'use_trailer_wheel_speeds')},
-    'time': {'max_gap': ('max_gap', 'num')},
-    'kinematic': {'speed_enter': ('kinematic_speed_enter', 'num'),
-                  'speed_exit': ('kinematic_speed_exit', 'num'),
-                  'standstill_speed': ('standstill_speed', 'num'),
-                  'hitch_angle_noise_density': ('kinematic_hitch_noise_density', 'num'),
-                  'initial_hitch_angle_std': ('kinematic_initial_hitch_angle_std', 'num')},
-    'gyro_bias': {'learn_at_standstill': ('gyro_bias_learning', 'bool'),
-                  'standstill_time': ('gyro_bias_standstill_time', 'num'),
-                  'time_constant': ('gyro_bias_time_constant', 'num'),
-                  'limit': ('gyro_bias_limit', 'num')},
-    'divergence': {'nis_time_constant': ('nis_time_constant', 'num'),
-                   'nis_level': ('nis_divergence_level', 'num'),
-                   'nis_time': ('nis_divergence_time', 'num'),
-                   'max_consecutive_rejections': ('max_consecutive_rejections', 'int'),
-                   'max_hitch_angle': ('max_hitch_angle', 'num'),
-                   'grace_time': ('divergence_grace_time', 'num')},
-    'prediction': {'step': ('prediction_step', 'num'),
-                   'slip_time_constant': ('slip_prediction_time_constant', 'num'),
-                   'slip_trend_time_constant': ('slip_trend_time_constant', 'num'),
-                   'slip_trend_horizon': ('slip_trend_horizon', 'num'),
-                   'slip_trend_min_rate': ('slip_trend_min_rate', 'num'),
-                   'inflection_fraction': ('prediction_inflection_fraction', 'num')},
-    'observability': {'enabled': ('low_observability', 'bool'),
-                      'lock_slip_enter': ('lock_slip_enter', 'num'),
-                      'lock_slip_exit': ('lock_slip_exit', 'num'),
-                      'hitch_rate_time_constant': ('low_observability_hitch_rate_time_constant', 'num'),
-                      'hitch_angle_noise_density': ('low_observability_hitch_angle_noise_density', 'num')},
-}
-
-
-def _yaml_value(src: str, key: str, kind: str, v: Any) -> Any:
-    if kind == 'bool':
-        if not isinstance(v, bool):
-            raise ConfigError(src, key, f'must be true or false, got {v!r}')
-        return v
-    if kind == 'str':
-        if not isinstance(v, str) or not v:
-            raise ConfigError(src, key, f'must be a non-empty string, got {v!r}')
-        return v
-    if kind == 'int':
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ConfigError(src, key, f'must be an integer, got {v!r}')
-        return v
-    if kind == 'vec4':
-        if not isinstance(v, (list, tuple)) or len(v) != 4:
-            raise ConfigError(src, key, f'must be a list of 4 numbers [v, r, q, gamma], got {v!r}')
-        out = []
-        for i, x in enumerate(v):
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
-                raise ConfigError(src, f'{key}[{i}]', f'must be a finite number, got {x!r}')
-            out.append(float(x))
-        return tuple(out)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-        raise ConfigError(src, key, f'must be a finite number, got {v!r}')
-    return float(v)
-
-
-def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>') -> ObserverConfig:
-    """Build and validate an :class:`ObserverConfig` from a mapping laid out like ``observer.yaml``."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(source, '<root>', 'must be a mapping of sections')
-    kw: dict[str, Any] = {}
-    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'description'}
-    for top, v in data.items():
-        if top in _YAML_LAYOUT['']:
-            name, kind = _YAML_LAYOUT[''][top]
-            kw[name] = _yaml_value(source, top, kind, v)
-        elif top == 'description':
-            continue
-        elif top == 'warning':
-            kw['warning'] = warning_config_from_mapping(v, source)
-        elif top in _YAML_LAYOUT:
-            if not isinstance(v, Mapping):
-                raise ConfigError(source, top, f'must be a mapping, got {type(v).__name__}')
-            layout = _YAML_LAYOUT[top]
-            for k, val in v.items():
-                if k not in layout:
-                    raise ConfigError(source, f'{top}.{k}',
-                                      f'unknown key (allowed: {", ".join(sorted(layout))})')
-                name, kind = layout[k]
-                kw[name] = _yaml_value(source, f'{top}.{k}', kind, val)
-        else:
-            allowed = sorted(sections | set(_YAML_LAYOUT['']))
-            raise ConfigError(source, str(top), f'unknown key (allowed: {", ".join(allowed)})')
-    cfg = ObserverConfig(source=source, **kw)
-    try:
-        cfg.validate()
-    except ConfigError as exc:
-        # validate() speaks in field names; the user edits YAML keys.
-        raise ConfigError(source, _YAML_KEY_OF_FIELD.get(exc.key, exc.key), exc.problem) from None
-    return cfg
-
-
-#: ObserverConfig field name -> its dotted key in observer.yaml (for error messages).
-_YAML_KEY_OF_FIELD: dict[str, str] = {
-    name: (f'{sec}.{key}' if sec else key)
-    for sec, layout in _YAML_LAYOUT.items() for key, (name, _kind) in layout.items()}
+            yield 'model.max_step', 'must not exceed time.max_gap'
 
 
 def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:
     """Load ``config/observer.yaml`` (or a given file); errors name the file, key and problem."""
     p = resolve_config(path)
-    data = read_config_yaml(p)
-    return observer_config_from_mapping(data if data is not None else {}, str(p))
+    return ObserverConfig.from_mapping(read_config_yaml(p), str(p))

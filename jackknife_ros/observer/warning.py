@@ -60,10 +60,10 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, fields
-from typing import Any, Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Callable, Iterator
 
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import Config, setting
 
 _RAD = math.pi / 180.0
 
@@ -77,97 +77,50 @@ class WarningLevel(enum.IntEnum):
 
 
 @dataclass(frozen=True)
-class WarningConfig:
-    """Phase-plane warning tuning. Angles in rad, rates in rad/s, times in s, speeds in m/s.
+class WarningConfig(Config):
+    """Phase-plane warning tuning (the ``warning:`` section of ``observer.yaml``). Fields in SI (rad,
+    rad/s, s, m/s); the file gives the box and the outward thresholds in degrees."""
 
-    The YAML file gives the box in degrees (see :func:`warning_config_from_mapping`).
-    """
+    hitch_angle_limit: float = setting(8.0, 'deg', 'safe box: hitch angle limit (source: ±8°)',
+                                       key='hitch_angle_limit_deg', gt=0, le=90, scale=_RAD)
+    hitch_rate_limit: float = setting(8.0, 'deg/s', 'safe box: hitch rate limit (source: ±8°/s)',
+                                      key='hitch_rate_limit_deg_s', gt=0, scale=_RAD)
+    warning_confirm_time: float = setting(0.015, 's', 'outside the box this long before WARNING', ge=0)
+    warning_min_hold: float = setting(2.0, 's', 'WARNING held at least this long', ge=0)
+    warning_release_time: float = setting(1.0, 's', 'inside the release box this long to release WARNING',
+                                          ge=0)
+    release_fraction: float = setting(0.75, '', 'release box = box × this (hysteresis)', gt=0, le=1)
+    latch_warning: bool = setting(False, '', 'hold WARNING until reset or standstill')
+    caution_time_to_limit: float = setting(1.5, 's', 'CAUTION when diverging and the predicted time to '
+                                           'leave the box is at most this', ge=0)
+    caution_release_time_to_limit: float = setting(2.5, 's', 'CAUTION kept while the time to limit stays '
+                                                   'at most this (hysteresis)', ge=0)
+    caution_confirm_time: float = setting(0.05, 's', 'CAUTION condition holds this long before CAUTION',
+                                          ge=0)
+    caution_min_hold: float = setting(1.0, 's', 'CAUTION held at least this long', ge=0)
+    caution_release_time: float = setting(0.5, 's', 'keep condition false this long to release CAUTION',
+                                          ge=0)
+    min_outward_rate: float = setting(1.0, 'deg/s', 'diverging needs |q| at least this',
+                                      key='min_outward_rate_deg_s', ge=0, scale=_RAD)
+    min_outward_accel: float = setting(5.0, 'deg/s²', 'outward hitch acceleration that also counts as '
+                                       'diverging (0 disables)', key='min_outward_accel_deg_s2', ge=0,
+                                       scale=_RAD)
+    hitch_accel_time_constant: float = setting(0.05, 's', 'low-pass of q̇ for the divergence test (0: none)',
+                                               ge=0)
+    prediction: str = setting('model', '', "time to limit from the estimator's model or a constant-"
+                              'acceleration trend', choices=('model', 'trend'))
+    prediction_horizon: float = setting(2.5, 's', 'how far ahead the time to limit is predicted', gt=0)
+    arm_speed: float = setting(5.0, 'm/s', 'warning armed above this speed', ge=0)
+    disarm_speed: float = setting(4.0, 'm/s', 'no new CAUTION/WARNING below this speed', ge=0)
+    standstill_speed: float = setting(0.5, 'm/s', 'below this a WARNING is cleared', ge=0)
 
-    hitch_angle_limit: float = 8.0 * _RAD         # source: ±8°
-    hitch_rate_limit: float = 8.0 * _RAD          # source: ±8°/s
-    release_fraction: float = 0.75
-    warning_confirm_time: float = 0.015
-    warning_min_hold: float = 2.0
-    warning_release_time: float = 1.0
-    latch_warning: bool = False
-    caution_time_to_limit: float = 1.5
-    caution_release_time_to_limit: float = 2.5
-    caution_confirm_time: float = 0.05
-    caution_min_hold: float = 1.0
-    caution_release_time: float = 0.5
-    min_outward_rate: float = 1.0 * _RAD
-    min_outward_accel: float = 5.0 * _RAD
-    hitch_accel_time_constant: float = 0.05
-    prediction: str = 'model'                     # 'model' (estimator's predictor) or 'trend'
-    prediction_horizon: float = 2.5
-    arm_speed: float = 5.0
-    disarm_speed: float = 4.0
-    standstill_speed: float = 0.5
-
-    def validate(self, source: str = '<WarningConfig>', prefix: str = 'warning.') -> None:
-        """Raise :class:`ConfigError` on an inconsistent setting."""
-        # Report the YAML key (degrees) for the fields the file gives in degrees.
-        yaml_key = {v: k for k, v in _DEG_KEYS.items()}
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ('latch_warning', 'prediction'):
-                continue
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                shown = math.degrees(v) if f.name in yaml_key and isinstance(v, (int, float)) else v
-                raise ConfigError(source, prefix + yaml_key.get(f.name, f.name),
-                                  f'must be a finite non-negative number, got {shown!r}')
-        if self.hitch_angle_limit <= 0 or self.hitch_rate_limit <= 0:
-            raise ConfigError(source, prefix + 'hitch_angle_limit_deg', 'box limits must be positive')
-        if not 0 < self.release_fraction <= 1:
-            raise ConfigError(source, prefix + 'release_fraction', f'must be in (0, 1], got {self.release_fraction}')
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
         if self.caution_release_time_to_limit < self.caution_time_to_limit:
-            raise ConfigError(source, prefix + 'caution_release_time_to_limit',
-                              'must be ≥ caution_time_to_limit (hysteresis)')
+            yield 'caution_release_time_to_limit', 'must be ≥ caution_time_to_limit (hysteresis)'
         if self.prediction_horizon < self.caution_release_time_to_limit:
-            raise ConfigError(source, prefix + 'prediction_horizon',
-                              'must be ≥ caution_release_time_to_limit')
+            yield 'prediction_horizon', 'must be ≥ caution_release_time_to_limit'
         if self.arm_speed < self.disarm_speed:
-            raise ConfigError(source, prefix + 'arm_speed', 'must be ≥ disarm_speed (hysteresis)')
-        if self.prediction not in ('model', 'trend'):
-            raise ConfigError(source, prefix + 'prediction', f"must be 'model' or 'trend', got {self.prediction!r}")
-        if not isinstance(self.latch_warning, bool):
-            raise ConfigError(source, prefix + 'latch_warning', 'must be true or false')
-
-
-#: YAML keys given in degrees, and the field each fills.
-_DEG_KEYS = {'hitch_angle_limit_deg': 'hitch_angle_limit', 'hitch_rate_limit_deg_s': 'hitch_rate_limit',
-             'min_outward_rate_deg_s': 'min_outward_rate', 'min_outward_accel_deg_s2': 'min_outward_accel'}
-
-
-def warning_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>',
-                                prefix: str = 'warning.') -> WarningConfig:
-    """Build a :class:`WarningConfig` from the ``warning:`` section of ``observer.yaml``."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(source, prefix.rstrip('.'), f'must be a mapping, got {type(data).__name__}')
-    names = {f.name for f in fields(WarningConfig)} - set(_DEG_KEYS.values())
-    allowed = names | set(_DEG_KEYS)
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        if k not in allowed:
-            raise ConfigError(source, prefix + str(k), f'unknown key (allowed: {", ".join(sorted(allowed))})')
-        if k in ('latch_warning',):
-            if not isinstance(v, bool):
-                raise ConfigError(source, prefix + k, f'must be true or false, got {v!r}')
-            kw[k] = v
-        elif k == 'prediction':
-            if v not in ('model', 'trend'):
-                raise ConfigError(source, prefix + k, f"must be 'model' or 'trend', got {v!r}")
-            kw[k] = v
-        else:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise ConfigError(source, prefix + k, f'must be a finite number, got {v!r}')
-            if k in _DEG_KEYS:
-                kw[_DEG_KEYS[k]] = float(v) * _RAD
-            else:
-                kw[k] = float(v)
-    cfg = WarningConfig(**kw)
-    cfg.validate(source, prefix)
-    return cfg
+            yield 'arm_speed', 'must be ≥ disarm_speed (hysteresis)'
 
 
 def trend_time_to_limit(gamma: float, rate: float, accel: float, gamma_limit: float, rate_limit: float,

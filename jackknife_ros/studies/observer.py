@@ -89,7 +89,7 @@ def observer_block(frames: Sequence[Any], t: Any, hitch_angle: Any, hitch_rate: 
 def default_config() -> Any:
     """``config/observer.yaml`` as an :class:`~jackknife_ros.observer.config.ObserverConfig`."""
     from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     try:
         return load_observer_config()
     except (ConfigError, OSError) as exc:

@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.common.yamlio import YamlError, read_yaml
-from jackknife_ros.vehicle.params import ConfigError
 
 
 class StudyError(Exception):

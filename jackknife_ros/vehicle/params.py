@@ -14,23 +14,13 @@ from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
+from jackknife_ros.common.config import ConfigError, read_config_yaml
 from jackknife_ros.common.paths import resolve_config
-from jackknife_ros.common.yamlio import YamlError, read_yaml
 
 GRAVITY = 9.80665  # m/s², standard gravity
 N_AXLES = 5
 #: Axle names front to rear (spec §0).
 AXLE_NAMES = ('steer', 'lead_drive', 'trailing_drive', 'lead_trailer', 'trailing_trailer')
-
-
-class ConfigError(ValueError):
-    """A configuration file is invalid; the message names the file, the key and the problem."""
-
-    def __init__(self, source: str, key: str, problem: str) -> None:
-        self.source = source
-        self.key = key
-        self.problem = problem
-        super().__init__(f'{source}: {key}: {problem}')
 
 
 @dataclass(frozen=True)
@@ -356,15 +346,6 @@ def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) ->
     if not isinstance(name, str):
         raise ConfigError(src, 'name', f'must be a string, got {name!r}')
     return remove_payload(base, payload, name=name, cg_trailer_height=cg_h, source=src)
-
-
-def read_config_yaml(path: str | Path) -> Any:
-    """Parsed YAML of a configuration file; a read or parse failure is a :class:`ConfigError`
-    naming the file (every config loader of the project reads through here)."""
-    try:
-        return read_yaml(path)
-    except YamlError as exc:
-        raise ConfigError(str(path), '<file>', str(exc).split(': ', 1)[-1]) from None
 
 
 def _load(path: Path, depth: int = 0) -> VehicleParams:

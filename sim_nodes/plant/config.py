@@ -5,8 +5,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+from jackknife_ros.common.config import ConfigError, read_config_yaml
 from jackknife_ros.common.paths import resolve_config
-from jackknife_ros.vehicle.params import ConfigError, read_config_yaml
 
 
 @dataclass(frozen=True)

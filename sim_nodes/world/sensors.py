@@ -16,8 +16,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.observer.sensor_frame import SensorFrame
-from jackknife_ros.vehicle.params import ConfigError
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,59 @@
+"""Write the README's parameter tables from the declarations (``jackknife_ros.common.config``).
+
+    python docs/gen_parameter_tables.py          # rewrite README.md in place
+    python docs/gen_parameter_tables.py --check  # exit 1 if README.md is not up to date
+
+Each table sits between ``<!-- parameters:NAME -->`` and ``<!-- /parameters:NAME -->`` in the
+README; everything outside the markers is left alone. ``test/test_config_schema.py`` runs the check.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import re
+import sys
+from pathlib import Path
+
+README = Path(__file__).resolve().parent.parent / 'README.md'
+
+#: Table name -> (module, class, whether it is a node's ROS parameters).
+TABLES: dict[str, tuple[str, str, bool]] = {
+    'observer.yaml': ('jackknife_ros.observer.config', 'ObserverConfig', False),
+}
+
+
+def table(name: str) -> str:
+    from jackknife_ros.common.config import markdown_table
+    module, cls, node = TABLES[name]
+    return markdown_table(getattr(importlib.import_module(module), cls), read_only_column=node)
+
+
+def render(text: str) -> str:
+    """``text`` with every marked table replaced by the current declaration's table."""
+    for name in TABLES:
+        begin, end = f'<!-- parameters:{name} -->', f'<!-- /parameters:{name} -->'
+        pattern = re.compile(re.escape(begin) + r'.*?' + re.escape(end), re.S)
+        if not pattern.search(text):
+            raise SystemExit(f'{README}: no {begin} … {end} block')
+        text = pattern.sub(lambda _m: f'{begin}\n{table(name)}\n{end}', text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--check', action='store_true', help='only check that README.md is up to date')
+    args = ap.parse_args(argv)
+    old = README.read_text(encoding='utf-8')
+    new = render(old)
+    if args.check:
+        if new != old:
+            print(f'{README} parameter tables are out of date: run python docs/gen_parameter_tables.py',
+                  file=sys.stderr)
+            return 1
+        return 0
+    README.write_text(new, encoding='utf-8')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,194 @@
+"""The declarative configuration schema: one declaration per value, checked against the YAML files
+and the README tables."""
+from __future__ import annotations
+
+import math
+import runpy
+import typing
+from dataclasses import dataclass, fields
+
+import pytest
+from conftest import CONFIG, REPO
+
+from jackknife_ros.common.config import (
+    Config,
+    ConfigError,
+    bounds_text,
+    number,
+    read_config_yaml,
+    section,
+    setting,
+)
+from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.warning import WarningConfig
+
+GENERATOR = runpy.run_path(str(REPO / 'docs' / 'gen_parameter_tables.py'))
+
+#: Each schema whose defaults a YAML file states in full, with that file.
+DEFAULT_FILES = [(ObserverConfig, 'observer.yaml')]
+ALL_SCHEMAS = [ObserverConfig, WarningConfig]
+
+
+def _strip(d: dict) -> dict:
+    return {k: v for k, v in d.items() if k != 'description'}
+
+
+@pytest.mark.parametrize('cls, name', DEFAULT_FILES, ids=[n for _, n in DEFAULT_FILES])
+def test_yaml_file_states_exactly_the_declared_defaults(cls, name):
+    """Every key of the file is declared, every declared key is in the file, with its default."""
+    data = _strip(read_config_yaml(CONFIG / name))
+    assert data == cls.defaults()
+
+
+@pytest.mark.parametrize('cls, name', DEFAULT_FILES, ids=[n for _, n in DEFAULT_FILES])
+def test_loading_the_file_gives_the_dataclass_defaults(cls, name):
+    cfg = cls.from_mapping(read_config_yaml(CONFIG / name), name)
+    kw = {'source': name} if 'source' in {f.name for f in fields(cls)} else {}
+    assert cfg == cls(**kw)
+
+
+@pytest.mark.parametrize('cls', ALL_SCHEMAS, ids=lambda c: c.__name__)
+def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
+    hints = typing.get_type_hints(cls)
+    declared = {s.name for s in cls.settings()} | {s.name for s in cls.sections()}
+    plain = {f.name for f in fields(cls)} - declared
+    assert plain <= {'source', 'name'}, f'{cls.__name__} fields without a declaration: {plain - {"source", "name"}}'
+    for s in cls.settings():
+        want = {'bool': bool, 'int': int, 'float': float, 'str': str}.get(s.kind, tuple)
+        hint = typing.get_origin(hints[s.name]) or hints[s.name]
+        assert hint is want, f'{cls.__name__}.{s.name}: annotated {hints[s.name]}, declared {s.kind}'
+        assert s.doc and '\n' not in s.doc and len(s.doc) <= 120, f'{s.name}: one line of doc'
+
+
+@pytest.mark.parametrize('cls', ALL_SCHEMAS, ids=lambda c: c.__name__)
+def test_every_declared_default_is_valid_and_round_trips(cls):
+    cfg = cls()
+    cfg.validate('<defaults>')
+    assert cls.from_mapping(cfg.to_mapping(), '<defaults>', validate=True).to_mapping() == cfg.to_mapping()
+
+
+def test_readme_tables_are_generated_from_the_schema():
+    text = (REPO / 'README.md').read_text(encoding='utf-8')
+    assert GENERATOR['render'](text) == text, 'run: python docs/gen_parameter_tables.py'
+    for name in GENERATOR['TABLES']:
+        module, cls_name, _node = GENERATOR['TABLES'][name]
+        cls = getattr(__import__(module, fromlist=[cls_name]), cls_name)
+        for key, _s in cls.all_settings():
+            assert f'| `{key}` |' in text, f'{name}: {key} missing from the README'
+
+
+def test_a_stale_readme_table_is_detected():
+    text = (REPO / 'README.md').read_text(encoding='utf-8')
+    stale = text.replace('| `ekf.gate_nis` | `10.83` |', '| `ekf.gate_nis` | `9.21` |')
+    assert stale != text and GENERATOR['render'](stale) == text
+
+
+# --------------------------------------------------------------------------------------------------
+# the validator and the loader
+# --------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize('value, kw, problem', [
+    ('fast', {'gt': 0}, "must be a number > 0, got 'fast'"),
+    (True, {}, 'must be a number, got True'),
+    (math.nan, {}, 'finite'),
+    (math.inf, {'ge': 0}, 'finite'),
+    (1e300, {'le': 1e3}, '≤ 1000, got 1e+300'),
+    (0, {'gt': 0}, '> 0'),
+    (2.5, {'integer': True}, 'integer'),
+    (-1, {'integer': True, 'ge': 0}, 'must be an integer ≥ 0, got -1'),
+    (1.5, {'gt': 0, 'le': 1}, 'in (0, 1]'),
+])
+def test_number_rejects_with_what_is_allowed(value, kw, problem):
+    with pytest.raises(ConfigError) as ei:
+        number('f.yaml', 'a.b', value, **kw)
+    assert ei.value.source == 'f.yaml' and ei.value.key == 'a.b' and problem in ei.value.problem
+
+
+def test_number_accepts_and_converts():
+    assert number('f', 'k', 3, gt=0) == 3.0 and isinstance(number('f', 'k', 3, gt=0), float)
+    assert number('f', 'k', 3, integer=True) == 3 and isinstance(number('f', 'k', 3, integer=True), int)
+    assert number('f', 'k', 1.0, gt=0, le=1) == 1.0
+
+
+def test_bounds_text():
+    assert bounds_text(gt=0) == '> 0' and bounds_text(ge=0, le=1) == 'in [0, 1]'
+    assert bounds_text() == '' and bounds_text(lt=5) == '< 5'
+
+
+@dataclass(frozen=True)
+class _Inner(Config):
+    angle: float = setting(10.0, 'deg', 'an angle', key='angle_deg', gt=0, le=90, scale=math.pi / 180)
+
+
+@dataclass(frozen=True)
+class _Outer(Config):
+    count: int = setting(3, '', 'a count', ge=1)
+    gain: float = setting(0.5, '', 'a gain', key='loop.gain', ge=0, le=1)
+    names: tuple[str, ...] = setting(('a',), '', 'names', kind='strings')
+    inner: _Inner = section(_Inner, 'inner', 'nested')
+    source: str = '<defaults>'
+
+    def relation_problems(self):
+        if self.count > 5 and self.gain > 0.9:
+            yield 'loop.gain', 'must be ≤ 0.9 with count > 5'
+
+
+def test_loader_reads_nested_keys_units_and_sections():
+    c = _Outer.from_mapping({'count': 4, 'loop': {'gain': 1}, 'inner': {'angle_deg': 45},
+                             'names': ['x', 'y'], 'description': 'free text'}, 's.yaml')
+    assert c.count == 4 and c.gain == 1.0 and c.names == ('x', 'y') and c.source == 's.yaml'
+    assert c.inner.angle == pytest.approx(math.pi / 4)
+    assert c.to_mapping()['inner']['angle_deg'] == pytest.approx(45)
+    assert _Outer.defaults() == {'count': 3, 'loop': {'gain': 0.5}, 'names': ['a'],
+                                 'inner': {'angle_deg': 10.0}}
+
+
+@pytest.mark.parametrize('data, key, problem', [
+    ({'loop': {'gian': 1}}, 'loop.gian', 'unknown key (allowed: gain)'),
+    ({'loop': 3}, 'loop', 'must be a mapping'),
+    ({'inner': {'angle_deg': 120}}, 'inner.angle_deg', 'in (0, 90] (deg), got 120'),
+    ({'inner': []}, 'inner', 'must be a mapping'),
+    ({'count': 2.0}, 'count', 'integer'),
+    ({'names': 'x'}, 'names', 'list of strings'),
+    ({'names': ['x', 3]}, 'names', '[1] must be text'),
+    ({'count': 6, 'loop': {'gain': 0.95}}, 'loop.gain', 'with count > 5'),
+    ({'bogus': 1}, 'bogus', 'unknown key'),
+])
+def test_loader_errors_name_the_key_value_and_what_is_allowed(data, key, problem):
+    with pytest.raises(ConfigError) as ei:
+        _Outer.from_mapping(data, 's.yaml')
+    assert (ei.value.source, ei.value.key) == ('s.yaml', key) and problem in ei.value.problem
+
+
+def test_validate_checks_a_dataclass_built_in_code():
+    from dataclasses import replace
+    with pytest.raises(ConfigError, match='count'):
+        replace(_Outer(), count=0).validate()
+    with pytest.raises(ConfigError, match='inner.angle_deg'):
+        replace(_Outer(), inner=_Inner(angle=math.pi)).validate()
+
+
+def test_a_bad_declaration_fails_at_import():
+    with pytest.raises(ValueError, match='default'):
+        setting(-1.0, 's', 'negative default', gt=0)
+    with pytest.raises(TypeError):
+        setting([1.0], 's', 'a list is not a default')
+
+
+@pytest.mark.parametrize('text, problem', [
+    (b'a: 1\na: 2\n', "duplicate key 'a' (first at line 1)"),
+    (b'a: {b: 1, b: 2}\n', "duplicate key 'b'"),
+    (b'a: \xff\xfe\n', 'not UTF-8'),
+    (b'a: [1\n', 'not valid YAML'),
+])
+def test_read_config_yaml_rejects_duplicates_and_bad_encoding(tmp_path, text, problem):
+    f = tmp_path / 'x.yaml'
+    f.write_bytes(text)
+    with pytest.raises(ConfigError) as ei:
+        read_config_yaml(f)
+    assert ei.value.source == str(f) and ei.value.key == '<file>' and problem in ei.value.problem
+
+
+def test_merge_keys_may_be_overridden(tmp_path):
+    f = tmp_path / 'x.yaml'
+    f.write_text('base: &b {p: 1, q: 2}\nrun:\n  <<: *b\n  p: 3\n')
+    assert read_config_yaml(f)['run'] == {'p': 3, 'q': 2}
