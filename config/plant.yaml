@@ -1,5 +1,6 @@
 # Parameters of the simulated truck that the observer never sees. All are assumptions (spec 1.3
-# lists the ones the source gives); each line says where the number comes from.
+# lists the ones the source gives); each line says where the number comes from. Declared (unit,
+# bounds, default = the value here, a test checks it) in sim_nodes.plant.config.PlantConfig.
 relaxation_long: 0.3     # m. Truck tire longitudinal relaxation length, typical 0.2-0.4 m.
 relaxation_lat: 0.6      # m. Truck tire lateral relaxation length, typical 0.5-1.0 m (11R22.5).
 rolling_resistance: 0.006  # Radial truck tires on asphalt, 0.005-0.007.
@@ -12,8 +13,10 @@ long_E: 0.0
 # How the lateral curve changes with road friction: Fy(alpha; mu) = (mu/mu_ref) F(alpha (mu_ref/mu)^p).
 # p = 1 is the Magic Formula's friction factor (peak force scales with mu, cornering stiffness is kept,
 # the peak moves to smaller slip angles: Pacejka, Tyre and Vehicle Dynamics, 3rd ed., §4.3.2);
-# p = 0 is the source's eq. 5.90, which the observer uses. The plant deliberately differs from the
-# observer here: on snow-ice the observer's model is then wrong about cornering stiffness by ~3x.
+# p = 0 is the source's eq. 5.90. This is the simulated truck's tire; the observer's assumption is
+# its own setting (observer.yaml model.friction_slip_exponent, also 1 since it was chosen on the
+# brake-in-turn results; with 0 there, its model would be wrong about cornering stiffness by ~3x
+# on snow-ice).
 friction_slip_exponent: 1.0
 dt: 0.001                # s, RK4 step
 driver_period: 0.01      # s, driver and sensor sampling (100 Hz)

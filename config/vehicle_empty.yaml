@@ -1,6 +1,6 @@
 # No-payload configuration (spec 1.2): the half-GVW rig with its five concrete blocks removed.
 # Mass, CG, yaw inertia, static loads and the lumped cornering stiffnesses are derived in code
-# (jackknife_ros.params.remove_payload); nothing below is a hand-computed result.
+# (jackknife_ros.vehicle.params.remove_payload); nothing below is a hand-computed result.
 name: empty
 description: Half-GVW rig minus its payload (two 1928 kg blocks at the front, three at the rear).
 derive_from: vehicle_half_gvw.yaml

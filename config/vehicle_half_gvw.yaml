@@ -20,11 +20,8 @@ C3: 3.6669e5      # N/rad, trailing drive axle
 C4: 4.4072e5      # N/rad, lead trailer axle
 C5: 4.4072e5      # N/rad, trailing trailer axle
 static_loads:     # N, read off the source's Chapter 6 run annotations; they balance within 0.3 %
-  axle1: 51273.0
-  axle2: 44748.0
-  axle3: 44748.0
-  axle4: 53802.0
-  axle5: 53802.0
+  # steer, lead drive, trailing drive, lead trailer, trailing trailer
+  axles: [51273.0, 44748.0, 44748.0, 53802.0, 53802.0]
   kingpin: 54104.0
 tires:            # spec 1.3 (assumptions): 11R22.5 tires, singles on the steer axle, duals elsewhere
   rolling_radius: 0.51

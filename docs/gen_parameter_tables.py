@@ -16,16 +16,27 @@ from pathlib import Path
 
 README = Path(__file__).resolve().parent.parent / 'README.md'
 
-#: Table name -> (module, class, whether it is a node's ROS parameters).
-TABLES: dict[str, tuple[str, str, bool]] = {
-    'observer.yaml': ('jackknife_ros.observer.config', 'ObserverConfig', False),
+#: Table name -> ([(module, class, key prefix)], whether the rows are a node's ROS parameters,
+#: (module, name of the tuple of the only fields shown) or None for all).
+TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None]] = {
+    'observer.yaml': ([('jackknife_ros.observer.config', 'ObserverConfig', '')], False, None),
+    'vehicle': ([('jackknife_ros.vehicle.params', 'VehicleParams', '')], False, None),
+    'plant.yaml': ([('sim_nodes.plant.config', 'PlantConfig', '')], False, None),
+    'scenario': ([('sim_nodes.scenarios', 'Scenario', ''), ('sim_nodes.scenarios', 'RoadSpec', 'road.'),
+                  ('sim_nodes.scenarios', 'SegmentSpec', 'road.segments[].'),
+                  ('sim_nodes.scenarios', 'LaneChangeSpec', 'road.lane_change.'),
+                  ('sim_nodes.scenarios', 'BrakingSpec', 'braking.')], False, None),
+    'scenario-driver': ([('sim_nodes.world.driver', 'DriverConfig', 'driver.')], False,
+                        ('sim_nodes.scenarios', 'DRIVER_KEYS')),
 }
 
 
 def table(name: str) -> str:
     from jackknife_ros.common.config import markdown_table
-    module, cls, node = TABLES[name]
-    return markdown_table(getattr(importlib.import_module(module), cls), read_only_column=node)
+    parts, node, only = TABLES[name]
+    classes = [(getattr(importlib.import_module(m), c), prefix) for m, c, prefix in parts]
+    fields = getattr(importlib.import_module(only[0]), only[1]) if only else None
+    return markdown_table(classes, read_only_column=node, only=fields)
 
 
 def render(text: str) -> str:

@@ -12,69 +12,124 @@ import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
-from jackknife_ros.common.config import ConfigError, read_config_yaml
+from jackknife_ros.common.config import (
+    Config,
+    ConfigError,
+    check_keys,
+    mapping,
+    number,
+    read_config_yaml,
+    required,
+    section,
+    setting,
+)
 from jackknife_ros.common.paths import config_dir
-from jackknife_ros.vehicle.params import _check_keys
+from sim_nodes.world.driver import DriverConfig
+from sim_nodes.world.sensors import SensorConfig
 
 PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')
 TRIGGERS = ('time', 'after_steer', 'peak_lateral_accel')
-#: Driver settings a scenario may override.
+#: Driver settings a scenario may override (the vehicle file sets the steering ratio).
 DRIVER_KEYS = ('handwheel_limit_deg', 'handwheel_rate_limit_deg_s', 'preview_time', 'min_preview', 'lag')
+_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
-class RoadSpec:
-    #: (length m, radius m; 0 = straight, spiral): a spiral segment is a clothoid whose curvature
-    #: runs linearly from the previous segment's to 1/radius (a highway curve's transition).
+class SegmentSpec(Config):
+    """One piece of road: straight (radius 0), a curve, or a clothoid (spiral) into a curve."""
+
+    length: float = required('m', 'length along the lane centre', gt=0, le=1e5)
+    radius: float = setting(0.0, 'm', 'curve radius, left positive; 0 = straight', ge=-1e5, le=1e5)
+    spiral: bool = setting(False, '', 'curvature runs linearly from the previous segment\'s to 1/radius')
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        if self.radius != 0 and abs(self.radius) < 5:
+            yield 'radius', f'|radius| must be ≥ 5 m (or 0 for straight), got {self.radius:g}'
+
+
+@dataclass(frozen=True)
+class LaneChangeSpec(Config):
+    """A lateral offset of the lane, out and back (``road.LateralOffset``)."""
+
+    start: float = required('m', 'path position where it begins', ge=0, le=1e5)
+    length: float = required('m', 'its length', gt=0, le=1e4)
+    amplitude: float = required('m', 'lateral offset, left positive', ge=-20, le=20)
+
+
+@dataclass(frozen=True)
+class RoadSpec(Config):
+    """The lane and its friction. ``segments``: (length m, radius m; 0 = straight, spiral) per
+    piece; ``lane_change`` (start, length, amplitude) m or None; ``curve_start`` the path position
+    where the first curve begins (reporting)."""
+
+    OTHER_KEYS = frozenset({'segments', 'lane_change'})
+
     segments: tuple[tuple[float, float, bool], ...]
-    lane_width: float = 3.66
-    mu: float = 0.9
-    mu_variation: float = 0.03                       # relative standard deviation
-    mu_correlation: float = 5.0                      # m
-    split_mu_right: float | None = None
-    lane_change: tuple[float, float, float] | None = None  # (start s, length, amplitude) m
-    curve_start: float = 0.0                         # s where the first curve begins (reporting)
+    mu: float = required('', 'mean road friction coefficient', gt=0, le=1.5)
+    lane_width: float = setting(3.66, 'm', 'lane width (wide on a test pad for open-loop steer)', gt=0,
+                              le=1000)
+    mu_variation: float = setting(0.03, '', 'relative standard deviation of the friction field', ge=0, le=1)
+    mu_correlation: float = setting(5.0, 'm', 'correlation length of the friction field', gt=0, le=1e4)
+    split_mu_right: float | None = setting(None, '', 'friction under the right wheels (split μ); null: none',
+                                           kind='float', gt=0, le=1.5)
+    lane_change: tuple[float, float, float] | None = None
+    curve_start: float = 0.0
 
 
 @dataclass(frozen=True)
-class SteeringSpec:
-    mode: str = 'lane'                  # 'lane' (preview driver) or 'open_loop'
-    kind: str = 'step'                  # open loop: 'sine' | 'step' | 'ramp'
-    amplitude: float = 0.0              # rad road-wheel
-    start: float = 1.0                  # s
-    frequency: float = 0.5              # Hz
-    ramp_rate: float = 0.0              # rad/s
+class SteeringSpec(Config):
+    """Lane following by the preview driver, or an open-loop road-wheel steer profile."""
+
+    mode: str = setting('lane', '', "'lane' (preview driver) or 'open_loop'", choices=('lane', 'open_loop'))
+    kind: str = setting('step', '', 'open-loop profile', choices=('sine', 'step', 'ramp'))
+    amplitude: float = setting(0.0, 'deg', 'open-loop road-wheel steer amplitude', key='amplitude_deg',
+                               ge=-45, le=45, scale=_DEG)
+    start: float = setting(1.0, 's', 'open-loop profile start', ge=0)
+    frequency: float = setting(0.5, 'Hz', 'sine frequency', key='frequency_hz', gt=0, le=20)
+    ramp_rate: float = setting(0.0, 'deg/s', 'ramp rate (sine: amplitude ramp)', key='ramp_deg_s', ge=0,
+                               le=1000, scale=_DEG)
 
 
 @dataclass(frozen=True)
-class BrakingSpec:
-    treadle: float                      # Pa, driver's reference pressure
-    ramp_time: float                    # s
-    trigger: str = 'time'               # 'time' | 'after_steer' | 'peak_lateral_accel'
-    value: float = 1.0                  # s (time, after_steer) or fraction of peak |ay|
+class BrakingSpec(Config):
+    """The driver's brake application."""
+
+    treadle: float = required('psi', "driver's reference (treadle) pressure, at most the reservoir's",
+                              key='treadle_psi', gt=0, le=130, scale=PSI)
+    ramp_time: float = required('s', 'treadle ramp time', key='ramp_s', ge=0, le=10)
+    trigger: str = required('', 'when the brakes are applied', kind='str', choices=TRIGGERS)
+    value: float = setting(1.0, 's or –', 'time (time, after_steer) or fraction of the peak |ay| '
+                           '(peak_lateral_accel)', ge=0, le=3600)
 
 
 @dataclass(frozen=True)
-class Scenario:
-    name: str
-    description: str
-    vehicle: str
-    brakes: str
-    tractor_abs: str
-    trailer_abs: str
+class Scenario(Config):
+    """One validated run of ``config/scenarios``; ``speed`` m/s (file: ``speed_kph``)."""
+
+    OTHER_KEYS = frozenset({'road', 'braking', 'faults', 'driver'})
+
+    name: str = required('', 'unique scenario name', kind='str')
     road: RoadSpec
-    speed: float                        # m/s entry speed
-    speed_mode: str                     # 'hold' | 'coast'
-    steering: SteeringSpec
-    braking: BrakingSpec | None
-    duration: float                     # s
-    sensors: Mapping[str, Any] = field(default_factory=dict)
+    speed: float = required('km/h', 'entry speed', key='speed_kph', gt=0, le=200, scale=1 / 3.6)
+    duration: float = required('s', 'simulated time', gt=0, le=3600)
+    description: str = setting('', '', 'one line, shown by jackknife scenarios')
+    vehicle: str = setting('half_gvw', '', 'vehicle file (config/vehicle_<name>.yaml or a path)',
+                           allow_empty=False)
+    brakes: str = setting('air_drum', '', 'brake configuration in brakes.yaml, or a path', allow_empty=False)
+    tractor_abs: str = setting('on', '', 'tractor ABS', key='abs.tractor', choices=ABS_MODES)
+    trailer_abs: str = setting('on', '', 'trailer ABS', key='abs.trailer', choices=ABS_MODES)
+    speed_mode: str = setting('hold', '', "'hold': the driver holds the entry speed; 'coast'",
+                              choices=('hold', 'coast'))
+    steering: SteeringSpec = section(SteeringSpec, 'steering', 'steering')
+    braking: BrakingSpec | None = None
+    sensors: SensorConfig = section(SensorConfig, 'sensors', 'sensor error models')
     wheel_lost_from: Mapping[int, float] = field(default_factory=dict)
     source: str = '<memory>'
-    tags: tuple[str, ...] = ()
+    tags: tuple[str, ...] = setting((), '', 'labels for jackknife scenarios --tag and the studies',
+                                    kind='strings', any_length=True)
     #: Driver overrides (keys of :class:`sim_nodes.world.driver.DriverConfig`, e.g. a yard turn needs
     #: more than the ±240° emergency hand-wheel limit of the highway tests).
     driver: Mapping[str, float] = field(default_factory=dict)
@@ -87,138 +142,66 @@ def _set_dotted(d: dict, key: str, value: Any) -> None:
     d[parts[-1]] = copy.deepcopy(value)
 
 
-def _num(src: str, where: str, v: Any, positive: bool = True, allow_zero: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(src, where, f'must be a finite number, got {v!r}')
-    if positive and (v < 0 or (v == 0 and not allow_zero)):
-        raise ConfigError(src, where, f'must be {"non-negative" if allow_zero else "positive"}, got {v}')
-    return float(v)
-
-
 def _check(src: str, where: str, d: Any, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
-    if not isinstance(d, Mapping):
-        raise ConfigError(src, where, 'must be a mapping')
-    _check_keys(src, f'{where}.', d, allowed, required)
+    check_keys(src, f'{where}.', mapping(src, where, d), allowed, required)
     return d
 
 
-def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
-    """Validate one scenario mapping."""
-    name = d.get('name')
-    if not isinstance(name, str) or not name:
-        raise ConfigError(src, 'name', 'every scenario needs a non-empty string name')
-    w = name
-    _check(src, w, d, {'name', 'description', 'vehicle', 'brakes', 'abs', 'road', 'speed_kph',
-                       'speed_mode', 'steering', 'braking', 'duration', 'sensors', 'faults', 'tags',
-                       'driver'},
-           {'road', 'speed_kph', 'duration'})
-    road = _check(src, f'{w}.road', d['road'], {'segments', 'lane_width', 'mu', 'mu_variation',
-                                                'mu_correlation', 'split_mu_right', 'lane_change'},
-                  {'segments', 'mu'})
-    segs = road['segments']
+def _road(src: str, w: str, road: Any) -> RoadSpec:
+    road = mapping(src, f'{w}road', road)
+    segs = road.get('segments')
     if not isinstance(segs, list) or not segs:
-        raise ConfigError(src, f'{w}.road.segments', 'must be a non-empty list of {length, radius}')
-    segments = []
-    curve_start, s_acc = None, 0.0
+        raise ConfigError(src, f'{w}road.segments', 'must be a non-empty list of {length, radius, spiral}')
+    segments, curve_start, s_acc = [], None, 0.0
     for i, sg in enumerate(segs):
-        sg = _check(src, f'{w}.road.segments[{i}]', sg, {'length', 'radius', 'spiral'}, {'length'})
-        length = _num(src, f'{w}.road.segments[{i}].length', sg['length'])
-        radius = _num(src, f'{w}.road.segments[{i}].radius', sg.get('radius', 0.0), positive=False)
-        if radius != 0 and abs(radius) < 5:
-            raise ConfigError(src, f'{w}.road.segments[{i}].radius', f'|radius| must be ≥ 5 m, got {radius}')
-        if radius != 0 and curve_start is None:
+        seg = SegmentSpec.from_mapping(sg, src, prefix=f'{w}road.segments[{i}].')
+        if seg.radius != 0 and curve_start is None:
             curve_start = s_acc
-        spiral = sg.get('spiral', False)
-        if not isinstance(spiral, bool):
-            raise ConfigError(src, f'{w}.road.segments[{i}].spiral', f'must be true or false, got {spiral!r}')
-        s_acc += length
-        segments.append((length, radius, spiral))
+        s_acc += seg.length
+        segments.append((seg.length, seg.radius, seg.spiral))
     lc = None
     if road.get('lane_change') is not None:
-        l = _check(src, f'{w}.road.lane_change', road['lane_change'], {'start', 'length', 'amplitude'},
-                   {'start', 'length', 'amplitude'})
-        lc = (_num(src, f'{w}.road.lane_change.start', l['start'], allow_zero=True),
-              _num(src, f'{w}.road.lane_change.length', l['length']),
-              _num(src, f'{w}.road.lane_change.amplitude', l['amplitude'], positive=False))
-    mu = _num(src, f'{w}.road.mu', road['mu'])
-    if mu > 1.5:
-        raise ConfigError(src, f'{w}.road.mu', f'must be at most 1.5, got {mu}')
-    split = road.get('split_mu_right')
-    road_spec = RoadSpec(
-        segments=tuple(segments), lane_width=_num(src, f'{w}.road.lane_width', road.get('lane_width', 3.66)),
-        mu=mu, mu_variation=_num(src, f'{w}.road.mu_variation', road.get('mu_variation', 0.03), allow_zero=True),
-        mu_correlation=_num(src, f'{w}.road.mu_correlation', road.get('mu_correlation', 5.0)),
-        split_mu_right=None if split is None else _num(src, f'{w}.road.split_mu_right', split),
-        lane_change=lc, curve_start=curve_start if curve_start is not None else 0.0)
+        c = LaneChangeSpec.from_mapping(road['lane_change'], src, prefix=f'{w}road.lane_change.')
+        lc = (c.start, c.length, c.amplitude)
+    return RoadSpec.from_mapping(road, src, prefix=f'{w}road.', segments=tuple(segments), lane_change=lc,
+                                 curve_start=curve_start if curve_start is not None else 0.0)
 
-    abs_cfg = _check(src, f'{w}.abs', d.get('abs', {}), {'tractor', 'trailer'})
-    modes = []
-    for unit in ('tractor', 'trailer'):
-        m = abs_cfg.get(unit, 'on')
-        if m is True:  # YAML 1.1 reads a bare `on` as true
-            m = 'on'
-        elif m is False:
-            m = 'off'
-        if m not in ABS_MODES:
-            raise ConfigError(src, f'{w}.abs.{unit}', f'must be one of {", ".join(ABS_MODES)}, got {m!r}')
-        modes.append(m)
 
-    st = _check(src, f'{w}.steering', d.get('steering', {}), {'mode', 'kind', 'amplitude_deg', 'start',
-                                                             'frequency_hz', 'ramp_deg_s'})
-    mode = st.get('mode', 'lane')
-    if mode not in ('lane', 'open_loop'):
-        raise ConfigError(src, f'{w}.steering.mode', f"must be 'lane' or 'open_loop', got {mode!r}")
-    kind = st.get('kind', 'step')
-    if kind not in ('sine', 'step', 'ramp'):
-        raise ConfigError(src, f'{w}.steering.kind', f"must be 'sine', 'step' or 'ramp', got {kind!r}")
-    steering = SteeringSpec(
-        mode=mode, kind=kind,
-        amplitude=math.radians(_num(src, f'{w}.steering.amplitude_deg', st.get('amplitude_deg', 0.0), positive=False)),
-        start=_num(src, f'{w}.steering.start', st.get('start', 1.0), allow_zero=True),
-        frequency=_num(src, f'{w}.steering.frequency_hz', st.get('frequency_hz', 0.5)),
-        ramp_rate=math.radians(_num(src, f'{w}.steering.ramp_deg_s', st.get('ramp_deg_s', 0.0), allow_zero=True)))
+def _abs_modes(d: Mapping[str, Any]) -> Any:
+    """``abs`` with YAML 1.1's bare ``on``/``off`` (read as booleans) turned back into the words."""
+    a = d.get('abs')
+    if not isinstance(a, Mapping):
+        return a
+    return {k: ('on' if v is True else 'off' if v is False else v) for k, v in a.items()}
 
+
+def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
+    """Validate one scenario mapping; errors name the file, the scenario and the key."""
+    d = mapping(src, '<scenario>', d)
+    name = d.get('name')
+    if not isinstance(name, str) or not name:
+        raise ConfigError(src, 'name', f'every scenario needs a non-empty text name, got {name!r}')
+    w = f'{name}.'
+    check_keys(src, w, d, {s.key.split('.')[0] for s in Scenario.settings()} | set(Scenario.OTHER_KEYS)
+               | {s.key for s in Scenario.sections()}, {'road', 'speed_kph', 'duration'})
+    road = _road(src, w, d['road'])
     braking = None
     if d.get('braking') is not None:
-        b = _check(src, f'{w}.braking', d['braking'], {'treadle_psi', 'ramp_s', 'trigger', 'value'},
-                   {'treadle_psi', 'ramp_s', 'trigger'})
-        trig = b['trigger']
-        if trig not in TRIGGERS:
-            raise ConfigError(src, f'{w}.braking.trigger', f'must be one of {", ".join(TRIGGERS)}, got {trig!r}')
-        psi = _num(src, f'{w}.braking.treadle_psi', b['treadle_psi'])
-        if psi > 130:
-            raise ConfigError(src, f'{w}.braking.treadle_psi', f'above reservoir pressure: {psi} psi')
-        braking = BrakingSpec(treadle=psi * PSI, ramp_time=_num(src, f'{w}.braking.ramp_s', b['ramp_s'], allow_zero=True),
-                              trigger=trig, value=_num(src, f'{w}.braking.value', b.get('value', 1.0), allow_zero=True))
-    speed_mode = d.get('speed_mode', 'hold')
-    if speed_mode not in ('hold', 'coast'):
-        raise ConfigError(src, f'{w}.speed_mode', f"must be 'hold' or 'coast', got {speed_mode!r}")
-    drv = _check(src, f'{w}.driver', d.get('driver') or {}, set(DRIVER_KEYS))
-    driver = {k: _num(src, f'{w}.driver.{k}', v) for k, v in drv.items()}
-    faults = _check(src, f'{w}.faults', d.get('faults', {}), {'wheel_lost'})
+        braking = BrakingSpec.from_mapping(d['braking'], src, prefix=f'{w}braking.')
+    drv = _check(src, f'{w}driver', d.get('driver') or {}, set(DRIVER_KEYS))
+    driver = {k: DriverConfig.setting(k).parse(src, f'{w}driver.{k}', v) for k, v in drv.items()}
+    faults = _check(src, f'{w}faults', d.get('faults') or {}, {'wheel_lost'})
     lost = {}
-    for hub, t in (faults.get('wheel_lost') or {}).items():
-        if not isinstance(hub, int) or not 0 <= hub < 10:
-            raise ConfigError(src, f'{w}.faults.wheel_lost', f'hub index must be 0..9, got {hub!r}')
-        lost[hub] = _num(src, f'{w}.faults.wheel_lost.{hub}', t, allow_zero=True)
-    tags = d.get('tags', [])
-    if not isinstance(tags, list) or not all(isinstance(t, str) for t in tags):
-        raise ConfigError(src, f'{w}.tags', 'must be a list of strings')
-    brakes = d.get('brakes', 'air_drum')
-    if not isinstance(brakes, str):
-        raise ConfigError(src, f'{w}.brakes', f'must be a configuration name, got {brakes!r}')
-    vehicle = d.get('vehicle', 'half_gvw')
-    if not isinstance(vehicle, str):
-        raise ConfigError(src, f'{w}.vehicle', f'must be a vehicle file name, got {vehicle!r}')
-    sensors = d.get('sensors', {}) or {}
-    if not isinstance(sensors, Mapping):
-        raise ConfigError(src, f'{w}.sensors', 'must be a mapping')
-    return Scenario(
-        name=name, description=str(d.get('description', '')), vehicle=vehicle, brakes=brakes,
-        tractor_abs=modes[0], trailer_abs=modes[1], road=road_spec,
-        speed=_num(src, f'{w}.speed_kph', d['speed_kph']) / 3.6, speed_mode=speed_mode,
-        steering=steering, braking=braking, duration=_num(src, f'{w}.duration', d['duration']),
-        sensors=dict(sensors), wheel_lost_from=lost, source=src, tags=tuple(tags), driver=driver)
+    for hub, t in mapping(src, f'{w}faults.wheel_lost', faults.get('wheel_lost') or {}).items():
+        if isinstance(hub, bool) or not isinstance(hub, int) or not 0 <= hub < 10:
+            raise ConfigError(src, f'{w}faults.wheel_lost', f'hub index must be 0..9, got {hub!r}')
+        lost[hub] = number(src, f'{w}faults.wheel_lost.{hub}', t, ge=0, unit='s')
+    data = {k: v for k, v in d.items() if k not in Scenario.OTHER_KEYS}
+    data['abs'] = _abs_modes(d) if 'abs' in d else {}
+    if data.get('sensors') is None:
+        data.pop('sensors', None)
+    return Scenario.from_mapping(data, src, prefix=w, road=road, braking=braking, driver=driver,
+                                 wheel_lost_from=lost)
 
 
 def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:

@@ -22,7 +22,7 @@ from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.scenarios import Scenario
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
-from sim_nodes.world.sensors import SensorFaults, SensorSuite, sensor_config_from_dict
+from sim_nodes.world.sensors import SensorFaults, SensorSuite
 
 #: Outcome thresholds (Dunn 2003 Ch. 4 labels, spec §8).
 NEAR_JACKKNIFE_DEG = 15.0
@@ -191,7 +191,7 @@ class ScenarioRun:
                              rear_axle_behind_cg=p.tractor_wheelbase - p.a, target_speed=sc.speed,
                              speed_mode=sc.speed_mode, steer_profile=steer_profile, treadle=self.treadle,
                              steer_per_curvature=_steer_per_curvature(p))
-        self.sensors = SensorSuite(sensor_config_from_dict(sc.sensors, sc.source), cfg.driver_period, seed + 1000,
+        self.sensors = SensorSuite(sc.sensors, cfg.driver_period, seed + 1000,
                                    p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
         self._lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
         self.closed_loop = sc.steering.mode != 'open_loop'

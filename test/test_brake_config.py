@@ -77,7 +77,7 @@ def mutate(path: list, value):
 
 @pytest.mark.parametrize('path,value,match', [
     (['pressure', 'pushout_psi'], 30.0, 'pushout < linear_limit'),
-    (['pressure', 'reservoir_psi'], 'lots', 'must be a number'),
+    (['pressure', 'reservoir_psi'], 'lots', 'must be a positive number'),
     (['brake_fits', 'disc'], [[1, 2, 3], [4, 5, 6]], '3 rows'),
     (['chambers', 'steer', 'tau_rising_s'], -0.2, 'positive'),
     (['chambers', 'drive', 'tau_falling_s'], KeyError, 'missing required key'),

@@ -2,6 +2,7 @@
 and the README tables."""
 from __future__ import annotations
 
+import importlib
 import math
 import runpy
 import typing
@@ -21,12 +22,31 @@ from jackknife_ros.common.config import (
 )
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.warning import WarningConfig
+from jackknife_ros.vehicle.params import Heights, PointMass, TireFitment, VehicleParams, load_vehicle
+from sim_nodes.plant.config import PlantConfig
+from sim_nodes.scenarios import (
+    BrakingSpec,
+    LaneChangeSpec,
+    RoadSpec,
+    Scenario,
+    SegmentSpec,
+    SteeringSpec,
+    load_scenarios,
+)
+from sim_nodes.world.driver import DriverConfig
+from sim_nodes.world.sensors import ChannelSpec, SensorConfig
 
 GENERATOR = runpy.run_path(str(REPO / 'docs' / 'gen_parameter_tables.py'))
 
 #: Each schema whose defaults a YAML file states in full, with that file.
-DEFAULT_FILES = [(ObserverConfig, 'observer.yaml')]
-ALL_SCHEMAS = [ObserverConfig, WarningConfig]
+DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml')]
+ALL_SCHEMAS = [ObserverConfig, WarningConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
+               Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
+               SensorConfig, ChannelSpec]
+#: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
+#: blocks), or the file name.
+PLAIN_FIELDS = {Scenario: {'road', 'braking', 'wheel_lost_from', 'driver'},
+                RoadSpec: {'segments', 'lane_change', 'curve_start'}}
 
 
 def _strip(d: dict) -> dict:
@@ -47,34 +67,66 @@ def test_loading_the_file_gives_the_dataclass_defaults(cls, name):
     assert cfg == cls(**kw)
 
 
+def test_vehicle_file_gives_every_setting_and_the_documented_defaults():
+    """vehicle_half_gvw.yaml is the full reference file: every declared key is in it, and where a
+    setting has a default (tires, heights, steering: spec §1.3 assumptions) the file states it."""
+    data = _strip(read_config_yaml(CONFIG / 'vehicle_half_gvw.yaml'))
+    flat = dict(_flatten(data))
+    declared = dict(VehicleParams.all_settings())
+    assert set(flat) == set(declared)
+    for key, s in declared.items():
+        if not s.required and key != 'name':
+            assert flat[key] == (list(s.default) if isinstance(s.default, tuple) else s.default), key
+
+
+def _flatten(d: dict, prefix: str = ''):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f'{prefix}{k}.')
+        else:
+            yield prefix + k, v
+
+
 @pytest.mark.parametrize('cls', ALL_SCHEMAS, ids=lambda c: c.__name__)
 def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
     hints = typing.get_type_hints(cls)
     declared = {s.name for s in cls.settings()} | {s.name for s in cls.sections()}
-    plain = {f.name for f in fields(cls)} - declared
-    assert plain <= {'source', 'name'}, f'{cls.__name__} fields without a declaration: {plain - {"source", "name"}}'
+    plain = {f.name for f in fields(cls)} - declared - {'source'}
+    assert plain == PLAIN_FIELDS.get(cls, set()), f'{cls.__name__} fields without a declaration'
     for s in cls.settings():
         want = {'bool': bool, 'int': int, 'float': float, 'str': str}.get(s.kind, tuple)
-        hint = typing.get_origin(hints[s.name]) or hints[s.name]
-        assert hint is want, f'{cls.__name__}.{s.name}: annotated {hints[s.name]}, declared {s.kind}'
+        hint = hints[s.name]
+        if s.optional:
+            hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        assert (typing.get_origin(hint) or hint) is want, f'{cls.__name__}.{s.name}: annotated {hint}, ' \
+                                                         f'declared {s.kind}'
         assert s.doc and '\n' not in s.doc and len(s.doc) <= 120, f'{s.name}: one line of doc'
 
 
-@pytest.mark.parametrize('cls', ALL_SCHEMAS, ids=lambda c: c.__name__)
-def test_every_declared_default_is_valid_and_round_trips(cls):
-    cfg = cls()
-    cfg.validate('<defaults>')
-    assert cls.from_mapping(cfg.to_mapping(), '<defaults>', validate=True).to_mapping() == cfg.to_mapping()
+def _instances():
+    sc = load_scenarios()['bit-half-mu055-abson-drum-full']
+    return [ObserverConfig(), WarningConfig(), PlantConfig(), SensorConfig(), DriverConfig(), ChannelSpec(),
+            SteeringSpec(), load_vehicle('half_gvw'), load_vehicle('empty'), sc, sc.road, sc.braking]
+
+
+@pytest.mark.parametrize('cfg', _instances(), ids=lambda c: type(c).__name__)
+def test_defaults_and_shipped_values_are_valid_and_round_trip(cfg):
+    cls = type(cfg)
+    cfg.validate('<test>')
+    plain = {f.name: getattr(cfg, f.name) for f in fields(cls) if f.name in PLAIN_FIELDS.get(cls, ())}
+    again = cls.from_mapping(cfg.to_mapping(), '<test>', **plain)
+    assert again.to_mapping() == cfg.to_mapping()
 
 
 def test_readme_tables_are_generated_from_the_schema():
     text = (REPO / 'README.md').read_text(encoding='utf-8')
     assert GENERATOR['render'](text) == text, 'run: python docs/gen_parameter_tables.py'
-    for name in GENERATOR['TABLES']:
-        module, cls_name, _node = GENERATOR['TABLES'][name]
-        cls = getattr(__import__(module, fromlist=[cls_name]), cls_name)
-        for key, _s in cls.all_settings():
-            assert f'| `{key}` |' in text, f'{name}: {key} missing from the README'
+    for name, (parts, _node, only) in GENERATOR['TABLES'].items():
+        for module, cls_name, prefix in parts:
+            cls = getattr(importlib.import_module(module), cls_name)
+            for key, _s in cls.all_settings(prefix):
+                if only is None:
+                    assert f'| `{key}` |' in text, f'{name}: {key} missing from the README'
 
 
 def test_a_stale_readme_table_is_detected():
@@ -87,14 +139,16 @@ def test_a_stale_readme_table_is_detected():
 # the validator and the loader
 # --------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize('value, kw, problem', [
-    ('fast', {'gt': 0}, "must be a number > 0, got 'fast'"),
+    ('fast', {'gt': 0}, "must be a positive number, got 'fast'"),
     (True, {}, 'must be a number, got True'),
     (math.nan, {}, 'finite'),
     (math.inf, {'ge': 0}, 'finite'),
     (1e300, {'le': 1e3}, '≤ 1000, got 1e+300'),
-    (0, {'gt': 0}, '> 0'),
+    (0, {'gt': 0}, 'positive'),
+    (-1, {'gt': -1}, 'must be a number > -1, got -1'),
     (2.5, {'integer': True}, 'integer'),
-    (-1, {'integer': True, 'ge': 0}, 'must be an integer ≥ 0, got -1'),
+    (-1, {'integer': True, 'ge': 0}, 'must be a non-negative integer, got -1'),
+    (0, {'integer': True, 'ge': 1}, 'must be an integer ≥ 1, got 0'),
     (1.5, {'gt': 0, 'le': 1}, 'in (0, 1]'),
 ])
 def test_number_rejects_with_what_is_allowed(value, kw, problem):

@@ -82,7 +82,8 @@ def _half_gvw_text(**replace: str) -> str:
 
 
 @pytest.mark.parametrize('replace, key, words', [
-    ({'m1': 'm1: -8812'}, 'm1', 'positive'),
+    ({'m1': 'm1: -8812'}, 'm1', 'must be a number in (0, 100000] (kg), got -8812'),
+    ({'m1': 'm1: 8812e3'}, 'm1', 'in (0, 100000] (kg)'),
     ({'m2': 'm2: heavy'}, 'm2', 'must be a number'),
     ({'J2': ''}, 'J2', 'missing'),
     ({'b2': 'b2: 4.0'}, 'b2', 'behind the lead drive axle'),
@@ -101,14 +102,14 @@ def test_config_errors_name_file_key_and_problem(tmp_path, replace, key, words):
 
 
 def test_unbalanced_static_loads_rejected(tmp_path):
-    text = _half_gvw_text().replace('axle1: 51273.0', 'axle1: 61273.0')
+    text = _half_gvw_text().replace('axles: [51273.0,', 'axles: [61273.0,')
     with pytest.raises(ConfigError, match='static_loads: loads do not balance'):
         load_vehicle(_write(tmp_path, text))
 
 
 def test_nested_section_errors(tmp_path):
     text = _half_gvw_text().replace('tires_per_axle: [2, 4, 4, 4, 4]', 'tires_per_axle: [2, 4, 4]')
-    with pytest.raises(ConfigError, match=r'tires\.tires_per_axle: must be a list of 5'):
+    with pytest.raises(ConfigError, match=r'tires\.tires_per_axle: must be a list of 5 integers'):
         load_vehicle(_write(tmp_path, text))
     text = _half_gvw_text().replace('  kingpin: 1.20', '  kingpin: 1.20\n  roof: 4.0')
     with pytest.raises(ConfigError, match=r'heights\.roof: unknown key'):

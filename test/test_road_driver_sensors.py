@@ -10,7 +10,7 @@ from jackknife_ros.common.config import ConfigError
 from sim_nodes.scenarios import get_scenario, load_scenarios, scenario_from_dict
 from sim_nodes.simulation import simulate
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
-from sim_nodes.world.sensors import ChannelSpec, SensorConfig, SensorSuite, sensor_config_from_dict
+from sim_nodes.world.sensors import ChannelSpec, SensorConfig, SensorSuite
 
 
 def test_a_constant_radius_segment_is_a_circle() -> None:
@@ -116,12 +116,19 @@ def test_bias_quantisation_latency_and_dropouts() -> None:
 
 
 def test_sensor_config_errors_name_the_key() -> None:
+    def load(data):
+        return SensorConfig.from_mapping(data, 'f.yaml', prefix='sensors.')
     with pytest.raises(ConfigError, match='sensors.yaw_rate.noise'):
-        sensor_config_from_dict({'yaw_rate': {'noise': 1.0}})
+        load({'yaw_rate': {'noise': 1.0}})
     with pytest.raises(ConfigError, match='sensors.gyro'):
-        sensor_config_from_dict({'gyro': {}})
+        load({'gyro': {}})
     with pytest.raises(ConfigError, match='non-negative'):
-        sensor_config_from_dict({'lateral_accel': {'noise_std': -1.0}})
+        load({'lateral_accel': {'noise_std': -1.0}})
+    with pytest.raises(ConfigError, match=r'sensors.wheel_sensors: \[1\] must be an integer in \[0, 9\]'):
+        load({'wheel_sensors': [0, 12]})
+    # A partial override keeps the channel's own defaults.
+    cfg = load({'yaw_rate': {'bias': 0.01}})
+    assert cfg.yaw_rate.bias == 0.01 and cfg.yaw_rate.noise_std == SensorConfig().yaw_rate.noise_std > 0
 
 
 def _minimal(**over) -> dict:

@@ -30,7 +30,7 @@ def test_override_applies_and_is_validated():
                                                           ('sensors.yaw_rate.bias', 0.01), ('duration', 3.0)])
     assert base.road.mu == pytest.approx(0.55) and sc.road.mu == pytest.approx(0.4)
     assert sc.speed == pytest.approx(50.0 / 3.6)
-    assert sc.duration == 3.0 and sc.sensors['yaw_rate']['bias'] == 0.01
+    assert sc.duration == 3.0 and sc.sensors.yaw_rate.bias == 0.01
     # Everything not overridden is the file's scenario.
     assert sc.braking == base.braking and sc.road.segments == base.road.segments
 

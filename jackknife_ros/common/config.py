@@ -79,9 +79,13 @@ def number_problem(value: Any, *, gt: float | None = None, ge: float | None = No
                    unit: str = '') -> str | None:
     """Why ``value`` is not an acceptable number (None if it is): finite, of the right type, within
     the bounds. ``bool`` is never a number (YAML ``yes``/``on`` are booleans)."""
-    kind = 'an integer' if integer else 'a number'
-    rng = bounds_text(gt, ge, lt, le)
-    allowed = f'{kind}{" " + rng if rng else ""}{f" ({unit})" if unit else ""}'
+    noun = 'integer' if integer else 'number'
+    if lt is None and le is None and (gt == 0 or ge == 0) and not (gt is not None and ge is not None):
+        kind = f'a {"positive" if gt == 0 else "non-negative"} {noun}'
+    else:
+        rng = bounds_text(gt, ge, lt, le)
+        kind = f'{"an" if integer else "a"} {noun}{" " + rng if rng else ""}'
+    allowed = f'{kind}{f" ({unit})" if unit else ""}'
     ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
     if isinstance(value, bool) or not ok_type:
         return f'must be {allowed}, got {value!r}'
@@ -126,7 +130,8 @@ def check_keys(source: str, prefix: str, data: Mapping[str, Any], allowed: set[s
 # --------------------------------------------------------------------------------------------------
 # settings
 # --------------------------------------------------------------------------------------------------
-_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'strings')
+_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings')
+_VECTORS = ('floats', 'ints', 'strings')
 
 
 @dataclass(frozen=True)
@@ -150,13 +155,13 @@ class Setting:
     length: int | None = None
     allow_empty: bool = True
     read_only: bool = True
-
-    @property
-    def integer(self) -> bool:
-        return self.kind == 'int'
+    required: bool = False
+    optional: bool = False
 
     def allowed(self) -> str:
         """What a valid value looks like, for error messages and the tables."""
+        if self.optional:
+            return replace(self, optional=False).allowed() + ', or null'
         if self.kind == 'bool':
             return 'true or false'
         if self.choices:
@@ -164,16 +169,16 @@ class Setting:
         if self.kind == 'str':
             return 'text' if self.allow_empty else 'non-empty text'
         rng = bounds_text(self.gt, self.ge, self.lt, self.le)
-        if self.kind in ('floats', 'strings'):
-            what = 'numbers' if self.kind == 'floats' else 'strings'
+        if self.kind in _VECTORS:
+            what = {'floats': 'numbers', 'ints': 'integers', 'strings': 'strings'}[self.kind]
             n = f'{self.length} ' if self.length else ''
             return f'list of {n}{what}' + (f', each {rng}' if rng else '')
         return rng or 'any finite number'
 
     def _problem_item(self, x: Any) -> str | None:
-        if self.kind in ('float', 'floats', 'int'):
+        if self.kind in ('float', 'floats', 'int', 'ints'):
             return number_problem(x, gt=self.gt, ge=self.ge, lt=self.lt, le=self.le,
-                                  integer=self.kind == 'int', unit=self.unit)
+                                  integer=self.kind in ('int', 'ints'), unit=self.unit)
         if self.kind == 'bool':
             return None if isinstance(x, bool) else f'must be true or false, got {x!r}'
         if not isinstance(x, str):
@@ -186,7 +191,9 @@ class Setting:
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` (file units, as read from YAML or a ROS parameter) is not allowed."""
-        if self.kind in ('floats', 'strings'):
+        if value is None and self.optional:
+            return None
+        if self.kind in _VECTORS:
             if not isinstance(value, (list, tuple)) or (self.length is not None and len(value) != self.length):
                 return f'must be a {self.allowed()}, got {value!r}'
             for i, x in enumerate(value):
@@ -204,16 +211,20 @@ class Setting:
         return self.to_si(value)
 
     def to_si(self, value: Any) -> Any:
+        if value is None:
+            return None
         if self.kind == 'float':
             return float(value) * self.scale
         if self.kind == 'floats':
             return tuple(float(x) * self.scale for x in value)
-        if self.kind == 'strings':
+        if self.kind in ('ints', 'strings'):
             return tuple(value)
         return value
 
     def from_si(self, value: Any) -> Any:
         """The field's SI value in file units (for checks and documentation)."""
+        if value is None:
+            return None
         if self.kind == 'float':
             return value / self.scale
         if self.kind == 'floats':
@@ -233,6 +244,8 @@ def _kind_of(default: Any) -> str:
     if isinstance(default, tuple):
         if default and all(isinstance(x, str) for x in default):
             return 'strings'
+        if default and all(isinstance(x, int) and not isinstance(x, bool) for x in default):
+            return 'ints'
         return 'floats'
     raise TypeError(f'a setting default must be bool, int, float, str or a tuple, got {default!r}')
 
@@ -240,42 +253,66 @@ def _kind_of(default: Any) -> str:
 def setting(default: Any, unit: str, doc: str, *, key: str | None = None, gt: float | None = None,
             ge: float | None = None, lt: float | None = None, le: float | None = None,
             choices: Sequence[str] | None = None, scale: float = 1.0, kind: str | None = None,
-            allow_empty: bool = True, read_only: bool = True) -> Any:
+            allow_empty: bool = True, read_only: bool = True, any_length: bool = False) -> Any:
     """A dataclass field for one setting (see :class:`Setting`).
 
     ``default`` in file units (its type sets the kind: ``1.0`` is a float, ``1`` an int, a tuple of
-    numbers a vector whose length is fixed by the default's unless ``kind='strings'``); ``unit`` as
+    numbers a vector whose length is fixed by the default's unless ``any_length``); ``unit`` as
     printed ('' for none); ``doc`` one line; ``key`` the dotted YAML key (default: the field name);
     ``gt``/``ge``/``lt``/``le`` bounds in file units; ``scale`` file unit → SI (``math.pi/180`` for
     a ``_deg`` key); ``read_only`` for node parameters: False only where the node applies a change at
-    run time.
+    run time. A ``None`` default (with ``kind``) makes the setting optional: null means "not given".
     """
+    if default is None and kind is None:
+        raise TypeError(f'setting {key}: a None default needs a kind')
     k = kind or _kind_of(default)
     if k not in _KINDS:
         raise ValueError(f'unknown setting kind {k!r}')
     spec = Setting(name='', key=key or '', default=default, unit=unit, doc=doc, kind=k, gt=gt, ge=ge,
                    lt=lt, le=le, choices=tuple(choices) if choices else None, scale=scale,
-                   length=len(default) if k == 'floats' else None, allow_empty=allow_empty,
-                   read_only=read_only)
+                   length=len(default) if k in ('floats', 'ints') and default is not None and not any_length
+                   else None,
+                   allow_empty=allow_empty, read_only=read_only, optional=default is None)
     problem = spec.problem(default)
     if problem:
         raise ValueError(f'default of {key or "setting"} {problem}')
     return field(default=spec.to_si(default), metadata={_SETTING: spec})
 
 
+def required(unit: str, doc: str, *, kind: str = 'float', length: int | None = None,
+             key: str | None = None, gt: float | None = None, ge: float | None = None,
+             lt: float | None = None, le: float | None = None, scale: float = 1.0,
+             choices: Sequence[str] | None = None, allow_empty: bool = False) -> Any:
+    """A dataclass field for a setting without a default: a file must give it (see :func:`setting`;
+    ``length`` fixes a vector's length). Required fields come before defaulted ones."""
+    if kind not in _KINDS:
+        raise ValueError(f'unknown setting kind {kind!r}')
+    spec = Setting(name='', key=key or '', default=None, unit=unit, doc=doc, kind=kind, gt=gt, ge=ge,
+                   lt=lt, le=le, scale=scale, length=length, required=True,
+                   choices=tuple(choices) if choices else None, allow_empty=allow_empty)
+    return field(metadata={_SETTING: spec})
+
+
 @dataclass(frozen=True)
 class Section:
-    """A nested configuration at ``key`` (a YAML mapping)."""
+    """A nested configuration at ``key`` (a YAML mapping); ``default`` its value when the file does
+    not give it (None: the class's defaults)."""
 
     name: str
     key: str
     cls: type
     doc: str
+    default: Any = None
+
+    def base(self) -> Any:
+        return self.default if self.default is not None else self.cls()
 
 
-def section(cls: type, key: str, doc: str) -> Any:
-    """A dataclass field holding a nested :class:`Config` read from the YAML mapping ``key``."""
-    return field(default_factory=cls, metadata={_SECTION: Section('', key, cls, doc)})
+def section(cls: type, key: str, doc: str, default: Any = None) -> Any:
+    """A dataclass field holding a nested :class:`Config` read from the YAML mapping ``key``; a key
+    the file leaves out keeps its value in ``default`` (an instance; None: the class defaults)."""
+    spec = Section('', key, cls, doc, default)
+    return field(default_factory=spec.base, metadata={_SECTION: spec})
 
 
 def _resolved(f: Field, meta_key: str) -> Any:
@@ -289,10 +326,11 @@ C = TypeVar('C', bound='Config')
 class Config:
     """Base of the declarative configurations (frozen dataclasses of :func:`setting` fields).
 
-    A plain (non-setting) field named ``source`` receives the file name on loading.
+    A plain (non-setting) field named ``source`` receives the file name on loading; other plain
+    fields are the caller's (``from_mapping(..., field=value)``), read from :attr:`OTHER_KEYS`.
     """
 
-    #: Extra top-level keys a file may carry that are read elsewhere (none by default).
+    #: Keys of the class's mapping that its caller reads (they are not rejected as unknown).
     OTHER_KEYS: ClassVar[frozenset[str]] = frozenset()
 
     @classmethod
@@ -305,12 +343,16 @@ class Config:
         return tuple(_resolved(f, _SECTION) for f in fields(cls) if _SECTION in f.metadata)
 
     @classmethod
-    def all_settings(cls, prefix: str = '') -> Iterator[tuple[str, Setting]]:
-        """Every setting with its full dotted key, nested sections included."""
+    def all_settings(cls, prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
+        """Every setting with its full dotted key, nested sections included; with ``base`` (an
+        instance) the defaults shown are its values."""
         for s in cls.settings():
+            if base is not None:
+                s = replace(s, default=s.from_si(getattr(base, s.name)))
             yield prefix + s.key, s
         for sec in cls.sections():
-            yield from sec.cls.all_settings(f'{prefix}{sec.key}.')
+            sub = getattr(base, sec.name) if base is not None else sec.default
+            yield from sec.cls.all_settings(f'{prefix}{sec.key}.', sub)
 
     @classmethod
     def setting(cls, name: str) -> Setting:
@@ -321,24 +363,24 @@ class Config:
         raise KeyError(name)
 
     @classmethod
-    def key_of(cls, name: str) -> str:
-        """The YAML key of field ``name`` (for messages about relations)."""
-        return cls.setting(name).key
-
-    @classmethod
     def from_mapping(cls: type[C], data: Mapping[str, Any] | None, source: str = '<dict>', *,
-                     prefix: str = '', validate: bool = True) -> C:
-        """Build (and validate) from a mapping laid out like the YAML file; a missing key takes
-        its default. Every error is a :class:`ConfigError` naming ``source`` and the key."""
+                     prefix: str = '', validate: bool = True, base: C | None = None, **fixed: Any) -> C:
+        """Build (and validate) from a mapping laid out like the YAML file. A missing key keeps its
+        value in ``base`` (default: the declared default); ``fixed`` sets plain fields. Every error
+        is a :class:`ConfigError` naming ``source`` and the dotted key (``prefix`` + key)."""
         if data is None:
             data = {}
         mapping(source, prefix.rstrip('.') or '<root>', data)
-        tree = _key_tree(cls)
+        allowed_extra = set(cls.OTHER_KEYS) | ({DESCRIPTION_KEY} if not prefix else set())
         kw: dict[str, Any] = {}
-        _read_tree(source, prefix, data, tree, kw, top=not prefix, other=cls.OTHER_KEYS)
+        _read_tree(source, prefix, data, _key_tree(cls), kw, allowed_extra, base)
+        for s in cls.settings():
+            if s.required and s.name not in kw and base is None:
+                raise ConfigError(source, prefix + s.key, f'missing required key ({s.doc})')
+        kw.update(fixed)
         if 'source' in {f.name for f in fields(cls)} and 'source' not in kw:
             kw['source'] = source
-        cfg = cls(**kw)
+        cfg = replace(base, **kw) if base is not None else cls(**kw)
         if validate:
             cfg.validate(source, prefix)
         return cfg
@@ -361,29 +403,23 @@ class Config:
 
     @classmethod
     def defaults(cls) -> dict[str, Any]:
-        """The defaults laid out like the YAML file, in file units."""
-        out: dict[str, Any] = {}
-        for key, s in cls.all_settings():
-            node = out
-            *parents, last = key.split('.')
-            for p in parents:
-                node = node.setdefault(p, {})
-            node[last] = list(s.default) if isinstance(s.default, tuple) else s.default
-        return out
+        """The defaults laid out like the YAML file, in file units (required settings left out)."""
+        return _nest((k, s.default) for k, s in cls.all_settings() if not s.required)
 
     def to_mapping(self) -> dict[str, Any]:
         """The values laid out like the YAML file, in file units."""
-        out: dict[str, Any] = {}
-        for s in self.settings():
-            node = out
-            *parents, last = s.key.split('.')
-            for p in parents:
-                node = node.setdefault(p, {})
-            v = s.from_si(getattr(self, s.name))
-            node[last] = list(v) if isinstance(v, tuple) else v
-        for sec in self.sections():
-            out[sec.key] = getattr(self, sec.name).to_mapping()
-        return out
+        return _nest((k, s.default) for k, s in type(self).all_settings(base=self))
+
+
+def _nest(items: Iterator[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, v in items:
+        node = out
+        *parents, last = key.split('.')
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[last] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 def _key_tree(cls: type[Config]) -> dict[str, Any]:
@@ -401,31 +437,28 @@ def _key_tree(cls: type[Config]) -> dict[str, Any]:
 
 
 def _read_tree(source: str, prefix: str, data: Mapping[str, Any], tree: dict[str, Any],
-               kw: dict[str, Any], top: bool, other: frozenset[str]) -> None:
-    allowed = set(tree) | ({DESCRIPTION_KEY} | set(other) if top else set())
-    check_keys(source, prefix, data, allowed)
+               kw: dict[str, Any], extra: set[str], base: Any) -> None:
+    check_keys(source, prefix, data, set(tree) | extra)
     for k, v in data.items():
         if k not in tree:
-            continue        # description / keys read elsewhere
+            continue        # description, or a key the caller reads
         spec = tree[k]
         key = f'{prefix}{k}'
         if isinstance(spec, Setting):
             kw[spec.name] = spec.parse(source, key, v)
         elif isinstance(spec, Section):
-            kw[spec.name] = spec.cls.from_mapping(v, source, prefix=f'{key}.', validate=False)
+            sub = getattr(base, spec.name) if base is not None else spec.base()
+            kw[spec.name] = spec.cls.from_mapping(v, source, prefix=f'{key}.', validate=False, base=sub)
         else:
-            _read_tree(source, f'{key}.', mapping(source, key, v), spec, kw, top=False, other=other)
-
-
-def load(cls: type[C], path: str | Path, source: str | None = None) -> C:
-    """Read a YAML file into ``cls`` (an empty file is all defaults)."""
-    return cls.from_mapping(read_config_yaml(path), source or str(path))
+            _read_tree(source, f'{key}.', mapping(source, key, v), spec, kw, set(), base)
 
 
 # --------------------------------------------------------------------------------------------------
 # documentation
 # --------------------------------------------------------------------------------------------------
 def _cell(v: Any) -> str:
+    if v is None:
+        return '`null`'
     if isinstance(v, bool):
         return f'`{str(v).lower()}`'
     if isinstance(v, float):
@@ -441,15 +474,22 @@ def _text(doc: str) -> str:
     return doc.replace('|', '\\|').replace('<', '&lt;').replace('>', '&gt;')
 
 
-def markdown_table(cls: type[Config], *, read_only_column: bool = False) -> str:
-    """The settings of ``cls`` as a Markdown table: key, default, unit, allowed values, meaning."""
+def markdown_table(parts: Sequence[tuple[type[Config], str]], *, read_only_column: bool = False,
+                   only: Sequence[str] | None = None) -> str:
+    """The settings of each ``(class, key prefix)`` as one Markdown table: key, default, unit,
+    allowed values, meaning (and for node parameters whether a run-time change is applied).
+    ``only`` restricts the rows to those field names."""
     head = ['key', 'default', 'unit', 'allowed', 'meaning']
     if read_only_column:
         head.insert(4, 'run-time change')
     lines = ['| ' + ' | '.join(head) + ' |', '|' + ' --- |' * len(head)]
-    for key, s in cls.all_settings():
-        row = [f'`{key}`', _cell(s.default), s.unit or '–', s.allowed(), _text(s.doc)]
-        if read_only_column:
-            row.insert(4, 'no' if s.read_only else 'yes')
-        lines.append('| ' + ' | '.join(row) + ' |')
+    for cls, prefix in parts:
+        for key, s in cls.all_settings(prefix):
+            if only is not None and s.name not in only:
+                continue
+            row = [f'`{key}`', 'required' if s.required else _cell(s.default), s.unit or '–', s.allowed(),
+                   _text(s.doc)]
+            if read_only_column:
+                row.insert(4, 'no' if s.read_only else 'yes')
+            lines.append('| ' + ' | '.join(row) + ' |')
     return '\n'.join(lines)

@@ -53,6 +53,7 @@ from jackknife_ros.studies.tasks import (
     scenario_names,
     select,
 )
+from sim_nodes.world.sensors import SensorConfig
 
 DEG = 180.0 / math.pi
 MANOEUVRES = ('dlc-curve',)
@@ -64,7 +65,7 @@ THRESHOLDS = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5)
 PAYLOAD_FACTORS = (0.5, 0.75, 1.25, 1.5)
 ASSUMED_MU = (0.30, 0.45, 0.55, 0.70, 0.90)
 #: Sensor defaults of sim_nodes.world.sensors.SensorConfig that the Monte Carlo noise scale multiplies.
-NOISE_DEFAULTS = {'yaw_rate': math.radians(0.2), 'lateral_accel': 0.05, 'handwheel': math.radians(0.3)}
+NOISE_DEFAULTS = {ch: getattr(SensorConfig(), ch).noise_std for ch in ('yaw_rate', 'lateral_accel', 'handwheel')}
 TRACE_STEP = 2
 EST_FIELDS = {'hitch_angle_rms_error_deg': 'rms_deg', 'hitch_angle_max_error_deg': 'max_err_deg',
               'hitch_angle_rms_error_small_deg': 'rms_small_deg', 'hitch_rate_rms_error_deg_s': 'rate_rms_deg_s',

@@ -108,7 +108,6 @@ def build_scenario(name: str, overrides: Iterable[tuple[str, Any]] = (), directo
     rejects (the message names the key).
     """
     from sim_nodes.scenarios import scenario_from_dict
-    from sim_nodes.world.sensors import sensor_config_from_dict
 
     raw = _raw_scenarios(str(directory or config_dir() / 'scenarios'))
     if name not in raw:
@@ -127,9 +126,6 @@ def build_scenario(name: str, overrides: Iterable[tuple[str, Any]] = (), directo
     where = src if not ov else f'{src} (with overrides {", ".join(k for k, _ in ov)})'
     try:
         sc = scenario_from_dict(d, where)
-        # Sensor settings are otherwise only checked when a simulation builds its sensors: check
-        # them here so that a bad override fails when the task list is made, not in a worker.
-        sensor_config_from_dict(sc.sensors, where)
     except ConfigError as exc:
         raise StudyError(str(exc)) from None
     return sc

@@ -9,12 +9,21 @@ All quantities are SI: kg, kg·m², m, N, N/rad.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-from jackknife_ros.common.config import ConfigError, read_config_yaml
+from jackknife_ros.common.config import (
+    Config,
+    ConfigError,
+    check_keys,
+    mapping,
+    number,
+    read_config_yaml,
+    required,
+    section,
+    setting,
+)
 from jackknife_ros.common.paths import resolve_config
 
 GRAVITY = 9.80665  # m/s², standard gravity
@@ -24,56 +33,68 @@ AXLE_NAMES = ('steer', 'lead_drive', 'trailing_drive', 'lead_trailer', 'trailing
 
 
 @dataclass(frozen=True)
-class TireFitment:
+class TireFitment(Config):
     """Wheels and tires: what the planar observer ignores but a plant needs (spec §1.3)."""
 
-    rolling_radius: float = 0.51      # m, 11R22.5
-    hub_inertia_single: float = 11.0  # kg·m², steer hub (one tire)
-    hub_inertia_dual: float = 22.0    # kg·m², dual hub (two tires)
-    track_steer: float = 2.0          # m
-    track_dual: float = 1.85          # m, between dual centres
-    tires_per_axle: tuple[int, ...] = (2, 4, 4, 4, 4)
+    rolling_radius: float = setting(0.51, 'm', 'tire rolling radius (11R22.5)', gt=0, le=1.5)
+    hub_inertia_single: float = setting(11.0, 'kg·m²', 'spin inertia of a single-tire hub (steer)', gt=0,
+                                        le=500)
+    hub_inertia_dual: float = setting(22.0, 'kg·m²', 'spin inertia of a dual-tire hub', gt=0, le=500)
+    track_steer: float = setting(2.0, 'm', 'steer axle track width', gt=0, le=3.5)
+    track_dual: float = setting(1.85, 'm', 'track between dual centres', gt=0, le=3.5)
+    tires_per_axle: tuple[int, ...] = setting((2, 4, 4, 4, 4), '', 'tires on each axle, front to rear', ge=1,
+                                              le=8)
 
 
 @dataclass(frozen=True)
-class Heights:
+class Heights(Config):
     """Centre-of-gravity and kingpin heights above ground (spec §1.3, assumptions), m."""
 
-    cg_tractor: float = 1.10
-    cg_trailer: float = 1.60
-    kingpin: float = 1.20
+    cg_tractor: float = setting(1.10, 'm', 'tractor CG height', gt=0, le=5)
+    cg_trailer: float = setting(1.60, 'm', 'semitrailer CG height', gt=0, le=5)
+    kingpin: float = setting(1.20, 'm', 'kingpin (fifth wheel) height', gt=0, le=5)
+
+
+_MASS = {'gt': 0, 'le': 1e5}          # kg; a 100 t unit is beyond any road vehicle
+_INERTIA = {'gt': 0, 'le': 1e8}       # kg·m²
+_LENGTH = {'gt': 0, 'le': 30.0}       # m; a 53 ft trailer is 16.2 m
+_STIFFNESS = {'gt': 0, 'le': 1e7}     # N/rad per axle; a real axle is 1e5-1e6
+_LOAD = {'gt': 0, 'le': 1e6}          # N per axle
 
 
 @dataclass(frozen=True)
-class VehicleParams:
+class VehicleParams(Config):
     """Five-axle tractor-semitrailer (spec §1.1 names; distances from the steer axle except d, f1, f2).
 
     ``static_axle_loads`` are the five axle loads standing still on level ground, N, front to rear.
     """
 
-    name: str
-    m1: float
-    m2: float
-    J1: float
-    J2: float
-    a: float
-    b1: float
-    b2: float
-    c: float
-    d: float
-    f1: float
-    f2: float
-    C1: float
-    C2: float
-    C3: float
-    C4: float
-    C5: float
-    static_axle_loads: tuple[float, float, float, float, float]
-    kingpin_load: float
-    tires: TireFitment = field(default_factory=TireFitment)
-    heights: Heights = field(default_factory=Heights)
-    steering_ratio: float = 25.0
-    handwheel_limit_deg: float = 240.0
+    m1: float = required('kg', 'tractor mass', **_MASS)
+    m2: float = required('kg', 'semitrailer mass', **_MASS)
+    J1: float = required('kg·m²', 'tractor yaw inertia about its CG', **_INERTIA)
+    J2: float = required('kg·m²', 'semitrailer yaw inertia about its CG', **_INERTIA)
+    a: float = required('m', 'steer axle to tractor CG', **_LENGTH)
+    b1: float = required('m', 'steer axle to lead drive axle', **_LENGTH)
+    b2: float = required('m', 'steer axle to trailing drive axle', **_LENGTH)
+    c: float = required('m', 'steer axle to kingpin', **_LENGTH)
+    d: float = required('m', 'kingpin to semitrailer CG', **_LENGTH)
+    f1: float = required('m', 'kingpin to lead trailer axle', **_LENGTH)
+    f2: float = required('m', 'kingpin to trailing trailer axle', **_LENGTH)
+    C1: float = required('N/rad', 'steer axle lumped cornering stiffness', **_STIFFNESS)
+    C2: float = required('N/rad', 'lead drive axle lumped cornering stiffness', **_STIFFNESS)
+    C3: float = required('N/rad', 'trailing drive axle lumped cornering stiffness', **_STIFFNESS)
+    C4: float = required('N/rad', 'lead trailer axle lumped cornering stiffness', **_STIFFNESS)
+    C5: float = required('N/rad', 'trailing trailer axle lumped cornering stiffness', **_STIFFNESS)
+    static_axle_loads: tuple[float, ...] = required('N', 'static axle loads on level ground, front to rear',
+                                                    kind='floats', length=N_AXLES, key='static_loads.axles',
+                                                    **_LOAD)
+    kingpin_load: float = required('N', 'static kingpin load', key='static_loads.kingpin', **_LOAD)
+    name: str = setting('', '', 'configuration name (empty: the file name without vehicle_ and .yaml)')
+    tires: TireFitment = section(TireFitment, 'tires', 'wheels and tires (spec §1.3, assumptions)')
+    heights: Heights = section(Heights, 'heights', 'heights above ground (spec §1.3, assumptions)')
+    steering_ratio: float = setting(25.0, '', 'hand wheel : road wheel', key='steering.ratio', gt=1, le=60)
+    handwheel_limit_deg: float = setting(240.0, 'deg', 'emergency hand-wheel angle limit',
+                                         key='steering.handwheel_limit_deg', gt=0, le=1080)
     source: str = '<memory>'
 
     # Derived geometry (spec §3): lever arms behind the tractor CG and the CG-to-kingpin distance.
@@ -111,67 +132,9 @@ class VehicleParams:
         """Kingpin to the trailer tandem centre, m."""
         return 0.5 * (self.f1 + self.f2)
 
-    def axle_x_tractor(self) -> tuple[float, ...]:
-        """Longitudinal position of each axle in the tractor frame at zero articulation, m.
 
-        Positive forward of the tractor CG; the trailer axles are placed behind the kingpin.
-        """
-        h = self.h
-        return (self.a, -self.l2, -self.l3, -(h + self.f1), -(h + self.f2))
-
-
-_SCALAR_KEYS = ('m1', 'm2', 'J1', 'J2', 'a', 'b1', 'b2', 'c', 'd', 'f1', 'f2',
-                'C1', 'C2', 'C3', 'C4', 'C5')
-_POSITIVE_KEYS = _SCALAR_KEYS
-_LOAD_KEYS = ('axle1', 'axle2', 'axle3', 'axle4', 'axle5', 'kingpin')
-_TOP_KEYS = set(_SCALAR_KEYS) | {'name', 'static_loads', 'tires', 'heights', 'steering',
-                                 'description', 'derive_from', 'remove_payload'}
 #: Relative force/moment imbalance allowed in given static loads (spec §1.1 quotes ≤ 0.3 %).
 STATIC_BALANCE_TOLERANCE = 0.005
-
-
-def _number(src: str, key: str, value: Any, *, positive: bool = True, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(src, key, f'must be a number, got {value!r}')
-    v = float(value)
-    if not math.isfinite(v):
-        raise ConfigError(src, key, f'must be finite, got {value!r}')
-    if positive and (v < 0 or (v == 0 and not allow_zero)):
-        word = 'non-negative' if allow_zero else 'positive'
-        raise ConfigError(src, key, f'must be {word}, got {v:g}')
-    return v
-
-
-def _mapping(src: str, key: str, value: Any) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ConfigError(src, key, f'must be a mapping, got {type(value).__name__}')
-    return value
-
-
-def _check_keys(src: str, prefix: str, data: Mapping[str, Any], allowed: set[str],
-                required: set[str] = frozenset()) -> None:
-    for k in data:
-        if k not in allowed:
-            raise ConfigError(src, f'{prefix}{k}', f'unknown key (allowed: {", ".join(sorted(allowed))})')
-    for k in sorted(required):
-        if k not in data:
-            raise ConfigError(src, f'{prefix}{k}', 'missing required key')
-
-
-def _dataclass_section(src: str, name: str, data: Any, cls: type) -> Any:
-    data = _mapping(src, name, data)
-    allowed = {f.name for f in fields(cls)}
-    _check_keys(src, f'{name}.', data, allowed)
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        if k == 'tires_per_axle':
-            if not isinstance(v, (list, tuple)) or len(v) != N_AXLES or not all(
-                    isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in v):
-                raise ConfigError(src, f'{name}.{k}', f'must be a list of {N_AXLES} positive integers')
-            kw[k] = tuple(v)
-        else:
-            kw[k] = _number(src, f'{name}.{k}', v)
-    return cls(**kw)
 
 
 def check_geometry(p: VehicleParams) -> None:
@@ -240,41 +203,20 @@ def check_static_balance(p: VehicleParams, g: float = GRAVITY,
 
 
 def _parse_full(src: str, data: Mapping[str, Any]) -> VehicleParams:
-    _check_keys(src, '', data, _TOP_KEYS - {'derive_from', 'remove_payload'},
-                set(_SCALAR_KEYS) | {'static_loads'})
-    kw: dict[str, Any] = {k: _number(src, k, data[k]) for k in _SCALAR_KEYS}
-    loads = _mapping(src, 'static_loads', data['static_loads'])
-    _check_keys(src, 'static_loads.', loads, set(_LOAD_KEYS), set(_LOAD_KEYS))
-    axle = tuple(_number(src, f'static_loads.{k}', loads[k]) for k in _LOAD_KEYS[:5])
-    kw['static_axle_loads'] = axle
-    kw['kingpin_load'] = _number(src, 'static_loads.kingpin', loads['kingpin'])
-    if 'tires' in data:
-        kw['tires'] = _dataclass_section(src, 'tires', data['tires'], TireFitment)
-    if 'heights' in data:
-        kw['heights'] = _dataclass_section(src, 'heights', data['heights'], Heights)
-    if 'steering' in data:
-        st = _mapping(src, 'steering', data['steering'])
-        _check_keys(src, 'steering.', st, {'ratio', 'handwheel_limit_deg'})
-        if 'ratio' in st:
-            kw['steering_ratio'] = _number(src, 'steering.ratio', st['ratio'])
-        if 'handwheel_limit_deg' in st:
-            kw['handwheel_limit_deg'] = _number(src, 'steering.handwheel_limit_deg',
-                                                st['handwheel_limit_deg'])
-    name = data.get('name', Path(src).stem)
-    if not isinstance(name, str):
-        raise ConfigError(src, 'name', f'must be a string, got {name!r}')
-    p = VehicleParams(name=name, source=src, **kw)
+    p = VehicleParams.from_mapping(data, src)
+    if not p.name:
+        p = replace(p, name=Path(src).stem.removeprefix('vehicle_'))
     check_geometry(p)
     check_static_balance(p)
     return p
 
 
 @dataclass(frozen=True)
-class PointMass:
+class PointMass(Config):
     """A payload item on the trailer floor: mass (kg) at a distance behind the kingpin (m)."""
 
-    mass: float
-    x_behind_kingpin: float
+    mass: float = required('kg', 'payload mass', **_MASS)
+    x_behind_kingpin: float = required('m', 'its distance behind the kingpin', ge=0, le=_LENGTH['le'])
 
 
 def remove_payload(base: VehicleParams, payload: list[PointMass], name: str,
@@ -316,8 +258,8 @@ def remove_payload(base: VehicleParams, payload: list[PointMass], name: str,
 
 
 def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) -> VehicleParams:
-    allowed = {'name', 'description', 'derive_from', 'remove_payload', 'heights'}
-    _check_keys(src, '', data, allowed, {'derive_from', 'remove_payload'})
+    check_keys(src, '', data, {'name', 'description', 'derive_from', 'remove_payload', 'heights'},
+               {'derive_from', 'remove_payload'})
     base_ref = data['derive_from']
     if not isinstance(base_ref, str):
         raise ConfigError(src, 'derive_from', f'must be a file name, got {base_ref!r}')
@@ -328,23 +270,16 @@ def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) ->
     items = data['remove_payload']
     if not isinstance(items, list) or not items:
         raise ConfigError(src, 'remove_payload', 'must be a non-empty list of {mass, x_behind_kingpin}')
-    payload = []
-    for i, it in enumerate(items):
-        it = _mapping(src, f'remove_payload[{i}]', it)
-        _check_keys(src, f'remove_payload[{i}].', it, {'mass', 'x_behind_kingpin'},
-                    {'mass', 'x_behind_kingpin'})
-        payload.append(PointMass(_number(src, f'remove_payload[{i}].mass', it['mass']),
-                                 _number(src, f'remove_payload[{i}].x_behind_kingpin',
-                                         it['x_behind_kingpin'], allow_zero=True)))
+    payload = [PointMass.from_mapping(it, src, prefix=f'remove_payload[{i}].') for i, it in enumerate(items)]
     cg_h = None
     if 'heights' in data:
-        hs = _mapping(src, 'heights', data['heights'])
-        _check_keys(src, 'heights.', hs, {'cg_trailer'})
+        hs = mapping(src, 'heights', data['heights'])
+        check_keys(src, 'heights.', hs, {'cg_trailer'})
         if 'cg_trailer' in hs:
-            cg_h = _number(src, 'heights.cg_trailer', hs['cg_trailer'])
-    name = data.get('name', path.stem)
-    if not isinstance(name, str):
-        raise ConfigError(src, 'name', f'must be a string, got {name!r}')
+            cg_h = Heights.setting('cg_trailer').parse(src, 'heights.cg_trailer', hs['cg_trailer'])
+    name = data.get('name', path.stem.removeprefix('vehicle_'))
+    if not isinstance(name, str) or not name:
+        raise ConfigError(src, 'name', f'must be non-empty text, got {name!r}')
     return remove_payload(base, payload, name=name, cg_trailer_height=cg_h, source=src)
 
 
@@ -369,6 +304,13 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     return _load(resolve_config(path, prefix='vehicle_'))
 
 
-def vehicle_from_dict(data: Mapping[str, Any], source: str = '<dict>') -> VehicleParams:
-    """Build a full (non-derived) parameter set from a mapping laid out like the YAML file."""
-    return _parse_full(source, data)
+# The brake configuration parser (sim_nodes.brakes) still calls these three; they go when it reads
+# through jackknife_ros.common.config like every other configuration.
+def _number(src: str, key: str, value: Any, *, positive: bool = True, allow_zero: bool = False) -> float:
+    if not positive:
+        return number(src, key, value)
+    return number(src, key, value, ge=0) if allow_zero else number(src, key, value, gt=0)
+
+
+_mapping = mapping
+_check_keys = check_keys

@@ -90,19 +90,18 @@ def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: Longitudi
 
 def load_longitudinal_curve(path: str | Path | None = None) -> LongitudinalCurve:
     """The curve of the ``longitudinal_tire`` section of a brakes file (default: the package's)."""
+    from jackknife_ros.common.config import ConfigError, check_keys, mapping, number
     from jackknife_ros.common.paths import config_dir
-    from jackknife_ros.common.config import ConfigError
-    from jackknife_ros.vehicle.params import _check_keys, _mapping, _number
     from sim_nodes.brakes.system import read_brakes_file
 
     src = str(path if path is not None else config_dir() / 'brakes.yaml')
-    data = _mapping(src, '<root>', read_brakes_file(src))
+    data = mapping(src, '<root>', read_brakes_file(src))
     if 'longitudinal_tire' not in data:
         raise ConfigError(src, 'longitudinal_tire', 'missing section')
-    sec = _mapping(src, 'longitudinal_tire', data['longitudinal_tire'])
+    sec = mapping(src, 'longitudinal_tire', data['longitudinal_tire'])
     keys = {'peak_slip', 'sliding_ratio', 'slip_stiffness'}
-    _check_keys(src, 'longitudinal_tire.', sec, keys, keys)
-    vals = {k: _number(src, f'longitudinal_tire.{k}', sec[k]) for k in keys}
+    check_keys(src, 'longitudinal_tire.', sec, keys, keys)
+    vals = {k: number(src, f'longitudinal_tire.{k}', sec[k], gt=0) for k in keys}
     try:
         return LongitudinalCurve.from_targets(**vals)
     except ValueError as exc:

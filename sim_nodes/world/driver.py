@@ -17,28 +17,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jackknife_ros.common.config import Config, setting
 from sim_nodes.world.road import LanePath
 
 
-@dataclass
-class DriverConfig:
-    preview_time: float = 1.5            # s
-    min_preview: float = 8.0             # m
-    lag: float = 0.1                     # s, neuromuscular first-order lag
-    handwheel_rate_limit_deg_s: float = 720.0
-    handwheel_limit_deg: float = 240.0
-    steering_ratio: float = 25.0
-    speed_kp: float = 4000.0             # N·m per m/s, drive torque per drive hub
-    speed_ki: float = 800.0              # N·m per m
-    max_drive_torque: float = 6000.0     # N·m per drive hub
+@dataclass(frozen=True)
+class DriverConfig(Config):
+    """The driver model's tuning; a scenario's ``driver:`` mapping may override the first five (the
+    vehicle file sets ``steering_ratio`` and ``handwheel_limit_deg``)."""
+
+    preview_time: float = setting(1.5, 's', 'preview time along the lane', gt=0, le=10)
+    min_preview: float = setting(8.0, 'm', 'shortest preview distance', gt=0, le=200)
+    lag: float = setting(0.1, 's', 'neuromuscular first-order lag', ge=0, le=2)
+    handwheel_rate_limit_deg_s: float = setting(720.0, 'deg/s', 'hand-wheel rate limit', gt=0, le=3600)
+    handwheel_limit_deg: float = setting(240.0, 'deg', 'hand-wheel angle limit', gt=0, le=1080)
+    steering_ratio: float = setting(25.0, '', 'hand wheel : road wheel', gt=1, le=60)
+    speed_kp: float = setting(4000.0, 'N·m/(m/s)', 'speed-hold drive torque per drive hub per m/s', ge=0)
+    speed_ki: float = setting(800.0, 'N·m/m', 'speed-hold integral gain per drive hub', ge=0)
+    max_drive_torque: float = setting(6000.0, 'N·m', 'drive torque limit per drive hub', ge=0)
     #: The driver knows the steer a curve needs (including the rig's understeer) and never
     #: steers for more than ``lateral_accel_margin`` (m/s²) of lateral acceleration, or
     #: ``curvature_margin_rel`` of the lane curvature, away from it: a driver who has run wide on
     #: ice steers back gently instead of winding on full lock, so the preview controller recovers
     #: without throwing the rig into an oscillation when grip returns. Expressed as an
     #: acceleration it vanishes at walking speed, where the hand wheel must go to the lock.
-    lateral_accel_margin: float = 3.0
-    curvature_margin_rel: float = 2.0
+    lateral_accel_margin: float = setting(3.0, 'm/s²', 'largest lateral-acceleration correction beyond the '
+                                          "curve's steer", ge=0)
+    curvature_margin_rel: float = setting(2.0, '', "largest correction relative to the lane's curvature",
+                                          ge=0)
 
 
 @dataclass

@@ -11,75 +11,46 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, fields, replace
-from typing import Any, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from jackknife_ros.common.config import ConfigError
+from jackknife_ros.common.config import Config, section, setting
 from jackknife_ros.observer.sensor_frame import SensorFrame
 
 
 @dataclass(frozen=True)
-class ChannelSpec:
+class ChannelSpec(Config):
     """Error model of one sensor channel (SI units of the channel)."""
 
-    noise_std: float = 0.0
-    bias: float = 0.0
-    quantum: float = 0.0          # resolution; 0 = continuous
-    latency: float = 0.0          # s
-    dropout_prob: float = 0.0     # probability that one sample is lost
-    lowpass_hz: float = 10.0      # noise bandwidth; 0 = white
+    noise_std: float = setting(0.0, 'channel unit', 'standard deviation of the band-limited noise', ge=0)
+    bias: float = setting(0.0, 'channel unit', 'constant bias')
+    quantum: float = setting(0.0, 'channel unit', 'resolution; 0 = continuous', ge=0)
+    latency: float = setting(0.0, 's', 'delay, rounded to whole samples', ge=0, le=1)
+    dropout_prob: float = setting(0.0, '', 'probability that one sample is lost (nan)', ge=0, le=1)
+    lowpass_hz: float = setting(10.0, 'Hz', 'noise bandwidth; 0 = white', ge=0)
 
 
 @dataclass(frozen=True)
-class SensorConfig:
+class SensorConfig(Config):
     """Defaults: a MEMS yaw-rate gyro and accelerometer, a steering-angle sensor, ABS wheel-speed
-    sensors (J1939 resolutions: 1/1024 rad steering, 1/256 km/h wheel speed)."""
+    sensors (J1939 resolutions: 1/1024 rad steering, 1/256 km/h wheel speed). A scenario's
+    ``sensors:`` mapping overrides single values (``sensors.yaw_rate.bias``)."""
 
-    yaw_rate: ChannelSpec = ChannelSpec(noise_std=math.radians(0.2), quantum=1 / 8192)
-    lateral_accel: ChannelSpec = ChannelSpec(noise_std=0.05, quantum=1 / 2048)
-    longitudinal_accel: ChannelSpec = ChannelSpec(noise_std=0.05, quantum=0.01)
-    handwheel: ChannelSpec = ChannelSpec(noise_std=math.radians(0.3), quantum=1 / 1024)
-    wheel_speed: ChannelSpec = ChannelSpec(noise_std=0.02, quantum=1 / 256 / 3.6, lowpass_hz=0.0)
-    #: Hubs with a wheel-speed sensor published to the observer (ABS-sensed wheels by default;
-    #: the trailer's L4/R4 arrive when the trailer ABS publishes them).
-    wheel_sensors: tuple[int, ...] = (0, 1, 2, 3, 6, 7)
-
-
-_CHANNELS = ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel', 'wheel_speed')
-
-
-def sensor_config_from_dict(data: Mapping[str, Any] | None, src: str = '<scenario>') -> SensorConfig:
-    """Build a :class:`SensorConfig` from a mapping of channel name to ChannelSpec fields."""
-    cfg = SensorConfig()
-    if not data:
-        return cfg
-    if not isinstance(data, Mapping):
-        raise ConfigError(src, 'sensors', 'must be a mapping')
-    allowed = {f.name for f in fields(ChannelSpec)}
-    kw: dict[str, Any] = {}
-    for name, spec in data.items():
-        if name == 'wheel_sensors':
-            if not isinstance(spec, list) or not all(isinstance(i, int) and 0 <= i < 10 for i in spec):
-                raise ConfigError(src, 'sensors.wheel_sensors', 'must be a list of hub indices 0..9')
-            kw[name] = tuple(spec)
-            continue
-        if name not in _CHANNELS:
-            raise ConfigError(src, f'sensors.{name}', f'unknown channel (allowed: {", ".join(_CHANNELS)})')
-        if not isinstance(spec, Mapping):
-            raise ConfigError(src, f'sensors.{name}', 'must be a mapping')
-        ch = {}
-        for k, v in spec.items():
-            if k not in allowed:
-                raise ConfigError(src, f'sensors.{name}.{k}', f'unknown key (allowed: {", ".join(sorted(allowed))})')
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(src, f'sensors.{name}.{k}', f'must be a finite number, got {v!r}')
-            if k != 'bias' and v < 0:
-                raise ConfigError(src, f'sensors.{name}.{k}', f'must be non-negative, got {v}')
-            ch[k] = float(v)
-        kw[name] = replace(getattr(cfg, name), **ch)
-    return replace(cfg, **kw)
+    yaw_rate: ChannelSpec = section(ChannelSpec, 'yaw_rate', 'yaw-rate gyro, rad/s',
+                                    ChannelSpec(noise_std=math.radians(0.2), quantum=1 / 8192))
+    lateral_accel: ChannelSpec = section(ChannelSpec, 'lateral_accel', 'lateral accelerometer, m/s²',
+                                         ChannelSpec(noise_std=0.05, quantum=1 / 2048))
+    longitudinal_accel: ChannelSpec = section(ChannelSpec, 'longitudinal_accel',
+                                              'longitudinal accelerometer, m/s²',
+                                              ChannelSpec(noise_std=0.05, quantum=0.01))
+    handwheel: ChannelSpec = section(ChannelSpec, 'handwheel', 'hand-wheel angle sensor, rad',
+                                     ChannelSpec(noise_std=math.radians(0.3), quantum=1 / 1024))
+    wheel_speed: ChannelSpec = section(ChannelSpec, 'wheel_speed', 'ABS wheel-speed sensors, m/s',
+                                       ChannelSpec(noise_std=0.02, quantum=1 / 256 / 3.6, lowpass_hz=0.0))
+    #: ABS-sensed wheels by default; the trailer's L4/R4 arrive when the trailer ABS publishes them.
+    wheel_sensors: tuple[int, ...] = setting((0, 1, 2, 3, 6, 7), '', 'hubs whose wheel speed reaches the '
+                                             'observer (0..9 = L1 R1 … R5)', ge=0, le=9, any_length=True)
 
 
 class _Channel:
