@@ -19,6 +19,12 @@ README = Path(__file__).resolve().parent.parent / 'README.md'
 #: Table name -> ([(module, class, key prefix)], whether the rows are a node's ROS parameters,
 #: (module, name of the tuple of the only fields shown) or None for all).
 TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None]] = {
+    'ekf_observer': ([('jackknife_ros.nodes.ekf_observer', 'EkfObserverParameters', '')], True, None),
+    'j1939_bridge': ([('jackknife_ros.nodes.j1939_bridge', 'J1939BridgeParameters', '')], True, None),
+    'mcap_recorder': ([('jackknife_ros.nodes.mcap_recorder', 'McapRecorderParameters', '')], True, None),
+    'bag_player': ([('jackknife_ros.nodes.bag_player', 'BagPlayerParameters', '')], True, None),
+    'truck_plant': ([('sim_nodes.nodes.truck_plant', 'TruckPlantParameters', '')], True, None),
+    'brake_controller': ([('sim_nodes.nodes.brake_controller', 'BrakeControllerParameters', '')], True, None),
     'observer.yaml': ([('jackknife_ros.observer.config', 'ObserverConfig', '')], False, None),
     'vehicle': ([('jackknife_ros.vehicle.params', 'VehicleParams', '')], False, None),
     'plant.yaml': ([('sim_nodes.plant.config', 'PlantConfig', '')], False, None),

@@ -266,7 +266,7 @@ def load_scenarios(directory: Path | None = None) -> dict[str, Scenario]:
 def get_scenario(name: str, directory: Path | None = None) -> Scenario:
     scenarios = load_scenarios(directory)
     if name not in scenarios:
-        close = [n for n in scenarios if name in n][:5]
+        close = [n for n in scenarios if name and name in n][:5]
         hint = f'; did you mean {", ".join(close)}?' if close else ''
         raise KeyError(f'no scenario named {name!r}{hint} (`jackknife scenarios` lists them)')
     return scenarios[name]

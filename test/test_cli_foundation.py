@@ -57,7 +57,7 @@ def test_user_errors_are_reported_not_raised(capsys, tmp_path):
     rc, out = _run_json(capsys, ['linear', '--vehicle', str(bad), '--speed', '10'])
     assert rc == 2 and 'bad.yaml' in out['error']
     rc, out = _run_json(capsys, ['linear', '--speed', '0'])
-    assert rc == 2 and 'positive' in out['error']
+    assert rc == 2 and '--speed' in out['error'] and '(0, 60]' in out['error']
     assert main(['linear', '--speed', '-3']) == 2
     assert 'error' in capsys.readouterr().err
 

@@ -97,7 +97,7 @@ def test_bad_config_names_file_key_and_problem(tmp_path, text, key, problem):
         load_observer_config(f)
     e = ei.value
     assert e.source == str(f) and e.key == key and problem in e.problem
-    assert str(f) in str(e) and key in str(e)
+    assert str(f) in str(e) and (key in str(e) or key == '<file>')
 
 
 def test_truncated_and_missing_files(tmp_path):
@@ -109,7 +109,7 @@ def test_truncated_and_missing_files(tmp_path):
     assert ei.value.key == '<file>'
     with pytest.raises(ConfigError) as ei:
         load_observer_config(tmp_path / 'nope.yaml')
-    assert 'cannot read' in ei.value.problem
+    assert 'no such file' in ei.value.problem
     # An empty file is a valid "all defaults" file.
     (tmp_path / 'empty.yaml').write_text('')
     assert replace(load_observer_config(tmp_path / 'empty.yaml'), source='<defaults>') == ObserverConfig()

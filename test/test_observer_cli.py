@@ -73,7 +73,7 @@ def test_bag_run(tmp_path, capsys):
     (['evaluate', '--synthetic', 'nope'], 'no synthetic run'),
     (['evaluate', '--synthetic', 'step_1deg_60kph', '--vehicle-model', '/nonexistent.yaml'], 'nonexistent'),
     (['evaluate', '--synthetic', 'step_1deg_60kph', '--mu', '-1'], '--mu'),
-    (['evaluate', '--synthetic', 'step_1deg_60kph', '--config', '/nonexistent.yaml'], 'cannot read'),
+    (['evaluate', '--synthetic', 'step_1deg_60kph', '--config', '/nonexistent.yaml'], 'no such file'),
     (['evaluate', '--bag', '/nonexistent.mcap'], 'nonexistent'),
 ])
 def test_user_errors(capsys, argv, words):

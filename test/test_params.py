@@ -122,7 +122,7 @@ def test_invalid_yaml_names_the_line(tmp_path):
         load_vehicle(path)
     with pytest.raises(ConfigError, match='must be a mapping'):
         load_vehicle(_write(tmp_path, '- 1\n- 2\n', 'list.yaml'))
-    with pytest.raises(ConfigError, match='cannot read'):
+    with pytest.raises(ConfigError, match='no such file'):
         load_vehicle(tmp_path / 'absent.yaml')
 
 

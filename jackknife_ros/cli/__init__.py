@@ -3,6 +3,11 @@
 Every subcommand module defines ``register(subparsers)``, which adds its parser and sets
 ``func(args) -> dict``. ``main`` prints the returned mapping as one JSON object with ``--json``,
 or as readable text otherwise, so that results can be scripted.
+
+Bad input — an option out of its physical range (:func:`number_arg`, :func:`setting_arg`, the
+project's one number check), an unreadable or invalid file, an unknown name — is one line naming
+the option or file, the value and what is allowed (a JSON ``error`` with ``--json``) and exit
+status 2; never a traceback.
 """
 from __future__ import annotations
 
@@ -10,8 +15,9 @@ import argparse
 import importlib
 import json
 import sys
-from typing import Any, Sequence
+from typing import Any, Callable, NoReturn, Sequence
 
+from jackknife_ros.common.config import ConfigError, Setting, number_problem
 from jackknife_ros.common.jsonable import jsonable
 
 #: Subcommand modules, in the order ``--help`` lists them.
@@ -30,6 +36,38 @@ class CommandError(Exception):
     """A user-facing failure: printed as one line (or a JSON ``error``), exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are :class:`CommandError` (one line, not usage + exit)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise CommandError(f'{message} (see {self.prog} --help)')
+
+
+def number_arg(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+               le: float | None = None, integer: bool = False, unit: str = '') -> Callable[[str], Any]:
+    """An argparse ``type`` for a bounded number: the message names the value and what is allowed."""
+    def parse(text: str) -> Any:
+        try:
+            value: Any = int(text) if integer else float(text)
+        except ValueError:
+            value = text
+        problem = number_problem(value, gt=gt, ge=ge, lt=lt, le=le, integer=integer, unit=unit)
+        if problem:
+            raise argparse.ArgumentTypeError(problem)
+        return value
+    parse.__name__ = 'integer' if integer else 'number'
+    return parse
+
+
+def setting_arg(s: Setting) -> Callable[[str], Any]:
+    """An argparse ``type`` with the bounds of a declared setting (value in the setting's file unit)."""
+    return number_arg(gt=s.gt, ge=s.ge, lt=s.lt, le=s.le, integer=s.kind == 'int', unit=s.unit)
+
+
+#: Random seeds: numpy takes 0 … 2³² − 1.
+SEED = number_arg(ge=0, le=2 ** 32 - 1, integer=True)
+
+
 def _print_text(result: dict[str, Any], indent: int = 0) -> None:
     pad = '  ' * indent
     for k, v in result.items():
@@ -45,7 +83,7 @@ def _print_text(result: dict[str, Any], indent: int = 0) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog='jackknife',
         description='Tractor-semitrailer jackknife warning: models, simulation, observer and studies.')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
@@ -59,17 +97,29 @@ def add_json_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument('--json', action='store_true', help='print the result as one JSON object')
 
 
+def _fail(message: str, as_json: bool) -> int:
+    if as_json:
+        print(json.dumps({'error': message}))
+    else:
+        print(f'error: {message}', file=sys.stderr)
+    return 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except CommandError as exc:
+        return _fail(str(exc), '--json' in argv)
+    as_json = getattr(args, 'json', False)
     try:
         result = args.func(args)
     except CommandError as exc:
-        if getattr(args, 'json', False):
-            print(json.dumps({'error': str(exc)}))
-        else:
-            print(f'jackknife {args.command}: error: {exc}', file=sys.stderr)
-        return 2
+        return _fail(f'jackknife {args.command}: {exc}', as_json)
+    except (ConfigError, OSError) as exc:
+        # A configuration a command reads deep inside (a scenario's vehicle, brakes, ...).
+        return _fail(f'jackknife {args.command}: {exc}', as_json)
     if result is None:
         return 0
     if getattr(args, 'json', False):

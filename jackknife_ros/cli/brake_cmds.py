@@ -9,13 +9,12 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import CommandError, add_json_flag, number_arg, setting_arg
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
 
@@ -28,13 +27,6 @@ DYNO_BRAKES = {
     'disc': ('disc', 'drive', 83.3, 1),
 }
 TARGET_PSI = 60.0
-
-
-def _positive(name: str, v: float, allow_zero: bool = False) -> float:
-    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise CommandError(f'{name} must be a {"non-negative" if allow_zero else "positive"} '
-                           f'finite number, got {v}')
-    return v
 
 
 def dyno_inertia(axle: int, vehicle: str = 'half_gvw') -> float:
@@ -56,16 +48,10 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
 
     if brake not in DYNO_BRAKES:
         raise CommandError(f'unknown brake {brake!r} (choose from {", ".join(DYNO_BRAKES)})')
-    _positive('--command-psi', command_psi, allow_zero=True)
-    _positive('--speed-mph', speed_mph, allow_zero=True)
     fit_name, chamber_name, default_w, axle = DYNO_BRAKES[brake]
-    w_ftlb = default_w if hysteresis_ftlb is None else _positive('--hysteresis-ftlb', hysteresis_ftlb,
-                                                                  allow_zero=True)
-    if release_at is not None:
-        _positive('--release-at', release_at, allow_zero=True)
+    w_ftlb = default_w if hysteresis_ftlb is None else hysteresis_ftlb
     if duration is None:
         duration = max(2.0, (release_at or 0.0) + 1.0)
-    _positive('--duration', duration)
     try:
         cfg = load_brake_config('air_drum')
         raw = read_brakes_file(config_dir() / 'brakes.yaml')
@@ -78,7 +64,7 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
     chamber = ChamberBank([ChamberParams(ch['tau_filling_s'], ch['tau_rising_s'], ch['tau_falling_s'])],
                           limits.pushout, dt)
     bank = BrakeTorqueBank(fit.coeffs_si[None], w_ftlb * NM_PER_FTLB, limits, speed_scale=1.0)
-    J = dyno_inertia(axle) if inertia is None else _positive('--inertia-kgm2', inertia)
+    J = dyno_inertia(axle) if inertia is None else inertia
     r = load_vehicle('half_gvw').tires.rolling_radius
     omega = speed_mph * MPS_PER_MPH / r
     n = int(round(duration / dt))
@@ -148,8 +134,6 @@ def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: 
     from sim_nodes.brakes.straight_stop import simulate_stop
     from sim_nodes.brakes.system import load_brake_config
 
-    _positive('--mu', mu)
-    _positive('--speed-kph', speed_kph)
     try:
         p = load_vehicle(vehicle)
         b = load_brake_config(brakes)
@@ -162,18 +146,23 @@ def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: 
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from sim_nodes.scenarios import RoadSpec, Scenario
+
     d = sub.add_parser('brake-dyno', help='dynamometer experiment on one brake (spec §4–5)',
                        description='Step in chamber command pressure at t = 0 (release at --release-at), '
                                    'chamber dynamics, brake torque with latch and hysteresis, drum slowing '
                                    'with a given inertia.')
     d.add_argument('--brake', choices=tuple(DYNO_BRAKES), required=True)
-    d.add_argument('--command-psi', type=float, required=True, help='chamber command pressure, psi')
-    d.add_argument('--speed-mph', type=float, required=True, help='drum surface speed at t = 0, mph')
-    d.add_argument('--release-at', type=float, default=None, help='release time, s')
-    d.add_argument('--hysteresis-ftlb', type=float, default=None,
+    d.add_argument('--command-psi', type=number_arg(ge=0, le=130, unit='psi'), required=True,
+                   help='chamber command pressure, psi (0 … 130)')
+    d.add_argument('--speed-mph', type=number_arg(ge=0, le=120, unit='mph'), required=True,
+                   help='drum surface speed at t = 0, mph (0 … 120)')
+    d.add_argument('--release-at', type=number_arg(ge=0, le=600, unit='s'), default=None, help='release time, s')
+    d.add_argument('--hysteresis-ftlb', type=number_arg(ge=0, le=10000, unit='ft·lb'), default=None,
                    help='play width, ft·lb (default: Table 3.1 for the brake)')
-    d.add_argument('--duration', type=float, default=None, help='run time, s (default max(2, release + 1))')
-    d.add_argument('--inertia-kgm2', type=float, default=None,
+    d.add_argument('--duration', type=number_arg(gt=0, le=600, unit='s'), default=None,
+                   help='run time, s (default max(2, release + 1))')
+    d.add_argument('--inertia-kgm2', type=number_arg(gt=0, le=1e5, unit='kg·m²'), default=None,
                    help='drum inertia (default: half the static axle load at the rolling radius)')
     d.add_argument('--plot', default=None, help='write a PNG of command, chamber pressure and torque')
     d.add_argument('--series', action='store_true', help='include the time series in the result')
@@ -188,8 +177,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument('--vehicle', default='half_gvw', help='vehicle YAML path, or half_gvw / empty')
     s.add_argument('--brakes', default='air_drum', help='air_drum | ecbs_disc (or a brakes YAML path)')
     s.add_argument('--abs', choices=('on', 'slow', 'off'), default='on', help='mode of both ECUs')
-    s.add_argument('--mu', type=float, required=True, help='road friction coefficient')
-    s.add_argument('--speed-kph', type=float, required=True, help='initial speed, km/h')
+    s.add_argument('--mu', type=setting_arg(RoadSpec.setting('mu')), required=True,
+                   help='road friction coefficient (0 < μ ≤ 1.5)')
+    s.add_argument('--speed-kph', type=setting_arg(Scenario.setting('speed')), required=True,
+                   help='initial speed, km/h (0 < v ≤ 200)')
     s.add_argument('--series', action='store_true', help='include the time series in the result')
     add_json_flag(s)
     s.set_defaults(func=lambda a: stop_report(a.vehicle, a.brakes, a.abs, a.mu, a.speed_kph, a.series))

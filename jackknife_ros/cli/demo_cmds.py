@@ -19,7 +19,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag
 
 DEFAULT_SCENARIOS = ('bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-abson-drum-full')
 
@@ -135,7 +135,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        'bag, replays it through the observer and compares with the in-process run.')
     p.add_argument('--scenario', action='append', metavar='NAME',
                    help=f'scenario to run (repeatable; default {" and ".join(DEFAULT_SCENARIOS)})')
-    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--seed', type=SEED, default=0)
     p.add_argument('--out', default='demo_output', help='directory for the bag (default demo_output/)')
     p.add_argument('--keep', action='store_true', help='refuse to replace an existing demo bag')
     add_json_flag(p)

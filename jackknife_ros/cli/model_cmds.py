@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import CommandError, add_json_flag, number_arg
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.vehicle.linear_model import kinematic_hitch_gain, steady_state_gains
 from jackknife_ros.vehicle.params import load_vehicle
@@ -30,8 +30,6 @@ def load_vehicle_or_fail(path: str):
 
 def linear_report(vehicle: str, speed: float, axles: int) -> dict[str, Any]:
     """Eigenvalues and steady-state gains of the linear model (per radian of road-wheel steer)."""
-    if not speed > 0:
-        raise CommandError(f'--speed must be positive, got {speed}')
     p = load_vehicle_or_fail(vehicle)
     rep = steady_state_gains(p, speed, axles)
     eig = sorted(rep.eigenvalues, key=lambda z: (z.real, z.imag))
@@ -49,8 +47,6 @@ def linear_report(vehicle: str, speed: float, axles: int) -> dict[str, Any]:
 
 def tire_report(tire: str, load_lb: float, slip_deg: float) -> dict[str, Any]:
     """Lateral force of one tire and its Magic-Formula shape parameters (SAE units, as published)."""
-    if not load_lb >= 0:
-        raise CommandError(f'--load-lb must be non-negative, got {load_lb}')
     coeffs = STEER_TIRE_COEFFS if tire == 'steer' else DRIVE_TIRE_COEFFS
     load_n = load_lb * N_PER_LB
     s = shape_parameters(load_n, coeffs)
@@ -70,7 +66,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Linear 3- or 5-axle tractor-semitrailer model (spec §3): '
                                    'eigenvalues and steady-state gains per radian of road-wheel steer.')
     p.add_argument('--vehicle', default='half_gvw', help='vehicle YAML (path or name in config/)')
-    p.add_argument('--speed', type=float, required=True, help='forward speed, m/s')
+    p.add_argument('--speed', type=number_arg(gt=0, le=60, unit='m/s'), required=True,
+                   help='forward speed, m/s (0 < v ≤ 60)')
     p.add_argument('--axles', type=int, choices=(3, 5), default=5)
     add_json_flag(p)
     p.set_defaults(func=lambda a: linear_report(a.vehicle, a.speed, a.axles))
@@ -79,7 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Pottinger Magic-Formula truck tire (spec §2): force at a load and '
                                    'slip angle, and the load-dependent shape parameters.')
     t.add_argument('--tire', choices=('steer', 'drive'), required=True)
-    t.add_argument('--load-lb', type=float, required=True, help='vertical load on the tire, lb')
-    t.add_argument('--slip-deg', type=float, required=True, help='ISO slip angle, degrees')
+    # Pottinger's fits cover a truck tire's loads; 20000 lb is twice a tire's rating.
+    t.add_argument('--load-lb', type=number_arg(ge=0, le=20000, unit='lb'), required=True,
+                   help='vertical load on the tire, lb (0 … 20000)')
+    t.add_argument('--slip-deg', type=number_arg(ge=-90, le=90, unit='deg'), required=True,
+                   help='ISO slip angle, degrees (−90 … 90)')
     add_json_flag(t)
     t.set_defaults(func=lambda a: tire_report(a.tire, a.load_lb, a.slip_deg))

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, setting_arg
 
 
 def _vehicle(ref: str):
@@ -100,8 +100,6 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
     if sum(x is not None for x in (scenario, synthetic, bag)) != 1:
         raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
-    if mu is not None and not (np.isfinite(mu) and mu > 0):
-        raise CommandError(f'--mu must be a positive number, got {mu}')
     cfg = _config(config)
     if scenario is not None:
         run, data = _plant_run(scenario, seed)
@@ -126,6 +124,8 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from jackknife_ros.observer.config import ObserverConfig
+
     p = sub.add_parser(
         'evaluate', help='score the hitch observer and both baselines on one run',
         description='Run the hitch-angle EKF, the kinematic hitch observer and the linear KF over one '
@@ -138,10 +138,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument('--synthetic', metavar='NAME',
                      help='synthetic truth run of the observer model (jackknife_ros.evaluation.scoring library)')
     src.add_argument('--bag', metavar='PATH', help='recorded bag with sensor topics and /truth/hitch')
-    p.add_argument('--seed', type=int, default=0, help='plant / sensor-noise seed (default 0)')
+    p.add_argument('--seed', type=SEED, default=0, help='plant / sensor-noise seed (default 0)')
     p.add_argument('--vehicle-model', metavar='half_gvw|empty|PATH', default=None,
                    help="vehicle the observer assumes (default: the run's own vehicle)")
-    p.add_argument('--mu', type=float, default=None, help="surface friction the observer assumes "
+    p.add_argument('--mu', type=setting_arg(ObserverConfig.setting('friction')), default=None,
+                   help="surface friction the observer assumes "
                    "(default: observer.yaml's friction_mu)")
     p.add_argument('--config', default='observer', help='observer YAML (default config/observer.yaml)')
     p.add_argument('--truth-vehicle', default='half_gvw',

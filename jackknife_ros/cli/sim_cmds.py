@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, number_arg, setting_arg
 from jackknife_ros.common.config import ConfigError
 
 #: Series ``--series`` prints (SI units, 100 Hz).
@@ -168,9 +168,6 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
     refines it to ``tolerance_kph``. The source's brake-in-turn entry speed is the speed at 90 % of
     the drive-through lateral acceleration, i.e. ``v_dt·√0.9``.
     """
-    for name, v in (('--mu', mu), ('--radius', radius), ('--lane-width', lane_width)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise CommandError(f'{name} must be a positive number, got {v}')
     try:
         from jackknife_ros.vehicle.params import load_vehicle
         load_vehicle(vehicle)
@@ -214,6 +211,8 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from sim_nodes.scenarios import RoadSpec
+
     p = sub.add_parser('scenarios', help='list the scenarios of config/scenarios',
                        description='List every scenario (brake-in-turn matrix, manoeuvres, linear-range '
                                    'tests, straight stops) with its main settings.')
@@ -226,7 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    'directly (no ROS), then the hitch observer and both baselines over its '
                                    'sensor frames. Deterministic for a given scenario and seed.')
     p.add_argument('--scenario', required=True, metavar='NAME', help='`jackknife scenarios` lists them')
-    p.add_argument('--seed', type=int, default=0, help='road-friction and sensor-noise seed (default 0)')
+    p.add_argument('--seed', type=SEED, default=0, help='road-friction and sensor-noise seed (default 0)')
     p.add_argument('--no-observer', action='store_true', help='skip the observer evaluation')
     p.add_argument('--series', action='store_true', help='include the 100 Hz time series (SI units)')
     p.add_argument('--plot', metavar='PNG', help='write a figure of the run (path, phase plane, speeds)')
@@ -237,11 +236,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Search the highest held speed at which the unbraked rig follows the '
                                    'brake-in-turn curve without leaving its lane (spec §9, Table 4.2).')
     p.add_argument('--vehicle', default='half_gvw', help='half_gvw | empty | PATH (default half_gvw)')
-    p.add_argument('--mu', type=float, required=True, help='road friction')
-    p.add_argument('--radius', type=float, default=152.4, help='curve radius, m (default 152.4)')
-    p.add_argument('--lane-width', type=float, default=3.66, help='lane width, m (default 3.66)')
-    p.add_argument('--tolerance', type=float, default=0.25, help='speed resolution, km/h (default 0.25)')
-    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--mu', type=setting_arg(RoadSpec.setting('mu')), required=True, help='road friction')
+    p.add_argument('--radius', type=number_arg(ge=5, le=10000, unit='m'), default=152.4,
+                   help='curve radius, m (default 152.4)')
+    p.add_argument('--lane-width', type=setting_arg(RoadSpec.setting('lane_width')), default=3.66,
+                   help='lane width, m (default 3.66)')
+    p.add_argument('--tolerance', type=number_arg(gt=0, le=10, unit='km/h'), default=0.25,
+                   help='speed resolution, km/h (default 0.25)')
+    p.add_argument('--seed', type=SEED, default=0)
     add_json_flag(p)
     p.set_defaults(func=lambda a: drive_through(a.vehicle, a.mu, a.radius, a.lane_width,
                                                 tolerance_kph=a.tolerance, seed=a.seed))

@@ -5,15 +5,16 @@ import argparse
 import sys
 from typing import Any
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, number_arg
 
 EXECUTOR_CHOICES = ('pool', 'ray', 'dask')
 
 
 def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument('--out', default=default_out, help=f'output directory (default: {default_out})')
-    p.add_argument('--jobs', type=int, default=1, help='worker processes (default 1; 2 on the build machine)')
-    p.add_argument('--seed', type=int, default=0, help='simulation seed; the same seed gives identical tables')
+    p.add_argument('--jobs', type=number_arg(ge=1, le=512, integer=True), default=1,
+                   help='worker processes (default 1; 2 on the build machine)')
+    p.add_argument('--seed', type=SEED, default=0, help='simulation seed; the same seed gives identical tables')
     p.add_argument('--only', metavar='GLOB', help='comma-separated scenario name globs, e.g. "bit-half-*"')
     p.add_argument('--executor', choices=EXECUTOR_CHOICES, default='pool',
                    help='pool: local worker processes (default); ray / dask: a cluster (optional packages, '
@@ -21,7 +22,7 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument('--address', help='ray/dask cluster address (default: RAY_ADDRESS / DASK_SCHEDULER_ADDRESS, '
                                      'else a local cluster of --jobs workers)')
     p.add_argument('--no-figures', action='store_true', help='write tables only')
-    p.add_argument('--max-duration', type=float, metavar='S',
+    p.add_argument('--max-duration', type=number_arg(gt=0, le=3600, unit='s'), metavar='S',
                    help='cut every run to S seconds (smoke tests; results are not the study)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar on stderr')
     add_json_flag(p)
@@ -74,6 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     d = ss.add_parser('detection', help='observer and baselines over the matrix, manoeuvres and Monte Carlo',
                       description='Run the jackknife-detection study; write detection.csv, detection.md and figures.')
     _common(d, 'study-results/detection')
-    d.add_argument('--runs', type=int, default=200, help='Monte-Carlo runs (default 200)')
+    d.add_argument('--runs', type=number_arg(ge=0, le=100_000, integer=True), default=200,
+                   help='Monte-Carlo runs (default 200)')
     d.add_argument('--no-sensitivity', action='store_true', help='skip the wrong-payload / wrong-μ runs')
     d.set_defaults(func=lambda a: _run('detection', a), no_run_figures=False)

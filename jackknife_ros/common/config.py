@@ -26,10 +26,13 @@ from dataclasses import Field, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar, Iterator, Mapping, Sequence, TypeVar
 
+from jackknife_ros.common.paths import config_dir, resolve_config
 from jackknife_ros.common.yamlio import YamlError, read_yaml
 
 _SETTING = 'jackknife_setting'
 _SECTION = 'jackknife_section'
+#: The key of a :class:`ConfigError` about the file as a whole.
+FILE_KEY = '<file>'
 #: Top-level key every configuration file may carry as free text.
 DESCRIPTION_KEY = 'description'
 
@@ -41,7 +44,24 @@ class ConfigError(ValueError):
         self.source = source
         self.key = key
         self.problem = problem
-        super().__init__(f'{source}: {key}: {problem}')
+        # A whole-file problem (unreadable, not YAML) has no key to name.
+        super().__init__(f'{source}: {problem}' if key == FILE_KEY else f'{source}: {key}: {problem}')
+
+
+def find_config(name: str | Path, prefix: str = '') -> Path:
+    """The file a config reference names (a path, or a name in ``config/`` such as ``half_gvw``),
+    else a :class:`ConfigError` (listing the names with ``prefix`` that exist)."""
+    p = resolve_config(name, prefix=prefix)
+    if p.exists():
+        return p
+    known: list[str] = []
+    if prefix:
+        try:
+            known = sorted(f.stem.removeprefix(prefix) for f in config_dir().glob(f'{prefix}*.yaml'))
+        except FileNotFoundError:
+            pass
+    hint = f'; names in config/: {", ".join(known)}' if known else ''
+    raise ConfigError(str(name), FILE_KEY, f'no such file{hint}')
 
 
 def read_config_yaml(path: str | Path) -> Any:
@@ -50,13 +70,15 @@ def read_config_yaml(path: str | Path) -> Any:
     try:
         return read_yaml(path)
     except YamlError as exc:
-        raise ConfigError(str(path), '<file>', str(exc).split(': ', 1)[-1]) from None
+        raise ConfigError(str(path), FILE_KEY, str(exc).split(': ', 1)[-1]) from None
 
 
 # --------------------------------------------------------------------------------------------------
 # the number check
 # --------------------------------------------------------------------------------------------------
 def _fmt(x: float) -> str:
+    if float(x).is_integer() and abs(x) < 1e16:
+        return str(int(x))
     return f'{x:g}'
 
 
@@ -79,22 +101,24 @@ def number_problem(value: Any, *, gt: float | None = None, ge: float | None = No
                    unit: str = '') -> str | None:
     """Why ``value`` is not an acceptable number (None if it is): finite, of the right type, within
     the bounds. ``bool`` is never a number (YAML ``yes``/``on`` are booleans)."""
-    noun = 'integer' if integer else 'number'
-    if lt is None and le is None and (gt == 0 or ge == 0) and not (gt is not None and ge is not None):
-        kind = f'a {"positive" if gt == 0 else "non-negative"} {noun}'
-    else:
-        rng = bounds_text(gt, ge, lt, le)
-        kind = f'{"an" if integer else "a"} {noun}{" " + rng if rng else ""}'
-    allowed = f'{kind}{f" ({unit})" if unit else ""}'
+    def allowed(finite: bool = False) -> str:
+        noun = ('finite ' if finite else '') + ('integer' if integer else 'number')
+        if lt is None and le is None and (gt == 0 or ge == 0) and not (gt is not None and ge is not None):
+            text = f'a {"positive" if gt == 0 else "non-negative"} {noun}'
+        else:
+            rng = bounds_text(gt, ge, lt, le)
+            text = f'{"an" if noun[0] == "i" else "a"} {noun}{" " + rng if rng else ""}'
+        return f'{text}{f" ({unit})" if unit else ""}'
+
     ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
     if isinstance(value, bool) or not ok_type:
-        return f'must be {allowed}, got {value!r}'
+        return f'must be {allowed()}, got {value!r}'
     x = float(value)
     if not math.isfinite(x):
-        return f'must be {allowed} (finite), got {value!r}'
+        return f'must be {allowed(finite=True)}, got {value!r}'
     if ((gt is not None and not x > gt) or (ge is not None and not x >= ge)
             or (lt is not None and not x < lt) or (le is not None and not x <= le)):
-        return f'must be {allowed}, got {value!r}'
+        return f'must be {allowed()}, got {value!r}'
     return None
 
 
@@ -456,15 +480,20 @@ def _read_tree(source: str, prefix: str, data: Mapping[str, Any], tree: dict[str
 # --------------------------------------------------------------------------------------------------
 # documentation
 # --------------------------------------------------------------------------------------------------
+def _float(x: float) -> str:
+    text = f'{x:g}'
+    return text if any(c in text for c in '.en') else text + '.0'   # a float reads as one
+
+
 def _cell(v: Any) -> str:
     if v is None:
         return '`null`'
     if isinstance(v, bool):
         return f'`{str(v).lower()}`'
     if isinstance(v, float):
-        return f'`{v:g}`'
+        return f'`{_float(v)}`'
     if isinstance(v, tuple):
-        return '`[' + ', '.join(f'{x:g}' if isinstance(x, float) else str(x) for x in v) + ']`'
+        return '`[' + ', '.join(_float(x) if isinstance(x, float) else str(x) for x in v) + ']`'
     if isinstance(v, str):
         return f"`'{v}'`" if v == '' else f'`{v}`'
     return f'`{v}`'

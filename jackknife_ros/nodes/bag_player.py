@@ -1,28 +1,11 @@
 """``bag_player``: republish a recorded MCAP bag with its timing (like ``ros2 bag play``).
 
-Parameters
-----------
-bag : str
-    ``.mcap`` file or rosbag2 bag directory (required).
-rate : float
-    Playback speed factor (2.0 = twice as fast).
-loop : bool
-    Start again from ``start_offset`` at the end.
-start_offset : float
-    s into the bag to start from.
-topics : string[]
-    Topics to play (default every topic in the bag).
-publish_clock : bool
-    Publish ``/clock`` (``rosgraph_msgs/Clock``) with the bag time, at ``clock_rate`` Hz and before
-    every message, so nodes with ``use_sim_time`` follow the bag. A ``/clock`` recorded in the bag is
-    then not replayed (two clocks would fight); with ``publish_clock: false`` it is replayed like any
-    other topic.
-clock_rate : float
-    Hz of ``/clock`` between messages.
-delay : float
-    s to wait before playing (lets subscribers discover the player, like ``ros2 bag play --delay``).
-qos_depth : int
-    History depth offered when the recording does not say (discovery carries no depth).
+Parameters: :class:`BagPlayerParameters` (the README's parameter table). With ``publish_clock``
+``/clock`` (``rosgraph_msgs/Clock``) carries the bag time, at ``clock_rate`` Hz and before every
+message, so nodes with ``use_sim_time`` follow the bag; a ``/clock`` recorded in the bag is then not
+replayed (two clocks would fight), without it it is replayed like any other topic. ``delay`` lets
+subscribers discover the player (like ``ros2 bag play --delay``); ``qos_depth`` is the history depth
+offered when the recording does not say (discovery carries no depth).
 
 Each topic is published with the QoS its recorded publishers offered (from the bag's
 ``offered_qos_profiles``; :func:`jackknife_ros.bag.playback.playback_qos`), messages as the recorded
@@ -41,22 +24,40 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-import rclpy.exceptions
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 
 from jackknife_ros.bag import BagError, BagReader
 from jackknife_ros.bag.playback import PlaybackError, PlaybackTiming, parse_offered_qos, playback_qos
+from jackknife_ros.common.config import Config, required, setting
 from jackknife_ros.nodes.mcap_recorder import message_class, to_rclpy_qos
+from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
 
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 _NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class BagPlayerParameters(Config):
+    """Parameters of the ``bag_player`` node."""
+
+    bag: str = required('', '.mcap file or rosbag2 bag directory', kind='str')
+    rate: float = setting(1.0, '', 'playback speed factor (2 = twice as fast)', gt=0, le=1000)
+    loop: bool = setting(False, '', 'start again from start_offset at the end')
+    start_offset: float = setting(0.0, 's', 'time into the bag to start from', ge=0, le=1e6)
+    topics: tuple[str, ...] = setting((), '', 'topics to play; empty = every topic in the bag',
+                                      kind='strings', any_length=True)
+    publish_clock: bool = setting(True, '', 'publish /clock with the bag time')
+    clock_rate: float = setting(100.0, 'Hz', '/clock rate between messages', gt=0, le=10000)
+    delay: float = setting(0.0, 's', 'wait before playing', ge=0, le=3600)
+    qos_depth: int = setting(10, '', 'history depth offered when the recording does not say', ge=1,
+                             le=1_000_000)
 
 
 class BagPlayer(Node):
@@ -65,33 +66,18 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('bag_player', **kwargs)
-        bag = str(self.declare_parameter('bag', '').value)
-        rate = float(self.declare_parameter('rate', 1.0).value)
-        self.loop = bool(self.declare_parameter('loop', False).value)
-        offset = float(self.declare_parameter('start_offset', 0.0).value)
-        self.declare_parameter('topics', Parameter.Type.STRING_ARRAY)
-        self.publish_clock = bool(self.declare_parameter('publish_clock', True).value)
-        clock_rate = float(self.declare_parameter('clock_rate', 100.0).value)
-        self.delay = float(self.declare_parameter('delay', 0.0).value)
-        depth = int(self.declare_parameter('qos_depth', 10).value)
-        try:
-            topics_param = self.get_parameter('topics').value
-        except rclpy.exceptions.ParameterUninitializedException:
-            topics_param = None
-        if not bag:
-            raise PlaybackError('parameter bag (path of the .mcap file or bag directory) is required')
-        if not clock_rate > 0:
-            raise PlaybackError(f'clock_rate must be > 0 Hz, got {clock_rate}')
-        if not self.delay >= 0:
-            raise PlaybackError(f'delay must be ≥ 0 s, got {self.delay}')
-        self.clock_period = 1.0 / clock_rate
+        p = declare_parameters(self, BagPlayerParameters)
+        self.loop = p.loop
+        self.publish_clock = p.publish_clock
+        self.delay = p.delay
+        self.clock_period = 1.0 / p.clock_rate
 
-        self.reader = BagReader(bag)      # BagUnreadableError: nothing to play
+        self.reader = BagReader(p.bag)    # BagUnreadableError: nothing to play
         try:
             #: the bag (or what could be recovered of it) holds no message: nothing to play
             self.empty = self.reader.start_time_ns is None
-            self.timing = PlaybackTiming(self.reader.start_time_ns or 0, offset, rate)
-            selected = list(self.reader.topics) if not topics_param else list(topics_param)
+            self.timing = PlaybackTiming(self.reader.start_time_ns or 0, p.start_offset, p.rate)
+            selected = list(p.topics) if p.topics else list(self.reader.topics)
             unknown = sorted(set(selected) - set(self.reader.topics))
             if unknown:
                 raise PlaybackError(f'topics {unknown} are not in the bag; it has '
@@ -102,7 +88,7 @@ class BagPlayer(Node):
             self._players: dict[str, Any] = {}
             self.qos: dict[str, QoSProfile] = {}
             for name in selected:
-                self._make_publisher(name, depth)
+                self._make_publisher(name, p.qos_depth)
         except BaseException:
             self.reader.close()
             raise
@@ -121,8 +107,8 @@ class BagPlayer(Node):
         self._last_clock_ns = -1
         self._report_recovery(initial=True)
         self.get_logger().info(
-            f'playing {self.reader.path}: {len(self.topics)} topics, rate {rate:g}, '
-            f'from {offset:g} s{", looping" if self.loop else ""}'
+            f'playing {self.reader.path}: {len(self.topics)} topics, rate {p.rate:g}, '
+            f'from {p.start_offset:g} s{", looping" if self.loop else ""}'
             f'{", publishing /clock" if self._clock_pub is not None else ""}')
         self._thread = threading.Thread(target=self._run, name='bag_player', daemon=True)
         self._thread.start()
@@ -244,11 +230,10 @@ class BagPlayer(Node):
 
 def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
-    log = rclpy.logging.get_logger('bag_player')
     try:
         node = BagPlayer()
-    except BagError as exc:       # PlaybackError, BagUnreadableError: nothing can be played
-        log.error(str(exc))
+    except (BagError, NodeConfigError, OSError) as exc:   # nothing can be played
+        print(f'error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 1
     executor = SingleThreadedExecutor()

@@ -8,27 +8,11 @@ Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (s
 Publishes ``/jackknife/hitch`` (JointState), ``/jackknife/warning`` (DiagnosticArray, latched) and
 ``/diagnostics`` (input and observer health).
 
-Parameters
-----------
-``vehicle`` (str, ``half_gvw``)
-    Vehicle the observer assumes: a name in ``config/`` (``half_gvw``, ``empty``) or a YAML path.
-    Empty: the ``vehicle`` named in the observer configuration.
-``observer_config`` (str, ``observer``)
-    Observer tuning: name in ``config/`` or a YAML path. Empty: the core's built-in defaults.
-``rate`` (float, 100.0 Hz)
-    Observer step rate. The step timer runs on the node clock, so under ``use_sim_time`` it steps
-    in simulation time, driven by ``/clock``.
-``trigger`` (str, ``timer``)
-    ``timer``: step at ``rate`` with frame time = now. ``imu``: step on every IMU message with
-    frame time = its stamp (lowest latency; bag replay reproduces the recorded step times); the
-    ``rate`` timer then only steps when no IMU message came for ``stale_timeout`` so a lost IMU is
-    still reported.
-``stale_timeout`` (float, 0.1 s)
-    An input whose newest sample is older than this is reported STALE on ``/diagnostics`` and on
-    the warning status. (The observer core has its own, stricter ``max_age`` for using a value.)
-``diagnostics_period`` (float, 1.0 s)
-    Period of ``/diagnostics`` (wall clock, so it keeps coming when simulation time stops); a
-    change of an input's level is published at once.
+Parameters: :class:`EkfObserverParameters` (the README's parameter table). ``rate``,
+``stale_timeout`` and ``diagnostics_period`` may be changed at run time; with ``trigger: imu`` the
+``rate`` timer only steps when no IMU message came for ``stale_timeout``, so that a lost IMU is
+still reported. The step timer runs on the node clock (under ``use_sim_time`` it steps in
+simulation time, driven by ``/clock``); ``/diagnostics`` runs on the wall clock.
 
 Never crashes on bad messages: a message that cannot be interpreted is counted and reported on
 ``/diagnostics``; non-finite values go to the observer, which flags them; an unexpected exception
@@ -40,6 +24,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rclpy.clock import Clock, ClockType
@@ -47,7 +32,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.nodes.plumbing import choice, declare, positive, run
+from jackknife_ros.common.config import Config, setting
+from jackknife_ros.nodes.plumbing import declare_parameters, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -58,28 +44,37 @@ NODE_NAME = 'ekf_observer'
 TRIGGERS = ('timer', 'imu')
 
 
+@dataclass(frozen=True)
+class EkfObserverParameters(Config):
+    """Parameters of the ``ekf_observer`` node."""
+
+    vehicle: str = setting('half_gvw', '', "vehicle the observer assumes: name in config/ or a YAML path; "
+                           "empty = the observer configuration's")
+    observer_config: str = setting('observer', '', 'observer tuning: name in config/ or a YAML path; empty '
+                                   '= the built-in defaults')
+    rate: float = setting(100.0, 'Hz', 'observer step rate (trigger timer)', gt=0, le=1000, read_only=False)
+    trigger: str = setting('timer', '', 'timer: step at rate, frame time = now; imu: step on every IMU '
+                           'message, frame time = its stamp', choices=TRIGGERS)
+    stale_timeout: float = setting(0.1, 's', 'an input older than this is reported STALE', gt=0, le=60,
+                                   read_only=False)
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+
+
 class EkfObserverNode(Node):
     """The observer node. ``kwargs`` go to :class:`rclpy.node.Node` (``context``,
     ``parameter_overrides``, ...). :raises ConfigError, NodeConfigError: bad parameters."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        vehicle = declare(self, 'vehicle', 'half_gvw', 'vehicle name in config/ or YAML path')
-        cfg_name = declare(self, 'observer_config', 'observer',
-                           'observer tuning name in config/ or YAML path; empty = built-in defaults')
-        self.rate = positive('rate', declare(self, 'rate', 100.0, 'observer step rate, Hz'))
-        self.trigger = choice('trigger', declare(self, 'trigger', 'timer',
-                                                 'timer (fixed rate) or imu (step per IMU message)'),
-                              TRIGGERS)
-        stale_timeout = positive('stale_timeout', declare(
-            self, 'stale_timeout', 0.1, 'input older than this is reported stale, s'))
-        diag_period = positive('diagnostics_period', declare(
-            self, 'diagnostics_period', 1.0, '/diagnostics period, s (wall clock)'))
-
-        self.config: ObserverConfig = load_observer_config(cfg_name) if cfg_name else ObserverConfig()
-        self.vehicle = load_vehicle(vehicle or self.config.vehicle)
+        p = declare_parameters(self, EkfObserverParameters, self._apply_parameters)
+        self.rate = p.rate
+        self.trigger = p.trigger
+        self.config: ObserverConfig = (load_observer_config(p.observer_config) if p.observer_config
+                                       else ObserverConfig())
+        self.vehicle = load_vehicle(p.vehicle or self.config.vehicle)
         self.observer = HitchObserver(self.vehicle, self.config)
-        self.monitor = InputMonitor(stale_timeout, self.config.future_tolerance)
+        self.monitor = InputMonitor(p.stale_timeout, self.config.future_tolerance)
 
         self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS)
@@ -90,7 +85,7 @@ class EkfObserverNode(Node):
         self.create_subscription(JointState, rm.WHEEL_SPEEDS_TOPIC, self._guard(self._on_wheels),
                                  rm.SENSOR_QOS)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
-        self.diag_timer = self.create_timer(diag_period, self._guard(self.publish_diagnostics),
+        self.diag_timer = self.create_timer(p.diagnostics_period, self._guard(self.publish_diagnostics),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self.last_output: ObserverOutput | None = None
@@ -103,6 +98,13 @@ class EkfObserverNode(Node):
         self.get_logger().info(
             f'observing {self.vehicle.name} with {self.config.source}, {self.rate:g} Hz, '
             f'trigger={self.trigger}')
+
+    def _apply_parameters(self, p: EkfObserverParameters) -> None:
+        """A run-time change of ``rate``, ``stale_timeout`` or ``diagnostics_period``."""
+        self.rate = p.rate
+        self.step_timer.timer_period_ns = int(round(1e9 / p.rate))
+        self.monitor.stale_timeout = p.stale_timeout
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- callbacks ---------------------------------------------------------------------------
     def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:

@@ -21,24 +21,15 @@ Threading: frames are decoded and published in python-can's notifier thread as t
 to hand work over with). A lock keeps the diagnostics timer, which runs in the executor, from
 reading the decoder's counters mid-update.
 
-Parameters
-----------
-``can_interface`` (``virtual``)      ``virtual`` | ``udp_multicast`` | ``socketcan``.
-``can_channel`` (``''``)             bus / multicast group / device; empty = the interface's
-                                     default (``jackknife``, the can.md IPv6 group, ``vcan0``).
-``can_port`` (43113)                 UDP port (udp_multicast only).
-``dbc`` (``''``)                     DBC file; empty = ``config/j1939.dbc``.
-``can_log`` (``''``)                 optional candump ``.log`` / ``.blf`` / ``.asc`` / ``.csv`` of
-                                     the received traffic.
-``use_ebc2`` (true)                  fill wheel speeds from EBC2 where HRW is missing or stale.
-``ccvs1_fallback`` (true)            with no fresh wheel speed, CCVS1 speed stands for L1/R1.
-``diagnostics_period`` (1.0 s)       period of ``/diagnostics`` (wall clock).
+Parameters: :class:`J1939BridgeParameters` (the README's parameter table); ``diagnostics_period``
+may be changed at run time.
 """
 from __future__ import annotations
 
 import sys
 import threading
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import can
@@ -49,11 +40,25 @@ from sensor_msgs.msg import Imu, JointState
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.j1939 import J1939Database, J1939Decoder, load_database
 from jackknife_ros.can.sensors import SENSOR_FRAMES, J1939SensorAssembler
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
+from jackknife_ros.can.transport import CanEndpoint
+from jackknife_ros.common.config import setting
+from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
 
 NODE_NAME = 'j1939_bridge'
+
+
+@dataclass(frozen=True)
+class J1939BridgeParameters(CanParameters):
+    """Parameters of the ``j1939_bridge`` node."""
+
+    dbc: str = setting('', '', 'DBC file; empty = config/j1939.dbc')
+    can_log: str = setting('', '', 'candump .log / .blf / .asc / .csv file of the received traffic; '
+                           'empty = none')
+    use_ebc2: bool = setting(True, '', 'wheel speeds from EBC2 where HRW is missing or stale')
+    ccvs1_fallback: bool = setting(True, '', 'with no fresh wheel speed, CCVS1 speed stands for L1/R1')
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
 
 
 class J1939BridgeNode(Node):
@@ -62,22 +67,12 @@ class J1939BridgeNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.interface = choice('can_interface', declare(
-            self, 'can_interface', 'virtual', 'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'bus name / multicast group / device; empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'UDP port (udp_multicast)')
-        dbc = declare(self, 'dbc', '', 'DBC file; empty = config/j1939.dbc')
-        log_path = declare(self, 'can_log', '', 'candump .log/.blf/.asc/.csv of received frames')
-        use_ebc2 = declare(self, 'use_ebc2', True, 'wheel speeds from EBC2 where HRW is missing')
-        ccvs1 = declare(self, 'ccvs1_fallback', True, 'CCVS1 speed for L1/R1 when no wheel speed')
-        diag_period = positive('diagnostics_period', declare(
-            self, 'diagnostics_period', 1.0, '/diagnostics period, s (wall clock)'))
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise NodeConfigError(f"parameter 'can_port' must be a UDP port number, got {port!r}")
+        p = declare_parameters(self, J1939BridgeParameters, self._apply_parameters)
+        self.interface = p.can_interface
 
-        self.database: J1939Database = J1939Database(dbc) if dbc else load_database()
+        self.database: J1939Database = J1939Database(p.dbc) if p.dbc else load_database()
         self.decoder = J1939Decoder(self.database)
-        self.assembler = J1939SensorAssembler(self.database, use_ebc2=use_ebc2, ccvs1_fallback=ccvs1)
+        self.assembler = J1939SensorAssembler(self.database, use_ebc2=p.use_ebc2, ccvs1_fallback=p.ccvs1_fallback)
         self.decoder.health.expect(SENSOR_FRAMES, now=self._now())
         self.counts: Counter[str] = Counter()       # published messages, dropped frames, errors
         self._reported_problems: Counter[str] = Counter()
@@ -88,13 +83,16 @@ class J1939BridgeNode(Node):
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
         self._lock = threading.Lock()
-        bus_kwargs: dict[str, Any] = {'port': port} if self.interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(self.interface, channel or None, on_message=self._on_frame,
-                                    log_path=log_path or None, **bus_kwargs)
-        self.channel_info = str(getattr(self.endpoint.bus, 'channel_info', channel))
-        self.diag_timer = self.create_timer(diag_period, self._guarded_diagnostics,
+        self.endpoint = CanEndpoint(self.interface, p.can_channel or None, on_message=self._on_frame,
+                                    log_path=p.can_log or None, **p.bus_kwargs())
+        self.channel_info = str(getattr(self.endpoint.bus, 'channel_info', p.can_channel))
+        self.diag_timer = self.create_timer(p.diagnostics_period, self._guarded_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'reading J1939 from {self.interface} {self.channel_info}')
+
+    def _apply_parameters(self, p: J1939BridgeParameters) -> None:
+        """A run-time change of ``diagnostics_period``."""
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN notifier thread -------------------------------------------------------------------
     def _now(self) -> float:

@@ -1,21 +1,11 @@
 """``mcap_recorder``: record topics to a rosbag2-compatible MCAP bag (like ``ros2 bag record -s mcap``).
 
-Parameters
-----------
-output : str
-    Bag directory to create (``<output>/<name>_0.mcap`` plus rosbag2's ``metadata.yaml``). Default
-    ``rosbag2_<YYYY_MM_DD-HH_MM_SS>`` in the working directory. An existing non-empty directory is
-    an error (as in rosbag2), so a run never overwrites another.
-topics : string[]
-    Topics to record; default the jackknife topics (:data:`DEFAULT_TOPICS`).
-all_topics : bool
-    Record every topic that has a publisher (except this node's own), ignoring ``topics``.
-discovery_period : float
-    s between graph polls for topics that appeared (rosbag2's ``--topic-polling-interval``).
-qos_depth : int
-    Queue depth of the subscriptions; deep so that a slow write never drops a message.
-chunk_size, compression, flush_interval :
-    Passed to :class:`~jackknife_ros.bag.BagWriter` (bytes, ``zstd``/``lz4``/``none``, s).
+Parameters: :class:`McapRecorderParameters` (the README's parameter table). The bag directory
+``output`` (``<output>/<name>_0.mcap`` plus rosbag2's ``metadata.yaml``; empty:
+``rosbag2_<YYYY_MM_DD-HH_MM_SS>`` in the working directory) must not exist or be empty (as in
+rosbag2), so a run never overwrites another; ``all_topics`` records every topic that has a
+publisher (except this node's own), ignoring ``topics``; ``discovery_period`` may be changed at run
+time.
 
 Each topic is subscribed ``raw=True`` once it has a publisher, with its type from the graph and a
 QoS that matches every publisher (:func:`jackknife_ros.bag.playback.recording_qos`); the publishers'
@@ -31,6 +21,7 @@ from __future__ import annotations
 import importlib
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +33,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 
 from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
 from jackknife_ros.bag.playback import QosChoice, recording_qos
+from jackknife_ros.common.config import Config, setting
+from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
 
 #: The topics of the jackknife graph (issue 6).
 DEFAULT_TOPICS = ('/vehicle/imu', '/vehicle/steering', '/vehicle/wheel_speeds', '/jackknife/hitch',
@@ -74,46 +67,60 @@ def message_class(msg_type: str) -> Any:
     return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
 
 
+@dataclass(frozen=True)
+class McapRecorderParameters(Config):
+    """Parameters of the ``mcap_recorder`` node."""
+
+    output: str = setting('', '', 'bag directory to create; empty = rosbag2_<YYYY_MM_DD-HH_MM_SS>')
+    topics: tuple[str, ...] = setting(DEFAULT_TOPICS, '', 'topics to record', any_length=True)
+    all_topics: bool = setting(False, '', 'record every topic that has a publisher, ignoring topics')
+    discovery_period: float = setting(0.1, 's', 'graph polls for topics that appeared', gt=0, le=60,
+                                      read_only=False)
+    qos_depth: int = setting(1000, '', 'subscription queue depth (deep, so a slow write drops nothing)', ge=1,
+                             le=1_000_000)
+    chunk_size: int = setting(256 * 1024, 'bytes', 'MCAP chunk size', ge=1024, le=2 ** 30)
+    compression: str = setting('zstd', '', 'chunk compression', choices=('zstd', 'lz4', 'none'))
+    flush_interval: float = setting(1.0, 's', 'the open chunk is written at least this often', gt=0, le=3600)
+
+
 class McapRecorder(Node):
     """Records the configured topics into one MCAP bag (see the module docstring)."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('mcap_recorder', **kwargs)
-        stamp = time.strftime('%Y_%m_%d-%H_%M_%S')
-        output = self.declare_parameter('output', f'rosbag2_{stamp}').value
-        self.wanted = tuple(self.declare_parameter('topics', list(DEFAULT_TOPICS)).value)
-        self.all_topics = bool(self.declare_parameter('all_topics', False).value)
-        period = float(self.declare_parameter('discovery_period', 0.1).value)
-        self.qos_depth = int(self.declare_parameter('qos_depth', 1000).value)
-        chunk_size = int(self.declare_parameter('chunk_size', 256 * 1024).value)
-        compression = str(self.declare_parameter('compression', 'zstd').value)
-        flush = float(self.declare_parameter('flush_interval', 1.0).value)
-        if not output:
-            raise ValueError('parameter output (bag directory) must not be empty')
-        if not period > 0:
-            raise ValueError(f'discovery_period must be > 0 s, got {period}')
-        if self.qos_depth < 1:
-            raise ValueError(f'qos_depth must be ≥ 1, got {self.qos_depth}')
-        bag_dir = Path(output)
+        p = declare_parameters(self, McapRecorderParameters, self._apply_parameters)
+        self.wanted = p.topics
+        self.all_topics = p.all_topics
+        self.qos_depth = p.qos_depth
+        bag_dir = Path(p.output or time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S'))
         if bag_dir.exists() and (not bag_dir.is_dir() or any(bag_dir.iterdir())):
-            raise ValueError(f'output {bag_dir} already exists (and is not an empty directory)')
-        bag_dir.mkdir(parents=True, exist_ok=True)
+            raise NodeConfigError(f"mcap_recorder: parameter 'output': {bag_dir} already exists (and is not "
+                                  'an empty directory)')
+        try:
+            bag_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise NodeConfigError(f"mcap_recorder: parameter 'output': cannot create {bag_dir}: "
+                                  f'{exc.strerror or exc}') from None
         self.bag_dir = bag_dir
-        self.writer = BagWriter(bag_dir / f'{bag_dir.name}_0.mcap', chunk_size=chunk_size,
-                                compression=None if compression in ('', 'none') else compression,
-                                flush_interval_s=flush, metadata_yaml=True)
+        self.writer = BagWriter(bag_dir / f'{bag_dir.name}_0.mcap', chunk_size=p.chunk_size,
+                                compression=None if p.compression == 'none' else p.compression,
+                                flush_interval_s=p.flush_interval, metadata_yaml=True)
         self.path = self.writer.path
         #: topic → messages written
         self.counts: dict[str, int] = {}
         self.write_errors = 0
         self._subs: dict[str, Any] = {}
         self._failed: set[str] = set()
-        self._poll = self.create_timer(period, self._discover)
-        self._flush_timer = self.create_timer(flush, self._flush)
+        self._poll = self.create_timer(p.discovery_period, self._discover)
+        self._flush_timer = self.create_timer(p.flush_interval, self._flush)
         self.get_logger().info(
             f'recording to {self.path}: '
             f'{"all topics" if self.all_topics else ", ".join(self.wanted)}')
         self._discover()
+
+    def _apply_parameters(self, p: McapRecorderParameters) -> None:
+        """A run-time change of ``discovery_period``."""
+        self._poll.timer_period_ns = int(round(1e9 * p.discovery_period))
 
     # ----------------------------------------------------------------------------- discovery --
     def _discover(self) -> None:
@@ -207,8 +214,8 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     try:
         node = McapRecorder()
-    except (ValueError, BagError) as exc:
-        rclpy.logging.get_logger('mcap_recorder').error(str(exc))
+    except (NodeConfigError, BagError, OSError) as exc:
+        print(f'error: {exc}', file=sys.stderr)
         rclpy.try_shutdown()
         return 2
     try:

@@ -1,52 +1,183 @@
-"""Plumbing shared by the jackknife_ros node shells: typed parameters and a ``main()`` runner.
+"""Plumbing shared by the node shells: declared parameters and a ``main()`` runner.
 
-ROS imports are allowed here (this is node code, not a core module).
+A node's parameters are a :class:`~jackknife_ros.common.config.Config` dataclass (type, unit,
+bounds, default, doc and ``read_only`` per setting, in the node's module).
+:func:`declare_parameters` turns it into ROS parameters with full descriptors (type, range,
+read-only, description, constraints), checks the values the node was started with, and keeps
+checking every later ``set_parameters``: a value outside its bounds, of the wrong type or breaking a
+relation is rejected with the reason; an accepted change of a run-time parameter is handed to the
+node. ROS imports are allowed here (this is node code, not a core module).
 """
 from __future__ import annotations
 
+import array
 import math
 import sys
-from typing import Any, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence, TypeVar
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    ParameterValue,
+    SetParametersResult,
+)
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from jackknife_ros.can.transport import CanBusError
-from jackknife_ros.common.config import ConfigError
+from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanBusError
+from jackknife_ros.common.config import Config, ConfigError, Setting, setting
+
+P = TypeVar('P', bound=Config)
+
+_ROS_TYPE = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
+             'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
+             'floats': ParameterType.PARAMETER_DOUBLE_ARRAY, 'ints': ParameterType.PARAMETER_INTEGER_ARRAY,
+             'strings': ParameterType.PARAMETER_STRING_ARRAY}
+_VALUE_FIELD = {'bool': 'bool_value', 'int': 'integer_value', 'float': 'double_value', 'str': 'string_value',
+                'floats': 'double_array_value', 'ints': 'integer_array_value',
+                'strings': 'string_array_value'}
 
 
 class NodeConfigError(ValueError):
-    """A node parameter has an unusable value; the message names the parameter."""
+    """A node parameter has an unusable value; the message names the node, the parameter, the
+    value and what is allowed."""
 
 
-def declare(node: Node, name: str, default: Any, description: str) -> Any:
-    """Declare a parameter with a description (shown by ``ros2 param describe``) and return its value."""
-    node.declare_parameter(name, default, ParameterDescriptor(description=description))
-    return node.get_parameter(name).value
+@dataclass(frozen=True)
+class CanParameters(Config):
+    """The CAN bus of a node (base of the parameters of every node on the bus)."""
+
+    can_interface: str = setting('virtual', '', 'python-can interface', choices=INTERFACES)
+    can_channel: str = setting('', '', "bus name / multicast group / device; empty = the interface's "
+                               'default (jackknife, the can.md group, vcan0)')
+    can_port: int = setting(DEFAULT_UDP_PORT, '', 'UDP port (udp_multicast only)', ge=1, le=65535)
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """Extra arguments of :class:`~jackknife_ros.can.transport.CanEndpoint` for the interface."""
+        return {'port': self.can_port} if self.can_interface == 'udp_multicast' else {}
 
 
-def positive(name: str, value: Any) -> float:
-    """``value`` as a finite positive float, else :class:`NodeConfigError` naming ``name``."""
+def _typed(s: Setting, value: Any) -> Any:
+    """A parameter value in the declared ROS type (an integer given for a float is accepted)."""
+    if s.kind == 'float':
+        return float(value)
+    if s.kind == 'floats':
+        return [float(x) for x in value]
+    if s.kind in ('ints', 'strings'):
+        return list(value)
+    return value
+
+
+def descriptor(s: Setting) -> ParameterDescriptor:
+    """The ROS descriptor of a setting: type, description with unit, constraints, range, read-only."""
+    unit = f' [{s.unit}]' if s.unit else ''
+    d = ParameterDescriptor(name=s.key, type=_ROS_TYPE[s.kind], description=s.doc + unit,
+                            additional_constraints=s.allowed(), read_only=s.read_only)
+    lo = s.gt if s.gt is not None else s.ge
+    hi = s.lt if s.lt is not None else s.le
+    if lo is None and hi is None:
+        return d
+    if s.kind in ('int', 'ints'):
+        # ROS ranges are inclusive: an exclusive integer bound moves by one.
+        lo_i = -2 ** 63 if lo is None else int(math.floor(lo)) + (1 if s.gt is not None else 0)
+        hi_i = 2 ** 63 - 1 if hi is None else int(math.ceil(hi)) - (1 if s.lt is not None else 0)
+        d.integer_range = [IntegerRange(from_value=lo_i, to_value=hi_i, step=1)]
+    elif s.kind in ('float', 'floats'):
+        # Exclusive float bounds are enforced by the set-parameters check (the reason says so).
+        d.floating_point_range = [FloatingPointRange(
+            from_value=-sys.float_info.max if lo is None else float(lo),
+            to_value=sys.float_info.max if hi is None else float(hi), step=0.0)]
+    return d
+
+
+def _plain(value: Any) -> Any:
+    # rclpy hands numeric arrays out as array.array; the schema checks lists.
+    return list(value) if isinstance(value, array.array) else value
+
+
+def _parameter_value(s: Setting, value: Any) -> ParameterValue:
+    pv = ParameterValue(type=_ROS_TYPE[s.kind])
+    setattr(pv, _VALUE_FIELD[s.kind], _typed(s, value))
+    return pv
+
+
+def declare_parameters(node: Node, cls: type[P], on_change: Callable[[P], None] | None = None) -> P:
+    """Declare every setting of ``cls`` as a parameter of ``node`` and return the values.
+
+    The start values (defaults or overrides) are checked against the declaration:
+    :class:`NodeConfigError` names the node, the parameter, the value and what is allowed. Later
+    ``set_parameters`` calls are checked the same way and rejected with that reason (read-only
+    parameters by rclpy); accepted changes go to ``on_change`` as the new ``cls`` instance.
+    """
+    settings = {s.key: s for s in cls.settings()}
+    state: dict[str, Any] = {'declared': False, 'reason': ''}
+    name = node.get_name()
+
+    def current() -> dict[str, Any]:
+        # A required parameter nobody gave is None here: left out, so the check says it is missing.
+        values = {k: _plain(node.get_parameter(k).value) for k in settings}
+        return {k: v for k, v in values.items() if v is not None}
+
+    def problem(params: list[Parameter]) -> str:
+        for p in params:
+            s = settings.get(p.name)
+            if s is None or (p.value is None and s.required):
+                continue
+            why = s.problem(_plain(p.value))
+            if why:
+                return f'{name}: parameter {p.name!r}: {why}'
+        if state['declared']:
+            values = current()
+            values.update({p.name: _plain(p.value) for p in params if p.name in settings})
+            try:
+                _config(cls, values, name)
+            except NodeConfigError as exc:
+                return str(exc)
+        return ''
+
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        why = problem(params)
+        state['reason'] = why
+        return SetParametersResult(successful=not why, reason=why)
+
+    node.add_on_set_parameters_callback(on_set)
+    for key, s in settings.items():
+        default = list(s.default) if isinstance(s.default, tuple) else s.default
+        try:
+            # Typed from the value first, so that the check above (not rclpy's type test) speaks
+            # to a wrong start value; the full static descriptor is applied right after.
+            node.declare_parameter(key, default, ParameterDescriptor(dynamic_typing=True))
+        except ParameterException as exc:
+            raise NodeConfigError(state['reason'] or f'{name}: parameter {key!r}: {exc}') from None
+    cfg = _config(cls, current(), name)
+    for key, s in settings.items():
+        node.set_descriptor(key, descriptor(s), _parameter_value(s, _plain(node.get_parameter(key).value)))
+    state['declared'] = True
+    if on_change is not None:
+        def post_set(params: list[Parameter]) -> None:
+            if any(p.name in settings for p in params):
+                on_change(_config(cls, current(), name))
+        node.add_post_set_parameters_callback(post_set)
+    return cfg
+
+
+def _config(cls: type[P], values: dict[str, Any], node_name: str) -> P:
     try:
-        x = float(value)
-    except (TypeError, ValueError):
-        x = math.nan
-    if not (math.isfinite(x) and x > 0):
-        raise NodeConfigError(f'parameter {name!r} must be a positive number, got {value!r}')
-    return x
-
-
-def choice(name: str, value: Any, allowed: Sequence[str]) -> str:
-    if value not in allowed:
-        raise NodeConfigError(f'parameter {name!r} must be one of {", ".join(allowed)}; got {value!r}')
-    return str(value)
+        return cls.from_mapping(values, node_name)
+    except ConfigError as exc:
+        raise NodeConfigError(f'{node_name}: parameter {exc.key!r}: {exc.problem}') from None
 
 
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, build the node, spin it on a single-threaded executor until SIGINT/SIGTERM
-    or shutdown, clean up. Returns the process exit code (1 on a configuration error)."""
+    or shutdown, clean up. Returns the process exit code (1 on a configuration error, printed as
+    one line)."""
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
     code = 0
@@ -57,7 +188,7 @@ def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, NodeConfigError, CanBusError, FileNotFoundError) as exc:
+    except (ConfigError, NodeConfigError, CanBusError, OSError) as exc:
         print(f'error: {exc}', file=sys.stderr)
         code = 1
     finally:

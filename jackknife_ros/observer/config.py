@@ -6,8 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-from jackknife_ros.common.config import Config, read_config_yaml, section, setting
-from jackknife_ros.common.paths import resolve_config
+from jackknife_ros.common.config import Config, find_config, read_config_yaml, section, setting
 from jackknife_ros.observer.warning import WarningConfig
 
 
@@ -160,5 +159,5 @@ class ObserverConfig(Config):
 
 def load_observer_config(path: str | Path = 'observer') -> ObserverConfig:
     """Load ``config/observer.yaml`` (or a given file); errors name the file, key and problem."""
-    p = resolve_config(path)
+    p = find_config(path)
     return ObserverConfig.from_mapping(read_config_yaml(p), str(p))

@@ -17,6 +17,7 @@ from jackknife_ros.common.config import (
     Config,
     ConfigError,
     check_keys,
+    find_config,
     mapping,
     number,
     read_config_yaml,
@@ -24,7 +25,6 @@ from jackknife_ros.common.config import (
     section,
     setting,
 )
-from jackknife_ros.common.paths import resolve_config
 
 GRAVITY = 9.80665  # m/s², standard gravity
 N_AXLES = 5
@@ -301,7 +301,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
     ``path`` is a file path, or a bare name such as ``half_gvw`` / ``vehicle_empty.yaml`` looked up
     in the package's ``config/`` directory.
     """
-    return _load(resolve_config(path, prefix='vehicle_'))
+    return _load(find_config(path, prefix='vehicle_'))
 
 
 # The brake configuration parser (sim_nodes.brakes) still calls these three; they go when it reads

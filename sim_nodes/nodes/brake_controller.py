@@ -22,10 +22,8 @@ Publishes
     failed channels, active faults as SPN/FMI) and one for the CAN link (frames decoded, problems
     by reason, stale plant frames, seconds since the last brake demand).
 
-Parameters: ``brakes`` (``air_drum`` | ``ecbs_disc`` or a brakes YAML), ``tractor_abs`` and
-``trailer_abs`` (``on`` | ``slow`` | ``off``), ``vehicle`` (name or YAML), ``can_interface``,
-``can_channel`` (empty = default), ``can_port`` (udp_multicast), ``diagnostics_period``,
-``demand_timeout`` (wall s without a brake demand before the link is reported stale).
+Parameters: :class:`BrakeControllerParameters` (the README's parameter table);
+``diagnostics_period`` and ``demand_timeout`` may be changed at run time.
 """
 from __future__ import annotations
 
@@ -33,6 +31,7 @@ import math
 import sys
 import time
 from collections import deque
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import can
@@ -43,8 +42,9 @@ from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.j1939 import HUBS
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
+from jackknife_ros.can.transport import CanEndpoint
+from jackknife_ros.common.config import setting
+from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
@@ -58,6 +58,21 @@ SUBSTEPS = 10      # brake steps of 1 ms per period
 _MODE_NAMES = {1: 'build', 0: 'hold', -1: 'dump', -2: 'fault'}
 
 
+@dataclass(frozen=True)
+class BrakeControllerParameters(CanParameters):
+    """Parameters of the ``brake_controller`` node."""
+
+    brakes: str = setting('air_drum', '', 'brake configuration in brakes.yaml (air_drum, ecbs_disc) or a YAML '
+                          'path', allow_empty=False)
+    tractor_abs: str = setting('on', '', 'tractor ABS ECU mode', choices=ABS_MODES)
+    trailer_abs: str = setting('on', '', 'trailer ABS ECU mode', choices=ABS_MODES)
+    vehicle: str = setting('half_gvw', '', 'vehicle name in config/ or a YAML path', allow_empty=False)
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+    demand_timeout: float = setting(3 * PERIOD, 's', 'wall time without a brake demand before the link is '
+                                    'reported stale', gt=0, le=60, read_only=False)
+
+
 class BrakeControllerNode(Node):
     """The brake node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
@@ -66,26 +81,12 @@ class BrakeControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        brakes = declare(self, 'brakes', 'air_drum', 'brake configuration (air_drum | ecbs_disc) or YAML')
-        self.tractor_abs = choice('tractor_abs', declare(self, 'tractor_abs', 'on', 'on | slow | off'),
-                                  ABS_MODES)
-        self.trailer_abs = choice('trailer_abs', declare(self, 'trailer_abs', 'on', 'on | slow | off'),
-                                  ABS_MODES)
-        vehicle = declare(self, 'vehicle', 'half_gvw', 'vehicle name in config/ or YAML path')
-        interface = choice('can_interface', declare(self, 'can_interface', 'virtual',
-                                                    'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
-                                                   'empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
-        diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
-                                                             '/diagnostics period, wall s'))
-        self.demand_timeout = positive('demand_timeout', declare(
-            self, 'demand_timeout', 3 * PERIOD, 'wall s without a brake demand before it is stale'))
-        if not (isinstance(port, int) and 0 < port < 65536):
-            raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
+        p = declare_parameters(self, BrakeControllerParameters, self._apply_parameters)
+        self.tractor_abs, self.trailer_abs = p.tractor_abs, p.trailer_abs
+        self.demand_timeout = p.demand_timeout
 
-        self.vehicle = load_vehicle(vehicle)
-        self.config = load_brake_config(brakes)
+        self.vehicle = load_vehicle(p.vehicle)
+        self.config = load_brake_config(p.brakes)
         self.brakes = BrakeSystem(self.config, self.vehicle, self.tractor_abs, self.trailer_abs,
                                   PERIOD / SUBSTEPS)
         r = self.vehicle.tires.rolling_radius
@@ -96,17 +97,21 @@ class BrakeControllerNode(Node):
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
         self._rx: deque[can.Message] = deque()
         self._wake = self.create_guard_condition(self._on_frames)
-        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=BRAKE_SOURCES,
-                                    on_message=self._on_can, **bus_kwargs)
-        self.interface = interface
+        self.endpoint = CanEndpoint(p.can_interface, p.can_channel or None, own_addresses=BRAKE_SOURCES,
+                                    on_message=self._on_can, **p.bus_kwargs())
+        self.interface = p.can_interface
         self._last_demand_wall = math.nan
         self._signature: tuple = ()
-        self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics,
+        self.diag_timer = self.create_timer(p.diagnostics_period, self.publish_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'{self.config.name} brakes on {self.vehicle.name}, tractor ABS {self.tractor_abs}, trailer '
-            f'ABS {self.trailer_abs}; CAN {interface} {self.endpoint.bus.channel_info}')
+            f'ABS {self.trailer_abs}; CAN {self.interface} {self.endpoint.bus.channel_info}')
+
+    def _apply_parameters(self, p: BrakeControllerParameters) -> None:
+        """A run-time change of ``demand_timeout`` or ``diagnostics_period``."""
+        self.demand_timeout = p.demand_timeout
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:

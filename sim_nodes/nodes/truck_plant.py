@@ -30,11 +30,8 @@ At the end of the scenario the :class:`~sim_nodes.simulation.SimResult` summary 
 of JSON) and kept in :attr:`TruckPlantNode.result`; faults the brake node broadcast in DM1 go into
 the result's events.
 
-Parameters: ``scenario``, ``seed``, ``timing_mode``, ``can_interface``, ``can_channel`` (virtual bus
-name, multicast group or SocketCAN device; empty = default), ``can_port`` (udp_multicast),
-``vehicle`` (empty = the scenario's), ``duration`` (s, 0 = the scenario's), ``lockstep_timeout``,
-``start_delay`` (wall s before the first period), ``rig_period``, ``diagnostics_period``,
-``exit_on_finish`` (shut the context down when the scenario has ended; for ``ros2 run``).
+Parameters: :class:`TruckPlantParameters` (the README's parameter table); ``lockstep_timeout``,
+``rig_period`` and ``diagnostics_period`` may be changed at run time.
 """
 from __future__ import annotations
 
@@ -43,7 +40,7 @@ import math
 import sys
 import time
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from types import SimpleNamespace
 from typing import Any, Sequence
 
@@ -57,8 +54,9 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
+from jackknife_ros.can.transport import CanEndpoint
+from jackknife_ros.common.config import setting
+from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
@@ -97,6 +95,27 @@ def rig_boxes(plant: Any, cfg: Any) -> tuple[tuple[float, float, float, float, f
     return tractor, trailer
 
 
+@dataclass(frozen=True)
+class TruckPlantParameters(CanParameters):
+    """Parameters of the ``truck_plant`` node."""
+
+    scenario: str = setting(DEFAULT_SCENARIO, '', 'scenario name (jackknife scenarios lists them)',
+                            allow_empty=False)
+    seed: int = setting(0, '', 'random seed (friction field, sensor noise)', ge=0, le=2 ** 32 - 1)
+    timing_mode: str = setting('lockstep', '', 'lockstep: a period runs once the brake node answered it; '
+                               'realtime: wall clock', choices=TIMING_MODES)
+    vehicle: str = setting('', '', "vehicle name in config/ or a YAML path; empty = the scenario's")
+    duration: float = setting(0.0, 's', "run length; 0 = the scenario's", ge=0, le=3600)
+    lockstep_timeout: float = setting(1.0, 's', 'lockstep: wall time to wait for a brake answer', gt=0, le=60,
+                                      read_only=False)
+    start_delay: float = setting(0.2, 's', 'wall time before the first period', ge=0, le=60)
+    rig_period: float = setting(0.1, 's', '/visualization/rig period, simulation time', gt=0, le=60,
+                                read_only=False)
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+    exit_on_finish: bool = setting(False, '', 'shut the context down when the scenario has ended (ros2 run)')
+
+
 class TruckPlantNode(Node):
     """The plant node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
@@ -105,41 +124,19 @@ class TruckPlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        name = declare(self, 'scenario', DEFAULT_SCENARIO, 'scenario name (config/scenarios)')
-        seed = declare(self, 'seed', 0, 'random seed (friction field, sensor noise)')
-        self.timing_mode = choice('timing_mode', declare(self, 'timing_mode', 'lockstep',
-                                                         'lockstep | realtime'), TIMING_MODES)
-        interface = choice('can_interface', declare(self, 'can_interface', 'virtual',
-                                                    'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
-                                                   'empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
-        vehicle = declare(self, 'vehicle', '', 'vehicle name or YAML path; empty = the scenario\'s')
-        duration = declare(self, 'duration', 0.0, 'run length, s; 0 = the scenario\'s')
-        self.lockstep_timeout = positive('lockstep_timeout', declare(
-            self, 'lockstep_timeout', 1.0, 'lockstep: wall s to wait for a brake answer'))
-        start_delay = float(declare(self, 'start_delay', 0.2, 'wall s before the first period'))
-        self.rig_period = positive('rig_period', declare(self, 'rig_period', 0.1,
-                                                         '/visualization/rig period, simulation s'))
-        diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
-                                                             '/diagnostics period, wall s'))
-        self.exit_on_finish = bool(declare(self, 'exit_on_finish', False,
-                                           'shut the context down when the scenario has ended'))
-        if not isinstance(seed, int) or isinstance(seed, bool):
-            raise NodeConfigError(f'parameter \'seed\' must be an integer, got {seed!r}')
-        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration >= 0):
-            raise NodeConfigError(f'parameter \'duration\' must be >= 0, got {duration!r}')
-        if not (isinstance(port, int) and 0 < port < 65536):
-            raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
-
+        p = declare_parameters(self, TruckPlantParameters, self._apply_parameters)
+        self.timing_mode = p.timing_mode
+        self.lockstep_timeout = p.lockstep_timeout
+        self.rig_period = p.rig_period
+        self.exit_on_finish = p.exit_on_finish
         try:
-            sc = get_scenario(str(name))
+            sc = get_scenario(p.scenario)
         except KeyError as exc:   # an unknown name: a parameter error, not a crash
-            raise NodeConfigError(f'parameter \'scenario\': {exc.args[0]}') from None
-        if duration > 0:
-            sc = replace(sc, duration=float(duration))
+            raise NodeConfigError(f"{NODE_NAME}: parameter 'scenario': {exc.args[0]}") from None
+        if p.duration > 0:
+            sc = replace(sc, duration=p.duration)
         self.scenario = sc
-        self.run = ScenarioRun(sc, seed, vehicle=load_vehicle(vehicle) if vehicle else None,
+        self.run = ScenarioRun(sc, p.seed, vehicle=load_vehicle(p.vehicle) if p.vehicle else None,
                                record_frames=False)
         self.period = self.run.cfg.driver_period
         self.link = PlantLink(self.run.vehicle.tires.rolling_radius)
@@ -154,10 +151,9 @@ class TruckPlantNode(Node):
 
         self._rx: deque[can.Message] = deque()
         self._wake = self.create_guard_condition(self._on_frames)
-        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=plant_addresses(),
-                                    on_message=self._on_can, **bus_kwargs)
-        self.interface = interface
+        self.endpoint = CanEndpoint(p.can_interface, p.can_channel or None, own_addresses=plant_addresses(),
+                                    on_message=self._on_can, **p.bus_kwargs())
+        self.interface = p.can_interface
 
         self.result: SimResult | None = None
         self.done = False
@@ -174,11 +170,17 @@ class TruckPlantNode(Node):
         else:
             self._tick = self.create_timer(min(0.05, self.lockstep_timeout / 4), self._on_lockstep_watchdog,
                                            clock=wall)
-        self._start_timer = self.create_timer(max(start_delay, 1e-3), self._on_start, clock=wall)
-        self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics, clock=wall)
+        self._start_timer = self.create_timer(max(p.start_delay, 1e-3), self._on_start, clock=wall)
+        self.diag_timer = self.create_timer(p.diagnostics_period, self.publish_diagnostics, clock=wall)
         self.get_logger().info(
-            f'scenario {sc.name} (seed {seed}, {sc.duration:g} s), {self.timing_mode}, CAN '
-            f'{interface} {self.endpoint.bus.channel_info}')
+            f'scenario {sc.name} (seed {p.seed}, {sc.duration:g} s), {self.timing_mode}, CAN '
+            f'{self.interface} {self.endpoint.bus.channel_info}')
+
+    def _apply_parameters(self, p: TruckPlantParameters) -> None:
+        """A run-time change of ``lockstep_timeout``, ``rig_period`` or ``diagnostics_period``."""
+        self.lockstep_timeout = p.lockstep_timeout
+        self.rig_period = p.rig_period
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:

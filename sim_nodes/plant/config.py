@@ -5,8 +5,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
-from jackknife_ros.common.config import Config, read_config_yaml, setting
-from jackknife_ros.common.paths import resolve_config
+from jackknife_ros.common.config import Config, find_config, read_config_yaml, setting
 
 
 @dataclass(frozen=True)
@@ -43,5 +42,5 @@ class PlantConfig(Config):
 
 def load_plant_config(path: str | Path = 'plant') -> PlantConfig:
     """Load ``config/plant.yaml`` (or a given file); unknown keys and bad values are errors."""
-    p = resolve_config(path)
+    p = find_config(path)
     return PlantConfig.from_mapping(read_config_yaml(p), str(p))
