@@ -11,27 +11,39 @@
   <maintainer email="maintainers@jackknife-ros.invalid">jackknife_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS runtime: every message package and interface the nodes import. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- Python runtime with rosdep keys. python3-msgpack: python-can's udp_multicast interface;
+       zstandard and lz4: MCAP chunk compression; tqdm: the studies' progress bar; numba: the
+       compiled plant, brake and observer kernels (optional: everything runs, slower, without). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-msgpack</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- cantools and mcap have no rosdep key on every platform: `pip install -r requirements.txt`. -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <!-- Runtime, pip only (no rosdep key on every platform; `pip install -r requirements.txt`):
+       cantools (the DBC codec), mcap and mcap-ros2-support (bag reading, writing and replay). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- rosbags, mcap-ros2-support and filterpy (test-only readers and baselines) come from pip. -->
+  <!-- Test only, pip: rosbags (an independent bag reader), filterpy (a baseline EKF),
+       pytest-benchmark. -->
 
   <export>
     <build_type>ament_python</build_type>

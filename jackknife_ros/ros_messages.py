@@ -8,12 +8,14 @@ Topics and layouts
 ------------------
 ``/vehicle/imu`` — ``sensor_msgs/Imu``, :data:`SENSOR_QOS`, frame ``base_link`` (tractor body, ISO:
     x forward, y left, z up)
-    * ``angular_velocity.z`` = yaw rate, rad/s, counter-clockwise positive; ``angular_velocity.x/y``
-      are ``nan`` (not measured).
+    * ``angular_velocity.z`` = yaw rate, rad/s, counter-clockwise positive.
     * ``linear_acceleration.x`` = longitudinal, ``.y`` = lateral acceleration, m/s² (forward, left
-      positive); ``.z`` is ``nan`` (not measured).
+      positive).
+    * ``angular_velocity.x/y`` and ``linear_acceleration.z`` are not measured: 0 with the variance
+      :data:`~jackknife_ros.common.imu.UNMEASURED_VARIANCE` (REP 145); the measured axes carry the
+      noise variance of the sensor model (the plant's; 0 = unknown from a real bus).
     * orientation not provided: quaternion identity and ``orientation_covariance[0] = -1``
-      (REP 145 "no estimate"); the other covariances are all zero ("unknown").
+      (REP 145 "no estimate").
 ``/vehicle/steering`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS`
     one joint ``handwheel``: ``position`` = steering-wheel angle, rad, left positive; ``velocity``
     and ``effort`` = ``nan`` (not measured).
@@ -60,9 +62,11 @@ from typing import Any, Iterable, Mapping, Sequence
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
+from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.observer.output import ObserverOutput
 from jackknife_ros.observer.sensor_assembly import (
     ImuSample,
@@ -82,7 +86,7 @@ __all__ = [
     'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
     'TRACTOR_FRAME', 'HANDWHEEL_JOINT', 'HITCH_JOINTS', 'WARNING_STATUS_NAME', 'MessageError',
     'to_time_msg', 'from_time_msg', 'imu_message', 'parse_imu', 'steering_message',
-    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages',
+    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages', 'odometry_message',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
     'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
     'level_of', 'Level', 'HUB_NAMES',
@@ -158,18 +162,23 @@ def _floats(values: Iterable[Any]) -> list[float]:
 # --------------------------------------------------------------------------------------------------
 # Sensor messages
 
-def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME) -> Imu:
-    """``/vehicle/imu`` from an :class:`ImuSample` (layout: module docstring)."""
+def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME,
+                covariances: tuple[list[float], list[float]] | None = None) -> Imu:
+    """``/vehicle/imu`` from an :class:`ImuSample` (layout: module docstring). ``covariances``:
+    :func:`~jackknife_ros.common.imu.imu_covariances` of the sensor's noise (default: unknown)."""
     m = Imu(header=_header(sample.stamp, frame_id))
     m.orientation.w = 1.0
     m.orientation_covariance[0] = -1.0
-    m.angular_velocity.x = _nan
-    m.angular_velocity.y = _nan
     m.angular_velocity.z = float(sample.yaw_rate)
     m.linear_acceleration.x = float(sample.longitudinal_accel)
     m.linear_acceleration.y = float(sample.lateral_accel)
-    m.linear_acceleration.z = _nan
+    angular, linear = covariances if covariances is not None else _UNKNOWN_IMU_COVARIANCES
+    m.angular_velocity_covariance = angular
+    m.linear_acceleration_covariance = linear
     return m
+
+
+_UNKNOWN_IMU_COVARIANCES = imu_covariances()
 
 
 def parse_imu(msg: Imu) -> ImuSample:
@@ -225,14 +234,31 @@ def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
     return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
 
 
-def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME) -> tuple[Imu, JointState, JointState]:
+def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME,
+                   imu_covariance: tuple[list[float], list[float]] | None = None
+                   ) -> tuple[Imu, JointState, JointState]:
     """The three sensor messages of a :class:`SensorFrame`: (imu, steering, wheel speeds).
 
-    Each message is stamped with its group's measurement stamp (the frame time if that is ``nan``).
+    Each message is stamped with its group's measurement stamp (the frame time if that is ``nan``);
+    ``imu_covariance`` as in :func:`imu_message`.
     """
     imu, steering, wheels = split_frame(frame)
-    return (imu_message(imu, frame_id), steering_message(steering, frame_id),
+    return (imu_message(imu, frame_id, imu_covariance), steering_message(steering, frame_id),
             wheel_speeds_message(wheels, frame_id))
+
+
+def odometry_message(t: float, x: float, y: float, yaw: float, forward_speed: float,
+                     lateral_velocity: float, yaw_rate: float, frame_id: str = 'map',
+                     child_frame_id: str = TRACTOR_FRAME) -> Odometry:
+    """``nav_msgs/Odometry`` of the tractor: pose of ``child_frame_id`` (the tractor CG) in
+    ``frame_id`` (m, rad), twist in ``child_frame_id`` (forward and lateral speed m/s, yaw rate
+    rad/s); planar, so z, roll and pitch are 0. Covariances 0: the plant's truth is exact."""
+    m = Odometry(header=_header(t, frame_id), child_frame_id=child_frame_id)
+    m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+    m.twist.twist.linear.x, m.twist.twist.linear.y = float(forward_speed), float(lateral_velocity)
+    m.twist.twist.angular.z = float(yaw_rate)
+    return m
 
 
 def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,

@@ -182,7 +182,7 @@ def test_scale_trailer_payload_keeps_balance():
 # the plant, end to end (the plant is someone else's: only the plumbing is asserted here)
 # ==================================================================================================
 def test_plant_run_through_observer_block():
-    sim = pytest.importorskip('sim_nodes.simulation')
+    from sim_nodes import simulation as sim
     from sim_nodes.scenarios import get_scenario
     res = sim.simulate(get_scenario('step-1deg'), 0)
     b = ev.observer_block(res.frames, res.t, res.series['hitch_angle'], res.series['hitch_rate'], res.vehicle,

@@ -175,13 +175,14 @@ def test_same_scenario_and_seed_are_bit_identical() -> None:
 
 
 def test_a_jackknife_run_ends_when_the_bodies_would_touch() -> None:
+    """Drive and trailer axles locked at speed in the curve: the trailer swings round until it meets
+    the cab, and the run ends there, at the articulation the body outline allows."""
     res = _locked([2, 3, 4, 5], scenario='bit-half-mu055-abson-drum-full', lock_after=0.5)
     ev = res.events
     assert 90.0 < ev['contact_angle_deg'] < 130.0
-    if ev['contact']:
-        assert res.summary['max_abs_hitch_deg'] == pytest.approx(ev['contact_angle_deg'], abs=2.0)
-    else:   # stopped first: the articulation never reached the cab
-        assert res.summary['max_abs_hitch_deg'] < ev['contact_angle_deg']
+    assert ev['contact'] and res.summary['end_reason'] == 'contact'
+    assert res.summary['max_abs_hitch_deg'] == pytest.approx(ev['contact_angle_deg'], abs=2.0)
+    assert res.t[-1] < 9.0          # ended by the contact, not by the 10 s duration
 
 
 _COMPARE = r'''

@@ -269,7 +269,7 @@ def test_joint_state_layout_rules_match_ros_messages(tmp_path):
 
 def test_layout_agrees_with_ros_messages():
     """The pure-Python layout table and the ROS-side conversions describe the same messages."""
-    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    from jackknife_ros import ros_messages as rm
     assert (LAYOUT.imu_topic, LAYOUT.steering_topic, LAYOUT.wheel_speeds_topic) == \
         (rm.IMU_TOPIC, rm.STEERING_TOPIC, rm.WHEEL_SPEEDS_TOPIC)
     assert LAYOUT.steering_joint == rm.HANDWHEEL_JOINT
@@ -295,7 +295,7 @@ def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_pat
     """write_sensor_bag (mcap_ros2 encoder, no rclpy) makes the CDR that rclpy makes of
     ros_messages.frame_messages, so a synthetic bag looks like a recorded one. (Byte for byte except
     alignment padding, whose content Fast CDR leaves unspecified.)"""
-    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    from jackknife_ros import ros_messages as rm
     from rclpy.serialization import serialize_message
     f = SensorFrame(t=3.0, yaw_rate=0.1, lateral_accel=-0.5, longitudinal_accel=math.nan,
                     imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,

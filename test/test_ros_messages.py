@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros.common.imu import UNMEASURED_VARIANCE, imu_covariances
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -82,8 +83,16 @@ def test_imu_layout_axes_and_unknown_orientation():
     assert m.linear_acceleration.y == 3.0 and m.linear_acceleration.x == -1.0
     assert m.orientation_covariance[0] == -1.0
     assert (m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w) == (0, 0, 0, 1)
-    assert math.isnan(m.angular_velocity.x) and math.isnan(m.linear_acceleration.z)
     assert m.header.frame_id == rm.TRACTOR_FRAME
+    # REP 145: what is not measured is 0 with a variance nobody trusts (never nan); the measured
+    # axes' variances are unknown (0) unless the sensor model is given.
+    assert (m.angular_velocity.x, m.angular_velocity.y, m.linear_acceleration.z) == (0.0, 0.0, 0.0)
+    av, la = list(m.angular_velocity_covariance), list(m.linear_acceleration_covariance)
+    assert av[0] == av[4] == la[8] == UNMEASURED_VARIANCE and av[8] == la[0] == la[4] == 0.0
+    assert all(math.isfinite(x) for x in av + la)
+    noisy = rm.imu_message(ImuSample(1.0, 0.2, 3.0, -1.0), covariances=imu_covariances(1e-5, 4e-3, 2.5e-3))
+    assert noisy.angular_velocity_covariance[8] == 1e-5
+    assert (noisy.linear_acceleration_covariance[0], noisy.linear_acceleration_covariance[4]) == (4e-3, 2.5e-3)
 
 
 def test_every_joint_state_array_is_filled():

@@ -178,9 +178,12 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
+    from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import Imu, JointState
     from visualization_msgs.msg import Marker, MarkerArray
+
+    from jackknife_ros.common.imu import UNMEASURED_VARIANCE
 
     from sim_nodes.nodes.brake_controller import BrakeControllerNode
     from sim_nodes.nodes.truck_plant import TruckPlantNode
@@ -190,8 +193,10 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     brake = BrakeControllerNode(context=ros_context, parameter_overrides=P(
         {'can_channel': ch, 'diagnostics_period': 0.2}))
     listener = Node('topic_listener', context=ros_context)
-    got: dict[str, list] = {k: [] for k in ('clock', 'truth', 'rig', 'brakes', 'diag')}
+    got: dict[str, list] = {k: [] for k in ('clock', 'truth', 'rig', 'brakes', 'diag', 'odom', 'imu')}
     listener.create_subscription(Clock, '/clock', got['clock'].append, 100)
+    listener.create_subscription(Odometry, '/truth/odom', got['odom'].append, rm.HITCH_QOS)
+    listener.create_subscription(Imu, rm.IMU_TOPIC, got['imu'].append, rm.SENSOR_QOS)
     listener.create_subscription(JointState, '/truth/hitch', got['truth'].append, rm.HITCH_QOS)
     listener.create_subscription(MarkerArray, '/visualization/rig', got['rig'].append, 10)
     listener.create_subscription(JointState, '/brakes/state', got['brakes'].append, rm.HITCH_QOS)
@@ -222,6 +227,20 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     k = round((truth.header.stamp.sec + truth.header.stamp.nanosec * 1e-9) / 0.01)
     assert truth.position[0] == plant.run.rec['hitch_angle'][k]
     assert truth.velocity[0] == plant.run.rec['hitch_rate'][k] and math.isnan(truth.effort[0])
+    # The tractor's odometry: pose in map, twist in base_link, the plant's state at its stamp.
+    od = got['odom'][-1]
+    assert (od.header.frame_id, od.child_frame_id) == ('map', rm.TRACTOR_FRAME)
+    k = round((od.header.stamp.sec + od.header.stamp.nanosec * 1e-9) / 0.01)
+    assert od.twist.twist.linear.x == pytest.approx(plant.run.rec['speed'][k])
+    assert od.twist.twist.angular.z == pytest.approx(plant.run.rec['yaw_rate'][k])
+    assert 2.0 * math.atan2(od.pose.pose.orientation.z, od.pose.pose.orientation.w) == pytest.approx(
+        plant.run.rec['yaw'][k], abs=1e-9)
+    # The IMU's covariances come from the scenario's sensor model; unmeasured axes are 0, not nan.
+    imu = got['imu'][-1]
+    sensors = plant.scenario.sensors
+    assert imu.angular_velocity_covariance[8] == pytest.approx(sensors.yaw_rate.variance)
+    assert imu.linear_acceleration_covariance[4] == pytest.approx(sensors.lateral_accel.variance)
+    assert imu.angular_velocity.x == 0.0 and imu.angular_velocity_covariance[0] == UNMEASURED_VARIANCE
     rig = got['rig'][-1].markers
     assert [m.ns for m in rig] == ['rig/tractor', 'rig/trailer', 'rig/path']
     assert [m.type for m in rig] == [Marker.CUBE, Marker.CUBE, Marker.LINE_STRIP]

@@ -5,7 +5,6 @@ Fast tests run 1–3 scenarios cut short with ``max_duration``; the full matrix 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -308,41 +307,7 @@ def test_detection_aggregates():
     assert 'median lead 0.25 s' in text
 
 
-def _ekf_only_block(frames, t, hitch_angle, hitch_rate, vehicle, config=None, estimators=None):
-    """Stand-in for evaluation.observer_block while it is being written: the real EKF and warning,
-    scored with the evaluation module's own metric function."""
-    from jackknife_ros.evaluation import scoring as ev
-    from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.observer.ekf import HitchObserver
-    config = config or load_observer_config()
-    wc = config.warning
-    tf = np.array([f.t for f in frames])
-    tg, tq = np.interp(tf, t, hitch_angle), np.interp(tf, t, hitch_rate)
-    exit_t = ev.box_exit_time(tf, tg, tq, wc.hitch_angle_limit, wc.hitch_rate_limit)
-    block = {'true_box_exit_t': exit_t, 'stable': exit_t is None, 'estimators': {}}
-    est = HitchObserver(vehicle, config)
-    g, q, lv = np.full(tf.size, np.nan), np.full(tf.size, np.nan), np.zeros(tf.size, int)
-    for i, f in enumerate(frames):
-        o = est.step(f)
-        g[i], q[i], lv[i] = o.hitch_angle, o.hitch_rate, int(o.warning)
-    block['estimators']['ekf'] = ev._metrics(tf, g, q, lv, tg, tq, exit_t, exit_t is None, math.radians(10))
-    return block
-
-
-@pytest.fixture
-def observer_block_available(monkeypatch):
-    """The real observer_block when it exists, else the EKF-only stand-in."""
-    ok, _ = obs.available()
-    if not ok:
-        from jackknife_ros.evaluation import scoring as ev
-        if not hasattr(ev, '_metrics'):
-            pytest.skip('neither observer_block nor evaluation._metrics available')
-        monkeypatch.setattr(ev, 'observer_block', _ekf_only_block, raising=False)
-        monkeypatch.setattr(ev, 'evaluate_observer', _ekf_only_block, raising=False)
-    return ok
-
-
-def test_detection_study_small(observer_block_available, tmp_path):
+def test_detection_study_small(tmp_path):
     only = 'bit-empty-mu055-absoff-drum-full,dlc-curve,step-2deg'
     kw = dict(seed=5, runs=2, only=only, progress=False, max_duration=5.0, thresholds=(0.5, 1.5))
     info = det.run_study(tmp_path / 'a', jobs=1, **kw)
@@ -369,13 +334,6 @@ def test_detection_study_small(observer_block_available, tmp_path):
     det.run_study(tmp_path / 'b', jobs=1, figures=False, **kw)
     for f in ('detection.csv', 'detection_sensitivity.csv', 'detection_roc.csv'):
         assert (tmp_path / 'a' / f).read_bytes() == (tmp_path / 'b' / f).read_bytes()
-
-
-def test_detection_needs_observer_block(monkeypatch, tmp_path):
-    from jackknife_ros.evaluation import scoring as ev
-    monkeypatch.delattr(ev, 'observer_block', raising=False)
-    with pytest.raises(StudyError, match='observer_block'):
-        det.run_study(tmp_path, runs=0, only='step-1deg', progress=False)
 
 
 def test_observer_block_layout_is_checked():

@@ -43,6 +43,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
+from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.observer.sensor_assembly import (
     MessageError,
     SteeringSample,
@@ -308,6 +309,7 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
     sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
     out = Path(path)
     cov_unknown = [-1.0] + [0.0] * 8    # REP 145: orientation not provided
+    imu_cov = imu_covariances()
     with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
         for topic, msg_type in ((layout.steering_topic, layout.joint_state_type),
                                 (layout.wheel_speeds_topic, layout.joint_state_type),
@@ -334,15 +336,16 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
                 'header': _header(w_ns, layout.frame_id), 'name': list(layout.wheel_joints),
                 'position': [_nan] * n, 'velocity': [float(v) for v in ws],
                 'effort': [_nan] * n})))
-            # As ros_messages.imu_message: unmeasured axes nan, orientation "not provided".
+            # As ros_messages.imu_message: unmeasured axes 0 with a huge variance, measured ones
+            # of unknown variance, orientation "not provided".
             imu: dict[str, Any] = {
                 'header': _header(i_ns, layout.frame_id),
                 'orientation': {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 1.0},
                 'orientation_covariance': cov_unknown,
-                'angular_velocity': {'x': _nan, 'y': _nan, 'z': _nan},
-                'angular_velocity_covariance': [0.0] * 9,
-                'linear_acceleration': {'x': _nan, 'y': _nan, 'z': _nan},
-                'linear_acceleration_covariance': [0.0] * 9}
+                'angular_velocity': {'x': 0.0, 'y': 0.0, 'z': _nan},
+                'angular_velocity_covariance': imu_cov[0],
+                'linear_acceleration': {'x': _nan, 'y': _nan, 'z': 0.0},
+                'linear_acceleration_covariance': imu_cov[1]}
             for attr, dotted in layout.imu_fields:
                 group, axis = dotted.split('.')
                 imu[group][axis] = float(getattr(fr, attr))

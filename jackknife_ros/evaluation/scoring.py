@@ -139,18 +139,19 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
                       friction: float | None = None) -> dict[str, Any]:
     """Run the EKF and both baselines on one run's frames and score them against the truth.
 
-    Parameters
-    ----------
-    frames : the run's sensor frames, in time order (bad frames included: they are part of the test).
-    truth_t, truth_hitch_angle, truth_hitch_rate : the true hitch angle (rad) and rate (rad/s) of the
-        same run on any time base covering the frames; interpolated at the frame times.
-    vehicle : the vehicle the observer assumes.
-    config : :class:`~jackknife_ros.observer.config.ObserverConfig` (default: ``config/observer.yaml``).
-    truth_speed : optional true forward speed (m/s) on ``truth_t``; the true box exit then counts only
-        while the speed is above the warning's arming speed (the suppression's own definition).
-    stable : declare the run stable (``True``: any CAUTION/WARNING is a false alarm) or not; ``None``
-        infers it: stable if the truth never leaves the box (while armed).
-    friction : surface friction the EKF assumes for this run (``None``: the config's).
+    :param frames: the run's sensor frames, in time order (bad frames included: they are part of the
+        test).
+    :param truth_t, truth_hitch_angle, truth_hitch_rate: the true hitch angle (rad) and rate (rad/s)
+        of the same run on any time base covering the frames; interpolated at the frame times.
+    :param vehicle: the vehicle the observer assumes.
+    :param config: :class:`~jackknife_ros.observer.config.ObserverConfig` (default:
+        ``config/observer.yaml``).
+    :param truth_speed: optional true forward speed (m/s) on ``truth_t``; the true box exit then
+        counts only while the speed is above the warning's arming speed (the suppression's own
+        definition).
+    :param stable: declare the run stable (``True``: any CAUTION/WARNING is a false alarm) or not;
+        ``None`` infers it: stable if the truth never leaves the box (while armed).
+    :param friction: surface friction the EKF assumes for this run (``None``: the config's).
 
     Returns a JSON-able dict: run facts (``true_box_exit_t``, ``stable``, box limits) and one block per
     estimator with hitch-angle RMS/max errors (overall and while ``|γ_true| <`` ``small_angle_deg``),

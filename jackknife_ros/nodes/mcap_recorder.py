@@ -38,7 +38,7 @@ from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
 
 #: The topics of the jackknife graph (issue 6).
 DEFAULT_TOPICS = ('/vehicle/imu', '/vehicle/steering', '/vehicle/wheel_speeds', '/jackknife/hitch',
-                  '/jackknife/warning', '/truth/hitch', '/brakes/state', '/clock',
+                  '/jackknife/warning', '/truth/hitch', '/truth/odom', '/brakes/state', '/clock',
                   '/visualization/rig', '/diagnostics')
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}

@@ -572,9 +572,6 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, runs: int = DEFAULT_RUNS,
     """Run the detection study and write its outputs to ``out``; returns a JSON-able summary."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise StudyError(f'--seed must be a non-negative integer, got {seed!r}')
-    ok, why = obs.available()
-    if not ok:
-        raise StudyError(why)
     obs.default_config()           # fail early, in the parent, on a bad observer.yaml
     tasks = make_tasks(seed, runs, only, max_duration, thresholds, sensitivity)
     out = Path(out)

@@ -6,10 +6,13 @@
 linear one for small slip and saturates like the tires beyond it). The measured output is the
 tractor lateral acceleration ``Ay = v̇ + u r``.
 
-The hot path (:meth:`ObserverModel.f` and :meth:`ObserverModel.f_and_jacobian`) is written out in
-scalar Python: with a 4-state model, numpy's per-call overhead costs more than the arithmetic.
+:meth:`ObserverModel.f` and :meth:`ObserverModel.f_and_jacobian` are written out in scalar Python
+(with a 4-state model numpy's per-call overhead costs more than the arithmetic);
 :meth:`ObserverModel.prepare` folds everything that does not depend on the state (tire loads,
-slip derating, friction) into per-tire-group coefficients once per filter step.
+slip derating, friction) into per-tire-group coefficients once per step. The filter itself runs
+the compiled kernels of :mod:`jackknife_ros.observer.kernels`; this class is their reference
+(``test_ekf_model.py`` checks them against it) and the model of the synthetic truth runs
+(:mod:`jackknife_ros.evaluation.scoring`).
 """
 from __future__ import annotations
 

@@ -19,6 +19,8 @@ Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackk
     ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS);
     ``/truth/hitch`` ``sensor_msgs/JointState``: one joint ``hitch``, position = true hitch angle γ
     (rad, ψ_trailer − ψ_tractor), velocity = hitch rate (rad/s), effort = nan;
+    ``/truth/odom`` ``nav_msgs/Odometry``: the tractor CG in frame ``map`` (pose) and in
+    ``base_link`` (forward and lateral speed, yaw rate), every period;
     ``/clock`` ``rosgraph_msgs/Clock`` at the start of every period (for ``use_sim_time`` nodes);
     ``/visualization/rig`` ``visualization_msgs/MarkerArray`` in frame ``map`` every ``rig_period``
     (simulation s): ``rig/tractor`` and ``rig/trailer`` CUBEs (outline from the plant
@@ -46,6 +48,7 @@ from typing import Any, Sequence
 
 import can
 from geometry_msgs.msg import Point
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -56,6 +59,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.transport import CanEndpoint
 from jackknife_ros.common.config import setting
+from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
@@ -67,6 +71,7 @@ NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
 TIMING_MODES = ('lockstep', 'realtime')
 TRUTH_HITCH_TOPIC = '/truth/hitch'
+TRUTH_ODOM_TOPIC = '/truth/odom'
 CLOCK_TOPIC = '/clock'
 RIG_TOPIC = '/visualization/rig'
 MAP_FRAME = 'map'
@@ -145,6 +150,10 @@ class TruckPlantNode(Node):
         self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
         self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
         self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
+        self.odom_pub = self.create_publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
+        noise = sc.sensors
+        self._imu_covariance = imu_covariances(noise.yaw_rate.variance, noise.longitudinal_accel.variance,
+                                               noise.lateral_accel.variance)
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
         self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
@@ -218,9 +227,12 @@ class TruckPlantNode(Node):
             return
         t = cmd.t
         self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
-        for pub, msg in zip((self.imu_pub, self.steering_pub, self.wheels_pub), rm.frame_messages(run.frame)):
+        for pub, msg in zip((self.imu_pub, self.steering_pub, self.wheels_pub),
+                            rm.frame_messages(run.frame, imu_covariance=self._imu_covariance)):
             pub.publish(msg)
         p = run.plant
+        self.odom_pub.publish(rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity, p.yaw_rate,
+                                                  frame_id=MAP_FRAME))
         self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
                                           name=['hitch'], position=[p.hitch_angle],
                                           velocity=[p.hitch_rate], effort=[math.nan]))

@@ -27,7 +27,8 @@ State layout (float array of length :data:`N_STATE`):
 ``u, v, r, q``, ``ω[10]`` hub spin (rad/s), ``κ'[10]`` transient longitudinal slip,
 ``α'[10]`` transient lateral slip (tan of the slip angle). Hub order L1 R1 L2 R2 … L5 R5.
 
-Everything here is scalar numpy code that :mod:`sim_nodes.jit` compiles with numba when it can.
+Everything here is scalar numpy code that :mod:`jackknife_ros.common.jit` compiles with numba when
+it can.
 """
 from __future__ import annotations
 

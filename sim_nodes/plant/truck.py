@@ -124,6 +124,11 @@ class TruckPlant:
         return float(self.y[pd.IU])
 
     @property
+    def lateral_velocity(self) -> float:
+        """Tractor lateral speed v at the CG, m/s, left positive."""
+        return float(self.y[pd.IV])
+
+    @property
     def yaw_rate(self) -> float:
         return float(self.y[pd.IR])
 
@@ -147,10 +152,6 @@ class TruckPlant:
         ky = self.Y - p.h * math.sin(psi)
         ft = p.trailer_wheelbase
         return kx - ft * math.cos(psi + g), ky - ft * math.sin(psi + g)
-
-    def steer_axle_position(self) -> tuple[float, float]:
-        p = self.vehicle
-        return self.X + p.a * math.cos(self.yaw), self.Y + p.a * math.sin(self.yaw)
 
     def update_friction(self, s_steer_axle: float) -> None:
         """Look up μ under every hub, each delayed by its distance behind the steer axle."""

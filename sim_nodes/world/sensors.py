@@ -30,6 +30,11 @@ class ChannelSpec(Config):
     dropout_prob: float = setting(0.0, '', 'probability that one sample is lost (nan)', ge=0, le=1)
     lowpass_hz: float = setting(10.0, 'Hz', 'noise bandwidth; 0 = white', ge=0)
 
+    @property
+    def variance(self) -> float:
+        """Variance of the channel's error about its bias: the noise plus the quantisation's q²/12."""
+        return self.noise_std ** 2 + self.quantum ** 2 / 12.0
+
 
 @dataclass(frozen=True)
 class SensorConfig(Config):
