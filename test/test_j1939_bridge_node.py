@@ -19,18 +19,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.j1939 import (
-    KMH,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    Ccvs1,
-    Decoded,
-    Ebc2,
-    Hrw,
-    J1939Encoder,
-    Vdc2,
-    pack_id,
-)
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import Ccvs1, Decoded, Ebc2, Hrw, Vdc2
+from jackknife_ros.can.ids import KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, group_key, pack_id
 from jackknife_ros.can.sensors import EBC2_RELATIVE_LIMIT, J1939SensorAssembler
 from jackknife_ros.nodes.j1939_bridge import J1939BridgeNode, main
 from jackknife_ros.observer.sensor_assembly import ImuSample, Level, SteeringSample, WheelSpeedSample
@@ -153,42 +144,57 @@ def test_malformed_frames_are_counted_and_never_become_numbers(harness):
     h = harness
     good = _vdc2(h)[0]
     short = can.Message(arbitration_id=good.arbitration_id, data=bytes(good.data[:7]), is_extended_id=True)
-    unknown = can.Message(arbitration_id=pack_id(6, 0xFEE6, 0xEE), data=bytes(8), is_extended_id=True)
-    eleven_bit = can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)
-    remote = can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=8,
-                         is_extended_id=True)
-    bd = h.enc.encode_brake_demand(300e3, True)[0]
-    bad_sum = bytearray(bd.data)
-    bad_sum[7] ^= 0x50                           # corrupt the checksum nibble
-    bad_checksum = can.Message(arbitration_id=bd.arbitration_id, data=bytes(bad_sum), is_extended_id=True)
+    reserved = bytearray(good.data)
+    reserved[3:5] = (0xFB00).to_bytes(2, 'little')             # yaw rate in the reserved range
+    reserved_yaw = can.Message(arbitration_id=good.arbitration_id, data=bytes(reserved), is_extended_id=True)
     not_available = h.enc.encode_vdc2(0.5, None, 1.0, 0.0)    # yaw rate "not available" (0xFFFF)
     error_value = h.enc.encode_vdc2(0.5, 0.05, NAN, 0.0)      # lateral accel "error" (0xFExx)
-    h.send([short, unknown, eleven_bit, remote, bad_checksum])
+    h.send([short, reserved_yaw])
     h.send(not_available + error_value)
     h.send(_vdc2(h, yaw=0.2))                                  # and the bus goes on
-    h.wait(lambda: len(h.imu) >= 3, 5.0, 'imu messages')
-    h.wait(lambda: int(h.bus_values().get('decoded.VDC2', 0)) >= 3, 3.0, 'diagnostics')
+    h.wait(lambda: len(h.imu) >= 4, 5.0, 'imu messages')
+    h.wait(lambda: int(h.bus_values().get('decoded.VDC2', 0)) >= 4, 3.0, 'diagnostics')
 
-    na, err, ok = (rm.parse_imu(m) for m in h.imu[-3:])
+    res, na, err, ok = (rm.parse_imu(m) for m in h.imu[-4:])
+    assert math.isnan(res.yaw_rate) and math.isfinite(res.lateral_accel)
     assert math.isnan(na.yaw_rate) and na.lateral_accel == pytest.approx(1.0, abs=AY_RES)
     assert math.isnan(err.lateral_accel) and err.yaw_rate == pytest.approx(0.05, abs=YAW_RES)
     assert ok.yaw_rate == pytest.approx(0.2, abs=YAW_RES) and math.isfinite(ok.lateral_accel)
-    assert len(h.imu) == 3                       # the rejected frames published nothing
+    assert len(h.imu) == 4                       # the short frame published nothing
 
     v = h.bus_values()
-    assert v['problems.wrong_dlc'] == '1'
-    assert v['problems.unknown_id'] == '1'
-    assert v['problems.not_extended_id'] == '1'
-    assert v['problems.remote_or_error_frame'] == '1'
-    assert v['problems.bad_checksum'] == '1'
+    assert v['problems.wrong_dlc'] == '1' and v['problems.reserved_value'] == '1'
     assert v['problems.not_available'] == '1' and v['problems.error_value'] == '1'
-    assert 'wrong_dlc' in v['problems_by_frame.VDC2'] and 'bad_checksum' in v['problems_by_frame.BrakeDemand']
-    # the first report after they arrived named them, at WARN or worse (ERROR once VDC2 stopped)
+    assert 'wrong_dlc=1' in v['problems_by_frame.VDC2']
+    # the first report after they arrived named the faults (not the legal "not available"), at WARN
+    # or worse (ERROR once VDC2 stopped)
     reports = [st for arr in h.diagnostics for st in arr.status
                if st.name == 'j1939_bridge: CAN bus' and 'frame problem' in st.message]
     assert reports and all(rm.level_of(st) >= Level.WARN for st in reports)
-    assert 'bad_checksum=1' in reports[0].message or 'bad_checksum=1' in reports[-1].message
+    assert 'wrong_dlc=1' in reports[0].message and 'not_available' not in reports[0].message
     assert h.bridge.counts['handler_error'] == 0
+
+
+def test_traffic_the_bridge_does_not_read_is_tallied_not_a_problem(harness):
+    h = harness
+    good = _vdc2(h)[0]
+    foreign = [can.Message(arbitration_id=pack_id(6, 0xFEE6, 0xEE), data=bytes(8), is_extended_id=True),
+               can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),
+               can.Message(arbitration_id=good.arbitration_id, is_remote_frame=True, dlc=8,
+                           is_extended_id=True),
+               h.enc.encode_brake_demand(300e3, True)[0]]          # plant I/O: not the bridge's
+    for _ in range(5):
+        h.send(_vdc2(h))
+        h.send(foreign)
+        h.spin(0.005)
+    h.wait(lambda: int(h.bus_values().get('frames_not_read', 0)) >= 20, 3.0, 'diagnostics')
+    v = h.bus_values()
+    assert v['frames_not_read'] == '20' and not any(k.startswith('problems') for k in v)
+    assert '0x18FEE6EE PGN 0xFEE6 from 0xEE = 5' in v['not_read_most_frequent']
+    assert 'BrakeDemand from 0xFC = 5' in v['not_read_most_frequent']
+    reports = [st for arr in h.diagnostics for st in arr.status if st.name == 'j1939_bridge: CAN bus'
+               and int({k.key: k.value for k in st.values}['frames_not_read']) > 0]
+    assert reports and not any('problem' in st.message for st in reports)
 
 
 def test_vdc2_timeout_is_reported_as_an_error(harness):
@@ -222,11 +228,41 @@ def test_bad_interface_and_unavailable_socketcan_exit_with_error(capsys):
     assert 'vcan_missing_42' in capsys.readouterr().err
 
 
+def test_bad_source_addresses_exit_with_one_clear_line(capsys):
+    assert main(['j1939_bridge', '--ros-args', '-p', 'vdc2_sources:=[62, 254]']) == 1
+    err = capsys.readouterr().err
+    assert "parameter 'vdc2_sources'" in err and '[0, 253], got 254' in err and 'Traceback' not in err
+    assert main(['j1939_bridge', '--ros-args', '-p', 'hrw_sources:=[200]']) == 1
+    assert 'both HRW and HRW_Trailer' in capsys.readouterr().err
+
+
+def test_a_group_is_read_from_the_configured_sender_at_any_priority(ros_context):
+    h = Harness(ros_context, vdc2_sources=[0x27], ccvs1_sources=[0x31])
+    try:
+        vdc2 = _vdc2(h, yaw=0.3)[0]
+        ccvs1 = h.enc.encode_ccvs1(17.0)[0]
+        moved = [can.Message(arbitration_id=(2 << 26) | group_key(vdc2.arbitration_id) | 0x27,
+                             data=vdc2.data, is_extended_id=True),
+                 can.Message(arbitration_id=(7 << 26) | group_key(ccvs1.arbitration_id) | 0x31,
+                             data=ccvs1.data, is_extended_id=True)]
+        h.send([vdc2] + moved)            # VDC2 from the cluster 0x3E is no longer read
+        h.wait(lambda: len(h.imu) >= 1 and len(h.wheels) >= 1, 5.0, 'topics')
+        h.spin(0.05)
+    finally:
+        h.close()
+    assert len(h.imu) == 1 and rm.parse_imu(h.imu[0]).yaw_rate == pytest.approx(0.3, abs=YAW_RES)
+    assert rm.parse_wheel_speeds(h.wheels[-1]).wheel_speed[0] == pytest.approx(17.0, abs=HRW_RES)
+    assert h.bridge.decoder.health.unknown.total == 1
+
+
 # --------------------------------------------------------------------------------------------------
 # the message-free assembler
 
-def _dec(value) -> Decoded:
-    return Decoded('x', 0, 0, 0.0, value)
+_NAMES = {Ebc2: 'EBC2', Hrw: 'HRW', Vdc2: 'VDC2', Ccvs1: 'CCVS1'}
+
+
+def _dec(value, source: int = SA_TRACTOR_ABS) -> Decoded:
+    return Decoded(_NAMES[type(value)], source, 0, 0.0, value)
 
 
 def test_assembler_priorities_and_freshness():
@@ -293,9 +329,14 @@ def test_bridge_feeds_the_observer_under_the_events_executor(ros_context):
     hw = p.steering_ratio * p.tractor_wheelbase * r / u
     ys, yd = 0.5 * p.tires.track_steer, 0.5 * p.tires.track_dual
     try:
-        end = time.monotonic() + 3.0
+        # At least 3 s of traffic, longer if a loaded machine slows the observer's timer down.
+        start = time.monotonic()
         k = 0
-        while time.monotonic() < end:
+        def running() -> bool:
+            elapsed = time.monotonic() - start
+            return elapsed < 3.0 or (observer.steps <= 200 and elapsed < 30.0)
+
+        while running():
             bus.send(enc.encode_vdc2(hw, r, u * r, 0.0)[0])
             if k % 2 == 0:
                 bus.send(enc.encode_hrw(SA_TRACTOR_ABS, u - ys * r, u + ys * r, u - yd * r, u + yd * r)[0])

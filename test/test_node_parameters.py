@@ -23,7 +23,7 @@ _channels = itertools.count()
 
 _TYPE = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
          'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
-         'strings': ParameterType.PARAMETER_STRING_ARRAY}
+         'ints': ParameterType.PARAMETER_INTEGER_ARRAY, 'strings': ParameterType.PARAMETER_STRING_ARRAY}
 
 
 def _start(kind: str, tmp_path) -> dict:
@@ -75,10 +75,10 @@ def test_every_declared_parameter_has_its_descriptor(ros_context, tmp_path, kind
             if s.kind == 'float' and (lo is not None or hi is not None):
                 (r,) = d.floating_point_range
                 assert (r.from_value, r.to_value) == (float(lo), float(hi)), s.key
-            if s.kind == 'int' and (lo is not None or hi is not None):
+            if s.kind in ('int', 'ints') and (lo is not None or hi is not None):
                 (r,) = d.integer_range
                 assert r.from_value == lo + (1 if s.gt is not None else 0) and r.to_value == hi, s.key
-            if s.kind in ('float', 'int'):
+            if s.kind in ('float', 'int', 'ints'):
                 assert hi is not None, f'{kind}.{s.key}: a numeric node parameter needs an upper bound'
     finally:
         _close(node)

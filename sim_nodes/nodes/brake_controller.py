@@ -41,7 +41,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.j1939 import HUBS
+from jackknife_ros.can.ids import HUBS
 from jackknife_ros.can.transport import CanEndpoint
 from jackknife_ros.common.config import setting
 from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
