@@ -37,13 +37,13 @@
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <!-- Runtime, pip only (no rosdep key on every platform; `pip install -r requirements.txt`):
-       cantools (the DBC codec), mcap and mcap-ros2-support (bag reading, writing and replay). -->
+       cantools (the DBC codec), mcap and mcap-ros2-support (bag reading and decoding), rosbags
+       (bag encoding without rclpy). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- Test only, pip: rosbags (an independent bag reader), filterpy (a baseline EKF),
-       pytest-benchmark. -->
+  <!-- Test only, pip: filterpy (a baseline EKF), pytest-benchmark. -->
 
   <export>
     <build_type>ament_python</build_type>

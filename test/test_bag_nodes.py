@@ -1,6 +1,7 @@
 """mcap_recorder and bag_player in a launch-free graph: record from live publishers, read the bag
-with three readers, play it back into the graph (same bytes, recorded QoS, /clock, rate, offset,
-topic filter, loop), damaged bags, and the recorder as a process stopped by SIGINT/SIGTERM."""
+with three readers (ours, mcap with mcap_ros2's decoder, rosbags), play it back into the graph
+(same bytes, recorded QoS, /clock, rate, offset, topic filter, loop), damaged bags, and the
+recorder as a process stopped by SIGINT/SIGTERM or killed."""
 from __future__ import annotations
 
 import os
@@ -137,10 +138,13 @@ def test_recorder_writes_every_message_with_type_qos_and_hash(recorded):
 
 def test_recorded_bag_is_read_by_mcap_ros2_and_rosbags(recorded):
     path, sent = recorded
-    from mcap_ros2.reader import read_ros2_messages
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
     got = {}
-    for m in read_ros2_messages(str(path)):
-        got.setdefault(m.channel.topic, []).append(m.ros_msg)
+    with open(path, 'rb') as f:
+        for _, channel, _, ros_msg in make_reader(
+                f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            got.setdefault(channel.topic, []).append(ros_msg)
     for topic, msgs in sent.items():
         assert [plain_like(w, g) for w, g in zip(msgs, got[topic])] == [plain(w) for w in msgs]
     from rosbags.highlevel import AnyReader
@@ -302,8 +306,10 @@ def _env(ros_context):
     return env
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
 def test_recorder_process_closes_a_valid_bag_on_signal(ros_context, tmp_path, sig):
+    """SIGINT/SIGTERM: a complete bag. SIGKILL (no chance to close): a bag without summary that
+    still gives back every message the recorder had flushed."""
     from std_msgs.msg import String
     out = tmp_path / 'sigbag'
     proc = subprocess.Popen(
@@ -340,13 +346,14 @@ def test_recorder_process_closes_a_valid_bag_on_signal(ros_context, tmp_path, si
             proc.communicate()
         node.destroy_node()
         ex.shutdown()
-    assert proc.returncode == 0, output
-    assert 'bag closed: 150 messages' in output
+    killed = sig == signal.SIGKILL
+    assert proc.returncode == (-signal.SIGKILL if killed else 0), output
+    assert killed or 'bag closed: 150 messages' in output
     with BagReader(out) as r:
-        assert r.recovery.complete and r.recovery.summary_found
+        assert r.recovery.complete == r.recovery.summary_found == (not killed)
         assert [deserialize_message(m.data, String).data for m in r.messages()] == \
             [f'message {k}' for k in range(n)]
-    assert (out / 'metadata.yaml').is_file()
+    assert (out / 'metadata.yaml').is_file() != killed
 
 
 def test_player_process_exits_with_a_clear_error_on_an_unreadable_bag(ros_context, tmp_path):

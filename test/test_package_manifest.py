@@ -18,7 +18,7 @@ ROSDEP = {
     'zstandard': 'python3-zstandard', 'lz4': 'python3-lz4', 'tqdm': 'python3-tqdm', 'numba': 'python3-numba',
 }
 #: Import name -> pip package without a rosdep key (named in package.xml's comment).
-PIP_ONLY = {'cantools': 'cantools', 'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support'}
+PIP_ONLY = {'cantools': 'cantools', 'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags'}
 #: Optional cluster executors of the studies (docs/studies.md), not dependencies.
 OPTIONAL = {'ray', 'dask', 'distributed'}
 

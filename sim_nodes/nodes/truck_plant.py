@@ -62,6 +62,7 @@ from jackknife_ros.common.config import setting
 from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
+from jackknife_ros.topics import TRUTH_HITCH_TOPIC, TRUTH_ODOM_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
 from sim_nodes.scenarios import get_scenario
@@ -70,8 +71,6 @@ from sim_nodes.simulation import ScenarioRun, SimResult
 NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
 TIMING_MODES = ('lockstep', 'realtime')
-TRUTH_HITCH_TOPIC = '/truth/hitch'
-TRUTH_ODOM_TOPIC = '/truth/odom'
 CLOCK_TOPIC = '/clock'
 RIG_TOPIC = '/visualization/rig'
 MAP_FRAME = 'map'
