@@ -21,6 +21,7 @@ from jackknife_ros.common.config import (
     setting,
 )
 from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.faults import SensorCheckConfig
 from jackknife_ros.observer.warning import WarningConfig
 from jackknife_ros.vehicle.params import Heights, PointMass, TireFitment, VehicleParams, load_vehicle
 from sim_nodes.plant.config import PlantConfig
@@ -40,7 +41,7 @@ GENERATOR = runpy.run_path(str(REPO / 'docs' / 'gen_parameter_tables.py'))
 
 #: Each schema whose defaults a YAML file states in full, with that file.
 DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml')]
-ALL_SCHEMAS = [ObserverConfig, WarningConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
+ALL_SCHEMAS = [ObserverConfig, WarningConfig, SensorCheckConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
                Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
                SensorConfig, ChannelSpec]
 #: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
@@ -105,7 +106,7 @@ def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
 
 def _instances():
     sc = load_scenarios()['bit-half-mu055-abson-drum-full']
-    return [ObserverConfig(), WarningConfig(), PlantConfig(), SensorConfig(), DriverConfig(), ChannelSpec(),
+    return [ObserverConfig(), WarningConfig(), SensorCheckConfig(), PlantConfig(), SensorConfig(), DriverConfig(), ChannelSpec(),
             SteeringSpec(), load_vehicle('half_gvw'), load_vehicle('empty'), sc, sc.road, sc.braking]
 
 

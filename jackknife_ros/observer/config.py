@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Iterator
 
 from jackknife_ros.common.config import Config, find_config, read_config_yaml, section, setting
+from jackknife_ros.observer.faults import SensorCheckConfig
 from jackknife_ros.observer.warning import WarningConfig
 
 
@@ -67,18 +68,32 @@ class ObserverConfig(Config):
                                             'are invalid', key='inputs.handwheel_limit_margin', gt=0)
     steer_hold_time: float = setting(0.5, 's', 'last good steer held this long before STEER_LOST',
                                      key='inputs.steer_hold_time', ge=0)
-    speed_hold_time: float = setting(1.0, 's', 'speed dead-reckoned from ax this long before SPEED_LOST',
-                                     key='inputs.speed_hold_time', ge=0)
-    speed_accel_margin: float = setting(1.5, 'm/s²', 'wheel speeds must follow the integrated ax within '
-                                        'this, else the axle slips', key='inputs.speed_accel_margin', ge=0)
-    max_speed_rise: float = setting(3.0, 'm/s²', 'bound on the speed estimate\'s rise',
-                                    key='inputs.max_speed_rise', ge=0)
-    max_speed_fall: float = setting(10.0, 'm/s²', 'bound on its fall without ax', key='inputs.max_speed_fall',
-                                    ge=0)
     slip_min_speed: float = setting(1.0, 'm/s', 'no slip ratio below this speed', key='inputs.slip_min_speed',
                                     ge=0)
     use_trailer_wheel_speeds: bool = setting(True, '', "trailer axles' slip from trailer wheel speeds when "
                                              'published', key='inputs.use_trailer_wheel_speeds')
+    # forward-speed estimator
+    speed_consensus_tolerance: float = setting(0.3, 'm/s', 'axles agree within this ...',
+                                               key='speed.consensus_tolerance', gt=0)
+    speed_consensus_tolerance_rel: float = setting(0.015, '', '... plus this × speed',
+                                                   key='speed.consensus_tolerance_rel', ge=0)
+    braking_decel: float = setting(0.8, 'm/s²', 'below −this a_x every wheel may slip: the fastest is a lower '
+                                   'bound only', key='speed.braking_decel', gt=0)
+    wheel_speed_std: float = setting(0.05, 'm/s', 'wheel-speed measurement noise', key='speed.wheel_speed_std',
+                                     gt=0)
+    accel_noise_density: float = setting(0.05, 'm/s²/√Hz', 'accelerometer white noise',
+                                         key='speed.accel_noise_density', gt=0)
+    accel_bias_walk: float = setting(0.002, 'm/s³/√Hz', 'accelerometer bias random walk',
+                                     key='speed.accel_bias_walk', ge=0)
+    accel_bias_initial_std: float = setting(0.1, 'm/s²', 'initial accelerometer bias σ',
+                                            key='speed.accel_bias_initial_std', gt=0)
+    accel_bias_limit: float = setting(0.5, 'm/s²', 'accelerometer bias clamp', key='speed.accel_bias_limit', gt=0)
+    speed_fall_noise: float = setting(2.0, 'm/s²', 'uncertainty of the held a_x when none is usable',
+                                      key='speed.fall_noise', gt=0)
+    speed_gate: float = setting(4.0, 'σ', 'a wheel measurement further than this from the prediction is not '
+                                'used', key='speed.gate', gt=0)
+    speed_std_limit: float = setting(0.2, 'm/s', 'speed σ above which SPEED_LOST is flagged',
+                                     key='speed.std_limit', gt=0)
     # time
     max_gap: float = setting(0.5, 's', 'a gap between frames longer than this re-initialises the filter',
                              key='time.max_gap', gt=0)
@@ -113,6 +128,9 @@ class ObserverConfig(Config):
                                               ge=1)
     divergence_grace_time: float = setting(1.0, 's', 'no divergence test this soon after a (re-)'
                                            'initialisation', key='divergence.grace_time', ge=0)
+    max_predict_only_time: float = setting(0.5, 's', 'no usable yaw rate or a_y this long: estimate '
+                                           'unsupported, warning disarmed', key='divergence.max_predict_only_time',
+                                           ge=0)
     max_hitch_angle: float = setting(0.5 * math.pi, 'rad', 'a hitch-angle estimate beyond this is a diverged '
                                      'filter', key='divergence.max_hitch_angle', gt=0, le=math.pi)
     # prediction for the warning
@@ -142,6 +160,8 @@ class ObserverConfig(Config):
     low_observability_hitch_angle_noise_density: float = setting(
         1.5e-3, 'rad²/s', 'γ variance growth while locked', key='observability.hitch_angle_noise_density', ge=0)
     warning: WarningConfig = section(WarningConfig, 'warning', 'phase-plane jackknife warning')
+    sensor_checks: SensorCheckConfig = section(SensorCheckConfig, 'sensor_checks',
+                                               'sensor fault detection and isolation')
     source: str = '<defaults>'
 
     def relation_problems(self) -> Iterator[tuple[str, str]]:
