@@ -255,15 +255,43 @@ def _one_error_line(text: str, words) -> None:
         assert w in errors[0], (w, errors[0])
 
 
-@pytest.mark.parametrize('exe, params, words', NODE_CASES,
+#: Runs every node case's ``main()`` in one child process (rclpy initialised and shut down per
+#: case), stderr captured per case: a child, so that no rclpy state outlives these tests in the
+#: pytest process (later tests fork worker processes).
+_CHILD = r"""
+import importlib, json, os, sys, tempfile
+cases, out = json.loads(sys.argv[1]), []
+for module, argv in cases:
+    with tempfile.TemporaryFile() as f:
+        saved = os.dup(2)
+        os.dup2(f.fileno(), 2)
+        try:
+            rc = importlib.import_module(module).main(argv)
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+        f.seek(0)
+        out.append((rc, f.read().decode(errors='replace')))
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope='module')
+def node_results(files):
+    cases = [(NODE_MAINS[exe], [exe] + _ros_args(files, params)) for exe, params, _ in NODE_CASES]
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': '92'}
+    res = subprocess.run([sys.executable, '-c', _CHILD, json.dumps(cases)], capture_output=True, text=True,
+                         timeout=600, env=env)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize('i', range(len(NODE_CASES)),
                          ids=[f'{e} {" ".join(p)}'[:60] for e, p, _ in NODE_CASES])
-def test_node_bad_input_is_one_clear_line_and_a_non_zero_exit(capfd, files, exe, params, words):
-    import importlib
-    main_of_node = importlib.import_module(NODE_MAINS[exe]).main
-    rc = main_of_node([exe] + _ros_args(files, params))
-    out, err = capfd.readouterr()
+def test_node_bad_input_is_one_clear_line_and_a_non_zero_exit(node_results, i):
+    rc, err = node_results[i]
     assert rc != 0
-    _one_error_line(err, words)
+    _one_error_line(err, NODE_CASES[i][2])
 
 
 #: The same through the installed executables (what ``ros2 run`` starts): one per node.
