@@ -8,8 +8,8 @@ import pytest
 import yaml
 from conftest import CONFIG
 
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.yamlio import read_yaml
-from jackknife_ros.vehicle.params import ConfigError
 from sim_nodes.brakes.system import brake_configuration_names, load_brake_config, parse_brake_config
 from sim_nodes.brakes.torque import NM_PER_FTLB, PA_PER_PSI
 
@@ -77,7 +77,7 @@ def mutate(path: list, value):
 
 @pytest.mark.parametrize('path,value,match', [
     (['pressure', 'pushout_psi'], 30.0, 'pushout < linear_limit'),
-    (['pressure', 'reservoir_psi'], 'lots', 'must be a number'),
+    (['pressure', 'reservoir_psi'], 'lots', 'must be a positive number'),
     (['brake_fits', 'disc'], [[1, 2, 3], [4, 5, 6]], '3 rows'),
     (['chambers', 'steer', 'tau_rising_s'], -0.2, 'positive'),
     (['chambers', 'drive', 'tau_falling_s'], KeyError, 'missing required key'),

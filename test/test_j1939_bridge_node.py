@@ -232,7 +232,7 @@ def test_bad_interface_and_unavailable_socketcan_exit_with_error(capsys):
 def test_bad_source_addresses_exit_with_one_clear_line(capsys):
     assert main(['j1939_bridge', '--ros-args', '-p', 'vdc2_sources:=[62, 254]']) == 1
     err = capsys.readouterr().err
-    assert 'VDC2' in err and '0-253' in err and 'Traceback' not in err
+    assert "parameter 'vdc2_sources'" in err and '[0, 253], got 254' in err and 'Traceback' not in err
     assert main(['j1939_bridge', '--ros-args', '-p', 'hrw_sources:=[200]']) == 1
     assert 'both HRW and HRW_Trailer' in capsys.readouterr().err
 

@@ -267,7 +267,7 @@ def test_joint_state_layout_rules_match_ros_messages(tmp_path):
 
 def test_layout_reads_what_ros_messages_writes():
     """The pure-Python field table reads the messages the ROS-side conversions build."""
-    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    from jackknife_ros import ros_messages as rm
     from rclpy.serialization import serialize_message
 
     from jackknife_ros.bag import decode
@@ -289,7 +289,7 @@ def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_pat
     """write_sensor_bag (rosbags' serializer, no rclpy) makes the CDR that rclpy makes of
     ros_messages.frame_messages, so a synthetic bag looks like a recorded one. (Byte for byte except
     alignment padding, whose content Fast CDR leaves unspecified.)"""
-    rm = pytest.importorskip('jackknife_ros.ros_messages')
+    from jackknife_ros import ros_messages as rm
     from rclpy.serialization import serialize_message
     f = SensorFrame(t=3.0, yaw_rate=0.1, lateral_accel=-0.5, longitudinal_accel=math.nan,
                     imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,

@@ -50,6 +50,7 @@ from jackknife_ros import topics
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
 from jackknife_ros.bag.decode import decoder_for
 from jackknife_ros.bag.definitions import ENCODING_MSG
+from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.observer.sensor_assembly import (
     BrakeStatusSample,
     MessageError,
@@ -328,20 +329,24 @@ def _header(store: Any, stamp_ns: int, frame_id: str) -> Any:
 def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TRACTOR_FRAME,
             layout: MessageLayout = LAYOUT) -> bytes:
     """CDR bytes of an IMU message laid out as ``ros_messages.imu_message`` lays it out:
-    ``measured`` maps dotted fields (``'angular_velocity.z'``) to values; every other axis is
-    ``nan`` (not measured) and the orientation is "not provided" (REP 145)."""
+    ``measured`` maps dotted fields (``'angular_velocity.z'``) to values (a measured field left out
+    is ``nan``); the axes the IMU does not measure are 0 with the unmeasured variance
+    (:mod:`jackknife_ros.common.imu`), the measured ones of unknown variance, and the orientation is
+    "not provided" (REP 145)."""
     store = _typestore(layout.imu_type)
     t = store.types
-    axes = {g: {a: measured.get(f'{g}.{a}', _nan) for a in 'xyz'}
+    sensed = {dotted for _attr, dotted in layout.imu_fields}
+    axes = {g: {a: measured.get(f'{g}.{a}', _nan if f'{g}.{a}' in sensed else 0.0) for a in 'xyz'}
             for g in ('angular_velocity', 'linear_acceleration')}
+    angular_cov, linear_cov = imu_covariances()
     msg = t[layout.imu_type](
         header=_header(store, stamp_ns, frame_id),
         orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=np.array([-1.0] + [0.0] * 8),
         angular_velocity=t['geometry_msgs/msg/Vector3'](**axes['angular_velocity']),
-        angular_velocity_covariance=np.zeros(9),
+        angular_velocity_covariance=np.array(angular_cov),
         linear_acceleration=t['geometry_msgs/msg/Vector3'](**axes['linear_acceleration']),
-        linear_acceleration_covariance=np.zeros(9))
+        linear_acceleration_covariance=np.array(linear_cov))
     return store.serialize_cdr(msg, layout.imu_type)
 
 

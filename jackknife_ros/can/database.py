@@ -27,8 +27,8 @@ from jackknife_ros.can.groups import (
 )
 from jackknife_ros.can.health import ERROR_VALUE, NOT_AVAILABLE, RESERVED_VALUE
 from jackknife_ros.can.ids import KMH, unpack_id
+from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.paths import config_dir
-from jackknife_ros.vehicle.params import ConfigError
 
 #: DBC unit -> factor to SI.
 SI_FACTOR = {'': 1.0, 'km/h': KMH, 'kPa': 1.0e3, '%': 1.0e-2, 'rad': 1.0, 'rad/s': 1.0,

@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, setting_arg
 
 
 def _vehicle(ref: str):
-    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+    from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.vehicle.params import load_vehicle
     try:
         return load_vehicle(ref)
     except ConfigError as exc:
@@ -26,7 +27,7 @@ def _vehicle(ref: str):
 
 def _config(ref: str):
     from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     try:
         return load_observer_config(ref)
     except ConfigError as exc:
@@ -39,7 +40,7 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
         from sim_nodes.simulation import simulate
     except ImportError as exc:   # pragma: no cover - sim_nodes ships with the package
         raise CommandError(f'the plant simulator is not available: {exc}') from None
-    from jackknife_ros.vehicle.params import ConfigError
+    from jackknife_ros.common.config import ConfigError
     try:
         sc = get_scenario(name)
     except KeyError as exc:
@@ -101,8 +102,6 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
     if sum(x is not None for x in (scenario, synthetic, bag)) != 1:
         raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
-    if mu is not None and not (np.isfinite(mu) and mu > 0):
-        raise CommandError(f'--mu must be a positive number, got {mu}')
     cfg = _config(config)
     if scenario is not None:
         run, data = _plant_run(scenario, seed)
@@ -130,6 +129,8 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from jackknife_ros.observer.config import ObserverConfig
+
     p = sub.add_parser(
         'evaluate', help='score the hitch observer and both baselines on one run',
         description='Run the hitch-angle EKF, the kinematic hitch observer and the linear KF over one '
@@ -142,10 +143,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument('--synthetic', metavar='NAME',
                      help='synthetic truth run of the observer model (jackknife_ros.evaluation.scoring library)')
     src.add_argument('--bag', metavar='PATH', help='recorded bag with sensor topics and /truth/hitch')
-    p.add_argument('--seed', type=int, default=0, help='plant / sensor-noise seed (default 0)')
+    p.add_argument('--seed', type=SEED, default=0, help='plant / sensor-noise seed (default 0)')
     p.add_argument('--vehicle-model', metavar='half_gvw|empty|PATH', default=None,
                    help="vehicle the observer assumes (default: the run's own vehicle)")
-    p.add_argument('--mu', type=float, default=None, help="surface friction the observer assumes "
+    p.add_argument('--mu', type=setting_arg(ObserverConfig.setting('friction')), default=None,
+                   help="surface friction the observer assumes "
                    "(default: observer.yaml's friction_mu)")
     p.add_argument('--config', default='observer', help='observer YAML (default config/observer.yaml)')
     p.add_argument('--truth-vehicle', default='half_gvw',

@@ -28,33 +28,18 @@ Threading: frames are decoded and published in python-can's notifier thread as t
 to hand work over with). A lock keeps the diagnostics timer, which runs in the executor, from
 reading the decoder's counters mid-update.
 
-Parameters
-----------
-``can_interface`` (``virtual``)      ``virtual`` | ``udp_multicast`` | ``socketcan``.
-``can_channel`` (``''``)             bus / multicast group / device; empty = the interface's
-                                     default (``jackknife``, the can.md IPv6 group, ``vcan0``).
-``can_port`` (43113)                 UDP port (udp_multicast only).
-``dbc`` (``''``)                     DBC file; empty = ``config/j1939.dbc``.
-``can_log`` (``''``)                 optional candump ``.log`` / ``.blf`` / ``.asc`` / ``.csv`` of
-                                     the received traffic.
-``use_ebc2`` (true)                  fill wheel speeds from EBC2 where HRW is missing or stale.
-``ccvs1_fallback`` (true)            with no fresh wheel speed, CCVS1 speed stands for L1/R1.
-``diagnostics_period`` (1.0 s)       period of ``/diagnostics`` (wall clock).
-``vdc2_sources`` ([0x3E, 0x0B])      senders of VDC2: sensor cluster, brake controller (ESC).
-``hrw_sources`` ([0x0B])             senders of the tractor's HRW (axles 1 and 2).
-``trailer_hrw_sources`` ([0xC8])     senders of the trailer ABS's HRW (axle 4).
-``ebc2_sources`` ([0x0B])            senders of EBC2.
-``ccvs1_sources`` ([0x0B, 0x00, 0x17, 0x31])  senders of CCVS1: brakes, engine, instrument
-                                     cluster, cab controller.
-``ebc1_sources`` ([0x0B, 0x31])      senders of EBC1: brakes, cab controller.
-``dm1_sources`` ([0x0B])             senders of the tractor brake system's DM1.
-``trailer_dm1_sources`` ([0xC8])     senders of the trailer brake system's DM1.
+Parameters: :class:`J1939BridgeParameters` (the README's parameter table); ``diagnostics_period``
+may be changed at run time. The ``*_sources`` parameters list the J1939 source addresses each
+group is read from, most preferred first (defaults: :data:`~jackknife_ros.can.sensors.DEFAULT_SOURCES`:
+VDC2 from the sensor cluster 0x3E or the brake controller 0x0B, CCVS1 from the brakes, engine,
+instrument cluster or cab controller, ...).
 """
 from __future__ import annotations
 
 import sys
 import threading
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import can
@@ -68,15 +53,10 @@ from jackknife_ros.can.decoder import J1939Decoder
 from jackknife_ros.can.health import INFORMATIONAL_REASONS
 from jackknife_ros.can.ids import unpack_id
 from jackknife_ros.can.sensors import DEFAULT_SOURCES, SENSOR_FRAMES, J1939SensorAssembler, bridge_sources
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
-from jackknife_ros.observer.sensor_assembly import (
-    BrakeStatusSample,
-    ImuSample,
-    Level,
-    SteeringSample,
-    WheelSpeedSample,
-)
+from jackknife_ros.can.transport import CanEndpoint
+from jackknife_ros.common.config import setting
+from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, ImuSample, Level, SteeringSample, WheelSpeedSample
 
 NODE_NAME = 'j1939_bridge'
 #: Source-address parameter per frame the bridge reads.
@@ -87,35 +67,50 @@ SOURCE_PARAMETERS = {'vdc2_sources': 'VDC2', 'hrw_sources': 'HRW', 'trailer_hrw_
 UNKNOWN_REPORTED = 5
 
 
+def _sources(frame: str) -> Any:
+    return setting(DEFAULT_SOURCES[frame], '', f'J1939 source addresses {frame} is read from, most preferred '
+                   'first', ge=0, le=253, any_length=True)
+
+
+@dataclass(frozen=True)
+class J1939BridgeParameters(CanParameters):
+    """Parameters of the ``j1939_bridge`` node."""
+
+    dbc: str = setting('', '', 'DBC file; empty = config/j1939.dbc')
+    can_log: str = setting('', '', 'candump .log / .blf / .asc / .csv file of the received traffic; '
+                           'empty = none')
+    use_ebc2: bool = setting(True, '', 'wheel speeds from EBC2 where HRW is missing or stale')
+    ccvs1_fallback: bool = setting(True, '', 'with no fresh wheel speed, CCVS1 speed stands for L1/R1')
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+    vdc2_sources: tuple[int, ...] = _sources('VDC2')
+    hrw_sources: tuple[int, ...] = _sources('HRW')
+    trailer_hrw_sources: tuple[int, ...] = _sources('HRW_Trailer')
+    ebc2_sources: tuple[int, ...] = _sources('EBC2')
+    ccvs1_sources: tuple[int, ...] = _sources('CCVS1')
+    ebc1_sources: tuple[int, ...] = _sources('EBC1')
+    dm1_sources: tuple[int, ...] = _sources('DM1')
+    trailer_dm1_sources: tuple[int, ...] = _sources('DM1_Trailer')
+
+
 class J1939BridgeNode(Node):
     """The bridge node. ``kwargs`` go to :class:`rclpy.node.Node`. :raises CanBusError: the bus
     cannot be opened; :raises NodeConfigError, ConfigError: bad parameters or DBC."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        self.interface = choice('can_interface', declare(
-            self, 'can_interface', 'virtual', 'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'bus name / multicast group / device; empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'UDP port (udp_multicast)')
-        dbc = declare(self, 'dbc', '', 'DBC file; empty = config/j1939.dbc')
-        log_path = declare(self, 'can_log', '', 'candump .log/.blf/.asc/.csv of received frames')
-        use_ebc2 = declare(self, 'use_ebc2', True, 'wheel speeds from EBC2 where HRW is missing')
-        ccvs1 = declare(self, 'ccvs1_fallback', True, 'CCVS1 speed for L1/R1 when no wheel speed')
-        diag_period = positive('diagnostics_period', declare(
-            self, 'diagnostics_period', 1.0, '/diagnostics period, s (wall clock)'))
-        if not isinstance(port, int) or not 0 < port < 65536:
-            raise NodeConfigError(f"parameter 'can_port' must be a UDP port number, got {port!r}")
+        p = declare_parameters(self, J1939BridgeParameters, self._apply_parameters)
+        self.interface = p.can_interface
 
-        sources = {frame: self._sources_parameter(name) for name, frame in SOURCE_PARAMETERS.items()}
-
-        self.database: J1939Database = J1939Database(dbc) if dbc else load_database()
+        sources = {frame: getattr(p, name) for name, frame in SOURCE_PARAMETERS.items()}
+        self.database: J1939Database = J1939Database(p.dbc) if p.dbc else load_database()
         try:
             bound = bridge_sources(self.database, sources)
             self.decoder = J1939Decoder(self.database, bound)
         except ValueError as exc:
-            raise NodeConfigError(f'source addresses: {exc}') from None
-        self.assembler = J1939SensorAssembler(self.database, sources=bound, use_ebc2=use_ebc2,
-                                              ccvs1_fallback=ccvs1)
+            raise NodeConfigError(f'{NODE_NAME}: source addresses: {exc}') from None
+        self.assembler = J1939SensorAssembler(self.database, sources=bound, use_ebc2=p.use_ebc2,
+                                              ccvs1_fallback=p.ccvs1_fallback)
         self.decoder.health.expect(SENSOR_FRAMES, now=self._now())
         self.counts: Counter[str] = Counter()       # published messages, dropped frames, errors
         self._reported_faults: Counter[str] = Counter()
@@ -127,19 +122,16 @@ class J1939BridgeNode(Node):
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
         self._lock = threading.Lock()
-        bus_kwargs: dict[str, Any] = {'port': port} if self.interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(self.interface, channel or None, on_message=self._on_frame,
-                                    log_path=log_path or None, **bus_kwargs)
-        self.channel_info = str(getattr(self.endpoint.bus, 'channel_info', channel))
-        self.diag_timer = self.create_timer(diag_period, self._guarded_diagnostics,
+        self.endpoint = CanEndpoint(self.interface, p.can_channel or None, on_message=self._on_frame,
+                                    log_path=p.can_log or None, **p.bus_kwargs())
+        self.channel_info = str(getattr(self.endpoint.bus, 'channel_info', p.can_channel))
+        self.diag_timer = self.create_timer(p.diagnostics_period, self._guarded_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'reading J1939 from {self.interface} {self.channel_info}')
 
-    def _sources_parameter(self, name: str) -> tuple[int, ...]:
-        frame = SOURCE_PARAMETERS[name]
-        value = declare(self, name, list(DEFAULT_SOURCES[frame]),
-                        f'J1939 source addresses {frame} is read from, most preferred first (0-253)')
-        return tuple(value)
+    def _apply_parameters(self, p: J1939BridgeParameters) -> None:
+        """A run-time change of ``diagnostics_period``."""
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN notifier thread -------------------------------------------------------------------
     def _now(self) -> float:

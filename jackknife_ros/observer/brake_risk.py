@@ -25,13 +25,14 @@ the bus says the brakes will overpower the tires.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from dataclasses import dataclass
+from typing import Any
 
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.sensor_frame import ABS_FAILED
 from jackknife_ros.vehicle.load_transfer import tire_loads
-from jackknife_ros.vehicle.params import ConfigError, VehicleParams
+from jackknife_ros.common.config import Config, setting
+from jackknife_ros.vehicle.params import VehicleParams
 
 G = 9.80665
 
@@ -41,57 +42,29 @@ CAUSES = ('plough_out', 'tractor_jackknife', 'trailer_swing')
 
 
 @dataclass(frozen=True)
-class BrakeRiskConfig:
+class BrakeRiskConfig(Config):
     """Brake-risk prediction settings (SI; ``config/observer.yaml`` section ``brake_risk``)."""
 
-    enabled: bool = True
-    demand_threshold: float = 0.05                  # pedal fraction from which the prediction runs
-    demand_lookahead: float = 0.2                   # s the pedal is assumed to keep rising at its rate
-    axle_torque_full: tuple[float, float, float] = (19.2e3, 38.0e3, 27.0e3)   # N·m per axle at full demand
-    pushout_fraction: float = 0.064                 # push-out pressure / reservoir (7 / 110 psi)
-    valve_delay: float = 0.06                       # s, treadle valve to the modulators (drive axles)
-    chamber_time_constant: float = 0.26             # s, chamber filling after push-out
-    lock_ramp_min: float = 0.05                     # s, the fastest a braked wheel spins down to lock
-    axle_spin_inertia: tuple[float, float, float] = (22.0, 44.0, 44.0)    # kg·m² per axle (both hubs)
-    load_decel: float = 0.5                         # the deceleration (× μ g) the loads are taken at
-    capacity_margin: float = 1.0                    # × μ·F_z·r_w before a lock is predicted
-    period: float = 0.05                            # s between predictions
-    horizon: float = 1.5                            # s
-    max_age: float = 0.3                            # s: an older brake status is not used
-
-    def validate(self, src: str = '<config>') -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == 'enabled':
-                if not isinstance(v, bool):
-                    raise ConfigError(src, 'brake_risk.enabled', f'must be true or false, got {v!r}')
-                continue
-            vals = v if isinstance(v, tuple) else (v,)
-            if f.name in ('axle_torque_full', 'axle_spin_inertia') and len(vals) != 3:
-                raise ConfigError(src, f'brake_risk.{f.name}', 'needs 3 values: steer, drive, trailer axle')
-            for x in vals:
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
-                    raise ConfigError(src, f'brake_risk.{f.name}', f'must be finite numbers ≥ 0, got {v!r}')
-        for name in ('chamber_time_constant', 'lock_ramp_min', 'period', 'horizon', 'capacity_margin'):
-            if not getattr(self, name) > 0:
-                raise ConfigError(src, f'brake_risk.{name}', 'must be positive')
-        if not 0 <= self.pushout_fraction < 1:
-            raise ConfigError(src, 'brake_risk.pushout_fraction', 'must be in [0, 1)')
-
-
-def brake_risk_config_from_mapping(data: Any, src: str) -> BrakeRiskConfig:
-    """Parse the ``brake_risk`` section of ``observer.yaml``."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(src, 'brake_risk', f'must be a mapping, got {type(data).__name__}')
-    known = {f.name for f in fields(BrakeRiskConfig)}
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        if k not in known:
-            raise ConfigError(src, f'brake_risk.{k}', f'unknown key (allowed: {", ".join(sorted(known))})')
-        kw[k] = tuple(v) if isinstance(v, list) else v
-    cfg = BrakeRiskConfig(**kw)
-    cfg.validate(src)
-    return cfg
+    enabled: bool = setting(True, '', 'predict wheel lock from brake demand on an axle whose ABS failed')
+    demand_threshold: float = setting(0.05, '', 'pedal fraction from which the prediction runs', ge=0, le=1)
+    demand_lookahead: float = setting(0.2, 's', 'the pedal is assumed to keep rising at its rate this long',
+                                      ge=0)
+    axle_torque_full: tuple[float, ...] = setting((19.2e3, 38.0e3, 27.0e3), 'N·m',
+                                                  'brake torque per axle at full demand: steer, drive, trailer',
+                                                  ge=0)
+    pushout_fraction: float = setting(0.064, '', 'push-out pressure / reservoir pressure (7 / 110 psi)',
+                                      ge=0, lt=1)
+    valve_delay: float = setting(0.06, 's', 'treadle valve to the modulators (drive axles)', ge=0)
+    chamber_time_constant: float = setting(0.26, 's', 'chamber filling after push-out', gt=0)
+    lock_ramp_min: float = setting(0.05, 's', 'the fastest a braked wheel spins down to lock', gt=0)
+    axle_spin_inertia: tuple[float, ...] = setting((22.0, 44.0, 44.0), 'kg·m²',
+                                                   'spin inertia per axle (both hubs): steer, drive, trailer',
+                                                   ge=0)
+    load_decel: float = setting(0.5, '', 'the deceleration (× μ g) the axle loads are taken at', ge=0, le=1)
+    capacity_margin: float = setting(1.0, '', '× μ·F_z·r_w before a lock is predicted', gt=0)
+    period: float = setting(0.05, 's', 'time between predictions', gt=0)
+    horizon: float = setting(1.5, 's', 'prediction horizon', gt=0)
+    max_age: float = setting(0.3, 's', 'an older brake status is not used', ge=0)
 
 
 def axle_torque(chamber: float, torque_full: float, cfg: BrakeRiskConfig) -> float:
