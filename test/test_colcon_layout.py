@@ -159,12 +159,21 @@ def test_installed_node_starts_and_exits_cleanly_on_sigint(colcon_install, ros_c
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     probe = Node('layout_probe', context=ros_context)
     try:
-        # Running = the node is in the ROS graph (rclpy is up, so SIGINT is rclpy's to handle).
-        end = time.monotonic() + 30.0
-        while exe not in probe.get_node_names() and proc.poll() is None and time.monotonic() < end:
-            time.sleep(0.1)
+        # Running = the node is built: in the ROS graph and publishing /diagnostics, which every
+        # node but the recorder creates after loading its kernels (a fresh install compiles them:
+        # tens of seconds on a loaded machine).
+        def built() -> bool:
+            if exe not in probe.get_node_names():
+                return False
+            if exe == 'mcap_recorder':
+                return True
+            return any(name == '/diagnostics'
+                       for name, _ in probe.get_publisher_names_and_types_by_node(exe, '/'))
+        end = time.monotonic() + 240.0
+        while proc.poll() is None and time.monotonic() < end and not built():
+            time.sleep(0.2)
         assert proc.poll() is None, f'{exe} exited early ({proc.returncode}): {proc.communicate()[0][-3000:]}'
-        assert exe in probe.get_node_names(), f'{exe} never joined the graph'
+        assert built(), f'{exe} never finished starting'
         time.sleep(2.0)
         assert proc.poll() is None, f'{exe} died while running: {proc.communicate()[0][-3000:]}'
         proc.send_signal(signal.SIGINT)

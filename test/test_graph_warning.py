@@ -32,7 +32,7 @@ JACKKNIFE = ('bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-absoff-drum
 STABLE = 'bit-half-mu055-abson-drum-full'
 PERIOD = 0.01                 # s, control period of the plant (and IMU rate)
 ANGLE_LIMIT = math.radians(8.0)
-SENSOR_TOPICS = [rm.IMU_TOPIC, rm.STEERING_TOPIC, rm.WHEEL_SPEEDS_TOPIC]
+SENSOR_TOPICS = [rm.IMU_TOPIC, rm.STEERING_TOPIC, rm.WHEEL_SPEEDS_TOPIC, rm.BRAKE_STATUS_TOPIC]
 
 
 @pytest.fixture(scope='module')

@@ -31,15 +31,18 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 
+from jackknife_ros import topics
 from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
 from jackknife_ros.bag.playback import QosChoice, recording_qos
 from jackknife_ros.common.config import Config, setting
 from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
 
-#: The topics of the jackknife graph (issue 6).
-DEFAULT_TOPICS = ('/vehicle/imu', '/vehicle/steering', '/vehicle/wheel_speeds', '/jackknife/hitch',
-                  '/jackknife/warning', '/truth/hitch', '/truth/odom', '/brakes/state', '/clock',
-                  '/visualization/rig', '/diagnostics')
+#: The topics of the jackknife graph: every observer input (replay needs them all), its outputs,
+#: the simulator's truth and the brake and visualisation topics.
+DEFAULT_TOPICS = (topics.IMU_TOPIC, topics.STEERING_TOPIC, topics.WHEEL_SPEEDS_TOPIC,
+                  topics.BRAKE_STATUS_TOPIC, topics.HITCH_TOPIC, topics.WARNING_TOPIC,
+                  topics.TRUTH_HITCH_TOPIC, topics.TRUTH_ODOM_TOPIC, '/brakes/state', '/clock',
+                  '/visualization/rig', topics.DIAGNOSTICS_TOPIC)
 
 _RELIABILITY = {'reliable': ReliabilityPolicy.RELIABLE, 'best_effort': ReliabilityPolicy.BEST_EFFORT}
 _DURABILITY = {'volatile': DurabilityPolicy.VOLATILE,

@@ -11,10 +11,11 @@ node. ROS imports are allowed here (this is node code, not a core module).
 from __future__ import annotations
 
 import array
+import contextlib
 import math
 import sys
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence, TypeVar
+from typing import Any, Callable, Iterator, Sequence, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import (
@@ -175,6 +176,24 @@ def _config(cls: type[P], values: dict[str, Any], node_name: str) -> P:
         raise NodeConfigError(f'{node_name}: parameter {exc.key!r}: {exc.problem}') from None
 
 
+@contextlib.contextmanager
+def _quiet_interrupts() -> Iterator[None]:
+    """While a node is built, a SIGINT that lands inside numba's compiler callbacks is printed by
+    Python as an ignored exception with a traceback, although the stop itself works (rclpy shuts
+    the context down and the node exits once built). A Ctrl-C during start-up is a stop, not an
+    error: keep those reports quiet, everything else reported as usual."""
+    previous = sys.unraisablehook
+
+    def hook(info: Any) -> None:
+        if not isinstance(info.exc_value, KeyboardInterrupt):
+            previous(info)
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Initialise rclpy, build the node, spin it on a single-threaded executor until SIGINT/SIGTERM
     or shutdown, clean up. Returns the process exit code (1 on a configuration error, printed as
@@ -187,7 +206,8 @@ def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     node: Node | None = None
     code = 0
     try:
-        node = factory()
+        with _quiet_interrupts():
+            node = factory()
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
         executor.spin()
