@@ -36,7 +36,8 @@ from _timing import print_table, time_call  # noqa: E402
 from jackknife_ros.common.paths import config_dir  # noqa: E402
 from jackknife_ros.vehicle.params import load_vehicle  # noqa: E402
 from sim_nodes.brakes.straight_stop import simulate_stop  # noqa: E402
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config  # noqa: E402
+from sim_nodes.brakes.config import load_brake_config  # noqa: E402
+from sim_nodes.brakes.system import BrakeSystem  # noqa: E402
 from sim_nodes.brakes.torque import PA_PER_PSI  # noqa: E402
 
 BASELINE = 'numpy reference, braking stop replay'

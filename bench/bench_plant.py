@@ -22,7 +22,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table, time_call  # noqa: E402
 
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config  # noqa: E402
+from sim_nodes.brakes.config import load_brake_config  # noqa: E402
+
+from sim_nodes.brakes.system import BrakeSystem  # noqa: E402
 from sim_nodes.scenarios import get_scenario  # noqa: E402
 from sim_nodes.simulation import ScenarioRun, simulate  # noqa: E402
 

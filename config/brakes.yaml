@@ -99,7 +99,6 @@ abs:
       max_speed_kph: 200.0            # above: erratic (FMI 2)
       max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
     sensor_spn: [789, 790, 791, 792]  # J1939 wheel sensor ABS axle 1 L/R, axle 2 L/R (can.md)
-    modulator_spn: [795, 796, 797, 798]   # J1939 ABS control valve axle 1 L/R, axle 2 L/R
   trailer:                  # 2s/2m: sensed L4 R4; modulators L4+L5, R4+R5
     source_address: 0xC8
     control_period_s: 0.010           # assumption (typical ECU loop; 20 ms gave 20 ms build pulses, too coarse)
@@ -129,7 +128,6 @@ abs:
       max_rate_g: 200.0
     # The trailer ECU numbers axles from its own front axle (axle 4 of the rig is its axle 1).
     sensor_spn: [789, 790]
-    modulator_spn: [795, 796]
 
 # Longitudinal tire force coefficient mu_x(kappa) used by `jackknife stop` (and the plant):
 # Magic-Formula shape sin(C atan(B k - E (B k - atan B k))), normalised to peak 1, its B, C, E

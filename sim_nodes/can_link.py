@@ -65,7 +65,7 @@ from jackknife_ros.can.j1939 import (
     load_database,
     xbr_checksum,
 )
-from sim_nodes.brakes.pneumatics import ModulatorMode as ValveMode
+from sim_nodes.brakes.pneumatics import ValveCommand
 
 #: Frames the plant sends every period (wheel speeds first, the demand, which triggers, last).
 PLANT_FRAMES = ('WheelSpeed1', 'WheelSpeed2', 'WheelSpeed3', 'BrakeDemand')
@@ -79,13 +79,33 @@ _PLANT_CONSUMES = frozenset(ANSWER_FRAMES + ('DM1', 'DM1_Trailer'))
 BRAKE_SOURCES = (SA_TRACTOR_ABS, SA_TRAILER_ABS)
 #: Channels of each ECU within the six of :class:`~sim_nodes.brakes.system.BrakeSystem`.
 _CHANNEL_SLICE = {SA_TRACTOR_ABS: slice(0, 4), SA_TRAILER_ABS: slice(4, 6)}
-#: Sensor-valve command → bus modulator mode.
-_BUS_MODE = {int(ValveMode.BUILD): ModulatorMode.BUILD, int(ValveMode.HOLD): ModulatorMode.HOLD,
-             int(ValveMode.DUMP): ModulatorMode.DUMP, int(ValveMode.FAULT): ModulatorMode.ERROR}
+#: The one place the simulation's valve commands and the bus's modulator modes meet (their numbers
+#: differ: valve BUILD 1 / HOLD 0 / DUMP −1 / FAULT −2, bus BUILD 0 / HOLD 1 / DUMP 2 / ERROR 14).
+_BUS_MODE = {ValveCommand.BUILD: ModulatorMode.BUILD, ValveCommand.HOLD: ModulatorMode.HOLD,
+             ValveCommand.DUMP: ModulatorMode.DUMP, ValveCommand.FAULT: ModulatorMode.ERROR}
+_VALVE_COMMAND = {bus: valve for valve, bus in _BUS_MODE.items()}
 _CONTROLLER_MODE = {'on': AbsControllerMode.ON, 'slow': AbsControllerMode.SLOW,
                     'off': AbsControllerMode.OFF}
 #: Treadle pressure above which the brake switch reads "applied", Pa (a light-switch threshold).
 BRAKE_SWITCH_PA = 1.0e3
+
+
+def bus_modulator_mode(command: int) -> ModulatorMode:
+    """The bus mode that reports valve command ``command`` (a :class:`ValveCommand` or its int, as
+    :attr:`BrakeSystem.modulator_mode` holds them); a value that is no valve command is ERROR."""
+    return _BUS_MODE.get(int(command), ModulatorMode.ERROR)
+
+
+def valve_command(mode: ModulatorMode) -> ValveCommand:
+    """The valve command a bus modulator mode asks for (ERROR, the controller's "fault", exhausts
+    like DUMP). ``TypeError`` for anything but a bus :class:`ModulatorMode` (a bare int could be
+    either numbering); ``ValueError`` for NOT_AVAILABLE, which commands nothing: the caller decides
+    (a de-energised modulator passes the driver's pressure, i.e. BUILD)."""
+    if not isinstance(mode, ModulatorMode):
+        raise TypeError(f'expected a bus ModulatorMode, got {mode!r} ({type(mode).__qualname__})')
+    if mode not in _VALVE_COMMAND:
+        raise ValueError(f'bus mode {mode.name} carries no valve command')
+    return _VALVE_COMMAND[mode]
 
 
 def frame_counter(msg: can.Message) -> int:
@@ -337,7 +357,7 @@ class BrakeLink:
             hubs = BRAKE_SYSTEM_HUBS[sa]
             out += enc.encode_applied_brakes([_opt(b.chamber_pressure[h]) for h in hubs],
                                              [_opt(self.mean_torque[h]) for h in hubs], source=sa)
-        modes = [_BUS_MODE.get(int(m), ModulatorMode.ERROR) for m in b.modulator_mode]
+        modes = [bus_modulator_mode(m) for m in b.modulator_mode]
         active = [bool(a) for a in b.abs_active]
         for sa in BRAKE_SOURCES:
             sl = _CHANNEL_SLICE[sa]
@@ -403,7 +423,7 @@ class BrakeReporter:
     def _channel_state(self, sa: int):
         b = self.brakes
         sl = _CHANNEL_SLICE[sa]
-        modes = [_BUS_MODE.get(int(m), ModulatorMode.ERROR) for m in b.modulator_mode[sl]]
+        modes = [bus_modulator_mode(m) for m in b.modulator_mode[sl]]
         return modes, [bool(a) for a in b.abs_active[sl]], [bool(f) for f in b.channel_failed[sl]]
 
     def _absstatus(self) -> list[can.Message]:
@@ -463,7 +483,8 @@ def simulate_over_can(sc, seed: int = 0, plant_cfg=None, vehicle=None, record_fr
     plant's frames are encoded, decoded by the brake end, answered, and the answer decoded by the
     plant end — exactly what the ``truck_plant``/``brake_controller`` nodes do in lockstep over a
     reliable bus, without the bus. Returns ``(SimResult, PlantLink, BrakeLink)``."""
-    from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+    from sim_nodes.brakes.config import load_brake_config
+    from sim_nodes.brakes.system import BrakeSystem
     from sim_nodes.simulation import ScenarioRun
 
     run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)

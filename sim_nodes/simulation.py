@@ -16,7 +16,8 @@ import numpy as np
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.scenarios import Scenario

@@ -13,11 +13,12 @@ import math
 
 import numpy as np
 
-from sim_nodes.brakes.pneumatics import AirBrakePneumatics, DelayLine, ModulatorMode, modulator_target
-from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeConfig, BrakeSystem
+from sim_nodes.brakes.pneumatics import AirBrakePneumatics, DelayLine, ValveCommand, modulator_target
+from sim_nodes.brakes.config import BrakeConfig
+from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeSystem
 from sim_nodes.brakes.torque import BrakeTorqueBank, pressure_coefficients
 
-_BUILD = int(ModulatorMode.BUILD)
+_BUILD = int(ValveCommand.BUILD)
 
 
 class ReferenceTorqueBank:

@@ -23,8 +23,9 @@ from sim_nodes.brakes.abs_controller import (
     AbsController,
     truth_table_command,
 )
-from sim_nodes.brakes.pneumatics import ModulatorMode
-from sim_nodes.brakes.system import BrakeActuation, BrakeSystem, load_brake_config
+from sim_nodes.brakes.pneumatics import ValveCommand
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeActuation, BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI
 
 AIR = load_brake_config('air_drum')
@@ -387,14 +388,27 @@ def test_modulator_never_raises_pressure_above_driver_demand(config):
 def test_modulator_override_replaces_the_ecus():
     bs = BrakeSystem(AIR, VEHICLE, 'on', 'on', 1e-3)
     ws = np.full(10, 20.0)
-    override = np.array([BUILD, DUMP, HOLD, BUILD, DUMP, BUILD], dtype=np.int8)
+    V = ValveCommand
+    override = (V.BUILD, V.DUMP, V.HOLD, V.BUILD, V.DUMP, V.BUILD)
     for _ in range(600):
         bs.step(100 * PA_PER_PSI, ws, ws, modulator_override=override)
     p = bs.chamber_pressure
     assert p[1] == 0.0 and p[6] == 0.0 and p[8] == 0.0
     assert p[0] > 50 * PA_PER_PSI and p[7] > 0 and p[2] == 0.0   # hold from empty stays empty
-    with pytest.raises(ValueError, match='shape'):
-        bs.step(0.0, ws, ws, modulator_override=np.zeros(4))
+    with pytest.raises(ValueError, match='6 channel commands'):
+        bs.step(0.0, ws, ws, modulator_override=override[:4])
+
+
+def test_modulator_override_refuses_bus_modes_and_bare_numbers():
+    """The bus numbers its modes differently (BUILD 0 = our HOLD, DUMP 2 = nothing of ours): a bus
+    mode or a bare integer handed to the brake system is refused, and nothing is stepped."""
+    from jackknife_ros.can.j1939 import ModulatorMode
+    bs = BrakeSystem(AIR, VEHICLE, 'on', 'on', 1e-3)
+    ws = np.full(10, 20.0)
+    for bad in ([ModulatorMode.DUMP] * 6, [2] * 6, np.zeros(6, dtype=np.int8)):
+        with pytest.raises(TypeError, match='ValveCommand'):
+            bs.step(100 * PA_PER_PSI, ws, ws, modulator_override=bad)
+    assert bs.steps == 0 and not bs.chamber_pressure.any()
 
 
 def test_params_validation():
@@ -405,4 +419,4 @@ def test_params_validation():
         dataclasses.replace(p, control_period=0.0)
     with pytest.raises(ValueError, match='rolling radius'):
         AbsController(p, 0.0)
-    assert ModulatorMode.FAULT == FAULT
+    assert ValveCommand.FAULT == FAULT

@@ -10,7 +10,7 @@ from conftest import CONFIG
 
 from jackknife_ros.common.yamlio import read_yaml
 from jackknife_ros.vehicle.params import ConfigError
-from sim_nodes.brakes.system import brake_configuration_names, load_brake_config, parse_brake_config
+from sim_nodes.brakes.config import brake_configuration_names, load_brake_config, parse_brake_config
 from sim_nodes.brakes.torque import NM_PER_FTLB, PA_PER_PSI
 
 RAW = read_yaml(CONFIG / 'brakes.yaml')
@@ -35,7 +35,6 @@ def test_air_drum_values():
     assert c.abs_trailer.hold_slip == {'trailer': 0.10}
     assert c.abs_tractor.source_address == 0x0B and c.abs_trailer.source_address == 0xC8
     assert c.abs_tractor.sensor_spn == (789, 790, 791, 792)
-    assert c.abs_tractor.modulator_spn == (795, 796, 797, 798)
 
 
 def test_ecbs_disc_values():

@@ -7,7 +7,8 @@ import pytest
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.straight_stop import simulate_stop
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI
 
 V = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')

@@ -27,16 +27,17 @@ from _brake_reference import (
 
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
-from sim_nodes.brakes.pneumatics import HUB_POSITION, ChamberBank, ModulatorMode
+from sim_nodes.brakes.pneumatics import HUB_POSITION, ChamberBank, ValveCommand
 from sim_nodes.brakes.straight_stop import simulate_stop
-from sim_nodes.brakes.system import BrakeActuation, BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeActuation, BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI, BrakeTorqueBank
 
 V = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
 R = V.tires.rolling_radius
 CONFIGS = ['air_drum', 'ecbs_disc']
-BUILD, HOLD, DUMP, FAULT = (int(m) for m in (ModulatorMode.BUILD, ModulatorMode.HOLD,
-                                             ModulatorMode.DUMP, ModulatorMode.FAULT))
+BUILD, HOLD, DUMP, FAULT = (int(m) for m in (ValveCommand.BUILD, ValveCommand.HOLD,
+                                             ValveCommand.DUMP, ValveCommand.FAULT))
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -222,7 +223,7 @@ import numpy as np
 from jackknife_ros.common.jit import HAVE_NUMBA
 from jackknife_ros.vehicle.params import load_vehicle
 from jackknife_ros.common.paths import config_dir
-from sim_nodes.brakes.system import load_brake_config
+from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.torque import torque_bank_step
 from sim_nodes.brakes.straight_stop import simulate_stop
 v = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')

@@ -11,19 +11,20 @@ from sim_nodes.brakes.pneumatics import (
     ChamberBank,
     ChamberParams,
     DelayLine,
-    ModulatorMode,
+    ValveCommand,
     TreadleValve,
     first_order_factor,
 )
-from sim_nodes.brakes.system import BrakeActuation, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeActuation
 from sim_nodes.brakes.torque import PA_PER_PSI
 
 DT = 1e-3
 PSI = PA_PER_PSI
 AIR = load_brake_config('air_drum')
 ECBS = load_brake_config('ecbs_disc')
-BUILD, HOLD, DUMP, FAULT = (ModulatorMode.BUILD, ModulatorMode.HOLD, ModulatorMode.DUMP,
-                            ModulatorMode.FAULT)
+BUILD, HOLD, DUMP, FAULT = (ValveCommand.BUILD, ValveCommand.HOLD, ValveCommand.DUMP,
+                            ValveCommand.FAULT)
 
 
 def chamber_step_solution(t: np.ndarray, p_cmd: float, ppo: float, c: ChamberParams) -> np.ndarray:

@@ -24,17 +24,22 @@ from jackknife_ros.can.j1939 import (
     Ebc3,
     Hrw,
     J1939Decoder,
+    ModulatorMode,
 )
 from jackknife_ros.can.transport import CanEndpoint
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.pneumatics import ValveCommand
+from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.can_link import (
     ANSWER_FRAMES,
     BrakeLink,
     BrakeReporter,
     PlantLink,
+    bus_modulator_mode,
     drain_into,
     frame_counter,
     simulate_over_can,
+    valve_command,
 )
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, simulate
@@ -94,6 +99,23 @@ def _run_over_virtual_bus(name: str):
         assert pe.stats.send_errors == {} and be.stats.send_errors == {}
     return run.finish(brakes.faults), plant, brake
 
+
+
+def test_valve_commands_and_bus_modes_convert_both_ways_by_meaning():
+    V, B = ValveCommand, ModulatorMode
+    pairs = {V.BUILD: B.BUILD, V.HOLD: B.HOLD, V.DUMP: B.DUMP, V.FAULT: B.ERROR}
+    for valve, bus in pairs.items():
+        assert bus_modulator_mode(valve) is bus and bus_modulator_mode(int(valve)) is bus
+        assert valve_command(bus) is valve
+    # Same numbers, other meanings: valve HOLD is 0, bus BUILD is 0.
+    assert int(V.HOLD) == int(B.BUILD) and bus_modulator_mode(int(B.BUILD)) is B.HOLD
+    assert bus_modulator_mode(7) is B.ERROR
+    with pytest.raises(TypeError, match='bus ModulatorMode'):
+        valve_command(0)
+    with pytest.raises(TypeError):
+        valve_command(V.DUMP)
+    with pytest.raises(ValueError, match='NOT_AVAILABLE'):
+        valve_command(B.NOT_AVAILABLE)
 
 @pytest.mark.parametrize('name', sorted(TOLERANCES))
 def test_lockstep_over_virtual_bus_reproduces_simulate(name):

@@ -10,7 +10,7 @@ import pytest
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
 from sim_nodes.brakes.straight_stop import simulate_stop
-from sim_nodes.brakes.system import load_brake_config
+from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.torque import NM_PER_FTLB
 from sim_nodes.plant.longitudinal_tire import (
     DEFAULT_CURVE,

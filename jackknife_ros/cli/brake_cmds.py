@@ -50,7 +50,7 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
     """Run the dynamometer experiment; returns the JSON-able report (US units, as the source)."""
     from jackknife_ros.common.paths import config_dir
     from sim_nodes.brakes.pneumatics import ChamberBank, ChamberParams
-    from sim_nodes.brakes.system import load_brake_config, read_brakes_file
+    from sim_nodes.brakes.config import load_brake_config, read_brakes_file
     from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank, BrakeTorqueFit
 
     if brake not in DYNO_BRAKES:
@@ -145,7 +145,7 @@ def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: 
                 series: bool = False) -> dict[str, Any]:
     """Straight-line stop of the rig; see :func:`sim_nodes.brakes.straight_stop.simulate_stop`."""
     from sim_nodes.brakes.straight_stop import simulate_stop
-    from sim_nodes.brakes.system import load_brake_config
+    from sim_nodes.brakes.config import load_brake_config
 
     _positive('--mu', mu)
     _positive('--speed-kph', speed_kph)

@@ -1,7 +1,7 @@
 """ABS controllers: tractor 4s/4m and trailer 2s/2m (spec ``models.md`` §6; Dunn 2003 §3.8, 3.11, Table 3.3).
 
 Each :class:`AbsController` is an autonomous ECU. It sees only the wheel speeds of its own sensed
-wheels, sampled at its own control period, and outputs one :class:`ModulatorMode` per modulator
+wheels, sampled at its own control period, and outputs one :class:`ValveCommand` per modulator
 channel. It knows nothing of the true vehicle speed: it estimates a reference speed and the
 vehicle deceleration from its wheels, then runs the truth table of spec §6 on each channel.
 
@@ -52,10 +52,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_nodes.brakes.pneumatics import ModulatorMode
+from sim_nodes.brakes.pneumatics import ValveCommand
 
-BUILD, HOLD, DUMP, FAULT = (int(ModulatorMode.BUILD), int(ModulatorMode.HOLD),
-                            int(ModulatorMode.DUMP), int(ModulatorMode.FAULT))
+BUILD, HOLD, DUMP, FAULT = (int(ValveCommand.BUILD), int(ValveCommand.HOLD),
+                            int(ValveCommand.DUMP), int(ValveCommand.FAULT))
 
 #: Truth table of spec §6, indexed by 4·slip_high + 2·slip_optimum + alpha_high.
 TRUTH_TABLE = (BUILD, DUMP, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
@@ -128,12 +128,11 @@ class AbsParams:
     sensor_max_speed: float
     sensor_max_rate: float
     sensor_spn: tuple[int, ...]
-    modulator_spn: tuple[int, ...]
 
     def __post_init__(self) -> None:
         n = len(self.topology.sensed_hubs)
-        if len(self.sensor_spn) != n or len(self.modulator_spn) != len(self.topology.channel_hubs):
-            raise ValueError(f'{self.name}: need one SPN per sensed wheel and per modulator')
+        if len(self.sensor_spn) != n:
+            raise ValueError(f'{self.name}: need one SPN per sensed wheel')
         for pos in set(self.topology.channel_position):
             if pos not in self.hold_slip or pos not in self.dump_slip:
                 raise ValueError(f'{self.name}: hold_slip and dump_slip need an entry for {pos!r}')
@@ -272,18 +271,6 @@ class AbsController:
             rec.last_time = time
         elif rec is not None:
             rec.active = False
-
-    def inject_modulator_fault(self, channel: int, time: float = math.nan,
-                               fmi: int = FMI_OPEN_CIRCUIT, active: bool = True) -> None:
-        """Record a modulator (solenoid) fault on ``channel`` and put it in the safe state.
-
-        A de-energised ABS modulator passes the control pressure, so the safe state is BUILD.
-        """
-        name = self.params.topology.channel_names[channel]
-        self._set_condition(self.params.modulator_spn[channel], fmi, active, time,
-                            f'modulator {name}')
-        if active:
-            self._channels[channel].failed = True
 
     def _check_sensor(self, i: int, omega: float, time: float) -> float:
         """Plausibility checks and wheel deceleration; returns the speed magnitude (rad/s), or NaN

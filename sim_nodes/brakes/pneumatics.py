@@ -34,8 +34,12 @@ from numpy.typing import ArrayLike
 from jackknife_ros.common.jit import njit
 
 
-class ModulatorMode(IntEnum):
-    """Command to one ABS modulator channel (spec §6 truth table)."""
+class ValveCommand(IntEnum):
+    """What one ABS modulator valve does to its chambers (spec §6 truth table values).
+
+    Not the bus's ``jackknife_ros.can`` ``ValveCommand`` (BUILD 0, HOLD 1, DUMP 2): the two are
+    converted in one place, :mod:`sim_nodes.can_link`.
+    """
 
     BUILD = 1
     HOLD = 0
@@ -45,7 +49,7 @@ class ModulatorMode(IntEnum):
 
 # Plain ints for the per-step code: comparing arrays against enum members goes through the enum
 # machinery every call.
-_BUILD, _HOLD = int(ModulatorMode.BUILD), int(ModulatorMode.HOLD)
+_BUILD, _HOLD = int(ValveCommand.BUILD), int(ValveCommand.HOLD)
 
 def first_order_factor(dt: float, tau: float) -> float:
     """Fraction of the gap a first-order lag closes in ``dt`` with the input held: ``1 − e^(−dt/τ)``."""
@@ -130,7 +134,7 @@ class DelayLine:
 def modulator_target(mode: np.ndarray, demand: np.ndarray, chamber: np.ndarray) -> np.ndarray:
     """Chamber command pressure behind each modulator, Pa.
 
-    ``mode``: per-hub :class:`ModulatorMode` values; ``demand``: delayed control pressure at each
+    ``mode``: per-hub :class:`ValveCommand` values; ``demand``: delayed control pressure at each
     modulator; ``chamber``: present chamber pressure. BUILD → demand, HOLD → ``min(chamber,
     demand)``, DUMP/FAULT → 0.
     """
@@ -182,7 +186,7 @@ def pneumatics_step(reference: float, treadle_pressure: float, treadle_a_rise: f
     the control pressure at the start of the step. ``ring``: (2, n) delay buffer of the control
     line (row 0) and of the reference (row 1, electronic tractor control), the newest sample at
     ``head[0]``; hub ``h`` reads row ``hub_line[h]``, ``hub_delay[h]`` (< n) steps back, into
-    ``supply[h]``. ``hub_mode``: per-hub :class:`ModulatorMode` values (BUILD → the supply,
+    ``supply[h]``. ``hub_mode``: per-hub :class:`ValveCommand` values (BUILD → the supply,
     HOLD → ``min(chamber, supply)``, DUMP/FAULT → 0, as :func:`modulator_target`). ``pc``: the
     chamber pressures; the rest as in :func:`chamber_update`.
     """
@@ -316,7 +320,7 @@ class AirBrakePneumatics:
         """Advance one step; returns the chamber pressures (10,) Pa (the bank's state).
 
         ``reference``: the driver's reference (treadle demand) pressure, Pa, held over the step;
-        clipped to ``[0, reservoir]``. ``hub_mode``: per-hub :class:`ModulatorMode` values, or
+        clipped to ``[0, reservoir]``. ``hub_mode``: per-hub :class:`ValveCommand` values, or
         ``None`` when every modulator builds (the common case, cheaper).
         """
         ref = min(max(reference, 0.0), self.reservoir)

@@ -35,8 +35,8 @@ import numpy as np
 from jackknife_ros.vehicle.load_transfer import axle_loads_pitch
 from jackknife_ros.vehicle.params import GRAVITY, VehicleParams
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M
-from sim_nodes.brakes.pneumatics import ModulatorMode
-from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeConfig, BrakeSystem
+from sim_nodes.brakes.config import BrakeConfig
+from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI
 from sim_nodes.plant.longitudinal_tire import (
     DEFAULT_CURVE,
@@ -242,4 +242,4 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
         series=series)
 
 
-__all__ = ['simulate_stop', 'StopResult', 'treadle_ramp', 'hub_inertias', 'ModulatorMode']
+__all__ = ['simulate_stop', 'StopResult', 'treadle_ramp', 'hub_inertias']

@@ -48,7 +48,8 @@ from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, posit
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
-from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem
 from sim_nodes.can_link import BRAKE_SOURCES, BrakeLink, BrakeReporter
 
 NODE_NAME = 'brake_controller'

@@ -92,7 +92,7 @@ def load_longitudinal_curve(path: str | Path | None = None) -> LongitudinalCurve
     """The curve of the ``longitudinal_tire`` section of a brakes file (default: the package's)."""
     from jackknife_ros.common.paths import config_dir
     from jackknife_ros.vehicle.params import ConfigError, _check_keys, _mapping, _number
-    from sim_nodes.brakes.system import read_brakes_file
+    from sim_nodes.brakes.config import read_brakes_file
 
     src = str(path if path is not None else config_dir() / 'brakes.yaml')
     data = _mapping(src, '<root>', read_brakes_file(src))

@@ -1,0 +1,276 @@
+"""Brake system configuration: ``config/brakes.yaml`` read, validated and turned into SI dataclasses.
+
+One selectable configuration (:class:`BrakeConfig`, e.g. ``air_drum`` or ``ecbs_disc``) holds the
+torque fits per axle position, pneumatic time constants and delays, play widths and the tuning of
+both ABS ECUs (:class:`~sim_nodes.brakes.abs_controller.AbsParams`). Every error names the file, the
+key and the problem (:class:`~jackknife_ros.vehicle.params.ConfigError`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from jackknife_ros.common.paths import config_dir
+from jackknife_ros.vehicle.params import (
+    GRAVITY,
+    ConfigError,
+    _check_keys,
+    _mapping,
+    _number,
+    read_config_yaml,
+)
+from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M, AbsParams
+from sim_nodes.brakes.pneumatics import HUB_POSITION, POSITIONS, ChamberParams
+from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueFit, PressureLimits
+
+CONFIG_FILE = 'brakes.yaml'
+_UNIT_OF_POSITION = {'steer': 'tractor', 'drive': 'tractor', 'trailer': 'trailer'}
+
+
+@dataclass(frozen=True)
+class BrakeConfig:
+    """One selectable brake configuration, SI throughout (Pa, s, N·m, m/s)."""
+
+    name: str
+    description: str
+    source: str
+    limits: PressureLimits
+    fits: dict[str, BrakeTorqueFit]          # per position: steer, drive, trailer
+    hysteresis_width: dict[str, float]       # per unit: tractor, trailer; N·m
+    treadle_tau_rising: float
+    treadle_tau_falling: float
+    chambers: dict[str, ChamberParams]       # per position
+    transport_delay: dict[str, float]        # per position, s
+    tractor_control: str                     # 'pneumatic' | 'ecbs'
+    abs_tractor: AbsParams
+    abs_trailer: AbsParams
+
+    def hub_coefficients(self) -> np.ndarray:
+        """(10, 3, 3) SI torque-fit coefficients, hub order L1 … R5."""
+        return np.stack([self.fits[p].coeffs_si for p in HUB_POSITION])
+
+    def hub_hysteresis(self) -> np.ndarray:
+        """(10,) play widths, N·m."""
+        return np.array([self.hysteresis_width[_UNIT_OF_POSITION[p]] for p in HUB_POSITION])
+
+
+def _flag(src: str, key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(src, key, f'must be true or false, got {v!r}')
+    return v
+
+
+def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams:
+    d = _mapping(src, key, data)
+    positions = sorted(set(topology.channel_position))
+    required = {'source_address', 'control_period_s', 'computation_lag_periods', 'hold_slip',
+                'dump_slip', 'slow_threshold_factor', 'accel_k1', 'accel_k2_rad_s2',
+                'reapply_build_s', 'reapply_hold_s', 'cycle_exit_s', 'min_speed_kph', 'reference',
+                'sensor', 'sensor_spn'}
+    _check_keys(src, f'{key}.', d, required, required)
+    ref = _mapping(src, f'{key}.reference', d['reference'])
+    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_offset_g', 'decel_window_s',
+                'adapt_after_s', 'adapt_jerk_g_per_s', 'adapt_on_wheel_slope', 'decel_offset_idle_g'}
+    _check_keys(src, f'{key}.reference.', ref, ref_keys, ref_keys)
+    sen = _mapping(src, f'{key}.sensor', d['sensor'])
+    _check_keys(src, f'{key}.sensor.', sen, {'max_speed_kph', 'max_rate_g'}, {'max_speed_kph', 'max_rate_g'})
+
+    def slips(which: str) -> dict[str, float]:
+        m = _mapping(src, f'{key}.{which}', d[which])
+        _check_keys(src, f'{key}.{which}.', m, set(positions), set(positions))
+        out = {}
+        for p in positions:
+            v = _number(src, f'{key}.{which}.{p}', m[p])
+            if v >= 1:
+                raise ConfigError(src, f'{key}.{which}.{p}', f'is a slip fraction, must be < 1, got {v:g}')
+            out[p] = v
+        return out
+
+    hold, dump = slips('hold_slip'), slips('dump_slip')
+    for p in positions:
+        if not hold[p] < dump[p]:
+            raise ConfigError(src, f'{key}.hold_slip.{p}', f'must be below dump_slip.{p} '
+                                                         f'({hold[p]:g} ≥ {dump[p]:g})')
+
+    def spns(which: str, n: int) -> tuple[int, ...]:
+        v = d[which]
+        if (not isinstance(v, list) or len(v) != n
+                or not all(isinstance(x, int) and not isinstance(x, bool) and 0 < x < 2 ** 19 for x in v)):
+            raise ConfigError(src, f'{key}.{which}', f'must be a list of {n} SPNs (integers below 2^19)')
+        return tuple(v)
+
+    lag = d['computation_lag_periods']
+    if not isinstance(lag, int) or isinstance(lag, bool) or lag < 0:
+        raise ConfigError(src, f'{key}.computation_lag_periods', f'must be a non-negative integer, got {lag!r}')
+    sa = d['source_address']
+    if not isinstance(sa, int) or isinstance(sa, bool) or not 0 <= sa <= 253:
+        raise ConfigError(src, f'{key}.source_address', f'must be an integer 0..253, got {sa!r}')
+    g = GRAVITY
+    dmin = _number(src, f'{key}.reference.decel_min_g', ref['decel_min_g']) * g
+    dmax = _number(src, f'{key}.reference.decel_max_g', ref['decel_max_g']) * g
+    if dmin > dmax:
+        raise ConfigError(src, f'{key}.reference.decel_min_g', 'must not exceed decel_max_g')
+    period = _number(src, f'{key}.control_period_s', d['control_period_s'])
+    return AbsParams(
+        name=name, topology=topology, source_address=sa, control_period=period,
+        computation_lag_periods=lag, hold_slip=hold, dump_slip=dump,
+        slow_threshold_factor=_number(src, f'{key}.slow_threshold_factor', d['slow_threshold_factor']),
+        accel_k1=_number(src, f'{key}.accel_k1', d['accel_k1'], allow_zero=True),
+        accel_k2=_number(src, f'{key}.accel_k2_rad_s2', d['accel_k2_rad_s2'], allow_zero=True),
+        reapply_build=_number(src, f'{key}.reapply_build_s', d['reapply_build_s']),
+        reapply_hold=_number(src, f'{key}.reapply_hold_s', d['reapply_hold_s'], allow_zero=True),
+        cycle_exit=_number(src, f'{key}.cycle_exit_s', d['cycle_exit_s']),
+        min_speed=_number(src, f'{key}.min_speed_kph', d['min_speed_kph'], allow_zero=True) / 3.6,
+        ref_decel_min=dmin, ref_decel_max=dmax,
+        ref_decel_offset=_number(src, f'{key}.reference.decel_offset_g', ref['decel_offset_g'],
+                              allow_zero=True) * g,
+        ref_decel_window=_number(src, f'{key}.reference.decel_window_s', ref['decel_window_s']),
+        ref_adapt_after=_number(src, f'{key}.reference.adapt_after_s', ref['adapt_after_s']),
+        ref_adapt_jerk=_number(src, f'{key}.reference.adapt_jerk_g_per_s', ref['adapt_jerk_g_per_s']) * g,
+        ref_adapt_wheel_slope=_flag(src, f'{key}.reference.adapt_on_wheel_slope', ref['adapt_on_wheel_slope']),
+        ref_decel_offset_idle=_number(src, f'{key}.reference.decel_offset_idle_g', ref['decel_offset_idle_g'],
+                                   allow_zero=True) * g,
+        sensor_max_speed=_number(src, f'{key}.sensor.max_speed_kph', sen['max_speed_kph']) / 3.6,
+        sensor_max_rate=_number(src, f'{key}.sensor.max_rate_g', sen['max_rate_g']) * g,
+        sensor_spn=spns('sensor_spn', len(topology.sensed_hubs)),
+    )
+
+
+_TOP = {'pressure', 'brake_fits', 'treadle', 'chambers', 'configurations', 'abs', 'longitudinal_tire'}
+
+
+def parse_brake_config(data: Any, src: str, configuration: str) -> BrakeConfig:
+    """Validate the mapping read from a brakes file and build configuration ``configuration``."""
+    data = _mapping(src, '<root>', data)
+    _check_keys(src, '', data, _TOP, _TOP - {'longitudinal_tire'})
+    pr = _mapping(src, 'pressure', data['pressure'])
+    pkeys = {'pushout_psi', 'linear_limit_psi', 'reservoir_psi', 'fit_speed_range_mph'}
+    _check_keys(src, 'pressure.', pr, pkeys, pkeys)
+    ppo = _number(src, 'pressure.pushout_psi', pr['pushout_psi'], allow_zero=True)
+    p0 = _number(src, 'pressure.linear_limit_psi', pr['linear_limit_psi'])
+    pres = _number(src, 'pressure.reservoir_psi', pr['reservoir_psi'])
+    if not ppo < p0 < pres:
+        raise ConfigError(src, 'pressure', f'need pushout < linear_limit < reservoir, got '
+                                           f'{ppo:g}, {p0:g}, {pres:g} psi')
+    vr = pr['fit_speed_range_mph']
+    if not isinstance(vr, list) or len(vr) != 2:
+        raise ConfigError(src, 'pressure.fit_speed_range_mph', 'must be [min, max]')
+    vmin, vmax = (_number(src, 'pressure.fit_speed_range_mph', x) for x in vr)
+    if not vmin < vmax:
+        raise ConfigError(src, 'pressure.fit_speed_range_mph', f'min must be below max, got {vr}')
+    limits = PressureLimits(ppo * PA_PER_PSI, p0 * PA_PER_PSI, pres * PA_PER_PSI,
+                            vmin * MPS_PER_MPH, vmax * MPS_PER_MPH)
+
+    fits_raw = _mapping(src, 'brake_fits', data['brake_fits'])
+    fits: dict[str, BrakeTorqueFit] = {}
+    for bname, table in fits_raw.items():
+        key = f'brake_fits.{bname}'
+        if (not isinstance(table, list) or len(table) != 3
+                or not all(isinstance(r, list) and len(r) == 3 for r in table)):
+            raise ConfigError(src, key, 'must be 3 rows (C2, C1, C0) of 3 numbers (V^2, V, 1)')
+        rows = [[_number(src, f'{key}[{i}][{j}]', x, positive=False) for j, x in enumerate(r)]
+                for i, r in enumerate(table)]
+        fits[bname] = BrakeTorqueFit(bname, np.array(rows), source=src)
+
+    tr = _mapping(src, 'treadle', data['treadle'])
+    _check_keys(src, 'treadle.', tr, {'tau_rising_s', 'tau_falling_s'}, {'tau_rising_s', 'tau_falling_s'})
+    ch_raw = _mapping(src, 'chambers', data['chambers'])
+    chambers: dict[str, ChamberParams] = {}
+    ckeys = {'tau_filling_s', 'tau_rising_s', 'tau_falling_s'}
+    for cname, c in ch_raw.items():
+        c = _mapping(src, f'chambers.{cname}', c)
+        _check_keys(src, f'chambers.{cname}.', c, ckeys, ckeys)
+        chambers[cname] = ChamberParams(*(_number(src, f'chambers.{cname}.{k}', c[k])
+                                          for k in ('tau_filling_s', 'tau_rising_s', 'tau_falling_s')))
+
+    confs = _mapping(src, 'configurations', data['configurations'])
+    if configuration not in confs:
+        raise ConfigError(src, 'configurations', f'no configuration {configuration!r} '
+                                                 f'(available: {", ".join(sorted(confs))})')
+    ck = f'configurations.{configuration}'
+    conf = _mapping(src, ck, confs[configuration])
+    ckeys = {'description', 'tractor_control', 'brakes', 'chambers', 'hysteresis_ft_lb',
+             'transport_delay_s'}
+    _check_keys(src, f'{ck}.', conf, ckeys, ckeys - {'description'})
+    control = conf['tractor_control']
+    if control not in ('pneumatic', 'ecbs'):
+        raise ConfigError(src, f'{ck}.tractor_control', f"must be 'pneumatic' or 'ecbs', got {control!r}")
+
+    def per_position(which: str, table: Mapping[str, Any]) -> dict[str, Any]:
+        m = _mapping(src, f'{ck}.{which}', conf[which])
+        _check_keys(src, f'{ck}.{which}.', m, set(POSITIONS), set(POSITIONS))
+        out = {}
+        for p in POSITIONS:
+            if m[p] not in table:
+                raise ConfigError(src, f'{ck}.{which}.{p}', f'unknown {which[:-1] if which.endswith("s") else which} '
+                                                            f'{m[p]!r} (defined: {", ".join(sorted(table))})')
+            out[p] = table[m[p]]
+        return out
+
+    pos_fits = per_position('brakes', fits)
+    pos_chambers = per_position('chambers', chambers)
+    hy = _mapping(src, f'{ck}.hysteresis_ft_lb', conf['hysteresis_ft_lb'])
+    _check_keys(src, f'{ck}.hysteresis_ft_lb.', hy, {'tractor', 'trailer'}, {'tractor', 'trailer'})
+    hysteresis = {u: _number(src, f'{ck}.hysteresis_ft_lb.{u}', hy[u], allow_zero=True) * NM_PER_FTLB
+                  for u in ('tractor', 'trailer')}
+    de = _mapping(src, f'{ck}.transport_delay_s', conf['transport_delay_s'])
+    _check_keys(src, f'{ck}.transport_delay_s.', de, set(POSITIONS), set(POSITIONS))
+    delays = {p: _number(src, f'{ck}.transport_delay_s.{p}', de[p], allow_zero=True) for p in POSITIONS}
+
+    ab = _mapping(src, 'abs', data['abs'])
+    _check_keys(src, 'abs.', ab, {'tractor', 'trailer'}, {'tractor', 'trailer'})
+    description = conf.get('description', '')
+    if not isinstance(description, str):
+        raise ConfigError(src, f'{ck}.description', 'must be a string')
+    return BrakeConfig(
+        name=configuration, description=description, source=src, limits=limits, fits=pos_fits,
+        hysteresis_width=hysteresis,
+        treadle_tau_rising=_number(src, 'treadle.tau_rising_s', tr['tau_rising_s']),
+        treadle_tau_falling=_number(src, 'treadle.tau_falling_s', tr['tau_falling_s']),
+        chambers=pos_chambers, transport_delay=delays, tractor_control=control,
+        abs_tractor=_abs_params(src, 'abs.tractor', ab['tractor'], 'tractor', TRACTOR_4S4M),
+        abs_trailer=_abs_params(src, 'abs.trailer', ab['trailer'], 'trailer', TRAILER_2S2M),
+    )
+
+
+def read_brakes_file(path: str | Path) -> Any:
+    """Parsed YAML of a brakes file; a read or parse failure is a :class:`ConfigError`."""
+    return read_config_yaml(path)
+
+
+def load_brake_config(name_or_path: str | Path, configuration: str | None = None) -> BrakeConfig:
+    """Load a brake configuration.
+
+    ``name_or_path``: a configuration name in the package's ``config/brakes.yaml``
+    (``'air_drum'``, ``'ecbs_disc'``), or the path of a brakes file laid out like it. For a file,
+    ``configuration`` selects the entry; it may be omitted when the file defines only one.
+    """
+    p = Path(name_or_path)
+    if p.suffix in ('.yaml', '.yml') or p.exists():
+        path = p
+        if not path.is_file():
+            raise ConfigError(str(path), '<file>', 'no such file')
+    else:
+        path = config_dir() / CONFIG_FILE
+        if configuration is not None and configuration != str(name_or_path):
+            raise ConfigError(str(path), 'configurations', f'give a name or a file with a configuration, '
+                                                           f'not both ({name_or_path!r}, {configuration!r})')
+        configuration = str(name_or_path)
+    data = read_brakes_file(path)
+    if configuration is None:
+        confs = data.get('configurations') if isinstance(data, Mapping) else None
+        if isinstance(confs, Mapping) and len(confs) == 1:
+            configuration = next(iter(confs))
+        else:
+            names = ', '.join(sorted(confs)) if isinstance(confs, Mapping) else 'none'
+            raise ConfigError(str(path), 'configurations', f'choose one configuration (available: {names})')
+    return parse_brake_config(data, str(path), configuration)
+
+
+def brake_configuration_names() -> list[str]:
+    """Configuration names defined in the package's ``config/brakes.yaml``."""
+    data = read_brakes_file(config_dir() / CONFIG_FILE)
+    return sorted(data.get('configurations', {}))
