@@ -66,63 +66,56 @@ configurations:
     hysteresis_ft_lb: {tractor: 83.3, trailer: 416.7}      # Table 3.1
     transport_delay_s: {steer: 0.0, drive: 0.0, trailer: 0.300}       # Table 3.1
 
-# ABS controllers (spec 6; Dunn 2003 3.8, 3.11, Table 3.3). Slip thresholds are |kappa| fractions.
+# ABS controllers (spec 6; Dunn 2003 3.8, 3.11, Table 3.3).
 abs:
   tractor:                  # 4s/4m: sensed L1 R1 L2 R2; modulators L1, R1, L2+L3, R2+R3
     source_address: 0x0B    # can.md
     control_period_s: 0.010           # assumption (typical ABS ECU loop)
     computation_lag_periods: 1        # spec 6: one control period of computation lag
-    hold_slip: {steer: 0.05, drive: 0.04}     # spec 6 (drive axle more conservative)
-    dump_slip: {steer: 0.10, drive: 0.065}    # spec 6
+    hold_force_fraction: {steer: 0.9, drive: 0.9}
+    dump_force_fraction: {steer: 0.98, drive: 0.98}
     slow_threshold_factor: 2.0        # assumption: "slow ABS" raises both thresholds by this factor
-    accel_k1: 1.0                     # eq. 3.11, K1 (dimensionless); assumption: alpha_high when the wheel
-    accel_k2_rad_s2: 15.0             #   decelerates 15 rad/s^2 (7.6 m/s^2 at the rim) faster than the vehicle.
-                                      #   Tuned on the straight stops (was 2 / 25: the incipient lock was caught late)
-    reapply_build_s: 0.010            # build-hold-build re-application, period about 60 ms (spec 6); the
-    reapply_hold_s: 0.050             #   split is an assumption: one 10 ms build pulse (~3 psi) then hold, so that
-                                      #   each step adds well under the torque margin between peak and sliding
+    accel_k1: 1.0                     # eq. 3.11, K1 (dimensionless)
+    accel_k2_rad_s2: 15.0
+    reapply_build_s: 0.010            # build-hold-build re-application, period about 60 ms (spec 6)
+    reapply_hold_s: 0.050
     cycle_exit_s: 0.8                 # assumption: ABS cycle ends after this long without a dump
     min_speed_kph: 7.0                # assumption: ABS cut-out speed (below it the driver's pressure passes)
-    reference:                        # reference speed: max of wheels, deceleration-limited ramp (spec 6)
-      decel_min_g: 0.2                # assumption: ramp-limit bounds
-      decel_max_g: 1.2
-      decel_offset_g: 0.1             # margin inside an ABS cycle (assumption, tuned on the straight stops)
-      decel_offset_idle_g: 0.3        # margin while no channel is in an ABS cycle: the wheels roll with little
-                                      #   slip and are followed while the deceleration builds up (assumption)
-      decel_window_s: 0.4             # decel estimate = slope of the sync points (a wheel at the ramp; the top of a
-                                      #   recovery) over this window, never the ramp's own slope: that fed back and
-                                      #   dragged the trailer reference to the cut-out (brake-in-turn mu 0.3, 80 deg)
-      adapt_after_s: 0.2              # fastest wheel below the ramp, its channel dumping this long, not spinning up:
-      adapt_jerk_g_per_s: 2.0         #   the decel estimate climbs at this rate (assumption)
-      adapt_on_wheel_slope: true      # also when the fastest wheel slows faster than the ramp (plausibly)
+    reference:
+      decel_min_g: 0.2
+      decel_max_g: 1.0
+      decel_offset_g: 0.2
+      decel_offset_idle_g: 0.3
+      decel_window_s: 0.2
+      release_pressure_fraction: 0.5
+      top_window_s: 1.0
+      decel_rise_g_per_s: 2.0
     sensor:                           # plausibility checks on the sensed wheel speeds (assumption)
       max_speed_kph: 200.0            # above: erratic (FMI 2)
       max_rate_g: 200.0               # sample-to-sample change above this: abnormal rate (FMI 10)
     sensor_spn: [789, 790, 791, 792]  # J1939 wheel sensor ABS axle 1 L/R, axle 2 L/R (can.md)
   trailer:                  # 2s/2m: sensed L4 R4; modulators L4+L5, R4+R5
     source_address: 0xC8
-    control_period_s: 0.010           # assumption (typical ECU loop; 20 ms gave 20 ms build pulses, too coarse)
+    control_period_s: 0.010
     computation_lag_periods: 1
-    hold_slip: {trailer: 0.10}        # spec 6: trailer operates at -10 % to -20 %
-    dump_slip: {trailer: 0.20}
+    hold_force_fraction: {trailer: 0.85}
+    dump_force_fraction: {trailer: 0.95}
     slow_threshold_factor: 2.0
     accel_k1: 1.0
     accel_k2_rad_s2: 15.0
-    reapply_build_s: 0.010            # assumption: the trailer holds longer between pulses (80 ms period):
-    reapply_hold_s: 0.070             #   its chamber dumps slowly (tau 200 ms) behind 416.7 ft lb of play, so an
-                                      #   overshoot past the peak costs a deep dip; 60 ms gave 0.3 s trailer locks
-                                      #   on mu 0.2
+    reapply_build_s: 0.010
+    reapply_hold_s: 0.070
     cycle_exit_s: 0.8
     min_speed_kph: 7.0
     reference:
       decel_min_g: 0.2
-      decel_max_g: 1.2
-      decel_offset_g: 0.15            # assumption, tuned on the straight stops: the trailer's wheels never reach a
-      decel_offset_idle_g: 0.5        #   ramp that lags the onset (no wheel-slope climb here), so wider margins
-      decel_window_s: 0.4
-      adapt_after_s: 0.2
-      adapt_jerk_g_per_s: 2.0
-      adapt_on_wheel_slope: false     # one sensed axle: both wheels creeping into slip together look the same
+      decel_max_g: 1.0
+      decel_offset_g: 0.2
+      decel_offset_idle_g: 0.3
+      decel_window_s: 0.2
+      release_pressure_fraction: 0.5
+      top_window_s: 1.0
+      decel_rise_g_per_s: 2.0
     sensor:
       max_speed_kph: 200.0
       max_rate_g: 200.0

@@ -1,7 +1,8 @@
 """Vehicle parameters: typed, validated, loaded from YAML (spec ``models.md`` §1).
 
 A parameter file either lists every field itself (``vehicle_half_gvw.yaml``) or derives a new
-configuration from another file by removing point-mass payload (``vehicle_empty.yaml``, spec §1.2).
+configuration from another file by removing or adding point-mass payload (``vehicle_empty.yaml``,
+spec §1.2; ``vehicle_gvw.yaml``).
 Every error names the file, the key and the problem, so that a typo in a config never turns into a
 silently wrong vehicle.
 
@@ -135,7 +136,7 @@ _SCALAR_KEYS = ('m1', 'm2', 'J1', 'J2', 'a', 'b1', 'b2', 'c', 'd', 'f1', 'f2',
 _POSITIVE_KEYS = _SCALAR_KEYS
 _LOAD_KEYS = ('axle1', 'axle2', 'axle3', 'axle4', 'axle5', 'kingpin')
 _TOP_KEYS = set(_SCALAR_KEYS) | {'name', 'static_loads', 'tires', 'heights', 'steering',
-                                 'description', 'derive_from', 'remove_payload'}
+                                 'description', 'derive_from', 'remove_payload', 'add_payload'}
 #: Relative force/moment imbalance allowed in given static loads (spec §1.1 quotes ≤ 0.3 %).
 STATIC_BALANCE_TOLERANCE = 0.005
 
@@ -250,7 +251,7 @@ def check_static_balance(p: VehicleParams, g: float = GRAVITY,
 
 
 def _parse_full(src: str, data: Mapping[str, Any]) -> VehicleParams:
-    _check_keys(src, '', data, _TOP_KEYS - {'derive_from', 'remove_payload'},
+    _check_keys(src, '', data, _TOP_KEYS - {'derive_from', 'remove_payload', 'add_payload'},
                 set(_SCALAR_KEYS) | {'static_loads'})
     kw: dict[str, Any] = {k: _number(src, k, data[k]) for k in _SCALAR_KEYS}
     loads = _mapping(src, 'static_loads', data['static_loads'])
@@ -297,20 +298,31 @@ def remove_payload(base: VehicleParams, payload: list[PointMass], name: str,
     cornering stiffness at the new and old axle loads, which keeps the calibration of the published
     values (Table 5.2) and follows the tire's load sensitivity.
     """
-    from jackknife_ros.vehicle.tire import axle_cornering_stiffness  # local: tire imports params
-
     m_pay = sum(b.mass for b in payload)
-    m2 = base.m2 - m_pay
-    if m2 <= 0:
+    if base.m2 - m_pay <= 0:
         raise ConfigError(source, 'remove_payload', f'payload ({m_pay:g} kg) is not lighter than the '
                                                     f'trailer ({base.m2:g} kg)')
-    d = (base.m2 * base.d - sum(b.mass * b.x_behind_kingpin for b in payload)) / m2
-    # Parallel axis: J2(full, about full CG) = J2e + m2e (de - d)^2 + Σ mi (xi - d)^2.
-    J2 = base.J2 - m2 * (d - base.d) ** 2 - sum(b.mass * (b.x_behind_kingpin - base.d) ** 2
-                                               for b in payload)
+    return _change_payload(base, payload, -1.0, name, cg_trailer_height, source)
+
+
+def add_payload(base: VehicleParams, payload: list[PointMass], name: str,
+                cg_trailer_height: float | None = None, source: str = '<memory>') -> VehicleParams:
+    """Derive a heavier configuration by adding point masses to the trailer; see :func:`remove_payload`."""
+    return _change_payload(base, payload, 1.0, name, cg_trailer_height, source)
+
+
+def _change_payload(base: VehicleParams, payload: list[PointMass], sign: float, name: str,
+                    cg_trailer_height: float | None, source: str) -> VehicleParams:
+    from jackknife_ros.vehicle.tire import axle_cornering_stiffness  # local: tire imports params
+
+    key = 'add_payload' if sign > 0 else 'remove_payload'
+    m2 = base.m2 + sign * sum(b.mass for b in payload)
+    d = (base.m2 * base.d + sign * sum(b.mass * b.x_behind_kingpin for b in payload)) / m2
+    # Parallel axis: J2(heavy, about its CG) = J2(light) + m2(light)·(d_light − d)² + Σ mi (xi − d)².
+    J2 = base.J2 + sign * sum(b.mass * (b.x_behind_kingpin - base.d) ** 2 for b in payload) \
+        - m2 * (d - base.d) ** 2
     if J2 <= 0:
-        raise ConfigError(source, 'remove_payload', 'removing this payload leaves a non-positive '
-                                                    'trailer yaw inertia')
+        raise ConfigError(source, key, 'this payload leaves a non-positive trailer yaw inertia')
     heights = base.heights if cg_trailer_height is None else replace(base.heights,
                                                                      cg_trailer=cg_trailer_height)
     derived = replace(base, name=name, m2=m2, d=d, J2=J2, heights=heights, source=source)
@@ -326,8 +338,12 @@ def remove_payload(base: VehicleParams, payload: list[PointMass], name: str,
 
 
 def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) -> VehicleParams:
-    allowed = {'name', 'description', 'derive_from', 'remove_payload', 'heights'}
-    _check_keys(src, '', data, allowed, {'derive_from', 'remove_payload'})
+    allowed = {'name', 'description', 'derive_from', 'remove_payload', 'add_payload', 'heights'}
+    _check_keys(src, '', data, allowed, {'derive_from'})
+    changes = [k for k in ('remove_payload', 'add_payload') if k in data]
+    if len(changes) != 1:
+        raise ConfigError(src, 'remove_payload', 'give exactly one of remove_payload and add_payload')
+    key = changes[0]
     base_ref = data['derive_from']
     if not isinstance(base_ref, str):
         raise ConfigError(src, 'derive_from', f'must be a file name, got {base_ref!r}')
@@ -335,16 +351,16 @@ def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) ->
     if not base_path.exists():
         raise ConfigError(src, 'derive_from', f'file {base_ref!r} not found next to {path.name}')
     base = _load(base_path, depth + 1)
-    items = data['remove_payload']
+    items = data[key]
     if not isinstance(items, list) or not items:
-        raise ConfigError(src, 'remove_payload', 'must be a non-empty list of {mass, x_behind_kingpin}')
+        raise ConfigError(src, key, 'must be a non-empty list of {mass, x_behind_kingpin}')
     payload = []
     for i, it in enumerate(items):
-        it = _mapping(src, f'remove_payload[{i}]', it)
-        _check_keys(src, f'remove_payload[{i}].', it, {'mass', 'x_behind_kingpin'},
+        it = _mapping(src, f'{key}[{i}]', it)
+        _check_keys(src, f'{key}[{i}].', it, {'mass', 'x_behind_kingpin'},
                     {'mass', 'x_behind_kingpin'})
-        payload.append(PointMass(_number(src, f'remove_payload[{i}].mass', it['mass']),
-                                 _number(src, f'remove_payload[{i}].x_behind_kingpin',
+        payload.append(PointMass(_number(src, f'{key}[{i}].mass', it['mass']),
+                                 _number(src, f'{key}[{i}].x_behind_kingpin',
                                          it['x_behind_kingpin'], allow_zero=True)))
     cg_h = None
     if 'heights' in data:
@@ -355,7 +371,8 @@ def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) ->
     name = data.get('name', path.stem)
     if not isinstance(name, str):
         raise ConfigError(src, 'name', f'must be a string, got {name!r}')
-    return remove_payload(base, payload, name=name, cg_trailer_height=cg_h, source=src)
+    change = remove_payload if key == 'remove_payload' else add_payload
+    return change(base, payload, name=name, cg_trailer_height=cg_h, source=src)
 
 
 def read_config_yaml(path: str | Path) -> Any:

@@ -58,7 +58,7 @@ BUILD, HOLD, DUMP, FAULT = (int(ValveCommand.BUILD), int(ValveCommand.HOLD),
                             int(ValveCommand.DUMP), int(ValveCommand.FAULT))
 
 #: Truth table of spec §6, indexed by 4·slip_high + 2·slip_optimum + alpha_high.
-TRUTH_TABLE = (BUILD, DUMP, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
+TRUTH_TABLE = (BUILD, HOLD, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
 
 #: J1939 failure mode identifiers used by the sensor checks.
 FMI_ERRATIC = 2
@@ -120,11 +120,12 @@ class AbsParams:
     ref_decel_min: float
     ref_decel_max: float
     ref_decel_offset: float
-    ref_decel_window: float
-    ref_adapt_after: float
-    ref_adapt_jerk: float
-    ref_adapt_wheel_slope: bool
     ref_decel_offset_idle: float
+    ref_decel_window: float
+    ref_release: float
+    ref_top_window: float
+    chamber_tau: dict[str, tuple[float, float]]   # per position: rising, falling time constant, s
+    ref_decel_rise: float
     sensor_max_speed: float
     sensor_max_rate: float
     sensor_spn: tuple[int, ...]
@@ -173,12 +174,19 @@ class _Channel:
     failed: bool = False        # latched safe state (sensor or modulator fault)
     dumps: int = 0              # number of dump onsets (for cycling statistics)
     last_raw: int = BUILD
-    dump_ticks: int = 0         # consecutive ticks commanding DUMP/FAULT
+    last_cmd: int = BUILD
+    held_ticks: int = 0         # consecutive ticks commanding HOLD
+    hold_start_decel: float = math.nan   # wheel deceleration when the present hold began, rad/s²
+    pressure: float = 1.0       # modelled chamber pressure, fraction of the driver's
+    unstable_pressure: float = 1.0   # modelled pressure when the last dump began
+    released: bool = False      # the modelled pressure fell to ``release`` of it in this dip
+    top: tuple[float, float, bool] = (-math.inf, math.nan, False)   # last top: time s, m/s, released
 
 
 @dataclass
 class _Wheel:
     prev_speed: float = math.nan     # last valid angular speed, rad/s
+    prev_decel: float = math.nan     # wheel deceleration of the previous tick, rad/s²
     failed: bool = False
 
 
@@ -207,6 +215,9 @@ class AbsController:
         self._hold = [params.hold_slip[p] * factor for p in topo.channel_position]
         self._dump = [params.dump_slip[p] * factor for p in topo.channel_position]
         T = params.control_period
+        self._fill = [-math.expm1(-T / params.chamber_tau[p][0]) for p in topo.channel_position]
+        self._exhaust = [math.exp(-T / params.chamber_tau[p][1]) for p in topo.channel_position]
+        T = params.control_period
         self._period = T
         self._build_ticks = max(1, round(params.reapply_build / T))
         self._hold_ticks = max(0, round(params.reapply_hold / T))
@@ -226,9 +237,11 @@ class AbsController:
         self.wheel_decel = np.full(n, math.nan)
         self.reference_speed = math.nan
         self.reference_decel = 0.0
-        self._sync_points: deque[tuple[float, float]] = deque(maxlen=self._window_ticks + 2)
-        self._nosync_ticks = 0      # consecutive ticks with the reference on the ramp
-        self._v_wheel_prev = math.nan
+        #: Samples (time s, speed m/s, sensed wheel) of the fastest wheel outside an ABS cycle.
+        self._rolling: deque[tuple[float, float, int]] = deque(maxlen=self._window_ticks + 2)
+        #: The deceleration estimate of the last ``decel_window`` ticks, oldest first.
+        self._decel_history: deque[float] = deque([0.0], maxlen=self._window_ticks + 1)
+
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -293,6 +306,7 @@ class AbsController:
         if w.failed:
             self.wheel_decel[i] = math.nan
             return math.nan
+        w.prev_decel = self.wheel_decel[i]
         self.wheel_decel[i] = (w.prev_speed - s) / self._period if has_prev else math.nan
         w.prev_speed = s
         return s
@@ -323,85 +337,114 @@ class AbsController:
         return self.commands
 
     def _compute(self, time: float, wheel_speed) -> tuple[int, ...]:
-        p = self.params
-        T = self._period
-        r = self.radius
         n = self.n_sensed
         omega = [self._check_sensor(i, float(wheel_speed[i]), time) for i in range(n)]
-        speeds = [o * r for o in omega if o == o]
-        i_max = max((i for i in range(n) if omega[i] == omega[i]), key=lambda i: omega[i], default=-1)
-        if not speeds:
+        valid = [i for i in range(n) if omega[i] == omega[i]]
+        if not valid:
             self.reference_speed = math.nan
             self.slip[:] = math.nan
             return self._channel_commands(time)
-        v_wheel = max(speeds)
-        vref = self.reference_speed
-        hist = self._sync_points
-        synced = True
-        if vref != vref:
-            vref = v_wheel
-            hist.append((time, v_wheel))
-        else:
-            # Ramp slope: the vehicle deceleration measured at sync points plus a margin. Outside
-            # ABS cycles the wheels roll with little slip and are followed (wide margin); inside,
-            # the margin is small so that the ramp stays close to the vehicle while every sensed
-            # wheel dips together.
-            offset = p.ref_decel_offset if self.abs_active.any() else p.ref_decel_offset_idle
-            a_lim = min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max)
-            ramp = vref - a_lim * T
-            if v_wheel >= ramp:
-                # A wheel at or above the ramp sets the reference (sync). While it climbs back to
-                # the vehicle after a dip only the top of the climb samples the vehicle speed:
-                # the first touch lies on the ramp, and keeping it would let the ramp's own slope
-                # feed the deceleration estimate (the runaway of the first design, where both
-                # trailer wheels dipping together dragged the reference to the cut-out speed).
-                if self._nosync_ticks == 0 and v_wheel > vref and hist:
-                    hist[-1] = (time, v_wheel)
-                else:
-                    hist.append((time, v_wheel))
-                vref = v_wheel
-            else:
-                vref = ramp
-                synced = False
-        if synced:
-            self._nosync_ticks = 0
-            # Vehicle deceleration from the sync points only (never from the ramp): the slope
-            # from the oldest point inside the window to the newest, keeping at least two points
-            # so that one sample per ABS cycle still gives a slope.
-            while len(hist) > 2 and hist[-1][0] - hist[0][0] > p.ref_decel_window:
-                hist.popleft()
-            (t0, v0), (t1, v1) = hist[0], hist[-1]
-            if t1 - t0 >= self._min_span:
-                self.reference_decel = min(max((v0 - v1) / (t1 - t0), 0.0), p.ref_decel_max)
-        else:
-            self._nosync_ticks += 1
-            # The reference is on the ramp, above every wheel. Two signs that the vehicle slows
-            # faster than the estimate (the brakes came on faster than it followed, or the other
-            # unit brakes this one) rather than every wheel slipping:
-            # * the fastest wheel's channel has been exhausting for ``ref_adapt_after`` and the
-            #   wheel slows at a vehicle's rate, not spinning up: its brake is off, so it rolls at
-            #   the vehicle's speed (a wheel still braked slows far faster, a locked one not at
-            #   all; nothing is learnt from a held channel, where steady slip looks the same);
-            # * (``ref_adapt_wheel_slope``) the fastest wheel slows faster than the ramp but no
-            #   faster than a vehicle can: at its small working slip every wheel stays below the
-            #   ramp. Only where two axles are sensed (tractor): on the trailer's one sensed axle
-            #   both wheels creep into slip together under HOLD or re-application, which looks
-            #   the same, and climbing on it ran the reference away again (gating it on the
-            #   estimated slip being below hold did not help: a reference already too low
-            #   passes that gate).
-            # The estimate then climbs at a bounded rate, up to the plausible maximum, until a
-            # wheel reaches the ramp again; the next sync replaces it with the measured slope.
-            a_wheel = (self._v_wheel_prev - v_wheel) / T
-            plausible = 0.0 < a_wheel <= p.ref_decel_max
-            if plausible and (self._channels[i_max].dump_ticks * T >= p.ref_adapt_after
-                              or (p.ref_adapt_wheel_slope and a_wheel > a_lim)):
-                self.reference_decel = min(self.reference_decel + p.ref_adapt_jerk * T, p.ref_decel_max)
-        self._v_wheel_prev = v_wheel
-        self.reference_speed = vref
+        vref = self._reference(time, omega, valid)
+        r = self.radius
         slip = self.slip
         for i in range(n):
             slip[i] = (omega[i] * r - vref) / vref if vref > 0 else 0.0   # NaN for a failed wheel
         return self._channel_commands(time)
+
+    def _slope(self, hist: deque, time: float, point: tuple[float, float, int] | None) -> float:
+        """Append ``point`` (time s, speed m/s, wheel) to ``hist``, drop what is older than
+        ``decel_window`` (keeping two) and return the slope from the oldest to the newest sample,
+        m/s² (NaN while they span less than the shortest useful interval)."""
+        if point is not None:
+            hist.append(point)
+        while len(hist) > 2 and hist[-1][0] - hist[0][0] > self.params.ref_decel_window:
+            hist.popleft()
+        if len(hist) < 2:
+            return math.nan
+        (t0, v0, _), (t1, v1, _) = hist[0], hist[-1]
+        return (v0 - v1) / (t1 - t0) if t1 - t0 >= self._min_span else math.nan
+
+    def _forget_wheel(self, wheel: int) -> None:
+        """Drop the samples ``wheel`` gave: its channel starts an ABS cycle, so while it rolled it
+        was already sliding away from the vehicle speed (e.g. creeping past the peak together with
+        every other wheel of the ECU)."""
+        hist = self._rolling
+        if any(q[2] == wheel for q in hist):
+            kept = [q for q in hist if q[2] != wheel]
+            hist.clear()
+            hist.extend(kept)
+            # The estimate returns to what it was before those samples came in.
+            self.reference_decel = self._decel_history[0]
+
+    def _reference(self, time: float, omega: list[float], valid: list[int]) -> float:
+        """Reference speed (m/s) and vehicle deceleration estimate from the valid wheel speeds
+        ``omega`` (rad/s); see the module docstring, step 2."""
+        p = self.params
+        T = self._period
+        r = self.radius
+        i_max = max(valid, key=lambda i: omega[i])
+        v_wheel = omega[i_max] * r
+        vref = self.reference_speed
+        if vref != vref:
+            self._slope(self._rolling, time, (time, v_wheel, i_max))
+            self.reference_speed = v_wheel
+            return v_wheel
+        channels = self._channels
+        cycling = any(c.in_cycle for c in channels)
+        offset = p.ref_decel_offset if cycling else p.ref_decel_offset_idle
+        ramp = vref - min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max) * T
+        decel = self.reference_decel
+        # Wheels rolling at the vehicle's speed measure its deceleration: one whose channel is
+        # outside any ABS cycle runs at a steady working slip (its samples' slope), one whose
+        # brake is released runs at almost none (its own deceleration, and its speed).
+        rolling = [i for i in valid if not channels[i].in_cycle]
+        if rolling:
+            i = max(rolling, key=lambda k: omega[k])
+            a = self._slope(self._rolling, time, (time, omega[i] * r, i))
+            if a == a:
+                decel = a
+        if not rolling:
+            # A wheel whose pressure has been held for a whole estimation window, and that has
+            # not been slowing ever faster meanwhile (beyond the peak it would: under a constant
+            # torque the slip there runs away), runs at a steady slip: it slows at the vehicle's
+            # rate, if that rate is a vehicle's.
+            held = [self.wheel_decel[i] * r for i in valid
+                    if channels[i].held_ticks >= self._window_ticks and omega[i] > 0.0
+                    and 0.0 < self.wheel_decel[i] * r <= p.ref_decel_max
+                    and self.wheel_decel[i] <= channels[i].hold_start_decel]
+            if held:
+                decel = max(held)
+        for i in valid:
+            ch = channels[i]
+            if ch.pressure <= p.ref_release * ch.unstable_pressure:
+                ch.released = True
+            if not (ch.dumped and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
+                continue
+            # The top of a recovery after a dump. Tops of one wheel lie below the vehicle speed by
+            # a slip that repeats from cycle to cycle, so their slope is the vehicle's
+            # deceleration; but that slip shrinks as the reference falls too fast (the recovery
+            # ends when the estimated slip is small), so on tops alone the estimate may only be
+            # lowered (raised on them it runs away: the steeper the ramp, the lower the next top).
+            # With the brake released the wheel is back at the vehicle's speed: its tops both
+            # raise and lower the estimate, and a reference above one was wrong (a ramp too
+            # shallow makes every wheel look slipping, and held in the optimum band, none tells
+            # the speed).
+            v = (omega[i] + self.wheel_decel[i] * T) * r
+            t_prev, v_prev, released_prev = ch.top
+            if self._min_span <= time - t_prev <= p.ref_top_window:
+                a = (v_prev - v) / (time - t_prev)
+                decel = a if (ch.released and released_prev) else decel
+            ch.top = (time, v, ch.released)
+            if ch.released:
+                ramp = min(ramp, v - decel * T)
+        vref = max(v_wheel, ramp)
+        # The vehicle's deceleration rises no faster than its brakes apply; a wheel whose speed
+        # falls faster is sliding away (e.g. diving into lock before its channel first dumps).
+        decel = min(decel, self.reference_decel + p.ref_decel_rise * T)
+        self.reference_decel = min(max(decel, 0.0), p.ref_decel_max)
+        self._decel_history.append(self.reference_decel)
+        self.reference_speed = vref
+        return vref
 
     def _channel_commands(self, time: float) -> tuple[int, ...]:
         p = self.params
@@ -415,7 +458,11 @@ class AbsController:
                 ch.failed = True
             if ch.failed or not above_cutout:
                 ch.in_cycle = ch.dumped = False
-                ch.step_count = ch.dump_ticks = 0
+                ch.step_count = 0
+                ch.pressure = ch.unstable_pressure = 1.0
+                ch.last_cmd = BUILD
+                ch.released = False
+                ch.held_ticks = 0
                 ch.last_raw = BUILD
                 self.abs_active[j] = False
                 out.append(BUILD)
@@ -424,13 +471,22 @@ class AbsController:
             a = self.wheel_decel[i]
             alpha_high = a == a and a > alpha_threshold
             raw = truth_table_command(s > self._dump[j], self._hold[j] < s <= self._dump[j], alpha_high)
+            if ch.dumped and a < 0.0 and raw in (DUMP, BUILD):
+                # After a dump, once the wheel speeds up again the pressure is held until it stops
+                # (the top of its recovery): exhausting further only deepens the dip, building
+                # earlier cuts the recovery short of the vehicle speed.
+                raw = HOLD
             if raw != BUILD:
                 if raw != HOLD:
+                    if not ch.in_cycle:
+                        # An ABS cycle starts with the first pressure reduction (a hold alone,
+                        # e.g. on a wheel decelerating fast while the brakes apply, does not).
+                        self._forget_wheel(i)
+                        ch.in_cycle = True
                     if ch.last_raw not in (DUMP, FAULT):
                         ch.dumps += 1
                     ch.dumped = True
                     ch.step_count = 0
-                ch.in_cycle = True
                 ch.last_modulating = time
                 cmd = raw
             elif ch.in_cycle and time - ch.last_modulating > p.cycle_exit:
@@ -444,7 +500,19 @@ class AbsController:
             else:
                 cmd = BUILD
             ch.last_raw = raw
-            ch.dump_ticks = ch.dump_ticks + 1 if cmd in (DUMP, FAULT) else 0
+            # The ECU's model of its chamber (first-order, the chamber's time constants), as a
+            # fraction of the driver's pressure: what the valve timing has let in and out.
+            if cmd == BUILD:
+                ch.pressure += (1.0 - ch.pressure) * self._fill[j]
+            elif cmd != HOLD:
+                if ch.last_cmd not in (DUMP, FAULT):
+                    ch.unstable_pressure = ch.pressure
+                    ch.released = False
+                ch.pressure *= self._exhaust[j]
+            ch.held_ticks = ch.held_ticks + 1 if cmd == HOLD else 0
+            if ch.held_ticks == 1:
+                ch.hold_start_decel = a
+            ch.last_cmd = cmd
             self.abs_active[j] = ch.in_cycle
             out.append(cmd)
         return tuple(out)

@@ -25,6 +25,7 @@ from jackknife_ros.vehicle.params import (
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M, AbsParams
 from sim_nodes.brakes.pneumatics import HUB_POSITION, POSITIONS, ChamberParams
 from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueFit, PressureLimits
+from sim_nodes.plant.longitudinal_tire import LongitudinalCurve, slip_at_force_fraction
 
 CONFIG_FILE = 'brakes.yaml'
 _UNIT_OF_POSITION = {'steer': 'tractor', 'drive': 'tractor', 'trailer': 'trailer'}
@@ -47,6 +48,7 @@ class BrakeConfig:
     tractor_control: str                     # 'pneumatic' | 'ecbs'
     abs_tractor: AbsParams
     abs_trailer: AbsParams
+    tire_curve: LongitudinalCurve            # the tire the ECUs' slip thresholds are drawn from
 
     def hub_coefficients(self) -> np.ndarray:
         """(10, 3, 3) SI torque-fit coefficients, hub order L1 … R5."""
@@ -57,43 +59,40 @@ class BrakeConfig:
         return np.array([self.hysteresis_width[_UNIT_OF_POSITION[p]] for p in HUB_POSITION])
 
 
-def _flag(src: str, key: str, v: Any) -> bool:
-    if not isinstance(v, bool):
-        raise ConfigError(src, key, f'must be true or false, got {v!r}')
-    return v
-
-
-def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams:
+def _abs_params(src: str, key: str, data: Any, name: str, topology, curve: LongitudinalCurve,
+                chambers: Mapping[str, ChamberParams]) -> AbsParams:
     d = _mapping(src, key, data)
     positions = sorted(set(topology.channel_position))
-    required = {'source_address', 'control_period_s', 'computation_lag_periods', 'hold_slip',
-                'dump_slip', 'slow_threshold_factor', 'accel_k1', 'accel_k2_rad_s2',
+    required = {'source_address', 'control_period_s', 'computation_lag_periods', 'hold_force_fraction',
+                'dump_force_fraction', 'slow_threshold_factor', 'accel_k1', 'accel_k2_rad_s2',
                 'reapply_build_s', 'reapply_hold_s', 'cycle_exit_s', 'min_speed_kph', 'reference',
                 'sensor', 'sensor_spn'}
     _check_keys(src, f'{key}.', d, required, required)
     ref = _mapping(src, f'{key}.reference', d['reference'])
-    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_offset_g', 'decel_window_s',
-                'adapt_after_s', 'adapt_jerk_g_per_s', 'adapt_on_wheel_slope', 'decel_offset_idle_g'}
+    ref_keys = {'decel_min_g', 'decel_max_g', 'decel_offset_g', 'decel_offset_idle_g', 'decel_window_s',
+                'release_pressure_fraction', 'top_window_s', 'decel_rise_g_per_s'}
     _check_keys(src, f'{key}.reference.', ref, ref_keys, ref_keys)
     sen = _mapping(src, f'{key}.sensor', d['sensor'])
     _check_keys(src, f'{key}.sensor.', sen, {'max_speed_kph', 'max_rate_g'}, {'max_speed_kph', 'max_rate_g'})
 
-    def slips(which: str) -> dict[str, float]:
+    def per_position(which: str) -> dict[str, float]:
         m = _mapping(src, f'{key}.{which}', d[which])
         _check_keys(src, f'{key}.{which}.', m, set(positions), set(positions))
-        out = {}
-        for p in positions:
-            v = _number(src, f'{key}.{which}.{p}', m[p])
-            if v >= 1:
-                raise ConfigError(src, f'{key}.{which}.{p}', f'is a slip fraction, must be < 1, got {v:g}')
-            out[p] = v
-        return out
+        return {p: _number(src, f'{key}.{which}.{p}', m[p]) for p in positions}
 
-    hold, dump = slips('hold_slip'), slips('dump_slip')
-    for p in positions:
-        if not hold[p] < dump[p]:
-            raise ConfigError(src, f'{key}.hold_slip.{p}', f'must be below dump_slip.{p} '
-                                                         f'({hold[p]:g} ≥ {dump[p]:g})')
+    # Slip thresholds from the tire curve: where the force on its rising side reaches these
+    # fractions of the peak.
+    hold, dump = {}, {}
+    fractions = per_position('hold_force_fraction'), per_position('dump_force_fraction')
+    for q in positions:
+        for which, table, out in (('hold', fractions[0], hold), ('dump', fractions[1], dump)):
+            f = table[q]
+            if not f <= 1:
+                raise ConfigError(src, f'{key}.{which}_force_fraction.{q}', f'must not exceed 1 (the peak), got {f:g}')
+            out[q] = slip_at_force_fraction(f, curve)
+        if not hold[q] < dump[q]:
+            raise ConfigError(src, f'{key}.hold_force_fraction.{q}',
+                              f'must be below dump_force_fraction.{q} ({fractions[0][q]:g} ≥ {fractions[1][q]:g})')
 
     def spns(which: str, n: int) -> tuple[int, ...]:
         v = d[which]
@@ -114,6 +113,8 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
     if dmin > dmax:
         raise ConfigError(src, f'{key}.reference.decel_min_g', 'must not exceed decel_max_g')
     period = _number(src, f'{key}.control_period_s', d['control_period_s'])
+    # The ECU knows the chambers it modulates (their time constants set its valve timing).
+    chamber_tau = {q: (chambers[q].tau_rising, chambers[q].tau_falling) for q in positions}
     return AbsParams(
         name=name, topology=topology, source_address=sa, control_period=period,
         computation_lag_periods=lag, hold_slip=hold, dump_slip=dump,
@@ -128,15 +129,26 @@ def _abs_params(src: str, key: str, data: Any, name: str, topology) -> AbsParams
         ref_decel_offset=_number(src, f'{key}.reference.decel_offset_g', ref['decel_offset_g'],
                               allow_zero=True) * g,
         ref_decel_window=_number(src, f'{key}.reference.decel_window_s', ref['decel_window_s']),
-        ref_adapt_after=_number(src, f'{key}.reference.adapt_after_s', ref['adapt_after_s']),
-        ref_adapt_jerk=_number(src, f'{key}.reference.adapt_jerk_g_per_s', ref['adapt_jerk_g_per_s']) * g,
-        ref_adapt_wheel_slope=_flag(src, f'{key}.reference.adapt_on_wheel_slope', ref['adapt_on_wheel_slope']),
         ref_decel_offset_idle=_number(src, f'{key}.reference.decel_offset_idle_g', ref['decel_offset_idle_g'],
-                                   allow_zero=True) * g,
+                                      allow_zero=True) * g,
+        ref_release=_number(src, f'{key}.reference.release_pressure_fraction', ref['release_pressure_fraction']),
+        ref_top_window=_number(src, f'{key}.reference.top_window_s', ref['top_window_s']),
+        chamber_tau=chamber_tau,
+        ref_decel_rise=_number(src, f'{key}.reference.decel_rise_g_per_s', ref['decel_rise_g_per_s']) * g,
         sensor_max_speed=_number(src, f'{key}.sensor.max_speed_kph', sen['max_speed_kph']) / 3.6,
         sensor_max_rate=_number(src, f'{key}.sensor.max_rate_g', sen['max_rate_g']) * g,
         sensor_spn=spns('sensor_spn', len(topology.sensed_hubs)),
     )
+
+
+def _tire_curve(src: str, section: Any) -> LongitudinalCurve:
+    sec = _mapping(src, 'longitudinal_tire', section)
+    keys = {'peak_slip', 'sliding_ratio', 'slip_stiffness'}
+    _check_keys(src, 'longitudinal_tire.', sec, keys, keys)
+    try:
+        return LongitudinalCurve.from_targets(**{k: _number(src, f'longitudinal_tire.{k}', sec[k]) for k in keys})
+    except ValueError as exc:
+        raise ConfigError(src, 'longitudinal_tire', str(exc)) from None
 
 
 _TOP = {'pressure', 'brake_fits', 'treadle', 'chambers', 'configurations', 'abs', 'longitudinal_tire'}
@@ -145,7 +157,8 @@ _TOP = {'pressure', 'brake_fits', 'treadle', 'chambers', 'configurations', 'abs'
 def parse_brake_config(data: Any, src: str, configuration: str) -> BrakeConfig:
     """Validate the mapping read from a brakes file and build configuration ``configuration``."""
     data = _mapping(src, '<root>', data)
-    _check_keys(src, '', data, _TOP, _TOP - {'longitudinal_tire'})
+    _check_keys(src, '', data, _TOP, _TOP)
+    curve = _tire_curve(src, data['longitudinal_tire'])
     pr = _mapping(src, 'pressure', data['pressure'])
     pkeys = {'pushout_psi', 'linear_limit_psi', 'reservoir_psi', 'fit_speed_range_mph'}
     _check_keys(src, 'pressure.', pr, pkeys, pkeys)
@@ -231,8 +244,9 @@ def parse_brake_config(data: Any, src: str, configuration: str) -> BrakeConfig:
         treadle_tau_rising=_number(src, 'treadle.tau_rising_s', tr['tau_rising_s']),
         treadle_tau_falling=_number(src, 'treadle.tau_falling_s', tr['tau_falling_s']),
         chambers=pos_chambers, transport_delay=delays, tractor_control=control,
-        abs_tractor=_abs_params(src, 'abs.tractor', ab['tractor'], 'tractor', TRACTOR_4S4M),
-        abs_trailer=_abs_params(src, 'abs.trailer', ab['trailer'], 'trailer', TRAILER_2S2M),
+        abs_tractor=_abs_params(src, 'abs.tractor', ab['tractor'], 'tractor', TRACTOR_4S4M, curve, pos_chambers),
+        abs_trailer=_abs_params(src, 'abs.trailer', ab['trailer'], 'trailer', TRAILER_2S2M, curve, pos_chambers),
+        tire_curve=curve,
     )
 
 

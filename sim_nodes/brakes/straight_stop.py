@@ -36,10 +36,9 @@ from jackknife_ros.vehicle.load_transfer import axle_loads_pitch
 from jackknife_ros.vehicle.params import GRAVITY, VehicleParams
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M
 from sim_nodes.brakes.config import BrakeConfig
-from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem
+from sim_nodes.brakes.system import CHANNEL_NAMES, HUB_CHANNEL, SENSED_HUBS, BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI
 from sim_nodes.plant.longitudinal_tire import (
-    DEFAULT_CURVE,
     LongitudinalCurve,
     longitudinal_force_coefficient,
     longitudinal_force_coefficient_derivative,
@@ -119,7 +118,7 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
         raise ValueError(f'ramp_time must be non-negative, got {ramp_time!r}')
     if mu > 1.5:
         raise ValueError(f'mu = {mu} is not a road surface (expected ≤ 1.5)')
-    curve = curve or DEFAULT_CURVE
+    curve = curve or brakes.tire_curve
     p = vehicle
     r = p.tires.rolling_radius
     J = hub_inertias(p)
@@ -131,6 +130,8 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     stat_speed = max(brakes.abs_tractor.min_speed, brakes.abs_trailer.min_speed)
     # Statistics accumulators.
     slip_sum = np.zeros(10)
+    active_slip_sum = np.zeros(10)     # slip while the hub's channel is in an ABS cycle
+    active_steps = np.zeros(10)
     slip_max = np.zeros(10)
     n_stat = 0
     lock_run = np.zeros(10)
@@ -147,7 +148,7 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     mfdd_marks: dict[str, tuple[float, float]] = {}
     rec: dict[str, list] = {k: [] for k in ('t', 'speed', 'distance', 'demand', 'omega', 'slip',
                                             'chamber', 'torque', 'mode', 'fx', 'reference_speed',
-                                            'slip_estimate')} if record else {}
+                                            'reference_decel', 'slip_estimate')} if record else {}
     stopped = False
     for _ in range(n_max):
         demand = treadle_ramp(t, treadle_pressure, ramp_time)
@@ -169,7 +170,8 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
             for k, v in (('t', t), ('speed', V), ('distance', x), ('demand', demand),
                          ('omega', omega.copy()), ('slip', kappa), ('chamber', bs.chamber_pressure.copy()),
                          ('torque', torque.copy()), ('mode', bs.modulator_mode.copy()), ('fx', fx),
-                         ('reference_speed', bs.reference_speed), ('slip_estimate', bs.slip)):
+                         ('reference_speed', bs.reference_speed), ('reference_decel', bs.reference_decel),
+                         ('slip_estimate', bs.slip)):
                 rec[k].append(v)
         if V > stat_speed:
             n_stat += 1
@@ -182,6 +184,9 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
             np.maximum(lock_longest, lock_run, out=lock_longest)
             active = bs.abs_active
             s_ch = a[sensed]
+            act_hub = active[HUB_CHANNEL]
+            active_slip_sum += np.where(act_hub, a, 0.0)
+            active_steps += act_hub
             ch_active_steps += active
             ch_in_band += active & (s_ch >= hold) & (s_ch <= dump)
             ch_below_dump += active & (s_ch <= dump)
@@ -206,6 +211,8 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
         hubs = [2 * a_i, 2 * a_i + 1]
         axle_slip[label] = {
             'mean_slip': float(slip_sum[hubs].mean() / n_stat) if n_stat else math.nan,
+            'mean_slip_in_abs_cycle': (float(active_slip_sum[hubs].sum() / active_steps[hubs].sum())
+                                       if active_steps[hubs].sum() else math.nan),
             'max_slip': float(slip_max[hubs].max()),
             'locked_fraction': float(lock_steps[hubs].mean() / n_stat) if n_stat else math.nan,
             'longest_lock_s': float(lock_longest[hubs].max()),

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -88,24 +87,18 @@ def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: Longitudi
     return float(d) if np.ndim(d) == 0 else d
 
 
-def load_longitudinal_curve(path: str | Path | None = None) -> LongitudinalCurve:
-    """The curve of the ``longitudinal_tire`` section of a brakes file (default: the package's)."""
-    from jackknife_ros.common.paths import config_dir
-    from jackknife_ros.vehicle.params import ConfigError, _check_keys, _mapping, _number
-    from sim_nodes.brakes.config import read_brakes_file
+def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = None) -> float:
+    """|κ| on the rising (stable) side where ``μx`` reaches ``fraction`` of its peak (0 < fraction ≤ 1;
+    1 gives the peak slip). Raises ``ValueError`` outside that range."""
+    from scipy.optimize import brentq
 
-    src = str(path if path is not None else config_dir() / 'brakes.yaml')
-    data = _mapping(src, '<root>', read_brakes_file(src))
-    if 'longitudinal_tire' not in data:
-        raise ConfigError(src, 'longitudinal_tire', 'missing section')
-    sec = _mapping(src, 'longitudinal_tire', data['longitudinal_tire'])
-    keys = {'peak_slip', 'sliding_ratio', 'slip_stiffness'}
-    _check_keys(src, 'longitudinal_tire.', sec, keys, keys)
-    vals = {k: _number(src, f'longitudinal_tire.{k}', sec[k]) for k in keys}
-    try:
-        return LongitudinalCurve.from_targets(**vals)
-    except ValueError as exc:
-        raise ConfigError(src, 'longitudinal_tire', str(exc)) from None
+    c = curve or DEFAULT_CURVE
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'force fraction must be in (0, 1], got {fraction!r}')
+    if fraction == 1.0:
+        return c.peak_slip
+    return float(brentq(lambda k: longitudinal_force_coefficient(k, c) - fraction, 0.0, c.peak_slip,
+                        xtol=1e-12))
 
 
 def _default_curve() -> LongitudinalCurve:
