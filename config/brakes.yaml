@@ -72,8 +72,8 @@ abs:
     source_address: 0x0B    # can.md
     control_period_s: 0.010           # assumption (typical ABS ECU loop)
     computation_lag_periods: 1        # spec 6: one control period of computation lag
-    hold_force_fraction: {steer: 0.9, drive: 0.9}
-    dump_force_fraction: {steer: 0.98, drive: 0.98}
+    hold_force_fraction: {steer: 0.9, drive: 0.8}
+    dump_force_fraction: {steer: 0.98, drive: 0.9}
     slow_threshold_factor: 2.0        # assumption: "slow ABS" raises both thresholds by this factor
     accel_k1: 1.0                     # eq. 3.11, K1 (dimensionless)
     accel_k2_rad_s2: 15.0
