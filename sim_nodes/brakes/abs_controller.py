@@ -14,29 +14,42 @@ Per control tick (period ``T``):
    state for the rest of the run (no modulation: BUILD, the driver's pressure passes) and leaves
    the reference-speed estimate. The fault record is *active* while the condition is present on
    the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
-2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
-   wheel, but falling no faster than ``a_lim = clip(â + offset, a_min, a_max)``, with a wide
-   ``offset_idle`` while no channel of the ECU is in an ABS cycle and a narrow ``offset`` inside.
-   ``â``, the vehicle deceleration estimate, is the slope of the **sync points** over
-   ``decel_window`` (at least the last two): ticks where a wheel reached the ramp, and of a wheel
-   climbing back after a dip only the top of the climb. It is never fed by the ramp's own slope:
-   the first design (``â`` = slope of ``Vref``, gain 1) let both trailer wheels dipping together
-   steepen the ramp, which steepened ``â``, until the reference reached the cut-out speed at
-   13 m/s and the trailer locked (brake-in-turn μ 0.30: 80° hitch angle). While the reference is
-   on the ramp, ``â`` climbs at ``adapt_jerk`` (up to ``a_max``) only on evidence that the
-   vehicle slows faster than the estimate: the fastest wheel's channel has dumped for
-   ``adapt_after`` and that wheel slows at a plausible rate (its brake is off, it rolls at the
-   vehicle's speed), or, where ``adapt_wheel_slope`` (tractor: two sensed axles), the fastest
-   wheel slows faster than the ramp but plausibly. The next sync replaces the climbed value.
+2. **Reference speed** ``Vref = max(fastest valid wheel, Vref − a_lim·T)``, falling no faster than
+   ``a_lim = clip(â + offset, a_min, a_max)`` (a wide ``offset_idle`` until a channel of the ECU
+   is in an ABS cycle). The vehicle deceleration ``â`` is measured on wheels that roll at the
+   vehicle's speed, never on the ramp itself (fed by its own slope the ramp runs away):
+
+   * the fastest wheel whose channel is outside any ABS cycle: the slope of its speed over
+     ``decel_window`` (it runs at a steady working slip). When that channel starts a cycle, its
+     wheel was already sliding away (e.g. both trailer wheels creeping past the peak together):
+     its samples are dropped and ``â`` returns to its value of one window earlier;
+   * with every channel cycling, a wheel held for a whole window whose deceleration has not grown
+     meanwhile (on the stable side a held wheel settles; beyond the peak it slows ever faster);
+   * a *released* wheel: the ECU models each chamber from its own valve timing (first order,
+     the chambers' time constants) and calls a dip released once the model has exhausted it to
+     ``release_pressure_fraction`` of the pressure it slipped at. The top of that wheel's recovery
+     is the vehicle speed: a reference above it is pulled down to it, and the slope between two
+     such tops of one wheel is ``â``.
+
+   ``â`` rises no faster than ``decel_rise`` (the vehicle's deceleration builds with its brakes; a
+   wheel falling faster is diving into lock before its first dump).
 3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
    ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
-4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
-   ``slip_high = |κ| > dump``, ``slip_optimum = hold < |κ| ≤ dump``,
-   ``alpha_high = α > K1·â/r + K2`` (eq. 3.11): 000 → BUILD, 001 → DUMP, 010 → HOLD, 011 → DUMP,
-   100 → DUMP, 101 → DUMP, 110/111 → FAULT (exhausts, like DUMP).
-5. **Re-application**: once a channel has dumped in the present ABS cycle, a BUILD from the table
-   becomes build–hold–build steps (``reapply_build`` then ``reapply_hold``, ≈ 60 ms period).
-   The cycle ends ``cycle_exit`` after the last HOLD/DUMP/FAULT from the table, or below the
+4. **Truth table** on ``(slip_high, slip_optimum, alpha_high)`` with ``slip_high = |κ| > dump``,
+   ``slip_optimum = hold < |κ| ≤ dump``, ``alpha_high = α > K1·â/r + K2`` (eq. 3.11):
+   000 → BUILD, 001 → HOLD, 010 → HOLD, 011 → DUMP, 100 → DUMP, 101 → DUMP, 110/111 → FAULT
+   (exhausts, like DUMP). The hold and dump slips come from the tire curve
+   (``config/brakes.yaml``). **Decision** (differs from spec §6, which dumps on 001): a wheel
+   decelerating fast with its slip still below the optimum band only holds, as the published
+   ABS cycle does on its deceleration threshold (pressure held on −a, reduced on slip:
+   Bosch Automotive Handbook, "ABS control cycle"); a dump there fired on the push-out torque
+   step of each application and started every stop with a needless exhaust.
+5. **Recovery**: once a channel has dumped in the present ABS cycle, its pressure is held while
+   the wheel speeds up again, until the top of its recovery (exhausting further only deepens the
+   dip; building earlier cuts the recovery short of the vehicle speed, and the tops are what the
+   reference stands on). A BUILD from the table then becomes build–hold–build steps
+   (``reapply_build`` then ``reapply_hold``, ≈ 60 ms period). The cycle starts with the first
+   dump and ends ``cycle_exit`` after the last HOLD/DUMP/FAULT from the table, or below the
    cut-out speed, where the driver's pressure passes.
 6. **Computation lag**: the command computed at a tick is output ``computation_lag_periods``
    ticks later; between ticks the output is held.
@@ -57,7 +70,8 @@ from sim_nodes.brakes.pneumatics import ValveCommand
 BUILD, HOLD, DUMP, FAULT = (int(ValveCommand.BUILD), int(ValveCommand.HOLD),
                             int(ValveCommand.DUMP), int(ValveCommand.FAULT))
 
-#: Truth table of spec §6, indexed by 4·slip_high + 2·slip_optimum + alpha_high.
+#: Truth table of spec §6 (with 001 → HOLD, see the module docstring), indexed by
+#: 4·slip_high + 2·slip_optimum + alpha_high.
 TRUTH_TABLE = (BUILD, HOLD, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
 
 #: J1939 failure mode identifiers used by the sensor checks.
@@ -180,7 +194,7 @@ class _Channel:
     pressure: float = 1.0       # modelled chamber pressure, fraction of the driver's
     unstable_pressure: float = 1.0   # modelled pressure when the last dump began
     released: bool = False      # the modelled pressure fell to ``release`` of it in this dip
-    top: tuple[float, float, bool] = (-math.inf, math.nan, False)   # last top: time s, m/s, released
+    top: tuple[float, float] = (-math.inf, math.nan)   # last released top: time s, speed m/s
 
 
 @dataclass
@@ -217,12 +231,11 @@ class AbsController:
         T = params.control_period
         self._fill = [-math.expm1(-T / params.chamber_tau[p][0]) for p in topo.channel_position]
         self._exhaust = [math.exp(-T / params.chamber_tau[p][1]) for p in topo.channel_position]
-        T = params.control_period
         self._period = T
         self._build_ticks = max(1, round(params.reapply_build / T))
         self._hold_ticks = max(0, round(params.reapply_hold / T))
         self._window_ticks = max(1, round(params.ref_decel_window / T))
-        # Shortest span of sync points that gives a slope: shorter ones are dominated by the
+        # Shortest span of samples that gives a slope: shorter ones are dominated by the
         # wheel-speed noise and the wheels' own oscillation.
         self._min_span = max(2 * T, 0.05)
         self.reset()
@@ -241,7 +254,6 @@ class AbsController:
         self._rolling: deque[tuple[float, float, int]] = deque(maxlen=self._window_ticks + 2)
         #: The deceleration estimate of the last ``decel_window`` ticks, oldest first.
         self._decel_history: deque[float] = deque([0.0], maxlen=self._window_ticks + 1)
-
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -351,12 +363,11 @@ class AbsController:
             slip[i] = (omega[i] * r - vref) / vref if vref > 0 else 0.0   # NaN for a failed wheel
         return self._channel_commands(time)
 
-    def _slope(self, hist: deque, time: float, point: tuple[float, float, int] | None) -> float:
+    def _slope(self, hist: deque, point: tuple[float, float, int]) -> float:
         """Append ``point`` (time s, speed m/s, wheel) to ``hist``, drop what is older than
         ``decel_window`` (keeping two) and return the slope from the oldest to the newest sample,
         m/s² (NaN while they span less than the shortest useful interval)."""
-        if point is not None:
-            hist.append(point)
+        hist.append(point)
         while len(hist) > 2 and hist[-1][0] - hist[0][0] > self.params.ref_decel_window:
             hist.popleft()
         if len(hist) < 2:
@@ -386,7 +397,7 @@ class AbsController:
         v_wheel = omega[i_max] * r
         vref = self.reference_speed
         if vref != vref:
-            self._slope(self._rolling, time, (time, v_wheel, i_max))
+            self._slope(self._rolling, (time, v_wheel, i_max))
             self.reference_speed = v_wheel
             return v_wheel
         channels = self._channels
@@ -400,7 +411,7 @@ class AbsController:
         rolling = [i for i in valid if not channels[i].in_cycle]
         if rolling:
             i = max(rolling, key=lambda k: omega[k])
-            a = self._slope(self._rolling, time, (time, omega[i] * r, i))
+            a = self._slope(self._rolling, (time, omega[i] * r, i))
             if a == a:
                 decel = a
         if not rolling:
@@ -418,25 +429,17 @@ class AbsController:
             ch = channels[i]
             if ch.pressure <= p.ref_release * ch.unstable_pressure:
                 ch.released = True
-            if not (ch.dumped and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
+            if not (ch.released and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
                 continue
-            # The top of a recovery after a dump. Tops of one wheel lie below the vehicle speed by
-            # a slip that repeats from cycle to cycle, so their slope is the vehicle's
-            # deceleration; but that slip shrinks as the reference falls too fast (the recovery
-            # ends when the estimated slip is small), so on tops alone the estimate may only be
-            # lowered (raised on them it runs away: the steeper the ramp, the lower the next top).
-            # With the brake released the wheel is back at the vehicle's speed: its tops both
-            # raise and lower the estimate, and a reference above one was wrong (a ramp too
-            # shallow makes every wheel look slipping, and held in the optimum band, none tells
-            # the speed).
+            # The top of a recovery with the brake released: the wheel is back at the vehicle's
+            # speed (a reference above it was wrong: a ramp too shallow makes every wheel look
+            # slipping, and held in the optimum band none of them tells the speed).
             v = (omega[i] + self.wheel_decel[i] * T) * r
-            t_prev, v_prev, released_prev = ch.top
+            t_prev, v_prev = ch.top
             if self._min_span <= time - t_prev <= p.ref_top_window:
-                a = (v_prev - v) / (time - t_prev)
-                decel = a if (ch.released and released_prev) else decel
-            ch.top = (time, v, ch.released)
-            if ch.released:
-                ramp = min(ramp, v - decel * T)
+                decel = (v_prev - v) / (time - t_prev)
+            ch.top = (time, v)
+            ramp = min(ramp, v - decel * T)
         vref = max(v_wheel, ramp)
         # The vehicle's deceleration rises no faster than its brakes apply; a wheel whose speed
         # falls faster is sliding away (e.g. diving into lock before its channel first dumps).

@@ -4,7 +4,8 @@
 ``Fx = μ·Fz·μx(κ)``: the curve peaks at exactly 1 at ``|κ| = peak_slip``, falls toward the locked-
 wheel (sliding) value ``μx(−1) = −sliding_ratio``, and is odd (``κ < 0`` braking gives ``μx < 0``,
 a force opposing forward motion). B, C, E are solved from three targets (**assumption**, typical
-of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``):
+of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``, read by
+:mod:`sim_nodes.brakes.config`):
 
 * ``peak_slip`` = 0.16 (spec: near 15–20 %),
 * ``sliding_ratio`` = 0.75 (locked wheel / peak, typical wet-road truck tire),
@@ -12,8 +13,9 @@ of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``):
 
 Solution: B = 12.04, C = 1.661, E = 0.648. Values: μx(5 %) = 0.75, μx(10 %) = 0.96,
 μx(20 %) = 0.99, μx(50 %) = 0.87, μx(100 %) = 0.75.
-Scaling the whole curve by μ also scales the slip stiffness with μ (the spec's form); the plant
-adds combined slip on top of this pure function.
+Scaling the whole curve by μ also scales the slip stiffness with μ (the spec's form). It is the
+tire of the straight stop and the one the ABS thresholds are drawn from
+(:func:`slip_at_force_fraction`); the plant uses its own curve (``plant.yaml``) with combined slip.
 """
 from __future__ import annotations
 
