@@ -12,6 +12,7 @@ from jackknife_ros.common.yamlio import read_yaml
 from jackknife_ros.vehicle.params import ConfigError
 from sim_nodes.brakes.config import brake_configuration_names, load_brake_config, parse_brake_config
 from sim_nodes.brakes.torque import NM_PER_FTLB, PA_PER_PSI
+from sim_nodes.plant.longitudinal_tire import longitudinal_force_coefficient
 
 RAW = read_yaml(CONFIG / 'brakes.yaml')
 
@@ -30,9 +31,16 @@ def test_air_drum_values():
     assert c.limits.pushout == pytest.approx(7 * PA_PER_PSI)
     assert c.limits.reservoir == pytest.approx(110 * PA_PER_PSI)
     assert (c.treadle_tau_rising, c.treadle_tau_falling) == (0.110, 0.060)
-    assert c.abs_tractor.hold_slip == {'steer': 0.05, 'drive': 0.04}
-    assert c.abs_tractor.dump_slip == {'steer': 0.10, 'drive': 0.065}
-    assert c.abs_trailer.hold_slip == {'trailer': 0.10}
+    # Slip thresholds: where the tire curve's force reaches the configured fraction of its peak.
+    curve = c.tire_curve
+    for params, section in ((c.abs_tractor, RAW['abs']['tractor']), (c.abs_trailer, RAW['abs']['trailer'])):
+        for which, slips in (('hold', params.hold_slip), ('dump', params.dump_slip)):
+            for pos, slip in slips.items():
+                assert longitudinal_force_coefficient(slip, curve) == pytest.approx(
+                    section[f'{which}_force_fraction'][pos], abs=1e-9)
+    # The ECU's chamber model uses the chambers' own time constants.
+    assert c.abs_trailer.chamber_tau['trailer'] == (c.chambers['trailer'].tau_rising,
+                                                    c.chambers['trailer'].tau_falling)
     assert c.abs_tractor.source_address == 0x0B and c.abs_trailer.source_address == 0xC8
     assert c.abs_tractor.sensor_spn == (789, 790, 791, 792)
 
@@ -84,8 +92,11 @@ def mutate(path: list, value):
     (['configurations', 'air_drum', 'tractor_control'], 'hydraulic', "'pneumatic' or 'ecbs'"),
     (['configurations', 'air_drum', 'transport_delay_s', 'drive'], -0.06, 'non-negative'),
     (['configurations', 'air_drum', 'hystersis_ft_lb'], 3, 'unknown key'),
-    (['abs', 'tractor', 'hold_slip', 'steer'], 0.2, 'must be below dump_slip'),
-    (['abs', 'trailer', 'dump_slip', 'trailer'], 1.5, 'slip fraction'),
+    (['abs', 'tractor', 'hold_force_fraction', 'steer'], 0.99, 'must be below dump_force_fraction'),
+    (['abs', 'trailer', 'dump_force_fraction', 'trailer'], 1.5, 'must not exceed 1'),
+    (['abs', 'tractor', 'hold_force_fraction'], {'steer': 0.9}, 'missing required key'),
+    (['longitudinal_tire', 'peak_slip'], 2.0, 'longitudinal_tire'),
+    (['longitudinal_tire'], KeyError, 'missing required key'),
     (['abs', 'tractor', 'sensor_spn'], [789, 790], 'list of 4 SPNs'),
     (['abs', 'tractor', 'computation_lag_periods'], 1.5, 'non-negative integer'),
     (['abs', 'trailer', 'reference', 'decel_min_g'], 2.0, 'must not exceed'),

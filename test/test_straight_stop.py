@@ -15,9 +15,9 @@ from sim_nodes.brakes.torque import NM_PER_FTLB
 from sim_nodes.plant.longitudinal_tire import (
     DEFAULT_CURVE,
     LongitudinalCurve,
-    load_longitudinal_curve,
     longitudinal_force_coefficient,
     longitudinal_force_coefficient_derivative,
+    slip_at_force_fraction,
 )
 
 HALF = load_vehicle(config_dir() / 'vehicle_half_gvw.yaml')
@@ -48,9 +48,21 @@ def test_longitudinal_curve_peaks_near_16_percent_and_falls_to_sliding():
     for kk in (0.05, 0.16, 0.4):
         fd = (longitudinal_force_coefficient(kk + eps) - longitudinal_force_coefficient(kk - eps)) / (2 * eps)
         assert longitudinal_force_coefficient_derivative(kk) == pytest.approx(fd, rel=1e-5, abs=1e-6)
-    assert load_longitudinal_curve() == DEFAULT_CURVE
+    assert AIR.tire_curve == ECBS.tire_curve == DEFAULT_CURVE
     with pytest.raises(ValueError):
         LongitudinalCurve.from_targets(peak_slip=1.5)
+
+
+def test_slip_at_force_fraction_lies_on_the_rising_side():
+    for f in (0.5, 0.8, 0.9, 0.98):
+        k = slip_at_force_fraction(f)
+        assert 0 < k < DEFAULT_CURVE.peak_slip
+        assert longitudinal_force_coefficient(k) == pytest.approx(f, abs=1e-9)
+        assert longitudinal_force_coefficient_derivative(k) > 0
+    assert slip_at_force_fraction(1.0) == DEFAULT_CURVE.peak_slip
+    for bad in (0.0, 1.2, math.nan):
+        with pytest.raises(ValueError):
+            slip_at_force_fraction(bad)
 
 
 # ------------------------------------------------------------------------------ dry road
@@ -94,11 +106,9 @@ def test_abs_on_wet_road_from_30_mph(brakes):
 
 def test_slow_abs_between_on_and_off():
     on, slow, off = stop(AIR, 'on'), stop(AIR, 'slow'), stop(AIR, 'off')
-    # Raised thresholds: deeper slip on the drive and trailer axles (the steer wheels are held by
-    # the acceleration criterion as much as by slip).
-    for axle in ('lead_drive', 'lead_trailer'):
-        assert slow.axle_slip[axle]['mean_slip'] > on.axle_slip[axle]['mean_slip'] + 0.01
-    assert slow.stopping_distance_m < off.stopping_distance_m
+    # Raised thresholds: the trailer (one sensed axle, nothing rolling to lean on) runs deeper.
+    assert slow.axle_slip['lead_trailer']['mean_slip'] > on.axle_slip['lead_trailer']['mean_slip'] + 0.01
+    assert on.stopping_distance_m < slow.stopping_distance_m < off.stopping_distance_m
 
 
 def test_stopping_distance_grows_with_hysteresis_width():

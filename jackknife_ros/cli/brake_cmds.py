@@ -296,7 +296,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser('stop', help='straight-line stop of the rig with air brakes and ABS',
                        description='Straight-line stop on a uniform surface (full treadle, 100 psi in '
                                    '0.3 s): stopping distance, time, deceleration, slip per axle, locks.')
-    s.add_argument('--vehicle', default='half_gvw', help='vehicle YAML path, or half_gvw / empty')
+    s.add_argument('--vehicle', default='half_gvw', help='vehicle YAML path, or empty / half_gvw / gvw')
     s.add_argument('--brakes', default='air_drum', help='air_drum | ecbs_disc (or a brakes YAML path)')
     s.add_argument('--abs', choices=('on', 'slow', 'off'), default='on', help='mode of both ECUs')
     s.add_argument('--mu', type=float, required=True, help='road friction coefficient')

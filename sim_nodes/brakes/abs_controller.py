@@ -29,7 +29,9 @@ Per control tick (period ``T``):
      the chambers' time constants) and calls a dip released once the model has exhausted it to
      ``release_pressure_fraction`` of the pressure it slipped at. The top of that wheel's recovery
      is the vehicle speed: a reference above it is pulled down to it, and the slope between two
-     such tops of one wheel is ``â``.
+     such tops of one wheel is ``â``;
+   * any two tops of one wheel's recoveries: their slope may only lower ``â`` (their slip shrinks
+     as the reference falls too fast, so raised on them the estimate runs away).
 
    ``â`` rises no faster than ``decel_rise`` (the vehicle's deceleration builds with its brakes; a
    wheel falling faster is diving into lock before its first dump).
@@ -194,7 +196,8 @@ class _Channel:
     pressure: float = 1.0       # modelled chamber pressure, fraction of the driver's
     unstable_pressure: float = 1.0   # modelled pressure when the last dump began
     released: bool = False      # the modelled pressure fell to ``release`` of it in this dip
-    top: tuple[float, float] = (-math.inf, math.nan)   # last released top: time s, speed m/s
+    top: tuple[float, float] = (-math.inf, math.nan)       # last released top: time s, speed m/s
+    any_top: tuple[float, float] = (-math.inf, math.nan)   # last top of any recovery
 
 
 @dataclass
@@ -429,17 +432,24 @@ class AbsController:
             ch = channels[i]
             if ch.pressure <= p.ref_release * ch.unstable_pressure:
                 ch.released = True
-            if not (ch.released and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
+            if not (ch.dumped and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
                 continue
-            # The top of a recovery with the brake released: the wheel is back at the vehicle's
-            # speed (a reference above it was wrong: a ramp too shallow makes every wheel look
-            # slipping, and held in the optimum band none of them tells the speed).
+            # The top of a recovery after a dump. With the brake released the wheel is back at the
+            # vehicle's speed: the slope between two such tops of one wheel is the deceleration,
+            # and a reference above the top was wrong (a ramp too shallow makes every wheel look
+            # slipping, and held in the optimum band none of them tells the speed). Any two tops of
+            # one wheel lie below the vehicle by similar slips, but that slip shrinks as the
+            # reference falls too fast (the recovery ends when the estimated slip is small), so
+            # their slope may only lower the estimate: raised on them it runs away.
             v = (omega[i] + self.wheel_decel[i] * T) * r
-            t_prev, v_prev = ch.top
+            t_prev, v_prev = ch.top if ch.released else ch.any_top
             if self._min_span <= time - t_prev <= p.ref_top_window:
-                decel = (v_prev - v) / (time - t_prev)
-            ch.top = (time, v)
-            ramp = min(ramp, v - decel * T)
+                a = (v_prev - v) / (time - t_prev)
+                decel = a if ch.released else min(decel, a)
+            ch.any_top = (time, v)
+            if ch.released:
+                ch.top = (time, v)
+                ramp = min(ramp, v - decel * T)
         vref = max(v_wheel, ramp)
         # The vehicle's deceleration rises no faster than its brakes apply; a wheel whose speed
         # falls faster is sliding away (e.g. diving into lock before its channel first dumps).
