@@ -47,6 +47,12 @@ chambers:                   # tau dPc/dt = Pcmd - Pc; tau from the chamber's sta
     tau_rising_s: 0.212
     tau_falling_s: 0.200
 
+# No load-dependent brake balance in either configuration (issue 15 asks for one only where the source
+# or FMVSS 121 practice supports it): US air-braked tractors and trailers apply the treadle pressure to
+# every axle whatever the load (the only proportioning in common use, the tractor's bobtail valve, acts
+# with no trailer coupled), and Dunn 2003 drives the ECBS tractor's modulators with the driver's demand
+# directly. On the empty rig the ABS alone keeps the over-braked drive and trailer axles off lock
+# (docs/brakes.md).
 configurations:
   air_drum:
     description: tractor air-drum brakes with pneumatic control; trailer air-drum

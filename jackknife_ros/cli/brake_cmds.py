@@ -258,7 +258,13 @@ ECUs are described in `sim_nodes/brakes/abs_controller.py`.
 * **Longest lock**: the longest time any wheel spends at |κ| ≥ 95 % while its ECU controls it
   (ABS on: the ECU's reference speed above its 7 km/h cut-out; ABS off: vehicle above 7 km/h).
 * **Reference above true**: the largest excess of each ECU's reference speed over the true speed,
-  after the first 0.2 s of the stop, while the ECU controls.
+  after the first 0.2 s of the stop, while the ECU controls (negative: it never got above it).
+
+No load-dependent brake balance: every axle gets the treadle pressure whatever the load, as on US
+air-braked rigs (`config/brakes.yaml`). The ECUs' slip thresholds come from the tire curve
+(`longitudinal_tire`): steer hold/dump at 90 %/98 % of the peak force on its stable side, drive
+80 %/90 % (its lateral force keeps the tractor from jackknifing), trailer 85 %/95 % (the slowest
+exhaust, the widest play).
 
 """
 

@@ -408,20 +408,20 @@ class AbsController:
         offset = p.ref_decel_offset if cycling else p.ref_decel_offset_idle
         ramp = vref - min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max) * T
         decel = self.reference_decel
-        # Wheels rolling at the vehicle's speed measure its deceleration: one whose channel is
-        # outside any ABS cycle runs at a steady working slip (its samples' slope), one whose
-        # brake is released runs at almost none (its own deceleration, and its speed).
+        # The deceleration is measured on wheels that move with the vehicle, never on the ramp.
         rolling = [i for i in valid if not channels[i].in_cycle]
         if rolling:
+            # The fastest wheel whose channel is outside any ABS cycle runs at a steady working
+            # slip: the slope of its speed.
             i = max(rolling, key=lambda k: omega[k])
             a = self._slope(self._rolling, (time, omega[i] * r, i))
             if a == a:
                 decel = a
-        if not rolling:
-            # A wheel whose pressure has been held for a whole estimation window, and that has
-            # not been slowing ever faster meanwhile (beyond the peak it would: under a constant
-            # torque the slip there runs away), runs at a steady slip: it slows at the vehicle's
-            # rate, if that rate is a vehicle's.
+        else:
+            # Every channel cycling: a wheel whose pressure has been held for a whole window, and
+            # that has not been slowing ever faster meanwhile (beyond the peak it would: under a
+            # constant torque the slip there runs away), runs at a steady slip: it slows at the
+            # vehicle's rate, if that rate is a vehicle's.
             held = [self.wheel_decel[i] * r for i in valid
                     if channels[i].held_ticks >= self._window_ticks and omega[i] > 0.0
                     and 0.0 < self.wheel_decel[i] * r <= p.ref_decel_max
