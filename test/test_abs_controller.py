@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.can.j1939 import DiagnosticLamps, Dtc, J1939Decoder, J1939Encoder
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import DiagnosticLamps, Dtc
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import (
@@ -433,7 +435,7 @@ def test_modulator_override_replaces_the_ecus():
 def test_modulator_override_refuses_bus_modes_and_bare_numbers():
     """The bus numbers its modes differently (BUILD 0 = our HOLD, DUMP 2 = nothing of ours): a bus
     mode or a bare integer handed to the brake system is refused, and nothing is stepped."""
-    from jackknife_ros.can.j1939 import ModulatorMode
+    from jackknife_ros.can.groups import ModulatorMode
     bs = BrakeSystem(AIR, VEHICLE, 'on', 'on', 1e-3)
     ws = np.full(10, 20.0)
     for bad in ([ModulatorMode.DUMP] * 6, [2] * 6, np.zeros(6, dtype=np.int8)):

@@ -10,13 +10,10 @@ import cantools
 import pytest
 from conftest import CONFIG
 
-from jackknife_ros.can import j1939
-from jackknife_ros.can.j1939 import (
-    KMH,
-    SA_PLANT,
-    SA_TRACTOR_ABS,
-    SA_TRAILER_ABS,
-    SA_VDC,
+from jackknife_ros.can.database import J1939Database, frames_from
+from jackknife_ros.can.decoder import J1939Decoder
+from jackknife_ros.can.encoder import J1939Encoder
+from jackknife_ros.can.groups import (
     AbsControllerMode,
     AbsStatus,
     AppliedBrakes,
@@ -29,12 +26,18 @@ from jackknife_ros.can.j1939 import (
     Ebc2,
     Ebc3,
     Hrw,
-    J1939Decoder,
-    J1939Encoder,
     ModulatorCommand,
     ModulatorMode,
     Vdc2,
     WheelSpeeds,
+)
+from jackknife_ros.can.ids import (
+    KMH,
+    SA_PLANT,
+    SA_TRACTOR_ABS,
+    SA_TRAILER_ABS,
+    SA_VDC,
+    J1939Id,
     pack_id,
     unpack_id,
     xbr_checksum,
@@ -56,6 +59,7 @@ EXPECTED_FRAMES = {
     'AppliedBrake_Axle3': (0xFF32, 3, 0x0B, 10), 'AppliedBrake_Axle4': (0xFF33, 3, 0xC8, 10),
     'AppliedBrake_Axle5': (0xFF34, 3, 0xC8, 10),
     'AbsStatus_Tractor': (0xFF40, 6, 0x0B, 20), 'AbsStatus_Trailer': (0xFF40, 6, 0xC8, 20),
+    'XBR': (0x0400, 3, 0xFD, 20), 'AxleGroupIntervention': (0xEF00, 3, 0xFD, 20),
 }
 
 # Half a least significant bit in SI, the round-trip tolerance.
@@ -133,13 +137,13 @@ def test_bad_dbc_is_a_config_error_naming_file_and_key(tmp_path):
     bad = tmp_path / 'bad.dbc'
     bad.write_text(text)
     with pytest.raises(ConfigError, match=r'bad\.dbc: WheelSpeed1\.WheelSpeedL1: maximum'):
-        j1939.J1939Database(bad)
+        J1939Database(bad)
     unit = tmp_path / 'unit.dbc'
     unit.write_text(DBC.read_text().replace('"N.m" Plant', '"ft.lb" Plant', 1))
     with pytest.raises(ConfigError, match=r"BrakeTorqueL1: unit 'ft.lb'"):
-        j1939.J1939Database(unit)
+        J1939Database(unit)
     with pytest.raises(ConfigError, match='not found'):
-        j1939.J1939Database(tmp_path / 'missing.dbc')
+        J1939Database(tmp_path / 'missing.dbc')
 
 
 # --- identifiers and checksum --------------------------------------------------------------------
@@ -147,10 +151,10 @@ def test_bad_dbc_is_a_config_error_naming_file_and_key(tmp_path):
 def test_id_pack_unpack():
     assert pack_id(6, 0xF001, SA_TRACTOR_ABS) == 0x18F0010B
     assert pack_id(3, 0xEF00, SA_TRAILER_ABS, destination=SA_PLANT) == 0x0CEFFCC8
-    assert unpack_id(0x0CEFFCC8) == j1939.J1939Id(3, 0xEF00, 0xC8, 0xFC)
-    assert unpack_id(0x18FECA0B) == j1939.J1939Id(6, 0xFECA, 0x0B, None)
+    assert unpack_id(0x0CEFFCC8) == J1939Id(3, 0xEF00, 0xC8, 0xFC)
+    assert unpack_id(0x18FECA0B) == J1939Id(6, 0xFECA, 0x0B, None)
     for prio, pgn, sa, da in [(7, 0xEC00, 0x0B, 0xFF), (2, 0xFE6E, 0xC8, None), (0, 0x1FF00, 1, None)]:
-        assert unpack_id(pack_id(prio, pgn, sa, da)) == j1939.J1939Id(prio, pgn, sa, da)
+        assert unpack_id(pack_id(prio, pgn, sa, da)) == J1939Id(prio, pgn, sa, da)
     with pytest.raises(ValueError, match='PDU1'):
         pack_id(3, 0xEF00, 0x0B)
     with pytest.raises(ValueError, match='PDU2'):
@@ -385,7 +389,7 @@ def test_checksum_covers_the_identifier(enc, dec):
 
 # --- malformed frames ----------------------------------------------------------------------------
 
-def test_wrong_dlc_unknown_and_standard_ids_are_counted_not_raised(enc, dec):
+def test_wrong_dlc_is_a_problem_and_traffic_not_read_is_only_tallied(enc, dec):
     m = enc.encode_wheel_speeds([10.0] * 10)[0]
     assert dec.decode_frame(m.arbitration_id, bytes(m.data[:7]), 0.0) is None
     assert dec.decode_frame(m.arbitration_id, bytes(m.data) + b'\x00', 0.0) is None
@@ -393,9 +397,11 @@ def test_wrong_dlc_unknown_and_standard_ids_are_counted_not_raised(enc, dec):
     assert dec.decode(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False), 0) is None
     assert dec.decode(can.Message(arbitration_id=m.arbitration_id, is_remote_frame=True, dlc=8), 0) is None
     assert dec.decode(can.Message(is_error_frame=True), 0.0) is None
-    assert dec.health.problems == {'wrong_dlc': 2, 'unknown_id': 1, 'not_extended_id': 1,
-                                   'remote_or_error_frame': 2}
-    assert dec.health.problems_by_frame['0x18FEE6EE'] == {'unknown_id': 1}
+    assert dec.health.problems == {'wrong_dlc': 2, 'error_frame': 1}
+    assert dec.health.problems_by_frame == {'WheelSpeed1': {'wrong_dlc': 2}, 'bus': {'error_frame': 1}}
+    assert dec.health.unknown.total == 3
+    assert {k for k, _, _ in dec.health.unknown.top(5)} == {
+        '0x18FEE6EE', '0x123', f'0x{m.arbitration_id:08X} RTR'}
     assert not dec.health.decoded
 
 
@@ -442,12 +448,14 @@ def test_bam_errors_are_counted(enc, dec):
     assert [dec.decode(m, 0.0) for m in (msgs[0], msgs[1], msgs[3])] == [None] * 3
     # too slow: more than 750 ms between packets
     assert [dec.decode(m, t) for m, t in zip(msgs, (1.0, 1.1, 2.0, 2.1))] == [None] * 4
-    # data with no announcement; connection mode (RTS) which is not supported
+    # data with no announcement
     assert dec.decode(msgs[2], 3.0) is None
+    assert dec.health.problems['transport_error'] == 4
+    # connection mode (RTS, addressed to another node) is other nodes' business: not read
     rts = can.Message(arbitration_id=pack_id(7, 0xEC00, SA_TRAILER_ABS, 0xFC),
                       data=bytes([16, 18, 0, 3, 0xFF, 0xCA, 0xFE, 0]))
     assert dec.decode(rts, 3.0) is None
-    assert dec.health.problems['transport_error'] == 5
+    assert dec.health.problems['transport_error'] == 4 and dec.health.unknown.total == 1
     # the decoder is not left in a bad state
     out = [dec.decode(m, 4.0) for m in msgs]
     assert out[-1].value.faults == tuple(faults)
@@ -456,7 +464,7 @@ def test_bam_errors_are_counted(enc, dec):
 # --- health and timeouts ---------------------------------------------------------------------------
 
 def test_timeout_after_three_missed_periods(enc, dec):
-    names = j1939.frames_from(SA_PLANT)
+    names = frames_from(SA_PLANT)
     assert set(names) == {'WheelSpeed1', 'WheelSpeed2', 'WheelSpeed3', 'BrakeDemand'}
     dec.health.expect(names, now=0.0)
     assert dec.health.stale(0.029) == ()
@@ -494,7 +502,7 @@ def test_expect_needs_a_period(dec):
 
 
 def test_slow_standard_frames_use_their_own_period(enc, dec):
-    dec.health.expect(j1939.frames_from(SA_VDC) + ('EBC1', 'DM1'), now=0.0)
+    dec.health.expect(frames_from(SA_VDC) + ('EBC1', 'DM1'), now=0.0)
     dec.decode(enc.encode_vdc2(0, 0, 0, 0)[0], 0.0)
     dec.decode(enc.encode_ebc1(abs_active=False, brake_pedal_position=0, abs_fully_operational=True,
                                amber_warning=False, trailer_abs_active=False)[0], 0.0)
