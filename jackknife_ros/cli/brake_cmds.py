@@ -5,6 +5,8 @@
   the torque fit with its application-speed latch and hysteresis, and a drum of a given inertia
   slowing under that torque.
 * ``stop`` — a straight-line stop of the whole rig (:func:`sim_nodes.brakes.straight_stop.simulate_stop`).
+* ``brake-report`` — the stop matrix of :mod:`sim_nodes.brakes.stop_table` written to
+  ``docs/brakes.md`` with the slip-cycle figures of a dry and a wet stop.
 """
 from __future__ import annotations
 
@@ -42,8 +44,8 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
                plot: str | None = None) -> dict[str, Any]:
     """Run the dynamometer experiment; returns the JSON-able report (US units, as the source)."""
     from jackknife_ros.common.paths import config_dir
+    from sim_nodes.brakes.config import load_brake_config, read_brakes_file
     from sim_nodes.brakes.pneumatics import ChamberBank, ChamberParams
-    from sim_nodes.brakes.system import load_brake_config, read_brakes_file
     from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank, BrakeTorqueFit
 
     if brake not in DYNO_BRAKES:
@@ -131,8 +133,8 @@ def _dyno_plot(path: str, t, cmd, pc, tq, v, brake: str) -> str:
 def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: float,
                 series: bool = False) -> dict[str, Any]:
     """Straight-line stop of the rig; see :func:`sim_nodes.brakes.straight_stop.simulate_stop`."""
+    from sim_nodes.brakes.config import load_brake_config
     from sim_nodes.brakes.straight_stop import simulate_stop
-    from sim_nodes.brakes.system import load_brake_config
 
     try:
         p = load_vehicle(vehicle)
@@ -143,6 +145,122 @@ def stop_report(vehicle: str, brakes: str, abs_mode: str, mu: float, speed_kph: 
     out = r.to_dict(series=series)
     out['speed_kph'] = speed_kph
     return out
+
+
+#: The two slip-cycle figures of docs/brakes.md: file stem -> (vehicle, brakes, μ, mph).
+SLIP_FIGURES = {'abs-slip-dry': ('empty', 'air_drum', 0.9, 60.0),
+                'abs-slip-wet': ('empty', 'air_drum', 0.4, 30.0)}
+#: Controlled axles of the figures: label, sensed hub, slaved hub (or None), channel, ECU.
+_FIGURE_AXLES = (('steer (L1)', 0, None, 0, 'tractor'), ('drive (L2, slaved L3)', 2, 4, 2, 'tractor'),
+                 ('trailer (L4, slaved L5)', 6, 8, 4, 'trailer'))
+
+
+def brake_report(out: str, loads: list[str] | None = None, brakes: list[str] | None = None,
+                 figures: bool = True) -> dict[str, Any]:
+    """Run the stop matrix and write ``out/brakes.md`` (and ``out/figures/abs-slip-*.png``)."""
+    from sim_nodes.brakes.config import load_brake_config
+    from sim_nodes.brakes.stop_table import BRAKES, LOADS, matrix_markdown, stop_matrix
+
+    out_dir = Path(out)
+    try:
+        vehicles = {n: load_vehicle(n) for n in (loads or LOADS)}
+        configs = {n: load_brake_config(n) for n in (brakes or BRAKES)}
+    except ConfigError as exc:
+        raise CommandError(str(exc)) from None
+    cells = stop_matrix(vehicles, configs)
+    written = {}
+    if figures:
+        (out_dir / 'figures').mkdir(parents=True, exist_ok=True)
+        for stem, (veh, brk, mu, mph) in SLIP_FIGURES.items():
+            path = out_dir / 'figures' / f'{stem}.png'
+            _slip_figure(str(path), load_vehicle(veh), load_brake_config(brk), mu, mph)
+            written[stem] = str(path)
+    peak = next(iter(configs.values())).tire_curve.peak_slip
+    text = _REPORT_HEAD + matrix_markdown(cells, peak) + _REPORT_TAIL
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / 'brakes.md').write_text(text)
+    written['brakes.md'] = str(out_dir / 'brakes.md')
+    return {'cells': [c.to_dict() for c in cells], 'written': written}
+
+
+def _slip_figure(path: str, vehicle, brakes, mu: float, mph: float) -> None:
+    """Wheel slip against time per controlled axle, with the ECU's estimate and its thresholds."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    from sim_nodes.brakes.straight_stop import simulate_stop
+    from sim_nodes.brakes.torque import MPS_PER_MPH
+
+    r = simulate_stop(vehicle, brakes, mu=mu, speed=mph * MPS_PER_MPH, record=True)
+    s = r.series
+    t = s['t']
+    sensed = {0: 0, 2: 2, 6: 4}      # hub -> index into the ECUs' slip estimates (L1 R1 L2 R2 L4 R4)
+    fig, axes = plt.subplots(len(_FIGURE_AXLES), 1, sharex=True, figsize=(8, 8))
+    for ax, (label, hub, slave, channel, ecu) in zip(axes, _FIGURE_AXLES):
+        params = brakes.abs_tractor if ecu == 'tractor' else brakes.abs_trailer
+        position = 'steer' if hub == 0 else ('drive' if ecu == 'tractor' else 'trailer')
+        ax.plot(t, -100 * s['slip'][:, hub], color='C0', label='slip (true)')
+        if slave is not None:
+            ax.plot(t, -100 * s['slip'][:, slave], color='C0', lw=0.7, alpha=0.6, label='slaved wheel')
+        ax.plot(t, -100 * s['slip_estimate'][:, sensed[hub]], color='C1', ls='--', lw=0.8,
+                label='ECU estimate')
+        ax.axhline(100 * params.hold_slip[position], color='C2', lw=0.8, label='hold threshold')
+        ax.axhline(100 * params.dump_slip[position], color='C3', lw=0.8, label='dump threshold')
+        ax.axhline(100 * brakes.tire_curve.peak_slip, color='k', ls=':', lw=0.8, label='tire peak')
+        mode = s['mode'][:, channel].astype(float)
+        ax.fill_between(t, 0, 4, where=mode < 0, color='C3', alpha=0.25, step='post', label='dump')
+        ax.fill_between(t, 0, 4, where=mode == 0, color='C2', alpha=0.25, step='post', label='hold')
+        ax.set_ylim(0, 50)
+        ax.set_ylabel(f'{label}\n|κ|, %')
+    axes[0].legend(ncol=4, fontsize=7, loc='upper right')
+    axes[0].set_title(f'{vehicle.name}, {brakes.name}, μ {mu:g} from {mph:g} mph: '
+                      f'{r.stopping_distance_m:.1f} m')
+    axes[-1].set_xlabel('time, s')
+    fig.tight_layout()
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise CommandError(f'cannot write figure {path}: {exc}') from None
+    finally:
+        plt.close(fig)
+
+
+_REPORT_HEAD = """<!-- Generated by `jackknife brake-report --out docs`; do not edit by hand. -->
+# Brakes and ABS: straight stops
+
+Full-treadle straight stops (100 psi in 0.3 s) of the rig on a uniform surface
+(`sim_nodes/brakes/straight_stop.py`), every load and brake system, ABS on (both ECUs) and off.
+The model choices behind the numbers, each with its source, are in `config/brakes.yaml`; the
+ECUs are described in `sim_nodes/brakes/abs_controller.py`.
+
+* **Stopping distance** from the start of the treadle ramp; FMVSS 121 S5.3.1 limits for a truck
+  tractor from 60 mph: 235 ft (71.6 m) lightly loaded, 250 ft (76.2 m) loaded.
+* **MFDD**, mean fully developed deceleration (between 80 % and 10 % of the initial speed), and
+  **ε = MFDD / (μ·g)**, the adhesion utilisation (UN ECE R13 Annex 13 asks ε ≥ 0.75 of an ABS).
+  On the dry surface the rig's brakes, not the road, limit the deceleration (the steer drums are
+  torque-limited at 60 mph), so ε there says little.
+* **Longest lock**: the longest time any wheel spends at |κ| ≥ 95 % while its ECU controls it
+  (ABS on: the ECU's reference speed above its 7 km/h cut-out; ABS off: vehicle above 7 km/h).
+* **Reference above true**: the largest excess of each ECU's reference speed over the true speed,
+  after the first 0.2 s of the stop, while the ECU controls (negative: it never got above it).
+
+No load-dependent brake balance: every axle gets the treadle pressure whatever the load, as on US
+air-braked rigs (`config/brakes.yaml`). The ECUs' slip thresholds come from the tire curve
+(`longitudinal_tire`): steer hold/dump at 90 %/98 % of the peak force on its stable side, drive
+80 %/90 % (its lateral force keeps the tractor from jackknifing), trailer 85 %/95 % (the slowest
+exhaust, the widest play).
+
+"""
+
+_REPORT_TAIL = """
+Slip cycles of a dry and a wet stop (true slip of the sensed and the slaved wheel, the ECU's
+estimate, its hold and dump thresholds, the tire curve's peak, and the modulator commands):
+
+![dry](figures/abs-slip-dry.png)
+
+![wet](figures/abs-slip-wet.png)
+"""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -174,7 +292,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s = sub.add_parser('stop', help='straight-line stop of the rig with air brakes and ABS',
                        description='Straight-line stop on a uniform surface (full treadle, 100 psi in '
                                    '0.3 s): stopping distance, time, deceleration, slip per axle, locks.')
-    s.add_argument('--vehicle', default='half_gvw', help='vehicle YAML path, or half_gvw / empty')
+    s.add_argument('--vehicle', default='half_gvw', help='vehicle YAML path, or empty / half_gvw / gvw')
     s.add_argument('--brakes', default='air_drum', help='air_drum | ecbs_disc (or a brakes YAML path)')
     s.add_argument('--abs', choices=('on', 'slow', 'off'), default='on', help='mode of both ECUs')
     s.add_argument('--mu', type=setting_arg(RoadSpec.setting('mu')), required=True,
@@ -184,3 +302,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument('--series', action='store_true', help='include the time series in the result')
     add_json_flag(s)
     s.set_defaults(func=lambda a: stop_report(a.vehicle, a.brakes, a.abs, a.mu, a.speed_kph, a.series))
+
+    b = sub.add_parser('brake-report', help='stop matrix and slip-cycle figures (docs/brakes.md)',
+                       description='Straight stops of every load and brake system on dry, wet and snow, '
+                                   'ABS on and off; writes OUT/brakes.md and OUT/figures/abs-slip-*.png.')
+    b.add_argument('--out', default='docs', help='output directory (default docs)')
+    b.add_argument('--vehicle', action='append', default=None,
+                   help='restrict to this vehicle (repeatable; default empty, half_gvw, gvw)')
+    b.add_argument('--brakes', action='append', default=None,
+                   help='restrict to this brake system (repeatable; default air_drum, ecbs_disc)')
+    b.add_argument('--no-figures', action='store_true', help='tables only')
+    add_json_flag(b)
+    b.set_defaults(func=lambda a: brake_report(a.out, a.vehicle, a.brakes, not a.no_figures))

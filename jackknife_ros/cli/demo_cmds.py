@@ -137,7 +137,7 @@ def warmup() -> dict[str, Any]:
     from jackknife_ros.nodes.ekf_observer import warm_observer
     from jackknife_ros.observer.config import load_observer_config
     from jackknife_ros.vehicle.params import load_vehicle
-    from sim_nodes.brakes.system import load_brake_config
+    from sim_nodes.brakes.config import load_brake_config
     from sim_nodes.warmup import warm_brakes, warm_plant
 
     t0 = time.perf_counter()

@@ -26,8 +26,8 @@ def _vehicle(ref: str):
 
 
 def _config(ref: str):
-    from jackknife_ros.observer.config import load_observer_config
     from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.observer.config import load_observer_config
     try:
         return load_observer_config(ref)
     except ConfigError as exc:

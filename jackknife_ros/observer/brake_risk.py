@@ -28,10 +28,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from jackknife_ros.common.config import Config, setting
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.sensor_frame import ABS_FAILED
 from jackknife_ros.vehicle.load_transfer import tire_loads
-from jackknife_ros.common.config import Config, setting
 from jackknife_ros.vehicle.params import VehicleParams
 
 G = 9.80665

@@ -4,7 +4,8 @@
 ``Fx = μ·Fz·μx(κ)``: the curve peaks at exactly 1 at ``|κ| = peak_slip``, falls toward the locked-
 wheel (sliding) value ``μx(−1) = −sliding_ratio``, and is odd (``κ < 0`` braking gives ``μx < 0``,
 a force opposing forward motion). B, C, E are solved from three targets (**assumption**, typical
-of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``):
+of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``, read by
+:mod:`sim_nodes.brakes.config`):
 
 * ``peak_slip`` = 0.16 (spec: near 15–20 %),
 * ``sliding_ratio`` = 0.75 (locked wheel / peak, typical wet-road truck tire),
@@ -12,14 +13,14 @@ of a truck tire; ``config/brakes.yaml`` ``longitudinal_tire``):
 
 Solution: B = 12.04, C = 1.661, E = 0.648. Values: μx(5 %) = 0.75, μx(10 %) = 0.96,
 μx(20 %) = 0.99, μx(50 %) = 0.87, μx(100 %) = 0.75.
-Scaling the whole curve by μ also scales the slip stiffness with μ (the spec's form); the plant
-adds combined slip on top of this pure function.
+Scaling the whole curve by μ also scales the slip stiffness with μ (the spec's form). It is the
+tire of the straight stop and the one the ABS thresholds are drawn from
+(:func:`slip_at_force_fraction`); the plant uses its own curve (``plant.yaml``) with combined slip.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -88,24 +89,18 @@ def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: Longitudi
     return float(d) if np.ndim(d) == 0 else d
 
 
-def load_longitudinal_curve(path: str | Path | None = None) -> LongitudinalCurve:
-    """The curve of the ``longitudinal_tire`` section of a brakes file (default: the package's)."""
-    from jackknife_ros.common.config import ConfigError, check_keys, mapping, number
-    from jackknife_ros.common.paths import config_dir
-    from sim_nodes.brakes.system import read_brakes_file
+def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = None) -> float:
+    """|κ| on the rising (stable) side where ``μx`` reaches ``fraction`` of its peak (0 < fraction ≤ 1;
+    1 gives the peak slip). Raises ``ValueError`` outside that range."""
+    from scipy.optimize import brentq
 
-    src = str(path if path is not None else config_dir() / 'brakes.yaml')
-    data = mapping(src, '<root>', read_brakes_file(src))
-    if 'longitudinal_tire' not in data:
-        raise ConfigError(src, 'longitudinal_tire', 'missing section')
-    sec = mapping(src, 'longitudinal_tire', data['longitudinal_tire'])
-    keys = {'peak_slip', 'sliding_ratio', 'slip_stiffness'}
-    check_keys(src, 'longitudinal_tire.', sec, keys, keys)
-    vals = {k: number(src, f'longitudinal_tire.{k}', sec[k], gt=0) for k in keys}
-    try:
-        return LongitudinalCurve.from_targets(**vals)
-    except ValueError as exc:
-        raise ConfigError(src, 'longitudinal_tire', str(exc)) from None
+    c = curve or DEFAULT_CURVE
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f'force fraction must be in (0, 1], got {fraction!r}')
+    if fraction == 1.0:
+        return c.peak_slip
+    return float(brentq(lambda k: longitudinal_force_coefficient(k, c) - fraction, 0.0, c.peak_slip,
+                        xtol=1e-12))
 
 
 def _default_curve() -> LongitudinalCurve:
