@@ -26,6 +26,8 @@
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-msgpack</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <!-- cantools, mcap, mcap-ros2-support (bag decoding) and rosbags (bag encoding without rclpy)
        have no rosdep key on every platform: `pip install -r requirements.txt`. -->
 

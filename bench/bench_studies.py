@@ -30,7 +30,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--jobs', type=int, default=2)
     ap.add_argument('--out', type=Path, default=None, help='output directory (default: a temporary one)')
-    ap.add_argument('--detection-runs', type=int, default=0, help='also time the detection study (MC runs)')
+    ap.add_argument('--detection-runs', type=int, default=0, help='also time the detection study with this many MC runs (a quarter training, the rest held out)')
     ap.add_argument('--no-figures', action='store_true')
     a = ap.parse_args()
     out = a.out or Path(tempfile.mkdtemp(prefix='bench-studies-'))
@@ -59,8 +59,9 @@ def main() -> None:
               'jobs': a.jobs, 'out': str(out)}
     if a.detection_runs:
         from jackknife_ros.studies import detection as det
-        d = det.run_study(out / 'detection', jobs=a.jobs, runs=a.detection_runs, progress=False,
-                          figures=not a.no_figures)
+        from jackknife_ros.studies.detection_config import DetectionStudyConfig
+        cfg = DetectionStudyConfig(train_runs=a.detection_runs // 4, test_runs=a.detection_runs - a.detection_runs // 4)
+        d = det.run_study(out / 'detection', jobs=a.jobs, cfg=cfg, progress=False, figures=not a.no_figures)
         rows.append((f'detection ({d["runs"]} runs + sensitivity), {a.jobs} jobs', d['wall_s'],
                      d['real_time_factor'], float('nan')))
         result.update({'detection_runs': d['runs'], 'detection_wall_s': d['wall_s'],

@@ -21,7 +21,8 @@ PSI = 6894.757293168  # Pa per psi
 ABS_MODES = ('on', 'slow', 'off')
 TRIGGERS = ('time', 'after_steer', 'peak_lateral_accel')
 #: Driver settings a scenario may override.
-DRIVER_KEYS = ('handwheel_limit_deg', 'handwheel_rate_limit_deg_s', 'preview_time', 'min_preview', 'lag')
+DRIVER_KEYS = ('handwheel_limit_deg', 'handwheel_rate_limit_deg_s', 'preview_time', 'min_preview', 'lag',
+               'steer_gain')
 
 
 @dataclass(frozen=True)
@@ -286,3 +287,45 @@ def get_scenario(name: str, directory: Path | None = None) -> Scenario:
         hint = f'; did you mean {", ".join(close)}?' if close else ''
         raise KeyError(f'no scenario named {name!r}{hint} (`jackknife scenarios` lists them)')
     return scenarios[name]
+
+
+def resolve_scenario(ref: str, directory: Path | None = None) -> Scenario:
+    """The scenario a user names: a name of ``config/scenarios``, or a YAML file in the same schema.
+
+    ``PATH`` — a file holding exactly one scenario (after matrix expansion); ``PATH:NAME`` — one
+    scenario of a file holding several (or matrices). A reference is a file when it contains ``/``,
+    ends in ``.yaml``/``.yml`` or exists. File problems are :class:`ConfigError` naming the file
+    and the key; an unknown name of ``config/scenarios`` is a ``KeyError`` (as :func:`get_scenario`).
+    """
+    path, name = _file_reference(ref)
+    if path is None:
+        return get_scenario(ref, directory)
+    src = str(path)
+    if not path.is_file():
+        raise ConfigError(src, '<file>', 'no such scenario file' if not path.exists() else 'not a file')
+    found = load_scenario_file(path)
+    names = [sc.name for sc in found]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(src, dup[0], 'duplicate scenario name in this file')
+    listing = ', '.join(names[:8]) + (' …' if len(names) > 8 else '')
+    if name is None:
+        if not found:
+            raise ConfigError(src, '<root>', 'holds no scenario')
+        if len(found) > 1:
+            raise ConfigError(src, '<root>', f'holds {len(found)} scenarios ({listing}): name one as {src}:NAME')
+        return found[0]
+    for sc in found:
+        if sc.name == name:
+            return sc
+    raise ConfigError(src, name, f'no scenario of that name in this file (it holds {listing or "none"})')
+
+
+def _file_reference(ref: str) -> tuple[Path | None, str | None]:
+    """(file, scenario name or None) if ``ref`` names a file, else (None, None)."""
+    def is_file_like(s: str) -> bool:
+        return '/' in s or s.endswith(('.yaml', '.yml')) or Path(s).exists()
+    head, sep, tail = ref.rpartition(':')
+    if sep and head and tail and is_file_like(head) and Path(head).exists():
+        return Path(head), tail
+    return (Path(ref), None) if is_file_like(ref) else (None, None)

@@ -4,12 +4,16 @@
 ABS are stepped directly every plant step; the driver and the sensors run at the driver period
 (100 Hz). The result holds the 100 Hz time series, the sensor frames the observer would receive,
 the events (first steering input, brake application, end of run) and a JSON-able summary.
+
+An *intervention* (:mod:`sim_nodes.interventions`: the driver releasing the brakes, a stability
+controller) may change every driver period's command; :func:`run_periods` can stop at a period
+boundary and resume, so that a run can be copied there (the point-of-no-return bisection does).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -19,6 +23,7 @@ from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
 from sim_nodes.brakes.system import BrakeSystem, load_brake_config
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
+from sim_nodes.interventions import Intervention
 from sim_nodes.scenarios import Scenario
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
@@ -302,6 +307,26 @@ class ScenarioRun:
         self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
         return self.command
 
+    def apply(self, command: PeriodCommand) -> PeriodCommand:
+        """Replace this period's command (an intervention's answer); the recorded ``steer`` and
+        ``treadle`` are then what reached the plant and the brakes."""
+        self.command = command
+        self.rec['steer'][self.k], self.rec['treadle'][self.k] = command.steer, command.treadle
+        return command
+
+    def unstable_so_far(self) -> bool:
+        """True once this run can no longer end ``stable``: :func:`summarise`'s criteria (contact,
+        yaw-out, articulation beyond the lane's by more than NEAR_JACKKNIFE_DEG) on what has been
+        recorded. Asked at every period boundary, it marks the moment the outcome was sealed."""
+        ev = self.events
+        if ev['contact'] or ev['yaw_out_time'] is not None:
+            return True
+        k = self.k
+        if k < 0:
+            return False
+        excess = self.rec['hitch_angle'][k] - self.rec['kinematic_hitch_angle'][k]
+        return abs(math.degrees(excess)) > NEAR_JACKKNIFE_DEG
+
     def _end(self, k: int) -> None:
         self.k_last = k
         self.finished = True
@@ -349,21 +374,40 @@ class ScenarioRun:
 
 
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
-             vehicle: VehicleParams | None = None, record_frames: bool = True) -> SimResult:
+             vehicle: VehicleParams | None = None, record_frames: bool = True,
+             intervention: Intervention | None = None) -> SimResult:
     """Run one scenario in-process, the brake system stepped directly; deterministic for a given
-    scenario and seed."""
+    scenario and seed. ``intervention`` (:mod:`sim_nodes.interventions`) may change each driver
+    period's command."""
     run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
-    brakes = BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+    brakes = new_brake_system(run)
+    run_periods(run, brakes, intervention)
+    return run.finish(brakes.faults)
+
+
+def new_brake_system(run: ScenarioRun) -> BrakeSystem:
+    """The scenario's brake system and ABS controllers, stepped at the run's integration step."""
+    sc = run.scenario
+    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+
+
+def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Intervention | None = None,
+                until: Callable[[ScenarioRun], bool] | None = None) -> bool:
+    """Step ``run`` and ``brakes`` period by period. ``until(run)``, asked at every period boundary,
+    stops early; the run can be resumed by calling again (or copied first). True once the run has
+    ended, False when ``until`` stopped it."""
     plant = run.plant
-    while True:
+    while until is None or not until(run):
         cmd = run.begin_period(brakes)
         if cmd is None:
-            break
+            return True
+        if intervention is not None:
+            cmd = run.apply(intervention(run, brakes, cmd))
         for _ in range(run.substeps):
             torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
             run.step(torque)
         run.end_period()
-    return run.finish(brakes.faults)
+    return False
 
 
 def summarise(res: SimResult) -> dict[str, Any]:

@@ -69,6 +69,22 @@ def test_lead_time_counts_the_episode_active_at_exit():
     assert m['false_alarm_count'] == 2 and m['lead_time_s'] is None
 
 
+def test_alarm_is_false_unless_the_truth_leaves_the_box_while_it_lasts():
+    # A run that leaves the box at 0.3–0.4 s and recovers: a CAUTION over 0.2–0.3 s (predicting the
+    # exit) and a WARNING over 0.4–0.5 s are borne out; a CAUTION at 0.8 s, after the recovery, is false.
+    t = np.arange(10) * 0.1
+    z = np.zeros(10)
+    outside = np.array([0, 0, 0, 1, 1, 0, 0, 0, 0, 0], dtype=bool)
+    levels = np.array([0, 0, 1, 1, 2, 2, 0, 0, 1, 0])
+    m = ev._metrics(t, z, z, levels, z, z, 0.3, False, 10 * DEG, outside)
+    assert [e['borne_out'] for e in m['alarm_episodes']] == [True, False]
+    assert m['false_alarm'] and m['false_alarm_times'] == [pytest.approx(0.8)]
+    assert m['lead_time_s'] == pytest.approx(0.1)
+    # The same alarms on a run that never leaves the box are both false.
+    m = ev._metrics(t, z, z, levels, z, z, None, True, 10 * DEG, np.zeros(10, dtype=bool))
+    assert m['false_alarm_count'] == 2 and not any(e['borne_out'] for e in m['alarm_episodes'])
+
+
 def test_error_metrics_small_angle_split():
     t = np.arange(4) * 0.1
     true_g = np.array([0.0, 5, 15, 20]) * DEG

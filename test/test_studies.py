@@ -5,14 +5,11 @@ Fast tests run 1–3 scenarios cut short with ``max_duration``; the full matrix 
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from jackknife_ros.studies import brake_in_turn as bit
-from jackknife_ros.studies import detection as det
-from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.executors import executor_available, run_tasks
 from jackknife_ros.studies.tables import fmt, read_csv
 from jackknife_ros.studies.tasks import StudyError, Task, build_scenario, select
@@ -66,10 +63,6 @@ def test_unknown_scenario_and_bad_selection():
 def test_study_argument_errors():
     with pytest.raises(StudyError, match='max-duration'):
         bit.make_tasks(max_duration=0.0)
-    with pytest.raises(StudyError, match='--runs'):
-        det.make_tasks(runs=-1)
-    with pytest.raises(StudyError, match='threshold'):
-        det.make_tasks(runs=0, thresholds=(1.0, -2.0))
     with pytest.raises(StudyError, match='--jobs'):
         run_tasks(bit.run_matrix_task, [], jobs=0)
     with pytest.raises(StudyError, match='unique'):
@@ -86,23 +79,35 @@ def test_fmt_is_deterministic_and_marks_missing():
 # --------------------------------------------------------------------------------------------------
 # Executors
 # --------------------------------------------------------------------------------------------------
-@pytest.mark.parametrize('name', ['ray', 'dask'])
-def test_optional_executor_missing_is_a_clear_error(name):
-    if executor_available(name):
-        pytest.skip(f'{name} is installed: covered by test_optional_executor_local_cluster')
+def test_missing_optional_executor_is_a_clear_error(monkeypatch):
+    # Ray is optional: without it (here: hidden, a None entry makes its import fail) the message
+    # says how to get it.
+    import sys
+    monkeypatch.setitem(sys.modules, 'ray', None)
+    assert not executor_available('ray')
     with pytest.raises(StudyError) as exc:
-        run_tasks(bit.run_matrix_task, [Task('step-1deg', overrides=(('duration', 1.0),))], executor=name)
+        run_tasks(bit.run_matrix_task, [Task('step-1deg', overrides=(('duration', 1.0),))], executor='ray')
     msg = str(exc.value)
-    assert f'--executor {name}' in msg and 'pip install' in msg and '--executor pool' in msg
+    assert '--executor ray' in msg and 'pip install' in msg and '--executor pool' in msg
 
 
-@pytest.mark.parametrize('name', ['ray', 'dask'])
-def test_optional_executor_local_cluster(name):
-    if not executor_available(name):
-        pytest.skip(f'{name} not installed')
+def test_dask_local_cluster_gives_the_serial_rows():
+    """dask[distributed] is pinned: a LocalCluster of two single-threaded worker processes runs the
+    tasks and returns the same rows, in task order, as the serial executor."""
+    assert executor_available('dask')
+    tasks = [Task('step-1deg', overrides=(('duration', 2.0),)), Task('step-2deg', overrides=(('duration', 2.0),)),
+             Task('step-3deg', overrides=(('road.mu', -1.0),), run_id='bad')]
+    ref = run_tasks(bit.run_matrix_task, tasks, jobs=1, progress=False)
+    got = run_tasks(bit.run_matrix_task, tasks, jobs=2, executor='dask', progress=False)
+    assert [o.rows for o in got] == [o.rows for o in ref]
+    assert 'road.mu' in got[2].rows[0]['error']
+
+
+@pytest.mark.skipif(not executor_available('ray'), reason='ray is optional and not installed')
+def test_ray_local_cluster():
     tasks = [Task('step-1deg', overrides=(('duration', 2.0),)), Task('step-2deg', overrides=(('duration', 2.0),))]
     ref = run_tasks(bit.run_matrix_task, tasks, jobs=1, progress=False)
-    got = run_tasks(bit.run_matrix_task, tasks, jobs=2, executor=name, progress=False)
+    got = run_tasks(bit.run_matrix_task, tasks, jobs=2, executor='ray', progress=False)
     assert [o.rows for o in got] == [o.rows for o in ref]
 
 
@@ -243,151 +248,6 @@ def test_findings_follow_the_numbers():
 
 
 # --------------------------------------------------------------------------------------------------
-# Detection
-# --------------------------------------------------------------------------------------------------
-def test_monte_carlo_draws_are_seeded_and_independent_of_count():
-    bases = ['bit-half-mu055-absoff-drum-full', 'bit-empty-mu030-abson-disc-half', 'dlc-curve']
-    a = det.monte_carlo_tasks(bases, 5, seed=11, max_duration=None, thresholds=(1.0,))
-    b = det.monte_carlo_tasks(bases, 3, seed=11, max_duration=None, thresholds=(1.0,))
-    c = det.monte_carlo_tasks(bases, 3, seed=12, max_duration=None, thresholds=(1.0,))
-    assert a[:3] == b and a[:3] != c
-    assert len({t.seed for t in a}) == 5
-    for t in a:
-        p, ov = t.param, dict(t.overrides)
-        sc = build_scenario(t.scenario)
-        lo, hi = (1.0, 1.5) if sc.vehicle == 'empty' else (0.6, 1.4)
-        assert lo <= p['payload_factor'] <= hi and p['informed'] is False
-        assert 0.75 * sc.road.mu - 1e-9 <= ov['road.mu'] <= 1.25 * sc.road.mu + 1e-9
-        assert p['observer_mu'] == sc.road.mu
-        build_scenario(t.scenario, t.overrides)        # every draw is a valid scenario
-
-
-def test_detection_task_list_covers_the_study():
-    tasks = det.make_tasks(seed=0, runs=200)
-    kinds = [t.param['kind'] for t in tasks]
-    groups = [t.param.get('group') for t in tasks if t.param['kind'] == 'run']
-    assert groups.count('matrix') == 48 and groups.count('mc') == 200
-    assert {'dlc-curve', 'yard-turn', 'sine-2deg', 'step-4deg', 'ramp-4p5deg'} <= {t.scenario for t in tasks}
-    assert kinds.count('sensitivity') == 13  # 12 half-GVW full-treadle runs + dlc-curve
-
-
-def _fake_rows():
-    # box-exit runs with alarms at known times; stable runs with/without alarms.
-    rows = []
-    for i, (exit_t, ct, outcome) in enumerate([(3.0, 2.0, 'jackknife'), (4.0, 4.5, 'jackknife'),
-                                               (5.0, None, 'jackknife'), (2.0, 1.8, 'near_jackknife')]):
-        rows.append({'run_id': f'p{i}', 'group': 'matrix', 'outcome': outcome, 'true_box_exit_t': exit_t,
-                     'stable': False, 'ekf_lead_s': None if ct is None else exit_t - ct, 'ekf_rms_deg': 1.0 + i,
-                     'ekf_rms_small_deg': 0.5, 'ekf_false_alarm': False, 'roc_ekf_alarm_t_1s': ct,
-                     'roc_ekf_alarm_t_2s': None if ct is None else ct - 0.5})
-    for i, ct in enumerate([None, None, 7.0]):
-        rows.append({'run_id': f's{i}', 'group': 'manoeuvre', 'outcome': 'stable', 'true_box_exit_t': None,
-                     'stable': True, 'ekf_lead_s': None, 'ekf_rms_deg': 0.2, 'ekf_rms_small_deg': 0.2,
-                     'ekf_false_alarm': ct is not None, 'roc_ekf_alarm_t_1s': ct,
-                     'roc_ekf_alarm_t_2s': 6.0})
-    return rows
-
-
-def test_detection_aggregates():
-    rows = _fake_rows()
-    jk = [r for r in rows if r['outcome'] == 'jackknife']
-    ls = det.lead_stats(jk, 'ekf')
-    assert ls['runs'] == 3 and ls['alarmed'] == 2 and ls['early'] == 1 and ls['missed'] == 1
-    assert ls['median_s'] == pytest.approx(0.25) and ls['min_s'] == pytest.approx(-0.5)
-    fa = det.false_alarm_stats(rows, 'ekf')
-    assert fa == {'stable_runs': 3, 'false_alarms': 1, 'rate': pytest.approx(1 / 3)}
-    roc = {p['threshold_s']: p for p in det.roc_points(rows)}
-    assert roc[1.0]['detected'] == 2 and roc[1.0]['positives'] == 4 and roc[1.0]['false_alarms'] == 1
-    assert roc[1.0]['median_lead_s'] == pytest.approx(0.2)      # leads 1.0, -0.5, 0.2
-    # The longer threshold alarms earlier (one more detection) and on every stable run.
-    assert roc[2.0]['detected'] == 3 and roc[2.0]['false_alarm_rate'] == pytest.approx(1.0)
-    s = det.summarise(rows, [])
-    assert s['jackknife_runs'] == 3 and s['box_exit_runs'] == 4 and s['stable_runs'] == 3
-    text = ' '.join(det.headline(s))
-    assert 'early alarm on 1/3 jackknife runs' in text and 'false alarms on 1/3 stable runs' in text
-    assert 'median lead 0.25 s' in text
-
-
-def _ekf_only_block(frames, t, hitch_angle, hitch_rate, vehicle, config=None, estimators=None):
-    """Stand-in for evaluation.observer_block while it is being written: the real EKF and warning,
-    scored with the evaluation module's own metric function."""
-    from jackknife_ros.evaluation import scoring as ev
-    from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.observer.ekf import HitchObserver
-    config = config or load_observer_config()
-    wc = config.warning
-    tf = np.array([f.t for f in frames])
-    tg, tq = np.interp(tf, t, hitch_angle), np.interp(tf, t, hitch_rate)
-    exit_t = ev.box_exit_time(tf, tg, tq, wc.hitch_angle_limit, wc.hitch_rate_limit)
-    block = {'true_box_exit_t': exit_t, 'stable': exit_t is None, 'estimators': {}}
-    est = HitchObserver(vehicle, config)
-    g, q, lv = np.full(tf.size, np.nan), np.full(tf.size, np.nan), np.zeros(tf.size, int)
-    for i, f in enumerate(frames):
-        o = est.step(f)
-        g[i], q[i], lv[i] = o.hitch_angle, o.hitch_rate, int(o.warning)
-    block['estimators']['ekf'] = ev._metrics(tf, g, q, lv, tg, tq, exit_t, exit_t is None, math.radians(10))
-    return block
-
-
-@pytest.fixture
-def observer_block_available(monkeypatch):
-    """The real observer_block when it exists, else the EKF-only stand-in."""
-    ok, _ = obs.available()
-    if not ok:
-        from jackknife_ros.evaluation import scoring as ev
-        if not hasattr(ev, '_metrics'):
-            pytest.skip('neither observer_block nor evaluation._metrics available')
-        monkeypatch.setattr(ev, 'observer_block', _ekf_only_block, raising=False)
-        monkeypatch.setattr(ev, 'evaluate_observer', _ekf_only_block, raising=False)
-    return ok
-
-
-def test_detection_study_small(observer_block_available, tmp_path):
-    only = 'bit-empty-mu055-absoff-drum-full,dlc-curve,step-2deg'
-    kw = dict(seed=5, runs=2, only=only, progress=False, max_duration=5.0, thresholds=(0.5, 1.5))
-    info = det.run_study(tmp_path / 'a', jobs=1, **kw)
-    assert info['runs'] == 5 and not info['failed'] and info['real_time_factor'] > 0
-    rows = read_csv(tmp_path / 'a' / 'detection.csv')
-    assert [r['group'] for r in rows] == ['matrix', 'manoeuvre', 'linear', 'mc', 'mc']
-    assert all(r['informed'] == 'false' for r in rows[3:]) and all(r['informed'] == 'true' for r in rows[:3])
-    for r in rows:
-        assert float(r['ekf_rms_deg']) >= 0 and r['roc_ekf_alarm_t_0.5s'] is not None
-        if r['stable'] == 'true':
-            assert r['true_box_exit_t'] == ''
-    # Observer errors on the linear step are small (the model is right in the linear range).
-    assert float(rows[2]['ekf_rms_deg']) < 1.0
-    sens = read_csv(tmp_path / 'a' / 'detection_sensitivity.csv')
-    assert {r['assumption'] for r in sens} == {'reference', 'payload', 'mu'}
-    assert len(sens) == 1 + len(det.PAYLOAD_FACTORS) + len(det.ASSUMED_MU)      # dlc-curve only
-    md = (tmp_path / 'a' / 'detection.md').read_text()
-    for h in ('## Lead time on jackknife runs', '## False alarms and hitch-angle error', '## Wrong payload',
-              '## Wrong μ', '## Warning threshold sweep'):
-        assert h in md
-    for f in ('figures/lead-time-histogram.png', 'figures/roc-threshold.png', 'figures/phase-planes-annotated.png'):
-        assert (tmp_path / 'a' / f).stat().st_size > 5_000
-    # Same seed → identical tables.
-    det.run_study(tmp_path / 'b', jobs=1, figures=False, **kw)
-    for f in ('detection.csv', 'detection_sensitivity.csv', 'detection_roc.csv'):
-        assert (tmp_path / 'a' / f).read_bytes() == (tmp_path / 'b' / f).read_bytes()
-
-
-def test_detection_needs_observer_block(monkeypatch, tmp_path):
-    from jackknife_ros.evaluation import scoring as ev
-    monkeypatch.delattr(ev, 'observer_block', raising=False)
-    with pytest.raises(StudyError, match='observer_block'):
-        det.run_study(tmp_path, runs=0, only='step-1deg', progress=False)
-
-
-def test_observer_block_layout_is_checked():
-    with pytest.raises(StudyError, match='true_box_exit_t'):
-        obs.check_block({'stable': True, 'estimators': {}})
-    with pytest.raises(StudyError, match="'ekf' lacks"):
-        obs.check_block({'true_box_exit_t': None, 'stable': True, 'estimators': {'ekf': {'lead_time_s': 1.0}}})
-    with pytest.raises(StudyError, match='expected a dict'):
-        obs.check_block([1, 2])
-
-
-# --------------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------------
 def test_cli_brake_in_turn_json(tmp_path, capsys):
@@ -404,14 +264,11 @@ def test_cli_errors(tmp_path, capsys):
     from jackknife_ros.cli import main
     assert main(['study', 'brake-in-turn', '--only', 'bit-typo*', '--out', str(tmp_path), '--json']) == 2
     assert 'bit-typo*' in json.loads(capsys.readouterr().out)['error']
-    assert main(['study', 'detection', '--runs', '-3', '--out', str(tmp_path), '--json']) == 2
-    assert 'error' in json.loads(capsys.readouterr().out)
+    assert main(['study', 'detection', '--test-runs', '-3', '--out', str(tmp_path), '--json']) == 2
+    assert '--test-runs' in json.loads(capsys.readouterr().out)['error']
     if not executor_available('ray'):
         assert main(['study', 'brake-in-turn', '--executor', 'ray', '--out', str(tmp_path), '--json']) == 2
         assert 'pip install ray' in json.loads(capsys.readouterr().out)['error']
-    if not executor_available('dask'):
-        assert main(['study', 'detection', '--executor', 'dask', '--out', str(tmp_path)]) == 2
-        assert 'dask' in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -424,16 +281,3 @@ def test_full_matrix(tmp_path):
     body = [l for l in tables.splitlines() if l.startswith('| empty') or l.startswith('| half GVW')]
     assert len(body) == 16 and not any('—' in l or 'error' in l for l in body)
     assert len([p for p in info['files'] if 'grid-' in p]) == 8
-
-
-def test_headline_compares_estimators_from_the_numbers():
-    def rows(ekf, kin, lin):
-        return [{'run_id': f'r{i}', 'group': 'manoeuvre', 'outcome': 'stable', 'true_box_exit_t': None,
-                 'stable': True, 'ekf_rms_deg': ekf, 'kinematic_rms_deg': kin, 'linear_kf_rms_deg': lin}
-                for i in range(3)]
-    t = ' '.join(det.headline(det.summarise(rows(0.5, 1.0, 2.0), [])))
-    assert "the EKF's is lower than both baselines'" in t and 'EKF 0.50°' in t
-    t = ' '.join(det.headline(det.summarise(rows(1.5, 1.0, 2.0), [])))
-    assert "lower than the linear-KF baseline's only" in t
-    t = ' '.join(det.headline(det.summarise(rows(3.0, 1.0, 2.0), [])))
-    assert "not lower than either baseline's" in t

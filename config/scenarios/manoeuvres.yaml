@@ -11,6 +11,21 @@ scenarios:
     speed_mode: hold
     steering: {mode: lane}
     duration: 10.0
+  # The source's lane change is "abrupt": its phase plot leaves the ±8° box and comes back without a
+  # jackknife. A driver previewing 1.5 s ahead smooths the 1.4 m change away (dlc-curve peaks near
+  # 5°); one previewing 0.4 s ahead takes it abruptly: the false-alarm case that leaves the box.
+  - name: dlc-curve-abrupt
+    description: the dlc-curve lane change taken abruptly (driver preview 0.4 s), leaves the box and recovers
+    vehicle: half_gvw
+    road:
+      segments: [{length: 40.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 400.0, radius: 152.4}]
+      mu: 0.55
+      lane_change: {start: 130.0, length: 60.0, amplitude: 1.4}
+    speed_kph: 68.0
+    speed_mode: hold
+    steering: {mode: lane}
+    driver: {preview_time: 0.4}
+    duration: 10.0
   - name: yard-turn
     description: walking-speed U-turn on a 14 m radius, large but controlled articulation
     vehicle: half_gvw

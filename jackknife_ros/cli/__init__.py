@@ -20,6 +20,7 @@ from jackknife_ros.common.jsonable import jsonable
 COMMAND_MODULES = (
     'jackknife_ros.cli.model_cmds',
     'jackknife_ros.cli.sim_cmds',
+    'jackknife_ros.cli.no_return_cmds',
     'jackknife_ros.cli.brake_cmds',
     'jackknife_ros.cli.bag_cmds',
     'jackknife_ros.cli.study_cmds',

@@ -39,10 +39,10 @@ def run_demo(scenarios: tuple[str, ...] | list[str] = DEFAULT_SCENARIOS, seed: i
 
 def _demo_one(scenario: str, seed: int, out: Path, keep: bool) -> dict[str, Any]:
     from jackknife_ros.cli.observer_cmds import evaluate
-    from jackknife_ros.cli.sim_cmds import _scenario, run_sim
+    from jackknife_ros.cli.sim_cmds import run_sim, scenario_ref
     from sim_nodes.graph import run_graph
 
-    sc = _scenario(scenario)
+    sc = scenario_ref(scenario)
     bag = out / f'{scenario}-seed{seed}'
     if bag.exists():
         if keep:

@@ -1,8 +1,8 @@
 """``jackknife evaluate``: the hitch observer and its two baselines scored on one run.
 
-The run is a plant simulation (``--scenario``, :func:`sim_nodes.simulation.simulate`), a synthetic
-truth run of the observer's own model (``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a
-recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
+The run is a plant simulation (``--scenario`` name or scenario file,
+:func:`sim_nodes.simulation.simulate`), a synthetic truth run of the observer's own model
+(``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
 The observer may assume another vehicle (``--vehicle-model``) or friction (``--mu``) than the run's,
 which is how the wrong-payload and wrong-μ sensitivity questions are answered.
 """
@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli.sim_cmds import SCENARIO_HELP, scenario_ref
 
 
 def _vehicle(ref: str):
@@ -34,18 +35,9 @@ def _config(ref: str):
 
 
 def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
-    try:
-        from sim_nodes.scenarios import get_scenario
-        from sim_nodes.simulation import simulate
-    except ImportError as exc:   # pragma: no cover - sim_nodes ships with the package
-        raise CommandError(f'the plant simulator is not available: {exc}') from None
     from jackknife_ros.vehicle.params import ConfigError
-    try:
-        sc = get_scenario(name)
-    except KeyError as exc:
-        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {name!r}') from None
-    except ConfigError as exc:
-        raise CommandError(str(exc)) from None
+    from sim_nodes.simulation import simulate
+    sc = scenario_ref(name)
     try:
         res = simulate(sc, seed)
     except ConfigError as exc:
@@ -53,8 +45,8 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
     except Exception as exc:  # noqa: BLE001 - report a plant failure as a user-facing error
         raise CommandError(f'plant simulation of {name!r} failed: {type(exc).__name__}: {exc}') from None
     s = res.series
-    run = {'source': 'plant', 'scenario': name, 'seed': seed, 'run_vehicle': res.vehicle.name,
-           'plant_summary': res.summary}
+    run = {'source': 'plant', 'scenario': sc.name, 'scenario_file': sc.source, 'seed': seed,
+           'run_vehicle': res.vehicle.name, 'plant_summary': res.summary}
     return run, (res.frames, res.t, s['hitch_angle'], s['hitch_rate'], s['speed'], res.vehicle)
 
 
@@ -138,7 +130,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     'alarms. The observer may assume a different vehicle or friction than the run.')
     p.add_argument('bag_path', nargs='?', metavar='BAG', help='recorded bag (directory or .mcap); same as --bag')
     src = p.add_mutually_exclusive_group()
-    src.add_argument('--scenario', metavar='NAME', help='plant scenario (`jackknife scenarios` lists them)')
+    src.add_argument('--scenario', metavar='NAME|FILE', help='plant scenario: ' + SCENARIO_HELP)
     src.add_argument('--synthetic', metavar='NAME',
                      help='synthetic truth run of the observer model (jackknife_ros.evaluation.scoring library)')
     src.add_argument('--bag', metavar='PATH', help='recorded bag with sensor topics and /truth/hitch')

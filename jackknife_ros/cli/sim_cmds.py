@@ -22,12 +22,19 @@ PRINTED_SERIES = ('hitch_angle', 'hitch_rate', 'yaw_rate', 'lateral_accel', 'spe
                   'lane_offset', 'X', 'Y')
 
 
-def _scenario(name: str):
-    from sim_nodes.scenarios import get_scenario
+#: How the commands that run one scenario describe ``--scenario``.
+SCENARIO_HELP = ('a name (`jackknife scenarios` lists them), a YAML file in the schema of config/scenarios '
+                 'holding one scenario, or FILE:NAME for one of several')
+
+
+def scenario_ref(ref: str):
+    """The scenario ``--scenario`` names (:func:`sim_nodes.scenarios.resolve_scenario`); any problem
+    is a :class:`CommandError` naming the file and key."""
+    from sim_nodes.scenarios import resolve_scenario
     try:
-        return get_scenario(name)
+        return resolve_scenario(ref)
     except KeyError as exc:
-        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {name!r}') from None
+        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {ref!r}') from None
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
 
@@ -64,7 +71,7 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
             plot: str | None = None) -> dict[str, Any]:
     """One scenario in-process; the summary, events and (unless disabled) the observer block."""
     from sim_nodes.simulation import simulate
-    sc = _scenario(name)
+    sc = scenario_ref(name)
     try:
         res = simulate(sc, seed, record_frames=observer)
     except ConfigError as exc:
@@ -225,7 +232,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Run a scenario with the brake system and both ABS controllers stepped '
                                    'directly (no ROS), then the hitch observer and both baselines over its '
                                    'sensor frames. Deterministic for a given scenario and seed.')
-    p.add_argument('--scenario', required=True, metavar='NAME', help='`jackknife scenarios` lists them')
+    p.add_argument('--scenario', required=True, metavar='NAME|FILE', help=SCENARIO_HELP)
     p.add_argument('--seed', type=int, default=0, help='road-friction and sensor-noise seed (default 0)')
     p.add_argument('--no-observer', action='store_true', help='skip the observer evaluation')
     p.add_argument('--series', action='store_true', help='include the 100 Hz time series (SI units)')

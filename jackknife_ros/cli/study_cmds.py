@@ -49,7 +49,12 @@ def _run(study: str, a: argparse.Namespace) -> dict[str, Any]:
                              max_duration=a.max_duration)
         else:
             from jackknife_ros.studies.detection import run_study
-            info = run_study(a.out, jobs=a.jobs, seed=a.seed, runs=a.runs, only=a.only, executor=a.executor,
+            from jackknife_ros.studies.detection_config import DetectionStudyConfig
+            try:
+                cfg = DetectionStudyConfig(train_runs=a.train_runs, test_runs=a.test_runs)
+            except ValueError as exc:
+                raise StudyError(f'--{str(exc).replace("_", "-")}') from None
+            info = run_study(a.out, jobs=a.jobs, seed=a.seed, cfg=cfg, only=a.only, executor=a.executor,
                              address=a.address, progress=progress, figures=not a.no_figures,
                              max_duration=a.max_duration, sensitivity=not a.no_sensitivity)
     except StudyError as exc:
@@ -72,8 +77,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     b.add_argument('--no-run-figures', action='store_true', help='skip the per-run figures (grids only)')
     b.set_defaults(func=lambda a: _run('brake-in-turn', a))
     d = ss.add_parser('detection', help='observer and baselines over the matrix, manoeuvres and Monte Carlo',
-                      description='Run the jackknife-detection study; write detection.csv, detection.md and figures.')
+                      description='Run the jackknife-detection study (fixed runs, training and held-out '
+                                  'Monte-Carlo runs, points of no return); write detection.csv, detection.md, '
+                                  'detection_run.json and figures.')
     _common(d, 'study-results/detection')
-    d.add_argument('--runs', type=int, default=200, help='Monte-Carlo runs (default 200)')
+    d.add_argument('--train-runs', type=int, default=200,
+                   help='Monte-Carlo training runs: the threshold is chosen on these only (default 200)')
+    d.add_argument('--test-runs', type=int, default=700,
+                   help='held-out Monte-Carlo runs: every reported number (default 700)')
     d.add_argument('--no-sensitivity', action='store_true', help='skip the wrong-payload / wrong-μ runs')
     d.set_defaults(func=lambda a: _run('detection', a), no_run_figures=False)

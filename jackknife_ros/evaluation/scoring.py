@@ -68,7 +68,9 @@ def alert_episodes(t: np.ndarray, levels: np.ndarray) -> list[dict[str, Any]]:
 
 def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.ndarray,
              true_g: np.ndarray, true_q: np.ndarray, exit_t: float | None, stable: bool,
-             small_angle: float) -> dict[str, Any]:
+             small_angle: float, outside: np.ndarray | None = None) -> dict[str, Any]:
+    """Scores of one estimator. ``outside``: where the truth is out of the box (armed), on ``t``;
+    default: from the first exit on."""
     ok = np.isfinite(est_g)
     err = np.where(ok, est_g - true_g, np.nan)
     qerr = np.where(np.isfinite(est_q), est_q - true_q, np.nan)
@@ -96,10 +98,15 @@ def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.nda
                 break
     lead = (exit_t - counted['start']) if counted is not None else None
     warn_lead = (exit_t - warning_t) if (exit_t is not None and warning_t is not None) else None
-    if stable or exit_t is None:
-        false_eps = episodes
-    else:
-        false_eps = [ep for ep in episodes if ep['end'] < exit_t]
+    # An alarm episode is borne out when the truth is outside the box at some time while it lasts
+    # (a CAUTION that predicted the exit, a WARNING during it); one during which the truth stays
+    # inside is false, on any run — also before the exit of a jackknife or after the recovery of a
+    # run that leaves the box and comes back. On a run declared stable every episode is false.
+    if outside is None:
+        outside = t >= exit_t if exit_t is not None else np.zeros(t.shape, dtype=bool)
+    for ep in episodes:
+        ep['borne_out'] = (not stable) and bool(np.any(outside[(t >= ep['start']) & (t <= ep['end'])]))
+    false_eps = [ep for ep in episodes if not ep['borne_out']]
     return {
         'hitch_angle_rms_error_deg': rms(err),
         'hitch_angle_max_error_deg': mx(err),
@@ -116,6 +123,7 @@ def _metrics(t: np.ndarray, est_g: np.ndarray, est_q: np.ndarray, levels: np.nda
         'false_alarm': bool(false_eps),
         'false_alarm_count': len(false_eps),
         'false_alarm_times': [ep['start'] for ep in false_eps],
+        'alarm_episodes': episodes,
         'caution_fraction': float(np.mean(levels >= 1)) if levels.size else 0.0,
     }
 
@@ -149,7 +157,9 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     truth_speed : optional true forward speed (m/s) on ``truth_t``; the true box exit then counts only
         while the speed is above the warning's arming speed (the suppression's own definition).
     stable : declare the run stable (``True``: any CAUTION/WARNING is a false alarm) or not; ``None``
-        infers it: stable if the truth never leaves the box (while armed).
+        infers it: stable if the truth never leaves the box (while armed). Otherwise an alarm episode
+        is false when the truth stays inside the box all the while it lasts (``alarm_episodes``
+        marks each ``borne_out`` or not).
     friction : surface friction the EKF assumes for this run (``None``: the config's).
 
     Returns a JSON-able dict: run facts (``true_box_exit_t``, ``stable``, box limits) and one block per
@@ -178,6 +188,9 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     exit_raw = box_exit_time(t_frames[valid_t], tg[valid_t], tq[valid_t], wc.hitch_angle_limit,
                              wc.hitch_rate_limit)
     is_stable = (exit_t is None) if stable is None else bool(stable)
+    outside = (np.abs(tg) > wc.hitch_angle_limit) | (np.abs(tq) > wc.hitch_rate_limit)
+    if ts is not None:
+        outside &= ts >= wc.arm_speed
 
     result: dict[str, Any] = {
         'frames': len(frames),
@@ -218,7 +231,7 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
                 reinit += 1
         sel = valid_t
         m = _metrics(t_frames[sel], g[sel], q[sel], lv[sel], tg[sel], tq[sel], exit_t, is_stable,
-                     small_angle_deg * _RAD)
+                     small_angle_deg * _RAD, outside[sel])
         m['status_counts'] = flags
         m['mode_counts'] = modes
         m['diagnostics'] = reinit

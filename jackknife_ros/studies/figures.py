@@ -137,8 +137,11 @@ def phase_grid(runs: Sequence[tuple[str, Mapping[str, Any], float | None]], titl
 # --------------------------------------------------------------------------------------------------
 # Detection study
 # --------------------------------------------------------------------------------------------------
-def lead_time_histogram(lead: Mapping[str, Sequence[float]], path: Path, title: str) -> Path:
-    """Histogram of CAUTION lead times (s, true box exit − first CAUTION) per estimator."""
+def lead_time_histogram(lead: Mapping[str, Sequence[float]], path: Path, title: str,
+                        xlabel: str = 'lead time: true box exit − first CAUTION (s); > 0 is early',
+                        mark: float | None = None) -> Path:
+    """Histogram of times (s) per estimator — by default CAUTION lead times (true box exit − first
+    CAUTION); ``mark`` draws a dashed target line."""
     fig = _figure(7.5, 4.2)
     ax = fig.add_subplot(1, 1, 1)
     vals = [np.asarray([v for v in vs if v is not None and math.isfinite(v)]) for vs in lead.values()]
@@ -150,7 +153,9 @@ def lead_time_histogram(lead: Mapping[str, Sequence[float]], path: Path, title: 
     for (name, _), v in zip(lead.items(), vals):
         ax.hist(v, bins=bins, histtype='step', lw=1.5, label=f'{name} (n={v.size})')
     ax.axvline(0, color='k', lw=0.7)
-    ax.set_xlabel('lead time: true box exit − first CAUTION (s); > 0 is early')
+    if mark is not None:
+        ax.axvline(mark, color='k', lw=0.7, ls='--')
+    ax.set_xlabel(xlabel)
     ax.set_ylabel('runs')
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -174,8 +179,8 @@ def roc_curve(points: Sequence[Mapping[str, Any]], path: Path, title: str) -> Pa
     ax.plot([0, 1], [0, 1], color='0.8', lw=0.6, ls=':')
     ax.set_xlim(-0.02, 1.02)
     ax.set_ylim(-0.02, 1.02)
-    ax.set_xlabel('false-alarm rate (stable runs with any CAUTION/WARNING)')
-    ax.set_ylabel('detection rate (box-exit runs warned before exit)')
+    ax.set_xlabel('false-alarm rate (stable runs with an alarm the truth never bears out)')
+    ax.set_ylabel('detection rate (jackknife / near-jackknife runs warned before the box exit)')
     ax.grid(alpha=0.3)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()

@@ -25,6 +25,9 @@ class DriverConfig:
     preview_time: float = 1.5            # s
     min_preview: float = 8.0             # m
     lag: float = 0.1                     # s, neuromuscular first-order lag
+    #: Preview steering gain: how hard the driver closes the predicted lateral gap (1: the gap closes
+    #: over one preview distance; > 1 an eager driver, < 1 a sluggish one).
+    steer_gain: float = 1.0
     handwheel_rate_limit_deg_s: float = 720.0
     handwheel_limit_deg: float = 240.0
     steering_ratio: float = 25.0
@@ -74,13 +77,21 @@ class TreadleProfile:
     pressure: float
     ramp_time: float
     applied_at: float | None = None
+    #: The driver lifts off the pedal from this time on (s; an intervention, never the scenario).
+    released_at: float | None = None
 
     def apply_at(self, t: float) -> None:
         if self.applied_at is None:
             self.applied_at = t
 
+    def release_at(self, t: float) -> None:
+        if self.released_at is None:
+            self.released_at = t
+
     def __call__(self, t: float) -> float:
         if self.applied_at is None or t < self.applied_at:
+            return 0.0
+        if self.released_at is not None and t >= self.released_at - 1e-9:
             return 0.0
         if self.ramp_time <= 0:
             return self.pressure
@@ -151,7 +162,7 @@ class Driver:
             s_rear = self.path_s - self.rear_offset  # along the lane, close enough for preview
             px, py, _, _ = self.path.point(s_rear + look)
             gap = -(px - fx) * math.sin(fh) + (py - fy) * math.cos(fh)
-            curvature = kv + 2.0 * gap / (look * look)
+            curvature = kv + c.steer_gain * 2.0 * gap / (look * look)
             lane_k = self.path.point(self.path_s + 0.5 * look)[3]
             margin = max(c.lateral_accel_margin / (uu * uu), c.curvature_margin_rel * abs(lane_k))
             # Steady-state steer per unit curvature of this rig at this speed (understeer included).
