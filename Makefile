@@ -31,7 +31,7 @@ bench: $(STAMP)
 # Regenerates docs/results.md, docs/detection.md and their figures (a few minutes on 2 cores).
 study: $(STAMP)
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
-	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --runs 200
+	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
 
 clean:
 	rm -rf build install log .pytest_cache
