@@ -14,6 +14,8 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install --quiet --upgrade pip==25.3
 	$(PY) -m pip install --quiet -r requirements.txt
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	@# numba compiles at first use; fill its on-disk cache now rather than inside a first run
+	$(VENV)/bin/jackknife warmup
 	@touch $@
 
 demo: $(STAMP)
@@ -31,7 +33,7 @@ bench: $(STAMP)
 # Regenerates docs/results.md, docs/detection.md and their figures (a few minutes on 2 cores).
 study: $(STAMP)
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
-	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --runs 200
+	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
 
 clean:
 	rm -rf build install log .pytest_cache

@@ -9,12 +9,14 @@ Topics and layouts
 ------------------
 ``/vehicle/imu`` — ``sensor_msgs/Imu``, :data:`SENSOR_QOS`, frame ``base_link`` (tractor body, ISO:
     x forward, y left, z up)
-    * ``angular_velocity.z`` = yaw rate, rad/s, counter-clockwise positive; ``angular_velocity.x/y``
-      are ``nan`` (not measured).
+    * ``angular_velocity.z`` = yaw rate, rad/s, counter-clockwise positive.
     * ``linear_acceleration.x`` = longitudinal, ``.y`` = lateral acceleration, m/s² (forward, left
-      positive); ``.z`` is ``nan`` (not measured).
+      positive).
+    * ``angular_velocity.x/y`` and ``linear_acceleration.z`` are not measured: 0 with the variance
+      :data:`~jackknife_ros.common.imu.UNMEASURED_VARIANCE` (REP 145); the measured axes carry the
+      noise variance of the sensor model (the plant's; 0 = unknown from a real bus).
     * orientation not provided: quaternion identity and ``orientation_covariance[0] = -1``
-      (REP 145 "no estimate"); the other covariances are all zero ("unknown").
+      (REP 145 "no estimate").
 ``/vehicle/steering`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS`
     one joint ``handwheel``: ``position`` = steering-wheel angle, rad, left positive; ``velocity``
     and ``effort`` = ``nan`` (not measured).
@@ -25,6 +27,11 @@ Topics and layouts
     differs from the rad/s a revolute JointState usually carries). ``nan`` = no sensor on that hub,
     or its signal is lost / not available. ``position`` and ``effort`` are ``nan`` (not measured).
     A reader maps by name, so a publisher may send a subset of the hubs.
+``/vehicle/brake_status`` — ``sensor_msgs/JointState``, :data:`SENSOR_QOS` (optional input)
+    joints ``brake_pedal`` (``position`` = driver's brake demand, pedal/treadle fraction 0–1, EBC1
+    SPN 521), ``tractor_abs`` and ``trailer_abs`` (``position`` = ABS state: 0 not fully
+    operational — off or failed, 1 ready, 2 active; EBC1 SPN 1243/563/1836); ``velocity`` and
+    ``effort`` ``nan``; ``nan`` position = unknown.
 ``/jackknife/hitch`` — ``sensor_msgs/JointState``, :data:`HITCH_QOS`
     two joints, each with ``position`` = value, ``velocity`` = its time derivative, ``effort`` =
     the 1-σ standard deviation of ``position``:
@@ -60,12 +67,15 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
 
+from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.observer.output import ObserverOutput
 from jackknife_ros.observer.sensor_assembly import (
+    BrakeStatusSample,
     ImuSample,
     Level,
     MessageError,
@@ -78,6 +88,8 @@ from jackknife_ros.observer.sensor_assembly import (
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.topics import (
+    BRAKE_STATUS_JOINTS,
+    BRAKE_STATUS_TOPIC,
     DIAGNOSTICS_TOPIC,
     HANDWHEEL_JOINT,
     HITCH_JOINTS,
@@ -94,10 +106,10 @@ __all__ = [
     'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
     'TRACTOR_FRAME', 'HANDWHEEL_JOINT', 'HITCH_JOINTS', 'WARNING_STATUS_NAME', 'MessageError',
     'to_time_msg', 'from_time_msg', 'imu_message', 'parse_imu', 'steering_message',
-    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages',
+    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages', 'odometry_message',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
     'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
-    'level_of', 'Level', 'HUB_NAMES',
+    'level_of', 'Level', 'HUB_NAMES', 'BRAKE_STATUS_TOPIC', 'brake_status_message', 'parse_brake_status',
 ]
 
 # --------------------------------------------------------------------------------------------------
@@ -159,18 +171,23 @@ def _floats(values: Iterable[Any]) -> list[float]:
 # --------------------------------------------------------------------------------------------------
 # Sensor messages
 
-def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME) -> Imu:
-    """``/vehicle/imu`` from an :class:`ImuSample` (layout: module docstring)."""
+def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME,
+                covariances: tuple[list[float], list[float]] | None = None) -> Imu:
+    """``/vehicle/imu`` from an :class:`ImuSample` (layout: module docstring). ``covariances``:
+    :func:`~jackknife_ros.common.imu.imu_covariances` of the sensor's noise (default: unknown)."""
     m = Imu(header=_header(sample.stamp, frame_id))
     m.orientation.w = 1.0
     m.orientation_covariance[0] = -1.0
-    m.angular_velocity.x = _nan
-    m.angular_velocity.y = _nan
     m.angular_velocity.z = float(sample.yaw_rate)
     m.linear_acceleration.x = float(sample.longitudinal_accel)
     m.linear_acceleration.y = float(sample.lateral_accel)
-    m.linear_acceleration.z = _nan
+    angular, linear = covariances if covariances is not None else _UNKNOWN_IMU_COVARIANCES
+    m.angular_velocity_covariance = angular
+    m.linear_acceleration_covariance = linear
     return m
+
+
+_UNKNOWN_IMU_COVARIANCES = imu_covariances()
 
 
 def parse_imu(msg: Imu) -> ImuSample:
@@ -226,18 +243,57 @@ def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
     return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
 
 
-def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME) -> tuple[Imu, JointState, JointState]:
+def brake_status_message(sample: BrakeStatusSample, frame_id: str = TRACTOR_FRAME) -> JointState:
+    """``/vehicle/brake_status`` from a :class:`BrakeStatusSample`."""
+    n = len(BRAKE_STATUS_JOINTS)
+    return JointState(header=_header(sample.stamp, frame_id), name=list(BRAKE_STATUS_JOINTS),
+                      position=[float(sample.brake_demand), float(sample.tractor_abs), float(sample.trailer_abs)],
+                      velocity=[_nan] * n, effort=[_nan] * n)
+
+
+def parse_brake_status(msg: JointState) -> BrakeStatusSample:
+    """``/vehicle/brake_status`` → :class:`BrakeStatusSample`, by joint name (missing joints are
+    unknown). :raises MessageError: unknown or duplicate names, or ``position`` not matching
+    ``name``."""
+    idx = _joint_index(msg, 'brake status')
+    unknown = [n for n in idx if n not in BRAKE_STATUS_JOINTS]
+    if unknown:
+        raise MessageError(f'brake status: unknown joints {unknown} (expected {" ".join(BRAKE_STATUS_JOINTS)})')
+    if len(msg.position) != len(msg.name):
+        raise MessageError(f'brake status: {len(msg.name)} names but {len(msg.position)} positions')
+    v = [float(msg.position[idx[j]]) if j in idx else _nan for j in BRAKE_STATUS_JOINTS]
+    return BrakeStatusSample(from_time_msg(msg.header.stamp), *v)
+
+
+def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME,
+                   imu_covariance: tuple[list[float], list[float]] | None = None
+                   ) -> tuple[Imu, JointState, JointState]:
     """The three sensor messages of a :class:`SensorFrame`: (imu, steering, wheel speeds).
 
-    Each message is stamped with its group's measurement stamp (the frame time if that is ``nan``).
+    Each message is stamped with its group's measurement stamp (the frame time if that is ``nan``);
+    ``imu_covariance`` as in :func:`imu_message`.
     """
     imu, steering, wheels = split_frame(frame)
-    return (imu_message(imu, frame_id), steering_message(steering, frame_id),
+    return (imu_message(imu, frame_id, imu_covariance), steering_message(steering, frame_id),
             wheel_speeds_message(wheels, frame_id))
 
 
+def odometry_message(t: float, x: float, y: float, yaw: float, forward_speed: float,
+                     lateral_velocity: float, yaw_rate: float, frame_id: str = 'map',
+                     child_frame_id: str = TRACTOR_FRAME) -> Odometry:
+    """``nav_msgs/Odometry`` of the tractor: pose of ``child_frame_id`` (the tractor CG) in
+    ``frame_id`` (m, rad), twist in ``child_frame_id`` (forward and lateral speed m/s, yaw rate
+    rad/s); planar, so z, roll and pitch are 0. Covariances 0: the plant's truth is exact."""
+    m = Odometry(header=_header(t, frame_id), child_frame_id=child_frame_id)
+    m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
+    m.pose.pose.orientation.z, m.pose.pose.orientation.w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+    m.twist.twist.linear.x, m.twist.twist.linear.y = float(forward_speed), float(lateral_velocity)
+    m.twist.twist.angular.z = float(yaw_rate)
+    return m
+
+
 def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,
-                      wheels: JointState | None) -> SensorFrame:
+                      wheels: JointState | None, brake_status: JointState | None = None) -> SensorFrame:
     """A :class:`SensorFrame` at time ``t`` from the newest message of each sensor topic (or None).
 
     The stamps of the messages become the frame's per-group stamps, so the observer sees stale data
@@ -245,7 +301,8 @@ def messages_to_frame(t: float, imu: Imu | None, steering: JointState | None,
     """
     return assemble_frame(t, parse_imu(imu) if imu is not None else None,
                           parse_steering(steering) if steering is not None else None,
-                          parse_wheel_speeds(wheels) if wheels is not None else None)
+                          parse_wheel_speeds(wheels) if wheels is not None else None,
+                          parse_brake_status(brake_status) if brake_status is not None else None)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -326,7 +383,7 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
         'hitch_angle_std_rad': out.hitch_angle_std, 'hitch_rate_std_rad_s': out.hitch_rate_std,
         'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
         'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
-        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason,
+        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason, 'cause': out.cause,
         'sensor_faults': '; '.join(f.text for f in out.sensor_faults), 't_s': out.t}
     st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
     t = out.t if _isfinite(out.t) else 0.0

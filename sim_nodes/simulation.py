@@ -4,25 +4,31 @@
 ABS are stepped directly every plant step; the driver and the sensors run at the driver period
 (100 Hz). The result holds the 100 Hz time series, the sensor frames the observer would receive,
 the events (first steering input, brake application, end of run) and a JSON-able summary.
+
+An *intervention* (:mod:`sim_nodes.interventions`: the driver releasing the brakes, a stability
+controller) may change every driver period's command; :func:`run_periods` can stop at a period
+boundary and resume, so that a run can be copied there (the point-of-no-return bisection does).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, Protocol, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED, ABS_READY, SensorFrame
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
+from sim_nodes.interventions import Intervention
 from sim_nodes.scenarios import Scenario
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
-from sim_nodes.world.sensors import SensorFaults, SensorSuite, sensor_config_from_dict
+from sim_nodes.world.sensors import SensorFaults, SensorSuite
 
 #: Outcome thresholds (Dunn 2003 Ch. 4 labels, spec §8).
 NEAR_JACKKNIFE_DEG = 15.0
@@ -135,6 +141,38 @@ class LaneHitchReference:
         return self.gamma
 
 
+#: Reservoir pressure (Pa, 110 psi) a brake demand is a fraction of when the brake state does not
+#: say (EBC1's pedal position, as the brake controller reports it).
+DEFAULT_RESERVOIR_PA = 110.0 * 6894.757
+
+
+def _abs_state(mode: str | None, failed: Any, active: Any) -> float:
+    if mode == 'off' or (failed is not None and bool(np.any(failed))):
+        return ABS_FAILED
+    return ABS_ACTIVE if bool(np.any(active)) else ABS_READY
+
+
+def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
+    """What the brake ECUs tell the observer (EBC1 and the trailer ABS): the driver's demand as a
+    fraction of the reservoir pressure and each ECU's ABS state, from the in-process
+    :class:`~sim_nodes.brakes.system.BrakeSystem` (modes known) or the plant's CAN link (ABS
+    activity from the modulator commands, tractor ABS health from EBC1, faults from DM1); ``None``
+    before there is any brake state."""
+    if brake_state is None:
+        return None
+    cfg = getattr(brake_state, 'config', None)
+    reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
+    demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
+    active = np.asarray(brake_state.abs_active, dtype=bool)
+    if hasattr(brake_state, 'tractor_abs'):
+        failed = np.asarray(brake_state.channel_failed, dtype=bool)
+        return (demand, _abs_state(brake_state.tractor_abs.mode, failed[0:4], active[0:4]),
+                _abs_state(brake_state.trailer_abs.mode, failed[4:6], active[4:6]))
+    tractor_ok, trailer_ok = brake_state.abs_operational()
+    return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
+            _abs_state(None if trailer_ok else 'off', None, active[4:6]))
+
+
 @dataclass
 class PeriodCommand:
     """What the driver and the scenario ask for during one driver period (held over its steps)."""
@@ -191,7 +229,7 @@ class ScenarioRun:
                              rear_axle_behind_cg=p.tractor_wheelbase - p.a, target_speed=sc.speed,
                              speed_mode=sc.speed_mode, steer_profile=steer_profile, treadle=self.treadle,
                              steer_per_curvature=_steer_per_curvature(p))
-        self.sensors = SensorSuite(sensor_config_from_dict(sc.sensors, sc.source), cfg.driver_period, seed + 1000,
+        self.sensors = SensorSuite(sc.sensors, cfg.driver_period, seed + 1000,
                                    p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
         self._lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
         self.closed_loop = sc.steering.mode != 'open_loop'
@@ -271,7 +309,8 @@ class ScenarioRun:
         hub['tire_fx'][k] = plant.aux[6:16]
         hub['tire_fy'][k] = plant.aux[16:26]
         self.frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
-                                         driver.handwheel, plant.omega * p.tires.rolling_radius)
+                                         driver.handwheel, plant.omega * p.tires.rolling_radius,
+                                         brake_status(treadle_pa, brake_state))
         if self.record_frames:
             self.frames.append(self.frame)
         if ev['lifted_wheel_time'] is None and plant.lifted_wheels().any():
@@ -301,6 +340,26 @@ class ScenarioRun:
             return self._end(k)
         self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
         return self.command
+
+    def apply(self, command: PeriodCommand) -> PeriodCommand:
+        """Replace this period's command (an intervention's answer); the recorded ``steer`` and
+        ``treadle`` are then what reached the plant and the brakes."""
+        self.command = command
+        self.rec['steer'][self.k], self.rec['treadle'][self.k] = command.steer, command.treadle
+        return command
+
+    def unstable_so_far(self) -> bool:
+        """True once this run can no longer end ``stable``: :func:`summarise`'s criteria (contact,
+        yaw-out, articulation beyond the lane's by more than NEAR_JACKKNIFE_DEG) on what has been
+        recorded. Asked at every period boundary, it marks the moment the outcome was sealed."""
+        ev = self.events
+        if ev['contact'] or ev['yaw_out_time'] is not None:
+            return True
+        k = self.k
+        if k < 0:
+            return False
+        excess = self.rec['hitch_angle'][k] - self.rec['kinematic_hitch_angle'][k]
+        return abs(math.degrees(excess)) > NEAR_JACKKNIFE_DEG
 
     def _end(self, k: int) -> None:
         self.k_last = k
@@ -348,49 +407,41 @@ class ScenarioRun:
         return res
 
 
-class Intervention(Protocol):
-    """Something acting on a run from outside the driver, once per driver period (e.g. the
-    stability controller, :class:`jackknife_ros.mitigation.in_process.StabilityIntervention`).
-
-    ``start`` is called once before the first period; ``period`` after each
-    :meth:`ScenarioRun.begin_period`, before the period's steps (it may change ``run.command`` or
-    talk to the brake system); ``report`` gives the JSON-able account stored in the result's
-    ``summary['intervention']``.
-    """
-
-    name: str
-
-    def start(self, run: ScenarioRun, brakes: BrakeSystem) -> None: ...
-
-    def period(self, run: ScenarioRun, brakes: BrakeSystem) -> None: ...
-
-    def report(self) -> dict[str, Any]: ...
-
-
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
              vehicle: VehicleParams | None = None, record_frames: bool = True,
              intervention: Intervention | None = None) -> SimResult:
     """Run one scenario in-process, the brake system stepped directly; deterministic for a given
-    scenario and seed (and intervention)."""
+    scenario and seed. ``intervention`` (:mod:`sim_nodes.interventions`) may change each driver
+    period's command."""
     run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
-    brakes = BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+    brakes = new_brake_system(run)
+    run_periods(run, brakes, intervention)
+    return run.finish(brakes.faults)
+
+
+def new_brake_system(run: ScenarioRun) -> BrakeSystem:
+    """The scenario's brake system and ABS controllers, stepped at the run's integration step."""
+    sc = run.scenario
+    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+
+
+def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Intervention | None = None,
+                until: Callable[[ScenarioRun], bool] | None = None) -> bool:
+    """Step ``run`` and ``brakes`` period by period. ``until(run)``, asked at every period boundary,
+    stops early; the run can be resumed by calling again (or copied first). True once the run has
+    ended, False when ``until`` stopped it."""
     plant = run.plant
-    if intervention is not None:
-        intervention.start(run, brakes)
-    while True:
+    while until is None or not until(run):
         cmd = run.begin_period(brakes)
         if cmd is None:
-            break
+            return True
         if intervention is not None:
-            intervention.period(run, brakes)
+            cmd = run.apply(intervention(run, brakes, cmd))
         for _ in range(run.substeps):
             torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
             run.step(torque)
         run.end_period()
-    res = run.finish(brakes.faults)
-    if intervention is not None:
-        res.summary['intervention'] = intervention.report()
-    return res
+    return False
 
 
 def summarise(res: SimResult) -> dict[str, Any]:

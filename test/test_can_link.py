@@ -12,19 +12,23 @@ import numpy as np
 import pytest
 
 from jackknife_ros.can.decoder import J1939Decoder
-from jackknife_ros.can.groups import AbsStatus, Dm1, Ebc1, Ebc3, Hrw
+from jackknife_ros.can.groups import AbsStatus, Dm1, Ebc1, Ebc3, Hrw, ModulatorMode
 from jackknife_ros.can.health import BAD_CHECKSUM, WRONG_DLC
 from jackknife_ros.can.ids import SA_PLANT, SA_TRACTOR_ABS, SA_TRAILER_ABS
 from jackknife_ros.can.transport import CanEndpoint
-from sim_nodes.brakes.system import BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.pneumatics import ValveCommand
+from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.can_link import (
     ANSWER_FRAMES,
     BrakeLink,
     BrakeReporter,
     PlantLink,
+    bus_modulator_mode,
     drain_into,
     frame_counter,
     simulate_over_can,
+    valve_command,
 )
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, simulate
@@ -84,6 +88,23 @@ def _run_over_virtual_bus(name: str):
         assert pe.stats.send_errors == {} and be.stats.send_errors == {}
     return run.finish(brakes.faults), plant, brake
 
+
+
+def test_valve_commands_and_bus_modes_convert_both_ways_by_meaning():
+    V, B = ValveCommand, ModulatorMode
+    pairs = {V.BUILD: B.BUILD, V.HOLD: B.HOLD, V.DUMP: B.DUMP, V.FAULT: B.ERROR}
+    for valve, bus in pairs.items():
+        assert bus_modulator_mode(valve) is bus and bus_modulator_mode(int(valve)) is bus
+        assert valve_command(bus) is valve
+    # Same numbers, other meanings: valve HOLD is 0, bus BUILD is 0.
+    assert int(V.HOLD) == int(B.BUILD) and bus_modulator_mode(int(B.BUILD)) is B.HOLD
+    assert bus_modulator_mode(7) is B.ERROR
+    with pytest.raises(TypeError, match='bus ModulatorMode'):
+        valve_command(0)
+    with pytest.raises(TypeError):
+        valve_command(V.DUMP)
+    with pytest.raises(ValueError, match='NOT_AVAILABLE'):
+        valve_command(B.NOT_AVAILABLE)
 
 @pytest.mark.parametrize('name', sorted(TOLERANCES))
 def test_lockstep_over_virtual_bus_reproduces_simulate(name):
@@ -161,6 +182,23 @@ def test_answer_carries_the_demand_counter_through_wraparound(link_pair):
     np.testing.assert_allclose(plant.chamber_pressure, brakes.chamber_pressure, atol=0.02e3)
     np.testing.assert_allclose(plant.torque, brake.mean_torque, atol=0.26)
     assert np.all(plant.torque[:6] > 1000.0) and np.all(plant.torque > 0.0)
+
+
+def test_an_answer_after_the_next_period_began_is_counted_late_not_taken_as_in_time(link_pair):
+    plant, brake, brakes, r = link_pair
+    omega = np.full(10, 20.0 / r)
+    _period(plant, brake, 0.0, omega, 4e5)
+    late = drain_into(brake, plant.period_frames(0.01, omega, 4e5), 0.01)   # answered ...
+    plant.period_frames(0.02, omega, 4e5)                                    # ... after the deadline
+    drain_into(plant, late, 0.02)
+    assert not plant.answered
+    drain_into(plant, drain_into(brake, plant.period_frames(0.03, omega, 4e5), 0.03), 0.03)
+    assert plant.answered
+    # Period 0 in time; period 1's answer came during period 2 (late); period 2 never answered.
+    assert plant.counts['complete'] == 1 and plant.counts['unanswered'] == 2
+    assert plant.counts['late'] == 1 and plant.counts['answer_other_period'] == 2
+    # The late answer's values are still the newest the plant has, so it applies them.
+    np.testing.assert_allclose(plant.torque, brake.mean_torque, atol=0.26)
 
 
 def test_lost_wheel_signal_goes_out_not_available_and_the_abs_sees_it_lost(link_pair):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros.common.imu import UNMEASURED_VARIANCE, imu_covariances
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -82,8 +83,16 @@ def test_imu_layout_axes_and_unknown_orientation():
     assert m.linear_acceleration.y == 3.0 and m.linear_acceleration.x == -1.0
     assert m.orientation_covariance[0] == -1.0
     assert (m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w) == (0, 0, 0, 1)
-    assert math.isnan(m.angular_velocity.x) and math.isnan(m.linear_acceleration.z)
     assert m.header.frame_id == rm.TRACTOR_FRAME
+    # REP 145: what is not measured is 0 with a variance nobody trusts (never nan); the measured
+    # axes' variances are unknown (0) unless the sensor model is given.
+    assert (m.angular_velocity.x, m.angular_velocity.y, m.linear_acceleration.z) == (0.0, 0.0, 0.0)
+    av, la = list(m.angular_velocity_covariance), list(m.linear_acceleration_covariance)
+    assert av[0] == av[4] == la[8] == UNMEASURED_VARIANCE and av[8] == la[0] == la[4] == 0.0
+    assert all(math.isfinite(x) for x in av + la)
+    noisy = rm.imu_message(ImuSample(1.0, 0.2, 3.0, -1.0), covariances=imu_covariances(1e-5, 4e-3, 2.5e-3))
+    assert noisy.angular_velocity_covariance[8] == 1e-5
+    assert (noisy.linear_acceleration_covariance[0], noisy.linear_acceleration_covariance[4]) == (4e-3, 2.5e-3)
 
 
 def test_every_joint_state_array_is_filled():
@@ -215,8 +224,10 @@ def test_wheel_speed_sample_needs_ten_hubs():
 
 def test_input_monitor_levels():
     mon = InputMonitor(stale_timeout=0.1)
-    assert {r.name: r.level for r in mon.reports(0.0)} == dict.fromkeys(
-        ('imu', 'steering', 'wheel_speeds'), Level.STALE)
+    # The brake status is optional: missing, it is not stale (the observer runs without it).
+    assert {r.name: r.level for r in mon.reports(0.0)} == {
+        **dict.fromkeys(('imu', 'steering', 'wheel_speeds'), Level.STALE), 'brake_status': Level.OK}
+    assert mon.stale_inputs(0.0) == ('imu', 'steering', 'wheel_speeds')
     ws = [NAN] * 10
     ws[0] = ws[1] = 10.0
     mon.accept(ImuSample(1.0, 0.1, 0.2, 0.3))
@@ -253,3 +264,20 @@ def test_input_monitor_rejects_bad_timeouts():
     for bad in (0.0, -1.0, NAN):
         with pytest.raises(ValueError):
             InputMonitor(bad)
+
+
+def test_brake_status_round_trip_and_frame():
+    from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, frame_brake_status
+    from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
+    s = BrakeStatusSample(2.5, 0.42, ABS_FAILED, ABS_ACTIVE)
+    msg = rm.brake_status_message(s)
+    assert list(msg.name) == ['brake_pedal', 'tractor_abs', 'trailer_abs']
+    assert len(msg.velocity) == len(msg.effort) == 3
+    assert rm.parse_brake_status(msg) == s
+    f = rm.messages_to_frame(2.6, None, None, None, msg)
+    assert (f.brake_demand, f.tractor_abs, f.trailer_abs, f.brake_stamp) == (0.42, ABS_FAILED, ABS_ACTIVE, 2.5)
+    assert frame_brake_status(f) == s
+    assert frame_brake_status(rm.messages_to_frame(2.6, None, None, None)) is None
+    bad = rm.JointState(name=['brake_pedal', 'horn'], position=[0.1, 1.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
+    with pytest.raises(rm.MessageError, match='horn'):
+        rm.parse_brake_status(bad)

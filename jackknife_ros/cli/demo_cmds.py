@@ -19,7 +19,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag
 
 DEFAULT_SCENARIOS = ('bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-abson-drum-full')
 
@@ -39,10 +39,10 @@ def run_demo(scenarios: tuple[str, ...] | list[str] = DEFAULT_SCENARIOS, seed: i
 
 def _demo_one(scenario: str, seed: int, out: Path, keep: bool) -> dict[str, Any]:
     from jackknife_ros.cli.observer_cmds import evaluate
-    from jackknife_ros.cli.sim_cmds import _scenario, run_sim
+    from jackknife_ros.cli.sim_cmds import run_sim, scenario_ref
     from sim_nodes.graph import run_graph
 
-    sc = _scenario(scenario)
+    sc = scenario_ref(scenario)
     bag = out / f'{scenario}-seed{seed}'
     if bag.exists():
         if keep:
@@ -129,14 +129,39 @@ def _text(result: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
+def warmup() -> dict[str, Any]:
+    """Load or compile every numba kernel a scenario, the nodes or the observer use, so that the
+    on-disk cache is filled (``make venv`` runs this) and no run pays for compilation."""
+    import time
+
+    from jackknife_ros.nodes.ekf_observer import warm_observer
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.vehicle.params import load_vehicle
+    from sim_nodes.brakes.config import load_brake_config
+    from sim_nodes.warmup import warm_brakes, warm_plant
+
+    t0 = time.perf_counter()
+    vehicle = load_vehicle('half_gvw')
+    for brakes in ('air_drum', 'ecbs_disc'):
+        for abs_mode in ('on', 'slow', 'off'):
+            warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
+    warm_plant()
+    warm_observer(vehicle, load_observer_config('observer'))
+    return {'warmed': ['brakes', 'plant', 'observer'], 'seconds': time.perf_counter() - t0}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('demo', help='the node graph on one scenario, recorded to MCAP and replayed offline',
                        description=__doc__.split('\n\n')[0] + ' Runs the node graph in lockstep, records a '
                        'bag, replays it through the observer and compares with the in-process run.')
     p.add_argument('--scenario', action='append', metavar='NAME',
                    help=f'scenario to run (repeatable; default {" and ".join(DEFAULT_SCENARIOS)})')
-    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--seed', type=SEED, default=0)
     p.add_argument('--out', default='demo_output', help='directory for the bag (default demo_output/)')
     p.add_argument('--keep', action='store_true', help='refuse to replace an existing demo bag')
     add_json_flag(p)
     p.set_defaults(func=lambda a: run_demo(a.scenario or DEFAULT_SCENARIOS, a.seed, a.out, a.keep), text=_text)
+    w = sub.add_parser('warmup', help='compile the numba kernels into their on-disk cache (make venv runs it)',
+                       description=warmup.__doc__.split('\n\n')[0])
+    add_json_flag(w)
+    w.set_defaults(func=lambda a: warmup())

@@ -1,8 +1,8 @@
 """``jackknife evaluate``: the hitch observer and its two baselines scored on one run.
 
-The run is a plant simulation (``--scenario``, :func:`sim_nodes.simulation.simulate`), a synthetic
-truth run of the observer's own model (``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a
-recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
+The run is a plant simulation (``--scenario`` name or scenario file,
+:func:`sim_nodes.simulation.simulate`), a synthetic truth run of the observer's own model
+(``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
 The observer may assume another vehicle (``--vehicle-model``) or friction (``--mu``) than the run's,
 which is how the wrong-payload and wrong-μ sensitivity questions are answered.
 """
@@ -13,11 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, setting_arg
+from jackknife_ros.cli.sim_cmds import SCENARIO_HELP, scenario_ref
 
 
 def _vehicle(ref: str):
-    from jackknife_ros.vehicle.params import ConfigError, load_vehicle
+    from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.vehicle.params import load_vehicle
     try:
         return load_vehicle(ref)
     except ConfigError as exc:
@@ -25,8 +27,8 @@ def _vehicle(ref: str):
 
 
 def _config(ref: str):
+    from jackknife_ros.common.config import ConfigError
     from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.vehicle.params import ConfigError
     try:
         return load_observer_config(ref)
     except ConfigError as exc:
@@ -34,18 +36,9 @@ def _config(ref: str):
 
 
 def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
-    try:
-        from sim_nodes.scenarios import get_scenario
-        from sim_nodes.simulation import simulate
-    except ImportError as exc:   # pragma: no cover - sim_nodes ships with the package
-        raise CommandError(f'the plant simulator is not available: {exc}') from None
-    from jackknife_ros.vehicle.params import ConfigError
-    try:
-        sc = get_scenario(name)
-    except KeyError as exc:
-        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {name!r}') from None
-    except ConfigError as exc:
-        raise CommandError(str(exc)) from None
+    from jackknife_ros.common.config import ConfigError
+    from sim_nodes.simulation import simulate
+    sc = scenario_ref(name)
     try:
         res = simulate(sc, seed)
     except ConfigError as exc:
@@ -53,8 +46,8 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
     except Exception as exc:  # noqa: BLE001 - report a plant failure as a user-facing error
         raise CommandError(f'plant simulation of {name!r} failed: {type(exc).__name__}: {exc}') from None
     s = res.series
-    run = {'source': 'plant', 'scenario': name, 'seed': seed, 'run_vehicle': res.vehicle.name,
-           'plant_summary': res.summary}
+    run = {'source': 'plant', 'scenario': sc.name, 'scenario_file': sc.source, 'seed': seed,
+           'run_vehicle': res.vehicle.name, 'plant_summary': res.summary}
     return run, (res.frames, res.t, s['hitch_angle'], s['hitch_rate'], s['speed'], res.vehicle)
 
 
@@ -101,8 +94,6 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
     if sum(x is not None for x in (scenario, synthetic, bag)) != 1:
         raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
-    if mu is not None and not (np.isfinite(mu) and mu > 0):
-        raise CommandError(f'--mu must be a positive number, got {mu}')
     cfg = _config(config)
     if scenario is not None:
         run, data = _plant_run(scenario, seed)
@@ -130,6 +121,8 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from jackknife_ros.observer.config import ObserverConfig
+
     p = sub.add_parser(
         'evaluate', help='score the hitch observer and both baselines on one run',
         description='Run the hitch-angle EKF, the kinematic hitch observer and the linear KF over one '
@@ -138,14 +131,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                     'alarms. The observer may assume a different vehicle or friction than the run.')
     p.add_argument('bag_path', nargs='?', metavar='BAG', help='recorded bag (directory or .mcap); same as --bag')
     src = p.add_mutually_exclusive_group()
-    src.add_argument('--scenario', metavar='NAME', help='plant scenario (`jackknife scenarios` lists them)')
+    src.add_argument('--scenario', metavar='NAME|FILE', help='plant scenario: ' + SCENARIO_HELP)
     src.add_argument('--synthetic', metavar='NAME',
                      help='synthetic truth run of the observer model (jackknife_ros.evaluation.scoring library)')
     src.add_argument('--bag', metavar='PATH', help='recorded bag with sensor topics and /truth/hitch')
-    p.add_argument('--seed', type=int, default=0, help='plant / sensor-noise seed (default 0)')
+    p.add_argument('--seed', type=SEED, default=0, help='plant / sensor-noise seed (default 0)')
     p.add_argument('--vehicle-model', metavar='half_gvw|empty|PATH', default=None,
                    help="vehicle the observer assumes (default: the run's own vehicle)")
-    p.add_argument('--mu', type=float, default=None, help="surface friction the observer assumes "
+    p.add_argument('--mu', type=setting_arg(ObserverConfig.setting('friction')), default=None,
+                   help="surface friction the observer assumes "
                    "(default: observer.yaml's friction_mu)")
     p.add_argument('--config', default='observer', help='observer YAML (default config/observer.yaml)')
     p.add_argument('--truth-vehicle', default='half_gvw',

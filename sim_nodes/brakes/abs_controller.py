@@ -1,7 +1,7 @@
 """ABS controllers: tractor 4s/4m and trailer 2s/2m (spec ``models.md`` §6; Dunn 2003 §3.8, 3.11, Table 3.3).
 
 Each :class:`AbsController` is an autonomous ECU. It sees only the wheel speeds of its own sensed
-wheels, sampled at its own control period, and outputs one :class:`ModulatorMode` per modulator
+wheels, sampled at its own control period, and outputs one :class:`ValveCommand` per modulator
 channel. It knows nothing of the true vehicle speed: it estimates a reference speed and the
 vehicle deceleration from its wheels, then runs the truth table of spec §6 on each channel.
 
@@ -14,29 +14,44 @@ Per control tick (period ``T``):
    state for the rest of the run (no modulation: BUILD, the driver's pressure passes) and leaves
    the reference-speed estimate. The fault record is *active* while the condition is present on
    the latest sample; each new onset adds one to its occurrence count (7-bit, saturating at 126).
-2. **Reference speed**: ``Vref = max(max of valid wheel speeds, Vref − a_lim·T)``: the fastest
-   wheel, but falling no faster than ``a_lim = clip(â + offset, a_min, a_max)``, with a wide
-   ``offset_idle`` while no channel of the ECU is in an ABS cycle and a narrow ``offset`` inside.
-   ``â``, the vehicle deceleration estimate, is the slope of the **sync points** over
-   ``decel_window`` (at least the last two): ticks where a wheel reached the ramp, and of a wheel
-   climbing back after a dip only the top of the climb. It is never fed by the ramp's own slope:
-   the first design (``â`` = slope of ``Vref``, gain 1) let both trailer wheels dipping together
-   steepen the ramp, which steepened ``â``, until the reference reached the cut-out speed at
-   13 m/s and the trailer locked (brake-in-turn μ 0.30: 80° hitch angle). While the reference is
-   on the ramp, ``â`` climbs at ``adapt_jerk`` (up to ``a_max``) only on evidence that the
-   vehicle slows faster than the estimate: the fastest wheel's channel has dumped for
-   ``adapt_after`` and that wheel slows at a plausible rate (its brake is off, it rolls at the
-   vehicle's speed), or, where ``adapt_wheel_slope`` (tractor: two sensed axles), the fastest
-   wheel slows faster than the ramp but plausibly. The next sync replaces the climbed value.
+2. **Reference speed** ``Vref = max(fastest valid wheel, Vref − a_lim·T)``, falling no faster than
+   ``a_lim = clip(â + offset, a_min, a_max)`` (a wide ``offset_idle`` until a channel of the ECU
+   is in an ABS cycle). The vehicle deceleration ``â`` is measured on wheels that roll at the
+   vehicle's speed, never on the ramp itself (fed by its own slope the ramp runs away):
+
+   * the fastest wheel whose channel is outside any ABS cycle: the slope of its speed over
+     ``decel_window`` (it runs at a steady working slip). When that channel starts a cycle, its
+     wheel was already sliding away (e.g. both trailer wheels creeping past the peak together):
+     its samples are dropped and ``â`` returns to its value of one window earlier;
+   * with every channel cycling, a wheel held for a whole window whose deceleration has not grown
+     meanwhile (on the stable side a held wheel settles; beyond the peak it slows ever faster);
+   * a *released* wheel: the ECU models each chamber from its own valve timing (first order,
+     the chambers' time constants) and calls a dip released once the model has exhausted it to
+     ``release_pressure_fraction`` of the pressure it slipped at. The top of that wheel's recovery
+     is the vehicle speed: a reference above it is pulled down to it, and the slope between two
+     such tops of one wheel is ``â``;
+   * any two tops of one wheel's recoveries: their slope may only lower ``â`` (their slip shrinks
+     as the reference falls too fast, so raised on them the estimate runs away).
+
+   ``â`` rises no faster than ``decel_rise`` (the vehicle's deceleration builds with its brakes; a
+   wheel falling faster is diving into lock before its first dump).
 3. **Slip and wheel deceleration**: ``κ = (v − Vref)/Vref`` (negative braking);
    ``α = −dω/dt`` from successive samples (rad/s², positive decelerating).
-4. **Truth table** (spec §6) on ``(slip_high, slip_optimum, alpha_high)`` with
-   ``slip_high = |κ| > dump``, ``slip_optimum = hold < |κ| ≤ dump``,
-   ``alpha_high = α > K1·â/r + K2`` (eq. 3.11): 000 → BUILD, 001 → DUMP, 010 → HOLD, 011 → DUMP,
-   100 → DUMP, 101 → DUMP, 110/111 → FAULT (exhausts, like DUMP).
-5. **Re-application**: once a channel has dumped in the present ABS cycle, a BUILD from the table
-   becomes build–hold–build steps (``reapply_build`` then ``reapply_hold``, ≈ 60 ms period).
-   The cycle ends ``cycle_exit`` after the last HOLD/DUMP/FAULT from the table, or below the
+4. **Truth table** on ``(slip_high, slip_optimum, alpha_high)`` with ``slip_high = |κ| > dump``,
+   ``slip_optimum = hold < |κ| ≤ dump``, ``alpha_high = α > K1·â/r + K2`` (eq. 3.11):
+   000 → BUILD, 001 → HOLD, 010 → HOLD, 011 → DUMP, 100 → DUMP, 101 → DUMP, 110/111 → FAULT
+   (exhausts, like DUMP). The hold and dump slips come from the tire curve
+   (``config/brakes.yaml``). **Decision** (differs from spec §6, which dumps on 001): a wheel
+   decelerating fast with its slip still below the optimum band only holds, as the published
+   ABS cycle does on its deceleration threshold (pressure held on −a, reduced on slip:
+   Bosch Automotive Handbook, "ABS control cycle"); a dump there fired on the push-out torque
+   step of each application and started every stop with a needless exhaust.
+5. **Recovery**: once a channel has dumped in the present ABS cycle, its pressure is held while
+   the wheel speeds up again, until the top of its recovery (exhausting further only deepens the
+   dip; building earlier cuts the recovery short of the vehicle speed, and the tops are what the
+   reference stands on). A BUILD from the table then becomes build–hold–build steps
+   (``reapply_build`` then ``reapply_hold``, ≈ 60 ms period). The cycle starts with the first
+   dump and ends ``cycle_exit`` after the last HOLD/DUMP/FAULT from the table, or below the
    cut-out speed, where the driver's pressure passes.
 6. **Computation lag**: the command computed at a tick is output ``computation_lag_periods``
    ticks later; between ticks the output is held.
@@ -52,13 +67,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_nodes.brakes.pneumatics import ModulatorMode
+from sim_nodes.brakes.pneumatics import ValveCommand
 
-BUILD, HOLD, DUMP, FAULT = (int(ModulatorMode.BUILD), int(ModulatorMode.HOLD),
-                            int(ModulatorMode.DUMP), int(ModulatorMode.FAULT))
+BUILD, HOLD, DUMP, FAULT = (int(ValveCommand.BUILD), int(ValveCommand.HOLD),
+                            int(ValveCommand.DUMP), int(ValveCommand.FAULT))
 
-#: Truth table of spec §6, indexed by 4·slip_high + 2·slip_optimum + alpha_high.
-TRUTH_TABLE = (BUILD, DUMP, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
+#: Truth table of spec §6 (with 001 → HOLD, see the module docstring), indexed by
+#: 4·slip_high + 2·slip_optimum + alpha_high.
+TRUTH_TABLE = (BUILD, HOLD, HOLD, DUMP, DUMP, DUMP, FAULT, FAULT)
 
 #: J1939 failure mode identifiers used by the sensor checks.
 FMI_ERRATIC = 2
@@ -120,20 +136,20 @@ class AbsParams:
     ref_decel_min: float
     ref_decel_max: float
     ref_decel_offset: float
-    ref_decel_window: float
-    ref_adapt_after: float
-    ref_adapt_jerk: float
-    ref_adapt_wheel_slope: bool
     ref_decel_offset_idle: float
+    ref_decel_window: float
+    ref_release: float
+    ref_top_window: float
+    chamber_tau: dict[str, tuple[float, float]]   # per position: rising, falling time constant, s
+    ref_decel_rise: float
     sensor_max_speed: float
     sensor_max_rate: float
     sensor_spn: tuple[int, ...]
-    modulator_spn: tuple[int, ...]
 
     def __post_init__(self) -> None:
         n = len(self.topology.sensed_hubs)
-        if len(self.sensor_spn) != n or len(self.modulator_spn) != len(self.topology.channel_hubs):
-            raise ValueError(f'{self.name}: need one SPN per sensed wheel and per modulator')
+        if len(self.sensor_spn) != n:
+            raise ValueError(f'{self.name}: need one SPN per sensed wheel')
         for pos in set(self.topology.channel_position):
             if pos not in self.hold_slip or pos not in self.dump_slip:
                 raise ValueError(f'{self.name}: hold_slip and dump_slip need an entry for {pos!r}')
@@ -174,12 +190,20 @@ class _Channel:
     failed: bool = False        # latched safe state (sensor or modulator fault)
     dumps: int = 0              # number of dump onsets (for cycling statistics)
     last_raw: int = BUILD
-    dump_ticks: int = 0         # consecutive ticks commanding DUMP/FAULT
+    last_cmd: int = BUILD
+    held_ticks: int = 0         # consecutive ticks commanding HOLD
+    hold_start_decel: float = math.nan   # wheel deceleration when the present hold began, rad/s²
+    pressure: float = 1.0       # modelled chamber pressure, fraction of the driver's
+    unstable_pressure: float = 1.0   # modelled pressure when the last dump began
+    released: bool = False      # the modelled pressure fell to ``release`` of it in this dip
+    top: tuple[float, float] = (-math.inf, math.nan)       # last released top: time s, speed m/s
+    any_top: tuple[float, float] = (-math.inf, math.nan)   # last top of any recovery
 
 
 @dataclass
 class _Wheel:
     prev_speed: float = math.nan     # last valid angular speed, rad/s
+    prev_decel: float = math.nan     # wheel deceleration of the previous tick, rad/s²
     failed: bool = False
 
 
@@ -208,11 +232,13 @@ class AbsController:
         self._hold = [params.hold_slip[p] * factor for p in topo.channel_position]
         self._dump = [params.dump_slip[p] * factor for p in topo.channel_position]
         T = params.control_period
+        self._fill = [-math.expm1(-T / params.chamber_tau[p][0]) for p in topo.channel_position]
+        self._exhaust = [math.exp(-T / params.chamber_tau[p][1]) for p in topo.channel_position]
         self._period = T
         self._build_ticks = max(1, round(params.reapply_build / T))
         self._hold_ticks = max(0, round(params.reapply_hold / T))
         self._window_ticks = max(1, round(params.ref_decel_window / T))
-        # Shortest span of sync points that gives a slope: shorter ones are dominated by the
+        # Shortest span of samples that gives a slope: shorter ones are dominated by the
         # wheel-speed noise and the wheels' own oscillation.
         self._min_span = max(2 * T, 0.05)
         self.reset()
@@ -227,9 +253,10 @@ class AbsController:
         self.wheel_decel = np.full(n, math.nan)
         self.reference_speed = math.nan
         self.reference_decel = 0.0
-        self._sync_points: deque[tuple[float, float]] = deque(maxlen=self._window_ticks + 2)
-        self._nosync_ticks = 0      # consecutive ticks with the reference on the ramp
-        self._v_wheel_prev = math.nan
+        #: Samples (time s, speed m/s, sensed wheel) of the fastest wheel outside an ABS cycle.
+        self._rolling: deque[tuple[float, float, int]] = deque(maxlen=self._window_ticks + 2)
+        #: The deceleration estimate of the last ``decel_window`` ticks, oldest first.
+        self._decel_history: deque[float] = deque([0.0], maxlen=self._window_ticks + 1)
         self.ticks = 0
         self._next_tick = 0.0
         self._pending: deque[tuple[int, ...]] = deque([(BUILD,) * m] * self.params.computation_lag_periods)
@@ -273,18 +300,6 @@ class AbsController:
         elif rec is not None:
             rec.active = False
 
-    def inject_modulator_fault(self, channel: int, time: float = math.nan,
-                               fmi: int = FMI_OPEN_CIRCUIT, active: bool = True) -> None:
-        """Record a modulator (solenoid) fault on ``channel`` and put it in the safe state.
-
-        A de-energised ABS modulator passes the control pressure, so the safe state is BUILD.
-        """
-        name = self.params.topology.channel_names[channel]
-        self._set_condition(self.params.modulator_spn[channel], fmi, active, time,
-                            f'modulator {name}')
-        if active:
-            self._channels[channel].failed = True
-
     def _check_sensor(self, i: int, omega: float, time: float) -> float:
         """Plausibility checks and wheel deceleration; returns the speed magnitude (rad/s), or NaN
         if the wheel's sensor has failed."""
@@ -306,6 +321,7 @@ class AbsController:
         if w.failed:
             self.wheel_decel[i] = math.nan
             return math.nan
+        w.prev_decel = self.wheel_decel[i]
         self.wheel_decel[i] = (w.prev_speed - s) / self._period if has_prev else math.nan
         w.prev_speed = s
         return s
@@ -336,85 +352,112 @@ class AbsController:
         return self.commands
 
     def _compute(self, time: float, wheel_speed) -> tuple[int, ...]:
-        p = self.params
-        T = self._period
-        r = self.radius
         n = self.n_sensed
         omega = [self._check_sensor(i, float(wheel_speed[i]), time) for i in range(n)]
-        speeds = [o * r for o in omega if o == o]
-        i_max = max((i for i in range(n) if omega[i] == omega[i]), key=lambda i: omega[i], default=-1)
-        if not speeds:
+        valid = [i for i in range(n) if omega[i] == omega[i]]
+        if not valid:
             self.reference_speed = math.nan
             self.slip[:] = math.nan
             return self._channel_commands(time)
-        v_wheel = max(speeds)
-        vref = self.reference_speed
-        hist = self._sync_points
-        synced = True
-        if vref != vref:
-            vref = v_wheel
-            hist.append((time, v_wheel))
-        else:
-            # Ramp slope: the vehicle deceleration measured at sync points plus a margin. Outside
-            # ABS cycles the wheels roll with little slip and are followed (wide margin); inside,
-            # the margin is small so that the ramp stays close to the vehicle while every sensed
-            # wheel dips together.
-            offset = p.ref_decel_offset if self.abs_active.any() else p.ref_decel_offset_idle
-            a_lim = min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max)
-            ramp = vref - a_lim * T
-            if v_wheel >= ramp:
-                # A wheel at or above the ramp sets the reference (sync). While it climbs back to
-                # the vehicle after a dip only the top of the climb samples the vehicle speed:
-                # the first touch lies on the ramp, and keeping it would let the ramp's own slope
-                # feed the deceleration estimate (the runaway of the first design, where both
-                # trailer wheels dipping together dragged the reference to the cut-out speed).
-                if self._nosync_ticks == 0 and v_wheel > vref and hist:
-                    hist[-1] = (time, v_wheel)
-                else:
-                    hist.append((time, v_wheel))
-                vref = v_wheel
-            else:
-                vref = ramp
-                synced = False
-        if synced:
-            self._nosync_ticks = 0
-            # Vehicle deceleration from the sync points only (never from the ramp): the slope
-            # from the oldest point inside the window to the newest, keeping at least two points
-            # so that one sample per ABS cycle still gives a slope.
-            while len(hist) > 2 and hist[-1][0] - hist[0][0] > p.ref_decel_window:
-                hist.popleft()
-            (t0, v0), (t1, v1) = hist[0], hist[-1]
-            if t1 - t0 >= self._min_span:
-                self.reference_decel = min(max((v0 - v1) / (t1 - t0), 0.0), p.ref_decel_max)
-        else:
-            self._nosync_ticks += 1
-            # The reference is on the ramp, above every wheel. Two signs that the vehicle slows
-            # faster than the estimate (the brakes came on faster than it followed, or the other
-            # unit brakes this one) rather than every wheel slipping:
-            # * the fastest wheel's channel has been exhausting for ``ref_adapt_after`` and the
-            #   wheel slows at a vehicle's rate, not spinning up: its brake is off, so it rolls at
-            #   the vehicle's speed (a wheel still braked slows far faster, a locked one not at
-            #   all; nothing is learnt from a held channel, where steady slip looks the same);
-            # * (``ref_adapt_wheel_slope``) the fastest wheel slows faster than the ramp but no
-            #   faster than a vehicle can: at its small working slip every wheel stays below the
-            #   ramp. Only where two axles are sensed (tractor): on the trailer's one sensed axle
-            #   both wheels creep into slip together under HOLD or re-application, which looks
-            #   the same, and climbing on it ran the reference away again (gating it on the
-            #   estimated slip being below hold did not help: a reference already too low
-            #   passes that gate).
-            # The estimate then climbs at a bounded rate, up to the plausible maximum, until a
-            # wheel reaches the ramp again; the next sync replaces it with the measured slope.
-            a_wheel = (self._v_wheel_prev - v_wheel) / T
-            plausible = 0.0 < a_wheel <= p.ref_decel_max
-            if plausible and (self._channels[i_max].dump_ticks * T >= p.ref_adapt_after
-                              or (p.ref_adapt_wheel_slope and a_wheel > a_lim)):
-                self.reference_decel = min(self.reference_decel + p.ref_adapt_jerk * T, p.ref_decel_max)
-        self._v_wheel_prev = v_wheel
-        self.reference_speed = vref
+        vref = self._reference(time, omega, valid)
+        r = self.radius
         slip = self.slip
         for i in range(n):
             slip[i] = (omega[i] * r - vref) / vref if vref > 0 else 0.0   # NaN for a failed wheel
         return self._channel_commands(time)
+
+    def _slope(self, hist: deque, point: tuple[float, float, int]) -> float:
+        """Append ``point`` (time s, speed m/s, wheel) to ``hist``, drop what is older than
+        ``decel_window`` (keeping two) and return the slope from the oldest to the newest sample,
+        m/s² (NaN while they span less than the shortest useful interval)."""
+        hist.append(point)
+        while len(hist) > 2 and hist[-1][0] - hist[0][0] > self.params.ref_decel_window:
+            hist.popleft()
+        if len(hist) < 2:
+            return math.nan
+        (t0, v0, _), (t1, v1, _) = hist[0], hist[-1]
+        return (v0 - v1) / (t1 - t0) if t1 - t0 >= self._min_span else math.nan
+
+    def _forget_wheel(self, wheel: int) -> None:
+        """Drop the samples ``wheel`` gave: its channel starts an ABS cycle, so while it rolled it
+        was already sliding away from the vehicle speed (e.g. creeping past the peak together with
+        every other wheel of the ECU)."""
+        hist = self._rolling
+        if any(q[2] == wheel for q in hist):
+            kept = [q for q in hist if q[2] != wheel]
+            hist.clear()
+            hist.extend(kept)
+            # The estimate returns to what it was before those samples came in.
+            self.reference_decel = self._decel_history[0]
+
+    def _reference(self, time: float, omega: list[float], valid: list[int]) -> float:
+        """Reference speed (m/s) and vehicle deceleration estimate from the valid wheel speeds
+        ``omega`` (rad/s); see the module docstring, step 2."""
+        p = self.params
+        T = self._period
+        r = self.radius
+        i_max = max(valid, key=lambda i: omega[i])
+        v_wheel = omega[i_max] * r
+        vref = self.reference_speed
+        if vref != vref:
+            self._slope(self._rolling, (time, v_wheel, i_max))
+            self.reference_speed = v_wheel
+            return v_wheel
+        channels = self._channels
+        cycling = any(c.in_cycle for c in channels)
+        offset = p.ref_decel_offset if cycling else p.ref_decel_offset_idle
+        ramp = vref - min(max(self.reference_decel + offset, p.ref_decel_min), p.ref_decel_max) * T
+        decel = self.reference_decel
+        # The deceleration is measured on wheels that move with the vehicle, never on the ramp.
+        rolling = [i for i in valid if not channels[i].in_cycle]
+        if rolling:
+            # The fastest wheel whose channel is outside any ABS cycle runs at a steady working
+            # slip: the slope of its speed.
+            i = max(rolling, key=lambda k: omega[k])
+            a = self._slope(self._rolling, (time, omega[i] * r, i))
+            if a == a:
+                decel = a
+        else:
+            # Every channel cycling: a wheel whose pressure has been held for a whole window, and
+            # that has not been slowing ever faster meanwhile (beyond the peak it would: under a
+            # constant torque the slip there runs away), runs at a steady slip: it slows at the
+            # vehicle's rate, if that rate is a vehicle's.
+            held = [self.wheel_decel[i] * r for i in valid
+                    if channels[i].held_ticks >= self._window_ticks and omega[i] > 0.0
+                    and 0.0 < self.wheel_decel[i] * r <= p.ref_decel_max
+                    and self.wheel_decel[i] <= channels[i].hold_start_decel]
+            if held:
+                decel = max(held)
+        for i in valid:
+            ch = channels[i]
+            if ch.pressure <= p.ref_release * ch.unstable_pressure:
+                ch.released = True
+            if not (ch.dumped and self._wheels[i].prev_decel < 0.0 <= self.wheel_decel[i]):
+                continue
+            # The top of a recovery after a dump. With the brake released the wheel is back at the
+            # vehicle's speed: the slope between two such tops of one wheel is the deceleration,
+            # and a reference above the top was wrong (a ramp too shallow makes every wheel look
+            # slipping, and held in the optimum band none of them tells the speed). Any two tops of
+            # one wheel lie below the vehicle by similar slips, but that slip shrinks as the
+            # reference falls too fast (the recovery ends when the estimated slip is small), so
+            # their slope may only lower the estimate: raised on them it runs away.
+            v = (omega[i] + self.wheel_decel[i] * T) * r
+            t_prev, v_prev = ch.top if ch.released else ch.any_top
+            if self._min_span <= time - t_prev <= p.ref_top_window:
+                a = (v_prev - v) / (time - t_prev)
+                decel = a if ch.released else min(decel, a)
+            ch.any_top = (time, v)
+            if ch.released:
+                ch.top = (time, v)
+                ramp = min(ramp, v - decel * T)
+        vref = max(v_wheel, ramp)
+        # The vehicle's deceleration rises no faster than its brakes apply; a wheel whose speed
+        # falls faster is sliding away (e.g. diving into lock before its channel first dumps).
+        decel = min(decel, self.reference_decel + p.ref_decel_rise * T)
+        self.reference_decel = min(max(decel, 0.0), p.ref_decel_max)
+        self._decel_history.append(self.reference_decel)
+        self.reference_speed = vref
+        return vref
 
     def _channel_commands(self, time: float) -> tuple[int, ...]:
         p = self.params
@@ -428,7 +471,11 @@ class AbsController:
                 ch.failed = True
             if ch.failed or not above_cutout:
                 ch.in_cycle = ch.dumped = False
-                ch.step_count = ch.dump_ticks = 0
+                ch.step_count = 0
+                ch.pressure = ch.unstable_pressure = 1.0
+                ch.last_cmd = BUILD
+                ch.released = False
+                ch.held_ticks = 0
                 ch.last_raw = BUILD
                 self.abs_active[j] = False
                 out.append(BUILD)
@@ -437,13 +484,22 @@ class AbsController:
             a = self.wheel_decel[i]
             alpha_high = a == a and a > alpha_threshold
             raw = truth_table_command(s > self._dump[j], self._hold[j] < s <= self._dump[j], alpha_high)
+            if ch.dumped and a < 0.0 and raw in (DUMP, BUILD):
+                # After a dump, once the wheel speeds up again the pressure is held until it stops
+                # (the top of its recovery): exhausting further only deepens the dip, building
+                # earlier cuts the recovery short of the vehicle speed.
+                raw = HOLD
             if raw != BUILD:
                 if raw != HOLD:
+                    if not ch.in_cycle:
+                        # An ABS cycle starts with the first pressure reduction (a hold alone,
+                        # e.g. on a wheel decelerating fast while the brakes apply, does not).
+                        self._forget_wheel(i)
+                        ch.in_cycle = True
                     if ch.last_raw not in (DUMP, FAULT):
                         ch.dumps += 1
                     ch.dumped = True
                     ch.step_count = 0
-                ch.in_cycle = True
                 ch.last_modulating = time
                 cmd = raw
             elif ch.in_cycle and time - ch.last_modulating > p.cycle_exit:
@@ -457,7 +513,19 @@ class AbsController:
             else:
                 cmd = BUILD
             ch.last_raw = raw
-            ch.dump_ticks = ch.dump_ticks + 1 if cmd in (DUMP, FAULT) else 0
+            # The ECU's model of its chamber (first-order, the chamber's time constants), as a
+            # fraction of the driver's pressure: what the valve timing has let in and out.
+            if cmd == BUILD:
+                ch.pressure += (1.0 - ch.pressure) * self._fill[j]
+            elif cmd != HOLD:
+                if ch.last_cmd not in (DUMP, FAULT):
+                    ch.unstable_pressure = ch.pressure
+                    ch.released = False
+                ch.pressure *= self._exhaust[j]
+            ch.held_ticks = ch.held_ticks + 1 if cmd == HOLD else 0
+            if ch.held_ticks == 1:
+                ch.hold_start_decel = a
+            ch.last_cmd = cmd
             self.abs_active[j] = ch.in_cycle
             out.append(cmd)
         return tuple(out)

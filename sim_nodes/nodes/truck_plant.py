@@ -12,13 +12,27 @@ Timing modes (``timing_mode``)
     a lost frame on ``udp_multicast`` — the period runs with the last torque held and the miss is
     counted and reported; before the first answer ever, the period's frames are sent again
     (the brake node may not be up yet).
-    ``realtime``: a wall-clock timer runs one period per ``driver_period``; the newest brake answer
-    is used, held when none came; answers older than three periods are reported stale.
+    ``realtime``: one period per ``driver_period`` on a fixed wall-clock grid, with the budget of
+    :mod:`sim_nodes.realtime` (frames out within 2 ms of the slot start, the brake answer due by
+    the next slot). A period is integrated as soon as its answer is complete; one whose answer is
+    incomplete at the next slot is a *deadline miss* and runs with the last torque held; an
+    answer arriving after that is a *late answer*. Periods before the first answer ever are
+    counted apart (``before_first_answer``); after it, a period whose answer frames are older than
+    three periods is *stale*. Ticks more than a period late skip slots (``overruns``).
+
+Threads: on ``udp_multicast``/``socketcan`` the endpoint's receive thread decodes the frames and,
+once a period's answer is complete, integrates it (and in lockstep begins the next period), under
+the node's lock; the executor only runs the timers. On ``virtual`` (one process, e.g. with the
+brake node and the observer on one executor) the endpoint has no thread: a peer's send triggers a
+guard condition and the executor takes the frames, so the nodes hand over without thread switches
+and the other nodes' callbacks keep pace with the plant.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
-    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` (sensor-data QoS);
+    ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``, ``/vehicle/brake_status`` (sensor-data QoS);
     ``/truth/hitch`` ``sensor_msgs/JointState``: one joint ``hitch``, position = true hitch angle γ
     (rad, ψ_trailer − ψ_tractor), velocity = hitch rate (rad/s), effort = nan;
+    ``/truth/odom`` ``nav_msgs/Odometry``: the tractor CG in frame ``map`` (pose) and in
+    ``base_link`` (forward and lateral speed, yaw rate), every period;
     ``/clock`` ``rosgraph_msgs/Clock`` at the start of every period (for ``use_sim_time`` nodes);
     ``/visualization/rig`` ``visualization_msgs/MarkerArray`` in frame ``map`` every ``rig_period``
     (simulation s): ``rig/tractor`` and ``rig/trailer`` CUBEs (outline from the plant
@@ -30,25 +44,24 @@ At the end of the scenario the :class:`~sim_nodes.simulation.SimResult` summary 
 of JSON) and kept in :attr:`TruckPlantNode.result`; faults the brake node broadcast in DM1 go into
 the result's events.
 
-Parameters: ``scenario``, ``seed``, ``timing_mode``, ``can_interface``, ``can_channel`` (virtual bus
-name, multicast group or SocketCAN device; empty = default), ``can_port`` (udp_multicast),
-``vehicle`` (empty = the scenario's), ``duration`` (s, 0 = the scenario's), ``lockstep_timeout``,
-``start_delay`` (wall s before the first period), ``rig_period``, ``diagnostics_period``,
-``exit_on_finish`` (shut the context down when the scenario has ended; for ``ros2 run``).
+Parameters: :class:`TruckPlantParameters` (the README's parameter table); ``lockstep_timeout``,
+``rig_period`` and ``diagnostics_period`` may be changed at run time.
 """
 from __future__ import annotations
 
 import json
 import math
 import sys
+import threading
 import time
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from types import SimpleNamespace
 from typing import Any, Sequence
 
 import can
 from geometry_msgs.msg import Point
+from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -57,14 +70,18 @@ from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanEndpoint
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
-from jackknife_ros.observer.sensor_assembly import Level
-from jackknife_ros.topics import TRUTH_HITCH_TOPIC
+from jackknife_ros.common.config import setting
+from jackknife_ros.common.imu import imu_covariances
+from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
+from jackknife_ros.topics import TRUTH_HITCH_TOPIC, TRUTH_ODOM_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.can_link import PlantLink, plant_addresses
+from sim_nodes.nodes.bus import open_endpoint
+from sim_nodes.realtime import BUDGET, PeriodClock, Window
 from sim_nodes.scenarios import get_scenario
 from sim_nodes.simulation import ScenarioRun, SimResult
+from sim_nodes.warmup import warm_plant
 
 NODE_NAME = 'truck_plant'
 DEFAULT_SCENARIO = 'bit-half-mu055-abson-drum-full'
@@ -97,6 +114,27 @@ def rig_boxes(plant: Any, cfg: Any) -> tuple[tuple[float, float, float, float, f
     return tractor, trailer
 
 
+@dataclass(frozen=True)
+class TruckPlantParameters(CanParameters):
+    """Parameters of the ``truck_plant`` node."""
+
+    scenario: str = setting(DEFAULT_SCENARIO, '', 'scenario name (jackknife scenarios lists them)',
+                            allow_empty=False)
+    seed: int = setting(0, '', 'random seed (friction field, sensor noise)', ge=0, le=2 ** 32 - 1)
+    timing_mode: str = setting('lockstep', '', 'lockstep: a period runs once the brake node answered it; '
+                               'realtime: wall clock', choices=TIMING_MODES)
+    vehicle: str = setting('', '', "vehicle name in config/ or a YAML path; empty = the scenario's")
+    duration: float = setting(0.0, 's', "run length; 0 = the scenario's", ge=0, le=3600)
+    lockstep_timeout: float = setting(1.0, 's', 'lockstep: wall time to wait for a brake answer', gt=0, le=60,
+                                      read_only=False)
+    start_delay: float = setting(0.2, 's', 'wall time before the first period', ge=0, le=60)
+    rig_period: float = setting(0.1, 's', '/visualization/rig period, simulation time', gt=0, le=60,
+                                read_only=False)
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+    exit_on_finish: bool = setting(False, '', 'shut the context down when the scenario has ended (ros2 run)')
+
+
 class TruckPlantNode(Node):
     """The plant node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
@@ -105,68 +143,58 @@ class TruckPlantNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        name = declare(self, 'scenario', DEFAULT_SCENARIO, 'scenario name (config/scenarios)')
-        seed = declare(self, 'seed', 0, 'random seed (friction field, sensor noise)')
-        self.timing_mode = choice('timing_mode', declare(self, 'timing_mode', 'lockstep',
-                                                         'lockstep | realtime'), TIMING_MODES)
-        interface = choice('can_interface', declare(self, 'can_interface', 'virtual',
-                                                    'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
-                                                   'empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
-        vehicle = declare(self, 'vehicle', '', 'vehicle name or YAML path; empty = the scenario\'s')
-        duration = declare(self, 'duration', 0.0, 'run length, s; 0 = the scenario\'s')
-        self.lockstep_timeout = positive('lockstep_timeout', declare(
-            self, 'lockstep_timeout', 1.0, 'lockstep: wall s to wait for a brake answer'))
-        start_delay = float(declare(self, 'start_delay', 0.2, 'wall s before the first period'))
-        self.rig_period = positive('rig_period', declare(self, 'rig_period', 0.1,
-                                                         '/visualization/rig period, simulation s'))
-        diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
-                                                             '/diagnostics period, wall s'))
-        self.exit_on_finish = bool(declare(self, 'exit_on_finish', False,
-                                           'shut the context down when the scenario has ended'))
-        if not isinstance(seed, int) or isinstance(seed, bool):
-            raise NodeConfigError(f'parameter \'seed\' must be an integer, got {seed!r}')
-        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration >= 0):
-            raise NodeConfigError(f'parameter \'duration\' must be >= 0, got {duration!r}')
-        if not (isinstance(port, int) and 0 < port < 65536):
-            raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
-
+        p = declare_parameters(self, TruckPlantParameters, self._apply_parameters)
+        self.timing_mode = p.timing_mode
+        self.lockstep_timeout = p.lockstep_timeout
+        self.rig_period = p.rig_period
+        self.exit_on_finish = p.exit_on_finish
         try:
-            sc = get_scenario(str(name))
+            sc = get_scenario(p.scenario)
         except KeyError as exc:   # an unknown name: a parameter error, not a crash
-            raise NodeConfigError(f'parameter \'scenario\': {exc.args[0]}') from None
-        if duration > 0:
-            sc = replace(sc, duration=float(duration))
+            raise NodeConfigError(f"{NODE_NAME}: parameter 'scenario': {exc.args[0]}") from None
+        if p.duration > 0:
+            sc = replace(sc, duration=p.duration)
         self.scenario = sc
-        self.run = ScenarioRun(sc, seed, vehicle=load_vehicle(vehicle) if vehicle else None,
+        self.run = ScenarioRun(sc, p.seed, vehicle=load_vehicle(p.vehicle) if p.vehicle else None,
                                record_frames=False)
         self.period = self.run.cfg.driver_period
         self.link = PlantLink(self.run.vehicle.tires.rolling_radius)
+        warm_plant(sc.name)
 
         self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
         self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
         self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_status_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
         self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
+        self.odom_pub = self.create_publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
+        noise = sc.sensors
+        self._imu_covariance = imu_covariances(noise.yaw_rate.variance, noise.longitudinal_accel.variance,
+                                               noise.lateral_accel.variance)
         self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
         self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
-        self._rx: deque[can.Message] = deque()
-        self._wake = self.create_guard_condition(self._on_frames)
-        bus_kwargs = {'port': port} if interface == 'udp_multicast' else {}
-        self.endpoint = CanEndpoint(interface, channel or None, own_addresses=plant_addresses(),
-                                    on_message=self._on_can, **bus_kwargs)
-        self.interface = interface
-
+        # The link and the run are shared by the CAN receive thread and the executor.
+        self._lock = threading.RLock()
         self.result: SimResult | None = None
         self.done = False
         self.pending = False              # a period has begun and waits for its integration
-        self.counts = {'lockstep_timeouts': 0, 'resent_start': 0, 'stale_periods': 0}
+        self.counts = {'lockstep_timeouts': 0, 'resent_start': 0, 'deadline_misses': 0,
+                       'before_first_answer': 0, 'stale_periods': 0, 'overruns': 0}
+        self._reported_misses = 0
+        self.clock = PeriodClock(self.period)
+        #: Wall s from a period's frames out to its complete answer; from the slot start to the
+        #: frames out (realtime).
+        self.answer_latency = Window()
+        self.frames_out = Window()
         self._sent_at = math.inf
         self._next_rig = 0.0
         self._path: deque[Point] = deque(maxlen=MAX_PATH_POINTS)
         self._answered_once = False
+        self._started: tuple[float, float] | None = None      # wall s, process CPU s at the first period
+        self.endpoint = open_endpoint(self, p.can_interface, p.can_channel, p.can_port, plant_addresses(), self._on_can,
+                                      p.can_batch)
+        self.interface = p.can_interface
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         if self.timing_mode == 'realtime':
             self._tick = self.create_timer(self.period, self._on_realtime_tick, clock=wall)
@@ -174,60 +202,81 @@ class TruckPlantNode(Node):
         else:
             self._tick = self.create_timer(min(0.05, self.lockstep_timeout / 4), self._on_lockstep_watchdog,
                                            clock=wall)
-        self._start_timer = self.create_timer(max(start_delay, 1e-3), self._on_start, clock=wall)
-        self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics, clock=wall)
+        self._start_timer = self.create_timer(max(p.start_delay, 1e-3), self._on_start, clock=wall)
+        self.diag_timer = self.create_timer(p.diagnostics_period, self.publish_diagnostics, clock=wall)
         self.get_logger().info(
-            f'scenario {sc.name} (seed {seed}, {sc.duration:g} s), {self.timing_mode}, CAN '
-            f'{interface} {self.endpoint.bus.channel_info}')
+            f'scenario {sc.name} (seed {p.seed}, {sc.duration:g} s), {self.timing_mode}, CAN '
+            f'{self.interface} {self.endpoint.bus.channel_info}')
+
+    def _apply_parameters(self, p: TruckPlantParameters) -> None:
+        """A run-time change of ``lockstep_timeout``, ``rig_period`` or ``diagnostics_period``."""
+        self.lockstep_timeout = p.lockstep_timeout
+        self.rig_period = p.rig_period
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:
-        """Notifier thread: hand the frame to the executor."""
-        self._rx.append(msg)
-        self._wake.trigger()
-
-    def _on_frames(self) -> None:
-        now = self._sim_time()
-        while self._rx:
-            msg = self._rx.popleft()
-            self.link.on_frame(msg, now)
-        if self.link.answered:
+        """Take a frame (receive thread or executor, see the module docstring); once the period's
+        answer is in, integrate the period, and in lockstep begin the next one."""
+        if not self.context.ok():
+            return              # shutting down: nothing to publish to
+        with self._lock:
+            self.link.on_frame(msg, self._sim_time())
+            if not (self.pending and self.link.answered):
+                return
             self._answered_once = True
-        if self.timing_mode == 'lockstep' and self.pending and self.link.answered:
+            self.answer_latency.add(time.monotonic() - self._sent_at)
             self._integrate()
-            self._begin()
+            if self.timing_mode == 'lockstep':
+                self._begin()
 
     # -- the period --------------------------------------------------------------------------
     def _sim_time(self) -> float:
         return max(self.run.k, 0) * self.period
 
     def _on_start(self) -> None:
-        self._start_timer.cancel()
-        if self.timing_mode == 'realtime':
-            self._tick.reset()
-        self._begin()
+        with self._lock:
+            self._start_timer.cancel()
+            self._started = (time.monotonic(), time.process_time())
+            if self.timing_mode == 'realtime':
+                self._tick.reset()
+                self.clock.start(time.monotonic())
+            self._begin()
 
     def _begin(self) -> None:
-        """Start the next period: driver, sensors, publish, CAN frames out."""
+        """Start the next period: driver and sensors, the CAN frames out (first: the brake node
+        works on them while this process publishes), then the ROS topics."""
         run = self.run
         cmd = run.begin_period(self.link if self._answered_once else None)
         if cmd is None:
             self._finish()
             return
         t = cmd.t
+        frames = self.link.period_frames(t, run.abs_wheel_speeds(), cmd.treadle)
+        self.pending = True
+        self._sent_at = time.monotonic()
+        self.endpoint.send(frames)
+        if self.timing_mode == 'realtime':
+            self.frames_out.add(self._sent_at - self.clock.slot_start())
         self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
-        for pub, msg in zip((self.imu_pub, self.steering_pub, self.wheels_pub), rm.frame_messages(run.frame)):
-            pub.publish(msg)
+        imu, steering, wheels = rm.frame_messages(run.frame, imu_covariance=self._imu_covariance)
+        # The IMU last: an observer stepping on it (trigger imu) then has this period's steering,
+        # wheel speeds and brake status, as it does in bag replay.
+        self.steering_pub.publish(steering)
+        self.wheels_pub.publish(wheels)
+        brakes = frame_brake_status(run.frame)
+        if brakes is not None:
+            self.brake_status_pub.publish(rm.brake_status_message(brakes))
+        self.imu_pub.publish(imu)
         p = run.plant
+        self.odom_pub.publish(rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity, p.yaw_rate,
+                                                  frame_id=MAP_FRAME))
         self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
                                           name=['hitch'], position=[p.hitch_angle],
                                           velocity=[p.hitch_rate], effort=[math.nan]))
         if t + 1e-9 >= self._next_rig:
             self._next_rig = t + self.rig_period
             self.rig_pub.publish(self._markers(t))
-        self.endpoint.send(self.link.period_frames(t, run.abs_wheel_speeds(), cmd.treadle))
-        self._sent_at = time.monotonic()
-        self.pending = True
 
     def _integrate(self) -> None:
         """Run the period's plant steps with the brake torque in hand."""
@@ -239,29 +288,42 @@ class TruckPlantNode(Node):
         self.pending = False
 
     def _on_lockstep_watchdog(self) -> None:
-        if not self.pending or time.monotonic() - self._sent_at < self.lockstep_timeout:
-            return
-        if not self._answered_once:
-            # Nobody answered yet: the brake node may still be starting. Send the period again.
-            self.counts['resent_start'] += 1
-            cmd = self.run.command
-            self.endpoint.send(self.link.period_frames(cmd.t, self.run.abs_wheel_speeds(), cmd.treadle))
-            self._sent_at = time.monotonic()
-            return
-        self.counts['lockstep_timeouts'] += 1
-        self.get_logger().warn(f'no brake answer for period {self.run.k} within {self.lockstep_timeout:g} s: '
-                               'last torque held', throttle_duration_sec=1.0)
-        self._integrate()
-        self._begin()
+        with self._lock:
+            if not self.pending or time.monotonic() - self._sent_at < self.lockstep_timeout:
+                return
+            if self.endpoint.notifier is None:
+                # A polled endpoint: an answer may be waiting behind a stalled executor.
+                self.endpoint.poll()
+                if not self.pending:
+                    return
+            if not self._answered_once:
+                # Nobody answered yet: the brake node may still be starting. Send the period again.
+                self.counts['resent_start'] += 1
+                cmd = self.run.command
+                self._sent_at = time.monotonic()
+                self.endpoint.send(self.link.period_frames(cmd.t, self.run.abs_wheel_speeds(), cmd.treadle))
+                return
+            self.counts['lockstep_timeouts'] += 1
+            self.get_logger().warn(f'no brake answer for period {self.run.k} within {self.lockstep_timeout:g} s: '
+                                   'last torque held', throttle_duration_sec=1.0)
+            self._integrate()
+            self._begin()
 
     def _on_realtime_tick(self) -> None:
-        if self.done:
-            return
-        if self.pending:
-            if self.link.stale(self._sim_time()):
-                self.counts['stale_periods'] += 1
-            self._integrate()
-        self._begin()
+        with self._lock:
+            if self.done:
+                return
+            self.clock.tick(time.monotonic())
+            self.counts['overruns'] = self.clock.overruns
+            if self.pending:                     # the answer missed its deadline
+                if not self._answered_once:
+                    self.counts['before_first_answer'] += 1
+                else:
+                    self.counts['deadline_misses'] += 1
+                    if self.link.stale(self._sim_time()):
+                        self.counts['stale_periods'] += 1
+                self._integrate()
+            self._begin()
 
     def _finish(self) -> None:
         if self.done:
@@ -273,6 +335,12 @@ class TruckPlantNode(Node):
                   for sa, d in sorted(self.link.dm1.items()) for f in d.faults]
         self.result = self.run.finish(faults)
         self.result.summary['can'] = {'brake_link': self.link.summary(), **self.counts}
+        if self.timing_mode == 'realtime':
+            self.result.summary['can']['realtime'] = self._realtime_values()
+        if self._started is not None:
+            wall, cpu = time.monotonic() - self._started[0], time.process_time() - self._started[1]
+            self.result.summary['timing'] = {'wall_time_s': wall, 'process_cpu_s': cpu,
+                                             'real_time_factor': self.result.summary['duration_s'] / wall}
         self.get_logger().info('scenario finished: ' + json.dumps(self.result.summary, default=str))
         self.publish_diagnostics()
         if self.exit_on_finish:
@@ -303,14 +371,31 @@ class TruckPlantNode(Node):
         out.append(path)
         return MarkerArray(markers=out)
 
+    def _realtime_values(self) -> dict[str, Any]:
+        """Schedule figures: answer latency and slot lateness (ms), the budget."""
+        return {**self.answer_latency.summary('answer_latency'), **self.frames_out.summary('frames_out'),
+                **self.clock.lateness.summary('slot_lateness'),
+                'budget_ms': f'frames {BUDGET.plant_frames * 1e3:g} / answer {BUDGET.brake_answer * 1e3:g} / '
+                             f'deadline {BUDGET.deadline * 1e3:g}'}
+
     def publish_diagnostics(self) -> None:
+        with self._lock:
+            self.diag_pub.publish(rm.diagnostic_array(self._sim_time(), self._statuses()))
+
+    def _statuses(self) -> list[rm.DiagnosticStatus]:
         t = self._sim_time()
         link = self.link
-        stale = link.stale(t) if not self.done else ()
+        realtime = self.timing_mode == 'realtime'
+        stale = link.stale(t) if not self.done and self._answered_once else ()
         summary = link.summary()
         problems = sum(summary['problems'].values())
-        if stale and self.timing_mode == 'realtime':
+        new_misses = self.counts['deadline_misses'] - self._reported_misses
+        self._reported_misses = self.counts['deadline_misses']
+        if stale and realtime:
             level, text = Level.WARN, f'brake data stale ({", ".join(stale)}): last torque held'
+        elif new_misses:
+            level = Level.WARN
+            text = f'{new_misses} brake answers missed their deadline since the last report'
         elif self.counts['lockstep_timeouts']:
             level, text = Level.WARN, f'{self.counts["lockstep_timeouts"]} periods without a brake answer'
         elif not self._answered_once:
@@ -321,6 +406,7 @@ class TruckPlantNode(Node):
             level, text = Level.OK, 'brake answers complete'
         values = {'t_s': t, 'periods': link.periods, 'timing_mode': self.timing_mode, 'stale': ','.join(stale),
                   **{f'answers_{k}': v for k, v in sorted(link.counts.items())}, **self.counts,
+                  **(self._realtime_values() if realtime else {}),
                   **{f'problem_{k}': v for k, v in sorted(summary['problems'].items())},
                   **{f'timeouts_{k}': v for k, v in sorted(summary['timeouts'].items())},
                   'finished': self.done}
@@ -332,7 +418,7 @@ class TruckPlantNode(Node):
             {'sent': st.sent, 'received': st.received, 'own_dropped': st.own_dropped,
              'queue_overflow': st.queue_overflow, 'send_errors': sum(st.send_errors.values()),
              'receive_errors': sum(st.receive_errors.values())}))
-        self.diag_pub.publish(rm.diagnostic_array(t, statuses))
+        return statuses
 
     def close(self) -> None:
         self.endpoint.close()
