@@ -30,10 +30,11 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Regenerates docs/results.md, docs/detection.md and their figures (a few minutes on 2 cores).
+# Regenerates docs/results.md, docs/detection.md, docs/mitigation.md and their figures.
 study: $(STAMP)
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
 	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
+	$(VENV)/bin/jackknife study mitigation --out docs --jobs 2 --train-runs 40 --test-runs 80
 
 clean:
 	rm -rf build install log .pytest_cache

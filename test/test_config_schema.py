@@ -20,6 +20,7 @@ from jackknife_ros.common.config import (
     section,
     setting,
 )
+from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorCheckConfig
 from jackknife_ros.observer.warning import WarningConfig
@@ -40,10 +41,11 @@ from sim_nodes.world.sensors import ChannelSpec, SensorConfig
 GENERATOR = runpy.run_path(str(REPO / 'docs' / 'gen_parameter_tables.py'))
 
 #: Each schema whose defaults a YAML file states in full, with that file.
-DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml')]
+DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
+                 (StabilityConfig, 'stability.yaml')]
 ALL_SCHEMAS = [ObserverConfig, WarningConfig, SensorCheckConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
                Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
-               SensorConfig, ChannelSpec]
+               SensorConfig, ChannelSpec, StabilityConfig, GroupTuning]
 #: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
 #: blocks), or the file name.
 PLAIN_FIELDS = {Scenario: {'road', 'braking', 'wheel_lost_from', 'driver'},

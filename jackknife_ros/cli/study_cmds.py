@@ -1,4 +1,4 @@
-"""``jackknife study brake-in-turn`` and ``jackknife study detection``: the reproducible studies."""
+"""``jackknife study brake-in-turn``, ``detection`` and ``mitigation``: the reproducible studies."""
 from __future__ import annotations
 
 import argparse
@@ -48,6 +48,13 @@ def _run(study: str, a: argparse.Namespace) -> dict[str, Any]:
             info = run_study(a.out, jobs=a.jobs, seed=a.seed, only=a.only, executor=a.executor, address=a.address,
                              progress=progress, figures=not a.no_figures, per_run_figures=not a.no_run_figures,
                              max_duration=a.max_duration)
+        elif study == 'mitigation':
+            from jackknife_ros.studies.detection_config import DetectionStudyConfig
+            from jackknife_ros.studies.mitigation import run_study
+            cfg = DetectionStudyConfig(train_runs=a.train_runs, test_runs=a.test_runs)
+            info = run_study(a.out, jobs=a.jobs, seed=a.seed, cfg=cfg, only=a.only, executor=a.executor,
+                             address=a.address, progress=progress, figures=not a.no_figures,
+                             max_duration=a.max_duration)
         else:
             from jackknife_ros.studies.detection import run_study
             from jackknife_ros.studies.detection_config import DetectionStudyConfig
@@ -69,7 +76,7 @@ def _run(study: str, a: argparse.Namespace) -> dict[str, Any]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('study', help='reproducible studies: brake-in-turn matrix, jackknife detection',
+    p = sub.add_parser('study', help='reproducible studies: brake-in-turn matrix, jackknife detection, mitigation',
                        description='Regenerate every table and figure of a study from the simulator.')
     ss = p.add_subparsers(dest='study', metavar='STUDY', required=True)
     b = ss.add_parser('brake-in-turn', help='the 48-run brake-in-turn matrix (spec §9, Dunn 2003 Ch. 4)',
@@ -88,3 +95,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='held-out Monte-Carlo runs: every reported number (default 700)')
     d.add_argument('--no-sensitivity', action='store_true', help='skip the wrong-payload / wrong-μ runs')
     d.set_defaults(func=lambda a: _run('detection', a), no_run_figures=False)
+    m = ss.add_parser('mitigation', help='every run without and with the stability controller',
+                      description='Run the matrix, the unbraked manoeuvres and Monte-Carlo runs without and with '
+                                  'mitigation; write mitigation.csv, mitigation.md, mitigation_run.json and figures.')
+    _common(m, 'study-results/mitigation')
+    m.add_argument('--train-runs', type=number_arg(ge=0, le=100_000, integer=True), default=40,
+                   help='Monte-Carlo training runs: the controller was tuned on these (default 40)')
+    m.add_argument('--test-runs', type=number_arg(ge=0, le=100_000, integer=True), default=80,
+                   help='held-out Monte-Carlo runs, never tuned on (default 80)')
+    m.set_defaults(func=lambda a: _run('mitigation', a), no_run_figures=False)

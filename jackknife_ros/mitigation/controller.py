@@ -43,7 +43,9 @@ class ControllerInputs:
     the observer's estimate, ``hitch_valid`` False when the observer marks it unusable;
     ``warning``: the observer's level (None: no warning received); ``cause``: the warning's cause
     (None: not given); ``driver_demand``: the driver's brake demand, Pa; ``group_pressure``: the
-    application pressure of the steer, drive and trailer groups, Pa (the brakes report it).
+    application pressure of the steer, drive and trailer groups, Pa (the brakes report it);
+    ``abs_working``: per group whether its ABS reports itself fully operational (EBC1 SPN 1243;
+    unknown counts as not: then a lock alone is evidence enough).
     """
 
     t: float
@@ -57,6 +59,7 @@ class ControllerInputs:
     cause: Instability | None = None
     driver_demand: float = math.nan
     group_pressure: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    abs_working: tuple[bool, bool, bool] = (False, False, False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -108,6 +111,9 @@ class StabilityController:
         self.slips = SlipEstimator()
         self.channels = [GroupChannel(g, self.config) for g in GROUP_ORDER]
         self.encoder = InterventionEncoder()
+        #: False: the estimators run but no axle group is acted on (the node's ``enabled``
+        #: parameter, an intervention before its ``t_on``).
+        self.armed = True
         self.reset()
 
     def reset(self) -> None:
@@ -141,10 +147,13 @@ class StabilityController:
         self._safe_t = self._safe_t + dt if safe else 0.0
         turn = 0.0 if abs(steer) < _STRAIGHT_STEER else math.copysign(1.0, steer)
         trend = hitch_trend(gamma, q, gamma_ss, turn, c)
-        diverging = trend != Instability.NONE or inp.warning in (WarningLevel.CAUTION, WarningLevel.WARNING)
-        cause = inp.cause if (inp.cause is not None and inp.cause != Instability.NONE and diverging) else trend
+        # Only the observer's warning makes an instability urgent (its false-alarm rate is what the
+        # detection study tunes); its cause when it names one, else the hitch state's trend.
+        warned = inp.warning in (WarningLevel.CAUTION, WarningLevel.WARNING)
+        named = inp.cause is not None and inp.cause != Instability.NONE
+        cause = (inp.cause if named else trend) if warned else Instability.NONE
         back_in_safe_region = self._safe_t >= c.safe_time - 1e-9
-        if not (math.isfinite(speed) and speed >= c.min_speed):
+        if not (self.armed and math.isfinite(speed) and speed >= c.min_speed):
             for ch in self.channels:
                 ch.reset()
         else:
@@ -154,15 +163,14 @@ class StabilityController:
             drive_slip = slips.of(AxleGroup.DRIVE)
             # Front lateral force with a sliding rear spins the tractor: the steer axle is eased
             # only while the drive tandem rolls.
-            drive_rolls = drive.mode != AxleGroupMode.RELEASE and not (
-                math.isfinite(drive_slip) and drive_slip < -drive.tuning.arm_slip)
+            drive_rolls = not (math.isfinite(drive_slip) and drive_slip < -drive.tuning.arm_slip)
             for ch in self.channels:
                 # The cause's group returns to the driver only once the hitch state is back in the
                 # safe region (hysteresis: the region is inside the divergence thresholds).
                 may_free = back_in_safe_region or ch.group != held_group
                 may_act = drive_rolls or ch.group != AxleGroup.STEER
                 ch.step(dt, slips.of(ch.group), inp.group_pressure[ch.group], demand, braking,
-                        ch.group == urgent_group, may_free, may_act)
+                        ch.group == urgent_group, may_free, may_act, inp.abs_working[ch.group])
         if cause != Instability.NONE and any(ch.mode != AxleGroupMode.NONE and ch.group == COUNTERMEASURE_GROUP[cause]
                                              for ch in self.channels):
             self._cause = cause

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup
+from jackknife_ros.observer.sensor_frame import ABS_FAILED
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -116,6 +117,15 @@ def group_pressures(chamber_pressure: np.ndarray) -> tuple[float, float, float]:
         x = x[np.isfinite(x)]
         out.append(float(x.max()) if x.size else math.nan)
     return out[0], out[1], out[2]
+
+
+def abs_working(tractor_abs: float, trailer_abs: float) -> tuple[bool, bool, bool]:
+    """Per axle group (steer, drive, trailer) whether its ABS ECU reports itself fully operational,
+    from the ECUs' states as the observer's sensor frame carries them (:data:`ABS_FAILED`, ready,
+    active; ``nan`` unknown, which counts as not operational)."""
+    tractor = math.isfinite(tractor_abs) and tractor_abs != ABS_FAILED
+    trailer = math.isfinite(trailer_abs) and trailer_abs != ABS_FAILED
+    return tractor, tractor, trailer
 
 
 class SteerReference:

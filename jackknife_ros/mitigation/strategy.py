@@ -14,15 +14,19 @@ Physics (Dunn 2003 Ch. 1 and 4; spec ``models.md`` §2: a sliding tire keeps lit
 * **Plough-out** — the steer axle locks: the tractor cannot turn and goes straight on.
   Countermeasure: limit the steer axle's braking.
 
-Each axle group has one :class:`GroupChannel`: a *lock* of the group's worst wheel that lasts
-(``lock_time`` beyond ``lock_slip``; a working ABS never lets a wheel stay there) releases the
-group; once its wheels have spun up it is re-applied as a *limit*, a fraction of the driver's
-demand that rises while the wheels roll and drops when they lock again, so the group keeps
-braking near what the road carries; at the full driver's demand without a lock for
-``limit_exit_time`` it is freed. When the hitch state diverges with a cause, that cause's group is
-released on much weaker slip evidence (``arm_slip``) and held released until the hitch state is
-back inside the safe region. The cause comes from the observer's warning when it carries one,
-otherwise from the hitch state's trend against the articulation the steer asks for.
+Each axle group has one :class:`GroupChannel`. A channel acts only on a group whose ABS is not
+fully operational: a working ABS already keeps its wheels rolling, which is the countermeasure, and
+the whole brake-in-turn matrix with both ABS working ends stable. A *lock* of the group's worst
+wheel that lasts (``lock_time`` beyond ``lock_slip``) releases the group; once its wheels have spun
+up it is re-applied as a *limit*, a fraction of the driver's demand that rises while the wheels roll
+and falls while they slip beyond the tire's peak, so the group keeps braking near what the road
+carries; at the full driver's demand without a lock for ``limit_exit_time`` it is freed. While the
+observer warns of an instability (CAUTION or WARNING), that instability's group is released on much
+weaker slip evidence (``arm_slip``), its limit does not rise, and it returns to the driver only once
+the hitch state has been back inside the safe region for ``safe_time`` (the hysteresis: the safe
+region lies inside the divergence thresholds). The cause is the warning's when it names one,
+otherwise the hitch state's trend against the articulation the steer asks for. The steer axle is
+eased only while the drive tandem rolls: front lateral force with a sliding rear spins the tractor.
 """
 from __future__ import annotations
 
@@ -118,7 +122,7 @@ class GroupChannel:
         return self.cfg.group(self.group)
 
     def step(self, dt: float, slip: float, pressure: float, demand: float, braking: bool, urgent: bool,
-             may_free: bool, may_act: bool = True) -> None:
+             may_free: bool, may_act: bool = True, abs_working: bool = False) -> None:
         """Advance ``dt`` (s) with the group's worst-wheel ``slip`` (negative braking, nan unknown),
         its application ``pressure`` and the driver's ``demand`` (Pa, nan unknown).
 
@@ -126,7 +130,10 @@ class GroupChannel:
         released while it lasts); ``may_free``: the group may return to the driver's demand (False
         for the cause's group until the hitch state is back in the safe region); ``may_act``: False
         holds the group on the driver's demand (its memory kept), e.g. the steer axle while the
-        drive tandem slides.
+        drive tandem slides; ``abs_working``: the group's ABS reports itself fully operational: it
+        keeps the group's wheels rolling (the countermeasure this channel would apply), so the
+        channel does not start an intervention on the group (a deep slip reading at a low speed or
+        within an ABS cycle is no lock).
         """
         c, g = self.cfg, self.tuning
         known = math.isfinite(slip)
@@ -136,12 +143,16 @@ class GroupChannel:
         self._lock_t = self._lock_t + dt if known and slip < -g.lock_slip else 0.0
         self._arm_t = self._arm_t + dt if armed else 0.0
         self._rec_t = self._rec_t + dt if known and slip > -c.recovered_slip else 0.0
-        locked = self._lock_t >= c.lock_time - 1e-9 or (urgent and self._arm_t >= c.arm_time - 1e-9)
+        lock = self._lock_t >= c.lock_time - 1e-9
+        armed_lock = urgent and not abs_working and self._arm_t >= c.arm_time - 1e-9
+        locked = lock or armed_lock
         if self.mode == AxleGroupMode.NONE:
-            if braking and locked and may_act:
+            if braking and may_act and not abs_working and (lock or armed_lock):
                 self._release(demand)
         elif self.mode == AxleGroupMode.RELEASE:
-            if self._rec_t >= c.recovered_time - 1e-9 and not urgent:
+            # Re-applied once the wheels roll again, urgent or not: a released group does not brake,
+            # and while urgent its limit does not rise (below).
+            if self._rec_t >= c.recovered_time - 1e-9:
                 self.mode = AxleGroupMode.LIMIT
                 self._free_t = 0.0
         elif locked:

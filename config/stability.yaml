@@ -1,0 +1,49 @@
+description: >-
+  Stability controller (jackknife_ros.mitigation, the stability_controller node): when it releases or
+  limits an axle group's brakes and when it hands them back to the driver. Slips are |kappa| fractions of
+  the reference speed (second-fastest wheel, accelerometer-integrated under braking). The values were
+  chosen on the brake-in-turn matrix and the mitigation study's training runs (docs/mitigation.md).
+
+# A group is "braking" once the driver asks for more than this (below push-out, ~48 kPa, no torque).
+braking_pressure_kpa: 14.0
+# Below this the rig is nearly stopped: every group goes back to the driver.
+min_speed: 5.0
+# A working ABS never lets a wheel stay beyond lock_slip this long; a failed one does.
+lock_time: 0.06
+arm_time: 0.06
+recovered_slip: 0.06
+recovered_time: 0.03
+limit_initial: 0.3
+limit_exit_time: 0.6
+# Divergence from the articulation the steer asks for (linear model's steady state), and the safe
+# region inside it: the gap between the two is the hysteresis of the intervention's end.
+divergence_angle_deg: 4.0
+divergence_rate_deg_s: 6.0
+safe_angle_deg: 3.0
+safe_rate_deg_s: 3.0
+safe_time: 0.5
+frame_period: 0.02
+
+# Tractor groups: the drive ABS keeps |kappa| near 4-6.5 %, the steer near 5-10 %.
+steer:
+  lock_slip: 0.3
+  arm_slip: 0.15
+  target_slip: 0.08
+  limit_margin: 0.85
+  limit_rise_rate: 0.25
+  limit_fall_rate: 1.5
+drive:
+  lock_slip: 0.3
+  arm_slip: 0.15
+  target_slip: 0.08
+  limit_margin: 0.85
+  limit_rise_rate: 0.25
+  limit_fall_rate: 1.5
+# The trailer ABS works at -10 to -20 % slip: its thresholds sit above that band.
+trailer:
+  lock_slip: 0.5
+  arm_slip: 0.3
+  target_slip: 0.15
+  limit_margin: 0.7
+  limit_rise_rate: 0.1
+  limit_fall_rate: 1.0
