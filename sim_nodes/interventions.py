@@ -82,6 +82,7 @@ class BrakeRelease:
 #: Known families by name → ``'module:attribute'``.
 INTERVENTIONS: dict[str, str] = {
     'release': 'sim_nodes.interventions:BrakeRelease',
+    'stability': 'jackknife_ros.mitigation.in_process:StabilityIntervention',
 }
 
 

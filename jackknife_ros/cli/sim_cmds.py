@@ -68,15 +68,24 @@ def _scenario_table(result: dict[str, Any]) -> str:
 
 
 def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = False,
-            plot: str | None = None) -> dict[str, Any]:
-    """One scenario in-process; the summary, events and (unless disabled) the observer block."""
+            plot: str | None = None, mitigation: bool = False) -> dict[str, Any]:
+    """One scenario in-process; the summary, events and (unless disabled) the observer block. With
+    ``mitigation`` the stability controller acts through the brakes from the start (what it did:
+    ``out['mitigation']``)."""
     from sim_nodes.simulation import simulate
     sc = scenario_ref(name)
+    iv = None
     try:
-        res = simulate(sc, seed, record_frames=observer)
+        if mitigation:
+            from jackknife_ros.mitigation.config import load_stability_config
+            from jackknife_ros.mitigation.in_process import StabilityIntervention
+            iv = StabilityIntervention(config=load_stability_config(), t_on=0.0)
+        res = simulate(sc, seed, record_frames=observer, intervention=iv)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
     out: dict[str, Any] = dict(res.summary)
+    if iv is not None:
+        out['mitigation'] = iv.report()
     ev = {k: v for k, v in res.events.items() if k != 'faults'}
     out['events'] = ev
     out['brake_faults'] = res.events.get('faults', [])
@@ -236,8 +245,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--no-observer', action='store_true', help='skip the observer evaluation')
     p.add_argument('--series', action='store_true', help='include the 100 Hz time series (SI units)')
     p.add_argument('--plot', metavar='PNG', help='write a figure of the run (path, phase plane, speeds)')
+    p.add_argument('--mitigation', choices=('on', 'off'), default='off',
+                   help='on: the stability controller (config/stability.yaml) acts through the brakes over '
+                        'the simulated CAN, as the stability_controller node does (default off)')
     add_json_flag(p)
-    p.set_defaults(func=lambda a: run_sim(a.scenario, a.seed, not a.no_observer, a.series, a.plot))
+    p.set_defaults(func=lambda a: run_sim(a.scenario, a.seed, not a.no_observer, a.series, a.plot,
+                                          a.mitigation == 'on'))
 
     p = sub.add_parser('drive-through', help='highest unbraked entry speed that stays in the lane on the curve',
                        description='Search the highest held speed at which the unbraked rig follows the '
