@@ -11,6 +11,7 @@ NODE_ENTRY_POINTS: list[str] = [
     'j1939_bridge = jackknife_ros.nodes.j1939_bridge:main',
     'mcap_recorder = jackknife_ros.nodes.mcap_recorder:main',
     'bag_player = jackknife_ros.nodes.bag_player:main',
+    'stability_controller = jackknife_ros.nodes.stability_controller:main',
     'truck_plant = sim_nodes.nodes.truck_plant:main',
     'brake_controller = sim_nodes.nodes.brake_controller:main',
 ]

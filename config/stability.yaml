@@ -6,6 +6,8 @@ description: >-
 
 # A group is "braking" once the driver asks for more than this (below push-out, ~48 kPa, no torque).
 braking_pressure_kpa: 14.0
+# The driver's demand arrives as a pedal fraction (EBC1 SPN 521); a full pedal asks for the reservoir.
+full_pedal_pressure_kpa: 758.4
 # Below this the rig is nearly stopped: every group goes back to the driver.
 min_speed: 5.0
 # A working ABS never lets a wheel stay beyond lock_slip this long; a failed one does.

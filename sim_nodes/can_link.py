@@ -325,6 +325,11 @@ class BrakeLink:
         if not self._monitoring:
             self.decoder.health.expect(PLANT_FRAMES, now)
             self._monitoring = True
+        arb = self.brakes.arbitration
+        if arb is not None and arb.handles(msg):
+            # A stability request: the arbitration's strict receiver judges it (counted there).
+            arb.receive(msg, now)
+            return []
         d = self.decoder.decode(msg, now)
         if d is None:
             return []
@@ -484,7 +489,10 @@ class BrakeReporter:
         for sa, ecu in ((SA_TRACTOR_ABS, self.brakes.tractor_abs), (SA_TRAILER_ABS, self.brakes.trailer_abs)):
             active = [f for f in ecu.faults if f.active]
             dtcs = [Dtc(f.spn, f.fmi, min(max(f.occurrence_count, 0), 126)) for f in active]
-            out += self.encoder.encode_dm1(sa, DiagnosticLamps(amber_warning=bool(active)), dtcs)
+            arb = self.brakes.arbitration
+            if sa == SA_TRACTOR_ABS and arb is not None:
+                dtcs += list(arb.state.dtcs)      # a refused or timed-out stability request
+            out += self.encoder.encode_dm1(sa, DiagnosticLamps(amber_warning=bool(dtcs)), dtcs)
         return out
 
 

@@ -1,7 +1,7 @@
 """The simulator's node graph in one process, without a launch system (tests, demo).
 
-:func:`run_graph` builds ``truck_plant`` and ``brake_controller`` (and optionally ``ekf_observer``
-and ``mcap_recorder``) in one rclpy Context on one :class:`~rclpy.executors.SingleThreadedExecutor`,
+:func:`run_graph` builds ``truck_plant`` and ``brake_controller`` (and optionally ``ekf_observer``,
+``stability_controller`` and ``mcap_recorder``) in one rclpy Context on one :class:`~rclpy.executors.SingleThreadedExecutor`,
 joined by a private python-can ``virtual`` bus without receive threads (a send wakes the receiving
 node through the executor; the brake node answers within the plant's send), runs the scenario in lockstep to its end and returns
 the plant's :class:`~sim_nodes.simulation.SimResult` summary plus what the observer published on
@@ -50,6 +50,9 @@ class GraphResult:
     warnings: list[WarningSample] = field(default_factory=list)
     brake_link: dict[str, Any] = field(default_factory=dict)
     observer_steps: int = 0
+    #: With the stability controller: what it did (:meth:`InterventionLog.as_dict`) and the brake
+    #: arbitration's periods under a valid request and receiver counts.
+    mitigation: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0
     bag: Path | None = None
 
@@ -63,16 +66,19 @@ def _params(d: Mapping[str, Any]) -> list[Parameter]:
 
 
 def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool = False,
-              record_to: str | Path | None = None, duration: float = 0.0,
+              mitigation: bool = False, record_to: str | Path | None = None, duration: float = 0.0,
               plant_params: Mapping[str, Any] | None = None,
               brake_params: Mapping[str, Any] | None = None,
               observer_params: Mapping[str, Any] | None = None,
               recorder_params: Mapping[str, Any] | None = None,
+              stability_params: Mapping[str, Any] | None = None,
               context: Context | None = None, domain_id: int | None = None,
               timeout: float = 300.0) -> GraphResult:
     """Run ``scenario`` through the node graph in lockstep and return its outcome.
 
     :param observer: add ``ekf_observer`` (vehicle = the scenario's) and collect its warnings.
+    :param mitigation: add ``stability_controller`` (implies ``observer``): the warning acts through
+        the brakes over the graph's CAN bus, as ``simulate(..., intervention=StabilityIntervention())``.
     :param record_to: add ``mcap_recorder`` writing this bag directory (must not exist).
     :param recorder_params: extra ``mcap_recorder`` parameters (e.g. ``use_sim_time: True`` to log
         in simulation time, so that ``bag_player``'s ``/clock`` replays simulation time).
@@ -103,7 +109,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
               **(plant_params or {})}
         warnings: list[WarningSample] = []
         obs = None
-        if observer:
+        if observer or mitigation:
             from jackknife_ros.nodes.ekf_observer import EkfObserverNode
             op = {'vehicle': sc.vehicle, 'trigger': 'imu', 'use_sim_time': True, **(observer_params or {})}
             obs = EkfObserverNode(context=ctx, parameter_overrides=_params(op))
@@ -115,6 +121,13 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
                 rep = rm.parse_warning(msg)
                 warnings.append(WarningSample(rep.t, rep.warning.name, rep.level.name, rep.time_to_limit))
             listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS)
+        stab = None
+        if mitigation:
+            from jackknife_ros.nodes.stability_controller import StabilityControllerNode
+            sp = {'vehicle': sc.vehicle, 'can_interface': 'virtual', 'can_channel': channel, 'use_sim_time': True,
+                  **(stability_params or {})}
+            stab = StabilityControllerNode(context=ctx, parameter_overrides=_params(sp))
+            nodes.append(stab)
         if record_to is not None:
             from jackknife_ros.nodes.mcap_recorder import McapRecorder
             rec = McapRecorder(context=ctx, parameter_overrides=_params(
@@ -136,7 +149,13 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
         result = plant.result
-        return GraphResult(summary=result.summary, warnings=warnings,
+        mit: dict[str, Any] = {}
+        if stab is not None:
+            mit = stab.controller.log.as_dict(period=0.01)
+            if brake.arbitration is not None:
+                mit.update(brake_periods_limited=brake.arbitration.periods_intervening,
+                           receiver=dict(brake.arbitration.receiver.counts))
+        return GraphResult(summary=result.summary, warnings=warnings, mitigation=mit,
                            brake_link=brake.link.summary(), observer_steps=obs.steps if obs else 0,
                            wall_time=time.monotonic() - t0,
                            bag=Path(record_to) if record_to is not None else None)

@@ -97,7 +97,7 @@ def test_setup_cfg_puts_scripts_in_lib_pkg():
 # Every installed node executable starts, runs, and exits 0 on SIGINT.
 # --------------------------------------------------------------------------------------------------
 NODE_EXECUTABLES = ('truck_plant', 'brake_controller', 'ekf_observer', 'j1939_bridge',
-                    'mcap_recorder', 'bag_player')
+                    'mcap_recorder', 'bag_player', 'stability_controller')
 
 
 def _install_env(colcon_install: Path, domain: int) -> dict[str, str]:
@@ -131,6 +131,7 @@ def _node_args(exe: str, tmp: Path) -> list[str]:
         'j1939_bridge': ['-p', f'can_channel:={channel}'],
         'mcap_recorder': ['-p', f'output:={tmp / "rec"}'],
         'bag_player': ['-p', f'bag:={_small_bag(tmp / "small.mcap")}', '-p', 'loop:=true'],
+        'stability_controller': ['-p', f'can_channel:={channel}'],
     }[exe]
 
 

@@ -43,6 +43,9 @@ class StabilityConfig(Config):
 
     braking_pressure: float = setting(14.0, 'kPa', 'driver demand above this is braking',
                                       key='braking_pressure_kpa', gt=0, scale=1e3)
+    full_pedal_pressure: float = setting(758.4, 'kPa', "driver's demand at a full pedal (EBC1 pedal position "
+                                         '100 %): the reservoir, 110 psi', key='full_pedal_pressure_kpa', gt=0,
+                                         scale=1e3)
     min_speed: float = setting(5.0, 'm/s', 'no intervention below this reference speed', gt=0)
     lock_time: float = setting(0.06, 's', 'a lock lasts this long before the group is released', gt=0)
     arm_time: float = setting(0.06, 's', 'arm evidence lasts this long before the cause group is released',

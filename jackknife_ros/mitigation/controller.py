@@ -19,14 +19,17 @@ import numpy as np
 
 from jackknife_ros.can.intervention import AxleGroup, AxleGroupIntervention, AxleGroupMode, InterventionEncoder
 from jackknife_ros.mitigation.config import StabilityConfig
-from jackknife_ros.mitigation.estimation import GROUP_ORDER, GroupSlips, SlipEstimator, SteerReference
+from jackknife_ros.mitigation.estimation import GROUP_ORDER, GroupSlips, SlipEstimator, SteerReference, abs_working
 from jackknife_ros.mitigation.strategy import (
     COUNTERMEASURE_GROUP,
     GroupChannel,
     Instability,
     hitch_safe,
     hitch_trend,
+    parse_cause,
 )
+from jackknife_ros.observer.output import LOW_SPEED_REASON
+from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -215,3 +218,18 @@ class StabilityController:
             self._next_frame = -math.inf
             return [self.encoder.encode_axle_groups(AxleGroupIntervention())]
         return []
+
+
+def controller_inputs(frame: SensorFrame, hitch_angle: float, hitch_rate: float, mode: str, disarm_reason: str,
+                      warning: WarningLevel | None, cause: str | None, group_pressure: tuple[float, float, float],
+                      steering_ratio: float, config: StabilityConfig) -> ControllerInputs:
+    """The controller's inputs from what both harnesses have: the observer's sensor frame (wheel
+    speeds, accelerometer, hand wheel, EBC1 pedal position and ABS states), its hitch estimate and
+    warning (mode and disarm reason: the estimate is used only while the observer is dynamic and
+    able to warn) and the brakes' group pressures (Pa)."""
+    valid = mode == 'dynamic' and (not disarm_reason or disarm_reason.startswith(LOW_SPEED_REASON))
+    return ControllerInputs(t=frame.t, wheel_speed=frame.wheel_speed, longitudinal_accel=frame.longitudinal_accel,
+                            steer=frame.handwheel_angle / steering_ratio, hitch_angle=hitch_angle,
+                            hitch_rate=hitch_rate, hitch_valid=valid, warning=warning, cause=parse_cause(cause),
+                            driver_demand=frame.brake_demand * config.full_pedal_pressure,
+                            group_pressure=group_pressure, abs_working=abs_working(frame.tractor_abs, frame.trailer_abs))

@@ -22,9 +22,8 @@ import can
 import numpy as np
 
 from jackknife_ros.mitigation.config import StabilityConfig
-from jackknife_ros.mitigation.controller import ControllerInputs, StabilityController
-from jackknife_ros.mitigation.estimation import abs_working, group_pressures
-from jackknife_ros.mitigation.strategy import parse_cause
+from jackknife_ros.mitigation.controller import StabilityController, controller_inputs
+from jackknife_ros.mitigation.estimation import group_pressures
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
@@ -74,7 +73,8 @@ class StabilityIntervention:
         self._period = run.cfg.driver_period
 
     def __call__(self, run: 'ScenarioRun', brakes: 'BrakeSystem', command: 'PeriodCommand') -> 'PeriodCommand':
-        """One driver period: deliver last period's frames, observe, decide, queue this period's."""
+        """One driver period: deliver last period's frames, observe, decide, queue this period's. The
+        driver's demand is read from the sensor frame (EBC1 pedal position), as on the bus."""
         if self.controller is None:
             self._attach(run, brakes)
         now = brakes.time
@@ -84,14 +84,8 @@ class StabilityIntervention:
         out = self.observer.step(frame)
         ctl = self.controller
         ctl.armed = frame.t >= self.t_on - 1e-9
-        inp = ControllerInputs(t=frame.t, wheel_speed=frame.wheel_speed,
-                               longitudinal_accel=frame.longitudinal_accel,
-                               steer=frame.handwheel_angle / self._ratio, hitch_angle=out.hitch_angle,
-                               hitch_rate=out.hitch_rate, hitch_valid=out.mode == 'dynamic' and out.can_warn,
-                               warning=out.warning, cause=parse_cause(out.cause),
-                               driver_demand=command.treadle,
-                               group_pressure=group_pressures(brakes.chamber_pressure),
-                               abs_working=abs_working(frame.tractor_abs, frame.trailer_abs))
+        inp = controller_inputs(frame, out.hitch_angle, out.hitch_rate, out.mode, out.disarm_reason, out.warning,
+                                out.cause, group_pressures(brakes.chamber_pressure), self._ratio, ctl.config)
         dec = ctl.step(inp)
         self._pending = ctl.frames(frame.t)
         rec = self._rec

@@ -17,10 +17,20 @@ Publishes
       braking; ``nan`` for hubs without a sensor — L3 R3 L5 R5 — or before the ECU has a
       reference speed);
     * ``effort`` = applied brake torque, **N·m** (magnitude, period mean: what the plant applies).
+
+    Then, with ``stability_requests`` on, three joints ``steer_group``, ``drive_group``,
+    ``trailer_group``: the stability arbitration of the period (:mod:`sim_nodes.brakes.arbitration`)
+    — ``position`` = the pressure the axle group is allowed, **Pa** (``inf``: the driver's demand),
+    ``velocity`` = the applied request's mode (0 none, 1 limit, 2 release), ``effort`` = the pressure
+    a valid XBR asks, Pa (0: none).
     ``/diagnostics`` every ``diagnostics_period`` (wall s) and when an ECU's ABS activity or
     faults change: one status per ECU (mode on/slow/off, channels in an ABS cycle, modulator modes,
-    failed channels, active faults as SPN/FMI) and one for the CAN link (frames decoded, problems
-    by reason, stale plant frames, seconds since the last brake demand).
+    failed channels, active faults as SPN/FMI), one for the CAN link (frames decoded, problems
+    by reason, stale plant frames, seconds since the last brake demand) and, with
+    ``stability_requests``, one for the stability arbitration (source driver / intervention, group
+    modes and limits, each request frame's state and reason, its DM1 codes; also sent when the
+    arbitration's source or codes change). The tractor ECU's DM1 carries a refused or timed-out
+    request (SPN 2920 XBR, 520192 axle groups; FMI 19 refused, 9 timeout).
 
 A demand is answered where its frame is taken, under the node's lock: demand in, brake steps,
 answer out (one datagram on udp_multicast), ``/brakes/state`` published. On ``udp_multicast`` and
@@ -55,6 +65,7 @@ from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
+from sim_nodes.brakes.arbitration import GROUP_NAMES
 from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem
 from sim_nodes.can_link import BRAKE_SOURCES, BrakeLink, BrakeReporter
@@ -66,6 +77,7 @@ BRAKE_STATE_TOPIC = '/brakes/state'
 PERIOD = 0.01      # s, control period the plant's demands arrive at
 SUBSTEPS = 10      # brake steps of 1 ms per period
 _MODE_NAMES = {1: 'build', 0: 'hold', -1: 'dump', -2: 'fault'}
+_GROUP_MODE_CODE = {'none': 0, 'limit': 1, 'release': 2}
 
 
 @dataclass(frozen=True)
@@ -81,6 +93,8 @@ class BrakeControllerParameters(CanParameters):
                                         read_only=False)
     demand_timeout: float = setting(3 * PERIOD, 's', 'wall time without a brake demand before the link is '
                                     'reported stale', gt=0, le=60, read_only=False)
+    stability_requests: bool = setting(True, '', 'arbitrate XBR and axle-group requests of the stability '
+                                       'controller (0xFD) against the driver')
 
 
 class BrakeControllerNode(Node):
@@ -100,6 +114,7 @@ class BrakeControllerNode(Node):
         self.brakes = BrakeSystem(self.config, self.vehicle, self.tractor_abs, self.trailer_abs,
                                   PERIOD / SUBSTEPS)
         warm_brakes(self.config, self.vehicle, self.tractor_abs, self.trailer_abs, PERIOD / SUBSTEPS)
+        self.arbitration = self.brakes.accept_interventions() if p.stability_requests else None
         r = self.vehicle.tires.rolling_radius
         self.link = BrakeLink(self.brakes, r, SUBSTEPS)
         self.reporter = BrakeReporter(self.brakes, self.link, self.tractor_abs, self.trailer_abs)
@@ -151,14 +166,44 @@ class BrakeControllerNode(Node):
         slip = [math.nan] * len(HUBS)
         for i, h in enumerate(SENSED_HUBS):
             slip[h] = float(b.slip[i])
-        return JointState(header=Header(stamp=rm.to_time_msg(b.time), frame_id=''), name=list(HUBS),
-                          position=[float(x) for x in b.chamber_pressure], velocity=slip,
-                          effort=[float(x) for x in self.link.mean_torque])
+        names, position = list(HUBS), [float(x) for x in b.chamber_pressure]
+        effort = [float(x) for x in self.link.mean_torque]
+        if self.arbitration is not None:
+            st = self.arbitration.state
+            names += [f'{g}_group' for g in GROUP_NAMES]
+            position += [float(x) for x in st.group_limit]
+            slip += [float(_GROUP_MODE_CODE[m]) for m in st.group_mode]
+            effort += [float(st.xbr_pressure)] * len(GROUP_NAMES)
+        return JointState(header=Header(stamp=rm.to_time_msg(b.time), frame_id=''), name=names,
+                          position=position, velocity=slip, effort=effort)
 
     def _ecu_signature(self) -> tuple:
         b = self.brakes
+        arb = (self.arbitration.state.source, self.arbitration.state.dtcs) if self.arbitration is not None else ()
         return (tuple(bool(a) for a in b.abs_active), tuple(bool(f) for f in b.channel_failed),
-                tuple((f.spn, f.fmi, f.active) for f in b.faults))
+                tuple((f.spn, f.fmi, f.active) for f in b.faults), arb)
+
+    def _arbitration_status(self) -> rm.DiagnosticStatus:
+        st = self.arbitration.state
+        counts = self.arbitration.receiver.counts
+        values = {'source': st.source, 'driver_demand_pa': st.driver_demand, 'demand_pa': st.demand,
+                  'xbr_pressure_pa': st.xbr_pressure,
+                  **{f'{g}_mode': m for g, m in zip(GROUP_NAMES, st.group_mode)},
+                  **{f'{g}_limit_pa': x for g, x in zip(GROUP_NAMES, st.group_limit)},
+                  **{f'request_{k}': v for k, v in sorted(st.reasons.items())},
+                  'dm1': ' '.join(f'SPN{d.spn}/FMI{d.fmi}' for d in st.dtcs),
+                  **{f'frames_{k}': v for k, v in sorted(counts.items())}}
+        if st.dtcs:
+            level = Level.WARN
+            text = ('driver demand: stability request ignored (' +
+                    '; '.join(f'{k} {v}' for k, v in sorted(st.reasons.items()) if 'rejected' in v or 'timeout' in v) + ')')
+        elif st.intervening:
+            level, text = Level.OK, 'stability intervention: ' + ', '.join(
+                f'{g} {m}' for g, m in zip(GROUP_NAMES, st.group_mode) if m != 'none') + \
+                (f', XBR {st.xbr_pressure / 1e3:.0f} kPa' if st.xbr_pressure > 0 else '')
+        else:
+            level, text = Level.OK, 'driver demand (no stability request)'
+        return rm.diagnostic_status(f'{NODE_NAME}: stability arbitration', level, text, values)
 
     def _ecu_status(self, which: str, ecu: Any, channels: slice, mode: str) -> rm.DiagnosticStatus:
         b = self.brakes
@@ -214,6 +259,8 @@ class BrakeControllerNode(Node):
                   'sent': st.sent, 'received': st.received, 'send_errors': sum(st.send_errors.values()),
                   'interface': f'{self.interface} {self.endpoint.bus.channel_info}'}
         statuses.append(rm.diagnostic_status(f'{NODE_NAME}: CAN link', level, text, values))
+        if self.arbitration is not None:
+            statuses.append(self._arbitration_status())
         self.diag_pub.publish(rm.diagnostic_array(b.time, statuses))
 
     def close(self) -> None:

@@ -1,0 +1,176 @@
+"""The stability controller: each instability gets its countermeasure on its axle group, only where
+the group's ABS cannot keep the wheels rolling; the intervention ends with hysteresis once the hitch
+state is back in the safe region; its frames are what the brakes accept; in the simulator it saves
+a jackknife run and leaves a run with both ABS working alone."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup, AxleGroupMode
+from jackknife_ros.can.intervention_receiver import InterventionReceiver
+from jackknife_ros.common.config import ConfigError
+from jackknife_ros.mitigation.config import StabilityConfig
+from jackknife_ros.mitigation.controller import ControllerInputs, StabilityController
+from jackknife_ros.mitigation.strategy import Instability, hitch_safe, hitch_trend
+from jackknife_ros.observer.warning import WarningLevel
+
+SPEED = 20.0            # m/s
+DEMAND = 600e3          # Pa
+DT = 0.01
+LEFT = math.radians(2.0)     # road-wheel steer of a left turn
+
+
+@pytest.fixture
+def controller(half_gvw):
+    return StabilityController(half_gvw)
+
+
+def _wheels(locked: tuple[AxleGroup, ...] = (), slip: float = -1.0) -> np.ndarray:
+    w = np.full(10, SPEED)
+    for g in locked:
+        w[list(AXLE_GROUP_HUBS[g])] = SPEED * (1.0 + slip)
+    return w
+
+
+def _inputs(t: float, locked=(), *, warning=WarningLevel.OK, cause=None, hitch=(0.0, 0.0), abs_ok=False,
+            demand=DEMAND, steer=LEFT) -> ControllerInputs:
+    return ControllerInputs(t=t, wheel_speed=_wheels(locked), longitudinal_accel=0.0, steer=steer,
+                            hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=True, warning=warning,
+                            cause=cause, driver_demand=demand, group_pressure=(DEMAND,) * 3,
+                            abs_working=(abs_ok,) * 3)
+
+
+def _run(ctl: StabilityController, t0: float, t1: float, **kw):
+    dec = None
+    for k in range(round((t1 - t0) / DT)):
+        dec = ctl.step(_inputs(t0 + k * DT, **kw))
+    return dec
+
+
+def _modes(ctl: StabilityController) -> tuple[AxleGroupMode, ...]:
+    return tuple(ch.mode for ch in ctl.channels)
+
+
+@pytest.mark.parametrize('locked, group, cause', [
+    ((AxleGroup.DRIVE,), AxleGroup.DRIVE, Instability.TRACTOR_JACKKNIFE),
+    ((AxleGroup.TRAILER,), AxleGroup.TRAILER, Instability.TRAILER_SWING),
+    ((AxleGroup.STEER,), AxleGroup.STEER, Instability.PLOUGH_OUT),
+])
+def test_each_instability_is_answered_on_its_own_axle_group(controller, locked, group, cause):
+    """A locked drive tandem is released (steer and trailer keep braking: the trailer stretches the
+    rig), a locked trailer is released, a locked steer axle is released."""
+    _run(controller, 0.0, 0.5)
+    dec = _run(controller, 0.5, 0.65, locked=locked, warning=WarningLevel.CAUTION, cause=cause)
+    assert dec.active and dec.cause == cause
+    modes = _modes(controller)
+    assert modes[group] == AxleGroupMode.RELEASE
+    assert all(m == AxleGroupMode.NONE for g, m in enumerate(modes) if g != group)
+    assert dec.intervention.command(group).allowed_pressure(DEMAND) == 0.0
+
+
+def test_the_warning_arms_the_cause_group_on_weaker_slip(controller):
+    """15-30 % slip is no lock, but with the warning naming a tractor jackknife it releases the drive
+    tandem; the same slip without a warning does not."""
+    quiet = StabilityController(controller.vehicle)
+    for ctl, warning in ((controller, WarningLevel.CAUTION), (quiet, WarningLevel.OK)):
+        for k in range(15):
+            inp = _inputs(k * DT, warning=warning, cause=Instability.TRACTOR_JACKKNIFE)
+            inp.wheel_speed[list(AXLE_GROUP_HUBS[AxleGroup.DRIVE])] = SPEED * 0.8
+            ctl.step(inp)
+    assert controller.channels[AxleGroup.DRIVE].mode == AxleGroupMode.RELEASE
+    assert _modes(quiet) == (AxleGroupMode.NONE,) * 3 and quiet.last.intervention is None
+
+
+def test_the_steer_axle_is_held_while_the_drive_tandem_slides(controller):
+    """Both tractor axles locked: the drive tandem is released first; easing the front with a
+    sliding rear would spin the tractor."""
+    _run(controller, 0.0, 0.2)
+    _run(controller, 0.2, 0.4, locked=(AxleGroup.STEER, AxleGroup.DRIVE))
+    assert _modes(controller)[AxleGroup.DRIVE] == AxleGroupMode.RELEASE
+    assert controller.last.intervention.command(AxleGroup.STEER).mode == AxleGroupMode.NONE
+
+
+def test_a_working_abs_is_left_to_do_its_job(controller):
+    dec = _run(controller, 0.0, 1.0, locked=(AxleGroup.DRIVE, AxleGroup.TRAILER), abs_ok=True,
+               warning=WarningLevel.WARNING, cause=Instability.TRACTOR_JACKKNIFE)
+    assert not dec.active and controller.frames(1.0) == []
+
+
+def test_no_intervention_without_braking_or_below_walking_pace(controller):
+    assert not _run(controller, 0.0, 0.5, locked=(AxleGroup.DRIVE,), demand=0.0).active
+    slow = StabilityController(controller.vehicle)
+    for k in range(50):
+        inp = _inputs(k * DT, locked=(AxleGroup.DRIVE,))
+        inp.wheel_speed[:] = np.where(inp.wheel_speed > 1.0, 3.0, 0.0)
+        assert not slow.step(inp).active
+
+
+def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(controller):
+    """After the release the wheels spin up: the group is re-applied as a limit below the pressure
+    at which it broke away. While the hitch state stays outside the safe region (here between the
+    safe region and the divergence thresholds) the cause's group is not handed back; once it has
+    been back inside for safe_time, it is."""
+    c = controller.config
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
+    _run(controller, 0.0, 0.2)
+    _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk)
+    drive = controller.channels[AxleGroup.DRIVE]
+    assert drive.mode == AxleGroupMode.RELEASE
+    _run(controller, 0.35, 0.45, **jk)                    # wheels roll again, still warned
+    assert drive.mode == AxleGroupMode.LIMIT and 0.0 < drive.fraction < 1.0
+    limit_warned = drive.limit
+    _run(controller, 0.45, 0.65, **jk)
+    assert drive.limit == pytest.approx(limit_warned)     # no rise while the warning lasts
+    steady = controller.reference.hitch_angle(LEFT, SPEED)
+    between = (steady - (c.safe_angle + c.divergence_angle) / 2, 0.0)   # outside the safe region, not diverging
+    _run(controller, 0.65, 12.0, hitch=between)
+    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active
+    safe = (steady, 0.0)
+    _run(controller, 12.0, 12.0 + c.safe_time - 0.05, hitch=safe)
+    assert drive.mode == AxleGroupMode.LIMIT
+    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + c.limit_exit_time + 0.2, hitch=safe)
+    assert drive.mode == AxleGroupMode.NONE and not dec.active
+
+
+def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_frame(controller):
+    rx = InterventionReceiver()
+    sent = []
+    for k in range(40):
+        t = k * DT
+        locked = (AxleGroup.DRIVE,) if 0.1 <= t < 0.2 else ()
+        controller.step(_inputs(t, locked=locked))
+        for msg in controller.frames(t):
+            sent.append((t, msg))
+            assert rx.receive(msg, t).accepted
+        if controller.last.active:
+            assert rx.status(t).axle_group_request is not None
+    times = [t for t, _ in sent]
+    assert np.allclose(np.diff(times[:-1]), 0.02)          # 20 ms while active
+    controller.channels[AxleGroup.DRIVE].reset()          # end the intervention
+    controller.step(_inputs(0.4))
+    last = controller.frames(0.4)
+    assert len(last) == 1 and rx.receive(last[0], 0.4).accepted
+    assert rx.status(0.41).axle_group_request is None and not rx.status(0.5).faults   # idle, no timeout
+    assert controller.frames(0.42) == []
+
+
+def test_hitch_trend_and_safe_region_signs(half_gvw):
+    c = StabilityConfig()
+    d = math.radians(10.0)
+    # left turn (+1): articulation running to the inside (more negative) is the tractor jackknife
+    assert hitch_trend(-d, -d, 0.0, 1.0, c) == Instability.TRACTOR_JACKKNIFE
+    assert hitch_trend(d, d, 0.0, 1.0, c) == Instability.TRAILER_SWING
+    assert hitch_trend(d, d, 0.0, -1.0, c) == Instability.TRACTOR_JACKKNIFE
+    assert hitch_trend(d, -d, 0.0, 1.0, c) == Instability.NONE       # coming back
+    assert hitch_trend(d, d, 0.0, 0.0, c) == Instability.NONE        # straight: no side
+    assert hitch_safe(0.01, 0.01, 0.0, c) and not hitch_safe(math.nan, 0.0, 0.0, c)
+
+
+def test_the_config_rejects_a_safe_region_outside_the_divergence_thresholds():
+    with pytest.raises(ConfigError, match='safe_angle_deg'):
+        StabilityConfig.from_mapping({'safe_angle_deg': 6.0})
+    with pytest.raises(ConfigError, match='drive.arm_slip'):
+        StabilityConfig.from_mapping({'drive': {'arm_slip': 0.5}})
