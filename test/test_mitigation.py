@@ -111,8 +111,8 @@ def test_no_intervention_without_braking_or_below_walking_pace(controller):
 def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(controller):
     """After the release the wheels spin up: the group is re-applied as a limit below the pressure
     at which it broke away. While the hitch state stays outside the safe region (here between the
-    safe region and the divergence thresholds) the cause's group is not handed back; once it has
-    been back inside for safe_time, it is."""
+    safe region and the divergence thresholds) the cause's group keeps its limit; once it has been
+    back inside for safe_time, the limit rises and the group is handed back."""
     c = controller.config
     jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
     _run(controller, 0.0, 0.2)
@@ -130,8 +130,9 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(con
     assert drive.mode == AxleGroupMode.LIMIT and controller.last.active
     safe = (steady, 0.0)
     _run(controller, 12.0, 12.0 + c.safe_time - 0.05, hitch=safe)
-    assert drive.mode == AxleGroupMode.LIMIT
-    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + c.limit_exit_time + 0.2, hitch=safe)
+    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active and drive.fraction < 1.0
+    # Back in the safe region: the limit rises to the driver's demand, then the group is freed.
+    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + 3.0, hitch=safe)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 
@@ -174,3 +175,46 @@ def test_the_config_rejects_a_safe_region_outside_the_divergence_thresholds():
         StabilityConfig.from_mapping({'safe_angle_deg': 6.0})
     with pytest.raises(ConfigError, match='drive.arm_slip'):
         StabilityConfig.from_mapping({'drive': {'arm_slip': 0.5}})
+
+
+# --- in process: the same controller and arbitration in the simulator --------------------------------
+
+def test_in_process_mitigation_saves_a_jackknife_run_through_the_brakes_only():
+    """Both ABS off, half treadle, μ 0.55: a jackknife without mitigation; with it the drive tandem
+    is released and the run ends stable. The driver's commands are not touched (the recorded treadle
+    is the driver's), only the brakes' arbitration acts, on valid frames."""
+    from jackknife_ros.cli.sim_cmds import run_sim
+    from jackknife_ros.mitigation.in_process import StabilityIntervention
+    from sim_nodes.scenarios import get_scenario
+    from sim_nodes.simulation import simulate
+
+    sc = get_scenario('bit-half-mu055-absoff-drum-half')
+    off = simulate(sc, 0, record_frames=False)
+    iv = StabilityIntervention(t_on=0.0)
+    on = simulate(sc, 0, record_frames=False, intervention=iv)
+    assert off.summary['outcome'] == 'jackknife' and on.summary['outcome'] == 'stable'
+    rep = iv.report()
+    assert rep['intervened'] and rep['releases'].get('drive', 0) >= 1
+    assert rep['causes'].get('tractor_jackknife', 0) > 0
+    assert rep['receiver']['AxleGroupIntervention.accepted'] > 25 and len(rep['receiver']) == 1
+    n = min(off.t.size, on.t.size)
+    assert np.array_equal(off.series['treadle'][:n], on.series['treadle'][:n])
+    drive = list(AXLE_GROUP_HUBS[AxleGroup.DRIVE])
+    k = int(np.argmax(iv.series['drive_mode'] == 2)) + 20     # 0.2 s into the first release
+    assert np.all(on.series['chamber_pressure'][k][drive] < 0.3 * off.series['chamber_pressure'][k][drive])
+    cli = run_sim(sc.name, 0, observer=False, mitigation=True)
+    assert cli['outcome'] == 'stable' and cli['mitigation']['first_t'] == rep['first_t']
+
+
+def test_in_process_mitigation_leaves_a_run_with_both_abs_working_alone():
+    from jackknife_ros.mitigation.in_process import StabilityIntervention
+    from sim_nodes.scenarios import get_scenario
+    from sim_nodes.simulation import simulate
+
+    sc = get_scenario('bit-half-mu030-abson-drum-full')
+    off = simulate(sc, 0, record_frames=False)
+    iv = StabilityIntervention(t_on=0.0)
+    on = simulate(sc, 0, record_frames=False, intervention=iv)
+    assert not iv.report()['intervened']
+    assert on.summary['stopping_distance_m'] == off.summary['stopping_distance_m']
+    assert np.array_equal(on.series['hitch_angle'], off.series['hitch_angle'])

@@ -22,9 +22,9 @@ up it is re-applied as a *limit*, a fraction of the driver's demand that rises w
 and falls while they slip beyond the tire's peak, so the group keeps braking near what the road
 carries; at the full driver's demand without a lock for ``limit_exit_time`` it is freed. While the
 observer warns of an instability (CAUTION or WARNING), that instability's group is released on much
-weaker slip evidence (``arm_slip``), its limit does not rise, and it returns to the driver only once
-the hitch state has been back inside the safe region for ``safe_time`` (the hysteresis: the safe
-region lies inside the divergence thresholds). The cause is the warning's when it names one,
+weaker slip evidence (``arm_slip``); its limit does not rise, and it returns to the driver, only
+once the hitch state has been back inside the safe region for ``safe_time`` (the hysteresis: the
+safe region lies inside the divergence thresholds). The cause is the warning's when it names one,
 otherwise the hitch state's trend against the articulation the steer asks for. The steer axle is
 eased only while the drive tandem rolls: front lateral force with a sliding rear spins the tractor.
 """
@@ -161,7 +161,8 @@ class GroupChannel:
             # Beyond the target the tire trades lateral force for braking: ease the limit.
             self.limit *= 1.0 - g.limit_fall_rate * dt
             self._free_t = 0.0
-        elif self._rec_t > 0.0 and not urgent:
+        elif self._rec_t > 0.0 and not urgent and may_free:
+            # The cause's group stays at its limit until the hitch state is back in the safe region.
             self.limit *= 1.0 + g.limit_rise_rate * dt
             free = not (math.isfinite(demand) and self.limit < demand)
             self._free_t = self._free_t + dt if free else 0.0
