@@ -1,4 +1,4 @@
-"""Studies: task overrides, executors, the brake-in-turn matrix report and the detection study.
+"""Studies: task overrides, executors, the brake-in-turn matrix report, the detection and mitigation studies.
 
 Fast tests run 1–3 scenarios cut short with ``max_duration``; the full matrix is one slow test.
 """
@@ -269,6 +269,28 @@ def test_cli_errors(tmp_path, capsys):
     if not executor_available('ray'):
         assert main(['study', 'brake-in-turn', '--executor', 'ray', '--out', str(tmp_path), '--json']) == 2
         assert 'pip install ray' in json.loads(capsys.readouterr().out)['error']
+
+
+def test_mitigation_study_subset(tmp_path):
+    """Two matrix runs and one training and one held-out Monte-Carlo run, cut short: every run
+    without and with mitigation, the reference stop with both ABS only for a run that is not stable,
+    the report generated from the rows."""
+    from jackknife_ros.studies import mitigation as mit
+    from jackknife_ros.studies.detection_config import DetectionStudyConfig
+    only = 'bit-half-mu055-absoff-drum-half,bit-half-mu055-abson-drum-full'
+    info = mit.run_study(tmp_path, jobs=2, seed=1, cfg=DetectionStudyConfig(train_runs=1, test_runs=1), only=only,
+                         progress=False, max_duration=7.0)
+    rows = read_csv(tmp_path / 'mitigation.csv')
+    assert info['runs'] == 4 and [r['split'] for r in rows] == ['fixed', 'fixed', 'train', 'test']
+    fixed = {r['scenario']: r for r in rows if r['split'] == 'fixed'}
+    healthy, failed = fixed['bit-half-mu055-abson-drum-full'], fixed['bit-half-mu055-absoff-drum-half']
+    assert healthy['abs_both_on'] == 'true' and healthy['intervened'] == 'false'
+    assert healthy['stop_abs_on_m'] == ''                        # stable without mitigation: no reference run
+    assert failed['intervened'] == 'true' and 'drive' in failed['releases']
+    assert float(failed['max_hitch_excess_on_deg']) < float(failed['max_hitch_excess_off_deg'])
+    md = (tmp_path / 'mitigation.md').read_text()
+    assert '## Summary' in md and 'brake-in-turn matrix' in md and 'held-out' in md
+    assert json.loads((tmp_path / 'mitigation_run.json').read_text())['runs'] == 4
 
 
 @pytest.mark.slow
