@@ -28,6 +28,14 @@ def _common(p: argparse.ArgumentParser, default_out: str) -> None:
     add_json_flag(p)
 
 
+def _split_arguments(p: argparse.ArgumentParser, train: int, test: int, train_role: str, test_role: str) -> None:
+    """``--train-runs`` and ``--test-runs`` of a study with a training / held-out split."""
+    runs = number_arg(ge=0, le=100_000, integer=True)
+    p.add_argument('--train-runs', type=runs, default=train,
+                   help=f'Monte-Carlo training runs: {train_role} (default {train})')
+    p.add_argument('--test-runs', type=runs, default=test, help=f'held-out Monte-Carlo runs: {test_role} (default {test})')
+
+
 def _check_executor(name: str) -> None:
     from jackknife_ros.studies.executors import _require
     from jackknife_ros.studies.tasks import StudyError
@@ -89,18 +97,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                                   'Monte-Carlo runs, points of no return); write detection.csv, detection.md, '
                                   'detection_run.json and figures.')
     _common(d, 'study-results/detection')
-    d.add_argument('--train-runs', type=number_arg(ge=0, le=100_000, integer=True), default=200,
-                   help='Monte-Carlo training runs: the threshold is chosen on these only (default 200)')
-    d.add_argument('--test-runs', type=number_arg(ge=0, le=100_000, integer=True), default=700,
-                   help='held-out Monte-Carlo runs: every reported number (default 700)')
+    _split_arguments(d, 200, 700, 'the threshold is chosen on these only', 'every reported number')
     d.add_argument('--no-sensitivity', action='store_true', help='skip the wrong-payload / wrong-μ runs')
     d.set_defaults(func=lambda a: _run('detection', a), no_run_figures=False)
     m = ss.add_parser('mitigation', help='every run without and with the stability controller',
                       description='Run the matrix, the unbraked manoeuvres and Monte-Carlo runs without and with '
                                   'mitigation; write mitigation.csv, mitigation.md, mitigation_run.json and figures.')
     _common(m, 'study-results/mitigation')
-    m.add_argument('--train-runs', type=number_arg(ge=0, le=100_000, integer=True), default=40,
-                   help='Monte-Carlo training runs: the controller was tuned on these (default 40)')
-    m.add_argument('--test-runs', type=number_arg(ge=0, le=100_000, integer=True), default=80,
-                   help='held-out Monte-Carlo runs, never tuned on (default 80)')
+    _split_arguments(m, 40, 80, 'the controller was tuned on these', 'never tuned on')
     m.set_defaults(func=lambda a: _run('mitigation', a), no_run_figures=False)

@@ -37,7 +37,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.nodes.plumbing import declare_parameters, run
+from jackknife_ros.nodes.plumbing import declare_parameters, guarded, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -93,6 +93,7 @@ class EkfObserverNode(Node):
         self.observer = HitchObserver(self.vehicle, self.config)
         self.monitor = InputMonitor(p.stale_timeout, self.config.future_tolerance)
 
+        self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
         self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
@@ -109,7 +110,6 @@ class EkfObserverNode(Node):
 
         self.last_output: ObserverOutput | None = None
         self.steps = 0
-        self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
         self._seen_status = 0                   # ObserverStatus bits since the last /diagnostics
         self._seen_faults: dict[str, Any] = {}  # channel -> newest FaultRecord since then
         self._errors_reported = 0
@@ -128,16 +128,7 @@ class EkfObserverNode(Node):
 
     # -- callbacks ---------------------------------------------------------------------------
     def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:
-        """Wrap a callback so that no exception reaches the executor (counted and logged)."""
-        def wrapped(*args: Any) -> None:
-            try:
-                fn(*args)
-            except Exception as exc:  # noqa: BLE001 - a bad message must not stop the node
-                self.counts['callback_error'] += 1
-                self.get_logger().error(f'{fn.__name__} failed: {type(exc).__name__}: {exc}',
-                                        throttle_duration_sec=1.0)
-        wrapped.__name__ = fn.__name__
-        return wrapped
+        return guarded(self, self.counts, fn)
 
     def _on_imu(self, msg: Imu) -> None:
         sample = rm.parse_imu(msg)

@@ -1,4 +1,4 @@
-"""Plumbing shared by the node shells: declared parameters and a ``main()`` runner.
+"""Plumbing shared by the node shells: declared parameters, guarded callbacks and a ``main()`` runner.
 
 A node's parameters are a :class:`~jackknife_ros.common.config.Config` dataclass (type, unit,
 bounds, default, doc and ``read_only`` per setting, in the node's module).
@@ -15,7 +15,7 @@ import contextlib
 import math
 import sys
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Any, Callable, Iterator, MutableMapping, Sequence, TypeVar
 
 import rclpy
 from rcl_interfaces.msg import (
@@ -167,6 +167,20 @@ def declare_parameters(node: Node, cls: type[P], on_change: Callable[[P], None] 
                 on_change(_config(cls, current(), name))
         node.add_post_set_parameters_callback(post_set)
     return cfg
+
+
+def guarded(node: Node, counts: MutableMapping[str, int], fn: Callable[..., None]) -> Callable[..., None]:
+    """``fn`` wrapped so that no exception reaches the executor: it is counted in
+    ``counts['callback_error']`` and logged (throttled); the node reports the count on /diagnostics."""
+    def wrapped(*args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - a bad message must not stop the node
+            counts['callback_error'] = counts.get('callback_error', 0) + 1
+            node.get_logger().error(f'{fn.__name__} failed: {type(exc).__name__}: {exc}',
+                                    throttle_duration_sec=1.0)
+    wrapped.__name__ = fn.__name__
+    return wrapped
 
 
 def _config(cls: type[P], values: dict[str, Any], node_name: str) -> P:

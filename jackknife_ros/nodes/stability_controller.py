@@ -40,7 +40,7 @@ from jackknife_ros.common.config import setting
 from jackknife_ros.mitigation.config import load_stability_config
 from jackknife_ros.mitigation.controller import StabilityController, controller_inputs
 from jackknife_ros.mitigation.estimation import GROUP_ORDER, group_pressures
-from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
+from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, guarded, run
 from jackknife_ros.observer.sensor_assembly import InputMonitor, Level, MessageError
 from jackknife_ros.observer.sensor_frame import HUB_NAMES
 from jackknife_ros.vehicle.params import load_vehicle
@@ -85,8 +85,7 @@ class StabilityControllerNode(Node):
         self.create_subscription(JointState, rm.HITCH_TOPIC, self._guard(self._on_hitch), rm.HITCH_QOS)
         self.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, self._guard(self._on_warning),
                                  rm.WARNING_QOS)
-        self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(lambda m: self.monitor.accept(rm.parse_imu(m))),
-                                 rm.SENSOR_QOS)
+        self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(self._on_imu), rm.SENSOR_QOS)
         for topic, name, parse in ((rm.STEERING_TOPIC, 'steering', rm.parse_steering),
                                    (rm.WHEEL_SPEEDS_TOPIC, 'wheel_speeds', rm.parse_wheel_speeds),
                                    (rm.BRAKE_STATUS_TOPIC, 'brake_status', rm.parse_brake_status)):
@@ -108,17 +107,10 @@ class StabilityControllerNode(Node):
 
     # -- callbacks ---------------------------------------------------------------------------
     def _guard(self, fn: Callable[..., None]) -> Callable[..., None]:
-        """No exception reaches the executor: counted, logged, reported on /diagnostics."""
-        def wrapped(*args: Any) -> None:
-            try:
-                fn(*args)
-            except MessageError as exc:
-                self.counts['bad_message'] += 1
-                self.get_logger().warn(f'{exc}', throttle_duration_sec=1.0)
-            except Exception as exc:  # noqa: BLE001 - a bad message must not stop the node
-                self.counts['callback_error'] += 1
-                self.get_logger().error(f'{type(exc).__name__}: {exc}', throttle_duration_sec=1.0)
-        return wrapped
+        return guarded(self, self.counts, fn)
+
+    def _on_imu(self, msg: Imu) -> None:
+        self.monitor.accept(rm.parse_imu(msg))
 
     def _sensor(self, name: str, parse: Callable[[JointState], Any]) -> Callable[[JointState], None]:
         def on_message(msg: JointState) -> None:
@@ -129,16 +121,28 @@ class StabilityControllerNode(Node):
         return on_message
 
     def _on_warning(self, msg: rm.DiagnosticArray) -> None:
-        self._warning = rm.parse_warning(msg)
+        try:
+            self._warning = rm.parse_warning(msg)
+        except MessageError as exc:
+            self._bad_message('warning', exc)
+
+    def _bad_message(self, what: str, exc: Exception) -> None:
+        self.counts[f'bad_{what}'] += 1
+        self.get_logger().warn(f'{what}: {exc}', throttle_duration_sec=1.0)
 
     def _on_brake_state(self, msg: JointState) -> None:
         idx = {n: i for i, n in enumerate(msg.name)}
         if not all(h in idx for h in HUB_NAMES) or len(msg.position) != len(msg.name):
-            raise MessageError(f'{BRAKE_STATE_TOPIC}: the ten hub joints expected, got {list(msg.name)}')
+            self._bad_message('brake_state', MessageError(f'the ten hub joints expected, got {list(msg.name)}'))
+            return
         self._pressures = group_pressures([msg.position[idx[h]] for h in HUB_NAMES])
 
     def _on_hitch(self, msg: JointState) -> None:
-        est = rm.parse_hitch(msg)
+        try:
+            est = rm.parse_hitch(msg)
+        except MessageError as exc:
+            self._bad_message('hitch', exc)
+            return
         self.step(est.t, est.hitch_angle, est.hitch_rate)
 
     # -- the step ----------------------------------------------------------------------------
