@@ -36,11 +36,11 @@ def _wheels(locked: tuple[AxleGroup, ...] = (), slip: float = -1.0) -> np.ndarra
 
 
 def _inputs(t: float, locked=(), *, warning=WarningLevel.OK, cause=None, hitch=(0.0, 0.0), abs_ok=False,
-            demand=DEMAND, steer=LEFT) -> ControllerInputs:
+            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan) -> ControllerInputs:
     return ControllerInputs(t=t, wheel_speed=_wheels(locked), longitudinal_accel=0.0, steer=steer,
-                            hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=True, warning=warning,
+                            hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=valid, warning=warning,
                             cause=cause, driver_demand=demand, group_pressure=(DEMAND,) * 3,
-                            abs_working=(abs_ok,) * 3)
+                            abs_working=(abs_ok,) * 3, yaw_rate=yaw_rate)
 
 
 def _run(ctl: StabilityController, t0: float, t1: float, **kw):
@@ -133,6 +133,23 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(con
     assert drive.mode == AxleGroupMode.LIMIT and controller.last.active and drive.fraction < 1.0
     # Back in the safe region: the limit rises to the driver's demand, then the group is freed.
     dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + 3.0, hitch=safe)
+    assert drive.mode == AxleGroupMode.NONE and not dec.active
+
+
+def test_without_a_supported_estimate_the_yaw_rate_tells_when_the_rig_follows_again(controller):
+    """The observer freezes its WARNING when its estimate becomes unsupported: that is no longer
+    urgent, and the measured yaw rate against the steady one decides when the cause's group is
+    handed back."""
+    jk = dict(warning=WarningLevel.WARNING, cause=Instability.TRACTOR_JACKKNIFE)
+    _run(controller, 0.0, 0.2)
+    _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk)
+    drive = controller.channels[AxleGroup.DRIVE]
+    assert drive.mode == AxleGroupMode.RELEASE
+    r_ss = controller.reference.yaw_rate(LEFT, SPEED)
+    spinning = r_ss + math.radians(10.0)
+    _run(controller, 0.35, 3.0, valid=False, yaw_rate=spinning, **jk)
+    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active    # held: the tractor still yaws away
+    dec = _run(controller, 3.0, 8.0, valid=False, yaw_rate=r_ss, **jk)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 

@@ -29,7 +29,8 @@ class GroupTuning(Config):
                                  'this', gt=0, lt=1)
     limit_margin: float = setting(0.85, '', 'limit after a release = this × the pressure at which the wheel '
                                   'broke away', gt=0, le=1)
-    limit_rise_rate: float = setting(0.25, '1/s', 'relative growth of the limit while the wheels roll', gt=0)
+    limit_rise_rate: float = setting(0.25, '1/s', 'relative growth of the limit while the worst wheel slips less '
+                                     'than target_slip', gt=0)
     limit_fall_rate: float = setting(1.5, '1/s', 'relative fall of the limit beyond target_slip', gt=0)
 
 
@@ -57,6 +58,8 @@ class StabilityConfig(Config):
                                    "driver's demand", gt=0, lt=1)
     limit_exit_time: float = setting(0.6, 's', "a limit at the full driver's demand this long frees the group",
                                      gt=0)
+    held_fraction: float = setting(0.9, '', "the cause's group stays below this × the driver's demand until "
+                                   'the hitch state is back in the safe region', gt=0, lt=1)
     divergence_angle: float = setting(4.0, '°', 'articulation beyond the steady one by this ...',
                                       key='divergence_angle_deg', gt=0, scale=_DEG)
     divergence_rate: float = setting(6.0, '°/s', '... and moving away faster than this: the hitch diverges',
@@ -64,6 +67,9 @@ class StabilityConfig(Config):
     safe_angle: float = setting(3.0, '°', 'safe region: within this of the steady articulation ...',
                                 key='safe_angle_deg', gt=0, scale=_DEG)
     safe_rate: float = setting(3.0, '°/s', '... and slower than this', key='safe_rate_deg_s', gt=0, scale=_DEG)
+    safe_yaw_rate_error: float = setting(3.0, '°/s', 'without a supported hitch estimate: safe while the yaw '
+                                         'rate is within this of the steady one', key='safe_yaw_rate_error_deg_s',
+                                         gt=0, scale=_DEG)
     safe_time: float = setting(0.5, 's', "in the safe region this long: the cause's group may be freed", gt=0)
     frame_period: float = setting(0.02, 's', 'axle-group frame period while active (can.md: 20 ms)', gt=0)
     steer: GroupTuning = section(GroupTuning, 'steer', 'steer axle')

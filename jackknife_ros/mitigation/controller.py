@@ -48,7 +48,8 @@ class ControllerInputs:
     (None: not given); ``driver_demand``: the driver's brake demand, Pa; ``group_pressure``: the
     application pressure of the steer, drive and trailer groups, Pa (the brakes report it);
     ``abs_working``: per group whether its ABS reports itself fully operational (EBC1 SPN 1243;
-    unknown counts as not: then a lock alone is evidence enough).
+    unknown counts as not: then a lock alone is evidence enough); ``yaw_rate``: the tractor's
+    measured yaw rate, rad/s.
     """
 
     t: float
@@ -63,6 +64,7 @@ class ControllerInputs:
     driver_demand: float = math.nan
     group_pressure: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     abs_working: tuple[bool, bool, bool] = (False, False, False)
+    yaw_rate: float = math.nan
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,13 +148,20 @@ class StabilityController:
         u = speed if math.isfinite(speed) else 0.0
         gamma_ss = self.reference.hitch_angle(steer, u)
         gamma, q = (inp.hitch_angle, inp.hitch_rate) if inp.hitch_valid else (math.nan, math.nan)
-        safe = hitch_safe(gamma, q, gamma_ss, c)
+        if inp.hitch_valid:
+            safe = hitch_safe(gamma, q, gamma_ss, c)
+        else:
+            # Without a supported hitch estimate (e.g. after every axle slid) the measured yaw rate
+            # against the one the steer asks for tells whether the rig follows the driver again.
+            r_ss = self.reference.yaw_rate(steer, u)
+            safe = math.isfinite(inp.yaw_rate) and abs(inp.yaw_rate - r_ss) < c.safe_yaw_rate_error
         self._safe_t = self._safe_t + dt if safe else 0.0
         turn = 0.0 if abs(steer) < _STRAIGHT_STEER else math.copysign(1.0, steer)
         trend = hitch_trend(gamma, q, gamma_ss, turn, c)
         # Only the observer's warning makes an instability urgent (its false-alarm rate is what the
         # detection study tunes); its cause when it names one, else the hitch state's trend.
-        warned = inp.warning in (WarningLevel.CAUTION, WarningLevel.WARNING)
+        # A warning frozen with an unsupported estimate is no longer evidence of a divergence.
+        warned = inp.hitch_valid and inp.warning in (WarningLevel.CAUTION, WarningLevel.WARNING)
         named = inp.cause is not None and inp.cause != Instability.NONE
         cause = (inp.cause if named else trend) if warned else Instability.NONE
         back_in_safe_region = self._safe_t >= c.safe_time - 1e-9
@@ -232,4 +241,5 @@ def controller_inputs(frame: SensorFrame, hitch_angle: float, hitch_rate: float,
                             steer=frame.handwheel_angle / steering_ratio, hitch_angle=hitch_angle,
                             hitch_rate=hitch_rate, hitch_valid=valid, warning=warning, cause=parse_cause(cause),
                             driver_demand=frame.brake_demand * config.full_pedal_pressure,
-                            group_pressure=group_pressure, abs_working=abs_working(frame.tractor_abs, frame.trailer_abs))
+                            group_pressure=group_pressure, abs_working=abs_working(frame.tractor_abs, frame.trailer_abs),
+                            yaw_rate=frame.yaw_rate)
