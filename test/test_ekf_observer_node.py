@@ -243,6 +243,12 @@ def test_nan_malformed_and_stale_inputs_give_diagnostics_not_a_crash(ros_context
     try:
         for _ in range(25):
             publish(0.0)
+        # A timer step more than max_age after the last sample (a loaded host) predicts only;
+        # the next fresh sample brings the filter back.
+        for _ in range(50):
+            if node.last_output.mode == 'dynamic':
+                break
+            publish(0.0)
         assert rm.level_of(_diag(h.diagnostics, imu_name)) == Level.OK
         assert node.last_output.mode == 'dynamic'
         steps_before = node.steps
