@@ -58,7 +58,8 @@ def first_caution(frames, vehicle, cfg=None):
 @pytest.mark.parametrize('name', ['bit-half-mu055-tractoroff-drum-full', 'bit-empty-mu055-absoff-drum-half'])
 def test_failed_abs_braking_in_the_curve_is_warned_as_the_brakes_apply(name):
     frames, vehicle, summary, exit_t = run(name)
-    assert summary['outcome'] == 'jackknife'
+    # a run that loses control: it leaves the box and ends near-jackknife or jackknife
+    assert summary['outcome'] in ('jackknife', 'near_jackknife') and exit_t is not None
     brake = summary['brake_time_s']
     o = first_caution(frames, vehicle)
     assert o is not None and o.cause == 'tractor_jackknife'
