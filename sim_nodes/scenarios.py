@@ -308,7 +308,8 @@ def resolve_scenario(ref: str, directory: Path | None = None) -> Scenario:
 def _file_reference(ref: str) -> tuple[Path | None, str | None]:
     """(file, scenario name or None) if ``ref`` names a file, else (None, None)."""
     def is_file_like(s: str) -> bool:
-        return '/' in s or s.endswith(('.yaml', '.yml')) or Path(s).exists()
+        # Path('') is '.', which exists: an empty reference is a (missing) name, not a file.
+        return bool(s) and ('/' in s or s.endswith(('.yaml', '.yml')) or Path(s).exists())
     head, sep, tail = ref.rpartition(':')
     if sep and head and tail and is_file_like(head) and Path(head).exists():
         return Path(head), tail

@@ -162,7 +162,7 @@ CLI_CASES = [
     (['study', 'brake-in-turn', '--max-duration', '0'], ['--max-duration']),
     (['study', 'brake-in-turn', '--executor', 'slurm'], ['--executor', 'slurm']),
     (['study', 'detection', '--runs', '-1'], ['--runs', '-1']),
-    (['study', 'detection', '--runs', 'many'], ['--runs', "'many'"]),
+    (['study', 'detection', '--train-runs', 'many'], ['--train-runs', "'many'"]),
     (['study'], ['STUDY']),
     (['demo', '--seed', '-1'], ['--seed']),
     (['demo', '--scenario', 'no-such-scenario'], ['no scenario named']),

@@ -53,7 +53,7 @@ def test_several_scenarios_or_a_matrix_are_picked_by_name(tmp_path):
 
 @pytest.mark.parametrize('content, words', [
     ({'scenarios': [dict(STEP, road={'segments': [{'length': 500.0}], 'muu': 0.9})]}, ['my-step.road', 'muu']),
-    ({'scenarios': [dict(STEP, speed_kph=-3)]}, ['my-step.speed_kph', 'positive']),
+    ({'scenarios': [dict(STEP, speed_kph=-3)]}, ['my-step.speed_kph', '(0, 200]', '-3']),
     ({'scenarios': [dict(STEP, driver={'preview_time': 'soon'})]}, ['my-step.driver.preview_time']),
     ({'scenarios': []}, ['holds no scenario']),
     ({'scenarios': [STEP, STEP]}, ['my-step', 'duplicate']),

@@ -29,8 +29,8 @@ class DriverConfig(Config):
     preview_time: float = setting(1.5, 's', 'preview time along the lane', gt=0, le=10)
     min_preview: float = setting(8.0, 'm', 'shortest preview distance', gt=0, le=200)
     lag: float = setting(0.1, 's', 'neuromuscular first-order lag', ge=0, le=2)
-    steer_gain: float = setting(1.0, '', 'preview steering gain: 1 closes the predicted lateral gap over one '
-                                'preview distance; > 1 an eager driver, < 1 a sluggish one', gt=0, le=5)
+    steer_gain: float = setting(1.0, '', 'preview steering gain (1: the lateral gap closes over one preview '
+                                'distance)', gt=0, le=5)
     handwheel_rate_limit_deg_s: float = setting(720.0, 'deg/s', 'hand-wheel rate limit', gt=0, le=3600)
     handwheel_limit_deg: float = setting(240.0, 'deg', 'hand-wheel angle limit', gt=0, le=1080)
     steering_ratio: float = setting(25.0, '', 'hand wheel : road wheel', gt=1, le=60)
