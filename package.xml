@@ -36,6 +36,8 @@
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
   <!-- Runtime, pip only (no rosdep key on every platform; `pip install -r requirements.txt`):
        cantools (the DBC codec), mcap and mcap-ros2-support (bag reading and decoding), rosbags
        (bag encoding without rclpy). -->

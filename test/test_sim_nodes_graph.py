@@ -227,16 +227,15 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     """/clock, /truth/hitch, /visualization/rig, /brakes/state and /diagnostics from a short run."""
     import uuid
 
+    from nav_msgs.msg import Odometry
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from nav_msgs.msg import Odometry
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import Imu, JointState
     from visualization_msgs.msg import Marker, MarkerArray
 
     from jackknife_ros.common.imu import UNMEASURED_VARIANCE
-
     from sim_nodes.nodes.brake_controller import BrakeControllerNode
     from sim_nodes.nodes.truck_plant import TruckPlantNode
 
@@ -317,8 +316,8 @@ def test_node_topics_have_the_documented_layouts(ros_context):
 def test_bad_parameters_are_clear_errors(ros_context):
     from rclpy.parameter import Parameter
 
-    from jackknife_ros.nodes.plumbing import NodeConfigError
     from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.nodes.plumbing import NodeConfigError
     from sim_nodes.nodes.brake_controller import BrakeControllerNode
     from sim_nodes.nodes.truck_plant import TruckPlantNode
 

@@ -29,6 +29,8 @@ class DriverConfig(Config):
     preview_time: float = setting(1.5, 's', 'preview time along the lane', gt=0, le=10)
     min_preview: float = setting(8.0, 'm', 'shortest preview distance', gt=0, le=200)
     lag: float = setting(0.1, 's', 'neuromuscular first-order lag', ge=0, le=2)
+    steer_gain: float = setting(1.0, '', 'preview steering gain (1: the lateral gap closes over one preview '
+                                'distance)', gt=0, le=5)
     handwheel_rate_limit_deg_s: float = setting(720.0, 'deg/s', 'hand-wheel rate limit', gt=0, le=3600)
     handwheel_limit_deg: float = setting(240.0, 'deg', 'hand-wheel angle limit', gt=0, le=1080)
     steering_ratio: float = setting(25.0, '', 'hand wheel : road wheel', gt=1, le=60)
@@ -80,13 +82,21 @@ class TreadleProfile:
     pressure: float
     ramp_time: float
     applied_at: float | None = None
+    #: The driver lifts off the pedal from this time on (s; an intervention, never the scenario).
+    released_at: float | None = None
 
     def apply_at(self, t: float) -> None:
         if self.applied_at is None:
             self.applied_at = t
 
+    def release_at(self, t: float) -> None:
+        if self.released_at is None:
+            self.released_at = t
+
     def __call__(self, t: float) -> float:
         if self.applied_at is None or t < self.applied_at:
+            return 0.0
+        if self.released_at is not None and t >= self.released_at - 1e-9:
             return 0.0
         if self.ramp_time <= 0:
             return self.pressure
@@ -157,7 +167,7 @@ class Driver:
             s_rear = self.path_s - self.rear_offset  # along the lane, close enough for preview
             px, py, _, _ = self.path.point(s_rear + look)
             gap = -(px - fx) * math.sin(fh) + (py - fy) * math.cos(fh)
-            curvature = kv + 2.0 * gap / (look * look)
+            curvature = kv + c.steer_gain * 2.0 * gap / (look * look)
             lane_k = self.path.point(self.path_s + 0.5 * look)[3]
             margin = max(c.lateral_accel_margin / (uu * uu), c.curvature_margin_rel * abs(lane_k))
             # Steady-state steer per unit curvature of this rig at this speed (understeer included).
