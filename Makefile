@@ -30,8 +30,9 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Regenerates docs/results.md, docs/detection.md and their figures (a few minutes on 2 cores).
+# Regenerates docs/brakes.md, docs/results.md, docs/detection.md and their figures.
 study: $(STAMP)
+	$(VENV)/bin/jackknife brake-report --out docs
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
 	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
 
