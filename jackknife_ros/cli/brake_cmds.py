@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any
 
@@ -180,7 +181,20 @@ def brake_report(out: str, loads: list[str] | None = None, brakes: list[str] | N
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / 'brakes.md').write_text(text)
     written['brakes.md'] = str(out_dir / 'brakes.md')
-    return {'cells': [c.to_dict() for c in cells], 'written': written}
+    rows = [_json_safe(c.to_dict()) for c in cells]
+    # The README's headline numbers are generated from this file (docs/gen_readme_results.py).
+    (out_dir / 'brakes.json').write_text(json.dumps({'cells': rows}, indent=1, sort_keys=True) + '\n')
+    written['brakes.json'] = str(out_dir / 'brakes.json')
+    return {'cells': rows, 'written': written}
+
+
+def _json_safe(x: Any) -> Any:
+    """``x`` with every NaN as ``None`` (strict JSON has no NaN)."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, float) and x != x:
+        return None
+    return x
 
 
 def _slip_figure(path: str, vehicle, brakes, mu: float, mph: float) -> None:
