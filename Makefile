@@ -35,6 +35,7 @@ study: $(STAMP)
 	$(VENV)/bin/jackknife brake-report --out docs
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
 	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
+	$(PY) docs/gen_readme_results.py
 
 clean:
 	rm -rf build install log .pytest_cache
