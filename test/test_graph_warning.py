@@ -159,7 +159,7 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
             n.destroy_node()
         ex.shutdown()
     assert player.finished.is_set(), 'playback did not finish'
-    assert player.published == 3 * bag_frames
+    assert player.published == len(SENSOR_TOPICS) * bag_frames
     # The clock came from the bag (simulation time): no clock jump, no out-of-order step, and
     # the fresh observer stepped on (nearly) every recorded IMU message.
     assert obs.counts['clock_reset'] == 0 and obs.counts['out_of_order'] == 0

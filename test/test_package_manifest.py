@@ -16,6 +16,7 @@ ROSDEP = {
     'rosgraph_msgs': 'rosgraph_msgs', 'numpy': 'python3-numpy', 'scipy': 'python3-scipy',
     'yaml': 'python3-yaml', 'can': 'python3-can', 'matplotlib': 'python3-matplotlib',
     'zstandard': 'python3-zstandard', 'lz4': 'python3-lz4', 'tqdm': 'python3-tqdm', 'numba': 'python3-numba',
+    'msgpack': 'python3-msgpack',
 }
 #: Import name -> pip package without a rosdep key (named in package.xml's comment).
 PIP_ONLY = {'cantools': 'cantools', 'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'rosbags': 'rosbags'}

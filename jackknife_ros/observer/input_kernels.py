@@ -199,25 +199,37 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
             # high: skipped, the cross-checks will flag it). Tractor hubs only while there are any:
             # a trailer hub's speed depends on the articulation state (it read 0.7 m/s above the
             # tractor's speed in a plant run as the rig slowed through 4 m/s with the trailer yawing).
+            # The bound is the second-fastest axle's fastest hub when two axles give one: a
+            # wheel-speed sensor reading high (both hubs of an axle biased by a common fault, a
+            # wrong tooth count) is faster than the rig too, and one such axle must not lift the
+            # speed for the rest of the stop (nothing pulls a lower bound back down).
             sd = math.sqrt(p_uu + wheel_std * wheel_std)
             reach = u + gate * sd + tol_abs
             tractor_hubs = math.isfinite(w0) or math.isfinite(w1) or math.isfinite(w2) or math.isfinite(w3) \
                 or math.isfinite(w4) or math.isfinite(w5)
-            z = -math.inf
-            for h in range(6 if tractor_hubs else 10):
-                x = w[h]
-                if not math.isfinite(x):
+            first = -math.inf
+            second = -math.inf
+            for i in range(3 if tractor_hubs else 5):
+                if i >= 3 and use_trailer <= 0.5:
                     continue
-                i = h // 2
-                side = 1.0 if h % 2 == 0 else -1.0      # left hubs run on the inside of a left turn
-                if i < 3:
-                    xh = x + side * ys[i] * r_turn
-                elif use_trailer > 0.5:
-                    xh = (x + side * ys[i] * r2) / cg
-                else:
-                    continue
-                if xh > z and (not ax_known or xh <= reach):
-                    z = xh
+                best = -math.inf
+                for side_i in range(2):
+                    x = w[2 * i + side_i]
+                    if not math.isfinite(x):
+                        continue
+                    side = 1.0 if side_i == 0 else -1.0      # left hubs run on the inside of a left turn
+                    if i < 3:
+                        xh = x + side * ys[i] * r_turn
+                    else:
+                        xh = (x + side * ys[i] * r2) / cg
+                    if xh > best and (not ax_known or xh <= reach):
+                        best = xh
+                if best > first:
+                    second = first
+                    first = best
+                elif best > second:
+                    second = best
+            z = second if math.isfinite(second) else first
             if not math.isfinite(z):
                 z = math.nan
             mode = 2
