@@ -30,11 +30,13 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run_all.py
 
-# Regenerates docs/results.md, docs/detection.md, docs/mitigation.md and their figures.
+# Regenerates docs/brakes.md, docs/results.md, docs/detection.md, docs/mitigation.md and their figures.
 study: $(STAMP)
+	$(VENV)/bin/jackknife brake-report --out docs
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
 	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
 	$(VENV)/bin/jackknife study mitigation --out docs --jobs 2 --train-runs 40 --test-runs 80
+	$(PY) docs/gen_readme_results.py
 
 clean:
 	rm -rf build install log .pytest_cache
