@@ -17,8 +17,6 @@ recovered_slip: 0.06
 recovered_time: 0.03
 limit_initial: 0.3
 limit_exit_time: 0.6
-# The cause's group is held below the driver's demand until the hitch state is back in the safe region.
-held_fraction: 0.9
 # Divergence from the articulation the steer asks for (linear model's steady state), and the safe
 # region inside it: the gap between the two is the hysteresis of the intervention's end.
 divergence_angle_deg: 4.0

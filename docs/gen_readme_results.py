@@ -6,8 +6,9 @@ typed by hand.
 
 Each block sits between ``<!-- results:NAME -->`` and ``<!-- /results:NAME -->``; everything
 outside the markers is left alone. The sources are what ``make study`` writes: ``docs/brakes.json``
-(``jackknife brake-report``), ``docs/results.csv`` (``jackknife study brake-in-turn``) and
-``docs/detection_run.json`` (``jackknife study detection``). ``test/test_readme_results.py`` runs
+(``jackknife brake-report``), ``docs/results.csv`` (``jackknife study brake-in-turn``),
+``docs/detection_run.json`` (``jackknife study detection``) and ``docs/mitigation_run.json``
+(``jackknife study mitigation``). ``test/test_readme_results.py`` runs
 the check.
 """
 from __future__ import annotations
@@ -125,8 +126,31 @@ def detection_block() -> str:
     return text
 
 
+def mitigation_block() -> str:
+    """The mitigation study: saved share, false interventions and stop ratio, matrix and held-out."""
+    info = _read_json('mitigation_run.json')
+    summ = info['summary']
+
+    def part(key: str, label: str) -> str:
+        s = summ[key]
+        saved, false = s['saved'], s['interventions_on_stable']
+        within = s['stop_ratio_within_target']
+        text = (f'{label}: {saved["k"]} of {saved["n"]} jackknife / near-jackknife runs end stable, '
+                f'{false["k"]} of {false["n"]} stable runs with both ABS working see an intervention, '
+                f'{len(s["made_worse"])} stable run made unstable')
+        if s['stop_ratio_median'] is not None:
+            text += (f'; a saved run stops {s["stop_ratio_median"]:.2f}× (median, at most '
+                     f'{s["stop_ratio_max"]:.2f}×) the same manoeuvre with both ABS working, within 1.15× on '
+                     f'{within["k"]} of {within["n"]}')
+        return text
+    parts = [part(k, lbl) for k, lbl in (('matrix', 'matrix'), ('held_out', f'{info["test_runs"]} held-out '
+                                                                   'Monte-Carlo runs')) if k in summ]
+    return (f'* Mitigation study ([`docs/mitigation.md`](docs/mitigation.md); the stability controller tuned '
+            f'on the matrix and {info["train_runs"]} training runs): ' + '; '.join(parts) + '.')
+
+
 BLOCKS: dict[str, Callable[[], str]] = {'brakes': brakes_block, 'brake-in-turn': brake_in_turn_block,
-                                        'detection': detection_block}
+                                        'detection': detection_block, 'mitigation': mitigation_block}
 
 
 def render(text: str) -> str:

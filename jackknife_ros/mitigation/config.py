@@ -58,8 +58,6 @@ class StabilityConfig(Config):
                                    "driver's demand", gt=0, lt=1)
     limit_exit_time: float = setting(0.6, 's', "a limit at the full driver's demand this long frees the group",
                                      gt=0)
-    held_fraction: float = setting(0.9, '', "the cause's group stays below this × the driver's demand until "
-                                   'the hitch state is back in the safe region', gt=0, lt=1)
     divergence_angle: float = setting(4.0, '°', 'articulation beyond the steady one by this ...',
                                       key='divergence_angle_deg', gt=0, scale=_DEG)
     divergence_rate: float = setting(6.0, '°/s', '... and moving away faster than this: the hitch diverges',

@@ -22,10 +22,9 @@ up it is re-applied as a *limit*, a fraction of the driver's demand that rises w
 and falls while they slip beyond the tire's peak, so the group keeps braking near what the road
 carries; at the full driver's demand without a lock for ``limit_exit_time`` it is freed. While the
 observer warns of an instability (CAUTION or WARNING), that instability's group is released on much
-weaker slip evidence (``arm_slip``) and its limit does not rise; afterwards it stays limited (at most
-``held_fraction`` of the driver's demand) until the hitch state has been back inside the safe region
-for ``safe_time`` (the hysteresis: the safe region lies inside the divergence thresholds), only then
-is it handed back. The cause is the warning's when it names one,
+weaker slip evidence (``arm_slip``); its limit does not rise, and it is not handed back to the
+driver, until the hitch state has been back inside the safe region for ``safe_time`` (the
+hysteresis: the safe region lies inside the divergence thresholds). The cause is the warning's when it names one,
 otherwise the hitch state's trend against the articulation the steer asks for. While the observer
 says its hitch estimate is unsupported (it freezes its warning then), the warning is not taken as a
 divergence and the measured yaw rate near the one the steer asks for stands in for the safe region:
@@ -165,13 +164,11 @@ class GroupChannel:
             # Beyond the target the tire trades lateral force for braking: ease the limit.
             self.limit *= 1.0 - g.limit_fall_rate * dt
             self._free_t = 0.0
-        elif known and not urgent:
+        elif known and not urgent and may_free:
             # Below the target slip the road carries more: raise the limit (a slip controller around
-            # the target, which keeps the wheels rolling). The cause's group stays limited, at most
-            # held_fraction of the driver's demand, until the hitch state is back in the safe region.
+            # the target, which keeps the wheels rolling). The cause's group keeps its limit until
+            # the hitch state is back in the safe region.
             self.limit *= 1.0 + g.limit_rise_rate * dt
-            if not may_free and math.isfinite(demand):
-                self.limit = min(self.limit, c.held_fraction * demand)
             free = not (math.isfinite(demand) and self.limit < demand)
             self._free_t = self._free_t + dt if free else 0.0
             if self._free_t >= c.limit_exit_time - 1e-9 and may_free:

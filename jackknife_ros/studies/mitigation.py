@@ -224,7 +224,7 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0,
             'test_runs': cfg.test_runs, 'only': only, 'jobs': jobs, 'executor': executor,
             'wall_s': time.perf_counter() - t0, 'run_wall_s': t_run, 'simulated_s': sim_s,
             'real_time_factor': sim_s / t_run if t_run > 0 else None,
-            'files': ['mitigation.csv', 'mitigation.md', 'mitigation_run.json'] + fig_paths, 'out': str(out)}
+            'files': ['mitigation.csv', 'mitigation.md', 'mitigation_run.json'] + fig_paths, 'out': str(out),
+            'summary': summary}
     (out / 'mitigation_run.json').write_text(json.dumps(info, indent=1, sort_keys=True) + '\n', encoding='utf-8')
-    info['summary'] = summary
     return info
