@@ -137,7 +137,7 @@ def mitigation_block() -> str:
         within = s['stop_ratio_within_target']
         text = (f'{label}: {saved["k"]} of {saved["n"]} jackknife / near-jackknife runs end stable, '
                 f'{false["k"]} of {false["n"]} stable runs with both ABS working see an intervention, '
-                f'{len(s["made_worse"])} stable run made unstable')
+                f'{len(s["made_worse"])} stable run{"" if len(s["made_worse"]) == 1 else "s"} made unstable')
         if s['stop_ratio_median'] is not None:
             text += (f'; a saved run stops {s["stop_ratio_median"]:.2f}× (median, at most '
                      f'{s["stop_ratio_max"]:.2f}×) the same manoeuvre with both ABS working, within 1.15× on '

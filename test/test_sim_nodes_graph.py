@@ -301,13 +301,18 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     # The tractor box leads the trailer box along the heading (driving +x on a straight entry).
     assert rig[0].pose.position.x > rig[1].pose.position.x
     st = got['brakes'][-1]
-    assert list(st.name) == ['L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5']
-    assert len(st.position) == len(st.velocity) == len(st.effort) == 10
-    assert max(st.position) > 1.0e5 and max(st.effort) > 1000.0     # braking since t = 2.87 s
+    assert list(st.name) == ['L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5',
+                             'steer_group', 'drive_group', 'trailer_group']
+    assert len(st.position) == len(st.velocity) == len(st.effort) == 13
+    assert max(st.position[:10]) > 1.0e5 and max(st.effort[:10]) > 1000.0     # braking since t = 2.87 s
     assert math.isnan(st.velocity[4]) and math.isfinite(st.velocity[0])   # L3 has no sensor
+    # No stability controller on the bus: every group on the driver's demand, no XBR.
+    assert all(math.isinf(p) for p in st.position[10:]) and list(st.velocity[10:]) == [0.0] * 3
+    assert list(st.effort[10:]) == [0.0] * 3
     names = {s.name for d in got['diag'] for s in d.status}
     assert {'truck_plant: brake link', 'truck_plant: CAN', 'brake_controller: tractor ABS',
-            'brake_controller: trailer ABS', 'brake_controller: CAN link'} <= names
+            'brake_controller: trailer ABS', 'brake_controller: CAN link',
+            'brake_controller: stability arbitration'} <= names
     final = [s for d in got['diag'] for s in d.status if s.name == 'truck_plant: brake link'][-1]
     assert rm.level_of(final) == rm.Level.OK
     assert {k.key: k.value for k in final.values}['finished'] == 'true'

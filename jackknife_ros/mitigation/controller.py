@@ -8,6 +8,11 @@ returns the :class:`Decision`; :meth:`~StabilityController.frames` turns the dec
 frames to send: the axle-group intervention every ``frame_period`` (20 ms) while intervening, then
 one frame with every group off before falling silent (the brakes take silence after an active
 request for a fault). The strategy and its physics: :mod:`jackknife_ros.mitigation.strategy`.
+
+The controller sends no XBR: every countermeasure of the strategy takes braking away from an axle
+group, and more braking on a rig whose ABS has failed (the only case it acts on) would lock more
+wheels. The brakes' arbitration accepts a valid XBR all the same (maximum / addition mode, tested in
+``test/test_brake_arbitration.py``), for an external requester such as an adaptive cruise control.
 """
 from __future__ import annotations
 
