@@ -28,8 +28,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from jackknife_ros.studies import detection_stats as st
-from jackknife_ros.studies.brake_in_turn import matrix_names
-from jackknife_ros.studies.detection import LINEAR, MANOEUVRES, YARD, monte_carlo_tasks
+from jackknife_ros.studies.detection import fixed_names, monte_carlo_tasks
 from jackknife_ros.studies.detection_config import SPLITS, DetectionStudyConfig
 from jackknife_ros.studies.executors import run_tasks
 from jackknife_ros.studies.tables import write_csv
@@ -40,7 +39,6 @@ from jackknife_ros.studies.tasks import (
     build_scenario,
     check_max_duration,
     duration_override,
-    scenario_names,
     select,
 )
 
@@ -54,14 +52,6 @@ CSV_FIRST = ('run_id', 'split', 'group', 'scenario', 'seed', 'payload_factor', '
              'max_hitch_excess_off_deg', 'max_hitch_excess_on_deg', 'stop_off_m', 'stop_on_m', 'stop_abs_on_m',
              'stop_ratio', 'lane_excursion_off', 'lane_excursion_on', 'max_lane_offset_off_m',
              'max_lane_offset_on_m', 'end_off', 'end_on', 'error')
-
-
-def fixed_names() -> list[str]:
-    have = set(scenario_names())
-    missing = [n for n in MANOEUVRES + LINEAR + YARD if n not in have]
-    if missing:
-        raise StudyError(f'scenarios missing from config/scenarios: {", ".join(missing)}')
-    return matrix_names() + list(MANOEUVRES + LINEAR + YARD)
 
 
 def make_tasks(seed: int = 0, cfg: DetectionStudyConfig = DetectionStudyConfig(train_runs=40, test_runs=80),
