@@ -46,7 +46,7 @@ from jackknife_ros.can.intervention import (
     ExternalBrakeRequest,
     XbrControlMode,
 )
-from jackknife_ros.can.intervention_receiver import InterventionReceiver, InterventionStatus, Verdict
+from jackknife_ros.can.intervention_receiver import InterventionReceiver, Verdict
 from sim_nodes.brakes.torque import pressure_coefficients, static_torque_from_coefficients
 
 #: Axle groups in frame order, with their names on ``/brakes/state`` and ``/diagnostics``.
