@@ -380,3 +380,42 @@ brake_risk:
   period: 0.05                    # s between predictions
   horizon: 1.5                    # s
   max_age: 0.3                    # s: an older brake status is not used (EBC1 every 0.1 s)
+
+estimates:
+  # Online friction and mass estimates (not in the source; issue #10;
+  # jackknife_ros/observer/road_estimates.py). μ starts at friction_mu (σ friction_initial_std),
+  # is never below lower_bound_margin × the friction in use √(a_x² + a_y²)/g, and never above
+  # (friction in use)/abs_efficiency once the rig has braked steadily (|ȧ_x| ≤ steady_jerk, m/s³)
+  # for steady_time (s) with both ABS cycling and every measured axle slipping within slip_band
+  # (near its peak: the rig then uses at least abs_efficiency × μ); friction_walk (1/√s) lets it
+  # follow the road. The first version measured μ = used/0.85 whenever both ABS were active and
+  # read a μ 0.55 road as 0.15-0.4 on the brake-in-turn runs (an ABS starts cycling while the
+  # deceleration still builds): three new false CAUTIONs; so only bounds, at steady braking.
+  friction: true
+  friction_initial_std: 0.2
+  friction_walk: 0.02
+  friction_min: 0.1
+  friction_max: 1.2
+  abs_efficiency: 0.7
+  steady_time: 0.3
+  steady_jerk: 2.0
+  min_speed: 5.0                  # m/s: below it slips and ABS cut-outs say little
+  correlated_samples: 20.0
+  lower_bound_margin: 1.05
+  slip_band: [0.05, 0.3]
+  # The rig's mass from deceleration per brake force before any wheel slips (|κ| ≤ mass_max_slip),
+  # the brake torque from the demand through the chamber lag (brake_risk's fit), from
+  # mass_settle_time (s) after an application of at least mass_min_demand, at a deceleration of at
+  # least mass_min_decel (m/s²) beyond the coasting one. Reported on /jackknife/warning (the
+  # trailer's share); the model keeps its configured vehicle. Its σ never falls below
+  # mass_model_std_fraction × the mass: the brakes' torque (type, temperature, speed) is not known
+  # better, and that error does not average out (with ECBS-disc brakes on the tractor the drum fit
+  # read a 16.5 t trailer as up to 32 t).
+  mass: true
+  mass_initial_std_fraction: 0.3
+  mass_measurement_std_fraction: 0.15
+  mass_model_std_fraction: 0.25
+  mass_min_demand: 0.1
+  mass_settle_time: 0.3
+  mass_max_slip: 0.03
+  mass_min_decel: 0.5

@@ -53,7 +53,11 @@ Topics and layouts
       ``status`` (ObserverStatus bits as an int), ``status_names``, ``hitch_angle_rad``,
       ``hitch_rate_rad_s``, ``hitch_angle_std_rad``, ``hitch_rate_std_rad_s``,
       ``hitch_accel_rad_s2``, ``speed_m_s``, ``steer_rad``, ``nis``, ``nis_dof``, ``stale_inputs``,
-      ``diagnostic``, ``t_s``.
+      ``diagnostic``, ``disarm_reason`` (why the warning cannot fire, '' when it can), ``cause``
+      (tractor_jackknife / trailer_swing / plough_out, '' when none is predicted),
+      ``sensor_faults`` (channel: code (SPN, FMI); …), ``friction_mu`` / ``friction_std`` (online
+      friction estimate), ``trailer_mass_kg`` / ``trailer_mass_std_kg`` (online mass estimate),
+      ``t_s``.
 ``/diagnostics`` — ``diagnostic_msgs/DiagnosticArray``, :data:`DIAGNOSTICS_QOS`: node health
     (input staleness / non-finite values in the observer, CAN frame problems in the bridge).
 """
@@ -358,6 +362,8 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
         'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
         'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
         'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason, 'cause': out.cause,
+        'friction_mu': out.friction, 'friction_std': out.friction_std, 'trailer_mass_kg': out.trailer_mass,
+        'trailer_mass_std_kg': out.trailer_mass_std,
         'sensor_faults': '; '.join(f.text for f in out.sensor_faults), 't_s': out.t}
     st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
     t = out.t if _isfinite(out.t) else 0.0

@@ -9,6 +9,7 @@ from typing import Any, Mapping
 from jackknife_ros.common.paths import resolve_config
 from jackknife_ros.observer.brake_risk import BrakeRiskConfig, brake_risk_config_from_mapping
 from jackknife_ros.observer.faults import SensorCheckConfig, sensor_check_config_from_mapping
+from jackknife_ros.observer.road_estimates import RoadEstimateConfig, road_estimate_config_from_mapping
 from jackknife_ros.observer.warning import (
     WarningConfig,
     warning_config_from_mapping,
@@ -99,6 +100,7 @@ class ObserverConfig:
     warning: WarningConfig = field(default_factory=WarningConfig)
     sensor_checks: SensorCheckConfig = field(default_factory=SensorCheckConfig)
     brake_risk: BrakeRiskConfig = field(default_factory=BrakeRiskConfig)
+    estimates: RoadEstimateConfig = field(default_factory=RoadEstimateConfig)
     source: str = '<defaults>'
 
     def validate(self) -> None:
@@ -106,7 +108,7 @@ class ObserverConfig:
         for f in fields(self):
             name = f.name
             v = getattr(self, name)
-            if name in ('vehicle', 'source', 'warning', 'sensor_checks', 'brake_risk') or isinstance(v, bool):
+            if name in ('vehicle', 'source', 'warning', 'sensor_checks', 'brake_risk', 'estimates') or isinstance(v, bool):
                 continue
             vals = v if isinstance(v, tuple) else (v,)
             for x in vals:
@@ -146,6 +148,7 @@ class ObserverConfig:
         self.warning.validate(src)
         self.sensor_checks.validate(src)
         self.brake_risk.validate(src)
+        self.estimates.validate(src)
 
 
 # YAML layout: section -> {yaml key: (field name, kind)}. Kinds: num, int, bool, vec4, str.
@@ -237,7 +240,7 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
     if not isinstance(data, Mapping):
         raise ConfigError(source, '<root>', 'must be a mapping of sections')
     kw: dict[str, Any] = {}
-    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'sensor_checks', 'brake_risk', 'description'}
+    sections = set(_YAML_LAYOUT) - {''} | {'warning', 'sensor_checks', 'brake_risk', 'estimates', 'description'}
     for top, v in data.items():
         if top in _YAML_LAYOUT['']:
             name, kind = _YAML_LAYOUT[''][top]
@@ -250,6 +253,8 @@ def observer_config_from_mapping(data: Mapping[str, Any], source: str = '<dict>'
             kw['sensor_checks'] = sensor_check_config_from_mapping(v, source)
         elif top == 'brake_risk':
             kw['brake_risk'] = brake_risk_config_from_mapping(v, source)
+        elif top == 'estimates':
+            kw['estimates'] = road_estimate_config_from_mapping(v, source)
         elif top in _YAML_LAYOUT:
             if not isinstance(v, Mapping):
                 raise ConfigError(source, top, f'must be a mapping, got {type(v).__name__}')

@@ -65,6 +65,7 @@ from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import JackknifeWarning, WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
@@ -119,6 +120,8 @@ class HitchObserver:
         self.inputs = InputConditioner(vehicle, c)
         self.warning = JackknifeWarning(c.warning)
         self.brake_risk = BrakeRisk(c.brake_risk, vehicle)
+        self.friction_estimate = FrictionEstimator(c.estimates, c.friction)
+        self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle)
         self.friction = c.friction
         p = vehicle
         self._bt = p.tractor_wheelbase
@@ -149,6 +152,9 @@ class HitchObserver:
         self.inputs.reset()
         self.warning.reset()
         self.brake_risk.reset()
+        self.friction_estimate.reset()
+        self.mass_estimate.reset()
+        self.friction = self.friction_estimate.mu
         self.x = tuple(self.config.initial_state)
         self.P = self._diag(self._p0)
         self.t = _nan
@@ -179,6 +185,9 @@ class HitchObserver:
             return
         if _isfinite(m) and m > 0:
             self.friction = m
+            # The estimate starts again from the friction given.
+            self.friction_estimate.mu0 = m
+            self.friction_estimate.reset()
 
     @staticmethod
     def _diag(d: Sequence[float]) -> tuple:
@@ -257,6 +266,13 @@ class HitchObserver:
             self._kappa_f = self._kappa_fast = inp.kappa
             self._kappa_rate = _ZERO5
 
+        if _isfinite(dt):
+            braking = inp.ax_filtered < -c.braking_decel or (
+                _isfinite(inp.brake_demand) and inp.brake_demand >= c.brake_risk.demand_threshold)
+            self.friction = self.friction_estimate.update(t, dt, inp.ax_filtered, inp.ay_filtered, self._kappa_f,
+                                                          inp.tractor_abs, inp.trailer_abs, braking, inp.speed)
+            self.mass_estimate.update(t, dt, inp.brake_demand, inp.ax_filtered, self._kappa_f, inp.tractor_abs,
+                                      inp.trailer_abs)
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
             forces, hitch_accel = self._kinematic_step(inp, dt)
@@ -650,7 +666,9 @@ class HitchObserver:
             status |= _WARNING_DISARMED
         faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause)
+                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause,
+                             friction=self.friction, friction_std=self.friction_estimate.std,
+                             trailer_mass=self.mass_estimate.trailer_mass, trailer_mass_std=self.mass_estimate.std)
         self._last_output = out
         return out
 

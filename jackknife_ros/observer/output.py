@@ -11,6 +11,7 @@ from jackknife_ros.observer.warning import (
 )
 
 _isfinite = math.isfinite
+_nan = math.nan
 #: Start of ObserverOutput.disarm_reason when the rig is merely slow (the one benign reason).
 LOW_SPEED_REASON = 'speed below the arming speed'
 
@@ -91,6 +92,10 @@ class ObserverOutput:
     diagnostic: str = ''
     disarm_reason: str = ''         # why the warning cannot fire ('' when it can)
     cause: str = ''                 # predicted instability: tractor_jackknife | trailer_swing | plough_out | ''
+    friction: float = _nan          # tire-road friction μ the model uses now (estimated online)
+    friction_std: float = _nan
+    trailer_mass: float = _nan      # trailer mass estimate, kg (from deceleration per brake force)
+    trailer_mass_std: float = _nan
     sensor_faults: tuple = ()       # FaultRecord of every input channel flagged faulty
 
     @property
@@ -115,4 +120,6 @@ class ObserverOutput:
                 'nis_dof': self.nis_dof, 'status': int(self.status), 'status_names': list(self.status_names),
                 'mode': self.mode, 'warning': self.warning.name, 'time_to_limit': fl(self.time_to_limit),
                 'diagnostic': self.diagnostic, 'disarm_reason': self.disarm_reason, 'cause': self.cause,
+                'friction': fl(self.friction), 'friction_std': fl(self.friction_std),
+                'trailer_mass': fl(self.trailer_mass), 'trailer_mass_std': fl(self.trailer_mass_std),
                 'sensor_faults': [f.text for f in self.sensor_faults]}
