@@ -11,28 +11,41 @@
   <maintainer email="maintainers@jackknife-ros.invalid">jackknife_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- ROS runtime: every message package and interface the nodes import. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- Python runtime with rosdep keys. python3-msgpack: python-can's udp_multicast interface;
+       zstandard and lz4: MCAP chunk compression; tqdm: the studies' progress bar; numba: the
+       compiled plant, brake and observer kernels (optional: everything runs, slower, without). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <exec_depend>python3-msgpack</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- cantools, mcap, mcap-ros2-support (bag decoding) and rosbags (bag encoding without rclpy)
-       have no rosdep key on every platform: `pip install -r requirements.txt`. -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <!-- Runtime, pip only (no rosdep key on every platform; `pip install -r requirements.txt`):
+       cantools (the DBC codec), mcap and mcap-ros2-support (bag reading and decoding), rosbags
+       (bag encoding without rclpy). -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- filterpy (a test-only baseline) comes from pip. -->
+  <!-- Test only, pip: filterpy (a baseline EKF), pytest-benchmark. -->
 
   <export>
     <build_type>ament_python</build_type>

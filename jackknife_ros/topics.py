@@ -15,6 +15,8 @@ WARNING_TOPIC = '/jackknife/warning'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 #: The simulator's true hitch angle and rate (JointState joint ``hitch``), for scoring.
 TRUTH_HITCH_TOPIC = '/truth/hitch'
+#: The simulator's true tractor pose and twist (nav_msgs/Odometry).
+TRUTH_ODOM_TOPIC = '/truth/odom'
 
 #: Tractor body frame (REP 105 ``base_link``; ISO axes x forward, y left, z up).
 TRACTOR_FRAME = 'base_link'

@@ -42,7 +42,7 @@ from jackknife_ros.can.ids import (
     unpack_id,
     xbr_checksum,
 )
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.common.config import ConfigError
 
 DBC = CONFIG / 'j1939.dbc'
 

@@ -14,20 +14,27 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.cli import CommandError, add_json_flag
-from jackknife_ros.vehicle.params import ConfigError
+from jackknife_ros.cli import SEED, CommandError, add_json_flag, number_arg, setting_arg
+from jackknife_ros.common.config import ConfigError
 
 #: Series ``--series`` prints (SI units, 100 Hz).
 PRINTED_SERIES = ('hitch_angle', 'hitch_rate', 'yaw_rate', 'lateral_accel', 'speed', 'handwheel', 'treadle',
                   'lane_offset', 'X', 'Y')
 
 
-def _scenario(name: str):
-    from sim_nodes.scenarios import get_scenario
+#: How the commands that run one scenario describe ``--scenario``.
+SCENARIO_HELP = ('a name (`jackknife scenarios` lists them), a YAML file in the schema of config/scenarios '
+                 'holding one scenario, or FILE:NAME for one of several')
+
+
+def scenario_ref(ref: str):
+    """The scenario ``--scenario`` names (:func:`sim_nodes.scenarios.resolve_scenario`); any problem
+    is a :class:`CommandError` naming the file and key."""
+    from sim_nodes.scenarios import resolve_scenario
     try:
-        return get_scenario(name)
+        return resolve_scenario(ref)
     except KeyError as exc:
-        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {name!r}') from None
+        raise CommandError(str(exc.args[0]) if exc.args else f'no scenario named {ref!r}') from None
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
 
@@ -64,7 +71,7 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
             plot: str | None = None) -> dict[str, Any]:
     """One scenario in-process; the summary, events and (unless disabled) the observer block."""
     from sim_nodes.simulation import simulate
-    sc = _scenario(name)
+    sc = scenario_ref(name)
     try:
         res = simulate(sc, seed, record_frames=observer)
     except ConfigError as exc:
@@ -168,9 +175,6 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
     refines it to ``tolerance_kph``. The source's brake-in-turn entry speed is the speed at 90 % of
     the drive-through lateral acceleration, i.e. ``v_dt·√0.9``.
     """
-    for name, v in (('--mu', mu), ('--radius', radius), ('--lane-width', lane_width)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise CommandError(f'{name} must be a positive number, got {v}')
     try:
         from jackknife_ros.vehicle.params import load_vehicle
         load_vehicle(vehicle)
@@ -214,6 +218,8 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from sim_nodes.scenarios import RoadSpec
+
     p = sub.add_parser('scenarios', help='list the scenarios of config/scenarios',
                        description='List every scenario (brake-in-turn matrix, manoeuvres, linear-range '
                                    'tests, straight stops) with its main settings.')
@@ -225,8 +231,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Run a scenario with the brake system and both ABS controllers stepped '
                                    'directly (no ROS), then the hitch observer and both baselines over its '
                                    'sensor frames. Deterministic for a given scenario and seed.')
-    p.add_argument('--scenario', required=True, metavar='NAME', help='`jackknife scenarios` lists them')
-    p.add_argument('--seed', type=int, default=0, help='road-friction and sensor-noise seed (default 0)')
+    p.add_argument('--scenario', required=True, metavar='NAME|FILE', help=SCENARIO_HELP)
+    p.add_argument('--seed', type=SEED, default=0, help='road-friction and sensor-noise seed (default 0)')
     p.add_argument('--no-observer', action='store_true', help='skip the observer evaluation')
     p.add_argument('--series', action='store_true', help='include the 100 Hz time series (SI units)')
     p.add_argument('--plot', metavar='PNG', help='write a figure of the run (path, phase plane, speeds)')
@@ -237,11 +243,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description='Search the highest held speed at which the unbraked rig follows the '
                                    'brake-in-turn curve without leaving its lane (spec §9, Table 4.2).')
     p.add_argument('--vehicle', default='half_gvw', help='half_gvw | empty | PATH (default half_gvw)')
-    p.add_argument('--mu', type=float, required=True, help='road friction')
-    p.add_argument('--radius', type=float, default=152.4, help='curve radius, m (default 152.4)')
-    p.add_argument('--lane-width', type=float, default=3.66, help='lane width, m (default 3.66)')
-    p.add_argument('--tolerance', type=float, default=0.25, help='speed resolution, km/h (default 0.25)')
-    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--mu', type=setting_arg(RoadSpec.setting('mu')), required=True, help='road friction')
+    p.add_argument('--radius', type=number_arg(ge=5, le=10000, unit='m'), default=152.4,
+                   help='curve radius, m (default 152.4)')
+    p.add_argument('--lane-width', type=setting_arg(RoadSpec.setting('lane_width')), default=3.66,
+                   help='lane width, m (default 3.66)')
+    p.add_argument('--tolerance', type=number_arg(gt=0, le=10, unit='km/h'), default=0.25,
+                   help='speed resolution, km/h (default 0.25)')
+    p.add_argument('--seed', type=SEED, default=0)
     add_json_flag(p)
     p.set_defaults(func=lambda a: drive_through(a.vehicle, a.mu, a.radius, a.lane_width,
                                                 tolerance_kph=a.tolerance, seed=a.seed))

@@ -26,14 +26,13 @@ the steer the yaw rate implies. Faults are reported with J1939-style SPN/FMI cod
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
+from jackknife_ros.common.config import Config, setting
 from jackknife_ros.observer import fault_kernels as fk
 from jackknife_ros.observer.sensor_frame import HUB_NAMES
-from jackknife_ros.vehicle.params import ConfigError
 
 CHANNEL_NAMES = ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle') + tuple(
     f'wheel_{h}' for h in HUB_NAMES)
@@ -53,59 +52,68 @@ FAULT_CODES = frozenset((fk.OUT_OF_RANGE, fk.JUMP, fk.STUCK, fk.SPIKE, fk.ERRATI
 
 
 @dataclass(frozen=True)
-class SensorCheckConfig:
+class SensorCheckConfig(Config):
     """Thresholds of the signal checks and cross-checks (SI). ``config/observer.yaml`` section
-    ``sensor_checks`` documents each value and why it has the size it has."""
+    ``sensor_checks`` says why each value has the size it has."""
 
-    enabled: bool = True
+    enabled: bool = setting(True, '', 'signal checks and cross-checks on (range checks always are)')
     # the fastest the true signal changes (per s) and the noise allowance of the jump test
-    yaw_rate_max_rate: float = 5.0           # rad/s²
-    yaw_rate_jump_margin: float = 0.03       # rad/s
-    lateral_accel_max_rate: float = 40.0     # m/s³
-    lateral_accel_jump_margin: float = 0.5   # m/s²
-    longitudinal_accel_max_rate: float = 40.0
-    longitudinal_accel_jump_margin: float = 0.5
-    handwheel_max_rate: float = 30.0         # rad/s (1700°/s: beyond any driver)
-    handwheel_jump_margin: float = 0.05      # rad
-    wheel_speed_max_rate: float = 600.0      # m/s² at the tread
-    wheel_speed_jump_margin: float = 0.5     # m/s
+    yaw_rate_max_rate: float = setting(5.0, 'rad/s²', 'jump test: fastest true yaw-rate change', ge=0)
+    yaw_rate_jump_margin: float = setting(0.03, 'rad/s', 'jump test: yaw-rate noise allowance', ge=0)
+    lateral_accel_max_rate: float = setting(40.0, 'm/s³', 'jump test: fastest true a_y change', ge=0)
+    lateral_accel_jump_margin: float = setting(0.5, 'm/s²', 'jump test: a_y noise allowance', ge=0)
+    longitudinal_accel_max_rate: float = setting(40.0, 'm/s³', 'jump test: fastest true a_x change', ge=0)
+    longitudinal_accel_jump_margin: float = setting(0.5, 'm/s²', 'jump test: a_x noise allowance', ge=0)
+    handwheel_max_rate: float = setting(30.0, 'rad/s', 'jump test: fastest hand wheel (1700°/s: beyond any '
+                                        'driver)', ge=0)
+    handwheel_jump_margin: float = setting(0.05, 'rad', 'jump test: hand-wheel noise allowance', ge=0)
+    wheel_speed_max_rate: float = setting(600.0, 'm/s²', 'jump test: fastest wheel-speed change at the tread',
+                                          ge=0)
+    wheel_speed_jump_margin: float = setting(0.5, 'm/s', 'jump test: wheel-speed noise allowance', ge=0)
     # one-sample spikes (excursion from both neighbours)
-    yaw_rate_spike: float = 0.03
-    lateral_accel_spike: float = 0.6
-    longitudinal_accel_spike: float = 0.6
-    handwheel_spike: float = 0.06
-    wheel_speed_spike: float = 1.0
+    yaw_rate_spike: float = setting(0.03, 'rad/s', 'one-sample spike: excursion from both neighbours', ge=0)
+    lateral_accel_spike: float = setting(0.6, 'm/s²', 'one-sample spike of a_y', ge=0)
+    longitudinal_accel_spike: float = setting(0.6, 'm/s²', 'one-sample spike of a_x', ge=0)
+    handwheel_spike: float = setting(0.06, 'rad', 'one-sample spike of the hand wheel', ge=0)
+    wheel_speed_spike: float = setting(1.0, 'm/s', 'one-sample spike of a wheel speed', ge=0)
     # stuck: bit-identical for this long (s, 0 = off) while |value| ≥ the floor
-    yaw_rate_stuck_time: float = 0.3
-    lateral_accel_stuck_time: float = 0.3
-    longitudinal_accel_stuck_time: float = 0.3
-    handwheel_stuck_time: float = 0.4
-    wheel_speed_stuck_time: float = 0.3
-    wheel_speed_stuck_floor: float = 1.0     # m/s: a wheel at rest reads a constant 0
+    yaw_rate_stuck_time: float = setting(0.3, 's', 'stuck: bit-identical this long (0 = off)', ge=0)
+    lateral_accel_stuck_time: float = setting(0.3, 's', 'stuck a_y: bit-identical this long (0 = off)', ge=0)
+    longitudinal_accel_stuck_time: float = setting(0.3, 's', 'stuck a_x: bit-identical this long (0 = off)',
+                                                   ge=0)
+    handwheel_stuck_time: float = setting(0.4, 's', 'stuck hand wheel: bit-identical this long (0 = off)', ge=0)
+    wheel_speed_stuck_time: float = setting(0.3, 's', 'stuck wheel speed: bit-identical this long (0 = off)',
+                                            ge=0)
+    wheel_speed_stuck_floor: float = setting(1.0, 'm/s', 'a wheel below this may read a constant (at rest)',
+                                             ge=0)
     # erratic: this many events within the window (s)
-    erratic_events: int = 3
-    erratic_window: float = 0.5
+    erratic_events: int = setting(3, '', 'erratic: this many check events within erratic_window', ge=2)
+    erratic_window: float = setting(0.5, 's', 'erratic: the window', gt=0)
     # cross-checks
-    readmit_time: float = 0.3                # s of agreement before a faulted channel is used again
-    min_speed: float = 3.0                   # m/s: below it no cross-check (slips, u·r meaningless)
-    hub_tolerance: float = 0.6               # m/s, plus hub_tolerance_rel × speed
-    hub_tolerance_rel: float = 0.04
-    hub_time: float = 0.15                   # s
-    yaw_rate_tolerance: float = 0.03         # rad/s, plus yaw_rate_tolerance_rel × |r|
-    yaw_rate_tolerance_rel: float = 0.1
-    yaw_rate_time: float = 0.2
-    lateral_accel_tolerance: float = 0.8     # m/s², plus lateral_accel_tolerance_rel × |a_y|
-    lateral_accel_tolerance_rel: float = 0.2
-    lateral_accel_time: float = 0.2
-    longitudinal_accel_tolerance: float = 0.6  # m/s²
-    longitudinal_accel_time: float = 0.2
-    handwheel_tolerance: float = 0.04        # rad/s of yaw rate, plus handwheel_tolerance_rel × |r|
-    handwheel_tolerance_rel: float = 0.35
-    handwheel_time: float = 0.4
-    handwheel_max_lateral_accel: float = 2.0  # m/s²: above it the tires may saturate
-    sliding_slip: float = 0.3                # axle slip beyond which the rig may slide (no u·r check)
-    cross_check_time_constant: float = 0.15  # s, low-pass of the cross-check residuals
-    yaw_lag_time_constant: float = 0.35      # s, the yaw rate's lag behind the steer
+    readmit_time: float = setting(0.3, 's', 'agreement before a faulted channel is used again', gt=0)
+    min_speed: float = setting(3.0, 'm/s', 'no cross-check below this (slips, u·r meaningless)', ge=0)
+    hub_tolerance: float = setting(0.6, 'm/s', 'hub against the consensus: tolerance ...', ge=0)
+    hub_tolerance_rel: float = setting(0.04, '', '... plus this × speed', ge=0)
+    hub_time: float = setting(0.15, 's', '... for this long', ge=0)
+    yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
+                                        'tolerance ...', ge=0)
+    yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
+    yaw_rate_time: float = setting(0.2, 's', '... for this long', ge=0)
+    lateral_accel_tolerance: float = setting(0.8, 'm/s²', 'a_y against u·r: tolerance ...', ge=0)
+    lateral_accel_tolerance_rel: float = setting(0.2, '', '... plus this × |a_y|', ge=0)
+    lateral_accel_time: float = setting(0.2, 's', '... for this long', ge=0)
+    longitudinal_accel_tolerance: float = setting(0.6, 'm/s²', 'a_x against the wheels\' speed change: '
+                                                  'tolerance ...', ge=0)
+    longitudinal_accel_time: float = setting(0.2, 's', '... for this long', ge=0)
+    handwheel_tolerance: float = setting(0.04, 'rad/s', 'hand wheel against the yaw rate it implies: '
+                                         'tolerance ...', ge=0)
+    handwheel_tolerance_rel: float = setting(0.35, '', '... plus this × |r|', ge=0)
+    handwheel_time: float = setting(0.4, 's', '... for this long', ge=0)
+    handwheel_max_lateral_accel: float = setting(2.0, 'm/s²', 'no hand-wheel check above this |a_y| (tires '
+                                                 'may saturate)', ge=0)
+    sliding_slip: float = setting(0.3, '', 'axle slip beyond which the rig may slide (no u·r check)', ge=0)
+    cross_check_time_constant: float = setting(0.15, 's', 'low-pass of the cross-check residuals', gt=0)
+    yaw_lag_time_constant: float = setting(0.35, 's', "the yaw rate's lag behind the steer", gt=0)
 
     def cross_check_params(self) -> tuple[float, ...]:
         """The cross-check thresholds in the order of :func:`fault_kernels.cross_check
@@ -117,36 +125,6 @@ class SensorCheckConfig:
             self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
             self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
             self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0))
-
-    def validate(self, src: str = '<config>') -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == 'enabled':
-                if not isinstance(v, bool):
-                    raise ConfigError(src, f'sensor_checks.{f.name}', f'must be true or false, got {v!r}')
-                continue
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(src, f'sensor_checks.{f.name}', f'must be a finite number ≥ 0, got {v!r}')
-        for name in ('readmit_time', 'cross_check_time_constant', 'yaw_lag_time_constant', 'erratic_window'):
-            if not getattr(self, name) > 0:
-                raise ConfigError(src, f'sensor_checks.{name}', 'must be positive')
-        if self.erratic_events < 2:
-            raise ConfigError(src, 'sensor_checks.erratic_events', 'must be at least 2')
-
-
-def sensor_check_config_from_mapping(data: Any, src: str) -> SensorCheckConfig:
-    """Parse the ``sensor_checks`` section of ``observer.yaml``."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(src, 'sensor_checks', f'must be a mapping, got {type(data).__name__}')
-    known = {f.name: f for f in fields(SensorCheckConfig)}
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        if k not in known:
-            raise ConfigError(src, f'sensor_checks.{k}', f'unknown key (allowed: {", ".join(sorted(known))})')
-        kw[k] = v
-    cfg = SensorCheckConfig(**kw)
-    cfg.validate(src)
-    return cfg
 
 
 @dataclass(frozen=True)

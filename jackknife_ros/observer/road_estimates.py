@@ -20,77 +20,52 @@ the application. The estimate is reported with its σ; the payload follows as ``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from dataclasses import dataclass
+from typing import Iterator
 
+from jackknife_ros.common.config import Config, setting
 from jackknife_ros.observer.brake_risk import AXLE_GROUP, BrakeRiskConfig, axle_torque
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
-from jackknife_ros.vehicle.params import ConfigError, VehicleParams
+from jackknife_ros.vehicle.params import VehicleParams
 
 G = 9.80665
 
 
 @dataclass(frozen=True)
-class RoadEstimateConfig:
+class RoadEstimateConfig(Config):
     """Settings of the friction and mass estimators (``config/observer.yaml`` section ``estimates``)."""
 
-    friction: bool = True
-    friction_initial_std: float = 0.2       # σ of the configured μ
-    friction_walk: float = 0.02             # 1/√s: how fast μ may change along the road
-    friction_min: float = 0.1
-    friction_max: float = 1.2
-    abs_efficiency: float = 0.7             # the lowest friction used / peak while an ABS cycles
-    steady_time: float = 0.3                # s of steady braking at the limit before it bounds μ
-    steady_jerk: float = 2.0                # m/s³: |ȧ_x| below this is steady
-    min_speed: float = 5.0                  # m/s: below it slips (and ABS cut-outs) say little
-    correlated_samples: float = 20.0        # samples a measurement's error stays correlated over
-    lower_bound_margin: float = 1.05        # μ ≥ this × the friction in use
-    slip_band: tuple[float, float] = (0.05, 0.3)   # |κ| of an axle near its slip peak
-    mass: bool = True
-    mass_initial_std_fraction: float = 0.3  # σ of the configured rig mass, as a fraction of it
-    mass_measurement_std_fraction: float = 0.15
-    mass_model_std_fraction: float = 0.25   # σ floor: the brakes' torque is not known better
-    mass_min_demand: float = 0.1            # pedal fraction
-    mass_settle_time: float = 0.3           # s after the application before the chamber is trusted
-    mass_max_slip: float = 0.03             # |κ| beyond which the brake force may not reach the road
-    mass_min_decel: float = 0.5             # m/s²
+    friction: bool = setting(True, '', 'estimate the road friction online')
+    friction_initial_std: float = setting(0.2, '', 'σ of the configured μ', gt=0)
+    friction_walk: float = setting(0.02, '1/√s', 'how fast μ may change along the road', ge=0)
+    friction_min: float = setting(0.1, '', 'lowest μ the estimate may take', gt=0)
+    friction_max: float = setting(1.2, '', 'highest μ the estimate may take', gt=0)
+    abs_efficiency: float = setting(0.7, '', 'the lowest friction used / peak while an ABS cycles', gt=0, le=1)
+    steady_time: float = setting(0.3, 's', 'steady braking at the limit this long before it bounds μ', gt=0)
+    steady_jerk: float = setting(2.0, 'm/s³', '|ȧ_x| below this is steady braking', ge=0)
+    min_speed: float = setting(5.0, 'm/s', 'below this slips (and ABS cut-outs) say little', ge=0)
+    correlated_samples: float = setting(20.0, '', "samples a measurement's error stays correlated over",
+                                        gt=0)
+    lower_bound_margin: float = setting(1.05, '', 'μ ≥ this × the friction in use', ge=1)
+    slip_band: tuple[float, ...] = setting((0.05, 0.3), '', '|κ| range of an axle near its slip peak',
+                                           ge=0, le=1)
+    mass: bool = setting(True, '', 'estimate the rig mass (trailer payload) online')
+    mass_initial_std_fraction: float = setting(0.3, '', 'σ of the configured rig mass, as a fraction of it',
+                                               gt=0)
+    mass_measurement_std_fraction: float = setting(0.15, '', 'σ of one mass measurement, as a fraction',
+                                                   gt=0)
+    mass_model_std_fraction: float = setting(0.25, '', "σ floor: the brakes' torque is not known better",
+                                             ge=0)
+    mass_min_demand: float = setting(0.1, '', 'pedal fraction from which the mass is measured', ge=0, le=1)
+    mass_settle_time: float = setting(0.3, 's', 'after the application before the chamber is trusted', ge=0)
+    mass_max_slip: float = setting(0.03, '', '|κ| beyond which the brake force may not reach the road', ge=0)
+    mass_min_decel: float = setting(0.5, 'm/s²', 'least braked deceleration that measures the mass', ge=0)
 
-    def validate(self, src: str = '<config>') -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in ('friction', 'mass'):
-                if not isinstance(v, bool):
-                    raise ConfigError(src, f'estimates.{f.name}', f'must be true or false, got {v!r}')
-                continue
-            vals = v if isinstance(v, tuple) else (v,)
-            for x in vals:
-                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x < 0:
-                    raise ConfigError(src, f'estimates.{f.name}', f'must be finite numbers ≥ 0, got {v!r}')
-        if not 0 < self.friction_min < self.friction_max:
-            raise ConfigError(src, 'estimates.friction_min', 'must satisfy 0 < friction_min < friction_max')
-        if not 0 < self.abs_efficiency <= 1:
-            raise ConfigError(src, 'estimates.abs_efficiency', 'must be in (0, 1]')
-        if len(self.slip_band) != 2 or not self.slip_band[0] < self.slip_band[1]:
-            raise ConfigError(src, 'estimates.slip_band', 'must be [low, high] with low < high')
-        for name in ('friction_initial_std', 'steady_time', 'correlated_samples',
-                     'mass_initial_std_fraction', 'mass_measurement_std_fraction'):
-            if not getattr(self, name) > 0:
-                raise ConfigError(src, f'estimates.{name}', 'must be positive')
-
-
-def road_estimate_config_from_mapping(data: Any, src: str) -> RoadEstimateConfig:
-    """Parse the ``estimates`` section of ``observer.yaml``."""
-    if not isinstance(data, Mapping):
-        raise ConfigError(src, 'estimates', f'must be a mapping, got {type(data).__name__}')
-    known = {f.name for f in fields(RoadEstimateConfig)}
-    kw: dict[str, Any] = {}
-    for k, v in data.items():
-        if k not in known:
-            raise ConfigError(src, f'estimates.{k}', f'unknown key (allowed: {", ".join(sorted(known))})')
-        kw[k] = tuple(v) if isinstance(v, list) else v
-    cfg = RoadEstimateConfig(**kw)
-    cfg.validate(src)
-    return cfg
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        if not self.friction_min < self.friction_max:
+            yield 'friction_min', 'must be below friction_max'
+        if not self.slip_band[0] < self.slip_band[1]:
+            yield 'slip_band', 'must be [low, high] with low < high'
 
 
 class FrictionEstimator:

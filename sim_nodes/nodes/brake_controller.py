@@ -30,11 +30,8 @@ demand is answered within the plant's send. The compiled brake kernels are loade
 (or compiled) while the node is built, before the bus is opened, so the first demand is answered at
 full speed; the first ``/diagnostics`` message says the node is up.
 
-Parameters: ``brakes`` (``air_drum`` | ``ecbs_disc`` or a brakes YAML), ``tractor_abs`` and
-``trailer_abs`` (``on`` | ``slow`` | ``off``), ``vehicle`` (name or YAML), ``can_interface``,
-``can_channel`` (empty = default), ``can_port`` (udp_multicast), ``can_batch`` (udp_multicast: an
-answer in one datagram), ``diagnostics_period``, ``demand_timeout`` (wall s without a brake demand
-before the link is reported stale).
+Parameters: :class:`BrakeControllerParameters` (the README's parameter table);
+``diagnostics_period`` and ``demand_timeout`` may be changed at run time.
 """
 from __future__ import annotations
 
@@ -42,6 +39,7 @@ import math
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import can
@@ -52,12 +50,13 @@ from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.ids import HUBS
-from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES
-from jackknife_ros.nodes.plumbing import NodeConfigError, choice, declare, positive, run
+from jackknife_ros.common.config import setting
+from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
-from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem, load_brake_config
+from sim_nodes.brakes.config import load_brake_config
+from sim_nodes.brakes.system import CHANNEL_NAMES, SENSED_HUBS, BrakeSystem
 from sim_nodes.can_link import BRAKE_SOURCES, BrakeLink, BrakeReporter
 from sim_nodes.nodes.bus import open_endpoint
 from sim_nodes.warmup import warm_brakes
@@ -69,6 +68,21 @@ SUBSTEPS = 10      # brake steps of 1 ms per period
 _MODE_NAMES = {1: 'build', 0: 'hold', -1: 'dump', -2: 'fault'}
 
 
+@dataclass(frozen=True)
+class BrakeControllerParameters(CanParameters):
+    """Parameters of the ``brake_controller`` node."""
+
+    brakes: str = setting('air_drum', '', 'brake configuration in brakes.yaml (air_drum, ecbs_disc) or a YAML '
+                          'path', allow_empty=False)
+    tractor_abs: str = setting('on', '', 'tractor ABS ECU mode', choices=ABS_MODES)
+    trailer_abs: str = setting('on', '', 'trailer ABS ECU mode', choices=ABS_MODES)
+    vehicle: str = setting('half_gvw', '', 'vehicle name in config/ or a YAML path', allow_empty=False)
+    diagnostics_period: float = setting(1.0, 's', '/diagnostics period (wall clock)', gt=0, le=3600,
+                                        read_only=False)
+    demand_timeout: float = setting(3 * PERIOD, 's', 'wall time without a brake demand before the link is '
+                                    'reported stale', gt=0, le=60, read_only=False)
+
+
 class BrakeControllerNode(Node):
     """The brake node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
@@ -77,27 +91,12 @@ class BrakeControllerNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
-        brakes = declare(self, 'brakes', 'air_drum', 'brake configuration (air_drum | ecbs_disc) or YAML')
-        self.tractor_abs = choice('tractor_abs', declare(self, 'tractor_abs', 'on', 'on | slow | off'),
-                                  ABS_MODES)
-        self.trailer_abs = choice('trailer_abs', declare(self, 'trailer_abs', 'on', 'on | slow | off'),
-                                  ABS_MODES)
-        vehicle = declare(self, 'vehicle', 'half_gvw', 'vehicle name in config/ or YAML path')
-        interface = choice('can_interface', declare(self, 'can_interface', 'virtual',
-                                                    'virtual | udp_multicast | socketcan'), INTERFACES)
-        channel = declare(self, 'can_channel', '', 'virtual bus name / multicast group / device; '
-                                                   'empty = default')
-        port = declare(self, 'can_port', DEFAULT_UDP_PORT, 'udp_multicast port')
-        batch = bool(declare(self, 'can_batch', True, 'udp_multicast: send an answer in one datagram'))
-        diag_period = positive('diagnostics_period', declare(self, 'diagnostics_period', 1.0,
-                                                             '/diagnostics period, wall s'))
-        self.demand_timeout = positive('demand_timeout', declare(
-            self, 'demand_timeout', 3 * PERIOD, 'wall s without a brake demand before it is stale'))
-        if not (isinstance(port, int) and 0 < port < 65536):
-            raise NodeConfigError(f'parameter \'can_port\' must be a port number, got {port!r}')
+        p = declare_parameters(self, BrakeControllerParameters, self._apply_parameters)
+        self.tractor_abs, self.trailer_abs = p.tractor_abs, p.trailer_abs
+        self.demand_timeout = p.demand_timeout
 
-        self.vehicle = load_vehicle(vehicle)
-        self.config = load_brake_config(brakes)
+        self.vehicle = load_vehicle(p.vehicle)
+        self.config = load_brake_config(p.brakes)
         self.brakes = BrakeSystem(self.config, self.vehicle, self.tractor_abs, self.trailer_abs,
                                   PERIOD / SUBSTEPS)
         warm_brakes(self.config, self.vehicle, self.tractor_abs, self.trailer_abs, PERIOD / SUBSTEPS)
@@ -112,14 +111,20 @@ class BrakeControllerNode(Node):
         self._lock = threading.RLock()
         self._last_demand_wall = math.nan
         self._signature: tuple = ()
-        self.endpoint = open_endpoint(self, interface, channel, port, BRAKE_SOURCES, self._on_can, batch,
+        self.endpoint = open_endpoint(self, p.can_interface, p.can_channel, p.can_port, BRAKE_SOURCES, self._on_can,
+                                      p.can_batch,
                                       answer_in_sender=True)
-        self.interface = interface
-        self.diag_timer = self.create_timer(diag_period, self.publish_diagnostics,
+        self.interface = p.can_interface
+        self.diag_timer = self.create_timer(p.diagnostics_period, self.publish_diagnostics,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'{self.config.name} brakes on {self.vehicle.name}, tractor ABS {self.tractor_abs}, trailer '
-            f'ABS {self.trailer_abs}; CAN {interface} {self.endpoint.bus.channel_info}')
+            f'ABS {self.trailer_abs}; CAN {self.interface} {self.endpoint.bus.channel_info}')
+
+    def _apply_parameters(self, p: BrakeControllerParameters) -> None:
+        """A run-time change of ``demand_timeout`` or ``diagnostics_period``."""
+        self.demand_timeout = p.demand_timeout
+        self.diag_timer.timer_period_ns = int(round(1e9 * p.diagnostics_period))
 
     # -- CAN ---------------------------------------------------------------------------------
     def _on_can(self, msg: can.Message) -> None:
