@@ -408,7 +408,9 @@ estimates:
   # The rig's mass from deceleration per brake force before any wheel slips (|κ| ≤ mass_max_slip),
   # the brake torque from the demand through the chamber lag (brake_risk's fit), from
   # mass_settle_time (s) after an application of at least mass_min_demand, at a deceleration of at
-  # least mass_min_decel (m/s²) beyond the coasting one. Reported on /jackknife/warning (the
+  # least mass_min_decel (m/s²) beyond the coasting one, from the measured (unfiltered) a_x. The
+  # chamber must have settled (0.85 s ≈ valve delay + 3 × chamber time constant): read on the
+  # rising ramp, a full-treadle stop gave a 16.5 t trailer as 25 t. Reported on /jackknife/warning (the
   # trailer's share); the model keeps its configured vehicle. Its σ never falls below
   # mass_model_std_fraction × the mass: the brakes' torque (type, temperature, speed) is not known
   # better, and that error does not average out (with ECBS-disc brakes on the tractor the drum fit
@@ -418,6 +420,6 @@ estimates:
   mass_measurement_std_fraction: 0.15
   mass_model_std_fraction: 0.25
   mass_min_demand: 0.1
-  mass_settle_time: 0.3
+  mass_settle_time: 0.85
   mass_max_slip: 0.03
   mass_min_decel: 0.5

@@ -271,7 +271,7 @@ class HitchObserver:
                 _isfinite(inp.brake_demand) and inp.brake_demand >= c.brake_risk.demand_threshold)
             self.friction = self.friction_estimate.update(t, dt, inp.ax_filtered, inp.ay_filtered, self._kappa_f,
                                                           inp.tractor_abs, inp.trailer_abs, braking, inp.speed)
-            self.mass_estimate.update(t, dt, inp.brake_demand, inp.ax_filtered, self._kappa_f, inp.tractor_abs,
+            self.mass_estimate.update(t, dt, inp.brake_demand, inp.longitudinal_accel, self._kappa_f, inp.tractor_abs,
                                       inp.trailer_abs)
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC

@@ -15,7 +15,12 @@ Mass (:class:`MassEstimator`): before any wheel slips, all of the brake force re
 the rig's deceleration per brake force is its mass, ``m = ΣT/r_w / (a_coast − a_x)``, with the
 brake torque from the demand through the chamber lag (the torque fit of
 :mod:`jackknife_ros.observer.brake_risk`) and ``a_coast`` the rolling and air resistance seen before
-the application. The estimate is reported with its σ; the payload follows as ``m − m_tractor``.
+the application. Only a settled chamber is read (``mass_settle_time`` ≈ valve delay + 3 chamber
+time constants): on the rising ramp the modelled and the real chamber differ most, and a full-treadle
+stop read there gave a 16.5 t trailer as 25 t. The measured (unfiltered) a_x is used: the 0.1 s
+low-pass of the load model would lag the force. A hard stop whose ABS cycles before the chamber
+settles gives no sample, and the mass stays the configured one with its prior σ. The estimate is
+reported with its σ; the payload follows as ``m − m_tractor``.
 """
 from __future__ import annotations
 
@@ -57,7 +62,7 @@ class RoadEstimateConfig(Config):
     mass_model_std_fraction: float = setting(0.25, '', "σ floor: the brakes' torque is not known better",
                                              ge=0)
     mass_min_demand: float = setting(0.1, '', 'pedal fraction from which the mass is measured', ge=0, le=1)
-    mass_settle_time: float = setting(0.3, 's', 'after the application before the chamber is trusted', ge=0)
+    mass_settle_time: float = setting(0.85, 's', 'after the application before the chamber is trusted', ge=0)
     mass_max_slip: float = setting(0.03, '', '|κ| beyond which the brake force may not reach the road', ge=0)
     mass_min_decel: float = setting(0.5, 'm/s²', 'least braked deceleration that measures the mass', ge=0)
 
@@ -120,6 +125,9 @@ class FrictionEstimator:
             self.mu = floor if self.mu < floor else ceiling
             width = max(ceiling - floor, 0.0) if self.at_limit else c.friction_initial_std
             self.var = min(self.var, (0.5 * width) ** 2 + 1e-6)
+        elif self.at_limit:
+            # Inside a two-sided interval: σ no wider than it (the walk must not outgrow the evidence).
+            self.var = min(self.var, (0.5 * max(ceiling - floor, 0.0)) ** 2 + 1e-6)
         self.mu = min(max(self.mu, c.friction_min), c.friction_max)
         return self.mu
 
