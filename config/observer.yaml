@@ -191,7 +191,11 @@ prediction:
   # the shortest 0.11 -> 0.17 s (with min_outward_accel below). min_rate 0.5/s keeps the slow
   # slip drift of ABS-modulated wheels (< 0.3/s) out: with min_rate 0 the half-GVW μ 0.55 ABS-on
   # runs, whose truth stays inside the box, raised CAUTION on seeds 1 and 2. Locking wheels fall
-  # at 1-4/s. slip_trend_horizon 0 restores the held-slip prediction.
+  # at 1-4/s. slip_trend_horizon 0 restores the held-slip prediction. The trend is not applied to
+  # the axles of an ABS ECU the bus reports working (ready or active): a working ABS dumps at its
+  # dump slip, so a fast-falling slip there starts a cycle, it does not end in lock (issue #10,
+  # training runs: removed the CAUTION of the fixed run bit-empty-mu030-abson-drum-full and one of
+  # a training run, both inside the box; no early detection lost). Unknown or failed: trend kept.
   slip_trend_time_constant: 0.05
   slip_trend_horizon: 0.3
   slip_trend_min_rate: 0.5
@@ -204,6 +208,10 @@ prediction:
   # 0.85 and 0.95 both silence the ABS-on runs that stay inside the box; 0.85 keeps more CAUTION
   # lead on the ABS-on μ 0.3 runs whose truth does leave it (8-18°). Seeds 1-3: 4 ABS-on
   # inside-the-box runs alert with 0.85, 3 with 0.95, 16 with 0 and friction_slip_exponent 0.
+  # A predicted crossing of the hitch-angle limit counts only while the predicted |q| still grows
+  # there (a crossing of the rate limit always counts): a trajectory that reaches 8° with its rate
+  # already falling has inflected, it is the tail of a swing the driver is correcting, not a
+  # divergence (issue #10, training runs: false alarms 11 -> 10 of 141, no early detection lost).
   inflection_fraction: 0.85
 
 observability:

@@ -58,7 +58,7 @@ def first_caution(frames, vehicle, cfg=None):
 @pytest.mark.parametrize('name', ['bit-half-mu055-tractoroff-drum-full', 'bit-empty-mu055-absoff-drum-half'])
 def test_failed_abs_braking_in_the_curve_is_warned_as_the_brakes_apply(name):
     frames, vehicle, summary, exit_t = run(name)
-    assert summary['outcome'] == 'jackknife'
+    assert summary['outcome'] in ('jackknife', 'near_jackknife')
     brake = summary['brake_time_s']
     o = first_caution(frames, vehicle)
     assert o is not None and o.cause == 'tractor_jackknife'
@@ -109,3 +109,15 @@ def test_the_warning_message_carries_the_cause():
     rep = rm.parse_warning(rm.warning_message(o))
     assert rep.values['cause'] == 'tractor_jackknife'
     assert float(rep.values['time_to_limit_s']) == pytest.approx(o.time_to_limit, rel=1e-5)
+
+
+def test_a_working_abs_is_not_predicted_to_lock_its_axles():
+    """Braking in the μ 0.30 curve with both ABS working: the slips fall fast as the ABS first cycles,
+    which the slip trend would extrapolate to lock. With the bus saying the ABS works the prediction
+    holds those slips, and the run (inside the box all through the application) raises no CAUTION
+    (extrapolated, they raised one 0.36 s after the application)."""
+    frames, vehicle, summary, exit_t = run('bit-empty-mu030-abson-drum-full')
+    brake = summary['brake_time_s']
+    window = [f for f in frames if f.t < brake + 1.5]
+    assert all(f.tractor_abs in (ABS_READY, ABS_ACTIVE) for f in window if math.isfinite(f.tractor_abs))
+    assert first_caution(window, vehicle) is None

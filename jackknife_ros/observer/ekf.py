@@ -66,7 +66,7 @@ from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY, SensorFrame
 from jackknife_ros.observer.warning import JackknifeWarning, WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -80,6 +80,24 @@ _inf = math.inf
 STATE_NAMES = ('v', 'r', 'q', 'gamma')
 _NAN5 = (_nan,) * 5
 _ZERO5 = (0.0,) * 5
+
+
+def _abs_held_trend(krate: tuple, tractor_abs: float, trailer_abs: float) -> tuple:
+    """The axle slip rates (1/s) the prediction may extrapolate: none on an axle whose ABS the bus
+    reports working (ready or active). A working ABS dumps the chamber at its dump slip, so a slip
+    falling fast there is the start of a cycle, not the way to lock; extrapolated to −1 it predicted
+    a locked trailer tandem on ABS-on runs that stayed in the box. Axles 1–3 belong to the tractor's
+    ECU, 4–5 to the trailer's; with the state unknown (nan) or failed the trend stays."""
+    tractor_ok = tractor_abs == ABS_READY or tractor_abs == ABS_ACTIVE
+    trailer_ok = trailer_abs == ABS_READY or trailer_abs == ABS_ACTIVE
+    if not (tractor_ok or trailer_ok):
+        return krate
+    k0, k1, k2, k3, k4 = krate
+    if tractor_ok:
+        k0 = k1 = k2 = 0.0
+    if trailer_ok:
+        k3 = k4 = 0.0
+    return (k0, k1, k2, k3, k4)
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
 _LOW_SPEED_KINEMATIC = int(ObserverStatus.LOW_SPEED_KINEMATIC)
@@ -610,6 +628,7 @@ class HitchObserver:
         filtered slips, with the slip trend when a slip is falling faster than its threshold."""
         inp, u, kf, kr, mu = self._predictor_args
         c = self.config
+        kr = _abs_held_trend(kr, inp.tractor_abs, inp.trailer_abs)
         trend = kr if (c.slip_trend_horizon > 0.0 and min(kr) < -c.slip_trend_min_rate) else None
         return self._predict_time_to_limit(horizon, inp.steer, u, min(inp.ax_filtered, 0.0), inp.ax_filtered,
                                            inp.ay_filtered, kf, mu, trend)

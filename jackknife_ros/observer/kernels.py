@@ -464,7 +464,8 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, slip_scale: 
     With ``inflection`` > 0 the prediction also ends (``inf``) once the predicted ``|q|`` has fallen
     below ``inflection`` × its predicted peak: the trajectory has inflected, it approaches a steady
     state instead of diverging (the held steer may put that steady state outside the box; a driver
-    who follows the road does not hold it).
+    who follows the road does not hold it). For the same reason a crossing of the angle limit
+    counts only while ``|q|`` still grows there (the rate limit always counts).
     """
     geom, Pm, w, qc, max_step, R_r, R_ay, gate = _unpack_constants(consts)
     b = _base_tuple(base)
@@ -496,8 +497,10 @@ def predict_time_to_limit(x: tuple, base, kap: tuple, ratio: float, slip_scale: 
         # round).
         if t >= t_settle and abs(q) < q_slow and q * (q - q_old) < 0.0:
             return math.inf
-        if abs(g) > gl or abs(q) > ql:
+        if abs(q) > ql or (abs(g) > gl and q * (q - q_old) > 0.0):
             return t
+        if abs(g) > gl:
+            return math.inf
         aq = abs(q)
         if aq > q_peak:
             q_peak = aq
