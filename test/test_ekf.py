@@ -546,8 +546,10 @@ def test_slip_trend_predicts_a_locking_drive_axle_before_it_locks():
 
 def test_prediction_inflection_rejects_a_settling_trajectory_outside_the_box():
     # Mid-curve, the steer doubled and held: the model's hitch angle moves to a new steady state
-    # beyond the 8° box, its |q| peaking on the way (a stable, inflected response). With the
-    # inflection test that is no predicted box exit; without it (fraction 0) it is.
+    # beyond the 8° box, its |q| peaking on the way (a stable, inflected response). That is no
+    # predicted box exit: the inflection test ends the prediction, and without it (fraction 0) the
+    # crossing of the angle limit with |q| already falling does not count either. The same steer
+    # with the drive axle locked diverges and is predicted to leave the box.
     cfg = load_observer_config()
     obs, outs = run(frames('steady_curve_70kph'), cfg)
     o = outs[-1]
@@ -555,7 +557,9 @@ def test_prediction_inflection_rejects_a_settling_trajectory_outside_the_box():
     assert cfg.prediction_inflection_fraction > 0
     assert obs._predict_time_to_limit(*args) == math.inf
     obs.config = replace(cfg, prediction_inflection_fraction=0.0)
-    assert 0.5 < obs._predict_time_to_limit(*args) < 2.5
+    assert obs._predict_time_to_limit(*args) == math.inf
+    locked = args[:6] + ((0.0, -1.0, -1.0, 0.0, 0.0), obs.friction)
+    assert 0.0 < obs._predict_time_to_limit(*locked) < 1.0
 
 
 @pytest.mark.parametrize('p, stiffness_ratio', [(1.0, 1.0), (0.0, 0.3 / 0.55)])
