@@ -81,23 +81,6 @@ STATE_NAMES = ('v', 'r', 'q', 'gamma')
 _NAN5 = (_nan,) * 5
 _ZERO5 = (0.0,) * 5
 
-
-def _abs_held_trend(krate: tuple, tractor_abs: float, trailer_abs: float) -> tuple:
-    """The axle slip rates (1/s) the prediction may extrapolate: none on an axle whose ABS the bus
-    reports working (ready or active). A working ABS dumps the chamber at its dump slip, so a slip
-    falling fast there is the start of a cycle, not the way to lock; extrapolated to −1 it predicted
-    a locked trailer tandem on ABS-on runs that stayed in the box. Axles 1–3 belong to the tractor's
-    ECU, 4–5 to the trailer's; with the state unknown (nan) or failed the trend stays."""
-    tractor_ok = tractor_abs == ABS_READY or tractor_abs == ABS_ACTIVE
-    trailer_ok = trailer_abs == ABS_READY or trailer_abs == ABS_ACTIVE
-    if not (tractor_ok or trailer_ok):
-        return krate
-    k0, k1, k2, k3, k4 = krate
-    if tractor_ok:
-        k0 = k1 = k2 = 0.0
-    if trailer_ok:
-        k3 = k4 = 0.0
-    return (k0, k1, k2, k3, k4)
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
 _LOW_SPEED_KINEMATIC = int(ObserverStatus.LOW_SPEED_KINEMATIC)
@@ -116,6 +99,24 @@ _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 _FAULT_BITS = int(ObserverStatus.YAW_RATE_FAULT | ObserverStatus.LATERAL_ACCEL_FAULT | ObserverStatus.HANDWHEEL_FAULT
                   | ObserverStatus.WHEEL_SPEED_FAULT | ObserverStatus.LONGITUDINAL_ACCEL_INVALID
                   | ObserverStatus.YAW_RATE_OUT_OF_RANGE | ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
+
+
+def _abs_held_trend(krate: tuple, tractor_abs: float, trailer_abs: float) -> tuple:
+    """The axle slip rates (1/s) the prediction may extrapolate: none on an axle whose ABS the bus
+    reports working (ready or active). A working ABS dumps the chamber at its dump slip, so a slip
+    falling fast there is the start of a cycle, not the way to lock; extrapolated to −1 it predicted
+    a locked trailer tandem on ABS-on runs that stayed in the box. Axles 1–3 belong to the tractor's
+    ECU, 4–5 to the trailer's; with the state unknown (nan) or failed the trend stays."""
+    tractor_ok = tractor_abs == ABS_READY or tractor_abs == ABS_ACTIVE
+    trailer_ok = trailer_abs == ABS_READY or trailer_abs == ABS_ACTIVE
+    if not (tractor_ok or trailer_ok):
+        return krate
+    k0, k1, k2, k3, k4 = krate
+    if tractor_ok:
+        k0 = k1 = k2 = 0.0
+    if trailer_ok:
+        k3 = k4 = 0.0
+    return (k0, k1, k2, k3, k4)
 
 
 class HitchObserver:
