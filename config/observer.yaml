@@ -409,7 +409,7 @@ estimates:
   abs_efficiency: 0.7
   steady_time: 0.3
   steady_jerk: 2.0
-  min_speed: 5.0                  # m/s: below it slips and ABS cut-outs say little
+  min_speed: 5.0                  # m/s: below it slips and ABS cut-outs say little (μ and mass)
   correlated_samples: 20.0
   lower_bound_margin: 1.05
   slip_band: [0.05, 0.3]

@@ -291,7 +291,7 @@ class HitchObserver:
             self.friction = self.friction_estimate.update(t, dt, inp.ax_filtered, inp.ay_filtered, self._kappa_f,
                                                           inp.tractor_abs, inp.trailer_abs, braking, inp.speed)
             self.mass_estimate.update(t, dt, inp.brake_demand, inp.longitudinal_accel, self._kappa_f, inp.tractor_abs,
-                                      inp.trailer_abs)
+                                      inp.trailer_abs, inp.speed)
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
             forces, hitch_accel = self._kinematic_step(inp, dt)

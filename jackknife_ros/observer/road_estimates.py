@@ -159,9 +159,11 @@ class MassEstimator:
         return self.mass - self.m_tractor
 
     def update(self, t: float, dt: float, demand: float, ax: float, kappa: tuple, tractor_abs: float,
-               trailer_abs: float) -> float:
-        """One step with the brake demand (fraction), the filtered longitudinal acceleration (m/s²)
-        and the filtered axle slips; returns the mass (kg)."""
+               trailer_abs: float, speed: float) -> float:
+        """One step with the brake demand (fraction), the measured longitudinal acceleration (m/s²),
+        the filtered axle slips and the forward speed (m/s); returns the mass (kg). Nothing is read
+        below ``min_speed``: there the slip ratios say little and the last metres of a stop (ABS
+        released, the brakes at standstill friction) read a 16.5 t trailer as 30 t."""
         c, b = self.config, self.brakes
         if not (c.mass and math.isfinite(ax)):
             return self.mass
@@ -175,7 +177,8 @@ class MassEstimator:
         if not math.isfinite(self._applied_at):
             self._applied_at = t
         since = t - self._applied_at
-        if since < c.mass_settle_time or tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE:
+        if (since < c.mass_settle_time or tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE
+                or not speed >= c.min_speed):
             return self.mass
         if any(abs(k) > c.mass_max_slip for k in kappa):
             return self.mass
