@@ -191,7 +191,11 @@ prediction:
   # the shortest 0.11 -> 0.17 s (with min_outward_accel below). min_rate 0.5/s keeps the slow
   # slip drift of ABS-modulated wheels (< 0.3/s) out: with min_rate 0 the half-GVW μ 0.55 ABS-on
   # runs, whose truth stays inside the box, raised CAUTION on seeds 1 and 2. Locking wheels fall
-  # at 1-4/s. slip_trend_horizon 0 restores the held-slip prediction.
+  # at 1-4/s. slip_trend_horizon 0 restores the held-slip prediction. The trend is not applied to
+  # the axles of an ABS ECU the bus reports working (ready or active): a working ABS dumps at its
+  # dump slip, so a fast-falling slip there starts a cycle, it does not end in lock (issue #10,
+  # training runs: removed the CAUTION of the fixed run bit-empty-mu030-abson-drum-full and one of
+  # a training run, both inside the box; no early detection lost). Unknown or failed: trend kept.
   slip_trend_time_constant: 0.05
   slip_trend_horizon: 0.3
   slip_trend_min_rate: 0.5
@@ -204,6 +208,10 @@ prediction:
   # 0.85 and 0.95 both silence the ABS-on runs that stay inside the box; 0.85 keeps more CAUTION
   # lead on the ABS-on μ 0.3 runs whose truth does leave it (8-18°). Seeds 1-3: 4 ABS-on
   # inside-the-box runs alert with 0.85, 3 with 0.95, 16 with 0 and friction_slip_exponent 0.
+  # A predicted crossing of the hitch-angle limit counts only while the predicted |q| still grows
+  # there (a crossing of the rate limit always counts): a trajectory that reaches 8° with its rate
+  # already falling has inflected, it is the tail of a swing the driver is correcting, not a
+  # divergence (issue #10, training runs: false alarms 11 -> 10 of 141, no early detection lost).
   inflection_fraction: 0.85
 
 observability:
@@ -382,3 +390,44 @@ brake_risk:
   period: 0.05                    # s between predictions
   horizon: 1.5                    # s
   max_age: 0.3                    # s: an older brake status is not used (EBC1 every 0.1 s)
+
+estimates:
+  # Online friction and mass estimates (not in the source; issue #10;
+  # jackknife_ros/observer/road_estimates.py). μ starts at friction_mu (σ friction_initial_std),
+  # is never below lower_bound_margin × the friction in use √(a_x² + a_y²)/g, and never above
+  # (friction in use)/abs_efficiency once the rig has braked steadily (|ȧ_x| ≤ steady_jerk, m/s³)
+  # for steady_time (s) with both ABS cycling and every measured axle slipping within slip_band
+  # (near its peak: the rig then uses at least abs_efficiency × μ); friction_walk (1/√s) lets it
+  # follow the road. The first version measured μ = used/0.85 whenever both ABS were active and
+  # read a μ 0.55 road as 0.15-0.4 on the brake-in-turn runs (an ABS starts cycling while the
+  # deceleration still builds): three new false CAUTIONs; so only bounds, at steady braking.
+  friction: true
+  friction_initial_std: 0.2
+  friction_walk: 0.02
+  friction_min: 0.1
+  friction_max: 1.2
+  abs_efficiency: 0.7
+  steady_time: 0.3
+  steady_jerk: 2.0
+  min_speed: 5.0                  # m/s: below it slips and ABS cut-outs say little (μ and mass)
+  correlated_samples: 20.0
+  lower_bound_margin: 1.05
+  slip_band: [0.05, 0.3]
+  # The rig's mass from deceleration per brake force before any wheel slips (|κ| ≤ mass_max_slip),
+  # the brake torque from the demand through the chamber lag (brake_risk's fit), from
+  # mass_settle_time (s) after an application of at least mass_min_demand, at a deceleration of at
+  # least mass_min_decel (m/s²) beyond the coasting one, from the measured (unfiltered) a_x. The
+  # chamber must have settled (0.85 s ≈ valve delay + 3 × chamber time constant): read on the
+  # rising ramp, a full-treadle stop gave a 16.5 t trailer as 25 t. Reported on /jackknife/warning (the
+  # trailer's share); the model keeps its configured vehicle. Its σ never falls below
+  # mass_model_std_fraction × the mass: the brakes' torque (type, temperature, speed) is not known
+  # better, and that error does not average out (with ECBS-disc brakes on the tractor the drum fit
+  # read a 16.5 t trailer as up to 32 t).
+  mass: true
+  mass_initial_std_fraction: 0.3
+  mass_measurement_std_fraction: 0.15
+  mass_model_std_fraction: 0.25
+  mass_min_demand: 0.1
+  mass_settle_time: 0.85
+  mass_max_slip: 0.03
+  mass_min_decel: 0.5

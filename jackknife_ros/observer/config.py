@@ -9,6 +9,7 @@ from typing import Iterator
 from jackknife_ros.common.config import Config, find_config, read_config_yaml, section, setting
 from jackknife_ros.observer.brake_risk import BrakeRiskConfig
 from jackknife_ros.observer.faults import SensorCheckConfig
+from jackknife_ros.observer.road_estimates import RoadEstimateConfig
 from jackknife_ros.observer.warning import WarningConfig
 
 
@@ -165,6 +166,8 @@ class ObserverConfig(Config):
                                                'sensor fault detection and isolation')
     brake_risk: BrakeRiskConfig = section(BrakeRiskConfig, 'brake_risk',
                                           'wheel-lock prediction from brake demand and ABS state')
+    estimates: RoadEstimateConfig = section(RoadEstimateConfig, 'estimates',
+                                            'online road-friction and rig-mass estimates')
     source: str = '<defaults>'
 
     def relation_problems(self) -> Iterator[tuple[str, str]]:

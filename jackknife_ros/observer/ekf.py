@@ -65,7 +65,8 @@ from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY, SensorFrame
 from jackknife_ros.observer.warning import JackknifeWarning, WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -79,6 +80,7 @@ _inf = math.inf
 STATE_NAMES = ('v', 'r', 'q', 'gamma')
 _NAN5 = (_nan,) * 5
 _ZERO5 = (0.0,) * 5
+
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
 _LOW_SPEED_KINEMATIC = int(ObserverStatus.LOW_SPEED_KINEMATIC)
@@ -97,6 +99,24 @@ _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 _FAULT_BITS = int(ObserverStatus.YAW_RATE_FAULT | ObserverStatus.LATERAL_ACCEL_FAULT | ObserverStatus.HANDWHEEL_FAULT
                   | ObserverStatus.WHEEL_SPEED_FAULT | ObserverStatus.LONGITUDINAL_ACCEL_INVALID
                   | ObserverStatus.YAW_RATE_OUT_OF_RANGE | ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
+
+
+def _abs_held_trend(krate: tuple, tractor_abs: float, trailer_abs: float) -> tuple:
+    """The axle slip rates (1/s) the prediction may extrapolate: none on an axle whose ABS the bus
+    reports working (ready or active). A working ABS dumps the chamber at its dump slip, so a slip
+    falling fast there is the start of a cycle, not the way to lock; extrapolated to −1 it predicted
+    a locked trailer tandem on ABS-on runs that stayed in the box. Axles 1–3 belong to the tractor's
+    ECU, 4–5 to the trailer's; with the state unknown (nan) or failed the trend stays."""
+    tractor_ok = tractor_abs == ABS_READY or tractor_abs == ABS_ACTIVE
+    trailer_ok = trailer_abs == ABS_READY or trailer_abs == ABS_ACTIVE
+    if not (tractor_ok or trailer_ok):
+        return krate
+    k0, k1, k2, k3, k4 = krate
+    if tractor_ok:
+        k0 = k1 = k2 = 0.0
+    if trailer_ok:
+        k3 = k4 = 0.0
+    return (k0, k1, k2, k3, k4)
 
 
 class HitchObserver:
@@ -119,6 +139,8 @@ class HitchObserver:
         self.inputs = InputConditioner(vehicle, c)
         self.warning = JackknifeWarning(c.warning)
         self.brake_risk = BrakeRisk(c.brake_risk, vehicle)
+        self.friction_estimate = FrictionEstimator(c.estimates, c.friction)
+        self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle)
         self.friction = c.friction
         p = vehicle
         self._bt = p.tractor_wheelbase
@@ -149,6 +171,9 @@ class HitchObserver:
         self.inputs.reset()
         self.warning.reset()
         self.brake_risk.reset()
+        self.friction_estimate.reset()
+        self.mass_estimate.reset()
+        self.friction = self.friction_estimate.mu
         self.x = tuple(self.config.initial_state)
         self.P = self._diag(self._p0)
         self.t = _nan
@@ -179,6 +204,9 @@ class HitchObserver:
             return
         if _isfinite(m) and m > 0:
             self.friction = m
+            # The estimate starts again from the friction given.
+            self.friction_estimate.mu0 = m
+            self.friction_estimate.reset()
 
     @staticmethod
     def _diag(d: Sequence[float]) -> tuple:
@@ -257,6 +285,13 @@ class HitchObserver:
             self._kappa_f = self._kappa_fast = inp.kappa
             self._kappa_rate = _ZERO5
 
+        if _isfinite(dt):
+            braking = inp.ax_filtered < -c.braking_decel or (
+                _isfinite(inp.brake_demand) and inp.brake_demand >= c.brake_risk.demand_threshold)
+            self.friction = self.friction_estimate.update(t, dt, inp.ax_filtered, inp.ay_filtered, self._kappa_f,
+                                                          inp.tractor_abs, inp.trailer_abs, braking, inp.speed)
+            self.mass_estimate.update(t, dt, inp.brake_demand, inp.longitudinal_accel, self._kappa_f, inp.tractor_abs,
+                                      inp.trailer_abs, inp.speed)
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
             forces, hitch_accel = self._kinematic_step(inp, dt)
@@ -594,6 +629,7 @@ class HitchObserver:
         filtered slips, with the slip trend when a slip is falling faster than its threshold."""
         inp, u, kf, kr, mu = self._predictor_args
         c = self.config
+        kr = _abs_held_trend(kr, inp.tractor_abs, inp.trailer_abs)
         trend = kr if (c.slip_trend_horizon > 0.0 and min(kr) < -c.slip_trend_min_rate) else None
         return self._predict_time_to_limit(horizon, inp.steer, u, min(inp.ax_filtered, 0.0), inp.ax_filtered,
                                            inp.ay_filtered, kf, mu, trend)
@@ -650,7 +686,9 @@ class HitchObserver:
             status |= _WARNING_DISARMED
         faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause)
+                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause,
+                             friction=self.friction, friction_std=self.friction_estimate.std,
+                             trailer_mass=self.mass_estimate.trailer_mass, trailer_mass_std=self.mass_estimate.std)
         self._last_output = out
         return out
 
