@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from jackknife_ros.observer.ekf import _cap, _full, _repair
+from jackknife_ros.observer.covariance import cap, repair, unpack
 from jackknife_ros.observer.kernels import ldl_positive, propagate, scalar_update
 from jackknife_ros.observer.kernels import slip_derating as slip_derating_scalar
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
@@ -137,7 +137,7 @@ def test_propagate_matches_dense_second_order_transition():
         A = J * h
         Phi = np.eye(4) + A + A @ A / 2
         ref = Phi @ P @ Phi.T + np.diag(qc) * h
-        got = _full(propagate(_packed(P), J3.ravel(), h, qc))
+        got = unpack(propagate(_packed(P), J3.ravel(), h, qc))
         assert np.allclose(got, ref, rtol=1e-12, atol=1e-15)
 
 
@@ -155,7 +155,7 @@ def test_scalar_update_is_joseph_form_and_gates():
         ref_P = IKH @ P @ IKH.T + R * np.outer(k, k)
         xn, Pn, nis, ok = scalar_update(x, _packed(P), tuple(H), innov, R, gate=10.0)
         assert ok and nis == pytest.approx(0.25)
-        assert np.allclose(_full(Pn), ref_P, rtol=1e-10, atol=1e-14)
+        assert np.allclose(unpack(Pn), ref_P, rtol=1e-10, atol=1e-14)
         assert np.allclose(xn, np.array(x) + k * innov, rtol=1e-12)
         # An innovation beyond the gate leaves x and P untouched and reports its NIS.
         xr, Pr, nis_r, ok_r = scalar_update(x, _packed(P), tuple(H), 5 * math.sqrt(S), R, gate=10.0)
@@ -175,11 +175,11 @@ def test_positive_definite_check_repair_and_cap():
         w[rng.integers(4)] = -abs(w).max() * 0.1
         bad = (V * w) @ V.T
         assert not ldl_positive(_packed(bad))
-        fixed = _full(_repair(_packed(bad), (0.09, 9e-4, 9e-4, 2.5e-3)))
+        fixed = unpack(repair(_packed(bad), (0.09, 9e-4, 9e-4, 2.5e-3)))
         assert np.allclose(fixed, fixed.T) and np.linalg.eigvalsh(fixed).min() > 0
-        capped, flag = _cap(_packed(P * 1e4), (1.0, 1.0, 1.0, 1.0))
-        C = _full(capped)
+        capped, flag = cap(_packed(P * 1e4), (1.0, 1.0, 1.0, 1.0))
+        C = unpack(capped)
         assert flag and np.diag(C).max() <= 1.0 + 1e-12 and np.linalg.eigvalsh(C).min() > 0
     assert not ldl_positive((math.nan,) + (0.0,) * 9)
-    reset = _full(_repair((math.inf,) * 10, (0.09, 9e-4, 9e-4, 2.5e-3)))
+    reset = unpack(repair((math.inf,) * 10, (0.09, 9e-4, 9e-4, 2.5e-3)))
     assert np.allclose(reset, np.diag([0.09, 9e-4, 9e-4, 2.5e-3]))

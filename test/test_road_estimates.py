@@ -11,7 +11,12 @@ import pytest
 from jackknife_ros.observer.brake_risk import BrakeRiskConfig
 from jackknife_ros.observer.config import load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
-from jackknife_ros.observer.road_estimates import G, FrictionEstimator, MassEstimator, RoadEstimateConfig
+from jackknife_ros.observer.road_estimates import (
+    FrictionEstimator,
+    G,
+    MassEstimator,
+    RoadEstimateConfig,
+)
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.scenarios import get_scenario, scenario_from_dict

@@ -16,8 +16,8 @@ from jackknife_ros.cli.sim_cmds import SCENARIO_HELP, scenario_ref
 
 def no_return(scenario: str, seed: int = 0, intervention: str = 'release', probes: int = 2) -> dict[str, Any]:
     """:func:`~jackknife_ros.evaluation.no_return.find_no_return` for a scenario name or file."""
-    from jackknife_ros.evaluation.no_return import find_no_return
     from jackknife_ros.common.config import ConfigError
+    from jackknife_ros.evaluation.no_return import find_no_return
 
     sc = scenario_ref(scenario)
     try:

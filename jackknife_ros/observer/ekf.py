@@ -42,6 +42,10 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   Known limit: a jackknife that starts only after every axle has locked is not warned (in the
   detection study every jackknife alarm came before the lock, with the drive slip ≈ −0.1).
 
+The kinematic mode and the low-observability hold are in :mod:`jackknife_ros.observer.regimes`,
+the warning's inputs and the output in :mod:`jackknife_ros.observer.reporting`, the packed
+covariance's algebra in :mod:`jackknife_ros.observer.covariance`.
+
 The numeric hot path (model, Jacobian, covariance propagation, Joseph updates, wheel-speed
 conditioning, the warning's forward prediction) is in :mod:`jackknife_ros.observer.kernels` as flat scalar
 functions compiled with numba when available (``JACKKNIFE_NO_NUMBA=1`` runs the same functions
@@ -52,8 +56,7 @@ predict-and-update step. ``test_ekf_model.py`` checks the kernels against
 from __future__ import annotations
 
 import math
-from dataclasses import replace
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -61,18 +64,18 @@ from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.brake_risk import BrakeRisk
 from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditioner
 from jackknife_ros.observer.config import ObserverConfig
+from jackknife_ros.observer.covariance import cap, diagonal, repair, unpack
 from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
-from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
+from jackknife_ros.observer.regimes import ObserverRegimes
+from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
-from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY, SensorFrame
-from jackknife_ros.observer.warning import JackknifeWarning, WarningLevel
+from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.warning import JackknifeWarning
 from jackknife_ros.vehicle.params import VehicleParams
 
-_sin = math.sin
-_cos = math.cos
-_exp = math.exp
 _isfinite = math.isfinite
 _nan = math.nan
 _inf = math.inf
@@ -87,39 +90,15 @@ _LOW_SPEED_KINEMATIC = int(ObserverStatus.LOW_SPEED_KINEMATIC)
 _TIME_GAP = int(ObserverStatus.TIME_GAP)
 _REINITIALISED = int(ObserverStatus.REINITIALISED)
 _DIVERGENCE = int(ObserverStatus.DIVERGENCE)
-_NOT_INITIALISED = int(ObserverStatus.NOT_INITIALISED)
-_INTERNAL_ERROR = int(ObserverStatus.INTERNAL_ERROR)
-_WARNING_DISARMED = int(ObserverStatus.WARNING_DISARMED)
 _COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
 _COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
 _LOW_OBSERVABILITY = int(ObserverStatus.LOW_OBSERVABILITY)
 _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
-_FAULT_BITS = int(ObserverStatus.YAW_RATE_FAULT | ObserverStatus.LATERAL_ACCEL_FAULT | ObserverStatus.HANDWHEEL_FAULT
-                  | ObserverStatus.WHEEL_SPEED_FAULT | ObserverStatus.LONGITUDINAL_ACCEL_INVALID
-                  | ObserverStatus.YAW_RATE_OUT_OF_RANGE | ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
 
 
-def _abs_held_trend(krate: tuple, tractor_abs: float, trailer_abs: float) -> tuple:
-    """The axle slip rates (1/s) the prediction may extrapolate: none on an axle whose ABS the bus
-    reports working (ready or active). A working ABS dumps the chamber at its dump slip, so a slip
-    falling fast there is the start of a cycle, not the way to lock; extrapolated to −1 it predicted
-    a locked trailer tandem on ABS-on runs that stayed in the box. Axles 1–3 belong to the tractor's
-    ECU, 4–5 to the trailer's; with the state unknown (nan) or failed the trend stays."""
-    tractor_ok = tractor_abs == ABS_READY or tractor_abs == ABS_ACTIVE
-    trailer_ok = trailer_abs == ABS_READY or trailer_abs == ABS_ACTIVE
-    if not (tractor_ok or trailer_ok):
-        return krate
-    k0, k1, k2, k3, k4 = krate
-    if tractor_ok:
-        k0 = k1 = k2 = 0.0
-    if trailer_ok:
-        k3 = k4 = 0.0
-    return (k0, k1, k2, k3, k4)
-
-
-class HitchObserver:
+class HitchObserver(ObserverRegimes, ObserverReporting):
     """Hitch-angle EKF plus jackknife warning for one vehicle.
 
     Parameters
@@ -175,7 +154,7 @@ class HitchObserver:
         self.mass_estimate.reset()
         self.friction = self.friction_estimate.mu
         self.x = tuple(self.config.initial_state)
-        self.P = self._diag(self._p0)
+        self.P = diagonal(self._p0)
         self.t = _nan
         self.mode = 'uninitialised'
         self.initialised = False
@@ -207,10 +186,6 @@ class HitchObserver:
             # The estimate starts again from the friction given.
             self.friction_estimate.mu0 = m
             self.friction_estimate.reset()
-
-    @staticmethod
-    def _diag(d: Sequence[float]) -> tuple:
-        return (d[0], 0.0, 0.0, 0.0, d[1], 0.0, 0.0, d[2], 0.0, d[3])
 
     # ----------------------------------------------------------------------------------------------
     def step(self, frame: SensorFrame) -> ObserverOutput:
@@ -264,7 +239,7 @@ class HitchObserver:
             if self.kinematic:
                 # Powered up slowly: the articulation can be anything the yard left it at.
                 p0[3] = c.kinematic_initial_hitch_angle_std ** 2
-            self.P = self._diag(p0)
+            self.P = diagonal(p0)
         if status & _TIME_GAP:
             # Restart from what this frame says (yaw rate, speed) rather than the stale state.
             self._reinitialise(diag, inp, count=False)
@@ -404,9 +379,9 @@ class HitchObserver:
 
         # Covariance health: symmetric by construction; positive definite checked (LDLᵀ).
         if not pd:
-            P = _repair(P, self._p0)
+            P = repair(P, self._p0)
             status |= _COVARIANCE_REPAIRED
-        P, capped = _cap(P, self._pmax)
+        P, capped = cap(P, self._pmax)
         if capped:
             status |= _COVARIANCE_CAPPED
         self.x = x
@@ -457,20 +432,6 @@ class HitchObserver:
             return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
         return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
 
-    def _slip_cause(self) -> str:
-        """The instability the measured slips point at while the trajectory diverges: the tandem
-        whose filtered slip is lower (by 0.05) than the other's and below −0.1 — drive: tractor
-        jackknife, trailer: trailer swing; the steer axle alone: plough-out; '' otherwise."""
-        k = self._kappa_f
-        drive, trailer, steer = min(k[1], k[2]), min(k[3], k[4]), k[0]
-        if drive < -0.1 and drive < trailer - 0.05:
-            return 'tractor_jackknife'
-        if trailer < -0.1 and trailer < drive - 0.05:
-            return 'trailer_swing'
-        if steer < -0.1 and steer < min(drive, trailer) - 0.05:
-            return 'plough_out'
-        return ''
-
     def _normal_state(self) -> bool:
         """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
         side slip below ~3°): where the sensor cross-checks' kinematics hold."""
@@ -495,90 +456,6 @@ class HitchObserver:
         return ''
 
     # ----------------------------------------------------------------------------------------------
-    def _low_observability_regime(self) -> bool:
-        """True while every axle's low-passed slip magnitude is at least ``lock_slip_enter`` (until one
-        falls below ``lock_slip_exit``): all wheels locked, the rig sliding or ploughing.
-
-        Why: a locked tire's lateral force is derated to a small fraction and no longer follows the
-        slip angle the way the model's does, so γ hardly affects the measured yaw rate and ``Ay``;
-        the estimate then follows the model's (wrong) hitch acceleration and drifts while the NIS
-        stays small (no innovation tells). An axle whose slip is unknown (trailer without wheel
-        speeds: assumed free rolling, 0) never counts as locked, so the regime needs measured
-        evidence on every axle. No plant truth: only the conditioned wheel-speed slips.
-        """
-        c = self.config
-        k = self._kappa_f
-        m = min(abs(k[0]), abs(k[1]), abs(k[2]), abs(k[3]), abs(k[4]))
-        if self.low_observability:
-            self.low_observability = m >= c.lock_slip_exit
-        else:
-            self.low_observability = m >= c.lock_slip_enter
-        return self.low_observability
-
-    def _damp_hitch_rate(self, dt: float, hitch_accel: float, grow: bool) -> float:
-        """In the low-observability regime: decay the hitch-rate estimate toward zero with
-        ``low_observability_hitch_rate_time_constant`` (a dead-reckoned "articulation held" model
-        instead of the unobservable dynamic one), so that γ cannot run away on the model's hitch
-        acceleration; its variance grows with ``low_observability_hitch_angle_noise_density``
-        (rad²/s), which is honest about what is not known. Returns the hitch acceleration of the damped model (rad/s²)."""
-        if not (_isfinite(dt) and dt > 0):
-            return hitch_accel
-        v, r, q, g = self.x
-        s = _exp(-dt / self.config.low_observability_hitch_rate_time_constant)
-        self.x = (v, r, q * s, g)
-        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
-        # γ's variance grows as a random walk: after a few seconds σ_γ exceeds half the box and the
-        # estimate stays flagged invalid after the regime ends until measurements have pulled it in.
-        if grow:
-            p33 = min(p33 + self.config.low_observability_hitch_angle_noise_density * dt, self._pmax[3])
-        self.P = (p00, p01, p02 * s, p03, p11, p12 * s, p13, p22 * s * s, p23 * s, p33)
-        return -q * (1.0 - s) / dt
-
-    def _kinematic_rates(self, g: float, r: float, u: float) -> tuple[float, float, float]:
-        """Hitch rate of the no-slip rig and its partial derivatives by γ and r."""
-        e, ft = self._e, self._ft
-        cg, sg = _cos(g), _sin(g)
-        q = (-u * sg + e * r * cg) / ft - r
-        return q, (-u * cg - e * r * sg) / ft, e * cg / ft - 1.0
-
-    def _kinematic_step(self, inp: ConditionedInputs, dt: float):
-        c = self.config
-        u = inp.speed
-        r = inp.yaw_rate
-        r_var = c.yaw_rate_std ** 2
-        if not _isfinite(r):
-            # No gyro: the no-slip tractor turns at u·tan(δ)/wheelbase.
-            r = u * math.tan(inp.steer) / self._bt
-            r_var = (0.1 * r) ** 2 + r_var
-        if u < c.standstill_speed:
-            r = 0.0   # a rolling-without-slip rig cannot yaw without moving
-        g = self.x[3]
-        pgg = self.P[9]
-        if _isfinite(dt) and dt > 0:
-            q1, a1, b1 = self._kinematic_rates(g, r, u)
-            # RK2 (midpoint) is plenty for this slow, stable scalar equation.
-            gm = g + 0.5 * dt * q1
-            qm, am, bm = self._kinematic_rates(gm, r, u)
-            g = g + dt * qm
-            phi = _exp(am * dt)
-            pgg = phi * phi * pgg + (c.kinematic_hitch_noise_density + bm * bm * r_var * dt) * dt
-        g = max(-math.pi, min(math.pi, g))
-        q, dq_dg, dq_dr = self._kinematic_rates(g, r, u)
-        pgg = min(pgg, self._pmax[3])
-        v = self._v_lever * r
-        self.x = (v, r, q, g)
-        pqq = dq_dg * dq_dg * pgg + dq_dr * dq_dr * r_var
-        self.P = (self._v_lever ** 2 * r_var, 0.0, 0.0, 0.0, r_var, 0.0, 0.0, pqq + 1e-12,
-                  dq_dg * pgg, pgg)
-        # ∂q/∂γ·q: the hitch acceleration of the kinematic model with r and u held.
-        return _NAN5, dq_dg * q
-
-    def _leave_kinematic(self, inp: ConditionedInputs) -> None:
-        v, r, q, g = self.x
-        p0 = self._p0
-        self.x = (v, r if _isfinite(r) else 0.0, q, g)
-        self.P = (p0[0], 0.0, 0.0, 0.0, p0[1], 0.0, 0.0, p0[2], 0.0, self.P[9])
-        self.kinematic = False
 
     def _reinitialise(self, reason: str, inp: ConditionedInputs | None = None, count: bool = True) -> None:
         """Restart the filter from what the measurements say, with the initial covariance."""
@@ -591,7 +468,7 @@ class HitchObserver:
         else:
             g = self.x[3] if _isfinite(self.x[3]) else 0.0
         self.x = (self._v_lever * r, r, 0.0, g)
-        self.P = self._diag(self._p0)
+        self.P = diagonal(self._p0)
         self._nis_avg = 0.0
         self._nis_high_since = _nan
         self._consecutive_rejections = 0
@@ -599,110 +476,6 @@ class HitchObserver:
         if count:
             self.reinit_count += 1
             self.last_reinit_reason = reason
-
-    # ----------------------------------------------------------------------------------------------
-    def _predict_time_to_limit(self, horizon: float, delta: float, u: float, ax: float, ax_f: float,
-                               ay_f: float, kappa: Sequence[float], mu: float,
-                               kappa_rate: Sequence[float] | None = None) -> float:
-        """Integrate the model forward from the estimate with steer ``delta`` held, speed ``u``
-        following ``ax`` (m/s²) and the tires at the loads of the filtered accelerations ``ax_f``,
-        ``ay_f`` with slips ``kappa``; time (s) to leave the box, ``inf`` if not within ``horizon``.
-
-        With ``kappa_rate`` (1/s) the slips falling faster than ``slip_trend_min_rate`` are
-        extrapolated along their trend, ``κ(τ) = max(κ + κ̇·τ, −1)`` for the first
-        ``slip_trend_horizon`` s, and the tires re-derated every prediction step, so that a wheel on
-        its way to lock is predicted locked before it is.
-        """
-        c = self.config
-        wc = c.warning
-        use = kappa_rate is not None
-        return core.predict_time_to_limit(
-            self.x, self.tires.base(ax_f, ay_f), tuple(kappa), *self.tires.friction_factors(mu), self._consts,
-            delta, u, ax,
-            wc.hitch_angle_limit, wc.hitch_rate_limit, c.prediction_step, horizon, c.kinematic_speed_enter,
-            wc.min_outward_rate, use, tuple(kappa_rate) if use else _ZERO5, c.slip_trend_horizon,
-            c.slip_trend_min_rate, c.prediction_inflection_fraction)
-
-    def _warning_predictor(self, horizon: float) -> float:
-        """The warning's time-to-limit prediction for the step being output (see
-        :meth:`_predict_time_to_limit`): current steer, speed, braking deceleration, loads and
-        filtered slips, with the slip trend when a slip is falling faster than its threshold."""
-        inp, u, kf, kr, mu = self._predictor_args
-        c = self.config
-        kr = _abs_held_trend(kr, inp.tractor_abs, inp.trailer_abs)
-        trend = kr if (c.slip_trend_horizon > 0.0 and min(kr) < -c.slip_trend_min_rate) else None
-        return self._predict_time_to_limit(horizon, inp.steer, u, min(inp.ax_filtered, 0.0), inp.ax_filtered,
-                                           inp.ay_filtered, kf, mu, trend)
-
-    def _make_output(self, t: float, status: int, nis: float, dof: int, forces: tuple, u: float,
-                     steer: float, hitch_accel: float, diag: str,
-                     inp: ConditionedInputs | None = None) -> ObserverOutput:
-        wc = self.config.warning
-        if self.initialised and not (status & _NOT_INITIALISED):
-            v, r, q, g = self.x
-            P = self.P
-            gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
-            # Low observability (every axle locked) or an unsupported model: the estimate rests on a
-            # held articulation, not on evidence; the warning freezes rather than alarm (or clear).
-            valid = (gstd <= 0.5 * wc.hitch_angle_limit
-                     and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY | _ESTIMATE_UNSUPPORTED))
-            predictor = None
-            if inp is not None and not self.kinematic and wc.prediction == 'model':
-                # Called by the warning only while the trajectory diverges.
-                self._predictor_args = (inp, u, self._kappa_f, self._kappa_rate, self.friction)
-                predictor = self._warning_predictor
-            risk, cause = math.inf, ''
-            if inp is not None and not self.kinematic and valid:
-                tires = self.tires
-                risk, cause = self.brake_risk.update(
-                    t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, self.x,
-                    tires.base(inp.ax_filtered, inp.ay_filtered), self._kappa_f, self.friction,
-                    tires.friction_factors(self.friction), self._consts, inp.steer, u, min(inp.ax_filtered, 0.0),
-                    inp.ay_filtered, (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
-            level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
-            ttl = self.warning.time_to_limit
-            cause = self.warning.cause or (self._slip_cause() if level != WarningLevel.OK else '')
-            if not self.warning.armed:
-                disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
-            elif not valid:
-                if status & _LOW_OBSERVABILITY:
-                    disarm = 'every axle locked: articulation barely observable, held'
-                elif status & _ESTIMATE_UNSUPPORTED:
-                    disarm = f'{self._unsupported_reason_text}: articulation held'
-                elif status & _INTERNAL_ERROR:
-                    disarm = 'internal error'
-                else:
-                    disarm = (f'hitch-angle estimate too uncertain (σ {math.degrees(gstd):.1f}° > '
-                              f'{math.degrees(0.5 * wc.hitch_angle_limit):.1f}°)')
-            else:
-                disarm = ''
-        else:
-            v = r = q = g = gstd = qstd = _nan
-            level = self.warning.level
-            ttl = _inf
-            disarm = 'no estimate yet (no usable forward speed)'
-            cause = ''
-        if disarm:
-            status |= _WARNING_DISARMED
-        faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
-        out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause,
-                             friction=self.friction, friction_std=self.friction_estimate.std,
-                             trailer_mass=self.mass_estimate.trailer_mass, trailer_mass_std=self.mass_estimate.std)
-        self._last_output = out
-        return out
-
-    def _repeat_output(self, t: float, status: int, diag: str) -> ObserverOutput:
-        last = self._last_output
-        if last is None:
-            return ObserverOutput(t=t, hitch_angle=_nan, hitch_rate=_nan, hitch_angle_std=_nan,
-                                  hitch_rate_std=_nan, lateral_velocity=_nan, yaw_rate_est=_nan,
-                                  hitch_accel=_nan, speed=_nan, steer=_nan, tire_forces=_NAN5, nis=_nan,
-                                  nis_dof=0, status=int(status | ObserverStatus.NOT_INITIALISED),
-                                  mode='uninitialised', warning=self.warning.level, time_to_limit=_inf,
-                                  diagnostic=diag)
-        return replace(last, t=t, status=int(status | (last.status & ObserverStatus.NOT_INITIALISED)),
-                       nis=_nan, nis_dof=0, diagnostic=diag)
 
     def sensor_faults(self) -> tuple[FaultRecord, ...]:
         """The input channels flagged faulty at the last step (SPN/FMI records)."""
@@ -712,41 +485,8 @@ class HitchObserver:
     @property
     def covariance(self) -> np.ndarray:
         """Current 4×4 covariance of ``[v, r, q, γ]``."""
-        return _full(self.P)
+        return unpack(self.P)
 
     @property
     def state(self) -> np.ndarray:
         return np.array(self.x, dtype=float)
-
-
-# ==================================================================================================
-# Scalar 4×4 algebra on the upper triangle (p00 p01 p02 p03 p11 p12 p13 p22 p23 p33)
-# ==================================================================================================
-def _full(P: Sequence[float]) -> np.ndarray:
-    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = P
-    return np.array([[p00, p01, p02, p03], [p01, p11, p12, p13], [p02, p12, p22, p23], [p03, p13, p23, p33]])
-
-
-
-
-def _repair(P: tuple, floor: Sequence[float]) -> tuple:
-    """Nearest-ish positive definite matrix: clip the eigenvalues of the symmetric part at a small
-    fraction of the initial variances; reset to the initial covariance if P is not finite."""
-    M = _full(P)
-    if not np.all(np.isfinite(M)):
-        return HitchObserver._diag(floor)
-    w, V = np.linalg.eigh(0.5 * (M + M.T))
-    eps = 1e-9 * min(floor)
-    w = np.maximum(w, eps)
-    R = (V * w) @ V.T
-    return (R[0, 0], R[0, 1], R[0, 2], R[0, 3], R[1, 1], R[1, 2], R[1, 3], R[2, 2], R[2, 3], R[3, 3])
-
-
-def _cap(P: tuple, pmax: Sequence[float]) -> tuple[tuple, bool]:
-    """Scale rows and columns so that no variance exceeds its maximum (keeps P positive definite)."""
-    d = (P[0], P[4], P[7], P[9])
-    if d[0] <= pmax[0] and d[1] <= pmax[1] and d[2] <= pmax[2] and d[3] <= pmax[3]:
-        return P, False
-    s = [math.sqrt(mi / di) if di > mi else 1.0 for di, mi in zip(d, pmax)]
-    idx = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
-    return tuple(p * s[i] * s[j] for p, (i, j) in zip(P, idx)), True
