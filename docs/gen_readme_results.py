@@ -110,8 +110,8 @@ def detection_block() -> str:
 
     def fa(e: str) -> str:
         x = est[e]
-        return (f'{x["false_alarms"]} of {x["stable_runs"]} stable runs ({_pct(x["false_alarm_rate"])}, 95 % '
-                f'{ho["ci_method"]} interval {_pct(x["false_alarm_rate_ci95_low"])}–'
+        return (f'{x["false_alarms"]} of {x["stable_runs"]} stable runs ({_pct(x["false_alarm_rate"])}; '
+                f'{ho["ci_method"]}: {_pct(x["false_alarm_rate_ci95_low"])}–'
                 f'{_pct(x["false_alarm_rate_ci95_high"])})')
     ekf = est[ho['estimator']]
     margin = ('no positive run with a point of no return' if not ekf['margin_runs'] else
