@@ -232,18 +232,24 @@ def wheel_speeds_message(sample: WheelSpeedSample, frame_id: str = TRACTOR_FRAME
                       position=[_nan] * n, velocity=_floats(sample.wheel_speed), effort=[_nan] * n)
 
 
+def _named_values(msg: JointState, what: str, field: str, names: tuple[str, ...], noun: str) -> tuple[float, ...]:
+    """``msg.<field>`` in the order of ``names`` (joints not in the message: nan). :raises
+    MessageError: unknown or duplicate names, or ``field`` not matching ``name``."""
+    idx = _joint_index(msg, what)
+    unknown = [n for n in idx if n not in names]
+    if unknown:
+        raise MessageError(f'{what}: unknown {noun} {unknown} (expected {" ".join(names)})')
+    vals = getattr(msg, field)
+    if len(vals) != len(msg.name):
+        raise MessageError(f'{what}: {len(msg.name)} names but {len(vals)} {field} values')
+    return tuple(float(vals[idx[j]]) if j in idx else _nan for j in names)
+
+
 def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
     """``/vehicle/wheel_speeds`` → :class:`WheelSpeedSample`, by joint name; hubs not in the message
     are ``nan``. :raises MessageError: unknown or duplicate names, or ``velocity`` not matching
     ``name``."""
-    idx = _joint_index(msg, 'wheel speeds')
-    unknown = [n for n in idx if n not in HUB_NAMES]
-    if unknown:
-        raise MessageError(f'wheel speeds: unknown hub names {unknown} (expected {" ".join(HUB_NAMES)})')
-    if len(msg.velocity) != len(msg.name):
-        raise MessageError(f'wheel speeds: {len(msg.name)} names but {len(msg.velocity)} velocities')
-    v = msg.velocity
-    speeds = tuple(float(v[idx[h]]) if h in idx else _nan for h in HUB_NAMES)
+    speeds = _named_values(msg, 'wheel speeds', 'velocity', HUB_NAMES, 'hub names')
     return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
 
 
@@ -259,13 +265,7 @@ def parse_brake_status(msg: JointState) -> BrakeStatusSample:
     """``/vehicle/brake_status`` → :class:`BrakeStatusSample`, by joint name (missing joints are
     unknown). :raises MessageError: unknown or duplicate names, or ``position`` not matching
     ``name``."""
-    idx = _joint_index(msg, 'brake status')
-    unknown = [n for n in idx if n not in BRAKE_STATUS_JOINTS]
-    if unknown:
-        raise MessageError(f'brake status: unknown joints {unknown} (expected {" ".join(BRAKE_STATUS_JOINTS)})')
-    if len(msg.position) != len(msg.name):
-        raise MessageError(f'brake status: {len(msg.name)} names but {len(msg.position)} positions')
-    v = [float(msg.position[idx[j]]) if j in idx else _nan for j in BRAKE_STATUS_JOINTS]
+    v = _named_values(msg, 'brake status', 'position', BRAKE_STATUS_JOINTS, 'joints')
     return BrakeStatusSample(from_time_msg(msg.header.stamp), *v)
 
 

@@ -172,22 +172,22 @@ def _parse_steering(msg: Any, layout: MessageLayout) -> float:
     return pos[idx[layout.steering_joint]]
 
 
-def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
-    idx, (vel,) = _joints(msg, 'wheel speeds', ('velocity',))
-    unknown = [n for n in idx if n not in layout.wheel_joints]
+def _by_name(msg: Any, what: str, field: str, names: tuple[str, ...], noun: str) -> tuple[float, ...]:
+    """``field`` of a JointState-like message in the order of ``names`` (missing: nan); any other
+    joint name is a :class:`MessageError`."""
+    idx, (vals,) = _joints(msg, what, (field,))
+    unknown = [n for n in idx if n not in names]
     if unknown:
-        raise MessageError(f'wheel speeds: unknown hub names {unknown} '
-                           f'(expected {" ".join(layout.wheel_joints)})')
-    return tuple(vel[idx[h]] if h in idx else _nan for h in layout.wheel_joints)
+        raise MessageError(f'{what}: unknown {noun} {unknown} (expected {" ".join(names)})')
+    return tuple(vals[idx[j]] if j in idx else _nan for j in names)
+
+
+def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
+    return _by_name(msg, 'wheel speeds', 'velocity', layout.wheel_joints, 'hub names')
 
 
 def _parse_brake_status(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
-    idx, (pos,) = _joints(msg, 'brake status', ('position',))
-    unknown = [n for n in idx if n not in layout.brake_status_joints]
-    if unknown:
-        raise MessageError(f'brake status: unknown joints {unknown} '
-                           f'(expected {" ".join(layout.brake_status_joints)})')
-    return tuple(pos[idx[j]] if j in idx else _nan for j in layout.brake_status_joints)
+    return _by_name(msg, 'brake status', 'position', layout.brake_status_joints, 'joints')
 
 
 def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
