@@ -140,6 +140,25 @@ def test_stable_runs_and_runs_nothing_saves_say_so():
     assert r['intervention'] == 'Inert' and r['intervention_description'] == 'Does nothing, ever.'
 
 
+def test_releasing_brakes_never_applied_saves_nothing():
+    """A lane change that jackknifes without braking: the release is a no-op at every time, so no
+    time saves the run (the settled shortcut once vouched for the start of the run, before the
+    manoeuvre, and the bisection reported a point of no return at t = 0)."""
+    from jackknife_ros.evaluation.scoring import scale_trailer_payload
+    from jackknife_ros.studies.tasks import build_scenario
+    from jackknife_ros.vehicle.params import load_vehicle
+
+    sc = build_scenario('dlc-curve', (('road.mu', 0.626857), ('speed_kph', 72.3662), ('driver.preview_time', 0.460484),
+                                      ('driver.lag', 0.142038), ('driver.steer_gain', 0.934048),
+                                      ('road.lane_change.amplitude', 0.835056), ('road.lane_change.length', 40.797),
+                                      ('road.lane_change.start', 141.8021)))
+    truck = scale_trailer_payload(load_vehicle(sc.vehicle), 0.624238)
+    ref = simulate(sc, seed=3923987763, vehicle=truck, record_frames=False)
+    assert ref.events['brake_time'] is None and ref.summary['outcome'] != 'stable'
+    r = nr.find_no_return(sc, 3923987763, 'release', probes=0, vehicle=truck)
+    assert r['status'] == 'not_saved' and r['no_return_t'] is None, r['message']
+
+
 @pytest.mark.parametrize('kw, words', [({'seed': -1}, '--seed'), ({'probes': -2}, '--probes'),
                                        ({'intervention': 'foo'}, 'unknown intervention')])
 def test_bad_arguments(kw, words):

@@ -207,6 +207,14 @@ def find_no_return(sc: Scenario, seed: int = 0, intervention: str | Intervention
     confirmed = full.stable_at(k_found)
     if not confirmed:
         trials = full
+        # The shortcut also vouched for the start; the bisection below takes it as given, so it is
+        # checked in full first. (A run that never brakes "settles" before its manoeuvre: releasing
+        # brakes that are not applied was once reported as saving it at t = 0.)
+        if not full.stable_at(k_start):
+            out.update(status=STATUS_NOT_SAVED, trials=shortcut.count + full.count, t_lo=at(k_start),
+                       message=f'even the intervention at {lo_label} (t = {at(k_start):.2f} s) does not end the '
+                               f'run stable: no point of no return')
+            return out
         k_found = bisect_latest(trials.stable_at, k_start, k_found)
     checks = check_monotonic(trials.stable_at, k_start, k_found, k_sealed, probes)
     bad = [c for c in checks if c['stable'] != c['expected']]
