@@ -51,6 +51,13 @@ model:
   # estimated hitch rate kept diverging after the truth bent back, and 4-7 ABS-on runs per seed
   # whose truth stays inside the box raised CAUTION; with p = 1 (and the prediction's inflection
   # test below) 0-2 do. Cost: on μ 0.3 with μ 0.55 assumed the peak force is overestimated.
+  # The same scaling applies to the slip ratio of the eq. 5.89 derating (similarity method of
+  # combined slip: on low friction a slip ratio uses more of the grip and leaves less for
+  # cornering; eq. 5.89 was fitted on a high-friction surface). Issue #10, 300 training runs: with
+  # both ABS cycling on μ 0.3 (|κ| ≈ 0.15 on every axle) the derating at the unscaled slip kept 66 %
+  # of the lateral force, the estimate diverged from the truth (hitch angle 17-32° where the truth
+  # peaked at 7-11°) and 7 stable runs raised a WARNING; scaled, none did and the p95 hitch-angle
+  # RMS error while |γ| < 10° fell from 9.4° to 6.1°, early detection unchanged.
   friction_slip_exponent: 1.0
 
 ekf:
@@ -251,14 +258,33 @@ warning:
   warning_release_time: 1.0
   release_fraction: 0.75
   latch_warning: false
+  # The level changes only while σ_γ ≤ valid_std_fraction × hitch_angle_limit (else frozen and
+  # WARNING_DISARMED says why). Was 0.5 (4°); 0.25 (2°) on training evidence (issue #10, 300
+  # training runs): with ABS cycling on μ 0.3 at 10 m/s the hitch rate estimate of one run drifted
+  # to 8°/s (truth 0.8°/s) while σ_γ grew to 3.9°, and a 4-s WARNING followed; no early alarm lost.
+  valid_std_fraction: 0.25
   # CAUTION: diverging (γ·q > 0, |q| ≥ min_outward_rate, q·q̇ > 0) and predicted time to leave
   # the box ≤ caution_time_to_limit (s), for caution_confirm_time (s); kept while the time to
   # limit stays ≤ caution_release_time_to_limit (s, hysteresis); held at least caution_min_hold;
   # released after caution_release_time (s) of the keep condition being false. The source's early
   # detection ("change of inflection") made precise; it gave > 0.5 s before the limits.
-  caution_time_to_limit: 1.5
+  # Chosen on the training runs by the detection study's rule (docs/detection.md, threshold
+  # sweep; 300 training runs: no threshold meets the false-alarm target, 0.25 s has the fewest:
+  # 4 of 210 stable runs, all from the brake risk); was 1.5 s (16 of 210). The brake-risk
+  # prediction has its own threshold below.
+  caution_time_to_limit: 0.25
   caution_release_time_to_limit: 2.5
   caution_confirm_time: 0.05
+  # CAUTION from the brake-risk prediction (brake_risk below): predicted box exit within
+  # caution_risk_time_to_limit (s), confirmed for caution_risk_confirm_time (s). Its inputs are
+  # the pedal and the ABS states off the bus, not the noisy estimate, so it needs no confirmation,
+  # and its prediction (a lock the brakes will force) is more certain than a diverging estimate's
+  # extrapolation, so it keeps the longer horizon. Training runs (issue #10, 300): with the
+  # divergence threshold at 0.5 s, a shared threshold delayed the failed-ABS alarms (median lead
+  # before the box exit 0.42 s); apart, 1.5 s and no confirmation: 0.54 s, 2 more false alarms
+  # (both-ABS-off runs on μ 0.3 that articulate to 10° once slow).
+  caution_risk_time_to_limit: 1.5
+  caution_risk_confirm_time: 0.0
   caution_min_hold: 1.0
   caution_release_time: 0.5
   min_outward_rate_deg_s: 1.0
@@ -364,14 +390,16 @@ brake_risk:
   # With the brake demand and the ABS states on the bus (EBC1, DM1), an axle whose ABS has failed
   # is predicted to lock once its brake torque would exceed μ·F_z·r_w; the model is integrated
   # forward with that lock and CAUTION is raised when the box exit is predicted within the
-  # warning's caution_time_to_limit (cause: drive → tractor jackknife, trailer → trailer swing,
+  # warning's caution_risk_time_to_limit (cause: drive → tractor jackknife, trailer → trailer swing,
   # steer → plough-out). Axles with a working ABS get no predicted lock.
   enabled: true
   demand_threshold: 0.05          # pedal fraction from which the prediction runs
   # The demand the prediction holds is the pedal's, plus its low-passed rate times this (s): a
   # driver pressing the pedal keeps pressing for a moment (the full and half treadle ramps take
-  # 0.3 and 0.5 s).
-  demand_lookahead: 0.2
+  # 0.3 and 0.5 s). Was 0.2; 0.4 on the training runs (issue #10, 300): median lead before the box
+  # exit 0.54 -> 0.61 s, alarms 0.05 s earlier on 29 of 82 braked positive runs, one more false
+  # alarm (both ABS off, μ 0.3).
+  demand_lookahead: 0.4
   # Brake torque per axle at full demand (N·m): steer, drive, trailer; Dunn 2003 air-drum fits at
   # 40 mph and 100 psi (7 065, 14 008, 9 961 ft·lb per brake, two brakes per axle), linear above
   # push-out. An assumption about the brakes fitted: set them for the vehicle.

@@ -465,10 +465,13 @@ def test_wrong_payload_still_bounded(truth_vehicle, payload, rms_max, abs_max):
         assert np.sqrt(np.mean(e ** 2)) < rms_max and np.max(np.abs(e)) < abs_max, (name, payload)
 
 
-@pytest.mark.parametrize('mu_assumed, rms_max', [(0.3, 1.2), (0.45, 0.5), (0.7, 0.5), (0.9, 0.5)])
+@pytest.mark.parametrize('mu_assumed, rms_max', [(0.3, 4.0), (0.45, 0.5), (0.7, 0.5), (0.9, 0.5)])
 def test_wrong_friction_still_bounded(mu_assumed, rms_max):
     """True μ 0.55. Assuming μ far too low (0.3) costs most: the model then saturates the tires
-    at the braking slips, which the measurements only partly correct (measured 0.89° RMS)."""
+    at the braking slips, which the measurements only partly correct. Since the slip derating
+    follows the friction similarity (a slip ratio on μ 0.3 is read as 1.8× that on 0.55) this costs
+    3.6° RMS (was 0.89°): the online friction estimate's lower bound (the friction in use) lifts
+    the assumed μ only to about 0.42 in this ABS-free synthetic run, a known limit (issue #10)."""
     tr = truth('brake_in_turn_abs_mu055')
     _, outs = run(ev.make_frames(tr, ev.SensorNoise()), mu=mu_assumed)
     e = errors_deg(outs, tr)

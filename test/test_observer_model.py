@@ -89,3 +89,24 @@ def test_bad_shapes_are_rejected(half_gvw):
         m.prepare(np.ones(4))
     with pytest.raises(ValueError, match='5 per-axle'):
         m.prepare(half_gvw.static_axle_loads, kappa=[0, 0])
+
+
+def test_a_slipping_tire_keeps_less_cornering_force_on_low_friction(half_gvw):
+    """Friction circle: a braking slip ratio that costs a fraction of the lateral force on a dry road
+    costs more on ice, where the same slip uses more of the grip (similarity method, the plant's
+    combined slip). A free-rolling and a locked tire keep their eq. 5.89 values on every road."""
+    from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
+
+    cache = TireCoefficientCache(half_gvw, accel_step=0.05, load_transfer=True, friction_slip_exponent=1.0)
+    kernel = _Kernel(half_gvw)
+    x, delta, u = (0.0, 0.0, 0.0, 0.02), 0.0, 15.0     # trailer axles at a 1.1° slip angle
+
+    def trailer_force_fraction(kappa: float, mu: float) -> float:
+        slipping = kernel.forces(*x, delta, u, cache.coefficients(0.0, 0.0, (kappa,) * 5, mu))[3]
+        rolling = kernel.forces(*x, delta, u, cache.coefficients(0.0, 0.0, (0.0,) * 5, mu))[3]
+        return slipping / rolling
+    for kappa in (-0.05, -0.15, -0.3):
+        dry, ice = trailer_force_fraction(kappa, 0.95), trailer_force_fraction(kappa, 0.3)
+        assert ice < dry - 0.05, (kappa, dry, ice)
+    assert trailer_force_fraction(-1.0, 0.3) == pytest.approx(trailer_force_fraction(-1.0, 0.95), rel=1e-9)
+    assert trailer_force_fraction(-1.0, 0.95) == pytest.approx(0.15 + 0.85 * np.exp(-3.471512), rel=1e-6)

@@ -69,7 +69,7 @@ def test_steady_articulation_near_the_limit_is_not_a_caution():
 
 def test_divergence_gives_caution_before_warning():
     t, g, q, qd = exp_divergence()
-    w = JackknifeWarning()
+    w = JackknifeWarning(WarningConfig(caution_time_to_limit=1.5))
     lv = drive(w, t, g, q, qd)
     t_exit = t[np.argmax((np.abs(g) > 8 * DEG) | (np.abs(q) > 8 * DEG))]
     tc, tw = first(lv, CAUTION, t), first(lv, WARNING, t)
@@ -139,7 +139,7 @@ def test_latched_warning_stays_until_standstill_or_reset():
 def test_caution_hysteresis_does_not_chatter():
     """A trajectory whose time to limit wobbles around the 1.5 s entry threshold: one CAUTION, held
     (the keep threshold is 2.5 s), no toggling."""
-    c = WarningConfig()
+    c = WarningConfig(caution_time_to_limit=1.5)
     t = np.arange(0, 6, DT)
     # γ, q diverging; q̇ chosen so the trend time to the 8° limit swings between ~1.4 and ~1.9 s.
     g = np.full_like(t, -3.5 * DEG)
@@ -246,14 +246,14 @@ def test_model_predictor_is_used_only_while_diverging():
 
     def predictor(horizon):
         calls.append(horizon)
-        return 0.5
+        return 0.2       # within the default CAUTION threshold
     w = JackknifeWarning()
     w.update(0.0, -2 * DEG, 0.0, 0.0, 20.0, True, predictor)
     assert not calls
     for i in range(10):
         w.update(0.01 * (i + 1), -2 * DEG, -2 * DEG, -1 * DEG, 20.0, True, predictor)
     assert calls and calls[0] == WarningConfig().prediction_horizon
-    assert w.level == CAUTION and w.time_to_limit == 0.5
+    assert w.level == CAUTION and w.time_to_limit == 0.2
     # With prediction: trend the predictor is ignored.
     w = JackknifeWarning(replace(WarningConfig(), prediction='trend'))
     n = len(calls)
@@ -331,3 +331,19 @@ def test_hitch_accel_filter_keeps_a_noisy_outward_acceleration_diverging():
     assert first(drive(on, t, g, q, qd), CAUTION, t) is not None
     off = JackknifeWarning(WarningConfig(prediction='trend', caution_time_to_limit=2.5, hitch_accel_time_constant=0.0))
     assert first(drive(off, t, g, q, qd), CAUTION, t) is None
+
+
+def test_brake_risk_has_its_own_threshold_and_needs_no_confirmation():
+    """The brake risk (pedal and ABS states off the bus) raises CAUTION at once, out to its own,
+    longer horizon; the same predicted time from a diverging estimate does not."""
+    c = WarningConfig(caution_time_to_limit=0.25, caution_risk_time_to_limit=1.5, caution_risk_confirm_time=0.0)
+    w = JackknifeWarning(c)
+    assert w.update(0.0, -2 * DEG, -0.2 * DEG, 0.0, 20.0, risk_time=1.2, risk_cause='tractor_jackknife') == CAUTION
+    assert w.cause == 'tractor_jackknife' and w.reason.startswith('brake risk (tractor jackknife)')
+    w = JackknifeWarning(c)
+    for i in range(20):
+        lv = w.update(0.01 * i, -2 * DEG, -2 * DEG, -1 * DEG, 20.0, True, lambda horizon: 1.2)
+    assert lv == OK and w.diverging
+    w = JackknifeWarning(replace(c, caution_risk_confirm_time=0.1))
+    levels = [w.update(0.01 * i, -2 * DEG, -0.2 * DEG, 0.0, 20.0, risk_time=1.2) for i in range(12)]
+    assert levels[9] == OK and levels[11] == CAUTION

@@ -341,7 +341,8 @@ def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1
     """Integrate the scenario with fixed-step RK4 (inputs held over each step).
 
     ``friction_slip_exponent`` p: how the lateral curve scales with the scenario's μ,
-    ``F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)`` (0: the source's eq. 5.90); ``None`` takes the
+    ``F(α, κ; μ) = (μ/μ_ref)·F(α·s, κ·s)``, ``s = (μ_ref/μ)^p`` (0: the source's eq. 5.90; κ enters
+    through the eq. 5.89 slip derating); ``None`` takes the
     observer's default (:class:`~jackknife_ros.observer.config.ObserverConfig`), so that the synthetic truth is the
     observer's own model.
     """
@@ -382,7 +383,7 @@ def simulate_truth(scn: SyntheticScenario, vehicle: VehicleParams, dt: float = 1
             AY[i] = u * r
             x = np.array([lev * r, r, 0.0, g + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
         else:
-            c = model.prepare(tire_loads(p, ax, ay_prev).side, kap, scn.mu)
+            c = model.prepare(tire_loads(p, ax, ay_prev).side, np.clip(kap * slip_scale, -1.0, 1.0), scn.mu)
             if slip_scale != 1.0:
                 c = replace(c, B=tuple(b * slip_scale for b in c.B))
             xt = tuple(x)

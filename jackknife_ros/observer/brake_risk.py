@@ -47,7 +47,7 @@ class BrakeRiskConfig(Config):
 
     enabled: bool = setting(True, '', 'predict wheel lock from brake demand on an axle whose ABS failed')
     demand_threshold: float = setting(0.05, '', 'pedal fraction from which the prediction runs', ge=0, le=1)
-    demand_lookahead: float = setting(0.2, 's', 'the pedal is assumed to keep rising at its rate this long',
+    demand_lookahead: float = setting(0.4, 's', 'the pedal is assumed to keep rising at its rate this long',
                                       ge=0)
     axle_torque_full: tuple[float, ...] = setting((19.2e3, 38.0e3, 27.0e3), 'N·m',
                                                   'brake torque per axle at full demand: steer, drive, trailer',

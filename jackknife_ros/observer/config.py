@@ -29,7 +29,8 @@ class ObserverConfig(Config):
                                                 key='model.accel_filter_time_constant', ge=0)
     load_refresh_accel_step: float = setting(0.05, 'm/s²', 'tire shapes re-evaluated when filtered ax or ay '
                                              'moved this much', key='model.load_refresh_accel_step', ge=0)
-    friction_slip_exponent: float = setting(1.0, '', 'p in F(α; μ) = (μ/0.95)·F(α·(0.95/μ)^p) (source: 0)',
+    friction_slip_exponent: float = setting(1.0, '', 'p in F(α, κ; μ) = (μ/0.95)·F(α·s, κ·s), s = (0.95/μ)^p '
+                                            '(source: 0)',
                                             key='model.friction_slip_exponent', ge=0, le=2)
     # EKF
     initial_state: tuple[float, ...] = setting((0.0, 0.0, 0.0, 0.0), 'm/s, rad/s, rad/s, rad',

@@ -18,8 +18,9 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   the trailer ABS publishes them, else free rolling (flagged).
 * Tire loads: quasi-static pitch and roll transfer from the low-passed measured accelerations
   (:func:`jackknife_ros.vehicle.load_transfer.tire_loads`) instead of the source's hand-tuned scale factors.
-  Friction scales the lateral curve as ``F(α; μ) = (μ/μ_ref)·F(α·(μ_ref/μ)^p)``
-  (``friction_slip_exponent`` p; 1 = Magic-Formula scaling, 0 = the source's eq. 5.90).
+  Friction scales the lateral curve as ``F(α, κ; μ) = (μ/μ_ref)·F(α·s, κ·s)``, ``s = (μ_ref/μ)^p``
+  (``friction_slip_exponent`` p; 1 = Magic-Formula similarity for the slip angle α and the slip
+  ratio κ of the eq. 5.89 derating, 0 = the source's eq. 5.90).
 * Measurements: tractor yaw rate and lateral acceleration ``Ay = v̇ + u r``, processed one at a
   time (their cross-correlation in the source's R is 1 %, dropped), each gated on its normalised
   innovation squared (NIS) and applied with the Joseph form, evaluated as the rank-one product

@@ -56,15 +56,18 @@ def slip_derating(kappa: float) -> float:
 def compose_coefficients(base: tuple, k0: float, k1: float, k2: float, k3: float, k4: float,
                          ratio: float, slip_scale: float) -> tuple:
     """Coefficient tuple ``G`` from the load-dependent ``base`` (50, at the reference friction):
-    each axle's amplitudes scaled by its slip derating (slips ``k0…k4``) and the friction ratio
-    ``μ/μ_ref``; the slip-angle coefficients ``B`` and ``B(1−E)`` by ``slip_scale``
-    (``(μ_ref/μ)^p``, see ``friction_slip_exponent`` in ``observer.yaml``: 1 keeps the cornering
-    stiffness as μ changes, i.e. ``F(α; μ) = (μ/μ_ref)·F(α·μ_ref/μ)``)."""
-    s0 = slip_derating(k0) * ratio
-    s1 = slip_derating(k1) * ratio
-    s2 = slip_derating(k2) * ratio
-    s3 = slip_derating(k3) * ratio
-    s4 = slip_derating(k4) * ratio
+    each axle's amplitudes scaled by its slip derating and the friction ratio ``μ/μ_ref``; the
+    slip-angle coefficients ``B`` and ``B(1−E)`` by ``slip_scale`` (``(μ_ref/μ)^p``, see
+    ``friction_slip_exponent`` in ``observer.yaml``: 1 keeps the cornering stiffness as μ changes,
+    i.e. ``F(α; μ) = (μ/μ_ref)·F(α·μ_ref/μ)``). The slip derating (eq. 5.89, fitted on a high-
+    friction surface) is taken at the slip ratios ``k0…k4`` scaled the same way: on low friction
+    the same slip ratio uses more of the grip, so it leaves less for cornering (the similarity
+    method of combined slip, which the plant's tires follow)."""
+    s0 = slip_derating(k0 * slip_scale) * ratio
+    s1 = slip_derating(k1 * slip_scale) * ratio
+    s2 = slip_derating(k2 * slip_scale) * ratio
+    s3 = slip_derating(k3 * slip_scale) * ratio
+    s4 = slip_derating(k4 * slip_scale) * ratio
     b = base
     m = slip_scale
     return (b[0] * s0, b[1] * m, b[2] * m, b[3], b[4], b[5] * s0, b[6] * m, b[7] * m, b[8], b[9],

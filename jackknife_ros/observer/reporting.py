@@ -108,7 +108,7 @@ class ObserverReporting:
             gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
             # Low observability (every axle locked) or an unsupported model: the estimate rests on a
             # held articulation, not on evidence; the warning freezes rather than alarm (or clear).
-            valid = (gstd <= 0.5 * wc.hitch_angle_limit
+            valid = (gstd <= wc.valid_std_fraction * wc.hitch_angle_limit
                      and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY | _ESTIMATE_UNSUPPORTED))
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
@@ -137,7 +137,7 @@ class ObserverReporting:
                     disarm = 'internal error'
                 else:
                     disarm = (f'hitch-angle estimate too uncertain (σ {math.degrees(gstd):.1f}° > '
-                              f'{math.degrees(0.5 * wc.hitch_angle_limit):.1f}°)')
+                              f'{math.degrees(wc.valid_std_fraction * wc.hitch_angle_limit):.1f}°)')
             else:
                 disarm = ''
         else:

@@ -37,16 +37,19 @@ Levels and rules
     (the box scaled by ``release_fraction``) for ``warning_release_time``; the level then falls to
     CAUTION if the CAUTION condition holds, else to OK. With ``latch_warning`` it is held until
     :meth:`JackknifeWarning.reset` or standstill.
-``CAUTION``  armed, diverging and ``τ_L ≤ caution_time_to_limit`` for ``caution_confirm_time``.
+``CAUTION``  armed, diverging and ``τ_L ≤ caution_time_to_limit`` for ``caution_confirm_time``; or
+    armed and the brake-risk prediction's time to leave the box ``≤ caution_risk_time_to_limit``
+    for ``caution_risk_confirm_time`` (its inputs come off the bus, not from the noisy estimate).
     Held for at least ``caution_min_hold``; released after the condition "diverging and
-    ``τ_L ≤ caution_release_time_to_limit``" (a longer horizon: hysteresis) has been false for
-    ``caution_release_time``.
+    ``τ_L ≤ caution_release_time_to_limit``" (a longer horizon: hysteresis), or the brake risk
+    within the longer of the two horizons, has been false for ``caution_release_time``.
 ``OK``       otherwise.
 
 Arming (false-alarm suppression): below ``disarm_speed`` no new CAUTION or WARNING is raised and a
 CAUTION is dropped; above ``arm_speed`` the warning is armed again. An active WARNING is not cleared
 by slowing down, only by its release rule or by standstill (``speed < standstill_speed``).
-While the estimate is flagged invalid (``valid=False``) the level is frozen: it neither escalates
+While the estimate is flagged invalid (``valid=False``; the observer does so once σ_γ exceeds
+``valid_std_fraction`` of the hitch-angle limit) the level is frozen: it neither escalates
 nor releases on data the estimator itself does not trust.
 
 What the suppression costs: a jackknife that develops entirely below ``arm_speed`` (default
@@ -90,13 +93,19 @@ class WarningConfig(Config):
     warning_release_time: float = setting(1.0, 's', 'inside the release box this long to release WARNING',
                                           ge=0)
     release_fraction: float = setting(0.75, '', 'release box = box × this (hysteresis)', gt=0, le=1)
+    valid_std_fraction: float = setting(0.25, '', 'the estimate is valid (the warning may change level) while '
+                                        'σ_γ ≤ this × hitch_angle_limit', gt=0, le=1)
     latch_warning: bool = setting(False, '', 'hold WARNING until reset or standstill')
-    caution_time_to_limit: float = setting(1.5, 's', 'CAUTION when diverging and the predicted time to '
+    caution_time_to_limit: float = setting(0.25, 's', 'CAUTION when diverging and the predicted time to '
                                            'leave the box is at most this', ge=0)
     caution_release_time_to_limit: float = setting(2.5, 's', 'CAUTION kept while the time to limit stays '
                                                    'at most this (hysteresis)', ge=0)
     caution_confirm_time: float = setting(0.05, 's', 'CAUTION condition holds this long before CAUTION',
                                           ge=0)
+    caution_risk_time_to_limit: float = setting(1.5, 's', 'CAUTION when the brake-risk prediction leaves the box '
+                                                'within this', ge=0)
+    caution_risk_confirm_time: float = setting(0.0, 's', 'brake-risk CAUTION condition holds this long before '
+                                               'CAUTION', ge=0)
     caution_min_hold: float = setting(1.0, 's', 'CAUTION held at least this long', ge=0)
     caution_release_time: float = setting(0.5, 's', 'keep condition false this long to release CAUTION',
                                           ge=0)
@@ -157,6 +166,13 @@ def trend_time_to_limit(gamma: float, rate: float, accel: float, gamma_limit: fl
     return best if best <= horizon else math.inf
 
 
+def _since(since: float, holds: bool, t: float) -> float:
+    """When a condition that ``holds`` now (or not) began to hold: ``since``, ``t`` or nan."""
+    if not holds:
+        return math.nan
+    return t if math.isnan(since) else since
+
+
 class JackknifeWarning:
     """Three-level jackknife warning on the hitch phase plane; see the module docstring for the rules.
 
@@ -182,6 +198,7 @@ class JackknifeWarning:
         self._warn_start = math.nan      # time WARNING was raised
         self._inside_since = math.nan    # first time inside the release box while in WARNING
         self._caution_cond_since = math.nan
+        self._risk_cond_since = math.nan
         self._caution_start = math.nan
         self._caution_false_since = math.nan
         self._last_t = math.nan
@@ -253,15 +270,16 @@ class JackknifeWarning:
         self.cause = risk_cause if risk <= c.caution_release_time_to_limit else ''
 
         # --- CAUTION condition with enter / release hysteresis --------------------------------------
-        caution_enter = self.armed and (ttl_div <= c.caution_time_to_limit or risk <= c.caution_time_to_limit)
+        # The two conditions are confirmed apart: the divergence test reads a noisy estimate, the
+        # brake risk a pedal and the ABS states off the bus, which do not flicker.
+        diverging_enter = self.armed and ttl_div <= c.caution_time_to_limit
+        risk_enter = self.armed and risk <= c.caution_risk_time_to_limit
         caution_keep = self.armed and (ttl_div <= c.caution_release_time_to_limit
-                                       or risk <= c.caution_release_time_to_limit)
-        if caution_enter:
-            if math.isnan(self._caution_cond_since):
-                self._caution_cond_since = t
-        else:
-            self._caution_cond_since = math.nan
-        caution_confirmed = caution_enter and t - self._caution_cond_since >= c.caution_confirm_time - 1e-9
+                                       or risk <= max(c.caution_release_time_to_limit, c.caution_risk_time_to_limit))
+        self._caution_cond_since = _since(self._caution_cond_since, diverging_enter, t)
+        self._risk_cond_since = _since(self._risk_cond_since, risk_enter, t)
+        caution_confirmed = ((diverging_enter and t - self._caution_cond_since >= c.caution_confirm_time - 1e-9)
+                             or (risk_enter and t - self._risk_cond_since >= c.caution_risk_confirm_time - 1e-9))
 
         # --- WARNING -------------------------------------------------------------------------------
         if self.level == WarningLevel.WARNING:
@@ -310,8 +328,7 @@ class JackknifeWarning:
             return self.level
 
         if caution_confirmed:
-            why = (f'brake risk ({self.cause.replace("_", " ")})' if risk <= c.caution_time_to_limit
-                   else 'diverging')
+            why = f'brake risk ({self.cause.replace("_", " ")})' if risk_enter else 'diverging'
             self._set(WarningLevel.CAUTION, t, f'{why}, time to limit {self.time_to_limit:.2f} s')
         return self.level
 
