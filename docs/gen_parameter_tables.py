@@ -31,6 +31,7 @@ TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None
     'observer.yaml': ([('jackknife_ros.observer.config', 'ObserverConfig', '')], False, None),
     'vehicle': ([('jackknife_ros.vehicle.params', 'VehicleParams', '')], False, None),
     'plant.yaml': ([('sim_nodes.plant.config', 'PlantConfig', '')], False, None),
+    'brakes.yaml': ([('sim_nodes.brakes.config', 'BrakesFile', '')], False, None),
     'scenario': ([('sim_nodes.scenarios', 'Scenario', ''), ('sim_nodes.scenarios', 'RoadSpec', 'road.'),
                   ('sim_nodes.scenarios', 'SegmentSpec', 'road.segments[].'),
                   ('sim_nodes.scenarios', 'LaneChangeSpec', 'road.lane_change.'),
@@ -41,7 +42,7 @@ TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None
 
 
 def table(name: str) -> str:
-    from jackknife_ros.common.config import markdown_table
+    from jackknife_ros.common.config_tables import markdown_table
     parts, node, only = TABLES[name]
     classes = [(getattr(importlib.import_module(m), c), prefix) for m, c, prefix in parts]
     fields = getattr(importlib.import_module(only[0]), only[1]) if only else None

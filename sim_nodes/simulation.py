@@ -22,6 +22,7 @@ from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
 from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.system import BrakeSystem
+from sim_nodes.brakes.torque import PressureLimits
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.interventions import Intervention
@@ -141,9 +142,9 @@ class LaneHitchReference:
         return self.gamma
 
 
-#: Reservoir pressure (Pa, 110 psi) a brake demand is a fraction of when the brake state does not
-#: say (EBC1's pedal position, as the brake controller reports it).
-DEFAULT_RESERVOIR_PA = 110.0 * 6894.757
+#: Reservoir pressure (Pa, the declared default) a brake demand is a fraction of when the brake
+#: state does not say (EBC1's pedal position, as the brake controller reports it).
+DEFAULT_RESERVOIR_PA = PressureLimits().reservoir
 
 
 def _abs_state(mode: str | None, failed: Any, active: Any) -> float:

@@ -448,7 +448,7 @@ def test_params_validation():
     p = AIR.abs_tractor
     with pytest.raises(ValueError, match='hold_slip < dump_slip'):
         dataclasses.replace(p, hold_slip={'steer': 0.2, 'drive': 0.04})
-    with pytest.raises(ValueError, match='control period'):
+    with pytest.raises(ValueError, match='control_period_s: must be a positive number'):
         dataclasses.replace(p, control_period=0.0)
     with pytest.raises(ValueError, match='rolling radius'):
         AbsController(p, 0.0)

@@ -20,8 +20,8 @@ from sim_nodes.brakes.torque import (
 _DATA = read_yaml(CONFIG / 'brakes.yaml')
 FITS = {name: BrakeTorqueFit(name, np.array(k)) for name, k in _DATA['brake_fits'].items()}
 LIMITS = PressureLimits(pushout=7 * PA_PER_PSI, linear_limit=20 * PA_PER_PSI,
-                        reservoir=110 * PA_PER_PSI, speed_min=20 * MPS_PER_MPH,
-                        speed_max=60 * MPS_PER_MPH)
+                        reservoir=110 * PA_PER_PSI,
+                        speed_range=(20 * MPS_PER_MPH, 60 * MPS_PER_MPH))
 
 
 def torque_ftlb(brake: str, psi, mph):
@@ -156,4 +156,4 @@ def test_bad_fit_table_rejected():
     with pytest.raises(ValueError, match='finite'):
         BrakeTorqueFit('bad', np.full((3, 3), np.nan))
     with pytest.raises(ValueError):
-        PressureLimits(pushout=10.0, linear_limit=5.0, reservoir=20.0, speed_min=1.0, speed_max=2.0)
+        PressureLimits(pushout=10.0, linear_limit=5.0, reservoir=20.0, speed_range=(1.0, 2.0))

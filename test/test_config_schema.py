@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import re
 import runpy
 import typing
 from dataclasses import dataclass, fields
@@ -14,18 +15,25 @@ from conftest import CONFIG, REPO
 from jackknife_ros.common.config import (
     Config,
     ConfigError,
-    bounds_text,
+    entries,
     number,
     read_config_yaml,
+    required,
     section,
     setting,
 )
+from jackknife_ros.common.numbers import bounds_text
 from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorCheckConfig
 from jackknife_ros.observer.warning import WarningConfig
 from jackknife_ros.vehicle.params import Heights, PointMass, TireFitment, VehicleParams, load_vehicle
+from sim_nodes.brakes.abs_controller import AbsTuning
+from sim_nodes.brakes.config import BrakeSetup, BrakesFile, read_brakes_file
+from sim_nodes.brakes.pneumatics import ChamberParams, TreadleTimes
+from sim_nodes.brakes.torque import PressureLimits
 from sim_nodes.plant.config import PlantConfig
+from sim_nodes.plant.longitudinal_tire import CurveTargets
 from sim_nodes.scenarios import (
     BrakingSpec,
     LaneChangeSpec,
@@ -45,7 +53,15 @@ DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
                  (StabilityConfig, 'stability.yaml')]
 ALL_SCHEMAS = [ObserverConfig, WarningConfig, SensorCheckConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
                Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
-               SensorConfig, ChannelSpec, StabilityConfig, GroupTuning]
+               SensorConfig, ChannelSpec, StabilityConfig, GroupTuning, BrakesFile, PressureLimits, TreadleTimes,
+               ChamberParams, BrakeSetup, AbsTuning, CurveTargets]
+#: Every configuration file (glob under config/) with the README table that documents it; a new
+#: file needs a schema and a table before it ships.
+CONFIG_FILES = {'brakes.yaml': 'brakes.yaml', 'observer.yaml': 'observer.yaml', 'plant.yaml': 'plant.yaml',
+                'stability.yaml': 'stability.yaml', 'vehicle_*.yaml': 'vehicle', 'scenarios/*.yaml': 'scenario'}
+#: Schemas whose file gives every declared key (entries: at least one name each), with that file.
+COMPLETE_FILES = [(BrakesFile, 'brakes.yaml'), (ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
+                  (StabilityConfig, 'stability.yaml')]
 #: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
 #: blocks), or the file name.
 PLAIN_FIELDS = {Scenario: {'road', 'braking', 'wheel_lost_from', 'driver'},
@@ -93,9 +109,11 @@ def _flatten(d: dict, prefix: str = ''):
 @pytest.mark.parametrize('cls', ALL_SCHEMAS, ids=lambda c: c.__name__)
 def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
     hints = typing.get_type_hints(cls)
-    declared = {s.name for s in cls.settings()} | {s.name for s in cls.sections()}
+    declared = {s.name for s in (*cls.settings(), *cls.sections(), *cls.entries())}
     plain = {f.name for f in fields(cls)} - declared - {'source'}
     assert plain == PLAIN_FIELDS.get(cls, set()), f'{cls.__name__} fields without a declaration'
+    for e in cls.entries():
+        assert typing.get_origin(hints[e.name]) is dict, f'{cls.__name__}.{e.name}: entries are a dict'
     for s in cls.settings():
         want = {'bool': bool, 'int': int, 'float': float, 'str': str}.get(s.kind, tuple)
         hint = hints[s.name]
@@ -109,7 +127,8 @@ def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
 def _instances():
     sc = load_scenarios()['bit-half-mu055-abson-drum-full']
     return [ObserverConfig(), WarningConfig(), SensorCheckConfig(), PlantConfig(), SensorConfig(), DriverConfig(), ChannelSpec(),
-            SteeringSpec(), load_vehicle('half_gvw'), load_vehicle('empty'), sc, sc.road, sc.braking]
+            SteeringSpec(), load_vehicle('half_gvw'), load_vehicle('empty'), sc, sc.road, sc.braking,
+            read_brakes_file(CONFIG / 'brakes.yaml'), PressureLimits(), TreadleTimes(), CurveTargets()]
 
 
 @pytest.mark.parametrize('cfg', _instances(), ids=lambda c: type(c).__name__)
@@ -127,9 +146,52 @@ def test_readme_tables_are_generated_from_the_schema():
     for name, (parts, _node, only) in GENERATOR['TABLES'].items():
         for module, cls_name, prefix in parts:
             cls = getattr(importlib.import_module(module), cls_name)
-            for key, _s in cls.all_settings(prefix):
+            for key, _s in cls.documented(prefix):
                 if only is None:
                     assert f'| `{key}` |' in text, f'{name}: {key} missing from the README'
+
+
+def test_every_configuration_file_has_a_schema_and_a_readme_table():
+    files = {p.relative_to(CONFIG).as_posix() for p in CONFIG.rglob('*.yaml')}
+    for path in files:
+        globs = [g for g in CONFIG_FILES if re.fullmatch(re.escape(g).replace(r'\*', '[^/]*'), path)]
+        assert len(globs) == 1, f'config/{path}: no schema claims it (add it to CONFIG_FILES)'
+    for glob, table in CONFIG_FILES.items():
+        assert table in GENERATOR['TABLES'], f'{glob}: no README table'
+        assert any(re.fullmatch(re.escape(glob).replace(r'\*', '[^/]*'), p) for p in files), f'{glob}: no file'
+
+
+def _patterns(cls) -> dict[str, re.Pattern]:
+    """Documented key -> regex of the file keys it stands for (``<name>`` any name, ``{a,b}`` one of them)."""
+    def rx(key: str) -> re.Pattern:
+        out = re.escape(key)
+        out = re.sub(r'<[^>]+>', '[^.]+', out)
+        out = re.sub(r'\\\{([^}]*)\\\}', lambda m: '(' + m.group(1).replace(',', '|') + ')', out)
+        return re.compile(out)
+    return {key: rx(key) for key, _s in cls.documented()}
+
+
+@pytest.mark.parametrize('cls, name', COMPLETE_FILES, ids=[n for _, n in COMPLETE_FILES])
+def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, name):
+    """Each value of the file matches exactly one declaration, and each declaration (each
+    placeholder name included) has at least one value in the file."""
+    flat = dict(_flatten(_strip(read_config_yaml(CONFIG / name))))
+    patterns = _patterns(cls)
+    used = set()
+    for key in flat:
+        hits = [k for k, p in patterns.items() if p.fullmatch(key)]
+        assert len(hits) == 1, f'{name}: {key} matches {hits or "no declaration"}'
+        used.update(hits)
+    assert used == set(patterns), f'{name}: declared but not in the file: {sorted(set(patterns) - used)}'
+
+
+def test_brakes_file_states_the_declared_defaults():
+    """Where brakes.yaml's schema has a default (pressure, treadle, tire curve), the file says it."""
+    flat = dict(_flatten(_strip(read_config_yaml(CONFIG / 'brakes.yaml'))))
+    with_default = {k: s for k, s in BrakesFile.documented() if not s.required and not re.search('[<{]', k)}
+    assert with_default
+    for key, s in with_default.items():
+        assert flat[key] == (list(s.default) if isinstance(s.default, tuple) else s.default), key
 
 
 def test_a_stale_readme_table_is_detected():
@@ -197,6 +259,46 @@ def test_loader_reads_nested_keys_units_and_sections():
     assert c.to_mapping()['inner']['angle_deg'] == pytest.approx(45)
     assert _Outer.defaults() == {'count': 3, 'loop': {'gain': 0.5}, 'names': ['a'],
                                  'inner': {'angle_deg': 10.0}}
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Table(Config):
+    rows: dict[str, _Inner] = entries(_Inner, label='row')
+    weights: dict[str, float] = entries(required('kg', 'a weight', gt=0), label='side', names=('left', 'right'))
+    grid: tuple = required('', 'a grid', kind='matrix', shape=(2, 2))
+
+
+def test_entries_and_matrices_load_convert_round_trip_and_document():
+    data = {'rows': {'a': {'angle_deg': 30}, 'b': {}}, 'weights': {'left': 1, 'right': 2.5},
+            'grid': [[1, 2], [3, 4]]}
+    t = _Table.from_mapping(data, 't.yaml')
+    assert t.rows['a'].angle == pytest.approx(math.pi / 6) and t.rows['b'] == _Inner()
+    assert t.weights == {'left': 1.0, 'right': 2.5} and t.grid == ((1.0, 2.0), (3.0, 4.0))
+    assert _Table.from_mapping(t.to_mapping(), 't.yaml') == t
+    assert [k for k, _s in _Table.documented()] == ['rows.<row>.angle_deg', 'weights.{left,right}', 'grid']
+
+
+@pytest.mark.parametrize('data, key, problem', [
+    ({'rows': {}}, 'rows', 'at least one row'),
+    ({'rows': {'a': {'angle_deg': 0}}}, 'rows.a.angle_deg', 'in (0, 90]'),
+    ({'weights': {'left': 1}}, 'weights.right', 'missing required key'),
+    ({'weights': {'left': 1, 'right': 1, 'up': 1}}, 'weights.up', 'unknown key'),
+    ({'weights': {'left': 1, 'right': -1}}, 'weights.right', 'positive'),
+    ({'grid': [[1, 2]]}, 'grid', 'must be 2 rows of 2 numbers'),
+    ({'grid': [[1, 2], [3, 'x']]}, 'grid', '[1][1] must be a number'),
+    ({'grid': None}, 'grid', 'must be 2 rows of 2 numbers'),
+])
+def test_entries_and_matrix_errors_name_the_key(data, key, problem):
+    full = {'rows': {'a': {}}, 'weights': {'left': 1, 'right': 1}, 'grid': [[1, 2], [3, 4]]}
+    full.update(data)
+    with pytest.raises(ConfigError) as ei:
+        _Table.from_mapping(full, 't.yaml')
+    assert (ei.value.source, ei.value.key) == ('t.yaml', key) and problem in ei.value.problem
+
+
+def test_missing_entries_are_reported():
+    with pytest.raises(ConfigError, match='rows: missing required key'):
+        _Table.from_mapping({'weights': {'left': 1, 'right': 1}, 'grid': [[1, 2], [3, 4]]}, 't.yaml')
 
 
 @pytest.mark.parametrize('data, key, problem', [

@@ -50,7 +50,7 @@ def test_longitudinal_curve_peaks_near_16_percent_and_falls_to_sliding():
         assert longitudinal_force_coefficient_derivative(kk) == pytest.approx(fd, rel=1e-5, abs=1e-6)
     assert AIR.tire_curve == ECBS.tire_curve == DEFAULT_CURVE
     with pytest.raises(ValueError):
-        LongitudinalCurve.from_targets(peak_slip=1.5)
+        LongitudinalCurve.from_targets(1.5, 0.75, 20.0)
 
 
 def test_slip_at_force_fraction_lies_on_the_rising_side():

@@ -19,7 +19,8 @@ import json
 import sys
 from typing import Any, Callable, NoReturn, Sequence
 
-from jackknife_ros.common.config import ConfigError, Setting, number_problem
+from jackknife_ros.common.config import ConfigError, Setting
+from jackknife_ros.common.numbers import number_problem
 from jackknife_ros.common.jsonable import jsonable
 
 #: Subcommand modules, in the order ``--help`` lists them.

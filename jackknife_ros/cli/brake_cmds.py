@@ -21,13 +21,13 @@ from jackknife_ros.cli import CommandError, add_json_flag, number_arg, setting_a
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
 
-#: Brake name -> (fit in brakes.yaml, chamber in brakes.yaml, default play width ft·lb, axle index).
-#: The disc is the ECBS tractor brake: drive chamber, Table 3.1 ECBS width.
+#: Brake name -> (fit in brakes.yaml, chamber in brakes.yaml, the configuration and unit whose play
+#: width is the default, axle index). The disc is the ECBS tractor brake: drive chamber, ECBS width.
 DYNO_BRAKES = {
-    'steer_drum': ('steer_drum', 'steer', 416.7, 0),
-    'drive_drum': ('drive_drum', 'drive', 416.7, 1),
-    'trailer_drum': ('trailer_drum', 'trailer', 416.7, 3),
-    'disc': ('disc', 'drive', 83.3, 1),
+    'steer_drum': ('steer_drum', 'steer', 'air_drum', 'tractor', 0),
+    'drive_drum': ('drive_drum', 'drive', 'air_drum', 'tractor', 1),
+    'trailer_drum': ('trailer_drum', 'trailer', 'air_drum', 'trailer', 3),
+    'disc': ('disc', 'drive', 'ecbs_disc', 'tractor', 1),
 }
 TARGET_PSI = 60.0
 
@@ -45,27 +45,24 @@ def brake_dyno(brake: str, command_psi: float, speed_mph: float, release_at: flo
                plot: str | None = None) -> dict[str, Any]:
     """Run the dynamometer experiment; returns the JSON-able report (US units, as the source)."""
     from jackknife_ros.common.paths import config_dir
-    from sim_nodes.brakes.config import load_brake_config, read_brakes_file
-    from sim_nodes.brakes.pneumatics import ChamberBank, ChamberParams
+    from sim_nodes.brakes.config import CONFIG_FILE, read_brakes_file
+    from sim_nodes.brakes.pneumatics import ChamberBank
     from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueBank, BrakeTorqueFit
 
     if brake not in DYNO_BRAKES:
         raise CommandError(f'unknown brake {brake!r} (choose from {", ".join(DYNO_BRAKES)})')
-    fit_name, chamber_name, default_w, axle = DYNO_BRAKES[brake]
-    w_ftlb = default_w if hysteresis_ftlb is None else hysteresis_ftlb
+    fit_name, chamber_name, configuration, unit, axle = DYNO_BRAKES[brake]
     if duration is None:
         duration = max(2.0, (release_at or 0.0) + 1.0)
     try:
-        cfg = load_brake_config('air_drum')
-        raw = read_brakes_file(config_dir() / 'brakes.yaml')
+        brakes = read_brakes_file(config_dir() / CONFIG_FILE)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
-    limits = cfg.limits
-    table = np.array(raw['brake_fits'][fit_name], dtype=float)
-    fit = BrakeTorqueFit(fit_name, table)
-    ch = raw['chambers'][chamber_name]
-    chamber = ChamberBank([ChamberParams(ch['tau_filling_s'], ch['tau_rising_s'], ch['tau_falling_s'])],
-                          limits.pushout, dt)
+    w_ftlb = (brakes.configurations[configuration].hysteresis[unit] / NM_PER_FTLB if hysteresis_ftlb is None
+              else hysteresis_ftlb)
+    limits = brakes.pressure
+    fit = BrakeTorqueFit(fit_name, np.array(brakes.brake_fits[fit_name]))
+    chamber = ChamberBank([brakes.chambers[chamber_name]], limits.pushout, dt)
     bank = BrakeTorqueBank(fit.coeffs_si[None], w_ftlb * NM_PER_FTLB, limits, speed_scale=1.0)
     J = dyno_inertia(axle) if inertia is None else inertia
     r = load_vehicle('half_gvw').tires.rolling_radius

@@ -10,22 +10,23 @@ declaration come
   settings a class states in :meth:`Config.relation_problems`;
 * the ROS parameter descriptors of a node (:func:`jackknife_ros.nodes.plumbing.declare_parameters`:
   type, range, ``read_only``, description);
-* the documentation tables (:func:`markdown_table`, written into the README by
-  ``docs/gen_parameter_tables.py``).
+* the documentation tables (:func:`jackknife_ros.common.config_tables.markdown_table`, written
+  into the README by ``docs/gen_parameter_tables.py``).
 
 Adding a setting is one line in its dataclass; its YAML file (if it has one) then documents the
 value, which ``test/test_config_schema.py`` checks against the declared default.
 
-The one number check of the project is :func:`number`; every error is a :class:`ConfigError` naming
+The one number check of the project is :func:`jackknife_ros.common.numbers.number_problem` (raised
+as an error by :func:`number`); every error is a :class:`ConfigError` naming
 the file, the key, the value and what is allowed. No ROS import here.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import Field, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, ClassVar, Iterator, Mapping, Sequence, TypeVar
+from typing import Any, ClassVar, Iterable, Iterator, Mapping, Sequence, TypeVar
 
+from jackknife_ros.common.numbers import bounds_text, number_problem
 from jackknife_ros.common.paths import config_dir, resolve_config
 from jackknife_ros.common.yamlio import YamlError, read_yaml
 
@@ -76,52 +77,6 @@ def read_config_yaml(path: str | Path) -> Any:
 # --------------------------------------------------------------------------------------------------
 # the number check
 # --------------------------------------------------------------------------------------------------
-def _fmt(x: float) -> str:
-    if float(x).is_integer() and abs(x) < 1e16:
-        return str(int(x))
-    return f'{x:g}'
-
-
-def bounds_text(gt: float | None = None, ge: float | None = None, lt: float | None = None,
-                le: float | None = None) -> str:
-    """``'> 0'``, ``'in (0, 1]'``, ``'≥ 0'`` …: the allowed range as people write it."""
-    lo = (f'({_fmt(gt)}' if gt is not None else f'[{_fmt(ge)}' if ge is not None else None)
-    hi = (f'{_fmt(lt)})' if lt is not None else f'{_fmt(le)}]' if le is not None else None)
-    if lo and hi:
-        return f'in {lo}, {hi}'
-    if lo:
-        return f'> {_fmt(gt)}' if gt is not None else f'≥ {_fmt(ge)}'
-    if hi:
-        return f'< {_fmt(lt)}' if lt is not None else f'≤ {_fmt(le)}'
-    return ''
-
-
-def number_problem(value: Any, *, gt: float | None = None, ge: float | None = None,
-                   lt: float | None = None, le: float | None = None, integer: bool = False,
-                   unit: str = '') -> str | None:
-    """Why ``value`` is not an acceptable number (None if it is): finite, of the right type, within
-    the bounds. ``bool`` is never a number (YAML ``yes``/``on`` are booleans)."""
-    def allowed(finite: bool = False) -> str:
-        noun = ('finite ' if finite else '') + ('integer' if integer else 'number')
-        if lt is None and le is None and (gt == 0 or ge == 0) and not (gt is not None and ge is not None):
-            text = f'a {"positive" if gt == 0 else "non-negative"} {noun}'
-        else:
-            rng = bounds_text(gt, ge, lt, le)
-            text = f'{"an" if noun[0] == "i" else "a"} {noun}{" " + rng if rng else ""}'
-        return f'{text}{f" ({unit})" if unit else ""}'
-
-    ok_type = isinstance(value, int) if integer else isinstance(value, (int, float))
-    if isinstance(value, bool) or not ok_type:
-        return f'must be {allowed()}, got {value!r}'
-    x = float(value)
-    if not math.isfinite(x):
-        return f'must be {allowed(finite=True)}, got {value!r}'
-    if ((gt is not None and not x > gt) or (ge is not None and not x >= ge)
-            or (lt is not None and not x < lt) or (le is not None and not x <= le)):
-        return f'must be {allowed()}, got {value!r}'
-    return None
-
-
 def number(source: str, key: str, value: Any, *, gt: float | None = None, ge: float | None = None,
            lt: float | None = None, le: float | None = None, integer: bool = False,
            unit: str = '') -> Any:
@@ -154,8 +109,9 @@ def check_keys(source: str, prefix: str, data: Mapping[str, Any], allowed: set[s
 # --------------------------------------------------------------------------------------------------
 # settings
 # --------------------------------------------------------------------------------------------------
-_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings')
+_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings', 'matrix')
 _VECTORS = ('floats', 'ints', 'strings')
+_ENTRIES = 'jackknife_entries'
 
 
 @dataclass(frozen=True)
@@ -177,6 +133,7 @@ class Setting:
     choices: tuple[str, ...] | None = None
     scale: float = 1.0
     length: int | None = None
+    shape: tuple[int, int] | None = None
     allow_empty: bool = True
     read_only: bool = True
     required: bool = False
@@ -193,6 +150,9 @@ class Setting:
         if self.kind == 'str':
             return 'text' if self.allow_empty else 'non-empty text'
         rng = bounds_text(self.gt, self.ge, self.lt, self.le)
+        if self.kind == 'matrix':
+            rows, cols = self.shape
+            return f'{rows} rows of {cols} numbers' + (f', each {rng}' if rng else '')
         if self.kind in _VECTORS:
             what = {'floats': 'numbers', 'ints': 'integers', 'strings': 'strings'}[self.kind]
             n = f'{self.length} ' if self.length else ''
@@ -200,7 +160,7 @@ class Setting:
         return rng or 'any finite number'
 
     def _problem_item(self, x: Any) -> str | None:
-        if self.kind in ('float', 'floats', 'int', 'ints'):
+        if self.kind in ('float', 'floats', 'int', 'ints', 'matrix'):
             return number_problem(x, gt=self.gt, ge=self.ge, lt=self.lt, le=self.le,
                                   integer=self.kind in ('int', 'ints'), unit=self.unit)
         if self.kind == 'bool':
@@ -216,6 +176,17 @@ class Setting:
     def problem(self, value: Any) -> str | None:
         """Why ``value`` (file units, as read from YAML or a ROS parameter) is not allowed."""
         if value is None and self.optional:
+            return None
+        if self.kind == 'matrix':
+            rows, cols = self.shape
+            if (not isinstance(value, (list, tuple)) or len(value) != rows
+                    or not all(isinstance(r, (list, tuple)) and len(r) == cols for r in value)):
+                return f'must be {self.allowed()}, got {value!r}'
+            for i, row in enumerate(value):
+                for j, x in enumerate(row):
+                    p = self._problem_item(x)
+                    if p:
+                        return f'[{i}][{j}] {p}'
             return None
         if self.kind in _VECTORS:
             if not isinstance(value, (list, tuple)) or (self.length is not None and len(value) != self.length):
@@ -241,6 +212,8 @@ class Setting:
             return float(value) * self.scale
         if self.kind == 'floats':
             return tuple(float(x) * self.scale for x in value)
+        if self.kind == 'matrix':
+            return tuple(tuple(float(x) * self.scale for x in row) for row in value)
         if self.kind in ('ints', 'strings'):
             return tuple(value)
         return value
@@ -253,6 +226,8 @@ class Setting:
             return value / self.scale
         if self.kind == 'floats':
             return tuple(x / self.scale for x in value)
+        if self.kind == 'matrix':
+            return tuple(tuple(x / self.scale for x in row) for row in value)
         return value
 
 
@@ -290,8 +265,8 @@ def setting(default: Any, unit: str, doc: str, *, key: str | None = None, gt: fl
     if default is None and kind is None:
         raise TypeError(f'setting {key}: a None default needs a kind')
     k = kind or _kind_of(default)
-    if k not in _KINDS:
-        raise ValueError(f'unknown setting kind {k!r}')
+    if k not in _KINDS or k == 'matrix':
+        raise ValueError(f'unknown setting kind {k!r} (a matrix is declared with required())')
     spec = Setting(name='', key=key or '', default=default, unit=unit, doc=doc, kind=k, gt=gt, ge=ge,
                    lt=lt, le=le, choices=tuple(choices) if choices else None, scale=scale,
                    length=len(default) if k in ('floats', 'ints') and default is not None and not any_length
@@ -304,15 +279,18 @@ def setting(default: Any, unit: str, doc: str, *, key: str | None = None, gt: fl
 
 
 def required(unit: str, doc: str, *, kind: str = 'float', length: int | None = None,
-             key: str | None = None, gt: float | None = None, ge: float | None = None,
+             shape: tuple[int, int] | None = None, key: str | None = None, gt: float | None = None, ge: float | None = None,
              lt: float | None = None, le: float | None = None, scale: float = 1.0,
              choices: Sequence[str] | None = None, allow_empty: bool = False) -> Any:
     """A dataclass field for a setting without a default: a file must give it (see :func:`setting`;
-    ``length`` fixes a vector's length). Required fields come before defaulted ones."""
+    ``length`` fixes a vector's length, ``shape`` (rows, columns) a ``'matrix'``'s). Required fields
+    come before defaulted ones (or the dataclass is ``kw_only``)."""
     if kind not in _KINDS:
         raise ValueError(f'unknown setting kind {kind!r}')
+    if (kind == 'matrix') != (shape is not None):
+        raise ValueError(f'setting {key}: a matrix needs a shape, and only a matrix has one')
     spec = Setting(name='', key=key or '', default=None, unit=unit, doc=doc, kind=kind, gt=gt, ge=ge,
-                   lt=lt, le=le, scale=scale, length=length, required=True,
+                   lt=lt, le=le, scale=scale, length=length, shape=shape, required=True,
                    choices=tuple(choices) if choices else None, allow_empty=allow_empty)
     return field(metadata={_SETTING: spec})
 
@@ -320,7 +298,8 @@ def required(unit: str, doc: str, *, kind: str = 'float', length: int | None = N
 @dataclass(frozen=True)
 class Section:
     """A nested configuration at ``key`` (a YAML mapping); ``default`` its value when the file does
-    not give it (None: the class's defaults)."""
+    not give it (None: the class's defaults). A class with required values makes the section
+    required: the file must give it."""
 
     name: str
     key: str
@@ -328,15 +307,92 @@ class Section:
     doc: str
     default: Any = None
 
+    @property
+    def required(self) -> bool:
+        return self.default is None and self.cls.has_required()
+
     def base(self) -> Any:
         return self.default if self.default is not None else self.cls()
 
 
 def section(cls: type, key: str, doc: str, default: Any = None) -> Any:
     """A dataclass field holding a nested :class:`Config` read from the YAML mapping ``key``; a key
-    the file leaves out keeps its value in ``default`` (an instance; None: the class defaults)."""
+    the file leaves out keeps its value in ``default`` (an instance; None: the class defaults). A
+    section of a class with required values has no default (see :func:`required`)."""
     spec = Section('', key, cls, doc, default)
+    if spec.required:
+        return field(metadata={_SECTION: spec})
     return field(default_factory=spec.base, metadata={_SECTION: spec})
+
+
+@dataclass(frozen=True)
+class Entries:
+    """A YAML mapping from names to one declared value each: a nested :class:`Config` (``cls``) or
+    one :class:`Setting` (``item``). The names are free (a file's brake fits, say: at least one) or
+    exactly ``names`` (one entry per axle position); see :meth:`placeholder` for the tables."""
+
+    name: str
+    key: str
+    label: str
+    cls: type | None = None
+    item: Setting | None = None
+    names: tuple[str, ...] | None = None
+
+    def parse(self, source: str, key: str, value: Any) -> dict[str, Any]:
+        """The entries of ``value`` checked and converted (:class:`ConfigError`)."""
+        m = mapping(source, key, value)
+        if self.names is not None:
+            check_keys(source, f'{key}.', m, set(self.names), set(self.names))
+        elif not m:
+            raise ConfigError(source, key, f'must name at least one {self.label}')
+        out: dict[str, Any] = {}
+        for n in (self.names or m):
+            if not isinstance(n, str):
+                raise ConfigError(source, key, f'a {self.label} name must be text, got {n!r}')
+            if self.cls is not None:
+                out[n] = self.cls.from_mapping(m[n], source, prefix=f'{key}.{n}.', validate=False)
+            else:
+                out[n] = self.item.parse(source, f'{key}.{n}', m[n])
+        return out
+
+    def problems(self, values: Mapping[str, Any], source: str, prefix: str) -> None:
+        """Raise :class:`ConfigError` for the first entry outside its declaration."""
+        for n, v in values.items():
+            if self.cls is not None:
+                v.validate(source, f'{prefix}{self.key}.{n}.')
+                continue
+            p = self.item.problem(self.item.from_si(v))
+            if p:
+                raise ConfigError(source, f'{prefix}{self.key}.{n}', p)
+
+    def to_mapping(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        if self.cls is not None:
+            return {n: v.to_mapping() for n, v in values.items()}
+        return {n: _plain(self.item.from_si(v)) for n, v in values.items()}
+
+    def placeholder(self) -> str:
+        """How the tables show the names: ``{steer,drive,trailer}`` when fixed, else ``<label>``."""
+        return '{' + ','.join(self.names) + '}' if self.names is not None else f'<{self.label}>'
+
+
+def entries(item: Any, key: str | None = None, *, label: str = 'name',
+            names: Sequence[str] | None = None) -> Any:
+    """A dataclass field holding ``dict[name, value]`` read from the YAML mapping ``key`` (default:
+    the field name); ``item`` is a :class:`Config` class (one nested configuration per name) or a
+    :func:`required` setting (one value per name, its unit, bounds and doc). Always required."""
+    if isinstance(item, type) and issubclass(item, Config):
+        spec = Entries('', key or '', label, cls=item, names=tuple(names) if names else None)
+    else:
+        spec = Entries('', key or '', label, item=replace(item.metadata[_SETTING], key=''),
+                       names=tuple(names) if names else None)
+    return field(metadata={_ENTRIES: spec})
+
+
+def _plain(v: Any) -> Any:
+    """A setting's file value as YAML writes it (lists, not tuples)."""
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
 
 
 def _resolved(f: Field, meta_key: str) -> Any:
@@ -367,6 +423,16 @@ class Config:
         return tuple(_resolved(f, _SECTION) for f in fields(cls) if _SECTION in f.metadata)
 
     @classmethod
+    def entries(cls) -> tuple[Entries, ...]:
+        return tuple(_resolved(f, _ENTRIES) for f in fields(cls) if _ENTRIES in f.metadata)
+
+    @classmethod
+    def has_required(cls) -> bool:
+        """Whether a file must give some value of this class (it has no complete default)."""
+        return (any(s.required for s in cls.settings()) or bool(cls.entries())
+                or any(sec.required for sec in cls.sections()))
+
+    @classmethod
     def all_settings(cls, prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
         """Every setting with its full dotted key, nested sections included; with ``base`` (an
         instance) the defaults shown are its values."""
@@ -377,6 +443,28 @@ class Config:
         for sec in cls.sections():
             sub = getattr(base, sec.name) if base is not None else sec.default
             yield from sec.cls.all_settings(f'{prefix}{sec.key}.', sub)
+
+    @classmethod
+    def documented(cls, prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
+        """:meth:`all_settings` in declaration order with the entries' settings too (their names
+        as :meth:`Entries.placeholder`): the rows of the tables."""
+        for f in fields(cls):
+            if _SETTING in f.metadata:
+                s = _resolved(f, _SETTING)
+                if base is not None:
+                    s = replace(s, default=s.from_si(getattr(base, s.name)))
+                yield prefix + s.key, s
+            elif _SECTION in f.metadata:
+                sec = _resolved(f, _SECTION)
+                sub = getattr(base, sec.name) if base is not None else sec.default
+                yield from sec.cls.documented(f'{prefix}{sec.key}.', sub)
+            elif _ENTRIES in f.metadata:
+                e = _resolved(f, _ENTRIES)
+                key = f'{prefix}{e.key}.{e.placeholder()}'
+                if e.cls is not None:
+                    yield from e.cls.documented(key + '.')
+                else:
+                    yield key, e.item
 
     @classmethod
     def setting(cls, name: str) -> Setting:
@@ -398,13 +486,20 @@ class Config:
         allowed_extra = set(cls.OTHER_KEYS) | ({DESCRIPTION_KEY} if not prefix else set())
         kw: dict[str, Any] = {}
         _read_tree(source, prefix, data, _key_tree(cls), kw, allowed_extra, base)
-        for s in cls.settings():
-            if s.required and s.name not in kw and base is None:
-                raise ConfigError(source, prefix + s.key, f'missing required key ({s.doc})')
+        if base is None:
+            for s in cls.settings():
+                if s.required and s.name not in kw:
+                    raise ConfigError(source, prefix + s.key, f'missing required key ({s.doc})')
+            for spec in (*cls.sections(), *cls.entries()):
+                if getattr(spec, 'required', True) and spec.name not in kw:
+                    raise ConfigError(source, prefix + spec.key, 'missing required key')
         kw.update(fixed)
         if 'source' in {f.name for f in fields(cls)} and 'source' not in kw:
             kw['source'] = source
-        cfg = replace(base, **kw) if base is not None else cls(**kw)
+        try:
+            cfg = replace(base, **kw) if base is not None else cls(**kw)
+        except ConfigError as exc:      # a class that validates itself on construction
+            raise ConfigError(source, prefix + exc.key, exc.problem) from None
         if validate:
             cfg.validate(source, prefix)
         return cfg
@@ -418,6 +513,8 @@ class Config:
                 raise ConfigError(src, prefix + s.key, p)
         for sec in self.sections():
             getattr(self, sec.name).validate(src, f'{prefix}{sec.key}.')
+        for e in self.entries():
+            e.problems(getattr(self, e.name), src, prefix)
         for key, problem in self.relation_problems():
             raise ConfigError(src, prefix + key, problem)
 
@@ -432,24 +529,30 @@ class Config:
 
     def to_mapping(self) -> dict[str, Any]:
         """The values laid out like the YAML file, in file units."""
-        return _nest((k, s.default) for k, s in type(self).all_settings(base=self))
+        items = [(s.key, s.from_si(getattr(self, s.name))) for s in self.settings()]
+        items += [(sec.key, getattr(self, sec.name).to_mapping()) for sec in self.sections()]
+        items += [(e.key, e.to_mapping(getattr(self, e.name))) for e in self.entries()]
+        return _nest(items)
 
 
-def _nest(items: Iterator[tuple[str, Any]]) -> dict[str, Any]:
+def _nest(items: Iterable[tuple[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, v in items:
         node = out
         *parents, last = key.split('.')
         for p in parents:
             node = node.setdefault(p, {})
-        node[last] = list(v) if isinstance(v, tuple) else v
+        if isinstance(v, dict) and isinstance(node.get(last), dict):
+            node[last].update(v)       # a section at a key that also holds dotted settings
+        else:
+            node[last] = _plain(v)
     return out
 
 
 def _key_tree(cls: type[Config]) -> dict[str, Any]:
-    """Nested dict of YAML keys: leaves are Settings or Sections."""
+    """Nested dict of YAML keys: leaves are Settings, Sections or Entries."""
     tree: dict[str, Any] = {}
-    for s in (*cls.settings(), *cls.sections()):
+    for s in (*cls.settings(), *cls.sections(), *cls.entries()):
         node = tree
         *parents, last = s.key.split('.')
         for p in parents:
@@ -471,54 +574,9 @@ def _read_tree(source: str, prefix: str, data: Mapping[str, Any], tree: dict[str
         if isinstance(spec, Setting):
             kw[spec.name] = spec.parse(source, key, v)
         elif isinstance(spec, Section):
-            sub = getattr(base, spec.name) if base is not None else spec.base()
+            sub = getattr(base, spec.name) if base is not None else spec.default
             kw[spec.name] = spec.cls.from_mapping(v, source, prefix=f'{key}.', validate=False, base=sub)
+        elif isinstance(spec, Entries):
+            kw[spec.name] = spec.parse(source, key, v)
         else:
             _read_tree(source, f'{key}.', mapping(source, key, v), spec, kw, set(), base)
-
-
-# --------------------------------------------------------------------------------------------------
-# documentation
-# --------------------------------------------------------------------------------------------------
-def _float(x: float) -> str:
-    text = f'{x:g}'
-    return text if any(c in text for c in '.en') else text + '.0'   # a float reads as one
-
-
-def _cell(v: Any) -> str:
-    if v is None:
-        return '`null`'
-    if isinstance(v, bool):
-        return f'`{str(v).lower()}`'
-    if isinstance(v, float):
-        return f'`{_float(v)}`'
-    if isinstance(v, tuple):
-        return '`[' + ', '.join(_float(x) if isinstance(x, float) else str(x) for x in v) + ']`'
-    if isinstance(v, str):
-        return f"`'{v}'`" if v == '' else f'`{v}`'
-    return f'`{v}`'
-
-
-def _text(doc: str) -> str:
-    return doc.replace('|', '\\|').replace('<', '&lt;').replace('>', '&gt;')
-
-
-def markdown_table(parts: Sequence[tuple[type[Config], str]], *, read_only_column: bool = False,
-                   only: Sequence[str] | None = None) -> str:
-    """The settings of each ``(class, key prefix)`` as one Markdown table: key, default, unit,
-    allowed values, meaning (and for node parameters whether a run-time change is applied).
-    ``only`` restricts the rows to those field names."""
-    head = ['key', 'default', 'unit', 'allowed', 'meaning']
-    if read_only_column:
-        head.insert(4, 'run-time change')
-    lines = ['| ' + ' | '.join(head) + ' |', '|' + ' --- |' * len(head)]
-    for cls, prefix in parts:
-        for key, s in cls.all_settings(prefix):
-            if only is not None and s.name not in only:
-                continue
-            row = [f'`{key}`', 'required' if s.required else _cell(s.default), s.unit or '–', s.allowed(),
-                   _text(s.doc)]
-            if read_only_column:
-                row.insert(4, 'no' if s.read_only else 'yes')
-            lines.append('| ' + ' | '.join(row) + ' |')
-    return '\n'.join(lines)

@@ -64,9 +64,12 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
+from jackknife_ros.common.config import Config, entries, required
+from jackknife_ros.vehicle.params import GRAVITY
 from sim_nodes.brakes.pneumatics import ValveCommand
 
 BUILD, HOLD, DUMP, FAULT = (int(ValveCommand.BUILD), int(ValveCommand.HOLD),
@@ -115,38 +118,75 @@ TRAILER_2S2M = AbsTopology(sensed_hubs=(6, 7), channel_hubs=((6, 8), (7, 9)),
 WHEEL_NAMES = ('L1', 'R1', 'L2', 'R2', 'L3', 'R3', 'L4', 'R4', 'L5', 'R5')
 
 
-@dataclass(frozen=True)
-class AbsParams:
-    """Tuning of one ABS ECU (SI: s, m/s, m/s², rad/s²; slips as |κ| fractions)."""
+@dataclass(frozen=True, kw_only=True)
+class AbsTuning(Config):
+    """One ECU's tuning as ``config/brakes.yaml`` gives it (``abs.tractor``, ``abs.trailer``); SI
+    fields (s, m/s, m/s², rad/s²), file units in the keys."""
+
+    source_address: int = required('', 'J1939 source address of the ECU (can.md)', kind='int', ge=0, le=253)
+    control_period: float = required('s', 'control period T', key='control_period_s', gt=0)
+    computation_lag_periods: int = required('', 'periods between computing a command and its output',
+                                            kind='int', ge=0)
+    hold_force_fraction: dict[str, float] = entries(
+        required('', 'HOLD slip: where the force on the rising side of the tire curve reaches this fraction '
+                 'of its peak', gt=0, le=1), label='position')
+    dump_force_fraction: dict[str, float] = entries(
+        required('', 'DUMP slip, likewise (above the HOLD fraction)', gt=0, le=1), label='position')
+    slow_threshold_factor: float = required('', "'slow' ABS: hold and dump slips multiplied by this", gt=0)
+    accel_k1: float = required('', 'K1 of the wheel-deceleration threshold K1·â/r + K2 (eq. 3.11)', ge=0)
+    accel_k2: float = required('rad/s²', 'K2 of that threshold', key='accel_k2_rad_s2', ge=0)
+    reapply_build: float = required('s', 're-application after a dump: build pulse', key='reapply_build_s', gt=0)
+    reapply_hold: float = required('s', 're-application: hold between pulses', key='reapply_hold_s', ge=0)
+    cycle_exit: float = required('s', 'an ABS cycle ends this long after the last HOLD/DUMP/FAULT',
+                                 key='cycle_exit_s', gt=0)
+    min_speed: float = required('km/h', "cut-out speed: below it the driver's pressure passes",
+                                key='min_speed_kph', ge=0, scale=1 / 3.6)
+    ref_decel_min: float = required('g', 'reference ramp: least slope', key='reference.decel_min_g', gt=0,
+                                    scale=GRAVITY)
+    ref_decel_max: float = required('g', 'reference ramp: greatest slope', key='reference.decel_max_g', gt=0,
+                                    scale=GRAVITY)
+    ref_decel_offset: float = required('g', 'the ramp falls this much faster than the estimate, in a cycle',
+                                       key='reference.decel_offset_g', ge=0, scale=GRAVITY)
+    ref_decel_offset_idle: float = required('g', 'the same before the first cycle',
+                                            key='reference.decel_offset_idle_g', ge=0, scale=GRAVITY)
+    ref_decel_window: float = required('s', 'slope window of the rolling-wheel samples',
+                                       key='reference.decel_window_s', gt=0)
+    ref_release: float = required('', "a dip is released once the ECU's chamber model is down to this fraction "
+                                  'of the pressure the wheel slipped at', key='reference.release_pressure_fraction',
+                                  gt=0, lt=1)
+    ref_top_window: float = required('s', 'two released tops further apart than this give no slope',
+                                     key='reference.top_window_s', gt=0)
+    ref_decel_rise: float = required('g/s', 'the deceleration estimate rises no faster than this',
+                                     key='reference.decel_rise_g_per_s', gt=0, scale=GRAVITY)
+    sensor_max_speed: float = required('km/h', 'plausibility: a wheel speed above this is erratic (FMI 2)',
+                                       key='sensor.max_speed_kph', gt=0, scale=1 / 3.6)
+    sensor_max_rate: float = required('g', 'plausibility: a change between samples above this is an abnormal '
+                                      'rate (FMI 10)', key='sensor.max_rate_g', gt=0, scale=GRAVITY)
+    sensor_spn: tuple[int, ...] = required('', 'J1939 SPN of each sensed wheel (ECU-local axle numbering)',
+                                           kind='ints', gt=0, lt=2 ** 19)
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        if self.ref_decel_min > self.ref_decel_max:
+            yield 'reference.decel_min_g', 'must not exceed decel_max_g'
+        for q, hold in self.hold_force_fraction.items():
+            dump = self.dump_force_fraction.get(q)
+            if dump is not None and not hold < dump:
+                yield f'hold_force_fraction.{q}', f'must be below dump_force_fraction.{q} ({hold:g} ≥ {dump:g})'
+
+
+@dataclass(frozen=True, kw_only=True)
+class AbsParams(AbsTuning):
+    """An ECU ready to run: its tuning, its topology, the slip thresholds its tuning's force
+    fractions give on the tire curve (|κ| fractions) and the chambers' time constants it models."""
 
     name: str
     topology: AbsTopology
-    source_address: int
-    control_period: float
-    computation_lag_periods: int
     hold_slip: dict[str, float]
     dump_slip: dict[str, float]
-    slow_threshold_factor: float
-    accel_k1: float
-    accel_k2: float
-    reapply_build: float
-    reapply_hold: float
-    cycle_exit: float
-    min_speed: float
-    ref_decel_min: float
-    ref_decel_max: float
-    ref_decel_offset: float
-    ref_decel_offset_idle: float
-    ref_decel_window: float
-    ref_release: float
-    ref_top_window: float
     chamber_tau: dict[str, tuple[float, float]]   # per position: rising, falling time constant, s
-    ref_decel_rise: float
-    sensor_max_speed: float
-    sensor_max_rate: float
-    sensor_spn: tuple[int, ...]
 
     def __post_init__(self) -> None:
+        self.validate(f'<ABS {self.name}>')
         n = len(self.topology.sensed_hubs)
         if len(self.sensor_spn) != n:
             raise ValueError(f'{self.name}: need one SPN per sensed wheel')
@@ -155,10 +195,6 @@ class AbsParams:
                 raise ValueError(f'{self.name}: hold_slip and dump_slip need an entry for {pos!r}')
             if not 0 < self.hold_slip[pos] < self.dump_slip[pos] < 1:
                 raise ValueError(f'{self.name}: need 0 < hold_slip < dump_slip < 1 for {pos!r}')
-        if self.control_period <= 0 or self.computation_lag_periods < 0:
-            raise ValueError(f'{self.name}: control period must be positive and the lag ≥ 0')
-        if not 0 < self.ref_decel_min <= self.ref_decel_max:
-            raise ValueError(f'{self.name}: need 0 < ref_decel_min ≤ ref_decel_max')
 
 
 @dataclass

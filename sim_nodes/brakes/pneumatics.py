@@ -35,6 +35,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike
 
+from jackknife_ros.common.config import Config, required, setting
 from jackknife_ros.common.jit import njit
 
 
@@ -63,18 +64,25 @@ def first_order_factor(dt: float, tau: float) -> float:
 
 
 @dataclass(frozen=True)
-class ChamberParams:
-    """Brake chamber time constants, s (Table 3.2)."""
+class ChamberParams(Config):
+    """Brake chamber time constants, s (Table 3.2): one ``chambers.<chamber>`` of ``brakes.yaml``."""
 
-    tau_filling: float
-    tau_rising: float
-    tau_falling: float
+    tau_filling: float = required('s', 'time constant while filling (rising, Pc ≤ push-out)', key='tau_filling_s',
+                                  gt=0)
+    tau_rising: float = required('s', 'time constant of a rising pressure above push-out', key='tau_rising_s', gt=0)
+    tau_falling: float = required('s', 'time constant of a falling pressure', key='tau_falling_s', gt=0)
 
     def __post_init__(self) -> None:
-        for k in ('tau_filling', 'tau_rising', 'tau_falling'):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{k} must be positive, got {v!r}')
+        self.validate()     # built in code, checked as if read from a file
+
+
+@dataclass(frozen=True)
+class TreadleTimes(Config):
+    """Time constants of the control line at the treadle valve, s (spec 5; Dunn 2003 §3.5)."""
+
+    tau_rising: float = setting(0.110, 's', 'τ of a rising control pressure (τ·Ṗ = Pref − P)', key='tau_rising_s',
+                                gt=0)
+    tau_falling: float = setting(0.060, 's', 'τ of a falling control pressure', key='tau_falling_s', gt=0)
 
 
 class TreadleValve:

@@ -33,10 +33,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from jackknife_ros.common.config import Config, setting
 from jackknife_ros.common.jit import njit
 
 PA_PER_PSI = 6894.757293168361
@@ -45,22 +47,37 @@ MPS_PER_MPH = 0.44704
 
 
 @dataclass(frozen=True)
-class PressureLimits:
-    """Pressure regions of the torque fit (Pa) and the fitted speed range (m/s, wheel surface)."""
+class PressureLimits(Config):
+    """Pressure regions of the torque fit (Pa) and the fitted speed range (m/s, wheel surface):
+    ``pressure`` of ``brakes.yaml`` (spec 4)."""
 
-    pushout: float
-    linear_limit: float
-    reservoir: float
-    speed_min: float
-    speed_max: float
+    pushout: float = setting(7.0, 'psi', 'Ppo, push-out pressure: no torque below it (Dunn 2003 eq. 2.4)',
+                             key='pushout_psi', ge=0, scale=PA_PER_PSI)
+    linear_limit: float = setting(20.0, 'psi', 'P0, end of the low-pressure straight line (eq. 2.5)',
+                                  key='linear_limit_psi', gt=0, scale=PA_PER_PSI)
+    reservoir: float = setting(110.0, 'psi', 'Pres, chamber pressure saturation (spec 4, "about 110 psi")',
+                               key='reservoir_psi', gt=0, scale=PA_PER_PSI)
+    speed_range: tuple[float, float] = setting((20.0, 60.0), 'mph', 'application speed clamped to the fitted '
+                                               'range [min, max]', key='fit_speed_range_mph', gt=0,
+                                               scale=MPS_PER_MPH)
+
+    @property
+    def speed_min(self) -> float:
+        return self.speed_range[0]
+
+    @property
+    def speed_max(self) -> float:
+        return self.speed_range[1]
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        psi = (self.pushout / PA_PER_PSI, self.linear_limit / PA_PER_PSI, self.reservoir / PA_PER_PSI)
+        if not psi[0] < psi[1] < psi[2]:
+            yield 'pushout_psi', 'need pushout < linear_limit < reservoir, got {:g}, {:g}, {:g} psi'.format(*psi)
+        if not self.speed_min < self.speed_max:
+            yield 'fit_speed_range_mph', 'min must be below max'
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.pushout < self.linear_limit < self.reservoir:
-            raise ValueError('need 0 ≤ pushout < linear_limit < reservoir, got '
-                             f'{self.pushout:g}, {self.linear_limit:g}, {self.reservoir:g} Pa')
-        if not 0.0 < self.speed_min < self.speed_max:
-            raise ValueError(f'need 0 < speed_min < speed_max, got {self.speed_min:g}, '
-                             f'{self.speed_max:g} m/s')
+        self.validate()     # built in code, checked as if read from a file
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 from numpy.typing import ArrayLike
+
+from jackknife_ros.common.config import Config, setting
 
 
 @dataclass(frozen=True)
@@ -38,8 +41,7 @@ class LongitudinalCurve:
     slip_stiffness: float
 
     @classmethod
-    def from_targets(cls, peak_slip: float = 0.16, sliding_ratio: float = 0.75,
-                     slip_stiffness: float = 20.0) -> 'LongitudinalCurve':
+    def from_targets(cls, peak_slip: float, sliding_ratio: float, slip_stiffness: float) -> 'LongitudinalCurve':
         """Solve B, C, E so that the peak (= 1) lies at ``peak_slip``, ``μx(1) = sliding_ratio`` and
         ``μx'(0) = slip_stiffness``. Raises ``ValueError`` for targets no well-shaped curve meets."""
         from scipy.optimize import fsolve
@@ -103,9 +105,24 @@ def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = No
                         xtol=1e-12))
 
 
-def _default_curve() -> LongitudinalCurve:
-    # Solved once at import from the documented targets (a few ms).
-    return LongitudinalCurve.from_targets(0.16, 0.75, 20.0)
+@dataclass(frozen=True)
+class CurveTargets(Config):
+    """The three targets the curve is solved from (``longitudinal_tire`` in ``config/brakes.yaml``)."""
+
+    peak_slip: float = setting(0.16, '', '|κ| at the force peak (spec: near 15-20 %)', gt=0, lt=1)
+    sliding_ratio: float = setting(0.75, '', 'μx of the locked wheel (κ = −1) over the peak μx', gt=0, lt=1)
+    slip_stiffness: float = setting(20.0, '', 'dμx/dκ at κ = 0 (normalised longitudinal stiffness)', gt=0)
+
+    def curve(self) -> LongitudinalCurve:
+        """The curve through the targets (``ValueError`` where no well-shaped curve meets them)."""
+        return LongitudinalCurve.from_targets(self.peak_slip, self.sliding_ratio, self.slip_stiffness)
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        try:
+            self.curve()
+        except ValueError as exc:
+            yield 'peak_slip', str(exc)
 
 
-DEFAULT_CURVE = _default_curve()
+#: The curve of the declared targets, solved once at import (a few ms).
+DEFAULT_CURVE = CurveTargets().curve()
