@@ -153,7 +153,10 @@ class ReferencePneumatics:
 
 
 class ReferenceActuation:
-    """Drop-in for BrakeActuation (same constructor, step, reset and readable state)."""
+    """Drop-in for BrakeActuation (same constructor, step, reset and readable state).
+
+    ``reset`` and the state properties repeat BrakeActuation's on purpose (a drop-in has to): only
+    ``step`` is the pre-kernel reference."""
 
     def __init__(self, config: BrakeConfig, rolling_radius: float, dt: float = 1e-3) -> None:
         live = BrakeActuation(config, rolling_radius, dt)

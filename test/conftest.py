@@ -1,9 +1,15 @@
-"""Shared test fixtures: ROS isolation (fresh Context, unique domain id) and config paths."""
+"""Shared test fixtures and helpers: ROS isolation (fresh Context, unique domain id), config paths,
+the ``--json`` command line, the numba/pure-Python comparison and spinning a node graph."""
 from __future__ import annotations
 
 import itertools
+import json
 import os
+import subprocess
+import sys
+import time
 from pathlib import Path
+from typing import Any, Callable, Sequence
 
 import pytest
 
@@ -48,3 +54,46 @@ def half_gvw():
 def empty_vehicle():
     from jackknife_ros.vehicle.params import load_vehicle
     return load_vehicle(CONFIG / 'vehicle_empty.yaml')
+
+
+def run_json(capsys: pytest.CaptureFixture, argv: list[str]) -> tuple[int, Any]:
+    """``jackknife ARGV --json``: the exit code and the one JSON object it printed."""
+    from jackknife_ros.cli import main
+    rc = main(argv + ['--json'])
+    out = capsys.readouterr().out
+    lines = [ln for ln in out.splitlines() if ln.strip()]
+    assert len(lines) == 1, out
+    return rc, json.loads(lines[0])
+
+
+def with_and_without_numba(script: str) -> dict[str, Any]:
+    """The JSON ``script`` prints, run compiled (``'0'``) and as plain Python (``'1'``,
+    ``JACKKNIFE_NO_NUMBA=1``) in fresh interpreters; skips where numba is not installed."""
+    from jackknife_ros.common.jit import HAVE_NUMBA
+    if not HAVE_NUMBA:
+        pytest.skip('numba not installed: only the pure-Python path exists')
+    out = {}
+    for flag in ('0', '1'):
+        env = dict(os.environ, JACKKNIFE_NO_NUMBA=flag)
+        proc = subprocess.run([sys.executable, '-c', script], env=env, capture_output=True, text=True,
+                              timeout=600, check=True, cwd=REPO)
+        out[flag] = json.loads(proc.stdout)
+    return out
+
+
+def spin_until(ex: Any, done: Callable[[], bool], timeout: float, linger: float = 0.5) -> None:
+    """Spin ``ex`` until ``done()`` or ``timeout`` s, then ``linger`` s more (late messages land)."""
+    end = time.monotonic() + timeout
+    while not done() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    stop = time.monotonic() + linger
+    while time.monotonic() < stop:
+        ex.spin_once(timeout_sec=0.02)
+
+
+def tear_down(ex: Any, nodes: Sequence[Any]) -> None:
+    """Remove and destroy ``nodes``, then shut ``ex`` down."""
+    for n in nodes:
+        ex.remove_node(n)
+        n.destroy_node()
+    ex.shutdown()

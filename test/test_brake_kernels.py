@@ -10,12 +10,6 @@ scenario runs agree to 1e-9 relative.
 """
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from _brake_reference import (
@@ -24,6 +18,7 @@ from _brake_reference import (
     reference_brake_system,
     reference_chamber_step,
 )
+from conftest import with_and_without_numba
 
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
@@ -38,7 +33,6 @@ R = V.tires.rolling_radius
 CONFIGS = ['air_drum', 'ecbs_disc']
 BUILD, HOLD, DUMP, FAULT = (int(m) for m in (ValveCommand.BUILD, ValveCommand.HOLD,
                                              ValveCommand.DUMP, ValveCommand.FAULT))
-REPO = Path(__file__).resolve().parent.parent
 
 
 def pressure_sequence(rng: np.random.Generator, n: int, limits) -> np.ndarray:
@@ -239,15 +233,7 @@ json.dump(out, sys.stdout)
 @pytest.mark.slow
 def test_compiled_and_pure_python_kernels_agree():
     """numba is optional: with JACKKNIFE_NO_NUMBA=1 the same kernels run as Python, same results."""
-    from jackknife_ros.common.jit import HAVE_NUMBA
-    if not HAVE_NUMBA:
-        pytest.skip('numba not installed: only the pure-Python path exists')
-    out = {}
-    for flag in ('0', '1'):
-        env = dict(os.environ, JACKKNIFE_NO_NUMBA=flag)
-        proc = subprocess.run([sys.executable, '-c', _PATHS], env=env, capture_output=True, text=True,
-                              timeout=600, check=True, cwd=REPO)
-        out[flag] = json.loads(proc.stdout)
+    out = with_and_without_numba(_PATHS)
     assert out['0']['compiled'] and not out['1']['compiled'] and not out['1']['numba']
     for k in out['0']:
         if k in ('numba', 'compiled'):

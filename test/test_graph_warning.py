@@ -15,11 +15,10 @@ read with :func:`jackknife_ros.bag.replay.read_sensor_bag`.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
-from conftest import _domain_ids
+from conftest import _domain_ids, spin_until, tear_down
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.bag.replay import read_sensor_bag
@@ -147,17 +146,9 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
          'topics': SENSOR_TOPICS}))
     ex.add_node(player)
     try:
-        end = time.monotonic() + 60.0
-        while not player.finished.is_set() and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-        stop = time.monotonic() + 0.5
-        while time.monotonic() < stop:
-            ex.spin_once(timeout_sec=0.02)
+        spin_until(ex, player.finished.is_set, 60.0)
     finally:
-        for n in (player, listener, obs):
-            ex.remove_node(n)
-            n.destroy_node()
-        ex.shutdown()
+        tear_down(ex, (player, listener, obs))
     assert player.finished.is_set(), 'playback did not finish'
     assert player.published == len(SENSOR_TOPICS) * bag_frames
     # The clock came from the bag (simulation time): no clock jump, no out-of-order step, and

@@ -1,24 +1,15 @@
 """``jackknife evaluate``: plant, synthetic and bag runs, user errors as one-line errors."""
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
+from conftest import run_json
 
 from jackknife_ros.cli import main
 
 
-def _run_json(capsys, argv):
-    rc = main(argv + ['--json'])
-    out = capsys.readouterr().out
-    lines = [ln for ln in out.splitlines() if ln.strip()]
-    assert len(lines) == 1, out
-    return rc, json.loads(lines[0])
-
-
 def test_synthetic_run(capsys):
-    rc, out = _run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])
+    rc, out = run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])
     assert rc == 0
     assert out['run']['source'] == 'synthetic' and not out['run']['designed_stable']
     ekf = out['observer']['estimators']['ekf']
@@ -27,9 +18,9 @@ def test_synthetic_run(capsys):
 
 
 def test_wrong_assumptions_change_the_result(capsys):
-    base = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055'])[1]
-    wrong_mu = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055', '--mu', '0.3'])[1]
-    wrong_load = _run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055',
+    base = run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055'])[1]
+    wrong_mu = run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055', '--mu', '0.3'])[1]
+    wrong_load = run_json(capsys, ['evaluate', '--synthetic', 'brake_in_turn_abs_mu055',
                                     '--vehicle-model', 'empty'])[1]
     e0 = base['observer']['estimators']['ekf']['hitch_angle_rms_error_deg']
     assert wrong_mu['observer']['observer_friction'] == 0.3
@@ -39,7 +30,7 @@ def test_wrong_assumptions_change_the_result(capsys):
 
 
 def test_plant_scenario(capsys):
-    rc, out = _run_json(capsys, ['evaluate', '--scenario', 'step-1deg', '--seed', '1'])
+    rc, out = run_json(capsys, ['evaluate', '--scenario', 'step-1deg', '--seed', '1'])
     assert rc == 0
     assert out['run']['source'] == 'plant' and out['run']['seed'] == 1
     assert 'outcome' in out['run']['plant_summary']
@@ -55,16 +46,16 @@ def test_bag_run(tmp_path, capsys):
     frames = ev.make_frames(tr)
     k = slice(None, None, 10)
     bag = write_sensor_bag(tmp_path / 'run.mcap', frames, TruthTrack(tr.t[k], tr.gamma[k], tr.q[k]))
-    rc, out = _run_json(capsys, ['evaluate', '--bag', str(bag)])
+    rc, out = run_json(capsys, ['evaluate', '--bag', str(bag)])
     assert rc == 0 and out['run']['source'] == 'bag'
-    direct = _run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])[1]
+    direct = run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])[1]
     a, b = out['observer']['estimators']['ekf'], direct['observer']['estimators']['ekf']
     # Same frames through a bag: the same answer (truth resampled at 100 Hz, so errors agree closely).
     assert a['first_caution_t'] == pytest.approx(b['first_caution_t'], abs=0.011)
     assert a['hitch_angle_rms_error_small_deg'] == pytest.approx(b['hitch_angle_rms_error_small_deg'], abs=0.02)
     # Without a truth track: a clear error.
     nobag = write_sensor_bag(tmp_path / 'notruth.mcap', frames[:100])
-    rc, out = _run_json(capsys, ['evaluate', '--bag', str(nobag)])
+    rc, out = run_json(capsys, ['evaluate', '--bag', str(nobag)])
     assert rc == 2 and 'truth' in out['error']
 
 
@@ -77,7 +68,7 @@ def test_bag_run(tmp_path, capsys):
     (['evaluate', '--bag', '/nonexistent.mcap'], 'nonexistent'),
 ])
 def test_user_errors(capsys, argv, words):
-    rc, out = _run_json(capsys, argv)
+    rc, out = run_json(capsys, argv)
     assert rc == 2 and words in out['error']
 
 

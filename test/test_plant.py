@@ -7,13 +7,11 @@ control.
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import with_and_without_numba
 
 from jackknife_ros.vehicle.linear_model import kinematic_hitch_angle, steady_state_gains
 from jackknife_ros.vehicle.params import load_vehicle
@@ -198,17 +196,7 @@ json.dump({k: r.series[k].tolist() for k in ('yaw_rate', 'hitch_angle', 'speed')
 @pytest.mark.slow
 def test_compiled_and_pure_python_plants_agree() -> None:
     """numba is optional: the plain-Python derivative must give the same run (to rounding)."""
-    import json
-
-    from jackknife_ros.common.jit import HAVE_NUMBA
-    if not HAVE_NUMBA:
-        pytest.skip('numba not installed: only the pure-Python path exists')
-    out = {}
-    for flag in ('0', '1'):
-        env = dict(os.environ, JACKKNIFE_NO_NUMBA=flag)
-        proc = subprocess.run([sys.executable, '-c', _COMPARE], env=env, capture_output=True, text=True,
-                              timeout=600, check=True)
-        out[flag] = json.loads(proc.stdout)
+    out = with_and_without_numba(_COMPARE)
     for k in out['0']:
         np.testing.assert_allclose(out['0'][k], out['1'][k], rtol=1e-7, atol=1e-9, err_msg=k)
 

@@ -14,7 +14,7 @@ import time
 from typing import Callable
 
 import pytest
-from conftest import REPO
+from conftest import REPO, spin_until, tear_down
 
 from jackknife_ros import ros_messages as rm
 from sim_nodes.can_link import simulate_over_can
@@ -258,17 +258,9 @@ def test_node_topics_have_the_documented_layouts(ros_context):
     for n in (brake, listener, plant):
         ex.add_node(n)
     try:
-        end = time.monotonic() + 30
-        while not plant.done and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-        stop = time.monotonic() + 0.5
-        while time.monotonic() < stop:
-            ex.spin_once(timeout_sec=0.02)
+        spin_until(ex, lambda: plant.done, 30.0)
     finally:
-        for n in (plant, listener, brake):
-            ex.remove_node(n)
-            n.destroy_node()
-        ex.shutdown()
+        tear_down(ex, (plant, listener, brake))
     assert plant.done
     clocks = [c.clock.sec + c.clock.nanosec * 1e-9 for c in got['clock']]
     assert len(clocks) > 300 and clocks == sorted(clocks)

@@ -190,32 +190,24 @@ def drive_through(vehicle: str, mu: float, radius: float = 152.4, lane_width: fl
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
     runs = 0
-    ok, _ = stays_in_lane(vehicle, mu, low_kph, radius, lane_width, seed=seed)
-    runs += 1
-    if not ok:
+
+    def stays(v: float) -> bool:
+        nonlocal runs
+        runs += 1
+        return stays_in_lane(vehicle, mu, v, radius, lane_width, seed=seed)[0]
+
+    if not stays(low_kph):
         raise CommandError(f'the rig leaves the lane already at {low_kph} km/h on μ {mu}, R {radius} m')
     lo, hi = low_kph, None
-    v = low_kph
-    while v < high_kph:
-        v = min(v + 5.0, high_kph)
-        ok, _ = stays_in_lane(vehicle, mu, v, radius, lane_width, seed=seed)
-        runs += 1
-        if ok:
-            lo = v
-        else:
-            hi = v
-            break
+    while hi is None and lo < high_kph:          # 5 km/h steps to the first speed that leaves the lane
+        v = min(lo + 5.0, high_kph)
+        lo, hi = (v, None) if stays(v) else (lo, v)
     if hi is None:
         return {'vehicle': vehicle, 'mu': mu, 'radius_m': radius, 'drive_through_kph': None,
                 'note': f'stays in the lane up to the search limit {high_kph} km/h', 'runs': runs}
-    while hi - lo > tolerance_kph:
+    while hi - lo > tolerance_kph:               # then bisection
         mid = 0.5 * (lo + hi)
-        ok, _ = stays_in_lane(vehicle, mu, mid, radius, lane_width, seed=seed)
-        runs += 1
-        if ok:
-            lo = mid
-        else:
-            hi = mid
+        lo, hi = (mid, hi) if stays(mid) else (lo, mid)
     _, sm = stays_in_lane(vehicle, mu, lo, radius, lane_width, seed=seed)
     v_ms = lo / 3.6
     ay = v_ms * v_ms / radius

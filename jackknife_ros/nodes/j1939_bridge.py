@@ -44,7 +44,6 @@ from typing import Any, Sequence
 
 import can
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
@@ -55,7 +54,7 @@ from jackknife_ros.can.ids import unpack_id
 from jackknife_ros.can.sensors import DEFAULT_SOURCES, SENSOR_FRAMES, J1939SensorAssembler, bridge_sources
 from jackknife_ros.can.transport import CanEndpoint
 from jackknife_ros.common.config import setting
-from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.nodes.plumbing import CanNode, CanParameters, NodeConfigError, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, ImuSample, Level, SteeringSample, WheelSpeedSample
 
 NODE_NAME = 'j1939_bridge'
@@ -93,7 +92,7 @@ class J1939BridgeParameters(CanParameters):
     trailer_dm1_sources: tuple[int, ...] = _sources('DM1_Trailer')
 
 
-class J1939BridgeNode(Node):
+class J1939BridgeNode(CanNode):
     """The bridge node. ``kwargs`` go to :class:`rclpy.node.Node`. :raises CanBusError: the bus
     cannot be opened; :raises NodeConfigError, ConfigError: bad parameters or DBC."""
 
@@ -275,15 +274,6 @@ class J1939BridgeNode(Node):
         else:
             level, text = Level.OK, 'ok'
         return rm.diagnostic_status(f'{NODE_NAME}: brakes', level, text, values)
-
-    # -- lifetime --------------------------------------------------------------------------------
-    def close(self) -> None:
-        """Stop the CAN reader (idempotent); the node can then be destroyed."""
-        self.endpoint.close()
-
-    def destroy_node(self) -> None:
-        self.close()
-        super().destroy_node()
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""Plumbing shared by the node shells: declared parameters, guarded callbacks and a ``main()`` runner.
+"""Plumbing shared by the node shells: declared parameters, the CAN node's lifetime, guarded
+callbacks and a ``main()`` runner.
 
 A node's parameters are a :class:`~jackknife_ros.common.config.Config` dataclass (type, unit,
 bounds, default, doc and ``read_only`` per setting, in the node's module).
@@ -63,6 +64,21 @@ class CanParameters(Config):
     def bus_kwargs(self) -> dict[str, Any]:
         """Extra arguments of :class:`~jackknife_ros.can.transport.CanEndpoint` for the interface."""
         return {'port': self.can_port} if self.can_interface == 'udp_multicast' else {}
+
+
+class CanNode(Node):
+    """A node that owns a CAN endpoint (``self.endpoint``, set by the subclass): destroying the
+    node stops the endpoint's reader first."""
+
+    endpoint: Any
+
+    def close(self) -> None:
+        """Stop the CAN reader (idempotent); the node can then be destroyed."""
+        self.endpoint.close()
+
+    def destroy_node(self) -> None:
+        self.close()
+        super().destroy_node()
 
 
 def _typed(s: Setting, value: Any) -> Any:

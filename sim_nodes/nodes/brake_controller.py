@@ -54,14 +54,13 @@ from typing import Any, Sequence
 
 import can
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Header
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.ids import HUBS
 from jackknife_ros.common.config import setting
-from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, run
+from jackknife_ros.nodes.plumbing import CanNode, CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
@@ -97,7 +96,7 @@ class BrakeControllerParameters(CanParameters):
                                        'controller (0xFD) against the driver')
 
 
-class BrakeControllerNode(Node):
+class BrakeControllerNode(CanNode):
     """The brake node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
     :raises ConfigError, NodeConfigError, CanBusError: bad parameters or no bus.
@@ -263,12 +262,6 @@ class BrakeControllerNode(Node):
             statuses.append(self._arbitration_status())
         self.diag_pub.publish(rm.diagnostic_array(b.time, statuses))
 
-    def close(self) -> None:
-        self.endpoint.close()
-
-    def destroy_node(self) -> None:
-        self.close()
-        super().destroy_node()
 
 
 def main(args: Sequence[str] | None = None) -> int:

@@ -63,7 +63,6 @@ import can
 from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Header
@@ -72,7 +71,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.common.config import setting
 from jackknife_ros.common.imu import imu_covariances
-from jackknife_ros.nodes.plumbing import CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.nodes.plumbing import CanNode, CanParameters, NodeConfigError, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
 from jackknife_ros.topics import TRUTH_HITCH_TOPIC, TRUTH_ODOM_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
@@ -135,7 +134,7 @@ class TruckPlantParameters(CanParameters):
     exit_on_finish: bool = setting(False, '', 'shut the context down when the scenario has ended (ros2 run)')
 
 
-class TruckPlantNode(Node):
+class TruckPlantNode(CanNode):
     """The plant node (see the module docstring). ``kwargs`` go to :class:`rclpy.node.Node`.
 
     :raises ConfigError, NodeConfigError, CanBusError: bad parameters or no bus.
@@ -420,12 +419,6 @@ class TruckPlantNode(Node):
              'receive_errors': sum(st.receive_errors.values())}))
         return statuses
 
-    def close(self) -> None:
-        self.endpoint.close()
-
-    def destroy_node(self) -> None:
-        self.close()
-        super().destroy_node()
 
 
 def main(args: Sequence[str] | None = None) -> int:
