@@ -160,10 +160,9 @@ class BagReader:
                  end_ns: int | None = None) -> Iterator[BagMessage]:
         """Messages in log-time order.
 
-        Args:
-            topics: a topic name or names to read (default all); an unknown name is an error.
-            start_ns: first log time to include, ns (inclusive).
-            end_ns: log time to stop at, ns (exclusive).
+        :param topics: a topic name or names to read (default all); an unknown name is an error.
+        :param start_ns: first log time to include, ns (inclusive).
+        :param end_ns: log time to stop at, ns (exclusive).
         """
         if self._buf is None:
             raise BagError(f'{self.path}: reader is closed')

@@ -219,14 +219,13 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
                     order: str = 'time', layout: MessageLayout = LAYOUT) -> SensorBag:
     """Read a bag's sensor topics into observer frames and its ``/truth/hitch`` into a track.
 
-    Args:
-        bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
-            it can be (see :attr:`SensorBag.recovery`).
-        time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times), for the
-            frame times and the truth times.
-        order: ``'time'`` (by those times, sensor inputs before the IMU on a tie) or ``'receive'``
-            (the bag's order).
-        layout: topic names and field meanings.
+    :param bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
+        it can be (see :attr:`SensorBag.recovery`).
+    :param time_source: ``'header'`` (message stamps) or ``'log'`` (recorder receive times), for the
+        frame times and the truth times.
+    :param order: ``'time'`` (by those times, sensor inputs before the IMU on a tie) or ``'receive'``
+        (the bag's order).
+    :param layout: topic names and field meanings.
 
     Raises :class:`ReplayError` when the bag has no IMU topic, a topic has an unexpected type or an
     option is invalid, and :class:`~jackknife_ros.bag.BagError` when the file is not readable.
@@ -492,12 +491,11 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
                     order: str = 'time', layout: MessageLayout = LAYOUT) -> ReplayResult:
     """Run :class:`~jackknife_ros.observer.ekf.HitchObserver` over a bag's sensor topics.
 
-    Args:
-        bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
-        vehicle: :class:`~jackknife_ros.vehicle.params.VehicleParams`, or a vehicle YAML path / config name.
-        observer_config: :class:`~jackknife_ros.observer.config.ObserverConfig`, a YAML path / config name, or
-            ``None`` for ``config/observer.yaml``.
-        time_source, order: see :func:`read_sensor_bag`.
+    :param bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
+    :param vehicle: :class:`~jackknife_ros.vehicle.params.VehicleParams`, or a vehicle YAML path / config name.
+    :param observer_config: :class:`~jackknife_ros.observer.config.ObserverConfig`, a YAML path / config name, or
+        ``None`` for ``config/observer.yaml``.
+    :param time_source, order: see :func:`read_sensor_bag`.
 
     With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
     its time span) into :attr:`ReplayResult.true_hitch_angle`.

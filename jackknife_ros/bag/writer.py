@@ -92,16 +92,15 @@ def _check_time(name: str, value: Any) -> int:
 class BagWriter:
     """Write ROS 2 messages (already CDR-serialized) to a rosbag2-compatible ``.mcap`` file.
 
-    Args:
-        path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
-        chunk_size: uncompressed bytes per chunk at most.
-        chunk_duration_s: log-time span of a chunk at most, s.
-        compression: ``'zstd'``, ``'lz4'`` or ``None``.
-        flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
-            crash loses; ``None``: never.
-        metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
-            the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
-        ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
+    :param path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
+    :param chunk_size: uncompressed bytes per chunk at most.
+    :param chunk_duration_s: log-time span of a chunk at most, s.
+    :param compression: ``'zstd'``, ``'lz4'`` or ``None``.
+    :param flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
+        crash loses; ``None``: never.
+    :param metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
+        the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
+    :param ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
 
     Thread-safe: ``write`` may be called from several threads. ``close`` is idempotent.
     """
@@ -149,16 +148,15 @@ class BagWriter:
                   definition: tuple[str, str] | None = None) -> None:
         """Declare a topic before writing to it.
 
-        Args:
-            name: topic name, e.g. ``'/imu/data'``.
-            msg_type: ``'sensor_msgs/msg/Imu'``.
-            qos: the offered QoS: an :class:`OfferedQos`, an rclpy ``QoSProfile`` (e.g. from
-                ``node.get_publishers_info_by_topic(name)[i].qos_profile``), or a list of them
-                (one per publisher). An empty list records "unknown".
-            type_hash: ``RIHS01_…``; default: looked up in the type's rosidl ``.json``. A recorder
-                should pass ``str(endpoint.topic_type_hash)`` of the publisher it records.
-            definition: ``(encoding, text)`` schema for a type whose ``.msg`` is not installed;
-                default: built from the installed definitions as rosbag2 does.
+        :param name: topic name, e.g. ``'/imu/data'``.
+        :param msg_type: ``'sensor_msgs/msg/Imu'``.
+        :param qos: the offered QoS: an :class:`OfferedQos`, an rclpy ``QoSProfile`` (e.g. from
+            ``node.get_publishers_info_by_topic(name)[i].qos_profile``), or a list of them
+            (one per publisher). An empty list records "unknown".
+        :param type_hash: ``RIHS01_…``; default: looked up in the type's rosidl ``.json``. A recorder
+            should pass ``str(endpoint.topic_type_hash)`` of the publisher it records.
+        :param definition: ``(encoding, text)`` schema for a type whose ``.msg`` is not installed;
+            default: built from the installed definitions as rosbag2 does.
 
         Adding a topic again with the same type does nothing; with another type is an error.
         """
@@ -191,13 +189,12 @@ class BagWriter:
               log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one message.
 
-        Args:
-            topic: a topic added with :meth:`add_topic`.
-            serialized_cdr: the message as CDR bytes (``rclpy`` ``raw=True`` subscription data or
-                ``rclpy.serialization.serialize_message``).
-            log_time_ns: receive time, ns since the epoch of the clock in use (rosbag2:
-                ``recv_timestamp``); readers order messages by it.
-            publish_time_ns: send time, ns; default ``log_time_ns``.
+        :param topic: a topic added with :meth:`add_topic`.
+        :param serialized_cdr: the message as CDR bytes (``rclpy`` ``raw=True`` subscription data or
+            ``rclpy.serialization.serialize_message``).
+        :param log_time_ns: receive time, ns since the epoch of the clock in use (rosbag2:
+            ``recv_timestamp``); readers order messages by it.
+        :param publish_time_ns: send time, ns; default ``log_time_ns``.
         """
         log = _check_time('log_time_ns', log_time_ns)
         pub = log if publish_time_ns is None else _check_time('publish_time_ns', publish_time_ns)

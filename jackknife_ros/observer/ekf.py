@@ -101,10 +101,8 @@ _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 class HitchObserver(ObserverRegimes, ObserverReporting):
     """Hitch-angle EKF plus jackknife warning for one vehicle.
 
-    Parameters
-    ----------
-    vehicle : the vehicle the observer assumes (it may differ from the real one).
-    config : tuning; :func:`load_observer_config` reads ``config/observer.yaml``.
+    :param vehicle: the vehicle the observer assumes (it may differ from the real one).
+    :param config: tuning; :func:`load_observer_config` reads ``config/observer.yaml``.
     """
 
     def __init__(self, vehicle: VehicleParams, config: ObserverConfig | None = None) -> None:

@@ -56,9 +56,7 @@ class TireGroupCoeffs:
 class ObserverModel:
     """The observer's vehicle model for one parameter set.
 
-    Parameters
-    ----------
-    params : the vehicle the observer *assumes* (it may differ from the real one).
+    :param params: the vehicle the observer *assumes* (it may differ from the real one).
     """
 
     def __init__(self, params: VehicleParams) -> None:

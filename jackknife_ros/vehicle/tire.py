@@ -113,13 +113,11 @@ def tire_lateral_force(alpha: ArrayLike, load_n: ArrayLike, coeffs: np.ndarray =
                        kappa: ArrayLike = 0.0, mu: ArrayLike = MU_REF) -> np.ndarray:
     """Lateral force of one tire, N, ISO signs.
 
-    Parameters
-    ----------
-    alpha : ISO slip angle, rad (from the velocity vector to the wheel heading).
-    load_n : vertical load on the tire, N (≥ 0; zero load gives zero force).
-    coeffs : the 4×6 Pottinger fit (:data:`STEER_TIRE_COEFFS` or :data:`DRIVE_TIRE_COEFFS`).
-    kappa : longitudinal slip ratio (−1 locked).
-    mu : surface friction; the fit is scaled by ``mu / MU_REF`` (eq. 5.90).
+    :param alpha: ISO slip angle, rad (from the velocity vector to the wheel heading).
+    :param load_n: vertical load on the tire, N (≥ 0; zero load gives zero force).
+    :param coeffs: the 4×6 Pottinger fit (:data:`STEER_TIRE_COEFFS` or :data:`DRIVE_TIRE_COEFFS`).
+    :param kappa: longitudinal slip ratio (−1 locked).
+    :param mu: surface friction; the fit is scaled by ``mu / MU_REF`` (eq. 5.90).
     """
     s = shape_parameters(load_n, coeffs)
     f_lb = _magic_formula_lb(np.asarray(alpha, dtype=float) * DEG_PER_RAD, s)
