@@ -13,19 +13,15 @@ from pathlib import Path
 
 import pytest
 from _bag_support import plain, plain_like
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 
 from jackknife_ros.bag import BagReader, BagUnreadableError, type_hash
-
-pytest.importorskip('rclpy')
-
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
-
-from jackknife_ros.nodes.bag_player import BagPlayer  # noqa: E402
-from jackknife_ros.nodes.mcap_recorder import McapRecorder  # noqa: E402
+from jackknife_ros.nodes.bag_player import BagPlayer
+from jackknife_ros.nodes.mcap_recorder import McapRecorder
 
 REPO = Path(__file__).resolve().parent.parent
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

@@ -22,6 +22,7 @@ from jackknife_ros.common.config import (
     section,
     setting,
 )
+from jackknife_ros.common.config_tables import documented
 from jackknife_ros.common.numbers import bounds_text
 from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 from jackknife_ros.observer.config import ObserverConfig
@@ -146,7 +147,7 @@ def test_readme_tables_are_generated_from_the_schema():
     for name, (parts, _node, only) in GENERATOR['TABLES'].items():
         for module, cls_name, prefix in parts:
             cls = getattr(importlib.import_module(module), cls_name)
-            for key, _s in cls.documented(prefix):
+            for key, _s in documented(cls, prefix):
                 if only is None:
                     assert f'| `{key}` |' in text, f'{name}: {key} missing from the README'
 
@@ -168,7 +169,7 @@ def _patterns(cls) -> dict[str, re.Pattern]:
         out = re.sub(r'<[^>]+>', '[^.]+', out)
         out = re.sub(r'\\\{([^}]*)\\\}', lambda m: '(' + m.group(1).replace(',', '|') + ')', out)
         return re.compile(out)
-    return {key: rx(key) for key, _s in cls.documented()}
+    return {key: rx(key) for key, _s in documented(cls)}
 
 
 @pytest.mark.parametrize('cls, name', COMPLETE_FILES, ids=[n for _, n in COMPLETE_FILES])
@@ -188,7 +189,7 @@ def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, na
 def test_brakes_file_states_the_declared_defaults():
     """Where brakes.yaml's schema has a default (pressure, treadle, tire curve), the file says it."""
     flat = dict(_flatten(_strip(read_config_yaml(CONFIG / 'brakes.yaml'))))
-    with_default = {k: s for k, s in BrakesFile.documented() if not s.required and not re.search('[<{]', k)}
+    with_default = {k: s for k, s in documented(BrakesFile) if not s.required and not re.search('[<{]', k)}
     assert with_default
     for key, s in with_default.items():
         assert flat[key] == (list(s.default) if isinstance(s.default, tuple) else s.default), key
@@ -275,7 +276,7 @@ def test_entries_and_matrices_load_convert_round_trip_and_document():
     assert t.rows['a'].angle == pytest.approx(math.pi / 6) and t.rows['b'] == _Inner()
     assert t.weights == {'left': 1.0, 'right': 2.5} and t.grid == ((1.0, 2.0), (3.0, 4.0))
     assert _Table.from_mapping(t.to_mapping(), 't.yaml') == t
-    assert [k for k, _s in _Table.documented()] == ['rows.<row>.angle_deg', 'weights.{left,right}', 'grid']
+    assert [k for k, _s in documented(_Table)] == ['rows.<row>.angle_deg', 'weights.{left,right}', 'grid']
 
 
 @pytest.mark.parametrize('data, key, problem', [

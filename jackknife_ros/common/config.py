@@ -32,6 +32,7 @@ from jackknife_ros.common.yamlio import YamlError, read_yaml
 
 _SETTING = 'jackknife_setting'
 _SECTION = 'jackknife_section'
+_ENTRIES = 'jackknife_entries'
 #: The key of a :class:`ConfigError` about the file as a whole.
 FILE_KEY = '<file>'
 #: Top-level key every configuration file may carry as free text.
@@ -111,7 +112,6 @@ def check_keys(source: str, prefix: str, data: Mapping[str, Any], allowed: set[s
 # --------------------------------------------------------------------------------------------------
 _KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings', 'matrix')
 _VECTORS = ('floats', 'ints', 'strings')
-_ENTRIES = 'jackknife_entries'
 
 
 @dataclass(frozen=True)
@@ -329,7 +329,9 @@ def section(cls: type, key: str, doc: str, default: Any = None) -> Any:
 class Entries:
     """A YAML mapping from names to one declared value each: a nested :class:`Config` (``cls``) or
     one :class:`Setting` (``item``). The names are free (a file's brake fits, say: at least one) or
-    exactly ``names`` (one entry per axle position); see :meth:`placeholder` for the tables."""
+    exactly ``names`` (one entry per axle position); see :meth:`placeholder` for the tables. With
+    ``listed`` the YAML holds a list instead (shown as ``key[]``); an ``optional`` one may be left
+    out or empty."""
 
     name: str
     key: str
@@ -337,54 +339,80 @@ class Entries:
     cls: type | None = None
     item: Setting | None = None
     names: tuple[str, ...] | None = None
+    listed: bool = False
+    optional: bool = False
 
-    def parse(self, source: str, key: str, value: Any) -> dict[str, Any]:
+    @property
+    def required(self) -> bool:
+        return not self.optional
+
+    def _one(self, source: str, key: str, value: Any) -> Any:
+        if self.cls is not None:
+            return self.cls.from_mapping(value, source, prefix=f'{key}.', validate=False)
+        return self.item.parse(source, key, value)
+
+    def parse(self, source: str, key: str, value: Any) -> Any:
         """The entries of ``value`` checked and converted (:class:`ConfigError`)."""
+        if self.listed:
+            if not isinstance(value, list) or not (value or self.optional):
+                raise ConfigError(source, key, f'must be a {"" if self.optional else "non-empty "}list of '
+                                               f'{self.label}s, got {value!r}')
+            return tuple(self._one(source, f'{key}[{i}]', v) for i, v in enumerate(value))
         m = mapping(source, key, value)
         if self.names is not None:
             check_keys(source, f'{key}.', m, set(self.names), set(self.names))
-        elif not m:
+        elif not (m or self.optional):
             raise ConfigError(source, key, f'must name at least one {self.label}')
         out: dict[str, Any] = {}
         for n in (self.names or m):
             if not isinstance(n, str):
                 raise ConfigError(source, key, f'a {self.label} name must be text, got {n!r}')
-            if self.cls is not None:
-                out[n] = self.cls.from_mapping(m[n], source, prefix=f'{key}.{n}.', validate=False)
-            else:
-                out[n] = self.item.parse(source, f'{key}.{n}', m[n])
+            out[n] = self._one(source, f'{key}.{n}', m[n])
         return out
 
-    def problems(self, values: Mapping[str, Any], source: str, prefix: str) -> None:
+    def _items(self, values: Any) -> Iterator[tuple[str, Any]]:
+        if self.listed:
+            return ((f'[{i}]', v) for i, v in enumerate(values))
+        return ((f'.{n}', v) for n, v in values.items())
+
+    def problems(self, values: Any, source: str, prefix: str) -> None:
         """Raise :class:`ConfigError` for the first entry outside its declaration."""
-        for n, v in values.items():
+        for n, v in self._items(values):
             if self.cls is not None:
-                v.validate(source, f'{prefix}{self.key}.{n}.')
+                v.validate(source, f'{prefix}{self.key}{n}.')
                 continue
             p = self.item.problem(self.item.from_si(v))
             if p:
-                raise ConfigError(source, f'{prefix}{self.key}.{n}', p)
+                raise ConfigError(source, f'{prefix}{self.key}{n}', p)
 
-    def to_mapping(self, values: Mapping[str, Any]) -> dict[str, Any]:
-        if self.cls is not None:
-            return {n: v.to_mapping() for n, v in values.items()}
-        return {n: _plain(self.item.from_si(v)) for n, v in values.items()}
+    def to_mapping(self, values: Any) -> Any:
+        def one(v: Any) -> Any:
+            return v.to_mapping() if self.cls is not None else _plain(self.item.from_si(v))
+        if self.listed:
+            return [one(v) for v in values]
+        return {n: one(v) for n, v in values.items()}
 
     def placeholder(self) -> str:
-        """How the tables show the names: ``{steer,drive,trailer}`` when fixed, else ``<label>``."""
+        """How the tables (:mod:`jackknife_ros.common.config_tables`) show the names: ``{steer,drive,trailer}`` when fixed, ``<label>`` when
+        free, ``[]`` for a list."""
+        if self.listed:
+            return '[]'
         return '{' + ','.join(self.names) + '}' if self.names is not None else f'<{self.label}>'
 
 
-def entries(item: Any, key: str | None = None, *, label: str = 'name',
-            names: Sequence[str] | None = None) -> Any:
+def entries(item: Any, key: str | None = None, *, label: str = 'name', names: Sequence[str] | None = None,
+            listed: bool = False, optional: bool = False) -> Any:
     """A dataclass field holding ``dict[name, value]`` read from the YAML mapping ``key`` (default:
-    the field name); ``item`` is a :class:`Config` class (one nested configuration per name) or a
-    :func:`required` setting (one value per name, its unit, bounds and doc). Always required."""
+    the field name), or with ``listed`` a tuple read from a YAML list; ``item`` is a
+    :class:`Config` class (one nested configuration each) or a :func:`required` setting (one value
+    each, its unit, bounds and doc). Required unless ``optional`` (then it defaults to empty)."""
+    common = dict(names=tuple(names) if names else None, listed=listed, optional=optional)
     if isinstance(item, type) and issubclass(item, Config):
-        spec = Entries('', key or '', label, cls=item, names=tuple(names) if names else None)
+        spec = Entries('', key or '', label, cls=item, **common)
     else:
-        spec = Entries('', key or '', label, item=replace(item.metadata[_SETTING], key=''),
-                       names=tuple(names) if names else None)
+        spec = Entries('', key or '', label, item=replace(item.metadata[_SETTING], key=''), **common)
+    if optional:
+        return field(default_factory=tuple if listed else dict, metadata={_ENTRIES: spec})
     return field(metadata={_ENTRIES: spec})
 
 
@@ -427,10 +455,17 @@ class Config:
         return tuple(_resolved(f, _ENTRIES) for f in fields(cls) if _ENTRIES in f.metadata)
 
     @classmethod
+    def declarations(cls) -> Iterator[Setting | Section | Entries]:
+        """Every declared field, in declaration order."""
+        for f in fields(cls):
+            for meta_key in (_SETTING, _SECTION, _ENTRIES):
+                if meta_key in f.metadata:
+                    yield _resolved(f, meta_key)
+
+    @classmethod
     def has_required(cls) -> bool:
         """Whether a file must give some value of this class (it has no complete default)."""
-        return (any(s.required for s in cls.settings()) or bool(cls.entries())
-                or any(sec.required for sec in cls.sections()))
+        return any(spec.required for spec in (*cls.settings(), *cls.sections(), *cls.entries()))
 
     @classmethod
     def all_settings(cls, prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
@@ -443,28 +478,6 @@ class Config:
         for sec in cls.sections():
             sub = getattr(base, sec.name) if base is not None else sec.default
             yield from sec.cls.all_settings(f'{prefix}{sec.key}.', sub)
-
-    @classmethod
-    def documented(cls, prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
-        """:meth:`all_settings` in declaration order with the entries' settings too (their names
-        as :meth:`Entries.placeholder`): the rows of the tables."""
-        for f in fields(cls):
-            if _SETTING in f.metadata:
-                s = _resolved(f, _SETTING)
-                if base is not None:
-                    s = replace(s, default=s.from_si(getattr(base, s.name)))
-                yield prefix + s.key, s
-            elif _SECTION in f.metadata:
-                sec = _resolved(f, _SECTION)
-                sub = getattr(base, sec.name) if base is not None else sec.default
-                yield from sec.cls.documented(f'{prefix}{sec.key}.', sub)
-            elif _ENTRIES in f.metadata:
-                e = _resolved(f, _ENTRIES)
-                key = f'{prefix}{e.key}.{e.placeholder()}'
-                if e.cls is not None:
-                    yield from e.cls.documented(key + '.')
-                else:
-                    yield key, e.item
 
     @classmethod
     def setting(cls, name: str) -> Setting:
@@ -491,7 +504,7 @@ class Config:
                 if s.required and s.name not in kw:
                     raise ConfigError(source, prefix + s.key, f'missing required key ({s.doc})')
             for spec in (*cls.sections(), *cls.entries()):
-                if getattr(spec, 'required', True) and spec.name not in kw:
+                if spec.required and spec.name not in kw:
                     raise ConfigError(source, prefix + spec.key, 'missing required key')
         kw.update(fixed)
         if 'source' in {f.name for f in fields(cls)} and 'source' not in kw:

@@ -2,9 +2,27 @@
 allowed values and meaning, as ``docs/gen_parameter_tables.py`` writes them into the README."""
 from __future__ import annotations
 
-from typing import Any, Sequence
+from dataclasses import replace
+from typing import Any, Iterator, Sequence
 
-from jackknife_ros.common.config import Config
+from jackknife_ros.common.config import Config, Section, Setting
+
+
+def documented(cls: type[Config], prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
+    """The rows of ``cls``'s table: every setting with its full dotted key in declaration order,
+    nested sections and entries included (names as ``Entries.placeholder`` shows them); with
+    ``base`` (an instance) the defaults shown are its values."""
+    for d in cls.declarations():
+        if isinstance(d, Setting):
+            yield prefix + d.key, (d if base is None else replace(d, default=d.from_si(getattr(base, d.name))))
+        elif isinstance(d, Section):
+            yield from documented(d.cls, f'{prefix}{d.key}.', getattr(base, d.name) if base is not None else d.default)
+        else:
+            key = f'{prefix}{d.key}{"" if d.listed else "."}{d.placeholder()}'
+            if d.cls is not None:
+                yield from documented(d.cls, key + '.')
+            else:
+                yield key, d.item
 
 
 def _float(x: float) -> str:
@@ -45,7 +63,7 @@ def markdown_table(parts: Sequence[tuple[type[Config], str]], *, read_only_colum
         head.insert(4, 'run-time change')
     lines = ['| ' + ' | '.join(head) + ' |', '|' + ' --- |' * len(head)]
     for cls, prefix in parts:
-        for key, s in cls.documented(prefix):
+        for key, s in documented(cls, prefix):
             if only is not None and s.name not in only:
                 continue
             row = [f'`{key}`', 'required' if s.required else _cell(s.default), s.unit or '–', s.allowed(),
