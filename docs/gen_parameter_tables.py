@@ -30,6 +30,7 @@ TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None
     'stability.yaml': ([('jackknife_ros.mitigation.config', 'StabilityConfig', '')], False, None),
     'observer.yaml': ([('jackknife_ros.observer.config', 'ObserverConfig', '')], False, None),
     'vehicle': ([('jackknife_ros.vehicle.params', 'VehicleParams', '')], False, None),
+    'vehicle-derived': ([('jackknife_ros.vehicle.params', 'DerivedVehicle', '')], False, None),
     'plant.yaml': ([('sim_nodes.plant.config', 'PlantConfig', '')], False, None),
     'brakes.yaml': ([('sim_nodes.brakes.config', 'BrakesFile', '')], False, None),
     'scenario': ([('sim_nodes.scenarios', 'Scenario', ''), ('sim_nodes.scenarios', 'RoadSpec', 'road.'),

@@ -28,7 +28,7 @@ from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorCheckConfig
 from jackknife_ros.observer.warning import WarningConfig
-from jackknife_ros.vehicle.params import Heights, PointMass, TireFitment, VehicleParams, load_vehicle
+from jackknife_ros.vehicle.params import DerivedVehicle, Heights, PointMass, TireFitment, VehicleParams, load_vehicle
 from sim_nodes.brakes.abs_controller import AbsTuning
 from sim_nodes.brakes.config import BrakeSetup, BrakesFile, read_brakes_file
 from sim_nodes.brakes.pneumatics import ChamberParams, TreadleTimes
@@ -55,14 +55,16 @@ DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
 ALL_SCHEMAS = [ObserverConfig, WarningConfig, SensorCheckConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
                Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
                SensorConfig, ChannelSpec, StabilityConfig, GroupTuning, BrakesFile, PressureLimits, TreadleTimes,
-               ChamberParams, BrakeSetup, AbsTuning, CurveTargets]
+               ChamberParams, BrakeSetup, AbsTuning, CurveTargets, DerivedVehicle]
 #: Every configuration file (glob under config/) with the README table that documents it; a new
 #: file needs a schema and a table before it ships.
 CONFIG_FILES = {'brakes.yaml': 'brakes.yaml', 'observer.yaml': 'observer.yaml', 'plant.yaml': 'plant.yaml',
                 'stability.yaml': 'stability.yaml', 'vehicle_*.yaml': 'vehicle', 'scenarios/*.yaml': 'scenario'}
 #: Schemas whose file gives every declared key (entries: at least one name each), with that file.
 COMPLETE_FILES = [(BrakesFile, 'brakes.yaml'), (ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
-                  (StabilityConfig, 'stability.yaml')]
+                  (StabilityConfig, 'stability.yaml'), (VehicleParams, 'vehicle_half_gvw.yaml')]
+#: Schemas of files that give some of the declared keys.
+PARTIAL_FILES = [(DerivedVehicle, 'vehicle_empty.yaml'), (DerivedVehicle, 'vehicle_gvw.yaml')]
 #: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
 #: blocks), or the file name.
 PLAIN_FIELDS = {Scenario: {'road', 'braking', 'wheel_lost_from', 'driver'},
@@ -103,6 +105,9 @@ def _flatten(d: dict, prefix: str = ''):
     for k, v in d.items():
         if isinstance(v, dict):
             yield from _flatten(v, f'{prefix}{k}.')
+        elif isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for x in v:
+                yield from _flatten(x, f'{prefix}{k}[].')
         else:
             yield prefix + k, v
 
@@ -114,7 +119,8 @@ def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
     plain = {f.name for f in fields(cls)} - declared - {'source'}
     assert plain == PLAIN_FIELDS.get(cls, set()), f'{cls.__name__} fields without a declaration'
     for e in cls.entries():
-        assert typing.get_origin(hints[e.name]) is dict, f'{cls.__name__}.{e.name}: entries are a dict'
+        want = tuple if e.listed else dict
+        assert typing.get_origin(hints[e.name]) is want, f'{cls.__name__}.{e.name}: entries are a {want.__name__}'
     for s in cls.settings():
         want = {'bool': bool, 'int': int, 'float': float, 'str': str}.get(s.kind, tuple)
         hint = hints[s.name]
@@ -172,10 +178,8 @@ def _patterns(cls) -> dict[str, re.Pattern]:
     return {key: rx(key) for key, _s in documented(cls)}
 
 
-@pytest.mark.parametrize('cls, name', COMPLETE_FILES, ids=[n for _, n in COMPLETE_FILES])
-def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, name):
-    """Each value of the file matches exactly one declaration, and each declaration (each
-    placeholder name included) has at least one value in the file."""
+def _declarations_used(cls, name: str) -> set[str]:
+    """The declarations the file's values match, each value matching exactly one."""
     flat = dict(_flatten(_strip(read_config_yaml(CONFIG / name))))
     patterns = _patterns(cls)
     used = set()
@@ -183,7 +187,20 @@ def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, na
         hits = [k for k, p in patterns.items() if p.fullmatch(key)]
         assert len(hits) == 1, f'{name}: {key} matches {hits or "no declaration"}'
         used.update(hits)
-    assert used == set(patterns), f'{name}: declared but not in the file: {sorted(set(patterns) - used)}'
+    return used
+
+
+@pytest.mark.parametrize('cls, name', COMPLETE_FILES, ids=[n for _, n in COMPLETE_FILES])
+def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, name):
+    """Each value of the file matches exactly one declaration, and each declaration (each
+    placeholder name included) has at least one value in the file."""
+    unused = set(_patterns(cls)) - _declarations_used(cls, name)
+    assert not unused, f'{name}: declared but not in the file: {sorted(unused)}'
+
+
+@pytest.mark.parametrize('cls, name', PARTIAL_FILES, ids=[n for _, n in PARTIAL_FILES])
+def test_every_key_of_a_derived_file_is_declared(cls, name):
+    assert _declarations_used(cls, name)
 
 
 def test_brakes_file_states_the_declared_defaults():

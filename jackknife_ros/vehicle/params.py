@@ -12,14 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 from jackknife_ros.common.config import (
     Config,
     ConfigError,
-    check_keys,
+    entries,
     find_config,
-    mapping,
     read_config_yaml,
     required,
     section,
@@ -268,35 +267,32 @@ def _change_payload(base: VehicleParams, payload: list[PointMass], sign: float, 
     return derived
 
 
+@dataclass(frozen=True, kw_only=True)
+class DerivedVehicle(Config):
+    """A vehicle file that derives its rig from another file by moving payload (``vehicle_empty.yaml``)."""
+
+    derive_from: str = required('', 'the vehicle file this one changes (a path relative to this file)', kind='str')
+    name: str = setting('', '', 'configuration name (empty: the file name without vehicle_ and .yaml)')
+    remove_payload: tuple[PointMass, ...] = entries(PointMass, label='point mass', listed=True, optional=True)
+    add_payload: tuple[PointMass, ...] = entries(PointMass, label='point mass', listed=True, optional=True)
+    cg_trailer_height: float | None = setting(None, 'm', "semitrailer CG height of the new rig; null: the base's",
+                                              key='heights.cg_trailer', kind='float', gt=0, le=5)
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        if bool(self.remove_payload) == bool(self.add_payload):
+            yield 'remove_payload', 'give exactly one of remove_payload and add_payload'
+
+
 def _parse_derived(src: str, data: Mapping[str, Any], path: Path, depth: int) -> VehicleParams:
-    allowed = {'name', 'description', 'derive_from', 'remove_payload', 'add_payload', 'heights'}
-    check_keys(src, '', data, allowed, {'derive_from'})
-    changes = [k for k in ('remove_payload', 'add_payload') if k in data]
-    if len(changes) != 1:
-        raise ConfigError(src, 'remove_payload', 'give exactly one of remove_payload and add_payload')
-    key = changes[0]
-    base_ref = data['derive_from']
-    if not isinstance(base_ref, str):
-        raise ConfigError(src, 'derive_from', f'must be a file name, got {base_ref!r}')
-    base_path = (path.parent / base_ref) if not Path(base_ref).is_absolute() else Path(base_ref)
+    spec = DerivedVehicle.from_mapping(data, src)
+    base_path = path.parent / spec.derive_from
     if not base_path.exists():
-        raise ConfigError(src, 'derive_from', f'file {base_ref!r} not found next to {path.name}')
+        raise ConfigError(src, 'derive_from', f'file {spec.derive_from!r} not found next to {path.name}')
     base = _load(base_path, depth + 1)
-    items = data[key]
-    if not isinstance(items, list) or not items:
-        raise ConfigError(src, key, 'must be a non-empty list of {mass, x_behind_kingpin}')
-    payload = [PointMass.from_mapping(it, src, prefix=f'{key}[{i}].') for i, it in enumerate(items)]
-    cg_h = None
-    if 'heights' in data:
-        hs = mapping(src, 'heights', data['heights'])
-        check_keys(src, 'heights.', hs, {'cg_trailer'})
-        if 'cg_trailer' in hs:
-            cg_h = Heights.setting('cg_trailer').parse(src, 'heights.cg_trailer', hs['cg_trailer'])
-    name = data.get('name', path.stem.removeprefix('vehicle_'))
-    if not isinstance(name, str) or not name:
-        raise ConfigError(src, 'name', f'must be non-empty text, got {name!r}')
-    change = remove_payload if key == 'remove_payload' else add_payload
-    return change(base, payload, name=name, cg_trailer_height=cg_h, source=src)
+    change = remove_payload if spec.remove_payload else add_payload
+    return change(base, list(spec.remove_payload or spec.add_payload),
+                  name=spec.name or path.stem.removeprefix('vehicle_'), cg_trailer_height=spec.cg_trailer_height,
+                  source=src)
 
 
 def _load(path: Path, depth: int = 0) -> VehicleParams:
