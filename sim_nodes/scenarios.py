@@ -18,8 +18,8 @@ from jackknife_ros.common.config import (
     Config,
     ConfigError,
     check_keys,
+    entries,
     mapping,
-    number,
     read_config_yaml,
     required,
     section,
@@ -110,7 +110,7 @@ class BrakingSpec(Config):
 class Scenario(Config):
     """One validated run of ``config/scenarios``; ``speed`` m/s (file: ``speed_kph``)."""
 
-    OTHER_KEYS = frozenset({'road', 'braking', 'faults', 'driver'})
+    OTHER_KEYS = frozenset({'road', 'braking', 'driver'})
 
     name: str = required('', 'unique scenario name', kind='str')
     road: RoadSpec
@@ -127,7 +127,9 @@ class Scenario(Config):
     steering: SteeringSpec = section(SteeringSpec, 'steering', 'steering')
     braking: BrakingSpec | None = None
     sensors: SensorConfig = section(SensorConfig, 'sensors', 'sensor error models')
-    wheel_lost_from: Mapping[int, float] = field(default_factory=dict)
+    wheel_lost_from: dict[int, float] = entries(
+        required('s', 'from this time on the hub reports no wheel speed (0..9 = L1 R1 … R5)', ge=0),
+        key='faults.wheel_lost', label='hub', names=tuple(range(10)), optional=True)
     source: str = '<memory>'
     tags: tuple[str, ...] = setting((), '', 'labels for jackknife scenarios --tag and the studies',
                                     kind='strings', any_length=True)
@@ -183,26 +185,20 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
     if not isinstance(name, str) or not name:
         raise ConfigError(src, 'name', f'every scenario needs a non-empty text name, got {name!r}')
     w = f'{name}.'
-    check_keys(src, w, d, {s.key.split('.')[0] for s in Scenario.settings()} | set(Scenario.OTHER_KEYS)
-               | {s.key for s in Scenario.sections()}, {'road', 'speed_kph', 'duration'})
+    declared = (*Scenario.settings(), *Scenario.sections(), *Scenario.entries())
+    check_keys(src, w, d, {s.key.split('.')[0] for s in declared} | set(Scenario.OTHER_KEYS),
+               {'road', 'speed_kph', 'duration'})
     road = _road(src, w, d['road'])
     braking = None
     if d.get('braking') is not None:
         braking = BrakingSpec.from_mapping(d['braking'], src, prefix=f'{w}braking.')
     drv = _check(src, f'{w}driver', d.get('driver') or {}, set(DRIVER_KEYS))
     driver = {k: DriverConfig.setting(k).parse(src, f'{w}driver.{k}', v) for k, v in drv.items()}
-    faults = _check(src, f'{w}faults', d.get('faults') or {}, {'wheel_lost'})
-    lost = {}
-    for hub, t in mapping(src, f'{w}faults.wheel_lost', faults.get('wheel_lost') or {}).items():
-        if isinstance(hub, bool) or not isinstance(hub, int) or not 0 <= hub < 10:
-            raise ConfigError(src, f'{w}faults.wheel_lost', f'hub index must be 0..9, got {hub!r}')
-        lost[hub] = number(src, f'{w}faults.wheel_lost.{hub}', t, ge=0, unit='s')
     data = {k: v for k, v in d.items() if k not in Scenario.OTHER_KEYS}
     data['abs'] = _abs_modes(d) if 'abs' in d else {}
     if data.get('sensors') is None:
         data.pop('sensors', None)
-    return Scenario.from_mapping(data, src, prefix=w, road=road, braking=braking, driver=driver,
-                                 wheel_lost_from=lost)
+    return Scenario.from_mapping(data, src, prefix=w, road=road, braking=braking, driver=driver)
 
 
 def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:

@@ -67,7 +67,7 @@ COMPLETE_FILES = [(BrakesFile, 'brakes.yaml'), (ObserverConfig, 'observer.yaml')
 PARTIAL_FILES = [(DerivedVehicle, 'vehicle_empty.yaml'), (DerivedVehicle, 'vehicle_gvw.yaml')]
 #: Plain (undeclared) fields: filled by the loader from keys it parses itself (lists, optional
 #: blocks), or the file name.
-PLAIN_FIELDS = {Scenario: {'road', 'braking', 'wheel_lost_from', 'driver'},
+PLAIN_FIELDS = {Scenario: {'road', 'braking', 'driver'},
                 RoadSpec: {'segments', 'lane_change', 'curve_start'}}
 
 

@@ -148,10 +148,19 @@ def _minimal(**over) -> dict:
     ({'braking': {'treadle_psi': 200, 'ramp_s': 0.3, 'trigger': 'time'}}, 'treadle_psi'),
     ({'driver': {'handwheel_limit': 500}}, 'driver.handwheel_limit'),
     ({'colour': 'red'}, 'colour'),
+    ({'faults': {'wheel_lost': {12: 1.0}}}, 'faults.wheel_lost.12'),
+    ({'faults': {'wheel_lost': {3: -1.0}}}, 'faults.wheel_lost.3'),
+    ({'faults': {'tyre_burst': {}}}, 'faults.tyre_burst'),
 ])
 def test_invalid_scenarios_fail_with_the_key(over: dict, key: str) -> None:
     with pytest.raises(ConfigError, match=key.replace('.', r'\.')):
         scenario_from_dict(_minimal(**over), 'test.yaml')
+
+
+def test_a_lost_wheel_signal_is_declared_per_hub() -> None:
+    sc = scenario_from_dict(_minimal(faults={'wheel_lost': {3: 1.5, 7: 0}}), 'test.yaml')
+    assert sc.wheel_lost_from == {3: 1.5, 7: 0.0}
+    assert scenario_from_dict(_minimal(), 'test.yaml').wheel_lost_from == {}
 
 
 def test_every_shipped_scenario_loads() -> None:

@@ -101,7 +101,7 @@ def check_keys(source: str, prefix: str, data: Mapping[str, Any], allowed: set[s
     """Reject keys of ``data`` not in ``allowed`` and report a missing ``required`` one."""
     for k in data:
         if k not in allowed:
-            raise ConfigError(source, f'{prefix}{k}', f'unknown key (allowed: {", ".join(sorted(allowed))})')
+            raise ConfigError(source, f'{prefix}{k}', f'unknown key (allowed: {", ".join(map(str, sorted(allowed)))})')
     for k in sorted(required):
         if k not in data:
             raise ConfigError(source, f'{prefix}{k}', 'missing required key')
@@ -329,16 +329,16 @@ def section(cls: type, key: str, doc: str, default: Any = None) -> Any:
 class Entries:
     """A YAML mapping from names to one declared value each: a nested :class:`Config` (``cls``) or
     one :class:`Setting` (``item``). The names are free (a file's brake fits, say: at least one) or
-    exactly ``names`` (one entry per axle position); see :meth:`placeholder` for the tables. With
-    ``listed`` the YAML holds a list instead (shown as ``key[]``); an ``optional`` one may be left
-    out or empty."""
+    exactly ``names`` (one entry per axle position; with ``optional`` any of them); see
+    :meth:`placeholder` for the tables. With ``listed`` the YAML holds a list instead (shown as
+    ``key[]``); an ``optional`` one may be left out or empty."""
 
     name: str
     key: str
     label: str
     cls: type | None = None
     item: Setting | None = None
-    names: tuple[str, ...] | None = None
+    names: tuple[Any, ...] | None = None
     listed: bool = False
     optional: bool = False
 
@@ -360,12 +360,12 @@ class Entries:
             return tuple(self._one(source, f'{key}[{i}]', v) for i, v in enumerate(value))
         m = mapping(source, key, value)
         if self.names is not None:
-            check_keys(source, f'{key}.', m, set(self.names), set(self.names))
+            check_keys(source, f'{key}.', m, set(self.names), set() if self.optional else set(self.names))
         elif not (m or self.optional):
             raise ConfigError(source, key, f'must name at least one {self.label}')
-        out: dict[str, Any] = {}
-        for n in (self.names or m):
-            if not isinstance(n, str):
+        out: dict[Any, Any] = {}
+        for n in ([n for n in self.names if n in m] if self.names is not None else m):
+            if self.names is None and not isinstance(n, str):
                 raise ConfigError(source, key, f'a {self.label} name must be text, got {n!r}')
             out[n] = self._one(source, f'{key}.{n}', m[n])
         return out
@@ -397,10 +397,12 @@ class Entries:
         free, ``[]`` for a list."""
         if self.listed:
             return '[]'
-        return '{' + ','.join(self.names) + '}' if self.names is not None else f'<{self.label}>'
+        if self.names is None or self.optional:
+            return f'<{self.label}>'
+        return '{' + ','.join(map(str, self.names)) + '}'
 
 
-def entries(item: Any, key: str | None = None, *, label: str = 'name', names: Sequence[str] | None = None,
+def entries(item: Any, key: str | None = None, *, label: str = 'name', names: Sequence[Any] | None = None,
             listed: bool = False, optional: bool = False) -> Any:
     """A dataclass field holding ``dict[name, value]`` read from the YAML mapping ``key`` (default:
     the field name), or with ``listed`` a tuple read from a YAML list; ``item`` is a

@@ -21,8 +21,8 @@ def documented(cls: type[Config], prefix: str = '', base: Any = None) -> Iterato
             key = f'{prefix}{d.key}{"" if d.listed else "."}{d.placeholder()}'
             if d.cls is not None:
                 yield from documented(d.cls, key + '.')
-            else:
-                yield key, d.item
+            else:       # an optional entry's value is "not given" until a name is
+                yield key, (replace(d.item, required=False) if d.optional else d.item)
 
 
 def _float(x: float) -> str:
