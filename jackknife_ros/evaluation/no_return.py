@@ -32,6 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from jackknife_ros.common.numbers import number_problem
 from sim_nodes.interventions import InterventionFamily, build, describe, resolve_family
 from sim_nodes.scenarios import Scenario
 from sim_nodes.simulation import ScenarioRun, new_brake_system, run_periods
@@ -166,10 +167,10 @@ def find_no_return(sc: Scenario, seed: int = 0, intervention: str | Intervention
     ``sealed_t``); ``no_return_t`` (s, None unless found), ``window_s`` (no_return_t − t_lo),
     ``resolution_s``, ``monotonic`` and the ``probes``; ``trials`` (runs made).
     """
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f'--seed must be a non-negative integer, got {seed!r}')
-    if isinstance(probes, bool) or not isinstance(probes, int) or probes < 0:
-        raise ValueError(f'--probes must be a non-negative integer, got {probes!r}')
+    for option, value in (('--seed', seed), ('--probes', probes)):
+        problem = number_problem(value, ge=0, integer=True)
+        if problem:
+            raise ValueError(f'{option} {problem}')
     name = intervention if isinstance(intervention, str) else getattr(intervention, '__name__', repr(intervention))
     family = resolve_family(intervention) if isinstance(intervention, str) else intervention
     run0, ref, k_sealed = _reference(sc, seed, family, name, plant_cfg, vehicle)

@@ -36,6 +36,7 @@ from jackknife_ros.studies.tasks import (
     TaskOutput,
     build_scenario,
     check_max_duration,
+    check_seed,
     duration_override,
     scenario_names,
     select,
@@ -418,8 +419,7 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, only: str | None = None, 
               per_run_figures: bool = True, max_duration: float | None = None) -> dict[str, Any]:
     """Run the matrix and write every output to ``out``; returns a JSON-able summary (wall time,
     real-time factor = simulated seconds / wall seconds, outcome counts, findings, file list)."""
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise StudyError(f'--seed must be a non-negative integer, got {seed!r}')
+    check_seed(seed)
     out = Path(out)
     tasks = make_tasks(seed, only, max_duration)
     out.mkdir(parents=True, exist_ok=True)

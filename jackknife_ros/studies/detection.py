@@ -55,6 +55,7 @@ from jackknife_ros.studies.tasks import (
     TaskOutput,
     build_scenario,
     check_max_duration,
+    check_seed,
     duration_override,
     scenario_names,
     select,
@@ -385,8 +386,7 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, cfg: DetectionStudyConfig
     """Run the detection study and write its outputs to ``out``; returns a JSON-able summary."""
     from jackknife_ros.studies import detection_report as rep
 
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise StudyError(f'--seed must be a non-negative integer, got {seed!r}')
+    check_seed(seed)
     obs.default_config()           # fail early, in the parent, on a bad observer.yaml
     tasks = make_tasks(seed, cfg, only, max_duration, sensitivity)
     out = Path(out)

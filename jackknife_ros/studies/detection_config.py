@@ -10,69 +10,62 @@ and from the fixed runs, which no choice looks at.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, Iterator
+
+from jackknife_ros.common.config import Config, setting
 
 SPLITS = ('train', 'test')
 _STREAM = {'train': 0, 'test': 1}
 
 
 @dataclass(frozen=True)
-class DetectionStudyConfig:
+class DetectionStudyConfig(Config):
     """Monte-Carlo distributions (uniform ranges ``(low, high)`` unless said otherwise), split sizes and
     the threshold-selection rule."""
 
-    train_runs: int = 200
-    test_runs: int = 700
-    #: Share of Monte-Carlo runs drawn from the unbraked manoeuvres (the hard stable cases), the rest
-    #: from the brake-in-turn matrix.
-    manoeuvre_share: float = 0.5
-    manoeuvre_bases: tuple[str, ...] = ('dlc-curve',)
-    #: Trailer mass factor: half-GVW rig, empty rig.
-    payload_half_gvw: tuple[float, float] = (0.6, 1.4)
-    payload_empty: tuple[float, float] = (1.0, 1.5)
-    mu_scale: tuple[float, float] = (0.75, 1.25)
-    speed_scale: tuple[float, float] = (0.9, 1.08)
-    #: Sensor noise multiplier (yaw rate, lateral acceleration, hand wheel) and bias standard deviations.
-    noise_scale: tuple[float, float] = (0.5, 2.0)
-    yaw_rate_bias_std_deg_s: float = 0.25
-    lateral_accel_bias_std: float = 0.1
-    handwheel_bias_std_deg: float = 1.0
-    #: The driver (every run): preview time s, neuromuscular lag s, preview steering gain.
-    preview_time: tuple[float, float] = (0.4, 1.6)
-    lag: tuple[float, float] = (0.05, 0.2)
-    steer_gain: tuple[float, float] = (0.7, 1.3)
-    #: The lane change of a manoeuvre run: |amplitude| m (either side), length m, start m.
-    lane_change_amplitude: tuple[float, float] = (0.8, 2.0)
-    lane_change_length: tuple[float, float] = (40.0, 80.0)
-    lane_change_start: tuple[float, float] = (110.0, 150.0)
-    #: EKF CAUTION thresholds ``caution_time_to_limit`` (s) of the sweep.
-    thresholds: tuple[float, ...] = (0.25, 0.5, 1.0, 1.5, 2.0, 2.5)
+    train_runs: int = setting(200, '', 'Monte-Carlo training runs (the threshold is chosen on them)', ge=0)
+    test_runs: int = setting(700, '', 'held-out Monte-Carlo runs (every reported number)', ge=0)
+    manoeuvre_share: float = setting(0.5, '', 'share of the runs drawn from the unbraked manoeuvres (the hard '
+                                     'stable cases); the rest from the brake-in-turn matrix', ge=0, le=1)
+    manoeuvre_bases: tuple[str, ...] = setting(('dlc-curve',), '', 'scenarios the manoeuvre runs start from',
+                                               kind='strings', any_length=True, allow_empty=False)
+    payload_half_gvw: tuple[float, float] = setting((0.6, 1.4), '', 'trailer mass factor range, half-GVW rig', gt=0)
+    payload_empty: tuple[float, float] = setting((1.0, 1.5), '', 'trailer mass factor range, empty rig', gt=0)
+    mu_scale: tuple[float, float] = setting((0.75, 1.25), '', 'road friction factor range', gt=0)
+    speed_scale: tuple[float, float] = setting((0.9, 1.08), '', 'entry speed factor range', gt=0)
+    noise_scale: tuple[float, float] = setting((0.5, 2.0), '', 'sensor noise factor range (yaw rate, lateral '
+                                               'acceleration, hand wheel)', ge=0)
+    yaw_rate_bias_std_deg_s: float = setting(0.25, '°/s', 'standard deviation of the yaw-rate bias', ge=0)
+    lateral_accel_bias_std: float = setting(0.1, 'm/s²', 'standard deviation of the lateral acceleration bias',
+                                            ge=0)
+    handwheel_bias_std_deg: float = setting(1.0, '°', 'standard deviation of the hand-wheel bias', ge=0)
+    preview_time: tuple[float, float] = setting((0.4, 1.6), 's', "range of the driver's preview time", gt=0)
+    lag: tuple[float, float] = setting((0.05, 0.2), 's', "range of the driver's neuromuscular lag", ge=0)
+    steer_gain: tuple[float, float] = setting((0.7, 1.3), '', "range of the driver's preview steering gain", gt=0)
+    lane_change_amplitude: tuple[float, float] = setting((0.8, 2.0), 'm', 'lane change |amplitude| range (either '
+                                                         'side)', gt=0)
+    lane_change_length: tuple[float, float] = setting((40.0, 80.0), 'm', 'lane change length range', gt=0)
+    lane_change_start: tuple[float, float] = setting((110.0, 150.0), 'm', 'lane change start range', ge=0)
+    thresholds: tuple[float, ...] = setting((0.25, 0.5, 1.0, 1.5, 2.0, 2.5), 's', 'EKF CAUTION thresholds '
+                                            'caution_time_to_limit of the sweep', gt=0, any_length=True)
     #: Selection on the training rows: among thresholds whose false-alarm rate is ≤ the target and
     #: whose upper 95 % bound is ≤ the bound target, the one with the most early detections; if none
     #: qualifies, the one with the fewest false alarms.
-    false_alarm_target: float = 0.01
-    false_alarm_upper_target: float = 0.03
-    #: Actionable margin that counts as enough to act on (s).
-    margin_target: float = 0.2
-    #: Bisect the point of no return on the training runs too (it is reported on the held-out and
-    #: fixed runs; nothing is tuned on it).
-    no_return_on_training: bool = False
+    false_alarm_target: float = setting(0.01, '', 'false-alarm rate a chosen threshold stays within', ge=0, le=1)
+    false_alarm_upper_target: float = setting(0.03, '', "the same for the rate's upper 95 % bound", ge=0, le=1)
+    margin_target: float = setting(0.2, 's', 'actionable margin that counts as enough to act on', ge=0)
+    no_return_on_training: bool = setting(False, '', 'bisect the point of no return on the training runs too '
+                                          '(reported on held-out and fixed runs; nothing is tuned on it)')
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        for s in self.settings():
+            v = getattr(self, s.name)
+            if s.length == 2 and not v[0] <= v[1]:
+                yield s.key, f'must be a range (low ≤ high), got {list(v)}'
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name.endswith('_runs') and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
-                raise ValueError(f'{f.name} must be a non-negative integer, got {v!r}')
-            if isinstance(v, tuple) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v) \
-                    and f.name != 'thresholds' and not (math.isfinite(v[0]) and math.isfinite(v[1]) and v[0] <= v[1]):
-                raise ValueError(f'{f.name} must be a finite range (low ≤ high), got {v!r}')
-        if not 0.0 <= self.manoeuvre_share <= 1.0:
-            raise ValueError(f'manoeuvre_share must be in [0, 1], got {self.manoeuvre_share!r}')
-        for thr in self.thresholds:
-            if not (isinstance(thr, (int, float)) and not isinstance(thr, bool) and math.isfinite(thr) and thr > 0):
-                raise ValueError(f'warning thresholds must be positive seconds, got {thr!r}')
+        self.validate()     # built in code and from the command line, checked like a file
 
     def runs(self, split: str) -> int:
         return self.train_runs if split == 'train' else self.test_runs

@@ -38,6 +38,7 @@ from jackknife_ros.studies.tasks import (
     TaskOutput,
     build_scenario,
     check_max_duration,
+    check_seed,
     duration_override,
     select,
 )
@@ -193,8 +194,7 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0,
     and the figures to ``out``; returns a JSON-able summary."""
     from jackknife_ros.studies import mitigation_report as rep
 
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise StudyError(f'--seed must be a non-negative integer, got {seed!r}')
+    check_seed(seed)
     tasks = make_tasks(seed, cfg, only, max_duration)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from jackknife_ros.common.config import ConfigError
+from jackknife_ros.common.numbers import number_problem
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.common.yamlio import YamlError, read_yaml
 
@@ -147,10 +148,18 @@ def select(names: Sequence[str], only: str | None) -> list[str]:
     return [n for n in names if any(fnmatch.fnmatchcase(n, g) for g in globs)]
 
 
+def check_seed(seed: int) -> None:
+    """A study's ``--seed``: a non-negative integer, else :class:`StudyError`."""
+    problem = number_problem(seed, ge=0, integer=True)
+    if problem:
+        raise StudyError(f'--seed {problem}')
+
+
 def check_max_duration(max_duration: float | None) -> None:
-    if max_duration is not None and not (isinstance(max_duration, (int, float)) and math.isfinite(max_duration)
-                                         and max_duration > 0):
-        raise StudyError(f'--max-duration must be a positive number of seconds, got {max_duration!r}')
+    """A study's ``--max-duration`` (s): None or a positive number, else :class:`StudyError`."""
+    problem = None if max_duration is None else number_problem(max_duration, gt=0, unit='s')
+    if problem:
+        raise StudyError(f'--max-duration {problem}')
 
 
 def duration_override(name: str, max_duration: float | None) -> tuple[tuple[str, Any], ...]:
