@@ -40,7 +40,6 @@ _NO_END = 2**64
 _MAGIC = len(MCAP0_MAGIC)
 _FOOTER = struct.Struct('<BQQQI')      # opcode, length, summary start, summary offsets, CRC
 _DATA_END = struct.Struct('<BQI')      # opcode, length, data section CRC
-_INDEX_PREFIX = struct.Struct('<BQHI')  # message index: opcode, length, channel, entries length
 
 
 class BagMessage(NamedTuple):
@@ -72,10 +71,9 @@ class RecoveryReport:
 
     ``complete``: the file had a valid summary and no damage was met (chunks are checked as they
     are read; :meth:`BagReader.verify` checks all of them and the data-section CRC, and sets
-    ``verified``). ``lost_ranges``: log-time intervals
-    ``(after_ns, before_ns)`` in which messages may be missing (``None``: an open end, e.g. the
-    unknown rest of a cut recording). ``unchecked``: what the file gives no means to check (then
-    the status stays ``unverified``).
+    ``verified``). ``lost_ranges``: log-time intervals ``(after_ns, before_ns)`` in which messages
+    may be missing (``None``: an open end, e.g. the unknown rest of a cut recording).
+    ``unchecked``: what the file gives no means to check (then the status stays ``unverified``).
     """
 
     complete: bool = True
@@ -190,17 +188,14 @@ class BagReader:
         rep = self.recovery
         for seg in self._segments:
             if not seg.verified and seg.offset not in self._bad:
-                try:
-                    self._records(seg)
-                except Damaged as exc:
-                    self._mark_bad(seg, str(exc))
+                self._records(seg)
         if rep.summary_found and not rep.verified:
             at = self._summary_start - _DATA_END.size
             op, length, crc = _DATA_END.unpack_from(self._buf, at) if at > _MAGIC else (0, 0, 0)
             if (op, length) != (0x0F, 4) or (crc and _crc32(self._buf, 0, at) != crc):
                 rep.complete = False
-                rep.problems.append('data section CRC mismatch: damage outside the chunks'
-                                    if not self._bad else 'data section CRC mismatch')
+                rep.problems.append('data section CRC mismatch' + (
+                    '' if self._bad else ': damage outside the chunks'))
             elif not crc:
                 rep.unchecked.append('the file has no data-section CRC: bytes outside the chunks '
                                      'were not checked')
@@ -237,9 +232,6 @@ class BagReader:
         self._channels: dict[int, Channel] = {}
         self._segments: list[Segment] = []
         self._bad: set[int] = set()
-        self._counts: dict[int, int] = {}
-        self._index: dict[int, dict[int, int]] = {}
-        self._times: tuple[int, int] | None = None
         lib = SeekingReader(self._file)
         try:
             header = lib.get_header()
@@ -274,11 +266,10 @@ class BagReader:
         try:
             summary = lib.get_summary()
             stats = summary.statistics if summary is not None else None
-            if stats is None:
+            if summary is None or stats is None:
                 raise ValueError('no statistics record')
         except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
             return start, f'summary unreadable ({type(exc).__name__}: {exc})'
-        assert summary is not None
         chunks = summary.chunk_indexes
         for c in chunks:
             if not _MAGIC < c.chunk_start_offset <= c.chunk_start_offset + c.chunk_length <= start:
@@ -286,23 +277,22 @@ class BagReader:
         self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
         self._segments = [Segment('chunk', c.chunk_start_offset,
                                   c.chunk_start_offset + c.chunk_length, c.message_start_time,
-                                  c.message_end_time, frozenset(c.message_index_offsets) or None)
+                                  c.message_end_time, frozenset(c.message_index_offsets) or None,
+                                  _indexed_count(c.message_index_offsets, c.message_index_length))
                           for c in chunks]
-        self._index = {c.chunk_start_offset: c.message_index_offsets for c in chunks}
         self._counts = dict(stats.channel_message_counts)
         self.recovery.messages_recovered = stats.message_count
         self.recovery.chunks_read = len(chunks)
-        if stats.message_count:
-            self._times = (stats.message_start_time, stats.message_end_time)
+        self._times = (stats.message_start_time, stats.message_end_time) \
+            if stats.message_count else None
         return start, None
 
     def _adopt(self, found: salvage.Scan) -> None:
         """Read messages through what a scan found, and report what it lost."""
         rep = self.recovery
-        self._segments = found.segments
+        self._segments, self._counts, self._times = found.segments, found.counts, None
         self._schemas = {**found.schemas, **self._schemas}
         self._channels = {**found.channels, **self._channels}
-        self._counts = found.counts
         rep.problems += found.problems
         rep.truncated |= found.truncated
         rep.bytes_skipped += found.bytes_skipped
@@ -322,39 +312,37 @@ class BagReader:
         if orphans and self._summary_start:
             found = salvage.scan(self._buf, self._summary_start, self._size - _MAGIC - _FOOTER.size)
             for cid in sorted(orphans & set(found.channels)):
-                self._channels[cid] = found.channels[cid]
-                sid = found.channels[cid].schema_id
-                if sid in found.schemas:
-                    self._schemas.setdefault(sid, found.schemas[sid])
-                rep.problems.append(f'channel {cid} ({found.channels[cid].topic}) taken from the '
-                                    f'damaged summary: its own record was in a damaged chunk')
+                channel = self._channels[cid] = found.channels[cid]
+                if channel.schema_id in found.schemas:
+                    self._schemas.setdefault(channel.schema_id, found.schemas[channel.schema_id])
+                rep.problems.append(f'channel {cid} ({channel.topic}) taken from the damaged '
+                                    f'summary: its own record was in a damaged chunk')
         if orphans - set(self._channels):
             rep.problems.append(f'messages on channels {sorted(orphans - set(self._channels))}, '
                                 f'whose channel records are lost, left out')
         rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
 
     def _make_topics(self) -> None:
-        topics: dict[str, TopicInfo] = {}
+        self.topics: dict[str, TopicInfo] = {}
         for cid, c in sorted(self._channels.items()):
-            schema = self._schemas.get(c.schema_id)
             count = self._counts.get(cid, 0)
-            if c.topic in topics:
-                prev = topics[c.topic]
-                topics[c.topic] = TopicInfo(**{**prev.__dict__,
-                                               'message_count': prev.message_count + count})
+            if c.topic in self.topics:        # two channels of one topic: one entry
+                prev = self.topics[c.topic]
+                self.topics[c.topic] = TopicInfo(**{**asdict(prev),
+                                                    'message_count': prev.message_count + count})
                 continue
+            schema = self._schemas.get(c.schema_id)
             if schema is None:
                 self.recovery.problems.append(f'topic {c.topic}: schema {c.schema_id} missing')
-            topics[c.topic] = TopicInfo(
+            self.topics[c.topic] = TopicInfo(
                 name=c.topic, msg_type=schema.name if schema else '', message_count=count,
                 serialization_format=c.message_encoding,
                 offered_qos_profiles=c.metadata.get('offered_qos_profiles', ''),
                 type_hash=c.metadata.get('topic_type_hash', ''),
                 schema_encoding=schema.encoding if schema else '',
                 schema_text=schema.data.decode('utf-8', 'replace') if schema else '')
-        self.topics = topics
-        self._topic_of = {cid: c.topic for cid, c in self._channels.items()}
-        self._type_of = {cid: topics[c.topic].msg_type for cid, c in self._channels.items()}
+        self._topic_of = {cid: (c.topic, self.topics[c.topic].msg_type)
+                          for cid, c in self._channels.items()}
         self.message_count = self.recovery.messages_recovered
         spans = [(s.start_ns, s.end_ns) for s in self._segments if s.count != 0]
         self.start_time_ns, self.end_time_ns = self._times or (
@@ -363,93 +351,74 @@ class BagReader:
     # ----------------------------------------------------------------------------- iteration --
 
     def _records(self, seg: Segment) -> list[Any]:
-        records = salvage.segment_records(self._buf, seg)
+        """The segment's records; an empty list (and the chunk marked bad) if it is damaged."""
+        try:
+            records = salvage.segment_records(self._buf, seg)
+        except Damaged as exc:
+            self._mark_bad(seg, str(exc))
+            return []
         seg.verified = True
         return records
 
     def _merge(self, segments: list[Segment], want: frozenset[int] | None, t0: int,
                t1: int) -> Iterator[BagMessage]:
-        """Merge the segments' messages by log time, decompressing each segment only when its
-        first message is due (so memory holds a few chunks, not the file)."""
-        segments = sorted(segments, key=lambda s: (s.start_ns, s.offset))
-        heap: list[tuple[int, int, int, list[Message]]] = []
-        i = 0
-        while True:
-            while i < len(segments) and (not heap or segments[i].start_ns <= heap[0][0]):
-                seg = segments[i]
-                i += 1
-                if seg.offset in self._bad:
-                    continue
-                try:
-                    msgs = [r for r in self._records(seg) if isinstance(r, Message)
-                            and r.channel_id in self._topic_of and t0 <= r.log_time < t1
-                            and (want is None or r.channel_id in want)]
-                except Damaged as exc:
-                    self._mark_bad(seg, str(exc))
-                    continue
-                msgs.sort(key=lambda m: m.log_time)      # stable: ties keep file order
-                if msgs:
-                    heapq.heappush(heap, (msgs[0].log_time, seg.offset, 0, msgs))
-            if not heap:
-                return
-            log, rank, j, msgs = heap[0]
-            if j + 1 < len(msgs):
-                heapq.heapreplace(heap, (msgs[j + 1].log_time, rank, j + 1, msgs))
-            else:
-                heapq.heappop(heap)
-            cid = msgs[j].channel_id
-            yield BagMessage(self._topic_of[cid], self._type_of[cid], msgs[j].data, log)
+        """Merge the segments' messages by log time, decompressing a segment only when the
+        messages before its start have been yielded (memory holds a few chunks, not the file).
+        A message waits until no later segment can hold an earlier (or equal) log time."""
+        heap: list[tuple[int, int, int, Message]] = []
+        for seg in sorted(segments, key=lambda s: (s.start_ns, s.offset)) + [None]:
+            while heap and (seg is None or heap[0][0] < seg.start_ns):
+                log, _, _, m = heapq.heappop(heap)
+                yield BagMessage(*self._topic_of[m.channel_id], m.data, log)
+            if seg is not None and seg.offset not in self._bad:
+                for i, r in enumerate(self._records(seg)):
+                    if isinstance(r, Message) and r.channel_id in self._topic_of and \
+                            t0 <= r.log_time < t1 and (want is None or r.channel_id in want):
+                        heapq.heappush(heap, (r.log_time, seg.offset, i, r))
 
     def _mark_bad(self, seg: Segment, why: str) -> None:
-        """A chunk listed in the summary turned out damaged: skip it and say so."""
+        """A chunk turned out damaged: skip it from now on and say so."""
         self._bad.add(seg.offset)
         rep = self.recovery
         rep.complete = False
         rep.chunks_skipped += 1
         rep.bytes_skipped += seg.end - seg.offset
         rep.lost_ranges.append((seg.start_ns, seg.end_ns))
-        lost = self._indexed_count(seg)
-        if lost is None:
+        lost = seg.count
+        if lost is None or rep.messages_lost is None:
             rep.messages_lost = None
         else:
-            rep.messages_recovered -= lost
-            rep.messages_lost = None if rep.messages_lost is None else rep.messages_lost + lost
+            rep.messages_lost += lost
+        rep.messages_recovered -= lost or 0
         rep.problems.append(f'chunk at {seg.offset}: {why}; skipped '
                             f'({"unknown number of" if lost is None else lost} messages)')
         warnings.warn(f'{self.path}: damaged chunk at {seg.offset} skipped ({why})',
-                      RuntimeWarning, stacklevel=3)
-
-    def _indexed_count(self, seg: Segment) -> int | None:
-        """Messages in a chunk according to the lengths of its message index records."""
-        total = 0
-        for cid, offset in self._index.get(seg.offset, {}).items():
-            if offset + _INDEX_PREFIX.size > self._size:
-                return None
-            op, length, channel, n = _INDEX_PREFIX.unpack_from(self._buf, offset)
-            if (op, channel, length) != (0x07, cid, 6 + n) or n % 16:
-                return None
-            total += n // 16
-        return total if self._index.get(seg.offset) else None
+                      RuntimeWarning, stacklevel=4)
 
 
-def _crc32(buf: Any, start: int, end: int, step: int = 1 << 24) -> int:
-    """CRC-32 of ``buf[start:end]``, a slice at a time (a bag may be larger than memory)."""
-    crc = 0
-    for pos in range(start, end, step):
-        crc = zlib.crc32(buf[pos:min(end, pos + step)], crc)
-    return crc
+def _indexed_count(offsets: dict[int, int], length: int) -> int | None:
+    """Messages in a chunk from its message indexes' total length: each is a 15-byte record
+    (opcode, length, channel, array length) plus 16 bytes per message; None without indexes."""
+    entries, rest = divmod(length - 15 * len(offsets), 16)
+    return entries if offsets and not rest and entries >= 0 else None
+
+
+def _crc32(buf: Any, start: int, end: int) -> int:
+    """CRC-32 of ``buf[start:end]`` without copying it (a bag may be larger than memory)."""
+    with memoryview(buf) as view, view[start:end] as part:
+        return zlib.crc32(part)
 
 
 def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:
     """Log-time intervals between the intact segments on either side of each damage (and after
     the last one when the data section's end was not reached)."""
-    kept = sorted((s for s in found.segments if s.count), key=lambda s: s.offset)
+    kept = [s for s in found.segments if s.count]
+    ends = found.damage_at + ([] if found.reached_end else
+                              [found.segments[-1].end if found.segments else 0])
     gaps: list[tuple[int | None, int | None]] = []
-    for pos in found.damage_at + ([] if found.reached_end else [found.segments[-1].end
-                                                                if found.segments else 0]):
-        before = [s.end_ns for s in kept if s.end <= pos]
-        after = [s.start_ns for s in kept if s.offset > pos]
-        gap = (max(before) if before else None, min(after) if after else None)
+    for pos in ends:
+        gap = (max((s.end_ns for s in kept if s.end <= pos), default=None),
+               min((s.start_ns for s in kept if s.offset > pos), default=None))
         if gap not in gaps:
             gaps.append(gap)
     return gaps

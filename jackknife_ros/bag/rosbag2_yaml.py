@@ -3,12 +3,11 @@
 
 rosbag2 serialises its metadata with yaml-cpp: block maps and sequences, a sequence under a key
 indented by two, ``""`` for the empty string, ``~`` for null, ``[]`` for an empty sequence. Readers
-parse it as YAML, so only the structure matters for them; printing the same layout keeps a bag
-written here diffable against one written by ``ros2 bag record``.
+parse it as YAML, so only the structure matters to them; PyYAML set up to print the same layout
+keeps a bag written here diffable against one written by ``ros2 bag record``.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -20,71 +19,26 @@ from jackknife_ros.bag.errors import BagError, BagUnreadableError
 METADATA_VERSION = 9
 
 
-def _scalar(value: Any) -> str:
-    if value is None:
-        return '~'
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, int):
-        return str(value)
-    text = str(value)
-    plain_ok = (text != '' and text == text.strip() and '\n' not in text
-                and not text.startswith(('"', "'", '-', '[', '{', '&', '*', '!', '|', '>', '%',
-                                         '@', '`', '#', '?', ':', ','))
-                and ': ' not in text and ' #' not in text)
-    if plain_ok:
-        try:
-            plain_ok = yaml.safe_load(text) == text
-        except yaml.YAMLError:
-            plain_ok = False
-    return text if plain_ok else json.dumps(text, ensure_ascii=False)
+class _YamlCppDumper(yaml.SafeDumper):
+    """PyYAML with yaml-cpp's choices: indented sequences, no anchors, ``~`` and ``""``."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        return super().increase_indent(flow, False)
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
 
 
-def _is_block(value: Any) -> bool:
-    return isinstance(value, (dict, list, tuple)) and len(value) > 0
-
-
-def _emit_map(node: dict[str, Any], col: int, first_prefix: str, lines: list[str]) -> None:
-    for i, (key, value) in enumerate(node.items()):
-        lead = first_prefix if i == 0 else ' ' * col
-        if isinstance(value, dict) and value:
-            lines.append(f'{lead}{key}:')
-            _emit_map(value, col + 2, ' ' * (col + 2), lines)
-        elif isinstance(value, (list, tuple)) and value:
-            lines.append(f'{lead}{key}:')
-            _emit_seq(value, col + 2, lines)
-        elif isinstance(value, (list, tuple)):
-            lines.append(f'{lead}{key}: []')
-        elif isinstance(value, dict):
-            lines.append(f'{lead}{key}: {{}}')
-        else:
-            lines.append(f'{lead}{key}: {_scalar(value)}')
-
-
-def _emit_seq(items: Any, col: int, lines: list[str]) -> None:
-    for item in items:
-        if isinstance(item, dict) and item:
-            _emit_map(item, col + 2, ' ' * col + '- ', lines)
-        elif _is_block(item):
-            raise ValueError('nested sequences are not part of the rosbag2 metadata layout')
-        else:
-            lines.append(' ' * col + '- ' + _scalar(item))
+_YamlCppDumper.add_representer(
+    type(None), lambda d, _: d.represent_scalar('tag:yaml.org,2002:null', '~'))
+_YamlCppDumper.add_representer(
+    str, lambda d, s: d.represent_scalar('tag:yaml.org,2002:str', s, style='"' if not s else None))
 
 
 def dump(node: Any) -> str:
     """``YAML::Dump``-style text of a map or a sequence (no trailing newline, as yaml-cpp)."""
-    lines: list[str] = []
-    if isinstance(node, dict):
-        if not node:
-            return '{}'
-        _emit_map(node, 0, '', lines)
-    elif isinstance(node, (list, tuple)):
-        if not node:
-            return '[]'
-        _emit_seq(node, 0, lines)
-    else:
-        return _scalar(node)
-    return '\n'.join(lines)
+    return yaml.dump(node, Dumper=_YamlCppDumper, sort_keys=False, default_flow_style=False,
+                     width=2**31, allow_unicode=True).rstrip('\n')
 
 
 def bag_metadata(*, file_name: str, start_ns: int, end_ns: int, message_count: int,
@@ -95,27 +49,18 @@ def bag_metadata(*, file_name: str, start_ns: int, end_ns: int, message_count: i
     ``offered_qos_profiles`` (list of dicts), ``type_description_hash`` and ``message_count``.
     Times in ns; ``start_ns``/``end_ns`` are the first and last log times (0 when empty).
     """
-    duration = max(0, end_ns - start_ns)
+    duration = {'nanoseconds': max(0, end_ns - start_ns)}
+    start = {'nanoseconds_since_epoch': start_ns}
     return {
-        'version': METADATA_VERSION,
-        'storage_identifier': 'mcap',
-        'duration': {'nanoseconds': duration},
-        'starting_time': {'nanoseconds_since_epoch': start_ns},
-        'message_count': message_count,
+        'version': METADATA_VERSION, 'storage_identifier': 'mcap', 'duration': duration,
+        'starting_time': start, 'message_count': message_count,
         'topics_with_message_count': [
-            {'topic_metadata': {'name': t['name'], 'type': t['type'],
-                                'serialization_format': t['serialization_format'],
-                                'offered_qos_profiles': t['offered_qos_profiles'],
-                                'type_description_hash': t['type_description_hash']},
-             'message_count': t['message_count']}
-            for t in topics],
-        'compression_format': '',
-        'compression_mode': '',
-        'relative_file_paths': [file_name],
-        'files': [{'path': file_name, 'starting_time': {'nanoseconds_since_epoch': start_ns},
-                   'duration': {'nanoseconds': duration}, 'message_count': message_count}],
-        'custom_data': None,
-        'ros_distro': ros_distro,
+            {'topic_metadata': {k: v for k, v in t.items() if k != 'message_count'},
+             'message_count': t['message_count']} for t in topics],
+        'compression_format': '', 'compression_mode': '', 'relative_file_paths': [file_name],
+        'files': [{'path': file_name, 'starting_time': start, 'duration': duration,
+                   'message_count': message_count}],
+        'custom_data': None, 'ros_distro': ros_distro,
     }
 
 
@@ -123,7 +68,6 @@ def bag_file(path: Path) -> Path:
     """A rosbag2 bag directory → its single ``.mcap`` file; a file → itself."""
     if not path.is_dir():
         return path
-    files: list[Path] = []
     meta = path / 'metadata.yaml'
     if meta.is_file():
         from jackknife_ros.common.yamlio import YamlError, read_yaml

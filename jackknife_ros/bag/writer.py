@@ -15,9 +15,9 @@ Deliberate differences from rosbag2's defaults, so that damage is detected and c
 * a chunk spans at most ``chunk_duration_s`` of log time (0.25 s): what one damaged byte costs.
 
 Crash behaviour: a chunk is also written once it is ``flush_interval_s`` old (wall time, checked on
-each write; call :meth:`BagWriter.flush` from a timer if messages may stop), straight to the OS (no
-user-space buffer). ``kill -9`` leaves a file without summary from which
-:class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
+each write; call :meth:`BagWriter.flush` from a timer if messages may stop), and whatever the
+library has written is handed to the OS at once. ``kill -9`` leaves a file without summary from
+which :class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
 messages of a chunk cut in mid-write. ``close()`` finishes the file and fsyncs it; chunks are not
 fsynced, so power loss keeps what the OS had written out.
 """
@@ -42,7 +42,6 @@ from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump
 PROFILE = 'ros2'
 LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
 MESSAGE_ENCODING = 'cdr'
-_U64_MAX = 2**64 - 1
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 None: CompressionType.NONE}
 
@@ -57,36 +56,12 @@ class _Topic:
     count: int = 0
 
 
-class _FdStream:
-    """The sink handed to ``mcap.writer.Writer``: each write goes straight to the OS, so what the
-    library has written survives a crash of this process."""
-
-    def __init__(self, fd: int) -> None:
-        self.fd, self.pos = fd, 0
-
-    def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        while view:
-            n = os.write(self.fd, view)
-            view = view[n:]
-            self.pos += n
-        return len(data)
-
-    def tell(self) -> int:
-        return self.pos
-
-    def flush(self) -> None:
-        """Nothing is buffered here."""
-
-
 def _check_time(name: str, value: Any) -> int:
-    if type(value) is not int:
-        if isinstance(value, bool) or not hasattr(value, '__index__'):
-            raise BagWriteError(f'{name} must be an integer number of ns, got {value!r}')
-        value = value.__index__()
-    if not 0 <= value <= _U64_MAX:
-        raise BagWriteError(f'{name} = {value} ns is outside 0..2**64-1')
-    return value
+    if isinstance(value, bool) or not hasattr(value, '__index__') \
+            or not 0 <= value.__index__() < 2**64:
+        raise BagWriteError(f'{name} must be an integer number of ns in 0..2**64-1, '
+                            f'got {value!r}')
+    return value.__index__()
 
 
 class BagWriter:
@@ -123,26 +98,24 @@ class BagWriter:
         self.metadata_yaml = metadata_yaml
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self._chunk_span_ns = int(chunk_duration_s * 1e9)
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
-            fd = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
+            self._file = open(self.path, 'wb' if overwrite else 'xb')  # noqa: SIM115 - close()
         except OSError as exc:
             raise BagWriteError(f'{self.path}: cannot create: {exc.strerror or exc}') from None
-        self._stream: _FdStream | None = _FdStream(fd)
-        self._mcap = Writer(self._stream, chunk_size=chunk_size,
+        self._mcap = Writer(self._file, chunk_size=chunk_size,
                             compression=_COMPRESSION[compression], enable_data_crcs=True)
         self._lock = threading.Lock()
         self._closed = False
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
-        self._times: list[int] = []      # first and last log time written
+        self._times: tuple[int, int] | None = None   # first and last log time written
         self.message_count = 0
         # The open chunk: its earliest and latest log time and the wall time it was opened.
         self._chunk: tuple[int, int, float] | None = None
         try:
             self._call(self._mcap.start, PROFILE, LIBRARY)
         except BagError:
-            self._abandon()
+            self._file.close()
             raise
 
     def add_topic(self, name: str, msg_type: str, qos: Any, *, type_hash: str | None = None,
@@ -210,23 +183,21 @@ class BagWriter:
                 raise BagWriteError(f'topic {topic!r} was not added (add_topic first); known: '
                                     f'{sorted(self._topics)}')
             now = time.monotonic()
-            if self._chunk is not None:
-                first, last, opened = self._chunk
-                if max(last, log) - min(first, log) > self._chunk_span_ns or (
-                        self.flush_interval_s is not None and now - opened >= self.flush_interval_s):
-                    self._write_chunk()
+            first, last, opened = self._chunk or (log, log, now)
+            if max(last, log) - min(first, log) > self._chunk_span_ns or (
+                    self.flush_interval_s is not None and now - opened >= self.flush_interval_s):
+                self._write_chunk()
+                first, last, opened = log, log, now
             t.count += 1
-            before = self._stream.pos  # type: ignore[union-attr]
+            before = self._file.tell()
             self._call(self._mcap.add_message, t.channel_id, log, bytes(serialized_cdr), pub,
                        t.count & 0xFFFFFFFF)
-            if self._stream.pos != before:  # type: ignore[union-attr]
-                self._chunk = None       # the library wrote the chunk: it reached chunk_size
-            else:
-                first, last, opened = self._chunk or (log, log, now)
-                self._chunk = (min(first, log), max(last, log), opened)
+            # The library writes a chunk by itself once it reaches chunk_size.
+            self._chunk = (min(first, log), max(last, log), opened) \
+                if self._file.tell() == before else None
             self.message_count += 1
-            self._times = [min(self._times[0], log), max(self._times[1], log)] \
-                if self._times else [log, log]
+            self._times = (min(self._times[0], log), max(self._times[1], log)) \
+                if self._times else (log, log)
 
     def flush(self) -> None:
         """Write the open chunk now (if it holds messages), so that a crash cannot lose it."""
@@ -245,7 +216,7 @@ class BagWriter:
                 meta = self._bag_metadata()
                 self._call(self._mcap.add_metadata, 'rosbag2', {'serialized_metadata': dump(meta)})
                 self._call(self._mcap.finish)
-                os.fsync(self._stream.fd)  # type: ignore[union-attr]
+                os.fsync(self._file.fileno())
                 if self.metadata_yaml:
                     target = self.path.parent / 'metadata.yaml'
                     tmp = target.with_name('.metadata.yaml.tmp')
@@ -255,7 +226,10 @@ class BagWriter:
             except OSError as exc:
                 raise BagWriteError(f'{self.path}: cannot finish: {exc.strerror or exc}') from None
             finally:
-                self._abandon()
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
 
     @property
     def closed(self) -> bool:
@@ -277,9 +251,12 @@ class BagWriter:
             raise BagWriteError(f'{self.path}: writer is closed')
 
     def _call(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Call into ``mcap.writer.Writer``, whose only failure here is the file write."""
+        """Call into ``mcap.writer.Writer`` (whose only failure here is the file write), then hand
+        what it wrote to the OS, so that it survives a crash of this process."""
         try:
-            return fn(*args)
+            result = fn(*args)
+            self._file.flush()
+            return result
         except OSError as exc:
             raise BagWriteError(f'{self.path}: write failed: {exc.strerror or exc}') from None
 
@@ -287,15 +264,6 @@ class BagWriter:
         if self._chunk is not None:
             self._call(self._mcap.flush)
             self._chunk = None
-
-    def _abandon(self) -> None:
-        self._closed = True
-        if self._stream is not None:
-            fd, self._stream = self._stream.fd, None
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
     def _bag_metadata(self) -> dict[str, Any]:
         start, end = self._times or (0, 0)
