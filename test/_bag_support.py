@@ -150,3 +150,20 @@ def plain_like(template: Any, obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
     return obj
+
+
+def frames_equal(a: Any, b: Any, time_tol: float = 0.0) -> bool:
+    """Two SensorFrames field by field (``nan`` equals ``nan``); times may differ by ``time_tol`` s."""
+    import math
+
+    def same(x: float, y: float, tol: float) -> bool:
+        return x == y or (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
+
+    for name in ('t', 'imu_stamp', 'steering_stamp', 'wheel_speed_stamp'):
+        if not same(getattr(a, name), getattr(b, name), time_tol):
+            return False
+    for name in ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle'):
+        if not same(getattr(a, name), getattr(b, name), 0.0):
+            return False
+    wa, wb = np.asarray(a.wheel_speed, dtype=float), np.asarray(b.wheel_speed, dtype=float)
+    return wa.shape == wb.shape and bool(np.all((wa == wb) | (np.isnan(wa) & np.isnan(wb))))

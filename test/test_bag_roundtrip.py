@@ -141,3 +141,38 @@ def test_rosbags_reads_the_bag_directory_with_metadata_yaml(stream, tmp_path):
 def test_module_decode_uses_installed_definitions(stream):
     for w in stream[:20]:
         assert plain_like(w.msg, decode(w.msg_type, w.data)) == plain(w.msg)
+
+
+def test_writer_misuse_is_a_clear_error_and_the_file_stays_valid(tmp_path):
+    from jackknife_ros.bag import BagWriteError, BagWriter
+    p = tmp_path / 'w.mcap'
+    with BagWriter(p, chunk_size=4096) as w:
+        w.add_topic('/imu', 'sensor_msgs/msg/Imu', OfferedQos())
+        for bad in (-1, 2**64, 1.5, True, None):
+            with pytest.raises(BagWriteError, match='log_time_ns'):
+                w.write('/imu', b'\x00\x01\x00\x00', bad)
+        with pytest.raises(BagWriteError, match='was not added'):
+            w.write('/nope', b'\x00\x01\x00\x00', 1)
+        with pytest.raises(BagWriteError, match='already added'):
+            w.add_topic('/imu', 'sensor_msgs/msg/JointState', OfferedQos())
+        # 20 s at 100 Hz, every 40th message large: chunks end on the library's size limit and
+        # on the 0.25 s bound.
+        for k in range(2000):
+            w.write('/imu', bytes(3000 if k % 40 == 0 else 64), 10**9 + k * 10**7)
+    with pytest.raises(BagWriteError, match='closed'):
+        w.write('/imu', b'\x00\x01\x00\x00', 1)
+    with pytest.raises(BagWriteError, match='cannot create'):
+        BagWriter(p)                                     # never overwrites by accident
+    from mcap.reader import make_reader
+    with open(p, 'rb') as f:
+        spans = [(c.message_end_time - c.message_start_time, c.uncompressed_size)
+                 for c in make_reader(f).get_summary().chunk_indexes]
+    assert len(spans) >= 80 and all(span <= 250_000_000 for span, _ in spans)
+    # One message record past the limit at most (the first chunk also holds the schema).
+    assert all(size <= 4096 + 3031 for _, size in spans[1:])
+    assert any(size > 4096 for _, size in spans) and any(span == 250_000_000 for span, _ in spans)
+    with BagReader(p) as r:
+        assert r.message_count == 2000 and r.verify().status == 'complete'
+    BagWriter(p, overwrite=True).close()
+    with BagReader(p) as r:
+        assert r.message_count == 0 and r.verify().status == 'complete'

@@ -8,13 +8,13 @@ import shutil
 
 import numpy as np
 import pytest
+from _bag_support import frames_equal
 
 from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos, message_definition
 from jackknife_ros.bag.replay import (
     LAYOUT,
     ReplayError,
     TruthTrack,
-    frames_equal,
     imu_cdr,
     joint_state_cdr,
     read_sensor_bag,

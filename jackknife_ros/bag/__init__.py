@@ -20,13 +20,8 @@ All times are integer nanoseconds. Every deliberate error is a :class:`BagError`
 from jackknife_ros.bag.decode import decode
 from jackknife_ros.bag.definitions import full_text as message_definition
 from jackknife_ros.bag.definitions import type_hash
-from jackknife_ros.bag.errors import (
-                                      BagError,
-                                      BagUnreadableError,
-                                      BagWriteError,
-                                      DecodeError,
-                                      DefinitionNotFoundError,
-)
+from jackknife_ros.bag.errors import (BagError, BagUnreadableError, BagWriteError, DecodeError,
+                                      DefinitionNotFoundError)
 from jackknife_ros.bag.qos import INFINITE_NS, OfferedQos
 from jackknife_ros.bag.reader import BagMessage, BagReader, RecoveryReport, TopicInfo
 from jackknife_ros.bag.writer import BagWriter

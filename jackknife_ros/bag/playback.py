@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 from jackknife_ros.bag import INFINITE_NS, BagError, OfferedQos
 
@@ -45,31 +45,10 @@ def parse_offered_qos(text: str) -> list[OfferedQos]:
         return []
     if not isinstance(doc, list):
         raise PlaybackError(f'offered_qos_profiles is a {type(doc).__name__}, not a list')
-
-    def dur(d: Any, name: str) -> int:
-        if d is None:
-            return INFINITE_NS
-        if not isinstance(d, dict) or not {'sec', 'nsec'} <= set(d):
-            raise PlaybackError(f'offered_qos_profiles: {name} {d!r} is not {{sec, nsec}}')
-        ns = int(d['sec']) * _NS + int(d['nsec'])
-        return min(ns, INFINITE_NS)
-
     out = []
     for i, p in enumerate(doc):
-        if not isinstance(p, dict):
-            raise PlaybackError(f'offered_qos_profiles[{i}] is not a mapping')
         try:
-            out.append(OfferedQos(
-                history=p.get('history', 'unknown'), depth=int(p.get('depth', 0)),
-                reliability=p.get('reliability', 'reliable'),
-                durability=p.get('durability', 'volatile'),
-                deadline_ns=dur(p.get('deadline'), 'deadline'),
-                lifespan_ns=dur(p.get('lifespan'), 'lifespan'),
-                liveliness=p.get('liveliness', 'automatic'),
-                liveliness_lease_duration_ns=dur(p.get('liveliness_lease_duration'),
-                                                 'liveliness_lease_duration'),
-                avoid_ros_namespace_conventions=bool(p.get('avoid_ros_namespace_conventions',
-                                                           False))))
+            out.append(OfferedQos.from_dict(p))
         except (BagError, TypeError, ValueError) as exc:
             raise PlaybackError(f'offered_qos_profiles[{i}]: {exc}') from None
     return out

@@ -107,6 +107,26 @@ class OfferedQos:
                 'liveliness_lease_duration': t(self.liveliness_lease_duration_ns),
                 'avoid_ros_namespace_conventions': self.avoid_ros_namespace_conventions}
 
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any]) -> OfferedQos:
+        """The inverse of :meth:`as_dict` (rosbag2's YAML form): missing entries take the defaults,
+        durations beyond :data:`INFINITE_NS` are infinite; :class:`BagWriteError` if invalid."""
+        if not isinstance(doc, dict):
+            raise BagWriteError(f'QoS profile {doc!r} is not a mapping')
+
+        def ns(name: str) -> int:
+            t = doc[name]
+            if not isinstance(t, dict) or not {'sec', 'nsec'} <= set(t):
+                raise BagWriteError(f'QoS {name}: {t!r} is not {{sec, nsec}}')
+            return min(int(t['sec']) * 1_000_000_000 + int(t['nsec']), INFINITE_NS)
+        return cls(**{k: v for k, v in doc.items() if k in _POLICIES},
+                   **{f'{k}_ns': ns(k) for k in _DURATIONS if doc.get(k) is not None})
+
+
+_POLICIES = ('history', 'depth', 'reliability', 'durability', 'liveliness',
+             'avoid_ros_namespace_conventions')
+_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+
 
 def as_profiles(qos: Any) -> list[OfferedQos]:
     """Normalise what a caller passes as ``qos``: one profile or an iterable of profiles."""

@@ -1,11 +1,11 @@
 """MCAP bag reader for rosbag2 files, on top of ``mcap.reader``, tolerant of damaged files.
 
-A file whose footer and summary are intact (CRC-checked) is read through the summary that
-``mcap.reader`` parses: opening reads the summary only, and iterating decompresses just the chunks
-that overlap the requested time range and topics. Each chunk is checked (decompression, CRC) as it
-is read; a damaged one is skipped, and its time span and message count go into
-:attr:`BagReader.recovery`. :meth:`BagReader.verify` checks every chunk and the data section's CRC
-up front, so that a file is called complete only when every byte of it reads back.
+A file whose footer and summary are intact (CRC-checked) is opened through the summary that
+``mcap.reader`` parses; iterating decompresses just the chunks that overlap the requested time
+range and topics, each checked (decompression, CRC) as it is read: a damaged one is skipped, its
+time span and message count go into :attr:`BagReader.recovery`. :meth:`BagReader.verify` checks
+every chunk and the data section's CRC, so that a file is called complete only when every byte of
+it reads back.
 
 A file without a usable summary (recorder killed, copy cut short, bytes damaged or appended) is
 scanned by :mod:`jackknife_ros.bag.salvage`: every intact chunk is kept, damaged bytes are skipped
@@ -178,9 +178,6 @@ class BagReader:
         selected = [s for s in self._segments if s.end_ns >= t0 and s.start_ns < t1
                     and (want is None or s.channels is None or not s.channels.isdisjoint(want))]
         return self._merge(selected, want, t0, t1)
-
-    def __iter__(self) -> Iterator[BagMessage]:
-        return self.messages()
 
     def verify(self) -> RecoveryReport:
         """Check every chunk not checked yet (damaged ones are skipped from then on) and, for a

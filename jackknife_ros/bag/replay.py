@@ -539,21 +539,6 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
                         true_hitch_angle=true_g)
 
 
-def frames_equal(a: SensorFrame, b: SensorFrame, time_tol: float = 0.0) -> bool:
-    """Field-by-field equality (``nan`` equals ``nan``); times may differ by ``time_tol`` s."""
-    def same(x: float, y: float, tol: float) -> bool:
-        return x == y or (math.isnan(x) and math.isnan(y)) or abs(x - y) <= tol
-
-    for name in ('t', 'imu_stamp', 'steering_stamp', 'wheel_speed_stamp'):
-        if not same(getattr(a, name), getattr(b, name), time_tol):
-            return False
-    for name in ('yaw_rate', 'lateral_accel', 'longitudinal_accel', 'handwheel_angle'):
-        if not same(getattr(a, name), getattr(b, name), 0.0):
-            return False
-    wa, wb = np.asarray(a.wheel_speed, dtype=float), np.asarray(b.wheel_speed, dtype=float)
-    return wa.shape == wb.shape and bool(np.all((wa == wb) | (np.isnan(wa) & np.isnan(wb))))
-
-
 __all__ = ['LAYOUT', 'MessageLayout', 'ReplayError', 'ReplayResult', 'SensorBag', 'TruthTrack',
-           'frames_equal', 'imu_cdr', 'joint_state_cdr', 'read_sensor_bag', 'replay_observer',
+           'imu_cdr', 'joint_state_cdr', 'read_sensor_bag', 'replay_observer',
            'write_sensor_bag']

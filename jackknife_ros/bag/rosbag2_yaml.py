@@ -1,5 +1,5 @@
-"""YAML in the layout rosbag2 writes (yaml-cpp block style), rosbag2's bag metadata, and the
-``.mcap`` file of a rosbag2 bag directory.
+"""YAML in the layout rosbag2 writes (yaml-cpp block style), and the ``.mcap`` file of a rosbag2
+bag directory.
 
 rosbag2 serialises its metadata with yaml-cpp: block maps and sequences, a sequence under a key
 indented by two, ``""`` for the empty string, ``~`` for null, ``[]`` for an empty sequence. Readers
@@ -39,29 +39,6 @@ def dump(node: Any) -> str:
     """``YAML::Dump``-style text of a map or a sequence (no trailing newline, as yaml-cpp)."""
     return yaml.dump(node, Dumper=_YamlCppDumper, sort_keys=False, default_flow_style=False,
                      width=2**31, allow_unicode=True).rstrip('\n')
-
-
-def bag_metadata(*, file_name: str, start_ns: int, end_ns: int, message_count: int,
-                 topics: list[dict[str, Any]], ros_distro: str) -> dict[str, Any]:
-    """rosbag2 ``BagMetadata`` (version 9) of a single-file MCAP bag.
-
-    ``topics``: one dict per topic with ``name``, ``type``, ``serialization_format``,
-    ``offered_qos_profiles`` (list of dicts), ``type_description_hash`` and ``message_count``.
-    Times in ns; ``start_ns``/``end_ns`` are the first and last log times (0 when empty).
-    """
-    duration = {'nanoseconds': max(0, end_ns - start_ns)}
-    start = {'nanoseconds_since_epoch': start_ns}
-    return {
-        'version': METADATA_VERSION, 'storage_identifier': 'mcap', 'duration': duration,
-        'starting_time': start, 'message_count': message_count,
-        'topics_with_message_count': [
-            {'topic_metadata': {k: v for k, v in t.items() if k != 'message_count'},
-             'message_count': t['message_count']} for t in topics],
-        'compression_format': '', 'compression_mode': '', 'relative_file_paths': [file_name],
-        'files': [{'path': file_name, 'starting_time': start, 'duration': duration,
-                   'message_count': message_count}],
-        'custom_data': None, 'ros_distro': ros_distro,
-    }
 
 
 def bag_file(path: Path) -> Path:

@@ -37,7 +37,7 @@ from jackknife_ros.bag.definitions import ENCODING_MSG, full_text, split_type_na
 from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
-from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump
+from jackknife_ros.bag.rosbag2_yaml import METADATA_VERSION, dump
 
 PROFILE = 'ros2'
 LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
@@ -235,11 +235,6 @@ class BagWriter:
     def closed(self) -> bool:
         return self._closed
 
-    @property
-    def topics(self) -> dict[str, str]:
-        """Topic name → message type, for the topics added so far."""
-        return {n: t.msg_type for n, t in self._topics.items()}
-
     def __enter__(self) -> BagWriter:
         return self
 
@@ -266,11 +261,22 @@ class BagWriter:
             self._chunk = None
 
     def _bag_metadata(self) -> dict[str, Any]:
+        """rosbag2 ``BagMetadata`` (version 9) of this single-file MCAP bag."""
         start, end = self._times or (0, 0)
-        return bag_metadata(
-            file_name=self.path.name, start_ns=start, end_ns=end,
-            message_count=self.message_count, ros_distro=self.ros_distro,
-            topics=[{'name': t.name, 'type': t.msg_type, 'serialization_format': MESSAGE_ENCODING,
-                     'offered_qos_profiles': [p.as_dict() for p in t.profiles],
-                     'type_description_hash': t.type_hash, 'message_count': t.count}
-                    for t in self._topics.values()])
+        duration = {'nanoseconds': end - start}
+        starting = {'nanoseconds_since_epoch': start}
+        return {
+            'version': METADATA_VERSION, 'storage_identifier': 'mcap', 'duration': duration,
+            'starting_time': starting, 'message_count': self.message_count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': t.name, 'type': t.msg_type,
+                                    'serialization_format': MESSAGE_ENCODING,
+                                    'offered_qos_profiles': [p.as_dict() for p in t.profiles],
+                                    'type_description_hash': t.type_hash},
+                 'message_count': t.count} for t in self._topics.values()],
+            'compression_format': '', 'compression_mode': '',
+            'relative_file_paths': [self.path.name],
+            'files': [{'path': self.path.name, 'starting_time': starting, 'duration': duration,
+                       'message_count': self.message_count}],
+            'custom_data': None, 'ros_distro': self.ros_distro,
+        }
