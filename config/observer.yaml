@@ -334,6 +334,15 @@ sensor_checks:
   hub_tolerance: 0.6
   hub_tolerance_rel: 0.04
   hub_time: 0.15
+  # Under braking a hub is judged by its recovery envelope: the tops of its ABS recoveries (where
+  # the wheel rolls at its ground speed again), carried down at the rig's deceleration plus this
+  # leak (m/s²), so that a sensor reading high by a bias is seen through the whole ABS cycle, not
+  # only for the ~0.1 s of each top. The leak forgets a top within about one cycle.
+  hub_top_leak: 2.0
+  # Under braking a faulted hub comes back after readmit_time below the rig's speed only if it has
+  # reached that speed (the top of an ABS recovery) since the fault and within this (s; about one
+  # ABS cycle): a hub reading zero never does.
+  hub_top_age: 0.5
   # gyro vs the yaw rate of the unbraked steer axle's wheel-speed difference: rad/s + rel × |r|
   # (plant runs, clean sensors: residual ≤ 0.012 rad/s)
   yaw_rate_tolerance: 0.03

@@ -49,7 +49,9 @@ S_RAW_T = 9       # time of S_RAW
 S_BAD_SINCE = 10  # cross-check failing since (nan: passing or not applicable)
 S_GOOD_SINCE = 11  # cross-check passing since
 S_RES = 12        # low-passed cross-check residual
-N_STATE = 13
+S_TOP = 13        # hubs: the wheel's recovery envelope under braking (wheel_tops), m/s
+S_TOUCH_T = 14    # hubs: when the reading last agreed with the rig's speed (cross_check)
+N_STATE = 15
 #: Columns of the cross-checks' scalar state (``aux``).
 A_T, A_R_SS, A_CS_PREV, A_DU = 0, 1, 2, 3
 N_AUX = 4
@@ -175,6 +177,37 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
 
 
 @njit
+def wheel_tops(values, usable, state, cfg, dt: float, braking: bool, a_rig: float, leak: float) -> None:
+    """Each hub's recovery envelope (``state[:, S_TOP]``, m/s): under braking the highest recent
+    reading, carried down at the rig's acceleration ``a_rig`` (m/s², negative braking) less
+    ``leak`` (m/s²); otherwise the reading itself (nan where the reading is missing or out of
+    ``cfg``'s range, and for a hub not in use: what it read while faulted says nothing).
+
+    An ABS releases every wheel it controls once per cycle, and at the top of each recovery the
+    wheel rolls at its ground speed again: between tops the envelope stands for that speed, where
+    the reading itself is anywhere in the dip below it. A wheel-speed sensor reading high by a
+    constant bias shows the bias at every top, and the envelope keeps it through the dips, so that
+    the cross-checks see it for the whole cycle and not only for the ~0.1 s the top lasts. The
+    leak forgets a top over about one cycle: a locked wheel (no ABS) falls away from it.
+    """
+    a = a_rig if math.isfinite(a_rig) else 0.0
+    for hub in range(10):
+        ch = HUB0 + hub
+        x = values[ch]
+        # An out-of-range reading must not raise the envelope (the range check flags it), nor a
+        # faulted one (it starts afresh when the hub is back).
+        if not (usable[ch] and math.isfinite(x) and cfg[ch, C_LO] <= x <= cfg[ch, C_HI]):
+            state[ch, S_TOP] = math.nan
+            continue
+        top = state[ch, S_TOP]
+        if braking and math.isfinite(top) and math.isfinite(dt) and dt > 0.0:
+            top = top + (a - leak) * dt
+            state[ch, S_TOP] = x if x > top else top
+        else:
+            state[ch, S_TOP] = x
+
+
+@njit
 def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, passing: bool,
            fail_time: float, readmit_time: float) -> None:
     """Latch INCONSISTENT after ``fail_time`` of failing; re-admit a channel latched INCONSISTENT or
@@ -257,6 +290,7 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     sliding_slip = p[17]
     tau = p[18]
     yaw_lag = p[19]
+    top_age = p[22]
     if p[20] < 0.5:     # sensor checks disabled
         return
     dt = t - aux[A_T] if math.isfinite(aux[A_T]) else math.nan
@@ -299,9 +333,20 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
             else:
                 expect = u * cg + side * ys[axle] * (r_ref + q)
             d = x - expect
+            if abs(d) <= tol:
+                state[ch, S_TOUCH_T] = t
             if braking:
-                # A braked wheel may be anywhere below the rig's speed; above it only a fault.
-                passing = d <= tol if ok[ch] else abs(d) <= tol
+                # A braked wheel may be anywhere below the rig's speed, above it only a fault; the
+                # tops of its ABS recoveries (wheel_tops) reach the rig's speed and no further. A
+                # faulted hub comes back once it has been below the rig's speed all along and has
+                # reached it, at a top, since the fault and within the last top_age (a hub reading
+                # zero never does).
+                if ok[ch]:
+                    passing = state[ch, S_TOP] - expect <= tol
+                else:
+                    touched = state[ch, S_TOUCH_T]
+                    passing = (d <= tol and t - touched <= top_age
+                               and not touched < state[ch, S_CODE_T])
             else:
                 passing = abs(d) <= tol
         _judge(state, values, cfg, codes, usable, ch, t, applies, passing, hub_time, readmit)

@@ -95,6 +95,10 @@ class SensorCheckConfig(Config):
     hub_tolerance: float = setting(0.6, 'm/s', 'hub against the consensus: tolerance ...', ge=0)
     hub_tolerance_rel: float = setting(0.04, '', '... plus this × speed', ge=0)
     hub_time: float = setting(0.15, 's', '... for this long', ge=0)
+    hub_top_leak: float = setting(2.0, 'm/s²', 'under braking a hub is judged by the tops of its ABS recoveries, '
+                                  'carried down at the rig\'s deceleration plus this', ge=0)
+    hub_top_age: float = setting(0.5, 's', 'under braking a faulted hub comes back only if it reached the rig\'s speed within this',
+                                 gt=0)
     yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
                                         'tolerance ...', ge=0)
     yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
@@ -124,7 +128,8 @@ class SensorCheckConfig(Config):
             self.lateral_accel_tolerance_rel, self.lateral_accel_time, self.longitudinal_accel_tolerance,
             self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
             self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
-            self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0))
+            self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0, self.hub_top_leak,
+            self.hub_top_age))
 
 
 @dataclass(frozen=True)

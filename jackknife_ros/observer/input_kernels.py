@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 from jackknife_ros.common.jit import njit
-from jackknife_ros.observer.fault_kernels import check_signals, cross_check, fault_mask
+from jackknife_ros.observer.fault_kernels import check_signals, cross_check, fault_mask, wheel_tops
 
 
 @njit
@@ -383,6 +383,7 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     speed_state[AX_LOST] = ax_lost
     speed_state[A_HOLD] = a_hold
     gain = steer_gain(gain_table, u)
+    wheel_tops(values, usable, mon_state, mon_cfg, dt, braking, a_hold, cross_params[21])
     trusted = source <= 1 or p_uu <= speed_params[12] * speed_params[12]
     cross_check(values, usable, codes, mon_state, aux, mon_cfg, t, u, trusted, braking, consensus,
                 consensus_speed, kap, r if math.isfinite(r) else state_r, state_q, state_gamma,
