@@ -339,10 +339,11 @@ sensor_checks:
   # leak (m/s²), so that a sensor reading high by a bias is seen through the whole ABS cycle, not
   # only for the ~0.1 s of each top. The leak forgets a top within about one cycle.
   hub_top_leak: 2.0
-  # Under braking a faulted hub comes back after readmit_time below the rig's speed only if it has
-  # reached that speed (the top of an ABS recovery) since the fault and within this (s; about one
-  # ABS cycle): a hub reading zero never does.
-  hub_top_age: 0.5
+  # Under braking a faulted hub comes back after this long (s; one ABS cycle: 0.6-0.8 s on the
+  # plant's stops) never above the rig's speed, and only if it has reached that speed (the top of
+  # an ABS recovery) since the fault: a hub reading zero never does, a biased one shows its bias
+  # again at its next top.
+  hub_top_age: 0.6
   # gyro vs the yaw rate of the unbraked steer axle's wheel-speed difference: rad/s + rel × |r|
   # (plant runs, clean sensors: residual ≤ 0.012 rad/s)
   yaw_rate_tolerance: 0.03

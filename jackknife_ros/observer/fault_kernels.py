@@ -21,8 +21,9 @@ import math
 from jackknife_ros.common.jit import njit
 
 N_CHANNELS = 14
-#: Index of the first hub in the per-channel arrays.
+#: Index of the first hub in the per-channel arrays, and of the longitudinal accelerometer.
 HUB0 = 4
+AX = 2
 
 # Fault codes of one channel (``check_signals`` / ``cross_check``).
 OK = 0
@@ -200,7 +201,8 @@ def wheel_tops(values, usable, state, cfg, dt: float, braking: bool, a_rig: floa
             state[ch, S_TOP] = math.nan
             continue
         top = state[ch, S_TOP]
-        if braking and math.isfinite(top) and math.isfinite(dt) and dt > 0.0:
+        # The carry-down needs the rig's deceleration, measured: not with the accelerometer lost.
+        if braking and usable[AX] and math.isfinite(top) and math.isfinite(dt) and dt > 0.0:
             top = top + (a - leak) * dt
             state[ch, S_TOP] = x if x > top else top
         else:
@@ -324,8 +326,12 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
         ch = HUB0 + hub
         x = v[ch]
         axle = hub // 2
-        applies = math.isfinite(x) and cfg[ch, C_LO] <= x <= cfg[ch, C_HI] and (consensus >= 2 or ok[ch])
+        # A faulted hub is judged against a rig speed the other wheels anchor, or, braking, the
+        # accelerometer (no two axles need agree while the ABS cycles them).
+        applies = math.isfinite(x) and cfg[ch, C_LO] <= x <= cfg[ch, C_HI] and (
+            consensus >= 2 or ok[ch] or (braking and ok[AX]))
         passing = False
+        readmit_hub = readmit
         if applies:
             side = -1.0 if hub % 2 == 0 else 1.0
             if axle < 3:
@@ -338,18 +344,20 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
             if braking:
                 # A braked wheel may be anywhere below the rig's speed, above it only a fault; the
                 # tops of its ABS recoveries (wheel_tops) reach the rig's speed and no further. A
-                # faulted hub comes back once it has been below the rig's speed all along and has
-                # reached it, at a top, since the fault and within the last top_age (a hub reading
-                # zero never does).
+                # faulted hub comes back once it has stayed below the rig's speed for a whole ABS
+                # cycle (top_age: a biased one shows its bias at the next top) and has reached it
+                # since the fault (a hub reading zero never does; a biased one in its dips does).
                 if ok[ch]:
                     passing = state[ch, S_TOP] - expect <= tol
+                elif not ok[AX]:
+                    passing = abs(d) <= tol
                 else:
                     touched = state[ch, S_TOUCH_T]
-                    passing = (d <= tol and t - touched <= top_age
-                               and not touched < state[ch, S_CODE_T])
+                    passing = d <= tol and not touched < state[ch, S_CODE_T]
+                    readmit_hub = top_age
             else:
                 passing = abs(d) <= tol
-        _judge(state, values, cfg, codes, usable, ch, t, applies, passing, hub_time, readmit)
+        _judge(state, values, cfg, codes, usable, ch, t, applies, passing, hub_time, readmit_hub)
     # --- gyro against the wheels ---------------------------------------------------------------
     x = v[0]
     applies = math.isfinite(x) and cfg[0, C_LO] <= x <= cfg[0, C_HI] and math.isfinite(r_wheels)
