@@ -339,7 +339,7 @@ sensor_checks:
   # leak (m/s²), so that a sensor reading high by a bias is seen through the whole ABS cycle, not
   # only for the ~0.1 s of each top. The leak forgets a top within about one cycle.
   hub_top_leak: 2.0
-  # Under braking a faulted hub comes back after this long (s; one ABS cycle: 0.6-0.8 s on the
+  # Under braking a faulted hub comes back after this long (s; about one ABS cycle on the
   # plant's stops) never above the rig's speed, and only if it has reached that speed (the top of
   # an ABS recovery) since the fault: a hub reading zero never does, a biased one shows its bias
   # again at its next top.

@@ -3,11 +3,12 @@ straight, a curve and a braking plant run; and the attacks the issue measured, o
 
 Targets: no false WARNING; every fault that changes the data flagged within 0.5 s; the estimate
 back to the fault-free run's within 2 s of the fault clearing; no speed error above 0.5 m/s without
-SPEED_LOST. Known limits, on the braking run only, are asserted as such (not hidden): with the
-longitudinal accelerometer or every wheel speed faulted during an ABS stop nothing measures the
-rig's speed (every wheel slips), so the dead-reckoned speed — and with it the hitch estimate — can
-stay off until the stop ends; a wheel-speed bias during the stop is flagged late and its effect
-outlasts the 2 s recovery window (:func:`_late_flag_limit`).
+SPEED_LOST. Every fault, the braking run's included, is flagged within 0.5 s. Known limits, on the
+braking run only, are asserted as such (not hidden): with the longitudinal accelerometer or every
+wheel speed faulted during an ABS stop nothing measures the rig's speed (every wheel slips), so the
+dead-reckoned speed — and with it the hitch estimate — can stay off until the stop ends; and a
+wheel-speed bias during the stop, though flagged within 0.15 s, can leave the hitch estimate a
+little more than the tolerance off the fault-free one 2 s later (:func:`_braking_bias_limit`).
 """
 from __future__ import annotations
 
@@ -52,13 +53,14 @@ def _known_braking_limit(score, name: str) -> bool:
     return name.startswith('bit-') and (ch == 'longitudinal_accel' or ch == 'wheels:all')
 
 
-def _late_flag_limit(score, name: str) -> bool:
-    """Under ABS braking a wheel reading high by a bias looks like a wheel slipping less: it is
-    told from one only once it reads faster than the rig (no braked wheel can) by more than the
-    hub tolerance for ``hub_time`` — at the top of an ABS recovery. With the ABS holding ~10 %
-    slip that took 0.6–0.9 s for a 3 m/s bias, the wrong slip meanwhile moving the estimate by up to
-    4°; 2 s after the fault clears, at 6 m/s, it was still 0.8–2.1° off the fault-free estimate.
-    The limits are asserted (flagged within 1 s, back within 2.5°), not hidden."""
+def _braking_bias_limit(score, name: str) -> bool:
+    """A wheel reading high by a bias under ABS braking looks, in one sample, like a wheel slipping
+    less; it is told from one by the tops of its ABS recoveries, where a braked wheel rolls at the
+    rig's speed and no faster (the hub cross-check's recovery envelope): flagged within 0.15 s. The
+    ~0.15 s of wrong slip before, and the ABS cycle (~0.6 s) the hub needs to come back after the
+    fault, still move the hitch estimate, which at the 6 m/s of the recovery window converges on
+    the time scale of the stop: up to 0.65° off the fault-free estimate there (one hub of the drive
+    tandem; 0.05-0.5° on the other hubs and axles). Asserted: back within 1°."""
     return name.startswith('bit-') and score.fault.kind == 'bias' and score.fault.channel.startswith(
         ('wheel:', 'axle:'))
 
@@ -72,11 +74,10 @@ def test_every_single_sensor_fault_class(name):
     assert len(faults) == len(SUITE_CHANNELS) * len(FAULT_KINDS)
     scores = run_suite(observer_factory(vehicle), frames, hitch, speed, faults)
     false_warnings = [s.label for s in scores if s.false_warning]
-    late = [(s.label, s.flag_delay) for s in scores if not s.no_effect and not s.flag_delay <= 0.5
-            and not (_late_flag_limit(s, name) and s.flag_delay <= 1.0)]
+    late = [(s.label, s.flag_delay) for s in scores if not s.no_effect and not s.flag_delay <= 0.5]
     not_back = [(s.label, round(s.recovery_error_deg, 2)) for s in scores
                 if not s.recovered and not _known_braking_limit(s, name)
-                and not (_late_flag_limit(s, name) and s.recovery_error_deg <= 2.5)]
+                and not (_braking_bias_limit(s, name) and s.recovery_error_deg <= 1.0)]
     speed_err = [(s.label, round(s.unflagged_speed_error, 2)) for s in scores
                  if s.unflagged_speed_error > 0.5 and not _known_braking_limit(s, name)]
     assert not false_warnings
