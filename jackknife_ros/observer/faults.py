@@ -10,7 +10,8 @@ estimators may use it, and says why not. Two layers:
    the frame it appears, before the value reaches the filter.
 2. **Cross-checks** (analytic redundancy, compiled, :func:`jackknife_ros.observer.fault_kernels.cross_check`): each hub against the
    rig's speed and yaw rate (the speed estimator's wheel consensus does not need the hub being
-   judged); the gyro against the yaw rate of the unbraked steer axle's wheel-speed difference; the lateral
+   judged; under braking the tops of the wheel's ABS recoveries, where a braked wheel rolls at the
+   rig's speed and never faster, :func:`~jackknife_ros.observer.fault_kernels.wheel_tops`); the gyro against the yaw rate of the unbraked steer axle's wheel-speed difference; the lateral
    accelerometer against ``u·r`` (steady state, low-passed); the longitudinal accelerometer against
    the wheels' deceleration; the hand-wheel against the yaw rate its steady-state gain predicts,
    only where the tires are far from their limit (a plough-out is physics, not a sensor fault).
