@@ -98,8 +98,8 @@ class SensorCheckConfig(Config):
     hub_time: float = setting(0.15, 's', '... for this long', ge=0)
     hub_top_leak: float = setting(2.0, 'm/s²', 'under braking a hub is judged by the tops of its ABS recoveries, '
                                   'carried down at the rig\'s deceleration plus this', ge=0)
-    hub_top_age: float = setting(0.6, 's', 'under braking a faulted hub comes back after this below the rig\'s '
-                                 'speed (one ABS cycle), having reached it since the fault', gt=0)
+    hub_top_age: float = setting(0.6, 's', 'braking: a faulted hub comes back after this below the rig\'s speed '
+                                 '(one ABS cycle), having reached it since the fault', gt=0)
     yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
                                         'tolerance ...', ge=0)
     yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
