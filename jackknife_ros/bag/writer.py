@@ -15,9 +15,9 @@ Deliberate differences from rosbag2's defaults, so that damage is detected and c
 * a chunk spans at most ``chunk_duration_s`` of log time (0.25 s): what one damaged byte costs.
 
 Crash behaviour: a chunk is also written once it is ``flush_interval_s`` old (wall time, checked on
-each write; call :meth:`BagWriter.flush` from a timer if messages may stop), straight to the OS (no
-user-space buffer). ``kill -9`` leaves a file without summary from which
-:class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
+each write; call :meth:`BagWriter.flush` from a timer if messages may stop), and whatever the
+library has written is handed to the OS at once. ``kill -9`` leaves a file without summary from
+which :class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
 messages of a chunk cut in mid-write. ``close()`` finishes the file and fsyncs it; chunks are not
 fsynced, so power loss keeps what the OS had written out.
 """
@@ -37,12 +37,11 @@ from jackknife_ros.bag.definitions import ENCODING_MSG, full_text, split_type_na
 from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
-from jackknife_ros.bag.rosbag2_yaml import bag_metadata, dump
+from jackknife_ros.bag.rosbag2_yaml import METADATA_VERSION, dump
 
 PROFILE = 'ros2'
 LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
 MESSAGE_ENCODING = 'cdr'
-_U64_MAX = 2**64 - 1
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 None: CompressionType.NONE}
 
@@ -57,51 +56,26 @@ class _Topic:
     count: int = 0
 
 
-class _FdStream:
-    """The sink handed to ``mcap.writer.Writer``: each write goes straight to the OS, so what the
-    library has written survives a crash of this process."""
-
-    def __init__(self, fd: int) -> None:
-        self.fd, self.pos = fd, 0
-
-    def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        while view:
-            n = os.write(self.fd, view)
-            view = view[n:]
-            self.pos += n
-        return len(data)
-
-    def tell(self) -> int:
-        return self.pos
-
-    def flush(self) -> None:
-        """Nothing is buffered here."""
-
-
 def _check_time(name: str, value: Any) -> int:
-    if type(value) is not int:
-        if isinstance(value, bool) or not hasattr(value, '__index__'):
-            raise BagWriteError(f'{name} must be an integer number of ns, got {value!r}')
-        value = value.__index__()
-    if not 0 <= value <= _U64_MAX:
-        raise BagWriteError(f'{name} = {value} ns is outside 0..2**64-1')
-    return value
+    if isinstance(value, bool) or not hasattr(value, '__index__') \
+            or not 0 <= value.__index__() < 2**64:
+        raise BagWriteError(f'{name} must be an integer number of ns in 0..2**64-1, '
+                            f'got {value!r}')
+    return value.__index__()
 
 
 class BagWriter:
     """Write ROS 2 messages (already CDR-serialized) to a rosbag2-compatible ``.mcap`` file.
 
-    Args:
-        path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
-        chunk_size: uncompressed bytes per chunk at most.
-        chunk_duration_s: log-time span of a chunk at most, s.
-        compression: ``'zstd'``, ``'lz4'`` or ``None``.
-        flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
-            crash loses; ``None``: never.
-        metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
-            the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
-        ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
+    :param path: the ``.mcap`` file to create. An existing file is an error unless ``overwrite``.
+    :param chunk_size: uncompressed bytes per chunk at most.
+    :param chunk_duration_s: log-time span of a chunk at most, s.
+    :param compression: ``'zstd'``, ``'lz4'`` or ``None``.
+    :param flush_interval_s: a chunk is also written once it is this old (wall time), bounding what a
+        crash loses; ``None``: never.
+    :param metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
+        the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
+    :param ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
 
     Thread-safe: ``write`` may be called from several threads. ``close`` is idempotent.
     """
@@ -123,42 +97,39 @@ class BagWriter:
         self.metadata_yaml = metadata_yaml
         self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self._chunk_span_ns = int(chunk_duration_s * 1e9)
-        flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if overwrite else os.O_EXCL)
         try:
-            fd = os.open(self.path, flags | getattr(os, 'O_CLOEXEC', 0), 0o644)
+            self._file = open(self.path, 'wb' if overwrite else 'xb')  # noqa: SIM115 - close()
         except OSError as exc:
             raise BagWriteError(f'{self.path}: cannot create: {exc.strerror or exc}') from None
-        self._stream: _FdStream | None = _FdStream(fd)
-        self._mcap = Writer(self._stream, chunk_size=chunk_size,
+        self._mcap = Writer(self._file, chunk_size=chunk_size,
                             compression=_COMPRESSION[compression], enable_data_crcs=True)
         self._lock = threading.Lock()
         self._closed = False
         self._schemas: dict[str, int] = {}
         self._topics: dict[str, _Topic] = {}
-        self._times: list[int] = []      # first and last log time written
+        self._times: tuple[int, int] | None = None   # first and last log time written
         self.message_count = 0
         # The open chunk: its earliest and latest log time and the wall time it was opened.
         self._chunk: tuple[int, int, float] | None = None
         try:
             self._call(self._mcap.start, PROFILE, LIBRARY)
         except BagError:
-            self._abandon()
+            self._file.close()
             raise
 
     def add_topic(self, name: str, msg_type: str, qos: Any, *, type_hash: str | None = None,
                   definition: tuple[str, str] | None = None) -> None:
         """Declare a topic before writing to it.
 
-        Args:
-            name: topic name, e.g. ``'/imu/data'``.
-            msg_type: ``'sensor_msgs/msg/Imu'``.
-            qos: the offered QoS: an :class:`OfferedQos`, an rclpy ``QoSProfile`` (e.g. from
-                ``node.get_publishers_info_by_topic(name)[i].qos_profile``), or a list of them
-                (one per publisher). An empty list records "unknown".
-            type_hash: ``RIHS01_…``; default: looked up in the type's rosidl ``.json``. A recorder
-                should pass ``str(endpoint.topic_type_hash)`` of the publisher it records.
-            definition: ``(encoding, text)`` schema for a type whose ``.msg`` is not installed;
-                default: built from the installed definitions as rosbag2 does.
+        :param name: topic name, e.g. ``'/imu/data'``.
+        :param msg_type: ``'sensor_msgs/msg/Imu'``.
+        :param qos: the offered QoS: an :class:`OfferedQos`, an rclpy ``QoSProfile`` (e.g. from
+            ``node.get_publishers_info_by_topic(name)[i].qos_profile``), or a list of them
+            (one per publisher). An empty list records "unknown".
+        :param type_hash: ``RIHS01_…``; default: looked up in the type's rosidl ``.json``. A recorder
+            should pass ``str(endpoint.topic_type_hash)`` of the publisher it records.
+        :param definition: ``(encoding, text)`` schema for a type whose ``.msg`` is not installed;
+            default: built from the installed definitions as rosbag2 does.
 
         Adding a topic again with the same type does nothing; with another type is an error.
         """
@@ -191,13 +162,12 @@ class BagWriter:
               log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Append one message.
 
-        Args:
-            topic: a topic added with :meth:`add_topic`.
-            serialized_cdr: the message as CDR bytes (``rclpy`` ``raw=True`` subscription data or
-                ``rclpy.serialization.serialize_message``).
-            log_time_ns: receive time, ns since the epoch of the clock in use (rosbag2:
-                ``recv_timestamp``); readers order messages by it.
-            publish_time_ns: send time, ns; default ``log_time_ns``.
+        :param topic: a topic added with :meth:`add_topic`.
+        :param serialized_cdr: the message as CDR bytes (``rclpy`` ``raw=True`` subscription data or
+            ``rclpy.serialization.serialize_message``).
+        :param log_time_ns: receive time, ns since the epoch of the clock in use (rosbag2:
+            ``recv_timestamp``); readers order messages by it.
+        :param publish_time_ns: send time, ns; default ``log_time_ns``.
         """
         log = _check_time('log_time_ns', log_time_ns)
         pub = log if publish_time_ns is None else _check_time('publish_time_ns', publish_time_ns)
@@ -210,23 +180,21 @@ class BagWriter:
                 raise BagWriteError(f'topic {topic!r} was not added (add_topic first); known: '
                                     f'{sorted(self._topics)}')
             now = time.monotonic()
-            if self._chunk is not None:
-                first, last, opened = self._chunk
-                if max(last, log) - min(first, log) > self._chunk_span_ns or (
-                        self.flush_interval_s is not None and now - opened >= self.flush_interval_s):
-                    self._write_chunk()
+            first, last, opened = self._chunk or (log, log, now)
+            if max(last, log) - min(first, log) > self._chunk_span_ns or (
+                    self.flush_interval_s is not None and now - opened >= self.flush_interval_s):
+                self._write_chunk()
+                first, last, opened = log, log, now
             t.count += 1
-            before = self._stream.pos  # type: ignore[union-attr]
+            before = self._file.tell()
             self._call(self._mcap.add_message, t.channel_id, log, bytes(serialized_cdr), pub,
                        t.count & 0xFFFFFFFF)
-            if self._stream.pos != before:  # type: ignore[union-attr]
-                self._chunk = None       # the library wrote the chunk: it reached chunk_size
-            else:
-                first, last, opened = self._chunk or (log, log, now)
-                self._chunk = (min(first, log), max(last, log), opened)
+            # The library writes a chunk by itself once it reaches chunk_size.
+            self._chunk = (min(first, log), max(last, log), opened) \
+                if self._file.tell() == before else None
             self.message_count += 1
-            self._times = [min(self._times[0], log), max(self._times[1], log)] \
-                if self._times else [log, log]
+            self._times = (min(self._times[0], log), max(self._times[1], log)) \
+                if self._times else (log, log)
 
     def flush(self) -> None:
         """Write the open chunk now (if it holds messages), so that a crash cannot lose it."""
@@ -245,7 +213,7 @@ class BagWriter:
                 meta = self._bag_metadata()
                 self._call(self._mcap.add_metadata, 'rosbag2', {'serialized_metadata': dump(meta)})
                 self._call(self._mcap.finish)
-                os.fsync(self._stream.fd)  # type: ignore[union-attr]
+                os.fsync(self._file.fileno())
                 if self.metadata_yaml:
                     target = self.path.parent / 'metadata.yaml'
                     tmp = target.with_name('.metadata.yaml.tmp')
@@ -255,16 +223,14 @@ class BagWriter:
             except OSError as exc:
                 raise BagWriteError(f'{self.path}: cannot finish: {exc.strerror or exc}') from None
             finally:
-                self._abandon()
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
 
     @property
     def closed(self) -> bool:
         return self._closed
-
-    @property
-    def topics(self) -> dict[str, str]:
-        """Topic name → message type, for the topics added so far."""
-        return {n: t.msg_type for n, t in self._topics.items()}
 
     def __enter__(self) -> BagWriter:
         return self
@@ -277,9 +243,12 @@ class BagWriter:
             raise BagWriteError(f'{self.path}: writer is closed')
 
     def _call(self, fn: Callable[..., Any], *args: Any) -> Any:
-        """Call into ``mcap.writer.Writer``, whose only failure here is the file write."""
+        """Call into ``mcap.writer.Writer`` (whose only failure here is the file write), then hand
+        what it wrote to the OS, so that it survives a crash of this process."""
         try:
-            return fn(*args)
+            result = fn(*args)
+            self._file.flush()
+            return result
         except OSError as exc:
             raise BagWriteError(f'{self.path}: write failed: {exc.strerror or exc}') from None
 
@@ -288,21 +257,23 @@ class BagWriter:
             self._call(self._mcap.flush)
             self._chunk = None
 
-    def _abandon(self) -> None:
-        self._closed = True
-        if self._stream is not None:
-            fd, self._stream = self._stream.fd, None
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
     def _bag_metadata(self) -> dict[str, Any]:
+        """rosbag2 ``BagMetadata`` (version 9) of this single-file MCAP bag."""
         start, end = self._times or (0, 0)
-        return bag_metadata(
-            file_name=self.path.name, start_ns=start, end_ns=end,
-            message_count=self.message_count, ros_distro=self.ros_distro,
-            topics=[{'name': t.name, 'type': t.msg_type, 'serialization_format': MESSAGE_ENCODING,
-                     'offered_qos_profiles': [p.as_dict() for p in t.profiles],
-                     'type_description_hash': t.type_hash, 'message_count': t.count}
-                    for t in self._topics.values()])
+        duration = {'nanoseconds': end - start}
+        starting = {'nanoseconds_since_epoch': start}
+        return {
+            'version': METADATA_VERSION, 'storage_identifier': 'mcap', 'duration': duration,
+            'starting_time': starting, 'message_count': self.message_count,
+            'topics_with_message_count': [
+                {'topic_metadata': {'name': t.name, 'type': t.msg_type,
+                                    'serialization_format': MESSAGE_ENCODING,
+                                    'offered_qos_profiles': [p.as_dict() for p in t.profiles],
+                                    'type_description_hash': t.type_hash},
+                 'message_count': t.count} for t in self._topics.values()],
+            'compression_format': '', 'compression_mode': '',
+            'relative_file_paths': [self.path.name],
+            'files': [{'path': self.path.name, 'starting_time': starting, 'duration': duration,
+                       'message_count': self.message_count}],
+            'custom_data': None, 'ros_distro': self.ros_distro,
+        }
