@@ -271,7 +271,9 @@ warning:
   # Chosen on the training runs by the detection study's rule (docs/detection.md, threshold
   # sweep; 300 training runs: no threshold meets the false-alarm target, 0.25 s has the fewest:
   # 4 of 210 stable runs, all from the brake risk); was 1.5 s (16 of 210). The brake-risk
-  # prediction has its own threshold below.
+  # prediction has its own threshold below. Cost where the bus carries no brake status (divergence
+  # path only): on the synthetic locked-drive jackknifes the lead before the box exit falls from
+  # 0.39 / 0.31 s to 0.15 s.
   caution_time_to_limit: 0.25
   caution_release_time_to_limit: 2.5
   caution_confirm_time: 0.05
