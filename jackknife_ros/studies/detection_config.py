@@ -25,7 +25,7 @@ class DetectionStudyConfig(Config):
     the threshold-selection rule."""
 
     train_runs: int = setting(200, '', 'Monte-Carlo training runs (the threshold is chosen on them)', ge=0)
-    test_runs: int = setting(700, '', 'held-out Monte-Carlo runs (every reported number)', ge=0)
+    test_runs: int = setting(480, '', 'held-out Monte-Carlo runs (every reported number; ≥ 300 stable)', ge=0)
     manoeuvre_share: float = setting(0.5, '', 'share of the runs drawn from the unbraked manoeuvres (the hard '
                                      'stable cases); the rest from the brake-in-turn matrix', ge=0, le=1)
     manoeuvre_bases: tuple[str, ...] = setting(('dlc-curve',), '', 'scenarios the manoeuvre runs start from',
@@ -47,7 +47,9 @@ class DetectionStudyConfig(Config):
                                                          'side)', gt=0)
     lane_change_length: tuple[float, float] = setting((40.0, 80.0), 'm', 'lane change length range', gt=0)
     lane_change_start: tuple[float, float] = setting((110.0, 150.0), 'm', 'lane change start range', ge=0)
-    thresholds: tuple[float, ...] = setting((0.25, 0.5, 1.0, 1.5, 2.0, 2.5), 's', 'EKF CAUTION thresholds '
+    # To 2.5 s until the brake risk got its own threshold; beyond 1.5 s the training false alarms
+    # only grew (issue #10).
+    thresholds: tuple[float, ...] = setting((0.25, 0.5, 1.0, 1.5), 's', 'EKF CAUTION thresholds '
                                             'caution_time_to_limit of the sweep', gt=0, any_length=True)
     #: Selection on the training rows: among thresholds whose false-alarm rate is ≤ the target and
     #: whose upper 95 % bound is ≤ the bound target, the one with the most early detections; if none
