@@ -97,7 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                   'Monte-Carlo runs, points of no return); write detection.csv, detection.md, '
                                   'detection_run.json and figures.')
     _common(d, 'study-results/detection')
-    _split_arguments(d, 200, 700, 'the threshold is chosen on these only', 'every reported number')
+    _split_arguments(d, 200, 480, 'the threshold is chosen on these only', 'every reported number')
     d.add_argument('--no-sensitivity', action='store_true', help='skip the wrong-payload / wrong-μ runs')
     d.set_defaults(func=lambda a: _run('detection', a), no_run_figures=False)
     m = ss.add_parser('mitigation', help='every run without and with the stability controller',
