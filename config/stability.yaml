@@ -28,6 +28,9 @@ safe_rate_deg_s: 3.0
 safe_yaw_rate_error_deg_s: 3.0
 safe_time: 0.5
 frame_period: 0.02
+# Answering a tractor instability with the trailer ABS working, the XBR asks for more than the road
+# carries (maximum mode): the trailer brakes at its ABS limit; groups with a failed ABS stay at the driver.
+xbr_deceleration: 5.0
 
 # Tractor groups: the drive ABS keeps |kappa| near 4-6.5 %, the steer near 5-10 %.
 steer:

@@ -5,22 +5,31 @@ a jackknife run and leaves a run with both ABS working alone."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup, AxleGroupMode
+from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup, AxleGroupMode, XbrControlMode
 from jackknife_ros.can.intervention_receiver import InterventionReceiver
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.mitigation.config import StabilityConfig
 from jackknife_ros.mitigation.controller import ControllerInputs, StabilityController
 from jackknife_ros.mitigation.strategy import Instability, hitch_safe, hitch_trend
 from jackknife_ros.observer.warning import WarningLevel
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.arbitration import make_arbitration
+from sim_nodes.brakes.config import load_brake_config
 
 SPEED = 20.0            # m/s
 DEMAND = 600e3          # Pa
 DT = 0.01
 LEFT = math.radians(2.0)     # road-wheel steer of a left turn
+
+
+@pytest.fixture(scope='module')
+def rig():
+    return load_brake_config('air_drum'), load_vehicle('half_gvw')
 
 
 @pytest.fixture
@@ -36,11 +45,11 @@ def _wheels(locked: tuple[AxleGroup, ...] = (), slip: float = -1.0) -> np.ndarra
 
 
 def _inputs(t: float, locked=(), *, warning=WarningLevel.OK, cause=None, hitch=(0.0, 0.0), abs_ok=False,
-            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan) -> ControllerInputs:
+            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan, abs_working=None) -> ControllerInputs:
     return ControllerInputs(t=t, wheel_speed=_wheels(locked), longitudinal_accel=0.0, steer=steer,
                             hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=valid, warning=warning,
                             cause=cause, driver_demand=demand, group_pressure=(DEMAND,) * 3,
-                            abs_working=(abs_ok,) * 3, yaw_rate=yaw_rate)
+                            abs_working=abs_working or (abs_ok,) * 3, yaw_rate=yaw_rate)
 
 
 def _run(ctl: StabilityController, t0: float, t1: float, **kw):
@@ -153,7 +162,7 @@ def test_without_a_supported_estimate_the_yaw_rate_tells_when_the_rig_follows_ag
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 
-def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_frame(controller):
+def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_pair(controller):
     rx = InterventionReceiver()
     sent = []
     for k in range(40):
@@ -165,14 +174,71 @@ def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_frame(co
             assert rx.receive(msg, t).accepted
         if controller.last.active:
             assert rx.status(t).axle_group_request is not None
-    times = [t for t, _ in sent]
+    times = sorted({t for t, _ in sent})
     assert np.allclose(np.diff(times[:-1]), 0.02)          # 20 ms while active
+    assert all(sum(t == u for u, _ in sent) == 2 for t in times)   # XBR and axle groups each time
     controller.channels[AxleGroup.DRIVE].reset()          # end the intervention
     controller.step(_inputs(0.4))
     last = controller.frames(0.4)
-    assert len(last) == 1 and rx.receive(last[0], 0.4).accepted
-    assert rx.status(0.41).axle_group_request is None and not rx.status(0.5).faults   # idle, no timeout
+    assert len(last) == 2 and all(rx.receive(m, 0.4).accepted for m in last)
+    st = rx.status(0.41)
+    assert st.axle_group_request is None and st.xbr_request is None and not rx.status(0.5).faults   # idle
     assert controller.frames(0.42) == []
+
+
+TRACTOR_ABS_FAILED = (False, False, True)
+
+
+def test_with_the_trailer_abs_working_a_tractor_jackknife_brakes_the_trailer_harder_by_xbr(controller, rig):
+    """Tractor ABS failed, trailer ABS working, drive tandem locked: the drive tandem is released, the
+    XBR (maximum mode) asks the brakes for xbr_deceleration, and the steer axle, whose ABS has failed,
+    is held at the driver's demand. Through the arbitration: the trailer's demand rises above the
+    driver's, the steer axle's cap is the driver's, the drive tandem's zero."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
+    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    dec = _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk)
+    assert dec.active and dec.xbr is not None
+    assert dec.xbr.control_mode == XbrControlMode.MAXIMUM
+    assert dec.xbr.acceleration_demand == pytest.approx(-controller.config.xbr_deceleration)
+    iv = dec.intervention
+    assert iv.drive.mode == AxleGroupMode.RELEASE and iv.trailer.mode == AxleGroupMode.NONE
+    assert iv.steer.mode == AxleGroupMode.LIMIT and iv.steer.allowed_fraction == 1.0
+    arb, pn = make_arbitration(*rig), SimpleNamespace(hub_cap=np.full(10, math.inf), trailer_line_cap=math.inf)
+    frames = controller.frames(0.35)
+    assert {m.arbitration_id for m in frames} == {0x0CEF0BFD, 0x0C040BFD}
+    for m in frames:
+        assert arb.receive(m, 0.35).accepted
+    demand = arb.step(0.35, DEMAND / 2, np.full(10, 40.0), pn)
+    assert demand > DEMAND / 2 and math.isinf(pn.trailer_line_cap)
+    assert pn.hub_cap[0] == pytest.approx(DEMAND / 2) and pn.hub_cap[2] == 0.0
+
+
+@pytest.mark.parametrize('abs_working, locked, cause', [
+    ((False, False, False), (AxleGroup.DRIVE,), Instability.TRACTOR_JACKKNIFE),   # trailer would lock
+    ((False, False, True), (AxleGroup.DRIVE,), Instability.TRAILER_SWING),        # braking the swing
+])
+def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(controller, abs_working, locked,
+                                                                                 cause):
+    """With the trailer ABS failed, or answering a trailer swing, the XBR asks for nothing: it is
+    sent with override disabled and the brakes take it as no request."""
+    kw = dict(warning=WarningLevel.CAUTION, cause=cause, abs_working=abs_working)
+    _run(controller, 0.0, 0.2, abs_working=abs_working)
+    dec = _run(controller, 0.2, 0.35, locked=locked, **kw)
+    assert dec.active and dec.xbr is None
+    rx = InterventionReceiver()
+    for m in controller.frames(0.35):
+        assert rx.receive(m, 0.35).accepted
+    st = rx.status(0.35)
+    assert st.axle_group_request is not None and st.xbr_request is None and not st.dtcs()
+
+
+def test_no_xbr_without_the_driver_braking(controller):
+    """An intervention never brakes on its own: when the driver lets go, the XBR is off."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
+    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
+    dec = _run(controller, 0.35, 0.37, locked=(AxleGroup.DRIVE,), demand=0.0, **jk)
+    assert dec.xbr is None
 
 
 def test_hitch_trend_and_safe_region_signs(half_gvw):
@@ -213,7 +279,9 @@ def test_in_process_mitigation_saves_a_jackknife_run_through_the_brakes_only():
     rep = iv.report()
     assert rep['intervened'] and rep['releases'].get('drive', 0) >= 1
     assert rep['causes'].get('tractor_jackknife', 0) > 0
-    assert rep['receiver']['AxleGroupIntervention.accepted'] > 25 and len(rep['receiver']) == 1
+    assert rep['receiver']['AxleGroupIntervention.accepted'] > 25
+    assert rep['receiver']['XBR.accepted'] == rep['receiver']['AxleGroupIntervention.accepted']
+    assert len(rep['receiver']) == 2                       # nothing refused, nothing timed out
     n = min(off.t.size, on.t.size)
     assert np.array_equal(off.series['treadle'][:n], on.series['treadle'][:n])
     drive = list(AXLE_GROUP_HUBS[AxleGroup.DRIVE])

@@ -14,11 +14,11 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.can.intervention import AxleGroup, AxleGroupMode
+from jackknife_ros.can.intervention import AxleGroup, AxleGroupIntervention, AxleGroupMode, XbrControlMode
 from jackknife_ros.can.intervention_receiver import InterventionReceiver
 from jackknife_ros.nodes.stability_controller import StabilityControllerNode
 from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, ImuSample, Level, SteeringSample, WheelSpeedSample
-from jackknife_ros.observer.sensor_frame import ABS_FAILED
+from jackknife_ros.observer.sensor_frame import ABS_FAILED, ABS_READY
 from jackknife_ros.topics import HITCH_JOINTS
 
 SPEED = 20.0
@@ -36,7 +36,9 @@ def _hitch(t: float) -> JointState:
                       position=[-0.05, -0.1], velocity=[-0.1, 0.0], effort=[0.01, 0.01])
 
 
-def test_the_node_sends_valid_axle_group_frames_and_survives_bad_messages(ros_context):
+def test_the_node_sends_valid_axle_group_and_xbr_frames_and_survives_bad_messages(ros_context):
+    """Tractor ABS failed, trailer ABS working: a locked drive tandem is released, the steer axle
+    held at the driver's demand and the XBR asks for extra (trailer) braking; both frames valid."""
     channel = f'stab-{uuid.uuid4().hex}'
     node = StabilityControllerNode(context=ros_context, parameter_overrides=[
         Parameter('can_channel', value=channel), Parameter('diagnostics_period', value=0.2)])
@@ -70,7 +72,7 @@ def test_the_node_sends_valid_axle_group_frames_and_survives_bad_messages(ros_co
         pubs['imu'].publish(rm.imu_message(ImuSample(t, 0.1, 2.0, -3.0)))
         pubs['steer'].publish(rm.steering_message(SteeringSample(t, math.radians(40.0))))
         pubs['wheels'].publish(rm.wheel_speeds_message(WheelSpeedSample(t, tuple(wheels))))
-        pubs['brakes'].publish(rm.brake_status_message(BrakeStatusSample(t, 0.9, ABS_FAILED, ABS_FAILED)))
+        pubs['brakes'].publish(rm.brake_status_message(BrakeStatusSample(t, 0.9, ABS_FAILED, ABS_READY)))
         pubs['warning'].publish(_warning(t, 'CAUTION' if enabled_warning else 'OK', 'tractor_jackknife'))
         for _ in range(4):
             ex.spin_once(timeout_sec=0.01)
@@ -86,8 +88,13 @@ def test_the_node_sends_valid_axle_group_frames_and_survives_bad_messages(ros_co
         for k in range(30, 60):
             period(k, locked=True)
         assert accepted, node.counts
-        assert accepted[-1][1].command(AxleGroup.DRIVE).mode == AxleGroupMode.RELEASE
-        assert accepted[-1][1].command(AxleGroup.STEER).mode == AxleGroupMode.NONE
+        groups = [v for _, v in accepted if isinstance(v, AxleGroupIntervention)]
+        xbrs = [v for _, v in accepted if not isinstance(v, AxleGroupIntervention)]
+        assert len(groups) == len(xbrs)
+        assert groups[-1].command(AxleGroup.DRIVE).mode == AxleGroupMode.RELEASE
+        assert groups[-1].command(AxleGroup.STEER).mode == AxleGroupMode.LIMIT
+        assert groups[-1].command(AxleGroup.TRAILER).mode == AxleGroupMode.NONE
+        assert xbrs[-1].control_mode == XbrControlMode.MAXIMUM and xbrs[-1].acceleration_demand < 0.0
         # Malformed messages: counted, the node keeps running.
         pubs['hitch'].publish(JointState(name=['nope'], position=[0.0], velocity=[0.0], effort=[0.0]))
         bad = rm.DiagnosticArray()
@@ -98,12 +105,12 @@ def test_the_node_sends_valid_axle_group_frames_and_survives_bad_messages(ros_co
             ex.spin_once(timeout_sec=0.05)
         assert node.counts['bad_hitch'] == 1 and node.counts['bad_warning'] == 1
         assert node.counts.get('callback_error', 0) == 0
-        # Disabled at run time: one all-off frame, then silence.
+        # Disabled at run time: one all-off pair, then silence.
         node.set_parameters([Parameter('enabled', value=False)])
         n = len(accepted)
         for k in range(60, 80):
             period(k, locked=True)
-        assert len(accepted) == n + 1 and not accepted[-1][1].active
+        assert len(accepted) == n + 2 and not any(v.active for _, v in accepted[-2:])
         assert any(s.name == 'stability_controller: controller' and 'intervening' in s.message
                    for d in diags for s in d.status)
     finally:

@@ -69,7 +69,11 @@ class StabilityConfig(Config):
                                          'rate is within this of the steady one', key='safe_yaw_rate_error_deg_s',
                                          gt=0, scale=_DEG)
     safe_time: float = setting(0.5, 's', "in the safe region this long: the cause's group may be freed", gt=0)
-    frame_period: float = setting(0.02, 's', 'axle-group frame period while active (can.md: 20 ms)', gt=0)
+    frame_period: float = setting(0.02, 's', 'XBR and axle-group frame period while active (can.md: 20 ms)', gt=0)
+    xbr_deceleration: float = setting(5.0, 'm/s²', 'answering a tractor instability with the trailer ABS working: '
+                                      'the deceleration the XBR asks (maximum mode; the groups whose ABS works '
+                                      "brake to their ABS's limit, the others stay at most at the driver's demand)",
+                                      gt=0, le=15.0)
     steer: GroupTuning = section(GroupTuning, 'steer', 'steer axle')
     drive: GroupTuning = section(GroupTuning, 'drive', 'drive tandem')
     trailer: GroupTuning = section(GroupTuning, 'trailer', 'trailer tandem', default=_TRAILER)

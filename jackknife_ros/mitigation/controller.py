@@ -5,14 +5,10 @@ intervention out, over CAN (spec ``can.md`` "Stability intervention"). No ROS.
 in-process simulator (:mod:`jackknife_ros.mitigation.in_process`) and the studies run. Once per
 sensor sample (100 Hz) :meth:`~StabilityController.step` takes :class:`ControllerInputs` and
 returns the :class:`Decision`; :meth:`~StabilityController.frames` turns the decisions into the CAN
-frames to send: the axle-group intervention every ``frame_period`` (20 ms) while intervening, then
-one frame with every group off before falling silent (the brakes take silence after an active
-request for a fault). The strategy and its physics: :mod:`jackknife_ros.mitigation.strategy`.
-
-The controller sends no XBR: every countermeasure of the strategy takes braking away from an axle
-group, and more braking on a rig whose ABS has failed (the only case it acts on) would lock more
-wheels. The brakes' arbitration accepts a valid XBR all the same (maximum / addition mode, tested in
-``test/test_brake_arbitration.py``), for an external requester such as an adaptive cruise control.
+frames to send: the axle-group intervention and the XBR every ``frame_period`` (20 ms) while
+intervening (the XBR with override disabled when the strategy asks no extra braking), then one pair
+with everything off before falling silent (the brakes take silence after an active request for a
+fault). The strategy and its physics: :mod:`jackknife_ros.mitigation.strategy`.
 """
 from __future__ import annotations
 
@@ -22,16 +18,24 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from jackknife_ros.can.intervention import AxleGroup, AxleGroupIntervention, AxleGroupMode, InterventionEncoder
+from jackknife_ros.can.intervention import (
+    AxleGroup,
+    AxleGroupIntervention,
+    AxleGroupMode,
+    ExternalBrakeRequest,
+    InterventionEncoder,
+)
 from jackknife_ros.mitigation.config import StabilityConfig
 from jackknife_ros.mitigation.estimation import GROUP_ORDER, GroupSlips, SlipEstimator, SteerReference, abs_working
 from jackknife_ros.mitigation.strategy import (
     COUNTERMEASURE_GROUP,
     GroupChannel,
     Instability,
+    held_at_driver,
     hitch_safe,
     hitch_trend,
     parse_cause,
+    xbr_request,
 )
 from jackknife_ros.observer.output import LOW_SPEED_REASON
 from jackknife_ros.observer.sensor_frame import SensorFrame
@@ -74,8 +78,9 @@ class ControllerInputs:
 
 @dataclass(frozen=True, slots=True)
 class Decision:
-    """What the controller asks for after one sample: the intervention (``None``: none), the
-    instability it answers, the evidence behind it."""
+    """What the controller asks for after one sample: the axle-group intervention (``None``:
+    none) and, with it, the XBR (``None``: no extra braking), the instability it answers, the
+    evidence behind it."""
 
     t: float
     intervention: AxleGroupIntervention | None
@@ -83,6 +88,7 @@ class Decision:
     slips: GroupSlips
     hitch_safe: bool
     braking: bool
+    xbr: ExternalBrakeRequest | None = None
 
     @property
     def active(self) -> bool:
@@ -97,13 +103,14 @@ class InterventionLog:
     last_t: float | None = None
     samples_active: int = 0
     samples: int = 0
+    samples_xbr: int = 0
     causes: dict[str, int] = field(default_factory=dict)
     releases: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self, period: float) -> dict:
         return {'intervened': self.first_t is not None, 'first_t': self.first_t, 'last_t': self.last_t,
-                'active_s': self.samples_active * period, 'causes': dict(self.causes),
-                'releases': dict(self.releases)}
+                'active_s': self.samples_active * period, 'xbr_s': self.samples_xbr * period,
+                'causes': dict(self.causes), 'releases': dict(self.releases)}
 
 
 class StabilityController:
@@ -195,11 +202,17 @@ class StabilityController:
         active = any(cmd.mode != AxleGroupMode.NONE for cmd in commands)
         if not any(ch.mode != AxleGroupMode.NONE for ch in self.channels):
             self._cause = Instability.NONE
+        xbr = None
+        if active:
+            swing = Instability.TRAILER_SWING in (cause, self._cause)
+            xbr = xbr_request(braking, swing, inp.abs_working, commands[AxleGroup.TRAILER].mode, c)
+        if xbr is not None:
+            commands = [held_at_driver(cmd, working) for cmd, working in zip(commands, inp.abs_working)]
         iv = AxleGroupIntervention(*commands) if active else None
         if self._active and not active:
             self._send_off = True
         self._active = active
-        dec = Decision(inp.t, iv, self._cause if active else Instability.NONE, slips, safe, braking)
+        dec = Decision(inp.t, iv, self._cause if active else Instability.NONE, slips, safe, braking, xbr)
         self._log(dec)
         self.last = dec
         return dec
@@ -211,6 +224,7 @@ class StabilityController:
             log.samples_active += 1
             log.first_t = dec.t if log.first_t is None else log.first_t
             log.last_t = dec.t
+            log.samples_xbr += dec.xbr is not None
             log.causes[dec.cause.value] = log.causes.get(dec.cause.value, 0) + 1
         for ch in self.channels:
             if ch.locks:
@@ -220,18 +234,21 @@ class StabilityController:
     # ----------------------------------------------------------------------------------------------
     def frames(self, now: float) -> list[can.Message]:
         """The CAN frames due at ``now`` (s) for the latest decision: the axle-group intervention
-        every ``frame_period`` while active; once, the all-off frame after the end."""
+        and the XBR every ``frame_period`` while active; once, the all-off pair after the end."""
         dec = self.last
         if dec is not None and dec.active:
             if now + 1e-9 >= self._next_frame:
                 self._next_frame = now + self.config.frame_period
-                return [self.encoder.encode_axle_groups(dec.intervention)]
+                return self._pair(dec.intervention, dec.xbr or ExternalBrakeRequest())
             return []
         if self._send_off:
             self._send_off = False
             self._next_frame = -math.inf
-            return [self.encoder.encode_axle_groups(AxleGroupIntervention())]
+            return self._pair(AxleGroupIntervention(), ExternalBrakeRequest())
         return []
+
+    def _pair(self, intervention: AxleGroupIntervention, xbr: ExternalBrakeRequest) -> list[can.Message]:
+        return [self.encoder.encode_axle_groups(intervention), self.encoder.encode_xbr(xbr)]
 
 
 def controller_inputs(frame: SensorFrame, hitch_angle: float, hitch_rate: float, mode: str, disarm_reason: str,

@@ -30,6 +30,17 @@ says its hitch estimate is unsupported (it freezes its warning then), the warnin
 divergence and the measured yaw rate near the one the steer asks for stands in for the safe region:
 the rig follows the driver again. The steer axle is eased only while the drive tandem rolls: front
 lateral force with a sliding rear spins the tractor.
+
+XBR: braking the trailer harder stretches the rig
+-------------------------------------------------
+Releasing the drive tandem costs deceleration, and a braked trailer pulls back on the kingpin.
+While a tractor instability is answered and the trailer's ABS works (the trailer group is not
+limited), the controller asks by XBR (maximum mode) for ``xbr_deceleration``, more than the road
+carries: the trailer brakes at the limit its ABS holds it at, which stretches the rig and gives
+back stopping distance. A group whose ABS has failed would lock under that pressure, so each such
+group is sent at least a limit at the driver's demand (``limit`` 100 %: the arbitration never gives
+a limited group more than the driver asked). Without the driver braking, with a trailer swing, or
+without a working trailer ABS the XBR asks for nothing (override disabled).
 """
 from __future__ import annotations
 
@@ -37,7 +48,13 @@ import enum
 import math
 from dataclasses import dataclass
 
-from jackknife_ros.can.intervention import AxleGroup, AxleGroupCommand, AxleGroupMode
+from jackknife_ros.can.intervention import (
+    AxleGroup,
+    AxleGroupCommand,
+    AxleGroupMode,
+    ExternalBrakeRequest,
+    XbrControlMode,
+)
 from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 
 
@@ -89,6 +106,30 @@ def hitch_safe(hitch_angle: float, hitch_rate: float, steady_hitch_angle: float,
     if not (math.isfinite(hitch_angle) and math.isfinite(hitch_rate)):
         return False
     return abs(hitch_angle - steady_hitch_angle) < cfg.safe_angle and abs(hitch_rate) < cfg.safe_rate
+
+
+#: The XBR's urgency: an ESC wants its brakes to follow at once.
+XBR_URGENCY = 1.0
+
+
+def xbr_request(braking: bool, trailer_swing: bool, abs_working: tuple[bool, bool, bool],
+                trailer_mode: AxleGroupMode, cfg: StabilityConfig) -> ExternalBrakeRequest | None:
+    """The XBR of an active intervention (module docstring), ``None`` for none: maximum mode at
+    ``xbr_deceleration`` while the driver brakes, no trailer swing is warned of or answered, and the
+    trailer group, not limited, has a working ABS."""
+    if not braking or trailer_swing:
+        return None
+    if not abs_working[AxleGroup.TRAILER] or trailer_mode != AxleGroupMode.NONE:
+        return None
+    return ExternalBrakeRequest(XbrControlMode.MAXIMUM, -cfg.xbr_deceleration, XBR_URGENCY)
+
+
+def held_at_driver(command: AxleGroupCommand, abs_working: bool) -> AxleGroupCommand:
+    """``command`` under an active XBR: a free group whose ABS has failed is limited to the
+    driver's demand (it would lock at the XBR's pressure)."""
+    if abs_working or command.mode != AxleGroupMode.NONE:
+        return command
+    return AxleGroupCommand(AxleGroupMode.LIMIT, 1.0)
 
 
 @dataclass(slots=True)

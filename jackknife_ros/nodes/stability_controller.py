@@ -6,14 +6,15 @@ message it assembles the controller's inputs from the newest messages — the ob
 ``/jackknife/warning`` (level, cause, mode), the sensor topics the observer reads (wheel speeds,
 accelerometer, hand wheel, brake status: EBC1 pedal position and ABS states) and, optional,
 ``/brakes/state`` (chamber pressures per axle group) — steps the controller, and sends its frames:
-the axle-group intervention (proprietary A to the tractor brakes 0x0B) every 20 ms while it
-intervenes, one all-off frame when it ends (spec ``can.md`` "Stability intervention"). Its source
+the axle-group intervention (proprietary A) and the XBR (PGN 1024), both to the tractor brakes 0x0B,
+every 20 ms while it intervenes, one all-off pair when it ends (spec ``can.md`` "Stability intervention"). Its source
 address is :data:`~jackknife_ros.can.ids.SA_STABILITY` (0xFD, in the DBC).
 
 Subscribes ``/jackknife/hitch``, ``/jackknife/warning``, ``/vehicle/imu``, ``/vehicle/steering``,
 ``/vehicle/wheel_speeds``, ``/vehicle/brake_status``, ``/brakes/state``.
 Publishes ``/diagnostics``: the controller (active or not, cause, per-group mode and allowed
-fraction, frames sent, send errors) and its inputs' health. CAN: ``virtual`` (one process),
+fraction, the XBR's deceleration demand, frames sent, send errors) and its inputs' health.
+CAN: ``virtual`` (one process),
 ``udp_multicast`` (across processes), ``socketcan`` (``vcan0`` or a real bus; not on the build
 machines).
 
@@ -184,6 +185,7 @@ class StabilityControllerNode(Node):
             level, text = Level.STALE, 'no hitch estimate received yet'
         elif dec.active:
             values['cause'] = dec.cause.value
+            values['xbr_deceleration_m_s2'] = -dec.xbr.acceleration_demand if dec.xbr is not None else 0.0
             level, text = Level.WARN, f'intervening ({dec.cause.value})'
         elif self.counts['callback_error']:
             level, text = Level.ERROR, 'callback errors (see the log)'
