@@ -16,6 +16,13 @@ arm_time: 0.06
 recovered_slip: 0.06
 recovered_time: 0.03
 limit_initial: 0.3
+# The cause's group, while the hitch state is not yet back in the safe region, brakes more only while
+# it slips less than this (0: its limit does not rise): well below the tire's peak it keeps its lateral
+# force.
+held_slip: 0.0
+# A warning naming a group's instability limits that group (ABS failed) before its wheels slip
+# (1: wait for the slip).
+warning_limit: 1.0
 limit_exit_time: 0.6
 # Divergence from the articulation the steer asks for (linear model's steady state), and the safe
 # region inside it: the gap between the two is the hysteresis of the intervention's end.
@@ -30,7 +37,7 @@ safe_time: 0.5
 frame_period: 0.02
 # Answering a tractor instability with the trailer ABS working, the XBR asks for more than the road
 # carries (maximum mode): the trailer brakes at its ABS limit; groups with a failed ABS stay at the driver.
-xbr_deceleration: 5.0
+xbr_deceleration: 8.0
 
 # Tractor groups: the drive ABS keeps |kappa| near 4-6.5 %, the steer near 5-10 %.
 steer:

@@ -1,5 +1,6 @@
 """``jackknife demo`` / ``make demo``: the node graph, its bag, the offline replay and the in-process
-run tell the same story, for the jackknife case and the stable case."""
+run tell the same story, for the jackknife case without and with mitigation and the stable case
+(mitigation on, nothing to do)."""
 from __future__ import annotations
 
 import json
@@ -9,6 +10,7 @@ import pytest
 from conftest import _domain_ids
 
 from jackknife_ros.cli import main
+from jackknife_ros.cli.demo_cmds import _text
 
 
 def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkeypatch) -> None:
@@ -17,8 +19,9 @@ def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkey
     code = main(['demo', '--out', str(tmp_path), '--json'])
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert code == 0
-    runs = {r['scenario']: r for r in json.loads(out)['runs']}
-    assert set(runs) == {'bit-empty-mu030-tractoroff-drum-half', 'bit-half-mu055-abson-drum-full'}
+    runs = {(r['scenario'], r['mitigation']): r for r in json.loads(out)['runs']}
+    jk_name, stable_name = 'bit-half-mu055-absoff-drum-half', 'bit-half-mu055-abson-drum-full'
+    assert set(runs) == {(jk_name, False), (jk_name, True), (stable_name, True)}
     for r in runs.values():
         g, b, d = r['node_graph'], r['bag_replay'], r['in_process']
         assert Path(r['bag'], 'metadata.yaml').is_file() and Path(r['phase_plane_png']).stat().st_size > 10_000
@@ -33,12 +36,22 @@ def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkey
             if live is not None:
                 assert live == pytest.approx(replay, abs=0.011)
         assert b['recovery'] is None or not b['recovery'].get('truncated', False)
-    jk = runs['bit-empty-mu030-tractoroff-drum-half']
-    assert jk['in_process']['outcome'] in ('jackknife', 'near_jackknife')
+        iv_graph, iv_direct = r['node_graph']['intervention'], r['in_process']['intervention']
+        assert (iv_graph is None) == (iv_direct is None) == (not r['mitigation'])
+        if r['mitigation']:
+            assert iv_graph['intervened'] == iv_direct['intervened']
+    jk = runs[(jk_name, False)]
+    assert jk['in_process']['outcome'] == 'jackknife'
     assert jk['bag_replay']['true_box_exit_t'] is not None
     assert jk['bag_replay']['ekf']['first_caution_t'] < jk['bag_replay']['true_box_exit_t']
-    stable = runs['bit-half-mu055-abson-drum-full']
+    saved = runs[(jk_name, True)]
+    assert saved['node_graph']['plant']['outcome'] == 'stable' and saved['node_graph']['intervention']['intervened']
+    assert saved['node_graph']['intervention']['releases'].get('drive', 0) >= 1
+    stable = runs[(stable_name, True)]
     assert stable['in_process']['outcome'] == 'stable'
-    assert stable['node_graph']['first_warning_t'] is None
+    assert stable['node_graph']['first_warning_t'] is None and not stable['node_graph']['intervention']['intervened']
+    text = _text(json.loads(out))
+    assert 'mitigation OFF' in text and 'stability controller: first intervention' in text
+    assert 'stability controller: no intervention' in text
     # A second demo replaces its own bags; --keep refuses.
-    assert main(['demo', '--out', str(tmp_path), '--keep', '--scenario', 'bit-half-mu055-abson-drum-full']) == 2
+    assert main(['demo', '--out', str(tmp_path), '--keep', '--scenario', stable_name, '--mitigation', 'on']) == 2

@@ -119,9 +119,10 @@ def test_no_intervention_without_braking_or_below_walking_pace(controller):
 
 def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(controller):
     """After the release the wheels spin up: the group is re-applied as a limit below the pressure
-    at which it broke away. While the hitch state stays outside the safe region (here between the
-    safe region and the divergence thresholds) the cause's group keeps its limit; once it has been
-    back inside for safe_time, the limit rises and the group is handed back."""
+    at which it broke away. While the warning lasts the limit does not rise; while the hitch state
+    stays outside the safe region (here between the safe region and the divergence thresholds) the
+    cause's group brakes again as far as its wheels roll (the limit rises, up to the driver's demand)
+    but is not handed back; once the hitch state has been back inside for safe_time, it is."""
     c = controller.config
     jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
     _run(controller, 0.0, 0.2)
@@ -135,13 +136,14 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(con
     assert drive.limit == pytest.approx(limit_warned)     # no rise while the warning lasts
     steady = controller.reference.hitch_angle(LEFT, SPEED)
     between = (steady - (c.safe_angle + c.divergence_angle) / 2, 0.0)   # outside the safe region, not diverging
-    _run(controller, 0.65, 12.0, hitch=between)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active
+    _run(controller, 0.65, 0.85, hitch=between)
+    assert drive.mode == AxleGroupMode.LIMIT and limit_warned < drive.limit < DEMAND
+    _run(controller, 0.85, 12.0, hitch=between)
+    assert drive.mode == AxleGroupMode.LIMIT and drive.limit == pytest.approx(DEMAND)   # rolls at the demand, held
     safe = (steady, 0.0)
     _run(controller, 12.0, 12.0 + c.safe_time - 0.05, hitch=safe)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active and drive.fraction < 1.0
-    # Back in the safe region: the limit rises to the driver's demand, then the group is freed.
-    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + 3.0, hitch=safe)
+    assert drive.mode == AxleGroupMode.LIMIT
+    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + c.limit_exit_time + 0.1, hitch=safe)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 
@@ -157,7 +159,7 @@ def test_without_a_supported_estimate_the_yaw_rate_tells_when_the_rig_follows_ag
     r_ss = controller.reference.yaw_rate(LEFT, SPEED)
     spinning = r_ss + math.radians(10.0)
     _run(controller, 0.35, 3.0, valid=False, yaw_rate=spinning, **jk)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active    # held: the tractor still yaws away
+    assert drive.mode == AxleGroupMode.LIMIT                              # held: the tractor still yaws away
     dec = _run(controller, 3.0, 8.0, valid=False, yaw_rate=r_ss, **jk)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
@@ -230,6 +232,36 @@ def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(
         assert rx.receive(m, 0.35).accepted
     st = rx.status(0.35)
     assert st.axle_group_request is not None and st.xbr_request is None and not st.dtcs()
+
+
+def test_no_xbr_while_the_trailer_slips_beyond_its_target(controller):
+    """A 2S/2M trailer ABS holds its sensed axle only: once the trailer's worst wheel slips beyond
+    the trailer's target slip the XBR stops asking, the axle-group intervention goes on."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
+    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
+    inp = _inputs(0.36, locked=(AxleGroup.DRIVE,), **jk)
+    inp.wheel_speed[list(AXLE_GROUP_HUBS[AxleGroup.TRAILER])[-1]] = SPEED * (1.0 - 2 * controller.config.trailer.target_slip)
+    dec = controller.step(inp)
+    assert dec.active and dec.xbr is None
+
+
+@pytest.mark.parametrize('warning_limit', [1.0, 0.5])
+def test_a_warning_limits_the_cause_group_before_its_wheels_slip_when_configured(half_gvw, warning_limit):
+    """warning_limit < 1: the warning alone limits the failed-ABS cause group to that fraction of the
+    driver's demand; 1 (waiting for slip evidence): the rolling group is left alone."""
+    ctl = StabilityController(half_gvw, StabilityConfig(warning_limit=warning_limit))
+    dec = _run(ctl, 0.0, 0.1, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
+    drive = ctl.channels[AxleGroup.DRIVE]
+    if warning_limit < 1.0:
+        assert dec.active and drive.mode == AxleGroupMode.LIMIT
+        assert drive.fraction == pytest.approx(warning_limit)
+        assert all(ch.mode == AxleGroupMode.NONE for ch in ctl.channels if ch is not drive)
+        ok = StabilityController(half_gvw, StabilityConfig(warning_limit=warning_limit))
+        assert not _run(ok, 0.0, 0.1, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE,
+                        abs_ok=True).active                       # a working ABS is left alone
+    else:
+        assert not dec.active and drive.mode == AxleGroupMode.NONE
 
 
 def test_no_xbr_without_the_driver_braking(controller):

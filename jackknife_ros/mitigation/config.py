@@ -54,6 +54,10 @@ class StabilityConfig(Config):
     recovered_slip: float = setting(0.06, '', 'wheels within this slip roll again', gt=0, lt=1)
     recovered_time: float = setting(0.03, 's', 'a released group rolls this long before it is re-applied '
                                     'as a limit', gt=0)
+    held_slip: float = setting(0.0, '', "the cause's group, hitch not yet safe: its limit rises only below this slip "
+                               '(0: no rise)', ge=0, lt=1)
+    warning_limit: float = setting(1.0, '', "a warning limits its cause's group (ABS failed) to this × the driver's "
+                                   'demand at once (1: off)', gt=0, le=1)
     limit_initial: float = setting(0.3, '', "limit after a release without a reported pressure, × the "
                                    "driver's demand", gt=0, lt=1)
     limit_exit_time: float = setting(0.6, 's', "a limit at the full driver's demand this long frees the group",
@@ -70,10 +74,8 @@ class StabilityConfig(Config):
                                          gt=0, scale=_DEG)
     safe_time: float = setting(0.5, 's', "in the safe region this long: the cause's group may be freed", gt=0)
     frame_period: float = setting(0.02, 's', 'XBR and axle-group frame period while active (can.md: 20 ms)', gt=0)
-    xbr_deceleration: float = setting(5.0, 'm/s²', 'answering a tractor instability with the trailer ABS working: '
-                                      'the deceleration the XBR asks (maximum mode; the groups whose ABS works '
-                                      "brake to their ABS's limit, the others stay at most at the driver's demand)",
-                                      gt=0, le=15.0)
+    xbr_deceleration: float = setting(8.0, 'm/s²', 'XBR demand (maximum mode) while a tractor instability is '
+                                      'answered with the trailer ABS working', gt=0, le=15.0)
     steer: GroupTuning = section(GroupTuning, 'steer', 'steer axle')
     drive: GroupTuning = section(GroupTuning, 'drive', 'drive tandem')
     trailer: GroupTuning = section(GroupTuning, 'trailer', 'trailer tandem', default=_TRAILER)
@@ -86,6 +88,8 @@ class StabilityConfig(Config):
             g: GroupTuning = getattr(self, name)
             if not self.recovered_slip < g.target_slip <= g.arm_slip <= g.lock_slip:
                 yield f'{name}.arm_slip', 'need recovered_slip < target_slip ≤ arm_slip ≤ lock_slip'
+            if not self.held_slip < g.target_slip:
+                yield 'held_slip', f'must be below {name}.target_slip'
             if g.limit_fall_rate * self.lock_time >= 1.0:
                 yield f'{name}.limit_fall_rate', 'must be below 1/lock_time'
         if self.safe_angle > self.divergence_angle or self.safe_rate > self.divergence_rate:

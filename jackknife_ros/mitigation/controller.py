@@ -205,7 +205,8 @@ class StabilityController:
         xbr = None
         if active:
             swing = Instability.TRAILER_SWING in (cause, self._cause)
-            xbr = xbr_request(braking, swing, inp.abs_working, commands[AxleGroup.TRAILER].mode, c)
+            xbr = xbr_request(braking, swing, inp.abs_working, commands[AxleGroup.TRAILER].mode,
+                              slips.of(AxleGroup.TRAILER), c)
         if xbr is not None:
             commands = [held_at_driver(cmd, working) for cmd, working in zip(commands, inp.abs_working)]
         iv = AxleGroupIntervention(*commands) if active else None

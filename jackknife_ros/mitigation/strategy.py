@@ -37,7 +37,9 @@ Releasing the drive tandem costs deceleration, and a braked trailer pulls back o
 While a tractor instability is answered and the trailer's ABS works (the trailer group is not
 limited), the controller asks by XBR (maximum mode) for ``xbr_deceleration``, more than the road
 carries: the trailer brakes at the limit its ABS holds it at, which stretches the rig and gives
-back stopping distance. A group whose ABS has failed would lock under that pressure, so each such
+back stopping distance. A 2S/2M trailer ABS senses one axle only and the other may lock under the
+extra pressure: the XBR asks only while the trailer's worst wheel slips less than its
+``target_slip``. A group whose ABS has failed would lock under that pressure, so each such
 group is sent at least a limit at the driver's demand (``limit`` 100 %: the arbitration never gives
 a limited group more than the driver asked). Without the driver braking, with a trailer swing, or
 without a working trailer ABS the XBR asks for nothing (override disabled).
@@ -113,13 +115,16 @@ XBR_URGENCY = 1.0
 
 
 def xbr_request(braking: bool, trailer_swing: bool, abs_working: tuple[bool, bool, bool],
-                trailer_mode: AxleGroupMode, cfg: StabilityConfig) -> ExternalBrakeRequest | None:
+                trailer_mode: AxleGroupMode, trailer_slip: float, cfg: StabilityConfig) -> ExternalBrakeRequest | None:
     """The XBR of an active intervention (module docstring), ``None`` for none: maximum mode at
     ``xbr_deceleration`` while the driver brakes, no trailer swing is warned of or answered, and the
-    trailer group, not limited, has a working ABS."""
+    trailer group, not limited, has a working ABS and its worst wheel within the trailer's
+    ``target_slip`` (``trailer_slip``: negative braking)."""
     if not braking or trailer_swing:
         return None
     if not abs_working[AxleGroup.TRAILER] or trailer_mode != AxleGroupMode.NONE:
+        return None
+    if not (math.isfinite(trailer_slip) and trailer_slip >= -cfg.trailer.target_slip):
         return None
     return ExternalBrakeRequest(XbrControlMode.MAXIMUM, -cfg.xbr_deceleration, XBR_URGENCY)
 
@@ -193,6 +198,11 @@ class GroupChannel:
         if self.mode == AxleGroupMode.NONE:
             if braking and may_act and not abs_working and (lock or armed_lock):
                 self._release(demand)
+            elif (braking and may_act and not abs_working and urgent and c.warning_limit < 1.0
+                  and math.isfinite(demand) and demand > 0.0):
+                # Warned before its wheels slip: the group gives up braking for lateral force now,
+                # the earlier the more it saves (held below held_slip from here on).
+                self.mode, self.limit, self._free_t = AxleGroupMode.LIMIT, c.warning_limit * demand, 0.0
         elif self.mode == AxleGroupMode.RELEASE:
             # Re-applied once the wheels roll again, urgent or not: a released group does not brake,
             # and while urgent its limit does not rise (below).
@@ -205,14 +215,17 @@ class GroupChannel:
             # Beyond the target the tire trades lateral force for braking: ease the limit.
             self.limit *= 1.0 - g.limit_fall_rate * dt
             self._free_t = 0.0
-        elif known and not urgent and may_free:
+        elif known and not urgent and (may_free or slip > -c.held_slip):
             # Below the target slip the road carries more: raise the limit (a slip controller around
-            # the target, which keeps the wheels rolling). The cause's group keeps its limit until
-            # the hitch state is back in the safe region.
+            # the target, which keeps the wheels rolling). The cause's group, until the hitch state
+            # is back in the safe region, brakes more only while it slips less than held_slip (its
+            # lateral force is what holds the rig) and is not handed back.
             self.limit *= 1.0 + g.limit_rise_rate * dt
-            free = not (math.isfinite(demand) and self.limit < demand)
+            if math.isfinite(demand) and demand > 0.0:
+                self.limit = min(self.limit, demand)     # beyond the driver's demand it means nothing
+            free = may_free and not (math.isfinite(demand) and self.limit < demand)
             self._free_t = self._free_t + dt if free else 0.0
-            if self._free_t >= c.limit_exit_time - 1e-9 and may_free:
+            if self._free_t >= c.limit_exit_time - 1e-9:
                 self.mode, self.limit = AxleGroupMode.NONE, math.inf
         self.fraction = self._fraction(demand, may_act)
 
