@@ -45,11 +45,13 @@ def _wheels(locked: tuple[AxleGroup, ...] = (), slip: float = -1.0) -> np.ndarra
 
 
 def _inputs(t: float, locked=(), *, warning=WarningLevel.OK, cause=None, hitch=(0.0, 0.0), abs_ok=False,
-            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan, abs_working=None) -> ControllerInputs:
+            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan, abs_working=None,
+            regulating=False) -> ControllerInputs:
     return ControllerInputs(t=t, wheel_speed=_wheels(locked), longitudinal_accel=0.0, steer=steer,
                             hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=valid, warning=warning,
                             cause=cause, driver_demand=demand, group_pressure=(DEMAND,) * 3,
-                            abs_working=abs_working or (abs_ok,) * 3, yaw_rate=yaw_rate)
+                            abs_working=abs_working or (abs_ok,) * 3, yaw_rate=yaw_rate,
+                            trailer_abs_regulating=regulating)
 
 
 def _run(ctl: StabilityController, t0: float, t1: float, **kw):
@@ -117,12 +119,15 @@ def test_no_intervention_without_braking_or_below_walking_pace(controller):
         assert not slow.step(inp).active
 
 
-def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(controller):
+@pytest.mark.parametrize('held_slip', [0.0, 0.04])
+def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(half_gvw, held_slip):
     """After the release the wheels spin up: the group is re-applied as a limit below the pressure
     at which it broke away. While the warning lasts the limit does not rise; while the hitch state
     stays outside the safe region (here between the safe region and the divergence thresholds) the
-    cause's group brakes again as far as its wheels roll (the limit rises, up to the driver's demand)
-    but is not handed back; once the hitch state has been back inside for safe_time, it is."""
+    cause's group is not handed back, and brakes more (its limit rises up to the driver's demand)
+    only with held_slip > 0 and its wheels rolling below it; once the hitch state has been back
+    inside for safe_time, it is handed back."""
+    controller = StabilityController(half_gvw, StabilityConfig(held_slip=held_slip))
     c = controller.config
     jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
     _run(controller, 0.0, 0.2)
@@ -137,13 +142,15 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(con
     steady = controller.reference.hitch_angle(LEFT, SPEED)
     between = (steady - (c.safe_angle + c.divergence_angle) / 2, 0.0)   # outside the safe region, not diverging
     _run(controller, 0.65, 0.85, hitch=between)
-    assert drive.mode == AxleGroupMode.LIMIT and limit_warned < drive.limit < DEMAND
+    assert drive.mode == AxleGroupMode.LIMIT
+    assert limit_warned < drive.limit < DEMAND if held_slip else drive.limit == pytest.approx(limit_warned)
     _run(controller, 0.85, 12.0, hitch=between)
-    assert drive.mode == AxleGroupMode.LIMIT and drive.limit == pytest.approx(DEMAND)   # rolls at the demand, held
+    assert drive.mode == AxleGroupMode.LIMIT                                 # held
+    assert drive.limit == pytest.approx(DEMAND if held_slip else limit_warned)
     safe = (steady, 0.0)
     _run(controller, 12.0, 12.0 + c.safe_time - 0.05, hitch=safe)
     assert drive.mode == AxleGroupMode.LIMIT
-    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + c.limit_exit_time + 0.1, hitch=safe)
+    dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + 3.0, hitch=safe)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 
@@ -189,6 +196,8 @@ def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_pair(con
 
 
 TRACTOR_ABS_FAILED = (False, False, True)
+#: Tractor ABS failed, the trailer's working and seen regulating.
+TRAILER_ABS = dict(abs_working=TRACTOR_ABS_FAILED, regulating=True)
 
 
 def test_with_the_trailer_abs_working_a_tractor_jackknife_brakes_the_trailer_harder_by_xbr(controller, rig):
@@ -196,8 +205,8 @@ def test_with_the_trailer_abs_working_a_tractor_jackknife_brakes_the_trailer_har
     XBR (maximum mode) asks the brakes for xbr_deceleration, and the steer axle, whose ABS has failed,
     is held at the driver's demand. Through the arbitration: the trailer's demand rises above the
     driver's, the steer axle's cap is the driver's, the drive tandem's zero."""
-    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
-    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
     dec = _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk)
     assert dec.active and dec.xbr is not None
     assert dec.xbr.control_mode == XbrControlMode.MAXIMUM
@@ -215,16 +224,19 @@ def test_with_the_trailer_abs_working_a_tractor_jackknife_brakes_the_trailer_har
     assert pn.hub_cap[0] == pytest.approx(DEMAND / 2) and pn.hub_cap[2] == 0.0
 
 
-@pytest.mark.parametrize('abs_working, locked, cause', [
-    ((False, False, False), (AxleGroup.DRIVE,), Instability.TRACTOR_JACKKNIFE),   # trailer would lock
-    ((False, False, True), (AxleGroup.DRIVE,), Instability.TRAILER_SWING),        # braking the swing
+@pytest.mark.parametrize('abs_working, regulating, cause', [
+    ((False, False, False), False, Instability.TRACTOR_JACKKNIFE),   # trailer would lock
+    ((False, False, True), False, Instability.TRACTOR_JACKKNIFE),    # trailer ABS never seen working
+    ((False, False, True), True, Instability.TRAILER_SWING),         # braking the swing
 ])
-def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(controller, abs_working, locked,
+def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(controller, abs_working, regulating,
                                                                                  cause):
-    """With the trailer ABS failed, or answering a trailer swing, the XBR asks for nothing: it is
-    sent with override disabled and the brakes take it as no request."""
-    kw = dict(warning=WarningLevel.CAUTION, cause=cause, abs_working=abs_working)
-    _run(controller, 0.0, 0.2, abs_working=abs_working)
+    """With the trailer ABS failed or never seen regulating (a trailer without an ABS ECU reports
+    no fault either), or answering a trailer swing, the XBR asks for nothing: it is sent with
+    override disabled and the brakes take it as no request."""
+    kw = dict(warning=WarningLevel.CAUTION, cause=cause, abs_working=abs_working, regulating=regulating)
+    locked = (AxleGroup.DRIVE,)
+    _run(controller, 0.0, 0.2, abs_working=abs_working, regulating=regulating)
     dec = _run(controller, 0.2, 0.35, locked=locked, **kw)
     assert dec.active and dec.xbr is None
     rx = InterventionReceiver()
@@ -237,8 +249,8 @@ def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(
 def test_no_xbr_while_the_trailer_slips_beyond_its_target(controller):
     """A 2S/2M trailer ABS holds its sensed axle only: once the trailer's worst wheel slips beyond
     the trailer's target slip the XBR stops asking, the axle-group intervention goes on."""
-    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
-    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
     assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
     inp = _inputs(0.36, locked=(AxleGroup.DRIVE,), **jk)
     inp.wheel_speed[list(AXLE_GROUP_HUBS[AxleGroup.TRAILER])[-1]] = SPEED * (1.0 - 2 * controller.config.trailer.target_slip)
@@ -266,8 +278,8 @@ def test_a_warning_limits_the_cause_group_before_its_wheels_slip_when_configured
 
 def test_no_xbr_without_the_driver_braking(controller):
     """An intervention never brakes on its own: when the driver lets go, the XBR is off."""
-    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, abs_working=TRACTOR_ABS_FAILED)
-    _run(controller, 0.0, 0.2, abs_working=TRACTOR_ABS_FAILED)
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
     assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
     dec = _run(controller, 0.35, 0.37, locked=(AxleGroup.DRIVE,), demand=0.0, **jk)
     assert dec.xbr is None

@@ -18,7 +18,7 @@ from jackknife_ros.can.intervention import AxleGroup, AxleGroupIntervention, Axl
 from jackknife_ros.can.intervention_receiver import InterventionReceiver
 from jackknife_ros.nodes.stability_controller import StabilityControllerNode
 from jackknife_ros.observer.sensor_assembly import BrakeStatusSample, ImuSample, Level, SteeringSample, WheelSpeedSample
-from jackknife_ros.observer.sensor_frame import ABS_FAILED, ABS_READY
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
 from jackknife_ros.topics import HITCH_JOINTS
 
 SPEED = 20.0
@@ -37,7 +37,7 @@ def _hitch(t: float) -> JointState:
 
 
 def test_the_node_sends_valid_axle_group_and_xbr_frames_and_survives_bad_messages(ros_context):
-    """Tractor ABS failed, trailer ABS working: a locked drive tandem is released, the steer axle
+    """Tractor ABS failed, trailer ABS regulating: a locked drive tandem is released, the steer axle
     held at the driver's demand and the XBR asks for extra (trailer) braking; both frames valid."""
     channel = f'stab-{uuid.uuid4().hex}'
     node = StabilityControllerNode(context=ros_context, parameter_overrides=[
@@ -72,7 +72,7 @@ def test_the_node_sends_valid_axle_group_and_xbr_frames_and_survives_bad_message
         pubs['imu'].publish(rm.imu_message(ImuSample(t, 0.1, 2.0, -3.0)))
         pubs['steer'].publish(rm.steering_message(SteeringSample(t, math.radians(40.0))))
         pubs['wheels'].publish(rm.wheel_speeds_message(WheelSpeedSample(t, tuple(wheels))))
-        pubs['brakes'].publish(rm.brake_status_message(BrakeStatusSample(t, 0.9, ABS_FAILED, ABS_READY)))
+        pubs['brakes'].publish(rm.brake_status_message(BrakeStatusSample(t, 0.9, ABS_FAILED, ABS_ACTIVE)))
         pubs['warning'].publish(_warning(t, 'CAUTION' if enabled_warning else 'OK', 'tractor_jackknife'))
         for _ in range(4):
             ex.spin_once(timeout_sec=0.01)

@@ -38,7 +38,7 @@ from jackknife_ros.mitigation.strategy import (
     xbr_request,
 )
 from jackknife_ros.observer.output import LOW_SPEED_REASON
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -58,7 +58,8 @@ class ControllerInputs:
     application pressure of the steer, drive and trailer groups, Pa (the brakes report it);
     ``abs_working``: per group whether its ABS reports itself fully operational (EBC1 SPN 1243;
     unknown counts as not: then a lock alone is evidence enough); ``yaw_rate``: the tractor's
-    measured yaw rate, rad/s.
+    measured yaw rate, rad/s; ``trailer_abs_regulating``: the trailer ABS reports itself active
+    (regulating its wheels).
     """
 
     t: float
@@ -74,6 +75,7 @@ class ControllerInputs:
     group_pressure: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     abs_working: tuple[bool, bool, bool] = (False, False, False)
     yaw_rate: float = math.nan
+    trailer_abs_regulating: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,6 +145,7 @@ class StabilityController:
         self._active = False
         self._next_frame = -math.inf
         self._send_off = False
+        self._trailer_abs_seen = False
         self.log = InterventionLog()
         self.last: Decision | None = None
 
@@ -202,8 +205,11 @@ class StabilityController:
         active = any(cmd.mode != AxleGroupMode.NONE for cmd in commands)
         if not any(ch.mode != AxleGroupMode.NONE for ch in self.channels):
             self._cause = Instability.NONE
+        # Extra braking relies on the trailer ABS: only one seen regulating its wheels in this run
+        # counts (a trailer without an ABS ECU reports no fault either).
+        self._trailer_abs_seen = self._trailer_abs_seen or inp.trailer_abs_regulating
         xbr = None
-        if active:
+        if active and self._trailer_abs_seen:
             swing = Instability.TRAILER_SWING in (cause, self._cause)
             xbr = xbr_request(braking, swing, inp.abs_working, commands[AxleGroup.TRAILER].mode,
                               slips.of(AxleGroup.TRAILER), c)
@@ -265,4 +271,4 @@ def controller_inputs(frame: SensorFrame, hitch_angle: float, hitch_rate: float,
                             hitch_rate=hitch_rate, hitch_valid=valid, warning=warning, cause=parse_cause(cause),
                             driver_demand=frame.brake_demand * config.full_pedal_pressure,
                             group_pressure=group_pressure, abs_working=abs_working(frame.tractor_abs, frame.trailer_abs),
-                            yaw_rate=frame.yaw_rate)
+                            yaw_rate=frame.yaw_rate, trailer_abs_regulating=frame.trailer_abs == ABS_ACTIVE)

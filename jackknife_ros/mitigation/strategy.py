@@ -34,8 +34,9 @@ lateral force with a sliding rear spins the tractor.
 XBR: braking the trailer harder stretches the rig
 -------------------------------------------------
 Releasing the drive tandem costs deceleration, and a braked trailer pulls back on the kingpin.
-While a tractor instability is answered and the trailer's ABS works (the trailer group is not
-limited), the controller asks by XBR (maximum mode) for ``xbr_deceleration``, more than the road
+While a tractor instability is answered and the trailer's ABS works (it has been seen regulating
+its wheels in this run: a trailer without an ABS ECU reports no fault either; the trailer group is
+not limited), the controller asks by XBR (maximum mode) for ``xbr_deceleration``, more than the road
 carries: the trailer brakes at the limit its ABS holds it at, which stretches the rig and gives
 back stopping distance. A 2S/2M trailer ABS senses one axle only and the other may lock under the
 extra pressure: the XBR asks only while the trailer's worst wheel slips less than its

@@ -48,7 +48,7 @@ STOP_RATIO_TARGET = 1.15
 SAVED_TARGET = 0.8
 TRACE_STEP = 2
 CSV_FIRST = ('run_id', 'split', 'group', 'scenario', 'seed', 'payload_factor', 'mu', 'abs_both_on', 'outcome_off', 'outcome_on',
-             'saved', 'intervened', 'first_intervention_s', 'active_s', 'causes', 'releases',
+             'saved', 'intervened', 'first_intervention_s', 'active_s', 'xbr_s', 'causes', 'releases',
              'max_hitch_excess_off_deg', 'max_hitch_excess_on_deg', 'stop_off_m', 'stop_on_m', 'stop_abs_on_m',
              'stop_ratio', 'lane_excursion_off', 'lane_excursion_on', 'max_lane_offset_off_m',
              'max_lane_offset_on_m', 'end_off', 'end_on', 'error')
@@ -116,6 +116,7 @@ def run_mitigation_task(task: Task) -> TaskOutput:
         'abs_both_on': sc.tractor_abs == 'on' and sc.trailer_abs == 'on',
         'outcome_off': so['outcome'], 'outcome_on': sn['outcome'], 'saved': saved,
         'intervened': rep['intervened'], 'first_intervention_s': rep['first_t'], 'active_s': rep['active_s'],
+        'xbr_s': rep['xbr_s'],
         'causes': ' '.join(f'{k}:{v}' for k, v in sorted(rep['causes'].items())),
         'releases': ' '.join(f'{k}:{v}' for k, v in sorted(rep['releases'].items())),
         'max_hitch_excess_off_deg': _excess_deg(off.series), 'max_hitch_excess_on_deg': _excess_deg(on.series),
