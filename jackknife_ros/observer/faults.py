@@ -10,7 +10,8 @@ estimators may use it, and says why not. Two layers:
    the frame it appears, before the value reaches the filter.
 2. **Cross-checks** (analytic redundancy, compiled, :func:`jackknife_ros.observer.fault_kernels.cross_check`): each hub against the
    rig's speed and yaw rate (the speed estimator's wheel consensus does not need the hub being
-   judged); the gyro against the yaw rate of the unbraked steer axle's wheel-speed difference; the lateral
+   judged; under braking the tops of the wheel's ABS recoveries, where a braked wheel rolls at the
+   rig's speed and never faster, :func:`~jackknife_ros.observer.fault_kernels.wheel_tops`); the gyro against the yaw rate of the unbraked steer axle's wheel-speed difference; the lateral
    accelerometer against ``u·r`` (steady state, low-passed); the longitudinal accelerometer against
    the wheels' deceleration; the hand-wheel against the yaw rate its steady-state gain predicts,
    only where the tires are far from their limit (a plough-out is physics, not a sensor fault).
@@ -95,6 +96,10 @@ class SensorCheckConfig(Config):
     hub_tolerance: float = setting(0.6, 'm/s', 'hub against the consensus: tolerance ...', ge=0)
     hub_tolerance_rel: float = setting(0.04, '', '... plus this × speed', ge=0)
     hub_time: float = setting(0.15, 's', '... for this long', ge=0)
+    hub_top_leak: float = setting(2.0, 'm/s²', 'under braking a hub is judged by the tops of its ABS recoveries, '
+                                  'carried down at the rig\'s deceleration plus this', ge=0)
+    hub_top_age: float = setting(0.6, 's', 'braking: a faulted hub comes back after this below the rig\'s speed '
+                                 '(one ABS cycle), having reached it since the fault', gt=0)
     yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
                                         'tolerance ...', ge=0)
     yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
@@ -124,7 +129,8 @@ class SensorCheckConfig(Config):
             self.lateral_accel_tolerance_rel, self.lateral_accel_time, self.longitudinal_accel_tolerance,
             self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
             self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
-            self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0))
+            self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0, self.hub_top_leak,
+            self.hub_top_age))
 
 
 @dataclass(frozen=True)
