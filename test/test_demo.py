@@ -29,12 +29,15 @@ def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkey
         # per-period torque averaging a little: same outcome, articulation within 2°).
         assert g['plant']['outcome'] == d['outcome']
         assert g['plant']['max_abs_hitch_deg'] == pytest.approx(d['max_abs_hitch_deg'], abs=2.0)
-        # Live observer and offline replay of the recorded bag: the same warnings, a step apart at most.
+        # Live observer and offline replay of the recorded bag: the same warnings, a step apart at
+        # most; with the stability controller's traffic in the graph two (measured: the live WARNING
+        # 0.02 s after the replay's on the jackknife run, its CAUTION 0.01 s, as without mitigation).
+        steps = 2 if r['mitigation'] else 1
         for level in ('caution', 'warning'):
             live, replay = g[f'first_{level}_t'], b['ekf'][f'first_{level}_t']
             assert (live is None) == (replay is None)
             if live is not None:
-                assert live == pytest.approx(replay, abs=0.011)
+                assert live == pytest.approx(replay, abs=0.01 * steps + 0.001)
         assert b['recovery'] is None or not b['recovery'].get('truncated', False)
         iv_graph, iv_direct = r['node_graph']['intervention'], r['in_process']['intervention']
         assert (iv_graph is None) == (iv_direct is None) == (not r['mitigation'])
