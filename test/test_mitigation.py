@@ -5,22 +5,31 @@ a jackknife run and leaves a run with both ABS working alone."""
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup, AxleGroupMode
+from jackknife_ros.can.intervention import AXLE_GROUP_HUBS, AxleGroup, AxleGroupMode, XbrControlMode
 from jackknife_ros.can.intervention_receiver import InterventionReceiver
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.mitigation.config import StabilityConfig
 from jackknife_ros.mitigation.controller import ControllerInputs, StabilityController
 from jackknife_ros.mitigation.strategy import Instability, hitch_safe, hitch_trend
 from jackknife_ros.observer.warning import WarningLevel
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.brakes.arbitration import make_arbitration
+from sim_nodes.brakes.config import load_brake_config
 
 SPEED = 20.0            # m/s
 DEMAND = 600e3          # Pa
 DT = 0.01
 LEFT = math.radians(2.0)     # road-wheel steer of a left turn
+
+
+@pytest.fixture(scope='module')
+def rig():
+    return load_brake_config('air_drum'), load_vehicle('half_gvw')
 
 
 @pytest.fixture
@@ -36,11 +45,13 @@ def _wheels(locked: tuple[AxleGroup, ...] = (), slip: float = -1.0) -> np.ndarra
 
 
 def _inputs(t: float, locked=(), *, warning=WarningLevel.OK, cause=None, hitch=(0.0, 0.0), abs_ok=False,
-            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan) -> ControllerInputs:
+            demand=DEMAND, steer=LEFT, valid=True, yaw_rate=math.nan, abs_working=None,
+            regulating=False) -> ControllerInputs:
     return ControllerInputs(t=t, wheel_speed=_wheels(locked), longitudinal_accel=0.0, steer=steer,
                             hitch_angle=hitch[0], hitch_rate=hitch[1], hitch_valid=valid, warning=warning,
                             cause=cause, driver_demand=demand, group_pressure=(DEMAND,) * 3,
-                            abs_working=(abs_ok,) * 3, yaw_rate=yaw_rate)
+                            abs_working=abs_working or (abs_ok,) * 3, yaw_rate=yaw_rate,
+                            trailer_abs_regulating=regulating)
 
 
 def _run(ctl: StabilityController, t0: float, t1: float, **kw):
@@ -108,11 +119,15 @@ def test_no_intervention_without_braking_or_below_walking_pace(controller):
         assert not slow.step(inp).active
 
 
-def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(controller):
+@pytest.mark.parametrize('held_slip', [0.0, 0.04])
+def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(half_gvw, held_slip):
     """After the release the wheels spin up: the group is re-applied as a limit below the pressure
-    at which it broke away. While the hitch state stays outside the safe region (here between the
-    safe region and the divergence thresholds) the cause's group keeps its limit; once it has been
-    back inside for safe_time, the limit rises and the group is handed back."""
+    at which it broke away. While the warning lasts the limit does not rise; while the hitch state
+    stays outside the safe region (here between the safe region and the divergence thresholds) the
+    cause's group is not handed back, and brakes more (its limit rises up to the driver's demand)
+    only with held_slip > 0 and its wheels rolling below it; once the hitch state has been back
+    inside for safe_time, it is handed back."""
+    controller = StabilityController(half_gvw, StabilityConfig(held_slip=held_slip))
     c = controller.config
     jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
     _run(controller, 0.0, 0.2)
@@ -126,12 +141,15 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(con
     assert drive.limit == pytest.approx(limit_warned)     # no rise while the warning lasts
     steady = controller.reference.hitch_angle(LEFT, SPEED)
     between = (steady - (c.safe_angle + c.divergence_angle) / 2, 0.0)   # outside the safe region, not diverging
-    _run(controller, 0.65, 12.0, hitch=between)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active
+    _run(controller, 0.65, 0.85, hitch=between)
+    assert drive.mode == AxleGroupMode.LIMIT
+    assert limit_warned < drive.limit < DEMAND if held_slip else drive.limit == pytest.approx(limit_warned)
+    _run(controller, 0.85, 12.0, hitch=between)
+    assert drive.mode == AxleGroupMode.LIMIT                                 # held
+    assert drive.limit == pytest.approx(DEMAND if held_slip else limit_warned)
     safe = (steady, 0.0)
     _run(controller, 12.0, 12.0 + c.safe_time - 0.05, hitch=safe)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active and drive.fraction < 1.0
-    # Back in the safe region: the limit rises to the driver's demand, then the group is freed.
+    assert drive.mode == AxleGroupMode.LIMIT
     dec = _run(controller, 12.0 + c.safe_time - 0.05, 12.0 + c.safe_time + 3.0, hitch=safe)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
@@ -148,12 +166,12 @@ def test_without_a_supported_estimate_the_yaw_rate_tells_when_the_rig_follows_ag
     r_ss = controller.reference.yaw_rate(LEFT, SPEED)
     spinning = r_ss + math.radians(10.0)
     _run(controller, 0.35, 3.0, valid=False, yaw_rate=spinning, **jk)
-    assert drive.mode == AxleGroupMode.LIMIT and controller.last.active    # held: the tractor still yaws away
+    assert drive.mode == AxleGroupMode.LIMIT                              # held: the tractor still yaws away
     dec = _run(controller, 3.0, 8.0, valid=False, yaw_rate=r_ss, **jk)
     assert drive.mode == AxleGroupMode.NONE and not dec.active
 
 
-def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_frame(controller):
+def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_pair(controller):
     rx = InterventionReceiver()
     sent = []
     for k in range(40):
@@ -165,14 +183,106 @@ def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_frame(co
             assert rx.receive(msg, t).accepted
         if controller.last.active:
             assert rx.status(t).axle_group_request is not None
-    times = [t for t, _ in sent]
+    times = sorted({t for t, _ in sent})
     assert np.allclose(np.diff(times[:-1]), 0.02)          # 20 ms while active
+    assert all(sum(t == u for u, _ in sent) == 2 for t in times)   # XBR and axle groups each time
     controller.channels[AxleGroup.DRIVE].reset()          # end the intervention
     controller.step(_inputs(0.4))
     last = controller.frames(0.4)
-    assert len(last) == 1 and rx.receive(last[0], 0.4).accepted
-    assert rx.status(0.41).axle_group_request is None and not rx.status(0.5).faults   # idle, no timeout
+    assert len(last) == 2 and all(rx.receive(m, 0.4).accepted for m in last)
+    st = rx.status(0.41)
+    assert st.axle_group_request is None and st.xbr_request is None and not rx.status(0.5).faults   # idle
     assert controller.frames(0.42) == []
+
+
+TRACTOR_ABS_FAILED = (False, False, True)
+#: Tractor ABS failed, the trailer's working and seen regulating.
+TRAILER_ABS = dict(abs_working=TRACTOR_ABS_FAILED, regulating=True)
+
+
+def test_with_the_trailer_abs_working_a_tractor_jackknife_brakes_the_trailer_harder_by_xbr(controller, rig):
+    """Tractor ABS failed, trailer ABS working, drive tandem locked: the drive tandem is released, the
+    XBR (maximum mode) asks the brakes for xbr_deceleration, and the steer axle, whose ABS has failed,
+    is held at the driver's demand. Through the arbitration: the trailer's demand rises above the
+    driver's, the steer axle's cap is the driver's, the drive tandem's zero."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
+    dec = _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk)
+    assert dec.active and dec.xbr is not None
+    assert dec.xbr.control_mode == XbrControlMode.MAXIMUM
+    assert dec.xbr.acceleration_demand == pytest.approx(-controller.config.xbr_deceleration)
+    iv = dec.intervention
+    assert iv.drive.mode == AxleGroupMode.RELEASE and iv.trailer.mode == AxleGroupMode.NONE
+    assert iv.steer.mode == AxleGroupMode.LIMIT and iv.steer.allowed_fraction == 1.0
+    arb, pn = make_arbitration(*rig), SimpleNamespace(hub_cap=np.full(10, math.inf), trailer_line_cap=math.inf)
+    frames = controller.frames(0.35)
+    assert {m.arbitration_id for m in frames} == {0x0CEF0BFD, 0x0C040BFD}
+    for m in frames:
+        assert arb.receive(m, 0.35).accepted
+    demand = arb.step(0.35, DEMAND / 2, np.full(10, 40.0), pn)
+    assert demand > DEMAND / 2 and math.isinf(pn.trailer_line_cap)
+    assert pn.hub_cap[0] == pytest.approx(DEMAND / 2) and pn.hub_cap[2] == 0.0
+
+
+@pytest.mark.parametrize('abs_working, regulating, cause', [
+    ((False, False, False), False, Instability.TRACTOR_JACKKNIFE),   # trailer would lock
+    ((False, False, True), False, Instability.TRACTOR_JACKKNIFE),    # trailer ABS never seen working
+    ((False, False, True), True, Instability.TRAILER_SWING),         # braking the swing
+])
+def test_no_extra_braking_where_it_would_lock_wheels_or_push_a_swinging_trailer(controller, abs_working, regulating,
+                                                                                 cause):
+    """With the trailer ABS failed or never seen regulating (a trailer without an ABS ECU reports
+    no fault either), or answering a trailer swing, the XBR asks for nothing: it is sent with
+    override disabled and the brakes take it as no request."""
+    kw = dict(warning=WarningLevel.CAUTION, cause=cause, abs_working=abs_working, regulating=regulating)
+    locked = (AxleGroup.DRIVE,)
+    _run(controller, 0.0, 0.2, abs_working=abs_working, regulating=regulating)
+    dec = _run(controller, 0.2, 0.35, locked=locked, **kw)
+    assert dec.active and dec.xbr is None
+    rx = InterventionReceiver()
+    for m in controller.frames(0.35):
+        assert rx.receive(m, 0.35).accepted
+    st = rx.status(0.35)
+    assert st.axle_group_request is not None and st.xbr_request is None and not st.dtcs()
+
+
+def test_no_xbr_while_the_trailer_slips_beyond_its_target(controller):
+    """A 2S/2M trailer ABS holds its sensed axle only: once the trailer's worst wheel slips beyond
+    the trailer's target slip the XBR stops asking, the axle-group intervention goes on."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
+    assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
+    inp = _inputs(0.36, locked=(AxleGroup.DRIVE,), **jk)
+    inp.wheel_speed[list(AXLE_GROUP_HUBS[AxleGroup.TRAILER])[-1]] = SPEED * (1.0 - 2 * controller.config.trailer.target_slip)
+    dec = controller.step(inp)
+    assert dec.active and dec.xbr is None
+
+
+@pytest.mark.parametrize('warning_limit', [1.0, 0.5])
+def test_a_warning_limits_the_cause_group_before_its_wheels_slip_when_configured(half_gvw, warning_limit):
+    """warning_limit < 1: the warning alone limits the failed-ABS cause group to that fraction of the
+    driver's demand; 1 (waiting for slip evidence): the rolling group is left alone."""
+    ctl = StabilityController(half_gvw, StabilityConfig(warning_limit=warning_limit))
+    dec = _run(ctl, 0.0, 0.1, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE)
+    drive = ctl.channels[AxleGroup.DRIVE]
+    if warning_limit < 1.0:
+        assert dec.active and drive.mode == AxleGroupMode.LIMIT
+        assert drive.fraction == pytest.approx(warning_limit)
+        assert all(ch.mode == AxleGroupMode.NONE for ch in ctl.channels if ch is not drive)
+        ok = StabilityController(half_gvw, StabilityConfig(warning_limit=warning_limit))
+        assert not _run(ok, 0.0, 0.1, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE,
+                        abs_ok=True).active                       # a working ABS is left alone
+    else:
+        assert not dec.active and drive.mode == AxleGroupMode.NONE
+
+
+def test_no_xbr_without_the_driver_braking(controller):
+    """An intervention never brakes on its own: when the driver lets go, the XBR is off."""
+    jk = dict(warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **TRAILER_ABS)
+    _run(controller, 0.0, 0.2, **TRAILER_ABS)
+    assert _run(controller, 0.2, 0.35, locked=(AxleGroup.DRIVE,), **jk).xbr is not None
+    dec = _run(controller, 0.35, 0.37, locked=(AxleGroup.DRIVE,), demand=0.0, **jk)
+    assert dec.xbr is None
 
 
 def test_hitch_trend_and_safe_region_signs(half_gvw):
@@ -213,7 +323,9 @@ def test_in_process_mitigation_saves_a_jackknife_run_through_the_brakes_only():
     rep = iv.report()
     assert rep['intervened'] and rep['releases'].get('drive', 0) >= 1
     assert rep['causes'].get('tractor_jackknife', 0) > 0
-    assert rep['receiver']['AxleGroupIntervention.accepted'] > 25 and len(rep['receiver']) == 1
+    assert rep['receiver']['AxleGroupIntervention.accepted'] > 25
+    assert rep['receiver']['XBR.accepted'] == rep['receiver']['AxleGroupIntervention.accepted']
+    assert len(rep['receiver']) == 2                       # nothing refused, nothing timed out
     n = min(off.t.size, on.t.size)
     assert np.array_equal(off.series['treadle'][:n], on.series['treadle'][:n])
     drive = list(AXLE_GROUP_HUBS[AxleGroup.DRIVE])
