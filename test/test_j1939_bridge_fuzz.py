@@ -158,4 +158,6 @@ def test_a_hundred_thousand_fuzzed_frames(ros_context):
     # The diagnostics stopped growing after the first 10⁴ frames: bounded by the DBC, not the bus.
     pairs, chars = zip(*sizes)
     assert max(pairs) <= 70 and max(chars) <= 4000, sizes
-    assert pairs[-1] == pairs[1] and abs(chars[-1] - chars[1]) < 200, sizes
+    # A pair or two may come and go with wall-clock staleness of a source (seen 58 -> 59 on a loaded
+    # machine); the unbounded growth this guards against was thousands of entries.
+    assert abs(pairs[-1] - pairs[1]) <= 2 and abs(chars[-1] - chars[1]) < 200, sizes
