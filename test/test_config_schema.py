@@ -193,7 +193,7 @@ def _declarations_used(cls, name: str) -> set[str]:
 @pytest.mark.parametrize('cls, name', COMPLETE_FILES, ids=[n for _, n in COMPLETE_FILES])
 def test_every_key_of_the_file_is_declared_and_every_declaration_is_used(cls, name):
     """Each value of the file matches exactly one declaration, and each declaration (each
-    placeholder name included) has at least one value in the file."""
+    name pattern included) has at least one value in the file."""
     unused = set(_patterns(cls)) - _declarations_used(cls, name)
     assert not unused, f'{name}: declared but not in the file: {sorted(unused)}'
 

@@ -330,7 +330,7 @@ class Entries:
     """A YAML mapping from names to one declared value each: a nested :class:`Config` (``cls``) or
     one :class:`Setting` (``item``). The names are free (a file's brake fits, say: at least one) or
     exactly ``names`` (one entry per axle position; with ``optional`` any of them); see
-    :meth:`placeholder` for the tables. With ``listed`` the YAML holds a list instead (shown as
+    :meth:`key_pattern` for the tables. With ``listed`` the YAML holds a list instead (shown as
     ``key[]``); an ``optional`` one may be left out or empty."""
 
     name: str
@@ -392,7 +392,7 @@ class Entries:
             return [one(v) for v in values]
         return {n: one(v) for n, v in values.items()}
 
-    def placeholder(self) -> str:
+    def key_pattern(self) -> str:
         """How the tables (:mod:`jackknife_ros.common.config_tables`) show the names: ``{steer,drive,trailer}`` when fixed, ``<label>`` when
         free, ``[]`` for a list."""
         if self.listed:

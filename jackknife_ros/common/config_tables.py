@@ -10,7 +10,7 @@ from jackknife_ros.common.config import Config, Section, Setting
 
 def documented(cls: type[Config], prefix: str = '', base: Any = None) -> Iterator[tuple[str, Setting]]:
     """The rows of ``cls``'s table: every setting with its full dotted key in declaration order,
-    nested sections and entries included (names as ``Entries.placeholder`` shows them); with
+    nested sections and entries included (names as ``Entries.key_pattern`` shows them); with
     ``base`` (an instance) the defaults shown are its values."""
     for d in cls.declarations():
         if isinstance(d, Setting):
@@ -18,7 +18,7 @@ def documented(cls: type[Config], prefix: str = '', base: Any = None) -> Iterato
         elif isinstance(d, Section):
             yield from documented(d.cls, f'{prefix}{d.key}.', getattr(base, d.name) if base is not None else d.default)
         else:
-            key = f'{prefix}{d.key}{"" if d.listed else "."}{d.placeholder()}'
+            key = f'{prefix}{d.key}{"" if d.listed else "."}{d.key_pattern()}'
             if d.cls is not None:
                 yield from documented(d.cls, key + '.')
             else:       # an optional entry's value is "not given" until a name is
