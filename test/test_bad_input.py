@@ -257,7 +257,7 @@ def _one_error_line(text: str, words) -> None:
 
 #: Runs every node case's ``main()`` in one child process (rclpy initialised and shut down per
 #: case), stderr captured per case: a child, so that no rclpy state outlives these tests in the
-#: pytest process (later tests fork worker processes).
+#: pytest process (a process with rclpy state left behind is no place to fork from).
 _CHILD = r"""
 import importlib, json, os, sys, tempfile
 cases, out = json.loads(sys.argv[1]), []

@@ -119,6 +119,27 @@ def test_failing_task_becomes_an_error_row_and_others_finish():
     assert out[1].rows[0]['run_id'] == 'bad' and 'road.mu' in out[1].rows[0]['error']
 
 
+def test_workers_are_not_forked_from_a_multithreaded_caller():
+    """A worker forked from this (multi-threaded) test process once died in its garbage collector;
+    workers must come from the single-threaded fork server (or be spawned)."""
+    import concurrent.futures as cf
+    import os
+    import threading
+
+    from jackknife_ros.studies.executors import mp_context
+    busy = threading.Event()
+    t = threading.Thread(target=busy.wait, daemon=True)
+    t.start()  # the caller has another thread running, as after any rclpy test
+    try:
+        ctx = mp_context()
+        assert ctx.get_start_method() in ('forkserver', 'spawn')
+        with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+            parent = pool.submit(os.getppid).result(timeout=60)
+        assert parent != os.getpid()
+    finally:
+        busy.set()
+
+
 # --------------------------------------------------------------------------------------------------
 # Brake-in-turn
 # --------------------------------------------------------------------------------------------------

@@ -3,4 +3,5 @@ import sys
 
 from jackknife_ros.cli import main
 
-sys.exit(main())
+if __name__ == '__main__':  # a worker process's start-up may import this module; it must not run the CLI
+    sys.exit(main())

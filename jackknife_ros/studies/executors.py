@@ -98,12 +98,29 @@ def run_tasks(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int
     return _run_pool(fn, tasks, jobs, progress, desc)
 
 
-def mp_context():
-    """Start method for local worker processes: 'fork' where available (workers inherit the loaded,
-    compiled modules and need no ``if __name__ == '__main__'`` guard in the caller's script), else
-    'spawn'. Workers are forked before any progress-bar thread exists."""
+#: Modules the fork server imports before it forks workers (the studies and their compiled kernels).
+WORKER_PRELOAD = ('jackknife_ros.studies.worker_start',)
+
+
+def mp_context(preload: Sequence[str] = WORKER_PRELOAD) -> multiprocessing.context.BaseContext:
+    """Start method for local worker processes: 'forkserver' where available, else 'spawn'.
+
+    Not 'fork': the caller is often a multi-threaded process (DDS threads that rclpy leaves behind
+    after a shutdown, python-can receive threads, a test runner), and a child forked from one can
+    crash inside a lock or an allocator another thread held at the fork (seen: a segmentation fault
+    in the garbage collector of a study worker forked from the test process). The fork server is a
+    fresh single-threaded interpreter that imports ``preload`` once (by default the studies with
+    their kernels loaded, so workers start warm) and forks every worker from itself. The server
+    lives as long as the calling process and serves every pool it opens; a task function must be
+    importable by module name (as :func:`run_tasks` requires anyway).
+    """
     methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context('fork' if 'fork' in methods else 'spawn')
+    if 'forkserver' not in methods:
+        return multiprocessing.get_context('spawn')
+    ctx = multiprocessing.get_context('forkserver')
+    if preload:
+        ctx.set_forkserver_preload(list(preload))
+    return ctx
 
 
 def _run_pool(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int, progress: bool,
@@ -115,7 +132,8 @@ def _run_pool(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int
                 out[i] = safe_call(fn, t)
                 bar.update(1)
         return out  # type: ignore[return-value]
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp_context()) as pool:
+    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
+                                mp_context=mp_context()) as pool:
         futs = {pool.submit(safe_call, fn, t): i for i, t in enumerate(tasks)}
         with _progress(len(tasks), desc, progress) as bar:
             for fut in cf.as_completed(futs):
