@@ -33,6 +33,7 @@ TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None
     'vehicle-derived': ([('jackknife_ros.vehicle.params', 'DerivedVehicle', '')], False, None),
     'plant.yaml': ([('sim_nodes.plant.config', 'PlantConfig', '')], False, None),
     'brakes.yaml': ([('sim_nodes.brakes.config', 'BrakesFile', '')], False, None),
+    'scenario-file': ([('sim_nodes.scenarios', 'ScenarioFile', '')], False, None),
     'scenario': ([('sim_nodes.scenarios', 'Scenario', ''), ('sim_nodes.scenarios', 'RoadSpec', 'road.'),
                   ('sim_nodes.scenarios', 'SegmentSpec', 'road.segments[].'),
                   ('sim_nodes.scenarios', 'LaneChangeSpec', 'road.lane_change.'),

@@ -1,15 +1,17 @@
 """Scenario definitions (``config/scenarios/*.yaml``) and their validation.
 
-A file holds a list of ``scenarios`` and/or ``matrices``. A matrix expands a ``template`` name over
-named axis values, each value a set of dotted-key overrides of ``base``, with optional ``overrides``
-for particular combinations (e.g. the entry speed that depends on load and μ). Every scenario is
-validated into a :class:`Scenario`; every error names the file, the scenario and the key.
+A file (:class:`ScenarioFile`) holds a list of ``scenarios`` and/or ``matrices``. A matrix
+(:class:`MatrixSpec`) expands a ``template`` name over named axis values, each value a set of
+dotted-key overrides of ``base``, with optional ``overrides`` for particular combinations (e.g. the
+entry speed that depends on load and μ). Every scenario is validated into a :class:`Scenario`;
+every error names the file, the scenario (or the matrix) and the key.
 """
 from __future__ import annotations
 
 import copy
 import itertools
 import math
+import string
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -145,11 +147,6 @@ def _set_dotted(d: dict, key: str, value: Any) -> None:
     d[parts[-1]] = copy.deepcopy(value)
 
 
-def _check(src: str, where: str, d: Any, allowed: set[str], required: set[str] = frozenset()) -> Mapping:
-    check_keys(src, f'{where}.', mapping(src, where, d), allowed, required)
-    return d
-
-
 def _road(src: str, w: str, road: Any) -> RoadSpec:
     road = mapping(src, f'{w}road', road)
     segs = road.get('segments')
@@ -192,7 +189,8 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
     braking = None
     if d.get('braking') is not None:
         braking = BrakingSpec.from_mapping(d['braking'], src, prefix=f'{w}braking.')
-    drv = _check(src, f'{w}driver', d.get('driver') or {}, set(DRIVER_KEYS))
+    drv = mapping(src, f'{w}driver', d.get('driver') or {})
+    check_keys(src, f'{w}driver.', drv, set(DRIVER_KEYS))
     driver = {k: DriverConfig.setting(k).parse(src, f'{w}driver.{k}', v) for k, v in drv.items()}
     data = {k: v for k, v in d.items() if k not in Scenario.OTHER_KEYS}
     data['abs'] = _abs_modes(d) if 'abs' in d else {}
@@ -201,51 +199,100 @@ def scenario_from_dict(d: Mapping[str, Any], src: str = '<dict>') -> Scenario:
     return Scenario.from_mapping(data, src, prefix=w, road=road, braking=braking, driver=driver)
 
 
-def expand_matrix(m: Mapping[str, Any], src: str) -> list[dict]:
-    """Expand a matrix block into plain scenario mappings."""
-    m = _check(src, 'matrix', m, {'template', 'base', 'axes', 'overrides', 'description'},
-               {'template', 'base', 'axes'})
-    axes = m['axes']
-    if not isinstance(axes, Mapping) or not axes:
-        raise ConfigError(src, 'matrix.axes', 'must be a non-empty mapping of axis → values')
-    names = list(axes)
-    out = []
-    for combo in itertools.product(*[list(axes[a].items()) for a in names]):
-        d = copy.deepcopy(dict(m['base']))
-        labels, texts = {}, {}
-        for axis, (label, sets) in zip(names, combo):
-            labels[axis] = label
-            sets = dict(sets or {})
-            # `text`: how this axis value reads in the matrix's description template.
-            texts[axis] = str(sets.pop('text', label))
-            for k, v in sets.items():
-                _set_dotted(d, k, v)
-        if m.get('description'):
+@dataclass(frozen=True, kw_only=True)
+class MatrixOverride(Config):
+    """Dotted keys set in the combinations of a matrix whose axes have the values of ``when``."""
+
+    when: dict[str, str] = entries(required('', 'the value label the axis must have', kind='str'),
+                                   label='axis')
+    values: dict[str, Any] = required('', 'dotted scenario keys and the values they take there',
+                                      key='set', kind='mapping')
+
+
+@dataclass(frozen=True, kw_only=True)
+class MatrixSpec(Config):
+    """A grid of scenarios: for every combination of one value per axis, ``base`` with the dotted
+    keys of those values set, then those of every override whose ``when`` matches."""
+
+    template: str = required('', 'scenario name; {axis} stands for the value label', kind='str')
+    description: str = setting('', '', "scenario description; {axis} stands for the value's text "
+                               '(default: its label)')
+    base: dict[str, Any] = required('', 'the scenario every combination starts from (no name)',
+                                    kind='mapping')
+    axes: dict[str, dict[str, Any]] = entries(
+        required('', 'value label → the dotted scenario keys it sets; text: how it reads in the '
+                 'description', kind='mapping'), label='axis')
+    overrides: tuple[MatrixOverride, ...] = entries(MatrixOverride, listed=True, optional=True,
+                                                    label='override')
+
+    def relation_problems(self) -> Iterator[tuple[str, str]]:
+        for axis, values in self.axes.items():
+            if not values:
+                yield f'axes.{axis}', 'must name at least one value'
+            for label, sets in values.items():
+                if sets is not None and not isinstance(sets, Mapping):
+                    yield f'axes.{axis}.{label}', f'must be a mapping of dotted scenario keys, got {sets!r}'
+        for key in ('template', 'description'):
             try:
-                d['description'] = str(m['description']).format(**texts)
-            except KeyError as exc:
-                raise ConfigError(src, 'matrix.description', f'names an unknown axis {exc}') from None
-        for i, ov in enumerate(m.get('overrides', []) or []):
-            ov = _check(src, f'matrix.overrides[{i}]', ov, {'when', 'set'}, {'when', 'set'})
-            if all(labels.get(a) == v for a, v in ov['when'].items()):
-                for k, v in ov['set'].items():
+                unknown = [f for _, f, _, _ in string.Formatter().parse(getattr(self, key))
+                           if f is not None and f not in self.axes]
+            except ValueError as exc:
+                yield key, f'is not a format text ({exc})'
+                continue
+            if unknown:
+                yield key, f'names an unknown axis {unknown[0]!r} (axes: {", ".join(self.axes)})'
+        for i, ov in enumerate(self.overrides):
+            for axis, label in ov.when.items():
+                if label not in self.axes.get(axis, {}):
+                    yield f'overrides[{i}].when.{axis}', f'{label!r} is not a value of an axis {axis!r}'
+
+    def expand(self) -> list[dict]:
+        """The plain scenario mappings of every combination (:func:`scenario_from_dict` validates
+        each)."""
+        names = list(self.axes)
+        out = []
+        for combo in itertools.product(*[list(self.axes[a].items()) for a in names]):
+            d = copy.deepcopy(self.base)
+            labels, texts = {}, {}
+            for axis, (label, sets) in zip(names, combo):
+                labels[axis] = label
+                sets = dict(sets or {})
+                texts[axis] = str(sets.pop('text', label))
+                for k, v in sets.items():
                     _set_dotted(d, k, v)
-        try:
-            d['name'] = m['template'].format(**labels)
-        except KeyError as exc:
-            raise ConfigError(src, 'matrix.template', f'names an unknown axis {exc}') from None
-        d.setdefault('tags', []).extend(f'{a}={labels[a]}' for a in names)
-        out.append(d)
-    return out
+            if self.description:
+                d['description'] = self.description.format(**texts)
+            for ov in self.overrides:
+                if all(labels[a] == v for a, v in ov.when.items()):
+                    for k, v in ov.values.items():
+                        _set_dotted(d, k, v)
+            d['name'] = self.template.format(**labels)
+            d.setdefault('tags', []).extend(f'{a}={labels[a]}' for a in names)
+            out.append(d)
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenarioFile(Config):
+    """A file of ``config/scenarios``: scenarios one by one (:class:`Scenario`) and matrices."""
+
+    scenarios: tuple[dict[str, Any], ...] = entries(
+        required('', 'one scenario (the keys of the next table)', kind='mapping'), listed=True,
+        optional=True, label='scenario')
+    matrices: tuple[MatrixSpec, ...] = entries(MatrixSpec, listed=True, optional=True, label='matrix')
+
+    def raw_scenarios(self) -> list[dict]:
+        """The scenario mappings of the file, matrices expanded, in file order (not validated)."""
+        return [copy.deepcopy(d) for d in self.scenarios] + [d for m in self.matrices for d in m.expand()]
+
+
+def scenario_mappings(path: Path) -> list[dict]:
+    """The raw scenario mappings of a scenario file (layout checked, matrices expanded)."""
+    return ScenarioFile.from_mapping(read_config_yaml(path), str(path)).raw_scenarios()
 
 
 def load_scenario_file(path: Path) -> list[Scenario]:
-    src = str(path)
-    data = _check(src, '<root>', read_config_yaml(path) or {}, {'scenarios', 'matrices'})
-    raw: list[dict] = list(data.get('scenarios', []) or [])
-    for m in data.get('matrices', []) or []:
-        raw.extend(expand_matrix(m, src))
-    return [scenario_from_dict(d, src) for d in raw]
+    return [scenario_from_dict(d, str(path)) for d in scenario_mappings(path)]
 
 
 def load_scenarios(directory: Path | None = None) -> dict[str, Scenario]:

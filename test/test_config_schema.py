@@ -16,14 +16,13 @@ from jackknife_ros.common.config import (
     Config,
     ConfigError,
     entries,
-    number,
     read_config_yaml,
     required,
     section,
     setting,
 )
 from jackknife_ros.common.config_tables import documented
-from jackknife_ros.common.numbers import bounds_text
+from jackknife_ros.common.numbers import bounds_text, number_problem
 from jackknife_ros.mitigation.config import GroupTuning, StabilityConfig
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorCheckConfig
@@ -38,10 +37,14 @@ from sim_nodes.plant.longitudinal_tire import CurveTargets
 from sim_nodes.scenarios import (
     BrakingSpec,
     LaneChangeSpec,
+    MatrixOverride,
+    MatrixSpec,
     RoadSpec,
     Scenario,
+    ScenarioFile,
     SegmentSpec,
     SteeringSpec,
+    load_scenario_file,
     load_scenarios,
 )
 from sim_nodes.world.driver import DriverConfig
@@ -54,6 +57,7 @@ DEFAULT_FILES = [(ObserverConfig, 'observer.yaml'), (PlantConfig, 'plant.yaml'),
                  (StabilityConfig, 'stability.yaml')]
 ALL_SCHEMAS = [ObserverConfig, WarningConfig, SensorCheckConfig, VehicleParams, TireFitment, Heights, PointMass, PlantConfig,
                Scenario, RoadSpec, SegmentSpec, LaneChangeSpec, SteeringSpec, BrakingSpec, DriverConfig,
+               ScenarioFile, MatrixSpec, MatrixOverride,
                SensorConfig, ChannelSpec, StabilityConfig, GroupTuning, BrakesFile, PressureLimits, TreadleTimes,
                ChamberParams, BrakeSetup, AbsTuning, CurveTargets, DerivedVehicle]
 #: Every configuration file (glob under config/) with the README table that documents it; a new
@@ -122,7 +126,7 @@ def test_every_field_is_a_declared_setting_of_the_annotated_type(cls):
         want = tuple if e.listed else dict
         assert typing.get_origin(hints[e.name]) is want, f'{cls.__name__}.{e.name}: entries are a {want.__name__}'
     for s in cls.settings():
-        want = {'bool': bool, 'int': int, 'float': float, 'str': str}.get(s.kind, tuple)
+        want = {'bool': bool, 'int': int, 'float': float, 'str': str, 'mapping': dict}.get(s.kind, tuple)
         hint = hints[s.name]
         if s.optional:
             hint = next(a for a in typing.get_args(hint) if a is not type(None))
@@ -235,15 +239,12 @@ def test_a_stale_readme_table_is_detected():
     (1.5, {'gt': 0, 'le': 1}, 'in (0, 1]'),
 ])
 def test_number_rejects_with_what_is_allowed(value, kw, problem):
-    with pytest.raises(ConfigError) as ei:
-        number('f.yaml', 'a.b', value, **kw)
-    assert ei.value.source == 'f.yaml' and ei.value.key == 'a.b' and problem in ei.value.problem
+    assert problem in number_problem(value, **kw)
 
 
-def test_number_accepts_and_converts():
-    assert number('f', 'k', 3, gt=0) == 3.0 and isinstance(number('f', 'k', 3, gt=0), float)
-    assert number('f', 'k', 3, integer=True) == 3 and isinstance(number('f', 'k', 3, integer=True), int)
-    assert number('f', 'k', 1.0, gt=0, le=1) == 1.0
+def test_number_accepts_what_is_allowed():
+    assert number_problem(3, gt=0) is None and number_problem(3, integer=True) is None
+    assert number_problem(1.0, gt=0, le=1) is None and number_problem(0, ge=0) is None
 
 
 def test_bounds_text():

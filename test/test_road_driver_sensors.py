@@ -170,13 +170,13 @@ def test_every_shipped_scenario_loads() -> None:
 
 
 def test_matrix_descriptions_read_like_the_run() -> None:
-    from sim_nodes.scenarios import expand_matrix
+    from sim_nodes.scenarios import MatrixSpec
     m = {'template': 'x-{load}', 'description': 'stop with {load}', 'base': _minimal(),
          'axes': {'load': {'e': {'vehicle': 'empty', 'text': 'an empty trailer'}, 'h': {'vehicle': 'half_gvw'}}}}
-    runs = {d['name']: d for d in expand_matrix(m, 'test.yaml')}
+    runs = {d['name']: d for d in MatrixSpec.from_mapping(m, 'test.yaml').expand()}
     assert runs['x-e']['description'] == 'stop with an empty trailer' and runs['x-e']['vehicle'] == 'empty'
     assert runs['x-h']['description'] == 'stop with h'           # no text: the axis label
     assert 'text' not in runs['x-e']
-    with pytest.raises(ConfigError, match='matrix.description'):
-        expand_matrix(dict(m, description='{colour}'), 'test.yaml')
+    with pytest.raises(ConfigError, match='description: names an unknown axis'):
+        MatrixSpec.from_mapping(dict(m, description='{colour}'), 'test.yaml')
     assert get_scenario('bit-half-mu055-abson-drum-full').description.startswith('half-GVW trailer, wet')

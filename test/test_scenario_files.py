@@ -9,7 +9,7 @@ import yaml
 
 from jackknife_ros.cli import main
 from jackknife_ros.common.config import ConfigError
-from sim_nodes.scenarios import resolve_scenario
+from sim_nodes.scenarios import load_scenario_file, resolve_scenario
 
 STEP = {'name': 'my-step', 'description': 'a short step steer', 'vehicle': 'half_gvw',
         'road': {'segments': [{'length': 500.0}], 'mu': 0.9, 'lane_width': 30.0},
@@ -79,3 +79,48 @@ def test_unreadable_and_missing_files(tmp_path, capsys):
     assert resolve_scenario('dlc-curve').name == 'dlc-curve'
     with pytest.raises(KeyError):
         resolve_scenario('dlc-curv')
+
+
+GRID = {'template': 'grid-{mu}', 'base': {k: v for k, v in STEP.items() if k != 'name'},
+        'axes': {'mu': {'dry': {'road.mu': 0.9}, 'wet': {'road.mu': 0.5}}}}
+
+
+@pytest.mark.parametrize('content, key, problem', [
+    ({'matrix': [GRID]}, 'matrix', 'unknown key'),
+    ({'matrices': GRID}, 'matrices', 'must be a list'),
+    ({'matrices': [dict(GRID, bogus=1)]}, 'matrices[0].bogus', 'unknown key'),
+    ({'matrices': [{k: v for k, v in GRID.items() if k != 'base'}]}, 'matrices[0].base', 'missing required key'),
+    ({'matrices': [dict(GRID, base='x')]}, 'matrices[0].base', 'must be a mapping'),
+    ({'matrices': [dict(GRID, template='grid-{colour}')]}, 'matrices[0].template', "unknown axis 'colour'"),
+    ({'matrices': [dict(GRID, description='{mu')]}, 'matrices[0].description', 'not a format text'),
+    ({'matrices': [dict(GRID, axes={})]}, 'matrices[0].axes', 'at least one axis'),
+    ({'matrices': [dict(GRID, axes={'mu': {}})]}, 'matrices[0].axes.mu', 'at least one value'),
+    ({'matrices': [dict(GRID, axes={'mu': {'dry': 0.9}})]}, 'matrices[0].axes.mu.dry', 'must be a mapping'),
+    ({'matrices': [dict(GRID, overrides=[{'when': {'mu': 'damp'}, 'set': {'speed_kph': 40}}])]},
+     'matrices[0].overrides[0].when.mu', "'damp' is not a value"),
+    ({'matrices': [dict(GRID, overrides=[{'when': {'mu': 'wet'}}])]}, 'matrices[0].overrides[0].set',
+     'missing required key'),
+    ({'matrices': [GRID, dict(GRID, overrides={'when': {}})]}, 'matrices[1].overrides', 'must be a list'),
+    # An expanded scenario is checked by the scenario schema, under its own name.
+    ({'matrices': [dict(GRID, axes={'mu': {'dry': {'road.mu': 0.9}, 'wet': {'road.mu': -1}}})]},
+     'grid-wet.road.mu', 'in (0, 1.5]'),
+])
+def test_matrix_errors_name_the_file_and_the_key(tmp_path, content, key, problem):
+    f = write(tmp_path / 'grid.yaml', content)
+    with pytest.raises(ConfigError) as exc:
+        resolve_scenario(f'{f}:grid-dry')
+    assert (exc.value.source, exc.value.key) == (str(f), key) and problem in exc.value.problem
+
+
+def test_a_matrix_expands_every_combination_with_its_overrides(tmp_path):
+    grid = dict(GRID, template='grid-{mu}-{abs}', description='{mu} road, {abs}',
+                axes={**GRID['axes'], 'abs': {'on': {'text': 'ABS'}, 'off': {
+                    'abs': {'tractor': 'off', 'trailer': 'off'}, 'text': 'no ABS'}}},
+                overrides=[{'when': {'mu': 'wet', 'abs': 'off'}, 'set': {'speed_kph': 40.0}}])
+    found = {sc.name: sc for sc in load_scenario_file(write(tmp_path / 'grid.yaml', {'matrices': [grid]}))}
+    assert sorted(found) == ['grid-dry-off', 'grid-dry-on', 'grid-wet-off', 'grid-wet-on']
+    wet_off = found['grid-wet-off']
+    assert wet_off.road.mu == 0.5 and wet_off.tractor_abs == wet_off.trailer_abs == 'off'
+    assert wet_off.speed == pytest.approx(40.0 / 3.6) and wet_off.description == 'wet road, no ABS'
+    assert wet_off.tags == ('mu=wet', 'abs=off')
+    assert found['grid-dry-off'].speed == found['grid-wet-on'].speed == pytest.approx(60.0 / 3.6)

@@ -16,12 +16,13 @@ declaration come
 Adding a setting is one line in its dataclass; its YAML file (if it has one) then documents the
 value, which ``test/test_config_schema.py`` checks against the declared default.
 
-The one number check of the project is :func:`jackknife_ros.common.numbers.number_problem` (raised
-as an error by :func:`number`); every error is a :class:`ConfigError` naming
-the file, the key, the value and what is allowed. No ROS import here.
+The one number check of the project is :func:`jackknife_ros.common.numbers.number_problem`; every
+error is a :class:`ConfigError` naming the file, the key, the value and what is allowed. No ROS
+import here.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import Field, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Iterator, Mapping, Sequence, TypeVar
@@ -75,20 +76,6 @@ def read_config_yaml(path: str | Path) -> Any:
         raise ConfigError(str(path), FILE_KEY, str(exc).split(': ', 1)[-1]) from None
 
 
-# --------------------------------------------------------------------------------------------------
-# the number check
-# --------------------------------------------------------------------------------------------------
-def number(source: str, key: str, value: Any, *, gt: float | None = None, ge: float | None = None,
-           lt: float | None = None, le: float | None = None, integer: bool = False,
-           unit: str = '') -> Any:
-    """``value`` as a float (or int with ``integer``) if it is a finite number within the bounds,
-    else a :class:`ConfigError` naming ``source``, ``key``, the value and what is allowed."""
-    problem = number_problem(value, gt=gt, ge=ge, lt=lt, le=le, integer=integer, unit=unit)
-    if problem:
-        raise ConfigError(source, key, problem)
-    return int(value) if integer else float(value)
-
-
 def mapping(source: str, key: str, value: Any) -> Mapping[str, Any]:
     """``value`` if it is a mapping, else a :class:`ConfigError`."""
     if not isinstance(value, Mapping):
@@ -110,7 +97,9 @@ def check_keys(source: str, prefix: str, data: Mapping[str, Any], allowed: set[s
 # --------------------------------------------------------------------------------------------------
 # settings
 # --------------------------------------------------------------------------------------------------
-_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings', 'matrix')
+#: ``mapping``: text keys to values that another declaration checks once they are placed (a
+#: scenario matrix's dotted overrides, validated as part of the scenario they build).
+_KINDS = ('bool', 'int', 'float', 'str', 'floats', 'ints', 'strings', 'matrix', 'mapping')
 _VECTORS = ('floats', 'ints', 'strings')
 
 
@@ -149,6 +138,8 @@ class Setting:
             return 'one of ' + ', '.join(self.choices)
         if self.kind == 'str':
             return 'text' if self.allow_empty else 'non-empty text'
+        if self.kind == 'mapping':
+            return 'mapping of text keys to values'
         rng = bounds_text(self.gt, self.ge, self.lt, self.le)
         if self.kind == 'matrix':
             rows, cols = self.shape
@@ -176,6 +167,10 @@ class Setting:
     def problem(self, value: Any) -> str | None:
         """Why ``value`` (file units, as read from YAML or a ROS parameter) is not allowed."""
         if value is None and self.optional:
+            return None
+        if self.kind == 'mapping':
+            if not isinstance(value, Mapping) or not all(isinstance(k, str) and k for k in value):
+                return f'must be a {self.allowed()}, got {value!r}'
             return None
         if self.kind == 'matrix':
             rows, cols = self.shape
@@ -216,6 +211,8 @@ class Setting:
             return tuple(tuple(float(x) * self.scale for x in row) for row in value)
         if self.kind in ('ints', 'strings'):
             return tuple(value)
+        if self.kind == 'mapping':
+            return copy.deepcopy(dict(value))
         return value
 
     def from_si(self, value: Any) -> Any:

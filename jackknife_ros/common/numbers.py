@@ -1,6 +1,6 @@
 """The project's one number check: is a value a finite number (or integer) within its bounds, and
 if not, what would be allowed, in the words people write it. No ROS import, no error type: the
-callers (:func:`jackknife_ros.common.config.number`, the settings, the command line) raise their own.
+callers (the settings of :mod:`jackknife_ros.common.config`, the command line) raise their own.
 """
 from __future__ import annotations
 

@@ -14,12 +14,11 @@ import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Sequence
 
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.numbers import number_problem
 from jackknife_ros.common.paths import config_dir
-from jackknife_ros.common.yamlio import YamlError, read_yaml
 
 
 class StudyError(Exception):
@@ -62,22 +61,17 @@ class Task:
 @functools.lru_cache(maxsize=4)
 def _raw_scenarios(directory: str) -> dict[str, tuple[str, dict]]:
     """Scenario name → (source file, raw mapping with matrices expanded)."""
-    from sim_nodes.scenarios import expand_matrix
+    from sim_nodes.scenarios import scenario_mappings
 
     out: dict[str, tuple[str, dict]] = {}
     for path in sorted(Path(directory).glob('*.yaml')):
         src = str(path)
         try:
-            data = read_yaml(path) or {}
-        except YamlError as exc:
-            raise StudyError(f'{src}: {exc}') from None
-        if not isinstance(data, Mapping):
-            raise StudyError(f'{src}: the root must be a mapping of scenarios/matrices')
-        raw = list(data.get('scenarios', []) or [])
-        for m in data.get('matrices', []) or []:
-            raw.extend(expand_matrix(m, src))
+            raw = scenario_mappings(path)
+        except ConfigError as exc:
+            raise StudyError(str(exc)) from None
         for d in raw:
-            if isinstance(d, Mapping) and isinstance(d.get('name'), str):
+            if isinstance(d.get('name'), str):
                 out[d['name']] = (src, dict(d))
     return out
 
