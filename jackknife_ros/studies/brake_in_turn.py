@@ -28,19 +28,10 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from jackknife_ros.studies.executors import run_tasks
+from jackknife_ros.studies.executors import run_study_tasks
 from jackknife_ros.studies.tables import md_table, num, write_csv
-from jackknife_ros.studies.tasks import (
-    StudyError,
-    Task,
-    TaskOutput,
-    build_scenario,
-    check_max_duration,
-    check_seed,
-    duration_override,
-    scenario_names,
-    select,
-)
+from jackknife_ros.studies.tasks import StudyError, Task, TaskOutput, build_scenario, check_seed, scenario_names, \
+    scenario_tasks
 
 PREFIX = 'bit-'
 SEVERITY = {'stable': 0, 'near_jackknife': 1, 'jackknife': 2}
@@ -68,12 +59,10 @@ def matrix_names() -> list[str]:
 
 def make_tasks(seed: int = 0, only: str | None = None, max_duration: float | None = None) -> list[Task]:
     """One task per selected matrix scenario; ``max_duration`` shortens runs (smoke tests only)."""
-    check_max_duration(max_duration)
     names = matrix_names()
     if not names:
         raise StudyError(f'no {PREFIX}* scenarios in config/scenarios (brake_in_turn.yaml missing?)')
-    return [Task(scenario=n, seed=seed, overrides=duration_override(n, max_duration))
-            for n in select(names, only)]
+    return scenario_tasks(names, seed, only, max_duration)
 
 
 def axes_of(tags: Sequence[str]) -> dict[str, str]:
@@ -422,24 +411,19 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, only: str | None = None, 
     check_seed(seed)
     out = Path(out)
     tasks = make_tasks(seed, only, max_duration)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    outputs = run_tasks(run_matrix_task, tasks, jobs=jobs, executor=executor, progress=progress,
-                        desc='brake-in-turn', address=address)
-    t_sim = time.perf_counter() - t0
-    rows = [r for o in outputs for r in o.rows]
-    traces = [o.traces for o in outputs]
+    run = run_study_tasks(run_matrix_task, tasks, out, 'brake-in-turn', jobs=jobs, executor=executor,
+                          progress=progress, address=address)
+    rows = run.rows
     write_csv(out / 'results.csv', rows, CSV_FIRST)
     fig_paths: list[str] = []
     if figures:
-        fig_paths = draw_figures(rows, traces, out, jobs=jobs if executor == 'pool' else 1,
+        fig_paths = draw_figures(rows, run.traces, out, jobs=jobs if executor == 'pool' else 1,
                                  per_run=per_run_figures)
     grid_figs = [p for p in fig_paths if '/grid-' in p or p.startswith('figures/grid-')]
     md = render_markdown(rows, seed, grid_figs + (['figures/runs/'] if per_run_figures and figures else []), only)
     (out / 'results.md').write_text(md, encoding='utf-8')
-    wall = time.perf_counter() - t0
-    sim_s = sum(o.extra.get('sim_s', 0.0) for o in outputs)
-    task_wall = sum(o.extra.get('wall_s', 0.0) for o in outputs)
+    wall, t_sim, sim_s = run.wall_s(), run.run_wall_s, run.simulated_s
+    task_wall = sum(o.extra.get('wall_s', 0.0) for o in run.outputs)
     ok = _ok(rows)
     info = {
         'study': 'brake-in-turn', 'runs': len(rows), 'completed': len(ok),
@@ -447,7 +431,7 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, only: str | None = None, 
         'seed': seed, 'only': only, 'jobs': jobs, 'executor': executor,
         'wall_s': wall, 'simulation_wall_s': t_sim, 'figures_wall_s': wall - t_sim,
         'simulated_s': sim_s,
-        'real_time_factor': sim_s / t_sim if t_sim > 0 else None,
+        'real_time_factor': run.real_time_factor,
         'per_worker_real_time_factor': sim_s / task_wall if task_wall > 0 else None,
         'outcomes': {k: sum(r['outcome'] == k for r in ok) for k in SEVERITY},
         'findings': findings(rows)['text'],

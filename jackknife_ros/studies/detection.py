@@ -47,19 +47,10 @@ from jackknife_ros.studies import detection_stats as st
 from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.brake_in_turn import matrix_names
 from jackknife_ros.studies.detection_config import SPLITS, DetectionStudyConfig, stream
-from jackknife_ros.studies.executors import run_tasks
+from jackknife_ros.studies.executors import run_study_tasks
 from jackknife_ros.studies.tables import write_csv
-from jackknife_ros.studies.tasks import (
-    StudyError,
-    Task,
-    TaskOutput,
-    build_scenario,
-    check_max_duration,
-    check_seed,
-    duration_override,
-    scenario_names,
-    select,
-)
+from jackknife_ros.studies.tasks import StudyError, Task, TaskOutput, build_scenario, check_seed, duration_override, \
+    scenario_names, scenario_tasks
 from sim_nodes.world.sensors import SensorConfig
 
 MANOEUVRES = ('dlc-curve', 'dlc-curve-abrupt')
@@ -159,15 +150,10 @@ def monte_carlo_tasks(split: str, braking_bases: Sequence[str], cfg: DetectionSt
 def make_tasks(seed: int = 0, cfg: DetectionStudyConfig = DetectionStudyConfig(), only: str | None = None,
                max_duration: float | None = None, sensitivity: bool = True) -> list[Task]:
     """Fixed runs, training runs, held-out runs, then sensitivity runs (this order is the table order)."""
-    check_max_duration(max_duration)
-    names = select(fixed_names(), only)
-    tasks = []
-    for n in names:
-        sc = build_scenario(n)
-        tasks.append(Task(scenario=n, seed=seed, overrides=duration_override(n, max_duration),
-                          params=(('kind', 'run'), ('split', 'fixed'), ('group', _group_of(n)),
-                                  ('payload_factor', 1.0), ('informed', True), ('observer_mu', sc.road.mu),
-                                  ('thresholds', tuple(cfg.thresholds)), ('no_return', True))))
+    tasks = scenario_tasks(fixed_names(), seed, only, max_duration, lambda n: (
+        ('kind', 'run'), ('split', 'fixed'), ('group', _group_of(n)), ('payload_factor', 1.0), ('informed', True),
+        ('observer_mu', build_scenario(n).road.mu), ('thresholds', tuple(cfg.thresholds)), ('no_return', True)))
+    names = [t.scenario for t in tasks]
     braking = [n for n in names if n.startswith('bit-')]
     if only:
         globs = [g.strip() for g in only.split(',') if g.strip()]
@@ -390,13 +376,10 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, cfg: DetectionStudyConfig
     obs.default_config()           # fail early, in the parent, on a bad observer.yaml
     tasks = make_tasks(seed, cfg, only, max_duration, sensitivity)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    outputs = run_tasks(run_detection_task, tasks, jobs=jobs, executor=executor, progress=progress,
-                        desc='detection', address=address)
-    t_run = time.perf_counter() - t0
+    run = run_study_tasks(run_detection_task, tasks, out, 'detection', jobs=jobs, executor=executor,
+                          progress=progress, address=address)
     main_rows, main_traces, sens_rows = [], [], []
-    for t, o in zip(tasks, outputs):
+    for t, o in zip(tasks, run.outputs):
         if t.param.get('kind') == 'sensitivity':
             sens_rows += o.rows
         else:
@@ -410,13 +393,11 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0, cfg: DetectionStudyConfig
     fig_paths = rep.draw_figures(main_rows, main_traces, summary, out) if figures and summary['estimators'] else []
     (out / 'detection.md').write_text(rep.render_markdown(main_rows, summary, seed, cfg, fig_paths, only),
                                       encoding='utf-8')
-    wall = time.perf_counter() - t0
-    sim_s = sum(o.extra.get('sim_s', 0.0) for o in outputs)
     info = {'study': 'detection', 'runs': len(main_rows), 'sensitivity_rows': len(sens_rows), 'seed': seed,
             'train_runs': cfg.train_runs, 'test_runs': cfg.test_runs, 'only': only, 'jobs': jobs, 'executor': executor,
             'failed': summary['failed'] + [r['run_id'] for r in sens_rows if r.get('error')],
-            'wall_s': wall, 'run_wall_s': t_run, 'simulated_s': sim_s,
-            'real_time_factor': sim_s / t_run if t_run > 0 else None,
+            'wall_s': run.wall_s(), 'run_wall_s': run.run_wall_s, 'simulated_s': run.simulated_s,
+            'real_time_factor': run.real_time_factor,
             'held_out': held_out_record(summary), 'selected_threshold': summary['selected_threshold'],
             'files': ['detection.csv', 'detection_sensitivity.csv', 'detection_roc.csv', 'detection.md',
                       'detection_run.json'] + fig_paths,

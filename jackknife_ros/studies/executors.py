@@ -19,7 +19,10 @@ import concurrent.futures as cf
 import importlib
 import multiprocessing
 import os
+import time
 import traceback
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from jackknife_ros.studies.tasks import StudyError, Task, TaskOutput
@@ -71,6 +74,47 @@ def safe_call(fn: Callable[[Task], TaskOutput], task: Task) -> TaskOutput:
 def _progress(total: int, desc: str, enabled: bool):
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit='run', disable=not enabled, leave=False, dynamic_ncols=True)
+
+
+@dataclass
+class StudyRun:
+    """A study's task outputs in task order, and how long running them took."""
+
+    outputs: list[TaskOutput]
+    started: float      #: ``time.perf_counter()`` when the study began to run its tasks
+    run_wall_s: float   #: wall time of the task runs, s
+
+    @property
+    def rows(self) -> list[dict[str, Any]]:
+        return [r for o in self.outputs for r in o.rows]
+
+    @property
+    def traces(self) -> list[dict[str, Any] | None]:
+        return [o.traces for o in self.outputs]
+
+    @property
+    def simulated_s(self) -> float:
+        """Simulated time of all runs, s (each task's ``extra['sim_s']``)."""
+        return sum(o.extra.get('sim_s', 0.0) for o in self.outputs)
+
+    @property
+    def real_time_factor(self) -> float | None:
+        """Simulated seconds per wall second of the task runs."""
+        return self.simulated_s / self.run_wall_s if self.run_wall_s > 0 else None
+
+    def wall_s(self) -> float:
+        """Wall time since the tasks began to run (reports and figures included), s."""
+        return time.perf_counter() - self.started
+
+
+def run_study_tasks(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], out: Path, desc: str, *,
+                    jobs: int, executor: str, progress: bool, address: str | None) -> StudyRun:
+    """Create the study's output directory ``out``, then run its tasks (:func:`run_tasks`), timed."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    outputs = run_tasks(fn, tasks, jobs=jobs, executor=executor, progress=progress, desc=desc,
+                        address=address)
+    return StudyRun(outputs, t0, time.perf_counter() - t0)
 
 
 def run_tasks(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int = 1,

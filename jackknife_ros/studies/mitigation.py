@@ -30,18 +30,9 @@ import numpy as np
 from jackknife_ros.studies import detection_stats as st
 from jackknife_ros.studies.detection import fixed_names, monte_carlo_tasks
 from jackknife_ros.studies.detection_config import SPLITS, DetectionStudyConfig
-from jackknife_ros.studies.executors import run_tasks
+from jackknife_ros.studies.executors import run_study_tasks
 from jackknife_ros.studies.tables import write_csv
-from jackknife_ros.studies.tasks import (
-    StudyError,
-    Task,
-    TaskOutput,
-    build_scenario,
-    check_max_duration,
-    check_seed,
-    duration_override,
-    select,
-)
+from jackknife_ros.studies.tasks import Task, TaskOutput, build_scenario, check_seed, scenario_tasks
 
 #: Saved-run stop at most this × the both-ABS-on stop (issue #11 target).
 STOP_RATIO_TARGET = 1.15
@@ -59,13 +50,9 @@ def make_tasks(seed: int = 0, cfg: DetectionStudyConfig = DetectionStudyConfig(t
                only: str | None = None, max_duration: float | None = None) -> list[Task]:
     """Fixed runs, then the training and held-out Monte-Carlo runs (brake-in-turn bases only: an
     unbraked manoeuvre gives the brakes nothing to act on, and the fixed manoeuvres cover them)."""
-    check_max_duration(max_duration)
-    names = select(fixed_names(), only)
-    tasks = [Task(scenario=n, seed=seed, overrides=duration_override(n, max_duration),
-                  params=(('split', 'fixed'), ('group', 'matrix' if n.startswith('bit-') else 'manoeuvre'),
-                          ('payload_factor', 1.0)))
-             for n in names]
-    braking = [n for n in names if n.startswith('bit-')]
+    tasks = scenario_tasks(fixed_names(), seed, only, max_duration, lambda n: (
+        ('split', 'fixed'), ('group', 'matrix' if n.startswith('bit-') else 'manoeuvre'), ('payload_factor', 1.0)))
+    braking = [t.scenario for t in tasks if t.scenario.startswith('bit-')]
     if braking:
         mc = DetectionStudyConfig(**{**cfg.as_dict(), 'manoeuvre_share': 0.0, 'manoeuvre_bases': ()})
         for split in SPLITS:
@@ -198,23 +185,18 @@ def run_study(out: Path, jobs: int = 1, seed: int = 0,
     check_seed(seed)
     tasks = make_tasks(seed, cfg, only, max_duration)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    outputs = run_tasks(run_mitigation_task, tasks, jobs=jobs, executor=executor, progress=progress,
-                        desc='mitigation', address=address)
-    t_run = time.perf_counter() - t0
-    rows = [r for o in outputs for r in o.rows]
-    traces = [o.traces for o in outputs]
+    run = run_study_tasks(run_mitigation_task, tasks, out, 'mitigation', jobs=jobs, executor=executor,
+                          progress=progress, address=address)
+    rows = run.rows
     write_csv(out / 'mitigation.csv', rows, CSV_FIRST)
     summary = summarise(rows)
-    fig_paths = rep.draw_figures(rows, traces, out) if figures else []
+    fig_paths = rep.draw_figures(rows, run.traces, out) if figures else []
     (out / 'mitigation.md').write_text(rep.render_markdown(rows, summary, seed, cfg, fig_paths, only),
                                        encoding='utf-8')
-    sim_s = sum(o.extra.get('sim_s', 0.0) for o in outputs)
     info = {'study': 'mitigation', 'runs': len(rows), 'seed': seed, 'train_runs': cfg.train_runs,
             'test_runs': cfg.test_runs, 'only': only, 'jobs': jobs, 'executor': executor,
-            'wall_s': time.perf_counter() - t0, 'run_wall_s': t_run, 'simulated_s': sim_s,
-            'real_time_factor': sim_s / t_run if t_run > 0 else None,
+            'wall_s': run.wall_s(), 'run_wall_s': run.run_wall_s, 'simulated_s': run.simulated_s,
+            'real_time_factor': run.real_time_factor,
             'files': ['mitigation.csv', 'mitigation.md', 'mitigation_run.json'] + fig_paths, 'out': str(out),
             'summary': summary}
     (out / 'mitigation_run.json').write_text(json.dumps(info, indent=1, sort_keys=True) + '\n', encoding='utf-8')

@@ -14,7 +14,7 @@ import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 from jackknife_ros.common.config import ConfigError
 from jackknife_ros.common.numbers import number_problem
@@ -162,6 +162,15 @@ def duration_override(name: str, max_duration: float | None) -> tuple[tuple[str,
         return ()
     sc = build_scenario(name)
     return (('duration', float(max_duration)),) if sc.duration > max_duration else ()
+
+
+def scenario_tasks(names: Sequence[str], seed: int, only: str | None, max_duration: float | None,
+                   params: Callable[[str], tuple[tuple[str, Any], ...]] | None = None) -> list[Task]:
+    """One task per scenario of ``names`` that ``only`` selects (:func:`select`), shortened to
+    ``max_duration`` s (smoke tests); ``params(name)``: the task's parameters."""
+    check_max_duration(max_duration)
+    return [Task(scenario=n, seed=seed, overrides=duration_override(n, max_duration),
+                 params=params(n) if params else ()) for n in select(names, only)]
 
 
 @dataclass
