@@ -17,14 +17,13 @@ never asserted.
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import print_table, time_call  # noqa: E402
+from _timing import report, sample_stats, time_call  # noqa: E402
 
 from jackknife_ros.evaluation import scoring as ev  # noqa: E402
 from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF  # noqa: E402
@@ -181,15 +180,8 @@ def main() -> dict:
             t0 = _time.perf_counter_ns()
             obs.step(f)
             samples.append((_time.perf_counter_ns() - t0) / 1000.0)
-    samples.sort()
-    rows.append(('HitchObserver.step, while diverging (t 3.0–3.7 s)',
-                 {'median_us': float(np.median(samples)),
-                  'p99_us': samples[min(len(samples) - 1, int(0.99 * len(samples)))],
-                  'mean_us': float(np.mean(samples))}))
-    print_table(rows, 'filterpy EKF, FD Jacobians (baseline)')
-    result = {name: r for name, r in rows}
-    print(json.dumps({'bench': 'ekf', 'results': result}))
-    return result
+    rows.append(('HitchObserver.step, while diverging (t 3.0–3.7 s)', sample_stats(samples)))
+    return report('ekf', rows, 'filterpy EKF, FD Jacobians (baseline)')
 
 
 if __name__ == '__main__':

@@ -6,14 +6,13 @@ Target (issue 2): f + Jacobian ≤ 10 µs median for what the observer calls at 
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import print_table, time_call  # noqa: E402
+from _timing import report, time_call  # noqa: E402
 
 from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix  # noqa: E402
 from jackknife_ros.vehicle.load_transfer import tire_loads  # noqa: E402
@@ -70,10 +69,7 @@ def main() -> dict:
         ('scalar f + analytic Jacobian (per-side)', time_call(lambda: model.f_and_jacobian(x, delta, u, c_side))),
         ('prepare (loads/slip/mu -> coeffs, per-side)', time_call(lambda: model.prepare(side, kappa, mu), 1000)),
     ]
-    print_table(rows, 'numpy f + forward-difference Jacobian')
-    result = {name: r for name, r in rows}
-    print(json.dumps({'bench': 'observer_model', 'results': result}))
-    return result
+    return report('observer_model', rows, 'numpy f + forward-difference Jacobian')
 
 
 if __name__ == '__main__':

@@ -165,16 +165,22 @@ def test_computation_lag_is_one_period():
     assert cmds[60][0] == BUILD and cmds[61][0] in (DUMP, FAULT)
 
 
+def slip_cycle(slip_after: float):
+    """Wheel speeds of one channel slipping slowly to 14 % over 150 ticks (an ABS dump), then at
+    ``slip_after`` from tick 200 on."""
+    def f(k):
+        s = 0.14 * min(1.0, k / 150) if k < 200 else slip_after
+        return [V0 * (1 - s), V0, V0, V0]
+    return f
+
+
 def test_build_hold_build_reapplication_after_first_cycle():
     ctrl = controller()
     p = ctrl.params
     T = p.control_period
-    # Slow slip to 14 % (dump), then back to 1 % (table says BUILD): the channel re-applies in
-    # steps of reapply_build then reapply_hold, not with a plain build.
-    def f(k):
-        s = 0.14 * min(1.0, k / 150) if k < 200 else 0.01
-        return [V0 * (1 - s), V0, V0, V0]
-    cmds = [c[0] for c in run(ctrl, f, 262)]
+    # Back to 1 % slip after the dump (table says BUILD): the channel re-applies in steps of
+    # reapply_build then reapply_hold, not with a plain build.
+    cmds = [c[0] for c in run(ctrl, slip_cycle(0.01), 262)]
     assert DUMP in cmds[150:200]
     after = cmds[202:202 + int(round(0.6 / T))]
     assert set(after) == {BUILD, HOLD}
@@ -193,11 +199,8 @@ def test_cycle_ends_and_driver_pressure_passes():
     ctrl = controller()
     p = ctrl.params
     T = p.control_period
-    def f(k):
-        s = 0.14 * min(1.0, k / 150) if k < 200 else 0.0
-        return [V0 * (1 - s), V0, V0, V0]
     n_exit = 200 + int(math.ceil(p.cycle_exit / T)) + 5
-    cmds = [c[0] for c in run(ctrl, f, n_exit + 20)]
+    cmds = [c[0] for c in run(ctrl, slip_cycle(0.0), n_exit + 20)]
     assert not ctrl.abs_active[0]
     assert set(cmds[n_exit:]) == {BUILD}
 

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import json
 import math
-from functools import lru_cache
 
 import numpy as np
 import pytest
+from _library_truth import half_gvw as p
+from _library_truth import library_truth as nonlinear_truth
 
 from jackknife_ros.evaluation import scoring as ev
 from jackknife_ros.observer.baselines import KinematicHitchObserver, LinearHitchKF
@@ -18,20 +19,9 @@ from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
 from jackknife_ros.vehicle.linear_model import kinematic_hitch_angle, state_space
-from jackknife_ros.vehicle.params import load_vehicle
 
 DEG = math.pi / 180.0
 S = ObserverStatus
-
-
-@lru_cache(maxsize=None)
-def p():
-    return load_vehicle('half_gvw')
-
-
-@lru_cache(maxsize=None)
-def nonlinear_truth(name: str) -> ev.TruthRun:
-    return ev.simulate_truth(ev.scenario_library(p())[name], p())
 
 
 def linear_truth(u: float = 60 / 3.6, steer_deg: float = 1.0, T: float = 8.0, dt: float = 1e-3) -> ev.TruthRun:

@@ -8,22 +8,14 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
+from _library_truth import half_gvw as p
+from _library_truth import library_truth as truth
 
 from jackknife_ros.evaluation import scoring as ev
 from jackknife_ros.observer.config import load_observer_config
-from jackknife_ros.vehicle.params import check_static_balance, load_vehicle
+from jackknife_ros.vehicle.params import check_static_balance
 
 DEG = math.pi / 180.0
-
-
-@lru_cache(maxsize=None)
-def p():
-    return load_vehicle('half_gvw')
-
-
-@lru_cache(maxsize=None)
-def truth(name: str) -> ev.TruthRun:
-    return ev.simulate_truth(ev.scenario_library(p())[name], p())
 
 
 @lru_cache(maxsize=None)

@@ -231,19 +231,16 @@ def test_exact_slip_angle_sign_is_iso():
 # ---------------------------------------------------------------------------------------------------
 # Numbers: derived model vs the implementation.
 
-@pytest.mark.parametrize('u', SPEEDS)
-def test_five_axle_linear_matrices_match_derivation(vehicle, u):
-    M, K, Bm = linear_matrices(AxleLayout.five_axle(vehicle), u)
-    Md, Kd, Bd = derived_matrices(3, 2, five_axle_params(vehicle), u)
-    np.testing.assert_allclose(M, Md, rtol=RTOL, atol=RTOL * np.abs(Md).max())
-    np.testing.assert_allclose(K, Kd, rtol=RTOL, atol=RTOL * np.abs(Kd).max())
-    np.testing.assert_allclose(Bm, Bd, rtol=RTOL, atol=RTOL * np.abs(Bd).max())
+#: axles → (layout, tractor and trailer axles of the derivation, its parameters)
+LAYOUTS = {5: (AxleLayout.five_axle, 3, 2, five_axle_params), 3: (AxleLayout.three_axle, 2, 1, three_axle_params)}
 
 
 @pytest.mark.parametrize('u', SPEEDS)
-def test_three_axle_linear_matrices_match_derivation(vehicle, u):
-    M, K, Bm = linear_matrices(AxleLayout.three_axle(vehicle), u)
-    Md, Kd, Bd = derived_matrices(2, 1, three_axle_params(vehicle), u)
+@pytest.mark.parametrize('axles', sorted(LAYOUTS))
+def test_linear_matrices_match_derivation(vehicle, axles, u):
+    layout, n_tractor, n_trailer, params = LAYOUTS[axles]
+    M, K, Bm = linear_matrices(layout(vehicle), u)
+    Md, Kd, Bd = derived_matrices(n_tractor, n_trailer, params(vehicle), u)
     np.testing.assert_allclose(M, Md, rtol=RTOL, atol=RTOL * np.abs(Md).max())
     np.testing.assert_allclose(K, Kd, rtol=RTOL, atol=RTOL * np.abs(Kd).max())
     np.testing.assert_allclose(Bm, Bd, rtol=RTOL, atol=RTOL * np.abs(Bd).max())
