@@ -156,15 +156,21 @@ def test_replay_observer_equals_running_the_observer_on_the_frames(bag, clean_fr
     json.dumps(s)
 
 
+def sensor_writer(path) -> BagWriter:
+    """A bag writer with the observer's three sensor topics added."""
+    w = BagWriter(path)
+    for topic, msg_type in ((LAYOUT.imu_topic, LAYOUT.imu_type), (LAYOUT.steering_topic, LAYOUT.joint_state_type),
+                            (LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type)):
+        w.add_topic(topic, msg_type, OfferedQos())
+    return w
+
+
 def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clean_frames,
                                                                            tmp_path):
     """Order on the wire must not matter for header time: ties put steering/wheels first."""
     frames = clean_frames[:50]
     p = tmp_path / 'imu_first.mcap'
-    with BagWriter(p) as w:
-        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
-        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
-        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
+    with sensor_writer(p) as w:
         for f in frames:
             ns = int(round(f.t * 1e9))
             w.write(LAYOUT.imu_topic, imu_cdr(ns, {
@@ -189,10 +195,7 @@ def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clea
 
 def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
     p = tmp_path / name
-    with BagWriter(p) as w:
-        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
-        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
-        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
+    with sensor_writer(p) as w:
         for k in range(n):
             ns = 10**9 + k * 10**7
             if steering is not None:
@@ -227,10 +230,7 @@ def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frame
     with BagReader(p) as r:
         msgs = list(r.messages())
     q = tmp_path / 'one_bad.mcap'
-    with BagWriter(q) as w:
-        w.add_topic(LAYOUT.steering_topic, LAYOUT.joint_state_type, OfferedQos())
-        w.add_topic(LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type, OfferedQos())
-        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos())
+    with sensor_writer(q) as w:
         for m in msgs:
             data = m.data
             if m.topic == LAYOUT.wheel_speeds_topic and m.log_time_ns == msgs[-1].log_time_ns:

@@ -119,6 +119,11 @@ class J1939BridgeNode(CanNode):
         self.wheel_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
         self.brake_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
+        #: sample type → (publisher, message builder, count of published messages)
+        self._outputs = {ImuSample: (self.imu_pub, rm.imu_message, 'imu_published'),
+                         SteeringSample: (self.steer_pub, rm.steering_message, 'steering_published'),
+                         WheelSpeedSample: (self.wheel_pub, rm.wheel_speeds_message, 'wheel_speeds_published'),
+                         BrakeStatusSample: (self.brake_pub, rm.brake_status_message, 'brake_status_published')}
 
         self._lock = threading.Lock()
         self.endpoint = CanEndpoint(self.interface, p.can_channel or None, on_message=self._on_frame,
@@ -152,18 +157,9 @@ class J1939BridgeNode(CanNode):
         if d is None:
             return   # counted in decoder.health by reason
         for sample in self.assembler.update(d, now):
-            if isinstance(sample, ImuSample):
-                self.imu_pub.publish(rm.imu_message(sample))
-                self.counts['imu_published'] += 1
-            elif isinstance(sample, SteeringSample):
-                self.steer_pub.publish(rm.steering_message(sample))
-                self.counts['steering_published'] += 1
-            elif isinstance(sample, WheelSpeedSample):
-                self.wheel_pub.publish(rm.wheel_speeds_message(sample))
-                self.counts['wheel_speeds_published'] += 1
-            elif isinstance(sample, BrakeStatusSample):
-                self.brake_pub.publish(rm.brake_status_message(sample))
-                self.counts['brake_status_published'] += 1
+            pub, message, count = self._outputs[type(sample)]
+            pub.publish(message(sample))
+            self.counts[count] += 1
 
     # -- diagnostics ---------------------------------------------------------------------------
     def _guarded_diagnostics(self) -> None:
