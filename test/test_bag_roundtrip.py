@@ -3,6 +3,7 @@ independent readers: jackknife_ros.bag.BagReader, mcap with mcap_ros2's decoder,
 Every field of every message must come back as it was, with its topic, type and times."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -141,6 +142,19 @@ def test_rosbags_reads_the_bag_directory_with_metadata_yaml(stream, tmp_path):
 def test_module_decode_uses_installed_definitions(stream):
     for w in stream[:20]:
         assert plain_like(w.msg, decode(w.msg_type, w.data)) == plain(w.msg)
+
+
+@pytest.mark.parametrize('option, value, problem', [
+    ('chunk_size', 0, 'integer ≥ 1'), ('chunk_size', True, 'integer'), ('chunk_size', 1.5, 'integer'),
+    ('chunk_duration_s', math.inf, 'finite'), ('chunk_duration_s', 0.0, 'positive'),
+    ('flush_interval_s', math.nan, 'finite'), ('flush_interval_s', 'soon', 'positive number'),
+    ('compression', 'gzip', "'zstd', 'lz4' or None"),
+])
+def test_writer_options_are_checked_before_a_file_is_made(tmp_path, option, value, problem):
+    from jackknife_ros.bag import BagWriteError, BagWriter
+    with pytest.raises(BagWriteError, match=option) as exc:
+        BagWriter(tmp_path / 'w.mcap', **{option: value})
+    assert problem in str(exc.value) and not (tmp_path / 'w.mcap').exists()
 
 
 def test_writer_misuse_is_a_clear_error_and_the_file_stays_valid(tmp_path):

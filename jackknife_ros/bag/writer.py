@@ -38,6 +38,7 @@ from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
 from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
 from jackknife_ros.bag.rosbag2_yaml import METADATA_VERSION, dump
+from jackknife_ros.common.numbers import number_problem
 
 PROFILE = 'ros2'
 LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
@@ -84,14 +85,15 @@ class BagWriter:
                  chunk_duration_s: float = 0.25, compression: str | None = 'zstd',
                  flush_interval_s: float | None = 1.0, overwrite: bool = False,
                  metadata_yaml: bool = False, ros_distro: str | None = None) -> None:
-        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-            raise BagWriteError(f'chunk_size must be a positive integer of bytes, got {chunk_size!r}')
-        if not (isinstance(chunk_duration_s, (int, float)) and chunk_duration_s > 0):
-            raise BagWriteError(f'chunk_duration_s must be > 0 s, got {chunk_duration_s!r}')
+        for name, value, bounds in (('chunk_size', chunk_size, {'ge': 1, 'integer': True, 'unit': 'bytes'}),
+                                    ('chunk_duration_s', chunk_duration_s, {'gt': 0, 'unit': 's'}),
+                                    ('flush_interval_s', 1 if flush_interval_s is None else flush_interval_s,
+                                     {'gt': 0, 'unit': 's'})):
+            problem = number_problem(value, **bounds)
+            if problem:
+                raise BagWriteError(f'{name} {problem}')
         if compression not in _COMPRESSION:
             raise BagWriteError(f"compression must be 'zstd', 'lz4' or None, got {compression!r}")
-        if flush_interval_s is not None and not (flush_interval_s > 0):
-            raise BagWriteError(f'flush_interval_s must be > 0 s or None, got {flush_interval_s!r}')
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
         self.metadata_yaml = metadata_yaml
