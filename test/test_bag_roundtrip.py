@@ -190,3 +190,36 @@ def test_writer_misuse_is_a_clear_error_and_the_file_stays_valid(tmp_path):
     BagWriter(p, overwrite=True).close()
     with BagReader(p) as r:
         assert r.message_count == 0 and r.verify().status == 'complete'
+
+
+def _unchunked(path: Path, stream, data_crc: bool) -> bytes:
+    """The stream as another writer may store it: MCAP without chunks (records in the data section)."""
+    from mcap.writer import Writer
+    with open(path, 'wb') as f:
+        w = Writer(f, use_chunking=False, enable_data_crcs=data_crc)
+        w.start('ros2', 'test')
+        channels = {}
+        for topic, msg_type, *_ in SOURCES:
+            encoding, text = message_definition(msg_type)
+            channels[topic] = w.register_channel(topic, 'cdr', w.register_schema(msg_type, encoding, text.encode()))
+        for s in stream:
+            w.add_message(channels[s.topic], s.log_time_ns, s.data, s.publish_time_ns)
+        w.finish()
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize('data_crc', [True, False])
+def test_a_file_without_chunks_is_read_whole_and_when_cut(stream, tmp_path, data_crc):
+    data = _unchunked(tmp_path / 'flat.mcap', stream, data_crc)
+    with BagReader(tmp_path / 'flat.mcap') as r:
+        got = [(m.topic, m.data, m.log_time_ns) for m in r.messages()]
+        # Without a data-section CRC nothing checks the records outside chunks: not called complete.
+        assert r.verify().status == ('complete' if data_crc else 'unverified')
+        assert r.message_count == len(stream)
+    assert got == [(s.topic, s.data, s.log_time_ns) for s in stream]
+    # Cut in mid-file (no summary): every record before the cut is kept, and the loss is reported.
+    (tmp_path / 'cut.mcap').write_bytes(data[:len(data) // 2])
+    with BagReader(tmp_path / 'cut.mcap') as r:
+        kept = [(m.topic, m.data, m.log_time_ns) for m in r.messages()]
+        assert r.recovery.status == 'partial' and r.recovery.truncated
+    assert 0.3 * len(stream) < len(kept) < len(stream) and kept == got[:len(kept)]
