@@ -4,6 +4,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# Test worker processes (pytest-xdist). Most tests wait on subprocesses, DDS or simulated time, so two
+# workers keep a 2-core machine busy; each worker gets its own ROS domain ids (test/conftest.py).
+TEST_JOBS ?= 2
 
 .PHONY: venv demo test test-fast bench study clean
 
@@ -22,10 +25,10 @@ demo: $(STAMP)
 	$(VENV)/bin/jackknife demo
 
 test: $(STAMP)
-	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_PYTHON_CHECK_FIELDS=1 $(PY) -m pytest -q test
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_PYTHON_CHECK_FIELDS=1 $(PY) -m pytest -q -n $(TEST_JOBS) test
 
 test-fast: $(STAMP)
-	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_PYTHON_CHECK_FIELDS=1 $(PY) -m pytest -q -m "not slow" test
+	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_PYTHON_CHECK_FIELDS=1 $(PY) -m pytest -q -n $(TEST_JOBS) -m "not slow" test
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

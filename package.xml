@@ -43,6 +43,7 @@
        (bag encoding without rclpy). -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <!-- Test only, pip: filterpy (a baseline EKF), pytest-benchmark. -->

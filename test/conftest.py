@@ -9,7 +9,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import pytest
 
@@ -19,9 +19,28 @@ os.environ.setdefault('ROS_PYTHON_CHECK_FIELDS', '1')
 REPO = Path(__file__).resolve().parent.parent
 CONFIG = REPO / 'config'
 
-# Domain ids 0..101 and 215..232 are valid for Fast DDS on Linux; spread tests by process id so two
-# pytest runs on one host do not share a domain.
-_domain_ids = itertools.count(10 + (os.getpid() % 40) * 2)
+def _worker_domain_ids() -> Iterator[int]:
+    """Domain ids 1..100 (Fast DDS on Linux accepts 0..101 and 215..232) for this test process.
+
+    Under pytest-xdist each worker takes its own residue class modulo the number of workers, so
+    two workers never share a domain; the start is spread by process id so that two test runs on
+    one host are unlikely to meet.
+    """
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+    index = int(worker[2:]) if worker[2:].isdigit() else 0
+    count = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1') or 1))
+    slots = [d for d in range(1, 101) if (d - 1) % count == index % count]
+    start = os.getpid() % len(slots)
+    for i in itertools.count():
+        yield slots[(start + i) % len(slots)]
+
+
+_domain_ids = _worker_domain_ids()
+
+
+def next_domain_id() -> int:
+    """A ROS domain id no other test of this run (in any xdist worker) is using."""
+    return next(_domain_ids)
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -35,7 +54,7 @@ def ros_context():
     from rclpy.context import Context
 
     ctx = Context()
-    domain = next(_domain_ids) % 100 + 1
+    domain = next_domain_id()
     rclpy.init(context=ctx, domain_id=domain)
     try:
         yield ctx

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import CONFIG, REPO
+from conftest import CONFIG, REPO, next_domain_id
 
 from jackknife_ros.cli import main
 
@@ -279,7 +279,7 @@ print(json.dumps(out))
 @pytest.fixture(scope='module')
 def node_results(files):
     cases = [(NODE_MAINS[exe], [exe] + _ros_args(files, params)) for exe, params, _ in NODE_CASES]
-    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': '92'}
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(next_domain_id())}
     res = subprocess.run([sys.executable, '-c', _CHILD, json.dumps(cases)], capture_output=True, text=True,
                          timeout=600, env=env)
     assert res.returncode == 0, res.stderr
@@ -303,7 +303,7 @@ EXECUTABLE_CASES = [c for c in NODE_CASES if c[1] in (
 @pytest.mark.parametrize('exe, params, words', EXECUTABLE_CASES,
                          ids=[f'{e} {" ".join(p)}'[:60] for e, p, _ in EXECUTABLE_CASES])
 def test_installed_node_exits_non_zero_with_one_clear_line(files, exe, params, words):
-    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': '91'}
+    env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': str(next_domain_id())}
     res = subprocess.run([str(BIN / exe)] + _ros_args(files, params), capture_output=True, text=True,
                          timeout=120, env=env)
     assert res.returncode != 0

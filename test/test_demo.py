@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import _domain_ids
+from conftest import next_domain_id
 
 from jackknife_ros.cli import main
 from jackknife_ros.cli.demo_cmds import _text
@@ -15,7 +15,7 @@ from jackknife_ros.cli.demo_cmds import _text
 
 def test_demo_graph_bag_replay_and_in_process_run_agree(tmp_path, capsys, monkeypatch) -> None:
     # A domain of its own: a fixed one is shared with every other run of this test on the host.
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(next(_domain_ids) % 100 + 1))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(next_domain_id()))
     code = main(['demo', '--out', str(tmp_path), '--json'])
     out = capsys.readouterr().out.strip().splitlines()[-1]
     assert code == 0

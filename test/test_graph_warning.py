@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import _domain_ids, spin_until, tear_down
+from conftest import next_domain_id, spin_until, tear_down
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.bag.replay import read_sensor_bag
@@ -49,7 +49,7 @@ def graph_run(tmp_path_factory):
         if scenario not in cache:
             bag = tmp_path_factory.mktemp(scenario) / 'bag'
             cache[scenario] = run_graph(
-                scenario, 0, observer=True, record_to=bag, domain_id=next(_domain_ids) % 100 + 1,
+                scenario, 0, observer=True, record_to=bag, domain_id=next_domain_id(),
                 recorder_params={'use_sim_time': True}, plant_params={'lockstep_timeout': 10.0},
                 timeout=120.0)
         return cache[scenario]

@@ -14,7 +14,7 @@ import time
 from typing import Callable
 
 import pytest
-from conftest import REPO, spin_until, tear_down
+from conftest import REPO, next_domain_id, spin_until, tear_down
 
 from jackknife_ros import ros_messages as rm
 from sim_nodes.can_link import simulate_over_can
@@ -131,7 +131,7 @@ def brake_process():
     """Start the installed ``brake_controller`` on udp_multicast; yields its port and process."""
     assert BRAKE_EXE.exists(), 'console script missing: pip install -e the package'
     port = _port()
-    env = {**os.environ, 'ROS_DOMAIN_ID': str(100 + port % 100), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    env = {**os.environ, 'ROS_DOMAIN_ID': str(next_domain_id()), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
     proc = _Process([str(BRAKE_EXE), '--ros-args', '-p', 'can_interface:=udp_multicast',
                      '-p', f'can_port:={port}', '-p', 'brakes:=air_drum', '-p', 'vehicle:=half_gvw'], env)
     try:
