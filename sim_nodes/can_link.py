@@ -251,10 +251,12 @@ class PlantLink:
 
     def abs_operational(self) -> tuple[bool, bool]:
         """(tractor, trailer) ABS fully operational, as far as the bus says: the tractor's from
-        EBC1 (SPN 1243; assumed until the first EBC1), the trailer's from its DM1 (no active fault)."""
+        EBC1 (SPN 1243; assumed until the first EBC1), the trailer's from its DM1 (no active fault)
+        and EBC1's trailer ABS status (SPN 1836 "not available": no trailer ABS reports to the
+        tractor, the trailer's wheels are unsupervised)."""
         tractor = self.ebc1 is None or self.ebc1.abs_fully_operational is not False
         dm = self.dm1.get(SA_TRAILER_ABS)
-        trailer = dm is None or not dm.faults
+        trailer = (dm is None or not dm.faults) and (self.ebc1 is None or self.ebc1.trailer_abs_active is not None)
         return tractor, trailer
 
     @property
@@ -476,9 +478,12 @@ class BrakeReporter:
             pedal = min(max(self.link.last.treadle_pressure / b.config.limits.reservoir, 0.0), 1.0) \
                 if self.link.last is not None else 0.0
         amber = (not on) or any(failed) or any(f.active for f in b.tractor_abs.faults)
+        # SPN 1836 relays the trailer ABS's own status (ISO 11992); without a trailer ABS there is
+        # nothing to relay and the state is "not available" (11), never "available, not active".
+        trailer = any(tr_active) if self.modes[SA_TRAILER_ABS] != 'off' else None
         return self.encoder.encode_ebc1(abs_active=any(active), brake_pedal_position=pedal,
                                         abs_fully_operational=on and not any(failed),
-                                        amber_warning=amber, trailer_abs_active=any(tr_active))
+                                        amber_warning=amber, trailer_abs_active=trailer)
 
     def _ebc3(self) -> list[can.Message]:
         p = self.brakes.chamber_pressure

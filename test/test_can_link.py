@@ -372,3 +372,35 @@ def test_missing_wheel_speed_frame_is_held_then_timed_out_to_lost(link_pair):
     assert np.all(np.isfinite(brake.last.wheel_speed[4:]))
     assert brake.stale(brakes.time) == ('WheelSpeed1',)
     assert brake.decoder.health.timeouts['WheelSpeed1'] == 1
+
+
+@pytest.mark.parametrize('trailer_mode', ['on', 'off'])
+def test_a_trailer_without_abs_reads_as_not_operational_over_can_not_as_ready(half_gvw, trailer_mode):
+    """A trailer without an ABS ECU has no DM1 fault to report; the tractor relays the trailer ABS's
+    status in EBC1 SPN 1836, which is then "not available" — and that must read as not operational
+    on both sides of the bus (the brake-status sample and the plant's view), never as ready."""
+    from jackknife_ros.can.sensors import J1939SensorAssembler
+    from jackknife_ros.observer.sensor_frame import ABS_FAILED, ABS_READY
+
+    brakes = BrakeSystem(load_brake_config('air_drum'), half_gvw, 'on', trailer_mode, 1e-3)
+    r = half_gvw.tires.rolling_radius
+    plant, brake = PlantLink(r), BrakeLink(brakes, r, 10)
+    rep = BrakeReporter(brakes, brake, 'on', trailer_mode)
+    dec, sensors = J1939Decoder(), J1939SensorAssembler()
+    omega = np.full(10, 20.0 / r)
+    ebc1, dm1_trailer = [], []
+    for k in range(20):
+        _period(plant, brake, k * 0.01, omega, 0.0)
+        for m in rep.due(brakes.time - 0.01):
+            d = dec.decode(m, k * 0.01)
+            if d is None:
+                continue
+            drain_into(plant, [m], k * 0.01)
+            if d.name == 'EBC1':
+                ebc1.append(sensors.update(d, k * 0.01)[-1])
+            elif d.name == 'DM1_Trailer':
+                dm1_trailer.append(d.value)
+    assert ebc1 and dm1_trailer and not dm1_trailer[-1].faults     # no fault to tell the two apart
+    assert sensors.ebc1.trailer_abs_active is (None if trailer_mode == 'off' else False)
+    assert ebc1[-1].trailer_abs == (ABS_FAILED if trailer_mode == 'off' else ABS_READY)
+    assert plant.abs_operational() == (True, trailer_mode == 'on')

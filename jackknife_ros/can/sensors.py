@@ -183,7 +183,10 @@ class J1939SensorAssembler:
 
     def brake_sample(self, now: float) -> BrakeStatusSample:
         """The brake demand and ABS states of the newest EBC1 (SPN 521, 1243, 563, 1836); the
-        trailer ABS counts as failed while its ECU reports a fault in DM1."""
+        trailer ABS counts as failed while its ECU reports a fault in DM1, and while EBC1's trailer
+        ABS status is "not available": the tractor relays the trailer ABS's status (ISO 11992), so
+        "not available" means no trailer ABS reports (none fitted, or its link lost) — a trailer
+        without an ABS ECU has no DM1 fault to report and must not pass for a working one."""
         e = self.ebc1
         if e is None:
             return BrakeStatusSample(now)
@@ -197,7 +200,7 @@ class J1939SensorAssembler:
         if dm is not None and dm.faults:
             trailer = ABS_FAILED
         elif e.trailer_abs_active is None:
-            trailer = _nan
+            trailer = ABS_FAILED
         else:
             trailer = ABS_ACTIVE if e.trailer_abs_active else ABS_READY
         return BrakeStatusSample(now, _f(e.brake_pedal_position), tractor, trailer)
