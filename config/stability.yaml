@@ -8,8 +8,10 @@ description: >-
 braking_pressure_kpa: 14.0
 # The driver's demand arrives as a pedal fraction (EBC1 SPN 521); a full pedal asks for the reservoir.
 full_pedal_pressure_kpa: 758.4
-# Below this the rig is nearly stopped: every group goes back to the driver.
-min_speed: 5.0
+# Below this the rig is nearly stopped: every group goes back to the driver. An ABS cuts out near
+# 2-3 m/s; handing locked tractor wheels back at 5 m/s still let the tractor yaw in by 15-20 deg
+# while it stopped (stable failed-ABS training runs made near-jackknife).
+min_speed: 2.5
 # A working ABS never lets a wheel stay beyond lock_slip this long; a failed one does.
 lock_time: 0.06
 arm_time: 0.06
@@ -17,9 +19,9 @@ recovered_slip: 0.06
 recovered_time: 0.03
 limit_initial: 0.3
 # The cause's group, while the hitch state is not yet back in the safe region, brakes more only while
-# it slips less than this (0: its limit does not rise): well below the tire's peak it keeps its lateral
-# force.
-held_slip: 0.0
+# it slips less than this (0: its limit does not rise): well below the tire's peak it keeps nearly all
+# of its lateral force (friction ellipse), and held at a fixed low limit it gave away stopping distance.
+held_slip: 0.03
 # A warning naming a group's instability limits that group (ABS failed) before its wheels slip
 # (1: wait for the slip).
 warning_limit: 1.0
@@ -45,14 +47,16 @@ steer:
   arm_slip: 0.15
   target_slip: 0.08
   limit_margin: 0.85
-  limit_rise_rate: 0.25
+  # A failed-ABS group's limit doubles in about 0.7 s while its wheels roll (0.25/s took 3 s: the
+  # saved training runs stopped a median 1.17, up to 1.48 x as far as with both ABS working).
+  limit_rise_rate: 1.0
   limit_fall_rate: 1.5
 drive:
   lock_slip: 0.3
   arm_slip: 0.15
   target_slip: 0.08
   limit_margin: 0.85
-  limit_rise_rate: 0.25
+  limit_rise_rate: 1.0
   limit_fall_rate: 1.5
 # The trailer ABS works at -10 to -20 % slip: its thresholds sit above that band.
 trailer:
@@ -60,5 +64,5 @@ trailer:
   arm_slip: 0.3
   target_slip: 0.15
   limit_margin: 0.7
-  limit_rise_rate: 0.1
+  limit_rise_rate: 0.4
   limit_fall_rate: 1.0

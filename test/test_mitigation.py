@@ -115,11 +115,11 @@ def test_no_intervention_without_braking_or_below_walking_pace(controller):
     slow = StabilityController(controller.vehicle)
     for k in range(50):
         inp = _inputs(k * DT, locked=(AxleGroup.DRIVE,))
-        inp.wheel_speed[:] = np.where(inp.wheel_speed > 1.0, 3.0, 0.0)
+        inp.wheel_speed[:] = np.where(inp.wheel_speed > 1.0, 2.0, 0.0)
         assert not slow.step(inp).active
 
 
-@pytest.mark.parametrize('held_slip', [0.0, 0.04])
+@pytest.mark.parametrize('held_slip', [0.0, 0.03])
 def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(half_gvw, held_slip):
     """After the release the wheels spin up: the group is re-applied as a limit below the pressure
     at which it broke away. While the warning lasts the limit does not rise; while the hitch state
@@ -141,10 +141,10 @@ def test_a_released_group_is_reapplied_as_a_limit_then_freed_with_hysteresis(hal
     assert drive.limit == pytest.approx(limit_warned)     # no rise while the warning lasts
     steady = controller.reference.hitch_angle(LEFT, SPEED)
     between = (steady - (c.safe_angle + c.divergence_angle) / 2, 0.0)   # outside the safe region, not diverging
-    _run(controller, 0.65, 0.85, hitch=between)
+    _run(controller, 0.65, 0.7, hitch=between)
     assert drive.mode == AxleGroupMode.LIMIT
     assert limit_warned < drive.limit < DEMAND if held_slip else drive.limit == pytest.approx(limit_warned)
-    _run(controller, 0.85, 12.0, hitch=between)
+    _run(controller, 0.7, 12.0, hitch=between)
     assert drive.mode == AxleGroupMode.LIMIT                                 # held
     assert drive.limit == pytest.approx(DEMAND if held_slip else limit_warned)
     safe = (steady, 0.0)
@@ -174,7 +174,7 @@ def test_without_a_supported_estimate_the_yaw_rate_tells_when_the_rig_follows_ag
 def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_pair(controller):
     rx = InterventionReceiver()
     sent = []
-    for k in range(40):
+    for k in range(30):     # still limited at 0.3 s (the limit reaches the demand later)
         t = k * DT
         locked = (AxleGroup.DRIVE,) if 0.1 <= t < 0.2 else ()
         controller.step(_inputs(t, locked=locked))
@@ -187,12 +187,12 @@ def test_the_frames_are_accepted_by_the_brakes_and_end_with_one_all_off_pair(con
     assert np.allclose(np.diff(times[:-1]), 0.02)          # 20 ms while active
     assert all(sum(t == u for u, _ in sent) == 2 for t in times)   # XBR and axle groups each time
     controller.channels[AxleGroup.DRIVE].reset()          # end the intervention
-    controller.step(_inputs(0.4))
-    last = controller.frames(0.4)
-    assert len(last) == 2 and all(rx.receive(m, 0.4).accepted for m in last)
-    st = rx.status(0.41)
-    assert st.axle_group_request is None and st.xbr_request is None and not rx.status(0.5).faults   # idle
-    assert controller.frames(0.42) == []
+    controller.step(_inputs(0.3))
+    last = controller.frames(0.3)
+    assert len(last) == 2 and all(rx.receive(m, 0.3).accepted for m in last)
+    st = rx.status(0.31)
+    assert st.axle_group_request is None and st.xbr_request is None and not rx.status(0.4).faults   # idle
+    assert controller.frames(0.32) == []
 
 
 TRACTOR_ABS_FAILED = (False, False, True)
@@ -364,3 +364,19 @@ def test_a_warned_trailer_swing_is_answered_on_the_trailer_although_its_2s2m_abs
     assert not _run(quiet, 0.0, 0.35, **swing).active
     _run(other, 0.0, 0.35, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **swing)
     assert _modes(other)[AxleGroup.TRAILER] == AxleGroupMode.NONE
+
+
+@pytest.mark.parametrize('name', ['bit-half-mu030-tractoroff-disc-full', 'bit-empty-mu030-absoff-drum-full'])
+def test_a_stable_run_with_a_failed_abs_stays_stable_with_mitigation(name):
+    """Stable without mitigation, a failed ABS locking wheels: the controller acts on the locked
+    groups and the run still ends stable. Handing locked tractor wheels back at 5 m/s once let the
+    tractor yaw in while it stopped; the groups stay supervised down to min_speed (2.5 m/s)."""
+    from jackknife_ros.mitigation.in_process import StabilityIntervention
+    from sim_nodes.scenarios import get_scenario
+    from sim_nodes.simulation import simulate
+
+    sc = get_scenario(name)
+    iv = StabilityIntervention(t_on=0.0)
+    assert simulate(sc, 0, record_frames=False).summary['outcome'] == 'stable'
+    on = simulate(sc, 0, record_frames=False, intervention=iv)
+    assert iv.report()['intervened'] and on.summary['outcome'] == 'stable'

@@ -29,12 +29,12 @@ class GroupTuning(Config):
                                  'this', gt=0, lt=1)
     limit_margin: float = setting(0.85, '', 'limit after a release = this × the pressure at which the wheel '
                                   'broke away', gt=0, le=1)
-    limit_rise_rate: float = setting(0.25, '1/s', 'relative growth of the limit while the worst wheel slips less '
+    limit_rise_rate: float = setting(1.0, '1/s', 'relative growth of the limit while the worst wheel slips less '
                                      'than target_slip', gt=0)
     limit_fall_rate: float = setting(1.5, '1/s', 'relative fall of the limit beyond target_slip', gt=0)
 
 
-_TRAILER = GroupTuning(lock_slip=0.5, arm_slip=0.3, target_slip=0.15, limit_margin=0.7, limit_rise_rate=0.1,
+_TRAILER = GroupTuning(lock_slip=0.5, arm_slip=0.3, target_slip=0.15, limit_margin=0.7, limit_rise_rate=0.4,
                        limit_fall_rate=1.0)
 
 
@@ -47,14 +47,14 @@ class StabilityConfig(Config):
     full_pedal_pressure: float = setting(758.4, 'kPa', "driver's demand at a full pedal (EBC1 pedal position "
                                          '100 %): the reservoir, 110 psi', key='full_pedal_pressure_kpa', gt=0,
                                          scale=1e3)
-    min_speed: float = setting(5.0, 'm/s', 'no intervention below this reference speed', gt=0)
+    min_speed: float = setting(2.5, 'm/s', 'no intervention below this reference speed', gt=0)
     lock_time: float = setting(0.06, 's', 'a lock lasts this long before the group is released', gt=0)
     arm_time: float = setting(0.06, 's', 'arm evidence lasts this long before the cause group is released',
                               gt=0)
     recovered_slip: float = setting(0.06, '', 'wheels within this slip roll again', gt=0, lt=1)
     recovered_time: float = setting(0.03, 's', 'a released group rolls this long before it is re-applied '
                                     'as a limit', gt=0)
-    held_slip: float = setting(0.0, '', "the cause's group, hitch not yet safe: its limit rises only below this slip "
+    held_slip: float = setting(0.03, '', "the cause's group, hitch not yet safe: its limit rises only below this slip "
                                '(0: no rise)', ge=0, lt=1)
     warning_limit: float = setting(1.0, '', "a warning limits its cause's group (ABS failed) to this × the driver's "
                                    'demand at once (1: off)', gt=0, le=1)

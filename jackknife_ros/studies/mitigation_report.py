@@ -12,6 +12,26 @@ from jackknife_ros.studies.tables import md_table, num
 SET_LABEL = {'matrix': 'brake-in-turn matrix (48 fixed runs)', 'manoeuvres': 'unbraked manoeuvres (fixed)',
              'training': 'Monte-Carlo training runs', 'held_out': 'Monte-Carlo held-out runs'}
 OUTCOME = {'stable': 'stable', 'near_jackknife': 'near-JK', 'jackknife': 'JACKKNIFE'}
+#: How the controller answers each instability and why (the physics in
+#: :mod:`jackknife_ros.mitigation.strategy`); the tuning is ``config/stability.yaml``.
+STRATEGY = (
+    '**Strategy.** Every axle group whose ABS is not fully operational gets a slip controller of its '
+    'own through the brake arbitration: a wheel that locks releases its group, which is re-applied, '
+    'once its wheels roll, at a limit below the pressure at which it broke away; the limit rises while '
+    "the group's worst wheel slips less than the tire's peak and falls beyond it, so a failed-ABS group "
+    'brakes near what the road carries instead of sliding (a sliding tire keeps little lateral force). '
+    "While the observer warns, the warned instability's group — drive tandem for a tractor jackknife, "
+    'trailer for a trailer swing, steer axle for a plough-out — is released on weaker slip evidence, '
+    'and until the hitch state has been back in the safe region for a while it brakes more only while '
+    "its wheels slip well below the tire's peak (the friction ellipse: there a tire keeps nearly all of "
+    'its lateral force), then it is handed back to the driver. The trailer ABS is 2S/2M: it senses one '
+    'axle and modulates both from it, so under a warned trailer swing the trailer group is answered '
+    'although its ABS works (the unsensed axle may be the one sliding). With the trailer ABS working, a '
+    'tractor instability is also answered by an XBR that brakes the trailer at its ABS limit: a braked '
+    'trailer pulls back on the kingpin and stretches the rig, and it gives back stopping distance. '
+    'A trailer without an ABS ECU reports no DM1 fault; EBC1 then carries its status as not available '
+    '(SPN 1836), which counts as not operational. Groups with a working tractor ABS are never acted on, '
+    'so a run with both ABS working is left alone.')
 
 
 def _pct(r: Mapping[str, Any]) -> str:
@@ -68,7 +88,8 @@ def render_markdown(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any
              'intervention on runs that are stable without it with both ABS working (a stable run with a failed '
              'ABS has locked wheels the controller is meant to release; those interventions are counted '
              f'apart, with their stopping-distance change); a saved run stops within {STOP_RATIO_TARGET:g} × '
-             'the same manoeuvre with both ABS working.', '', '## Summary', '', summary_table(summary), '']
+             'the same manoeuvre with both ABS working.', '', STRATEGY, '', '## Summary', '',
+             summary_table(summary), '']
     for key, s in summary.items():
         if s['made_worse'] or s['left_road_on'] or s['failed']:
             lines.append(f'- {SET_LABEL[key]}: made unstable by the controller: {", ".join(s["made_worse"]) or "none"}; '
