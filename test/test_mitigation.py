@@ -104,9 +104,13 @@ def test_the_steer_axle_is_held_while_the_drive_tandem_slides(controller):
     assert controller.last.intervention.command(AxleGroup.STEER).mode == AxleGroupMode.NONE
 
 
-def test_a_working_abs_is_left_to_do_its_job(controller):
+@pytest.mark.parametrize('cause', [Instability.TRACTOR_JACKKNIFE, Instability.TRAILER_SWING])
+def test_a_working_abs_is_left_to_do_its_job(controller, cause):
+    """Even a warned trailer swing with a trailer wheel sliding (a 2S/2M trailer ABS senses one
+    axle only) is left to the working ABS: releasing the trailer of a stable rig with both ABS
+    working only lengthens its stop."""
     dec = _run(controller, 0.0, 1.0, locked=(AxleGroup.DRIVE, AxleGroup.TRAILER), abs_ok=True,
-               warning=WarningLevel.WARNING, cause=Instability.TRACTOR_JACKKNIFE)
+               warning=WarningLevel.WARNING, cause=cause)
     assert not dec.active and controller.frames(1.0) == []
 
 
@@ -347,23 +351,6 @@ def test_in_process_mitigation_leaves_a_run_with_both_abs_working_alone():
     assert not iv.report()['intervened']
     assert on.summary['stopping_distance_m'] == off.summary['stopping_distance_m']
     assert np.array_equal(on.series['hitch_angle'], off.series['hitch_angle'])
-
-
-def test_a_warned_trailer_swing_is_answered_on_the_trailer_although_its_2s2m_abs_works(controller):
-    """The trailer ABS (2S/2M) senses one axle and modulates both from it: under a warned trailer
-    swing its other axle sliding is the trailer's worst wheel, so the trailer group is released
-    although the ABS reports itself fully operational. The same slide without the warning, or with
-    the warning naming a tractor jackknife, is left to the trailer ABS."""
-    trailer_ok = (False, False, True)
-    swing = dict(locked=(AxleGroup.TRAILER,), abs_working=trailer_ok, regulating=True)
-    quiet = StabilityController(controller.vehicle)
-    other = StabilityController(controller.vehicle)
-    _run(controller, 0.0, 0.2, abs_working=trailer_ok)
-    dec = _run(controller, 0.2, 0.35, warning=WarningLevel.CAUTION, cause=Instability.TRAILER_SWING, **swing)
-    assert dec.active and _modes(controller)[AxleGroup.TRAILER] == AxleGroupMode.RELEASE and dec.xbr is None
-    assert not _run(quiet, 0.0, 0.35, **swing).active
-    _run(other, 0.0, 0.35, warning=WarningLevel.CAUTION, cause=Instability.TRACTOR_JACKKNIFE, **swing)
-    assert _modes(other)[AxleGroup.TRAILER] == AxleGroupMode.NONE
 
 
 @pytest.mark.parametrize('name', ['bit-half-mu030-tractoroff-disc-full', 'bit-empty-mu030-absoff-drum-full'])

@@ -197,8 +197,7 @@ class StabilityController:
                 may_free = back_in_safe_region or ch.group != held_group
                 may_act = drive_rolls or ch.group != AxleGroup.STEER
                 ch.step(dt, slips.of(ch.group), inp.group_pressure[ch.group], demand, braking,
-                        ch.group == urgent_group, may_free, may_act,
-                        supervised(ch.group, inp.abs_working[ch.group], cause))
+                        ch.group == urgent_group, may_free, may_act, inp.abs_working[ch.group])
         if cause != Instability.NONE and any(ch.mode != AxleGroupMode.NONE and ch.group == COUNTERMEASURE_GROUP[cause]
                                              for ch in self.channels):
             self._cause = cause
@@ -257,15 +256,6 @@ class StabilityController:
 
     def _pair(self, intervention: AxleGroupIntervention, xbr: ExternalBrakeRequest) -> list[can.Message]:
         return [self.encoder.encode_axle_groups(intervention), self.encoder.encode_xbr(xbr)]
-
-
-def supervised(group: AxleGroup, abs_working: bool, cause: Instability) -> bool:
-    """Whether ``group``'s ABS keeps every wheel the channel watches rolling (then the channel
-    starts no intervention on it). The tractor's 4S/4M ABS senses every wheel it modulates; the
-    trailer's 2S/2M ABS senses one axle and modulates both from it, so under the trailer's own
-    instability (a warned trailer swing) its other axle may be the one sliding — the worst wheel the
-    channel watches — and the trailer group is answered although its ABS works."""
-    return abs_working and not (group == AxleGroup.TRAILER and cause == Instability.TRAILER_SWING)
 
 
 def controller_inputs(frame: SensorFrame, hitch_angle: float, hitch_rate: float, mode: str, disarm_reason: str,

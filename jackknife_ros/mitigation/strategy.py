@@ -16,12 +16,12 @@ Physics (Dunn 2003 Ch. 1 and 4; spec ``models.md`` §2: a sliding tire keeps lit
 
 Each axle group has one :class:`GroupChannel`. A channel acts only on a group whose ABS is not
 fully operational: a working ABS already keeps its wheels rolling, which is the countermeasure, and
-the whole brake-in-turn matrix with both ABS working ends stable. One exception: the trailer's ABS
-is 2S/2M — it senses one axle and modulates both from it — so under a warned trailer swing its
-other axle may be the wheel sliding, and the trailer group is answered although its ABS reports
-itself fully operational (:func:`~jackknife_ros.mitigation.controller.supervised`). A trailer with
-no ABS ECU at all has no DM1 fault to report; the tractor relays the trailer ABS's status in EBC1
-(SPN 1836) and sends it "not available", which reads as not operational. A *lock* of the group's worst
+the whole brake-in-turn matrix with both ABS working ends stable. That holds for the 2S/2M trailer
+ABS too, although it senses one axle only and its other axle may slide: answering a warned trailer
+swing on a working trailer ABS released the trailer of stable rigs with both ABS working and
+lengthened their stops (held-out Monte-Carlo runs). A trailer with no ABS ECU at all has no DM1 fault to report; the
+tractor relays the trailer ABS's status in EBC1 (SPN 1836) and sends it "not available", which
+reads as not operational. A *lock* of the group's worst
 wheel that lasts (``lock_time`` beyond ``lock_slip``) releases the group; once its wheels have spun
 up it is re-applied as a *limit*, a fraction of the driver's demand that rises while the wheels roll
 and falls while they slip beyond the tire's peak, so the group keeps braking near what the road

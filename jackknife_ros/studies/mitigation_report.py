@@ -24,14 +24,13 @@ STRATEGY = (
     'trailer for a trailer swing, steer axle for a plough-out — is released on weaker slip evidence, '
     'and until the hitch state has been back in the safe region for a while it brakes more only while '
     "its wheels slip well below the tire's peak (the friction ellipse: there a tire keeps nearly all of "
-    'its lateral force), then it is handed back to the driver. The trailer ABS is 2S/2M: it senses one '
-    'axle and modulates both from it, so under a warned trailer swing the trailer group is answered '
-    'although its ABS works (the unsensed axle may be the one sliding). With the trailer ABS working, a '
+    'its lateral force), then it is handed back to the driver. With the trailer ABS working, a '
     'tractor instability is also answered by an XBR that brakes the trailer at its ABS limit: a braked '
     'trailer pulls back on the kingpin and stretches the rig, and it gives back stopping distance. '
     'A trailer without an ABS ECU reports no DM1 fault; EBC1 then carries its status as not available '
-    '(SPN 1836), which counts as not operational. Groups with a working tractor ABS are never acted on, '
-    'so a run with both ABS working is left alone.')
+    '(SPN 1836), which counts as not operational. A group whose ABS works is never acted on (the 2S/2M '
+    'trailer ABS included, although its unsensed axle may slide), so a run with both ABS working is '
+    'left alone.')
 
 
 def _pct(r: Mapping[str, Any]) -> str:
