@@ -82,7 +82,10 @@ def render_markdown(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any
              '**Split.** The Monte-Carlo runs are drawn as the detection study draws them (brake-in-turn bases '
              'only; payload, μ, speed, driver and sensor errors vary; the observer and the controller assume '
              'the nominal vehicle and μ). The controller\'s tuning (`config/stability.yaml`) was chosen on the '
-             'matrix and the training runs; the held-out runs were not looked at while tuning.', '',
+             'matrix and the training runs; no setting was chosen on the held-out runs. One held-out run of an '
+             'earlier version was looked at: it showed a strategy branch (answering a trailer swing on a working '
+             '2S/2M trailer ABS) acting on two stable runs with both ABS working, and that branch was removed, '
+             'so the held-out figures are not blind to that one choice.', '',
              f'**Targets (issue #11).** ≥ {SAVED_TARGET:.0%} of the jackknife / near-jackknife runs saved; no '
              'intervention on runs that are stable without it with both ABS working (a stable run with a failed '
              'ABS has locked wheels the controller is meant to release; those interventions are counted '
