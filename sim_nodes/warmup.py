@@ -46,3 +46,23 @@ def warm_plant(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
             run.step(torque)
         run.end_period()
     run.finish()
+
+
+def warm_all() -> float:
+    """Load or compile every numba kernel a scenario, the nodes or the observer use (both brake
+    kinds, every ABS mode, a plant period, an observer step); returns the seconds it took."""
+    import time
+
+    from jackknife_ros.observer.config import load_observer_config
+    from jackknife_ros.observer.ekf import warm_observer
+    from jackknife_ros.vehicle.params import load_vehicle
+    from sim_nodes.brakes.config import load_brake_config
+
+    t0 = time.perf_counter()
+    vehicle = load_vehicle('half_gvw')
+    for brakes in ('air_drum', 'ecbs_disc'):
+        for abs_mode in ('on', 'slow', 'off'):
+            warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
+    warm_plant()
+    warm_observer(vehicle, load_observer_config('observer'))
+    return time.perf_counter() - t0

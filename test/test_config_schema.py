@@ -44,7 +44,6 @@ from sim_nodes.scenarios import (
     ScenarioFile,
     SegmentSpec,
     SteeringSpec,
-    load_scenario_file,
     load_scenarios,
 )
 from sim_nodes.world.driver import DriverConfig

@@ -175,22 +175,9 @@ def _text(result: dict[str, Any]) -> str:
 def warmup() -> dict[str, Any]:
     """Load or compile every numba kernel a scenario, the nodes or the observer use, so that the
     on-disk cache is filled (``make venv`` runs this) and no run pays for compilation."""
-    import time
+    from sim_nodes.warmup import warm_all
 
-    from jackknife_ros.nodes.ekf_observer import warm_observer
-    from jackknife_ros.observer.config import load_observer_config
-    from jackknife_ros.vehicle.params import load_vehicle
-    from sim_nodes.brakes.config import load_brake_config
-    from sim_nodes.warmup import warm_brakes, warm_plant
-
-    t0 = time.perf_counter()
-    vehicle = load_vehicle('half_gvw')
-    for brakes in ('air_drum', 'ecbs_disc'):
-        for abs_mode in ('on', 'slow', 'off'):
-            warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
-    warm_plant()
-    warm_observer(vehicle, load_observer_config('observer'))
-    return {'warmed': ['brakes', 'plant', 'observer'], 'seconds': time.perf_counter() - t0}
+    return {'warmed': ['brakes', 'plant', 'observer'], 'seconds': warm_all()}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

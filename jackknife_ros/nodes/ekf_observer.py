@@ -16,7 +16,7 @@ still reported. The step timer runs on the node clock (under ``use_sim_time`` it
 simulation time, driven by ``/clock``); ``/diagnostics`` runs on the wall clock.
 
 The observer's compiled kernels are loaded (or compiled) while the node is built
-(:func:`warm_observer`), so its first sensor message is not stuck behind seconds of numba start-up.
+(:func:`~jackknife_ros.observer.ekf.warm_observer`), so its first sensor message is not stuck behind seconds of numba start-up.
 
 Never crashes on bad messages: a message that cannot be interpreted is counted and reported on
 ``/diagnostics``; non-finite values go to the observer, which flags them; an unexpected exception
@@ -39,7 +39,7 @@ from jackknife_ros import ros_messages as rm
 from jackknife_ros.common.config import Config, setting
 from jackknife_ros.nodes.plumbing import declare_parameters, guarded, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
-from jackknife_ros.observer.ekf import HitchObserver
+from jackknife_ros.observer.ekf import HitchObserver, warm_observer
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_assembly import InputMonitor, Level, MessageError
 from jackknife_ros.vehicle.params import load_vehicle
@@ -48,18 +48,6 @@ NODE_NAME = 'ekf_observer'
 TRIGGERS = ('timer', 'imu')
 
 
-def warm_observer(vehicle: Any, config: ObserverConfig) -> None:
-    """A throwaway :class:`HitchObserver` through 0.5 s of a steady left turn at 20 m/s, so that
-    every compiled kernel of a step (predict, update, warning) is loaded in this process."""
-    import numpy as np
-
-    from jackknife_ros.observer.sensor_frame import SensorFrame
-    obs = HitchObserver(vehicle, config)
-    for k in range(50):
-        t = 0.01 * k
-        obs.step(SensorFrame(t=t, yaw_rate=0.1, lateral_accel=2.0, longitudinal_accel=-0.5, imu_stamp=t,
-                             handwheel_angle=1.0, steering_stamp=t, wheel_speed=np.full(10, 20.0),
-                             wheel_speed_stamp=t))
 @dataclass(frozen=True)
 class EkfObserverParameters(Config):
     """Parameters of the ``ekf_observer`` node."""

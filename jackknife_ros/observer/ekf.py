@@ -489,3 +489,14 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
     @property
     def state(self) -> np.ndarray:
         return np.array(self.x, dtype=float)
+
+
+def warm_observer(vehicle: VehicleParams, config: ObserverConfig) -> None:
+    """A throwaway :class:`HitchObserver` through 0.5 s of a steady left turn at 20 m/s, so that
+    every compiled kernel of a step (predict, update, warning) is loaded in this process."""
+    obs = HitchObserver(vehicle, config)
+    for k in range(50):
+        t = 0.01 * k
+        obs.step(SensorFrame(t=t, yaw_rate=0.1, lateral_accel=2.0, longitudinal_accel=-0.5, imu_stamp=t,
+                             handwheel_angle=1.0, steering_stamp=t, wheel_speed=np.full(10, 20.0),
+                             wheel_speed_stamp=t))

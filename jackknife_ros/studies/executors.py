@@ -146,14 +146,14 @@ def run_tasks(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int
 WORKER_PRELOAD = ('jackknife_ros.studies.worker_start',)
 
 
-def mp_context(preload: Sequence[str] = WORKER_PRELOAD) -> multiprocessing.context.BaseContext:
+def mp_context() -> multiprocessing.context.BaseContext:
     """Start method for local worker processes: 'forkserver' where available, else 'spawn'.
 
     Not 'fork': the caller is often a multi-threaded process (DDS threads that rclpy leaves behind
     after a shutdown, python-can receive threads, a test runner), and a child forked from one can
     crash inside a lock or an allocator another thread held at the fork (seen: a segmentation fault
     in the garbage collector of a study worker forked from the test process). The fork server is a
-    fresh single-threaded interpreter that imports ``preload`` once (by default the studies with
+    fresh single-threaded interpreter that imports :data:`WORKER_PRELOAD` once (the studies with
     their kernels loaded, so workers start warm) and forks every worker from itself. The server
     lives as long as the calling process and serves every pool it opens; a task function must be
     importable by module name (as :func:`run_tasks` requires anyway).
@@ -162,8 +162,7 @@ def mp_context(preload: Sequence[str] = WORKER_PRELOAD) -> multiprocessing.conte
     if 'forkserver' not in methods:
         return multiprocessing.get_context('spawn')
     ctx = multiprocessing.get_context('forkserver')
-    if preload:
-        ctx.set_forkserver_preload(list(preload))
+    ctx.set_forkserver_preload(list(WORKER_PRELOAD))
     return ctx
 
 
@@ -176,8 +175,7 @@ def _run_pool(fn: Callable[[Task], TaskOutput], tasks: Sequence[Task], jobs: int
                 out[i] = safe_call(fn, t)
                 bar.update(1)
         return out  # type: ignore[return-value]
-    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
-                                mp_context=mp_context()) as pool:
+    with cf.ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=mp_context()) as pool:
         futs = {pool.submit(safe_call, fn, t): i for i, t in enumerate(tasks)}
         with _progress(len(tasks), desc, progress) as bar:
             for fut in cf.as_completed(futs):

@@ -15,9 +15,9 @@ import jackknife_ros.studies.detection  # noqa: F401
 import jackknife_ros.studies.mitigation  # noqa: F401
 
 try:
-    from jackknife_ros.cli.demo_cmds import warmup
+    from sim_nodes.warmup import warm_all
 
-    warmup()
+    warm_all()
 except Exception as exc:  # noqa: BLE001 - a worker then loads kernels itself; the study still runs
     warnings.warn(f'study worker warm-up failed ({type(exc).__name__}: {exc}); workers load kernels '
                   'on first use', RuntimeWarning, stacklevel=1)
