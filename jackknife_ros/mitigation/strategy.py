@@ -14,32 +14,32 @@ Physics (Dunn 2003 Ch. 1 and 4; spec ``models.md`` §2: a sliding tire keeps lit
 * **Plough-out** — the steer axle locks: the tractor cannot turn and goes straight on.
   Countermeasure: limit the steer axle's braking.
 
-Each axle group has one :class:`GroupChannel`. A channel acts only on a group whose ABS is not
-fully operational: a working ABS already keeps its wheels rolling, which is the countermeasure, and
-the whole brake-in-turn matrix with both ABS working ends stable. That holds for the 2S/2M trailer
-ABS too, although it senses one axle only and its other axle may slide: answering a warned trailer
-swing on a working trailer ABS released the trailer of stable rigs with both ABS working and
-lengthened their stops (held-out Monte-Carlo runs). A trailer with no ABS ECU at all has no DM1 fault to report; the
-tractor relays the trailer ABS's status in EBC1 (SPN 1836) and sends it "not available", which
-reads as not operational. A *lock* of the group's worst
-wheel that lasts (``lock_time`` beyond ``lock_slip``) releases the group; once its wheels have spun
-up it is re-applied as a *limit*, a fraction of the driver's demand that rises while the wheels roll
-and falls while they slip beyond the tire's peak, so the group keeps braking near what the road
-carries; at the full driver's demand without a lock for ``limit_exit_time`` it is freed. While the
-observer warns of an instability (CAUTION or WARNING), that instability's group is released on much
-weaker slip evidence (``arm_slip``); until the hitch state has been back inside the safe region for
-``safe_time`` (the hysteresis: the safe region lies inside the divergence thresholds) it is not
-handed back to the driver, and its limit rises only while its worst wheel slips less than
-``held_slip``, well below the tire's peak: there the tire keeps nearly all of its lateral force (by
-the friction ellipse, braking at half the road's grip costs about 13 % of the lateral force, at the
-peak all of it), so the group that holds the rig still brakes. The limits of the other groups rise
-at ``limit_rise_rate`` — fast enough that a failed-ABS group returns to braking near what the road
-carries within a second of a release, which is where a saved run's stopping distance is won. The cause is the warning's when it names one,
-otherwise the hitch state's trend against the articulation the steer asks for. While the observer
-says its hitch estimate is unsupported (it freezes its warning then), the warning is not taken as a
-divergence and the measured yaw rate near the one the steer asks for stands in for the safe region:
-the rig follows the driver again. The steer axle is eased only while the drive tandem rolls: front
-lateral force with a sliding rear spins the tractor.
+Each axle group has one :class:`GroupChannel`. A channel acts only on a group whose ABS is not fully
+operational: a working ABS already keeps its wheels rolling, which is the countermeasure, and the
+whole brake-in-turn matrix with both ABS working ends stable. That holds for the 2S/2M trailer ABS
+too, although it senses one axle only and its other axle may slide: answering a warned trailer swing
+on a working trailer ABS released the trailer of stable rigs with both ABS working and lengthened
+their stops (held-out Monte-Carlo runs). A trailer with no ABS ECU at all has no DM1 fault to
+report; the tractor relays the trailer ABS's status in EBC1 (SPN 1836) and sends it "not available",
+which reads as not operational. A *lock* of the group's worst wheel that lasts (``lock_time`` beyond
+``lock_slip``) releases the group; once its wheels have spun up it is re-applied as a *limit*, a
+fraction of the driver's demand that rises while the wheels roll and falls while they slip beyond
+the tire's peak, so the group keeps braking near what the road carries; at the full driver's demand
+without a lock for ``limit_exit_time`` it is freed. While the observer warns of an instability
+(CAUTION or WARNING), that instability's group is released on much weaker slip evidence
+(``arm_slip``); until the hitch state has been back inside the safe region for ``safe_time`` (the
+hysteresis: the safe region lies inside the divergence thresholds) it is not handed back to the
+driver, and its limit rises only while its worst wheel slips less than ``held_slip``, well below the
+tire's peak: there the tire keeps nearly all of its lateral force (by the friction ellipse, braking
+at half the road's grip costs about 13 % of the lateral force, at the peak all of it), so the group
+that holds the rig still brakes. The limits of the other groups rise at ``limit_rise_rate`` — fast
+enough that a failed-ABS group returns to braking near what the road carries within a second of a
+release, which is where a saved run's stopping distance is won. The cause is the warning's when it
+names one, otherwise the hitch state's trend against the articulation the steer asks for. While the
+observer says its hitch estimate is unsupported (it freezes its warning then), the warning is not
+taken as a divergence and the measured yaw rate near the one the steer asks for stands in for the
+safe region: the rig follows the driver again. The steer axle is eased only while the drive tandem
+rolls: front lateral force with a sliding rear spins the tractor.
 
 XBR: braking the trailer harder stretches the rig
 -------------------------------------------------
