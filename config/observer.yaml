@@ -83,6 +83,14 @@ ekf:
   # model, whose error under wrong payload or μ is larger than the accelerometer noise (and the
   # accelerometer also sees roll and road crown, which the planar model does not).
   lateral_accel_std: 0.15
+  # Hitch rate q from wheel speeds, σ in rad/s: the trailer's yaw rate (R4 − L4) / track minus the
+  # tractor's from its steer axle, (R1 − L1) / (track · cos δ). Each is 0.015 rad/s of noise (two
+  # 0.02 m/s wheel-speed noises over a ~2 m track); 0.025 also covers the tires' slip differences
+  # in a turn. Beyond the source: yaw rate and lateral acceleration see q only through the tire
+  # model, and taking both yaw rates from wheels keeps the gyro's bias out of q. Used only while
+  # both wheel pairs roll freely (inputs.free_rolling_*, no ABS control): a braked pair slips
+  # unevenly, and its difference then says nothing about yaw. 0 switches it off.
+  wheel_hitch_rate_std: 0.1
   # Source: zero pseudo-measurements of q and γ. Dropped (false): they pull the estimate toward
   # zero articulation, i.e. toward "no jackknife", exactly when it matters; with load transfer and
   # the analytic Jacobian the filter is observable without them. Kept as an option for comparison.
@@ -112,6 +120,12 @@ inputs:
   steer_hold_time: 0.5
   # Below this speed (m/s) the slip ratio is not computed (division by speed).
   slip_min_speed: 1.0
+  # A wheel pair's speed difference is a yaw-rate measurement only while neither wheel is braked:
+  # below this pedal fraction and with the axle's mean slip under this. Over these, one wheel of a
+  # braked pair slips more than the other (load transfer in the turn, ABS cycling) and the
+  # difference is off by several °/s.
+  free_rolling_max_demand: 0.02
+  free_rolling_max_slip: 0.02
   # Use trailer wheel speeds for the trailer axles' slip when the trailer ABS publishes them
   # (beyond the source, which had tractor wheel speeds only).
   use_trailer_wheel_speeds: true
@@ -162,6 +176,13 @@ gyro_bias:
   learn_at_standstill: true
   standstill_time: 1.0
   time_constant: 3.0
+  # While rolling (the steer axle's wheels rolling freely, inputs.free_rolling_*, above
+  # rolling_min_speed, m/s), learn it against the yaw rate those wheel speeds give,
+  # (R1 − L1) / (track · cos δ), with rolling_time_constant (s; 0 = off): a truck that never stops
+  # long would otherwise keep its turn-on bias. Assumes matched tire radii left and right (a 0.5 %
+  # mismatch at 20 m/s reads as 0.05 rad/s).
+  rolling_time_constant: 10.0
+  rolling_min_speed: 5.0
   limit: 0.05
 
 divergence:

@@ -15,10 +15,10 @@ robustness machinery and the same phase-plane warning, so that only the model di
 :class:`LinearHitchKF`
     A linear Kalman filter on the 5-axle linear model of spec §3
     (:func:`jackknife_ros.vehicle.linear_model.state_space` at the measured speed): linear cornering
-    stiffnesses, no load transfer, slip derating or friction. Same measurements (yaw rate,
-    ``Ay = v̇ + u r``), the same noise tuning, NIS gate, Joseph update and divergence monitor as the
-    EKF; below the EKF's kinematic speed it falls back to the same kinematic model (the linear model
-    divides by ``u`` too).
+    stiffnesses, no load transfer, slip derating or friction. The source's measurements (yaw rate,
+    ``Ay = v̇ + u r``; not the EKF's hitch rate from wheel speeds), the same noise tuning, NIS gate,
+    Joseph update and divergence monitor as the EKF; below the EKF's kinematic speed it falls back
+    to the same kinematic model (the linear model divides by ``u`` too).
 
 Both baselines warn with the ``trend`` time-to-limit (constant hitch acceleration extrapolation):
 the kinematic model has no dynamics to predict with, and the linear model, being stable, would
@@ -41,9 +41,10 @@ __all__ = ['KinematicHitchObserver', 'LinearHitchKF']
 _BIG_SPEED = 1.0e6   # m/s: a kinematic-mode threshold no vehicle reaches
 
 
-def _trend_config(config: ObserverConfig | None) -> ObserverConfig:
+def _baseline_config(config: ObserverConfig | None) -> ObserverConfig:
+    """The trend prediction, and the source's measurement set: no hitch rate from wheel speeds."""
     cfg = config if config is not None else load_observer_config()
-    return replace(cfg, warning=replace(cfg.warning, prediction='trend'))
+    return replace(cfg, warning=replace(cfg.warning, prediction='trend'), wheel_hitch_rate_std=0.0)
 
 
 class KinematicHitchObserver(HitchObserver):
@@ -53,7 +54,7 @@ class KinematicHitchObserver(HitchObserver):
     integration (yaw-rate noise and the kinematic process noise of ``observer.yaml``)."""
 
     def __init__(self, vehicle: VehicleParams, config: ObserverConfig | None = None) -> None:
-        cfg = _trend_config(config)
+        cfg = _baseline_config(config)
         # Run the kinematic branch of the observer at every speed.
         cfg = replace(cfg, kinematic_speed_enter=_BIG_SPEED, kinematic_speed_exit=2 * _BIG_SPEED)
         super().__init__(vehicle, cfg)
@@ -75,7 +76,7 @@ class LinearHitchKF(HitchObserver):
 
     def __init__(self, vehicle: VehicleParams, config: ObserverConfig | None = None,
                  speed_step: float = 0.05) -> None:
-        super().__init__(vehicle, _trend_config(config))
+        super().__init__(vehicle, _baseline_config(config))
         self.speed_step = speed_step
         self._lin_u = math.nan
         self._A: tuple = ()

@@ -13,6 +13,7 @@ from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
 from jackknife_ros.observer.faults import SensorMonitor
 from jackknife_ros.observer.input_kernels import condition_step, steer_gain
 from jackknife_ros.observer.output import ObserverStatus
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -65,6 +66,8 @@ class ConditionedInputs:
     brake_demand: float = _nan         # pedal fraction 0–1, nan unknown or stale
     tractor_abs: float = _nan          # ABS states (sensor_frame.ABS_*), nan unknown or stale
     trailer_abs: float = _nan
+    wheel_hitch_rate: float = _nan     # trailer − tractor yaw rate from free-rolling wheel pairs, rad/s,
+                                       # nan if not usable or not new
 
 
 
@@ -113,7 +116,7 @@ class InputConditioner:
         self.ax_last = _nan
         self.gyro_bias = 0.0
         self.standstill_since = _nan
-        self._last_stamp = [_nan, _nan]    # imu stamps of the yaw rate and Ay samples used last
+        self._last_stamp = [_nan, _nan, _nan]   # stamps of the yaw-rate, Ay and wheel samples used last
         self.monitor.reset()
 
     # ----------------------------------------------------------------------------------------------
@@ -329,6 +332,48 @@ class InputConditioner:
                 demand = _nan
             tractor_abs = num(g(frame, 'tractor_abs', _nan))
             trailer_abs = num(g(frame, 'trailer_abs', _nan))
+        # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known.
+        r_steer_axle = _nan
+        if (not braking and _isfinite(u) and u >= c.slip_min_speed and not demand > c.free_rolling_max_demand
+                and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok[3]
+                and ok[HUB0] and ok[HUB0 + 1]):
+            w = mon.values
+            r_steer_axle = (w[HUB0 + 1] - w[HUB0]) / (self._track_steer * math.cos(self.steer))
+        if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and _isfinite(r) and _isfinite(dt)
+                and u >= c.gyro_bias_rolling_min_speed):
+            # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
+            # transients average out.
+            b = self.gyro_bias + dt / (c.gyro_bias_rolling_time_constant + dt) * (r - r_steer_axle - self.gyro_bias)
+            self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
+        q_wheels = _nan
+        if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
+            r_trailer = self._trailer_yaw_rate(frame, k3, trailer_abs)
+            q_wheels = r_trailer - r_steer_axle
         return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
                                  ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
-                                 trailer_abs)
+                                 trailer_abs, q_wheels)
+
+
+    def _trailer_yaw_rate(self, frame: Any, k_trailer: float, trailer_abs: float) -> float:
+        """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
+        axles; nan unless both wheels of an axle are usable, the sample is new and the wheels roll
+        freely (the caller checked the brake demand; here no ABS control and a small axle slip)."""
+        c = self.config
+        if not (abs(k_trailer) <= c.free_rolling_max_slip and trailer_abs != ABS_ACTIVE):
+            return _nan
+        ok = self.monitor.usable
+        w = self.monitor.values
+        total = 0.0
+        n = 0
+        for left, half_track in ((6, self._y[3]), (8, self._y[4])):
+            if ok[HUB0 + left] and ok[HUB0 + left + 1]:
+                total += (w[HUB0 + left + 1] - w[HUB0 + left]) / (2.0 * half_track)
+                n += 1
+        if n == 0:
+            return _nan
+        stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
+        if _isfinite(stamp):
+            if stamp == self._last_stamp[2]:
+                return _nan
+            self._last_stamp[2] = stamp
+        return total / n

@@ -44,6 +44,8 @@ class ObserverConfig(Config):
     yaw_rate_std: float = setting(0.006, 'rad/s', 'yaw-rate measurement σ', key='ekf.yaw_rate_std', gt=0)
     lateral_accel_std: float = setting(0.15, 'm/s²', 'lateral-acceleration measurement σ',
                                        key='ekf.lateral_accel_std', gt=0)
+    wheel_hitch_rate_std: float = setting(0.1, 'rad/s', 'σ of the hitch rate from the free-rolling steer and '
+                                          'trailer wheel pairs; 0 = not used', key='ekf.wheel_hitch_rate_std', ge=0)
     pseudo_measurements: bool = setting(False, '', "the source's zero pseudo-measurements of q and γ",
                                         key='ekf.pseudo_measurements')
     pseudo_hitch_rate_std: float = setting(0.7115, 'rad/s', 'pseudo-measurement σ of q',
@@ -73,6 +75,11 @@ class ObserverConfig(Config):
                                      key='inputs.steer_hold_time', ge=0)
     slip_min_speed: float = setting(1.0, 'm/s', 'no slip ratio below this speed', key='inputs.slip_min_speed',
                                     ge=0)
+    free_rolling_max_demand: float = setting(0.02, '', 'a wheel pair gives a yaw rate only below this brake '
+                                             'demand (pedal fraction)', key='inputs.free_rolling_max_demand',
+                                             ge=0, le=1)
+    free_rolling_max_slip: float = setting(0.02, '', '… and while its axle slip is below this',
+                                           key='inputs.free_rolling_max_slip', gt=0, le=1)
     use_trailer_wheel_speeds: bool = setting(True, '', "trailer axles' slip from trailer wheel speeds when "
                                              'published', key='inputs.use_trailer_wheel_speeds')
     # forward-speed estimator
@@ -118,6 +125,11 @@ class ObserverConfig(Config):
                                                key='gyro_bias.standstill_time', ge=0)
     gyro_bias_time_constant: float = setting(3.0, 's', 'first-order filter of the bias',
                                              key='gyro_bias.time_constant', gt=0)
+    gyro_bias_rolling_time_constant: float = setting(
+        10.0, 's', 'while rolling, the bias is learnt against the steer axle wheel speeds with this time '
+        'constant; 0 = only at standstill', key='gyro_bias.rolling_time_constant', ge=0)
+    gyro_bias_rolling_min_speed: float = setting(5.0, 'm/s', '… above this speed',
+                                                 key='gyro_bias.rolling_min_speed', ge=0)
     gyro_bias_limit: float = setting(0.05, 'rad/s', 'learnt bias limited to ± this', key='gyro_bias.limit',
                                      ge=0)
     # divergence

@@ -128,6 +128,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._qc = tuple(float(v) for v in c.process_noise_density)
         self._R_r = float(c.yaw_rate_std) ** 2
         self._R_ay = float(c.lateral_accel_std) ** 2
+        self._R_q = float(c.wheel_hitch_rate_std) ** 2
         K = self.kernel
         self._consts = core.as_kernel_vector(core.pack_constants(K.geom, K.P, K.w, self._qc, c.max_step,
                                                                  self._R_r, self._R_ay, c.gate_nis))
@@ -168,6 +169,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._kappa_rate = (0.0,) * 5
         self._kappa_fast = (0.0,) * 5
         self.low_observability = False
+        self.wheel_hitch_rate_used = False
         self._predict_only_since = _nan
         self._unsupported_reason_text = ''
         self._predictor_args: tuple = ()
@@ -321,22 +323,27 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         delta = inp.steer
         status = 0
         use_r, use_ay = inp.new_yaw_rate, inp.new_lateral_accel
+        z_q = inp.wheel_hitch_rate
+        use_q = _isfinite(z_q) and self._R_q > 0.0
         G = None
         if self._fused:
             k0, k1, k2, k3, k4 = inp.kappa
-            x, P, nis_r, ok_r, nis_ay, ok_ay, pd, hitch_accel, forces = core.ekf_step(
+            x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
                 self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
                 *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
-                inp.yaw_rate, use_ay,
-                inp.lateral_accel)
+                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._R_q)
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             x0, P, xd, J, F, dF = self._predict(dt, delta, u, G)
             xd, J = tuple(xd), tuple(J)
-            # Measurements: yaw rate, then Ay = v̇ + u r (H from the Jacobian), each gated.
-            x, P, nis_r, ok_r, nis_ay, ok_ay = core.ekf_update(
+            # Measurements: yaw rate, Ay = v̇ + u r (H from the Jacobian), hitch rate; each gated.
+            x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q = core.ekf_update(
                 x0, P, xd, J, u, use_r, inp.yaw_rate, self._R_r, use_ay, inp.lateral_accel, self._R_ay,
-                c.gate_nis)
+                c.gate_nis, use_q, z_q, self._R_q)
+        # The wheel-speed hitch rate is an auxiliary measurement: it corrects the state when it
+        # passes the gate but does not count in the NIS monitors (wheels that slip unevenly without a
+        # brake demand, e.g. on a split-μ road, must not re-initialise the filter).
+        self.wheel_hitch_rate_used = ok_q
         nis_sum = 0.0
         nis_clipped = 0.0
         dof = 0

@@ -338,10 +338,13 @@ def scalar_update(x: tuple, P: tuple, H: tuple, innovation: float, R: float, gat
 
 @njit
 def ekf_update(x: tuple, P: tuple, xd: tuple, J: tuple, u: float, use_r: bool, z_r: float, R_r: float,
-               use_ay: bool, z_ay: float, R_ay: float, gate: float) -> tuple:
-    """Yaw rate, then ``Ay = v̇ + u r`` (first order about the prediction ``x``), each gated.
+               use_ay: bool, z_ay: float, R_ay: float, gate: float, use_q: bool, z_q: float,
+               R_q: float) -> tuple:
+    """Yaw rate, then ``Ay = v̇ + u r`` (first order about the prediction ``x``), then the hitch rate
+    ``q`` (from the wheel speeds), each gated.
 
-    Returns ``(x, P, nis_r, ok_r, nis_ay, ok_ay)`` (nis nan for a measurement not used).
+    Returns ``(x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q)`` (nis nan for a measurement not
+    used).
     """
     x0 = x
     nis_r = math.nan
@@ -355,7 +358,11 @@ def ekf_update(x: tuple, P: tuple, xd: tuple, J: tuple, u: float, use_r: bool, z
         pred = (xd[0] + u * x0[1] + H0 * (x[0] - x0[0]) + H1 * (x[1] - x0[1]) + H2 * (x[2] - x0[2])
                 + H3 * (x[3] - x0[3]))
         x, P, nis_ay, ok_ay = scalar_update(x, P, (H0, H1, H2, H3), z_ay - pred, R_ay, gate)
-    return x, P, nis_r, ok_r, nis_ay, ok_ay
+    nis_q = math.nan
+    ok_q = False
+    if use_q:
+        x, P, nis_q, ok_q = scalar_update(x, P, (0.0, 0.0, 1.0, 0.0), z_q - x[2], R_q, gate)
+    return x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q
 
 
 @njit
@@ -431,22 +438,22 @@ def _base_tuple(b) -> tuple:
 @njit
 def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: float, k4: float,
              ratio: float, slip_scale: float, dt: float, delta: float, u: float, consts, use_r: bool,
-             z_r: float,
-             use_ay: bool, z_ay: float) -> tuple:
+             z_r: float, use_ay: bool, z_ay: float, use_q: bool, z_q: float, R_q: float) -> tuple:
     """One EKF step fused: tire coefficients from the load-dependent ``base`` (50) and the slips
     ``k0…k4``, :func:`ekf_predict`, :func:`ekf_update`, the LDLᵀ check and
     :func:`posterior_outputs`.
 
     ``base`` and ``consts`` may be tuples or float arrays (numba unboxes arrays faster). Returns
-    ``(x, P, nis_r, ok_r, nis_ay, ok_ay, positive_definite, hitch_accel, forces)``.
+    ``(x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, positive_definite, hitch_accel, forces)``.
     """
     geom, Pm, w, qc, max_step, R_r, R_ay, gate = _unpack_constants(consts)
     G = compose_coefficients(_base_tuple(base), k0, k1, k2, k3, k4, ratio, slip_scale)
     x0, P, xd, J, F, dF = ekf_predict(x, P, dt, max_step, delta, u, G, geom, Pm, w, qc)
-    x, P, nis_r, ok_r, nis_ay, ok_ay = ekf_update(x0, P, xd, J, u, use_r, z_r, R_r, use_ay, z_ay, R_ay, gate)
+    x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q = ekf_update(x0, P, xd, J, u, use_r, z_r, R_r, use_ay, z_ay,
+                                                               R_ay, gate, use_q, z_q, R_q)
     pd = ldl_positive(P)
     hitch_accel, forces = posterior_outputs(x, x0, xd, J, F, dF, u, geom)
-    return x, P, nis_r, ok_r, nis_ay, ok_ay, pd, hitch_accel, forces
+    return x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces
 
 
 @njit
