@@ -148,6 +148,24 @@ def test_bad_dbc_is_a_config_error_naming_file_and_key(tmp_path):
 
 # --- identifiers and checksum --------------------------------------------------------------------
 
+def test_payload_packing_is_cantools_bit_for_bit():
+    """The codec's own payload packing (every control period goes through it) against cantools,
+    the DBC's reference implementation: random raw values of every frame encode to the same bytes
+    (unused bits ones), random payloads decode to the same raw values."""
+    db = J1939Database(CONFIG / 'j1939.dbc')
+    rng = random.Random(12)
+    for name in db.frame_names:
+        lay = db.layout(name)
+        for _ in range(100):
+            raw = {s.name: rng.randrange(1 << s.length) for s in lay.signals}
+            assert bytes(lay.pack(raw)) == lay.message.encode(raw, scaling=False, padding=True,
+                                                              strict=False), name
+            data = bytes(rng.randrange(256) for _ in range(lay.length))
+            assert lay.unpack(data) == lay.message.decode(data, decode_choices=False, scaling=False), name
+    with pytest.raises(KeyError):
+        db.layout('BrakeDemand').pack({})
+
+
 def test_id_pack_unpack():
     assert pack_id(6, 0xF001, SA_TRACTOR_ABS) == 0x18F0010B
     assert pack_id(3, 0xEF00, SA_TRAILER_ABS, destination=SA_PLANT) == 0x0CEFFCC8

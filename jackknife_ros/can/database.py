@@ -4,6 +4,12 @@ The DBC holds the layouts; this module adds what a DBC cannot say: which raw val
 reserves ("not available" all ones, "error" 0xFE.., 2-bit ``10``, 4-bit ``1110``, measured values
 above 0xFA..) and the SI factor of each DBC unit. cantools decodes such raw values as ordinary
 numbers, so every signal is screened raw (``scaling=False``) before it is scaled.
+
+Raw values go into and out of the payload through :meth:`FrameLayout.pack` / :meth:`FrameLayout.unpack`:
+every J1939 signal is an unsigned little-endian integer (checked when the DBC loads), so a frame is
+one integer, each signal a shift and a mask, and the unused bits ones — what cantools'
+``encode(..., scaling=False, padding=True)`` and ``decode(..., scaling=False)`` do, at a fraction of
+their cost (they run for every frame of every control period).
 """
 from __future__ import annotations
 
@@ -67,6 +73,23 @@ class FrameLayout:
     by_name: Mapping[str, SignalLayout]
     counter: str | None
     checksum: str | None
+    #: ``(signal name, start bit, mask)`` per signal, start bit counted from byte 1 bit 1 (LSB first).
+    bits: tuple[tuple[str, int, int], ...]
+    #: The payload's unused bits as ones (J1939 fills what no signal uses with ones).
+    padding: int
+
+    def pack(self, raw: Mapping[str, int]) -> bytearray:
+        """Payload from the raw value of every signal (bits beyond a signal's length are dropped).
+        :raises KeyError: a signal is missing."""
+        word = self.padding
+        for name, start, mask in self.bits:
+            word |= (raw[name] & mask) << start
+        return bytearray(word.to_bytes(self.length, 'little'))
+
+    def unpack(self, data: bytes) -> dict[str, int]:
+        """Raw signal values of a payload of :attr:`length` bytes."""
+        word = int.from_bytes(data, 'little')
+        return {name: (word >> start) & mask for name, start, mask in self.bits}
 
 
 def _signal_kind(name: str, length: int, message: str) -> str:
@@ -154,11 +177,18 @@ class J1939Database:
             sigs.append(SignalLayout(s.name, kind, s.length, scale, offset, SI_FACTOR[unit],
                              raw_min, raw_max))
         by_name = {s.name: s for s in sigs}
+        bits = tuple((s.name, s.start, (1 << s.length) - 1) for s in m.signals)
+        used = 0
+        for _, start, mask in bits:
+            if used & (mask << start) or start + mask.bit_length() > 8 * m.length:
+                raise ConfigError(src, m.name, 'signals overlap or run past the payload')
+            used |= mask << start
+        padding = ((1 << 8 * m.length) - 1) & ~used
         counter = f'{m.name}_Counter' if f'{m.name}_Counter' in by_name else None
         checksum = f'{m.name}_Checksum' if f'{m.name}_Checksum' in by_name else None
         period = m.cycle_time / 1000.0 if m.cycle_time else None
         return FrameLayout(m.name, m, m.frame_id, ident.pgn, ident.source, m.length, period,
-                       tuple(sigs), by_name, counter, checksum)
+                       tuple(sigs), by_name, counter, checksum, bits, padding)
 
     def layout(self, name: str) -> FrameLayout:
         try:

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import can
-from cantools.database.errors import DecodeError
 
 from jackknife_ros.can.database import FrameLayout, J1939Database, load_database, screen
 from jackknife_ros.can.groups import (
@@ -253,11 +252,7 @@ class J1939Decoder:
         if len(data) != lay.length:
             self.health.count(lay.name, WRONG_DLC)
             return None
-        try:
-            raw = lay.message.decode(data, decode_choices=False, scaling=False)
-        except (DecodeError, ValueError):
-            self.health.count(lay.name, WRONG_DLC)
-            return None
+        raw = lay.unpack(data)
         source = arbitration_id & 0xFF
         issues: list[str] = []
         if lay.checksum is not None:
@@ -311,7 +306,7 @@ class J1939Decoder:
         lamps: DiagnosticLamps | None = None
         for i in range(n):
             window = payload[:2] + payload[2 + 4 * i:6 + 4 * i] + b'\xff\xff'
-            raw = lay.message.decode(window, decode_choices=False, scaling=False)
+            raw = lay.unpack(window)
             if lamps is None:
                 states = [self._screen_lamp(lay, raw, k, issues) for k in DM1_LAMPS]
                 lamps = DiagnosticLamps(*states)

@@ -108,7 +108,7 @@ class J1939Encoder:
             self._counters[name] = counter
             raw[lay.counter] = counter
             raw[lay.checksum] = 0
-        data = bytearray(lay.message.encode(raw, scaling=False, padding=True, strict=False))
+        data = lay.pack(raw)
         if lay.checksum is not None:
             data[7] = (xbr_checksum(data, counter, lay.frame_id) << 4) | counter
         return can.Message(arbitration_id=lay.frame_id, data=data, is_extended_id=True)

@@ -237,7 +237,7 @@ class InterventionEncoder:
     def _frame(self, lay: FrameLayout, raw: dict[str, int]) -> can.Message:
         counter = self._counters[lay.name] = (self._counters[lay.name] + 1) & 0x0F
         raw.update({lay.counter: counter, lay.checksum: 0})
-        data = bytearray(lay.message.encode(raw, scaling=False, padding=True, strict=False))
+        data = lay.pack(raw)
         ident = self._ids[lay.name]
         data[7] = (xbr_checksum(data, counter, ident) << 4) | counter
         return can.Message(arbitration_id=ident, data=data, is_extended_id=True)

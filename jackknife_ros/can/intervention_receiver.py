@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Callable, Mapping
 
 import can
-from cantools.database.errors import DecodeError
 
 from jackknife_ros.can.database import FrameLayout, J1939Database, load_database
 from jackknife_ros.can.groups import AXLE_GROUP_FRAME, XBR_FRAME, Dtc
@@ -178,10 +177,7 @@ class InterventionReceiver:
         lay = track.layout
         if len(data) != lay.length:
             return self._refuse(track, WRONG_DLC, now)
-        try:
-            raw = lay.message.decode(data, decode_choices=False, scaling=False)
-        except (DecodeError, ValueError):
-            return self._refuse(track, WRONG_DLC, now)
+        raw = lay.unpack(data)
         counter = raw[lay.counter]
         if raw[lay.checksum] != xbr_checksum(data, counter, arbitration_id):
             return self._refuse(track, BAD_CHECKSUM, now)   # its counter cannot be trusted either
