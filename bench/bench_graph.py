@@ -18,8 +18,9 @@ Phases (each printed with the baseline measured in the same run):
 
 ``--executors`` also publishes bursts of three messages (back to back, at 500 Hz and at 100 Hz)
 from a timer to a subscriber node in one process and counts what arrives under rclpy's
-``SingleThreadedExecutor`` and ``EventsExecutor``: the latter loses messages whenever more than
-one waits on a subscription, which is why the nodes do not use it.
+``SingleThreadedExecutor`` and ``EventsExecutor``: back to back, the latter runs the timer ahead
+of the waiting subscriptions, which drop beyond their KEEP_LAST depth (the other reasons the nodes
+do not use it: :func:`jackknife_ros.nodes.plumbing.run`).
 
 ``--hog`` runs the realtime phase a second time with a busy loop pinned to CPU 1
 (``os.sched_setaffinity``): the issue's "2-core machine with a CPU hog on one core". ``--json``

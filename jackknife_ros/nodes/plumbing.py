@@ -37,6 +37,13 @@ from jackknife_ros.common.config import Config, ConfigError, Setting, setting
 
 P = TypeVar('P', bound=Config)
 
+#: s: how long a node process's running thread keeps the GIL while another waits for it (Python's
+#: default is 5 ms, half a control period). A CAN receive thread holding a brake answer or demand
+#: then waits at most this long for the executor thread (building and publishing the period's
+#: topics) instead of up to 5 ms; realtime bench_graph, loaded 2-core machine: periods answered in
+#: time 84 % -> 89 % in the same session.
+GIL_SWITCH_INTERVAL = 0.0005
+
 _ROS_TYPE = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
              'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
              'floats': ParameterType.PARAMETER_DOUBLE_ARRAY, 'ints': ParameterType.PARAMETER_INTEGER_ARRAY,
@@ -225,13 +232,18 @@ def _quiet_interrupts() -> Iterator[None]:
 
 
 def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Initialise rclpy, build the node, spin it on a single-threaded executor until SIGINT/SIGTERM
-    or shutdown, clean up. Returns the process exit code (1 on a configuration error, printed as
-    one line).
+    """Set the GIL switch interval (:data:`GIL_SWITCH_INTERVAL`), initialise rclpy, build the node,
+    spin it on a single-threaded executor until SIGINT/SIGTERM or shutdown, clean up. Returns the
+    process exit code (1 on a configuration error, printed as one line).
 
-    Not rclpy's ``EventsExecutor``: in these wheels it rejects guard conditions and, worse, loses
-    messages whenever more than one is waiting on a subscription when it serves it (a burst, a
-    stall): ``bench/bench_graph.py --executors`` shows it."""
+    Not rclpy's ``EventsExecutor``, although it serves a plain subscription with less CPU (500
+    IMU messages at 100 Hz from another process: 0.69 s of CPU against 1.05 s): in these wheels
+    it rejects guard conditions (the polled ``virtual`` CAN endpoints use them), its ``spin()``
+    neither returns on a context shutdown nor ends on SIGTERM (the process stayed up, 25-30 % of
+    a core busy, until killed), and under a burst its timers run ahead of the waiting
+    subscriptions, which then drop beyond their KEEP_LAST depth (``bench/bench_graph.py
+    --executors``, back to back)."""
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
     code = 0

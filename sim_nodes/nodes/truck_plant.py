@@ -219,6 +219,7 @@ class TruckPlantNode(CanNode):
         answer is in, integrate the period, and in lockstep begin the next one."""
         if not self.context.ok():
             return              # shutting down: nothing to publish to
+        outbox: list = []
         with self._lock:
             self.link.on_frame(msg, self._sim_time())
             if not (self.pending and self.link.answered):
@@ -227,7 +228,8 @@ class TruckPlantNode(CanNode):
             self.answer_latency.add(time.monotonic() - self._sent_at)
             self._integrate()
             if self.timing_mode == 'lockstep':
-                self._begin()
+                outbox = self._begin()
+        self._publish(outbox)
 
     # -- the period --------------------------------------------------------------------------
     def _sim_time(self) -> float:
@@ -240,16 +242,22 @@ class TruckPlantNode(CanNode):
             if self.timing_mode == 'realtime':
                 self._tick.reset()
                 self.clock.start(time.monotonic())
-            self._begin()
+            outbox = self._begin()
+        self._publish(outbox)
 
-    def _begin(self) -> None:
+    def _begin(self) -> list[tuple[Any, Any]]:
         """Start the next period: driver and sensors, the CAN frames out (first: the brake node
-        works on them while this process publishes), then the ROS topics."""
+        works on them while this process builds its messages), then the ROS topics of the period
+        start, returned as ``(publisher, message)`` in publishing order.
+
+        The caller holds the node's lock and publishes after releasing it (:meth:`_publish`):
+        the messages are a snapshot of the period start, and the brake answer, arriving on the
+        receive thread meanwhile, can be integrated while they go out."""
         run = self.run
         cmd = run.begin_period(self.link if self._answered_once else None)
         if cmd is None:
             self._finish()
-            return
+            return []
         t = cmd.t
         frames = self.link.period_frames(t, run.abs_wheel_speeds(), cmd.treadle)
         self.pending = True
@@ -257,25 +265,30 @@ class TruckPlantNode(CanNode):
         self.endpoint.send(frames)
         if self.timing_mode == 'realtime':
             self.frames_out.add(self._sent_at - self.clock.slot_start())
-        self.clock_pub.publish(ClockMsg(clock=rm.to_time_msg(t)))
+        out: list[tuple[Any, Any]] = [(self.clock_pub, ClockMsg(clock=rm.to_time_msg(t)))]
         imu, steering, wheels = rm.frame_messages(run.frame, imu_covariance=self._imu_covariance)
-        # The IMU last: an observer stepping on it (trigger imu) then has this period's steering,
-        # wheel speeds and brake status, as it does in bag replay.
-        self.steering_pub.publish(steering)
-        self.wheels_pub.publish(wheels)
+        # The IMU last of the sensors: an observer stepping on it (trigger imu) then has this
+        # period's steering, wheel speeds and brake status, as it does in bag replay.
+        out += [(self.steering_pub, steering), (self.wheels_pub, wheels)]
         brakes = frame_brake_status(run.frame)
         if brakes is not None:
-            self.brake_status_pub.publish(rm.brake_status_message(brakes))
-        self.imu_pub.publish(imu)
+            out.append((self.brake_status_pub, rm.brake_status_message(brakes)))
+        out.append((self.imu_pub, imu))
         p = run.plant
-        self.odom_pub.publish(rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity, p.yaw_rate,
-                                                  frame_id=MAP_FRAME))
-        self.truth_pub.publish(JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
-                                          name=['hitch'], position=[p.hitch_angle],
-                                          velocity=[p.hitch_rate], effort=[math.nan]))
+        out.append((self.odom_pub, rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity,
+                                                       p.yaw_rate, frame_id=MAP_FRAME)))
+        out.append((self.truth_pub, JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
+                                               name=['hitch'], position=[p.hitch_angle],
+                                               velocity=[p.hitch_rate], effort=[math.nan])))
         if t + 1e-9 >= self._next_rig:
             self._next_rig = t + self.rig_period
-            self.rig_pub.publish(self._markers(t))
+            out.append((self.rig_pub, self._markers(t)))
+        return out
+
+    def _publish(self, outbox: list[tuple[Any, Any]]) -> None:
+        if outbox and self.context.ok():
+            for pub, msg in outbox:
+                pub.publish(msg)
 
     def _integrate(self) -> None:
         """Run the period's plant steps with the brake torque in hand."""
@@ -306,7 +319,8 @@ class TruckPlantNode(CanNode):
             self.get_logger().warn(f'no brake answer for period {self.run.k} within {self.lockstep_timeout:g} s: '
                                    'last torque held', throttle_duration_sec=1.0)
             self._integrate()
-            self._begin()
+            outbox = self._begin()
+        self._publish(outbox)
 
     def _on_realtime_tick(self) -> None:
         with self._lock:
@@ -322,7 +336,8 @@ class TruckPlantNode(CanNode):
                     if self.link.stale(self._sim_time()):
                         self.counts['stale_periods'] += 1
                 self._integrate()
-            self._begin()
+            outbox = self._begin()
+        self._publish(outbox)
 
     def _finish(self) -> None:
         if self.done:
