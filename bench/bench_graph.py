@@ -92,7 +92,7 @@ def lockstep_in_process(name: str, domain: int) -> dict[str, Any]:
     published: dict[int, float] = {}
     original = truck_plant.TruckPlantNode._begin
 
-    def begin(self) -> None:
+    def begin(self) -> list:
         pub = self.imu_pub.publish
         if not hasattr(pub, 'timed'):
             def timed(msg, _pub=pub) -> None:
@@ -100,7 +100,7 @@ def lockstep_in_process(name: str, domain: int) -> dict[str, Any]:
                 published[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.monotonic()
             timed.timed = True
             self.imu_pub.publish = timed
-        original(self)
+        return original(self)
     arrived: dict[int, float] = {}
     truck_plant.TruckPlantNode._begin = begin
     from jackknife_ros import ros_messages as rm
