@@ -152,34 +152,14 @@ class ReferencePneumatics:
         return self.chamber_pressure
 
 
-class ReferenceActuation:
-    """Drop-in for BrakeActuation (same constructor, step, reset and readable state).
-
-    ``reset`` and the state properties repeat BrakeActuation's on purpose (a drop-in has to): only
-    ``step`` is the pre-kernel reference."""
+class ReferenceActuation(BrakeActuation):
+    """BrakeActuation with the reference banks and the pre-kernel ``step``; construction, ``reset``
+    and the readable state are BrakeActuation's own."""
 
     def __init__(self, config: BrakeConfig, rolling_radius: float, dt: float = 1e-3) -> None:
-        live = BrakeActuation(config, rolling_radius, dt)
-        self.config, self.dt = config, dt
-        self.pneumatics = ReferencePneumatics(live.pneumatics)
-        self.torque_bank = ReferenceTorqueBank(live.torque_bank)
-        self.hub_mode = np.full(10, _BUILD, dtype=np.int8)
-        self.skip_idle = True
-        self._pristine = True
-
-    def reset(self) -> None:
-        self.pneumatics.reset()
-        self.torque_bank.reset()
-        self.hub_mode.fill(_BUILD)
-        self._pristine = True
-
-    @property
-    def chamber_pressure(self) -> np.ndarray:
-        return self.pneumatics.chamber_pressure
-
-    @property
-    def torque(self) -> np.ndarray:
-        return self.torque_bank.torque
+        super().__init__(config, rolling_radius, dt)
+        self.pneumatics = ReferencePneumatics(self.pneumatics)
+        self.torque_bank = ReferenceTorqueBank(self.torque_bank)
 
     def step(self, treadle_demand: float, channel_modes: np.ndarray | None,
              hub_speed_true: np.ndarray) -> np.ndarray:

@@ -85,15 +85,8 @@ class OfferedQos:
         if isinstance(profile, cls):
             return profile
         try:
-            return cls(history=profile.history, depth=int(profile.depth),
-                       reliability=profile.reliability, durability=profile.durability,
-                       deadline_ns=_duration_ns('deadline', profile.deadline),
-                       lifespan_ns=_duration_ns('lifespan', profile.lifespan),
-                       liveliness=profile.liveliness,
-                       liveliness_lease_duration_ns=_duration_ns(
-                           'liveliness_lease_duration', profile.liveliness_lease_duration),
-                       avoid_ros_namespace_conventions=bool(
-                           profile.avoid_ros_namespace_conventions))
+            return cls(**{k: getattr(profile, k) for k in _POLICIES},
+                       **{f'{k}_ns': getattr(profile, k) for k in _DURATIONS})
         except AttributeError as exc:
             raise BagWriteError(f'{profile!r} is not a QoS profile: {exc}') from None
 

@@ -1,19 +1,10 @@
 """MCAP bag reader for rosbag2 files, on top of ``mcap.reader``, tolerant of damaged files.
 
-A file whose footer and summary are intact (CRC-checked) is opened through the summary that
-``mcap.reader`` parses; iterating decompresses just the chunks that overlap the requested time
-range and topics, each checked (decompression, CRC) as it is read: a damaged one is skipped, its
-time span and message count go into :attr:`BagReader.recovery`. :meth:`BagReader.verify` checks
-every chunk and the data section's CRC, so that a file is called complete only when every byte of
-it reads back.
-
-A file without a usable summary (recorder killed, copy cut short, bytes damaged or appended) is
-scanned by :mod:`jackknife_ros.bag.salvage`: every intact chunk is kept, damaged bytes are skipped
-up to the next intact chunk, and a chunk cut by the end of the file gives up its complete messages.
-A file with nothing recoverable raises :class:`~jackknife_ros.bag.errors.BagUnreadableError`.
-
-Messages come in log-time order (ties in file order), as
-``BagMessage(topic, msg_type, data, log_time_ns)``.
+A file with an intact (CRC-checked) footer and summary is read through the library's summary;
+each chunk is checked as it is read, and a damaged one is skipped and reported in
+:attr:`BagReader.recovery`. :meth:`BagReader.verify` checks every chunk and the data-section CRC. A
+file without a usable summary is scanned by :mod:`jackknife_ros.bag.salvage`. Messages come in
+log-time order (ties in file order).
 """
 from __future__ import annotations
 

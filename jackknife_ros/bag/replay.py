@@ -1,38 +1,14 @@
 """Offline replay of a recorded bag through the hitch observer (no ROS graph, no rclpy).
 
-A bag recorded from the sensor topics (``/vehicle/imu``, ``/vehicle/steering``,
-``/vehicle/wheel_speeds``; optionally ``/truth/hitch``) is turned back into the observer's input,
-:class:`~jackknife_ros.observer.sensor_frame.SensorFrame`, and :func:`replay_observer` runs
-:class:`~jackknife_ros.observer.ekf.HitchObserver` over it. CDR decoding goes through
-:mod:`jackknife_ros.bag` (mcap_ros2's pure-Python decoder with the schema stored in the bag), so
-this works on a machine without ROS.
-
-How frames are formed — the rules of the ``ekf_observer`` node with ``trigger: imu``
-(:mod:`jackknife_ros.nodes.ekf_observer`), so that replay reproduces what the node computed live:
-
-* one frame per IMU message, assembled with
-  :func:`jackknife_ros.observer.sensor_assembly.assemble_frame` from the newest steering and wheel-speed
-  samples before it, each with its own header stamp (a stale value stays visibly stale; a signal
-  never received is ``nan`` with a ``nan`` stamp);
-* frame time ``t``: the IMU header stamp (``time_source='header'``, default, = the node's
-  ``trigger: imu``), or the IMU message's receive time in the bag (``'log'``, close to a node that
-  steps on its own clock);
-* order (``order``): by the time just chosen (``'time'``, default; on a tie steering and wheel
-  speeds come before the IMU, so a sensor set published for one instant forms one frame whatever
-  order it was sent in), or exactly as received (``'receive'``, the bag's log-time order: what the
-  live node saw);
-* messages are interpreted as :mod:`jackknife_ros.ros_messages` does (same joint names, same
-  checks); one that does not decode or does not fit the layout (no ``handwheel`` joint, unknown or
-  duplicate hub names, arrays not matching ``name``, invalid stamp) is counted in
-  :attr:`SensorBag.problems` and, like the live node's rejected messages, does not replace the
-  newest sample of its group.
-
-The message layouts are in :data:`LAYOUT` (names from :mod:`jackknife_ros.topics`).
-:func:`write_sensor_bag` is the inverse (frames → bag, CDR by ``rosbags``' serializer from the same
-``.msg`` definitions the bag stores), used for tests and for bags made from the offline simulations.
-
-A damaged bag replays what could be read; :meth:`ReplayResult.summary` then says ``partial`` and
-names the log-time ranges in which data was lost.
+:func:`read_sensor_bag` turns the sensor topics (and ``/truth/hitch``) back into
+:class:`~jackknife_ros.observer.sensor_frame.SensorFrame` s by the rules of the ``ekf_observer``
+node with ``trigger: imu``, so that replay reproduces what the node computed live: one frame per IMU
+message from the newest steering and wheel-speed samples before it, each keeping its own stamp; a
+message that does not decode or fit the layout is counted in :attr:`SensorBag.problems` and, as in
+the node, does not replace the newest sample of its group. :func:`replay_observer` runs
+:class:`~jackknife_ros.observer.ekf.HitchObserver` over the frames; :func:`write_sensor_bag` is the
+inverse (frames → bag, CDR by ``rosbags``). A damaged bag replays what could be read, and the
+summary says ``partial`` with the log-time ranges lost.
 """
 from __future__ import annotations
 

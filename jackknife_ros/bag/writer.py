@@ -1,25 +1,15 @@
 """rosbag2-compatible MCAP writer on top of ``mcap.writer.Writer``.
 
-The file is what ``ros2 bag record -s mcap`` (Jazzy) writes: profile ``ros2``; one schema per type
-(encoding ``ros2msg``, the ``.msg`` text with its dependencies as rosbag2 concatenates them); one
-channel per topic (message encoding ``cdr``, metadata ``offered_qos_profiles`` and
-``topic_type_hash``); chunks with message indexes; at close a ``rosbag2`` metadata record
-(``serialized_metadata``: the bag metadata YAML), the summary and the footer. The ``mcap`` library
-writes the records, indexes, statistics and summary; this module adds what rosbag2 adds and decides
-where chunks end. Each message's sequence number counts its topic's messages from 1.
+The file is what ``ros2 bag record -s mcap`` (Jazzy) writes: profile ``ros2``, one ``ros2msg``
+schema per type, one ``cdr`` channel per topic with ``offered_qos_profiles`` and
+``topic_type_hash`` metadata, and at close a ``rosbag2`` metadata record. Unlike rosbag2's
+defaults, so that damage is detected and costs little, chunks are zstd-compressed with CRCs,
+``DataEnd`` carries the data-section CRC, and a chunk spans at most ``chunk_duration_s`` of log time.
 
-Deliberate differences from rosbag2's defaults, so that damage is detected and costs little:
-
-* chunks are zstd-compressed and carry a CRC, and ``DataEnd`` carries the CRC of every byte before
-  the summary (rosbag2: none of these);
-* a chunk spans at most ``chunk_duration_s`` of log time (0.25 s): what one damaged byte costs.
-
-Crash behaviour: a chunk is also written once it is ``flush_interval_s`` old (wall time, checked on
-each write; call :meth:`BagWriter.flush` from a timer if messages may stop), and whatever the
-library has written is handed to the OS at once. ``kill -9`` leaves a file without summary from
-which :class:`~jackknife_ros.bag.reader.BagReader` recovers every chunk written, and the complete
-messages of a chunk cut in mid-write. ``close()`` finishes the file and fsyncs it; chunks are not
-fsynced, so power loss keeps what the OS had written out.
+Crash behaviour: a chunk is also written once it is ``flush_interval_s`` old (checked on each write;
+call :meth:`BagWriter.flush` from a timer if messages may stop), and every write is handed to the OS
+at once, so ``kill -9`` leaves a file from which :class:`~jackknife_ros.bag.reader.BagReader`
+recovers every chunk written and the complete messages of a cut one. Only ``close()`` fsyncs.
 """
 from __future__ import annotations
 

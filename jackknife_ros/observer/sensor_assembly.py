@@ -308,16 +308,15 @@ class InputMonitor:
         return InputReport(name, level, '; '.join(problems) if problems else 'ok', values)
 
 
+_GROUP_OF_TYPE = {ImuSample: 'imu', SteeringSample: 'steering', WheelSpeedSample: 'wheel_speeds',
+                  BrakeStatusSample: 'brake_status'}
+
+
 def _group(sample: Any) -> str:
-    if isinstance(sample, ImuSample):
-        return 'imu'
-    if isinstance(sample, SteeringSample):
-        return 'steering'
-    if isinstance(sample, WheelSpeedSample):
-        return 'wheel_speeds'
-    if isinstance(sample, BrakeStatusSample):
-        return 'brake_status'
-    raise TypeError(f'not a sensor sample: {type(sample).__name__}')
+    group = _GROUP_OF_TYPE.get(type(sample))
+    if group is None:
+        raise TypeError(f'not a sensor sample: {type(sample).__name__}')
+    return group
 
 
 def _fmt(x: float) -> str:

@@ -139,21 +139,20 @@ STATIC_BALANCE_TOLERANCE = 0.005
 def check_geometry(p: VehicleParams) -> None:
     """Raise :class:`ConfigError` unless the axle, CG and kingpin positions are consistent."""
     src = p.source
-    if not p.b1 < p.b2:
-        raise ConfigError(src, 'b2', f'trailing drive axle (b2={p.b2:g} m) must be behind the lead '
-                                     f'drive axle (b1={p.b1:g} m)')
-    if not p.a < p.b1:
-        raise ConfigError(src, 'a', f'tractor CG (a={p.a:g} m) must lie ahead of the drive axles '
-                                    f'(b1={p.b1:g} m)')
+    # (front, back, field reported, what must hold): each pair in front-to-back order.
+    order = (('b1', 'b2', 'b2', 'trailing drive axle (b2={b2:g} m) must be behind the lead drive '
+                                'axle (b1={b1:g} m)'),
+             ('a', 'b1', 'a', 'tractor CG (a={a:g} m) must lie ahead of the drive axles (b1={b1:g} m)'),
+             ('f1', 'f2', 'f2', 'trailing trailer axle (f2={f2:g} m) must be behind the lead trailer '
+                                'axle (f1={f1:g} m)'),
+             ('d', 'f1', 'd', 'trailer CG (d={d:g} m) must lie ahead of the trailer axles (f1={f1:g} m)'))
+    values = {k: getattr(p, k) for k in ('a', 'b1', 'b2', 'c', 'd', 'f1', 'f2')}
+    for front, back, key, text in order:
+        if not values[front] < values[back]:
+            raise ConfigError(src, key, text.format(**values))
     if not p.a < p.c <= p.b2:
         raise ConfigError(src, 'c', f'kingpin (c={p.c:g} m) must lie between the tractor CG '
                                     f'(a={p.a:g} m) and the trailing drive axle (b2={p.b2:g} m)')
-    if not p.f1 < p.f2:
-        raise ConfigError(src, 'f2', f'trailing trailer axle (f2={p.f2:g} m) must be behind the lead '
-                                     f'trailer axle (f1={p.f1:g} m)')
-    if not p.d < p.f1:
-        raise ConfigError(src, 'd', f'trailer CG (d={p.d:g} m) must lie ahead of the trailer axles '
-                                    f'(f1={p.f1:g} m)')
 
 
 def static_loads_from_statics(p: VehicleParams, g: float = GRAVITY) -> tuple[tuple[float, ...], float]:
