@@ -1,8 +1,9 @@
 """The one place that says how jackknife_ros talks ROS: topic names, QoS profiles, message layouts.
 
 Every node (observer, J1939 bridge, plant) converts through the functions here, so a layout is
-defined once. The topic, joint and frame names are defined in :mod:`jackknife_ros.topics`, which
-needs no rclpy, so that the offline bag replay reads the same names. Everything inside is SI; message stamps are ROS time (simulation time under
+defined once. The topic, joint and frame names (:mod:`jackknife_ros.topics`) and the parsers of the
+sensor messages (:mod:`jackknife_ros.sensor_messages`) need no rclpy, so that the offline bag replay
+reads the same names the same way. Everything inside is SI; message stamps are ROS time (simulation time under
 ``use_sim_time``) and carry the time a value was *measured*.
 
 Topics and layouts
@@ -91,6 +92,14 @@ from jackknife_ros.observer.sensor_assembly import (
 )
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
 from jackknife_ros.observer.warning import WarningLevel
+from jackknife_ros.sensor_messages import (
+    from_time_msg,
+    joint_index,
+    parse_brake_status,
+    parse_imu,
+    parse_steering,
+    parse_wheel_speeds,
+)
 from jackknife_ros.topics import (
     BRAKE_STATUS_JOINTS,
     BRAKE_STATUS_TOPIC,
@@ -159,11 +168,6 @@ def to_time_msg(t: float) -> Time:
     return Time(sec=int(sec), nanosec=int(nsec))
 
 
-def from_time_msg(stamp: Any) -> float:
-    """``builtin_interfaces/Time`` (or anything with ``sec``/``nanosec``) → seconds."""
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
-
-
 def _header(t: float, frame_id: str = TRACTOR_FRAME) -> Header:
     return Header(stamp=to_time_msg(t), frame_id=frame_id)
 
@@ -194,35 +198,10 @@ def imu_message(sample: ImuSample, frame_id: str = TRACTOR_FRAME,
 _UNKNOWN_IMU_COVARIANCES = imu_covariances()
 
 
-def parse_imu(msg: Imu) -> ImuSample:
-    """``/vehicle/imu`` → :class:`ImuSample` (non-finite values pass through as ``nan``/``inf``;
-    the observer and :class:`~jackknife_ros.observer.sensor_assembly.InputMonitor` judge them)."""
-    return ImuSample(from_time_msg(msg.header.stamp), float(msg.angular_velocity.z),
-                     float(msg.linear_acceleration.y), float(msg.linear_acceleration.x))
-
-
 def steering_message(sample: SteeringSample, frame_id: str = TRACTOR_FRAME) -> JointState:
     """``/vehicle/steering`` from a :class:`SteeringSample`."""
     return JointState(header=_header(sample.stamp, frame_id), name=[HANDWHEEL_JOINT],
                       position=[float(sample.handwheel_angle)], velocity=[_nan], effort=[_nan])
-
-
-def _joint_index(msg: JointState, what: str) -> dict[str, int]:
-    names = list(msg.name)
-    if len(set(names)) != len(names):
-        raise MessageError(f'{what}: duplicate joint names {names}')
-    return {n: i for i, n in enumerate(names)}
-
-
-def parse_steering(msg: JointState) -> SteeringSample:
-    """``/vehicle/steering`` → :class:`SteeringSample`. :raises MessageError: no ``handwheel`` joint
-    or a ``position`` array that does not match ``name``."""
-    idx = _joint_index(msg, 'steering')
-    if HANDWHEEL_JOINT not in idx:
-        raise MessageError(f'steering: no {HANDWHEEL_JOINT!r} joint in {list(msg.name)}')
-    if len(msg.position) != len(msg.name):
-        raise MessageError(f'steering: {len(msg.name)} names but {len(msg.position)} positions')
-    return SteeringSample(from_time_msg(msg.header.stamp), float(msg.position[idx[HANDWHEEL_JOINT]]))
 
 
 def wheel_speeds_message(sample: WheelSpeedSample, frame_id: str = TRACTOR_FRAME) -> JointState:
@@ -232,41 +211,12 @@ def wheel_speeds_message(sample: WheelSpeedSample, frame_id: str = TRACTOR_FRAME
                       position=[_nan] * n, velocity=_floats(sample.wheel_speed), effort=[_nan] * n)
 
 
-def _named_values(msg: JointState, what: str, field: str, names: tuple[str, ...], noun: str) -> tuple[float, ...]:
-    """``msg.<field>`` in the order of ``names`` (joints not in the message: nan). :raises
-    MessageError: unknown or duplicate names, or ``field`` not matching ``name``."""
-    idx = _joint_index(msg, what)
-    unknown = [n for n in idx if n not in names]
-    if unknown:
-        raise MessageError(f'{what}: unknown {noun} {unknown} (expected {" ".join(names)})')
-    vals = getattr(msg, field)
-    if len(vals) != len(msg.name):
-        raise MessageError(f'{what}: {len(msg.name)} names but {len(vals)} {field} values')
-    return tuple(float(vals[idx[j]]) if j in idx else _nan for j in names)
-
-
-def parse_wheel_speeds(msg: JointState) -> WheelSpeedSample:
-    """``/vehicle/wheel_speeds`` → :class:`WheelSpeedSample`, by joint name; hubs not in the message
-    are ``nan``. :raises MessageError: unknown or duplicate names, or ``velocity`` not matching
-    ``name``."""
-    speeds = _named_values(msg, 'wheel speeds', 'velocity', HUB_NAMES, 'hub names')
-    return WheelSpeedSample(from_time_msg(msg.header.stamp), speeds)
-
-
 def brake_status_message(sample: BrakeStatusSample, frame_id: str = TRACTOR_FRAME) -> JointState:
     """``/vehicle/brake_status`` from a :class:`BrakeStatusSample`."""
     n = len(BRAKE_STATUS_JOINTS)
     return JointState(header=_header(sample.stamp, frame_id), name=list(BRAKE_STATUS_JOINTS),
                       position=[float(sample.brake_demand), float(sample.tractor_abs), float(sample.trailer_abs)],
                       velocity=[_nan] * n, effort=[_nan] * n)
-
-
-def parse_brake_status(msg: JointState) -> BrakeStatusSample:
-    """``/vehicle/brake_status`` → :class:`BrakeStatusSample`, by joint name (missing joints are
-    unknown). :raises MessageError: unknown or duplicate names, or ``position`` not matching
-    ``name``."""
-    v = _named_values(msg, 'brake status', 'position', BRAKE_STATUS_JOINTS, 'joints')
-    return BrakeStatusSample(from_time_msg(msg.header.stamp), *v)
 
 
 def frame_messages(frame: SensorFrame, frame_id: str = TRACTOR_FRAME,
@@ -334,7 +284,7 @@ def hitch_message(out: ObserverOutput, frame_id: str = TRACTOR_FRAME) -> JointSt
 
 def parse_hitch(msg: JointState) -> HitchEstimate:
     """``/jackknife/hitch`` → :class:`HitchEstimate`. :raises MessageError: not that layout."""
-    idx = _joint_index(msg, 'hitch')
+    idx = joint_index(msg, 'hitch')
     if any(j not in idx for j in HITCH_JOINTS):
         raise MessageError(f'hitch: joints {list(HITCH_JOINTS)} expected, got {list(msg.name)}')
     n = len(msg.name)

@@ -266,7 +266,7 @@ def test_joint_state_layout_rules_match_ros_messages(tmp_path):
 
 
 def test_layout_reads_what_ros_messages_writes():
-    """The pure-Python field table reads the messages the ROS-side conversions build."""
+    """The rclpy-free parsers the replay uses read the messages the ROS-side conversions build."""
     from rclpy.serialization import serialize_message
 
     from jackknife_ros import ros_messages as rm
@@ -275,14 +275,14 @@ def test_layout_reads_what_ros_messages_writes():
                     imu_stamp=2.99, handwheel_angle=0.7, steering_stamp=2.98,
                     wheel_speed=np.arange(10.0) + 0.5, wheel_speed_stamp=2.97)
     imu, steering, wheels = rm.frame_messages(f)
-    # Bytes made by rclpy from ros_messages, read by this module's parsers (no rclpy there).
-    from jackknife_ros.bag.replay import _field, _parse_steering, _parse_wheels
-    d_imu = decode(LAYOUT.imu_type, serialize_message(imu))
-    assert tuple(_field(d_imu, path) for _, path in LAYOUT.imu_fields) == (0.1, -0.5, -2.0)
-    assert _parse_steering(decode(LAYOUT.joint_state_type, serialize_message(steering)),
-                           LAYOUT) == 0.7
-    assert _parse_wheels(decode(LAYOUT.joint_state_type, serialize_message(wheels)),
-                         LAYOUT) == tuple(np.arange(10.0) + 0.5)
+    # Bytes made by rclpy from ros_messages, read by the replay's parsers (no rclpy there).
+    from jackknife_ros.sensor_messages import parse_imu, parse_steering, parse_wheel_speeds
+    d_imu = parse_imu(decode(LAYOUT.imu_type, serialize_message(imu)))
+    assert (d_imu.yaw_rate, d_imu.lateral_accel, d_imu.longitudinal_accel) == (0.1, -0.5, -2.0)
+    assert parse_steering(decode(LAYOUT.joint_state_type,
+                                 serialize_message(steering))).handwheel_angle == 0.7
+    assert parse_wheel_speeds(decode(LAYOUT.joint_state_type, serialize_message(wheels))
+                              ).wheel_speed == tuple(np.arange(10.0) + 0.5)
 
 
 def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_path):

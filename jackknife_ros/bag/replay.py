@@ -27,14 +27,16 @@ from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, Offer
 from jackknife_ros.bag.decode import decoder_for
 from jackknife_ros.bag.definitions import ENCODING_MSG
 from jackknife_ros.common.imu import imu_covariances
-from jackknife_ros.observer.sensor_assembly import (
-    BrakeStatusSample,
-    MessageError,
-    SteeringSample,
-    WheelSpeedSample,
-    assemble_frame,
-)
+from jackknife_ros.observer.sensor_assembly import MessageError, assemble_frame
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
+from jackknife_ros.sensor_messages import (
+    from_time_msg,
+    joint_index,
+    parse_brake_status,
+    parse_imu,
+    parse_steering,
+    parse_wheel_speeds,
+)
 
 _NS = 1_000_000_000
 _nan = math.nan
@@ -44,13 +46,10 @@ class ReplayError(BagError):
     """The bag cannot be replayed through the observer (no IMU topic, wrong types, bad option)."""
 
 
-# ------------------------------------------------------------------------------------------------
-# Message layouts: the only place that knows which field of which message means what.
-# ------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class MessageLayout:
-    """Topic names, types and field meanings of the observer's input and truth messages (SI units:
-    rad, rad/s, m/s, m/s²)."""
+    """Topics, types and names of the observer's input and truth messages as this module writes
+    them; they are read by :mod:`jackknife_ros.sensor_messages`, which knows the same names."""
 
     imu_topic: str = topics.IMU_TOPIC
     steering_topic: str = topics.STEERING_TOPIC
@@ -59,23 +58,16 @@ class MessageLayout:
     brake_status_topic: str = topics.BRAKE_STATUS_TOPIC
     imu_type: str = 'sensor_msgs/msg/Imu'
     joint_state_type: str = 'sensor_msgs/msg/JointState'
-    #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes: x forward, y left,
-    #: z up).
+    #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes).
     imu_fields: tuple[tuple[str, str], ...] = (
         ('yaw_rate', 'angular_velocity.z'),
         ('lateral_accel', 'linear_acceleration.y'),
         ('longitudinal_accel', 'linear_acceleration.x'),
     )
-    #: JointState joint of the hand-wheel angle (``position``, rad, left positive).
     steering_joint: str = topics.HANDWHEEL_JOINT
-    #: JointState joints of the hub speeds, in :data:`HUB_NAMES` order; the value is ``velocity``
-    #: in m/s (hub linear speed ω·r_w, the SensorFrame unit).
     wheel_joints: tuple[str, ...] = HUB_NAMES
-    #: JointState joints of the brake status (``position``: pedal fraction, ABS states).
-    brake_status_joints: tuple[str, ...] = topics.BRAKE_STATUS_JOINTS
-    #: JointState joint of the hitch angle (``position``, rad) and rate (``velocity``, rad/s).
+    #: JointState joint of the true hitch angle (``position``, rad) and rate (``velocity``, rad/s).
     hitch_joint: str = topics.HITCH_JOINTS[0]
-    #: frame_id of the sensor messages written (tractor body, REP 105 ``base_link``).
     frame_id: str = topics.TRACTOR_FRAME
 
 
@@ -113,65 +105,21 @@ class SensorBag:
 
 
 def _stamp_s(header: Any) -> float:
-    """Header stamp in s; raises ValueError for an impossible stamp."""
-    sec, nsec = int(header.stamp.sec), int(header.stamp.nanosec)
-    if not 0 <= nsec < _NS:
-        raise ValueError(f'stamp nanosec {nsec} outside 0..1e9-1')
-    return sec + nsec / _NS
+    """Header stamp in s, as the node reads it; raises ValueError for an impossible stamp."""
+    if not 0 <= int(header.stamp.nanosec) < _NS:
+        raise ValueError(f'stamp nanosec {header.stamp.nanosec} outside 0..1e9-1')
+    return from_time_msg(header.stamp)
 
 
-def _field(msg: Any, path: str) -> float:
-    for part in path.split('.'):
-        msg = getattr(msg, part)
-    return float(msg)
-
-
-def _joints(msg: Any, what: str, arrays: Sequence[str]) -> tuple[dict[str, int], list[list[float]]]:
-    """Joint name → index and the named arrays of a JointState; MessageError unless every array
-    matches ``name`` (the checks of :mod:`jackknife_ros.ros_messages`)."""
-    names = [str(n) for n in msg.name]
-    if len(set(names)) != len(names):
-        raise MessageError(f'{what}: duplicate joint names {names}')
-    values = []
-    for a in arrays:
-        v = [float(x) for x in getattr(msg, a)]
-        if len(v) != len(names):
-            raise MessageError(f'{what}: {len(names)} names but {len(v)} {a} values')
-        values.append(v)
-    return {n: i for i, n in enumerate(names)}, values
-
-
-def _parse_steering(msg: Any, layout: MessageLayout) -> float:
-    idx, (pos,) = _joints(msg, 'steering', ('position',))
-    if layout.steering_joint not in idx:
-        raise MessageError(f'steering: no {layout.steering_joint!r} joint in {list(idx)}')
-    return pos[idx[layout.steering_joint]]
-
-
-def _by_name(msg: Any, what: str, field: str, names: tuple[str, ...], noun: str) -> tuple[float, ...]:
-    """``field`` of a JointState-like message in the order of ``names`` (missing: nan); any other
-    joint name is a :class:`MessageError`."""
-    idx, (vals,) = _joints(msg, what, (field,))
-    unknown = [n for n in idx if n not in names]
-    if unknown:
-        raise MessageError(f'{what}: unknown {noun} {unknown} (expected {" ".join(names)})')
-    return tuple(vals[idx[j]] if j in idx else _nan for j in names)
-
-
-def _parse_wheels(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
-    return _by_name(msg, 'wheel speeds', 'velocity', layout.wheel_joints, 'hub names')
-
-
-def _parse_brake_status(msg: Any, layout: MessageLayout) -> tuple[float, ...]:
-    return _by_name(msg, 'brake status', 'position', layout.brake_status_joints, 'joints')
-
-
-def _parse_hitch(msg: Any, layout: MessageLayout) -> tuple[float, float]:
-    idx, (pos, vel) = _joints(msg, 'hitch', ('position', 'velocity'))
-    if layout.hitch_joint not in idx:
-        raise MessageError(f'hitch: no {layout.hitch_joint!r} joint in {list(idx)}')
-    i = idx[layout.hitch_joint]
-    return pos[i], vel[i]
+def _parse_hitch(msg: Any) -> tuple[float, float]:
+    """``/truth/hitch`` → (hitch angle rad, hitch rate rad/s) of its ``hitch`` joint."""
+    idx = joint_index(msg, 'hitch')
+    if LAYOUT.hitch_joint not in idx:
+        raise MessageError(f'hitch: no {LAYOUT.hitch_joint!r} joint in {list(idx)}')
+    if not len(msg.position) == len(msg.velocity) == len(idx):
+        raise MessageError('hitch: position and velocity must match name')
+    i = idx[LAYOUT.hitch_joint]
+    return float(msg.position[i]), float(msg.velocity[i])
 
 
 def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
@@ -192,7 +140,7 @@ def _check_type(reader: BagReader, topic: str, expected: str) -> bool:
 
 
 def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'header',
-                    order: str = 'time', layout: MessageLayout = LAYOUT) -> SensorBag:
+                    order: str = 'time') -> SensorBag:
     """Read a bag's sensor topics into observer frames and its ``/truth/hitch`` into a track.
 
     :param bag_path: ``.mcap`` file or rosbag2 directory; a truncated or damaged bag is read as far as
@@ -201,7 +149,6 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         frame times and the truth times.
     :param order: ``'time'`` (by those times, sensor inputs before the IMU on a tie) or ``'receive'``
         (the bag's order).
-    :param layout: topic names and field meanings.
 
     Raises :class:`ReplayError` when the bag has no IMU topic, a topic has an unexpected type or an
     option is invalid, and :class:`~jackknife_ros.bag.BagError` when the file is not readable.
@@ -212,25 +159,23 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         raise ReplayError(f"order must be 'time' or 'receive', got {order!r}")
     problems: Counter = Counter()
     counts: Counter = Counter()
-    parsers = {layout.steering_topic: _parse_steering, layout.wheel_speeds_topic: _parse_wheels,
-               layout.brake_status_topic: _parse_brake_status, layout.truth_hitch_topic: _parse_hitch}
+    parsers = {LAYOUT.imu_topic: parse_imu, LAYOUT.steering_topic: parse_steering,
+               LAYOUT.wheel_speeds_topic: parse_wheel_speeds,
+               LAYOUT.brake_status_topic: parse_brake_status, LAYOUT.truth_hitch_topic: _parse_hitch}
     with BagReader(bag_path) as reader:
-        if not _check_type(reader, layout.imu_topic, layout.imu_type):
-            raise ReplayError(f'{reader.path}: no {layout.imu_topic} topic; the bag has '
+        if not _check_type(reader, LAYOUT.imu_topic, LAYOUT.imu_type):
+            raise ReplayError(f'{reader.path}: no {LAYOUT.imu_topic} topic; the bag has '
                               f'{sorted(reader.topics)}')
-        wanted = [layout.imu_topic] + [t for t in parsers
-                                       if _check_type(reader, t, layout.joint_state_type)]
-        # (time, tie priority, bag order, topic, parsed value, header stamp)
+        wanted = [LAYOUT.imu_topic] + [t for t in list(parsers)[1:]
+                                       if _check_type(reader, t, LAYOUT.joint_state_type)]
+        # (time, tie priority, bag order, topic, parsed sample, header stamp)
         events: list[tuple[float, int, int, str, Any, float]] = []
         for seq, m in enumerate(reader.messages(wanted)):
             counts[m.topic] += 1
             try:
                 msg = reader.decode(m)
                 stamp = _stamp_s(msg.header)
-                if m.topic == layout.imu_topic:
-                    value: Any = tuple(_field(msg, path) for _, path in layout.imu_fields)
-                else:
-                    value = parsers[m.topic](msg, layout)
+                value = parsers[m.topic](msg)
             except DecodeError:
                 problems[f'{m.topic}: message does not decode'] += 1
                 continue
@@ -241,7 +186,7 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
                 problems[f'{m.topic}: unexpected layout ({type(exc).__name__}: {exc})'] += 1
                 continue
             t = stamp if time_source == 'header' else m.log_time_ns / _NS
-            events.append((t, 1 if m.topic == layout.imu_topic else 0, seq, m.topic, value, stamp))
+            events.append((t, 1 if m.topic == LAYOUT.imu_topic else 0, seq, m.topic, value, stamp))
         recovery = reader.recovery
         path = reader.path
         start_ns = reader.start_time_ns
@@ -250,24 +195,16 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         events.sort(key=lambda e: (e[0], e[1], e[2]))
     frames: list[SensorFrame] = []
     truth_rows: list[tuple[float, float, float]] = []
-    steering: SteeringSample | None = None
-    wheels: WheelSpeedSample | None = None
-    brakes: BrakeStatusSample | None = None
+    newest: dict[str, Any] = {}     # topic → its newest sample
     for t, _, _, topic, value, stamp in events:
-        if topic == layout.imu_topic:
-            fr = assemble_frame(t, None, steering, wheels, brakes)
-            fr.imu_stamp = stamp
-            for (attr, _), v in zip(layout.imu_fields, value):
-                setattr(fr, attr, v)
-            frames.append(fr)
-        elif topic == layout.steering_topic:
-            steering = SteeringSample(stamp, value)
-        elif topic == layout.wheel_speeds_topic:
-            wheels = WheelSpeedSample(stamp, value)
-        elif topic == layout.brake_status_topic:
-            brakes = BrakeStatusSample(stamp, *value)
+        if topic == LAYOUT.imu_topic:
+            frames.append(assemble_frame(t, value, newest.get(LAYOUT.steering_topic),
+                                         newest.get(LAYOUT.wheel_speeds_topic),
+                                         newest.get(LAYOUT.brake_status_topic)))
+        elif topic == LAYOUT.truth_hitch_topic:
+            truth_rows.append((t, *value))
         else:
-            truth_rows.append((t, value[0], value[1]))
+            newest[topic] = value
     truth = None
     if truth_rows:
         arr = np.array(truth_rows, dtype=float)
@@ -301,20 +238,19 @@ def _header(store: Any, stamp_ns: int, frame_id: str) -> Any:
         sec=stamp_ns // _NS, nanosec=stamp_ns % _NS), frame_id=frame_id)
 
 
-def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TRACTOR_FRAME,
-            layout: MessageLayout = LAYOUT) -> bytes:
+def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TRACTOR_FRAME) -> bytes:
     """CDR bytes of an IMU message laid out as ``ros_messages.imu_message`` lays it out:
     ``measured`` maps dotted fields (``'angular_velocity.z'``) to values (a measured field left out
     is ``nan``); the axes the IMU does not measure are 0 with the unmeasured variance
     (:mod:`jackknife_ros.common.imu`), the measured ones of unknown variance, and the orientation is
     "not provided" (REP 145)."""
-    store = _typestore(layout.imu_type)
+    store = _typestore(LAYOUT.imu_type)
     t = store.types
-    sensed = {dotted for _attr, dotted in layout.imu_fields}
+    sensed = {dotted for _attr, dotted in LAYOUT.imu_fields}
     axes = {g: {a: measured.get(f'{g}.{a}', _nan if f'{g}.{a}' in sensed else 0.0) for a in 'xyz'}
             for g in ('angular_velocity', 'linear_acceleration')}
     angular_cov, linear_cov = imu_covariances()
-    msg = t[layout.imu_type](
+    msg = t[LAYOUT.imu_type](
         header=_header(store, stamp_ns, frame_id),
         orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=np.array([-1.0] + [0.0] * 8),
@@ -322,19 +258,19 @@ def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TR
         angular_velocity_covariance=np.array(angular_cov),
         linear_acceleration=t['geometry_msgs/msg/Vector3'](**axes['linear_acceleration']),
         linear_acceleration_covariance=np.array(linear_cov))
-    return store.serialize_cdr(msg, layout.imu_type)
+    return store.serialize_cdr(msg, LAYOUT.imu_type)
 
 
 def joint_state_cdr(stamp_ns: int, name: Sequence[str], position: Sequence[float] = (),
                     velocity: Sequence[float] = (), effort: Sequence[float] = (),
-                    frame_id: str = topics.TRACTOR_FRAME, layout: MessageLayout = LAYOUT) -> bytes:
+                    frame_id: str = topics.TRACTOR_FRAME) -> bytes:
     """CDR bytes of a JointState (arrays as given, even when they do not match ``name``)."""
-    store = _typestore(layout.joint_state_type)
-    msg = store.types[layout.joint_state_type](
+    store = _typestore(LAYOUT.joint_state_type)
+    msg = store.types[LAYOUT.joint_state_type](
         header=_header(store, stamp_ns, frame_id), name=[str(n) for n in name],
         position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
         effort=np.asarray(effort, dtype=float))
-    return store.serialize_cdr(msg, layout.joint_state_type)
+    return store.serialize_cdr(msg, LAYOUT.joint_state_type)
 
 
 def _time_ns(name: str, seconds: float) -> int:
@@ -344,8 +280,7 @@ def _time_ns(name: str, seconds: float) -> int:
 
 
 def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame],
-                     truth: TruthTrack | None = None, *, layout: MessageLayout = LAYOUT,
-                     overwrite: bool = False, **writer_options: Any) -> Path:
+                     truth: TruthTrack | None = None, *, overwrite: bool = False, **writer_options: Any) -> Path:
     """Write frames (and optionally the true hitch track) as the sensor topics of a bag.
 
     Each frame becomes one steering, one wheel-speed and one IMU message (in that order), stamped
@@ -357,14 +292,14 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
     """
     sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
     out = Path(path)
-    n = len(layout.wheel_joints)
+    n = len(LAYOUT.wheel_joints)
     with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
-        for topic, msg_type in ((layout.steering_topic, layout.joint_state_type),
-                                (layout.wheel_speeds_topic, layout.joint_state_type),
-                                (layout.imu_topic, layout.imu_type)):
+        for topic, msg_type in ((LAYOUT.steering_topic, LAYOUT.joint_state_type),
+                                (LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type),
+                                (LAYOUT.imu_topic, LAYOUT.imu_type)):
             bag.add_topic(topic, msg_type, sensor_qos)
         if truth is not None:
-            bag.add_topic(layout.truth_hitch_topic, layout.joint_state_type,
+            bag.add_topic(LAYOUT.truth_hitch_topic, LAYOUT.joint_state_type,
                           OfferedQos(reliability='reliable', durability='volatile'))
         rows: list[tuple[int, int, str, bytes]] = []
         for i, fr in enumerate(frames):
@@ -375,19 +310,18 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
             ws = np.asarray(fr.wheel_speed, dtype=float)
             if ws.shape != (n,):
                 raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected ({n},)')
-            rows.append((log, 0, layout.steering_topic, joint_state_cdr(
-                s_ns, [layout.steering_joint], [fr.handwheel_angle], [_nan], [_nan],
-                layout.frame_id, layout)))
-            rows.append((log, 1, layout.wheel_speeds_topic, joint_state_cdr(
-                w_ns, layout.wheel_joints, [_nan] * n, ws, [_nan] * n, layout.frame_id, layout)))
-            measured = {dotted: float(getattr(fr, attr)) for attr, dotted in layout.imu_fields}
-            rows.append((log, 2, layout.imu_topic, imu_cdr(i_ns, measured, layout.frame_id,
-                                                           layout)))
+            rows.append((log, 0, LAYOUT.steering_topic, joint_state_cdr(
+                s_ns, [LAYOUT.steering_joint], [fr.handwheel_angle], [_nan], [_nan],
+                LAYOUT.frame_id)))
+            rows.append((log, 1, LAYOUT.wheel_speeds_topic, joint_state_cdr(
+                w_ns, LAYOUT.wheel_joints, [_nan] * n, ws, [_nan] * n, LAYOUT.frame_id)))
+            measured = {dotted: float(getattr(fr, attr)) for attr, dotted in LAYOUT.imu_fields}
+            rows.append((log, 2, LAYOUT.imu_topic, imu_cdr(i_ns, measured, LAYOUT.frame_id)))
         if truth is not None:
             for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
                 ns = _time_ns('truth t', float(t))
-                rows.append((ns, -1, layout.truth_hitch_topic, joint_state_cdr(
-                    ns, [layout.hitch_joint], [a], [r], [_nan], 'hitch', layout)))
+                rows.append((ns, -1, LAYOUT.truth_hitch_topic, joint_state_cdr(
+                    ns, [LAYOUT.hitch_joint], [a], [r], [_nan], 'hitch')))
         rows.sort(key=lambda r: (r[0], r[1]))
         for log, _, topic, data in rows:
             bag.write(topic, data, log)
@@ -464,7 +398,7 @@ class ReplayResult:
 
 def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
                     observer_config: Any = None, *, time_source: str = 'header',
-                    order: str = 'time', layout: MessageLayout = LAYOUT) -> ReplayResult:
+                    order: str = 'time') -> ReplayResult:
     """Run :class:`~jackknife_ros.observer.ekf.HitchObserver` over a bag's sensor topics.
 
     :param bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
@@ -487,7 +421,7 @@ def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
         observer_config = load_observer_config()
     elif not isinstance(observer_config, ObserverConfig):
         observer_config = load_observer_config(observer_config)
-    bag = read_sensor_bag(bag_path, time_source=time_source, order=order, layout=layout)
+    bag = read_sensor_bag(bag_path, time_source=time_source, order=order)
     obs = HitchObserver(vehicle, observer_config)
     n = len(bag.frames)
     t = np.array([f.t for f in bag.frames], dtype=float)
