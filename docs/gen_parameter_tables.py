@@ -16,6 +16,7 @@ from pathlib import Path
 
 README = Path(__file__).resolve().parent.parent / 'README.md'
 
+# Declarative table, one row per README table (rows alike by design).
 #: Table name -> ([(module, class, key prefix)], whether the rows are a node's ROS parameters,
 #: (module, name of the tuple of the only fields shown) or None for all).
 TABLES: dict[str, tuple[list[tuple[str, str, str]], bool, tuple[str, str] | None]] = {
@@ -62,6 +63,8 @@ def render(text: str) -> str:
     return text
 
 
+# The same --check/rewrite main as the other docs generator, deliberately: each script runs
+# alone by path (and through runpy in the tests), so they share no module.
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--check', action='store_true', help='only check that README.md is up to date')

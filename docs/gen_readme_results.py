@@ -170,6 +170,8 @@ def render(text: str) -> str:
     return text
 
 
+# The same --check/rewrite main as the other docs generator, deliberately: each script runs
+# alone by path (and through runpy in the tests), so they share no module.
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--check', action='store_true', help='exit 1 if README.md is not up to date')

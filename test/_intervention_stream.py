@@ -7,6 +7,7 @@ import random
 
 import can
 
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.intervention import (
     AxleGroupCommand,
     AxleGroupIntervention,

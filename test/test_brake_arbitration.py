@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from _intervention_stream import CYCLE, Oracle, stream
 
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.intervention import (
     AXLE_GROUP_HUBS,
     AxleGroup,

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 import pytest
 from conftest import CONFIG, REPO
 
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.common.config import (
     Config,
     ConfigError,

@@ -13,6 +13,7 @@ from conftest import CONFIG
 from jackknife_ros.can.database import J1939Database, frames_from
 from jackknife_ros.can.decoder import J1939Decoder
 from jackknife_ros.can.encoder import J1939Encoder
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.groups import (
     AbsControllerMode,
     AbsStatus,

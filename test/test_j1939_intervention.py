@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jackknife_ros.can.ids import SA_STABILITY, SA_TRACTOR_ABS, pack_id, unpack_id
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.intervention import (
     AxleGroup,
     AxleGroupCommand,

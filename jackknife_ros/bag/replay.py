@@ -22,6 +22,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros import topics
 from jackknife_ros.bag import BagError, BagReader, BagWriter, DecodeError, OfferedQos, RecoveryReport
 from jackknife_ros.bag.decode import decoder_for
@@ -29,14 +30,6 @@ from jackknife_ros.bag.definitions import ENCODING_MSG
 from jackknife_ros.common.imu import imu_covariances
 from jackknife_ros.observer.sensor_assembly import MessageError, assemble_frame
 from jackknife_ros.observer.sensor_frame import HUB_NAMES, SensorFrame
-from jackknife_ros.sensor_messages import (
-    from_time_msg,
-    joint_index,
-    parse_brake_status,
-    parse_imu,
-    parse_steering,
-    parse_wheel_speeds,
-)
 
 _NS = 1_000_000_000
 _nan = math.nan
@@ -108,12 +101,12 @@ def _stamp_s(header: Any) -> float:
     """Header stamp in s, as the node reads it; raises ValueError for an impossible stamp."""
     if not 0 <= int(header.stamp.nanosec) < _NS:
         raise ValueError(f'stamp nanosec {header.stamp.nanosec} outside 0..1e9-1')
-    return from_time_msg(header.stamp)
+    return sm.from_time_msg(header.stamp)
 
 
 def _parse_hitch(msg: Any) -> tuple[float, float]:
     """``/truth/hitch`` → (hitch angle rad, hitch rate rad/s) of its ``hitch`` joint."""
-    idx = joint_index(msg, 'hitch')
+    idx = sm.joint_index(msg, 'hitch')
     if LAYOUT.hitch_joint not in idx:
         raise MessageError(f'hitch: no {LAYOUT.hitch_joint!r} joint in {list(idx)}')
     if not len(msg.position) == len(msg.velocity) == len(idx):
@@ -159,9 +152,9 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         raise ReplayError(f"order must be 'time' or 'receive', got {order!r}")
     problems: Counter = Counter()
     counts: Counter = Counter()
-    parsers = {LAYOUT.imu_topic: parse_imu, LAYOUT.steering_topic: parse_steering,
-               LAYOUT.wheel_speeds_topic: parse_wheel_speeds,
-               LAYOUT.brake_status_topic: parse_brake_status, LAYOUT.truth_hitch_topic: _parse_hitch}
+    parsers = {LAYOUT.imu_topic: sm.parse_imu, LAYOUT.steering_topic: sm.parse_steering,
+               LAYOUT.wheel_speeds_topic: sm.parse_wheel_speeds,
+               LAYOUT.brake_status_topic: sm.parse_brake_status, LAYOUT.truth_hitch_topic: _parse_hitch}
     with BagReader(bag_path) as reader:
         if not _check_type(reader, LAYOUT.imu_topic, LAYOUT.imu_type):
             raise ReplayError(f'{reader.path}: no {LAYOUT.imu_topic} topic; the bag has '

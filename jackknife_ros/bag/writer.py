@@ -194,6 +194,7 @@ class BagWriter:
             self._check_open()
             self._write_chunk()
 
+    # Idempotent under the lock: the shape of every lock-guarded shutdown (alike by design).
     def close(self) -> None:
         """Finish the file (last chunk, metadata, summary, footer), fsync and close. Idempotent."""
         with self._lock:
@@ -220,6 +221,7 @@ class BagWriter:
                 except OSError:
                     pass
 
+    # The closable-resource protocol (closed, context manager), the same in each such class.
     @property
     def closed(self) -> bool:
         return self._closed

@@ -23,6 +23,7 @@ import can
 from cantools.database.errors import DecodeError
 
 from jackknife_ros.can.database import FrameLayout, J1939Database, load_database, screen
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.groups import (
     ABS_STATUS_FRAMES,
     APPLIED_FRAMES,

@@ -21,6 +21,7 @@ from jackknife_ros.can.database import (
     SignalLayout,
     load_database,
 )
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.groups import (
     ABS_STATUS_FRAMES,
     APPLIED_FRAMES,

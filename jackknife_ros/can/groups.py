@@ -50,6 +50,7 @@ class ModulatorMode(enum.IntEnum):
     NOT_AVAILABLE = 15
 
 
+# J1939 value tables as the standard numbers them: alike in shape by design.
 class AbsControllerMode(enum.IntEnum):
     """Operating mode of one ABS controller (models.md §6: on, slow, off)."""
 

@@ -37,6 +37,7 @@ ABS_CHANNELS: Mapping[int, int] = {SA_TRACTOR_ABS: 4, SA_TRAILER_ABS: 2}
 
 KMH = 1.0 / 3.6  # m/s per km/h
 
+# (Constants as J1939 numbers them: alike in shape to the value tables by design.)
 # Transport protocol (J1939-21): connection management and data transfer, broadcast (BAM) only.
 PGN_TP_CM = 0xEC00
 PGN_TP_DT = 0xEB00

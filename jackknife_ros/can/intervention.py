@@ -47,6 +47,7 @@ class XbrEbiMode(enum.IntEnum):
     ENDURANCE_BRAKE_INTEGRATION_ALLOWED = 2
 
 
+# J1939 value tables as the standard numbers them: alike in shape by design.
 class XbrPriority(enum.IntEnum):
     """SPN 2915: the request's priority among external requesters (all four values valid)."""
 

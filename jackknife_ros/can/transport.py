@@ -451,6 +451,7 @@ class CanEndpoint:
         with self._ready:
             self._ready.notify_all()
 
+    # The closable-resource protocol (closed, context manager), the same in each such class.
     @property
     def closed(self) -> bool:
         return self._closed

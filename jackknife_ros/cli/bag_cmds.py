@@ -73,6 +73,7 @@ def replay_report(path: str, vehicle: str, observer_config: str | None,
     return out
 
 
+# argparse registration: the same shape in every *_cmds module by design.
 def register(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser('bag', help='inspect a recorded MCAP bag',
                        description='Recorded rosbag2-compatible MCAP bags (no ROS needed).')

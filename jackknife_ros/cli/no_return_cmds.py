@@ -38,6 +38,7 @@ def _text(r: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
+# argparse registration: the same shape in every *_cmds module by design.
 def register(sub: argparse._SubParsersAction) -> None:
     from sim_nodes.interventions import INTERVENTIONS
 

@@ -120,6 +120,7 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
     return out
 
 
+# argparse registration: the same shape in every *_cmds module by design.
 def register(sub: argparse._SubParsersAction) -> None:
     from jackknife_ros.observer.config import ObserverConfig
 

@@ -83,6 +83,7 @@ def _run(study: str, a: argparse.Namespace) -> dict[str, Any]:
     return info
 
 
+# argparse registration: the same shape in every *_cmds module by design.
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('study', help='reproducible studies: brake-in-turn matrix, jackknife detection, mitigation',
                        description='Regenerate every table and figure of a study from the simulator.')

@@ -21,6 +21,7 @@ _DEG = math.pi / 180.0
 class GroupTuning(Config):
     """One axle group's thresholds (slips as |κ| fractions; rates 1/s)."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     lock_slip: float = setting(0.3, '', 'worst wheel beyond this for lock_time: a lock (the group is released)',
                                gt=0, lt=1)
     arm_slip: float = setting(0.15, '', "worst wheel beyond this for arm_time while the hitch diverges with "
@@ -42,6 +43,7 @@ _TRAILER = GroupTuning(lock_slip=0.5, arm_slip=0.3, target_slip=0.15, limit_marg
 class StabilityConfig(Config):
     """Stability-controller tuning, SI (Pa, m/s, s, rad, rad/s)."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     braking_pressure: float = setting(14.0, 'kPa', 'driver demand above this is braking',
                                       key='braking_pressure_kpa', gt=0, scale=1e3)
     full_pedal_pressure: float = setting(758.4, 'kPa', "driver's demand at a full pedal (EBC1 pedal position "

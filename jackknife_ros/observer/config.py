@@ -17,6 +17,7 @@ from jackknife_ros.observer.warning import WarningConfig
 class ObserverConfig(Config):
     """Observer tuning (SI units). ``config/observer.yaml`` gives every value and its origin."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     vehicle: str = setting('half_gvw', '', 'vehicle the observer assumes (config/vehicle_<name>.yaml or a '
                            'path)', allow_empty=False)
     friction: float = setting(0.55, '', 'surface friction the tire model assumes', key='friction_mu',

@@ -57,6 +57,7 @@ class SensorCheckConfig(Config):
     """Thresholds of the signal checks and cross-checks (SI). ``config/observer.yaml`` section
     ``sensor_checks`` says why each value has the size it has."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     enabled: bool = setting(True, '', 'signal checks and cross-checks on (range checks always are)')
     # the fastest the true signal changes (per s) and the noise allowance of the jump test
     yaw_rate_max_rate: float = setting(5.0, 'rad/s²', 'jump test: fastest true yaw-rate change', ge=0)

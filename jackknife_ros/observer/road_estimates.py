@@ -40,6 +40,7 @@ G = 9.80665
 class RoadEstimateConfig(Config):
     """Settings of the friction and mass estimators (``config/observer.yaml`` section ``estimates``)."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     friction: bool = setting(True, '', 'estimate the road friction online')
     friction_initial_std: float = setting(0.2, '', 'σ of the configured μ', gt=0)
     friction_walk: float = setting(0.02, '1/√s', 'how fast μ may change along the road', ge=0)

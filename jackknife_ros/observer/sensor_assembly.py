@@ -204,6 +204,7 @@ class InputMonitor:
         self._hubs_seen: set[str] = set()
         self._rejected_reported = {n: 0 for n in INPUT_NAMES}
 
+    # One property per input group (named access; alike by design).
     @property
     def imu(self) -> ImuSample | None:
         return self._latest['imu']

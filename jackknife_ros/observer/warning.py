@@ -84,6 +84,7 @@ class WarningConfig(Config):
     """Phase-plane warning tuning (the ``warning:`` section of ``observer.yaml``). Fields in SI (rad,
     rad/s, s, m/s); the file gives the box and the outward thresholds in degrees."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     hitch_angle_limit: float = setting(8.0, 'deg', 'safe box: hitch angle limit (source: ±8°)',
                                        key='hitch_angle_limit_deg', gt=0, le=90, scale=_RAD)
     hitch_rate_limit: float = setting(8.0, 'deg/s', 'safe box: hitch rate limit (source: ±8°/s)',

@@ -20,6 +20,7 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.common.config import (
     FILE_KEY,
     Config,

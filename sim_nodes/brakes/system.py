@@ -179,6 +179,7 @@ class BrakeSystem:
         self.steps = 0
         self._ticks = (-1, -1)
 
+    # One read-only property per state array, tractor and trailer ECUs joined (alike by design).
     # ---- readable state (SI)
     @property
     def time(self) -> float:

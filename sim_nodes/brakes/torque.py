@@ -51,6 +51,7 @@ class PressureLimits(Config):
     """Pressure regions of the torque fit (Pa) and the fitted speed range (m/s, wheel surface):
     ``pressure`` of ``brakes.yaml`` (spec 4)."""
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     pushout: float = setting(7.0, 'psi', 'Ppo, push-out pressure: no torque below it (Dunn 2003 eq. 2.4)',
                              key='pushout_psi', ge=0, scale=PA_PER_PSI)
     linear_limit: float = setting(20.0, 'psi', 'P0, end of the low-pressure straight line (eq. 2.5)',

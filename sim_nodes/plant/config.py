@@ -15,6 +15,7 @@ class PlantConfig(Config):
     Every field is an **assumption**; ``config/plant.yaml`` says where each number comes from.
     """
 
+    # Declarative settings table, one `setting` per value: rows alike by design, not copy-paste.
     relaxation_long: float = setting(0.3, 'm', 'longitudinal slip relaxation length', gt=0, le=5)
     relaxation_lat: float = setting(0.6, 'm', 'lateral slip relaxation length', gt=0, le=5)
     rolling_resistance: float = setting(0.006, '', 'rolling resistance coefficient', ge=0, le=0.1)

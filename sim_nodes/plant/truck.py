@@ -97,6 +97,7 @@ class TruckPlant:
         self.contact_angle = self.outline.contact_angle()
         self.t = 0.0
 
+    # One read-only property per state component (alike by design; named access for callers).
     # ---- state in SI
     @property
     def X(self) -> float:
