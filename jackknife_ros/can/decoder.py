@@ -22,6 +22,7 @@ from typing import Any, Callable, Mapping, Sequence
 import can
 
 from jackknife_ros.can.database import FrameLayout, J1939Database, load_database, screen
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.groups import (
     ABS_STATUS_FRAMES,
     APPLIED_FRAMES,
