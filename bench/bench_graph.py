@@ -18,8 +18,9 @@ Phases (each printed with the baseline measured in the same run):
 
 ``--executors`` also publishes bursts of three messages (back to back, at 500 Hz and at 100 Hz)
 from a timer to a subscriber node in one process and counts what arrives under rclpy's
-``SingleThreadedExecutor`` and ``EventsExecutor``: the latter loses messages whenever more than
-one waits on a subscription, which is why the nodes do not use it.
+``SingleThreadedExecutor`` and ``EventsExecutor``: back to back, the latter runs the timer ahead
+of the waiting subscriptions, which drop beyond their KEEP_LAST depth (the other reasons the nodes
+do not use it: :func:`jackknife_ros.nodes.plumbing.run`).
 
 ``--hog`` runs the realtime phase a second time with a busy loop pinned to CPU 1
 (``os.sched_setaffinity``): the issue's "2-core machine with a CPU hog on one core". ``--json``
@@ -91,7 +92,7 @@ def lockstep_in_process(name: str, domain: int) -> dict[str, Any]:
     published: dict[int, float] = {}
     original = truck_plant.TruckPlantNode._begin
 
-    def begin(self) -> None:
+    def begin(self) -> list:
         pub = self.imu_pub.publish
         if not hasattr(pub, 'timed'):
             def timed(msg, _pub=pub) -> None:
@@ -99,7 +100,7 @@ def lockstep_in_process(name: str, domain: int) -> dict[str, Any]:
                 published[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = time.monotonic()
             timed.timed = True
             self.imu_pub.publish = timed
-        original(self)
+        return original(self)
     arrived: dict[int, float] = {}
     truck_plant.TruckPlantNode._begin = begin
     from jackknife_ros import ros_messages as rm

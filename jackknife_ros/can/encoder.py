@@ -21,6 +21,7 @@ from jackknife_ros.can.database import (
     SignalLayout,
     load_database,
 )
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from jackknife_ros.can.groups import (
     ABS_STATUS_FRAMES,
     APPLIED_FRAMES,
@@ -108,7 +109,7 @@ class J1939Encoder:
             self._counters[name] = counter
             raw[lay.counter] = counter
             raw[lay.checksum] = 0
-        data = bytearray(lay.message.encode(raw, scaling=False, padding=True, strict=False))
+        data = lay.pack(raw)
         if lay.checksum is not None:
             data[7] = (xbr_checksum(data, counter, lay.frame_id) << 4) | counter
         return can.Message(arbitration_id=lay.frame_id, data=data, is_extended_id=True)

@@ -204,6 +204,7 @@ class InputMonitor:
         self._hubs_seen: set[str] = set()
         self._rejected_reported = {n: 0 for n in INPUT_NAMES}
 
+    # One property per input group (named access; alike by design).
     @property
     def imu(self) -> ImuSample | None:
         return self._latest['imu']
@@ -308,16 +309,15 @@ class InputMonitor:
         return InputReport(name, level, '; '.join(problems) if problems else 'ok', values)
 
 
+_GROUP_OF_TYPE = {ImuSample: 'imu', SteeringSample: 'steering', WheelSpeedSample: 'wheel_speeds',
+                  BrakeStatusSample: 'brake_status'}
+
+
 def _group(sample: Any) -> str:
-    if isinstance(sample, ImuSample):
-        return 'imu'
-    if isinstance(sample, SteeringSample):
-        return 'steering'
-    if isinstance(sample, WheelSpeedSample):
-        return 'wheel_speeds'
-    if isinstance(sample, BrakeStatusSample):
-        return 'brake_status'
-    raise TypeError(f'not a sensor sample: {type(sample).__name__}')
+    group = _GROUP_OF_TYPE.get(type(sample))
+    if group is None:
+        raise TypeError(f'not a sensor sample: {type(sample).__name__}')
+    return group
 
 
 def _fmt(x: float) -> str:
