@@ -27,6 +27,7 @@ from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.interventions import Intervention
 from sim_nodes.scenarios import Scenario
+from sim_nodes.substeps import run_substeps
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
 from sim_nodes.world.sensors import SensorFaults, SensorSuite
@@ -202,8 +203,11 @@ class ScenarioRun:
     """
 
     def __init__(self, sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
-                 vehicle: VehicleParams | None = None, record_frames: bool = True) -> None:
+                 vehicle: VehicleParams | None = None, record_frames: bool = True,
+                 reference: bool = False) -> None:
         cfg = plant_cfg or load_plant_config()
+        #: Step the plain-Python, one-call-per-step reference path (what the fast path is pinned to).
+        self.reference = reference
         p = vehicle or load_vehicle(sc.vehicle)
         self.scenario, self.seed, self.cfg, self.vehicle = sc, seed, cfg, p
         self.record_frames = record_frames
@@ -410,11 +414,12 @@ class ScenarioRun:
 
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
              vehicle: VehicleParams | None = None, record_frames: bool = True,
-             intervention: Intervention | None = None) -> SimResult:
+             intervention: Intervention | None = None, reference: bool = False) -> SimResult:
     """Run one scenario in-process, the brake system stepped directly; deterministic for a given
     scenario and seed. ``intervention`` (:mod:`sim_nodes.interventions`) may change each driver
-    period's command."""
-    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
+    period's command. ``reference``: take the step-by-step reference path, which the default
+    (batched, compiled) path reproduces exactly."""
+    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames, reference)
     brakes = new_brake_system(run)
     run_periods(run, brakes, intervention)
     return run.finish(brakes.faults)
@@ -438,9 +443,12 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
             return True
         if intervention is not None:
             cmd = run.apply(intervention(run, brakes, cmd))
-        for _ in range(run.substeps):
-            torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
-            run.step(torque)
+        if run.reference or brakes.arbitration is not None or brakes.dt != plant.dt:
+            for _ in range(run.substeps):
+                torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
+                run.step(torque)
+        else:
+            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
         run.end_period()
     return False
 

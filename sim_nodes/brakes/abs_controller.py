@@ -371,7 +371,7 @@ class AbsController:
         Computes only when a control tick is due (ticks at 0, T, 2T, …); the command computed at a
         tick is output ``computation_lag_periods`` ticks later.
         """
-        if time + 1e-9 < self._next_tick:
+        if not self.due(time):
             return self.commands
         self._next_tick += self._period
         if self._next_tick <= time:
@@ -386,6 +386,10 @@ class AbsController:
             new = self._pending.popleft()
         self.commands[:] = new
         return self.commands
+
+    def due(self, time: float) -> bool:
+        """Whether a control tick is due at simulation ``time`` (s): :meth:`update` computes."""
+        return time + 1e-9 >= self._next_tick
 
     def _compute(self, time: float, wheel_speed) -> tuple[int, ...]:
         n = self.n_sensed

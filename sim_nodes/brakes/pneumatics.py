@@ -352,14 +352,23 @@ class AirBrakePneumatics:
         clipped to ``[0, reservoir]``. ``hub_mode``: per-hub :class:`ValveCommand` values, or
         ``None`` when every modulator builds (the common case, cheaper).
         """
-        ref = min(max(reference, 0.0), self.reservoir)
+        ref = self.clip_reference(reference)
         self.reference = ref
-        tv, ch = self.treadle, self.chambers
         # Each modulator sees the control pressure (or, electronic, the reference) of `delay`
         # steps ago; see pneumatics_step.
-        tv.pressure = pneumatics_step(
-            ref, tv.pressure, tv._a_rise, tv._a_fall, self._ring, self._head, self._hub_line,
-            self._hub_delay, self.modulator_supply, self._all_build if hub_mode is None else hub_mode,
-            ch.pressure, ch._a_fill, ch._a_rise, ch._a_fall, ch._tau_fill, ch._tau_rise,
-            ch.pushout, self.dt, self.hub_cap, self.trailer_line_cap)
-        return ch.pressure
+        self.treadle.pressure = pneumatics_step(
+            ref, self.treadle.pressure, *self.kernel_arguments(self._all_build if hub_mode is None else hub_mode))
+        return self.chambers.pressure
+
+    def clip_reference(self, reference: float) -> float:
+        """The reference pressure the pneumatics act on, Pa: ``reference`` within [0, reservoir]."""
+        return min(max(reference, 0.0), self.reservoir)
+
+    def kernel_arguments(self, hub_mode: np.ndarray) -> tuple:
+        """The arguments of :func:`pneumatics_step` after the reference and treadle pressure: this
+        bank's state and parameters (arrays changed in place by the kernel), for per-hub modes
+        ``hub_mode``."""
+        tv, ch = self.treadle, self.chambers
+        return (tv._a_rise, tv._a_fall, self._ring, self._head, self._hub_line, self._hub_delay,
+                self.modulator_supply, hub_mode, ch.pressure, ch._a_fill, ch._a_rise, ch._a_fall,
+                ch._tau_fill, ch._tau_rise, ch.pushout, self.dt, self.hub_cap, self.trailer_line_cap)

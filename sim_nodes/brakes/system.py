@@ -106,6 +106,17 @@ class BrakeActuation:
     def chamber_pressure(self) -> np.ndarray:
         return self.pneumatics.chamber_pressure
 
+    def idle(self, treadle_demand: float) -> bool:
+        """Whether a step with ``treadle_demand`` (Pa) is skipped: nothing applied since reset and
+        no demand now. A demand ends the idle state for good; a non-finite one is an error."""
+        if not math.isfinite(treadle_demand):
+            raise ValueError(f'treadle demand must be finite, got {treadle_demand!r}')
+        if self._pristine:
+            if treadle_demand <= 0.0 and self.skip_idle:
+                return True
+            self._pristine = False
+        return False
+
     @property
     def torque(self) -> np.ndarray:
         return self.torque_bank.torque
@@ -118,12 +129,8 @@ class BrakeActuation:
         commands (tractor L1, R1, L2+L3, R2+R3, trailer L4+L5, R4+R5), or ``None`` for all BUILD.
         ``hub_speed_true``: (10,) hub angular speeds, rad/s.
         """
-        if not math.isfinite(treadle_demand):
-            raise ValueError(f'treadle demand must be finite, got {treadle_demand!r}')
-        if self._pristine:
-            if treadle_demand <= 0.0 and self.skip_idle:
-                return self.torque_bank.torque          # all zeros
-            self._pristine = False
+        if self.idle(treadle_demand):
+            return self.torque_bank.torque          # all zeros
         if channel_modes is None:
             hub_mode = None
             self.hub_mode.fill(_BUILD)
@@ -236,6 +243,25 @@ class BrakeSystem:
         return np.array([self.tractor_abs.reference_decel, self.trailer_abs.reference_decel])
 
     # ---- step
+    def controllers_due(self, steps_ahead: int = 0) -> bool:
+        """Whether either ECU computes at the step ``steps_ahead`` steps from now (between their
+        ticks :meth:`update_controllers` changes nothing)."""
+        t = (self.steps + steps_ahead) * self.dt
+        return self.tractor_abs.due(t) or self.trailer_abs.due(t)
+
+    def update_controllers(self, wheel_speed: np.ndarray) -> None:
+        """Present ``wheel_speed`` ((10,) rad/s, as in :meth:`step`) to both ECUs at the present step
+        and take their commands when either has ticked."""
+        t = self.steps * self.dt
+        tr, tl = self.tractor_abs, self.trailer_abs
+        tr.update(t, wheel_speed[0:4])
+        tl.update(t, wheel_speed[6:8])
+        ticks = (tr.ticks, tl.ticks)
+        if ticks != self._ticks:
+            self._ticks = ticks
+            self.modulator_mode[0:4] = tr.commands
+            self.modulator_mode[4:6] = tl.commands
+
     def step(self, treadle_demand: float, wheel_speed: np.ndarray, hub_speed_true: np.ndarray,
              modulator_override: Sequence[ValveCommand] | None = None) -> np.ndarray:
         """Advance one step of ``dt``; returns the brake torque magnitudes (10,) N·m (≥ 0).
@@ -254,15 +280,7 @@ class BrakeSystem:
         The returned array is the system's own state: copy it to keep it.
         """
         if modulator_override is None:
-            t = self.steps * self.dt
-            tr, tl = self.tractor_abs, self.trailer_abs
-            tr.update(t, wheel_speed[0:4])
-            tl.update(t, wheel_speed[6:8])
-            ticks = (tr.ticks, tl.ticks)
-            if ticks != self._ticks:
-                self._ticks = ticks
-                self.modulator_mode[0:4] = tr.commands
-                self.modulator_mode[4:6] = tl.commands
+            self.update_controllers(wheel_speed)
         else:
             self.modulator_mode[:] = checked_valve_commands(modulator_override)
         demand = treadle_demand

@@ -276,10 +276,27 @@ class BrakeTorqueBank:
             raise ValueError(f'need ({self.n},) pressures and speeds, got {p.shape} and {v.shape}')
         first = self._fresh
         self._fresh = False
-        lim = self.limits
-        if torque_bank_step(p, v, self.speed_scale, first, self._k, self._coef, self._half,
-                            self.application_speed, self.static_torque, self.torque,
-                            lim.pushout, lim.linear_limit, lim.reservoir, lim.speed_min,
-                            lim.speed_max):
-            raise ValueError(f'hub speed must be finite where the brake is applied, got {wheel_speed}')
+        if torque_bank_step(p, v, self.speed_scale, first, *self.kernel_arguments()):
+            raise bad_hub_speed(wheel_speed)
         return self.torque
+
+    @property
+    def fresh(self) -> bool:
+        """True until the first step after a reset (that step latches every hub's speed)."""
+        return self._fresh
+
+    @fresh.setter
+    def fresh(self, value: bool) -> None:
+        self._fresh = bool(value)
+
+    def kernel_arguments(self) -> tuple:
+        """The arguments of :func:`torque_bank_step` after ``first``: this bank's state and
+        parameters (arrays changed in place by the kernel)."""
+        lim = self.limits
+        return (self._k, self._coef, self._half, self.application_speed, self.static_torque, self.torque,
+                lim.pushout, lim.linear_limit, lim.reservoir, lim.speed_min, lim.speed_max)
+
+
+def bad_hub_speed(wheel_speed: ArrayLike) -> ValueError:
+    """The error of a step whose hub taking its application speed spins at a non-finite rate."""
+    return ValueError(f'hub speed must be finite where the brake is applied, got {wheel_speed}')

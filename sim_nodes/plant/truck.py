@@ -159,10 +159,14 @@ class TruckPlant:
 
     def step(self, steer: float, brake_torque: np.ndarray, drive_torque: np.ndarray) -> None:
         """One RK4 step of ``dt`` with road-wheel steer (rad) and per-hub torques (N·m) held."""
-        self.kingpin_load = pd.plant_step(self.y, self.dt, steer, brake_torque, drive_torque, self.mu,
-                                          self.prm, self.geo, self.fits, self.load, self.shape, self.aux,
-                                          self._work)
+        self.kingpin_load = pd.plant_step(self.y, self.dt, steer, brake_torque, drive_torque,
+                                          *self.kernel_arguments())
         self.t += self.dt
+
+    def kernel_arguments(self) -> tuple:
+        """The arguments of :func:`~sim_nodes.plant.dynamics.plant_step` after the inputs: friction
+        under each hub, parameters, and the load, tire-shape, output and work arrays it fills."""
+        return self.mu, self.prm, self.geo, self.fits, self.load, self.shape, self.aux, self._work
 
     def lifted_wheels(self) -> np.ndarray:
         """(10,) hubs whose vertical load is zero in the last step."""
