@@ -65,11 +65,12 @@ class SimResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-def build_path(sc: Scenario) -> LanePath:
+def build_path(sc: Scenario, reference: bool = False) -> LanePath:
+    """The scenario's lane centreline (``reference``: see :class:`LanePath`)."""
     segs = [Segment(length, radius, spiral) for length, radius, spiral in sc.road.segments]
     lc = sc.road.lane_change
     offset = LateralOffset(*lc) if lc is not None else None
-    return LanePath(segs, offset=offset)
+    return LanePath(segs, offset=offset, reference=reference)
 
 
 def _wrap(a: float) -> float:
@@ -211,10 +212,11 @@ class ScenarioRun:
         p = vehicle or load_vehicle(sc.vehicle)
         self.scenario, self.seed, self.cfg, self.vehicle = sc, seed, cfg, p
         self.record_frames = record_frames
-        self.path = path = build_path(sc)
+        self.path = path = build_path(sc, reference)
         friction = FrictionField(sc.road.mu, relative_std=sc.road.mu_variation,
                                  correlation=sc.road.mu_correlation, seed=seed,
-                                 split_right_mean=sc.road.split_mu_right, length=path.length + 200.0)
+                                 split_right_mean=sc.road.split_mu_right, length=path.length + 200.0,
+                                 reference=reference)
         self.plant = TruckPlant(p, cfg, path, friction, sc.speed)
         steer_profile = None
         if sc.steering.mode == 'open_loop':

@@ -2,6 +2,7 @@
 name the file."""
 from __future__ import annotations
 
+import copy
 import re
 from pathlib import Path
 from typing import Any
@@ -64,8 +65,14 @@ def parse_yaml(text: str, source: str = '<string>') -> Any:
         raise YamlError(f'{source}: not valid YAML{where}: {problem}') from None
 
 
+#: Parsed documents by (source, text): a simulation reads its vehicle, plant and brake files on
+#: every run, and parsing them cost a quarter of a ten-second scenario. Callers get a deep copy.
+_PARSED: dict[tuple[str, str], Any] = {}
+_PARSED_MAX = 64
+
+
 def read_yaml(path: str | Path) -> Any:
-    """Read and parse a YAML file."""
+    """Read and parse a YAML file (a file whose text is unchanged is parsed once per process)."""
     p = Path(path)
     try:
         text = p.read_text(encoding='utf-8')
@@ -73,4 +80,9 @@ def read_yaml(path: str | Path) -> Any:
         raise YamlError(f'{p}: cannot read: {exc.strerror or exc}') from None
     except UnicodeDecodeError as exc:
         raise YamlError(f'{p}: not UTF-8 text (byte {exc.start}: {exc.object[exc.start:exc.start + 1]!r})') from None
-    return parse_yaml(text, str(p))
+    key = (str(p), text)
+    if key not in _PARSED:
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.clear()
+        _PARSED[key] = parse_yaml(text, str(p))
+    return copy.deepcopy(_PARSED[key])

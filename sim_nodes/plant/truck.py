@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -54,11 +55,17 @@ class BodyOutline:
 
     def contact_angle(self) -> float:
         """Smallest |γ| (rad) at which the bodies touch (π if they never do)."""
-        for deg in np.arange(0.0, 180.01, 0.25):
-            g = math.radians(deg)
-            if self.touching(g) or self.touching(-g):
-                return g
-        return math.pi
+        return _contact_angle(self)
+
+
+@lru_cache(maxsize=32)
+def _contact_angle(outline: BodyOutline) -> float:
+    # A search over 720 angles, the same for every run of a rig: once per outline and process.
+    for deg in np.arange(0.0, 180.01, 0.25):
+        g = math.radians(deg)
+        if outline.touching(g) or outline.touching(-g):
+            return g
+    return math.pi
 
 
 class TruckPlant:

@@ -15,6 +15,8 @@ from typing import Sequence
 
 import numpy as np
 
+from jackknife_ros.common.jit import njit
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -29,11 +31,60 @@ class Segment:
     spiral: bool = False
 
 
+@njit
+def _nearest_sample(px: np.ndarray, py: np.ndarray, lo: int, hi: int, x: float, y: float) -> int:
+    """Index in ``[lo, hi)`` of the centreline sample closest to (x, y); the first of equals, as
+    ``np.argmin`` of the squared distances."""
+    best = lo
+    best_d = math.inf
+    for i in range(lo, hi):
+        dx = px[i] - x
+        dy = py[i] - y
+        d = dx * dx + dy * dy
+        if d < best_d:
+            best_d = d
+            best = i
+    return best
+
+
+@njit
+def project_on_polyline(ps: np.ndarray, px: np.ndarray, py: np.ndarray, hint: int, x: float,
+                        y: float) -> tuple[float, float, int]:
+    """:meth:`LanePath.project` of a finite point, compiled: (arc length m, signed lateral offset
+    m, index of the closest sample: the next search's hint). The same arithmetic in the same order
+    as the numpy method, so the answers are equal to the last bit."""
+    n = ps.shape[0]
+    lo = max(0, hint - 50)
+    hi = min(n, hint + 400)
+    j = _nearest_sample(px, py, lo, hi, x, y)
+    if (j == lo or j == hi - 1) and 0 < j < n - 1:
+        j = _nearest_sample(px, py, 0, n, x, y)
+    best_s, best_e, best_d = ps[j], 0.0, math.inf
+    for k in range(j - 1, j + 1):
+        if k < 0 or k >= n - 1:
+            continue
+        ax, ay = px[k], py[k]
+        vx, vy = px[k + 1] - ax, py[k + 1] - ay
+        L2 = vx * vx + vy * vy
+        t = min(max(((x - ax) * vx + (y - ay) * vy) / L2, 0.0), 1.0)
+        qx, qy = ax + t * vx, ay + t * vy
+        dist = (x - qx) ** 2 + (y - qy) ** 2
+        if dist < best_d:
+            best_d = dist
+            best_s = ps[k] + t * (ps[k + 1] - ps[k])
+            best_e = (vx * (y - ay) - vy * (x - ax)) / math.sqrt(L2)
+    return best_s, best_e, j
+
+
 class LanePath:
-    """Lane centreline sampled every ``ds`` metres, starting at the origin heading along +x."""
+    """Lane centreline sampled every ``ds`` metres, starting at the origin heading along +x.
+
+    ``reference``: answer :meth:`project` with the numpy search instead of the compiled one (the
+    simulator's reference path; the answers are the same)."""
 
     def __init__(self, segments: Sequence[Segment], ds: float = 0.2,
-                 offset: 'LateralOffset | None' = None) -> None:
+                 offset: 'LateralOffset | None' = None, reference: bool = False) -> None:
+        self.reference = reference
         if not segments:
             raise ValueError('a path needs at least one segment')
         s_list, k_list = [0.0], []
@@ -97,6 +148,9 @@ class LanePath:
 
         Searches near the previous answer first (the vehicle moves along the path), then globally.
         """
+        if not self.reference and math.isfinite(x) and math.isfinite(y):
+            s, e, self._hint = project_on_polyline(self.s, self.x, self.y, self._hint, x, y)
+            return s, e
         n = len(self.s)
         lo = max(0, self._hint - 50)
         hi = min(n, self._hint + 400)
@@ -146,6 +200,23 @@ class LateralOffset:
         return np.where(inside, self.amplitude * np.sin(np.pi * np.clip(phase, 0, 1)) ** 2, 0.0)
 
 
+@njit
+def friction_at(s: np.ndarray, side: np.ndarray, start: float, grid: float, var_left: np.ndarray,
+                var_right: np.ndarray, mean_left: float, mean_right: float, out: np.ndarray) -> None:
+    """:meth:`FrictionField.mu` of finite 1-D ``s`` and ``side`` into ``out``, compiled; the numpy
+    method's arithmetic element by element, so the answers are equal to the last bit."""
+    last = var_left.shape[0] - 2
+    for i in range(s.shape[0]):
+        idx = (s[i] - start) / grid
+        i0 = min(max(int(math.floor(idx)), 0), last)
+        w = min(max(idx - i0, 0.0), 1.0)
+        if side[i] == 0:
+            mu = mean_left * (1 + (var_left[i0] * (1 - w) + var_left[i0 + 1] * w))
+        else:
+            mu = mean_right * (1 + (var_right[i0] * (1 - w) + var_right[i0 + 1] * w))
+        out[i] = mu if mu >= 0.05 else 0.05
+
+
 class FrictionField:
     """Surface friction along the road, per wheel track.
 
@@ -157,7 +228,9 @@ class FrictionField:
 
     def __init__(self, mean: float, *, relative_std: float = 0.03, correlation: float = 5.0,
                  length: float = 2000.0, seed: int = 0, split_right_mean: float | None = None,
-                 grid: float = 0.5, start: float = -100.0) -> None:
+                 grid: float = 0.5, start: float = -100.0, reference: bool = False) -> None:
+        #: Answer :meth:`mu` with numpy instead of the compiled kernel (the same numbers).
+        self.reference = reference
         if not 0.0 < mean <= 1.5:
             raise ValueError(f'mean friction must be in (0, 1.5], got {mean}')
         self.mean_left = float(mean)
@@ -179,6 +252,12 @@ class FrictionField:
 
     def mu(self, s: np.ndarray, side: np.ndarray) -> np.ndarray:
         """μ at road distances ``s`` (m) on tracks ``side`` (0 left, 1 right); never below 0.05."""
+        if not self.reference and isinstance(s, np.ndarray) and isinstance(side, np.ndarray) \
+                and s.ndim == 1 and s.shape == side.shape and s.dtype == np.float64 and np.isfinite(s).all():
+            out = np.empty(s.shape[0])
+            friction_at(s, side, self.start, self.grid, self._var_left, self._var_right, self.mean_left,
+                        self.mean_right, out)
+            return out
         idx = (np.asarray(s, dtype=float) - self.start) / self.grid
         i0 = np.clip(np.floor(idx).astype(int), 0, self._n - 2)
         w = np.clip(idx - i0, 0.0, 1.0)
