@@ -1,14 +1,20 @@
-"""Plant simulator speed: per-step costs and the real-time factor of whole scenarios.
+"""Plant simulator speed: per-step and per-period costs and the real-time factor of whole scenarios.
 
 Baselines measured in the same run: the plant's derivative+RK4 step without numba (the pure-Python
-path of the very same functions, in a subprocess with JACKKNIFE_NO_NUMBA=1), and the brake system's
-step, so the table shows where a scenario's time goes. Real-time factor = simulated seconds / wall
-seconds on one core (the issue asks ≥ 20× for a 10 s scenario with brakes, both ABS and the driver).
+path of the very same functions, in a subprocess with JACKKNIFE_NO_NUMBA=1); for the per-period
+costs and the scenarios, the simulator's reference path (``simulate(..., reference=True)``: one
+brake-system and one plant call per 1 ms step, numpy lane and friction look-ups), which the default
+path reproduces to the last bit (test/test_simulation_fast_path.py). Real-time factor = simulated
+seconds / wall seconds on one core; each scenario runs alternately on both paths and the best of
+``--repeat`` runs counts, so that a neighbour's burst on a shared machine hits both alike. Both
+paths share the per-process caches (YAML files parsed once, the contact angle computed once), so
+the ratio is the per-period speed-up alone.
 
-    .venv/bin/python bench/bench_plant.py
+    .venv/bin/python bench/bench_plant.py [--repeat N] [--json]
 """
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -23,10 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import print_table, time_call  # noqa: E402
 
 from sim_nodes.brakes.config import load_brake_config  # noqa: E402
-
 from sim_nodes.brakes.system import BrakeSystem  # noqa: E402
 from sim_nodes.scenarios import get_scenario  # noqa: E402
-from sim_nodes.simulation import ScenarioRun, simulate  # noqa: E402
+from sim_nodes.simulation import ScenarioRun, new_brake_system, simulate  # noqa: E402
+from sim_nodes.substeps import run_substeps  # noqa: E402
+
+SCENARIOS = ['dlc-curve', 'bit-half-mu055-abson-drum-full', 'bit-half-mu055-absoff-drum-full',
+             'bit-empty-mu030-abson-disc-half', 'step-2deg']
 
 _PURE = r'''
 import json, sys
@@ -53,7 +62,6 @@ def plant_step_rows() -> list[tuple[str, dict[str, float]]]:
     for _ in range(300):   # an applied, ABS-active brake: the expensive case
         brakes.step(6.9e5, omega * 0.8, omega)
     rows.append(('brake system step (braking, ABS on)', time_call(lambda: brakes.step(6.9e5, omega * 0.8, omega))))
-    rows.append(('driver + sensors + records (per 10 ms period)', time_call(lambda: _period(run), repeat=500)))
     proc = subprocess.run([sys.executable, '-c', _PURE, str(Path(__file__).resolve().parent)],
                           env=dict(os.environ, JACKKNIFE_NO_NUMBA='1'), capture_output=True, text=True)
     if proc.returncode == 0:
@@ -63,27 +71,79 @@ def plant_step_rows() -> list[tuple[str, dict[str, float]]]:
     return rows
 
 
-def _period(run: ScenarioRun) -> None:
-    if run.begin_period() is None:   # keep the run alive for the timing loop
-        run.finished = False
-        run.k = 0
+def _braking_run(reference: bool) -> tuple[ScenarioRun, BrakeSystem]:
+    """A run 4 s into a braked turn (brakes applied, ABS cycling), on either path."""
+    run = ScenarioRun(get_scenario('bit-half-mu055-abson-drum-full'), record_frames=False, reference=reference)
+    brakes = new_brake_system(run)
+    while run.k < 400:
+        cmd = run.begin_period(brakes)
+        for _ in range(run.substeps):
+            run.step(brakes.step(cmd.treadle, run.abs_wheel_speeds(), run.plant.omega))
+        run.end_period()
+    return run, brakes
 
 
-def scenario_rtf(names: list[str]) -> None:
-    print(f'\n{"scenario":38s} {"sim s":>6s} {"wall s":>7s} {"RTF":>6s}')
+def period_rows() -> list[tuple[str, dict[str, float]]]:
+    """Per 10 ms period: driver + sensors + records, and the ten brake + plant steps, on both paths
+    (timed on a copy of one braking state, restored for every call)."""
+    rows = []
+    for reference in (True, False):
+        run, brakes = _braking_run(reference)
+        label = 'reference' if reference else 'fast'
+        plant, cmd = run.plant, run.command
+        y0, k0, t0 = plant.y.copy(), run.k, plant.t
+
+        def glue() -> None:
+            run.k = k0
+            run.begin_period(brakes)
+
+        def steps() -> None:
+            plant.y[:] = y0
+            if reference:
+                for _ in range(run.substeps):
+                    run.step(brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega))
+            else:
+                run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
+
+        rows.append((f'driver + sensors + records ({label})', time_call(glue, repeat=400, warmup=20)))
+        run.command, plant.t = cmd, t0
+        rows.append((f'10 brake + plant steps, ABS ({label})', time_call(steps, repeat=400, warmup=20)))
+    return rows
+
+
+def scenario_rtf(names: list[str], repeat: int) -> dict[str, dict[str, float]]:
+    print(f'\n{"scenario":38s} {"sim s":>6s} {"ref wall s":>10s} {"ref RTF":>8s} {"wall s":>7s} {"RTF":>6s} '
+          f'{"× vs ref":>8s}')
+    out = {}
     for name in names:
         sc = get_scenario(name)
-        simulate(replace(sc, duration=0.5), record_frames=False)   # compile / warm caches
-        t0 = time.perf_counter()
-        res = simulate(sc)
-        wall = time.perf_counter() - t0
+        for reference in (True, False):   # compile, warm caches
+            simulate(replace(sc, duration=0.5), record_frames=False, reference=reference)
+        best = {True: float('inf'), False: float('inf')}
+        for _ in range(repeat):
+            for reference in (True, False):
+                t0 = time.perf_counter()
+                res = simulate(sc, reference=reference)
+                best[reference] = min(best[reference], time.perf_counter() - t0)
         sim_s = res.summary['duration_s']
-        print(f'{name:38s} {sim_s:6.1f} {wall:7.2f} {sim_s / wall:6.1f}')
+        ref_rtf, rtf = sim_s / best[True], sim_s / best[False]
+        out[name] = {'sim_s': sim_s, 'reference_real_time_factor': ref_rtf, 'real_time_factor': rtf,
+                     'ratio': rtf / ref_rtf}
+        print(f'{name:38s} {sim_s:6.1f} {best[True]:10.2f} {ref_rtf:8.1f} {best[False]:7.2f} {rtf:6.1f} '
+              f'{rtf / ref_rtf:8.2f}')
+    return out
 
 
 if __name__ == '__main__':
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--repeat', type=int, default=3, help='runs of each scenario on each path (best counts)')
+    ap.add_argument('--json', action='store_true', help='print one JSON object at the end')
+    args = ap.parse_args()
     rows = plant_step_rows()
-    base = rows[0][0]
-    print_table(rows, base)
-    scenario_rtf(['dlc-curve', 'bit-half-mu055-abson-drum-full', 'bit-half-mu055-absoff-drum-full',
-                  'bit-empty-mu030-abson-disc-half', 'step-2deg'])
+    print_table(rows, rows[0][0])
+    periods = period_rows()
+    print()
+    print_table(periods, periods[0][0])
+    scen = scenario_rtf(SCENARIOS, args.repeat)
+    if args.json:
+        print(json.dumps({'bench': 'plant', 'steps': dict(rows), 'periods': dict(periods), 'scenarios': scen}))

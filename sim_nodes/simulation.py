@@ -149,10 +149,10 @@ class LaneHitchReference:
 DEFAULT_RESERVOIR_PA = PressureLimits().reservoir
 
 
-def _abs_state(mode: str | None, failed: Any, active: Any) -> float:
-    if mode == 'off' or (failed is not None and bool(np.any(failed))):
+def _abs_state(mode: str | None, failed: np.ndarray | None, active: np.ndarray) -> float:
+    if mode == 'off' or (failed is not None and failed.any()):
         return ABS_FAILED
-    return ABS_ACTIVE if bool(np.any(active)) else ABS_READY
+    return ABS_ACTIVE if active.any() else ABS_READY
 
 
 def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
@@ -166,11 +166,11 @@ def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, flo
     cfg = getattr(brake_state, 'config', None)
     reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
     demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
-    active = np.asarray(brake_state.abs_active, dtype=bool)
     if hasattr(brake_state, 'tractor_abs'):
-        failed = np.asarray(brake_state.channel_failed, dtype=bool)
-        return (demand, _abs_state(brake_state.tractor_abs.mode, failed[0:4], active[0:4]),
-                _abs_state(brake_state.trailer_abs.mode, failed[4:6], active[4:6]))
+        tr, tl = brake_state.tractor_abs, brake_state.trailer_abs
+        return (demand, _abs_state(tr.mode, tr.channel_failed, tr.abs_active),
+                _abs_state(tl.mode, tl.channel_failed, tl.abs_active))
+    active = np.asarray(brake_state.abs_active, dtype=bool)
     tractor_ok, trailer_ok = brake_state.abs_operational()
     return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
             _abs_state(None if trailer_ok else 'off', None, active[4:6]))

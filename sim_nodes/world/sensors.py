@@ -87,7 +87,10 @@ class _Channel:
         else:
             value = truth + s.bias
         if s.quantum > 0:
-            value = float(np.round(value / s.quantum)) * s.quantum
+            steps = value / s.quantum
+            # round() halves to even as np.round does, at a tenth of its cost on a float; it
+            # refuses NaN and infinities, which np.round passes through.
+            value = (float(round(steps)) if math.isfinite(steps) else steps) * s.quantum
         if s.dropout_prob > 0 and self.rng.random() < s.dropout_prob:
             value = math.nan
         if self.delay == 0:

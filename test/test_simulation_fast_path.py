@@ -1,0 +1,143 @@
+"""The simulator's fast path reproduces the reference path exactly.
+
+``simulate(..., reference=True)`` steps the brake system and the plant one call per 1 ms step and
+answers the lane and friction look-ups with numpy; the default path runs the steps between two
+ABS ticks in one compiled call and the look-ups in compiled kernels. The studies in ``docs/`` are
+generated from the default path, so every recorded number must be the same to the last bit:
+trajectories, hub series, sensor frames (noise streams included), events and summary.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from jackknife_ros.common import yamlio
+from jackknife_ros.mitigation.in_process import StabilityIntervention
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
+from jackknife_ros.studies.tasks import build_scenario
+from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.plant.dynamics import IOMEGA
+from sim_nodes.simulation import ScenarioRun, new_brake_system, run_periods, simulate
+from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
+
+#: A Monte-Carlo-like run: sensor noise and biases off their defaults, a friction variation, a
+#: lost wheel-speed sensor (the ABS falls back), the seed drives every noise stream.
+NOISY = (('sensors.yaw_rate.noise_std', 0.006), ('sensors.lateral_accel.noise_std', 0.09),
+         ('sensors.handwheel.bias', 0.004), ('sensors.yaw_rate.bias', -0.002),
+         ('sensors.longitudinal_accel.dropout_prob', 0.02), ('road.mu_variation', 0.06),
+         ('faults.wheel_lost', {2: 2.0}))
+
+
+def assert_same_run(fast, ref) -> None:
+    assert fast.series.keys() == ref.series.keys()
+    for name, values in ref.series.items():
+        np.testing.assert_array_equal(fast.series[name], values, err_msg=name)
+    assert len(fast.frames) == len(ref.frames)
+    for a, b in zip(fast.frames, ref.frames):
+        for field, value in vars(b).items():
+            np.testing.assert_array_equal(getattr(a, field), value, err_msg=f'frame t={b.t} {field}')
+    assert repr(fast.events) == repr(ref.events)
+    assert fast.summary == ref.summary
+
+
+@pytest.mark.parametrize('name, seed, overrides', [
+    ('dlc-curve', 0, ()),
+    ('bit-half-mu055-abson-drum-full', 3, ()),
+    ('bit-half-mu055-absoff-drum-full', 3, ()),
+    ('bit-empty-mu030-abson-disc-half', 11, NOISY),
+])
+def test_fast_path_reproduces_the_reference_run(name, seed, overrides):
+    sc = build_scenario(name, overrides)
+    ref = simulate(sc, seed=seed, reference=True)
+    fast = simulate(sc, seed=seed)
+    assert_same_run(fast, ref)
+    # The runs exercised what they are meant to: braking with the ABS cycling, or not braking.
+    if sc.braking is not None:
+        assert ref.events['brake_time'] is not None
+        assert np.nanmax(ref.series['brake_torque']) > 0
+    if sc.tractor_abs == 'on' and sc.braking is not None:
+        assert any(ABS_ACTIVE in (f.tractor_abs, f.trailer_abs) for f in ref.frames)
+    if sc.wheel_lost_from:
+        assert ref.frames[-1].tractor_abs == ABS_FAILED
+
+
+def test_fast_path_reproduces_the_reference_run_with_mitigation():
+    """A stability intervention adds the brake arbitration mid-run: those periods take the
+    step-by-step path in both, the periods before it the compiled one."""
+    sc = build_scenario('bit-half-mu030-absoff-drum-full')
+    nominal = load_vehicle(sc.vehicle)
+    runs = []
+    for reference in (True, False):
+        iv = StabilityIntervention(vehicle=nominal, friction=sc.road.mu, t_on=0.0)
+        runs.append((simulate(sc, seed=5, intervention=iv, reference=reference), iv.report()))
+    (ref, ref_report), (fast, fast_report) = runs
+    assert ref_report['intervened']
+    assert repr(fast_report) == repr(ref_report)
+    assert_same_run(fast, ref)
+
+
+def test_a_paused_fast_run_resumes_where_the_reference_would_be():
+    """run_periods stops at a period boundary and resumes (the no-return bisection copies runs
+    there): stopping and resuming the fast path changes nothing."""
+    sc = build_scenario('bit-half-mu055-abson-drum-half')
+    ref = simulate(sc, seed=2, reference=True)
+    run = ScenarioRun(sc, seed=2)
+    brakes = new_brake_system(run)
+    assert not run_periods(run, brakes, until=lambda r: r.k >= 300)
+    assert run_periods(run, brakes)
+    assert_same_run(run.finish(brakes.faults), ref)
+
+
+def test_a_non_finite_hub_speed_under_the_brake_is_refused_on_both_paths():
+    sc = build_scenario('bit-half-mu055-abson-drum-full')
+    errors = []
+    for reference in (True, False):
+        run = ScenarioRun(sc, seed=0, record_frames=False, reference=reference)
+        brakes = new_brake_system(run)
+        run_periods(run, brakes, until=lambda r: r.events['brake_time'] is not None and r.k > 150)
+        run.plant.y[IOMEGA + 6] = math.nan
+        with pytest.raises(ValueError, match='hub speed must be finite') as exc:
+            run_periods(run, brakes)
+        errors.append((str(exc.value), run.k, brakes.steps))
+    assert errors[0] == errors[1]
+
+
+def test_compiled_lane_projection_equals_numpy():
+    offset = LateralOffset(60.0, 50.0, 1.4)
+    segs = [Segment(40.0), Segment(45.0, 152.4, spiral=True), Segment(100.0, 152.4), Segment(60.0, -40.0)]
+    fast, ref = LanePath(segs, offset=offset), LanePath(segs, offset=offset, reference=True)
+    rng = np.random.default_rng(4)
+    # Along the lane with lateral scatter, then jumps that force the global search.
+    s_walk = np.concatenate([np.linspace(-5.0, fast.length + 5.0, 700), rng.uniform(0, fast.length, 60)])
+    for s in s_walk:
+        x, y, h, _ = ref.point(s)
+        e = rng.normal(0.0, 3.0)
+        q = (x - e * math.sin(h), y + e * math.cos(h))
+        assert fast.project(*q) == ref.project(*q)
+    assert fast._hint == ref._hint
+
+
+def test_compiled_friction_lookup_equals_numpy():
+    kw = dict(relative_std=0.05, correlation=4.0, seed=9, split_right_mean=0.3, length=400.0)
+    fast, ref = FrictionField(0.55, **kw), FrictionField(0.55, **kw, reference=True)
+    rng = np.random.default_rng(1)
+    side = np.array([0, 1] * 5)
+    for s0 in np.concatenate([rng.uniform(-150.0, 450.0, 300), [-100.0, 0.0, 399.5, 1e4]]):
+        s = s0 - np.linspace(0.0, 14.0, 10)
+        np.testing.assert_array_equal(fast.mu(s, side), ref.mu(s, side))
+    assert ref.mu(np.array([0.0, 1.0]), np.array([0, 1])).tolist() == fast.mu([0.0, 1.0], [0, 1]).tolist()
+
+
+def test_yaml_read_once_per_text_gives_independent_copies(tmp_path):
+    path = tmp_path / 'c.yaml'
+    path.write_text('a: {b: [1, 2]}\n', encoding='utf-8')
+    first = yamlio.read_yaml(path)
+    first['a']['b'].append(3)
+    assert yamlio.read_yaml(path) == {'a': {'b': [1, 2]}}
+    path.write_text('a: {b: [4]}\n', encoding='utf-8')
+    assert yamlio.read_yaml(path) == {'a': {'b': [4]}}
+    path.write_text('a: [\n', encoding='utf-8')
+    with pytest.raises(yamlio.YamlError, match='not valid YAML'):
+        yamlio.read_yaml(path)
