@@ -189,6 +189,7 @@ class Driver:
         braking = self.treadle is not None and self.treadle.applied_at is not None
         if self.speed_mode == 'hold' and not braking:
             err = self.target_speed - u
-            self._speed_int = float(np.clip(self._speed_int + err * dt, -5.0, 5.0))
-            drive = float(np.clip(c.speed_kp * err + c.speed_ki * self._speed_int, 0.0, c.max_drive_torque))
+            # min/max clip as np.clip does (a NaN passes through both) at a tenth of its cost.
+            self._speed_int = min(max(self._speed_int + err * dt, -5.0), 5.0)
+            drive = min(max(c.speed_kp * err + c.speed_ki * self._speed_int, 0.0), c.max_drive_torque)
         return self.handwheel / c.steering_ratio, drive, treadle

@@ -202,11 +202,14 @@ class LateralOffset:
 
 @njit
 def friction_at(s: np.ndarray, side: np.ndarray, start: float, grid: float, var_left: np.ndarray,
-                var_right: np.ndarray, mean_left: float, mean_right: float, out: np.ndarray) -> None:
-    """:meth:`FrictionField.mu` of finite 1-D ``s`` and ``side`` into ``out``, compiled; the numpy
-    method's arithmetic element by element, so the answers are equal to the last bit."""
+                var_right: np.ndarray, mean_left: float, mean_right: float, out: np.ndarray) -> bool:
+    """:meth:`FrictionField.mu` of 1-D ``s`` and ``side`` into ``out``, compiled; the numpy
+    method's arithmetic element by element, so the answers are equal to the last bit. False (and
+    ``out`` unfinished) when a distance is not finite: the numpy method answers that one."""
     last = var_left.shape[0] - 2
     for i in range(s.shape[0]):
+        if not math.isfinite(s[i]):
+            return False
         idx = (s[i] - start) / grid
         i0 = min(max(int(math.floor(idx)), 0), last)
         w = min(max(idx - i0, 0.0), 1.0)
@@ -215,6 +218,7 @@ def friction_at(s: np.ndarray, side: np.ndarray, start: float, grid: float, var_
         else:
             mu = mean_right * (1 + (var_right[i0] * (1 - w) + var_right[i0 + 1] * w))
         out[i] = mu if mu >= 0.05 else 0.05
+    return True
 
 
 class FrictionField:
@@ -253,11 +257,11 @@ class FrictionField:
     def mu(self, s: np.ndarray, side: np.ndarray) -> np.ndarray:
         """μ at road distances ``s`` (m) on tracks ``side`` (0 left, 1 right); never below 0.05."""
         if not self.reference and isinstance(s, np.ndarray) and isinstance(side, np.ndarray) \
-                and s.ndim == 1 and s.shape == side.shape and s.dtype == np.float64 and np.isfinite(s).all():
+                and s.ndim == 1 and s.shape == side.shape and s.dtype == np.float64:
             out = np.empty(s.shape[0])
-            friction_at(s, side, self.start, self.grid, self._var_left, self._var_right, self.mean_left,
-                        self.mean_right, out)
-            return out
+            if friction_at(s, side, self.start, self.grid, self._var_left, self._var_right, self.mean_left,
+                           self.mean_right, out):
+                return out
         idx = (np.asarray(s, dtype=float) - self.start) / self.grid
         i0 = np.clip(np.floor(idx).astype(int), 0, self._n - 2)
         w = np.clip(idx - i0, 0.0, 1.0)
