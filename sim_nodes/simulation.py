@@ -27,7 +27,7 @@ from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.interventions import Intervention
 from sim_nodes.scenarios import Scenario
-from sim_nodes.substeps import run_substeps
+from sim_nodes.substeps import batches, run_substeps
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
 from sim_nodes.world.sensors import SensorFaults, SensorSuite
@@ -445,7 +445,7 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
             return True
         if intervention is not None:
             cmd = run.apply(intervention(run, brakes, cmd))
-        if run.reference or brakes.arbitration is not None or brakes.dt != plant.dt:
+        if run.reference or not batches(plant, brakes):
             for _ in range(run.substeps):
                 torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
                 run.step(torque)

@@ -22,7 +22,7 @@ import numpy as np
 
 from jackknife_ros.common.jit import njit
 from sim_nodes.brakes.pneumatics import pneumatics_step
-from sim_nodes.brakes.system import HUB_CHANNEL, BrakeSystem, hub_modes_from_channels
+from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeSystem, hub_modes_from_channels
 from sim_nodes.brakes.torque import bad_hub_speed, torque_bank_step
 from sim_nodes.plant.dynamics import IOMEGA, plant_step
 from sim_nodes.plant.truck import TruckPlant
@@ -70,6 +70,14 @@ def brake_plant_steps(n: int, reference: float, idle: bool, treadle_pressure: fl
                 return i, treadle_pressure, fresh, kingpin_load
         kingpin_load = plant_step(y, dt, steer, torque, drive, mu, prm, geo, fits, load_n, shape, aux, work)
     return n, treadle_pressure, fresh, kingpin_load
+
+
+def batches(plant: TruckPlant, brakes: object) -> bool:
+    """Whether :func:`run_substeps` can step this pair: a :class:`BrakeSystem` with its own
+    :class:`BrakeActuation` (not a stand-in) and without stability arbitration (whose requests are
+    evaluated every step in Python), on the plant's step."""
+    return (type(brakes) is BrakeSystem and type(brakes.actuation) is BrakeActuation
+            and brakes.arbitration is None and brakes.dt == plant.dt)
 
 
 def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: float, treadle: float,
