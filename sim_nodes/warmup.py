@@ -48,9 +48,23 @@ def warm_plant(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
     run.finish()
 
 
+def warm_simulator(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
+    """A throwaway in-process run of the scenario through the batched brake + plant steps
+    (:func:`~sim_nodes.substeps.run_substeps`), braked from the start."""
+    from sim_nodes.scenarios import get_scenario
+    from sim_nodes.simulation import ScenarioRun, new_brake_system
+    from sim_nodes.substeps import run_substeps
+
+    run = ScenarioRun(replace(get_scenario(scenario_name), duration=0.05), record_frames=False)
+    brakes = new_brake_system(run)
+    while (cmd := run.begin_period(brakes)) is not None:
+        run_substeps(run.plant, brakes, run.substeps, cmd.steer, _TREADLE, cmd.drive, run.abs_wheel_speeds)
+        run.end_period()
+
+
 def warm_all() -> float:
     """Load or compile every numba kernel a scenario, the nodes or the observer use (both brake
-    kinds, every ABS mode, a plant period, an observer step); returns the seconds it took."""
+    kinds, every ABS mode, a plant period, the simulator's batched steps, an observer step); returns the seconds it took."""
     import time
 
     from jackknife_ros.observer.config import load_observer_config
@@ -64,5 +78,6 @@ def warm_all() -> float:
         for abs_mode in ('on', 'slow', 'off'):
             warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
     warm_plant()
+    warm_simulator()
     warm_observer(vehicle, load_observer_config('observer'))
     return time.perf_counter() - t0
