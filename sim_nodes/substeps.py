@@ -6,9 +6,8 @@ the treadle valve, transport delays, chambers and brake torque
 and the plant's RK4 step (:func:`~sim_nodes.plant.dynamics.plant_step`), the very kernels
 :meth:`BrakeSystem.step <sim_nodes.brakes.system.BrakeSystem.step>` and
 :meth:`TruckPlant.step <sim_nodes.plant.truck.TruckPlant.step>` call one step at a time. Running
-them in one loop removes the Python glue around each 1 ms step (about half of a period's cost once
-the driver and sensors are fast) and changes no number: the same functions run in the same order
-on the same arrays.
+them in one loop removes the Python glue around each 1 ms step and changes no number: the same
+functions run in the same order on the same arrays.
 
 :func:`run_substeps` is the fast path of :func:`sim_nodes.simulation.run_periods`; that loop, one
 :meth:`BrakeSystem.step` and one :meth:`ScenarioRun.step` per step, stays the reference it is
@@ -99,8 +98,8 @@ def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: floa
             n += 1
         ran, pressure, fresh, kingpin = brake_plant_steps(
             n, reference, idle, pneu.treadle.pressure, bank.fresh, brakes.modulator_mode, HUB_CHANNEL,
-            *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y, steer, drive, *plant.kernel_arguments(),
-            plant.kingpin_load, IOMEGA)
+            *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y, steer,
+            drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
         if not idle:
             pneu.reference = reference
             pneu.treadle.pressure = pressure

@@ -64,7 +64,8 @@ def warm_simulator(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> Non
 
 def warm_all() -> float:
     """Load or compile every numba kernel a scenario, the nodes or the observer use (both brake
-    kinds, every ABS mode, a plant period, the simulator's batched steps, an observer step); returns the seconds it took."""
+    kinds, every ABS mode, a plant period, the simulator's batched steps, an observer step);
+    returns the seconds it took."""
     import time
 
     from jackknife_ros.observer.config import load_observer_config

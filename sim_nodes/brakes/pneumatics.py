@@ -356,8 +356,8 @@ class AirBrakePneumatics:
         self.reference = ref
         # Each modulator sees the control pressure (or, electronic, the reference) of `delay`
         # steps ago; see pneumatics_step.
-        self.treadle.pressure = pneumatics_step(
-            ref, self.treadle.pressure, *self.kernel_arguments(self._all_build if hub_mode is None else hub_mode))
+        modes = self._all_build if hub_mode is None else hub_mode
+        self.treadle.pressure = pneumatics_step(ref, self.treadle.pressure, *self.kernel_arguments(modes))
         return self.chambers.pressure
 
     def clip_reference(self, reference: float) -> float:
