@@ -27,6 +27,7 @@ from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.interventions import Intervention
 from sim_nodes.scenarios import Scenario
+from sim_nodes.substeps import batches, run_substeps
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
 from sim_nodes.world.sensors import SensorFaults, SensorSuite
@@ -64,11 +65,12 @@ class SimResult:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-def build_path(sc: Scenario) -> LanePath:
+def build_path(sc: Scenario, reference: bool = False) -> LanePath:
+    """The scenario's lane centreline (``reference``: see :class:`LanePath`)."""
     segs = [Segment(length, radius, spiral) for length, radius, spiral in sc.road.segments]
     lc = sc.road.lane_change
     offset = LateralOffset(*lc) if lc is not None else None
-    return LanePath(segs, offset=offset)
+    return LanePath(segs, offset=offset, reference=reference)
 
 
 def _wrap(a: float) -> float:
@@ -147,10 +149,10 @@ class LaneHitchReference:
 DEFAULT_RESERVOIR_PA = PressureLimits().reservoir
 
 
-def _abs_state(mode: str | None, failed: Any, active: Any) -> float:
-    if mode == 'off' or (failed is not None and bool(np.any(failed))):
+def _abs_state(mode: str | None, failed: np.ndarray | None, active: np.ndarray) -> float:
+    if mode == 'off' or (failed is not None and failed.any()):
         return ABS_FAILED
-    return ABS_ACTIVE if bool(np.any(active)) else ABS_READY
+    return ABS_ACTIVE if active.any() else ABS_READY
 
 
 def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
@@ -164,11 +166,11 @@ def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, flo
     cfg = getattr(brake_state, 'config', None)
     reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
     demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
-    active = np.asarray(brake_state.abs_active, dtype=bool)
     if hasattr(brake_state, 'tractor_abs'):
-        failed = np.asarray(brake_state.channel_failed, dtype=bool)
-        return (demand, _abs_state(brake_state.tractor_abs.mode, failed[0:4], active[0:4]),
-                _abs_state(brake_state.trailer_abs.mode, failed[4:6], active[4:6]))
+        tr, tl = brake_state.tractor_abs, brake_state.trailer_abs
+        return (demand, _abs_state(tr.mode, tr.channel_failed, tr.abs_active),
+                _abs_state(tl.mode, tl.channel_failed, tl.abs_active))
+    active = np.asarray(brake_state.abs_active, dtype=bool)
     tractor_ok, trailer_ok = brake_state.abs_operational()
     return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
             _abs_state(None if trailer_ok else 'off', None, active[4:6]))
@@ -202,15 +204,19 @@ class ScenarioRun:
     """
 
     def __init__(self, sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
-                 vehicle: VehicleParams | None = None, record_frames: bool = True) -> None:
+                 vehicle: VehicleParams | None = None, record_frames: bool = True,
+                 reference: bool = False) -> None:
         cfg = plant_cfg or load_plant_config()
+        #: Step the plain-Python, one-call-per-step reference path (what the fast path is pinned to).
+        self.reference = reference
         p = vehicle or load_vehicle(sc.vehicle)
         self.scenario, self.seed, self.cfg, self.vehicle = sc, seed, cfg, p
         self.record_frames = record_frames
-        self.path = path = build_path(sc)
+        self.path = path = build_path(sc, reference)
         friction = FrictionField(sc.road.mu, relative_std=sc.road.mu_variation,
                                  correlation=sc.road.mu_correlation, seed=seed,
-                                 split_right_mean=sc.road.split_mu_right, length=path.length + 200.0)
+                                 split_right_mean=sc.road.split_mu_right, length=path.length + 200.0,
+                                 reference=reference)
         self.plant = TruckPlant(p, cfg, path, friction, sc.speed)
         steer_profile = None
         if sc.steering.mode == 'open_loop':
@@ -410,11 +416,12 @@ class ScenarioRun:
 
 def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
              vehicle: VehicleParams | None = None, record_frames: bool = True,
-             intervention: Intervention | None = None) -> SimResult:
+             intervention: Intervention | None = None, reference: bool = False) -> SimResult:
     """Run one scenario in-process, the brake system stepped directly; deterministic for a given
     scenario and seed. ``intervention`` (:mod:`sim_nodes.interventions`) may change each driver
-    period's command."""
-    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames)
+    period's command. ``reference``: take the step-by-step reference path, which the default
+    (batched, compiled) path reproduces exactly."""
+    run = ScenarioRun(sc, seed, plant_cfg, vehicle, record_frames, reference)
     brakes = new_brake_system(run)
     run_periods(run, brakes, intervention)
     return run.finish(brakes.faults)
@@ -438,9 +445,12 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
             return True
         if intervention is not None:
             cmd = run.apply(intervention(run, brakes, cmd))
-        for _ in range(run.substeps):
-            torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
-            run.step(torque)
+        if run.reference or not batches(plant, brakes):
+            for _ in range(run.substeps):
+                torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
+                run.step(torque)
+        else:
+            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
         run.end_period()
     return False
 

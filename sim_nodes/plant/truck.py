@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -54,11 +55,17 @@ class BodyOutline:
 
     def contact_angle(self) -> float:
         """Smallest |γ| (rad) at which the bodies touch (π if they never do)."""
-        for deg in np.arange(0.0, 180.01, 0.25):
-            g = math.radians(deg)
-            if self.touching(g) or self.touching(-g):
-                return g
-        return math.pi
+        return _contact_angle(self)
+
+
+@lru_cache(maxsize=32)
+def _contact_angle(outline: BodyOutline) -> float:
+    # A search over 720 angles, the same for every run of a rig: once per outline and process.
+    for deg in np.arange(0.0, 180.01, 0.25):
+        g = math.radians(deg)
+        if outline.touching(g) or outline.touching(-g):
+            return g
+    return math.pi
 
 
 class TruckPlant:
@@ -160,10 +167,14 @@ class TruckPlant:
 
     def step(self, steer: float, brake_torque: np.ndarray, drive_torque: np.ndarray) -> None:
         """One RK4 step of ``dt`` with road-wheel steer (rad) and per-hub torques (N·m) held."""
-        self.kingpin_load = pd.plant_step(self.y, self.dt, steer, brake_torque, drive_torque, self.mu,
-                                          self.prm, self.geo, self.fits, self.load, self.shape, self.aux,
-                                          self._work)
+        self.kingpin_load = pd.plant_step(self.y, self.dt, steer, brake_torque, drive_torque,
+                                          *self.kernel_arguments())
         self.t += self.dt
+
+    def kernel_arguments(self) -> tuple:
+        """The arguments of :func:`~sim_nodes.plant.dynamics.plant_step` after the inputs: friction
+        under each hub, parameters, and the load, tire-shape, output and work arrays it fills."""
+        return self.mu, self.prm, self.geo, self.fits, self.load, self.shape, self.aux, self._work
 
     def lifted_wheels(self) -> np.ndarray:
         """(10,) hubs whose vertical load is zero in the last step."""
