@@ -91,6 +91,10 @@ ekf:
   # both wheel pairs roll freely (inputs.free_rolling_*, no ABS control): a braked pair slips
   # unevenly, and its difference then says nothing about yaw. 0 switches it off.
   wheel_hitch_rate_std: 0.1
+  # Not used for this long (s) after a (re-)initialisation: with P at its initial values a noisy
+  # hitch rate gets a large gain, and its first samples' error was integrated into γ (up to 0.9°
+  # in the synthetic step runs).
+  wheel_hitch_rate_settle_time: 1.0
   # Source: zero pseudo-measurements of q and γ. Dropped (false): they pull the estimate toward
   # zero articulation, i.e. toward "no jackknife", exactly when it matters; with load transfer and
   # the analytic Jacobian the filter is observable without them. Kept as an option for comparison.

@@ -118,11 +118,11 @@ __all__ = [
     'IMU_TOPIC', 'STEERING_TOPIC', 'WHEEL_SPEEDS_TOPIC', 'HITCH_TOPIC', 'WARNING_TOPIC',
     'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
     'TRACTOR_FRAME', 'HANDWHEEL_JOINT', 'HITCH_JOINTS', 'WARNING_STATUS_NAME', 'MessageError',
-    'to_time_msg', 'from_time_msg', 'imu_message', 'parse_imu', 'steering_message',
-    'parse_steering', 'wheel_speeds_message', 'parse_wheel_speeds', 'frame_messages', 'odometry_message',
+    'to_time_msg', 'imu_message', 'steering_message',
+    'wheel_speeds_message', 'frame_messages', 'odometry_message',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
     'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
-    'level_of', 'Level', 'HUB_NAMES', 'BRAKE_STATUS_TOPIC', 'brake_status_message', 'parse_brake_status',
+    'level_of', 'Level', 'HUB_NAMES', 'BRAKE_STATUS_TOPIC', 'brake_status_message',
 ]
 
 # --------------------------------------------------------------------------------------------------

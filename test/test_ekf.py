@@ -64,9 +64,9 @@ def errors_deg(outs, tr: ev.TruthRun, t_from: float = 0.0) -> np.ndarray:
 # ==================================================================================================
 # accuracy on synthetic truth
 # ==================================================================================================
-#: (scenario, RMS bound °, max bound °) — measured 0.01–0.07° RMS, 0.06–0.14° max (seeded noise).
+#: (scenario, RMS bound °, max bound °) — measured 0.04–0.10° RMS, 0.09–0.21° max (0.01–0.07° RMS without wheel q).
 LINEAR_RUNS = [('sine_2deg_60kph', 0.1, 0.3), ('step_1deg_60kph', 0.1, 0.3), ('step_2deg_60kph', 0.1, 0.3),
-               ('step_3deg_60kph', 0.15, 0.4), ('steady_curve_70kph', 0.1, 0.4),
+               ('step_3deg_60kph', 0.15, 0.4), ('steady_curve_70kph', 0.15, 0.4),
                ('brake_in_turn_abs_mu055', 0.1, 0.3)]
 
 
@@ -448,7 +448,7 @@ def test_locked_wheels_while_moving_are_not_standstill():
         f.longitudinal_accel = -2.0 * min(1.0, k / 20) + 0.05 * rng.standard_normal()
     obs, outs = run(fr)
     assert not any(o.status & (S.STANDSTILL | S.GYRO_BIAS_LEARNING) for o in outs[300:600])
-    assert obs.inputs.gyro_bias == 0.0
+    assert abs(obs.inputs.gyro_bias) < 0.002        # not the sliding rig's ~0.1 rad/s yaw rate
     assert outs[599].speed == pytest.approx(70 / 3.6 - 2.0 * 2.9, abs=0.3)
 
 

@@ -21,6 +21,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.evaluation.scoring import box_exit_time, make_frames, scenario_library, simulate_truth
 from jackknife_ros.nodes.ekf_observer import EkfObserverNode, main
 from jackknife_ros.nodes.plumbing import NodeConfigError
@@ -132,7 +133,7 @@ def test_imu_triggered_node_reproduces_the_core_and_warns_on_a_jackknife(ros_con
             h.deliver(h.wheels, wheels, lambda: _stamp_is(node.monitor.wheels, f.t), 'wheel speeds')
             h.deliver(h.imu, imu, lambda: node.steps == k + 1, 'imu')
             h.set_clock(f.t)
-            expected.append(offline.step(rm.messages_to_frame(rm.from_time_msg(imu.header.stamp),
+            expected.append(offline.step(rm.messages_to_frame(sm.from_time_msg(imu.header.stamp),
                                                               imu, steer, wheels)))
             got = node.last_output
             assert got.t == expected[-1].t

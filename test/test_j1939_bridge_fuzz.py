@@ -10,6 +10,7 @@ import can
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.can.database import MEASURED, load_database
 from jackknife_ros.can.encoder import J1939Encoder
 from jackknife_ros.can.ids import SA_TRACTOR_ABS, SA_TRAILER_ABS, group_key, pack_id
@@ -145,13 +146,13 @@ def test_a_hundred_thousand_fuzzed_frames(ros_context):
     assert len(out['imu']) > 1000 and len(out['wheels']) > 1000
 
     for m in out['imu']:
-        s = rm.parse_imu(m)
+        s = sm.parse_imu(m)
         assert _in_range('yaw_rate', s.yaw_rate) and _in_range('lateral_accel', s.lateral_accel)
         assert _in_range('longitudinal_accel', s.longitudinal_accel)
     for m in out['steering']:
-        assert _in_range('handwheel_angle', rm.parse_steering(m).handwheel_angle)
+        assert _in_range('handwheel_angle', sm.parse_steering(m).handwheel_angle)
     for m in out['wheels']:
-        assert all(_in_range('wheel_speed', w) for w in rm.parse_wheel_speeds(m).wheel_speed)
+        assert all(_in_range('wheel_speed', w) for w in sm.parse_wheel_speeds(m).wheel_speed)
     # some merged EBC2 hub speeds would have left the range: they were dropped, not published
     assert bridge.assembler.ebc2_out_of_range > 0
 

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.can.encoder import J1939Encoder
 from jackknife_ros.can.groups import Ccvs1, Decoded, Ebc2, Hrw, Vdc2
 from jackknife_ros.can.ids import KMH, SA_TRACTOR_ABS, SA_TRAILER_ABS, group_key, pack_id
@@ -115,17 +116,17 @@ def test_valid_frames_become_sensor_topics_in_si(harness):
     h.send(h.enc.encode_ebc2(20.1, [-0.1, 0.1, -0.3, -0.2, -0.3, -0.35]))
     h.wait(lambda: len(h.imu) >= 1 and len(h.steering) >= 1 and len(h.wheels) >= 3, 5.0, 'topics')
 
-    imu = rm.parse_imu(h.imu[-1])
+    imu = sm.parse_imu(h.imu[-1])
     assert imu.yaw_rate == pytest.approx(0.1, abs=YAW_RES)
     assert imu.lateral_accel == pytest.approx(2.0, abs=AY_RES)
     assert imu.longitudinal_accel == pytest.approx(-1.5, abs=AX_RES / 2 + 1e-9)
     assert h.imu[-1].orientation_covariance[0] == -1.0
-    assert rm.parse_steering(h.steering[-1]).handwheel_angle == pytest.approx(0.75, abs=SWA_RES)
+    assert sm.parse_steering(h.steering[-1]).handwheel_angle == pytest.approx(0.75, abs=SWA_RES)
     # stamped with the receiving node's clock
     now = h.bridge.get_clock().now().nanoseconds * 1e-9
     assert 0 <= now - imu.stamp < 5.0
 
-    ws = rm.parse_wheel_speeds(h.wheels[-1]).wheel_speed
+    ws = sm.parse_wheel_speeds(h.wheels[-1]).wheel_speed
     for hub, v in zip(range(4), (20.0, 20.2, 19.8, 19.9)):   # HRW has priority over EBC2
         assert ws[hub] == pytest.approx(v, abs=HRW_RES)
     assert ws[6] == pytest.approx(19.5, abs=HRW_RES) and ws[7] == pytest.approx(19.6, abs=HRW_RES)
@@ -156,7 +157,7 @@ def test_malformed_frames_are_counted_and_never_become_numbers(harness):
     h.wait(lambda: len(h.imu) >= 4, 5.0, 'imu messages')
     h.wait(lambda: int(h.bus_values().get('decoded.VDC2', 0)) >= 4, 3.0, 'diagnostics')
 
-    res, na, err, ok = (rm.parse_imu(m) for m in h.imu[-4:])
+    res, na, err, ok = (sm.parse_imu(m) for m in h.imu[-4:])
     assert math.isnan(res.yaw_rate) and math.isfinite(res.lateral_accel)
     assert math.isnan(na.yaw_rate) and na.lateral_accel == pytest.approx(1.0, abs=AY_RES)
     assert math.isnan(err.lateral_accel) and err.yaw_rate == pytest.approx(0.05, abs=YAW_RES)
@@ -251,8 +252,8 @@ def test_a_group_is_read_from_the_configured_sender_at_any_priority(ros_context)
         h.spin(0.05)
     finally:
         h.close()
-    assert len(h.imu) == 1 and rm.parse_imu(h.imu[0]).yaw_rate == pytest.approx(0.3, abs=YAW_RES)
-    assert rm.parse_wheel_speeds(h.wheels[-1]).wheel_speed[0] == pytest.approx(17.0, abs=HRW_RES)
+    assert len(h.imu) == 1 and sm.parse_imu(h.imu[0]).yaw_rate == pytest.approx(0.3, abs=YAW_RES)
+    assert sm.parse_wheel_speeds(h.wheels[-1]).wheel_speed[0] == pytest.approx(17.0, abs=HRW_RES)
     assert h.bridge.decoder.health.unknown.total == 1
 
 

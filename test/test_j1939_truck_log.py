@@ -23,6 +23,7 @@ import pytest
 from test_j1939_bridge_node import Harness
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.can.ids import KMH
 from jackknife_ros.observer.sensor_assembly import Level
 
@@ -181,13 +182,13 @@ def test_a_real_tractors_bus_gives_the_sensor_topics_with_an_ok_status(ros_conte
         h.close()
     assert sent == n_frames and h.bridge.counts['handler_error'] == 0
 
-    imu = rm.parse_imu(h.imu[-1])
+    imu = sm.parse_imu(h.imu[-1])
     assert imu.yaw_rate == pytest.approx(YAW_RATE, abs=1 / 8192)
     assert imu.lateral_accel == pytest.approx(LATERAL, abs=1 / 2048)
     assert imu.longitudinal_accel == pytest.approx(LONGITUDINAL, abs=0.05 + 1e-9)
-    assert rm.parse_steering(h.steering[-1]).handwheel_angle == pytest.approx(HANDWHEEL, abs=1 / 1024)
+    assert sm.parse_steering(h.steering[-1]).handwheel_angle == pytest.approx(HANDWHEEL, abs=1 / 1024)
     assert len(h.imu) == len(h.steering) == round(SECONDS / 0.01)        # one per VDC2 frame
-    ws = rm.parse_wheel_speeds(h.wheels[-1]).wheel_speed
+    ws = sm.parse_wheel_speeds(h.wheels[-1]).wheel_speed
     res = KMH / 256
     assert ws[0] == pytest.approx(_hub(-1), abs=res) and ws[1] == pytest.approx(_hub(1), abs=res)
     assert ws[2] == pytest.approx(_hub(-1), abs=res) and ws[3] == pytest.approx(_hub(1), abs=res)

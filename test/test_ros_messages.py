@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.common.imu import UNMEASURED_VARIANCE, imu_covariances
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.ekf import HitchObserver
@@ -58,7 +59,7 @@ def test_time_round_trip_to_the_nanosecond():
     for t in (0.0, 1e-9, 12.345678901, 1.7e9 + 0.5, -0.25):
         m = rm.to_time_msg(t)
         assert 0 <= m.nanosec < 1_000_000_000
-        assert abs(rm.from_time_msg(m) - t) <= 1e-9 * max(1.0, abs(t)) * 2
+        assert abs(sm.from_time_msg(m) - t) <= 1e-9 * max(1.0, abs(t)) * 2
     assert rm.to_time_msg(-0.25).sec == -1 and rm.to_time_msg(-0.25).nanosec == 750_000_000
     with pytest.raises(ValueError):
         rm.to_time_msg(NAN)
@@ -115,7 +116,7 @@ def test_wheel_speeds_are_read_by_name_and_a_subset_is_allowed():
     m.velocity = [9.5, 0.5]
     m.position = [NAN, NAN]
     m.effort = [NAN, NAN]
-    s = rm.parse_wheel_speeds(m)
+    s = sm.parse_wheel_speeds(m)
     assert s.wheel_speed[0] == 0.5 and s.wheel_speed[9] == 9.5
     assert all(math.isnan(x) for x in s.wheel_speed[1:9])
 
@@ -128,14 +129,14 @@ def test_wheel_speeds_are_read_by_name_and_a_subset_is_allowed():
 def test_malformed_wheel_speed_messages_raise_message_error(names, velocity, why):
     m = rm.JointState(name=names, velocity=velocity)
     with pytest.raises(MessageError, match=why):
-        rm.parse_wheel_speeds(m)
+        sm.parse_wheel_speeds(m)
 
 
 def test_malformed_steering_messages_raise_message_error():
     with pytest.raises(MessageError, match='handwheel'):
-        rm.parse_steering(rm.JointState(name=['wheel'], position=[0.1]))
+        sm.parse_steering(rm.JointState(name=['wheel'], position=[0.1]))
     with pytest.raises(MessageError, match='positions'):
-        rm.parse_steering(rm.JointState(name=['handwheel'], position=[]))
+        sm.parse_steering(rm.JointState(name=['handwheel'], position=[]))
 
 
 def test_hitch_round_trip_and_layout():
@@ -273,11 +274,11 @@ def test_brake_status_round_trip_and_frame():
     msg = rm.brake_status_message(s)
     assert list(msg.name) == ['brake_pedal', 'tractor_abs', 'trailer_abs']
     assert len(msg.velocity) == len(msg.effort) == 3
-    assert rm.parse_brake_status(msg) == s
+    assert sm.parse_brake_status(msg) == s
     f = rm.messages_to_frame(2.6, None, None, None, msg)
     assert (f.brake_demand, f.tractor_abs, f.trailer_abs, f.brake_stamp) == (0.42, ABS_FAILED, ABS_ACTIVE, 2.5)
     assert frame_brake_status(f) == s
     assert frame_brake_status(rm.messages_to_frame(2.6, None, None, None)) is None
     bad = rm.JointState(name=['brake_pedal', 'horn'], position=[0.1, 1.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
     with pytest.raises(rm.MessageError, match='horn'):
-        rm.parse_brake_status(bad)
+        sm.parse_brake_status(bad)

@@ -36,6 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.common.config import Config, setting
 from jackknife_ros.nodes.plumbing import declare_parameters, guarded, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
@@ -119,26 +120,26 @@ class EkfObserverNode(Node):
         return guarded(self, self.counts, fn)
 
     def _on_imu(self, msg: Imu) -> None:
-        sample = rm.parse_imu(msg)
+        sample = sm.parse_imu(msg)
         self.monitor.accept(sample)
         if self.trigger == 'imu':
             self.step(sample.stamp)
 
     def _on_steering(self, msg: JointState) -> None:
         try:
-            self.monitor.accept(rm.parse_steering(msg))
+            self.monitor.accept(sm.parse_steering(msg))
         except MessageError as exc:
             self.monitor.reject('steering', str(exc))
 
     def _on_wheels(self, msg: JointState) -> None:
         try:
-            self.monitor.accept(rm.parse_wheel_speeds(msg))
+            self.monitor.accept(sm.parse_wheel_speeds(msg))
         except MessageError as exc:
             self.monitor.reject('wheel_speeds', str(exc))
 
     def _on_brake_status(self, msg: JointState) -> None:
         try:
-            self.monitor.accept(rm.parse_brake_status(msg))
+            self.monitor.accept(sm.parse_brake_status(msg))
         except MessageError as exc:
             self.monitor.reject('brake_status', str(exc))
 

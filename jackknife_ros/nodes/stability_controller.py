@@ -35,6 +35,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros import sensor_messages as sm
 from jackknife_ros.can.ids import SA_STABILITY
 from jackknife_ros.can.transport import CanEndpoint
 from jackknife_ros.common.config import setting
@@ -87,9 +88,9 @@ class StabilityControllerNode(Node):
         self.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, self._guard(self._on_warning),
                                  rm.WARNING_QOS)
         self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(self._on_imu), rm.SENSOR_QOS)
-        for topic, name, parse in ((rm.STEERING_TOPIC, 'steering', rm.parse_steering),
-                                   (rm.WHEEL_SPEEDS_TOPIC, 'wheel_speeds', rm.parse_wheel_speeds),
-                                   (rm.BRAKE_STATUS_TOPIC, 'brake_status', rm.parse_brake_status)):
+        for topic, name, parse in ((rm.STEERING_TOPIC, 'steering', sm.parse_steering),
+                                   (rm.WHEEL_SPEEDS_TOPIC, 'wheel_speeds', sm.parse_wheel_speeds),
+                                   (rm.BRAKE_STATUS_TOPIC, 'brake_status', sm.parse_brake_status)):
             self.create_subscription(JointState, topic, self._guard(self._sensor(name, parse)), rm.SENSOR_QOS)
         self.create_subscription(JointState, BRAKE_STATE_TOPIC, self._guard(self._on_brake_state), rm.HITCH_QOS)
         # The node only sends: received frames are not read (no notifier work on virtual).
@@ -111,7 +112,7 @@ class StabilityControllerNode(Node):
         return guarded(self, self.counts, fn)
 
     def _on_imu(self, msg: Imu) -> None:
-        self.monitor.accept(rm.parse_imu(msg))
+        self.monitor.accept(sm.parse_imu(msg))
 
     def _sensor(self, name: str, parse: Callable[[JointState], Any]) -> Callable[[JointState], None]:
         def on_message(msg: JointState) -> None:

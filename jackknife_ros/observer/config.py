@@ -47,6 +47,8 @@ class ObserverConfig(Config):
                                        key='ekf.lateral_accel_std', gt=0)
     wheel_hitch_rate_std: float = setting(0.1, 'rad/s', 'σ of the hitch rate from the free-rolling steer and '
                                           'trailer wheel pairs; 0 = not used', key='ekf.wheel_hitch_rate_std', ge=0)
+    wheel_hitch_rate_settle_time: float = setting(1.0, 's', '… not used this soon after a (re-)initialisation',
+                                                  key='ekf.wheel_hitch_rate_settle_time', ge=0)
     pseudo_measurements: bool = setting(False, '', "the source's zero pseudo-measurements of q and γ",
                                         key='ekf.pseudo_measurements')
     pseudo_hitch_rate_std: float = setting(0.7115, 'rad/s', 'pseudo-measurement σ of q',

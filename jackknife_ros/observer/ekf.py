@@ -170,6 +170,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._kappa_fast = (0.0,) * 5
         self.low_observability = False
         self.wheel_hitch_rate_used = False
+        self._wheel_hitch_rate_from = _nan
         self._predict_only_since = _nan
         self._unsupported_reason_text = ''
         self._predictor_args: tuple = ()
@@ -233,6 +234,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                                      inp.steer, 0.0, diag)
         if not self.initialised:
             self.initialised = True
+            self._wheel_hitch_rate_from = t + c.wheel_hitch_rate_settle_time
             dt = _nan
             self.kinematic = u < c.kinematic_speed_exit
             self.x = tuple(c.initial_state)
@@ -324,7 +326,9 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         status = 0
         use_r, use_ay = inp.new_yaw_rate, inp.new_lateral_accel
         z_q = inp.wheel_hitch_rate
-        use_q = _isfinite(z_q) and self._R_q > 0.0
+        # Not straight after a (re-)initialisation: while P still holds its initial values a noisy
+        # hitch rate gets a large gain and its first samples' error is integrated into γ.
+        use_q = _isfinite(z_q) and self._R_q > 0.0 and inp.t >= self._wheel_hitch_rate_from
         G = None
         if self._fused:
             k0, k1, k2, k3, k4 = inp.kappa
@@ -479,6 +483,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._nis_high_since = _nan
         self._consecutive_rejections = 0
         self._grace_until = (inp.t + c.divergence_grace_time) if inp is not None else _nan
+        self._wheel_hitch_rate_from = (inp.t + c.wheel_hitch_rate_settle_time) if inp is not None else _nan
         if count:
             self.reinit_count += 1
             self.last_reinit_reason = reason
