@@ -46,6 +46,15 @@ _HUB_BITS = ((1 << 10) - 1) << HUB0
 _F64 = np.dtype(np.float64)
 
 
+def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) -> tuple[float, int]:
+    """An IMU value and the status bit that says why it is not usable (nan, 0 if it is)."""
+    if not _isfinite(value):
+        return _nan, missing_bit
+    if not fresh:
+        return _nan, stale_bit
+    return value, 0
+
+
 @dataclass
 class ConditionedInputs:
     """What one frame gives the estimators after validation (SI; ``nan`` = not usable)."""
@@ -192,20 +201,11 @@ class InputConditioner:
         imu_stamp = g(frame, 'imu_stamp', _nan)
         imu_fresh = self._fresh(imu_stamp, t)
         stamp = num(imu_stamp)
-        r = num(g(frame, 'yaw_rate', _nan))
-        if not _isfinite(r):
-            status |= _YAW_RATE_MISSING
-            r = _nan
-        elif not imu_fresh:
-            status |= _YAW_RATE_STALE
-            r = _nan
-        ay = num(g(frame, 'lateral_accel', _nan))
-        if not _isfinite(ay):
-            status |= _LATERAL_ACCEL_MISSING
-            ay = _nan
-        elif not imu_fresh:
-            status |= _LATERAL_ACCEL_STALE
-            ay = _nan
+        r, bits = _imu_channel(num(g(frame, 'yaw_rate', _nan)), imu_fresh, _YAW_RATE_MISSING, _YAW_RATE_STALE)
+        status |= bits
+        ay, bits = _imu_channel(num(g(frame, 'lateral_accel', _nan)), imu_fresh, _LATERAL_ACCEL_MISSING,
+                                _LATERAL_ACCEL_STALE)
+        status |= bits
         ax = num(g(frame, 'longitudinal_accel', _nan))
         if not (_isfinite(ax) and imu_fresh):
             ax = _nan

@@ -69,7 +69,7 @@ from jackknife_ros.observer.covariance import cap, diagonal, repair, unpack
 from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
-from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
@@ -82,8 +82,6 @@ _nan = math.nan
 _inf = math.inf
 
 STATE_NAMES = ('v', 'r', 'q', 'gamma')
-_NAN5 = (_nan,) * 5
-_ZERO5 = (0.0,) * 5
 
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _PREDICT_ONLY = int(ObserverStatus.PREDICT_ONLY)
@@ -203,7 +201,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                 t = _nan
             self._reinitialise(msg)
             out = self._make_output(t, ObserverStatus.INTERNAL_ERROR | ObserverStatus.REINITIALISED,
-                                    _nan, 0, _NAN5, _nan, _nan, 0.0, msg)
+                                    _nan, 0, AXLES_NAN, _nan, _nan, 0.0, msg)
             return out
 
     def _step(self, frame: Any) -> ObserverOutput:
@@ -230,7 +228,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         u = inp.speed
         if not _isfinite(u):
             self.mode = 'uninitialised'
-            return self._make_output(t, status | ObserverStatus.NOT_INITIALISED, _nan, 0, _NAN5, u,
+            return self._make_output(t, status | ObserverStatus.NOT_INITIALISED, _nan, 0, AXLES_NAN, u,
                                      inp.steer, 0.0, diag)
         if not self.initialised:
             self.initialised = True
@@ -261,7 +259,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                 c.slip_prediction_time_constant, c.slip_trend_time_constant, c.slip_trend_horizon > 0.0)
         else:
             self._kappa_f = self._kappa_fast = inp.kappa
-            self._kappa_rate = _ZERO5
+            self._kappa_rate = AXLES_ZERO
 
         if _isfinite(dt):
             braking = inp.ax_filtered < -c.braking_decel or (
@@ -354,24 +352,17 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         used = 0
         rejected = 0
         gate = c.gate_nis
-        if use_r:
-            nis_sum += nis_r
-            nis_clipped += min(nis_r, gate) if _isfinite(nis_r) else gate
-            dof += 1
-            if ok_r:
-                used += 1
-            else:
-                rejected += 1
-                status |= _YAW_RATE_REJECTED
-        if use_ay:
-            nis_sum += nis_ay
-            nis_clipped += min(nis_ay, gate) if _isfinite(nis_ay) else gate
-            dof += 1
-            if ok_ay:
-                used += 1
-            else:
-                rejected += 1
-                status |= _LATERAL_ACCEL_REJECTED
+        for use, nis_k, ok_k, rejected_bit in ((use_r, nis_r, ok_r, _YAW_RATE_REJECTED),
+                                                (use_ay, nis_ay, ok_ay, _LATERAL_ACCEL_REJECTED)):
+            if use:
+                nis_sum += nis_k
+                nis_clipped += min(nis_k, gate) if _isfinite(nis_k) else gate
+                dof += 1
+                if ok_k:
+                    used += 1
+                else:
+                    rejected += 1
+                    status |= rejected_bit
         if c.pseudo_measurements and dof:
             # Source (Dunn 2003 §6): zero pseudo-measurements of q and γ with a large variance.
             for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):

@@ -173,7 +173,9 @@ def model_f_jac(v: float, r: float, q: float, g: float, delta: float, u: float, 
     fb, db = _group_force_slope(G, 9, al4)
     F4, d4 = -fa - fb, -da - db
     ur = u * r
-    # Row k of J: ∂ẋ_k/∂(v, r, q, γ) through the five slip angles.
+    # Row k of J: ∂ẋ_k/∂(v, r, q, γ) through the five slip angles. The three rows are written out
+    # on purpose (alike in shape, rows of Pm apart): numba keeps them in registers, a loop over
+    # rows would build arrays on every call.
     p0, p1, p2, p3, p4 = Pm[0], Pm[1], Pm[2], Pm[3], Pm[4]
     xd0 = p0 * F0 + p1 * F1 + p2 * F2 + p3 * F3 + p4 * F4 - w[0] * ur
     g0, g1, g2, g3, g4 = p0 * d0, p1 * d1, p2 * d2, p3 * d3, p4 * d4

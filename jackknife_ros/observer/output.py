@@ -12,6 +12,10 @@ from jackknife_ros.observer.warning import (
 
 _isfinite = math.isfinite
 _nan = math.nan
+
+#: One value per axle group (steer, two drive, two trailer): "no force known" and "no slip".
+AXLES_NAN = (_nan,) * 5
+AXLES_ZERO = (0.0,) * 5
 #: Start of ObserverOutput.disarm_reason when the rig is merely slow (the one benign reason).
 LOW_SPEED_REASON = 'speed below the arming speed'
 

@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 
 from jackknife_ros.observer.conditioning import ConditionedInputs
+from jackknife_ros.observer.output import AXLES_NAN
 
 _sin = math.sin
 _cos = math.cos
 _exp = math.exp
 _isfinite = math.isfinite
-_NAN5 = (math.nan,) * 5
 
 
 class ObserverRegimes:
@@ -102,7 +102,7 @@ class ObserverRegimes:
         self.P = (self._v_lever ** 2 * r_var, 0.0, 0.0, 0.0, r_var, 0.0, 0.0, pqq + 1e-12,
                   dq_dg * pgg, pgg)
         # ∂q/∂γ·q: the hitch acceleration of the kinematic model with r and u held.
-        return _NAN5, dq_dg * q
+        return AXLES_NAN, dq_dg * q
 
     def _leave_kinematic(self, inp: ConditionedInputs) -> None:
         v, r, q, g = self.x

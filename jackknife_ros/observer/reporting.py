@@ -11,14 +11,12 @@ from typing import Sequence
 
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.conditioning import ConditionedInputs
-from jackknife_ros.observer.output import LOW_SPEED_REASON, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, LOW_SPEED_REASON, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY
 from jackknife_ros.observer.warning import WarningLevel
 
 _nan = math.nan
 _inf = math.inf
-_NAN5 = (_nan,) * 5
-_ZERO5 = (0.0,) * 5
 _NOT_INITIALISED = int(ObserverStatus.NOT_INITIALISED)
 _INTERNAL_ERROR = int(ObserverStatus.INTERNAL_ERROR)
 _WARNING_DISARMED = int(ObserverStatus.WARNING_DISARMED)
@@ -84,7 +82,7 @@ class ObserverReporting:
             self.x, self.tires.base(ax_f, ay_f), tuple(kappa), *self.tires.friction_factors(mu), self._consts,
             delta, u, ax,
             wc.hitch_angle_limit, wc.hitch_rate_limit, c.prediction_step, horizon, c.kinematic_speed_enter,
-            wc.min_outward_rate, use, tuple(kappa_rate) if use else _ZERO5, c.slip_trend_horizon,
+            wc.min_outward_rate, use, tuple(kappa_rate) if use else AXLES_ZERO, c.slip_trend_horizon,
             c.slip_trend_min_rate, c.prediction_inflection_fraction)
 
     def _warning_predictor(self, horizon: float) -> float:
@@ -161,7 +159,7 @@ class ObserverReporting:
         if last is None:
             return ObserverOutput(t=t, hitch_angle=_nan, hitch_rate=_nan, hitch_angle_std=_nan,
                                   hitch_rate_std=_nan, lateral_velocity=_nan, yaw_rate_est=_nan,
-                                  hitch_accel=_nan, speed=_nan, steer=_nan, tire_forces=_NAN5, nis=_nan,
+                                  hitch_accel=_nan, speed=_nan, steer=_nan, tire_forces=AXLES_NAN, nis=_nan,
                                   nis_dof=0, status=int(status | ObserverStatus.NOT_INITIALISED),
                                   mode='uninitialised', warning=self.warning.level, time_to_limit=_inf,
                                   diagnostic=diag)
