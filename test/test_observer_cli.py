@@ -44,14 +44,15 @@ def test_bag_run(tmp_path, capsys):
     from jackknife_ros.vehicle.params import load_vehicle
     p = load_vehicle('half_gvw')
     tr = ev.simulate_truth(ev.scenario_library(p)['locked_drive_jackknife_mu055'], p)
-    frames = ev.make_frames(tr)
+    frames = ev.make_frames(tr, ev.SensorNoise(seed=3))
     k = slice(None, None, 10)
     bag = write_sensor_bag(tmp_path / 'run.mcap', frames, TruthTrack(tr.t[k], tr.gamma[k], tr.q[k]))
     rc, out = run_json(capsys, ['evaluate', '--bag', str(bag)])
     assert rc == 0 and out['run']['source'] == 'bag'
-    direct = run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055'])[1]
+    direct = run_json(capsys, ['evaluate', '--synthetic', 'locked_drive_jackknife_mu055', '--seed', '3'])[1]
     a, b = out['observer']['estimators']['ekf'], direct['observer']['estimators']['ekf']
-    # Same frames through a bag: the same answer (truth resampled at 100 Hz, so errors agree closely).
+    # Same frames (same noise seed) through a bag: the same answer (truth resampled at 100 Hz, so
+    # errors agree closely).
     assert a['first_caution_t'] == pytest.approx(b['first_caution_t'], abs=0.011)
     assert a['hitch_angle_rms_error_small_deg'] == pytest.approx(b['hitch_angle_rms_error_small_deg'], abs=0.02)
     # Without a truth track: a clear error.
