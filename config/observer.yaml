@@ -84,12 +84,17 @@ ekf:
   # accelerometer also sees roll and road crown, which the planar model does not).
   lateral_accel_std: 0.15
   # Hitch rate q from wheel speeds, σ in rad/s: the trailer's yaw rate (R4 − L4) / track minus the
-  # tractor's from its steer axle, (R1 − L1) / (track · cos δ). Each is 0.015 rad/s of noise (two
-  # 0.02 m/s wheel-speed noises over a ~2 m track); 0.025 also covers the tires' slip differences
-  # in a turn. Beyond the source: yaw rate and lateral acceleration see q only through the tire
+  # tractor's from its steer axle, (R1 − L1) / (track · cos δ). Their difference carries about
+  # 0.02 rad/s of noise (0.02 m/s per wheel over a ~2 m track); σ = 0.1 was chosen on the
+  # detection study's training runs (0.025, 0.1 and 0.2 compared: 0.1 had the fewest false alarms
+  # and the lowest median error), because with the filter's generous process noise on q a σ near
+  # the raw noise lets γ integrate the wheels' slow error. Beyond the source: yaw rate and lateral
+  # acceleration see q only through the tire
   # model, and taking both yaw rates from wheels keeps the gyro's bias out of q. Used only while
   # both wheel pairs roll freely (inputs.free_rolling_*, no ABS control): a braked pair slips
-  # unevenly, and its difference then says nothing about yaw. 0 switches it off.
+  # unevenly, and its difference then says nothing about yaw. 0 switches it off. Assumes matched
+  # tire radii left and right on both axles: a mismatch ε reads as u·ε/track (0.2 % at 20 m/s:
+  # 0.02 rad/s), which the gate lets through; the radius ratios are not learnt yet.
   wheel_hitch_rate_std: 0.1
   # Not used for this long (s) after a (re-)initialisation: with P at its initial values a noisy
   # hitch rate gets a large gain, and its first samples' error was integrated into γ (up to 0.9°
