@@ -94,7 +94,8 @@ ekf:
   # both wheel pairs roll freely (inputs.free_rolling_*, no ABS control): a braked pair slips
   # unevenly, and its difference then says nothing about yaw. 0 switches it off. Assumes matched
   # tire radii left and right on both axles: a mismatch ε reads as u·ε/track (0.2 % at 20 m/s:
-  # 0.02 rad/s), which the gate lets through; the radius ratios are not learnt yet.
+  # 0.02 rad/s), which the gate would let through: the ratios are learnt on straight road
+  # (inputs.radius_ratio_*).
   wheel_hitch_rate_std: 0.1
   # Not used for this long (s) after a (re-)initialisation: with P at its initial values a noisy
   # hitch rate gets a large gain, and its first samples' error was integrated into γ (up to 0.9°
@@ -135,6 +136,15 @@ inputs:
   # difference is off by several °/s.
   free_rolling_max_demand: 0.02
   free_rolling_max_slip: 0.02
+  # Those pairs' tire-radius mismatch, (rR − rL) / (rR + rL), learnt on a straight road (filtered
+  # lateral acceleration under straight_lateral_accel, m/s², above radius_ratio_min_speed, m/s)
+  # with radius_ratio_time_constant (s; 0 = off), limited to ±radius_ratio_limit: unlearnt, 0.2 %
+  # reads as 0.02 rad/s of yaw at 20 m/s. Judged by a_y, not by the gyro, whose bias is learnt
+  # against these wheels.
+  radius_ratio_time_constant: 20.0
+  radius_ratio_min_speed: 8.0
+  straight_lateral_accel: 0.1
+  radius_ratio_limit: 0.02
   # Use trailer wheel speeds for the trailer axles' slip when the trailer ABS publishes them
   # (beyond the source, which had tractor wheel speeds only).
   use_trailer_wheel_speeds: true
@@ -188,8 +198,8 @@ gyro_bias:
   # While rolling (the steer axle's wheels rolling freely, inputs.free_rolling_*, above
   # rolling_min_speed, m/s), learn it against the yaw rate those wheel speeds give,
   # (R1 − L1) / (track · cos δ), with rolling_time_constant (s; 0 = off): a truck that never stops
-  # long would otherwise keep its turn-on bias. Assumes matched tire radii left and right (a 0.5 %
-  # mismatch at 20 m/s reads as 0.05 rad/s).
+  # long would otherwise keep its turn-on bias. The wheels' radius mismatch is taken out first
+  # (inputs.radius_ratio_*).
   rolling_time_constant: 10.0
   rolling_min_speed: 5.0
   limit: 0.05

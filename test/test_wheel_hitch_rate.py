@@ -122,3 +122,43 @@ def test_wheel_hitch_rate_tracks_an_abrupt_manoeuvre_the_model_alone_gets_wrong(
     without = _rms_hitch_error_deg(payload, replace(cfg, **_OFF))
     assert with_wheels < ratio_max * without
     assert with_wheels < rms_max
+
+
+@lru_cache(maxsize=None)
+def _straight_then_curve() -> ev.TruthRun:
+    p = load_vehicle('half_gvw')
+    scn = ev.SyntheticScenario('straight_then_curve', 75.0, 70 / 3.6,
+                               steer=ev.curve_steer(p, scale=1.15, t0=60.0, t1=61.0))
+    return ev.simulate_truth(scn, p)
+
+
+def _right_tires_larger(frames, factor: float):
+    """R1 and R4 read ``factor`` × their true speed (larger tires on the right, e.g. less worn)."""
+    out = []
+    for f in frames:
+        g = replace(f, wheel_speed=f.wheel_speed.copy())
+        g.wheel_speed[[1, 7]] *= factor
+        out.append(g)
+    return out
+
+
+def test_a_tire_radius_mismatch_is_learnt_on_the_straight_and_kept_out_of_the_hitch_angle():
+    tr = _straight_then_curve()
+    frames = _right_tires_larger(ev.make_frames(tr, ev.SensorNoise(seed=4)), 1.004)
+    t = np.array([f.t for f in frames])
+    true = np.interp(t, tr.t, tr.gamma)
+    curve = t >= 62.0
+    errors = {}
+    for name, cfg in (('learnt', load_observer_config()),
+                      ('not learnt', replace(load_observer_config(), radius_ratio_time_constant=0.0))):
+        obs = HitchObserver(load_vehicle('half_gvw'), cfg)
+        est = np.array([obs.step(f).hitch_angle for f in frames])
+        errors[name] = math.degrees(float(np.sqrt(np.mean((est[curve] - true[curve]) ** 2))))
+        if name == 'learnt':
+            # (rR − rL) / (rR + rL) = 0.002 on the steer axle and the trailer's sensed axle.
+            assert obs.inputs.radius_ratio[0] == pytest.approx(0.002, abs=0.0004)
+            assert obs.inputs.radius_ratio[1] == pytest.approx(0.002, abs=0.0004)
+            assert obs.inputs.radius_ratio[2] == 0.0                  # axle 5 has no sensors
+        else:
+            assert obs.inputs.radius_ratio == [0.0, 0.0, 0.0]
+    assert errors['learnt'] < 0.5 * errors['not learnt']

@@ -43,6 +43,9 @@ _WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
 _STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
 _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 _HUB_BITS = ((1 << 10) - 1) << HUB0
+#: Left hub (0–9) of each wheel pair whose speed difference measures a yaw rate: steer axle, trailer
+#: axles 4 and 5.
+_PAIR_LEFT_HUB = (0, 6, 8)
 _F64 = np.dtype(np.float64)
 
 
@@ -124,6 +127,8 @@ class InputConditioner:
         self.ay_f = 0.0
         self.ax_last = _nan
         self.gyro_bias = 0.0
+        #: Learnt tire-radius mismatch of each pair of :data:`_PAIR_LEFT_HUB`, (rR − rL) / (rR + rL).
+        self.radius_ratio = [0.0, 0.0, 0.0]
         self.standstill_since = _nan
         self._last_stamp = [_nan, _nan, _nan]   # stamps of the yaw-rate, Ay and wheel samples used last
         self.monitor.reset()
@@ -332,13 +337,17 @@ class InputConditioner:
                 demand = _nan
             tractor_abs = num(g(frame, 'tractor_abs', _nan))
             trailer_abs = num(g(frame, 'trailer_abs', _nan))
-        # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known.
+        # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
+        # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
+        # mismatch is learnt.
+        rolling_free = (not braking and _isfinite(u) and u >= c.slip_min_speed
+                        and not demand > c.free_rolling_max_demand)
+        straight = (rolling_free and c.radius_ratio_time_constant > 0.0 and _isfinite(dt) and dt > 0.0
+                    and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
         r_steer_axle = _nan
-        if (not braking and _isfinite(u) and u >= c.slip_min_speed and not demand > c.free_rolling_max_demand
-                and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok[3]
+        if (rolling_free and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok[3]
                 and ok[HUB0] and ok[HUB0 + 1]):
-            w = mon.values
-            r_steer_axle = (w[HUB0 + 1] - w[HUB0]) / (self._track_steer * math.cos(self.steer))
+            r_steer_axle = self._pair_difference(0, straight, dt) / (self._track_steer * math.cos(self.steer))
         if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and _isfinite(r) and _isfinite(dt)
                 and u >= c.gyro_bias_rolling_min_speed):
             # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
@@ -347,33 +356,47 @@ class InputConditioner:
             self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
         q_wheels = _nan
         if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
-            r_trailer = self._trailer_yaw_rate(frame, k3, trailer_abs)
+            r_trailer = self._trailer_yaw_rate(frame, k3, trailer_abs, straight, dt)
             q_wheels = r_trailer - r_steer_axle
         return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
                                  ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
                                  trailer_abs, q_wheels)
 
 
-    def _trailer_yaw_rate(self, frame: Any, k_trailer: float, trailer_abs: float) -> float:
+    def _trailer_yaw_rate(self, frame: Any, k_trailer: float, trailer_abs: float, straight: bool,
+                          dt: float) -> float:
         """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
         axles; nan unless both wheels of an axle are usable, the sample is new and the wheels roll
         freely (the caller checked the brake demand; here no ABS control and a small axle slip)."""
         c = self.config
         if not (abs(k_trailer) <= c.free_rolling_max_slip and trailer_abs != ABS_ACTIVE):
             return _nan
-        ok = self.monitor.usable
-        w = self.monitor.values
-        total = 0.0
-        n = 0
-        for left, half_track in ((6, self._y[3]), (8, self._y[4])):
-            if ok[HUB0 + left] and ok[HUB0 + left + 1]:
-                total += (w[HUB0 + left + 1] - w[HUB0 + left]) / (2.0 * half_track)
-                n += 1
-        if n == 0:
-            return _nan
         stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
         if _isfinite(stamp):
             if stamp == self._last_stamp[2]:
                 return _nan
             self._last_stamp[2] = stamp
-        return total / n
+        ok = self.monitor.usable
+        total = 0.0
+        n = 0
+        for pair, half_track in ((1, self._y[3]), (2, self._y[4])):
+            left = HUB0 + _PAIR_LEFT_HUB[pair]
+            if ok[left] and ok[left + 1]:
+                total += self._pair_difference(pair, straight, dt) / (2.0 * half_track)
+                n += 1
+        return total / n if n else _nan
+
+    def _pair_difference(self, pair: int, straight: bool, dt: float) -> float:
+        """Right minus left hub speed (m/s) of wheel pair ``pair`` (:data:`_PAIR_LEFT_HUB`), less what
+        the pair's tire-radius mismatch explains. ``straight``: no turn, so the pair's relative
+        difference (wR − wL) / (wR + wL) is that mismatch, and it is learnt (first order)."""
+        c = self.config
+        left = HUB0 + _PAIR_LEFT_HUB[pair]
+        w = self.monitor.values
+        wl, wr = w[left], w[left + 1]
+        total = wr + wl
+        ratio = self.radius_ratio
+        if straight and total > 0.0:
+            e = ratio[pair] + dt / (c.radius_ratio_time_constant + dt) * ((wr - wl) / total - ratio[pair])
+            ratio[pair] = max(-c.radius_ratio_limit, min(c.radius_ratio_limit, e))
+        return (wr - wl) - ratio[pair] * total

@@ -83,6 +83,15 @@ class ObserverConfig(Config):
                                              ge=0, le=1)
     free_rolling_max_slip: float = setting(0.02, '', '… and while its axle slip is below this',
                                            key='inputs.free_rolling_max_slip', gt=0, le=1)
+    radius_ratio_time_constant: float = setting(20.0, 's', "learning time of a wheel pair's tire-radius "
+                                                'mismatch on a straight road; 0 = not learnt',
+                                                key='inputs.radius_ratio_time_constant', ge=0)
+    radius_ratio_min_speed: float = setting(8.0, 'm/s', '… above this speed', key='inputs.radius_ratio_min_speed',
+                                            ge=0)
+    straight_lateral_accel: float = setting(0.1, 'm/s²', '… while the filtered lateral acceleration is below '
+                                            'this', key='inputs.straight_lateral_accel', gt=0)
+    radius_ratio_limit: float = setting(0.02, '', 'learnt mismatch limited to ± this',
+                                        key='inputs.radius_ratio_limit', ge=0, le=0.1)
     use_trailer_wheel_speeds: bool = setting(True, '', "trailer axles' slip from trailer wheel speeds when "
                                              'published', key='inputs.use_trailer_wheel_speeds')
     # forward-speed estimator
