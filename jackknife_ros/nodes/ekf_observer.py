@@ -148,7 +148,10 @@ class EkfObserverNode(Node):
         if self.trigger == 'timer':
             self.step(now)
         elif not now - self._t_last <= self.monitor.stale_timeout:
-            # IMU-triggered, but no IMU for a while: step anyway so the loss is published.
+            # IMU-triggered, but no IMU for a while: step anyway so the loss is published. An IMU
+            # sample that was only late then arrives older than this step and is counted out of
+            # order.
+            self.counts['imu_timeout_step'] += 1
             self.step(now)
 
     # -- the step ----------------------------------------------------------------------------
