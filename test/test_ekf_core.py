@@ -84,7 +84,7 @@ def test_kernels_accept_both_containers():
     x = (0.1, 0.05, 0.01, -0.02)
     P = (0.09, 0.0, 0.0, 0.0, 9e-4, 0.0, 0.0, 9e-4, 0.0, 2.5e-3)
     args = (-0.05, -0.1, -0.1, 0.0, 0.0, 0.55 / 0.95, 1.0, 0.01, 0.02, 20.0)
-    r1 = ekf_core.ekf_step(x, P, base, *args, consts, True, 0.05, True, 1.0, True, 0.06, 4e-4)
-    r2 = ekf_core.ekf_step(x, P, np.array(base), *args, np.array(consts), True, 0.05, True, 1.0, True, 0.06, 4e-4)
+    r1 = ekf_core.ekf_step(x, P, base, *args, consts, True, 0.05, True, 1.0, True, 0.06)
+    r2 = ekf_core.ekf_step(x, P, np.array(base), *args, np.array(consts), True, 0.05, True, 1.0, True, 0.06)
     assert r1 == r2
     assert r1[3] and r1[5] and r1[7] and r1[8]   # all three measurements accepted, P positive definite

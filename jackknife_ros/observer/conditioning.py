@@ -339,8 +339,9 @@ class InputConditioner:
             trailer_abs = num(g(frame, 'trailer_abs', _nan))
         # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
         # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
-        # mismatch is learnt.
-        rolling_free = (not braking and _isfinite(u) and u >= c.slip_min_speed
+        # mismatch is learnt. Once per wheel sample: a repeated one is neither learnt nor measured again.
+        new_wheels = self._new_wheel_sample(frame)
+        rolling_free = (new_wheels and not braking and _isfinite(u) and u >= c.slip_min_speed
                         and not demand > c.free_rolling_max_demand)
         straight = (rolling_free and c.radius_ratio_time_constant > 0.0 and _isfinite(dt) and dt > 0.0
                     and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
@@ -356,26 +357,29 @@ class InputConditioner:
             self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
         q_wheels = _nan
         if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
-            r_trailer = self._trailer_yaw_rate(frame, k3, trailer_abs, straight, dt)
+            r_trailer = self._trailer_yaw_rate(k3, trailer_abs, straight, dt)
             q_wheels = r_trailer - r_steer_axle
         return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
                                  ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
                                  trailer_abs, q_wheels)
 
 
-    def _trailer_yaw_rate(self, frame: Any, k_trailer: float, trailer_abs: float, straight: bool,
-                          dt: float) -> float:
+    def _new_wheel_sample(self, frame: Any) -> bool:
+        """False if the frame's wheel speeds carry the stamp of those used last step."""
+        stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
+        if not _isfinite(stamp):
+            return True
+        new = stamp != self._last_stamp[2]
+        self._last_stamp[2] = stamp
+        return new
+
+    def _trailer_yaw_rate(self, k_trailer: float, trailer_abs: float, straight: bool, dt: float) -> float:
         """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
-        axles; nan unless both wheels of an axle are usable, the sample is new and the wheels roll
-        freely (the caller checked the brake demand; here no ABS control and a small axle slip)."""
+        axles; nan unless both wheels of an axle are usable and roll freely (the caller checked the
+        brake demand and that the sample is new; here no ABS control and a small axle slip)."""
         c = self.config
         if not (abs(k_trailer) <= c.free_rolling_max_slip and trailer_abs != ABS_ACTIVE):
             return _nan
-        stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
-        if _isfinite(stamp):
-            if stamp == self._last_stamp[2]:
-                return _nan
-            self._last_stamp[2] = stamp
         ok = self.monitor.usable
         total = 0.0
         n = 0

@@ -129,7 +129,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._R_q = float(c.wheel_hitch_rate_std) ** 2
         K = self.kernel
         self._consts = core.as_kernel_vector(core.pack_constants(K.geom, K.P, K.w, self._qc, c.max_step,
-                                                                 self._R_r, self._R_ay, c.gate_nis))
+                                                                 self._R_r, self._R_ay, c.gate_nis, self._R_q))
         # One compiled call per step, unless a subclass brings its own model (the linear baseline)
         # or the source's pseudo-measurements are on (applied after the update, in Python).
         self._fused = (type(self)._predict is HitchObserver._predict
@@ -167,7 +167,6 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._kappa_rate = (0.0,) * 5
         self._kappa_fast = (0.0,) * 5
         self.low_observability = False
-        self.wheel_hitch_rate_used = False
         self._wheel_hitch_rate_from = _nan
         self._predict_only_since = _nan
         self._unsupported_reason_text = ''
@@ -333,7 +332,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
                 self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
                 *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
-                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._R_q)
+                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q)
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             x0, P, xd, J, F, dF = self._predict(dt, delta, u, G)
@@ -342,10 +341,9 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q = core.ekf_update(
                 x0, P, xd, J, u, use_r, inp.yaw_rate, self._R_r, use_ay, inp.lateral_accel, self._R_ay,
                 c.gate_nis, use_q, z_q, self._R_q)
-        # The wheel-speed hitch rate is an auxiliary measurement: it corrects the state when it
-        # passes the gate but does not count in the NIS monitors (wheels that slip unevenly without a
-        # brake demand, e.g. on a split-μ road, must not re-initialise the filter).
-        self.wheel_hitch_rate_used = ok_q
+        # The wheel-speed hitch rate (nis_q, ok_q) is an auxiliary measurement: it corrects the state
+        # when it passes the gate but does not count in the NIS monitors (wheels that slip unevenly
+        # without a brake demand, e.g. on a split-μ road, must not re-initialise the filter).
         nis_sum = 0.0
         nis_clipped = 0.0
         dof = 0

@@ -407,14 +407,14 @@ def posterior_outputs(x: tuple, x0: tuple, xd: tuple, J: tuple, F: tuple, dF: tu
 
 
 #: Layout of the constants vector ``consts`` of :func:`ekf_step` and :func:`predict_time_to_limit`:
-#: geom (7), Pm (15), w (3), qc (4), max_step, R_yaw_rate, R_lateral_accel, gate.
-N_CONSTS = 33
+#: geom (7), Pm (15), w (3), qc (4), max_step, R_yaw_rate, R_lateral_accel, gate, R_hitch_rate.
+N_CONSTS = 34
 
 
 def pack_constants(geom: tuple, Pm: tuple, w: tuple, qc: tuple, max_step: float, R_r: float, R_ay: float,
-                   gate: float) -> tuple:
+                   gate: float, R_q: float) -> tuple:
     """The flat constants tuple (see :data:`N_CONSTS`)."""
-    out = tuple(float(v) for v in (*geom, *Pm, *w, *qc, max_step, R_r, R_ay, gate))
+    out = tuple(float(v) for v in (*geom, *Pm, *w, *qc, max_step, R_r, R_ay, gate, R_q))
     assert len(out) == N_CONSTS
     return out
 
@@ -426,6 +426,10 @@ def _unpack_constants(c) -> tuple:
     w = (c[22], c[23], c[24])
     qc = (c[25], c[26], c[27], c[28])
     return geom, Pm, w, qc, c[29], c[30], c[31], c[32]
+
+
+#: Index of R_hitch_rate in ``consts`` (only :func:`ekf_step` uses it).
+_R_Q = 33
 
 
 @njit
@@ -440,7 +444,7 @@ def _base_tuple(b) -> tuple:
 @njit
 def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: float, k4: float,
              ratio: float, slip_scale: float, dt: float, delta: float, u: float, consts, use_r: bool,
-             z_r: float, use_ay: bool, z_ay: float, use_q: bool, z_q: float, R_q: float) -> tuple:
+             z_r: float, use_ay: bool, z_ay: float, use_q: bool, z_q: float) -> tuple:
     """One EKF step fused: tire coefficients from the load-dependent ``base`` (50) and the slips
     ``k0…k4``, :func:`ekf_predict`, :func:`ekf_update`, the LDLᵀ check and
     :func:`posterior_outputs`.
@@ -452,7 +456,7 @@ def ekf_step(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: floa
     G = compose_coefficients(_base_tuple(base), k0, k1, k2, k3, k4, ratio, slip_scale)
     x0, P, xd, J, F, dF = ekf_predict(x, P, dt, max_step, delta, u, G, geom, Pm, w, qc)
     x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q = ekf_update(x0, P, xd, J, u, use_r, z_r, R_r, use_ay, z_ay,
-                                                               R_ay, gate, use_q, z_q, R_q)
+                                                               R_ay, gate, use_q, z_q, consts[_R_Q])
     pd = ldl_positive(P)
     hitch_accel, forces = posterior_outputs(x, x0, xd, J, F, dF, u, geom)
     return x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces
