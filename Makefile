@@ -38,7 +38,7 @@ study: $(STAMP)
 	$(VENV)/bin/jackknife brake-report --out docs
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
 	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 480
-	$(VENV)/bin/jackknife study mitigation --out docs --jobs 2 --train-runs 40 --test-runs 80
+	$(VENV)/bin/jackknife study mitigation --out docs --jobs 2 --train-runs 160 --test-runs 80
 	$(PY) docs/gen_readme_results.py
 
 clean:

@@ -104,6 +104,22 @@ def test_the_steer_axle_is_held_while_the_drive_tandem_slides(controller):
     assert controller.last.intervention.command(AxleGroup.STEER).mode == AxleGroupMode.NONE
 
 
+@pytest.mark.parametrize('drive_slip, eased', [(-0.08, False), (-0.02, True)])
+def test_a_locked_steer_axle_is_eased_only_while_the_drive_tandem_truly_rolls(controller, drive_slip, eased):
+    """The rear must roll, not merely stay short of a lock: with the drive tandem at 8 % slip (near
+    the peak of its tire, where it has little lateral force to spare) the locked steer axle keeps
+    the driver's demand; with the drive tandem at 2 % it is released."""
+    _run(controller, 0.0, 0.2)
+    for k in range(20):
+        inp = _inputs(0.2 + k * DT, locked=(AxleGroup.STEER,))
+        inp.wheel_speed[list(AXLE_GROUP_HUBS[AxleGroup.DRIVE])] = SPEED * (1.0 + drive_slip)
+        controller.step(inp)
+    assert controller.config.steer_ease_drive_slip < -drive_slip or eased
+    steer = controller.last.intervention.command(AxleGroup.STEER).mode if controller.last.active else AxleGroupMode.NONE
+    assert (steer == AxleGroupMode.RELEASE) == eased
+    assert _modes(controller)[AxleGroup.DRIVE] == AxleGroupMode.NONE
+
+
 @pytest.mark.parametrize('cause', [Instability.TRACTOR_JACKKNIFE, Instability.TRAILER_SWING])
 def test_a_working_abs_is_left_to_do_its_job(controller, cause):
     """Even a warned trailer swing with a trailer wheel sliding (a 2S/2M trailer ABS senses one

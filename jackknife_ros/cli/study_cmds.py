@@ -105,5 +105,5 @@ def register(sub: argparse._SubParsersAction) -> None:
                       description='Run the matrix, the unbraked manoeuvres and Monte-Carlo runs without and with '
                                   'mitigation; write mitigation.csv, mitigation.md, mitigation_run.json and figures.')
     _common(m, 'study-results/mitigation')
-    _split_arguments(m, 40, 80, 'the controller was tuned on these', 'never tuned on')
+    _split_arguments(m, 160, 80, 'the controller was tuned on these', 'never tuned on')
     m.set_defaults(func=lambda a: _run('mitigation', a), no_run_figures=False)

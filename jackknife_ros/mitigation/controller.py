@@ -186,11 +186,10 @@ class StabilityController:
         else:
             urgent_group = COUNTERMEASURE_GROUP.get(cause)
             held_group = COUNTERMEASURE_GROUP.get(self._cause)
-            drive = self.channels[AxleGroup.DRIVE]
             drive_slip = slips.of(AxleGroup.DRIVE)
             # Front lateral force with a sliding rear spins the tractor: the steer axle is eased
-            # only while the drive tandem rolls.
-            drive_rolls = not (math.isfinite(drive_slip) and drive_slip < -drive.tuning.arm_slip)
+            # only while the drive tandem truly rolls (strategy docstring).
+            drive_rolls = not (math.isfinite(drive_slip) and drive_slip < -c.steer_ease_drive_slip)
             for ch in self.channels:
                 # The cause's group returns to the driver only once the hitch state is back in the
                 # safe region (hysteresis: the region is inside the divergence thresholds).

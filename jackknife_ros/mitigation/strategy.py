@@ -39,7 +39,9 @@ names one, otherwise the hitch state's trend against the articulation the steer 
 observer says its hitch estimate is unsupported (it freezes its warning then), the warning is not
 taken as a divergence and the measured yaw rate near the one the steer asks for stands in for the
 safe region: the rig follows the driver again. The steer axle is eased only while the drive tandem
-rolls: front lateral force with a sliding rear spins the tractor.
+truly rolls (its worst wheel within ``steer_ease_drive_slip``, 4 %): front lateral force with a
+sliding rear spins the tractor, and a rear braked near its tire's peak has little lateral force to
+spare, so until the rear rolls a locked front, which cannot yaw the tractor, is the lesser evil.
 
 XBR: braking the trailer harder stretches the rig
 -------------------------------------------------

@@ -46,7 +46,7 @@ CSV_FIRST = ('run_id', 'split', 'group', 'scenario', 'seed', 'payload_factor', '
              'max_lane_offset_on_m', 'end_off', 'end_on', 'error')
 
 
-def make_tasks(seed: int = 0, cfg: DetectionStudyConfig = DetectionStudyConfig(train_runs=40, test_runs=80),
+def make_tasks(seed: int = 0, cfg: DetectionStudyConfig = DetectionStudyConfig(train_runs=160, test_runs=80),
                only: str | None = None, max_duration: float | None = None) -> list[Task]:
     """Fixed runs, then the training and held-out Monte-Carlo runs (brake-in-turn bases only: an
     unbraked manoeuvre gives the brakes nothing to act on, and the fixed manoeuvres cover them)."""
@@ -175,7 +175,7 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
 
 
 def run_study(out: Path, jobs: int = 1, seed: int = 0,
-              cfg: DetectionStudyConfig = DetectionStudyConfig(train_runs=40, test_runs=80), only: str | None = None,
+              cfg: DetectionStudyConfig = DetectionStudyConfig(train_runs=160, test_runs=80), only: str | None = None,
               executor: str = 'pool', address: str | None = None, progress: bool = True, figures: bool = True,
               max_duration: float | None = None) -> dict[str, Any]:
     """Run the mitigation study and write ``mitigation.csv``, ``mitigation.md``, ``mitigation_run.json``
