@@ -24,7 +24,9 @@ STRATEGY = (
     'trailer for a trailer swing, steer axle for a plough-out — is released on weaker slip evidence, '
     'and until the hitch state has been back in the safe region for a while it brakes more only while '
     "its wheels slip well below the tire's peak (the friction ellipse: there a tire keeps nearly all of "
-    'its lateral force), then it is handed back to the driver. With the trailer ABS working, a '
+    'its lateral force), then it is handed back to the driver. A failed-ABS steer axle is eased only '
+    'while the drive tandem truly rolls (worst wheel within 4 % slip): front lateral force with a '
+    'sliding rear spins the tractor, and a locked front cannot. With the trailer ABS working, a '
     'tractor instability is also answered by an XBR that brakes the trailer at its ABS limit: a braked '
     'trailer pulls back on the kingpin and stretches the rig, and it gives back stopping distance. '
     'A trailer without an ABS ECU reports no DM1 fault; EBC1 then carries its status as not available '
@@ -85,7 +87,9 @@ def render_markdown(rows: Sequence[Mapping[str, Any]], summary: Mapping[str, Any
              'matrix and the training runs; no setting was chosen on the held-out runs. One held-out run of an '
              'earlier version was looked at: it showed a strategy branch (answering a trailer swing on a working '
              '2S/2M trailer ABS) acting on two stable runs with both ABS working, and that branch was removed, '
-             'so the held-out figures are not blind to that one choice.', '',
+             'so the held-out figures are not blind to that one choice. The held-out table of that earlier '
+             'version (which runs were not saved) was also seen before `steer_ease_drive_slip` was chosen; the '
+             'value was chosen on the training runs and the matrix alone (`config/stability.yaml` lists them).', '',
              f'**Targets (issue #11).** ≥ {SAVED_TARGET:.0%} of the jackknife / near-jackknife runs saved; no '
              'intervention on runs that are stable without it with both ABS working (a stable run with a failed '
              'ABS has locked wheels the controller is meant to release; those interventions are counted '
