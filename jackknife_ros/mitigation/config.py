@@ -60,9 +60,9 @@ class StabilityConfig(Config):
                                '(0: no rise)', ge=0, lt=1)
     warning_limit: float = setting(1.0, '', "a warning limits its cause's group (ABS failed) to this × the driver's "
                                    'demand at once (1: off)', gt=0, le=1)
-    steer_ease_drive_slip: float = setting(0.04, '', "the steer axle is eased only while the drive tandem's worst "
-                                           'wheel slips less than this (front lateral force with a sliding rear '
-                                           'spins the tractor)', gt=0, lt=1)
+    steer_ease_drive_slip: float = setting(0.04, '', "steer axle eased only while the drive tandem's worst "
+                                           'wheel slips less than this (a sliding rear spins it)',
+                                           gt=0, lt=1)
     limit_initial: float = setting(0.3, '', "limit after a release without a reported pressure, × the "
                                    "driver's demand", gt=0, lt=1)
     limit_exit_time: float = setting(0.6, 's', "a limit at the full driver's demand this long frees the group",
