@@ -49,6 +49,35 @@ _PAIR_LEFT_HUB = (0, 6, 8)
 _F64 = np.dtype(np.float64)
 
 
+def _number(value: Any) -> float:
+    """``value`` as a float, nan if it is not a number."""
+    if value.__class__ is float:
+        return value
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return _nan
+
+
+def _fresh(stamp: Any, t: float, oldest: float, newest: float) -> bool:
+    """Whether a sample stamped ``stamp`` (s) is usable at ``t``: within ``[t − oldest, t + newest]``,
+    or unstamped (nan: taken as of the frame time); a stamp that is not a number is not."""
+    if stamp.__class__ is not float:
+        try:
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            return False
+    if not _isfinite(stamp):
+        return True
+    return t - oldest <= stamp <= t + newest
+
+
+def _clip(x: float, limit: float) -> float:
+    """``x`` limited to ``[−limit, limit]`` (nan-preserving like ``max(−limit, min(limit, x))``)."""
+    x = x if x < limit else limit          # min(limit, x): limit unless x is below it (also for nan)
+    return x if x > -limit else -limit
+
+
 def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) -> tuple[float, int]:
     """An IMU value and the status bit that says why it is not usable (nan, 0 if it is)."""
     if not _isfinite(value):
@@ -58,7 +87,7 @@ def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) ->
     return value, 0
 
 
-@dataclass
+@dataclass(slots=True)
 class ConditionedInputs:
     """What one frame gives the estimators after validation (SI; ``nan`` = not usable)."""
 
@@ -80,8 +109,6 @@ class ConditionedInputs:
     trailer_abs: float = _nan
     wheel_hitch_rate: float = _nan     # trailer − tractor yaw rate from free-rolling wheel pairs, rad/s,
                                        # nan if not usable or not new
-
-
 
 
 class InputConditioner:
@@ -114,6 +141,13 @@ class InputConditioner:
         # cross-check and, with the hand wheel faulted, the steer the yaw rate implies.
         self._gain = np.array([steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 47)])
         self._track_steer = float(tr.track_steer)
+        sc = c.sensor_checks
+        self._erratic = (float(sc.erratic_events), sc.erratic_window)
+        # The monitor's arrays are updated in place, never replaced: bound once.
+        mon = self.monitor
+        self._hubs = mon.values[HUB0:]
+        self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
+        self._brake_max_age = c.brake_risk.max_age
         self.reset()
 
     def reset(self) -> None:
@@ -125,7 +159,6 @@ class InputConditioner:
         self.speed_time = _nan
         self.ax_f = 0.0
         self.ay_f = 0.0
-        self.ax_last = _nan
         self.gyro_bias = 0.0
         #: Learnt tire-radius mismatch of each pair of :data:`_PAIR_LEFT_HUB`, (rR − rL) / (rR + rL).
         self.radius_ratio = [0.0, 0.0, 0.0]
@@ -134,26 +167,6 @@ class InputConditioner:
         self.monitor.reset()
 
     # ----------------------------------------------------------------------------------------------
-    def _fresh(self, stamp: Any, t: float) -> bool:
-        try:
-            s = float(stamp)
-        except (TypeError, ValueError):
-            return False
-        if not _isfinite(s):
-            return True   # no stamp given: the value is taken as of the frame time
-        c = self.config
-        return t - c.max_age <= s <= t + c.future_tolerance
-
-    @staticmethod
-    def _number(value: Any) -> float:
-        """``value`` as a float, nan if it is not a number."""
-        if value.__class__ is float:
-            return value
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            return _nan
-
     @property
     def speed(self) -> float:
         """The forward-speed estimate, m/s (nan before the first)."""
@@ -173,22 +186,32 @@ class InputConditioner:
         """Steady-state yaw-rate gain r/δ (1/s) at forward speed ``u`` (m/s); nan below 2 m/s."""
         return steer_gain(self._gain, u)
 
-    def _wheels(self, frame: Any, t: float) -> None:
+    def _wheels(self, frame: Any, t: float) -> bool:
         """The frame's ten hub speeds into the monitor's channels 4–13 (nan where absent, stale or
-        malformed)."""
+        malformed); whether the frame's wheel sample is new (it does not carry the stamp of the one
+        used last step)."""
         ws = getattr(frame, 'wheel_speed', None)
-        w = self.monitor.values[HUB0:]
-        w[:] = _nan
-        if ws is not None and self._fresh(getattr(frame, 'wheel_speed_stamp', _nan), t):
+        stamp = getattr(frame, 'wheel_speed_stamp', _nan)
+        c = self.config
+        hubs = self._hubs
+        if ws is not None and _fresh(stamp, t, c.max_age, c.future_tolerance):
             if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
-                w[:] = ws
+                hubs[:] = ws
             else:
                 try:
                     wl = [float(x) for x in ws]
                 except (TypeError, ValueError):
                     wl = []
-                if len(wl) == 10:
-                    w[:] = wl
+                hubs[:] = wl if len(wl) == 10 else _nan
+        else:
+            hubs[:] = _nan
+        stamp = _number(stamp)
+        if not _isfinite(stamp):
+            return True
+        last = self._last_stamp
+        new = stamp != last[2]
+        last[2] = stamp
+        return new
 
     def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
                 state_gamma: float, normal_state: bool = True) -> ConditionedInputs:
@@ -199,12 +222,13 @@ class InputConditioner:
         rig's normal envelope (the cross-checks' kinematics hold only there)."""
         c = self.config
         g = getattr
-        num = self._number
+        num = _number
         status = 0
+        max_age, future = c.max_age, c.future_tolerance
 
         # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ---------------------
         imu_stamp = g(frame, 'imu_stamp', _nan)
-        imu_fresh = self._fresh(imu_stamp, t)
+        imu_fresh = _fresh(imu_stamp, t, max_age, future)
         stamp = num(imu_stamp)
         r, bits = _imu_channel(num(g(frame, 'yaw_rate', _nan)), imu_fresh, _YAW_RATE_MISSING, _YAW_RATE_STALE)
         status |= bits
@@ -215,23 +239,22 @@ class InputConditioner:
         if not (_isfinite(ax) and imu_fresh):
             ax = _nan
         hw = num(g(frame, 'handwheel_angle', _nan))
-        if not self._fresh(g(frame, 'steering_stamp', _nan), t):
+        if not _fresh(g(frame, 'steering_stamp', _nan), t, max_age, future):
             hw = _nan
-        mon = self.monitor
-        v = mon.values
+        v = self.monitor.values
         v[0] = r
         v[1] = ay
         v[2] = ax
         v[3] = hw
-        self._wheels(frame, t)
+        new_wheels = self._wheels(frame, t)
 
         # --- signal checks, speed and slips, cross-checks: one compiled call ------------------------
+        mon_state, mon_cfg, codes, ok, aux, cross_params = self._kernel_arrays
+        erratic_events, erratic_window = self._erratic
         faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
-            v, t, dt, mon.state, mon.cfg, float(c.sensor_checks.erratic_events), c.sensor_checks.erratic_window,
-            mon.codes, mon.usable, mon.aux, mon.cross_params, self._speed_state, self._speed_params, state_v, state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
-            self._steering_ratio)
-        ok = mon.usable
-        codes = mon.codes
+            v, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, ok, aux, cross_params,
+            self._speed_state, self._speed_params, state_v, state_r, state_q, state_gamma, normal_state, self._y,
+            self._track_steer, self._gain, self._steering_ratio)
         if faulty:
             if _isfinite(r) and not ok[0]:
                 status |= _YAW_RATE_OUT_OF_RANGE if codes[0] == OUT_OF_RANGE else _YAW_RATE_FAULT
@@ -239,51 +262,53 @@ class InputConditioner:
                 status |= _LATERAL_ACCEL_OUT_OF_RANGE if codes[1] == OUT_OF_RANGE else _LATERAL_ACCEL_FAULT
             if faulty & _HUB_BITS:
                 status |= _WHEEL_SPEED_FAULT
-        if not ok[0]:
+        ok0, ok1, ok2, ok3, ok_l1, ok_r1 = ok[:HUB0 + 2].tolist()   # IMU, hand wheel, hubs L1 R1
+        if not ok0:
             r = _nan
-        r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
-        if not ok[1]:
+        r_finite = _isfinite(r)
+        r_turn = r if r_finite else (state_r if _isfinite(state_r) else 0.0)
+        if not ok1:
             ay = _nan
-        if not ok[2]:
+        if not ok2:
             ax = _nan
             status |= _LONGITUDINAL_ACCEL_INVALID
         # A sample is new unless it carries the stamp of the one used last step.
         stamped = _isfinite(stamp)
         last = self._last_stamp
-        new_r = _isfinite(r) and not (stamped and stamp == last[0])
+        new_r = r_finite and not (stamped and stamp == last[0])
         if new_r:
             last[0] = stamp
-        new_ay = _isfinite(ay) and not (stamped and stamp == last[1])
+        ay_finite = _isfinite(ay)
+        new_ay = ay_finite and not (stamped and stamp == last[1])
         if new_ay:
             last[1] = stamp
-        sp = self._speed_state
-        u = float(sp[0])
-        p_uu = float(sp[1])
+        u, p_uu = self._speed_state[:2].tolist()
+        u_finite = _isfinite(u)
         self.speed_source = source
         if source <= 1:
             self.speed_time = t
         else:
             status |= _SPEED_DEAD_RECKONING
-        if not (_isfinite(u) and p_uu <= c.speed_std_limit * c.speed_std_limit):
+        if not (u_finite and p_uu <= c.speed_std_limit * c.speed_std_limit):
             status |= _SPEED_LOST
 
         # --- steer: the hand wheel, or the steer the yaw rate implies ------------------------------
-        if ok[3]:
+        if ok3:
             self.steer = hw / self._steering_ratio
             self.steer_time = t
         else:
             status |= _STEER_HELD
             if _isfinite(hw) or codes[3] != MISSING:
                 status |= _HANDWHEEL_FAULT
-            r_known = r if _isfinite(r) else _nan
-            if _isfinite(r_known) and _isfinite(gain) and gain > 0.05:
-                self.steer = r_known / gain
+            if r_finite and _isfinite(gain) and gain > 0.05:
+                self.steer = r / gain
                 status |= _STEER_FROM_YAW_RATE
             elif not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
                 status |= _STEER_LOST
 
         k0, k1, k2, k3, k4 = kap
-        if braking and _isfinite(u) and u >= c.slip_min_speed:
+        slip_speed = u_finite and u >= c.slip_min_speed
+        if braking and slip_speed:
             if not (_isfinite(k0) or _isfinite(k1) or _isfinite(k2)):
                 status |= _SLIP_UNKNOWN
             # A braked tractor axle whose wheels are lost is not free rolling: the other tractor
@@ -292,7 +317,7 @@ class InputConditioner:
                 k1 = k2 = k0
             elif not _isfinite(k0):
                 k0 = k1
-        if _isfinite(u) and u >= c.slip_min_speed:
+        if slip_speed:
             if not (_isfinite(k3) and _isfinite(k4)):
                 status |= _TRAILER_SLIP_UNKNOWN
             if n_ok < 2 and not (_isfinite(k0) and _isfinite(k1)):
@@ -301,37 +326,35 @@ class InputConditioner:
                  k3 if _isfinite(k3) else 0.0, k4 if _isfinite(k4) else 0.0)
 
         # --- filtered accelerations for the loads, standstill and gyro bias -----------------------
-        if _isfinite(dt) and dt > 0:
-            a = dt / (c.accel_filter_time_constant + dt)
-        else:
-            a = 1.0
+        dt_ok = _isfinite(dt) and dt > 0
+        a = dt / (c.accel_filter_time_constant + dt) if dt_ok else 1.0
         if _isfinite(ax):
             self.ax_f += a * (ax - self.ax_f)
-        if _isfinite(ay):
+        if ay_finite:
             self.ay_f += a * (ay - self.ay_f)
-        elif _isfinite(u) and _isfinite(r_turn):
+        elif u_finite and _isfinite(r_turn):
             # No usable lateral accelerometer: the loads follow the steady-state u·r instead.
             self.ay_f += a * (u * r_turn - self.ay_f)
 
         # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
         # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
         # would then learn the real yaw rate). A nan w_max (no usable wheel) is not standstill.
-        still = w_max < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
-        if still:
+        limit = c.gyro_bias_limit
+        if w_max < 0.05 and not (u_finite and u >= c.standstill_speed):
             if not _isfinite(self.standstill_since):
                 self.standstill_since = t
             status |= _STANDSTILL
-            if (c.gyro_bias_learning and _isfinite(r) and _isfinite(dt)
+            if (c.gyro_bias_learning and r_finite and _isfinite(dt)
                     and t - self.standstill_since >= c.gyro_bias_standstill_time):
-                b = self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias)
-                self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
+                self.gyro_bias = _clip(self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias),
+                                       limit)
                 status |= _GYRO_BIAS_LEARNING
         else:
             self.standstill_since = _nan
         self.t = t
         demand = tractor_abs = trailer_abs = _nan
         bs = num(g(frame, 'brake_stamp', _nan))
-        if _isfinite(bs) and t - c.brake_risk.max_age <= bs <= t + c.future_tolerance:
+        if _isfinite(bs) and t - self._brake_max_age <= bs <= t + future:
             demand = num(g(frame, 'brake_demand', _nan))
             if not 0.0 <= demand <= 1.0:
                 demand = _nan
@@ -340,38 +363,23 @@ class InputConditioner:
         # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
         # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
         # mismatch is learnt. Once per wheel sample: a repeated one is neither learnt nor measured again.
-        new_wheels = self._new_wheel_sample(frame)
-        rolling_free = (new_wheels and not braking and _isfinite(u) and u >= c.slip_min_speed
-                        and not demand > c.free_rolling_max_demand)
-        straight = (rolling_free and c.radius_ratio_time_constant > 0.0 and _isfinite(dt) and dt > 0.0
-                    and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
-        r_steer_axle = _nan
-        if (rolling_free and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok[3]
-                and ok[HUB0] and ok[HUB0 + 1]):
-            r_steer_axle = self._pair_difference(0, straight, dt) / (self._track_steer * math.cos(self.steer))
-        if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and _isfinite(r) and _isfinite(dt)
-                and u >= c.gyro_bias_rolling_min_speed):
-            # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
-            # transients average out.
-            b = self.gyro_bias + dt / (c.gyro_bias_rolling_time_constant + dt) * (r - r_steer_axle - self.gyro_bias)
-            self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
         q_wheels = _nan
-        if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
-            r_trailer = self._trailer_yaw_rate(k3, trailer_abs, straight, dt)
-            q_wheels = r_trailer - r_steer_axle
-        return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
+        if (new_wheels and not braking and slip_speed and not demand > c.free_rolling_max_demand
+                and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok3 and ok_l1 and ok_r1):
+            straight = (c.radius_ratio_time_constant > 0.0 and dt_ok
+                        and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
+            r_steer_axle = self._pair_difference(0, straight, dt) / (self._track_steer * math.cos(self.steer))
+            if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and r_finite and _isfinite(dt)
+                    and u >= c.gyro_bias_rolling_min_speed):
+                # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
+                # transients average out.
+                self.gyro_bias = _clip(self.gyro_bias + dt / (c.gyro_bias_rolling_time_constant + dt)
+                                       * (r - r_steer_axle - self.gyro_bias), limit)
+            if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
+                q_wheels = self._trailer_yaw_rate(k3, trailer_abs, straight, dt) - r_steer_axle
+        return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if r_finite else _nan,
                                  ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
                                  trailer_abs, q_wheels)
-
-
-    def _new_wheel_sample(self, frame: Any) -> bool:
-        """False if the frame's wheel speeds carry the stamp of those used last step."""
-        stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
-        if not _isfinite(stamp):
-            return True
-        new = stamp != self._last_stamp[2]
-        self._last_stamp[2] = stamp
-        return new
 
     def _trailer_yaw_rate(self, k_trailer: float, trailer_abs: float, straight: bool, dt: float) -> float:
         """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
@@ -402,5 +410,5 @@ class InputConditioner:
         ratio = self.radius_ratio
         if straight and total > 0.0:
             e = ratio[pair] + dt / (c.radius_ratio_time_constant + dt) * ((wr - wl) / total - ratio[pair])
-            ratio[pair] = max(-c.radius_ratio_limit, min(c.radius_ratio_limit, e))
+            ratio[pair] = _clip(e, c.radius_ratio_limit)
         return (wr - wl) - ratio[pair] * total
