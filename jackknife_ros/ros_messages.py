@@ -121,7 +121,7 @@ __all__ = [
     'to_time_msg', 'imu_message', 'steering_message',
     'wheel_speeds_message', 'frame_messages', 'odometry_message',
     'messages_to_frame', 'hitch_message', 'parse_hitch', 'HitchEstimate', 'warning_message',
-    'parse_warning', 'WarningReport', 'warning_level', 'diagnostic_status', 'diagnostic_array',
+    'parse_warning', 'WarningReport', 'WarningMessage', 'warning_level', 'diagnostic_status', 'diagnostic_array',
     'level_of', 'Level', 'HUB_NAMES', 'BRAKE_STATUS_TOPIC', 'brake_status_message',
 ]
 
@@ -315,11 +315,24 @@ def warning_level(out: ObserverOutput, stale_inputs: Sequence[str] = ()) -> Leve
     return Level.OK
 
 
-def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
-                    hardware_id: str = '') -> DiagnosticArray:
-    """``/jackknife/warning`` for one observer step (layout: module docstring)."""
-    level = warning_level(out, stale_inputs)
-    w = WarningLevel(out.warning)
+#: Keys of the warning status, in the message's order.
+_WARNING_KEYS = ('warning', 'time_to_limit_s', 'mode', 'status', 'status_names', 'hitch_angle_rad',
+                 'hitch_rate_rad_s', 'hitch_angle_std_rad', 'hitch_rate_std_rad_s', 'hitch_accel_rad_s2',
+                 'speed_m_s', 'steer_rad', 'nis', 'nis_dof', 'stale_inputs', 'diagnostic', 'disarm_reason',
+                 'cause', 'friction_mu', 'friction_std', 'trailer_mass_kg', 'trailer_mass_std_kg',
+                 'sensor_faults', 't_s')
+
+
+def _warning_values(out: ObserverOutput, stale_inputs: Sequence[str], w: WarningLevel) -> tuple:
+    """The values of :data:`_WARNING_KEYS` for one step."""
+    return (w.name, out.time_to_limit, out.mode, int(out.status), ','.join(out.status_names),
+            out.hitch_angle, out.hitch_rate, out.hitch_angle_std, out.hitch_rate_std, out.hitch_accel,
+            out.speed, out.steer, out.nis, int(out.nis_dof), ','.join(stale_inputs), out.diagnostic,
+            out.disarm_reason, out.cause, out.friction, out.friction_std, out.trailer_mass,
+            out.trailer_mass_std, '; '.join(f.text for f in out.sensor_faults), out.t)
+
+
+def _warning_text(out: ObserverOutput, stale_inputs: Sequence[str], w: WarningLevel, level: Level) -> str:
     text = _WARNING_TEXT[w]
     if w == WarningLevel.CAUTION and _isfinite(out.time_to_limit):
         text += f' ({out.time_to_limit:.2f} s to limit)'
@@ -330,20 +343,39 @@ def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
             text = f'no hitch estimate: observer {out.mode}'
         else:
             text = f'warning disarmed: {out.disarm_reason}'
-    values = {
-        'warning': w.name, 'time_to_limit_s': out.time_to_limit, 'mode': out.mode,
-        'status': int(out.status), 'status_names': ','.join(out.status_names),
-        'hitch_angle_rad': out.hitch_angle, 'hitch_rate_rad_s': out.hitch_rate,
-        'hitch_angle_std_rad': out.hitch_angle_std, 'hitch_rate_std_rad_s': out.hitch_rate_std,
-        'hitch_accel_rad_s2': out.hitch_accel, 'speed_m_s': out.speed, 'steer_rad': out.steer,
-        'nis': out.nis, 'nis_dof': int(out.nis_dof), 'stale_inputs': ','.join(stale_inputs),
-        'diagnostic': out.diagnostic, 'disarm_reason': out.disarm_reason, 'cause': out.cause,
-        'friction_mu': out.friction, 'friction_std': out.friction_std, 'trailer_mass_kg': out.trailer_mass,
-        'trailer_mass_std_kg': out.trailer_mass_std,
-        'sensor_faults': '; '.join(f.text for f in out.sensor_faults), 't_s': out.t}
-    st = diagnostic_status(WARNING_STATUS_NAME, level, text, values, hardware_id)
-    t = out.t if _isfinite(out.t) else 0.0
-    return diagnostic_array(t, [st])
+    return text
+
+
+class WarningMessage:
+    """``/jackknife/warning`` (layout: module docstring) kept as one message that :meth:`fill`
+    rewrites every step: a publisher serialises the message when it publishes it, so the node
+    need not build its two dozen key/value messages anew at 100 Hz.
+
+    :param hardware_id: the status's ``hardware_id`` (the vehicle).
+    """
+
+    def __init__(self, hardware_id: str = '') -> None:
+        self._values = [KeyValue(key=k) for k in _WARNING_KEYS]
+        self._status = DiagnosticStatus(name=WARNING_STATUS_NAME, hardware_id=hardware_id, values=self._values)
+        self.msg = DiagnosticArray(header=Header(frame_id=''), status=[self._status])
+
+    def fill(self, out: ObserverOutput, stale_inputs: Sequence[str] = ()) -> DiagnosticArray:
+        """The message for one observer step (valid until the next call)."""
+        level = warning_level(out, stale_inputs)
+        w = WarningLevel(out.warning)
+        st = self._status
+        st.level = _LEVEL_BYTES[level]
+        st.message = _warning_text(out, stale_inputs, w, level)
+        for kv, v in zip(self._values, _warning_values(out, stale_inputs, w)):
+            kv.value = format_value(v)
+        self.msg.header.stamp = to_time_msg(out.t if _isfinite(out.t) else 0.0)
+        return self.msg
+
+
+def warning_message(out: ObserverOutput, stale_inputs: Sequence[str] = (),
+                    hardware_id: str = '') -> DiagnosticArray:
+    """``/jackknife/warning`` for one observer step (layout: module docstring), a new message."""
+    return WarningMessage(hardware_id).fill(out, stale_inputs)
 
 
 @dataclass(frozen=True, slots=True)

@@ -85,6 +85,7 @@ class EkfObserverNode(Node):
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
         self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS)
+        self._warning_msg = rm.WarningMessage(hardware_id=self.vehicle.name)   # refilled every step
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
         self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(self._on_imu), rm.SENSOR_QOS)
         self.create_subscription(JointState, rm.STEERING_TOPIC, self._guard(self._on_steering),
@@ -181,7 +182,7 @@ class EkfObserverNode(Node):
         self.last_output = out
         stale = self.monitor.stale_inputs(t)
         self.hitch_pub.publish(rm.hitch_message(out))
-        self.warning_pub.publish(rm.warning_message(out, stale, hardware_id=self.vehicle.name))
+        self.warning_pub.publish(self._warning_msg.fill(out, stale))
         levels = self.monitor.levels(t)
         if levels != self._levels:
             self._levels = levels

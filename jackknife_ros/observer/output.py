@@ -67,9 +67,13 @@ class ObserverStatus(enum.IntFlag):
     #                                       held, estimate invalid (warning frozen)
 
 
+#: (bit, name) of every status bit, in declaration order (iterating the enum costs ~10 µs a call).
+_STATUS_BITS = tuple((int(m.value), m.name) for m in ObserverStatus if m.value)
+
+
 def status_names(status: int) -> tuple[str, ...]:
     """Names of the bits set in ``status``."""
-    return tuple(m.name for m in ObserverStatus if m.value and status & m.value)
+    return tuple(name for bit, name in _STATUS_BITS if status & bit)
 
 
 @dataclass(slots=True)

@@ -264,22 +264,27 @@ class InputMonitor:
         return {name: self._report(name, now, mark=False).level for name in INPUT_NAMES}
 
     def _report(self, name: str, now: float, mark: bool = True) -> InputReport:
+        """The report of group ``name``; without ``mark`` (a level check every step) the key/values
+        are left out and the malformed count is not marked reported."""
         st = self._state[name]
         s = self._latest[name]
-        values: dict[str, str] = {'received': str(st.received), 'rejected': str(st.rejected)}
         new_rejects = st.rejected - self._rejected_reported[name]
+        values: dict[str, str] = {}
         if mark:
             self._rejected_reported[name] = st.rejected
-        if st.non_finite:
-            values['non_finite'] = ', '.join(f'{k}={v}' for k, v in sorted(st.non_finite.items()))
-        if st.last_error:
-            values['last_error'] = st.last_error
+            values['received'] = str(st.received)
+            values['rejected'] = str(st.rejected)
+            if st.non_finite:
+                values['non_finite'] = ', '.join(f'{k}={v}' for k, v in sorted(st.non_finite.items()))
+            if st.last_error:
+                values['last_error'] = st.last_error
         if s is None:
             if name not in REQUIRED_INPUTS:
                 return InputReport(name, Level.OK, 'not received (optional: no brake-risk prediction)', values)
             return InputReport(name, Level.STALE, 'no data received', values)
         age = now - float(s.stamp)
-        values['age_s'] = _fmt(age)
+        if mark:
+            values['age_s'] = _fmt(age)
         level, problems = Level.OK, []
         if age < -self.future_tolerance:
             level = Level.WARN
@@ -290,7 +295,8 @@ class InputMonitor:
                                values)
         if isinstance(s, WheelSpeedSample):
             valid = s.valid_hubs()
-            values['valid_hubs'] = ' '.join(valid) if valid else '(none)'
+            if mark:
+                values['valid_hubs'] = ' '.join(valid) if valid else '(none)'
             lost = sorted(self._hubs_seen - set(valid), key=HUB_NAMES.index)
             if not valid:
                 level = Level.ERROR
@@ -331,6 +337,14 @@ def _fmt(x: float) -> str:
 
 def format_value(x: Any) -> str:
     """A key/value string for a number, bool, enum, or text (used by every diagnostics message)."""
+    # The exact built-in types first: most values are, and the generic tests below cost ~1 µs each.
+    cls = x.__class__
+    if cls is float:
+        return _fmt(x)
+    if cls is str:
+        return x
+    if cls is int:
+        return str(x)
     if isinstance(x, bool):
         return 'true' if x else 'false'
     if isinstance(x, enum.Enum):
