@@ -8,44 +8,24 @@ from typing import Any
 
 import numpy as np
 
+from jackknife_ros.observer import conditioning_kernel as ck
 from jackknife_ros.observer.config import ObserverConfig
-from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
+from jackknife_ros.observer.fault_kernels import HUB0
 from jackknife_ros.observer.faults import SensorMonitor
-from jackknife_ros.observer.input_kernels import condition_step, steer_gain
+from jackknife_ros.observer.input_kernels import steer_gain
 from jackknife_ros.observer.output import ObserverStatus
-from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
 _isfinite = math.isfinite
 _nan = math.nan
 
-# Plain ints of the status bits set on every step (IntFlag arithmetic costs ~0.5 µs per operation).
+# Plain ints of the status bits set here (IntFlag arithmetic costs ~0.5 µs per operation); the others
+# are set by the compiled part (conditioning_kernel).
 _YAW_RATE_MISSING = int(ObserverStatus.YAW_RATE_MISSING)
 _YAW_RATE_STALE = int(ObserverStatus.YAW_RATE_STALE)
-_YAW_RATE_OUT_OF_RANGE = int(ObserverStatus.YAW_RATE_OUT_OF_RANGE)
 _LATERAL_ACCEL_MISSING = int(ObserverStatus.LATERAL_ACCEL_MISSING)
 _LATERAL_ACCEL_STALE = int(ObserverStatus.LATERAL_ACCEL_STALE)
-_LATERAL_ACCEL_OUT_OF_RANGE = int(ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
-_LONGITUDINAL_ACCEL_INVALID = int(ObserverStatus.LONGITUDINAL_ACCEL_INVALID)
-_STEER_HELD = int(ObserverStatus.STEER_HELD)
-_STEER_LOST = int(ObserverStatus.STEER_LOST)
-_SPEED_DEAD_RECKONING = int(ObserverStatus.SPEED_DEAD_RECKONING)
-_SPEED_LOST = int(ObserverStatus.SPEED_LOST)
-_WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
-_TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
-_STANDSTILL = int(ObserverStatus.STANDSTILL)
-_GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
-_YAW_RATE_FAULT = int(ObserverStatus.YAW_RATE_FAULT)
-_LATERAL_ACCEL_FAULT = int(ObserverStatus.LATERAL_ACCEL_FAULT)
-_HANDWHEEL_FAULT = int(ObserverStatus.HANDWHEEL_FAULT)
-_WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
-_STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
-_SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
-_HUB_BITS = ((1 << 10) - 1) << HUB0
-#: Left hub (0–9) of each wheel pair whose speed difference measures a yaw rate: steer axle, trailer
-#: axles 4 and 5.
-_PAIR_LEFT_HUB = (0, 6, 8)
 _F64 = np.dtype(np.float64)
 
 
@@ -70,12 +50,6 @@ def _fresh(stamp: Any, t: float, oldest: float, newest: float) -> bool:
     if not _isfinite(stamp):
         return True
     return t - oldest <= stamp <= t + newest
-
-
-def _clip(x: float, limit: float) -> float:
-    """``x`` limited to ``[−limit, limit]`` (nan-preserving like ``max(−limit, min(limit, x))``)."""
-    x = x if x < limit else limit          # min(limit, x): limit unless x is below it (also for nan)
-    return x if x > -limit else -limit
 
 
 def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) -> tuple[float, int]:
@@ -148,23 +122,44 @@ class InputConditioner:
         self._hubs = mon.values[HUB0:]
         self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
         self._brake_max_age = c.brake_risk.max_age
+        settings = np.zeros(ck.N_SETTINGS)
+        for i, v in ((ck.K_SPEED_STD_LIMIT, c.speed_std_limit), (ck.K_STEER_HOLD_TIME, c.steer_hold_time),
+                     (ck.K_SLIP_MIN_SPEED, c.slip_min_speed), (ck.K_ACCEL_TIME_CONSTANT, c.accel_filter_time_constant),
+                     (ck.K_STANDSTILL_SPEED, c.standstill_speed), (ck.K_BIAS_LEARNING, float(c.gyro_bias_learning)),
+                     (ck.K_BIAS_STANDSTILL_TIME, c.gyro_bias_standstill_time),
+                     (ck.K_BIAS_TIME_CONSTANT, c.gyro_bias_time_constant), (ck.K_BIAS_LIMIT, c.gyro_bias_limit),
+                     (ck.K_FREE_ROLLING_DEMAND, c.free_rolling_max_demand),
+                     (ck.K_FREE_ROLLING_SLIP, c.free_rolling_max_slip),
+                     (ck.K_RATIO_TIME_CONSTANT, c.radius_ratio_time_constant),
+                     (ck.K_RATIO_MIN_SPEED, c.radius_ratio_min_speed), (ck.K_STRAIGHT_AY, c.straight_lateral_accel),
+                     (ck.K_RATIO_LIMIT, c.radius_ratio_limit),
+                     (ck.K_BIAS_ROLLING_TIME_CONSTANT, c.gyro_bias_rolling_time_constant),
+                     (ck.K_BIAS_ROLLING_MIN_SPEED, c.gyro_bias_rolling_min_speed),
+                     (ck.K_WHEEL_HITCH_RATE_STD, c.wheel_hitch_rate_std)):
+            settings[i] = v
+        self._settings = settings
+        self._state = np.zeros(ck.N_STATE)
         self.reset()
 
     def reset(self) -> None:
         self.t = _nan
-        self.speed_source = 3
         self._speed_state[:] = (_nan, _nan, 0.0, 0.0, 0.0, 0.0, _nan)
-        self.steer = 0.0
-        self.steer_time = _nan
-        self.speed_time = _nan
-        self.ax_f = 0.0
-        self.ay_f = 0.0
-        self.gyro_bias = 0.0
-        #: Learnt tire-radius mismatch of each pair of :data:`_PAIR_LEFT_HUB`, (rR − rL) / (rR + rL).
-        self.radius_ratio = [0.0, 0.0, 0.0]
-        self.standstill_since = _nan
-        self._last_stamp = [_nan, _nan, _nan]   # stamps of the yaw-rate, Ay and wheel samples used last
+        st = self._state
+        st[:] = 0.0
+        st[ck.S_STEER_T] = st[ck.S_STANDSTILL] = st[ck.S_LAST_R] = st[ck.S_LAST_AY] = _nan
+        self._last_wheel_stamp = _nan
         self.monitor.reset()
+
+    @property
+    def gyro_bias(self) -> float:
+        """The gyro's learnt bias, rad/s."""
+        return float(self._state[ck.S_GYRO_BIAS])
+
+    @property
+    def radius_ratio(self) -> list[float]:
+        """Learnt tire-radius mismatch (rR − rL) / (rR + rL) of each wheel pair of
+        :data:`~jackknife_ros.observer.conditioning_kernel.PAIR_LEFT_HUB`."""
+        return self._state[ck.S_RATIO:ck.S_RATIO + 3].tolist()
 
     # ----------------------------------------------------------------------------------------------
     @property
@@ -208,9 +203,8 @@ class InputConditioner:
         stamp = _number(stamp)
         if not _isfinite(stamp):
             return True
-        last = self._last_stamp
-        new = stamp != last[2]
-        last[2] = stamp
+        new = stamp != self._last_wheel_stamp
+        self._last_wheel_stamp = stamp
         return new
 
     def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
@@ -247,111 +241,6 @@ class InputConditioner:
         v[2] = ax
         v[3] = hw
         new_wheels = self._wheels(frame, t)
-
-        # --- signal checks, speed and slips, cross-checks: one compiled call ------------------------
-        mon_state, mon_cfg, codes, ok, aux, cross_params = self._kernel_arrays
-        erratic_events, erratic_window = self._erratic
-        faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
-            v, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, ok, aux, cross_params,
-            self._speed_state, self._speed_params, state_v, state_r, state_q, state_gamma, normal_state, self._y,
-            self._track_steer, self._gain, self._steering_ratio)
-        if faulty:
-            if _isfinite(r) and not ok[0]:
-                status |= _YAW_RATE_OUT_OF_RANGE if codes[0] == OUT_OF_RANGE else _YAW_RATE_FAULT
-            if _isfinite(ay) and not ok[1]:
-                status |= _LATERAL_ACCEL_OUT_OF_RANGE if codes[1] == OUT_OF_RANGE else _LATERAL_ACCEL_FAULT
-            if faulty & _HUB_BITS:
-                status |= _WHEEL_SPEED_FAULT
-        ok0, ok1, ok2, ok3, ok_l1, ok_r1 = ok[:HUB0 + 2].tolist()   # IMU, hand wheel, hubs L1 R1
-        if not ok0:
-            r = _nan
-        r_finite = _isfinite(r)
-        r_turn = r if r_finite else (state_r if _isfinite(state_r) else 0.0)
-        if not ok1:
-            ay = _nan
-        if not ok2:
-            ax = _nan
-            status |= _LONGITUDINAL_ACCEL_INVALID
-        # A sample is new unless it carries the stamp of the one used last step.
-        stamped = _isfinite(stamp)
-        last = self._last_stamp
-        new_r = r_finite and not (stamped and stamp == last[0])
-        if new_r:
-            last[0] = stamp
-        ay_finite = _isfinite(ay)
-        new_ay = ay_finite and not (stamped and stamp == last[1])
-        if new_ay:
-            last[1] = stamp
-        u, p_uu = self._speed_state[:2].tolist()
-        u_finite = _isfinite(u)
-        self.speed_source = source
-        if source <= 1:
-            self.speed_time = t
-        else:
-            status |= _SPEED_DEAD_RECKONING
-        if not (u_finite and p_uu <= c.speed_std_limit * c.speed_std_limit):
-            status |= _SPEED_LOST
-
-        # --- steer: the hand wheel, or the steer the yaw rate implies ------------------------------
-        if ok3:
-            self.steer = hw / self._steering_ratio
-            self.steer_time = t
-        else:
-            status |= _STEER_HELD
-            if _isfinite(hw) or codes[3] != MISSING:
-                status |= _HANDWHEEL_FAULT
-            if r_finite and _isfinite(gain) and gain > 0.05:
-                self.steer = r / gain
-                status |= _STEER_FROM_YAW_RATE
-            elif not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
-                status |= _STEER_LOST
-
-        k0, k1, k2, k3, k4 = kap
-        slip_speed = u_finite and u >= c.slip_min_speed
-        if braking and slip_speed:
-            if not (_isfinite(k0) or _isfinite(k1) or _isfinite(k2)):
-                status |= _SLIP_UNKNOWN
-            # A braked tractor axle whose wheels are lost is not free rolling: the other tractor
-            # axle's slip (same treadle, same kind of ABS control) is the better guess.
-            elif not _isfinite(k1):
-                k1 = k2 = k0
-            elif not _isfinite(k0):
-                k0 = k1
-        if slip_speed:
-            if not (_isfinite(k3) and _isfinite(k4)):
-                status |= _TRAILER_SLIP_UNKNOWN
-            if n_ok < 2 and not (_isfinite(k0) and _isfinite(k1)):
-                status |= _WHEEL_SPEED_PARTIAL
-        kappa = (k0 if _isfinite(k0) else 0.0, k1 if _isfinite(k1) else 0.0, k2 if _isfinite(k2) else 0.0,
-                 k3 if _isfinite(k3) else 0.0, k4 if _isfinite(k4) else 0.0)
-
-        # --- filtered accelerations for the loads, standstill and gyro bias -----------------------
-        dt_ok = _isfinite(dt) and dt > 0
-        a = dt / (c.accel_filter_time_constant + dt) if dt_ok else 1.0
-        if _isfinite(ax):
-            self.ax_f += a * (ax - self.ax_f)
-        if ay_finite:
-            self.ay_f += a * (ay - self.ay_f)
-        elif u_finite and _isfinite(r_turn):
-            # No usable lateral accelerometer: the loads follow the steady-state u·r instead.
-            self.ay_f += a * (u * r_turn - self.ay_f)
-
-        # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
-        # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
-        # would then learn the real yaw rate). A nan w_max (no usable wheel) is not standstill.
-        limit = c.gyro_bias_limit
-        if w_max < 0.05 and not (u_finite and u >= c.standstill_speed):
-            if not _isfinite(self.standstill_since):
-                self.standstill_since = t
-            status |= _STANDSTILL
-            if (c.gyro_bias_learning and r_finite and _isfinite(dt)
-                    and t - self.standstill_since >= c.gyro_bias_standstill_time):
-                self.gyro_bias = _clip(self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias),
-                                       limit)
-                status |= _GYRO_BIAS_LEARNING
-        else:
-            self.standstill_since = _nan
-        self.t = t
         demand = tractor_abs = trailer_abs = _nan
         bs = num(g(frame, 'brake_stamp', _nan))
         if _isfinite(bs) and t - self._brake_max_age <= bs <= t + future:
@@ -360,55 +249,15 @@ class InputConditioner:
                 demand = _nan
             tractor_abs = num(g(frame, 'tractor_abs', _nan))
             trailer_abs = num(g(frame, 'trailer_abs', _nan))
-        # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
-        # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
-        # mismatch is learnt. Once per wheel sample: a repeated one is neither learnt nor measured again.
-        q_wheels = _nan
-        if (new_wheels and not braking and slip_speed and not demand > c.free_rolling_max_demand
-                and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok3 and ok_l1 and ok_r1):
-            straight = (c.radius_ratio_time_constant > 0.0 and dt_ok
-                        and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
-            r_steer_axle = self._pair_difference(0, straight, dt) / (self._track_steer * math.cos(self.steer))
-            if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and r_finite and _isfinite(dt)
-                    and u >= c.gyro_bias_rolling_min_speed):
-                # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
-                # transients average out.
-                self.gyro_bias = _clip(self.gyro_bias + dt / (c.gyro_bias_rolling_time_constant + dt)
-                                       * (r - r_steer_axle - self.gyro_bias), limit)
-            if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
-                q_wheels = self._trailer_yaw_rate(k3, trailer_abs, straight, dt) - r_steer_axle
-        return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if r_finite else _nan,
-                                 ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
-                                 trailer_abs, q_wheels)
 
-    def _trailer_yaw_rate(self, k_trailer: float, trailer_abs: float, straight: bool, dt: float) -> float:
-        """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
-        axles; nan unless both wheels of an axle are usable and roll freely (the caller checked the
-        brake demand and that the sample is new; here no ABS control and a small axle slip)."""
-        c = self.config
-        if not (abs(k_trailer) <= c.free_rolling_max_slip and trailer_abs != ABS_ACTIVE):
-            return _nan
-        ok = self.monitor.usable
-        total = 0.0
-        n = 0
-        for pair, half_track in ((1, self._y[3]), (2, self._y[4])):
-            left = HUB0 + _PAIR_LEFT_HUB[pair]
-            if ok[left] and ok[left + 1]:
-                total += self._pair_difference(pair, straight, dt) / (2.0 * half_track)
-                n += 1
-        return total / n if n else _nan
-
-    def _pair_difference(self, pair: int, straight: bool, dt: float) -> float:
-        """Right minus left hub speed (m/s) of wheel pair ``pair`` (:data:`_PAIR_LEFT_HUB`), less what
-        the pair's tire-radius mismatch explains. ``straight``: no turn, so the pair's relative
-        difference (wR − wL) / (wR + wL) is that mismatch, and it is learnt (first order)."""
-        c = self.config
-        left = HUB0 + _PAIR_LEFT_HUB[pair]
-        w = self.monitor.values
-        wl, wr = w[left], w[left + 1]
-        total = wr + wl
-        ratio = self.radius_ratio
-        if straight and total > 0.0:
-            e = ratio[pair] + dt / (c.radius_ratio_time_constant + dt) * ((wr - wl) / total - ratio[pair])
-            ratio[pair] = _clip(e, c.radius_ratio_limit)
-        return (wr - wl) - ratio[pair] * total
+        # --- checks, speed, slips, steer, filters, gyro bias: one compiled call ---------------------
+        mon_state, mon_cfg, codes, usable, aux, cross_params = self._kernel_arrays
+        erratic_events, erratic_window = self._erratic
+        (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, q_wheels) = ck.condition_frame(
+            v, t, dt, stamp, status, new_wheels, demand, tractor_abs, trailer_abs, mon_state, mon_cfg,
+            erratic_events, erratic_window, codes, usable, aux, cross_params, self._speed_state,
+            self._speed_params, self._state, self._settings, state_v, state_r, state_q, state_gamma,
+            normal_state, self._y, self._track_steer, self._gain, self._steering_ratio)
+        self.t = t
+        return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
+                                 tractor_abs, trailer_abs, q_wheels)

@@ -1,0 +1,247 @@
+"""The compiled part of the observer's input conditioning (:mod:`jackknife_ros.observer.conditioning`).
+
+One call per frame, :func:`condition_frame`, runs the signal checks, the forward-speed estimator and
+the cross-checks (:func:`~jackknife_ros.observer.input_kernels.condition_step`) and then turns
+their verdicts into what the estimators use: the status bits, the steer, the per-axle slips, the
+filtered accelerations, the gyro bias and the hitch rate of the free-rolling wheel pairs (numba
+when available; ``JACKKNIFE_NO_NUMBA=1`` runs the same functions interpreted, with the same
+results). The conditioner's state and settings travel as two float vectors (layouts below), so
+that a call unboxes few arguments.
+"""
+from __future__ import annotations
+
+import math
+
+from jackknife_ros.common.jit import njit
+from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
+from jackknife_ros.observer.input_kernels import condition_step
+from jackknife_ros.observer.output import ObserverStatus
+from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
+
+#: Layout of the conditioner's state vector: the held road-wheel steer (rad) and when it was last
+#: measured (s), the filtered a_x and a_y (m/s²), the gyro bias (rad/s), the start of the current
+#: standstill (s, nan while rolling), the stamps of the yaw-rate and a_y samples used last (s), and
+#: from S_RATIO on the learnt tire-radius mismatch of each pair of :data:`PAIR_LEFT_HUB`.
+S_STEER, S_STEER_T, S_AX_F, S_AY_F, S_GYRO_BIAS, S_STANDSTILL, S_LAST_R, S_LAST_AY, S_RATIO = range(9)
+N_STATE = S_RATIO + 3
+
+#: Layout of the settings vector (SI; ``config/observer.yaml`` section ``inputs`` and ``gyro_bias``).
+(K_SPEED_STD_LIMIT, K_STEER_HOLD_TIME, K_SLIP_MIN_SPEED, K_ACCEL_TIME_CONSTANT, K_STANDSTILL_SPEED,
+ K_BIAS_LEARNING, K_BIAS_STANDSTILL_TIME, K_BIAS_TIME_CONSTANT, K_BIAS_LIMIT, K_FREE_ROLLING_DEMAND,
+ K_FREE_ROLLING_SLIP, K_RATIO_TIME_CONSTANT, K_RATIO_MIN_SPEED, K_STRAIGHT_AY, K_RATIO_LIMIT,
+ K_BIAS_ROLLING_TIME_CONSTANT, K_BIAS_ROLLING_MIN_SPEED, K_WHEEL_HITCH_RATE_STD) = range(18)
+N_SETTINGS = K_WHEEL_HITCH_RATE_STD + 1
+
+#: Left hub (0–9) of each wheel pair whose speed difference measures a yaw rate: steer axle, trailer
+#: axles 4 and 5.
+PAIR_LEFT_HUB = (0, 6, 8)
+
+_YAW_RATE_OUT_OF_RANGE = int(ObserverStatus.YAW_RATE_OUT_OF_RANGE)
+_LATERAL_ACCEL_OUT_OF_RANGE = int(ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
+_LONGITUDINAL_ACCEL_INVALID = int(ObserverStatus.LONGITUDINAL_ACCEL_INVALID)
+_STEER_HELD = int(ObserverStatus.STEER_HELD)
+_STEER_LOST = int(ObserverStatus.STEER_LOST)
+_SPEED_DEAD_RECKONING = int(ObserverStatus.SPEED_DEAD_RECKONING)
+_SPEED_LOST = int(ObserverStatus.SPEED_LOST)
+_WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
+_TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
+_STANDSTILL = int(ObserverStatus.STANDSTILL)
+_GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
+_YAW_RATE_FAULT = int(ObserverStatus.YAW_RATE_FAULT)
+_LATERAL_ACCEL_FAULT = int(ObserverStatus.LATERAL_ACCEL_FAULT)
+_HANDWHEEL_FAULT = int(ObserverStatus.HANDWHEEL_FAULT)
+_WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
+_STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
+_SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
+_HUB_BITS = ((1 << 10) - 1) << HUB0
+
+
+@njit
+def clip(x: float, limit: float) -> float:
+    """``x`` limited to ``[−limit, limit]``; nan becomes ``limit`` (as ``max(−limit, min(limit, x))``
+    does in Python)."""
+    x = x if x < limit else limit
+    return x if x > -limit else -limit
+
+
+@njit
+def pair_difference(values, state, settings, pair: int, straight: bool, dt: float) -> float:
+    """Right minus left hub speed (m/s) of wheel pair ``pair`` (:data:`PAIR_LEFT_HUB`; ``values`` the
+    monitor's 14 channels), less what the pair's tire-radius mismatch explains. ``straight``: no
+    turn, so the pair's relative difference (wR − wL) / (wR + wL) is that mismatch, and it is learnt
+    (first order, into ``state``)."""
+    left = HUB0 + PAIR_LEFT_HUB[pair]
+    wl = values[left]
+    wr = values[left + 1]
+    total = wr + wl
+    i = S_RATIO + pair
+    if straight and total > 0.0:
+        e = state[i] + dt / (settings[K_RATIO_TIME_CONSTANT] + dt) * ((wr - wl) / total - state[i])
+        state[i] = clip(e, settings[K_RATIO_LIMIT])
+    return (wr - wl) - state[i] * total
+
+
+@njit
+def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: float, trailer_abs: float,
+                     straight: bool, dt: float) -> float:
+    """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed axles;
+    nan unless both wheels of an axle are usable and roll freely (the caller checked the brake
+    demand and that the sample is new; here no ABS control and a small axle slip). ``ys``: the
+    axles' half tracks (m)."""
+    if not (abs(k_trailer) <= settings[K_FREE_ROLLING_SLIP] and trailer_abs != ABS_ACTIVE):
+        return math.nan
+    total = 0.0
+    n = 0
+    for pair in (1, 2):
+        left = HUB0 + PAIR_LEFT_HUB[pair]
+        if usable[left] and usable[left + 1]:
+            total += pair_difference(values, state, settings, pair, straight, dt) / (2.0 * ys[2 + pair])
+            n += 1
+    return total / n if n else math.nan
+
+
+@njit
+def condition_frame(values, t: float, dt: float, imu_stamp: float, status: int, new_wheels: bool,
+                    demand: float, tractor_abs: float, trailer_abs: float, mon_state, mon_cfg,
+                    erratic_events: float, erratic_window: float, codes, usable, aux, cross_params, speed_state,
+                    speed_params, state, settings, state_v: float, state_r: float, state_q: float,
+                    state_gamma: float, normal_state: bool, ys: tuple, track_steer: float, gain_table,
+                    steering_ratio: float) -> tuple:
+    """Condition one frame whose raw values the caller wrote into ``values`` (yaw rate, a_y, a_x,
+    hand wheel, ten hubs; nan where missing or stale, with the IMU's reasons already in
+    ``status``). ``imu_stamp`` (s, nan unstamped) tells a repeated IMU sample, ``new_wheels`` a
+    repeated wheel sample; ``demand`` and the ABS states are the fresh brake status (nan unknown).
+    The monitor's arrays, ``speed_state`` and ``state`` are updated in place; ``state_*`` are the
+    filter's current estimates, ``normal_state`` whether they are inside the rig's normal envelope.
+
+    Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
+    ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, wheel_hitch_rate)`` (see
+    :class:`~jackknife_ros.observer.conditioning.ConditionedInputs`).
+    """
+    r = values[0]
+    ay = values[1]
+    ax = values[2]
+    hw = values[3]
+    faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
+        values, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, usable, aux, cross_params,
+        speed_state, speed_params, state_v, state_r, state_q, state_gamma, normal_state, ys, track_steer,
+        gain_table, steering_ratio)
+    ok = usable
+    if faulty:
+        if math.isfinite(r) and not ok[0]:
+            status |= _YAW_RATE_OUT_OF_RANGE if codes[0] == OUT_OF_RANGE else _YAW_RATE_FAULT
+        if math.isfinite(ay) and not ok[1]:
+            status |= _LATERAL_ACCEL_OUT_OF_RANGE if codes[1] == OUT_OF_RANGE else _LATERAL_ACCEL_FAULT
+        if faulty & _HUB_BITS:
+            status |= _WHEEL_SPEED_FAULT
+    if not ok[0]:
+        r = math.nan
+    r_finite = math.isfinite(r)
+    r_turn = r if r_finite else (state_r if math.isfinite(state_r) else 0.0)
+    if not ok[1]:
+        ay = math.nan
+    if not ok[2]:
+        ax = math.nan
+        status |= _LONGITUDINAL_ACCEL_INVALID
+    # A sample is new unless it carries the stamp of the one used last step.
+    stamped = math.isfinite(imu_stamp)
+    new_r = r_finite and not (stamped and imu_stamp == state[S_LAST_R])
+    if new_r:
+        state[S_LAST_R] = imu_stamp
+    ay_finite = math.isfinite(ay)
+    new_ay = ay_finite and not (stamped and imu_stamp == state[S_LAST_AY])
+    if new_ay:
+        state[S_LAST_AY] = imu_stamp
+    u = speed_state[0]
+    p_uu = speed_state[1]
+    u_finite = math.isfinite(u)
+    if source > 1:
+        status |= _SPEED_DEAD_RECKONING
+    if not (u_finite and p_uu <= settings[K_SPEED_STD_LIMIT] * settings[K_SPEED_STD_LIMIT]):
+        status |= _SPEED_LOST
+
+    # --- steer: the hand wheel, or the steer the yaw rate implies ----------------------------------
+    if ok[3]:
+        state[S_STEER] = hw / steering_ratio
+        state[S_STEER_T] = t
+    else:
+        status |= _STEER_HELD
+        if math.isfinite(hw) or codes[3] != MISSING:
+            status |= _HANDWHEEL_FAULT
+        if r_finite and math.isfinite(gain) and gain > 0.05:
+            state[S_STEER] = r / gain
+            status |= _STEER_FROM_YAW_RATE
+        elif not (math.isfinite(state[S_STEER_T]) and t - state[S_STEER_T] <= settings[K_STEER_HOLD_TIME]):
+            status |= _STEER_LOST
+
+    k0, k1, k2, k3, k4 = kap
+    slip_speed = u_finite and u >= settings[K_SLIP_MIN_SPEED]
+    if braking and slip_speed:
+        if not (math.isfinite(k0) or math.isfinite(k1) or math.isfinite(k2)):
+            status |= _SLIP_UNKNOWN
+        # A braked tractor axle whose wheels are lost is not free rolling: the other tractor axle's
+        # slip (same treadle, same kind of ABS control) is the better guess.
+        elif not math.isfinite(k1):
+            k1 = k0
+            k2 = k0
+        elif not math.isfinite(k0):
+            k0 = k1
+    if slip_speed:
+        if not (math.isfinite(k3) and math.isfinite(k4)):
+            status |= _TRAILER_SLIP_UNKNOWN
+        if n_ok < 2 and not (math.isfinite(k0) and math.isfinite(k1)):
+            status |= _WHEEL_SPEED_PARTIAL
+    kappa = (k0 if math.isfinite(k0) else 0.0, k1 if math.isfinite(k1) else 0.0, k2 if math.isfinite(k2) else 0.0,
+             k3 if math.isfinite(k3) else 0.0, k4 if math.isfinite(k4) else 0.0)
+
+    # --- filtered accelerations for the loads, standstill and gyro bias ---------------------------
+    dt_ok = math.isfinite(dt) and dt > 0
+    a = dt / (settings[K_ACCEL_TIME_CONSTANT] + dt) if dt_ok else 1.0
+    if math.isfinite(ax):
+        state[S_AX_F] += a * (ax - state[S_AX_F])
+    if ay_finite:
+        state[S_AY_F] += a * (ay - state[S_AY_F])
+    elif u_finite and math.isfinite(r_turn):
+        # No usable lateral accelerometer: the loads follow the steady-state u·r instead.
+        state[S_AY_F] += a * (u * r_turn - state[S_AY_F])
+
+    # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
+    # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias would
+    # then learn the real yaw rate). A nan w_max (no usable wheel) is not standstill.
+    limit = settings[K_BIAS_LIMIT]
+    if w_max < 0.05 and not (u_finite and u >= settings[K_STANDSTILL_SPEED]):
+        if not math.isfinite(state[S_STANDSTILL]):
+            state[S_STANDSTILL] = t
+        status |= _STANDSTILL
+        if (settings[K_BIAS_LEARNING] != 0.0 and r_finite and math.isfinite(dt)
+                and t - state[S_STANDSTILL] >= settings[K_BIAS_STANDSTILL_TIME]):
+            b = state[S_GYRO_BIAS]
+            state[S_GYRO_BIAS] = clip(b + dt / (settings[K_BIAS_TIME_CONSTANT] + dt) * (r - b), limit)
+            status |= _GYRO_BIAS_LEARNING
+    else:
+        state[S_STANDSTILL] = math.nan
+
+    # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
+    # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
+    # mismatch is learnt. Once per wheel sample: a repeated one is neither learnt nor measured again.
+    q_wheels = math.nan
+    if (new_wheels and not braking and slip_speed and not demand > settings[K_FREE_ROLLING_DEMAND]
+            and tractor_abs != ABS_ACTIVE and abs(k0) <= settings[K_FREE_ROLLING_SLIP] and ok[3]
+            and ok[HUB0] and ok[HUB0 + 1]):
+        straight = (settings[K_RATIO_TIME_CONSTANT] > 0.0 and dt_ok and u >= settings[K_RATIO_MIN_SPEED]
+                    and abs(state[S_AY_F]) <= settings[K_STRAIGHT_AY])
+        r_steer_axle = (pair_difference(values, state, settings, 0, straight, dt)
+                        / (track_steer * math.cos(state[S_STEER])))
+        if (math.isfinite(r_steer_axle) and settings[K_BIAS_ROLLING_TIME_CONSTANT] > 0.0 and r_finite
+                and math.isfinite(dt) and u >= settings[K_BIAS_ROLLING_MIN_SPEED]):
+            # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
+            # transients average out.
+            b = state[S_GYRO_BIAS]
+            state[S_GYRO_BIAS] = clip(b + dt / (settings[K_BIAS_ROLLING_TIME_CONSTANT] + dt)
+                                      * (r - r_steer_axle - b), limit)
+        if math.isfinite(r_steer_axle) and settings[K_WHEEL_HITCH_RATE_STD] > 0.0:
+            q_wheels = (trailer_yaw_rate(values, usable, state, settings, ys, k3, trailer_abs, straight, dt)
+                        - r_steer_axle)
+    r_out = r - state[S_GYRO_BIAS] if r_finite else math.nan
+    return (status, state[S_STEER], u, kappa, r_out, ay, ax, state[S_AX_F], state[S_AY_F], new_r, new_ay,
+            q_wheels)
