@@ -79,6 +79,8 @@ class TireCoefficientCache:
         self._base_vec: Any = ()
         self.side_loads = np.zeros((5, 2))
         self.refreshes = 0
+        self._factors_mu = _nan
+        self._factors = (_nan, _nan)
 
     def _refresh(self, ax: float, ay: float) -> None:
         if self.load_transfer:
@@ -106,10 +108,15 @@ class TireCoefficientCache:
                                          float(k4), ratio, slip_scale)
 
     def friction_factors(self, mu: float) -> tuple[float, float]:
-        """``(μ/μ_ref, (μ_ref/μ)^p)``: the force and slip-angle scale factors for friction ``mu``."""
+        """``(μ/μ_ref, (μ_ref/μ)^p)``: the force and slip-angle scale factors for friction ``mu``
+        (kept for the last ``mu``: it is asked for up to three times a step and changes slowly)."""
+        if mu == self._factors_mu:
+            return self._factors
         ratio = mu / MU_REF
         p = self.friction_slip_exponent
-        return ratio, (1.0 / ratio) ** p if p != 0.0 else 1.0
+        self._factors = ratio, (1.0 / ratio) ** p if p != 0.0 else 1.0
+        self._factors_mu = mu
+        return self._factors
 
     def base(self, ax: float, ay: float) -> tuple:
         """Load-dependent coefficients (50) at the reference friction, no slip derating, in the

@@ -17,6 +17,8 @@ from jackknife_ros.observer.warning import WarningLevel
 
 _nan = math.nan
 _inf = math.inf
+_sqrt = math.sqrt
+_OK = WarningLevel.OK
 _NOT_INITIALISED = int(ObserverStatus.NOT_INITIALISED)
 _INTERNAL_ERROR = int(ObserverStatus.INTERNAL_ERROR)
 _WARNING_DISARMED = int(ObserverStatus.WARNING_DISARMED)
@@ -103,7 +105,8 @@ class ObserverReporting:
         if self.initialised and not (status & _NOT_INITIALISED):
             v, r, q, g = self.x
             P = self.P
-            gstd, qstd = math.sqrt(max(P[9], 0.0)), math.sqrt(max(P[7], 0.0))
+            p33, p22 = P[9], P[7]
+            gstd, qstd = _sqrt(0.0 if 0.0 > p33 else p33), _sqrt(0.0 if 0.0 > p22 else p22)   # max(p, 0.0)
             # Low observability (every axle locked) or an unsupported model: the estimate rests on a
             # held articulation, not on evidence; the warning freezes rather than alarm (or clear).
             valid = (gstd <= wc.valid_std_fraction * wc.hitch_angle_limit
@@ -123,7 +126,7 @@ class ObserverReporting:
                     inp.ay_filtered, (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
             ttl = self.warning.time_to_limit
-            cause = self.warning.cause or (self._slip_cause() if level != WarningLevel.OK else '')
+            cause = self.warning.cause or (self._slip_cause() if level != _OK else '')
             if not self.warning.armed:
                 disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
             elif not valid:
@@ -147,10 +150,10 @@ class ObserverReporting:
         if disarm:
             status |= _WARNING_DISARMED
         faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
+        mass = self.mass_estimate
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm_reason=disarm, sensor_faults=faults, cause=cause,
-                             friction=self.friction, friction_std=self.friction_estimate.std,
-                             trailer_mass=self.mass_estimate.trailer_mass, trailer_mass_std=self.mass_estimate.std)
+                             self.mode, level, ttl, diag, disarm, cause, self.friction, self.friction_estimate.std,
+                             mass.trailer_mass, mass.std, faults)
         self._last_output = out
         return out
 

@@ -109,10 +109,11 @@ class FrictionEstimator:
             self.at_limit = False
             self._limit_since = math.nan
             return self.mu
-        lo, hi = c.slip_band
-        slips = [abs(k) for k in kappa if k != 0.0]
-        limit = (braking and speed >= c.min_speed and tractor_abs == ABS_ACTIVE and trailer_abs == ABS_ACTIVE and len(slips) >= 3
-                 and all(lo <= s <= hi for s in slips) and abs(jerk) <= c.steady_jerk)
+        limit = braking and speed >= c.min_speed and tractor_abs == ABS_ACTIVE and trailer_abs == ABS_ACTIVE
+        if limit:
+            lo, hi = c.slip_band
+            slips = [abs(k) for k in kappa if k != 0.0]
+            limit = len(slips) >= 3 and all(lo <= s <= hi for s in slips) and abs(jerk) <= c.steady_jerk
         if limit:
             if not math.isfinite(self._limit_since):
                 self._limit_since = t

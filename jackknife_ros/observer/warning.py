@@ -79,6 +79,11 @@ class WarningLevel(enum.IntEnum):
     WARNING = 2
 
 
+# The members as module constants: an enum attribute lookup costs ~0.15 µs, several per step.
+_OK, _CAUTION, _WARNING = WarningLevel.OK, WarningLevel.CAUTION, WarningLevel.WARNING
+_isfinite = math.isfinite
+_isnan = math.isnan
+
 @dataclass(frozen=True)
 class WarningConfig(Config):
     """Phase-plane warning tuning (the ``warning:`` section of ``observer.yaml``). Fields in SI (rad,
@@ -171,7 +176,7 @@ def _since(since: float, holds: bool, t: float) -> float:
     """When a condition that ``holds`` now (or not) began to hold: ``since``, ``t`` or nan."""
     if not holds:
         return math.nan
-    return t if math.isnan(since) else since
+    return t if _isnan(since) else since
 
 
 class JackknifeWarning:
@@ -187,7 +192,7 @@ class JackknifeWarning:
 
     def reset(self) -> None:
         """Back to OK, armed state unknown (armed once the speed exceeds ``arm_speed``)."""
-        self.level = WarningLevel.OK
+        self.level = _OK
         self.armed = False
         self.diverging = False
         self.outside = False
@@ -220,26 +225,26 @@ class JackknifeWarning:
         Non-finite inputs count as ``valid=False``.
         """
         c = self.config
-        if not (math.isfinite(t) and (math.isnan(self._last_t) or t >= self._last_t)):
+        if not (_isfinite(t) and (_isnan(self._last_t) or t >= self._last_t)):
             return self.level
         prev_t = self._last_t
         self._last_t = t
         g, q, qd = hitch_angle, hitch_rate, hitch_accel
-        if not (math.isfinite(g) and math.isfinite(q)):
+        if not (_isfinite(g) and _isfinite(q)):
             valid = False
-        if not math.isfinite(qd):
+        if not _isfinite(qd):
             qd = 0.0
         tau = c.hitch_accel_time_constant
         if tau > 0.0:
             # The estimators' q̇ is noisy (a model output at the posterior): filtered, the
             # divergence test does not flicker on and off through the confirmation time.
-            if math.isnan(self._qd_f) or not math.isfinite(dt_prev := t - prev_t):
+            if _isnan(self._qd_f) or not _isfinite(dt_prev := t - prev_t):
                 self._qd_f = qd
             else:
                 self._qd_f += dt_prev / (tau + dt_prev) * (qd - self._qd_f)
             qd = self._qd_f
 
-        if math.isfinite(speed):
+        if _isfinite(speed):
             if speed >= c.arm_speed:
                 self.armed = True
             elif speed < c.disarm_speed:
@@ -283,9 +288,9 @@ class JackknifeWarning:
                              or (risk_enter and t - self._risk_cond_since >= c.caution_risk_confirm_time - 1e-9))
 
         # --- WARNING -------------------------------------------------------------------------------
-        if self.level == WarningLevel.WARNING:
+        if self.level == _WARNING:
             if standstill:
-                self._set(WarningLevel.OK, t, 'standstill')
+                self._set(_OK, t, 'standstill')
                 return self.level
             if c.latch_warning:
                 self.reason = 'warning latched'
@@ -293,53 +298,53 @@ class JackknifeWarning:
             rel = c.release_fraction
             inside_rel = abs(g) <= rel * c.hitch_angle_limit and abs(q) <= rel * c.hitch_rate_limit
             if inside_rel:
-                if math.isnan(self._inside_since):
+                if _isnan(self._inside_since):
                     self._inside_since = t
             else:
                 self._inside_since = math.nan
             if (t - self._warn_start >= c.warning_min_hold and inside_rel
                     and t - self._inside_since >= c.warning_release_time - 1e-9):
                 if caution_keep:
-                    self._set(WarningLevel.CAUTION, t, 'warning released, still diverging')
+                    self._set(_CAUTION, t, 'warning released, still diverging')
                 else:
-                    self._set(WarningLevel.OK, t, 'warning released: back inside the box')
+                    self._set(_OK, t, 'warning released: back inside the box')
             return self.level
 
         if self.outside and self.armed:
-            if math.isnan(self._warn_since):
+            if _isnan(self._warn_since):
                 self._warn_since = t
             if t - self._warn_since >= c.warning_confirm_time - 1e-9:
-                self._set(WarningLevel.WARNING, t, 'hitch state outside the safe box')
+                self._set(_WARNING, t, 'hitch state outside the safe box')
                 return self.level
         else:
             self._warn_since = math.nan
 
         # --- CAUTION -------------------------------------------------------------------------------
-        if self.level == WarningLevel.CAUTION:
+        if self.level == _CAUTION:
             if not self.armed:
-                self._set(WarningLevel.OK, t, 'disarmed (low speed)')
+                self._set(_OK, t, 'disarmed (low speed)')
                 return self.level
             if caution_keep:
                 self._caution_false_since = math.nan
-            elif math.isnan(self._caution_false_since):
+            elif _isnan(self._caution_false_since):
                 self._caution_false_since = t
             if (not caution_keep and t - self._caution_start >= c.caution_min_hold
                     and t - self._caution_false_since >= c.caution_release_time - 1e-9):
-                self._set(WarningLevel.OK, t, 'caution released: trajectory no longer diverging')
+                self._set(_OK, t, 'caution released: trajectory no longer diverging')
             return self.level
 
         if caution_confirmed:
             why = f'brake risk ({self.cause.replace("_", " ")})' if risk_enter else 'diverging'
-            self._set(WarningLevel.CAUTION, t, f'{why}, time to limit {self.time_to_limit:.2f} s')
+            self._set(_CAUTION, t, f'{why}, time to limit {self.time_to_limit:.2f} s')
         return self.level
 
     def _set(self, level: WarningLevel, t: float, reason: str) -> None:
         self.level = level
         self.reason = reason
-        if level == WarningLevel.WARNING:
+        if level == _WARNING:
             self._warn_start = t
             self._inside_since = math.nan
-        elif level == WarningLevel.CAUTION:
+        elif level == _CAUTION:
             self._caution_start = t
             self._caution_false_since = math.nan
         self._warn_since = math.nan
