@@ -106,16 +106,19 @@ class BrakeRisk:
         self._demand_t = math.nan
         self._demand_rate = 0.0
 
-    def update(self, t: float, demand: float, tractor_abs: float, trailer_abs: float, x: tuple, base: Any,
-               kappa: tuple, friction: float, friction_factors: tuple, consts: Any, steer: float, u: float,
-               ax: float, ay: float, box: tuple, umin: float) -> tuple[float, str]:
+    def update(self, t: float, demand: float, tractor_abs: float, trailer_abs: float, x: tuple, tires: Any,
+               ax_f: float, ay_f: float, kappa: tuple, friction: float, consts: Any, steer: float, u: float,
+               box: tuple, umin: float) -> tuple[float, str]:
         """Advance to time ``t`` with the brake status (``demand`` fraction, ABS states; nan
         unknown) and the filter's state; returns ``(time to leave the box, s, or inf; cause)``.
 
         Runs the model prediction at most every ``period`` s; in between the last result counts
-        down. ``ax``, ``ay`` are the filtered accelerations (m/s²); the axle loads that carry the
-        brake torque are taken at the braked deceleration ``load_decel × μ g``; ``box`` is
-        ``(hitch angle limit, hitch rate limit)``.
+        down. ``tires`` is the observer's
+        :class:`~jackknife_ros.observer.model_kernel.TireCoefficientCache`, read only when the
+        prediction runs; ``ax_f``, ``ay_f`` are the filtered accelerations (m/s²; the prediction
+        holds the braking part of ``ax_f``); the axle loads that carry the brake torque are taken at
+        the braked deceleration ``load_decel × μ g``; ``box`` is ``(hitch angle limit, hitch rate
+        limit)``.
         """
         c = self.config
         # The pedal's rate, low-passed over 0.05 s: a driver pressing on keeps pressing.
@@ -141,6 +144,7 @@ class BrakeRisk:
             return self.time_to_limit, self.cause
         self._last_eval = t
         since = t - self.applied_at
+        ax, ay = min(ax_f, 0.0), ay_f
         demand = min(1.0, demand + max(0.0, self._demand_rate) * c.demand_lookahead)
         failed = (tractor_abs == ABS_FAILED, trailer_abs == ABS_FAILED)
         t_lock = [math.inf] * 5
@@ -164,9 +168,9 @@ class BrakeRisk:
             self.time_to_limit = self._ttl_at_eval = math.inf
             self.cause, self.locking = '', ()
             return self.time_to_limit, self.cause
-        ratio, slip_scale = friction_factors
+        ratio, slip_scale = tires.friction_factors(friction)
         self.time_to_limit = core.predict_brake_risk(
-            x, base, tuple(kappa), (-1.0,) * 5, tuple(t_lock), tuple(ramp), ratio, slip_scale, consts,
+            x, tires.base(ax_f, ay_f), tuple(kappa), (-1.0,) * 5, tuple(t_lock), tuple(ramp), ratio, slip_scale, consts,
             steer, u, ax, box[0], box[1], 0.05, c.horizon, umin)
         # The cause is the group that locks first; the drive tandem before the trailer before the
         # steer axle when they lock together (the order of their effect on the articulation).

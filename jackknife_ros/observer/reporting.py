@@ -118,12 +118,10 @@ class ObserverReporting:
                 predictor = self._warning_predictor
             risk, cause = math.inf, ''
             if inp is not None and not self.kinematic and valid:
-                tires = self.tires
                 risk, cause = self.brake_risk.update(
-                    t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, self.x,
-                    tires.base(inp.ax_filtered, inp.ay_filtered), self._kappa_f, self.friction,
-                    tires.friction_factors(self.friction), self._consts, inp.steer, u, min(inp.ax_filtered, 0.0),
-                    inp.ay_filtered, (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
+                    t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, self.x, self.tires, inp.ax_filtered,
+                    inp.ay_filtered, self._kappa_f, self.friction, self._consts, inp.steer, u,
+                    (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
             level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
             ttl = self.warning.time_to_limit
             cause = self.warning.cause or (self._slip_cause() if level != _OK else '')
