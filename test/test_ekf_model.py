@@ -111,6 +111,28 @@ def test_coefficient_cache_refresh_threshold(half_gvw):
     assert cache.refreshes == n0 + 1
 
 
+@pytest.mark.parametrize('vehicle_name', ['half_gvw', 'empty_vehicle'])
+def test_compiled_coefficient_refresh_equals_observer_model_prepare(vehicle_name, request):
+    """The cache's compiled refresh gives ObserverModel.prepare's coefficients bit for bit, also on a
+    lifted wheel (zero load), below and above the load fits' range; and with load transfer off the
+    static loads'."""
+    p = request.getfixturevalue(vehicle_name)
+    model = ObserverModel(p)
+    cache = TireCoefficientCache(p, accel_step=0.0, load_transfer=True)
+    for ax, ay in ((0.0, 0.0), (-4.0, 1.5), (-6.0, 5.5), (2.0, -7.0), (-9.0, 9.0)):
+        cache.base(ax, ay)
+        side = tire_loads(p, ax, ay).side
+        c = model.prepare(side, 0.0)
+        expected = [v for A, B, C, E in zip(c.A, c.B, c.C, c.E) for v in (A, B, B * (1.0 - E), C, E)]
+        assert cache._base == tuple(expected)
+    assert (side <= 0.0).any()     # the last case lifts a wheel
+    static = TireCoefficientCache(p, accel_step=0.0, load_transfer=False)
+    static.base(-3.0, 2.0)
+    c = model.prepare(np.asarray(p.static_axle_loads, dtype=float), 0.0)
+    # Each side carries half its axle's load on half its tires: the axle's coefficients, with A halved.
+    assert np.array_equal(np.array(static._base[0::5]), np.repeat(np.array(c.A) * 0.5, 2))
+
+
 def test_slip_derating_scalar_matches_tire_module():
     for k in (0.0, -0.05, -0.2, -0.5, -1.0, -1.5, 0.1):
         assert slip_derating_scalar(k) == pytest.approx(float(slip_derating(k)), rel=1e-12)

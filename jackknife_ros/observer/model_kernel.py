@@ -7,12 +7,23 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from jackknife_ros.common.jit import HAVE_NUMBA, njit
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
-from jackknife_ros.vehicle.load_transfer import tire_loads
-from jackknife_ros.vehicle.observer_model import ObserverModel
+from jackknife_ros.vehicle.load_transfer import hub_loads_kernel, load_geometry
+from jackknife_ros.vehicle.tire import (
+    AXLE_TIRE_COEFFS,
+    DEG_PER_RAD,
+    DERATE_C1,
+    DERATE_C2,
+    DERATE_C3,
+    FIT_LOAD_MAX_LB,
+    FIT_LOAD_MIN_LB,
+    LB_PER_N,
+    MU_REF,
+    N_PER_LB,
+)
 from jackknife_ros.vehicle.params import VehicleParams
-from jackknife_ros.vehicle.tire import MU_REF
 
 _nan = math.nan
 
@@ -56,6 +67,35 @@ class _Kernel:
 slip_derating_scalar = core.slip_derating
 
 
+@njit
+def side_coefficients(side, fits, tires_per_axle, out) -> None:
+    """Fill ``out`` (50) with ``(A, B, B(1−E), C, E)`` of the ten tire groups (axle 1 L, axle 1 R,
+    …, axle 5 R) at the per-side loads ``side`` (10, N, hub order), at the reference friction and
+    without slip: :meth:`~jackknife_ros.vehicle.observer_model.ObserverModel.prepare` of those loads,
+    operation for operation (``test_ekf_model.py``). ``fits``: the load fits of
+    :data:`~jackknife_ros.vehicle.tire.AXLE_TIRE_COEFFS` (5 × 4 × 6); ``tires_per_axle`` (5)."""
+    k = -abs(0.0)
+    derate = DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * (-1.0 if -1.0 > k else k))   # slip 0
+    for j in range(10):
+        i = j // 2
+        n = 0.5 * tires_per_axle[i]
+        load = side[j]
+        per_tire_lb = (0.0 if 0.0 > load else load) / n * LB_PER_N
+        lb = FIT_LOAD_MIN_LB if FIT_LOAD_MIN_LB > per_tire_lb else per_tire_lb
+        lb = FIT_LOAD_MAX_LB if FIT_LOAD_MAX_LB < lb else lb
+        fz = -lb
+        D = fits[i, 0, 0] + fz * (fits[i, 1, 0] + fz * (fits[i, 2, 0] + fz * fits[i, 3, 0]))
+        St = fits[i, 0, 3] + fz * (fits[i, 1, 3] + fz * (fits[i, 2, 3] + fz * fits[i, 3, 3]))
+        Bd = fits[i, 0, 4] + fz * (fits[i, 1, 4] + fz * (fits[i, 2, 4] + fz * fits[i, 3, 4]))
+        E = fits[i, 0, 5] + fz * (fits[i, 1, 5] + fz * (fits[i, 2, 5] + fz * fits[i, 3, 5]))
+        B = Bd * DEG_PER_RAD
+        out[5 * j] = n * (per_tire_lb / lb) * D * N_PER_LB * derate * MU_REF / MU_REF   # μ = μ_ref
+        out[5 * j + 1] = B
+        out[5 * j + 2] = B * (1.0 - E)
+        out[5 * j + 3] = St / (Bd * D)
+        out[5 * j + 4] = E
+
+
 class TireCoefficientCache:
     """Shape coefficients of the ten tire groups at the current loads, refreshed only when the
     filtered accelerations that set the loads have moved by more than ``accel_step`` (m/s²); the
@@ -70,7 +110,10 @@ class TireCoefficientCache:
                  friction_slip_exponent: float = 0.0) -> None:
         self.params = params
         self.friction_slip_exponent = friction_slip_exponent
-        self.model = ObserverModel(params)
+        self._geometry = load_geometry(params)
+        self._fits = np.array(AXLE_TIRE_COEFFS, dtype=np.float64)
+        self._tires_per_axle = np.array(params.tires.tires_per_axle, dtype=np.float64)
+        self._static_sides = np.repeat(np.asarray(params.static_axle_loads, dtype=float) * 0.5, 2)
         self.accel_step = accel_step
         self.load_transfer = load_transfer
         self._ax = _nan
@@ -83,17 +126,16 @@ class TireCoefficientCache:
         self._factors = (_nan, _nan)
 
     def _refresh(self, ax: float, ay: float) -> None:
+        side = np.empty(10)
         if self.load_transfer:
-            side = tire_loads(self.params, ax, ay).side
+            hub_loads_kernel(self._geometry, ax, ay, ax, ay, 0.0, side)
         else:
-            side = np.repeat(np.asarray(self.params.static_axle_loads, dtype=float)[:, None] * 0.5, 2, axis=1)
-        c = self.model.prepare(side, 0.0, MU_REF)
-        base: list[float] = []
-        for A, B, C, E in zip(c.A, c.B, c.C, c.E):
-            base += (float(A), float(B), float(B * (1.0 - E)), float(C), float(E))
-        self._base = tuple(base)
-        self._base_vec = core.as_kernel_vector(base)
-        self.side_loads = side
+            side[:] = self._static_sides
+        base = np.empty(50)
+        side_coefficients(side, self._fits, self._tires_per_axle, base)
+        self._base = tuple(base.tolist())
+        self._base_vec = base if HAVE_NUMBA else self._base
+        self.side_loads = side.reshape(5, 2)
         self._ax, self._ay = ax, ay
         self.refreshes += 1
 
