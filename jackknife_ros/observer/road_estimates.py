@@ -34,6 +34,10 @@ from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 from jackknife_ros.vehicle.params import VehicleParams
 
 G = 9.80665
+_isfinite = math.isfinite
+_hypot = math.hypot
+_nan = math.nan
+_inf = math.inf
 
 
 @dataclass(frozen=True)
@@ -100,12 +104,13 @@ class FrictionEstimator:
         c = self.config
         if not c.friction:
             return self.mu
-        if math.isfinite(dt) and dt > 0:
-            self.var = min(self.var + c.friction_walk ** 2 * dt, c.friction_initial_std ** 2)
-        used = math.hypot(ax, ay) / G if math.isfinite(ax) and math.isfinite(ay) else math.nan
-        jerk = (ax - self._ax) / dt if math.isfinite(self._ax) and math.isfinite(dt) and dt > 0 else math.inf
+        if _isfinite(dt) and dt > 0:
+            var, var_max = self.var + c.friction_walk ** 2 * dt, c.friction_initial_std ** 2
+            self.var = var_max if var_max < var else var
+        used = _hypot(ax, ay) / G if _isfinite(ax) and _isfinite(ay) else _nan
+        jerk = (ax - self._ax) / dt if _isfinite(self._ax) and _isfinite(dt) and dt > 0 else _inf
         self._ax = ax
-        if not math.isfinite(used):
+        if not _isfinite(used):
             self.at_limit = False
             self._limit_since = math.nan
             return self.mu
@@ -115,10 +120,10 @@ class FrictionEstimator:
             slips = [abs(k) for k in kappa if k != 0.0]
             limit = len(slips) >= 3 and all(lo <= s <= hi for s in slips) and abs(jerk) <= c.steady_jerk
         if limit:
-            if not math.isfinite(self._limit_since):
+            if not _isfinite(self._limit_since):
                 self._limit_since = t
         else:
-            self._limit_since = math.nan
+            self._limit_since = _nan
         self.at_limit = limit and t - self._limit_since >= c.steady_time - 1e-9
         floor = c.lower_bound_margin * used
         ceiling = used / c.abs_efficiency if self.at_limit else c.friction_max
@@ -130,7 +135,9 @@ class FrictionEstimator:
         elif self.at_limit:
             # Inside a two-sided interval: σ no wider than it (the walk must not outgrow the evidence).
             self.var = min(self.var, (0.5 * max(ceiling - floor, 0.0)) ** 2 + 1e-6)
-        self.mu = min(max(self.mu, c.friction_min), c.friction_max)
+        mu, lo, hi = self.mu, c.friction_min, c.friction_max
+        mu = lo if lo > mu else mu          # min(max(μ, lo), hi), as Python's min/max order them
+        self.mu = hi if hi < mu else mu
         return self.mu
 
 
@@ -149,8 +156,8 @@ class MassEstimator:
         self.mass = self.m0
         self.var = (self.config.mass_initial_std_fraction * self.m0) ** 2
         self.samples = 0
-        self._applied_at = math.nan
-        self._a_coast = math.nan
+        self._applied_at = _nan
+        self._a_coast = _nan
 
     @property
     def std(self) -> float:
@@ -167,16 +174,16 @@ class MassEstimator:
         below ``min_speed``: there the slip ratios say little and the last metres of a stop (ABS
         released, the brakes at standstill friction) read a 16.5 t trailer as 30 t."""
         c, b = self.config, self.brakes
-        if not (c.mass and math.isfinite(ax)):
+        if not (c.mass and _isfinite(ax)):
             return self.mass
-        if not (math.isfinite(demand) and demand >= c.mass_min_demand):
-            if not (math.isfinite(demand) and demand > b.pushout_fraction):
-                self._applied_at = math.nan
+        if not (_isfinite(demand) and demand >= c.mass_min_demand):
+            if not (_isfinite(demand) and demand > b.pushout_fraction):
+                self._applied_at = _nan
                 # Resistance while coasting, low-passed over ~1 s.
-                a = dt / (1.0 + dt) if math.isfinite(dt) and dt > 0 else 1.0
-                self._a_coast = ax if not math.isfinite(self._a_coast) else self._a_coast + a * (ax - self._a_coast)
+                a = dt / (1.0 + dt) if _isfinite(dt) and dt > 0 else 1.0
+                self._a_coast = ax if not _isfinite(self._a_coast) else self._a_coast + a * (ax - self._a_coast)
             return self.mass
-        if not math.isfinite(self._applied_at):
+        if not _isfinite(self._applied_at):
             self._applied_at = t
         since = t - self._applied_at
         if (since < c.mass_settle_time or tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE
@@ -184,7 +191,7 @@ class MassEstimator:
             return self.mass
         if any(abs(k) > c.mass_max_slip for k in kappa):
             return self.mass
-        decel = (self._a_coast if math.isfinite(self._a_coast) else 0.0) - ax
+        decel = (self._a_coast if _isfinite(self._a_coast) else 0.0) - ax
         if decel < c.mass_min_decel:
             return self.mass
         lag = 1.0 - math.exp(-max(0.0, since - b.valve_delay) / b.chamber_time_constant)
