@@ -7,7 +7,9 @@ publishes the observer's output. Layouts and QoS: :mod:`jackknife_ros.ros_messag
 Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` and, optional, ``/vehicle/brake_status``
 (sensor-data QoS).
 Publishes ``/jackknife/hitch`` (JointState), ``/jackknife/warning`` (DiagnosticArray, latched) and
-``/diagnostics`` (input and observer health).
+``/diagnostics`` (input and observer health). Its publishers and subscriptions register no QoS-event
+handlers (rclpy's default ones log an incompatible QoS or message type): the executor polls every
+handler on each wake-up, and the node at the other end of the topic reports the incompatibility too.
 
 Parameters: :class:`EkfObserverParameters` (the README's parameter table). ``rate``,
 ``stale_timeout`` and ``diagnostics_period`` may be changed at run time; with ``trigger: imu`` the
@@ -32,6 +34,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
@@ -83,17 +86,24 @@ class EkfObserverNode(Node):
         self.monitor = InputMonitor(p.stale_timeout, self.config.future_tolerance)
 
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
-        self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS)
-        self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS)
+        # No QoS-event handlers of the node's own: the executor polls each one on every wake-up (two
+        # per publisher and subscription: about half of the node's executor time at 100 Hz), and an
+        # incompatible QoS or type is reported by the peer at the other end of the topic too (a
+        # starved input shows as STALE on /diagnostics).
+        pub_events = PublisherEventCallbacks(use_default_callbacks=False)
+        sub_events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS, event_callbacks=pub_events)
+        self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS,
+                                                 event_callbacks=pub_events)
         self._warning_msg = rm.WarningMessage(hardware_id=self.vehicle.name)   # refilled every step
-        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
-        self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(self._on_imu), rm.SENSOR_QOS)
-        self.create_subscription(JointState, rm.STEERING_TOPIC, self._guard(self._on_steering),
-                                 rm.SENSOR_QOS)
-        self.create_subscription(JointState, rm.WHEEL_SPEEDS_TOPIC, self._guard(self._on_wheels),
-                                 rm.SENSOR_QOS)
-        self.create_subscription(JointState, rm.BRAKE_STATUS_TOPIC, self._guard(self._on_brake_status),
-                                 rm.SENSOR_QOS)
+        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
+                                              event_callbacks=pub_events)
+        for msg_type, topic, callback in ((Imu, rm.IMU_TOPIC, self._on_imu),
+                                          (JointState, rm.STEERING_TOPIC, self._on_steering),
+                                          (JointState, rm.WHEEL_SPEEDS_TOPIC, self._on_wheels),
+                                          (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status)):
+            self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_QOS,
+                                     event_callbacks=sub_events)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
         self.diag_timer = self.create_timer(p.diagnostics_period, self._guard(self.publish_diagnostics),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
