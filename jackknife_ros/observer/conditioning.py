@@ -10,23 +10,16 @@ import numpy as np
 
 from jackknife_ros.observer import conditioning_kernel as ck
 from jackknife_ros.observer.config import ObserverConfig
-from jackknife_ros.observer.fault_kernels import HUB0
 from jackknife_ros.observer.faults import SensorMonitor
 from jackknife_ros.observer.input_kernels import steer_gain
-from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
-_isfinite = math.isfinite
 _nan = math.nan
 
-# Plain ints of the status bits set here (IntFlag arithmetic costs ~0.5 µs per operation); the others
-# are set by the compiled part (conditioning_kernel).
-_YAW_RATE_MISSING = int(ObserverStatus.YAW_RATE_MISSING)
-_YAW_RATE_STALE = int(ObserverStatus.YAW_RATE_STALE)
-_LATERAL_ACCEL_MISSING = int(ObserverStatus.LATERAL_ACCEL_MISSING)
-_LATERAL_ACCEL_STALE = int(ObserverStatus.LATERAL_ACCEL_STALE)
 _F64 = np.dtype(np.float64)
+_NO_WHEELS = np.full(10, _nan)
+_ALL_STAMPS = ck.IMU_STAMP | ck.STEERING_STAMP | ck.WHEEL_STAMP
 
 
 def _number(value: Any) -> float:
@@ -39,26 +32,31 @@ def _number(value: Any) -> float:
         return _nan
 
 
-def _fresh(stamp: Any, t: float, oldest: float, newest: float) -> bool:
-    """Whether a sample stamped ``stamp`` (s) is usable at ``t``: within ``[t − oldest, t + newest]``,
-    or unstamped (nan: taken as of the frame time); a stamp that is not a number is not."""
-    if stamp.__class__ is not float:
+def _stamp_numbers(imu: Any, steering: Any, wheels: Any) -> tuple[float, float, float, int]:
+    """The three stamps as floats (nan where not a number) and the bits
+    (:data:`~jackknife_ros.observer.conditioning_kernel.IMU_STAMP` …) of those that were numbers:
+    a stamp that is not a number makes its sample stale, a nan stamp means "as of the frame time"."""
+    out = []
+    bits = 0
+    for bit, stamp in ((ck.IMU_STAMP, imu), (ck.STEERING_STAMP, steering), (ck.WHEEL_STAMP, wheels)):
         try:
-            stamp = float(stamp)
+            out.append(float(stamp))
+            bits |= bit
         except (TypeError, ValueError):
-            return False
-    if not _isfinite(stamp):
-        return True
-    return t - oldest <= stamp <= t + newest
+            out.append(_nan)
+    return out[0], out[1], out[2], bits
 
 
-def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) -> tuple[float, int]:
-    """An IMU value and the status bit that says why it is not usable (nan, 0 if it is)."""
-    if not _isfinite(value):
-        return _nan, missing_bit
-    if not fresh:
-        return _nan, stale_bit
-    return value, 0
+def _hub_speeds(ws: Any) -> np.ndarray:
+    """Ten hub speeds (m/s) from anything that is not already a float array of them: nan where
+    absent (``None``) or malformed."""
+    if ws is None:
+        return _NO_WHEELS
+    try:
+        wl = [float(x) for x in ws]
+    except (TypeError, ValueError):
+        return _NO_WHEELS
+    return np.array(wl, dtype=np.float64) if len(wl) == 10 else _NO_WHEELS
 
 
 @dataclass(slots=True)
@@ -119,11 +117,11 @@ class InputConditioner:
         self._erratic = (float(sc.erratic_events), sc.erratic_window)
         # The monitor's arrays are updated in place, never replaced: bound once.
         mon = self.monitor
-        self._hubs = mon.values[HUB0:]
         self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
-        self._brake_max_age = c.brake_risk.max_age
         settings = np.zeros(ck.N_SETTINGS)
-        for i, v in ((ck.K_SPEED_STD_LIMIT, c.speed_std_limit), (ck.K_STEER_HOLD_TIME, c.steer_hold_time),
+        for i, v in ((ck.K_MAX_AGE, c.max_age), (ck.K_FUTURE_TOLERANCE, c.future_tolerance),
+                     (ck.K_BRAKE_MAX_AGE, c.brake_risk.max_age),
+                     (ck.K_SPEED_STD_LIMIT, c.speed_std_limit), (ck.K_STEER_HOLD_TIME, c.steer_hold_time),
                      (ck.K_SLIP_MIN_SPEED, c.slip_min_speed), (ck.K_ACCEL_TIME_CONSTANT, c.accel_filter_time_constant),
                      (ck.K_STANDSTILL_SPEED, c.standstill_speed), (ck.K_BIAS_LEARNING, float(c.gyro_bias_learning)),
                      (ck.K_BIAS_STANDSTILL_TIME, c.gyro_bias_standstill_time),
@@ -146,8 +144,7 @@ class InputConditioner:
         self._speed_state[:] = (_nan, _nan, 0.0, 0.0, 0.0, 0.0, _nan)
         st = self._state
         st[:] = 0.0
-        st[ck.S_STEER_T] = st[ck.S_STANDSTILL] = st[ck.S_LAST_R] = st[ck.S_LAST_AY] = _nan
-        self._last_wheel_stamp = _nan
+        st[ck.S_STEER_T] = st[ck.S_STANDSTILL] = st[ck.S_LAST_R] = st[ck.S_LAST_AY] = st[ck.S_LAST_WHEELS] = _nan
         self.monitor.reset()
 
     @property
@@ -181,83 +178,39 @@ class InputConditioner:
         """Steady-state yaw-rate gain r/δ (1/s) at forward speed ``u`` (m/s); nan below 2 m/s."""
         return steer_gain(self._gain, u)
 
-    def _wheels(self, frame: Any, t: float) -> bool:
-        """The frame's ten hub speeds into the monitor's channels 4–13 (nan where absent, stale or
-        malformed); whether the frame's wheel sample is new (it does not carry the stamp of the one
-        used last step)."""
-        ws = getattr(frame, 'wheel_speed', None)
-        stamp = getattr(frame, 'wheel_speed_stamp', _nan)
-        c = self.config
-        hubs = self._hubs
-        if ws is not None and _fresh(stamp, t, c.max_age, c.future_tolerance):
-            if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
-                hubs[:] = ws
-            else:
-                try:
-                    wl = [float(x) for x in ws]
-                except (TypeError, ValueError):
-                    wl = []
-                hubs[:] = wl if len(wl) == 10 else _nan
-        else:
-            hubs[:] = _nan
-        stamp = _number(stamp)
-        if not _isfinite(stamp):
-            return True
-        new = stamp != self._last_wheel_stamp
-        self._last_wheel_stamp = stamp
-        return new
-
     def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
                 state_gamma: float, normal_state: bool = True) -> ConditionedInputs:
         """Condition one frame taken at time ``t`` (already validated), ``dt`` after the previous
         one (nan on the first). ``state_*`` are the current estimates (lateral velocity, yaw rate,
         hitch rate and angle: the turn correction of the wheel slips, the accelerometer's v·r term
         and fallbacks); ``normal_state`` whether those estimates are trustworthy and inside the
-        rig's normal envelope (the cross-checks' kinematics hold only there)."""
-        c = self.config
+        rig's normal envelope (the cross-checks' kinematics hold only there). Here only the frame's
+        fields become numbers (whatever the frame holds); the rest is one compiled call
+        (:func:`~jackknife_ros.observer.conditioning_kernel.condition_frame`)."""
         g = getattr
         num = _number
-        status = 0
-        max_age, future = c.max_age, c.future_tolerance
-
-        # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ---------------------
         imu_stamp = g(frame, 'imu_stamp', _nan)
-        imu_fresh = _fresh(imu_stamp, t, max_age, future)
-        stamp = num(imu_stamp)
-        r, bits = _imu_channel(num(g(frame, 'yaw_rate', _nan)), imu_fresh, _YAW_RATE_MISSING, _YAW_RATE_STALE)
-        status |= bits
-        ay, bits = _imu_channel(num(g(frame, 'lateral_accel', _nan)), imu_fresh, _LATERAL_ACCEL_MISSING,
-                                _LATERAL_ACCEL_STALE)
-        status |= bits
-        ax = num(g(frame, 'longitudinal_accel', _nan))
-        if not (_isfinite(ax) and imu_fresh):
-            ax = _nan
-        hw = num(g(frame, 'handwheel_angle', _nan))
-        if not _fresh(g(frame, 'steering_stamp', _nan), t, max_age, future):
-            hw = _nan
-        v = self.monitor.values
-        v[0] = r
-        v[1] = ay
-        v[2] = ax
-        v[3] = hw
-        new_wheels = self._wheels(frame, t)
-        demand = tractor_abs = trailer_abs = _nan
-        bs = num(g(frame, 'brake_stamp', _nan))
-        if _isfinite(bs) and t - self._brake_max_age <= bs <= t + future:
-            demand = num(g(frame, 'brake_demand', _nan))
-            if not 0.0 <= demand <= 1.0:
-                demand = _nan
-            tractor_abs = num(g(frame, 'tractor_abs', _nan))
-            trailer_abs = num(g(frame, 'trailer_abs', _nan))
-
-        # --- checks, speed, slips, steer, filters, gyro bias: one compiled call ---------------------
+        steering_stamp = g(frame, 'steering_stamp', _nan)
+        wheel_stamp = g(frame, 'wheel_speed_stamp', _nan)
+        if imu_stamp.__class__ is float and steering_stamp.__class__ is float and wheel_stamp.__class__ is float:
+            stamps = _ALL_STAMPS
+        else:
+            imu_stamp, steering_stamp, wheel_stamp, stamps = _stamp_numbers(imu_stamp, steering_stamp, wheel_stamp)
+        ws = g(frame, 'wheel_speed', None)
+        if not (ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,)):
+            ws = _hub_speeds(ws)
         mon_state, mon_cfg, codes, usable, aux, cross_params = self._kernel_arrays
         erratic_events, erratic_window = self._erratic
-        (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, q_wheels) = ck.condition_frame(
-            v, t, dt, stamp, status, new_wheels, demand, tractor_abs, trailer_abs, mon_state, mon_cfg,
-            erratic_events, erratic_window, codes, usable, aux, cross_params, self._speed_state,
-            self._speed_params, self._state, self._settings, state_v, state_r, state_q, state_gamma,
-            normal_state, self._y, self._track_steer, self._gain, self._steering_ratio)
+        (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, demand, tractor_abs, trailer_abs,
+         q_wheels) = ck.condition_frame(
+            self.monitor.values, t, dt, num(g(frame, 'yaw_rate', _nan)), num(g(frame, 'lateral_accel', _nan)),
+            num(g(frame, 'longitudinal_accel', _nan)), imu_stamp, num(g(frame, 'handwheel_angle', _nan)),
+            steering_stamp, ws, wheel_stamp, stamps, num(g(frame, 'brake_demand', _nan)),
+            num(g(frame, 'tractor_abs', _nan)), num(g(frame, 'trailer_abs', _nan)),
+            num(g(frame, 'brake_stamp', _nan)), mon_state, mon_cfg, erratic_events, erratic_window, codes, usable,
+            aux, cross_params, self._speed_state, self._speed_params, self._state, self._settings, state_v,
+            state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
+            self._steering_ratio)
         self.t = t
         return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
                                  tractor_abs, trailer_abs, q_wheels)

@@ -20,22 +20,29 @@ from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 
 #: Layout of the conditioner's state vector: the held road-wheel steer (rad) and when it was last
 #: measured (s), the filtered a_x and a_y (m/s²), the gyro bias (rad/s), the start of the current
-#: standstill (s, nan while rolling), the stamps of the yaw-rate and a_y samples used last (s), and
-#: from S_RATIO on the learnt tire-radius mismatch of each pair of :data:`PAIR_LEFT_HUB`.
-S_STEER, S_STEER_T, S_AX_F, S_AY_F, S_GYRO_BIAS, S_STANDSTILL, S_LAST_R, S_LAST_AY, S_RATIO = range(9)
+#: standstill (s, nan while rolling), the stamps of the yaw-rate, a_y and wheel-speed samples seen
+#: last (s), and from S_RATIO on the learnt tire-radius mismatch of each pair of :data:`PAIR_LEFT_HUB`.
+S_STEER, S_STEER_T, S_AX_F, S_AY_F, S_GYRO_BIAS, S_STANDSTILL, S_LAST_R, S_LAST_AY, S_LAST_WHEELS, S_RATIO = range(10)
 N_STATE = S_RATIO + 3
 
 #: Layout of the settings vector (SI; ``config/observer.yaml`` section ``inputs`` and ``gyro_bias``).
-(K_SPEED_STD_LIMIT, K_STEER_HOLD_TIME, K_SLIP_MIN_SPEED, K_ACCEL_TIME_CONSTANT, K_STANDSTILL_SPEED,
- K_BIAS_LEARNING, K_BIAS_STANDSTILL_TIME, K_BIAS_TIME_CONSTANT, K_BIAS_LIMIT, K_FREE_ROLLING_DEMAND,
- K_FREE_ROLLING_SLIP, K_RATIO_TIME_CONSTANT, K_RATIO_MIN_SPEED, K_STRAIGHT_AY, K_RATIO_LIMIT,
- K_BIAS_ROLLING_TIME_CONSTANT, K_BIAS_ROLLING_MIN_SPEED, K_WHEEL_HITCH_RATE_STD) = range(18)
+(K_MAX_AGE, K_FUTURE_TOLERANCE, K_BRAKE_MAX_AGE, K_SPEED_STD_LIMIT, K_STEER_HOLD_TIME, K_SLIP_MIN_SPEED,
+ K_ACCEL_TIME_CONSTANT, K_STANDSTILL_SPEED, K_BIAS_LEARNING, K_BIAS_STANDSTILL_TIME, K_BIAS_TIME_CONSTANT,
+ K_BIAS_LIMIT, K_FREE_ROLLING_DEMAND, K_FREE_ROLLING_SLIP, K_RATIO_TIME_CONSTANT, K_RATIO_MIN_SPEED, K_STRAIGHT_AY,
+ K_RATIO_LIMIT, K_BIAS_ROLLING_TIME_CONSTANT, K_BIAS_ROLLING_MIN_SPEED, K_WHEEL_HITCH_RATE_STD) = range(21)
 N_SETTINGS = K_WHEEL_HITCH_RATE_STD + 1
+
+#: Bits of ``stamp_numbers`` (:func:`condition_frame`): the IMU, steering and wheel-speed stamps were numbers.
+IMU_STAMP, STEERING_STAMP, WHEEL_STAMP = 1, 2, 4
 
 #: Left hub (0–9) of each wheel pair whose speed difference measures a yaw rate: steer axle, trailer
 #: axles 4 and 5.
 PAIR_LEFT_HUB = (0, 6, 8)
 
+_YAW_RATE_MISSING = int(ObserverStatus.YAW_RATE_MISSING)
+_YAW_RATE_STALE = int(ObserverStatus.YAW_RATE_STALE)
+_LATERAL_ACCEL_MISSING = int(ObserverStatus.LATERAL_ACCEL_MISSING)
+_LATERAL_ACCEL_STALE = int(ObserverStatus.LATERAL_ACCEL_STALE)
 _YAW_RATE_OUT_OF_RANGE = int(ObserverStatus.YAW_RATE_OUT_OF_RANGE)
 _LATERAL_ACCEL_OUT_OF_RANGE = int(ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
 _LONGITUDINAL_ACCEL_INVALID = int(ObserverStatus.LONGITUDINAL_ACCEL_INVALID)
@@ -54,6 +61,18 @@ _WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
 _STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
 _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 _HUB_BITS = ((1 << 10) - 1) << HUB0
+
+
+@njit
+def fresh(stamp: float, number: bool, t: float, oldest: float, newest: float) -> bool:
+    """Whether a sample stamped ``stamp`` (s) is usable at ``t``: within ``[t − oldest, t + newest]``,
+    or unstamped (not finite: taken as of the frame time); never if the stamp was not a number
+    (``number`` False)."""
+    if not number:
+        return False
+    if not math.isfinite(stamp):
+        return True
+    return t - oldest <= stamp <= t + newest
 
 
 @njit
@@ -101,27 +120,75 @@ def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: floa
 
 
 @njit
-def condition_frame(values, t: float, dt: float, imu_stamp: float, status: int, new_wheels: bool,
-                    demand: float, tractor_abs: float, trailer_abs: float, mon_state, mon_cfg,
-                    erratic_events: float, erratic_window: float, codes, usable, aux, cross_params, speed_state,
-                    speed_params, state, settings, state_v: float, state_r: float, state_q: float,
-                    state_gamma: float, normal_state: bool, ys: tuple, track_steer: float, gain_table,
-                    steering_ratio: float) -> tuple:
-    """Condition one frame whose raw values the caller wrote into ``values`` (yaw rate, a_y, a_x,
-    hand wheel, ten hubs; nan where missing or stale, with the IMU's reasons already in
-    ``status``). ``imu_stamp`` (s, nan unstamped) tells a repeated IMU sample, ``new_wheels`` a
-    repeated wheel sample; ``demand`` and the ABS states are the fresh brake status (nan unknown).
+def condition_frame(values, t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
+                    imu_stamp: float, handwheel_angle: float, steering_stamp: float, wheel_speed,
+                    wheel_stamp: float, stamp_numbers: int, brake_demand: float, tractor_abs: float,
+                    trailer_abs: float, brake_stamp: float, mon_state, mon_cfg, erratic_events: float,
+                    erratic_window: float, codes, usable, aux, cross_params, speed_state, speed_params, state,
+                    settings, state_v: float, state_r: float, state_q: float, state_gamma: float,
+                    normal_state: bool, ys: tuple, track_steer: float, gain_table, steering_ratio: float) -> tuple:
+    """Condition one frame taken at time ``t``, ``dt`` after the previous one (nan on the first).
+
+    The frame's values as numbers (nan where absent or not a number): the IMU's yaw rate (rad/s),
+    a_y and a_x (m/s²) and their stamp, the hand-wheel angle (rad) and its stamp, the ten hub speeds
+    (m/s, nan where no sensor) and their stamp, the brake demand (fraction), the ABS states and
+    their stamp (s; a stamp that was not a number has its bit clear in ``stamp_numbers``). What is
+    stale is not used: an unusable IMU value and why go into the status bits, the hand wheel and
+    hubs are written into the monitor's channels ``values`` (nan where stale).
     The monitor's arrays, ``speed_state`` and ``state`` are updated in place; ``state_*`` are the
     filter's current estimates, ``normal_state`` whether they are inside the rig's normal envelope.
 
     Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
-    ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, wheel_hitch_rate)`` (see
-    :class:`~jackknife_ros.observer.conditioning.ConditionedInputs`).
+    ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, brake_demand, tractor_abs,
+    trailer_abs, wheel_hitch_rate)`` (see :class:`~jackknife_ros.observer.conditioning.ConditionedInputs`).
     """
-    r = values[0]
-    ay = values[1]
-    ax = values[2]
-    hw = values[3]
+    max_age = settings[K_MAX_AGE]
+    future = settings[K_FUTURE_TOLERANCE]
+    status = 0
+    # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ----------------------
+    imu_fresh = fresh(imu_stamp, stamp_numbers & IMU_STAMP != 0, t, max_age, future)
+    r = yaw_rate
+    if not math.isfinite(r):
+        r = math.nan
+        status |= _YAW_RATE_MISSING
+    elif not imu_fresh:
+        r = math.nan
+        status |= _YAW_RATE_STALE
+    ay = lateral_accel
+    if not math.isfinite(ay):
+        ay = math.nan
+        status |= _LATERAL_ACCEL_MISSING
+    elif not imu_fresh:
+        ay = math.nan
+        status |= _LATERAL_ACCEL_STALE
+    ax = longitudinal_accel
+    if not (math.isfinite(ax) and imu_fresh):
+        ax = math.nan
+    hw = handwheel_angle
+    if not fresh(steering_stamp, stamp_numbers & STEERING_STAMP != 0, t, max_age, future):
+        hw = math.nan
+    values[0] = r
+    values[1] = ay
+    values[2] = ax
+    values[3] = hw
+    wheels_fresh = fresh(wheel_stamp, stamp_numbers & WHEEL_STAMP != 0, t, max_age, future)
+    for i in range(10):
+        values[HUB0 + i] = wheel_speed[i] if wheels_fresh else math.nan
+    # A wheel sample is new unless it carries the stamp of the one seen last step.
+    new_wheels = True
+    if math.isfinite(wheel_stamp):
+        new_wheels = wheel_stamp != state[S_LAST_WHEELS]
+        state[S_LAST_WHEELS] = wheel_stamp
+    demand = tractor = trailer = math.nan
+    if math.isfinite(brake_stamp) and t - settings[K_BRAKE_MAX_AGE] <= brake_stamp <= t + future:
+        demand = brake_demand
+        if not 0.0 <= demand <= 1.0:
+            demand = math.nan
+        tractor = tractor_abs
+        trailer = trailer_abs
+    tractor_abs, trailer_abs = tractor, trailer
+
+    # --- signal checks, speed and slips, cross-checks ---------------------------------------------
     faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
         values, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, usable, aux, cross_params,
         speed_state, speed_params, state_v, state_r, state_q, state_gamma, normal_state, ys, track_steer,
@@ -243,5 +310,5 @@ def condition_frame(values, t: float, dt: float, imu_stamp: float, status: int, 
             q_wheels = (trailer_yaw_rate(values, usable, state, settings, ys, k3, trailer_abs, straight, dt)
                         - r_steer_axle)
     r_out = r - state[S_GYRO_BIAS] if r_finite else math.nan
-    return (status, state[S_STEER], u, kappa, r_out, ay, ax, state[S_AX_F], state[S_AY_F], new_r, new_ay,
-            q_wheels)
+    return (status, state[S_STEER], u, kappa, r_out, ay, ax, state[S_AX_F], state[S_AY_F], new_r, new_ay, demand,
+            tractor_abs, trailer_abs, q_wheels)
