@@ -1,5 +1,9 @@
 """Input conditioning shared by the EKF and the baselines: validated steer, forward speed,
-per-axle slips, filtered accelerations and the gyro bias, from one :class:`SensorFrame`."""
+per-axle slips, filtered accelerations and the gyro bias, from one :class:`SensorFrame`.
+
+Here the frame's fields become numbers; everything else, from the stamps' freshness to the
+wheel-pair yaw rates, is one compiled call per frame (:mod:`jackknife_ros.observer.conditioning_kernel`).
+"""
 from __future__ import annotations
 
 import math
@@ -118,24 +122,7 @@ class InputConditioner:
         # The monitor's arrays are updated in place, never replaced: bound once.
         mon = self.monitor
         self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
-        settings = np.zeros(ck.N_SETTINGS)
-        for i, v in ((ck.K_MAX_AGE, c.max_age), (ck.K_FUTURE_TOLERANCE, c.future_tolerance),
-                     (ck.K_BRAKE_MAX_AGE, c.brake_risk.max_age),
-                     (ck.K_SPEED_STD_LIMIT, c.speed_std_limit), (ck.K_STEER_HOLD_TIME, c.steer_hold_time),
-                     (ck.K_SLIP_MIN_SPEED, c.slip_min_speed), (ck.K_ACCEL_TIME_CONSTANT, c.accel_filter_time_constant),
-                     (ck.K_STANDSTILL_SPEED, c.standstill_speed), (ck.K_BIAS_LEARNING, float(c.gyro_bias_learning)),
-                     (ck.K_BIAS_STANDSTILL_TIME, c.gyro_bias_standstill_time),
-                     (ck.K_BIAS_TIME_CONSTANT, c.gyro_bias_time_constant), (ck.K_BIAS_LIMIT, c.gyro_bias_limit),
-                     (ck.K_FREE_ROLLING_DEMAND, c.free_rolling_max_demand),
-                     (ck.K_FREE_ROLLING_SLIP, c.free_rolling_max_slip),
-                     (ck.K_RATIO_TIME_CONSTANT, c.radius_ratio_time_constant),
-                     (ck.K_RATIO_MIN_SPEED, c.radius_ratio_min_speed), (ck.K_STRAIGHT_AY, c.straight_lateral_accel),
-                     (ck.K_RATIO_LIMIT, c.radius_ratio_limit),
-                     (ck.K_BIAS_ROLLING_TIME_CONSTANT, c.gyro_bias_rolling_time_constant),
-                     (ck.K_BIAS_ROLLING_MIN_SPEED, c.gyro_bias_rolling_min_speed),
-                     (ck.K_WHEEL_HITCH_RATE_STD, c.wheel_hitch_rate_std)):
-            settings[i] = v
-        self._settings = settings
+        self._settings = ck.settings_vector(c)
         self._state = np.zeros(ck.N_STATE)
         self.reset()
 

@@ -11,6 +11,9 @@ that a call unboxes few arguments.
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import numpy as np
 
 from jackknife_ros.common.jit import njit
 from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
@@ -31,6 +34,27 @@ N_STATE = S_RATIO + 3
  K_BIAS_LIMIT, K_FREE_ROLLING_DEMAND, K_FREE_ROLLING_SLIP, K_RATIO_TIME_CONSTANT, K_RATIO_MIN_SPEED, K_STRAIGHT_AY,
  K_RATIO_LIMIT, K_BIAS_ROLLING_TIME_CONSTANT, K_BIAS_ROLLING_MIN_SPEED, K_WHEEL_HITCH_RATE_STD) = range(21)
 N_SETTINGS = K_WHEEL_HITCH_RATE_STD + 1
+
+
+
+def settings_vector(c: Any) -> np.ndarray:
+    """The settings vector (layout ``K_*``) of an :class:`~jackknife_ros.observer.config.ObserverConfig`."""
+    v = np.zeros(N_SETTINGS)
+    for i, x in ((K_MAX_AGE, c.max_age), (K_FUTURE_TOLERANCE, c.future_tolerance),
+                 (K_BRAKE_MAX_AGE, c.brake_risk.max_age), (K_SPEED_STD_LIMIT, c.speed_std_limit),
+                 (K_STEER_HOLD_TIME, c.steer_hold_time), (K_SLIP_MIN_SPEED, c.slip_min_speed),
+                 (K_ACCEL_TIME_CONSTANT, c.accel_filter_time_constant), (K_STANDSTILL_SPEED, c.standstill_speed),
+                 (K_BIAS_LEARNING, float(c.gyro_bias_learning)), (K_BIAS_STANDSTILL_TIME, c.gyro_bias_standstill_time),
+                 (K_BIAS_TIME_CONSTANT, c.gyro_bias_time_constant), (K_BIAS_LIMIT, c.gyro_bias_limit),
+                 (K_FREE_ROLLING_DEMAND, c.free_rolling_max_demand), (K_FREE_ROLLING_SLIP, c.free_rolling_max_slip),
+                 (K_RATIO_TIME_CONSTANT, c.radius_ratio_time_constant), (K_RATIO_MIN_SPEED, c.radius_ratio_min_speed),
+                 (K_STRAIGHT_AY, c.straight_lateral_accel), (K_RATIO_LIMIT, c.radius_ratio_limit),
+                 (K_BIAS_ROLLING_TIME_CONSTANT, c.gyro_bias_rolling_time_constant),
+                 (K_BIAS_ROLLING_MIN_SPEED, c.gyro_bias_rolling_min_speed),
+                 (K_WHEEL_HITCH_RATE_STD, c.wheel_hitch_rate_std)):
+        v[i] = x
+    return v
+
 
 #: Bits of ``stamp_numbers`` (:func:`condition_frame`): the IMU, steering and wheel-speed stamps were numbers.
 IMU_STAMP, STEERING_STAMP, WHEEL_STAMP = 1, 2, 4
