@@ -100,6 +100,17 @@ def fresh(stamp: float, number: bool, t: float, oldest: float, newest: float) ->
 
 
 @njit
+def imu_channel(value: float, fresh_sample: bool, missing_bit: int, stale_bit: int) -> tuple:
+    """An IMU value and the status bit that says why it is not usable (nan and the bit; the
+    value and 0 if it is usable)."""
+    if not math.isfinite(value):
+        return math.nan, missing_bit
+    if not fresh_sample:
+        return math.nan, stale_bit
+    return value, 0
+
+
+@njit
 def clip(x: float, limit: float) -> float:
     """``x`` limited to ``[−limit, limit]``; nan becomes ``limit`` (as ``max(−limit, min(limit, x))``
     does in Python)."""
@@ -171,20 +182,10 @@ def condition_frame(values, t: float, dt: float, yaw_rate: float, lateral_accel:
     status = 0
     # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ----------------------
     imu_fresh = fresh(imu_stamp, stamp_numbers & IMU_STAMP != 0, t, max_age, future)
-    r = yaw_rate
-    if not math.isfinite(r):
-        r = math.nan
-        status |= _YAW_RATE_MISSING
-    elif not imu_fresh:
-        r = math.nan
-        status |= _YAW_RATE_STALE
-    ay = lateral_accel
-    if not math.isfinite(ay):
-        ay = math.nan
-        status |= _LATERAL_ACCEL_MISSING
-    elif not imu_fresh:
-        ay = math.nan
-        status |= _LATERAL_ACCEL_STALE
+    r, bit = imu_channel(yaw_rate, imu_fresh, _YAW_RATE_MISSING, _YAW_RATE_STALE)
+    status |= bit
+    ay, bit = imu_channel(lateral_accel, imu_fresh, _LATERAL_ACCEL_MISSING, _LATERAL_ACCEL_STALE)
+    status |= bit
     ax = longitudinal_accel
     if not (math.isfinite(ax) and imu_fresh):
         ax = math.nan

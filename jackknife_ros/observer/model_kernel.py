@@ -11,19 +11,9 @@ from jackknife_ros.common.jit import HAVE_NUMBA, njit
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.vehicle.load_transfer import hub_loads_kernel, load_geometry
-from jackknife_ros.vehicle.tire import (
-    AXLE_TIRE_COEFFS,
-    DEG_PER_RAD,
-    DERATE_C1,
-    DERATE_C2,
-    DERATE_C3,
-    FIT_LOAD_MAX_LB,
-    FIT_LOAD_MIN_LB,
-    LB_PER_N,
-    MU_REF,
-    N_PER_LB,
-)
+from jackknife_ros.vehicle import tire as tr
 from jackknife_ros.vehicle.params import VehicleParams
+from jackknife_ros.vehicle.tire import MU_REF
 
 _nan = math.nan
 
@@ -75,21 +65,21 @@ def side_coefficients(side, fits, tires_per_axle, out) -> None:
     operation for operation (``test_ekf_model.py``). ``fits``: the load fits of
     :data:`~jackknife_ros.vehicle.tire.AXLE_TIRE_COEFFS` (5 × 4 × 6); ``tires_per_axle`` (5)."""
     k = -abs(0.0)
-    derate = DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * (-1.0 if -1.0 > k else k))   # slip 0
+    derate = tr.DERATE_C1 + tr.DERATE_C2 * math.exp(tr.DERATE_C3 * (-1.0 if -1.0 > k else k))   # slip 0
     for j in range(10):
         i = j // 2
         n = 0.5 * tires_per_axle[i]
         load = side[j]
-        per_tire_lb = (0.0 if 0.0 > load else load) / n * LB_PER_N
-        lb = FIT_LOAD_MIN_LB if FIT_LOAD_MIN_LB > per_tire_lb else per_tire_lb
-        lb = FIT_LOAD_MAX_LB if FIT_LOAD_MAX_LB < lb else lb
+        per_tire_lb = (0.0 if 0.0 > load else load) / n * tr.LB_PER_N
+        lb = tr.FIT_LOAD_MIN_LB if tr.FIT_LOAD_MIN_LB > per_tire_lb else per_tire_lb
+        lb = tr.FIT_LOAD_MAX_LB if tr.FIT_LOAD_MAX_LB < lb else lb
         fz = -lb
         D = fits[i, 0, 0] + fz * (fits[i, 1, 0] + fz * (fits[i, 2, 0] + fz * fits[i, 3, 0]))
         St = fits[i, 0, 3] + fz * (fits[i, 1, 3] + fz * (fits[i, 2, 3] + fz * fits[i, 3, 3]))
         Bd = fits[i, 0, 4] + fz * (fits[i, 1, 4] + fz * (fits[i, 2, 4] + fz * fits[i, 3, 4]))
         E = fits[i, 0, 5] + fz * (fits[i, 1, 5] + fz * (fits[i, 2, 5] + fz * fits[i, 3, 5]))
-        B = Bd * DEG_PER_RAD
-        out[5 * j] = n * (per_tire_lb / lb) * D * N_PER_LB * derate * MU_REF / MU_REF   # μ = μ_ref
+        B = Bd * tr.DEG_PER_RAD
+        out[5 * j] = n * (per_tire_lb / lb) * D * tr.N_PER_LB * derate * MU_REF / MU_REF   # μ = μ_ref
         out[5 * j + 1] = B
         out[5 * j + 2] = B * (1.0 - E)
         out[5 * j + 3] = St / (Bd * D)
@@ -103,7 +93,7 @@ class TireCoefficientCache:
 
     A 0.05 m/s² change in lateral acceleration moves about 0.3 % of an axle's load from one side to
     the other, so the refresh threshold changes the forces by far less than the load model's own
-    uncertainty, and saves the numpy evaluation of the Magic-Formula cubics on most steps.
+    uncertainty, and saves the evaluation of the Magic-Formula load fits on most steps.
     """
 
     def __init__(self, params: VehicleParams, accel_step: float, load_transfer: bool,
@@ -111,7 +101,7 @@ class TireCoefficientCache:
         self.params = params
         self.friction_slip_exponent = friction_slip_exponent
         self._geometry = load_geometry(params)
-        self._fits = np.array(AXLE_TIRE_COEFFS, dtype=np.float64)
+        self._fits = np.array(tr.AXLE_TIRE_COEFFS, dtype=np.float64)
         self._tires_per_axle = np.array(params.tires.tires_per_axle, dtype=np.float64)
         self._static_sides = np.repeat(np.asarray(params.static_axle_loads, dtype=float) * 0.5, 2)
         self.accel_step = accel_step
