@@ -184,6 +184,20 @@ def test_warning_levels_and_round_trip(warning, mode, stale, level):
     assert rep.t == pytest.approx(out.t, abs=1e-9)
 
 
+def test_a_refilled_warning_message_carries_nothing_over():
+    # The node refills one message every step: after a CAUTION with a diagnostic, stale inputs and
+    # a sensor fault, the next step's message is exactly the one built fresh for that step.
+    from jackknife_ros.observer import fault_kernels as fk
+    from jackknife_ros.observer.faults import FaultRecord
+    busy = _output(warning=WarningLevel.CAUTION, time_to_limit=0.6, diagnostic='re-initialised',
+                   cause='trailer_swing', sensor_faults=(FaultRecord('yaw_rate', fk.SPIKE, 1808, 10, 1.5),))
+    calm = _output(warning=WarningLevel.OK, t=2.0)
+    reused = rm.WarningMessage('half_gvw')
+    for out, stale in ((busy, ('imu',)), (calm, ()), (busy, ()), (calm, ('wheel_speeds',))):
+        assert reused.fill(out, stale) == rm.warning_message(out, stale, hardware_id='half_gvw')
+    assert rm.parse_warning(reused.msg).values['sensor_faults'] == ''
+
+
 def test_parse_warning_rejects_foreign_or_broken_arrays():
     with pytest.raises(MessageError):
         rm.parse_warning(rm.diagnostic_array(0.0, [rm.diagnostic_status('other', Level.OK, 'x')]))
