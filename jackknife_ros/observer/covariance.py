@@ -8,6 +8,8 @@ from typing import Sequence
 
 import numpy as np
 
+from jackknife_ros.common.jit import njit
+
 _IDX = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
 
 
@@ -35,11 +37,17 @@ def repair(P: tuple, floor: Sequence[float]) -> tuple:
     return tuple(R[i, j] for i, j in _IDX)
 
 
+@njit
 def cap(P: tuple, pmax: Sequence[float]) -> tuple[tuple, bool]:
     """Scale rows and columns so that no variance exceeds its maximum (keeps P positive definite);
-    returns the covariance and whether it was capped."""
-    d = (P[0], P[4], P[7], P[9])
-    if d[0] <= pmax[0] and d[1] <= pmax[1] and d[2] <= pmax[2] and d[3] <= pmax[3]:
+    returns the covariance and whether it was capped. Compiled: it runs inside the EKF step."""
+    d0, d1, d2, d3 = P[0], P[4], P[7], P[9]
+    m0, m1, m2, m3 = pmax[0], pmax[1], pmax[2], pmax[3]
+    if d0 <= m0 and d1 <= m1 and d2 <= m2 and d3 <= m3:
         return P, False
-    s = [math.sqrt(mi / di) if di > mi else 1.0 for di, mi in zip(d, pmax)]
-    return tuple(p * s[i] * s[j] for p, (i, j) in zip(P, _IDX)), True
+    s0 = math.sqrt(m0 / d0) if d0 > m0 else 1.0
+    s1 = math.sqrt(m1 / d1) if d1 > m1 else 1.0
+    s2 = math.sqrt(m2 / d2) if d2 > m2 else 1.0
+    s3 = math.sqrt(m3 / d3) if d3 > m3 else 1.0
+    return (P[0] * s0 * s0, P[1] * s0 * s1, P[2] * s0 * s2, P[3] * s0 * s3, P[4] * s1 * s1, P[5] * s1 * s2,
+            P[6] * s1 * s3, P[7] * s2 * s2, P[8] * s2 * s3, P[9] * s3 * s3), True

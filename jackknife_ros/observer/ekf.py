@@ -65,7 +65,7 @@ from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.brake_risk import BrakeRisk
 from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditioner
 from jackknife_ros.observer.config import ObserverConfig
-from jackknife_ros.observer.covariance import cap, diagonal, repair, unpack
+from jackknife_ros.observer.covariance import diagonal, repair, unpack
 from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
@@ -74,6 +74,7 @@ from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
 from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.step_kernel import covariance_health, ekf_step_monitored, monitor_limits, nis_monitor
 from jackknife_ros.observer.warning import JackknifeWarning
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -136,6 +137,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                        and type(self)._model_eval is HitchObserver._model_eval and not c.pseudo_measurements)
         self._p0 = tuple(s * s for s in c.initial_std)
         self._pmax = tuple(s * s for s in c.max_std)
+        self._limits = monitor_limits(self._pmax, c.gate_nis, c.nis_time_constant)
         # The low-observability regime is a property of this tire model (derated locked tires); a
         # subclass with its own model (the linear baseline) keeps its plain behaviour.
         self._low_obs_capable = c.low_observability and type(self)._predict is HitchObserver._predict
@@ -329,10 +331,12 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         G = None
         if self._fused:
             k0, k1, k2, k3, k4 = inp.kappa
-            x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
+            (x, P, pd, capped, finite, hitch_accel, forces, nis, dof, used, bits, self._nis_avg,
+             self._consecutive_rejections) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
                 *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
-                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q)
+                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._limits, self._nis_avg,
+                self._consecutive_rejections)
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             x0, P, xd, J, F, dF = self._predict(dt, delta, u, G)
@@ -341,35 +345,20 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q = core.ekf_update(
                 x0, P, xd, J, u, use_r, inp.yaw_rate, self._R_r, use_ay, inp.lateral_accel, self._R_ay,
                 c.gate_nis, use_q, z_q, self._R_q)
-        # The wheel-speed hitch rate (nis_q, ok_q) is an auxiliary measurement: it corrects the state
-        # when it passes the gate but does not count in the NIS monitors (wheels that slip unevenly
-        # without a brake demand, e.g. on a split-μ road, must not re-initialise the filter).
-        nis_sum = 0.0
-        nis_clipped = 0.0
-        dof = 0
-        used = 0
-        rejected = 0
-        gate = c.gate_nis
-        for use, nis_k, ok_k, rejected_bit in ((use_r, nis_r, ok_r, _YAW_RATE_REJECTED),
-                                                (use_ay, nis_ay, ok_ay, _LATERAL_ACCEL_REJECTED)):
-            if use:
-                nis_sum += nis_k
-                nis_clipped += min(nis_k, gate) if _isfinite(nis_k) else gate
-                dof += 1
-                if ok_k:
-                    used += 1
-                else:
-                    rejected += 1
-                    status |= rejected_bit
-        if c.pseudo_measurements and dof:
-            # Source (Dunn 2003 §6): zero pseudo-measurements of q and γ with a large variance.
-            for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):
-                H = tuple(1.0 if i == idx else 0.0 for i in range(4))
-                x, P, _, _ = core.scalar_update(x, P, H, -x[idx], std * std, _inf)
-        if not self._fused:
+            nis, dof, used, bits, self._nis_avg, self._consecutive_rejections = nis_monitor(
+                use_r, nis_r, ok_r, use_ay, nis_ay, ok_ay, dt, self._limits, self._nis_avg,
+                self._consecutive_rejections)
+            if c.pseudo_measurements and dof:
+                # Source (Dunn 2003 §6): zero pseudo-measurements of q and γ with a large variance.
+                for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):
+                    H = tuple(1.0 if i == idx else 0.0 for i in range(4))
+                    x, P, _, _ = core.scalar_update(x, P, H, -x[idx], std * std, _inf)
             pd = core.ldl_positive(P)
             # Outputs at the posterior, first order about the prediction.
             hitch_accel, forces = core.posterior_outputs(x, x0, xd, J, tuple(F), tuple(dF), u, self.kernel.geom)
+            if pd:
+                P, capped, finite = covariance_health(x, P, self._limits)
+        status |= bits
         if used == 0:
             status |= _PREDICT_ONLY
             self.mode = 'predict_only'
@@ -380,7 +369,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         if not pd:
             P = repair(P, self._p0)
             status |= _COVARIANCE_REPAIRED
-        P, capped = cap(P, self._pmax)
+            P, capped, finite = covariance_health(x, P, self._limits)
         if capped:
             status |= _COVARIANCE_CAPPED
         self.x = x
@@ -388,28 +377,13 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
 
         # Divergence monitors.
         diverged = ''
-        if not (_isfinite(x[0]) and _isfinite(x[1]) and _isfinite(x[2]) and _isfinite(x[3])
-                # A nan or inf anywhere in P makes its sum non-finite (finite entries large enough to
-                # overflow the sum are a blown-up covariance too).
-                and _isfinite(sum(P))):
+        if not finite:
             diverged = 'non-finite state or covariance'
         elif abs(x[3]) > c.max_hitch_angle:
             # Beyond the cab contact no real rig goes: the model has lost the hitch angle (e.g. all
             # wheels locked, where γ hardly affects the measurements).
             diverged = f'hitch angle estimate {math.degrees(x[3]):.0f}° beyond the physical limit'
         in_grace = _isfinite(self._grace_until) and inp.t < self._grace_until
-        if dof:
-            a = (dt / (c.nis_time_constant + dt)) if _isfinite(dt) and dt > 0 else 1.0
-            # Rejected measurements count at most the gate value: a sustained run of rejections
-            # still drives the mean past the divergence level (gate > level), a single 50σ outlier
-            # does not.
-            self._nis_avg += a * (nis_clipped / dof - self._nis_avg)
-            # A run of steps each with a gated measurement: sporadic outliers never make one, a
-            # failed sensor or a diverged filter does (even while the other measurement passes).
-            if rejected:
-                self._consecutive_rejections += 1
-            else:
-                self._consecutive_rejections = 0
         if not in_grace and not diverged:
             if self._nis_avg > c.nis_divergence_level:
                 if not _isfinite(self._nis_high_since):
@@ -428,8 +402,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             if G is None:
                 G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             xd, J, F, dF = self._model_eval(x, delta, u, G)
-            return (nis_sum if dof else _nan), dof, tuple(F), xd[2], status, diverged
-        return (nis_sum if dof else _nan), dof, forces, hitch_accel, status, ''
+            return nis, dof, tuple(F), xd[2], status, diverged
+        return nis, dof, forces, hitch_accel, status, ''
 
     def _normal_state(self) -> bool:
         """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
