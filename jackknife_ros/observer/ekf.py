@@ -67,12 +67,11 @@ from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditio
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.covariance import diagonal, repair, unpack
 from jackknife_ros.observer.faults import FaultRecord
-from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
-from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator
+from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator, friction_in_use, road_step
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.step_kernel import covariance_health, ekf_step_monitored, monitor_limits, nis_monitor
 from jackknife_ros.observer.warning import JackknifeWarning
@@ -253,22 +252,22 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             self.kinematic = True
 
         # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it), and
-        # the faster-filtered slips and their rate for its slip trend.
+        # the faster-filtered slips and their rate for its slip trend; the friction and mass estimates
+        # read the low-passed slips.
         if _isfinite(dt):
-            self._kappa_f, self._kappa_fast, self._kappa_rate = filter_slips(
-                self._kappa_f, self._kappa_fast, self._kappa_rate, inp.kappa, dt,
-                c.slip_prediction_time_constant, c.slip_trend_time_constant, c.slip_trend_horizon > 0.0)
+            demand = inp.brake_demand
+            braking = inp.ax_filtered < -c.braking_decel or (
+                _isfinite(demand) and demand >= c.brake_risk.demand_threshold)
+            fe, me = self.friction_estimate, self.mass_estimate
+            self._kappa_f, self._kappa_fast, self._kappa_rate, self.friction = road_step(
+                self._kappa_f, self._kappa_fast, self._kappa_rate, inp.kappa, dt, c.slip_prediction_time_constant,
+                c.slip_trend_time_constant, c.slip_trend_horizon > 0.0, t, inp.ax_filtered,
+                friction_in_use(inp.ax_filtered, inp.ay_filtered), braking, inp.speed, inp.tractor_abs,
+                inp.trailer_abs, demand, inp.longitudinal_accel, fe.state, fe.settings, me.state, me.settings)
         else:
             self._kappa_f = self._kappa_fast = inp.kappa
             self._kappa_rate = AXLES_ZERO
 
-        if _isfinite(dt):
-            braking = inp.ax_filtered < -c.braking_decel or (
-                _isfinite(inp.brake_demand) and inp.brake_demand >= c.brake_risk.demand_threshold)
-            self.friction = self.friction_estimate.update(t, dt, inp.ax_filtered, inp.ay_filtered, self._kappa_f,
-                                                          inp.tractor_abs, inp.trailer_abs, braking, inp.speed)
-            self.mass_estimate.update(t, dt, inp.brake_demand, inp.longitudinal_accel, self._kappa_f, inp.tractor_abs,
-                                      inp.trailer_abs, inp.speed)
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
             forces, hitch_accel = self._kinematic_step(inp, dt)

@@ -28,8 +28,12 @@ import math
 from dataclasses import dataclass
 from typing import Iterator
 
+import numpy as np
+
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.observer.brake_risk import AXLE_GROUP, BrakeRiskConfig, axle_torque
+from jackknife_ros.common.jit import njit
+from jackknife_ros.observer.brake_risk import AXLE_GROUP, BrakeRiskConfig
+from jackknife_ros.observer.input_kernels import filter_slips
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -78,71 +82,212 @@ class RoadEstimateConfig(Config):
             yield 'slip_band', 'must be [low, high] with low < high'
 
 
+def friction_in_use(ax: float, ay: float) -> float:
+    """The friction the rig uses, ``√(a_x² + a_y²)/g`` (nan if an acceleration is not finite).
+    Computed in Python: ``math.hypot`` need not match a compiled hypot bit for bit."""
+    return _hypot(ax, ay) / G if _isfinite(ax) and _isfinite(ay) else _nan
+
+
+#: Layout of the friction estimator's state vector: μ, its variance, at the limit (1/0), since when
+#: the limit condition holds (s), the previous a_x (m/s²).
+F_MU, F_VAR, F_AT_LIMIT, F_LIMIT_SINCE, F_AX = range(5)
+#: Layout of its settings vector (:meth:`FrictionEstimator.settings`); ``FS_TWO`` is the exponent 2.0.
+(FS_ON, FS_WALK_VAR, FS_INITIAL_VAR, FS_INITIAL_STD, FS_MIN_SPEED, FS_SLIP_LO, FS_SLIP_HI, FS_STEADY_JERK,
+ FS_STEADY_TIME, FS_MARGIN, FS_EFFICIENCY, FS_MIN, FS_MAX, FS_TWO) = range(14)
+#: Layout of the mass estimator's state vector: mass (kg), variance, samples taken, when the brakes
+#: were applied (s), the coasting acceleration (m/s²).
+M_MASS, M_VAR, M_SAMPLES, M_APPLIED_AT, M_A_COAST = range(5)
+(MS_ON, MS_MIN_DEMAND, MS_PUSHOUT, MS_SETTLE, MS_MIN_SPEED, MS_MAX_SLIP, MS_MIN_DECEL, MS_VALVE_DELAY,
+ MS_CHAMBER_TC, MS_RADIUS, MS_CORRELATED, MS_MEASUREMENT_FRACTION, MS_MODEL_FRACTION, MS_TWO,
+ MS_TORQUE) = range(15)   # MS_TORQUE.. MS_TORQUE + 4: full-demand torque of each axle (N·m)
+
+
+@njit
+def _python_square(x: float, two: float) -> float:
+    """``x ** 2`` exactly as CPython's float power computes it: the C library's ``pow(|x|, 2.0)``.
+    ``two`` (2.0) arrives at run time so that the compiler cannot turn it into ``x * x``, which may
+    round differently."""
+    return math.pow(abs(x), two)
+
+
+@njit
+def friction_step(s, k, t: float, dt: float, ax: float, used: float, kappa: tuple, tractor_abs: float,
+                  trailer_abs: float, braking: bool, speed: float) -> float:
+    """One step of :class:`FrictionEstimator` on its state ``s`` (updated in place) with settings
+    ``k``: the filtered a_x (m/s²), the friction in use (:func:`friction_in_use`), the filtered axle
+    slips, the ABS states, whether the rig brakes and the forward speed (m/s); returns μ."""
+    if k[FS_ON] == 0.0:
+        return float(s[F_MU])
+    if math.isfinite(dt) and dt > 0:
+        var, var_max = s[F_VAR] + k[FS_WALK_VAR] * dt, k[FS_INITIAL_VAR]
+        s[F_VAR] = var_max if var_max < var else var
+    ax_prev = s[F_AX]
+    jerk = (ax - ax_prev) / dt if math.isfinite(ax_prev) and math.isfinite(dt) and dt > 0 else math.inf
+    s[F_AX] = ax
+    if not math.isfinite(used):
+        s[F_AT_LIMIT] = 0.0
+        s[F_LIMIT_SINCE] = math.nan
+        return float(s[F_MU])
+    limit = (braking and speed >= k[FS_MIN_SPEED] and tractor_abs == ABS_ACTIVE
+             and trailer_abs == ABS_ACTIVE)
+    if limit:
+        lo, hi = k[FS_SLIP_LO], k[FS_SLIP_HI]
+        n = 0
+        in_band = True
+        for i in range(5):
+            if kappa[i] != 0.0:
+                n += 1
+                a = abs(kappa[i])
+                if not lo <= a <= hi:
+                    in_band = False
+        limit = n >= 3 and in_band and abs(jerk) <= k[FS_STEADY_JERK]
+    if limit:
+        if not math.isfinite(s[F_LIMIT_SINCE]):
+            s[F_LIMIT_SINCE] = t
+    else:
+        s[F_LIMIT_SINCE] = math.nan
+    at_limit = limit and t - s[F_LIMIT_SINCE] >= k[FS_STEADY_TIME] - 1e-9
+    s[F_AT_LIMIT] = 1.0 if at_limit else 0.0
+    floor = k[FS_MARGIN] * used
+    ceiling = used / k[FS_EFFICIENCY] if at_limit else k[FS_MAX]
+    mu = s[F_MU]
+    if mu < floor or mu > ceiling:
+        # Outside what the evidence allows: to its edge, with σ no wider than the interval.
+        mu = floor if mu < floor else ceiling
+        width = ceiling - floor
+        width = (0.0 if 0.0 > width else width) if at_limit else k[FS_INITIAL_STD]
+        bound = _python_square(0.5 * width, k[FS_TWO]) + 1e-6
+        if bound < s[F_VAR]:
+            s[F_VAR] = bound
+    elif at_limit:
+        # Inside a two-sided interval: σ no wider than it (the walk must not outgrow the evidence).
+        width = ceiling - floor
+        bound = _python_square(0.5 * (0.0 if 0.0 > width else width), k[FS_TWO]) + 1e-6
+        if bound < s[F_VAR]:
+            s[F_VAR] = bound
+    lo, hi = k[FS_MIN], k[FS_MAX]
+    mu = lo if lo > mu else mu          # min(max(μ, lo), hi), as Python's min/max order them
+    mu = hi if hi < mu else mu
+    s[F_MU] = mu
+    return float(mu)
+
+
+@njit
+def _axle_torque(chamber: float, torque_full: float, pushout: float) -> float:
+    """:func:`~jackknife_ros.observer.brake_risk.axle_torque`, compiled."""
+    x = chamber - pushout
+    return torque_full * (x if x > 0.0 else 0.0) / (1.0 - pushout)
+
+
+@njit
+def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple, tractor_abs: float,
+              trailer_abs: float, speed: float) -> float:
+    """One step of :class:`MassEstimator` on its state ``s`` (updated in place) with settings ``k``:
+    the brake demand (fraction), the measured a_x (m/s²), the filtered axle slips, the ABS states and
+    the forward speed (m/s); returns the mass (kg)."""
+    if not (k[MS_ON] != 0.0 and math.isfinite(ax)):
+        return float(s[M_MASS])
+    if not (math.isfinite(demand) and demand >= k[MS_MIN_DEMAND]):
+        if not (math.isfinite(demand) and demand > k[MS_PUSHOUT]):
+            s[M_APPLIED_AT] = math.nan
+            # Resistance while coasting, low-passed over ~1 s.
+            a = dt / (1.0 + dt) if math.isfinite(dt) and dt > 0 else 1.0
+            ac = s[M_A_COAST]
+            s[M_A_COAST] = ax if not math.isfinite(ac) else ac + a * (ax - ac)
+        return float(s[M_MASS])
+    if not math.isfinite(s[M_APPLIED_AT]):
+        s[M_APPLIED_AT] = t
+    since = t - s[M_APPLIED_AT]
+    if (since < k[MS_SETTLE] or tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE
+            or not speed >= k[MS_MIN_SPEED]):
+        return float(s[M_MASS])
+    for i in range(5):
+        if abs(kappa[i]) > k[MS_MAX_SLIP]:
+            return float(s[M_MASS])
+    ac = s[M_A_COAST]
+    decel = (ac if math.isfinite(ac) else 0.0) - ax
+    if decel < k[MS_MIN_DECEL]:
+        return float(s[M_MASS])
+    x = since - k[MS_VALVE_DELAY]
+    lag = 1.0 - math.exp(-(x if x > 0.0 else 0.0) / k[MS_CHAMBER_TC])
+    chamber = demand * lag
+    force = 0.0
+    for i in range(5):
+        force += _axle_torque(chamber, k[MS_TORQUE + i], k[MS_PUSHOUT])
+    force = force / k[MS_RADIUS]
+    z = force / decel
+    R = k[MS_CORRELATED] * _python_square(k[MS_MEASUREMENT_FRACTION] * z, k[MS_TWO])
+    var = s[M_VAR]
+    gain = var / (var + R)
+    mass = s[M_MASS] + gain * (z - s[M_MASS])
+    floor = _python_square(k[MS_MODEL_FRACTION] * mass, k[MS_TWO])
+    var = var * (1.0 - gain)
+    s[M_MASS] = mass
+    s[M_VAR] = floor if floor > var else var
+    s[M_SAMPLES] += 1.0
+    return float(mass)
+
+
+@njit
+def road_step(kf: tuple, kfast: tuple, krate: tuple, kappa: tuple, dt: float, tau: float, tau_trend: float,
+              trend: bool, t: float, ax_f: float, used: float, braking: bool, speed: float, tractor_abs: float,
+              trailer_abs: float, demand: float, ax: float, friction_state, friction_settings, mass_state,
+              mass_settings) -> tuple:
+    """The observer's per-step road bookkeeping in one call:
+    :func:`~jackknife_ros.observer.input_kernels.filter_slips`, then :func:`friction_step` and
+    :func:`mass_step` on the low-passed slips. Returns ``(kf, kfast, krate, μ)``."""
+    kf, kfast, krate = filter_slips(kf, kfast, krate, kappa, dt, tau, tau_trend, trend)
+    mu = friction_step(friction_state, friction_settings, t, dt, ax_f, used, kf, tractor_abs, trailer_abs,
+                       braking, speed)
+    mass_step(mass_state, mass_settings, t, dt, demand, ax, kf, tractor_abs, trailer_abs, speed)
+    return kf, kfast, krate, mu
+
+
 class FrictionEstimator:
-    """Tire-road friction μ and its σ (module docstring)."""
+    """Tire-road friction μ and its σ (module docstring); the step is :func:`friction_step`."""
 
     def __init__(self, config: RoadEstimateConfig, mu0: float) -> None:
         self.config = config
         self.mu0 = float(mu0)
+        c = config
+        self.settings = np.array((1.0 if c.friction else 0.0, c.friction_walk ** 2, c.friction_initial_std ** 2,
+                                  c.friction_initial_std, c.min_speed, c.slip_band[0], c.slip_band[1],
+                                  c.steady_jerk, c.steady_time, c.lower_bound_margin, c.abs_efficiency,
+                                  c.friction_min, c.friction_max, 2.0), dtype=np.float64)
+        self.state = np.zeros(5)
         self.reset()
 
     def reset(self) -> None:
-        self.mu = self.mu0
-        self.var = self.config.friction_initial_std ** 2
-        self.at_limit = False
-        self._limit_since = math.nan
-        self._ax = math.nan
+        self.state[:] = (self.mu0, self.config.friction_initial_std ** 2, 0.0, _nan, _nan)
+
+    @property
+    def mu(self) -> float:
+        return float(self.state[F_MU])
+
+    @property
+    def var(self) -> float:
+        return float(self.state[F_VAR])
+
+    @property
+    def at_limit(self) -> bool:
+        """Whether the last step bounded μ from above (steady braking at the limit)."""
+        return bool(self.state[F_AT_LIMIT])
 
     @property
     def std(self) -> float:
-        return math.sqrt(self.var)
+        return math.sqrt(self.state[F_VAR])
 
     def update(self, t: float, dt: float, ax: float, ay: float, kappa: tuple, tractor_abs: float,
                trailer_abs: float, braking: bool, speed: float) -> float:
         """One step at time ``t`` with the filtered accelerations (m/s²), the filtered axle slips,
         the ABS states and the forward speed (m/s); returns μ."""
-        c = self.config
-        if not c.friction:
-            return self.mu
-        if _isfinite(dt) and dt > 0:
-            var, var_max = self.var + c.friction_walk ** 2 * dt, c.friction_initial_std ** 2
-            self.var = var_max if var_max < var else var
-        used = _hypot(ax, ay) / G if _isfinite(ax) and _isfinite(ay) else _nan
-        jerk = (ax - self._ax) / dt if _isfinite(self._ax) and _isfinite(dt) and dt > 0 else _inf
-        self._ax = ax
-        if not _isfinite(used):
-            self.at_limit = False
-            self._limit_since = math.nan
-            return self.mu
-        limit = braking and speed >= c.min_speed and tractor_abs == ABS_ACTIVE and trailer_abs == ABS_ACTIVE
-        if limit:
-            lo, hi = c.slip_band
-            slips = [abs(k) for k in kappa if k != 0.0]
-            limit = len(slips) >= 3 and all(lo <= s <= hi for s in slips) and abs(jerk) <= c.steady_jerk
-        if limit:
-            if not _isfinite(self._limit_since):
-                self._limit_since = t
-        else:
-            self._limit_since = _nan
-        self.at_limit = limit and t - self._limit_since >= c.steady_time - 1e-9
-        floor = c.lower_bound_margin * used
-        ceiling = used / c.abs_efficiency if self.at_limit else c.friction_max
-        if self.mu < floor or self.mu > ceiling:
-            # Outside what the evidence allows: to its edge, with σ no wider than the interval.
-            self.mu = floor if self.mu < floor else ceiling
-            width = max(ceiling - floor, 0.0) if self.at_limit else c.friction_initial_std
-            self.var = min(self.var, (0.5 * width) ** 2 + 1e-6)
-        elif self.at_limit:
-            # Inside a two-sided interval: σ no wider than it (the walk must not outgrow the evidence).
-            self.var = min(self.var, (0.5 * max(ceiling - floor, 0.0)) ** 2 + 1e-6)
-        mu, lo, hi = self.mu, c.friction_min, c.friction_max
-        mu = lo if lo > mu else mu          # min(max(μ, lo), hi), as Python's min/max order them
-        self.mu = hi if hi < mu else mu
-        return self.mu
+        return friction_step(self.state, self.settings, t, dt, ax, friction_in_use(ax, ay), tuple(kappa),
+                             tractor_abs, trailer_abs, braking, speed)
 
 
 class MassEstimator:
-    """The rig's mass from its deceleration per brake force (module docstring)."""
+    """The rig's mass from its deceleration per brake force (module docstring); the step is
+    :func:`mass_step`."""
 
     def __init__(self, config: RoadEstimateConfig, brakes: BrakeRiskConfig, params: VehicleParams) -> None:
         self.config = config
@@ -150,22 +295,34 @@ class MassEstimator:
         self.m0 = float(params.m1 + params.m2)
         self.m_tractor = float(params.m1)
         self.radius = float(params.tires.rolling_radius)
+        c, b = config, brakes
+        self.settings = np.array((1.0 if c.mass else 0.0, c.mass_min_demand, b.pushout_fraction, c.mass_settle_time,
+                                  c.min_speed, c.mass_max_slip, c.mass_min_decel, b.valve_delay,
+                                  b.chamber_time_constant, self.radius, c.correlated_samples,
+                                  c.mass_measurement_std_fraction, c.mass_model_std_fraction, 2.0,
+                                  *(b.axle_torque_full[g] for g in AXLE_GROUP)), dtype=np.float64)
+        self.state = np.zeros(5)
         self.reset()
 
     def reset(self) -> None:
-        self.mass = self.m0
-        self.var = (self.config.mass_initial_std_fraction * self.m0) ** 2
-        self.samples = 0
-        self._applied_at = _nan
-        self._a_coast = _nan
+        self.state[:] = (self.m0, (self.config.mass_initial_std_fraction * self.m0) ** 2, 0.0, _nan, _nan)
+
+    @property
+    def mass(self) -> float:
+        return float(self.state[M_MASS])
+
+    @property
+    def samples(self) -> int:
+        """Mass measurements taken so far."""
+        return int(self.state[M_SAMPLES])
 
     @property
     def std(self) -> float:
-        return math.sqrt(self.var)
+        return math.sqrt(self.state[M_VAR])
 
     @property
     def trailer_mass(self) -> float:
-        return self.mass - self.m_tractor
+        return float(self.state[M_MASS]) - self.m_tractor
 
     def update(self, t: float, dt: float, demand: float, ax: float, kappa: tuple, tractor_abs: float,
                trailer_abs: float, speed: float) -> float:
@@ -173,33 +330,5 @@ class MassEstimator:
         the filtered axle slips and the forward speed (m/s); returns the mass (kg). Nothing is read
         below ``min_speed``: there the slip ratios say little and the last metres of a stop (ABS
         released, the brakes at standstill friction) read a 16.5 t trailer as 30 t."""
-        c, b = self.config, self.brakes
-        if not (c.mass and _isfinite(ax)):
-            return self.mass
-        if not (_isfinite(demand) and demand >= c.mass_min_demand):
-            if not (_isfinite(demand) and demand > b.pushout_fraction):
-                self._applied_at = _nan
-                # Resistance while coasting, low-passed over ~1 s.
-                a = dt / (1.0 + dt) if _isfinite(dt) and dt > 0 else 1.0
-                self._a_coast = ax if not _isfinite(self._a_coast) else self._a_coast + a * (ax - self._a_coast)
-            return self.mass
-        if not _isfinite(self._applied_at):
-            self._applied_at = t
-        since = t - self._applied_at
-        if (since < c.mass_settle_time or tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE
-                or not speed >= c.min_speed):
-            return self.mass
-        if any(abs(k) > c.mass_max_slip for k in kappa):
-            return self.mass
-        decel = (self._a_coast if _isfinite(self._a_coast) else 0.0) - ax
-        if decel < c.mass_min_decel:
-            return self.mass
-        lag = 1.0 - math.exp(-max(0.0, since - b.valve_delay) / b.chamber_time_constant)
-        force = sum(axle_torque(demand * lag, b.axle_torque_full[g], b) for g in AXLE_GROUP) / self.radius
-        z = force / decel
-        R = c.correlated_samples * (c.mass_measurement_std_fraction * z) ** 2
-        k = self.var / (self.var + R)
-        self.mass += k * (z - self.mass)
-        self.var = max(self.var * (1.0 - k), (c.mass_model_std_fraction * self.mass) ** 2)
-        self.samples += 1
-        return self.mass
+        return mass_step(self.state, self.settings, t, dt, demand, ax, tuple(kappa), tractor_abs, trailer_abs,
+                         speed)
