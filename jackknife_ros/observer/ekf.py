@@ -73,7 +73,20 @@ from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator, friction_in_use, road_step
 from jackknife_ros.observer.sensor_frame import SensorFrame
-from jackknife_ros.observer.step_kernel import covariance_health, ekf_step_monitored, monitor_limits, nis_monitor
+from jackknife_ros.observer.step_kernel import (
+    BEYOND_LIMIT,
+    NO_MEASUREMENTS,
+    NOT_FINITE,
+    SLIPS_UNKNOWN,
+    STEADY,
+    SUSTAINED_NIS,
+    covariance_health,
+    divergence,
+    ekf_step_monitored,
+    hold_articulation,
+    monitor_limits,
+    nis_monitor,
+)
 from jackknife_ros.observer.warning import JackknifeWarning
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -92,9 +105,14 @@ _DIVERGENCE = int(ObserverStatus.DIVERGENCE)
 _COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
 _COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
-_LOW_OBSERVABILITY = int(ObserverStatus.LOW_OBSERVABILITY)
 _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
+
+#: Why the model runs without the evidence it needs (:func:`~jackknife_ros.observer.step_kernel.hold_articulation`):
+#: the articulation is then held and flagged like the low-observability regime, rather than
+#: integrated on guesses.
+_UNSUPPORTED = {SLIPS_UNKNOWN: 'tire slips unknown while braking (no usable tractor wheel speed)',
+                NO_MEASUREMENTS: 'no usable yaw rate or lateral acceleration'}
 
 
 class HitchObserver(ObserverRegimes, ObserverReporting):
@@ -136,11 +154,11 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                        and type(self)._model_eval is HitchObserver._model_eval and not c.pseudo_measurements)
         self._p0 = tuple(s * s for s in c.initial_std)
         self._pmax = tuple(s * s for s in c.max_std)
-        self._limits = monitor_limits(self._pmax, c.gate_nis, c.nis_time_constant)
         # The low-observability regime is a property of this tire model (derated locked tires); a
         # subclass with its own model (the linear baseline) keeps its plain behaviour.
         self._low_obs_capable = c.low_observability and type(self)._predict is HitchObserver._predict
         self._invalid_hitch_var = (0.5 * c.warning.hitch_angle_limit) ** 2
+        self._limits = monitor_limits(c, self._pmax, self._invalid_hitch_var, self._low_obs_capable)
         self.reset()
 
     # ----------------------------------------------------------------------------------------------
@@ -280,25 +298,6 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             if why:
                 diag = f'divergence: {why}: re-initialised'
                 status |= _REINITIALISED | _DIVERGENCE
-            if status & _PREDICT_ONLY:
-                if not _isfinite(self._predict_only_since):
-                    self._predict_only_since = t
-            else:
-                self._predict_only_since = _nan
-            unsupported = self._unsupported_reason(inp, t)
-            if self._low_obs_capable and self._low_observability_regime():
-                status |= _LOW_OBSERVABILITY
-                hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
-            elif unsupported:
-                status |= _ESTIMATE_UNSUPPORTED
-                self._unsupported_reason_text = unsupported
-                hitch_accel = self._damp_hitch_rate(dt, hitch_accel, True)
-            elif self._low_obs_capable:
-                if self.P[9] > self._invalid_hitch_var:
-                    # The estimate is already flagged invalid (σ_γ beyond half the box, e.g. ABS
-                    # cycling at low speed): hold the articulation instead of letting the
-                    # unobserved model integrate it away.
-                    hitch_accel = self._damp_hitch_rate(dt, hitch_accel, False)
         return self._make_output(t, status, nis, dof, forces, u, inp.steer, hitch_accel, diag, inp)
 
     # ----------------------------------------------------------------------------------------------
@@ -328,14 +327,18 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         # hitch rate gets a large gain and its first samples' error is integrated into γ.
         use_q = _isfinite(z_q) and self._R_q > 0.0 and inp.t >= self._wheel_hitch_rate_from
         G = None
+        pd = False
         if self._fused:
             k0, k1, k2, k3, k4 = inp.kappa
-            (x, P, pd, capped, finite, hitch_accel, forces, nis, dof, used, bits, self._nis_avg,
-             self._consecutive_rejections) = ekf_step_monitored(
+            (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, self._nis_avg,
+             self._consecutive_rejections, self._nis_high_since, self.low_observability, self._predict_only_since,
+             why) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
                 *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
-                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._limits, self._nis_avg,
-                self._consecutive_rejections)
+                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._limits, inp.t, self._nis_avg,
+                self._consecutive_rejections, self._nis_high_since, self._grace_until, self._kappa_f,
+                self.low_observability, (inp.status & _SLIP_UNKNOWN) != 0, self._predict_only_since)
+            held = pd and code == STEADY
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
             x0, P, xd, J, F, dF = self._predict(dt, delta, u, G)
@@ -352,11 +355,15 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                 for idx, std in ((2, c.pseudo_hitch_rate_std), (3, c.pseudo_hitch_angle_std)):
                     H = tuple(1.0 if i == idx else 0.0 for i in range(4))
                     x, P, _, _ = core.scalar_update(x, P, H, -x[idx], std * std, _inf)
-            pd = core.ldl_positive(P)
             # Outputs at the posterior, first order about the prediction.
             hitch_accel, forces = core.posterior_outputs(x, x0, xd, J, tuple(F), tuple(dF), u, self.kernel.geom)
-            if pd:
+            if core.ldl_positive(P):
+                pd = True
                 P, capped, finite = covariance_health(x, P, self._limits)
+                code, self._nis_high_since = divergence(x, finite, inp.t, self._nis_avg, self._nis_high_since,
+                                                        self._consecutive_rejections, self._grace_until,
+                                                        self._limits)
+            held = False
         status |= bits
         if used == 0:
             status |= _PREDICT_ONLY
@@ -369,40 +376,39 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             P = repair(P, self._p0)
             status |= _COVARIANCE_REPAIRED
             P, capped, finite = covariance_health(x, P, self._limits)
+            code, self._nis_high_since = divergence(x, finite, inp.t, self._nis_avg, self._nis_high_since,
+                                                    self._consecutive_rejections, self._grace_until, self._limits)
         if capped:
             status |= _COVARIANCE_CAPPED
         self.x = x
         self.P = P
-
-        # Divergence monitors.
-        diverged = ''
-        if not finite:
-            diverged = 'non-finite state or covariance'
-        elif abs(x[3]) > c.max_hitch_angle:
-            # Beyond the cab contact no real rig goes: the model has lost the hitch angle (e.g. all
-            # wheels locked, where γ hardly affects the measurements).
-            diverged = f'hitch angle estimate {math.degrees(x[3]):.0f}° beyond the physical limit'
-        in_grace = _isfinite(self._grace_until) and inp.t < self._grace_until
-        if not in_grace and not diverged:
-            if self._nis_avg > c.nis_divergence_level:
-                if not _isfinite(self._nis_high_since):
-                    self._nis_high_since = inp.t
-                elif inp.t - self._nis_high_since >= c.nis_divergence_time:
-                    diverged = (f'sustained NIS: mean {self._nis_avg:.1f} per measurement for '
-                                f'{inp.t - self._nis_high_since:.2f} s')
-            else:
-                self._nis_high_since = _nan
-            if self._consecutive_rejections >= c.max_consecutive_rejections:
-                diverged = (f'{self._consecutive_rejections} consecutive steps with a measurement rejected '
-                            f'by the gate')
+        diverged = self._divergence_reason(code, inp.t) if code != STEADY else ''
         if diverged:
             self._reinitialise(diverged, inp)
-            x = self.x
             if G is None:
                 G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)
-            xd, J, F, dF = self._model_eval(x, delta, u, G)
-            return nis, dof, tuple(F), xd[2], status, diverged
-        return nis, dof, forces, hitch_accel, status, ''
+            xd, J, F, dF = self._model_eval(self.x, delta, u, G)
+            forces, hitch_accel = tuple(F), xd[2]
+        if not held:
+            (self.x, self.P, hitch_accel, self.low_observability, self._predict_only_since, hold_bits,
+             why) = hold_articulation(self.x, self.P, dt, hitch_accel, self._kappa_f, self.low_observability,
+                                      used == 0, (inp.status & _SLIP_UNKNOWN) != 0, inp.t,
+                                      self._predict_only_since, self._limits)
+            status |= hold_bits
+        if status & _ESTIMATE_UNSUPPORTED:
+            self._unsupported_reason_text = _UNSUPPORTED[why]
+        return nis, dof, forces, hitch_accel, status, diverged
+
+    def _divergence_reason(self, code: int, t: float) -> str:
+        """The words for a :func:`~jackknife_ros.observer.step_kernel.divergence` code at time ``t``."""
+        if code == NOT_FINITE:
+            return 'non-finite state or covariance'
+        if code == BEYOND_LIMIT:
+            return f'hitch angle estimate {math.degrees(self.x[3]):.0f}° beyond the physical limit'
+        if code == SUSTAINED_NIS:
+            return (f'sustained NIS: mean {self._nis_avg:.1f} per measurement for '
+                    f'{t - self._nis_high_since:.2f} s')
+        return f'{self._consecutive_rejections} consecutive steps with a measurement rejected by the gate'
 
     def _normal_state(self) -> bool:
         """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
@@ -414,18 +420,6 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         u = self.inputs.speed
         return (abs(g) <= wc.hitch_angle_limit and abs(q) <= wc.hitch_rate_limit
                 and _isfinite(u) and abs(v) <= 0.05 * u + 0.3)
-
-    def _unsupported_reason(self, inp: ConditionedInputs, t: float) -> str:
-        """Why the model is running without the evidence it needs (empty if it is not): the tire
-        slips unknown while braking (no usable tractor wheel speed), or no usable yaw rate and
-        lateral acceleration for longer than ``max_predict_only_time``. The articulation is then
-        held and flagged like the low-observability regime, rather than integrated on guesses."""
-        if inp.status & _SLIP_UNKNOWN:
-            return 'tire slips unknown while braking (no usable tractor wheel speed)'
-        since = self._predict_only_since
-        if _isfinite(since) and t - since >= self.config.max_predict_only_time:
-            return 'no usable yaw rate or lateral acceleration'
-        return ''
 
     # ----------------------------------------------------------------------------------------------
 
