@@ -7,6 +7,7 @@ wheel-pair yaw rates, is one compiled call per frame (:mod:`jackknife_ros.observ
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,6 +25,12 @@ _nan = math.nan
 _F64 = np.dtype(np.float64)
 _NO_WHEELS = np.full(10, _nan)
 _ALL_STAMPS = ck.IMU_STAMP | ck.STEERING_STAMP | ck.WHEEL_STAMP
+#: The frame's fields the conditioner reads, and what a frame without one counts as.
+_FIELD_DEFAULTS = (('imu_stamp', _nan), ('steering_stamp', _nan), ('wheel_speed_stamp', _nan), ('wheel_speed', None),
+                   ('yaw_rate', _nan), ('lateral_accel', _nan), ('longitudinal_accel', _nan),
+                   ('handwheel_angle', _nan), ('brake_demand', _nan), ('tractor_abs', _nan), ('trailer_abs', _nan),
+                   ('brake_stamp', _nan))
+_frame_fields = operator.attrgetter(*(name for name, _ in _FIELD_DEFAULTS))
 
 
 def _number(value: Any) -> float:
@@ -174,28 +181,31 @@ class InputConditioner:
         rig's normal envelope (the cross-checks' kinematics hold only there). Here only the frame's
         fields become numbers (whatever the frame holds); the rest is one compiled call
         (:func:`~jackknife_ros.observer.conditioning_kernel.condition_frame`)."""
-        g = getattr
-        num = _number
-        imu_stamp = g(frame, 'imu_stamp', _nan)
-        steering_stamp = g(frame, 'steering_stamp', _nan)
-        wheel_stamp = g(frame, 'wheel_speed_stamp', _nan)
+        try:
+            (imu_stamp, steering_stamp, wheel_stamp, ws, r, ay, ax, hw, demand, tractor_abs, trailer_abs,
+             brake_stamp) = _frame_fields(frame)
+        except AttributeError:
+            (imu_stamp, steering_stamp, wheel_stamp, ws, r, ay, ax, hw, demand, tractor_abs, trailer_abs,
+             brake_stamp) = (getattr(frame, name, default) for name, default in _FIELD_DEFAULTS)
         if imu_stamp.__class__ is float and steering_stamp.__class__ is float and wheel_stamp.__class__ is float:
             stamps = _ALL_STAMPS
         else:
             imu_stamp, steering_stamp, wheel_stamp, stamps = _stamp_numbers(imu_stamp, steering_stamp, wheel_stamp)
-        ws = g(frame, 'wheel_speed', None)
         if not (ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,)):
             ws = _hub_speeds(ws)
+        if not (r.__class__ is float and ay.__class__ is float and ax.__class__ is float and hw.__class__ is float
+                and demand.__class__ is float and tractor_abs.__class__ is float
+                and trailer_abs.__class__ is float and brake_stamp.__class__ is float):
+            num = _number
+            r, ay, ax, hw, demand = num(r), num(ay), num(ax), num(hw), num(demand)
+            tractor_abs, trailer_abs, brake_stamp = num(tractor_abs), num(trailer_abs), num(brake_stamp)
         mon_state, mon_cfg, codes, usable, aux, cross_params = self._kernel_arrays
         erratic_events, erratic_window = self._erratic
         (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, demand, tractor_abs, trailer_abs,
          q_wheels) = ck.condition_frame(
-            self.monitor.values, t, dt, num(g(frame, 'yaw_rate', _nan)), num(g(frame, 'lateral_accel', _nan)),
-            num(g(frame, 'longitudinal_accel', _nan)), imu_stamp, num(g(frame, 'handwheel_angle', _nan)),
-            steering_stamp, ws, wheel_stamp, stamps, num(g(frame, 'brake_demand', _nan)),
-            num(g(frame, 'tractor_abs', _nan)), num(g(frame, 'trailer_abs', _nan)),
-            num(g(frame, 'brake_stamp', _nan)), mon_state, mon_cfg, erratic_events, erratic_window, codes, usable,
-            aux, cross_params, self._speed_state, self._speed_params, self._state, self._settings, state_v,
+            self.monitor.values, t, dt, r, ay, ax, imu_stamp, hw, steering_stamp, ws, wheel_stamp, stamps, demand,
+            tractor_abs, trailer_abs, brake_stamp, mon_state, mon_cfg, erratic_events, erratic_window, codes,
+            usable, aux, cross_params, self._speed_state, self._speed_params, self._state, self._settings, state_v,
             state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
             self._steering_ratio)
         self.t = t
