@@ -103,7 +103,7 @@ def period_rows() -> list[tuple[str, dict[str, float]]]:
                 for _ in range(run.substeps):
                     run.step(brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega))
             else:
-                run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
+                run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.lost_hub, run.lost_from)
 
         rows.append((f'driver + sensors + records ({label})', time_call(glue, repeat=400, warmup=20)))
         run.command, plant.t = cmd, t0

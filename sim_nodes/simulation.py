@@ -239,6 +239,9 @@ class ScenarioRun:
         self.sensors = SensorSuite(sc.sensors, cfg.driver_period, seed + 1000,
                                    p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
         self._lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
+        #: The same as arrays (hub, plant time from which its ABS signal is lost), for compiled steps.
+        self.lost_hub = np.array([hub for hub, _ in self._lost_hubs], dtype=np.int64)
+        self.lost_from = np.array([t for _, t in self._lost_hubs], dtype=np.float64)
         self.closed_loop = sc.steering.mode != 'open_loop'
         self.lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
         self.substeps = int(round(cfg.driver_period / cfg.dt))
@@ -428,9 +431,11 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
 
 
 def new_brake_system(run: ScenarioRun) -> BrakeSystem:
-    """The scenario's brake system and ABS controllers, stepped at the run's integration step."""
+    """The scenario's brake system and ABS controllers, stepped at the run's integration step
+    (the ECUs compiled, except on the reference path)."""
     sc = run.scenario
-    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt,
+                       compiled_abs=not run.reference)
 
 
 def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Intervention | None = None,
@@ -450,7 +455,7 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
                 torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
                 run.step(torque)
         else:
-            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
+            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.lost_hub, run.lost_from)
         run.end_period()
     return False
 

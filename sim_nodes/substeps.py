@@ -15,19 +15,21 @@ pinned against (``test/test_simulation_fast_path.py``).
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
 from jackknife_ros.common.jit import njit
-from sim_nodes.brakes.pneumatics import pneumatics_step
+from sim_nodes.brakes.abs_kernel import C_TICKS, CompiledAbsController, EcuState, ecu_due, ecu_update
+from sim_nodes.brakes.pneumatics import N_HUBS, pneumatics_step
 from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeSystem, hub_modes_from_channels
 from sim_nodes.brakes.torque import bad_hub_speed, torque_bank_step
 from sim_nodes.plant.dynamics import IOMEGA, plant_step
 from sim_nodes.plant.truck import TruckPlant
 
 @njit
-def brake_plant_steps(n: int, reference: float, idle: bool, treadle_pressure: float, fresh: bool,
+def brake_plant_steps(n: int, steps: int, brake_dt: float, tractor: EcuState, trailer: EcuState,
+                      synced_tractor: int, synced_trailer: int, wheel_speed: np.ndarray,
+                      lost_hub: np.ndarray, lost_from: np.ndarray, plant_t: float, reference: float,
+                      idle: bool, treadle_pressure: float, fresh: bool,
                       modulator_mode: np.ndarray, hub_channel: np.ndarray, treadle_a_rise: float,
                       treadle_a_fall: float, ring: np.ndarray, head: np.ndarray, hub_line: np.ndarray,
                       hub_delay: np.ndarray, supply: np.ndarray, hub_mode: np.ndarray, pc: np.ndarray,
@@ -39,24 +41,45 @@ def brake_plant_steps(n: int, reference: float, idle: bool, treadle_pressure: fl
                       speed_min: float, speed_max: float, y: np.ndarray, steer: float, drive: np.ndarray,
                       mu: np.ndarray, prm: np.ndarray, geo: np.ndarray, fits: np.ndarray,
                       load_n: np.ndarray, shape: np.ndarray, aux: np.ndarray, work: np.ndarray,
-                      kingpin_load: float, omega_at: int) -> tuple[int, float, bool, float]:
-    """``n`` steps of ``dt``: brake actuation with the modulator commands held, then the plant.
+                      kingpin_load: float, omega_at: int) -> tuple[int, float, bool, float, float, int, int]:
+    """``n`` steps of ``dt`` (the brakes' ``brake_dt``) from brake step ``steps``: both ECUs where a tick is due, the brake
+    actuation, then the plant.
 
+    At a due tick the ECUs see ``wheel_speed``: the hub spins with the ``lost_hub`` signals NaN
+    from plant time ``lost_from`` on (s); their commands reach ``modulator_mode`` when either has
+    ticked since the ticks ``synced_*`` (as :meth:`BrakeSystem.update_controllers`).
     ``reference``: the clipped treadle demand, Pa. ``idle``: the actuation has never been applied
     and the demand is zero, so every pressure and torque stays exactly 0 and the actuation is
     skipped (as :meth:`BrakeActuation.step` does). ``treadle_pressure``: the control-line pressure
-    at the start, Pa; ``fresh``: the torque bank's first-step flag; ``kingpin_load``: the plant's,
-    N. The arrays are the actuation's and the plant's own state and parameters, as the single-step
-    kernels take them and change them in place; ``omega_at``: index of the hub spins in ``y``.
+    at the start, Pa; ``fresh``: the torque bank's first-step flag; ``plant_t``, ``kingpin_load``:
+    the plant's time (s) and kingpin load (N). The arrays are the actuation's and the plant's own
+    state and parameters, as the single-step kernels take them and change them in place;
+    ``omega_at``: index of the hub spins in ``y``.
 
-    Returns (steps done, treadle pressure, fresh, kingpin load). Fewer than ``n`` steps are done
-    only when a hub taking its application speed spins at a non-finite rate: that step's
-    actuation has run, its plant step has not (the reference raises at the same point).
+    Returns (steps done, treadle pressure, fresh, kingpin load, plant time, synced ticks of both
+    ECUs). Fewer than ``n`` steps are done only when a hub taking its application speed spins at
+    a non-finite rate: that step's ECU ticks and actuation have run, its plant step has not (the
+    reference raises at the same point).
     """
     omega = y[omega_at:omega_at + hub_mode.shape[0]]
     if not idle:
         hub_modes_from_channels(modulator_mode, hub_channel, hub_mode)
     for i in range(n):
+        t = (steps + i) * brake_dt
+        if ecu_due(tractor, t) or ecu_due(trailer, t):
+            wheel_speed[:] = omega
+            for h in range(lost_hub.shape[0]):
+                if plant_t >= lost_from[h]:
+                    wheel_speed[lost_hub[h]] = np.nan
+            ecu_update(tractor, t, wheel_speed, 0)
+            ecu_update(trailer, t, wheel_speed, 6)
+            ticks_tractor, ticks_trailer = tractor.cnt[C_TICKS], trailer.cnt[C_TICKS]
+            if ticks_tractor != synced_tractor or ticks_trailer != synced_trailer:
+                synced_tractor, synced_trailer = ticks_tractor, ticks_trailer
+                modulator_mode[0:4] = tractor.commands
+                modulator_mode[4:6] = trailer.commands
+                if not idle:
+                    hub_modes_from_channels(modulator_mode, hub_channel, hub_mode)
         if not idle:
             treadle_pressure = pneumatics_step(reference, treadle_pressure, treadle_a_rise, treadle_a_fall,
                                                ring, head, hub_line, hub_delay, supply, hub_mode, pc,
@@ -66,48 +89,45 @@ def brake_plant_steps(n: int, reference: float, idle: bool, treadle_pressure: fl
             fresh = False
             if torque_bank_step(pc, omega, speed_scale, first, k, coef, half, application_speed, static,
                                 torque, torque_pushout, linear_limit, reservoir, speed_min, speed_max):
-                return i, treadle_pressure, fresh, kingpin_load
+                return i, treadle_pressure, fresh, kingpin_load, plant_t, synced_tractor, synced_trailer
         kingpin_load = plant_step(y, dt, steer, torque, drive, mu, prm, geo, fits, load_n, shape, aux, work)
-    return n, treadle_pressure, fresh, kingpin_load
+        plant_t += dt
+    return n, treadle_pressure, fresh, kingpin_load, plant_t, synced_tractor, synced_trailer
 
 
 def batches(plant: TruckPlant, brakes: object) -> bool:
     """Whether :func:`run_substeps` can step this pair: a :class:`BrakeSystem` with its own
-    :class:`BrakeActuation` (not a stand-in) and without stability arbitration (whose requests are
-    evaluated every step in Python), on the plant's step."""
+    :class:`BrakeActuation` (not a stand-in), compiled ECUs and no stability arbitration (whose
+    requests are evaluated every step in Python), on the plant's step."""
     return (type(brakes) is BrakeSystem and type(brakes.actuation) is BrakeActuation
+            and type(brakes.tractor_abs) is CompiledAbsController
+            and type(brakes.trailer_abs) is CompiledAbsController
             and brakes.arbitration is None and brakes.dt == plant.dt)
 
 
 def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: float, treadle: float,
-                 drive: np.ndarray, abs_wheel_speeds: Callable[[], np.ndarray]) -> None:
-    """Advance ``plant`` and ``brakes`` (no stability arbitration) by ``steps`` steps of their
-    common ``dt`` with road-wheel steer (rad), treadle demand (Pa) and drive torque per hub
-    (N·m) held: what ``steps`` calls of :meth:`BrakeSystem.step` and :meth:`TruckPlant.step` do,
-    the ECUs presented ``abs_wheel_speeds()`` (rad/s) at the steps where they compute."""
+                 drive: np.ndarray, lost_hub: np.ndarray, lost_from: np.ndarray) -> None:
+    """Advance ``plant`` and ``brakes`` (compiled ECUs, no stability arbitration) by ``steps``
+    steps of their common ``dt`` with road-wheel steer (rad), treadle demand (Pa) and drive torque
+    per hub (N·m) held: what ``steps`` calls of :meth:`BrakeSystem.step` and
+    :meth:`TruckPlant.step` do, the ECUs presented the hub spins (rad/s) with hubs ``lost_hub``
+    NaN from plant time ``lost_from`` (s) on, at the steps where they compute."""
     act = brakes.actuation
     pneu, bank = act.pneumatics, act.torque_bank
     idle = act.idle(treadle)
     reference = pneu.clip_reference(treadle)
-    done = 0
-    while done < steps:
-        if brakes.controllers_due():
-            brakes.update_controllers(abs_wheel_speeds())
-        n = 1
-        while done + n < steps and not brakes.controllers_due(n):
-            n += 1
-        ran, pressure, fresh, kingpin = brake_plant_steps(
-            n, reference, idle, pneu.treadle.pressure, bank.fresh, brakes.modulator_mode, HUB_CHANNEL,
-            *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y, steer,
-            drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
-        if not idle:
-            pneu.reference = reference
-            pneu.treadle.pressure = pressure
-            bank.fresh = fresh
-        plant.kingpin_load = kingpin
-        brakes.steps += ran
-        for _ in range(ran):
-            plant.t += plant.dt
-        if ran < n:
-            raise bad_hub_speed(plant.omega)
-        done += n
+    tr, tl = brakes.tractor_abs, brakes.trailer_abs
+    ran, pressure, fresh, kingpin, plant.t, ticks_tr, ticks_tl = brake_plant_steps(
+        steps, brakes.steps, brakes.dt, tr.state, tl.state, brakes._ticks[0], brakes._ticks[1], np.empty(N_HUBS),
+        lost_hub, lost_from, plant.t, reference, idle, pneu.treadle.pressure, bank.fresh, brakes.modulator_mode,
+        HUB_CHANNEL, *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y,
+        steer, drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+    if not idle:
+        pneu.reference = reference
+        pneu.treadle.pressure = pressure
+        bank.fresh = fresh
+    plant.kingpin_load = kingpin
+    brakes.steps += ran
+    brakes._ticks = (int(ticks_tr), int(ticks_tl))
+    if ran < steps:
+        raise bad_hub_speed(plant.omega)

@@ -23,10 +23,10 @@ _TREADLE = 6.9e5
 
 
 def warm_brakes(config: BrakeConfig, vehicle: VehicleParams, tractor_abs: str = 'on',
-                trailer_abs: str = 'on', dt: float = 1e-3) -> None:
-    """A throwaway :class:`BrakeSystem` through a full application on wheels that lock (ABS
-    cycling where it is on): 0.4 s of steps of ``dt``."""
-    brakes = BrakeSystem(config, vehicle, tractor_abs, trailer_abs, dt)
+                trailer_abs: str = 'on', dt: float = 1e-3, compiled_abs: bool = False) -> None:
+    """A throwaway :class:`BrakeSystem` (``compiled_abs``: with the compiled ECUs) through a full
+    application on wheels that lock (ABS cycling where it is on): 0.4 s of steps of ``dt``."""
+    brakes = BrakeSystem(config, vehicle, tractor_abs, trailer_abs, dt, compiled_abs)
     v = 20.0 / vehicle.tires.rolling_radius                  # rad/s at 20 m/s
     true = np.full(10, v)
     for i in range(int(round(0.4 / dt))):
@@ -58,7 +58,7 @@ def warm_simulator(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> Non
     run = ScenarioRun(replace(get_scenario(scenario_name), duration=0.05), record_frames=False)
     brakes = new_brake_system(run)
     while (cmd := run.begin_period(brakes)) is not None:
-        run_substeps(run.plant, brakes, run.substeps, cmd.steer, _TREADLE, cmd.drive, run.abs_wheel_speeds)
+        run_substeps(run.plant, brakes, run.substeps, cmd.steer, _TREADLE, cmd.drive, run.lost_hub, run.lost_from)
         run.end_period()
 
 
@@ -77,7 +77,8 @@ def warm_all() -> float:
     vehicle = load_vehicle('half_gvw')
     for brakes in ('air_drum', 'ecbs_disc'):
         for abs_mode in ('on', 'slow', 'off'):
-            warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode)
+            for compiled_abs in (False, True):
+                warm_brakes(load_brake_config(brakes), vehicle, abs_mode, abs_mode, compiled_abs=compiled_abs)
     warm_plant()
     warm_simulator()
     warm_observer(vehicle, load_observer_config('observer'))

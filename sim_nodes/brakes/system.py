@@ -33,6 +33,7 @@ from sim_nodes.brakes.abs_controller import (
     AbsController,
     FaultRecord,
 )
+from sim_nodes.brakes.abs_kernel import CompiledAbsController
 from sim_nodes.brakes.arbitration import BrakeArbitration, make_arbitration
 from sim_nodes.brakes.config import BrakeConfig
 from sim_nodes.brakes.pneumatics import N_HUBS, AirBrakePneumatics, ValveCommand
@@ -150,10 +151,12 @@ class BrakeSystem:
     ``tractor_abs`` / ``trailer_abs``: ``'on' | 'slow' | 'off'`` for each ECU. The controllers
     run on their own control periods (``config.abs_*.control_period``) from the sensed wheels in
     ``wheel_speed`` (tractor L1 R1 L2 R2, trailer L4 R4), with their computation lag.
+    ``compiled_abs``: the ECUs are :class:`~sim_nodes.brakes.abs_kernel.CompiledAbsController`
+    (the same ECU, its tick compiled) instead of the plain-Python :class:`AbsController`.
     """
 
     def __init__(self, config: BrakeConfig, vehicle: VehicleParams, tractor_abs: str = 'on',
-                 trailer_abs: str = 'on', dt: float = 1e-3) -> None:
+                 trailer_abs: str = 'on', dt: float = 1e-3, compiled_abs: bool = False) -> None:
         for which, mode in (('tractor_abs', tractor_abs), ('trailer_abs', trailer_abs)):
             if mode not in ABS_MODES:
                 raise ValueError(f'{which} must be one of {ABS_MODES}, got {mode!r}')
@@ -162,8 +165,9 @@ class BrakeSystem:
         self.vehicle = vehicle
         self.dt = dt
         self.actuation = BrakeActuation(config, r, dt)
-        self.tractor_abs = AbsController(config.abs_tractor, r, tractor_abs)
-        self.trailer_abs = AbsController(config.abs_trailer, r, trailer_abs)
+        ecu = CompiledAbsController if compiled_abs else AbsController
+        self.tractor_abs = ecu(config.abs_tractor, r, tractor_abs)
+        self.trailer_abs = ecu(config.abs_trailer, r, trailer_abs)
         self.modulator_mode = np.full(N_CHANNELS, int(ValveCommand.BUILD), dtype=np.int8)
         #: Stability-intervention arbitration (:mod:`sim_nodes.brakes.arbitration`): ``None`` (the
         #: default) brakes on the driver's demand alone; set by :meth:`accept_interventions`.
