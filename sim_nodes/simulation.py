@@ -26,6 +26,7 @@ from sim_nodes.brakes.torque import PressureLimits
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
 from sim_nodes.interventions import Intervention
+from sim_nodes.period_kernel import HUB_SERIES, SERIES, PeriodState
 from sim_nodes.scenarios import Scenario
 from sim_nodes.substeps import batches, run_substeps
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
@@ -42,12 +43,6 @@ YAW_OUT_TIME = 0.5
 #: than lane_width/2 minus this.
 RIG_HALF_WIDTH = 1.3
 
-SERIES = ('X', 'Y', 'yaw', 'hitch_angle', 'hitch_rate', 'speed', 'lateral_velocity', 'yaw_rate',
-          'lateral_accel', 'longitudinal_accel', 'trailer_lateral_accel', 'handwheel', 'steer', 'treadle',
-          'lane_offset', 'trailer_lane_offset', 'path_s', 'heading_error', 'kingpin_load',
-          'kinematic_hitch_angle')
-HUB_SERIES = ('chamber_pressure', 'brake_torque', 'omega', 'slip', 'slip_angle', 'mu', 'tire_load',
-              'tire_fx', 'tire_fy')
 
 
 @dataclass
@@ -246,8 +241,12 @@ class ScenarioRun:
         self.lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
         self.substeps = int(round(cfg.driver_period / cfg.dt))
         self.n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
-        self.rec = {k: np.full(self.n_out + 1, np.nan) for k in SERIES}
-        self.hub = {k: np.full((self.n_out + 1, 10), np.nan) for k in HUB_SERIES}
+        # One block per kind, a row per series: the compiled period writes the blocks, the Python
+        # objects the rows (views into them).
+        self._rec = np.full((len(SERIES), self.n_out + 1), np.nan)
+        self._hub = np.full((len(HUB_SERIES), self.n_out + 1, 10), np.nan)
+        self.rec = dict(zip(SERIES, self._rec))
+        self.hub = dict(zip(HUB_SERIES, self._hub))
         self.frames: list[SensorFrame] = []
         self.events: dict[str, Any] = {'first_steer_time': None, 'brake_time': None, 'end_reason': 'time',
                                        'contact': False, 'yaw_out_time': None, 'lifted_wheel_time': None}
@@ -263,6 +262,26 @@ class ScenarioRun:
         #: The latest sensor frame (what the observer would receive this period).
         self.frame: SensorFrame | None = None
         self.command: PeriodCommand | None = None
+        #: The compiled period (:mod:`sim_nodes.period_kernel`) where it reproduces the Python
+        #: objects; it then owns the driver's, the lane search's and the hitch reference's state.
+        self._period = None if reference or not PeriodState.supports(self) else PeriodState(self)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The series are views into the record blocks; a copy (the no-return bisection's) must
+        # view its own blocks.
+        state = self.__dict__.copy()
+        del state['rec'], state['hub']
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.rec = dict(zip(SERIES, self._rec))
+        self.hub = dict(zip(HUB_SERIES, self._hub))
+
+    @property
+    def first_steer_time(self) -> float | None:
+        """When the driver first turned the hand wheel beyond 5°, s (``None``: not yet)."""
+        return self.driver.first_steer_time if self._period is None else self._period.first_steer_time
 
     # ----------------------------------------------------------------------------------------------
     def begin_period(self, brake_state: Any = None) -> PeriodCommand | None:
@@ -271,19 +290,69 @@ class ScenarioRun:
         if self.finished:
             return None
         self.k += 1
-        k, sc, cfg, plant, driver, ev = self.k, self.scenario, self.cfg, self.plant, self.driver, self.events
-        p, treadle = self.vehicle, self.treadle
+        k, sc, cfg, plant, ev, treadle = self.k, self.scenario, self.cfg, self.plant, self.events, self.treadle
         t = k * cfg.driver_period
         # Brake trigger, evaluated on the driver's clock.
         if treadle is not None and treadle.applied_at is None:
             if self.brake_at is not None and t >= self.brake_at - 1e-9:
                 treadle.apply_at(t)
-            elif sc.braking.trigger == 'after_steer' and driver.first_steer_time is not None and \
-                    t >= driver.first_steer_time + sc.braking.value - 1e-9:
+            elif sc.braking.trigger == 'after_steer' and self.first_steer_time is not None and \
+                    t >= self.first_steer_time + sc.braking.value - 1e-9:
                 treadle.apply_at(t)
             if treadle.applied_at is not None:
                 ev['brake_time'] = t
                 self._brake_dist_start = self._travelled
+        fast = self._period.run_period(self, t) if self._period is not None else None
+        if fast is None:
+            if self._period is not None:       # a plant state the compiled period declines
+                self._period.store(self)
+            steer, treadle_pa, heading_error, lane_k, lifted, self.frame = self._python_world(k, t, brake_state)
+            if self._period is not None:
+                self._period.load(self)
+        else:
+            _, steer, treadle_pa, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s = fast
+            self.frame = self.sensors.frame(t, yaw_s, ay_s, ax_s, hw_s, self._period.wheel_out.copy(),
+                                            brake_status(treadle_pa, brake_state))
+            self._last_steer = steer
+        if brake_state is not None:
+            self.hub['chamber_pressure'][k] = brake_state.chamber_pressure
+            self.hub['brake_torque'][k] = brake_state.torque
+        if self.record_frames:
+            self.frames.append(self.frame)
+        if ev['lifted_wheel_time'] is None and lifted:
+            ev['lifted_wheel_time'] = t
+        # End conditions.
+        if abs(plant.hitch_angle) >= plant.contact_angle:
+            ev['end_reason'], ev['contact'] = 'contact', True
+            return self._end(k)
+        # Lane-relative checks only mean something when the driver follows the lane; an open-loop
+        # steering test drives wherever its steer takes it.
+        # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
+        # plough-out (the rig going straight on), which the lane-excursion check reports instead.
+        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
+        if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
+            self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
+            if t - self._yaw_out_since >= YAW_OUT_TIME and ev['yaw_out_time'] is None:
+                ev['yaw_out_time'] = self._yaw_out_since
+        else:
+            self._yaw_out_since = None
+        if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
+            ev['end_reason'] = 'stopped'
+            return self._end(k)
+        if self.closed_loop and abs(self.rec['lane_offset'][k]) > 25.0:
+            ev['end_reason'] = 'left_road'
+            return self._end(k)
+        if k == self.n_out:
+            return self._end(k)
+        self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
+        return self.command
+
+    def _python_world(self, k: int, t: float, brake_state: Any) -> tuple:
+        """Period ``k`` at ``t`` (s) on the Python objects, after the brake trigger: driver,
+        friction, records, hitch reference and sensors (what :func:`~sim_nodes.period_kernel.
+        period_world` does compiled). Returns (steer, treadle, heading error, lane curvature,
+        a wheel lifted, sensor frame)."""
+        cfg, plant, driver, p = self.cfg, self.plant, self.driver, self.vehicle
         steer, drive_per_hub, treadle_pa = driver.update(t, cfg.driver_period, plant.X, plant.Y, plant.yaw,
                                                           plant.speed, float(plant.y[5]), plant.yaw_rate)
         self._drive[2:6] = drive_per_hub
@@ -308,9 +377,6 @@ class ScenarioRun:
             rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(
                 self._travelled, math.tan(self._last_steer) / p.tractor_wheelbase)
         self._last_steer = steer
-        if brake_state is not None:
-            hub['chamber_pressure'][k] = brake_state.chamber_pressure
-            hub['brake_torque'][k] = brake_state.torque
         hub['omega'][k] = plant.omega
         hub['slip'][k] = plant.aux[26:36]
         hub['slip_angle'][k] = plant.aux[36:46]
@@ -318,38 +384,10 @@ class ScenarioRun:
         hub['tire_load'][k] = plant.load
         hub['tire_fx'][k] = plant.aux[6:16]
         hub['tire_fy'][k] = plant.aux[16:26]
-        self.frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
-                                         driver.handwheel, plant.omega * p.tires.rolling_radius,
-                                         brake_status(treadle_pa, brake_state))
-        if self.record_frames:
-            self.frames.append(self.frame)
-        if ev['lifted_wheel_time'] is None and plant.lifted_wheels().any():
-            ev['lifted_wheel_time'] = t
-        # End conditions.
-        if abs(plant.hitch_angle) >= plant.contact_angle:
-            ev['end_reason'], ev['contact'] = 'contact', True
-            return self._end(k)
-        # Lane-relative checks only mean something when the driver follows the lane; an open-loop
-        # steering test drives wherever its steer takes it.
-        # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
-        # plough-out (the rig going straight on), which the lane-excursion check reports instead.
-        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
-        if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
-            self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
-            if t - self._yaw_out_since >= YAW_OUT_TIME and ev['yaw_out_time'] is None:
-                ev['yaw_out_time'] = self._yaw_out_since
-        else:
-            self._yaw_out_since = None
-        if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
-            ev['end_reason'] = 'stopped'
-            return self._end(k)
-        if self.closed_loop and abs(driver.lane_offset) > 25.0:
-            ev['end_reason'] = 'left_road'
-            return self._end(k)
-        if k == self.n_out:
-            return self._end(k)
-        self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
-        return self.command
+        frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
+                                    driver.handwheel, plant.omega * p.tires.rolling_radius,
+                                    brake_status(treadle_pa, brake_state))
+        return steer, treadle_pa, heading_error, lane_k, bool(plant.lifted_wheels().any()), frame
 
     def apply(self, command: PeriodCommand) -> PeriodCommand:
         """Replace this period's command (an intervention's answer); the recorded ``steer`` and
@@ -400,6 +438,8 @@ class ScenarioRun:
         it ran)."""
         k_last = self.k_last if self.finished else max(self.k, 0)
         n = k_last + 1
+        if self._period is not None:
+            self._period.store(self)
         ev, cfg = dict(self.events), self.cfg
         series = {k: v[:n] for k, v in self.rec.items()}
         series.update({k: v[:n] for k, v in self.hub.items()})

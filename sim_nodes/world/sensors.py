@@ -153,6 +153,13 @@ class SensorSuite:
         for hub, t_lost in self.faults.wheel_lost_from.items():
             if t >= t_lost:
                 ws[hub] = np.nan
+        return self.frame(t, self._yaw.sample_scalar(yaw_rate), self._ay.sample_scalar(ay),
+                          self._ax.sample_scalar(ax), self._hw.sample_scalar(handwheel), ws, brake_status)
+
+    def frame(self, t: float, yaw_rate: float, ay: float, ax: float, handwheel: float, wheel_speed: np.ndarray,
+              brake_status: tuple[float, float, float] | None) -> SensorFrame:
+        """The frame of sensed values at ``t`` (what :meth:`sample` returns), the brake status
+        added (the pedal at EBC1's 0.4 % resolution)."""
         lat = self.cfg
         demand = tractor = trailer = math.nan
         if brake_status is not None:
@@ -160,13 +167,13 @@ class SensorSuite:
             demand = round(demand / 0.004) * 0.004 if math.isfinite(demand) else math.nan
         return SensorFrame(
             t=t,
-            yaw_rate=self._yaw.sample_scalar(yaw_rate),
-            lateral_accel=self._ay.sample_scalar(ay),
-            longitudinal_accel=self._ax.sample_scalar(ax),
+            yaw_rate=yaw_rate,
+            lateral_accel=ay,
+            longitudinal_accel=ax,
             imu_stamp=t - lat.yaw_rate.latency,
-            handwheel_angle=self._hw.sample_scalar(handwheel),
+            handwheel_angle=handwheel,
             steering_stamp=t - lat.handwheel.latency,
-            wheel_speed=ws,
+            wheel_speed=wheel_speed,
             wheel_speed_stamp=t - lat.wheel_speed.latency,
             brake_demand=demand, tractor_abs=tractor, trailer_abs=trailer,
             brake_stamp=t if brake_status is not None else math.nan,
