@@ -218,10 +218,27 @@ def _quantise(value: float, quantum: float) -> float:
 
 
 @njit
-def _sample_scalar(sp: np.ndarray, c: int, state: np.ndarray, rng, truth: float) -> float:
-    """_Channel.sample_scalar of a channel without latency."""
+def draw_block(rng, kinds: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` with draws of ``rng`` in the repeating order ``kinds`` (0: a standard normal,
+    1: a uniform on [0, 1)): what the sensor channels draw, period after period."""
+    m = kinds.shape[0]
+    for i in range(out.shape[0]):
+        out[i] = rng.standard_normal() if kinds[i % m] == 0 else rng.random()
+
+
+@njit
+def _draw(draws: np.ndarray, at: np.ndarray) -> float:
+    value = draws[at[0]]
+    at[0] += 1
+    return value
+
+
+@njit
+def _sample_scalar(sp: np.ndarray, c: int, state: np.ndarray, draws: np.ndarray, at: np.ndarray,
+                   truth: float) -> float:
+    """_Channel.sample_scalar of a channel without latency, its random numbers from ``draws``."""
     if sp[c, C_NOISE] > 0:
-        w = rng.standard_normal() * sp[c, C_GAIN]
+        w = _draw(draws, at) * sp[c, C_GAIN]
         st = sp[c, C_A] * state[0] + (1 - sp[c, C_A]) * w
         state[0] = st
         value = truth + sp[c, C_BIAS] + st
@@ -229,20 +246,20 @@ def _sample_scalar(sp: np.ndarray, c: int, state: np.ndarray, rng, truth: float)
         value = truth + sp[c, C_BIAS]
     if sp[c, C_QUANTUM] > 0:
         value = _quantise(value, sp[c, C_QUANTUM])
-    if sp[c, C_DROPOUT] > 0 and rng.random() < sp[c, C_DROPOUT]:
+    if sp[c, C_DROPOUT] > 0 and _draw(draws, at) < sp[c, C_DROPOUT]:
         value = math.nan
     return value
 
 
 @njit
-def _sample_wheels(sp: np.ndarray, state: np.ndarray, rng, truth: np.ndarray, mask: np.ndarray,
-                   out: np.ndarray) -> None:
+def _sample_wheels(sp: np.ndarray, state: np.ndarray, draws: np.ndarray, at: np.ndarray, truth: np.ndarray,
+                   mask: np.ndarray, out: np.ndarray) -> None:
     """_Channel.sample of the ten wheel speeds without latency, times the sensor mask."""
     c = CH_WHEELS
     n = truth.shape[0]
     if sp[c, C_NOISE] > 0:
         for i in range(n):
-            out[i] = rng.standard_normal() * sp[c, C_GAIN]
+            out[i] = _draw(draws, at) * sp[c, C_GAIN]
         for i in range(n):
             state[i] = sp[c, C_A] * state[i] + (1 - sp[c, C_A]) * out[i]
             out[i] = truth[i] + sp[c, C_BIAS] + state[i]
@@ -254,26 +271,26 @@ def _sample_wheels(sp: np.ndarray, state: np.ndarray, rng, truth: np.ndarray, ma
             out[i] = np.rint(out[i] / sp[c, C_QUANTUM]) * sp[c, C_QUANTUM]
     if sp[c, C_DROPOUT] > 0:
         for i in range(n):
-            if rng.random() < sp[c, C_DROPOUT]:
+            if _draw(draws, at) < sp[c, C_DROPOUT]:
                 out[i] = math.nan
     for i in range(n):
         out[i] = out[i] * mask[i]
 
 
 @njit
-def period_world(k: int, t: float, dt: float, dp: np.ndarray, ds: np.ndarray, tp: np.ndarray,
-                 spc_speed: np.ndarray, spc_gain: np.ndarray, ps: np.ndarray, px: np.ndarray,
-                 py: np.ndarray, ph: np.ndarray, pk: np.ndarray, length: float, hint: np.ndarray,
-                 rig: np.ndarray, lh: np.ndarray, closed_loop: bool, travelled: float, last_steer: float,
-                 y: np.ndarray, aux: np.ndarray, load: np.ndarray, mu: np.ndarray, kingpin_load: float,
-                 hub_back: np.ndarray, hub_side: np.ndarray, fr: np.ndarray, var_left: np.ndarray,
-                 var_right: np.ndarray, rec: np.ndarray, hub: np.ndarray, drive: np.ndarray, rng,
-                 sp: np.ndarray, yaw_state: np.ndarray, ay_state: np.ndarray, ax_state: np.ndarray,
-                 hw_state: np.ndarray, wheel_state: np.ndarray, mask: np.ndarray, lost_hub: np.ndarray,
+def period_world(k: int, t: float, travelled: float, last_steer: float, kingpin_load: float, dt: float,
+                 dp: np.ndarray, ds: np.ndarray, tp: np.ndarray, spc_speed: np.ndarray, spc_gain: np.ndarray,
+                 ps: np.ndarray, px: np.ndarray, py: np.ndarray, ph: np.ndarray, pk: np.ndarray, length: float,
+                 hint: np.ndarray, rig: np.ndarray, lh: np.ndarray, closed_loop: bool, y: np.ndarray,
+                 aux: np.ndarray, load: np.ndarray, mu: np.ndarray, hub_back: np.ndarray, hub_side: np.ndarray,
+                 fr: np.ndarray, var_left: np.ndarray, var_right: np.ndarray, rec: np.ndarray, hub: np.ndarray,
+                 drive: np.ndarray, draws: np.ndarray, at: np.ndarray, sp: np.ndarray, yaw_state: np.ndarray,
+                 ay_state: np.ndarray, ax_state: np.ndarray, hw_state: np.ndarray, wheel_state: np.ndarray, mask: np.ndarray, lost_hub: np.ndarray,
                  lost_from: np.ndarray, wheel_out: np.ndarray
                  ) -> tuple[bool, float, float, float, float, bool, float, float, float, float]:
     """Period ``k`` (time ``t``, length ``dt``, s) of ScenarioRun.begin_period after the brake
-    trigger: driver, friction under the hubs, records, kinematic hitch reference, sensors.
+    trigger: driver, friction under the hubs, records, kinematic hitch reference, sensors (their
+    random numbers taken from ``draws`` at ``at``, in the order :func:`draw_block` drew them).
 
     Returns (done, steer rad, treadle Pa, heading error rad, lane curvature 1/m under the CG,
     a wheel lifted, yaw rate, lateral and longitudinal acceleration, hand-wheel angle as sensed);
@@ -320,14 +337,14 @@ def period_world(k: int, t: float, dt: float, dp: np.ndarray, ds: np.ndarray, tp
     hub[H_LOAD, k] = load
     hub[H_FX, k] = aux[6:16]
     hub[H_FY, k] = aux[16:26]
-    _sample_wheels(sp, wheel_state, rng, omega * rig[G_RADIUS], mask, wheel_out)
+    _sample_wheels(sp, wheel_state, draws, at, omega * rig[G_RADIUS], mask, wheel_out)
     for h in range(lost_hub.shape[0]):
         if t >= lost_from[h]:
             wheel_out[lost_hub[h]] = math.nan
-    yaw_s = _sample_scalar(sp, CH_YAW, yaw_state, rng, r)
-    ay_s = _sample_scalar(sp, CH_AY, ay_state, rng, aux[A_AY1])
-    ax_s = _sample_scalar(sp, CH_AX, ax_state, rng, aux[A_AX1])
-    hw_s = _sample_scalar(sp, CH_HANDWHEEL, hw_state, rng, ds[S_HANDWHEEL])
+    yaw_s = _sample_scalar(sp, CH_YAW, yaw_state, draws, at, r)
+    ay_s = _sample_scalar(sp, CH_AY, ay_state, draws, at, aux[A_AY1])
+    ax_s = _sample_scalar(sp, CH_AX, ax_state, draws, at, aux[A_AX1])
+    hw_s = _sample_scalar(sp, CH_HANDWHEEL, hw_state, draws, at, ds[S_HANDWHEEL])
     lifted = False
     for i in range(load.shape[0]):
         if load[i] <= 0.0:
@@ -345,9 +362,13 @@ def _nan_none(x: float) -> float | None:
 
 class PeriodState:
     """What :func:`period_world` owns of a :class:`~sim_nodes.simulation.ScenarioRun`: the driver's
-    parameters and state, the lane search hint, the kinematic hitch reference and the sensor
-    channels' parameters, as arrays. While a run takes the compiled period these arrays are the
-    state; :meth:`store` writes them to the Python objects, :meth:`load` reads them back."""
+    parameters and state, the lane search hint, the kinematic hitch reference, the sensor
+    channels' parameters and a block of their random numbers drawn ahead. While a run takes the
+    compiled period these are the state; :meth:`store` writes them to the Python objects (the
+    sensors' generator rewound to the numbers used), :meth:`load` reads them back."""
+
+    #: Driver periods of random numbers drawn at a time.
+    BLOCK_PERIODS = 256
 
     def __init__(self, run: 'ScenarioRun') -> None:
         drv, c, p = run.driver, run.driver.cfg, run.vehicle
@@ -359,7 +380,7 @@ class PeriodState:
             float(drv.speed_mode == 'hold'), PROFILE_KINDS[prof.kind if prof else None],
             prof.amplitude if prof else 0.0, prof.start if prof else 0.0, prof.frequency if prof else 0.0,
             prof.ramp_rate if prof else 0.0])
-        self.spc_speed, self.spc_gain = (np.ascontiguousarray(a, dtype=np.float64) for a in drv._spc)
+        self.spc_speed, self.spc_gain = (np.array(a, dtype=np.float64) for a in drv._spc)
         self.ds = np.zeros(6)
         self.hint = np.zeros(1, dtype=np.int64)
         lhr = run.lane_hitch
@@ -367,9 +388,20 @@ class PeriodState:
         self.rig = np.array([p.a, p.h, p.trailer_wheelbase, p.tires.rolling_radius, p.tractor_wheelbase])
         fric = run.plant.friction
         self.fr = np.array([fric.start, fric.grid, fric.mean_left, fric.mean_right])
-        sensors = run.sensors
+        channels = run.sensors._ws, run.sensors._yaw, run.sensors._ay, run.sensors._ax, run.sensors._hw
         self.sp = np.array([[ch.spec.noise_std, ch.a, ch.gain, ch.spec.bias, ch.spec.quantum, ch.spec.dropout_prob]
-                            for ch in (sensors._yaw, sensors._ay, sensors._ax, sensors._hw, sensors._ws)])
+                            for ch in channels[1:] + channels[:1]])
+        # The draws of one period in the order the Python channels make them: the wheel speeds'
+        # noise, then their dropouts, then noise and dropout of each scalar channel.
+        ws = channels[0].spec
+        kinds = [0] * (10 if ws.noise_std > 0 else 0) + [1] * (10 if ws.dropout_prob > 0 else 0)
+        for ch in channels[1:]:
+            kinds += [0] * (ch.spec.noise_std > 0) + [1] * (ch.spec.dropout_prob > 0)
+        self.kinds = np.array(kinds or [0], dtype=np.int64)
+        self.per_period = len(kinds)
+        self.draws = np.empty(0)
+        self.at = np.zeros(1, dtype=np.int64)
+        self._block_state: dict | None = None      # the generator's state before the block
         self.tp = np.zeros(5)
         self.wheel_out = np.empty(N_HUBS)
         self.load(run)
@@ -377,28 +409,47 @@ class PeriodState:
     @staticmethod
     def supports(run: 'ScenarioRun') -> bool:
         """Whether :func:`period_world` reproduces this run's Python objects: sensors without
-        latency, a steering profile of a known kind, the sensor faults on the ABS signals' hubs."""
+        latency sharing one generator, a steering profile of a known kind, the sensor faults on
+        the ABS signals' hubs."""
         s = run.sensors
+        channels = (s._yaw, s._ay, s._ax, s._hw, s._ws)
         prof = run.driver.steer_profile
-        return (all(ch.delay == 0 for ch in (s._yaw, s._ay, s._ax, s._hw, s._ws))
+        return (all(ch.delay == 0 and ch.rng is s._yaw.rng for ch in channels)
                 and (prof is None or prof.kind in PROFILE_KINDS)
                 and dict(s.faults.wheel_lost_from) == dict(run.scenario.wheel_lost_from))
 
     def load(self, run: 'ScenarioRun') -> None:
-        """Take the state of the run's Python objects."""
+        """Take the state of the run's Python objects (and the arrays they now hold)."""
         d = run.driver
         self.ds[:] = (d.handwheel, d._intent, d._speed_int, d.lane_offset, d.path_s, _none_nan(d.first_steer_time))
         self.hint[0] = run.path._hint
         self.lh[L_S], self.lh[L_GAMMA] = _none_nan(run.lane_hitch.s), run.lane_hitch.gamma
+        plant, path, s = run.plant, run.path, run.sensors
+        fric = plant.friction
+        self._arguments = (
+            run.cfg.driver_period, self.dp, self.ds, self.tp, self.spc_speed, self.spc_gain, path.s, path.x,
+            path.y, path.heading, path.curvature, path.length, self.hint, self.rig, self.lh, run.closed_loop,
+            plant.y, plant.aux, plant.load, plant.mu, plant._hub_back, HUB_SIDE, self.fr, fric._var_left,
+            fric._var_right, run._rec, run._hub, run._drive)
+        self._sensor_arrays = (self.sp, s._yaw.state, s._ay.state, s._ax.state, s._hw.state, s._ws.state, s._mask,
+                               run.lost_hub, run.lost_from, self.wheel_out)
 
     def store(self, run: 'ScenarioRun') -> None:
-        """Give the run's Python objects this state."""
+        """Give the run's Python objects this state; the generator continues after the numbers
+        used so far."""
         d, ds = run.driver, self.ds
         d.handwheel, d._intent, d._speed_int = float(ds[S_HANDWHEEL]), float(ds[S_INTENT]), float(ds[S_SPEED_INT])
         d.lane_offset, d.path_s = float(ds[S_LANE_OFFSET]), float(ds[S_PATH_S])
         d.first_steer_time = _nan_none(ds[S_FIRST_STEER])
         run.path._hint = int(self.hint[0])
         run.lane_hitch.s, run.lane_hitch.gamma = _nan_none(self.lh[L_S]), float(self.lh[L_GAMMA])
+        if self._block_state is not None:
+            rng = run.sensors._yaw.rng
+            rng.bit_generator.state = self._block_state
+            draw_block(rng, self.kinds, np.empty(self.at[0]))
+            self._block_state = None
+            self.draws = np.empty(0)
+            self.at[0] = 0
 
     @property
     def first_steer_time(self) -> float | None:
@@ -408,19 +459,15 @@ class PeriodState:
         """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``
         when it declined (plant state not finite)."""
         tr = run.treadle
-        tp = self.tp
-        if tr is None:
-            tp[0] = 0.0
-        else:
-            tp[:] = (1.0, tr.pressure, tr.ramp_time, _none_nan(tr.applied_at), _none_nan(tr.released_at))
-        plant, path, s = run.plant, run.path, run.sensors
-        fric = plant.friction
-        out = period_world(
-            run.k, t, run.cfg.driver_period, self.dp, self.ds, tp, self.spc_speed, self.spc_gain, path.s, path.x,
-            path.y, path.heading, path.curvature, path.length, self.hint, self.rig, self.lh, run.closed_loop,
-            run._travelled, run._last_steer, plant.y, plant.aux, plant.load, plant.mu, plant.kingpin_load,
-            plant._hub_back, HUB_SIDE, self.fr, fric._var_left, fric._var_right, run._rec, run._hub, run._drive,
-            s._yaw.rng, self.sp, s._yaw.state, s._ay.state, s._ax.state, s._hw.state, s._ws.state, s._mask,
-            run.lost_hub, run.lost_from, self.wheel_out)
+        if tr is not None:
+            self.tp[:] = (1.0, tr.pressure, tr.ramp_time, _none_nan(tr.applied_at), _none_nan(tr.released_at))
+        if self.at[0] + self.per_period > self.draws.shape[0]:
+            # A new block where the last one ended (each period takes the same count).
+            rng = run.sensors._yaw.rng
+            self._block_state = rng.bit_generator.state
+            self.draws = np.empty(self.per_period * min(self.BLOCK_PERIODS, run.n_out - run.k + 1))
+            self.at[0] = 0
+            draw_block(rng, self.kinds, self.draws)
+        out = period_world(run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self._arguments,
+                           self.draws, self.at, *self._sensor_arrays)
         return out if out[0] else None
-

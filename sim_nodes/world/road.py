@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from bisect import bisect_left
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -76,6 +77,58 @@ def project_on_polyline(ps: np.ndarray, px: np.ndarray, py: np.ndarray, hint: in
     return best_s, best_e, j
 
 
+@lru_cache(maxsize=64)
+def _centreline(segments: tuple[Segment, ...], ds: float, offset: 'LateralOffset | None') -> tuple:
+    """The sampled centreline of :class:`LanePath` (s, x, y, heading, curvature as read-only
+    arrays, then as lists), once per geometry and process: every run of a study drives the same
+    few roads."""
+    if not segments:
+        raise ValueError('a path needs at least one segment')
+    s_list, k_list = [0.0], []
+    k_prev = 0.0
+    for seg in segments:
+        if not seg.length > 0:
+            raise ValueError(f'segment length must be positive, got {seg.length}')
+        n = max(1, int(math.ceil(seg.length / ds)))
+        kappa = 0.0 if seg.radius == 0 else 1.0 / seg.radius
+        for j in range(n):
+            s_list.append(s_list[-1] + seg.length / n)
+            # Midpoint curvature of each sub-step: a clothoid to within O(ds²).
+            k_list.append(k_prev + (kappa - k_prev) * (j + 0.5) / n if seg.spiral else kappa)
+        k_prev = kappa
+    s = np.array(s_list)
+    kap = np.array(k_list + [k_list[-1]])
+    step = np.diff(s)
+    heading = np.concatenate([[0.0], np.cumsum(kap[:-1] * step)])
+    # Exact integration of a piecewise-constant curvature (arcs and lines).
+    x = np.zeros_like(s)
+    y = np.zeros_like(s)
+    for i in range(len(step)):
+        h0, k, L = heading[i], kap[i], step[i]
+        if abs(k) < 1e-12:
+            x[i + 1] = x[i] + L * math.cos(h0)
+            y[i + 1] = y[i] + L * math.sin(h0)
+        else:
+            x[i + 1] = x[i] + (math.sin(h0 + k * L) - math.sin(h0)) / k
+            y[i + 1] = y[i] - (math.cos(h0 + k * L) - math.cos(h0)) / k
+    if offset is not None:
+        e = offset.offset(s)
+        de = np.gradient(e, s)
+        nx, ny = -np.sin(heading), np.cos(heading)
+        x = x + e * nx
+        y = y + e * ny
+        heading = heading + np.arctan(de)
+        dx, dy = np.gradient(x, s), np.gradient(y, s)
+        ddx, ddy = np.gradient(dx, s), np.gradient(dy, s)
+        kap = (dx * ddy - dy * ddx) / np.maximum((dx * dx + dy * dy) ** 1.5, 1e-12)
+    arrays = (s, x, y, heading, kap)
+    for a in arrays:
+        a.setflags(write=False)     # shared by every path of this geometry
+    # Plain lists for the scalar lookups the driver and plant make every period (numpy's
+    # per-call overhead is larger than the work).
+    return arrays + tuple(a.tolist() for a in arrays)
+
+
 class LanePath:
     """Lane centreline sampled every ``ds`` metres, starting at the origin heading along +x.
 
@@ -85,52 +138,17 @@ class LanePath:
     def __init__(self, segments: Sequence[Segment], ds: float = 0.2,
                  offset: 'LateralOffset | None' = None, reference: bool = False) -> None:
         self.reference = reference
-        if not segments:
-            raise ValueError('a path needs at least one segment')
-        s_list, k_list = [0.0], []
-        k_prev = 0.0
-        for seg in segments:
-            if not seg.length > 0:
-                raise ValueError(f'segment length must be positive, got {seg.length}')
-            n = max(1, int(math.ceil(seg.length / ds)))
-            kappa = 0.0 if seg.radius == 0 else 1.0 / seg.radius
-            for j in range(n):
-                s_list.append(s_list[-1] + seg.length / n)
-                # Midpoint curvature of each sub-step: a clothoid to within O(ds²).
-                k_list.append(k_prev + (kappa - k_prev) * (j + 0.5) / n if seg.spiral else kappa)
-            k_prev = kappa
-        s = np.array(s_list)
-        kap = np.array(k_list + [k_list[-1]])
-        step = np.diff(s)
-        heading = np.concatenate([[0.0], np.cumsum(kap[:-1] * step)])
-        # Exact integration of a piecewise-constant curvature (arcs and lines).
-        x = np.zeros_like(s)
-        y = np.zeros_like(s)
-        for i in range(len(step)):
-            h0, k, L = heading[i], kap[i], step[i]
-            if abs(k) < 1e-12:
-                x[i + 1] = x[i] + L * math.cos(h0)
-                y[i + 1] = y[i] + L * math.sin(h0)
-            else:
-                x[i + 1] = x[i] + (math.sin(h0 + k * L) - math.sin(h0)) / k
-                y[i + 1] = y[i] - (math.cos(h0 + k * L) - math.cos(h0)) / k
-        if offset is not None:
-            e = offset.offset(s)
-            de = np.gradient(e, s)
-            nx, ny = -np.sin(heading), np.cos(heading)
-            x = x + e * nx
-            y = y + e * ny
-            heading = heading + np.arctan(de)
-            dx, dy = np.gradient(x, s), np.gradient(y, s)
-            ddx, ddy = np.gradient(dx, s), np.gradient(dy, s)
-            kap = (dx * ddy - dy * ddx) / np.maximum((dx * dx + dy * dy) ** 1.5, 1e-12)
-        self.s, self.x, self.y, self.heading, self.curvature = s, x, y, heading, kap
-        self.length = float(s[-1])
-        # Plain lists for the scalar lookups the driver and plant make every period (numpy's
-        # per-call overhead is larger than the work).
-        self._sl, self._xl, self._yl = s.tolist(), x.tolist(), y.tolist()
-        self._hl, self._kl = heading.tolist(), kap.tolist()
+        geometry = _centreline(tuple(segments), float(ds), offset)
+        self.s, self.x, self.y, self.heading, self.curvature = geometry[:5]
+        self._sl, self._xl, self._yl, self._hl, self._kl = geometry[5:]
+        self.length = float(self.s[-1])
         self._hint = 0
+
+    def __deepcopy__(self, memo: dict) -> 'LanePath':
+        # The geometry is read-only and shared; a copy has its own search hint.
+        copy = object.__new__(LanePath)
+        copy.__dict__.update(self.__dict__)
+        return copy
 
     def point(self, s: float) -> tuple[float, float, float, float]:
         """(x, y, heading, curvature) at arc length ``s`` (clamped to the path), interpolated."""
