@@ -20,6 +20,8 @@ import numpy as np
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED, ABS_READY, SensorFrame
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
+from sim_nodes.brakes.abs_controller import AbsController
+from sim_nodes.brakes.abs_kernel import CompiledAbsController
 from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.brakes.torque import PressureLimits
@@ -144,10 +146,16 @@ class LaneHitchReference:
 DEFAULT_RESERVOIR_PA = PressureLimits().reservoir
 
 
-def _abs_state(mode: str | None, failed: np.ndarray | None, active: np.ndarray) -> float:
-    if mode == 'off' or (failed is not None and failed.any()):
+def _abs_state(off: bool, failed: bool, active: bool) -> float:
+    if off or failed:
         return ABS_FAILED
-    return ABS_ACTIVE if active.any() else ABS_READY
+    return ABS_ACTIVE if active else ABS_READY
+
+
+def _ecu_state(ecu: AbsController | CompiledAbsController) -> float:
+    failed, active = ecu.flags() if isinstance(ecu, CompiledAbsController) else (
+        bool(ecu.channel_failed.any()), bool(ecu.abs_active.any()))
+    return _abs_state(ecu.mode == 'off', failed, active)
 
 
 def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
@@ -162,13 +170,11 @@ def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, flo
     reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
     demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
     if hasattr(brake_state, 'tractor_abs'):
-        tr, tl = brake_state.tractor_abs, brake_state.trailer_abs
-        return (demand, _abs_state(tr.mode, tr.channel_failed, tr.abs_active),
-                _abs_state(tl.mode, tl.channel_failed, tl.abs_active))
+        return demand, _ecu_state(brake_state.tractor_abs), _ecu_state(brake_state.trailer_abs)
     active = np.asarray(brake_state.abs_active, dtype=bool)
     tractor_ok, trailer_ok = brake_state.abs_operational()
-    return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
-            _abs_state(None if trailer_ok else 'off', None, active[4:6]))
+    return (demand, _abs_state(not tractor_ok, False, bool(active[0:4].any())),
+            _abs_state(not trailer_ok, False, bool(active[4:6].any())))
 
 
 @dataclass

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from jackknife_ros.common.jit import njit
-from sim_nodes.brakes.abs_kernel import C_TICKS, CompiledAbsController, EcuState, ecu_due, ecu_update
+from sim_nodes.brakes.abs_kernel import C_TICKS, CompiledAbsController, ecu_due, ecu_update, ecu_views
 from sim_nodes.brakes.pneumatics import N_HUBS, pneumatics_step
 from sim_nodes.brakes.system import HUB_CHANNEL, BrakeActuation, BrakeSystem, hub_modes_from_channels
 from sim_nodes.brakes.torque import bad_hub_speed, torque_bank_step
@@ -26,7 +26,8 @@ from sim_nodes.plant.dynamics import IOMEGA, plant_step
 from sim_nodes.plant.truck import TruckPlant
 
 @njit
-def brake_plant_steps(n: int, steps: int, brake_dt: float, tractor: EcuState, trailer: EcuState,
+def brake_plant_steps(n: int, steps: int, brake_dt: float, tractor_f: np.ndarray, tractor_i: np.ndarray,
+                      tractor_c: np.ndarray, trailer_f: np.ndarray, trailer_i: np.ndarray, trailer_c: np.ndarray,
                       synced_tractor: int, synced_trailer: int, wheel_speed: np.ndarray,
                       lost_hub: np.ndarray, lost_from: np.ndarray, plant_t: float, reference: float,
                       idle: bool, treadle_pressure: float, fresh: bool,
@@ -42,8 +43,9 @@ def brake_plant_steps(n: int, steps: int, brake_dt: float, tractor: EcuState, tr
                       mu: np.ndarray, prm: np.ndarray, geo: np.ndarray, fits: np.ndarray,
                       load_n: np.ndarray, shape: np.ndarray, aux: np.ndarray, work: np.ndarray,
                       kingpin_load: float, omega_at: int) -> tuple[int, float, bool, float, float, int, int]:
-    """``n`` steps of ``dt`` (the brakes' ``brake_dt``) from brake step ``steps``: both ECUs where a tick is due, the brake
-    actuation, then the plant.
+    """``n`` steps of ``dt`` (the brakes' ``brake_dt``) from brake step ``steps``: both ECUs
+    (their blocks ``tractor_*``, ``trailer_*``) where a tick is due, the brake actuation, then the
+    plant.
 
     At a due tick the ECUs see ``wheel_speed``: the hub spins with the ``lost_hub`` signals NaN
     from plant time ``lost_from`` on (s); their commands reach ``modulator_mode`` when either has
@@ -66,13 +68,14 @@ def brake_plant_steps(n: int, steps: int, brake_dt: float, tractor: EcuState, tr
         hub_modes_from_channels(modulator_mode, hub_channel, hub_mode)
     for i in range(n):
         t = (steps + i) * brake_dt
-        if ecu_due(tractor, t) or ecu_due(trailer, t):
+        if ecu_due(tractor_f, t) or ecu_due(trailer_f, t):
             wheel_speed[:] = omega
             for h in range(lost_hub.shape[0]):
                 if plant_t >= lost_from[h]:
                     wheel_speed[lost_hub[h]] = np.nan
-            ecu_update(tractor, t, wheel_speed, 0)
-            ecu_update(trailer, t, wheel_speed, 6)
+            ecu_update(tractor_f, tractor_i, tractor_c, t, wheel_speed, 0)
+            ecu_update(trailer_f, trailer_i, trailer_c, t, wheel_speed, 6)
+            tractor, trailer = ecu_views(tractor_f, tractor_i, tractor_c), ecu_views(trailer_f, trailer_i, trailer_c)
             ticks_tractor, ticks_trailer = tractor.cnt[C_TICKS], trailer.cnt[C_TICKS]
             if ticks_tractor != synced_tractor or ticks_trailer != synced_trailer:
                 synced_tractor, synced_trailer = ticks_tractor, ticks_trailer
@@ -118,7 +121,7 @@ def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: floa
     reference = pneu.clip_reference(treadle)
     tr, tl = brakes.tractor_abs, brakes.trailer_abs
     ran, pressure, fresh, kingpin, plant.t, ticks_tr, ticks_tl = brake_plant_steps(
-        steps, brakes.steps, brakes.dt, tr.state, tl.state, brakes._ticks[0], brakes._ticks[1], np.empty(N_HUBS),
+        steps, brakes.steps, brakes.dt, *tr.blocks, *tl.blocks, brakes._ticks[0], brakes._ticks[1], np.empty(N_HUBS),
         lost_hub, lost_from, plant.t, reference, idle, pneu.treadle.pressure, bank.fresh, brakes.modulator_mode,
         HUB_CHANNEL, *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y,
         steer, drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)

@@ -54,10 +54,15 @@ FI_EXISTS, FI_ACTIVE, FI_COUNT, FI_ORDER, FI_WHEEL = range(5)
 CONDITION_FMI = (FMI_OPEN_CIRCUIT, FMI_ERRATIC, FMI_ABNORMAL_RATE)
 
 _TRUTH = np.array(TRUTH_TABLE, dtype=np.int8)
+# Sizes at the head of the integer block: sensed wheels, channels, rolling-sample ring rows,
+# deceleration-history ring length, computation-lag periods.
+Z_N, Z_M, Z_ROLL, Z_HIST, Z_LAG = range(5)
+N_FP, N_SC, N_IP, N_CNT, N_SIZES = 17, 3, 4, 7, 5
 
 
 class EcuState(NamedTuple):
-    """One ECU's parameters and state as the compiled tick takes them (changed in place)."""
+    """One ECU's parameters and state as the compiled tick sees them: named views into the three
+    blocks (float, integer, int8) that are the ECU (:func:`ecu_views`)."""
 
     fp: np.ndarray          # float parameters, F_*
     ip: np.ndarray          # integer parameters, I_*
@@ -66,16 +71,15 @@ class EcuState(NamedTuple):
     fill: np.ndarray        # (m,) chamber-model fill fraction per tick
     exhaust: np.ndarray     # (m,) chamber-model exhaust factor per tick
     fault_slot: np.ndarray  # (n,) fault slot of each sensed wheel (wheels sharing an SPN share one)
-    truth: np.ndarray       # the truth table
     sc: np.ndarray          # S_*
     cnt: np.ndarray         # C_*
     commands: np.ndarray    # (m,) int8 commands in force
-    abs_active: np.ndarray  # (m,) bool
+    abs_active: np.ndarray  # (m,) int8, channel in an ABS cycle
     slip: np.ndarray        # (n,)
     wheel_decel: np.ndarray  # (n,) rad/s²
     prev_speed: np.ndarray  # (n,) last valid wheel speed, rad/s
     prev_decel: np.ndarray  # (n,) wheel deceleration of the previous tick
-    wheel_failed: np.ndarray  # (n,) bool
+    wheel_failed: np.ndarray  # (n,) int8
     chf: np.ndarray         # (8, m) CF_*
     chi: np.ndarray         # (9, m) CI_*
     rolling: np.ndarray     # (window + 2, 3) ring: time, speed, wheel of the rolling samples
@@ -85,6 +89,42 @@ class EcuState(NamedTuple):
     fault_t: np.ndarray     # (n, 3, 2)
     omega: np.ndarray       # (n,) scratch: checked wheel speeds of a tick
     new: np.ndarray         # (m,) int8 scratch: commands computed at a tick
+
+
+@njit
+def block_sizes(n: int, m: int, roll: int, hist: int, lag: int) -> tuple[int, int, int]:
+    """Lengths of an ECU's float, integer and int8 blocks."""
+    return (N_FP + N_SC + 4 * m + 5 * n + 8 * m + 3 * roll + hist + 6 * n,
+            N_SIZES + N_IP + N_CNT + n + 9 * m + 15 * n,
+            3 * m + n + lag * m)
+
+
+@njit
+def ecu_views(fb: np.ndarray, ib: np.ndarray, cb: np.ndarray) -> EcuState:
+    """The named views of an ECU's blocks (the layout of :func:`block_sizes`)."""
+    n, m, roll, hist, lag = ib[Z_N], ib[Z_M], ib[Z_ROLL], ib[Z_HIST], ib[Z_LAG]
+    o = N_FP + N_SC
+    chp = fb[o:o + 4 * m].reshape((4, m))
+    o += 4 * m
+    wf = fb[o:o + 5 * n].reshape((5, n))
+    o += 5 * n
+    chf = fb[o:o + 8 * m].reshape((8, m))
+    o += 8 * m
+    rolling = fb[o:o + 3 * roll].reshape((roll, 3))
+    o += 3 * roll
+    history = fb[o:o + hist]
+    o += hist
+    fault_t = fb[o:o + 6 * n].reshape((n, 3, 2))
+    q = N_SIZES + N_IP + N_CNT
+    fault_slot = ib[q:q + n]
+    q += n
+    chi = ib[q:q + 9 * m].reshape((9, m))
+    q += 9 * m
+    fault_i = ib[q:q + 15 * n].reshape((n, 3, 5))
+    return EcuState(fb[0:N_FP], ib[N_SIZES:N_SIZES + N_IP], chp[0], chp[1], chp[2], chp[3], fault_slot,
+                    fb[N_FP:N_FP + N_SC], ib[N_SIZES + N_IP:N_SIZES + N_IP + N_CNT], cb[0:m], cb[m:2 * m],
+                    wf[0], wf[1], wf[2], wf[3], cb[3 * m:3 * m + n], chf, chi, rolling, history,
+                    cb[3 * m + n:3 * m + n + lag * m].reshape((lag, m)), fault_i, fault_t, wf[4], cb[2 * m:3 * m])
 
 
 @njit
@@ -143,7 +183,7 @@ def _check_sensor(e: EcuState, i: int, omega: float, time: float) -> float:
     _set_condition(e, slot, 1, erratic, time, i)
     _set_condition(e, slot, 2, rate, time, i)
     if lost or erratic or rate:
-        e.wheel_failed[i] = True
+        e.wheel_failed[i] = 1
     if e.wheel_failed[i]:
         e.wheel_decel[i] = math.nan
         return math.nan
@@ -295,7 +335,7 @@ def _channel_commands(e: EcuState, time: float, out: np.ndarray) -> None:
             chi[CI_RELEASED, j] = 0
             chi[CI_HELD, j] = 0
             chi[CI_LAST_RAW, j] = BUILD
-            e.abs_active[j] = False
+            e.abs_active[j] = 0
             out[j] = BUILD
             continue
         s = -e.slip[i]
@@ -303,7 +343,7 @@ def _channel_commands(e: EcuState, time: float, out: np.ndarray) -> None:
         alpha_high = a == a and a > alpha_threshold
         slip_high = s > e.dump[j]
         slip_optimum = e.hold[j] < s <= e.dump[j]
-        raw = int(e.truth[4 * int(slip_high) + 2 * int(slip_optimum) + int(alpha_high)])
+        raw = int(_TRUTH[4 * int(slip_high) + 2 * int(slip_optimum) + int(alpha_high)])
         if chi[CI_DUMPED, j] != 0 and a < 0.0 and (raw == DUMP or raw == BUILD):
             raw = HOLD
         if raw != BUILD:
@@ -344,17 +384,20 @@ def _channel_commands(e: EcuState, time: float, out: np.ndarray) -> None:
 
 
 @njit
-def ecu_due(e: EcuState, time: float) -> bool:
-    """Whether a control tick is due at ``time`` (s)."""
-    return time + 1e-9 >= e.sc[S_NEXT_TICK]
+def ecu_due(fb: np.ndarray, time: float) -> bool:
+    """Whether a control tick is due at ``time`` (s) for the ECU of float block ``fb``."""
+    return time + 1e-9 >= fb[N_FP + S_NEXT_TICK]
 
 
 @njit
-def ecu_update(e: EcuState, time: float, wheel_speed: np.ndarray, first: int) -> bool:
-    """:meth:`AbsController.update` with the ECU's sensed wheels ``wheel_speed[first:first + n]``
-    (rad/s, NaN = lost); True when it ticked (its commands may have changed)."""
-    if not ecu_due(e, time):
+def ecu_update(fb: np.ndarray, ib: np.ndarray, cb: np.ndarray, time: float, wheel_speed: np.ndarray,
+               first: int) -> bool:
+    """:meth:`AbsController.update` of the ECU of blocks ``fb, ib, cb`` with its sensed wheels
+    ``wheel_speed[first:first + n]`` (rad/s, NaN = lost); True when it ticked (its commands may
+    have changed)."""
+    if not ecu_due(fb, time):
         return False
+    e = ecu_views(fb, ib, cb)
     fp, sc = e.fp, e.sc
     sc[S_NEXT_TICK] += fp[F_PERIOD]
     if sc[S_NEXT_TICK] <= time:
@@ -391,6 +434,22 @@ def ecu_update(e: EcuState, time: float, wheel_speed: np.ndarray, first: int) ->
     return True
 
 
+@njit
+def ecu_flags(ib: np.ndarray, cb: np.ndarray) -> tuple[bool, bool]:
+    """(a channel has failed, a channel is in an ABS cycle) of the ECU of blocks ``ib``, ``cb``."""
+    m = ib[Z_M]
+    q = N_SIZES + N_IP + N_CNT + ib[Z_N] + CI_FAILED * m
+    failed = False
+    for j in range(m):
+        if ib[q + j] != 0:
+            failed = True
+    active = False
+    for j in range(m):
+        if cb[m + j] != 0:
+            active = True
+    return failed, active
+
+
 class CompiledAbsController:
     """:class:`~sim_nodes.brakes.abs_controller.AbsController` with its tick compiled: the same
     constructor, :meth:`update`, :meth:`due`, :meth:`reset` and readable state (``commands``,
@@ -420,22 +479,30 @@ class CompiledAbsController:
         ip = np.array([window_ticks, max(1, round(p.reapply_build / T)), max(0, round(p.reapply_hold / T)),
                        int(mode == 'off')], dtype=np.int64)
         pos = topo.channel_position
-        self.state = EcuState(
-            fp=fp, ip=ip,
-            hold=np.array([p.hold_slip[q] * factor for q in pos]),
-            dump=np.array([p.dump_slip[q] * factor for q in pos]),
-            fill=np.array([-math.expm1(-T / p.chamber_tau[q][0]) for q in pos]),
-            exhaust=np.array([math.exp(-T / p.chamber_tau[q][1]) for q in pos]),
-            fault_slot=np.array([p.sensor_spn.index(spn) for spn in p.sensor_spn], dtype=np.int64),
-            truth=_TRUTH, sc=np.zeros(3), cnt=np.zeros(7, dtype=np.int64),
-            commands=np.empty(m, dtype=np.int8), abs_active=np.empty(m, dtype=np.bool_),
-            slip=np.empty(n), wheel_decel=np.empty(n), prev_speed=np.empty(n), prev_decel=np.empty(n),
-            wheel_failed=np.empty(n, dtype=np.bool_), chf=np.empty((8, m)), chi=np.empty((9, m), dtype=np.int64),
-            rolling=np.empty((window_ticks + 2, 3)), history=np.empty(window_ticks + 1),
-            pending=np.empty((p.computation_lag_periods, m), dtype=np.int8),
-            fault_i=np.empty((n, 3, 5), dtype=np.int64), fault_t=np.empty((n, 3, 2)),
-            omega=np.empty(n), new=np.empty(m, dtype=np.int8))
+        lag = p.computation_lag_periods
+        sizes = (n, m, window_ticks + 2, window_ticks + 1, lag)
+        nf, ni, nc = block_sizes(*sizes)
+        #: The ECU's float, integer and int8 blocks: what compiled callers pass (:func:`ecu_update`).
+        self.blocks = (np.zeros(nf), np.zeros(ni, dtype=np.int64), np.zeros(nc, dtype=np.int8))
+        self.blocks[1][:N_SIZES] = sizes
+        e = self.state = ecu_views(*self.blocks)
+        e.fp[:] = fp
+        e.ip[:] = ip
+        e.hold[:] = [p.hold_slip[q] * factor for q in pos]
+        e.dump[:] = [p.dump_slip[q] * factor for q in pos]
+        e.fill[:] = [-math.expm1(-T / p.chamber_tau[q][0]) for q in pos]
+        e.exhaust[:] = [math.exp(-T / p.chamber_tau[q][1]) for q in pos]
+        e.fault_slot[:] = [p.sensor_spn.index(spn) for spn in p.sensor_spn]
         self.reset()
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state['state']              # views: a copy views its own blocks
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.state = ecu_views(*self.blocks)
 
     def reset(self) -> None:
         """Power-on state: no reference speed yet, every channel building, faults cleared."""
@@ -445,10 +512,10 @@ class CompiledAbsController:
         e.cnt[C_HIST_LEN] = 1
         e.history[0] = 0.0
         e.commands.fill(BUILD)
-        e.abs_active.fill(False)
+        e.abs_active.fill(0)
         for a in (e.slip, e.wheel_decel, e.prev_speed, e.prev_decel):
             a.fill(math.nan)
-        e.wheel_failed.fill(False)
+        e.wheel_failed.fill(0)
         e.chf[:] = np.array([-math.inf, math.nan, 1.0, 1.0, -math.inf, math.nan, -math.inf, math.nan])[:, None]
         e.chi[:] = np.array([0, 0, 0, 0, 0, BUILD, BUILD, 0, 0])[:, None]
         e.pending.fill(BUILD)
@@ -462,7 +529,8 @@ class CompiledAbsController:
 
     @property
     def abs_active(self) -> np.ndarray:
-        return self.state.abs_active
+        """(m,) channels inside an ABS cycle (a view of the state)."""
+        return self.state.abs_active.view(np.bool_)
 
     @property
     def slip(self) -> np.ndarray:
@@ -514,6 +582,11 @@ class CompiledAbsController:
         """Number of dump onsets per channel since reset."""
         return self.state.chi[CI_DUMPS].copy()
 
+    def flags(self) -> tuple[bool, bool]:
+        """(a channel has failed, a channel is in an ABS cycle): ``channel_failed.any()``,
+        ``abs_active.any()``."""
+        return ecu_flags(self.blocks[1], self.blocks[2])
+
     # ---- control
     def due(self, time: float) -> bool:
         """Whether a control tick is due at simulation ``time`` (s)."""
@@ -522,5 +595,5 @@ class CompiledAbsController:
     def update(self, time: float, wheel_speed) -> np.ndarray:
         """:meth:`AbsController.update`: the commands in force after presenting ``wheel_speed``
         (sensed wheels in topology order, rad/s) at ``time`` (s); the controller's own array."""
-        ecu_update(self.state, float(time), np.asarray(wheel_speed, dtype=np.float64), 0)
+        ecu_update(*self.blocks, float(time), np.asarray(wheel_speed, dtype=np.float64), 0)
         return self.state.commands
