@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -96,11 +97,15 @@ def _peak_lateral_accel_time(sc: Scenario, seed: int, fraction: float) -> float:
     return _PEAK_AY_CACHE[key]
 
 
+@lru_cache(maxsize=32)
 def _steer_per_curvature(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """What the driver knows of the rig: steady road-wheel steer per unit path curvature, from the
-    linear 5-axle model (u / yaw-rate gain), on a speed grid."""
+    linear 5-axle model (u / yaw-rate gain), on a speed grid (once per rig and process; read-only)."""
     speeds = np.array([0.5, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
-    return speeds, np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+    steer = np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+    for a in (speeds, steer):
+        a.setflags(write=False)
+    return speeds, steer
 
 
 class LaneHitchReference:

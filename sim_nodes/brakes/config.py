@@ -172,6 +172,11 @@ def read_brakes_file(path: str | Path) -> BrakesFile:
     return parse_brakes_file(read_config_yaml(path), str(path))
 
 
+#: Configurations built, by (file, its text, configuration asked for): a study builds hundreds of
+#: brake systems from the same few (the configuration is frozen, so one object serves them all).
+_LOADED: dict[tuple[str, str, str | None], BrakeConfig] = {}
+
+
 def load_brake_config(name_or_path: str | Path, configuration: str | None = None) -> BrakeConfig:
     """Load a brake configuration.
 
@@ -190,13 +195,25 @@ def load_brake_config(name_or_path: str | Path, configuration: str | None = None
             raise ConfigError(str(path), 'configurations', f'give a name or a file with a configuration, '
                                                            f'not both ({name_or_path!r}, {configuration!r})')
         configuration = str(name_or_path)
+    try:
+        key = (str(path.resolve()), path.read_text(encoding='utf-8'), configuration)
+    except (OSError, UnicodeDecodeError):
+        key = None                      # read_brakes_file reports it
+    if key in _LOADED:
+        return _LOADED[key]
     brakes = read_brakes_file(path)
     if configuration is None:
         if len(brakes.configurations) != 1:
             raise ConfigError(str(path), 'configurations', f'choose one configuration (available: '
                                                            f'{", ".join(sorted(brakes.configurations))})')
         configuration = next(iter(brakes.configurations))
-    return brakes.configuration(configuration)
+    config = brakes.configuration(configuration)
+    if key is not None:
+        if len(_LOADED) >= 64:
+            _LOADED.clear()
+        _LOADED[key] = config
+    return config
+
 
 
 def brake_configuration_names() -> list[str]:
