@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import Field, dataclass, field, fields, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Iterator, Mapping, Sequence, TypeVar
 
@@ -427,6 +428,12 @@ def _resolved(f: Field, meta_key: str) -> Any:
     return replace(spec, name=f.name, key=spec.key or f.name)
 
 
+@lru_cache(maxsize=None)
+def _declared(cls: type, meta_key: str) -> tuple:
+    # Once per class: every load of a file asks for its classes' declarations many times.
+    return tuple(_resolved(f, meta_key) for f in fields(cls) if meta_key in f.metadata)
+
+
 C = TypeVar('C', bound='Config')
 
 
@@ -443,15 +450,15 @@ class Config:
     @classmethod
     def settings(cls) -> tuple[Setting, ...]:
         """The class's own settings, in declaration order (sections not included)."""
-        return tuple(_resolved(f, _SETTING) for f in fields(cls) if _SETTING in f.metadata)
+        return _declared(cls, _SETTING)
 
     @classmethod
     def sections(cls) -> tuple[Section, ...]:
-        return tuple(_resolved(f, _SECTION) for f in fields(cls) if _SECTION in f.metadata)
+        return _declared(cls, _SECTION)
 
     @classmethod
     def entries(cls) -> tuple[Entries, ...]:
-        return tuple(_resolved(f, _ENTRIES) for f in fields(cls) if _ENTRIES in f.metadata)
+        return _declared(cls, _ENTRIES)
 
     @classmethod
     def declarations(cls) -> Iterator[Setting | Section | Entries]:
