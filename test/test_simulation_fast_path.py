@@ -1,13 +1,16 @@
 """The simulator's fast path reproduces the reference path exactly.
 
-``simulate(..., reference=True)`` steps the brake system and the plant one call per 1 ms step and
-answers the lane and friction look-ups with numpy; the default path runs the steps between two
-ABS ticks in one compiled call and the look-ups in compiled kernels. The studies in ``docs/`` are
-generated from the default path, so every recorded number must be the same to the last bit:
-trajectories, hub series, sensor frames (noise streams included), events and summary.
+``simulate(..., reference=True)`` steps the plain-Python ABS ECUs, the brake system and the plant
+one call per 1 ms step and runs the driver, road look-ups, records and sensors on the Python
+objects; the default path runs each period's ECU ticks, brake and plant steps in one compiled
+call and its driver, road, records and sensors in another (sim_nodes.period_kernel). The
+studies in ``docs/`` are generated from the default path, so every recorded number must be the
+same to the last bit: trajectories, hub series, sensor frames (noise streams included), events
+and summary.
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -18,6 +21,7 @@ from jackknife_ros.mitigation.in_process import StabilityIntervention
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
 from jackknife_ros.studies.tasks import build_scenario
 from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes.period_kernel import interp, lane_point
 from sim_nodes.plant.dynamics import IOMEGA
 from sim_nodes.simulation import ScenarioRun, new_brake_system, run_periods, simulate
 from sim_nodes.world.road import FrictionField, LanePath, LateralOffset, Segment
@@ -47,6 +51,18 @@ def assert_same_run(fast, ref) -> None:
     ('bit-half-mu055-abson-drum-full', 3, ()),
     ('bit-half-mu055-absoff-drum-full', 3, ()),
     ('bit-empty-mu030-abson-disc-half', 11, NOISY),
+    # Open-loop steering profiles (step, sine, ramp), a yard turn, a straight stop to standstill.
+    ('step-2deg', 1, ()),
+    ('sine-2deg', 2, (('sensors.wheel_speed.dropout_prob', 0.05),)),
+    ('ramp-4p5deg', 0, ()),
+    ('yard-turn', 4, ()),
+    ('stop60-half-absoff', 6, ()),
+    # Brakes applied a while after the first steering input; noise-free sensors.
+    ('dlc-curve', 7, (('braking', {'treadle_psi': 70.0, 'ramp_s': 0.2, 'trigger': 'after_steer',
+                                   'value': 0.5}),
+                      ('sensors.yaw_rate.noise_std', 0.0), ('sensors.handwheel.noise_std', 0.0))),
+    # A sensor latency: the world runs on the Python objects, the ECUs and steps compiled.
+    ('bit-half-mu030-abson-drum-half', 8, (('sensors.yaw_rate.latency', 0.02),)),
 ])
 def test_fast_path_reproduces_the_reference_run(name, seed, overrides):
     sc = build_scenario(name, overrides)
@@ -90,6 +106,44 @@ def test_a_paused_fast_run_resumes_where_the_reference_would_be():
     assert_same_run(run.finish(brakes.faults), ref)
 
 
+def test_a_copied_fast_run_continues_as_the_reference():
+    """The no-return bisection deep-copies runs at period boundaries and runs the copies on."""
+    sc = build_scenario('bit-half-mu055-abson-drum-full', NOISY[:2])
+    ref = simulate(sc, seed=9, reference=True)
+    run = ScenarioRun(sc, seed=9)
+    brakes = new_brake_system(run)
+    run_periods(run, brakes, until=lambda r: r.k >= 420)
+    run_copy, brakes_copy = copy.deepcopy((run, brakes))
+    assert run_periods(run_copy, brakes_copy)
+    assert_same_run(run_copy.finish(brakes_copy.faults), ref)
+    assert run_periods(run, brakes)                 # the original is untouched by its copy
+    assert_same_run(run.finish(brakes.faults), ref)
+
+
+def test_periods_the_python_objects_take_over_continue_the_same_run(monkeypatch):
+    """A period the compiled world declines (a plant state that is not finite) runs on the Python
+    objects, which must then hold the driver, lane, hitch-reference and noise-stream state the
+    compiled periods left, and hand it back."""
+    sc = build_scenario('bit-empty-mu030-abson-disc-half', NOISY)
+    ref = simulate(sc, seed=12, reference=True)
+    run = ScenarioRun(sc, seed=12)
+    brakes = new_brake_system(run)
+    period = run._period
+    compiled = period.run_period
+    declined = []
+
+    def sometimes_declined(r, t):
+        if 100 <= r.k < 103 or r.k == 160 or r.k % 97 == 0:
+            declined.append(r.k)
+            return None
+        return compiled(r, t)
+
+    monkeypatch.setattr(period, 'run_period', sometimes_declined)
+    run_periods(run, brakes)
+    assert len(declined) > 5
+    assert_same_run(run.finish(brakes.faults), ref)
+
+
 def test_a_non_finite_hub_speed_under_the_brake_is_refused_on_both_paths():
     sc = build_scenario('bit-half-mu055-abson-drum-full')
     errors = []
@@ -117,6 +171,19 @@ def test_compiled_lane_projection_equals_numpy():
         q = (x - e * math.sin(h), y + e * math.cos(h))
         assert fast.project(*q) == ref.project(*q)
     assert fast._hint == ref._hint
+
+
+def test_compiled_lane_point_and_interpolation_equal_the_python_ones():
+    offset = LateralOffset(60.0, 50.0, 1.4)
+    segs = [Segment(40.0), Segment(45.0, 152.4, spiral=True), Segment(100.0, 152.4), Segment(60.0, -40.0)]
+    path = LanePath(segs, offset=offset)
+    rng = np.random.default_rng(8)
+    for s in np.concatenate([rng.uniform(-20.0, path.length + 20.0, 2000), path.s[:50], [0.0, path.length]]):
+        assert lane_point(path.s, path.x, path.y, path.heading, path.curvature, path.length, s) == path.point(s)
+    xp = np.array([0.5, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
+    fp = np.array([5.1, 5.3, 5.6, 6.2, 6.9, 7.8, 8.9, 10.1, 13.0])
+    for x in np.concatenate([rng.uniform(-5.0, 50.0, 2000), xp, [math.nan, math.inf, -math.inf]]):
+        assert repr(interp(x, xp, fp)) == repr(float(np.interp(x, xp, fp)))
 
 
 def test_compiled_friction_lookup_equals_numpy():
