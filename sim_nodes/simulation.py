@@ -45,6 +45,8 @@ YAW_OUT_TIME = 0.5
 #: Half the rig's overall width, m: a wheel leaves the lane when the axle centre is further out
 #: than lane_width/2 minus this.
 RIG_HALF_WIDTH = 1.3
+#: A lane-following run ends once the tractor CG is this far from the lane centre, m.
+LEFT_ROAD_M = 25.0
 
 
 
@@ -300,9 +302,14 @@ class ScenarioRun:
         ``torque`` arrays (10,) to record; ``None`` records NaN (e.g. no brake answer yet)."""
         if self.finished:
             return None
+        t = self._start_period()
+        return self._close_period(t, *self._world(t, brake_state))
+
+    def _start_period(self) -> float:
+        """Step to the next period and apply the brake trigger; returns its time, s."""
         self.k += 1
-        k, sc, cfg, plant, ev, treadle = self.k, self.scenario, self.cfg, self.plant, self.events, self.treadle
-        t = k * cfg.driver_period
+        sc, ev, treadle = self.scenario, self.events, self.treadle
+        t = self.k * self.cfg.driver_period
         # Brake trigger, evaluated on the driver's clock.
         if treadle is not None and treadle.applied_at is None:
             if self.brake_at is not None and t >= self.brake_at - 1e-9:
@@ -313,6 +320,12 @@ class ScenarioRun:
             if treadle.applied_at is not None:
                 ev['brake_time'] = t
                 self._brake_dist_start = self._travelled
+        return t
+
+    def _world(self, t: float, brake_state: Any) -> tuple[float, float, float, float, bool]:
+        """This period's driver, road, records and sensors (:attr:`frame`), compiled where it can
+        be; returns (steer rad, treadle Pa, heading error rad, lane curvature 1/m, a wheel lifted)."""
+        k = self.k
         fast = self._period.run_period(self, t) if self._period is not None else None
         if fast is None:
             if self._period is not None:       # a plant state the compiled period declines
@@ -328,11 +341,18 @@ class ScenarioRun:
         if brake_state is not None:
             self.hub['chamber_pressure'][k] = brake_state.chamber_pressure
             self.hub['brake_torque'][k] = brake_state.torque
+        return steer, treadle_pa, heading_error, lane_k, lifted
+
+    def _close_period(self, t: float, steer: float, treadle_pa: float, heading_error: float, lane_k: float,
+                      lifted: bool) -> PeriodCommand | None:
+        """Keep the frame, note the events and check the end conditions of the period at ``t``;
+        returns its command, ``None`` once the run has ended."""
+        k, cfg, plant, ev = self.k, self.cfg, self.plant, self.events
         if self.record_frames:
             self.frames.append(self.frame)
         if ev['lifted_wheel_time'] is None and lifted:
             ev['lifted_wheel_time'] = t
-        # End conditions.
+        # End conditions (sim_nodes.compiled_period.period_ends decides the same, compiled).
         if abs(plant.hitch_angle) >= plant.contact_angle:
             ev['end_reason'], ev['contact'] = 'contact', True
             return self._end(k)
@@ -350,7 +370,7 @@ class ScenarioRun:
         if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
             ev['end_reason'] = 'stopped'
             return self._end(k)
-        if self.closed_loop and abs(self.rec['lane_offset'][k]) > 25.0:
+        if self.closed_loop and abs(self.rec['lane_offset'][k]) > LEFT_ROAD_M:
             ev['end_reason'] = 'left_road'
             return self._end(k)
         if k == self.n_out:
