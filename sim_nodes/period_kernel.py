@@ -455,9 +455,9 @@ class PeriodState:
     def first_steer_time(self) -> float | None:
         return _nan_none(self.ds[S_FIRST_STEER])
 
-    def run_period(self, run: 'ScenarioRun', t: float) -> tuple | None:
-        """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``
-        when it declined (plant state not finite)."""
+    def world_arguments(self, run: 'ScenarioRun', t: float) -> tuple:
+        """The arguments of :func:`period_world` for the run's period ``run.k`` at ``t`` (s): the
+        treadle profile as it stands, random numbers for the period drawn."""
         tr = run.treadle
         if tr is not None:
             self.tp[:] = (1.0, tr.pressure, tr.ramp_time, _none_nan(tr.applied_at), _none_nan(tr.released_at))
@@ -468,6 +468,11 @@ class PeriodState:
             self.draws = np.empty(self.per_period * min(self.BLOCK_PERIODS, run.n_out - run.k + 1))
             self.at[0] = 0
             draw_block(rng, self.kinds, self.draws)
-        out = period_world(run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self._arguments,
-                           self.draws, self.at, *self._sensor_arrays)
+        return (run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self._arguments, self.draws,
+                self.at, *self._sensor_arrays)
+
+    def run_period(self, run: 'ScenarioRun', t: float) -> tuple | None:
+        """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``
+        when it declined (plant state not finite)."""
+        out = period_world(*self.world_arguments(run, t))
         return out if out[0] else None

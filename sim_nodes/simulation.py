@@ -28,6 +28,7 @@ from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.brakes.torque import PressureLimits
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
+from sim_nodes.compiled_period import LEFT_ROAD_M, compiles, run_compiled_periods
 from sim_nodes.interventions import Intervention
 from sim_nodes.period_kernel import HUB_SERIES, SERIES, PeriodState
 from sim_nodes.scenarios import Scenario
@@ -45,8 +46,6 @@ YAW_OUT_TIME = 0.5
 #: Half the rig's overall width, m: a wheel leaves the lane when the axle centre is further out
 #: than lane_width/2 minus this.
 RIG_HALF_WIDTH = 1.3
-#: A lane-following run ends once the tractor CG is this far from the lane centre, m.
-LEFT_ROAD_M = 25.0
 
 
 
@@ -159,10 +158,16 @@ def _abs_state(off: bool, failed: bool, active: bool) -> float:
     return ABS_ACTIVE if active else ABS_READY
 
 
+def ecu_status(mode: str, failed: bool, active: bool) -> float:
+    """The ABS state an ECU in ``mode`` reports, given whether a channel has failed and whether
+    one is in an ABS cycle."""
+    return _abs_state(mode == 'off', failed, active)
+
+
 def _ecu_state(ecu: AbsController | CompiledAbsController) -> float:
     failed, active = ecu.flags() if isinstance(ecu, CompiledAbsController) else (
         bool(ecu.channel_failed.any()), bool(ecu.abs_active.any()))
-    return _abs_state(ecu.mode == 'off', failed, active)
+    return ecu_status(ecu.mode, failed, active)
 
 
 def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
@@ -347,13 +352,14 @@ class ScenarioRun:
                       lifted: bool) -> PeriodCommand | None:
         """Keep the frame, note the events and check the end conditions of the period at ``t``;
         returns its command, ``None`` once the run has ended."""
-        k, cfg, plant, ev = self.k, self.cfg, self.plant, self.events
+        k, cfg, ev, rec = self.k, self.cfg, self.events, self.rec
         if self.record_frames:
             self.frames.append(self.frame)
         if ev['lifted_wheel_time'] is None and lifted:
             ev['lifted_wheel_time'] = t
-        # End conditions (sim_nodes.compiled_period.period_ends decides the same, compiled).
-        if abs(plant.hitch_angle) >= plant.contact_angle:
+        # End conditions, on the state this period recorded (the compiled period has stepped the
+        # plant on by now; compiled_period.period_ends decides the same before it steps).
+        if abs(rec['hitch_angle'][k]) >= self.plant.contact_angle:
             ev['end_reason'], ev['contact'] = 'contact', True
             return self._end(k)
         # Lane-relative checks only mean something when the driver follows the lane; an open-loop
@@ -367,10 +373,10 @@ class ScenarioRun:
                 ev['yaw_out_time'] = self._yaw_out_since
         else:
             self._yaw_out_since = None
-        if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
+        if ev['brake_time'] is not None and rec['speed'][k] < cfg.min_speed:
             ev['end_reason'] = 'stopped'
             return self._end(k)
-        if self.closed_loop and abs(self.rec['lane_offset'][k]) > LEFT_ROAD_M:
+        if self.closed_loop and abs(rec['lane_offset'][k]) > LEFT_ROAD_M:
             ev['end_reason'] = 'left_road'
             return self._end(k)
         if k == self.n_out:
@@ -514,6 +520,8 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
     """Step ``run`` and ``brakes`` period by period. ``until(run)``, asked at every period boundary,
     stops early; the run can be resumed by calling again (or copied first). True once the run has
     ended, False when ``until`` stopped it."""
+    if not run.reference and compiles(run, brakes, intervention):
+        return run_compiled_periods(run, brakes, until)
     plant = run.plant
     while until is None or not until(run):
         cmd = run.begin_period(brakes)

@@ -116,21 +116,43 @@ def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: floa
     :meth:`TruckPlant.step` do, the ECUs presented the hub spins (rad/s) with hubs ``lost_hub``
     NaN from plant time ``lost_from`` (s) on, at the steps where they compute."""
     act = brakes.actuation
-    pneu, bank = act.pneumatics, act.torque_bank
     idle = act.idle(treadle)
-    reference = pneu.clip_reference(treadle)
+    reference = act.pneumatics.clip_reference(treadle)
+    ran, pressure, fresh, kingpin, plant_t, ticks_tr, ticks_tl = brake_plant_steps(
+        *steps_head(plant, brakes, steps, lost_hub, lost_from), reference, idle,
+        *steps_tail(plant, brakes), steer, drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+    after_steps(plant, brakes, steps, idle, reference, ran, pressure, fresh, kingpin, plant_t, ticks_tr, ticks_tl)
+
+
+def steps_head(plant: TruckPlant, brakes: BrakeSystem, steps: int, lost_hub: np.ndarray,
+               lost_from: np.ndarray) -> tuple:
+    """The arguments of :func:`brake_plant_steps` before the reference pressure."""
     tr, tl = brakes.tractor_abs, brakes.trailer_abs
-    ran, pressure, fresh, kingpin, plant.t, ticks_tr, ticks_tl = brake_plant_steps(
-        steps, brakes.steps, brakes.dt, *tr.blocks, *tl.blocks, brakes._ticks[0], brakes._ticks[1], np.empty(N_HUBS),
-        lost_hub, lost_from, plant.t, reference, idle, pneu.treadle.pressure, bank.fresh, brakes.modulator_mode,
-        HUB_CHANNEL, *pneu.kernel_arguments(act.hub_mode), bank.speed_scale, *bank.kernel_arguments(), plant.y,
-        steer, drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+    return (steps, brakes.steps, brakes.dt, *tr.blocks, *tl.blocks, brakes._ticks[0], brakes._ticks[1],
+            np.empty(N_HUBS), lost_hub, lost_from, plant.t)
+
+
+def steps_tail(plant: TruckPlant, brakes: BrakeSystem) -> tuple:
+    """The arguments of :func:`brake_plant_steps` from the treadle pressure to the plant state."""
+    act = brakes.actuation
+    pneu, bank = act.pneumatics, act.torque_bank
+    return (pneu.treadle.pressure, bank.fresh, brakes.modulator_mode, HUB_CHANNEL, *pneu.kernel_arguments(act.hub_mode),
+            bank.speed_scale, *bank.kernel_arguments(), plant.y)
+
+
+def after_steps(plant: TruckPlant, brakes: BrakeSystem, steps: int, idle: bool, reference: float, ran: int,
+                pressure: float, fresh: bool, kingpin: float, plant_t: float, ticks_tractor: int,
+                ticks_trailer: int) -> None:
+    """Take what :func:`brake_plant_steps` returned into ``plant`` and ``brakes``; raise as the
+    reference does when fewer than ``steps`` steps were done."""
     if not idle:
+        pneu, bank = brakes.actuation.pneumatics, brakes.actuation.torque_bank
         pneu.reference = reference
         pneu.treadle.pressure = pressure
         bank.fresh = fresh
     plant.kingpin_load = kingpin
+    plant.t = plant_t
     brakes.steps += ran
-    brakes._ticks = (int(ticks_tr), int(ticks_tl))
+    brakes._ticks = (int(ticks_tractor), int(ticks_trailer))
     if ran < steps:
         raise bad_hub_speed(plant.omega)

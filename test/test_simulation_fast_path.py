@@ -21,6 +21,7 @@ from jackknife_ros.mitigation.in_process import StabilityIntervention
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED
 from jackknife_ros.studies.tasks import build_scenario
 from jackknife_ros.vehicle.params import load_vehicle
+from sim_nodes import compiled_period as compiled_period_module
 from sim_nodes.period_kernel import interp, lane_point
 from sim_nodes.plant.dynamics import IOMEGA
 from sim_nodes.simulation import ScenarioRun, new_brake_system, run_periods, simulate
@@ -129,16 +130,24 @@ def test_periods_the_python_objects_take_over_continue_the_same_run(monkeypatch)
     run = ScenarioRun(sc, seed=12)
     brakes = new_brake_system(run)
     period = run._period
-    compiled = period.run_period
-    declined = []
+    compiled_world, compiled_period = period.run_period, compiled_period_module.world_and_steps
+    declined = set()
 
-    def sometimes_declined(r, t):
-        if 100 <= r.k < 103 or r.k == 160 or r.k % 97 == 0:
-            declined.append(r.k)
+    def decline(k):
+        return 100 <= k < 103 or k == 160 or k % 97 == 0
+
+    def sometimes_declined_world(r, t):
+        if decline(r.k):
+            declined.add(r.k)
             return None
-        return compiled(r, t)
+        return compiled_world(r, t)
 
-    monkeypatch.setattr(period, 'run_period', sometimes_declined)
+    def sometimes_declined_period(*args):
+        k = args[compiled_period_module.N_FIXED]          # the first of period_world's arguments
+        return (False,) if decline(k) else compiled_period(*args)
+
+    monkeypatch.setattr(period, 'run_period', sometimes_declined_world)
+    monkeypatch.setattr(compiled_period_module, 'world_and_steps', sometimes_declined_period)
     run_periods(run, brakes)
     assert len(declined) > 5
     assert_same_run(run.finish(brakes.faults), ref)
