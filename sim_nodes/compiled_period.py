@@ -1,13 +1,15 @@
-"""A whole driver period of the in-process simulator in one compiled call.
+"""Whole driver periods of the in-process simulator, many in one compiled call.
 
 Where nothing from outside acts between a period's sensor frame and its steps (no intervention),
-:func:`run_compiled_periods` replaces, in :func:`sim_nodes.simulation.run_periods`, the period's
+:func:`run_compiled_periods` replaces, in :func:`sim_nodes.simulation.run_periods`, each period's
 two compiled calls (:func:`~sim_nodes.period_kernel.period_world` for the driver, road, records
 and sensors; :func:`~sim_nodes.substeps.brake_plant_steps` for the ECU ticks, brake and plant
-steps) and the Python between them by :func:`world_and_steps`, which runs both back to back when
-the period does not end the run (:func:`period_ends`: the end conditions of
-:meth:`ScenarioRun._close_period <sim_nodes.simulation.ScenarioRun._close_period>`, which still
-decides the events and the end reason). Same functions, same order, same numbers
+steps) and the Python around them by :func:`run_batch`, which runs period after period for as
+long as no period needs Python: one where the brakes are applied, one with an event or the end of
+the run (:func:`period_ends`: the end conditions of :meth:`ScenarioRun._close_period
+<sim_nodes.simulation.ScenarioRun._close_period>`, which still decides the events and the end
+reason), one the compiled world declines. Those run on the Python path; the sensor frames of the
+batch are built afterwards. Same functions, same order, same numbers
 (``test/test_simulation_fast_path.py``).
 """
 from __future__ import annotations
@@ -19,11 +21,13 @@ import numpy as np
 
 from jackknife_ros.common.jit import njit
 from sim_nodes.brakes.abs_kernel import _pmax, _pmin, ecu_flags
-from sim_nodes.period_kernel import R_LANE_OFFSET, period_world
+from sim_nodes.brakes.torque import bad_hub_speed
+from sim_nodes.period_kernel import R_LANE_OFFSET, S_FIRST_STEER, period_world
 from sim_nodes.plant.dynamics import IGAM, IOMEGA, IU
-from sim_nodes.substeps import after_steps, batches, brake_plant_steps, run_substeps, steps_head, steps_tail
+from sim_nodes.substeps import batches, brake_plant_steps, run_substeps, steps_head, steps_tail
 
 if TYPE_CHECKING:
+    from jackknife_ros.observer.sensor_frame import SensorFrame
     from sim_nodes.brakes.system import BrakeSystem
     from sim_nodes.interventions import Intervention
     from sim_nodes.simulation import ScenarioRun
@@ -47,68 +51,132 @@ def _parameters(fn: Callable) -> list[str]:
 
 
 _STEPS = _parameters(brake_plant_steps)
-#: How :func:`world_and_steps`' trailing arguments split: :func:`period_world`'s, then
+#: How :func:`run_batch`'s trailing arguments split: :func:`period_world`'s, then
 #: :func:`brake_plant_steps`' before its reference pressure, between its idle flag and the steer,
 #: and after the steer (constants, so the compiled slices are fixed).
 N_WORLD = len(_parameters(period_world))
 N_HEAD = _STEPS.index('reference')
 N_TAIL = _STEPS.index('steer') - _STEPS.index('idle') - 1
 N_AFTER = len(_STEPS) - _STEPS.index('steer') - 1
-_HEAD_END = N_WORLD + N_HEAD
+_WORLD_REST = N_WORLD - 5
+_HEAD_END = _WORLD_REST + N_HEAD
 _TAIL_END = _HEAD_END + N_TAIL
 _AFTER_END = _TAIL_END + N_AFTER
 
 
-@njit
-def world_and_steps(chamber_pressure: np.ndarray, torque: np.ndarray, rec: np.ndarray, hub: np.ndarray,
-                    tractor_i: np.ndarray, tractor_c: np.ndarray, trailer_i: np.ndarray, trailer_c: np.ndarray,
-                    contact_angle: float, braked: bool, min_speed: float, closed_loop: bool, n_out: int,
-                    may_idle: bool, reservoir: float, period: float, *args):
-    """One period: :func:`period_world`, the brake system's chamber pressures and torques
-    recorded, both ECUs' flags taken for the brake status, and unless the period ends the run
-    (:func:`period_ends`) or its treadle demand is not finite, :func:`brake_plant_steps` and the
-    distance travelled over the period.
+# What stopped a batch (run_batch's first return): every period asked for done; the random
+# numbers drawn ahead are used up; the period after the last done must start in Python (a brake
+# trigger, a plant state the compiled world declines); its world is done but Python must close it
+# (an event, the end of the run, a demand that is not finite); its steps stopped on a non-finite
+# hub speed.
+DONE, NEED_DRAWS, START_IN_PYTHON, CLOSE_IN_PYTHON, STEPS_FAILED = range(5)
+# A period's row of run_batch's outputs: the sensed yaw rate, lateral and longitudinal
+# acceleration, hand wheel, ten wheel speeds, then the treadle demand, both ECUs' flags (failed,
+# active), steer, heading error, lane curvature, a wheel lifted.
+O_YAW, O_AY, O_AX, O_HANDWHEEL, O_WHEELS = 0, 1, 2, 3, 4
+O_TREADLE = O_WHEELS + 10
+O_FAILED_TR, O_ACTIVE_TR, O_FAILED_TL, O_ACTIVE_TL, O_STEER, O_HEADING_ERROR, O_LANE_K, O_LIFTED = \
+    range(O_TREADLE + 1, O_TREADLE + 9)
+N_OUT = O_LIFTED + 1
 
-    ``args``: the arguments of :func:`period_world` (``N_WORLD``), then those of
-    :func:`brake_plant_steps` but the reference pressure, the idle flag and the steer, which this
-    computes (``N_HEAD``, ``N_TAIL``, ``N_AFTER``: the arguments before, between and after).
-    ``may_idle``: the actuation has never been applied (and may skip idle steps); ``reservoir``:
-    the treadle reference's limit, Pa; ``period``: the driver period, s. Returns (world done,
-    the world's outputs (steer … hand wheel), tractor failed, tractor active, trailer failed,
-    trailer active, stepped, idle, reference, then :func:`brake_plant_steps`' returns, distance
-    travelled m); flat arguments keep the call's own cost low (tuples are typed in Python)."""
-    world = args[:N_WORLD]
-    head = args[N_WORLD:_HEAD_END]
+
+@njit
+def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled: float, last_steer: float,
+              pristine: bool, skip_idle: bool, trigger_pending: bool, brake_at: float, after_steer: bool,
+              after_value: float, yaw_out_active: bool, lifted_seen: bool, braked: bool, closed_loop: bool,
+              contact_angle: float, min_speed: float, yaw_out: float, reservoir: float, per_period: int,
+              draws: np.ndarray, at: np.ndarray, ds: np.ndarray, wheel_out: np.ndarray,
+              chamber_pressure: np.ndarray, torque: np.ndarray, rec: np.ndarray, hub: np.ndarray,
+              tractor_i: np.ndarray, tractor_c: np.ndarray, trailer_i: np.ndarray, trailer_c: np.ndarray,
+              out: np.ndarray, *args):
+    """Up to ``n_periods`` whole periods from period ``first_k``, each :func:`period_world`, the
+    brake system's chamber pressures and torques recorded, both ECUs' flags, then
+    :func:`brake_plant_steps` and the distance travelled, as long as nothing needs Python:
+    ScenarioRun's brake trigger (``trigger_pending``: the treadle not yet applied; ``brake_at``,
+    s, NaN: none; ``after_steer``, ``after_value``: applied that long after the first steering),
+    an event (a wheel lifting first, ``lifted_seen``; the yaw-out watch, ``yaw_out`` rad,
+    ``yaw_out_active``), the end of the run (:func:`period_ends`), random numbers to draw, a plant
+    state the compiled world declines. ``out`` (n_periods, N_OUT) receives each period's row.
+
+    ``args``: the arguments of :func:`period_world` after its first five (``N_WORLD - 5``), then
+    those of :func:`brake_plant_steps` before its reference (``N_HEAD``), between its idle flag
+    and its steer (``N_TAIL``) and after (``N_AFTER``), as they stand at ``first_k``. ``pristine``,
+    ``skip_idle``: the actuation's idle state; ``reservoir``: the treadle reference's limit, Pa;
+    ``period``: the driver period, s. Flat arguments keep the call's own cost low (tuples are
+    typed in Python).
+
+    Returns (what stopped it, periods done, distance travelled m, last steer rad, pristine, the
+    actuation applied in the batch, its last reference Pa, then :func:`brake_plant_steps`' last returns but the step count: treadle
+    pressure, fresh, kingpin load, plant time, synced ticks, and the brake steps done).
+    """
+    world_rest = args[:_WORLD_REST]
+    head = args[_WORLD_REST:_HEAD_END]
     tail = args[_HEAD_END:_TAIL_END]
     after = args[_TAIL_END:_AFTER_END]
-    out = period_world(*world)
-    k, travelled = world[0], world[2]
-    done, steer, treadle, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s = out
-    failed_tr, active_tr = ecu_flags(tractor_i, tractor_c)
-    failed_tl, active_tl = ecu_flags(trailer_i, trailer_c)
+    steps, synced_tr, synced_tl, plant_t = head[1], head[9], head[10], head[-1]
+    pressure, fresh, kingpin = tail[0], tail[1], after[-2]
     y = tail[-1]
-    stepped, idle, reference = False, False, 0.0
-    ran, pressure, fresh, kingpin, plant_t, synced_tr, synced_tl = 0, tail[0], tail[1], after[-2], head[-1], \
-        head[9], head[10]
-    if done:
+    reference = 0.0
+    applied = False
+    code = DONE
+    done = 0
+    for j in range(n_periods):
+        k = first_k + j
+        t = k * period
+        if trigger_pending:
+            first_steer = ds[S_FIRST_STEER]
+            if (brake_at == brake_at and t >= brake_at - 1e-9) or \
+                    (after_steer and first_steer == first_steer and t >= first_steer + after_value - 1e-9):
+                code = START_IN_PYTHON
+                break
+        if at[0] + per_period > draws.shape[0]:
+            code = NEED_DRAWS
+            break
+        world = period_world(k, t, travelled, last_steer, kingpin, *world_rest)
+        if not world[0]:
+            code = START_IN_PYTHON
+            break
+        _, steer, treadle, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s = world
+        row = out[j]
+        row[O_YAW], row[O_AY], row[O_AX], row[O_HANDWHEEL] = yaw_s, ay_s, ax_s, hw_s
+        row[O_WHEELS:O_WHEELS + 10] = wheel_out
+        row[O_TREADLE], row[O_STEER], row[O_HEADING_ERROR], row[O_LANE_K] = treadle, steer, heading_error, lane_k
+        row[O_LIFTED] = lifted
+        row[O_FAILED_TR], row[O_ACTIVE_TR] = ecu_flags(tractor_i, tractor_c)
+        row[O_FAILED_TL], row[O_ACTIVE_TL] = ecu_flags(trailer_i, trailer_c)
         hub[0, k] = chamber_pressure
         hub[1, k] = torque
-        if math.isfinite(treadle) and not period_ends(k, y, rec, contact_angle, braked, min_speed, closed_loop,
-                                                      n_out):
-            stepped = True
-            idle = may_idle and treadle <= 0.0
-            reference = _pmin(_pmax(treadle, 0.0), reservoir)
-            ran, pressure, fresh, kingpin, plant_t, synced_tr, synced_tl = brake_plant_steps(
-                *head, reference, idle, *tail, steer, *after)
-            if ran == head[0]:
-                travelled += y[IU] * period
-    return (done, steer, treadle, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s, failed_tr, active_tr,
-            failed_tl, active_tl, stepped, idle, reference, ran, pressure, fresh, kingpin, plant_t, synced_tr,
-            synced_tl, travelled)
+        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
+        if (lifted and not lifted_seen) or (closed_loop and (yaw_out_active or into_turn > yaw_out)) \
+                or not math.isfinite(treadle) \
+                or period_ends(k, y, rec, contact_angle, braked, min_speed, closed_loop, n_out):
+            code = CLOSE_IN_PYTHON
+            break
+        idle = False
+        if pristine:
+            if treadle <= 0.0 and skip_idle:
+                idle = True
+            else:
+                pristine = False
+        period_reference = _pmin(_pmax(treadle, 0.0), reservoir)
+        ran, pressure_now, fresh_now, kingpin, plant_t, synced_tr, synced_tl = brake_plant_steps(
+            head[0], steps, *head[2:9], synced_tr, synced_tl, *head[11:14], plant_t, period_reference, idle,
+            pressure, fresh, *tail[2:], steer, *after[:9], kingpin, after[10])
+        steps += ran
+        if not idle:
+            reference, pressure, fresh, applied = period_reference, pressure_now, fresh_now, True
+        last_steer = steer
+        if ran < head[0]:
+            code = STEPS_FAILED
+            break
+        travelled += y[IU] * period
+        done += 1
+    return (code, done, travelled, last_steer, pristine, applied, reference, pressure, fresh, kingpin, plant_t,
+            synced_tr, synced_tl, steps)
 
 
-#: :func:`world_and_steps`' own arguments, before those it passes on.
-N_FIXED = len(_parameters(world_and_steps))
+#: :func:`run_batch`'s own arguments, before those it passes on.
+N_FIXED = len(_parameters(run_batch))
 
 
 def compiles(run: 'ScenarioRun', brakes: 'BrakeSystem', intervention: 'Intervention | None') -> bool:
@@ -119,47 +187,73 @@ def compiles(run: 'ScenarioRun', brakes: 'BrakeSystem', intervention: 'Intervent
 
 def run_compiled_periods(run: 'ScenarioRun', brakes: 'BrakeSystem',
                          until: Callable[['ScenarioRun'], bool] | None = None) -> bool:
-    """:func:`~sim_nodes.simulation.run_periods` without an intervention, one compiled call per
-    period (a period the compiled world declines takes the two-call path)."""
-    from sim_nodes.simulation import ecu_status
+    """:func:`~sim_nodes.simulation.run_periods` without an intervention: batches of periods in
+    one compiled call each (one period per call when ``until`` is asked at every boundary)."""
+    from sim_nodes.simulation import YAW_OUT_DEG, PeriodCommand, ecu_status
+
+    def frame(t: float, row: np.ndarray) -> 'SensorFrame':
+        demand = min(max(float(row[O_TREADLE]) / brakes.config.limits.reservoir, 0.0), 1.0)
+        status = (demand, ecu_status(tr.mode, bool(row[O_FAILED_TR]), bool(row[O_ACTIVE_TR])),
+                  ecu_status(tl.mode, bool(row[O_FAILED_TL]), bool(row[O_ACTIVE_TL])))
+        return run.sensors.frame(t, float(row[O_YAW]), float(row[O_AY]), float(row[O_AX]),
+                                 float(row[O_HANDWHEEL]), row[O_WHEELS:O_WHEELS + 10], status)
 
     plant, act, state = run.plant, brakes.actuation, run._period
+    pneu, bank = act.pneumatics, act.torque_bank
     tr, tl = brakes.tractor_abs, brakes.trailer_abs
-    limits = brakes.config.limits
+    sc, ev, treadle = run.scenario, run.events, run.treadle
+    period = run.cfg.driver_period
+    yaw_out = math.radians(YAW_OUT_DEG)
     while until is None or not until(run):
         if run.finished:
             return True
-        t = run._start_period()
-        out = world_and_steps(
-            brakes.chamber_pressure, brakes.torque, run._rec, run._hub, tr.blocks[1], tr.blocks[2], tl.blocks[1],
-            tl.blocks[2], plant.contact_angle, run.events['brake_time'] is not None, run.cfg.min_speed,
-            run.closed_loop, run.n_out, act._pristine and act.skip_idle, act.pneumatics.reservoir,
-            run.cfg.driver_period, *state.world_arguments(run, t),
-            *steps_head(plant, brakes, run.substeps, run.lost_hub, run.lost_from), *steps_tail(plant, brakes),
-            run._drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
-        if not out[0]:                   # a plant state the compiled world declines
-            cmd = run._close_period(t, *run._world(t, brakes))
-            if cmd is None:
-                return True
-            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.lost_hub, run.lost_from)
-            run.end_period()
+        state.ensure_draws(run)
+        first_k = run.k + 1
+        n = 1 if until is not None else run.n_out - run.k
+        rows = np.empty((n, N_OUT))
+        code, done, travelled, last_steer, pristine, applied, reference, pressure, fresh, kingpin, plant_t, \
+            ticks_tr, ticks_tl, steps = run_batch(
+                n, first_k, run.n_out, period, run._travelled, run._last_steer, act._pristine, act.skip_idle,
+                treadle is not None and treadle.applied_at is None,
+                math.nan if run.brake_at is None else run.brake_at,
+                sc.braking is not None and sc.braking.trigger == 'after_steer',
+                sc.braking.value if sc.braking is not None else 0.0, run._yaw_out_since is not None,
+                ev['lifted_wheel_time'] is not None, ev['brake_time'] is not None, run.closed_loop,
+                plant.contact_angle, run.cfg.min_speed, yaw_out, pneu.reservoir, state.per_period, state.draws,
+                state.at, state.ds, state.wheel_out, brakes.chamber_pressure, brakes.torque, run._rec, run._hub,
+                tr.blocks[1], tr.blocks[2], tl.blocks[1], tl.blocks[2], rows, *state.world_rest(run),
+                *steps_head(plant, brakes, run.substeps, run.lost_hub, run.lost_from), *steps_tail(plant, brakes),
+                run._drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+        act._pristine = pristine
+        if applied:
+            pneu.reference, pneu.treadle.pressure, bank.fresh = reference, pressure, fresh
+        plant.kingpin_load, plant.t = kingpin, plant_t
+        brakes.steps, brakes._ticks = steps, (int(ticks_tr), int(ticks_tl))
+        run._travelled, run._last_steer = travelled, last_steer
+        frames = range(done) if run.record_frames else range(max(done - 1, 0), done)
+        for j in frames:
+            run.frame = frame((first_k + j) * period, rows[j])
+            if run.record_frames:
+                run.frames.append(run.frame)
+        if done:
+            run.k = first_k + done - 1
+            row = rows[done - 1]
+            run.command = PeriodCommand(run.k * period, row[O_STEER], row[O_TREADLE], run._drive)
+        if code == DONE or code == NEED_DRAWS:
             continue
-        (_, steer, treadle, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s, failed_tr, active_tr,
-         failed_tl, active_tl, stepped, idle, reference, *steps, travelled) = out
-        demand = min(max(float(treadle) / limits.reservoir, 0.0), 1.0)
-        status = demand, ecu_status(tr.mode, failed_tr, active_tr), ecu_status(tl.mode, failed_tl, active_tl)
-        run.frame = run.sensors.frame(t, yaw_s, ay_s, ax_s, hw_s, state.wheel_out.copy(), status)
-        run._last_steer = steer
-        cmd = run._close_period(t, steer, treadle, heading_error, lane_k, lifted)
-        if not stepped:
-            if cmd is not None:
-                act.idle(treadle)         # a demand that is not finite: refused as the reference does
-                raise RuntimeError('compiled period ended the run where the run goes on')
-            return True
+        if code == START_IN_PYTHON:
+            cmd = run.begin_period(brakes)
+        else:                              # the world is done: Python closes the period
+            t = run._start_period()
+            row = rows[done]
+            run.frame = frame(t, row)
+            cmd = run._close_period(t, row[O_STEER], row[O_TREADLE], row[O_HEADING_ERROR], row[O_LANE_K],
+                                    bool(row[O_LIFTED]))
+            if code == STEPS_FAILED:
+                raise bad_hub_speed(plant.omega)
         if cmd is None:
-            raise RuntimeError('compiled period stepped a run that has ended')
-        if act._pristine and not idle:
-            act._pristine = False
-        after_steps(plant, brakes, run.substeps, idle, reference, *steps)
-        run._travelled = travelled
+            return True
+        run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.lost_hub, run.lost_from)
+        run.end_period()
     return False
+

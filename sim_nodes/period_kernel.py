@@ -368,7 +368,7 @@ class PeriodState:
     sensors' generator rewound to the numbers used), :meth:`load` reads them back."""
 
     #: Driver periods of random numbers drawn at a time.
-    BLOCK_PERIODS = 256
+    BLOCK_PERIODS = 1024
 
     def __init__(self, run: 'ScenarioRun') -> None:
         drv, c, p = run.driver, run.driver.cfg, run.vehicle
@@ -455,21 +455,28 @@ class PeriodState:
     def first_steer_time(self) -> float | None:
         return _nan_none(self.ds[S_FIRST_STEER])
 
-    def world_arguments(self, run: 'ScenarioRun', t: float) -> tuple:
-        """The arguments of :func:`period_world` for the run's period ``run.k`` at ``t`` (s): the
-        treadle profile as it stands, random numbers for the period drawn."""
-        tr = run.treadle
-        if tr is not None:
-            self.tp[:] = (1.0, tr.pressure, tr.ramp_time, _none_nan(tr.applied_at), _none_nan(tr.released_at))
+    def ensure_draws(self, run: 'ScenarioRun') -> None:
+        """Random numbers for at least the next period: a new block where the last one ended once
+        it is used up (each period takes the same count)."""
         if self.at[0] + self.per_period > self.draws.shape[0]:
-            # A new block where the last one ended (each period takes the same count).
             rng = run.sensors._yaw.rng
             self._block_state = rng.bit_generator.state
             self.draws = np.empty(self.per_period * min(self.BLOCK_PERIODS, run.n_out - run.k + 1))
             self.at[0] = 0
             draw_block(rng, self.kinds, self.draws)
-        return (run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self._arguments, self.draws,
-                self.at, *self._sensor_arrays)
+
+    def world_rest(self, run: 'ScenarioRun') -> tuple:
+        """The arguments of :func:`period_world` after the first five, the treadle profile as it
+        stands."""
+        tr = run.treadle
+        if tr is not None:
+            self.tp[:] = (1.0, tr.pressure, tr.ramp_time, _none_nan(tr.applied_at), _none_nan(tr.released_at))
+        return (*self._arguments, self.draws, self.at, *self._sensor_arrays)
+
+    def world_arguments(self, run: 'ScenarioRun', t: float) -> tuple:
+        """The arguments of :func:`period_world` for the run's period ``run.k`` at ``t`` (s)."""
+        self.ensure_draws(run)
+        return (run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self.world_rest(run))
 
     def run_period(self, run: 'ScenarioRun', t: float) -> tuple | None:
         """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``

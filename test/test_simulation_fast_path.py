@@ -130,7 +130,7 @@ def test_periods_the_python_objects_take_over_continue_the_same_run(monkeypatch)
     run = ScenarioRun(sc, seed=12)
     brakes = new_brake_system(run)
     period = run._period
-    compiled_world, compiled_period = period.run_period, compiled_period_module.world_and_steps
+    compiled_world, compiled_batch = period.run_period, compiled_period_module.run_batch
     declined = set()
 
     def decline(k):
@@ -142,12 +142,15 @@ def test_periods_the_python_objects_take_over_continue_the_same_run(monkeypatch)
             return None
         return compiled_world(r, t)
 
-    def sometimes_declined_period(*args):
-        k = args[compiled_period_module.N_FIXED]          # the first of period_world's arguments
-        return (False,) if decline(k) else compiled_period(*args)
+    def batch_to_the_next_declined(n, first_k, *args):
+        # A batch stops before the next declined period; one starting there hands it to Python.
+        ahead = next((j for j in range(n) if decline(first_k + j)), n)
+        if ahead == 0:
+            return (compiled_period_module.START_IN_PYTHON, *compiled_batch(0, first_k, *args)[1:])
+        return compiled_batch(ahead, first_k, *args)
 
     monkeypatch.setattr(period, 'run_period', sometimes_declined_world)
-    monkeypatch.setattr(compiled_period_module, 'world_and_steps', sometimes_declined_period)
+    monkeypatch.setattr(compiled_period_module, 'run_batch', batch_to_the_next_declined)
     run_periods(run, brakes)
     assert len(declined) > 5
     assert_same_run(run.finish(brakes.faults), ref)
