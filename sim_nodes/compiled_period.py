@@ -202,7 +202,7 @@ def run_compiled_periods(run: 'ScenarioRun', brakes: 'BrakeSystem',
     pneu, bank = act.pneumatics, act.torque_bank
     tr, tl = brakes.tractor_abs, brakes.trailer_abs
     sc, ev, treadle = run.scenario, run.events, run.treadle
-    period = run.cfg.driver_period
+    period = float(run.cfg.driver_period)
     yaw_out = math.radians(YAW_OUT_DEG)
     while until is None or not until(run):
         if run.finished:
@@ -213,17 +213,17 @@ def run_compiled_periods(run: 'ScenarioRun', brakes: 'BrakeSystem',
         rows = np.empty((n, N_OUT))
         code, done, travelled, last_steer, pristine, applied, reference, pressure, fresh, kingpin, plant_t, \
             ticks_tr, ticks_tl, steps = run_batch(
-                n, first_k, run.n_out, period, run._travelled, run._last_steer, act._pristine, act.skip_idle,
-                treadle is not None and treadle.applied_at is None,
-                math.nan if run.brake_at is None else run.brake_at,
+                n, first_k, run.n_out, period, float(run._travelled), float(run._last_steer), bool(act._pristine),
+                bool(act.skip_idle), treadle is not None and treadle.applied_at is None,
+                math.nan if run.brake_at is None else float(run.brake_at),
                 sc.braking is not None and sc.braking.trigger == 'after_steer',
-                sc.braking.value if sc.braking is not None else 0.0, run._yaw_out_since is not None,
+                float(sc.braking.value) if sc.braking is not None else 0.0, run._yaw_out_since is not None,
                 ev['lifted_wheel_time'] is not None, ev['brake_time'] is not None, run.closed_loop,
-                plant.contact_angle, run.cfg.min_speed, yaw_out, pneu.reservoir, state.per_period, state.draws,
-                state.at, state.ds, state.wheel_out, brakes.chamber_pressure, brakes.torque, run._rec, run._hub,
-                tr.blocks[1], tr.blocks[2], tl.blocks[1], tl.blocks[2], rows, *state.world_rest(run),
-                *steps_head(plant, brakes, run.substeps, run.lost_hub, run.lost_from), *steps_tail(plant, brakes),
-                run._drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+                float(plant.contact_angle), float(run.cfg.min_speed), yaw_out, float(pneu.reservoir),
+                state.per_period, state.draws, state.at, state.ds, state.wheel_out, brakes.chamber_pressure,
+                brakes.torque, run._rec, run._hub, tr.blocks[1], tr.blocks[2], tl.blocks[1], tl.blocks[2], rows,
+                *state.world_rest(run), *steps_head(plant, brakes, run.substeps, run.lost_hub, run.lost_from),
+                *steps_tail(plant, brakes), run._drive, *plant.kernel_arguments(), float(plant.kingpin_load), IOMEGA)
         act._pristine = pristine
         if applied:
             pneu.reference, pneu.treadle.pressure, bank.fresh = reference, pressure, fresh

@@ -427,9 +427,9 @@ class PeriodState:
         plant, path, s = run.plant, run.path, run.sensors
         fric = plant.friction
         self._arguments = (
-            run.cfg.driver_period, self.dp, self.ds, self.tp, self.spc_speed, self.spc_gain, path.s, path.x,
-            path.y, path.heading, path.curvature, path.length, self.hint, self.rig, self.lh, run.closed_loop,
-            plant.y, plant.aux, plant.load, plant.mu, plant._hub_back, HUB_SIDE, self.fr, fric._var_left,
+            float(run.cfg.driver_period), self.dp, self.ds, self.tp, self.spc_speed, self.spc_gain, path.s, path.x,
+            path.y, path.heading, path.curvature, float(path.length), self.hint, self.rig, self.lh,
+            bool(run.closed_loop), plant.y, plant.aux, plant.load, plant.mu, plant._hub_back, HUB_SIDE, self.fr, fric._var_left,
             fric._var_right, run._rec, run._hub, run._drive)
         self._sensor_arrays = (self.sp, s._yaw.state, s._ay.state, s._ax.state, s._hw.state, s._ws.state, s._mask,
                                run.lost_hub, run.lost_from, self.wheel_out)
@@ -476,7 +476,8 @@ class PeriodState:
     def world_arguments(self, run: 'ScenarioRun', t: float) -> tuple:
         """The arguments of :func:`period_world` for the run's period ``run.k`` at ``t`` (s)."""
         self.ensure_draws(run)
-        return (run.k, t, run._travelled, run._last_steer, run.plant.kingpin_load, *self.world_rest(run))
+        return (run.k, float(t), float(run._travelled), float(run._last_steer), float(run.plant.kingpin_load),
+                *self.world_rest(run))
 
     def run_period(self, run: 'ScenarioRun', t: float) -> tuple | None:
         """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``

@@ -1,17 +1,18 @@
-"""The integration steps between two ABS control ticks, in one compiled call.
+"""A driver period's integration steps, the ABS ECU ticks among them, in one compiled call.
 
-Between ticks neither ECU changes its modulator commands, so a step is pure arithmetic on arrays:
-the treadle valve, transport delays, chambers and brake torque
+Each step is what :meth:`BrakeSystem.step <sim_nodes.brakes.system.BrakeSystem.step>` and
+:meth:`TruckPlant.step <sim_nodes.plant.truck.TruckPlant.step>` do one call at a time: both ECUs
+where a control tick is due (the compiled ECU of :mod:`sim_nodes.brakes.abs_kernel`), the treadle
+valve, transport delays, chambers and brake torque
 (:func:`~sim_nodes.brakes.pneumatics.pneumatics_step`, :func:`~sim_nodes.brakes.torque.torque_bank_step`)
-and the plant's RK4 step (:func:`~sim_nodes.plant.dynamics.plant_step`), the very kernels
-:meth:`BrakeSystem.step <sim_nodes.brakes.system.BrakeSystem.step>` and
-:meth:`TruckPlant.step <sim_nodes.plant.truck.TruckPlant.step>` call one step at a time. Running
-them in one loop removes the Python glue around each 1 ms step and changes no number: the same
-functions run in the same order on the same arrays.
+and the plant's RK4 step (:func:`~sim_nodes.plant.dynamics.plant_step`). Running them in one loop
+removes the Python glue around each 1 ms step and changes no number: the same functions run in the
+same order on the same arrays.
 
-:func:`run_substeps` is the fast path of :func:`sim_nodes.simulation.run_periods`; that loop, one
-:meth:`BrakeSystem.step` and one :meth:`ScenarioRun.step` per step, stays the reference it is
-pinned against (``test/test_simulation_fast_path.py``).
+:func:`run_substeps` is the fast path of :func:`sim_nodes.simulation.run_periods` (and
+:mod:`sim_nodes.compiled_period` calls :func:`brake_plant_steps` inside its periods); the loop of
+one :meth:`BrakeSystem.step` (plain-Python ECUs) and one :meth:`ScenarioRun.step` per step stays
+the reference it is pinned against (``test/test_simulation_fast_path.py``).
 """
 from __future__ import annotations
 
@@ -119,25 +120,27 @@ def run_substeps(plant: TruckPlant, brakes: BrakeSystem, steps: int, steer: floa
     idle = act.idle(treadle)
     reference = act.pneumatics.clip_reference(treadle)
     ran, pressure, fresh, kingpin, plant_t, ticks_tr, ticks_tl = brake_plant_steps(
-        *steps_head(plant, brakes, steps, lost_hub, lost_from), reference, idle,
-        *steps_tail(plant, brakes), steer, drive, *plant.kernel_arguments(), plant.kingpin_load, IOMEGA)
+        *steps_head(plant, brakes, steps, lost_hub, lost_from), float(reference), idle,
+        *steps_tail(plant, brakes), float(steer), drive, *plant.kernel_arguments(), float(plant.kingpin_load),
+        IOMEGA)
     after_steps(plant, brakes, steps, idle, reference, ran, pressure, fresh, kingpin, plant_t, ticks_tr, ticks_tl)
 
 
 def steps_head(plant: TruckPlant, brakes: BrakeSystem, steps: int, lost_hub: np.ndarray,
                lost_from: np.ndarray) -> tuple:
-    """The arguments of :func:`brake_plant_steps` before the reference pressure."""
+    """The arguments of :func:`brake_plant_steps` before the reference pressure (scalars of
+    fixed types: one compiled version serves every run)."""
     tr, tl = brakes.tractor_abs, brakes.trailer_abs
-    return (steps, brakes.steps, brakes.dt, *tr.blocks, *tl.blocks, brakes._ticks[0], brakes._ticks[1],
-            np.empty(N_HUBS), lost_hub, lost_from, plant.t)
+    return (int(steps), int(brakes.steps), float(brakes.dt), *tr.blocks, *tl.blocks, int(brakes._ticks[0]),
+            int(brakes._ticks[1]), np.empty(N_HUBS), lost_hub, lost_from, float(plant.t))
 
 
 def steps_tail(plant: TruckPlant, brakes: BrakeSystem) -> tuple:
     """The arguments of :func:`brake_plant_steps` from the treadle pressure to the plant state."""
     act = brakes.actuation
     pneu, bank = act.pneumatics, act.torque_bank
-    return (pneu.treadle.pressure, bank.fresh, brakes.modulator_mode, HUB_CHANNEL, *pneu.kernel_arguments(act.hub_mode),
-            bank.speed_scale, *bank.kernel_arguments(), plant.y)
+    return (float(pneu.treadle.pressure), bool(bank.fresh), brakes.modulator_mode, HUB_CHANNEL,
+            *pneu.kernel_arguments(act.hub_mode), float(bank.speed_scale), *bank.kernel_arguments(), plant.y)
 
 
 def after_steps(plant: TruckPlant, brakes: BrakeSystem, steps: int, idle: bool, reference: float, ran: int,

@@ -49,17 +49,20 @@ def warm_plant(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
 
 
 def warm_simulator(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> None:
-    """A throwaway in-process run of the scenario through the batched brake + plant steps
-    (:func:`~sim_nodes.substeps.run_substeps`), braked from the start."""
+    """Throwaway in-process runs of the scenario: period by period through the compiled world and
+    the batched brake + plant steps (:func:`~sim_nodes.substeps.run_substeps`), braked from the
+    start; then in batches of compiled periods (:mod:`sim_nodes.compiled_period`)."""
     from sim_nodes.scenarios import get_scenario
-    from sim_nodes.simulation import ScenarioRun, new_brake_system
+    from sim_nodes.simulation import ScenarioRun, new_brake_system, simulate
     from sim_nodes.substeps import run_substeps
 
-    run = ScenarioRun(replace(get_scenario(scenario_name), duration=0.05), record_frames=False)
+    short = replace(get_scenario(scenario_name), duration=0.05)
+    run = ScenarioRun(short, record_frames=False)
     brakes = new_brake_system(run)
     while (cmd := run.begin_period(brakes)) is not None:
         run_substeps(run.plant, brakes, run.substeps, cmd.steer, _TREADLE, cmd.drive, run.lost_hub, run.lost_from)
         run.end_period()
+    simulate(short)
 
 
 def warm_all() -> float:
