@@ -2,13 +2,16 @@
 
 Baselines measured in the same run: the plant's derivative+RK4 step without numba (the pure-Python
 path of the very same functions, in a subprocess with JACKKNIFE_NO_NUMBA=1); for the per-period
-costs and the scenarios, the simulator's reference path (``simulate(..., reference=True)``: one
-brake-system and one plant call per 1 ms step, numpy lane and friction look-ups), which the default
-path reproduces to the last bit (test/test_simulation_fast_path.py). Real-time factor = simulated
-seconds / wall seconds on one core; each scenario runs alternately on both paths and the best of
+costs and the scenarios, the simulator's reference path (``simulate(..., reference=True)``: the
+plain-Python ABS ECUs, one brake-system and one plant call per 1 ms step, the driver, numpy lane
+and friction look-ups, records and sensors on the Python objects), which the default path (batches
+of whole periods in one compiled call, sim_nodes.compiled_period; one period's world and steps in
+two calls where Python must act between them) reproduces to the last bit
+(test/test_simulation_fast_path.py). The per-period rows time those two calls. Real-time factor =
+simulated seconds / wall seconds on one core; each scenario runs alternately on both paths and the best of
 ``--repeat`` runs counts, so that a neighbour's burst on a shared machine hits both alike. Both
-paths share the per-process caches (YAML files parsed once, the contact angle computed once), so
-the ratio is the per-period speed-up alone.
+paths share the per-process caches (YAML files parsed and configurations built once, the lane
+geometry and the contact angle computed once), so the ratio is the per-period speed-up alone.
 
     .venv/bin/python bench/bench_plant.py [--repeat N] [--json]
 """

@@ -423,15 +423,10 @@ def _plain(v: Any) -> Any:
     return v
 
 
+@lru_cache(maxsize=None)        # once per field: every file load asks for the declarations many times
 def _resolved(f: Field, meta_key: str) -> Any:
     spec = f.metadata[meta_key]
     return replace(spec, name=f.name, key=spec.key or f.name)
-
-
-@lru_cache(maxsize=None)
-def _declared(cls: type, meta_key: str) -> tuple:
-    # Once per class: every load of a file asks for its classes' declarations many times.
-    return tuple(_resolved(f, meta_key) for f in fields(cls) if meta_key in f.metadata)
 
 
 C = TypeVar('C', bound='Config')
@@ -450,15 +445,15 @@ class Config:
     @classmethod
     def settings(cls) -> tuple[Setting, ...]:
         """The class's own settings, in declaration order (sections not included)."""
-        return _declared(cls, _SETTING)
+        return tuple(_resolved(f, _SETTING) for f in fields(cls) if _SETTING in f.metadata)
 
     @classmethod
     def sections(cls) -> tuple[Section, ...]:
-        return _declared(cls, _SECTION)
+        return tuple(_resolved(f, _SECTION) for f in fields(cls) if _SECTION in f.metadata)
 
     @classmethod
     def entries(cls) -> tuple[Entries, ...]:
-        return _declared(cls, _ENTRIES)
+        return tuple(_resolved(f, _ENTRIES) for f in fields(cls) if _ENTRIES in f.metadata)
 
     @classmethod
     def declarations(cls) -> Iterator[Setting | Section | Entries]:
