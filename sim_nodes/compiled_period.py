@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from jackknife_ros.common.jit import njit
-from sim_nodes.brakes.abs_kernel import _pmax, _pmin, ecu_flags
+from sim_nodes.brakes.abs_kernel import py_max, py_min, ecu_flags
 from sim_nodes.brakes.torque import bad_hub_speed
 from sim_nodes.period_kernel import R_LANE_OFFSET, S_FIRST_STEER, period_world
 from sim_nodes.plant.dynamics import IGAM, IOMEGA, IU
@@ -158,7 +158,7 @@ def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled
                 idle = True
             else:
                 pristine = False
-        period_reference = _pmin(_pmax(treadle, 0.0), reservoir)
+        period_reference = py_min(py_max(treadle, 0.0), reservoir)
         ran, pressure_now, fresh_now, kingpin, plant_t, synced_tr, synced_tl = brake_plant_steps(
             head[0], steps, *head[2:9], synced_tr, synced_tl, *head[11:14], plant_t, period_reference, idle,
             pressure, fresh, *tail[2:], steer, *after[:9], kingpin, after[10])

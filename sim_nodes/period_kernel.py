@@ -9,7 +9,7 @@ very same numpy ``Generator``). :func:`period_world` does all of it in one compi
 plain-Python objects stay the reference (``ScenarioRun(..., reference=True)``) that the fast path
 is pinned to (``test/test_simulation_fast_path.py``): the same operations in the same order, so the
 same numbers to the last bit. Python's ``min``/``max`` of two floats keep the first argument unless
-the other is strictly smaller/larger; :func:`~sim_nodes.brakes.abs_kernel._pmin`/``_pmax`` do too.
+the other is strictly smaller/larger; :func:`~sim_nodes.brakes.abs_kernel.py_min`/``py_max`` do too.
 
 :class:`PeriodState` holds what the compiled period owns (driver, lane hint, hitch reference) and
 writes it back to the Python objects whenever Python code takes over (:meth:`PeriodState.store`).
@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from jackknife_ros.common.jit import njit
-from sim_nodes.brakes.abs_kernel import _pmax, _pmin
+from sim_nodes.brakes.abs_kernel import py_max, py_min
 from sim_nodes.plant.dynamics import A_AX1, A_AY1, IGAM, IOMEGA, IPSI, IQ, IR, IU, IV, IX, IY, N_HUBS
 from sim_nodes.plant.truck import HUB_SIDE
 from sim_nodes.world.road import friction_at, project_on_polyline
@@ -82,7 +82,7 @@ def lane_point(ps: np.ndarray, px: np.ndarray, py: np.ndarray, ph: np.ndarray, p
                length: float, s: float) -> tuple[float, float, float, float]:
     """:meth:`LanePath.point <sim_nodes.world.road.LanePath.point>` compiled: (x, y, heading,
     curvature) at arc length ``s`` (m, clamped to the path)."""
-    s = _pmin(_pmax(s, 0.0), length)
+    s = py_min(py_max(s, 0.0), length)
     i = min(_bisect_left(ps, s) - 1, ps.shape[0] - 2)
     i = max(i, 0)
     w = (s - ps[i]) / (ps[i + 1] - ps[i])
@@ -123,8 +123,8 @@ def _steer_profile(dp: np.ndarray, t: float) -> float:
     if kind == 1.0:
         return amplitude
     if kind == 2.0:
-        return math.copysign(_pmin(abs(amplitude), dp[D_RAMP_RATE] * tau), amplitude)
-    amp = amplitude if dp[D_RAMP_RATE] <= 0 else _pmin(amplitude, dp[D_RAMP_RATE] * tau)
+        return math.copysign(py_min(abs(amplitude), dp[D_RAMP_RATE] * tau), amplitude)
+    amp = amplitude if dp[D_RAMP_RATE] <= 0 else py_min(amplitude, dp[D_RAMP_RATE] * tau)
     return amp * math.sin(2 * math.pi * dp[D_FREQUENCY] * tau)
 
 
@@ -139,7 +139,7 @@ def _treadle(tp: np.ndarray, t: float) -> float:
         return 0.0
     if tp[2] <= 0:
         return tp[1]
-    return tp[1] * _pmin(1.0, (t - applied) / tp[2])
+    return tp[1] * py_min(1.0, (t - applied) / tp[2])
 
 
 @njit
@@ -154,12 +154,12 @@ def _driver(dp: np.ndarray, ds: np.ndarray, tp: np.ndarray, spc_speed: np.ndarra
         target_hw = dp[D_RATIO] * _steer_profile(dp, t)
     else:
         rear = dp[D_REAR]
-        uu = _pmax(u, 0.5)
+        uu = py_max(u, 0.5)
         xr = X - rear * math.cos(psi)
         yr = Y - rear * math.sin(psi)
         course = psi + math.atan2(v - rear * r, uu)
         kv = r / uu
-        look = _pmax(dp[D_MIN_PREVIEW], uu * dp[D_PREVIEW])
+        look = py_max(dp[D_MIN_PREVIEW], uu * dp[D_PREVIEW])
         if abs(kv * look) < 1e-6:
             fx, fy, fh = xr + look * math.cos(course), yr + look * math.sin(course), course
         else:
@@ -171,17 +171,17 @@ def _driver(dp: np.ndarray, ds: np.ndarray, tp: np.ndarray, spc_speed: np.ndarra
         gap = -(qx - fx) * math.sin(fh) + (qy - fy) * math.cos(fh)
         curvature = kv + dp[D_GAIN] * 2.0 * gap / (look * look)
         lane_k = lane_point(ps, px, py, ph, pk, length, s + 0.5 * look)[3]
-        margin = _pmax(dp[D_LAT_MARGIN] / (uu * uu), dp[D_CURV_MARGIN] * abs(lane_k))
+        margin = py_max(dp[D_LAT_MARGIN] / (uu * uu), dp[D_CURV_MARGIN] * abs(lane_k))
         gain = interp(u, spc_speed, spc_gain)
         feedforward = gain * lane_k
         delta = gain * curvature
-        delta = _pmin(_pmax(delta, feedforward - gain * margin), feedforward + gain * margin)
+        delta = py_min(py_max(delta, feedforward - gain * margin), feedforward + gain * margin)
         target_hw = dp[D_RATIO] * math.atan(delta)
-    ds[S_INTENT] += (target_hw - ds[S_INTENT]) * _pmin(1.0, dt / dp[D_LAG])
+    ds[S_INTENT] += (target_hw - ds[S_INTENT]) * py_min(1.0, dt / dp[D_LAG])
     rate = dp[D_RATE] * dt
-    step = _pmin(_pmax(ds[S_INTENT] - ds[S_HANDWHEEL], -rate), rate)
+    step = py_min(py_max(ds[S_INTENT] - ds[S_HANDWHEEL], -rate), rate)
     lim = dp[D_LIMIT]
-    ds[S_HANDWHEEL] = _pmin(_pmax(ds[S_HANDWHEEL] + step, -lim), lim)
+    ds[S_HANDWHEEL] = py_min(py_max(ds[S_HANDWHEEL] + step, -lim), lim)
     if ds[S_FIRST_STEER] != ds[S_FIRST_STEER] and abs(ds[S_HANDWHEEL]) > dp[D_FIRST_STEER]:
         ds[S_FIRST_STEER] = t
     treadle = _treadle(tp, t)
@@ -189,8 +189,8 @@ def _driver(dp: np.ndarray, ds: np.ndarray, tp: np.ndarray, spc_speed: np.ndarra
     braking = tp[0] != 0.0 and tp[3] == tp[3]
     if dp[D_HOLD] != 0.0 and not braking:
         err = dp[D_TARGET] - u
-        ds[S_SPEED_INT] = _pmin(_pmax(ds[S_SPEED_INT] + err * dt, -5.0), 5.0)
-        drive = _pmin(_pmax(dp[D_KP] * err + dp[D_KI] * ds[S_SPEED_INT], 0.0), dp[D_MAX_DRIVE])
+        ds[S_SPEED_INT] = py_min(py_max(ds[S_SPEED_INT] + err * dt, -5.0), 5.0)
+        drive = py_min(py_max(dp[D_KP] * err + dp[D_KI] * ds[S_SPEED_INT], 0.0), dp[D_MAX_DRIVE])
     return ds[S_HANDWHEEL] / dp[D_RATIO], drive, treadle
 
 
@@ -202,7 +202,7 @@ def _lane_hitch(lh: np.ndarray, ps: np.ndarray, px: np.ndarray, py: np.ndarray, 
         lh[L_S] = s_cg
         return lh[L_GAMMA]
     while lh[L_S] < s_cg - 1e-9:
-        h = _pmin(lh[L_STEP], s_cg - lh[L_S])
+        h = py_min(lh[L_STEP], s_cg - lh[L_S])
         k = curvature if use_curvature else lane_point(ps, px, py, ph, pk, length,
                                                        lh[L_S] + 0.5 * h - lh[L_REAR])[3]
         g = lh[L_GAMMA]

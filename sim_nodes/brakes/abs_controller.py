@@ -217,6 +217,15 @@ class FaultRecord:
                 'last_time': self.last_time}
 
 
+def check_ecu_arguments(mode: str, rolling_radius: float) -> None:
+    """``ValueError`` unless ``mode`` is one of :data:`ABS_MODES` and ``rolling_radius`` (m) is
+    positive."""
+    if mode not in ABS_MODES:
+        raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
+    if not rolling_radius > 0:
+        raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+
+
 @dataclass
 class _Channel:
     in_cycle: bool = False      # inside an ABS cycle
@@ -254,10 +263,7 @@ class AbsController:
     """
 
     def __init__(self, params: AbsParams, rolling_radius: float, mode: str = 'on') -> None:
-        if mode not in ABS_MODES:
-            raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
-        if not rolling_radius > 0:
-            raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+        check_ecu_arguments(mode, rolling_radius)
         self.params = params
         self.mode = mode
         self.radius = float(rolling_radius)

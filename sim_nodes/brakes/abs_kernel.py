@@ -7,7 +7,7 @@ ticks inside its compiled brake and plant steps (:mod:`sim_nodes.substeps`) inst
 back into Python every 10 ms. The plain-Python :class:`AbsController` stays the reference it is
 pinned to, tick by tick (``test/test_abs_kernel.py``): the same operations in the same order, so
 the same numbers to the last bit. Python's ``min``/``max`` of two floats keep the first unless the
-second is strictly smaller/larger (a NaN never wins); :func:`_pmin` and :func:`_pmax` do the same.
+second is strictly smaller/larger (a NaN never wins); :func:`py_min` and :func:`py_max` do the same.
 """
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ import numpy as np
 
 from jackknife_ros.common.jit import njit
 from sim_nodes.brakes.abs_controller import (
-    ABS_MODES,
     BUILD,
     DUMP,
     FAULT,
@@ -31,6 +30,7 @@ from sim_nodes.brakes.abs_controller import (
     WHEEL_NAMES,
     AbsParams,
     FaultRecord,
+    check_ecu_arguments,
 )
 
 # Float parameters (EcuState.fp).
@@ -128,12 +128,14 @@ def ecu_views(fb: np.ndarray, ib: np.ndarray, cb: np.ndarray) -> EcuState:
 
 
 @njit
-def _pmin(a: float, b: float) -> float:
+def py_min(a: float, b: float) -> float:
+    """Python's ``min(a, b)`` of two floats: ``a`` unless ``b`` is smaller."""
     return b if b < a else a
 
 
 @njit
-def _pmax(a: float, b: float) -> float:
+def py_max(a: float, b: float) -> float:
+    """Python's ``max(a, b)`` of two floats: ``a`` unless ``b`` is larger."""
     return b if b > a else a
 
 
@@ -261,7 +263,7 @@ def _reference(e: EcuState, time: float, omega: np.ndarray) -> float:
         if chi[CI_IN_CYCLE, j] != 0:
             cycling = True
     offset = fp[F_OFFSET] if cycling else fp[F_OFFSET_IDLE]
-    ramp = vref - _pmin(_pmax(sc[S_DECEL] + offset, fp[F_DMIN]), fp[F_DMAX]) * T
+    ramp = vref - py_min(py_max(sc[S_DECEL] + offset, fp[F_DMIN]), fp[F_DMAX]) * T
     decel = sc[S_DECEL]
     i_roll = -1
     for i in range(n):
@@ -299,16 +301,16 @@ def _reference(e: EcuState, time: float, omega: np.ndarray) -> float:
             t_prev, v_prev = chf[CF_ANY_T, i], chf[CF_ANY_V, i]
         if fp[F_MIN_SPAN] <= time - t_prev <= fp[F_TOP_WINDOW]:
             a = (v_prev - v) / (time - t_prev)
-            decel = a if released else _pmin(decel, a)
+            decel = a if released else py_min(decel, a)
         chf[CF_ANY_T, i] = time
         chf[CF_ANY_V, i] = v
         if released:
             chf[CF_TOP_T, i] = time
             chf[CF_TOP_V, i] = v
-            ramp = _pmin(ramp, v - decel * T)
-    vref = _pmax(v_wheel, ramp)
-    decel = _pmin(decel, sc[S_DECEL] + fp[F_RISE] * T)
-    sc[S_DECEL] = _pmin(_pmax(decel, 0.0), fp[F_DMAX])
+            ramp = py_min(ramp, v - decel * T)
+    vref = py_max(v_wheel, ramp)
+    decel = py_min(decel, sc[S_DECEL] + fp[F_RISE] * T)
+    sc[S_DECEL] = py_min(py_max(decel, 0.0), fp[F_DMAX])
     row = _ring_append(e.history, e.cnt, C_HIST_HEAD, C_HIST_LEN)
     e.history[row] = sc[S_DECEL]
     sc[S_VREF] = vref
@@ -320,7 +322,7 @@ def _channel_commands(e: EcuState, time: float, out: np.ndarray) -> None:
     fp, ip, chi, chf = e.fp, e.ip, e.chi, e.chf
     vref = e.sc[S_VREF]
     above_cutout = vref == vref and vref > fp[F_MIN_SPEED]
-    alpha_threshold = fp[F_K1] * _pmax(e.sc[S_DECEL], 0.0) / fp[F_RADIUS] + fp[F_K2]
+    alpha_threshold = fp[F_K1] * py_max(e.sc[S_DECEL], 0.0) / fp[F_RADIUS] + fp[F_K2]
     for j in range(chi.shape[1]):
         i = j
         if e.wheel_failed[i]:
@@ -454,14 +456,11 @@ class CompiledAbsController:
     """:class:`~sim_nodes.brakes.abs_controller.AbsController` with its tick compiled: the same
     constructor, :meth:`update`, :meth:`due`, :meth:`reset` and readable state (``commands``,
     ``abs_active``, ``slip``, ``wheel_decel``, ``reference_speed``, ``reference_decel``, ``ticks``,
-    ``faults``, ``channel_failed``, ``dump_counts``). :attr:`state` is what compiled callers pass to
-    :func:`ecu_update` (sensed wheels ``first`` on)."""
+    ``faults``, ``channel_failed``, ``dump_counts``). :attr:`blocks` are what compiled callers pass
+    to :func:`ecu_update`, :attr:`state` their named views."""
 
     def __init__(self, params: AbsParams, rolling_radius: float, mode: str = 'on') -> None:
-        if mode not in ABS_MODES:
-            raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
-        if not rolling_radius > 0:
-            raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+        check_ecu_arguments(mode, rolling_radius)
         self.params = params
         self.mode = mode
         self.radius = float(rolling_radius)
