@@ -83,8 +83,9 @@ N_OUT = O_LIFTED + 1
 @njit
 def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled: float, last_steer: float,
               pristine: bool, skip_idle: bool, trigger_pending: bool, brake_at: float, after_steer: bool,
-              after_value: float, yaw_out_active: bool, lifted_seen: bool, braked: bool, closed_loop: bool,
-              contact_angle: float, min_speed: float, yaw_out: float, reservoir: float, per_period: int,
+              after_value: float, yaw_out_since: float, yaw_out_seen: bool, lifted_seen: bool, braked: bool,
+              closed_loop: bool, contact_angle: float, min_speed: float, yaw_out: float, yaw_out_time: float,
+              reservoir: float, per_period: int,
               draws: np.ndarray, at: np.ndarray, ds: np.ndarray, wheel_out: np.ndarray,
               chamber_pressure: np.ndarray, torque: np.ndarray, rec: np.ndarray, hub: np.ndarray,
               tractor_i: np.ndarray, tractor_c: np.ndarray, trailer_i: np.ndarray, trailer_c: np.ndarray,
@@ -94,8 +95,9 @@ def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled
     :func:`brake_plant_steps` and the distance travelled, as long as nothing needs Python:
     ScenarioRun's brake trigger (``trigger_pending``: the treadle not yet applied; ``brake_at``,
     s, NaN: none; ``after_steer``, ``after_value``: applied that long after the first steering),
-    an event (a wheel lifting first, ``lifted_seen``; the yaw-out watch, ``yaw_out`` rad,
-    ``yaw_out_active``), the end of the run (:func:`period_ends`), random numbers to draw, a plant
+    an event (a wheel lifting first, ``lifted_seen``; a yaw-out: turned into the curve beyond
+    ``yaw_out`` rad for ``yaw_out_time`` s, watched since ``yaw_out_since`` s, NaN: not turned in,
+    ``yaw_out_seen``: reported before), the end of the run (:func:`period_ends`), random numbers to draw, a plant
     state the compiled world declines. ``out`` (n_periods, N_OUT) receives each period's row.
 
     ``args``: the arguments of :func:`period_world` after its first five (``N_WORLD - 5``), then
@@ -105,9 +107,10 @@ def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled
     ``period``: the driver period, s. Flat arguments keep the call's own cost low (tuples are
     typed in Python).
 
-    Returns (what stopped it, periods done, distance travelled m, last steer rad, pristine, the
-    actuation applied in the batch, its last reference Pa, then :func:`brake_plant_steps`' last returns but the step count: treadle
-    pressure, fresh, kingpin load, plant time, synced ticks, and the brake steps done).
+    Returns (what stopped it, periods done, distance travelled m, last steer rad, yaw-out watch
+    since s, pristine, the actuation applied in the batch, its last reference Pa, then
+    :func:`brake_plant_steps`' last returns but the step count: treadle pressure, fresh, kingpin
+    load, plant time, synced ticks, and the brake steps done).
     """
     world_rest = args[:_WORLD_REST]
     head = args[_WORLD_REST:_HEAD_END]
@@ -147,11 +150,17 @@ def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled
         hub[0, k] = chamber_pressure
         hub[1, k] = torque
         into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
-        if (lifted and not lifted_seen) or (closed_loop and (yaw_out_active or into_turn > yaw_out)) \
-                or not math.isfinite(treadle) \
+        yaw_out_event = False
+        if closed_loop and into_turn > yaw_out:
+            since = t if yaw_out_since != yaw_out_since else yaw_out_since
+            yaw_out_event = t - since >= yaw_out_time and not yaw_out_seen
+        else:
+            since = math.nan
+        if (lifted and not lifted_seen) or yaw_out_event or not math.isfinite(treadle) \
                 or period_ends(k, y, rec, contact_angle, braked, min_speed, closed_loop, n_out):
             code = CLOSE_IN_PYTHON
             break
+        yaw_out_since = since
         idle = False
         if pristine:
             if treadle <= 0.0 and skip_idle:
@@ -171,8 +180,8 @@ def run_batch(n_periods: int, first_k: int, n_out: int, period: float, travelled
             break
         travelled += y[IU] * period
         done += 1
-    return (code, done, travelled, last_steer, pristine, applied, reference, pressure, fresh, kingpin, plant_t,
-            synced_tr, synced_tl, steps)
+    return (code, done, travelled, last_steer, yaw_out_since, pristine, applied, reference, pressure, fresh,
+            kingpin, plant_t, synced_tr, synced_tl, steps)
 
 
 #: :func:`run_batch`'s own arguments, before those it passes on.
@@ -189,7 +198,7 @@ def run_compiled_periods(run: 'ScenarioRun', brakes: 'BrakeSystem',
                          until: Callable[['ScenarioRun'], bool] | None = None) -> bool:
     """:func:`~sim_nodes.simulation.run_periods` without an intervention: batches of periods in
     one compiled call each (one period per call when ``until`` is asked at every boundary)."""
-    from sim_nodes.simulation import YAW_OUT_DEG, PeriodCommand, ecu_status
+    from sim_nodes.simulation import YAW_OUT_DEG, YAW_OUT_TIME, PeriodCommand, ecu_status
 
     def frame(t: float, row: np.ndarray) -> 'SensorFrame':
         demand = min(max(float(row[O_TREADLE]) / brakes.config.limits.reservoir, 0.0), 1.0)
@@ -211,25 +220,29 @@ def run_compiled_periods(run: 'ScenarioRun', brakes: 'BrakeSystem',
         first_k = run.k + 1
         n = 1 if until is not None else run.n_out - run.k
         rows = np.empty((n, N_OUT))
-        code, done, travelled, last_steer, pristine, applied, reference, pressure, fresh, kingpin, plant_t, \
-            ticks_tr, ticks_tl, steps = run_batch(
+        code, done, travelled, last_steer, yaw_out_since, pristine, applied, reference, pressure, fresh, kingpin, \
+            plant_t, ticks_tr, ticks_tl, steps = run_batch(
                 n, first_k, run.n_out, period, float(run._travelled), float(run._last_steer), bool(act._pristine),
                 bool(act.skip_idle), treadle is not None and treadle.applied_at is None,
                 math.nan if run.brake_at is None else float(run.brake_at),
                 sc.braking is not None and sc.braking.trigger == 'after_steer',
-                float(sc.braking.value) if sc.braking is not None else 0.0, run._yaw_out_since is not None,
+                float(sc.braking.value) if sc.braking is not None else 0.0,
+                math.nan if run._yaw_out_since is None else float(run._yaw_out_since), ev['yaw_out_time'] is not None,
                 ev['lifted_wheel_time'] is not None, ev['brake_time'] is not None, run.closed_loop,
-                float(plant.contact_angle), float(run.cfg.min_speed), yaw_out, float(pneu.reservoir),
+                float(plant.contact_angle), float(run.cfg.min_speed), yaw_out, float(YAW_OUT_TIME),
+                float(pneu.reservoir),
                 state.per_period, state.draws, state.at, state.ds, state.wheel_out, brakes.chamber_pressure,
                 brakes.torque, run._rec, run._hub, tr.blocks[1], tr.blocks[2], tl.blocks[1], tl.blocks[2], rows,
                 *state.world_rest(run), *steps_head(plant, brakes, run.substeps, run.lost_hub, run.lost_from),
                 *steps_tail(plant, brakes), run._drive, *plant.kernel_arguments(), float(plant.kingpin_load), IOMEGA)
+        state.sync(run)
         act._pristine = pristine
         if applied:
             pneu.reference, pneu.treadle.pressure, bank.fresh = reference, pressure, fresh
         plant.kingpin_load, plant.t = kingpin, plant_t
         brakes.steps, brakes._ticks = steps, (int(ticks_tr), int(ticks_tl))
         run._travelled, run._last_steer = travelled, last_steer
+        run._yaw_out_since = None if yaw_out_since != yaw_out_since else yaw_out_since
         frames = range(done) if run.record_frames else range(max(done - 1, 0), done)
         for j in frames:
             run.frame = frame((first_k + j) * period, rows[j])

@@ -285,8 +285,8 @@ def period_world(k: int, t: float, travelled: float, last_steer: float, kingpin_
                  aux: np.ndarray, load: np.ndarray, mu: np.ndarray, hub_back: np.ndarray, hub_side: np.ndarray,
                  fr: np.ndarray, var_left: np.ndarray, var_right: np.ndarray, rec: np.ndarray, hub: np.ndarray,
                  drive: np.ndarray, draws: np.ndarray, at: np.ndarray, sp: np.ndarray, yaw_state: np.ndarray,
-                 ay_state: np.ndarray, ax_state: np.ndarray, hw_state: np.ndarray, wheel_state: np.ndarray, mask: np.ndarray, lost_hub: np.ndarray,
-                 lost_from: np.ndarray, wheel_out: np.ndarray
+                 ay_state: np.ndarray, ax_state: np.ndarray, hw_state: np.ndarray, wheel_state: np.ndarray,
+                 mask: np.ndarray, lost_hub: np.ndarray, lost_from: np.ndarray, wheel_out: np.ndarray
                  ) -> tuple[bool, float, float, float, float, bool, float, float, float, float]:
     """Period ``k`` (time ``t``, length ``dt``, s) of ScenarioRun.begin_period after the brake
     trigger: driver, friction under the hubs, records, kinematic hitch reference, sensors (their
@@ -364,8 +364,9 @@ class PeriodState:
     """What :func:`period_world` owns of a :class:`~sim_nodes.simulation.ScenarioRun`: the driver's
     parameters and state, the lane search hint, the kinematic hitch reference, the sensor
     channels' parameters and a block of their random numbers drawn ahead. While a run takes the
-    compiled period these are the state; :meth:`store` writes them to the Python objects (the
-    sensors' generator rewound to the numbers used), :meth:`load` reads them back."""
+    compiled period these are the state, written to the Python driver, lane and hitch reference
+    after every compiled call (:meth:`sync`); :meth:`store` also rewinds the sensors' generator to
+    the numbers used (the Python sensors take over), :meth:`load` reads the objects back."""
 
     #: Driver periods of random numbers drawn at a time.
     BLOCK_PERIODS = 1024
@@ -429,20 +430,15 @@ class PeriodState:
         self._arguments = (
             float(run.cfg.driver_period), self.dp, self.ds, self.tp, self.spc_speed, self.spc_gain, path.s, path.x,
             path.y, path.heading, path.curvature, float(path.length), self.hint, self.rig, self.lh,
-            bool(run.closed_loop), plant.y, plant.aux, plant.load, plant.mu, plant._hub_back, HUB_SIDE, self.fr, fric._var_left,
-            fric._var_right, run._rec, run._hub, run._drive)
+            bool(run.closed_loop), plant.y, plant.aux, plant.load, plant.mu, plant._hub_back, HUB_SIDE, self.fr,
+            fric._var_left, fric._var_right, run._rec, run._hub, run._drive)
         self._sensor_arrays = (self.sp, s._yaw.state, s._ay.state, s._ax.state, s._hw.state, s._ws.state, s._mask,
                                run.lost_hub, run.lost_from, self.wheel_out)
 
     def store(self, run: 'ScenarioRun') -> None:
-        """Give the run's Python objects this state; the generator continues after the numbers
-        used so far."""
-        d, ds = run.driver, self.ds
-        d.handwheel, d._intent, d._speed_int = float(ds[S_HANDWHEEL]), float(ds[S_INTENT]), float(ds[S_SPEED_INT])
-        d.lane_offset, d.path_s = float(ds[S_LANE_OFFSET]), float(ds[S_PATH_S])
-        d.first_steer_time = _nan_none(ds[S_FIRST_STEER])
-        run.path._hint = int(self.hint[0])
-        run.lane_hitch.s, run.lane_hitch.gamma = _nan_none(self.lh[L_S]), float(self.lh[L_GAMMA])
+        """Give the run's Python objects this state (:meth:`sync`); the sensors' generator continues
+        after the numbers used so far."""
+        self.sync(run)
         if self._block_state is not None:
             rng = run.sensors._yaw.rng
             rng.bit_generator.state = self._block_state
@@ -451,9 +447,15 @@ class PeriodState:
             self.draws = np.empty(0)
             self.at[0] = 0
 
-    @property
-    def first_steer_time(self) -> float | None:
-        return _nan_none(self.ds[S_FIRST_STEER])
+    def sync(self, run: 'ScenarioRun') -> None:
+        """Give the driver, the lane search and the hitch reference this state (after every
+        compiled call: callers read them between periods)."""
+        d, ds = run.driver, self.ds
+        d.handwheel, d._intent, d._speed_int = float(ds[S_HANDWHEEL]), float(ds[S_INTENT]), float(ds[S_SPEED_INT])
+        d.lane_offset, d.path_s = float(ds[S_LANE_OFFSET]), float(ds[S_PATH_S])
+        d.first_steer_time = _nan_none(ds[S_FIRST_STEER])
+        run.path._hint = int(self.hint[0])
+        run.lane_hitch.s, run.lane_hitch.gamma = _nan_none(self.lh[L_S]), float(self.lh[L_GAMMA])
 
     def ensure_draws(self, run: 'ScenarioRun') -> None:
         """Random numbers for at least the next period: a new block where the last one ended once
@@ -483,4 +485,7 @@ class PeriodState:
         """:func:`period_world` on the run's arrays for its period ``run.k`` at ``t`` (s); ``None``
         when it declined (plant state not finite)."""
         out = period_world(*self.world_arguments(run, t))
-        return out if out[0] else None
+        if not out[0]:
+            return None
+        self.sync(run)
+        return out

@@ -281,7 +281,8 @@ class ScenarioRun:
         self.frame: SensorFrame | None = None
         self.command: PeriodCommand | None = None
         #: The compiled period (:mod:`sim_nodes.period_kernel`) where it reproduces the Python
-        #: objects; it then owns the driver's, the lane search's and the hitch reference's state.
+        #: objects; it then owns the driver's, the lane search's and the hitch reference's state
+        #: (and writes it to them after every compiled call).
         self._period = None if reference or not PeriodState.supports(self) else PeriodState(self)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -295,11 +296,6 @@ class ScenarioRun:
         self.__dict__.update(state)
         self.rec = dict(zip(SERIES, self._rec))
         self.hub = dict(zip(HUB_SERIES, self._hub))
-
-    @property
-    def first_steer_time(self) -> float | None:
-        """When the driver first turned the hand wheel beyond 5°, s (``None``: not yet)."""
-        return self.driver.first_steer_time if self._period is None else self._period.first_steer_time
 
     # ----------------------------------------------------------------------------------------------
     def begin_period(self, brake_state: Any = None) -> PeriodCommand | None:
@@ -319,8 +315,8 @@ class ScenarioRun:
         if treadle is not None and treadle.applied_at is None:
             if self.brake_at is not None and t >= self.brake_at - 1e-9:
                 treadle.apply_at(t)
-            elif sc.braking.trigger == 'after_steer' and self.first_steer_time is not None and \
-                    t >= self.first_steer_time + sc.braking.value - 1e-9:
+            elif sc.braking.trigger == 'after_steer' and self.driver.first_steer_time is not None and \
+                    t >= self.driver.first_steer_time + sc.braking.value - 1e-9:
                 treadle.apply_at(t)
             if treadle.applied_at is not None:
                 ev['brake_time'] = t
