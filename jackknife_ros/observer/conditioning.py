@@ -1,5 +1,9 @@
 """Input conditioning shared by the EKF and the baselines: validated steer, forward speed,
-per-axle slips, filtered accelerations and the gyro bias, from one :class:`SensorFrame`."""
+per-axle slips, filtered accelerations and the gyro bias, from one :class:`SensorFrame`.
+
+Here the frame's fields become numbers; everything else, from the stamps' freshness to the
+wheel-pair yaw rates, is one compiled call per frame (:mod:`jackknife_ros.observer.conditioning_kernel`).
+"""
 from __future__ import annotations
 
 import math
@@ -8,57 +12,58 @@ from typing import Any
 
 import numpy as np
 
+from jackknife_ros.observer import conditioning_kernel as ck
 from jackknife_ros.observer.config import ObserverConfig
-from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
 from jackknife_ros.observer.faults import SensorMonitor
-from jackknife_ros.observer.input_kernels import condition_step, steer_gain
-from jackknife_ros.observer.output import ObserverStatus
-from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
+from jackknife_ros.observer.input_kernels import steer_gain
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
-_isfinite = math.isfinite
 _nan = math.nan
 
-# Plain ints of the status bits set on every step (IntFlag arithmetic costs ~0.5 µs per operation).
-_YAW_RATE_MISSING = int(ObserverStatus.YAW_RATE_MISSING)
-_YAW_RATE_STALE = int(ObserverStatus.YAW_RATE_STALE)
-_YAW_RATE_OUT_OF_RANGE = int(ObserverStatus.YAW_RATE_OUT_OF_RANGE)
-_LATERAL_ACCEL_MISSING = int(ObserverStatus.LATERAL_ACCEL_MISSING)
-_LATERAL_ACCEL_STALE = int(ObserverStatus.LATERAL_ACCEL_STALE)
-_LATERAL_ACCEL_OUT_OF_RANGE = int(ObserverStatus.LATERAL_ACCEL_OUT_OF_RANGE)
-_LONGITUDINAL_ACCEL_INVALID = int(ObserverStatus.LONGITUDINAL_ACCEL_INVALID)
-_STEER_HELD = int(ObserverStatus.STEER_HELD)
-_STEER_LOST = int(ObserverStatus.STEER_LOST)
-_SPEED_DEAD_RECKONING = int(ObserverStatus.SPEED_DEAD_RECKONING)
-_SPEED_LOST = int(ObserverStatus.SPEED_LOST)
-_WHEEL_SPEED_PARTIAL = int(ObserverStatus.WHEEL_SPEED_PARTIAL)
-_TRAILER_SLIP_UNKNOWN = int(ObserverStatus.TRAILER_SLIP_UNKNOWN)
-_STANDSTILL = int(ObserverStatus.STANDSTILL)
-_GYRO_BIAS_LEARNING = int(ObserverStatus.GYRO_BIAS_LEARNING)
-_YAW_RATE_FAULT = int(ObserverStatus.YAW_RATE_FAULT)
-_LATERAL_ACCEL_FAULT = int(ObserverStatus.LATERAL_ACCEL_FAULT)
-_HANDWHEEL_FAULT = int(ObserverStatus.HANDWHEEL_FAULT)
-_WHEEL_SPEED_FAULT = int(ObserverStatus.WHEEL_SPEED_FAULT)
-_STEER_FROM_YAW_RATE = int(ObserverStatus.STEER_FROM_YAW_RATE)
-_SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
-_HUB_BITS = ((1 << 10) - 1) << HUB0
-#: Left hub (0–9) of each wheel pair whose speed difference measures a yaw rate: steer axle, trailer
-#: axles 4 and 5.
-_PAIR_LEFT_HUB = (0, 6, 8)
 _F64 = np.dtype(np.float64)
+_NO_WHEELS = np.full(10, _nan)
+_ALL_STAMPS = ck.IMU_STAMP | ck.STEERING_STAMP | ck.WHEEL_STAMP
 
 
-def _imu_channel(value: float, fresh: bool, missing_bit: int, stale_bit: int) -> tuple[float, int]:
-    """An IMU value and the status bit that says why it is not usable (nan, 0 if it is)."""
-    if not _isfinite(value):
-        return _nan, missing_bit
-    if not fresh:
-        return _nan, stale_bit
-    return value, 0
+def _number(value: Any) -> float:
+    """``value`` as a float, nan if it is not a number."""
+    if value.__class__ is float:
+        return value
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return _nan
 
 
-@dataclass
+def _stamp_numbers(imu: Any, steering: Any, wheels: Any) -> tuple[float, float, float, int]:
+    """The three stamps as floats (nan where not a number) and the bits
+    (:data:`~jackknife_ros.observer.conditioning_kernel.IMU_STAMP` …) of those that were numbers:
+    a stamp that is not a number makes its sample stale, a nan stamp means "as of the frame time"."""
+    out = []
+    bits = 0
+    for bit, stamp in ((ck.IMU_STAMP, imu), (ck.STEERING_STAMP, steering), (ck.WHEEL_STAMP, wheels)):
+        try:
+            out.append(float(stamp))
+            bits |= bit
+        except (TypeError, ValueError):
+            out.append(_nan)
+    return out[0], out[1], out[2], bits
+
+
+def _hub_speeds(ws: Any) -> np.ndarray:
+    """Ten hub speeds (m/s) from anything that is not already a float array of them: nan where
+    absent (``None``) or malformed."""
+    if ws is None:
+        return _NO_WHEELS
+    try:
+        wl = [float(x) for x in ws]
+    except (TypeError, ValueError):
+        return _NO_WHEELS
+    return np.array(wl, dtype=np.float64) if len(wl) == 10 else _NO_WHEELS
+
+
+@dataclass(slots=True)
 class ConditionedInputs:
     """What one frame gives the estimators after validation (SI; ``nan`` = not usable)."""
 
@@ -80,8 +85,6 @@ class ConditionedInputs:
     trailer_abs: float = _nan
     wheel_hitch_rate: float = _nan     # trailer − tractor yaw rate from free-rolling wheel pairs, rad/s,
                                        # nan if not usable or not new
-
-
 
 
 class InputConditioner:
@@ -114,46 +117,35 @@ class InputConditioner:
         # cross-check and, with the hand wheel faulted, the steer the yaw rate implies.
         self._gain = np.array([steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 47)])
         self._track_steer = float(tr.track_steer)
+        sc = c.sensor_checks
+        self._erratic = (float(sc.erratic_events), sc.erratic_window)
+        # The monitor's arrays are updated in place, never replaced: bound once.
+        mon = self.monitor
+        self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
+        self._settings = ck.settings_vector(c)
+        self._state = np.zeros(ck.N_STATE)
         self.reset()
 
     def reset(self) -> None:
         self.t = _nan
-        self.speed_source = 3
         self._speed_state[:] = (_nan, _nan, 0.0, 0.0, 0.0, 0.0, _nan)
-        self.steer = 0.0
-        self.steer_time = _nan
-        self.speed_time = _nan
-        self.ax_f = 0.0
-        self.ay_f = 0.0
-        self.ax_last = _nan
-        self.gyro_bias = 0.0
-        #: Learnt tire-radius mismatch of each pair of :data:`_PAIR_LEFT_HUB`, (rR − rL) / (rR + rL).
-        self.radius_ratio = [0.0, 0.0, 0.0]
-        self.standstill_since = _nan
-        self._last_stamp = [_nan, _nan, _nan]   # stamps of the yaw-rate, Ay and wheel samples used last
+        st = self._state
+        st[:] = 0.0
+        st[ck.S_STEER_T] = st[ck.S_STANDSTILL] = st[ck.S_LAST_R] = st[ck.S_LAST_AY] = st[ck.S_LAST_WHEELS] = _nan
         self.monitor.reset()
 
+    @property
+    def gyro_bias(self) -> float:
+        """The gyro's learnt bias, rad/s."""
+        return float(self._state[ck.S_GYRO_BIAS])
+
+    @property
+    def radius_ratio(self) -> list[float]:
+        """Learnt tire-radius mismatch (rR − rL) / (rR + rL) of each wheel pair of
+        :data:`~jackknife_ros.observer.conditioning_kernel.PAIR_LEFT_HUB`."""
+        return self._state[ck.S_RATIO:ck.S_RATIO + 3].tolist()
+
     # ----------------------------------------------------------------------------------------------
-    def _fresh(self, stamp: Any, t: float) -> bool:
-        try:
-            s = float(stamp)
-        except (TypeError, ValueError):
-            return False
-        if not _isfinite(s):
-            return True   # no stamp given: the value is taken as of the frame time
-        c = self.config
-        return t - c.max_age <= s <= t + c.future_tolerance
-
-    @staticmethod
-    def _number(value: Any) -> float:
-        """``value`` as a float, nan if it is not a number."""
-        if value.__class__ is float:
-            return value
-        try:
-            return float(value)
-        except (TypeError, ValueError):
-            return _nan
-
     @property
     def speed(self) -> float:
         """The forward-speed estimate, m/s (nan before the first)."""
@@ -173,234 +165,39 @@ class InputConditioner:
         """Steady-state yaw-rate gain r/δ (1/s) at forward speed ``u`` (m/s); nan below 2 m/s."""
         return steer_gain(self._gain, u)
 
-    def _wheels(self, frame: Any, t: float) -> None:
-        """The frame's ten hub speeds into the monitor's channels 4–13 (nan where absent, stale or
-        malformed)."""
-        ws = getattr(frame, 'wheel_speed', None)
-        w = self.monitor.values[HUB0:]
-        w[:] = _nan
-        if ws is not None and self._fresh(getattr(frame, 'wheel_speed_stamp', _nan), t):
-            if ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,):
-                w[:] = ws
-            else:
-                try:
-                    wl = [float(x) for x in ws]
-                except (TypeError, ValueError):
-                    wl = []
-                if len(wl) == 10:
-                    w[:] = wl
-
     def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
                 state_gamma: float, normal_state: bool = True) -> ConditionedInputs:
         """Condition one frame taken at time ``t`` (already validated), ``dt`` after the previous
         one (nan on the first). ``state_*`` are the current estimates (lateral velocity, yaw rate,
         hitch rate and angle: the turn correction of the wheel slips, the accelerometer's v·r term
         and fallbacks); ``normal_state`` whether those estimates are trustworthy and inside the
-        rig's normal envelope (the cross-checks' kinematics hold only there)."""
-        c = self.config
+        rig's normal envelope (the cross-checks' kinematics hold only there). Here only the frame's
+        fields become numbers (whatever the frame holds); the rest is one compiled call
+        (:func:`~jackknife_ros.observer.conditioning_kernel.condition_frame`)."""
         g = getattr
-        num = self._number
-        status = 0
-
-        # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ---------------------
+        num = _number
         imu_stamp = g(frame, 'imu_stamp', _nan)
-        imu_fresh = self._fresh(imu_stamp, t)
-        stamp = num(imu_stamp)
-        r, bits = _imu_channel(num(g(frame, 'yaw_rate', _nan)), imu_fresh, _YAW_RATE_MISSING, _YAW_RATE_STALE)
-        status |= bits
-        ay, bits = _imu_channel(num(g(frame, 'lateral_accel', _nan)), imu_fresh, _LATERAL_ACCEL_MISSING,
-                                _LATERAL_ACCEL_STALE)
-        status |= bits
-        ax = num(g(frame, 'longitudinal_accel', _nan))
-        if not (_isfinite(ax) and imu_fresh):
-            ax = _nan
-        hw = num(g(frame, 'handwheel_angle', _nan))
-        if not self._fresh(g(frame, 'steering_stamp', _nan), t):
-            hw = _nan
-        mon = self.monitor
-        v = mon.values
-        v[0] = r
-        v[1] = ay
-        v[2] = ax
-        v[3] = hw
-        self._wheels(frame, t)
-
-        # --- signal checks, speed and slips, cross-checks: one compiled call ------------------------
-        faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
-            v, t, dt, mon.state, mon.cfg, float(c.sensor_checks.erratic_events), c.sensor_checks.erratic_window,
-            mon.codes, mon.usable, mon.aux, mon.cross_params, self._speed_state, self._speed_params, state_v, state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
+        steering_stamp = g(frame, 'steering_stamp', _nan)
+        wheel_stamp = g(frame, 'wheel_speed_stamp', _nan)
+        if imu_stamp.__class__ is float and steering_stamp.__class__ is float and wheel_stamp.__class__ is float:
+            stamps = _ALL_STAMPS
+        else:
+            imu_stamp, steering_stamp, wheel_stamp, stamps = _stamp_numbers(imu_stamp, steering_stamp, wheel_stamp)
+        ws = g(frame, 'wheel_speed', None)
+        if not (ws.__class__ is np.ndarray and ws.dtype == _F64 and ws.shape == (10,)):
+            ws = _hub_speeds(ws)
+        mon_state, mon_cfg, codes, usable, aux, cross_params = self._kernel_arrays
+        erratic_events, erratic_window = self._erratic
+        (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, demand, tractor_abs, trailer_abs,
+         q_wheels) = ck.condition_frame(
+            self.monitor.values, t, dt, num(g(frame, 'yaw_rate', _nan)), num(g(frame, 'lateral_accel', _nan)),
+            num(g(frame, 'longitudinal_accel', _nan)), imu_stamp, num(g(frame, 'handwheel_angle', _nan)),
+            steering_stamp, ws, wheel_stamp, stamps, num(g(frame, 'brake_demand', _nan)),
+            num(g(frame, 'tractor_abs', _nan)), num(g(frame, 'trailer_abs', _nan)),
+            num(g(frame, 'brake_stamp', _nan)), mon_state, mon_cfg, erratic_events, erratic_window, codes, usable,
+            aux, cross_params, self._speed_state, self._speed_params, self._state, self._settings, state_v,
+            state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
             self._steering_ratio)
-        ok = mon.usable
-        codes = mon.codes
-        if faulty:
-            if _isfinite(r) and not ok[0]:
-                status |= _YAW_RATE_OUT_OF_RANGE if codes[0] == OUT_OF_RANGE else _YAW_RATE_FAULT
-            if _isfinite(ay) and not ok[1]:
-                status |= _LATERAL_ACCEL_OUT_OF_RANGE if codes[1] == OUT_OF_RANGE else _LATERAL_ACCEL_FAULT
-            if faulty & _HUB_BITS:
-                status |= _WHEEL_SPEED_FAULT
-        if not ok[0]:
-            r = _nan
-        r_turn = r if _isfinite(r) else (state_r if _isfinite(state_r) else 0.0)
-        if not ok[1]:
-            ay = _nan
-        if not ok[2]:
-            ax = _nan
-            status |= _LONGITUDINAL_ACCEL_INVALID
-        # A sample is new unless it carries the stamp of the one used last step.
-        stamped = _isfinite(stamp)
-        last = self._last_stamp
-        new_r = _isfinite(r) and not (stamped and stamp == last[0])
-        if new_r:
-            last[0] = stamp
-        new_ay = _isfinite(ay) and not (stamped and stamp == last[1])
-        if new_ay:
-            last[1] = stamp
-        sp = self._speed_state
-        u = float(sp[0])
-        p_uu = float(sp[1])
-        self.speed_source = source
-        if source <= 1:
-            self.speed_time = t
-        else:
-            status |= _SPEED_DEAD_RECKONING
-        if not (_isfinite(u) and p_uu <= c.speed_std_limit * c.speed_std_limit):
-            status |= _SPEED_LOST
-
-        # --- steer: the hand wheel, or the steer the yaw rate implies ------------------------------
-        if ok[3]:
-            self.steer = hw / self._steering_ratio
-            self.steer_time = t
-        else:
-            status |= _STEER_HELD
-            if _isfinite(hw) or codes[3] != MISSING:
-                status |= _HANDWHEEL_FAULT
-            r_known = r if _isfinite(r) else _nan
-            if _isfinite(r_known) and _isfinite(gain) and gain > 0.05:
-                self.steer = r_known / gain
-                status |= _STEER_FROM_YAW_RATE
-            elif not (_isfinite(self.steer_time) and t - self.steer_time <= c.steer_hold_time):
-                status |= _STEER_LOST
-
-        k0, k1, k2, k3, k4 = kap
-        if braking and _isfinite(u) and u >= c.slip_min_speed:
-            if not (_isfinite(k0) or _isfinite(k1) or _isfinite(k2)):
-                status |= _SLIP_UNKNOWN
-            # A braked tractor axle whose wheels are lost is not free rolling: the other tractor
-            # axle's slip (same treadle, same kind of ABS control) is the better guess.
-            elif not _isfinite(k1):
-                k1 = k2 = k0
-            elif not _isfinite(k0):
-                k0 = k1
-        if _isfinite(u) and u >= c.slip_min_speed:
-            if not (_isfinite(k3) and _isfinite(k4)):
-                status |= _TRAILER_SLIP_UNKNOWN
-            if n_ok < 2 and not (_isfinite(k0) and _isfinite(k1)):
-                status |= _WHEEL_SPEED_PARTIAL
-        kappa = (k0 if _isfinite(k0) else 0.0, k1 if _isfinite(k1) else 0.0, k2 if _isfinite(k2) else 0.0,
-                 k3 if _isfinite(k3) else 0.0, k4 if _isfinite(k4) else 0.0)
-
-        # --- filtered accelerations for the loads, standstill and gyro bias -----------------------
-        if _isfinite(dt) and dt > 0:
-            a = dt / (c.accel_filter_time_constant + dt)
-        else:
-            a = 1.0
-        if _isfinite(ax):
-            self.ax_f += a * (ax - self.ax_f)
-        if _isfinite(ay):
-            self.ay_f += a * (ay - self.ay_f)
-        elif _isfinite(u) and _isfinite(r_turn):
-            # No usable lateral accelerometer: the loads follow the steady-state u·r instead.
-            self.ay_f += a * (u * r_turn - self.ay_f)
-
-        # Wheels at rest AND the speed estimate (dead-reckoned from ax when the wheels disagree) near
-        # zero: locked wheels on a sliding rig must not be taken for standstill (the gyro bias
-        # would then learn the real yaw rate). A nan w_max (no usable wheel) is not standstill.
-        still = w_max < 0.05 and not (_isfinite(u) and u >= c.standstill_speed)
-        if still:
-            if not _isfinite(self.standstill_since):
-                self.standstill_since = t
-            status |= _STANDSTILL
-            if (c.gyro_bias_learning and _isfinite(r) and _isfinite(dt)
-                    and t - self.standstill_since >= c.gyro_bias_standstill_time):
-                b = self.gyro_bias + dt / (c.gyro_bias_time_constant + dt) * (r - self.gyro_bias)
-                self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
-                status |= _GYRO_BIAS_LEARNING
-        else:
-            self.standstill_since = _nan
         self.t = t
-        demand = tractor_abs = trailer_abs = _nan
-        bs = num(g(frame, 'brake_stamp', _nan))
-        if _isfinite(bs) and t - c.brake_risk.max_age <= bs <= t + c.future_tolerance:
-            demand = num(g(frame, 'brake_demand', _nan))
-            if not 0.0 <= demand <= 1.0:
-                demand = _nan
-            tractor_abs = num(g(frame, 'tractor_abs', _nan))
-            trailer_abs = num(g(frame, 'trailer_abs', _nan))
-        # The steer axle's yaw rate: its wheels roll freely unless braked, and steer is known. On a
-        # straight road (no lateral acceleration, whatever the gyro says) the pairs' tire-radius
-        # mismatch is learnt. Once per wheel sample: a repeated one is neither learnt nor measured again.
-        new_wheels = self._new_wheel_sample(frame)
-        rolling_free = (new_wheels and not braking and _isfinite(u) and u >= c.slip_min_speed
-                        and not demand > c.free_rolling_max_demand)
-        straight = (rolling_free and c.radius_ratio_time_constant > 0.0 and _isfinite(dt) and dt > 0.0
-                    and u >= c.radius_ratio_min_speed and abs(self.ay_f) <= c.straight_lateral_accel)
-        r_steer_axle = _nan
-        if (rolling_free and tractor_abs != ABS_ACTIVE and abs(k0) <= c.free_rolling_max_slip and ok[3]
-                and ok[HUB0] and ok[HUB0 + 1]):
-            r_steer_axle = self._pair_difference(0, straight, dt) / (self._track_steer * math.cos(self.steer))
-        if (_isfinite(r_steer_axle) and c.gyro_bias_rolling_time_constant > 0.0 and _isfinite(r) and _isfinite(dt)
-                and u >= c.gyro_bias_rolling_min_speed):
-            # Learnt slowly: the difference is noisy (0.015 rad/s per sample) and a turn's
-            # transients average out.
-            b = self.gyro_bias + dt / (c.gyro_bias_rolling_time_constant + dt) * (r - r_steer_axle - self.gyro_bias)
-            self.gyro_bias = max(-c.gyro_bias_limit, min(c.gyro_bias_limit, b))
-        q_wheels = _nan
-        if _isfinite(r_steer_axle) and c.wheel_hitch_rate_std > 0.0:
-            r_trailer = self._trailer_yaw_rate(k3, trailer_abs, straight, dt)
-            q_wheels = r_trailer - r_steer_axle
-        return ConditionedInputs(t, dt, self.steer, u, kappa, r - self.gyro_bias if _isfinite(r) else _nan,
-                                 ay, ax, self.ax_f, self.ay_f, new_r, new_ay, status, demand, tractor_abs,
-                                 trailer_abs, q_wheels)
-
-
-    def _new_wheel_sample(self, frame: Any) -> bool:
-        """False if the frame's wheel speeds carry the stamp of those used last step."""
-        stamp = self._number(getattr(frame, 'wheel_speed_stamp', _nan))
-        if not _isfinite(stamp):
-            return True
-        new = stamp != self._last_stamp[2]
-        self._last_stamp[2] = stamp
-        return new
-
-    def _trailer_yaw_rate(self, k_trailer: float, trailer_abs: float, straight: bool, dt: float) -> float:
-        """The trailer's yaw rate (rad/s) from its left/right wheel speeds, mean over the sensed
-        axles; nan unless both wheels of an axle are usable and roll freely (the caller checked the
-        brake demand and that the sample is new; here no ABS control and a small axle slip)."""
-        c = self.config
-        if not (abs(k_trailer) <= c.free_rolling_max_slip and trailer_abs != ABS_ACTIVE):
-            return _nan
-        ok = self.monitor.usable
-        total = 0.0
-        n = 0
-        for pair, half_track in ((1, self._y[3]), (2, self._y[4])):
-            left = HUB0 + _PAIR_LEFT_HUB[pair]
-            if ok[left] and ok[left + 1]:
-                total += self._pair_difference(pair, straight, dt) / (2.0 * half_track)
-                n += 1
-        return total / n if n else _nan
-
-    def _pair_difference(self, pair: int, straight: bool, dt: float) -> float:
-        """Right minus left hub speed (m/s) of wheel pair ``pair`` (:data:`_PAIR_LEFT_HUB`), less what
-        the pair's tire-radius mismatch explains. ``straight``: no turn, so the pair's relative
-        difference (wR − wL) / (wR + wL) is that mismatch, and it is learnt (first order)."""
-        c = self.config
-        left = HUB0 + _PAIR_LEFT_HUB[pair]
-        w = self.monitor.values
-        wl, wr = w[left], w[left + 1]
-        total = wr + wl
-        ratio = self.radius_ratio
-        if straight and total > 0.0:
-            e = ratio[pair] + dt / (c.radius_ratio_time_constant + dt) * ((wr - wl) / total - ratio[pair])
-            ratio[pair] = max(-c.radius_ratio_limit, min(c.radius_ratio_limit, e))
-        return (wr - wl) - ratio[pair] * total
+        return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
+                                 tractor_abs, trailer_abs, q_wheels)
