@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -20,12 +21,16 @@ import numpy as np
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_FAILED, ABS_READY, SensorFrame
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
+from sim_nodes.brakes.abs_controller import AbsController
+from sim_nodes.brakes.abs_kernel import CompiledAbsController
 from sim_nodes.brakes.config import load_brake_config
 from sim_nodes.brakes.system import BrakeSystem
 from sim_nodes.brakes.torque import PressureLimits
 from sim_nodes.plant.config import PlantConfig, load_plant_config
 from sim_nodes.plant.truck import TruckPlant
+from sim_nodes.compiled_period import LEFT_ROAD_M, compiles, run_compiled_periods
 from sim_nodes.interventions import Intervention
+from sim_nodes.period_kernel import HUB_SERIES, SERIES, PeriodState
 from sim_nodes.scenarios import Scenario
 from sim_nodes.substeps import batches, run_substeps
 from sim_nodes.world.driver import Driver, DriverConfig, SteerProfile, TreadleProfile
@@ -42,12 +47,6 @@ YAW_OUT_TIME = 0.5
 #: than lane_width/2 minus this.
 RIG_HALF_WIDTH = 1.3
 
-SERIES = ('X', 'Y', 'yaw', 'hitch_angle', 'hitch_rate', 'speed', 'lateral_velocity', 'yaw_rate',
-          'lateral_accel', 'longitudinal_accel', 'trailer_lateral_accel', 'handwheel', 'steer', 'treadle',
-          'lane_offset', 'trailer_lane_offset', 'path_s', 'heading_error', 'kingpin_load',
-          'kinematic_hitch_angle')
-HUB_SERIES = ('chamber_pressure', 'brake_torque', 'omega', 'slip', 'slip_angle', 'mu', 'tire_load',
-              'tire_fx', 'tire_fy')
 
 
 @dataclass
@@ -99,11 +98,15 @@ def _peak_lateral_accel_time(sc: Scenario, seed: int, fraction: float) -> float:
     return _PEAK_AY_CACHE[key]
 
 
+@lru_cache(maxsize=32)
 def _steer_per_curvature(p: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """What the driver knows of the rig: steady road-wheel steer per unit path curvature, from the
-    linear 5-axle model (u / yaw-rate gain), on a speed grid."""
+    linear 5-axle model (u / yaw-rate gain), on a speed grid (once per rig and process; read-only)."""
     speeds = np.array([0.5, 2.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0])
-    return speeds, np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+    steer = np.array([u / steady_state_gains(p, u).yaw_rate_gain for u in speeds])
+    for a in (speeds, steer):
+        a.setflags(write=False)
+    return speeds, steer
 
 
 class LaneHitchReference:
@@ -149,10 +152,22 @@ class LaneHitchReference:
 DEFAULT_RESERVOIR_PA = PressureLimits().reservoir
 
 
-def _abs_state(mode: str | None, failed: np.ndarray | None, active: np.ndarray) -> float:
-    if mode == 'off' or (failed is not None and failed.any()):
+def _abs_state(off: bool, failed: bool, active: bool) -> float:
+    if off or failed:
         return ABS_FAILED
-    return ABS_ACTIVE if active.any() else ABS_READY
+    return ABS_ACTIVE if active else ABS_READY
+
+
+def ecu_status(mode: str, failed: bool, active: bool) -> float:
+    """The ABS state an ECU in ``mode`` reports, given whether a channel has failed and whether
+    one is in an ABS cycle."""
+    return _abs_state(mode == 'off', failed, active)
+
+
+def _ecu_state(ecu: AbsController | CompiledAbsController) -> float:
+    failed, active = ecu.flags() if isinstance(ecu, CompiledAbsController) else (
+        bool(ecu.channel_failed.any()), bool(ecu.abs_active.any()))
+    return ecu_status(ecu.mode, failed, active)
 
 
 def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, float] | None:
@@ -167,13 +182,11 @@ def brake_status(treadle_pa: float, brake_state: Any) -> tuple[float, float, flo
     reservoir = cfg.limits.reservoir if cfg is not None else DEFAULT_RESERVOIR_PA
     demand = min(max(float(treadle_pa) / reservoir, 0.0), 1.0)
     if hasattr(brake_state, 'tractor_abs'):
-        tr, tl = brake_state.tractor_abs, brake_state.trailer_abs
-        return (demand, _abs_state(tr.mode, tr.channel_failed, tr.abs_active),
-                _abs_state(tl.mode, tl.channel_failed, tl.abs_active))
+        return demand, _ecu_state(brake_state.tractor_abs), _ecu_state(brake_state.trailer_abs)
     active = np.asarray(brake_state.abs_active, dtype=bool)
     tractor_ok, trailer_ok = brake_state.abs_operational()
-    return (demand, _abs_state(None if tractor_ok else 'off', None, active[0:4]),
-            _abs_state(None if trailer_ok else 'off', None, active[4:6]))
+    return (demand, _abs_state(not tractor_ok, False, bool(active[0:4].any())),
+            _abs_state(not trailer_ok, False, bool(active[4:6].any())))
 
 
 @dataclass
@@ -239,12 +252,19 @@ class ScenarioRun:
         self.sensors = SensorSuite(sc.sensors, cfg.driver_period, seed + 1000,
                                    p.steering_ratio, SensorFaults(dict(sc.wheel_lost_from)))
         self._lost_hubs = [(hub, t) for hub, t in sc.wheel_lost_from.items()]
+        #: The same as arrays (hub, plant time from which its ABS signal is lost), for compiled steps.
+        self.lost_hub = np.array([hub for hub, _ in self._lost_hubs], dtype=np.int64)
+        self.lost_from = np.array([t for _, t in self._lost_hubs], dtype=np.float64)
         self.closed_loop = sc.steering.mode != 'open_loop'
         self.lane_hitch = LaneHitchReference(p, path, p.tractor_wheelbase - p.a)
         self.substeps = int(round(cfg.driver_period / cfg.dt))
         self.n_out = int(math.floor(sc.duration / cfg.driver_period + 1e-9))
-        self.rec = {k: np.full(self.n_out + 1, np.nan) for k in SERIES}
-        self.hub = {k: np.full((self.n_out + 1, 10), np.nan) for k in HUB_SERIES}
+        # One block per kind, a row per series: the compiled period writes the blocks, the Python
+        # objects the rows (views into them).
+        self._rec = np.full((len(SERIES), self.n_out + 1), np.nan)
+        self._hub = np.full((len(HUB_SERIES), self.n_out + 1, 10), np.nan)
+        self.rec = dict(zip(SERIES, self._rec))
+        self.hub = dict(zip(HUB_SERIES, self._hub))
         self.frames: list[SensorFrame] = []
         self.events: dict[str, Any] = {'first_steer_time': None, 'brake_time': None, 'end_reason': 'time',
                                        'contact': False, 'yaw_out_time': None, 'lifted_wheel_time': None}
@@ -260,6 +280,22 @@ class ScenarioRun:
         #: The latest sensor frame (what the observer would receive this period).
         self.frame: SensorFrame | None = None
         self.command: PeriodCommand | None = None
+        #: The compiled period (:mod:`sim_nodes.period_kernel`) where it reproduces the Python
+        #: objects; it then owns the driver's, the lane search's and the hitch reference's state
+        #: (and writes it to them after every compiled call).
+        self._period = None if reference or not PeriodState.supports(self) else PeriodState(self)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The series are views into the record blocks; a copy (the no-return bisection's) must
+        # view its own blocks.
+        state = self.__dict__.copy()
+        del state['rec'], state['hub']
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.rec = dict(zip(SERIES, self._rec))
+        self.hub = dict(zip(HUB_SERIES, self._hub))
 
     # ----------------------------------------------------------------------------------------------
     def begin_period(self, brake_state: Any = None) -> PeriodCommand | None:
@@ -267,20 +303,89 @@ class ScenarioRun:
         ``torque`` arrays (10,) to record; ``None`` records NaN (e.g. no brake answer yet)."""
         if self.finished:
             return None
+        t = self._start_period()
+        return self._close_period(t, *self._world(t, brake_state))
+
+    def _start_period(self) -> float:
+        """Step to the next period and apply the brake trigger; returns its time, s."""
         self.k += 1
-        k, sc, cfg, plant, driver, ev = self.k, self.scenario, self.cfg, self.plant, self.driver, self.events
-        p, treadle = self.vehicle, self.treadle
-        t = k * cfg.driver_period
+        sc, ev, treadle = self.scenario, self.events, self.treadle
+        t = self.k * self.cfg.driver_period
         # Brake trigger, evaluated on the driver's clock.
         if treadle is not None and treadle.applied_at is None:
             if self.brake_at is not None and t >= self.brake_at - 1e-9:
                 treadle.apply_at(t)
-            elif sc.braking.trigger == 'after_steer' and driver.first_steer_time is not None and \
-                    t >= driver.first_steer_time + sc.braking.value - 1e-9:
+            elif sc.braking.trigger == 'after_steer' and self.driver.first_steer_time is not None and \
+                    t >= self.driver.first_steer_time + sc.braking.value - 1e-9:
                 treadle.apply_at(t)
             if treadle.applied_at is not None:
                 ev['brake_time'] = t
                 self._brake_dist_start = self._travelled
+        return t
+
+    def _world(self, t: float, brake_state: Any) -> tuple[float, float, float, float, bool]:
+        """This period's driver, road, records and sensors (:attr:`frame`), compiled where it can
+        be; returns (steer rad, treadle Pa, heading error rad, lane curvature 1/m, a wheel lifted)."""
+        k = self.k
+        fast = self._period.run_period(self, t) if self._period is not None else None
+        if fast is None:
+            if self._period is not None:       # a plant state the compiled period declines
+                self._period.store(self)
+            steer, treadle_pa, heading_error, lane_k, lifted, self.frame = self._python_world(k, t, brake_state)
+            if self._period is not None:
+                self._period.load(self)
+        else:
+            _, steer, treadle_pa, heading_error, lane_k, lifted, yaw_s, ay_s, ax_s, hw_s = fast
+            self.frame = self.sensors.frame(t, yaw_s, ay_s, ax_s, hw_s, self._period.wheel_out.copy(),
+                                            brake_status(treadle_pa, brake_state))
+            self._last_steer = steer
+        if brake_state is not None:
+            self.hub['chamber_pressure'][k] = brake_state.chamber_pressure
+            self.hub['brake_torque'][k] = brake_state.torque
+        return steer, treadle_pa, heading_error, lane_k, lifted
+
+    def _close_period(self, t: float, steer: float, treadle_pa: float, heading_error: float, lane_k: float,
+                      lifted: bool) -> PeriodCommand | None:
+        """Keep the frame, note the events and check the end conditions of the period at ``t``;
+        returns its command, ``None`` once the run has ended."""
+        k, cfg, ev, rec = self.k, self.cfg, self.events, self.rec
+        if self.record_frames:
+            self.frames.append(self.frame)
+        if ev['lifted_wheel_time'] is None and lifted:
+            ev['lifted_wheel_time'] = t
+        # End conditions, on the state this period recorded (the compiled period has stepped the
+        # plant on by now; compiled_period.period_ends decides the same before it steps).
+        if abs(rec['hitch_angle'][k]) >= self.plant.contact_angle:
+            ev['end_reason'], ev['contact'] = 'contact', True
+            return self._end(k)
+        # Lane-relative checks only mean something when the driver follows the lane; an open-loop
+        # steering test drives wherever its steer takes it.
+        # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
+        # plough-out (the rig going straight on), which the lane-excursion check reports instead.
+        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
+        if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
+            self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
+            if t - self._yaw_out_since >= YAW_OUT_TIME and ev['yaw_out_time'] is None:
+                ev['yaw_out_time'] = self._yaw_out_since
+        else:
+            self._yaw_out_since = None
+        if ev['brake_time'] is not None and rec['speed'][k] < cfg.min_speed:
+            ev['end_reason'] = 'stopped'
+            return self._end(k)
+        if self.closed_loop and abs(rec['lane_offset'][k]) > LEFT_ROAD_M:
+            ev['end_reason'] = 'left_road'
+            return self._end(k)
+        if k == self.n_out:
+            return self._end(k)
+        self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
+        return self.command
+
+    def _python_world(self, k: int, t: float, brake_state: Any) -> tuple:
+        """Period ``k`` at ``t`` (s) on the Python objects, after the brake trigger: driver,
+        friction, records, hitch reference and sensors (what :func:`~sim_nodes.period_kernel.
+        period_world` does compiled). Returns (steer, treadle, heading error, lane curvature,
+        a wheel lifted, sensor frame)."""
+        cfg, plant, driver, p = self.cfg, self.plant, self.driver, self.vehicle
         steer, drive_per_hub, treadle_pa = driver.update(t, cfg.driver_period, plant.X, plant.Y, plant.yaw,
                                                           plant.speed, float(plant.y[5]), plant.yaw_rate)
         self._drive[2:6] = drive_per_hub
@@ -305,9 +410,6 @@ class ScenarioRun:
             rec['kinematic_hitch_angle'][k] = self.lane_hitch.advance(
                 self._travelled, math.tan(self._last_steer) / p.tractor_wheelbase)
         self._last_steer = steer
-        if brake_state is not None:
-            hub['chamber_pressure'][k] = brake_state.chamber_pressure
-            hub['brake_torque'][k] = brake_state.torque
         hub['omega'][k] = plant.omega
         hub['slip'][k] = plant.aux[26:36]
         hub['slip_angle'][k] = plant.aux[36:46]
@@ -315,38 +417,10 @@ class ScenarioRun:
         hub['tire_load'][k] = plant.load
         hub['tire_fx'][k] = plant.aux[6:16]
         hub['tire_fy'][k] = plant.aux[16:26]
-        self.frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
-                                         driver.handwheel, plant.omega * p.tires.rolling_radius,
-                                         brake_status(treadle_pa, brake_state))
-        if self.record_frames:
-            self.frames.append(self.frame)
-        if ev['lifted_wheel_time'] is None and plant.lifted_wheels().any():
-            ev['lifted_wheel_time'] = t
-        # End conditions.
-        if abs(plant.hitch_angle) >= plant.contact_angle:
-            ev['end_reason'], ev['contact'] = 'contact', True
-            return self._end(k)
-        # Lane-relative checks only mean something when the driver follows the lane; an open-loop
-        # steering test drives wherever its steer takes it.
-        # A yaw-out is the tractor turning *into* the curve beyond the lane; pointing out of it is a
-        # plough-out (the rig going straight on), which the lane-excursion check reports instead.
-        into_turn = heading_error * math.copysign(1.0, lane_k) if abs(lane_k) > 1e-6 else abs(heading_error)
-        if self.closed_loop and into_turn > math.radians(YAW_OUT_DEG):
-            self._yaw_out_since = t if self._yaw_out_since is None else self._yaw_out_since
-            if t - self._yaw_out_since >= YAW_OUT_TIME and ev['yaw_out_time'] is None:
-                ev['yaw_out_time'] = self._yaw_out_since
-        else:
-            self._yaw_out_since = None
-        if ev['brake_time'] is not None and plant.speed < cfg.min_speed:
-            ev['end_reason'] = 'stopped'
-            return self._end(k)
-        if self.closed_loop and abs(driver.lane_offset) > 25.0:
-            ev['end_reason'] = 'left_road'
-            return self._end(k)
-        if k == self.n_out:
-            return self._end(k)
-        self.command = PeriodCommand(t, steer, treadle_pa, self._drive)
-        return self.command
+        frame = self.sensors.sample(t, plant.yaw_rate, plant.lateral_accel, plant.longitudinal_accel,
+                                    driver.handwheel, plant.omega * p.tires.rolling_radius,
+                                    brake_status(treadle_pa, brake_state))
+        return steer, treadle_pa, heading_error, lane_k, bool(plant.lifted_wheels().any()), frame
 
     def apply(self, command: PeriodCommand) -> PeriodCommand:
         """Replace this period's command (an intervention's answer); the recorded ``steer`` and
@@ -397,6 +471,8 @@ class ScenarioRun:
         it ran)."""
         k_last = self.k_last if self.finished else max(self.k, 0)
         n = k_last + 1
+        if self._period is not None:
+            self._period.store(self)
         ev, cfg = dict(self.events), self.cfg
         series = {k: v[:n] for k, v in self.rec.items()}
         series.update({k: v[:n] for k, v in self.hub.items()})
@@ -428,9 +504,11 @@ def simulate(sc: Scenario, seed: int = 0, plant_cfg: PlantConfig | None = None,
 
 
 def new_brake_system(run: ScenarioRun) -> BrakeSystem:
-    """The scenario's brake system and ABS controllers, stepped at the run's integration step."""
+    """The scenario's brake system and ABS controllers, stepped at the run's integration step
+    (the ECUs compiled, except on the reference path)."""
     sc = run.scenario
-    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt)
+    return BrakeSystem(load_brake_config(sc.brakes), run.vehicle, sc.tractor_abs, sc.trailer_abs, run.cfg.dt,
+                       compiled_abs=not run.reference)
 
 
 def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Intervention | None = None,
@@ -438,6 +516,8 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
     """Step ``run`` and ``brakes`` period by period. ``until(run)``, asked at every period boundary,
     stops early; the run can be resumed by calling again (or copied first). True once the run has
     ended, False when ``until`` stopped it."""
+    if not run.reference and compiles(run, brakes, intervention):
+        return run_compiled_periods(run, brakes, until)
     plant = run.plant
     while until is None or not until(run):
         cmd = run.begin_period(brakes)
@@ -450,7 +530,7 @@ def run_periods(run: ScenarioRun, brakes: BrakeSystem, intervention: Interventio
                 torque = brakes.step(cmd.treadle, run.abs_wheel_speeds(), plant.omega)
                 run.step(torque)
         else:
-            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.abs_wheel_speeds)
+            run_substeps(plant, brakes, run.substeps, cmd.steer, cmd.treadle, cmd.drive, run.lost_hub, run.lost_from)
         run.end_period()
     return False
 

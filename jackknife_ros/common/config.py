@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import Field, dataclass, field, fields, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, ClassVar, Iterable, Iterator, Mapping, Sequence, TypeVar
 
@@ -422,6 +423,7 @@ def _plain(v: Any) -> Any:
     return v
 
 
+@lru_cache(maxsize=None)        # once per field: every file load asks for the declarations many times
 def _resolved(f: Field, meta_key: str) -> Any:
     spec = f.metadata[meta_key]
     return replace(spec, name=f.name, key=spec.key or f.name)
