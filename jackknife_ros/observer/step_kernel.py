@@ -69,22 +69,16 @@ def nis_monitor(use_r: bool, nis_r: float, ok_r: bool, use_ay: bool, nis_ay: flo
     dof = 0
     used = 0
     bits = 0
-    if use_r:
-        nis_sum += nis_r
-        nis_clipped += (gate if gate < nis_r else nis_r) if math.isfinite(nis_r) else gate
-        dof += 1
-        if ok_r:
-            used += 1
-        else:
-            bits |= _YAW_RATE_REJECTED
-    if use_ay:
-        nis_sum += nis_ay
-        nis_clipped += (gate if gate < nis_ay else nis_ay) if math.isfinite(nis_ay) else gate
-        dof += 1
-        if ok_ay:
-            used += 1
-        else:
-            bits |= _LATERAL_ACCEL_REJECTED
+    for use, nis, ok, rejected_bit in ((use_r, nis_r, ok_r, _YAW_RATE_REJECTED),
+                                       (use_ay, nis_ay, ok_ay, _LATERAL_ACCEL_REJECTED)):
+        if use:
+            nis_sum += nis
+            nis_clipped += (gate if gate < nis else nis) if math.isfinite(nis) else gate
+            dof += 1
+            if ok:
+                used += 1
+            else:
+                bits |= rejected_bit
     if dof == 0:
         return math.nan, dof, used, bits, nis_avg, rejections
     a = (dt / (limits[L_NIS_TAU] + dt)) if math.isfinite(dt) and dt > 0 else 1.0
