@@ -68,7 +68,7 @@ from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.covariance import diagonal, repair, unpack
 from jackknife_ros.observer.faults import FaultRecord
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
-from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import AXLES_NAN, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator, friction_in_use, road_step
@@ -183,8 +183,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._consecutive_rejections = 0
         self._grace_until = _nan
         self._kappa_f = (0.0,) * 5
-        self._kappa_rate = (0.0,) * 5
-        self._kappa_fast = (0.0,) * 5
+        # The fast-filtered slips (0–4) and their rates (5–9, 1/s) of the warning's slip trend.
+        self._slip_trend = np.zeros(10)
         self.low_observability = False
         self._wheel_hitch_rate_from = _nan
         self._predict_only_since = _nan
@@ -277,14 +277,15 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             braking = inp.ax_filtered < -c.braking_decel or (
                 _isfinite(demand) and demand >= c.brake_risk.demand_threshold)
             fe, me = self.friction_estimate, self.mass_estimate
-            self._kappa_f, self._kappa_fast, self._kappa_rate, self.friction = road_step(
-                self._kappa_f, self._kappa_fast, self._kappa_rate, inp.kappa, dt, c.slip_prediction_time_constant,
+            self._kappa_f, self.friction = road_step(
+                self._kappa_f, self._slip_trend, inp.kappa, dt, c.slip_prediction_time_constant,
                 c.slip_trend_time_constant, c.slip_trend_horizon > 0.0, t, inp.ax_filtered,
                 friction_in_use(inp.ax_filtered, inp.ay_filtered), braking, inp.speed, inp.tractor_abs,
                 inp.trailer_abs, demand, inp.longitudinal_accel, fe.state, fe.settings, me.state, me.settings)
         else:
-            self._kappa_f = self._kappa_fast = inp.kappa
-            self._kappa_rate = AXLES_ZERO
+            self._kappa_f = inp.kappa
+            self._slip_trend[:5] = inp.kappa
+            self._slip_trend[5:] = 0.0
 
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC

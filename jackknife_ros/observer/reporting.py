@@ -91,9 +91,9 @@ class ObserverReporting:
         """The warning's time-to-limit prediction for the step being output (see
         :meth:`_predict_time_to_limit`): current steer, speed, braking deceleration, loads and
         filtered slips, with the slip trend when a slip is falling faster than its threshold."""
-        inp, u, kf, kr, mu = self._predictor_args
+        inp, u, kf, mu = self._predictor_args
         c = self.config
-        kr = _abs_held_trend(kr, inp.tractor_abs, inp.trailer_abs)
+        kr = _abs_held_trend(tuple(self._slip_trend[5:].tolist()), inp.tractor_abs, inp.trailer_abs)
         trend = kr if (c.slip_trend_horizon > 0.0 and min(kr) < -c.slip_trend_min_rate) else None
         return self._predict_time_to_limit(horizon, inp.steer, u, min(inp.ax_filtered, 0.0), inp.ax_filtered,
                                            inp.ay_filtered, kf, mu, trend)
@@ -114,7 +114,7 @@ class ObserverReporting:
             predictor = None
             if inp is not None and not self.kinematic and wc.prediction == 'model':
                 # Called by the warning only while the trajectory diverges.
-                self._predictor_args = (inp, u, self._kappa_f, self._kappa_rate, self.friction)
+                self._predictor_args = (inp, u, self._kappa_f, self.friction)
                 predictor = self._warning_predictor
             risk, cause = math.inf, ''
             if inp is not None and not self.kinematic and valid:

@@ -229,18 +229,23 @@ def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple,
 
 
 @njit
-def road_step(kf: tuple, kfast: tuple, krate: tuple, kappa: tuple, dt: float, tau: float, tau_trend: float,
-              trend: bool, t: float, ax_f: float, used: float, braking: bool, speed: float, tractor_abs: float,
-              trailer_abs: float, demand: float, ax: float, friction_state, friction_settings, mass_state,
-              mass_settings) -> tuple:
+def road_step(kf: tuple, slip_trend, kappa: tuple, dt: float, tau: float, tau_trend: float, trend: bool, t: float,
+              ax_f: float, used: float, braking: bool, speed: float, tractor_abs: float, trailer_abs: float,
+              demand: float, ax: float, friction_state, friction_settings, mass_state, mass_settings) -> tuple:
     """The observer's per-step road bookkeeping in one call:
-    :func:`~jackknife_ros.observer.input_kernels.filter_slips`, then :func:`friction_step` and
-    :func:`mass_step` on the low-passed slips. Returns ``(kf, kfast, krate, μ)``."""
-    kf, kfast, krate = filter_slips(kf, kfast, krate, kappa, dt, tau, tau_trend, trend)
+    :func:`~jackknife_ros.observer.input_kernels.filter_slips` (the fast-filtered slips and their
+    rates in ``slip_trend``, 10, updated in place), then :func:`friction_step` and :func:`mass_step`
+    on the low-passed slips. Returns ``(kf, μ)``."""
+    s = slip_trend
+    kf, kfast, krate = filter_slips(kf, (s[0], s[1], s[2], s[3], s[4]), (s[5], s[6], s[7], s[8], s[9]), kappa, dt,
+                                    tau, tau_trend, trend)
+    for i in range(5):
+        s[i] = kfast[i]
+        s[5 + i] = krate[i]
     mu = friction_step(friction_state, friction_settings, t, dt, ax_f, used, kf, tractor_abs, trailer_abs,
                        braking, speed)
     mass_step(mass_state, mass_settings, t, dt, demand, ax, kf, tractor_abs, trailer_abs, speed)
-    return kf, kfast, krate, mu
+    return kf, mu
 
 
 class FrictionEstimator:
