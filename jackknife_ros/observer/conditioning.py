@@ -17,6 +17,7 @@ from jackknife_ros.observer import conditioning_kernel as ck
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorMonitor
 from jackknife_ros.observer.input_kernels import steer_gain
+from jackknife_ros.observer.kernels import as_kernel_vector
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -107,8 +108,9 @@ class InputConditioner:
         self.params = params
         self.config = config
         tr = params.tires
-        self._y = tuple(float(v) for v in (0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
-                                           0.5 * tr.track_dual, 0.5 * tr.track_dual))
+        # Half-tracks of the five axles (m), in the kernels' container (an array unboxes faster).
+        self._y = as_kernel_vector((0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
+                                    0.5 * tr.track_dual, 0.5 * tr.track_dual))
         self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
         self._steering_ratio = params.steering_ratio
         c = config
