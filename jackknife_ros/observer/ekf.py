@@ -43,15 +43,19 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   Known limit: a jackknife that starts only after every axle has locked is not warned (in the
   detection study every jackknife alarm came before the lock, with the drive slip ≈ −0.1).
 
-The kinematic mode and the low-observability hold are in :mod:`jackknife_ros.observer.regimes`,
-the warning's inputs and the output in :mod:`jackknife_ros.observer.reporting`, the packed
-covariance's algebra in :mod:`jackknife_ros.observer.covariance`.
+The kinematic mode is in :mod:`jackknife_ros.observer.regimes`, the warning's inputs and the output
+in :mod:`jackknife_ros.observer.reporting`, the packed covariance's algebra in
+:mod:`jackknife_ros.observer.covariance`.
 
 The numeric hot path (model, Jacobian, covariance propagation, Joseph updates, wheel-speed
 conditioning, the warning's forward prediction) is in :mod:`jackknife_ros.observer.kernels` as flat scalar
 functions compiled with numba when available (``JACKKNIFE_NO_NUMBA=1`` runs the same functions
-interpreted, with identical outputs; ``test_ekf_core.py``); one compiled call does a whole
-predict-and-update step. ``test_ekf_model.py`` checks the kernels against
+interpreted, with identical outputs; ``test_ekf_core.py``); one compiled call
+(:func:`jackknife_ros.observer.step_kernel.ekf_step_monitored`) does a whole predict-and-update
+step with its bookkeeping (NIS monitor, variance caps, divergence tests, the low-observability
+hold), another (:func:`jackknife_ros.observer.road_estimates.road_step`) the slip filters and the
+friction and mass estimates; Python keeps the strings, re-initialisation and the warning's state
+machine. ``test_ekf_model.py`` checks the kernels against
 :class:`~jackknife_ros.vehicle.observer_model.ObserverModel` to rounding.
 """
 from __future__ import annotations
