@@ -28,6 +28,7 @@ from jackknife_ros.common.jit import njit
 from sim_nodes.brakes.abs_kernel import py_max, py_min
 from sim_nodes.plant.dynamics import A_AX1, A_AY1, IGAM, IOMEGA, IPSI, IQ, IR, IU, IV, IX, IY, N_HUBS
 from sim_nodes.plant.truck import HUB_SIDE
+from sim_nodes.world.driver import predicted_rear_point
 from sim_nodes.world.road import friction_at, project_on_polyline
 
 if TYPE_CHECKING:
@@ -128,6 +129,10 @@ def _steer_profile(dp: np.ndarray, t: float) -> float:
     return amp * math.sin(2 * math.pi * dp[D_FREQUENCY] * tau)
 
 
+#: The driver's preview geometry, compiled from its one (plain-Python) definition.
+_predicted_rear_point = njit(predicted_rear_point)
+
+
 @njit
 def _treadle(tp: np.ndarray, t: float) -> float:
     """TreadleProfile: ``tp`` = (profile present, pressure Pa, ramp s, applied at, released at;
@@ -155,17 +160,9 @@ def _driver(dp: np.ndarray, ds: np.ndarray, tp: np.ndarray, spc_speed: np.ndarra
     else:
         rear = dp[D_REAR]
         uu = py_max(u, 0.5)
-        xr = X - rear * math.cos(psi)
-        yr = Y - rear * math.sin(psi)
-        course = psi + math.atan2(v - rear * r, uu)
         kv = r / uu
         look = py_max(dp[D_MIN_PREVIEW], uu * dp[D_PREVIEW])
-        if abs(kv * look) < 1e-6:
-            fx, fy, fh = xr + look * math.cos(course), yr + look * math.sin(course), course
-        else:
-            fh = course + kv * look
-            fx = xr + (math.sin(fh) - math.sin(course)) / kv
-            fy = yr - (math.cos(fh) - math.cos(course)) / kv
+        fx, fy, fh = _predicted_rear_point(X, Y, psi, v, r, uu, rear, kv, look)
         s_rear = s - rear
         qx, qy, _, _ = lane_point(ps, px, py, ph, pk, length, s_rear + look)
         gap = -(qx - fx) * math.sin(fh) + (qy - fy) * math.cos(fh)

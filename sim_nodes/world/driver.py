@@ -103,6 +103,22 @@ class TreadleProfile:
         return self.pressure * min(1.0, (t - self.applied_at) / self.ramp_time)
 
 
+def predicted_rear_point(X: float, Y: float, psi: float, v: float, r: float, uu: float, rear: float,
+                         kv: float, look: float) -> tuple[float, float, float]:
+    """Where the rear axle will be one preview distance ``look`` (m) ahead, and its heading there:
+    from the rear axle (``rear`` m behind the CG at ``X, Y``, heading ``psi``), along its course
+    (the velocity direction: lateral velocity ``v`` and yaw rate ``r`` at forward speed ``uu``),
+    on the arc of curvature ``kv`` = r/uu it is turning now. Returns (x, y, heading), m and rad.
+    Plain Python: the driver's reference; the compiled driver period compiles this same function."""
+    xr = X - rear * math.cos(psi)
+    yr = Y - rear * math.sin(psi)
+    course = psi + math.atan2(v - rear * r, uu)
+    if abs(kv * look) < 1e-6:
+        return xr + look * math.cos(course), yr + look * math.sin(course), course
+    fh = course + kv * look
+    return xr + (math.sin(fh) - math.sin(course)) / kv, yr - (math.cos(fh) - math.cos(course)) / kv, fh
+
+
 class Driver:
     """Steering, throttle and brake commands, updated every driver period."""
 
@@ -153,17 +169,9 @@ class Driver:
             # current rotation, the loop is damped: a rig that is already turning enough is not
             # steered further.
             uu = max(u, 0.5)
-            xr = X - self.rear_offset * math.cos(psi)
-            yr = Y - self.rear_offset * math.sin(psi)
-            course = psi + math.atan2(v - self.rear_offset * r, uu)
             kv = r / uu
             look = max(c.min_preview, uu * c.preview_time)
-            if abs(kv * look) < 1e-6:
-                fx, fy, fh = xr + look * math.cos(course), yr + look * math.sin(course), course
-            else:
-                fh = course + kv * look
-                fx = xr + (math.sin(fh) - math.sin(course)) / kv
-                fy = yr - (math.cos(fh) - math.cos(course)) / kv
+            fx, fy, fh = predicted_rear_point(X, Y, psi, v, r, uu, self.rear_offset, kv, look)
             s_rear = self.path_s - self.rear_offset  # along the lane, close enough for preview
             px, py, _, _ = self.path.point(s_rear + look)
             gap = -(px - fx) * math.sin(fh) + (py - fy) * math.cos(fh)
