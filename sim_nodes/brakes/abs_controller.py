@@ -64,7 +64,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
@@ -226,6 +226,35 @@ def check_ecu_arguments(mode: str, rolling_radius: float) -> None:
         raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
 
 
+class EcuConstants(NamedTuple):
+    """What an ECU derives once from its parameters (both implementations: :class:`AbsController`
+    and its compiled twin): per channel the hold and dump slips (``mode`` ``'slow'`` multiplies
+    them), the chamber's fill and exhaust factors per control tick; the re-application's build and
+    hold pulses and the deceleration window, in control ticks."""
+
+    hold: list[float]
+    dump: list[float]
+    fill: list[float]
+    exhaust: list[float]
+    build_ticks: int
+    hold_ticks: int
+    window_ticks: int
+
+
+def ecu_constants(params: 'AbsParams', mode: str) -> EcuConstants:
+    """The :class:`EcuConstants` of an ECU with ``params`` in ``mode``."""
+    pos = params.topology.channel_position
+    factor = params.slow_threshold_factor if mode == 'slow' else 1.0
+    T = params.control_period
+    return EcuConstants(hold=[params.hold_slip[p] * factor for p in pos],
+                        dump=[params.dump_slip[p] * factor for p in pos],
+                        fill=[-math.expm1(-T / params.chamber_tau[p][0]) for p in pos],
+                        exhaust=[math.exp(-T / params.chamber_tau[p][1]) for p in pos],
+                        build_ticks=max(1, round(params.reapply_build / T)),
+                        hold_ticks=max(0, round(params.reapply_hold / T)),
+                        window_ticks=max(1, round(params.ref_decel_window / T)))
+
+
 @dataclass
 class _Channel:
     in_cycle: bool = False      # inside an ABS cycle
@@ -270,16 +299,10 @@ class AbsController:
         topo = params.topology
         self.n_sensed = len(topo.sensed_hubs)
         self.n_channels = len(topo.channel_hubs)
-        factor = params.slow_threshold_factor if mode == 'slow' else 1.0
-        self._hold = [params.hold_slip[p] * factor for p in topo.channel_position]
-        self._dump = [params.dump_slip[p] * factor for p in topo.channel_position]
-        T = params.control_period
-        self._fill = [-math.expm1(-T / params.chamber_tau[p][0]) for p in topo.channel_position]
-        self._exhaust = [math.exp(-T / params.chamber_tau[p][1]) for p in topo.channel_position]
-        self._period = T
-        self._build_ticks = max(1, round(params.reapply_build / T))
-        self._hold_ticks = max(0, round(params.reapply_hold / T))
-        self._window_ticks = max(1, round(params.ref_decel_window / T))
+        k = ecu_constants(params, mode)
+        self._hold, self._dump, self._fill, self._exhaust = k.hold, k.dump, k.fill, k.exhaust
+        self._build_ticks, self._hold_ticks, self._window_ticks = k.build_ticks, k.hold_ticks, k.window_ticks
+        T = self._period = params.control_period
         # Shortest span of samples that gives a slope: shorter ones are dominated by the
         # wheel-speed noise and the wheels' own oscillation.
         self._min_span = max(2 * T, 0.05)

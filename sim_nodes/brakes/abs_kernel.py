@@ -31,6 +31,7 @@ from sim_nodes.brakes.abs_controller import (
     AbsParams,
     FaultRecord,
     check_ecu_arguments,
+    ecu_constants,
 )
 
 # Float parameters (EcuState.fp).
@@ -467,17 +468,15 @@ class CompiledAbsController:
         topo = params.topology
         self.n_sensed = n = len(topo.sensed_hubs)
         self.n_channels = m = len(topo.channel_hubs)
-        factor = params.slow_threshold_factor if mode == 'slow' else 1.0
+        k = ecu_constants(params, mode)
         T = params.control_period
-        window_ticks = max(1, round(params.ref_decel_window / T))
+        window_ticks = k.window_ticks
         p = params
         fp = np.array([T, self.radius, max(2 * T, 0.05), p.ref_decel_window, p.ref_decel_offset,
                        p.ref_decel_offset_idle, p.ref_decel_min, p.ref_decel_max, p.ref_decel_rise, p.ref_release,
                        p.ref_top_window, p.sensor_max_speed, p.sensor_max_rate, p.accel_k1, p.accel_k2,
                        p.cycle_exit, p.min_speed])
-        ip = np.array([window_ticks, max(1, round(p.reapply_build / T)), max(0, round(p.reapply_hold / T)),
-                       int(mode == 'off')], dtype=np.int64)
-        pos = topo.channel_position
+        ip = np.array([window_ticks, k.build_ticks, k.hold_ticks, int(mode == 'off')], dtype=np.int64)
         lag = p.computation_lag_periods
         sizes = (n, m, window_ticks + 2, window_ticks + 1, lag)
         nf, ni, nc = block_sizes(*sizes)
@@ -487,10 +486,7 @@ class CompiledAbsController:
         e = self.state = ecu_views(*self.blocks)
         e.fp[:] = fp
         e.ip[:] = ip
-        e.hold[:] = [p.hold_slip[q] * factor for q in pos]
-        e.dump[:] = [p.dump_slip[q] * factor for q in pos]
-        e.fill[:] = [-math.expm1(-T / p.chamber_tau[q][0]) for q in pos]
-        e.exhaust[:] = [math.exp(-T / p.chamber_tau[q][1]) for q in pos]
+        e.hold[:], e.dump[:], e.fill[:], e.exhaust[:] = k.hold, k.dump, k.fill, k.exhaust
         e.fault_slot[:] = [p.sensor_spn.index(spn) for spn in p.sensor_spn]
         self.reset()
 
