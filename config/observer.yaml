@@ -337,6 +337,13 @@ warning:
   # Stable steering responses also have outward q̇ briefly; the predicted time to limit rejects
   # them (no new alarm on the linear-range, dlc-curve, yard-turn or ABS-on runs, seeds 0-3).
   min_outward_accel_deg_s2: 5.0
+  # With the model prediction, also diverging when |q| grows beyond this fraction of the rate limit,
+  # whatever the sign of γ (0 disables). Not in the source. A trailer swinging back through the
+  # lane's articulation leaves the box through the rate limit while γ still points the other way;
+  # the branches above never saw that exit coming (the alarm came 0.01-0.15 s after it).
+  # Training runs (issue #10, 700): early alarms on jackknife runs 59 -> 73 of 78, on all positive
+  # runs 145 -> 173 of 210, false alarms 12 -> 14 of 490 stable; 0.25 and 0.5 gave the same.
+  rate_approach_fraction: 0.5
   # First-order low-pass (s) on the estimator's hitch acceleration q̇ for the divergence test (0:
   # none). Not in the source. q̇ is a model output at the posterior and noisy with ABS or locked
   # wheels; unfiltered, the test flickered and a μ 0.3 tractor-lock jackknife (seed 1) raised its

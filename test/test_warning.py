@@ -311,6 +311,42 @@ def test_outward_hitch_acceleration_counts_as_diverging_even_with_the_rate_still
         assert not w2.diverging
 
 
+def test_a_swing_back_through_the_rate_limit_is_caught_before_it_leaves_the_box():
+    # The trailer swings back from −6° toward the lane's articulation with the hitch rate growing
+    # (q̇ = +20°/s²): it leaves the box through the rate limit while γ still points the other way
+    # (γ·q < 0), which neither the outward-rate nor the outward-acceleration branch calls diverging.
+    # The estimator's prediction (here: the trajectory's own future) sees the exit coming.
+    t = np.arange(0.0, 1.0, DT)
+    qd = 20.0 * DEG
+    q = 1.0 * DEG + qd * t
+    g = -6.0 * DEG + 1.0 * DEG * t + 0.5 * qd * t ** 2
+    exit_t = float(t[np.argmax(np.abs(q) > 8.0 * DEG)])
+
+    def run(cfg: WarningConfig) -> list[WarningLevel]:
+        w = JackknifeWarning(cfg)
+        out = []
+        for ti, gi, qi in zip(t, g, q):
+            def predictor(horizon: float, now: float = float(ti)) -> float:
+                return exit_t - now if exit_t - now <= horizon else math.inf
+            out.append(w.update(float(ti), float(gi), float(qi), qd, 20.0, True, predictor))
+        return out
+
+    levels = run(WarningConfig())
+    caution = first(levels, CAUTION, t)
+    assert caution is not None and caution < exit_t - 0.15
+    assert first(levels, WARNING, t) > caution
+    assert first(run(WarningConfig(rate_approach_fraction=0.0)), CAUTION, t) >= exit_t
+    # Without a prediction (the trend baselines) the branch stays off: a trend cannot tell this
+    # swing from one that peaks just below the limit.
+    assert first(drive(JackknifeWarning(WarningConfig(prediction='trend')), t, g, q, np.full(t.shape, qd)),
+                 CAUTION, t) >= exit_t
+    # Below the fraction of the rate limit, or with |q| no longer growing, it is not diverging.
+    for q_now, qd_now in ((3.9, 20.0), (6.0, -3.0)):
+        w = JackknifeWarning(WarningConfig())
+        w.update(0.0, -6.0 * DEG, q_now * DEG, qd_now * DEG, 20.0, True, lambda h: 0.1)
+        assert not w.diverging
+
+
 def test_min_outward_accel_is_read_in_degrees():
     cfg = WarningConfig.from_mapping({'min_outward_accel_deg_s2': 10.0}, prefix='warning.')
     assert cfg.min_outward_accel == pytest.approx(10.0 * DEG)

@@ -18,6 +18,15 @@ Definitions
     that starts from the steady articulation of a curve (``q ≈ 0`` or still returning, typical of
     Phase II braking at peak lateral acceleration) is outward in ``q̇`` 0.05–0.1 s before ``q``
     crosses ``min_outward_rate``; the time-to-limit test then decides, as for the rate branch.
+    Also diverging: ``|q|`` beyond ``rate_approach_fraction`` of the rate limit and still growing,
+    ``q·q̇ > 0``, whatever the sign of ``γ`` (0 disables this branch). A trailer that swings back
+    through the lane's articulation faster than the box allows leaves it through the rate limit
+    while ``γ`` still points the other way (``γ·q < 0``): an abrupt lane change, or the driver's
+    correction in a curve before the brakes go on. The first two branches never see that exit
+    coming; the time-to-limit test, which includes the rate limit, decides here too. This branch
+    needs the estimator's own prediction (``predictor``): a constant-acceleration trend cannot tell
+    a swing that peaks just below the rate limit (``q̇`` falls to zero at the peak) from one that
+    crosses it, and calls every brisk lane change diverging.
     ``q̇`` is low-passed with ``hitch_accel_time_constant`` for this test (estimators' q̇ is noisy).
 *time to limit* τ_L
     When the estimator can predict its own state (the EKF integrates its nonlinear model forward
@@ -120,6 +129,8 @@ class WarningConfig(Config):
     min_outward_accel: float = setting(5.0, 'deg/s²', 'outward hitch acceleration that also counts as '
                                        'diverging (0 disables)', key='min_outward_accel_deg_s2', ge=0,
                                        scale=_RAD)
+    rate_approach_fraction: float = setting(0.5, '', 'with a model prediction, also diverging when |q| grows '
+                                            'beyond this × hitch_rate_limit (0 disables)', ge=0, le=1)
     hitch_accel_time_constant: float = setting(0.05, 's', 'low-pass of q̇ for the divergence test (0: none)',
                                                ge=0)
     prediction: str = setting('model', '', "time to limit from the estimator's model or a constant-"
@@ -259,7 +270,9 @@ class JackknifeWarning:
 
         self.outside = abs(g) > c.hitch_angle_limit or abs(q) > c.hitch_rate_limit
         self.diverging = ((g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
-                          or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel))
+                          or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel)
+                          or (c.rate_approach_fraction > 0.0 and predictor is not None and q * qd > 0.0
+                              and abs(q) >= c.rate_approach_fraction * c.hitch_rate_limit))
         if self.diverging:
             if predictor is not None and c.prediction == 'model':
                 self.time_to_limit = predictor(c.prediction_horizon)
