@@ -1,7 +1,7 @@
 """Reading the sensor messages by field and joint name, without rclpy.
 
 The one implementation behind :mod:`jackknife_ros.ros_messages` (the nodes) and
-:mod:`jackknife_ros.bag.replay` (offline, on messages decoded from a bag): anything with the
+:mod:`jackknife_ros.bag.sensor_bag` (offline, on messages decoded from a bag): anything with the
 message's attribute names will do. The layouts are documented in :mod:`jackknife_ros.ros_messages`.
 """
 from __future__ import annotations

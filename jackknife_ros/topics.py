@@ -1,7 +1,7 @@
 """Names of the jackknife graph's topics, joints and frame: their one definition, without ROS.
 
 :mod:`jackknife_ros.ros_messages` builds and parses the messages carrying these names (the layouts
-are documented there); the offline bag tools (:mod:`jackknife_ros.bag.replay`), which must run
+are documented there); the offline bag tools (:mod:`jackknife_ros.bag.sensor_bag`), which must run
 without rclpy, and the nodes use the same constants.
 """
 from __future__ import annotations

@@ -370,7 +370,8 @@ def test_sensor_topics_recorded_live_replay_into_the_same_frames(ros_context, tm
     from sensor_msgs.msg import Imu, JointState
 
     import jackknife_ros.ros_messages as rm
-    from jackknife_ros.bag.replay import read_sensor_bag, replay_observer
+    from jackknife_ros.bag.sensor_bag import read_sensor_bag
+    from jackknife_ros.evaluation.replay import replay_observer
     from jackknife_ros.evaluation.scoring import make_frames, scenario_library, simulate_truth
     run = simulate_truth(scenario_library(half_gvw)['step_2deg_60kph'], half_gvw)
     frames = make_frames(run)[:150]

@@ -111,7 +111,7 @@ def _small_bag(path: Path) -> Path:
     """Two seconds of steady straight driving at 15 m/s as sensor topics (100 Hz)."""
     import numpy as np
 
-    from jackknife_ros.bag.replay import write_sensor_bag
+    from jackknife_ros.bag.sensor_bag import write_sensor_bag
     from jackknife_ros.observer.sensor_frame import SensorFrame
     frames = [SensorFrame(t=k * 0.01, yaw_rate=0.0, lateral_accel=0.0, longitudinal_accel=0.0,
                           imu_stamp=k * 0.01, handwheel_angle=0.0, steering_stamp=k * 0.01,

@@ -10,7 +10,7 @@ SingleThreadedExecutor, judged against the plant's own truth.
   within one control period.
 
 Truth comes from the recorded bag's ``/truth/hitch`` (the plant of the very run the observer saw),
-read with :func:`jackknife_ros.bag.replay.read_sensor_bag`.
+read with :func:`jackknife_ros.bag.sensor_bag.read_sensor_bag`.
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ import pytest
 from conftest import next_domain_id, spin_until, tear_down
 
 from jackknife_ros import ros_messages as rm
-from jackknife_ros.bag.replay import read_sensor_bag
+from jackknife_ros.bag.sensor_bag import read_sensor_bag
 from jackknife_ros.evaluation.scoring import box_exit_time
 from jackknife_ros.observer.config import load_observer_config
 from sim_nodes.graph import GraphResult, run_graph

@@ -39,7 +39,7 @@ def test_plant_scenario(capsys):
 
 
 def test_bag_run(tmp_path, capsys):
-    from jackknife_ros.bag.replay import TruthTrack, write_sensor_bag
+    from jackknife_ros.bag.sensor_bag import TruthTrack, write_sensor_bag
     from jackknife_ros.evaluation import scoring as ev
     from jackknife_ros.vehicle.params import load_vehicle
     p = load_vehicle('half_gvw')

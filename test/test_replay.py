@@ -11,17 +11,19 @@ import pytest
 from _bag_support import frames_equal
 
 from jackknife_ros.bag import BagError, BagReader, BagWriter, OfferedQos, message_definition
-from jackknife_ros.bag.replay import (
-    LAYOUT,
+from jackknife_ros import topics
+from jackknife_ros.bag.sensor_bag import (
+    IMU_TYPE,
+    JOINT_STATE_TYPE,
     ReplayError,
     TruthTrack,
     imu_cdr,
     joint_state_cdr,
     read_sensor_bag,
-    replay_observer,
     write_sensor_bag,
 )
 from jackknife_ros.cli import main as cli_main
+from jackknife_ros.evaluation.replay import replay_observer
 from jackknife_ros.evaluation.scoring import SensorNoise, make_frames, scenario_library, simulate_truth
 from jackknife_ros.observer.config import load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver
@@ -84,9 +86,9 @@ def _assert_same_frames(got, want, tol=1e-9):
 def test_round_trip_header_time_reproduces_every_frame(bag, clean_frames, truth):
     sb = read_sensor_bag(bag)
     assert sb.recovery.complete and not sb.problems
-    assert sb.counts == {LAYOUT.imu_topic: len(clean_frames), LAYOUT.steering_topic: len(clean_frames),
-                         LAYOUT.wheel_speeds_topic: len(clean_frames),
-                         LAYOUT.truth_hitch_topic: truth.t.size}
+    assert sb.counts == {topics.IMU_TOPIC: len(clean_frames), topics.STEERING_TOPIC: len(clean_frames),
+                         topics.WHEEL_SPEEDS_TOPIC: len(clean_frames),
+                         topics.TRUTH_HITCH_TOPIC: truth.t.size}
     _assert_same_frames(sb.frames, clean_frames)
     # Values are float64 in the messages: bit-exact, not merely close.
     assert sb.frames[100].yaw_rate == clean_frames[100].yaw_rate
@@ -117,7 +119,7 @@ def test_encoder_output_is_what_mcap_ros2_and_rosbags_decode(bag, clean_frames):
     from mcap_ros2.decoder import DecoderFactory
     with open(bag, 'rb') as fh:
         imu = [m.decoded_message for m in make_reader(
-            fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(LAYOUT.imu_topic)]
+            fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics.IMU_TOPIC)]
     assert len(imu) == len(clean_frames)
     f = clean_frames[321]
     m = imu[321]
@@ -126,7 +128,7 @@ def test_encoder_output_is_what_mcap_ros2_and_rosbags_decode(bag, clean_frames):
     assert m.orientation_covariance[0] == -1.0     # orientation marked unknown (REP 145)
     from rosbags.highlevel import AnyReader
     with AnyReader([bag]) as r:
-        conns = [c for c in r.connections if c.topic == LAYOUT.wheel_speeds_topic]
+        conns = [c for c in r.connections if c.topic == topics.WHEEL_SPEEDS_TOPIC]
         msgs = [r.deserialize(raw, c.msgtype) for c, _, raw in r.messages(connections=conns)]
     assert list(msgs[321].name) == list(HUB_NAMES)
     np.testing.assert_array_equal(np.asarray(msgs[321].velocity), clean_frames[321].wheel_speed)
@@ -159,8 +161,8 @@ def test_replay_observer_equals_running_the_observer_on_the_frames(bag, clean_fr
 def sensor_writer(path) -> BagWriter:
     """A bag writer with the observer's three sensor topics added."""
     w = BagWriter(path)
-    for topic, msg_type in ((LAYOUT.imu_topic, LAYOUT.imu_type), (LAYOUT.steering_topic, LAYOUT.joint_state_type),
-                            (LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type)):
+    for topic, msg_type in ((topics.IMU_TOPIC, IMU_TYPE), (topics.STEERING_TOPIC, JOINT_STATE_TYPE),
+                            (topics.WHEEL_SPEEDS_TOPIC, JOINT_STATE_TYPE)):
         w.add_topic(topic, msg_type, OfferedQos())
     return w
 
@@ -173,12 +175,12 @@ def test_imu_sent_before_steering_of_the_same_instant_still_forms_one_frame(clea
     with sensor_writer(p) as w:
         for f in frames:
             ns = int(round(f.t * 1e9))
-            w.write(LAYOUT.imu_topic, imu_cdr(ns, {
+            w.write(topics.IMU_TOPIC, imu_cdr(ns, {
                 'angular_velocity.z': f.yaw_rate, 'linear_acceleration.x': f.longitudinal_accel,
                 'linear_acceleration.y': f.lateral_accel}), ns)
-            w.write(LAYOUT.steering_topic, joint_state_cdr(ns, ['handwheel'], [f.handwheel_angle]),
+            w.write(topics.STEERING_TOPIC, joint_state_cdr(ns, ['handwheel'], [f.handwheel_angle]),
                     ns + 1000)
-            w.write(LAYOUT.wheel_speeds_topic, joint_state_cdr(ns, HUB_NAMES, (),
+            w.write(topics.WHEEL_SPEEDS_TOPIC, joint_state_cdr(ns, HUB_NAMES, (),
                                                                f.wheel_speed), ns + 2000)
     got = read_sensor_bag(p).frames
     assert [g.handwheel_angle for g in got] == [f.handwheel_angle for f in frames]
@@ -199,10 +201,10 @@ def _bag_with(tmp_path, name, steering=None, wheels=None, imu_raw=None, n=5):
         for k in range(n):
             ns = 10**9 + k * 10**7
             if steering is not None:
-                w.write(LAYOUT.steering_topic, joint_state_cdr(ns, **steering), ns)
+                w.write(topics.STEERING_TOPIC, joint_state_cdr(ns, **steering), ns)
             if wheels is not None:
-                w.write(LAYOUT.wheel_speeds_topic, joint_state_cdr(ns, **wheels), ns)
-            w.write(LAYOUT.imu_topic, imu_raw if (imu_raw is not None and k == 2) else imu_cdr(
+                w.write(topics.WHEEL_SPEEDS_TOPIC, joint_state_cdr(ns, **wheels), ns)
+            w.write(topics.IMU_TOPIC, imu_raw if (imu_raw is not None and k == 2) else imu_cdr(
                 ns, {'angular_velocity.z': 0.1}), ns)
     return p
 
@@ -218,9 +220,9 @@ def test_malformed_messages_are_counted_and_do_not_replace_the_newest_sample(tmp
     assert all(np.isnan(f.wheel_speed).all() and math.isnan(f.wheel_speed_stamp)
                for f in sb.frames)
     assert all(f.yaw_rate == 0.1 for f in sb.frames)
-    assert sb.problems[f'{LAYOUT.imu_topic}: message does not decode'] == 1
-    assert sb.problems[f"{LAYOUT.steering_topic}: steering: no 'handwheel' joint in ['steer']"] == 5
-    assert sb.problems[f'{LAYOUT.wheel_speeds_topic}: wheel speeds: 2 names but 1 velocity '
+    assert sb.problems[f'{topics.IMU_TOPIC}: message does not decode'] == 1
+    assert sb.problems[f"{topics.STEERING_TOPIC}: steering: no 'handwheel' joint in ['steer']"] == 5
+    assert sb.problems[f'{topics.WHEEL_SPEEDS_TOPIC}: wheel speeds: 2 names but 1 velocity '
                        f'values'] == 5
 
 
@@ -233,7 +235,7 @@ def test_a_rejected_message_keeps_the_previous_sample_with_its_stamp(clean_frame
     with sensor_writer(q) as w:
         for m in msgs:
             data = m.data
-            if m.topic == LAYOUT.wheel_speeds_topic and m.log_time_ns == msgs[-1].log_time_ns:
+            if m.topic == topics.WHEEL_SPEEDS_TOPIC and m.log_time_ns == msgs[-1].log_time_ns:
                 data = joint_state_cdr(0, ['L1', 'L1'], velocity=[1.0, 2.0])   # duplicate
             w.write(m.topic, data, m.log_time_ns)
     sb = read_sensor_bag(q)
@@ -277,11 +279,11 @@ def test_layout_reads_what_ros_messages_writes():
     imu, steering, wheels = rm.frame_messages(f)
     # Bytes made by rclpy from ros_messages, read by the replay's parsers (no rclpy there).
     from jackknife_ros.sensor_messages import parse_imu, parse_steering, parse_wheel_speeds
-    d_imu = parse_imu(decode(LAYOUT.imu_type, serialize_message(imu)))
+    d_imu = parse_imu(decode(IMU_TYPE, serialize_message(imu)))
     assert (d_imu.yaw_rate, d_imu.lateral_accel, d_imu.longitudinal_accel) == (0.1, -0.5, -2.0)
-    assert parse_steering(decode(LAYOUT.joint_state_type,
+    assert parse_steering(decode(JOINT_STATE_TYPE,
                                  serialize_message(steering))).handwheel_angle == 0.7
-    assert parse_wheel_speeds(decode(LAYOUT.joint_state_type, serialize_message(wheels))
+    assert parse_wheel_speeds(decode(JOINT_STATE_TYPE, serialize_message(wheels))
                               ).wheel_speed == tuple(np.arange(10.0) + 0.5)
 
 
@@ -299,11 +301,11 @@ def test_written_messages_are_byte_identical_to_the_ros_side_conversions(tmp_pat
     with BagReader(p) as r:
         got = {m.topic: m.data for m in r.messages()}
     from jackknife_ros.bag import decode
-    for topic, msg in zip((LAYOUT.imu_topic, LAYOUT.steering_topic, LAYOUT.wheel_speeds_topic),
+    for topic, msg in zip((topics.IMU_TOPIC, topics.STEERING_TOPIC, topics.WHEEL_SPEEDS_TOPIC),
                           rm.frame_messages(f)):
         ref = serialize_message(msg)
         assert len(got[topic]) == len(ref), topic
-        msg_type = LAYOUT.imu_type if topic == LAYOUT.imu_topic else LAYOUT.joint_state_type
+        msg_type = IMU_TYPE if topic == topics.IMU_TOPIC else JOINT_STATE_TYPE
         # repr spells nan as nan, so equal reprs mean equal fields, nan included.
         assert repr(decode(msg_type, got[topic])) == repr(decode(msg_type, ref)), topic
 
@@ -316,7 +318,7 @@ def test_bag_without_imu_or_with_a_wrong_type_is_a_clear_error(tmp_path):
         read_sensor_bag(p)
     p2 = tmp_path / 'wrongtype.mcap'
     with BagWriter(p2) as w:
-        w.add_topic(LAYOUT.imu_topic, 'sensor_msgs/msg/JointState', OfferedQos())
+        w.add_topic(topics.IMU_TOPIC, 'sensor_msgs/msg/JointState', OfferedQos())
     with pytest.raises(ReplayError, match='has type sensor_msgs/msg/JointState'):
         read_sensor_bag(p2)
     with pytest.raises(ReplayError, match='time_source'):
@@ -364,8 +366,8 @@ def test_truncated_bag_replays_a_prefix_and_says_so(bag, clean_frames, tmp_path,
 def test_cli_bag_info_and_replay_json(bag, clean_frames, capsys, tmp_path):
     assert cli_main(['bag', 'info', str(bag), '--json']) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info['topics'][LAYOUT.imu_topic]['message_count'] == len(clean_frames)
-    assert info['topics'][LAYOUT.imu_topic]['offered_qos_profiles'][0]['reliability'] == \
+    assert info['topics'][topics.IMU_TOPIC]['message_count'] == len(clean_frames)
+    assert info['topics'][topics.IMU_TOPIC]['offered_qos_profiles'][0]['reliability'] == \
         'best_effort'
     assert info['recovery']['complete'] is True
     assert info['duration_s'] == pytest.approx(clean_frames[-1].t - clean_frames[0].t, abs=1e-6)
@@ -403,14 +405,14 @@ def test_a_damaged_message_definition_is_one_clean_error(clean_frames, tmp_path,
     """Every IMU message of a bag whose stored Imu definition does not parse: one line, exit 2,
     not the parser's complaint once per message."""
     p = tmp_path / 'baddef.mcap'
-    enc, text = message_definition(LAYOUT.imu_type)
+    enc, text = message_definition(IMU_TYPE)
     with BagWriter(p) as w:
-        w.add_topic(LAYOUT.imu_topic, LAYOUT.imu_type, OfferedQos(),
+        w.add_topic(topics.IMU_TOPIC, IMU_TYPE, OfferedQos(),
                     definition=(enc, text.replace('float64[9] orientation_covariance',
                                                   'flo@t64[9] orientation_covariance')))
         for f in clean_frames[:200]:
             ns = int(round(f.t * 1e9))
-            w.write(LAYOUT.imu_topic, imu_cdr(ns, {'angular_velocity.z': f.yaw_rate}), ns)
+            w.write(topics.IMU_TOPIC, imu_cdr(ns, {'angular_velocity.z': f.yaw_rate}), ns)
     with pytest.raises(ReplayError, match='definition of sensor_msgs/msg/Imu does not parse'):
         read_sensor_bag(p)
     capsys.readouterr()

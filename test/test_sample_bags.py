@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from jackknife_ros.bag.reader import BagReader
-from jackknife_ros.bag.replay import replay_observer
+from jackknife_ros.evaluation.replay import replay_observer
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 JACKKNIFE = BAGS / 'bit-empty-mu030-tractoroff-drum-half-seed0'

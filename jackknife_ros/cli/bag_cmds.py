@@ -1,7 +1,7 @@
 """``jackknife bag info`` and ``jackknife replay``: look into a recorded bag, run the observer on it.
 
 Neither needs ROS: the bag is read with :mod:`jackknife_ros.bag` and replayed with
-:mod:`jackknife_ros.bag.replay`. Both say ``partial: true`` (exit status 3) when the bag is
+:mod:`jackknife_ros.evaluation.replay`. Both say ``partial: true`` (exit status 3) when the bag is
 damaged, cut or was never closed, and name the log-time ranges in which data was lost.
 """
 from __future__ import annotations
@@ -57,7 +57,7 @@ def replay_report(path: str, vehicle: str, observer_config: str | None,
                   time_source: str, order: str = 'time') -> dict[str, Any]:
     """The observer over a bag: warnings, modes, and hitch-angle error against ``/truth/hitch``."""
     from jackknife_ros.bag import BagError
-    from jackknife_ros.bag.replay import replay_observer
+    from jackknife_ros.evaluation.replay import replay_observer
     from jackknife_ros.common.config import ConfigError
     from jackknife_ros.vehicle.params import load_vehicle
     try:

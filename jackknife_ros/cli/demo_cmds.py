@@ -111,7 +111,7 @@ def _intervention(report: dict[str, Any]) -> dict[str, Any]:
 def _phase_plane_png(bag: Path, obs: dict[str, Any], path: Path, title: str) -> Path:
     """The true hitch phase plane from the bag's /truth/hitch, with the true box exit and each
     estimator's first CAUTION and WARNING marked."""
-    from jackknife_ros.bag.replay import read_sensor_bag
+    from jackknife_ros.bag.sensor_bag import read_sensor_bag
     from jackknife_ros.studies.figures import annotated_phase_planes
 
     truth = read_sensor_bag(bag).truth

@@ -2,7 +2,7 @@
 
 The run is a plant simulation (``--scenario`` name or scenario file,
 :func:`sim_nodes.simulation.simulate`), a synthetic truth run of the observer's own model
-(``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.replay.read_sensor_bag`).
+(``--synthetic``, :mod:`jackknife_ros.evaluation.scoring`), or a recorded bag with a ``/truth/hitch`` topic (``--bag``, :func:`jackknife_ros.bag.sensor_bag.read_sensor_bag`).
 The observer may assume another vehicle (``--vehicle-model``) or friction (``--mu``) than the run's,
 which is how the wrong-payload and wrong-μ sensitivity questions are answered.
 """
@@ -67,7 +67,7 @@ def _synthetic_run(name: str, truth_vehicle: str, seed: int) -> tuple[dict[str, 
 
 def _bag_run(path: str) -> tuple[dict[str, Any], Any]:
     from jackknife_ros.bag import BagError
-    from jackknife_ros.bag.replay import read_sensor_bag
+    from jackknife_ros.bag.sensor_bag import read_sensor_bag
     try:
         bag = read_sensor_bag(path)
     except (BagError, OSError) as exc:

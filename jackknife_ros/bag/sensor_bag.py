@@ -1,14 +1,14 @@
-"""Offline replay of a recorded bag through the hitch observer (no ROS graph, no rclpy).
+"""The observer's sensor topics in a bag, as observer frames (no ROS graph, no rclpy).
 
 :func:`read_sensor_bag` turns the sensor topics (and ``/truth/hitch``) back into
 :class:`~jackknife_ros.observer.sensor_frame.SensorFrame` s by the rules of the ``ekf_observer``
 node with ``trigger: imu``, so that replay reproduces what the node computed live: one frame per IMU
 message from the newest steering and wheel-speed samples before it, each keeping its own stamp; a
 message that does not decode or fit the layout is counted in :attr:`SensorBag.problems` and, as in
-the node, does not replace the newest sample of its group. :func:`replay_observer` runs
-:class:`~jackknife_ros.observer.ekf.HitchObserver` over the frames; :func:`write_sensor_bag` is the
-inverse (frames → bag, CDR by ``rosbags``). A damaged bag replays what could be read, and the
-summary says ``partial`` with the log-time ranges lost.
+the node, does not replace the newest sample of its group. :func:`write_sensor_bag` is the inverse
+(frames → bag, CDR by ``rosbags``). Topic and joint names are those of :mod:`jackknife_ros.topics`.
+A damaged bag gives what could be read, with its :class:`~jackknife_ros.bag.RecoveryReport`.
+Running the observer over the frames is :mod:`jackknife_ros.evaluation.replay`.
 """
 from __future__ import annotations
 
@@ -39,32 +39,14 @@ class ReplayError(BagError):
     """The bag cannot be replayed through the observer (no IMU topic, wrong types, bad option)."""
 
 
-@dataclass(frozen=True)
-class MessageLayout:
-    """Topics, types and names of the observer's input and truth messages as this module writes
-    them; they are read by :mod:`jackknife_ros.sensor_messages`, which knows the same names."""
-
-    imu_topic: str = topics.IMU_TOPIC
-    steering_topic: str = topics.STEERING_TOPIC
-    wheel_speeds_topic: str = topics.WHEEL_SPEEDS_TOPIC
-    truth_hitch_topic: str = topics.TRUTH_HITCH_TOPIC
-    brake_status_topic: str = topics.BRAKE_STATUS_TOPIC
-    imu_type: str = 'sensor_msgs/msg/Imu'
-    joint_state_type: str = 'sensor_msgs/msg/JointState'
-    #: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes).
-    imu_fields: tuple[tuple[str, str], ...] = (
-        ('yaw_rate', 'angular_velocity.z'),
-        ('lateral_accel', 'linear_acceleration.y'),
-        ('longitudinal_accel', 'linear_acceleration.x'),
-    )
-    steering_joint: str = topics.HANDWHEEL_JOINT
-    wheel_joints: tuple[str, ...] = HUB_NAMES
-    #: JointState joint of the true hitch angle (``position``, rad) and rate (``velocity``, rad/s).
-    hitch_joint: str = topics.HITCH_JOINTS[0]
-    frame_id: str = topics.TRACTOR_FRAME
-
-
-LAYOUT = MessageLayout()
+IMU_TYPE = 'sensor_msgs/msg/Imu'
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+#: SensorFrame attribute ← dotted field path in ``sensor_msgs/Imu`` (ISO axes), as
+#: :func:`jackknife_ros.sensor_messages.parse_imu` reads them.
+IMU_FIELDS = (('yaw_rate', 'angular_velocity.z'), ('lateral_accel', 'linear_acceleration.y'),
+              ('longitudinal_accel', 'linear_acceleration.x'))
+#: JointState joint of the true hitch angle (``position``, rad) and rate (``velocity``, rad/s).
+HITCH_JOINT = topics.HITCH_JOINTS[0]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -107,11 +89,11 @@ def _stamp_s(header: Any) -> float:
 def _parse_hitch(msg: Any) -> tuple[float, float]:
     """``/truth/hitch`` → (hitch angle rad, hitch rate rad/s) of its ``hitch`` joint."""
     idx = sm.joint_index(msg, 'hitch')
-    if LAYOUT.hitch_joint not in idx:
-        raise MessageError(f'hitch: no {LAYOUT.hitch_joint!r} joint in {list(idx)}')
+    if HITCH_JOINT not in idx:
+        raise MessageError(f'hitch: no {HITCH_JOINT!r} joint in {list(idx)}')
     if not len(msg.position) == len(msg.velocity) == len(idx):
         raise MessageError('hitch: position and velocity must match name')
-    i = idx[LAYOUT.hitch_joint]
+    i = idx[HITCH_JOINT]
     return float(msg.position[i]), float(msg.velocity[i])
 
 
@@ -152,15 +134,15 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
         raise ReplayError(f"order must be 'time' or 'receive', got {order!r}")
     problems: Counter = Counter()
     counts: Counter = Counter()
-    parsers = {LAYOUT.imu_topic: sm.parse_imu, LAYOUT.steering_topic: sm.parse_steering,
-               LAYOUT.wheel_speeds_topic: sm.parse_wheel_speeds,
-               LAYOUT.brake_status_topic: sm.parse_brake_status, LAYOUT.truth_hitch_topic: _parse_hitch}
+    parsers = {topics.IMU_TOPIC: sm.parse_imu, topics.STEERING_TOPIC: sm.parse_steering,
+               topics.WHEEL_SPEEDS_TOPIC: sm.parse_wheel_speeds,
+               topics.BRAKE_STATUS_TOPIC: sm.parse_brake_status, topics.TRUTH_HITCH_TOPIC: _parse_hitch}
     with BagReader(bag_path) as reader:
-        if not _check_type(reader, LAYOUT.imu_topic, LAYOUT.imu_type):
-            raise ReplayError(f'{reader.path}: no {LAYOUT.imu_topic} topic; the bag has '
+        if not _check_type(reader, topics.IMU_TOPIC, IMU_TYPE):
+            raise ReplayError(f'{reader.path}: no {topics.IMU_TOPIC} topic; the bag has '
                               f'{sorted(reader.topics)}')
-        wanted = [LAYOUT.imu_topic] + [t for t in list(parsers)[1:]
-                                       if _check_type(reader, t, LAYOUT.joint_state_type)]
+        wanted = [topics.IMU_TOPIC] + [t for t in list(parsers)[1:]
+                                       if _check_type(reader, t, JOINT_STATE_TYPE)]
         # (time, tie priority, bag order, topic, parsed sample, header stamp)
         events: list[tuple[float, int, int, str, Any, float]] = []
         for seq, m in enumerate(reader.messages(wanted)):
@@ -179,7 +161,7 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
                 problems[f'{m.topic}: unexpected layout ({type(exc).__name__}: {exc})'] += 1
                 continue
             t = stamp if time_source == 'header' else m.log_time_ns / _NS
-            events.append((t, 1 if m.topic == LAYOUT.imu_topic else 0, seq, m.topic, value, stamp))
+            events.append((t, 1 if m.topic == topics.IMU_TOPIC else 0, seq, m.topic, value, stamp))
         recovery = reader.recovery
         path = reader.path
         start_ns = reader.start_time_ns
@@ -190,11 +172,11 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
     truth_rows: list[tuple[float, float, float]] = []
     newest: dict[str, Any] = {}     # topic → its newest sample
     for t, _, _, topic, value, stamp in events:
-        if topic == LAYOUT.imu_topic:
-            frames.append(assemble_frame(t, value, newest.get(LAYOUT.steering_topic),
-                                         newest.get(LAYOUT.wheel_speeds_topic),
-                                         newest.get(LAYOUT.brake_status_topic)))
-        elif topic == LAYOUT.truth_hitch_topic:
+        if topic == topics.IMU_TOPIC:
+            frames.append(assemble_frame(t, value, newest.get(topics.STEERING_TOPIC),
+                                         newest.get(topics.WHEEL_SPEEDS_TOPIC),
+                                         newest.get(topics.BRAKE_STATUS_TOPIC)))
+        elif topic == topics.TRUTH_HITCH_TOPIC:
             truth_rows.append((t, *value))
         else:
             newest[topic] = value
@@ -237,13 +219,13 @@ def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TR
     is ``nan``); the axes the IMU does not measure are 0 with the unmeasured variance
     (:mod:`jackknife_ros.common.imu`), the measured ones of unknown variance, and the orientation is
     "not provided" (REP 145)."""
-    store = _typestore(LAYOUT.imu_type)
+    store = _typestore(IMU_TYPE)
     t = store.types
-    sensed = {dotted for _attr, dotted in LAYOUT.imu_fields}
+    sensed = {dotted for _attr, dotted in IMU_FIELDS}
     axes = {g: {a: measured.get(f'{g}.{a}', _nan if f'{g}.{a}' in sensed else 0.0) for a in 'xyz'}
             for g in ('angular_velocity', 'linear_acceleration')}
     angular_cov, linear_cov = imu_covariances()
-    msg = t[LAYOUT.imu_type](
+    msg = t[IMU_TYPE](
         header=_header(store, stamp_ns, frame_id),
         orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
         orientation_covariance=np.array([-1.0] + [0.0] * 8),
@@ -251,19 +233,19 @@ def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TR
         angular_velocity_covariance=np.array(angular_cov),
         linear_acceleration=t['geometry_msgs/msg/Vector3'](**axes['linear_acceleration']),
         linear_acceleration_covariance=np.array(linear_cov))
-    return store.serialize_cdr(msg, LAYOUT.imu_type)
+    return store.serialize_cdr(msg, IMU_TYPE)
 
 
 def joint_state_cdr(stamp_ns: int, name: Sequence[str], position: Sequence[float] = (),
                     velocity: Sequence[float] = (), effort: Sequence[float] = (),
                     frame_id: str = topics.TRACTOR_FRAME) -> bytes:
     """CDR bytes of a JointState (arrays as given, even when they do not match ``name``)."""
-    store = _typestore(LAYOUT.joint_state_type)
-    msg = store.types[LAYOUT.joint_state_type](
+    store = _typestore(JOINT_STATE_TYPE)
+    msg = store.types[JOINT_STATE_TYPE](
         header=_header(store, stamp_ns, frame_id), name=[str(n) for n in name],
         position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),
         effort=np.asarray(effort, dtype=float))
-    return store.serialize_cdr(msg, LAYOUT.joint_state_type)
+    return store.serialize_cdr(msg, JOINT_STATE_TYPE)
 
 
 def _time_ns(name: str, seconds: float) -> int:
@@ -285,14 +267,14 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
     """
     sensor_qos = OfferedQos(reliability='best_effort', durability='volatile')
     out = Path(path)
-    n = len(LAYOUT.wheel_joints)
+    n = len(HUB_NAMES)
     with BagWriter(out, overwrite=overwrite, **writer_options) as bag:
-        for topic, msg_type in ((LAYOUT.steering_topic, LAYOUT.joint_state_type),
-                                (LAYOUT.wheel_speeds_topic, LAYOUT.joint_state_type),
-                                (LAYOUT.imu_topic, LAYOUT.imu_type)):
+        for topic, msg_type in ((topics.STEERING_TOPIC, JOINT_STATE_TYPE),
+                                (topics.WHEEL_SPEEDS_TOPIC, JOINT_STATE_TYPE),
+                                (topics.IMU_TOPIC, IMU_TYPE)):
             bag.add_topic(topic, msg_type, sensor_qos)
         if truth is not None:
-            bag.add_topic(LAYOUT.truth_hitch_topic, LAYOUT.joint_state_type,
+            bag.add_topic(topics.TRUTH_HITCH_TOPIC, JOINT_STATE_TYPE,
                           OfferedQos(reliability='reliable', durability='volatile'))
         rows: list[tuple[int, int, str, bytes]] = []
         for i, fr in enumerate(frames):
@@ -303,143 +285,23 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
             ws = np.asarray(fr.wheel_speed, dtype=float)
             if ws.shape != (n,):
                 raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected ({n},)')
-            rows.append((log, 0, LAYOUT.steering_topic, joint_state_cdr(
-                s_ns, [LAYOUT.steering_joint], [fr.handwheel_angle], [_nan], [_nan],
-                LAYOUT.frame_id)))
-            rows.append((log, 1, LAYOUT.wheel_speeds_topic, joint_state_cdr(
-                w_ns, LAYOUT.wheel_joints, [_nan] * n, ws, [_nan] * n, LAYOUT.frame_id)))
-            measured = {dotted: float(getattr(fr, attr)) for attr, dotted in LAYOUT.imu_fields}
-            rows.append((log, 2, LAYOUT.imu_topic, imu_cdr(i_ns, measured, LAYOUT.frame_id)))
+            rows.append((log, 0, topics.STEERING_TOPIC, joint_state_cdr(
+                s_ns, [topics.HANDWHEEL_JOINT], [fr.handwheel_angle], [_nan], [_nan],
+                topics.TRACTOR_FRAME)))
+            rows.append((log, 1, topics.WHEEL_SPEEDS_TOPIC, joint_state_cdr(
+                w_ns, HUB_NAMES, [_nan] * n, ws, [_nan] * n, topics.TRACTOR_FRAME)))
+            measured = {dotted: float(getattr(fr, attr)) for attr, dotted in IMU_FIELDS}
+            rows.append((log, 2, topics.IMU_TOPIC, imu_cdr(i_ns, measured, topics.TRACTOR_FRAME)))
         if truth is not None:
             for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
                 ns = _time_ns('truth t', float(t))
-                rows.append((ns, -1, LAYOUT.truth_hitch_topic, joint_state_cdr(
-                    ns, [LAYOUT.hitch_joint], [a], [r], [_nan], 'hitch')))
+                rows.append((ns, -1, topics.TRUTH_HITCH_TOPIC, joint_state_cdr(
+                    ns, [HITCH_JOINT], [a], [r], [_nan], 'hitch')))
         rows.sort(key=lambda r: (r[0], r[1]))
         for log, _, topic, data in rows:
             bag.write(topic, data, log)
     return out
 
 
-# ------------------------------------------------------------------------------------------------
-# Observer over a bag
-# ------------------------------------------------------------------------------------------------
-@dataclass
-class ReplayResult:
-    """The observer's output over a bag, one entry per frame (angles rad, rates rad/s)."""
-
-    bag: SensorBag
-    t: np.ndarray
-    hitch_angle: np.ndarray
-    hitch_rate: np.ndarray
-    hitch_angle_std: np.ndarray
-    warning: np.ndarray            # WarningLevel values (0 OK, 1 CAUTION, 2 WARNING)
-    modes: Counter
-    status_counts: Counter
-    diagnostics: list[tuple[float, str]]
-    true_hitch_angle: np.ndarray | None   # truth at the frame times (nan outside its span)
-
-    def hitch_angle_rms_error_deg(self) -> float | None:
-        """RMS of estimate − truth where both exist, degrees; ``None`` without truth or overlap."""
-        if self.true_hitch_angle is None:
-            return None
-        e = self.hitch_angle - self.true_hitch_angle
-        e = e[np.isfinite(e)]
-        return float(np.degrees(np.sqrt(np.mean(e * e)))) if e.size else None
-
-    def summary(self) -> dict[str, Any]:
-        """JSON-able summary (what ``jackknife replay --json`` prints)."""
-        def first(level: int) -> float | None:
-            idx = np.flatnonzero(self.warning >= level)
-            return float(self.t[idx[0]]) if idx.size else None
-
-        rep = self.bag.recovery
-        finite = np.isfinite(self.hitch_angle)
-        out: dict[str, Any] = {
-            'bag': str(self.bag.path),
-            'time_source': self.bag.time_source,
-            'order': self.bag.order,
-            'frames': int(self.t.size),
-            'duration_s': float(self.t[-1] - self.t[0]) if self.t.size > 1 else 0.0,
-            'messages': dict(self.bag.counts),
-            'message_problems': dict(self.bag.problems),
-            'partial': rep.partial,
-            'lost_time_ranges_s': rep.lost_ranges_s(self.bag.start_time_ns),
-            'recovery': rep.as_dict(self.bag.start_time_ns),
-            'first_caution_t': first(1),
-            'first_warning_t': first(2),
-            'max_warning': int(self.warning.max()) if self.warning.size else 0,
-            'max_abs_hitch_angle_deg': (float(np.degrees(np.max(np.abs(self.hitch_angle[finite]))))
-                                        if finite.any() else None),
-            'estimate_available_fraction': float(finite.mean()) if finite.size else 0.0,
-            'mode_counts': dict(self.modes),
-            'status_counts': dict(self.status_counts),
-            'diagnostics': len(self.diagnostics),
-            'truth': self.true_hitch_angle is not None,
-            'hitch_angle_rms_error_deg': self.hitch_angle_rms_error_deg(),
-        }
-        if self.true_hitch_angle is not None:
-            tg = self.true_hitch_angle
-            ok = np.isfinite(tg)
-            out['true_max_abs_hitch_angle_deg'] = (float(np.degrees(np.max(np.abs(tg[ok]))))
-                                                   if ok.any() else None)
-            e = np.abs(self.hitch_angle - tg)
-            e = e[np.isfinite(e)]
-            out['hitch_angle_max_error_deg'] = float(np.degrees(e.max())) if e.size else None
-        return out
-
-
-def replay_observer(bag_path: str | os.PathLike[str], vehicle: Any = 'half_gvw',
-                    observer_config: Any = None, *, time_source: str = 'header',
-                    order: str = 'time') -> ReplayResult:
-    """Run :class:`~jackknife_ros.observer.ekf.HitchObserver` over a bag's sensor topics.
-
-    :param bag_path: ``.mcap`` file or rosbag2 directory (recoverable damage is tolerated and reported).
-    :param vehicle: :class:`~jackknife_ros.vehicle.params.VehicleParams`, or a vehicle YAML path / config name.
-    :param observer_config: :class:`~jackknife_ros.observer.config.ObserverConfig`, a YAML path / config name, or
-        ``None`` for ``config/observer.yaml``.
-    :param time_source, order: see :func:`read_sensor_bag`.
-
-    With ``/truth/hitch`` in the bag, the truth is interpolated at the frame times (``nan`` outside
-    its time span) into :attr:`ReplayResult.true_hitch_angle`.
-    """
-    from jackknife_ros.observer.config import ObserverConfig, load_observer_config
-    from jackknife_ros.observer.ekf import HitchObserver
-    from jackknife_ros.observer.output import status_names
-    from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
-
-    if not isinstance(vehicle, VehicleParams):
-        vehicle = load_vehicle(vehicle)
-    if observer_config is None:
-        observer_config = load_observer_config()
-    elif not isinstance(observer_config, ObserverConfig):
-        observer_config = load_observer_config(observer_config)
-    bag = read_sensor_bag(bag_path, time_source=time_source, order=order)
-    obs = HitchObserver(vehicle, observer_config)
-    n = len(bag.frames)
-    t = np.array([f.t for f in bag.frames], dtype=float)
-    g, q, gs = np.full(n, _nan), np.full(n, _nan), np.full(n, _nan)
-    lv = np.zeros(n, dtype=int)
-    modes: Counter = Counter()
-    flags: Counter = Counter()
-    diags: list[tuple[float, str]] = []
-    for i, fr in enumerate(bag.frames):
-        o = obs.step(fr)
-        g[i], q[i], gs[i], lv[i] = o.hitch_angle, o.hitch_rate, o.hitch_angle_std, int(o.warning)
-        modes[o.mode] += 1
-        flags.update(status_names(o.status))
-        if o.diagnostic:
-            diags.append((fr.t, o.diagnostic))
-    true_g = None
-    if bag.truth is not None and bag.truth.t.size:
-        order = np.argsort(bag.truth.t, kind='stable')
-        true_g = np.interp(t, bag.truth.t[order], bag.truth.hitch_angle[order],
-                           left=_nan, right=_nan)
-    return ReplayResult(bag=bag, t=t, hitch_angle=g, hitch_rate=q, hitch_angle_std=gs, warning=lv,
-                        modes=modes, status_counts=flags, diagnostics=diags,
-                        true_hitch_angle=true_g)
-
-
-__all__ = ['LAYOUT', 'MessageLayout', 'ReplayError', 'ReplayResult', 'SensorBag', 'TruthTrack',
-           'imu_cdr', 'joint_state_cdr', 'read_sensor_bag', 'replay_observer',
-           'write_sensor_bag']
+__all__ = ['HITCH_JOINT', 'IMU_FIELDS', 'IMU_TYPE', 'JOINT_STATE_TYPE', 'ReplayError', 'SensorBag',
+           'TruthTrack', 'imu_cdr', 'joint_state_cdr', 'read_sensor_bag', 'write_sensor_bag']
