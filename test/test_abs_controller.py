@@ -14,6 +14,7 @@ from jackknife_ros.can.encoder import J1939Encoder
 from jackknife_ros.can.groups import DiagnosticLamps, Dtc
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import load_vehicle
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from sim_nodes.brakes.abs_controller import (
     BUILD,
     DUMP,

@@ -86,16 +86,15 @@ def _records(data: bytes) -> list[Any]:
 
 
 def chunk_records(buf: Any, pos: int, end: int) -> list[Any]:
-    """Records of the chunk record at ``buf[pos:end]``; :class:`Damaged` if it does not
-    decompress, fails its CRC (when it has one) or does not parse."""
+    """Records of the chunk record at ``buf[pos:end]``; :class:`Damaged` if its header does not
+    agree with itself and ``end``, or it does not decompress, fails its CRC (when it has one) or
+    does not parse."""
+    head = _chunk_head(buf, pos, end)
+    if head is None or head[1] != end:
+        raise Damaged('chunk header fields disagree')
     try:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(buf[pos + 9:end])))
-        if len(chunk.data) + 9 + _CHUNK_FIXED.size + len(chunk.compression) + 8 != end - pos \
-                or chunk.uncompressed_size > _MAX_CHUNK_SIZE:
-            raise Damaged('chunk size fields disagree')
         return breakup_chunk(chunk, validate_crc=True)
-    except Damaged:
-        raise
     except Exception as exc:  # noqa: BLE001 - the codecs and parsers raise many unrelated types
         raise Damaged(f'chunk does not decode ({type(exc).__name__}: {exc})') from None
 

@@ -193,18 +193,11 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
 # Writing (frames → bag), without rclpy
 # ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
-def _typestore(msg_type: str) -> Any:
-    """A ``rosbags`` type store holding ``msg_type`` as defined by the installed ``.msg`` text,
-    the same text the bag stores as its schema."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    from jackknife_ros.bag import message_definition
-    encoding, text = message_definition(msg_type)
-    if encoding != ENCODING_MSG:
-        raise ReplayError(f'{msg_type}: only .msg definitions can be encoded here')
-    store = get_typestore(Stores.EMPTY)
-    store.register(get_types_from_msg(text, msg_type))
-    return store
+def _typestore() -> Any:
+    """The ``rosbags`` type store of Jazzy's interfaces (the ROS wheels' release here; the
+    byte-identity with rclpy's CDR is tested)."""
+    from rosbags.typesys import Stores, get_typestore
+    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def _header(store: Any, stamp_ns: int, frame_id: str) -> Any:
@@ -219,7 +212,7 @@ def imu_cdr(stamp_ns: int, measured: dict[str, float], frame_id: str = topics.TR
     is ``nan``); the axes the IMU does not measure are 0 with the unmeasured variance
     (:mod:`jackknife_ros.common.imu`), the measured ones of unknown variance, and the orientation is
     "not provided" (REP 145)."""
-    store = _typestore(IMU_TYPE)
+    store = _typestore()
     t = store.types
     sensed = {dotted for _attr, dotted in IMU_FIELDS}
     axes = {g: {a: measured.get(f'{g}.{a}', _nan if f'{g}.{a}' in sensed else 0.0) for a in 'xyz'}
@@ -240,7 +233,7 @@ def joint_state_cdr(stamp_ns: int, name: Sequence[str], position: Sequence[float
                     velocity: Sequence[float] = (), effort: Sequence[float] = (),
                     frame_id: str = topics.TRACTOR_FRAME) -> bytes:
     """CDR bytes of a JointState (arrays as given, even when they do not match ``name``)."""
-    store = _typestore(JOINT_STATE_TYPE)
+    store = _typestore()
     msg = store.types[JOINT_STATE_TYPE](
         header=_header(store, stamp_ns, frame_id), name=[str(n) for n in name],
         position=np.asarray(position, dtype=float), velocity=np.asarray(velocity, dtype=float),

@@ -216,6 +216,8 @@ class EkfObserverNode(Node):
         now = {f.channel for f in self.last_output.sensor_faults} if self.last_output is not None else set()
         values = {ch: f'{f.text} since {f.since:.2f} s' + ('' if ch in now else ' (cleared)')
                   for ch, f in sorted(seen.items())}
+        # Level and text from the first condition that holds: the shape of every diagnostic report
+        # (alike by design; the conditions are this node's own).
         if now:
             level, text = Level.WARN, f'faulty, not used: {", ".join(sorted(now))}'
         elif seen:

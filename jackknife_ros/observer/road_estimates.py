@@ -265,6 +265,7 @@ class FrictionEstimator:
     def reset(self) -> None:
         self.state[:] = (self.mu0, self.config.friction_initial_std ** 2, 0.0, _nan, _nan)
 
+    # Named views of the compiled state vector, as in the mass estimator (alike in shape by design).
     @property
     def mu(self) -> float:
         return float(self.state[F_MU])
@@ -312,6 +313,7 @@ class MassEstimator:
     def reset(self) -> None:
         self.state[:] = (self.m0, (self.config.mass_initial_std_fraction * self.m0) ** 2, 0.0, _nan, _nan)
 
+    # Named views of the compiled state vector, as in the friction estimator (alike in shape by design).
     @property
     def mass(self) -> float:
         return float(self.state[M_MASS])

@@ -217,13 +217,21 @@ class FaultRecord:
                 'last_time': self.last_time}
 
 
-def check_ecu_arguments(mode: str, rolling_radius: float) -> None:
-    """``ValueError`` unless ``mode`` is one of :data:`ABS_MODES` and ``rolling_radius`` (m) is
-    positive."""
-    if mode not in ABS_MODES:
-        raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
-    if not rolling_radius > 0:
-        raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+class AbsEcuBase:
+    """What both ABS ECU implementations (:class:`AbsController` and its compiled twin) take at
+    construction: ``params``, ``mode`` (one of :data:`ABS_MODES`), the rolling radius (m, > 0) and
+    the numbers of sensed wheels and modulator channels. ``ValueError`` for a bad mode or radius."""
+
+    def __init__(self, params: AbsParams, rolling_radius: float, mode: str) -> None:
+        if mode not in ABS_MODES:
+            raise ValueError(f"ABS mode must be one of {ABS_MODES}, got {mode!r}")
+        if not rolling_radius > 0:
+            raise ValueError(f'rolling radius must be positive, got {rolling_radius!r}')
+        self.params = params
+        self.mode = mode
+        self.radius = float(rolling_radius)
+        self.n_sensed = len(params.topology.sensed_hubs)
+        self.n_channels = len(params.topology.channel_hubs)
 
 
 class EcuConstants(NamedTuple):
@@ -281,7 +289,7 @@ class _Wheel:
     failed: bool = False
 
 
-class AbsController:
+class AbsController(AbsEcuBase):
     """One ABS ECU: sensed wheel speeds in, per-channel modulator commands out.
 
     ``params``: :class:`AbsParams`; ``rolling_radius``: m, to turn wheel speeds (rad/s) into
@@ -292,13 +300,7 @@ class AbsController:
     """
 
     def __init__(self, params: AbsParams, rolling_radius: float, mode: str = 'on') -> None:
-        check_ecu_arguments(mode, rolling_radius)
-        self.params = params
-        self.mode = mode
-        self.radius = float(rolling_radius)
-        topo = params.topology
-        self.n_sensed = len(topo.sensed_hubs)
-        self.n_channels = len(topo.channel_hubs)
+        super().__init__(params, rolling_radius, mode)
         k = ecu_constants(params, mode)
         self._hold, self._dump, self._fill, self._exhaust = k.hold, k.dump, k.fill, k.exhaust
         self._build_ticks, self._hold_ticks, self._window_ticks = k.build_ticks, k.hold_ticks, k.window_ticks

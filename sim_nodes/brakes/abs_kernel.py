@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 
 from jackknife_ros.common.jit import njit
+# Import list: alike in other modules importing the same names (a deliberate pair, not logic).
 from sim_nodes.brakes.abs_controller import (
     BUILD,
     DUMP,
@@ -28,9 +29,9 @@ from sim_nodes.brakes.abs_controller import (
     HOLD,
     TRUTH_TABLE,
     WHEEL_NAMES,
+    AbsEcuBase,
     AbsParams,
     FaultRecord,
-    check_ecu_arguments,
     ecu_constants,
 )
 
@@ -453,7 +454,7 @@ def ecu_flags(ib: np.ndarray, cb: np.ndarray) -> tuple[bool, bool]:
     return failed, active
 
 
-class CompiledAbsController:
+class CompiledAbsController(AbsEcuBase):
     """:class:`~sim_nodes.brakes.abs_controller.AbsController` with its tick compiled: the same
     constructor, :meth:`update`, :meth:`due`, :meth:`reset` and readable state (``commands``,
     ``abs_active``, ``slip``, ``wheel_decel``, ``reference_speed``, ``reference_decel``, ``ticks``,
@@ -461,13 +462,8 @@ class CompiledAbsController:
     to :func:`ecu_update`, :attr:`state` their named views."""
 
     def __init__(self, params: AbsParams, rolling_radius: float, mode: str = 'on') -> None:
-        check_ecu_arguments(mode, rolling_radius)
-        self.params = params
-        self.mode = mode
-        self.radius = float(rolling_radius)
-        topo = params.topology
-        self.n_sensed = n = len(topo.sensed_hubs)
-        self.n_channels = m = len(topo.channel_hubs)
+        super().__init__(params, rolling_radius, mode)
+        n, m = self.n_sensed, self.n_channels
         k = ecu_constants(params, mode)
         T = params.control_period
         window_ticks = k.window_ticks

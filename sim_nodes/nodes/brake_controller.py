@@ -239,6 +239,8 @@ class BrakeControllerNode(CanNode):
         since = time.monotonic() - self._last_demand_wall
         stale = self.link.stale(b.time)
         problems = sum(summary['problems'].values())
+        # Level and text from the first condition that holds: the shape of every diagnostic report
+        # (alike by design; the conditions are this node's own).
         if not math.isfinite(since):
             level, text = Level.STALE, 'no brake demand received yet'
         elif since > self.demand_timeout:
