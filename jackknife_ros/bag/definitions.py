@@ -56,11 +56,6 @@ def split_type_name(msg_type: str) -> tuple[str, str, str]:
     return m.group(1), m.group(2) or 'msg', m.group(3)
 
 
-def canonical_type_name(msg_type: str) -> str:
-    """The ``pkg/msg/Type`` form of a type name."""
-    return '/'.join(split_type_name(msg_type))
-
-
 def find_interface_file(msg_type: str, suffix: str) -> Path:
     """Path of ``share/<pkg>/<ns>/<Type><suffix>`` on the search path (first prefix wins)."""
     pkg, ns, name = split_type_name(msg_type)
@@ -141,7 +136,7 @@ def full_text(msg_type: str) -> tuple[str, str]:
 def type_hash(msg_type: str) -> str:
     """The ``RIHS01_…`` type description hash of ``msg_type`` from its rosidl ``.json`` file."""
     path = find_interface_file(msg_type, '.json')
-    want = canonical_type_name(msg_type)
+    want = '/'.join(split_type_name(msg_type))   # the pkg/msg/Type form
     try:
         doc = json.loads(path.read_text(encoding='utf-8'))
         hashes = doc['type_hashes']
