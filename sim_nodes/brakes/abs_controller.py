@@ -218,9 +218,9 @@ class FaultRecord:
 
 
 class AbsEcuBase:
-    """What both ABS ECU implementations (:class:`AbsController` and its compiled twin) take at
-    construction: ``params``, ``mode`` (one of :data:`ABS_MODES`), the rolling radius (m, > 0) and
-    the numbers of sensed wheels and modulator channels. ``ValueError`` for a bad mode or radius."""
+    """The construction both ABS ECU implementations (:class:`AbsController`, its compiled twin) share.
+    ``params``: :class:`AbsParams`; ``rolling_radius``: m, to turn wheel speeds (rad/s) into surface
+    speeds; ``mode``: one of :data:`ABS_MODES` (``ValueError`` otherwise, or for a radius ≤ 0)."""
 
     def __init__(self, params: AbsParams, rolling_radius: float, mode: str) -> None:
         if mode not in ABS_MODES:
@@ -290,10 +290,8 @@ class _Wheel:
 
 
 class AbsController(AbsEcuBase):
-    """One ABS ECU: sensed wheel speeds in, per-channel modulator commands out.
-
-    ``params``: :class:`AbsParams`; ``rolling_radius``: m, to turn wheel speeds (rad/s) into
-    surface speeds; ``mode``: ``'on' | 'slow' | 'off'``.
+    """One ABS ECU: sensed wheel speeds in, per-channel modulator commands out (constructor
+    arguments: :class:`AbsEcuBase`).
 
     Call :meth:`update` every simulation step (or whenever new wheel speeds arrive); it computes
     only at its own control ticks and holds its output in between.
