@@ -412,6 +412,11 @@ sensor_checks:
   # an ABS recovery) since the fault: a hub reading zero never does, a biased one shows its bias
   # again at its next top.
   hub_top_age: 0.6
+  # While the tractor ABS cycles the wheels, the low-passed (s) rate of the fastest tractor hub is
+  # the rig's deceleration as the ABS sees it (its recoveries keep that hub a near-constant slip
+  # below the rig's speed: within 0.2-0.4 m/s² of it through a 0.55-μ stop). Without a usable a_x
+  # the speed is dead-reckoned on it, and it re-admits an accelerometer latched during the stop.
+  wheel_decel_time_constant: 0.4
   # gyro vs the yaw rate of the unbraked steer axle's wheel-speed difference: rad/s + rel × |r|
   # (plant runs, clean sensors: residual ≤ 0.012 rad/s)
   yaw_rate_tolerance: 0.03

@@ -217,7 +217,7 @@ def condition_frame(values, t: float, dt: float, yaw_rate: float, lateral_accel:
     faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
         values, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, usable, aux, cross_params,
         speed_state, speed_params, state_v, state_r, state_q, state_gamma, normal_state, ys, track_steer,
-        gain_table, steering_ratio)
+        gain_table, steering_ratio, tractor_abs == ABS_ACTIVE, tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE)
     ok = usable
     if faulty:
         if math.isfinite(r) and not ok[0]:

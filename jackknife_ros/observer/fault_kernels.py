@@ -53,9 +53,11 @@ S_RES = 12        # low-passed cross-check residual
 S_TOP = 13        # hubs: the wheel's recovery envelope under braking (wheel_tops), m/s
 S_TOUCH_T = 14    # hubs: when the reading last agreed with the rig's speed (cross_check)
 N_STATE = 15
-#: Columns of the cross-checks' scalar state (``aux``).
-A_T, A_R_SS, A_CS_PREV, A_DU = 0, 1, 2, 3
-N_AUX = 4
+#: Columns of the cross-checks' scalar state (``aux``): the last frame time, the low-passed
+#: steady-state yaw rate of the hand wheel, the previous consensus speed and its low-passed rate;
+#: the previous fastest tractor hub and its low-passed rate (:func:`wheel_deceleration`).
+A_T, A_R_SS, A_CS_PREV, A_DU, A_TOP_PREV, A_TOP_RATE = 0, 1, 2, 3, 4, 5
+N_AUX = 6
 
 
 #: Columns of the per-channel configuration of :func:`check_signals`.
@@ -210,6 +212,34 @@ def wheel_tops(values, usable, state, cfg, dt: float, braking: bool, a_rig: floa
 
 
 @njit
+def wheel_deceleration(values, usable, aux, dt: float, abs_active: bool, tau: float) -> float:
+    """The rig's acceleration (m/s², negative braking) as an ABS controller sees it while it cycles
+    the tractor's wheels: the low-passed (``tau``, s) rate of the fastest usable tractor hub, whose
+    recoveries keep it a near-constant slip below the rig's speed (0.2-0.4 m/s² from the rig's
+    deceleration through a 0.55-μ stop, the wheels 7 % below its speed). nan unless the tractor ABS
+    is active (locked or free-rolling wheels say nothing of it: the estimate starts afresh)."""
+    top = -math.inf
+    for ch in range(HUB0, HUB0 + 6):
+        if usable[ch] and values[ch] > top:
+            top = values[ch]
+    prev = aux[A_TOP_PREV]
+    if not (abs_active and math.isfinite(top)):
+        aux[A_TOP_PREV] = math.nan
+        aux[A_TOP_RATE] = math.nan
+        return math.nan
+    aux[A_TOP_PREV] = top
+    if not (math.isfinite(prev) and math.isfinite(dt) and dt > 0.0):
+        return math.nan
+    rate = (top - prev) / dt
+    r = aux[A_TOP_RATE]
+    if not math.isfinite(r):
+        r = 0.0
+    r += dt / (tau + dt) * (rate - r)
+    aux[A_TOP_RATE] = r
+    return r
+
+
+@njit
 def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, passing: bool,
            fail_time: float, readmit_time: float) -> None:
     """Latch INCONSISTENT after ``fail_time`` of failing; re-admit a channel latched INCONSISTENT or
@@ -255,10 +285,30 @@ def _lowpass(state, ch: int, x: float, a: float) -> float:
 
 
 @njit
+def _longitudinal_accel_check(values, usable, codes, state, cfg, t: float, a: float, braking: bool,
+                              du: float, a_wheels: float, tol: float, fail_time: float, readmit: float) -> None:
+    """The longitudinal accelerometer against the wheels: the low-passed rate ``du`` of their consensus
+    speed (m/s², nan: none) when not braking. Braking, the wheels slip and their consensus says nothing
+    of a_x; while the ABS cycles them its view of the deceleration ``a_wheels``
+    (:func:`wheel_deceleration`) re-admits an accelerometer latched by a fault, which would otherwise
+    stay out until the stop ends (and the speed dead-reckoned without it); a usable one is not judged
+    by it. ``a`` is the residual's low-pass factor."""
+    x = values[AX]
+    ref = a_wheels if braking else du
+    applies = (math.isfinite(x) and cfg[AX, C_LO] <= x <= cfg[AX, C_HI] and math.isfinite(ref)
+               and (not braking or not usable[AX]))
+    passing = False
+    if applies:
+        e = _lowpass(state, AX, x - ref, a)
+        passing = abs(e) <= tol
+    _judge(state, values, cfg, codes, usable, AX, t, applies, passing, fail_time, readmit)
+
+
+@njit
 def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, speed_trusted: bool,
                 braking: bool, consensus: int, consensus_speed: float, kappa: tuple, r_state: float,
                 q_state: float, gamma_state: float, normal_state: bool, steer_gain: float,
-                steering_ratio: float, ys: tuple, track_steer: float, p) -> None:
+                steering_ratio: float, ys: tuple, track_steer: float, a_wheels: float, p) -> None:
     """Analytic-redundancy checks of one frame, after its speed estimate ``u`` (m/s; trusted when
     the wheels anchor it). ``braking``: the rig decelerates (wheels may slip); ``consensus`` axles
     agreed on ``consensus_speed`` (m/s); ``kappa`` the axle slips (nan where unknown);
@@ -266,7 +316,8 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     (``r_state``, ``q_state``, ``gamma_state``) fill in what a faulted channel cannot, and
     ``normal_state`` says they are trustworthy and inside the rig's normal envelope (else no check
     applies); ``ys`` the
-    half tracks of the five axles (m). ``p``: array of the thresholds of
+    half tracks of the five axles (m); ``a_wheels`` the rig's acceleration from the ABS-cycled wheels
+    (:func:`wheel_deceleration`, m/s², nan if none). ``p``: array of the thresholds of
     :class:`~jackknife_ros.observer.faults.SensorCheckConfig` in the order of
     :meth:`~jackknife_ros.observer.faults.SensorCheckConfig.cross_check_params`.
 
@@ -303,7 +354,11 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     # hold in a jackknife, and a sensor must never be dropped for what the rig really does.
     if not (normal_state and speed_trusted and math.isfinite(u) and u >= min_speed):
         for ch in range(values.shape[0]):
-            _judge(state, values, cfg, codes, usable, ch, t, False, False, 0.0, readmit)
+            if ch != AX:
+                _judge(state, values, cfg, codes, usable, ch, t, False, False, 0.0, readmit)
+        # The ABS's view of the deceleration needs neither the speed estimate nor the rig's state.
+        _longitudinal_accel_check(values, usable, codes, state, cfg, t, a, braking, math.nan, a_wheels, ax_tol,
+                                  ax_time, readmit)
         aux[A_CS_PREV] = consensus_speed
         return
     v = values
@@ -387,13 +442,8 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     du = (cs - prev) / dt if math.isfinite(prev) and math.isfinite(cs) and have_dt else math.nan
     if math.isfinite(du):
         aux[A_DU] += a * (du - aux[A_DU])
-    x = v[2]
-    applies = math.isfinite(x) and cfg[2, C_LO] <= x <= cfg[2, C_HI] and not braking and math.isfinite(du)
-    passing = False
-    if applies:
-        e = _lowpass(state, 2, x - aux[A_DU], a)
-        passing = abs(e) <= ax_tol
-    _judge(state, values, cfg, codes, usable, 2, t, applies, passing, ax_time, readmit)
+    _longitudinal_accel_check(values, usable, codes, state, cfg, t, a, braking,
+                              aux[A_DU] if math.isfinite(du) else math.nan, a_wheels, ax_tol, ax_time, readmit)
     # --- hand wheel against the yaw rate its steady-state gain predicts --------------------------
     x = v[3]
     ay = v[1] if ok[1] else u * r_ref

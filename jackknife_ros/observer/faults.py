@@ -101,6 +101,8 @@ class SensorCheckConfig(Config):
                                   'carried down at the rig\'s deceleration plus this', ge=0)
     hub_top_age: float = setting(0.6, 's', 'braking: a faulted hub comes back after this below the rig\'s speed '
                                  '(one ABS cycle), having reached it since the fault', gt=0)
+    wheel_decel_time_constant: float = setting(0.4, 's', 'low-pass of the fastest tractor hub\'s rate while the '
+                                               'ABS cycles it: the rig\'s deceleration without a_x', gt=0)
     yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
                                         'tolerance ...', ge=0)
     yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
@@ -131,7 +133,7 @@ class SensorCheckConfig(Config):
             self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
             self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
             self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0, self.hub_top_leak,
-            self.hub_top_age))
+            self.hub_top_age, self.wheel_decel_time_constant))
 
 
 @dataclass(frozen=True)

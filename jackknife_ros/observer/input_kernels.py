@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 
 from jackknife_ros.common.jit import njit
-from jackknife_ros.observer.fault_kernels import check_signals, cross_check, fault_mask, wheel_tops
+from jackknife_ros.observer.fault_kernels import check_signals, cross_check, fault_mask, wheel_deceleration, wheel_tops
 
 
 @njit
@@ -47,7 +47,7 @@ def _axle_speed(wl: float, wr: float, y: float, r: float) -> float:
 @njit
 def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: float, p_ub: float, p_bb: float,
                    bias: float, ax_lost: float, a_hold: float, dt: float, ax: float, state_q: float,
-                   state_gamma: float, ys: tuple, params) -> tuple:
+                   state_gamma: float, ys: tuple, params, abs_active: bool, a_wheels: float) -> tuple:
     """One step of the forward-speed estimator (module docstring).
 
     ``w_raw``: the ten hub speeds (m/s), used where ``usable[4 + hub]`` (the sensor monitor's
@@ -65,7 +65,11 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
     wheel may be braked, and the fastest wheel is a soft measurement (it may slip too).
 
     ``a_hold`` is the low-passed rig acceleration (m/s², bias and v·r included) of the last usable
-    accelerometer samples, carried from call to call.
+    accelerometer samples, carried from call to call. ``abs_active``: an ABS controller cycles the
+    wheels (they all slip, agreeing or not); ``a_wheels`` its view of the rig's acceleration
+    (:func:`~jackknife_ros.observer.fault_kernels.wheel_deceleration`, nan if none), which replaces
+    the held one while the accelerometer is lost (the last a_x before a fault that strikes as the
+    brakes build up is a fraction of the stop's deceleration).
 
     Returns ``(u, p_uu, p_ub, p_bb, bias, ax_lost, a_hold, source, (κ1…κ5), n_axles, w_max, consensus,
     consensus_speed, braking)`` with ``source`` 0 wheels, 1 wheels as a lower bound (braking), 2
@@ -144,9 +148,11 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
             n_ub = p_ub - dt * p_bb
             p_uu, p_ub = n_uu, n_ub
         else:
-            # The last deceleration held; its change is unknown: σ_u grows as fall_noise × (time
-            # without a_x).
+            # The last deceleration held (or the ABS's view of it); its change is unknown: σ_u
+            # grows as fall_noise × (time without a_x).
             a = a_hold if math.isfinite(a_hold) else vr
+            if math.isfinite(a_wheels):
+                a = a_wheels
             p_uu = p_uu + fall_noise * fall_noise * (2.0 * ax_lost * dt + dt * dt)
             ax_lost = ax_lost + dt
         p_bb = p_bb + bias_walk * bias_walk * dt
@@ -186,8 +192,9 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
             bias = 0.0
             source = 0
     else:
-        # Every axle agreeing without an accelerometer: free rolling (or a light, even brake).
-        all_agree = best_n >= 2 and best_n == n_ok
+        # Every axle agreeing without an accelerometer: free rolling (or a light, even brake) —
+        # unless an ABS cycles them: then they agree on a slip.
+        all_agree = best_n >= 2 and best_n == n_ok and not abs_active
         z = math.nan
         mode = 0          # 1 consensus, 2 lower bound, 3 free-rolling witness
         if best_n >= 2 and (not braking or (not ax_known and all_agree)):
@@ -356,11 +363,12 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
                    erratic_window: float, codes, usable, aux, cross_params, speed_state, speed_params,
                    state_v: float, state_r: float, state_q: float, state_gamma: float,
                    normal_state: bool, ys: tuple, track_steer: float, gain_table,
-                   steering_ratio: float) -> tuple:
+                   steering_ratio: float, tractor_abs_active: bool, abs_active: bool) -> tuple:
     """One frame of the observer's input conditioning in one compiled call: the signal checks of
     the 14 channels in ``values`` (yaw rate, a_y, a_x, hand wheel, ten hubs; nan = absent), the
     forward-speed estimate from the usable ones (``speed_state`` updated in place, layout ``U …
-    AX_LOST``) and the cross-checks between them. ``state_*`` are the filter's current estimates.
+    AX_LOST``) and the cross-checks between them. ``state_*`` are the filter's current estimates;
+    ``tractor_abs_active`` / ``abs_active`` whether the tractor's / either ABS controller cycles its wheels.
 
     Returns ``(fault_mask, source, kappa (5), n_axles, w_max, consensus, braking, gain)``: the mask
     of faulty channels after the signal checks, the speed estimate's source (see
@@ -371,10 +379,12 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     r = values[0] if usable[0] else math.nan
     r_turn = r if math.isfinite(r) else (state_r if math.isfinite(state_r) else 0.0)
     ax = values[2] if usable[2] else math.nan
+    a_wheels = wheel_deceleration(values, usable, aux, dt, tractor_abs_active, cross_params[23])
     (u, p_uu, p_ub, p_bb, bias, ax_lost, a_hold, source, kap, n_ok, w_max, consensus, consensus_speed,
      braking) = estimate_speed(values[4:], usable, r_turn, state_v, speed_state[U], speed_state[P_UU],
                                speed_state[P_UB], speed_state[P_BB], speed_state[BIAS], speed_state[AX_LOST],
-                               speed_state[A_HOLD], dt, ax, state_q, state_gamma, ys, speed_params)
+                               speed_state[A_HOLD], dt, ax, state_q, state_gamma, ys, speed_params,
+                               abs_active, a_wheels)
     speed_state[U] = u
     speed_state[P_UU] = p_uu
     speed_state[P_UB] = p_ub
@@ -387,5 +397,5 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     trusted = source <= 1 or p_uu <= speed_params[12] * speed_params[12]
     cross_check(values, usable, codes, mon_state, aux, mon_cfg, t, u, trusted, braking, consensus,
                 consensus_speed, kap, r if math.isfinite(r) else state_r, state_q, state_gamma,
-                normal_state, gain, steering_ratio, ys, track_steer, cross_params)
+                normal_state, gain, steering_ratio, ys, track_steer, a_wheels, cross_params)
     return mask, source, kap, n_ok, w_max, consensus, braking, gain
