@@ -394,6 +394,10 @@ sensor_checks:
   # This many jumps/spikes/stuck onsets within erratic_window (s) make a channel erratic.
   erratic_events: 3
   erratic_window: 0.5
+  # An erratic channel is used again after this long (s) without an event: 20 samples of a sensor
+  # that was spiking or noisy (a noise burst of 2 m/s on a hub has events in most samples; a
+  # spike train every 0.1 s never leaves it quiet that long), not the whole window.
+  erratic_quiet_time: 0.2
   # Cross-checks (analytic redundancy), above min_speed (m/s), residuals low-passed with
   # cross_check_time_constant (s). Each fails after its *_time (s) beyond its tolerance.
   readmit_time: 0.3

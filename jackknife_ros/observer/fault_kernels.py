@@ -61,8 +61,8 @@ N_AUX = 6
 
 
 #: Columns of the per-channel configuration of :func:`check_signals`.
-C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN = 0, 1, 2, 3, 4, 5, 6
-N_CFG = 7
+C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN, C_QUIET = 0, 1, 2, 3, 4, 5, 6, 7
+N_CFG = 8
 
 
 @njit
@@ -75,7 +75,9 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
     physical range ``lo``/``hi``; ``rate``, the fastest the true signal can change (unit/s), and
     ``margin``, its noise allowance (unit), for the jump test; ``spike``, the excursion that flags a
     one-sample spike; ``stuck_time`` (s, 0 = off) and ``stuck_min`` (|value| below which a constant
-    reading is plausible, e.g. a wheel at rest). ``erratic_events`` events within ``erratic_window`` (s) make the channel erratic.
+    reading is plausible, e.g. a wheel at rest); ``quiet`` (s), how long an erratic channel must be
+    free of events to be used again. ``erratic_events`` events within ``erratic_window`` (s) make the
+    channel erratic.
     """
     for c in range(values.shape[0]):
         x = values[c]
@@ -163,7 +165,7 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
         elif code == ERRATIC:
             if jump or spiked:
                 state[c, S_EVENT_T] = t
-            elif t - state[c, S_EVENT_T] >= erratic_window:
+            elif t - state[c, S_EVENT_T] >= cfg[c, C_QUIET]:
                 code = OK
                 state[c, S_EVENTS] = 0.0
         # INCONSISTENT is cleared by the cross-checks only.

@@ -91,6 +91,8 @@ class SensorCheckConfig(Config):
     # erratic: this many events within the window (s)
     erratic_events: int = setting(3, '', 'erratic: this many check events within erratic_window', ge=2)
     erratic_window: float = setting(0.5, 's', 'erratic: the window', gt=0)
+    erratic_quiet_time: float = setting(0.2, 's', 'an erratic channel is used again after this without an event',
+                                        gt=0)
     # cross-checks
     readmit_time: float = setting(0.3, 's', 'agreement before a faulted channel is used again', gt=0)
     min_speed: float = setting(3.0, 'm/s', 'no cross-check below this (slips, u·r meaningless)', ge=0)
@@ -180,12 +182,13 @@ class SensorMonitor:
                                      c.longitudinal_accel_stuck_time, c.handwheel_stuck_time]
                      + [c.wheel_speed_stuck_time] * 10)
         stuck_min = np.array([0.0, 0.0, 0.0, 0.0] + [c.wheel_speed_stuck_floor] * 10)
+        quiet = np.full(n, c.erratic_quiet_time)
         if not c.enabled:
             rate[:] = math.inf
             spike[:] = math.inf
             stuck_time[:] = 0.0
         #: Per-channel configuration of the signal checks (14 × N_CFG, columns fk.C_*).
-        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min))
+        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min, quiet))
         self._hi = hi
         #: Cross-check thresholds (fault_kernels.cross_check) and their scalar state.
         self.cross_params = np.array(c.cross_check_params())
