@@ -401,6 +401,10 @@ sensor_checks:
   # Cross-checks (analytic redundancy), above min_speed (m/s), residuals low-passed with
   # cross_check_time_constant (s). Each fails after its *_time (s) beyond its tolerance.
   readmit_time: 0.3
+  # A yaw rate or a_y re-admitted after a fault whose sample the filter's gate rejects within this
+  # (s) is faulted again: a 1.5 m/s² a_y bias passed the u·r cross-check during a brake-in-turn
+  # (its v̇ is not small), the gate rejected every sample and the filter re-initialised on it.
+  readmit_probation: 1.0
   min_speed: 3.0
   # hub speed vs the rig's (speed estimate ± half track × yaw rate): m/s + rel × speed
   hub_tolerance: 0.6

@@ -70,7 +70,7 @@ from jackknife_ros.observer.brake_risk import BrakeRisk
 from jackknife_ros.observer.conditioning import ConditionedInputs, InputConditioner
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.covariance import diagonal, repair, unpack
-from jackknife_ros.observer.faults import FaultRecord
+from jackknife_ros.observer.faults import AY, YAW, FaultRecord
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.observer.output import AXLES_NAN, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.regimes import ObserverRegimes
@@ -109,6 +109,7 @@ _DIVERGENCE = int(ObserverStatus.DIVERGENCE)
 _COVARIANCE_REPAIRED = int(ObserverStatus.COVARIANCE_REPAIRED)
 _COVARIANCE_CAPPED = int(ObserverStatus.COVARIANCE_CAPPED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
+_GATE_REJECTED = _YAW_RATE_REJECTED | _LATERAL_ACCEL_REJECTED
 _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 _SLIP_UNKNOWN = int(ObserverStatus.SLIP_UNKNOWN)
 
@@ -370,6 +371,13 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
                                                         self._limits)
             held = False
         status |= bits
+        if bits & _GATE_REJECTED:
+            # A channel on probation after a fault is not re-admitted against the filter's gate.
+            mon = self.inputs.monitor
+            if bits & _YAW_RATE_REJECTED:
+                mon.gate_rejected(YAW, inp.t)
+            if bits & _LATERAL_ACCEL_REJECTED:
+                mon.gate_rejected(AY, inp.t)
         if used == 0:
             status |= _PREDICT_ONLY
             self.mode = 'predict_only'

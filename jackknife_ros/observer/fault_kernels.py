@@ -52,7 +52,8 @@ S_GOOD_SINCE = 11  # cross-check passing since
 S_RES = 12        # low-passed cross-check residual
 S_TOP = 13        # hubs: the wheel's recovery envelope under braking (wheel_tops), m/s
 S_TOUCH_T = 14    # hubs: when the reading last agreed with the rig's speed (cross_check)
-N_STATE = 15
+S_READMIT_T = 15  # when a latched fault last cleared (the channel's probation, :func:`probation_reject`)
+N_STATE = 16
 #: Columns of the cross-checks' scalar state (``aux``): the last frame time, the low-passed
 #: steady-state yaw rate of the hand wheel, the previous consensus speed and its low-passed rate;
 #: the previous fastest tractor hub and its low-passed rate (:func:`wheel_deceleration`).
@@ -170,6 +171,7 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
                 state[c, S_EVENTS] = 0.0
         # INCONSISTENT is cleared by the cross-checks only.
         if code == OK:
+            state[c, S_READMIT_T] = t
             state[c, S_CODE] = OK
             state[c, S_REF] = x
             state[c, S_REF_T] = t
@@ -260,6 +262,7 @@ def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, 
             since = state[ch, S_CODE_T]
         if (code == INCONSISTENT or code == JUMP) and t - since >= readmit_time - 1e-9:
             state[ch, S_CODE] = OK
+            state[ch, S_READMIT_T] = t
             x = values[ch]
             state[ch, S_REF] = x
             state[ch, S_REF_T] = t
@@ -464,6 +467,21 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     else:
         aux[A_R_SS] = math.nan
     _judge(state, values, cfg, codes, usable, 3, t, applies, passing, hw_time, readmit)
+
+
+@njit
+def probation_reject(state, ch: int, t: float, probation: float) -> bool:
+    """The filter's gate rejected channel ``ch``'s sample at ``t``: within ``probation`` (s) of the
+    channel's re-admission that is one more witness against it (a bias the cross-check's tolerance
+    let through, in a manoeuvre where its kinematics hold only roughly), and it is latched
+    INCONSISTENT again, to be re-admitted by the cross-checks as after any fault. Returns whether it was."""
+    if state[ch, S_CODE] == OK and t - state[ch, S_READMIT_T] <= probation:
+        state[ch, S_CODE] = INCONSISTENT
+        state[ch, S_CODE_T] = t
+        state[ch, S_EVENT_T] = t
+        state[ch, S_GOOD_SINCE] = math.nan
+        return True
+    return False
 
 
 @njit

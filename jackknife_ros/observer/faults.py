@@ -95,6 +95,8 @@ class SensorCheckConfig(Config):
                                         gt=0)
     # cross-checks
     readmit_time: float = setting(0.3, 's', 'agreement before a faulted channel is used again', gt=0)
+    readmit_probation: float = setting(1.0, 's', 'a re-admitted yaw rate or a_y that the filter\'s gate rejects '
+                                       'within this is faulted again', ge=0)
     min_speed: float = setting(3.0, 'm/s', 'no cross-check below this (slips, u·r meaningless)', ge=0)
     hub_tolerance: float = setting(0.6, 'm/s', 'hub against the consensus: tolerance ...', ge=0)
     hub_tolerance_rel: float = setting(0.04, '', '... plus this × speed', ge=0)
@@ -209,6 +211,12 @@ class SensorMonitor:
         self.aux[fk.A_DU] = 0.0
 
     # ----------------------------------------------------------------------------------------------
+    def gate_rejected(self, channel: int, t: float) -> None:
+        """The filter's gate rejected ``channel``'s sample (:data:`YAW` or :data:`AY`) at ``t`` (s):
+        latched again if the channel is on probation after a fault (:func:`fault_kernels.probation_reject
+        <jackknife_ros.observer.fault_kernels.probation_reject>`); it is then unusable from the next frame."""
+        fk.probation_reject(self.state, channel, t, self.config.readmit_probation)
+
     def faults(self) -> tuple[FaultRecord, ...]:
         """The channels flagged faulty now (codes in :data:`FAULT_CODES`), as reportable records."""
         out = []
