@@ -407,10 +407,20 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
                 # faulted hub comes back once it has stayed below the rig's speed for a whole ABS
                 # cycle (top_age: a biased one shows its bias at the next top) and has reached it
                 # since the fault (a hub reading zero never does; a biased one in its dips does).
+                mate = ch + 1 if hub % 2 == 0 else ch - 1
                 if ok[ch]:
                     passing = state[ch, S_TOP] - expect <= tol
+                    state[ch, S_RES] = math.nan
                 elif not ok[AX]:
                     passing = abs(d) <= tol
+                elif ok[mate] and math.isfinite(v[mate]):
+                    # The axle's other wheel runs the same ABS logic on the same road: their mean
+                    # difference (low-passed through the out-of-phase cycling, less the turn's)
+                    # shows a bias or a lost signal all the time, not only at the tops, and the
+                    # hub is back after readmit_time of agreeing with it and staying below the rig.
+                    yr = ys[axle] * (r_ref if axle < 3 else r_ref + q)
+                    dm = _lowpass(state, ch, x - v[mate] - 2.0 * side * yr, a)
+                    passing = d <= tol and abs(dm) <= tol
                 else:
                     touched = state[ch, S_TOUCH_T]
                     passing = d <= tol and not touched < state[ch, S_CODE_T]

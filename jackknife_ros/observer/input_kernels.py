@@ -236,7 +236,9 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
                     first = best
                 elif best > second:
                     second = best
-            z = second if math.isfinite(second) else first
+            # With a usable a_x the dead-reckoned speed holds for seconds: a lone axle (the others
+            # faulted, maybe by the same cause) does not lift it; without a_x it is all there is.
+            z = second if math.isfinite(second) or ax_known else first
             if not math.isfinite(z):
                 z = math.nan
             mode = 2
