@@ -3,12 +3,14 @@ straight, a curve and a braking plant run; and the attacks the issue measured, o
 
 Targets: no false WARNING; every fault that changes the data flagged within 0.5 s; the estimate
 back to the fault-free run's within 2 s of the fault clearing; no speed error above 0.5 m/s without
-SPEED_LOST. Every fault, the braking run's included, is flagged within 0.5 s. Known limits, on the
-braking run only, are asserted as such (not hidden): with the longitudinal accelerometer or every
-wheel speed faulted during an ABS stop nothing measures the rig's speed (every wheel slips), so the
-dead-reckoned speed — and with it the hitch estimate — can stay off until the stop ends; and a
-wheel-speed or lateral-acceleration fault during the stop, though flagged in time, can leave the
-hitch estimate up to 1.5° off the fault-free one 2 s later (:func:`_braking_recovery_limit`).
+SPEED_LOST. Every fault, the braking run's included, is flagged within 0.5 s, and on the straight
+and curve runs every target holds. Known limits, on the ABS braking run only, are asserted as such
+(not hidden), each at the size measured (:func:`_braking_limit`): with every wheel speed faulted
+during the ABS stop the tire slips are unknown, so the articulation is held, flagged and the
+warning disarmed, and what the rig did meanwhile is missed; with the longitudinal accelerometer
+faulted the speed is dead-reckoned on the ABS's view of the deceleration (flagged SPEED_LOST) and
+the slips carry its error until the stop ends; and a hub's bias or noise costs the hub for part of
+the stop, whose select-low slip then comes from its mate alone.
 """
 from __future__ import annotations
 
@@ -48,22 +50,28 @@ def observer_factory(vehicle):
     return lambda: HitchObserver(vehicle, cfg)
 
 
-def _known_braking_limit(score, name: str) -> bool:
-    ch = score.fault.channel
-    return name.startswith('bit-') and (ch == 'longitudinal_accel' or ch == 'wheels:all')
+#: Known limits on the ABS braking run (issue #14), per channel kind: the hitch estimate's largest
+#: difference from the fault-free run's 2 s after the fault (°) and the largest unflagged speed error
+#: (m/s), each a little above what was measured. Every wheel speed faulted: 0.77-1.46°, the slips
+#: unknown for the fault's second (the articulation held, SLIP_UNKNOWN, the warning disarmed). The
+#: longitudinal accelerometer: 0.59-0.74° where the speed was dead-reckoned without it (SPEED_LOST,
+#: the fastest wheel a slip below the rig's speed); a 1 m/s² bias that starts while the brakes build
+#: up is inside the jump test's reach of the rising deceleration and is used: 0.57 m/s, 0.59°. One
+#: hub's bias or noise: 0.52-0.70° (ABS-cycled wheels at 8-14 % slip re-admitted only once they agree
+#: with their mate; meanwhile the axle's select-low slip is the mate's, which at 12-15 m/s the hitch
+#: estimate feels). Lateral acceleration, yaw rate and hand wheel meet the targets.
+BRAKING_LIMITS = {'wheels:all': (1.5, 0.5), 'longitudinal_accel': (0.8, 0.6), 'wheel:': (0.75, 0.5),
+                  'axle:': (0.75, 0.5)}
 
 
-def _braking_recovery_limit(score, name: str) -> bool:
-    """Known limit (issue #14): on the ABS braking run a wheel-speed or lateral-acceleration fault
-    leaves the hitch estimate up to 1.24° off the fault-free one 2 s after it clears (11 of 77
-    faults above 0.5°: wheel R2 bias 1.24°, axle 2 bias 0.84°, the others 0.56-0.77°). The wrong
-    slips or Ay of the fault (a wheel bias is flagged within 0.15 s, at the top of an ABS recovery)
-    move the estimate, and at the 6 m/s of the recovery window, with every axle in the ABS band,
-    the trailer's derated lateral force makes γ converge on the time scale of the stop. Since the
-    slip derating follows the friction similarity (issue #10: the false alarms of ABS-cycling
-    runs), a braking slip derates more on μ 0.55 and the pull back is weaker (these were ≤ 0.65°
-    for wheel biases, ≤ 0.5° otherwise). Asserted: back within 1.5°."""
-    return name.startswith('bit-') and score.fault.channel.startswith(('wheel:', 'axle:', 'lateral_accel'))
+def _braking_limit(score, name: str) -> tuple[float, float]:
+    """``(recovery °, unflagged speed error m/s)`` the case is held to: the issue's (0.5°, 0.5 m/s),
+    or on the braking run its known limit (:data:`BRAKING_LIMITS`)."""
+    if name.startswith('bit-'):
+        for prefix, limit in BRAKING_LIMITS.items():
+            if score.fault.channel.startswith(prefix):
+                return limit
+    return 0.5, 0.5
 
 
 @pytest.mark.slow
@@ -77,10 +85,9 @@ def test_every_single_sensor_fault_class(name):
     false_warnings = [s.label for s in scores if s.false_warning]
     late = [(s.label, s.flag_delay) for s in scores if not s.no_effect and not s.flag_delay <= 0.5]
     not_back = [(s.label, round(s.recovery_error_deg, 2)) for s in scores
-                if not s.recovered and not _known_braking_limit(s, name)
-                and not (_braking_recovery_limit(s, name) and s.recovery_error_deg <= 1.5)]
+                if not s.recovered and not s.recovery_error_deg <= _braking_limit(s, name)[0]]
     speed_err = [(s.label, round(s.unflagged_speed_error, 2)) for s in scores
-                 if s.unflagged_speed_error > 0.5 and not _known_braking_limit(s, name)]
+                 if not s.unflagged_speed_error <= _braking_limit(s, name)[1]]
     assert not false_warnings
     assert not late
     assert not not_back
@@ -90,10 +97,9 @@ def test_every_single_sensor_fault_class(name):
     # all the same, since real sensors carry noise.
     assert {s.fault.kind for s in scores if s.no_effect} <= {'stuck', 'zero', 'wrong_sign'}
     assert all(s.flag_delay <= 0.5 for s in scores if s.fault.kind == 'stuck')
-    # The known limit is a limit of the speed, never a false alarm and never unflagged for long.
-    for s in scores:
-        if _known_braking_limit(s, name):
-            assert not s.false_warning and s.flag_delay <= 0.5
+    # A recovery beyond the tolerance is only ever a matter of the hitch angle: the warning level is
+    # the fault-free run's 2 s after every fault (recovered == within tolerance and the same level).
+    assert all(s.recovered or s.recovery_error_deg > 0.5 for s in scores)
 
 
 # --------------------------------------------------------------------------------------------------
