@@ -236,9 +236,15 @@ def estimate_speed(w_raw, usable, r_turn: float, v_lat: float, u: float, p_uu: f
                     first = best
                 elif best > second:
                     second = best
-            # With a usable a_x the dead-reckoned speed holds for seconds: a lone axle (the others
-            # faulted, maybe by the same cause) does not lift it; without a_x it is all there is.
-            z = second if math.isfinite(second) or ax_known else first
+            # With a usable a_x the dead-reckoned speed holds for seconds: a lone axle while other
+            # tractor hubs are faulted (maybe by the same cause: every hub biased, one of them
+            # re-admitted at the bottom of its ABS dips) does not lift it; without a_x it is all
+            # there is.
+            hubs_faulted = False
+            for h in range(6):
+                if math.isfinite(w_raw[h]) and not usable[4 + h]:
+                    hubs_faulted = True
+            z = second if math.isfinite(second) or (ax_known and hubs_faulted) else first
             if not math.isfinite(z):
                 z = math.nan
             mode = 2
