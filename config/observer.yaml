@@ -401,9 +401,17 @@ sensor_checks:
   # This many jumps/spikes/stuck onsets within erratic_window (s) make a channel erratic.
   erratic_events: 3
   erratic_window: 0.5
+  # An erratic channel is used again after this long (s) without an event: 20 samples of a sensor
+  # that was spiking or noisy (a noise burst of 2 m/s on a hub has events in most samples; a
+  # spike train every 0.1 s never leaves it quiet that long), not the whole window.
+  erratic_quiet_time: 0.2
   # Cross-checks (analytic redundancy), above min_speed (m/s), residuals low-passed with
   # cross_check_time_constant (s). Each fails after its *_time (s) beyond its tolerance.
   readmit_time: 0.3
+  # A yaw rate or a_y re-admitted after a fault whose sample the filter's gate rejects within this
+  # (s) is faulted again: a 1.5 m/s² a_y bias passed the u·r cross-check during a brake-in-turn
+  # (its v̇ is not small), the gate rejected every sample and the filter re-initialised on it.
+  readmit_probation: 1.0
   min_speed: 3.0
   # hub speed vs the rig's (speed estimate ± half track × yaw rate): m/s + rel × speed
   hub_tolerance: 0.6
@@ -419,6 +427,11 @@ sensor_checks:
   # an ABS recovery) since the fault: a hub reading zero never does, a biased one shows its bias
   # again at its next top.
   hub_top_age: 0.6
+  # While the tractor ABS cycles the wheels, the low-passed (s) rate of the fastest tractor hub is
+  # the rig's deceleration as the ABS sees it (its recoveries keep that hub a near-constant slip
+  # below the rig's speed: within 0.2-0.4 m/s² of it through a 0.55-μ stop). Without a usable a_x
+  # the speed is dead-reckoned on it, and it re-admits an accelerometer latched during the stop.
+  wheel_decel_time_constant: 0.4
   # gyro vs the yaw rate of the unbraked steer axle's wheel-speed difference: rad/s + rel × |r|
   # (plant runs, clean sensors: residual ≤ 0.012 rad/s)
   yaw_rate_tolerance: 0.03

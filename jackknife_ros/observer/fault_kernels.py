@@ -52,15 +52,18 @@ S_GOOD_SINCE = 11  # cross-check passing since
 S_RES = 12        # low-passed cross-check residual
 S_TOP = 13        # hubs: the wheel's recovery envelope under braking (wheel_tops), m/s
 S_TOUCH_T = 14    # hubs: when the reading last agreed with the rig's speed (cross_check)
-N_STATE = 15
-#: Columns of the cross-checks' scalar state (``aux``).
-A_T, A_R_SS, A_CS_PREV, A_DU = 0, 1, 2, 3
-N_AUX = 4
+S_READMIT_T = 15  # when a latched fault last cleared (the channel's probation, :func:`probation_reject`)
+N_STATE = 16
+#: Columns of the cross-checks' scalar state (``aux``): the last frame time, the low-passed
+#: steady-state yaw rate of the hand wheel, the previous consensus speed and its low-passed rate;
+#: the previous fastest tractor hub and its low-passed rate (:func:`wheel_deceleration`).
+A_T, A_R_SS, A_CS_PREV, A_DU, A_TOP_PREV, A_TOP_RATE = 0, 1, 2, 3, 4, 5
+N_AUX = 6
 
 
 #: Columns of the per-channel configuration of :func:`check_signals`.
-C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN = 0, 1, 2, 3, 4, 5, 6
-N_CFG = 7
+C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN, C_QUIET = 0, 1, 2, 3, 4, 5, 6, 7
+N_CFG = 8
 
 
 @njit
@@ -73,7 +76,9 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
     physical range ``lo``/``hi``; ``rate``, the fastest the true signal can change (unit/s), and
     ``margin``, its noise allowance (unit), for the jump test; ``spike``, the excursion that flags a
     one-sample spike; ``stuck_time`` (s, 0 = off) and ``stuck_min`` (|value| below which a constant
-    reading is plausible, e.g. a wheel at rest). ``erratic_events`` events within ``erratic_window`` (s) make the channel erratic.
+    reading is plausible, e.g. a wheel at rest); ``quiet`` (s), how long an erratic channel must be
+    free of events to be used again. ``erratic_events`` events within ``erratic_window`` (s) make the
+    channel erratic.
     """
     for c in range(values.shape[0]):
         x = values[c]
@@ -161,11 +166,12 @@ def check_signals(values, t: float, state, cfg, erratic_events: float, erratic_w
         elif code == ERRATIC:
             if jump or spiked:
                 state[c, S_EVENT_T] = t
-            elif t - state[c, S_EVENT_T] >= erratic_window:
+            elif t - state[c, S_EVENT_T] >= cfg[c, C_QUIET]:
                 code = OK
                 state[c, S_EVENTS] = 0.0
         # INCONSISTENT is cleared by the cross-checks only.
         if code == OK:
+            state[c, S_READMIT_T] = t
             state[c, S_CODE] = OK
             state[c, S_REF] = x
             state[c, S_REF_T] = t
@@ -210,6 +216,34 @@ def wheel_tops(values, usable, state, cfg, dt: float, braking: bool, a_rig: floa
 
 
 @njit
+def wheel_deceleration(values, usable, aux, dt: float, abs_active: bool, tau: float) -> float:
+    """The rig's acceleration (m/s², negative braking) as an ABS controller sees it while it cycles
+    the tractor's wheels: the low-passed (``tau``, s) rate of the fastest usable tractor hub, whose
+    recoveries keep it a near-constant slip below the rig's speed (0.2-0.4 m/s² from the rig's
+    deceleration through a 0.55-μ stop, the wheels 7 % below its speed). nan unless the tractor ABS
+    is active (locked or free-rolling wheels say nothing of it: the estimate starts afresh)."""
+    top = -math.inf
+    for ch in range(HUB0, HUB0 + 6):
+        if usable[ch] and values[ch] > top:
+            top = values[ch]
+    prev = aux[A_TOP_PREV]
+    if not (abs_active and math.isfinite(top)):
+        aux[A_TOP_PREV] = math.nan
+        aux[A_TOP_RATE] = math.nan
+        return math.nan
+    aux[A_TOP_PREV] = top
+    if not (math.isfinite(prev) and math.isfinite(dt) and dt > 0.0):
+        return math.nan
+    rate = (top - prev) / dt
+    r = aux[A_TOP_RATE]
+    if not math.isfinite(r):
+        r = 0.0
+    r += dt / (tau + dt) * (rate - r)
+    aux[A_TOP_RATE] = r
+    return r
+
+
+@njit
 def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, passing: bool,
            fail_time: float, readmit_time: float) -> None:
     """Latch INCONSISTENT after ``fail_time`` of failing; re-admit a channel latched INCONSISTENT or
@@ -228,6 +262,7 @@ def _judge(state, values, cfg, codes, usable, ch: int, t: float, applies: bool, 
             since = state[ch, S_CODE_T]
         if (code == INCONSISTENT or code == JUMP) and t - since >= readmit_time - 1e-9:
             state[ch, S_CODE] = OK
+            state[ch, S_READMIT_T] = t
             x = values[ch]
             state[ch, S_REF] = x
             state[ch, S_REF_T] = t
@@ -255,10 +290,30 @@ def _lowpass(state, ch: int, x: float, a: float) -> float:
 
 
 @njit
+def _longitudinal_accel_check(values, usable, codes, state, cfg, t: float, a: float, braking: bool,
+                              du: float, a_wheels: float, tol: float, fail_time: float, readmit: float) -> None:
+    """The longitudinal accelerometer against the wheels: the low-passed rate ``du`` of their consensus
+    speed (m/s², nan: none) when not braking. Braking, the wheels slip and their consensus says nothing
+    of a_x; while the ABS cycles them its view of the deceleration ``a_wheels``
+    (:func:`wheel_deceleration`) re-admits an accelerometer latched by a fault, which would otherwise
+    stay out until the stop ends (and the speed dead-reckoned without it); a usable one is not judged
+    by it. ``a`` is the residual's low-pass factor."""
+    x = values[AX]
+    ref = a_wheels if braking else du
+    applies = (math.isfinite(x) and cfg[AX, C_LO] <= x <= cfg[AX, C_HI] and math.isfinite(ref)
+               and (not braking or not usable[AX]))
+    passing = False
+    if applies:
+        e = _lowpass(state, AX, x - ref, a)
+        passing = abs(e) <= tol
+    _judge(state, values, cfg, codes, usable, AX, t, applies, passing, fail_time, readmit)
+
+
+@njit
 def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, speed_trusted: bool,
                 braking: bool, consensus: int, consensus_speed: float, kappa: tuple, r_state: float,
                 q_state: float, gamma_state: float, normal_state: bool, steer_gain: float,
-                steering_ratio: float, ys: tuple, track_steer: float, p) -> None:
+                steering_ratio: float, ys: tuple, track_steer: float, a_wheels: float, p) -> None:
     """Analytic-redundancy checks of one frame, after its speed estimate ``u`` (m/s; trusted when
     the wheels anchor it). ``braking``: the rig decelerates (wheels may slip); ``consensus`` axles
     agreed on ``consensus_speed`` (m/s); ``kappa`` the axle slips (nan where unknown);
@@ -266,7 +321,8 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     (``r_state``, ``q_state``, ``gamma_state``) fill in what a faulted channel cannot, and
     ``normal_state`` says they are trustworthy and inside the rig's normal envelope (else no check
     applies); ``ys`` the
-    half tracks of the five axles (m). ``p``: array of the thresholds of
+    half tracks of the five axles (m); ``a_wheels`` the rig's acceleration from the ABS-cycled wheels
+    (:func:`wheel_deceleration`, m/s², nan if none). ``p``: array of the thresholds of
     :class:`~jackknife_ros.observer.faults.SensorCheckConfig` in the order of
     :meth:`~jackknife_ros.observer.faults.SensorCheckConfig.cross_check_params`.
 
@@ -303,7 +359,11 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     # hold in a jackknife, and a sensor must never be dropped for what the rig really does.
     if not (normal_state and speed_trusted and math.isfinite(u) and u >= min_speed):
         for ch in range(values.shape[0]):
-            _judge(state, values, cfg, codes, usable, ch, t, False, False, 0.0, readmit)
+            if ch != AX:
+                _judge(state, values, cfg, codes, usable, ch, t, False, False, 0.0, readmit)
+        # The ABS's view of the deceleration needs neither the speed estimate nor the rig's state.
+        _longitudinal_accel_check(values, usable, codes, state, cfg, t, a, braking, math.nan, a_wheels, ax_tol,
+                                  ax_time, readmit)
         aux[A_CS_PREV] = consensus_speed
         return
     v = values
@@ -347,10 +407,20 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
                 # faulted hub comes back once it has stayed below the rig's speed for a whole ABS
                 # cycle (top_age: a biased one shows its bias at the next top) and has reached it
                 # since the fault (a hub reading zero never does; a biased one in its dips does).
+                mate = ch + 1 if hub % 2 == 0 else ch - 1
                 if ok[ch]:
                     passing = state[ch, S_TOP] - expect <= tol
+                    state[ch, S_RES] = math.nan
                 elif not ok[AX]:
                     passing = abs(d) <= tol
+                elif ok[mate] and math.isfinite(v[mate]):
+                    # The axle's other wheel runs the same ABS logic on the same road: their mean
+                    # difference (low-passed through the out-of-phase cycling, less the turn's)
+                    # shows a bias or a lost signal all the time, not only at the tops, and the
+                    # hub is back after readmit_time of agreeing with it and staying below the rig.
+                    yr = ys[axle] * (r_ref if axle < 3 else r_ref + q)
+                    dm = _lowpass(state, ch, x - v[mate] - 2.0 * side * yr, a)
+                    passing = d <= tol and abs(dm) <= tol
                 else:
                     touched = state[ch, S_TOUCH_T]
                     passing = d <= tol and not touched < state[ch, S_CODE_T]
@@ -387,13 +457,8 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     du = (cs - prev) / dt if math.isfinite(prev) and math.isfinite(cs) and have_dt else math.nan
     if math.isfinite(du):
         aux[A_DU] += a * (du - aux[A_DU])
-    x = v[2]
-    applies = math.isfinite(x) and cfg[2, C_LO] <= x <= cfg[2, C_HI] and not braking and math.isfinite(du)
-    passing = False
-    if applies:
-        e = _lowpass(state, 2, x - aux[A_DU], a)
-        passing = abs(e) <= ax_tol
-    _judge(state, values, cfg, codes, usable, 2, t, applies, passing, ax_time, readmit)
+    _longitudinal_accel_check(values, usable, codes, state, cfg, t, a, braking,
+                              aux[A_DU] if math.isfinite(du) else math.nan, a_wheels, ax_tol, ax_time, readmit)
     # --- hand wheel against the yaw rate its steady-state gain predicts --------------------------
     x = v[3]
     ay = v[1] if ok[1] else u * r_ref
@@ -412,6 +477,21 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     else:
         aux[A_R_SS] = math.nan
     _judge(state, values, cfg, codes, usable, 3, t, applies, passing, hw_time, readmit)
+
+
+@njit
+def probation_reject(state, ch: int, t: float, probation: float) -> bool:
+    """The filter's gate rejected channel ``ch``'s sample at ``t``: within ``probation`` (s) of the
+    channel's re-admission that is one more witness against it (a bias the cross-check's tolerance
+    let through, in a manoeuvre where its kinematics hold only roughly), and it is latched
+    INCONSISTENT again, to be re-admitted by the cross-checks as after any fault. Returns whether it was."""
+    if state[ch, S_CODE] == OK and t - state[ch, S_READMIT_T] <= probation:
+        state[ch, S_CODE] = INCONSISTENT
+        state[ch, S_CODE_T] = t
+        state[ch, S_EVENT_T] = t
+        state[ch, S_GOOD_SINCE] = math.nan
+        return True
+    return False
 
 
 @njit

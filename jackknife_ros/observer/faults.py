@@ -91,8 +91,12 @@ class SensorCheckConfig(Config):
     # erratic: this many events within the window (s)
     erratic_events: int = setting(3, '', 'erratic: this many check events within erratic_window', ge=2)
     erratic_window: float = setting(0.5, 's', 'erratic: the window', gt=0)
+    erratic_quiet_time: float = setting(0.2, 's', 'an erratic channel is used again after this without an event',
+                                        gt=0)
     # cross-checks
     readmit_time: float = setting(0.3, 's', 'agreement before a faulted channel is used again', gt=0)
+    readmit_probation: float = setting(1.0, 's', 'a re-admitted yaw rate or a_y that the filter\'s gate rejects '
+                                       'within this is faulted again', ge=0)
     min_speed: float = setting(3.0, 'm/s', 'no cross-check below this (slips, u·r meaningless)', ge=0)
     hub_tolerance: float = setting(0.6, 'm/s', 'hub against the consensus: tolerance ...', ge=0)
     hub_tolerance_rel: float = setting(0.04, '', '... plus this × speed', ge=0)
@@ -101,6 +105,8 @@ class SensorCheckConfig(Config):
                                   'carried down at the rig\'s deceleration plus this', ge=0)
     hub_top_age: float = setting(0.6, 's', 'braking: a faulted hub comes back after this below the rig\'s speed '
                                  '(one ABS cycle), having reached it since the fault', gt=0)
+    wheel_decel_time_constant: float = setting(0.4, 's', 'low-pass of the fastest tractor hub\'s rate while the '
+                                               'ABS cycles it: the rig\'s deceleration without a_x', gt=0)
     yaw_rate_tolerance: float = setting(0.03, 'rad/s', 'yaw rate against u·(wheel-speed difference): '
                                         'tolerance ...', ge=0)
     yaw_rate_tolerance_rel: float = setting(0.1, '', '... plus this × |r|', ge=0)
@@ -131,7 +137,7 @@ class SensorCheckConfig(Config):
             self.longitudinal_accel_time, self.handwheel_tolerance, self.handwheel_tolerance_rel, self.handwheel_time,
             self.handwheel_max_lateral_accel, self.sliding_slip, self.cross_check_time_constant,
             self.yaw_lag_time_constant, 1.0 if self.enabled else 0.0, self.hub_top_leak,
-            self.hub_top_age))
+            self.hub_top_age, self.wheel_decel_time_constant))
 
 
 @dataclass(frozen=True)
@@ -178,12 +184,13 @@ class SensorMonitor:
                                      c.longitudinal_accel_stuck_time, c.handwheel_stuck_time]
                      + [c.wheel_speed_stuck_time] * 10)
         stuck_min = np.array([0.0, 0.0, 0.0, 0.0] + [c.wheel_speed_stuck_floor] * 10)
+        quiet = np.full(n, c.erratic_quiet_time)
         if not c.enabled:
             rate[:] = math.inf
             spike[:] = math.inf
             stuck_time[:] = 0.0
         #: Per-channel configuration of the signal checks (14 × N_CFG, columns fk.C_*).
-        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min))
+        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min, quiet))
         self._hi = hi
         #: Cross-check thresholds (fault_kernels.cross_check) and their scalar state.
         self.cross_params = np.array(c.cross_check_params())
@@ -204,6 +211,12 @@ class SensorMonitor:
         self.aux[fk.A_DU] = 0.0
 
     # ----------------------------------------------------------------------------------------------
+    def gate_rejected(self, channel: int, t: float) -> None:
+        """The filter's gate rejected ``channel``'s sample (:data:`YAW` or :data:`AY`) at ``t`` (s):
+        latched again if the channel is on probation after a fault (:func:`fault_kernels.probation_reject
+        <jackknife_ros.observer.fault_kernels.probation_reject>`); it is then unusable from the next frame."""
+        fk.probation_reject(self.state, channel, t, self.config.readmit_probation)
+
     def faults(self) -> tuple[FaultRecord, ...]:
         """The channels flagged faulty now (codes in :data:`FAULT_CODES`), as reportable records."""
         out = []
