@@ -117,6 +117,8 @@ def detection_block() -> str:
     margin = ('no positive run with a point of no return' if not ekf['margin_runs'] else
               f'actionable margin (point of no return − first alarm) median {ekf["margin_median_s"]:.2f} s, '
               f'≥ 0.2 s on {_pct(ekf["margin_share_at_least_target"])} of {ekf["margin_runs"]} runs')
+    margin += (f'; an alarm before the true box exit on {ekf["early_alarms_jackknife"]} of '
+               f'{ekf["jackknife_runs"]} jackknife runs')
     others = [e for e in est if e != ho['estimator']]
     text = (f'* Detection study ([`docs/detection.md`](docs/detection.md); thresholds chosen on '
             f'{info["train_runs"]} training runs, reported on {ho["runs"]} held-out runs): EKF false alarms on '

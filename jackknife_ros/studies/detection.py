@@ -349,16 +349,19 @@ def summarise(rows: Sequence[Mapping[str, Any]], sens_rows: Sequence[Mapping[str
 
 
 def held_out_record(summary: Mapping[str, Any], est: str = 'ekf') -> dict[str, Any]:
-    """The held-out summary ``detection_run.json`` carries: false-alarm rate with its bounds and the
-    actionable margin, for ``est`` and (``estimators``) every estimator."""
+    """The held-out summary ``detection_run.json`` carries: false-alarm rate with its bounds, the
+    actionable margin and the early alarms on jackknife runs, for ``est`` and (``estimators``) every
+    estimator."""
     ho = summary['held_out']
 
     def one(e: str) -> dict[str, Any]:
-        fa, mg = ho['estimators'][e]['false_alarm'], ho['estimators'][e]['margin']
+        x = ho['estimators'][e]
+        fa, mg, ld = x['false_alarm'], x['margin'], x['lead_time_jackknife']
         return {'stable_runs': fa['stable_runs'], 'false_alarms': fa['false_alarms'],
                 'false_alarm_rate': fa['rate'], 'false_alarm_rate_ci95_low': fa['ci95_low'],
                 'false_alarm_rate_ci95_high': fa['ci95_high'], 'margin_runs': mg['runs'],
-                'margin_median_s': mg['median_s'], 'margin_share_at_least_target': mg['share_at_least_target']}
+                'margin_median_s': mg['median_s'], 'margin_share_at_least_target': mg['share_at_least_target'],
+                'jackknife_runs': ld['runs'], 'early_alarms_jackknife': ld['early']}
     rec: dict[str, Any] = {'ci_method': st.CI_METHOD, 'runs': ho['completed'], 'estimator': est}
     if est in ho['estimators']:
         rec.update(one(est))
