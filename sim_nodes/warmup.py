@@ -8,10 +8,18 @@ pays tens of seconds of compilation. So the nodes call these functions while the
 
 Each function runs a throwaway copy of the real object through the code paths a run takes
 (braking with the ABS cycling; a plant period), so every kernel those paths reach is loaded.
+
+numba keys each cached kernel to its own source file only. A kernel that compiled in a function
+from another module (the compiled periods call the ABS ECU, the observer step calls the input
+kernels) keeps that function's old machine code after the other module is edited, with no error:
+after editing kernel code, ``jackknife warmup --fresh`` (:func:`clear_kernel_cache`) empties the
+cache first. A fresh install is not affected.
 """
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
@@ -63,6 +71,22 @@ def warm_simulator(scenario_name: str = 'bit-half-mu055-abson-drum-full') -> Non
         run_substeps(run.plant, brakes, run.substeps, cmd.steer, _TREADLE, cmd.drive, run.lost_hub, run.lost_from)
         run.end_period()
     simulate(short)
+
+
+def clear_kernel_cache(roots: Iterable[Path] | None = None) -> int:
+    """Delete numba's on-disk cache files (``*.nbi`` index, ``*.nbc`` code) under ``roots``
+    (default: the ``jackknife_ros`` and ``sim_nodes`` packages); returns how many were removed."""
+    if roots is None:
+        import jackknife_ros
+        import sim_nodes
+        roots = [Path(jackknife_ros.__file__).parent, Path(sim_nodes.__file__).parent]
+    removed = 0
+    for root in roots:
+        for pattern in ('*.nbi', '*.nbc'):
+            for f in Path(root).rglob(pattern):
+                f.unlink(missing_ok=True)
+                removed += 1
+    return removed
 
 
 def warm_all() -> float:

@@ -172,12 +172,16 @@ def _text(result: dict[str, Any]) -> str:
     return '\n'.join(lines)
 
 
-def warmup() -> dict[str, Any]:
+def warmup(fresh: bool = False) -> dict[str, Any]:
     """Load or compile every numba kernel a scenario, the nodes or the observer use, so that the
-    on-disk cache is filled (``make venv`` runs this) and no run pays for compilation."""
-    from sim_nodes.warmup import warm_all
+    on-disk cache is filled (``make venv`` runs this) and no run pays for compilation.
 
-    return {'warmed': ['brakes', 'plant', 'observer'], 'seconds': warm_all()}
+    ``fresh``: empty the cache first (after editing kernel code: numba does not notice a change in
+    a compiled function that another module's kernel calls)."""
+    from sim_nodes.warmup import clear_kernel_cache, warm_all
+
+    removed = clear_kernel_cache() if fresh else 0
+    return {'warmed': ['brakes', 'plant', 'observer'], 'cache_files_removed': removed, 'seconds': warm_all()}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -198,5 +202,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=lambda a: run_demo(demo_runs(a.scenario, a.mitigation), a.seed, a.out, a.keep), text=_text)
     w = sub.add_parser('warmup', help='compile the numba kernels into their on-disk cache (make venv runs it)',
                        description=warmup.__doc__.split('\n\n')[0])
+    w.add_argument('--fresh', action='store_true',
+                   help="delete numba's cache files first (after editing kernel code, see sim_nodes/warmup.py)")
     add_json_flag(w)
-    w.set_defaults(func=lambda a: warmup())
+    w.set_defaults(func=lambda a: warmup(a.fresh))
