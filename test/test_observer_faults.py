@@ -239,3 +239,16 @@ def test_uncertain_estimate_says_the_warning_cannot_fire():
     obs.P = obs.P[:9] + ((cfg.warning.hitch_angle_limit) ** 2,)     # σ_γ = the whole box
     o = obs.step(frames[300])
     assert o.status & S.WARNING_DISARMED and 'too uncertain' in o.disarm_reason
+
+
+def test_the_cross_check_parameters_read_by_name_are_the_settings_they_name():
+    # The compiled kernels read two entries of the positional parameter array outside the
+    # cross-check itself; a setting inserted before them must not shift them silently.
+    from dataclasses import replace as _replace
+
+    from jackknife_ros.observer import fault_kernels as fk
+    from jackknife_ros.observer.faults import SensorCheckConfig
+    cfg = _replace(SensorCheckConfig(), hub_top_leak=1.234, wheel_decel_time_constant=0.567)
+    p = cfg.cross_check_params()
+    assert p[fk.P_HUB_TOP_LEAK] == 1.234
+    assert p[fk.P_WHEEL_DECEL_TAU] == 0.567

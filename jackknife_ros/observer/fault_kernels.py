@@ -61,6 +61,12 @@ A_T, A_R_SS, A_CS_PREV, A_DU, A_TOP_PREV, A_TOP_RATE = 0, 1, 2, 3, 4, 5
 N_AUX = 6
 
 
+#: Entries of the cross-check parameter array
+#: (:meth:`~jackknife_ros.observer.faults.SensorCheckConfig.cross_check_params`) read outside
+#: :func:`cross_check`: the hub tops' leak (:func:`wheel_tops`) and the low-pass time constant of
+#: :func:`wheel_deceleration`.
+P_HUB_TOP_LEAK, P_WHEEL_DECEL_TAU = 21, 23
+
 #: Columns of the per-channel configuration of :func:`check_signals`.
 C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN, C_QUIET = 0, 1, 2, 3, 4, 5, 6, 7
 N_CFG = 8

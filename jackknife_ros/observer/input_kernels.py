@@ -14,7 +14,15 @@ from __future__ import annotations
 import math
 
 from jackknife_ros.common.jit import njit
-from jackknife_ros.observer.fault_kernels import check_signals, cross_check, fault_mask, wheel_deceleration, wheel_tops
+from jackknife_ros.observer.fault_kernels import (
+    P_HUB_TOP_LEAK,
+    P_WHEEL_DECEL_TAU,
+    check_signals,
+    cross_check,
+    fault_mask,
+    wheel_deceleration,
+    wheel_tops,
+)
 
 
 @njit
@@ -387,7 +395,7 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     r = values[0] if usable[0] else math.nan
     r_turn = r if math.isfinite(r) else (state_r if math.isfinite(state_r) else 0.0)
     ax = values[2] if usable[2] else math.nan
-    a_wheels = wheel_deceleration(values, usable, aux, dt, tractor_abs_active, cross_params[23])
+    a_wheels = wheel_deceleration(values, usable, aux, dt, tractor_abs_active, cross_params[P_WHEEL_DECEL_TAU])
     (u, p_uu, p_ub, p_bb, bias, ax_lost, a_hold, source, kap, n_ok, w_max, consensus, consensus_speed,
      braking) = estimate_speed(values[4:], usable, r_turn, state_v, speed_state[U], speed_state[P_UU],
                                speed_state[P_UB], speed_state[P_BB], speed_state[BIAS], speed_state[AX_LOST],
@@ -401,7 +409,7 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     speed_state[AX_LOST] = ax_lost
     speed_state[A_HOLD] = a_hold
     gain = steer_gain(gain_table, u)
-    wheel_tops(values, usable, mon_state, mon_cfg, dt, braking, a_hold, cross_params[21])
+    wheel_tops(values, usable, mon_state, mon_cfg, dt, braking, a_hold, cross_params[P_HUB_TOP_LEAK])
     trusted = source <= 1 or p_uu <= speed_params[12] * speed_params[12]
     cross_check(values, usable, codes, mon_state, aux, mon_cfg, t, u, trusted, braking, consensus,
                 consensus_speed, kap, r if math.isfinite(r) else state_r, state_q, state_gamma,
