@@ -17,7 +17,6 @@ from jackknife_ros.observer import conditioning_kernel as ck
 from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.faults import SensorMonitor
 from jackknife_ros.observer.input_kernels import steer_gain
-from jackknife_ros.observer.kernels import as_kernel_vector
 from jackknife_ros.vehicle.linear_model import steady_state_gains
 from jackknife_ros.vehicle.params import VehicleParams
 
@@ -108,31 +107,31 @@ class InputConditioner:
         self.params = params
         self.config = config
         tr = params.tires
-        # Half-tracks of the five axles (m), in the kernels' container (an array unboxes faster).
-        self._y = as_kernel_vector((0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
-                                    0.5 * tr.track_dual, 0.5 * tr.track_dual))
         self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
-        self._steering_ratio = params.steering_ratio
         c = config
         self.monitor = SensorMonitor(c.sensor_checks, c.yaw_rate_limit, c.lateral_accel_limit,
                                      c.longitudinal_accel_limit, self._hw_limit, c.wheel_speed_limit)
-        self._speed_params = np.array((c.speed_consensus_tolerance, c.speed_consensus_tolerance_rel, c.braking_decel,
-                              c.wheel_speed_std, c.accel_noise_density, c.accel_bias_walk, c.speed_fall_noise,
-                              c.speed_gate, c.accel_bias_limit, c.slip_min_speed,
-                              1.0 if c.use_trailer_wheel_speeds else 0.0, c.accel_bias_initial_std,
-                                      c.speed_std_limit), dtype=np.float64)
-        self._speed_state = np.zeros(7)
+        # The state and the constants of the compiled conditioning, each one vector
+        # (conditioning_kernel.conditioner_views names the parts, as views).
+        self._block = np.zeros(ck.N_BLOCK)
+        self._constants = np.empty(ck.N_CONSTANTS)
+        (self._speed_state, self._state, speed_params, settings, half_tracks, self._gain, _,
+         _) = ck.conditioner_views(self._block, self._constants)
+        speed_params[:] = (c.speed_consensus_tolerance, c.speed_consensus_tolerance_rel, c.braking_decel,
+                           c.wheel_speed_std, c.accel_noise_density, c.accel_bias_walk, c.speed_fall_noise,
+                           c.speed_gate, c.accel_bias_limit, c.slip_min_speed,
+                           1.0 if c.use_trailer_wheel_speeds else 0.0, c.accel_bias_initial_std, c.speed_std_limit)
+        settings[:] = ck.settings_vector(c)
+        half_tracks[:] = (0.5 * tr.track_steer, 0.5 * tr.track_dual, 0.5 * tr.track_dual, 0.5 * tr.track_dual,
+                          0.5 * tr.track_dual)
         # Steady-state yaw-rate gain r/δ (1/s) of the linear 5-axle model over speed: the hand wheel's
         # cross-check and, with the hand wheel faulted, the steer the yaw rate implies.
-        self._gain = np.array([steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 47)])
-        self._track_steer = float(tr.track_steer)
-        sc = c.sensor_checks
-        self._erratic = (float(sc.erratic_events), sc.erratic_window)
+        self._gain[:] = [steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 2 + ck.N_GAIN)]
+        self._constants[ck.C_TRACK_STEER] = float(tr.track_steer)
+        self._constants[ck.C_STEERING_RATIO] = params.steering_ratio
         # The monitor's arrays are updated in place, never replaced: bound once.
         mon = self.monitor
-        self._kernel_arrays = (mon.state, mon.cfg, mon.codes, mon.usable, mon.aux, mon.cross_params)
-        self._settings = ck.settings_vector(c)
-        self._state = np.zeros(ck.N_STATE)
+        self._kernel_arrays = (mon.block, mon.settings, mon.codes, mon.usable, self._block, self._constants)
         self.reset()
 
     def reset(self) -> None:
@@ -201,15 +200,12 @@ class InputConditioner:
             num = _number
             r, ay, ax, hw, demand = num(r), num(ay), num(ax), num(hw), num(demand)
             tractor_abs, trailer_abs, brake_stamp = num(tractor_abs), num(trailer_abs), num(brake_stamp)
-        mon_state, mon_cfg, codes, usable, aux, cross_params = self._kernel_arrays
-        erratic_events, erratic_window = self._erratic
+        mon_block, mon_settings, codes, usable, block, constants = self._kernel_arrays
         (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, demand, tractor_abs, trailer_abs,
          q_wheels) = ck.condition_frame(
-            self.monitor.values, t, dt, r, ay, ax, imu_stamp, hw, steering_stamp, ws, wheel_stamp, stamps, demand,
-            tractor_abs, trailer_abs, brake_stamp, mon_state, mon_cfg, erratic_events, erratic_window, codes,
-            usable, aux, cross_params, self._speed_state, self._speed_params, self._state, self._settings, state_v,
-            state_r, state_q, state_gamma, normal_state, self._y, self._track_steer, self._gain,
-            self._steering_ratio)
+            t, dt, r, ay, ax, imu_stamp, hw, steering_stamp, ws, wheel_stamp, stamps, demand, tractor_abs,
+            trailer_abs, brake_stamp, mon_block, mon_settings, codes, usable, block, constants, state_v, state_r,
+            state_q, state_gamma, normal_state)
         self.t = t
         return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
                                  tractor_abs, trailer_abs, q_wheels)

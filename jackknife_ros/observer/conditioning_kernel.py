@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.common.jit import njit
-from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE
-from jackknife_ros.observer.input_kernels import condition_step
+from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE, monitor_views
+from jackknife_ros.observer.input_kernels import A_HOLD, condition_step
 from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 
@@ -27,6 +27,12 @@ from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 #: last (s), and from S_RATIO on the learnt tire-radius mismatch of each pair of :data:`PAIR_LEFT_HUB`.
 S_STEER, S_STEER_T, S_AX_F, S_AY_F, S_GYRO_BIAS, S_STANDSTILL, S_LAST_R, S_LAST_AY, S_LAST_WHEELS, S_RATIO = range(10)
 N_STATE = S_RATIO + 3
+#: Lengths of the speed estimator's state (layout ``U … A_HOLD`` of
+#: :mod:`~jackknife_ros.observer.input_kernels`) and settings, and of the steady-state yaw-rate gain
+#: table (1/s at 2, 3, … m/s).
+N_SPEED_STATE = A_HOLD + 1
+N_SPEED_PARAMS = 13
+N_GAIN = 45
 
 #: Layout of the settings vector (SI; ``config/observer.yaml`` section ``inputs`` and ``gyro_bias``).
 (K_MAX_AGE, K_FUTURE_TOLERANCE, K_BRAKE_MAX_AGE, K_SPEED_STD_LIMIT, K_STEER_HOLD_TIME, K_SLIP_MIN_SPEED,
@@ -34,6 +40,31 @@ N_STATE = S_RATIO + 3
  K_BIAS_LIMIT, K_FREE_ROLLING_DEMAND, K_FREE_ROLLING_SLIP, K_RATIO_TIME_CONSTANT, K_RATIO_MIN_SPEED, K_STRAIGHT_AY,
  K_RATIO_LIMIT, K_BIAS_ROLLING_TIME_CONSTANT, K_BIAS_ROLLING_MIN_SPEED, K_WHEEL_HITCH_RATE_STD) = range(21)
 N_SETTINGS = K_WHEEL_HITCH_RATE_STD + 1
+
+#: The conditioner's arrays travel as two vectors (a compiled call unboxes each array argument,
+#: ~0.2 µs; :func:`conditioner_views` names the parts): its state, the speed estimator's state
+#: then the state above; its constants, the speed estimator's settings, the settings above, the
+#: five axles' half-tracks (m), the gain table, the steer axle's track (m) and the steering ratio.
+B_SPEED = 0
+B_STATE = B_SPEED + N_SPEED_STATE
+N_BLOCK = B_STATE + N_STATE
+C_SPEED_PARAMS = 0
+C_SETTINGS = C_SPEED_PARAMS + N_SPEED_PARAMS
+C_HALF_TRACKS = C_SETTINGS + N_SETTINGS
+C_GAIN = C_HALF_TRACKS + 5
+C_TRACK_STEER = C_GAIN + N_GAIN
+C_STEERING_RATIO = C_TRACK_STEER + 1
+N_CONSTANTS = C_STEERING_RATIO + 1
+
+
+@njit
+def conditioner_views(block, constants) -> tuple:
+    """The named parts of the conditioner's ``block`` (N_BLOCK) and ``constants`` (N_CONSTANTS), as
+    views: ``(speed_state, state, speed_params, settings, half_tracks, gain_table, track_steer,
+    steering_ratio)``."""
+    return (block[B_SPEED:B_STATE], block[B_STATE:N_BLOCK], constants[C_SPEED_PARAMS:C_SETTINGS],
+            constants[C_SETTINGS:C_HALF_TRACKS], constants[C_HALF_TRACKS:C_GAIN], constants[C_GAIN:C_TRACK_STEER],
+            constants[C_TRACK_STEER], constants[C_STEERING_RATIO])
 
 
 
@@ -155,13 +186,12 @@ def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: floa
 
 
 @njit
-def condition_frame(values, t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
+def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
                     imu_stamp: float, handwheel_angle: float, steering_stamp: float, wheel_speed,
                     wheel_stamp: float, stamp_numbers: int, brake_demand: float, tractor_abs: float,
-                    trailer_abs: float, brake_stamp: float, mon_state, mon_cfg, erratic_events: float,
-                    erratic_window: float, codes, usable, aux, cross_params, speed_state, speed_params, state,
-                    settings, state_v: float, state_r: float, state_q: float, state_gamma: float,
-                    normal_state: bool, ys: tuple, track_steer: float, gain_table, steering_ratio: float) -> tuple:
+                    trailer_abs: float, brake_stamp: float, monitor_block, monitor_settings, codes, usable, block,
+                    constants, state_v: float, state_r: float, state_q: float, state_gamma: float,
+                    normal_state: bool) -> tuple:
     """Condition one frame taken at time ``t``, ``dt`` after the previous one (nan on the first).
 
     The frame's values as numbers (nan where absent or not a number): the IMU's yaw rate (rad/s),
@@ -170,13 +200,19 @@ def condition_frame(values, t: float, dt: float, yaw_rate: float, lateral_accel:
     their stamp (s; a stamp that was not a number has its bit clear in ``stamp_numbers``). What is
     stale is not used: an unusable IMU value and why go into the status bits, the hand wheel and
     hubs are written into the monitor's channels ``values`` (nan where stale).
-    The monitor's arrays, ``speed_state`` and ``state`` are updated in place; ``state_*`` are the
-    filter's current estimates, ``normal_state`` whether they are inside the rig's normal envelope.
+    The monitor's vectors (:func:`~jackknife_ros.observer.fault_kernels.monitor_views`), its
+    ``codes`` and ``usable`` and the conditioner's ``block`` (:func:`conditioner_views`) are
+    updated in place; ``state_*`` are the filter's current estimates, ``normal_state`` whether they
+    are inside the rig's normal envelope.
 
     Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
     ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, brake_demand, tractor_abs,
     trailer_abs, wheel_hitch_rate)`` (see :class:`~jackknife_ros.observer.conditioning.ConditionedInputs`).
     """
+    values, mon_state, aux, mon_cfg, cross_params, erratic_events, erratic_window = monitor_views(monitor_block,
+                                                                                                 monitor_settings)
+    speed_state, state, speed_params, settings, ys, gain_table, track_steer, steering_ratio = conditioner_views(
+        block, constants)
     max_age = settings[K_MAX_AGE]
     future = settings[K_FUTURE_TOLERANCE]
     status = 0

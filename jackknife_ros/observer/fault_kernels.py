@@ -70,6 +70,34 @@ P_HUB_TOP_LEAK, P_WHEEL_DECEL_TAU = 21, 23
 #: Columns of the per-channel configuration of :func:`check_signals`.
 C_LO, C_HI, C_RATE, C_MARGIN, C_SPIKE, C_STUCK_TIME, C_STUCK_MIN, C_QUIET = 0, 1, 2, 3, 4, 5, 6, 7
 N_CFG = 8
+#: Length of the cross-check parameter array.
+N_CROSS = 24
+
+#: Layout of the monitor's float state in one vector (:func:`monitor_views`): the frame's raw values
+#: (N_CHANNELS), the per-channel state (N_CHANNELS × N_STATE, row-major), the cross-checks' scalars
+#: (N_AUX). A compiled call unboxes each array argument (~0.2 µs), so the monitor's arrays travel
+#: as two vectors, this and the settings (layout ``K_*``).
+B_VALUES = 0
+B_STATE = B_VALUES + N_CHANNELS
+B_AUX = B_STATE + N_CHANNELS * N_STATE
+N_BLOCK = B_AUX + N_AUX
+#: Layout of the monitor's settings vector: the per-channel configuration (N_CHANNELS × N_CFG,
+#: row-major), the cross-check parameters (N_CROSS), the erratic-event count and window (s).
+K_CFG = 0
+K_CROSS = K_CFG + N_CHANNELS * N_CFG
+K_ERRATIC_EVENTS = K_CROSS + N_CROSS
+K_ERRATIC_WINDOW = K_ERRATIC_EVENTS + 1
+N_SETTINGS = K_ERRATIC_WINDOW + 1
+
+
+@njit
+def monitor_views(block, settings) -> tuple:
+    """The named parts of the monitor's state ``block`` (N_BLOCK) and ``settings`` (N_SETTINGS),
+    as views (writes go to the vectors): ``(values, state, aux, cfg, cross_params, erratic_events,
+    erratic_window)``."""
+    return (block[B_VALUES:B_STATE], block[B_STATE:B_AUX].reshape((N_CHANNELS, N_STATE)), block[B_AUX:N_BLOCK],
+            settings[K_CFG:K_CROSS].reshape((N_CHANNELS, N_CFG)), settings[K_CROSS:K_ERRATIC_EVENTS],
+            settings[K_ERRATIC_EVENTS], settings[K_ERRATIC_WINDOW])
 
 
 @njit

@@ -189,14 +189,19 @@ class SensorMonitor:
             rate[:] = math.inf
             spike[:] = math.inf
             stuck_time[:] = 0.0
+        # The float arrays are views of two vectors (fault_kernels.monitor_views), which is how the
+        # compiled conditioning receives them.
+        self.block = np.full(fk.N_BLOCK, math.nan)
+        self.settings = np.empty(fk.N_SETTINGS)
+        self.values, self.state, self.aux, self.cfg, self.cross_params, _, _ = fk.monitor_views(self.block,
+                                                                                                self.settings)
         #: Per-channel configuration of the signal checks (14 × N_CFG, columns fk.C_*).
-        self.cfg = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min, quiet))
+        self.cfg[:] = np.column_stack((lo, hi, rate, margin, spike, stuck_time, stuck_min, quiet))
         self._hi = hi
-        #: Cross-check thresholds (fault_kernels.cross_check) and their scalar state.
-        self.cross_params = np.array(c.cross_check_params())
-        self.aux = np.full(fk.N_AUX, math.nan)
-        self.state = np.full((n, fk.N_STATE), math.nan)
-        self.values = np.full(n, math.nan)
+        #: Cross-check thresholds (fault_kernels.cross_check) and their scalar state (aux).
+        self.cross_params[:] = c.cross_check_params()
+        self.settings[fk.K_ERRATIC_EVENTS] = float(c.erratic_events)
+        self.settings[fk.K_ERRATIC_WINDOW] = c.erratic_window
         self.codes = np.zeros(n, dtype=np.int64)
         self.usable = np.zeros(n, dtype=np.bool_)
         self.reset()
