@@ -229,7 +229,8 @@ class JackknifeWarning:
 
         ``hitch_angle`` (rad), ``hitch_rate`` (rad/s), ``hitch_accel`` (rad/s², the estimator's q̇),
         ``speed`` (m/s). ``predictor(horizon)`` returns the estimator's predicted time to leave the
-        box (s, ``inf`` if it stays inside within ``horizon``); ``None`` means extrapolate the trend.
+        box (s, ``inf`` if it stays inside within ``horizon``; only asked while inside it); ``None``
+        means extrapolate the trend.
         ``risk_time`` (s) is the brake-risk prediction's time to leave the box (the demand about to
         lock an axle whose ABS has failed; :mod:`jackknife_ros.observer.brake_risk`) and
         ``risk_cause`` its cause: it raises and keeps CAUTION like a diverging trajectory does.
@@ -274,7 +275,11 @@ class JackknifeWarning:
                           or (c.rate_approach_fraction > 0.0 and predictor is not None and q * qd > 0.0
                               and abs(q) >= c.rate_approach_fraction * c.hitch_rate_limit))
         if self.diverging:
-            if predictor is not None and c.prediction == 'model':
+            if self.outside:
+                # Every prediction from outside the box is 0 s: none is run (the EKF's would be,
+                # on every step of a jackknife once the box is left).
+                self.time_to_limit = 0.0
+            elif predictor is not None and c.prediction == 'model':
                 self.time_to_limit = predictor(c.prediction_horizon)
             else:
                 self.time_to_limit = trend_time_to_limit(g, q, qd, c.hitch_angle_limit, c.hitch_rate_limit,
