@@ -72,10 +72,21 @@ from jackknife_ros.observer.config import ObserverConfig
 from jackknife_ros.observer.covariance import diagonal, repair, unpack
 from jackknife_ros.observer.faults import AY, YAW, FaultRecord
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
-from jackknife_ros.observer.output import AXLES_NAN, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import AXLES_NAN, LOW_SPEED_REASON, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.regimes import ObserverRegimes
 from jackknife_ros.observer.reporting import ObserverReporting
-from jackknife_ros.observer.road_estimates import FrictionEstimator, MassEstimator, friction_in_use, road_step
+from jackknife_ros.observer.road_estimates import (
+    N_ROAD_SETTINGS,
+    N_ROAD_STATE,
+    RS_TAU,
+    RS_TAU_TREND,
+    RS_TREND,
+    FrictionEstimator,
+    MassEstimator,
+    friction_in_use,
+    road_step,
+    road_views,
+)
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.step_kernel import (
     BEYOND_LIMIT,
@@ -138,8 +149,17 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self.inputs = InputConditioner(vehicle, c)
         self.warning = JackknifeWarning(c.warning)
         self.brake_risk = BrakeRisk(c.brake_risk, vehicle)
-        self.friction_estimate = FrictionEstimator(c.estimates, c.friction)
-        self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle)
+        # The slip trend and both estimators keep their state and settings in the two road vectors
+        # (one compiled road_step per step).
+        self._road_state = np.zeros(N_ROAD_STATE)
+        self._road_settings = np.zeros(N_ROAD_SETTINGS)
+        self._slip_trend, friction_state, mass_state, friction_settings, mass_settings = road_views(
+            self._road_state, self._road_settings)
+        self._road_settings[RS_TAU] = c.slip_prediction_time_constant
+        self._road_settings[RS_TAU_TREND] = c.slip_trend_time_constant
+        self._road_settings[RS_TREND] = 1.0 if c.slip_trend_horizon > 0.0 else 0.0
+        self.friction_estimate = FrictionEstimator(c.estimates, c.friction, friction_state, friction_settings)
+        self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle, mass_state, mass_settings)
         self.friction = c.friction
         p = vehicle
         self._bt = p.tractor_wheelbase
@@ -163,6 +183,9 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         # subclass with its own model (the linear baseline) keeps its plain behaviour.
         self._low_obs_capable = c.low_observability and type(self)._predict is HitchObserver._predict
         self._invalid_hitch_var = (0.5 * c.warning.hitch_angle_limit) ** 2
+        wc = c.warning
+        self._box = (wc.hitch_angle_limit, wc.hitch_rate_limit)
+        self._low_speed_disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
         self._limits = monitor_limits(c, self._pmax, self._invalid_hitch_var, self._low_obs_capable)
         self.reset()
 
@@ -189,7 +212,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._grace_until = _nan
         self._kappa_f = (0.0,) * 5
         # The fast-filtered slips (0–4) and their rates (5–9, 1/s) of the warning's slip trend.
-        self._slip_trend = np.zeros(10)
+        self._slip_trend[:] = 0.0
         self.low_observability = False
         self._wheel_hitch_rate_from = _nan
         self._predict_only_since = _nan
@@ -281,12 +304,10 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             demand = inp.brake_demand
             braking = inp.ax_filtered < -c.braking_decel or (
                 _isfinite(demand) and demand >= c.brake_risk.demand_threshold)
-            fe, me = self.friction_estimate, self.mass_estimate
             self._kappa_f, self.friction = road_step(
-                self._kappa_f, self._slip_trend, inp.kappa, dt, c.slip_prediction_time_constant,
-                c.slip_trend_time_constant, c.slip_trend_horizon > 0.0, t, inp.ax_filtered,
-                friction_in_use(inp.ax_filtered, inp.ay_filtered), braking, inp.speed, inp.tractor_abs,
-                inp.trailer_abs, demand, inp.longitudinal_accel, fe.state, fe.settings, me.state, me.settings)
+                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, friction_in_use(inp.ax_filtered, inp.ay_filtered),
+                braking, inp.speed, inp.tractor_abs, inp.trailer_abs, demand, inp.longitudinal_accel,
+                self._road_state, self._road_settings)
         else:
             self._kappa_f = inp.kappa
             self._slip_trend[:5] = inp.kappa

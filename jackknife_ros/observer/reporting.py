@@ -11,7 +11,7 @@ from typing import Sequence
 
 from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.conditioning import ConditionedInputs
-from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, LOW_SPEED_REASON, ObserverOutput, ObserverStatus
+from jackknife_ros.observer.output import AXLES_NAN, AXLES_ZERO, ObserverOutput, ObserverStatus
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE, ABS_READY
 from jackknife_ros.observer.warning import WarningLevel
 
@@ -103,7 +103,7 @@ class ObserverReporting:
                      inp: ConditionedInputs | None = None) -> ObserverOutput:
         wc = self.config.warning
         if self.initialised and not (status & _NOT_INITIALISED):
-            v, r, q, g = self.x
+            v, r, q, g = x = self.x
             P = self.P
             p33, p22 = P[9], P[7]
             gstd, qstd = _sqrt(0.0 if 0.0 > p33 else p33), _sqrt(0.0 if 0.0 > p22 else p22)   # max(p, 0.0)
@@ -112,21 +112,23 @@ class ObserverReporting:
             valid = (gstd <= wc.valid_std_fraction * wc.hitch_angle_limit
                      and not status & (_INTERNAL_ERROR | _LOW_OBSERVABILITY | _ESTIMATE_UNSUPPORTED))
             predictor = None
-            if inp is not None and not self.kinematic and wc.prediction == 'model':
-                # Called by the warning only while the trajectory diverges.
-                self._predictor_args = (inp, u, self._kappa_f, self.friction)
-                predictor = self._warning_predictor
-            risk, cause = math.inf, ''
-            if inp is not None and not self.kinematic and valid:
-                risk, cause = self.brake_risk.update(
-                    t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, self.x, self.tires, inp.ax_filtered,
-                    inp.ay_filtered, self._kappa_f, self.friction, self._consts, inp.steer, u,
-                    (wc.hitch_angle_limit, wc.hitch_rate_limit), self.config.kinematic_speed_enter)
-            level = self.warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
-            ttl = self.warning.time_to_limit
-            cause = self.warning.cause or (self._slip_cause() if level != _OK else '')
-            if not self.warning.armed:
-                disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
+            risk, cause = _inf, ''
+            if inp is not None and not self.kinematic:
+                if wc.prediction == 'model':
+                    # Called by the warning only while the trajectory diverges.
+                    self._predictor_args = (inp, u, self._kappa_f, self.friction)
+                    predictor = self._warning_predictor
+                if valid:
+                    risk, cause = self.brake_risk.update(
+                        t, inp.brake_demand, inp.tractor_abs, inp.trailer_abs, x, self.tires, inp.ax_filtered,
+                        inp.ay_filtered, self._kappa_f, self.friction, self._consts, inp.steer, u, self._box,
+                        self.config.kinematic_speed_enter)
+            warning = self.warning
+            level = warning.update(t, g, q, hitch_accel, u, valid, predictor, risk, cause)
+            ttl = warning.time_to_limit
+            cause = warning.cause or (self._slip_cause() if level != _OK else '')
+            if not warning.armed:
+                disarm = self._low_speed_disarm
             elif not valid:
                 if status & _LOW_OBSERVABILITY:
                     disarm = 'every axle locked: articulation barely observable, held'

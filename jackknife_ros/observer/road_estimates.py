@@ -100,6 +100,29 @@ M_MASS, M_VAR, M_SAMPLES, M_APPLIED_AT, M_A_COAST = range(5)
 (MS_ON, MS_MIN_DEMAND, MS_PUSHOUT, MS_SETTLE, MS_MIN_SPEED, MS_MAX_SLIP, MS_MIN_DECEL, MS_VALVE_DELAY,
  MS_CHAMBER_TC, MS_RADIUS, MS_CORRELATED, MS_MEASUREMENT_FRACTION, MS_MODEL_FRACTION, MS_TWO,
  MS_TORQUE) = range(15)   # MS_TORQUE.. MS_TORQUE + 4: full-demand torque of each axle (N·m)
+N_FRICTION_STATE, N_FRICTION_SETTINGS, N_MASS_STATE, N_MASS_SETTINGS = 5, FS_TWO + 1, 5, MS_TORQUE + 5
+
+#: The observer's road bookkeeping (:func:`road_step`) in two vectors, since a compiled call unboxes
+#: each array argument (~0.2 µs); :func:`road_views` names the parts. State: the fast-filtered axle
+#: slips (5) and their rates (5, 1/s) of the warning's slip trend, then the friction and the mass
+#: estimators' states. Settings: the slip filters' time constants (s) and whether the trend is
+#: used (1/0), then the two estimators' settings.
+R_SLIP_TREND = 0
+R_FRICTION = R_SLIP_TREND + 10
+R_MASS = R_FRICTION + N_FRICTION_STATE
+N_ROAD_STATE = R_MASS + N_MASS_STATE
+RS_TAU, RS_TAU_TREND, RS_TREND = 0, 1, 2
+RS_FRICTION = 3
+RS_MASS = RS_FRICTION + N_FRICTION_SETTINGS
+N_ROAD_SETTINGS = RS_MASS + N_MASS_SETTINGS
+
+
+@njit
+def road_views(state, settings) -> tuple:
+    """The named parts of the road ``state`` (N_ROAD_STATE) and ``settings`` (N_ROAD_SETTINGS), as
+    views: ``(slip_trend, friction_state, mass_state, friction_settings, mass_settings)``."""
+    return (state[R_SLIP_TREND:R_FRICTION], state[R_FRICTION:R_MASS], state[R_MASS:N_ROAD_STATE],
+            settings[RS_FRICTION:RS_MASS], settings[RS_MASS:N_ROAD_SETTINGS])
 
 
 @njit
@@ -229,16 +252,15 @@ def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple,
 
 
 @njit
-def road_step(kf: tuple, slip_trend, kappa: tuple, dt: float, tau: float, tau_trend: float, trend: bool, t: float,
-              ax_f: float, used: float, braking: bool, speed: float, tractor_abs: float, trailer_abs: float,
-              demand: float, ax: float, friction_state, friction_settings, mass_state, mass_settings) -> tuple:
-    """The observer's per-step road bookkeeping in one call:
-    :func:`~jackknife_ros.observer.input_kernels.filter_slips` (the fast-filtered slips and their
-    rates in ``slip_trend``, 10, updated in place), then :func:`friction_step` and :func:`mass_step`
-    on the low-passed slips. Returns ``(kf, μ)``."""
-    s = slip_trend
+def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: float, braking: bool, speed: float,
+              tractor_abs: float, trailer_abs: float, demand: float, ax: float, state, settings) -> tuple:
+    """The observer's per-step road bookkeeping in one call on its ``state`` (updated in place)
+    and ``settings`` (:func:`road_views`): :func:`~jackknife_ros.observer.input_kernels.filter_slips`
+    (the fast-filtered slips and their rates), then :func:`friction_step` and :func:`mass_step` on
+    the low-passed slips ``kf``. Returns ``(kf, μ)``."""
+    s, friction_state, mass_state, friction_settings, mass_settings = road_views(state, settings)
     kf, kfast, krate = filter_slips(kf, (s[0], s[1], s[2], s[3], s[4]), (s[5], s[6], s[7], s[8], s[9]), kappa, dt,
-                                    tau, tau_trend, trend)
+                                    settings[RS_TAU], settings[RS_TAU_TREND], settings[RS_TREND] != 0.0)
     for i in range(5):
         s[i] = kfast[i]
         s[5 + i] = krate[i]
@@ -251,15 +273,19 @@ def road_step(kf: tuple, slip_trend, kappa: tuple, dt: float, tau: float, tau_tr
 class FrictionEstimator:
     """Tire-road friction μ and its σ (module docstring); the step is :func:`friction_step`."""
 
-    def __init__(self, config: RoadEstimateConfig, mu0: float) -> None:
+    def __init__(self, config: RoadEstimateConfig, mu0: float, state: np.ndarray | None = None,
+                 settings: np.ndarray | None = None) -> None:
+        """``state`` (N_FRICTION_STATE) and ``settings`` (N_FRICTION_SETTINGS): the vectors to keep them
+        in (the observer's road vectors, :func:`road_views`); new ones if not given."""
         self.config = config
         self.mu0 = float(mu0)
         c = config
-        self.settings = np.array((1.0 if c.friction else 0.0, c.friction_walk ** 2, c.friction_initial_std ** 2,
-                                  c.friction_initial_std, c.min_speed, c.slip_band[0], c.slip_band[1],
-                                  c.steady_jerk, c.steady_time, c.lower_bound_margin, c.abs_efficiency,
-                                  c.friction_min, c.friction_max, 2.0), dtype=np.float64)
-        self.state = np.zeros(5)
+        self.settings = np.empty(N_FRICTION_SETTINGS) if settings is None else settings
+        self.settings[:] = (1.0 if c.friction else 0.0, c.friction_walk ** 2, c.friction_initial_std ** 2,
+                            c.friction_initial_std, c.min_speed, c.slip_band[0], c.slip_band[1],
+                            c.steady_jerk, c.steady_time, c.lower_bound_margin, c.abs_efficiency,
+                            c.friction_min, c.friction_max, 2.0)
+        self.state = np.zeros(N_FRICTION_STATE) if state is None else state
         self.reset()
 
     def reset(self) -> None:
@@ -295,19 +321,22 @@ class MassEstimator:
     """The rig's mass from its deceleration per brake force (module docstring); the step is
     :func:`mass_step`."""
 
-    def __init__(self, config: RoadEstimateConfig, brakes: BrakeRiskConfig, params: VehicleParams) -> None:
+    def __init__(self, config: RoadEstimateConfig, brakes: BrakeRiskConfig, params: VehicleParams,
+                 state: np.ndarray | None = None, settings: np.ndarray | None = None) -> None:
+        """``state`` (N_MASS_STATE) and ``settings`` (N_MASS_SETTINGS) as for :class:`FrictionEstimator`."""
         self.config = config
         self.brakes = brakes
         self.m0 = float(params.m1 + params.m2)
         self.m_tractor = float(params.m1)
         self.radius = float(params.tires.rolling_radius)
         c, b = config, brakes
-        self.settings = np.array((1.0 if c.mass else 0.0, c.mass_min_demand, b.pushout_fraction, c.mass_settle_time,
-                                  c.min_speed, c.mass_max_slip, c.mass_min_decel, b.valve_delay,
-                                  b.chamber_time_constant, self.radius, c.correlated_samples,
-                                  c.mass_measurement_std_fraction, c.mass_model_std_fraction, 2.0,
-                                  *(b.axle_torque_full[g] for g in AXLE_GROUP)), dtype=np.float64)
-        self.state = np.zeros(5)
+        self.settings = np.empty(N_MASS_SETTINGS) if settings is None else settings
+        self.settings[:] = (1.0 if c.mass else 0.0, c.mass_min_demand, b.pushout_fraction, c.mass_settle_time,
+                            c.min_speed, c.mass_max_slip, c.mass_min_decel, b.valve_delay,
+                            b.chamber_time_constant, self.radius, c.correlated_samples,
+                            c.mass_measurement_std_fraction, c.mass_model_std_fraction, 2.0,
+                            *(b.axle_torque_full[g] for g in AXLE_GROUP))
+        self.state = np.zeros(N_MASS_STATE) if state is None else state
         self.reset()
 
     def reset(self) -> None:
