@@ -36,6 +36,10 @@ from jackknife_ros.vehicle.params import VehicleParams
 
 G = 9.80665
 
+_isfinite = math.isfinite
+_nan = math.nan
+_inf = math.inf
+
 #: Axle group of each axle (0 steer, 1 drive tandem, 2 trailer tandem) and which ABS ECU controls it.
 AXLE_GROUP = (0, 1, 1, 2, 2)
 CAUSES = ('plough_out', 'tractor_jackknife', 'trailer_swing')
@@ -122,18 +126,18 @@ class BrakeRisk:
         """
         c = self.config
         # The pedal's rate, low-passed over 0.05 s: a driver pressing on keeps pressing.
-        if math.isfinite(demand) and math.isfinite(self._demand) and t > self._demand_t:
+        if _isfinite(demand) and _isfinite(self._demand) and t > self._demand_t:
             dt = t - self._demand_t
             rate = (demand - self._demand) / dt
             self._demand_rate += dt / (0.05 + dt) * (rate - self._demand_rate)
-        elif not math.isfinite(demand):
+        elif not _isfinite(demand):
             self._demand_rate = 0.0
         self._demand, self._demand_t = demand, t
-        if not (c.enabled and math.isfinite(demand) and demand >= c.demand_threshold):
-            if not (math.isfinite(demand) and demand >= 0.5 * c.demand_threshold):
-                self.applied_at = math.nan
-            self.time_to_limit = self._ttl_at_eval = math.inf
-            self.cause, self.locking, self._last_eval = '', (), math.nan
+        if not (c.enabled and _isfinite(demand) and demand >= c.demand_threshold):
+            if not (_isfinite(demand) and demand >= 0.5 * c.demand_threshold):
+                self.applied_at = _nan
+            self.time_to_limit = self._ttl_at_eval = _inf
+            self.cause, self.locking, self._last_eval = '', (), _nan
             return self.time_to_limit, self.cause
         if not math.isfinite(self.applied_at):
             self.applied_at = t

@@ -450,10 +450,9 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         if not self.initialised or self.kinematic or self.P[9] > self._invalid_hitch_var:
             return False
         v, r, q, g = self.x
-        wc = self.config.warning
+        gl, ql = self._box
         u = self.inputs.speed
-        return (abs(g) <= wc.hitch_angle_limit and abs(q) <= wc.hitch_rate_limit
-                and _isfinite(u) and abs(v) <= 0.05 * u + 0.3)
+        return abs(g) <= gl and abs(q) <= ql and _isfinite(u) and abs(v) <= 0.05 * u + 0.3
 
     # ----------------------------------------------------------------------------------------------
 

@@ -92,6 +92,8 @@ class WarningLevel(enum.IntEnum):
 _OK, _CAUTION, _WARNING = WarningLevel.OK, WarningLevel.CAUTION, WarningLevel.WARNING
 _isfinite = math.isfinite
 _isnan = math.isnan
+_nan = math.nan
+_inf = math.inf
 
 @dataclass(frozen=True)
 class WarningConfig(Config):
@@ -186,7 +188,7 @@ def trend_time_to_limit(gamma: float, rate: float, accel: float, gamma_limit: fl
 def _since(since: float, holds: bool, t: float) -> float:
     """When a condition that ``holds`` now (or not) began to hold: ``since``, ``t`` or nan."""
     if not holds:
-        return math.nan
+        return _nan
     return t if _isnan(since) else since
 
 
@@ -224,7 +226,7 @@ class JackknifeWarning:
     # ----------------------------------------------------------------------------------------------
     def update(self, t: float, hitch_angle: float, hitch_rate: float, hitch_accel: float, speed: float,
                valid: bool = True, predictor: Callable[[float], float] | None = None,
-               risk_time: float = math.inf, risk_cause: str = '') -> WarningLevel:
+               risk_time: float = _inf, risk_cause: str = '') -> WarningLevel:
         """Advance the warning to time ``t`` (s) and return the level.
 
         ``hitch_angle`` (rad), ``hitch_rate`` (rad/s), ``hitch_accel`` (rad/s², the estimator's q̇),
@@ -285,10 +287,10 @@ class JackknifeWarning:
                 self.time_to_limit = trend_time_to_limit(g, q, qd, c.hitch_angle_limit, c.hitch_rate_limit,
                                                          c.prediction_horizon)
         else:
-            self.time_to_limit = 0.0 if self.outside else math.inf
-        risk = risk_time if risk_time == risk_time else math.inf     # nan: no risk known
+            self.time_to_limit = 0.0 if self.outside else _inf
+        risk = risk_time if risk_time == risk_time else _inf     # nan: no risk known
         self.risk_time = risk
-        ttl_div = self.time_to_limit if self.diverging else math.inf
+        ttl_div = self.time_to_limit if self.diverging else _inf
         if risk < self.time_to_limit:
             self.time_to_limit = risk
         self.cause = risk_cause if risk <= c.caution_release_time_to_limit else ''
@@ -319,7 +321,7 @@ class JackknifeWarning:
                 if _isnan(self._inside_since):
                     self._inside_since = t
             else:
-                self._inside_since = math.nan
+                self._inside_since = _nan
             if (t - self._warn_start >= c.warning_min_hold and inside_rel
                     and t - self._inside_since >= c.warning_release_time - 1e-9):
                 if caution_keep:
@@ -335,7 +337,7 @@ class JackknifeWarning:
                 self._set(_WARNING, t, 'hitch state outside the safe box')
                 return self.level
         else:
-            self._warn_since = math.nan
+            self._warn_since = _nan
 
         # --- CAUTION -------------------------------------------------------------------------------
         if self.level == _CAUTION:
@@ -343,7 +345,7 @@ class JackknifeWarning:
                 self._set(_OK, t, 'disarmed (low speed)')
                 return self.level
             if caution_keep:
-                self._caution_false_since = math.nan
+                self._caution_false_since = _nan
             elif _isnan(self._caution_false_since):
                 self._caution_false_since = t
             if (not caution_keep and t - self._caution_start >= c.caution_min_hold
