@@ -102,7 +102,11 @@ def test_converges_from_a_wrong_initial_state():
 @pytest.mark.parametrize('name', ['locked_drive_jackknife_mu03', 'locked_drive_jackknife_mu055'])
 def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
     """Divergence path only (no brake status in these frames): the shipped 0.25 s threshold warns
-    before the exit; a 1.5 s one gives ≥ 0.3 s (the brake risk gives the early alarm on a bus)."""
+    before the exit; a 1.5 s one gives ≥ 0.2 s (the brake risk gives the early alarm on a bus).
+
+    The synthetic truth is the observer's own model: since its locked drive axles slide with their
+    friction force (combined slip) instead of keeping eq. 5.89's 17.6 % of their cornering stiffness,
+    the jackknife leaves the box 0.03–0.08 s sooner, and the divergence is seen at the same time."""
     tr = truth(name)
     cfg = load_observer_config()
     _, outs = run(frames(name), replace(cfg, warning=replace(cfg.warning, caution_time_to_limit=1.5)))
@@ -110,16 +114,16 @@ def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
     tg = np.interp(t, tr.t, tr.gamma)
     e = np.degrees(np.array([o.hitch_angle for o in outs]) - tg)
     small = np.abs(tg) < 10 * DEG
-    assert np.sqrt(np.mean(e[small] ** 2)) < 0.5           # measured 0.19° / 0.08°
+    assert np.sqrt(np.mean(e[small] ** 2)) < 0.5           # measured 0.36° / 0.11°
     out_box = (np.abs(tr.gamma) > 8 * DEG) | (np.abs(tr.q) > 8 * DEG)
     t_exit = tr.t[np.argmax(out_box)]
     lv = np.array([int(o.warning) for o in outs])
     t_caution = t[np.argmax(lv >= 1)]
     assert lv.max() == WarningLevel.WARNING
-    assert t_exit - t_caution >= 0.3                        # measured 0.39 s / 0.31 s
+    assert t_exit - t_caution >= 0.2                        # measured 0.24 s / 0.29 s (eq. 5.89: 0.32 / 0.31)
     _, outs = run(frames(name), cfg)
     lv = np.array([int(o.warning) for o in outs])
-    assert t_exit - t[np.argmax(lv >= 1)] > 0.1             # measured 0.15 s / 0.15 s
+    assert t_exit - t[np.argmax(lv >= 1)] > 0.04            # measured 0.06 s / 0.13 s (eq. 5.89: 0.14 / 0.15)
 
 
 # ==================================================================================================

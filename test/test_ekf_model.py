@@ -106,7 +106,8 @@ def test_coefficient_cache_refresh_threshold(half_gvw):
     G = cache.coefficients(0.0, 1.04, (-0.2,) * 5, 0.3)
     assert cache.refreshes == n0
     c = model.prepare(tire_loads(half_gvw, 0.0, 1.0).side, -0.2, 0.3)
-    assert np.allclose(G[0::5], c.A, rtol=1e-12)
+    assert np.allclose(G[0:50:5], c.A, rtol=1e-12)
+    assert np.allclose(G[60:65], c.derate[0::2], rtol=1e-12)     # per axle (groups are sides)
     cache.coefficients(0.0, 1.2, (0.0,) * 5, 0.55)
     assert cache.refreshes == n0 + 1
 

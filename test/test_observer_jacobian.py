@@ -2,7 +2,7 @@
 
 * (a) central finite differences of :meth:`ObserverModel.f` at many seeded random states, including
   deep tire saturation, per-axle (5,) and per-side (5, 2) loads, loads outside the fit range and a
-  lifted wheel, slip derating and friction;
+  lifted wheel, slip derating, a sliding wheel's combined slip and friction;
 * (b) a sympy expression of the spec §3 model (spec mass matrix, centripetal column, force levers,
   linearised slip angles) with the spec §2 Magic Formula ``F = −A sin(C atan(Bα(1−E) + E atan(Bα)))``
   per tire group, differentiated by sympy;
@@ -26,7 +26,8 @@ import sympy as sp
 from jackknife_ros.vehicle.linear_model import state_space
 from jackknife_ros.vehicle.observer_model import ObserverModel
 from jackknife_ros.vehicle.params import VehicleParams, load_vehicle
-from jackknife_ros.vehicle.tire import AXLE_TIRE_COEFFS, axle_cornering_stiffness, tire_cornering_stiffness
+from jackknife_ros.vehicle.tire import (AXLE_TIRE_COEFFS, SLIDING_SLIP_START, axle_cornering_stiffness,
+                                        tire_cornering_stiffness)
 
 LB_PER_N = 1.0 / 4.4482216152605
 MU_REF = 0.95
@@ -111,8 +112,8 @@ def slot_coeffs(c) -> list[float]:
     """Map ``prepare``'s tire groups onto two slots per axle (an empty slot has A = 0)."""
     slots = [[(0.0, 1.0, 1.0, 0.0)] * 2 for _ in range(5)]
     used = [0] * 5
-    for i, A, B, C, E in zip(c.axle, c.A, c.B, c.C, c.E):
-        slots[i][used[i]] = (A, B, C, E)
+    for i, A, B, C, E, derate in zip(c.axle, c.A, c.B, c.C, c.E, c.derate):
+        slots[i][used[i]] = (A * derate, B, C, E)
         used[i] += 1
     return [v for axle in slots for grp in axle for v in grp]
 
@@ -125,7 +126,10 @@ def sym_eval(p: VehicleParams, x, delta, u, c):
     return np.array(f_fun(*args), dtype=float).ravel(), np.array(J_fun(*args), dtype=float)
 
 
-def random_case(rng: np.random.Generator, p: VehicleParams, per_side: bool, in_fit_range: bool):
+def random_case(rng: np.random.Generator, p: VehicleParams, per_side: bool, in_fit_range: bool,
+                rolling: bool = False):
+    """``rolling``: slip ratios only up to where the source's eq. 5.89 holds (the spec's model; a
+    sliding wheel's combined-slip force goes beyond it and is checked by finite differences)."""
     n = np.array(p.tires.tires_per_axle, dtype=float)
     if in_fit_range:
         lo, hi = FIT_N[0] * 1.01, FIT_N[1] * 0.99
@@ -137,7 +141,7 @@ def random_case(rng: np.random.Generator, p: VehicleParams, per_side: bool, in_f
             loads[rng.integers(5), rng.integers(2)] = 0.0        # a lifted wheel
     else:
         loads = rng.uniform(lo, hi, 5) * n
-    kappa = np.where(rng.random(5) < 0.3, 0.0, rng.uniform(-1.0, 0.0, 5))
+    kappa = np.where(rng.random(5) < 0.3, 0.0, rng.uniform(-SLIDING_SLIP_START if rolling else -1.0, 0.0, 5))
     mu = rng.uniform(0.1, 1.0, 5)
     x = (rng.uniform(-3.0, 3.0), rng.uniform(-0.6, 0.6), rng.uniform(-0.8, 0.8), rng.uniform(-0.6, 0.6))
     if rng.random() < 0.3:      # near straight running, where the tires are linear
@@ -164,7 +168,7 @@ def test_prepare_coefficients_follow_spec_tables(vehicle, model, per_side):
     rng = np.random.default_rng(11 + per_side)
     n = np.array(vehicle.tires.tires_per_axle, dtype=float)
     for _ in range(20):
-        loads, kappa, mu, *_ = random_case(rng, vehicle, per_side, in_fit_range=True)
+        loads, kappa, mu, *_ = random_case(rng, vehicle, per_side, in_fit_range=True, rolling=True)
         c = model.prepare(loads, kappa, mu)
         want = []
         for i in range(5):
@@ -173,7 +177,7 @@ def test_prepare_coefficients_follow_spec_tables(vehicle, model, per_side):
             else:
                 want.append(spec_group(i, loads[i] / n[i], n[i], kappa[i], mu[i]))
         assert list(c.axle) == ([i for i in range(5) for _ in (0, 1)] if per_side else list(range(5)))
-        got = np.array([c.A, c.B, c.C, c.E]).T
+        got = np.array([np.array(c.A) * np.array(c.derate), c.B, c.C, c.E]).T
         np.testing.assert_allclose(got, np.array(want), rtol=1e-12)
 
 
@@ -191,7 +195,7 @@ def test_f_and_jacobian_match_sympy_model(vehicle, model, per_side):
     rng = np.random.default_rng(1234 + per_side)
     saturated = 0
     for _ in range(150):
-        loads, kappa, mu, x, delta, u = random_case(rng, vehicle, per_side, in_fit_range=True)
+        loads, kappa, mu, x, delta, u = random_case(rng, vehicle, per_side, in_fit_range=True, rolling=True)
         c = model.prepare(loads, kappa, mu)
         f_ref, J_ref = sym_eval(vehicle, x, delta, u, c)
         f_imp = np.array(model.f(x, delta, u, c))

@@ -94,7 +94,7 @@ def test_bad_shapes_are_rejected(half_gvw):
 def test_a_slipping_tire_keeps_less_cornering_force_on_low_friction(half_gvw):
     """Friction circle: a braking slip ratio that costs a fraction of the lateral force on a dry road
     costs more on ice, where the same slip uses more of the grip (similarity method, the plant's
-    combined slip). A free-rolling and a locked tire keep their eq. 5.89 values on every road."""
+    combined slip). A locked tire slides, and keeps less on ice too."""
     from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 
     cache = TireCoefficientCache(half_gvw, accel_step=0.05, load_transfer=True, friction_slip_exponent=1.0)
@@ -108,5 +108,9 @@ def test_a_slipping_tire_keeps_less_cornering_force_on_low_friction(half_gvw):
     for kappa in (-0.05, -0.15, -0.3):
         dry, ice = trailer_force_fraction(kappa, 0.95), trailer_force_fraction(kappa, 0.3)
         assert ice < dry - 0.05, (kappa, dry, ice)
-    assert trailer_force_fraction(-1.0, 0.3) == pytest.approx(trailer_force_fraction(-1.0, 0.95), rel=1e-9)
-    assert trailer_force_fraction(-1.0, 0.95) == pytest.approx(0.15 + 0.85 * np.exp(-3.471512), rel=1e-6)
+    # Below the sliding band, on the fit's own road, eq. 5.89 as published.
+    assert trailer_force_fraction(-0.3, 0.95) == pytest.approx(0.15 + 0.85 * np.exp(-3.471512 * 0.3), rel=1e-9)
+    # Locked, the tire slides with its friction force along the sliding velocity: far below eq. 5.89's
+    # floor (0.176 of the rolling force on any road), and less again on ice.
+    locked_dry, locked_ice = trailer_force_fraction(-1.0, 0.95), trailer_force_fraction(-1.0, 0.3)
+    assert 0.0 < locked_ice < 0.5 * locked_dry < 0.5 * 0.176

@@ -7,6 +7,7 @@ import pytest
 from jackknife_ros.vehicle.tire import (
     DRIVE_TIRE_COEFFS,
     N_PER_LB,
+    SLIDING_SLIP_START,
     STEER_TIRE_COEFFS,
     axle_cornering_stiffness,
     axle_lateral_force,
@@ -99,3 +100,35 @@ def test_axle_force_is_sum_of_its_tires(half_gvw):
     for i in range(5):
         single = tire_lateral_force(alpha[i], loads[i] / n[i], coeffs[i], kappa[i], mu[i])
         assert fa[i] == pytest.approx(n[i] * float(single), rel=1e-12)
+
+
+def test_a_locked_tire_slides_with_its_friction_force_along_the_sliding_velocity():
+    """κ = −1: the similarity method's limit, the pure curve's 90° force times the sliding
+    direction's lateral share tan α/√(1 + tan²α) — on every road, at every slip angle."""
+    load = 2515.0 * LB
+    for mu in (0.3, 0.55, 0.95):
+        sliding = float(tire_lateral_force(np.pi / 2, load, DRIVE_TIRE_COEFFS, 0.0, mu))
+        for alpha in (0.005, 0.05, 0.3, 1.0):
+            got = float(tire_lateral_force(alpha, load, DRIVE_TIRE_COEFFS, -1.0, mu))
+            assert got == pytest.approx(sliding * alpha / np.hypot(1.0, alpha), rel=1e-12)
+    # Its cornering stiffness is the sliding force per radian: on μ 0.3 about 1 % of the rolling
+    # tire's, where eq. 5.89's floor would keep 17.6 %.
+    a = 1e-4
+    ratio = float(tire_lateral_force(a, load, DRIVE_TIRE_COEFFS, -1.0, 0.3)
+                  / tire_lateral_force(a, load, DRIVE_TIRE_COEFFS, 0.0, 0.95))
+    assert 0.005 < ratio < 0.03
+
+
+def test_lateral_force_falls_with_slip_continuously_through_the_sliding_band():
+    """Up to SLIDING_SLIP_START the source's eq. 5.89 exactly; then a continuous, non-increasing
+    hand-over to the sliding force (the plant's tires)."""
+    load = 2515.0 * LB
+    kap = np.linspace(0.0, -1.0, 401)
+    for mu in (0.3, 0.95):
+        for alpha in (0.01, 0.05, 0.15):
+            f = np.array([float(tire_lateral_force(alpha, load, DRIVE_TIRE_COEFFS, k, mu)) for k in kap])
+            pure = float(tire_lateral_force(alpha, load, DRIVE_TIRE_COEFFS, 0.0, mu))
+            rolling = kap >= -SLIDING_SLIP_START
+            np.testing.assert_allclose(f[rolling], pure * slip_derating(kap[rolling]), rtol=1e-12)
+            assert np.all(np.diff(np.abs(f)) <= 1e-9 * abs(pure)), (mu, alpha)
+            assert np.max(np.abs(np.diff(f))) < 0.05 * abs(pure)     # no jump at the band's edges

@@ -20,7 +20,10 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   (:func:`jackknife_ros.vehicle.load_transfer.tire_loads`) instead of the source's hand-tuned scale factors.
   Friction scales the lateral curve as ``F(α, κ; μ) = (μ/μ_ref)·F(α·s, κ·s)``, ``s = (μ_ref/μ)^p``
   (``friction_slip_exponent`` p; 1 = Magic-Formula similarity for the slip angle α and the slip
-  ratio κ of the eq. 5.89 derating, 0 = the source's eq. 5.90).
+  ratio κ of the eq. 5.89 derating, 0 = the source's eq. 5.90). A sliding wheel (|κ| beyond 0.5,
+  fully from 0.8) carries the similarity method's sliding force instead, its friction force along
+  the sliding velocity (:func:`jackknife_ros.vehicle.tire._lateral_lb`; on μ 0.3 about 1 % of the
+  rolling cornering stiffness, where eq. 5.89 keeps 17.6 % on any road).
 * Measurements: tractor yaw rate and lateral acceleration ``Ay = v̇ + u r``, processed one at a
   time (their cross-correlation in the source's R is 1 %, dropped), each gated on its normalised
   innovation squared (NIS) and applied with the Joseph form, evaluated as the rank-one product
@@ -33,8 +36,8 @@ Estimator (Dunn 2003 Ch. 6, with the changes listed in ``config/observer.yaml``)
   (``max_hitch_angle``, 90°), a sustained high NIS (rejected measurements counted at the gate
   value, so sporadic outliers do not add up), or a run of consecutive steps each with a gated
   measurement re-initialise the filter with a diagnostic.
-* Low observability: with every wheel locked (ABS off) the tires' lateral forces are derated to
-  ~18 %, so γ barely affects yaw rate and ``Ay`` and the NIS cannot reveal a drift: left alone the
+* Low observability: with every wheel locked (ABS off) the tires slide and keep a few per cent of
+  their cornering stiffness, so γ barely affects yaw rate and ``Ay`` and the NIS cannot reveal a drift: left alone the
   estimate followed the model (with a wrong payload or μ, to 50-90° on runs that stayed within 8°)
   and the warning fired on it. While the low-passed slip of every axle is locked (``observability``
   in ``observer.yaml``, hysteresis) the hitch rate is damped to zero ("articulation held"), γ's

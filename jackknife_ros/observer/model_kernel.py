@@ -89,7 +89,7 @@ def side_coefficients(side, fits, tires_per_axle, out) -> None:
 class TireCoefficientCache:
     """Shape coefficients of the ten tire groups at the current loads, refreshed only when the
     filtered accelerations that set the loads have moved by more than ``accel_step`` (m/s²); the
-    amplitudes then scale with the per-axle slip derating and the friction ratio every call.
+    amplitudes then scale with the friction ratio and the slip terms join every call.
 
     A 0.05 m/s² change in lateral acceleration moves about 0.3 % of an axle's load from one side to
     the other, so the refresh threshold changes the forces by far less than the load model's own

@@ -31,6 +31,8 @@ from jackknife_ros.vehicle.tire import (
     DERATE_C1,
     DERATE_C2,
     DERATE_C3,
+    SLIDING_SLIP_FULL,
+    SLIDING_SLIP_START,
     FIT_LOAD_MAX_LB,
     FIT_LOAD_MIN_LB,
     LB_PER_N,
@@ -43,14 +45,21 @@ _DEG = DEG_PER_RAD
 
 @dataclass(frozen=True)
 class TireGroupCoeffs:
-    """Per tire group (one side of one axle, or a whole axle): ``F = −A sin(C atan(z))``,
-    ``z = B α (1 − E) + E atan(B α)`` with α in rad and F in N (ISO)."""
+    """Per tire group (one side of one axle, or a whole axle): the pure curve
+    ``f(α) = A sin(C atan(z))``, ``z = B α (1 − E) + E atan(B α)`` with α in rad and f in N, at the
+    group's friction; its slip ratio ``kappa`` (clipped at −1), eq. 5.89's ``derate`` of it and the
+    ``sliding`` share of the combined-slip force (:func:`jackknife_ros.vehicle.tire._lateral_lb`):
+    ``F = −[(1 − w)·derate·f(α) + w·f(atan2(ρ, s))·α/ρ]``, ``ρ = |(κ, α)|``, ``s = 1 + κ`` braking,
+    1 driving (ISO)."""
 
     axle: tuple[int, ...]
     A: tuple[float, ...]
     B: tuple[float, ...]
     C: tuple[float, ...]
     E: tuple[float, ...]
+    kappa: tuple[float, ...] = ()
+    derate: tuple[float, ...] = ()
+    sliding: tuple[float, ...] = ()
 
 
 class ObserverModel:
@@ -93,7 +102,7 @@ class ObserverModel:
             raise ValueError(f'loads must have shape (5,) or (5, 2), got {la.shape}')
         kap = _per_axle(kappa)
         mus = _per_axle(mu)
-        axle, A, B, C, E = [], [], [], [], []
+        axle, A, B, C, E, K, R, W = [], [], [], [], [], [], [], []
         lo, hi = FIT_LOAD_MIN_LB, FIT_LOAD_MAX_LB
         for i, load, n in groups:
             per_tire_lb = max(load, 0.0) / n * LB_PER_N
@@ -104,14 +113,17 @@ class ObserverModel:
             St = c0[3] + fz * (c1[3] + fz * (c2[3] + fz * c3[3]))
             Bd = c0[4] + fz * (c1[4] + fz * (c2[4] + fz * c3[4]))
             Ee = c0[5] + fz * (c1[5] + fz * (c2[5] + fz * c3[5]))
-            k = -abs(kap[i])
-            derate = DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * max(k, -1.0))
+            k = max(kap[i], -1.0)
             axle.append(i)
-            A.append(n * (per_tire_lb / lb) * D * N_PER_LB * derate * mus[i] / MU_REF)
+            A.append(n * (per_tire_lb / lb) * D * N_PER_LB * mus[i] / MU_REF)
             B.append(Bd * _DEG)
             C.append(St / (Bd * D))
             E.append(Ee)
-        return TireGroupCoeffs(axle=tuple(axle), A=tuple(A), B=tuple(B), C=tuple(C), E=tuple(E))
+            K.append(k)
+            R.append(DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * -abs(k)))
+            W.append(min(1.0, max(0.0, (abs(k) - SLIDING_SLIP_START) / (SLIDING_SLIP_FULL - SLIDING_SLIP_START))))
+        return TireGroupCoeffs(axle=tuple(axle), A=tuple(A), B=tuple(B), C=tuple(C), E=tuple(E),
+                               kappa=tuple(K), derate=tuple(R), sliding=tuple(W))
 
     # ----------------------------------------------------------------------------------------------
     def slip_angles(self, x: Sequence[float], delta: float, u: float) -> tuple[float, ...]:
@@ -126,10 +138,8 @@ class ObserverModel:
         """Lateral force of each axle, N (ISO)."""
         al = self.slip_angles(x, delta, u)
         F = [0.0] * 5
-        atan, sin = math.atan, math.sin
-        for i, A, B, C, E in zip(c.axle, c.A, c.B, c.C, c.E):
-            ba = B * al[i]
-            F[i] -= A * sin(C * atan(ba * (1.0 - E) + E * atan(ba)))
+        for j, i in enumerate(c.axle):
+            F[i] -= _group_force(c, j, al[i])[0]
         return F
 
     def f(self, x: Sequence[float], delta: float, u: float, c: TireGroupCoeffs) -> tuple[float, float, float, float]:
@@ -155,15 +165,10 @@ class ObserverModel:
               g - (v - H4 * r - f1 * q) * iu, g - (v - H5 * r - f2 * q) * iu)
         F = [0.0] * 5
         dF = [0.0] * 5
-        atan, sin, cos = math.atan, math.sin, math.cos
-        for i, A, B, C, E in zip(c.axle, c.A, c.B, c.C, c.E):
-            ba = B * al[i]
-            at = atan(ba)
-            z = ba * (1.0 - E) + E * at
-            phi = atan(z)
-            F[i] -= A * sin(C * phi)
-            dz = B * ((1.0 - E) + E / (1.0 + ba * ba))
-            dF[i] -= A * C * cos(C * phi) * dz / (1.0 + z * z)
+        for j, i in enumerate(c.axle):
+            fj, dj = _group_force(c, j, al[i])
+            F[i] -= fj
+            dF[i] -= dj
         P0, P1, P2 = self._P_rows
         w0, w1, w2 = self._w_t
         ur = u * r
@@ -188,6 +193,35 @@ class ObserverModel:
     def lateral_acceleration(self, xdot: Sequence[float], x: Sequence[float], u: float) -> float:
         """Tractor CG lateral acceleration ``Ay = v̇ + u r`` (m/s²)."""
         return xdot[0] + u * x[1]
+
+
+def _pure_curve(A: float, B: float, C: float, E: float, al: float) -> tuple[float, float]:
+    """``f(α)`` of one tire group (N, SAE sign: positive for positive α) and ``df/dα``."""
+    ba = B * al
+    z = ba * (1.0 - E) + E * math.atan(ba)
+    phi = math.atan(z)
+    dz = B * ((1.0 - E) + E / (1.0 + ba * ba))
+    return A * math.sin(C * phi), A * C * math.cos(C * phi) * dz / (1.0 + z * z)
+
+
+def _group_force(c: TireGroupCoeffs, j: int, al: float) -> tuple[float, float]:
+    """Lateral force of tire group ``j`` at slip angle ``al`` (SAE sign) and its slope: eq. 5.89
+    while rolling, blended into the similarity method's sliding force (:class:`TireGroupCoeffs`)."""
+    A, B, C, E = c.A[j], c.B[j], c.C[j], c.E[j]
+    k, w = (c.kappa[j], c.sliding[j]) if c.kappa else (0.0, 0.0)
+    derate = c.derate[j] if c.derate else 1.0
+    f, d = _pure_curve(A, B, C, E, al)
+    f, d = (1.0 - w) * derate * f, (1.0 - w) * derate * d
+    if w > 0.0:
+        s = 1.0 + k if k < 0.0 else 1.0
+        rho2 = k * k + al * al
+        rho = math.sqrt(rho2)
+        share = al / rho
+        fs, ds = _pure_curve(A, B, C, E, math.atan2(rho, s))
+        # d/dα [f(θ)·α/ρ], θ = atan2(ρ, s): f'(θ)·s·α²/(ρ²(s² + ρ²)) + f(θ)·κ²/ρ³.
+        f += w * fs * share
+        d += w * (ds * s * share * share / (s * s + rho2) + fs * k * k / (rho2 * rho))
+    return f, d
 
 
 def _per_axle(value: ArrayLike) -> tuple[float, ...]:

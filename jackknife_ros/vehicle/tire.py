@@ -51,6 +51,15 @@ FIT_LOAD_MAX_LB = 10000.0
 DERATE_C1 = 0.15
 DERATE_C2 = 0.85
 DERATE_C3 = 3.471512
+# A sliding wheel (|κ| from SLIDING_SLIP_START, fully from SLIDING_SLIP_FULL on) carries the
+# combined-slip force of the similarity method instead of eq. 5.89's: the fit's floor keeps 17.6 %
+# of the rolling cornering stiffness at any friction, but a locked tire slides with its friction
+# force opposing the sliding velocity, which on μ 0.3 is about 1 % of the rolling cornering
+# stiffness (the plant's tires). ABS cycling (|κ| ≤ 0.3) stays on the source's fit. The band was
+# chosen on the detection study's training runs (issue #10): hitch-angle RMS error p95 over 700 runs
+# 5.15° → 4.20°, false alarms and early alarms unchanged; 0.3–0.6 and 0.5–0.8 were tried.
+SLIDING_SLIP_START = 0.5
+SLIDING_SLIP_FULL = 0.8
 #: Friction of the surface the fit was measured on (eq. 5.90).
 MU_REF = 0.95
 
@@ -109,6 +118,34 @@ def slip_derating(kappa: ArrayLike) -> np.ndarray:
     return DERATE_C1 + DERATE_C2 * np.exp(DERATE_C3 * k)
 
 
+def sliding_weight(kappa: ArrayLike) -> np.ndarray:
+    """Share (0–1) of the sliding (combined-slip) force in a wheel's lateral force at slip ratio κ:
+    0 up to ``SLIDING_SLIP_START``, 1 from ``SLIDING_SLIP_FULL`` on, linear between."""
+    k = np.abs(np.asarray(kappa, dtype=float))
+    return np.clip((k - SLIDING_SLIP_START) / (SLIDING_SLIP_FULL - SLIDING_SLIP_START), 0.0, 1.0)
+
+
+def _lateral_lb(alpha: ArrayLike, kappa: ArrayLike, s: MagicFormulaShape) -> np.ndarray:
+    """SAE lateral force (lb) at ISO slip angle ``alpha`` (rad, taken as tan α) and slip ratio κ.
+
+    Rolling: the pure curve times eq. 5.89. Sliding (similarity method, Pacejka, *Tyre and Vehicle
+    Dynamics* §4.3.2, as the plant's tires): with the theoretical slips σx = κ/(1+κ),
+    σy = tan α/(1+κ) (1 for 1+κ while the wheel drives) the force is the pure curve at the slip
+    angle atan|σ| times its share σy/|σ|; locked, the curve's 90° force along the sliding velocity.
+    The two are blended by :func:`sliding_weight`.
+    """
+    a = np.asarray(alpha, dtype=float)
+    k = np.maximum(np.asarray(kappa, dtype=float), -1.0)
+    rolling = _magic_formula_lb(a * DEG_PER_RAD, s) * slip_derating(k)
+    base = np.where(k < 0.0, 1.0 + k, 1.0)
+    rho = np.hypot(k, a)
+    theta = np.arctan2(rho, base)
+    share = np.divide(a, rho, out=np.zeros(np.broadcast(a, rho).shape), where=rho > 0.0)
+    sliding = _magic_formula_lb(theta * DEG_PER_RAD, s) * share
+    w = sliding_weight(k)
+    return (1.0 - w) * rolling + w * sliding
+
+
 def tire_lateral_force(alpha: ArrayLike, load_n: ArrayLike, coeffs: np.ndarray = STEER_TIRE_COEFFS,
                        kappa: ArrayLike = 0.0, mu: ArrayLike = MU_REF) -> np.ndarray:
     """Lateral force of one tire, N, ISO signs.
@@ -116,13 +153,13 @@ def tire_lateral_force(alpha: ArrayLike, load_n: ArrayLike, coeffs: np.ndarray =
     :param alpha: ISO slip angle, rad (from the velocity vector to the wheel heading).
     :param load_n: vertical load on the tire, N (≥ 0; zero load gives zero force).
     :param coeffs: the 4×6 Pottinger fit (:data:`STEER_TIRE_COEFFS` or :data:`DRIVE_TIRE_COEFFS`).
-    :param kappa: longitudinal slip ratio (−1 locked).
+    :param kappa: longitudinal slip ratio (−1 locked): eq. 5.89 while rolling, the sliding force of
+        the similarity method once the wheel slides (:func:`_lateral_lb`).
     :param mu: surface friction; the fit is scaled by ``mu / MU_REF`` (eq. 5.90).
     """
     s = shape_parameters(load_n, coeffs)
-    f_lb = _magic_formula_lb(np.asarray(alpha, dtype=float) * DEG_PER_RAD, s)
     # SAE force is negative for positive slip angle; ISO Fy = -f.
-    return -f_lb * N_PER_LB * slip_derating(kappa) * (np.asarray(mu, dtype=float) / MU_REF)
+    return -_lateral_lb(alpha, kappa, s) * N_PER_LB * (np.asarray(mu, dtype=float) / MU_REF)
 
 
 def axle_lateral_force(alpha: ArrayLike, axle_load_n: ArrayLike, kappa: ArrayLike = 0.0,
@@ -137,8 +174,7 @@ def axle_lateral_force(alpha: ArrayLike, axle_load_n: ArrayLike, kappa: ArrayLik
     coeffs = np.stack(AXLE_TIRE_COEFFS)
     per_tire = np.asarray(axle_load_n, dtype=float) / n
     s = shape_parameters(per_tire, coeffs)
-    f_lb = _magic_formula_lb(np.asarray(alpha, dtype=float) * DEG_PER_RAD, s)
-    return -n * f_lb * N_PER_LB * slip_derating(kappa) * (np.asarray(mu, dtype=float) / MU_REF)
+    return -n * _lateral_lb(alpha, kappa, s) * N_PER_LB * (np.asarray(mu, dtype=float) / MU_REF)
 
 
 def tire_cornering_stiffness(load_n: ArrayLike, coeffs: np.ndarray = STEER_TIRE_COEFFS) -> np.ndarray:
