@@ -102,11 +102,7 @@ def test_converges_from_a_wrong_initial_state():
 @pytest.mark.parametrize('name', ['locked_drive_jackknife_mu03', 'locked_drive_jackknife_mu055'])
 def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
     """Divergence path only (no brake status in these frames): the shipped 0.25 s threshold warns
-    before the exit; a 1.5 s one gives ≥ 0.2 s (the brake risk gives the early alarm on a bus).
-
-    The synthetic truth is the observer's own model: since its locked drive axles slide with their
-    friction force (combined slip) instead of keeping eq. 5.89's 17.6 % of their cornering stiffness,
-    the jackknife leaves the box 0.03–0.08 s sooner, and the divergence is seen at the same time."""
+    before the exit; a 1.5 s one gives ≥ 0.2 s (the brake risk gives the early alarm on a bus)."""
     tr = truth(name)
     cfg = load_observer_config()
     _, outs = run(frames(name), replace(cfg, warning=replace(cfg.warning, caution_time_to_limit=1.5)))
@@ -120,7 +116,7 @@ def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
     lv = np.array([int(o.warning) for o in outs])
     t_caution = t[np.argmax(lv >= 1)]
     assert lv.max() == WarningLevel.WARNING
-    assert t_exit - t_caution >= 0.2                        # measured 0.24 s / 0.29 s (eq. 5.89: 0.32 / 0.31)
+    assert t_exit - t_caution >= 0.2       # measured 0.24 / 0.29 s (0.32 / 0.31 s before the locked axles slid)
     _, outs = run(frames(name), cfg)
     lv = np.array([int(o.warning) for o in outs])
     assert t_exit - t[np.argmax(lv >= 1)] > 0.04            # measured 0.06 s / 0.13 s (eq. 5.89: 0.14 / 0.15)

@@ -131,8 +131,9 @@ def test_jackknife_run_scores():
     assert b['true_box_exit_t'] == pytest.approx(tr.t[np.argmax(out)], abs=0.011)
     assert not b['stable']
     ekf = b['estimators']['ekf']
-    # Divergence path only (no brake status on a synthetic run): 0.16 s with the 0.25 s threshold.
-    assert ekf['lead_time_s'] > 0.1 and ekf['hitch_angle_rms_error_small_deg'] < 0.1
+    # Divergence path only (no brake status on a synthetic run): 0.13 s with the 0.25 s threshold;
+    # RMS 0.11° (0.05° before the locked axles slid in the model, which makes this truth faster).
+    assert ekf['lead_time_s'] > 0.1 and ekf['hitch_angle_rms_error_small_deg'] < 0.15
     assert not ekf['false_alarm']
     # Both baselines alert only after the exit on this run; the EKF beats them on both counts.
     for k in ('kinematic', 'linear_kf'):

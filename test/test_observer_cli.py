@@ -13,9 +13,9 @@ def test_synthetic_run(capsys):
     assert rc == 0
     assert out['run']['source'] == 'synthetic' and not out['run']['designed_stable']
     ekf = out['observer']['estimators']['ekf']
-    # Divergence path only (a synthetic run has no brake status): 0.16 s with the 0.25 s threshold.
+    # Divergence path only (a synthetic run has no brake status): 0.13 s with the 0.25 s threshold.
     assert ekf['lead_time_s'] > 0.1 and not ekf['false_alarm']
-    assert out['observer']['true_box_exit_t'] == pytest.approx(3.47, abs=0.02)   # κ derated by friction similarity
+    assert out['observer']['true_box_exit_t'] == pytest.approx(3.44, abs=0.02)   # the locked drive axles slide
 
 
 def test_wrong_assumptions_change_the_result(capsys):
