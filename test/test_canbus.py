@@ -165,6 +165,27 @@ def test_log_file_reads_back_with_python_can(tmp_path, suffix):
     assert all(dec.decode(m, 0.0) is not None for m in logged)
 
 
+@pytest.mark.parametrize('suffix', ['.blf', '.asc'])
+def test_a_channel_name_ending_in_a_long_number_loses_no_logged_frame(tmp_path, suffix):
+    """BLF and ASC store a channel number taken from the name's trailing digits: a UUID-named
+    virtual bus ending in nine digits overflowed it, and the received frame was silently dropped
+    (about one test run in ten, the random channel name decided)."""
+    ch = 'test-abcdef123456789'
+    path = tmp_path / f'bus{suffix}'
+    enc = J1939Encoder()
+    with CanEndpoint('virtual', ch, own_addresses={SA_PLANT}, log_path=path) as plant, \
+            CanEndpoint('virtual', ch, own_addresses={SA_TRACTOR_ABS}) as abs_node:
+        out = enc.encode_wheel_speeds([3.0] * 10)
+        plant.send(out)
+        back = enc.encode_modulator_command(SA_TRACTOR_ABS, [ModulatorMode.HOLD] * 4, [True] * 4)
+        abs_node.send(back)
+        assert _wait_for(lambda: plant.stats.received == 1)
+    assert plant.stats.log_errors == 0
+    logged = list(can.LogReader(str(path)))
+    assert [(m.arbitration_id, bytes(m.data)) for m in logged] == \
+        [(m.arbitration_id, bytes(m.data)) for m in out + back]
+
+
 def test_bad_log_suffix_and_interfaces_give_clear_errors(tmp_path):
     with pytest.raises(ValueError, match='log format'):
         CanEndpoint('virtual', _channel(), log_path=tmp_path / 'x.txt')

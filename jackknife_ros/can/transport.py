@@ -57,6 +57,15 @@ from can.interfaces.virtual import VirtualBus
 
 log = logging.getLogger(__name__)
 
+
+def _fits_channel_field(channel: Any) -> bool:
+    """Whether a log format with a 16-bit channel number can store ``channel`` as python-can
+    converts it (None: the file's default channel)."""
+    if channel is None:
+        return True
+    number = can.util.channel2int(channel)
+    return number is not None and 0 <= number <= 0xFFFF
+
 INTERFACES = ('virtual', 'udp_multicast', 'socketcan')
 DEFAULT_VIRTUAL_CHANNEL = 'jackknife'
 DEFAULT_UDP_GROUP = 'ff15:7079:7468:6f6e:6465:6d6f:6d63:6173'   # can.md default (IPv6)
@@ -291,6 +300,11 @@ class CanEndpoint:
             if suffix not in LOG_SUFFIXES:
                 raise ValueError(f'{log_path}: log format must be one of {", ".join(LOG_SUFFIXES)}')
             self._writer = can.Logger(str(log_path))
+        # BLF and ASC store a channel number: python-can takes the trailing digits of a channel
+        # name, and a name ending in a long number (a virtual bus named by a UUID, an address)
+        # overflows the field — the writer raised and the frame was lost. Such frames go to the
+        # file's default channel instead.
+        self._numbered_log = log_path is not None and Path(log_path).suffix.lower() in ('.blf', '.asc')
         try:
             self.bus = bus if bus is not None else open_bus(interface, channel, **bus_kwargs)
         except BaseException:
@@ -420,6 +434,10 @@ class CanEndpoint:
         with self._log_lock:
             if self._writer is None:
                 return
+            if self._numbered_log and not _fits_channel_field(msg.channel):
+                msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                                  is_extended_id=msg.is_extended_id, dlc=msg.dlc, data=msg.data,
+                                  is_rx=msg.is_rx, channel=None)
             try:
                 self._writer.on_message_received(msg)
             except Exception:  # a full disk must not stop the node
