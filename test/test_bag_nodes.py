@@ -165,8 +165,11 @@ class _Sink:
         self.clock = []
         self.diag = []
         for t, msg_type in topics.items():
-            qos = LATCHED if t == '/jackknife/warning' else QoSProfile(
-                depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
+            # The latched topic's durability, but a deep queue: at 5x playback a warning follows
+            # the last one by 20 ms, and on a loaded machine a depth-1 reader lost one in between.
+            qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL) if t == '/jackknife/warning' \
+                else QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
             node.create_subscription(message_class(msg_type), t,
                                      lambda d, t=t: self.got[t].append(d), qos, raw=True)
         node.create_subscription(Clock, '/clock',
