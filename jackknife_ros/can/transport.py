@@ -295,16 +295,17 @@ class CanEndpoint:
         self._send_lock = threading.Lock()
         self._writer: can.Listener | None = None
         self._closed = False
+        self._numbered_log = False
         if log_path is not None:
             suffix = Path(log_path).suffix.lower()
             if suffix not in LOG_SUFFIXES:
                 raise ValueError(f'{log_path}: log format must be one of {", ".join(LOG_SUFFIXES)}')
             self._writer = can.Logger(str(log_path))
-        # BLF and ASC store a channel number: python-can takes the trailing digits of a channel
-        # name, and a name ending in a long number (a virtual bus named by a UUID, an address)
-        # overflows the field — the writer raised and the frame was lost. Such frames go to the
-        # file's default channel instead.
-        self._numbered_log = log_path is not None and Path(log_path).suffix.lower() in ('.blf', '.asc')
+            # BLF and ASC store a channel number: python-can takes the trailing digits of a channel
+            # name, and a name ending in a long number (a virtual bus named by a UUID, an address)
+            # overflows the field — the writer raised and the frame was lost. Such frames go to the
+            # file's default channel instead (_log).
+            self._numbered_log = suffix in ('.blf', '.asc')
         try:
             self.bus = bus if bus is not None else open_bus(interface, channel, **bus_kwargs)
         except BaseException:

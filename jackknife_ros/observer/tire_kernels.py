@@ -83,11 +83,14 @@ def axle_force(G: tuple, i: int, al: float) -> tuple:
     zero below |κ| = ``SLIDING_SLIP_START``; above it ρ ≥ that slip, so nothing divides by zero.
     """
     w = G[65 + i]
-    fa, da = _group_force_slope(G, 2 * i, al)
-    fb, db = _group_force_slope(G, 2 * i + 1, al)
-    r = (1.0 - w) * G[60 + i]
-    F = r * (fa + fb)
-    dF = r * (da + db)
+    F = 0.0
+    dF = 0.0
+    if w < 1.0:        # a locked wheel (the whole stop with an ABS failed) has no rolling share
+        fa, da = _group_force_slope(G, 2 * i, al)
+        fb, db = _group_force_slope(G, 2 * i + 1, al)
+        r = (1.0 - w) * G[60 + i]
+        F = r * (fa + fb)
+        dF = r * (da + db)
     if w > 0.0:
         kap = G[50 + i]
         s = G[55 + i]
@@ -119,7 +122,9 @@ def _group_force(G: tuple, k: int, x: float) -> float:
 def _axle_force_only(G: tuple, i: int, al: float) -> float:
     """:func:`axle_force` without the slope (the integrator's hot path)."""
     w = G[65 + i]
-    F = (1.0 - w) * G[60 + i] * (_group_force(G, 2 * i, al) + _group_force(G, 2 * i + 1, al))
+    F = 0.0
+    if w < 1.0:
+        F = (1.0 - w) * G[60 + i] * (_group_force(G, 2 * i, al) + _group_force(G, 2 * i + 1, al))
     if w > 0.0:
         kap = G[50 + i]
         rho = math.sqrt(kap * kap + al * al)

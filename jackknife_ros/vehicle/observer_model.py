@@ -57,9 +57,9 @@ class TireGroupCoeffs:
     B: tuple[float, ...]
     C: tuple[float, ...]
     E: tuple[float, ...]
-    kappa: tuple[float, ...] = ()
-    derate: tuple[float, ...] = ()
-    sliding: tuple[float, ...] = ()
+    kappa: tuple[float, ...]
+    derate: tuple[float, ...]
+    sliding: tuple[float, ...]
 
 
 class ObserverModel:
@@ -208,10 +208,10 @@ def _group_force(c: TireGroupCoeffs, j: int, al: float) -> tuple[float, float]:
     """Lateral force of tire group ``j`` at slip angle ``al`` (SAE sign) and its slope: eq. 5.89
     while rolling, blended into the similarity method's sliding force (:class:`TireGroupCoeffs`)."""
     A, B, C, E = c.A[j], c.B[j], c.C[j], c.E[j]
-    k, w = (c.kappa[j], c.sliding[j]) if c.kappa else (0.0, 0.0)
-    derate = c.derate[j] if c.derate else 1.0
+    k, w = c.kappa[j], c.sliding[j]
     f, d = _pure_curve(A, B, C, E, al)
-    f, d = (1.0 - w) * derate * f, (1.0 - w) * derate * d
+    r = (1.0 - w) * c.derate[j]
+    f, d = r * f, r * d
     if w > 0.0:
         s = 1.0 + k if k < 0.0 else 1.0
         rho2 = k * k + al * al
