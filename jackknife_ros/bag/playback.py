@@ -16,10 +16,10 @@ playback started, ``S`` being the bag's first log time; the bag clock (``/clock`
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
-from jackknife_ros.bag import INFINITE_NS, BagError, OfferedQos
+from jackknife_ros.bag import BagError, OfferedQos
 
 _NS = 1_000_000_000
 
@@ -35,10 +35,8 @@ def parse_offered_qos(text: str) -> list[OfferedQos]:
     foreign bag); an empty text is an empty list (QoS unknown).
     """
     import yaml
-    if not text or not text.strip():
-        return []
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.safe_load(text or '')
     except yaml.YAMLError as exc:
         raise PlaybackError(f'offered_qos_profiles is not YAML: {exc}') from None
     if doc is None:
@@ -54,51 +52,36 @@ def parse_offered_qos(text: str) -> list[OfferedQos]:
     return out
 
 
-@dataclass(frozen=True)
-class QosChoice:
-    """A QoS to create an endpoint with (policy names as in :class:`OfferedQos`; ns durations,
-    :data:`INFINITE_NS` = not set)."""
-
-    reliability: str
-    durability: str
-    depth: int
-    deadline_ns: int = INFINITE_NS
-    lifespan_ns: int = INFINITE_NS
-    liveliness: str = 'automatic'
-    liveliness_lease_duration_ns: int = INFINITE_NS
+def _known(values: Sequence[str]) -> list[str]:
+    return [v for v in values if v not in ('unknown', 'system_default', 'best_available')]
 
 
-def _known(values: Sequence[str], bad: tuple[str, ...] = ('unknown', 'system_default',
-                                                          'best_available')) -> list[str]:
-    return [v for v in values if v not in bad]
-
-
-def playback_qos(offers: Sequence[OfferedQos], default_depth: int = 10) -> QosChoice:
-    """The QoS the player offers for a topic recorded with ``offers``."""
+def playback_qos(offers: Sequence[OfferedQos], default_depth: int = 10) -> OfferedQos:
+    """The (keep-last) QoS the player offers for a topic recorded with ``offers``."""
     if default_depth < 1:
         raise PlaybackError(f'default QoS depth must be ≥ 1, got {default_depth}')
     rel = _known([o.reliability for o in offers])
     dur = _known([o.durability for o in offers])
-    reliability = 'best_effort' if 'best_effort' in rel else 'reliable'
-    durability = 'volatile' if (not dur or 'volatile' in dur) else 'transient_local'
     depths = [o.depth for o in offers if o.history == 'keep_last' and o.depth > 0]
-    depth = max(depths) if depths else default_depth
+    choice = OfferedQos(history='keep_last', depth=max(depths) if depths else default_depth,
+                        reliability='best_effort' if 'best_effort' in rel else 'reliable',
+                        durability='volatile' if (not dur or 'volatile' in dur) else 'transient_local')
     if offers and all(o == offers[0] for o in offers):
         o = offers[0]
         live = o.liveliness if o.liveliness in ('automatic', 'manual_by_topic') else 'automatic'
-        return QosChoice(reliability, durability, depth, o.deadline_ns, o.lifespan_ns, live,
-                         o.liveliness_lease_duration_ns)
-    return QosChoice(reliability, durability, depth)
+        return replace(choice, deadline_ns=o.deadline_ns, lifespan_ns=o.lifespan_ns, liveliness=live,
+                       liveliness_lease_duration_ns=o.liveliness_lease_duration_ns)
+    return choice
 
 
-def recording_qos(offers: Sequence[OfferedQos], depth: int) -> QosChoice:
-    """The QoS a recorder subscribes with so that it matches every publisher in ``offers``."""
-    rel = [o.reliability for o in offers]
-    dur = [o.durability for o in offers]
-    reliable = bool(rel) and all(r == 'reliable' for r in rel)
-    latched = bool(dur) and all(d == 'transient_local' for d in dur)
-    return QosChoice('reliable' if reliable else 'best_effort',
-                     'transient_local' if latched else 'volatile', depth)
+def recording_qos(offers: Sequence[OfferedQos], depth: int) -> OfferedQos:
+    """The (keep-last) QoS a recorder subscribes with so that it matches every publisher in
+    ``offers``."""
+    reliable = bool(offers) and all(o.reliability == 'reliable' for o in offers)
+    latched = bool(offers) and all(o.durability == 'transient_local' for o in offers)
+    return OfferedQos(history='keep_last', depth=depth,
+                      reliability='reliable' if reliable else 'best_effort',
+                      durability='transient_local' if latched else 'volatile')
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ default rclpy publisher.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, Iterable
 
 from jackknife_ros.bag.errors import BagWriteError
@@ -21,18 +21,22 @@ from jackknife_ros.bag.rosbag2_yaml import dump
 
 #: rmw's "infinite" duration (``RMW_DURATION_INFINITE``), ns: 2**63 - 1.
 INFINITE_NS = 2**63 - 1
+_NS = 1_000_000_000
 
 # rmw enum values (rmw/types.h) → the names rmw_qos_*_policy_to_str gives and rosbag2 stores.
-HISTORY = {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'}
-RELIABILITY = {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
-               4: 'best_available'}
-DURABILITY = {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
-              4: 'best_available'}
-LIVELINESS = {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
-              5: 'best_available'}
+_POLICY_NAMES = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
+                   5: 'best_available'},
+}
 
 
-def _policy(name: str, value: Any, table: dict[int, str]) -> str:
+def _policy(name: str, value: Any) -> str:
+    table = _POLICY_NAMES[name]
     if isinstance(value, str):
         if value in table.values():
             return value
@@ -52,7 +56,8 @@ def _duration_ns(name: str, value: Any) -> int:
 
 @dataclass(frozen=True)
 class OfferedQos:
-    """One offered QoS profile. Durations in ns; :data:`INFINITE_NS` means unset/infinite."""
+    """One offered QoS profile: the fields of rclpy's ``QoSProfile`` and rosbag2's YAML, in its
+    order. Durations in ns (``_ns`` added to the name); :data:`INFINITE_NS` means unset/infinite."""
 
     history: str = 'unknown'
     depth: int = 0
@@ -65,10 +70,9 @@ class OfferedQos:
     avoid_ros_namespace_conventions: bool = False
 
     def __post_init__(self) -> None:
-        for name, table in (('history', HISTORY), ('reliability', RELIABILITY),
-                            ('durability', DURABILITY), ('liveliness', LIVELINESS)):
-            object.__setattr__(self, name, _policy(name, getattr(self, name), table))
-        for name in ('deadline_ns', 'lifespan_ns', 'liveliness_lease_duration_ns'):
+        for name in _POLICY_NAMES:
+            object.__setattr__(self, name, _policy(name, getattr(self, name)))
+        for name in _DURATIONS:
             object.__setattr__(self, name, _duration_ns(name, getattr(self, name)))
         if isinstance(self.depth, bool) or not isinstance(self.depth, int) or self.depth < 0:
             raise BagWriteError(f'QoS depth: {self.depth!r} is not a non-negative integer')
@@ -85,20 +89,16 @@ class OfferedQos:
         if isinstance(profile, cls):
             return profile
         try:
-            return cls(**{k: getattr(profile, k) for k in _POLICIES},
-                       **{f'{k}_ns': getattr(profile, k) for k in _DURATIONS})
+            return cls(**{name: getattr(profile, name.removesuffix('_ns')) for name in _FIELDS})
         except AttributeError as exc:
             raise BagWriteError(f'{profile!r} is not a QoS profile: {exc}') from None
 
     def as_dict(self) -> dict[str, Any]:
         """The profile as rosbag2 writes it into ``metadata.yaml`` (version 9)."""
-        def t(ns: int) -> dict[str, int]:
-            return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
-        return {'history': self.history, 'depth': self.depth, 'reliability': self.reliability,
-                'durability': self.durability, 'deadline': t(self.deadline_ns),
-                'lifespan': t(self.lifespan_ns), 'liveliness': self.liveliness,
-                'liveliness_lease_duration': t(self.liveliness_lease_duration_ns),
-                'avoid_ros_namespace_conventions': self.avoid_ros_namespace_conventions}
+        def value(name: str) -> Any:
+            v = getattr(self, name)
+            return {'sec': v // _NS, 'nsec': v % _NS} if name in _DURATIONS else v
+        return {name.removesuffix('_ns'): value(name) for name in _FIELDS}
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any]) -> OfferedQos:
@@ -107,18 +107,18 @@ class OfferedQos:
         if not isinstance(doc, dict):
             raise BagWriteError(f'QoS profile {doc!r} is not a mapping')
 
-        def ns(name: str) -> int:
-            t = doc[name]
-            if not isinstance(t, dict) or not {'sec', 'nsec'} <= set(t):
-                raise BagWriteError(f'QoS {name}: {t!r} is not {{sec, nsec}}')
-            return min(int(t['sec']) * 1_000_000_000 + int(t['nsec']), INFINITE_NS)
-        return cls(**{k: v for k, v in doc.items() if k in _POLICIES},
-                   **{f'{k}_ns': ns(k) for k in _DURATIONS if doc.get(k) is not None})
+        def value(name: str, v: Any) -> Any:
+            if name not in _DURATIONS:
+                return v
+            if not isinstance(v, dict) or not {'sec', 'nsec'} <= set(v):
+                raise BagWriteError(f'QoS {name}: {v!r} is not {{sec, nsec}}')
+            return min(int(v['sec']) * _NS + int(v['nsec']), INFINITE_NS)
+        return cls(**{name: value(name, doc[key]) for name in _FIELDS
+                      if doc.get(key := name.removesuffix('_ns')) is not None})
 
 
-_POLICIES = ('history', 'depth', 'reliability', 'durability', 'liveliness',
-             'avoid_ros_namespace_conventions')
-_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+_FIELDS = tuple(f.name for f in fields(OfferedQos))
+_DURATIONS = tuple(name for name in _FIELDS if name.endswith('_ns'))
 
 
 def as_profiles(qos: Any) -> list[OfferedQos]:

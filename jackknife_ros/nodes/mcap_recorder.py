@@ -33,7 +33,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProf
 
 from jackknife_ros import topics
 from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
-from jackknife_ros.bag.playback import QosChoice, recording_qos
+from jackknife_ros.bag.playback import recording_qos
 from jackknife_ros.common.config import Config, setting
 from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
 
@@ -51,8 +51,9 @@ _LIVELINESS = {'automatic': LivelinessPolicy.AUTOMATIC,
                'manual_by_topic': LivelinessPolicy.MANUAL_BY_TOPIC}
 
 
-def to_rclpy_qos(choice: QosChoice) -> QoSProfile:
-    """A :class:`~jackknife_ros.bag.playback.QosChoice` as an rclpy profile (keep-last)."""
+def to_rclpy_qos(choice: OfferedQos) -> QoSProfile:
+    """A keep-last :class:`~jackknife_ros.bag.OfferedQos` (of :mod:`jackknife_ros.bag.playback`) as an
+    rclpy profile."""
     def dur(ns: int) -> Duration:
         # 0 = "not set" for rmw; infinite as an explicit value is what rmw prints as unset anyway.
         return Duration(nanoseconds=0 if ns >= INFINITE_NS else ns)
