@@ -23,7 +23,8 @@ from jackknife_ros.bag.definitions import type_hash
 from jackknife_ros.bag.errors import (BagError, BagUnreadableError, BagWriteError, DecodeError,
                                       DefinitionNotFoundError)
 from jackknife_ros.bag.qos import INFINITE_NS, OfferedQos
-from jackknife_ros.bag.reader import BagMessage, BagReader, RecoveryReport, TopicInfo
+from jackknife_ros.bag.reader import BagMessage, BagReader, TopicInfo
+from jackknife_ros.bag.salvage import RecoveryReport
 from jackknife_ros.bag.writer import BagWriter
 
 __all__ = [

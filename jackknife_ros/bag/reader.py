@@ -14,18 +14,19 @@ import os
 import struct
 import warnings
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator, NamedTuple
 
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Schema
+from mcap.records import Message
+from mcap.summary import Summary
 from mcap.writer import MCAP0_MAGIC
 
 from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
 from jackknife_ros.bag.rosbag2_yaml import bag_file
-from jackknife_ros.bag.salvage import Damaged, Segment
+from jackknife_ros.bag.salvage import Damaged, RecoveryReport, Segment
 
 _NO_END = 2**64
 _MAGIC = len(MCAP0_MAGIC)
@@ -56,63 +57,6 @@ class TopicInfo:
     schema_text: str
 
 
-@dataclass
-class RecoveryReport:
-    """How much of the file could be read.
-
-    ``complete``: the file had a valid summary and no damage was met (chunks are checked as they
-    are read; :meth:`BagReader.verify` checks all of them and the data-section CRC, and sets
-    ``verified``). ``lost_ranges``: log-time intervals ``(after_ns, before_ns)`` in which messages
-    may be missing (``None``: an open end, e.g. the unknown rest of a cut recording).
-    ``unchecked``: what the file gives no means to check (then the status stays ``unverified``).
-    """
-
-    complete: bool = True
-    summary_found: bool = False
-    verified: bool = False
-    truncated: bool = False          # the file ends inside a record
-    messages_recovered: int = 0      # messages that can be read
-    chunks_read: int = 0             # intact chunks (scan), or chunks in the index (summary)
-    chunks_skipped: int = 0          # damaged chunks left out
-    bytes_skipped: int = 0           # bytes of the file not read as intact records
-    messages_lost: int | None = 0    # known lost messages (None: some loss of unknown size)
-    lost_ranges: list[tuple[int | None, int | None]] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)
-    unchecked: list[str] = field(default_factory=list)
-
-    @property
-    def partial(self) -> bool:
-        """Data may be missing: the file is damaged, cut or was never closed."""
-        return not self.complete
-
-    @property
-    def status(self) -> str:
-        """``complete`` (every byte checked), ``unverified`` (no damage met, but not all checked)
-        or ``partial`` (damaged, cut or never closed: data may be missing)."""
-        if self.partial:
-            return 'partial'
-        return 'complete' if self.verified and not self.unchecked else 'unverified'
-
-    def lost_ranges_s(self, origin_ns: int | None) -> list[list[float | None]]:
-        """:attr:`lost_ranges` in s after ``origin_ns`` (the bag's first log time)."""
-        def sec(ns: int | None) -> float | None:
-            return None if ns is None or origin_ns is None else (ns - origin_ns) / 1e9
-        return [[sec(a), sec(b)] for a, b in self.lost_ranges]
-
-    def as_dict(self, origin_ns: int | None = None) -> dict[str, Any]:
-        """JSON-able, with the status and the lost ranges in s after ``origin_ns``."""
-        return {'status': self.status, **asdict(self),
-                'lost_time_ranges_s': self.lost_ranges_s(origin_ns)}
-
-    def __str__(self) -> str:
-        lost = '?' if self.messages_lost is None else self.messages_lost
-        text = (f'{self.status}: {self.messages_recovered} messages readable, {lost} known lost, '
-                f'{self.chunks_skipped} chunks and {self.bytes_skipped} bytes skipped'
-                f'{", file truncated" if self.truncated else ""}'
-                f'{"" if self.summary_found else ", no summary (scanned)"}')
-        return text + ''.join(f'\n  - {p}' for p in self.problems)
-
-
 class BagReader:
     """Read a rosbag2 MCAP file (or a rosbag2 directory holding one ``.mcap``).
 
@@ -122,7 +66,7 @@ class BagReader:
         topics: topic name → :class:`TopicInfo`.
         message_count: messages in the file (readable ones, for a recovered file).
         start_time_ns, end_time_ns: first and last log time, ns (``None`` when empty).
-        recovery: :class:`RecoveryReport`.
+        recovery: :class:`~jackknife_ros.bag.RecoveryReport`.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
@@ -133,14 +77,14 @@ class BagReader:
             raise BagUnreadableError(f'{self.path}: cannot open: {exc.strerror or exc}') from None
         self._buf: Any = None
         try:
-            self._size = os.fstat(self._file.fileno()).st_size
-            if self._size < _MAGIC:
-                raise BagUnreadableError(f'{self.path}: {self._size} bytes, not an MCAP file'
-                                         f'{" (empty)" if self._size == 0 else ""}')
+            size = os.fstat(self._file.fileno()).st_size
+            if size < _MAGIC:
+                raise BagUnreadableError(f'{self.path}: {size} bytes, not an MCAP file'
+                                         f'{" (empty)" if size == 0 else ""}')
             self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
             if self._buf[:_MAGIC] != MCAP0_MAGIC:
                 raise BagUnreadableError(f'{self.path}: does not start with the MCAP magic')
-            self._open()
+            self._open(size)
         except BaseException:
             self.close()
             raise
@@ -212,92 +156,80 @@ class BagReader:
 
     # ------------------------------------------------------------------------------- opening --
 
-    def _open(self) -> None:
+    def _open(self, size: int) -> None:
         self.profile = self.library = ''
         rep = self.recovery = RecoveryReport()
-        self._schemas: dict[int, Schema] = {}
-        self._channels: dict[int, Channel] = {}
-        self._segments: list[Segment] = []
         self._bad: set[int] = set()
+        self._times: tuple[int, int] | None = None
         lib = SeekingReader(self._file)
         try:
             header = lib.get_header()
             self.profile, self.library = header.profile, header.library
         except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
             rep.problems.append(f'header unreadable ({type(exc).__name__}: {exc})')
-        self._summary_start, problem = self._read_summary(lib)
-        if problem is None:
+        self._summary_start, summary = self._read_summary(lib, size)
+        if summary is not None:
             rep.summary_found = True
-            if not self._segments and rep.messages_recovered:     # an unchunked file
-                self._adopt(salvage.scan(self._buf, _MAGIC, self._summary_start))
+            self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
+            self._segments = [Segment('chunk', c.chunk_start_offset,
+                                      c.chunk_start_offset + c.chunk_length, c.message_start_time,
+                                      c.message_end_time, frozenset(c.message_index_offsets) or None,
+                                      _indexed_count(c.message_index_offsets, c.message_index_length))
+                              for c in summary.chunk_indexes]
+            stats = summary.statistics
+            self._counts = dict(stats.channel_message_counts)
+            rep.chunks_read, rep.messages_recovered = len(self._segments), stats.message_count
+            if stats.message_count:
+                self._times = (stats.message_start_time, stats.message_end_time)
+                if not self._segments:          # an unchunked file
+                    self._segments = salvage.scan(self._buf, _MAGIC, self._summary_start,
+                                                  rep).segments
         else:
-            rep.complete = False
-            rep.problems.insert(0, problem)
-            self._adopt(salvage.scan(self._buf, _MAGIC, self._size))
-            self._orphans_from_summary()
+            found = salvage.scan(self._buf, _MAGIC, size, rep)
+            self._segments, self._counts = found.segments, found.counts
+            self._schemas, self._channels = found.schemas, found.channels
+            self._orphans_from_summary(size)
             if not self._channels and not self._segments:
                 raise BagUnreadableError(f'{self.path}: nothing recoverable: {rep}')
+            rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
         self._make_topics()
 
-    def _read_summary(self, lib: SeekingReader) -> tuple[int, str | None]:
-        """Load the summary through the library once the footer and the summary CRC check out;
-        ``(summary start or 0, what is wrong or None)``."""
-        buf, at = self._buf, self._size - _MAGIC - _FOOTER.size
-        if at < _MAGIC or buf[self._size - _MAGIC:] != MCAP0_MAGIC:
-            return 0, 'no footer at the end of the file (not closed, cut short, or bytes appended)'
-        op, length, start, _, crc = _FOOTER.unpack_from(buf, at)
-        if (op, length) != (0x02, 20) or not _MAGIC < start <= at:
-            return 0, 'no footer record before the end magic, or no summary'
-        if crc and _crc32(buf, start, at + _FOOTER.size - 4) != crc:
-            return start, 'summary CRC mismatch (summary damaged)'
+    def _read_summary(self, lib: SeekingReader, size: int) -> tuple[int, Summary | None]:
+        """``(summary start or 0, the summary)`` through the library once the footer and the
+        summary CRC check out; else the summary is None and the report says what is wrong."""
+        buf, at = self._buf, size - _MAGIC - _FOOTER.size
+        start, problem = 0, None
+        if at < _MAGIC or buf[size - _MAGIC:] != MCAP0_MAGIC:
+            problem = 'no footer at the end of the file (not closed, cut short, or bytes appended)'
+        else:
+            op, length, start, _, crc = _FOOTER.unpack_from(buf, at)
+            if (op, length) != (0x02, 20) or not _MAGIC < start <= at:
+                start, problem = 0, 'no footer record before the end magic, or no summary'
+            elif crc and _crc32(buf, start, at + _FOOTER.size - 4) != crc:
+                problem = 'summary CRC mismatch (summary damaged)'
         try:
-            summary = lib.get_summary()
-            stats = summary.statistics if summary is not None else None
-            if summary is None or stats is None:
+            summary = None if problem else lib.get_summary()
+            if problem is None and (summary is None or summary.statistics is None):
                 raise ValueError('no statistics record')
         except Exception as exc:  # noqa: BLE001 - any parse failure of damaged bytes
-            return start, f'summary unreadable ({type(exc).__name__}: {exc})'
-        chunks = summary.chunk_indexes
-        for c in chunks:
+            problem = f'summary unreadable ({type(exc).__name__}: {exc})'
+        for c in summary.chunk_indexes if problem is None else ():
             if not _MAGIC < c.chunk_start_offset <= c.chunk_start_offset + c.chunk_length <= start:
-                return start, f'chunk index points outside the data section ({c.chunk_start_offset})'
-        self._schemas, self._channels = dict(summary.schemas), dict(summary.channels)
-        self._segments = [Segment('chunk', c.chunk_start_offset,
-                                  c.chunk_start_offset + c.chunk_length, c.message_start_time,
-                                  c.message_end_time, frozenset(c.message_index_offsets) or None,
-                                  _indexed_count(c.message_index_offsets, c.message_index_length))
-                          for c in chunks]
-        self._counts = dict(stats.channel_message_counts)
-        self.recovery.messages_recovered = stats.message_count
-        self.recovery.chunks_read = len(chunks)
-        self._times = (stats.message_start_time, stats.message_end_time) \
-            if stats.message_count else None
+                problem = f'chunk index points outside the data section ({c.chunk_start_offset})'
+        if problem is None:
+            return start, summary
+        self.recovery.complete = False
+        self.recovery.problems.insert(0, problem)
         return start, None
 
-    def _adopt(self, found: salvage.Scan) -> None:
-        """Read messages through what a scan found, and report what it lost."""
-        rep = self.recovery
-        self._segments, self._counts, self._times = found.segments, found.counts, None
-        self._schemas = {**found.schemas, **self._schemas}
-        self._channels = {**found.channels, **self._channels}
-        rep.problems += found.problems
-        rep.truncated |= found.truncated
-        rep.bytes_skipped += found.bytes_skipped
-        rep.chunks_read = sum(s.kind == 'chunk' for s in found.segments)
-        rep.chunks_skipped += len(found.damage_at) + sum(s.kind == 'cut' for s in found.segments)
-        if found.damage_at or found.truncated or not found.reached_end:
-            rep.complete = False
-            rep.messages_lost = None
-            rep.lost_ranges += _gaps(found)
-        rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
-
-    def _orphans_from_summary(self) -> None:
+    def _orphans_from_summary(self, size: int) -> None:
         """Messages whose channel record was in a damaged chunk: take the channel (and schema)
         from the summary even though its CRC failed, and say so; left out if it is not there."""
         rep = self.recovery
         orphans = set(self._counts) - set(self._channels)
         if orphans and self._summary_start:
-            found = salvage.scan(self._buf, self._summary_start, self._size - _MAGIC - _FOOTER.size)
+            found = salvage.scan(self._buf, self._summary_start, size - _MAGIC - _FOOTER.size,
+                                 RecoveryReport())
             for cid in sorted(orphans & set(found.channels)):
                 channel = self._channels[cid] = found.channels[cid]
                 if channel.schema_id in found.schemas:
@@ -307,7 +239,6 @@ class BagReader:
         if orphans - set(self._channels):
             rep.problems.append(f'messages on channels {sorted(orphans - set(self._channels))}, '
                                 f'whose channel records are lost, left out')
-        rep.messages_recovered = sum(n for c, n in self._counts.items() if c in self._channels)
 
     def _make_topics(self) -> None:
         self.topics: dict[str, TopicInfo] = {}
@@ -315,8 +246,7 @@ class BagReader:
             count = self._counts.get(cid, 0)
             if c.topic in self.topics:        # two channels of one topic: one entry
                 prev = self.topics[c.topic]
-                self.topics[c.topic] = TopicInfo(**{**asdict(prev),
-                                                    'message_count': prev.message_count + count})
+                self.topics[c.topic] = replace(prev, message_count=prev.message_count + count)
                 continue
             schema = self._schemas.get(c.schema_id)
             if schema is None:
@@ -367,18 +297,12 @@ class BagReader:
         """A chunk turned out damaged: skip it from now on and say so."""
         self._bad.add(seg.offset)
         rep = self.recovery
-        rep.complete = False
+        rep.lose([(seg.start_ns, seg.end_ns)], seg.count)
         rep.chunks_skipped += 1
         rep.bytes_skipped += seg.end - seg.offset
-        rep.lost_ranges.append((seg.start_ns, seg.end_ns))
-        lost = seg.count
-        if lost is None or rep.messages_lost is None:
-            rep.messages_lost = None
-        else:
-            rep.messages_lost += lost
-        rep.messages_recovered -= lost or 0
+        rep.messages_recovered -= seg.count or 0
         rep.problems.append(f'chunk at {seg.offset}: {why}; skipped '
-                            f'({"unknown number of" if lost is None else lost} messages)')
+                            f'({"unknown number of" if seg.count is None else seg.count} messages)')
         warnings.warn(f'{self.path}: damaged chunk at {seg.offset} skipped ({why})',
                       RuntimeWarning, stacklevel=4)
 
@@ -394,18 +318,3 @@ def _crc32(buf: Any, start: int, end: int) -> int:
     """CRC-32 of ``buf[start:end]`` without copying it (a bag may be larger than memory)."""
     with memoryview(buf) as view, view[start:end] as part:
         return zlib.crc32(part)
-
-
-def _gaps(found: salvage.Scan) -> list[tuple[int | None, int | None]]:
-    """Log-time intervals between the intact segments on either side of each damage (and after
-    the last one when the data section's end was not reached)."""
-    kept = [s for s in found.segments if s.count]
-    ends = found.damage_at + ([] if found.reached_end else
-                              [found.segments[-1].end if found.segments else 0])
-    gaps: list[tuple[int | None, int | None]] = []
-    for pos in ends:
-        gap = (max((s.end_ns for s in kept if s.end <= pos), default=None),
-               min((s.start_ns for s in kept if s.offset > pos), default=None))
-        if gap not in gaps:
-            gaps.append(gap)
-    return gaps
