@@ -69,51 +69,37 @@ def find_interface_file(msg_type: str, suffix: str) -> Path:
 
 def _dependencies(text: str, fmt: str, package: str) -> list[str]:
     """Nested type names referenced by one definition, sorted as rosbag2's std::set orders them."""
-    deps: set[str] = set()
     if fmt == ENCODING_MSG:
-        for m in _MSG_FIELD_TYPE.finditer(text):
-            t = m.group(1)
-            if t in _PRIMITIVES:
-                continue
-            deps.add(t if '/' in t else f'{package}/{t}')
+        deps = {t if '/' in t else f'{package}/{t}' for t in _MSG_FIELD_TYPE.findall(text)
+                if t not in _PRIMITIVES}
     else:
-        deps.update(m.group(1) for m in _IDL_INCLUDE.finditer(text))
+        deps = set(_IDL_INCLUDE.findall(text))
     # std::set<std::string> compares bytes; sorting the UTF-8 encodings gives the same order.
     return sorted(deps, key=lambda s: s.encode())
 
 
-@functools.lru_cache(maxsize=None)
-def _read_definition(msg_type: str, fmt: str, prefixes: tuple[Path, ...]) -> str:
-    del prefixes  # part of the cache key only: a changed AMENT_PREFIX_PATH must not hit the cache
-    suffix = '.msg' if fmt == ENCODING_MSG else '.idl'
-    path = find_interface_file(msg_type, suffix)
-    try:
-        return path.read_bytes().decode('utf-8')
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DefinitionNotFoundError(f'{path}: cannot read: {exc}') from None
-
-
-def _full_text_in(msg_type: str, fmt: str) -> str:
-    prefixes = tuple(search_prefixes())
+def _tree_text(msg_type: str, fmt: str) -> str:
+    """The definition of ``msg_type`` in ``fmt`` with its dependencies appended as rosbag2 does."""
+    kind, suffix = ('MSG: ', '.msg') if fmt == ENCODING_MSG else ('IDL: ', '.idl')
     seen: set[str] = set()
 
     def append(name: str, depth: int) -> str:
         if depth <= 0:
             raise DefinitionNotFoundError(f'{msg_type}: definitions nest deeper than {_MAX_DEPTH}')
-        text = _read_definition(name, fmt, prefixes)
-        package = split_type_name(name)[0]
+        path = find_interface_file(name, suffix)
+        try:
+            text = path.read_bytes().decode('utf-8')
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DefinitionNotFoundError(f'{path}: cannot read: {exc}') from None
         out = [text]
-        for dep in _dependencies(text, fmt, package):
+        for dep in _dependencies(text, fmt, split_type_name(name)[0]):
             if dep not in seen:
                 seen.add(dep)
-                kind = 'MSG: ' if fmt == ENCODING_MSG else 'IDL: '
                 out.append('\n' + DELIMITER + kind + dep + '\n' + append(dep, depth - 1))
         return ''.join(out)
 
     root = append(msg_type, _MAX_DEPTH)
-    if fmt == ENCODING_IDL:
-        root = DELIMITER + 'IDL: ' + msg_type + '\n' + root
-    return root
+    return DELIMITER + kind + msg_type + '\n' + root if fmt == ENCODING_IDL else root
 
 
 def full_text(msg_type: str) -> tuple[str, str]:
@@ -123,12 +109,18 @@ def full_text(msg_type: str) -> tuple[str, str]:
     else the ``.idl`` form (``ros2idl``), as rosbag2 falls back. Raises
     :class:`DefinitionNotFoundError` when neither exists.
     """
+    return _full_text(msg_type, tuple(search_prefixes()))
+
+
+@functools.lru_cache(maxsize=None)
+def _full_text(msg_type: str, prefixes: tuple[Path, ...]) -> tuple[str, str]:
+    del prefixes  # part of the cache key only: a changed AMENT_PREFIX_PATH must not hit the cache
     split_type_name(msg_type)
     try:
-        return ENCODING_MSG, _full_text_in(msg_type, ENCODING_MSG)
+        return ENCODING_MSG, _tree_text(msg_type, ENCODING_MSG)
     except DefinitionNotFoundError as msg_err:
         try:
-            return ENCODING_IDL, _full_text_in(msg_type, ENCODING_IDL)
+            return ENCODING_IDL, _tree_text(msg_type, ENCODING_IDL)
         except DefinitionNotFoundError:
             raise msg_err from None
 
@@ -139,14 +131,8 @@ def type_hash(msg_type: str) -> str:
     want = '/'.join(split_type_name(msg_type))   # the pkg/msg/Type form
     try:
         doc = json.loads(path.read_text(encoding='utf-8'))
-        hashes = doc['type_hashes']
-        for entry in hashes:
-            if entry['type_name'] == want:
-                value = entry['hash_string']
-                break
-        else:
-            raise KeyError(want)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+        value = next(e['hash_string'] for e in doc['type_hashes'] if e['type_name'] == want)
+    except (OSError, ValueError, KeyError, TypeError, StopIteration) as exc:
         raise DefinitionNotFoundError(f'{path}: no type hash for {want}: {exc!r}') from None
     if not (isinstance(value, str) and re.fullmatch(r'RIHS01_[0-9a-f]{64}', value)):
         raise DefinitionNotFoundError(f'{path}: malformed type hash {value!r} for {want}')

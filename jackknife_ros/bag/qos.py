@@ -4,7 +4,10 @@ rosbag2 stores, per topic, the QoS profiles that the recorded publishers offered
 ``ros2 bag play`` can offer the same. In an MCAP file this is the channel metadata entry
 ``offered_qos_profiles``: a YAML block sequence as yaml-cpp's ``YAML::Dump`` prints it, with the
 policies as lower-case names (``keep_last``, ``reliable``, ``volatile``, ``automatic``, ``unknown``)
-and durations as ``{sec, nsec}``. :func:`qos_yaml` prints exactly that.
+and durations as ``{sec, nsec}``. :func:`qos_yaml` prints exactly that, through :func:`dump`: PyYAML
+set up to print yaml-cpp's block layout (a sequence under a key indented by two, ``""`` for the
+empty string, ``~`` for null), which also keeps a ``metadata.yaml`` written here diffable against
+one written by ``ros2 bag record``.
 
 A publisher's QoS as seen through discovery (``Node.get_publishers_info_by_topic``) has
 history ``unknown`` and depth 0, since neither travels over DDS discovery: that is what a recorder
@@ -16,8 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any, Iterable
 
+import yaml
+
 from jackknife_ros.bag.errors import BagWriteError
-from jackknife_ros.bag.rosbag2_yaml import dump
 
 #: rmw's "infinite" duration (``RMW_DURATION_INFINITE``), ns: 2**63 - 1.
 INFINITE_NS = 2**63 - 1
@@ -33,6 +37,28 @@ _POLICY_NAMES = {
     'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
                    5: 'best_available'},
 }
+
+
+class _YamlCppDumper(yaml.SafeDumper):
+    """PyYAML with yaml-cpp's choices: indented sequences, no anchors, ``~`` and ``""``."""
+
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
+        return super().increase_indent(flow, False)
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+_YamlCppDumper.add_representer(
+    type(None), lambda d, _: d.represent_scalar('tag:yaml.org,2002:null', '~'))
+_YamlCppDumper.add_representer(
+    str, lambda d, s: d.represent_scalar('tag:yaml.org,2002:str', s, style='"' if not s else None))
+
+
+def dump(node: Any) -> str:
+    """``YAML::Dump``-style text of a map or a sequence (no trailing newline, as yaml-cpp)."""
+    return yaml.dump(node, Dumper=_YamlCppDumper, sort_keys=False, default_flow_style=False,
+                     width=2**31, allow_unicode=True).rstrip('\n')
 
 
 def _policy(name: str, value: Any) -> str:

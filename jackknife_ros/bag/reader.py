@@ -25,7 +25,6 @@ from mcap.writer import MCAP0_MAGIC
 
 from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
-from jackknife_ros.bag.rosbag2_yaml import bag_file
 from jackknife_ros.bag.salvage import Damaged, RecoveryReport, Segment
 
 _NO_END = 2**64
@@ -305,6 +304,27 @@ class BagReader:
                             f'({"unknown number of" if seg.count is None else seg.count} messages)')
         warnings.warn(f'{self.path}: damaged chunk at {seg.offset} skipped ({why})',
                       RuntimeWarning, stacklevel=4)
+
+
+def bag_file(path: Path) -> Path:
+    """A rosbag2 bag directory → its single ``.mcap`` file (from ``metadata.yaml`` if there is one);
+    a file → itself."""
+    if not path.is_dir():
+        return path
+    meta = path / 'metadata.yaml'
+    if meta.is_file():
+        from jackknife_ros.common.yamlio import YamlError, read_yaml
+        try:
+            doc = read_yaml(meta)
+            files = [path / str(r) for r in doc['rosbag2_bagfile_information']['relative_file_paths']]
+        except (YamlError, KeyError, TypeError) as exc:
+            raise BagUnreadableError(f'{meta}: not rosbag2 metadata ({exc})') from None
+    else:
+        files = sorted(path.glob('*.mcap'))
+    if len(files) != 1:
+        raise BagError(f'{path}: a bag directory with {len(files)} files '
+                       f'({", ".join(f.name for f in files) or "none"}); open one .mcap file')
+    return files[0]
 
 
 def _indexed_count(offsets: dict[int, int], length: int) -> int | None:

@@ -26,11 +26,12 @@ from jackknife_ros import __version__
 from jackknife_ros.bag.definitions import ENCODING_MSG, full_text, split_type_name
 from jackknife_ros.bag.definitions import type_hash as lookup_hash
 from jackknife_ros.bag.errors import BagError, BagWriteError
-from jackknife_ros.bag.qos import OfferedQos, as_profiles, qos_yaml
-from jackknife_ros.bag.rosbag2_yaml import METADATA_VERSION, dump
+from jackknife_ros.bag.qos import OfferedQos, as_profiles, dump, qos_yaml
 from jackknife_ros.common.numbers import number_problem
 
 PROFILE = 'ros2'
+#: rosbag2 metadata format version of Jazzy (offered QoS as a list, policies as names).
+METADATA_VERSION = 9
 LIBRARY = f'jackknife_ros.bag {__version__} ({LIBRARY_IDENTIFIER})'
 MESSAGE_ENCODING = 'cdr'
 _COMPRESSION = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
@@ -66,7 +67,6 @@ class BagWriter:
         crash loses; ``None``: never.
     :param metadata_yaml: also write rosbag2's ``metadata.yaml`` next to the file at close, making
         the directory a rosbag2 bag directory. Use only with one ``.mcap`` per directory.
-    :param ros_distro: stored in the bag metadata (default ``$ROS_DISTRO`` or ``jazzy``).
 
     Thread-safe: ``write`` may be called from several threads. ``close`` is idempotent.
     """
@@ -74,7 +74,7 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike[str], *, chunk_size: int = 256 * 1024,
                  chunk_duration_s: float = 0.25, compression: str | None = 'zstd',
                  flush_interval_s: float | None = 1.0, overwrite: bool = False,
-                 metadata_yaml: bool = False, ros_distro: str | None = None) -> None:
+                 metadata_yaml: bool = False) -> None:
         for name, value, bounds in (('chunk_size', chunk_size, {'ge': 1, 'integer': True, 'unit': 'bytes'}),
                                     ('chunk_duration_s', chunk_duration_s, {'gt': 0, 'unit': 's'}),
                                     ('flush_interval_s', 1 if flush_interval_s is None else flush_interval_s,
@@ -87,7 +87,6 @@ class BagWriter:
         self.path = Path(path)
         self.flush_interval_s = flush_interval_s
         self.metadata_yaml = metadata_yaml
-        self.ros_distro = ros_distro or os.environ.get('ROS_DISTRO') or 'jazzy'
         self._chunk_span_ns = int(chunk_duration_s * 1e9)
         try:
             self._file = open(self.path, 'wb' if overwrite else 'xb')  # noqa: SIM115 - close()
@@ -269,5 +268,5 @@ class BagWriter:
             'relative_file_paths': [self.path.name],
             'files': [{'path': self.path.name, 'starting_time': starting, 'duration': duration,
                        'message_count': self.message_count}],
-            'custom_data': None, 'ros_distro': self.ros_distro,
+            'custom_data': None, 'ros_distro': os.environ.get('ROS_DISTRO') or 'jazzy',
         }
