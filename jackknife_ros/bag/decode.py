@@ -19,6 +19,7 @@ from jackknife_ros.bag.errors import DecodeError
 
 @functools.lru_cache(maxsize=256)
 def _decoder(msg_type: str, schema_text: str) -> Callable[[bytes], Any] | DecodeError:
+    """The decoder, or the error to raise (which lru_cache keeps, where it would not cache a raise)."""
     from mcap.records import Schema
     from mcap_ros2.decoder import DecoderFactory
     schema = Schema(id=1, name=msg_type, encoding=ENCODING_MSG, data=schema_text.encode())
@@ -26,11 +27,11 @@ def _decoder(msg_type: str, schema_text: str) -> Callable[[bytes], Any] | Decode
     # raised says the same, once.
     with contextlib.redirect_stderr(io.StringIO()):
         try:
-            decoder = DecoderFactory().decoder_for('cdr', schema)
+            return DecoderFactory().decoder_for('cdr', schema) or DecodeError(
+                f'no CDR decoder for {msg_type}')
         except Exception as exc:  # noqa: BLE001 - the parser raises several unrelated types
             return DecodeError(f'the message definition of {msg_type} does not parse '
                                f'(damaged?): {exc}')
-    return decoder if decoder is not None else DecodeError(f'no CDR decoder for {msg_type}')
 
 
 def decoder_for(msg_type: str, schema_text: str) -> Callable[[bytes], Any]:
@@ -38,7 +39,7 @@ def decoder_for(msg_type: str, schema_text: str) -> Callable[[bytes], Any]:
     does not parse."""
     decoder = _decoder(msg_type, schema_text)
     if isinstance(decoder, DecodeError):
-        raise decoder
+        raise DecodeError(str(decoder))   # a fresh one: a raised error keeps its traceback
     return decoder
 
 

@@ -27,7 +27,6 @@ from jackknife_ros.bag import salvage
 from jackknife_ros.bag.errors import BagError, BagUnreadableError
 from jackknife_ros.bag.salvage import Damaged, RecoveryReport, Segment
 
-_NO_END = 2**64
 _MAGIC = len(MCAP0_MAGIC)
 _FOOTER = struct.Struct('<BQQQI')      # opcode, length, summary start, summary offsets, CRC
 _DATA_END = struct.Struct('<BQI')      # opcode, length, data section CRC
@@ -88,13 +87,12 @@ class BagReader:
             self.close()
             raise
 
-    def messages(self, topics: str | Iterable[str] | None = None, start_ns: int | None = None,
-                 end_ns: int | None = None) -> Iterator[BagMessage]:
+    def messages(self, topics: str | Iterable[str] | None = None,
+                 start_ns: int | None = None) -> Iterator[BagMessage]:
         """Messages in log-time order.
 
         :param topics: a topic name or names to read (default all); an unknown name is an error.
         :param start_ns: first log time to include, ns (inclusive).
-        :param end_ns: log time to stop at, ns (exclusive).
         """
         if self._buf is None:
             raise BagError(f'{self.path}: reader is closed')
@@ -107,10 +105,9 @@ class BagReader:
                                f'{sorted(self.topics)}')
             want = frozenset(c.id for c in self._channels.values() if c.topic in names)
         t0 = 0 if start_ns is None else int(start_ns)
-        t1 = _NO_END if end_ns is None else int(end_ns)
-        selected = [s for s in self._segments if s.end_ns >= t0 and s.start_ns < t1
+        selected = [s for s in self._segments if s.end_ns >= t0
                     and (want is None or s.channels is None or not s.channels.isdisjoint(want))]
-        return self._merge(selected, want, t0, t1)
+        return self._merge(selected, want, t0)
 
     def verify(self) -> RecoveryReport:
         """Check every chunk not checked yet (damaged ones are skipped from then on) and, for a
@@ -276,8 +273,8 @@ class BagReader:
         seg.verified = True
         return records
 
-    def _merge(self, segments: list[Segment], want: frozenset[int] | None, t0: int,
-               t1: int) -> Iterator[BagMessage]:
+    def _merge(self, segments: list[Segment], want: frozenset[int] | None,
+               t0: int) -> Iterator[BagMessage]:
         """Merge the segments' messages by log time, decompressing a segment only when the
         messages before its start have been yielded (memory holds a few chunks, not the file).
         A message waits until no later segment can hold an earlier (or equal) log time."""
@@ -289,7 +286,7 @@ class BagReader:
             if seg is not None and seg.offset not in self._bad:
                 for i, r in enumerate(self._records(seg)):
                     if isinstance(r, Message) and r.channel_id in self._topic_of and \
-                            t0 <= r.log_time < t1 and (want is None or r.channel_id in want):
+                            r.log_time >= t0 and (want is None or r.channel_id in want):
                         heapq.heappush(heap, (r.log_time, seg.offset, i, r))
 
     def _mark_bad(self, seg: Segment, why: str) -> None:

@@ -49,9 +49,6 @@ IMU_FIELDS = (('yaw_rate', 'angular_velocity.z'), ('lateral_accel', 'linear_acce
 HITCH_JOINT = topics.HITCH_JOINTS[0]
 
 
-# ------------------------------------------------------------------------------------------------
-# Reading
-# ------------------------------------------------------------------------------------------------
 @dataclass
 class TruthTrack:
     """True hitch angle (rad) and rate (rad/s) at times ``t`` (s), in time order."""
@@ -143,8 +140,7 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
                               f'{sorted(reader.topics)}')
         wanted = [topics.IMU_TOPIC] + [t for t in list(parsers)[1:]
                                        if _check_type(reader, t, JOINT_STATE_TYPE)]
-        # (time, tie priority, bag order, topic, parsed sample, header stamp)
-        events: list[tuple[float, int, int, str, Any, float]] = []
+        events: list[tuple[float, int, int, str, Any]] = []   # (time, tie priority, bag order, …)
         for seq, m in enumerate(reader.messages(wanted)):
             counts[m.topic] += 1
             try:
@@ -161,17 +157,14 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
                 problems[f'{m.topic}: unexpected layout ({type(exc).__name__}: {exc})'] += 1
                 continue
             t = stamp if time_source == 'header' else m.log_time_ns / _NS
-            events.append((t, 1 if m.topic == topics.IMU_TOPIC else 0, seq, m.topic, value, stamp))
-        recovery = reader.recovery
-        path = reader.path
-        start_ns = reader.start_time_ns
+            events.append((t, 1 if m.topic == topics.IMU_TOPIC else 0, seq, m.topic, value))
 
     if order == 'time':
         events.sort(key=lambda e: (e[0], e[1], e[2]))
     frames: list[SensorFrame] = []
     truth_rows: list[tuple[float, float, float]] = []
     newest: dict[str, Any] = {}     # topic → its newest sample
-    for t, _, _, topic, value, stamp in events:
+    for t, _, _, topic, value in events:
         if topic == topics.IMU_TOPIC:
             frames.append(assemble_frame(t, value, newest.get(topics.STEERING_TOPIC),
                                          newest.get(topics.WHEEL_SPEEDS_TOPIC),
@@ -184,14 +177,11 @@ def read_sensor_bag(bag_path: str | os.PathLike[str], *, time_source: str = 'hea
     if truth_rows:
         arr = np.array(truth_rows, dtype=float)
         truth = TruthTrack(t=arr[:, 0], hitch_angle=arr[:, 1], hitch_rate=arr[:, 2])
-    return SensorBag(path=path, frames=frames, truth=truth, recovery=recovery,
-                     time_source=time_source, order=order, start_time_ns=start_ns,
+    return SensorBag(path=reader.path, frames=frames, truth=truth, recovery=reader.recovery,
+                     time_source=time_source, order=order, start_time_ns=reader.start_time_ns,
                      counts=dict(counts), problems=problems)
 
 
-# ------------------------------------------------------------------------------------------------
-# Writing (frames → bag), without rclpy
-# ------------------------------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def _typestore() -> Any:
     """The ``rosbags`` type store of Jazzy's interfaces (the ROS wheels' release here; the
@@ -279,12 +269,11 @@ def write_sensor_bag(path: str | os.PathLike[str], frames: Iterable[SensorFrame]
             if ws.shape != (n,):
                 raise ReplayError(f'frame {i}: wheel_speed has shape {ws.shape}, expected ({n},)')
             rows.append((log, 0, topics.STEERING_TOPIC, joint_state_cdr(
-                s_ns, [topics.HANDWHEEL_JOINT], [fr.handwheel_angle], [_nan], [_nan],
-                topics.TRACTOR_FRAME)))
+                s_ns, [topics.HANDWHEEL_JOINT], [fr.handwheel_angle], [_nan], [_nan])))
             rows.append((log, 1, topics.WHEEL_SPEEDS_TOPIC, joint_state_cdr(
-                w_ns, HUB_NAMES, [_nan] * n, ws, [_nan] * n, topics.TRACTOR_FRAME)))
+                w_ns, HUB_NAMES, [_nan] * n, ws, [_nan] * n)))
             measured = {dotted: float(getattr(fr, attr)) for attr, dotted in IMU_FIELDS}
-            rows.append((log, 2, topics.IMU_TOPIC, imu_cdr(i_ns, measured, topics.TRACTOR_FRAME)))
+            rows.append((log, 2, topics.IMU_TOPIC, imu_cdr(i_ns, measured)))
         if truth is not None:
             for t, a, r in zip(truth.t, truth.hitch_angle, truth.hitch_rate):
                 ns = _time_ns('truth t', float(t))
