@@ -215,18 +215,17 @@ class _Scanner:
         for m in msgs:
             self.out.counts[m.channel_id] = self.out.counts.get(m.channel_id, 0) + 1
         times = [m.log_time for m in msgs] or [0]
-        seg = Segment(kind, pos, end, min(times), max(times),
-                      frozenset(m.channel_id for m in msgs), len(msgs), kind == 'chunk')
+        ids = frozenset(m.channel_id for m in msgs)
         segs = self.out.segments
         if kind == 'loose' and segs and segs[-1].kind == 'loose' and segs[-1].end == pos:
-            last = segs[-1]              # one segment per run of loose records
-            if msgs:
-                last.start_ns = min(last.start_ns, seg.start_ns) if last.count else seg.start_ns
-                last.end_ns = max(last.end_ns, seg.end_ns)
+            last = segs[-1]              # one segment per run of loose records, begun by a message
             last.end, last.count = end, (last.count or 0) + len(msgs)
-            last.channels = (last.channels or frozenset()) | seg.channels  # type: ignore[operator]
+            if msgs:
+                last.start_ns, last.end_ns = min(last.start_ns, *times), max(last.end_ns, *times)
+                last.channels = (last.channels or frozenset()) | ids
         elif msgs or kind != 'loose':
-            segs.append(seg)
+            segs.append(Segment(kind, pos, end, min(times), max(times), ids, len(msgs),
+                                kind == 'chunk'))
         self.read_bytes += (end - pos) * (kind != 'cut')
 
     def damage(self, pos: int, why: str) -> int:
