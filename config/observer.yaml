@@ -477,7 +477,7 @@ brake_risk:
   # push-out. An assumption about the brakes fitted: set them for the vehicle.
   axle_torque_full: [19.2e3, 38.0e3, 27.0e3]
   pushout_fraction: 0.064         # push-out / reservoir pressure (7 / 110 psi, Dunn 2003 §2)
-  valve_delay: 0.06               # s, treadle valve to the drive modulators (Table 3.1)
+  valve_delay: [0.02, 0.06, 0.30] # s, treadle valve to the steer, drive and trailer modulators (Table 3.1)
   chamber_time_constant: 0.26     # s, drive chamber rising (Table 3.2)
   # A wheel whose brake wins reaches its slip peak (then locks) in ω·J/(T − μ F_z r) s (its spin
   # stopped by the excess torque), at least lock_ramp_min; spin inertia per axle (kg·m², both hubs:

@@ -23,18 +23,19 @@ DEG = math.pi / 180.0
 def test_lock_time_follows_the_chamber_lag():
     c = BrakeRiskConfig()
     torque_full, capacity = 38.0e3, 12.5e3
+    delay = c.valve_delay[1]              # a drive axle's
     need = c.pushout_fraction + (1 - c.pushout_fraction) * capacity / torque_full
     # Below the lock pressure, never; above it, the chamber's first-order rise after the valve delay.
-    assert lock_time(0.9 * need, 0.0, torque_full, capacity, c) == math.inf
-    t = lock_time(0.9, 0.0, torque_full, capacity, c)
-    assert t == pytest.approx(c.valve_delay - c.chamber_time_constant * math.log(1 - need / 0.9))
-    assert axle_torque(0.9 * (1 - math.exp(-(t - c.valve_delay) / c.chamber_time_constant)), torque_full, c) == \
+    assert lock_time(0.9 * need, 0.0, torque_full, capacity, c, delay) == math.inf
+    t = lock_time(0.9, 0.0, torque_full, capacity, c, delay)
+    assert t == pytest.approx(delay - c.chamber_time_constant * math.log(1 - need / 0.9))
+    assert axle_torque(0.9 * (1 - math.exp(-(t - delay) / c.chamber_time_constant)), torque_full, c) == \
         pytest.approx(capacity, rel=1e-9)
     # Later in the application, less time to go; never negative.
-    assert lock_time(0.9, 0.1, torque_full, capacity, c) == pytest.approx(t - 0.1)
-    assert lock_time(0.9, 5.0, torque_full, capacity, c) == 0.0
+    assert lock_time(0.9, 0.1, torque_full, capacity, c, delay) == pytest.approx(t - 0.1)
+    assert lock_time(0.9, 5.0, torque_full, capacity, c, delay) == 0.0
     # A more slippery road locks at a lower pressure, sooner.
-    assert lock_time(0.9, 0.0, torque_full, 0.5 * capacity, c) < t
+    assert lock_time(0.9, 0.0, torque_full, 0.5 * capacity, c, delay) < t
 
 
 @lru_cache(maxsize=None)

@@ -252,3 +252,38 @@ def test_the_cross_check_parameters_read_by_name_are_the_settings_they_name():
     p = cfg.cross_check_params()
     assert p[fk.P_HUB_TOP_LEAK] == 1.234
     assert p[fk.P_WHEEL_DECEL_TAU] == 0.567
+
+
+@pytest.mark.parametrize('case', ['sideslip_under_abs', 'sideslip_without_abs', 'bias_under_abs'])
+def test_the_lateral_accelerometer_is_judged_with_the_sideslip_an_abs_stop_allows(case):
+    """a_y = v̇ + u·r. A tractor yawing up under ABS braking (training run 269: a_y 0.7 m/s² while
+    u·r read 2.4) has v̇ ≈ −1.7 m/s², which the filter's state follows; judged against u·r alone,
+    the sound sensor was flagged for the rest of the stop and the estimate ran 25° off. Without an
+    ABS cycling the wheels the tires are off their limit and the steady-state check stands; a 1.5 m/s²
+    bias, which the state's sideslip cannot follow, is flagged under ABS too."""
+    from jackknife_ros.observer import fault_kernels as fk
+    from jackknife_ros.observer.faults import SensorMonitor
+    cfg = load_observer_config()
+    mon = SensorMonitor(cfg.sensor_checks, 2.0, 15.0, 15.0, 12.0, 70.0)
+    u, r, dt = 17.0, 0.14, 0.01
+    v_rate = 0.0 if case == 'bias_under_abs' else -1.7
+    ay = u * r + (1.5 if case == 'bias_under_abs' else v_rate)
+    abs_active = case != 'sideslip_without_abs'
+    flagged = None
+    for i in range(100):
+        t = 5.0 + i * dt
+        mon.values[:] = math.nan
+        mon.values[0], mon.values[1] = r, ay
+        if i == 0:
+            mon.codes[:2] = fk.OK
+        mon.usable[:] = False
+        mon.usable[0], mon.usable[1] = True, mon.codes[1] == fk.OK
+        fk.cross_check(mon.values, mon.usable, mon.codes, mon.state, mon.aux, mon.cfg, t, u, True, True, 0,
+                       math.nan, (-0.15,) * 5, r, 0.0, -0.1, True, 2.0, 20.0, (1.0,) * 5, 2.0, math.nan,
+                       -0.5 + v_rate * (t - 5.0), abs_active, mon.cross_params)
+        if flagged is None and mon.codes[1] == fk.INCONSISTENT:
+            flagged = t - 5.0
+    if case == 'sideslip_under_abs':
+        assert flagged is None
+    else:
+        assert flagged is not None and flagged <= 0.5

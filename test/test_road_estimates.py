@@ -107,9 +107,9 @@ def feed_mass(est: MassEstimator, rig_mass: float, demand: float, seconds: float
     for _ in range(round(seconds / DT)):
         t += DT
         since = t - applied
-        lag = 1.0 - math.exp(-max(0.0, since - b.valve_delay) / b.chamber_time_constant)
-        force = sum(b.axle_torque_full[g] * max(0.0, demand * lag - b.pushout_fraction) / (1 - b.pushout_fraction)
-                    for g in (0, 1, 1, 2, 2)) / est.radius
+        lag = [1.0 - math.exp(-max(0.0, since - b.valve_delay[g]) / b.chamber_time_constant) for g in (0, 1, 1, 2, 2)]
+        force = sum(b.axle_torque_full[g] * max(0.0, demand * x - b.pushout_fraction) / (1 - b.pushout_fraction)
+                    for g, x in zip((0, 1, 1, 2, 2), lag)) / est.radius
         est.update(t, DT, demand, a_coast - force / rig_mass, slips, abs_state, abs_state, 15.0)
 
 

@@ -58,7 +58,8 @@ class BrakeRiskConfig(Config):
                                                   ge=0)
     pushout_fraction: float = setting(0.064, '', 'push-out pressure / reservoir pressure (7 / 110 psi)',
                                       ge=0, lt=1)
-    valve_delay: float = setting(0.06, 's', 'treadle valve to the modulators (drive axles)', ge=0)
+    valve_delay: tuple[float, ...] = setting((0.02, 0.06, 0.30), 's',
+                                             'treadle valve to the modulators: steer, drive, trailer', ge=0)
     chamber_time_constant: float = setting(0.26, 's', 'chamber filling after push-out', gt=0)
     lock_ramp_min: float = setting(0.05, 's', 'the fastest a braked wheel spins down to lock', gt=0)
     axle_spin_inertia: tuple[float, ...] = setting((22.0, 44.0, 44.0), 'kg·m²',
@@ -79,15 +80,16 @@ def axle_torque(chamber: float, torque_full: float, cfg: BrakeRiskConfig) -> flo
 
 
 def lock_time(demand: float, since_apply: float, torque_full: float, capacity: float,
-              cfg: BrakeRiskConfig) -> float:
+              cfg: BrakeRiskConfig, delay: float) -> float:
     """Time from now (s) until an axle's brake torque exceeds ``capacity`` (N·m) under a brake
-    demand held at ``demand`` (fraction) applied ``since_apply`` s ago; ``inf`` if it never does."""
+    demand held at ``demand`` (fraction) applied ``since_apply`` s ago, its modulator ``delay`` s
+    behind the treadle valve; ``inf`` if it never does."""
     p0 = cfg.pushout_fraction
     need = p0 + (1.0 - p0) * capacity / torque_full if torque_full > 0 else math.inf
     if not need < demand:
         return math.inf
     s = -cfg.chamber_time_constant * math.log(1.0 - need / demand)
-    return max(0.0, s + cfg.valve_delay - since_apply)
+    return max(0.0, s + delay - since_apply)
 
 
 class BrakeRisk:
@@ -125,11 +127,17 @@ class BrakeRisk:
         limit)``.
         """
         c = self.config
-        # The pedal's rate, low-passed over 0.05 s: a driver pressing on keeps pressing.
+        # The pedal's rate, low-passed over 0.05 s: a driver pressing on keeps pressing. The filter
+        # starts from the pedal's first move off rest: started from zero it read a third of the
+        # driver's rate at the first prediction, which then saw the steer axle stay unlocked while
+        # the drive and trailer axles locked, and raised a false tractor-jackknife CAUTION.
         if _isfinite(demand) and _isfinite(self._demand) and t > self._demand_t:
             dt = t - self._demand_t
             rate = (demand - self._demand) / dt
-            self._demand_rate += dt / (0.05 + dt) * (rate - self._demand_rate)
+            if self._demand < 0.5 * c.demand_threshold:
+                self._demand_rate = rate
+            else:
+                self._demand_rate += dt / (0.05 + dt) * (rate - self._demand_rate)
         elif not _isfinite(demand):
             self._demand_rate = 0.0
         self._demand, self._demand_t = demand, t
@@ -161,7 +169,7 @@ class BrakeRisk:
             if loads is None:
                 loads = tire_loads(self.params, min(ax, -c.load_decel * friction * G), ay).side
             cap = c.capacity_margin * friction * float(loads[i][0] + loads[i][1]) * self.radius
-            t_lock[i] = lock_time(demand, since, c.axle_torque_full[grp], cap, c)
+            t_lock[i] = lock_time(demand, since, c.axle_torque_full[grp], cap, c, c.valve_delay[grp])
             excess = axle_torque(demand, c.axle_torque_full[grp], c) - cap
             if excess > 0.0:
                 # The wheel reaches its slip peak (then locks: past it the friction falls) in the

@@ -307,8 +307,11 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             demand = inp.brake_demand
             braking = inp.ax_filtered < -c.braking_decel or (
                 _isfinite(demand) and demand >= c.brake_risk.demand_threshold)
+            # Without a usable lateral accelerometer the loads follow u·r, which in a rig that slides
+            # sideways (v̇ ≠ 0) overstates the friction in use: then no friction evidence at all.
+            used = friction_in_use(inp.ax_filtered, inp.ay_filtered) if inp.lateral_accel == inp.lateral_accel else _nan
             self._kappa_f, self.friction = road_step(
-                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, friction_in_use(inp.ax_filtered, inp.ay_filtered),
+                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used,
                 braking, inp.speed, inp.tractor_abs, inp.trailer_abs, demand, inp.longitudinal_accel,
                 self._road_state, self._road_settings)
         else:

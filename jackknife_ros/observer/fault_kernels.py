@@ -56,9 +56,10 @@ S_READMIT_T = 15  # when a latched fault last cleared (the channel's probation, 
 N_STATE = 16
 #: Columns of the cross-checks' scalar state (``aux``): the last frame time, the low-passed
 #: steady-state yaw rate of the hand wheel, the previous consensus speed and its low-passed rate;
-#: the previous fastest tractor hub and its low-passed rate (:func:`wheel_deceleration`).
-A_T, A_R_SS, A_CS_PREV, A_DU, A_TOP_PREV, A_TOP_RATE = 0, 1, 2, 3, 4, 5
-N_AUX = 6
+#: the previous fastest tractor hub and its low-passed rate (:func:`wheel_deceleration`); the filter's
+#: previous lateral velocity and its low-passed rate (the a_y check under ABS).
+A_T, A_R_SS, A_CS_PREV, A_DU, A_TOP_PREV, A_TOP_RATE, A_V_PREV, A_V_RATE = 0, 1, 2, 3, 4, 5, 6, 7
+N_AUX = 8
 
 
 #: Entries of the cross-check parameter array
@@ -347,7 +348,8 @@ def _longitudinal_accel_check(values, usable, codes, state, cfg, t: float, a: fl
 def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, speed_trusted: bool,
                 braking: bool, consensus: int, consensus_speed: float, kappa: tuple, r_state: float,
                 q_state: float, gamma_state: float, normal_state: bool, steer_gain: float,
-                steering_ratio: float, ys: tuple, track_steer: float, a_wheels: float, p) -> None:
+                steering_ratio: float, ys: tuple, track_steer: float, a_wheels: float, v_state: float,
+                abs_active: bool, p) -> None:
     """Analytic-redundancy checks of one frame, after its speed estimate ``u`` (m/s; trusted when
     the wheels anchor it). ``braking``: the rig decelerates (wheels may slip); ``consensus`` axles
     agreed on ``consensus_speed`` (m/s); ``kappa`` the axle slips (nan where unknown);
@@ -356,7 +358,8 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     ``normal_state`` says they are trustworthy and inside the rig's normal envelope (else no check
     applies); ``ys`` the
     half tracks of the five axles (m); ``a_wheels`` the rig's acceleration from the ABS-cycled wheels
-    (:func:`wheel_deceleration`, m/s², nan if none). ``p``: array of the thresholds of
+    (:func:`wheel_deceleration`, m/s², nan if none); ``v_state`` the filter's lateral velocity (m/s)
+    and ``abs_active`` whether an ABS cycles its wheels. ``p``: array of the thresholds of
     :class:`~jackknife_ros.observer.faults.SensorCheckConfig` in the order of
     :meth:`~jackknife_ros.observer.faults.SensorCheckConfig.cross_check_params`.
 
@@ -389,6 +392,10 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     aux[A_T] = t
     have_dt = math.isfinite(dt) and dt > 0.0
     a = dt / (tau + dt) if have_dt else 1.0
+    v_prev = aux[A_V_PREV]
+    aux[A_V_PREV] = v_state
+    if have_dt and math.isfinite(v_prev) and math.isfinite(v_state):
+        aux[A_V_RATE] += a * ((v_state - v_prev) / dt - aux[A_V_RATE])
     # Only in the rig's normal envelope: the checks' kinematics (no sideslip, steady state) do not
     # hold in a jackknife, and a sensor must never be dropped for what the rig really does.
     if not (normal_state and speed_trusted and math.isfinite(u) and u >= min_speed):
@@ -482,7 +489,12 @@ def cross_check(values, usable, codes, state, aux, cfg, t: float, u: float, spee
     if applies:
         ur = u * r_for_ay
         e = _lowpass(state, 1, x - ur, a)
-        passing = abs(e) <= ay_tol + ay_tol_rel * abs(ur)
+        tol_ay = ay_tol + ay_tol_rel * abs(ur)
+        # An ABS cycling the wheels holds the tires at their limit, where the rig slides sideways:
+        # a_y = v̇ + u·r, and a tractor yawing up under braking read 1.8 m/s² below u·r, a sound
+        # sensor flagged for the rest of the stop. The filter's state follows that sideslip (its
+        # v̇, low-passed alike); a bias it cannot follow for long: v̇ would have to stay non-zero.
+        passing = abs(e) <= tol_ay or (abs_active and abs(e - aux[A_V_RATE]) <= tol_ay)
     _judge(state, values, cfg, codes, usable, 1, t, applies, passing, ay_time, readmit)
     # --- longitudinal accelerometer against the wheels' consensus speed --------------------------
     cs = consensus_speed

@@ -214,6 +214,7 @@ class SensorMonitor:
         self.usable[:] = False
         self.aux[:] = math.nan
         self.aux[fk.A_DU] = 0.0
+        self.aux[fk.A_V_RATE] = 0.0
 
     # ----------------------------------------------------------------------------------------------
     def gate_rejected(self, channel: int, t: float) -> None:

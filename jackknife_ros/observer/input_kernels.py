@@ -413,5 +413,5 @@ def condition_step(values, t: float, dt: float, mon_state, mon_cfg, erratic_even
     trusted = source <= 1 or p_uu <= speed_params[12] * speed_params[12]
     cross_check(values, usable, codes, mon_state, aux, mon_cfg, t, u, trusted, braking, consensus,
                 consensus_speed, kap, r if math.isfinite(r) else state_r, state_q, state_gamma,
-                normal_state, gain, steering_ratio, ys, track_steer, a_wheels, cross_params)
+                normal_state, gain, steering_ratio, ys, track_steer, a_wheels, state_v, abs_active, cross_params)
     return mask, source, kap, n_ok, w_max, consensus, braking, gain

@@ -97,10 +97,11 @@ F_MU, F_VAR, F_AT_LIMIT, F_LIMIT_SINCE, F_AX = range(5)
 #: Layout of the mass estimator's state vector: mass (kg), variance, samples taken, when the brakes
 #: were applied (s), the coasting acceleration (m/s²).
 M_MASS, M_VAR, M_SAMPLES, M_APPLIED_AT, M_A_COAST = range(5)
-(MS_ON, MS_MIN_DEMAND, MS_PUSHOUT, MS_SETTLE, MS_MIN_SPEED, MS_MAX_SLIP, MS_MIN_DECEL, MS_VALVE_DELAY,
+(MS_ON, MS_MIN_DEMAND, MS_PUSHOUT, MS_SETTLE, MS_MIN_SPEED, MS_MAX_SLIP, MS_MIN_DECEL,
  MS_CHAMBER_TC, MS_RADIUS, MS_CORRELATED, MS_MEASUREMENT_FRACTION, MS_MODEL_FRACTION, MS_TWO,
- MS_TORQUE) = range(15)   # MS_TORQUE.. MS_TORQUE + 4: full-demand torque of each axle (N·m)
-N_FRICTION_STATE, N_FRICTION_SETTINGS, N_MASS_STATE, N_MASS_SETTINGS = 5, FS_TWO + 1, 5, MS_TORQUE + 5
+ MS_TORQUE) = range(14)   # MS_TORQUE.. MS_TORQUE + 4: full-demand torque of each axle (N·m)
+MS_VALVE_DELAY = MS_TORQUE + 5  # .. MS_VALVE_DELAY + 4: each axle's modulator behind the treadle valve (s)
+N_FRICTION_STATE, N_FRICTION_SETTINGS, N_MASS_STATE, N_MASS_SETTINGS = 5, FS_TWO + 1, 5, MS_VALVE_DELAY + 5
 
 #: The observer's road bookkeeping (:func:`road_step`) in two vectors, since a compiled call unboxes
 #: each array argument (~0.2 µs); :func:`road_views` names the parts. State: the fast-filtered axle
@@ -231,12 +232,11 @@ def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple,
     decel = (ac if math.isfinite(ac) else 0.0) - ax
     if decel < k[MS_MIN_DECEL]:
         return float(s[M_MASS])
-    x = since - k[MS_VALVE_DELAY]
-    lag = 1.0 - math.exp(-(x if x > 0.0 else 0.0) / k[MS_CHAMBER_TC])
-    chamber = demand * lag
     force = 0.0
     for i in range(5):
-        force += _axle_torque(chamber, k[MS_TORQUE + i], k[MS_PUSHOUT])
+        x = since - k[MS_VALVE_DELAY + i]
+        lag = 1.0 - math.exp(-(x if x > 0.0 else 0.0) / k[MS_CHAMBER_TC])
+        force += _axle_torque(demand * lag, k[MS_TORQUE + i], k[MS_PUSHOUT])
     force = force / k[MS_RADIUS]
     z = force / decel
     R = k[MS_CORRELATED] * _python_square(k[MS_MEASUREMENT_FRACTION] * z, k[MS_TWO])
@@ -332,10 +332,10 @@ class MassEstimator:
         c, b = config, brakes
         self.settings = np.empty(N_MASS_SETTINGS) if settings is None else settings
         self.settings[:] = (1.0 if c.mass else 0.0, c.mass_min_demand, b.pushout_fraction, c.mass_settle_time,
-                            c.min_speed, c.mass_max_slip, c.mass_min_decel, b.valve_delay,
+                            c.min_speed, c.mass_max_slip, c.mass_min_decel,
                             b.chamber_time_constant, self.radius, c.correlated_samples,
                             c.mass_measurement_std_fraction, c.mass_model_std_fraction, 2.0,
-                            *(b.axle_torque_full[g] for g in AXLE_GROUP))
+                            *(b.axle_torque_full[g] for g in AXLE_GROUP), *(b.valve_delay[g] for g in AXLE_GROUP))
         self.state = np.zeros(N_MASS_STATE) if state is None else state
         self.reset()
 
