@@ -302,22 +302,16 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
 
         # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it), and
         # the faster-filtered slips and their rate for its slip trend; the friction and mass estimates
-        # read the low-passed slips.
-        if _isfinite(dt):
-            demand = inp.brake_demand
-            braking = inp.ax_filtered < -c.braking_decel or (
-                _isfinite(demand) and demand >= c.brake_risk.demand_threshold)
-            # Without a usable lateral accelerometer the loads follow u·r, which in a rig that slides
-            # sideways (v̇ ≠ 0) overstates the friction in use: then no friction evidence at all.
-            used = friction_in_use(inp.ax_filtered, inp.ay_filtered) if inp.lateral_accel == inp.lateral_accel else _nan
+        # read the low-passed slips (road_step, in the dynamic step's compiled call when it has one).
+        demand = inp.brake_demand
+        braking = inp.ax_filtered < -c.braking_decel or (_isfinite(demand) and demand >= c.brake_risk.demand_threshold)
+        # Without a usable lateral accelerometer the loads follow u·r, which in a rig that slides
+        # sideways (v̇ ≠ 0) overstates the friction in use: then no friction evidence at all.
+        used = friction_in_use(inp.ax_filtered, inp.ay_filtered) if inp.lateral_accel == inp.lateral_accel else _nan
+        if self.kinematic or not self._fused:
             self._kappa_f, self.friction = road_step(
-                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used,
-                braking, inp.speed, inp.tractor_abs, inp.trailer_abs, demand, inp.longitudinal_accel,
-                self._road_state, self._road_settings)
-        else:
-            self._kappa_f = inp.kappa
-            self._slip_trend[:5] = inp.kappa
-            self._slip_trend[5:] = 0.0
+                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used, braking, u, inp.tractor_abs,
+                inp.trailer_abs, demand, inp.longitudinal_accel, self._road_state, self._road_settings)
 
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
@@ -326,7 +320,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             nis, dof = _nan, 0
             self.low_observability = False
         else:
-            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt)
+            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt, used, braking)
             status |= st
             if why:
                 diag = f'divergence: {why}: re-initialised'
@@ -349,7 +343,10 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         """``(xd, J, F, dF)`` of the model at ``x`` (see :meth:`_predict`)."""
         return self.kernel.f_jac(*x, delta, u, G)
 
-    def _ekf_step(self, inp: ConditionedInputs, dt: float):
+    def _ekf_step(self, inp: ConditionedInputs, dt: float, friction_used: float, braking: bool):
+        """The dynamic step after the input conditioning; ``friction_used`` and ``braking`` are the
+        road step's inputs (:func:`~jackknife_ros.observer.road_estimates.road_step`), which the
+        fused path runs here and the others have run already."""
         c = self.config
         u = inp.speed
         delta = inp.steer
@@ -362,15 +359,16 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         G = None
         pd = False
         if self._fused:
-            k0, k1, k2, k3, k4 = inp.kappa
+            ax_f = inp.ax_filtered
             (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, self._nis_avg,
              self._consecutive_rejections, self._nis_high_since, self.low_observability, self._predict_only_since,
-             why) = ekf_step_monitored(
-                self.x, self.P, self.tires.base(inp.ax_filtered, inp.ay_filtered), k0, k1, k2, k3, k4,
-                *self.tires.friction_factors(self.friction), dt, delta, u, self._consts, use_r,
-                inp.yaw_rate, use_ay, inp.lateral_accel, use_q, z_q, self._limits, inp.t, self._nis_avg,
-                self._consecutive_rejections, self._nis_high_since, self._grace_until, self._kappa_f,
-                self.low_observability, (inp.status & _SLIP_UNKNOWN) != 0, self._predict_only_since)
+             why, self._kappa_f, self.friction) = ekf_step_monitored(
+                self.x, self.P, self.tires.base(ax_f, inp.ay_filtered), inp.kappa, self._kappa_f, dt, inp.t, ax_f,
+                friction_used, braking, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
+                self._road_state, self._road_settings, delta, u, self._consts, use_r, inp.yaw_rate, use_ay,
+                inp.lateral_accel, use_q, z_q, self._limits, self._nis_avg, self._consecutive_rejections,
+                self._nis_high_since, self._grace_until, self.low_observability, (inp.status & _SLIP_UNKNOWN) != 0,
+                self._predict_only_since)
             held = pd and code == STEADY
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)

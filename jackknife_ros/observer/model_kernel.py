@@ -9,6 +9,7 @@ import numpy as np
 
 from jackknife_ros.common.jit import HAVE_NUMBA, njit
 from jackknife_ros.observer import kernels as core
+from jackknife_ros.observer.tire_kernels import friction_factors
 from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.vehicle.load_transfer import hub_loads_kernel, load_geometry
 from jackknife_ros.vehicle import tire as tr
@@ -144,9 +145,7 @@ class TireCoefficientCache:
         (kept for the last ``mu``: it is asked for up to three times a step and changes slowly)."""
         if mu == self._factors_mu:
             return self._factors
-        ratio = mu / MU_REF
-        p = self.friction_slip_exponent
-        self._factors = ratio, (1.0 / ratio) ** p if p != 0.0 else 1.0
+        self._factors = friction_factors(mu, self.friction_slip_exponent)
         self._factors_mu = mu
         return self._factors
 

@@ -257,8 +257,16 @@ def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: f
     """The observer's per-step road bookkeeping in one call on its ``state`` (updated in place)
     and ``settings`` (:func:`road_views`): :func:`~jackknife_ros.observer.input_kernels.filter_slips`
     (the fast-filtered slips and their rates), then :func:`friction_step` and :func:`mass_step` on
-    the low-passed slips ``kf``. Returns ``(kf, μ)``."""
+    the low-passed slips ``kf``. Returns ``(kf, μ)``.
+
+    Without a time step (``dt`` nan: the first frame, or after a time gap) the slip filters restart
+    at the measured slips ``kappa`` with no rate, and the estimators keep their state."""
     s, friction_state, mass_state, friction_settings, mass_settings = road_views(state, settings)
+    if not math.isfinite(dt):
+        for i in range(5):
+            s[i] = kappa[i]
+            s[5 + i] = 0.0
+        return kappa, float(friction_state[F_MU])
     kf, kfast, krate = filter_slips(kf, (s[0], s[1], s[2], s[3], s[4]), (s[5], s[6], s[7], s[8], s[9]), kappa, dt,
                                     settings[RS_TAU], settings[RS_TAU_TREND], settings[RS_TREND] != 0.0)
     for i in range(5):

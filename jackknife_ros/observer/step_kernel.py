@@ -5,8 +5,10 @@
   clipped at the gate for the divergence monitor's running mean, and the run of steps with a
   gated measurement;
 * :func:`covariance_health`: the variance caps and whether the estimate is still finite;
-* :func:`ekf_step_monitored`: :func:`~jackknife_ros.observer.kernels.ekf_step` followed by both, one
-  compiled call per dynamic step.
+* :func:`ekf_step_monitored`: the road step
+  (:func:`~jackknife_ros.observer.road_estimates.road_step`: slip filters, friction and mass),
+  :func:`~jackknife_ros.observer.kernels.ekf_step` at the friction just estimated, then both
+  monitors: one compiled call per dynamic step.
 
 * :func:`divergence`: which divergence test fails (the caller words the diagnostic and re-initialises);
 * :func:`hold_articulation`: the low-observability regime and the unsupported-estimate hold (see
@@ -23,6 +25,8 @@ from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.covariance import cap
 from jackknife_ros.common.jit import njit
 from jackknife_ros.observer.output import ObserverStatus
+from jackknife_ros.observer.road_estimates import road_step
+from jackknife_ros.observer.tire_kernels import friction_factors
 
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
 _LATERAL_ACCEL_REJECTED = int(ObserverStatus.LATERAL_ACCEL_REJECTED)
@@ -31,8 +35,9 @@ _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 
 #: Layout of ``limits``: the variance caps of v, r, q, γ; the NIS gate and time constant; the
 #: divergence tests; the low-observability hold (``L_LOW_OBS`` 1 where the regime applies).
+#: ``L_SLIP_EXPONENT`` is the model's ``friction_slip_exponent`` (:func:`~jackknife_ros.observer.tire_kernels.friction_factors`).
 (L_PMAX, L_GATE, L_NIS_TAU, L_MAX_HITCH, L_NIS_LEVEL, L_NIS_TIME, L_MAX_REJECTIONS, L_LOCK_ENTER, L_LOCK_EXIT,
- L_PREDICT_ONLY_TIME, L_INVALID_HITCH_VAR, L_HOLD_TAU, L_HOLD_NOISE, L_LOW_OBS) = (0, *range(4, 17))
+ L_PREDICT_ONLY_TIME, L_INVALID_HITCH_VAR, L_HOLD_TAU, L_HOLD_NOISE, L_LOW_OBS, L_SLIP_EXPONENT) = (0, *range(4, 18))
 
 #: :func:`divergence` codes.
 STEADY, NOT_FINITE, BEYOND_LIMIT, SUSTAINED_NIS, REJECTIONS = range(5)
@@ -48,7 +53,8 @@ def monitor_limits(c: Any, pmax: tuple, invalid_hitch_var: float, low_observabil
                                   c.nis_divergence_time, c.max_consecutive_rejections, c.lock_slip_enter,
                                   c.lock_slip_exit, c.max_predict_only_time, invalid_hitch_var,
                                   c.low_observability_hitch_rate_time_constant,
-                                  c.low_observability_hitch_angle_noise_density, 1.0 if low_observability else 0.0))
+                                  c.low_observability_hitch_angle_noise_density, 1.0 if low_observability else 0.0,
+                                  c.friction_slip_exponent))
 
 
 @njit
@@ -102,23 +108,33 @@ def covariance_health(x: tuple, P: tuple, limits) -> tuple:
 
 
 @njit
-def ekf_step_monitored(x: tuple, P: tuple, base, k0: float, k1: float, k2: float, k3: float, k4: float,
-                       ratio: float, slip_scale: float, dt: float, delta: float, u: float, consts, use_r: bool,
-                       z_r: float, use_ay: bool, z_ay: float, use_q: bool, z_q: float, limits, t: float,
-                       nis_avg: float, rejections: int, nis_high_since: float, grace_until: float, kf: tuple,
-                       low_observability: bool, slips_unknown: bool, predict_only_since: float) -> tuple:
-    """:func:`~jackknife_ros.observer.kernels.ekf_step` and :func:`nis_monitor`; then, if P is still
-    positive definite, :func:`covariance_health` and :func:`divergence`, and without a divergence
+def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: float, t: float, ax_f: float,
+                       used: float, braking: bool, tractor_abs: float, trailer_abs: float, demand: float, ax: float,
+                       road_state, road_settings, delta: float, u: float, consts, use_r: bool, z_r: float,
+                       use_ay: bool, z_ay: float, use_q: bool, z_q: float, limits, nis_avg: float, rejections: int,
+                       nis_high_since: float, grace_until: float, low_observability: bool, slips_unknown: bool,
+                       predict_only_since: float) -> tuple:
+    """One dynamic step in one compiled call (a call boundary costs about a microsecond).
+
+    :func:`~jackknife_ros.observer.road_estimates.road_step` on the road vectors (the arguments
+    from ``kf`` to ``ax`` are its own; it returns the new low-passed slips ``kf`` and the friction
+    μ), then :func:`~jackknife_ros.observer.kernels.ekf_step` with the measured slips ``kappa`` at
+    that friction and :func:`nis_monitor`; then, if P is still positive definite,
+    :func:`covariance_health` and :func:`divergence`, and without a divergence
     :func:`hold_articulation` (otherwise the caller repairs P or re-initialises first, and goes on
     from there). Returns ``(x, P, positive definite, capped, divergence code, hitch_accel, forces,
     NIS sum, dof, used, status bits, NIS mean, rejections, NIS high since, low observability,
-    predict-only since, unsupported code)``; the hold ran if P was positive definite and the code is
-    ``STEADY``."""
+    predict-only since, unsupported code, kf, μ)``; the hold ran if P was positive definite and the
+    code is ``STEADY``."""
+    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, braking, u, tractor_abs, trailer_abs, demand, ax, road_state,
+                       road_settings)
+    ratio, slip_scale = friction_factors(mu, limits[L_SLIP_EXPONENT])
+    k0, k1, k2, k3, k4 = kappa
     x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
         x, P, base, k0, k1, k2, k3, k4, ratio, slip_scale, dt, delta, u, consts, use_r, z_r, use_ay, z_ay, use_q,
         z_q)
-    nis_sum, dof, used, bits, nis_avg, rejections = nis_monitor(use_r, nis_r, ok_r, use_ay, nis_ay, ok_ay, dt,
-                                                                limits, nis_avg, rejections)
+    nis_sum, dof, measured, bits, nis_avg, rejections = nis_monitor(use_r, nis_r, ok_r, use_ay, nis_ay, ok_ay, dt,
+                                                                    limits, nis_avg, rejections)
     capped = False
     code = STEADY
     why = SUPPORTED
@@ -127,11 +143,11 @@ def ekf_step_monitored(x: tuple, P: tuple, base, k0: float, k1: float, k2: float
         code, nis_high_since = divergence(x, finite, t, nis_avg, nis_high_since, rejections, grace_until, limits)
         if code == STEADY:
             x, P, hitch_accel, low_observability, predict_only_since, hold_bits, why = hold_articulation(
-                x, P, dt, hitch_accel, kf, low_observability, used == 0, slips_unknown, t, predict_only_since,
+                x, P, dt, hitch_accel, kf, low_observability, measured == 0, slips_unknown, t, predict_only_since,
                 limits)
             bits |= hold_bits
-    return (x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, used, bits, nis_avg, rejections,
-            nis_high_since, low_observability, predict_only_since, why)
+    return (x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, measured, bits, nis_avg, rejections,
+            nis_high_since, low_observability, predict_only_since, why, kf, mu)
 
 
 @njit

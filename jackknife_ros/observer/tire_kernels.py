@@ -8,7 +8,14 @@ from __future__ import annotations
 import math
 
 from jackknife_ros.common.jit import njit
-from jackknife_ros.vehicle.tire import DERATE_C1, DERATE_C2, DERATE_C3, SLIDING_SLIP_FULL, SLIDING_SLIP_START
+from jackknife_ros.vehicle.tire import (
+    DERATE_C1,
+    DERATE_C2,
+    DERATE_C3,
+    MU_REF,
+    SLIDING_SLIP_FULL,
+    SLIDING_SLIP_START,
+)
 
 
 @njit
@@ -18,6 +25,14 @@ def slip_derating(kappa: float) -> float:
     if k < -1.0:
         k = -1.0
     return DERATE_C1 + DERATE_C2 * math.exp(DERATE_C3 * k)
+
+
+@njit
+def friction_factors(mu: float, slip_exponent: float) -> tuple:
+    """``(μ/μ_ref, (μ_ref/μ)^p)``: the force and slip-angle scale factors of
+    :func:`compose_coefficients` for friction ``mu`` and ``friction_slip_exponent`` p."""
+    ratio = mu / MU_REF
+    return ratio, ((1.0 / ratio) ** slip_exponent if slip_exponent != 0.0 else 1.0)
 
 
 @njit
