@@ -129,6 +129,8 @@ class InputConditioner:
         self._gain[:] = [steady_state_gains(params, float(u)).yaw_rate_gain for u in range(2, 2 + ck.N_GAIN)]
         self._constants[ck.C_TRACK_STEER] = float(tr.track_steer)
         self._constants[ck.C_STEERING_RATIO] = params.steering_ratio
+        self._constants[ck.C_HITCH_ANGLE_LIMIT] = c.warning.hitch_angle_limit
+        self._constants[ck.C_HITCH_RATE_LIMIT] = c.warning.hitch_rate_limit
         # The monitor's arrays are updated in place, never replaced: bound once.
         mon = self.monitor
         self._kernel_arrays = (mon.block, mon.settings, mon.codes, mon.usable, self._block, self._constants)
@@ -174,12 +176,13 @@ class InputConditioner:
         return steer_gain(self._gain, u)
 
     def process(self, frame: Any, t: float, dt: float, state_v: float, state_r: float, state_q: float,
-                state_gamma: float, normal_state: bool = True) -> ConditionedInputs:
+                state_gamma: float, trusted: bool = True) -> ConditionedInputs:
         """Condition one frame taken at time ``t`` (already validated), ``dt`` after the previous
         one (nan on the first). ``state_*`` are the current estimates (lateral velocity, yaw rate,
         hitch rate and angle: the turn correction of the wheel slips, the accelerometer's v·r term
-        and fallbacks); ``normal_state`` whether those estimates are trustworthy and inside the
-        rig's normal envelope (the cross-checks' kinematics hold only there). Here only the frame's
+        and fallbacks); ``trusted`` whether the filter vouches for those estimates (the cross-checks'
+        kinematics hold only where they are also inside the rig's normal envelope,
+        :func:`~jackknife_ros.observer.conditioning_kernel.normal_state`). Here only the frame's
         fields become numbers (whatever the frame holds); the rest is one compiled call
         (:func:`~jackknife_ros.observer.conditioning_kernel.condition_frame`)."""
         try:
@@ -205,7 +208,7 @@ class InputConditioner:
          q_wheels) = ck.condition_frame(
             t, dt, r, ay, ax, imu_stamp, hw, steering_stamp, ws, wheel_stamp, stamps, demand, tractor_abs,
             trailer_abs, brake_stamp, mon_block, mon_settings, codes, usable, block, constants, state_v, state_r,
-            state_q, state_gamma, normal_state)
+            state_q, state_gamma, trusted)
         self.t = t
         return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
                                  tractor_abs, trailer_abs, q_wheels)

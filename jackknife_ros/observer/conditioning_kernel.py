@@ -17,7 +17,7 @@ import numpy as np
 
 from jackknife_ros.common.jit import njit
 from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE, monitor_views
-from jackknife_ros.observer.input_kernels import A_HOLD, condition_step
+from jackknife_ros.observer.input_kernels import A_HOLD, U, condition_step
 from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
 
@@ -44,7 +44,8 @@ N_SETTINGS = K_WHEEL_HITCH_RATE_STD + 1
 #: The conditioner's arrays travel as two vectors (a compiled call unboxes each array argument,
 #: ~0.2 µs; :func:`conditioner_views` names the parts): its state, the speed estimator's state
 #: then the state above; its constants, the speed estimator's settings, the settings above, the
-#: five axles' half-tracks (m), the gain table, the steer axle's track (m) and the steering ratio.
+#: five axles' half-tracks (m), the gain table, the steer axle's track (m), the steering ratio and
+#: the warning's box (hitch angle limit, rad; hitch rate limit, rad/s) that bounds the normal envelope.
 B_SPEED = 0
 B_STATE = B_SPEED + N_SPEED_STATE
 N_BLOCK = B_STATE + N_STATE
@@ -54,7 +55,9 @@ C_HALF_TRACKS = C_SETTINGS + N_SETTINGS
 C_GAIN = C_HALF_TRACKS + 5
 C_TRACK_STEER = C_GAIN + N_GAIN
 C_STEERING_RATIO = C_TRACK_STEER + 1
-N_CONSTANTS = C_STEERING_RATIO + 1
+C_HITCH_ANGLE_LIMIT = C_STEERING_RATIO + 1
+C_HITCH_RATE_LIMIT = C_HITCH_ANGLE_LIMIT + 1
+N_CONSTANTS = C_HITCH_RATE_LIMIT + 1
 
 
 @njit
@@ -186,12 +189,21 @@ def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: floa
 
 
 @njit
+def normal_state(v: float, q: float, gamma: float, u: float, gamma_limit: float, rate_limit: float) -> bool:
+    """Whether the filter's estimate (lateral velocity ``v`` m/s, hitch rate ``q`` rad/s and angle
+    ``gamma`` rad, at the last forward speed ``u`` m/s) is inside the rig's normal envelope: inside
+    the warning's box and with a side slip below ~3°, where the sensor cross-checks' kinematics
+    hold. Only asked of an estimate the filter trusts (initialised, dynamic, σ_γ valid)."""
+    return abs(gamma) <= gamma_limit and abs(q) <= rate_limit and math.isfinite(u) and abs(v) <= 0.05 * u + 0.3
+
+
+@njit
 def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
                     imu_stamp: float, handwheel_angle: float, steering_stamp: float, wheel_speed,
                     wheel_stamp: float, stamp_numbers: int, brake_demand: float, tractor_abs: float,
                     trailer_abs: float, brake_stamp: float, monitor_block, monitor_settings, codes, usable, block,
                     constants, state_v: float, state_r: float, state_q: float, state_gamma: float,
-                    normal_state: bool) -> tuple:
+                    trusted: bool) -> tuple:
     """Condition one frame taken at time ``t``, ``dt`` after the previous one (nan on the first).
 
     The frame's values as numbers (nan where absent or not a number): the IMU's yaw rate (rad/s),
@@ -202,8 +214,8 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     hubs are written into the monitor's channels ``values`` (nan where stale).
     The monitor's vectors (:func:`~jackknife_ros.observer.fault_kernels.monitor_views`), its
     ``codes`` and ``usable`` and the conditioner's ``block`` (:func:`conditioner_views`) are
-    updated in place; ``state_*`` are the filter's current estimates, ``normal_state`` whether they
-    are inside the rig's normal envelope.
+    updated in place; ``state_*`` are the filter's current estimates, ``trusted`` whether the filter
+    vouches for them (see :func:`normal_state`).
 
     Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
     ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, brake_demand, tractor_abs,
@@ -215,6 +227,8 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
         block, constants)
     max_age = settings[K_MAX_AGE]
     future = settings[K_FUTURE_TOLERANCE]
+    normal = trusted and normal_state(state_v, state_q, state_gamma, speed_state[U], constants[C_HITCH_ANGLE_LIMIT],
+                                      constants[C_HITCH_RATE_LIMIT])
     status = 0
     # --- IMU: one stamp for yaw rate, lateral and longitudinal acceleration ----------------------
     imu_fresh = fresh(imu_stamp, stamp_numbers & IMU_STAMP != 0, t, max_age, future)
@@ -252,7 +266,7 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     # --- signal checks, speed and slips, cross-checks ---------------------------------------------
     faulty, source, kap, n_ok, w_max, consensus, braking, gain = condition_step(
         values, t, dt, mon_state, mon_cfg, erratic_events, erratic_window, codes, usable, aux, cross_params,
-        speed_state, speed_params, state_v, state_r, state_q, state_gamma, normal_state, ys, track_steer,
+        speed_state, speed_params, state_v, state_r, state_q, state_gamma, normal, ys, track_steer,
         gain_table, steering_ratio, tractor_abs == ABS_ACTIVE, tractor_abs == ABS_ACTIVE or trailer_abs == ABS_ACTIVE)
     ok = usable
     if faulty:

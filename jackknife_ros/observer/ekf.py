@@ -271,7 +271,10 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             status |= ObserverStatus.TIME_GAP | ObserverStatus.REINITIALISED
             dt = _nan
         x = self.x
-        inp = self.inputs.process(frame, t, dt, x[0], x[1], x[2], x[3], self._normal_state())
+        # The cross-checks lean on the estimate only where it is trustworthy (and, the conditioning
+        # adds, inside the rig's normal envelope).
+        trusted = self.initialised and not self.kinematic and not self.P[9] > self._invalid_hitch_var
+        inp = self.inputs.process(frame, t, dt, x[0], x[1], x[2], x[3], trusted)
         status |= inp.status
         self.t = t
         u = inp.speed
@@ -447,16 +450,6 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             return (f'sustained NIS: mean {self._nis_avg:.1f} per measurement for '
                     f'{t - self._nis_high_since:.2f} s')
         return f'{self._consecutive_rejections} consecutive steps with a measurement rejected by the gate'
-
-    def _normal_state(self) -> bool:
-        """The estimate is trustworthy and inside the rig's normal envelope (inside the safe box,
-        side slip below ~3°): where the sensor cross-checks' kinematics hold."""
-        if not self.initialised or self.kinematic or self.P[9] > self._invalid_hitch_var:
-            return False
-        v, r, q, g = self.x
-        gl, ql = self._box
-        u = self.inputs.speed
-        return abs(g) <= gl and abs(q) <= ql and _isfinite(u) and abs(v) <= 0.05 * u + 0.3
 
     # ----------------------------------------------------------------------------------------------
 
