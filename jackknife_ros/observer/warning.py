@@ -185,13 +185,6 @@ def trend_time_to_limit(gamma: float, rate: float, accel: float, gamma_limit: fl
     return best if best <= horizon else math.inf
 
 
-def _since(since: float, holds: bool, t: float) -> float:
-    """When a condition that ``holds`` now (or not) began to hold: ``since``, ``t`` or nan."""
-    if not holds:
-        return _nan
-    return t if _isnan(since) else since
-
-
 class JackknifeWarning:
     """Three-level jackknife warning on the hitch phase plane; see the module docstring for the rules.
 
@@ -199,8 +192,12 @@ class JackknifeWarning:
     """
 
     def __init__(self, config: WarningConfig | None = None) -> None:
-        self.config = config or WarningConfig()
-        self.config.validate()
+        self.config = c = config or WarningConfig()
+        c.validate()
+        # Made once (the config is frozen): the brake risk's keep horizon, the rate-approach
+        # branch's threshold (0 disabled).
+        self._risk_keep = max(c.caution_release_time_to_limit, c.caution_risk_time_to_limit)
+        self._approach_rate = c.rate_approach_fraction * c.hitch_rate_limit
         self.reset()
 
     def reset(self) -> None:
@@ -271,39 +268,50 @@ class JackknifeWarning:
             self.reason = 'estimate invalid: level frozen'
             return self.level
 
-        self.outside = abs(g) > c.hitch_angle_limit or abs(q) > c.hitch_rate_limit
-        self.diverging = ((g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
-                          or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel)
-                          or (c.rate_approach_fraction > 0.0 and predictor is not None and q * qd > 0.0
-                              and abs(q) >= c.rate_approach_fraction * c.hitch_rate_limit))
-        if self.diverging:
-            if self.outside:
+        # Locals first, the attributes once: this runs on every step of every estimator.
+        outside = abs(g) > c.hitch_angle_limit or abs(q) > c.hitch_rate_limit
+        approach = self._approach_rate
+        diverging = ((g * q > 0.0 and abs(q) >= c.min_outward_rate and q * qd > 0.0)
+                     or (c.min_outward_accel > 0.0 and g * qd > 0.0 and abs(qd) >= c.min_outward_accel)
+                     or (approach > 0.0 and predictor is not None and q * qd > 0.0 and abs(q) >= approach))
+        self.outside = outside
+        self.diverging = diverging
+        if diverging:
+            if outside:
                 # Every prediction from outside the box is 0 s: none is run (the EKF's would be,
                 # on every step of a jackknife once the box is left).
-                self.time_to_limit = 0.0
+                ttl = 0.0
             elif predictor is not None and c.prediction == 'model':
-                self.time_to_limit = predictor(c.prediction_horizon)
+                ttl = predictor(c.prediction_horizon)
             else:
-                self.time_to_limit = trend_time_to_limit(g, q, qd, c.hitch_angle_limit, c.hitch_rate_limit,
-                                                         c.prediction_horizon)
+                ttl = trend_time_to_limit(g, q, qd, c.hitch_angle_limit, c.hitch_rate_limit, c.prediction_horizon)
+            ttl_div = ttl
         else:
-            self.time_to_limit = 0.0 if self.outside else _inf
+            ttl = 0.0 if outside else _inf
+            ttl_div = _inf
         risk = risk_time if risk_time == risk_time else _inf     # nan: no risk known
         self.risk_time = risk
-        ttl_div = self.time_to_limit if self.diverging else _inf
-        if risk < self.time_to_limit:
-            self.time_to_limit = risk
-        self.cause = risk_cause if risk <= c.caution_release_time_to_limit else ''
+        if risk < ttl:
+            ttl = risk
+        self.time_to_limit = ttl
+        self.cause = cause = risk_cause if risk <= c.caution_release_time_to_limit else ''
 
         # --- CAUTION condition with enter / release hysteresis --------------------------------------
         # The two conditions are confirmed apart: the divergence test reads a noisy estimate, the
-        # brake risk a pedal and the ABS states off the bus, which do not flicker.
-        diverging_enter = self.armed and ttl_div <= c.caution_time_to_limit
-        risk_enter = self.armed and risk <= c.caution_risk_time_to_limit
-        caution_keep = self.armed and (ttl_div <= c.caution_release_time_to_limit
-                                       or risk <= max(c.caution_release_time_to_limit, c.caution_risk_time_to_limit))
-        self._caution_cond_since = _since(self._caution_cond_since, diverging_enter, t)
-        self._risk_cond_since = _since(self._risk_cond_since, risk_enter, t)
+        # brake risk a pedal and the ABS states off the bus, which do not flicker. Each "since" is
+        # when its condition began to hold (nan while it does not).
+        armed = self.armed
+        diverging_enter = armed and ttl_div <= c.caution_time_to_limit
+        risk_enter = armed and risk <= c.caution_risk_time_to_limit
+        caution_keep = armed and (ttl_div <= c.caution_release_time_to_limit or risk <= self._risk_keep)
+        if not diverging_enter:
+            self._caution_cond_since = _nan
+        elif _isnan(self._caution_cond_since):
+            self._caution_cond_since = t
+        if not risk_enter:
+            self._risk_cond_since = _nan
+        elif _isnan(self._risk_cond_since):
+            self._risk_cond_since = t
         caution_confirmed = ((diverging_enter and t - self._caution_cond_since >= c.caution_confirm_time - 1e-9)
                              or (risk_enter and t - self._risk_cond_since >= c.caution_risk_confirm_time - 1e-9))
 
@@ -330,7 +338,7 @@ class JackknifeWarning:
                     self._set(_OK, t, 'warning released: back inside the box')
             return self.level
 
-        if self.outside and self.armed:
+        if outside and armed:
             if _isnan(self._warn_since):
                 self._warn_since = t
             if t - self._warn_since >= c.warning_confirm_time - 1e-9:
@@ -341,7 +349,7 @@ class JackknifeWarning:
 
         # --- CAUTION -------------------------------------------------------------------------------
         if self.level == _CAUTION:
-            if not self.armed:
+            if not armed:
                 self._set(_OK, t, 'disarmed (low speed)')
                 return self.level
             if caution_keep:
@@ -354,8 +362,8 @@ class JackknifeWarning:
             return self.level
 
         if caution_confirmed:
-            why = f'brake risk ({self.cause.replace("_", " ")})' if risk_enter else 'diverging'
-            self._set(_CAUTION, t, f'{why}, time to limit {self.time_to_limit:.2f} s')
+            why = f'brake risk ({cause.replace("_", " ")})' if risk_enter else 'diverging'
+            self._set(_CAUTION, t, f'{why}, time to limit {ttl:.2f} s')
         return self.level
 
     def _set(self, level: WarningLevel, t: float, reason: str) -> None:
