@@ -109,12 +109,14 @@ class InputConditioner:
         tr = params.tires
         self._hw_limit = math.radians(params.handwheel_limit_deg) * config.handwheel_limit_margin
         c = config
+        # The state and the constants of the compiled conditioning, the sensor monitor's included,
+        # each one vector (conditioning_kernel.split_vectors and conditioner_views name the parts,
+        # as views): a compiled call unboxes each array argument (~0.2 µs).
+        self._vectors = (np.zeros(ck.N_STATE_VECTOR), np.empty(ck.N_CONSTANT_VECTOR))
+        monitor_block, monitor_settings, self._block, self._constants = ck.split_vectors(*self._vectors)
         self.monitor = SensorMonitor(c.sensor_checks, c.yaw_rate_limit, c.lateral_accel_limit,
-                                     c.longitudinal_accel_limit, self._hw_limit, c.wheel_speed_limit)
-        # The state and the constants of the compiled conditioning, each one vector
-        # (conditioning_kernel.conditioner_views names the parts, as views).
-        self._block = np.zeros(ck.N_BLOCK)
-        self._constants = np.empty(ck.N_CONSTANTS)
+                                     c.longitudinal_accel_limit, self._hw_limit, c.wheel_speed_limit, monitor_block,
+                                     monitor_settings)
         (self._speed_state, self._state, speed_params, settings, half_tracks, self._gain, _,
          _) = ck.conditioner_views(self._block, self._constants)
         speed_params[:] = (c.speed_consensus_tolerance, c.speed_consensus_tolerance_rel, c.braking_decel,
@@ -131,9 +133,9 @@ class InputConditioner:
         self._constants[ck.C_STEERING_RATIO] = params.steering_ratio
         self._constants[ck.C_HITCH_ANGLE_LIMIT] = c.warning.hitch_angle_limit
         self._constants[ck.C_HITCH_RATE_LIMIT] = c.warning.hitch_rate_limit
-        # The monitor's arrays are updated in place, never replaced: bound once.
+        # The arrays are updated in place, never replaced: bound once.
         mon = self.monitor
-        self._kernel_arrays = (mon.block, mon.settings, mon.codes, mon.usable, self._block, self._constants)
+        self._kernel_arrays = (*self._vectors, mon.codes, mon.usable)
         self.reset()
 
     def reset(self) -> None:
@@ -203,12 +205,12 @@ class InputConditioner:
             num = _number
             r, ay, ax, hw, demand = num(r), num(ay), num(ax), num(hw), num(demand)
             tractor_abs, trailer_abs, brake_stamp = num(tractor_abs), num(trailer_abs), num(brake_stamp)
-        mon_block, mon_settings, codes, usable, block, constants = self._kernel_arrays
+        state_vector, constant_vector, codes, usable = self._kernel_arrays
         (status, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, demand, tractor_abs, trailer_abs,
          q_wheels) = ck.condition_frame(
             t, dt, r, ay, ax, imu_stamp, hw, steering_stamp, ws, wheel_stamp, stamps, demand, tractor_abs,
-            trailer_abs, brake_stamp, mon_block, mon_settings, codes, usable, block, constants, state_v, state_r,
-            state_q, state_gamma, trusted)
+            trailer_abs, brake_stamp, state_vector, constant_vector, codes, usable, state_v, state_r, state_q,
+            state_gamma, trusted)
         self.t = t
         return ConditionedInputs(t, dt, steer, u, kappa, r, ay, ax, ax_f, ay_f, new_r, new_ay, status, demand,
                                  tractor_abs, trailer_abs, q_wheels)

@@ -17,6 +17,8 @@ import numpy as np
 
 from jackknife_ros.common.jit import njit
 from jackknife_ros.observer.fault_kernels import HUB0, MISSING, OUT_OF_RANGE, monitor_views
+from jackknife_ros.observer.fault_kernels import N_BLOCK as N_MONITOR_BLOCK
+from jackknife_ros.observer.fault_kernels import N_SETTINGS as N_MONITOR_SETTINGS
 from jackknife_ros.observer.input_kernels import A_HOLD, U, condition_step
 from jackknife_ros.observer.output import ObserverStatus
 from jackknife_ros.observer.sensor_frame import ABS_ACTIVE
@@ -58,6 +60,19 @@ C_STEERING_RATIO = C_TRACK_STEER + 1
 C_HITCH_ANGLE_LIMIT = C_STEERING_RATIO + 1
 C_HITCH_RATE_LIMIT = C_HITCH_ANGLE_LIMIT + 1
 N_CONSTANTS = C_HITCH_RATE_LIMIT + 1
+#: Two vectors travel to :func:`condition_frame`: the sensor monitor's state block then the
+#: conditioner's, and the monitor's settings then the conditioner's constants (:func:`split_vectors`).
+N_STATE_VECTOR = N_MONITOR_BLOCK + N_BLOCK
+N_CONSTANT_VECTOR = N_MONITOR_SETTINGS + N_CONSTANTS
+
+
+@njit
+def split_vectors(state, constants) -> tuple:
+    """The four vectors in the conditioning's ``state`` (N_STATE_VECTOR) and ``constants``
+    (N_CONSTANT_VECTOR), as views: ``(monitor block, monitor settings, conditioner block,
+    conditioner constants)``."""
+    return (state[:N_MONITOR_BLOCK], constants[:N_MONITOR_SETTINGS], state[N_MONITOR_BLOCK:],
+            constants[N_MONITOR_SETTINGS:])
 
 
 @njit
@@ -201,9 +216,8 @@ def normal_state(v: float, q: float, gamma: float, u: float, gamma_limit: float,
 def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
                     imu_stamp: float, handwheel_angle: float, steering_stamp: float, wheel_speed,
                     wheel_stamp: float, stamp_numbers: int, brake_demand: float, tractor_abs: float,
-                    trailer_abs: float, brake_stamp: float, monitor_block, monitor_settings, codes, usable, block,
-                    constants, state_v: float, state_r: float, state_q: float, state_gamma: float,
-                    trusted: bool) -> tuple:
+                    trailer_abs: float, brake_stamp: float, state_vector, constant_vector, codes, usable,
+                    state_v: float, state_r: float, state_q: float, state_gamma: float, trusted: bool) -> tuple:
     """Condition one frame taken at time ``t``, ``dt`` after the previous one (nan on the first).
 
     The frame's values as numbers (nan where absent or not a number): the IMU's yaw rate (rad/s),
@@ -212,15 +226,16 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     their stamp (s; a stamp that was not a number has its bit clear in ``stamp_numbers``). What is
     stale is not used: an unusable IMU value and why go into the status bits, the hand wheel and
     hubs are written into the monitor's channels ``values`` (nan where stale).
-    The monitor's vectors (:func:`~jackknife_ros.observer.fault_kernels.monitor_views`), its
-    ``codes`` and ``usable`` and the conditioner's ``block`` (:func:`conditioner_views`) are
-    updated in place; ``state_*`` are the filter's current estimates, ``trusted`` whether the filter
+    The monitor's and the conditioner's vectors in ``state_vector`` and ``constant_vector``
+    (:func:`split_vectors`; their parts :func:`~jackknife_ros.observer.fault_kernels.monitor_views`
+    and :func:`conditioner_views`) and the monitor's ``codes`` and ``usable`` are updated in place; ``state_*`` are the filter's current estimates, ``trusted`` whether the filter
     vouches for them (see :func:`normal_state`).
 
     Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
     ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, brake_demand, tractor_abs,
     trailer_abs, wheel_hitch_rate)`` (see :class:`~jackknife_ros.observer.conditioning.ConditionedInputs`).
     """
+    monitor_block, monitor_settings, block, constants = split_vectors(state_vector, constant_vector)
     values, mon_state, aux, mon_cfg, cross_params, erratic_events, erratic_window = monitor_views(monitor_block,
                                                                                                  monitor_settings)
     speed_state, state, speed_params, settings, ys, gain_table, track_steer, steering_ratio = conditioner_views(

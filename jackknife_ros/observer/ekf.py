@@ -104,6 +104,7 @@ from jackknife_ros.observer.step_kernel import (
     hold_articulation,
     monitor_limits,
     nis_monitor,
+    step_settings,
 )
 from jackknife_ros.observer.warning import JackknifeWarning
 from jackknife_ros.vehicle.params import VehicleParams
@@ -190,6 +191,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._box = (wc.hitch_angle_limit, wc.hitch_rate_limit)
         self._low_speed_disarm = f'{LOW_SPEED_REASON} ({wc.arm_speed:g} m/s)'
         self._limits = monitor_limits(c, self._pmax, self._invalid_hitch_var, self._low_obs_capable)
+        self._step_settings = step_settings(self._consts, self._limits, self._road_settings)
         self.reset()
 
     # ----------------------------------------------------------------------------------------------
@@ -368,8 +370,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
              why, self._kappa_f, self.friction) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(ax_f, inp.ay_filtered), inp.kappa, self._kappa_f, dt, inp.t, ax_f,
                 friction_used, braking, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
-                self._road_state, self._road_settings, delta, u, self._consts, use_r, inp.yaw_rate, use_ay,
-                inp.lateral_accel, use_q, z_q, self._limits, self._nis_avg, self._consecutive_rejections,
+                self._road_state, self._step_settings, delta, u, use_r, inp.yaw_rate, use_ay,
+                inp.lateral_accel, use_q, z_q, self._nis_avg, self._consecutive_rejections,
                 self._nis_high_since, self._grace_until, self.low_observability, (inp.status & _SLIP_UNKNOWN) != 0,
                 self._predict_only_since)
             held = pd and code == STEADY

@@ -166,7 +166,11 @@ class SensorMonitor:
 
     def __init__(self, config: SensorCheckConfig, yaw_rate_limit: float,
                  lateral_accel_limit: float, longitudinal_accel_limit: float, handwheel_limit: float,
-                 wheel_speed_limit: float) -> None:
+                 wheel_speed_limit: float, block: np.ndarray | None = None,
+                 settings: np.ndarray | None = None) -> None:
+        """``block`` (N_BLOCK) and ``settings`` (N_SETTINGS of :mod:`~jackknife_ros.observer.fault_kernels`):
+        the vectors to keep the state and the settings in (the conditioner's,
+        :func:`~jackknife_ros.observer.conditioning_kernel.split_vectors`); new ones if not given."""
         self.config = c = config
         n = fk.N_CHANNELS
         lo = np.array([-yaw_rate_limit, -lateral_accel_limit, -longitudinal_accel_limit, -handwheel_limit]
@@ -191,8 +195,9 @@ class SensorMonitor:
             stuck_time[:] = 0.0
         # The float arrays are views of two vectors (fault_kernels.monitor_views), which is how the
         # compiled conditioning receives them.
-        self.block = np.full(fk.N_BLOCK, math.nan)
-        self.settings = np.empty(fk.N_SETTINGS)
+        self.block = np.empty(fk.N_BLOCK) if block is None else block
+        self.block[:] = math.nan
+        self.settings = np.empty(fk.N_SETTINGS) if settings is None else settings
         self.values, self.state, self.aux, self.cfg, self.cross_params, _, _ = fk.monitor_views(self.block,
                                                                                                 self.settings)
         #: Per-channel configuration of the signal checks (14 × N_CFG, columns fk.C_*).

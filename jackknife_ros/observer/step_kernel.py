@@ -39,6 +39,8 @@ _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 (L_PMAX, L_GATE, L_NIS_TAU, L_MAX_HITCH, L_NIS_LEVEL, L_NIS_TIME, L_MAX_REJECTIONS, L_LOCK_ENTER, L_LOCK_EXIT,
  L_PREDICT_ONLY_TIME, L_INVALID_HITCH_VAR, L_HOLD_TAU, L_HOLD_NOISE, L_LOW_OBS, L_SLIP_EXPONENT) = (0, *range(4, 18))
 
+N_LIMITS = L_SLIP_EXPONENT + 1
+
 #: :func:`divergence` codes.
 STEADY, NOT_FINITE, BEYOND_LIMIT, SUSTAINED_NIS, REJECTIONS = range(5)
 #: :func:`hold_articulation` codes of why the estimate is unsupported.
@@ -55,6 +57,14 @@ def monitor_limits(c: Any, pmax: tuple, invalid_hitch_var: float, low_observabil
                                   c.low_observability_hitch_rate_time_constant,
                                   c.low_observability_hitch_angle_noise_density, 1.0 if low_observability else 0.0,
                                   c.friction_slip_exponent))
+
+
+def step_settings(consts: Any, limits: Any, road_settings: Any) -> Any:
+    """The constants of :func:`ekf_step_monitored` in one vector, since a compiled call unboxes
+    each array argument (~0.2 µs): the model's ``consts``, the monitors' ``limits`` and the road
+    settings, in that order. A copy: none of the three changes after the observer is built."""
+    assert len(consts) == core.N_CONSTS and len(limits) == N_LIMITS
+    return core.as_kernel_vector((*consts, *limits, *road_settings))
 
 
 @njit
@@ -110,15 +120,16 @@ def covariance_health(x: tuple, P: tuple, limits) -> tuple:
 @njit
 def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: float, t: float, ax_f: float,
                        used: float, braking: bool, tractor_abs: float, trailer_abs: float, demand: float, ax: float,
-                       road_state, road_settings, delta: float, u: float, consts, use_r: bool, z_r: float,
-                       use_ay: bool, z_ay: float, use_q: bool, z_q: float, limits, nis_avg: float, rejections: int,
+                       road_state, settings, delta: float, u: float, use_r: bool, z_r: float,
+                       use_ay: bool, z_ay: float, use_q: bool, z_q: float, nis_avg: float, rejections: int,
                        nis_high_since: float, grace_until: float, low_observability: bool, slips_unknown: bool,
                        predict_only_since: float) -> tuple:
     """One dynamic step in one compiled call (a call boundary costs about a microsecond).
 
     :func:`~jackknife_ros.observer.road_estimates.road_step` on the road vectors (the arguments
     from ``kf`` to ``ax`` are its own; it returns the new low-passed slips ``kf`` and the friction
-    μ), then :func:`~jackknife_ros.observer.kernels.ekf_step` with the measured slips ``kappa`` at
+    μ; ``settings`` is :func:`step_settings`), then
+    :func:`~jackknife_ros.observer.kernels.ekf_step` with the measured slips ``kappa`` at
     that friction and :func:`nis_monitor`; then, if P is still positive definite,
     :func:`covariance_health` and :func:`divergence`, and without a divergence
     :func:`hold_articulation` (otherwise the caller repairs P or re-initialises first, and goes on
@@ -126,8 +137,10 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     NIS sum, dof, used, status bits, NIS mean, rejections, NIS high since, low observability,
     predict-only since, unsupported code, kf, μ)``; the hold ran if P was positive definite and the
     code is ``STEADY``."""
+    consts = settings[:core.N_CONSTS]
+    limits = settings[core.N_CONSTS:core.N_CONSTS + N_LIMITS]
     kf, mu = road_step(kf, kappa, dt, t, ax_f, used, braking, u, tractor_abs, trailer_abs, demand, ax, road_state,
-                       road_settings)
+                       settings[core.N_CONSTS + N_LIMITS:])
     ratio, slip_scale = friction_factors(mu, limits[L_SLIP_EXPONENT])
     k0, k1, k2, k3, k4 = kappa
     x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
