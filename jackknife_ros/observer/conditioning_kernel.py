@@ -228,8 +228,9 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     hubs are written into the monitor's channels ``values`` (nan where stale).
     The monitor's and the conditioner's vectors in ``state_vector`` and ``constant_vector``
     (:func:`split_vectors`; their parts :func:`~jackknife_ros.observer.fault_kernels.monitor_views`
-    and :func:`conditioner_views`) and the monitor's ``codes`` and ``usable`` are updated in place; ``state_*`` are the filter's current estimates, ``trusted`` whether the filter
-    vouches for them (see :func:`normal_state`).
+    and :func:`conditioner_views`) and the monitor's ``codes`` and ``usable`` are updated in place;
+    ``state_*`` are the filter's current estimates, ``trusted`` whether the filter vouches for them
+    (see :func:`normal_state`).
 
     Returns ``(status, steer, speed, kappa (5), yaw_rate, lateral_accel, longitudinal_accel,
     ax_filtered, ay_filtered, new_yaw_rate, new_lateral_accel, brake_demand, tractor_abs,

@@ -93,6 +93,13 @@ from jackknife_ros.observer.road_estimates import (
 from jackknife_ros.observer.sensor_frame import SensorFrame
 from jackknife_ros.observer.step_kernel import (
     BEYOND_LIMIT,
+    MON_GRACE_UNTIL,
+    MON_LOW_OBS,
+    MON_NIS_AVG,
+    MON_NIS_HIGH_SINCE,
+    MON_PREDICT_ONLY_SINCE,
+    MON_REJECTIONS,
+    N_STEP_STATE,
     NO_MEASUREMENTS,
     NOT_FINITE,
     SLIPS_UNKNOWN,
@@ -135,12 +142,36 @@ _UNSUPPORTED = {SLIPS_UNKNOWN: 'tire slips unknown while braking (no usable trac
                 NO_MEASUREMENTS: 'no usable yaw rate or lateral acceleration'}
 
 
+class _MonitorSlot:
+    """An observer attribute kept in its monitor vector (``HitchObserver._monitor``, layout
+    ``step_kernel.MON_*``), where the compiled dynamic step reads and updates it in place; read
+    back as ``kind``."""
+
+    def __init__(self, index: int, kind: type = float) -> None:
+        self.index = index
+        self.kind = kind
+
+    def __get__(self, obj: Any, owner: Any = None) -> Any:
+        return self.kind(obj._monitor[self.index])
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        obj._monitor[self.index] = value
+
+
 class HitchObserver(ObserverRegimes, ObserverReporting):
     """Hitch-angle EKF plus jackknife warning for one vehicle.
 
     :param vehicle: the vehicle the observer assumes (it may differ from the real one).
     :param config: tuning; :func:`load_observer_config` reads ``config/observer.yaml``.
     """
+
+    _nis_avg = _MonitorSlot(MON_NIS_AVG)
+    _consecutive_rejections = _MonitorSlot(MON_REJECTIONS, int)
+    _nis_high_since = _MonitorSlot(MON_NIS_HIGH_SINCE)
+    _grace_until = _MonitorSlot(MON_GRACE_UNTIL)
+    #: Every axle locked: the articulation is held (module docstring).
+    low_observability = _MonitorSlot(MON_LOW_OBS, bool)
+    _predict_only_since = _MonitorSlot(MON_PREDICT_ONLY_SINCE)
 
     def __init__(self, vehicle: VehicleParams, config: ObserverConfig | None = None) -> None:
         self.vehicle = vehicle
@@ -154,8 +185,11 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self.warning = JackknifeWarning(c.warning)
         self.brake_risk = BrakeRisk(c.brake_risk, vehicle)
         # The slip trend and both estimators keep their state and settings in the two road vectors
-        # (one compiled road_step per step).
-        self._road_state = np.zeros(N_ROAD_STATE)
+        # (one compiled road_step per step); the road state leads the step state, the monitors'
+        # scalars (step_kernel.MON_*, read here through _MonitorSlot) follow it.
+        self._step_state = np.zeros(N_STEP_STATE)
+        self._road_state = self._step_state[:N_ROAD_STATE]
+        self._monitor = self._step_state[N_ROAD_STATE:]
         self._road_settings = np.zeros(N_ROAD_SETTINGS)
         self._slip_trend, friction_state, mass_state, friction_settings, mass_settings = road_views(
             self._road_state, self._road_settings)
@@ -365,15 +399,12 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         pd = False
         if self._fused:
             ax_f = inp.ax_filtered
-            (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, self._nis_avg,
-             self._consecutive_rejections, self._nis_high_since, self.low_observability, self._predict_only_since,
-             why, self._kappa_f, self.friction) = ekf_step_monitored(
+            (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, why, self._kappa_f,
+             self.friction) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(ax_f, inp.ay_filtered), inp.kappa, self._kappa_f, dt, inp.t, ax_f,
                 friction_used, braking, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
-                self._road_state, self._step_settings, delta, u, use_r, inp.yaw_rate, use_ay,
-                inp.lateral_accel, use_q, z_q, self._nis_avg, self._consecutive_rejections,
-                self._nis_high_since, self._grace_until, self.low_observability, (inp.status & _SLIP_UNKNOWN) != 0,
-                self._predict_only_since)
+                self._step_state, self._step_settings, delta, u, use_r, inp.yaw_rate, use_ay, inp.lateral_accel,
+                use_q, z_q, (inp.status & _SLIP_UNKNOWN) != 0)
             held = pd and code == STEADY
         else:
             G = self.tires.coefficients(inp.ax_filtered, inp.ay_filtered, inp.kappa, self.friction)

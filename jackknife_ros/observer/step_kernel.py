@@ -25,7 +25,7 @@ from jackknife_ros.observer import kernels as core
 from jackknife_ros.observer.covariance import cap
 from jackknife_ros.common.jit import njit
 from jackknife_ros.observer.output import ObserverStatus
-from jackknife_ros.observer.road_estimates import road_step
+from jackknife_ros.observer.road_estimates import N_ROAD_STATE, road_step
 from jackknife_ros.observer.tire_kernels import friction_factors
 
 _YAW_RATE_REJECTED = int(ObserverStatus.YAW_RATE_REJECTED)
@@ -35,11 +35,21 @@ _ESTIMATE_UNSUPPORTED = int(ObserverStatus.ESTIMATE_UNSUPPORTED)
 
 #: Layout of ``limits``: the variance caps of v, r, q, γ; the NIS gate and time constant; the
 #: divergence tests; the low-observability hold (``L_LOW_OBS`` 1 where the regime applies).
-#: ``L_SLIP_EXPONENT`` is the model's ``friction_slip_exponent`` (:func:`~jackknife_ros.observer.tire_kernels.friction_factors`).
+#: ``L_SLIP_EXPONENT`` is the model's ``friction_slip_exponent``
+#: (:func:`~jackknife_ros.observer.tire_kernels.friction_factors`).
 (L_PMAX, L_GATE, L_NIS_TAU, L_MAX_HITCH, L_NIS_LEVEL, L_NIS_TIME, L_MAX_REJECTIONS, L_LOCK_ENTER, L_LOCK_EXIT,
  L_PREDICT_ONLY_TIME, L_INVALID_HITCH_VAR, L_HOLD_TAU, L_HOLD_NOISE, L_LOW_OBS, L_SLIP_EXPONENT) = (0, *range(4, 18))
 
 N_LIMITS = L_SLIP_EXPONENT + 1
+
+#: Layout of the monitors' state, which :func:`ekf_step_monitored` updates in place behind the road
+#: state (:func:`~jackknife_ros.observer.road_estimates.road_step`'s) in one state vector: the NIS
+#: running mean, the consecutive steps with a rejection, since when the NIS mean is high (s, nan),
+#: until when a (re-)initialisation's grace lasts (s, nan), the low-observability regime (1/0),
+#: since when no measurement is used (s, nan).
+MON_NIS_AVG, MON_REJECTIONS, MON_NIS_HIGH_SINCE, MON_GRACE_UNTIL, MON_LOW_OBS, MON_PREDICT_ONLY_SINCE = range(6)
+N_MONITOR = 6
+N_STEP_STATE = N_ROAD_STATE + N_MONITOR
 
 #: :func:`divergence` codes.
 STEADY, NOT_FINITE, BEYOND_LIMIT, SUSTAINED_NIS, REJECTIONS = range(5)
@@ -120,27 +130,30 @@ def covariance_health(x: tuple, P: tuple, limits) -> tuple:
 @njit
 def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: float, t: float, ax_f: float,
                        used: float, braking: bool, tractor_abs: float, trailer_abs: float, demand: float, ax: float,
-                       road_state, settings, delta: float, u: float, use_r: bool, z_r: float,
-                       use_ay: bool, z_ay: float, use_q: bool, z_q: float, nis_avg: float, rejections: int,
-                       nis_high_since: float, grace_until: float, low_observability: bool, slips_unknown: bool,
-                       predict_only_since: float) -> tuple:
+                       state, settings, delta: float, u: float, use_r: bool, z_r: float, use_ay: bool, z_ay: float,
+                       use_q: bool, z_q: float, slips_unknown: bool) -> tuple:
     """One dynamic step in one compiled call (a call boundary costs about a microsecond).
 
-    :func:`~jackknife_ros.observer.road_estimates.road_step` on the road vectors (the arguments
-    from ``kf`` to ``ax`` are its own; it returns the new low-passed slips ``kf`` and the friction
-    μ; ``settings`` is :func:`step_settings`), then
+    :func:`~jackknife_ros.observer.road_estimates.road_step` on the road state and settings (the
+    arguments from ``kf`` to ``ax`` are its own; it returns the new low-passed slips ``kf`` and the
+    friction μ; ``state`` is the road state then the monitors' (``MON_*``), ``settings``
+    :func:`step_settings`, both updated in place), then
     :func:`~jackknife_ros.observer.kernels.ekf_step` with the measured slips ``kappa`` at
     that friction and :func:`nis_monitor`; then, if P is still positive definite,
     :func:`covariance_health` and :func:`divergence`, and without a divergence
     :func:`hold_articulation` (otherwise the caller repairs P or re-initialises first, and goes on
     from there). Returns ``(x, P, positive definite, capped, divergence code, hitch_accel, forces,
-    NIS sum, dof, used, status bits, NIS mean, rejections, NIS high since, low observability,
-    predict-only since, unsupported code, kf, μ)``; the hold ran if P was positive definite and the
-    code is ``STEADY``."""
+    NIS sum, dof, used, status bits, unsupported code, kf, μ)``; the hold ran if P was positive
+    definite and the code is ``STEADY``."""
     consts = settings[:core.N_CONSTS]
     limits = settings[core.N_CONSTS:core.N_CONSTS + N_LIMITS]
-    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, braking, u, tractor_abs, trailer_abs, demand, ax, road_state,
-                       settings[core.N_CONSTS + N_LIMITS:])
+    monitor = state[N_ROAD_STATE:]
+    nis_avg, nis_high_since = monitor[MON_NIS_AVG], monitor[MON_NIS_HIGH_SINCE]
+    rejections = int(monitor[MON_REJECTIONS])
+    low_observability = monitor[MON_LOW_OBS] != 0.0
+    predict_only_since = monitor[MON_PREDICT_ONLY_SINCE]
+    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, braking, u, tractor_abs, trailer_abs, demand, ax,
+                       state[:N_ROAD_STATE], settings[core.N_CONSTS + N_LIMITS:])
     ratio, slip_scale = friction_factors(mu, limits[L_SLIP_EXPONENT])
     k0, k1, k2, k3, k4 = kappa
     x, P, nis_r, ok_r, nis_ay, ok_ay, nis_q, ok_q, pd, hitch_accel, forces = core.ekf_step(
@@ -153,14 +166,19 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     why = SUPPORTED
     if pd:
         P, capped, finite = covariance_health(x, P, limits)
-        code, nis_high_since = divergence(x, finite, t, nis_avg, nis_high_since, rejections, grace_until, limits)
+        code, nis_high_since = divergence(x, finite, t, nis_avg, nis_high_since, rejections,
+                                          monitor[MON_GRACE_UNTIL], limits)
         if code == STEADY:
             x, P, hitch_accel, low_observability, predict_only_since, hold_bits, why = hold_articulation(
                 x, P, dt, hitch_accel, kf, low_observability, measured == 0, slips_unknown, t, predict_only_since,
                 limits)
             bits |= hold_bits
-    return (x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, measured, bits, nis_avg, rejections,
-            nis_high_since, low_observability, predict_only_since, why, kf, mu)
+    monitor[MON_NIS_AVG] = nis_avg
+    monitor[MON_REJECTIONS] = rejections
+    monitor[MON_NIS_HIGH_SINCE] = nis_high_since
+    monitor[MON_LOW_OBS] = 1.0 if low_observability else 0.0
+    monitor[MON_PREDICT_ONLY_SINCE] = predict_only_since
+    return x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, measured, bits, why, kf, mu
 
 
 @njit
