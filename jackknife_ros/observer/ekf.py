@@ -81,6 +81,8 @@ from jackknife_ros.observer.reporting import ObserverReporting
 from jackknife_ros.observer.road_estimates import (
     N_ROAD_SETTINGS,
     N_ROAD_STATE,
+    RS_BRAKING_DECEL,
+    RS_DEMAND_THRESHOLD,
     RS_TAU,
     RS_TAU_TREND,
     RS_TREND,
@@ -196,6 +198,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self._road_settings[RS_TAU] = c.slip_prediction_time_constant
         self._road_settings[RS_TAU_TREND] = c.slip_trend_time_constant
         self._road_settings[RS_TREND] = 1.0 if c.slip_trend_horizon > 0.0 else 0.0
+        self._road_settings[RS_BRAKING_DECEL] = c.braking_decel
+        self._road_settings[RS_DEMAND_THRESHOLD] = c.brake_risk.demand_threshold
         self.friction_estimate = FrictionEstimator(c.estimates, c.friction, friction_state, friction_settings)
         self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle, mass_state, mass_settings)
         self.friction = c.friction
@@ -342,15 +346,13 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         # Low-passed slips for the warning's prediction (ABS cycles would otherwise dominate it), and
         # the faster-filtered slips and their rate for its slip trend; the friction and mass estimates
         # read the low-passed slips (road_step, in the dynamic step's compiled call when it has one).
-        demand = inp.brake_demand
-        braking = inp.ax_filtered < -c.braking_decel or (_isfinite(demand) and demand >= c.brake_risk.demand_threshold)
         # Without a usable lateral accelerometer the loads follow u·r, which in a rig that slides
         # sideways (v̇ ≠ 0) overstates the friction in use: then no friction evidence at all.
         used = friction_in_use(inp.ax_filtered, inp.ay_filtered) if inp.lateral_accel == inp.lateral_accel else _nan
         if self.kinematic or not self._fused:
             self._kappa_f, self.friction = road_step(
-                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used, braking, u, inp.tractor_abs,
-                inp.trailer_abs, demand, inp.longitudinal_accel, self._road_state, self._road_settings)
+                self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used, u, inp.tractor_abs, inp.trailer_abs,
+                inp.brake_demand, inp.longitudinal_accel, self._road_state, self._road_settings)
 
         if self.kinematic:
             status |= _LOW_SPEED_KINEMATIC
@@ -359,7 +361,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             nis, dof = _nan, 0
             self.low_observability = False
         else:
-            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt, used, braking)
+            nis, dof, forces, hitch_accel, st, why = self._ekf_step(inp, dt, used)
             status |= st
             if why:
                 diag = f'divergence: {why}: re-initialised'
@@ -382,10 +384,10 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         """``(xd, J, F, dF)`` of the model at ``x`` (see :meth:`_predict`)."""
         return self.kernel.f_jac(*x, delta, u, G)
 
-    def _ekf_step(self, inp: ConditionedInputs, dt: float, friction_used: float, braking: bool):
-        """The dynamic step after the input conditioning; ``friction_used`` and ``braking`` are the
-        road step's inputs (:func:`~jackknife_ros.observer.road_estimates.road_step`), which the
-        fused path runs here and the others have run already."""
+    def _ekf_step(self, inp: ConditionedInputs, dt: float, friction_used: float):
+        """The dynamic step after the input conditioning; ``friction_used`` is the road step's input
+        (:func:`~jackknife_ros.observer.road_estimates.road_step`), which the fused path runs here
+        and the others have run already."""
         c = self.config
         u = inp.speed
         delta = inp.steer
@@ -402,7 +404,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, why, self._kappa_f,
              self.friction) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(ax_f, inp.ay_filtered), inp.kappa, self._kappa_f, dt, inp.t, ax_f,
-                friction_used, braking, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
+                friction_used, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
                 self._step_state, self._step_settings, delta, u, use_r, inp.yaw_rate, use_ay, inp.lateral_accel,
                 use_q, z_q, (inp.status & _SLIP_UNKNOWN) != 0)
             held = pd and code == STEADY

@@ -107,13 +107,14 @@ N_FRICTION_STATE, N_FRICTION_SETTINGS, N_MASS_STATE, N_MASS_SETTINGS = 5, FS_TWO
 #: each array argument (~0.2 µs); :func:`road_views` names the parts. State: the fast-filtered axle
 #: slips (5) and their rates (5, 1/s) of the warning's slip trend, then the friction and the mass
 #: estimators' states. Settings: the slip filters' time constants (s) and whether the trend is
-#: used (1/0), then the two estimators' settings.
+#: used (1/0), the filtered deceleration (m/s²) and the brake demand (fraction) from which the rig
+#: brakes, then the two estimators' settings.
 R_SLIP_TREND = 0
 R_FRICTION = R_SLIP_TREND + 10
 R_MASS = R_FRICTION + N_FRICTION_STATE
 N_ROAD_STATE = R_MASS + N_MASS_STATE
-RS_TAU, RS_TAU_TREND, RS_TREND = 0, 1, 2
-RS_FRICTION = 3
+RS_TAU, RS_TAU_TREND, RS_TREND, RS_BRAKING_DECEL, RS_DEMAND_THRESHOLD = range(5)
+RS_FRICTION = 5
 RS_MASS = RS_FRICTION + N_FRICTION_SETTINGS
 N_ROAD_SETTINGS = RS_MASS + N_MASS_SETTINGS
 
@@ -252,12 +253,13 @@ def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple,
 
 
 @njit
-def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: float, braking: bool, speed: float,
+def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: float, speed: float,
               tractor_abs: float, trailer_abs: float, demand: float, ax: float, state, settings) -> tuple:
     """The observer's per-step road bookkeeping in one call on its ``state`` (updated in place)
     and ``settings`` (:func:`road_views`): :func:`~jackknife_ros.observer.input_kernels.filter_slips`
     (the fast-filtered slips and their rates), then :func:`friction_step` and :func:`mass_step` on
-    the low-passed slips ``kf``. Returns ``(kf, μ)``.
+    the low-passed slips ``kf``; the rig brakes while the filtered ``ax_f`` is below minus the
+    braking deceleration or the ``demand`` at least its threshold. Returns ``(kf, μ)``.
 
     Without a time step (``dt`` nan: the first frame, or after a time gap) the slip filters restart
     at the measured slips ``kappa`` with no rate, and the estimators keep their state."""
@@ -272,6 +274,7 @@ def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: f
     for i in range(5):
         s[i] = kfast[i]
         s[5 + i] = krate[i]
+    braking = ax_f < -settings[RS_BRAKING_DECEL] or (math.isfinite(demand) and demand >= settings[RS_DEMAND_THRESHOLD])
     mu = friction_step(friction_state, friction_settings, t, dt, ax_f, used, kf, tractor_abs, trailer_abs,
                        braking, speed)
     mass_step(mass_state, mass_settings, t, dt, demand, ax, kf, tractor_abs, trailer_abs, speed)

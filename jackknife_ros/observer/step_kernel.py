@@ -129,7 +129,7 @@ def covariance_health(x: tuple, P: tuple, limits) -> tuple:
 
 @njit
 def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: float, t: float, ax_f: float,
-                       used: float, braking: bool, tractor_abs: float, trailer_abs: float, demand: float, ax: float,
+                       used: float, tractor_abs: float, trailer_abs: float, demand: float, ax: float,
                        state, settings, delta: float, u: float, use_r: bool, z_r: float, use_ay: bool, z_ay: float,
                        use_q: bool, z_q: float, slips_unknown: bool) -> tuple:
     """One dynamic step in one compiled call (a call boundary costs about a microsecond).
@@ -152,7 +152,7 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     rejections = int(monitor[MON_REJECTIONS])
     low_observability = monitor[MON_LOW_OBS] != 0.0
     predict_only_since = monitor[MON_PREDICT_ONLY_SINCE]
-    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, braking, u, tractor_abs, trailer_abs, demand, ax,
+    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, u, tractor_abs, trailer_abs, demand, ax,
                        state[:N_ROAD_STATE], settings[core.N_CONSTS + N_LIMITS:])
     ratio, slip_scale = friction_factors(mu, limits[L_SLIP_EXPONENT])
     k0, k1, k2, k3, k4 = kappa
