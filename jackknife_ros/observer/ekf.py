@@ -88,6 +88,7 @@ from jackknife_ros.observer.road_estimates import (
     RS_TREND,
     FrictionEstimator,
     MassEstimator,
+    estimate_report,
     friction_in_use,
     road_step,
     road_views,
@@ -203,6 +204,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self.friction_estimate = FrictionEstimator(c.estimates, c.friction, friction_state, friction_settings)
         self.mass_estimate = MassEstimator(c.estimates, c.brake_risk, vehicle, mass_state, mass_settings)
         self.friction = c.friction
+        self._tractor_mass = self.mass_estimate.m_tractor
         p = vehicle
         self._bt = p.tractor_wheelbase
         self._e = p.tractor_wheelbase - p.c          # kingpin lead over the drive tandem centre
@@ -241,6 +243,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         self.friction_estimate.reset()
         self.mass_estimate.reset()
         self.friction = self.friction_estimate.mu
+        # The estimators' σ and the mass as reported, kept up to date by every road step.
+        self._estimates = estimate_report(self._road_state)
         self.x = tuple(self.config.initial_state)
         self.P = diagonal(self._p0)
         self.t = _nan
@@ -275,6 +279,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
             # The estimate starts again from the friction given.
             self.friction_estimate.mu0 = m
             self.friction_estimate.reset()
+            self._estimates = estimate_report(self._road_state)
 
     # ----------------------------------------------------------------------------------------------
     def step(self, frame: SensorFrame) -> ObserverOutput:
@@ -350,7 +355,7 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         # sideways (v̇ ≠ 0) overstates the friction in use: then no friction evidence at all.
         used = friction_in_use(inp.ax_filtered, inp.ay_filtered) if inp.lateral_accel == inp.lateral_accel else _nan
         if self.kinematic or not self._fused:
-            self._kappa_f, self.friction = road_step(
+            self._kappa_f, self.friction, self._estimates = road_step(
                 self._kappa_f, inp.kappa, dt, t, inp.ax_filtered, used, u, inp.tractor_abs, inp.trailer_abs,
                 inp.brake_demand, inp.longitudinal_accel, self._road_state, self._road_settings)
 
@@ -401,8 +406,8 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
         pd = False
         if self._fused:
             ax_f = inp.ax_filtered
-            (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, why, self._kappa_f,
-             self.friction) = ekf_step_monitored(
+            (x, P, pd, capped, code, hitch_accel, forces, nis, dof, used, bits, why, self._kappa_f, self.friction,
+             self._estimates) = ekf_step_monitored(
                 self.x, self.P, self.tires.base(ax_f, inp.ay_filtered), inp.kappa, self._kappa_f, dt, inp.t, ax_f,
                 friction_used, inp.tractor_abs, inp.trailer_abs, inp.brake_demand, inp.longitudinal_accel,
                 self._step_state, self._step_settings, delta, u, use_r, inp.yaw_rate, use_ay, inp.lateral_accel,

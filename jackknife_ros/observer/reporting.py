@@ -150,10 +150,10 @@ class ObserverReporting:
         if disarm:
             status |= _WARNING_DISARMED
         faults = self.inputs.monitor.faults() if status & _FAULT_BITS else ()
-        mass = self.mass_estimate
+        friction_std, mass, mass_std = self._estimates
         out = ObserverOutput(t, g, q, gstd, qstd, v, r, hitch_accel, u, steer, forces, nis, dof, int(status),
-                             self.mode, level, ttl, diag, disarm, cause, self.friction, self.friction_estimate.std,
-                             mass.trailer_mass, mass.std, faults)
+                             self.mode, level, ttl, diag, disarm, cause, self.friction, friction_std,
+                             mass - self._tractor_mass, mass_std, faults)
         self._last_output = out
         return out
 

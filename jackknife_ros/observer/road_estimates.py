@@ -253,13 +253,22 @@ def mass_step(s, k, t: float, dt: float, demand: float, ax: float, kappa: tuple,
 
 
 @njit
+def estimate_report(state) -> tuple:
+    """``(friction σ, rig mass kg, its σ kg)`` of the estimators in the road ``state``, as the
+    observer reports them (the friction μ itself travels on its own)."""
+    return (math.sqrt(state[R_FRICTION + F_VAR]), float(state[R_MASS + M_MASS]),
+            math.sqrt(state[R_MASS + M_VAR]))
+
+
+@njit
 def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: float, speed: float,
               tractor_abs: float, trailer_abs: float, demand: float, ax: float, state, settings) -> tuple:
     """The observer's per-step road bookkeeping in one call on its ``state`` (updated in place)
     and ``settings`` (:func:`road_views`): :func:`~jackknife_ros.observer.input_kernels.filter_slips`
     (the fast-filtered slips and their rates), then :func:`friction_step` and :func:`mass_step` on
     the low-passed slips ``kf``; the rig brakes while the filtered ``ax_f`` is below minus the
-    braking deceleration or the ``demand`` at least its threshold. Returns ``(kf, μ)``.
+    braking deceleration or the ``demand`` at least its threshold. Returns ``(kf, μ,``
+    :func:`estimate_report` ``)``.
 
     Without a time step (``dt`` nan: the first frame, or after a time gap) the slip filters restart
     at the measured slips ``kappa`` with no rate, and the estimators keep their state."""
@@ -268,7 +277,7 @@ def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: f
         for i in range(5):
             s[i] = kappa[i]
             s[5 + i] = 0.0
-        return kappa, float(friction_state[F_MU])
+        return kappa, float(friction_state[F_MU]), estimate_report(state)
     kf, kfast, krate = filter_slips(kf, (s[0], s[1], s[2], s[3], s[4]), (s[5], s[6], s[7], s[8], s[9]), kappa, dt,
                                     settings[RS_TAU], settings[RS_TAU_TREND], settings[RS_TREND] != 0.0)
     for i in range(5):
@@ -278,7 +287,7 @@ def road_step(kf: tuple, kappa: tuple, dt: float, t: float, ax_f: float, used: f
     mu = friction_step(friction_state, friction_settings, t, dt, ax_f, used, kf, tractor_abs, trailer_abs,
                        braking, speed)
     mass_step(mass_state, mass_settings, t, dt, demand, ax, kf, tractor_abs, trailer_abs, speed)
-    return kf, mu
+    return kf, mu, estimate_report(state)
 
 
 class FrictionEstimator:

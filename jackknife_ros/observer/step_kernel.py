@@ -143,8 +143,8 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     :func:`covariance_health` and :func:`divergence`, and without a divergence
     :func:`hold_articulation` (otherwise the caller repairs P or re-initialises first, and goes on
     from there). Returns ``(x, P, positive definite, capped, divergence code, hitch_accel, forces,
-    NIS sum, dof, used, status bits, unsupported code, kf, μ)``; the hold ran if P was positive
-    definite and the code is ``STEADY``."""
+    NIS sum, dof, used, status bits, unsupported code, kf, μ, the road step's estimate report)``;
+    the hold ran if P was positive definite and the code is ``STEADY``."""
     consts = settings[:core.N_CONSTS]
     limits = settings[core.N_CONSTS:core.N_CONSTS + N_LIMITS]
     monitor = state[N_ROAD_STATE:]
@@ -152,7 +152,7 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     rejections = int(monitor[MON_REJECTIONS])
     low_observability = monitor[MON_LOW_OBS] != 0.0
     predict_only_since = monitor[MON_PREDICT_ONLY_SINCE]
-    kf, mu = road_step(kf, kappa, dt, t, ax_f, used, u, tractor_abs, trailer_abs, demand, ax,
+    kf, mu, estimates = road_step(kf, kappa, dt, t, ax_f, used, u, tractor_abs, trailer_abs, demand, ax,
                        state[:N_ROAD_STATE], settings[core.N_CONSTS + N_LIMITS:])
     ratio, slip_scale = friction_factors(mu, limits[L_SLIP_EXPONENT])
     k0, k1, k2, k3, k4 = kappa
@@ -178,7 +178,7 @@ def ekf_step_monitored(x: tuple, P: tuple, base, kappa: tuple, kf: tuple, dt: fl
     monitor[MON_NIS_HIGH_SINCE] = nis_high_since
     monitor[MON_LOW_OBS] = 1.0 if low_observability else 0.0
     monitor[MON_PREDICT_ONLY_SINCE] = predict_only_since
-    return x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, measured, bits, why, kf, mu
+    return x, P, pd, capped, code, hitch_accel, forces, nis_sum, dof, measured, bits, why, kf, mu, estimates
 
 
 @njit
