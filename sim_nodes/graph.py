@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from jackknife_ros import ros_messages as rm
+from jackknife_ros.nodes.plumbing import QUIET_SUBSCRIPTION
 from sim_nodes.nodes.brake_controller import BrakeControllerNode
 from sim_nodes.nodes.truck_plant import DEFAULT_SCENARIO, TruckPlantNode
 from sim_nodes.scenarios import get_scenario
@@ -120,7 +121,8 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
             def on_warning(msg: Any) -> None:
                 rep = rm.parse_warning(msg)
                 warnings.append(WarningSample(rep.t, rep.warning.name, rep.level.name, rep.time_to_limit))
-            listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS)
+            listener.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, on_warning, rm.WARNING_QOS,
+                                         event_callbacks=QUIET_SUBSCRIPTION)
         stab = None
         if mitigation:
             from jackknife_ros.nodes.stability_controller import StabilityControllerNode

@@ -34,14 +34,13 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros import sensor_messages as sm
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.nodes.plumbing import declare_parameters, guarded, run
+from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, QUIET_SUBSCRIPTION, declare_parameters, guarded, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver, warm_observer
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -86,12 +85,9 @@ class EkfObserverNode(Node):
         self.monitor = InputMonitor(p.stale_timeout, self.config.future_tolerance)
 
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
-        # No QoS-event handlers of the node's own: the executor polls each one on every wake-up (two
-        # per publisher and subscription: about half of the node's executor time at 100 Hz), and an
-        # incompatible QoS or type is reported by the peer at the other end of the topic too (a
-        # starved input shows as STALE on /diagnostics).
-        pub_events = PublisherEventCallbacks(use_default_callbacks=False)
-        sub_events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        # No QoS-event handlers (plumbing.QUIET_PUBLISHER): about half of the node's executor time
+        # at 100 Hz went to polling them.
+        pub_events, sub_events = QUIET_PUBLISHER, QUIET_SUBSCRIPTION
         self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS, event_callbacks=pub_events)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS,
                                                  event_callbacks=pub_events)

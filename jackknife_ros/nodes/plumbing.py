@@ -27,6 +27,7 @@ from rcl_interfaces.msg import (
     ParameterValue,
     SetParametersResult,
 )
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -43,6 +44,15 @@ P = TypeVar('P', bound=Config)
 #: topics) instead of up to 5 ms; realtime bench_graph, loaded 2-core machine: periods answered in
 #: time 84 % -> 89 % in the same session.
 GIL_SWITCH_INTERVAL = 0.0005
+
+#: QoS-event callbacks for the nodes' own publishers and subscriptions: none. rclpy's default
+#: handlers (two per publisher and subscription) log an incompatible QoS or message type, but the
+#: executor builds each into its wait set and polls it on every wake-up: in the one-process
+#: lockstep graph the plant's alone were 20 of the 78 entities of each period's wait. An
+#: incompatible subscriber of a tool (``ros2 topic echo``, a recorder) reports it at its end, and a
+#: node starved of an input reports the input STALE on ``/diagnostics``.
+QUIET_PUBLISHER = PublisherEventCallbacks(use_default_callbacks=False)
+QUIET_SUBSCRIPTION = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 _ROS_TYPE = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
              'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,

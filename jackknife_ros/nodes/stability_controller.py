@@ -42,7 +42,14 @@ from jackknife_ros.common.config import setting
 from jackknife_ros.mitigation.config import load_stability_config
 from jackknife_ros.mitigation.controller import StabilityController, controller_inputs
 from jackknife_ros.mitigation.estimation import GROUP_ORDER, group_pressures
-from jackknife_ros.nodes.plumbing import CanParameters, declare_parameters, guarded, run
+from jackknife_ros.nodes.plumbing import (
+    QUIET_PUBLISHER,
+    QUIET_SUBSCRIPTION,
+    CanParameters,
+    declare_parameters,
+    guarded,
+    run,
+)
 from jackknife_ros.observer.sensor_assembly import InputMonitor, Level, MessageError
 from jackknife_ros.observer.sensor_frame import HUB_NAMES
 from jackknife_ros.vehicle.params import load_vehicle
@@ -83,16 +90,18 @@ class StabilityControllerNode(Node):
         self._pressures = (math.nan, math.nan, math.nan)
         self._logged_active = False
 
-        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
-        self.create_subscription(JointState, rm.HITCH_TOPIC, self._guard(self._on_hitch), rm.HITCH_QOS)
-        self.create_subscription(rm.DiagnosticArray, rm.WARNING_TOPIC, self._guard(self._on_warning),
-                                 rm.WARNING_QOS)
-        self.create_subscription(Imu, rm.IMU_TOPIC, self._guard(self._on_imu), rm.SENSOR_QOS)
+        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
+                                              event_callbacks=QUIET_PUBLISHER)
+        def subscribe(msg_type: Any, topic: str, callback: Callable[[Any], None], qos: Any) -> None:
+            self.create_subscription(msg_type, topic, self._guard(callback), qos, event_callbacks=QUIET_SUBSCRIPTION)
+        subscribe(JointState, rm.HITCH_TOPIC, self._on_hitch, rm.HITCH_QOS)
+        subscribe(rm.DiagnosticArray, rm.WARNING_TOPIC, self._on_warning, rm.WARNING_QOS)
+        subscribe(Imu, rm.IMU_TOPIC, self._on_imu, rm.SENSOR_QOS)
         for topic, name, parse in ((rm.STEERING_TOPIC, 'steering', sm.parse_steering),
                                    (rm.WHEEL_SPEEDS_TOPIC, 'wheel_speeds', sm.parse_wheel_speeds),
                                    (rm.BRAKE_STATUS_TOPIC, 'brake_status', sm.parse_brake_status)):
-            self.create_subscription(JointState, topic, self._guard(self._sensor(name, parse)), rm.SENSOR_QOS)
-        self.create_subscription(JointState, BRAKE_STATE_TOPIC, self._guard(self._on_brake_state), rm.HITCH_QOS)
+            subscribe(JointState, topic, self._sensor(name, parse), rm.SENSOR_QOS)
+        subscribe(JointState, BRAKE_STATE_TOPIC, self._on_brake_state, rm.HITCH_QOS)
         # The node only sends: received frames are not read (no notifier work on virtual).
         self.endpoint = CanEndpoint(p.can_interface, p.can_channel or None, own_addresses=(SA_STABILITY,),
                                     on_message=lambda _msg: None, **p.bus_kwargs())

@@ -60,7 +60,7 @@ from std_msgs.msg import Header
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.ids import HUBS
 from jackknife_ros.common.config import setting
-from jackknife_ros.nodes.plumbing import CanNode, CanParameters, declare_parameters, run
+from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, CanNode, CanParameters, declare_parameters, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
@@ -118,8 +118,10 @@ class BrakeControllerNode(CanNode):
         self.link = BrakeLink(self.brakes, r, SUBSTEPS)
         self.reporter = BrakeReporter(self.brakes, self.link, self.tractor_abs, self.trailer_abs)
 
-        self.state_pub = self.create_publisher(JointState, BRAKE_STATE_TOPIC, rm.HITCH_QOS)
-        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
+        self.state_pub = self.create_publisher(JointState, BRAKE_STATE_TOPIC, rm.HITCH_QOS,
+                                               event_callbacks=QUIET_PUBLISHER)
+        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
+                                              event_callbacks=QUIET_PUBLISHER)
         # The link, the brake system and the reporter are shared by the receive thread and the
         # diagnostics timer.
         self._lock = threading.RLock()

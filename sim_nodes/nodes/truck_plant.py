@@ -71,7 +71,14 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.common.config import setting
 from jackknife_ros.common.imu import imu_covariances
-from jackknife_ros.nodes.plumbing import CanNode, CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.nodes.plumbing import (
+    QUIET_PUBLISHER,
+    CanNode,
+    CanParameters,
+    NodeConfigError,
+    declare_parameters,
+    run,
+)
 from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
 from jackknife_ros.topics import TRUTH_HITCH_TOPIC, TRUTH_ODOM_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
@@ -160,18 +167,20 @@ class TruckPlantNode(CanNode):
         self.link = PlantLink(self.run.vehicle.tires.rolling_radius)
         warm_plant(sc.name)
 
-        self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
-        self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
-        self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
-        self.brake_status_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
-        self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
-        self.odom_pub = self.create_publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
+        def publisher(msg_type: Any, topic: str, qos: Any) -> Any:
+            return self.create_publisher(msg_type, topic, qos, event_callbacks=QUIET_PUBLISHER)
+        self.imu_pub = publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
+        self.steering_pub = publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
+        self.wheels_pub = publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_status_pub = publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
+        self.truth_pub = publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
+        self.odom_pub = publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
         noise = sc.sensors
         self._imu_covariance = imu_covariances(noise.yaw_rate.variance, noise.longitudinal_accel.variance,
                                                noise.lateral_accel.variance)
-        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
-        self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
-        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
+        self.clock_pub = publisher(ClockMsg, CLOCK_TOPIC, 10)
+        self.rig_pub = publisher(MarkerArray, RIG_TOPIC, 10)
+        self.diag_pub = publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
         # The link and the run are shared by the CAN receive thread and the executor.
         self._lock = threading.RLock()
