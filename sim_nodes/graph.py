@@ -1,7 +1,7 @@
 """The simulator's node graph in one process, without a launch system (tests, demo).
 
 :func:`run_graph` builds ``truck_plant`` and ``brake_controller`` (and optionally ``ekf_observer``,
-``stability_controller`` and ``mcap_recorder``) in one rclpy Context on one :class:`~rclpy.executors.SingleThreadedExecutor`,
+``stability_controller`` and ``mcap_recorder``) in one rclpy Context on one executor,
 joined by a private python-can ``virtual`` bus without receive threads (a send wakes the receiving
 node through the executor; the brake node answers within the plant's send), runs the scenario in lockstep to its end and returns
 the plant's :class:`~sim_nodes.simulation.SimResult` summary plus what the observer published on
@@ -11,6 +11,16 @@ The brake node is configured from the scenario (brakes, ABS modes, vehicle), so 
 same rig as :func:`sim_nodes.simulation.simulate`. The observer steps on every IMU message with the
 message stamp as frame time (``trigger: imu``) under ``use_sim_time``, so its output is tied to
 simulation time, not to how fast the graph runs.
+
+The executor (``executor='auto'``) is rclpy's ``EventsExecutor`` unless the graph records: it
+dispatches each message in publishing order without rebuilding a wait set of every node's
+entities per wake-up, which was a quarter of the graph's CPU per period under the
+``SingleThreadedExecutor``. With ``mcap_recorder`` it is the single-threaded one: the recorder's
+subscriptions take the message info (the publisher's timestamp for the bag), and the events
+executor of these wheels fails on such a callback (``SystemError: null argument to internal
+routine``). Both give the same run: nothing in the lockstep chain waits on a timer, and a wake-up
+is queued behind the messages published before it. (The node processes keep the single-threaded
+one: :func:`jackknife_ros.nodes.plumbing.run`.)
 """
 from __future__ import annotations
 
@@ -18,11 +28,12 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -62,6 +73,10 @@ class GraphResult:
         return next((w.t for w in self.warnings if w.warning == warning), None)
 
 
+#: The executors :func:`run_graph` can spin the graph on.
+EXECUTORS: dict[str, Callable[..., Executor]] = {'events': EventsExecutor, 'single_threaded': SingleThreadedExecutor}
+
+
 def _params(d: Mapping[str, Any]) -> list[Parameter]:
     return [Parameter(k, value=v) for k, v in d.items()]
 
@@ -74,7 +89,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
               recorder_params: Mapping[str, Any] | None = None,
               stability_params: Mapping[str, Any] | None = None,
               context: Context | None = None, domain_id: int | None = None,
-              timeout: float = 300.0) -> GraphResult:
+              timeout: float = 300.0, executor: str = 'auto') -> GraphResult:
     """Run ``scenario`` through the node graph in lockstep and return its outcome.
 
     :param observer: add ``ekf_observer`` (vehicle = the scenario's) and collect its warnings.
@@ -87,7 +102,12 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
     :param context: an initialised rclpy Context to use (left initialised); ``None`` = a private
         one on ``domain_id``, shut down on return.
     :param timeout: wall s; the run is stopped (end_reason ``interrupted``) if it takes longer.
+    :param executor: ``'auto'``, ``'events'`` or ``'single_threaded'`` (module docstring).
     """
+    if executor == 'auto':
+        executor = 'events' if record_to is None else 'single_threaded'
+    if executor not in EXECUTORS:
+        raise ValueError(f'executor must be auto or one of {", ".join(EXECUTORS)}, got {executor!r}')
     sc = get_scenario(scenario)
     own = context is None
     ctx = context or Context()
@@ -95,7 +115,7 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         rclpy.init(context=ctx, domain_id=domain_id)
     channel = f'graph-{uuid.uuid4().hex}'
     nodes: list[Node] = []
-    executor = None
+    spinner: Executor | None = None
     t0 = time.monotonic()
     try:
         bp = {'brakes': sc.brakes, 'tractor_abs': sc.tractor_abs, 'trailer_abs': sc.trailer_abs,
@@ -138,18 +158,18 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
         # Subscribers first so the plant's first messages find them; the plant waits start_delay.
         plant = TruckPlantNode(context=ctx, parameter_overrides=_params(pp))
         nodes.append(plant)
-        executor = SingleThreadedExecutor(context=ctx)
+        spinner = EXECUTORS[executor](context=ctx)
         for n in nodes:
-            executor.add_node(n)
+            spinner.add_node(n)
         while not plant.done and time.monotonic() - t0 < timeout:
-            executor.spin_once(timeout_sec=0.1)
+            spinner.spin_once(timeout_sec=0.1)
         if not plant.done:
             plant.get_logger().error(f'graph run timed out after {timeout:g} s')
             plant.result = plant.run.finish()
         # Let the last messages reach the observer / recorder.
         end = time.monotonic() + 0.3
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.02)
+            spinner.spin_once(timeout_sec=0.02)
         result = plant.result
         mit: dict[str, Any] = {}
         if stab is not None:
@@ -163,10 +183,10 @@ def run_graph(scenario: str = DEFAULT_SCENARIO, seed: int = 0, *, observer: bool
                            bag=Path(record_to) if record_to is not None else None)
     finally:
         for n in reversed(nodes):
-            if executor is not None:
-                executor.remove_node(n)
+            if spinner is not None:
+                spinner.remove_node(n)
             n.destroy_node()
-        if executor is not None:
-            executor.shutdown()
+        if spinner is not None:
+            spinner.shutdown()
         if own and ctx.ok():
             rclpy.shutdown(context=ctx)

@@ -55,6 +55,25 @@ def test_lockstep_graph_reaches_the_simulate_outcome_and_the_observer_stays_quie
     assert res.first('WARNING') is None
 
 
+def test_the_lockstep_graph_runs_the_same_under_either_executor(ros_context):
+    # Both executors hand the observer each period's sensor messages in one order (steering, wheel
+    # speeds, brake status, then the IMU it steps on), so the run is the same to the last warning.
+    # The single-threaded executor used to serve the IMU first: its steps had the previous
+    # period's steering and wheel speeds, and the first CAUTION came a period later.
+    runs = {ex: run_graph('bit-half-mu055-absoff-drum-half', observer=True, duration=3.5, context=ros_context,
+                          plant_params={'start_delay': 0.5}, executor=ex, timeout=120.0)
+            for ex in ('events', 'single_threaded')}
+    (s_ev, s_st) = ({k: v for k, v in r.summary.items() if k != 'timing'} for r in runs.values())
+    assert s_ev == s_st
+    assert s_ev['can']['lockstep_timeouts'] == 0
+    events, single = runs['events'], runs['single_threaded']
+    assert events.observer_steps == single.observer_steps == s_ev['can']['brake_link']['periods']
+    assert events.warnings == single.warnings
+    assert events.first('CAUTION') is not None     # the comparison covers a warning
+    with pytest.raises(ValueError, match='executor'):
+        run_graph('bit-half-mu055-absoff-drum-half', context=ros_context, executor='multi_threaded')
+
+
 def _port() -> int:
     return random.Random(os.getpid() ^ time.monotonic_ns()).randrange(49000, 54000)
 

@@ -94,10 +94,13 @@ class EkfObserverNode(Node):
         self._warning_msg = rm.WarningMessage(hardware_id=self.vehicle.name)   # refilled every step
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
                                               event_callbacks=pub_events)
-        for msg_type, topic, callback in ((Imu, rm.IMU_TOPIC, self._on_imu),
-                                          (JointState, rm.STEERING_TOPIC, self._on_steering),
+        # The IMU last: a single-threaded executor serves a node's ready subscriptions in the order
+        # they were made, and with trigger imu the step then has the steering, wheel speeds and
+        # brake status that came with its IMU sample (as the plant publishes them, and as in replay).
+        for msg_type, topic, callback in ((JointState, rm.STEERING_TOPIC, self._on_steering),
                                           (JointState, rm.WHEEL_SPEEDS_TOPIC, self._on_wheels),
-                                          (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status)):
+                                          (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status),
+                                          (Imu, rm.IMU_TOPIC, self._on_imu)):
             self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_QOS,
                                      event_callbacks=sub_events)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))

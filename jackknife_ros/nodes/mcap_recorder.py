@@ -30,6 +30,7 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from jackknife_ros import topics
 from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
@@ -133,7 +134,10 @@ class McapRecorder(Node):
         for name, types in self.get_topic_names_and_types():
             if name in self._subs or name in self._failed:
                 continue
-            if not (name in self.wanted or (self.all_topics and name not in own)):
+            # all_topics skips hidden topics, as ``ros2 bag record -a`` does (e.g. the simulator
+            # nodes' CAN wake-ups).
+            listed = self.all_topics and name not in own and not topic_or_service_is_hidden(name)
+            if not (name in self.wanted or listed):
                 continue
             pubs = [p for p in self.get_publishers_info_by_topic(name)
                     if p.node_name != self.get_name() or p.node_namespace != self.get_namespace()]

@@ -248,11 +248,12 @@ def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
 
     Not rclpy's ``EventsExecutor``, although it serves a plain subscription with less CPU (500
     IMU messages at 100 Hz from another process: 0.69 s of CPU against 1.05 s): in these wheels
-    it rejects guard conditions (the polled ``virtual`` CAN endpoints use them), its ``spin()``
-    neither returns on a context shutdown nor ends on SIGTERM (the process stayed up, 25-30 % of
-    a core busy, until killed), and under a burst its timers run ahead of the waiting
-    subscriptions, which then drop beyond their KEEP_LAST depth (``bench/bench_graph.py
-    --executors``, back to back)."""
+    its ``spin()`` neither returns on a context shutdown nor ends on SIGTERM (the process stayed
+    up, 25-30 % of a core busy, until killed), it rejects guard conditions, and under a burst its
+    timers run ahead of the waiting subscriptions, which then drop beyond their KEEP_LAST depth
+    (``bench/bench_graph.py --executors``, back to back). The one-process graph, which spins
+    with ``spin_once`` and whose lockstep chain waits on no timer, does use it
+    (:mod:`sim_nodes.graph`)."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None

@@ -23,9 +23,10 @@ Timing modes (``timing_mode``)
 Threads: on ``udp_multicast``/``socketcan`` the endpoint's receive thread decodes the frames and,
 once a period's answer is complete, integrates it (and in lockstep begins the next period), under
 the node's lock; the executor only runs the timers. On ``virtual`` (one process, e.g. with the
-brake node and the observer on one executor) the endpoint has no thread: a peer's send triggers a
-guard condition and the executor takes the frames, so the nodes hand over without thread switches
-and the other nodes' callbacks keep pace with the plant.
+brake node and the observer on one executor) the endpoint has no thread: a peer's send wakes the
+node through the executor (:func:`sim_nodes.nodes.bus.open_endpoint`) and the executor takes the
+frames, so the nodes hand over without thread switches and the other nodes' callbacks keep pace
+with the plant.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
     ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``, ``/vehicle/brake_status`` (sensor-data QoS);
