@@ -279,6 +279,30 @@ def test_udp_multicast_without_batching_stock_python_can_reads_every_frame():
     assert [bytes(m.data) for m in got] == [bytes(m.data) for m in _frames(5)]
 
 
+def test_the_virtual_bus_shares_its_channel_with_stock_python_can_and_copies_as_it_does():
+    ch = _channel()
+    frame = _frames(1)[0]
+    ours = open_bus('virtual', ch, receive_own_messages=True)
+    stock = can.Bus(interface='virtual', channel=ch)
+    try:
+        ours.send(frame)
+        got, echo = stock.recv(timeout=1.0), ours.recv(timeout=1.0)
+        stock.send(frame)
+        back = ours.recv(timeout=1.0)
+    finally:
+        ours.shutdown()
+        stock.shutdown()
+    reference = can.Message(timestamp=got.timestamp, arbitration_id=frame.arbitration_id, is_extended_id=True,
+                            data=frame.data, channel=ch, is_rx=True)
+    for m in (got, back):
+        assert m.equals(reference, timestamp_delta=None) and m.is_rx
+    assert back.timestamp >= got.timestamp
+    assert echo.equals(reference, timestamp_delta=None, check_direction=False) and not echo.is_rx
+    # Each receiver has its own frame: changing one changes neither the sender's nor another's.
+    got.data[0] ^= 0xFF
+    assert echo.data == frame.data == back.data and got.data != frame.data
+
+
 def test_polled_virtual_endpoint_takes_frames_in_its_owners_thread():
     ch = _channel()
     wakes, got = [], []

@@ -42,6 +42,7 @@ writers chosen by suffix: candump ``.log``, ``.blf``, ``.asc``, ``.csv``.
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 import weakref
@@ -137,10 +138,46 @@ def _bus(interface: str, channel: str, **kwargs: Any) -> can.BusABC:
     try:
         if interface == 'udp_multicast':
             return BatchingUdpMulticastBus(channel=channel, **kwargs)
+        if interface == 'virtual':
+            return CopyingVirtualBus(channel=channel, **kwargs)
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ImportError) as exc:
         raise CanBusError(f'cannot open CAN interface {interface!r} channel {channel!r}: '
                           f'{type(exc).__name__}: {exc}') from exc
+
+
+class CopyingVirtualBus(VirtualBus):
+    """python-can's ``virtual`` bus, its receivers' copies made directly.
+
+    One channel with python-can's own virtual buses (a stock ``can.Bus(interface='virtual')`` on
+    the same channel name sees every frame, and this bus every one of theirs); only ``send`` differs:
+    python-can hands each receiver a ``copy.deepcopy`` of the frame, which went through the
+    generic copy protocol for the data bytes and was about a tenth of the one-process lockstep
+    graph's CAN time (13 frames per period). Here each copy is a new :class:`can.Message` with the
+    same fields and its own copy of the data, the receiver's ``timestamp``, ``channel`` and
+    ``is_rx`` set as python-can sets them.
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        all_sent = True
+        for bus_queue in self.channel:
+            own = bus_queue is self.queue
+            if own and not self.receive_own_messages:
+                continue
+            copy = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                               is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                               is_error_frame=msg.is_error_frame, channel=self.channel_id, dlc=msg.dlc,
+                               data=bytearray(msg.data), is_fd=msg.is_fd, is_rx=not own,
+                               bitrate_switch=msg.bitrate_switch,
+                               error_state_indicator=msg.error_state_indicator, check=False)
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError('Could not send message to one or more recipients')
 
 
 def _frame_map(msg: can.Message) -> dict[str, Any]:
