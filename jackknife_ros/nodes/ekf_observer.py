@@ -6,7 +6,7 @@ publishes the observer's output. Layouts and QoS: :mod:`jackknife_ros.ros_messag
 
 Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` and, optional, ``/vehicle/brake_status``
 (sensor-data QoS).
-Publishes ``/jackknife/hitch`` (JointState), ``/jackknife/warning`` (DiagnosticArray, latched) and
+Publishes ``/jackknife/hitch`` (JointState, while it has a subscriber), ``/jackknife/warning`` (DiagnosticArray, latched) and
 ``/diagnostics`` (input and observer health). Its publishers and subscriptions register no QoS-event
 handlers (rclpy's default ones log an incompatible QoS or message type): the executor polls every
 handler on each wake-up, and the node at the other end of the topic reports the incompatibility too.
@@ -40,7 +40,7 @@ from sensor_msgs.msg import Imu, JointState
 from jackknife_ros import ros_messages as rm
 from jackknife_ros import sensor_messages as sm
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, QUIET_SUBSCRIPTION, declare_parameters, guarded, run
+from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, QUIET_SUBSCRIPTION, declare_parameters, guarded, listened, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver, warm_observer
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -190,7 +190,8 @@ class EkfObserverNode(Node):
             self._seen_faults[f.channel] = f
         self.last_output = out
         stale = self.monitor.stale_inputs(t)
-        self.hitch_pub.publish(rm.hitch_message(out))
+        if listened(self.hitch_pub):
+            self.hitch_pub.publish(rm.hitch_message(out))
         self.warning_pub.publish(self._warning_msg.fill(out, stale))
         levels = self.monitor.levels(t)
         if levels != self._levels:

@@ -32,6 +32,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanBusError
 from jackknife_ros.common.config import Config, ConfigError, Setting, setting
@@ -200,6 +201,12 @@ def declare_parameters(node: Node, cls: type[P], on_change: Callable[[P], None] 
                 on_change(_config(cls, current(), name))
         node.add_post_set_parameters_callback(post_set)
     return cfg
+
+
+def listened(publisher: Publisher) -> bool:
+    """Whether any subscription is matched to ``publisher``: a message for a volatile topic that
+    nobody receives need not be built (one that is transient local must be, for late joiners)."""
+    return publisher.get_subscription_count() > 0
 
 
 def guarded(node: Node, counts: MutableMapping[str, int], fn: Callable[..., None]) -> Callable[..., None]:

@@ -8,7 +8,7 @@ real brake controller would, on the brake system's clock: EBC1 (100 ms), HRW fro
 (20 ms), the per-channel ABS status frames (20 ms), EBC3 (100 ms) and DM1 from both ECUs (1 s).
 
 Publishes
-    ``/brakes/state`` ``sensor_msgs/JointState``, once per period, stamped with the brake system's
+    ``/brakes/state`` ``sensor_msgs/JointState``, once per period while it has a subscriber, stamped with the brake system's
     time (s since its start; equal to simulation time while no demand is lost). Ten joints
     ``L1 R1 … L5 R5`` (hub order of the plant):
 
@@ -60,7 +60,7 @@ from std_msgs.msg import Header
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.can.ids import HUBS
 from jackknife_ros.common.config import setting
-from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, CanNode, CanParameters, declare_parameters, run
+from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, CanNode, CanParameters, declare_parameters, listened, run
 from jackknife_ros.observer.sensor_assembly import Level
 from jackknife_ros.vehicle.params import load_vehicle
 from sim_nodes.brakes.abs_controller import ABS_MODES
@@ -154,7 +154,8 @@ class BrakeControllerNode(CanNode):
             self._last_demand_wall = time.monotonic()
             # The reporter runs on the period's start time, so its groups start at t = 0.
             self.endpoint.send(answer + self.reporter.due(self.brakes.time - PERIOD))
-            self.state_pub.publish(self.state_message())
+            if listened(self.state_pub):
+                self.state_pub.publish(self.state_message())
             sig = self._ecu_signature()
             if sig != self._signature:
                 self._signature = sig

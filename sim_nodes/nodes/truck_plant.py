@@ -40,6 +40,8 @@ Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackk
     configuration), ``rig/path`` LINE_STRIP of the tractor's driven path;
     ``/diagnostics``: brake link (answers, stale data, lockstep timeouts, frame problems) and the
     CAN endpoint, every ``diagnostics_period`` wall s and when the run ends.
+    The truth and rig topics are built and published only while they have a subscriber (all
+    topics are volatile: nobody else would receive them).
 
 At the end of the scenario the :class:`~sim_nodes.simulation.SimResult` summary is logged (one line
 of JSON) and kept in :attr:`TruckPlantNode.result`; faults the brake node broadcast in DM1 go into
@@ -78,6 +80,7 @@ from jackknife_ros.nodes.plumbing import (
     CanParameters,
     NodeConfigError,
     declare_parameters,
+    listened,
     run,
 )
 from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
@@ -284,15 +287,20 @@ class TruckPlantNode(CanNode):
         if brakes is not None:
             out.append((self.brake_status_pub, rm.brake_status_message(brakes)))
         out.append((self.imu_pub, imu))
+        # Truth and visualisation are built only for a subscriber (an Odometry alone took 34 µs).
         p = run.plant
-        out.append((self.odom_pub, rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity,
-                                                       p.yaw_rate, frame_id=MAP_FRAME)))
-        out.append((self.truth_pub, JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
-                                               name=['hitch'], position=[p.hitch_angle],
-                                               velocity=[p.hitch_rate], effort=[math.nan])))
+        if listened(self.odom_pub):
+            out.append((self.odom_pub, rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity,
+                                                           p.yaw_rate, frame_id=MAP_FRAME)))
+        if listened(self.truth_pub):
+            out.append((self.truth_pub, JointState(
+                header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME), name=['hitch'],
+                position=[p.hitch_angle], velocity=[p.hitch_rate], effort=[math.nan])))
         if t + 1e-9 >= self._next_rig:
             self._next_rig = t + self.rig_period
-            out.append((self.rig_pub, self._markers(t)))
+            self._path.append(Point(x=p.X, y=p.Y, z=0.0))     # the whole path for a late subscriber
+            if listened(self.rig_pub):
+                out.append((self.rig_pub, self._markers(t)))
         return out
 
     def _publish(self, outbox: list[tuple[Any, Any]]) -> None:
@@ -384,8 +392,6 @@ class TruckPlantNode(CanNode):
             m.scale.x, m.scale.y, m.scale.z = length, width, 3.0
             m.color.r, m.color.g, m.color.b, m.color.a = *rgb, 0.9
             out.append(m)
-        plant = self.run.plant
-        self._path.append(Point(x=plant.X, y=plant.Y, z=0.0))
         path = Marker(ns='rig/path', id=2, type=Marker.LINE_STRIP, action=Marker.ADD)
         path.header.stamp, path.header.frame_id = stamp, MAP_FRAME
         path.pose.orientation.w = 1.0
