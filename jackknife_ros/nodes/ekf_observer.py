@@ -6,7 +6,7 @@ publishes the observer's output. Layouts and QoS: :mod:`jackknife_ros.ros_messag
 
 Subscribes ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds`` and, optional, ``/vehicle/brake_status``
 (sensor-data QoS).
-Publishes ``/jackknife/hitch`` (JointState), ``/jackknife/warning`` (DiagnosticArray, latched) and
+Publishes ``/jackknife/hitch`` (JointState, while it has a subscriber), ``/jackknife/warning`` (DiagnosticArray, latched) and
 ``/diagnostics`` (input and observer health). Its publishers and subscriptions register no QoS-event
 handlers (rclpy's default ones log an incompatible QoS or message type): the executor polls every
 handler on each wake-up, and the node at the other end of the topic reports the incompatibility too.
@@ -34,14 +34,13 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 
 from jackknife_ros import ros_messages as rm
 from jackknife_ros import sensor_messages as sm
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.nodes.plumbing import declare_parameters, guarded, run
+from jackknife_ros.nodes.plumbing import QUIET_PUBLISHER, QUIET_SUBSCRIPTION, declare_parameters, guarded, listened, run
 from jackknife_ros.observer.config import ObserverConfig, load_observer_config
 from jackknife_ros.observer.ekf import HitchObserver, warm_observer
 from jackknife_ros.observer.output import ObserverOutput, ObserverStatus
@@ -86,22 +85,22 @@ class EkfObserverNode(Node):
         self.monitor = InputMonitor(p.stale_timeout, self.config.future_tolerance)
 
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
-        # No QoS-event handlers of the node's own: the executor polls each one on every wake-up (two
-        # per publisher and subscription: about half of the node's executor time at 100 Hz), and an
-        # incompatible QoS or type is reported by the peer at the other end of the topic too (a
-        # starved input shows as STALE on /diagnostics).
-        pub_events = PublisherEventCallbacks(use_default_callbacks=False)
-        sub_events = SubscriptionEventCallbacks(use_default_callbacks=False)
+        # No QoS-event handlers (plumbing.QUIET_PUBLISHER): about half of the node's executor time
+        # at 100 Hz went to polling them.
+        pub_events, sub_events = QUIET_PUBLISHER, QUIET_SUBSCRIPTION
         self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS, event_callbacks=pub_events)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS,
                                                  event_callbacks=pub_events)
         self._warning_msg = rm.WarningMessage(hardware_id=self.vehicle.name)   # refilled every step
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
                                               event_callbacks=pub_events)
-        for msg_type, topic, callback in ((Imu, rm.IMU_TOPIC, self._on_imu),
-                                          (JointState, rm.STEERING_TOPIC, self._on_steering),
+        # The IMU last: a single-threaded executor serves a node's ready subscriptions in the order
+        # they were made, and with trigger imu the step then has the steering, wheel speeds and
+        # brake status that came with its IMU sample (as the plant publishes them, and as in replay).
+        for msg_type, topic, callback in ((JointState, rm.STEERING_TOPIC, self._on_steering),
                                           (JointState, rm.WHEEL_SPEEDS_TOPIC, self._on_wheels),
-                                          (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status)):
+                                          (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status),
+                                          (Imu, rm.IMU_TOPIC, self._on_imu)):
             self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_QOS,
                                      event_callbacks=sub_events)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
@@ -191,7 +190,8 @@ class EkfObserverNode(Node):
             self._seen_faults[f.channel] = f
         self.last_output = out
         stale = self.monitor.stale_inputs(t)
-        self.hitch_pub.publish(rm.hitch_message(out))
+        if listened(self.hitch_pub):
+            self.hitch_pub.publish(rm.hitch_message(out))
         self.warning_pub.publish(self._warning_msg.fill(out, stale))
         levels = self.monitor.levels(t)
         if levels != self._levels:
