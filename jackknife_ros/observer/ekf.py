@@ -90,7 +90,7 @@ from jackknife_ros.observer.road_estimates import (
     road_step,
     road_views,
 )
-from jackknife_ros.observer.sensor_frame import SensorFrame
+from jackknife_ros.observer.sensor_frame import ABS_FAILED, SensorFrame
 from jackknife_ros.observer.step_kernel import (
     BEYOND_LIMIT,
     NO_MEASUREMENTS,
@@ -499,11 +499,20 @@ class HitchObserver(ObserverRegimes, ObserverReporting):
 
 
 def warm_observer(vehicle: VehicleParams, config: ObserverConfig) -> None:
-    """A throwaway :class:`HitchObserver` through 0.5 s of a steady left turn at 20 m/s, so that
-    every compiled kernel of a step (predict, update, warning) is loaded in this process."""
+    """A throwaway :class:`HitchObserver` through 0.5 s of a steady left turn at 20 m/s, then one
+    divergence prediction and one brake-risk prediction (full demand, both ABS failed) from its
+    state, so that every compiled kernel of a step is loaded in this process: the predictions run
+    only on a rig in trouble, and compiling there cost the first such moment 2.3 s."""
     obs = HitchObserver(vehicle, config)
     for k in range(50):
         t = 0.01 * k
         obs.step(SensorFrame(t=t, yaw_rate=0.1, lateral_accel=2.0, longitudinal_accel=-0.5, imu_stamp=t,
                              handwheel_angle=1.0, steering_stamp=t, wheel_speed=np.full(10, 20.0),
                              wheel_speed_stamp=t))
+    if obs.kinematic:
+        return
+    if config.warning.prediction == 'model':
+        obs._warning_predictor(config.warning.prediction_horizon)
+    BrakeRisk(config.brake_risk, vehicle).update(
+        obs.t, 0.9, ABS_FAILED, ABS_FAILED, obs.x, obs.tires, -0.5, 2.0, (0.0,) * 5, obs.friction, obs._consts,
+        0.05, 20.0, obs._box, config.kinematic_speed_enter)
