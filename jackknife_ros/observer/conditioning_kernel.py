@@ -186,6 +186,27 @@ def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: floa
 
 
 @njit
+def one_hub_lost_slips(usable, k0: float, k1: float, k2: float) -> tuple:
+    """The select-low slips ``k0 … k2`` of the three tractor axles under braking, where one hub of
+    an axle is lost (``usable``: the monitor's 14 channel verdicts). Such an axle's slip is its other
+    wheel's alone, which is never more than the select-low of both: ABS-cycled wheels of one axle
+    differ by their loads (in the ABS brake-in-turn run one steer wheel at 13 % slip, the other at
+    7 %; losing the first hub halved the axle's slip and moved the hitch estimate by 1.9°). The
+    lost wheel is braked by the same treadle and held by the same kind of ABS control as the wheels
+    of a fully sensed tractor axle, so the lowest of those slips stands in for it."""
+    k = (k0, k1, k2)
+    whole = math.inf
+    for a in range(3):
+        if usable[HUB0 + 2 * a] and usable[HUB0 + 2 * a + 1] and k[a] < whole:
+            whole = k[a]
+    out = [k0, k1, k2]
+    for a in range(3):
+        if usable[HUB0 + 2 * a] != usable[HUB0 + 2 * a + 1] and whole < out[a]:
+            out[a] = whole
+    return out[0], out[1], out[2]
+
+
+@njit
 def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, longitudinal_accel: float,
                     imu_stamp: float, handwheel_angle: float, steering_stamp: float, wheel_speed,
                     wheel_stamp: float, stamp_numbers: int, brake_demand: float, tractor_abs: float,
@@ -305,6 +326,7 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     k0, k1, k2, k3, k4 = kap
     slip_speed = u_finite and u >= settings[K_SLIP_MIN_SPEED]
     if braking and slip_speed:
+        k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2)
         if not (math.isfinite(k0) or math.isfinite(k1) or math.isfinite(k2)):
             status |= _SLIP_UNKNOWN
         # A braked tractor axle whose wheels are lost is not free rolling: the other tractor axle's
