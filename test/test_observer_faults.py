@@ -9,8 +9,7 @@ and curve runs every target holds. Known limits, on the ABS braking run only, ar
 during the ABS stop the tire slips are unknown, so the articulation is held, flagged and the
 warning disarmed, and what the rig did meanwhile is missed; with the longitudinal accelerometer
 faulted the speed is dead-reckoned on the ABS's view of the deceleration (flagged SPEED_LOST) and
-the slips carry its error until the stop ends; and a trailer axle's two hubs biased together leave
-its slip unknown for part of the stop.
+the slips carry its error until the stop ends.
 """
 from __future__ import annotations
 
@@ -56,10 +55,9 @@ def observer_factory(vehicle):
 #: unknown for the fault's second (the articulation held, SLIP_UNKNOWN, the warning disarmed). The
 #: longitudinal accelerometer: 0.59-0.74° where the speed was dead-reckoned without it (SPEED_LOST,
 #: the fastest wheel a slip below the rig's speed); a 1 m/s² bias that starts while the brakes build
-#: up is inside the jump test's reach of the rising deceleration and is used: 0.57 m/s, 0.59°. Both
-#: hubs of trailer axle 4 biased by 3 m/s: 0.55° (the trailer's slips unknown while they are out,
-#: axle 5 carrying no sensor). One hub lost, and every other channel, meet the targets.
-BRAKING_LIMITS = {'wheels:all': (1.5, 0.5), 'longitudinal_accel': (0.8, 0.6), 'axle:': (0.6, 0.5)}
+#: up is inside the jump test's reach of the rising deceleration and is used: 0.57 m/s, 0.59°. One
+#: hub or one axle lost, lateral acceleration, yaw rate and hand wheel meet the targets.
+BRAKING_LIMITS = {'wheels:all': (1.5, 0.5), 'longitudinal_accel': (0.8, 0.6)}
 
 
 def _braking_limit(score, name: str) -> tuple[float, float]:

@@ -186,23 +186,31 @@ def trailer_yaw_rate(values, usable, state, settings, ys: tuple, k_trailer: floa
 
 
 @njit
-def one_hub_lost_slips(usable, k0: float, k1: float, k2: float) -> tuple:
-    """The select-low slips ``k0 … k2`` of the three tractor axles under braking, where one hub of
-    an axle is lost (``usable``: the monitor's 14 channel verdicts). Such an axle's slip is its other
-    wheel's alone, which is never more than the select-low of both: ABS-cycled wheels of one axle
-    differ by their loads (in the ABS brake-in-turn run one steer wheel at 13 % slip, the other at
-    7 %; losing the first hub halved the axle's slip and moved the hitch estimate by 1.9°). The
-    lost wheel is braked by the same treadle and held by the same kind of ABS control as the wheels
-    of a fully sensed tractor axle, so the lowest of those slips stands in for it."""
+def lost_wheel_slip(usable, k0: float, k1: float, k2: float) -> float:
+    """The slip that stands in for a braked wheel whose hub is lost: the lowest select-low slip of
+    the fully sensed tractor axles (``k0 … k2``; ``usable``: the monitor's 14 channel verdicts), nan
+    if there is none. Every wheel is braked by the same treadle, and while an ABS cycles it, held
+    near the peak of its slip curve as the tractor's wheels are."""
     k = (k0, k1, k2)
-    whole = math.inf
+    lowest = math.inf
     for a in range(3):
-        if usable[HUB0 + 2 * a] and usable[HUB0 + 2 * a + 1] and k[a] < whole:
-            whole = k[a]
+        if usable[HUB0 + 2 * a] and usable[HUB0 + 2 * a + 1] and k[a] < lowest:
+            lowest = k[a]
+    return lowest if lowest < math.inf else math.nan
+
+
+@njit
+def one_hub_lost_slips(usable, k0: float, k1: float, k2: float, stand_in: float) -> tuple:
+    """The select-low slips ``k0 … k2`` of the three tractor axles under braking, where one hub of
+    an axle is lost: such an axle's slip is its other wheel's alone, which is never more than the
+    select-low of both. ABS-cycled wheels of one axle differ by their loads (in the ABS
+    brake-in-turn run one steer wheel at 13 % slip, the other at 7 %; losing the first hub halved the
+    axle's slip and moved the hitch estimate by 1.9°): the lower of it and ``stand_in``
+    (:func:`lost_wheel_slip`) is taken."""
     out = [k0, k1, k2]
     for a in range(3):
-        if usable[HUB0 + 2 * a] != usable[HUB0 + 2 * a + 1] and whole < out[a]:
-            out[a] = whole
+        if usable[HUB0 + 2 * a] != usable[HUB0 + 2 * a + 1] and stand_in < out[a]:
+            out[a] = stand_in
     return out[0], out[1], out[2]
 
 
@@ -325,8 +333,10 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
 
     k0, k1, k2, k3, k4 = kap
     slip_speed = u_finite and u >= settings[K_SLIP_MIN_SPEED]
+    stand_in = math.nan
     if braking and slip_speed:
-        k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2)
+        stand_in = lost_wheel_slip(usable, k0, k1, k2)
+        k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2, stand_in)
         if not (math.isfinite(k0) or math.isfinite(k1) or math.isfinite(k2)):
             status |= _SLIP_UNKNOWN
         # A braked tractor axle whose wheels are lost is not free rolling: the other tractor axle's
@@ -339,6 +349,13 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     if slip_speed:
         if not (math.isfinite(k3) and math.isfinite(k4)):
             status |= _TRAILER_SLIP_UNKNOWN
+            # Trailer wheels that its ABS cycles are at an ABS slip, not rolling free: the braked
+            # wheels' stand-in is the better guess (both hubs of axle 4 biased by 3 m/s for 1 s of
+            # the ABS stop left the hitch estimate 0.55° off 2 s later on free-rolling trailer
+            # tires, 0.08° on the stand-in).
+            if trailer_abs == ABS_ACTIVE and math.isfinite(stand_in):
+                k3 = stand_in
+                k4 = stand_in
         if n_ok < 2 and not (math.isfinite(k0) and math.isfinite(k1)):
             status |= _WHEEL_SPEED_PARTIAL
     kappa = (k0 if math.isfinite(k0) else 0.0, k1 if math.isfinite(k1) else 0.0, k2 if math.isfinite(k2) else 0.0,
