@@ -27,10 +27,12 @@ from rcl_interfaces.msg import (
     ParameterValue,
     SetParametersResult,
 )
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 
 from jackknife_ros.can.transport import DEFAULT_UDP_PORT, INTERFACES, CanBusError
 from jackknife_ros.common.config import Config, ConfigError, Setting, setting
@@ -43,6 +45,15 @@ P = TypeVar('P', bound=Config)
 #: topics) instead of up to 5 ms; realtime bench_graph, loaded 2-core machine: periods answered in
 #: time 84 % -> 89 % in the same session.
 GIL_SWITCH_INTERVAL = 0.0005
+
+#: QoS-event callbacks for the nodes' own publishers and subscriptions: none. rclpy's default
+#: handlers (two per publisher and subscription) log an incompatible QoS or message type, but the
+#: executor builds each into its wait set and polls it on every wake-up: in the one-process
+#: lockstep graph the plant's alone were 20 of the 78 entities of each period's wait. An
+#: incompatible subscriber of a tool (``ros2 topic echo``, a recorder) reports it at its end, and a
+#: node starved of an input reports the input STALE on ``/diagnostics``.
+QUIET_PUBLISHER = PublisherEventCallbacks(use_default_callbacks=False)
+QUIET_SUBSCRIPTION = SubscriptionEventCallbacks(use_default_callbacks=False)
 
 _ROS_TYPE = {'bool': ParameterType.PARAMETER_BOOL, 'int': ParameterType.PARAMETER_INTEGER,
              'float': ParameterType.PARAMETER_DOUBLE, 'str': ParameterType.PARAMETER_STRING,
@@ -192,6 +203,12 @@ def declare_parameters(node: Node, cls: type[P], on_change: Callable[[P], None] 
     return cfg
 
 
+def listened(publisher: Publisher) -> bool:
+    """Whether any subscription is matched to ``publisher``: a message for a volatile topic that
+    nobody receives need not be built (one that is transient local must be, for late joiners)."""
+    return publisher.get_subscription_count() > 0
+
+
 def guarded(node: Node, counts: MutableMapping[str, int], fn: Callable[..., None]) -> Callable[..., None]:
     """``fn`` wrapped so that no exception reaches the executor: it is counted in
     ``counts['callback_error']`` and logged (throttled); the node reports the count on /diagnostics."""
@@ -238,11 +255,12 @@ def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
 
     Not rclpy's ``EventsExecutor``, although it serves a plain subscription with less CPU (500
     IMU messages at 100 Hz from another process: 0.69 s of CPU against 1.05 s): in these wheels
-    it rejects guard conditions (the polled ``virtual`` CAN endpoints use them), its ``spin()``
-    neither returns on a context shutdown nor ends on SIGTERM (the process stayed up, 25-30 % of
-    a core busy, until killed), and under a burst its timers run ahead of the waiting
-    subscriptions, which then drop beyond their KEEP_LAST depth (``bench/bench_graph.py
-    --executors``, back to back)."""
+    its ``spin()`` neither returns on a context shutdown nor ends on SIGTERM (the process stayed
+    up, 25-30 % of a core busy, until killed), it rejects guard conditions, and under a burst its
+    timers run ahead of the waiting subscriptions, which then drop beyond their KEEP_LAST depth
+    (``bench/bench_graph.py --executors``, back to back). The one-process graph, which spins
+    with ``spin_once`` and whose lockstep chain waits on no timer, does use it
+    (:mod:`sim_nodes.graph`)."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None

@@ -23,9 +23,10 @@ Timing modes (``timing_mode``)
 Threads: on ``udp_multicast``/``socketcan`` the endpoint's receive thread decodes the frames and,
 once a period's answer is complete, integrates it (and in lockstep begins the next period), under
 the node's lock; the executor only runs the timers. On ``virtual`` (one process, e.g. with the
-brake node and the observer on one executor) the endpoint has no thread: a peer's send triggers a
-guard condition and the executor takes the frames, so the nodes hand over without thread switches
-and the other nodes' callbacks keep pace with the plant.
+brake node and the observer on one executor) the endpoint has no thread: a peer's send wakes the
+node through the executor (:func:`sim_nodes.nodes.bus.open_endpoint`) and the executor takes the
+frames, so the nodes hand over without thread switches and the other nodes' callbacks keep pace
+with the plant.
 
 Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackknife_ros.ros_messages`)
     ``/vehicle/imu``, ``/vehicle/steering``, ``/vehicle/wheel_speeds``, ``/vehicle/brake_status`` (sensor-data QoS);
@@ -39,6 +40,8 @@ Publishes (stamps are simulation time; layouts of the sensor topics: :mod:`jackk
     configuration), ``rig/path`` LINE_STRIP of the tractor's driven path;
     ``/diagnostics``: brake link (answers, stale data, lockstep timeouts, frame problems) and the
     CAN endpoint, every ``diagnostics_period`` wall s and when the run ends.
+    The truth and rig topics are built and published only while they have a subscriber (all
+    topics are volatile: nobody else would receive them).
 
 At the end of the scenario the :class:`~sim_nodes.simulation.SimResult` summary is logged (one line
 of JSON) and kept in :attr:`TruckPlantNode.result`; faults the brake node broadcast in DM1 go into
@@ -71,7 +74,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 from jackknife_ros import ros_messages as rm
 from jackknife_ros.common.config import setting
 from jackknife_ros.common.imu import imu_covariances
-from jackknife_ros.nodes.plumbing import CanNode, CanParameters, NodeConfigError, declare_parameters, run
+from jackknife_ros.nodes.plumbing import (
+    QUIET_PUBLISHER,
+    CanNode,
+    CanParameters,
+    NodeConfigError,
+    declare_parameters,
+    listened,
+    run,
+)
 from jackknife_ros.observer.sensor_assembly import Level, frame_brake_status
 from jackknife_ros.topics import TRUTH_HITCH_TOPIC, TRUTH_ODOM_TOPIC
 from jackknife_ros.vehicle.params import load_vehicle
@@ -160,18 +171,20 @@ class TruckPlantNode(CanNode):
         self.link = PlantLink(self.run.vehicle.tires.rolling_radius)
         warm_plant(sc.name)
 
-        self.imu_pub = self.create_publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
-        self.steering_pub = self.create_publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
-        self.wheels_pub = self.create_publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
-        self.brake_status_pub = self.create_publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
-        self.truth_pub = self.create_publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
-        self.odom_pub = self.create_publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
+        def publisher(msg_type: Any, topic: str, qos: Any) -> Any:
+            return self.create_publisher(msg_type, topic, qos, event_callbacks=QUIET_PUBLISHER)
+        self.imu_pub = publisher(Imu, rm.IMU_TOPIC, rm.SENSOR_QOS)
+        self.steering_pub = publisher(JointState, rm.STEERING_TOPIC, rm.SENSOR_QOS)
+        self.wheels_pub = publisher(JointState, rm.WHEEL_SPEEDS_TOPIC, rm.SENSOR_QOS)
+        self.brake_status_pub = publisher(JointState, rm.BRAKE_STATUS_TOPIC, rm.SENSOR_QOS)
+        self.truth_pub = publisher(JointState, TRUTH_HITCH_TOPIC, rm.HITCH_QOS)
+        self.odom_pub = publisher(Odometry, TRUTH_ODOM_TOPIC, rm.HITCH_QOS)
         noise = sc.sensors
         self._imu_covariance = imu_covariances(noise.yaw_rate.variance, noise.longitudinal_accel.variance,
                                                noise.lateral_accel.variance)
-        self.clock_pub = self.create_publisher(ClockMsg, CLOCK_TOPIC, 10)
-        self.rig_pub = self.create_publisher(MarkerArray, RIG_TOPIC, 10)
-        self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
+        self.clock_pub = publisher(ClockMsg, CLOCK_TOPIC, 10)
+        self.rig_pub = publisher(MarkerArray, RIG_TOPIC, 10)
+        self.diag_pub = publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS)
 
         # The link and the run are shared by the CAN receive thread and the executor.
         self._lock = threading.RLock()
@@ -274,15 +287,20 @@ class TruckPlantNode(CanNode):
         if brakes is not None:
             out.append((self.brake_status_pub, rm.brake_status_message(brakes)))
         out.append((self.imu_pub, imu))
+        # Truth and visualisation are built only for a subscriber (an Odometry alone took 34 µs).
         p = run.plant
-        out.append((self.odom_pub, rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity,
-                                                       p.yaw_rate, frame_id=MAP_FRAME)))
-        out.append((self.truth_pub, JointState(header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME),
-                                               name=['hitch'], position=[p.hitch_angle],
-                                               velocity=[p.hitch_rate], effort=[math.nan])))
+        if listened(self.odom_pub):
+            out.append((self.odom_pub, rm.odometry_message(t, p.X, p.Y, p.yaw, p.speed, p.lateral_velocity,
+                                                           p.yaw_rate, frame_id=MAP_FRAME)))
+        if listened(self.truth_pub):
+            out.append((self.truth_pub, JointState(
+                header=Header(stamp=rm.to_time_msg(t), frame_id=rm.TRACTOR_FRAME), name=['hitch'],
+                position=[p.hitch_angle], velocity=[p.hitch_rate], effort=[math.nan])))
         if t + 1e-9 >= self._next_rig:
             self._next_rig = t + self.rig_period
-            out.append((self.rig_pub, self._markers(t)))
+            self._path.append(Point(x=p.X, y=p.Y, z=0.0))     # the whole path for a late subscriber
+            if listened(self.rig_pub):
+                out.append((self.rig_pub, self._markers(t)))
         return out
 
     def _publish(self, outbox: list[tuple[Any, Any]]) -> None:
@@ -374,8 +392,6 @@ class TruckPlantNode(CanNode):
             m.scale.x, m.scale.y, m.scale.z = length, width, 3.0
             m.color.r, m.color.g, m.color.b, m.color.a = *rgb, 0.9
             out.append(m)
-        plant = self.run.plant
-        self._path.append(Point(x=plant.X, y=plant.Y, z=0.0))
         path = Marker(ns='rig/path', id=2, type=Marker.LINE_STRIP, action=Marker.ADD)
         path.header.stamp, path.header.frame_id = stamp, MAP_FRAME
         path.pose.orientation.w = 1.0
