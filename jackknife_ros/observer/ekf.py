@@ -54,11 +54,12 @@ The numeric hot path (model, Jacobian, covariance propagation, Joseph updates, w
 conditioning, the warning's forward prediction) is in :mod:`jackknife_ros.observer.kernels` as flat scalar
 functions compiled with numba when available (``JACKKNIFE_NO_NUMBA=1`` runs the same functions
 interpreted, with identical outputs; ``test_ekf_core.py``); one compiled call
-(:func:`jackknife_ros.observer.step_kernel.ekf_step_monitored`) does a whole predict-and-update
-step with its bookkeeping (NIS monitor, variance caps, divergence tests, the low-observability
-hold), another (:func:`jackknife_ros.observer.road_estimates.road_step`) the slip filters and the
-friction and mass estimates; Python keeps the strings, re-initialisation and the warning's state
-machine. ``test_ekf_model.py`` checks the kernels against
+(:func:`jackknife_ros.observer.step_kernel.ekf_step_monitored`) does a whole dynamic step: the
+slip filters and the friction and mass estimates
+(:func:`jackknife_ros.observer.road_estimates.road_step`, called alone in the kinematic mode), then
+predict and update with their bookkeeping (NIS monitor, variance caps, divergence tests, the
+low-observability hold) on state and constant vectors it updates in place; Python keeps the
+strings, re-initialisation and the warning's state machine. ``test_ekf_model.py`` checks the kernels against
 :class:`~jackknife_ros.vehicle.observer_model.ObserverModel` to rounding.
 """
 from __future__ import annotations
