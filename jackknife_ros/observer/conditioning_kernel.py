@@ -366,7 +366,11 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     stand_in = math.nan
     if braking and slip_speed:
         stand_in = lost_wheel_slip(usable, k0, k1, k2)
-        k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2, stand_in)
+        if tractor_abs == ABS_ACTIVE:
+            # Only wheels an ABS holds near their slip peak are alike: in a jackknife the rig
+            # decelerates without brakes, its wheels' slips say little, and the lowest of another
+            # axle's moved a dlc-curve jackknife's estimate by up to 36°.
+            k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2, stand_in)
         if not (math.isfinite(k0) or math.isfinite(k1) or math.isfinite(k2)):
             status |= _SLIP_UNKNOWN
         # A braked tractor axle whose wheels are lost is not free rolling: the other tractor axle's
