@@ -283,3 +283,18 @@ def test_the_lateral_accelerometer_is_judged_with_the_sideslip_an_abs_stop_allow
         assert flagged is None
     else:
         assert flagged is not None and flagged <= 0.5
+
+
+@pytest.mark.parametrize('abs_cycling', [True, False])
+def test_a_lost_hub_takes_the_stand_in_slip_only_while_the_abs_cycles_the_wheels(abs_cycling):
+    from jackknife_ros.observer import fault_kernels as fk
+    from jackknife_ros.observer.conditioning_kernel import lost_wheel_slip, one_hub_lost_slips
+    usable = np.ones(fk.N_CHANNELS, dtype=np.bool_)
+    usable[fk.HUB0] = False                     # L1 lost: the steer axle's slip is R1's alone
+    k = (-0.07, -0.12, -0.10)                   # R1 7 %, drive axles 12 % and 10 %
+    stand_in = lost_wheel_slip(usable, *k)
+    assert stand_in == -0.12                    # the lowest of the fully sensed axles
+    got = one_hub_lost_slips(usable, *k, stand_in, abs_cycling)
+    # Cycled by an ABS, the wheels of the rig are alike and the lost one is taken at the stand-in;
+    # without (a jackknife decelerating by tire scrub) the axle keeps its own wheel's slip.
+    assert got == ((-0.12, -0.12, -0.10) if abs_cycling else k)

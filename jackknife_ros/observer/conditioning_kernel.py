@@ -227,14 +227,19 @@ def lost_wheel_slip(usable, k0: float, k1: float, k2: float) -> float:
 
 
 @njit
-def one_hub_lost_slips(usable, k0: float, k1: float, k2: float, stand_in: float) -> tuple:
+def one_hub_lost_slips(usable, k0: float, k1: float, k2: float, stand_in: float, abs_cycling: bool) -> tuple:
     """The select-low slips ``k0 … k2`` of the three tractor axles under braking, where one hub of
     an axle is lost: such an axle's slip is its other wheel's alone, which is never more than the
     select-low of both. ABS-cycled wheels of one axle differ by their loads (in the ABS
     brake-in-turn run one steer wheel at 13 % slip, the other at 7 %; losing the first hub halved the
-    axle's slip and moved the hitch estimate by 1.9°): the lower of it and ``stand_in``
-    (:func:`lost_wheel_slip`) is taken."""
+    axle's slip and moved the hitch estimate by 1.9°): while the tractor's ABS cycles them
+    (``abs_cycling``) the lower of it and ``stand_in`` (:func:`lost_wheel_slip`) is taken. Only
+    wheels an ABS holds near their slip peak are alike: in a jackknife the rig decelerates without
+    brakes, its wheels' slips say little, and the lowest of another axle's grew a dlc-curve
+    jackknife's estimate error from 4° to 41°."""
     out = [k0, k1, k2]
+    if not abs_cycling:
+        return k0, k1, k2
     for a in range(3):
         if usable[HUB0 + 2 * a] != usable[HUB0 + 2 * a + 1] and stand_in < out[a]:
             out[a] = stand_in
@@ -366,11 +371,7 @@ def condition_frame(t: float, dt: float, yaw_rate: float, lateral_accel: float, 
     stand_in = math.nan
     if braking and slip_speed:
         stand_in = lost_wheel_slip(usable, k0, k1, k2)
-        if tractor_abs == ABS_ACTIVE:
-            # Only wheels an ABS holds near their slip peak are alike: in a jackknife the rig
-            # decelerates without brakes, its wheels' slips say little, and the lowest of another
-            # axle's moved a dlc-curve jackknife's estimate by up to 36°.
-            k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2, stand_in)
+        k0, k1, k2 = one_hub_lost_slips(usable, k0, k1, k2, stand_in, tractor_abs == ABS_ACTIVE)
         if not (math.isfinite(k0) or math.isfinite(k1) or math.isfinite(k2)):
             status |= _SLIP_UNKNOWN
         # A braked tractor axle whose wheels are lost is not free rolling: the other tractor axle's
