@@ -15,7 +15,7 @@ import pytest
 
 from jackknife_ros.observer.covariance import cap, repair, unpack
 from jackknife_ros.observer.kernels import ldl_positive, propagate, scalar_update
-from jackknife_ros.observer.kernels import slip_derating as slip_derating_scalar
+from jackknife_ros.observer.tire_kernels import slip_derating as slip_derating_scalar
 from jackknife_ros.observer.model_kernel import TireCoefficientCache, _Kernel
 from jackknife_ros.vehicle.load_transfer import tire_loads
 from jackknife_ros.vehicle.observer_model import ObserverModel

@@ -87,13 +87,13 @@ class EkfObserverNode(Node):
         self.counts: Counter[str] = Counter()   # out_of_order, clock_reset, callback_error, ...
         # No QoS-event handlers (plumbing.QUIET_PUBLISHER): about half of the node's executor time
         # at 100 Hz went to polling them.
-        pub_events, sub_events = QUIET_PUBLISHER, QUIET_SUBSCRIPTION
-        self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS, event_callbacks=pub_events)
+        self.hitch_pub = self.create_publisher(JointState, rm.HITCH_TOPIC, rm.HITCH_QOS,
+                                               event_callbacks=QUIET_PUBLISHER)
         self.warning_pub = self.create_publisher(rm.DiagnosticArray, rm.WARNING_TOPIC, rm.WARNING_QOS,
-                                                 event_callbacks=pub_events)
+                                                 event_callbacks=QUIET_PUBLISHER)
         self._warning_msg = rm.WarningMessage(hardware_id=self.vehicle.name)   # refilled every step
         self.diag_pub = self.create_publisher(rm.DiagnosticArray, rm.DIAGNOSTICS_TOPIC, rm.DIAGNOSTICS_QOS,
-                                              event_callbacks=pub_events)
+                                              event_callbacks=QUIET_PUBLISHER)
         # The IMU last: a single-threaded executor serves a node's ready subscriptions in the order
         # they were made, and with trigger imu the step then has the steering, wheel speeds and
         # brake status that came with its IMU sample (as the plant publishes them, and as in replay).
@@ -102,7 +102,7 @@ class EkfObserverNode(Node):
                                           (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status),
                                           (Imu, rm.IMU_TOPIC, self._on_imu)):
             self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_QOS,
-                                     event_callbacks=sub_events)
+                                     event_callbacks=QUIET_SUBSCRIPTION)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
         self.diag_timer = self.create_timer(p.diagnostics_period, self._guard(self.publish_diagnostics),
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))

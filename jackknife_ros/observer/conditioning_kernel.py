@@ -237,9 +237,9 @@ def one_hub_lost_slips(usable, k0: float, k1: float, k2: float, stand_in: float,
     wheels an ABS holds near their slip peak are alike: in a jackknife the rig decelerates without
     brakes, its wheels' slips say little, and the lowest of another axle's grew a dlc-curve
     jackknife's estimate error from 4° to 41°."""
-    out = [k0, k1, k2]
     if not abs_cycling:
         return k0, k1, k2
+    out = [k0, k1, k2]
     for a in range(3):
         if usable[HUB0 + 2 * a] != usable[HUB0 + 2 * a + 1] and stand_in < out[a]:
             out[a] = stand_in

@@ -27,8 +27,7 @@ from typing import Any
 import numpy as np
 
 from jackknife_ros.common.jit import HAVE_NUMBA, njit
-from jackknife_ros.observer.tire_kernels import (  # noqa: F401  (slip_derating, compose_coefficients: the kernels' API)
-    _axle_force_only, axle_force, compose_coefficients, slip_derating)
+from jackknife_ros.observer.tire_kernels import _axle_force_only, axle_force, compose_coefficients
 
 
 #: Container for the constant vectors passed to the kernels: numba unboxes a float array much

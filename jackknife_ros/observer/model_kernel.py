@@ -9,7 +9,7 @@ import numpy as np
 
 from jackknife_ros.common.jit import HAVE_NUMBA, njit
 from jackknife_ros.observer import kernels as core
-from jackknife_ros.observer.tire_kernels import friction_factors
+from jackknife_ros.observer.tire_kernels import compose_coefficients, friction_factors
 from jackknife_ros.vehicle.linear_model import AxleLayout, centripetal_column, force_lever_matrix, mass_matrix
 from jackknife_ros.vehicle.load_transfer import hub_loads_kernel, load_geometry
 from jackknife_ros.vehicle import tire as tr
@@ -53,9 +53,6 @@ class _Kernel:
     def rk4(self, v: float, r: float, q: float, g: float, delta: float, u: float, G: tuple,
             h: float) -> tuple[float, float, float, float]:
         return core.model_rk4(v, r, q, g, delta, u, G, self.geom, self.P, self.w, h)
-
-
-slip_derating_scalar = core.slip_derating
 
 
 @njit
@@ -137,7 +134,7 @@ class TireCoefficientCache:
             self._refresh(ax, ay)
         k0, k1, k2, k3, k4 = kappa
         ratio, slip_scale = self.friction_factors(mu)
-        return core.compose_coefficients(self._base, float(k0), float(k1), float(k2), float(k3),
+        return compose_coefficients(self._base, float(k0), float(k1), float(k2), float(k3),
                                          float(k4), ratio, slip_scale)
 
     def friction_factors(self, mu: float) -> tuple[float, float]:

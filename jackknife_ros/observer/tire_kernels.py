@@ -74,13 +74,15 @@ def compose_coefficients(base: tuple, k0: float, k1: float, k2: float, k3: float
 
 
 @njit
+def _group(G: tuple, k: int) -> tuple:
+    """Tire group ``k``'s pure-slip coefficients ``(A, B, B(1−E), C, E)`` in ``G``."""
+    return G[5 * k], G[5 * k + 1], G[5 * k + 2], G[5 * k + 3], G[5 * k + 4]
+
+
+@njit
 def _group_force_slope(G: tuple, k: int, x: float) -> tuple:
     """Pure-slip force of tire group ``k`` at slip angle ``x`` (rad), SAE sign, and its slope."""
-    A = G[5 * k]
-    B = G[5 * k + 1]
-    D = G[5 * k + 2]
-    C = G[5 * k + 3]
-    E = G[5 * k + 4]
+    A, B, D, C, E = _group(G, k)
     ba = B * x
     z = D * x + E * math.atan(ba)
     phi = C * math.atan(z)
@@ -125,11 +127,7 @@ def axle_force(G: tuple, i: int, al: float) -> tuple:
 def _group_force(G: tuple, k: int, x: float) -> float:
     # The force of _group_force_slope without its slope, on purpose: the integrator evaluates the
     # forces four times per sub-step and never needs the cosine and the derivative.
-    A = G[5 * k]
-    B = G[5 * k + 1]
-    D = G[5 * k + 2]
-    C = G[5 * k + 3]
-    E = G[5 * k + 4]
+    A, B, D, C, E = _group(G, k)
     return A * math.sin(C * math.atan(D * x + E * math.atan(B * x)))
 
 
