@@ -19,8 +19,8 @@ entities per wake-up, which was a quarter of the graph's CPU per period under th
 subscriptions take the message info (the publisher's timestamp for the bag), and the events
 executor of these wheels fails on such a callback (``SystemError: null argument to internal
 routine``). Both give the same run: nothing in the lockstep chain waits on a timer, and a wake-up
-is queued behind the messages published before it. (The node processes keep the single-threaded
-one: :func:`jackknife_ros.nodes.plumbing.run`.)
+is queued behind the messages published before it. (Of the node processes only ``ekf_observer``
+spins the events executor: :func:`jackknife_ros.nodes.plumbing.run`.)
 """
 from __future__ import annotations
 

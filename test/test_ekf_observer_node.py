@@ -316,3 +316,44 @@ def test_main_exits_with_an_error_code_on_a_missing_config(capsys):
         guard.cancel()
     assert code == 1
     assert 'no_such_tuning' in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_the_observer_process_serves_its_timer_and_stops_on_a_signal(ros_context, tmp_path, sig):
+    """The node process spins rclpy's events executor in slices (its ``spin()`` in these wheels
+    returns neither on shutdown nor on SIGTERM): it steps on its timer and publishes warnings, and
+    either signal ends it with status 0 within a few seconds."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    proc = subprocess.Popen([sys.executable, '-m', 'jackknife_ros.nodes.ekf_observer', '--ros-args', '-p',
+                             'vehicle:=half_gvw'], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    probe = Node('observer_probe', context=ros_context)
+    got: list[DiagnosticArray] = []
+    probe.create_subscription(DiagnosticArray, rm.WARNING_TOPIC, got.append, rm.WARNING_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(probe)
+    try:
+        # A fresh machine may compile the kernels first: allow minutes to start.
+        end = time.monotonic() + 240.0
+        while proc.poll() is None and len(got) < 20 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.1)
+        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        assert len(got) >= 20, 'no warnings from the observer process'
+        proc.send_signal(getattr(signal, sig))
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, out[-3000:]
+    assert 'Traceback' not in out, out[-3000:]

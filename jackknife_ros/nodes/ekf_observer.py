@@ -252,8 +252,9 @@ class EkfObserverNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
-    """Console entry point (``ros2 run jackknife_ros ekf_observer --ros-args ...``)."""
-    return run(EkfObserverNode, args)
+    """Console entry point (``ros2 run jackknife_ros ekf_observer --ros-args ...``). Subscriptions,
+    publishers and timers only: the events executor serves it (:func:`~jackknife_ros.nodes.plumbing.run`)."""
+    return run(EkfObserverNode, args, events=True)
 
 
 if __name__ == '__main__':

@@ -30,6 +30,7 @@ from rcl_interfaces.msg import (
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
@@ -45,6 +46,8 @@ P = TypeVar('P', bound=Config)
 #: topics) instead of up to 5 ms; realtime bench_graph, loaded 2-core machine: periods answered in
 #: time 84 % -> 89 % in the same session.
 GIL_SWITCH_INTERVAL = 0.0005
+#: s: how long an events executor spins before the context is checked for a shutdown.
+EVENTS_SPIN_SLICE = 0.1
 
 #: QoS-event callbacks for the nodes' own publishers and subscriptions: none. rclpy's default
 #: handlers (two per publisher and subscription) log an incompatible QoS or message type, but the
@@ -248,19 +251,22 @@ def _quiet_interrupts() -> Iterator[None]:
         sys.unraisablehook = previous
 
 
-def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+def run(factory: Callable[[], Node], args: Sequence[str] | None = None, events: bool = False) -> int:
     """Set the GIL switch interval (:data:`GIL_SWITCH_INTERVAL`), initialise rclpy, build the node,
-    spin it on a single-threaded executor until SIGINT/SIGTERM or shutdown, clean up. Returns the
-    process exit code (1 on a configuration error, printed as one line).
+    spin it until SIGINT/SIGTERM or shutdown, clean up. Returns the process exit code (1 on a
+    configuration error, printed as one line).
 
-    Not rclpy's ``EventsExecutor``, although it serves a plain subscription with less CPU (500
-    IMU messages at 100 Hz from another process: 0.69 s of CPU against 1.05 s): in these wheels
-    its ``spin()`` neither returns on a context shutdown nor ends on SIGTERM (the process stayed
-    up, 25-30 % of a core busy, until killed), it rejects guard conditions, and under a burst its
-    timers run ahead of the waiting subscriptions, which then drop beyond their KEEP_LAST depth
-    (``bench/bench_graph.py --executors``, back to back). The one-process graph, which spins
-    with ``spin_once`` and whose lockstep chain waits on no timer, does use it
-    (:mod:`sim_nodes.graph`)."""
+    The executor is single-threaded unless ``events``: rclpy's ``EventsExecutor``, which does not
+    rebuild a wait set of every entity on each wake-up and serves subscriptions with less CPU (the
+    ``ekf_observer`` process at 100 Hz, ``bench_observer_latency.py``: 28 % of a core against 49 %
+    on the same machine). Only a node made of plain subscriptions, publishers and timers may ask
+    for it: in these wheels it rejects guard conditions (the CAN endpoints' receive wake-up), fails
+    on a callback that takes the message info (the recorder), and under a burst its timers run
+    ahead of the waiting subscriptions, which then drop beyond their KEEP_LAST depth
+    (``bench/bench_graph.py --executors``, back to back). Its ``spin()`` returns neither on a
+    context shutdown nor on SIGTERM (the process stayed up, 25-30 % of a core busy, until
+    killed), so it spins in slices of :data:`EVENTS_SPIN_SLICE` and checks the context between
+    them. The one-process graph uses it too (:mod:`sim_nodes.graph`)."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     rclpy.init(args=list(args) if args is not None else None)
     node: Node | None = None
@@ -268,9 +274,15 @@ def run(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     try:
         with _quiet_interrupts():
             node = factory()
-        executor = SingleThreadedExecutor(context=node.context)
-        executor.add_node(node)
-        executor.spin()
+        if events:
+            executor = EventsExecutor(context=node.context)
+            executor.add_node(node)
+            while rclpy.ok(context=node.context):
+                executor.spin_once(timeout_sec=EVENTS_SPIN_SLICE)
+        else:
+            executor = SingleThreadedExecutor(context=node.context)
+            executor.add_node(node)
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, NodeConfigError, CanBusError, OSError) as exc:
