@@ -152,6 +152,7 @@ def test_installed_node_starts_and_exits_cleanly_on_sigint(colcon_install, ros_c
     import signal
     import time
 
+    from _processes import stop_cleanly
     from rclpy.node import Node
 
     path = colcon_install / 'jackknife_ros' / 'lib' / 'jackknife_ros' / exe
@@ -177,15 +178,12 @@ def test_installed_node_starts_and_exits_cleanly_on_sigint(colcon_install, ros_c
         assert built(), f'{exe} never finished starting'
         time.sleep(2.0)
         assert proc.poll() is None, f'{exe} died while running: {proc.communicate()[0][-3000:]}'
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=15)
+        out = stop_cleanly(proc, signal.SIGINT, timeout=15)
     finally:
         probe.destroy_node()
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, out[-3000:]
-    assert 'Traceback' not in out, out[-3000:]
     if exe == 'mcap_recorder':
         # closed on the signal: a complete bag with rosbag2's metadata
         from jackknife_ros.bag import BagReader

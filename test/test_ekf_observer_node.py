@@ -328,6 +328,7 @@ def test_the_observer_process_serves_its_timer_and_stops_on_a_signal(ros_context
     import subprocess
     import sys
 
+    from _processes import stop_cleanly
     from diagnostic_msgs.msg import DiagnosticArray
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
@@ -347,13 +348,10 @@ def test_the_observer_process_serves_its_timer_and_stops_on_a_signal(ros_context
             ex.spin_once(timeout_sec=0.1)
         assert proc.poll() is None, proc.communicate()[0][-3000:]
         assert len(got) >= 20, 'no warnings from the observer process'
-        proc.send_signal(getattr(signal, sig))
-        out, _ = proc.communicate(timeout=20)
+        stop_cleanly(proc, getattr(signal, sig), timeout=20)
     finally:
         ex.shutdown()
         probe.destroy_node()
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 0, out[-3000:]
-    assert 'Traceback' not in out, out[-3000:]
