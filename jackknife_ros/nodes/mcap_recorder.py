@@ -230,6 +230,12 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A signal's shutdown that lands between the executor's context check and its new wait set
+        # surfaces as RCLError ("the given context is not valid"): a stop, not a crash. The bag is
+        # closed below either way.
+        if rclpy.ok():
+            raise
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
