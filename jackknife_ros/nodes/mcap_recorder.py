@@ -12,8 +12,8 @@ QoS that matches every publisher (:func:`jackknife_ros.bag.playback.recording_qo
 offered QoS and type hash go into the bag. A message is logged at the node's clock (simulation time
 under ``use_sim_time``) when its callback runs; its publish time is the DDS source timestamp.
 
-Shutdown: on SIGINT/SIGTERM rclpy shuts the context down, ``spin`` returns, and ``main`` closes the
-bag (last chunk, summary, footer, ``metadata.yaml``): every message received is in a valid file.
+Shutdown: on SIGINT/SIGTERM rclpy shuts the context down, the spin returns, and ``main`` (the
+nodes' shared :func:`~jackknife_ros.nodes.plumbing.run`) closes the bag (last chunk, summary, footer, ``metadata.yaml``): every message received is in a valid file.
 ``destroy_node`` closes it too, for in-process use.
 """
 from __future__ import annotations
@@ -25,9 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
@@ -36,7 +34,7 @@ from jackknife_ros import topics
 from jackknife_ros.bag import INFINITE_NS, BagError, BagWriter, OfferedQos
 from jackknife_ros.bag.playback import recording_qos
 from jackknife_ros.common.config import Config, setting
-from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters
+from jackknife_ros.nodes.plumbing import NodeConfigError, declare_parameters, run
 
 #: The topics of the jackknife graph: every observer input (replay needs them all), its outputs,
 #: the simulator's truth and the brake and visualisation topics.
@@ -107,9 +105,12 @@ class McapRecorder(Node):
             raise NodeConfigError(f"mcap_recorder: parameter 'output': cannot create {bag_dir}: "
                                   f'{exc.strerror or exc}') from None
         self.bag_dir = bag_dir
-        self.writer = BagWriter(bag_dir / f'{bag_dir.name}_0.mcap', chunk_size=p.chunk_size,
-                                compression=None if p.compression == 'none' else p.compression,
-                                flush_interval_s=p.flush_interval, metadata_yaml=True)
+        try:
+            self.writer = BagWriter(bag_dir / f'{bag_dir.name}_0.mcap', chunk_size=p.chunk_size,
+                                    compression=None if p.compression == 'none' else p.compression,
+                                    flush_interval_s=p.flush_interval, metadata_yaml=True)
+        except BagError as exc:
+            raise NodeConfigError(f"mcap_recorder: parameter 'output': {exc}") from None
         self.path = self.writer.path
         #: topic → messages written
         self.counts: dict[str, int] = {}
@@ -219,27 +220,10 @@ class McapRecorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = McapRecorder()
-    except (NodeConfigError, BagError, OSError) as exc:
-        print(f'error: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # A signal's shutdown that lands between the executor's context check and its new wait set
-        # surfaces as RCLError ("the given context is not valid"): a stop, not a crash. The bag is
-        # closed below either way.
-        if rclpy.ok():
-            raise
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Console entry point (``ros2 run jackknife_ros mcap_recorder --ros-args ...``): spun on the
+    single-threaded executor (its callbacks take the message info, which the events executor of
+    these wheels fails on); the bag is closed on SIGINT/SIGTERM (:func:`~jackknife_ros.nodes.plumbing.run`)."""
+    return run(McapRecorder, args)
 
 
 if __name__ == '__main__':
