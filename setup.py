@@ -1,7 +1,9 @@
 """ament_python build of jackknife_ros (the observer) and sim_nodes (the simulator)."""
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
+from setuptools.command.build_py import build_py
 
 PACKAGE = 'jackknife_ros'
 
@@ -16,8 +18,31 @@ NODE_ENTRY_POINTS: list[str] = [
     'brake_controller = sim_nodes.nodes.brake_controller:main',
 ]
 
+
+
+class BuildPyWithKernelCache(build_py):
+    """``build_py`` that also carries numba's on-disk cache of the compiled kernels (``__pycache__/
+    *.nbi, *.nbc``, written by ``jackknife warmup``) into the build, so that an install made from a
+    warmed tree starts its nodes without compiling (about 1.5 min of CPU on a slow machine).
+
+    numba (0.68, pinned) keys the cache on each kernel's source (a hash of the file's content), its
+    bytecode and the CPU, not on the file's path or time: an index that does not match the
+    installed file or the machine is ignored and the kernel compiled as without it.
+    """
+
+    def run(self) -> None:
+        super().run()
+        for package in self.packages:
+            parts = package.split('.')
+            for cached in sorted(Path(__file__).resolve().parent.joinpath(*parts, '__pycache__').glob('*.nb[ic]')):
+                target = Path(self.build_lib, *parts, '__pycache__')
+                self.mkpath(str(target))
+                self.copy_file(str(cached), str(target / cached.name))
+
+
 setup(
     name=PACKAGE,
+    cmdclass={'build_py': BuildPyWithKernelCache},
     version='0.1.0',
     packages=find_packages(include=['jackknife_ros', 'jackknife_ros.*', 'sim_nodes', 'sim_nodes.*']),
     package_data={'jackknife_ros': ['py.typed']},

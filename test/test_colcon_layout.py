@@ -32,8 +32,10 @@ def colcon_install(tmp_path_factory) -> Path:
         pytest.skip('colcon is not installed in this environment')
     ws = tmp_path_factory.mktemp('ws')
     src = ws / 'src' / 'jackknife_ros'
+    # The checkout's numba cache (``__pycache__/*.nbi, *.nbc``, from ``make venv``'s warmup) comes
+    # along: the build installs it, so the node tests start without compiling (setup.py).
     shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(
-        '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info', 'bags', 'docs', 'out'))
+        '.venv', '.git', 'build', 'install', 'log', '*.pyc', '*.egg-info', 'bags', 'docs', 'out'))
     env = dict(os.environ, COLCON_HOME=str(ws / '.colcon'))
     res = subprocess.run([str(COLCON), 'build', '--base-paths', 'src', '--event-handlers',
                           'console_direct-'], cwd=ws, env=env, capture_output=True, text=True,
@@ -133,6 +135,22 @@ def _node_args(exe: str, tmp: Path) -> list[str]:
         'bag_player': ['-p', f'bag:={_small_bag(tmp / "small.mcap")}', '-p', 'loop:=true'],
         'stability_controller': ['-p', f'can_channel:={channel}'],
     }[exe]
+
+
+@pytest.mark.slow
+def test_the_build_installs_the_checkouts_kernel_cache(colcon_install):
+    """numba's cache of the checkout (``jackknife warmup``) is installed next to each module; numba
+    takes an index only for the very source it was written for (a hash of the file)."""
+    site = next((colcon_install / 'jackknife_ros').glob('lib/python3*/site-packages'))
+    cached = sorted(p.relative_to(REPO) for pkg in ('jackknife_ros', 'sim_nodes')
+                    for p in (REPO / pkg).rglob('__pycache__/*.nbi'))
+    if not cached:
+        pytest.skip('the checkout has no numba cache (run `jackknife warmup`)')
+    for rel in cached:
+        assert (site / rel).is_file(), rel
+    sources = {rel.parent.parent / (rel.name.split('.')[0] + '.py') for rel in cached}
+    for src in sorted(sources):
+        assert (site / src).read_bytes() == (REPO / src).read_bytes(), src
 
 
 @pytest.mark.slow
