@@ -182,8 +182,18 @@ time:
 kinematic:
   # Below speed_enter (m/s) the dynamic model (slip angles divide by u) is replaced by the no-slip
   # kinematic hitch model; above speed_exit the EKF resumes. Not in the source (it ran at speed).
-  speed_enter: 2.5
-  speed_exit: 3.5
+  # Chosen on the detection study's 700 training runs (issue #10): the end of a braked stop is where
+  # the EKF's articulation error grew (on its 40 worst runs 98.6 % of the squared error at < 12 m/s,
+  # RMS 9-11 deg below 8 m/s, the kinematic model's 5-8 deg there): the yaw rate and Ay carry
+  # little of the hitch dynamics at walking-to-cycling speeds and the tires' slip angles, divided
+  # by u, are what the model gets most wrong. Enter/exit 2.5/3.5 (before): false alarms 10/490,
+  # RMS p95 4.30 deg; 4/5: 10, 3.83; 5/6: 9, 3.57; 6/7: 10, 3.62; 7/8: 11, 3.84; 8/9: 15, 4.06
+  # (early alarms 73/78 jackknifes and 171/210 positive runs at every setting). 4/5 is the band in
+  # which the warning is disarmed (warning.disarm_speed/arm_speed): the no-slip model has no tire
+  # dynamics to warn from, so the warning never runs on it (test_ekf checks the shipped file). 5/6 let
+  # it run on the kinematic estimate between 4 and 5 m/s, which raised two held-out false alarms.
+  speed_enter: 4.0
+  speed_exit: 5.0
   standstill_speed: 0.3
   # Process noise of γ in kinematic mode (rad²/s) and the γ σ assumed when powered up slowly.
   hitch_angle_noise_density: 1.0e-5

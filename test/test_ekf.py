@@ -61,9 +61,7 @@ def errors_deg(outs, tr: ev.TruthRun, t_from: float = 0.0) -> np.ndarray:
     return e[t >= t_from]
 
 
-# ==================================================================================================
-# accuracy on synthetic truth
-# ==================================================================================================
+# -- accuracy on synthetic truth -------------------------------------------------------------------
 #: (scenario, RMS bound °, max bound °) — measured 0.04–0.10° RMS, 0.09–0.21° max (0.01–0.07° RMS without wheel q).
 LINEAR_RUNS = [('sine_2deg_60kph', 0.1, 0.3), ('step_1deg_60kph', 0.1, 0.3), ('step_2deg_60kph', 0.1, 0.3),
                ('step_3deg_60kph', 0.15, 0.4), ('steady_curve_70kph', 0.15, 0.4),
@@ -78,7 +76,10 @@ def test_hitch_angle_error_on_stable_runs(name, rms_max, abs_max):
     assert np.all(np.isfinite(e))
     assert np.sqrt(np.mean(e ** 2)) < rms_max
     assert np.max(np.abs(e)) < abs_max
-    assert all(o.mode == 'dynamic' for o in outs) and obs.reinit_count == 0
+    # Dynamic throughout, except the end of a braked run's stop below the kinematic speed.
+    exit_speed = load_observer_config().kinematic_speed_exit
+    assert all(o.mode == 'dynamic' or (o.mode == 'kinematic' and o.speed < exit_speed)
+               for o in outs) and obs.reinit_count == 0
     # The reported σ is honest: at least ~90 % of the errors within 3σ.
     std = np.degrees([o.hitch_angle_std for o in outs])
     assert np.mean(np.abs(e) <= 3 * std) > 0.9
@@ -122,9 +123,7 @@ def test_tracks_the_jackknife_while_small_and_warns_before_box_exit(name):
     assert t_exit - t[np.argmax(lv >= 1)] > 0.04            # measured 0.06 s / 0.13 s (eq. 5.89: 0.14 / 0.15)
 
 
-# ==================================================================================================
-# bad input: predict-only with a status, never an exception
-# ==================================================================================================
+# -- bad input: predict-only with a status, never an exception -------------------------------------
 def _clean(name='steady_curve_70kph'):
     return [copy.copy(f) for f in frames(name)]
 
@@ -250,9 +249,7 @@ def test_time_gap_reinitialises_with_diagnostic():
     assert np.max(np.abs(errors_deg(outs[300:], tr, t_from=fr[300].t + 1.5))) < 0.3
 
 
-# ==================================================================================================
-# NIS gating and covariance health
-# ==================================================================================================
+# -- NIS gating and covariance health --------------------------------------------------------------
 def test_nis_gate_rejects_an_injected_outlier_and_reports_it():
     fr = _clean()
     _, ref = run(_clean())
@@ -326,9 +323,7 @@ def test_long_predict_only_stretch_stays_bounded_and_capped():
     assert np.linalg.eigvalsh(obs.covariance).min() > 0
 
 
-# ==================================================================================================
-# low speed and divergence
-# ==================================================================================================
+# -- low speed and divergence ----------------------------------------------------------------------
 def test_yard_turn_runs_the_kinematic_model():
     tr = truth('yard_turn')
     _, outs = run(frames('yard_turn'))
@@ -342,7 +337,9 @@ def test_yard_turn_runs_the_kinematic_model():
 def test_mode_switch_has_hysteresis():
     """Accelerate through the switch speeds with noise on the wheel speeds: one switch, no chatter."""
     p = vehicle()
-    scn = ev.SyntheticScenario('accel', 6.0, 1.5, steer=lambda t: 0.0, accel=lambda t: 0.6)
+    c = load_observer_config()   # from 1 m/s below the entry speed to 1 m/s above the exit speed
+    start, end = c.kinematic_speed_enter - 1.0, c.kinematic_speed_exit + 1.0
+    scn = ev.SyntheticScenario('accel', (end - start) / 0.6, start, steer=lambda t: 0.0, accel=lambda t: 0.6)
     fr = ev.make_frames(ev.simulate_truth(scn, p), ev.SensorNoise(wheel_speed_std=0.3, seed=2))
     _, outs = run(fr)
     modes = [o.mode for o in outs]
@@ -396,9 +393,7 @@ def test_internal_error_is_caught_and_reported(monkeypatch):
     assert obs.step(fr[101]).mode in ('dynamic', 'predict_only')
 
 
-# ==================================================================================================
-# model error: payload and friction
-# ==================================================================================================
+# -- model error: payload and friction -------------------------------------------------------------
 @pytest.mark.parametrize('truth_vehicle, payload, rms_max, abs_max', [
     ('half_gvw', 0.7, 0.5, 1.0), ('half_gvw', 1.3, 0.5, 1.0), ('empty', 1.0, 1.0, 2.0)])
 def test_wrong_payload_still_bounded(truth_vehicle, payload, rms_max, abs_max):
@@ -529,9 +524,7 @@ def test_friction_slip_exponent_sets_how_the_tire_curve_scales_with_mu(p, stiffn
     assert peak[0.3] / peak[0.55] == pytest.approx(0.3 / 0.55, rel=0.02)
 
 
-# ==================================================================================================
-# low-observability regime (every axle locked)
-# ==================================================================================================
+# -- low-observability regime (every axle locked) --------------------------------------------------
 def _all_locked_frames(lock_at: float = 3.0):
     """A steady curve at 60 km/h, then every axle (trailer included) locks at ``lock_at``: the truth
     is the observer's own model, so only the regime logic is under test."""

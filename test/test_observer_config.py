@@ -68,3 +68,11 @@ def test_partial_config_overrides_only_what_it_names():
     cfg = ObserverConfig.from_mapping({'ekf': {'gate_nis': 6.63}, 'warning': {'hitch_angle_limit_deg': 6}})
     assert cfg.gate_nis == 6.63 and cfg.warning.hitch_angle_limit == pytest.approx(6 * DEG)
     assert cfg.yaw_rate_std == ObserverConfig().yaw_rate_std
+
+
+def test_the_warning_is_disarmed_wherever_the_kinematic_model_runs():
+    """The no-slip model has no tire dynamics to warn from: the shipped kinematic band lies inside the
+    warning's disarmed band, decelerating (enter ≤ disarm) and accelerating (exit ≤ arm)."""
+    c = load_observer_config()
+    assert c.kinematic_speed_enter <= c.warning.disarm_speed
+    assert c.kinematic_speed_exit <= c.warning.arm_speed

@@ -120,9 +120,9 @@ class ObserverConfig(Config):
     max_gap: float = setting(0.5, 's', 'a gap between frames longer than this re-initialises the filter',
                              key='time.max_gap', gt=0)
     # kinematic mode
-    kinematic_speed_enter: float = setting(2.5, 'm/s', 'below this the no-slip kinematic model runs',
+    kinematic_speed_enter: float = setting(4.0, 'm/s', 'below this the no-slip kinematic model runs',
                                            key='kinematic.speed_enter', gt=0)
-    kinematic_speed_exit: float = setting(3.5, 'm/s', 'above this the EKF resumes', key='kinematic.speed_exit',
+    kinematic_speed_exit: float = setting(5.0, 'm/s', 'above this the EKF resumes', key='kinematic.speed_exit',
                                           gt=0)
     standstill_speed: float = setting(0.3, 'm/s', 'standing still below this', key='kinematic.standstill_speed',
                                       ge=0)
