@@ -19,7 +19,6 @@ NODE_ENTRY_POINTS: list[str] = [
 ]
 
 
-
 class BuildPyWithKernelCache(build_py):
     """``build_py`` that also carries numba's on-disk cache of the compiled kernels (``__pycache__/
     *.nbi, *.nbc``, written by ``jackknife warmup``) into the build, so that an install made from a
@@ -32,12 +31,15 @@ class BuildPyWithKernelCache(build_py):
 
     def run(self) -> None:
         super().run()
+        root = Path(__file__).resolve().parent
         for package in self.packages:
             parts = package.split('.')
-            for cached in sorted(Path(__file__).resolve().parent.joinpath(*parts, '__pycache__').glob('*.nb[ic]')):
+            cached = sorted(root.joinpath(*parts, '__pycache__').glob('*.nb[ic]'))
+            if cached:
                 target = Path(self.build_lib, *parts, '__pycache__')
                 self.mkpath(str(target))
-                self.copy_file(str(cached), str(target / cached.name))
+                for path in cached:
+                    self.copy_file(str(path), str(target / path.name))
 
 
 setup(

@@ -13,8 +13,9 @@ offered QoS and type hash go into the bag. A message is logged at the node's clo
 under ``use_sim_time``) when its callback runs; its publish time is the DDS source timestamp.
 
 Shutdown: on SIGINT/SIGTERM rclpy shuts the context down, the spin returns, and ``main`` (the
-nodes' shared :func:`~jackknife_ros.nodes.plumbing.run`) closes the bag (last chunk, summary, footer, ``metadata.yaml``): every message received is in a valid file.
-``destroy_node`` closes it too, for in-process use.
+nodes' shared :func:`~jackknife_ros.nodes.plumbing.run`) destroys the node, which closes the bag
+(last chunk, summary, footer, ``metadata.yaml``): every message received is in a valid file.
+``destroy_node`` closes it in in-process use as well.
 """
 from __future__ import annotations
 
