@@ -116,7 +116,7 @@ from jackknife_ros.topics import (
 
 __all__ = [
     'IMU_TOPIC', 'STEERING_TOPIC', 'WHEEL_SPEEDS_TOPIC', 'HITCH_TOPIC', 'WARNING_TOPIC',
-    'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
+    'DIAGNOSTICS_TOPIC', 'SENSOR_QOS', 'SENSOR_INPUT_QOS', 'HITCH_QOS', 'WARNING_QOS', 'DIAGNOSTICS_QOS',
     'TRACTOR_FRAME', 'HANDWHEEL_JOINT', 'HITCH_JOINTS', 'WARNING_STATUS_NAME', 'MessageError',
     'to_time_msg', 'imu_message', 'steering_message',
     'wheel_speeds_message', 'frame_messages', 'odometry_message',
@@ -132,6 +132,14 @@ WARNING_STATUS_NAME = 'ekf_observer: jackknife warning'
 
 #: Sensor streams: best effort, volatile, keep last 5 (a late sample is worth less than the next).
 SENSOR_QOS: QoSProfile = qos_profile_sensor_data
+#: What the consumers of the sensor streams (observer, stability controller) subscribe with: best
+#: effort and volatile as published, but half a second of history at 100 Hz instead of 5 samples.
+#: They integrate every sample: one dropped in an executor stall (50 ms on a loaded 2-core host) is
+#: a gap in the estimate, where a queued one is only late, and a step costs tens of µs, so the
+#: backlog clears at once.
+SENSOR_INPUT_QOS: QoSProfile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+                                          reliability=qos_profile_sensor_data.reliability,
+                                          durability=qos_profile_sensor_data.durability)
 #: The estimate stream: reliable (so recorders and plots get every step; a reliable publisher also
 #: serves best-effort subscribers), volatile, keep last 10.
 HITCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,

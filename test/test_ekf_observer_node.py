@@ -173,6 +173,27 @@ def _same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
+def test_a_burst_of_samples_during_an_executor_stall_is_stepped_not_dropped(ros_context, half_gvw):
+    """Thirty sample sets published while the node's executor does not spin (a stall on a loaded
+    host, a bag player ahead of its consumer): the observer steps on every IMU sample once it spins
+    again. With the sensor_data profile's 5-sample history the older samples were dropped (this
+    test failed on it)."""
+    scn = replace(scenario_library(half_gvw)['steady_curve_70kph'], duration=0.5)
+    frames = make_frames(simulate_truth(scn, half_gvw))[:30]
+    node = _observer(ros_context, trigger='imu', use_sim_time=True, vehicle='half_gvw')
+    h = Harness(ros_context, node)
+    try:
+        h.set_clock(0.0)
+        for f in frames:
+            imu, steer, wheels = rm.frame_messages(f)
+            for pub, msg in ((h.steer, steer), (h.wheels, wheels), (h.imu, imu)):
+                pub.publish(msg)
+        h.wait(lambda: node.steps >= len(frames), 5.0, f'{len(frames)} steps (got {node.steps})')
+    finally:
+        h.close()
+    assert node.counts['out_of_order'] == 0 and node.counts['callback_error'] == 0
+
+
 def test_timer_node_in_sim_time_on_a_stable_curve_raises_no_warning(ros_context, half_gvw):
     """Fixed-rate stepping driven by /clock: steps happen at simulation times, the estimate tracks
     the truth, no CAUTION/WARNING, and a late subscriber still gets the latched warning state."""

@@ -101,7 +101,7 @@ class EkfObserverNode(Node):
                                           (JointState, rm.WHEEL_SPEEDS_TOPIC, self._on_wheels),
                                           (JointState, rm.BRAKE_STATUS_TOPIC, self._on_brake_status),
                                           (Imu, rm.IMU_TOPIC, self._on_imu)):
-            self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_QOS,
+            self.create_subscription(msg_type, topic, self._guard(callback), rm.SENSOR_INPUT_QOS,
                                      event_callbacks=QUIET_SUBSCRIPTION)
         self.step_timer = self.create_timer(1.0 / self.rate, self._guard(self._on_timer))
         self.diag_timer = self.create_timer(p.diagnostics_period, self._guard(self.publish_diagnostics),

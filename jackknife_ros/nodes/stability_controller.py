@@ -96,11 +96,11 @@ class StabilityControllerNode(Node):
             self.create_subscription(msg_type, topic, self._guard(callback), qos, event_callbacks=QUIET_SUBSCRIPTION)
         subscribe(JointState, rm.HITCH_TOPIC, self._on_hitch, rm.HITCH_QOS)
         subscribe(rm.DiagnosticArray, rm.WARNING_TOPIC, self._on_warning, rm.WARNING_QOS)
-        subscribe(Imu, rm.IMU_TOPIC, self._on_imu, rm.SENSOR_QOS)
+        subscribe(Imu, rm.IMU_TOPIC, self._on_imu, rm.SENSOR_INPUT_QOS)
         for topic, name, parse in ((rm.STEERING_TOPIC, 'steering', sm.parse_steering),
                                    (rm.WHEEL_SPEEDS_TOPIC, 'wheel_speeds', sm.parse_wheel_speeds),
                                    (rm.BRAKE_STATUS_TOPIC, 'brake_status', sm.parse_brake_status)):
-            subscribe(JointState, topic, self._sensor(name, parse), rm.SENSOR_QOS)
+            subscribe(JointState, topic, self._sensor(name, parse), rm.SENSOR_INPUT_QOS)
         subscribe(JointState, BRAKE_STATE_TOPIC, self._on_brake_state, rm.HITCH_QOS)
         # The node only sends: received frames are not read (no notifier work on virtual).
         self.endpoint = CanEndpoint(p.can_interface, p.can_channel or None, own_addresses=(SA_STABILITY,),
