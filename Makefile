@@ -37,7 +37,7 @@ bench: $(STAMP)
 study: $(STAMP)
 	$(VENV)/bin/jackknife brake-report --out docs
 	$(VENV)/bin/jackknife study brake-in-turn --out docs --jobs 2 --no-run-figures
-	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 480
+	$(VENV)/bin/jackknife study detection --out docs --jobs 2 --train-runs 200 --test-runs 700
 	$(VENV)/bin/jackknife study mitigation --out docs --jobs 2 --train-runs 160 --test-runs 80
 	$(PY) docs/gen_readme_results.py
 

@@ -70,6 +70,20 @@ def test_draws_vary_driver_and_manoeuvre_within_their_ranges():
     assert min(amps) < 0 < max(amps)                            # either side
 
 
+def test_every_lane_change_draw_ends_with_time_left_to_settle_or_lose_control():
+    """An outcome is what happened by the end of the run: a run cut off mid-swing is called stable
+    whatever comes next. At 10 s a third of these lane changes ended mid-swing; 20 s leaves at
+    least 6 s after the lane change at the slowest draw."""
+    cfg = DetectionStudyConfig(train_runs=0, test_runs=200)
+    tasks = [t for t in det.monte_carlo_tasks('test', BASES, cfg, seed=5, max_duration=None)
+             if t.param['base_kind'] == 'manoeuvre']
+    assert len(tasks) > 50
+    for t in tasks:
+        sc = build_scenario(t.scenario, t.overrides)
+        start, length, _ = sc.road.lane_change
+        assert (start + length) / sc.speed + 6.0 <= sc.duration, t.run_id
+
+
 def test_task_list_covers_the_study():
     tasks = det.make_tasks(seed=0, cfg=DetectionStudyConfig(train_runs=20, test_runs=30))
     runs = [t for t in tasks if t.param['kind'] == 'run']

@@ -77,6 +77,9 @@ def test_the_driver_keeps_the_rig_in_the_lane_on_the_curve_and_in_the_lane_chang
     k_curve = res.series['path_s'] < 125.0
     assert abs(res.series['lane_offset'][k_curve]).max() < 0.5
     assert np.degrees(np.abs(res.series['handwheel'])).max() <= 240.0 + 1e-9
+    # The closed loop settles after the lane change: the last 3 s of the 20 s run hold the curve.
+    late = res.t > res.t[-1] - 3.0
+    assert np.degrees(np.abs(res.series['hitch_rate'][late])).max() < 1.5
 
 
 def test_the_yard_turn_articulates_a_lot_without_being_called_unstable() -> None:

@@ -96,8 +96,10 @@ def test_gyro_bias_is_learnt_while_rolling_and_not_with_it_off():
 def _abrupt_dlc(payload: float):
     """The plant's double lane change in the curve driven abruptly (0.45 s preview: the source's
     "abrupt" change, out of the box and back), the trailer ``payload`` × the mass the observer
-    assumes and the gyro 0.5 °/s off: frames and the true hitch angle."""
-    sc = build_scenario('dlc-curve', [('driver.preview_time', 0.45), ('sensors.yaw_rate.bias', math.radians(0.5))])
+    assumes and the gyro 0.5 °/s off: frames and the true hitch angle. The first 10 s: the lane
+    change and the swing back; this short-preview driver's correction later grows into a jackknife."""
+    sc = build_scenario('dlc-curve', [('driver.preview_time', 0.45), ('sensors.yaw_rate.bias', math.radians(0.5)),
+                                      ('duration', 10.0)])
     truth = scale_trailer_payload(load_vehicle(sc.vehicle), payload)
     res = simulate(sc, seed=11, vehicle=truth)
     return res.frames, res.t, res.series['hitch_angle']

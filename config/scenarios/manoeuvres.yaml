@@ -10,12 +10,19 @@ scenarios:
     speed_kph: 68.0
     speed_mode: hold
     steering: {mode: lane}
-    duration: 10.0
+    # The run must outlast the manoeuvre: an outcome is only what happened by the end of the run.
+    # The Monte-Carlo lane changes (detection study) end up to 230 m down the road, 13.5 s at the
+    # slowest entry speed; 20 s leaves the rig 6 s to settle or to lose control. At 10 s (before
+    # 2026-12-18) a third of those runs ended mid-swing and were called stable.
+    duration: 20.0
   # The source's lane change is "abrupt": its phase plot leaves the ±8° box and comes back without a
   # jackknife. A driver previewing 1.5 s ahead smooths the 1.4 m change away (dlc-curve peaks near
-  # 5°); one previewing 0.4 s ahead takes it abruptly: the false-alarm case that leaves the box.
+  # 6°); one previewing 0.4 s ahead takes it abruptly and leaves the box (12° in the lane change).
+  # This driver model cannot then hold the rig: its preview loop on this rig at 68 km/h is
+  # unstable below a preview of about 1.2 s, the swing grows after the lane change and the tractor
+  # spins out at 15.5 s. So this is a driver-induced jackknife, not the source's recovering case.
   - name: dlc-curve-abrupt
-    description: the dlc-curve lane change taken abruptly (driver preview 0.4 s), leaves the box and recovers
+    description: the dlc-curve lane change taken abruptly (driver preview 0.4 s), leaves the box; the swing then grows into a jackknife
     vehicle: half_gvw
     road:
       segments: [{length: 40.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 400.0, radius: 152.4}]
@@ -25,7 +32,7 @@ scenarios:
     speed_mode: hold
     steering: {mode: lane}
     driver: {preview_time: 0.4}
-    duration: 10.0
+    duration: 20.0
   - name: yard-turn
     description: walking-speed U-turn on a 14 m radius, large but controlled articulation
     vehicle: half_gvw

@@ -25,7 +25,7 @@ class DetectionStudyConfig(Config):
     the threshold-selection rule."""
 
     train_runs: int = setting(200, '', 'Monte-Carlo training runs (the threshold is chosen on them)', ge=0)
-    test_runs: int = setting(480, '', 'held-out Monte-Carlo runs (every reported number; ≥ 300 stable)', ge=0)
+    test_runs: int = setting(700, '', 'held-out Monte-Carlo runs (every reported number; ≥ 300 stable)', ge=0)
     manoeuvre_share: float = setting(0.5, '', 'share of the runs drawn from the unbraked manoeuvres (the hard '
                                      'stable cases); the rest from the brake-in-turn matrix', ge=0, le=1)
     manoeuvre_bases: tuple[str, ...] = setting(('dlc-curve',), '', 'scenarios the manoeuvre runs start from',

@@ -15,7 +15,7 @@ EST_LABEL = {'ekf': 'EKF', 'kinematic': 'kinematic baseline', 'linear_kf': 'line
 DEFINITIONS = [
     '**Box**: |γ| ≤ 8°, |dγ/dt| ≤ 8°/s, while the warning is armed. **Positive run**: the plant ends it '
     '`near_jackknife` or `jackknife`. **Stable run**: the plant ends it `stable` — it may leave the box and '
-    'recover (the abrupt lane changes do).',
+    'recover; every run lasts long enough after its manoeuvre for the rig to settle or lose control.',
     '**False alarm**: an alarm episode (CAUTION or WARNING, from raise to release) during which the true state '
     'stays inside the box. A stable run with one counts once; the rate is over the stable runs, with a '
     f'{st.CI_METHOD}. An alarm while a recovering run is outside the box is what the box asks for and not '
