@@ -116,14 +116,19 @@ def _group_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
     body = []
     for g in sorted(groups, key=lambda k: (k.startswith('mc'), k)):
         rs = groups[g]
+        jk = [r for r in rs if r.get('outcome') == 'jackknife']
         cells = [g, str(len(rs)), str(sum(st.positive(r) for r in rs)), str(sum(r.get('outcome') == 'stable' for r in rs)),
                  str(sum(r.get('outcome') == 'stable' and not r.get('stable') for r in rs))]
         for est in ests:
             fa = st.false_alarm_stats(rs, est)
             cells += [_frac(fa['false_alarms'], fa['stable_runs'])]
+        # Early alarms per group: the lane-change jackknifes (a driver's growing swing, first box exit
+        # at a swing peak) and the braked ones are different problems and must not hide each other.
+        cells += [_frac(st.lead_stats(jk, est)['early'], len(jk)) for est in ests]
         body.append(cells)
+    short = [EST_LABEL.get(e, e).split()[0] for e in ests]
     return md_table(['group', 'runs', 'positive', 'stable', 'stable, left the box'] +
-                    [f'{EST_LABEL.get(e, e).split()[0]} false alarms' for e in ests], body)
+                    [f'{e} false alarms' for e in short] + [f'{e} early / jackknife runs' for e in short], body)
 
 
 def _fixed_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
