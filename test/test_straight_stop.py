@@ -16,6 +16,7 @@ from sim_nodes.plant.longitudinal_tire import (
     DEFAULT_CURVE,
     LongitudinalCurve,
     longitudinal_force_coefficient,
+    longitudinal_force_coefficient_and_derivative,
     longitudinal_force_coefficient_derivative,
     slip_at_force_fraction,
 )
@@ -48,6 +49,11 @@ def test_longitudinal_curve_peaks_near_16_percent_and_falls_to_sliding():
     for kk in (0.05, 0.16, 0.4):
         fd = (longitudinal_force_coefficient(kk + eps) - longitudinal_force_coefficient(kk - eps)) / (2 * eps)
         assert longitudinal_force_coefficient_derivative(kk) == pytest.approx(fd, rel=1e-5, abs=1e-6)
+    # The stop's time loop takes both from one evaluation: the same numbers to the last bit.
+    kap = np.linspace(-1.0, 0.3, 1301)
+    y, dy = longitudinal_force_coefficient_and_derivative(kap, AIR.tire_curve)
+    np.testing.assert_array_equal(y, longitudinal_force_coefficient(kap, AIR.tire_curve))
+    np.testing.assert_array_equal(dy, longitudinal_force_coefficient_derivative(kap, AIR.tire_curve))
     assert AIR.tire_curve == ECBS.tire_curve == DEFAULT_CURVE
     with pytest.raises(ValueError):
         LongitudinalCurve.from_targets(1.5, 0.75, 20.0)

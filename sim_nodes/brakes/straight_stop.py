@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.vehicle.load_transfer import axle_loads_pitch
+from jackknife_ros.vehicle.load_transfer import axle_loads_pitch, load_geometry
 from jackknife_ros.vehicle.params import GRAVITY, VehicleParams
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M
 from sim_nodes.brakes.config import BrakeConfig
@@ -40,8 +40,7 @@ from sim_nodes.brakes.system import CHANNEL_NAMES, HUB_CHANNEL, SENSED_HUBS, Bra
 from sim_nodes.brakes.torque import PA_PER_PSI
 from sim_nodes.plant.longitudinal_tire import (
     LongitudinalCurve,
-    longitudinal_force_coefficient,
-    longitudinal_force_coefficient_derivative,
+    longitudinal_force_coefficient_and_derivative,
 )
 
 HUB_AXLE = np.array([0, 0, 1, 1, 2, 2, 3, 3, 4, 4])
@@ -124,6 +123,7 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     J = hub_inertias(p)
     M = p.total_mass
     bs = BrakeSystem(brakes, p, tractor_abs, trailer_abs, dt)
+    geometry = load_geometry(p)
     omega = np.full(10, speed / r)
     V, x, t, ax, kingpin_fx = float(speed), 0.0, 0.0, 0.0, 0.0
     n_max = int(math.ceil(max_time / dt))
@@ -152,14 +152,14 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     stopped = False
     for _ in range(n_max):
         demand = treadle_ramp(t, treadle_pressure, ramp_time)
-        axle, _kz = axle_loads_pitch(p, ax, ax, kingpin_fx)
+        axle, _kz = axle_loads_pitch(p, ax, ax, kingpin_fx, geometry)
         fz = np.maximum(0.5 * axle[HUB_AXLE], 0.0)
         torque = bs.step(demand, omega, omega)
         vd = V if V > V_LOW else V_LOW
         kappa = (r * omega - V) / vd
-        mux = longitudinal_force_coefficient(kappa, curve)
+        mux, dmux = longitudinal_force_coefficient_and_derivative(kappa, curve)
         fx = mu * fz * mux
-        stiff = (r * r * mu / vd) * fz * longitudinal_force_coefficient_derivative(kappa, curve) / J
+        stiff = (r * r * mu / vd) * fz * dmux / J
         f = (-torque - r * fx) / J
         omega = np.maximum(omega + dt * f / (1.0 + dt * np.maximum(stiff, 0.0)), 0.0)
         F = float(fx.sum())

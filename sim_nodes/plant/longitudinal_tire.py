@@ -91,6 +91,18 @@ def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: Longitudi
     return float(d) if np.ndim(d) == 0 else d
 
 
+def longitudinal_force_coefficient_and_derivative(kappa: np.ndarray, curve: LongitudinalCurve | None = None
+                                                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(μx(κ), dμx/dκ)`` of an array from one evaluation of the shared terms; the same arithmetic
+    as the two functions above, so bit-identical to them (a 1 ms time loop calls this)."""
+    c = curve or DEFAULT_CURVE
+    x = c.B * np.asarray(kappa, dtype=float)
+    xe = x - c.E * (x - np.arctan(x))
+    phi = c.C * np.arctan(xe)
+    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
+    return np.sin(phi), np.cos(phi) * c.C / (1.0 + xe * xe) * dxe
+
+
 def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = None) -> float:
     """|κ| on the rising (stable) side where ``μx`` reaches ``fraction`` of its peak (0 < fraction ≤ 1;
     1 gives the peak slip). Raises ``ValueError`` outside that range."""
