@@ -194,6 +194,32 @@ def test_a_burst_of_samples_during_an_executor_stall_is_stepped_not_dropped(ros_
     assert node.counts['out_of_order'] == 0 and node.counts['callback_error'] == 0
 
 
+def test_a_clock_that_ran_ahead_during_a_stall_does_not_discard_the_queued_samples(ros_context, half_gvw):
+    """The same stall, but /clock moved on 1 s while the samples queued (a bag player that caught up,
+    a loaded host). The executor serves the due IMU-timeout timer before the queued IMU samples; a
+    timeout step at the clock's time made them older than the last step, here by more than the
+    observer's gap limit, so they read as a clock that jumped back and reset the observer (this
+    test failed so). The timeout now waits one more timer period for them."""
+    scn = replace(scenario_library(half_gvw)['steady_curve_70kph'], duration=0.5)
+    frames = make_frames(simulate_truth(scn, half_gvw))[:30]
+    node = _observer(ros_context, trigger='imu', use_sim_time=True, vehicle='half_gvw')
+    h = Harness(ros_context, node)
+    try:
+        h.set_clock(0.0)
+        h.spin(0.1)
+        for f in frames:
+            imu, steer, wheels = rm.frame_messages(f)
+            for pub, msg in ((h.steer, steer), (h.wheels, wheels), (h.imu, imu)):
+                pub.publish(msg)
+        h.set_clock(frames[-1].t + 1.0)
+        h.wait(lambda: node.steps >= len(frames), 5.0, f'{len(frames)} steps (got {node.steps}, {node.counts})')
+        h.spin(0.1)
+    finally:
+        h.close()
+    assert node.counts['out_of_order'] == 0 and node.counts['imu_timeout_step'] == 0, node.counts
+    assert node.steps == len(frames) and node.counts['callback_error'] == 0
+
+
 def test_timer_node_in_sim_time_on_a_stable_curve_raises_no_warning(ros_context, half_gvw):
     """Fixed-rate stepping driven by /clock: steps happen at simulation times, the estimate tracks
     the truth, no CAUTION/WARNING, and a late subscriber still gets the latched warning state."""

@@ -157,12 +157,24 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
     assert obs.counts['clock_reset'] == 0
     assert obs.counts['out_of_order'] <= obs.counts['imu_timeout_step'], obs.counts
     assert obs.counts['callback_error'] == 0
-    # Sensor topics are best effort, keep last 5: on a loaded 2-core host a 50 ms executor stall
-    # loses samples (1094-1396 of 1451 steps measured with both cores saturated by other work).
+    # Sensor topics are best effort (half a second of history): on a loaded 2-core host an executor
+    # stall can still lose samples (1094-1396 of 1451 steps once measured with 5 samples of history
+    # and both cores saturated by other work).
     assert obs.steps >= 0.7 * bag_frames, (obs.steps, bag_frames)
     first = {lvl: next((r.t for r in got if r.warning.name == lvl), None) for lvl in ('CAUTION', 'WARNING')}
-    assert first['CAUTION'] == pytest.approx(live.first('CAUTION'), abs=PERIOD + 1e-3), first
-    assert first['WARNING'] == pytest.approx(live.first('WARNING'), abs=PERIOD + 1e-3), first
+    # Stepped on every recorded frame, in order: the replay is the live run, to the period. A lost
+    # or late sample perturbs the next steps, and a condition that held by a hair then restarts its
+    # confirmation (CAUTION 50 ms): the first times may move by that window (seen once in a
+    # hogged CI run: CAUTION 5.58 s against 5.53 s).
+    wc = load_observer_config().warning
+    received = {r.name: int(r.values['received']) for r in obs.monitor.reports(0.0)}
+    every = (all(n >= bag_frames for n in received.values()) and obs.counts['out_of_order'] == 0
+             and obs.steps - obs.counts['imu_timeout_step'] >= bag_frames)
+    why = (first, dict(obs.counts), obs.steps, received, bag_frames)
+    tol_c = PERIOD if every else PERIOD + wc.caution_confirm_time
+    tol_w = PERIOD if every else PERIOD + wc.warning_confirm_time
+    assert first['CAUTION'] == pytest.approx(live.first('CAUTION'), abs=tol_c + 1e-3), why
+    assert first['WARNING'] == pytest.approx(live.first('WARNING'), abs=tol_w + 1e-3), why
     # Beyond the first times: at the instants both observers stepped, they agree on the level.
     live_level = {round(w.t, 3): w.warning for w in live.warnings}
     replay_level = {round(r.t, 3): r.warning.name for r in got}

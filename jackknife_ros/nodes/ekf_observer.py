@@ -13,8 +13,10 @@ handler on each wake-up, and the node at the other end of the topic reports the 
 
 Parameters: :class:`EkfObserverParameters` (the README's parameter table). ``rate``,
 ``stale_timeout`` and ``diagnostics_period`` may be changed at run time; with ``trigger: imu`` the
-``rate`` timer only steps when no IMU message came for ``stale_timeout``, so that a lost IMU is
-still reported. The step timer runs on the node clock (under ``use_sim_time`` it steps in
+``rate`` timer only steps when no IMU message came for ``stale_timeout`` and none arrived during
+one more timer period, so that a lost IMU is still reported. The extra period is for an executor
+that stalled: it serves the due timer before the IMU samples queued behind it, and a step at the
+timer's time would make every one of them out of order. The step timer runs on the node clock (under ``use_sim_time`` it steps in
 simulation time, driven by ``/clock``); ``/diagnostics`` runs on the wall clock.
 
 The observer's compiled kernels are loaded (or compiled) while the node is built
@@ -113,6 +115,7 @@ class EkfObserverNode(Node):
         self._seen_faults: dict[str, Any] = {}  # channel -> newest FaultRecord since then
         self._errors_reported = 0
         self._t_last = math.nan
+        self._imu_overdue = False               # trigger imu: overdue at the last timer tick
         self._levels: dict[str, Level] = {}
         self.get_logger().info(
             f'observing {self.vehicle.name} with {self.config.source}, {self.rate:g} Hz, '
@@ -130,6 +133,7 @@ class EkfObserverNode(Node):
         return guarded(self, self.counts, fn)
 
     def _on_imu(self, msg: Imu) -> None:
+        self._imu_overdue = False
         sample = sm.parse_imu(msg)
         self.monitor.accept(sample)
         if self.trigger == 'imu':
@@ -158,11 +162,14 @@ class EkfObserverNode(Node):
         if self.trigger == 'timer':
             self.step(now)
         elif not now - self._t_last <= self.monitor.stale_timeout:
-            # IMU-triggered, but no IMU for a while: step anyway so the loss is published. An IMU
-            # sample that was only late then arrives older than this step and is counted out of
-            # order.
-            self.counts['imu_timeout_step'] += 1
-            self.step(now)
+            # IMU-triggered, but no IMU for a while: step anyway so the loss is published, once a
+            # whole timer period has passed without one (queued samples are served after this
+            # callback). An IMU sample that was only late then arrives older than this step and
+            # is counted out of order.
+            if self._imu_overdue:
+                self.counts['imu_timeout_step'] += 1
+                self.step(now)
+            self._imu_overdue = True
 
     # -- the step ----------------------------------------------------------------------------
     def _now(self) -> float:
