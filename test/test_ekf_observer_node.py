@@ -173,33 +173,18 @@ def _same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
-def test_a_burst_of_samples_during_an_executor_stall_is_stepped_not_dropped(ros_context, half_gvw):
+@pytest.mark.parametrize('clock_ahead', [None, 1.0])
+def test_a_burst_of_samples_during_an_executor_stall_is_stepped_not_dropped(ros_context, half_gvw, clock_ahead):
     """Thirty sample sets published while the node's executor does not spin (a stall on a loaded
     host, a bag player ahead of its consumer): the observer steps on every IMU sample once it spins
     again. With the sensor_data profile's 5-sample history the older samples were dropped (this
-    test failed on it)."""
-    scn = replace(scenario_library(half_gvw)['steady_curve_70kph'], duration=0.5)
-    frames = make_frames(simulate_truth(scn, half_gvw))[:30]
-    node = _observer(ros_context, trigger='imu', use_sim_time=True, vehicle='half_gvw')
-    h = Harness(ros_context, node)
-    try:
-        h.set_clock(0.0)
-        for f in frames:
-            imu, steer, wheels = rm.frame_messages(f)
-            for pub, msg in ((h.steer, steer), (h.wheels, wheels), (h.imu, imu)):
-                pub.publish(msg)
-        h.wait(lambda: node.steps >= len(frames), 5.0, f'{len(frames)} steps (got {node.steps})')
-    finally:
-        h.close()
-    assert node.counts['out_of_order'] == 0 and node.counts['callback_error'] == 0
+    test failed on it).
 
-
-def test_a_clock_that_ran_ahead_during_a_stall_does_not_discard_the_queued_samples(ros_context, half_gvw):
-    """The same stall, but /clock moved on 1 s while the samples queued (a bag player that caught up,
-    a loaded host). The executor serves the due IMU-timeout timer before the queued IMU samples; a
-    timeout step at the clock's time made them older than the last step, here by more than the
-    observer's gap limit, so they read as a clock that jumped back and reset the observer (this
-    test failed so). The timeout now waits one more timer period for them."""
+    ``clock_ahead``: /clock also moved on 1 s during the stall. The executor serves the due
+    IMU-timeout timer before the queued IMU samples; a timeout step at the clock's time made them
+    older than the last step, here by more than the observer's gap limit, so they read as a clock
+    that jumped back and reset the observer (this case failed so). The timeout now waits one more
+    timer period for them."""
     scn = replace(scenario_library(half_gvw)['steady_curve_70kph'], duration=0.5)
     frames = make_frames(simulate_truth(scn, half_gvw))[:30]
     node = _observer(ros_context, trigger='imu', use_sim_time=True, vehicle='half_gvw')
@@ -211,7 +196,8 @@ def test_a_clock_that_ran_ahead_during_a_stall_does_not_discard_the_queued_sampl
             imu, steer, wheels = rm.frame_messages(f)
             for pub, msg in ((h.steer, steer), (h.wheels, wheels), (h.imu, imu)):
                 pub.publish(msg)
-        h.set_clock(frames[-1].t + 1.0)
+        if clock_ahead is not None:
+            h.set_clock(frames[-1].t + clock_ahead)
         h.wait(lambda: node.steps >= len(frames), 5.0, f'{len(frames)} steps (got {node.steps}, {node.counts})')
         h.spin(0.1)
     finally:
