@@ -100,6 +100,17 @@ def test_task_list_covers_the_study():
 # --------------------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------------------
+def test_the_percentile_interval_covers_the_true_percentile_as_often_as_it_says():
+    rng = np.random.default_rng(4)
+    hits = 0
+    for _ in range(2000):
+        lo, hi = st.percentile_interval(rng.uniform(size=300).tolist(), 95)
+        hits += lo <= 0.95 <= hi
+    assert 0.94 <= hits / 2000 <= 0.985                 # the order-statistic bound is conservative
+    assert st.percentile_interval([1.0, 2.0, 3.0], 95) is None      # too few for two sides
+    assert st.percentile_interval([], 95) is None
+
+
 def test_wilson_interval():
     lo, hi = st.wilson_interval(0, 300)
     z2 = st.Z95 ** 2

@@ -102,10 +102,12 @@ def _false_alarm_table(sm: Mapping[str, Any], ests: Sequence[str]) -> str:
                      _frac(f['in_box_false_alarms'], f['in_box_runs']),
                      _frac(f['recovering_false_alarms'], f['recovering_runs']),
                      _frac(f['recovering_alarmed'], f['recovering_runs']),
-                     num(e['median_rms_small_deg'], 2), num(e['p95_rms_small_deg'], 2)])
+                     num(e['median_rms_small_deg'], 2), num(e['p95_rms_small_deg'], 2),
+                     '–'.join(num(x, 2) for x in e['p95_rms_small_ci95_deg']) if e.get('p95_rms_small_ci95_deg')
+                     else '—'])
     return md_table(['estimator', 'false alarms / stable runs', 'rate', '95 % CI (Wilson)', 'in the box',
                      'leave the box and recover', 'recovering runs alarmed (borne out)',
-                     'median RMS γ error, |γ| < 10° (deg)', 'p95 (deg)'], body)
+                     'median RMS γ error, |γ| < 10° (deg)', 'p95 (deg)', 'p95: 95 % CI (order statistics)'], body)
 
 
 def _group_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
@@ -118,7 +120,8 @@ def _group_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
         rs = groups[g]
         jk = [r for r in rs if r.get('outcome') == 'jackknife']
         cells = [g, str(len(rs)), str(sum(st.positive(r) for r in rs)), str(sum(r.get('outcome') == 'stable' for r in rs)),
-                 str(sum(r.get('outcome') == 'stable' and not r.get('stable') for r in rs))]
+                 str(sum(r.get('outcome') == 'stable' and not r.get('stable') for r in rs)),
+                 str(sum(r.get('outcome') == 'stable' and bool(r.get('outside_box_at_end')) for r in rs))]
         for est in ests:
             fa = st.false_alarm_stats(rs, est)
             cells += [_frac(fa['false_alarms'], fa['stable_runs'])]
@@ -127,7 +130,10 @@ def _group_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
         cells += [_frac(st.lead_stats(jk, est)['early'], len(jk)) for est in ests]
         body.append(cells)
     short = [EST_LABEL.get(e, e).split()[0] for e in ests]
-    return md_table(['group', 'runs', 'positive', 'stable', 'stable, left the box'] +
+    from jackknife_ros.studies.detection import END_WINDOW_S
+
+    return md_table(['group', 'runs', 'positive', 'stable', 'stable, left the box',
+                     f'stable, out of the box in the last {END_WINDOW_S:g} s'] +
                     [f'{e} false alarms' for e in short] + [f'{e} early / jackknife runs' for e in short], body)
 
 

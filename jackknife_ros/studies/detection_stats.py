@@ -37,6 +37,25 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float] | Non
     return (0.0 if k == 0 else max(0.0, centre - half)), (1.0 if k == n else min(1.0, centre + half))
 
 
+def percentile_interval(xs: Sequence[float], p: float, conf: float = 0.95) -> tuple[float, float] | None:
+    """Distribution-free ``conf`` interval of the ``p``-th percentile (0–100) from order statistics:
+    the number of samples below the true percentile is binomial (n, p/100), so the order statistics
+    at that binomial's (1 − conf)/2 and (1 + conf)/2 quantiles bracket it with about ``conf``
+    coverage (Hahn & Meeker). None when too few samples give a two-sided interval."""
+    from scipy.stats import binom
+
+    v = sorted(fin(xs))
+    n = len(v)
+    if n == 0:
+        return None
+    a = (1.0 - conf) / 2.0
+    lo = int(binom.ppf(a, n, p / 100.0))
+    hi = int(binom.ppf(1.0 - a, n, p / 100.0)) + 1
+    if lo < 1 or hi > n:
+        return None
+    return v[lo - 1], v[hi - 1]
+
+
 def ok_rows(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
     return [r for r in rows if not r.get('error') and 'stable' in r]
 
@@ -125,8 +144,10 @@ def false_alarm_stats(rows: Sequence[Mapping[str, Any]], est: str) -> dict[str, 
 def error_stats(rows: Sequence[Mapping[str, Any]], est: str) -> dict[str, Any]:
     rms = fin([r.get(f'{est}_rms_deg') for r in rows])
     small = fin([r.get(f'{est}_rms_small_deg') for r in rows])
+    ci = percentile_interval(small, 95)
     return {'runs': len(rms), 'median_rms_deg': pct(rms, 50), 'p95_rms_deg': pct(rms, 95),
-            'median_rms_small_deg': pct(small, 50), 'p95_rms_small_deg': pct(small, 95)}
+            'median_rms_small_deg': pct(small, 50), 'p95_rms_small_deg': pct(small, 95),
+            'p95_rms_small_ci95_deg': list(ci) if ci else None}
 
 
 def sweep_thresholds(rows: Sequence[Mapping[str, Any]]) -> list[float]:
