@@ -72,35 +72,40 @@ class LongitudinalCurve:
         return curve
 
 
+def _curve_terms(kappa: ArrayLike, c: LongitudinalCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``x = B·κ``, the magic formula's ``xe = x − E·(x − atan x)`` and ``φ = C·atan(xe)``, with
+    ``μx = sin φ``: the terms the coefficient and its slope share."""
+    x = c.B * np.asarray(kappa, dtype=float)
+    xe = x - c.E * (x - np.arctan(x))
+    return x, xe, c.C * np.arctan(xe)
+
+
+def _slope(c: LongitudinalCurve, x: np.ndarray, xe: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
+    return np.cos(phi) * c.C / (1.0 + xe * xe) * dxe
+
+
 def longitudinal_force_coefficient(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
     """Normalised longitudinal force coefficient ``μx(κ)`` (peak ±1 at ``±peak_slip``); ``κ`` is the
     slip ratio ``(r·ω − Vx)/Vx`` (−1 locked). Scalar in, float out; array in, array out."""
-    c = curve or DEFAULT_CURVE
-    x = c.B * np.asarray(kappa, dtype=float)
-    y = np.sin(c.C * np.arctan(x - c.E * (x - np.arctan(x))))
+    y = np.sin(_curve_terms(kappa, curve or DEFAULT_CURVE)[2])
     return float(y) if np.ndim(y) == 0 else y
 
 
 def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
     """``dμx/dκ``; positive below the peak slip, negative beyond it."""
     c = curve or DEFAULT_CURVE
-    x = c.B * np.asarray(kappa, dtype=float)
-    xe = x - c.E * (x - np.arctan(x))
-    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
-    d = np.cos(c.C * np.arctan(xe)) * c.C / (1.0 + xe * xe) * dxe
+    d = _slope(c, *_curve_terms(kappa, c))
     return float(d) if np.ndim(d) == 0 else d
 
 
 def longitudinal_force_coefficient_and_derivative(kappa: np.ndarray, curve: LongitudinalCurve | None = None
                                                   ) -> tuple[np.ndarray, np.ndarray]:
-    """``(μx(κ), dμx/dκ)`` of an array from one evaluation of the shared terms; the same arithmetic
-    as the two functions above, so bit-identical to them (a 1 ms time loop calls this)."""
+    """``(μx(κ), dμx/dκ)`` of an array from one evaluation of the shared terms, for a 1 ms time loop;
+    the same numbers as the two functions above."""
     c = curve or DEFAULT_CURVE
-    x = c.B * np.asarray(kappa, dtype=float)
-    xe = x - c.E * (x - np.arctan(x))
-    phi = c.C * np.arctan(xe)
-    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
-    return np.sin(phi), np.cos(phi) * c.C / (1.0 + xe * xe) * dxe
+    x, xe, phi = _curve_terms(kappa, c)
+    return np.sin(phi), _slope(c, x, xe, phi)
 
 
 def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = None) -> float:
