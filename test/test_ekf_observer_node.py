@@ -82,6 +82,12 @@ class Harness:
                     return
         raise AssertionError(f'observer never received {what}')
 
+    def publish_frame(self, frame) -> None:
+        """Publish one frame's steering, wheel speeds and IMU (in the plant's order), best effort."""
+        imu, steer, wheels = rm.frame_messages(frame)
+        for pub, msg in ((self.steer, steer), (self.wheels, wheels), (self.imu, imu)):
+            pub.publish(msg)
+
     def set_clock(self, t: float) -> None:
         self.clock.publish(Clock(clock=rm.to_time_msg(t)))
 
@@ -193,9 +199,7 @@ def test_a_burst_of_samples_during_an_executor_stall_is_stepped_not_dropped(ros_
         h.set_clock(0.0)
         h.spin(0.1)
         for f in frames:
-            imu, steer, wheels = rm.frame_messages(f)
-            for pub, msg in ((h.steer, steer), (h.wheels, wheels), (h.imu, imu)):
-                pub.publish(msg)
+            h.publish_frame(f)
         if clock_ahead is not None:
             h.set_clock(frames[-1].t + clock_ahead)
         h.wait(lambda: node.steps >= len(frames), 5.0, f'{len(frames)} steps (got {node.steps}, {node.counts})')

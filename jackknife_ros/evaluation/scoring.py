@@ -38,14 +38,20 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> float | None:
     return float(t[idx[0]]) if idx.size else None
 
 
+def outside_box(gamma: np.ndarray, rate: np.ndarray, gamma_limit: float, rate_limit: float,
+                speed: np.ndarray | None = None, min_speed: float = 0.0) -> np.ndarray:
+    """Where the (γ, q) state is outside the box (and ``speed ≥ min_speed``, if given): bool array."""
+    out = (np.abs(gamma) > gamma_limit) | (np.abs(rate) > rate_limit)
+    if speed is not None:
+        out &= np.asarray(speed) >= min_speed
+    return out
+
+
 def box_exit_time(t: np.ndarray, gamma: np.ndarray, rate: np.ndarray, gamma_limit: float,
                   rate_limit: float, speed: np.ndarray | None = None,
                   min_speed: float = 0.0) -> float | None:
     """First time the (γ, q) state is outside the box (while ``speed ≥ min_speed`` if given)."""
-    out = (np.abs(gamma) > gamma_limit) | (np.abs(rate) > rate_limit)
-    if speed is not None:
-        out &= np.asarray(speed) >= min_speed
-    return _first_time(np.asarray(t), out)
+    return _first_time(np.asarray(t), outside_box(gamma, rate, gamma_limit, rate_limit, speed, min_speed))
 
 
 def alert_episodes(t: np.ndarray, levels: np.ndarray) -> list[dict[str, Any]]:
@@ -189,9 +195,7 @@ def evaluate_observer(frames: Sequence[SensorFrame], truth_t: Sequence[float], t
     exit_raw = box_exit_time(t_frames[valid_t], tg[valid_t], tq[valid_t], wc.hitch_angle_limit,
                              wc.hitch_rate_limit)
     is_stable = (exit_t is None) if stable is None else bool(stable)
-    outside = (np.abs(tg) > wc.hitch_angle_limit) | (np.abs(tq) > wc.hitch_rate_limit)
-    if ts is not None:
-        outside &= ts >= wc.arm_speed
+    outside = outside_box(tg, tq, wc.hitch_angle_limit, wc.hitch_rate_limit, ts, wc.arm_speed)
 
     result: dict[str, Any] = {
         'frames': len(frames),

@@ -16,8 +16,9 @@ Parameters: :class:`EkfObserverParameters` (the README's parameter table). ``rat
 ``rate`` timer only steps when no IMU message came for ``stale_timeout`` and none arrived during
 one more timer period, so that a lost IMU is still reported. The extra period is for an executor
 that stalled: it serves the due timer before the IMU samples queued behind it, and a step at the
-timer's time would make every one of them out of order. The step timer runs on the node clock (under ``use_sim_time`` it steps in
-simulation time, driven by ``/clock``); ``/diagnostics`` runs on the wall clock.
+timer's time would make every one of them out of order. The step timer runs on the node clock
+(under ``use_sim_time`` it steps in simulation time, driven by ``/clock``); ``/diagnostics`` runs on
+the wall clock.
 
 The observer's compiled kernels are loaded (or compiled) while the node is built
 (:func:`~jackknife_ros.observer.ekf.warm_observer`), so its first sensor message is not stuck behind seconds of numba start-up.

@@ -46,7 +46,7 @@ import numpy as np
 from jackknife_ros.studies import detection_stats as st
 from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.brake_in_turn import matrix_names
-from jackknife_ros.studies.detection_config import SPLITS, DetectionStudyConfig, stream
+from jackknife_ros.studies.detection_config import END_WINDOW_S, SPLITS, DetectionStudyConfig, stream
 from jackknife_ros.studies.executors import run_study_tasks
 from jackknife_ros.studies.tables import write_csv
 from jackknife_ros.studies.tasks import StudyError, Task, TaskOutput, build_scenario, check_seed, duration_override, \
@@ -54,8 +54,6 @@ from jackknife_ros.studies.tasks import StudyError, Task, TaskOutput, build_scen
 from sim_nodes.world.sensors import SensorConfig
 
 MANOEUVRES = ('dlc-curve', 'dlc-curve-abrupt')
-#: A run whose truth is out of the box within this long of its end has not settled (s).
-END_WINDOW_S = 2.0
 LINEAR = ('sine-2deg', 'ramp-4p5deg', 'step-1deg', 'step-2deg', 'step-3deg', 'step-4deg')
 YARD = ('yard-turn',)
 PAYLOAD_FACTORS = (0.5, 0.75, 1.25, 1.5)
@@ -284,8 +282,10 @@ def run_detection_task(task: Task) -> TaskOutput:
     # A run the plant calls stable may still be swinging out of the box when it ends: say so, the
     # label is only as good as the run is long (armed speeds only: a stop's walking-speed end may
     # articulate freely).
+    from jackknife_ros.evaluation.scoring import outside_box
+
     wc = cfg.warning
-    outside = ((np.abs(g) > wc.hitch_angle_limit) | (np.abs(q) > wc.hitch_rate_limit)) & (np.asarray(u) >= wc.arm_speed)
+    outside = outside_box(g, q, wc.hitch_angle_limit, wc.hitch_rate_limit, u, wc.arm_speed)
     row['outside_box_at_end'] = bool(np.any(outside[res.t >= res.t[-1] - END_WINDOW_S]))
     t_infl = inflection_time(res.t, g - s['kinematic_hitch_angle'], block['true_box_exit_t'])
     row['inflection_to_limit_s'] = None if t_infl is None else block['true_box_exit_t'] - t_infl

@@ -17,6 +17,8 @@ from jackknife_ros.common.config import Config, setting
 
 SPLITS = ('train', 'test')
 _STREAM = {'train': 0, 'test': 1}
+#: A run whose truth is out of the box within this long of its end has not settled (s).
+END_WINDOW_S = 2.0
 
 
 @dataclass(frozen=True)

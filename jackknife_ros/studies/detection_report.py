@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from jackknife_ros.studies import detection_stats as st
-from jackknife_ros.studies.detection_config import DetectionStudyConfig, describe
+from jackknife_ros.studies.detection_config import END_WINDOW_S, DetectionStudyConfig, describe
 from jackknife_ros.studies.tables import md_table, num
 
 EST_LABEL = {'ekf': 'EKF', 'kinematic': 'kinematic baseline', 'linear_kf': 'linear-KF baseline'}
@@ -130,8 +130,6 @@ def _group_table(rows: Sequence[Mapping[str, Any]], ests: Sequence[str]) -> str:
         cells += [_frac(st.lead_stats(jk, est)['early'], len(jk)) for est in ests]
         body.append(cells)
     short = [EST_LABEL.get(e, e).split()[0] for e in ests]
-    from jackknife_ros.studies.detection import END_WINDOW_S
-
     return md_table(['group', 'runs', 'positive', 'stable', 'stable, left the box',
                      f'stable, out of the box in the last {END_WINDOW_S:g} s'] +
                     [f'{e} false alarms' for e in short] + [f'{e} early / jackknife runs' for e in short], body)
