@@ -57,11 +57,12 @@ def test_draws_vary_driver_and_manoeuvre_within_their_ranges():
         p, ov = t.param, dict(t.overrides)
         sc = build_scenario(t.scenario)
         assert cfg.preview_time[0] <= ov['driver.preview_time'] <= cfg.preview_time[1]
-        assert cfg.lag[0] <= ov['driver.lag'] <= cfg.lag[1] and cfg.steer_gain[0] <= ov['driver.steer_gain'] <= 1.3
+        assert cfg.lag[0] <= ov['driver.lag'] <= cfg.lag[1] and cfg.steer_gain[0] <= ov['driver.steer_gain'] <= cfg.steer_gain[1]
         lo, hi = cfg.payload_empty if sc.vehicle == 'empty' else cfg.payload_half_gvw
         assert lo <= p['payload_factor'] <= hi and p['informed'] is False and p['observer_mu'] == sc.road.mu
         if p['base_kind'] == 'manoeuvre':
-            assert t.scenario == 'dlc-curve' and 0.8 <= abs(ov['road.lane_change.amplitude']) <= 2.0
+            assert t.scenario == 'dlc-curve' and cfg.lane_change_amplitude[0] <= abs(ov['road.lane_change.amplitude']) <= \
+                cfg.lane_change_amplitude[1]
             amps.append(ov['road.lane_change.amplitude'])
         else:
             assert t.scenario in BASES and 'road.lane_change.amplitude' not in ov
@@ -82,6 +83,22 @@ def test_every_lane_change_draw_ends_with_time_left_to_settle_or_lose_control():
         sc = build_scenario(t.scenario, t.overrides)
         start, length, _ = sc.road.lane_change
         assert (start + length) / sc.speed + 6.0 <= sc.duration, t.run_id
+
+
+@pytest.mark.parametrize('preview_end, gain_end', [(0, 0), (0, 1), (1, 0), (1, 1)])
+def test_the_drawn_drivers_hold_the_rig_through_the_nominal_lane_change(preview_end, gain_end):
+    """Each corner of the drawn driver (preview × gain) brings the rig back after dlc-curve's lane
+    change: the stable runs are the drivers' recoveries and the jackknifes the rig's, not a preview
+    loop that cannot hold this rig (measured at the quick, soft corner: 3.3°/s left in the last 3 s,
+    the others ≤ 0.4°/s)."""
+    from sim_nodes.simulation import simulate
+    cfg = DetectionStudyConfig()
+    sc = build_scenario('dlc-curve', (('driver.preview_time', cfg.preview_time[preview_end]),
+                                      ('driver.steer_gain', cfg.steer_gain[gain_end])))
+    res = simulate(sc, record_frames=False)
+    assert res.summary['outcome'] == 'stable'
+    late = res.t > res.t[-1] - 3.0
+    assert np.degrees(np.abs(res.series['hitch_rate'][late])).max() < 5.0
 
 
 def test_task_list_covers_the_study():

@@ -1,6 +1,7 @@
 """Road geometry and friction, the preview driver, the sensor models and scenario validation."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -80,6 +81,30 @@ def test_the_driver_keeps_the_rig_in_the_lane_on_the_curve_and_in_the_lane_chang
     # The closed loop settles after the lane change: the last 3 s of the 20 s run hold the curve.
     late = res.t > res.t[-1] - 3.0
     assert np.degrees(np.abs(res.series['hitch_rate'][late])).max() < 1.5
+
+
+def _late_swing_deg_s(res) -> float:
+    """Largest |hitch rate| over the last 3 s of a run, deg/s."""
+    return float(np.degrees(np.abs(res.series['hitch_rate'][res.t > res.t[-1] - 3.0])).max())
+
+
+def test_the_abrupt_lane_change_leaves_the_box_and_a_firm_driver_brings_the_rig_back() -> None:
+    """The source's abrupt lane change: out of the ±8° box and back, no jackknife (measured 8.75°,
+    10.5°/s; 0.95°/s over the last 3 s)."""
+    res = simulate(get_scenario('dlc-curve-abrupt'), record_frames=False)
+    assert res.summary['outcome'] == 'stable'
+    assert np.degrees(np.abs(res.series['hitch_angle'])).max() > 8.0
+    assert _late_swing_deg_s(res) < 1.5
+
+
+def test_a_quick_soft_driver_spins_out_the_rig_a_quick_firm_one_holds() -> None:
+    """The same 1.0 s preview at steering gain 1 (the gap closed over the whole preview distance)
+    lags the rig's yaw response and the swing grows after the lane change: a driver-made jackknife,
+    which is why the detection study draws its quick drivers firm."""
+    soft = get_scenario('dlc-curve-abrupt')
+    soft = dataclasses.replace(soft, driver={**soft.driver, 'steer_gain': 1.0})
+    res = simulate(soft, record_frames=False)
+    assert res.summary['outcome'] == 'jackknife'
 
 
 def test_the_yard_turn_articulates_a_lot_without_being_called_unstable() -> None:

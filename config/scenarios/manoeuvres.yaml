@@ -17,12 +17,13 @@ scenarios:
     duration: 20.0
   # The source's lane change is "abrupt": its phase plot leaves the ±8° box and comes back without a
   # jackknife. A driver previewing 1.5 s ahead smooths the 1.4 m change away (dlc-curve peaks near
-  # 6°); one previewing 0.4 s ahead takes it abruptly and leaves the box (12° in the lane change).
-  # This driver model cannot then hold the rig: its preview loop on this rig at 68 km/h is
-  # unstable below a preview of about 1.2 s, the swing grows after the lane change and the tractor
-  # spins out at 15.5 s. So this is a driver-induced jackknife, not the source's recovering case.
+  # 6°). A quick, firm driver (preview 1.0 s, steering gain 3.5: the gap closes over a quarter of
+  # the preview distance) takes it late and hard and leaves the box, then holds the rig. A quick
+  # but soft driver cannot: below a preview of about 1.2 s at gain 1 the preview loop on this rig
+  # is unstable, its swing grows after the lane change and the tractor spins out (this run until
+  # 2026-12-18, at preview 0.4 s). docs/studies.md, "A driver who closes the loop".
   - name: dlc-curve-abrupt
-    description: the dlc-curve lane change taken abruptly (driver preview 0.4 s), leaves the box; the swing then grows into a jackknife
+    description: the dlc-curve lane change taken late and hard (driver preview 1.0 s, gain 3.5), leaves the box and recovers
     vehicle: half_gvw
     road:
       segments: [{length: 40.0}, {length: 45.0, radius: 152.4, spiral: true}, {length: 400.0, radius: 152.4}]
@@ -31,7 +32,7 @@ scenarios:
     speed_kph: 68.0
     speed_mode: hold
     steering: {mode: lane}
-    driver: {preview_time: 0.4}
+    driver: {preview_time: 1.0, steer_gain: 3.5}
     duration: 20.0
   - name: yard-turn
     description: walking-speed U-turn on a 14 m radius, large but controlled articulation

@@ -42,12 +42,17 @@ class DetectionStudyConfig(Config):
     lateral_accel_bias_std: float = setting(0.1, 'm/s²', 'standard deviation of the lateral acceleration bias',
                                             ge=0)
     handwheel_bias_std_deg: float = setting(1.0, '°', 'standard deviation of the hand-wheel bias', ge=0)
-    preview_time: tuple[float, float] = setting((0.4, 1.6), 's', "range of the driver's preview time", gt=0)
+    # The drivers are drawn where their preview loop holds this rig (docs/studies.md, "A driver who
+    # closes the loop"): a short preview with a low gain drives the rig into a growing swing that a
+    # driver would not (the rig alone is well damped), so the hard stable cases come from quick,
+    # firm drivers and sharp lane changes instead. Until 2026-12-18: preview 0.4-1.6 s, gain 0.7-1.3,
+    # amplitude 0.8-2.0 m, length 40-80 m, and half the lane changes ended in driver-made jackknifes.
+    preview_time: tuple[float, float] = setting((1.0, 2.0), 's', "range of the driver's preview time", gt=0)
     lag: tuple[float, float] = setting((0.05, 0.2), 's', "range of the driver's neuromuscular lag", ge=0)
-    steer_gain: tuple[float, float] = setting((0.7, 1.3), '', "range of the driver's preview steering gain", gt=0)
-    lane_change_amplitude: tuple[float, float] = setting((0.8, 2.0), 'm', 'lane change |amplitude| range (either '
+    steer_gain: tuple[float, float] = setting((2.5, 5.0), '', "range of the driver's preview steering gain", gt=0)
+    lane_change_amplitude: tuple[float, float] = setting((1.0, 2.5), 'm', 'lane change |amplitude| range (either '
                                                          'side)', gt=0)
-    lane_change_length: tuple[float, float] = setting((40.0, 80.0), 'm', 'lane change length range', gt=0)
+    lane_change_length: tuple[float, float] = setting((35.0, 70.0), 'm', 'lane change length range', gt=0)
     lane_change_start: tuple[float, float] = setting((110.0, 150.0), 'm', 'lane change start range', ge=0)
     # To 2.5 s until the brake risk got its own threshold; beyond 1.5 s the training false alarms
     # only grew (issue #10).
