@@ -10,13 +10,12 @@ import pytest
 from jackknife_ros.common.paths import config_dir
 from jackknife_ros.vehicle.params import GRAVITY, load_vehicle
 from sim_nodes.brakes.config import load_brake_config
-from sim_nodes.brakes.straight_stop import simulate_stop
+from sim_nodes.brakes.straight_stop import hub_inertias, hub_step, simulate_stop
 from sim_nodes.brakes.torque import NM_PER_FTLB
 from sim_nodes.plant.longitudinal_tire import (
     DEFAULT_CURVE,
     LongitudinalCurve,
     longitudinal_force_coefficient,
-    longitudinal_force_coefficient_and_derivative,
     longitudinal_force_coefficient_derivative,
     slip_at_force_fraction,
 )
@@ -49,14 +48,39 @@ def test_longitudinal_curve_peaks_near_16_percent_and_falls_to_sliding():
     for kk in (0.05, 0.16, 0.4):
         fd = (longitudinal_force_coefficient(kk + eps) - longitudinal_force_coefficient(kk - eps)) / (2 * eps)
         assert longitudinal_force_coefficient_derivative(kk) == pytest.approx(fd, rel=1e-5, abs=1e-6)
-    # The stop's time loop takes both from one evaluation: the same numbers to the last bit.
-    kap = np.linspace(-1.0, 0.3, 1301)
-    y, dy = longitudinal_force_coefficient_and_derivative(kap, AIR.tire_curve)
-    np.testing.assert_array_equal(y, longitudinal_force_coefficient(kap, AIR.tire_curve))
-    np.testing.assert_array_equal(dy, longitudinal_force_coefficient_derivative(kap, AIR.tire_curve))
     assert AIR.tire_curve == ECBS.tire_curve == DEFAULT_CURVE
     with pytest.raises(ValueError):
         LongitudinalCurve.from_targets(1.5, 0.75, 20.0)
+
+
+def test_the_compiled_hub_step_is_the_tire_curve_and_the_hub_equation():
+    """One hub step, compiled, against the tire curve, the load transfer and ``J·ω̇ = −Tb − r·Fx``
+    written out with numpy (and against its own interpreted source)."""
+    from jackknife_ros.vehicle.load_transfer import axle_loads_pitch, load_geometry
+    rng = np.random.default_rng(4)
+    c, r, mu, dt, V = DEFAULT_CURVE, HALF.tires.rolling_radius, 0.45, 1e-3, 17.0
+    J = hub_inertias(HALF)
+    omega0 = V / r * rng.uniform(0.0, 1.05, 10)
+    torque = rng.uniform(0.0, 9000.0, 10)
+    ax, kingpin_fx = -3.0, 4000.0
+    runs = []
+    for step in (hub_step, getattr(hub_step, 'py_func', hub_step)):
+        omega, kappa, fx = omega0.copy(), np.zeros(10), np.zeros(10)
+        out = step(omega, V, ax, kingpin_fx, torque, load_geometry(HALF), J, r, mu, c.B, c.C, c.E,
+                   HALF.total_mass, dt, kappa, fx)
+        runs.append((omega, kappa, fx, out))
+    for a, b in zip(runs[0][:3], runs[1][:3]):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-9)
+    omega, kappa, fx, (ax_new, kp_new) = runs[0]
+    axle, _ = axle_loads_pitch(HALF, ax, ax, kingpin_fx)
+    fz = 0.5 * axle[np.arange(10) // 2]
+    np.testing.assert_allclose(kappa, (r * omega0 - V) / V, rtol=1e-12)
+    np.testing.assert_allclose(fx, mu * fz * longitudinal_force_coefficient(kappa, c), rtol=1e-12)
+    stiff = r * r * mu / V * fz * longitudinal_force_coefficient_derivative(kappa, c) / J
+    expect = omega0 + dt * (-torque - r * fx) / J / (1.0 + dt * np.maximum(stiff, 0.0))
+    np.testing.assert_allclose(omega, np.maximum(expect, 0.0), rtol=1e-12, atol=1e-12)
+    assert ax_new == pytest.approx(fx.sum() / HALF.total_mass, rel=1e-12)
+    assert kp_new == pytest.approx(HALF.m2 * ax_new - fx[6:].sum(), rel=1e-12)
 
 
 def test_slip_at_force_fraction_lies_on_the_rising_side():

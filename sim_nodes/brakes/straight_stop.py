@@ -32,22 +32,91 @@ from typing import Any
 
 import numpy as np
 
-from jackknife_ros.vehicle.load_transfer import axle_loads_pitch, load_geometry
+from jackknife_ros.common.jit import njit
+from jackknife_ros.vehicle.load_transfer import load_geometry, pitch_kernel
 from jackknife_ros.vehicle.params import GRAVITY, VehicleParams
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M
 from sim_nodes.brakes.config import BrakeConfig
 from sim_nodes.brakes.system import CHANNEL_NAMES, HUB_CHANNEL, SENSED_HUBS, BrakeSystem
 from sim_nodes.brakes.torque import PA_PER_PSI
-from sim_nodes.plant.longitudinal_tire import (
-    LongitudinalCurve,
-    longitudinal_force_coefficient_and_derivative,
-)
+from sim_nodes.plant.longitudinal_tire import LongitudinalCurve, magic_formula_slope, magic_formula_terms
 
 HUB_AXLE = np.array([0, 0, 1, 1, 2, 2, 3, 3, 4, 4])
 AXLE_LABELS = ('steer', 'lead_drive', 'trailing_drive', 'lead_trailer', 'trailing_trailer')
 V_LOW = 0.5            # m/s, slip-ratio denominator floor
 V_STOP = 0.05          # m/s, end of the stop
 LOCK_SLIP = -0.95      # a hub turning at under 5 % of the vehicle speed counts as locked
+
+
+_terms = njit(magic_formula_terms)
+_slope = njit(magic_formula_slope)
+
+
+@njit
+def hub_step(omega: np.ndarray, V: float, ax: float, kingpin_fx: float, torque: np.ndarray, geo: np.ndarray,
+             J: np.ndarray, r: float, mu: float, B: float, C: float, E: float, mass: float, dt: float,
+             kappa: np.ndarray, fx: np.ndarray) -> tuple[float, float]:
+    """One step of the ten hubs (``omega`` rad/s, updated in place) under brake ``torque`` (N·m) at
+    vehicle speed ``V`` (m/s) of the rig of ``mass`` (kg), on the loads of the previous step's deceleration ``ax`` (m/s²) and
+    kingpin force (N); fills the slip ratios ``kappa`` and ground forces ``fx`` (N) and returns the
+    new (deceleration, kingpin force). Scalar code, compiled; the module docstring has the model."""
+    w_steer, w_drive, w_trailer, _kz = pitch_kernel(geo, ax, ax, kingpin_fx)
+    m2 = geo[1]
+    vd = V if V > V_LOW else V_LOW
+    force, f_trailer = 0.0, 0.0
+    for i in range(10):
+        axle = i // 2
+        if axle == 0:
+            fz = 0.5 * w_steer
+        elif axle < 3:
+            fz = 0.25 * w_drive
+        else:
+            fz = 0.25 * w_trailer
+        fz = max(fz, 0.0)
+        k = (r * omega[i] - V) / vd
+        x, xe, phi = _terms(k, B, C, E)
+        f = mu * fz * np.sin(phi)
+        stiff = (r * r * mu / vd) * fz * _slope(B, C, E, x, xe, phi) / J[i]
+        acc = (-torque[i] - r * f) / J[i]
+        omega[i] = max(omega[i] + dt * acc / (1.0 + dt * max(stiff, 0.0)), 0.0)
+        kappa[i] = k
+        fx[i] = f
+        force += f
+        if axle >= 3:
+            f_trailer += f
+    ax_new = force / mass
+    return ax_new, m2 * ax_new - f_trailer
+
+
+@njit
+def accumulate_slip_statistics(kappa: np.ndarray, active: np.ndarray, sensed: np.ndarray,
+                               hub_channel: np.ndarray, hold: np.ndarray, dump: np.ndarray, dt: float,
+                               hub_stats: np.ndarray, channel_stats: np.ndarray) -> None:
+    """Add one step to the stop's statistics. ``hub_stats`` (7, 10): slip sum, slip max, locked
+    steps, current lock run (s), longest lock (s), slip sum while the hub's channel cycles, its
+    steps; ``channel_stats`` (3, 6): steps in an ABS cycle, of them in the hold–dump band, at or
+    beyond dump. Slip counts positive braking."""
+    for i in range(10):
+        a = -kappa[i]
+        hub_stats[0, i] += a
+        hub_stats[1, i] = max(hub_stats[1, i], a)
+        if kappa[i] <= LOCK_SLIP:
+            hub_stats[2, i] += 1.0
+            hub_stats[3, i] += dt
+        else:
+            hub_stats[3, i] = 0.0
+        hub_stats[4, i] = max(hub_stats[4, i], hub_stats[3, i])
+        if active[hub_channel[i]]:
+            hub_stats[5, i] += a
+            hub_stats[6, i] += 1.0
+    for j in range(sensed.size):
+        if active[j]:
+            s_ch = -kappa[sensed[j]]
+            channel_stats[0, j] += 1.0
+            if s_ch <= dump[j]:
+                channel_stats[2, j] += 1.0
+                if s_ch >= hold[j]:
+                    channel_stats[1, j] += 1.0
 
 
 def treadle_ramp(t: float, pressure: float, ramp_time: float) -> float:
@@ -128,23 +197,16 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     V, x, t, ax, kingpin_fx = float(speed), 0.0, 0.0, 0.0, 0.0
     n_max = int(math.ceil(max_time / dt))
     stat_speed = max(brakes.abs_tractor.min_speed, brakes.abs_trailer.min_speed)
-    # Statistics accumulators.
-    slip_sum = np.zeros(10)
-    active_slip_sum = np.zeros(10)     # slip while the hub's channel is in an ABS cycle
-    active_steps = np.zeros(10)
-    slip_max = np.zeros(10)
+    hub_stats = np.zeros((7, 10))      # accumulate_slip_statistics
+    channel_stats = np.zeros((3, 6))
     n_stat = 0
-    lock_run = np.zeros(10)
-    lock_longest = np.zeros(10)
-    lock_steps = np.zeros(10)
-    ch_active_steps = np.zeros(6)
-    ch_in_band = np.zeros(6)
-    ch_below_dump = np.zeros(6)
     hold = np.array([brakes.abs_tractor.hold_slip[pos] for pos in TRACTOR_4S4M.channel_position]
                     + [brakes.abs_trailer.hold_slip[pos] for pos in TRAILER_2S2M.channel_position])
     dump = np.array([brakes.abs_tractor.dump_slip[pos] for pos in TRACTOR_4S4M.channel_position]
                     + [brakes.abs_trailer.dump_slip[pos] for pos in TRAILER_2S2M.channel_position])
     sensed = np.array(SENSED_HUBS)
+    hub_channel = np.asarray(HUB_CHANNEL)
+    kappa, fx = np.zeros(10), np.zeros(10)
     mfdd_marks: dict[str, tuple[float, float]] = {}
     rec: dict[str, list] = {k: [] for k in ('t', 'speed', 'distance', 'demand', 'omega', 'slip',
                                             'chamber', 'torque', 'mode', 'fx', 'reference_speed',
@@ -152,44 +214,20 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
     stopped = False
     for _ in range(n_max):
         demand = treadle_ramp(t, treadle_pressure, ramp_time)
-        axle, _kz = axle_loads_pitch(p, ax, ax, kingpin_fx, geometry)
-        fz = np.maximum(0.5 * axle[HUB_AXLE], 0.0)
         torque = bs.step(demand, omega, omega)
-        vd = V if V > V_LOW else V_LOW
-        kappa = (r * omega - V) / vd
-        mux, dmux = longitudinal_force_coefficient_and_derivative(kappa, curve)
-        fx = mu * fz * mux
-        stiff = (r * r * mu / vd) * fz * dmux / J
-        f = (-torque - r * fx) / J
-        omega = np.maximum(omega + dt * f / (1.0 + dt * np.maximum(stiff, 0.0)), 0.0)
-        F = float(fx.sum())
-        ax = F / M
-        f_trailer = float(fx[6:].sum())
-        kingpin_fx = p.m2 * ax - f_trailer
+        ax, kingpin_fx = hub_step(omega, V, ax, kingpin_fx, torque, geometry, J, r, mu, curve.B, curve.C,
+                                  curve.E, M, dt, kappa, fx)
         if record:
             for k, v in (('t', t), ('speed', V), ('distance', x), ('demand', demand),
-                         ('omega', omega.copy()), ('slip', kappa), ('chamber', bs.chamber_pressure.copy()),
-                         ('torque', torque.copy()), ('mode', bs.modulator_mode.copy()), ('fx', fx),
+                         ('omega', omega.copy()), ('slip', kappa.copy()), ('chamber', bs.chamber_pressure.copy()),
+                         ('torque', torque.copy()), ('mode', bs.modulator_mode.copy()), ('fx', fx.copy()),
                          ('reference_speed', bs.reference_speed), ('reference_decel', bs.reference_decel),
                          ('slip_estimate', bs.slip)):
                 rec[k].append(v)
         if V > stat_speed:
             n_stat += 1
-            a = -kappa
-            slip_sum += a
-            np.maximum(slip_max, a, out=slip_max)
-            locked = kappa <= LOCK_SLIP
-            lock_steps += locked
-            lock_run = np.where(locked, lock_run + dt, 0.0)
-            np.maximum(lock_longest, lock_run, out=lock_longest)
-            active = bs.abs_active
-            s_ch = a[sensed]
-            act_hub = active[HUB_CHANNEL]
-            active_slip_sum += np.where(act_hub, a, 0.0)
-            active_steps += act_hub
-            ch_active_steps += active
-            ch_in_band += active & (s_ch >= hold) & (s_ch <= dump)
-            ch_below_dump += active & (s_ch <= dump)
+            accumulate_slip_statistics(kappa, bs.abs_active, sensed, hub_channel, hold, dump, dt, hub_stats,
+                                       channel_stats)
         v_new = max(V + dt * ax, 0.0)
         x += 0.5 * dt * (V + v_new)
         for tag, frac in (('b', 0.8), ('e', 0.1)):
@@ -200,6 +238,8 @@ def simulate_stop(vehicle: VehicleParams, brakes: BrakeConfig, tractor_abs: str 
         if V <= V_STOP:
             stopped = True
             break
+    slip_sum, slip_max, lock_steps, _run, lock_longest, active_slip_sum, active_steps = hub_stats
+    ch_active_steps, ch_in_band, ch_below_dump = channel_stats
     if 'b' in mfdd_marks and 'e' in mfdd_marks:
         (vb, sb), (ve, se) = mfdd_marks['b'], mfdd_marks['e']
         mfdd = (vb * vb - ve * ve) / (2.0 * (se - sb))

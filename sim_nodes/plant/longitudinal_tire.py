@@ -72,17 +72,27 @@ class LongitudinalCurve:
         return curve
 
 
-def _curve_terms(kappa: ArrayLike, c: LongitudinalCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def magic_formula_terms(kappa, B: float, C: float, E: float):
     """``x = B·κ``, the magic formula's ``xe = x − E·(x − atan x)`` and ``φ = C·atan(xe)``, with
-    ``μx = sin φ``: the terms the coefficient and its slope share."""
-    x = c.B * np.asarray(kappa, dtype=float)
-    xe = x - c.E * (x - np.arctan(x))
-    return x, xe, c.C * np.arctan(xe)
+    ``μx = sin φ``: the terms the coefficient and its slope share. Scalars or arrays; numpy code
+    that numba compiles as it is (the straight stop's hub kernel)."""
+    x = B * kappa
+    xe = x - E * (x - np.arctan(x))
+    return x, xe, C * np.arctan(xe)
+
+
+def magic_formula_slope(B: float, C: float, E: float, x, xe, phi):
+    """``dμx/dκ`` from the terms of :func:`magic_formula_terms`."""
+    dxe = B * (1.0 - E * (1.0 - 1.0 / (1.0 + x * x)))
+    return np.cos(phi) * C / (1.0 + xe * xe) * dxe
+
+
+def _curve_terms(kappa: ArrayLike, c: LongitudinalCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return magic_formula_terms(np.asarray(kappa, dtype=float), c.B, c.C, c.E)
 
 
 def _slope(c: LongitudinalCurve, x: np.ndarray, xe: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    dxe = c.B * (1.0 - c.E * (1.0 - 1.0 / (1.0 + x * x)))
-    return np.cos(phi) * c.C / (1.0 + xe * xe) * dxe
+    return magic_formula_slope(c.B, c.C, c.E, x, xe, phi)
 
 
 def longitudinal_force_coefficient(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
@@ -97,15 +107,6 @@ def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: Longitudi
     c = curve or DEFAULT_CURVE
     d = _slope(c, *_curve_terms(kappa, c))
     return float(d) if np.ndim(d) == 0 else d
-
-
-def longitudinal_force_coefficient_and_derivative(kappa: np.ndarray, curve: LongitudinalCurve | None = None
-                                                  ) -> tuple[np.ndarray, np.ndarray]:
-    """``(μx(κ), dμx/dκ)`` of an array from one evaluation of the shared terms, for a 1 ms time loop;
-    the same numbers as the two functions above."""
-    c = curve or DEFAULT_CURVE
-    x, xe, phi = _curve_terms(kappa, c)
-    return np.sin(phi), _slope(c, x, xe, phi)
 
 
 def slip_at_force_fraction(fraction: float, curve: LongitudinalCurve | None = None) -> float:
