@@ -7,6 +7,11 @@ neuromuscular lag, a hand-wheel rate limit and an angle limit (±240° by defaul
 emergency limit) sit between intention and the wheel. Open-loop steering profiles (the linear-range
 tests) bypass the preview but keep the limits.
 
+Loop stability: with the rig's curvature following the steer with a lag τ, the loop is stable only
+while ``steer_gain × preview_time`` exceeds τ (Routh on τs³ + g s² + 2g(u/L)s + 2g(u/L)²); on a
+half-GVW rig at 68 km/h, μ 0.55, τ is about 1.2–1.5 s. A quick driver (short preview) must be firm
+(high gain) to hold the rig; a quick, soft one makes the swing grow (docs/studies.md).
+
 Speed: ``hold`` tracks the entry speed with drive torque on the drive hubs (PI), ``coast`` never
 touches the throttle. Once the brakes are applied the driver never accelerates again.
 """
