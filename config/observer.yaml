@@ -484,7 +484,9 @@ brake_risk:
   demand_lookahead: 0.4
   # Brake torque per axle at full demand (N·m): steer, drive, trailer; Dunn 2003 air-drum fits at
   # 40 mph and 100 psi (7 065, 14 008, 9 961 ft·lb per brake, two brakes per axle), linear above
-  # push-out. An assumption about the brakes fitted: set them for the vehicle.
+  # push-out. An assumption about the brakes fitted: set them for the vehicle (the simulator's
+  # harnesses do, per scenario: sim_nodes.brakes.config.observer_config_for_brakes; an ECBS tractor
+  # with disc brakes has 35.6 kN·m on the steer axle and no tractor delay).
   axle_torque_full: [19.2e3, 38.0e3, 27.0e3]
   pushout_fraction: 0.064         # push-out / reservoir pressure (7 / 110 psi, Dunn 2003 §2)
   valve_delay: [0.02, 0.06, 0.30] # s, treadle valve to the steer, drive and trailer modulators (Table 3.1)

@@ -56,6 +56,23 @@ def first_caution(frames, vehicle, cfg=None):
     return None
 
 
+def test_the_brake_risk_is_set_for_the_brakes_fitted():
+    """The shipped torques and delays are the air-drum rig's (full treadle at 40 mph, two brakes per
+    axle); an ECBS tractor with disc brakes has twice the steer torque and no tractor delay, and
+    the harnesses give each scenario's observer its own brakes."""
+    from sim_nodes.brakes.config import brake_risk_settings, load_brake_config, observer_config_for_brakes
+    shipped = load_observer_config()
+    drum = brake_risk_settings(load_brake_config('air_drum'))
+    np.testing.assert_allclose(drum['axle_torque_full'], shipped.brake_risk.axle_torque_full, rtol=3e-3)
+    assert drum['valve_delay'] == shipped.brake_risk.valve_delay
+    assert drum['pushout_fraction'] == pytest.approx(shipped.brake_risk.pushout_fraction, rel=1e-2)
+    disc = observer_config_for_brakes(shipped, 'ecbs_disc')
+    steer, drive, trailer = disc.brake_risk.axle_torque_full
+    assert steer / drum['axle_torque_full'][0] > 1.8 and drive == steer and trailer == drum['axle_torque_full'][2]
+    assert disc.brake_risk.valve_delay == (0.0, 0.0, drum['valve_delay'][2])
+    assert replace(disc, brake_risk=shipped.brake_risk) == shipped          # nothing else changes
+
+
 @pytest.mark.parametrize('name', ['bit-half-mu055-tractoroff-drum-full', 'bit-empty-mu055-absoff-drum-half'])
 def test_failed_abs_braking_in_the_curve_is_warned_as_the_brakes_apply(name):
     frames, vehicle, summary, exit_t = run(name)

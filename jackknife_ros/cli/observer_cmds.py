@@ -47,7 +47,7 @@ def _plant_run(name: str, seed: int) -> tuple[dict[str, Any], Any]:
         raise CommandError(f'plant simulation of {name!r} failed: {type(exc).__name__}: {exc}') from None
     s = res.series
     run = {'source': 'plant', 'scenario': sc.name, 'scenario_file': sc.source, 'seed': seed,
-           'run_vehicle': res.vehicle.name, 'plant_summary': res.summary}
+           'run_vehicle': res.vehicle.name, 'brakes': sc.brakes, 'plant_summary': res.summary}
     return run, (res.frames, res.t, s['hitch_angle'], s['hitch_rate'], s['speed'], res.vehicle)
 
 
@@ -96,7 +96,9 @@ def evaluate(scenario: str | None = None, synthetic: str | None = None, bag: str
         raise CommandError('give exactly one of --scenario, --synthetic, --bag (or a BAG path)')
     cfg = _config(config)
     if scenario is not None:
+        from sim_nodes.brakes.config import observer_config_for_brakes
         run, data = _plant_run(scenario, seed)
+        cfg = observer_config_for_brakes(cfg, run['brakes'])    # its brake-risk set for the brakes fitted
     elif synthetic is not None:
         run, data = _synthetic_run(synthetic, truth_vehicle, seed)
     else:

@@ -72,14 +72,18 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
     """One scenario in-process; the summary, events and (unless disabled) the observer block. With
     ``mitigation`` the stability controller acts through the brakes from the start (what it did:
     ``out['mitigation']``)."""
+    from jackknife_ros.observer.config import load_observer_config
+    from sim_nodes.brakes.config import observer_config_for_brakes
     from sim_nodes.simulation import simulate
     sc = scenario_ref(name)
     iv = None
     try:
+        # The observer set up for the scenario's brakes, as on a vehicle with those brakes fitted.
+        observer_config = observer_config_for_brakes(load_observer_config(), sc.brakes)
         if mitigation:
             from jackknife_ros.mitigation.config import load_stability_config
             from jackknife_ros.mitigation.in_process import StabilityIntervention
-            iv = StabilityIntervention(config=load_stability_config(), t_on=0.0)
+            iv = StabilityIntervention(config=load_stability_config(), observer_config=observer_config, t_on=0.0)
         res = simulate(sc, seed, record_frames=observer, intervention=iv)
     except ConfigError as exc:
         raise CommandError(str(exc)) from None
@@ -93,7 +97,7 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
         from jackknife_ros.evaluation.scoring import observer_block
         s = res.series
         out['observer'] = observer_block(res.frames, res.t, s['hitch_angle'], s['hitch_rate'], res.vehicle,
-                                         truth_speed=s['speed'], friction=sc.road.mu)
+                                         observer_config, truth_speed=s['speed'], friction=sc.road.mu)
     if series:
         out['series'] = {'t': res.t.tolist(), **{k: res.series[k].tolist() for k in PRINTED_SERIES}}
     if plot:

@@ -260,7 +260,7 @@ def run_detection_task(task: Task) -> TaskOutput:
     payload = float(p.get('payload_factor', 1.0))
     sc, nominal, truth, res = _simulate(task, payload)
     t_sim = time.perf_counter() - t0
-    cfg = replace(obs.default_config(), friction=float(p['observer_mu']))
+    cfg = replace(obs.default_config(sc.brakes), friction=float(p['observer_mu']))
     p_obs = truth if p.get('informed', True) else nominal
     s = res.series
     g, q, u = s['hitch_angle'], s['hitch_rate'], s['speed']
@@ -311,7 +311,7 @@ def _run_sensitivity(task: Task) -> TaskOutput:
 
     t0 = time.perf_counter()
     sc, nominal, truth, res = _simulate(task, 1.0)
-    cfg0 = replace(obs.default_config(), friction=sc.road.mu)
+    cfg0 = replace(obs.default_config(sc.brakes), friction=sc.road.mu)
     g, q, u = res.series['hitch_angle'], res.series['hitch_rate'], res.series['speed']
     variants: list[tuple[str, float, Any, Any]] = [('reference', 1.0, truth, cfg0)]
     variants += [('payload', f, scale_trailer_payload(truth, f), cfg0) for f in PAYLOAD_FACTORS]

@@ -28,6 +28,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from jackknife_ros.studies import detection_stats as st
+from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.detection import fixed_names, monte_carlo_tasks
 from jackknife_ros.studies.detection_config import SPLITS, DetectionStudyConfig
 from jackknife_ros.studies.executors import run_study_tasks
@@ -89,7 +90,7 @@ def run_mitigation_task(task: Task) -> TaskOutput:
     nominal_mu = build_scenario(task.scenario).road.mu
     t0 = time.perf_counter()
     off = simulate(sc, seed=task.seed, vehicle=truth, record_frames=False)
-    iv = StabilityIntervention(vehicle=nominal, friction=nominal_mu, t_on=0.0)
+    iv = StabilityIntervention(vehicle=nominal, friction=nominal_mu, observer_config=obs.default_config(sc.brakes), t_on=0.0)
     on = simulate(sc, seed=task.seed, vehicle=truth, record_frames=False, intervention=iv)
     so, sn = off.summary, on.summary
     ref_stop = None

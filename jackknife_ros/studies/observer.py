@@ -53,11 +53,17 @@ def observer_block(frames: Sequence[Any], t: Any, hitch_angle: Any, hitch_rate: 
                                               truth_speed=truth_speed))
 
 
-def default_config() -> Any:
-    """``config/observer.yaml`` as an :class:`~jackknife_ros.observer.config.ObserverConfig`."""
+def default_config(brakes: str | None = None) -> Any:
+    """``config/observer.yaml`` as an :class:`~jackknife_ros.observer.config.ObserverConfig`; with
+    ``brakes`` (a brake configuration name, the scenario's) its brake-risk prediction set for the
+    brakes fitted (:func:`sim_nodes.brakes.config.observer_config_for_brakes`)."""
     from jackknife_ros.common.config import ConfigError
     from jackknife_ros.observer.config import load_observer_config
     try:
-        return load_observer_config()
+        cfg = load_observer_config()
+        if brakes is not None:
+            from sim_nodes.brakes.config import observer_config_for_brakes
+            cfg = observer_config_for_brakes(cfg, brakes)
+        return cfg
     except (ConfigError, OSError) as exc:
         raise StudyError(f'observer configuration: {exc}') from None

@@ -14,7 +14,7 @@ the README's table is generated from the same declarations.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
@@ -34,7 +34,7 @@ from jackknife_ros.common.config import (
 from jackknife_ros.common.paths import config_dir
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M, AbsParams, AbsTopology, AbsTuning
 from sim_nodes.brakes.pneumatics import HUB_POSITION, POSITIONS, ChamberParams, TreadleTimes
-from sim_nodes.brakes.torque import NM_PER_FTLB, BrakeTorqueFit, PressureLimits
+from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueFit, PressureLimits, static_brake_torque
 from sim_nodes.plant.longitudinal_tire import CurveTargets, LongitudinalCurve, slip_at_force_fraction
 
 CONFIG_FILE = 'brakes.yaml'
@@ -142,6 +142,33 @@ class BrakeConfig:
     def hub_hysteresis(self) -> np.ndarray:
         """(10,) play widths, N·m."""
         return np.array([self.hysteresis_width[_UNIT_OF_POSITION[p]] for p in HUB_POSITION])
+
+
+#: Where the observer's brake-risk torques are read off the fits: full treadle (spec §9) at 40 mph.
+BRAKE_RISK_PRESSURE = 100.0 * PA_PER_PSI
+BRAKE_RISK_SPEED = 40.0 * MPS_PER_MPH
+
+
+def brake_risk_settings(brakes: BrakeConfig) -> dict[str, Any]:
+    """The observer's brake-risk settings for these brakes (fields of
+    :class:`jackknife_ros.observer.brake_risk.BrakeRiskConfig`): the torque per axle (two brakes)
+    of each position's fit at full treadle and 40 mph, the treadle → modulator delays and the
+    push-out fraction. ``config/observer.yaml`` ships the air-drum values; an ECBS tractor with
+    disc brakes puts 35.6 instead of 19.2 kN·m on its steer axle and applies its axles without the
+    pneumatic delay, so the axles lock in another order."""
+    torque = tuple(float(2.0 * static_brake_torque(BRAKE_RISK_PRESSURE, BRAKE_RISK_SPEED, brakes.fits[pos],
+                                                   brakes.limits)) for pos in POSITIONS)
+    return {'axle_torque_full': torque,
+            'valve_delay': tuple(float(brakes.transport_delay[pos]) for pos in POSITIONS),
+            'pushout_fraction': float(brakes.limits.pushout / brakes.limits.reservoir)}
+
+
+def observer_config_for_brakes(config: Any, brakes: str | BrakeConfig) -> Any:
+    """``config`` (an :class:`~jackknife_ros.observer.config.ObserverConfig`) with its brake-risk
+    prediction set for ``brakes`` (a configuration name or object): how the simulator's harnesses
+    set up the observer of each scenario's rig, as an installer would for the brakes fitted."""
+    bc = brakes if isinstance(brakes, BrakeConfig) else load_brake_config(brakes)
+    return replace(config, brake_risk=replace(config.brake_risk, **brake_risk_settings(bc)))
 
 
 def abs_params(tuning: AbsTuning, name: str, topology: AbsTopology, curve: LongitudinalCurve,
