@@ -57,12 +57,13 @@ def test_draws_vary_driver_and_manoeuvre_within_their_ranges():
         p, ov = t.param, dict(t.overrides)
         sc = build_scenario(t.scenario)
         assert cfg.preview_time[0] <= ov['driver.preview_time'] <= cfg.preview_time[1]
-        assert cfg.lag[0] <= ov['driver.lag'] <= cfg.lag[1] and cfg.steer_gain[0] <= ov['driver.steer_gain'] <= cfg.steer_gain[1]
+        assert cfg.lag[0] <= ov['driver.lag'] <= cfg.lag[1]
+        assert cfg.steer_gain[0] <= ov['driver.steer_gain'] <= cfg.steer_gain[1]
         lo, hi = cfg.payload_empty if sc.vehicle == 'empty' else cfg.payload_half_gvw
         assert lo <= p['payload_factor'] <= hi and p['informed'] is False and p['observer_mu'] == sc.road.mu
         if p['base_kind'] == 'manoeuvre':
-            assert t.scenario == 'dlc-curve' and cfg.lane_change_amplitude[0] <= abs(ov['road.lane_change.amplitude']) <= \
-                cfg.lane_change_amplitude[1]
+            lo, hi = cfg.lane_change_amplitude
+            assert t.scenario == 'dlc-curve' and lo <= abs(ov['road.lane_change.amplitude']) <= hi
             amps.append(ov['road.lane_change.amplitude'])
         else:
             assert t.scenario in BASES and 'road.lane_change.amplitude' not in ov

@@ -90,7 +90,8 @@ def run_mitigation_task(task: Task) -> TaskOutput:
     nominal_mu = build_scenario(task.scenario).road.mu
     t0 = time.perf_counter()
     off = simulate(sc, seed=task.seed, vehicle=truth, record_frames=False)
-    iv = StabilityIntervention(vehicle=nominal, friction=nominal_mu, observer_config=obs.default_config(sc.brakes), t_on=0.0)
+    iv = StabilityIntervention(vehicle=nominal, friction=nominal_mu, observer_config=obs.default_config(sc.brakes),
+                               t_on=0.0)
     on = simulate(sc, seed=task.seed, vehicle=truth, record_frames=False, intervention=iv)
     so, sn = off.summary, on.summary
     ref_stop = None

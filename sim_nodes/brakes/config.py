@@ -34,7 +34,14 @@ from jackknife_ros.common.config import (
 from jackknife_ros.common.paths import config_dir
 from sim_nodes.brakes.abs_controller import TRACTOR_4S4M, TRAILER_2S2M, AbsParams, AbsTopology, AbsTuning
 from sim_nodes.brakes.pneumatics import HUB_POSITION, POSITIONS, ChamberParams, TreadleTimes
-from sim_nodes.brakes.torque import MPS_PER_MPH, NM_PER_FTLB, PA_PER_PSI, BrakeTorqueFit, PressureLimits, static_brake_torque
+from sim_nodes.brakes.torque import (
+    MPS_PER_MPH,
+    NM_PER_FTLB,
+    PA_PER_PSI,
+    BrakeTorqueFit,
+    PressureLimits,
+    static_brake_torque,
+)
 from sim_nodes.plant.longitudinal_tire import CurveTargets, LongitudinalCurve, slip_at_force_fraction
 
 CONFIG_FILE = 'brakes.yaml'

@@ -57,9 +57,10 @@ def hub_step(omega: np.ndarray, V: float, ax: float, kingpin_fx: float, torque: 
              J: np.ndarray, r: float, mu: float, B: float, C: float, E: float, mass: float, dt: float,
              kappa: np.ndarray, fx: np.ndarray) -> tuple[float, float]:
     """One step of the ten hubs (``omega`` rad/s, updated in place) under brake ``torque`` (N·m) at
-    vehicle speed ``V`` (m/s) of the rig of ``mass`` (kg), on the loads of the previous step's deceleration ``ax`` (m/s²) and
-    kingpin force (N); fills the slip ratios ``kappa`` and ground forces ``fx`` (N) and returns the
-    new (deceleration, kingpin force). Scalar code, compiled; the module docstring has the model."""
+    vehicle speed ``V`` (m/s) of the rig of ``mass`` (kg), on the loads of the previous step's
+    deceleration ``ax`` (m/s²) and kingpin force (N); fills the slip ratios ``kappa`` and ground
+    forces ``fx`` (N) and returns the new (deceleration, kingpin force). Scalar code, compiled; the
+    module docstring has the model."""
     w_steer, w_drive, w_trailer, _kz = pitch_kernel(geo, ax, ax, kingpin_fx)
     m2 = geo[1]
     vd = V if V > V_LOW else V_LOW
