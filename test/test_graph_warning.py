@@ -162,17 +162,20 @@ def test_recorded_bag_replayed_through_bag_player_reproduces_the_warning_times(g
     # and both cores saturated by other work).
     assert obs.steps >= 0.7 * bag_frames, (obs.steps, bag_frames)
     first = {lvl: next((r.t for r in got if r.warning.name == lvl), None) for lvl in ('CAUTION', 'WARNING')}
-    # Stepped on every recorded frame, in order: the replay is the live run, to the period. A lost
-    # or late sample perturbs the next steps, and a condition that held by a hair then restarts its
-    # confirmation (CAUTION 50 ms): the first times may move by that window (seen once in a
-    # hogged CI run: CAUTION 5.58 s against 5.53 s).
-    wc = load_observer_config().warning
+    # Stepped on every recorded frame, in order, and on nothing else: the replay is the live run, to
+    # the period. A lost or late sample, or an IMU-timeout step between two samples, changes the
+    # step sequence: a condition that held by a hair then restarts its confirmation (CAUTION 50 ms),
+    # and the brake-risk prediction, run every brake_risk.period (50 ms) from its last run, moves
+    # its instants by up to that period. Seen in hogged CI runs: CAUTION 5.58 s against 5.53 s after
+    # a lost sample; 5.62 s against 5.53 s after one timeout step with every sample stepped too.
+    cfg = load_observer_config()
+    wc = cfg.warning
     received = {r.name: int(r.values['received']) for r in obs.monitor.reports(0.0)}
     every = (all(n >= bag_frames for n in received.values()) and obs.counts['out_of_order'] == 0
-             and obs.steps - obs.counts['imu_timeout_step'] >= bag_frames)
+             and obs.counts['imu_timeout_step'] == 0 and obs.steps >= bag_frames)
     why = (first, dict(obs.counts), obs.steps, received, bag_frames)
-    tol_c = PERIOD if every else PERIOD + wc.caution_confirm_time
-    tol_w = PERIOD if every else PERIOD + wc.warning_confirm_time
+    tol_c = PERIOD if every else PERIOD + wc.caution_confirm_time + cfg.brake_risk.period
+    tol_w = PERIOD if every else PERIOD + wc.warning_confirm_time + cfg.brake_risk.period
     assert first['CAUTION'] == pytest.approx(live.first('CAUTION'), abs=tol_c + 1e-3), why
     assert first['WARNING'] == pytest.approx(live.first('WARNING'), abs=tol_w + 1e-3), why
     # Beyond the first times: at the instants both observers stepped, they agree on the level.
