@@ -79,7 +79,8 @@ def run_sim(name: str, seed: int = 0, observer: bool = True, series: bool = Fals
     iv = None
     try:
         # The observer set up for the scenario's brakes, as on a vehicle with those brakes fitted.
-        observer_config = observer_config_for_brakes(load_observer_config(), sc.brakes)
+        observer_config = (observer_config_for_brakes(load_observer_config(), sc.brakes)
+                           if observer or mitigation else None)
         if mitigation:
             from jackknife_ros.mitigation.config import load_stability_config
             from jackknife_ros.mitigation.in_process import StabilityIntervention

@@ -43,6 +43,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from jackknife_ros.evaluation.scoring import outside_box
 from jackknife_ros.studies import detection_stats as st
 from jackknife_ros.studies import observer as obs
 from jackknife_ros.studies.brake_in_turn import matrix_names
@@ -282,8 +283,6 @@ def run_detection_task(task: Task) -> TaskOutput:
     # A run the plant calls stable may still be swinging out of the box when it ends: say so, the
     # label is only as good as the run is long (armed speeds only: a stop's walking-speed end may
     # articulate freely).
-    from jackknife_ros.evaluation.scoring import outside_box
-
     wc = cfg.warning
     outside = outside_box(g, q, wc.hitch_angle_limit, wc.hitch_rate_limit, u, wc.arm_speed)
     row['outside_box_at_end'] = bool(np.any(outside[res.t >= res.t[-1] - END_WINDOW_S]))

@@ -102,17 +102,16 @@ def hub_loads_kernel(geo: np.ndarray, ax1: float, ay1: float, ax2: float, ay2: f
 
 
 def axle_loads_pitch(p: VehicleParams, ax1: float, ax2: float | None = None,
-                     kingpin_fx: float = 0.0, geometry: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+                     kingpin_fx: float = 0.0) -> tuple[np.ndarray, float]:
     """Axle loads (5,) and kingpin vertical load after longitudinal transfer, N.
 
     ``ax1``, ``ax2``: longitudinal accelerations of tractor and trailer CG (m/s², negative braking);
     ``ax2`` defaults to ``ax1``. ``kingpin_fx``: longitudinal force the tractor applies to the
     trailer at the kingpin (N, positive forward). The observer does not know it and leaves it 0,
-    which is exact when each unit's brakes decelerate its own mass. ``geometry``: ``load_geometry(p)``,
-    for a caller in a time loop (packing it costs more than the loads).
+    which is exact when each unit's brakes decelerate its own mass.
     """
-    geo = load_geometry(p) if geometry is None else geometry
-    w_steer, w_drive, w_trailer, kz = pitch_kernel(geo, ax1, ax1 if ax2 is None else ax2, kingpin_fx)
+    w_steer, w_drive, w_trailer, kz = pitch_kernel(load_geometry(p), ax1, ax1 if ax2 is None else ax2,
+                                                   kingpin_fx)
     loads = np.array([w_steer, 0.5 * w_drive, 0.5 * w_drive, 0.5 * w_trailer, 0.5 * w_trailer])
     return loads, float(kz)
 

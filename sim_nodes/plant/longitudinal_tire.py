@@ -87,25 +87,18 @@ def magic_formula_slope(B: float, C: float, E: float, x, xe, phi):
     return np.cos(phi) * C / (1.0 + xe * xe) * dxe
 
 
-def _curve_terms(kappa: ArrayLike, c: LongitudinalCurve) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return magic_formula_terms(np.asarray(kappa, dtype=float), c.B, c.C, c.E)
-
-
-def _slope(c: LongitudinalCurve, x: np.ndarray, xe: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    return magic_formula_slope(c.B, c.C, c.E, x, xe, phi)
-
-
 def longitudinal_force_coefficient(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
     """Normalised longitudinal force coefficient ``μx(κ)`` (peak ±1 at ``±peak_slip``); ``κ`` is the
     slip ratio ``(r·ω − Vx)/Vx`` (−1 locked). Scalar in, float out; array in, array out."""
-    y = np.sin(_curve_terms(kappa, curve or DEFAULT_CURVE)[2])
+    c = curve or DEFAULT_CURVE
+    y = np.sin(magic_formula_terms(np.asarray(kappa, dtype=float), c.B, c.C, c.E)[2])
     return float(y) if np.ndim(y) == 0 else y
 
 
 def longitudinal_force_coefficient_derivative(kappa: ArrayLike, curve: LongitudinalCurve | None = None):
     """``dμx/dκ``; positive below the peak slip, negative beyond it."""
     c = curve or DEFAULT_CURVE
-    d = _slope(c, *_curve_terms(kappa, c))
+    d = magic_formula_slope(c.B, c.C, c.E, *magic_formula_terms(np.asarray(kappa, dtype=float), c.B, c.C, c.E))
     return float(d) if np.ndim(d) == 0 else d
 
 
